@@ -1,0 +1,79 @@
+cmake_minimum_required(VERSION 3.20)
+project(dac_ros C CXX)
+
+# The build has two jobs:
+#   1. generate the dac_ros/msg interfaces (C, typesupport and Python) with rosidl;
+#   2. install the pure-Python package dac_ros beside the generated dac_ros/msg
+#      and the console entry points under lib/dac_ros, so `ros2 run dac_ros dac_node` works.
+# `ament_python_install_package(dac_ros)` is not used for 2.: rosidl_generator_py already
+# calls it for the generated package, and a second call collides on its CMake target
+# (ros2/rosidl_python#141). A plain install(DIRECTORY) after the generator does the job.
+
+find_package(ament_cmake REQUIRED)
+find_package(ament_cmake_python REQUIRED)
+find_package(rosidl_default_generators REQUIRED)
+find_package(builtin_interfaces REQUIRED)
+find_package(std_msgs REQUIRED)
+
+rosidl_generate_interfaces(${PROJECT_NAME}
+  "msg/Correspondences.msg"
+  "msg/OcclusionMaps.msg"
+  DEPENDENCIES builtin_interfaces std_msgs
+)
+
+# Our Python sources, installed after (and therefore over) the generator's empty __init__.py.
+install(
+  DIRECTORY dac_ros/
+  DESTINATION "${PYTHON_INSTALL_DIR}/${PROJECT_NAME}"
+  PATTERN "__pycache__" EXCLUDE
+  PATTERN "msg" EXCLUDE
+)
+# Entry points for `ros2 run dac_ros <tool>` (each a two-line wrapper around dac_ros.cli).
+file(GLOB _entry_scripts "${CMAKE_CURRENT_SOURCE_DIR}/scripts/dac_*")
+if(_entry_scripts)
+  install(PROGRAMS ${_entry_scripts} DESTINATION lib/${PROJECT_NAME})
+endif()
+install(DIRECTORY config DESTINATION share/${PROJECT_NAME})
+
+# Interface targets exported by the PyPI ROS wheels name include directories of the machine
+# that built the wheels (/opt/python/cp311-cp311/...). CMake refuses non-existent interface
+# include directories at generate time, so drop them from every imported target; the
+# interpreter's and numpy's headers are added by rosidl_generator_py itself. On a regular
+# ROS 2 install every listed directory exists and this loop changes nothing.
+get_property(_imported_targets DIRECTORY PROPERTY IMPORTED_TARGETS)
+foreach(_target IN LISTS _imported_targets)
+  get_target_property(_include_dirs ${_target} INTERFACE_INCLUDE_DIRECTORIES)
+  if(NOT _include_dirs)
+    continue()
+  endif()
+  set(_existing_dirs "")
+  foreach(_dir IN LISTS _include_dirs)
+    if(_dir MATCHES "^\\$<" OR EXISTS "${_dir}")
+      list(APPEND _existing_dirs "${_dir}")
+    endif()
+  endforeach()
+  if(NOT _existing_dirs STREQUAL _include_dirs)
+    set_target_properties(${_target} PROPERTIES INTERFACE_INCLUDE_DIRECTORIES "${_existing_dirs}")
+  endif()
+endforeach()
+
+# With the venv inside the source tree (make's .venv), the generator's public Python/numpy
+# include directories lie under the source dir, which CMake refuses to export. Keep such
+# directories private to the target; no-op when the interpreter lives elsewhere.
+set(_py_target ${PROJECT_NAME}__rosidl_generator_py)
+get_target_property(_py_include_dirs ${_py_target} INTERFACE_INCLUDE_DIRECTORIES)
+if(_py_include_dirs)
+  set(_exported_dirs "")
+  foreach(_dir IN LISTS _py_include_dirs)
+    string(FIND "${_dir}" "${CMAKE_CURRENT_SOURCE_DIR}/" _pos)
+    if(_pos EQUAL 0)
+      target_include_directories(${_py_target} PRIVATE "${_dir}")
+    else()
+      list(APPEND _exported_dirs "${_dir}")
+    endif()
+  endforeach()
+  set_target_properties(${_py_target} PROPERTIES INTERFACE_INCLUDE_DIRECTORIES "${_exported_dirs}")
+endif()
+
+ament_export_dependencies(rosidl_default_runtime)
+ament_package()

@@ -1,0 +1,46 @@
+# Feature correspondences found by DAC between two consecutive frames of one image topic.
+#
+# Frame 1 is the previous image, frame 2 the current one. Keypoints are SUSAN features in
+# pixel coordinates of the original (full-resolution) image: x = column, y = row, origin at
+# the centre of the top-left pixel. Arrays named previous_* / current_* are parallel: entry i
+# of previous_x and previous_y is keypoint i of the previous frame. The OcclusionMaps message
+# published for the same pair carries the same header and sequence numbers.
+
+# Stamp and frame_id of the current image (copied from its sensor_msgs/Image header).
+std_msgs/Header header
+# Stamp of the previous image (header.stamp of the frame the current one was matched against).
+builtin_interfaces/Time previous_stamp
+# Sequence numbers of the two frames: count of frames the matcher accepted since it started,
+# starting at 0. They keep counting across resets.
+uint64 previous_sequence
+uint64 current_sequence
+# True when the matcher was reset (size change, time jump, ~/reset) since the last message
+# was published, i.e. frames before previous_sequence are not linked to this pair.
+bool reset_before
+
+# Size of both images in pixels.
+uint32 image_width
+uint32 image_height
+
+# Keypoints of the previous frame, pixels (x = column, y = row).
+float32[] previous_x
+float32[] previous_y
+# Keypoints of the current frame, pixels (x = column, y = row).
+float32[] current_x
+float32[] current_y
+
+# Matches: entry m says previous keypoint match_previous[m] corresponds to current keypoint
+# match_current[m]. Indices are 0-based into the keypoint arrays above; each index appears at
+# most once (DAC's uniqueness constraint). Sorted by match_previous.
+uint32[] match_previous
+uint32[] match_current
+# Euclidean distance between the two matched features' weighted attribute vectors
+# (dimensionless, in the matcher's normalised attribute units; smaller is more similar).
+float32[] match_distance
+
+# DAC run facts: epochs run (one epoch = one half epoch in each map), and whether the stop
+# criterion (every non-occluded match confirmed by both maps) was met before max_epochs.
+uint32 epochs
+bool converged
+# Wall-clock processing time of this pair (detection, attributes and matching), milliseconds.
+float32 processing_time_ms
