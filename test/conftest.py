@@ -1,0 +1,49 @@
+"""Shared test set-up: an own ROS domain per test run, localhost-only discovery, rclpy helpers."""
+
+import os
+import time
+
+import pytest
+
+# Must be set before rclpy is initialised anywhere in this process (and inherited by the
+# processes the tests start): parallel test runs on one machine never hear each other.
+os.environ.setdefault("ROS_DOMAIN_ID", str(1 + os.getpid() % 100))
+os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+os.environ.setdefault("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp")
+
+
+@pytest.fixture
+def ros_context():
+    """A private, initialised rclpy context, shut down after the test."""
+    import rclpy
+    from rclpy.context import Context
+
+    context = Context()
+    rclpy.init(context=context)
+    yield context
+    if context.ok():
+        rclpy.shutdown(context=context)
+
+
+@pytest.fixture
+def spin_until(ros_context):
+    """``spin_until(executor_nodes, predicate, timeout)``: spin until predicate() is true."""
+    from rclpy.executors import SingleThreadedExecutor
+
+    executors = []
+
+    def spin(nodes, predicate, timeout=10.0):
+        executor = SingleThreadedExecutor(context=ros_context)
+        executors.append(executor)
+        for node in nodes:
+            executor.add_node(node)
+        deadline = time.monotonic() + timeout
+        while not predicate() and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.05)
+        for node in nodes:
+            executor.remove_node(node)
+        return predicate()
+
+    yield spin
+    for executor in executors:
+        executor.shutdown()

@@ -1,0 +1,80 @@
+"""The colcon install path: `colcon build` (plain and --symlink-install) with the pip venv as underlay."""
+
+import os
+import shutil
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import pytest
+
+PACKAGE_ROOT = Path(__file__).resolve().parents[1]
+SOURCES = ["package.xml", "CMakeLists.txt", "setup.py", "msg", "dac_ros", "config", "scripts"]
+
+ROUND_TRIP = textwrap.dedent("""
+    import sys, time
+    import dac_ros, dac_ros.msg
+    assert dac_ros.__file__.startswith(sys.argv[1]), dac_ros.__file__
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    from dac_ros.msg import OcclusionMaps
+    rclpy.init()
+    node = rclpy.create_node("colcon_round_trip")
+    got = []
+    node.create_subscription(OcclusionMaps, "colcon_maps", got.append, 10)
+    pub = node.create_publisher(OcclusionMaps, "colcon_maps", 10)
+    sent = OcclusionMaps(previous_state=[0, 1, 2], previous_winner=[-1, 4, 7])
+    deadline = time.monotonic() + 20
+    while not got and time.monotonic() < deadline:
+        pub.publish(sent)
+        rclpy.spin_once(node, timeout_sec=0.1)
+    assert got and got[0] == sent, got
+    print("ROUND_TRIP_OK")
+""")
+
+
+def colcon_build(workspace: Path, *extra: str) -> Path:
+    src = workspace / "src" / "dac_ros"
+    src.mkdir(parents=True)
+    for name in SOURCES:
+        path = PACKAGE_ROOT / name
+        if path.is_dir():
+            shutil.copytree(path, src / name, ignore=shutil.ignore_patterns("__pycache__", "msg"))
+        elif path.exists():
+            shutil.copy2(path, src / name)
+    shutil.copytree(PACKAGE_ROOT / "msg", src / "msg", dirs_exist_ok=True)
+    env = dict(os.environ, AMENT_PREFIX_PATH=sys.prefix, CMAKE_PREFIX_PATH=sys.prefix)
+    colcon = Path(sys.executable).with_name("colcon")
+    result = subprocess.run(
+        [str(colcon), "build", "--event-handlers", "console_cohesion-",
+         "--cmake-args", "-DBUILD_TESTING=OFF", f"-DPython3_EXECUTABLE={sys.executable}",
+         *extra],
+        cwd=workspace, env=env, capture_output=True, text=True, timeout=600,
+    )
+    assert result.returncode == 0, result.stdout[-4000:] + result.stderr[-4000:]
+    return workspace / "install" / "dac_ros"
+
+
+@pytest.mark.colcon
+@pytest.mark.parametrize("symlink", [False, True], ids=["plain", "symlink-install"])
+def test_colcon_build_installs_messages_python_package_and_entry_points(tmp_path, symlink):
+    prefix = colcon_build(tmp_path, *(["--symlink-install"] if symlink else []))
+    site = prefix / "lib" / f"python{sys.version_info.major}.{sys.version_info.minor}" / "site-packages"
+    assert (site / "dac_ros" / "msg" / "_correspondences.py").exists()
+    assert (site / "dac_ros" / "image_codec.py").exists()
+    init = (site / "dac_ros" / "__init__.py").read_text()
+    assert "__version__" in init, "our __init__.py must win over the generator's empty one"
+    assert (prefix / "share" / "dac_ros" / "package.xml").exists()
+    assert (prefix / "share" / "ament_index" / "resource_index" / "packages" / "dac_ros").exists()
+    for script in sorted((PACKAGE_ROOT / "scripts").glob("dac_*")):
+        installed = prefix / "lib" / "dac_ros" / script.name
+        assert installed.exists() and os.access(installed, os.X_OK), installed
+
+    env = dict(os.environ)
+    env["PYTHONPATH"] = os.pathsep.join([str(site), env.get("PYTHONPATH", "")])
+    env["LD_LIBRARY_PATH"] = os.pathsep.join([str(prefix / "lib"), env.get("LD_LIBRARY_PATH", "")])
+    env["AMENT_PREFIX_PATH"] = os.pathsep.join([str(prefix), sys.prefix])
+    result = subprocess.run([sys.executable, "-c", ROUND_TRIP, str(site)], env=env,
+                            cwd=tmp_path, capture_output=True, text=True, timeout=60)
+    assert "ROUND_TRIP_OK" in result.stdout, result.stdout + result.stderr

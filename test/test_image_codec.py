@@ -1,0 +1,214 @@
+"""Image conversion: every encoding against cv2/hand-built references, padding, endianness, errors."""
+
+from types import SimpleNamespace
+
+import cv2
+import numpy as np
+import pytest
+
+from dac_ros.image_codec import (
+    ENCODINGS,
+    compressed_to_gray,
+    imgmsg_to_gray,
+    imgmsg_to_numpy,
+    numpy_to_imgmsg,
+)
+
+RNG = np.random.default_rng(7)
+H, W = 6, 8
+
+
+def make_msg(array: np.ndarray, encoding: str, *, pad: int = 0, big_endian: bool = False,
+             data_type=bytes):
+    """A message-like object built by hand: rows padded by ``pad`` bytes, chosen byte order."""
+    array = np.ascontiguousarray(array)
+    if array.dtype.itemsize > 1:
+        array = array.astype(array.dtype.newbyteorder(">" if big_endian else "<"))
+    rows = array.reshape(array.shape[0], -1).view(np.uint8)
+    padded = np.zeros((rows.shape[0], rows.shape[1] + pad), np.uint8)
+    padded[:, : rows.shape[1]] = rows
+    padded[:, rows.shape[1]:] = 0xAB  # garbage in the padding must be ignored
+    height = array.shape[0] if encoding not in ("nv12", "nv21") else array.shape[0] * 2 // 3
+    return SimpleNamespace(
+        height=height, width=array.shape[1], encoding=encoding, is_bigendian=big_endian,
+        step=padded.shape[1], data=data_type(padded.tobytes()),
+    )
+
+
+def random_image(dtype, channels):
+    shape = (H, W) if channels == 1 else (H, W, channels)
+    if dtype == np.float32:
+        return RNG.random(shape, dtype=np.float32) * 100
+    return RNG.integers(0, np.iinfo(dtype).max + 1, size=shape, dtype=dtype)
+
+
+@pytest.mark.parametrize("encoding", sorted(e for e in ENCODINGS if ENCODINGS[e].planar_rows == 1))
+@pytest.mark.parametrize("pad", [0, 3])
+@pytest.mark.parametrize("big_endian", [False, True])
+def test_every_encoding_round_trips_with_padding_and_byte_order(encoding, pad, big_endian):
+    layout = ENCODINGS[encoding]
+    image = random_image(layout.dtype.type, layout.channels)
+    decoded = imgmsg_to_numpy(make_msg(image, encoding, pad=pad, big_endian=big_endian))
+    assert decoded.dtype == layout.dtype and decoded.dtype.isnative
+    np.testing.assert_array_equal(decoded, image)
+
+
+def test_decoding_is_zero_copy_when_no_swap_is_needed():
+    image = random_image(np.uint8, 3)
+    msg = make_msg(image, "bgr8", pad=4)
+    decoded = imgmsg_to_numpy(msg)
+    assert np.shares_memory(decoded, np.frombuffer(msg.data, np.uint8))
+    assert not decoded.flags.writeable  # the message can not be modified through the view
+
+
+@pytest.mark.parametrize("data_type", [bytes, bytearray, lambda b: np.frombuffer(b, np.uint8)])
+def test_rclpy_and_rosbags_style_data_fields(data_type):
+    import array
+
+    image = random_image(np.uint16, 1)
+    for wrap in (data_type, lambda b: array.array("B", b)):
+        decoded = imgmsg_to_numpy(make_msg(image, "mono16", data_type=wrap))
+        np.testing.assert_array_equal(decoded, image)
+
+
+@pytest.mark.parametrize("encoding,code", [
+    ("bgr8", cv2.COLOR_BGR2GRAY), ("rgb8", cv2.COLOR_RGB2GRAY), ("8UC3", cv2.COLOR_BGR2GRAY),
+    ("bgra8", cv2.COLOR_BGRA2GRAY), ("rgba8", cv2.COLOR_RGBA2GRAY),
+])
+def test_colour_to_gray_matches_cvtcolor(encoding, code):
+    image = random_image(np.uint8, ENCODINGS[encoding].channels)
+    gray = imgmsg_to_gray(make_msg(image, encoding, pad=2))
+    np.testing.assert_array_equal(gray, cv2.cvtColor(image, code))
+
+
+def test_16bit_colour_gray_uses_cvtcolor_then_bit_depth():
+    image = RNG.integers(0, 4096, size=(H, W, 3), dtype=np.uint16)
+    gray = imgmsg_to_gray(make_msg(image, "rgb16", big_endian=True), bit_depth=12)
+    expected = np.minimum(cv2.cvtColor(image, cv2.COLOR_RGB2GRAY) >> 4, 255).astype(np.uint8)
+    np.testing.assert_array_equal(gray, expected)
+
+
+def test_12bit_mono16_is_not_black_by_default():
+    image = np.full((H, W), 4095, np.uint16)
+    image[0, 0] = 0
+    gray = imgmsg_to_gray(make_msg(image, "mono16"))
+    assert gray.dtype == np.uint8 and gray.max() == 255 and gray.min() == 0
+    np.testing.assert_array_equal(imgmsg_to_gray(make_msg(image, "mono16"), bit_depth=16),
+                                  (image >> 8).astype(np.uint8))
+
+
+def test_value_range_scaling_for_16bit_and_float():
+    image = np.array([[0, 1000, 2000, 3000]], np.uint16)
+    gray = imgmsg_to_gray(make_msg(image, "16UC1"), value_range=(1000, 2000))
+    np.testing.assert_array_equal(gray, [[0, 0, 255, 255]])
+    depth = np.array([[0.5, 1.0, np.nan, 2.0]], np.float32)
+    gray = imgmsg_to_gray(make_msg(depth, "32FC1"))
+    np.testing.assert_array_equal(gray, [[0, 85, 0, 255]])
+
+
+def test_yuv422_takes_the_luma_bytes_and_matches_cvtcolor():
+    packed = random_image(np.uint8, 2)
+    np.testing.assert_array_equal(
+        imgmsg_to_gray(make_msg(packed, "yuv422")), cv2.cvtColor(packed, cv2.COLOR_YUV2GRAY_UYVY))
+    np.testing.assert_array_equal(
+        imgmsg_to_gray(make_msg(packed, "yuv422_yuy2")), cv2.cvtColor(packed, cv2.COLOR_YUV2GRAY_YUY2))
+
+
+@pytest.mark.parametrize("encoding", ["nv12", "nv21"])
+def test_semi_planar_yuv(encoding):
+    planes = random_image(np.uint8, 1)[:H]
+    planes = np.vstack([planes, planes[: H // 2]])  # H rows of Y, H/2 rows of chroma
+    msg = make_msg(planes, encoding, pad=2)
+    np.testing.assert_array_equal(imgmsg_to_numpy(msg), planes)
+    np.testing.assert_array_equal(imgmsg_to_gray(msg), planes[:H])
+
+
+def mosaic(bgr: np.ndarray, pattern: str) -> np.ndarray:
+    """Sample a BGR image through a Bayer filter named as ROS does (top-left 2x2 block)."""
+    channel = {"r": 2, "g": 1, "b": 0}
+    out = np.zeros(bgr.shape[:2], bgr.dtype)
+    for k, name in enumerate(pattern):
+        dy, dx = divmod(k, 2)
+        out[dy::2, dx::2] = bgr[dy::2, dx::2, channel[name]]
+    return out
+
+
+@pytest.mark.parametrize("pattern", ["rggb", "bggr", "gbrg", "grbg"])
+@pytest.mark.parametrize("depth", [8, 16])
+def test_bayer_patterns_demosaic_to_the_right_gray(pattern, depth):
+    # A flat colour: the correct demosaic gives its exact luma, a wrong pattern does not.
+    dtype = np.uint8 if depth == 8 else np.uint16
+    colour = np.array([40, 120, 220], dtype) * (1 if depth == 8 else 256)  # B, G, R
+    bgr = np.broadcast_to(colour, (16, 16, 3)).copy()
+    msg = make_msg(mosaic(bgr, pattern), f"bayer_{pattern}{depth}")
+    gray = imgmsg_to_gray(msg, bit_depth=16) if depth == 16 else imgmsg_to_gray(msg)
+    expected = 0.299 * 220 + 0.587 * 120 + 0.114 * 40
+    assert np.abs(gray[4:-4, 4:-4].astype(float) - expected).max() <= 1.5
+
+
+def test_compressed_jpeg_and_png():
+    image = cv2.GaussianBlur(random_image(np.uint8, 3), (3, 3), 0)
+    ok, png = cv2.imencode(".png", image)
+    gray = compressed_to_gray(SimpleNamespace(format="png", data=png.tobytes()))
+    np.testing.assert_array_equal(gray, cv2.cvtColor(image, cv2.COLOR_BGR2GRAY))
+    ok, jpg = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, 100])
+    gray = compressed_to_gray(SimpleNamespace(format="bgr8; jpeg compressed bgr8", data=jpg))
+    assert np.abs(gray.astype(int) - cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)).mean() < 4
+    deep = np.array([[0, 4095]], np.uint16)
+    ok, png16 = cv2.imencode(".png", deep)
+    np.testing.assert_array_equal(
+        compressed_to_gray(SimpleNamespace(format="16UC1; png compressed", data=png16)), [[0, 255]])
+
+
+@pytest.mark.parametrize("data", [b"", b"not an image at all"])
+def test_compressed_garbage_raises_naming_format(data):
+    with pytest.raises(ValueError, match="format='jpeg'"):
+        compressed_to_gray(SimpleNamespace(format="jpeg", data=data))
+
+
+@pytest.mark.parametrize("encoding,dtype,channels", [
+    ("mono8", np.uint8, 1), ("bgr8", np.uint8, 3), ("rgb8", np.uint8, 3),
+    ("mono16", np.uint16, 1), ("32FC1", np.float32, 1),
+])
+def test_numpy_to_imgmsg_round_trip_with_real_message(encoding, dtype, channels):
+    from sensor_msgs.msg import Image
+    from std_msgs.msg import Header
+
+    image = random_image(dtype, channels)
+    header = Header(frame_id="camera")
+    msg = numpy_to_imgmsg(image, encoding, header)
+    assert isinstance(msg, Image) and msg.header.frame_id == "camera"
+    assert (msg.height, msg.width, msg.step) == (H, W, W * channels * np.dtype(dtype).itemsize)
+    np.testing.assert_array_equal(imgmsg_to_numpy(msg), image)
+
+
+@pytest.mark.parametrize("mutate,match", [
+    (dict(encoding="hsv9"), "unsupported image encoding 'hsv9'"),
+    (dict(height=0), "zero size: height=0"),
+    (dict(width=0), "zero size: height=6, width=0"),
+    (dict(step=5), r"step=5 is smaller than width\*bytes_per_pixel=8\*3=24"),
+    (dict(data=b"\0" * 10), r"len\(data\)=10 does not match height\*step=6\*24=144"),
+])
+def test_malformed_messages_raise_value_error_naming_the_field(mutate, match):
+    msg = make_msg(random_image(np.uint8, 3), "bgr8")
+    for key, value in mutate.items():
+        setattr(msg, key, value)
+    with pytest.raises(ValueError, match=match):
+        imgmsg_to_numpy(msg)
+
+
+def test_numpy_to_imgmsg_rejects_mismatched_arrays():
+    with pytest.raises(ValueError, match="shape"):
+        numpy_to_imgmsg(np.zeros((4, 4), np.uint8), "bgr8")
+    with pytest.raises(ValueError, match="dtype float64"):
+        numpy_to_imgmsg(np.zeros((4, 4)), "mono8")
+    with pytest.raises(ValueError, match="cannot encode to 'yuv422'"):
+        numpy_to_imgmsg(np.zeros((4, 4), np.uint8), "yuv422")
+
+
+def test_input_message_is_never_modified():
+    image = random_image(np.uint16, 3)
+    msg = make_msg(image, "bgr16", pad=2, big_endian=True, data_type=bytearray)
+    before = bytes(msg.data)
+    imgmsg_to_gray(msg)
+    assert bytes(msg.data) == before
