@@ -108,7 +108,7 @@ setup(
     license="Apache-2.0",
     python_requires=">=3.10",
     packages=find_packages(include=["dac_ros", "dac_ros.*"]),
-    install_requires=["numpy>=1.24", "opencv-python-headless>=4.8", "pyyaml"],
+    install_requires=["numpy>=1.24", "opencv-python-headless>=4.8", "numba>=0.59", "pyyaml"],
     # Replaced by the full CMake install tree in InstallDataFromCMake; a non-empty list is
     # what makes setuptools run install_data at all.
     data_files=[("share/dac_ros", ["package.xml"])],

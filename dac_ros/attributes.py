@@ -1,0 +1,226 @@
+"""Per-feature attribute vectors for DAC (Cirrincione & Cirrincione 2007, sec. 2).
+
+The paper attaches to every SUSAN feature: intensity, edgeness, positive and negative
+cornerness (Weng, Huang & Ahuja 1993), USAN area and USAN centre of gravity (Smith & Brady
+1997), Moravec's interest measure (Moravec 1979), the Laplacian with 3x3 and 5x5 masks and the
+second derivatives along and across the gradient (Beaudet 1978), and the feature coordinates
+"weighted far less than the other attributes".
+
+Derivatives are those of the image smoothed by a Gaussian of ``sigma`` px. Only the patches
+around the features are read: each derivative mask is pre-convolved with the Gaussian and
+applied to the ``(N, k, k)`` stack of raw patches in one matrix product, so the cost grows with
+the number of features, not the image size (and equals smoothing the frame first, up to the
+Gaussian's 3-sigma truncation). Units: grey levels, pixels (``I_x`` in grey levels / px,
+second derivatives in grey levels / px^2).
+
+Columns are then normalised per frame pair (:func:`normalise_pair`): robust standardisation
+shared by the two frames, so distances between frames stay comparable, times a weight per
+attribute.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from functools import lru_cache
+
+import cv2
+import numpy as np
+
+from .susan import SusanFeatures
+
+__all__ = ["ATTRIBUTE_NAMES", "AttributeConfig", "compute_attributes", "normalise_pair"]
+
+#: Every attribute this module can compute, in column order.
+ATTRIBUTE_NAMES = (
+    "intensity",       # I at the feature, grey levels (raw image)
+    "edgeness",        # |grad I| (Weng et al.), grey levels / px
+    "cornerness_pos",  # max(I_tt, 0): |grad I| times the turn rate of the gradient direction
+    "cornerness_neg",  # max(-I_tt, 0)
+    "usan_area",       # n / 100, mask pixels (SUSAN)
+    "usan_cx",         # USAN centroid offset, px (SUSAN)
+    "usan_cy",
+    "moravec",         # min over shifts of the windowed squared difference, grey levels^2
+    "laplacian3",      # I_xx + I_yy with 3x3 masks (Beaudet)
+    "laplacian5",      # I_xx + I_yy with 5x5 masks
+    "i_nn",            # second derivative along the gradient
+    "i_tt",            # second derivative across the gradient (along the edge)
+    "x",               # column, px
+    "y",               # row, px
+)
+
+_MORAVEC_SHIFTS = ((1, 0), (0, 1), (1, 1), (-1, 1))  # (dx, dy)
+
+
+@dataclass(frozen=True)
+class AttributeConfig:
+    """Which attributes, how they are computed and how much each weighs.
+
+    ``names`` selects columns of :data:`ATTRIBUTE_NAMES` (order kept as given).
+    ``weights`` maps a name to its weight after standardisation (default 1.0, and
+    ``coordinate_weight`` for ``x`` and ``y``). ``sigma`` is the Gaussian smoothing (px)
+    before derivatives; ``moravec_window`` the side of Moravec's window (3 or 5).
+    """
+
+    names: tuple[str, ...] = ATTRIBUTE_NAMES
+    weights: dict[str, float] = field(default_factory=dict)
+    coordinate_weight: float = 0.1
+    sigma: float = 1.0
+    moravec_window: int = 3
+
+    def __post_init__(self):
+        unknown = [n for n in self.names if n not in ATTRIBUTE_NAMES]
+        if unknown:
+            raise ValueError(f"unknown attribute names {unknown}; known: {list(ATTRIBUTE_NAMES)}")
+        if not self.names:
+            raise ValueError("at least one attribute name is needed")
+        bad = [n for n in self.weights if n not in self.names]
+        if bad:
+            raise ValueError(f"weights given for attributes not selected: {bad}")
+        if self.sigma < 0:
+            raise ValueError(f"sigma must be >= 0, got {self.sigma!r}")
+        if self.moravec_window not in (3, 5):
+            raise ValueError(f"moravec_window must be 3 or 5, got {self.moravec_window!r}")
+
+    def weight_vector(self) -> np.ndarray:
+        default = {"x": self.coordinate_weight, "y": self.coordinate_weight}
+        return np.array([self.weights.get(n, default.get(n, 1.0)) for n in self.names],
+                        np.float64)
+
+
+def _deriv_mask(order_x: int, order_y: int, size: int) -> np.ndarray:
+    """(size, size) correlation mask giving d^(ox+oy) I / dx^ox dy^oy (cv2.getDerivKernels).
+
+    The first-derivative kernel is [-1, 0, 1] / 2 (positive towards +x / +y).
+    """
+    kx, ky = cv2.getDerivKernels(order_x, order_y, size, normalize=True)
+    return np.outer(ky.ravel(), kx.ravel())
+
+
+_DERIVATIVES = (("ix", 1, 0, 3), ("iy", 0, 1, 3), ("ixx", 2, 0, 3), ("iyy", 0, 2, 3),
+                ("ixy", 1, 1, 3), ("ixx5", 2, 0, 5), ("iyy5", 0, 2, 5))
+
+
+@lru_cache(maxsize=8)
+def _smoothed_masks(sigma: float) -> np.ndarray:
+    """(7, 2R+1, 2R+1) masks: each derivative mask convolved with a Gaussian of ``sigma`` px.
+
+    Applying them to raw patches equals taking the derivatives of the smoothed image (the
+    Gaussian is truncated at 3 sigma), without smoothing the whole frame.
+    """
+    g_radius = int(np.ceil(3 * sigma)) if sigma > 0 else 0
+    gauss = cv2.getGaussianKernel(2 * g_radius + 1, sigma).ravel() if sigma > 0 else np.ones(1)
+    gauss2d = np.outer(gauss, gauss)
+    radius = g_radius + 2
+    masks = []
+    for _, ox, oy, size in _DERIVATIVES:
+        deriv = np.zeros((2 * radius + 1,) * 2)
+        off = radius - size // 2
+        deriv[off:off + size, off:off + size] = _deriv_mask(ox, oy, size)
+        # correlation of the smoothed image = correlation with (deriv correlated by gauss)
+        masks.append(cv2.filter2D(deriv, -1, gauss2d[::-1, ::-1], borderType=cv2.BORDER_CONSTANT))
+    return np.stack(masks)
+
+
+def _patches(image: np.ndarray, rows: np.ndarray, cols: np.ndarray, radius: int) -> np.ndarray:
+    """(N, 2r+1, 2r+1) float32 patches centred on (rows, cols); borders reflected."""
+    padded = cv2.copyMakeBorder(image, radius, radius, radius, radius, cv2.BORDER_REFLECT_101)
+    grid = np.arange(-radius, radius + 1)
+    return padded[(rows + radius)[:, None, None] + grid[None, :, None],
+                  (cols + radius)[:, None, None] + grid[None, None, :]].astype(np.float32)
+
+
+def compute_attributes(gray: np.ndarray, features: SusanFeatures,
+                       config: AttributeConfig = AttributeConfig()) -> np.ndarray:
+    """Raw (unnormalised) attribute matrix of the features of one frame.
+
+    Parameters
+    ----------
+    gray : (H, W) uint8
+        The frame the features were detected in.
+    features : SusanFeatures
+        Positions (x = column, y = row, px) and the SUSAN attributes.
+    config : AttributeConfig
+
+    Returns
+    -------
+    (N, len(config.names)) float64, columns in ``config.names`` order. With
+    g = |grad I| and the Hessian entries on the smoothed image:
+    ``I_nn = (Ix^2 Ixx + 2 Ix Iy Ixy + Iy^2 Iyy) / g^2``,
+    ``I_tt = (Iy^2 Ixx - 2 Ix Iy Ixy + Ix^2 Iyy) / g^2`` (both 0 where g^2 < 1e-6),
+    cornerness = I_tt (Kitchen-Rosenfeld: g times the rate of change of the gradient
+    direction along the edge) split by sign, and Moravec
+    ``V = min_s sum_window (I(p + s) - I(p))^2`` over s in {(1,0), (0,1), (1,1), (-1,1)}.
+    """
+    if not isinstance(gray, np.ndarray) or gray.ndim != 2 or gray.dtype != np.uint8:
+        raise ValueError("gray must be an (H, W) uint8 array")
+    n_features = len(features)
+    if n_features == 0:
+        return np.zeros((0, len(config.names)), np.float64)
+    cols = np.clip(np.rint(features.xy[:, 0]).astype(np.int64), 0, gray.shape[1] - 1)
+    rows = np.clip(np.rint(features.xy[:, 1]).astype(np.int64), 0, gray.shape[0] - 1)
+    masks = _smoothed_masks(float(config.sigma))
+    patches = _patches(gray, rows, cols, masks.shape[1] // 2)
+    derivs = masks.reshape(len(masks), -1) @ patches.reshape(n_features, -1).T
+    ix, iy, ixx, iyy, ixy, ixx5, iyy5 = derivs.astype(np.float64)
+    grad2 = ix * ix + iy * iy
+    flat = grad2 < 1e-6
+    safe = np.where(flat, 1.0, grad2)
+    i_nn = np.where(flat, 0.0, (ix * ix * ixx + 2 * ix * iy * ixy + iy * iy * iyy) / safe)
+    i_tt = np.where(flat, 0.0, (iy * iy * ixx - 2 * ix * iy * ixy + ix * ix * iyy) / safe)
+
+    columns = {
+        "intensity": lambda: gray[rows, cols].astype(np.float64),
+        "edgeness": lambda: np.sqrt(grad2),
+        "cornerness_pos": lambda: np.maximum(i_tt, 0.0),
+        "cornerness_neg": lambda: np.maximum(-i_tt, 0.0),
+        "usan_area": lambda: features.usan_area.astype(np.float64),
+        "usan_cx": lambda: features.centroid_offset[:, 0].astype(np.float64),
+        "usan_cy": lambda: features.centroid_offset[:, 1].astype(np.float64),
+        "moravec": lambda: _moravec(gray, rows, cols, config.moravec_window),
+        "laplacian3": lambda: ixx + iyy,
+        "laplacian5": lambda: ixx5 + iyy5,
+        "i_nn": lambda: i_nn,
+        "i_tt": lambda: i_tt,
+        "x": lambda: features.xy[:, 0].astype(np.float64),
+        "y": lambda: features.xy[:, 1].astype(np.float64),
+    }
+    return np.stack([columns[name]() for name in config.names], axis=1)
+
+
+def _moravec(gray: np.ndarray, rows: np.ndarray, cols: np.ndarray, window: int) -> np.ndarray:
+    """Moravec interest: min over the four shifts of the windowed sum of squared differences."""
+    half = window // 2
+    patch = _patches(gray, rows, cols, half + 1)  # window plus one pixel for the shift
+    centre = patch[:, 1:-1, 1:-1]
+    scores = []
+    for dx, dy in _MORAVEC_SHIFTS:
+        shifted = patch[:, 1 + dy: patch.shape[1] - 1 + dy, 1 + dx: patch.shape[2] - 1 + dx]
+        scores.append(((shifted - centre) ** 2).sum(axis=(1, 2)))
+    return np.min(scores, axis=0).astype(np.float64)
+
+
+def normalise_pair(attributes1: np.ndarray, attributes2: np.ndarray,
+                   config: AttributeConfig = AttributeConfig()):
+    """Standardise both frames' attributes with shared robust statistics, then weight them.
+
+    For each column j over the union of both frames' rows:
+    ``z = w_j * (v - median_j) / s_j`` with ``s_j = 1.4826 * MAD_j`` (the standard deviation
+    for Gaussian data), falling back to the standard deviation, then 1, when it is 0.
+    Returns the two weighted matrices (float64) and the (d,) scales used.
+    """
+    attributes1 = np.asarray(attributes1, np.float64)
+    attributes2 = np.asarray(attributes2, np.float64)
+    d = len(config.names)
+    for label, a in (("attributes1", attributes1), ("attributes2", attributes2)):
+        if a.ndim != 2 or a.shape[1] != d:
+            raise ValueError(f"{label} must have shape (N, {d}), got {a.shape}")
+    both = np.vstack([attributes1, attributes2])
+    if both.shape[0] == 0:
+        return attributes1.copy(), attributes2.copy(), np.ones(d)
+    centre = np.median(both, axis=0)
+    scale = 1.4826 * np.median(np.abs(both - centre), axis=0)
+    std = both.std(axis=0)
+    scale = np.where(scale > 1e-12, scale, np.where(std > 1e-12, std, 1.0))
+    weights = config.weight_vector()
+    return ((attributes1 - centre) / scale * weights, (attributes2 - centre) / scale * weights,
+            scale)

@@ -1,0 +1,456 @@
+"""SUSAN corner and edge detector, after Smith's reference program susan2l.c (version 2l).
+
+S. M. Smith and J. M. Brady, "SUSAN -- a new approach to low level image processing",
+IJCV 23(1):45-78, 1997. The DAC paper (Cirrincione & Cirrincione 2007, sec. 2) uses SUSAN for
+corners or edge points and its USAN area and centroid as matching attributes.
+
+Conventions: images are ``(H, W)`` uint8 arrays indexed ``[row, column]``; keypoints are
+``(x, y) = (column, row)`` in pixels. Brightness similarities are stored, as in the reference,
+as ``c = trunc(100 * exp(-((I - I0) / t) ** 6))`` (so c in 0..100 and the USAN area n of the
+37-pixel mask, nucleus included, is at most ``n_max = 3700``).
+
+The work is split as in the reference: a *response* function computes the response map
+(``corner_response``, ``edge_response``), a *selection* step does non-maximum suppression and
+returns the points (``corner_peaks``, ``edge_points``); :func:`detect` composes them.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+from numba import njit
+
+__all__ = [
+    "MASK_OFFSETS",
+    "SusanFeatures",
+    "brightness_lut",
+    "corner_peaks",
+    "corner_response",
+    "detect",
+    "edge_points",
+    "edge_response",
+    "usan_area",
+]
+
+#: The 37-pixel circular mask: offsets (dx, dy) with dx**2 + dy**2 <= 11, raster order,
+#: nucleus (0, 0) included.
+MASK_OFFSETS = np.array(
+    [(dx, dy) for dy in range(-3, 4) for dx in range(-3, 4) if dx * dx + dy * dy <= 11],
+    dtype=np.int64,
+)
+_RING = MASK_OFFSETS[np.any(MASK_OFFSETS != 0, axis=1)]  # the 36 non-nucleus offsets
+N_MAX = 100 * len(MASK_OFFSETS)  # 3700
+CORNER_G = N_MAX // 2  # 1850, reference `max_no_corners`
+EDGE_G = 2650  # reference `max_no_edges` (~0.716 n_max)
+
+
+@dataclass(frozen=True)
+class SusanFeatures:
+    """Detected SUSAN features; every array has one row per feature, strongest first.
+
+    Attributes
+    ----------
+    xy : (N, 2) float32
+        Positions in pixels, x = column, y = row.
+    response : (N,) float32
+        ``g - n`` in reference units (100 per mask pixel).
+    usan_area : (N,) float32
+        USAN area n / 100, in pixels of the 37-pixel mask (1..37).
+    centroid_offset : (N, 2) float32
+        USAN centre of gravity relative to the nucleus, (dx, dy) in pixels:
+        ``sum(c * offset) / n``.
+    """
+
+    xy: np.ndarray
+    response: np.ndarray
+    usan_area: np.ndarray
+    centroid_offset: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.xy)
+
+    @classmethod
+    def empty(cls) -> "SusanFeatures":
+        return cls(np.zeros((0, 2), np.float32), np.zeros(0, np.float32),
+                   np.zeros(0, np.float32), np.zeros((0, 2), np.float32))
+
+
+def brightness_lut(t: float) -> np.ndarray:
+    """``c(k) = trunc(100 * exp(-(k / t)**6))`` for ``k = |I - I0|`` in 0..255, uint8.
+
+    The reference indexes a table over signed differences -256..256; it is symmetric, so the
+    absolute difference gives the same values.
+    """
+    if not t > 0:
+        raise ValueError(f"brightness threshold t must be > 0, got {t!r}")
+    k = np.arange(256, dtype=np.float32) / np.float32(t)
+    return (np.float32(100.0) * np.exp(-(k ** 6))).astype(np.uint8)
+
+
+def _check_gray(gray) -> np.ndarray:
+    if not isinstance(gray, np.ndarray):
+        raise ValueError(f"gray must be a numpy array, got {type(gray).__name__}")
+    if gray.ndim != 2:
+        raise ValueError(f"gray must be a 2-D (H, W) array, got shape {gray.shape}")
+    if gray.dtype != np.uint8:
+        raise ValueError(f"gray must have dtype uint8, got {gray.dtype}")
+    return np.ascontiguousarray(gray)
+
+
+def usan_area(gray: np.ndarray, t: float = 20) -> np.ndarray:
+    """USAN area ``n(r0) = sum over the 37-pixel mask of c(I(r) - I(r0))`` (Smith & Brady eq. 2-3).
+
+    Returns an ``(H, W)`` uint16 map in reference units (100 = one pixel, nucleus included).
+    Values within 3 px of the border use replicated border pixels and are not used by the
+    detectors, which keep the reference's borders.
+    """
+    gray = _check_gray(gray)
+    lut = brightness_lut(t)
+    h, w = gray.shape
+    padded = cv2.copyMakeBorder(gray, 3, 3, 3, 3, cv2.BORDER_REPLICATE)
+    area = np.full((h, w), 100, np.uint16)
+    for dx, dy in _RING:
+        shifted = padded[3 + dy: 3 + dy + h, 3 + dx: 3 + dx + w]
+        similarity = cv2.LUT(cv2.absdiff(gray, shifted), lut)
+        cv2.add(area, similarity, dst=area, dtype=cv2.CV_16U)
+    return area
+
+
+def _mask_similarities(gray: np.ndarray, rows: np.ndarray, cols: np.ndarray, lut: np.ndarray,
+                       offsets: np.ndarray = _RING) -> np.ndarray:
+    """(K, len(offsets)) int32 similarities c between each nucleus and its mask pixels."""
+    nucleus = gray[rows, cols].astype(np.int16)
+    ring = gray[rows[:, None] + offsets[:, 1], cols[:, None] + offsets[:, 0]].astype(np.int16)
+    return lut[np.abs(ring - nucleus[:, None])].astype(np.int32)
+
+
+def _offsets_for(width: int, offsets: np.ndarray) -> np.ndarray:
+    """Linear offsets ``dy * width + dx`` of mask offsets in a row-major image of that width."""
+    return (offsets[:, 1] * width + offsets[:, 0]).astype(np.int64)
+
+
+def _candidates(gray: np.ndarray, lut: np.ndarray, g: float, border: int) -> np.ndarray:
+    """Flat indices of pixels that can have ``n < g``; the others are skipped exactly.
+
+    If every mask pixel is within k of the nucleus, ``n >= 100 + 36 c(k)``. With ``k0`` the
+    largest k for which that bound reaches g, a pixel whose mask holds no difference above k0
+    (checked with a 7x7 circular max/min filter) cannot be a candidate.
+    """
+    h, w = gray.shape
+    bound = 100 + 36 * lut.astype(np.int64)
+    flat_enough = np.nonzero(bound >= g)[0]
+    mask = np.zeros((h, w), bool)
+    inner = (slice(border, h - border), slice(border, w - border))
+    if flat_enough.size == 0:
+        mask[inner] = True
+    else:
+        k0 = int(flat_enough.max())
+        low = cv2.erode(gray, _MASK_KERNEL)
+        high = cv2.dilate(gray, _MASK_KERNEL)
+        spread = cv2.max(cv2.subtract(high, gray), cv2.subtract(gray, low))
+        mask[inner] = spread[inner] > k0
+    return np.flatnonzero(mask)
+
+
+_MASK_KERNEL = np.zeros((7, 7), np.uint8)
+_MASK_KERNEL[MASK_OFFSETS[:, 1] + 3, MASK_OFFSETS[:, 0] + 3] = 1
+
+
+@njit(cache=True, boundscheck=False)
+def _corner_kernel(flat, lut, g, candidates, offsets, dx, dy, width, full):  # pragma: no cover
+    """Reference susan_corners / susan_corners_quick on the candidate pixels; returns R per pixel.
+
+    n sums c over the 36 ring pixels (plus 100 for the nucleus), stopping once n >= g as the
+    reference does. Full mode: centroid x = sum c dx, y = sum c dy must satisfy
+    x^2 + y^2 > n^2 / 2 (integer division), and the three pixels stepped from the nucleus
+    towards the centroid (dominant axis, the other coordinate rounded half away from zero from
+    k * minor / |major|) must have sum c > 290.
+    """
+    out = np.zeros(candidates.shape[0], np.int32)
+    ring = offsets.shape[0]
+    for q in range(candidates.shape[0]):
+        p = candidates[q]
+        nucleus = np.int32(flat[p])
+        n = 100
+        for k in range(ring):
+            n += lut[abs(np.int32(flat[p + offsets[k]]) - nucleus)]
+            if n >= g:
+                break
+        if n >= g:
+            continue
+        if full:
+            x = 0
+            y = 0
+            for k in range(ring):
+                c = np.int32(lut[abs(np.int32(flat[p + offsets[k]]) - nucleus)])
+                x += c * dx[k]
+                y += c * dy[k]
+            if x * x + y * y <= (n * n) // 2:
+                continue
+            total = 0
+            if y * y < x * x:
+                slope = np.float32(y) / np.float32(abs(x))
+                step = 1 if x > 0 else -1
+                for k in range(1, 4):
+                    v = np.float32(k) * slope
+                    minor = int(v - 0.5) if v < 0 else int(v + 0.5)
+                    total += lut[abs(np.int32(flat[p + minor * width + k * step]) - nucleus)]
+            else:
+                slope = np.float32(x) / np.float32(abs(y))
+                step = 1 if y > 0 else -1
+                for k in range(1, 4):
+                    v = np.float32(k) * slope
+                    minor = int(v - 0.5) if v < 0 else int(v + 0.5)
+                    total += lut[abs(np.int32(flat[p + k * step * width + minor]) - nucleus)]
+            if total <= 290:
+                continue
+        out[q] = g - n
+    return out
+
+
+def corner_response(gray: np.ndarray, t: float = 20, g: float = CORNER_G, *,
+                    mode: str = "full") -> np.ndarray:
+    """SUSAN corner response ``R = g - n`` where ``n < g`` (Smith & Brady eq. 4), else 0.
+
+    Parameters
+    ----------
+    gray : (H, W) uint8
+    t : float
+        Brightness difference threshold (reference default 20).
+    g : float
+        Geometric threshold in reference units (default n_max / 2 = 1850).
+    mode : {"full", "quick"}
+        "full" applies the reference's false-positive tests: the USAN centroid must lie more
+        than 1/sqrt(2) px from the nucleus (``x^2 + y^2 > n^2 / 2`` with ``x = sum c dx``) and
+        the three pixels stepped from the nucleus towards the centroid must belong to the
+        USAN (sum of their c > 290). Border 5 px. "quick" skips both tests (Smith's
+        recommendation for tracking), border 7 px.
+
+    Returns
+    -------
+    (H, W) int32 response map, 0 where there is no corner candidate.
+    """
+    gray = _check_gray(gray)
+    if mode not in ("full", "quick"):
+        raise ValueError(f"corner mode must be 'full' or 'quick', got {mode!r}")
+    h, w = gray.shape
+    border = 5 if mode == "full" else 7
+    response = np.zeros((h, w), np.int32)
+    if h <= 2 * border or w <= 2 * border:
+        return response
+    lut = brightness_lut(t)
+    candidates = _candidates(gray, lut, g, border)
+    values = _corner_kernel(gray.ravel(), lut, int(g), candidates, _offsets_for(w, _RING),
+                            _RING[:, 0].copy(), _RING[:, 1].copy(), w, mode == "full")
+    response.ravel()[candidates] = values
+    return response
+
+
+@njit(cache=True, boundscheck=False)
+def _area_below_kernel(flat, lut, g, candidates, offsets):  # pragma: no cover
+    """USAN area n at each candidate, stopping once it exceeds g (then any value > g)."""
+    out = np.empty(candidates.shape[0], np.int32)
+    for q in range(candidates.shape[0]):
+        p = candidates[q]
+        nucleus = np.int32(flat[p])
+        n = 100
+        for k in range(offsets.shape[0]):
+            n += lut[abs(np.int32(flat[p + offsets[k]]) - nucleus)]
+            if n > g:
+                break
+        out[q] = n
+    return out
+
+
+def _nms_offsets(size: int):
+    """Neighbour offsets of the reference NMS and whether the comparison is strict.
+
+    7x7 (SEVEN_SUPP): strict ``>`` against the 24 neighbours before the centre in raster
+    order, ``>=`` against the 24 after. 5x5 (FIVE_SUPP) uses the reference's own listing.
+    """
+    if size == 7:
+        offsets = [(dx, dy) for dy in range(-3, 4) for dx in range(-3, 4) if (dx, dy) != (0, 0)]
+        strict = [(dy, dx) < (0, 0) for dx, dy in offsets]
+        return np.array(offsets), np.array(strict)
+    if size == 5:
+        strict_set = {(2, -1), (1, 0), (2, 0), (-1, 1), (0, 1), (1, 1), (2, 1)}
+        strict_set |= {(dx, 2) for dx in range(-2, 3)}
+        offsets = [(dx, dy) for dy in range(-2, 3) for dx in range(-2, 3) if (dx, dy) != (0, 0)]
+        return np.array(offsets), np.array([o in strict_set for o in offsets])
+    raise ValueError(f"non-maximum suppression size must be 5 or 7, got {size!r}")
+
+
+@njit(cache=True, boundscheck=False)
+def _nms_kernel(padded, rows, cols, pad, dx, dy, strict):  # pragma: no cover
+    """True where the response beats its neighbours (``>`` where strict, else ``>=``)."""
+    keep = np.ones(rows.shape[0], np.bool_)
+    for q in range(rows.shape[0]):
+        r = rows[q] + pad
+        c = cols[q] + pad
+        centre = padded[r, c]
+        for k in range(dx.shape[0]):
+            other = padded[r + dy[k], c + dx[k]]
+            if (strict[k] and not centre > other) or (not strict[k] and not centre >= other):
+                keep[q] = False
+                break
+    return keep
+
+
+def corner_peaks(response: np.ndarray, nms: int = 7) -> np.ndarray:
+    """Local maxima of a corner response map with the reference's tie rule.
+
+    Returns ``(N, 2)`` int64 positions ``(x, y)`` in raster order (row by row).
+    """
+    offsets, strict = _nms_offsets(nms)
+    rows, cols = np.nonzero(response > 0)
+    if rows.size == 0:
+        return np.zeros((0, 2), np.int64)
+    pad = nms // 2
+    keep = _nms_kernel(np.pad(response, pad), rows, cols, pad, offsets[:, 0].copy(),
+                       offsets[:, 1].copy(), strict)
+    return np.stack([cols[keep], rows[keep]], axis=1)
+
+
+def edge_response(gray: np.ndarray, t: float = 20, g: float = EDGE_G) -> np.ndarray:
+    """SUSAN edge response ``R = g - n`` where ``n <= g`` (reference border 3 px), int32."""
+    gray = _check_gray(gray)
+    h, w = gray.shape
+    response = np.zeros((h, w), np.int32)
+    if h <= 6 or w <= 6:
+        return response
+    lut = brightness_lut(t)
+    candidates = _candidates(gray, lut, g + 1, 3)
+    area = _area_below_kernel(gray.ravel(), lut, int(g), candidates, _offsets_for(w, _RING))
+    response.ravel()[candidates] = np.maximum(int(g) - area, 0)
+    return response
+
+
+def edge_points(gray: np.ndarray, response: np.ndarray, t: float = 20,
+                g: float = EDGE_G) -> np.ndarray:
+    """Edgels: maxima of the edge response across the edge direction (reference susan_edges).
+
+    The direction comes from the USAN: where the USAN is large (n > 600) and its centroid far
+    from the nucleus (|centroid| > 0.9 n, an inter-pixel edge) the centroid vector is the edge
+    normal; otherwise (intra-pixel edge) the second moments sum c dx^2, sum c dy^2,
+    sum c dx dy give the USAN's orientation, which lies along the edge. The response must be
+    a maximum over the two neighbours on each side along the normal (strict on the + side).
+    The reference's optional thinning post-process (susan_thin) is not applied.
+
+    Returns ``(N, 2)`` int64 positions ``(x, y)`` in raster order.
+    """
+    gray = _check_gray(gray)
+    h, w = gray.shape
+    inner = np.zeros((h, w), bool)
+    inner[4:h - 4, 4:w - 4] = True
+    rows, cols = np.nonzero(inner & (response > 0))
+    if rows.size == 0:
+        return np.zeros((0, 2), np.int64)
+    m = response[rows, cols]
+    n = int(g) - m
+    c = _mask_similarities(gray, rows, cols, brightness_lut(t))
+    dx, dy = _RING[:, 0], _RING[:, 1]
+    cx, cy = c @ dx, c @ dy
+    inter = (n > 600) & (np.sqrt((cx * cx + cy * cy).astype(np.float32)) > 0.9 * n)
+    # Inter-pixel case: normal from the centroid direction, z = y / x.
+    with np.errstate(divide="ignore", invalid="ignore"):
+        z_inter = np.where(cx == 0, 1e6, np.abs(cy / np.where(cx == 0, 1, cx)))
+    same_sign = (cx * cy) >= 0
+    a_inter = np.where(z_inter < 0.5, 0, np.where(z_inter > 2.0, 1, np.where(same_sign, 1, -1)))
+    b_inter = np.where(z_inter < 0.5, 1, np.where(z_inter > 2.0, 0, 1))
+    # Intra-pixel case: moments along x, along y and the cross term.
+    mxx, myy, mxy = c @ (dx * dx), c @ (dy * dy), c @ (dx * dy)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        z_intra = np.where(myy == 0, 1e6, mxx / np.where(myy == 0, 1, myy))
+    a_intra = np.where(z_intra < 0.5, 0, np.where(z_intra > 2.0, 1, np.where(mxy > 0, -1, 1)))
+    b_intra = np.where(z_intra < 0.5, 1, np.where(z_intra > 2.0, 0, 1))
+    a = np.where(inter, a_inter, a_intra)
+    b = np.where(inter, b_inter, b_intra)
+    keep = ((m > response[rows + a, cols + b]) & (m >= response[rows - a, cols - b])
+            & (m > response[rows + 2 * a, cols + 2 * b]) & (m >= response[rows - 2 * a, cols - 2 * b]))
+    return np.stack([cols[keep], rows[keep]], axis=1)
+
+
+def _select(points: np.ndarray, strength: np.ndarray, max_features: int | None,
+            min_distance: float) -> np.ndarray:
+    """Indices of points, strongest first (ties in raster order), optionally spaced and capped."""
+    order = np.lexsort((points[:, 0], points[:, 1], -strength))
+    if min_distance > 0 and order.size:
+        kept: list[int] = []
+        occupied = np.zeros((int(points[:, 1].max()) + 1, int(points[:, 0].max()) + 1), bool)
+        radius = int(np.ceil(min_distance))
+        disk = [(dx, dy) for dy in range(-radius, radius + 1) for dx in range(-radius, radius + 1)
+                if dx * dx + dy * dy < min_distance * min_distance]
+        for index in order:
+            x, y = points[index]
+            if occupied[y, x]:
+                continue
+            kept.append(index)
+            if max_features is not None and len(kept) >= max_features:
+                break
+            for dx, dy in disk:
+                yy, xx = y + dy, x + dx
+                if 0 <= yy < occupied.shape[0] and 0 <= xx < occupied.shape[1]:
+                    occupied[yy, xx] = True
+        order = np.array(kept, np.int64)
+    if max_features is not None:
+        order = order[:max_features]
+    return order
+
+
+def detect(gray: np.ndarray, *, t: float = 20, g: float | None = None, mode: str = "full",
+           nms: int = 7, max_features: int | None = None,
+           min_distance: float = 0.0) -> SusanFeatures:
+    """Detect SUSAN corners (``mode="full"`` or ``"quick"``) or edgels (``mode="edges"``).
+
+    Parameters
+    ----------
+    gray : (H, W) uint8
+        Anything else raises ``ValueError``. Images too small for the mask give no features.
+    t : float
+        Brightness threshold (reference default 20; lower finds more, weaker features).
+    g : float, optional
+        Geometric threshold in reference units; default 1850 for corners, 2650 for edges.
+    nms : {7, 5}
+        Corner non-maximum suppression window.
+    max_features : int, optional
+        Keep the strongest ones (highest response; ties in raster order).
+    min_distance : float
+        If > 0, greedily drop features closer than this (pixels) to a stronger kept one.
+
+    Returns
+    -------
+    SusanFeatures
+        Positions, responses, USAN areas and centroid offsets, strongest first.
+    """
+    gray = _check_gray(gray)
+    if max_features is not None and int(max_features) < 0:
+        raise ValueError(f"max_features must be >= 0, got {max_features!r}")
+    if min_distance < 0:
+        raise ValueError(f"min_distance must be >= 0, got {min_distance!r}")
+    if mode == "edges":
+        g = EDGE_G if g is None else g
+        response = edge_response(gray, t, g)
+        points = edge_points(gray, response, t, g)
+    elif mode in ("full", "quick"):
+        g = CORNER_G if g is None else g
+        response = corner_response(gray, t, g, mode=mode)
+        points = corner_peaks(response, nms)
+    else:
+        raise ValueError(f"mode must be 'full', 'quick' or 'edges', got {mode!r}")
+    if len(points) == 0:
+        return SusanFeatures.empty()
+    strength = response[points[:, 1], points[:, 0]]
+    order = _select(points, strength, max_features, min_distance)
+    points = points[order]
+    rows, cols = points[:, 1], points[:, 0]
+    c = _mask_similarities(gray, rows, cols, brightness_lut(t))
+    n = 100 + c.sum(axis=1)
+    centroid = np.stack([c @ _RING[:, 0], c @ _RING[:, 1]], axis=1) / n[:, None]
+    return SusanFeatures(
+        xy=points.astype(np.float32),
+        response=response[rows, cols].astype(np.float32),
+        usan_area=(n / 100.0).astype(np.float32),
+        centroid_offset=centroid.astype(np.float32),
+    )

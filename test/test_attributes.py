@@ -1,0 +1,128 @@
+"""Attribute vectors: hand-computed values on small arrays, invariance, selection, normalisation."""
+
+import cv2
+import numpy as np
+import pytest
+
+from dac_ros import susan
+from dac_ros.attributes import ATTRIBUTE_NAMES, AttributeConfig, compute_attributes, normalise_pair
+
+
+def at(points):
+    points = np.asarray(points, np.float32)
+    n = len(points)
+    return susan.SusanFeatures(points, np.ones(n, np.float32), np.full(n, 9.0, np.float32),
+                               np.tile(np.float32([0.5, -0.25]), (n, 1)))
+
+
+def as_dict(row, config=AttributeConfig()):
+    return dict(zip(config.names, row))
+
+
+RAW = AttributeConfig(sigma=0)
+
+
+def test_ramp_has_its_gradient_and_no_curvature():
+    yy, xx = np.mgrid[0:40, 0:40]
+    ramp = (3 * xx + 2 * yy).astype(np.uint8)
+    a = as_dict(compute_attributes(ramp, at([[20, 15]]), RAW)[0], RAW)
+    assert a["intensity"] == 90
+    assert a["edgeness"] == pytest.approx(np.hypot(3, 2))
+    for name in ("laplacian3", "laplacian5", "i_nn", "i_tt", "cornerness_pos", "cornerness_neg"):
+        assert a[name] == pytest.approx(0, abs=1e-9), name
+    # Moravec: shifts (1,0),(0,1),(1,1),(-1,1) change I by 3, 2, 5, -1 -> min 9 * 1^2 over 3x3
+    assert a["moravec"] == pytest.approx(9)
+    assert (a["x"], a["y"]) == (20, 15)
+    assert (a["usan_area"], a["usan_cx"], a["usan_cy"]) == (9.0, 0.5, -0.25)
+
+
+def test_parabola_has_known_second_derivatives():
+    yy, xx = np.mgrid[0:40, 0:40]
+    parabola = ((xx - 20) ** 2 + 10).clip(0, 255).astype(np.uint8)
+    a = as_dict(compute_attributes(parabola, at([[22, 20]]), RAW)[0], RAW)
+    assert a["edgeness"] == pytest.approx(4)  # dI/dx = 2 (x - 20)
+    assert a["laplacian3"] == pytest.approx(2) and a["laplacian5"] == pytest.approx(2)
+    assert a["i_nn"] == pytest.approx(2)  # gradient along x: I_nn = I_xx
+    assert a["i_tt"] == pytest.approx(0)
+    assert a["moravec"] == 0  # a vertical shift changes nothing
+
+
+def test_cornerness_sign_follows_edge_curvature():
+    # A bright disc: along its edge the level lines curve around the bright side.
+    yy, xx = np.mgrid[0:60, 0:60]
+    disc = np.where(np.hypot(xx - 30, yy - 30) <= 12, 200, 40).astype(np.uint8)
+    bright_disc = as_dict(compute_attributes(disc, at([[42, 30]]))[0])
+    dark_disc = as_dict(compute_attributes(255 - disc, at([[42, 30]]))[0])
+    assert bright_disc["i_tt"] < 0 < dark_disc["i_tt"]
+    assert bright_disc["cornerness_neg"] > 0 and bright_disc["cornerness_pos"] == 0
+    assert dark_disc["cornerness_pos"] > 0 and dark_disc["cornerness_neg"] == 0
+    # I_nn + I_tt is the Laplacian (same smoothed 3x3 masks)
+    assert bright_disc["i_nn"] + bright_disc["i_tt"] == pytest.approx(bright_disc["laplacian3"])
+
+
+def test_patch_masks_equal_smoothing_the_whole_frame_first():
+    from skimage.data import camera
+
+    gray = camera()[100:200, 100:200]
+    points = np.array([[20, 30], [50, 50], [70, 41]], np.float32)
+    got = as_dict(compute_attributes(gray, at(points)).T)
+    smooth = cv2.GaussianBlur(gray.astype(np.float64), (7, 7), 1.0)
+    ix = cv2.Sobel(smooth, cv2.CV_64F, 1, 0, ksize=3) / 8
+    iyy = cv2.Sobel(smooth, cv2.CV_64F, 0, 2, ksize=3) / 4
+    ixx = cv2.Sobel(smooth, cv2.CV_64F, 2, 0, ksize=3) / 4
+    iy = cv2.Sobel(smooth, cv2.CV_64F, 0, 1, ksize=3) / 8
+    r, c = points[:, 1].astype(int), points[:, 0].astype(int)
+    np.testing.assert_allclose(got["edgeness"], np.hypot(ix, iy)[r, c], rtol=1e-5)
+    np.testing.assert_allclose(got["laplacian3"], (ixx + iyy)[r, c], rtol=1e-5, atol=1e-6)
+
+
+def test_shifted_image_gives_the_same_attributes_at_shifted_points():
+    from skimage.data import camera
+
+    gray = camera()[100:300, 100:300]
+    found = susan.detect(gray, max_features=40)
+    shifted = np.roll(gray, (5, -7), axis=(0, 1))
+    moved = susan.SusanFeatures(found.xy + np.float32([-7, 5]), found.response,
+                                found.usan_area, found.centroid_offset)
+    inside = np.all((found.xy > 15) & (found.xy < 185), axis=1)
+    a = compute_attributes(gray, found)[inside]
+    b = compute_attributes(shifted, moved)[inside]
+    names = list(ATTRIBUTE_NAMES)
+    photometric = [names.index(n) for n in names if n not in ("x", "y")]
+    np.testing.assert_allclose(b[:, photometric], a[:, photometric], rtol=1e-9, atol=1e-9)
+    np.testing.assert_allclose(b[:, names.index("x")], a[:, names.index("x")] - 7)
+
+
+def test_selection_by_name_and_weights():
+    config = AttributeConfig(names=("intensity", "x"), weights={"intensity": 2.0})
+    gray = np.arange(100, dtype=np.uint8).reshape(10, 10)
+    values = compute_attributes(gray, at([[3, 4], [5, 6]]), config)
+    np.testing.assert_array_equal(values, [[43, 3], [65, 5]])
+    np.testing.assert_array_equal(config.weight_vector(), [2.0, 0.1])
+    with pytest.raises(ValueError, match="unknown attribute names"):
+        AttributeConfig(names=("intensity", "colour"))
+    with pytest.raises(ValueError, match="not selected"):
+        AttributeConfig(names=("x",), weights={"y": 1.0})
+
+
+def test_normalise_pair_uses_shared_robust_statistics():
+    config = AttributeConfig(names=("intensity", "edgeness"))
+    first = np.array([[10.0, 1.0], [20.0, 1.0], [30.0, 1.0]])
+    second = np.array([[40.0, 1.0], [50.0, 1.0], [1000.0, 1.0]])  # one outlier
+    z1, z2, scale = normalise_pair(first, second, config)
+    # median of the union = 35; MAD = 15 -> scale 1.4826 * 15; constant column -> scale 1
+    np.testing.assert_allclose(scale, [1.4826 * 15, 1.0])
+    np.testing.assert_allclose(z1[:, 0], (first[:, 0] - 35) / scale[0])
+    np.testing.assert_allclose(z2[:, 1], 0)
+    # The same physical value maps to the same normalised value in both frames.
+    z1b, z2b, _ = normalise_pair(np.array([[40.0, 1.0]]), np.array([[40.0, 1.0]]), config)
+    assert z1b[0, 0] == z2b[0, 0]
+
+
+def test_empty_features_and_bad_input():
+    gray = np.zeros((20, 20), np.uint8)
+    assert compute_attributes(gray, susan.SusanFeatures.empty()).shape == (0, len(ATTRIBUTE_NAMES))
+    with pytest.raises(ValueError, match="uint8"):
+        compute_attributes(gray.astype(float), at([[1, 1]]))
+    with pytest.raises(ValueError, match="shape"):
+        normalise_pair(np.zeros((2, 3)), np.zeros((2, 3)))

@@ -1,0 +1,224 @@
+"""SUSAN: exact corners on synthetic shapes, noise recall, edgels, reference rules, bad input."""
+
+import numpy as np
+import pytest
+
+from dac_ros import susan
+
+
+def square_image():
+    img = np.full((60, 60), 40, np.uint8)
+    img[20:40, 15:45] = 200
+    return img, np.array([(15, 20), (44, 20), (15, 39), (44, 39)], float)
+
+
+def squares_grid():
+    img = np.full((200, 200), 60, np.uint8)
+    corners = []
+    for i in range(4):
+        for j in range(4):
+            y0, x0 = 15 + 45 * i, 15 + 45 * j
+            img[y0:y0 + 25, x0:x0 + 25] = 180
+            corners += [(x0, y0), (x0 + 24, y0), (x0, y0 + 24), (x0 + 24, y0 + 24)]
+    return img, np.array(corners, float)
+
+
+def nearest(a, b):
+    """For each row of a, distance to the nearest row of b."""
+    return np.linalg.norm(a[:, None, :] - b[None, :, :], axis=2).min(axis=1)
+
+
+@pytest.mark.parametrize("mode", ["full", "quick"])
+def test_square_has_exactly_its_four_corners(mode):
+    img, truth = square_image()
+    found = susan.detect(img, mode=mode)
+    assert len(found) == 4
+    assert nearest(truth, found.xy).max() <= 1.0
+    assert found.xy.dtype == np.float32 and found.xy.shape == (4, 2)
+
+
+def test_l_shape_has_its_five_convex_and_one_concave_corner():
+    img = np.full((80, 80), 30, np.uint8)
+    img[15:65, 15:35] = 210  # vertical bar
+    img[45:65, 15:65] = 210  # horizontal foot
+    # Geometric vertices between pixels; the concave one is found on the dark side.
+    truth = np.array([(14.5, 14.5), (34.5, 14.5), (34.5, 44.5), (64.5, 44.5), (64.5, 64.5),
+                      (14.5, 64.5)])
+    found = susan.detect(img)
+    assert len(found) == 6
+    assert nearest(truth, found.xy).max() <= 1.0
+
+
+@pytest.mark.parametrize("mode", ["full", "quick"])
+def test_checkerboard_corners_lie_on_grid_vertices(mode):
+    img = np.full((100, 100), 128, np.uint8)
+    for i in range(4):
+        for j in range(4):
+            img[20 + 15 * i:35 + 15 * i, 20 + 15 * j:35 + 15 * j] = 30 if (i + j) % 2 else 220
+    found = susan.detect(img, mode=mode)
+    vertices = np.array([(19.5 + 15 * a, 19.5 + 15 * b) for a in range(5) for b in range(5)])
+    outline = np.array([v for v in vertices if v[0] in (19.5, 79.5) or v[1] in (19.5, 79.5)])
+    # Every detection sits on a vertex; the 16 outline vertices (4 corners, 12 T-junctions)
+    # are all found. Interior X-junctions have a symmetric USAN (centroid at the nucleus),
+    # which SUSAN does not report.
+    assert nearest(found.xy, vertices).max() <= 1.0
+    assert nearest(outline, found.xy).max() <= 1.0
+    assert len(found) == 16
+
+
+def test_noisy_squares_recall_and_spurious_rate():
+    img, truth = squares_grid()
+    hits = spurious = detections = 0
+    for seed in range(10):
+        noisy = np.clip(img + np.random.default_rng(seed).normal(0, 5, img.shape), 0, 255)
+        found = susan.detect(noisy.astype(np.uint8))
+        hits += int((nearest(truth, found.xy) <= 1.5).sum())
+        spurious += int((nearest(found.xy, truth) > 1.5).sum())
+        detections += len(found)
+    recall, spurious_rate = hits / (10 * len(truth)), spurious / detections
+    assert recall >= 0.95, recall
+    assert spurious_rate <= 0.05, spurious_rate
+
+
+def test_flat_and_straight_edges_give_no_corners():
+    assert len(susan.detect(np.full((50, 50), 99, np.uint8))) == 0
+    half = np.zeros((50, 50), np.uint8)
+    half[:, 25:] = 200
+    assert len(susan.detect(half)) == 0
+    assert len(susan.detect(half, mode="quick")) == 0
+
+
+def test_edgels_lie_on_a_disc_boundary_all_around():
+    yy, xx = np.mgrid[0:80, 0:80]
+    radius = 25
+    disc = np.where((xx - 40) ** 2 + (yy - 40) ** 2 <= radius ** 2, 200, 50).astype(np.uint8)
+    edgels = susan.detect(disc, mode="edges")
+    dist = np.hypot(edgels.xy[:, 0] - 40, edgels.xy[:, 1] - 40)
+    assert len(edgels) >= 2 * np.pi * radius  # at least one per pixel of circumference
+    assert np.abs(dist - radius).max() <= 1.0
+    angles = np.degrees(np.arctan2(edgels.xy[:, 1] - 40, edgels.xy[:, 0] - 40)) % 360
+    assert len(np.unique((angles // 10).astype(int))) == 36  # every 10-degree sector
+
+
+def reference_corner_response(gray, t=20, g=1850, full=True):
+    """Straight numpy transcription of susan2l.c susan_corners / susan_corners_quick."""
+    lut = susan.brightness_lut(t).astype(np.int64)
+    h, w = gray.shape
+    border = 5 if full else 7
+    img = gray.astype(np.int64)
+    out = np.zeros((h, w), np.int32)
+    ring = susan.MASK_OFFSETS[np.any(susan.MASK_OFFSETS != 0, axis=1)]
+    for i in range(border, h - border):
+        for j in range(border, w - border):
+            c = lut[np.abs(img[i + ring[:, 1], j + ring[:, 0]] - img[i, j])]
+            n = 100 + c.sum()
+            if n >= g:
+                continue
+            if full:
+                x, y = int(c @ ring[:, 0]), int(c @ ring[:, 1])
+                if x * x + y * y <= (n * n) // 2:
+                    continue
+                total = 0
+                for k in (1, 2, 3):
+                    if y * y < x * x:
+                        v = np.float32(k) * (np.float32(y) / np.float32(abs(x)))
+                        r, cc = i + int(np.floor(v + 0.5) if v >= 0 else np.ceil(v - 0.5)), j + k * np.sign(x)
+                    else:
+                        v = np.float32(k) * (np.float32(x) / np.float32(abs(y)))
+                        r, cc = i + k * np.sign(y), j + int(np.floor(v + 0.5) if v >= 0 else np.ceil(v - 0.5))
+                    total += lut[abs(img[r, cc] - img[i, j])]
+                if total <= 290:
+                    continue
+            out[i, j] = g - n
+    return out
+
+
+@pytest.mark.parametrize("full", [True, False])
+def test_response_equals_a_plain_transcription_of_the_reference(full):
+    from skimage.data import gravel
+
+    gray = gravel()[200:264, 150:246]
+    expected = reference_corner_response(gray, full=full)
+    got = susan.corner_response(gray, mode="full" if full else "quick")
+    np.testing.assert_array_equal(got, expected)
+    assert (expected > 0).sum() > 50  # the patch is textured enough to test something
+
+
+def test_lut_is_the_reference_truncated_table():
+    lut = susan.brightness_lut(20)
+    assert lut[0] == 100 and lut[20] == 36 and lut[255] == 0
+    assert np.all(np.diff(lut.astype(int)) <= 0)
+
+
+def test_nms_tie_rule_keeps_the_earlier_pixel_in_raster_order():
+    response = np.zeros((20, 20), np.int32)
+    response[10, 10] = response[10, 11] = 50  # same row: the left one wins (7x7)
+    response[5, 5] = response[6, 5] = 30  # same column: the upper one wins
+    assert susan.corner_peaks(response, 7).tolist() == [[5, 5], [10, 10]]
+
+
+def test_five_by_five_suppression_uses_the_reference_listing():
+    response = np.zeros((20, 20), np.int32)
+    response[10, 10] = response[10, 11] = 50  # (0,+1) is strict in FIVE_SUPP: right one wins
+    assert susan.corner_peaks(response, 5).tolist() == [[11, 10]]
+
+
+def test_shifted_image_gives_shifted_corners_and_same_usan_attributes():
+    img, _ = square_image()
+    base = susan.detect(img)
+    shifted = susan.detect(np.roll(np.roll(img, 3, axis=0), -2, axis=1))
+    order_a, order_b = np.lexsort(base.xy.T), np.lexsort(shifted.xy.T)
+    np.testing.assert_array_equal(shifted.xy[order_b], base.xy[order_a] + [-2, 3])
+    np.testing.assert_array_equal(shifted.usan_area[order_b], base.usan_area[order_a])
+    np.testing.assert_array_equal(shifted.centroid_offset[order_b], base.centroid_offset[order_a])
+
+
+def test_usan_attributes_of_a_square_corner():
+    img, _ = square_image()
+    found = susan.detect(img)
+    # At a convex 90-degree corner about a quarter of the mask is similar to the nucleus,
+    # and the centroid points into the square.
+    assert np.all((found.usan_area > 6) & (found.usan_area < 14))
+    top_left = np.argmin(found.xy.sum(axis=1))
+    assert np.all(found.centroid_offset[top_left] > 0.5)
+
+
+def test_max_features_keeps_the_strongest_and_min_distance_spaces_them():
+    img, _ = squares_grid()
+    everything = susan.detect(img)
+    strongest = susan.detect(img, max_features=10)
+    assert len(strongest) == 10
+    assert np.all(np.diff(everything.response) <= 0)
+    np.testing.assert_array_equal(strongest.xy, everything.xy[:10])
+    spaced = susan.detect(img, min_distance=30)
+    pairwise = np.linalg.norm(spaced.xy[:, None] - spaced.xy[None], axis=2)
+    assert pairwise[np.triu_indices(len(spaced), 1)].min() >= 30
+    dropped = everything.xy[nearest(everything.xy, spaced.xy) > 0]
+    assert len(dropped) > 0 and nearest(dropped, spaced.xy).max() < 30
+
+
+@pytest.mark.parametrize("shape", [(0, 0), (5, 5), (10, 40), (11, 11)])
+def test_empty_and_tiny_images_give_empty_results(shape):
+    for mode in ("full", "quick", "edges"):
+        found = susan.detect(np.zeros(shape, np.uint8), mode=mode)
+        assert len(found) == 0 and found.xy.shape == (0, 2)
+
+
+@pytest.mark.parametrize("bad,match", [
+    (np.zeros((10, 10), np.float32), "dtype uint8"),
+    (np.zeros((10, 10, 3), np.uint8), "2-D"),
+    ([[1, 2], [3, 4]], "numpy array"),
+])
+def test_wrong_input_raises_value_error(bad, match):
+    with pytest.raises(ValueError, match=match):
+        susan.detect(bad)
+
+
+def test_wrong_parameters_raise_value_error():
+    img, _ = square_image()
+    with pytest.raises(ValueError, match="mode"):
+        susan.detect(img, mode="harris")
+    with pytest.raises(ValueError, match="5 or 7"):
+        susan.detect(img, nms=3)
+    with pytest.raises(ValueError, match="t must be > 0"):
+        susan.detect(img, t=0)
