@@ -1,0 +1,140 @@
+"""Table 1 of the DAC paper, reproduced on its synthetic protocol, beside the baselines.
+
+    .venv/bin/python bench/table1.py [--seeds 5] [--quick]
+
+Prints Markdown tables: correct-match percentage (of all N points) averaged over the seeds,
+for DAC under each reading of section 2 and for Nasrabadi & Choo, mutual nearest neighbour,
+the optimal assignment and the affine oracle; DAC's epochs; time per run. Then a noise sweep,
+larger N and a motion sweep (motion scaled by k, focal 100 and 1000 px).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from baselines import affine_oracle, mutual_nearest, nasrabadi_choo, optimal_assignment  # noqa: E402
+from synthetic import correct_rate, synthetic_pair  # noqa: E402
+
+from dac_ros import dac  # noqa: E402
+
+PAPER = {
+    "DAC (paper)": {0.0: [100, 100, 100, 100], 1.0: [100, 100, 98.3, 96.9]},
+    "Nasrabadi & Choo (paper)": {0.0: [98.2, 95.2, 92.1, 89.1], 1.0: [96.4, 90.6, 87.5, 77.2]},
+}
+
+# The paper's schedules in pixels (focal 100 px): alpha 0.3 -> 0.03, rho 1.5 -> 0.03 and
+# delta 3 -> 0.03 normalised units, x 100.
+PAPER_SCHEDULE = dict(alpha=(0.3, 0.03), rho=(150.0, 3.0), delta=(300.0, 3.0), schedule="inverse")
+
+READINGS = {
+    "DAC first reading (t = presentations, eq. 1)":
+        dict(PAPER_SCHEDULE, time_unit="presentation", update="kohonen", max_epochs=10),
+    "DAC t = epochs, eq. 1":
+        dict(PAPER_SCHEDULE, time_unit="epoch", update="kohonen", max_epochs=10),
+    "DAC t = epochs, eq. 2 on weights":
+        dict(PAPER_SCHEDULE, time_unit="epoch", update="kohonen", neighbourhood="weights",
+             max_epochs=10),
+    "DAC t = epochs, displacement update":
+        dict(PAPER_SCHEDULE, time_unit="epoch", update="displacement", max_epochs=10),
+    "DAC displacement, alpha 0.1, 50 epochs (default for Table 1)":
+        dict(PAPER_SCHEDULE, alpha=(0.1, 0.1), time_unit="epoch", update="displacement",
+             max_epochs=50),
+}
+DEFAULT_READING = "DAC displacement, alpha 0.1, 50 epochs (default for Table 1)"
+
+
+def scaled(config: dict, focal: float) -> dict:
+    """Schedules given for focal 100 px, rescaled to another focal length."""
+    s = focal / 100.0
+    out = dict(config)
+    out["rho"] = tuple(v * s for v in config["rho"])
+    out["delta"] = tuple(v * s for v in config["delta"])
+    return out
+
+
+def run_dac(config):
+    def method(a, b, truth, seed):
+        result = dac.match(a, a, b, b, seed=seed, **config)
+        return result.matches, result.epochs
+    return method
+
+
+METHODS_BASE = {
+    "Nasrabadi & Choo (ours)": lambda a, b, t, s: (nasrabadi_choo(a, b, seed=s)[0], None),
+    "mutual nearest neighbour": lambda a, b, t, s: (mutual_nearest(a, b), None),
+    "optimal assignment": lambda a, b, t, s: (optimal_assignment(a, b), None),
+    "affine oracle + assignment": lambda a, b, t, s: (affine_oracle(a, b, t), None),
+}
+
+
+def evaluate(method, n, noise, seeds, *, focal=100.0, motion=1.0):
+    rates, epochs, times = [], [], []
+    for seed in range(seeds):
+        a, b, truth = synthetic_pair(n, seed, noise=noise, focal=focal, motion=motion)
+        start = time.perf_counter()
+        matches, ep = method(a, b, truth, seed)
+        times.append(time.perf_counter() - start)
+        rates.append(correct_rate(matches, truth))
+        if ep is not None:
+            epochs.append(ep)
+    return 100 * np.mean(rates), (np.mean(epochs) if epochs else None), np.median(times)
+
+
+def table(title, sizes, noise, seeds, methods, *, focal=100.0, motion=1.0, paper=None,
+          skip=lambda name, n: False):
+    print(f"\n### {title}\n")
+    print("| method | " + " | ".join(f"N={n}" for n in sizes) + " | epochs | time/run |")
+    print("|---|" + "---|" * (len(sizes) + 2))
+    for name, values in (paper or {}).items():
+        print(f"| {name} | " + " | ".join(f"{v:.1f}" for v in values) + " | 2 | |")
+    for name, method in methods.items():
+        cells, eps, times = [], [], []
+        for n in sizes:
+            if skip(name, n):
+                cells.append("—")
+                continue
+            rate, ep, t = evaluate(method, n, noise, seeds, focal=focal, motion=motion)
+            cells.append(f"{rate:.1f}")
+            if ep is not None:
+                eps.append(ep)
+            times.append(t)
+        ep_text = "/".join(f"{e:.1f}" for e in eps) if eps else ""
+        time_text = f"{1000 * max(times):.1f} ms (max)" if times else ""
+        print(f"| {name} | " + " | ".join(cells) + f" | {ep_text} | {time_text} |", flush=True)
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--seeds", type=int, default=5)
+    parser.add_argument("--quick", action="store_true", help="Table 1 cells only")
+    args = parser.parse_args(argv)
+    dac.match(np.zeros((2, 2)), np.zeros((2, 2)), np.ones((2, 2)), np.ones((2, 2)))  # JIT warm-up
+    sizes = [10, 30, 70, 100]
+    methods = {name: run_dac(cfg) for name, cfg in READINGS.items()} | METHODS_BASE
+    print("Correct matches in % of N (mean of", args.seeds, "seeds); focal 100 px, sigma in px.")
+    for noise, label in ((0.0, "noiseless"), (1.0, "noisy, sigma = 1 px")):
+        table(f"Table 1, {label}", sizes, noise, args.seeds, methods,
+              paper={k: v[noise] for k, v in PAPER.items()})
+    if args.quick:
+        return
+    best = {DEFAULT_READING: run_dac(READINGS[DEFAULT_READING])} | METHODS_BASE
+    for noise in (0.0, 0.5, 1.0, 2.0, 4.0):
+        table(f"Noise sweep, sigma = {noise} px", sizes, noise, args.seeds, best)
+    table("Larger N, sigma = 1 px", [300, 1000], 1.0, args.seeds, best,
+          skip=lambda name, n: name.startswith("Nasrabadi") and n > 300)
+    for focal in (100.0, 1000.0):
+        for motion in (1.0, 0.5, 0.25, 0.1):
+            cfg = {DEFAULT_READING: run_dac(scaled(READINGS[DEFAULT_READING], focal))}
+            table(f"Motion sweep: k = {motion}, focal {focal:.0f} px, sigma = 1 px", sizes, 1.0,
+                  args.seeds, cfg | METHODS_BASE, focal=focal, motion=motion)
+
+
+if __name__ == "__main__":
+    main()

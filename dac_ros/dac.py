@@ -1,0 +1,407 @@
+"""The Double Asynchronous Competitor (DAC): two coupled self-organising maps for matching.
+
+G. Cirrincione and M. Cirrincione, "Neural Networks for Matching in Computer Vision",
+KES/WIRN 2007, LNAI 4692, pp. 688-695 (sec. 2 for the network, sec. 3 for the schedules).
+
+Two SOFMs are built on the features of two images (positions in pixels, x = column, y = row;
+attribute vectors of any dimension d):
+
+* **NN12** has image 1's features as neurons: lattice positions ``pos1``, weights initialised
+  to ``attr1``; its training set is image 2's vectors ``attr2``.
+* **NN21** is the reverse: lattice ``pos2``, weights ``attr2``, training set ``attr1``.
+
+A presented input x finds the nearest active neuron; it *wins* only if its weight lies in the
+hypersphere of radius delta(t) around x (otherwise the input has no winner). The winner and its
+Gaussian lattice neighbourhood ``G = exp(-|r_i - r_win|^2 / (2 rho(t)^2))`` learn
+(eq. 1: ``w_i <- w_i + alpha(t) G (x - w_i)``). The coupling (sec. 2, steps 1-5): when input k
+of image 2 wins neuron f of NN12, then in NN21 neuron k learns from input vector f (with its
+neighbourhood) if its weight lies in the delta-sphere around f; symmetrically for NN21.
+
+One DAC epoch = an NN21 half epoch (all of image 1's training set) then an NN12 half epoch
+(all of image 2's). After each half epoch the inputs without a winner are *occluded*: their
+state is set to "none", they leave the training set, and their twin neuron (the same feature
+in the other map) is inactivated. Otherwise the state holds the winner's index. After each
+epoch the stop criterion checks that every non-occluded feature's match is confirmed by the
+other map (``state2[state1[i]] == i``); DAC stops when all are.
+
+Readings of what the paper leaves open are selectable in :class:`DacConfig` (see there); the
+defaults are the ones the Table 1 benchmark (``bench/table1.py``) found to reproduce best.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+import numpy as np
+from numba import njit
+
+__all__ = ["DacConfig", "DacResult", "delta_heuristic", "match", "schedule_value"]
+
+_SCHEDULES = ("inverse", "constant")
+_TIME_UNITS = ("epoch", "presentation")
+_NEIGHBOURHOODS = ("lattice", "weights")
+_UPDATES = ("kohonen", "displacement")
+
+
+@dataclass(frozen=True)
+class DacConfig:
+    """DAC parameters (units: alpha dimensionless; rho in lattice units, i.e. pixels; delta in
+    attribute-space units).
+
+    Attributes
+    ----------
+    alpha, rho, delta : (float, float)
+        Initial and final values of the learning rate, the Gaussian neighbourhood's standard
+        deviation and the winner-acceptance radius. ``delta=None`` uses
+        :func:`delta_heuristic` (a constant, as the paper's heuristic suggests).
+    schedule : {"inverse", "constant"}
+        "inverse": ``v(t) = max(v0 / t, v1)`` -- "inversely proportional to the iteration number
+        ... after reaching the minimum, the function remains constant" (sec. 3).
+        "constant": ``v(t) = v0``.
+    time_unit : {"epoch", "presentation"}
+        What the paper's "iteration number" t counts: DAC epochs (t = 1 in the first epoch),
+        or single input presentations across both maps (t = 1, 2, ...).
+    neighbourhood : {"lattice", "weights"}
+        Distance inside eq. (2): between lattice positions ``r_i - r_win`` (the usual SOFM
+        reading, and the paper's "grid distance around the winning neuron"), or between
+        weight vectors ``w_i - w_win`` (the OCR'd equation's literal text).
+    update : {"kohonen", "displacement"}
+        "kohonen": eq. (1) as printed, ``w_i += alpha G (x - w_i)``.
+        "displacement": neighbours follow the winner's correction,
+        ``w_i += alpha G (x - w_win)``; the winner itself is unchanged from eq. (1). This is
+        the "continuity constraint" the paper attributes to the neighbourhood, without the
+        collapse of the whole map onto the latest input that eq. (1) causes when the
+        neighbourhood covers the image.
+    max_epochs : int
+        Stop there if the criterion is not met (``converged=False``).
+    delta_factor : float
+        k in ``delta = k * (mean(D) - std(D))`` for the heuristic (paper: 1.1 to 1.2).
+    seed : int
+        Seeds the presentation order (a fresh permutation per half epoch).
+    """
+
+    alpha: tuple[float, float] = (0.3, 0.03)
+    rho: tuple[float, float] = (150.0, 3.0)
+    delta: tuple[float, float] | None = None
+    schedule: str = "inverse"
+    time_unit: str = "epoch"
+    neighbourhood: str = "lattice"
+    update: str = "displacement"
+    max_epochs: int = 10
+    delta_factor: float = 1.15
+    seed: int = 0
+
+    def __post_init__(self):
+        for name, allowed in (("schedule", _SCHEDULES), ("time_unit", _TIME_UNITS),
+                              ("neighbourhood", _NEIGHBOURHOODS), ("update", _UPDATES)):
+            if getattr(self, name) not in allowed:
+                raise ValueError(f"{name} must be one of {allowed}, got {getattr(self, name)!r}")
+        for name in ("alpha", "rho", "delta"):
+            value = getattr(self, name)
+            if value is None and name == "delta":
+                continue
+            if len(value) != 2 or not all(np.isfinite(v) and v > 0 for v in value):
+                raise ValueError(f"{name} must be two positive finite numbers, got {value!r}")
+        if not 0 < self.alpha[0] <= 1 or not 0 < self.alpha[1] <= 1:
+            raise ValueError(f"alpha values must lie in (0, 1], got {self.alpha!r}")
+        if int(self.max_epochs) < 1:
+            raise ValueError(f"max_epochs must be >= 1, got {self.max_epochs!r}")
+        if not self.delta_factor > 0:
+            raise ValueError(f"delta_factor must be > 0, got {self.delta_factor!r}")
+
+
+@dataclass(frozen=True)
+class DacResult:
+    """Outcome of one DAC run.
+
+    Attributes
+    ----------
+    matches : (M, 2) int64
+        Accepted matches ``(i, j)``: feature i of image 1 with feature j of image 2, sorted by
+        i; each i and each j appears at most once.
+    occluded1, occluded2 : (N1,), (N2,) bool
+        The occlusion maps: features that found no winner inside the delta-sphere.
+    state1, state2 : (N1,), (N2,) int64
+        The state variables: index of the winner in the other image, -1 if occluded.
+    distances : (M,) float64
+        ``|attr1[i] - attr2[j]|`` of each match (attribute-space units).
+    epochs : int
+    converged : bool
+        True when every non-occluded feature of both images is in a confirmed match.
+    delta : float
+        Initial acceptance radius used (after the heuristic when ``delta=None``).
+    """
+
+    matches: np.ndarray
+    occluded1: np.ndarray
+    occluded2: np.ndarray
+    state1: np.ndarray
+    state2: np.ndarray
+    distances: np.ndarray
+    epochs: int
+    converged: bool
+    delta: float
+
+    @property
+    def unconfirmed1(self) -> np.ndarray:
+        """Image-1 features neither occluded nor in an accepted match."""
+        matched = np.zeros(len(self.occluded1), bool)
+        matched[self.matches[:, 0]] = True
+        return ~self.occluded1 & ~matched
+
+    @property
+    def unconfirmed2(self) -> np.ndarray:
+        matched = np.zeros(len(self.occluded2), bool)
+        matched[self.matches[:, 1]] = True
+        return ~self.occluded2 & ~matched
+
+
+def schedule_value(v0: float, v1: float, t: float, schedule: str = "inverse") -> float:
+    """``max(v0 / t, v1)`` for the inverse schedule (t >= 1), ``v0`` for the constant one."""
+    if schedule == "constant":
+        return v0
+    return max(v0 / max(t, 1.0), v1)
+
+
+@njit(cache=True)
+def _pair_distance_moments(x, sample_i, sample_j):  # pragma: no cover
+    """Sum and sum of squares of |x[i] - x[j]| over all pairs i < j, or the given sample."""
+    total = 0.0
+    total2 = 0.0
+    count = 0
+    if sample_i.shape[0] > 0:
+        for q in range(sample_i.shape[0]):
+            d = np.sqrt(np.sum((x[sample_i[q]] - x[sample_j[q]]) ** 2))
+            total += d
+            total2 += d * d
+        return total, total2, sample_i.shape[0]
+    n = x.shape[0]
+    for i in range(n):
+        for j in range(i + 1, n):
+            s = 0.0
+            for k in range(x.shape[1]):
+                diff = x[i, k] - x[j, k]
+                s += diff * diff
+            d = np.sqrt(s)
+            total += d
+            total2 += d * d
+            count += 1
+    return total, total2, count
+
+
+def delta_heuristic(attr1: np.ndarray, attr2: np.ndarray, factor: float = 1.15, *,
+                    max_pairs: int = 2_000_000, seed: int = 0) -> float:
+    """The paper's constant delta: ``k * (mean(D) - std(D))`` over all pairwise distances D of
+    the merged training sets (sec. 2, last paragraph; k in [1.1, 1.2]).
+
+    Memory stays O(N): the moments are accumulated pair by pair. Above ``max_pairs`` pairs a
+    seeded uniform sample of that many pairs is used. Falls back to the mean distance when
+    ``std >= mean``, and to 1.0 with fewer than two vectors.
+    """
+    merged = np.vstack([np.asarray(attr1, np.float64), np.asarray(attr2, np.float64)])
+    n = merged.shape[0]
+    if n < 2:
+        return 1.0
+    pairs = n * (n - 1) // 2
+    if pairs > max_pairs:
+        rng = np.random.default_rng(seed)
+        i = rng.integers(0, n, max_pairs)
+        j = (i + rng.integers(1, n, max_pairs)) % n
+    else:
+        i = j = np.zeros(0, np.int64)
+    total, total2, count = _pair_distance_moments(merged, i, j)
+    mean = total / count
+    std = np.sqrt(max(total2 / count - mean * mean, 0.0))
+    d_min = mean - std if mean > std else mean
+    return float(factor * d_min) if d_min > 0 else 1.0
+
+
+@njit(cache=True, fastmath=False)
+def _learn(weights, lattice, active, winner, x, alpha, rho, on_weights, displacement,
+           scratch):  # pragma: no cover
+    """Update the winner and its Gaussian neighbourhood towards input x (eq. 1-2)."""
+    d = weights.shape[1]
+    inv = 1.0 / (2.0 * rho * rho)
+    cutoff = 16.0 * rho * rho  # G < 3.4e-4 beyond 4 rho
+    for k in range(d):
+        scratch[k] = x[k] - weights[winner, k]
+    for m in range(weights.shape[0]):
+        if not active[m]:
+            continue
+        dist2 = 0.0
+        if on_weights:
+            for k in range(d):
+                diff = weights[m, k] - weights[winner, k]
+                dist2 += diff * diff
+        else:
+            for k in range(lattice.shape[1]):
+                diff = lattice[m, k] - lattice[winner, k]
+                dist2 += diff * diff
+        if dist2 > cutoff:
+            continue
+        gain = alpha * np.exp(-dist2 * inv)
+        if displacement:
+            for k in range(d):
+                weights[m, k] += gain * scratch[k]
+        else:
+            for k in range(d):
+                weights[m, k] += gain * (x[k] - weights[m, k])
+
+
+@njit(cache=True)
+def _half_epoch(order, inputs, twin_inputs, map_weights, map_lattice, map_active,
+                twin_weights, twin_lattice, twin_active, state, t, epoch,
+                a0, a1, r0, r1, d0, d1, inverse, per_presentation, on_weights,
+                displacement):  # pragma: no cover
+    """Present ``inputs[order]`` to one map, with the coupled learning in its twin map.
+
+    ``map_*`` is the map being trained (neurons = the other image's features); ``twin_*`` the
+    map whose neurons are the presented features (its input for neuron i is
+    ``twin_inputs[winner]``). Writes ``state[i]`` (winner or -1). Returns the updated t.
+    """
+    d = inputs.shape[1]
+    scratch = np.empty(d)
+    for q in range(order.shape[0]):
+        i = order[q]
+        t += 1
+        clock = t if per_presentation else epoch
+        if inverse:
+            alpha = max(a0 / clock, a1)
+            rho = max(r0 / clock, r1)
+            delta = max(d0 / clock, d1)
+        else:
+            alpha, rho, delta = a0, r0, d0
+        best = -1
+        best_d2 = np.inf
+        for m in range(map_weights.shape[0]):
+            if not map_active[m]:
+                continue
+            s = 0.0
+            for k in range(d):
+                diff = map_weights[m, k] - inputs[i, k]
+                s += diff * diff
+            if s < best_d2:
+                best_d2 = s
+                best = m
+        if best < 0 or best_d2 > delta * delta:
+            state[i] = -1
+            continue
+        state[i] = best
+        _learn(map_weights, map_lattice, map_active, best, inputs[i], alpha, rho, on_weights,
+               displacement, scratch)
+        # Coupling: in the twin map, neuron i learns from input vector `best` if its weight
+        # lies inside the delta-sphere centred at that input.
+        s = 0.0
+        for k in range(d):
+            diff = twin_weights[i, k] - twin_inputs[best, k]
+            s += diff * diff
+        if s <= delta * delta:
+            _learn(twin_weights, twin_lattice, twin_active, i, twin_inputs[best], alpha, rho,
+                   on_weights, displacement, scratch)
+    return t
+
+
+def _validate(name: str, array, columns: int | None) -> np.ndarray:
+    array = np.asarray(array, dtype=np.float64)
+    if array.ndim != 2 or (columns is not None and array.shape[1] != columns):
+        want = f"(N, {columns})" if columns is not None else "(N, d)"
+        raise ValueError(f"{name} must have shape {want}, got {array.shape}")
+    if not np.all(np.isfinite(array)):
+        bad = np.argwhere(~np.isfinite(array))[0]
+        raise ValueError(f"{name} contains NaN or inf (first at row {bad[0]}, column {bad[1]})")
+    return array
+
+
+def match(pos1, attr1, pos2, attr2, *, config: DacConfig | None = None, **overrides) -> DacResult:
+    """Match two feature sets with DAC.
+
+    Parameters
+    ----------
+    pos1, pos2 : (N1, 2), (N2, 2) float
+        Feature positions in pixels (x = column, y = row): the two maps' lattices.
+    attr1, attr2 : (N1, d), (N2, d) float
+        Attribute vectors (already normalised/weighted): inputs and initial weights.
+    config : DacConfig, optional
+    **overrides
+        Any :class:`DacConfig` field, e.g. ``alpha=(0.3, 0.03)``, ``rho=(150, 3)``,
+        ``delta=(300, 3)`` or ``None``, ``schedule="inverse"``, ``max_epochs=10``, ``seed=0``.
+
+    Returns
+    -------
+    DacResult
+
+    Raises
+    ------
+    ValueError
+        Shapes that do not fit, NaN or inf anywhere, invalid parameters.
+    """
+    config = replace(config or DacConfig(), **overrides)
+    pos1, pos2 = _validate("pos1", pos1, 2), _validate("pos2", pos2, 2)
+    attr1 = _validate("attr1", attr1, None)
+    attr2 = _validate("attr2", attr2, attr1.shape[1])
+    n1, n2 = len(pos1), len(pos2)
+    if len(attr1) != n1 or len(attr2) != n2:
+        raise ValueError(f"pos/attr row counts differ: pos1 {n1}, attr1 {len(attr1)}, "
+                         f"pos2 {n2}, attr2 {len(attr2)}")
+    delta = config.delta
+    if delta is None:
+        value = delta_heuristic(attr1, attr2, config.delta_factor, seed=config.seed)
+        delta = (value, value)
+    empty = DacResult(np.zeros((0, 2), np.int64), np.ones(n1, bool), np.ones(n2, bool),
+                      np.full(n1, -1, np.int64), np.full(n2, -1, np.int64), np.zeros(0),
+                      0, True, float(delta[0]))
+    if n1 == 0 or n2 == 0:
+        return empty
+
+    rng = np.random.default_rng(config.seed)
+    w12, w21 = attr1.copy(), attr2.copy()  # NN12 neurons = image 1, NN21 neurons = image 2
+    occluded1, occluded2 = np.zeros(n1, bool), np.zeros(n2, bool)
+    state1, state2 = np.full(n1, -1, np.int64), np.full(n2, -1, np.int64)
+    flags = dict(inverse=config.schedule == "inverse",
+                 per_presentation=config.time_unit == "presentation",
+                 on_weights=config.neighbourhood == "weights",
+                 displacement=config.update == "displacement")
+    a0, a1 = config.alpha
+    r0, r1 = config.rho
+    d0, d1 = delta
+    t = 0
+    converged = False
+    epoch = 0
+    for epoch in range(1, int(config.max_epochs) + 1):
+        # NN21 half epoch: image 1's training set into NN21 (neurons = image 2), coupled NN12.
+        order = rng.permutation(np.flatnonzero(~occluded1))
+        t = _half_epoch(order, attr1, attr2, w21, pos2, ~occluded2, w12, pos1, ~occluded1,
+                        state1, t, epoch, a0, a1, r0, r1, d0, d1, **flags)
+        occluded1 |= state1 < 0  # occlusion map 1; inactivates NN12 neuron i too
+        # NN12 half epoch: image 2's training set into NN12 (neurons = image 1), coupled NN21.
+        order = rng.permutation(np.flatnonzero(~occluded2))
+        t = _half_epoch(order, attr2, attr1, w12, pos1, ~occluded1, w21, pos2, ~occluded2,
+                        state2, t, epoch, a0, a1, r0, r1, d0, d1, **flags)
+        occluded2 |= state2 < 0
+        state1[occluded1] = -1
+        state2[occluded2] = -1
+        if _all_confirmed(state1, state2, occluded1, occluded2):
+            converged = True
+            break
+    return _result(attr1, attr2, state1, state2, occluded1, occluded2, epoch, converged, d0)
+
+
+def _all_confirmed(state1, state2, occluded1, occluded2) -> bool:
+    """Stop criterion: every non-occluded feature's winner points back to it, in both maps."""
+    live1 = np.flatnonzero(~occluded1)
+    live2 = np.flatnonzero(~occluded2)
+    j = state1[live1]
+    i = state2[live2]
+    ok1 = np.all(j >= 0) and np.all(~occluded2[j]) and np.all(state2[j] == live1)
+    ok2 = np.all(i >= 0) and np.all(~occluded1[i]) and np.all(state1[i] == live2)
+    return bool(ok1 and ok2)
+
+
+def _result(attr1, attr2, state1, state2, occluded1, occluded2, epochs, converged, delta):
+    i = np.flatnonzero(state1 >= 0)
+    j = state1[i]
+    mutual = (state2[j] == i) & ~occluded2[j]
+    pairs = np.stack([i[mutual], j[mutual]], axis=1).astype(np.int64)
+    distances = np.linalg.norm(attr1[pairs[:, 0]] - attr2[pairs[:, 1]], axis=1)
+    return DacResult(pairs, occluded1.copy(), occluded2.copy(), state1.copy(), state2.copy(),
+                     distances, int(epochs), bool(converged), float(delta))

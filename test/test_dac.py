@@ -1,0 +1,144 @@
+"""DAC: tiny hand-built cases, occlusion, uniqueness, the synthetic protocol, determinism, errors."""
+
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from dac_ros import dac
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
+from synthetic import correct_rate, synthetic_pair  # noqa: E402
+
+SMALL = dict(alpha=(0.3, 0.03), rho=(20.0, 1.0), delta=(5.0, 5.0))
+
+
+def test_two_points_each_side_match_in_one_epoch():
+    pos1 = np.array([[10.0, 10.0], [50.0, 10.0]])
+    pos2 = pos1 + [1.0, 0.5]
+    attr1 = np.array([[0.0, 0.0], [10.0, 0.0]])
+    attr2 = np.array([[10.2, 0.1], [0.1, -0.2]])  # image 2 lists them the other way round
+    result = dac.match(pos1, attr1, pos2, attr2, **SMALL)
+    assert result.matches.tolist() == [[0, 1], [1, 0]]
+    assert result.converged and result.epochs == 1
+    assert not result.occluded1.any() and not result.occluded2.any()
+    np.testing.assert_allclose(result.distances, [np.hypot(0.1, 0.2), np.hypot(0.2, 0.1)])
+
+
+def test_a_feature_without_counterpart_is_occluded_in_its_own_map():
+    pos1 = np.array([[10.0, 10.0], [50.0, 10.0], [30.0, 40.0]])
+    attr1 = np.array([[0.0, 0.0], [10.0, 0.0], [100.0, 100.0]])  # the third has no twin
+    pos2 = np.array([[11.0, 10.0], [51.0, 10.0]])
+    attr2 = np.array([[0.3, 0.0], [10.0, 0.4]])
+    result = dac.match(pos1, attr1, pos2, attr2, **SMALL)
+    assert result.occluded1.tolist() == [False, False, True]
+    assert result.occluded2.tolist() == [False, False]
+    assert result.state1.tolist() == [0, 1, -1]
+    assert result.matches.tolist() == [[0, 0], [1, 1]]
+    assert result.converged
+
+
+def test_occlusion_in_image_2_shows_in_occlusion_map_2():
+    result = dac.match(np.array([[0.0, 0.0]]), np.array([[1.0]]),
+                       np.array([[0.0, 0.0], [5.0, 5.0]]), np.array([[1.1], [50.0]]), **SMALL)
+    assert result.occluded2.tolist() == [False, True]
+    assert result.matches.tolist() == [[0, 0]]
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_matches_are_unique_in_both_images(seed):
+    rng = np.random.default_rng(seed)
+    pos1, pos2 = rng.uniform(0, 100, (40, 2)), rng.uniform(0, 100, (35, 2))
+    attr1, attr2 = rng.normal(size=(40, 4)), rng.normal(size=(35, 4))
+    result = dac.match(pos1, attr1, pos2, attr2, seed=seed, max_epochs=5)
+    assert len(np.unique(result.matches[:, 0])) == len(result.matches)
+    assert len(np.unique(result.matches[:, 1])) == len(result.matches)
+    # a match is never occluded, and every match is confirmed by both state variables
+    assert not result.occluded1[result.matches[:, 0]].any()
+    assert np.all(result.state1[result.matches[:, 0]] == result.matches[:, 1])
+    assert np.all(result.state2[result.matches[:, 1]] == result.matches[:, 0])
+
+
+def test_synthetic_protocol_small_motion():
+    config = dict(alpha=(0.1, 0.1), rho=(150.0, 3.0), delta=(300.0, 3.0), max_epochs=50)
+    rates = []
+    for seed in range(5):
+        a, b, truth = synthetic_pair(30, seed, noise=1.0, motion=0.25)
+        rates.append(correct_rate(dac.match(a, a, b, b, seed=seed, **config).matches, truth))
+    # Measured 0.947 with these seeds; the optimal assignment on the same points gets 0.933.
+    assert np.mean(rates) >= 0.93
+
+
+def test_first_reading_collapses_as_the_issue_reports():
+    a, b, truth = synthetic_pair(30, 0, noise=1.0)
+    result = dac.match(a, a, b, b, alpha=(0.3, 0.03), rho=(150, 3), delta=(300, 3),
+                       time_unit="presentation", update="kohonen")
+    assert correct_rate(result.matches, truth) == 0.0
+    assert result.occluded1.mean() > 0.9
+
+
+def test_same_seed_same_result_and_seed_matters():
+    a, b, _ = synthetic_pair(50, 3, noise=1.0)
+    first = dac.match(a, a, b, b, seed=7, max_epochs=5)
+    again = dac.match(a, a, b, b, seed=7, max_epochs=5)
+    other = dac.match(a, a, b, b, seed=8, max_epochs=5)
+    np.testing.assert_array_equal(first.matches, again.matches)
+    np.testing.assert_array_equal(first.state1, again.state1)
+    assert not (np.array_equal(first.state1, other.state1) and np.array_equal(first.state2, other.state2))
+
+
+def test_empty_and_one_point_inputs():
+    empty = dac.match(np.zeros((0, 2)), np.zeros((0, 3)), np.zeros((4, 2)), np.zeros((4, 3)))
+    assert empty.matches.shape == (0, 2) and empty.occluded2.tolist() == [True] * 4
+    assert empty.occluded1.shape == (0,)
+    one = dac.match(np.array([[1.0, 2.0]]), np.array([[0.5]]), np.array([[1.5, 2.0]]),
+                    np.array([[0.6]]), **SMALL)
+    assert one.matches.tolist() == [[0, 0]] and one.converged
+
+
+@pytest.mark.parametrize("bad_value", [np.nan, np.inf, -np.inf])
+def test_non_finite_attributes_are_rejected(bad_value):
+    attr = np.ones((3, 2))
+    attr[1, 1] = bad_value
+    with pytest.raises(ValueError, match=r"attr2 contains NaN or inf \(first at row 1, column 1\)"):
+        dac.match(np.zeros((3, 2)), np.ones((3, 2)), np.zeros((3, 2)), attr)
+
+
+@pytest.mark.parametrize("kwargs,match", [
+    (dict(schedule="linear"), "schedule"),
+    (dict(time_unit="second"), "time_unit"),
+    (dict(alpha=(0.3, -1)), "alpha"),
+    (dict(alpha=(1.5, 0.1)), r"alpha values must lie in \(0, 1\]"),
+    (dict(max_epochs=0), "max_epochs"),
+    (dict(delta=(1.0,)), "delta"),
+])
+def test_invalid_parameters_are_rejected(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        dac.match(np.zeros((2, 2)), np.zeros((2, 1)), np.zeros((2, 2)), np.zeros((2, 1)), **kwargs)
+
+
+def test_shape_mismatches_are_rejected():
+    with pytest.raises(ValueError, match=r"attr2 must have shape \(N, 3\)"):
+        dac.match(np.zeros((2, 2)), np.zeros((2, 3)), np.zeros((2, 2)), np.zeros((2, 4)))
+    with pytest.raises(ValueError, match="row counts differ"):
+        dac.match(np.zeros((2, 2)), np.zeros((3, 3)), np.zeros((2, 2)), np.zeros((2, 3)))
+
+
+def test_delta_heuristic_matches_brute_force_and_sampling_is_close():
+    from scipy.spatial.distance import pdist
+
+    rng = np.random.default_rng(1)
+    a, b = rng.normal(size=(60, 5)), rng.normal(size=(40, 5))
+    distances = pdist(np.vstack([a, b]))
+    expected = 1.15 * (distances.mean() - distances.std())
+    assert dac.delta_heuristic(a, b) == pytest.approx(expected, rel=1e-9)
+    assert dac.delta_heuristic(a, b, max_pairs=2000) == pytest.approx(expected, rel=0.05)
+    result = dac.match(np.zeros((60, 2)), a, np.zeros((40, 2)), b, max_epochs=1)
+    assert result.delta == pytest.approx(expected, rel=1e-9)
+
+
+def test_inverse_schedule_floors_at_the_final_value():
+    assert [dac.schedule_value(0.3, 0.03, t) for t in (1, 2, 10, 20)] == pytest.approx(
+        [0.3, 0.15, 0.03, 0.03])
+    assert dac.schedule_value(0.3, 0.03, 5, "constant") == 0.3
