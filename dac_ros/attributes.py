@@ -28,10 +28,11 @@ import numpy as np
 
 from .susan import SusanFeatures
 
-__all__ = ["ATTRIBUTE_NAMES", "AttributeConfig", "compute_attributes", "normalise_pair"]
+__all__ = ["ATTRIBUTE_NAMES", "PAPER_ATTRIBUTES", "AttributeConfig", "compute_attributes",
+           "normalise_pair"]
 
-#: Every attribute this module can compute, in column order.
-ATTRIBUTE_NAMES = (
+#: The paper's attribute list (sec. 2), one column each, in column order.
+PAPER_ATTRIBUTES = (
     "intensity",       # I at the feature, grey levels (raw image)
     "edgeness",        # |grad I| (Weng et al.), grey levels / px
     "cornerness_pos",  # max(I_tt, 0): |grad I| times the turn rate of the gradient direction
@@ -47,6 +48,11 @@ ATTRIBUTE_NAMES = (
     "x",               # column, px
     "y",               # row, px
 )
+#: Every attribute this module can compute: the paper's, plus "patch", a family of columns
+#: (the feature's normalised neighbourhood, see :func:`_patch_descriptor`) -- the paper allows
+#: "as many attributes as desired".
+ATTRIBUTE_NAMES = PAPER_ATTRIBUTES + ("patch",)
+_FIXED_SCALE = {"x", "y", "patch"}  # not standardised by normalise_pair (see there)
 
 _MORAVEC_SHIFTS = ((1, 0), (0, 1), (1, 1), (-1, 1))  # (dx, dy)
 
@@ -57,15 +63,21 @@ class AttributeConfig:
 
     ``names`` selects columns of :data:`ATTRIBUTE_NAMES` (order kept as given).
     ``weights`` maps a name to its weight after standardisation (default 1.0, and
-    ``coordinate_weight`` for ``x`` and ``y``). ``sigma`` is the Gaussian smoothing (px)
-    before derivatives; ``moravec_window`` the side of Moravec's window (3 or 5).
+    ``coordinate_weight`` for ``x`` and ``y``; a family's weight applies to each of its
+    columns). ``coordinate_scale`` (px) is the unit of the coordinates: x and y enter as
+    ``coordinate_weight * x / coordinate_scale``. ``sigma`` is the Gaussian smoothing (px)
+    before derivatives; ``moravec_window`` the side of Moravec's window (3 or 5);
+    ``patch_radius``/``patch_step`` the patch family's half size and sampling step (px).
     """
 
-    names: tuple[str, ...] = ATTRIBUTE_NAMES
+    names: tuple[str, ...] = PAPER_ATTRIBUTES
     weights: dict[str, float] = field(default_factory=dict)
     coordinate_weight: float = 0.1
+    coordinate_scale: float = 50.0
     sigma: float = 1.0
     moravec_window: int = 3
+    patch_radius: int = 6
+    patch_step: int = 2
 
     def __post_init__(self):
         unknown = [n for n in self.names if n not in ATTRIBUTE_NAMES]
@@ -80,11 +92,42 @@ class AttributeConfig:
             raise ValueError(f"sigma must be >= 0, got {self.sigma!r}")
         if self.moravec_window not in (3, 5):
             raise ValueError(f"moravec_window must be 3 or 5, got {self.moravec_window!r}")
+        if not self.coordinate_scale > 0:
+            raise ValueError(f"coordinate_scale must be > 0, got {self.coordinate_scale!r}")
+        if self.patch_radius < 1 or self.patch_step < 1 or self.patch_step > self.patch_radius:
+            raise ValueError(f"patch_radius >= patch_step >= 1 needed, got "
+                             f"{self.patch_radius!r}, {self.patch_step!r}")
+
+    @property
+    def patch_columns(self) -> int:
+        return (2 * (self.patch_radius // self.patch_step) + 1) ** 2
+
+    def column_names(self) -> list[str]:
+        """One label per output column (families expand: ``patch[0]``, ``patch[1]``, ...)."""
+        columns = []
+        for name in self.names:
+            if name == "patch":
+                columns += [f"patch[{k}]" for k in range(self.patch_columns)]
+            else:
+                columns.append(name)
+        return columns
 
     def weight_vector(self) -> np.ndarray:
-        default = {"x": self.coordinate_weight, "y": self.coordinate_weight}
-        return np.array([self.weights.get(n, default.get(n, 1.0)) for n in self.names],
-                        np.float64)
+        """Per-column weight (coordinates also divided by ``coordinate_scale``)."""
+        weights = []
+        for name in self.names:
+            if name in ("x", "y"):
+                weights.append(self.weights.get(name, self.coordinate_weight) / self.coordinate_scale)
+            elif name == "patch":
+                weights += [self.weights.get(name, 1.0)] * self.patch_columns
+            else:
+                weights.append(self.weights.get(name, 1.0))
+        return np.array(weights, np.float64)
+
+    def fixed_scale_columns(self) -> np.ndarray:
+        """Columns that keep their own units in :func:`normalise_pair` (coordinates, patch)."""
+        return np.array([n in _FIXED_SCALE for n in self.names for _ in
+                         range(self.patch_columns if n == "patch" else 1)], bool)
 
 
 def _deriv_mask(order_x: int, order_y: int, size: int) -> np.ndarray:
@@ -143,7 +186,7 @@ def compute_attributes(gray: np.ndarray, features: SusanFeatures,
 
     Returns
     -------
-    (N, len(config.names)) float64, columns in ``config.names`` order. With
+    (N, len(config.column_names())) float64, columns in ``config.names`` order. With
     g = |grad I| and the Hessian entries on the smoothed image:
     ``I_nn = (Ix^2 Ixx + 2 Ix Iy Ixy + Iy^2 Iyy) / g^2``,
     ``I_tt = (Iy^2 Ixx - 2 Ix Iy Ixy + Ix^2 Iyy) / g^2`` (both 0 where g^2 < 1e-6),
@@ -155,7 +198,7 @@ def compute_attributes(gray: np.ndarray, features: SusanFeatures,
         raise ValueError("gray must be an (H, W) uint8 array")
     n_features = len(features)
     if n_features == 0:
-        return np.zeros((0, len(config.names)), np.float64)
+        return np.zeros((0, len(config.column_names())), np.float64)
     cols = np.clip(np.rint(features.xy[:, 0]).astype(np.int64), 0, gray.shape[1] - 1)
     rows = np.clip(np.rint(features.xy[:, 1]).astype(np.int64), 0, gray.shape[0] - 1)
     masks = _smoothed_masks(float(config.sigma))
@@ -183,8 +226,30 @@ def compute_attributes(gray: np.ndarray, features: SusanFeatures,
         "i_tt": lambda: i_tt,
         "x": lambda: features.xy[:, 0].astype(np.float64),
         "y": lambda: features.xy[:, 1].astype(np.float64),
+        "patch": lambda: _patch_descriptor(gray, rows, cols, config),
     }
-    return np.stack([columns[name]() for name in config.names], axis=1)
+    return np.column_stack([columns[name]() for name in config.names])
+
+
+def _patch_descriptor(gray, rows, cols, config: AttributeConfig) -> np.ndarray:
+    """(N, P) normalised neighbourhood: the smoothed patch of half size ``patch_radius``
+    sampled every ``patch_step`` px, minus its mean, divided by its norm (unit length, so
+    patch distances lie in [0, 2] and do not change with brightness or contrast)."""
+    radius, step = config.patch_radius, config.patch_step
+    sigma = max(config.sigma, 0.5 * step)
+    g_radius = int(np.ceil(3 * sigma))
+    raw = _patches(gray, rows, cols, radius + g_radius)
+    kernel = cv2.getGaussianKernel(2 * g_radius + 1, sigma).ravel()
+    offsets = np.arange(-(radius // step), radius // step + 1) * step + radius + g_radius
+    # Separable Gaussian evaluated only at the sample points.
+    window = np.arange(-g_radius, g_radius + 1)
+    rows_idx = offsets[:, None] + window[None, :]  # (S, K)
+    vertical = np.einsum("nskw,k->nsw", raw[:, rows_idx, :], kernel)  # (N, S, W)
+    samples = np.einsum("nstk,k->nst", vertical[:, :, rows_idx], kernel)  # (N, S, S)
+    flat = samples.reshape(len(rows), -1).astype(np.float64)
+    flat -= flat.mean(axis=1, keepdims=True)
+    norm = np.linalg.norm(flat, axis=1, keepdims=True)
+    return flat / np.where(norm > 1e-9, norm, 1.0)
 
 
 def _moravec(gray: np.ndarray, rows: np.ndarray, cols: np.ndarray, window: int) -> np.ndarray:
@@ -203,14 +268,17 @@ def normalise_pair(attributes1: np.ndarray, attributes2: np.ndarray,
                    config: AttributeConfig = AttributeConfig()):
     """Standardise both frames' attributes with shared robust statistics, then weight them.
 
-    For each column j over the union of both frames' rows:
+    For each scalar column j over the union of both frames' rows:
     ``z = w_j * (v - median_j) / s_j`` with ``s_j = 1.4826 * MAD_j`` (the standard deviation
     for Gaussian data), falling back to the standard deviation, then 1, when it is 0.
-    Returns the two weighted matrices (float64) and the (d,) scales used.
+    Coordinates and the patch family keep their own units (``z = w_j * v``, with the
+    coordinates' weight already divided by ``coordinate_scale``), so a pixel of motion costs
+    the same in every frame pair. Returns the two weighted matrices (float64) and the (d,)
+    scales used (1 for fixed-scale columns).
     """
     attributes1 = np.asarray(attributes1, np.float64)
     attributes2 = np.asarray(attributes2, np.float64)
-    d = len(config.names)
+    d = len(config.column_names())
     for label, a in (("attributes1", attributes1), ("attributes2", attributes2)):
         if a.ndim != 2 or a.shape[1] != d:
             raise ValueError(f"{label} must have shape (N, {d}), got {a.shape}")
@@ -221,6 +289,9 @@ def normalise_pair(attributes1: np.ndarray, attributes2: np.ndarray,
     scale = 1.4826 * np.median(np.abs(both - centre), axis=0)
     std = both.std(axis=0)
     scale = np.where(scale > 1e-12, scale, np.where(std > 1e-12, std, 1.0))
+    fixed = config.fixed_scale_columns()
+    centre = np.where(fixed, 0.0, centre)
+    scale = np.where(fixed, 1.0, scale)
     weights = config.weight_vector()
     return ((attributes1 - centre) / scale * weights, (attributes2 - centre) / scale * weights,
             scale)

@@ -78,6 +78,10 @@ class DacConfig:
         k in ``delta = k * (mean(D) - std(D))`` for the heuristic (paper: 1.1 to 1.2).
     seed : int
         Seeds the presentation order (a fresh permutation per half epoch).
+    stop_when_stalled : bool
+        Not in the paper: once delta is at its floor, an epoch that changes no state
+        variable ends the run (``stop_reason="stalled"``, not converged). The acceptance
+        decisions are then fixed; the remaining epochs would only nudge the weights.
     """
 
     alpha: tuple[float, float] = (0.3, 0.03)
@@ -90,6 +94,7 @@ class DacConfig:
     max_epochs: int = 10
     delta_factor: float = 1.15
     seed: int = 0
+    stop_when_stalled: bool = True
 
     def __post_init__(self):
         for name, allowed in (("schedule", _SCHEDULES), ("time_unit", _TIME_UNITS),
@@ -128,6 +133,10 @@ class DacResult:
     epochs : int
     converged : bool
         True when every non-occluded feature of both images is in a confirmed match.
+    stop_reason : str
+        "converged"; "stalled" (an epoch changed no state variable, so later epochs with
+        the floored schedules would not either: DAC stops early, not converged);
+        "max_epochs"; "empty" for empty inputs.
     delta : float
         Initial acceptance radius used (after the heuristic when ``delta=None``).
     """
@@ -140,6 +149,7 @@ class DacResult:
     distances: np.ndarray
     epochs: int
     converged: bool
+    stop_reason: str
     delta: float
 
     @property
@@ -216,7 +226,7 @@ def delta_heuristic(attr1: np.ndarray, attr2: np.ndarray, factor: float = 1.15, 
     return float(factor * d_min) if d_min > 0 else 1.0
 
 
-@njit(cache=True, fastmath=False)
+@njit(cache=True, fastmath=True)
 def _learn(weights, lattice, active, winner, x, alpha, rho, on_weights, displacement,
            scratch):  # pragma: no cover
     """Update the winner and its Gaussian neighbourhood towards input x (eq. 1-2)."""
@@ -248,7 +258,7 @@ def _learn(weights, lattice, active, winner, x, alpha, rho, on_weights, displace
                 weights[m, k] += gain * (x[k] - weights[m, k])
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=True)
 def _half_epoch(order, inputs, twin_inputs, map_weights, map_lattice, map_active,
                 twin_weights, twin_lattice, twin_active, state, t, epoch,
                 a0, a1, r0, r1, d0, d1, inverse, per_presentation, on_weights,
@@ -349,7 +359,7 @@ def match(pos1, attr1, pos2, attr2, *, config: DacConfig | None = None, **overri
         delta = (value, value)
     empty = DacResult(np.zeros((0, 2), np.int64), np.ones(n1, bool), np.ones(n2, bool),
                       np.full(n1, -1, np.int64), np.full(n2, -1, np.int64), np.zeros(0),
-                      0, True, float(delta[0]))
+                      0, True, "empty", float(delta[0]))
     if n1 == 0 or n2 == 0:
         return empty
 
@@ -365,9 +375,11 @@ def match(pos1, attr1, pos2, attr2, *, config: DacConfig | None = None, **overri
     r0, r1 = config.rho
     d0, d1 = delta
     t = 0
-    converged = False
+    stop_reason = "max_epochs"
     epoch = 0
+    floors_reached_at = _floor_epoch(config, delta)
     for epoch in range(1, int(config.max_epochs) + 1):
+        before = (state1.copy(), state2.copy())
         # NN21 half epoch: image 1's training set into NN21 (neurons = image 2), coupled NN12.
         order = rng.permutation(np.flatnonzero(~occluded1))
         t = _half_epoch(order, attr1, attr2, w21, pos2, ~occluded2, w12, pos1, ~occluded1,
@@ -381,9 +393,23 @@ def match(pos1, attr1, pos2, attr2, *, config: DacConfig | None = None, **overri
         state1[occluded1] = -1
         state2[occluded2] = -1
         if _all_confirmed(state1, state2, occluded1, occluded2):
-            converged = True
+            stop_reason = "converged"
             break
-    return _result(attr1, attr2, state1, state2, occluded1, occluded2, epoch, converged, d0)
+        if epoch >= floors_reached_at and np.array_equal(before[0], state1) \
+                and np.array_equal(before[1], state2):
+            stop_reason = "stalled"
+            break
+    return _result(attr1, attr2, state1, state2, occluded1, occluded2, epoch, stop_reason, d0)
+
+
+def _floor_epoch(config: DacConfig, delta) -> float:
+    """First epoch from which delta stays at its floor (inf if stalling is not checked, or if
+    t counts presentations)."""
+    if not config.stop_when_stalled or config.time_unit != "epoch":
+        return np.inf
+    if config.schedule == "constant":
+        return 1
+    return np.ceil(delta[0] / delta[1]) if delta[1] < delta[0] else 1
 
 
 def _all_confirmed(state1, state2, occluded1, occluded2) -> bool:
@@ -397,11 +423,12 @@ def _all_confirmed(state1, state2, occluded1, occluded2) -> bool:
     return bool(ok1 and ok2)
 
 
-def _result(attr1, attr2, state1, state2, occluded1, occluded2, epochs, converged, delta):
+def _result(attr1, attr2, state1, state2, occluded1, occluded2, epochs, stop_reason, delta):
     i = np.flatnonzero(state1 >= 0)
     j = state1[i]
     mutual = (state2[j] == i) & ~occluded2[j]
     pairs = np.stack([i[mutual], j[mutual]], axis=1).astype(np.int64)
     distances = np.linalg.norm(attr1[pairs[:, 0]] - attr2[pairs[:, 1]], axis=1)
     return DacResult(pairs, occluded1.copy(), occluded2.copy(), state1.copy(), state2.copy(),
-                     distances, int(epochs), bool(converged), float(delta))
+                     distances, int(epochs), stop_reason == "converged", stop_reason,
+                     float(delta))

@@ -5,7 +5,12 @@ import numpy as np
 import pytest
 
 from dac_ros import susan
-from dac_ros.attributes import ATTRIBUTE_NAMES, AttributeConfig, compute_attributes, normalise_pair
+from dac_ros.attributes import (
+    PAPER_ATTRIBUTES,
+    AttributeConfig,
+    compute_attributes,
+    normalise_pair,
+)
 
 
 def at(points):
@@ -87,7 +92,7 @@ def test_shifted_image_gives_the_same_attributes_at_shifted_points():
     inside = np.all((found.xy > 15) & (found.xy < 185), axis=1)
     a = compute_attributes(gray, found)[inside]
     b = compute_attributes(shifted, moved)[inside]
-    names = list(ATTRIBUTE_NAMES)
+    names = list(PAPER_ATTRIBUTES)
     photometric = [names.index(n) for n in names if n not in ("x", "y")]
     np.testing.assert_allclose(b[:, photometric], a[:, photometric], rtol=1e-9, atol=1e-9)
     np.testing.assert_allclose(b[:, names.index("x")], a[:, names.index("x")] - 7)
@@ -98,7 +103,7 @@ def test_selection_by_name_and_weights():
     gray = np.arange(100, dtype=np.uint8).reshape(10, 10)
     values = compute_attributes(gray, at([[3, 4], [5, 6]]), config)
     np.testing.assert_array_equal(values, [[43, 3], [65, 5]])
-    np.testing.assert_array_equal(config.weight_vector(), [2.0, 0.1])
+    np.testing.assert_array_equal(config.weight_vector(), [2.0, 0.1 / 50])
     with pytest.raises(ValueError, match="unknown attribute names"):
         AttributeConfig(names=("intensity", "colour"))
     with pytest.raises(ValueError, match="not selected"):
@@ -121,8 +126,32 @@ def test_normalise_pair_uses_shared_robust_statistics():
 
 def test_empty_features_and_bad_input():
     gray = np.zeros((20, 20), np.uint8)
-    assert compute_attributes(gray, susan.SusanFeatures.empty()).shape == (0, len(ATTRIBUTE_NAMES))
+    assert compute_attributes(gray, susan.SusanFeatures.empty()).shape == (0, len(PAPER_ATTRIBUTES))
     with pytest.raises(ValueError, match="uint8"):
         compute_attributes(gray.astype(float), at([[1, 1]]))
     with pytest.raises(ValueError, match="shape"):
         normalise_pair(np.zeros((2, 3)), np.zeros((2, 3)))
+
+
+def test_patch_family_is_unit_length_and_brightness_invariant():
+    from skimage.data import camera
+
+    config = AttributeConfig(names=("patch",), patch_radius=6, patch_step=3)
+    assert config.patch_columns == 25 and config.column_names()[-1] == "patch[24]"
+    gray = camera()[100:200, 100:200]
+    points = at([[30, 30], [60, 45]])
+    patch = compute_attributes(gray, points, config)
+    assert patch.shape == (2, 25)
+    np.testing.assert_allclose(np.linalg.norm(patch, axis=1), 1.0)
+    np.testing.assert_allclose(patch.sum(axis=1), 0.0, atol=1e-9)
+    brighter = (gray.astype(float) * 0.8 + 30).astype(np.uint8)
+    np.testing.assert_allclose(compute_attributes(brighter, points, config), patch, atol=0.02)
+
+
+def test_coordinates_and_patch_keep_their_units_in_normalise_pair():
+    config = AttributeConfig(names=("intensity", "x"), coordinate_weight=1.0, coordinate_scale=50)
+    z1, z2, scale = normalise_pair(np.array([[10.0, 100.0], [20.0, 0.0]]),
+                                   np.array([[30.0, 150.0]]), config)
+    np.testing.assert_allclose(z1[:, 1], [2.0, 0.0])  # 100 px / 50 px per unit
+    np.testing.assert_allclose(z2[:, 1], [3.0])
+    assert scale[1] == 1.0

@@ -1,0 +1,75 @@
+# Defaults of dac_node (and of dac_match / dac_bag, which read the same file).
+# Use: ros2 run dac_ros dac_node --ros-args --params-file config/dac.yaml
+#  or: dac_node --ros-args --params-file config/dac.yaml -p susan.max_features:=300
+# Read-only settings (attributes.names, transport) can only be set at start-up.
+dac_node:
+  ros__parameters:
+    # Node: input transport (raw | compressed; compressed subscribes to <image>/compressed)
+    transport: raw
+    # Cap on the processing rate, Hz (0 = as fast as frames come; frames beyond are dropped)
+    max_rate: 0.0
+    # Warn when no image arrived for this long, s
+    no_image_warning: 5.0
+    # Period of the throttled statistics log line, s
+    stats_period: 10.0
+    # Seed of DAC's presentation order (runs repeat exactly)
+    seed: 0
+    susan:
+      # SUSAN brightness difference threshold t, grey levels
+      brightness_threshold: 20.0
+      # SUSAN geometric threshold g in 1/100 mask pixels; 0 = reference default (1850 corners, 2650 edges)
+      geometric_threshold: 0.0
+      # Feature kind: full (corners with false-positive tests), quick (corners, no tests), edges (edgels)
+      mode: full
+      # Corner non-maximum suppression window (5 or 7)
+      nms_size: 7
+      # Strongest features kept per frame
+      max_features: 500
+      # Minimum spacing between kept features, px (0 = off)
+      min_distance: 0.0
+    attributes:
+      # Attribute columns, from: intensity, edgeness, cornerness_pos, cornerness_neg, usan_area, usan_cx, usan_cy, moravec, laplacian3, laplacian5, i_nn, i_tt, x, y, patch (the paper's list is all but patch)
+      names: [patch, x, y]
+      # Weight of the x, y columns (in units of coordinate_scale)
+      coordinate_weight: 1.0
+      # Pixels per unit of the x, y columns
+      coordinate_scale: 50.0
+      # Gaussian smoothing before derivatives, px
+      sigma: 1.0
+      # Half size of the patch attribute family, px
+      patch_radius: 6
+      # Sampling step of the patch attribute family, px
+      patch_step: 3
+    dac:
+      # Learning rate alpha at t = 1
+      alpha_initial: 0.05
+      # Learning-rate floor
+      alpha_final: 0.01
+      # Gaussian neighbourhood radius rho at t = 1, px
+      rho_initial: 30.0
+      # Neighbourhood radius floor, px
+      rho_final: 3.0
+      # Winner acceptance radius delta at t = 1, attribute units; 0 = the paper's heuristic (constant)
+      delta_initial: 0.5
+      # Acceptance radius floor; 0 = same as delta_initial
+      delta_final: 0.35
+      # k of the delta heuristic k * (mean(D) - std(D))
+      delta_factor: 1.15
+      # Schedule of alpha, rho, delta: inverse (v0 / t, floored) or constant
+      schedule: inverse
+      # What t counts: epoch or presentation
+      time_unit: epoch
+      # Distance in the Gaussian kernel: lattice (positions) or weights
+      neighbourhood: lattice
+      # Neighbour update: kohonen (x - w_i) or displacement (x - w_winner)
+      update: displacement
+      # Epoch limit; reached without agreement means not converged
+      max_epochs: 10
+      # Stop once delta is at its floor and an epoch changed no state (not in the paper)
+      stop_when_stalled: true
+    pipeline:
+      # Reset the matcher when consecutive stamps are further apart than this, s (0 = never)
+      max_time_gap: 5.0
+    image:
+      # Significant bits of 16-bit images (0 = from each frame's maximum)
+      bit_depth: 0

@@ -1,0 +1,181 @@
+"""Every setting of the pipeline, in one table shared by the node, the CLI and the bag tools.
+
+Each :class:`Setting` has a flat dotted name (``susan.brightness_threshold``), a default, a
+description, a range and whether it can change while running. The node declares them as ROS
+parameters from this table; ``dac_match``/``dac_bag`` read the same names from the YAML file
+(``config/dac.yaml``, in ``dac_node: ros__parameters:`` form). :func:`pipeline_config` turns a
+flat ``{name: value}`` mapping into the frozen config objects the core uses, raising
+``ValueError`` naming the setting for anything invalid.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Mapping
+
+from .attributes import ATTRIBUTE_NAMES, AttributeConfig
+
+#: The attribute set the benchmarks found best on consecutive frames (see README); the
+#: paper's own list is ``attributes.PAPER_ATTRIBUTES``.
+DEFAULT_ATTRIBUTES = ("patch", "x", "y")
+from .dac import DacConfig
+
+__all__ = ["SETTINGS", "PipelineConfig", "Setting", "load_yaml_settings", "pipeline_config"]
+
+
+@dataclass(frozen=True)
+class Setting:
+    name: str
+    default: Any
+    description: str
+    low: float | None = None
+    high: float | None = None
+    choices: tuple[str, ...] | None = None
+    read_only: bool = False
+
+
+SETTINGS: tuple[Setting, ...] = (
+    # SUSAN (Smith & Brady 1997)
+    Setting("susan.brightness_threshold", 20.0, "SUSAN brightness difference threshold t, grey levels", 1.0, 255.0),
+    Setting("susan.geometric_threshold", 0.0, "SUSAN geometric threshold g in 1/100 mask pixels; 0 = reference default (1850 corners, 2650 edges)", 0.0, 3700.0),
+    Setting("susan.mode", "full", "Feature kind: full (corners with false-positive tests), quick (corners, no tests), edges (edgels)", choices=("full", "quick", "edges")),
+    Setting("susan.nms_size", 7, "Corner non-maximum suppression window (5 or 7)", 5, 7),
+    Setting("susan.max_features", 500, "Strongest features kept per frame", 1, 20000),
+    Setting("susan.min_distance", 0.0, "Minimum spacing between kept features, px (0 = off)", 0.0, 100.0),
+    # Attributes (DAC paper sec. 2)
+    Setting("attributes.names", list(DEFAULT_ATTRIBUTES), "Attribute columns, from: " + ", ".join(ATTRIBUTE_NAMES) + " (the paper's list is all but patch)", read_only=True),
+    Setting("attributes.coordinate_weight", 1.0, "Weight of the x, y columns (in units of coordinate_scale)", 0.0, 100.0),
+    Setting("attributes.coordinate_scale", 50.0, "Pixels per unit of the x, y columns", 1.0, 10000.0),
+    Setting("attributes.sigma", 1.0, "Gaussian smoothing before derivatives, px", 0.0, 5.0),
+    Setting("attributes.patch_radius", 6, "Half size of the patch attribute family, px", 1, 32),
+    Setting("attributes.patch_step", 3, "Sampling step of the patch attribute family, px", 1, 32),
+    # DAC (Cirrincione & Cirrincione 2007)
+    Setting("dac.alpha_initial", 0.05, "Learning rate alpha at t = 1", 1e-4, 1.0),
+    Setting("dac.alpha_final", 0.01, "Learning-rate floor", 1e-4, 1.0),
+    Setting("dac.rho_initial", 30.0, "Gaussian neighbourhood radius rho at t = 1, px", 0.1, 10000.0),
+    Setting("dac.rho_final", 3.0, "Neighbourhood radius floor, px", 0.1, 10000.0),
+    Setting("dac.delta_initial", 0.5, "Winner acceptance radius delta at t = 1, attribute units; 0 = the paper's heuristic (constant)", 0.0, 1e6),
+    Setting("dac.delta_final", 0.35, "Acceptance radius floor; 0 = same as delta_initial", 0.0, 1e6),
+    Setting("dac.delta_factor", 1.15, "k of the delta heuristic k * (mean(D) - std(D))", 0.1, 10.0),
+    Setting("dac.schedule", "inverse", "Schedule of alpha, rho, delta: inverse (v0 / t, floored) or constant", choices=("inverse", "constant")),
+    Setting("dac.time_unit", "epoch", "What t counts: epoch or presentation", choices=("epoch", "presentation")),
+    Setting("dac.neighbourhood", "lattice", "Distance in the Gaussian kernel: lattice (positions) or weights", choices=("lattice", "weights")),
+    Setting("dac.update", "displacement", "Neighbour update: kohonen (x - w_i) or displacement (x - w_winner)", choices=("kohonen", "displacement")),
+    Setting("dac.max_epochs", 10, "Epoch limit; reached without agreement means not converged", 1, 1000),
+    Setting("dac.stop_when_stalled", True, "Stop once delta is at its floor and an epoch changed no state (not in the paper)"),
+    Setting("seed", 0, "Seed of DAC's presentation order (runs repeat exactly)", 0, 2**31 - 1),
+    # Frame handling
+    Setting("pipeline.max_time_gap", 5.0, "Reset the matcher when consecutive stamps are further apart than this, s (0 = never)", 0.0, 3600.0),
+    Setting("image.bit_depth", 0, "Significant bits of 16-bit images (0 = from each frame's maximum)", 0, 16),
+)
+SETTINGS_BY_NAME = {s.name: s for s in SETTINGS}
+
+
+@dataclass(frozen=True)
+class PipelineConfig:
+    """Everything the frame-to-frame matcher needs, validated."""
+
+    susan: dict
+    attributes: AttributeConfig
+    dac: DacConfig
+    max_time_gap: float = 5.0
+    bit_depth: int | None = None
+
+
+def _check(setting: Setting, value):
+    if setting.choices is not None:
+        if value not in setting.choices:
+            raise ValueError(f"{setting.name}={value!r} is not one of {list(setting.choices)}")
+        return value
+    if isinstance(setting.default, bool):
+        if not isinstance(value, bool):
+            raise ValueError(f"{setting.name} must be true or false, got {value!r}")
+        return value
+    if isinstance(setting.default, list):
+        if not isinstance(value, (list, tuple)) or not all(isinstance(v, str) for v in value):
+            raise ValueError(f"{setting.name} must be a list of names, got {value!r}")
+        return list(value)
+    if not isinstance(value, (int, float)) or isinstance(value, bool):
+        raise ValueError(f"{setting.name} must be a number, got {value!r}")
+    if isinstance(setting.default, int) and int(value) != value:
+        raise ValueError(f"{setting.name} must be an integer, got {value!r}")
+    if (setting.low is not None and value < setting.low) or (setting.high is not None and value > setting.high):
+        raise ValueError(f"{setting.name}={value!r} is outside [{setting.low}, {setting.high}]")
+    return type(setting.default)(value)
+
+
+def pipeline_config(values: Mapping[str, Any] | None = None) -> PipelineConfig:
+    """Build a :class:`PipelineConfig` from flat settings (missing ones take their defaults).
+
+    Raises ``ValueError`` naming the setting for unknown names, wrong types, values outside
+    their range, and combinations that do not fit (e.g. ``nms_size`` 6).
+    """
+    values = dict(values or {})
+    unknown = sorted(set(values) - set(SETTINGS_BY_NAME))
+    if unknown:
+        raise ValueError(f"unknown settings {unknown}")
+    v = {s.name: _check(s, values[s.name]) if s.name in values else s.default for s in SETTINGS}
+    if v["susan.nms_size"] not in (5, 7):
+        raise ValueError(f"susan.nms_size must be 5 or 7, got {v['susan.nms_size']!r}")
+    susan = dict(t=v["susan.brightness_threshold"], mode=v["susan.mode"],
+                 nms=v["susan.nms_size"], max_features=v["susan.max_features"],
+                 min_distance=v["susan.min_distance"],
+                 g=v["susan.geometric_threshold"] or None)
+    try:
+        attributes = AttributeConfig(names=tuple(v["attributes.names"]),
+                                     coordinate_weight=v["attributes.coordinate_weight"],
+                                     coordinate_scale=v["attributes.coordinate_scale"],
+                                     sigma=v["attributes.sigma"],
+                                     patch_radius=v["attributes.patch_radius"],
+                                     patch_step=v["attributes.patch_step"])
+    except ValueError as error:
+        raise ValueError(f"attributes: {error}") from None
+    delta = None
+    if v["dac.delta_initial"] > 0:
+        delta = (v["dac.delta_initial"], v["dac.delta_final"] or v["dac.delta_initial"])
+    try:
+        dac = DacConfig(alpha=(v["dac.alpha_initial"], v["dac.alpha_final"]),
+                        rho=(v["dac.rho_initial"], v["dac.rho_final"]), delta=delta,
+                        schedule=v["dac.schedule"], time_unit=v["dac.time_unit"],
+                        neighbourhood=v["dac.neighbourhood"], update=v["dac.update"],
+                        max_epochs=v["dac.max_epochs"], delta_factor=v["dac.delta_factor"],
+                        seed=v["seed"], stop_when_stalled=v["dac.stop_when_stalled"])
+    except ValueError as error:
+        raise ValueError(f"dac: {error}") from None
+    return PipelineConfig(susan=susan, attributes=attributes, dac=dac,
+                          max_time_gap=v["pipeline.max_time_gap"],
+                          bit_depth=v["image.bit_depth"] or None)
+
+
+def _flatten(tree: Mapping, prefix: str = "") -> dict:
+    flat = {}
+    for key, value in tree.items():
+        name = f"{prefix}{key}"
+        if isinstance(value, Mapping):
+            flat.update(_flatten(value, name + "."))
+        else:
+            flat[name] = value
+    return flat
+
+
+def load_yaml_settings(path: str | Path, node_name: str = "dac_node") -> dict:
+    """Flat settings from a ROS 2 parameter file (``<node>: ros__parameters: ...``).
+
+    Also accepts the ``/**:`` wildcard section. Raises ``ValueError`` for a missing file,
+    YAML that does not parse, or a file without a ``ros__parameters`` section.
+    """
+    import yaml
+
+    path = Path(path)
+    try:
+        tree = yaml.safe_load(path.read_text())
+    except OSError as error:
+        raise ValueError(f"cannot read parameter file {path}: {error.strerror}") from None
+    except yaml.YAMLError as error:
+        raise ValueError(f"parameter file {path} is not valid YAML: {error}") from None
+    for section in (node_name, f"/{node_name}", "/**"):
+        if isinstance(tree, Mapping) and isinstance(tree.get(section), Mapping) \
+                and "ros__parameters" in tree[section]:
+            return _flatten(tree[section]["ros__parameters"] or {})
+    raise ValueError(f"parameter file {path} has no '{node_name}: ros__parameters:' section")

@@ -1,0 +1,155 @@
+"""Frame-to-frame matching: SUSAN + attributes + DAC on each pair of consecutive frames.
+
+:class:`FrameMatcher` keeps the previous frame's features and raw attribute vectors, so every
+frame is detected and described exactly once. For each new frame it returns a
+:class:`PairResult` (or ``None`` for the first frame after a reset). No ROS here: the node,
+the bag tool and the CLI all call this.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from . import susan
+from .attributes import compute_attributes, normalise_pair
+from .config import PipelineConfig, pipeline_config
+from .dac import DacResult, match
+
+__all__ = ["FrameMatcher", "PairResult"]
+
+
+@dataclass(frozen=True)
+class _Frame:
+    gray_shape: tuple[int, int]
+    features: susan.SusanFeatures
+    attributes: np.ndarray  # raw, (N, d)
+    stamp: float | None
+    sequence: int
+
+
+@dataclass(frozen=True)
+class PairResult:
+    """The matches between the previous and the current frame.
+
+    ``keypoints1``/``keypoints2`` are (N, 2) float32 pixel positions (x = column, y = row) of
+    the previous / current frame; ``dac`` holds matches (i into keypoints1, j into keypoints2),
+    both occlusion maps, state variables, distances, epochs and the converged flag.
+    ``timings_ms`` has ``detect``, ``attributes``, ``match`` and ``total`` for this pair
+    (detection and attributes of the current frame only: the previous frame's are reused).
+    """
+
+    keypoints1: np.ndarray
+    keypoints2: np.ndarray
+    dac: DacResult
+    stamp1: float | None
+    stamp2: float | None
+    sequence1: int
+    sequence2: int
+    image_size: tuple[int, int]  # (width, height)
+    reset_before: bool
+    timings_ms: dict = field(default_factory=dict)
+
+    @property
+    def matches(self) -> np.ndarray:
+        return self.dac.matches
+
+
+class FrameMatcher:
+    """Stateful matcher of consecutive gray frames.
+
+    Parameters
+    ----------
+    config : PipelineConfig, optional
+        Defaults from :data:`dac_ros.config.SETTINGS`.
+
+    The matcher resets (forgets the previous frame) on :meth:`reset`, when the frame size
+    changes, and when a frame's stamp goes backwards or jumps further than
+    ``config.max_time_gap`` seconds; :attr:`last_reset_reason` says why, and the next
+    result has ``reset_before=True``.
+    """
+
+    def __init__(self, config: PipelineConfig | None = None):
+        self.config = config or pipeline_config()
+        self._previous: _Frame | None = None
+        self._sequence = 0
+        self._reset_pending = False
+        self.last_reset_reason: str | None = None
+
+    def set_config(self, config: PipelineConfig) -> None:
+        """Use new settings from the next frame on; detection settings force a reset, since
+        features detected differently are not comparable."""
+        structural = (config.susan != self.config.susan
+                      or config.attributes != self.config.attributes)
+        self.config = config
+        if structural and self._previous is not None:
+            self.reset("detection settings changed")
+
+    def reset(self, reason: str = "requested") -> None:
+        self._previous = None
+        self._reset_pending = True
+        self.last_reset_reason = reason
+
+    @property
+    def has_previous(self) -> bool:
+        return self._previous is not None
+
+    def _reset_reason(self, gray_shape, stamp) -> str | None:
+        previous = self._previous
+        if previous is None:
+            return None
+        if gray_shape != previous.gray_shape:
+            return (f"frame size changed from {previous.gray_shape[1]}x{previous.gray_shape[0]}"
+                    f" to {gray_shape[1]}x{gray_shape[0]}")
+        if stamp is not None and previous.stamp is not None:
+            if stamp < previous.stamp:
+                return f"time went backwards by {previous.stamp - stamp:.3f} s"
+            gap = self.config.max_time_gap
+            if gap > 0 and stamp - previous.stamp > gap:
+                return f"time jumped forward by {stamp - previous.stamp:.3f} s (> {gap} s)"
+        return None
+
+    def process(self, gray: np.ndarray, stamp: float | None = None) -> PairResult | None:
+        """Detect, describe and match a frame against the previous one.
+
+        Parameters
+        ----------
+        gray : (H, W) uint8
+        stamp : float, optional
+            Capture time in seconds, for the time-jump checks and the result.
+
+        Returns
+        -------
+        PairResult, or None when there is no previous frame (first frame, after a reset).
+        """
+        start = time.perf_counter()
+        gray = np.asarray(gray)
+        if gray.ndim != 2 or gray.dtype != np.uint8:
+            raise ValueError(f"frame must be (H, W) uint8, got shape {gray.shape} dtype {gray.dtype}")
+        reason = self._reset_reason(gray.shape, stamp)
+        if reason is not None:
+            self.reset(reason)
+        features = susan.detect(gray, **self.config.susan)
+        detected = time.perf_counter()
+        attributes = compute_attributes(gray, features, self.config.attributes)
+        described = time.perf_counter()
+        current = _Frame(gray.shape, features, attributes, stamp, self._sequence)
+        self._sequence += 1
+        previous, self._previous = self._previous, current
+        if previous is None:
+            return None
+        z1, z2, _ = normalise_pair(previous.attributes, attributes, self.config.attributes)
+        result = match(previous.features.xy, z1, features.xy, z2, config=self.config.dac)
+        done = time.perf_counter()
+        reset_before, self._reset_pending = self._reset_pending, False
+        return PairResult(
+            keypoints1=previous.features.xy, keypoints2=features.xy, dac=result,
+            stamp1=previous.stamp, stamp2=stamp, sequence1=previous.sequence,
+            sequence2=current.sequence, image_size=(gray.shape[1], gray.shape[0]),
+            reset_before=reset_before,
+            timings_ms={"detect": 1e3 * (detected - start),
+                        "attributes": 1e3 * (described - detected),
+                        "match": 1e3 * (done - described), "total": 1e3 * (done - start)},
+        )

@@ -1,0 +1,108 @@
+"""A camera sequence with exact ground truth: a real image seen by a moving camera, with a
+textured patch moving across it so that occlusions are real.
+
+Frame t shows ``warpPerspective(source, H_t)``: ``H_t`` maps source pixels to frame-t pixels
+(small rotation, scale and translation per frame, like a hand-held 30 Hz camera). A rectangle
+of texture (cut from elsewhere in the source, mirrored) moves in frame coordinates with a
+constant velocity and is drawn over the background. For a feature at p in frame t:
+
+* on the occluder: its position in frame t+1 is ``p + velocity``;
+* on the background: ``H_{t+1} H_t^{-1} p``, unless that lands under the occluder or outside
+  the frame, in which case it has no counterpart (it is occluded in frame t+1).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+__all__ = ["SyntheticSequence", "make_sequence"]
+
+
+@dataclass(frozen=True)
+class SyntheticSequence:
+    frames: list  # (H, W) uint8 each
+    homographies: list  # 3x3: source -> frame t
+    boxes: list  # occluder (x0, y0, x1, y1) in frame t, pixels, x1/y1 exclusive
+    velocity: np.ndarray  # occluder motion per frame, px (dx, dy)
+
+    def expected(self, t: int, points: np.ndarray):
+        """Where points of frame t are in frame t+1: ``(positions (N, 2), visible (N,) bool)``."""
+        points = np.asarray(points, np.float64).reshape(-1, 2)
+        on_patch = _inside(points, self.boxes[t])
+        relative = self.homographies[t + 1] @ np.linalg.inv(self.homographies[t])
+        moved = cv2.perspectiveTransform(points[None], relative)[0] if len(points) else points
+        moved = np.where(on_patch[:, None], points + self.velocity, moved)
+        h, w = self.frames[t + 1].shape
+        inside = (moved[:, 0] >= 0) & (moved[:, 0] <= w - 1) & (moved[:, 1] >= 0) & (moved[:, 1] <= h - 1)
+        covered = _inside(moved, self.boxes[t + 1], margin=2) & ~on_patch
+        return moved, inside & ~covered
+
+    def correct(self, t: int, points1, points2, tolerance: float = 3.0) -> np.ndarray:
+        """Per match: is ``points2`` within ``tolerance`` px of where ``points1`` moved?"""
+        moved, visible = self.expected(t, points1)
+        error = np.linalg.norm(moved - np.asarray(points2, np.float64).reshape(-1, 2), axis=1)
+        return visible & (error <= tolerance)
+
+
+def _inside(points, box, margin=0.0):
+    x0, y0, x1, y1 = box
+    return ((points[:, 0] >= x0 - margin) & (points[:, 0] < x1 + margin)
+            & (points[:, 1] >= y0 - margin) & (points[:, 1] < y1 + margin))
+
+
+def make_sequence(source: np.ndarray, n_frames: int = 20, size=(640, 480), *, seed: int = 0,
+                  step_px: float = 4.0, rotation_deg: float = 0.5, scale_step: float = 0.003,
+                  occluder: bool = True, occluder_size=(140, 110),
+                  occluder_speed: float = 9.0, noise: float = 2.0) -> SyntheticSequence:
+    """Render ``n_frames`` (W, H) = ``size`` views of ``source`` (uint8 gray, any size).
+
+    Per frame the camera translates by about ``step_px`` px, rotates by up to
+    ``rotation_deg`` degrees and zooms by ``scale_step``; Gaussian sensor noise of ``noise``
+    grey levels is added (seeded).
+    """
+    if source.ndim != 2 or source.dtype != np.uint8:
+        raise ValueError("source must be an (H, W) uint8 image")
+    rng = np.random.default_rng(seed)
+    width, height = size
+    sh, sw = source.shape
+    # Start centred, with the frame covering the middle of the source.
+    base_scale = 0.8 * min(width / sw, height / sh) * 1.6
+    angle, scale = 0.0, base_scale
+    centre = np.array([sw / 2, sh / 2])
+    direction = rng.normal(size=2)
+    direction /= np.linalg.norm(direction)
+    homographies = []
+    for t in range(n_frames):
+        if t:
+            angle += rng.uniform(-rotation_deg, rotation_deg)
+            scale *= 1 + rng.uniform(-scale_step, scale_step)
+            direction = direction + 0.2 * rng.normal(size=2)
+            direction /= np.linalg.norm(direction)
+            centre = centre + direction * step_px / scale
+        affine = cv2.getRotationMatrix2D((float(centre[0]), float(centre[1])), angle, scale)
+        affine[:, 2] += np.array([width / 2, height / 2]) - centre
+        homographies.append(np.vstack([affine, [0, 0, 1]]))
+    patch_w, patch_h = occluder_size
+    texture = cv2.resize(np.ascontiguousarray(source[::-1, ::-1][: sh // 3, : sw // 3]),
+                         (patch_w, patch_h))
+    velocity = np.round([occluder_speed, 0.35 * occluder_speed])  # whole pixels: exact truth
+    start = np.array([40.0, height / 2 - patch_h / 2 - 60])
+    frames, boxes = [], []
+    for t, homography in enumerate(homographies):
+        frame = cv2.warpPerspective(source, homography, (width, height), flags=cv2.INTER_LINEAR,
+                                    borderMode=cv2.BORDER_REFLECT_101)
+        box = (0, 0, 0, 0)
+        if occluder:
+            x0, y0 = np.round(start + t * velocity).astype(int)
+            box = (x0, y0, x0 + patch_w, y0 + patch_h)
+            fx0, fy0, fx1, fy1 = max(x0, 0), max(y0, 0), min(x0 + patch_w, width), min(y0 + patch_h, height)
+            if fx1 > fx0 and fy1 > fy0:
+                frame[fy0:fy1, fx0:fx1] = texture[fy0 - y0:fy1 - y0, fx0 - x0:fx1 - x0]
+        if noise > 0:
+            frame = np.clip(frame + rng.normal(0, noise, frame.shape), 0, 255).astype(np.uint8)
+        frames.append(frame)
+        boxes.append(box)
+    return SyntheticSequence(frames, homographies, boxes, velocity)

@@ -1,0 +1,114 @@
+"""Frame-to-frame pipeline on a real image seen by a moving camera, resets, settings."""
+
+import cv2
+import numpy as np
+import pytest
+
+from dac_ros import pipeline as pipeline_module
+from dac_ros.config import SETTINGS, load_yaml_settings, pipeline_config
+from dac_ros.pipeline import FrameMatcher
+from dac_ros.synthetic_sequence import make_sequence
+
+
+@pytest.fixture(scope="module")
+def sequence():
+    from skimage.data import astronaut
+
+    return make_sequence(cv2.cvtColor(astronaut(), cv2.COLOR_RGB2GRAY), 5, seed=1)
+
+
+def test_consecutive_frames_match_with_known_motion(sequence):
+    matcher = FrameMatcher()
+    assert matcher.process(sequence.frames[0], 0.0) is None
+    for t in range(1, len(sequence.frames)):
+        result = matcher.process(sequence.frames[t], t / 30)
+        m = result.matches
+        correct = sequence.correct(t - 1, result.keypoints1[m[:, 0]], result.keypoints2[m[:, 1]])
+        # Measured on this sequence: precision 0.94-0.97, 220-260 correct of 500 features.
+        assert correct.mean() >= 0.9, (t, correct.mean())
+        assert correct.sum() >= 180
+        assert (result.sequence1, result.sequence2) == (t - 1, t)
+        assert result.stamp1 == pytest.approx((t - 1) / 30) and not result.reset_before
+        # features under the moving patch in the next frame must come out occluded
+        _, visible = sequence.expected(t - 1, result.keypoints1)
+        assert result.dac.occluded1[~visible].mean() >= 0.7
+
+
+def test_previous_frame_work_is_reused(sequence, monkeypatch):
+    calls = []
+    real_detect = pipeline_module.susan.detect
+    monkeypatch.setattr(pipeline_module.susan, "detect",
+                        lambda gray, **kw: calls.append(1) or real_detect(gray, **kw))
+    matcher = FrameMatcher()
+    for t, frame in enumerate(sequence.frames):
+        matcher.process(frame, t / 30)
+    assert len(calls) == len(sequence.frames)
+
+
+def test_resets_on_size_change_time_backwards_jump_and_request(sequence):
+    matcher = FrameMatcher()
+    frame = sequence.frames[0]
+    matcher.process(frame, 10.0)
+    assert matcher.process(frame[:, :600], 10.1) is None
+    assert "frame size changed from 640x480 to 600x480" in matcher.last_reset_reason
+    matcher.process(frame[:, :600], 10.2)  # pairs again
+    assert matcher.process(frame[:, :600], 9.0) is None
+    assert "time went backwards by 1.200 s" in matcher.last_reset_reason
+    assert matcher.process(frame[:, :600], 20.0) is None
+    assert "time jumped forward by 11.000 s" in matcher.last_reset_reason
+    result = matcher.process(frame[:, :600], 20.1)
+    assert result.reset_before
+    assert not matcher.process(frame[:, :600], 20.2).reset_before
+    matcher.reset()
+    assert not matcher.has_previous and matcher.process(frame, 20.3) is None
+
+
+def test_detection_settings_change_resets_but_matching_settings_do_not(sequence):
+    matcher = FrameMatcher()
+    matcher.process(sequence.frames[0], 0.0)
+    matcher.set_config(pipeline_config({"dac.max_epochs": 3}))
+    assert matcher.has_previous
+    matcher.set_config(pipeline_config({"susan.brightness_threshold": 25.0}))
+    assert not matcher.has_previous and matcher.last_reset_reason == "detection settings changed"
+
+
+def test_bad_frames_raise_value_error():
+    with pytest.raises(ValueError, match="frame must be"):
+        FrameMatcher().process(np.zeros((4, 4, 3), np.uint8))
+
+
+def test_blank_frames_give_empty_results():
+    matcher = FrameMatcher()
+    matcher.process(np.zeros((120, 160), np.uint8), 0.0)
+    result = matcher.process(np.zeros((120, 160), np.uint8), 0.1)
+    assert result.matches.shape == (0, 2) and result.keypoints1.shape == (0, 2)
+
+
+@pytest.mark.parametrize("values,match", [
+    ({"susan.brightness_threshold": 0.0}, r"susan.brightness_threshold=0.0 is outside \[1.0, 255.0\]"),
+    ({"susan.mode": "harris"}, "susan.mode='harris' is not one of"),
+    ({"susan.nms_size": 6}, "nms_size must be 5 or 7"),
+    ({"dac.max_epochs": 2.5}, "dac.max_epochs must be an integer"),
+    ({"dac.alpha_initial": "fast"}, "dac.alpha_initial must be a number"),
+    ({"attributes.names": ["colour"]}, "unknown attribute names"),
+    ({"no.such": 1}, r"unknown settings \['no.such'\]"),
+])
+def test_invalid_settings_name_the_setting(values, match):
+    with pytest.raises(ValueError, match=match):
+        pipeline_config(values)
+
+
+def test_installed_yaml_holds_every_default(tmp_path):
+    import sys
+    from pathlib import Path
+
+    path = Path(sys.prefix) / "share" / "dac_ros" / "config" / "dac.yaml"
+    flat = load_yaml_settings(path)
+    for setting in SETTINGS:
+        assert flat[setting.name] == setting.default, setting.name
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("other_node:\n  ros__parameters: {}\n")
+    with pytest.raises(ValueError, match="no 'dac_node: ros__parameters:' section"):
+        load_yaml_settings(bad)
+    with pytest.raises(ValueError, match="cannot read parameter file"):
+        load_yaml_settings(tmp_path / "missing.yaml")
