@@ -153,3 +153,16 @@ class FrameMatcher:
                         "attributes": 1e3 * (described - detected),
                         "match": 1e3 * (done - described), "total": 1e3 * (done - start)},
         )
+
+
+def warm_up(config: PipelineConfig | None = None) -> float:
+    """Run the pipeline once on a small textured pair so that the numba kernels are compiled
+    (or loaded from their cache) before the first real frame. Returns the seconds it took."""
+    start = time.perf_counter()
+    rng = np.random.default_rng(0)
+    texture = (rng.random((96, 128)) > 0.5).astype(np.uint8) * 200 + 20
+    texture = np.kron(texture[:24, :32], np.ones((4, 4), np.uint8))
+    matcher = FrameMatcher(config)
+    matcher.process(texture, 0.0)
+    matcher.process(np.roll(texture, 1, axis=1), 0.033)
+    return time.perf_counter() - start

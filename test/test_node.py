@@ -1,0 +1,231 @@
+"""dac_node in-process (private context) and as a separate process, over real DDS."""
+
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import cv2
+import numpy as np
+import pytest
+import rclpy
+from rcl_interfaces.srv import SetParameters
+from rclpy.parameter import Parameter
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import Image
+from std_srvs.srv import Trigger
+
+from dac_ros.image_codec import numpy_to_imgmsg
+from dac_ros.synthetic_sequence import make_sequence
+
+
+@pytest.fixture(scope="module")
+def sequence():
+    from skimage.data import astronaut
+
+    return make_sequence(cv2.cvtColor(astronaut(), cv2.COLOR_RGB2GRAY), 6, seed=2)
+
+
+class Harness:
+    """A publisher of frames and a collector of both outputs, in the test's context."""
+
+    def __init__(self, context, spin_until, image_topic="image"):
+        from dac_ros.msg import Correspondences, OcclusionMaps
+
+        self.node = rclpy.create_node("harness", context=context)
+        self.spin_until = spin_until
+        self.pub = self.node.create_publisher(Image, image_topic, QoSProfile(
+            depth=10, reliability=ReliabilityPolicy.RELIABLE))
+        self.correspondences, self.maps = [], []
+        self.node.create_subscription(Correspondences, "correspondences",
+                                      self.correspondences.append, 10)
+        self.node.create_subscription(OcclusionMaps, "occlusion_maps", self.maps.append, 10)
+
+    def frame_msg(self, gray, t, encoding="mono8"):
+        msg = numpy_to_imgmsg(gray, encoding)
+        msg.header.stamp.sec, msg.header.stamp.nanosec = 100 + t // 30, int((t % 30) * 1e9 / 30)
+        msg.header.frame_id = "camera"
+        return msg
+
+    def send(self, nodes, msg, expect_pairs, timeout=20, processed=None):
+        """Publish one frame and spin until the node has produced ``expect_pairs`` results in
+        total (and, for frames that give no pair, until ``processed()`` is true)."""
+        self.pub.publish(msg)
+        return self.spin_until(nodes, lambda: len(self.correspondences) >= expect_pairs
+                               and len(self.maps) >= expect_pairs
+                               and (processed is None or processed()), timeout=timeout)
+
+    def wait_connected(self, nodes, subscriber_count=1):
+        return self.spin_until(nodes, lambda: self.pub.get_subscription_count() >= subscriber_count
+                               and self.node.count_publishers("correspondences") >= 1, timeout=10)
+
+
+def check_messages(sequence, correspondences, maps, first_t=1):
+    from dac_ros.msg import OcclusionMaps
+
+    rates = []
+    for offset, (corr, occ) in enumerate(zip(correspondences, maps)):
+        t = first_t + offset
+        assert corr.header == occ.header and corr.header.frame_id == "camera"
+        assert (corr.current_sequence, corr.previous_sequence) == (occ.current_sequence, occ.previous_sequence)
+        assert corr.current_sequence == corr.previous_sequence + 1
+        assert (corr.image_width, corr.image_height) == (640, 480)
+        p1 = np.column_stack([corr.previous_x, corr.previous_y])
+        p2 = np.column_stack([corr.current_x, corr.current_y])
+        assert list(occ.previous_x) == list(corr.previous_x)
+        m = np.column_stack([corr.match_previous, corr.match_current]).astype(int)
+        assert len(np.unique(m[:, 0])) == len(m) == len(np.unique(m[:, 1]))
+        assert len(corr.match_distance) == len(m) and corr.epochs >= 1
+        state1, state2 = np.array(occ.previous_state), np.array(occ.current_state)
+        assert np.all(state1[m[:, 0]] == OcclusionMaps.MATCHED)
+        assert np.all(state2[m[:, 1]] == OcclusionMaps.MATCHED)
+        assert np.all(np.array(occ.previous_winner)[state1 == OcclusionMaps.OCCLUDED] == -1)
+        assert (state1 == OcclusionMaps.MATCHED).sum() == len(m)
+        correct = sequence.correct(t - 1, p1[m[:, 0]], p2[m[:, 1]])
+        rates.append(correct.mean())
+    return rates
+
+
+def make_node(context, namespace="", **overrides):
+    from dac_ros.node import DacNode
+
+    params = [Parameter(k, value=v) for k, v in overrides.items()]
+    return DacNode(context=context, parameter_overrides=params, namespace=namespace)
+
+
+def test_node_matches_a_moving_sequence_in_process(ros_context, spin_until, sequence):
+    node = make_node(ros_context, stats_period=0.0)
+    harness = Harness(ros_context, spin_until)
+    nodes = [node, harness.node]
+    try:
+        assert harness.wait_connected(nodes)
+        for t, frame in enumerate(sequence.frames):
+            assert harness.send(nodes, harness.frame_msg(frame, t), expect_pairs=t,
+                                processed=lambda: node.stats.processed > t)
+        rates = check_messages(sequence, harness.correspondences, harness.maps)
+        assert len(rates) == len(sequence.frames) - 1
+        assert min(rates) >= 0.9, rates  # measured 0.94-0.97
+        first = harness.correspondences[0]
+        assert (first.previous_stamp.sec, first.header.stamp.sec) == (100, 100)
+        assert node.stats.dropped == 0 and node.stats.rejected == 0
+    finally:
+        node.stop()
+        node.destroy_node()
+        harness.node.destroy_node()
+
+
+def test_bad_messages_are_skipped_and_the_node_keeps_answering(ros_context, spin_until, sequence):
+    node = make_node(ros_context, stats_period=0.0)
+    harness = Harness(ros_context, spin_until)
+    nodes = [node, harness.node]
+    try:
+        assert harness.wait_connected(nodes)
+        assert harness.send(nodes, harness.frame_msg(sequence.frames[0], 0), expect_pairs=0,
+                            processed=lambda: node.stats.processed == 1)
+        broken = harness.frame_msg(sequence.frames[1], 1)
+        broken.step = 100  # shorter than a row
+        harness.pub.publish(broken)
+        assert spin_until(nodes, lambda: node.stats.rejected == 1, timeout=10)
+        unknown = harness.frame_msg(sequence.frames[1], 1)
+        unknown.encoding = "hsv9"
+        harness.pub.publish(unknown)
+        assert spin_until(nodes, lambda: node.stats.rejected == 2, timeout=10)
+        assert harness.send(nodes, harness.frame_msg(sequence.frames[1], 1), expect_pairs=1)
+        assert check_messages(sequence, harness.correspondences, harness.maps)[0] >= 0.9
+    finally:
+        node.stop()
+        node.destroy_node()
+        harness.node.destroy_node()
+
+
+def call(node, harness, spin_until, client, request):
+    assert client.wait_for_service(timeout_sec=5)
+    future = client.call_async(request)
+    assert spin_until([node, harness.node], future.done, timeout=10)
+    return future.result()
+
+
+def test_parameters_are_validated_and_reset_service_works(ros_context, spin_until, sequence):
+    node = make_node(ros_context, stats_period=0.0)
+    harness = Harness(ros_context, spin_until)
+    try:
+        client = harness.node.create_client(SetParameters, "/dac_node/set_parameters")
+        set_params = SetParameters.Request()
+        set_params.parameters = [Parameter("susan.mode", value="harris").to_parameter_msg()]
+        refused = call(node, harness, spin_until, client, set_params).results[0]
+        assert not refused.successful and "susan.mode='harris' is not one of" in refused.reason
+        set_params.parameters = [Parameter("dac.max_epochs", value=5000).to_parameter_msg()]
+        assert not call(node, harness, spin_until, client, set_params).results[0].successful
+        set_params.parameters = [Parameter("attributes.names", value=["x", "y"]).to_parameter_msg()]
+        read_only = call(node, harness, spin_until, client, set_params).results[0]
+        assert not read_only.successful and "read-only" in read_only.reason
+        set_params.parameters = [Parameter("dac.max_epochs", value=4).to_parameter_msg()]
+        assert call(node, harness, spin_until, client, set_params).results[0].successful
+        assert node.get_parameter("dac.max_epochs").value == 4
+
+        nodes = [node, harness.node]
+        assert harness.wait_connected(nodes)
+        assert harness.send(nodes, harness.frame_msg(sequence.frames[0], 0), expect_pairs=0,
+                            processed=lambda: node.stats.processed == 1)
+        assert harness.send(nodes, harness.frame_msg(sequence.frames[1], 1), expect_pairs=1)
+        assert node.matcher.config.dac.max_epochs == 4  # applied at the next frame
+        reset = harness.node.create_client(Trigger, "/dac_node/reset")
+        assert call(node, harness, spin_until, reset, Trigger.Request()).success
+        harness.pub.publish(harness.frame_msg(sequence.frames[2], 2))  # first after reset
+        assert spin_until(nodes, lambda: node.stats.processed == 3, timeout=10)
+        assert harness.send(nodes, harness.frame_msg(sequence.frames[3], 3), expect_pairs=2)
+        assert harness.correspondences[-1].reset_before
+        assert not harness.correspondences[0].reset_before
+    finally:
+        node.stop()
+        node.destroy_node()
+        harness.node.destroy_node()
+
+
+def test_qos_override_makes_the_subscription_reliable(ros_context, spin_until):
+    from rclpy.qos import ReliabilityPolicy
+
+    node = make_node(ros_context, namespace="reliable", **{
+        "qos_overrides./reliable/image.subscription.reliability": "reliable",
+        "stats_period": 0.0})
+    try:
+        info = node.get_subscriptions_info_by_topic("/reliable/image")
+        assert info and info[0].qos_profile.reliability == ReliabilityPolicy.RELIABLE
+    finally:
+        node.stop()
+        node.destroy_node()
+    default = make_node(ros_context, namespace="default", stats_period=0.0)
+    try:
+        info = default.get_subscriptions_info_by_topic("/default/image")
+        assert [i.qos_profile.reliability for i in info] == [ReliabilityPolicy.BEST_EFFORT], \
+            [(i.node_namespace, i.qos_profile) for i in info]
+    finally:
+        default.stop()
+        default.destroy_node()
+
+
+@pytest.mark.multiprocess
+def test_dac_node_process_with_remapping_and_params_file(ros_context, spin_until, sequence, tmp_path):
+    params = os.path.join(sys.prefix, "share", "dac_ros", "config", "dac.yaml")
+    node_exe = os.path.join(os.path.dirname(sys.executable), "dac_node")
+    proc = subprocess.Popen(
+        [node_exe, "--ros-args", "--params-file", params, "-r", "image:=/cam/image_raw",
+         "-p", "stats_period:=0.0"],
+        cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    harness = Harness(ros_context, spin_until, image_topic="/cam/image_raw")
+    try:
+        assert harness.wait_connected([harness.node]), "dac_node did not come up"
+        for t, frame in enumerate(sequence.frames):
+            assert harness.send([harness.node], harness.frame_msg(frame, t), expect_pairs=t, timeout=30)
+            if t == 0:  # the first frame gives no message: leave the node time to take it
+                spin_until([harness.node], lambda: False, timeout=2.0)
+        rates = check_messages(sequence, harness.correspondences, harness.maps)
+        assert len(rates) == len(sequence.frames) - 1 and min(rates) >= 0.9, rates
+    finally:
+        proc.send_signal(signal.SIGINT)
+        output, _ = proc.communicate(timeout=20)
+        harness.node.destroy_node()
+    assert proc.returncode == 0, output
+    assert "listening on /cam/image_raw" in output
+    assert f"{len(sequence.frames) - 1} pairs, 0 dropped" in output
