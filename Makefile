@@ -12,7 +12,7 @@ PYTEST_ARGS ?=
 PACKAGE_SOURCES := setup.py CMakeLists.txt package.xml \
 	$(shell find dac_ros msg config scripts -type f -not -path '*/__pycache__/*' 2>/dev/null)
 
-.PHONY: test setup colcon-test clean
+.PHONY: test demo bench setup colcon-test clean
 
 setup: $(VENV)/.installed
 
@@ -28,6 +28,12 @@ $(VENV)/.installed: $(VENV)/.deps $(PACKAGE_SOURCES)
 
 test: $(VENV)/.installed
 	$(VENV)/bin/pytest $(PYTEST_ARGS)
+
+demo: $(VENV)/.installed
+	$(PY) demo/run_demo.py --out out/demo
+
+bench: $(VENV)/.installed
+	$(PY) bench/table1.py
 
 colcon-test: $(VENV)/.deps
 	$(VENV)/bin/pytest -m colcon $(PYTEST_ARGS)

@@ -112,7 +112,10 @@ setup(
     # Replaced by the full CMake install tree in InstallDataFromCMake; a non-empty list is
     # what makes setuptools run install_data at all.
     data_files=[("share/dac_ros", ["package.xml"])],
-    entry_points={"console_scripts": ["dac_node = dac_ros.node:main"]},
+    entry_points={"console_scripts": [
+        "dac_node = dac_ros.node:main",
+        "dac_match = dac_ros.match_cli:main",
+    ]},
     cmdclass={"build_py": BuildPyWithInterfaces, "install_data": InstallDataFromCMake},
     distclass=BinaryDistribution,
     zip_safe=False,
