@@ -115,6 +115,8 @@ setup(
     entry_points={"console_scripts": [
         "dac_node = dac_ros.node:main",
         "dac_match = dac_ros.match_cli:main",
+        "dac_bag = dac_ros.bag_cli:dac_bag_main",
+        "dac_play = dac_ros.bag_cli:dac_play_main",
     ]},
     cmdclass={"build_py": BuildPyWithInterfaces, "install_data": InstallDataFromCMake},
     distclass=BinaryDistribution,

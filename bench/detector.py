@@ -1,0 +1,122 @@
+"""SUSAN speed and repeatability against OpenCV's detectors, same process, same images.
+
+    .venv/bin/python bench/detector.py
+
+Speed: a real 640x480 gray image, one OpenCV thread; medians over repeated runs of SUSAN
+(full and quick, NMS, up to 500 features), cv2.goodFeaturesToTrack(img, 500, 0.01, 7) and FAST,
+plus the attribute vectors for 500 features. Repeatability: scikit-image's bundled images,
+each warped by known small homographies; a detection repeats if one lies within 1.5 px of its
+warped position (only points whose warped position is inside the image count).
+"""
+
+from __future__ import annotations
+
+import time
+
+import cv2
+import numpy as np
+
+from dac_ros import susan
+from dac_ros.attributes import PAPER_ATTRIBUTES, AttributeConfig, compute_attributes
+
+
+def median_ms(fn, repeat=31):
+    fn()
+    times = []
+    for _ in range(repeat):
+        start = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - start)
+    return 1000 * float(np.median(times))
+
+
+def test_images():
+    from skimage import data
+
+    images = {}
+    for name in ("camera", "astronaut", "coffee", "chelsea", "rocket", "brick", "grass", "gravel"):
+        image = getattr(data, name)()
+        if image.ndim == 3:
+            image = cv2.cvtColor(image[..., :3], cv2.COLOR_RGB2GRAY)
+        images[name] = cv2.resize(image, (640, 480), interpolation=cv2.INTER_AREA)
+    return images
+
+
+def detectors():
+    fast = cv2.FastFeatureDetector_create(threshold=20, nonmaxSuppression=True)
+
+    def strongest(keypoints, n=500):
+        keypoints = sorted(keypoints, key=lambda k: -k.response)[:n]
+        return np.array([k.pt for k in keypoints], np.float32).reshape(-1, 2)
+
+    return {
+        "SUSAN full": lambda g: susan.detect(g, max_features=500).xy,
+        "SUSAN quick": lambda g: susan.detect(g, mode="quick", max_features=500).xy,
+        "goodFeaturesToTrack": lambda g: cv2.goodFeaturesToTrack(g, 500, 0.01, 7).reshape(-1, 2),
+        "FAST (500 strongest)": lambda g: strongest(fast.detect(g)),
+    }
+
+
+def random_homography(rng, size):
+    w, h = size
+    angle = np.deg2rad(rng.uniform(-5, 5))
+    scale = rng.uniform(0.95, 1.05)
+    c, s = scale * np.cos(angle), scale * np.sin(angle)
+    tx, ty = rng.uniform(-15, 15, 2)
+    centre = np.array([[1, 0, w / 2], [0, 1, h / 2], [0, 0, 1]])
+    core = np.array([[c, -s, tx], [s, c, ty], [rng.uniform(-2e-5, 2e-5), rng.uniform(-2e-5, 2e-5), 1]])
+    return centre @ core @ np.linalg.inv(centre)
+
+
+def repeatability(detect, images, warps=3, seed=0):
+    rng = np.random.default_rng(seed)
+    rates = []
+    for gray in images.values():
+        h, w = gray.shape
+        base = detect(gray)
+        for _ in range(warps):
+            homography = random_homography(rng, (w, h))
+            warped = cv2.warpPerspective(gray, homography, (w, h), flags=cv2.INTER_LINEAR)
+            found = detect(warped)
+            moved = cv2.perspectiveTransform(base.reshape(1, -1, 2).astype(np.float64), homography)[0]
+            inside = (moved[:, 0] >= 8) & (moved[:, 0] < w - 8) & (moved[:, 1] >= 8) & (moved[:, 1] < h - 8)
+            if not inside.any() or len(found) == 0:
+                rates.append(0.0)
+                continue
+            d = np.linalg.norm(moved[inside][:, None] - found[None], axis=2).min(axis=1)
+            rates.append(float((d <= 1.5).mean()))
+    return 100 * np.mean(rates)
+
+
+def main():
+    cv2.setNumThreads(1)
+    images = test_images()
+    gray = images["camera"]
+    print("## SUSAN speed, 640x480 (camera), one thread\n")
+    gftt = median_ms(lambda: cv2.goodFeaturesToTrack(gray, 500, 0.01, 7))
+    fast = cv2.FastFeatureDetector_create(threshold=20)
+    rows = {
+        "cv2.goodFeaturesToTrack(500, 0.01, 7)": gftt,
+        "cv2.FAST(threshold 20)": median_ms(lambda: fast.detect(gray)),
+        "SUSAN full, NMS 7x7, 500 features": median_ms(lambda: susan.detect(gray, max_features=500)),
+        "SUSAN quick, 500 features": median_ms(lambda: susan.detect(gray, mode="quick", max_features=500)),
+        "SUSAN USAN area map only (OpenCV LUT)": median_ms(lambda: susan.usan_area(gray)),
+        "SUSAN edges, 500 edgels": median_ms(lambda: susan.detect(gray, mode="edges", max_features=500)),
+    }
+    features = susan.detect(gray, max_features=500)
+    rows["attributes, paper's 14, 500 features"] = median_ms(
+        lambda: compute_attributes(gray, features, AttributeConfig(names=PAPER_ATTRIBUTES)))
+    rows["attributes, patch + x, y, 500 features"] = median_ms(
+        lambda: compute_attributes(gray, features, AttributeConfig(names=("patch", "x", "y"), patch_step=3)))
+    print("| step | median ms | ratio to goodFeaturesToTrack |\n|---|---|---|")
+    for name, ms in rows.items():
+        print(f"| {name} | {ms:.2f} | {ms / gftt:.2f} |")
+    print(f"\n## Repeatability under small homographies (rotation <= 5 deg, scale 0.95-1.05, "
+          f"translation <= 15 px), {len(images)} images x 3 warps, 1.5 px\n")
+    print("| detector | repeatability % |\n|---|---|")
+    for name, detect in detectors().items():
+        print(f"| {name} | {repeatability(detect, images):.1f} |", flush=True)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,143 @@
+"""End-to-end speed of the node's work per frame, and latency/drops through DDS.
+
+    .venv/bin/python bench/node_speed.py [--seconds 8]
+
+1. In process, one thread, 640x480 mono8 frames of the moving-camera sequence: Image message
+   -> gray -> SUSAN + attributes + DAC -> Correspondences + OcclusionMaps, median per frame,
+   beside OpenCV ORB(500) + brute-force Hamming cross-check matching on the same frames.
+2. dac_node in its own process: frames published at 30 Hz and at 60 Hz for a few seconds;
+   latency = arrival of the Correspondences message - publication of its image (p50/p95),
+   and frames dropped by the node's keep-latest policy (from its shutdown summary).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import re
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+
+def sequence_frames(n=40):
+    from skimage.data import astronaut
+
+    from dac_ros.synthetic_sequence import make_sequence
+
+    return make_sequence(cv2.cvtColor(astronaut(), cv2.COLOR_RGB2GRAY), n, seed=4).frames
+
+
+def in_process(frames):
+    from builtin_interfaces.msg import Time
+
+    from dac_ros.image_codec import imgmsg_to_gray, numpy_to_imgmsg
+    from dac_ros.pipeline import FrameMatcher, warm_up
+    from dac_ros.ros_messages import pair_to_messages
+
+    cv2.setNumThreads(1)
+    messages = [numpy_to_imgmsg(f, "mono8") for f in frames]
+    warm_up()
+    matcher = FrameMatcher()
+    dac_ms, stages = [], []
+    previous = Time()
+    for msg in messages:
+        start = time.perf_counter()
+        result = matcher.process(imgmsg_to_gray(msg), None)
+        if result is not None:
+            pair_to_messages(result, msg.header, previous)
+            dac_ms.append(1000 * (time.perf_counter() - start))
+            stages.append(result.timings_ms)
+    orb = cv2.ORB_create(500)
+    bf = cv2.BFMatcher(cv2.NORM_HAMMING, crossCheck=True)
+    orb_ms = []
+    previous_desc = None
+    for msg in messages:
+        start = time.perf_counter()
+        gray = imgmsg_to_gray(msg)
+        _, desc = orb.detectAndCompute(gray, None)
+        if previous_desc is not None:
+            bf.match(previous_desc, desc)
+            orb_ms.append(1000 * (time.perf_counter() - start))
+        previous_desc = desc
+    return np.array(dac_ms), stages, np.array(orb_ms)
+
+
+def through_dds(frames, rate, seconds):
+    import rclpy
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from sensor_msgs.msg import Image
+
+    from dac_ros.image_codec import numpy_to_imgmsg
+    from dac_ros.msg import Correspondences
+
+    env = dict(os.environ, ROS_DOMAIN_ID=str(180 + int(rate) % 40), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+    os.environ.update(env)
+    node_exe = Path(sys.executable).with_name("dac_node")
+    proc = subprocess.Popen([str(node_exe), "--ros-args", "-p", "stats_period:=0.0"], env=env,
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    rclpy.init()
+    node = rclpy.create_node("bench_publisher")
+    pub = node.create_publisher(Image, "image", QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE))
+    sent, arrived = {}, {}
+    node.create_subscription(Correspondences, "correspondences",
+                             lambda m: arrived.setdefault(m.header.stamp.sec * 10**9 + m.header.stamp.nanosec,
+                                                          time.monotonic()), 10)
+    deadline = time.monotonic() + 30
+    while (pub.get_subscription_count() == 0 or node.count_publishers("correspondences") == 0) \
+            and time.monotonic() < deadline:
+        rclpy.spin_once(node, timeout_sec=0.05)
+    messages = [numpy_to_imgmsg(f, "mono8") for f in frames]
+    period = 1.0 / rate
+    start = time.monotonic()
+    k = 0
+    while time.monotonic() - start < seconds:
+        msg = messages[k % len(messages)]
+        stamp_ns = 10**9 + k * int(1e9 / rate)
+        msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(stamp_ns, 10**9)
+        sent[stamp_ns] = time.monotonic()
+        pub.publish(msg)
+        k += 1
+        next_tick = start + k * period
+        while time.monotonic() < next_tick:
+            rclpy.spin_once(node, timeout_sec=max(0.0, next_tick - time.monotonic()))
+    end = time.monotonic() + 2.0
+    while time.monotonic() < end:
+        rclpy.spin_once(node, timeout_sec=0.05)
+    node.destroy_node()
+    rclpy.shutdown()
+    proc.send_signal(signal.SIGINT)
+    output, _ = proc.communicate(timeout=20)
+    latencies = [1000 * (arrived[s] - sent[s]) for s in arrived if s in sent]
+    dropped = re.search(r"(\d+) dropped", output.split("summary:")[-1])
+    return k, len(arrived), np.array(latencies), int(dropped.group(1)) if dropped else None
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser()
+    parser.add_argument("--seconds", type=float, default=8.0)
+    args = parser.parse_args(argv)
+    frames = sequence_frames()
+    dac_ms, stages, orb_ms = in_process(frames)
+    print("## Per frame, in process, one thread (640x480 mono8, 500 features)\n")
+    print("| pipeline | median ms | p95 ms |\n|---|---|---|")
+    print(f"| dac_ros: Image -> SUSAN + attributes + DAC -> messages | {np.median(dac_ms):.1f} | {np.percentile(dac_ms, 95):.1f} |")
+    print(f"| OpenCV ORB(500) + BF Hamming cross-check | {np.median(orb_ms):.1f} | {np.percentile(orb_ms, 95):.1f} |")
+    print(f"\nratio dac_ros / ORB: {np.median(dac_ms) / np.median(orb_ms):.2f}")
+    for key in ("detect", "attributes", "match"):
+        print(f"- {key}: median {np.median([s[key] for s in stages]):.1f} ms")
+    print("\n## Through DDS, dac_node in its own process\n")
+    print("| input rate | frames sent | results | latency p50 ms | p95 ms | dropped by node |\n|---|---|---|---|---|---|")
+    for rate in (30.0, 60.0):
+        sent, received, latency, dropped = through_dds(frames, rate, args.seconds)
+        print(f"| {rate:.0f} Hz | {sent} | {received} | {np.percentile(latency, 50):.1f} | "
+              f"{np.percentile(latency, 95):.1f} | {dropped} |", flush=True)
+
+
+if __name__ == "__main__":
+    main()

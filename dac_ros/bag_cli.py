@@ -1,0 +1,68 @@
+"""Command lines ``dac_bag`` (offline processing) and ``dac_play`` (replay onto a topic)."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from .bag_tools import BagError, play_bag, process_bag
+
+
+def dac_bag_main(argv=None) -> int:
+    parser = argparse.ArgumentParser(prog="dac_bag", description=(
+        "Run SUSAN + DAC on every consecutive pair of an image topic of a bag and write the "
+        "correspondences and occlusion maps to a new rosbag2."))
+    parser.add_argument("input_bag", type=Path)
+    parser.add_argument("--topic", required=True, help="sensor_msgs/Image or CompressedImage topic")
+    parser.add_argument("--out", type=Path, required=True, help="output bag (folder)")
+    parser.add_argument("--params", type=Path, help="ROS 2 parameter file (config/dac.yaml form)")
+    parser.add_argument("--storage", choices=("sqlite3", "mcap"), default="sqlite3")
+    parser.add_argument("--debug-image", action="store_true", help="also write the overlays")
+    parser.add_argument("--force", action="store_true", help="replace an existing output")
+    args = parser.parse_args(argv)
+    from .match_cli import settings_from_file
+
+    try:
+        settings = settings_from_file(args.params)
+        summary = process_bag(args.input_bag, args.topic, args.out, settings=settings,
+                              storage=args.storage, debug_image=args.debug_image, force=args.force)
+    except (BagError, ValueError) as error:
+        print(f"dac_bag: error: {error}", file=sys.stderr)
+        return 2
+    print(summary.text())
+    return 130 if summary.partial else 0
+
+
+def dac_play_main(argv=None) -> int:
+    parser = argparse.ArgumentParser(prog="dac_play", description=(
+        "Publish an image topic of a bag with its recorded timing (like ros2 bag play)."))
+    parser.add_argument("input_bag", type=Path)
+    parser.add_argument("--topic", required=True)
+    parser.add_argument("--rate", type=float, default=1.0, help="speed factor (2 = twice as fast)")
+    parser.add_argument("--loop", action="store_true")
+    parser.add_argument("--start", type=float, default=0.0, help="skip this many seconds")
+    parser.add_argument("--clock", action="store_true", help="publish /clock for use_sim_time nodes")
+    parser.add_argument("--remap-to", help="publish on this topic instead of the recorded one")
+    parser.add_argument("--qos", choices=("reliable", "best_effort"), default="reliable")
+    parser.add_argument("--wait-for-subscriber", type=float, default=5.0, metavar="SECONDS",
+                        help="wait this long for a subscriber before playing (default 5)")
+    args, ros_args = parser.parse_known_args(argv)
+    import rclpy
+
+    rclpy.init(args=[sys.argv[0], *ros_args])
+    try:
+        count = play_bag(args.input_bag, args.topic, rate=args.rate, loop=args.loop,
+                         start=args.start, clock=args.clock, remap_to=args.remap_to,
+                         reliable=args.qos == "reliable",
+                         wait_for_subscriber=args.wait_for_subscriber)
+        print(f"dac_play: published {count} messages")
+    except BagError as error:
+        print(f"dac_play: error: {error}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        return 130
+    finally:
+        if rclpy.ok():
+            rclpy.shutdown()
+    return 0

@@ -1,0 +1,305 @@
+"""Offline bag processing (``dac_bag``) and replay (``dac_play``), built on ``rosbags``.
+
+``process_bag`` reads ``sensor_msgs/Image`` or ``CompressedImage`` records of one topic in
+timestamp order, runs the node's pipeline on every consecutive pair (no frame is dropped) and
+writes a rosbag2 (sqlite3 or MCAP) with ``/correspondences``, ``/occlusion_maps`` and
+optionally ``/dac_node/debug_image``, each record stamped with its source image's log time.
+The message definitions are registered in the output, so rosbags, ``ros2 bag`` and Foxglove
+can decode it. Nothing is lost: the input is only read; the output is written to
+``OUT.partial/<name of OUT>`` and moved to ``OUT`` when complete; an interrupted run closes
+the bag properly and leaves it inside ``OUT.partial/`` (it opens; the folder name and a
+``PARTIAL.txt`` say it is incomplete); undecodable records are skipped, counted and reported.
+"""
+
+from __future__ import annotations
+
+import shutil
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+IMAGE_TYPES = ("sensor_msgs/msg/Image", "sensor_msgs/msg/CompressedImage")
+OUTPUT_TOPICS = {
+    "correspondences": ("/correspondences", "dac_ros/msg/Correspondences"),
+    "occlusion_maps": ("/occlusion_maps", "dac_ros/msg/OcclusionMaps"),
+    "debug_image": ("/dac_node/debug_image", "sensor_msgs/msg/Image"),
+}
+
+
+class BagError(Exception):
+    """A user-facing problem with the bag or the arguments (exit code 2)."""
+
+
+@dataclass
+class BagSummary:
+    frames: int = 0
+    pairs: int = 0
+    matches: int = 0
+    occluded: int = 0
+    resets: int = 0
+    skipped: dict = field(default_factory=dict)  # reason -> count
+    seconds: float = 0.0
+    output: Path | None = None
+    partial: bool = False
+
+    def skip(self, reason: str) -> None:
+        self.skipped[reason] = self.skipped.get(reason, 0) + 1
+
+    def text(self) -> str:
+        skipped = ", ".join(f"{n} {reason}" for reason, n in self.skipped.items()) or "none"
+        rate = self.frames / self.seconds if self.seconds else 0.0
+        state = "PARTIAL (interrupted)" if self.partial else "complete"
+        return (f"{self.frames} frames, {self.pairs} pairs, {self.matches} matches, "
+                f"{self.occluded} occluded features, {self.resets} resets; skipped records: "
+                f"{skipped}; {self.seconds:.1f} s ({rate:.1f} frames/s); output {state}: {self.output}")
+
+
+def typestore_with_dac_messages():
+    """The ROS 2 Kilted typestore plus this package's message definitions (read from msg/)."""
+    from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+
+    store = get_typestore(Stores.ROS2_KILTED)
+    types = {}
+    for name in ("Correspondences", "OcclusionMaps"):
+        types.update(get_types_from_msg(message_definition(name), f"dac_ros/msg/{name}"))
+    store.register(types)
+    return store
+
+
+def message_definition(name: str) -> str:
+    """Text of ``msg/<name>.msg``: from the installed share/ (pip or colcon), else the source."""
+    candidates = [Path(sys.prefix) / "share" / "dac_ros" / "msg" / f"{name}.msg",
+                  Path(__file__).resolve().parents[1] / "msg" / f"{name}.msg"]
+    try:
+        from ament_index_python.packages import get_package_share_directory
+
+        candidates.insert(0, Path(get_package_share_directory("dac_ros")) / "msg" / f"{name}.msg")
+    except Exception:  # ament index absent or package not registered there
+        pass
+    for path in candidates:
+        if path.is_file():
+            return path.read_text()
+    raise BagError(f"cannot find the definition of dac_ros/msg/{name}")
+
+
+def open_image_topic(reader, topic: str):
+    """Connections of ``topic``; BagError listing the image topics when it is absent/wrong."""
+    images = sorted({c.topic for c in reader.connections if c.msgtype in IMAGE_TYPES})
+    connections = [c for c in reader.connections if c.topic == topic]
+    if not connections:
+        raise BagError(f"topic {topic!r} is not in the bag; image topics: "
+                       f"{', '.join(images) or 'none'}")
+    types = {c.msgtype for c in connections}
+    if not types <= set(IMAGE_TYPES):
+        raise BagError(f"topic {topic!r} has type {', '.join(sorted(types))}, expected "
+                       f"sensor_msgs/msg/Image or CompressedImage; image topics: "
+                       f"{', '.join(images) or 'none'}")
+    return connections
+
+
+def _to_rclpy_header(header):
+    from builtin_interfaces.msg import Time
+    from std_msgs.msg import Header
+
+    return Header(stamp=Time(sec=int(header.stamp.sec), nanosec=int(header.stamp.nanosec)),
+                  frame_id=str(header.frame_id))
+
+
+def _progress(done: int, total: int, started: float, stream=sys.stderr) -> None:
+    if not stream.isatty() or total == 0:
+        return
+    elapsed = time.monotonic() - started
+    rate = done / elapsed if elapsed > 0 else 0.0
+    eta = (total - done) / rate if rate > 0 else 0.0
+    width = 30
+    filled = int(width * done / total)
+    stream.write(f"\r[{'#' * filled}{'.' * (width - filled)}] {done}/{total} frames "
+                 f"{rate:.1f}/s ETA {eta:.0f} s ")
+    stream.flush()
+
+
+def process_bag(input_bag, topic: str, output_bag, *, settings: dict | None = None,
+                storage: str = "sqlite3", debug_image: bool = False, force: bool = False,
+                progress: bool = True, on_pair=None) -> BagSummary:
+    """Run the pipeline over every consecutive pair of ``topic`` in ``input_bag``.
+
+    ``settings`` are flat pipeline settings (see :mod:`dac_ros.config`). ``on_pair(result,
+    correspondences, maps)`` is called for each pair (tests use it). Raises ``BagError`` for a
+    missing bag, an unknown topic, a wrong type, or an existing output without ``force``.
+    """
+    from rclpy.serialization import serialize_message
+    from rosbags.highlevel import AnyReader
+    from rosbags.rosbag2 import StoragePlugin, Writer
+
+    from .config import pipeline_config
+    from .image_codec import compressed_to_gray, imgmsg_to_gray, numpy_to_imgmsg
+    from .overlay import draw_matches
+    from .pipeline import FrameMatcher
+    from .ros_messages import pair_to_messages
+
+    input_bag, output_bag = Path(input_bag), Path(output_bag)
+    if not input_bag.exists():
+        raise BagError(f"input bag {input_bag} does not exist")
+    if output_bag.exists() and not force:
+        raise BagError(f"output {output_bag} exists; use --force to replace it")
+    if storage not in ("sqlite3", "mcap"):
+        raise BagError(f"storage must be sqlite3 or mcap, got {storage!r}")
+    try:
+        config = pipeline_config(settings)
+    except ValueError as error:
+        raise BagError(str(error)) from None
+    partial_dir = output_bag.with_name(output_bag.name + ".partial")
+    if partial_dir.exists():
+        shutil.rmtree(partial_dir)
+    partial_dir.mkdir(parents=True)
+    partial = partial_dir / output_bag.name
+    summary = BagSummary(output=output_bag)
+    store = typestore_with_dac_messages()
+    matcher = FrameMatcher(config)
+    started = time.monotonic()
+    try:
+        reader_cm = AnyReader([input_bag], default_typestore=store)
+        reader_cm.open()
+    except Exception as error:
+        shutil.rmtree(partial_dir)
+        raise BagError(f"cannot open {input_bag} as a bag: {error}") from None
+    try:
+        try:
+            connections = open_image_topic(reader_cm, topic)
+        except BagError:
+            shutil.rmtree(partial_dir)
+            raise
+        total = sum(c.msgcount for c in connections)
+        plugin = StoragePlugin.MCAP if storage == "mcap" else StoragePlugin.SQLITE3
+        with Writer(partial, version=9, storage_plugin=plugin) as writer:
+            outputs = {key: writer.add_connection(name, msgtype, typestore=store)
+                       for key, (name, msgtype) in OUTPUT_TOPICS.items()
+                       if key != "debug_image" or debug_image}
+            previous_stamp = None
+            try:
+                for connection, timestamp, rawdata in reader_cm.messages(connections=connections):
+                    summary.frames += 1
+                    try:
+                        msg = reader_cm.deserialize(rawdata, connection.msgtype)
+                    except Exception as error:
+                        summary.skip(f"undecodable record ({type(error).__name__})")
+                        continue
+                    try:
+                        if connection.msgtype.endswith("CompressedImage"):
+                            gray = compressed_to_gray(msg, bit_depth=config.bit_depth)
+                        else:
+                            gray = imgmsg_to_gray(msg, bit_depth=config.bit_depth)
+                    except ValueError as error:
+                        summary.skip(f"bad image ({error})".split(";")[0][:120])
+                        continue
+                    stamp = msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
+                    had_previous = matcher.has_previous
+                    result = matcher.process(gray, stamp)
+                    header = _to_rclpy_header(msg.header)
+                    if result is None:
+                        summary.resets += int(had_previous)
+                        previous_stamp = header.stamp
+                        continue
+                    corr, maps = pair_to_messages(result, header, previous_stamp)
+                    previous_stamp = header.stamp
+                    writer.write(outputs["correspondences"], timestamp, serialize_message(corr))
+                    writer.write(outputs["occlusion_maps"], timestamp, serialize_message(maps))
+                    if debug_image:
+                        canvas = draw_matches(gray, result.keypoints1, result.keypoints2,
+                                              result.matches, result.dac.occluded1,
+                                              result.dac.occluded2)
+                        writer.write(outputs["debug_image"], timestamp,
+                                     serialize_message(numpy_to_imgmsg(canvas, "bgr8", header)))
+                    summary.pairs += 1
+                    summary.matches += len(result.matches)
+                    summary.occluded += int(result.dac.occluded1.sum())
+                    if on_pair is not None:
+                        on_pair(result, corr, maps)
+                    if progress:
+                        _progress(summary.frames, total, started)
+            except KeyboardInterrupt:
+                summary.partial = True
+    finally:
+        reader_cm.close()
+        summary.seconds = time.monotonic() - started
+        if progress and sys.stderr.isatty():
+            sys.stderr.write("\n")
+    if summary.partial:
+        summary.output = partial
+        (partial_dir / "PARTIAL.txt").write_text(
+            f"Interrupted after {summary.frames} input frames; the bag {partial.name}/ holds "
+            f"the {summary.pairs} pairs processed until then.\n")
+        return summary
+    if output_bag.exists():
+        shutil.rmtree(output_bag) if output_bag.is_dir() else output_bag.unlink()
+    partial.rename(output_bag)
+    partial_dir.rmdir()
+    return summary
+
+
+def play_bag(input_bag, topic: str, *, rate: float = 1.0, loop: bool = False, start: float = 0.0,
+             clock: bool = False, remap_to: str | None = None, reliable: bool = True,
+             context=None, max_loops: int | None = None, wait_for_subscriber: float = 5.0) -> int:
+    """Publish ``topic`` of ``input_bag`` with its recorded timing scaled by ``1 / rate``.
+
+    Records are published as their raw CDR bytes (no re-encoding), on ``remap_to`` or the
+    recorded name; ``clock`` also publishes ``/clock`` (rosgraph_msgs/Clock) with the log
+    time, for nodes with ``use_sim_time``. Playback starts once a subscriber is matched, or
+    after ``wait_for_subscriber`` seconds (so the first frames are not sent into the void).
+    Returns the number of messages published.
+    """
+    import rclpy
+    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+    from rosbags.highlevel import AnyReader
+    from rosgraph_msgs.msg import Clock
+    from sensor_msgs.msg import CompressedImage, Image
+
+    if not rate > 0:
+        raise BagError(f"--rate must be > 0, got {rate}")
+    input_bag = Path(input_bag)
+    if not input_bag.exists():
+        raise BagError(f"input bag {input_bag} does not exist")
+    store = typestore_with_dac_messages()
+    published = 0
+    with AnyReader([input_bag], default_typestore=store) as reader:
+        connections = open_image_topic(reader, topic)
+        msg_type = CompressedImage if connections[0].msgtype.endswith("CompressedImage") else Image
+        node = rclpy.create_node("dac_play", context=context)
+        qos = QoSProfile(depth=10, durability=DurabilityPolicy.VOLATILE,
+                         reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT)
+        publisher = node.create_publisher(msg_type, remap_to or topic, qos)
+        clock_pub = node.create_publisher(Clock, "/clock", 10) if clock else None
+        deadline = time.monotonic() + wait_for_subscriber
+        while publisher.get_subscription_count() == 0 and time.monotonic() < deadline:
+            time.sleep(0.05)
+        if publisher.get_subscription_count() == 0:
+            node.get_logger().warning(f"no subscriber on {publisher.topic_name} after "
+                                      f"{wait_for_subscriber:.0f} s; playing anyway")
+        first = next(iter(reader.messages(connections=connections)), (None, reader.start_time))[1]
+        start_ns = first + int(start * 1e9)
+        loops = 0
+        try:
+            while True:
+                wall_start = time.monotonic()
+                for _, timestamp, rawdata in reader.messages(connections=connections, start=start_ns):
+                    due = wall_start + (timestamp - start_ns) / 1e9 / rate
+                    while (delay := due - time.monotonic()) > 0:
+                        time.sleep(min(delay, 0.05))
+                    if clock_pub is not None:
+                        clock_msg = Clock()
+                        clock_msg.clock.sec, clock_msg.clock.nanosec = divmod(timestamp, 10**9)
+                        clock_pub.publish(clock_msg)
+                    publisher.publish(bytes(rawdata))
+                    published += 1
+                loops += 1
+                if not loop or (max_loops is not None and loops >= max_loops):
+                    break
+            # Reliable subscribers get the last records before the process goes away.
+            from rclpy.duration import Duration
+
+            publisher.wait_for_all_acked(Duration(seconds=5))
+            time.sleep(0.5)  # and best-effort ones, which send no acknowledgements
+        finally:
+            node.destroy_node()
+    return published

@@ -1,0 +1,204 @@
+"""dac_bag and dac_play on real rosbag2 files written into tmp_path (sqlite3 and MCAP)."""
+
+import os
+import subprocess
+import sys
+import time
+
+import cv2
+import numpy as np
+import pytest
+
+from dac_ros.bag_tools import BagError, process_bag, typestore_with_dac_messages
+from dac_ros.pipeline import FrameMatcher
+from dac_ros.ros_messages import pair_to_messages
+from dac_ros.synthetic_sequence import make_sequence
+
+BIN = os.path.dirname(sys.executable)
+TOPIC = "/camera/image_raw"
+
+
+@pytest.fixture(scope="module")
+def sequence():
+    from skimage.data import astronaut
+
+    return make_sequence(cv2.cvtColor(astronaut(), cv2.COLOR_RGB2GRAY), 6, seed=5)
+
+
+def write_bag(path, frames, *, storage="sqlite3", corrupt_index=None, period_ns=100_000_000,
+              extra_topic=True):
+    from rosbags.rosbag2 import StoragePlugin, Writer
+
+    store = typestore_with_dac_messages()
+    Image = store.types["sensor_msgs/msg/Image"]
+    Header = store.types["std_msgs/msg/Header"]
+    Time = store.types["builtin_interfaces/msg/Time"]
+    String = store.types["std_msgs/msg/String"]
+    plugin = StoragePlugin.MCAP if storage == "mcap" else StoragePlugin.SQLITE3
+    with Writer(path, version=9, storage_plugin=plugin) as writer:
+        images = writer.add_connection(TOPIC, Image.__msgtype__, typestore=store)
+        notes = writer.add_connection("/notes", String.__msgtype__, typestore=store) if extra_topic else None
+        for t, frame in enumerate(frames):
+            stamp = 5_000_000_000 + t * period_ns
+            header = Header(stamp=Time(sec=stamp // 10**9, nanosec=stamp % 10**9), frame_id="cam")
+            msg = Image(header=header, height=frame.shape[0], width=frame.shape[1],
+                        encoding="mono8", is_bigendian=0, step=frame.shape[1],
+                        data=np.ascontiguousarray(frame).reshape(-1))
+            raw = store.serialize_cdr(msg, Image.__msgtype__)
+            if t == corrupt_index:
+                raw = raw[:40]  # truncated record
+            writer.write(images, stamp, raw)
+            if notes is not None:
+                writer.write(notes, stamp, store.serialize_cdr(String(data=f"frame {t}"), String.__msgtype__))
+    return path
+
+
+def read_output(path):
+    from rosbags.highlevel import AnyReader
+
+    store = typestore_with_dac_messages()
+    out = {}
+    with AnyReader([path], default_typestore=store) as reader:
+        for connection, timestamp, raw in reader.messages():
+            out.setdefault(connection.topic, []).append((timestamp, reader.deserialize(raw, connection.msgtype)))
+    return out
+
+
+def direct_messages(frames, stamps):
+    from builtin_interfaces.msg import Time
+    from std_msgs.msg import Header
+
+    matcher, previous, out = FrameMatcher(), None, []
+    for frame, stamp in zip(frames, stamps):
+        header = Header(stamp=Time(sec=stamp // 10**9, nanosec=stamp % 10**9), frame_id="cam")
+        result = matcher.process(frame, stamp / 1e9)
+        if result is not None:
+            out.append(pair_to_messages(result, header, previous))
+        previous = header.stamp
+    return out
+
+
+FIELDS = ("previous_x", "previous_y", "current_x", "current_y", "match_previous",
+          "match_current", "match_distance", "epochs", "converged", "previous_sequence",
+          "current_sequence", "reset_before", "image_width", "image_height")
+MAP_FIELDS = ("previous_state", "current_state", "previous_winner", "current_winner")
+
+
+@pytest.mark.parametrize("storage", ["sqlite3", "mcap"])
+def test_dac_bag_output_equals_the_pipeline_run_directly(sequence, tmp_path, storage):
+    source = write_bag(tmp_path / "in", sequence.frames, storage=storage)
+    before = sorted((p.name, p.stat().st_size, p.stat().st_mtime_ns) for p in source.iterdir())
+    summary = process_bag(source, TOPIC, tmp_path / "out", storage=storage, debug_image=True,
+                          progress=False)
+    assert (summary.frames, summary.pairs, summary.skipped, summary.partial) == (6, 5, {}, False)
+    assert sorted((p.name, p.stat().st_size, p.stat().st_mtime_ns) for p in source.iterdir()) == before
+    out = read_output(tmp_path / "out")
+    assert set(out) == {"/correspondences", "/occlusion_maps", "/dac_node/debug_image"}
+    stamps = [5_000_000_000 + t * 100_000_000 for t in range(6)]
+    expected = direct_messages(sequence.frames, stamps)
+    assert len(out["/correspondences"]) == len(expected) == 5
+    for k, ((t_corr, corr), (t_maps, maps), (want_corr, want_maps)) in enumerate(
+            zip(out["/correspondences"], out["/occlusion_maps"], expected)):
+        assert t_corr == t_maps == stamps[k + 1]  # stamped with the source image's time
+        assert (corr.header.stamp.sec, corr.header.stamp.nanosec) == divmod(stamps[k + 1], 10**9)
+        assert corr.header.frame_id == "cam"
+        assert (corr.previous_stamp.sec, corr.previous_stamp.nanosec) == divmod(stamps[k], 10**9)
+        for name in FIELDS:
+            np.testing.assert_array_equal(np.asarray(getattr(corr, name)),
+                                          np.asarray(getattr(want_corr, name)), err_msg=name)
+        for name in MAP_FIELDS:
+            np.testing.assert_array_equal(np.asarray(getattr(maps, name)),
+                                          np.asarray(getattr(want_maps, name)), err_msg=name)
+    overlay = out["/dac_node/debug_image"][0][1]
+    assert (overlay.encoding, overlay.height, overlay.width) == ("bgr8", 480, 640)
+
+
+def test_corrupt_record_is_skipped_and_reported(sequence, tmp_path):
+    source = write_bag(tmp_path / "in", sequence.frames, corrupt_index=2)
+    summary = process_bag(source, TOPIC, tmp_path / "out", progress=False)
+    assert summary.frames == 6 and sum(summary.skipped.values()) == 1
+    assert "undecodable record" in next(iter(summary.skipped))
+    assert summary.pairs == 4  # frames 0-1, then 1-3 (2 is gone), 3-4, 4-5
+    assert "1 undecodable record" in summary.text()
+
+
+def test_interruption_leaves_a_marked_partial_bag_that_opens(sequence, tmp_path):
+    source = write_bag(tmp_path / "in", sequence.frames)
+    seen = []
+
+    def interrupt_after_two(result, corr, maps):
+        seen.append(corr)
+        if len(seen) == 2:
+            raise KeyboardInterrupt
+
+    summary = process_bag(source, TOPIC, tmp_path / "out", progress=False, on_pair=interrupt_after_two)
+    assert summary.partial and not (tmp_path / "out").exists()
+    assert summary.output == tmp_path / "out.partial" / "out"
+    assert "Interrupted" in (tmp_path / "out.partial" / "PARTIAL.txt").read_text()
+    out = read_output(summary.output)
+    assert len(out["/correspondences"]) == 2 and len(out["/occlusion_maps"]) == 2
+
+
+def test_errors_name_the_problem(sequence, tmp_path):
+    source = write_bag(tmp_path / "in", sequence.frames[:2])
+    with pytest.raises(BagError, match="does not exist"):
+        process_bag(tmp_path / "missing", TOPIC, tmp_path / "out")
+    with pytest.raises(BagError, match=r"topic '/cam' is not in the bag; image topics: /camera/image_raw"):
+        process_bag(source, "/cam", tmp_path / "out")
+    with pytest.raises(BagError, match="has type std_msgs/msg/String, expected"):
+        process_bag(source, "/notes", tmp_path / "out")
+    (tmp_path / "out").mkdir()
+    with pytest.raises(BagError, match="exists; use --force"):
+        process_bag(source, TOPIC, tmp_path / "out")
+    assert process_bag(source, TOPIC, tmp_path / "out", force=True, progress=False).pairs == 1
+    done = subprocess.run([os.path.join(BIN, "dac_bag"), str(source), "--topic", "/nope",
+                           "--out", str(tmp_path / "x")], capture_output=True, text=True, timeout=60)
+    assert done.returncode == 2 and "image topics: /camera/image_raw" in done.stderr
+    assert not (tmp_path / "x").exists() and not (tmp_path / "x.partial").exists()
+
+
+def test_dac_bag_command_line(sequence, tmp_path):
+    source = write_bag(tmp_path / "in", sequence.frames[:3], storage="mcap")
+    params = os.path.join(sys.prefix, "share", "dac_ros", "config", "dac.yaml")
+    done = subprocess.run([os.path.join(BIN, "dac_bag"), str(source), "--topic", TOPIC, "--out",
+                           str(tmp_path / "out"), "--params", params, "--storage", "mcap"],
+                          capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    assert "3 frames, 2 pairs" in done.stdout and "output complete" in done.stdout
+    assert len(read_output(tmp_path / "out")["/correspondences"]) == 2
+
+
+@pytest.mark.multiprocess
+def test_dac_play_drives_the_node_with_one_result_per_pair(ros_context, spin_until, sequence, tmp_path):
+    import rclpy
+    from rclpy.parameter import Parameter
+
+    from dac_ros.msg import Correspondences
+    from dac_ros.node import DacNode
+
+    frames = sequence.frames + sequence.frames[::-1][1:]  # 11 frames at 10 Hz
+    source = write_bag(tmp_path / "in", frames, period_ns=100_000_000, extra_topic=False)
+    node = DacNode(context=ros_context, parameter_overrides=[Parameter("stats_period", value=0.0)])
+    collector = rclpy.create_node("collector", context=ros_context)
+    received = []
+    collector.create_subscription(Correspondences, "correspondences", received.append, 50)
+    try:
+        assert spin_until([node, collector], lambda: collector.count_publishers("correspondences") > 0)
+        play = subprocess.Popen([os.path.join(BIN, "dac_play"), str(source), "--topic", TOPIC,
+                                 "--remap-to", "/image"], stdout=subprocess.PIPE,
+                                stderr=subprocess.STDOUT, text=True)
+        # dac_play starts publishing once it is up; wait for its result stream to end
+        deadline = time.monotonic() + 60
+        while play.poll() is None and time.monotonic() < deadline:
+            spin_until([node, collector], lambda: False, timeout=0.1)
+        output = play.communicate(timeout=10)[0]
+        assert play.returncode == 0, output
+        assert "published 11 messages" in output
+        spin_until([node, collector], lambda: len(received) >= 10, timeout=10)
+        assert (node.stats.received, node.stats.dropped) == (11, 0), [m.current_sequence for m in received]
+        assert len(received) == 10
+        assert [m.current_sequence for m in received] == list(range(1, 11))
+    finally:
+        node.stop()
+        node.destroy_node()
+        collector.destroy_node()
