@@ -29,7 +29,7 @@ dac_node:
       min_distance: 0.0
     attributes:
       # Attribute columns, from: intensity, edgeness, cornerness_pos, cornerness_neg, usan_area, usan_cx, usan_cy, moravec, laplacian3, laplacian5, i_nn, i_tt, x, y, patch (the paper's list is all but patch)
-      names: ["patch", "x", "y"]
+      names: ["x", "y", "patch"]
       # Weight of the x, y columns (in units of coordinate_scale)
       coordinate_weight: 1.0
       # Pixels per unit of the x, y columns

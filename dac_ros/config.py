@@ -18,7 +18,7 @@ from .attributes import ATTRIBUTE_NAMES, AttributeConfig
 
 #: The attribute set the benchmarks found best on consecutive frames (see README); the
 #: paper's own list is ``attributes.PAPER_ATTRIBUTES``.
-DEFAULT_ATTRIBUTES = ("patch", "x", "y")
+DEFAULT_ATTRIBUTES = ("x", "y", "patch")  # coordinates first: they end distance sums early
 from .dac import DacConfig
 
 __all__ = ["SETTINGS", "PipelineConfig", "Setting", "load_yaml_settings", "pipeline_config"]

@@ -281,8 +281,11 @@ def _half_epoch(order, inputs, twin_inputs, map_weights, map_lattice, map_active
             delta = max(d0 / clock, d1)
         else:
             alpha, rho, delta = a0, r0, d0
+        # Nearest active neuron inside the delta-sphere. Starting the search at delta^2 and
+        # abandoning a neuron as soon as its partial sum exceeds the best so far gives the
+        # same winner as a full search followed by the acceptance test, much faster.
         best = -1
-        best_d2 = np.inf
+        best_d2 = np.nextafter(delta * delta, np.inf)
         for m in range(map_weights.shape[0]):
             if not map_active[m]:
                 continue
@@ -290,10 +293,12 @@ def _half_epoch(order, inputs, twin_inputs, map_weights, map_lattice, map_active
             for k in range(d):
                 diff = map_weights[m, k] - inputs[i, k]
                 s += diff * diff
+                if s >= best_d2:
+                    break
             if s < best_d2:
                 best_d2 = s
                 best = m
-        if best < 0 or best_d2 > delta * delta:
+        if best < 0:
             state[i] = -1
             continue
         state[i] = best
