@@ -27,6 +27,8 @@ dac_node:
       max_features: 500
       # Minimum spacing between kept features, px (0 = off)
       min_distance: 0.0
+      # Gaussian sigma applied before SUSAN, px (0 = the reference program)
+      presmooth: 1.0
     attributes:
       # Attribute columns, from: intensity, edgeness, cornerness_pos, cornerness_neg, usan_area, usan_cx, usan_cy, moravec, laplacian3, laplacian5, i_nn, i_tt, x, y, patch (the paper's list is all but patch)
       names: ["x", "y", "patch"]
@@ -42,15 +44,15 @@ dac_node:
       patch_step: 3
     dac:
       # Learning rate alpha at t = 1
-      alpha_initial: 0.05
+      alpha_initial: 0.1
       # Learning-rate floor
       alpha_final: 0.01
       # Gaussian neighbourhood radius rho at t = 1, px
-      rho_initial: 30.0
+      rho_initial: 150.0
       # Neighbourhood radius floor, px
-      rho_final: 3.0
+      rho_final: 10.0
       # Winner acceptance radius delta at t = 1, attribute units; 0 = the paper's heuristic (constant)
-      delta_initial: 0.5
+      delta_initial: 1.0
       # Acceptance radius floor; 0 = same as delta_initial
       delta_final: 0.35
       # k of the delta heuristic k * (mean(D) - std(D))
@@ -64,6 +66,8 @@ dac_node:
       # Neighbour update: kohonen (x - w_i) or displacement (x - w_winner)
       update: displacement
       # Epoch limit; reached without agreement means not converged
+      # Columns the neighbourhood update moves: coordinates (x, y only; the winner learns all) or all
+      neighbours_move: coordinates
       max_epochs: 10
       # Stop once delta is at its floor and an epoch changed no state (not in the paper)
       stop_when_stalled: true

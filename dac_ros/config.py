@@ -43,6 +43,7 @@ SETTINGS: tuple[Setting, ...] = (
     Setting("susan.nms_size", 7, "Corner non-maximum suppression window (5 or 7)", 5, 7),
     Setting("susan.max_features", 500, "Strongest features kept per frame", 1, 20000),
     Setting("susan.min_distance", 0.0, "Minimum spacing between kept features, px (0 = off)", 0.0, 100.0),
+    Setting("susan.presmooth", 1.0, "Gaussian sigma applied before SUSAN, px (0 = the reference program)", 0.0, 5.0),
     # Attributes (DAC paper sec. 2)
     Setting("attributes.names", list(DEFAULT_ATTRIBUTES), "Attribute columns, from: " + ", ".join(ATTRIBUTE_NAMES) + " (the paper's list is all but patch)", read_only=True),
     Setting("attributes.coordinate_weight", 1.0, "Weight of the x, y columns (in units of coordinate_scale)", 0.0, 100.0),
@@ -51,17 +52,18 @@ SETTINGS: tuple[Setting, ...] = (
     Setting("attributes.patch_radius", 6, "Half size of the patch attribute family, px", 1, 32),
     Setting("attributes.patch_step", 3, "Sampling step of the patch attribute family, px", 1, 32),
     # DAC (Cirrincione & Cirrincione 2007)
-    Setting("dac.alpha_initial", 0.05, "Learning rate alpha at t = 1", 1e-4, 1.0),
+    Setting("dac.alpha_initial", 0.1, "Learning rate alpha at t = 1", 1e-4, 1.0),
     Setting("dac.alpha_final", 0.01, "Learning-rate floor", 1e-4, 1.0),
-    Setting("dac.rho_initial", 30.0, "Gaussian neighbourhood radius rho at t = 1, px", 0.1, 10000.0),
-    Setting("dac.rho_final", 3.0, "Neighbourhood radius floor, px", 0.1, 10000.0),
-    Setting("dac.delta_initial", 0.5, "Winner acceptance radius delta at t = 1, attribute units; 0 = the paper's heuristic (constant)", 0.0, 1e6),
+    Setting("dac.rho_initial", 150.0, "Gaussian neighbourhood radius rho at t = 1, px", 0.1, 10000.0),
+    Setting("dac.rho_final", 10.0, "Neighbourhood radius floor, px", 0.1, 10000.0),
+    Setting("dac.delta_initial", 1.0, "Winner acceptance radius delta at t = 1, attribute units; 0 = the paper's heuristic (constant)", 0.0, 1e6),
     Setting("dac.delta_final", 0.35, "Acceptance radius floor; 0 = same as delta_initial", 0.0, 1e6),
     Setting("dac.delta_factor", 1.15, "k of the delta heuristic k * (mean(D) - std(D))", 0.1, 10.0),
     Setting("dac.schedule", "inverse", "Schedule of alpha, rho, delta: inverse (v0 / t, floored) or constant", choices=("inverse", "constant")),
     Setting("dac.time_unit", "epoch", "What t counts: epoch or presentation", choices=("epoch", "presentation")),
     Setting("dac.neighbourhood", "lattice", "Distance in the Gaussian kernel: lattice (positions) or weights", choices=("lattice", "weights")),
     Setting("dac.update", "displacement", "Neighbour update: kohonen (x - w_i) or displacement (x - w_winner)", choices=("kohonen", "displacement")),
+    Setting("dac.neighbours_move", "coordinates", "Columns the neighbourhood update moves: coordinates (x, y only; the winner learns all) or all", choices=("coordinates", "all")),
     Setting("dac.max_epochs", 10, "Epoch limit; reached without agreement means not converged", 1, 1000),
     Setting("dac.stop_when_stalled", True, "Stop once delta is at its floor and an epoch changed no state (not in the paper)"),
     Setting("seed", 0, "Seed of DAC's presentation order (runs repeat exactly)", 0, 2**31 - 1),
@@ -120,7 +122,7 @@ def pipeline_config(values: Mapping[str, Any] | None = None) -> PipelineConfig:
         raise ValueError(f"susan.nms_size must be 5 or 7, got {v['susan.nms_size']!r}")
     susan = dict(t=v["susan.brightness_threshold"], mode=v["susan.mode"],
                  nms=v["susan.nms_size"], max_features=v["susan.max_features"],
-                 min_distance=v["susan.min_distance"],
+                 min_distance=v["susan.min_distance"], presmooth=v["susan.presmooth"],
                  g=v["susan.geometric_threshold"] or None)
     try:
         attributes = AttributeConfig(names=tuple(v["attributes.names"]),
@@ -131,6 +133,10 @@ def pipeline_config(values: Mapping[str, Any] | None = None) -> PipelineConfig:
                                      patch_step=v["attributes.patch_step"])
     except ValueError as error:
         raise ValueError(f"attributes: {error}") from None
+    spatial = None
+    if v["dac.neighbours_move"] == "coordinates":
+        columns = attributes.column_names()
+        spatial = tuple(columns.index(c) for c in ("x", "y") if c in columns) or None
     delta = None
     if v["dac.delta_initial"] > 0:
         delta = (v["dac.delta_initial"], v["dac.delta_final"] or v["dac.delta_initial"])
@@ -140,7 +146,8 @@ def pipeline_config(values: Mapping[str, Any] | None = None) -> PipelineConfig:
                         schedule=v["dac.schedule"], time_unit=v["dac.time_unit"],
                         neighbourhood=v["dac.neighbourhood"], update=v["dac.update"],
                         max_epochs=v["dac.max_epochs"], delta_factor=v["dac.delta_factor"],
-                        seed=v["seed"], stop_when_stalled=v["dac.stop_when_stalled"])
+                        seed=v["seed"], stop_when_stalled=v["dac.stop_when_stalled"],
+                        spatial_columns=spatial)
     except ValueError as error:
         raise ValueError(f"dac: {error}") from None
     return PipelineConfig(susan=susan, attributes=attributes, dac=dac,

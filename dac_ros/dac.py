@@ -78,6 +78,12 @@ class DacConfig:
         k in ``delta = k * (mean(D) - std(D))`` for the heuristic (paper: 1.1 to 1.2).
     seed : int
         Seeds the presentation order (a fresh permutation per half epoch).
+    spatial_columns : tuple of int, optional
+        Columns that the neighbourhood update moves (the winner always learns in every
+        column). None: all columns, as in the paper's synthetic experiment where the
+        attributes are the coordinates. With image attributes the pipeline passes the
+        coordinate columns: neighbours then follow the winner's displacement in the image
+        (continuity), while their photometric attributes stay theirs.
     stop_when_stalled : bool
         Not in the paper: once delta is at its floor, an epoch that changes no state
         variable ends the run (``stop_reason="stalled"``, not converged). The acceptance
@@ -95,6 +101,7 @@ class DacConfig:
     delta_factor: float = 1.15
     seed: int = 0
     stop_when_stalled: bool = True
+    spatial_columns: tuple[int, ...] | None = None
 
     def __post_init__(self):
         for name, allowed in (("schedule", _SCHEDULES), ("time_unit", _TIME_UNITS),
@@ -109,6 +116,8 @@ class DacConfig:
                 raise ValueError(f"{name} must be two positive finite numbers, got {value!r}")
         if not 0 < self.alpha[0] <= 1 or not 0 < self.alpha[1] <= 1:
             raise ValueError(f"alpha values must lie in (0, 1], got {self.alpha!r}")
+        if self.spatial_columns is not None and any(int(c) < 0 for c in self.spatial_columns):
+            raise ValueError(f"spatial_columns must be column indices, got {self.spatial_columns!r}")
         if int(self.max_epochs) < 1:
             raise ValueError(f"max_epochs must be >= 1, got {self.max_epochs!r}")
         if not self.delta_factor > 0:
@@ -228,8 +237,9 @@ def delta_heuristic(attr1: np.ndarray, attr2: np.ndarray, factor: float = 1.15, 
 
 @njit(cache=True, fastmath=True)
 def _learn(weights, lattice, active, winner, x, alpha, rho, on_weights, displacement,
-           scratch):  # pragma: no cover
-    """Update the winner and its Gaussian neighbourhood towards input x (eq. 1-2)."""
+           scratch, moving):  # pragma: no cover
+    """Update the winner and its Gaussian neighbourhood towards input x (eq. 1-2); the
+    neighbours (not the winner) only in the columns where ``moving`` is true."""
     d = weights.shape[1]
     inv = 1.0 / (2.0 * rho * rho)
     cutoff = 16.0 * rho * rho  # G < 3.4e-4 beyond 4 rho
@@ -250,19 +260,24 @@ def _learn(weights, lattice, active, winner, x, alpha, rho, on_weights, displace
         if dist2 > cutoff:
             continue
         gain = alpha * np.exp(-dist2 * inv)
-        if displacement:
+        if m == winner:
             for k in range(d):
                 weights[m, k] += gain * scratch[k]
+        elif displacement:
+            for k in range(d):
+                if moving[k]:
+                    weights[m, k] += gain * scratch[k]
         else:
             for k in range(d):
-                weights[m, k] += gain * (x[k] - weights[m, k])
+                if moving[k]:
+                    weights[m, k] += gain * (x[k] - weights[m, k])
 
 
 @njit(cache=True, fastmath=True)
 def _half_epoch(order, inputs, twin_inputs, map_weights, map_lattice, map_active,
                 twin_weights, twin_lattice, twin_active, state, t, epoch,
                 a0, a1, r0, r1, d0, d1, inverse, per_presentation, on_weights,
-                displacement):  # pragma: no cover
+                displacement, moving):  # pragma: no cover
     """Present ``inputs[order]`` to one map, with the coupled learning in its twin map.
 
     ``map_*`` is the map being trained (neurons = the other image's features); ``twin_*`` the
@@ -303,7 +318,7 @@ def _half_epoch(order, inputs, twin_inputs, map_weights, map_lattice, map_active
             continue
         state[i] = best
         _learn(map_weights, map_lattice, map_active, best, inputs[i], alpha, rho, on_weights,
-               displacement, scratch)
+               displacement, scratch, moving)
         # Coupling: in the twin map, neuron i learns from input vector `best` if its weight
         # lies inside the delta-sphere centred at that input.
         s = 0.0
@@ -312,7 +327,7 @@ def _half_epoch(order, inputs, twin_inputs, map_weights, map_lattice, map_active
             s += diff * diff
         if s <= delta * delta:
             _learn(twin_weights, twin_lattice, twin_active, i, twin_inputs[best], alpha, rho,
-                   on_weights, displacement, scratch)
+                   on_weights, displacement, scratch, moving)
     return t
 
 
@@ -372,7 +387,14 @@ def match(pos1, attr1, pos2, attr2, *, config: DacConfig | None = None, **overri
     w12, w21 = attr1.copy(), attr2.copy()  # NN12 neurons = image 1, NN21 neurons = image 2
     occluded1, occluded2 = np.zeros(n1, bool), np.zeros(n2, bool)
     state1, state2 = np.full(n1, -1, np.int64), np.full(n2, -1, np.int64)
-    flags = dict(inverse=config.schedule == "inverse",
+    moving = np.ones(attr1.shape[1], np.bool_)
+    if config.spatial_columns is not None:
+        if max(config.spatial_columns, default=-1) >= attr1.shape[1]:
+            raise ValueError(f"spatial_columns {config.spatial_columns} exceed the "
+                             f"{attr1.shape[1]} attribute columns")
+        moving[:] = False
+        moving[list(config.spatial_columns)] = True
+    flags = dict(moving=moving, inverse=config.schedule == "inverse",
                  per_presentation=config.time_unit == "presentation",
                  on_weights=config.neighbourhood == "weights",
                  displacement=config.update == "displacement")

@@ -401,7 +401,7 @@ def _select(points: np.ndarray, strength: np.ndarray, max_features: int | None,
 
 def detect(gray: np.ndarray, *, t: float = 20, g: float | None = None, mode: str = "full",
            nms: int = 7, max_features: int | None = None,
-           min_distance: float = 0.0) -> SusanFeatures:
+           min_distance: float = 0.0, presmooth: float = 0.0) -> SusanFeatures:
     """Detect SUSAN corners (``mode="full"`` or ``"quick"``) or edgels (``mode="edges"``).
 
     Parameters
@@ -418,6 +418,10 @@ def detect(gray: np.ndarray, *, t: float = 20, g: float | None = None, mode: str
         Keep the strongest ones (highest response; ties in raster order).
     min_distance : float
         If > 0, greedily drop features closer than this (pixels) to a stronger kept one.
+    presmooth : float
+        Not in the reference: Gaussian sigma (px) applied before detection (0 = off, the
+        reference behaviour). Light smoothing makes corners repeat better under resampling
+        (see ``bench/detector.py``); the USAN attributes are then those of the smoothed image.
 
     Returns
     -------
@@ -429,6 +433,10 @@ def detect(gray: np.ndarray, *, t: float = 20, g: float | None = None, mode: str
         raise ValueError(f"max_features must be >= 0, got {max_features!r}")
     if min_distance < 0:
         raise ValueError(f"min_distance must be >= 0, got {min_distance!r}")
+    if presmooth < 0:
+        raise ValueError(f"presmooth must be >= 0, got {presmooth!r}")
+    if presmooth > 0 and min(gray.shape) > 0:
+        gray = cv2.GaussianBlur(gray, (0, 0), presmooth, borderType=cv2.BORDER_REFLECT_101)
     if mode == "edges":
         g = EDGE_G if g is None else g
         response = edge_response(gray, t, g)

@@ -142,3 +142,21 @@ def test_inverse_schedule_floors_at_the_final_value():
     assert [dac.schedule_value(0.3, 0.03, t) for t in (1, 2, 10, 20)] == pytest.approx(
         [0.3, 0.15, 0.03, 0.03])
     assert dac.schedule_value(0.3, 0.03, 5, "constant") == 0.3
+
+
+def test_spatial_columns_must_exist():
+    with pytest.raises(ValueError, match="spatial_columns"):
+        dac.match(np.zeros((2, 2)), np.zeros((2, 3)), np.zeros((2, 2)), np.zeros((2, 3)),
+                  spatial_columns=(5,))
+    with pytest.raises(ValueError, match="spatial_columns must be column indices"):
+        dac.DacConfig(spatial_columns=(-1,))
+
+
+def test_only_spatial_columns_of_neighbours_move():
+    # Two features per image: both move by +10 px in x; their photometric columns differ.
+    pos1 = np.array([[0.0, 0.0], [20.0, 0.0]])
+    attr1 = np.array([[0.0, 0.0, 5.0], [2.0, 0.0, -5.0]])  # columns: x/10, y/10, photometric
+    pos2, attr2 = pos1 + [10, 0], attr1 + [1.0, 0.0, 0.0]
+    both = dac.match(pos1, attr1, pos2, attr2, alpha=(0.5, 0.5), rho=(100, 100),
+                     delta=(3.0, 3.0), max_epochs=1, spatial_columns=(0, 1))
+    assert both.matches.tolist() == [[0, 0], [1, 1]]

@@ -1,0 +1,342 @@
+"""Matching quality on real images with exact ground truth: DAC against the OpenCV peers.
+
+    .venv/bin/python bench/quality.py [--out out/quality] [--pairs 3]
+
+Data (all bundled with scikit-image, nothing downloaded):
+1. Middlebury "motorcycle" stereo pair with ground-truth disparity. A match (x1, y1) -> (x2, y2)
+   is correct within eps when |x2 - (x1 - d(x1, y1))| <= eps and |y2 - y1| <= eps. A feature
+   of image 1 is occluded when its true position has no detected feature of image 2 within
+   3 px or its disparity is unknown; a feature of image 2 when no feature of image 1 lands
+   within 3 px of it.
+2. Consecutive-frame motion: natural images warped by homographies of 30 Hz size (rotation
+   <= 5 deg, scale 0.95-1.05, translation <= 20 px, mild perspective), with sensor noise, a
+   brightness change and an occluding patch that appears in the second image.
+3. Larger motion: the same with rotation 15-30 deg and scale 0.8-1.25.
+Methods on the same images: DAC (default pipeline; the paper's attribute list; variants),
+mutual nearest neighbour and the optimal assignment on DAC's own attribute vectors, ORB(1000)
++ brute-force cross-check, SIFT + ratio test 0.8, KLT (goodFeaturesToTrack + pyramidal LK with a
+forward-backward check). Writes Markdown tables and PNG plots to --out.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+import cv2
+import numpy as np
+from scipy.optimize import linear_sum_assignment
+from scipy.spatial.distance import cdist
+
+from dac_ros import dac, susan
+from dac_ros.attributes import PAPER_ATTRIBUTES, compute_attributes, normalise_pair
+from dac_ros.config import pipeline_config
+
+EPSILONS = (1.0, 2.0, 3.0, 5.0)
+
+
+@dataclass
+class Case:
+    """Two gray images and their exact geometry."""
+
+    name: str
+    gray1: np.ndarray
+    gray2: np.ndarray
+    project: object  # (N, 2) image-1 points -> (N, 2) true image-2 points (nan if unknown)
+    hidden2: object  # (N, 2) image-2 points -> bool: on the occluder (no counterpart)
+
+
+def stereo_case():
+    from skimage.data import stereo_motorcycle
+
+    left, right, disparity = stereo_motorcycle()
+    gray1 = cv2.cvtColor(left, cv2.COLOR_RGB2GRAY)
+    gray2 = cv2.cvtColor(right, cv2.COLOR_RGB2GRAY)
+
+    def project(points):
+        cols = np.clip(np.rint(points[:, 0]).astype(int), 0, disparity.shape[1] - 1)
+        rows = np.clip(np.rint(points[:, 1]).astype(int), 0, disparity.shape[0] - 1)
+        d = disparity[rows, cols].astype(np.float64)
+        out = np.column_stack([points[:, 0] - d, points[:, 1]])
+        out[~np.isfinite(d)] = np.nan
+        return out
+
+    return Case("motorcycle", gray1, gray2, project, lambda p: np.zeros(len(p), bool))
+
+
+def natural_images():
+    from skimage import data
+
+    images = []
+    for name in ("astronaut", "camera", "coffee", "chelsea", "rocket", "brick", "page", "immunohistochemistry"):
+        image = getattr(data, name)()
+        if image.ndim == 3:
+            image = cv2.cvtColor(image[..., :3], cv2.COLOR_RGB2GRAY)
+        images.append((name, cv2.resize(image, (640, 480), interpolation=cv2.INTER_AREA)))
+    return images
+
+
+def homography(rng, size, rotation, scale, translation, perspective=2e-5):
+    w, h = size
+    angle = np.deg2rad(rng.uniform(*rotation) * rng.choice([-1, 1]))
+    s = rng.uniform(*scale)
+    tx, ty = rng.uniform(-translation, translation, 2)
+    centre = np.array([[1, 0, w / 2], [0, 1, h / 2], [0, 0, 1]])
+    core = np.array([[s * np.cos(angle), -s * np.sin(angle), tx],
+                     [s * np.sin(angle), s * np.cos(angle), ty],
+                     [rng.uniform(-perspective, perspective), rng.uniform(-perspective, perspective), 1]])
+    return centre @ core @ np.linalg.inv(centre)
+
+
+def warped_case(name, gray, rng, rotation, scale, translation):
+    h, w = gray.shape
+    H = homography(rng, (w, h), rotation, scale, translation)
+    second = cv2.warpPerspective(gray, H, (w, h), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT_101)
+    second = second.astype(np.float64) * rng.uniform(0.85, 1.15) + rng.uniform(-15, 15)  # brightness
+    pw, ph = 150, 110
+    x0, y0 = int(rng.uniform(40, w - pw - 40)), int(rng.uniform(40, h - ph - 40))
+    patch = cv2.resize(np.ascontiguousarray(gray[::-1, ::-1][:h // 2, :w // 2]), (pw, ph))
+    second[y0:y0 + ph, x0:x0 + pw] = patch
+    second = np.clip(second + rng.normal(0, 2.0, second.shape), 0, 255).astype(np.uint8)
+    box = (x0, y0, x0 + pw, y0 + ph)
+
+    def inside_box(p, margin):
+        return ((p[:, 0] >= box[0] - margin) & (p[:, 0] < box[2] + margin)
+                & (p[:, 1] >= box[1] - margin) & (p[:, 1] < box[3] + margin))
+
+    def project(points):
+        out = cv2.perspectiveTransform(points.reshape(1, -1, 2).astype(np.float64), H)[0] if len(points) else points
+        bad = inside_box(out, 3) | (out[:, 0] < 0) | (out[:, 0] > w - 1) | (out[:, 1] < 0) | (out[:, 1] > h - 1)
+        out = out.astype(np.float64)
+        out[bad] = np.nan
+        return out
+
+    return Case(name, gray, second, project, lambda p: inside_box(p, 3))
+
+
+# --- methods: each returns (points1, points2, matches, occluded1 or None, occluded2 or None) -----
+
+def dac_method(settings):
+    config = pipeline_config(settings)
+
+    def run(g1, g2):
+        f1, f2 = susan.detect(g1, **config.susan), susan.detect(g2, **config.susan)
+        a1 = compute_attributes(g1, f1, config.attributes)
+        a2 = compute_attributes(g2, f2, config.attributes)
+        z1, z2, _ = normalise_pair(a1, a2, config.attributes)
+        result = dac.match(f1.xy, z1, f2.xy, z2, config=config.dac)
+        return f1.xy, f2.xy, result.matches, result.occluded1, result.occluded2
+    return run
+
+
+def vector_method(settings, solver):
+    config = pipeline_config(settings)
+
+    def run(g1, g2):
+        f1, f2 = susan.detect(g1, **config.susan), susan.detect(g2, **config.susan)
+        z1, z2, _ = normalise_pair(compute_attributes(g1, f1, config.attributes),
+                                   compute_attributes(g2, f2, config.attributes), config.attributes)
+        matches = solver(z1, z2)
+        occluded1 = np.ones(len(z1), bool)
+        occluded2 = np.ones(len(z2), bool)
+        occluded1[matches[:, 0]] = False
+        occluded2[matches[:, 1]] = False
+        return f1.xy, f2.xy, matches, occluded1, occluded2
+    return run
+
+
+def mutual_nearest(z1, z2):
+    if len(z1) == 0 or len(z2) == 0:
+        return np.zeros((0, 2), int)
+    d = cdist(z1, z2)
+    j = d.argmin(1)
+    keep = np.flatnonzero(d.argmin(0)[j] == np.arange(len(z1)))
+    return np.column_stack([keep, j[keep]])
+
+
+def assignment(z1, z2):
+    rows, cols = linear_sum_assignment(cdist(z1, z2))
+    return np.column_stack([rows, cols])
+
+
+def orb_method(g1, g2):
+    orb = cv2.ORB_create(1000)
+    k1, d1 = orb.detectAndCompute(g1, None)
+    k2, d2 = orb.detectAndCompute(g2, None)
+    matches = cv2.BFMatcher(cv2.NORM_HAMMING, crossCheck=True).match(d1, d2) if d1 is not None and d2 is not None else []
+    return _cv_result(k1, k2, [(m.queryIdx, m.trainIdx) for m in matches])
+
+
+def sift_method(g1, g2):
+    sift = cv2.SIFT_create()
+    k1, d1 = sift.detectAndCompute(g1, None)
+    k2, d2 = sift.detectAndCompute(g2, None)
+    pairs = []
+    for candidates in cv2.BFMatcher(cv2.NORM_L2).knnMatch(d1, d2, k=2):
+        if len(candidates) == 2 and candidates[0].distance < 0.8 * candidates[1].distance:
+            pairs.append((candidates[0].queryIdx, candidates[0].trainIdx))
+    return _cv_result(k1, k2, pairs)
+
+
+def klt_method(g1, g2):
+    p1 = cv2.goodFeaturesToTrack(g1, 500, 0.01, 7)
+    if p1 is None:
+        return np.zeros((0, 2)), np.zeros((0, 2)), np.zeros((0, 2), int), None, None
+    p2, ok, _ = cv2.calcOpticalFlowPyrLK(g1, g2, p1, None, winSize=(21, 21), maxLevel=3)
+    back, ok_back, _ = cv2.calcOpticalFlowPyrLK(g2, g1, p2, None, winSize=(21, 21), maxLevel=3)
+    good = (ok.ravel() == 1) & (ok_back.ravel() == 1) & (np.linalg.norm((back - p1).reshape(-1, 2), axis=1) < 1.0)
+    p1, p2 = p1.reshape(-1, 2), p2.reshape(-1, 2)
+    idx = np.flatnonzero(good)
+    return p1, p2, np.column_stack([idx, idx]), None, None
+
+
+def _cv_result(k1, k2, pairs):
+    p1 = np.array([k.pt for k in k1], np.float64).reshape(-1, 2)
+    p2 = np.array([k.pt for k in k2], np.float64).reshape(-1, 2)
+    return p1, p2, np.array(pairs, int).reshape(-1, 2), None, None
+
+
+# --- scoring -------------------------------------------------------------------------------
+
+def score(case: Case, p1, p2, matches, occluded1, occluded2, shared_track=False):
+    truth = case.project(p1)
+    known = np.all(np.isfinite(truth), axis=1)
+    row = {"matches": len(matches)}
+    if len(matches):
+        err = np.linalg.norm(truth[matches[:, 0]] - p2[matches[:, 1]], axis=1)
+        err[~known[matches[:, 0]]] = np.inf
+    else:
+        err = np.zeros(0)
+    for eps in EPSILONS:
+        row[f"p@{eps:g}"] = float((err <= eps).mean()) if len(err) else 0.0
+    row["correct"] = int((err <= 3).sum())
+    # Matchable: the true position has a detected feature of image 2 within 3 px (KLT tracks
+    # its own points, so every known, visible point is matchable for it).
+    if shared_track:
+        matchable1 = known
+    elif len(p2):
+        near = np.full(len(p1), np.inf)
+        near[known] = cdist(truth[known], p2).min(axis=1) if known.any() else np.inf
+        matchable1 = near <= 3
+    else:
+        matchable1 = np.zeros(len(p1), bool)
+    row["recall"] = row["correct"] / max(int(matchable1.sum()), 1)
+    if occluded1 is not None:
+        reached = np.zeros(len(p2), bool)
+        if known.any() and len(p2):
+            hits = cdist(p2, truth[known]).min(axis=1) <= 3
+            reached |= hits
+        truly1, truly2 = ~matchable1, ~reached
+        predicted = np.concatenate([occluded1, occluded2])
+        actual = np.concatenate([truly1, truly2])
+        tp = int((predicted & actual).sum())
+        precision = tp / max(int(predicted.sum()), 1)
+        recall = tp / max(int(actual.sum()), 1)
+        row["occ_P"], row["occ_R"] = precision, recall
+        row["occ_F1"] = 2 * precision * recall / max(precision + recall, 1e-12)
+    return row
+
+
+def run_cases(cases, methods):
+    table = {}
+    for name, (method, shared) in methods.items():
+        rows, times = [], []
+        for case in cases:
+            method(case.gray1, case.gray2)  # warm (JIT, caches)
+            start = time.perf_counter()
+            out = method(case.gray1, case.gray2)
+            times.append(1000 * (time.perf_counter() - start))
+            rows.append(score(case, *out, shared_track=shared))
+        merged = {k: float(np.mean([r[k] for r in rows])) for k in rows[0]}
+        merged["matches"] = float(np.mean([r["matches"] for r in rows]))
+        merged["ms"] = float(np.median(times))
+        table[name] = merged
+        print(f"  {name}: P@3 {merged['p@3']:.3f}, correct {merged['correct']:.0f}, {merged['ms']:.1f} ms", flush=True)
+    return table
+
+
+def markdown(title, table):
+    lines = [f"### {title}", "", "| method | matches | P@1 | P@3 | correct@3 | recall | occl. P | occl. R | occl. F1 | ms/pair |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
+    for name, r in table.items():
+        occ = (f"{r['occ_P']:.2f} | {r['occ_R']:.2f} | {r['occ_F1']:.2f}" if "occ_F1" in r else "— | — | —")
+        lines.append(f"| {name} | {r['matches']:.0f} | {r['p@1']:.3f} | {r['p@3']:.3f} | {r['correct']:.0f} | "
+                     f"{r['recall']:.2f} | {occ} | {r['ms']:.1f} |")
+    return "\n".join(lines)
+
+
+def plots(results, out: Path):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    for title, table in results.items():
+        fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(11, 4.2))
+        for name, r in table.items():
+            ax1.plot(EPSILONS, [r[f"p@{e:g}"] for e in EPSILONS], marker="o", label=name)
+            ax2.scatter(r["ms"], r["correct"], label=name)
+            ax2.annotate(name, (r["ms"], r["correct"]), fontsize=7)
+        ax1.set(xlabel="epsilon (px)", ylabel="precision", title=f"{title}: precision vs epsilon", ylim=(0, 1.02))
+        ax2.set(xlabel="time per pair (ms)", ylabel="correct matches (3 px)", xscale="log",
+                title=f"{title}: correct matches vs time")
+        ax1.legend(fontsize=7)
+        fig.tight_layout()
+        fig.savefig(out / f"{title.split(':')[0].replace(' ', '_').lower()}.png", dpi=110)
+        plt.close(fig)
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser()
+    parser.add_argument("--out", type=Path, default=Path("out/quality"))
+    parser.add_argument("--pairs", type=int, default=2, help="warps per natural image")
+    args = parser.parse_args(argv)
+    args.out.mkdir(parents=True, exist_ok=True)
+    cv2.setNumThreads(1)
+    rng = np.random.default_rng(0)
+    images = natural_images()
+    small = [warped_case(n, g, rng, (0, 5), (0.95, 1.05), 20) for n, g in images for _ in range(args.pairs)]
+    large = [warped_case(n, g, rng, (15, 30), (0.8, 1.25), 20) for n, g in images for _ in range(args.pairs)]
+    stereo = [stereo_case()]
+
+    default = {}
+    paper = {"attributes.names": list(PAPER_ATTRIBUTES), "attributes.coordinate_weight": 1.0,
+             "dac.delta_initial": 0.0}
+    stereo_weights = {"attributes.coordinate_weight": 0.1}
+    peers = {
+        "ORB(1000) + BF cross-check": (orb_method, False),
+        "SIFT + ratio 0.8": (sift_method, False),
+        "KLT (GFTT 500 + LK, fwd-bwd)": (klt_method, True),
+    }
+
+    def dac_family(extra):
+        return {
+            "DAC (default: patch + x, y)": (dac_method({**default, **extra}), False),
+            "DAC, paper's attribute list": (dac_method({**paper, **extra}), False),
+            "mutual NN, same vectors": (vector_method({**default, **extra}, mutual_nearest), False),
+            "optimal assignment, same vectors": (vector_method({**default, **extra}, assignment), False),
+        }
+
+    results = {}
+    print("consecutive-frame motion ...")
+    results["Consecutive-frame motion"] = run_cases(small, dac_family({}) | peers)
+    print("larger motion ...")
+    results["Larger motion"] = run_cases(large, dac_family({}) | {
+        "DAC, coordinate weight 0.1": (dac_method({"attributes.coordinate_weight": 0.1}), False)} | peers)
+    print("motorcycle ...")
+    results["Motorcycle stereo"] = run_cases(stereo, dac_family({}) | {
+        "DAC, coordinate weight 0.1": (dac_method(stereo_weights), False),
+        "DAC, coordinate weight 0.1, delta 0.6/0.45": (dac_method({**stereo_weights, "dac.delta_initial": 0.6, "dac.delta_final": 0.45}), False),
+    } | peers)
+    text = "\n\n".join(markdown(title, table) for title, table in results.items())
+    (args.out / "quality.md").write_text(text + "\n")
+    plots(results, args.out)
+    print()
+    print(text)
+    print(f"\nwritten to {args.out}/ (quality.md and one PNG per data set)")
+
+
+if __name__ == "__main__":
+    main()
