@@ -152,11 +152,17 @@ def test_spatial_columns_must_exist():
         dac.DacConfig(spatial_columns=(-1,))
 
 
-def test_only_spatial_columns_of_neighbours_move():
-    # Two features per image: both move by +10 px in x; their photometric columns differ.
-    pos1 = np.array([[0.0, 0.0], [20.0, 0.0]])
-    attr1 = np.array([[0.0, 0.0, 5.0], [2.0, 0.0, -5.0]])  # columns: x/10, y/10, photometric
-    pos2, attr2 = pos1 + [10, 0], attr1 + [1.0, 0.0, 0.0]
-    both = dac.match(pos1, attr1, pos2, attr2, alpha=(0.5, 0.5), rho=(100, 100),
-                     delta=(3.0, 3.0), max_epochs=1, spatial_columns=(0, 1))
-    assert both.matches.tolist() == [[0, 0], [1, 1]]
+def test_neighbours_follow_the_winner_only_in_the_moving_columns():
+    # Winner 0 at lattice (0, 0), neighbour 1 at (3, 4): G = exp(-25 / (2 * 5^2)).
+    weights = np.array([[0.0, 0.0, 1.0], [10.0, 10.0, 7.0]])
+    lattice = np.array([[0.0, 0.0], [3.0, 4.0]])
+    x = np.array([2.0, -1.0, 4.0])
+    moving = np.array([True, True, False])
+    dac._learn(weights, lattice, np.ones(2, bool), 0, x, 0.5, 5.0, False, True, np.empty(3), moving)
+    gain = 0.5 * np.exp(-0.5)
+    np.testing.assert_allclose(weights[0], [1.0, -0.5, 2.5])  # winner: all columns, alpha (x - w)
+    np.testing.assert_allclose(weights[1], [10 + gain * 2, 10 - gain * 1, 7.0])  # displacement, x/y only
+    kohonen = np.array([[0.0, 0.0, 1.0], [10.0, 10.0, 7.0]])
+    dac._learn(kohonen, lattice, np.ones(2, bool), 0, x, 0.5, 5.0, False, False, np.empty(3),
+               np.ones(3, bool))
+    np.testing.assert_allclose(kohonen[1], [10 + gain * (2 - 10), 10 + gain * (-1 - 10), 7 + gain * (4 - 7)])
