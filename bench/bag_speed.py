@@ -1,0 +1,100 @@
+"""dac_bag throughput and peak memory against bag length.
+
+    .venv/bin/python bench/bag_speed.py [--long 2000] [--short 100] [--storage sqlite3]
+
+Writes two rosbag2 files of 640x480 mono8 frames of the moving-camera sequence (short and
+long) into a temporary folder, runs ``dac_bag`` on each in its own process and reports
+frames/s and that process's peak resident memory (ru_maxrss). The per-frame pipeline rate
+measured in the same run, in this process, is printed beside it (the upper bound).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import resource
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+
+def write_bag(path: Path, frames, count: int, storage: str):
+    from rosbags.rosbag2 import StoragePlugin, Writer
+
+    from dac_ros.bag_tools import typestore_with_dac_messages
+
+    store = typestore_with_dac_messages()
+    Image = store.types["sensor_msgs/msg/Image"]
+    Header = store.types["std_msgs/msg/Header"]
+    Time = store.types["builtin_interfaces/msg/Time"]
+    plugin = StoragePlugin.MCAP if storage == "mcap" else StoragePlugin.SQLITE3
+    with Writer(path, version=9, storage_plugin=plugin) as writer:
+        connection = writer.add_connection("/camera/image_raw", Image.__msgtype__, typestore=store)
+        for k in range(count):
+            frame = frames[k % len(frames)] if (k // len(frames)) % 2 == 0 else frames[-1 - k % len(frames)]
+            stamp = 10**9 + k * 33_333_333
+            msg = Image(header=Header(stamp=Time(sec=stamp // 10**9, nanosec=stamp % 10**9), frame_id="cam"),
+                        height=480, width=640, encoding="mono8", is_bigendian=0, step=640,
+                        data=frame.reshape(-1))
+            writer.write(connection, stamp, store.serialize_cdr(msg, Image.__msgtype__))
+
+
+RUNNER = """
+import resource, sys, time
+import cv2
+cv2.setNumThreads(1)
+from dac_ros.bag_tools import process_bag
+start = time.perf_counter()
+summary = process_bag(sys.argv[1], "/camera/image_raw", sys.argv[2], progress=False)
+elapsed = time.perf_counter() - start
+print(summary.frames, summary.pairs, elapsed, resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)
+"""
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser()
+    parser.add_argument("--short", type=int, default=100)
+    parser.add_argument("--long", type=int, default=2000)
+    parser.add_argument("--storage", choices=("sqlite3", "mcap"), default="sqlite3")
+    args = parser.parse_args(argv)
+    from skimage.data import astronaut
+
+    from dac_ros.pipeline import FrameMatcher
+    from dac_ros.synthetic_sequence import make_sequence
+
+    frames = make_sequence(cv2.cvtColor(astronaut(), cv2.COLOR_RGB2GRAY), 60, seed=6).frames
+    matcher = FrameMatcher()
+    matcher.process(frames[0], 0.0)
+    times = []
+    for k, frame in enumerate(frames[1:31]):
+        start = time.perf_counter()
+        matcher.process(frame, (k + 1) / 30)
+        times.append(time.perf_counter() - start)
+    pipeline_fps = 1.0 / np.median(times)
+    print(f"pipeline alone, this process: {pipeline_fps:.1f} frames/s (median {1000 * np.median(times):.1f} ms)\n")
+    print(f"| bag ({args.storage}) | frames | pairs | s | frames/s | peak RSS MB |\n|---|---|---|---|---|---|")
+    env = dict(os.environ, OMP_NUM_THREADS="1", OPENCV_NUM_THREADS="1")
+    peaks = {}
+    with tempfile.TemporaryDirectory(dir=os.environ.get("TMPDIR")) as tmp:
+        for count in (args.short, args.long):
+            source, out = Path(tmp) / f"in_{count}", Path(tmp) / f"out_{count}"
+            write_bag(source, frames, count, args.storage)
+            done = subprocess.run([sys.executable, "-c", RUNNER, str(source), str(out)],
+                                  capture_output=True, text=True, env=env, check=True)
+            n_frames, pairs, elapsed, rss_kb = done.stdout.split()
+            peaks[count] = int(rss_kb) / 1024
+            print(f"| {count} frames | {n_frames} | {pairs} | {float(elapsed):.1f} | "
+                  f"{int(n_frames) / float(elapsed):.1f} | {peaks[count]:.0f} |", flush=True)
+            for path in (source, out):
+                subprocess.run(["rm", "-rf", str(path)], check=True)
+    print(f"\npeak memory growth from {args.short} to {args.long} frames: "
+          f"{peaks[args.long] - peaks[args.short]:+.0f} MB")
+
+
+if __name__ == "__main__":
+    main()
