@@ -12,6 +12,7 @@ The peer is mutual nearest neighbour (one cdist + two argmins) on the same vecto
 from __future__ import annotations
 
 import time
+from dataclasses import replace
 
 import cv2
 import numpy as np
@@ -57,23 +58,27 @@ def main():
 
     seq = make_sequence(cv2.cvtColor(astronaut(), cv2.COLOR_RGB2GRAY), 2, seed=0)
     defaults = pipeline_config()
-    f1, f2 = (susan.detect(f, max_features=500) for f in seq.frames)
-    print("## DAC on a real frame pair (500 features each side), one thread\n")
-    print("| attributes | d | DAC ms | epochs | stop | mutual NN ms |\n|---|---|---|---|---|---|")
+    print("## DAC on a real frame pair, one thread\n")
+    print("| attributes | features | d | DAC ms | epochs | stop | mutual NN ms |\n|---|---|---|---|---|---|---|")
     paper = AttributeConfig(names=PAPER_ATTRIBUTES)
-    for label, attributes, config in (
-            ("paper's 14 (delta heuristic)", paper, dac.DacConfig(alpha=(0.05, 0.01), rho=(30, 3))),
-            ("default patch + x, y", defaults.attributes, defaults.dac)):
+    raw = (susan.detect(f, max_features=500) for f in seq.frames)
+    piped = (susan.detect(f, **defaults.susan) for f in seq.frames)
+    for label, (f1, f2), attributes, config in (
+            ("paper's 14, delta heuristic, SUSAN without presmoothing", raw, paper,
+             replace(defaults.dac, delta=None, spatial_columns=(12, 13))),
+            ("pipeline defaults (x, y, patch; presmooth 1 px)", piped, defaults.attributes,
+             defaults.dac)):
         a1 = compute_attributes(seq.frames[0], f1, attributes)
         a2 = compute_attributes(seq.frames[1], f2, attributes)
         z1, z2, _ = normalise_pair(a1, a2, attributes)
         ms, result = timed(lambda: dac.match(f1.xy, z1, f2.xy, z2, config=config))
         peer, _ = timed(lambda: mnn(z1, z2))
-        print(f"| {label} | {z1.shape[1]} | {ms:.1f} | {result.epochs} | {result.stop_reason} | {peer:.1f} |")
+        print(f"| {label} | {len(f1)}/{len(f2)} | {z1.shape[1]} | {ms:.1f} | {result.epochs} | "
+              f"{result.stop_reason} | {peer:.1f} |")
 
-    print("\n## Growth with N (synthetic sets, d = 13, default DAC schedules, delta 0.5)\n")
+    print("\n## Growth with N (synthetic sets, d = 13, default schedules, delta 1.0 -> 0.8)\n")
     print("| N | DAC ms | epochs | stop | mutual NN ms |\n|---|---|---|---|---|")
-    config = dac.DacConfig(alpha=(0.05, 0.01), rho=(30, 3), delta=(0.8, 0.5))
+    config = replace(defaults.dac, delta=(1.0, 0.8), spatial_columns=None)
     sizes, times = [500, 1000, 2000, 4000], []
     for n in sizes:
         pos1, attr1, pos2, attr2 = synthetic_sets(n)

@@ -52,6 +52,8 @@ def detectors():
     return {
         "SUSAN full": lambda g: susan.detect(g, max_features=500).xy,
         "SUSAN quick": lambda g: susan.detect(g, mode="quick", max_features=500).xy,
+        "SUSAN full, presmooth 1 px (pipeline default)": lambda g: susan.detect(g, max_features=500, presmooth=1.0).xy,
+        "SUSAN quick, presmooth 1 px": lambda g: susan.detect(g, mode="quick", max_features=500, presmooth=1.0).xy,
         "goodFeaturesToTrack": lambda g: cv2.goodFeaturesToTrack(g, 500, 0.01, 7).reshape(-1, 2),
         "FAST (500 strongest)": lambda g: strongest(fast.detect(g)),
     }
@@ -100,6 +102,7 @@ def main():
         "cv2.FAST(threshold 20)": median_ms(lambda: fast.detect(gray)),
         "SUSAN full, NMS 7x7, 500 features": median_ms(lambda: susan.detect(gray, max_features=500)),
         "SUSAN quick, 500 features": median_ms(lambda: susan.detect(gray, mode="quick", max_features=500)),
+        "SUSAN full, presmooth 1 px, 500 features": median_ms(lambda: susan.detect(gray, max_features=500, presmooth=1.0)),
         "SUSAN USAN area map only (OpenCV LUT)": median_ms(lambda: susan.usan_area(gray)),
         "SUSAN edges, 500 edgels": median_ms(lambda: susan.detect(gray, mode="edges", max_features=500)),
     }

@@ -2,6 +2,7 @@
 
 import os
 import shutil
+import signal
 import subprocess
 import sys
 import textwrap
@@ -78,3 +79,21 @@ def test_colcon_build_installs_messages_python_package_and_entry_points(tmp_path
     result = subprocess.run([sys.executable, "-c", ROUND_TRIP, str(site)], env=env,
                             cwd=tmp_path, capture_output=True, text=True, timeout=60)
     assert "ROUND_TRIP_OK" in result.stdout, result.stdout + result.stderr
+    # What `ros2 run dac_ros dac_match` would start: the installed entry script, with the
+    # workspace's Python package (not the venv's) on the path.
+    script = prefix / "lib" / "dac_ros" / "dac_match"
+    run = subprocess.run([sys.executable, str(script), "--help"], env=env, cwd=tmp_path,
+                         capture_output=True, text=True, timeout=60)
+    assert run.returncode == 0 and "usage: dac_match" in run.stdout, run.stderr
+    node = subprocess.Popen([sys.executable, str(prefix / "lib" / "dac_ros" / "dac_node"),
+                             "--ros-args", "-r", "image:=/colcon/image_raw", "--params-file",
+                             str(prefix / "share" / "dac_ros" / "config" / "dac.yaml")],
+                            env=env, cwd=tmp_path, stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True)
+    try:
+        first_line = node.stdout.readline()
+    finally:
+        node.send_signal(signal.SIGINT)
+        rest, _ = node.communicate(timeout=30)
+    assert "listening on /colcon/image_raw" in first_line, first_line + rest
+    assert node.returncode == 0, rest
