@@ -318,6 +318,11 @@ def main(args=None) -> int:
     except (ValueError, InvalidParameterValueException) as error:  # bad start-up parameter
         print(f"dac_node: invalid parameter: {error}", file=sys.stderr)
         return 2
+    except Exception:
+        if rclpy.ok():
+            raise
+        # Ctrl-C / SIGTERM arrived during start-up: rclpy's handler already shut the context
+        # down, so creating the executor failed. That is a clean shutdown.
     finally:
         if node is not None:
             node.stop()
