@@ -85,7 +85,7 @@ def main(argv=None):
             source, out = Path(tmp) / f"in_{count}", Path(tmp) / f"out_{count}"
             write_bag(source, frames, count, args.storage)
             done = subprocess.run([sys.executable, "-c", RUNNER, str(source), str(out)],
-                                  capture_output=True, text=True, env=env, check=True)
+                                  capture_output=True, text=True, env=env, check=True, cwd=tmp)
             n_frames, pairs, elapsed, rss_kb = done.stdout.split()
             peaks[count] = int(rss_kb) / 1024
             print(f"| {count} frames | {n_frames} | {pairs} | {float(elapsed):.1f} | "
