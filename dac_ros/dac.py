@@ -235,6 +235,12 @@ def delta_heuristic(attr1: np.ndarray, attr2: np.ndarray, factor: float = 1.15, 
     return float(factor * d_min) if d_min > 0 else 1.0
 
 
+# exp(-u) for u in [0, 8] (the 4-rho cutoff), linearly interpolated: relative error < 2e-7,
+# a third of the cost of exp() in the neighbourhood loop, which dominates a DAC epoch.
+_EXP_STEPS_PER_UNIT = 1024
+_EXP_TABLE = np.exp(-np.arange(8 * _EXP_STEPS_PER_UNIT + 2) / _EXP_STEPS_PER_UNIT)
+
+
 @njit(cache=True, fastmath=True)
 def _learn(weights, lattice, active, winner, x, alpha, rho, on_weights, displacement,
            scratch, moving):  # pragma: no cover
@@ -259,7 +265,9 @@ def _learn(weights, lattice, active, winner, x, alpha, rho, on_weights, displace
                 dist2 += diff * diff
         if dist2 > cutoff:
             continue
-        gain = alpha * np.exp(-dist2 * inv)
+        u = dist2 * inv * _EXP_STEPS_PER_UNIT  # in [0, 8 * steps]
+        j = int(u)
+        gain = alpha * (_EXP_TABLE[j] + (u - j) * (_EXP_TABLE[j + 1] - _EXP_TABLE[j]))
         if m == winner:
             for k in range(d):
                 weights[m, k] += gain * scratch[k]
