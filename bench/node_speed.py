@@ -114,8 +114,11 @@ def through_dds(frames, rate, seconds):
     proc.send_signal(signal.SIGINT)
     output, _ = proc.communicate(timeout=20)
     latencies = [1000 * (arrived[s] - sent[s]) for s in arrived if s in sent]
-    dropped = re.search(r"(\d+) dropped", output.split("summary:")[-1])
-    return k, len(arrived), np.array(latencies), int(dropped.group(1)) if dropped else None
+    summary = output.split("summary:")[-1]
+    dropped = re.search(r"(\d+) dropped", summary)
+    pairs = re.search(r"(\d+) pairs", summary)
+    return (k, len(arrived), np.array(latencies), int(dropped.group(1)) if dropped else None,
+            int(pairs.group(1)) if pairs else None)
 
 
 def main(argv=None):
@@ -132,10 +135,10 @@ def main(argv=None):
     for key in ("detect", "attributes", "match"):
         print(f"- {key}: median {np.median([s[key] for s in stages]):.1f} ms")
     print("\n## Through DDS, dac_node in its own process\n")
-    print("| input rate | frames sent | results | latency p50 ms | p95 ms | dropped by node |\n|---|---|---|---|---|---|")
+    print("| input rate | frames sent | pairs published by node | results received | latency p50 ms | p95 ms | dropped by node |\n|---|---|---|---|---|---|---|")
     for rate in (30.0, 60.0):
-        sent, received, latency, dropped = through_dds(frames, rate, args.seconds)
-        print(f"| {rate:.0f} Hz | {sent} | {received} | {np.percentile(latency, 50):.1f} | "
+        sent, received, latency, dropped, pairs = through_dds(frames, rate, args.seconds)
+        print(f"| {rate:.0f} Hz | {sent} | {pairs} | {received} | {np.percentile(latency, 50):.1f} | "
               f"{np.percentile(latency, 95):.1f} | {dropped} |", flush=True)
 
 
