@@ -313,7 +313,7 @@ def main(argv=None):
 
     def dac_family(extra):
         return {
-            "DAC (default: patch + x, y)": (dac_method({**default, **extra}), False),
+            "DAC (default: x, y, patch)": (dac_method({**default, **extra}), False),
             "DAC, paper's attribute list": (dac_method({**paper, **extra}), False),
             "mutual NN, same vectors": (vector_method({**default, **extra}, mutual_nearest), False),
             "optimal assignment, same vectors": (vector_method({**default, **extra}, assignment), False),
