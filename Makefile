@@ -12,7 +12,7 @@ PYTEST_ARGS ?=
 PACKAGE_SOURCES := setup.py CMakeLists.txt package.xml \
 	$(shell find dac_ros msg config scripts -type f -not -path '*/__pycache__/*' 2>/dev/null)
 
-.PHONY: test demo bench setup colcon-test clean
+.PHONY: test demo bench bench-speed setup colcon-test clean
 
 setup: $(VENV)/.installed
 
@@ -32,8 +32,17 @@ test: $(VENV)/.installed
 demo: $(VENV)/.installed
 	$(PY) demo/run_demo.py --out out/demo
 
+# Quality benchmarks: Table 1 of the paper, and real images against ORB / SIFT / KLT
+# (tables on stdout, plots in out/quality/). Speed benchmarks: bench-speed.
 bench: $(VENV)/.installed
 	$(PY) bench/table1.py
+	$(PY) bench/quality.py --out out/quality
+
+bench-speed: $(VENV)/.installed
+	$(PY) bench/detector.py
+	$(PY) bench/dac_speed.py
+	$(PY) bench/node_speed.py
+	$(PY) bench/bag_speed.py
 
 colcon-test: $(VENV)/.deps
 	$(VENV)/bin/pytest -m colcon $(PYTEST_ARGS)
