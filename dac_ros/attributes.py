@@ -164,12 +164,18 @@ def _smoothed_masks(sigma: float) -> np.ndarray:
     return np.stack(masks)
 
 
-def _patches(image: np.ndarray, rows: np.ndarray, cols: np.ndarray, radius: int) -> np.ndarray:
-    """(N, 2r+1, 2r+1) float32 patches centred on (rows, cols); borders reflected."""
-    padded = cv2.copyMakeBorder(image, radius, radius, radius, radius, cv2.BORDER_REFLECT_101)
-    grid = np.arange(-radius, radius + 1)
-    return padded[(rows + radius)[:, None, None] + grid[None, :, None],
-                  (cols + radius)[:, None, None] + grid[None, None, :]].astype(np.float32)
+class _PaddedImage:
+    """The frame, border-reflected once, from which every attribute reads its patches."""
+
+    def __init__(self, image: np.ndarray, pad: int):
+        self.pad = pad
+        self.padded = cv2.copyMakeBorder(image, pad, pad, pad, pad, cv2.BORDER_REFLECT_101)
+
+    def patches(self, rows: np.ndarray, cols: np.ndarray, radius: int) -> np.ndarray:
+        """(N, 2r+1, 2r+1) float32 patches centred on (rows, cols)."""
+        grid = np.arange(-radius, radius + 1) + self.pad
+        return self.padded[rows[:, None, None] + grid[None, :, None],
+                           cols[:, None, None] + grid[None, None, :]].astype(np.float32)
 
 
 def compute_attributes(gray: np.ndarray, features: SusanFeatures,
@@ -202,7 +208,10 @@ def compute_attributes(gray: np.ndarray, features: SusanFeatures,
     cols = np.clip(np.rint(features.xy[:, 0]).astype(np.int64), 0, gray.shape[1] - 1)
     rows = np.clip(np.rint(features.xy[:, 1]).astype(np.int64), 0, gray.shape[0] - 1)
     masks = _smoothed_masks(float(config.sigma))
-    patches = _patches(gray, rows, cols, masks.shape[1] // 2)
+    mask_radius = masks.shape[1] // 2
+    patch_radius = config.patch_radius + int(np.ceil(3 * _patch_sigma(config)))
+    image = _PaddedImage(gray, max(mask_radius, patch_radius, config.moravec_window // 2 + 1))
+    patches = image.patches(rows, cols, mask_radius)
     derivs = masks.reshape(len(masks), -1) @ patches.reshape(n_features, -1).T
     ix, iy, ixx, iyy, ixy, ixx5, iyy5 = derivs.astype(np.float64)
     grad2 = ix * ix + iy * iy
@@ -219,26 +228,31 @@ def compute_attributes(gray: np.ndarray, features: SusanFeatures,
         "usan_area": lambda: features.usan_area.astype(np.float64),
         "usan_cx": lambda: features.centroid_offset[:, 0].astype(np.float64),
         "usan_cy": lambda: features.centroid_offset[:, 1].astype(np.float64),
-        "moravec": lambda: _moravec(gray, rows, cols, config.moravec_window),
+        "moravec": lambda: _moravec(image, rows, cols, config.moravec_window),
         "laplacian3": lambda: ixx + iyy,
         "laplacian5": lambda: ixx5 + iyy5,
         "i_nn": lambda: i_nn,
         "i_tt": lambda: i_tt,
         "x": lambda: features.xy[:, 0].astype(np.float64),
         "y": lambda: features.xy[:, 1].astype(np.float64),
-        "patch": lambda: _patch_descriptor(gray, rows, cols, config),
+        "patch": lambda: _patch_descriptor(image, rows, cols, config),
     }
     return np.column_stack([columns[name]() for name in config.names])
 
 
-def _patch_descriptor(gray, rows, cols, config: AttributeConfig) -> np.ndarray:
+def _patch_sigma(config: AttributeConfig) -> float:
+    """Smoothing of the patch family: at least half the sampling step (anti-aliasing)."""
+    return max(config.sigma, 0.5 * config.patch_step)
+
+
+def _patch_descriptor(image: _PaddedImage, rows, cols, config: AttributeConfig) -> np.ndarray:
     """(N, P) normalised neighbourhood: the smoothed patch of half size ``patch_radius``
     sampled every ``patch_step`` px, minus its mean, divided by its norm (unit length, so
     patch distances lie in [0, 2] and do not change with brightness or contrast)."""
     radius, step = config.patch_radius, config.patch_step
-    sigma = max(config.sigma, 0.5 * step)
+    sigma = _patch_sigma(config)
     g_radius = int(np.ceil(3 * sigma))
-    raw = _patches(gray, rows, cols, radius + g_radius)
+    raw = image.patches(rows, cols, radius + g_radius)
     kernel = cv2.getGaussianKernel(2 * g_radius + 1, sigma).ravel()
     offsets = np.arange(-(radius // step), radius // step + 1) * step + radius + g_radius
     # Separable Gaussian evaluated only at the sample points.
@@ -252,10 +266,10 @@ def _patch_descriptor(gray, rows, cols, config: AttributeConfig) -> np.ndarray:
     return flat / np.where(norm > 1e-9, norm, 1.0)
 
 
-def _moravec(gray: np.ndarray, rows: np.ndarray, cols: np.ndarray, window: int) -> np.ndarray:
+def _moravec(image: _PaddedImage, rows: np.ndarray, cols: np.ndarray, window: int) -> np.ndarray:
     """Moravec interest: min over the four shifts of the windowed sum of squared differences."""
     half = window // 2
-    patch = _patches(gray, rows, cols, half + 1)  # window plus one pixel for the shift
+    patch = image.patches(rows, cols, half + 1)  # window plus one pixel for the shift
     centre = patch[:, 1:-1, 1:-1]
     scores = []
     for dx, dy in _MORAVEC_SHIFTS:

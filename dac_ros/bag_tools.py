@@ -126,17 +126,12 @@ def process_bag(input_bag, topic: str, output_bag, *, settings: dict | None = No
 
     ``settings`` are flat pipeline settings (see :mod:`dac_ros.config`). ``on_pair(result,
     correspondences, maps)`` is called for each pair (tests use it). Raises ``BagError`` for a
-    missing bag, an unknown topic, a wrong type, or an existing output without ``force``.
+    missing bag, an unknown topic, a wrong type, or an existing output without ``force``;
+    nothing is written then.
     """
-    from rclpy.serialization import serialize_message
     from rosbags.highlevel import AnyReader
-    from rosbags.rosbag2 import StoragePlugin, Writer
 
     from .config import pipeline_config
-    from .image_codec import compressed_to_gray, imgmsg_to_gray, numpy_to_imgmsg
-    from .overlay import draw_matches
-    from .pipeline import FrameMatcher
-    from .ros_messages import pair_to_messages
 
     input_bag, output_bag = Path(input_bag), Path(output_bag)
     if not input_bag.exists():
@@ -149,92 +144,104 @@ def process_bag(input_bag, topic: str, output_bag, *, settings: dict | None = No
         config = pipeline_config(settings)
     except ValueError as error:
         raise BagError(str(error)) from None
-    partial_dir = output_bag.with_name(output_bag.name + ".partial")
-    if partial_dir.exists():
-        shutil.rmtree(partial_dir)
-    partial_dir.mkdir(parents=True)
-    partial = partial_dir / output_bag.name
-    summary = BagSummary(output=output_bag)
     store = typestore_with_dac_messages()
-    matcher = FrameMatcher(config)
-    started = time.monotonic()
+    reader = AnyReader([input_bag], default_typestore=store)
     try:
-        reader_cm = AnyReader([input_bag], default_typestore=store)
-        reader_cm.open()
+        reader.open()
     except Exception as error:
-        shutil.rmtree(partial_dir)
         raise BagError(f"cannot open {input_bag} as a bag: {error}") from None
     try:
-        try:
-            connections = open_image_topic(reader_cm, topic)
-        except BagError:
+        connections = open_image_topic(reader, topic)
+        partial_dir = output_bag.with_name(output_bag.name + ".partial")
+        if partial_dir.exists():
             shutil.rmtree(partial_dir)
-            raise
-        total = sum(c.msgcount for c in connections)
-        plugin = StoragePlugin.MCAP if storage == "mcap" else StoragePlugin.SQLITE3
-        with Writer(partial, version=9, storage_plugin=plugin) as writer:
-            outputs = {key: writer.add_connection(name, msgtype, typestore=store)
-                       for key, (name, msgtype) in OUTPUT_TOPICS.items()
-                       if key != "debug_image" or debug_image}
-            previous_stamp = None
-            try:
-                for connection, timestamp, rawdata in reader_cm.messages(connections=connections):
-                    summary.frames += 1
-                    try:
-                        msg = reader_cm.deserialize(rawdata, connection.msgtype)
-                    except Exception as error:
-                        summary.skip(f"undecodable record ({type(error).__name__})")
-                        continue
-                    try:
-                        if connection.msgtype.endswith("CompressedImage"):
-                            gray = compressed_to_gray(msg, bit_depth=config.bit_depth)
-                        else:
-                            gray = imgmsg_to_gray(msg, bit_depth=config.bit_depth)
-                    except ValueError as error:
-                        summary.skip(f"bad image ({error})".split(";")[0][:120])
-                        continue
-                    stamp = msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
-                    had_previous = matcher.has_previous
-                    result = matcher.process(gray, stamp)
-                    header = _to_rclpy_header(msg.header)
-                    if result is None:
-                        summary.resets += int(had_previous)
-                        previous_stamp = header.stamp
-                        continue
-                    corr, maps = pair_to_messages(result, header, previous_stamp)
-                    previous_stamp = header.stamp
-                    writer.write(outputs["correspondences"], timestamp, serialize_message(corr))
-                    writer.write(outputs["occlusion_maps"], timestamp, serialize_message(maps))
-                    if debug_image:
-                        canvas = draw_matches(gray, result.keypoints1, result.keypoints2,
-                                              result.matches, result.dac.occluded1,
-                                              result.dac.occluded2)
-                        writer.write(outputs["debug_image"], timestamp,
-                                     serialize_message(numpy_to_imgmsg(canvas, "bgr8", header)))
-                    summary.pairs += 1
-                    summary.matches += len(result.matches)
-                    summary.occluded += int(result.dac.occluded1.sum())
-                    if on_pair is not None:
-                        on_pair(result, corr, maps)
-                    if progress:
-                        _progress(summary.frames, total, started)
-            except KeyboardInterrupt:
-                summary.partial = True
+        partial_dir.mkdir(parents=True)
+        summary = _convert(reader, connections, partial_dir / output_bag.name, store, config,
+                           storage=storage, debug_image=debug_image, progress=progress,
+                           on_pair=on_pair)
     finally:
-        reader_cm.close()
-        summary.seconds = time.monotonic() - started
-        if progress and sys.stderr.isatty():
-            sys.stderr.write("\n")
+        reader.close()
     if summary.partial:
-        summary.output = partial
+        summary.output = partial_dir / output_bag.name
         (partial_dir / "PARTIAL.txt").write_text(
-            f"Interrupted after {summary.frames} input frames; the bag {partial.name}/ holds "
+            f"Interrupted after {summary.frames} input frames; the bag {output_bag.name}/ holds "
             f"the {summary.pairs} pairs processed until then.\n")
         return summary
     if output_bag.exists():
         shutil.rmtree(output_bag) if output_bag.is_dir() else output_bag.unlink()
-    partial.rename(output_bag)
+    (partial_dir / output_bag.name).rename(output_bag)
     partial_dir.rmdir()
+    summary.output = output_bag
+    return summary
+
+
+def _convert(reader, connections, path: Path, store, config, *, storage, debug_image, progress,
+             on_pair) -> BagSummary:
+    """Read, match and write; a KeyboardInterrupt closes the bag and marks the summary partial."""
+    from rclpy.serialization import serialize_message
+    from rosbags.rosbag2 import StoragePlugin, Writer
+
+    from .image_codec import compressed_to_gray, imgmsg_to_gray, numpy_to_imgmsg
+    from .overlay import draw_matches
+    from .pipeline import FrameMatcher
+    from .ros_messages import pair_to_messages
+
+    summary = BagSummary()
+    matcher = FrameMatcher(config)
+    total = sum(c.msgcount for c in connections)
+    started = time.monotonic()
+    plugin = StoragePlugin.MCAP if storage == "mcap" else StoragePlugin.SQLITE3
+    with Writer(path, version=9, storage_plugin=plugin) as writer:
+        outputs = {key: writer.add_connection(name, msgtype, typestore=store)
+                   for key, (name, msgtype) in OUTPUT_TOPICS.items()
+                   if key != "debug_image" or debug_image}
+        previous_stamp = None
+        try:
+            for connection, timestamp, rawdata in reader.messages(connections=connections):
+                summary.frames += 1
+                try:
+                    msg = reader.deserialize(rawdata, connection.msgtype)
+                except Exception as error:
+                    summary.skip(f"undecodable record ({type(error).__name__})")
+                    continue
+                try:
+                    if connection.msgtype.endswith("CompressedImage"):
+                        gray = compressed_to_gray(msg, bit_depth=config.bit_depth)
+                    else:
+                        gray = imgmsg_to_gray(msg, bit_depth=config.bit_depth)
+                except ValueError as error:
+                    summary.skip(f"bad image ({error})".split(";")[0][:120])
+                    continue
+                stamp = msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
+                had_previous = matcher.has_previous
+                result = matcher.process(gray, stamp)
+                header = _to_rclpy_header(msg.header)
+                if result is None:
+                    summary.resets += int(had_previous)
+                    previous_stamp = header.stamp
+                    continue
+                corr, maps = pair_to_messages(result, header, previous_stamp)
+                previous_stamp = header.stamp
+                writer.write(outputs["correspondences"], timestamp, serialize_message(corr))
+                writer.write(outputs["occlusion_maps"], timestamp, serialize_message(maps))
+                if debug_image:
+                    canvas = draw_matches(gray, result.keypoints1, result.keypoints2,
+                                          result.matches, result.dac.occluded1,
+                                          result.dac.occluded2)
+                    writer.write(outputs["debug_image"], timestamp,
+                                 serialize_message(numpy_to_imgmsg(canvas, "bgr8", header)))
+                summary.pairs += 1
+                summary.matches += len(result.matches)
+                summary.occluded += int(result.dac.occluded1.sum())
+                if on_pair is not None:
+                    on_pair(result, corr, maps)
+                if progress:
+                    _progress(summary.frames, total, started)
+        except KeyboardInterrupt:
+            summary.partial = True
+    summary.seconds = time.monotonic() - started
+    if progress and sys.stderr.isatty():
+        sys.stderr.write("\n")
     return summary
 
 

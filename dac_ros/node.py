@@ -114,13 +114,13 @@ class DacNode(Node):
             description = s.description + (f" (one of: {', '.join(s.choices)})" if s.choices else "")
             self.declare_parameter(s.name, s.default, _descriptor(
                 s.name, s.default, description, value_range, s.read_only))
-        self._config = pipeline_config(self._pipeline_values())  # raises on a bad start value
+        config = pipeline_config(self._pipeline_values())  # raises on a bad start value
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
         started = time.perf_counter()
-        warm_up(self._config)  # compile/load the numba kernels before the first frame
+        warm_up(config)  # compile/load the numba kernels before the first frame
         self.get_logger().debug(f"warm-up took {time.perf_counter() - started:.2f} s")
-        self.matcher = FrameMatcher(self._config)
+        self.matcher = FrameMatcher(config)
         self._pending_config = None
         self.stats = FrameStats()
         self._slot = None
@@ -249,11 +249,12 @@ class DacNode(Node):
             self.matcher.reset(self._reset_requested)
             self.get_logger().info(f"matcher reset ({self._reset_requested})")
             self._reset_requested = None
+        bit_depth = self.matcher.config.bit_depth
         try:
             if self._compressed:
-                gray = compressed_to_gray(msg, bit_depth=self._config_bit_depth())
+                gray = compressed_to_gray(msg, bit_depth=bit_depth)
             else:
-                gray = imgmsg_to_gray(msg, bit_depth=self._config_bit_depth())
+                gray = imgmsg_to_gray(msg, bit_depth=bit_depth)
         except ValueError as error:
             self.stats.rejected += 1
             now = time.monotonic()
@@ -289,9 +290,6 @@ class DacNode(Node):
         self.stats.process_ms.append(result.timings_ms["total"])
         self.stats.matches.append(len(result.matches))
         self.stats.occluded.append(int(result.dac.occluded1.sum() + result.dac.occluded2.sum()))
-
-    def _config_bit_depth(self):
-        return self.matcher.config.bit_depth
 
     def stop(self) -> None:
         with self._slot_lock:
