@@ -33,6 +33,7 @@ from scipy.spatial.distance import cdist
 from dac_ros import dac, susan
 from dac_ros.attributes import PAPER_ATTRIBUTES, compute_attributes, normalise_pair
 from dac_ros.config import pipeline_config
+from dac_ros.refine import geometric_inliers
 
 EPSILONS = (1.0, 2.0, 3.0, 5.0)
 
@@ -127,7 +128,12 @@ def dac_method(settings):
         a2 = compute_attributes(g2, f2, config.attributes)
         z1, z2, _ = normalise_pair(a1, a2, config.attributes)
         result = dac.match(f1.xy, z1, f2.xy, z2, config=config.dac)
-        return f1.xy, f2.xy, result.matches, result.occluded1, result.occluded2
+        matches = result.matches
+        if config.refine_model != "none":
+            keep = geometric_inliers(f1.xy[matches[:, 0]], f2.xy[matches[:, 1]],
+                                     model=config.refine_model, threshold=config.refine_threshold)
+            matches = matches[keep]
+        return f1.xy, f2.xy, matches, result.occluded1, result.occluded2
     return run
 
 
@@ -321,7 +327,9 @@ def main(argv=None):
 
     results = {}
     print("consecutive-frame motion ...")
-    results["Consecutive-frame motion"] = run_cases(small, dac_family({}) | peers)
+    refine_h = {"DAC + RANSAC homography (refinement, reported apart)":
+                (dac_method({"refine.model": "homography"}), False)}
+    results["Consecutive-frame motion"] = run_cases(small, dac_family({}) | refine_h | peers)
     print("larger motion ...")
     results["Larger motion"] = run_cases(large, dac_family({}) | {
         "DAC, coordinate weight 0.1": (dac_method({"attributes.coordinate_weight": 0.1}), False)} | peers)
@@ -329,6 +337,7 @@ def main(argv=None):
     results["Motorcycle stereo"] = run_cases(stereo, dac_family({}) | {
         "DAC, coordinate weight 0.1": (dac_method(stereo_weights), False),
         "DAC, coordinate weight 0.1, delta 0.6/0.45": (dac_method({**stereo_weights, "dac.delta_initial": 0.6, "dac.delta_final": 0.45}), False),
+        "DAC + RANSAC fundamental (refinement, reported apart)": (dac_method({"refine.model": "fundamental"}), False),
     } | peers)
     text = "\n\n".join(markdown(title, table) for title, table in results.items())
     (args.out / "quality.md").write_text(text + "\n")

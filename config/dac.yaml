@@ -71,6 +71,11 @@ dac_node:
       max_epochs: 10
       # Stop once delta is at its floor and an epoch changed no state (not in the paper)
       stop_when_stalled: true
+    refine:
+      # Drop matches that disagree with a RANSAC homography or fundamental matrix
+      model: none
+      # RANSAC inlier threshold, px
+      threshold: 3.0
     pipeline:
       # Reset the matcher when consecutive stamps are further apart than this, s (0 = never)
       max_time_gap: 5.0

@@ -67,6 +67,9 @@ SETTINGS: tuple[Setting, ...] = (
     Setting("dac.max_epochs", 10, "Epoch limit; reached without agreement means not converged", 1, 1000),
     Setting("dac.stop_when_stalled", True, "Stop once delta is at its floor and an epoch changed no state (not in the paper)"),
     Setting("seed", 0, "Seed of DAC's presentation order (runs repeat exactly)", 0, 2**31 - 1),
+    # Optional refinement (off by default: the raw DAC matches are the primary result)
+    Setting("refine.model", "none", "Drop matches that disagree with a RANSAC homography or fundamental matrix", choices=("none", "homography", "fundamental")),
+    Setting("refine.threshold", 3.0, "RANSAC inlier threshold, px", 0.1, 100.0),
     # Frame handling
     Setting("pipeline.max_time_gap", 5.0, "Reset the matcher when consecutive stamps are further apart than this, s (0 = never)", 0.0, 3600.0),
     Setting("image.bit_depth", 0, "Significant bits of 16-bit images (0 = from each frame's maximum)", 0, 16),
@@ -83,6 +86,8 @@ class PipelineConfig:
     dac: DacConfig
     max_time_gap: float = 5.0
     bit_depth: int | None = None
+    refine_model: str = "none"
+    refine_threshold: float = 3.0
 
 
 def _check(setting: Setting, value):
@@ -152,7 +157,8 @@ def pipeline_config(values: Mapping[str, Any] | None = None) -> PipelineConfig:
         raise ValueError(f"dac: {error}") from None
     return PipelineConfig(susan=susan, attributes=attributes, dac=dac,
                           max_time_gap=v["pipeline.max_time_gap"],
-                          bit_depth=v["image.bit_depth"] or None)
+                          bit_depth=v["image.bit_depth"] or None,
+                          refine_model=v["refine.model"], refine_threshold=v["refine.threshold"])
 
 
 def _flatten(tree: Mapping, prefix: str = "") -> dict:

@@ -9,7 +9,7 @@ the bag tool and the CLI all call this.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -17,6 +17,7 @@ from . import susan
 from .attributes import compute_attributes, normalise_pair
 from .config import PipelineConfig, pipeline_config
 from .dac import DacResult, match
+from .refine import geometric_inliers
 
 __all__ = ["FrameMatcher", "PairResult"]
 
@@ -37,7 +38,10 @@ class PairResult:
     ``keypoints1``/``keypoints2`` are (N, 2) float32 pixel positions (x = column, y = row) of
     the previous / current frame; ``dac`` holds matches (i into keypoints1, j into keypoints2),
     both occlusion maps, state variables, distances, epochs and the converged flag.
-    ``timings_ms`` has ``detect``, ``attributes``, ``match`` and ``total`` for this pair
+    With ``refine.model`` set, matches that disagree with the RANSAC model are removed from
+    ``dac.matches`` (their features stay non-occluded: UNCONFIRMED in the messages) and counted
+    in ``refined_out``. ``timings_ms`` has ``detect``, ``attributes``, ``match`` and ``total``
+    for this pair
     (detection and attributes of the current frame only: the previous frame's are reused).
     """
 
@@ -50,6 +54,7 @@ class PairResult:
     sequence2: int
     image_size: tuple[int, int]  # (width, height)
     reset_before: bool
+    refined_out: int = 0  # matches dropped by the optional geometric refinement
     timings_ms: dict = field(default_factory=dict)
 
     @property
@@ -142,13 +147,22 @@ class FrameMatcher:
             return None
         z1, z2, _ = normalise_pair(previous.attributes, attributes, self.config.attributes)
         result = match(previous.features.xy, z1, features.xy, z2, config=self.config.dac)
+        refined_out = 0
+        if self.config.refine_model != "none":
+            keep = geometric_inliers(previous.features.xy[result.matches[:, 0]],
+                                     features.xy[result.matches[:, 1]],
+                                     model=self.config.refine_model,
+                                     threshold=self.config.refine_threshold,
+                                     seed=self.config.dac.seed)
+            refined_out = int((~keep).sum())
+            result = replace(result, matches=result.matches[keep], distances=result.distances[keep])
         done = time.perf_counter()
         reset_before, self._reset_pending = self._reset_pending, False
         return PairResult(
             keypoints1=previous.features.xy, keypoints2=features.xy, dac=result,
             stamp1=previous.stamp, stamp2=stamp, sequence1=previous.sequence,
             sequence2=current.sequence, image_size=(gray.shape[1], gray.shape[0]),
-            reset_before=reset_before,
+            reset_before=reset_before, refined_out=refined_out,
             timings_ms={"detect": 1e3 * (detected - start),
                         "attributes": 1e3 * (described - detected),
                         "match": 1e3 * (done - described), "total": 1e3 * (done - start)},

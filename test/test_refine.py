@@ -1,0 +1,50 @@
+"""Optional RANSAC refinement: outliers of a known homography are flagged; off by default."""
+
+import cv2
+import numpy as np
+import pytest
+
+from dac_ros.config import pipeline_config
+from dac_ros.pipeline import FrameMatcher
+from dac_ros.refine import geometric_inliers
+from dac_ros.synthetic_sequence import make_sequence
+
+
+def test_homography_outliers_are_flagged_and_runs_repeat():
+    rng = np.random.default_rng(0)
+    p1 = rng.uniform(0, 640, (80, 2))
+    H = np.array([[1.01, 0.02, 5.0], [-0.01, 0.99, -3.0], [1e-5, 0, 1]])
+    p2 = cv2.perspectiveTransform(p1[None], H)[0] + rng.normal(0, 0.3, p1.shape)
+    outliers = rng.choice(80, 12, replace=False)
+    p2[outliers] = rng.uniform(0, 640, (12, 2))
+    mask = geometric_inliers(p1, p2, model="homography", threshold=3.0)
+    expected = np.ones(80, bool)
+    expected[outliers] = False
+    np.testing.assert_array_equal(mask, expected)
+    np.testing.assert_array_equal(geometric_inliers(p1, p2, model="homography"), mask)
+    assert geometric_inliers(p1[:3], p2[:3]).tolist() == [True] * 3  # too few to fit
+    with pytest.raises(ValueError, match="refinement model"):
+        geometric_inliers(p1, p2, model="affine")
+
+
+def test_pipeline_refinement_removes_only_wrong_matches():
+    from skimage.data import astronaut
+
+    seq = make_sequence(cv2.cvtColor(astronaut(), cv2.COLOR_RGB2GRAY), 2, seed=7)
+    raw, refined = FrameMatcher(), FrameMatcher(pipeline_config({"refine.model": "homography"}))
+    for matcher in (raw, refined):
+        matcher.process(seq.frames[0], 0.0)
+    a, b = raw.process(seq.frames[1], 0.033), refined.process(seq.frames[1], 0.033)
+    assert a.refined_out == 0 and b.refined_out == len(a.matches) - len(b.matches)
+    ok_a = seq.correct(0, a.keypoints1[a.matches[:, 0]], a.keypoints2[a.matches[:, 1]])
+    ok_b = seq.correct(0, b.keypoints1[b.matches[:, 0]], b.keypoints2[b.matches[:, 1]])
+    assert ok_a.mean() < 0.97 and ok_b.mean() >= 0.99  # measured 0.937 -> 1.0
+    # The occluder moves differently from the background: its correct matches are outliers of
+    # the camera homography too. Every right match that refinement drops lies on it.
+    kept = {tuple(m) for m in b.matches}
+    lost_right = np.array([a.keypoints1[i] for (i, j), ok in zip(a.matches, ok_a)
+                           if ok and (i, j) not in kept])
+    x0, y0, x1, y1 = seq.boxes[0]
+    assert len(lost_right) > 0
+    assert np.all((lost_right[:, 0] >= x0 - 2) & (lost_right[:, 0] < x1 + 2)
+                  & (lost_right[:, 1] >= y0 - 2) & (lost_right[:, 1] < y1 + 2))
