@@ -328,7 +328,7 @@ def edge_response(gray: np.ndarray, t: float = 20, g: float = EDGE_G) -> np.ndar
 
 
 def edge_points(gray: np.ndarray, response: np.ndarray, t: float = 20,
-                g: float = EDGE_G) -> np.ndarray:
+                g: float = EDGE_G, *, thin: bool = True) -> np.ndarray:
     """Edgels: maxima of the edge response across the edge direction (reference susan_edges).
 
     The direction comes from the USAN: where the USAN is large (n > 600) and its centroid far
@@ -369,7 +369,147 @@ def edge_points(gray: np.ndarray, response: np.ndarray, t: float = 20,
     b = np.where(inter, b_inter, b_intra)
     keep = ((m > response[rows + a, cols + b]) & (m >= response[rows - a, cols - b])
             & (m > response[rows + 2 * a, cols + 2 * b]) & (m >= response[rows - 2 * a, cols - 2 * b]))
-    return np.stack([cols[keep], rows[keep]], axis=1)
+    if not thin:
+        return np.stack([cols[keep], rows[keep]], axis=1)
+    mid = np.full((h, w), 100, np.uint8)  # the reference's edge map: < 8 marks an edgel
+    mid[rows[keep], cols[keep]] = np.where(inter[keep], 1, 2)
+    _thin_kernel(response, mid)
+    rows, cols = np.nonzero(mid < 8)
+    return np.stack([cols, rows], axis=1)
+
+
+@njit(cache=True)
+def _thin_kernel(r, mid):  # pragma: no cover
+    """Smith's susan_thin: one raster pass over the edge map ``mid`` (< 8 = edgel), in place.
+
+    Isolated points are removed; line ends (one neighbour) may be extended by up to a few
+    pixels towards the strongest response opposite the neighbour (mid codes 3..7 count the
+    extensions); points with two neighbours are moved back into line or removed at odd
+    right angles; points with more neighbours are removed when that does not break the
+    line. After a change the scan jumps back so the neighbourhood is revisited.
+    """
+    h, w = mid.shape
+    i = 4
+    while i < h - 4:
+        j = 4
+        while j < w - 4:
+            if mid[i, j] < 8:
+                centre = r[i, j]
+                n = 0
+                for di in range(-1, 2):
+                    for dj in range(-1, 2):
+                        if (di != 0 or dj != 0) and mid[i + di, j + dj] < 8:
+                            n += 1
+                if n == 0:
+                    mid[i, j] = 100
+                if n == 1 and mid[i, j] < 6:
+                    # Strongest neighbour, weighted away from the one already present.
+                    weight = np.zeros(9)
+                    k = 0
+                    for di in range(-1, 2):
+                        for dj in range(-1, 2):
+                            weight[k] = 0.0 if k == 4 else r[i + di, j + dj]
+                            k += 1
+                    present = 0
+                    for k in range(9):
+                        if k != 4 and mid[i + k // 3 - 1, j + k % 3 - 1] < 8:
+                            present = k
+                            break
+                    _weigh_away(weight, present)
+                    best, a, b = 0.0, 0, 0
+                    for y in range(3):
+                        for x in range(3):
+                            if weight[3 * y + x] > best:
+                                best, a, b = weight[3 * y + x], y, x
+                    if best > 0:
+                        if mid[i, j] < 4:
+                            mid[i + a - 1, j + b - 1] = 4
+                        else:
+                            mid[i + a - 1, j + b - 1] = mid[i, j] + 1
+                        if 2 * a + b < 3:  # the new point lies behind the scan: go back
+                            i = max(i + a - 1, 4)
+                            j = max(j + b - 2, 4)
+                elif n == 2:
+                    b00 = mid[i - 1, j - 1] < 8
+                    b02 = mid[i - 1, j + 1] < 8
+                    b20 = mid[i + 1, j - 1] < 8
+                    b22 = mid[i + 1, j + 1] < 8
+                    if (b00 + b02 + b20 + b22) == 2 and ((b00 or b22) and (b02 or b20)):
+                        # Two diagonal neighbours on one side: move the point back into line.
+                        if b00:
+                            x, y = (0, -1) if b02 else (-1, 0)
+                        else:
+                            x, y = (1, 0) if b02 else (0, 1)
+                        if centre > 0 and r[i + y, j + x] / centre > 0.7:
+                            if ((x == 0 and mid[i + 2 * y, j] > 7 and mid[i + 2 * y, j - 1] > 7
+                                 and mid[i + 2 * y, j + 1] > 7)
+                                    or (y == 0 and mid[i, j + 2 * x] > 7
+                                        and mid[i + 1, j + 2 * x] > 7 and mid[i - 1, j + 2 * x] > 7)):
+                                mid[i, j] = 100
+                                mid[i + y, j + x] = 3
+                    else:
+                        b01 = mid[i - 1, j] < 8
+                        b12 = mid[i, j + 1] < 8
+                        b21 = mid[i + 1, j] < 8
+                        b10 = mid[i, j - 1] < 8
+                        if ((b01 + b12 + b21 + b10) == 2 and ((b10 or b12) and (b01 or b21))
+                                and ((b01 and (mid[i - 2, j - 1] < 8 or mid[i - 2, j + 1] < 8))
+                                     or (b10 and (mid[i - 1, j - 2] < 8 or mid[i + 1, j - 2] < 8))
+                                     or (b12 and (mid[i - 1, j + 2] < 8 or mid[i + 1, j + 2] < 8))
+                                     or (b21 and (mid[i + 2, j - 1] < 8 or mid[i + 2, j + 1] < 8)))):
+                            # An odd right angle: drop its corner point.
+                            mid[i, j] = 100
+                            i = max(i - 1, 4)
+                            j = max(j - 2, 4)
+                elif n > 2:
+                    b01 = mid[i - 1, j] < 8
+                    b12 = mid[i, j + 1] < 8
+                    b21 = mid[i + 1, j] < 8
+                    b10 = mid[i, j - 1] < 8
+                    if (b01 + b12 + b21 + b10) > 1:
+                        p1 = (mid[i - 1, j - 1] < 8) or b01
+                        p2 = (mid[i - 1, j + 1] < 8) or b12
+                        p3 = (mid[i + 1, j + 1] < 8) or b21
+                        p4 = (mid[i + 1, j - 1] < 8) or b10
+                        crossings = (p1 + p2 + p3 + p4) - ((b01 and p2) + (b12 and p3)
+                                                           + (b21 and p4) + (b10 and p1))
+                        if crossings < 2:  # removing it keeps the line connected
+                            mid[i, j] = 100
+                            i = max(i - 1, 4)
+                            j = max(j - 2, 4)
+            j += 1
+        i += 1
+
+
+@njit(cache=True)
+def _weigh_away(weight, present):  # pragma: no cover
+    """Zero the present neighbour's side of the 3x3 weights and favour the opposite side
+    (the reference's table: 2 next to it, 3 further, 4 straight opposite)."""
+    # For each position of the present neighbour: (zeroed, x2, x3, x4) indices.
+    if present == 0:
+        zero, two, three, four = (0, 1, 3), (2, 6), (5, 7), (8,)
+    elif present == 1:
+        zero, two, three, four = (1, 0, 2), (3, 5), (6, 8), (7,)
+    elif present == 2:
+        zero, two, three, four = (2, 1, 5), (0, 8), (3, 7), (6,)
+    elif present == 3:
+        zero, two, three, four = (3, 0, 6), (1, 7), (2, 8), (5,)
+    elif present == 5:
+        zero, two, three, four = (5, 2, 8), (1, 7), (0, 6), (3,)
+    elif present == 6:
+        zero, two, three, four = (6, 3, 7), (0, 8), (1, 5), (2,)
+    elif present == 7:
+        zero, two, three, four = (7, 6, 8), (3, 5), (0, 2), (1,)
+    else:
+        zero, two, three, four = (8, 5, 7), (6, 2), (1, 3), (0,)
+    for k in zero:
+        weight[k] = 0.0
+    for k in two:
+        weight[k] *= 2.0
+    for k in three:
+        weight[k] *= 3.0
+    for k in four:
+        weight[k] *= 4.0
 
 
 def _select(points: np.ndarray, strength: np.ndarray, max_features: int | None,

@@ -88,16 +88,27 @@ def test_flat_and_straight_edges_give_no_corners():
     assert len(susan.detect(half, mode="quick")) == 0
 
 
-def test_edgels_lie_on_a_disc_boundary_all_around():
+def test_edgels_lie_on_a_disc_boundary_all_around_and_thin_to_one_pixel():
     yy, xx = np.mgrid[0:80, 0:80]
     radius = 25
     disc = np.where((xx - 40) ** 2 + (yy - 40) ** 2 <= radius ** 2, 200, 50).astype(np.uint8)
     edgels = susan.detect(disc, mode="edges")
     dist = np.hypot(edgels.xy[:, 0] - 40, edgels.xy[:, 1] - 40)
-    assert len(edgels) >= 2 * np.pi * radius  # at least one per pixel of circumference
     assert np.abs(dist - radius).max() <= 1.0
     angles = np.degrees(np.arctan2(edgels.xy[:, 1] - 40, edgels.xy[:, 0] - 40)) % 360
     assert len(np.unique((angles // 10).astype(int))) == 36  # every 10-degree sector
+
+    def neighbour_counts(points):
+        grid = np.zeros(disc.shape, bool)
+        grid[points[:, 1], points[:, 0]] = True
+        return np.array([grid[y - 1:y + 2, x - 1:x + 2].sum() - 1 for x, y in points])
+
+    # After susan_thin the circle is a closed one-pixel curve: every edgel has exactly two
+    # 8-neighbours. Without thinning, NMS alone leaves it two pixels thick in places.
+    thin = edgels.xy.astype(int)
+    assert np.all(neighbour_counts(thin) == 2)
+    thick = susan.edge_points(disc, susan.edge_response(disc), thin=False)
+    assert len(thick) > len(thin) and neighbour_counts(thick).max() > 2
 
 
 def reference_corner_response(gray, t=20, g=1850, full=True):
