@@ -378,6 +378,22 @@ def edge_points(gray: np.ndarray, response: np.ndarray, t: float = 20,
     return np.stack([cols, rows], axis=1)
 
 
+# susan_thin's weights for extending a line end: with the existing neighbour at 3x3 position p
+# (raster order), row p multiplies the candidate responses: 0 on that neighbour's side,
+# 2 next to it, 3 further round, 4 straight opposite.
+_AWAY_FROM = np.array([
+    [0, 0, 2, 0, 1, 3, 2, 3, 4],
+    [0, 0, 0, 2, 1, 2, 3, 4, 3],
+    [2, 0, 0, 3, 1, 0, 4, 3, 2],
+    [0, 2, 3, 0, 1, 4, 0, 2, 3],
+    [1, 1, 1, 1, 1, 1, 1, 1, 1],  # (the centre: never the neighbour)
+    [3, 2, 0, 4, 1, 0, 3, 2, 0],
+    [2, 3, 4, 0, 1, 3, 0, 0, 2],
+    [3, 4, 3, 2, 1, 2, 0, 0, 0],
+    [4, 3, 2, 3, 1, 0, 2, 0, 0],
+], np.float64)
+
+
 @njit(cache=True)
 def _thin_kernel(r, mid):  # pragma: no cover
     """Smith's susan_thin: one raster pass over the edge map ``mid`` (< 8 = edgel), in place.
@@ -415,7 +431,8 @@ def _thin_kernel(r, mid):  # pragma: no cover
                         if k != 4 and mid[i + k // 3 - 1, j + k % 3 - 1] < 8:
                             present = k
                             break
-                    _weigh_away(weight, present)
+                    for k in range(9):
+                        weight[k] *= _AWAY_FROM[present, k]
                     best, a, b = 0.0, 0, 0
                     for y in range(3):
                         for x in range(3):
@@ -479,37 +496,6 @@ def _thin_kernel(r, mid):  # pragma: no cover
                             j = max(j - 2, 4)
             j += 1
         i += 1
-
-
-@njit(cache=True)
-def _weigh_away(weight, present):  # pragma: no cover
-    """Zero the present neighbour's side of the 3x3 weights and favour the opposite side
-    (the reference's table: 2 next to it, 3 further, 4 straight opposite)."""
-    # For each position of the present neighbour: (zeroed, x2, x3, x4) indices.
-    if present == 0:
-        zero, two, three, four = (0, 1, 3), (2, 6), (5, 7), (8,)
-    elif present == 1:
-        zero, two, three, four = (1, 0, 2), (3, 5), (6, 8), (7,)
-    elif present == 2:
-        zero, two, three, four = (2, 1, 5), (0, 8), (3, 7), (6,)
-    elif present == 3:
-        zero, two, three, four = (3, 0, 6), (1, 7), (2, 8), (5,)
-    elif present == 5:
-        zero, two, three, four = (5, 2, 8), (1, 7), (0, 6), (3,)
-    elif present == 6:
-        zero, two, three, four = (6, 3, 7), (0, 8), (1, 5), (2,)
-    elif present == 7:
-        zero, two, three, four = (7, 6, 8), (3, 5), (0, 2), (1,)
-    else:
-        zero, two, three, four = (8, 5, 7), (6, 2), (1, 3), (0,)
-    for k in zero:
-        weight[k] = 0.0
-    for k in two:
-        weight[k] *= 2.0
-    for k in three:
-        weight[k] *= 3.0
-    for k in four:
-        weight[k] *= 4.0
 
 
 def _select(points: np.ndarray, strength: np.ndarray, max_features: int | None,
