@@ -202,3 +202,31 @@ def test_dac_play_drives_the_node_with_one_result_per_pair(ros_context, spin_unt
         node.stop()
         node.destroy_node()
         collector.destroy_node()
+
+
+def test_dac_play_start_loop_rate_and_clock(ros_context, spin_until, sequence, tmp_path):
+    import threading
+
+    import rclpy
+    from rosgraph_msgs.msg import Clock
+    from sensor_msgs.msg import Image
+
+    from dac_ros.bag_tools import play_bag
+
+    source = write_bag(tmp_path / "in", sequence.frames, period_ns=50_000_000, extra_topic=False)
+    collector = rclpy.create_node("play_collector", context=ros_context)
+    images, clocks = [], []
+    collector.create_subscription(Image, "/replayed", images.append, 50)
+    collector.create_subscription(Clock, "/clock", clocks.append, 50)
+    result = {}
+    # 6 frames 50 ms apart; --start 0.1 s skips the first two; two loops at rate 2.
+    player = threading.Thread(target=lambda: result.setdefault("count", play_bag(
+        source, TOPIC, rate=2.0, loop=True, max_loops=2, start=0.1, clock=True,
+        remap_to="/replayed", context=ros_context)))
+    player.start()
+    assert spin_until([collector], lambda: not player.is_alive() and len(images) >= 8, timeout=20)
+    collector.destroy_node()
+    assert result["count"] == 8 and len(images) == 8
+    stamps = [m.header.stamp.sec * 10**9 + m.header.stamp.nanosec for m in images]
+    assert stamps[:4] == [5_000_000_000 + k * 50_000_000 for k in (2, 3, 4, 5)] == stamps[4:]
+    assert [c.clock.sec * 10**9 + c.clock.nanosec for c in clocks] == stamps
