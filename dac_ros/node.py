@@ -223,16 +223,14 @@ class DacNode(Node):
             with self._slot_lock:
                 while self._slot is None and not self._stopping:
                     self._slot_lock.wait(timeout=0.5)
+                rate = self.get_parameter("max_rate").value
+                not_before = last_start + 1.0 / rate if rate > 0 else 0.0
+                # Frames arriving during this wait overwrite the slot (counted as dropped).
+                while not self._stopping and time.monotonic() < not_before:
+                    self._slot_lock.wait(timeout=not_before - time.monotonic())
                 if self._stopping:
                     return
-                rate = self.get_parameter("max_rate").value
-                wait = (last_start + 1.0 / rate - time.monotonic()) if rate > 0 else 0.0
-            if wait > 0:
-                time.sleep(wait)  # frames arriving meanwhile overwrite the slot (dropped)
-            with self._slot_lock:
                 item, self._slot = self._slot, None
-            if item is None:
-                continue
             last_start = time.monotonic()
             try:
                 self._process(*item)

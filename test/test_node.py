@@ -229,3 +229,59 @@ def test_dac_node_process_with_remapping_and_params_file(ros_context, spin_until
     assert proc.returncode == 0, output
     assert "listening on /cam/image_raw" in output
     assert f"{len(sequence.frames) - 1} pairs, 0 dropped" in output
+
+
+def test_compressed_transport_and_debug_overlay(ros_context, spin_until, sequence):
+    from dac_ros.msg import Correspondences
+    from sensor_msgs.msg import CompressedImage
+
+    node = make_node(ros_context, namespace="cam", transport="compressed", stats_period=0.0)
+    client = rclpy.create_node("compressed_client", context=ros_context)
+    reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+    pub = client.create_publisher(CompressedImage, "/cam/image/compressed", reliable)
+    results, overlays = [], []
+    client.create_subscription(Correspondences, "/cam/correspondences", results.append, 10)
+    client.create_subscription(Image, "/cam/dac_node/debug_image", overlays.append, 10)
+    nodes = [node, client]
+    try:
+        assert node.input_topic == "/cam/image/compressed"
+        assert spin_until(nodes, lambda: pub.get_subscription_count() > 0
+                          and node.debug_pub.get_subscription_count() > 0)
+        for t, frame in enumerate(sequence.frames[:3]):
+            msg = CompressedImage(format="png", data=cv2.imencode(".png", frame)[1].tobytes())
+            msg.header.stamp.sec = 200 + t
+            pub.publish(msg)
+            assert spin_until(nodes, lambda: node.stats.processed > t and len(results) >= t
+                              and len(overlays) >= t, timeout=15)
+        assert len(results) == 2 and len(overlays) == 2
+        assert (overlays[0].encoding, overlays[0].height, overlays[0].width) == ("bgr8", 480, 640)
+        assert overlays[0].header.stamp.sec == 201
+        assert len(results[0].match_previous) > 100
+    finally:
+        node.stop()
+        node.destroy_node()
+        client.destroy_node()
+
+
+def test_max_rate_drops_frames_instead_of_queueing(ros_context, spin_until, sequence):
+    node = make_node(ros_context, namespace="slow", max_rate=0.1, stats_period=0.0)
+    client = rclpy.create_node("fast_camera", context=ros_context)
+    pub = client.create_publisher(Image, "/slow/image", QoSProfile(
+        depth=10, reliability=ReliabilityPolicy.RELIABLE))
+    nodes = [node, client]
+    try:
+        assert spin_until(nodes, lambda: pub.get_subscription_count() > 0)
+        harness_msg = Harness.frame_msg
+        for t, frame in enumerate(sequence.frames):  # 6 frames, 50 ms apart; 0.1 Hz cap
+            pub.publish(harness_msg(None, frame, t))
+            spin_until(nodes, lambda: False, timeout=0.05)
+        assert spin_until(nodes, lambda: node.stats.received == 6, timeout=10)
+        spin_until(nodes, lambda: False, timeout=0.5)
+        # At 0.1 Hz only the first frame is processed within the test's few seconds; the rest
+        # are overwritten in the one-frame slot and counted, never queued.
+        assert node.stats.processed == 1 and node.stats.dropped == 4
+        assert node.stats.processed + node.stats.dropped + (node._slot is not None) == 6
+    finally:
+        node.stop()
+        node.destroy_node()
+        client.destroy_node()
