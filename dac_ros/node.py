@@ -34,6 +34,8 @@ from rclpy.qos_overriding_options import QoSOverridingOptions
 from sensor_msgs.msg import CompressedImage, Image
 from std_srvs.srv import Trigger
 
+from dac_ros.msg import Correspondences, OcclusionMaps
+
 from .config import SETTINGS, pipeline_config
 from .image_codec import compressed_to_gray, imgmsg_to_gray, numpy_to_imgmsg
 from .overlay import draw_matches
@@ -144,12 +146,10 @@ class DacNode(Node):
                                 depth=qos_profile_sensor_data.depth,
                                 reliability=qos_profile_sensor_data.reliability,
                                 durability=qos_profile_sensor_data.durability)
-        self.create_subscription(CompressedImage if self._compressed else Image,
-                                 self.input_topic, self._on_image, sensor_qos,
-                                 qos_overriding_options=overrides)
+        subscription = self.create_subscription(
+            CompressedImage if self._compressed else Image, self.input_topic, self._on_image,
+            sensor_qos, qos_overriding_options=overrides)
         reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
-        from dac_ros.msg import Correspondences, OcclusionMaps
-
         self.correspondences_pub = self.create_publisher(
             Correspondences, "correspondences", reliable, qos_overriding_options=overrides)
         self.occlusion_pub = self.create_publisher(
@@ -162,9 +162,11 @@ class DacNode(Node):
         self._last_stats = time.monotonic()
         self._worker = threading.Thread(target=self._work, name="dac_worker", daemon=True)
         self._worker.start()
+        qos = self._input_qos = subscription.qos_profile
         self.get_logger().info(
             f"listening on {self.input_topic} ({'CompressedImage' if self._compressed else 'Image'},"
-            f" best-effort sensor QoS); publishing {self.resolve_topic_name('correspondences')},"
+            f" {qos.reliability.name.lower()}, depth {qos.depth});"
+            f" publishing {self.resolve_topic_name('correspondences')},"
             f" {self.resolve_topic_name('occlusion_maps')}, "
             f"{self.resolve_topic_name('~/debug_image')}")
 
@@ -208,7 +210,9 @@ class DacNode(Node):
         if limit > 0 and time.monotonic() - since > limit:
             self.get_logger().warning(
                 f"no images received after {time.monotonic() - since:.0f} s on {self.input_topic}"
-                " (subscription QoS: best effort, volatile; a publisher that is reliable works,"
+                f" (subscription QoS: {self._input_qos.reliability.name.lower()},"
+                f" {self._input_qos.durability.name.lower()}: a best-effort subscription accepts"
+                " reliable and best-effort publishers, a reliable one only reliable ones;"
                 " check the topic name, type and ROS_DOMAIN_ID)",
                 throttle_duration_sec=max(limit, 1.0))
         period = self.get_parameter("stats_period").value
