@@ -4,7 +4,6 @@ import os
 import signal
 import subprocess
 import sys
-import time
 
 import cv2
 import numpy as np
@@ -19,12 +18,22 @@ from std_srvs.srv import Trigger
 from dac_ros.image_codec import numpy_to_imgmsg
 from dac_ros.synthetic_sequence import make_sequence
 
+RELIABLE = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+
 
 @pytest.fixture(scope="module")
 def sequence():
     from skimage.data import astronaut
 
     return make_sequence(cv2.cvtColor(astronaut(), cv2.COLOR_RGB2GRAY), 6, seed=2)
+
+
+def frame_msg(gray, t, encoding="mono8"):
+    """Frame t of a 30 Hz camera, stamped from 100 s on, frame_id "camera"."""
+    msg = numpy_to_imgmsg(gray, encoding)
+    msg.header.stamp.sec, msg.header.stamp.nanosec = 100 + t // 30, int((t % 30) * 1e9 / 30)
+    msg.header.frame_id = "camera"
+    return msg
 
 
 class Harness:
@@ -35,18 +44,11 @@ class Harness:
 
         self.node = rclpy.create_node("harness", context=context)
         self.spin_until = spin_until
-        self.pub = self.node.create_publisher(Image, image_topic, QoSProfile(
-            depth=10, reliability=ReliabilityPolicy.RELIABLE))
+        self.pub = self.node.create_publisher(Image, image_topic, RELIABLE)
         self.correspondences, self.maps = [], []
         self.node.create_subscription(Correspondences, "correspondences",
                                       self.correspondences.append, 10)
         self.node.create_subscription(OcclusionMaps, "occlusion_maps", self.maps.append, 10)
-
-    def frame_msg(self, gray, t, encoding="mono8"):
-        msg = numpy_to_imgmsg(gray, encoding)
-        msg.header.stamp.sec, msg.header.stamp.nanosec = 100 + t // 30, int((t % 30) * 1e9 / 30)
-        msg.header.frame_id = "camera"
-        return msg
 
     def send(self, nodes, msg, expect_pairs, timeout=20, processed=None):
         """Publish one frame and spin until the node has produced ``expect_pairs`` results in
@@ -94,115 +96,111 @@ def make_node(context, namespace="", **overrides):
     return DacNode(context=context, parameter_overrides=params, namespace=namespace)
 
 
-def test_node_matches_a_moving_sequence_in_process(ros_context, spin_until, sequence):
-    node = make_node(ros_context, stats_period=0.0)
-    harness = Harness(ros_context, spin_until)
-    nodes = [node, harness.node]
-    try:
-        assert harness.wait_connected(nodes)
-        for t, frame in enumerate(sequence.frames):
-            assert harness.send(nodes, harness.frame_msg(frame, t), expect_pairs=t,
-                                processed=lambda: node.stats.processed > t)
-        rates = check_messages(sequence, harness.correspondences, harness.maps)
-        assert len(rates) == len(sequence.frames) - 1
-        assert min(rates) >= 0.9, rates  # measured 0.94-0.97
-        first = harness.correspondences[0]
-        assert (first.previous_stamp.sec, first.header.stamp.sec) == (100, 100)
-        assert node.stats.dropped == 0 and node.stats.rejected == 0
-    finally:
-        node.stop()
+@pytest.fixture
+def nodes(ros_context, spin_until):
+    """Creates a DacNode with a Harness (or plain nodes) and tears them all down after the test."""
+    created = []
+
+    class Factory:
+        def dac(self, namespace="", **overrides):
+            created.append(make_node(ros_context, namespace, **{"stats_period": 0.0, **overrides}))
+            return created[-1]
+
+        def harness(self, **kwargs):
+            harness = Harness(ros_context, spin_until, **kwargs)
+            created.append(harness.node)
+            return harness
+
+        def plain(self, name):
+            created.append(rclpy.create_node(name, context=ros_context))
+            return created[-1]
+
+    yield Factory()
+    for node in reversed(created):
+        if hasattr(node, "stop"):
+            node.stop()
         node.destroy_node()
-        harness.node.destroy_node()
 
 
-def test_bad_messages_are_skipped_and_the_node_keeps_answering(ros_context, spin_until, sequence):
-    node = make_node(ros_context, stats_period=0.0)
-    harness = Harness(ros_context, spin_until)
-    nodes = [node, harness.node]
-    try:
-        assert harness.wait_connected(nodes)
-        assert harness.send(nodes, harness.frame_msg(sequence.frames[0], 0), expect_pairs=0,
-                            processed=lambda: node.stats.processed == 1)
-        broken = harness.frame_msg(sequence.frames[1], 1)
-        broken.step = 100  # shorter than a row
-        harness.pub.publish(broken)
-        assert spin_until(nodes, lambda: node.stats.rejected == 1, timeout=10)
-        unknown = harness.frame_msg(sequence.frames[1], 1)
-        unknown.encoding = "hsv9"
-        harness.pub.publish(unknown)
-        assert spin_until(nodes, lambda: node.stats.rejected == 2, timeout=10)
-        assert harness.send(nodes, harness.frame_msg(sequence.frames[1], 1), expect_pairs=1)
-        assert check_messages(sequence, harness.correspondences, harness.maps)[0] >= 0.9
-    finally:
-        node.stop()
-        node.destroy_node()
-        harness.node.destroy_node()
+def test_node_matches_a_moving_sequence_in_process(nodes, sequence):
+    node, harness = nodes.dac(), nodes.harness()
+    both = [node, harness.node]
+    assert harness.wait_connected(both)
+    for t, frame in enumerate(sequence.frames):
+        assert harness.send(both, frame_msg(frame, t), expect_pairs=t,
+                            processed=lambda: node.stats.processed > t)
+    rates = check_messages(sequence, harness.correspondences, harness.maps)
+    assert len(rates) == len(sequence.frames) - 1
+    assert min(rates) >= 0.9, rates  # measured 0.94-0.97
+    first = harness.correspondences[0]
+    assert (first.previous_stamp.sec, first.header.stamp.sec) == (100, 100)
+    assert node.stats.dropped == 0 and node.stats.rejected == 0
 
 
-def call(node, harness, spin_until, client, request):
+def test_bad_messages_are_skipped_and_the_node_keeps_answering(nodes, spin_until, sequence):
+    node, harness = nodes.dac(), nodes.harness()
+    both = [node, harness.node]
+    assert harness.wait_connected(both)
+    assert harness.send(both, frame_msg(sequence.frames[0], 0), expect_pairs=0,
+                        processed=lambda: node.stats.processed == 1)
+    broken = frame_msg(sequence.frames[1], 1)
+    broken.step = 100  # shorter than a row
+    harness.pub.publish(broken)
+    assert spin_until(both, lambda: node.stats.rejected == 1, timeout=10)
+    unknown = frame_msg(sequence.frames[1], 1)
+    unknown.encoding = "hsv9"
+    harness.pub.publish(unknown)
+    assert spin_until(both, lambda: node.stats.rejected == 2, timeout=10)
+    assert harness.send(both, frame_msg(sequence.frames[1], 1), expect_pairs=1)
+    assert check_messages(sequence, harness.correspondences, harness.maps)[0] >= 0.9
+
+
+def call(both, spin_until, client, request):
     assert client.wait_for_service(timeout_sec=5)
     future = client.call_async(request)
-    assert spin_until([node, harness.node], future.done, timeout=10)
+    assert spin_until(both, future.done, timeout=10)
     return future.result()
 
 
-def test_parameters_are_validated_and_reset_service_works(ros_context, spin_until, sequence):
-    node = make_node(ros_context, stats_period=0.0)
-    harness = Harness(ros_context, spin_until)
-    try:
-        client = harness.node.create_client(SetParameters, "/dac_node/set_parameters")
-        set_params = SetParameters.Request()
-        set_params.parameters = [Parameter("susan.mode", value="harris").to_parameter_msg()]
-        refused = call(node, harness, spin_until, client, set_params).results[0]
-        assert not refused.successful and "susan.mode='harris' is not one of" in refused.reason
-        set_params.parameters = [Parameter("dac.max_epochs", value=5000).to_parameter_msg()]
-        assert not call(node, harness, spin_until, client, set_params).results[0].successful
-        set_params.parameters = [Parameter("attributes.names", value=["x", "y"]).to_parameter_msg()]
-        read_only = call(node, harness, spin_until, client, set_params).results[0]
-        assert not read_only.successful and "read-only" in read_only.reason
-        set_params.parameters = [Parameter("dac.max_epochs", value=4).to_parameter_msg()]
-        assert call(node, harness, spin_until, client, set_params).results[0].successful
-        assert node.get_parameter("dac.max_epochs").value == 4
+def test_parameters_are_validated_and_reset_service_works(nodes, spin_until, sequence):
+    node, harness = nodes.dac(), nodes.harness()
+    both = [node, harness.node]
+    client = harness.node.create_client(SetParameters, "/dac_node/set_parameters")
+    set_params = SetParameters.Request()
+    set_params.parameters = [Parameter("susan.mode", value="harris").to_parameter_msg()]
+    refused = call(both, spin_until, client, set_params).results[0]
+    assert not refused.successful and "susan.mode='harris' is not one of" in refused.reason
+    set_params.parameters = [Parameter("dac.max_epochs", value=5000).to_parameter_msg()]
+    assert not call(both, spin_until, client, set_params).results[0].successful
+    set_params.parameters = [Parameter("attributes.names", value=["x", "y"]).to_parameter_msg()]
+    read_only = call(both, spin_until, client, set_params).results[0]
+    assert not read_only.successful and "read-only" in read_only.reason
+    set_params.parameters = [Parameter("dac.max_epochs", value=4).to_parameter_msg()]
+    assert call(both, spin_until, client, set_params).results[0].successful
+    assert node.get_parameter("dac.max_epochs").value == 4
 
-        nodes = [node, harness.node]
-        assert harness.wait_connected(nodes)
-        assert harness.send(nodes, harness.frame_msg(sequence.frames[0], 0), expect_pairs=0,
-                            processed=lambda: node.stats.processed == 1)
-        assert harness.send(nodes, harness.frame_msg(sequence.frames[1], 1), expect_pairs=1)
-        assert node.matcher.config.dac.max_epochs == 4  # applied at the next frame
-        reset = harness.node.create_client(Trigger, "/dac_node/reset")
-        assert call(node, harness, spin_until, reset, Trigger.Request()).success
-        harness.pub.publish(harness.frame_msg(sequence.frames[2], 2))  # first after reset
-        assert spin_until(nodes, lambda: node.stats.processed == 3, timeout=10)
-        assert harness.send(nodes, harness.frame_msg(sequence.frames[3], 3), expect_pairs=2)
-        assert harness.correspondences[-1].reset_before
-        assert not harness.correspondences[0].reset_before
-    finally:
-        node.stop()
-        node.destroy_node()
-        harness.node.destroy_node()
+    assert harness.wait_connected(both)
+    assert harness.send(both, frame_msg(sequence.frames[0], 0), expect_pairs=0,
+                        processed=lambda: node.stats.processed == 1)
+    assert harness.send(both, frame_msg(sequence.frames[1], 1), expect_pairs=1)
+    assert node.matcher.config.dac.max_epochs == 4  # applied at the next frame
+    reset = harness.node.create_client(Trigger, "/dac_node/reset")
+    assert call(both, spin_until, reset, Trigger.Request()).success
+    harness.pub.publish(frame_msg(sequence.frames[2], 2))  # first after reset
+    assert spin_until(both, lambda: node.stats.processed == 3, timeout=10)
+    assert harness.send(both, frame_msg(sequence.frames[3], 3), expect_pairs=2)
+    assert harness.correspondences[-1].reset_before
+    assert not harness.correspondences[0].reset_before
 
 
-def test_qos_override_makes_the_subscription_reliable(ros_context, spin_until):
-    from rclpy.qos import ReliabilityPolicy
-
-    node = make_node(ros_context, namespace="reliable", **{
-        "qos_overrides./reliable/image.subscription.reliability": "reliable",
-        "stats_period": 0.0})
-    try:
-        info = node.get_subscriptions_info_by_topic("/reliable/image")
-        assert info and info[0].qos_profile.reliability == ReliabilityPolicy.RELIABLE
-    finally:
-        node.stop()
-        node.destroy_node()
-    default = make_node(ros_context, namespace="default", stats_period=0.0)
-    try:
-        info = default.get_subscriptions_info_by_topic("/default/image")
-        assert [i.qos_profile.reliability for i in info] == [ReliabilityPolicy.BEST_EFFORT], \
-            [(i.node_namespace, i.qos_profile) for i in info]
-    finally:
-        default.stop()
-        default.destroy_node()
+def test_qos_override_makes_the_subscription_reliable(nodes):
+    reliable = nodes.dac("reliable", **{"qos_overrides./reliable/image.subscription.reliability": "reliable"})
+    info = reliable.get_subscriptions_info_by_topic("/reliable/image")
+    assert info and info[0].qos_profile.reliability == ReliabilityPolicy.RELIABLE
+    default = nodes.dac("default")
+    info = default.get_subscriptions_info_by_topic("/default/image")
+    assert [i.qos_profile.reliability for i in info] == [ReliabilityPolicy.BEST_EFFORT], \
+        [(i.node_namespace, i.qos_profile) for i in info]
 
 
 @pytest.mark.multiprocess
@@ -217,7 +215,7 @@ def test_dac_node_process_with_remapping_and_params_file(ros_context, spin_until
     try:
         assert harness.wait_connected([harness.node]), "dac_node did not come up"
         for t, frame in enumerate(sequence.frames):
-            assert harness.send([harness.node], harness.frame_msg(frame, t), expect_pairs=t, timeout=30)
+            assert harness.send([harness.node], frame_msg(frame, t), expect_pairs=t, timeout=30)
             if t == 0:  # the first frame gives no message: leave the node time to take it
                 spin_until([harness.node], lambda: False, timeout=2.0)
         rates = check_messages(sequence, harness.correspondences, harness.maps)
@@ -231,57 +229,43 @@ def test_dac_node_process_with_remapping_and_params_file(ros_context, spin_until
     assert f"{len(sequence.frames) - 1} pairs, 0 dropped" in output
 
 
-def test_compressed_transport_and_debug_overlay(ros_context, spin_until, sequence):
-    from dac_ros.msg import Correspondences
+def test_compressed_transport_and_debug_overlay(nodes, spin_until, sequence):
     from sensor_msgs.msg import CompressedImage
 
-    node = make_node(ros_context, namespace="cam", transport="compressed", stats_period=0.0)
-    client = rclpy.create_node("compressed_client", context=ros_context)
-    reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
-    pub = client.create_publisher(CompressedImage, "/cam/image/compressed", reliable)
+    from dac_ros.msg import Correspondences
+
+    node, client = nodes.dac("cam", transport="compressed"), nodes.plain("compressed_client")
+    pub = client.create_publisher(CompressedImage, "/cam/image/compressed", RELIABLE)
     results, overlays = [], []
     client.create_subscription(Correspondences, "/cam/correspondences", results.append, 10)
     client.create_subscription(Image, "/cam/dac_node/debug_image", overlays.append, 10)
-    nodes = [node, client]
-    try:
-        assert node.input_topic == "/cam/image/compressed"
-        assert spin_until(nodes, lambda: pub.get_subscription_count() > 0
-                          and node.debug_pub.get_subscription_count() > 0)
-        for t, frame in enumerate(sequence.frames[:3]):
-            msg = CompressedImage(format="png", data=cv2.imencode(".png", frame)[1].tobytes())
-            msg.header.stamp.sec = 200 + t
-            pub.publish(msg)
-            assert spin_until(nodes, lambda: node.stats.processed > t and len(results) >= t
-                              and len(overlays) >= t, timeout=15)
-        assert len(results) == 2 and len(overlays) == 2
-        assert (overlays[0].encoding, overlays[0].height, overlays[0].width) == ("bgr8", 480, 640)
-        assert overlays[0].header.stamp.sec == 201
-        assert len(results[0].match_previous) > 100
-    finally:
-        node.stop()
-        node.destroy_node()
-        client.destroy_node()
+    both = [node, client]
+    assert node.input_topic == "/cam/image/compressed"
+    assert spin_until(both, lambda: pub.get_subscription_count() > 0
+                      and node.debug_pub.get_subscription_count() > 0)
+    for t, frame in enumerate(sequence.frames[:3]):
+        msg = CompressedImage(format="png", data=cv2.imencode(".png", frame)[1].tobytes())
+        msg.header.stamp.sec = 200 + t
+        pub.publish(msg)
+        assert spin_until(both, lambda: node.stats.processed > t and len(results) >= t
+                          and len(overlays) >= t, timeout=15)
+    assert len(results) == 2 and len(overlays) == 2
+    assert (overlays[0].encoding, overlays[0].height, overlays[0].width) == ("bgr8", 480, 640)
+    assert overlays[0].header.stamp.sec == 201
+    assert len(results[0].match_previous) > 100
 
 
-def test_max_rate_drops_frames_instead_of_queueing(ros_context, spin_until, sequence):
-    node = make_node(ros_context, namespace="slow", max_rate=0.1, stats_period=0.0)
-    client = rclpy.create_node("fast_camera", context=ros_context)
-    pub = client.create_publisher(Image, "/slow/image", QoSProfile(
-        depth=10, reliability=ReliabilityPolicy.RELIABLE))
-    nodes = [node, client]
-    try:
-        assert spin_until(nodes, lambda: pub.get_subscription_count() > 0)
-        harness_msg = Harness.frame_msg
-        for t, frame in enumerate(sequence.frames):  # 6 frames, 50 ms apart; 0.1 Hz cap
-            pub.publish(harness_msg(None, frame, t))
-            spin_until(nodes, lambda: False, timeout=0.05)
-        assert spin_until(nodes, lambda: node.stats.received == 6, timeout=10)
-        spin_until(nodes, lambda: False, timeout=0.5)
-        # At 0.1 Hz only the first frame is processed within the test's few seconds; the rest
-        # are overwritten in the one-frame slot and counted, never queued.
-        assert node.stats.processed == 1 and node.stats.dropped == 4
-        assert node.stats.processed + node.stats.dropped + (node._slot is not None) == 6
-    finally:
-        node.stop()
-        node.destroy_node()
-        client.destroy_node()
+def test_max_rate_drops_frames_instead_of_queueing(nodes, spin_until, sequence):
+    node, client = nodes.dac("slow", max_rate=0.1), nodes.plain("fast_camera")
+    pub = client.create_publisher(Image, "/slow/image", RELIABLE)
+    both = [node, client]
+    assert spin_until(both, lambda: pub.get_subscription_count() > 0)
+    for t, frame in enumerate(sequence.frames):  # 6 frames, 50 ms apart; 0.1 Hz cap
+        pub.publish(frame_msg(frame, t))
+        spin_until(both, lambda: False, timeout=0.05)
+    assert spin_until(both, lambda: node.stats.received == 6, timeout=10)
+    spin_until(both, lambda: False, timeout=0.5)
+    # At 0.1 Hz only the first frame is processed within the test's few seconds; the rest
+    # are overwritten in the one-frame slot and counted, never queued.
+    assert node.stats.processed == 1 and node.stats.dropped == 4
+    assert node.stats.processed + node.stats.dropped + (node._slot is not None) == 6
