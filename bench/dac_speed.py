@@ -1,100 +1,86 @@
-"""DAC matcher speed: time per frame pair against N, and the fitted growth exponent.
+"""DAC matcher speed on real features: time per frame pair against N, the fitted growth
+exponent, and OpenCV's brute-force Hamming cross-check on ORB descriptors in the same run.
 
     .venv/bin/python bench/dac_speed.py
 
-Two runs: (1) real frames -- consecutive frames of the moving-camera sequence, 500 SUSAN
-features, the paper's 13 attributes (+ coordinates) and the default patch set; (2) synthetic
-feature sets of N = 500 ... 4000 with d = 13 (attributes = the first frame's plus noise, 10 %
-without counterpart, positions moved by a few px), to fit t ~ N^p between 500 and 4000.
-The peer is mutual nearest neighbour (one cdist + two argmins) on the same vectors.
+The frames are two consecutive 1280x960 views of a mosaic of four real pictures
+(scikit-image's astronaut, camera, coffee and rocket) under a moving camera with an occluder
+(``dac_ros.synthetic_sequence``, exact ground truth). For each N the N strongest SUSAN corners
+(t = 5, presmooth 1 px) of each frame get the pipeline's attributes and ``dac.match`` runs with
+the pipeline's DAC defaults. The peer detects N ORB features per frame and computes their
+descriptors outside the timing; only ``BFMatcher(NORM_HAMMING, crossCheck=True).match`` is
+timed. A second table times ``susan.detect``'s ``min_distance`` spacing step.
 """
 
 from __future__ import annotations
-
-from dataclasses import replace
 
 import cv2
 import numpy as np
 
 from dac_ros import dac, susan
-from dac_ros.attributes import PAPER_ATTRIBUTES, AttributeConfig, compute_attributes, normalise_pair
+from dac_ros.attributes import compute_attributes, normalise_pair
 from dac_ros.config import pipeline_config
-from dac_ros.testing import astronaut_sequence
+from dac_ros.synthetic_sequence import make_sequence
 
-from baselines import mutual_nearest
-from common import timed
+from common import gray_pictures, timed
+
+SIZES = (500, 1000, 2000, 4000)
+FRAME_SIZE = (1280, 960)
 
 
-def synthetic_sets(n, d=13, seed=0):
-    rng = np.random.default_rng(seed)
-    pos1 = rng.uniform(0, [640, 480], (n, 2))
-    attr1 = rng.normal(size=(n, d))
-    keep = rng.random(n) > 0.1
-    pos2 = np.vstack(
-        [
-            pos1[keep] + rng.normal(0, 2, (keep.sum(), 2)) + [4, 2],
-            rng.uniform(0, [640, 480], ((~keep).sum(), 2)),
-        ]
-    )
-    attr2 = np.vstack(
-        [attr1[keep] + rng.normal(0, 0.1, (keep.sum(), d)), rng.normal(size=((~keep).sum(), d))]
-    )
-    return pos1, attr1, pos2, attr2
+def mosaic_sequence():
+    """Two consecutive 1280x960 frames of a 2x2 mosaic of real 640x480 pictures."""
+    tiles = list(gray_pictures(["astronaut", "camera", "coffee", "rocket"]).values())
+    source = np.vstack([np.hstack(tiles[:2]), np.hstack(tiles[2:])])
+    return make_sequence(source, 2, size=FRAME_SIZE, seed=0)
+
+
+def fitted_exponent(sizes, times) -> float:
+    """p in t ~ N^p, least squares in log-log."""
+    return float(np.polyfit(np.log(sizes), np.log(times), 1)[0])
 
 
 def main():
     cv2.setNumThreads(1)
+    seq = mosaic_sequence()
+    config = pipeline_config()
+    print(f"## DAC against N on real features ({FRAME_SIZE[0]}x{FRAME_SIZE[1]}, one thread, "
+          "pipeline defaults)\n")
+    print("| N | DAC ms | epochs | stop | matches | correct (3 px) | ORB BF cross-check ms "
+          "| DAC / BF |\n|---|---|---|---|---|---|---|---|")
+    dac_times, bf_times = [], []
+    for n in SIZES:
+        features = [susan.detect(f, t=5, presmooth=1.0, max_features=n) for f in seq.frames]
+        z1, z2, _ = normalise_pair(*(compute_attributes(f, feats, config.attributes)
+                                     for f, feats in zip(seq.frames, features)),
+                                   config.attributes)
+        f1, f2 = features
+        ms, result = timed(lambda: dac.match(f1.xy, z1, f2.xy, z2, config=config.dac),
+                           repeat=5 if n > 1000 else 11)
+        i, j = result.matches.T
+        correct = seq.correct(0, f1.xy[i], f2.xy[j]).sum()
 
-    seq = astronaut_sequence(2, seed=0)
-    defaults = pipeline_config()
-    print("## DAC on a real frame pair, one thread\n")
-    print(
-        "| attributes | features | d | DAC ms | epochs | stop | mutual NN ms "
-        "|\n|---|---|---|---|---|---|---|"
-    )
-    paper = AttributeConfig(names=PAPER_ATTRIBUTES)
-    raw = (susan.detect(f, max_features=500) for f in seq.frames)
-    piped = (defaults.susan.detect(f) for f in seq.frames)
-    for label, (f1, f2), attributes, config in (
-        (
-            "paper's 14, delta heuristic, SUSAN without presmoothing",
-            raw,
-            paper,
-            replace(defaults.dac, delta=None, spatial_columns=(12, 13)),
-        ),
-        (
-            "pipeline defaults (x, y, patch; presmooth 1 px)",
-            piped,
-            defaults.attributes,
-            defaults.dac,
-        ),
-    ):
-        a1 = compute_attributes(seq.frames[0], f1, attributes)
-        a2 = compute_attributes(seq.frames[1], f2, attributes)
-        z1, z2, _ = normalise_pair(a1, a2, attributes)
-        ms, result = timed(lambda: dac.match(f1.xy, z1, f2.xy, z2, config=config))
-        peer, _ = timed(lambda: mutual_nearest(z1, z2))
-        print(
-            f"| {label} | {len(f1)}/{len(f2)} | {z1.shape[1]} | {ms:.1f} | {result.epochs} | "
-            f"{result.stop_reason} | {peer:.1f} |"
-        )
+        orb = cv2.ORB_create(n)
+        (_, d1), (_, d2) = (orb.detectAndCompute(f, None) for f in seq.frames)
+        matcher = cv2.BFMatcher(cv2.NORM_HAMMING, crossCheck=True)
+        bf, _ = timed(lambda: matcher.match(d1, d2), repeat=11)
+        dac_times.append(ms)
+        bf_times.append(bf)
+        print(f"| {len(f1)}/{len(f2)} | {ms:.1f} | {result.epochs} | {result.stop_reason} | "
+              f"{len(i)} | {correct} | {bf:.2f} ({len(d1)}/{len(d2)}) | {ms / bf:.2f} |",
+              flush=True)
+    print(f"\nfitted exponent between N = {SIZES[0]} and {SIZES[-1]}: DAC t ~ N^"
+          f"{fitted_exponent(SIZES, dac_times):.2f}, BF cross-check t ~ N^"
+          f"{fitted_exponent(SIZES, bf_times):.2f}")
 
-    print("\n## Growth with N (synthetic sets, d = 13, default schedules, delta 1.0 -> 0.8)\n")
-    print("| N | DAC ms | epochs | stop | mutual NN ms |\n|---|---|---|---|---|")
-    config = replace(defaults.dac, delta=(1.0, 0.8), spatial_columns=None)
-    sizes, times = [500, 1000, 2000, 4000], []
-    for n in sizes:
-        pos1, attr1, pos2, attr2 = synthetic_sets(n)
-        ms, result = timed(
-            lambda: dac.match(pos1, attr1, pos2, attr2, config=config), repeat=5 if n > 1000 else 11
-        )
-        peer, _ = timed(lambda: mutual_nearest(attr1, attr2), repeat=5)
-        times.append(ms)
-        print(
-            f"| {n} | {ms:.1f} | {result.epochs} | {result.stop_reason} | {peer:.1f} |", flush=True
-        )
-    exponent = np.polyfit(np.log(sizes), np.log(times), 1)[0]
-    print(f"\nfitted exponent between N = 500 and 4000: t ~ N^{exponent:.2f}")
+    print("\n## SUSAN feature spacing (min_distance 8 px, all corners of frame 0 at t = 5)\n")
+    print("| corners | detect ms, no spacing | detect ms, min_distance 8 | kept |\n"
+          "|---|---|---|---|")
+    frame = seq.frames[0]
+    plain, everything = timed(lambda: susan.detect(frame, t=5, presmooth=1.0), repeat=5)
+    spaced, kept = timed(lambda: susan.detect(frame, t=5, presmooth=1.0, min_distance=8),
+                         repeat=5)
+    print(f"| {len(everything)} | {plain:.1f} | {spaced:.1f} | {len(kept)} |")
 
 
 if __name__ == "__main__":

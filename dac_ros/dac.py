@@ -32,12 +32,13 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, replace
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit
 
 __all__ = ["NEIGHBOURHOODS", "SCHEDULES", "TIME_UNITS", "UPDATES", "DacConfig", "DacResult",
-           "delta_heuristic", "match", "schedule_value"]
+           "delta_heuristic", "match", "neighbourhood_gain", "schedule_value"]
 
 # The readings of what the paper leaves open (see DacConfig).
 SCHEDULES = ("inverse", "constant")
@@ -97,6 +98,13 @@ class DacConfig:
         Not in the paper: once delta is at its floor, an epoch that changes no state
         variable ends the run (``stop_reason="stalled"``, not converged). The acceptance
         decisions are then fixed; the remaining epochs would only nudge the weights.
+    neighbourhood_field : bool
+        Speed, not the paper: with the displacement update on the lattice and t counting
+        epochs, a broad neighbourhood (whose 4-rho disc holds more than about 50 neurons)
+        moves its neurons through a displacement field sampled every rho / 2
+        and interpolated (Catmull-Rom): each neighbour's move is within 1 % of
+        ``alpha |step|`` of eq. (1)'s, the winner's is exact. False: every move exact. Winner
+        search and narrow neighbourhoods are exact either way.
     """
 
     alpha: tuple[float, float] = (0.1, 0.01)
@@ -111,6 +119,7 @@ class DacConfig:
     seed: int = 0
     stop_when_stalled: bool = True
     spatial_columns: tuple[int, ...] | None = None
+    neighbourhood_field: bool = True
 
     @classmethod
     def paper(cls, **changes) -> "DacConfig":
@@ -166,6 +175,8 @@ class DacResult:
         result is that of the presentations made, not converged); "empty" for empty inputs.
     delta : float
         Initial acceptance radius used (after the heuristic when ``delta=None``).
+    weights1, weights2 : (N1, d), (N2, d) float64
+        The final weights of NN12 (whose neurons are image 1's features) and of NN21.
     """
 
     matches: np.ndarray
@@ -178,6 +189,8 @@ class DacResult:
     converged: bool
     stop_reason: str
     delta: float
+    weights1: np.ndarray
+    weights2: np.ndarray
 
 
 @njit(cache=True)
@@ -278,65 +291,357 @@ def delta_heuristic(attr1: np.ndarray, attr2: np.ndarray, factor: float = 1.15, 
     return float(factor * d_min) if d_min > 0 else 1.0
 
 
+# A presentation costs O(neighbourhood), not O(N), through two uniform grids:
+#
+# * The *gate* bins the trained map's active neurons by the current values of two weight
+#   columns (``DacConfig.spatial_columns`` when it names two: the coordinate columns). The
+#   squared distance in two columns is a lower bound of the full one, so a neuron outside the
+#   cells within delta of the input in those columns cannot lie in the delta-sphere: searching
+#   those cells finds the full scan's winner (ties go to the lowest index in both). A neuron is
+#   re-binned when an update moves it across a cell border. Without two such columns the
+#   winner search scans every active neuron.
+# * The *lattice grid* bins each map's neurons by their fixed lattice positions (CSR arrays),
+#   so the neighbourhood update visits only the cells within the 4-rho cutoff. Each neuron's
+#   update depends on its own weights and the winner's (read before any update), so the visit
+#   order does not change the result.
+#
+# A gate is the tuple (geometry, shape, head, following, preceding, cell_of): geometry =
+# [origin of column c0, origin of c1, 1 / cell size]; shape = [c0, c1, nx, ny] (c0 = -1: no
+# gate); head[cell] = first neuron of the cell, following/preceding = doubly linked lists,
+# cell_of[m] = m's cell (-1 if not binned). A lattice grid is (geometry, shape, start, members):
+# geometry = [x0, y0, 1 / cell size], shape = [nx, ny], the neurons of cell c are
+# members[start[c]:start[c + 1]].
+
+#: Gate cells are delta / 2 wide, widened by this factor so that float rounding never puts a
+#: neuron within delta of the input more than two cells away.
+_GATE_CELL_MARGIN = 1.0 + 1e-4
+
+
+@njit(cache=True, inline="always")
+def _cell(value, origin, inverse_size, count):  # pragma: no cover
+    """Index of the grid cell holding ``value`` along one axis, clamped to [0, count - 1]
+    (truncation equals floor here: negative indices clamp to 0 either way)."""
+    index = int((value - origin) * inverse_size)
+    return min(max(index, 0), count - 1)
+
+
 # exp(-u) for u in [0, 8] (the 4-rho cutoff), linearly interpolated: relative error < 2e-7,
-# a third of the cost of exp() in the neighbourhood loop, which dominates a DAC epoch.
+# a third of the cost of exp() in the neighbourhood loop.
 _EXP_STEPS_PER_UNIT = 1024
 _EXP_TABLE = np.exp(-np.arange(8 * _EXP_STEPS_PER_UNIT + 2) / _EXP_STEPS_PER_UNIT)
 
 
-@njit(cache=True, fastmath=True)
-def _learn(weights, lattice, active, winner, x, alpha, rho, on_weights, displacement,
-           scratch, moving):  # pragma: no cover
-    """Update the winner and its Gaussian neighbourhood towards input x (eq. 1-2); the
-    neighbours (not the winner) only in the columns where ``moving`` is true."""
-    d = weights.shape[1]
-    inv = 1.0 / (2.0 * rho * rho)
-    cutoff = 16.0 * rho * rho  # G < 3.4e-4 beyond 4 rho
-    for k in range(d):
-        scratch[k] = x[k] - weights[winner, k]
+@njit(cache=True, inline="always")
+def _gaussian(dist2, inverse):  # pragma: no cover
+    """``exp(-dist2 * inverse)`` for ``dist2 * inverse`` in [0, 8], from the table."""
+    u = dist2 * inverse * _EXP_STEPS_PER_UNIT
+    j = int(u)
+    return _EXP_TABLE[j] + (u - j) * (_EXP_TABLE[j + 1] - _EXP_TABLE[j])
+
+
+def neighbourhood_gain(dist2: np.ndarray, rho: float) -> np.ndarray:
+    """Eq. (2)'s Gaussian as the kernels compute it: ``exp(-dist2 / (2 rho^2))`` for
+    ``dist2 <= (4 rho)^2`` (from a table, relative error < 2e-7), 0 beyond.
+
+    dist2 : (...) float, squared distances (px^2 on the lattice). Returns the same shape.
+    """
+    dist2 = np.asarray(dist2, np.float64)
+    inside = dist2 <= 16.0 * rho * rho
+    u = np.where(inside, dist2, 0.0) * (1.0 / (2.0 * rho * rho)) * _EXP_STEPS_PER_UNIT
+    j = u.astype(np.int64)
+    table = _EXP_TABLE[j] + (u - j) * (_EXP_TABLE[j + 1] - _EXP_TABLE[j])
+    return np.where(inside, table, 0.0)
+
+
+@njit(cache=True, inline="always")
+def _gate_rebin(gate, weights, m):  # pragma: no cover
+    """Move neuron m to the gate cell of its current weights (no-op without a gate)."""
+    geometry, shape, head, following, preceding, cell_of = gate
+    if shape[0] < 0:
+        return
+    cell = (_cell(weights[m, shape[1]], geometry[1], geometry[2], shape[3]) * shape[2]
+            + _cell(weights[m, shape[0]], geometry[0], geometry[2], shape[2]))
+    old = cell_of[m]
+    if cell == old:
+        return
+    if old >= 0:  # unlink
+        if preceding[m] >= 0:
+            following[preceding[m]] = following[m]
+        else:
+            head[old] = following[m]
+        if following[m] >= 0:
+            preceding[following[m]] = preceding[m]
+    following[m] = head[cell]
+    preceding[m] = -1
+    if head[cell] >= 0:
+        preceding[head[cell]] = m
+    head[cell] = m
+    cell_of[m] = cell
+
+
+@njit(cache=True)
+def _gate_fill(gate, weights, active):  # pragma: no cover
+    """Bin every active neuron (the gate's arrays are reset first)."""
+    head, cell_of = gate[2], gate[5]
+    head[:] = -1
+    cell_of[:] = -1
     for m in range(weights.shape[0]):
-        if not active[m]:
-            continue
-        dist2 = 0.0
-        if on_weights:
-            for k in range(d):
-                diff = weights[m, k] - weights[winner, k]
-                dist2 += diff * diff
-        else:
-            for k in range(lattice.shape[1]):
-                diff = lattice[m, k] - lattice[winner, k]
-                dist2 += diff * diff
-        if dist2 > cutoff:
-            continue
-        u = dist2 * inv * _EXP_STEPS_PER_UNIT  # in [0, 8 * steps]
-        j = int(u)
-        gain = alpha * (_EXP_TABLE[j] + (u - j) * (_EXP_TABLE[j + 1] - _EXP_TABLE[j]))
-        if m == winner:
-            for k in range(d):
-                weights[m, k] += gain * scratch[k]
-        elif displacement:
-            for k in range(d):
-                if moving[k]:
-                    weights[m, k] += gain * scratch[k]
-        else:
-            for k in range(d):
-                if moving[k]:
-                    weights[m, k] += gain * (x[k] - weights[m, k])
+        if active[m]:
+            _gate_rebin(gate, weights, m)
 
 
-@njit(cache=True, fastmath=True)
-def _half_epoch(order, inputs, twin_inputs, map_weights, map_lattice, map_active,
-                twin_weights, twin_lattice, twin_active, state, t, epoch,
-                a0, a1, r0, r1, d0, d1, inverse, per_presentation, on_weights,
-                displacement, moving):  # pragma: no cover
+@njit(cache=True, inline="always")
+def _closer(weights, m, x, best, best_d2, offset):  # pragma: no cover
+    """(best, best_d2) after comparing neuron m, whose weights are ``weights[m] + offset``: its
+    squared distance to x is summed column by column and abandoned once it exceeds best_d2;
+    equal distances go to the lower index."""
+    s = 0.0
+    for k in range(x.shape[0]):
+        diff = weights[m, k] + offset[k] - x[k]
+        s += diff * diff
+        if s > best_d2:
+            return best, best_d2
+    if s < best_d2 or m < best:
+        return m, s
+    return best, best_d2
+
+
+@njit(cache=True)
+def _winner(weights, active, x, radius, gate, field, offset):  # pragma: no cover
+    """The nearest active neuron whose squared distance to x is at most radius^2, or -1.
+    With a field, a neuron's weights are its stored ones plus the field at its lattice
+    position (``offset`` is the scratch vector for that, zero outside the moving columns)."""
+    geometry, shape, head, following = gate[0], gate[1], gate[2], gate[3]
+    with_field = field[1][0] > 0
+    best = -1
+    best_d2 = np.nextafter(radius * radius, np.inf)
+    if shape[0] < 0:
+        for m in range(weights.shape[0]):
+            if active[m]:
+                if with_field:
+                    _field_offset(field, m, offset)
+                best, best_d2 = _closer(weights, m, x, best, best_d2, offset)
+        return best
+    nx, ny = shape[2], shape[3]
+    # stored and current weights differ by at most 1.25^2 (the Catmull-Rom weights' absolute
+    # sum) times the largest field value
+    slack = _CATMULL_ROM_GAIN * field[3][0] if with_field else 0.0
+    reach = int(np.ceil((radius + slack) * geometry[2] + 1e-6))
+    cx = _cell(x[shape[0]], geometry[0], geometry[2], nx)
+    cy = _cell(x[shape[1]], geometry[1], geometry[2], ny)
+    for gy in range(max(cy - reach, 0), min(cy + reach, ny - 1) + 1):
+        for gx in range(max(cx - reach, 0), min(cx + reach, nx - 1) + 1):
+            m = head[gy * nx + gx]
+            while m >= 0:
+                if with_field:
+                    _field_offset(field, m, offset)
+                best, best_d2 = _closer(weights, m, x, best, best_d2, offset)
+                m = following[m]
+    return best
+
+
+# --- The displacement field of broad neighbourhoods ----------------------------------------
+# While rho is large, every presentation moves most neurons: with the displacement update a
+# neighbour m moves by alpha G(r_m - r_win) step in the moving columns, a smooth function of
+# its lattice position. Such epochs accumulate these moves as a field sampled on a grid of
+# rho / 2 spacing over the lattice (each event adds the Gaussian's samples within 4 rho + 2
+# nodes: 21 x 21 nodes, whatever N), and read it at a neuron with bicubic Catmull-Rom
+# interpolation. The interpolated Gaussian differs from the exact one by at most 0.0077 (at
+# any offset, tested), plus the exact kernel's cut-off at 4 rho (3.4e-4): each neighbour's move
+# is within 1 % of alpha |step| of eq. (1)'s. The winner's own move is exact (its stored
+# weights take the update minus what the field gives it). The field is added into the stored
+# weights (baked) at the end of every kernel call, and sooner when its largest value could move
+# a neuron across a gate cell.
+#
+# A field is the tuple (geometry, shape, values, bound, node, wx, wy, moving_columns, gx, gy):
+# geometry = [x0, y0, 1 / spacing] (px); shape = [nx, ny] ([0, 0]: no field); values
+# (n_moving, nx * ny), one row per moving column; bound[0] >= every |value| (the sum of the
+# events' largest increments, tightened to the true maximum before it would force a bake);
+# node[m] = the first of the 4 x 4 nodes around
+# neuron m, wx[m] and wy[m] their Catmull-Rom weights (4 each); gx, gy scratch (nx), (ny).
+
+#: Field spacing = rho / this.
+_FIELD_NODES_PER_RHO = 2
+#: Upper bound of the sum of |Catmull-Rom weights| over a 4 x 4 stencil (1.25 per axis).
+_CATMULL_ROM_GAIN = 1.5625
+#: Nodes each side of the winner's that an event updates: 4 rho plus the stencil's 2.
+_FIELD_REACH = 4 * _FIELD_NODES_PER_RHO + 2
+#: Measured here (bench/dac_speed.py): moving one neighbour exactly (scattered reads, the gate
+#: re-binning) costs about as much as updating this many field nodes (contiguous).
+_NEIGHBOUR_COST_IN_NODES = 10
+
+
+@njit(cache=True, inline="always")
+def _field_offset(field, m, offset):  # pragma: no cover
+    """Write the field at neuron m into ``offset``'s moving columns."""
+    nx, values, node, wx, wy, moving_columns = field[1][0], field[2], field[4], field[5], \
+        field[6], field[7]
+    base = node[m]
+    for q in range(moving_columns.shape[0]):
+        column = values[q]
+        total = 0.0
+        for b in range(4):
+            row = base + b * nx
+            total += wy[m, b] * (wx[m, 0] * column[row] + wx[m, 1] * column[row + 1]
+                                 + wx[m, 2] * column[row + 2] + wx[m, 3] * column[row + 3])
+        offset[moving_columns[q]] = total
+
+
+@njit(cache=True)
+def _field_bake(field, weights, active, offset):  # pragma: no cover
+    """Add the field into the active neurons' stored weights and clear it."""
+    if field[1][0] == 0:
+        return
+    moving_columns = field[7]
+    for m in range(weights.shape[0]):
+        if active[m]:
+            _field_offset(field, m, offset)
+            for q in range(moving_columns.shape[0]):
+                k = moving_columns[q]
+                weights[m, k] += offset[k]
+    field[2][:] = 0.0
+    field[3][0] = 0.0
+    offset[:] = 0.0
+
+
+@njit(cache=True)
+def _learn_on_field(weights, lattice, winner, x, alpha, rho, field, gate, step,
+                    offset):  # pragma: no cover
+    """The displacement update of a broad neighbourhood: the winner exactly, its neighbours
+    through the field (see above)."""
+    geometry, shape, values, bound, node, wx, wy, moving_columns, gx, gy = field
+    nx, ny = shape[0], shape[1]
+    _field_offset(field, winner, offset)
+    for k in range(weights.shape[1]):
+        step[k] = x[k] - (weights[winner, k] + offset[k])
+    inverse = 1.0 / (2.0 * rho * rho)
+    spacing = 1.0 / geometry[2]
+    px, py = lattice[winner, 0], lattice[winner, 1]
+    ci = int((px - geometry[0]) * geometry[2])
+    cj = int((py - geometry[1]) * geometry[2])
+    i_lo, i_hi = max(ci - _FIELD_REACH, 0), min(ci + _FIELD_REACH + 1, nx - 1)
+    j_lo, j_hi = max(cj - _FIELD_REACH, 0), min(cj + _FIELD_REACH + 1, ny - 1)
+    for i in range(i_lo, i_hi + 1):
+        gx[i] = np.exp(-((geometry[0] + i * spacing - px) ** 2) * inverse)
+    for j in range(j_lo, j_hi + 1):
+        gy[j] = alpha * np.exp(-((geometry[1] + j * spacing - py) ** 2) * inverse)
+    largest = 0.0
+    for q in range(moving_columns.shape[0]):
+        column = values[q]
+        change = step[moving_columns[q]]
+        largest = max(largest, abs(change))
+        for j in range(j_lo, j_hi + 1):
+            row = j * nx
+            g = gy[j] * change
+            for i in range(i_lo, i_hi + 1):
+                column[row + i] += g * gx[i]
+    bound[0] += alpha * largest
+    # What the field now gives the winner, alpha * G_interpolated(0) * step, is taken out of
+    # its stored weights so that it moves by exactly alpha * step.
+    i0, j0 = node[winner] % nx, node[winner] // nx
+    own_x = wx[winner, 0] * gx[i0] + wx[winner, 1] * gx[i0 + 1] + wx[winner, 2] * gx[i0 + 2] \
+        + wx[winner, 3] * gx[i0 + 3]
+    own_y = wy[winner, 0] * gy[j0] + wy[winner, 1] * gy[j0 + 1] + wy[winner, 2] * gy[j0 + 2] \
+        + wy[winner, 3] * gy[j0 + 3]
+    for k in range(weights.shape[1]):
+        weights[winner, k] += alpha * step[k]
+    for q in range(moving_columns.shape[0]):
+        k = moving_columns[q]
+        weights[winner, k] -= own_x * own_y * step[k]
+    _gate_rebin(gate, weights, winner)
+
+
+@njit(cache=True, inline="always")
+def _move(weights, m, winner, gain, x, step, displacement, moving_columns):  # pragma: no cover
+    """Eq. (1) for one neuron: the winner in every column, a neighbour in the moving ones."""
+    if m == winner:
+        for k in range(weights.shape[1]):
+            weights[m, k] += gain * step[k]
+    elif displacement:
+        for q in range(moving_columns.shape[0]):
+            k = moving_columns[q]
+            weights[m, k] += gain * step[k]
+    else:
+        for q in range(moving_columns.shape[0]):
+            k = moving_columns[q]
+            weights[m, k] += gain * (x[k] - weights[m, k])
+
+
+@njit(cache=True)
+def _learn(weights, lattice, active, winner, x, alpha, rho, on_weights, displacement,
+           moving_columns, grid, gate, field, step, winner_weight, offset):  # pragma: no cover
+    """Update the winner and its Gaussian neighbourhood towards input x (eq. 1-2):
+    ``G = exp(-dist^2 / (2 rho^2))``, 0 beyond 4 rho, dist between lattice positions (or weights
+    with ``on_weights``); neighbours only in ``moving_columns`` (int array). ``step`` and
+    ``winner_weight`` are scratch vectors of length d, ``offset`` too (zero outside the moving
+    columns). With a field (broad neighbourhoods, see
+    above) the neighbours move through it."""
+    if field[1][0] > 0:
+        _learn_on_field(weights, lattice, winner, x, alpha, rho, field, gate, step, offset)
+        return
+    d = weights.shape[1]
+    for k in range(d):
+        winner_weight[k] = weights[winner, k]
+        step[k] = x[k] - winner_weight[k]
+    inverse = 1.0 / (2.0 * rho * rho)
+    cutoff = 16.0 * rho * rho
+    gate_moves = False
+    if gate[1][0] >= 0:
+        for q in range(moving_columns.shape[0]):
+            k = moving_columns[q]
+            gate_moves = gate_moves or k == gate[1][0] or k == gate[1][1]
+    if on_weights:
+        for m in range(weights.shape[0]):
+            if not active[m]:
+                continue
+            dist2 = 0.0
+            for k in range(d):
+                diff = weights[m, k] - winner_weight[k]
+                dist2 += diff * diff
+            if dist2 <= cutoff:
+                _move(weights, m, winner, alpha * _gaussian(dist2, inverse), x, step,
+                      displacement, moving_columns)
+                if gate_moves or m == winner:
+                    _gate_rebin(gate, weights, m)
+        return
+    geometry, shape, start, members = grid
+    nx, ny = shape[0], shape[1]
+    reach = int(4.0 * rho * geometry[2]) + 1
+    cx = _cell(lattice[winner, 0], geometry[0], geometry[2], nx)
+    cy = _cell(lattice[winner, 1], geometry[1], geometry[2], ny)
+    wx, wy = lattice[winner, 0], lattice[winner, 1]
+    for gy in range(max(cy - reach, 0), min(cy + reach, ny - 1) + 1):
+        for gx in range(max(cx - reach, 0), min(cx + reach, nx - 1) + 1):
+            cell = gy * nx + gx
+            for q in range(start[cell], start[cell + 1]):
+                m = members[q]
+                if not active[m]:
+                    continue
+                dist2 = (lattice[m, 0] - wx) ** 2 + (lattice[m, 1] - wy) ** 2
+                if dist2 <= cutoff:
+                    _move(weights, m, winner, alpha * _gaussian(dist2, inverse), x, step,
+                          displacement, moving_columns)
+                    if gate_moves or m == winner:
+                        _gate_rebin(gate, weights, m)
+
+
+@njit(cache=True)
+def _half_epoch(order, inputs, twin_inputs, map_weights, map_lattice, map_active, map_grid,
+                map_gate, map_field, twin_weights, twin_lattice, twin_active, twin_grid, no_gate,
+                twin_field, state, t, epoch, a0, a1, r0, r1, d0, d1, inverse, per_presentation,
+                on_weights, displacement, moving_columns):  # pragma: no cover
     """Present ``inputs[order]`` to one map, with the coupled learning in its twin map.
 
     ``map_*`` is the map being trained (neurons = the other image's features); ``twin_*`` the
     map whose neurons are the presented features (its input for neuron i is
     ``twin_inputs[winner]``). Writes ``state[i]`` (winner or -1). Returns the updated t.
+    On return both maps' weights are current (their fields baked).
     """
     d = inputs.shape[1]
-    scratch = np.empty(d)
+    step = np.empty(d)
+    winner_weight = np.empty(d)
+    offset = np.zeros(d)
+    gate_size = 1.0 / map_gate[0][2] if map_gate[1][0] >= 0 else np.inf
     for q in range(order.shape[0]):
         i = order[q]
         t += 1
@@ -344,39 +649,76 @@ def _half_epoch(order, inputs, twin_inputs, map_weights, map_lattice, map_active
         alpha = _schedule(a0, a1, clock, inverse)
         rho = _schedule(r0, r1, clock, inverse)
         delta = _schedule(d0, d1, clock, inverse)
-        # Nearest active neuron inside the delta-sphere. Starting the search at delta^2 and
-        # abandoning a neuron as soon as its partial sum exceeds the best so far gives the
-        # same winner as a full search followed by the acceptance test, much faster.
-        best = -1
-        best_d2 = np.nextafter(delta * delta, np.inf)
-        for m in range(map_weights.shape[0]):
-            if not map_active[m]:
-                continue
-            s = 0.0
-            for k in range(d):
-                diff = map_weights[m, k] - inputs[i, k]
-                s += diff * diff
-                if s >= best_d2:
-                    break
-            if s < best_d2:
-                best_d2 = s
-                best = m
-        if best < 0:
-            state[i] = -1
-            continue
+        best = _winner(map_weights, map_active, inputs[i], delta, map_gate, map_field, offset)
         state[i] = best
+        if best < 0:
+            continue
         _learn(map_weights, map_lattice, map_active, best, inputs[i], alpha, rho, on_weights,
-               displacement, scratch, moving)
+               displacement, moving_columns, map_grid, map_gate, map_field, step,
+               winner_weight, offset)
+        if _CATMULL_ROM_GAIN * map_field[3][0] > gate_size:
+            map_field[3][0] = np.abs(map_field[2]).max()
+            if _CATMULL_ROM_GAIN * map_field[3][0] > gate_size:
+                _field_bake(map_field, map_weights, map_active, offset)
+                _gate_fill(map_gate, map_weights, map_active)
         # Coupling: in the twin map, neuron i learns from input vector `best` if its weight
         # lies inside the delta-sphere centred at that input.
+        if twin_field[1][0] > 0:
+            _field_offset(twin_field, i, offset)
         s = 0.0
         for k in range(d):
-            diff = twin_weights[i, k] - twin_inputs[best, k]
+            diff = twin_weights[i, k] + offset[k] - twin_inputs[best, k]
             s += diff * diff
         if s <= delta * delta:
             _learn(twin_weights, twin_lattice, twin_active, i, twin_inputs[best], alpha, rho,
-                   on_weights, displacement, scratch, moving)
+                   on_weights, displacement, moving_columns, twin_grid, no_gate, twin_field,
+                   step, winner_weight, offset)
+    _field_bake(map_field, map_weights, map_active, offset)
+    _field_bake(twin_field, twin_weights, twin_active, offset)
     return t
+
+
+def _lattice_grid(lattice: np.ndarray):
+    """The lattice grid of one map (see above): cells holding about two neurons each."""
+    low = lattice.min(axis=0)
+    extent = lattice.max(axis=0) - low
+    size = max(float(np.sqrt(2.0 * (extent[0] + 1.0) * (extent[1] + 1.0) / len(lattice))), 1e-6)
+    shape = (extent / size).astype(np.int64) + 1
+    cells = (np.minimum(((lattice - low) / size).astype(np.int64), shape - 1)
+             @ np.array([1, shape[0]]))
+    start = np.zeros(shape[0] * shape[1] + 1, np.int64)
+    np.cumsum(np.bincount(cells, minlength=shape[0] * shape[1]), out=start[1:])
+    members = np.argsort(cells, kind="stable").astype(np.int64)
+    return np.array([low[0], low[1], 1.0 / size]), shape, start, members
+
+
+def _empty_gate(n: int):
+    """A gate that gates nothing (full scan); its arrays are sized for n neurons."""
+    return (np.zeros(3), np.array([-1, -1, 1, 1], np.int64), np.full(1, -1, np.int64),
+            np.full(n, -1, np.int64), np.full(n, -1, np.int64), np.full(n, -1, np.int64))
+
+
+def _gate(weights: np.ndarray, active: np.ndarray, columns, delta: float):
+    """A filled gate on ``columns`` (two) for the active neurons, cells delta / 2 wide (fewer,
+    wider cells when that would make more than 4 per active neuron); None without columns."""
+    if columns is None or len(columns) != 2 or not active.any():
+        return _empty_gate(len(weights))
+    values = weights[active][:, list(columns)]
+    low = values.min(axis=0)
+    extent = values.max(axis=0) - low
+    size = delta / 2.0 * _GATE_CELL_MARGIN
+    cells = np.floor(extent / size) + 1
+    limit = 4.0 * active.sum() + 16.0
+    if cells.prod() > limit:
+        size *= np.sqrt(cells.prod() / limit)
+        cells = np.floor(extent / size) + 1
+    n = len(weights)
+    gate = (np.array([low[0], low[1], 1.0 / size]),
+            np.array([columns[0], columns[1], cells[0], cells[1]], np.int64),
+            np.full(int(cells.prod()), -1, np.int64), np.full(n, -1, np.int64),
+            np.full(n, -1, np.int64), np.full(n, -1, np.int64))
+    _gate_fill(gate, weights, active)
+    return gate
 
 
 def _validate(name: str, array, columns: int | None) -> np.ndarray:
@@ -390,9 +732,11 @@ def _validate(name: str, array, columns: int | None) -> np.ndarray:
     return array
 
 
-#: Neuron visits per call of the half-epoch kernel (presentations x neurons of the map): between
-#: calls ``match`` checks its deadline, so one call takes a few ms whatever N is.
+#: Neuron visits per call of the half-epoch kernel (presentations x neurons visited by one):
+#: between calls ``match`` checks its deadline, so one call takes a few ms whatever N is.
 _NEURON_VISITS_PER_CALL = 2**18
+#: Neurons one presentation visits when the gate and the lattice grid (or the field) bound it.
+_GATED_VISITS_PER_PRESENTATION = 512
 
 
 def match(pos1, attr1, pos2, attr2, *, config: DacConfig | None = None,
@@ -452,7 +796,7 @@ def match(pos1, attr1, pos2, attr2, *, config: DacConfig | None = None,
         delta = (value, value)
     empty = DacResult(np.zeros((0, 2), np.int64), np.ones(n1, bool), np.ones(n2, bool),
                       np.full(n1, -1, np.int64), np.full(n2, -1, np.int64), np.zeros(0),
-                      0, True, "empty", float(delta[0]))
+                      0, True, "empty", float(delta[0]), attr1.copy(), attr2.copy())
     if n1 == 0 or n2 == 0:
         return empty
 
@@ -460,20 +804,24 @@ def match(pos1, attr1, pos2, attr2, *, config: DacConfig | None = None,
     w12, w21 = attr1.copy(), attr2.copy()  # NN12 neurons = image 1, NN21 neurons = image 2
     occluded1, occluded2 = np.zeros(n1, bool), np.zeros(n2, bool)
     state1, state2 = np.full(n1, -1, np.int64), np.full(n2, -1, np.int64)
-    moving = np.ones(attr1.shape[1], np.bool_)
+    moving_columns = np.arange(attr1.shape[1])
     if config.spatial_columns is not None:
         if max(config.spatial_columns, default=-1) >= attr1.shape[1]:
             raise ValueError(f"spatial_columns {config.spatial_columns} exceed the "
                              f"{attr1.shape[1]} attribute columns")
-        moving[:] = False
-        moving[list(config.spatial_columns)] = True
-    flags = dict(moving=moving, inverse=config.schedule == "inverse",
+        moving_columns = np.unique(np.asarray(config.spatial_columns, np.int64))
+    flags = dict(moving_columns=moving_columns, inverse=config.schedule == "inverse",
                  per_presentation=config.time_unit == "presentation",
                  on_weights=config.neighbourhood == "weights",
                  displacement=config.update == "displacement")
-    a0, a1 = config.alpha
-    r0, r1 = config.rho
-    d0, d1 = delta
+    gate_columns = config.spatial_columns
+    if gate_columns is not None and len(gate_columns) != 2:
+        gate_columns = None
+    schedules = (*config.alpha, *config.rho, *delta)
+    use_field = (config.neighbourhood_field and config.update == "displacement"
+                 and config.neighbourhood == "lattice" and config.time_unit == "epoch")
+    nn12 = _Map(w12, pos1, _lattice_grid(pos1))  # neurons = image 1's features
+    nn21 = _Map(w21, pos2, _lattice_grid(pos2))
     t = 0
     stop_reason = "max_epochs"
     epoch = 0
@@ -482,18 +830,18 @@ def match(pos1, attr1, pos2, attr2, *, config: DacConfig | None = None,
         before = (state1.copy(), state2.copy())
         # NN21 half epoch: image 1's training set into NN21 (neurons = image 2), coupled NN12.
         order = rng.permutation(np.flatnonzero(~occluded1))
-        t, finished = _timed_half_epoch(deadline, order, attr1, attr2, w21, pos2, ~occluded2,
-                                        w12, pos1, ~occluded1, state1, t, epoch, a0, a1, r0, r1,
-                                        d0, d1, flags)
+        t, finished = _timed_half_epoch(deadline, order, attr1, attr2, nn21, ~occluded2, nn12,
+                                        ~occluded1, state1, t, epoch, schedules, gate_columns,
+                                        flags, use_field)
         if not finished:
             stop_reason = "deadline"
             break
         occluded1 |= state1 < 0  # occlusion map 1; inactivates NN12 neuron i too
         # NN12 half epoch: image 2's training set into NN12 (neurons = image 1), coupled NN21.
         order = rng.permutation(np.flatnonzero(~occluded2))
-        t, finished = _timed_half_epoch(deadline, order, attr2, attr1, w12, pos1, ~occluded1,
-                                        w21, pos2, ~occluded2, state2, t, epoch, a0, a1, r0, r1,
-                                        d0, d1, flags)
+        t, finished = _timed_half_epoch(deadline, order, attr2, attr1, nn12, ~occluded1, nn21,
+                                        ~occluded2, state2, t, epoch, schedules, gate_columns,
+                                        flags, use_field)
         if not finished:
             stop_reason = "deadline"
             break
@@ -507,24 +855,84 @@ def match(pos1, attr1, pos2, attr2, *, config: DacConfig | None = None,
                 and np.array_equal(before[1], state2):
             stop_reason = "stalled"
             break
-    return _result(attr1, attr2, state1, state2, occluded1, occluded2, epoch, stop_reason, d0)
+    return _result(attr1, attr2, state1, state2, occluded1, occluded2, epoch, stop_reason,
+                   delta[0], w12, w21)
 
 
-def _timed_half_epoch(deadline, order, inputs, twin_inputs, map_weights, map_lattice, map_active,
-                      twin_weights, twin_lattice, twin_active, state, t, epoch,
-                      a0, a1, r0, r1, d0, d1, flags) -> tuple[int, bool]:
+class _Map(NamedTuple):
+    """One SOFM of the pair: weights (N, d), updated in place; lattice (N, 2) px; its grid."""
+
+    weights: np.ndarray
+    lattice: np.ndarray
+    grid: tuple
+
+
+def _field(lattice: np.ndarray, active: np.ndarray, rho: float, moving_columns,
+           enabled: bool):
+    """The field of one map for a kernel call at neighbourhood width rho (see above), or an
+    empty one: used when enabled and cheaper, i.e. when the 4-rho disc would hold more active
+    neurons (at their mean density) than the field's nodes per event / _NEIGHBOUR_COST_IN_NODES.
+    """
+    nodes_per_event = (2 * _FIELD_REACH + 2) ** 2 // _NEIGHBOUR_COST_IN_NODES
+    empty = (np.zeros(3), np.zeros(2, np.int64), np.zeros((1, 1)), np.zeros(1),
+             np.zeros(1, np.int64), np.zeros((1, 4)), np.zeros((1, 4)), moving_columns,
+             np.zeros(1), np.zeros(1))
+    live = lattice[active]
+    if not enabled or len(live) <= nodes_per_event:
+        return empty
+    low, high = live.min(axis=0), live.max(axis=0)
+    area = float(np.prod(high - low + 1.0))
+    if len(live) * min(1.0, np.pi * 16.0 * rho * rho / area) <= nodes_per_event:
+        return empty
+    spacing = rho / _FIELD_NODES_PER_RHO
+    origin = lattice.min(axis=0) - 3 * spacing  # stencils stay inside the grid
+    shape = ((lattice.max(axis=0) - origin) / spacing).astype(np.int64) + 4
+    cell = (lattice - origin) / spacing
+    first = cell.astype(np.int64) - 1
+    frac = cell - (first + 1)
+    return (np.array([origin[0], origin[1], 1.0 / spacing]), shape,
+            np.zeros((len(moving_columns), shape[0] * shape[1])), np.zeros(1),
+            first[:, 1] * shape[0] + first[:, 0],
+            _catmull_rom(frac[:, 0]), _catmull_rom(frac[:, 1]), moving_columns,
+            np.zeros(shape[0]), np.zeros(shape[1]))
+
+
+def _catmull_rom(t: np.ndarray) -> np.ndarray:
+    """(N, 4) Catmull-Rom weights of the nodes at -1, 0, 1, 2 for offsets t in [0, 1)."""
+    t2, t3 = t * t, t * t * t
+    return 0.5 * np.stack([-t + 2 * t2 - t3, 2 - 5 * t2 + 3 * t3, t + 4 * t2 - 3 * t3,
+                           -t2 + t3], axis=1)
+
+
+def _timed_half_epoch(deadline, order, inputs, twin_inputs, trained: _Map, active, twin: _Map,
+                      twin_active, state, t, epoch, schedules, gate_columns, flags,
+                      use_field) -> tuple[int, bool]:
     """One half epoch in blocks of presentations, checking ``deadline`` before each block.
 
     Returns (t, finished). Without a deadline this is one kernel call per block with t
-    carried over, which presents the same inputs in the same order as a single call.
+    carried over, which presents the same inputs in the same order as a single call (each
+    block rebuilds the gate, which only changes which neurons are visited, not the winner; a
+    field is baked at the end of each block, which changes the weights by rounding only).
     """
-    block = max(1, _NEURON_VISITS_PER_CALL // max(len(map_weights), 1))
+    visits = len(trained.weights)
+    if gate_columns is not None and not flags["on_weights"]:
+        visits = min(visits, _GATED_VISITS_PER_PRESENTATION)
+    block = max(1, _NEURON_VISITS_PER_CALL // max(visits, 1))
+    no_gate = _empty_gate(len(twin.weights))
+    r0, r1, d0, d1 = schedules[2:]
     for start in range(0, len(order), block):
         if deadline is not None and time.perf_counter() > deadline:
             return t, False
-        t = _half_epoch(order[start:start + block], inputs, twin_inputs,
-                        map_weights, map_lattice, map_active, twin_weights, twin_lattice,
-                        twin_active, state, t, epoch, a0, a1, r0, r1, d0, d1, **flags)
+        clock = t + 1 if flags["per_presentation"] else epoch
+        gate = _gate(trained.weights, active, gate_columns,
+                     _schedule(d0, d1, clock, flags["inverse"]))
+        rho = _schedule(r0, r1, clock, flags["inverse"])
+        fields = [_field(m.lattice, a, rho, flags["moving_columns"], use_field)
+                  for m, a in ((trained, active), (twin, twin_active))]
+        t = _half_epoch(order[start:start + block], inputs, twin_inputs, trained.weights,
+                        trained.lattice, active, trained.grid, gate, fields[0], twin.weights,
+                        twin.lattice, twin_active, twin.grid, no_gate, fields[1], state, t,
+                        epoch, *schedules, **flags)
     return t, True
 
 
@@ -549,7 +957,8 @@ def _all_confirmed(state1, state2, occluded1, occluded2) -> bool:
     return bool(ok1 and ok2)
 
 
-def _result(attr1, attr2, state1, state2, occluded1, occluded2, epochs, stop_reason, delta):
+def _result(attr1, attr2, state1, state2, occluded1, occluded2, epochs, stop_reason, delta,
+            weights1, weights2):
     i = np.flatnonzero(state1 >= 0)
     j = state1[i]
     mutual = (state2[j] == i) & ~occluded2[j]
@@ -557,4 +966,4 @@ def _result(attr1, attr2, state1, state2, occluded1, occluded2, epochs, stop_rea
     distances = np.linalg.norm(attr1[pairs[:, 0]] - attr2[pairs[:, 1]], axis=1)
     return DacResult(pairs, occluded1.copy(), occluded2.copy(), state1.copy(), state2.copy(),
                      distances, int(epochs), stop_reason == "converged", stop_reason,
-                     float(delta))
+                     float(delta), weights1, weights2)

@@ -179,35 +179,33 @@ def test_spatial_columns_must_exist():
         dac.DacConfig(spatial_columns=(-1,))
 
 
+def learn(weights, lattice, x, alpha, rho, displacement, moving_columns):
+    """dac._learn for winner 0 on every neuron (lattice neighbourhood, no gate)."""
+    d, active = weights.shape[1], np.ones(len(weights), bool)
+    moving_columns = np.array(moving_columns)
+    no_field = dac._field(lattice, active, rho, moving_columns, enabled=False)
+    dac._learn(weights, lattice, active, 0, x, alpha, rho, False, displacement, moving_columns,
+               dac._lattice_grid(lattice), dac._empty_gate(len(weights)), no_field, np.empty(d),
+               np.empty(d), np.zeros(d))
+
+
 def test_neighbours_follow_the_winner_only_in_the_moving_columns():
     # Winner 0 at lattice (0, 0), neighbour 1 at (3, 4): G = exp(-25 / (2 * 5^2)).
     weights = np.array([[0.0, 0.0, 1.0], [10.0, 10.0, 7.0]])
     lattice = np.array([[0.0, 0.0], [3.0, 4.0]])
     x = np.array([2.0, -1.0, 4.0])
-    moving = np.array([True, True, False])
-    dac._learn(weights, lattice, np.ones(2, bool), 0, x, 0.5, 5.0, False, True, np.empty(3), moving)
+    learn(weights, lattice, x, 0.5, 5.0, True, [0, 1])
     gain = 0.5 * np.exp(-0.5)
     np.testing.assert_allclose(weights[0], [1.0, -0.5, 2.5])  # winner: all columns, alpha (x - w)
-    np.testing.assert_allclose(
-        weights[1], [10 + gain * 2, 10 - gain * 1, 7.0]
-    )  # displacement, x/y only
+    np.testing.assert_allclose(weights[1], [10 + gain * 2, 10 - gain * 1, 7.0])  # x/y only
     kohonen = np.array([[0.0, 0.0, 1.0], [10.0, 10.0, 7.0]])
-    dac._learn(
-        kohonen,
-        lattice,
-        np.ones(2, bool),
-        0,
-        x,
-        0.5,
-        5.0,
-        False,
-        False,
-        np.empty(3),
-        np.ones(3, bool),
-    )
+    learn(kohonen, lattice, x, 0.5, 5.0, False, [0, 1, 2])
     np.testing.assert_allclose(
         kohonen[1], [10 + gain * (2 - 10), 10 + gain * (-1 - 10), 7 + gain * (4 - 7)]
     )
+    beyond = np.array([[0.0, 0.0, 1.0], [10.0, 10.0, 7.0]])
+    learn(beyond, np.array([[0.0, 0.0], [12.0, 16.1]]), x, 0.5, 5.0, True, [0, 1, 2])
+    np.testing.assert_array_equal(beyond[1], [10.0, 10.0, 7.0])  # beyond 4 rho = 20 px: cut off
 
 
 def test_presentations_in_blocks_equal_one_kernel_call_per_half_epoch(monkeypatch):

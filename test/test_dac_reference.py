@@ -1,0 +1,95 @@
+"""The numba kernels of dac.match against the plain-NumPy reference (dac_ros.dac_reference):
+same states, matches and final weights, for several seeds and every reading of the paper.
+
+Also run with NUMBA_DISABLE_JIT=1 (test_kernels_agree_without_jit), so the kernels' Python
+path is checked too."""
+
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from dac_ros import dac
+from dac_ros.attributes import compute_attributes, normalise_pair
+from dac_ros.config import pipeline_config
+from dac_ros.dac_reference import reference_match
+from dac_ros.testing import astronaut_sequence
+
+READINGS = {
+    "pipeline": dict(spatial_columns=(0, 1)),
+    "paper": dict(alpha=(0.3, 0.03), rho=(150.0, 3.0), delta=None, update="kohonen"),
+    "weights-neighbourhood": dict(neighbourhood="weights", update="kohonen", rho=(0.5, 0.2),
+                                  delta=(1.5, 0.6)),
+    "per-presentation": dict(time_unit="presentation", delta=(1.5, 0.5), rho=(60.0, 5.0)),
+    "constant": dict(schedule="constant", delta=(0.8, 0.8), max_epochs=4),
+    "no-stall-rule": dict(stop_when_stalled=False, max_epochs=5, spatial_columns=(0, 1)),
+}
+
+
+def random_sets(n, seed, d=5):
+    """Two sets of n features: 80 % shared (moved 3 px, attributes perturbed), 20 % unshared."""
+    rng = np.random.default_rng(seed)
+    pos1 = rng.uniform(0, 200, (n, 2))
+    shared = rng.random(n) < 0.8
+    pos2 = np.where(shared[:, None], pos1 + [3.0, -2.0] + rng.normal(0, 0.5, (n, 2)),
+                    rng.uniform(0, 200, (n, 2)))
+    rest1 = rng.normal(size=(n, d - 2))
+    rest2 = np.where(shared[:, None], rest1 + rng.normal(0, 0.1, rest1.shape),
+                     rng.normal(size=rest1.shape))
+    return pos1, np.hstack([pos1 / 50, rest1]), pos2, np.hstack([pos2 / 50, rest2])
+
+
+def real_sets(n=40):
+    """The n strongest SUSAN corners of two consecutive real frames, pipeline attributes."""
+    config = pipeline_config()
+    seq = astronaut_sequence(2, seed=1)
+    feats = [config.susan.detect(f) for f in seq.frames]
+    attrs = [compute_attributes(frame, f, config.attributes) for frame, f in zip(seq.frames, feats)]
+    z1, z2, _ = normalise_pair(*attrs, config.attributes)
+    return feats[0].xy[:n], z1[:n], feats[1].xy[:n], z2[:n]
+
+
+def assert_same_run(kernel, reference):
+    np.testing.assert_array_equal(kernel.state1, reference.state1)
+    np.testing.assert_array_equal(kernel.state2, reference.state2)
+    np.testing.assert_array_equal(kernel.matches, reference.matches)
+    np.testing.assert_array_equal(kernel.occluded1, reference.occluded1)
+    np.testing.assert_array_equal(kernel.occluded2, reference.occluded2)
+    np.testing.assert_allclose(kernel.weights1, reference.weights1, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(kernel.weights2, reference.weights2, rtol=0, atol=1e-9)
+    assert (kernel.epochs, kernel.stop_reason) == (reference.epochs, reference.stop_reason)
+
+
+@pytest.mark.parametrize("reading", sorted(READINGS))
+@pytest.mark.parametrize("seed", [0, 1, 2], ids=lambda s: f"seed{s}")
+def test_kernels_equal_the_reference_on_random_sets(reading, seed):
+    pos1, attr1, pos2, attr2 = random_sets(30 + 5 * seed, seed)
+    config = dac.DacConfig(seed=seed, **READINGS[reading])
+    kernel = dac.match(pos1, attr1, pos2, attr2, config=config)
+    reference = reference_match(pos1, attr1, pos2, attr2, config)
+    assert len(reference.matches) >= 5, "a run without matches would check little"
+    assert_same_run(kernel, reference)
+
+
+@pytest.mark.parametrize("seed", [0, 3])
+def test_kernels_equal_the_reference_on_real_features(seed):
+    pos1, z1, pos2, z2 = real_sets()
+    config = pipeline_config().dac
+    config = dac.DacConfig(**{**config.__dict__, "seed": seed})
+    kernel = dac.match(pos1, z1, pos2, z2, config=config)
+    reference = reference_match(pos1, z1, pos2, z2, config)
+    assert len(reference.matches) >= 10 and reference.occluded1.any()
+    assert_same_run(kernel, reference)
+
+
+def test_kernels_agree_without_jit(tmp_path):
+    """The same comparisons with numba's JIT off (the kernels run as plain Python)."""
+    env = {**os.environ, "NUMBA_DISABLE_JIT": "1"}
+    done = subprocess.run(
+        [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", __file__,
+         "-k", "random_sets and seed0"],
+        cwd=tmp_path, env=env, capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-3000:]
+    assert " passed" in done.stdout
