@@ -223,7 +223,7 @@ def _corner_kernel(flat, lut, g, candidates, offsets, dx, dy, width, full):  # p
         nucleus = np.int32(flat[p])
         n = 100
         for k in range(ring):
-            n += lut[abs(np.int32(flat[p + offsets[k]]) - nucleus)]
+            n += np.int32(lut[abs(np.int32(flat[p + offsets[k]]) - nucleus)])
             if n >= g:
                 break
         if n >= g:
@@ -244,14 +244,16 @@ def _corner_kernel(flat, lut, g, candidates, offsets, dx, dy, width, full):  # p
                 for k in range(1, 4):
                     v = np.float32(k) * slope
                     minor = int(v - 0.5) if v < 0 else int(v + 0.5)
-                    total += lut[abs(np.int32(flat[p + minor * width + k * step]) - nucleus)]
+                    pixel = np.int32(flat[p + minor * width + k * step])
+                    total += np.int32(lut[abs(pixel - nucleus)])
             else:
                 slope = np.float32(x) / np.float32(abs(y))
                 step = 1 if y > 0 else -1
                 for k in range(1, 4):
                     v = np.float32(k) * slope
                     minor = int(v - 0.5) if v < 0 else int(v + 0.5)
-                    total += lut[abs(np.int32(flat[p + k * step * width + minor]) - nucleus)]
+                    pixel = np.int32(flat[p + k * step * width + minor])
+                    total += np.int32(lut[abs(pixel - nucleus)])
             if total <= 290:
                 continue
         out[q] = g - n
@@ -305,7 +307,7 @@ def _area_below_kernel(flat, lut, g, candidates, offsets):  # pragma: no cover
         nucleus = np.int32(flat[p])
         n = 100
         for k in range(offsets.shape[0]):
-            n += lut[abs(np.int32(flat[p + offsets[k]]) - nucleus)]
+            n += np.int32(lut[abs(np.int32(flat[p + offsets[k]]) - nucleus)])
             if n > g:
                 break
         out[q] = n
@@ -534,10 +536,10 @@ def _thin_kernel(r, mid):  # pragma: no cover
                             i = max(i + a - 1, 4)
                             j = max(j + b - 2, 4)
                 elif n == 2:
-                    b00 = mid[i - 1, j - 1] < 8
-                    b02 = mid[i - 1, j + 1] < 8
-                    b20 = mid[i + 1, j - 1] < 8
-                    b22 = mid[i + 1, j + 1] < 8
+                    b00 = int(mid[i - 1, j - 1] < 8)
+                    b02 = int(mid[i - 1, j + 1] < 8)
+                    b20 = int(mid[i + 1, j - 1] < 8)
+                    b22 = int(mid[i + 1, j + 1] < 8)
                     if (b00 + b02 + b20 + b22) == 2 and ((b00 or b22) and (b02 or b20)):
                         # Two diagonal neighbours on one side: move the point back into line.
                         if b00:
@@ -553,10 +555,10 @@ def _thin_kernel(r, mid):  # pragma: no cover
                                 mid[i, j] = 100
                                 mid[i + y, j + x] = 3
                     else:
-                        b01 = mid[i - 1, j] < 8
-                        b12 = mid[i, j + 1] < 8
-                        b21 = mid[i + 1, j] < 8
-                        b10 = mid[i, j - 1] < 8
+                        b01 = int(mid[i - 1, j] < 8)
+                        b12 = int(mid[i, j + 1] < 8)
+                        b21 = int(mid[i + 1, j] < 8)
+                        b10 = int(mid[i, j - 1] < 8)
                         if ((b01 + b12 + b21 + b10) == 2 and ((b10 or b12) and (b01 or b21))
                                 and ((b01 and (mid[i - 2, j - 1] < 8 or mid[i - 2, j + 1] < 8))
                                      or (b10 and (mid[i - 1, j - 2] < 8 or mid[i + 1, j - 2] < 8))
@@ -568,15 +570,15 @@ def _thin_kernel(r, mid):  # pragma: no cover
                             i = max(i - 1, 4)
                             j = max(j - 2, 4)
                 elif n > 2:
-                    b01 = mid[i - 1, j] < 8
-                    b12 = mid[i, j + 1] < 8
-                    b21 = mid[i + 1, j] < 8
-                    b10 = mid[i, j - 1] < 8
+                    b01 = int(mid[i - 1, j] < 8)
+                    b12 = int(mid[i, j + 1] < 8)
+                    b21 = int(mid[i + 1, j] < 8)
+                    b10 = int(mid[i, j - 1] < 8)
                     if (b01 + b12 + b21 + b10) > 1:
-                        p1 = (mid[i - 1, j - 1] < 8) or b01
-                        p2 = (mid[i - 1, j + 1] < 8) or b12
-                        p3 = (mid[i + 1, j + 1] < 8) or b21
-                        p4 = (mid[i + 1, j - 1] < 8) or b10
+                        p1 = int(mid[i - 1, j - 1] < 8) | b01
+                        p2 = int(mid[i - 1, j + 1] < 8) | b12
+                        p3 = int(mid[i + 1, j + 1] < 8) | b21
+                        p4 = int(mid[i + 1, j - 1] < 8) | b10
                         crossings = (p1 + p2 + p3 + p4) - ((b01 and p2) + (b12 and p3)
                                                            + (b21 and p4) + (b10 and p1))
                         if crossings < 2:  # removing it keeps the line connected

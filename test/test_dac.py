@@ -238,3 +238,53 @@ def test_a_passed_deadline_stops_dac_with_a_result_marked_not_converged():
         pos, pos / 10, pos + 0.5, (pos + 0.5) / 10, **SMALL, deadline=time.perf_counter() + 3600
     )
     assert far.converged and len(far.matches) == 30
+
+
+def test_a_field_event_moves_every_neighbour_within_one_percent_of_eq_1():
+    """One broad-neighbourhood update through the field, against eq. (1) computed exactly:
+    every neighbour within 1 % of alpha |step|, the winner exact, other columns untouched."""
+    rng = np.random.default_rng(5)
+    n, d, rho, alpha = 3000, 4, 90.0, 0.1
+    lattice = rng.uniform(0, [640, 480], (n, 2))
+    weights = np.hstack([lattice / 50, rng.normal(size=(n, 2))])
+    active, moving_columns = np.ones(n, bool), np.array([0, 1])
+    field = dac._field(lattice, active, rho, moving_columns, enabled=True)
+    assert field[1][0] > 0, "the field must be chosen for this broad a neighbourhood"
+    for winner in (0, 17, int(np.argmin(lattice[:, 0]))):  # one at the image border
+        before = weights.copy()
+        x = before[winner] + [0.3, -0.2, 0.5, 0.1]
+        dac._learn(weights, lattice, active, winner, x, alpha, rho, False, True, moving_columns,
+                   dac._lattice_grid(lattice), dac._empty_gate(n), field, np.empty(d),
+                   np.empty(d), np.zeros(d))
+        dac._field_bake(field, weights, active, np.zeros(d))
+        step = x - before[winner]
+        dist2 = ((lattice - lattice[winner]) ** 2).sum(axis=1)
+        gain = alpha * np.where(dist2 <= 16 * rho * rho, np.exp(-dist2 / (2 * rho * rho)), 0.0)
+        exact = before[:, :2] + gain[:, None] * step[:2]
+        error = np.abs(weights[:, :2] - exact).max(axis=1) / (alpha * np.abs(step[:2]).max())
+        assert error.max() <= 0.01
+        assert error.max() > 1e-6  # interpolated, not exact: the field path ran
+        np.testing.assert_allclose(weights[winner], before[winner] + alpha * step, atol=1e-12)
+        others = np.arange(n) != winner
+        np.testing.assert_array_equal(weights[others, 2:], before[others, 2:])
+
+
+def test_the_field_changes_few_matches_on_real_frames():
+    from dac_ros.attributes import compute_attributes, normalise_pair
+    from dac_ros.config import pipeline_config
+    from dac_ros.testing import astronaut_sequence
+
+    config = pipeline_config()
+    seq = astronaut_sequence(2, seed=0)
+    feats = [config.susan.detect(f) for f in seq.frames]
+    z1, z2, _ = normalise_pair(*(compute_attributes(f, ft, config.attributes)
+                                 for f, ft in zip(seq.frames, feats)), config.attributes)
+    fast = dac.match(feats[0].xy, z1, feats[1].xy, z2, config=config.dac)
+    exact = dac.match(feats[0].xy, z1, feats[1].xy, z2, config=config.dac,
+                      neighbourhood_field=False)
+    assert not np.array_equal(fast.weights1, exact.weights1)  # the field was used
+    a, b = set(map(tuple, fast.matches)), set(map(tuple, exact.matches))
+    assert len(a & b) >= 0.97 * max(len(a), len(b))
+    correct = [seq.correct(0, feats[0].xy[m[:, 0]], feats[1].xy[m[:, 1]]).mean()
+               for m in (fast.matches, exact.matches)]
+    assert correct[0] >= correct[1] - 0.01

@@ -1,12 +1,6 @@
 """The numba kernels of dac.match against the plain-NumPy reference (dac_ros.dac_reference):
 same states, matches and final weights, for several seeds and every reading of the paper.
-
-Also run with NUMBA_DISABLE_JIT=1 (test_kernels_agree_without_jit), so the kernels' Python
-path is checked too."""
-
-import os
-import subprocess
-import sys
+test_without_jit.py runs these again with numba's JIT off."""
 
 import numpy as np
 import pytest
@@ -82,14 +76,3 @@ def test_kernels_equal_the_reference_on_real_features(seed):
     reference = reference_match(pos1, z1, pos2, z2, config)
     assert len(reference.matches) >= 10 and reference.occluded1.any()
     assert_same_run(kernel, reference)
-
-
-def test_kernels_agree_without_jit(tmp_path):
-    """The same comparisons with numba's JIT off (the kernels run as plain Python)."""
-    env = {**os.environ, "NUMBA_DISABLE_JIT": "1"}
-    done = subprocess.run(
-        [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", __file__,
-         "-k", "random_sets and seed0"],
-        cwd=tmp_path, env=env, capture_output=True, text=True, timeout=600)
-    assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-3000:]
-    assert " passed" in done.stdout
