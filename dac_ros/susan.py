@@ -591,29 +591,53 @@ def _thin_kernel(r, mid):  # pragma: no cover
 
 def _select(points: np.ndarray, strength: np.ndarray, max_features: int | None,
             min_distance: float) -> np.ndarray:
-    """Indices of points, strongest first (ties in raster order), optionally spaced and capped."""
+    """Indices of points, strongest first (ties in raster order), optionally spaced and capped.
+
+    Spacing is greedy, strongest first: a point closer than ``min_distance`` (Euclidean, px)
+    to a point already kept is dropped. Kept points are binned in a grid of ``min_distance``
+    cells, so each test reads the 3 x 3 cells around the point: O(N) overall.
+    """
     order = np.lexsort((points[:, 0], points[:, 1], -strength))
     if min_distance > 0 and order.size:
-        kept: list[int] = []
-        occupied = np.zeros((int(points[:, 1].max()) + 1, int(points[:, 0].max()) + 1), bool)
-        radius = int(np.ceil(min_distance))
-        disk = [(dx, dy) for dy in range(-radius, radius + 1) for dx in range(-radius, radius + 1)
-                if dx * dx + dy * dy < min_distance * min_distance]
-        for index in order:
-            x, y = points[index]
-            if occupied[y, x]:
-                continue
-            kept.append(index)
-            if max_features is not None and len(kept) >= max_features:
-                break
-            for dx, dy in disk:
-                yy, xx = y + dy, x + dx
-                if 0 <= yy < occupied.shape[0] and 0 <= xx < occupied.shape[1]:
-                    occupied[yy, xx] = True
-        order = np.array(kept, np.int64)
+        order = _spaced(points.astype(np.int64), order.astype(np.int64), float(min_distance),
+                        -1 if max_features is None else int(max_features))
     if max_features is not None:
         order = order[:max_features]
     return order
+
+
+@njit(cache=True)
+def _spaced(points, order, min_distance, limit):  # pragma: no cover
+    """The greedy spacing of _select: ``order`` filtered, stopping at ``limit`` kept (-1: all)."""
+    size = max(min_distance, 1.0)
+    nx = int(points[:, 0].max() / size) + 1
+    ny = int(points[:, 1].max() / size) + 1
+    head = np.full(nx * ny, -1, np.int64)
+    following = np.full(points.shape[0], -1, np.int64)
+    kept = np.empty(order.shape[0], np.int64)
+    count = 0
+    limit2 = min_distance * min_distance
+    for index in order:
+        x, y = points[index, 0], points[index, 1]
+        cx, cy = int(x / size), int(y / size)
+        free = True
+        for gy in range(max(cy - 1, 0), min(cy + 1, ny - 1) + 1):
+            for gx in range(max(cx - 1, 0), min(cx + 1, nx - 1) + 1):
+                other = head[gy * nx + gx]
+                while other >= 0 and free:
+                    dx, dy = x - points[other, 0], y - points[other, 1]
+                    free = dx * dx + dy * dy >= limit2
+                    other = following[other]
+        if not free:
+            continue
+        kept[count] = index
+        count += 1
+        if count == limit:
+            break
+        cell = cy * nx + cx
+        following[index] = head[cell]
+        head[cell] = index
+    return kept[:count]
 
 
 def detect(gray: np.ndarray, *, t: float = 20, g: float | None = None, mode: str = "full",

@@ -215,6 +215,24 @@ def test_max_features_keeps_the_strongest_and_min_distance_spaces_them():
     assert len(dropped) > 0 and nearest(dropped, spaced.xy).max() < 30
 
 
+@pytest.mark.parametrize("min_distance, max_features", [(8.0, None), (2.5, None), (8.0, 40),
+                                                       (0.5, None), (15.0, 7)])
+def test_min_distance_spacing_equals_the_greedy_definition(min_distance, max_features):
+    """susan._select's grid pass against the plain greedy loop, strongest first (ties in raster
+    order): keep a point unless a kept one lies closer than min_distance."""
+    rng = np.random.default_rng(int(min_distance * 10))
+    points = rng.integers(0, [300, 200], (2000, 2))
+    strength = rng.integers(0, 50, 2000).astype(np.float32)  # many ties
+    order = np.lexsort((points[:, 0], points[:, 1], -strength))
+    kept = []
+    for index in order:
+        if all(((points[index] - points[k]) ** 2).sum() >= min_distance**2 for k in kept):
+            kept.append(index)
+    expected = np.array(kept[:max_features] if max_features else kept)
+    np.testing.assert_array_equal(susan._select(points, strength, max_features, min_distance),
+                                  expected)
+
+
 @pytest.mark.parametrize("shape", [(0, 0), (5, 5), (10, 40), (11, 11)])
 def test_empty_and_tiny_images_give_empty_results(shape):
     for mode in ("full", "quick", "edges"):
