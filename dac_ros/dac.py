@@ -25,7 +25,14 @@ epoch the stop criterion checks that every non-occluded feature's match is confi
 other map (``state2[state1[i]] == i``); DAC stops when all are.
 
 Readings of what the paper leaves open are selectable in :class:`DacConfig` (see there); the
-defaults are the ones the Table 1 benchmark (``bench/table1.py``) found to reproduce best.
+defaults are the pipeline's.
+
+Cost: a presentation visits O(neighbourhood) neurons, not O(N): the winner search is gated by
+a grid on the coordinate columns (exact), the neighbourhood update by a grid on the lattice
+(exact), and broad neighbourhoods move their neurons through a sampled displacement field
+(bounded error, ``DacConfig.neighbourhood_field``); see the comments above the kernels.
+:mod:`dac_ros.dac_reference` is the same algorithm in plain NumPy, which the kernels are
+tested against.
 """
 
 from __future__ import annotations
@@ -100,7 +107,7 @@ class DacConfig:
         decisions are then fixed; the remaining epochs would only nudge the weights.
     neighbourhood_field : bool
         Speed, not the paper: with the displacement update on the lattice and t counting
-        epochs, a broad neighbourhood (whose 4-rho disc holds more than about 50 neurons)
+        epochs, a broad neighbourhood (whose 4-rho disc holds more than about 30 neurons)
         moves its neurons through a displacement field sampled every rho / 2
         and interpolated (Catmull-Rom): each neighbour's move is within 1 % of
         ``alpha |step|`` of eq. (1)'s, the winner's is exact. False: every move exact. Winner
@@ -444,8 +451,8 @@ def _winner(weights, active, x, radius, gate, field, offset):  # pragma: no cove
 # While rho is large, every presentation moves most neurons: with the displacement update a
 # neighbour m moves by alpha G(r_m - r_win) step in the moving columns, a smooth function of
 # its lattice position. Such epochs accumulate these moves as a field sampled on a grid of
-# rho / 2 spacing over the lattice (each event adds the Gaussian's samples within 4 rho + 2
-# nodes: 21 x 21 nodes, whatever N), and read it at a neuron with bicubic Catmull-Rom
+# rho / 2 spacing over the lattice (each event adds the Gaussian's samples within 4 rho, cut
+# off per axis: 17 x 17 nodes, whatever N), and read it at a neuron with bicubic Catmull-Rom
 # interpolation. The interpolated Gaussian differs from the exact one by at most 0.0077 (at
 # any offset, tested), plus the exact kernel's cut-off at 4 rho (3.4e-4): each neighbour's move
 # is within 1 % of alpha |step| of eq. (1)'s. The winner's own move is exact (its stored
@@ -464,8 +471,9 @@ def _winner(weights, active, x, radius, gate, field, offset):  # pragma: no cove
 _FIELD_NODES_PER_RHO = 2
 #: Upper bound of the sum of |Catmull-Rom weights| over a 4 x 4 stencil (1.25 per axis).
 _CATMULL_ROM_GAIN = 1.5625
-#: Nodes each side of the winner's that an event updates: 4 rho plus the stencil's 2.
-_FIELD_REACH = 4 * _FIELD_NODES_PER_RHO + 2
+#: Nodes each side of the winner's that an event updates: those within 4 rho (the others stay
+#: zero: the sampled Gaussian is cut off there, per axis).
+_FIELD_REACH = 4 * _FIELD_NODES_PER_RHO
 #: Measured here (bench/dac_speed.py): moving one neighbour exactly (scattered reads, the gate
 #: re-binning) costs about as much as updating this many field nodes (contiguous).
 _NEIGHBOUR_COST_IN_NODES = 10
@@ -519,12 +527,15 @@ def _learn_on_field(weights, lattice, winner, x, alpha, rho, field, gate, step,
     px, py = lattice[winner, 0], lattice[winner, 1]
     ci = int((px - geometry[0]) * geometry[2])
     cj = int((py - geometry[1]) * geometry[2])
-    i_lo, i_hi = max(ci - _FIELD_REACH, 0), min(ci + _FIELD_REACH + 1, nx - 1)
-    j_lo, j_hi = max(cj - _FIELD_REACH, 0), min(cj + _FIELD_REACH + 1, ny - 1)
+    i_lo, i_hi = max(ci - _FIELD_REACH, 0), min(ci + _FIELD_REACH, nx - 1)
+    j_lo, j_hi = max(cj - _FIELD_REACH, 0), min(cj + _FIELD_REACH, ny - 1)
+    cutoff = 16.0 * rho * rho
     for i in range(i_lo, i_hi + 1):
-        gx[i] = np.exp(-((geometry[0] + i * spacing - px) ** 2) * inverse)
+        dist2 = (geometry[0] + i * spacing - px) ** 2
+        gx[i] = _gaussian(dist2, inverse) if dist2 <= cutoff else 0.0
     for j in range(j_lo, j_hi + 1):
-        gy[j] = alpha * np.exp(-((geometry[1] + j * spacing - py) ** 2) * inverse)
+        dist2 = (geometry[1] + j * spacing - py) ** 2
+        gy[j] = alpha * _gaussian(dist2, inverse) if dist2 <= cutoff else 0.0
     largest = 0.0
     for q in range(moving_columns.shape[0]):
         column = values[q]
@@ -822,6 +833,7 @@ def match(pos1, attr1, pos2, attr2, *, config: DacConfig | None = None,
                  and config.neighbourhood == "lattice" and config.time_unit == "epoch")
     nn12 = _Map(w12, pos1, _lattice_grid(pos1))  # neurons = image 1's features
     nn21 = _Map(w21, pos2, _lattice_grid(pos2))
+    field_cache: dict = {}
     t = 0
     stop_reason = "max_epochs"
     epoch = 0
@@ -832,7 +844,7 @@ def match(pos1, attr1, pos2, attr2, *, config: DacConfig | None = None,
         order = rng.permutation(np.flatnonzero(~occluded1))
         t, finished = _timed_half_epoch(deadline, order, attr1, attr2, nn21, ~occluded2, nn12,
                                         ~occluded1, state1, t, epoch, schedules, gate_columns,
-                                        flags, use_field)
+                                        flags, use_field, field_cache)
         if not finished:
             stop_reason = "deadline"
             break
@@ -841,7 +853,7 @@ def match(pos1, attr1, pos2, attr2, *, config: DacConfig | None = None,
         order = rng.permutation(np.flatnonzero(~occluded2))
         t, finished = _timed_half_epoch(deadline, order, attr2, attr1, nn12, ~occluded1, nn21,
                                         ~occluded2, state2, t, epoch, schedules, gate_columns,
-                                        flags, use_field)
+                                        flags, use_field, field_cache)
         if not finished:
             stop_reason = "deadline"
             break
@@ -873,7 +885,7 @@ def _field(lattice: np.ndarray, active: np.ndarray, rho: float, moving_columns,
     empty one: used when enabled and cheaper, i.e. when the 4-rho disc would hold more active
     neurons (at their mean density) than the field's nodes per event / _NEIGHBOUR_COST_IN_NODES.
     """
-    nodes_per_event = (2 * _FIELD_REACH + 2) ** 2 // _NEIGHBOUR_COST_IN_NODES
+    nodes_per_event = (2 * _FIELD_REACH + 1) ** 2 // _NEIGHBOUR_COST_IN_NODES
     empty = (np.zeros(3), np.zeros(2, np.int64), np.zeros((1, 1)), np.zeros(1),
              np.zeros(1, np.int64), np.zeros((1, 4)), np.zeros((1, 4)), moving_columns,
              np.zeros(1), np.zeros(1))
@@ -906,7 +918,7 @@ def _catmull_rom(t: np.ndarray) -> np.ndarray:
 
 def _timed_half_epoch(deadline, order, inputs, twin_inputs, trained: _Map, active, twin: _Map,
                       twin_active, state, t, epoch, schedules, gate_columns, flags,
-                      use_field) -> tuple[int, bool]:
+                      use_field, field_cache) -> tuple[int, bool]:
     """One half epoch in blocks of presentations, checking ``deadline`` before each block.
 
     Returns (t, finished). Without a deadline this is one kernel call per block with t
@@ -927,8 +939,13 @@ def _timed_half_epoch(deadline, order, inputs, twin_inputs, trained: _Map, activ
         gate = _gate(trained.weights, active, gate_columns,
                      _schedule(d0, d1, clock, flags["inverse"]))
         rho = _schedule(r0, r1, clock, flags["inverse"])
-        fields = [_field(m.lattice, a, rho, flags["moving_columns"], use_field)
-                  for m, a in ((trained, active), (twin, twin_active))]
+        fields = []
+        for m, a in ((trained, active), (twin, twin_active)):
+            # a baked field is all zeros again: reuse it while rho and the active set hold
+            key = (id(m.lattice), rho, int(a.sum()))
+            if key not in field_cache:
+                field_cache[key] = _field(m.lattice, a, rho, flags["moving_columns"], use_field)
+            fields.append(field_cache[key])
         t = _half_epoch(order[start:start + block], inputs, twin_inputs, trained.weights,
                         trained.lattice, active, trained.grid, gate, fields[0], twin.weights,
                         twin.lattice, twin_active, twin.grid, no_gate, fields[1], state, t,

@@ -11,8 +11,7 @@ half epochs, the stop test and the stall rule are those documented in :mod:`dac_
 draws the presentation orders from the same seeded generator in the same sequence, so for the
 same inputs and
 :class:`~dac_ros.dac.DacConfig` it must give the same states, matches and final weights as
-:func:`dac_ros.dac.match` with ``neighbourhood_field=False`` (and with the default while no
-neighbourhood is broad enough for the field, as at N <= 40). Cost: O(N^2 d) per epoch.
+:func:`dac_ros.dac.match` with ``neighbourhood_field=False``. Cost: O(N^2 d) per epoch.
 """
 
 from __future__ import annotations

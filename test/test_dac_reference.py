@@ -1,5 +1,7 @@
 """The numba kernels of dac.match against the plain-NumPy reference (dac_ros.dac_reference):
-same states, matches and final weights, for several seeds and every reading of the paper.
+same states, matches and final weights, for several seeds and every reading of the paper
+(with the exact neighbourhoods: ``neighbourhood_field=False``; test_dac.py bounds the field's
+deviation).
 test_without_jit.py runs these again with numba's JIT off."""
 
 import numpy as np
@@ -60,7 +62,7 @@ def assert_same_run(kernel, reference):
 @pytest.mark.parametrize("seed", [0, 1, 2], ids=lambda s: f"seed{s}")
 def test_kernels_equal_the_reference_on_random_sets(reading, seed):
     pos1, attr1, pos2, attr2 = random_sets(30 + 5 * seed, seed)
-    config = dac.DacConfig(seed=seed, **READINGS[reading])
+    config = dac.DacConfig(seed=seed, neighbourhood_field=False, **READINGS[reading])
     kernel = dac.match(pos1, attr1, pos2, attr2, config=config)
     reference = reference_match(pos1, attr1, pos2, attr2, config)
     assert len(reference.matches) >= 5, "a run without matches would check little"
@@ -71,7 +73,7 @@ def test_kernels_equal_the_reference_on_random_sets(reading, seed):
 def test_kernels_equal_the_reference_on_real_features(seed):
     pos1, z1, pos2, z2 = real_sets()
     config = pipeline_config().dac
-    config = dac.DacConfig(**{**config.__dict__, "seed": seed})
+    config = dac.DacConfig(**{**config.__dict__, "seed": seed, "neighbourhood_field": False})
     kernel = dac.match(pos1, z1, pos2, z2, config=config)
     reference = reference_match(pos1, z1, pos2, z2, config)
     assert len(reference.matches) >= 10 and reference.occluded1.any()
