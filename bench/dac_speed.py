@@ -9,7 +9,8 @@ The frames are two consecutive 1280x960 views of a mosaic of four real pictures
 (t = 5, presmooth 1 px) of each frame get the pipeline's attributes and ``dac.match`` runs with
 the pipeline's DAC defaults. The peer detects N ORB features per frame and computes their
 descriptors outside the timing; only ``BFMatcher(NORM_HAMMING, crossCheck=True).match`` is
-timed. A second table times ``susan.detect``'s ``min_distance`` spacing step.
+timed. A first table does the same for the pipeline's own features of a 640x480 pair, a last
+one times ``susan.detect``'s ``min_distance`` spacing step.
 """
 
 from __future__ import annotations
@@ -21,6 +22,7 @@ from dac_ros import dac, susan
 from dac_ros.attributes import compute_attributes, normalise_pair
 from dac_ros.config import pipeline_config
 from dac_ros.synthetic_sequence import make_sequence
+from dac_ros.testing import astronaut_sequence
 
 from common import gray_pictures, timed
 
@@ -40,10 +42,32 @@ def fitted_exponent(sizes, times) -> float:
     return float(np.polyfit(np.log(sizes), np.log(times), 1)[0])
 
 
+def bf_cross_check_ms(frames, n):
+    """Median ms of BFMatcher(NORM_HAMMING, crossCheck=True) on ORB(n) descriptors of two
+    frames (computed outside the timing), and the descriptor counts."""
+    orb = cv2.ORB_create(n)
+    (_, d1), (_, d2) = (orb.detectAndCompute(f, None) for f in frames)
+    matcher = cv2.BFMatcher(cv2.NORM_HAMMING, crossCheck=True)
+    ms, _ = timed(lambda: matcher.match(d1, d2), repeat=11)
+    return ms, len(d1), len(d2)
+
+
 def main():
     cv2.setNumThreads(1)
-    seq = mosaic_sequence()
     config = pipeline_config()
+    print("## DAC on the pipeline's features of a 640x480 real pair (one thread)\n")
+    print("| features | DAC ms | epochs | stop | matches | ORB BF cross-check ms (same N) "
+          "| DAC / BF |\n|---|---|---|---|---|---|---|")
+    small = astronaut_sequence(2, seed=0)
+    f1, f2 = (config.susan.detect(f) for f in small.frames)
+    z1, z2, _ = normalise_pair(*(compute_attributes(f, feats, config.attributes)
+                                 for f, feats in zip(small.frames, (f1, f2))), config.attributes)
+    ms, result = timed(lambda: dac.match(f1.xy, z1, f2.xy, z2, config=config.dac))
+    bf, _, _ = bf_cross_check_ms(small.frames, max(len(f1), len(f2)))
+    print(f"| {len(f1)}/{len(f2)} | {ms:.1f} | {result.epochs} | {result.stop_reason} | "
+          f"{len(result.matches)} | {bf:.2f} | {ms / bf:.2f} |\n")
+
+    seq = mosaic_sequence()
     print(f"## DAC against N on real features ({FRAME_SIZE[0]}x{FRAME_SIZE[1]}, one thread, "
           "pipeline defaults)\n")
     print("| N | DAC ms | epochs | stop | matches | correct (3 px) | ORB BF cross-check ms "
@@ -60,15 +84,11 @@ def main():
         i, j = result.matches.T
         correct = seq.correct(0, f1.xy[i], f2.xy[j]).sum()
 
-        orb = cv2.ORB_create(n)
-        (_, d1), (_, d2) = (orb.detectAndCompute(f, None) for f in seq.frames)
-        matcher = cv2.BFMatcher(cv2.NORM_HAMMING, crossCheck=True)
-        bf, _ = timed(lambda: matcher.match(d1, d2), repeat=11)
+        bf, n1, n2 = bf_cross_check_ms(seq.frames, n)
         dac_times.append(ms)
         bf_times.append(bf)
         print(f"| {len(f1)}/{len(f2)} | {ms:.1f} | {result.epochs} | {result.stop_reason} | "
-              f"{len(i)} | {correct} | {bf:.2f} ({len(d1)}/{len(d2)}) | {ms / bf:.2f} |",
-              flush=True)
+              f"{len(i)} | {correct} | {bf:.2f} ({n1}/{n2}) | {ms / bf:.2f} |", flush=True)
     print(f"\nfitted exponent between N = {SIZES[0]} and {SIZES[-1]}: DAC t ~ N^"
           f"{fitted_exponent(SIZES, dac_times):.2f}, BF cross-check t ~ N^"
           f"{fitted_exponent(SIZES, bf_times):.2f}")
