@@ -413,7 +413,7 @@ def _closer(weights, m, x, best, best_d2, offset):  # pragma: no cover
     return best, best_d2
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _winner(weights, active, x, radius, gate, field, offset):  # pragma: no cover
     """The nearest active neuron whose squared distance to x is at most radius^2, or -1.
     With a field, a neuron's weights are its stored ones plus the field at its lattice
@@ -512,7 +512,7 @@ def _field_bake(field, weights, active, offset):  # pragma: no cover
     offset[:] = 0.0
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _learn_on_field(weights, lattice, winner, x, alpha, rho, field, gate, step,
                     offset):  # pragma: no cover
     """The displacement update of a broad neighbourhood: the winner exactly, its neighbours
@@ -537,15 +537,26 @@ def _learn_on_field(weights, lattice, winner, x, alpha, rho, field, gate, step,
         dist2 = (geometry[1] + j * spacing - py) ** 2
         gy[j] = alpha * _gaussian(dist2, inverse) if dist2 <= cutoff else 0.0
     largest = 0.0
-    for q in range(moving_columns.shape[0]):
-        column = values[q]
-        change = step[moving_columns[q]]
-        largest = max(largest, abs(change))
+    if moving_columns.shape[0] == 2:  # the pipeline's case (x, y): both columns in one pass
+        first, second = values[0], values[1]
+        change0, change1 = step[moving_columns[0]], step[moving_columns[1]]
+        largest = max(abs(change0), abs(change1))
         for j in range(j_lo, j_hi + 1):
             row = j * nx
-            g = gy[j] * change
+            g0, g1 = gy[j] * change0, gy[j] * change1
             for i in range(i_lo, i_hi + 1):
-                column[row + i] += g * gx[i]
+                first[row + i] += g0 * gx[i]
+                second[row + i] += g1 * gx[i]
+    else:
+        for q in range(moving_columns.shape[0]):
+            column = values[q]
+            change = step[moving_columns[q]]
+            largest = max(largest, abs(change))
+            for j in range(j_lo, j_hi + 1):
+                row = j * nx
+                g = gy[j] * change
+                for i in range(i_lo, i_hi + 1):
+                    column[row + i] += g * gx[i]
     bound[0] += alpha * largest
     # What the field now gives the winner, alpha * G_interpolated(0) * step, is taken out of
     # its stored weights so that it moves by exactly alpha * step.
@@ -578,7 +589,7 @@ def _move(weights, m, winner, gain, x, step, displacement, moving_columns):  # p
             weights[m, k] += gain * (x[k] - weights[m, k])
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _learn(weights, lattice, active, winner, x, alpha, rho, on_weights, displacement,
            moving_columns, grid, gate, field, step, winner_weight, offset):  # pragma: no cover
     """Update the winner and its Gaussian neighbourhood towards input x (eq. 1-2):
@@ -747,7 +758,7 @@ def _validate(name: str, array, columns: int | None) -> np.ndarray:
 #: between calls ``match`` checks its deadline, so one call takes a few ms whatever N is.
 _NEURON_VISITS_PER_CALL = 2**18
 #: Neurons one presentation visits when the gate and the lattice grid (or the field) bound it.
-_GATED_VISITS_PER_PRESENTATION = 512
+_GATED_VISITS_PER_PRESENTATION = 256
 
 
 def match(pos1, attr1, pos2, attr2, *, config: DacConfig | None = None,
@@ -831,9 +842,8 @@ def match(pos1, attr1, pos2, attr2, *, config: DacConfig | None = None,
     schedules = (*config.alpha, *config.rho, *delta)
     use_field = (config.neighbourhood_field and config.update == "displacement"
                  and config.neighbourhood == "lattice" and config.time_unit == "epoch")
-    nn12 = _Map(w12, pos1, _lattice_grid(pos1))  # neurons = image 1's features
-    nn21 = _Map(w21, pos2, _lattice_grid(pos2))
-    field_cache: dict = {}
+    nn12 = _Map(w12, pos1, _lattice_grid(pos1), {})  # neurons = image 1's features
+    nn21 = _Map(w21, pos2, _lattice_grid(pos2), {})
     t = 0
     stop_reason = "max_epochs"
     epoch = 0
@@ -844,7 +854,7 @@ def match(pos1, attr1, pos2, attr2, *, config: DacConfig | None = None,
         order = rng.permutation(np.flatnonzero(~occluded1))
         t, finished = _timed_half_epoch(deadline, order, attr1, attr2, nn21, ~occluded2, nn12,
                                         ~occluded1, state1, t, epoch, schedules, gate_columns,
-                                        flags, use_field, field_cache)
+                                        flags, use_field)
         if not finished:
             stop_reason = "deadline"
             break
@@ -853,7 +863,7 @@ def match(pos1, attr1, pos2, attr2, *, config: DacConfig | None = None,
         order = rng.permutation(np.flatnonzero(~occluded2))
         t, finished = _timed_half_epoch(deadline, order, attr2, attr1, nn12, ~occluded1, nn21,
                                         ~occluded2, state2, t, epoch, schedules, gate_columns,
-                                        flags, use_field, field_cache)
+                                        flags, use_field)
         if not finished:
             stop_reason = "deadline"
             break
@@ -872,41 +882,47 @@ def match(pos1, attr1, pos2, attr2, *, config: DacConfig | None = None,
 
 
 class _Map(NamedTuple):
-    """One SOFM of the pair: weights (N, d), updated in place; lattice (N, 2) px; its grid."""
+    """One SOFM of the pair: weights (N, d), updated in place; lattice (N, 2) px; its grid;
+    its fields by rho (see _field)."""
 
     weights: np.ndarray
     lattice: np.ndarray
     grid: tuple
+    fields: dict
 
 
-def _field(lattice: np.ndarray, active: np.ndarray, rho: float, moving_columns,
-           enabled: bool):
+def _field(lattice: np.ndarray, active: np.ndarray, rho: float, moving_columns, enabled: bool,
+           cache: dict | None = None):
     """The field of one map for a kernel call at neighbourhood width rho (see above), or an
     empty one: used when enabled and cheaper, i.e. when the 4-rho disc would hold more active
     neurons (at their mean density) than the field's nodes per event / _NEIGHBOUR_COST_IN_NODES.
+    A baked field is all zeros again, so ``cache`` (one per map and run) keeps one per rho.
     """
     nodes_per_event = (2 * _FIELD_REACH + 1) ** 2 // _NEIGHBOUR_COST_IN_NODES
-    empty = (np.zeros(3), np.zeros(2, np.int64), np.zeros((1, 1)), np.zeros(1),
-             np.zeros(1, np.int64), np.zeros((1, 4)), np.zeros((1, 4)), moving_columns,
-             np.zeros(1), np.zeros(1))
     live = lattice[active]
-    if not enabled or len(live) <= nodes_per_event:
-        return empty
-    low, high = live.min(axis=0), live.max(axis=0)
-    area = float(np.prod(high - low + 1.0))
-    if len(live) * min(1.0, np.pi * 16.0 * rho * rho / area) <= nodes_per_event:
-        return empty
-    spacing = rho / _FIELD_NODES_PER_RHO
-    origin = lattice.min(axis=0) - 3 * spacing  # stencils stay inside the grid
-    shape = ((lattice.max(axis=0) - origin) / spacing).astype(np.int64) + 4
-    cell = (lattice - origin) / spacing
-    first = cell.astype(np.int64) - 1
-    frac = cell - (first + 1)
-    return (np.array([origin[0], origin[1], 1.0 / spacing]), shape,
-            np.zeros((len(moving_columns), shape[0] * shape[1])), np.zeros(1),
-            first[:, 1] * shape[0] + first[:, 0],
-            _catmull_rom(frac[:, 0]), _catmull_rom(frac[:, 1]), moving_columns,
-            np.zeros(shape[0]), np.zeros(shape[1]))
+    cheaper = enabled and len(live) > nodes_per_event
+    if cheaper:
+        area = float(np.prod(live.max(axis=0) - live.min(axis=0) + 1.0))
+        cheaper = len(live) * min(1.0, np.pi * 16.0 * rho * rho / area) > nodes_per_event
+    if not cheaper:
+        return (np.zeros(3), np.zeros(2, np.int64), np.zeros((1, 1)), np.zeros(1),
+                np.zeros(1, np.int64), np.zeros((1, 4)), np.zeros((1, 4)), moving_columns,
+                np.zeros(1), np.zeros(1))
+    cache = {} if cache is None else cache
+    key = rho
+    if key not in cache:
+        spacing = rho / _FIELD_NODES_PER_RHO
+        origin = lattice.min(axis=0) - 3 * spacing  # stencils stay inside the grid
+        shape = ((lattice.max(axis=0) - origin) / spacing).astype(np.int64) + 4
+        cell = (lattice - origin) / spacing
+        first = cell.astype(np.int64) - 1
+        frac = cell - (first + 1)
+        cache[key] = (np.array([origin[0], origin[1], 1.0 / spacing]), shape,
+                      np.zeros((len(moving_columns), shape[0] * shape[1])), np.zeros(1),
+                      first[:, 1] * shape[0] + first[:, 0],
+                      _catmull_rom(frac[:, 0]), _catmull_rom(frac[:, 1]), moving_columns,
+                      np.zeros(shape[0]), np.zeros(shape[1]))
+    return cache[key]
 
 
 def _catmull_rom(t: np.ndarray) -> np.ndarray:
@@ -918,7 +934,7 @@ def _catmull_rom(t: np.ndarray) -> np.ndarray:
 
 def _timed_half_epoch(deadline, order, inputs, twin_inputs, trained: _Map, active, twin: _Map,
                       twin_active, state, t, epoch, schedules, gate_columns, flags,
-                      use_field, field_cache) -> tuple[int, bool]:
+                      use_field) -> tuple[int, bool]:
     """One half epoch in blocks of presentations, checking ``deadline`` before each block.
 
     Returns (t, finished). Without a deadline this is one kernel call per block with t
@@ -939,13 +955,8 @@ def _timed_half_epoch(deadline, order, inputs, twin_inputs, trained: _Map, activ
         gate = _gate(trained.weights, active, gate_columns,
                      _schedule(d0, d1, clock, flags["inverse"]))
         rho = _schedule(r0, r1, clock, flags["inverse"])
-        fields = []
-        for m, a in ((trained, active), (twin, twin_active)):
-            # a baked field is all zeros again: reuse it while rho and the active set hold
-            key = (id(m.lattice), rho, int(a.sum()))
-            if key not in field_cache:
-                field_cache[key] = _field(m.lattice, a, rho, flags["moving_columns"], use_field)
-            fields.append(field_cache[key])
+        fields = [_field(m.lattice, a, rho, flags["moving_columns"], use_field, m.fields)
+                  for m, a in ((trained, active), (twin, twin_active))]
         t = _half_epoch(order[start:start + block], inputs, twin_inputs, trained.weights,
                         trained.lattice, active, trained.grid, gate, fields[0], twin.weights,
                         twin.lattice, twin_active, twin.grid, no_gate, fields[1], state, t,

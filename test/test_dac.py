@@ -288,3 +288,16 @@ def test_the_field_changes_few_matches_on_real_frames():
     correct = [seq.correct(0, feats[0].xy[m[:, 0]], feats[1].xy[m[:, 1]]).mean()
                for m in (fast.matches, exact.matches)]
     assert correct[0] >= correct[1] - 0.01
+
+
+def test_one_position_array_for_both_images_gives_the_same_run():
+    """The maps keep separate state even when the caller passes one array twice."""
+    rng = np.random.default_rng(11)
+    pos = rng.uniform(0, [640, 480], (400, 2))
+    attr1 = np.hstack([pos / 50, rng.normal(size=(400, 3))])
+    attr2 = attr1 + rng.normal(0, 0.02, attr1.shape)
+    shared = dac.match(pos, attr1, pos, attr2)
+    separate = dac.match(pos, attr1, pos.copy(), attr2)
+    np.testing.assert_array_equal(shared.matches, separate.matches)
+    np.testing.assert_array_equal(shared.weights2, separate.weights2)
+    assert len(shared.matches) > 300
