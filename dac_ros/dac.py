@@ -722,7 +722,7 @@ def _empty_gate(n: int):
 
 def _gate(weights: np.ndarray, active: np.ndarray, columns, delta: float):
     """A filled gate on ``columns`` (two) for the active neurons, cells delta / 2 wide (fewer,
-    wider cells when that would make more than 4 per active neuron); None without columns."""
+    wider cells when that would make more than 16 per active neuron); None without columns."""
     if columns is None or len(columns) != 2 or not active.any():
         return _empty_gate(len(weights))
     values = weights[active][:, list(columns)]
@@ -730,7 +730,7 @@ def _gate(weights: np.ndarray, active: np.ndarray, columns, delta: float):
     extent = values.max(axis=0) - low
     size = delta / 2.0 * _GATE_CELL_MARGIN
     cells = np.floor(extent / size) + 1
-    limit = 4.0 * active.sum() + 16.0
+    limit = 16.0 * active.sum() + 16.0
     if cells.prod() > limit:
         size *= np.sqrt(cells.prod() / limit)
         cells = np.floor(extent / size) + 1
