@@ -15,6 +15,8 @@ one times ``susan.detect``'s ``min_distance`` spacing step.
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import cv2
 import numpy as np
 
@@ -27,6 +29,7 @@ from dac_ros.testing import astronaut_sequence
 from common import gray_pictures, timed
 
 SIZES = (500, 1000, 2000, 4000)
+SEEDS = (0, 1, 2)
 FRAME_SIZE = (1280, 960)
 
 
@@ -70,28 +73,40 @@ def main():
     seq = mosaic_sequence()
     print(f"## DAC against N on real features ({FRAME_SIZE[0]}x{FRAME_SIZE[1]}, one thread, "
           "pipeline defaults)\n")
-    print("| N | DAC ms | epochs | stop | matches | correct (3 px) | ORB BF cross-check ms "
-          "| DAC / BF |\n|---|---|---|---|---|---|---|---|")
-    dac_times, bf_times = [], []
+    print("| N | DAC ms | ms per epoch | epochs (seeds 0, 1, 2) | matches | correct (3 px) "
+          "| ORB BF cross-check ms | DAC / BF |\n|---|---|---|---|---|---|---|---|")
+    dac_times, epoch_times, bf_times = [], [], []
     for n in SIZES:
         features = [susan.detect(f, t=5, presmooth=1.0, max_features=n) for f in seq.frames]
         z1, z2, _ = normalise_pair(*(compute_attributes(f, feats, config.attributes)
                                      for f, feats in zip(seq.frames, features)),
                                    config.attributes)
         f1, f2 = features
-        ms, result = timed(lambda: dac.match(f1.xy, z1, f2.xy, z2, config=config.dac),
-                           repeat=5 if n > 1000 else 11)
+        runs = []  # (median ms, result) per presentation-order seed
+        for seed in SEEDS:
+            seeded = replace(config.dac, seed=seed)
+            runs.append(timed(lambda: dac.match(f1.xy, z1, f2.xy, z2, config=seeded),
+                              repeat=5 if n > 1000 else 11))
+        ms = float(np.median([run[0] for run in runs]))
+        per_epoch = float(np.median([run[0] / run[1].epochs for run in runs]))
+        result = runs[0][1]
         i, j = result.matches.T
         correct = seq.correct(0, f1.xy[i], f2.xy[j]).sum()
 
         bf, n1, n2 = bf_cross_check_ms(seq.frames, n)
         dac_times.append(ms)
+        epoch_times.append(per_epoch)
         bf_times.append(bf)
-        print(f"| {len(f1)}/{len(f2)} | {ms:.1f} | {result.epochs} | {result.stop_reason} | "
-              f"{len(i)} | {correct} | {bf:.2f} ({n1}/{n2}) | {ms / bf:.2f} |", flush=True)
+        epochs = ", ".join(str(run[1].epochs) for run in runs)
+        print(f"| {len(f1)}/{len(f2)} | {ms:.1f} | {per_epoch:.1f} | {epochs} | {len(i)} | "
+              f"{correct} | {bf:.2f} ({n1}/{n2}) | {ms / bf:.2f} |", flush=True)
     print(f"\nfitted exponent between N = {SIZES[0]} and {SIZES[-1]}: DAC t ~ N^"
-          f"{fitted_exponent(SIZES, dac_times):.2f}, BF cross-check t ~ N^"
+          f"{fitted_exponent(SIZES, dac_times):.2f} per pair, N^"
+          f"{fitted_exponent(SIZES, epoch_times):.2f} per epoch; BF cross-check t ~ N^"
           f"{fitted_exponent(SIZES, bf_times):.2f}")
+    print("(DAC ms: median over the seeds of each seed's median time; matches and correct are "
+          "seed 0's. The epoch count varies with the seed: the stall rule needs an epoch "
+          "without any state change.)")
 
     print("\n## SUSAN feature spacing (min_distance 8 px, all corners of frame 0 at t = 5)\n")
     print("| corners | detect ms, no spacing | detect ms, min_distance 8 | kept |\n"

@@ -721,27 +721,34 @@ def _empty_gate(n: int):
             np.full(n, -1, np.int64), np.full(n, -1, np.int64), np.full(n, -1, np.int64))
 
 
-def _gate(weights: np.ndarray, active: np.ndarray, columns, delta: float):
+def _gate(weights: np.ndarray, active: np.ndarray, columns, delta: float, arrays=None):
     """A filled gate on ``columns`` (two) for the active neurons, cells delta / 2 wide (fewer,
-    wider cells when that would make more than 16 per active neuron); None without columns."""
+    wider cells when that would make more than 16 per active neuron); an empty gate without
+    columns. ``arrays`` = (head, following, preceding, cell_of) to reuse, from _gate_arrays."""
     if columns is None or len(columns) != 2 or not active.any():
         return _empty_gate(len(weights))
-    values = weights[active][:, list(columns)]
-    low = values.min(axis=0)
-    extent = values.max(axis=0) - low
+    first, second = weights[:, columns[0]][active], weights[:, columns[1]][active]
+    low = np.array([first.min(), second.min()])
+    extent = np.array([first.max(), second.max()]) - low
     size = delta / 2.0 * _GATE_CELL_MARGIN
     cells = np.floor(extent / size) + 1
     limit = 16.0 * active.sum() + 16.0
     if cells.prod() > limit:
         size *= np.sqrt(cells.prod() / limit)
         cells = np.floor(extent / size) + 1
-    n = len(weights)
+    head, following, preceding, cell_of = arrays or _gate_arrays(len(weights))
     gate = (np.array([low[0], low[1], 1.0 / size]),
             np.array([columns[0], columns[1], cells[0], cells[1]], np.int64),
-            np.full(int(cells.prod()), -1, np.int64), np.full(n, -1, np.int64),
-            np.full(n, -1, np.int64), np.full(n, -1, np.int64))
+            head[:int(cells.prod())], following, preceding, cell_of)
     _gate_fill(gate, weights, active)
     return gate
+
+
+def _gate_arrays(n: int):
+    """Storage for the gates of a map of n neurons: head (for up to 16 n + 16 cells), the
+    linked lists and the cell of each neuron."""
+    return (np.full(16 * n + 16, -1, np.int64), np.full(n, -1, np.int64),
+            np.full(n, -1, np.int64), np.full(n, -1, np.int64))
 
 
 def _validate(name: str, array, columns: int | None) -> np.ndarray:
@@ -843,8 +850,8 @@ def match(pos1, attr1, pos2, attr2, *, config: DacConfig | None = None,
     schedules = (*config.alpha, *config.rho, *delta)
     use_field = (config.neighbourhood_field and config.update == "displacement"
                  and config.neighbourhood == "lattice" and config.time_unit == "epoch")
-    nn12 = _Map(w12, pos1, _lattice_grid(pos1), {})  # neurons = image 1's features
-    nn21 = _Map(w21, pos2, _lattice_grid(pos2), {})
+    nn12 = _Map.of(w12, pos1)  # neurons = image 1's features
+    nn21 = _Map.of(w21, pos2)
     t = 0
     stop_reason = "max_epochs"
     epoch = 0
@@ -883,13 +890,20 @@ def match(pos1, attr1, pos2, attr2, *, config: DacConfig | None = None,
 
 
 class _Map(NamedTuple):
-    """One SOFM of the pair: weights (N, d), updated in place; lattice (N, 2) px; its grid;
-    its fields by rho (see _field)."""
+    """One SOFM of the pair: weights (N, d), updated in place; lattice (N, 2) px; its lattice
+    grid; its fields by rho (see _field); storage for its gates; an empty gate."""
 
     weights: np.ndarray
     lattice: np.ndarray
     grid: tuple
     fields: dict
+    gate_arrays: tuple
+    no_gate: tuple
+
+    @classmethod
+    def of(cls, weights: np.ndarray, lattice: np.ndarray) -> "_Map":
+        return cls(weights, lattice, _lattice_grid(lattice), {}, _gate_arrays(len(weights)),
+                   _empty_gate(len(weights)))
 
 
 def _field(lattice: np.ndarray, active: np.ndarray, rho: float, moving_columns, enabled: bool,
@@ -900,11 +914,11 @@ def _field(lattice: np.ndarray, active: np.ndarray, rho: float, moving_columns, 
     A baked field is all zeros again, so ``cache`` (one per map and run) keeps one per rho.
     """
     nodes_per_event = (2 * _FIELD_REACH + 1) ** 2 // _NEIGHBOUR_COST_IN_NODES
-    live = lattice[active]
-    cheaper = enabled and len(live) > nodes_per_event
-    if cheaper:
-        area = float(np.prod(live.max(axis=0) - live.min(axis=0) + 1.0))
-        cheaper = len(live) * min(1.0, np.pi * 16.0 * rho * rho / area) > nodes_per_event
+    live = int(np.count_nonzero(active))
+    cheaper = enabled and live > nodes_per_event
+    if cheaper:  # the area is the whole lattice's bounding box: a cost estimate
+        area = float(np.prod(lattice.max(axis=0) - lattice.min(axis=0) + 1.0))
+        cheaper = live * min(1.0, np.pi * 16.0 * rho * rho / area) > nodes_per_event
     if not cheaper:
         return (np.zeros(3), np.zeros(2, np.int64), np.zeros((1, 1)), np.zeros(1),
                 np.zeros(1, np.int64), np.zeros((1, 4)), np.zeros((1, 4)), moving_columns,
@@ -947,20 +961,19 @@ def _timed_half_epoch(deadline, order, inputs, twin_inputs, trained: _Map, activ
     if gate_columns is not None and not flags["on_weights"]:
         visits = min(visits, _GATED_VISITS_PER_PRESENTATION)
     block = max(1, _NEURON_VISITS_PER_CALL // max(visits, 1))
-    no_gate = _empty_gate(len(twin.weights))
     r0, r1, d0, d1 = schedules[2:]
     for start in range(0, len(order), block):
         if deadline is not None and time.perf_counter() > deadline:
             return t, False
         clock = t + 1 if flags["per_presentation"] else epoch
         gate = _gate(trained.weights, active, gate_columns,
-                     _schedule(d0, d1, clock, flags["inverse"]))
+                     _schedule(d0, d1, clock, flags["inverse"]), trained.gate_arrays)
         rho = _schedule(r0, r1, clock, flags["inverse"])
         fields = [_field(m.lattice, a, rho, flags["moving_columns"], use_field, m.fields)
                   for m, a in ((trained, active), (twin, twin_active))]
         t = _half_epoch(order[start:start + block], inputs, twin_inputs, trained.weights,
                         trained.lattice, active, trained.grid, gate, fields[0], twin.weights,
-                        twin.lattice, twin_active, twin.grid, no_gate, fields[1], state, t,
+                        twin.lattice, twin_active, twin.grid, twin.no_gate, fields[1], state, t,
                         epoch, *schedules, **flags)
     return t, True
 
