@@ -17,8 +17,9 @@ def test_susan_and_dac_kernels_pass_their_tests_without_jit(tmp_path):
         [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider",
          *(str(HERE / name) for name in ("test_susan.py", "test_dac_reference.py",
                                          "test_dac.py")),
-         # the two slowest (a 1300-feature run, a full real pair) stay JIT-only
-         "-k", "not blocks_equal_one_kernel_call and not field_changes_few_matches"],
+         # the slowest (runs of 400-1300 features, full real pairs) stay JIT-only
+         "-k", "not blocks_equal_one_kernel_call and not field_changes_few_matches"
+               " and not one_position_array and not real_features"],
         cwd=tmp_path, env=env, capture_output=True, text=True, timeout=900)
     assert done.returncode == 0, done.stdout[-4000:] + done.stderr[-2000:]
     summary = done.stdout.strip().splitlines()[-1]
