@@ -59,6 +59,12 @@ class BagSummary:
     partial: bool = False
     stopped_by: str | None = None
 
+    def add_pair(self, result) -> None:
+        """Count one written pair (``result``: its :class:`~dac_ros.dac.DacResult`)."""
+        self.pairs += 1
+        self.matches += len(result.matches)
+        self.occluded += int(result.occluded1.sum() + result.occluded2.sum())
+
     def skip(self, reason: str) -> None:
         entry = self.skipped.setdefault(_skip_category(reason), [0, reason])
         entry[0] += 1
@@ -286,6 +292,55 @@ def _committer(writer):
     return connection.commit
 
 
+def pair_records(reader, connections, frames, summary: BagSummary, extras: dict, *,
+                 start: int = 0, stop: int | None = None, keep_from: int = 0):
+    """The output records of the pairs of an image topic, in order.
+
+    Reads the topic's records ``start`` to ``stop`` (indices among its records), matches them
+    with ``frames`` (a :class:`~dac_ros.ros_messages.MessageMatcher`; each frame's sequence
+    number is its record index) and yields ``(timestamp, [(output key, serialized message),
+    ...], pair)`` for each pair whose current frame has index ``keep_from`` or later. Records
+    from ``keep_from`` on are counted into ``summary`` (frames, skipped records, resets); the
+    ones before only bring the matcher to the state it has there in a run from the start
+    (see :mod:`dac_ros.batch`).
+    """
+    types = frames.types
+    for index, (connection, timestamp, rawdata) in enumerate(
+            reader.messages(connections=connections)):
+        if index < start:
+            continue
+        if stop is not None and index >= stop:
+            break
+        counted = index >= keep_from
+        summary.frames += counted
+        try:
+            msg = reader.deserialize(rawdata, connection.msgtype)
+        except Exception as error:
+            if counted:
+                summary.skip(f"undecodable record ({type(error).__name__})")
+            continue
+        had_previous = frames.matcher.has_previous
+        try:
+            pair = frames.process(msg, sequence=index)
+        except ValueError as error:
+            if counted:
+                summary.skip(f"bad image ({error})")
+            continue
+        if pair is None:
+            summary.resets += int(had_previous and counted)
+            continue
+        if not counted:
+            continue
+        records = [("correspondences", types.serialize(pair.correspondences)),
+                   ("occlusion_maps", types.serialize(pair.occlusion_maps))]
+        if extras.get("debug_image"):
+            records.append(("debug_image", types.serialize(frames.overlay(pair))))
+        if extras.get("image_markers"):
+            records += [("image_markers", types.serialize(marker))
+                        for marker in frames.markers(pair)]
+        yield timestamp, records, pair
+
+
 def _convert(reader, connections, path: Path, store, config, *, storage, extras, progress,
              on_pair) -> BagSummary:
     """Read, match and write. Ctrl-C, :class:`Interrupted` or a failing write stop the loop,
@@ -309,41 +364,18 @@ def _convert(reader, connections, path: Path, store, config, *, storage, extras,
         raise BagError(f"cannot write the output bag {path}: {error}") from None
     commit = _committer(writer)
     try:
-        for connection, timestamp, rawdata in reader.messages(connections=connections):
-            summary.frames += 1
+        for timestamp, records, pair in pair_records(reader, connections, frames, summary,
+                                                     extras):
             try:
-                msg = reader.deserialize(rawdata, connection.msgtype)
-            except Exception as error:
-                summary.skip(f"undecodable record ({type(error).__name__})")
-                continue
-            had_previous = frames.matcher.has_previous
-            try:
-                pair = frames.process(msg)
-            except ValueError as error:
-                summary.skip(f"bad image ({error})")
-                continue
-            if pair is None:
-                summary.resets += int(had_previous)
-                continue
-            records = [(outputs["correspondences"], pair.correspondences),
-                       (outputs["occlusion_maps"], pair.occlusion_maps)]
-            result = pair.result
-            if extras["debug_image"]:
-                records.append((outputs["debug_image"], frames.overlay(pair)))
-            if extras["image_markers"]:
-                records += [(outputs["image_markers"], marker) for marker in frames.markers(pair)]
-            try:
-                for output, message in records:
-                    writer.write(output, timestamp, types.serialize(message))
+                for key, data in records:
+                    writer.write(outputs[key], timestamp, data)
                 commit()
             except Exception as error:
                 summary.partial, summary.stopped_by = True, f"write failed: {error}"
                 break
-            summary.pairs += 1
-            summary.matches += len(result.matches)
-            summary.occluded += int(result.dac.occluded1.sum() + result.dac.occluded2.sum())
+            summary.add_pair(pair.result.dac)
             if on_pair is not None:
-                on_pair(result, pair.correspondences, pair.occlusion_maps)
+                on_pair(pair.result, pair.correspondences, pair.occlusion_maps)
             if progress:
                 _progress(summary.frames, total, started)
     except KeyboardInterrupt:

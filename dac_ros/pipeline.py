@@ -150,7 +150,8 @@ class FrameMatcher:
         return None
 
     def process(self, gray: np.ndarray, stamp_ns: int | None = None, *,
-                source: str | None = None, deadline: float | None = None) -> PairResult | None:
+                source: str | None = None, deadline: float | None = None,
+                sequence: int | None = None) -> PairResult | None:
         """Detect, describe and match a frame against the previous one.
 
         Parameters
@@ -165,6 +166,9 @@ class FrameMatcher:
         deadline : float, optional
             ``time.perf_counter()`` value by which DAC must stop (see :func:`dac.match`); the
             pair is then returned with ``dac.stop_reason == "deadline"``.
+        sequence : int, optional
+            The frame's sequence number in the results (``dac_bag``: its record index in the
+            input topic); default: the count of frames this matcher processed before it.
 
         Returns
         -------
@@ -189,7 +193,8 @@ class FrameMatcher:
         detected = time.perf_counter()
         attributes = compute_attributes(gray, features, self.config.attributes)
         described = time.perf_counter()
-        current = _Frame(gray.shape, features, attributes, stamp_ns, self._sequence, source)
+        current = _Frame(gray.shape, features, attributes, stamp_ns,
+                         self._sequence if sequence is None else int(sequence), source)
         self._sequence += 1
         previous, self._previous = self._previous, current
         if previous is None:
