@@ -25,23 +25,36 @@ def dac_bag_main(argv=None) -> int:
     input or arguments."""
     parser = argparse.ArgumentParser(prog="dac_bag", description=(
         "Run SUSAN + DAC on every consecutive pair of an image topic of a bag and write the "
-        "correspondences and occlusion maps to a new rosbag2."))
-    parser.add_argument("input_bag", type=Path)
+        "correspondences and occlusion maps to a new rosbag2. With --out-dir: many bags (or "
+        "folders of bags), one output each, on --jobs processes; a re-run skips the bags "
+        "whose output is complete."))
+    parser.add_argument("input_bag", type=Path, nargs="+", help="bag, or (--out-dir) folder")
     parser.add_argument("--topic", required=True, help="sensor_msgs/Image or CompressedImage topic")
-    parser.add_argument("--out", type=Path, required=True, help="output bag (folder)")
+    where = parser.add_mutually_exclusive_group(required=True)
+    where.add_argument("--out", type=Path, help="output bag (folder), for one input bag")
+    where.add_argument("--out-dir", type=Path,
+                       help="folder for one output bag per input, summary.json and summary.csv")
+    parser.add_argument("--jobs", type=int, help="processes for --out-dir (default: all cores)")
     parser.add_argument("--params", type=Path, help="ROS 2 parameter file (config/dac.yaml form)")
     parser.add_argument("--storage", choices=("sqlite3", "mcap"), default="sqlite3")
     parser.add_argument("--debug-image", action="store_true", help="also write the overlays")
     parser.add_argument("--image-markers", action="store_true",
                         help="also write visualization_msgs/ImageMarker records of the matches")
-    parser.add_argument("--force", action="store_true", help="replace an existing output")
+    parser.add_argument("--force", action="store_true",
+                        help="replace an existing output (--out-dir: redo complete bags too)")
     args = parser.parse_args(argv)
+    if args.out is not None and len(args.input_bag) != 1:
+        parser.error("--out takes one input bag; use --out-dir for several")
+    if args.jobs is not None and args.jobs < 1:
+        parser.error(f"--jobs must be >= 1, got {args.jobs}")
     from .config import settings_from_file
 
     install_sigterm_handler()
+    if args.out_dir is not None:
+        return _many_bags(args)
     try:
         settings = settings_from_file(args.params)
-        summary = process_bag(args.input_bag, args.topic, args.out, settings=settings,
+        summary = process_bag(args.input_bag[0], args.topic, args.out, settings=settings,
                               storage=args.storage, debug_image=args.debug_image,
                               image_markers=args.image_markers, force=args.force)
     except (BagError, ValueError) as error:
@@ -57,6 +70,29 @@ def dac_bag_main(argv=None) -> int:
         interrupted = summary.stopped_by in ("interrupted", "SIGTERM")
         return 130 if interrupted else 1
     return 0
+
+
+def _many_bags(args) -> int:
+    from .batch import process_bags, summary_table
+    from .config import settings_from_file
+
+    outcomes = None
+    try:
+        settings = settings_from_file(args.params)
+        outcomes = process_bags(args.input_bag, args.out_dir, settings, topic=args.topic,
+                                jobs=args.jobs, storage=args.storage,
+                                debug_image=args.debug_image, image_markers=args.image_markers,
+                                force=args.force)
+    except (BagError, ValueError) as error:
+        print(f"dac_bag: error: {error}", file=sys.stderr)
+        return 2
+    except (KeyboardInterrupt, Interrupted):
+        print(f"dac_bag: interrupted; {args.out_dir / 'summary.json'} says what is done, and a "
+              "re-run goes on from there", file=sys.stderr)
+        return 130
+    print(summary_table(outcomes))
+    print(f"summary: {args.out_dir / 'summary.json'}, {args.out_dir / 'summary.csv'}")
+    return 0 if all(o.status in ("complete", "skipped") for o in outcomes) else 1
 
 
 def dac_play_main(argv=None) -> int:

@@ -33,8 +33,10 @@ class BagError(Exception):
     """A user-facing problem with the bag or the arguments (exit code 2)."""
 
 
-class Interrupted(Exception):
-    """Raised by a SIGTERM handler (``dac_bag`` installs one): stop like Ctrl-C does."""
+class Interrupted(BaseException):
+    """Raised by a SIGTERM handler (``dac_bag`` installs one): stop like Ctrl-C does. A
+    BaseException, as KeyboardInterrupt is, so that no ``except Exception`` (a record that
+    does not decode, a bag that does not open) takes it for an error of the input."""
 
 
 def _skip_category(reason: str) -> str:
@@ -341,19 +343,12 @@ def pair_records(reader, connections, frames, summary: BagSummary, extras: dict,
         yield timestamp, records, pair
 
 
-def _convert(reader, connections, path: Path, store, config, *, storage, extras, progress,
-             on_pair) -> BagSummary:
-    """Read, match and write. Ctrl-C, :class:`Interrupted` or a failing write stop the loop,
-    the bag is closed (so it opens) and the summary is marked partial."""
+def open_output(path: Path, store, storage: str, extras: dict):
+    """A new output bag at ``path``: ``(writer, {output key: connection}, commit)``, with the
+    correspondences, occlusion maps and the ``extras`` that are true; BagError if it cannot
+    be created. ``commit()`` makes what was written durable (see :func:`_committer`)."""
     from rosbags.rosbag2 import StoragePlugin, Writer
 
-    from .ros_messages import MessageMatcher, typestore_types
-
-    summary = BagSummary()
-    types = typestore_types(store)  # rosbags' own classes: no rclpy needed to process a bag
-    frames = MessageMatcher(config, types)
-    total = sum(c.msgcount for c in connections)
-    started = time.monotonic()
     plugin = StoragePlugin.MCAP if storage == "mcap" else StoragePlugin.SQLITE3
     writer = Writer(path, version=9, storage_plugin=plugin)
     try:
@@ -362,7 +357,21 @@ def _convert(reader, connections, path: Path, store, config, *, storage, extras,
                    for key, (name, msgtype) in OUTPUT_TOPICS.items() if extras.get(key, True)}
     except Exception as error:
         raise BagError(f"cannot write the output bag {path}: {error}") from None
-    commit = _committer(writer)
+    return writer, outputs, _committer(writer)
+
+
+def _convert(reader, connections, path: Path, store, config, *, storage, extras, progress,
+             on_pair) -> BagSummary:
+    """Read, match and write. Ctrl-C, :class:`Interrupted` or a failing write stop the loop,
+    the bag is closed (so it opens) and the summary is marked partial."""
+    from .ros_messages import MessageMatcher, typestore_types
+
+    summary = BagSummary()
+    types = typestore_types(store)  # rosbags' own classes: no rclpy needed to process a bag
+    frames = MessageMatcher(config, types)
+    total = sum(c.msgcount for c in connections)
+    started = time.monotonic()
+    writer, outputs, commit = open_output(path, store, storage, extras)
     try:
         for timestamp, records, pair in pair_records(reader, connections, frames, summary,
                                                      extras):

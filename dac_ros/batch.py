@@ -1,0 +1,405 @@
+"""Many bags on all cores, on any ``concurrent.futures`` executor, resumable.
+
+:func:`process_bags` is what ``dac_bag IN... --out-dir DIR`` runs. Each input bag gets its own
+output bag ``DIR/<name>`` through ``DIR/<name>.partial/`` (as :func:`~dac_ros.bag_tools.
+process_bag` does), and the run ends with a summary per bag, printed and written beside the
+outputs as ``summary.json`` and ``summary.csv``.
+
+**Work units.** A bag is cut into chunks of ``chunk_frames`` records when more than one
+process works, so that one long bag keeps every core busy. A chunk starting at record s
+first replays records ``s - WARM_UP_FRAMES`` to ``s - 1`` through the matcher without
+output: the matcher's state is its previous frame and the median of its last
+:data:`~dac_ros.pipeline.INTERVAL_WINDOW` frame intervals, so after the replay it equals
+the state of a run from the start, and the chunk's pairs equal that run's. (A reset
+storm inside the replay window could make the auto time-gap limit differ; frames of such a
+bag are not consecutive anyway.) Sequence numbers are record indices, the same in any
+chunking. Units run on the executor; this process writes their records, in order, into the
+output bags: the outputs equal a one-process run's record for record, except
+``processing_time_ms``, which is measured.
+
+**Resuming.** A bag whose output exists complete is skipped (``status: skipped``); a
+``.partial`` left by an interrupted run is redone; ``force`` redoes everything. A bag that
+cannot be read, or whose unit fails, is reported (``failed``) and the others go on.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import shutil
+import signal
+import sys
+import time
+from collections import deque
+from concurrent.futures import Executor, ProcessPoolExecutor
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+from .bag_tools import (
+    BagError,
+    BagSummary,
+    Interrupted,
+    _check_output_location,
+    _open_reader,
+    open_image_topic,
+    open_output,
+    pair_records,
+    typestore_with_dac_messages,
+)
+from .pipeline import INTERVAL_WINDOW
+
+__all__ = ["CHUNK_FRAMES", "WARM_UP_FRAMES", "BagOutcome", "find_bags", "process_bags"]
+
+#: Records per work unit when bags are cut into chunks (a few seconds of work each).
+CHUNK_FRAMES = 200
+#: Records a chunk replays before its first one: the interval window plus the previous frame.
+WARM_UP_FRAMES = INTERVAL_WINDOW + 1
+
+
+@dataclass
+class BagOutcome:
+    """One input bag's line of the run summary. ``status``: complete, skipped (its complete
+    output existed), partial (interrupted or a unit failed after output was written: see
+    ``PARTIAL.txt`` in the ``.partial`` folder), failed (nothing written), not started."""
+
+    input: str
+    output: str
+    status: str = "not started"
+    frames: int = 0
+    pairs: int = 0
+    skipped_records: int = 0
+    seconds: float = 0.0
+    error: str = ""
+
+
+@dataclass(frozen=True)
+class _Unit:
+    """Records [start, stop) of one bag, replaying from ``warm_up`` (picklable)."""
+
+    bag: str
+    topic: str
+    settings: dict
+    extras: dict
+    warm_up: int
+    start: int
+    stop: int
+
+
+@dataclass
+class _UnitResult:
+    records: list  # (timestamp, [(output key, bytes)], matches, occluded) per pair
+    frames: int = 0
+    resets: int = 0
+    skipped: dict = field(default_factory=dict)
+
+
+def find_bags(inputs) -> list[Path]:
+    """The bags among ``inputs``: each a bag (a rosbag2 folder with ``metadata.yaml``, or a
+    ROS 1 ``.bag`` file) or a folder searched (recursively) for bags. BagError names an input
+    that is neither."""
+    bags: list[Path] = []
+    for item in map(Path, inputs):
+        if _is_bag(item):
+            bags.append(item)
+        elif item.is_dir():
+            found = sorted(path for path in item.rglob("*") if _is_bag(path)
+                           and not any(_is_bag(parent) for parent in path.parents))
+            if not found:
+                raise BagError(f"no bags in {item}")
+            bags += found
+        else:
+            raise BagError(f"{item} is not a bag or a folder of bags")
+    return bags
+
+
+def _is_bag(path: Path) -> bool:
+    return ((path.is_dir() and (path / "metadata.yaml").is_file())
+            or (path.is_file() and path.suffix == ".bag"))
+
+
+def _output_names(bags: list[Path], out_dir: Path) -> list[Path]:
+    """``out_dir/<bag name>``; a name that repeats gets its parent folders' names prepended."""
+    names = [bag.stem if bag.is_file() else bag.name for bag in bags]
+    for k, bag in enumerate(bags):
+        if names.count(names[k]) > 1:
+            names[k] = "_".join(bag.resolve().parts[-3:]).replace(".bag", "")
+    return [out_dir / name for name in names]
+
+
+def _run_unit(unit: _Unit) -> _UnitResult:
+    """Match one unit's records (in a worker process, or here)."""
+    from .config import pipeline_config
+    from .ros_messages import MessageMatcher, typestore_types
+
+    store = typestore_with_dac_messages()
+    reader = _open_reader(Path(unit.bag), store)
+    try:
+        connections = open_image_topic(reader, unit.topic)
+        frames = MessageMatcher(pipeline_config(unit.settings), typestore_types(store))
+        summary = BagSummary()
+        records = [(timestamp, data, len(pair.result.dac.matches),
+                    int(pair.result.dac.occluded1.sum() + pair.result.dac.occluded2.sum()))
+                   for timestamp, data, pair in pair_records(
+                       reader, connections, frames, summary, unit.extras, start=unit.warm_up,
+                       stop=unit.stop, keep_from=unit.start)]
+    finally:
+        reader.close()
+    return _UnitResult(records, summary.frames, summary.resets, summary.skipped)
+
+
+def _worker_ignores_sigint() -> None:
+    """Worker processes leave Ctrl-C to the parent, which stops the run cleanly."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def process_bags(inputs, out_dir, settings: dict | None = None, *, topic: str,
+                 executor: Executor | None = None, jobs: int | None = None,
+                 storage: str = "sqlite3", debug_image: bool = False,
+                 image_markers: bool = False, force: bool = False,
+                 chunk_frames: int = CHUNK_FRAMES, progress=sys.stderr) -> list[BagOutcome]:
+    """Run the pipeline over every bag of ``inputs``, one output bag each in ``out_dir``.
+
+    Parameters
+    ----------
+    inputs : iterable of str or Path
+        Bags, or folders searched for bags (:func:`find_bags`); only read.
+    out_dir : str or Path
+        Created if needed; gets one output bag per input, ``summary.json`` and ``summary.csv``.
+    settings : dict, optional
+        Flat pipeline settings (:data:`dac_ros.config.SETTINGS`).
+    topic : str
+        The image topic (the same in every bag).
+    executor : concurrent.futures.Executor, optional
+        Where units run: a ``ProcessPoolExecutor``, a Dask ``Client.get_executor()``, ...;
+        it is not shut down here. Default: a process pool of ``jobs`` processes, or this
+        process when ``jobs`` is 1.
+    jobs : int, optional
+        Processes for the default pool (default: the number of cores). Bags are cut into
+        chunks when more than one process works (always with an ``executor``).
+    storage, debug_image, image_markers
+        As for :func:`~dac_ros.bag_tools.process_bag`.
+    force : bool
+        Redo bags whose complete output exists (else they are skipped).
+    chunk_frames : int
+        Records per unit when cutting.
+    progress : text stream or None
+        One line per finished bag (bags done, frames/s, ETA).
+
+    Returns
+    -------
+    list of BagOutcome
+        In input order. KeyboardInterrupt and :class:`~dac_ros.bag_tools.Interrupted` are
+        re-raised after the bag being written is closed and marked partial and the summary
+        files are written.
+
+    Raises
+    ------
+    BagError
+        Invalid settings or storage, an input that is not a bag; nothing is written then.
+    """
+    from .config import pipeline_config
+
+    if storage not in ("sqlite3", "mcap"):
+        raise BagError(f"storage must be sqlite3 or mcap, got {storage!r}")
+    if chunk_frames < 1:
+        raise BagError(f"chunk_frames must be >= 1, got {chunk_frames!r}")
+    try:
+        pipeline_config(settings)
+    except ValueError as error:
+        raise BagError(str(error)) from None
+    bags = find_bags(inputs)
+    out_dir = Path(out_dir)
+    try:
+        out_dir.mkdir(parents=True, exist_ok=True)
+    except OSError as error:
+        raise BagError(f"cannot create {out_dir}: {error.strerror or error}") from None
+    jobs = max(1, int(jobs or os.cpu_count() or 1))
+    extras = {"debug_image": debug_image, "image_markers": image_markers}
+    outputs = _output_names(bags, out_dir)
+    outcomes = [BagOutcome(str(bag), str(out)) for bag, out in zip(bags, outputs)]
+    cut = executor is not None or jobs > 1
+    plans = []  # (outcome index, units)
+    for index, (bag, out) in enumerate(zip(bags, outputs)):
+        units = _plan(bag, out, outcomes[index], topic, settings or {}, extras, force,
+                      chunk_frames if cut else None)
+        if units:
+            plans.append((index, units))
+    own_pool = None
+    if executor is None and jobs > 1:
+        executor = own_pool = ProcessPoolExecutor(jobs, initializer=_worker_ignores_sigint)
+    try:
+        _run(plans, bags, outputs, outcomes, executor, jobs, storage, extras, progress)
+    finally:
+        if own_pool is not None:
+            for process in list(getattr(own_pool, "_processes", {}).values()):
+                process.terminate()  # after an interrupt: do not wait for running units
+            own_pool.shutdown(wait=True, cancel_futures=True)
+        _write_summary(outcomes, out_dir)
+    return outcomes
+
+
+def _plan(bag: Path, out: Path, outcome: BagOutcome, topic, settings, extras, force,
+          chunk_frames) -> list[_Unit]:
+    """The units of one bag, or none (skipped, or failed with the reason in ``outcome``)."""
+    partial = out.with_name(out.name + ".partial")
+    if out.exists() and not force:
+        outcome.status = "skipped"
+        return []
+    try:
+        _check_output_location(bag, out, partial, force=True)
+        store = typestore_with_dac_messages()
+        reader = _open_reader(bag, store)
+        try:
+            count = sum(c.msgcount for c in open_image_topic(reader, topic))
+        finally:
+            reader.close()
+    except BagError as error:
+        outcome.status, outcome.error = "failed", str(error)
+        return []
+    step = chunk_frames or max(count, 1)
+    return [_Unit(str(bag), topic, settings, extras, max(0, start - WARM_UP_FRAMES), start,
+                  min(start + step, count)) for start in range(0, max(count, 1), step)]
+
+
+def _run(plans, bags, outputs, outcomes, executor, jobs, storage, extras, progress) -> None:
+    """Submit the units in order, at most 2 x jobs ahead of the one being written, and write
+    each bag as its units complete."""
+    flat = [(index, unit) for index, units in plans for unit in units]
+    pending: deque = deque()
+    submitted = 0
+    started = time.monotonic()
+    frames_done = 0
+    total_frames = sum(unit.stop - unit.start for _, unit in flat)
+    bags_done = 0
+    abandoned: set[int] = set()  # bags whose remaining units are not to run
+
+    def top_up():
+        nonlocal submitted
+        while submitted < len(flat) and len(pending) < 2 * jobs:
+            index, unit = flat[submitted]
+            submitted += 1
+            if index not in abandoned:
+                future = executor.submit(_run_unit, unit) if executor else None
+                pending.append((index, unit, future))
+
+    def abandon(index):
+        abandoned.add(index)
+        while pending and pending[0][0] == index:
+            future = pending.popleft()[2]
+            if future is not None:
+                future.cancel()
+
+    for index, units in plans:
+        out = outputs[index]
+        partial = out.with_name(out.name + ".partial")
+        outcome = outcomes[index]
+        bag_started = time.monotonic()
+        summary = BagSummary()
+        writer = None
+        try:
+            if partial.exists():
+                shutil.rmtree(partial)
+            partial.mkdir(parents=True)
+            writer, connections, commit = open_output(partial / out.name,
+                                                      typestore_with_dac_messages(), storage,
+                                                      extras)
+            for _ in units:
+                top_up()
+                _, unit, future = pending.popleft()
+                try:
+                    result = future.result() if future is not None else _run_unit(unit)
+                except (KeyboardInterrupt, Interrupted):
+                    raise
+                except Exception as error:
+                    raise _UnitFailed(f"{type(error).__name__}: {error}") from None
+                for timestamp, records, matches, occluded in result.records:
+                    for key, data in records:
+                        writer.write(connections[key], timestamp, data)
+                    commit()
+                    summary.pairs += 1
+                summary.frames += result.frames
+                summary.resets += result.resets
+                for category, (count, example) in result.skipped.items():
+                    entry = summary.skipped.setdefault(category, [0, example])
+                    entry[0] += count
+            writer.close()
+            writer = None
+            if out.exists():
+                shutil.rmtree(out) if out.is_dir() else out.unlink()
+            (partial / out.name).rename(out)
+            partial.rmdir()
+            outcome.status = "complete"
+        except (KeyboardInterrupt, Interrupted) as stop:
+            _close_partial(writer, partial, summary, outcome, "interrupted"
+                           if isinstance(stop, KeyboardInterrupt) else str(stop))
+            for item in pending:
+                if item[2] is not None:
+                    item[2].cancel()
+            raise
+        except (BagError, _UnitFailed, OSError) as error:
+            _close_partial(writer, partial, summary, outcome, str(error))
+            outcome.status = "partial" if summary.pairs else "failed"
+            if not summary.pairs:
+                shutil.rmtree(partial, ignore_errors=True)
+            outcome.error = str(error)
+            abandon(index)
+        finally:
+            outcome.frames, outcome.pairs = summary.frames, summary.pairs
+            outcome.skipped_records = summary.skipped_records
+            outcome.seconds = round(time.monotonic() - bag_started, 3)
+        bags_done += 1
+        frames_done += sum(unit.stop - unit.start for unit in units)
+        if progress is not None:
+            elapsed = time.monotonic() - started
+            rate = frames_done / elapsed if elapsed > 0 else 0.0
+            eta = (total_frames - frames_done) / rate if rate > 0 else 0.0
+            print(f"dac_bag: [{bags_done}/{len(plans)}] {Path(outcome.input).name}: "
+                  f"{outcome.status}, {outcome.frames} frames, {outcome.pairs} pairs in "
+                  f"{outcome.seconds:.1f} s; {rate:.1f} frames/s, ETA {eta:.0f} s",
+                  file=progress, flush=True)
+
+
+class _UnitFailed(Exception):
+    pass
+
+
+def _close_partial(writer, partial: Path, summary: BagSummary, outcome: BagOutcome,
+                   reason: str) -> None:
+    """Close an unfinished output so it opens, and say so in ``PARTIAL.txt``."""
+    outcome.status, outcome.error = "partial", reason
+    if writer is not None:
+        try:
+            writer.close()
+        except Exception:
+            pass
+    if partial.exists():
+        try:
+            (partial / "PARTIAL.txt").write_text(
+                f"Stopped ({reason}); this bag holds the {summary.pairs} pairs written until "
+                "then. A re-run redoes it.\n")
+        except OSError:
+            pass
+
+
+def _write_summary(outcomes: list[BagOutcome], out_dir: Path) -> None:
+    """``summary.json`` and ``summary.csv`` in ``out_dir``: one entry per input bag."""
+    rows = [asdict(outcome) for outcome in outcomes]
+    try:
+        (out_dir / "summary.json").write_text(json.dumps(rows, indent=2) + "\n")
+        with open(out_dir / "summary.csv", "w", newline="") as stream:
+            writer = csv.DictWriter(stream, fieldnames=list(BagOutcome.__dataclass_fields__))
+            writer.writeheader()
+            writer.writerows(rows)
+    except OSError as error:
+        print(f"dac_bag: cannot write the summary in {out_dir}: {error}", file=sys.stderr)
+
+
+def summary_table(outcomes: list[BagOutcome]) -> str:
+    """The run summary as a text table."""
+    lines = [f"{'bag':30} {'status':12} {'frames':>7} {'pairs':>7} {'skipped':>7} {'s':>7}"]
+    for outcome in outcomes:
+        lines.append(f"{Path(outcome.input).name[:30]:30} {outcome.status:12} "
+                     f"{outcome.frames:7d} {outcome.pairs:7d} {outcome.skipped_records:7d} "
+                     f"{outcome.seconds:7.1f}" + (f"  {outcome.error}" if outcome.error else ""))
+    return "\n".join(lines)

@@ -1,0 +1,182 @@
+"""dac_bag over many bags (dac_ros.batch): parallel runs equal one-process runs record for
+record, a corrupt bag does not stop the others, interrupted runs resume."""
+
+import dataclasses
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from dac_ros.bag_tools import BagError, typestore_with_dac_messages
+from dac_ros.batch import WARM_UP_FRAMES, find_bags, process_bags
+from dac_ros.testing import astronaut_sequence, write_image_bag
+
+BIN = os.path.dirname(sys.executable)
+TOPIC = "/camera/image_raw"
+CHUNK = 20
+LONG = WARM_UP_FRAMES + 3 * CHUNK + 7  # four chunks, the later ones with a full warm-up
+
+
+def ping_pong(frames, count, offset=0):
+    """count frames of the sequence played forwards, backwards, forwards... (no jumps)."""
+    n = len(frames)
+    for k in range(offset, offset + count):
+        cycle, position = divmod(k, n - 1)
+        yield frames[position] if cycle % 2 == 0 else frames[n - 1 - position]
+
+
+@pytest.fixture(scope="module")
+def bag_folder(tmp_path_factory):
+    """Three short bags and a long one, in one folder (the long one in a subfolder)."""
+    root = tmp_path_factory.mktemp("bags")
+    frames = astronaut_sequence(7, seed=2).frames
+    for k, name in enumerate(("a", "b", "c")):
+        write_image_bag(root / name, ping_pong(frames, 12, offset=3 * k), topic=TOPIC)
+    write_image_bag(root / "sub" / "long", ping_pong(frames, LONG), topic=TOPIC)
+    return root
+
+
+def comparable(value):
+    """A message as nested tuples (arrays as bytes), its measured processing time left out."""
+    if dataclasses.is_dataclass(value):
+        return tuple((f.name, comparable(getattr(value, f.name)))
+                     for f in dataclasses.fields(value) if f.name != "processing_time_ms")
+    if isinstance(value, np.ndarray):
+        return (value.dtype.str, value.shape, value.tobytes())
+    if isinstance(value, (list, tuple)):
+        return tuple(comparable(v) for v in value)
+    return value
+
+
+def records(bag):
+    from rosbags.highlevel import AnyReader
+
+    with AnyReader([bag], default_typestore=typestore_with_dac_messages()) as reader:
+        return [(c.topic, t, comparable(reader.deserialize(raw, c.msgtype)))
+                for c, t, raw in reader.messages()]
+
+
+def assert_same_outputs(first, second, names):
+    for name in names:
+        a, b = records(first / name), records(second / name)
+        assert len(a) == len(b) and a == b, name
+
+
+def test_find_bags_searches_folders_and_names_what_is_not_a_bag(bag_folder, tmp_path):
+    found = find_bags([bag_folder])
+    assert [p.relative_to(bag_folder).as_posix() for p in found] == ["a", "b", "c", "sub/long"]
+    assert find_bags([bag_folder / "a"]) == [bag_folder / "a"]
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(BagError, match="no bags in"):
+        find_bags([tmp_path / "empty"])
+    with pytest.raises(BagError, match="not a bag or a folder"):
+        find_bags([tmp_path / "missing"])
+
+
+def test_two_processes_with_chunks_equal_one_process_record_for_record(bag_folder, tmp_path):
+    one = process_bags([bag_folder], tmp_path / "one", topic=TOPIC, jobs=1, progress=None)
+    with ProcessPoolExecutor(2) as pool:  # a user's executor, with the long bag in 4 chunks
+        two = process_bags([bag_folder], tmp_path / "two", topic=TOPIC, executor=pool,
+                           chunk_frames=CHUNK, progress=None)
+    assert [o.status for o in one] == [o.status for o in two] == ["complete"] * 4
+    assert [(o.frames, o.pairs) for o in two] == [(12, 11)] * 3 + [(LONG, LONG - 1)]
+    assert_same_outputs(tmp_path / "one", tmp_path / "two", ["a", "b", "c", "long"])
+    long = records(tmp_path / "two" / "long")
+    sequences = [m for topic, _, m in long if topic == "/correspondences"]
+    assert [dict(m)["current_sequence"] for m in sequences] == list(range(1, LONG))
+    summary = json.loads((tmp_path / "two" / "summary.json").read_text())
+    assert [row["status"] for row in summary] == ["complete"] * 4
+    assert (tmp_path / "two" / "summary.csv").read_text().splitlines()[0].startswith("input,")
+
+
+def test_a_corrupt_bag_is_reported_and_the_others_complete(bag_folder, tmp_path):
+    inputs = tmp_path / "in"
+    shutil.copytree(bag_folder / "a", inputs / "a")
+    shutil.copytree(bag_folder / "b", inputs / "broken")
+    for db in (inputs / "broken").glob("*.db3"):
+        db.write_bytes(b"this is not sqlite" * 100)
+    shutil.copytree(bag_folder / "c", inputs / "c")
+    done = subprocess.run([f"{BIN}/dac_bag", str(inputs), "--topic", TOPIC, "--out-dir",
+                           str(tmp_path / "out"), "--jobs", "2"],
+                          capture_output=True, text=True, timeout=300)
+    assert done.returncode == 1, done.stderr
+    summary = {Path(row["input"]).name: row
+               for row in json.loads((tmp_path / "out" / "summary.json").read_text())}
+    assert summary["a"]["status"] == summary["c"]["status"] == "complete"
+    assert summary["broken"]["status"] == "failed"
+    assert "cannot open" in summary["broken"]["error"] and "broken" in done.stdout
+    assert not (tmp_path / "out" / "broken").exists()
+    assert_same_outputs(tmp_path / "out", tmp_path / "out", ["a"])  # it opens
+
+
+@pytest.mark.parametrize("signame", ["SIGINT", "SIGTERM"])
+def test_an_interrupted_run_resumes_where_it_stopped(bag_folder, tmp_path, signame):
+    inputs = tmp_path / "in"
+    shutil.copytree(bag_folder / "a", inputs / "1_a")
+    shutil.copytree(bag_folder / "sub" / "long", inputs / "2_long")
+    shutil.copytree(bag_folder / "b", inputs / "3_b")
+    out = tmp_path / "out"
+    command = [f"{BIN}/dac_bag", str(inputs), "--topic", TOPIC, "--out-dir", str(out),
+               "--jobs", "1"]
+    run = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        while not (out / "1_a").exists():  # the first bag is complete
+            assert run.poll() is None, run.communicate()
+            time.sleep(0.02)
+        run.send_signal(getattr(signal, signame))
+        stdout, stderr = run.communicate(timeout=120)
+    finally:
+        run.kill()
+    assert run.returncode == 130, stderr
+    assert "re-run goes on from there" in stderr
+    before = {Path(row["input"]).name: row["status"]
+              for row in json.loads((out / "summary.json").read_text())}
+    assert before["1_a"] == "complete" and before["2_long"] == "partial"
+    assert (out / "2_long.partial" / "PARTIAL.txt").is_file() and not (out / "2_long").exists()
+
+    again = subprocess.run(command, capture_output=True, text=True, timeout=300)
+    assert again.returncode == 0, again.stderr
+    after = {Path(row["input"]).name: row["status"]
+             for row in json.loads((out / "summary.json").read_text())}
+    assert after == {"1_a": "skipped", "2_long": "complete", "3_b": "complete"}
+    process_bags([inputs], tmp_path / "clean", topic=TOPIC, jobs=1, progress=None)
+    assert_same_outputs(out, tmp_path / "clean", ["1_a", "2_long", "3_b"])
+
+
+def test_force_redoes_complete_bags_and_bad_arguments_exit_2(bag_folder, tmp_path):
+    first = process_bags([bag_folder / "a"], tmp_path / "out", topic=TOPIC, jobs=1,
+                         progress=None)
+    again = process_bags([bag_folder / "a"], tmp_path / "out", topic=TOPIC, jobs=1,
+                         progress=None)
+    forced = process_bags([bag_folder / "a"], tmp_path / "out", topic=TOPIC, jobs=1,
+                          force=True, progress=None)
+    assert [first[0].status, again[0].status, forced[0].status] == [
+        "complete", "skipped", "complete"]
+    for args, message in (
+        ([str(bag_folder / "a"), str(bag_folder / "b"), "--out", str(tmp_path / "x")],
+         "--out takes one input bag"),
+        ([str(bag_folder / "a"), "--out-dir", str(tmp_path / "y"), "--jobs", "0"],
+         "--jobs must be >= 1"),
+        ([str(tmp_path / "nothing"), "--out-dir", str(tmp_path / "z")], "not a bag"),
+    ):
+        done = subprocess.run([f"{BIN}/dac_bag", *args, "--topic", TOPIC],
+                              capture_output=True, text=True, timeout=120)
+        assert done.returncode == 2 and message in done.stderr, done.stderr
+
+
+def test_a_dask_cluster_executor_gives_the_same_outputs(bag_folder, tmp_path):
+    distributed = pytest.importorskip("distributed")  # optional extra
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True) as cluster, \
+            distributed.Client(cluster) as client:
+        process_bags([bag_folder / "a"], tmp_path / "dask", topic=TOPIC,
+                     executor=client.get_executor(), progress=None)
+    process_bags([bag_folder / "a"], tmp_path / "one", topic=TOPIC, jobs=1, progress=None)
+    assert_same_outputs(tmp_path / "dask", tmp_path / "one", ["a"])
