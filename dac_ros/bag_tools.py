@@ -304,7 +304,8 @@ def pair_records(reader, connections, frames, summary: BagSummary, extras: dict,
     ...], pair)`` for each pair whose current frame has index ``keep_from`` or later. Records
     from ``keep_from`` on are counted into ``summary`` (frames, skipped records, resets); the
     ones before only bring the matcher to the state it has there in a run from the start
-    (see :mod:`dac_ros.batch`).
+    (see :mod:`dac_ros.batch`): they are decoded and replayed without detection, except the
+    last, whose features the first kept pair needs.
     """
     types = frames.types
     for index, (connection, timestamp, rawdata) in enumerate(
@@ -323,7 +324,7 @@ def pair_records(reader, connections, frames, summary: BagSummary, extras: dict,
             continue
         had_previous = frames.matcher.has_previous
         try:
-            pair = frames.process(msg, sequence=index)
+            pair = frames.process(msg, sequence=index, describe=index >= keep_from - 1)
         except ValueError as error:
             if counted:
                 summary.skip(f"bad image ({error})")

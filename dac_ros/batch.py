@@ -10,7 +10,9 @@ process works, so that one long bag keeps every core busy. A chunk starting at r
 first replays records ``s - WARM_UP_FRAMES`` to ``s - 1`` through the matcher without
 output: the matcher's state is its previous frame and the median of its last
 :data:`~dac_ros.pipeline.INTERVAL_WINDOW` frame intervals, so after the replay it equals
-the state of a run from the start, and the chunk's pairs equal that run's. (A reset
+the state of a run from the start, and the chunk's pairs equal that run's. The replayed
+records are only decoded and booked (``FrameMatcher.process(describe=False)``), except
+record s - 1, whose features the first pair needs: a chunk costs one frame more. (A reset
 storm inside the replay window could make the auto time-gap limit differ; frames of such a
 bag are not consecutive anyway.) Sequence numbers are record indices, the same in any
 chunking. Units run on the executor; this process writes their records, in order, into the

@@ -151,7 +151,7 @@ class FrameMatcher:
 
     def process(self, gray: np.ndarray, stamp_ns: int | None = None, *,
                 source: str | None = None, deadline: float | None = None,
-                sequence: int | None = None) -> PairResult | None:
+                sequence: int | None = None, describe: bool = True) -> PairResult | None:
         """Detect, describe and match a frame against the previous one.
 
         Parameters
@@ -169,6 +169,11 @@ class FrameMatcher:
         sequence : int, optional
             The frame's sequence number in the results (``dac_bag``: its record index in the
             input topic); default: the count of frames this matcher processed before it.
+        describe : bool
+            False: only the bookkeeping (resets, frame intervals, sequence), no detection and
+            no pair; a frame described after it gives no pair either. ``dac_ros.batch`` replays
+            the frames before a chunk this way, so that the chunk's pairs equal a run's from
+            the start.
 
         Returns
         -------
@@ -189,6 +194,14 @@ class FrameMatcher:
             self.resets_in_a_row = 0
             if stamp_ns is not None and self._previous.stamp_ns is not None:
                 self._intervals.append((stamp_ns - self._previous.stamp_ns) / 1e9)
+        if not describe:
+            previous, self._previous = self._previous, _Frame(
+                gray.shape, None, None, stamp_ns,
+                self._sequence if sequence is None else int(sequence), source)
+            self._sequence += 1
+            if previous is not None:
+                self._reset_pending = False  # as the pair a full run returns here would
+            return None
         features = self.config.susan.detect(gray)
         detected = time.perf_counter()
         attributes = compute_attributes(gray, features, self.config.attributes)
@@ -198,6 +211,9 @@ class FrameMatcher:
         self._sequence += 1
         previous, self._previous = self._previous, current
         if previous is None:
+            return None
+        if previous.features is None:  # replayed without description
+            self._reset_pending = False
             return None
         z1, z2, _ = normalise_pair(previous.attributes, attributes, self.config.attributes)
         result = match(previous.features.xy, z1, features.xy, z2, config=self.config.dac,

@@ -246,13 +246,13 @@ class MessageMatcher:
         return self.matcher.config
 
     def process(self, msg, *, deadline: float | None = None,
-                camera: CameraModel | None = None,
-                sequence: int | None = None) -> MessagePair | None:
+                camera: CameraModel | None = None, sequence: int | None = None,
+                describe: bool = True) -> MessagePair | None:
         """Match ``msg`` against the previous frame; None for the first frame after a reset.
 
         ``camera`` (the image's camera model, if known) adds the undistorted normalised
-        keypoints to the Correspondences message; ``sequence`` is the frame's sequence number
-        (see :meth:`FrameMatcher.process`). Raises ``ValueError`` (nothing changes) when the
+        keypoints to the Correspondences message; ``sequence`` and ``describe`` are those of
+        :meth:`FrameMatcher.process`. Raises ``ValueError`` (nothing changes) when the
         image cannot be decoded.
         """
         decode = self.matcher.config.decode
@@ -263,7 +263,7 @@ class MessageMatcher:
             frame_id=str(msg.header.frame_id))
         stamp_ns = int(stamp.sec) * 10**9 + int(stamp.nanosec)
         result = self.matcher.process(gray, stamp_ns, source=header.frame_id, deadline=deadline,
-                                      sequence=sequence)
+                                      sequence=sequence, describe=describe)
         if result is None:
             return None
         correspondences, maps = pair_to_messages(result, header, self.types, camera)

@@ -262,3 +262,20 @@ def test_overlay_draws_scaled_arrows_and_a_legend_with_the_counts(sequence):
     tail = result.keypoints2[j] - 3.0 * (result.keypoints2[j] - result.keypoints1[i])
     x, y = (int(round(v)) for v in tail)
     assert one[max(y - 1, 0):y + 2, max(x - 1, 0):x + 2].any()
+
+
+def test_frames_replayed_without_description_leave_the_state_of_a_full_run():
+    """describe=False books a frame (resets, intervals, sequence) without detecting: pairs
+    after a replayed stretch equal a full run's, a reset inside the stretch included."""
+    seq = astronaut_sequence(8, seed=4)
+    stamps = [k * 100_000_000 + (5_000_000_000 if k >= 3 else 0) for k in range(8)]  # a jump
+    full, replayed = FrameMatcher(), FrameMatcher()
+    expected = [full.process(f, s, sequence=k) for k, (f, s) in enumerate(zip(seq.frames, stamps))]
+    got = [replayed.process(f, s, sequence=k, describe=k >= 4)
+           for k, (f, s) in enumerate(zip(seq.frames, stamps))]
+    assert expected[3] is None and expected[4].reset_before
+    assert got[:5] == [None] * 5  # frame 4 is described; its pair needs frame 3's features
+    for a, b in zip(expected[5:], got[5:]):
+        assert (a.sequence1, a.sequence2, a.reset_before) == (b.sequence1, b.sequence2,
+                                                              b.reset_before)
+        np.testing.assert_array_equal(a.matches, b.matches)
