@@ -330,11 +330,15 @@ def _run(plans, bags, outputs, outcomes, executor, jobs, storage, extras, progre
             if out.exists():
                 shutil.rmtree(out) if out.is_dir() else out.unlink()
             (partial / out.name).rename(out)
-            partial.rmdir()
             outcome.status = "complete"
+            partial.rmdir()
         except (KeyboardInterrupt, Interrupted) as stop:
-            _close_partial(writer, partial, summary, outcome, "interrupted"
-                           if isinstance(stop, KeyboardInterrupt) else str(stop))
+            if out.exists() and not (partial / out.name).exists():
+                outcome.status = "complete"  # the signal came after the output was moved
+                shutil.rmtree(partial, ignore_errors=True)
+            else:
+                _close_partial(writer, partial, summary, outcome, "interrupted"
+                               if isinstance(stop, KeyboardInterrupt) else str(stop))
             for item in pending:
                 if item[2] is not None:
                     item[2].cancel()

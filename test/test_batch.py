@@ -139,8 +139,11 @@ def test_an_interrupted_run_resumes_where_it_stopped(bag_folder, tmp_path, signa
     assert "re-run goes on from there" in stderr
     before = {Path(row["input"]).name: row["status"]
               for row in json.loads((out / "summary.json").read_text())}
-    assert before["1_a"] == "complete" and before["2_long"] == "partial"
-    assert (out / "2_long.partial" / "PARTIAL.txt").is_file() and not (out / "2_long").exists()
+    # the signal may come while the first bag is being moved into place or before the
+    # second has begun: the summary says which, and the files agree with it
+    assert before["1_a"] == "complete" and (out / "1_a").is_dir()
+    assert before["2_long"] in ("partial", "not started") and not (out / "2_long").exists()
+    assert (out / "2_long.partial" / "PARTIAL.txt").is_file() == (before["2_long"] == "partial")
 
     again = subprocess.run(command, capture_output=True, text=True, timeout=300)
     assert again.returncode == 0, again.stderr
