@@ -67,6 +67,13 @@ class BagSummary:
         self.matches += len(result.matches)
         self.occluded += int(result.occluded1.sum() + result.occluded2.sum())
 
+    def merge(self, frames: int, resets: int, skipped: dict) -> None:
+        """Add another part's frame, reset and skipped-record counts."""
+        self.frames += frames
+        self.resets += resets
+        for category, (count, example) in skipped.items():
+            self.skipped.setdefault(category, [0, example])[0] += count
+
     def skip(self, reason: str) -> None:
         entry = self.skipped.setdefault(_skip_category(reason), [0, reason])
         entry[0] += 1
@@ -261,19 +268,29 @@ def process_bag(input_bag, topic: str, output_bag, *, settings: dict | None = No
         reader.close()
     if summary.partial:
         summary.output = partial_dir / output_bag.name
-        try:
-            (partial_dir / "PARTIAL.txt").write_text(
-                f"Stopped ({summary.stopped_by}) after {summary.frames} input frames; the bag "
-                f"{output_bag.name}/ holds the {summary.pairs} pairs processed until then.\n")
-        except OSError:  # the disk that failed the bag may fail this too; the name says it
-            pass
+        mark_partial(partial_dir, f"Stopped ({summary.stopped_by}) after {summary.frames} input "
+                     f"frames; the bag {output_bag.name}/ holds the {summary.pairs} pairs "
+                     "processed until then.")
         return summary
+    move_into_place(partial_dir, output_bag)
+    summary.output = output_bag
+    return summary
+
+
+def mark_partial(partial_dir: Path, text: str) -> None:
+    """Say in ``partial_dir/PARTIAL.txt`` why the bag beside it is unfinished."""
+    try:
+        (partial_dir / "PARTIAL.txt").write_text(text + "\n")
+    except OSError:  # the disk that failed the bag may fail this too; the name says it
+        pass
+
+
+def move_into_place(partial_dir: Path, output_bag: Path) -> None:
+    """Replace ``output_bag`` by the finished ``partial_dir/<name>`` and remove the folder."""
     if output_bag.exists():
         shutil.rmtree(output_bag) if output_bag.is_dir() else output_bag.unlink()
     (partial_dir / output_bag.name).rename(output_bag)
     partial_dir.rmdir()
-    summary.output = output_bag
-    return summary
 
 
 def _committer(writer):

@@ -44,6 +44,8 @@ from .bag_tools import (
     Interrupted,
     _check_output_location,
     _open_reader,
+    mark_partial,
+    move_into_place,
     open_image_topic,
     open_output,
     pair_records,
@@ -320,18 +322,11 @@ def _run(plans, bags, outputs, outcomes, executor, jobs, storage, extras, progre
                         writer.write(connections[key], timestamp, data)
                     commit()
                     summary.pairs += 1
-                summary.frames += result.frames
-                summary.resets += result.resets
-                for category, (count, example) in result.skipped.items():
-                    entry = summary.skipped.setdefault(category, [0, example])
-                    entry[0] += count
+                summary.merge(result.frames, result.resets, result.skipped)
             writer.close()
             writer = None
-            if out.exists():
-                shutil.rmtree(out) if out.is_dir() else out.unlink()
-            (partial / out.name).rename(out)
+            move_into_place(partial, out)
             outcome.status = "complete"
-            partial.rmdir()
         except (KeyboardInterrupt, Interrupted) as stop:
             if out.exists() and not (partial / out.name).exists():
                 outcome.status = "complete"  # the signal came after the output was moved
@@ -380,12 +375,8 @@ def _close_partial(writer, partial: Path, summary: BagSummary, outcome: BagOutco
         except Exception:
             pass
     if partial.exists():
-        try:
-            (partial / "PARTIAL.txt").write_text(
-                f"Stopped ({reason}); this bag holds the {summary.pairs} pairs written until "
-                "then. A re-run redoes it.\n")
-        except OSError:
-            pass
+        mark_partial(partial, f"Stopped ({reason}); this bag holds the {summary.pairs} pairs "
+                     "written until then. A re-run redoes it.")
 
 
 def _write_summary(outcomes: list[BagOutcome], out_dir: Path) -> None:

@@ -194,26 +194,21 @@ class FrameMatcher:
             self.resets_in_a_row = 0
             if stamp_ns is not None and self._previous.stamp_ns is not None:
                 self._intervals.append((stamp_ns - self._previous.stamp_ns) / 1e9)
-        if not describe:
-            previous, self._previous = self._previous, _Frame(
-                gray.shape, None, None, stamp_ns,
-                self._sequence if sequence is None else int(sequence), source)
-            self._sequence += 1
-            if previous is not None:
-                self._reset_pending = False  # as the pair a full run returns here would
-            return None
-        features = self.config.susan.detect(gray)
-        detected = time.perf_counter()
-        attributes = compute_attributes(gray, features, self.config.attributes)
-        described = time.perf_counter()
-        current = _Frame(gray.shape, features, attributes, stamp_ns,
-                         self._sequence if sequence is None else int(sequence), source)
+        number = self._sequence if sequence is None else int(sequence)
         self._sequence += 1
+        features = attributes = None
+        if describe:
+            features = self.config.susan.detect(gray)
+        detected = time.perf_counter()
+        if describe:
+            attributes = compute_attributes(gray, features, self.config.attributes)
+        described = time.perf_counter()
+        current = _Frame(gray.shape, features, attributes, stamp_ns, number, source)
         previous, self._previous = self._previous, current
         if previous is None:
             return None
-        if previous.features is None:  # replayed without description
-            self._reset_pending = False
+        if features is None or previous.features is None:  # a replayed frame (describe)
+            self._reset_pending = False  # as the pair a full run returns here would
             return None
         z1, z2, _ = normalise_pair(previous.attributes, attributes, self.config.attributes)
         result = match(previous.features.xy, z1, features.xy, z2, config=self.config.dac,
