@@ -30,6 +30,12 @@
       min_distance: 0.0
       # Gaussian sigma applied before SUSAN, px (0 = the reference program)
       presmooth: 1.0
+      # If > 0, t = this factor times the frame's contrast (mean absolute difference of adjacent pixels after presmooth), clipped to 2..60 and smoothed over frames; brightness_threshold is then unused (0 = fixed t)
+      auto_threshold: 0.0
+      # Refine corner positions to sub-pixel by a parabola fit of the SUSAN response
+      subpixel: false
+      # Spread features over square cells of this side, px: each cell keeps its strongest share of max_features first (0 = off)
+      cell_size: 0.0
     attributes:
       # Attribute columns, from: intensity, edgeness, cornerness_pos, cornerness_neg, usan_area, usan_cx, usan_cy, moravec, laplacian3, laplacian5, i_nn, i_tt, x, y, patch (the paper's list is all but patch)
       names: ["x", "y", "patch"]

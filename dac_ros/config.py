@@ -87,6 +87,18 @@ SETTINGS: tuple[Setting, ...] = (
     Setting("susan.presmooth", _SUSAN.presmooth,
             "Gaussian sigma applied before SUSAN, px (0 = the reference program)",
             0.0, 5.0),
+    Setting("susan.auto_threshold", _SUSAN.auto_threshold,
+            "If > 0, t = this factor times the frame's contrast (mean absolute difference of "
+            "adjacent pixels after presmooth), clipped to 2..60 and smoothed over frames; "
+            "brightness_threshold is then unused (0 = fixed t)",
+            0.0, 100.0),
+    Setting("susan.subpixel", _SUSAN.subpixel,
+            "Refine corner positions to sub-pixel by a parabola fit of the SUSAN response",
+            ),
+    Setting("susan.cell_size", _SUSAN.cell_size,
+            "Spread features over square cells of this side, px: each cell keeps its strongest "
+            "share of max_features first (0 = off)",
+            0.0, 10000.0),
     # Attributes (DAC paper sec. 2)
     Setting("attributes.names", list(_ATTRIBUTES.names),
             "Attribute columns, from: " + ", ".join(ATTRIBUTE_NAMES)
@@ -218,6 +230,8 @@ def pipeline_config(values: Mapping[str, Any] | None = None) -> PipelineConfig:
                                  nms=v["susan.nms_size"], max_features=v["susan.max_features"],
                                  min_distance=v["susan.min_distance"],
                                  presmooth=v["susan.presmooth"],
+                                 auto_threshold=v["susan.auto_threshold"],
+                                 subpixel=v["susan.subpixel"], cell_size=v["susan.cell_size"],
                                  g=v["susan.geometric_threshold"] or None)
     try:
         attributes = AttributeConfig(names=tuple(v["attributes.names"]),

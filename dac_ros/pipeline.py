@@ -28,6 +28,9 @@ AUTO_GAP_PERIODS = 10.0
 AUTO_GAP_MIN = 1.0
 #: ... over the intervals of this many recent frames (until then, no limit).
 INTERVAL_WINDOW = 30
+#: With ``susan.auto_threshold``, a frame is detected with the median of the automatic
+#: thresholds of the last this many frames since the last reset (itself included).
+THRESHOLD_WINDOW = 5
 
 
 @dataclass(frozen=True)
@@ -65,6 +68,7 @@ class PairResult:
     reset_before: bool
     refined_out: int = 0  # matches dropped by the optional geometric refinement
     timings_ms: dict = field(default_factory=dict)
+    thresholds: tuple[float, float] = (0.0, 0.0)  # SUSAN t of the previous, current frame
 
     @property
     def matches(self) -> np.ndarray:
@@ -87,6 +91,11 @@ class FrameMatcher:
     intervals, at least :data:`AUTO_GAP_MIN` s); :attr:`last_reset_reason` says why, the next
     result has ``reset_before=True``, and :attr:`resets_in_a_row` counts frames that
     reset one after the other (each such frame gives no pair).
+
+    With ``config.susan.auto_threshold`` each frame's SUSAN threshold is the median of the
+    automatic thresholds of the last :data:`THRESHOLD_WINDOW` frames since the last reset, so
+    a single flash or dark frame does not change it and a lasting change of contrast is
+    followed within three frames.
     """
 
     def __init__(self, config: PipelineConfig | None = None):
@@ -95,6 +104,7 @@ class FrameMatcher:
         self._sequence = 0
         self._reset_pending = False
         self._intervals: deque[float] = deque(maxlen=INTERVAL_WINDOW)
+        self._thresholds: deque[float] = deque(maxlen=THRESHOLD_WINDOW)
         self.last_reset_reason: str | None = None
         self.resets_in_a_row = 0
 
@@ -111,6 +121,7 @@ class FrameMatcher:
 
     def reset(self, reason: str = "requested") -> None:
         self._previous = None
+        self._thresholds.clear()
         self._reset_pending = True
         self.last_reset_reason = reason
 
@@ -170,7 +181,8 @@ class FrameMatcher:
             The frame's sequence number in the results (``dac_bag``: its record index in the
             input topic); default: the count of frames this matcher processed before it.
         describe : bool
-            False: only the bookkeeping (resets, frame intervals, sequence), no detection and
+            False: only the bookkeeping (resets, frame intervals, sequence, the automatic
+            threshold's window), no detection and
             no pair; a frame described after it gives no pair either. ``dac_ros.batch`` replays
             the frames before a chunk this way, so that the chunk's pairs equal a run's from
             the start.
@@ -197,8 +209,12 @@ class FrameMatcher:
         number = self._sequence if sequence is None else int(sequence)
         self._sequence += 1
         features = attributes = None
+        threshold = None
+        if self.config.susan.auto_threshold > 0:
+            self._thresholds.append(self.config.susan.threshold_for(gray))
+            threshold = float(np.median(self._thresholds))
         if describe:
-            features = self.config.susan.detect(gray)
+            features = self.config.susan.detect(gray, t=threshold)
         detected = time.perf_counter()
         if describe:
             attributes = compute_attributes(gray, features, self.config.attributes)
@@ -229,6 +245,7 @@ class FrameMatcher:
             stamp1_ns=previous.stamp_ns, stamp2_ns=stamp_ns, sequence1=previous.sequence,
             sequence2=current.sequence, image_size=(gray.shape[1], gray.shape[0]),
             reset_before=reset_before, refined_out=refined_out,
+            thresholds=(previous.features.threshold, features.threshold),
             timings_ms={"detect": 1e3 * (detected - start),
                         "attributes": 1e3 * (described - detected),
                         "match": 1e3 * (done - described), "total": 1e3 * (done - start)},

@@ -27,12 +27,15 @@ __all__ = [
     "MODES",
     "SusanConfig",
     "SusanFeatures",
+    "AUTO_THRESHOLD_RANGE",
     "brightness_lut",
+    "contrast_threshold",
     "corner_peaks",
     "corner_response",
     "detect",
     "edge_points",
     "edge_response",
+    "image_contrast",
     "usan_area",
 ]
 
@@ -67,6 +70,9 @@ class SusanConfig:
     max_features: int | None = 500
     min_distance: float = 0.0
     presmooth: float = 1.0
+    auto_threshold: float = 0.0
+    subpixel: bool = False
+    cell_size: float = 0.0
 
     def __post_init__(self):
         if self.mode not in MODES:
@@ -79,9 +85,19 @@ class SusanConfig:
         """susan2l.c's corner finder: t = 20, default g, no smoothing, no feature limit."""
         return cls(max_features=None, presmooth=0.0)
 
-    def detect(self, gray: np.ndarray) -> "SusanFeatures":
-        """:func:`detect` with these settings."""
-        return detect(gray, **asdict(self))
+    def detect(self, gray: np.ndarray, t: float | None = None) -> "SusanFeatures":
+        """:func:`detect` with these settings; ``t`` overrides the threshold (fixed or auto)."""
+        settings = asdict(self)
+        if t is not None:
+            settings.update(t=t, auto_threshold=0.0)
+        return detect(gray, **settings)
+
+    def threshold_for(self, gray: np.ndarray) -> float:
+        """The brightness threshold :meth:`detect` uses on ``gray``: the fixed ``t``, or with
+        ``auto_threshold`` k > 0, ``k * image_contrast`` of the pre-smoothed image."""
+        if self.auto_threshold <= 0:
+            return float(self.t)
+        return contrast_threshold(_smoothed(_check_gray(gray), self.presmooth), self.auto_threshold)
 
 
 @dataclass(frozen=True)
@@ -105,14 +121,47 @@ class SusanFeatures:
     response: np.ndarray
     usan_area: np.ndarray
     centroid_offset: np.ndarray
+    threshold: float = 20.0
 
     def __len__(self) -> int:
         return len(self.xy)
 
     @classmethod
-    def empty(cls) -> "SusanFeatures":
+    def empty(cls, threshold: float = 20.0) -> "SusanFeatures":
         return cls(np.zeros((0, 2), np.float32), np.zeros(0, np.float32),
-                   np.zeros(0, np.float32), np.zeros((0, 2), np.float32))
+                   np.zeros(0, np.float32), np.zeros((0, 2), np.float32), float(threshold))
+
+
+#: Range of the automatic brightness threshold, grey levels.
+AUTO_THRESHOLD_RANGE = (2.0, 60.0)
+
+
+def image_contrast(gray: np.ndarray) -> float:
+    """Mean absolute difference between horizontally and vertically adjacent pixels, grey
+    levels: ``(mean |I(x+1, y) - I(x, y)| + mean |I(x, y+1) - I(x, y)|) / 2``.
+
+    It scales with the image's gain (a contrast twice as high doubles it) and ignores its
+    offset, so a threshold proportional to it gives the same USANs in a dark and a bright
+    exposure of one scene. 0 for images smaller than 2 x 2.
+    """
+    gray = _check_gray(gray)
+    if min(gray.shape) < 2:
+        return 0.0
+    horizontal = cv2.absdiff(gray[:, 1:], gray[:, :-1])
+    vertical = cv2.absdiff(gray[1:, :], gray[:-1, :])
+    return 0.5 * (float(cv2.mean(horizontal)[0]) + float(cv2.mean(vertical)[0]))
+
+
+def contrast_threshold(gray: np.ndarray, factor: float) -> float:
+    """``t = factor * image_contrast(gray)``, clipped to :data:`AUTO_THRESHOLD_RANGE`."""
+    low, high = AUTO_THRESHOLD_RANGE
+    return float(np.clip(factor * image_contrast(gray), low, high))
+
+
+def _smoothed(gray: np.ndarray, sigma: float) -> np.ndarray:
+    if sigma > 0 and min(gray.shape) > 0:
+        return cv2.GaussianBlur(gray, (0, 0), sigma, borderType=cv2.BORDER_REFLECT_101)
+    return gray
 
 
 def brightness_lut(t: float) -> np.ndarray:
@@ -590,20 +639,65 @@ def _thin_kernel(r, mid):  # pragma: no cover
 
 
 def _select(points: np.ndarray, strength: np.ndarray, max_features: int | None,
-            min_distance: float) -> np.ndarray:
+            min_distance: float, cell_size: float = 0.0,
+            image_shape: tuple[int, int] | None = None) -> np.ndarray:
     """Indices of points, strongest first (ties in raster order), optionally spaced and capped.
 
     Spacing is greedy, strongest first: a point closer than ``min_distance`` (Euclidean, px)
     to a point already kept is dropped. Kept points are binned in a grid of ``min_distance``
     cells, so each test reads the 3 x 3 cells around the point: O(N) overall.
+
+    With ``cell_size`` > 0 and ``max_features`` set, the image is cut into square cells of that
+    side and each cell first contributes at most ``ceil(max_features / cells)`` of its strongest
+    points; the places its quota leaves are then filled with the strongest points left over,
+    so the count stays ``max_features`` (or all points) and weak cells still get their share.
     """
     order = np.lexsort((points[:, 0], points[:, 1], -strength))
     if min_distance > 0 and order.size:
         order = _spaced(points.astype(np.int64), order.astype(np.int64), float(min_distance),
-                        -1 if max_features is None else int(max_features))
+                        -1 if max_features is None or cell_size > 0 else int(max_features))
+    if cell_size > 0 and max_features is not None and order.size > max_features:
+        order = _cell_quota(points[order], order, max_features, cell_size, image_shape)
     if max_features is not None:
         order = order[:max_features]
     return order
+
+
+def _cell_quota(points: np.ndarray, order: np.ndarray, max_features: int, cell_size: float,
+                image_shape: tuple[int, int] | None) -> np.ndarray:
+    """``order`` (strongest first) re-ranked: each cell's first ``quota`` points, then the rest,
+    each group keeping its strength order."""
+    height, width = image_shape or (int(points[:, 1].max()) + 1, int(points[:, 0].max()) + 1)
+    columns = max(int(np.ceil(width / cell_size)), 1)
+    cells = columns * max(int(np.ceil(height / cell_size)), 1)
+    cell = (points[:, 1] // cell_size).astype(np.int64) * columns + (
+        points[:, 0] // cell_size).astype(np.int64)
+    quota = -(-max_features // cells)
+    # Rank of each point within its cell, in strength order (a stable sort keeps that order).
+    by_cell = np.argsort(cell, kind="stable")
+    starts = np.searchsorted(cell[by_cell], cell[by_cell], side="left")
+    rank = np.empty(len(order), np.int64)
+    rank[by_cell] = np.arange(len(order)) - starts
+    first = rank < quota
+    return np.concatenate([order[first], order[~first]])
+
+
+def _subpixel_offsets(response: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """(N, 2) float64 peak offsets (dx, dy) from a parabola through the response at each point
+    and its two neighbours along each axis: ``d = (R(-1) - R(+1)) / (2 (R(-1) - 2 R(0) +
+    R(+1)))``, clipped to [-0.5, 0.5]; 0 where the parabola has no maximum."""
+    h, w = response.shape
+    x, y = points[:, 0], points[:, 1]
+    centre = response[y, x].astype(np.float64)
+    offsets = np.zeros((len(points), 2))
+    for axis, (left, right) in enumerate((
+            (response[y, np.maximum(x - 1, 0)], response[y, np.minimum(x + 1, w - 1)]),
+            (response[np.maximum(y - 1, 0), x], response[np.minimum(y + 1, h - 1), x]))):
+        left, right = left.astype(np.float64), right.astype(np.float64)
+        curvature = left - 2 * centre + right
+        peaked = curvature < 0
+        offsets[peaked, axis] = 0.5 * (left - right)[peaked] / curvature[peaked]
+    return np.clip(offsets, -0.5, 0.5)
 
 
 @njit(cache=True)
@@ -642,7 +736,8 @@ def _spaced(points, order, min_distance, limit):  # pragma: no cover
 
 def detect(gray: np.ndarray, *, t: float = 20, g: float | None = None, mode: str = "full",
            nms: int = 7, max_features: int | None = None,
-           min_distance: float = 0.0, presmooth: float = 0.0) -> SusanFeatures:
+           min_distance: float = 0.0, presmooth: float = 0.0, auto_threshold: float = 0.0,
+           subpixel: bool = False, cell_size: float = 0.0) -> SusanFeatures:
     """Detect SUSAN corners (``mode="full"`` or ``"quick"``) or edgels (``mode="edges"``).
 
     Parameters
@@ -663,6 +758,20 @@ def detect(gray: np.ndarray, *, t: float = 20, g: float | None = None, mode: str
         Not in the reference: Gaussian sigma (px) applied before detection (0 = off, the
         reference behaviour). Light smoothing makes corners repeat better under resampling
         (see ``bench/detector.py``); the USAN attributes are then those of the smoothed image.
+    auto_threshold : float
+        Not in the reference: if k > 0, ``t`` is ignored and set per image to
+        ``k * image_contrast`` of the pre-smoothed image (clipped to
+        :data:`AUTO_THRESHOLD_RANGE`), so low-contrast and dark scenes yield features and a
+        change of exposure gain does not change the USANs. The value used is
+        ``SusanFeatures.threshold``.
+    subpixel : bool
+        Not in the reference: shift each corner by the peak of a parabola fitted to the
+        response along x and along y (at most half a pixel each way). Corners only; edgels
+        stay on the pixel grid.
+    cell_size : float
+        If > 0 (with ``max_features``), spread the kept features over square cells of this
+        side (px): each cell first keeps its strongest share, then the strongest others fill
+        up to ``max_features`` (see :func:`_select`).
 
     Returns
     -------
@@ -686,8 +795,13 @@ def detect(gray: np.ndarray, *, t: float = 20, g: float | None = None, mode: str
         raise ValueError(f"min_distance must be >= 0, got {min_distance!r}")
     if presmooth < 0:
         raise ValueError(f"presmooth must be >= 0, got {presmooth!r}")
-    if presmooth > 0 and min(gray.shape) > 0:
-        gray = cv2.GaussianBlur(gray, (0, 0), presmooth, borderType=cv2.BORDER_REFLECT_101)
+    if auto_threshold < 0:
+        raise ValueError(f"auto_threshold must be >= 0, got {auto_threshold!r}")
+    if cell_size < 0:
+        raise ValueError(f"cell_size must be >= 0, got {cell_size!r}")
+    gray = _smoothed(gray, presmooth)
+    if auto_threshold > 0:
+        t = contrast_threshold(gray, auto_threshold)
     if mode == "edges":
         g = EDGE_G if g is None else g
         response = edge_response(gray, t, g)
@@ -699,17 +813,21 @@ def detect(gray: np.ndarray, *, t: float = 20, g: float | None = None, mode: str
     else:
         raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
     if len(points) == 0:
-        return SusanFeatures.empty()
+        return SusanFeatures.empty(t)
     strength = response[points[:, 1], points[:, 0]]
-    order = _select(points, strength, max_features, min_distance)
+    order = _select(points, strength, max_features, min_distance, cell_size, gray.shape)
     points = points[order]
     rows, cols = points[:, 1], points[:, 0]
     c = _mask_similarities(gray, rows, cols, brightness_lut(t))
     n = 100 + c.sum(axis=1)
     centroid = np.stack([c @ _RING[:, 0], c @ _RING[:, 1]], axis=1) / n[:, None]
+    xy = points.astype(np.float64)
+    if subpixel and mode != "edges":
+        xy += _subpixel_offsets(response, points)
     return SusanFeatures(
-        xy=points.astype(np.float32),
+        xy=xy.astype(np.float32),
         response=response[rows, cols].astype(np.float32),
         usan_area=(n / 100.0).astype(np.float32),
         centroid_offset=centroid.astype(np.float32),
+        threshold=float(t),
     )

@@ -279,3 +279,34 @@ def test_frames_replayed_without_description_leave_the_state_of_a_full_run():
         assert (a.sequence1, a.sequence2, a.reset_before) == (b.sequence1, b.sequence2,
                                                               b.reset_before)
         np.testing.assert_array_equal(a.matches, b.matches)
+
+
+def test_automatic_threshold_is_the_median_of_recent_frames_and_restarts_at_a_reset():
+    """One dark frame does not move t; a lasting halving of the contrast is followed from the
+    third frame on; a reset forgets the frames before it."""
+    seq = astronaut_sequence(12, seed=2)
+
+    def gain(frame, factor):
+        return (frame.astype(np.float64) * factor).round().astype(np.uint8)
+
+    frames = [gain(f, 0.4) if k == 3 else gain(f, 0.5) if k >= 6 else f
+              for k, f in enumerate(seq.frames)]
+    config = pipeline_config({"susan.auto_threshold": 3.0})
+    raw = [config.susan.threshold_for(f) for f in frames]
+    matcher = FrameMatcher(config)
+    pairs = {}
+    for k, frame in enumerate(frames):
+        if k == 10:
+            matcher.reset("test")
+        pairs[k] = matcher.process(frame, ns(k / 30))
+    assert pairs[0] is None and pairs[10] is None
+    used = {k: pairs[k].thresholds for k in (*range(1, 10), 11)}
+    for k in range(1, 10):
+        assert used[k][1] == pytest.approx(np.median(raw[max(0, k - 4):k + 1]))
+        assert used[k][0] == pytest.approx(used[k - 1][1] if k > 1 else raw[0])
+    assert raw[3] < 0.5 * raw[2] and used[3][1] > 0.9 * min(raw[:3])  # the dark frame: ignored
+    assert used[7][1] < 0.6 * raw[5]  # the lasting change: followed by frame 7
+    assert used[11] == pytest.approx((raw[10], np.median(raw[10:12])))  # after the reset
+    fixed = FrameMatcher(pipeline_config({"susan.brightness_threshold": 12.0}))
+    fixed.process(frames[0], 0)
+    assert fixed.process(frames[1], ns(1 / 30)).thresholds == (12.0, 12.0)

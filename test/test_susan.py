@@ -261,3 +261,98 @@ def test_wrong_parameters_raise_value_error():
         susan.detect(img, nms=3)
     with pytest.raises(ValueError, match="t must be > 0"):
         susan.detect(img, t=0)
+
+
+def _camera(size=320):
+    import cv2
+    from skimage.data import camera
+
+    return cv2.resize(camera(), (size, size), interpolation=cv2.INTER_AREA)
+
+
+def test_image_contrast_follows_the_gain_and_ignores_the_offset():
+    gray = _camera()
+    base = susan.image_contrast(gray)
+    assert 1.0 < base < 30.0
+    half = (gray.astype(np.float64) * 0.5 + 60).round().astype(np.uint8)
+    assert susan.image_contrast(half) == pytest.approx(base / 2, rel=0.05)
+    assert susan.image_contrast(np.full((50, 50), 90, np.uint8)) == 0.0
+    assert susan.contrast_threshold(np.full((50, 50), 90, np.uint8), 3.0) == \
+        susan.AUTO_THRESHOLD_RANGE[0]
+
+
+def test_auto_threshold_keeps_the_corners_of_a_half_contrast_exposure():
+    """A fixed t loses nearly every corner when the contrast halves; the automatic one halves
+    with it and keeps the count and most positions (the rest move by the coarser grey levels);
+    an offset of the grey levels changes nothing."""
+    gray = _camera()
+    half = (gray.astype(np.float64) * 0.5 + 30).round().astype(np.uint8)
+    settings = dict(presmooth=2.0, max_features=None)
+    fixed, fixed_half = (susan.detect(g, t=15, **settings) for g in (gray, half))
+    auto, auto_half = (susan.detect(g, auto_threshold=3.0, **settings) for g in (gray, half))
+    assert len(fixed) > 50 and len(fixed_half) < 0.1 * len(fixed)
+    assert auto_half.threshold == pytest.approx(auto.threshold / 2, rel=0.05)
+    assert 0.8 * len(auto) <= len(auto_half) <= 1.2 * len(auto)
+    assert (nearest(auto.xy, auto_half.xy) <= 1.5).mean() >= 0.5
+    darker = susan.detect(half - np.uint8(30), auto_threshold=3.0, **settings)
+    np.testing.assert_array_equal(darker.xy, auto_half.xy)
+    np.testing.assert_array_equal(susan.detect(gray, t=auto.threshold, **settings).xy, auto.xy)
+    config = susan.SusanConfig(auto_threshold=3.0, presmooth=2.0)
+    assert config.threshold_for(gray) == auto.threshold
+
+
+def test_subpixel_positions_follow_a_fractional_shift_better_than_pixels():
+    import cv2
+
+    gray = _camera()
+    errors = {}
+    for subpixel in (False, True):
+        found = []
+        for shift in ((0.4, 0.3), (0.25, -0.35), (-0.45, 0.1)):
+            moved = cv2.warpAffine(gray, np.float32([[1, 0, shift[0]], [0, 1, shift[1]]]),
+                                   gray.shape[::-1], flags=cv2.INTER_CUBIC,
+                                   borderMode=cv2.BORDER_REFLECT)
+            a, b = (susan.detect(g, t=10, presmooth=2.0, max_features=300,
+                                 subpixel=subpixel).xy for g in (gray, moved))
+            distance = nearest(a + np.float32(shift), b)
+            found.append(distance[distance < 1.5])
+        errors[subpixel] = np.concatenate(found)
+    assert len(errors[True]) >= len(errors[False]) > 200
+    assert np.median(errors[True]) < 0.9 * np.median(errors[False]), errors
+    plain = susan.detect(gray, t=10, presmooth=2.0, max_features=300)
+    refined = susan.detect(gray, t=10, presmooth=2.0, max_features=300, subpixel=True)
+    np.testing.assert_array_equal(plain.xy, np.round(plain.xy))
+    assert np.abs(refined.xy - plain.xy).max() <= 0.5
+    np.testing.assert_array_equal(plain.response, refined.response)
+
+
+def test_cell_size_spreads_features_over_the_image_and_keeps_the_count():
+    """Strong corners on the left half, weak ones on the right: without cells the strongest
+    300 all lie left; with cells every cell contributes its strongest."""
+    rng = np.random.default_rng(3)
+    img = np.full((240, 320), 100, np.uint8)
+    for x0 in range(8, 300, 14):
+        for y0 in range(8, 225, 14):  # at t = 10, a step of 12 grey levels gives a weak USAN
+            img[y0:y0 + 7, x0:x0 + 7] = 100 + rng.choice([-1, 1]) * (60 if x0 < 160 else 12)
+    plain = susan.detect(img, t=10, max_features=300)
+    spread = susan.detect(img, t=10, max_features=300, cell_size=80)
+    assert len(plain) == len(spread) == 300
+    assert (plain.xy[:, 0] >= 160).sum() == 0
+    assert (spread.xy[:, 0] >= 160).mean() > 0.4
+    cells = (spread.xy[:, 1] // 80).astype(int) * 4 + (spread.xy[:, 0] // 80).astype(int)
+    assert len(np.unique(cells)) == 12
+    # Each cell's share is its strongest corners.
+    everything = susan.detect(img, t=10)
+    for cell in np.unique(cells):
+        mine = everything.response[(everything.xy[:, 1] // 80) * 4 + everything.xy[:, 0] // 80
+                                   == cell]
+        kept = spread.response[cells == cell]
+        assert kept.min() >= np.sort(mine)[::-1][min(len(kept), len(mine)) - 1]
+
+
+def test_new_parameters_are_checked():
+    img, _ = square_image()
+    with pytest.raises(ValueError, match="auto_threshold"):
+        susan.detect(img, auto_threshold=-1)
+    with pytest.raises(ValueError, match="cell_size"):
+        susan.detect(img, cell_size=-5)
