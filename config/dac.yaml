@@ -16,7 +16,7 @@
     # Period of the statistics log line, s (0 = never)
     stats_period: 10.0
     susan:
-      # SUSAN brightness difference threshold t, grey levels
+      # SUSAN brightness difference threshold t, grey levels (used when auto_threshold is 0)
       brightness_threshold: 20.0
       # SUSAN geometric threshold g in 1/100 mask pixels; 0 = reference default (1850 corners, 2650 edges)
       geometric_threshold: 0.0
@@ -25,22 +25,22 @@
       # Corner non-maximum suppression window (5 or 7)
       nms_size: 7
       # Strongest features kept per frame
-      max_features: 500
+      max_features: 1000
       # Minimum spacing between kept features, px (0 = off)
       min_distance: 0.0
       # Gaussian sigma applied before SUSAN, px (0 = the reference program)
-      presmooth: 1.0
+      presmooth: 2.0
       # If > 0, t = this factor times the frame's contrast (mean absolute difference of adjacent pixels after presmooth), clipped to 2..60 and smoothed over frames; brightness_threshold is then unused (0 = fixed t)
-      auto_threshold: 0.0
+      auto_threshold: 2.75
       # Refine corner positions to sub-pixel by a parabola fit of the SUSAN response
-      subpixel: false
+      subpixel: true
       # Spread features over square cells of this side, px: each cell keeps its strongest share of max_features first (0 = off)
       cell_size: 0.0
     attributes:
       # Attribute columns, from: intensity, edgeness, cornerness_pos, cornerness_neg, usan_area, usan_cx, usan_cy, moravec, laplacian3, laplacian5, i_nn, i_tt, x, y, patch (the paper's list is all but patch)
       names: ["x", "y", "patch"]
       # Weight of the x, y columns (in units of coordinate_scale)
-      coordinate_weight: 1.0
+      coordinate_weight: 1.5
       # Pixels per unit of the x, y columns
       coordinate_scale: 50.0
       # Gaussian smoothing before derivatives, px
@@ -61,7 +61,7 @@
       # Winner acceptance radius delta at t = 1, attribute units; 0 = the paper's heuristic (constant)
       delta_initial: 1.0
       # Acceptance radius floor; 0 = same as delta_initial
-      delta_final: 0.35
+      delta_final: 0.3
       # k of the delta heuristic k * (mean(D) - std(D))
       delta_factor: 1.15
       # Columns the neighbourhood update moves: coordinates (x, y only; the winner learns all) or all

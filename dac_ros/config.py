@@ -67,7 +67,7 @@ SETTINGS: tuple[Setting, ...] = (
             0.0, 3600.0, scope="node"),
     # SUSAN (Smith & Brady 1997)
     Setting("susan.brightness_threshold", _SUSAN.t,
-            "SUSAN brightness difference threshold t, grey levels",
+            "SUSAN brightness difference threshold t, grey levels (used when auto_threshold is 0)",
             1.0, 255.0),
     Setting("susan.geometric_threshold", 0.0,
             "SUSAN geometric threshold g in 1/100 mask pixels; 0 = reference default (1850 "

@@ -58,20 +58,22 @@ MODES = ("full", "quick", "edges")
 class SusanConfig:
     """Settings of :func:`detect` (same names and meaning), as the pipeline uses them.
 
-    The defaults are the pipeline's: the strongest 500 features of the image smoothed with
-    sigma 1 px, which repeat better between frames. :meth:`reference` gives the reference
-    program's behaviour (no smoothing, every feature).
+    The defaults are the pipeline's, chosen on ``bench/quality.py``: the strongest 1000
+    corners of the image smoothed with sigma 2 px (they repeat better between frames), with
+    the threshold set from each frame's contrast (t = 2.75 x image_contrast) and sub-pixel
+    positions. :meth:`reference` gives the reference program's behaviour (t = 20, no
+    smoothing, integer positions, every feature).
     """
 
     t: float = 20.0
     g: float | None = None
     mode: str = "full"
     nms: int = 7
-    max_features: int | None = 500
+    max_features: int | None = 1000
     min_distance: float = 0.0
-    presmooth: float = 1.0
-    auto_threshold: float = 0.0
-    subpixel: bool = False
+    presmooth: float = 2.0
+    auto_threshold: float = 2.75
+    subpixel: bool = True
     cell_size: float = 0.0
 
     def __post_init__(self):
@@ -83,7 +85,7 @@ class SusanConfig:
     @classmethod
     def reference(cls) -> "SusanConfig":
         """susan2l.c's corner finder: t = 20, default g, no smoothing, no feature limit."""
-        return cls(max_features=None, presmooth=0.0)
+        return cls(max_features=None, presmooth=0.0, auto_threshold=0.0, subpixel=False)
 
     def detect(self, gray: np.ndarray, t: float | None = None) -> "SusanFeatures":
         """:func:`detect` with these settings; ``t`` overrides the threshold (fixed or auto)."""

@@ -58,7 +58,7 @@ def test_two_images_give_a_complete_json_and_overlay(pair, tmp_path):
     }
     k1, k2 = np.array(result["keypoints1"]), np.array(result["keypoints2"])
     m = np.array(result["matches"])
-    assert k1.shape[1] == 2 and 200 <= len(k1) <= 500 and m.shape[1] == 2
+    assert k1.shape[1] == 2 and 200 <= len(k1) <= 1000 and m.shape[1] == 2
     assert not set(m[:, 0]) & set(result["occluded1"])
     correct = seq.correct(0, k1[m[:, 0]], k2[m[:, 1]])
     assert correct.mean() >= 0.9 and correct.sum() >= 180

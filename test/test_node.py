@@ -451,7 +451,7 @@ def test_dac_node_command_line_help_bad_parameters_and_signals(tmp_path, process
     node_exe = os.path.join(os.path.dirname(sys.executable), "dac_node")
     shown = subprocess.run([node_exe, "--help"], capture_output=True, text=True, timeout=30)
     assert shown.returncode == 0 and shown.stdout.startswith("usage: dac_node")
-    assert "susan.max_features (500)" in shown.stdout and "listening" not in shown.stderr
+    assert "susan.max_features (1000)" in shown.stdout and "listening" not in shown.stderr
     bad = subprocess.run(
         [node_exe, "--ros-args", "-p", "susan.max_features:=300.5"],
         capture_output=True,

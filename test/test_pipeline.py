@@ -307,6 +307,7 @@ def test_automatic_threshold_is_the_median_of_recent_frames_and_restarts_at_a_re
     assert raw[3] < 0.5 * raw[2] and used[3][1] > 0.9 * min(raw[:3])  # the dark frame: ignored
     assert used[7][1] < 0.6 * raw[5]  # the lasting change: followed by frame 7
     assert used[11] == pytest.approx((raw[10], np.median(raw[10:12])))  # after the reset
-    fixed = FrameMatcher(pipeline_config({"susan.brightness_threshold": 12.0}))
+    fixed = FrameMatcher(pipeline_config({"susan.brightness_threshold": 12.0,
+                                          "susan.auto_threshold": 0.0}))
     fixed.process(frames[0], 0)
     assert fixed.process(frames[1], ns(1 / 30)).thresholds == (12.0, 12.0)
