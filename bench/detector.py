@@ -3,10 +3,11 @@
     .venv/bin/python bench/detector.py
 
 Speed: a real 640x480 gray image, one OpenCV thread; medians over repeated runs of SUSAN
-(full and quick, NMS, up to 500 features), cv2.goodFeaturesToTrack(img, 500, 0.01, 7) and FAST,
-plus the attribute vectors for 500 features. Repeatability: scikit-image's bundled images,
-each warped by known small homographies; a detection repeats if one lies within 1.5 px of its
-warped position (only points whose warped position is inside the image count).
+(full and quick, NMS, up to 500 features, and the pipeline's default), goodFeaturesToTrack(img,
+500, 0.01, 7) and FAST, plus the attribute vectors for 500 features. Repeatability:
+scikit-image's bundled images, each warped by known small homographies; a detection repeats if
+one lies within 1.5 px of its warped position (only points whose warped position is inside the
+image count). Every detector keeps its 500 strongest, so the rates compare at equal density.
 """
 
 from __future__ import annotations
@@ -28,21 +29,32 @@ TEST_PICTURES = ("camera", "astronaut", "coffee", "chelsea", "rocket", "brick", 
 
 
 def detectors():
+    """Detectors of the repeatability table, 500 features each; SUSAN variants first."""
     fast = cv2.FastFeatureDetector_create(threshold=20, nonmaxSuppression=True)
 
     def strongest(keypoints, n=500):
         keypoints = sorted(keypoints, key=lambda k: -k.response)[:n]
         return np.array([k.pt for k in keypoints], np.float32).reshape(-1, 2)
 
+    def susan_variant(**changes):
+        config = susan.SusanConfig(**{"max_features": 500, **changes})
+        return lambda g: config.detect(g).xy
+
+    fixed = {"auto_threshold": 0.0, "subpixel": False}
     return {
-        "SUSAN full": lambda g: susan.detect(g, max_features=500).xy,
-        "SUSAN quick": lambda g: susan.detect(g, mode="quick", max_features=500).xy,
-        "SUSAN full, presmooth 1 px (pipeline default)": lambda g: (
-            susan.detect(g, max_features=500, presmooth=1.0).xy
-        ),
-        "SUSAN quick, presmooth 1 px": lambda g: (
-            susan.detect(g, mode="quick", max_features=500, presmooth=1.0).xy
-        ),
+        "SUSAN reference (t 20, no presmooth)": susan_variant(presmooth=0.0, **fixed),
+        "SUSAN t 20, presmooth 1 px (previous default)": susan_variant(presmooth=1.0, **fixed),
+        "SUSAN quick, t 20, presmooth 1 px": susan_variant(mode="quick", presmooth=1.0, **fixed),
+        "SUSAN t 20, presmooth 2 px": susan_variant(**fixed),
+        "SUSAN t 10, presmooth 1 px": susan_variant(t=10.0, presmooth=1.0, **fixed),
+        "SUSAN t 10, presmooth 2 px": susan_variant(t=10.0, **fixed),
+        "SUSAN t 10, presmooth 3 px": susan_variant(t=10.0, presmooth=3.0, **fixed),
+        "SUSAN t 10, presmooth 2 px, NMS 5x5": susan_variant(t=10.0, nms=5, **fixed),
+        "SUSAN t 10, presmooth 2 px, sub-pixel": susan_variant(t=10.0, auto_threshold=0.0),
+        "SUSAN auto t (2.75 x contrast), presmooth 2 px": susan_variant(subpixel=False),
+        "SUSAN auto t, presmooth 2 px, sub-pixel (default)": susan_variant(),
+        "SUSAN default, cells of 80 px": susan_variant(cell_size=80.0),
+        "SUSAN default, min distance 7 px": susan_variant(min_distance=7.0),
         "goodFeaturesToTrack": lambda g: cv2.goodFeaturesToTrack(g, 500, 0.01, 7).reshape(-1, 2),
         "FAST (500 strongest)": lambda g: strongest(fast.detect(g)),
     }
@@ -102,6 +114,9 @@ def main():
         ),
         "SUSAN full, presmooth 1 px, 500 features": median_ms(
             lambda: susan.detect(gray, max_features=500, presmooth=1.0)
+        ),
+        "SUSAN pipeline default (auto t, presmooth 2 px, sub-pixel, 1000 features)": median_ms(
+            lambda: susan.SusanConfig().detect(gray)
         ),
         "SUSAN USAN area map only (OpenCV LUT)": median_ms(lambda: susan.usan_area(gray)),
         "SUSAN edges, 500 edgels": median_ms(

@@ -212,6 +212,8 @@ def compute_attributes(gray: np.ndarray, features: SusanFeatures,
     cornerness = I_tt (Kitchen-Rosenfeld: g times the rate of change of the gradient
     direction along the edge) split by sign, and Moravec
     ``V = min_s sum_window (I(p + s) - I(p))^2`` over s in {(1,0), (0,1), (1,1), (-1,1)}.
+    The scalar attributes are read at the pixel nearest to each (sub-pixel) position, the
+    patch family at the position itself (bilinear).
     """
     if not isinstance(gray, np.ndarray) or gray.ndim != 2 or gray.dtype != np.uint8:
         raise ValueError("gray must be an (H, W) uint8 array")
@@ -222,33 +224,42 @@ def compute_attributes(gray: np.ndarray, features: SusanFeatures,
     rows = np.clip(np.rint(features.xy[:, 1]).astype(np.int64), 0, gray.shape[0] - 1)
     masks = _smoothed_masks(float(config.sigma))
     mask_radius = masks.shape[1] // 2
-    patch_radius = config.patch_radius + int(np.ceil(3 * _patch_sigma(config)))
-    image = _PaddedImage(gray, max(mask_radius, patch_radius, config.moravec_window // 2 + 1))
-    patches = image.patches(rows, cols, mask_radius)
-    derivs = masks.reshape(len(masks), -1) @ patches.reshape(n_features, -1).T
-    ix, iy, ixx, iyy, ixy, ixx5, iyy5 = derivs.astype(np.float64)
-    grad2 = ix * ix + iy * iy
-    flat = grad2 < 1e-6
-    safe = np.where(flat, 1.0, grad2)
-    i_nn = np.where(flat, 0.0, (ix * ix * ixx + 2 * ix * iy * ixy + iy * iy * iyy) / safe)
-    i_tt = np.where(flat, 0.0, (iy * iy * ixx - 2 * ix * iy * ixy + ix * ix * iyy) / safe)
+    image = _PaddedImage(gray, max(mask_radius, config.moravec_window // 2 + 1))
+    derived = {}
+
+    def derivative(name):
+        """The derivative-based quantities, computed once and only if a column needs them."""
+        if not derived:
+            patches = image.patches(rows, cols, mask_radius)
+            derivs = masks.reshape(len(masks), -1) @ patches.reshape(n_features, -1).T
+            ix, iy, ixx, iyy, ixy, ixx5, iyy5 = derivs.astype(np.float64)
+            grad2 = ix * ix + iy * iy
+            flat = grad2 < 1e-6
+            safe = np.where(flat, 1.0, grad2)
+            derived.update(
+                grad2=grad2, laplacian3=ixx + iyy, laplacian5=ixx5 + iyy5,
+                i_nn=np.where(flat, 0.0, (ix * ix * ixx + 2 * ix * iy * ixy + iy * iy * iyy)
+                              / safe),
+                i_tt=np.where(flat, 0.0, (iy * iy * ixx - 2 * ix * iy * ixy + ix * ix * iyy)
+                              / safe))
+        return derived[name]
 
     columns = {
         "intensity": lambda: gray[rows, cols].astype(np.float64),
-        "edgeness": lambda: np.sqrt(grad2),
-        "cornerness_pos": lambda: np.maximum(i_tt, 0.0),
-        "cornerness_neg": lambda: np.maximum(-i_tt, 0.0),
+        "edgeness": lambda: np.sqrt(derivative("grad2")),
+        "cornerness_pos": lambda: np.maximum(derivative("i_tt"), 0.0),
+        "cornerness_neg": lambda: np.maximum(-derivative("i_tt"), 0.0),
         "usan_area": lambda: features.usan_area.astype(np.float64),
         "usan_cx": lambda: features.centroid_offset[:, 0].astype(np.float64),
         "usan_cy": lambda: features.centroid_offset[:, 1].astype(np.float64),
         "moravec": lambda: _moravec(image, rows, cols, config.moravec_window),
-        "laplacian3": lambda: ixx + iyy,
-        "laplacian5": lambda: ixx5 + iyy5,
-        "i_nn": lambda: i_nn,
-        "i_tt": lambda: i_tt,
+        "laplacian3": lambda: derivative("laplacian3"),
+        "laplacian5": lambda: derivative("laplacian5"),
+        "i_nn": lambda: derivative("i_nn"),
+        "i_tt": lambda: derivative("i_tt"),
         "x": lambda: features.xy[:, 0].astype(np.float64),
         "y": lambda: features.xy[:, 1].astype(np.float64),
-        "patch": lambda: _patch_descriptor(image, rows, cols, config),
+        "patch": lambda: _patch_descriptor(gray, features.xy, config),
     }
     return np.column_stack([columns[name]() for name in config.names])
 
@@ -258,22 +269,29 @@ def _patch_sigma(config: AttributeConfig) -> float:
     return max(config.sigma, 0.5 * config.patch_step)
 
 
-def _patch_descriptor(image: _PaddedImage, rows, cols, config: AttributeConfig) -> np.ndarray:
-    """(N, P) normalised neighbourhood: the smoothed patch of half size ``patch_radius``
-    sampled every ``patch_step`` px, minus its mean, divided by its norm (unit length, so
-    patch distances lie in [0, 2] and do not change with brightness or contrast)."""
+def _patch_descriptor(gray: np.ndarray, xy: np.ndarray, config: AttributeConfig) -> np.ndarray:
+    """(N, P) normalised neighbourhood: the frame smoothed with a Gaussian of sigma
+    :func:`_patch_sigma` (border reflected), read by bilinear interpolation at the sub-pixel
+    points ``xy + (u, v)`` for u, v in ``-patch_radius..patch_radius`` every ``patch_step`` px,
+    minus its mean, divided by its norm (unit length, so patch distances lie in [0, 2] and do
+    not change with brightness or contrast). At integer positions the samples are the
+    smoothed frame's pixels."""
     radius, step = config.patch_radius, config.patch_step
     sigma = _patch_sigma(config)
     g_radius = int(np.ceil(3 * sigma))
-    raw = image.patches(rows, cols, radius + g_radius)
-    kernel = cv2.getGaussianKernel(2 * g_radius + 1, sigma).ravel()
-    offsets = np.arange(-(radius // step), radius // step + 1) * step + radius + g_radius
-    # Separable Gaussian evaluated only at the sample points.
-    window = np.arange(-g_radius, g_radius + 1)
-    rows_idx = offsets[:, None] + window[None, :]  # (S, K)
-    vertical = np.einsum("nskw,k->nsw", raw[:, rows_idx, :], kernel)  # (N, S, W)
-    samples = np.einsum("nstk,k->nst", vertical[:, :, rows_idx], kernel)  # (N, S, S)
-    flat = samples.reshape(len(rows), -1).astype(np.float64)
+    smooth = cv2.GaussianBlur(gray.astype(np.float32), (2 * g_radius + 1, 2 * g_radius + 1),
+                              sigma, borderType=cv2.BORDER_REFLECT_101)
+    pad = radius + 2
+    padded = cv2.copyMakeBorder(smooth, pad, pad, pad, pad, cv2.BORDER_REFLECT_101)
+    offsets = np.arange(-(radius // step), radius // step + 1) * step
+    x = xy[:, 0].astype(np.float64)[:, None, None] + offsets[None, None, :] + pad
+    y = xy[:, 1].astype(np.float64)[:, None, None] + offsets[None, :, None] + pad
+    x0 = np.clip(np.floor(x), 0, padded.shape[1] - 2).astype(np.int64)
+    y0 = np.clip(np.floor(y), 0, padded.shape[0] - 2).astype(np.int64)
+    fx, fy = np.clip(x - x0, 0.0, 1.0), np.clip(y - y0, 0.0, 1.0)
+    top = padded[y0, x0] * (1 - fx) + padded[y0, x0 + 1] * fx
+    bottom = padded[y0 + 1, x0] * (1 - fx) + padded[y0 + 1, x0 + 1] * fx
+    flat = (top * (1 - fy) + bottom * fy).reshape(len(xy), -1)
     flat -= flat.mean(axis=1, keepdims=True)
     norm = np.linalg.norm(flat, axis=1, keepdims=True)
     return flat / np.where(norm > 1e-9, norm, 1.0)

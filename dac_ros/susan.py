@@ -269,12 +269,18 @@ def _corner_kernel(flat, lut, g, candidates, offsets, dx, dy, width, full):  # p
     """
     out = np.zeros(candidates.shape[0], np.int32)
     ring = offsets.shape[0]
+    similarity = np.empty(ring, np.int32)
     for q in range(candidates.shape[0]):
         p = candidates[q]
         nucleus = np.int32(flat[p])
         n = 100
-        for k in range(ring):
-            n += np.int32(lut[abs(np.int32(flat[p + offsets[k]]) - nucleus)])
+        # c >= 0, so testing n >= g after each block of 9 decides as the reference's test
+        # after each pixel does, with a quarter of the branches.
+        for start in range(0, ring, 9):
+            for k in range(start, min(start + 9, ring)):
+                c = np.int32(lut[abs(np.int32(flat[p + offsets[k]]) - nucleus)])
+                similarity[k] = c
+                n += c
             if n >= g:
                 break
         if n >= g:
@@ -283,9 +289,8 @@ def _corner_kernel(flat, lut, g, candidates, offsets, dx, dy, width, full):  # p
             x = 0
             y = 0
             for k in range(ring):
-                c = np.int32(lut[abs(np.int32(flat[p + offsets[k]]) - nucleus)])
-                x += c * dx[k]
-                y += c * dy[k]
+                x += similarity[k] * dx[k]
+                y += similarity[k] * dy[k]
             if x * x + y * y <= (n * n) // 2:
                 continue
             total = 0

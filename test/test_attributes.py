@@ -167,3 +167,33 @@ def test_coordinates_and_patch_keep_their_units_in_normalise_pair():
     np.testing.assert_allclose(z1[:, 1], [2.0, 0.0])  # 100 px / 50 px per unit
     np.testing.assert_allclose(z2[:, 1], [3.0])
     assert scale[1] == 1.0
+
+
+def test_patch_family_is_read_at_sub_pixel_positions():
+    """A frame shifted by a fraction of a pixel: the patch read at the shifted sub-pixel
+    position is nearly the original's, the one at the nearest pixel is not; at integer
+    positions the samples are pixels of the smoothed frame."""
+    import cv2
+    from skimage.data import camera
+
+    config = AttributeConfig(names=("patch",))
+    gray = camera()[100:260, 100:260]
+    shift = np.array([0.4, -0.3])
+    moved = cv2.warpAffine(gray, np.float32([[1, 0, shift[0]], [0, 1, shift[1]]]),
+                           gray.shape[::-1], flags=cv2.INTER_CUBIC,
+                           borderMode=cv2.BORDER_REFLECT_101)
+    grid = np.stack(np.meshgrid(np.arange(30, 131, 10), np.arange(30, 131, 10)), -1)
+    points = grid.reshape(-1, 2).astype(np.float32)
+    original = compute_attributes(gray, at(points), config)
+    exact = compute_attributes(moved, at(points + shift.astype(np.float32)), config)
+    nearest = compute_attributes(moved, at(np.round(points + shift).astype(np.float32)), config)
+    exact_error = np.linalg.norm(exact - original, axis=1).mean()
+    nearest_error = np.linalg.norm(nearest - original, axis=1).mean()
+    assert exact_error < 0.5 * nearest_error, (exact_error, nearest_error)
+    sigma = max(config.sigma, 0.5 * config.patch_step)
+    smooth = cv2.GaussianBlur(gray.astype(np.float32), (11, 11), sigma,
+                              borderType=cv2.BORDER_REFLECT_101)
+    samples = smooth[60 + np.arange(-6, 7, 3)[:, None], 50 + np.arange(-6, 7, 3)[None, :]]
+    samples = samples.ravel() - samples.mean()
+    np.testing.assert_allclose(compute_attributes(gray, at([[50, 60]]), config)[0],
+                               samples / np.linalg.norm(samples), atol=1e-6)
