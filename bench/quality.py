@@ -158,6 +158,7 @@ def dac_method(settings):
         a2 = compute_attributes(g2, f2, config.attributes)
         z1, z2, _ = normalise_pair(a1, a2, config.attributes)
         result = dac.match(f1.xy, z1, f2.xy, z2, config=config.dac)
+        run.last = result  # read by run_cases: converged, epochs
         matches = result.matches
         if config.refine_model != "none":
             keep = geometric_inliers(
@@ -280,18 +281,30 @@ def score(case: Case, p1, p2, matches, occluded1, occluded2, shared_track=False)
 
 
 def run_cases(cases, methods):
+    """Mean scores per method over the cases, the median time per pair, per-scene means
+    (``scenes``: name -> (correct, P@3)) and, for DAC, the fraction of converged runs."""
     table = {}
     for name, (method, shared) in methods.items():
-        rows, times = [], []
+        rows, times, converged, epochs = [], [], [], []
         for case in cases:
             method(case.gray1, case.gray2)  # warm (JIT, caches)
             start = time.perf_counter()
             out = method(case.gray1, case.gray2)
             times.append(1000 * (time.perf_counter() - start))
             rows.append(score(case, *out, shared_track=shared))
+            if getattr(method, "last", None) is not None:
+                converged.append(method.last.converged)
+                epochs.append(method.last.epochs)
         merged = {k: float(np.mean([r[k] for r in rows])) for k in rows[0]}
         merged["matches"] = float(np.mean([r["matches"] for r in rows]))
         merged["ms"] = float(np.median(times))
+        scenes = {}
+        for case, row in zip(cases, rows):
+            scenes.setdefault(case.name, []).append((row["correct"], row["p@3"]))
+        merged["scenes"] = {k: tuple(np.mean(v, axis=0)) for k, v in scenes.items()}
+        if converged:
+            merged["converged"] = float(np.mean(converged))
+            merged["epochs"] = float(np.median(epochs))
         table[name] = merged
         print(
             f"  {name}: P@3 {merged['p@3']:.3f}, correct {merged['correct']:.0f}, "
@@ -306,8 +319,8 @@ def markdown(title, table):
         f"### {title}",
         "",
         "| method | matches | P@1 | P@3 | correct@3 | recall | occl. P | occl. R | occl. F1 | "
-        "ms/pair |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        "ms/pair | converged (epochs) |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for name, r in table.items():
         occ = (
@@ -315,11 +328,34 @@ def markdown(title, table):
             if "occ_F1" in r
             else "— | — | —"
         )
+        converged = (
+            f"{100 * r['converged']:.0f} % ({r['epochs']:.0f})" if "converged" in r else "—"
+        )
         lines.append(
             f"| {name} | {r['matches']:.0f} | {r['p@1']:.3f} | {r['p@3']:.3f} | "
             f"{r['correct']:.0f} | "
-            f"{r['recall']:.2f} | {occ} | {r['ms']:.1f} |"
+            f"{r['recall']:.2f} | {occ} | {r['ms']:.1f} | {converged} |"
         )
+    return "\n".join(lines)
+
+
+def scene_markdown(title, table, methods, reference):
+    """Correct matches and P@3 per scene for ``methods``, with each one's ratio to
+    ``reference``'s correct count."""
+    names = list(table[reference]["scenes"])
+    lines = [
+        f"### {title}: per scene (correct@3 / P@3; ratio of correct to {reference})",
+        "",
+        "| scene | " + " | ".join(methods) + " |",
+        "|---|" + "---|" * len(methods),
+    ]
+    for scene in names:
+        base = table[reference]["scenes"][scene][0]
+        cells = []
+        for method in methods:
+            correct, precision = table[method]["scenes"][scene]
+            cells.append(f"{correct:.0f} / {precision:.3f} ({correct / max(base, 1):.2f})")
+        lines.append(f"| {scene} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
 
@@ -432,6 +468,13 @@ def main(argv=None):
         | peers,
     )
     text = "\n\n".join(markdown(title, table) for title, table in results.items())
+    text += "\n\n" + scene_markdown(
+        "Consecutive-frame motion",
+        results["Consecutive-frame motion"],
+        ["DAC (default: x, y, patch)", "mutual NN, same vectors", "ORB(1000) + BF cross-check",
+         "KLT (GFTT 500 + LK, fwd-bwd)"],
+        "KLT (GFTT 500 + LK, fwd-bwd)",
+    )
     (args.out / "quality.md").write_text(text + "\n")
     plots(results, args.out)
     print()

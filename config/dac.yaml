@@ -23,7 +23,7 @@
       # Feature kind: full (corners with false-positive tests), quick (corners, no tests), edges (edgels)
       mode: "full"
       # Corner non-maximum suppression window (5 or 7)
-      nms_size: 7
+      nms_size: 5
       # Strongest features kept per frame
       max_features: 1000
       # Minimum spacing between kept features, px (0 = off)
@@ -40,7 +40,7 @@
       # Attribute columns, from: intensity, edgeness, cornerness_pos, cornerness_neg, usan_area, usan_cx, usan_cy, moravec, laplacian3, laplacian5, i_nn, i_tt, x, y, patch (the paper's list is all but patch)
       names: ["x", "y", "patch"]
       # Weight of the x, y columns (in units of coordinate_scale)
-      coordinate_weight: 1.5
+      coordinate_weight: 1.25
       # Pixels per unit of the x, y columns
       coordinate_scale: 50.0
       # Gaussian smoothing before derivatives, px
@@ -61,7 +61,7 @@
       # Winner acceptance radius delta at t = 1, attribute units; 0 = the paper's heuristic (constant)
       delta_initial: 1.0
       # Acceptance radius floor; 0 = same as delta_initial
-      delta_final: 0.3
+      delta_final: 0.25
       # k of the delta heuristic k * (mean(D) - std(D))
       delta_factor: 1.15
       # Columns the neighbourhood update moves: coordinates (x, y only; the winner learns all) or all

@@ -78,7 +78,7 @@ class AttributeConfig:
 
     names: tuple[str, ...] = DEFAULT_ATTRIBUTES
     weights: dict[str, float] = field(default_factory=dict)
-    coordinate_weight: float = 1.5
+    coordinate_weight: float = 1.25
     coordinate_scale: float = 50.0
     sigma: float = 1.0
     moravec_window: int = 3

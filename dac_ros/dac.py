@@ -116,7 +116,7 @@ class DacConfig:
 
     alpha: tuple[float, float] = (0.1, 0.01)
     rho: tuple[float, float] = (150.0, 10.0)
-    delta: tuple[float, float] | None = (1.0, 0.3)
+    delta: tuple[float, float] | None = (1.0, 0.25)
     schedule: str = "inverse"
     time_unit: str = "epoch"
     neighbourhood: str = "lattice"

@@ -60,15 +60,16 @@ class SusanConfig:
 
     The defaults are the pipeline's, chosen on ``bench/quality.py``: the strongest 1000
     corners of the image smoothed with sigma 2 px (they repeat better between frames), with
-    the threshold set from each frame's contrast (t = 2.75 x image_contrast) and sub-pixel
-    positions. :meth:`reference` gives the reference program's behaviour (t = 20, no
-    smoothing, integer positions, every feature).
+    the threshold set from each frame's contrast (t = 2.75 x image_contrast), 5 x 5
+    non-maximum suppression and sub-pixel positions. :meth:`reference` gives the reference
+    program's behaviour (t = 20, 7 x 7 suppression, no smoothing, integer positions, every
+    feature).
     """
 
     t: float = 20.0
     g: float | None = None
     mode: str = "full"
-    nms: int = 7
+    nms: int = 5
     max_features: int | None = 1000
     min_distance: float = 0.0
     presmooth: float = 2.0
@@ -85,7 +86,7 @@ class SusanConfig:
     @classmethod
     def reference(cls) -> "SusanConfig":
         """susan2l.c's corner finder: t = 20, default g, no smoothing, no feature limit."""
-        return cls(max_features=None, presmooth=0.0, auto_threshold=0.0, subpixel=False)
+        return cls(nms=7, max_features=None, presmooth=0.0, auto_threshold=0.0, subpixel=False)
 
     def detect(self, gray: np.ndarray, t: float | None = None) -> "SusanFeatures":
         """:func:`detect` with these settings; ``t`` overrides the threshold (fixed or auto)."""

@@ -111,7 +111,7 @@ def test_selection_by_name_and_weights():
     gray = np.arange(100, dtype=np.uint8).reshape(10, 10)
     values = compute_attributes(gray, at([[3, 4], [5, 6]]), config)
     np.testing.assert_array_equal(values, [[43, 3], [65, 5]])
-    np.testing.assert_array_equal(config.weight_vector(), [2.0, 1.5 / 50])  # coordinate_weight 1.5
+    np.testing.assert_array_equal(config.weight_vector(), [2.0, 1.25 / 50])  # weight 1.25
     with pytest.raises(ValueError, match="unknown attribute names"):
         AttributeConfig(names=("intensity", "colour"))
     with pytest.raises(ValueError, match="not selected"):
