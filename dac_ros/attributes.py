@@ -25,6 +25,7 @@ from functools import lru_cache
 
 import cv2
 import numpy as np
+from numba import njit
 
 from .susan import SusanFeatures
 
@@ -270,8 +271,8 @@ def _patch_sigma(config: AttributeConfig) -> float:
 
 
 def _patch_descriptor(gray: np.ndarray, xy: np.ndarray, config: AttributeConfig) -> np.ndarray:
-    """(N, P) normalised neighbourhood: the frame smoothed with a Gaussian of sigma
-    :func:`_patch_sigma` (border reflected), read by bilinear interpolation at the sub-pixel
+    """(N, P) normalised neighbourhood: the frame (border reflected) smoothed with a Gaussian
+    of sigma :func:`_patch_sigma`, read by bilinear interpolation at the sub-pixel
     points ``xy + (u, v)`` for u, v in ``-patch_radius..patch_radius`` every ``patch_step`` px,
     minus its mean, divided by its norm (unit length, so patch distances lie in [0, 2] and do
     not change with brightness or contrast). At integer positions the samples are the
@@ -279,22 +280,38 @@ def _patch_descriptor(gray: np.ndarray, xy: np.ndarray, config: AttributeConfig)
     radius, step = config.patch_radius, config.patch_step
     sigma = _patch_sigma(config)
     g_radius = int(np.ceil(3 * sigma))
-    smooth = cv2.GaussianBlur(gray.astype(np.float32), (2 * g_radius + 1, 2 * g_radius + 1),
-                              sigma, borderType=cv2.BORDER_REFLECT_101)
     pad = radius + 2
-    padded = cv2.copyMakeBorder(smooth, pad, pad, pad, pad, cv2.BORDER_REFLECT_101)
-    offsets = np.arange(-(radius // step), radius // step + 1) * step
-    x = xy[:, 0].astype(np.float64)[:, None, None] + offsets[None, None, :] + pad
-    y = xy[:, 1].astype(np.float64)[:, None, None] + offsets[None, :, None] + pad
-    x0 = np.clip(np.floor(x), 0, padded.shape[1] - 2).astype(np.int64)
-    y0 = np.clip(np.floor(y), 0, padded.shape[0] - 2).astype(np.int64)
-    fx, fy = np.clip(x - x0, 0.0, 1.0), np.clip(y - y0, 0.0, 1.0)
-    top = padded[y0, x0] * (1 - fx) + padded[y0, x0 + 1] * fx
-    bottom = padded[y0 + 1, x0] * (1 - fx) + padded[y0 + 1, x0 + 1] * fx
-    flat = (top * (1 - fy) + bottom * fy).reshape(len(xy), -1)
+    kernel = cv2.getGaussianKernel(2 * g_radius + 1, sigma)
+    padded = cv2.sepFilter2D(cv2.copyMakeBorder(gray, pad, pad, pad, pad, cv2.BORDER_REFLECT_101),
+                             cv2.CV_32F, kernel, kernel, borderType=cv2.BORDER_REFLECT_101)
+    offsets = (np.arange(-(radius // step), radius // step + 1) * step).astype(np.float64)
+    flat = _bilinear_grid(padded, xy.astype(np.float64) + pad, offsets)
     flat -= flat.mean(axis=1, keepdims=True)
     norm = np.linalg.norm(flat, axis=1, keepdims=True)
     return flat / np.where(norm > 1e-9, norm, 1.0)
+
+
+@njit(cache=True)
+def _bilinear_grid(image, points, offsets):  # pragma: no cover
+    """(N, S*S) bilinear samples of ``image`` at ``points[n] + (offsets[u], offsets[v])``,
+    row by row (v outer); positions are clamped to the image."""
+    samples = np.empty((points.shape[0], offsets.shape[0] * offsets.shape[0]))
+    last_x, last_y = image.shape[1] - 2, image.shape[0] - 2
+    for n in range(points.shape[0]):
+        k = 0
+        for v in range(offsets.shape[0]):
+            y = points[n, 1] + offsets[v]
+            y0 = min(max(int(np.floor(y)), 0), last_y)
+            fy = min(max(y - y0, 0.0), 1.0)
+            for u in range(offsets.shape[0]):
+                x = points[n, 0] + offsets[u]
+                x0 = min(max(int(np.floor(x)), 0), last_x)
+                fx = min(max(x - x0, 0.0), 1.0)
+                top = image[y0, x0] * (1 - fx) + image[y0, x0 + 1] * fx
+                bottom = image[y0 + 1, x0] * (1 - fx) + image[y0 + 1, x0 + 1] * fx
+                samples[n, k] = top * (1 - fy) + bottom * fy
+                k += 1
+    return samples
 
 
 def _moravec(image: _PaddedImage, rows: np.ndarray, cols: np.ndarray, window: int) -> np.ndarray:

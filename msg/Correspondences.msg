@@ -50,7 +50,10 @@ uint32[] match_current
 float32[] match_distance
 
 # DAC run facts: epochs run (one epoch = one half epoch in each map), and whether the stop
-# criterion (every non-occluded match confirmed by both maps) was met before max_epochs.
+# criterion was met: every non-occluded feature of both frames is in a match confirmed by both
+# maps. False when DAC stopped otherwise: stalled (an epoch at the final schedules changed no
+# state, so later epochs would not either; the matches are complete and the few features left
+# in no match are UNCONFIRMED in OcclusionMaps), max_epochs, or the time budget.
 uint32 epochs
 bool converged
 # Wall-clock processing time of this pair (detection, attributes and matching), milliseconds.

@@ -311,3 +311,35 @@ def test_automatic_threshold_is_the_median_of_recent_frames_and_restarts_at_a_re
                                           "susan.auto_threshold": 0.0}))
     fixed.process(frames[0], 0)
     assert fixed.process(frames[1], ns(1 / 30)).thresholds == (12.0, 12.0)
+
+
+def test_a_stalled_pair_keeps_its_states_for_later_epochs_and_leaves_few_unconfirmed():
+    """What ``converged: false`` with ``stop_reason == "stalled"`` means on real frames: more
+    epochs change no state and no match; the features in no match and not occluded are few,
+    and most of them claim a feature that is confirmed with another one."""
+    seq = astronaut_sequence(2, seed=3)
+    config = pipeline_config()
+    stalled = match_two(seq.frames, config)
+    assert stalled.dac.stop_reason == "stalled" and not stalled.dac.converged
+    longer = match_two(seq.frames, replace(config, dac=replace(config.dac, max_epochs=25,
+                                                                stop_when_stalled=False)))
+    assert longer.dac.stop_reason == "max_epochs" and longer.dac.epochs == 25
+    np.testing.assert_array_equal(longer.dac.state1, stalled.dac.state1)
+    np.testing.assert_array_equal(longer.dac.state2, stalled.dac.state2)
+    np.testing.assert_array_equal(longer.matches, stalled.matches)
+    state1, state2 = stalled.dac.state1, stalled.dac.state2
+    live = np.concatenate([np.flatnonzero(state1 >= 0), np.flatnonzero(state2 >= 0)])
+    lost = []  # per unconfirmed feature: is its winner confirmed with another feature?
+    for mine, theirs in ((state1, state2), (state2, state1)):
+        for i in np.flatnonzero(mine >= 0):
+            winner = mine[i]
+            if theirs[winner] != i:
+                lost.append(theirs[winner] >= 0 and mine[theirs[winner]] == winner)
+    assert 0 < len(lost) <= 0.03 * len(live)
+    assert np.mean(lost) >= 0.8
+
+
+def match_two(frames, config):
+    matcher = FrameMatcher(config)
+    matcher.process(frames[0], 0)
+    return matcher.process(frames[1], 33_000_000)
