@@ -15,9 +15,12 @@ records are only decoded and booked (``FrameMatcher.process(describe=False)``), 
 record s - 1, whose features the first pair needs: a chunk costs one frame more. (A reset
 storm inside the replay window could make the auto time-gap limit differ; frames of such a
 bag are not consecutive anyway.) Sequence numbers are record indices, the same in any
-chunking. Units run on the executor; this process writes their records, in order, into the
-output bags: the outputs equal a one-process run's record for record, except
-``processing_time_ms``, which is measured.
+chunking, and so are the ids of tracks that start inside a chunk
+(:data:`~dac_ros.pipeline.TRACK_ID_STRIDE`); tracks alive at record s - 1 started there in the
+chunk's matcher, so this process gives them the ids and lengths the previous chunk ended
+with (:func:`_continue_tracks`). Units run on the executor; this process writes their
+records, in order, into the output bags: the outputs equal a one-process run's record for
+record, except ``processing_time_ms``, which is measured.
 
 **Resuming.** A bag whose output exists complete is skipped (``status: skipped``); a
 ``.partial`` left by an interrupted run is redone; ``force`` redoes everything. A bag that
@@ -51,7 +54,7 @@ from .bag_tools import (
     pair_records,
     typestore_with_dac_messages,
 )
-from .pipeline import INTERVAL_WINDOW
+from .pipeline import INTERVAL_WINDOW, TRACK_ID_STRIDE
 
 __all__ = ["CHUNK_FRAMES", "WARM_UP_FRAMES", "BagOutcome", "find_bags", "process_bags"]
 
@@ -92,7 +95,8 @@ class _Unit:
 
 @dataclass
 class _UnitResult:
-    records: list  # (timestamp, [(output key, bytes)], matches, occluded) per pair
+    # per pair: (timestamp, [(output key, bytes)], matches, occluded, _Tracks)
+    records: list
     frames: int = 0
     resets: int = 0
     skipped: dict = field(default_factory=dict)
@@ -143,13 +147,73 @@ def _run_unit(unit: _Unit) -> _UnitResult:
         frames = MessageMatcher(pipeline_config(unit.settings), typestore_types(store))
         summary = BagSummary()
         records = [(timestamp, data, len(pair.result.dac.matches),
-                    int(pair.result.dac.occluded1.sum() + pair.result.dac.occluded2.sum()))
+                    int(pair.result.dac.occluded1.sum() + pair.result.dac.occluded2.sum()),
+                    _Tracks(pair.result.sequence2, pair.result.track_ids1,
+                            pair.result.track_ids2, pair.result.track_lengths2))
                    for timestamp, data, pair in pair_records(
                        reader, connections, frames, summary, unit.extras, start=unit.warm_up,
                        stop=unit.stop, keep_from=unit.start)]
     finally:
         reader.close()
     return _UnitResult(records, summary.frames, summary.resets, summary.skipped)
+
+
+@dataclass(frozen=True)
+class _Tracks:
+    """A pair's track ids: the current frame's sequence number, the previous and the current
+    frame's ids, and the current frame's track lengths."""
+
+    sequence: int
+    previous_ids: object  # (N1,) uint64
+    ids: object  # (N2,) uint64
+    lengths: object  # (N2,) uint32
+
+
+def _continue_tracks(records: list, boundary: _Tracks | None, start: int, store) -> list:
+    """A chunk's records with the track ids and lengths of a run from the start.
+
+    The chunk's matcher started the tracks alive at record ``start - 1`` afresh: their ids are
+    those of tracks born there (``(start - 1) * TRACK_ID_STRIDE + j + 1`` for feature j) and
+    their lengths count from there. ``boundary`` is the previous chunk's last pair; when its
+    current frame is record ``start - 1`` (the same frame, the same features), feature j's
+    id and length there replace them. Records are re-serialized only where something changes.
+    """
+    import numpy as np
+
+    if boundary is None or boundary.sequence != start - 1:
+        return records
+    born = np.uint64(start - 1)
+    stride = np.uint64(TRACK_ID_STRIDE)
+
+    def mapped(ids):
+        ids = np.asarray(ids, np.uint64)
+        restarted = ids // stride == born
+        feature = (ids[restarted] % stride - np.uint64(1)).astype(np.int64)
+        out = ids.copy()
+        out[restarted] = boundary.ids[feature]
+        return out, restarted, feature
+
+    fixed = []
+    for timestamp, data, matches, occluded, tracks in records:
+        ids1, restarted1, _ = mapped(tracks.previous_ids)
+        ids2, restarted2, feature2 = mapped(tracks.ids)
+        if not restarted1.any() and not restarted2.any():
+            fixed.append((timestamp, data, matches, occluded, tracks))
+            continue
+        lengths = np.asarray(tracks.lengths, np.uint32).copy()
+        lengths[restarted2] += boundary.lengths[feature2] - np.uint32(1)
+        rewritten = []
+        for key, raw in data:
+            if key == "correspondences":
+                msg = store.deserialize_cdr(raw, "dac_ros/msg/Correspondences")
+                msg.previous_track_ids = ids1
+                msg.current_track_ids = ids2
+                msg.current_track_lengths = lengths
+                raw = bytes(store.serialize_cdr(msg, "dac_ros/msg/Correspondences"))
+            rewritten.append((key, raw))
+        fixed.append((timestamp, rewritten, matches, occluded,
+                      _Tracks(tracks.sequence, ids1, ids2, lengths)))
+    return fixed
 
 
 def _worker_ignores_sigint() -> None:
@@ -305,9 +369,10 @@ def _run(plans, bags, outputs, outcomes, executor, jobs, storage, extras, progre
             if partial.exists():
                 shutil.rmtree(partial)
             partial.mkdir(parents=True)
-            writer, connections, commit = open_output(partial / out.name,
-                                                      typestore_with_dac_messages(), storage,
+            store = typestore_with_dac_messages()
+            writer, connections, commit = open_output(partial / out.name, store, storage,
                                                       extras)
+            boundary = None
             for _ in units:
                 top_up()
                 _, unit, future = pending.popleft()
@@ -317,11 +382,13 @@ def _run(plans, bags, outputs, outcomes, executor, jobs, storage, extras, progre
                     raise
                 except Exception as error:
                     raise _UnitFailed(f"{type(error).__name__}: {error}") from None
-                for timestamp, records, matches, occluded in result.records:
-                    for key, data in records:
-                        writer.write(connections[key], timestamp, data)
+                records = _continue_tracks(result.records, boundary, unit.start, store)
+                for timestamp, data, matches, occluded, tracks in records:
+                    for key, raw in data:
+                        writer.write(connections[key], timestamp, raw)
                     commit()
                     summary.pairs += 1
+                    boundary = tracks
                 summary.merge(result.frames, result.resets, result.skipped)
             writer.close()
             writer = None

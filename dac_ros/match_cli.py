@@ -112,6 +112,9 @@ def result_json(result) -> dict:
         "epochs": dac.epochs,
         "converged": dac.converged,
         "stop_reason": dac.stop_reason,
+        "track_ids1": result.track_ids1.tolist(),
+        "track_ids2": result.track_ids2.tolist(),
+        "brightness_thresholds": [round(t, 4) for t in result.thresholds],
         "timings_ms": {k: round(v, 3) for k, v in result.timings_ms.items()},
     }
 

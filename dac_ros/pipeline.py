@@ -31,6 +31,18 @@ INTERVAL_WINDOW = 30
 #: With ``susan.auto_threshold``, a frame is detected with the median of the automatic
 #: thresholds of the last this many frames since the last reset (itself included).
 THRESHOLD_WINDOW = 5
+#: Track ids: the track that starts at feature j of the frame with sequence number s has id
+#: ``s * TRACK_ID_STRIDE + j + 1`` (0 is never an id), so ids are unique for as long as
+#: sequence numbers are, and a run cut into pieces gives the same ids (see dac_ros.batch).
+TRACK_ID_STRIDE = 1 << 24
+
+
+def new_track_ids(sequence: int, count: int) -> np.ndarray:
+    """(count,) uint64 ids of tracks starting at features 0..count-1 of frame ``sequence``."""
+    if count >= TRACK_ID_STRIDE:
+        raise ValueError(f"{count} features in one frame: track ids allow {TRACK_ID_STRIDE - 1}")
+    return np.uint64(sequence) * np.uint64(TRACK_ID_STRIDE) + np.arange(1, count + 1,
+                                                                        dtype=np.uint64)
 
 
 @dataclass(frozen=True)
@@ -41,6 +53,12 @@ class _Frame:
     stamp_ns: int | None
     sequence: int
     source: str | None = None
+    track_ids: np.ndarray | None = None  # (N,) uint64
+    track_lengths: np.ndarray | None = None  # (N,) uint32, frames seen, >= 1
+
+
+def _empty_ids() -> np.ndarray:
+    return np.zeros(0, np.uint64)
 
 
 @dataclass(frozen=True)
@@ -55,6 +73,13 @@ class PairResult:
     in ``refined_out``. ``timings_ms`` has ``detect``, ``attributes``, ``match`` and ``total``
     for this pair
     (detection and attributes of the current frame only: the previous frame's are reused).
+
+    Tracks: ``track_ids1``/``track_ids2`` (uint64, parallel to the keypoints) give each
+    feature's track. A current feature matched to previous feature i continues i's track;
+    any other current feature starts one (id: :data:`TRACK_ID_STRIDE`). ``track_ids1`` equal
+    the ``track_ids2`` of the pair before unless ``reset_before``. ``track_lengths2``
+    (uint32) counts the frames each current feature's track has been seen in, this one
+    included.
     """
 
     keypoints1: np.ndarray
@@ -69,6 +94,9 @@ class PairResult:
     refined_out: int = 0  # matches dropped by the optional geometric refinement
     timings_ms: dict = field(default_factory=dict)
     thresholds: tuple[float, float] = (0.0, 0.0)  # SUSAN t of the previous, current frame
+    track_ids1: np.ndarray = field(default_factory=_empty_ids)
+    track_ids2: np.ndarray = field(default_factory=_empty_ids)
+    track_lengths2: np.ndarray = field(default_factory=lambda: np.zeros(0, np.uint32))
 
     @property
     def matches(self) -> np.ndarray:
@@ -220,6 +248,9 @@ class FrameMatcher:
             attributes = compute_attributes(gray, features, self.config.attributes)
         described = time.perf_counter()
         current = _Frame(gray.shape, features, attributes, stamp_ns, number, source)
+        if features is not None:
+            current = replace(current, track_ids=new_track_ids(number, len(features)),
+                              track_lengths=np.ones(len(features), np.uint32))
         previous, self._previous = self._previous, current
         if previous is None:
             return None
@@ -238,6 +269,12 @@ class FrameMatcher:
                                      seed=self.config.dac.seed)
             refined_out = int((~keep).sum())
             result = replace(result, matches=result.matches[keep], distances=result.distances[keep])
+        track_ids, track_lengths = current.track_ids.copy(), current.track_lengths.copy()
+        i, j = result.matches[:, 0], result.matches[:, 1]
+        track_ids[j] = previous.track_ids[i]
+        track_lengths[j] = previous.track_lengths[i] + 1
+        current = replace(current, track_ids=track_ids, track_lengths=track_lengths)
+        self._previous = current
         done = time.perf_counter()
         reset_before, self._reset_pending = self._reset_pending, False
         return PairResult(
@@ -246,6 +283,7 @@ class FrameMatcher:
             sequence2=current.sequence, image_size=(gray.shape[1], gray.shape[0]),
             reset_before=reset_before, refined_out=refined_out,
             thresholds=(previous.features.threshold, features.threshold),
+            track_ids1=previous.track_ids, track_ids2=track_ids, track_lengths2=track_lengths,
             timings_ms={"detect": 1e3 * (detected - start),
                         "attributes": 1e3 * (described - detected),
                         "match": 1e3 * (done - described), "total": 1e3 * (done - start)},

@@ -27,7 +27,7 @@ __all__ = ["MARKER_STYLES", "MessageMatcher", "MessagePair", "MessageTypes", "im
            "pair_to_messages", "rclpy_types", "states", "typestore_types"]
 
 _ARRAY_CODES = {np.dtype(np.float32): "f", np.dtype(np.uint32): "I", np.dtype(np.int32): "i",
-                np.dtype(np.uint8): "B"}
+                np.dtype(np.uint8): "B", np.dtype(np.uint64): "Q"}
 
 
 @dataclass(frozen=True)
@@ -149,7 +149,10 @@ def pair_to_messages(result: PairResult, header, types: MessageTypes | None = No
         **normalised,
         match_previous=seq(dac.matches[:, 0], np.uint32),
         match_current=seq(dac.matches[:, 1], np.uint32),
-        match_distance=seq(dac.distances, np.float32), epochs=int(dac.epochs),
+        match_distance=seq(dac.distances, np.float32),
+        previous_track_ids=seq(result.track_ids1, np.uint64),
+        current_track_ids=seq(result.track_ids2, np.uint64),
+        current_track_lengths=seq(result.track_lengths2, np.uint32), epochs=int(dac.epochs),
         converged=bool(dac.converged),
         processing_time_ms=float(result.timings_ms.get("total", 0.0)))
     maps = types.OcclusionMaps(

@@ -22,8 +22,8 @@ import numpy as np
 
 from .synthetic_sequence import SyntheticSequence, make_sequence
 
-__all__ = ["assert_markers_match", "astronaut_sequence", "correct_rate", "png_claiming",
-           "synthetic_pair", "write_image_bag"]
+__all__ = ["assert_markers_match", "assert_track_ids_consistent", "astronaut_sequence",
+           "correct_rate", "png_claiming", "synthetic_pair", "write_image_bag"]
 
 
 def astronaut_sequence(n_frames: int, seed: int) -> SyntheticSequence:
@@ -212,3 +212,39 @@ def assert_markers_match(markers, correspondences, occlusion_maps) -> None:
     for marker, wanted in ((markers[1], 0), (markers[2], 2)):  # OCCLUDED, UNCONFIRMED
         points = np.array([[p.x, p.y] for p in marker.points]).reshape(-1, 2)
         np.testing.assert_allclose(points, current[state == wanted], atol=1e-4)
+
+
+def assert_track_ids_consistent(correspondences) -> None:
+    """Assert the track-id contract on consecutive ``Correspondences`` messages (rclpy or
+    rosbags): ids parallel to the keypoints, unique, never 0; a matched current keypoint has
+    its previous partner's id and a length one more; an unmatched one a new id and length 1;
+    after a reset every previous id is new (born at ``previous_sequence``); and a message's
+    previous ids are the current ids of the message before, unless ``reset_before``.
+    """
+    from .pipeline import TRACK_ID_STRIDE
+
+    before = None
+    for corr in correspondences:
+        ids1 = np.asarray(corr.previous_track_ids, np.uint64)
+        ids2 = np.asarray(corr.current_track_ids, np.uint64)
+        lengths = np.asarray(corr.current_track_lengths, np.int64)
+        m = np.column_stack([np.asarray(corr.match_previous, np.int64),
+                             np.asarray(corr.match_current, np.int64)])
+        assert len(ids1) == len(corr.previous_x) and len(ids2) == len(corr.current_x)
+        assert len(lengths) == len(ids2) and (lengths.min() >= 1 if len(lengths) else True)
+        np.testing.assert_array_equal(ids2[m[:, 1]], ids1[m[:, 0]])
+        assert len(np.unique(ids2)) == len(ids2) and not np.any(ids2 == 0)
+        unmatched = np.setdiff1d(np.arange(len(ids2)), m[:, 1])
+        assert np.all(lengths[unmatched] == 1)
+        assert not set(ids2[unmatched].tolist()) & set(ids1.tolist())
+        if corr.reset_before:
+            np.testing.assert_array_equal(
+                ids1, np.uint64(corr.previous_sequence) * np.uint64(TRACK_ID_STRIDE)
+                + np.arange(1, len(ids1) + 1, dtype=np.uint64))
+        elif before is not None and corr.previous_sequence == before.current_sequence:
+            np.testing.assert_array_equal(ids1, np.asarray(before.current_track_ids, np.uint64))
+            seen = dict(zip(np.asarray(before.current_track_ids).tolist(),
+                            np.asarray(before.current_track_lengths).tolist()))
+            for i, j in m:
+                assert lengths[j] == seen[int(ids1[i])] + 1
+        before = corr

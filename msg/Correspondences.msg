@@ -49,6 +49,17 @@ uint32[] match_current
 # (dimensionless, in the matcher's normalised attribute units; smaller is more similar).
 float32[] match_distance
 
+# Tracks, parallel to the keypoint arrays: the id of each keypoint's track. A current keypoint
+# matched to previous keypoint i has current_track_ids = previous_track_ids[i]; an unmatched
+# one starts a new track. Ids are unique for the life of the node (or of a dac_bag run), also
+# across resets, and never 0; the track starting at keypoint j of the frame with sequence
+# number s has id s * 2^24 + j + 1. previous_track_ids equal the current_track_ids of the
+# message before (the same frame) unless reset_before. current_track_lengths: frames the
+# track has been seen in, this one included (>= 1).
+uint64[] previous_track_ids
+uint64[] current_track_ids
+uint32[] current_track_lengths
+
 # DAC run facts: epochs run (one epoch = one half epoch in each map), and whether the stop
 # criterion was met: every non-occluded feature of both frames is in a match confirmed by both
 # maps. False when DAC stopped otherwise: stalled (an epoch at the final schedules changed no

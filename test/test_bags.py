@@ -15,6 +15,7 @@ from dac_ros.pipeline import FrameMatcher
 from dac_ros.ros_messages import pair_to_messages
 from dac_ros.testing import (
     assert_markers_match,
+    assert_track_ids_consistent,
     astronaut_sequence,
     png_claiming,
     write_image_bag,
@@ -77,6 +78,9 @@ FIELDS = (
     "reset_before",
     "image_width",
     "image_height",
+    "previous_track_ids",
+    "current_track_ids",
+    "current_track_lengths",
 )
 MAP_FIELDS = ("previous_state", "current_state", "previous_winner", "current_winner")
 
@@ -593,3 +597,20 @@ def test_dac_bag_image_markers_read_back_with_plain_rosbags(sequence, tmp_path):
     for k in range(2):
         assert_markers_match(markers[3 * k:3 * k + 3], records["/correspondences"][k],
                              records["/occlusion_maps"][k])
+
+
+def test_dac_bag_track_ids_continue_across_messages_and_restart_after_a_reset(
+    sequence, tmp_path
+):
+    """Track ids read back from a real bag: inherited on every match, unique, continuous from
+    message to message, new after the reset that a frame of another size causes."""
+    frames = [*sequence.frames[:3], sequence.frames[3][:240, :320].copy(), *sequence.frames[4:]]
+    source = write_bag(tmp_path / "in", frames)
+    summary = process_bag(source, TOPIC, tmp_path / "out", progress=False)
+    assert summary.pairs == 3
+    corrs = [msg for _, msg in read_output(tmp_path / "out")["/correspondences"]]
+    assert [c.current_sequence for c in corrs] == [1, 2, 5]
+    assert [c.reset_before for c in corrs] == [False, False, True]
+    assert_track_ids_consistent(corrs)
+    assert max(np.asarray(corrs[1].current_track_lengths)) == 3
+    assert not set(corrs[2].previous_track_ids) & set(corrs[1].current_track_ids)

@@ -16,7 +16,12 @@ from sensor_msgs.msg import Image
 from std_srvs.srv import Trigger
 
 from dac_ros.image_codec import numpy_to_imgmsg
-from dac_ros.testing import assert_markers_match, astronaut_sequence, png_claiming
+from dac_ros.testing import (
+    assert_markers_match,
+    assert_track_ids_consistent,
+    astronaut_sequence,
+    png_claiming,
+)
 
 RELIABLE = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
 
@@ -111,6 +116,7 @@ def check_messages(sequence, correspondences, maps, first_t=1):
         assert (state1 == OcclusionMaps.MATCHED).sum() == len(m)
         correct = sequence.correct(t - 1, p1[m[:, 0]], p2[m[:, 1]])
         rates.append(correct.mean())
+    assert_track_ids_consistent(correspondences)
     return rates
 
 

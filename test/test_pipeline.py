@@ -343,3 +343,44 @@ def match_two(frames, config):
     matcher = FrameMatcher(config)
     matcher.process(frames[0], 0)
     return matcher.process(frames[1], 33_000_000)
+
+
+def test_track_ids_are_inherited_on_every_match_unique_and_fresh_after_a_reset():
+    from dac_ros.pipeline import TRACK_ID_STRIDE
+
+    seq = astronaut_sequence(7, seed=6)
+    matcher = FrameMatcher()
+    results = []
+    for k, frame in enumerate(seq.frames):
+        if k == 4:
+            matcher.reset("test")
+        results.append(matcher.process(frame, ns(k / 30)))
+    assert results[0] is None and results[4] is None
+    pairs = [r for r in results if r is not None]
+    seen = set()
+    for k, r in enumerate(results):
+        if r is None:
+            continue
+        assert r.track_ids1.dtype == np.uint64 and len(r.track_ids2) == len(r.keypoints2)
+        i, j = r.matches[:, 0], r.matches[:, 1]
+        np.testing.assert_array_equal(r.track_ids2[j], r.track_ids1[i])
+        fresh = np.setdiff1d(np.arange(len(r.keypoints2)), j)
+        np.testing.assert_array_equal(r.track_ids2[fresh],
+                                      k * TRACK_ID_STRIDE + fresh.astype(np.uint64) + 1)
+        assert len(np.unique(r.track_ids2)) == len(r.track_ids2)
+        assert np.all(r.track_lengths2[fresh] == 1)
+        if k - 1 >= 0 and results[k - 1] is not None:
+            previous = results[k - 1]
+            np.testing.assert_array_equal(r.track_ids1, previous.track_ids2)
+            np.testing.assert_array_equal(r.track_lengths2[j], previous.track_lengths2[i] + 1)
+        else:  # the first frame after the start or a reset: every track starts there
+            np.testing.assert_array_equal(
+                r.track_ids1, (k - 1) * TRACK_ID_STRIDE + np.arange(1, len(r.keypoints1) + 1,
+                                                                   dtype=np.uint64))
+            assert np.all(r.track_lengths2[j] == 2)
+        started = set(r.track_ids2[fresh].tolist())
+        assert not started & seen  # never reused
+        seen |= started | set(r.track_ids1.tolist())
+    assert max(p.track_lengths2.max() for p in pairs[:3]) == 4  # frames 0-3, no reset
+    assert results[5].reset_before
+    assert not set(results[5].track_ids1.tolist()) & set(results[3].track_ids2.tolist())
