@@ -40,19 +40,21 @@ def detectors():
         config = susan.SusanConfig(**{"max_features": 500, **changes})
         return lambda g: config.detect(g).xy
 
-    fixed = {"auto_threshold": 0.0, "subpixel": False}
+    fixed = {"auto_threshold": 0.0, "subpixel": False, "nms": 7}  # the previous pipeline's
     return {
-        "SUSAN reference (t 20, no presmooth)": susan_variant(presmooth=0.0, **fixed),
+        "SUSAN reference (t 20, NMS 7x7, no presmooth)": susan_variant(presmooth=0.0, **fixed),
         "SUSAN t 20, presmooth 1 px (previous default)": susan_variant(presmooth=1.0, **fixed),
         "SUSAN quick, t 20, presmooth 1 px": susan_variant(mode="quick", presmooth=1.0, **fixed),
         "SUSAN t 20, presmooth 2 px": susan_variant(**fixed),
         "SUSAN t 10, presmooth 1 px": susan_variant(t=10.0, presmooth=1.0, **fixed),
         "SUSAN t 10, presmooth 2 px": susan_variant(t=10.0, **fixed),
         "SUSAN t 10, presmooth 3 px": susan_variant(t=10.0, presmooth=3.0, **fixed),
-        "SUSAN t 10, presmooth 2 px, NMS 5x5": susan_variant(t=10.0, nms=5, **fixed),
-        "SUSAN t 10, presmooth 2 px, sub-pixel": susan_variant(t=10.0, auto_threshold=0.0),
-        "SUSAN auto t (2.75 x contrast), presmooth 2 px": susan_variant(subpixel=False),
-        "SUSAN auto t, presmooth 2 px, sub-pixel (default)": susan_variant(),
+        "SUSAN t 10, presmooth 2 px, NMS 5x5": susan_variant(t=10.0, **{**fixed, "nms": 5}),
+        "SUSAN t 10, presmooth 2 px, sub-pixel": susan_variant(
+            t=10.0, **{**fixed, "subpixel": True}),
+        "SUSAN auto t (2.75 x contrast), presmooth 2 px": susan_variant(nms=7, subpixel=False),
+        "SUSAN auto t, presmooth 2 px, NMS 5x5": susan_variant(subpixel=False),
+        "SUSAN auto t, presmooth 2 px, NMS 5x5, sub-pixel (default)": susan_variant(),
         "SUSAN default, cells of 80 px": susan_variant(cell_size=80.0),
         "SUSAN default, min distance 7 px": susan_variant(min_distance=7.0),
         "goodFeaturesToTrack": lambda g: cv2.goodFeaturesToTrack(g, 500, 0.01, 7).reshape(-1, 2),

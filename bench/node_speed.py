@@ -4,7 +4,8 @@
 
 1. In process, one thread, 640x480 mono8 frames of the moving-camera sequence: Image message
    -> gray -> SUSAN + attributes + DAC -> Correspondences + OcclusionMaps, median per frame,
-   beside OpenCV ORB(500) + brute-force Hamming cross-check matching on the same frames.
+   beside OpenCV ORB (as many features as susan.max_features) + brute-force Hamming
+   cross-check matching on the same frames.
 2. dac_node in its own process: frames published at 30 Hz and at 60 Hz for a few seconds;
    latency = arrival of the Correspondences message - publication of its image (p50/p95),
    and frames dropped by the node's keep-latest policy (from its shutdown summary).
@@ -23,6 +24,9 @@ from pathlib import Path
 
 import cv2
 import numpy as np
+
+#: Features per frame of both pipelines: the node's default susan.max_features.
+FEATURES = 1000
 
 
 def sequence_frames(n=40):
@@ -50,7 +54,7 @@ def in_process(frames):
         if pair is not None:
             dac_ms.append(1000 * (time.perf_counter() - start))
             stages.append(pair.result.timings_ms)
-    orb = cv2.ORB_create(500)
+    orb = cv2.ORB_create(FEATURES)
     bf = cv2.BFMatcher(cv2.NORM_HAMMING, crossCheck=True)
     orb_ms = []
     previous_desc = None
@@ -154,14 +158,14 @@ def main(argv=None):
     args = parser.parse_args(argv)
     frames = sequence_frames()
     dac_ms, stages, orb_ms = in_process(frames)
-    print("## Per frame, in process, one thread (640x480 mono8, 500 features)\n")
+    print(f"## Per frame, in process, one thread (640x480 mono8, up to {FEATURES} features)\n")
     print("| pipeline | median ms | p95 ms |\n|---|---|---|")
     print(
         f"| dac_ros: Image -> SUSAN + attributes + DAC -> messages | {np.median(dac_ms):.1f} | "
         f"{np.percentile(dac_ms, 95):.1f} |"
     )
     print(
-        f"| OpenCV ORB(500) + BF Hamming cross-check | {np.median(orb_ms):.1f} | "
+        f"| OpenCV ORB({FEATURES}) + BF Hamming cross-check | {np.median(orb_ms):.1f} | "
         f"{np.percentile(orb_ms, 95):.1f} |"
     )
     print(f"\nratio dac_ros / ORB: {np.median(dac_ms) / np.median(orb_ms):.2f}")
