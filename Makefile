@@ -44,6 +44,7 @@ demo: $(VENV)/.installed
 bench: $(VENV)/.installed
 	$(PY) bench/table1.py
 	$(PY) bench/quality.py --out out/quality
+	$(PY) bench/tracks.py
 
 bench-speed: $(VENV)/.installed
 	$(PY) bench/detector.py

@@ -1,0 +1,163 @@
+"""Feature tracks over real frames under known motion: DAC's track ids against a chained KLT
+tracker, same frames, same process.
+
+    .venv/bin/python bench/tracks.py [--frames 40]
+
+Data: for each of three real pictures (scikit-image's astronaut, coffee, chelsea) a sequence
+from ``dac_ros.synthetic_sequence`` with exact ground truth: the camera pans about 2 px and
+rotates up to 0.2 deg per frame, a textured occluder crosses the view, sensor noise 2 grey
+levels.
+
+Methods:
+- DAC: ``FrameMatcher`` with the pipeline's defaults; a track is the chain of keypoints
+  sharing a track id (``PairResult.track_ids1/2``).
+- KLT (VINS-style): goodFeaturesToTrack(500, 0.01, 10) topped up every frame to 500 features
+  at least 10 px from the tracked ones, pyramidal LK (21x21, 3 levels) with a forward-backward
+  check (1 px); a track ends when LK or the check fails.
+
+Scores: a track is *correct for n frames* when its first n positions all lie within 3 px of
+the true trajectory of its first position (``SyntheticSequence.expected`` applied frame by
+frame; a position that becomes hidden or leaves the view ends the truth). Reported: tracks
+correct for >= 10 frames, link precision (the share of consecutive-frame links whose second
+position is within 3 px of where the first one moved), the track-length distribution and the
+median time per frame.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import cv2
+import numpy as np
+
+from dac_ros.pipeline import FrameMatcher
+from dac_ros.synthetic_sequence import make_sequence
+
+from common import gray_pictures
+
+PICTURES = ("astronaut", "coffee", "chelsea")
+LONG = 10
+LENGTH_BINS = ((1, 1), (2, 4), (5, 9), (10, 19), (20, 10**9))
+
+
+def sequences(n_frames: int):
+    sources = gray_pictures(PICTURES, size=(1024, 768))
+    return {name: make_sequence(source, n_frames, seed=k, step_px=2.0, rotation_deg=0.2,
+                                scale_step=0.001)
+            for k, (name, source) in enumerate(sources.items())}
+
+
+def dac_tracks(frames):
+    """({track id: [(frame, x, y), ...]}, per-frame ms) from the pipeline's track ids."""
+    matcher = FrameMatcher()
+    tracks: dict[int, list] = {}
+    times = []
+    for t, frame in enumerate(frames):
+        start = time.perf_counter()
+        result = matcher.process(frame, t * 33_333_333)
+        times.append(1000 * (time.perf_counter() - start))
+        if result is None:
+            continue
+        if t == 1 or result.reset_before:
+            for track, (x, y) in zip(result.track_ids1.tolist(), result.keypoints1):
+                tracks.setdefault(track, []).append((t - 1, float(x), float(y)))
+        for track, (x, y) in zip(result.track_ids2.tolist(), result.keypoints2):
+            tracks.setdefault(track, []).append((t, float(x), float(y)))
+    return tracks, times[1:]
+
+
+def klt_tracks(frames, count=500, min_distance=10):
+    """Chained KLT with forward-backward check and top-up (VINS-Mono's feature tracker)."""
+    lk = dict(winSize=(21, 21), maxLevel=3,
+              criteria=(cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 30, 0.01))
+    tracks: dict[int, list] = {}
+    alive = np.zeros((0, 2), np.float32)
+    ids: list[int] = []
+    next_id = 0
+    times = []
+    previous = None
+    for t, frame in enumerate(frames):
+        start = time.perf_counter()
+        if previous is not None and len(alive):
+            moved, ok, _ = cv2.calcOpticalFlowPyrLK(previous, frame, alive.reshape(-1, 1, 2),
+                                                    None, **lk)
+            back, ok_back, _ = cv2.calcOpticalFlowPyrLK(frame, previous, moved, None, **lk)
+            good = ((ok.ravel() == 1) & (ok_back.ravel() == 1)
+                    & (np.linalg.norm((back - alive.reshape(-1, 1, 2)).reshape(-1, 2), axis=1)
+                       < 1.0))
+            alive = moved.reshape(-1, 2)[good]
+            ids = [i for i, keep in zip(ids, good) if keep]
+        if len(alive) < count:
+            mask = np.full(frame.shape, 255, np.uint8)
+            for x, y in alive:
+                cv2.circle(mask, (int(round(x)), int(round(y))), min_distance, 0, -1)
+            new = cv2.goodFeaturesToTrack(frame, count - len(alive), 0.01, min_distance,
+                                          mask=mask)
+            if new is not None:
+                new = new.reshape(-1, 2)
+                alive = np.vstack([alive, new]).astype(np.float32)
+                ids += list(range(next_id, next_id + len(new)))
+                next_id += len(new)
+        times.append(1000 * (time.perf_counter() - start))
+        for track, (x, y) in zip(ids, alive):
+            tracks.setdefault(track, []).append((t, float(x), float(y)))
+        previous = frame
+    return tracks, times[1:]
+
+
+def score(sequence, tracks):
+    """Tracks correct for >= LONG frames, link precision, length histogram."""
+    long_correct, links, right_links, lengths = 0, 0, 0, []
+    for observations in tracks.values():
+        lengths.append(len(observations))
+        points = np.array([(x, y) for _, x, y in observations])
+        frames = [t for t, _, _ in observations]
+        for k in range(len(observations) - 1):
+            links += 1
+            right_links += bool(sequence.correct(frames[k], points[k:k + 1],
+                                                 points[k + 1:k + 2])[0])
+        truth, correct_for = points[0:1].copy(), 1
+        for k in range(1, len(observations)):
+            truth, visible = sequence.expected(frames[k - 1], truth)
+            if not visible[0] or np.linalg.norm(truth[0] - points[k]) > 3.0:
+                break
+            correct_for += 1
+        long_correct += correct_for >= LONG
+    histogram = [sum(low <= n <= high for n in lengths) for low, high in LENGTH_BINS]
+    return long_correct, right_links / max(links, 1), histogram, len(tracks)
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser()
+    parser.add_argument("--frames", type=int, default=40)
+    args = parser.parse_args(argv)
+    cv2.setNumThreads(1)
+    FrameMatcher().process(np.zeros((480, 640), np.uint8))  # JIT compilation outside timing
+    bins = " | ".join(f"{low}-{high}" if high < 10**9 else f">= {low}"
+                      for low, high in LENGTH_BINS)
+    print(f"## Tracks over {args.frames} frames, 640x480 (tracks correct for >= {LONG} "
+          f"frames within 3 px, link precision at 3 px, track lengths in frames)\n")
+    print(f"| scene | method | correct for >= {LONG} | link precision | tracks | {bins} | "
+          f"ms per frame |")
+    print("|---|---|---|---|---|" + "---|" * len(LENGTH_BINS) + "---|")
+    totals = {}
+    for name, sequence in sequences(args.frames).items():
+        for method, run in (("DAC", dac_tracks), ("KLT chained", klt_tracks)):
+            tracks, times = run(sequence.frames)
+            long_correct, precision, histogram, count = score(sequence, tracks)
+            total = totals.setdefault(method, [0, [], []])
+            total[0] += long_correct
+            total[1].append(precision)
+            total[2] += times
+            print(f"| {name} | {method} | {long_correct} | {precision:.3f} | {count} | "
+                  + " | ".join(map(str, histogram)) + f" | {np.median(times):.1f} |", flush=True)
+    print("\n| method | correct for >= 10, all scenes | mean link precision | ms per frame |")
+    print("|---|---|---|---|")
+    for method, (long_correct, precisions, times) in totals.items():
+        print(f"| {method} | {long_correct} | {np.mean(precisions):.3f} | "
+              f"{np.median(times):.1f} |")
+
+
+if __name__ == "__main__":
+    main()
