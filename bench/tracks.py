@@ -9,8 +9,9 @@ rotates up to 0.2 deg per frame, a textured occluder crosses the view, sensor no
 levels.
 
 Methods:
-- DAC: ``FrameMatcher`` with the pipeline's defaults; a track is the chain of keypoints
-  sharing a track id (``PairResult.track_ids1/2``).
+- DAC: ``FrameMatcher`` with the pipeline's defaults, and with the tracking settings
+  (:data:`TRACKING`: ``pipeline.rescue_threshold`` 0.8, ``dac.delta_final`` 0.22); a track is
+  the chain of keypoints sharing a track id (``PairResult.track_ids1/2``).
 - KLT (VINS-style): goodFeaturesToTrack(500, 0.01, 10) topped up every frame to 500 features
   at least 10 px from the tracked ones, pyramidal LK (21x21, 3 levels) with a forward-backward
   check (1 px); a track ends when LK or the check fails.
@@ -31,6 +32,7 @@ import time
 import cv2
 import numpy as np
 
+from dac_ros.config import pipeline_config
 from dac_ros.pipeline import FrameMatcher
 from dac_ros.synthetic_sequence import make_sequence
 
@@ -48,9 +50,13 @@ def sequences(n_frames: int):
             for k, (name, source) in enumerate(sources.items())}
 
 
-def dac_tracks(frames):
+#: The tracking settings the README suggests (rescue on, a tighter acceptance floor).
+TRACKING = {"pipeline.rescue_threshold": 0.8, "dac.delta_final": 0.22}
+
+
+def dac_tracks(frames, settings=None):
     """({track id: [(frame, x, y), ...]}, per-frame ms) from the pipeline's track ids."""
-    matcher = FrameMatcher()
+    matcher = FrameMatcher(pipeline_config(settings))
     tracks: dict[int, list] = {}
     times = []
     for t, frame in enumerate(frames):
@@ -143,7 +149,10 @@ def main(argv=None):
     print("|---|---|---|---|---|" + "---|" * len(LENGTH_BINS) + "---|")
     totals = {}
     for name, sequence in sequences(args.frames).items():
-        for method, run in (("DAC", dac_tracks), ("KLT chained", klt_tracks)):
+        for method, run in (("DAC (defaults)", dac_tracks),
+                            ("DAC, rescue 0.8, delta floor 0.22",
+                             lambda frames: dac_tracks(frames, TRACKING)),
+                            ("KLT chained", klt_tracks)):
             tracks, times = run(sequence.frames)
             long_correct, precision, histogram, count = score(sequence, tracks)
             total = totals.setdefault(method, [0, [], []])

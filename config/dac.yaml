@@ -80,6 +80,8 @@
     pipeline:
       # Reset the matcher when consecutive stamps are further apart than this, s (0 = auto: 10 median frame intervals, at least 1 s)
       max_time_gap: 0.0
+      # Keep tracks alive: where a track seen in the last two frames is expected (its last displacement ahead), also look for SUSAN corners at this fraction of the frame's t (0 = off)
+      rescue_threshold: 0.0
     image:
       # Significant bits of 16-bit images, 8 to 16 (0 = from each frame's maximum)
       bit_depth: 0

@@ -18,7 +18,9 @@ bag are not consecutive anyway.) Sequence numbers are record indices, the same i
 chunking, and so are the ids of tracks that start inside a chunk
 (:data:`~dac_ros.pipeline.TRACK_ID_STRIDE`); tracks alive at record s - 1 started there in the
 chunk's matcher, so this process gives them the ids and lengths the previous chunk ended
-with (:func:`_continue_tracks`). Units run on the executor; this process writes their
+with (:func:`_continue_tracks`). With ``pipeline.rescue_threshold`` a frame's features depend
+on every frame before it (the tracks seen there), so bags are then not cut: each bag is one
+unit. Units run on the executor; this process writes their
 records, in order, into the output bags: the outputs equal a one-process run's record for
 record, except ``processing_time_ms``, which is measured.
 
@@ -54,6 +56,7 @@ from .bag_tools import (
     pair_records,
     typestore_with_dac_messages,
 )
+from .config import pipeline_config
 from .pipeline import INTERVAL_WINDOW, TRACK_ID_STRIDE
 
 __all__ = ["CHUNK_FRAMES", "WARM_UP_FRAMES", "BagOutcome", "find_bags", "process_bags"]
@@ -137,7 +140,6 @@ def _output_names(bags: list[Path], out_dir: Path) -> list[Path]:
 
 def _run_unit(unit: _Unit) -> _UnitResult:
     """Match one unit's records (in a worker process, or here)."""
-    from .config import pipeline_config
     from .ros_messages import MessageMatcher, typestore_types
 
     store = typestore_with_dac_messages()
@@ -266,8 +268,6 @@ def process_bags(inputs, out_dir, settings: dict | None = None, *, topic: str,
     BagError
         Invalid settings or storage, an input that is not a bag; nothing is written then.
     """
-    from .config import pipeline_config
-
     if storage not in ("sqlite3", "mcap"):
         raise BagError(f"storage must be sqlite3 or mcap, got {storage!r}")
     if chunk_frames < 1:
@@ -325,6 +325,8 @@ def _plan(bag: Path, out: Path, outcome: BagOutcome, topic, settings, extras, fo
     except BagError as error:
         outcome.status, outcome.error = "failed", str(error)
         return []
+    if pipeline_config(settings).rescue_threshold > 0:
+        chunk_frames = 0  # a frame's features then depend on every frame before it
     step = chunk_frames or max(count, 1)
     return [_Unit(str(bag), topic, settings, extras, max(0, start - WARM_UP_FRAMES), start,
                   min(start + step, count)) for start in range(0, max(count, 1), step)]

@@ -158,6 +158,11 @@ SETTINGS: tuple[Setting, ...] = (
             "Reset the matcher when consecutive stamps are further apart than this, s (0 = auto: "
             "10 median frame intervals, at least 1 s)",
             0.0, 1e9),
+    Setting("pipeline.rescue_threshold", 0.0,
+            "Keep tracks alive: where a track seen in the last two frames is expected (its last "
+            "displacement ahead), also look for SUSAN corners at this fraction of the frame's t "
+            "(0 = off)",
+            0.0, 1.0),
     Setting("image.bit_depth", 0,
             "Significant bits of 16-bit images, 8 to 16 (0 = from each frame's maximum)",
             0, 16),
@@ -182,6 +187,7 @@ class PipelineConfig:
     dac: DacConfig = field(default_factory=DacConfig)
     decode: DecodeConfig = field(default_factory=DecodeConfig)
     max_time_gap: float = 0.0
+    rescue_threshold: float = 0.0
     refine_model: str = "none"
     refine_threshold: float = 3.0
 
@@ -261,6 +267,7 @@ def pipeline_config(values: Mapping[str, Any] | None = None) -> PipelineConfig:
                           decode=DecodeConfig(bit_depth=v["image.bit_depth"] or None,
                                               max_pixels=v["image.max_pixels"]),
                           max_time_gap=v["pipeline.max_time_gap"],
+                          rescue_threshold=v["pipeline.rescue_threshold"],
                           refine_model=v["refine.model"], refine_threshold=v["refine.threshold"])
 
 

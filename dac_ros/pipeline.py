@@ -35,6 +35,8 @@ THRESHOLD_WINDOW = 5
 #: ``s * TRACK_ID_STRIDE + j + 1`` (0 is never an id), so ids are unique for as long as
 #: sequence numbers are, and a run cut into pieces gives the same ids (see dac_ros.batch).
 TRACK_ID_STRIDE = 1 << 24
+#: Half side of the window searched around a track's predicted position, px.
+RESCUE_RADIUS = 4
 
 
 def new_track_ids(sequence: int, count: int) -> np.ndarray:
@@ -55,6 +57,7 @@ class _Frame:
     source: str | None = None
     track_ids: np.ndarray | None = None  # (N,) uint64
     track_lengths: np.ndarray | None = None  # (N,) uint32, frames seen, >= 1
+    motion: np.ndarray | None = None  # (N, 2) px, displacement from the previous frame
 
 
 def _empty_ids() -> np.ndarray:
@@ -170,6 +173,29 @@ class FrameMatcher:
             return None
         return max(AUTO_GAP_PERIODS * float(np.median(self._intervals)), AUTO_GAP_MIN)
 
+    def _rescue(self, gray: np.ndarray, features: susan.SusanFeatures) -> susan.SusanFeatures:
+        """With ``config.rescue_threshold`` r > 0: ``features`` plus the strongest corner at
+        threshold r * t within :data:`RESCUE_RADIUS` px of where each track seen in the last
+        two frames is expected (its position plus its last displacement), unless a feature
+        is already within 2 px there. These weaker corners come last."""
+        previous = self._previous
+        factor = self.config.rescue_threshold
+        if (factor <= 0 or previous is None or previous.motion is None
+                or previous.gray_shape != gray.shape):
+            return features
+        tracked = previous.track_lengths >= 2
+        if not tracked.any():
+            return features
+        config = self.config.susan
+        if config.mode == "edges":
+            return features
+        expected = previous.features.xy[tracked] + previous.motion[tracked]
+        extra = susan.detect_near(gray, expected, radius=RESCUE_RADIUS,
+                                  t=factor * features.threshold, g=config.g, mode=config.mode,
+                                  presmooth=config.presmooth, subpixel=config.subpixel,
+                                  avoid=features.xy)
+        return susan.concatenate(features, extra) if len(extra) else features
+
     def _reset_reason(self, gray_shape, stamp_ns, source) -> str | None:
         previous = self._previous
         if previous is None:
@@ -243,6 +269,7 @@ class FrameMatcher:
             threshold = float(np.median(self._thresholds))
         if describe:
             features = self.config.susan.detect(gray, t=threshold)
+            features = self._rescue(gray, features)
         detected = time.perf_counter()
         if describe:
             attributes = compute_attributes(gray, features, self.config.attributes)
@@ -273,7 +300,10 @@ class FrameMatcher:
         i, j = result.matches[:, 0], result.matches[:, 1]
         track_ids[j] = previous.track_ids[i]
         track_lengths[j] = previous.track_lengths[i] + 1
-        current = replace(current, track_ids=track_ids, track_lengths=track_lengths)
+        motion = np.zeros((len(features), 2))
+        motion[j] = features.xy[j] - previous.features.xy[i]
+        current = replace(current, track_ids=track_ids, track_lengths=track_lengths,
+                          motion=motion)
         self._previous = current
         done = time.perf_counter()
         reset_before, self._reset_pending = self._reset_pending, False

@@ -33,6 +33,7 @@ __all__ = [
     "corner_peaks",
     "corner_response",
     "detect",
+    "detect_near",
     "edge_points",
     "edge_response",
     "image_contrast",
@@ -839,3 +840,76 @@ def detect(gray: np.ndarray, *, t: float = 20, g: float | None = None, mode: str
         centroid_offset=centroid.astype(np.float32),
         threshold=float(t),
     )
+
+
+def detect_near(gray: np.ndarray, centres: np.ndarray, *, radius: int = 4, t: float = 20,
+                g: float | None = None, mode: str = "full", presmooth: float = 0.0,
+                subpixel: bool = False, avoid: np.ndarray | None = None,
+                avoid_distance: float = 2.0) -> SusanFeatures:
+    """The strongest SUSAN corner in the (2 radius + 1)^2 window around each centre.
+
+    For keeping tracks alive: with a lower ``t`` than :func:`detect`'s, this finds the weaker
+    corners where tracked features are expected, at the cost of the windows only. The
+    response is the reference's (same ``g``, ``mode``, borders); a window's pick is its
+    largest positive response (ties: the first in raster order), picks closer than
+    ``avoid_distance`` px to a point of ``avoid`` (the frame's features) or to a stronger
+    pick are dropped. Returns the picks strongest first, with their USAN attributes and
+    ``threshold`` = t; ``presmooth`` and ``subpixel`` as in :func:`detect`.
+    """
+    gray = _smoothed(_check_gray(gray), presmooth)
+    if mode not in ("full", "quick"):
+        raise ValueError(f"detect_near finds corners: mode must be 'full' or 'quick', got "
+                         f"{mode!r}")
+    centres = np.asarray(centres, np.float64).reshape(-1, 2)
+    h, w = gray.shape
+    border = 5 if mode == "full" else 7
+    if len(centres) == 0 or h <= 2 * border or w <= 2 * border:
+        return SusanFeatures.empty(t)
+    g = CORNER_G if g is None else g
+    span = np.arange(-radius, radius + 1)
+    cols = np.rint(centres[:, 0]).astype(np.int64)[:, None, None] + span[None, None, :]
+    rows = np.rint(centres[:, 1]).astype(np.int64)[:, None, None] + span[None, :, None]
+    cols, rows = np.broadcast_arrays(cols, rows)
+    inside = (cols >= border) & (cols < w - border) & (rows >= border) & (rows < h - border)
+    flat_index = np.where(inside, rows * w + cols, -1).reshape(len(centres), -1)
+    candidates = np.unique(flat_index[flat_index >= 0])
+    lut = brightness_lut(t)
+    response = np.zeros((h, w), np.int32)
+    if candidates.size:
+        response.ravel()[candidates] = _corner_kernel(
+            gray.ravel(), lut, int(g), candidates, _offsets_for(w, _RING), _RING[:, 0].copy(),
+            _RING[:, 1].copy(), w, mode == "full")
+    values = np.where(flat_index >= 0, response.ravel()[np.maximum(flat_index, 0)], 0)
+    best = values.argmax(axis=1)
+    picked = flat_index[np.arange(len(centres)), best][values.max(axis=1) > 0]
+    if picked.size == 0:
+        return SusanFeatures.empty(t)
+    picked = np.unique(picked)
+    points = np.stack([picked % w, picked // w], axis=1)
+    strength = response.ravel()[picked]
+    order = _select(points, strength, None, avoid_distance)
+    points = points[order]
+    if avoid is not None and len(avoid):
+        near = np.linalg.norm(points[:, None, :] - np.asarray(avoid, np.float64)[None], axis=2)
+        points = points[near.min(axis=1) >= avoid_distance]
+    if len(points) == 0:
+        return SusanFeatures.empty(t)
+    rows, cols = points[:, 1], points[:, 0]
+    c = _mask_similarities(gray, rows, cols, lut)
+    n = 100 + c.sum(axis=1)
+    centroid = np.stack([c @ _RING[:, 0], c @ _RING[:, 1]], axis=1) / n[:, None]
+    xy = points.astype(np.float64)
+    if subpixel:
+        xy += _subpixel_offsets(response, points)
+    return SusanFeatures(xy=xy.astype(np.float32), response=response[rows, cols].astype(
+        np.float32), usan_area=(n / 100.0).astype(np.float32),
+        centroid_offset=centroid.astype(np.float32), threshold=float(t))
+
+
+def concatenate(first: SusanFeatures, second: SusanFeatures) -> SusanFeatures:
+    """``first``'s features followed by ``second``'s (``first``'s threshold)."""
+    return SusanFeatures(np.concatenate([first.xy, second.xy]),
+                         np.concatenate([first.response, second.response]),
+                         np.concatenate([first.usan_area, second.usan_area]),
+                         np.concatenate([first.centroid_offset, second.centroid_offset]),
+                         first.threshold)

@@ -183,3 +183,21 @@ def test_a_dask_cluster_executor_gives_the_same_outputs(bag_folder, tmp_path):
                      executor=client.get_executor(), progress=None)
     process_bags([bag_folder / "a"], tmp_path / "one", topic=TOPIC, jobs=1, progress=None)
     assert_same_outputs(tmp_path / "dask", tmp_path / "one", ["a"])
+
+
+def test_with_rescue_a_bag_is_not_cut_and_equals_the_one_process_run(bag_folder, tmp_path):
+    """pipeline.rescue_threshold makes a frame's features depend on all frames before it, so
+    the long bag is one unit even with two processes, and the outputs still equal a
+    one-process run's."""
+    from dac_ros.batch import BagOutcome, _plan
+
+    settings = {"pipeline.rescue_threshold": 0.8}
+    long = bag_folder / "sub" / "long"
+    units = _plan(long, tmp_path / "x" / "long", BagOutcome(str(long), ""), TOPIC, settings,
+                  {}, False, CHUNK)
+    assert [(u.warm_up, u.start, u.stop) for u in units] == [(0, 0, LONG)]
+    one = process_bags([long], tmp_path / "one", settings, topic=TOPIC, jobs=1, progress=None)
+    two = process_bags([long], tmp_path / "two", settings, topic=TOPIC, jobs=2,
+                       chunk_frames=CHUNK, progress=None)
+    assert [o.status for o in one] == [o.status for o in two] == ["complete"]
+    assert_same_outputs(tmp_path / "one", tmp_path / "two", ["long"])

@@ -384,3 +384,32 @@ def test_track_ids_are_inherited_on_every_match_unique_and_fresh_after_a_reset()
     assert max(p.track_lengths2.max() for p in pairs[:3]) == 4  # frames 0-3, no reset
     assert results[5].reset_before
     assert not set(results[5].track_ids1.tolist()) & set(results[3].track_ids2.tolist())
+
+
+def test_rescue_keeps_more_tracks_alive_with_correct_links():
+    """With pipeline.rescue_threshold, corners at a lower threshold where tracks are expected
+    join the frame's features (after the regular ones): more tracks continue from frame to
+    frame, at the same link precision, and the track-id contract holds."""
+    seq = astronaut_sequence(6, seed=8)
+    continued, precision = {}, {}
+    for factor in (0.0, 0.8):
+        matcher = FrameMatcher(pipeline_config({"pipeline.rescue_threshold": factor}))
+        links = right = established = kept = 0
+        previous = None
+        for t, frame in enumerate(seq.frames):
+            r = matcher.process(frame, ns(t / 30))
+            if r is None:
+                continue
+            ok = seq.correct(t - 1, r.keypoints1[r.matches[:, 0]], r.keypoints2[r.matches[:, 1]])
+            links += len(ok)
+            right += int(ok.sum())
+            if previous is not None:  # tracks seen in frames t-2 and t-1: do they go on?
+                tracked = np.flatnonzero(previous.track_lengths2 >= 2)
+                established += len(tracked)
+                kept += int(np.isin(tracked, r.matches[:, 0]).sum())
+                np.testing.assert_array_equal(r.track_ids1, previous.track_ids2)
+            previous = r
+        continued[factor], precision[factor] = kept / established, right / links
+    # Measured: 0.806 -> 0.832 of the tracks continue per frame; precision 0.973 -> 0.975.
+    assert continued[0.8] >= continued[0.0] + 0.02, continued
+    assert precision[0.8] >= precision[0.0] - 0.01, precision

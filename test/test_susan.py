@@ -356,3 +356,30 @@ def test_new_parameters_are_checked():
         susan.detect(img, auto_threshold=-1)
     with pytest.raises(ValueError, match="cell_size"):
         susan.detect(img, cell_size=-5)
+
+
+def test_detect_near_picks_each_windows_strongest_corner_of_the_full_response():
+    """Windowed responses equal the full map's; each pick is its window's maximum; picks near
+    avoided points are dropped."""
+    gray = _camera()
+    smooth = susan._smoothed(gray, 2.0)
+    response = susan.corner_response(smooth, 8.0)
+    rng = np.random.default_rng(5)
+    corners = susan.detect(gray, t=12.0, presmooth=2.0, max_features=80).xy
+    centres = np.clip(corners + rng.uniform(-2, 2, corners.shape), 10, 310)
+    found = susan.detect_near(gray, centres, radius=4, t=8.0, presmooth=2.0)
+    expected = set()
+    for x, y in np.rint(centres).astype(int):
+        window = response[y - 4:y + 5, x - 4:x + 5]
+        if window.max() > 0:
+            dy, dx = np.unravel_index(window.argmax(), window.shape)
+            expected.add((x - 4 + dx, y - 4 + dy))
+    picked = {tuple(p) for p in found.xy.astype(int).tolist()}
+    assert picked <= expected and len(picked) >= 0.8 * len(expected) > 10
+    assert np.all(np.diff(found.response) <= 0) and found.threshold == 8.0
+    np.testing.assert_array_equal(found.response,
+                                  response[found.xy[:, 1].astype(int), found.xy[:, 0].astype(int)])
+    avoided = susan.detect_near(gray, centres, radius=4, t=8.0, presmooth=2.0,
+                                avoid=found.xy[:5])
+    assert len(avoided) == len(found) - 5
+    assert len(susan.detect_near(gray, np.zeros((0, 2)), t=8.0)) == 0
