@@ -22,7 +22,8 @@ with (:func:`_continue_tracks`). With ``pipeline.rescue_threshold`` a frame's fe
 on every frame before it (the tracks seen there), so bags are then not cut: each bag is one
 unit. Units run on the executor; this process writes their
 records, in order, into the output bags: the outputs equal a one-process run's record for
-record, except ``processing_time_ms``, which is measured.
+record, except ``processing_time_ms``, which is measured, and the track trails of
+``--debug-image`` overlays, which start afresh in each chunk.
 
 **Resuming.** A bag whose output exists complete is skipped (``status: skipped``); a
 ``.partial`` left by an interrupted run is redone; ``force`` redoes everything. A bag that

@@ -44,7 +44,6 @@ from dac_ros.msg import Correspondences, OcclusionMaps
 
 from .camera import CameraModel
 from .config import PIPELINE_SETTINGS, SETTINGS, SETTINGS_BY_NAME, pipeline_config
-from .overlay import draw_pair
 from .pipeline import warm_up
 from .ros_messages import MessageMatcher
 
@@ -468,7 +467,7 @@ class DacNode(Node):
         packed = self.debug_compressed_pub.get_subscription_count() > 0
         if not (raw or packed):
             return
-        canvas = draw_pair(pair.gray, pair.result)
+        canvas = self.frames.overlay_canvas(pair)
         if raw:
             self.debug_pub.publish(self.frames.overlay(pair, canvas))
         if packed:

@@ -21,8 +21,8 @@ def draw_matches(gray: np.ndarray, keypoints1: np.ndarray, keypoints2: np.ndarra
 
     Parameters
     ----------
-    gray : (H, W) uint8
-        The current frame (not modified).
+    gray : (H, W) uint8, or (H, W, 3) uint8 BGR
+        The current frame, or a canvas already drawn on (not modified).
     keypoints1, keypoints2 : (N1, 2), (N2, 2) float
         Positions in the previous and current frame, px (x = column, y = row).
     matches : (M, 2) int
@@ -42,7 +42,8 @@ def draw_matches(gray: np.ndarray, keypoints1: np.ndarray, keypoints2: np.ndarra
     (H, W, 3) uint8
         BGR copy with the matches as arrows towards the current position.
     """
-    canvas = cv2.cvtColor(np.ascontiguousarray(gray), cv2.COLOR_GRAY2BGR)
+    canvas = (gray.copy() if gray.ndim == 3
+              else cv2.cvtColor(np.ascontiguousarray(gray), cv2.COLOR_GRAY2BGR))
     for m, (i, j) in enumerate(matches):
         q = np.asarray(keypoints2[j], np.float64)
         p = q - motion_scale * (q - np.asarray(keypoints1[i], np.float64))
@@ -87,9 +88,54 @@ def pair_caption(matches: int, occluded1: int, occluded2: int, epochs: int, stop
 OVERLAY_MOTION_SCALE = 3.0
 
 
-def draw_pair(gray: np.ndarray, result) -> np.ndarray:
+class TrackTrails:
+    """The last ``length`` positions of every live track, from consecutive pair results.
+
+    :meth:`update` with each :class:`~dac_ros.pipeline.PairResult` in order (a result with
+    ``reset_before``, or one whose previous frame is not the last current frame, starts
+    over); :meth:`draw` puts each trail on a canvas as a polyline, one colour per track id.
+    """
+
+    def __init__(self, length: int = 8):
+        self.length = length
+        self.ids = np.zeros(0, np.uint64)  # sorted
+        self.points = np.zeros((0, length, 2))  # oldest first, NaN before a track's start
+        self._last_sequence = None
+
+    def update(self, result) -> None:
+        if result.reset_before or self._last_sequence != result.sequence1:
+            self.ids = np.asarray(result.track_ids1, np.uint64)
+            order = np.argsort(self.ids)
+            self.ids = self.ids[order]
+            self.points = np.full((len(self.ids), self.length, 2), np.nan)
+            self.points[:, -1] = np.asarray(result.keypoints1, np.float64)[order]
+        ids = np.asarray(result.track_ids2, np.uint64)
+        points = np.full((len(ids), self.length, 2), np.nan)
+        where = np.searchsorted(self.ids, ids)
+        known = where < len(self.ids)
+        known[known] = self.ids[where[known]] == ids[known]
+        points[known, :-1] = self.points[where[known], 1:]
+        points[:, -1] = np.asarray(result.keypoints2, np.float64)
+        order = np.argsort(ids)
+        self.ids, self.points = ids[order], points[order]
+        self._last_sequence = result.sequence2
+
+    def draw(self, canvas: np.ndarray) -> None:
+        """Each trail of two positions or more, coloured by its id (golden-ratio hues)."""
+        for track, trail in zip(self.ids.tolist(), self.points):
+            trail = trail[~np.isnan(trail[:, 0])]
+            if len(trail) < 2:
+                continue
+            hue = int((track * 0.6180339887) % 1.0 * 180)
+            colour = cv2.cvtColor(np.uint8([[[hue, 255, 255]]]), cv2.COLOR_HSV2BGR)[0, 0]
+            cv2.polylines(canvas, [np.rint(trail).astype(np.int32).reshape(-1, 1, 2)], False,
+                          tuple(int(c) for c in colour), 1, cv2.LINE_AA)
+
+
+def draw_pair(gray: np.ndarray, result, trails: TrackTrails | None = None) -> np.ndarray:
     """The debug overlay of a :class:`~dac_ros.pipeline.PairResult` on its current frame:
-    arrows x :data:`OVERLAY_MOTION_SCALE`, and a legend with the counts.
+    arrows x :data:`OVERLAY_MOTION_SCALE`, and a legend with the counts; with ``trails``
+    (updated with this result), each track's recent positions under the arrows.
 
     Returns
     -------
@@ -100,5 +146,10 @@ def draw_pair(gray: np.ndarray, result) -> np.ndarray:
     caption = pair_caption(len(dac.matches), int(dac.occluded1.sum()), int(dac.occluded2.sum()),
                            dac.epochs, dac.stop_reason, result.timings_ms.get("total", 0.0),
                            OVERLAY_MOTION_SCALE)
+    if trails is not None:
+        caption.append(f"lines: the last {trails.length} positions of each track, "
+                       "a colour per id")
+        gray = cv2.cvtColor(np.ascontiguousarray(gray), cv2.COLOR_GRAY2BGR)
+        trails.draw(gray)
     return draw_matches(gray, result.keypoints1, result.keypoints2, dac.matches, dac.occluded1,
                         dac.occluded2, motion_scale=OVERLAY_MOTION_SCALE, caption=caption)

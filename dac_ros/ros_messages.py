@@ -20,7 +20,7 @@ import numpy as np
 from .camera import CameraModel
 from .config import PipelineConfig
 from .image_codec import message_to_gray
-from .overlay import draw_pair
+from .overlay import TrackTrails, draw_pair
 from .pipeline import FrameMatcher, PairResult
 
 __all__ = ["MARKER_STYLES", "MessageMatcher", "MessagePair", "MessageTypes", "image_markers",
@@ -243,6 +243,7 @@ class MessageMatcher:
     def __init__(self, config: PipelineConfig, types: MessageTypes | None = None):
         self.matcher = FrameMatcher(config)
         self.types = types or rclpy_types()
+        self.trails = TrackTrails()
 
     @property
     def config(self) -> PipelineConfig:
@@ -272,10 +273,16 @@ class MessageMatcher:
         correspondences, maps = pair_to_messages(result, header, self.types, camera)
         return MessagePair(result, gray, correspondences, maps)
 
+    def overlay_canvas(self, pair: MessagePair) -> np.ndarray:
+        """The debug overlay of ``pair`` with its tracks' trails (:func:`draw_pair`); call it
+        for consecutive pairs, since the trails follow the pairs it has seen."""
+        self.trails.update(pair.result)
+        return draw_pair(pair.gray, pair.result, self.trails)
+
     def overlay(self, pair: MessagePair, canvas: np.ndarray | None = None):
         """The debug overlay message of ``pair`` (of ``canvas`` if already drawn)."""
         if canvas is None:
-            canvas = draw_pair(pair.gray, pair.result)
+            canvas = self.overlay_canvas(pair)
         return overlay_message(canvas, pair.correspondences.header, self.types)
 
     def markers(self, pair: MessagePair) -> list:

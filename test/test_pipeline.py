@@ -413,3 +413,37 @@ def test_rescue_keeps_more_tracks_alive_with_correct_links():
     # Measured: 0.806 -> 0.832 of the tracks continue per frame; precision 0.973 -> 0.975.
     assert continued[0.8] >= continued[0.0] + 0.02, continued
     assert precision[0.8] >= precision[0.0] - 0.01, precision
+
+
+def test_track_trails_follow_the_ids_and_restart_after_a_reset():
+    from dac_ros.overlay import TrackTrails, draw_pair
+
+    seq = astronaut_sequence(6, seed=6)
+    matcher, trails = FrameMatcher(), TrackTrails(length=4)
+    history: dict[int, list] = {}
+    for t, frame in enumerate(seq.frames[:5]):
+        result = matcher.process(frame, ns(t / 30))
+        if result is None:
+            continue
+        if t == 1:
+            for track, point in zip(result.track_ids1.tolist(), result.keypoints1):
+                history[track] = [tuple(point)]
+        history = {track: history.get(track, [])[-3:] + [tuple(point)]
+                   for track, point in zip(result.track_ids2.tolist(), result.keypoints2)}
+        trails.update(result)
+    assert sorted(history) == trails.ids.tolist()
+    for track, trail in zip(trails.ids.tolist(), trails.points):
+        drawn = trail[~np.isnan(trail[:, 0])]
+        np.testing.assert_allclose(drawn, np.array(history[track]), atol=1e-4)
+    assert max(len(h) for h in history.values()) == 4  # tracks seen in all of frames 1-4
+    assert draw_pair(seq.frames[4], result, trails).shape == (480, 640, 3)
+    blank = np.zeros((480, 640, 3), np.uint8)
+    trails.draw(blank)
+    for trail in trails.points[(~np.isnan(trails.points[:, :, 0])).sum(axis=1) == 4]:
+        x, y = np.rint(trail[0]).astype(int)
+        assert blank[y, x].any()  # each full trail is drawn from its oldest position
+    matcher.reset("test")
+    matcher.process(seq.frames[0], ns(10.0))
+    after = matcher.process(seq.frames[1], ns(10.0 + 1 / 30))
+    trails.update(after)
+    assert np.all(np.isnan(trails.points[:, :-2]))  # at most two positions after the reset
