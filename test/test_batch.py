@@ -126,7 +126,10 @@ def test_an_interrupted_run_resumes_where_it_stopped(bag_folder, tmp_path, signa
     out = tmp_path / "out"
     command = [f"{BIN}/dac_bag", str(inputs), "--topic", TOPIC, "--out-dir", str(out),
                "--jobs", "1"]
-    run = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    # As from a terminal: a test run started in the background (nohup, `&` in a script)
+    # inherits SIGINT ignored, which Python and dac_bag rightly keep.
+    run = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                           preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     try:
         while not (out / "1_a").exists():  # the first bag is complete
             assert run.poll() is None, run.communicate()
