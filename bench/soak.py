@@ -7,8 +7,8 @@ moving-camera sequence at ``--rate`` Hz and receives the Correspondences. Printe
 (arrival of a result - publication of its image) p50/p95 in each fifth of the run, frames
 lost in transport and dropped by the node's keep-latest slot (from its shutdown summary),
 results missing, and the node's resident memory (VmRSS) after warm-up and at the end. The
-OpenCV peer, ORB(500) + brute-force Hamming cross-check, runs on the same frames in this
-process for the per-frame reference.
+OpenCV peer, ORB (node_speed.FEATURES features) + brute-force Hamming cross-check, runs on the
+same frames in this process for the per-frame reference.
 """
 
 from __future__ import annotations
@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from node_speed import in_process, sequence_frames, start_node_and_publisher  # noqa: E402
+from node_speed import FEATURES, in_process, sequence_frames, start_node_and_publisher  # noqa: E402
 
 
 def rss_mb(pid: int) -> float:
@@ -110,7 +110,7 @@ def main(argv=None):
     print(
         f"- per frame in this process (same frames, one thread): dac_ros {np.median(dac_ms):.1f} "
         "ms,"
-        f" OpenCV ORB(500) + cross-check {np.median(orb_ms):.1f} ms, ratio "
+        f" OpenCV ORB({FEATURES}) + cross-check {np.median(orb_ms):.1f} ms, ratio "
         f"{np.median(dac_ms) / np.median(orb_ms):.2f}"
     )
     if "Traceback" in output:
