@@ -260,39 +260,43 @@ _MASK_KERNEL[MASK_OFFSETS[:, 1] + 3, MASK_OFFSETS[:, 0] + 3] = 1
 
 
 @njit(cache=True, boundscheck=False)
-def _corner_kernel(flat, lut, g, candidates, offsets, dx, dy, width, full):  # pragma: no cover
+def _corner_kernel(flat, lut, g, candidates, offsets, width, full):  # pragma: no cover
     """Reference susan_corners / susan_corners_quick on the candidate pixels; returns R per pixel.
 
-    n sums c over the 36 ring pixels (plus 100 for the nucleus), stopping once n >= g as the
-    reference does. Full mode: centroid x = sum c dx, y = sum c dy must satisfy
-    x^2 + y^2 > n^2 / 2 (integer division), and the three pixels stepped from the nucleus
-    towards the centroid (dominant axis, the other coordinate rounded half away from zero from
-    k * minor / |major|) must have sum c > 290.
+    n sums c over the 36 ring pixels (``offsets``, :data:`_RING` order, plus 100 for the
+    nucleus), stopping once n >= g as the reference does. Full mode: centroid x = sum c dx,
+    y = sum c dy must satisfy x^2 + y^2 > n^2 / 2 (integer division), and the three pixels
+    stepped from the nucleus towards the centroid (dominant axis, the other coordinate rounded
+    half away from zero from k * minor / |major|) must have sum c > 290.
     """
     out = np.zeros(candidates.shape[0], np.int32)
-    ring = offsets.shape[0]
-    similarity = np.empty(ring, np.int32)
     for q in range(candidates.shape[0]):
         p = candidates[q]
         nucleus = np.int32(flat[p])
         n = 100
         # c >= 0, so testing n >= g after each block of 9 decides as the reference's test
         # after each pixel does, with a quarter of the branches.
-        for start in range(0, ring, 9):
-            for k in range(start, min(start + 9, ring)):
-                c = np.int32(lut[abs(np.int32(flat[p + offsets[k]]) - nucleus)])
-                similarity[k] = c
-                n += c
+        for start in range(0, 36, 9):
+            for k in range(start, start + 9):
+                n += np.int32(lut[abs(np.int32(flat[p + offsets[k]]) - nucleus)])
             if n >= g:
                 break
         if n >= g:
             continue
         if full:
+            # The centroid row by row over the 37-pixel mask (half widths 1, 2, 3, 3, 3, 2, 1;
+            # the nucleus adds nothing): y from the row sums, x from the columns.
             x = 0
             y = 0
-            for k in range(ring):
-                x += similarity[k] * dx[k]
-                y += similarity[k] * dy[k]
+            for row in range(-3, 4):
+                half = 3 - max(abs(row) - 1, 0)
+                base = p + row * width
+                row_sum = 0
+                for col in range(-half, half + 1):
+                    c = np.int32(lut[abs(np.int32(flat[base + col]) - nucleus)])
+                    row_sum += c
+                    x += c * col
+                y += row * row_sum
             if x * x + y * y <= (n * n) // 2:
                 continue
             total = 0
@@ -350,8 +354,8 @@ def corner_response(gray: np.ndarray, t: float = 20, g: float = CORNER_G, *,
         return response
     lut = brightness_lut(t)
     candidates = _candidates(gray, lut, g, border)
-    values = _corner_kernel(gray.ravel(), lut, int(g), candidates, _offsets_for(w, _RING),
-                            _RING[:, 0].copy(), _RING[:, 1].copy(), w, mode == "full")
+    values = _corner_kernel(gray.ravel(), lut, int(g), candidates, _offsets_for(w, _RING), w,
+                            mode == "full")
     response.ravel()[candidates] = values
     return response
 
@@ -877,8 +881,7 @@ def detect_near(gray: np.ndarray, centres: np.ndarray, *, radius: int = 4, t: fl
     response = np.zeros((h, w), np.int32)
     if candidates.size:
         response.ravel()[candidates] = _corner_kernel(
-            gray.ravel(), lut, int(g), candidates, _offsets_for(w, _RING), _RING[:, 0].copy(),
-            _RING[:, 1].copy(), w, mode == "full")
+            gray.ravel(), lut, int(g), candidates, _offsets_for(w, _RING), w, mode == "full")
     values = np.where(flat_index >= 0, response.ravel()[np.maximum(flat_index, 0)], 0)
     best = values.argmax(axis=1)
     picked = flat_index[np.arange(len(centres)), best][values.max(axis=1) > 0]

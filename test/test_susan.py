@@ -152,12 +152,16 @@ def reference_corner_response(gray, t=20, g=1850, full=True):
 
 
 @pytest.mark.parametrize("full", [True, False])
-def test_response_equals_a_plain_transcription_of_the_reference(full):
+@pytest.mark.parametrize("t, presmooth", [(20, 0.0), (6, 2.0)])  # the reference; the pipeline's
+def test_response_equals_a_plain_transcription_of_the_reference(full, t, presmooth):
+    import cv2
     from skimage.data import gravel
 
     gray = gravel()[200:264, 150:246]
-    expected = reference_corner_response(gray, full=full)
-    got = susan.corner_response(gray, mode="full" if full else "quick")
+    if presmooth:
+        gray = cv2.GaussianBlur(gray, (0, 0), presmooth, borderType=cv2.BORDER_REFLECT_101)
+    expected = reference_corner_response(gray, t=t, full=full)
+    got = susan.corner_response(gray, t, mode="full" if full else "quick")
     np.testing.assert_array_equal(got, expected)
     assert (expected > 0).sum() > 50  # the patch is textured enough to test something
 
