@@ -173,27 +173,25 @@ class FrameMatcher:
             return None
         return max(AUTO_GAP_PERIODS * float(np.median(self._intervals)), AUTO_GAP_MIN)
 
-    def _rescue(self, gray: np.ndarray, features: susan.SusanFeatures) -> susan.SusanFeatures:
+    def _rescue(self, smoothed: np.ndarray,
+                features: susan.SusanFeatures) -> susan.SusanFeatures:
         """With ``config.rescue_threshold`` r > 0: ``features`` plus the strongest corner at
         threshold r * t within :data:`RESCUE_RADIUS` px of where each track seen in the last
         two frames is expected (its position plus its last displacement), unless a feature
-        is already within 2 px there. These weaker corners come last."""
+        is already within 2 px there. These weaker corners come last. ``smoothed`` is the
+        frame after ``susan.presmooth``."""
         previous = self._previous
         factor = self.config.rescue_threshold
-        if (factor <= 0 or previous is None or previous.motion is None
-                or previous.gray_shape != gray.shape):
-            return features
+        config = self.config.susan
+        if factor <= 0 or config.mode == "edges" or previous is None or previous.motion is None:
+            return features  # (a reset, the size check included, clears previous)
         tracked = previous.track_lengths >= 2
         if not tracked.any():
             return features
-        config = self.config.susan
-        if config.mode == "edges":
-            return features
         expected = previous.features.xy[tracked] + previous.motion[tracked]
-        extra = susan.detect_near(gray, expected, radius=RESCUE_RADIUS,
+        extra = susan.detect_near(smoothed, expected, radius=RESCUE_RADIUS,
                                   t=factor * features.threshold, g=config.g, mode=config.mode,
-                                  presmooth=config.presmooth, subpixel=config.subpixel,
-                                  avoid=features.xy)
+                                  subpixel=config.subpixel, avoid=features.xy)
         return susan.concatenate(features, extra) if len(extra) else features
 
     def _reset_reason(self, gray_shape, stamp_ns, source) -> str | None:
@@ -264,12 +262,15 @@ class FrameMatcher:
         self._sequence += 1
         features = attributes = None
         threshold = None
-        if self.config.susan.auto_threshold > 0:
-            self._thresholds.append(self.config.susan.threshold_for(gray))
+        detector = self.config.susan
+        if describe or detector.auto_threshold > 0:
+            smoothed = detector.presmoothed(gray)  # once per frame, for all that follows
+        if detector.auto_threshold > 0:
+            self._thresholds.append(detector.threshold_for(smoothed, presmoothed=True))
             threshold = float(np.median(self._thresholds))
         if describe:
-            features = self.config.susan.detect(gray, t=threshold)
-            features = self._rescue(gray, features)
+            features = detector.detect(smoothed, t=threshold, presmoothed=True)
+            features = self._rescue(smoothed, features)
         detected = time.perf_counter()
         if describe:
             attributes = compute_attributes(gray, features, self.config.attributes)

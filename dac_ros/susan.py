@@ -89,19 +89,28 @@ class SusanConfig:
         """susan2l.c's corner finder: t = 20, default g, no smoothing, no feature limit."""
         return cls(nms=7, max_features=None, presmooth=0.0, auto_threshold=0.0, subpixel=False)
 
-    def detect(self, gray: np.ndarray, t: float | None = None) -> "SusanFeatures":
-        """:func:`detect` with these settings; ``t`` overrides the threshold (fixed or auto)."""
+    def detect(self, gray: np.ndarray, t: float | None = None, *,
+               presmoothed: bool = False) -> "SusanFeatures":
+        """:func:`detect` with these settings; ``t`` overrides the threshold (fixed or auto).
+        ``presmoothed``: ``gray`` is already :meth:`presmoothed`'s output."""
         settings = asdict(self)
         if t is not None:
             settings.update(t=t, auto_threshold=0.0)
+        if presmoothed:
+            settings.update(presmooth=0.0)
         return detect(gray, **settings)
 
-    def threshold_for(self, gray: np.ndarray) -> float:
+    def presmoothed(self, gray: np.ndarray) -> np.ndarray:
+        """``gray`` smoothed with ``presmooth``, as :meth:`detect` sees it."""
+        return _smoothed(_check_gray(gray), self.presmooth)
+
+    def threshold_for(self, gray: np.ndarray, *, presmoothed: bool = False) -> float:
         """The brightness threshold :meth:`detect` uses on ``gray``: the fixed ``t``, or with
         ``auto_threshold`` k > 0, ``k * image_contrast`` of the pre-smoothed image."""
         if self.auto_threshold <= 0:
             return float(self.t)
-        return contrast_threshold(_smoothed(_check_gray(gray), self.presmooth), self.auto_threshold)
+        image = _check_gray(gray) if presmoothed else self.presmoothed(gray)
+        return contrast_threshold(image, self.auto_threshold)
 
 
 @dataclass(frozen=True)
@@ -829,13 +838,19 @@ def detect(gray: np.ndarray, *, t: float = 20, g: float | None = None, mode: str
         return SusanFeatures.empty(t)
     strength = response[points[:, 1], points[:, 0]]
     order = _select(points, strength, max_features, min_distance, cell_size, gray.shape)
-    points = points[order]
+    return _features_at(gray, response, points[order], t, subpixel and mode != "edges")
+
+
+def _features_at(gray: np.ndarray, response: np.ndarray, points: np.ndarray, t: float,
+                 subpixel: bool) -> SusanFeatures:
+    """SusanFeatures of the (N, 2) pixel ``points`` (in that order): their response, USAN
+    area and centroid at threshold t, and with ``subpixel`` the parabola-fitted positions."""
     rows, cols = points[:, 1], points[:, 0]
     c = _mask_similarities(gray, rows, cols, brightness_lut(t))
     n = 100 + c.sum(axis=1)
     centroid = np.stack([c @ _RING[:, 0], c @ _RING[:, 1]], axis=1) / n[:, None]
     xy = points.astype(np.float64)
-    if subpixel and mode != "edges":
+    if subpixel:
         xy += _subpixel_offsets(response, points)
     return SusanFeatures(
         xy=xy.astype(np.float32),
@@ -897,16 +912,7 @@ def detect_near(gray: np.ndarray, centres: np.ndarray, *, radius: int = 4, t: fl
         points = points[near.min(axis=1) >= avoid_distance]
     if len(points) == 0:
         return SusanFeatures.empty(t)
-    rows, cols = points[:, 1], points[:, 0]
-    c = _mask_similarities(gray, rows, cols, lut)
-    n = 100 + c.sum(axis=1)
-    centroid = np.stack([c @ _RING[:, 0], c @ _RING[:, 1]], axis=1) / n[:, None]
-    xy = points.astype(np.float64)
-    if subpixel:
-        xy += _subpixel_offsets(response, points)
-    return SusanFeatures(xy=xy.astype(np.float32), response=response[rows, cols].astype(
-        np.float32), usan_area=(n / 100.0).astype(np.float32),
-        centroid_offset=centroid.astype(np.float32), threshold=float(t))
+    return _features_at(gray, response, points, t, subpixel)
 
 
 def concatenate(first: SusanFeatures, second: SusanFeatures) -> SusanFeatures:
