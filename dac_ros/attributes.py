@@ -221,6 +221,10 @@ def compute_attributes(gray: np.ndarray, features: SusanFeatures,
     n_features = len(features)
     if n_features == 0:
         return np.zeros((0, len(config.column_names())), np.float64)
+    if not np.all(np.isfinite(features.xy)):
+        bad = int(np.argwhere(~np.isfinite(features.xy))[0, 0])
+        raise ValueError(f"feature positions must be finite, got {features.xy[bad].tolist()} "
+                         f"at feature {bad}")
     cols = np.clip(np.rint(features.xy[:, 0]).astype(np.int64), 0, gray.shape[1] - 1)
     rows = np.clip(np.rint(features.xy[:, 1]).astype(np.int64), 0, gray.shape[0] - 1)
     masks = _smoothed_masks(float(config.sigma))
@@ -294,19 +298,20 @@ def _patch_descriptor(gray: np.ndarray, xy: np.ndarray, config: AttributeConfig)
 @njit(cache=True)
 def _bilinear_grid(image, points, offsets):  # pragma: no cover
     """(N, S*S) bilinear samples of ``image`` at ``points[n] + (offsets[u], offsets[v])``,
-    row by row (v outer); positions are clamped to the image."""
+    row by row (v outer); positions are clamped to the image (in floating point, before the
+    conversion to int, so that no position can index outside it). ``image`` is at least 2x2."""
     samples = np.empty((points.shape[0], offsets.shape[0] * offsets.shape[0]))
     last_x, last_y = image.shape[1] - 2, image.shape[0] - 2
     for n in range(points.shape[0]):
         k = 0
         for v in range(offsets.shape[0]):
-            y = points[n, 1] + offsets[v]
-            y0 = min(max(int(np.floor(y)), 0), last_y)
-            fy = min(max(y - y0, 0.0), 1.0)
+            y = min(max(points[n, 1] + offsets[v], 0.0), last_y + 1.0)
+            y0 = min(int(y), last_y)
+            fy = y - y0
             for u in range(offsets.shape[0]):
-                x = points[n, 0] + offsets[u]
-                x0 = min(max(int(np.floor(x)), 0), last_x)
-                fx = min(max(x - x0, 0.0), 1.0)
+                x = min(max(points[n, 0] + offsets[u], 0.0), last_x + 1.0)
+                x0 = min(int(x), last_x)
+                fx = x - x0
                 top = image[y0, x0] * (1 - fx) + image[y0, x0 + 1] * fx
                 bottom = image[y0 + 1, x0] * (1 - fx) + image[y0 + 1, x0 + 1] * fx
                 samples[n, k] = top * (1 - fy) + bottom * fy

@@ -326,10 +326,24 @@ _GATE_CELL_MARGIN = 1.0 + 1e-4
 
 @njit(cache=True, inline="always")
 def _cell(value, origin, inverse_size, count):  # pragma: no cover
-    """Index of the grid cell holding ``value`` along one axis, clamped to [0, count - 1]
-    (truncation equals floor here: negative indices clamp to 0 either way)."""
-    index = int((value - origin) * inverse_size)
-    return min(max(index, 0), count - 1)
+    """Index of the grid cell holding ``value`` along one axis, clamped to [0, count - 1].
+    The clamp is done in floating point, before the conversion to int, so that a value far
+    outside the grid cannot overflow it (truncation equals floor here: negative positions
+    clamp to 0 either way)."""
+    position = (value - origin) * inverse_size
+    if position >= count - 1:  # also catches +inf
+        return count - 1
+    if not position > 0.0:  # also catches NaN
+        return 0
+    return int(position)
+
+
+@njit(cache=True, inline="always")
+def _reach(distance, inverse_size, count):  # pragma: no cover
+    """Cells to search each side of a cell to cover ``distance``: ``ceil(distance /
+    size)``, at most ``count`` (every cell), computed in floating point before the int."""
+    cells = np.ceil(distance * inverse_size + 1e-6)
+    return int(cells) if cells < count else count
 
 
 # exp(-u) for u in [0, 8] (the 4-rho cutoff), linearly interpolated: relative error < 2e-7,
@@ -340,8 +354,9 @@ _EXP_TABLE = np.exp(-np.arange(8 * _EXP_STEPS_PER_UNIT + 2) / _EXP_STEPS_PER_UNI
 
 @njit(cache=True, inline="always")
 def _gaussian(dist2, inverse):  # pragma: no cover
-    """``exp(-dist2 * inverse)`` for ``dist2 * inverse`` in [0, 8], from the table."""
-    u = dist2 * inverse * _EXP_STEPS_PER_UNIT
+    """``exp(-dist2 * inverse)`` for ``dist2 * inverse`` in [0, 8], from the table (callers
+    cut off at 8; larger arguments read the last node)."""
+    u = min(dist2 * inverse, 8.0) * _EXP_STEPS_PER_UNIT  # the table's last node is u = 8
     j = int(u)
     return _EXP_TABLE[j] + (u - j) * (_EXP_TABLE[j + 1] - _EXP_TABLE[j])
 
@@ -433,7 +448,7 @@ def _winner(weights, active, x, radius, gate, field, offset):  # pragma: no cove
     # stored and current weights differ by at most 1.25^2 (the Catmull-Rom weights' absolute
     # sum) times the largest field value
     slack = _CATMULL_ROM_GAIN * field[3][0] if with_field else 0.0
-    reach = int(np.ceil((radius + slack) * geometry[2] + 1e-6))
+    reach = _reach(radius + slack, geometry[2], max(nx, ny))
     cx = _cell(x[shape[0]], geometry[0], geometry[2], nx)
     cy = _cell(x[shape[1]], geometry[1], geometry[2], ny)
     for gy in range(max(cy - reach, 0), min(cy + reach, ny - 1) + 1):
@@ -629,7 +644,7 @@ def _learn(weights, lattice, active, winner, x, alpha, rho, on_weights, displace
         return
     geometry, shape, start, members = grid
     nx, ny = shape[0], shape[1]
-    reach = int(4.0 * rho * geometry[2]) + 1
+    reach = _reach(4.0 * rho, geometry[2], max(nx, ny))
     cx = _cell(lattice[winner, 0], geometry[0], geometry[2], nx)
     cy = _cell(lattice[winner, 1], geometry[1], geometry[2], ny)
     wx, wy = lattice[winner, 0], lattice[winner, 1]
@@ -730,18 +745,41 @@ def _gate(weights: np.ndarray, active: np.ndarray, columns, delta: float, arrays
     first, second = weights[:, columns[0]][active], weights[:, columns[1]][active]
     low = np.array([first.min(), second.min()])
     extent = np.array([first.max(), second.max()]) - low
-    size = delta / 2.0 * _GATE_CELL_MARGIN
-    cells = np.floor(extent / size) + 1
-    limit = 16.0 * active.sum() + 16.0
-    if cells.prod() > limit:
-        size *= np.sqrt(cells.prod() / limit)
-        cells = np.floor(extent / size) + 1
     head, following, preceding, cell_of = arrays or _gate_arrays(len(weights))
+    limit = min(16 * int(active.sum()) + 16, len(head))
+    size, (nx, ny) = _gate_cells(extent, delta / 2.0 * _GATE_CELL_MARGIN, limit)
     gate = (np.array([low[0], low[1], 1.0 / size]),
-            np.array([columns[0], columns[1], cells[0], cells[1]], np.int64),
-            head[:int(cells.prod())], following, preceding, cell_of)
+            np.array([columns[0], columns[1], nx, ny], np.int64),
+            head[:nx * ny], following, preceding, cell_of)
     _gate_fill(gate, weights, active)
     return gate
+
+
+def _gate_cells(extent: np.ndarray, size: float, limit: int) -> tuple[float, tuple[int, int]]:
+    """Cell size and cell counts (nx, ny) of a gate over ``extent`` (2,), with ``nx * ny <=
+    limit`` whatever the extent (one axis of zero extent, a huge one, rounding).
+
+    Cells are ``size`` wide unless ``floor(extent / size) + 1`` cells per axis would make
+    more than ``limit``; then they are widened by ``sqrt(cells / limit)``, and if that is not
+    enough (the ``+ 1`` per axis: one axis of small extent) to the smallest width s for which
+    ``(e0 / s + 1) (e1 / s + 1) <= limit``. The counts are finally clamped so that the product
+    never exceeds ``limit``: :func:`_cell` clamps every index into the last cell, so a clamped
+    count only puts more neurons into the border cells, and the search stays exact.
+    """
+    with np.errstate(over="ignore", invalid="ignore"):
+        counts = np.floor(extent / size) + 1
+        if not counts.prod() <= limit:  # also when not finite
+            size *= np.sqrt(counts.prod() / limit)
+            counts = np.floor(extent / size) + 1
+        if not counts.prod() <= limit:
+            e0, e1 = float(extent[0]), float(extent[1])
+            room = limit - 1.0
+            size = max(size, ((e0 + e1) + np.sqrt((e0 + e1) ** 2 + 4.0 * e0 * e1 * room))
+                       / (2.0 * room))
+            counts = np.floor(extent / size) + 1
+    nx = int(min(counts[0], limit)) if np.isfinite(counts[0]) else limit
+    ny = int(min(counts[1], limit // nx)) if np.isfinite(counts[1]) else limit // nx
+    return size, (max(nx, 1), max(ny, 1))
 
 
 def _gate_arrays(n: int):
@@ -749,6 +787,11 @@ def _gate_arrays(n: int):
     linked lists and the cell of each neuron."""
     return (np.full(16 * n + 16, -1, np.int64), np.full(n, -1, np.int64),
             np.full(n, -1, np.int64), np.full(n, -1, np.int64))
+
+
+#: Largest magnitude accepted in positions (px) and attributes: squared distances of such
+#: values stay finite, and grid extents stay far from overflow.
+MAX_MAGNITUDE = 1e12
 
 
 def _validate(name: str, array, columns: int | None) -> np.ndarray:
@@ -759,6 +802,10 @@ def _validate(name: str, array, columns: int | None) -> np.ndarray:
     if not np.all(np.isfinite(array)):
         bad = np.argwhere(~np.isfinite(array))[0]
         raise ValueError(f"{name} contains NaN or inf (first at row {bad[0]}, column {bad[1]})")
+    if array.size and np.abs(array).max() > MAX_MAGNITUDE:
+        bad = np.argwhere(np.abs(array) > MAX_MAGNITUDE)[0]
+        raise ValueError(f"{name} has a value beyond +-{MAX_MAGNITUDE:g} (first at row "
+                         f"{bad[0]}, column {bad[1]}: {array[bad[0], bad[1]]:g})")
     return array
 
 
@@ -796,7 +843,8 @@ def match(pos1, attr1, pos2, attr2, *, config: DacConfig | None = None,
     Raises
     ------
     ValueError
-        Shapes that do not fit, NaN or inf anywhere, invalid parameters.
+        Shapes that do not fit, NaN or inf anywhere, a value beyond :data:`MAX_MAGNITUDE`,
+        invalid parameters.
 
     Examples
     --------
@@ -916,8 +964,10 @@ def _field(lattice: np.ndarray, active: np.ndarray, rho: float, moving_columns, 
     nodes_per_event = (2 * _FIELD_REACH + 1) ** 2 // _NEIGHBOUR_COST_IN_NODES
     live = int(np.count_nonzero(active))
     cheaper = enabled and live > nodes_per_event
-    if cheaper:  # the area is the whole lattice's bounding box: a cost estimate
-        area = float(np.prod(lattice.max(axis=0) - lattice.min(axis=0) + 1.0))
+    if cheaper:  # the area is the field's, bounding box plus margins: a cost estimate that
+        # also bounds the field's size (nodes = 4 area / rho^2 < 4 pi live when cheaper)
+        spacing = rho / _FIELD_NODES_PER_RHO
+        area = float(np.prod(lattice.max(axis=0) - lattice.min(axis=0) + 8.0 * spacing))
         cheaper = live * min(1.0, np.pi * 16.0 * rho * rho / area) > nodes_per_event
     if not cheaper:
         return (np.zeros(3), np.zeros(2, np.int64), np.zeros((1, 1)), np.zeros(1),

@@ -6,7 +6,10 @@
   (sec. 3, Table 1);
 - :func:`write_image_bag`: a rosbag2 of ``sensor_msgs/Image`` frames (sqlite3 or MCAP);
 - :func:`png_claiming`: a valid PNG header claiming any size, the shape of a "PNG bomb";
-- :func:`assert_markers_match`: ``~/image_markers`` checked against the pair's messages.
+- :func:`assert_markers_match`: ``~/image_markers`` checked against the pair's messages;
+- :func:`shifted_feature_sets`, :func:`assert_dac_result_valid`: small feature sets under a
+  common shift, the shape that once drove DAC's gate out of bounds, and what any DAC result
+  must satisfy.
 
 scikit-image and rosbags are imported only by the helpers that need them.
 """
@@ -22,8 +25,9 @@ import numpy as np
 
 from .synthetic_sequence import SyntheticSequence, make_sequence
 
-__all__ = ["assert_markers_match", "assert_track_ids_consistent", "astronaut_sequence",
-           "correct_rate", "png_claiming", "synthetic_pair", "write_image_bag"]
+__all__ = ["assert_dac_result_valid", "assert_markers_match", "assert_track_ids_consistent",
+           "astronaut_sequence", "correct_rate", "png_claiming", "shifted_feature_sets",
+           "synthetic_pair", "write_image_bag"]
 
 
 def astronaut_sequence(n_frames: int, seed: int) -> SyntheticSequence:
@@ -248,3 +252,60 @@ def assert_track_ids_consistent(correspondences) -> None:
             for i, j in m:
                 assert lengths[j] == seen[int(ids1[i])] + 1
         before = corr
+
+
+def shifted_feature_sets(rng: np.random.Generator, n1: int, n2: int, *,
+                         size: tuple[int, int] = (640, 480), shift_sigma: float = 60.0,
+                         noise: float = 3.0, extra_columns: int = 12,
+                         coordinate_scale: float = 50.0 / 1.25,
+                         attribute_noise: float | None = None):
+    """Two feature sets of one scene under a common shift (issue 21's trials).
+
+    Image 1 has ``n1`` positions uniform in ``size`` (width, height) px; image 2 has ``n2``
+    copies of randomly chosen image-1 points shifted by one N(0, ``shift_sigma``) offset plus
+    N(0, ``noise``) px each, clipped to the frame. Attributes: the coordinates divided by
+    ``coordinate_scale`` (the pipeline's x / 50 * 1.25), then ``extra_columns`` N(0, 0.3)
+    drawn independently for both images, or with ``attribute_noise`` image 2's copied from
+    its source point plus N(0, attribute_noise) (a scene whose points look alike in both).
+
+    Returns
+    -------
+    pos1, attr1, pos2, attr2 : (n1, 2), (n1, 2 + extra), (n2, 2), (n2, 2 + extra) float64
+    source : (n2,) int64
+        The image-1 point each image-2 point was copied from.
+    """
+    width, height = size
+    pos1 = rng.uniform([0, 0], [width, height], (n1, 2))
+    shift = rng.normal(0, shift_sigma, 2)
+    source = rng.integers(0, max(n1, 1), n2)
+    pos2 = pos1[source] + shift + rng.normal(0, noise, (n2, 2)) if n1 else \
+        rng.uniform([0, 0], [width, height], (n2, 2))
+    pos2 = np.clip(pos2, [0, 0], [width - 1, height - 1])
+
+    extra1 = rng.normal(0, 0.3, (n1, extra_columns))
+    if attribute_noise is None or n1 == 0:
+        extra2 = rng.normal(0, 0.3, (n2, extra_columns))
+    else:
+        extra2 = extra1[source] + rng.normal(0, attribute_noise, (n2, extra_columns))
+    return (pos1, np.hstack([pos1 / coordinate_scale, extra1]),
+            pos2, np.hstack([pos2 / coordinate_scale, extra2]), source)
+
+
+def assert_dac_result_valid(result, n1: int, n2: int) -> None:
+    """What every :class:`dac_ros.dac.DacResult` of an n1 x n2 run satisfies: shapes, index
+    ranges, uniqueness, states that agree with the matches and the occlusion maps."""
+    assert result.matches.shape[1:] == (2,) and result.matches.dtype == np.int64
+    assert result.occluded1.shape == (n1,) and result.occluded2.shape == (n2,)
+    assert result.state1.shape == (n1,) and result.state2.shape == (n2,)
+    i, j = result.matches[:, 0], result.matches[:, 1]
+    assert np.all((i >= 0) & (i < n1)) and np.all((j >= 0) & (j < n2))
+    assert len(np.unique(i)) == len(i) and len(np.unique(j)) == len(j)
+    assert np.all(result.state1[i] == j) and np.all(result.state2[j] == i)
+    assert not result.occluded1[i].any() and not result.occluded2[j].any()
+    assert np.all(result.state1[result.occluded1] == -1)
+    assert np.all(result.state2[result.occluded2] == -1)
+    assert np.all((result.state1 >= -1) & (result.state1 < n2))
+    assert np.all((result.state2 >= -1) & (result.state2 < n1))
+    assert result.distances.shape == (len(i),) and np.all(np.isfinite(result.distances))
+    if result.converged:
+        assert len(i) == (~result.occluded1).sum() == (~result.occluded2).sum()

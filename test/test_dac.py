@@ -5,7 +5,12 @@ import numpy as np
 import pytest
 
 from dac_ros import dac
-from dac_ros.testing import correct_rate, synthetic_pair
+from dac_ros.testing import (
+    assert_dac_result_valid,
+    correct_rate,
+    shifted_feature_sets,
+    synthetic_pair,
+)
 
 SMALL = dict(alpha=(0.3, 0.03), rho=(20.0, 1.0), delta=(5.0, 5.0))
 
@@ -301,3 +306,72 @@ def test_one_position_array_for_both_images_gives_the_same_run():
     np.testing.assert_array_equal(shared.matches, separate.matches)
     np.testing.assert_array_equal(shared.weights2, separate.weights2)
     assert len(shared.matches) > 300
+
+
+# --- Issue 21: the gate's cells must fit their storage ------------------------------------
+
+def test_small_shifted_sets_run_in_bounds_and_give_valid_results():
+    """Issue 21's trials: 1-40 points per image under a common N(0, 60 px) shift. Before the
+    fix a third of them indexed past the gate's ``head`` (IndexError without the JIT, a
+    SIGSEGV with it). In the issue's form the non-coordinate columns are independent noise
+    (few matches); where they are alike in both images, DAC matches them correctly."""
+    config = dac.DacConfig(spatial_columns=(0, 1))
+    rng = np.random.default_rng(21)
+    matched = correct = 0
+    for trial in range(400):
+        n1, n2 = (int(n) for n in rng.integers(1, 41, 2))
+        alike = trial % 2 == 1
+        pos1, attr1, pos2, attr2, source = shifted_feature_sets(
+            rng, n1, n2, attribute_noise=0.02 if alike else None)
+        result = dac.match(pos1, attr1, pos2, attr2, config=config)
+        assert_dac_result_valid(result, n1, n2)
+        if alike:
+            matched += len(result.matches)
+            correct += int((source[result.matches[:, 1]] == result.matches[:, 0]).sum())
+    assert matched > 300 and correct >= 0.95 * matched
+
+
+@pytest.mark.parametrize("extent", [(0.0, 0.0), (1e4, 0.0), (0.0, 1e4), (16.0, 12.0),
+                                    (1e12, 1e-9), (1e12, 1e12), (np.inf, 1.0)])
+@pytest.mark.parametrize("limit", [32, 496, 16016])
+def test_gate_cells_never_exceed_the_limit(extent, limit):
+    size, (nx, ny) = dac._gate_cells(np.array(extent), 0.125, limit)
+    assert 1 <= nx and 1 <= ny and nx * ny <= limit and size >= 0.125
+
+
+def test_a_gated_winner_search_equals_the_full_scan_on_degenerate_layouts():
+    """All neurons on one line, in one cell, or far outside the grid's first extent: the
+    gate's clamped cells still find the full scan's winner."""
+    rng = np.random.default_rng(5)
+    layouts = [np.c_[rng.uniform(0, 1e3, 60), np.zeros(60)],    # a horizontal line
+               np.full((60, 2), 3.0) + rng.normal(0, 1e-3, (60, 2)),  # one cell
+               rng.uniform(0, 16, (60, 2))]
+    for positions in layouts:
+        weights = np.hstack([positions, rng.normal(0, 0.3, (60, 3))])
+        active = rng.random(60) > 0.2
+        for delta in (0.05, 0.5, 5.0):
+            gate = dac._gate(weights, active, (0, 1), delta)
+            nx, ny = gate[1][2], gate[1][3]
+            assert nx * ny <= len(gate[2]) <= 16 * 60 + 16
+            for x in np.vstack([weights[:5] + 0.01, rng.normal(0, 50, (20, 5))]):
+                gated = dac._winner(weights, active, x, delta, gate, *_no_field(5))
+                full = dac._winner(weights, active, x, delta, dac._empty_gate(60),
+                                   *_no_field(5))
+                assert gated == full
+
+
+def _no_field(columns):
+    field = (np.zeros(3), np.zeros(2, np.int64), np.zeros((1, 1)), np.zeros(1),
+             np.zeros(1, np.int64), np.zeros((1, 4)), np.zeros((1, 4)),
+             np.arange(2), np.zeros(1), np.zeros(1))
+    return field, np.zeros(columns)
+
+
+@pytest.mark.parametrize("bad", [1e13, -1e300])
+def test_values_beyond_the_magnitude_limit_are_rejected(bad):
+    pos = np.zeros((3, 2))
+    attr = np.ones((3, 2))
+    wild = pos.copy()
+    wild[2, 1] = bad
+    with pytest.raises(ValueError, match=r"pos2 has a value beyond .* row 2, column 1"):
+        dac.match(pos, attr, wild, attr)
