@@ -490,6 +490,8 @@ _CATMULL_ROM_GAIN = 1.5625
 #: Nodes each side of the winner's that an event updates: those within 3 rho (the others stay
 #: zero: the sampled Gaussian is cut off there, per axis).
 _FIELD_REACH = 3 * _FIELD_NODES_PER_RHO
+#: A field has at most this many nodes per active neuron (plus 4096), or is not used.
+_FIELD_NODES_PER_NEURON = 16
 #: Measured here (bench/dac_speed.py): moving one neighbour exactly (scattered reads, the gate
 #: re-binning) costs about as much as updating this many field nodes (contiguous).
 _NEIGHBOUR_COST_IN_NODES = 10
@@ -964,11 +966,13 @@ def _field(lattice: np.ndarray, active: np.ndarray, rho: float, moving_columns, 
     nodes_per_event = (2 * _FIELD_REACH + 1) ** 2 // _NEIGHBOUR_COST_IN_NODES
     live = int(np.count_nonzero(active))
     cheaper = enabled and live > nodes_per_event
-    if cheaper:  # the area is the field's, bounding box plus margins: a cost estimate that
-        # also bounds the field's size (nodes = 4 area / rho^2 < 4 pi live when cheaper)
-        spacing = rho / _FIELD_NODES_PER_RHO
-        area = float(np.prod(lattice.max(axis=0) - lattice.min(axis=0) + 8.0 * spacing))
+    spacing = rho / _FIELD_NODES_PER_RHO
+    extent = lattice.max(axis=0) - lattice.min(axis=0)
+    if cheaper:  # the area is the whole lattice's bounding box: a cost estimate
+        area = float(np.prod(extent + 1.0))
         cheaper = live * min(1.0, np.pi * 16.0 * rho * rho / area) > nodes_per_event
+    # The field's memory stays O(N) (a lattice along a line can be long and thin):
+    cheaper = cheaper and np.prod(extent / spacing + 7.0) <= _FIELD_NODES_PER_NEURON * live + 4096
     if not cheaper:
         return (np.zeros(3), np.zeros(2, np.int64), np.zeros((1, 1)), np.zeros(1),
                 np.zeros(1, np.int64), np.zeros((1, 4)), np.zeros((1, 4)), moving_columns,
@@ -976,7 +980,6 @@ def _field(lattice: np.ndarray, active: np.ndarray, rho: float, moving_columns, 
     cache = {} if cache is None else cache
     key = rho
     if key not in cache:
-        spacing = rho / _FIELD_NODES_PER_RHO
         origin = lattice.min(axis=0) - 3 * spacing  # stencils stay inside the grid
         shape = ((lattice.max(axis=0) - origin) / spacing).astype(np.int64) + 4
         cell = (lattice - origin) / spacing
