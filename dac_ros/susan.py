@@ -880,6 +880,11 @@ def detect_near(gray: np.ndarray, centres: np.ndarray, *, radius: int = 4, t: fl
         raise ValueError(f"detect_near finds corners: mode must be 'full' or 'quick', got "
                          f"{mode!r}")
     centres = np.asarray(centres, np.float64).reshape(-1, 2)
+    if not np.all(np.isfinite(centres)):
+        bad = int(np.argwhere(~np.isfinite(centres))[0, 0])
+        raise ValueError(f"centres must be finite, got {centres[bad].tolist()} at row {bad}")
+    if int(radius) < 0:
+        raise ValueError(f"radius must be >= 0, got {radius!r}")
     h, w = gray.shape
     border = 5 if mode == "full" else 7
     if len(centres) == 0 or h <= 2 * border or w <= 2 * border:

@@ -5,6 +5,16 @@ import threading
 import time
 
 import pytest
+from hypothesis import HealthCheck, settings
+
+# Property-based tests (test_fuzz_core.py) are deterministic: derandomised, no example
+# database, no per-example deadline (a busy machine must not fail them). "kernel-checks" is
+# for the child runs without the JIT or with bounds checking, where each example is slower.
+for _name, _examples in (("dac_ros", 60), ("kernel-checks", 12)):
+    settings.register_profile(_name, derandomize=True, database=None, deadline=None,
+                              max_examples=_examples, print_blob=True,
+                              suppress_health_check=[HealthCheck.too_slow])
+settings.load_profile(os.environ.get("DAC_ROS_HYPOTHESIS_PROFILE", "dac_ros"))
 
 # Must be set before rclpy is initialised anywhere in this process (and inherited by the
 # processes the tests start): parallel test runs on one machine never hear each other.

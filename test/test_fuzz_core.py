@@ -1,0 +1,215 @@
+"""Property-based fuzzing of the core's public API (hypothesis): ``dac.match``,
+``susan.detect`` / ``detect_near``, ``compute_attributes`` and ``FrameMatcher.process`` over
+small, empty, degenerate and shifted inputs.
+
+Hypothesis chooses the scenario (sizes, layout, shift, settings, a seed); a seeded NumPy
+generator fills in the values, so examples stay cheap and every run is the same (the
+profiles in conftest.py are derandomised, without an example database). Each property is
+what any valid output satisfies; non-finite inputs must raise ``ValueError``.
+This file also runs without the JIT and with ``NUMBA_BOUNDSCHECK=1`` (test_kernel_checks.py),
+where compiled code would otherwise read past an array silently.
+"""
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from dac_ros import dac, susan
+from dac_ros.attributes import AttributeConfig, compute_attributes
+from dac_ros.config import pipeline_config
+from dac_ros.pipeline import FrameMatcher
+from dac_ros.testing import assert_dac_result_valid
+
+PIPELINE = pipeline_config()
+WIDTH, HEIGHT = 640, 480
+
+LAYOUTS = ("uniform", "coincident", "duplicated", "border", "outside", "one_cell", "line")
+SHIFTS = (0.0, 3.0, 60.0, 639.0, 5000.0)
+
+
+def _positions(rng, layout: str, n: int) -> np.ndarray:
+    """(n, 2) px in one of LAYOUTS over a WIDTH x HEIGHT frame."""
+    if layout == "coincident":
+        return np.tile(rng.uniform([0, 0], [WIDTH, HEIGHT]), (n, 1))
+    if layout == "duplicated":
+        base = rng.uniform([0, 0], [WIDTH, HEIGHT], (max(n // 3, 1), 2))
+        return base[rng.integers(0, len(base), n)]
+    if layout == "border":
+        corners = np.array([[0, 0], [WIDTH - 1, 0], [0, HEIGHT - 1], [WIDTH - 1, HEIGHT - 1]])
+        return corners[rng.integers(0, 4, n)] + rng.uniform(-1e-9, 1e-9, (n, 2))
+    if layout == "outside":
+        return rng.choice([-0.5, -1e-6, WIDTH - 0.5, WIDTH + 1e-6], (n, 2))
+    if layout == "one_cell":
+        return rng.uniform(100, 100.01, (n, 2))
+    if layout == "line":
+        return np.c_[rng.uniform(0, WIDTH, n), np.full(n, 200.0)]
+    return rng.uniform([0, 0], [WIDTH, HEIGHT], (n, 2))
+
+
+def _feature_sets(seed: int, n1: int, n2: int, layout: str, shift: float, columns: int):
+    """Positions and attribute vectors of two images: image 2 partly a shifted copy of 1."""
+    rng = np.random.default_rng(seed)
+    pos1 = _positions(rng, layout, n1)
+    pos2 = _positions(rng, layout, n2)
+    if n1:
+        copied = rng.random(n2) < 0.7
+        pos2[copied] = pos1[rng.integers(0, n1, copied.sum())] + shift * rng.standard_normal(2)
+    extra1 = rng.normal(0, 0.3, (n1, columns))
+    extra2 = rng.normal(0, 0.3, (n2, columns))
+    coordinates = PIPELINE.attributes.coordinate_weight / 50.0
+    return (pos1, np.hstack([pos1 * coordinates, extra1]),
+            pos2, np.hstack([pos2 * coordinates, extra2]))
+
+
+small_sizes = st.integers(0, 50)
+
+
+@given(seed=st.integers(0, 2**32 - 1), n1=small_sizes, n2=small_sizes,
+       layout=st.sampled_from(LAYOUTS), shift=st.sampled_from(SHIFTS),
+       columns=st.sampled_from([0, 1, 12]))
+def test_dac_match_on_small_and_degenerate_sets(seed, n1, n2, layout, shift, columns):
+    pos1, attr1, pos2, attr2 = _feature_sets(seed, n1, n2, layout, shift, columns)
+    result = dac.match(pos1, attr1, pos2, attr2, config=PIPELINE.dac)
+    assert_dac_result_valid(result, n1, n2)
+    again = dac.match(pos1, attr1, pos2, attr2, config=PIPELINE.dac)
+    np.testing.assert_array_equal(result.matches, again.matches)
+
+
+@settings(max_examples=4)
+@given(seed=st.integers(0, 2**32 - 1), n1=st.integers(500, 2000), n2=st.integers(500, 2000),
+       layout=st.sampled_from(("uniform", "duplicated", "line", "one_cell")),
+       shift=st.sampled_from(SHIFTS))
+def test_dac_match_on_large_sets(seed, n1, n2, layout, shift):
+    pos1, attr1, pos2, attr2 = _feature_sets(seed, n1, n2, layout, shift, 12)
+    assert_dac_result_valid(dac.match(pos1, attr1, pos2, attr2, config=PIPELINE.dac), n1, n2)
+
+
+@given(seed=st.integers(0, 2**32 - 1), which=st.sampled_from(["pos1", "attr1", "pos2", "attr2"]),
+       bad=st.sampled_from([np.nan, np.inf, -np.inf]), n=st.integers(1, 20))
+def test_dac_match_refuses_non_finite_inputs(seed, which, bad, n):
+    arrays = dict(zip(("pos1", "attr1", "pos2", "attr2"),
+                      _feature_sets(seed, n, n, "uniform", 3.0, 2)))
+    rng = np.random.default_rng(seed)
+    target = arrays[which]
+    target[rng.integers(0, n), rng.integers(0, target.shape[1])] = bad
+    with pytest.raises(ValueError, match=f"{which} contains NaN or inf"):
+        dac.match(**arrays, config=PIPELINE.dac)
+
+
+def _image(seed: int, kind: str, height: int, width: int) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    if kind == "constant":
+        return np.full((height, width), rng.integers(0, 256), np.uint8)
+    if kind == "dark":  # a few grey levels of noise around black
+        return rng.integers(0, 4, (height, width)).astype(np.uint8)
+    if kind == "checker":
+        rows, cols = np.indices((height, width))
+        return np.where((rows // 4 + cols // 4) % 2, 220, 30).astype(np.uint8)
+    if kind == "dot":
+        image = np.full((height, width), 20, np.uint8)
+        image[rng.integers(0, height), rng.integers(0, width)] = 255
+        return image
+    return rng.integers(0, 256, (height, width)).astype(np.uint8)
+
+
+IMAGE_KINDS = ("constant", "dark", "checker", "dot", "noise")
+tiny = st.integers(1, 8)
+small = st.integers(1, 64)
+detect_settings = st.fixed_dictionaries({
+    "mode": st.sampled_from(susan.MODES), "nms": st.sampled_from([5, 7]),
+    "max_features": st.sampled_from([None, 0, 1, 7, 300]),
+    "min_distance": st.sampled_from([0.0, 1.0, 5.0, 100.0]),
+    "presmooth": st.sampled_from([0.0, 2.0]), "auto_threshold": st.sampled_from([0.0, 2.75]),
+    "subpixel": st.booleans(), "cell_size": st.sampled_from([0.0, 8.0])})
+
+
+@given(seed=st.integers(0, 2**32 - 1), kind=st.sampled_from(IMAGE_KINDS),
+       height=st.one_of(tiny, small), width=st.one_of(tiny, small), options=detect_settings)
+def test_susan_detect_on_tiny_flat_and_noisy_images(seed, kind, height, width, options):
+    gray = _image(seed, kind, height, width)
+    original = gray.copy()
+    features = susan.detect(gray, **options)
+    np.testing.assert_array_equal(gray, original)  # inputs are never modified
+    n = len(features)
+    assert features.xy.shape == (n, 2) and features.response.shape == (n,)
+    assert features.usan_area.shape == (n,) and features.centroid_offset.shape == (n, 2)
+    assert np.all(np.isfinite(features.xy)) and np.all(features.response > 0)
+    assert np.all((features.xy >= -0.5) & (features.xy <= [width - 0.5, height - 0.5]))
+    if options["max_features"] is not None:
+        assert n <= options["max_features"]
+    if kind == "constant" or min(height, width) <= 8:
+        assert n == 0  # no corner without contrast, nor where the mask does not fit
+
+
+@given(seed=st.integers(0, 2**32 - 1), kind=st.sampled_from(IMAGE_KINDS),
+       height=st.one_of(tiny, small), width=st.one_of(tiny, small),
+       count=st.integers(0, 30), spread=st.sampled_from([0.0, 10.0, 1e4]),
+       radius=st.integers(0, 6), mode=st.sampled_from(["full", "quick"]))
+def test_susan_detect_near_with_centres_anywhere(seed, kind, height, width, count, spread,
+                                                 radius, mode):
+    gray = _image(seed, kind, height, width)
+    rng = np.random.default_rng(seed)
+    centres = rng.uniform([0, 0], [width, height], (count, 2)) + rng.normal(0, spread, (count, 2))
+    features = susan.detect_near(gray, centres, radius=radius, t=10, mode=mode)
+    n = len(features)
+    assert features.xy.shape == (n, 2) and n <= count
+    assert np.all((features.xy >= 0) & (features.xy <= [width - 1, height - 1]))
+    # every pick lies in some centre's window
+    if n:
+        window = np.abs(features.xy[:, None, :] - np.rint(centres)[None]).max(axis=2)
+        assert np.all(window.min(axis=1) <= radius)
+
+
+@pytest.mark.parametrize("bad", [np.nan, np.inf])
+def test_susan_detect_near_refuses_non_finite_centres(bad):
+    with pytest.raises(ValueError, match="centres must be finite"):
+        susan.detect_near(np.zeros((32, 32), np.uint8), np.array([[5.0, 5.0], [bad, 3.0]]))
+
+
+@given(seed=st.integers(0, 2**32 - 1), kind=st.sampled_from(IMAGE_KINDS),
+       height=st.one_of(tiny, small), width=st.one_of(tiny, small), count=st.integers(0, 40),
+       paper=st.booleans())
+def test_compute_attributes_at_borders_and_just_outside(seed, kind, height, width, count,
+                                                        paper):
+    gray = _image(seed, kind, height, width)
+    rng = np.random.default_rng(seed)
+    xy = rng.choice([-0.5, 0.0, 0.25, width - 1.0, width - 0.5], (count, 2))
+    xy[:, 1] = rng.choice([-0.5, 0.0, 0.75, height - 1.0, height - 0.5], count)
+    features = susan.SusanFeatures(xy.astype(np.float32), np.ones(count, np.float32),
+                                   np.full(count, 20.0, np.float32),
+                                   np.zeros((count, 2), np.float32))
+    config = AttributeConfig.paper() if paper else PIPELINE.attributes
+    attributes = compute_attributes(gray, features, config)
+    assert attributes.shape == (count, len(config.column_names()))
+    assert np.all(np.isfinite(attributes))
+
+
+def test_compute_attributes_refuses_non_finite_positions():
+    features = susan.SusanFeatures(np.array([[3.0, np.nan]], np.float32), np.ones(1, np.float32),
+                                   np.ones(1, np.float32), np.zeros((1, 2), np.float32))
+    with pytest.raises(ValueError, match="feature positions must be finite"):
+        compute_attributes(np.zeros((16, 16), np.uint8), features)
+
+
+@settings(max_examples=25)
+@given(seed=st.integers(0, 2**32 - 1), height=st.sampled_from([1, 7, 12, 48, 120]),
+       width=st.sampled_from([1, 5, 12, 64, 160]),
+       kinds=st.lists(st.sampled_from(IMAGE_KINDS), min_size=2, max_size=4),
+       shift=st.sampled_from([0, 1, 5, 40]),
+       max_features=st.sampled_from([1, 50, 300]))
+def test_frame_matcher_on_streams_of_small_flat_and_shifted_frames(seed, height, width, kinds,
+                                                                   shift, max_features):
+    config = pipeline_config({"susan.max_features": max_features})
+    matcher = FrameMatcher(config)
+    for k, kind in enumerate(kinds):
+        frame = np.roll(_image(seed, kind, height, width), k * shift, axis=1)
+        pair = matcher.process(frame, k * 33_000_000)
+        if k == 0:
+            assert pair is None
+            continue
+        assert_dac_result_valid(pair.dac, len(pair.keypoints1), len(pair.keypoints2))
+        assert len(pair.keypoints2) <= max_features + len(pair.keypoints1)  # + rescued
+        for keypoints in (pair.keypoints1, pair.keypoints2):
+            assert np.all((keypoints >= -0.5) & (keypoints <= [width - 0.5, height - 0.5]))
+        assert pair.track_ids2.shape == (len(pair.keypoints2),)
