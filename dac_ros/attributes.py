@@ -295,7 +295,7 @@ def _patch_descriptor(gray: np.ndarray, xy: np.ndarray, config: AttributeConfig)
     return flat / np.where(norm > 1e-9, norm, 1.0)
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _bilinear_grid(image, points, offsets):  # pragma: no cover
     """(N, S*S) bilinear samples of ``image`` at ``points[n] + (offsets[u], offsets[v])``,
     row by row (v outer); positions are clamped to the image (in floating point, before the

@@ -38,6 +38,7 @@ tested against.
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 from typing import NamedTuple
 
@@ -179,7 +180,8 @@ class DacResult:
         "converged"; "stalled" (an epoch changed no state variable, so later epochs with
         the floored schedules would not either: DAC stops early, not converged);
         "max_epochs"; "deadline" (stopped at ``match``'s deadline, within a half epoch: the
-        result is that of the presentations made, not converged); "empty" for empty inputs.
+        result is that of the presentations made, not converged); "cancelled" (the same, by
+        ``match``'s ``cancel``); "empty" for empty inputs.
     delta : float
         Initial acceptance radius used (after the heuristic when ``delta=None``).
     weights1, weights2 : (N1, d), (N2, d) float64
@@ -200,7 +202,7 @@ class DacResult:
     weights2: np.ndarray
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _schedule(v0: float, v1: float, t: float, inverse: bool) -> float:  # pragma: no cover
     if not inverse:
         return v0
@@ -231,7 +233,7 @@ def schedule_value(v0: float, v1: float, t: float, schedule: str = "inverse") ->
     return _schedule(float(v0), float(v1), float(t), schedule == "inverse")
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _pair_distance_moments(x, sample_i, sample_j):  # pragma: no cover
     """Sum and sum of squares of |x[i] - x[j]| over all pairs i < j, or the given sample."""
     total = 0.0
@@ -324,7 +326,7 @@ def delta_heuristic(attr1: np.ndarray, attr2: np.ndarray, factor: float = 1.15, 
 _GATE_CELL_MARGIN = 1.0 + 1e-4
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, nogil=True, inline="always")
 def _cell(value, origin, inverse_size, count):  # pragma: no cover
     """Index of the grid cell holding ``value`` along one axis, clamped to [0, count - 1].
     The clamp is done in floating point, before the conversion to int, so that a value far
@@ -338,7 +340,7 @@ def _cell(value, origin, inverse_size, count):  # pragma: no cover
     return int(position)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, nogil=True, inline="always")
 def _reach(distance, inverse_size, count):  # pragma: no cover
     """Cells to search each side of a cell to cover ``distance``: ``ceil(distance /
     size)``, at most ``count`` (every cell), computed in floating point before the int."""
@@ -352,7 +354,7 @@ _EXP_STEPS_PER_UNIT = 1024
 _EXP_TABLE = np.exp(-np.arange(8 * _EXP_STEPS_PER_UNIT + 2) / _EXP_STEPS_PER_UNIT)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, nogil=True, inline="always")
 def _gaussian(dist2, inverse):  # pragma: no cover
     """``exp(-dist2 * inverse)`` for ``dist2 * inverse`` in [0, 8], from the table (callers
     cut off at 8; larger arguments read the last node)."""
@@ -375,7 +377,7 @@ def neighbourhood_gain(dist2: np.ndarray, rho: float) -> np.ndarray:
     return np.where(inside, table, 0.0)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, nogil=True, inline="always")
 def _gate_rebin(gate, weights, m):  # pragma: no cover
     """Move neuron m to the gate cell of its current weights (no-op without a gate)."""
     geometry, shape, head, following, preceding, cell_of = gate
@@ -401,7 +403,7 @@ def _gate_rebin(gate, weights, m):  # pragma: no cover
     cell_of[m] = cell
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _gate_fill(gate, weights, active):  # pragma: no cover
     """Bin every active neuron (the gate's arrays are reset first)."""
     head, cell_of = gate[2], gate[5]
@@ -412,7 +414,7 @@ def _gate_fill(gate, weights, active):  # pragma: no cover
             _gate_rebin(gate, weights, m)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, nogil=True, inline="always")
 def _closer(weights, m, x, best, best_d2, offset):  # pragma: no cover
     """(best, best_d2) after comparing neuron m, whose weights are ``weights[m] + offset``: its
     squared distance to x is summed column by column and abandoned once it exceeds best_d2;
@@ -428,7 +430,7 @@ def _closer(weights, m, x, best, best_d2, offset):  # pragma: no cover
     return best, best_d2
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, nogil=True, inline="always")
 def _winner(weights, active, x, radius, gate, field, offset):  # pragma: no cover
     """The nearest active neuron whose squared distance to x is at most radius^2, or -1.
     With a field, a neuron's weights are its stored ones plus the field at its lattice
@@ -497,7 +499,7 @@ _FIELD_NODES_PER_NEURON = 16
 _NEIGHBOUR_COST_IN_NODES = 10
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, nogil=True, inline="always")
 def _field_offset(field, m, offset):  # pragma: no cover
     """Write the field at neuron m into ``offset``'s moving columns."""
     nx, values, node, wx, wy, moving_columns = field[1][0], field[2], field[4], field[5], \
@@ -513,7 +515,7 @@ def _field_offset(field, m, offset):  # pragma: no cover
         offset[moving_columns[q]] = total
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _field_bake(field, weights, active, offset):  # pragma: no cover
     """Add the field into the active neurons' stored weights and clear it."""
     if field[1][0] == 0:
@@ -530,7 +532,7 @@ def _field_bake(field, weights, active, offset):  # pragma: no cover
     offset[:] = 0.0
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, nogil=True, inline="always")
 def _learn_on_field(weights, lattice, winner, x, alpha, rho, field, gate, step,
                     offset):  # pragma: no cover
     """The displacement update of a broad neighbourhood: the winner exactly, its neighbours
@@ -591,7 +593,7 @@ def _learn_on_field(weights, lattice, winner, x, alpha, rho, field, gate, step,
     _gate_rebin(gate, weights, winner)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, nogil=True, inline="always")
 def _move(weights, m, winner, gain, x, step, displacement, moving_columns):  # pragma: no cover
     """Eq. (1) for one neuron: the winner in every column, a neighbour in the moving ones."""
     if m == winner:
@@ -607,7 +609,7 @@ def _move(weights, m, winner, gain, x, step, displacement, moving_columns):  # p
             weights[m, k] += gain * (x[k] - weights[m, k])
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, nogil=True, inline="always")
 def _learn(weights, lattice, active, winner, x, alpha, rho, on_weights, displacement,
            moving_columns, grid, gate, field, step, winner_weight, offset):  # pragma: no cover
     """Update the winner and its Gaussian neighbourhood towards input x (eq. 1-2):
@@ -665,7 +667,7 @@ def _learn(weights, lattice, active, winner, x, alpha, rho, on_weights, displace
                         _gate_rebin(gate, weights, m)
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _half_epoch(order, inputs, twin_inputs, map_weights, map_lattice, map_active, map_grid,
                 map_gate, map_field, twin_weights, twin_lattice, twin_active, twin_grid, no_gate,
                 twin_field, state, t, epoch, a0, a1, r0, r1, d0, d1, inverse, per_presentation,
@@ -819,7 +821,8 @@ _GATED_VISITS_PER_PRESENTATION = 256
 
 
 def match(pos1, attr1, pos2, attr2, *, config: DacConfig | None = None,
-          deadline: float | None = None, **overrides) -> DacResult:
+          deadline: float | None = None, cancel: Callable[[], bool] | None = None,
+          **overrides) -> DacResult:
     """Match two feature sets with DAC.
 
     Parameters
@@ -834,6 +837,11 @@ def match(pos1, attr1, pos2, attr2, *, config: DacConfig | None = None,
         of presentations and returns what it has (``stop_reason="deadline"``, not converged).
         The presentations of an unfinished half epoch keep their states; no occlusion is
         inferred from it. Without a deadline (or before it) results do not depend on time.
+    cancel : callable, optional
+        Called without arguments where the deadline is checked (every few ms); once it
+        returns True, DAC stops as at the deadline, with ``stop_reason="cancelled"``. For a
+        caller that shuts down (``threading.Event().is_set``). The kernels run without the
+        GIL, so other threads, signal handlers among them, run meanwhile.
     **overrides
         Any :class:`DacConfig` field, e.g. ``alpha=(0.3, 0.03)``, ``rho=(150, 3)``,
         ``delta=(300, 3)`` or ``None``, ``schedule="inverse"``, ``max_epochs=10``, ``seed=0``.
@@ -910,20 +918,20 @@ def match(pos1, attr1, pos2, attr2, *, config: DacConfig | None = None,
         before = (state1.copy(), state2.copy())
         # NN21 half epoch: image 1's training set into NN21 (neurons = image 2), coupled NN12.
         order = rng.permutation(np.flatnonzero(~occluded1))
-        t, finished = _timed_half_epoch(deadline, order, attr1, attr2, nn21, ~occluded2, nn12,
-                                        ~occluded1, state1, t, epoch, schedules, gate_columns,
-                                        flags, use_field)
-        if not finished:
-            stop_reason = "deadline"
+        t, stopped = _timed_half_epoch(deadline, cancel, order, attr1, attr2, nn21, ~occluded2,
+                                       nn12, ~occluded1, state1, t, epoch, schedules,
+                                       gate_columns, flags, use_field)
+        if stopped:
+            stop_reason = stopped
             break
         occluded1 |= state1 < 0  # occlusion map 1; inactivates NN12 neuron i too
         # NN12 half epoch: image 2's training set into NN12 (neurons = image 1), coupled NN21.
         order = rng.permutation(np.flatnonzero(~occluded2))
-        t, finished = _timed_half_epoch(deadline, order, attr2, attr1, nn12, ~occluded1, nn21,
-                                        ~occluded2, state2, t, epoch, schedules, gate_columns,
-                                        flags, use_field)
-        if not finished:
-            stop_reason = "deadline"
+        t, stopped = _timed_half_epoch(deadline, cancel, order, attr2, attr1, nn12, ~occluded1,
+                                       nn21, ~occluded2, state2, t, epoch, schedules,
+                                       gate_columns, flags, use_field)
+        if stopped:
+            stop_reason = stopped
             break
         occluded2 |= state2 < 0
         state1[occluded1] = -1
@@ -1000,12 +1008,14 @@ def _catmull_rom(t: np.ndarray) -> np.ndarray:
                            -t2 + t3], axis=1)
 
 
-def _timed_half_epoch(deadline, order, inputs, twin_inputs, trained: _Map, active, twin: _Map,
-                      twin_active, state, t, epoch, schedules, gate_columns, flags,
-                      use_field) -> tuple[int, bool]:
-    """One half epoch in blocks of presentations, checking ``deadline`` before each block.
+def _timed_half_epoch(deadline, cancel, order, inputs, twin_inputs, trained: _Map, active,
+                      twin: _Map, twin_active, state, t, epoch, schedules, gate_columns, flags,
+                      use_field) -> tuple[int, str | None]:
+    """One half epoch in blocks of presentations, checking ``deadline`` and ``cancel``
+    before each block.
 
-    Returns (t, finished). Without a deadline this is one kernel call per block with t
+    Returns (t, None) when finished, (t, "deadline") or (t, "cancelled") when stopped.
+    Without a deadline this is one kernel call per block with t
     carried over, which presents the same inputs in the same order as a single call (each
     block rebuilds the gate, which only changes which neurons are visited, not the winner; a
     field is baked at the end of each block, which changes the weights by rounding only).
@@ -1017,7 +1027,9 @@ def _timed_half_epoch(deadline, order, inputs, twin_inputs, trained: _Map, activ
     r0, r1, d0, d1 = schedules[2:]
     for start in range(0, len(order), block):
         if deadline is not None and time.perf_counter() > deadline:
-            return t, False
+            return t, "deadline"
+        if cancel is not None and cancel():
+            return t, "cancelled"
         clock = t + 1 if flags["per_presentation"] else epoch
         gate = _gate(trained.weights, active, gate_columns,
                      _schedule(d0, d1, clock, flags["inverse"]), trained.gate_arrays)
@@ -1028,7 +1040,7 @@ def _timed_half_epoch(deadline, order, inputs, twin_inputs, trained: _Map, activ
                         trained.lattice, active, trained.grid, gate, fields[0], twin.weights,
                         twin.lattice, twin_active, twin.grid, twin.no_gate, fields[1], state, t,
                         epoch, *schedules, **flags)
-    return t, True
+    return t, None
 
 
 def _floor_epoch(config: DacConfig, delta) -> float:

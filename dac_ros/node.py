@@ -270,6 +270,7 @@ class DacNode(Node):
         self._watchdog_started = time.monotonic()
         self.create_timer(1.0, self._watchdog)
         self._last_stats = time.monotonic()
+        self._stopping = threading.Event()
         self._worker = threading.Thread(target=self._work, name="dac_worker", daemon=True)
         self._worker.start()
         self._input_qos = self.subscription.qos_profile
@@ -423,14 +424,21 @@ class DacNode(Node):
 
     def _process(self, msg, received_at: float) -> None:
         self._apply_requests()
+        self.get_logger().debug(f"processing a frame received {time.monotonic() - received_at:.3f}"
+                                " s ago")
         budget = self.get_parameter("time_budget").value
         started = time.perf_counter()
         had_previous = self.matcher.has_previous
         try:
             pair = self.frames.process(msg, deadline=started + budget if budget > 0 else None,
+                                       cancel=self._stopping.is_set,
                                        camera=self._camera_for(msg))
         except ValueError as error:
             self._reject(msg, error)
+            return
+        if pair is not None and pair.result.dac.stop_reason == "cancelled":
+            self.get_logger().info(f"shutting down: frame {pair.result.sequence2} left "
+                                   "unfinished, not published")
             return
         self.stats.processed += 1
         self._log_first_frame(msg)
@@ -508,6 +516,10 @@ class DacNode(Node):
                                       "far]", throttle_duration_sec=2.0)
 
     def stop(self) -> None:
+        """End the worker: a frame in DAC stops within a few ms (``cancel``), one in
+        detection when its kernel returns (the kernels run without the GIL, so this thread
+        is not held up meanwhile)."""
+        self._stopping.set()
         self.slot.close()
         self._worker.join(timeout=5.0)
         self.get_logger().info("summary: " + self.stats.summary())

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import time
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -214,7 +215,8 @@ class FrameMatcher:
 
     def process(self, gray: np.ndarray, stamp_ns: int | None = None, *,
                 source: str | None = None, deadline: float | None = None,
-                sequence: int | None = None, describe: bool = True) -> PairResult | None:
+                cancel: Callable[[], bool] | None = None, sequence: int | None = None,
+                describe: bool = True) -> PairResult | None:
         """Detect, describe and match a frame against the previous one.
 
         Parameters
@@ -229,6 +231,9 @@ class FrameMatcher:
         deadline : float, optional
             ``time.perf_counter()`` value by which DAC must stop (see :func:`dac.match`); the
             pair is then returned with ``dac.stop_reason == "deadline"``.
+        cancel : callable, optional
+            Passed to :func:`dac.match`: once it returns True, DAC stops within a few ms and
+            the pair is returned with ``dac.stop_reason == "cancelled"`` (for shutting down).
         sequence : int, optional
             The frame's sequence number in the results (``dac_bag``: its record index in the
             input topic); default: the count of frames this matcher processed before it.
@@ -287,7 +292,7 @@ class FrameMatcher:
             return None
         z1, z2, _ = normalise_pair(previous.attributes, attributes, self.config.attributes)
         result = match(previous.features.xy, z1, features.xy, z2, config=self.config.dac,
-                       deadline=deadline)
+                       deadline=deadline, cancel=cancel)
         refined_out = 0
         if self.config.refine_model != "none":
             keep = geometric_inliers(previous.features.xy[result.matches[:, 0]],

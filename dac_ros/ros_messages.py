@@ -249,15 +249,15 @@ class MessageMatcher:
     def config(self) -> PipelineConfig:
         return self.matcher.config
 
-    def process(self, msg, *, deadline: float | None = None,
+    def process(self, msg, *, deadline: float | None = None, cancel=None,
                 camera: CameraModel | None = None, sequence: int | None = None,
                 describe: bool = True) -> MessagePair | None:
         """Match ``msg`` against the previous frame; None for the first frame after a reset.
 
         ``camera`` (the image's camera model, if known) adds the undistorted normalised
-        keypoints to the Correspondences message; ``sequence`` and ``describe`` are those of
-        :meth:`FrameMatcher.process`. Raises ``ValueError`` (nothing changes) when the
-        image cannot be decoded.
+        keypoints to the Correspondences message; ``deadline``, ``cancel``, ``sequence`` and
+        ``describe`` are those of :meth:`FrameMatcher.process`. Raises ``ValueError``
+        (nothing changes) when the image cannot be decoded.
         """
         decode = self.matcher.config.decode
         gray = message_to_gray(msg, bit_depth=decode.bit_depth, max_pixels=decode.max_pixels)
@@ -267,7 +267,7 @@ class MessageMatcher:
             frame_id=str(msg.header.frame_id))
         stamp_ns = int(stamp.sec) * 10**9 + int(stamp.nanosec)
         result = self.matcher.process(gray, stamp_ns, source=header.frame_id, deadline=deadline,
-                                      sequence=sequence, describe=describe)
+                                      cancel=cancel, sequence=sequence, describe=describe)
         if result is None:
             return None
         correspondences, maps = pair_to_messages(result, header, self.types, camera)

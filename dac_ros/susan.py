@@ -268,7 +268,7 @@ _MASK_KERNEL = np.zeros((7, 7), np.uint8)
 _MASK_KERNEL[MASK_OFFSETS[:, 1] + 3, MASK_OFFSETS[:, 0] + 3] = 1
 
 
-@njit(cache=True, boundscheck=False)
+@njit(cache=True, nogil=True)
 def _corner_kernel(flat, lut, g, candidates, offsets, width, full):  # pragma: no cover
     """Reference susan_corners / susan_corners_quick on the candidate pixels; returns R per pixel.
 
@@ -369,7 +369,7 @@ def corner_response(gray: np.ndarray, t: float = 20, g: float = CORNER_G, *,
     return response
 
 
-@njit(cache=True, boundscheck=False)
+@njit(cache=True, nogil=True)
 def _area_below_kernel(flat, lut, g, candidates, offsets):  # pragma: no cover
     """USAN area n at each candidate, stopping once it exceeds g (then any value > g)."""
     out = np.empty(candidates.shape[0], np.int32)
@@ -403,7 +403,7 @@ def _nms_offsets(size: int):
     raise ValueError(f"non-maximum suppression size must be 5 or 7, got {size!r}")
 
 
-@njit(cache=True, boundscheck=False)
+@njit(cache=True, nogil=True)
 def _nms_kernel(padded, rows, cols, pad, dx, dy, strict):  # pragma: no cover
     """True where the response beats its neighbours (``>`` where strict, else ``>=``)."""
     keep = np.ones(rows.shape[0], np.bool_)
@@ -554,7 +554,7 @@ _AWAY_FROM = np.array([
 ], np.float64)
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _thin_kernel(r, mid):  # pragma: no cover
     """Smith's susan_thin: one raster pass over the edge map ``mid`` (< 8 = edgel), in place.
 
@@ -722,7 +722,7 @@ def _subpixel_offsets(response: np.ndarray, points: np.ndarray) -> np.ndarray:
     return np.clip(offsets, -0.5, 0.5)
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _spaced(points, order, min_distance, limit):  # pragma: no cover
     """The greedy spacing of _select: ``order`` filtered, stopping at ``limit`` kept (-1: all)."""
     size = max(min_distance, 1.0)

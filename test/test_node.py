@@ -4,6 +4,7 @@ import os
 import signal
 import subprocess
 import sys
+import time
 
 import cv2
 import numpy as np
@@ -21,6 +22,7 @@ from dac_ros.testing import (
     assert_track_ids_consistent,
     astronaut_sequence,
     png_claiming,
+    write_image_bag,
 )
 
 RELIABLE = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
@@ -574,3 +576,171 @@ def test_camera_info_adds_undistorted_normalised_keypoints(nodes, spin_until, se
         normalised = np.column_stack([getattr(corr, f"{side}_normalized_x"),
                                       getattr(corr, f"{side}_normalized_y")])
         np.testing.assert_allclose(normalised, camera.normalise(pixels), atol=1e-6)
+
+
+# --- Issue 21: frames and settings that once crashed the matcher, signals in a long frame ---
+
+def hostile_frames(seed: int = 0):
+    """640x480 frames that give few or no features: dark (std ~4), flat, near-empty (one
+    small bright square on black) and a low-texture gradient."""
+    rng = np.random.default_rng(seed)
+    dark = np.clip(rng.normal(12, 4, (480, 640)), 0, 255).astype(np.uint8)
+    flat = np.full((480, 640), 128, np.uint8)
+    near_empty = np.zeros((480, 640), np.uint8)
+    near_empty[200:204, 300:305] = 255
+    gradient = np.tile(np.linspace(40, 60, 640).astype(np.uint8), (480, 1))
+    return [dark, flat, near_empty, gradient, cv2.GaussianBlur(dark, (0, 0), 3)]
+
+
+@pytest.mark.parametrize("max_features", [50, 200, 300, 500, 700, 2000])
+def test_dark_flat_and_near_empty_frames_between_good_ones(nodes, spin_until, sequence,
+                                                           max_features):
+    """Good pair, then hostile frames (each matched against the one before, over DDS), then
+    good frames again, which must still be matched correctly."""
+    node, harness = nodes.dac(**{"susan.max_features": max_features}), nodes.harness()
+    both = [node, harness.node]
+    assert harness.wait_connected(both, dac_node=node)
+    good = sequence.frames
+    t = 0
+    assert harness.send_first(both, frame_msg(good[0], t), node)
+    assert harness.send(both, frame_msg(good[1], t := t + 1), expect_pairs=1)
+    for frame in hostile_frames(max_features):
+        expected = len(harness.correspondences) + 1
+        assert harness.send(both, frame_msg(frame, t := t + 1), expect_pairs=expected)
+    first_good = len(harness.correspondences)
+    for k in (2, 3, 4, 5):
+        assert harness.send(both, frame_msg(good[k], t := t + 1), expect_pairs=first_good + k - 1)
+    assert node.stats.failed == 0 and node.stats.rejected == 0
+    hostile = harness.correspondences[1:first_good]
+    assert all(len(c.match_previous) <= max_features for c in hostile)
+    # once the automatic threshold's window holds good frames again (three of five), the
+    # last pair (frames 4 -> 5 of the sequence) is matched as well as ever
+    rates = check_messages(sequence, harness.correspondences[-1:], harness.maps[-1:], first_t=5)
+    assert rates[0] >= 0.9 and len(harness.correspondences[-1].match_previous) >= 0.3 * min(
+        max_features, 300)
+
+
+def test_min_distance_100_set_at_runtime(nodes, spin_until, sequence):
+    """Once exit -11: a few widely spaced features per frame."""
+    node, harness = nodes.dac(), nodes.harness()
+    both = [node, harness.node]
+    assert harness.wait_connected(both, dac_node=node)
+    client = harness.node.create_client(SetParameters, "/dac_node/set_parameters")
+    result = call(both, spin_until, client, SetParameters.Request(
+        parameters=[Parameter("susan.min_distance", value=100.0).to_parameter_msg()]))
+    assert result.results[0].successful
+    assert harness.send_first(both, frame_msg(sequence.frames[0], 0), node)
+    for t in (1, 2, 3):
+        assert harness.send(both, frame_msg(sequence.frames[t], t), expect_pairs=t)
+    counts = [len(c.previous_x) for c in harness.correspondences]
+    assert all(5 <= n <= 48 for n in counts), counts  # 640 x 480 at 100 px spacing
+    assert check_messages(sequence, harness.correspondences, harness.maps)[-1] >= 0.8
+
+
+@pytest.mark.parametrize("size", [(1920, 1080), (3840, 2160), (4096, 2160)])
+def test_large_frames_are_matched(nodes, spin_until, size):
+    """4096 x 2160 (the default image.max_pixels) once crashed on the second frame and
+    3840 x 2160 hung; 1920 x 1080 with max_features 300 crashed dac_bag."""
+    width, height = size
+    from skimage.data import astronaut
+
+    gray = cv2.resize(cv2.cvtColor(astronaut(), cv2.COLOR_RGB2GRAY), (width, height))
+    node = nodes.dac(**{"susan.max_features": 300 if width < 3000 else 1000,
+                        "time_budget": 0.0})
+    harness = nodes.harness()
+    both = [node, harness.node]
+    assert harness.wait_connected(both, dac_node=node)
+    assert harness.send_first(both, frame_msg(gray, 0), node)
+    for t in (1, 2):
+        shifted = np.roll(gray, 3 * t, axis=1)
+        assert harness.send(both, frame_msg(shifted, t), expect_pairs=t, timeout=120)
+    last = harness.correspondences[-1]
+    assert (last.image_width, last.image_height) == (width, height)
+    dx = np.array(last.current_x)[list(last.match_current)] - np.array(last.previous_x)[
+        list(last.match_previous)]
+    assert len(dx) >= 200 and np.mean(np.abs(dx - 3) <= 1.5) >= 0.9
+
+
+SLOW = ["-p", "susan.max_features:=20000", "-p", "dac.max_epochs:=1000",
+        "-p", "dac.stop_when_stalled:=false", "-p", "time_budget:=0.0"]
+
+
+def slow_frame(t: int) -> np.ndarray:
+    """1280 x 960: with SLOW, one pair takes about a minute of DAC here."""
+    from skimage.data import astronaut
+
+    gray = cv2.resize(cv2.cvtColor(astronaut(), cv2.COLOR_RGB2GRAY), (1280, 960))
+    return np.roll(gray, 2 * t, axis=1)
+
+
+@pytest.mark.multiprocess
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])
+def test_dac_node_stops_promptly_while_a_long_frame_is_matched(ros_context, spin_until, tmp_path,
+                                                              process_output, signum):
+    node_exe = os.path.join(os.path.dirname(sys.executable), "dac_node")
+    proc = subprocess.Popen(
+        [node_exe, "--ros-args", "-r", "__ns:=/slow", "-r", "image:=/slow/image",
+         "-p", "stats_period:=0.0", "--log-level", "slow.dac_node:=debug",
+         "-p", "qos_overrides./slow/image.subscription.reliability:=reliable", *SLOW],
+        cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    output = process_output(proc)
+    harness = Harness(ros_context, spin_until, image_topic="/slow/image")
+    try:
+        assert spin_until([harness.node], lambda: harness.pub.get_subscription_count() >= 1,
+                          timeout=30), output.text()
+        harness.pub.publish(frame_msg(slow_frame(0), 0))
+        assert spin_until([harness.node], lambda: output.has("first image on"),
+                          timeout=60), output.text()
+        harness.pub.publish(frame_msg(slow_frame(1), 1))
+        # the second frame is in the worker (detection, then about a minute of DAC)
+        assert output.wait_for("processing a frame", timeout=60) and \
+            len([line for line in output.lines if "processing a frame" in line]) >= 1
+        deadline = time.monotonic() + 60
+        while sum("processing a frame" in line for line in output.lines) < 2:
+            assert time.monotonic() < deadline, output.text()
+            output.wait_for("never", timeout=0.2)
+        signalled = time.monotonic()
+        proc.send_signal(signum)
+        text = output.finish(timeout=30)
+        stopped_after = time.monotonic() - signalled
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        harness.node.destroy_node()
+    assert proc.returncode == 0, text
+    assert "shutting down: frame 1 left unfinished, not published" in text, text
+    assert "summary:" in text and "Traceback" not in text
+    assert not harness.correspondences
+    # the pair alone would take about a minute; a generous bound for a busy machine
+    assert stopped_after < 20, stopped_after
+
+
+@pytest.mark.multiprocess
+def test_dac_bag_stops_promptly_while_a_long_frame_is_matched(tmp_path, process_output):
+    source = write_image_bag(tmp_path / "slow", [slow_frame(t) for t in range(3)])
+    params = tmp_path / "slow.yaml"
+    params.write_text("/**:\n  ros__parameters:\n    susan.max_features: 20000\n"
+                      "    dac.max_epochs: 1000\n    dac.stop_when_stalled: false\n")
+    exe = os.path.join(os.path.dirname(sys.executable), "dac_bag")
+    proc = subprocess.Popen([exe, str(source), "--topic", "/camera/image_raw", "--out",
+                             str(tmp_path / "out"), "--params", str(params)],
+                            cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                            text=True, preexec_fn=lambda: signal.signal(signal.SIGINT,
+                                                                        signal.SIG_DFL))
+    output = process_output(proc)
+    partial = tmp_path / "out.partial"
+    try:
+        deadline = time.monotonic() + 120
+        while not (partial / "out").exists():  # writing: the first pair is being matched
+            assert time.monotonic() < deadline and proc.poll() is None, output.text()
+            output.wait_for("never", timeout=0.2)
+        signalled = time.monotonic()
+        proc.send_signal(signal.SIGINT)
+        text = output.finish(timeout=30)
+        stopped_after = time.monotonic() - signalled
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert "stopped early" in text and "Traceback" not in text, text
+    assert "Stopped (interrupted)" in (partial / "PARTIAL.txt").read_text()
+    assert stopped_after < 20, stopped_after
