@@ -614,3 +614,18 @@ def test_dac_bag_track_ids_continue_across_messages_and_restart_after_a_reset(
     assert_track_ids_consistent(corrs)
     assert max(np.asarray(corrs[1].current_track_lengths)) == 3
     assert not set(corrs[2].previous_track_ids) & set(corrs[1].current_track_ids)
+
+
+@pytest.mark.parametrize("budget", [200, 300])
+def test_dac_bag_on_1080p_frames_with_small_budgets(sequence, tmp_path, budget):
+    """Issue 21: dac_bag on 1920x1080 frames with max_features 200 or 300 died with SIGSEGV
+    and left OUT.partial/ without PARTIAL.txt or metadata.yaml."""
+    frames = [cv2.resize(frame, (1920, 1080)) for frame in sequence.frames[:4]]
+    source = write_bag(tmp_path / "in", frames)
+    summary = process_bag(source, TOPIC, tmp_path / "out", progress=False,
+                          settings={"susan.max_features": budget})
+    assert not summary.partial and (tmp_path / "out" / "metadata.yaml").exists()
+    out = read_output(tmp_path / "out")
+    pairs = [message for _, message in out["/correspondences"]]
+    assert len(pairs) == 3
+    assert all(budget // 4 <= len(c.match_previous) <= budget for c in pairs)

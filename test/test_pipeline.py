@@ -447,3 +447,22 @@ def test_track_trails_follow_the_ids_and_restart_after_a_reset():
     after = matcher.process(seq.frames[1], ns(10.0 + 1 / 30))
     trails.update(after)
     assert np.all(np.isnan(trails.points[:, :-2]))  # at most two positions after the reset
+
+
+@pytest.mark.parametrize("height, width", [(480, 640), (1080, 1920)])
+def test_every_feature_budget_from_50_to_2000_matches(sequence, height, width):
+    """Issue 21: max_features 200-700 crashed on 640x480 (and 200-300 on 1920x1080) when the
+    features left the gate narrow. Every budget in steps of 50 (640x480) or 150 (1920x1080),
+    over a pair of the moving sequence (scaled up for the larger frames)."""
+    frames = [cv2.resize(f, (width, height)) for f in sequence.frames[:2]]
+    scale = width / 640.0
+    for budget in range(50, 2001, 50 if width == 640 else 150):
+        matcher = FrameMatcher(pipeline_config({"susan.max_features": budget}))
+        matcher.process(frames[0], ns(0.0))
+        result = matcher.process(frames[1], ns(1 / 30))
+        assert len(result.keypoints1) <= budget and len(result.keypoints2) <= budget
+        m = result.matches
+        correct = sequence.correct(0, result.keypoints1[m[:, 0]] / scale,
+                                   result.keypoints2[m[:, 1]] / scale)
+        assert len(m) >= 0.3 * min(budget, len(result.keypoints1)), (budget, len(m))
+        assert correct.mean() >= 0.85, (budget, correct.mean())
