@@ -277,6 +277,10 @@ def _corner_kernel(flat, lut, g, candidates, offsets, width, full):  # pragma: n
     y = sum c dy must satisfy x^2 + y^2 > n^2 / 2 (integer division), and the three pixels
     stepped from the nucleus towards the centroid (dominant axis, the other coordinate rounded
     half away from zero from k * minor / |major|) must have sum c > 290.
+
+    Indices: ``candidates`` lie at least ``border`` (5 full, 7 quick) px from every edge
+    (:func:`corner_response`, :func:`detect_near`); the ring, the centroid rows and the three
+    stepped pixels (|minor| <= |major| <= 3) reach at most 3 px from the nucleus.
     """
     out = np.zeros(candidates.shape[0], np.int32)
     for q in range(candidates.shape[0]):
@@ -371,7 +375,8 @@ def corner_response(gray: np.ndarray, t: float = 20, g: float = CORNER_G, *,
 
 @njit(cache=True, nogil=True)
 def _area_below_kernel(flat, lut, g, candidates, offsets):  # pragma: no cover
-    """USAN area n at each candidate, stopping once it exceeds g (then any value > g)."""
+    """USAN area n at each candidate, stopping once it exceeds g (then any value > g).
+    Candidates lie at least 3 px from every edge, the ring's reach."""
     out = np.empty(candidates.shape[0], np.int32)
     for q in range(candidates.shape[0]):
         p = candidates[q]
@@ -405,7 +410,8 @@ def _nms_offsets(size: int):
 
 @njit(cache=True, nogil=True)
 def _nms_kernel(padded, rows, cols, pad, dx, dy, strict):  # pragma: no cover
-    """True where the response beats its neighbours (``>`` where strict, else ``>=``)."""
+    """True where the response beats its neighbours (``>`` where strict, else ``>=``).
+    ``padded`` is the response padded by ``pad`` >= every |dx|, |dy| on each side."""
     keep = np.ones(rows.shape[0], np.bool_)
     for q in range(rows.shape[0]):
         r = rows[q] + pad
@@ -563,6 +569,9 @@ def _thin_kernel(r, mid):  # pragma: no cover
     extensions); points with two neighbours are moved back into line or removed at odd
     right angles; points with more neighbours are removed when that does not break the
     line. After a change the scan jumps back so the neighbourhood is revisited.
+
+    Indices: the scan covers rows and columns 4 .. size - 5 (jumps back clamp at 4) and reads
+    and writes at most 2 px from the scanned pixel.
     """
     h, w = mid.shape
     i = 4
@@ -724,10 +733,12 @@ def _subpixel_offsets(response: np.ndarray, points: np.ndarray) -> np.ndarray:
 
 @njit(cache=True, nogil=True)
 def _spaced(points, order, min_distance, limit):  # pragma: no cover
-    """The greedy spacing of _select: ``order`` filtered, stopping at ``limit`` kept (-1: all)."""
+    """The greedy spacing of _select: ``order`` filtered, stopping at ``limit`` kept (-1: all).
+    ``points`` are pixel positions (>= 0): the grid spans 0 .. their maximum, so every
+    point's cell exists (cell indices are clamped all the same)."""
     size = max(min_distance, 1.0)
-    nx = int(points[:, 0].max() / size) + 1
-    ny = int(points[:, 1].max() / size) + 1
+    nx = max(int(points[:, 0].max() / size) + 1, 1)
+    ny = max(int(points[:, 1].max() / size) + 1, 1)
     head = np.full(nx * ny, -1, np.int64)
     following = np.full(points.shape[0], -1, np.int64)
     kept = np.empty(order.shape[0], np.int64)
@@ -735,7 +746,8 @@ def _spaced(points, order, min_distance, limit):  # pragma: no cover
     limit2 = min_distance * min_distance
     for index in order:
         x, y = points[index, 0], points[index, 1]
-        cx, cy = int(x / size), int(y / size)
+        cx = min(max(int(x / size), 0), nx - 1)
+        cy = min(max(int(y / size), 0), ny - 1)
         free = True
         for gy in range(max(cy - 1, 0), min(cy + 1, ny - 1) + 1):
             for gx in range(max(cx - 1, 0), min(cx + 1, nx - 1) + 1):
