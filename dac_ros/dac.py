@@ -356,9 +356,10 @@ _EXP_TABLE = np.exp(-np.arange(8 * _EXP_STEPS_PER_UNIT + 2) / _EXP_STEPS_PER_UNI
 
 @njit(cache=True, nogil=True, inline="always")
 def _gaussian(dist2, inverse):  # pragma: no cover
-    """``exp(-dist2 * inverse)`` for ``dist2 * inverse`` in [0, 8], from the table (callers
-    cut off at 8; larger arguments read the last node)."""
-    u = min(dist2 * inverse, 8.0) * _EXP_STEPS_PER_UNIT  # the table's last node is u = 8
+    """``exp(-dist2 * inverse)`` for ``dist2 * inverse`` in [0, 8], from the table. Every
+    caller cuts off at ``dist2 <= 16 rho^2`` with ``inverse = 1 / (2 rho^2)`` (or tighter),
+    so u <= 8 * steps up to rounding and j + 1 <= 8 * steps + 1, the table's last index."""
+    u = dist2 * inverse * _EXP_STEPS_PER_UNIT
     j = int(u)
     return _EXP_TABLE[j] + (u - j) * (_EXP_TABLE[j + 1] - _EXP_TABLE[j])
 
