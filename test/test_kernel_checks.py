@@ -35,10 +35,12 @@ def _child_pytest(tmp_path, env, deselect: str = ""):
 
 
 def test_kernel_tests_pass_without_jit(tmp_path):
-    # the slowest (runs of 400-2000 features, full real pairs) stay JIT-only
+    # the slowest (runs of 400-2000 features, full real pairs, whole real frames through
+    # SUSAN) run compiled only, here and bounds-checked below
     _child_pytest(tmp_path, {"NUMBA_DISABLE_JIT": "1"},
                   "not blocks_equal_one_kernel_call and not field_changes_few_matches"
-                  " and not one_position_array and not real_features and not large_sets")
+                  " and not one_position_array and not real_features and not large_sets"
+                  " and not fractional_shift_better and not half_contrast_exposure")
 
 
 def test_kernel_tests_pass_with_bounds_checking(tmp_path):
