@@ -2,7 +2,7 @@
 same states, matches and final weights, for several seeds and every reading of the paper
 (with the exact neighbourhoods: ``neighbourhood_field=False``; test_dac.py bounds the field's
 deviation).
-test_without_jit.py runs these again with numba's JIT off."""
+test_kernel_checks.py runs these again without the JIT and bounds-checked."""
 
 import numpy as np
 import pytest
@@ -11,7 +11,7 @@ from dac_ros import dac
 from dac_ros.attributes import compute_attributes, normalise_pair
 from dac_ros.config import pipeline_config
 from dac_ros.dac_reference import reference_match
-from dac_ros.testing import astronaut_sequence
+from dac_ros.testing import astronaut_sequence, shifted_feature_sets
 
 READINGS = {
     "pipeline": dict(spatial_columns=(0, 1)),
@@ -78,3 +78,19 @@ def test_kernels_equal_the_reference_on_real_features(seed):
     reference = reference_match(pos1, z1, pos2, z2, config)
     assert len(reference.matches) >= 10 and reference.occluded1.any()
     assert_same_run(kernel, reference)
+
+
+def test_kernels_equal_the_reference_on_issue_21s_shifted_sets():
+    """The small, shifted sets whose gates once ran out of storage: the gate, now with
+    widened and clamped cells, still finds the reference's winners."""
+    rng = np.random.default_rng(2121)
+    config = dac.DacConfig(spatial_columns=(0, 1), neighbourhood_field=False)
+    matched = 0
+    for trial in range(30):
+        n1, n2 = (int(n) for n in rng.integers(2, 41, 2))
+        pos1, attr1, pos2, attr2, _ = shifted_feature_sets(
+            rng, n1, n2, attribute_noise=0.02 if trial % 4 else None)
+        kernel = dac.match(pos1, attr1, pos2, attr2, config=config)
+        assert_same_run(kernel, reference_match(pos1, attr1, pos2, attr2, config))
+        matched += len(kernel.matches)
+    assert matched >= 30, matched
