@@ -213,3 +213,16 @@ def test_frame_matcher_on_streams_of_small_flat_and_shifted_frames(seed, height,
         for keypoints in (pair.keypoints1, pair.keypoints2):
             assert np.all((keypoints >= -0.5) & (keypoints <= [width - 0.5, height - 0.5]))
         assert pair.track_ids2.shape == (len(pair.keypoints2),)
+
+
+@settings(max_examples=4)
+@given(seed=st.integers(0, 2**32 - 1),
+       kinds=st.lists(st.sampled_from(("noise", "checker", "dark")), min_size=2, max_size=3),
+       shift=st.sampled_from([0, 3, 40]), max_features=st.integers(500, 2000))
+def test_frame_matcher_on_full_frames_with_large_sets(seed, kinds, shift, max_features):
+    matcher = FrameMatcher(pipeline_config({"susan.max_features": max_features}))
+    for k, kind in enumerate(kinds):
+        pair = matcher.process(np.roll(_image(seed, kind, HEIGHT, WIDTH), k * shift, axis=1),
+                               k * 33_000_000)
+        if pair is not None:
+            assert_dac_result_valid(pair.dac, len(pair.keypoints1), len(pair.keypoints2))
