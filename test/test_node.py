@@ -620,6 +620,29 @@ def test_dark_flat_and_near_empty_frames_between_good_ones(nodes, spin_until, se
         max_features, 300)
 
 
+def test_tiny_frames_between_good_ones_reset_and_match_empty(nodes, spin_until, sequence):
+    """1x1 to 8x8 frames: a size change resets (no pair), two tiny frames of one size give
+    an empty pair, and the good frames after them are matched again."""
+    node, harness = nodes.dac(), nodes.harness()
+    both = [node, harness.node]
+    assert harness.wait_connected(both, dac_node=node)
+    good = sequence.frames
+    assert harness.send_first(both, frame_msg(good[0], 0), node)
+    assert harness.send(both, frame_msg(good[1], 1), expect_pairs=1)
+    assert harness.send_first(both, frame_msg(np.full((1, 1), 200, np.uint8), 2), node)
+    assert harness.send_first(both, frame_msg(np.eye(8, dtype=np.uint8) * 255, 3), node)
+    assert harness.send(both, frame_msg(np.eye(8, dtype=np.uint8)[::-1] * 255, 4),
+                        expect_pairs=2)
+    assert harness.send_first(both, frame_msg(good[2], 5), node)
+    assert harness.send(both, frame_msg(good[3], 6), expect_pairs=3)
+    tiny, last = harness.correspondences[1], harness.correspondences[2]
+    assert (tiny.image_width, tiny.image_height) == (8, 8) and len(tiny.previous_x) == 0
+    assert len(tiny.match_previous) == 0 and tiny.reset_before
+    assert last.reset_before and (last.image_width, last.image_height) == (640, 480)
+    assert node.stats.resets == 3 and node.stats.failed == 0 and node.stats.rejected == 0
+    assert check_messages(sequence, [last], [harness.maps[2]], first_t=3)[0] >= 0.9
+
+
 def test_min_distance_100_set_at_runtime(nodes, spin_until, sequence):
     """Once exit -11: a few widely spaced features per frame."""
     node, harness = nodes.dac(), nodes.harness()
