@@ -12,11 +12,16 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-__all__ = ["MODELS", "CameraModel"]
+__all__ = ["DISTORTION_LENGTHS", "MODELS", "CameraModel"]
 
 #: ``CameraInfo.distortion_model`` names handled: OpenCV's radial-tangential model (k1, k2,
 #: p1, p2[, k3, ...]) and the fisheye / equidistant model (k1..k4).
 MODELS = ("plumb_bob", "rational_polynomial", "equidistant")
+#: Distortion coefficient counts accepted per model (0: no distortion): plumb_bob k1, k2, p1,
+#: p2, k3 (ROS; OpenCV also takes the first four), rational_polynomial k1, k2, p1, p2, k3, k4,
+#: k5, k6, equidistant k1..k4.
+DISTORTION_LENGTHS = {"plumb_bob": (0, 4, 5), "rational_polynomial": (0, 8),
+                      "equidistant": (0, 4)}
 
 
 @dataclass(frozen=True)
@@ -44,7 +49,9 @@ class CameraModel:
         Raises
         ------
         ValueError
-            Unknown model, a K that is all zeros (an uncalibrated camera) or not 3x3.
+            Unknown model; a K that is all zeros (an uncalibrated camera), not 3x3, not
+            finite or singular; distortion coefficients that are not finite or not as many
+            as the model has (:data:`DISTORTION_LENGTHS`).
         """
         model = str(msg.distortion_model)
         if model not in MODELS:
@@ -52,9 +59,19 @@ class CameraModel:
         k = np.asarray(msg.k, np.float64).reshape(-1)
         if k.size != 9 or not k.any():
             raise ValueError(f"camera_info k must be 9 numbers, not all 0 (got {k.tolist()})")
+        if not np.all(np.isfinite(k)):
+            raise ValueError(f"camera_info k must be finite (got {k.tolist()})")
+        scale = np.abs(k).max()
+        if abs(np.linalg.det(k.reshape(3, 3) / scale)) < 1e-12:
+            raise ValueError(f"camera_info k is singular (got {k.tolist()})")
         d = np.asarray(msg.d, np.float64).reshape(-1)
-        if model == "equidistant" and d.size not in (0, 4):
-            raise ValueError(f"equidistant needs 4 distortion coefficients, got {d.size}")
+        lengths = DISTORTION_LENGTHS[model]
+        if d.size not in lengths:
+            counts = " or ".join(str(n) for n in lengths if n)
+            raise ValueError(f"{model} needs {counts} distortion coefficients (or none), got "
+                             f"{d.size}")
+        if not np.all(np.isfinite(d)):
+            raise ValueError(f"camera_info d must be finite (got {d.tolist()})")
         return cls(k.reshape(3, 3), d, model)
 
     def normalise(self, xy: np.ndarray) -> np.ndarray:

@@ -252,6 +252,7 @@ class DacNode(Node):
         self.camera_info_topic = base.rsplit("/", 1)[0] + "/camera_info"
         self._cameras: dict[int, CameraModel] = {}  # by stamp (ns), the last CAMERA_CACHE
         self._latest_camera: CameraModel | None = None
+        self.camera_infos_refused = 0  # camera_info messages that failed validation
         self.create_subscription(CameraInfo, self.camera_info_topic, self._on_camera_info,
                                  QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT))
         reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
@@ -336,8 +337,12 @@ class DacNode(Node):
         try:
             camera = CameraModel.from_camera_info(msg)
         except ValueError as error:
+            self.camera_infos_refused += 1
+            kept = ("the last valid one stays in use" if self._latest_camera is not None
+                    else "no normalised coordinates until a valid one arrives")
             self.get_logger().warning(f"ignoring camera_info on {self.camera_info_topic}: "
-                                      f"{error}", throttle_duration_sec=10.0)
+                                      f"{error}; {kept} [{self.camera_infos_refused} so far]",
+                                      throttle_duration_sec=10.0)
             return
         stamp = msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec
         self._cameras[stamp] = self._latest_camera = camera

@@ -46,3 +46,28 @@ def test_no_distortion_is_the_inverse_intrinsic_matrix_and_bad_infos_are_refused
         CameraModel.from_camera_info(camera_info("plumb_bob", [], k=np.zeros((3, 3))))
     with pytest.raises(ValueError, match="equidistant needs 4"):
         CameraModel.from_camera_info(camera_info("equidistant", [0.1, 0.2]))
+
+
+@pytest.mark.parametrize("model,d,k,match", [
+    ("plumb_bob", [0.1, 0.0, 0.0], K, r"plumb_bob needs 4 or 5 distortion coefficients .* got 3"),
+    ("plumb_bob", [0.0] * 100, K, "got 100"),
+    ("rational_polynomial", [0.0] * 6, K, "rational_polynomial needs 8 .* got 6"),
+    ("plumb_bob", [np.nan, 0, 0, 0, 0], K, "d must be finite"),
+    ("equidistant", [np.nan, 0, 0, 0], K, "d must be finite"),
+    ("plumb_bob", [], np.where(np.eye(3) > 0, np.nan, K), "k must be finite"),
+    ("plumb_bob", [], np.diag([500.0, 0.0, 1.0]), "k is singular"),
+])
+def test_camera_infos_that_would_fail_or_give_nan_are_refused(model, d, k, match):
+    """Issue 22, item 2: such a camera_info was accepted, then every frame failed in
+    cv2.undistortPoints or got NaN normalised coordinates."""
+    with pytest.raises(ValueError, match=match):
+        CameraModel.from_camera_info(camera_info(model, d, k=np.asarray(k, float)))
+
+
+@pytest.mark.parametrize("model,length", [("plumb_bob", 4), ("plumb_bob", 5),
+                                          ("rational_polynomial", 8), ("equidistant", 4)])
+def test_every_accepted_camera_normalises_to_finite_rays(model, length):
+    rng = np.random.default_rng(length)
+    camera = CameraModel.from_camera_info(camera_info(model, rng.normal(0, 0.01, length)))
+    rays = camera.normalise(rng.uniform([0, 0], [640, 480], (50, 2)))
+    assert rays.shape == (50, 2) and np.all(np.isfinite(rays))

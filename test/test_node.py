@@ -576,6 +576,24 @@ def test_camera_info_adds_undistorted_normalised_keypoints(nodes, spin_until, se
         normalised = np.column_stack([getattr(corr, f"{side}_normalized_x"),
                                       getattr(corr, f"{side}_normalized_y")])
         np.testing.assert_allclose(normalised, camera.normalise(pixels), atol=1e-6)
+    # Issue 22, item 2: camera_infos that once stopped all output (D of length 3) or gave NaN
+    # (NaN K) are refused; the valid one stays in use and frames go on being published.
+    for t, bad in ((3, dict(d=[0.1, 0.0, 0.0])), (4, dict(k=[float("nan")] * 9))):
+        fields = dict(distortion_model="plumb_bob", width=640, height=480, k=list(info.k),
+                      d=list(info.d))
+        broken = CameraInfo(**{**fields, **bad})
+        broken.header = frame_msg(sequence.frames[t], t).header
+        refused = node.camera_infos_refused + 1
+        infos.publish(broken)
+        assert spin_until(both, lambda: node.camera_infos_refused == refused)
+        images.publish(frame_msg(sequence.frames[t], t))
+        assert spin_until(both, lambda: len(results) == t)
+        corr = results[t - 1]
+        assert corr.camera_model == "plumb_bob" and len(corr.current_normalized_x) > 0
+        pixels = np.column_stack([corr.current_x, corr.current_y])
+        normalised = np.column_stack([corr.current_normalized_x, corr.current_normalized_y])
+        np.testing.assert_allclose(normalised, camera.normalise(pixels), atol=1e-6)
+    assert node.stats.failed == 0
 
 
 # --- Issue 21: frames and settings that once crashed the matcher, signals in a long frame ---
