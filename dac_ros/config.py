@@ -24,7 +24,8 @@ from .dac import DacConfig
 from .image_codec import DecodeConfig
 
 __all__ = ["NODE_SETTINGS", "PIPELINE_SETTINGS", "SETTINGS", "PipelineConfig", "Setting",
-           "load_yaml_settings", "parameter_file_text", "pipeline_config", "settings_from_file"]
+           "check_value", "load_yaml_settings", "parameter_file_text", "pipeline_config",
+           "settings_from_file"]
 
 
 @dataclass(frozen=True)
@@ -192,7 +193,10 @@ class PipelineConfig:
     refine_threshold: float = 3.0
 
 
-def _check(setting: Setting, value):
+def check_value(setting: Setting, value):
+    """``value`` as ``setting`` takes it (an int for a double becomes a float); raises
+    ValueError naming the setting when it is of the wrong type, outside the range or not one
+    of the choices."""
     if setting.choices is not None:
         if value not in setting.choices:
             raise ValueError(f"{setting.name}={value!r} is not one of {list(setting.choices)}")
@@ -225,7 +229,7 @@ def pipeline_config(values: Mapping[str, Any] | None = None) -> PipelineConfig:
     unknown = sorted(set(values) - {s.name for s in PIPELINE_SETTINGS})
     if unknown:
         raise ValueError(f"unknown settings {unknown}")
-    v = {s.name: _check(s, values[s.name]) if s.name in values else s.default
+    v = {s.name: check_value(s, values[s.name]) if s.name in values else s.default
          for s in PIPELINE_SETTINGS}
     if v["image.bit_depth"] not in (0, *range(8, 17)):
         raise ValueError(f"image.bit_depth must be 0 (from each frame) or 8 to 16, "

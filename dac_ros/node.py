@@ -43,7 +43,14 @@ from visualization_msgs.msg import ImageMarker
 from dac_ros.msg import Correspondences, OcclusionMaps
 
 from .camera import CameraModel
-from .config import PIPELINE_SETTINGS, SETTINGS, SETTINGS_BY_NAME, pipeline_config
+from .config import (
+    NODE_SETTINGS,
+    PIPELINE_SETTINGS,
+    SETTINGS,
+    SETTINGS_BY_NAME,
+    check_value,
+    pipeline_config,
+)
 from .pipeline import warm_up
 from .ros_messages import MessageMatcher
 
@@ -218,6 +225,8 @@ class DacNode(Node):
             self.declare_parameter(s.name, s.default, _descriptor(
                 s.name, s.default, description, value_range, s.read_only))
         config = pipeline_config(self._pipeline_values())  # raises on a bad start value
+        for s in NODE_SETTINGS:  # e.g. image_transport's choices, which rclpy does not check
+            check_value(s, self.get_parameter(s.name).value)
         self.add_on_set_parameters_callback(self._validate_parameters)
         self.add_post_set_parameters_callback(self._apply_parameters)
 

@@ -471,6 +471,13 @@ def test_dac_node_command_line_help_bad_parameters_and_signals(tmp_path, process
     assert bad.stderr.strip().splitlines() == [
         "dac_node: error: invalid parameter: susan.max_features must be an integer, got 300.5"
     ]
+    # a node setting outside its choices (issue 22, item 10: it once started on raw)
+    bogus = subprocess.run([node_exe, "--ros-args", "-p", "image_transport:=bogus"],
+                           capture_output=True, text=True, timeout=60, cwd=tmp_path)
+    assert bogus.returncode == 2, bogus.stderr
+    assert bogus.stderr.strip().splitlines() == [
+        "dac_node: error: invalid parameter: image_transport='bogus' is not one of "
+        "['raw', 'compressed']"]
     # A signal right after start-up, the race that once gave an AttributeError traceback;
     # SIGTERM (docker stop, systemd) ends as cleanly as Ctrl-C, with the summary.
     for signum in (signal.SIGINT, signal.SIGINT, signal.SIGTERM):
