@@ -361,9 +361,8 @@ def test_a_gated_winner_search_equals_the_full_scan_on_degenerate_layouts():
 
 
 def _no_field(columns):
-    field = (np.zeros(3), np.zeros(2, np.int64), np.zeros((1, 1)), np.zeros(1),
-             np.zeros(1, np.int64), np.zeros((1, 4)), np.zeros((1, 4)),
-             np.arange(2), np.zeros(1), np.zeros(1))
+    """(field, offset) for _winner without a displacement field (dac._field's empty one)."""
+    field = dac._field(np.zeros((1, 2)), np.zeros(1, bool), 1.0, np.arange(2), False)
     return field, np.zeros(columns)
 
 
