@@ -283,45 +283,78 @@ def imgmsg_to_gray(msg, *, bit_depth: int | None = None, value_range=None,
 
 
 _PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
-# JPEG start-of-frame markers (baseline, progressive, lossless, arithmetic); not C4/C8/CC
-_JPEG_SOF = {0xC0, 0xC1, 0xC2, 0xC3, 0xC5, 0xC6, 0xC7, 0xC9, 0xCA, 0xCB, 0xCD, 0xCE, 0xCF}
+# Start-of-frame markers: libjpeg reads the size from the first one it meets (and refuses the
+# processes it does not support, so no other frame header is ever read).
+_JPEG_SOF = frozenset({0xC0, 0xC1, 0xC2, 0xC3, 0xC5, 0xC6, 0xC7, 0xC8, 0xC9, 0xCA, 0xCB, 0xCD,
+                       0xCE, 0xCF})
+# Markers libjpeg accepts before the frame and reads as a length-prefixed segment: DHT, DAC,
+# DQT, DNL, DRI, APP0-APP15, COM (jdmarker.c, read_markers).
+_JPEG_SEGMENTS = frozenset({0xC4, 0xCC, 0xDB, 0xDC, 0xDD, *range(0xE0, 0xF0), 0xFE})
+# Markers without a length: TEM, RST0-RST7.
+_JPEG_STANDALONE = frozenset({0x01, *range(0xD0, 0xD8)})
 
 
-def compressed_size(data: bytes) -> tuple[str, int, int]:
+def _png_size(data: bytes) -> tuple[int, int]:
+    """``(width, height)`` from the IHDR chunk, which PNG requires first and libpng reads."""
+    if len(data) < 24 or data[12:16] != b"IHDR":
+        raise ValueError("PNG data without a complete IHDR header")
+    if int.from_bytes(data[8:12], "big") != 13:
+        raise ValueError(f"PNG IHDR chunk of length {int.from_bytes(data[8:12], 'big')}, not 13")
+    return int.from_bytes(data[16:20], "big"), int.from_bytes(data[20:24], "big")
+
+
+def _jpeg_size(data: bytes) -> tuple[int, int]:
+    """``(width, height)`` of the frame header libjpeg will decode, found by its own rules.
+
+    ``jdmarker.c`` reads SOI as the first two bytes, then looks for each next marker by
+    skipping any bytes up to an ``FF``, any further ``FF`` fill bytes, and ``FF 00`` pairs
+    (stuffed data, not a marker); it skips the segments in :data:`_JPEG_SEGMENTS` by their
+    length field and stops at the first SOF. Anything libjpeg refuses before the frame header
+    (a second SOI, SOS or EOI, an unknown marker, a length below 2) is refused here too, so a
+    size is returned only for the header the decoder itself reads, wherever it lies in the
+    data.
+    """
+    at, end = 2, len(data)
+    while True:
+        at = data.find(b"\xff", at)
+        if at < 0:
+            raise ValueError("JPEG data without a frame header (SOF)")
+        while at < end and data[at] == 0xFF:
+            at += 1
+        if at == end:
+            raise ValueError("JPEG data without a frame header (SOF)")
+        marker, at = data[at], at + 1
+        if marker == 0x00 or marker in _JPEG_STANDALONE:
+            continue
+        if marker not in _JPEG_SEGMENTS and marker not in _JPEG_SOF:
+            raise ValueError(f"JPEG data with marker FF{marker:02X} at byte {at - 2} before its "
+                             "frame header (SOF)")
+        if at + 2 > end:
+            raise ValueError(f"JPEG data cut short in marker FF{marker:02X} at byte {at - 2}")
+        length = int.from_bytes(data[at:at + 2], "big")
+        if length < 2:
+            raise ValueError(f"JPEG marker FF{marker:02X} at byte {at - 2} has length {length}")
+        if marker in _JPEG_SOF:
+            if at + 7 > end:
+                raise ValueError(f"JPEG data cut short in its frame header at byte {at - 2}")
+            height = int.from_bytes(data[at + 3:at + 5], "big")
+            return int.from_bytes(data[at + 5:at + 7], "big"), height
+        at += length
+
+
+def compressed_size(data) -> tuple[str, int, int]:
     """``(kind, width, height)`` of PNG or JPEG data, read from its header without decoding.
 
-    PNG: the IHDR chunk, which the format requires first. JPEG: the first start-of-frame
-    segment, found by walking the marker segments. Raises ``ValueError`` for anything else
-    or a header cut short.
+    The size is the one the decoder will allocate: PNG's IHDR chunk, which the format requires
+    first; for JPEG the frame header libjpeg reads, found by libjpeg's marker rules
+    (:func:`_jpeg_size`), however much data lies before it. Raises ``ValueError`` for anything
+    else, or a header cut short or malformed.
     """
-    data = bytes(data[:65536]) if len(data) > 65536 else bytes(data)
+    data = bytes(data)
     if data.startswith(_PNG_SIGNATURE):
-        if len(data) < 24 or data[12:16] != b"IHDR":
-            raise ValueError("PNG data without a complete IHDR header")
-        return "png", int.from_bytes(data[16:20], "big"), int.from_bytes(data[20:24], "big")
-    if data.startswith(b"\xff\xd8"):
-        at = 2
-        while at + 4 <= len(data):
-            if data[at] != 0xFF:
-                raise ValueError(f"JPEG data with a broken marker at byte {at}")
-            marker = data[at + 1]
-            if marker == 0xFF:  # fill byte
-                at += 1
-                continue
-            if marker in (0x01, *range(0xD0, 0xD8)):  # markers without a length
-                at += 2
-                continue
-            length = int.from_bytes(data[at + 2:at + 4], "big")
-            if marker in _JPEG_SOF:
-                if at + 9 > len(data):
-                    break
-                height = int.from_bytes(data[at + 5:at + 7], "big")
-                width = int.from_bytes(data[at + 7:at + 9], "big")
-                return "jpeg", width, height
-            if marker in (0xD9, 0xDA) or length < 2:  # end of image / scan before any frame
-                break
-            at += 2 + length
-        raise ValueError("JPEG data without a frame header (SOF) in its first 64 KiB")
+        return ("png", *_png_size(data))
+    if data.startswith(b"\xff\xd8\xff"):  # what OpenCV takes for JPEG
+        return ("jpeg", *_jpeg_size(data))
     raise ValueError(f"compressed data is neither PNG nor JPEG (first bytes {data[:8].hex(' ')})")
 
 

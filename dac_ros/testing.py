@@ -26,8 +26,8 @@ import numpy as np
 from .synthetic_sequence import SyntheticSequence, make_sequence
 
 __all__ = ["assert_dac_result_valid", "assert_markers_match", "assert_track_ids_consistent",
-           "astronaut_sequence", "correct_rate", "png_claiming", "shifted_feature_sets",
-           "synthetic_pair", "write_image_bag"]
+           "astronaut_sequence", "correct_rate", "jpeg_with_hidden_frame", "png_claiming",
+           "shifted_feature_sets", "synthetic_pair", "write_image_bag"]
 
 
 def astronaut_sequence(n_frames: int, seed: int) -> SyntheticSequence:
@@ -187,6 +187,28 @@ def png_claiming(width: int, height: int) -> bytes:
     data[16:20], data[20:24] = width.to_bytes(4, "big"), height.to_bytes(4, "big")
     data[29:33] = zlib.crc32(bytes(data[12:29])).to_bytes(4, "big")
     return bytes(data)
+
+
+def jpeg_with_hidden_frame(width: int, height: int) -> bytes:
+    """A JPEG whose naive marker walk finds a 16x16 frame while libjpeg decodes another.
+
+    After SOI comes ``FF 00`` with a length field: a walk that takes every ``FF xx`` for a
+    marker segment jumps over the next part, while libjpeg skips ``FF 00`` as stuffed data and
+    reads what follows. That part is a 16x16 JPEG whose frame header claims ``width`` x
+    ``height`` (so libjpeg allocates that much); after it comes the real 16x16 JPEG.
+
+    Returns
+    -------
+    bytes
+        About 1.3 KB.
+    """
+    rng = np.random.default_rng(16)
+    decoy = cv2.imencode(".jpg", rng.integers(0, 256, (16, 16), np.uint8))[1].tobytes()
+    hidden = bytearray(decoy[2:])
+    sof = hidden.index(b"\xff\xc0")
+    hidden[sof + 5:sof + 7] = height.to_bytes(2, "big")
+    hidden[sof + 7:sof + 9] = width.to_bytes(2, "big")
+    return b"\xff\xd8\xff\x00" + (len(hidden) + 2).to_bytes(2, "big") + bytes(hidden) + decoy[2:]
 
 
 def assert_markers_match(markers, correspondences, occlusion_maps) -> None:

@@ -1,6 +1,7 @@
 """Image conversion: every encoding against cv2/hand-built references, padding, endianness,
 errors."""
 
+import zlib
 from types import SimpleNamespace
 
 import cv2
@@ -14,7 +15,7 @@ from dac_ros.image_codec import (
     imgmsg_to_numpy,
     numpy_to_imgmsg,
 )
-from dac_ros.testing import png_claiming
+from dac_ros.testing import jpeg_with_hidden_frame, png_claiming
 
 RNG = np.random.default_rng(7)
 H, W = 6, 8
@@ -319,3 +320,147 @@ def test_message_to_gray_tells_compressed_from_raw_and_bit_depth_range_is_enforc
         with pytest.raises(ValueError, match="image.bit_depth"):
             pipeline_config({"image.bit_depth": bad})
     assert pipeline_config({"image.bit_depth": 12}).decode.bit_depth == 12
+
+
+def test_jpeg_size_is_the_frame_libjpeg_reads_not_a_pseudo_markers():
+    from dac_ros.image_codec import compressed_size
+
+    # FF 00 hides a 640x480 frame from a naive walk, which would find the 16x16 one
+    smuggled = jpeg_with_hidden_frame(640, 480)
+    assert compressed_size(smuggled) == ("jpeg", 640, 480)
+    assert cv2.imdecode(np.frombuffer(smuggled, np.uint8), cv2.IMREAD_UNCHANGED).shape == (480, 640)
+    bomb = SimpleNamespace(format="jpeg", data=jpeg_with_hidden_frame(24000, 24000))
+    assert len(bomb.data) < 2000
+    with pytest.raises(ValueError, match=r"jpeg image \(format='jpeg'\) is 24000x24000 = "):
+        compressed_to_gray(bomb)
+    # more than 64 KiB of APP segments before the frame header is still a valid JPEG
+    image = RNG.integers(0, 255, (37, 53), dtype=np.uint8)
+    plain = cv2.imencode(".jpg", image)[1].tobytes()
+    app1 = b"\xff\xe1" + (65535).to_bytes(2, "big") + bytes(65533)
+    padded = plain[:2] + app1 * 3 + plain[2:]
+    assert compressed_size(padded) == ("jpeg", 53, 37)
+    assert compressed_to_gray(SimpleNamespace(format="jpeg", data=padded)).shape == (37, 53)
+    # fill bytes and stuffed zeros between segments are skipped, as libjpeg does
+    assert compressed_size(plain[:2] + b"\xff\x00\xff\xff" + plain[2:]) == ("jpeg", 53, 37)
+    # what libjpeg refuses before the frame header is refused here
+    for before_frame, what in ((b"\xff\xd8", "FFD8"), (b"\xff\xd9", "FFD9"),
+                               (b"\xff\xda\x00\x02", "FFDA"), (b"\xff\xe1\x00\x01", "length 1")):
+        with pytest.raises(ValueError, match=what):
+            compressed_size(plain[:2] + before_frame + plain[2:])
+
+
+def _jpeg_fuzz_case(rng, frame) -> bytes:
+    """One JPEG of a header fuzz: SOI, 1-4 random parts, a frame; sometimes bytes flipped or cut.
+
+    ``frame(width, height)`` gives a 16x16 JPEG without SOI whose frame header claims that size.
+    """
+    def size():
+        return int(rng.integers(1, 200)), int(rng.integers(1, 200))
+
+    def segment(marker, payload, length=None):
+        length = len(payload) + 2 if length is None else length
+        return bytes([0xFF, marker]) + length.to_bytes(2, "big") + payload
+
+    def payload():
+        data = bytearray(rng.integers(0, 256, int(rng.integers(0, 300)), dtype=np.uint8).tobytes())
+        if data and rng.random() < 0.5:  # a frame header inside the payload
+            at = int(rng.integers(0, len(data)))
+            data[at:at] = frame(*size())[frame(1, 1).index(b"\xff\xc0"):][:13]
+        return bytes(data)
+
+    parts = []
+    for _ in range(int(rng.integers(1, 5))):
+        kind = int(rng.integers(0, 9))
+        if kind == 0:
+            parts.append(segment(0xE0 + int(rng.integers(0, 16)), payload()))
+        elif kind == 1:
+            parts.append(segment(0xFE, payload()))
+        elif kind == 2:  # FF 00 and a length hiding a frame from a naive walk
+            hidden = frame(*size())
+            parts.append(b"\xff\x00" + (len(hidden) + 2).to_bytes(2, "big") + hidden)
+        elif kind == 3:
+            parts.append(b"\xff" * int(rng.integers(1, 5)))
+        elif kind == 4:  # stray bytes (no FF among them)
+            parts.append(rng.integers(0, 255, int(rng.integers(1, 20)), dtype=np.uint8).tobytes())
+        elif kind == 5:
+            parts.append(bytes([0xFF, int(rng.choice([0x01, *range(0xD0, 0xD8)]))]))
+        elif kind == 6:  # another frame's tables and header
+            parts.append(frame(*size())[:frame(1, 1).index(b"\xff\xc4")])
+        elif kind == 7:  # a length field that lies
+            parts.append(segment(0xE1, payload(), int(rng.integers(0, 65536))))
+        else:  # segments over 64 KiB in all
+            parts.append(segment(0xE2, bytes(65533)) * 2)
+    data = bytearray(b"\xff\xd8" + b"".join(parts) + frame(*size()))
+    if rng.random() < 0.3:
+        for at in rng.integers(2, min(len(data), 400), int(rng.integers(1, 4))):
+            data[at] = int(rng.integers(0, 256))
+    if rng.random() < 0.1:
+        del data[int(rng.integers(2, len(data))):]
+    return bytes(data)
+
+
+def _png_fuzz_case(rng, plain: bytes) -> bytes:
+    """One PNG of a header fuzz: IHDR sizes (CRC right or wrong), chunks before or after it,
+    APNG frame controls claiming other sizes, flipped bytes, a cut."""
+    def chunk(kind, body, crc=True):
+        check = zlib.crc32(kind + body) if crc else int(rng.integers(0, 2**32))
+        return len(body).to_bytes(4, "big") + kind + body + check.to_bytes(4, "big")
+
+    width, height = int(rng.integers(1, 200)), int(rng.integers(1, 200))
+    ihdr = width.to_bytes(4, "big") + height.to_bytes(4, "big") + plain[24:29]
+    chunks = [chunk(b"IHDR", ihdr, crc=rng.random() < 0.8)]
+    kind = int(rng.integers(0, 5))
+    if kind == 1:
+        chunks.insert(0, chunk(b"tEXt", b"a\0b"))
+    elif kind == 2:
+        chunks.append(chunk(b"IHDR", (400).to_bytes(4, "big") * 2 + plain[24:29]))
+    elif kind == 3:
+        chunks[0] = chunk(b"IHDR", ihdr + b"\0" * int(rng.integers(1, 8)))
+    elif kind == 4:  # APNG: one frame whose control claims another size
+        fctl = (0).to_bytes(4, "big") + int(rng.integers(1, 400)).to_bytes(4, "big") * 2 \
+            + bytes(8) + (1).to_bytes(2, "big") * 2 + b"\0\0"
+        chunks += [chunk(b"acTL", (1).to_bytes(4, "big") + bytes(4)), chunk(b"fcTL", fctl)]
+    data = bytearray(plain[:8] + b"".join(chunks) + plain[33:])
+    if rng.random() < 0.2:
+        for at in rng.integers(8, min(len(data), 60), int(rng.integers(1, 3))):
+            data[at] = int(rng.integers(0, 256))
+    if rng.random() < 0.1:
+        del data[int(rng.integers(8, len(data))):]
+    return bytes(data)
+
+
+def test_seeded_fuzz_of_jpeg_and_png_headers_never_decodes_more_than_the_limit():
+    """Whatever the markers, lengths, pseudo-markers and chunks, a decode that the size check
+    lets through gives exactly the size it read, so never more than ``max_pixels``."""
+    from dac_ros.image_codec import compressed_size
+
+    rng = np.random.default_rng(22)
+    limit = 64 * 64
+    decoy = cv2.imencode(".jpg", RNG.integers(0, 256, (16, 16), dtype=np.uint8))[1].tobytes()
+    sof = decoy.index(b"\xff\xc0")
+
+    def frame(width, height):
+        data = bytearray(decoy)
+        data[sof + 5:sof + 9] = height.to_bytes(2, "big") + width.to_bytes(2, "big")
+        return bytes(data[2:])
+
+    plain_png = cv2.imencode(".png", np.zeros((16, 16), np.uint8))[1].tobytes()
+    outcomes = {"refused": 0, "over the limit": 0, "decoded": 0, "undecodable": 0}
+    for case in range(3000):
+        data = _jpeg_fuzz_case(rng, frame) if case % 3 else _png_fuzz_case(rng, plain_png)
+        try:
+            kind, width, height = compressed_size(data)
+        except ValueError:
+            outcomes["refused"] += 1
+            continue
+        if width * height > limit or width * height == 0:
+            outcomes["over the limit"] += 1
+            continue
+        decoded = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED)
+        if decoded is None:
+            outcomes["undecodable"] += 1
+            continue
+        outcomes["decoded"] += 1
+        assert decoded.shape[:2] == (height, width), (case, data[:64].hex())
+    # every branch is exercised, so the property was tested, not skipped
+    assert min(outcomes.values()) >= 100, outcomes

@@ -21,6 +21,7 @@ from dac_ros.testing import (
     assert_markers_match,
     assert_track_ids_consistent,
     astronaut_sequence,
+    jpeg_with_hidden_frame,
     png_claiming,
     write_image_bag,
 )
@@ -360,9 +361,12 @@ def test_bombs_are_rejected_throttled_and_counted_and_matching_goes_on(
         both,
         lambda: pub.get_subscription_count() > 0 and node.subscription.get_publisher_count() > 0,
     )
+    # a JPEG whose pseudo-marker hides its real frame header, then PNG bombs
+    pub.publish(CompressedImage(format="jpeg", data=jpeg_with_hidden_frame(24000, 24000)))
+    assert spin_until(both, lambda: node.stats.rejected == 1)
     for k in range(5):
         pub.publish(CompressedImage(format="png", data=png_claiming(40000, 40000)))
-        assert spin_until(both, lambda: node.stats.rejected == k + 1)
+        assert spin_until(both, lambda: node.stats.rejected == k + 2)
     for t, frame in enumerate(sequence.frames[:2]):
         msg = CompressedImage(format="png", data=cv2.imencode(".png", frame)[1].tobytes())
         msg.header.stamp.sec = 300 + t
@@ -370,7 +374,9 @@ def test_bombs_are_rejected_throttled_and_counted_and_matching_goes_on(
         assert spin_until(both, lambda: node.stats.processed == t + 1 and len(results) == t)
     assert node.stats.failed == 0 and len(results[0].match_previous) > 100
     log = capfd.readouterr().err
-    assert log.count("40000x40000 = 1600000000 pixels, more than the limit") == 1  # throttled
+    assert log.count("jpeg image (format='jpeg') is 24000x24000 = 576000000 pixels, more than "
+                     "the limit") == 1
+    assert log.count("pixels, more than the limit") < 6  # throttled
     assert "ERROR" not in log
 
 
