@@ -16,7 +16,7 @@ import cv2
 import numpy as np
 
 from .config import pipeline_config, settings_from_file
-from .image_codec import DEFAULT_MAX_PIXELS, decoded_to_gray
+from .image_codec import DEFAULT_MAX_PIXELS, compressed_size, decoded_to_gray
 from .overlay import draw_pair
 from .pipeline import FrameMatcher
 
@@ -29,19 +29,41 @@ def read_gray(path: Path, *, bit_depth: int | None = None,
               max_pixels: int | None = DEFAULT_MAX_PIXELS) -> np.ndarray:
     """``(H, W)`` uint8 gray from an image file, converted as the node converts frames: colour
     by luma, 16-bit and float data scaled by ``bit_depth`` (None: from the image's maximum,
-    so 12-bit data is not crushed to black)."""
-    if not path.is_file():
+    so 12-bit data is not crushed to black).
+
+    PNG and JPEG files are checked against ``max_pixels`` from their header, before decoding
+    (:func:`~dac_ros.image_codec.compressed_size`); other formats OpenCV reads are checked
+    once decoded.
+    """
+    if path.is_dir():
+        raise InputError(f"cannot read {path}: it is a folder, not an image file")
+    if not path.exists():
         raise InputError(f"cannot read {path}: no such file")
-    image = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    try:
+        data = np.fromfile(path, np.uint8)
+    except OSError as error:
+        raise InputError(f"cannot read {path}: {error.strerror}") from None
+    try:
+        kind, width, height = compressed_size(data)
+    except ValueError as error:
+        if data[:3].tobytes() in (b"\x89PN", b"\xff\xd8\xff"):
+            raise InputError(f"cannot read {path}: {error}") from None
+    else:
+        _refuse_over(path, width, height, max_pixels)
+    image = cv2.imdecode(data, cv2.IMREAD_UNCHANGED) if data.size else None
     if image is None:
         raise InputError(f"cannot read {path}: not an image OpenCV can decode")
-    if max_pixels is not None and image.shape[0] * image.shape[1] > max_pixels:
-        raise InputError(f"cannot read {path}: {image.shape[1]}x{image.shape[0]} is more than "
-                         f"image.max_pixels={max_pixels} pixels")
+    _refuse_over(path, image.shape[1], image.shape[0], max_pixels)
     try:
         return decoded_to_gray(image, bit_depth=bit_depth)
     except ValueError as error:
         raise InputError(f"cannot read {path}: {error}") from None
+
+
+def _refuse_over(path: Path, width: int, height: int, max_pixels: int | None) -> None:
+    if max_pixels is not None and width * height > max_pixels:
+        raise InputError(f"cannot read {path}: {width}x{height} is more than "
+                         f"image.max_pixels={max_pixels} pixels")
 
 
 def match_files(image1: Path, image2: Path, params: Path | None = None):
@@ -99,6 +121,37 @@ def check_writable(path: Path, option: str) -> None:
         raise InputError(f"{option} {path}: folder {folder} is not writable")
 
 
+def refuse_overwriting_inputs(outputs: dict, inputs) -> None:
+    """Refuse an output path that names an input file, or another output.
+
+    Parameters
+    ----------
+    outputs : dict
+        Option name -> Path (or None when not given).
+    inputs : iterable of Path or None
+
+    Raises
+    ------
+    InputError
+        Naming the option and the file it would overwrite.
+    """
+    def same(a: Path, b: Path) -> bool:
+        if a.exists() and b.exists():
+            return os.path.samefile(a, b)
+        return a.resolve() == b.resolve()
+
+    given = [(option, path) for option, path in outputs.items() if path is not None]
+    for option, path in given:
+        for source in (p for p in inputs if p is not None):
+            if same(path, source):
+                raise InputError(f"{option} {path} is the input file {source}; refusing to "
+                                 "overwrite it")
+    for k, (option, path) in enumerate(given):
+        for other, other_path in given[k + 1:]:
+            if same(path, other_path):
+                raise InputError(f"{option} and {other} name the same file {path}")
+
+
 def result_json(result) -> dict:
     """The JSON document of one pair (README, "Two images without ROS")."""
     dac = result.dac
@@ -131,6 +184,8 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     try:
         check_writable(args.json, "--json")
+        refuse_overwriting_inputs({"--json": args.json, "--overlay": args.overlay},
+                                  (args.image1, args.image2, args.params))
         if args.overlay is not None:
             check_writable(args.overlay, "--overlay")
             if not cv2.haveImageWriter(str(args.overlay)):

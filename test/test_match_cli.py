@@ -126,3 +126,31 @@ def test_output_paths_and_parameter_typos_are_refused_before_any_work(pair, tmp_
         "unknown parameter 'dac.alpha_inital' (did you mean 'dac.alpha_initial'?)" in refused.stderr
     )  # node-only settings and QoS overrides are accepted silently
     assert not (tmp_path / "x.json").exists() and "Traceback" not in refused.stderr
+
+
+def test_outputs_never_overwrite_inputs_bombs_and_folders_are_refused(pair, tmp_path):
+    from dac_ros.testing import png_claiming
+
+    _, (a, b) = pair
+    before = a.read_bytes(), b.read_bytes()
+    link = tmp_path / "link.png"
+    link.symlink_to(b)
+    for option, target in (("--json", a), ("--overlay", b), ("--overlay", link)):
+        extra = () if option == "--json" else ("--json", tmp_path / "x.json")
+        done = run(a, b, option, target, *extra, cwd=tmp_path)
+        assert done.returncode == 2, done.stderr
+        assert f"{option} {target} is the input file" in done.stderr
+    same = run(a, b, "--json", tmp_path / "y.png", "--overlay", tmp_path / "y.png", cwd=tmp_path)
+    assert same.returncode == 2 and "--json and --overlay name the same file" in same.stderr
+    assert (a.read_bytes(), b.read_bytes()) == before
+    assert not (tmp_path / "x.json").exists() and not (tmp_path / "y.png").exists()
+    # a PNG bomb (16000 x 16000 RGB) is refused from its header; decoding it would take seconds
+    bomb = tmp_path / "bomb.png"
+    bomb.write_bytes(png_claiming(16000, 16000))
+    refused = run(a, bomb, "--json", tmp_path / "x.json", cwd=tmp_path)
+    assert refused.returncode == 2
+    assert f"cannot read {bomb}: 16000x16000 is more than image.max_pixels=8847360" in (
+        refused.stderr)
+    folder = run(a, tmp_path, "--json", tmp_path / "x.json", cwd=tmp_path)
+    assert folder.returncode == 2
+    assert f"cannot read {tmp_path}: it is a folder, not an image file" in folder.stderr
