@@ -31,6 +31,7 @@ __all__ = [
     "imgmsg_to_numpy",
     "message_to_gray",
     "numpy_to_imgmsg",
+    "short_repr",
     "to_gray",
 ]
 
@@ -118,12 +119,22 @@ def _check_pixels(width: int, height: int, max_pixels: int | None, what: str) ->
                          f"limit image.max_pixels={max_pixels}")
 
 
+def short_repr(value, limit: int = 80) -> str:
+    """``repr(value)`` for a message or log, cut after ``limit`` characters with the full
+    length said, so that a hostile 1 MiB ``encoding`` or ``frame_id`` gives a short line."""
+    text = repr(value)
+    if len(text) <= limit:
+        return text
+    return f"{text[:limit]}... ({len(str(value))} characters)"
+
+
 def _lookup(encoding: str) -> Encoding:
     try:
         return ENCODINGS[encoding]
     except KeyError:
         raise ValueError(
-            f"unsupported image encoding {encoding!r}; supported: {', '.join(sorted(ENCODINGS))}"
+            f"unsupported image encoding {short_repr(encoding)}; "
+            f"supported: {', '.join(sorted(ENCODINGS))}"
         ) from None
 
 
@@ -160,16 +171,17 @@ def imgmsg_to_numpy(msg, *, max_pixels: int | None = None) -> np.ndarray:
     if step < row_bytes:
         raise ValueError(
             f"step={step} is smaller than width*bytes_per_pixel={width}*{layout.bytes_per_pixel}"
-            f"={row_bytes} for encoding {msg.encoding!r}"
+            f"={row_bytes} for encoding {short_repr(msg.encoding)}"
         )
     rows = int(round(height * layout.planar_rows))
     if layout.planar_rows != 1.0 and (height % 2 or width % 2):
-        raise ValueError(f"{msg.encoding} needs even height and width, got {height}x{width}")
+        raise ValueError(f"{short_repr(msg.encoding)} needs even height and width, "
+                         f"got {height}x{width}")
     buffer = np.frombuffer(msg.data, dtype=np.uint8)
     if buffer.size != rows * step:
         raise ValueError(
             f"len(data)={buffer.size} does not match height*step={rows}*{step}={rows * step}"
-            f" for encoding {msg.encoding!r}"
+            f" for encoding {short_repr(msg.encoding)}"
         )
     pixels = buffer.reshape(rows, step)[:, :row_bytes]
     big_endian = bool(msg.is_bigendian)
@@ -383,17 +395,17 @@ def compressed_to_gray(msg, *, bit_depth: int | None = None, value_range=None,
     :func:`imgmsg_to_gray`. Raises ``ValueError`` naming the ``format`` field when the data is
     empty, not PNG/JPEG, too large, or cannot be decoded.
     """
-    fmt = str(getattr(msg, "format", ""))
+    fmt = short_repr(str(getattr(msg, "format", "")))
     data = np.frombuffer(msg.data, dtype=np.uint8)
     if data.size == 0:
-        raise ValueError(f"compressed image has empty data (format={fmt!r})")
+        raise ValueError(f"compressed image has empty data (format={fmt})")
     try:
         kind, width, height = compressed_size(data)
     except ValueError as error:
-        raise ValueError(f"{error} (format={fmt!r}, len(data)={data.size})") from None
+        raise ValueError(f"{error} (format={fmt}, len(data)={data.size})") from None
     if width <= 0 or height <= 0:
-        raise ValueError(f"{kind} header gives zero size {width}x{height} (format={fmt!r})")
-    _check_pixels(width, height, max_pixels, f"{kind} image (format={fmt!r})")
+        raise ValueError(f"{kind} header gives zero size {width}x{height} (format={fmt})")
+    _check_pixels(width, height, max_pixels, f"{kind} image (format={fmt})")
     try:
         decoded = cv2.imdecode(data, cv2.IMREAD_UNCHANGED)
     except cv2.error as error:
@@ -402,7 +414,7 @@ def compressed_to_gray(msg, *, bit_depth: int | None = None, value_range=None,
     else:
         reason = "OpenCV could not decode it"
     if decoded is None:
-        raise ValueError(f"cannot decode compressed image: format={fmt!r}, len(data)={data.size}"
+        raise ValueError(f"cannot decode compressed image: format={fmt}, len(data)={data.size}"
                          f": {reason}")
     return decoded_to_gray(decoded, bit_depth=bit_depth, value_range=value_range)
 
@@ -441,7 +453,8 @@ def numpy_to_imgmsg(array: np.ndarray, encoding: str, header=None, *, msg_type=N
     """
     if encoding not in _ENCODE_LAYOUTS:
         raise ValueError(
-            f"cannot encode to {encoding!r}; supported: {', '.join(sorted(_ENCODE_LAYOUTS))}"
+            f"cannot encode to {short_repr(encoding)}; "
+            f"supported: {', '.join(sorted(_ENCODE_LAYOUTS))}"
         )
     dtype, channels = _ENCODE_LAYOUTS[encoding]
     array = np.asarray(array)
@@ -450,11 +463,12 @@ def numpy_to_imgmsg(array: np.ndarray, encoding: str, header=None, *, msg_type=N
         array = array[:, :, 0]
     if array.ndim != expected_ndim or (channels > 1 and array.shape[2] != channels):
         raise ValueError(
-            f"array of shape {array.shape} does not fit encoding {encoding!r} "
+            f"array of shape {array.shape} does not fit encoding {short_repr(encoding)} "
             f"({channels} channel{'s' if channels > 1 else ''})"
         )
     if array.dtype != dtype:
-        raise ValueError(f"array dtype {array.dtype} does not fit encoding {encoding!r} ({dtype})")
+        raise ValueError(f"array dtype {array.dtype} does not fit encoding "
+                         f"{short_repr(encoding)} ({dtype})")
     if msg_type is None:
         from sensor_msgs.msg import Image as msg_type
     import array as pyarray

@@ -51,6 +51,7 @@ from .config import (
     check_value,
     pipeline_config,
 )
+from .image_codec import short_repr
 from .pipeline import warm_up
 from .ros_messages import MessageMatcher
 
@@ -104,7 +105,7 @@ def _checked_override(setting, override: Parameter) -> Parameter:
     if not fits:
         kind = {bool: "true or false", int: "an integer", float: "a number", str: "a string",
                 list: "a list of strings"}[wanted]
-        raise ValueError(f"{setting.name} must be {kind}, got {value!r}")
+        raise ValueError(f"{setting.name} must be {kind}, got {short_repr(value)}")
     return override
 
 
@@ -337,10 +338,15 @@ class DacNode(Node):
         if lost:
             self.get_logger().warning(
                 f"{lost} frame(s) lost in transport before reaching {self.input_topic} (gap in "
-                f"the publisher's sequence numbers; {self.stats.lost} so far). Large images over "
-                f"a {self._input_qos.reliability.name.lower()} subscription are the usual cause:"
-                f" -p qos_overrides.{self.input_topic}.subscription.reliability:=reliable",
-                throttle_duration_sec=5.0)
+                f"the publisher's sequence numbers; {self.stats.lost} so far). "
+                + self._lost_advice(), throttle_duration_sec=5.0)
+
+    def _lost_advice(self) -> str:
+        if self._input_qos.reliability != ReliabilityPolicy.RELIABLE:
+            return ("Large images over a best-effort subscription are the usual cause: -p "
+                    f"qos_overrides.{self.input_topic}.subscription.reliability:=reliable")
+        return ("The subscription is already reliable: the publisher overwrote them in its "
+                "history before delivery (a deeper publisher queue or a lower rate helps)")
 
     def _on_camera_info(self, msg) -> None:
         try:
@@ -503,19 +509,19 @@ class DacNode(Node):
         sizes = ("" if self._compressed else
                  f", {getattr(msg, 'width', '?')}x{getattr(msg, 'height', '?')}"
                  f" step {getattr(msg, 'step', '?')}")
-        encoding = getattr(msg, "format" if self._compressed else "encoding", "?")
+        encoding = short_repr(getattr(msg, "format" if self._compressed else "encoding", "?"))
         self.get_logger().warning(
-            f"skipping image on {self.input_topic} (encoding {encoding!r}{sizes}, "
+            f"skipping image on {self.input_topic} (encoding {encoding}{sizes}, "
             f"{len(msg.data)} bytes): {error} [{self.stats.rejected} rejected so far]",
             throttle_duration_sec=2.0)
 
     def _log_first_frame(self, msg) -> None:
         if not self._first_frame_logged:
             self._first_frame_logged = True
-            kind = (f"{msg.format!r}" if self._compressed else
-                    f"{msg.width}x{msg.height} {msg.encoding}")
+            kind = (short_repr(msg.format) if self._compressed else
+                    f"{msg.width}x{msg.height} {short_repr(msg.encoding)}")
             self.get_logger().info(f"first image on {self.input_topic}: {kind}, frame_id "
-                                   f"{msg.header.frame_id!r}")
+                                   f"{short_repr(msg.header.frame_id)}")
 
     def _log_reset(self) -> None:
         self.stats.resets += 1

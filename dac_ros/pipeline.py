@@ -19,6 +19,7 @@ from . import susan
 from .attributes import compute_attributes, normalise_pair
 from .config import PipelineConfig, pipeline_config
 from .dac import DacResult, match
+from .image_codec import short_repr
 from .refine import geometric_inliers
 
 __all__ = ["FrameMatcher", "PairResult", "match_images"]
@@ -203,7 +204,7 @@ class FrameMatcher:
             return (f"frame size changed from {previous.gray_shape[1]}x{previous.gray_shape[0]}"
                     f" to {gray_shape[1]}x{gray_shape[0]}")
         if source != previous.source:
-            return f"frame_id changed from {previous.source!r} to {source!r}"
+            return f"frame_id changed from {short_repr(previous.source)} to {short_repr(source)}"
         if stamp_ns is not None and previous.stamp_ns is not None:
             step = (stamp_ns - previous.stamp_ns) / 1e9
             if step < 0:

@@ -189,6 +189,26 @@ def test_bad_messages_are_skipped_and_the_node_keeps_answering(nodes, spin_until
     assert check_messages(sequence, harness.correspondences, harness.maps)[0] >= 0.9
 
 
+def test_megabyte_encoding_and_frame_id_give_short_log_lines(nodes, spin_until, sequence, capfd):
+    node, harness = nodes.dac(), nodes.harness()
+    both = [node, harness.node]
+    assert harness.wait_connected(both, dac_node=node)
+    huge = "x" * 2**20
+    odd = frame_msg(sequence.frames[0], 0)
+    odd.encoding = huge
+    harness.pub.publish(odd)
+    assert spin_until(both, lambda: node.stats.rejected == 1, timeout=10)
+    named = frame_msg(sequence.frames[0], 0)
+    named.header.frame_id = huge
+    assert harness.send_first(both, named, node)
+    assert harness.send(both, frame_msg(sequence.frames[1], 1), expect_pairs=0,
+                        processed=lambda: node.stats.processed == 2)  # frame_id changed: reset
+    log = capfd.readouterr().err
+    assert "unsupported image encoding 'xxxx" in log and "... (1048576 characters)" in log
+    assert "frame_id changed from 'xxxx" in log and "first image on /image" in log
+    assert max(len(line) for line in log.splitlines()) < 1000
+
+
 def call(both, spin_until, client, request):
     assert client.wait_for_service(timeout_sec=5)
     future = client.call_async(request)
@@ -283,7 +303,7 @@ def test_dac_node_process_with_remapping_and_params_file(
         harness.node.destroy_node()
     assert proc.returncode == 0, text
     assert "listening on /cam/image_raw (Image, reliable, depth 5)" in text
-    assert "first image on /cam/image_raw: 640x480 mono8, frame_id 'camera'" in text
+    assert "first image on /cam/image_raw: 640x480 'mono8', frame_id 'camera'" in text
     assert (
         f"{len(sequence.frames)} received, 0 lost, 0 dropped, 0 rejected, 0 failed, "
         f"0 resets, 0 over budget, {len(sequence.frames)} processed, "
@@ -423,6 +443,14 @@ def test_publisher_sequence_gaps_are_counted_as_lost_in_transport(
     log = capfd.readouterr().err
     assert "3 frame(s) lost in transport before reaching /image" in log
     assert "qos_overrides./image.subscription.reliability:=reliable" in log
+    # over a reliable subscription the advice is not to make it reliable
+    reliable = nodes.dac(
+        "reliable", **{"qos_overrides./reliable/image.subscription.reliability": "reliable"})
+    reliable._on_image(frame_msg(sequence.frames[0], 0), {"publication_sequence_number": 1})
+    reliable._on_image(frame_msg(sequence.frames[1], 1), {"publication_sequence_number": 4})
+    log = capfd.readouterr().err
+    assert "2 frame(s) lost in transport before reaching /reliable/image" in log
+    assert "already reliable" in log and "reliability:=reliable" not in log
 
 
 def test_backwards_stamps_and_a_second_publisher_are_said(nodes, spin_until, sequence, capfd):
