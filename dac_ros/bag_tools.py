@@ -293,24 +293,6 @@ def move_into_place(partial_dir: Path, output_bag: Path) -> None:
     partial_dir.rmdir()
 
 
-def _committer(writer):
-    """A function that makes the pairs written so far durable against the process dying
-    (SIGKILL, a full disk), or does nothing where the storage cannot.
-
-    rosbags' sqlite3 storage holds everything in one transaction until ``close``; committing
-    after every pair (with ``synchronous=OFF``, as rosbag2's own sqlite3 default: no fsync,
-    so it survives the process, not a power cut) keeps a killed run's pairs. The MCAP
-    storage streams chunks and has nothing to commit: a killed run leaves a file without its
-    summary section (``mcap recover`` repairs it).
-    """
-    connection = getattr(getattr(writer, "storage", None), "conn", None)
-    if connection is None:
-        return lambda: None
-    connection.commit()  # the schema and connections; a pragma cannot change inside a transaction
-    connection.execute("PRAGMA synchronous=OFF")
-    return connection.commit
-
-
 def pair_records(reader, connections, frames, summary: BagSummary, extras: dict, *,
                  start: int = 0, stop: int | None = None, keep_from: int = 0):
     """The output records of the pairs of an image topic, in order.
@@ -361,21 +343,110 @@ def pair_records(reader, connections, frames, summary: BagSummary, extras: dict,
         yield timestamp, records, pair
 
 
-def open_output(path: Path, store, storage: str, extras: dict):
-    """A new output bag at ``path``: ``(writer, {output key: connection}, commit)``, with the
-    correspondences, occlusion maps and the ``extras`` that are true; BagError if it cannot
-    be created. ``commit()`` makes what was written durable (see :func:`_committer`)."""
-    from rosbags.rosbag2 import StoragePlugin, Writer
+class OutputBag:
+    """A rosbag2 written pair by pair that stays openable and exact however the run ends.
 
-    plugin = StoragePlugin.MCAP if storage == "mcap" else StoragePlugin.SQLITE3
-    writer = Writer(path, version=9, storage_plugin=plugin)
-    try:
-        writer.open()
-        outputs = {key: writer.add_connection(name, msgtype, typestore=store)
-                   for key, (name, msgtype) in OUTPUT_TOPICS.items() if extras.get(key, True)}
-    except Exception as error:
-        raise BagError(f"cannot write the output bag {path}: {error}") from None
-    return writer, outputs, _committer(writer)
+    After each pair (:meth:`write_pair`) the sqlite3 storage commits (with
+    ``synchronous=OFF``, as rosbag2's own sqlite3 default: no fsync, so it survives the
+    process dying, not a power cut) and ``metadata.yaml`` is rewritten with the counts so
+    far (write to a temporary file, then rename), so a run killed by SIGKILL leaves a bag
+    that opens with every pair written until then. A pair whose write fails (a full disk)
+    is rolled back whole, records and counts, so the bag and its metadata agree. The MCAP
+    storage streams chunks and has neither: a killed MCAP run leaves a file without its
+    summary section (``mcap recover`` repairs it).
+
+    Parameters
+    ----------
+    path : Path
+        The bag folder to create.
+    store : rosbags typestore
+        With this package's messages (:func:`typestore_with_dac_messages`).
+    storage : {"sqlite3", "mcap"}
+    extras : dict
+        Which optional outputs of :data:`OUTPUT_TOPICS` to add (``debug_image``,
+        ``image_markers``); the correspondences and occlusion maps are always there.
+
+    Raises
+    ------
+    BagError
+        The bag cannot be created.
+    """
+
+    def __init__(self, path: Path, store, storage: str, extras: dict):
+        from rosbags.rosbag2 import StoragePlugin, Writer
+
+        plugin = StoragePlugin.MCAP if storage == "mcap" else StoragePlugin.SQLITE3
+        self.path = Path(path)
+        self.writer = Writer(self.path, version=9, storage_plugin=plugin)
+        try:
+            self.writer.open()
+            self.connections = {
+                key: self.writer.add_connection(name, msgtype, typestore=store)
+                for key, (name, msgtype) in OUTPUT_TOPICS.items() if extras.get(key, True)}
+            self._database = getattr(self.writer.storage, "conn", None)
+            if self._database is not None:
+                self._database.commit()  # the schema; a pragma cannot change in a transaction
+                self._database.execute("PRAGMA synchronous=OFF")
+                self._write_metadata()
+        except Exception as error:
+            raise BagError(f"cannot write the output bag {path}: {error}") from None
+
+    def write_pair(self, timestamp: int, records) -> None:
+        """Write one pair's ``[(output key, serialized message), ...]`` at ``timestamp`` (ns).
+
+        Raises
+        ------
+        BagError
+            The write failed (a full disk, say); the pair is not in the bag, the bag still
+            holds every earlier pair and can be closed.
+        """
+        writer = self.writer
+        before = dict(writer.counts), writer.min_timestamp, writer.max_timestamp
+        try:
+            for key, data in records:
+                writer.write(self.connections[key], timestamp, data)
+            if self._database is not None:
+                self._database.commit()
+        except Exception as error:
+            if self._database is not None:
+                try:
+                    self._database.rollback()
+                except Exception:  # a connection the failure broke has nothing to keep
+                    pass
+            writer.counts, writer.min_timestamp, writer.max_timestamp = before
+            raise BagError(f"write failed: {error}") from None
+        if self._database is not None:
+            self._write_metadata()
+
+    def _write_metadata(self) -> None:
+        """``metadata.yaml`` for what is committed: rosbags' own ``close`` run on a copy of
+        the writer whose storage does nothing, so the file is exactly what close writes."""
+        import copy
+
+        snapshot = copy.copy(self.writer)
+        snapshot.storage = _NoStorage(self.writer.storage.path)
+        try:
+            snapshot.close()
+        except OSError:  # a full disk: the previous metadata.yaml stays, a pair behind
+            pass
+
+    def close(self) -> None:
+        """Close the bag (its final metadata). Raises BagError if that fails; the metadata
+        of the last written pair then stays."""
+        try:
+            self.writer.close()
+        except Exception as error:
+            raise BagError(f"closing the bag failed: {error}") from None
+
+
+class _NoStorage:
+    """Stands in for a rosbags storage in :meth:`OutputBag._write_metadata`."""
+
+    def __init__(self, path: Path):
+        self.path = path
+
+    def close(self, version: int, metadata: str) -> None:
+        pass
 
 
 def _convert(reader, connections, path: Path, store, config, *, storage, extras, progress,
@@ -389,16 +460,14 @@ def _convert(reader, connections, path: Path, store, config, *, storage, extras,
     frames = MessageMatcher(config, types)
     total = sum(c.msgcount for c in connections)
     started = time.monotonic()
-    writer, outputs, commit = open_output(path, store, storage, extras)
+    bag = OutputBag(path, store, storage, extras)
     try:
         for timestamp, records, pair in pair_records(reader, connections, frames, summary,
                                                      extras):
             try:
-                for key, data in records:
-                    writer.write(outputs[key], timestamp, data)
-                commit()
-            except Exception as error:
-                summary.partial, summary.stopped_by = True, f"write failed: {error}"
+                bag.write_pair(timestamp, records)
+            except BagError as error:
+                summary.partial, summary.stopped_by = True, str(error)
                 break
             summary.add_pair(pair.result.dac)
             if on_pair is not None:
@@ -414,10 +483,10 @@ def _convert(reader, connections, path: Path, store, config, *, storage, extras,
         summary.stopped_by = f"error: {type(error).__name__}: {error}"
     finally:
         try:
-            writer.close()
-        except Exception as error:
+            bag.close()
+        except BagError as error:
             summary.partial = True
-            summary.stopped_by = (summary.stopped_by or "") + f"; closing the bag failed: {error}"
+            summary.stopped_by = (summary.stopped_by or "") + f"; {error}"
     summary.seconds = time.monotonic() - started
     if progress and sys.stderr.isatty():
         sys.stderr.write("\n")

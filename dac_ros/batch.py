@@ -48,12 +48,12 @@ from .bag_tools import (
     BagError,
     BagSummary,
     Interrupted,
+    OutputBag,
     _check_output_location,
     _open_reader,
     mark_partial,
     move_into_place,
     open_image_topic,
-    open_output,
     pair_records,
     typestore_with_dac_messages,
 )
@@ -367,14 +367,13 @@ def _run(plans, bags, outputs, outcomes, executor, jobs, storage, extras, progre
         outcome = outcomes[index]
         bag_started = time.monotonic()
         summary = BagSummary()
-        writer = None
+        bag = None
         try:
             if partial.exists():
                 shutil.rmtree(partial)
             partial.mkdir(parents=True)
             store = typestore_with_dac_messages()
-            writer, connections, commit = open_output(partial / out.name, store, storage,
-                                                      extras)
+            bag = OutputBag(partial / out.name, store, storage, extras)
             boundary = None
             for _ in units:
                 top_up()
@@ -387,14 +386,12 @@ def _run(plans, bags, outputs, outcomes, executor, jobs, storage, extras, progre
                     raise _UnitFailed(f"{type(error).__name__}: {error}") from None
                 records = _continue_tracks(result.records, boundary, unit.start, store)
                 for timestamp, data, matches, occluded, tracks in records:
-                    for key, raw in data:
-                        writer.write(connections[key], timestamp, raw)
-                    commit()
+                    bag.write_pair(timestamp, data)
                     summary.pairs += 1
                     boundary = tracks
                 summary.merge(result.frames, result.resets, result.skipped)
-            writer.close()
-            writer = None
+            bag.close()
+            bag = None
             move_into_place(partial, out)
             outcome.status = "complete"
         except (KeyboardInterrupt, Interrupted) as stop:
@@ -402,14 +399,14 @@ def _run(plans, bags, outputs, outcomes, executor, jobs, storage, extras, progre
                 outcome.status = "complete"  # the signal came after the output was moved
                 shutil.rmtree(partial, ignore_errors=True)
             else:
-                _close_partial(writer, partial, summary, outcome, "interrupted"
+                _close_partial(bag, partial, summary, outcome, "interrupted"
                                if isinstance(stop, KeyboardInterrupt) else str(stop))
             for item in pending:
                 if item[2] is not None:
                     item[2].cancel()
             raise
         except (BagError, _UnitFailed, OSError) as error:
-            _close_partial(writer, partial, summary, outcome, str(error))
+            _close_partial(bag, partial, summary, outcome, str(error))
             outcome.status = "partial" if summary.pairs else "failed"
             if not summary.pairs:
                 shutil.rmtree(partial, ignore_errors=True)
@@ -435,13 +432,13 @@ class _UnitFailed(Exception):
     pass
 
 
-def _close_partial(writer, partial: Path, summary: BagSummary, outcome: BagOutcome,
+def _close_partial(bag, partial: Path, summary: BagSummary, outcome: BagOutcome,
                    reason: str) -> None:
     """Close an unfinished output so it opens, and say so in ``PARTIAL.txt``."""
     outcome.status, outcome.error = "partial", reason
-    if writer is not None:
+    if bag is not None:
         try:
-            writer.close()
+            bag.close()
         except Exception:
             pass
     if partial.exists():

@@ -422,22 +422,12 @@ def test_sigterm_closes_the_bag_and_marks_it_partial(sequence, tmp_path):
 
 def test_a_full_disk_stops_the_run_with_a_readable_partial_bag(sequence, tmp_path):
     # RLIMIT_FSIZE makes the kernel refuse writes past 120 kB, as a full disk does.
-    limit = textwrap.dedent("""
-        import resource, signal, sys
-        import dac_ros.msg
-        from dac_ros.bag_cli import dac_bag_main
-        from dac_ros.pipeline import warm_up
-        warm_up()  # numba's on-disk cache is written before the limit, not under it
-        signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
-        resource.setrlimit(resource.RLIMIT_FSIZE, (120_000, 120_000))
-        sys.exit(dac_bag_main(sys.argv[1:]))
-    """)
     source = write_bag(tmp_path / "in", sequence.frames * 3)
     done = subprocess.run(
         [
             sys.executable,
             "-c",
-            limit,
+            LIMITED_DAC_BAG,
             str(source),
             "--topic",
             TOPIC,
@@ -454,7 +444,79 @@ def test_a_full_disk_stops_the_run_with_a_readable_partial_bag(sequence, tmp_pat
     assert (tmp_path / "out.partial" / "PARTIAL.txt").exists() and not (tmp_path / "out").exists()
     pairs = int(done.stdout.split(" pairs")[0].split(", ")[-1])
     out = read_output(tmp_path / "out.partial" / "out")
-    assert 1 <= len(out["/correspondences"]) <= pairs < 17
+    assert 1 <= len(out["/correspondences"]) == pairs < 17
+    assert metadata_count(tmp_path / "out.partial" / "out") == 2 * pairs  # as many as it holds
+
+
+LIMITED_DAC_BAG = textwrap.dedent("""
+    import resource, signal, sys
+    import dac_ros.msg
+    from dac_ros.bag_cli import dac_bag_main
+    from dac_ros.pipeline import warm_up
+    warm_up()  # numba's on-disk cache is written before the limit, not under it
+    signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+    resource.setrlimit(resource.RLIMIT_FSIZE, (120_000, 120_000))
+    sys.exit(dac_bag_main(sys.argv[1:]))
+""")
+
+
+def bag_counts(bag):
+    """(messages metadata.yaml counts, messages the bag holds)."""
+    from rosbags.highlevel import AnyReader
+
+    with AnyReader([bag], default_typestore=typestore_with_dac_messages()) as reader:
+        return reader.message_count, sum(1 for _ in reader.messages())
+
+
+def metadata_count(bag):
+    """The message count metadata.yaml gives, after checking it against the rows it holds."""
+    counted, held = bag_counts(bag)
+    assert counted == held
+    return held
+
+
+def test_a_full_disk_with_out_dir_marks_each_bag_and_goes_on(sequence, tmp_path):
+    import json
+
+    for name in ("a", "b", "c"):
+        write_bag(tmp_path / "in" / name, sequence.frames * 3)
+    done = subprocess.run(
+        [sys.executable, "-c", LIMITED_DAC_BAG, str(tmp_path / "in"), "--topic", TOPIC,
+         "--out-dir", str(tmp_path / "out"), "--jobs", "1"],
+        capture_output=True, text=True, timeout=300, cwd=tmp_path)
+    assert done.returncode == 1, done.stdout + done.stderr
+    assert "Traceback" not in done.stderr
+    rows = json.loads((tmp_path / "out" / "summary.json").read_text())
+    assert [row["status"] for row in rows] == ["partial"] * 3  # every bag was started
+    for row in rows:
+        assert row["error"].startswith("write failed") and 1 <= row["pairs"] < 17
+        partial = tmp_path / "out" / (os.path.basename(row["output"]) + ".partial")
+        assert "Stopped (write failed" in (partial / "PARTIAL.txt").read_text()
+        assert metadata_count(partial / os.path.basename(row["output"])) == 2 * row["pairs"]
+
+
+def test_a_sigkilled_run_leaves_a_partial_bag_that_opens(sequence, tmp_path):
+    import signal
+
+    source = write_bag(tmp_path / "in", sequence.frames * 20)
+    run = subprocess.Popen([os.path.join(BIN, "dac_bag"), str(source), "--topic", TOPIC,
+                            "--out", str(tmp_path / "out")],
+                           stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    bag = tmp_path / "out.partial" / "out"
+    try:
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline and not (bag / "metadata.yaml").exists():
+            time.sleep(0.05)
+        while time.monotonic() < deadline and bag_counts(bag)[0] < 6:  # three pairs or more
+            time.sleep(0.05)
+    finally:
+        run.kill()
+        run.wait(timeout=30)
+    assert run.returncode == -signal.SIGKILL
+    counted, held = bag_counts(bag)  # it opens
+    # whole pairs only; the metadata is rewritten after each pair's commit, so a kill between
+    # the two leaves the last pair uncounted (its records are read all the same)
+    assert 6 <= counted <= held <= counted + 2 < 2 * 119 and held % 2 == 0
 
 
 def test_an_interrupted_runs_output_is_kept_unless_force(sequence, tmp_path):
