@@ -343,15 +343,21 @@ def pair_records(reader, connections, frames, summary: BagSummary, extras: dict,
         yield timestamp, records, pair
 
 
+#: Seconds between rewrites of an output bag's ``metadata.yaml`` while it is written.
+METADATA_PERIOD = 0.5
+
+
 class OutputBag:
     """A rosbag2 written pair by pair that stays openable and exact however the run ends.
 
     After each pair (:meth:`write_pair`) the sqlite3 storage commits (with
     ``synchronous=OFF``, as rosbag2's own sqlite3 default: no fsync, so it survives the
-    process dying, not a power cut) and ``metadata.yaml`` is rewritten with the counts so
-    far (write to a temporary file, then rename), so a run killed by SIGKILL leaves a bag
-    that opens with every pair written until then. A pair whose write fails (a full disk)
-    is rolled back whole, records and counts, so the bag and its metadata agree. The MCAP
+    process dying, not a power cut), and every :data:`METADATA_PERIOD` s ``metadata.yaml``
+    is rewritten with the counts so far (a temporary file, then a rename; each rewrite costs
+    about 7 ms), so a run killed by SIGKILL leaves a bag that opens with every pair written
+    until then (its metadata may not count the last half second of them). A pair whose write
+    fails (a full disk) is rolled back whole, records and counts, and the metadata rewritten,
+    so the bag and its metadata agree. The MCAP
     storage streams chunks and has neither: a killed MCAP run leaves a file without its
     summary section (``mcap recover`` repairs it).
 
@@ -383,6 +389,7 @@ class OutputBag:
             self.connections = {
                 key: self.writer.add_connection(name, msgtype, typestore=store)
                 for key, (name, msgtype) in OUTPUT_TOPICS.items() if extras.get(key, True)}
+            self._metadata_written = 0.0
             self._database = getattr(self.writer.storage, "conn", None)
             if self._database is not None:
                 self._database.commit()  # the schema; a pragma cannot change in a transaction
@@ -414,8 +421,11 @@ class OutputBag:
                 except Exception:  # a connection the failure broke has nothing to keep
                     pass
             writer.counts, writer.min_timestamp, writer.max_timestamp = before
+            if self._database is not None:
+                self._write_metadata()
             raise BagError(f"write failed: {error}") from None
-        if self._database is not None:
+        if (self._database is not None
+                and time.monotonic() - self._metadata_written >= METADATA_PERIOD):
             self._write_metadata()
 
     def _write_metadata(self) -> None:
@@ -423,6 +433,7 @@ class OutputBag:
         the writer whose storage does nothing, so the file is exactly what close writes."""
         import copy
 
+        self._metadata_written = time.monotonic()
         snapshot = copy.copy(self.writer)
         snapshot.storage = _NoStorage(self.writer.storage.path)
         try:

@@ -514,9 +514,9 @@ def test_a_sigkilled_run_leaves_a_partial_bag_that_opens(sequence, tmp_path):
         run.wait(timeout=30)
     assert run.returncode == -signal.SIGKILL
     counted, held = bag_counts(bag)  # it opens
-    # whole pairs only; the metadata is rewritten after each pair's commit, so a kill between
-    # the two leaves the last pair uncounted (its records are read all the same)
-    assert 6 <= counted <= held <= counted + 2 < 2 * 119 and held % 2 == 0
+    # whole pairs only; the metadata, rewritten every half second, may not count the last
+    # pairs (their records are read all the same)
+    assert 6 <= counted <= held < 2 * 119 and held % 2 == 0 and counted % 2 == 0
 
 
 def test_an_interrupted_runs_output_is_kept_unless_force(sequence, tmp_path):
