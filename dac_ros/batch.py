@@ -60,7 +60,8 @@ from .bag_tools import (
 from .config import pipeline_config
 from .pipeline import INTERVAL_WINDOW, TRACK_ID_STRIDE
 
-__all__ = ["CHUNK_FRAMES", "WARM_UP_FRAMES", "BagOutcome", "find_bags", "process_bags"]
+__all__ = ["CHUNK_FRAMES", "WARM_UP_FRAMES", "BagOutcome", "find_bags", "output_names",
+           "process_bags", "summary_table"]
 
 #: Records per work unit when bags are cut into chunks (a few seconds of work each).
 CHUNK_FRAMES = 200
@@ -76,6 +77,7 @@ class BagOutcome:
 
     input: str
     output: str
+    name: str = ""  # the output's path under the output folder (:func:`output_names`)
     status: str = "not started"
     frames: int = 0
     pairs: int = 0
@@ -122,7 +124,10 @@ def find_bags(inputs) -> list[Path]:
             bags += found
         else:
             raise BagError(f"{item} is not a bag or a folder of bags")
-    return bags
+    unique = {}
+    for bag in bags:  # a bag given directly and inside a folder given too is done once
+        unique.setdefault(bag.resolve(), bag)
+    return list(unique.values())
 
 
 def _is_bag(path: Path) -> bool:
@@ -130,13 +135,47 @@ def _is_bag(path: Path) -> bool:
             or (path.is_file() and path.suffix == ".bag"))
 
 
-def _output_names(bags: list[Path], out_dir: Path) -> list[Path]:
-    """``out_dir/<bag name>``; a name that repeats gets its parent folders' names prepended."""
-    names = [bag.stem if bag.is_file() else bag.name for bag in bags]
-    for k, bag in enumerate(bags):
-        if names.count(names[k]) > 1:
-            names[k] = "_".join(bag.resolve().parts[-3:]).replace(".bag", "")
-    return [out_dir / name for name in names]
+def output_names(bags) -> list[str]:
+    """The name (a relative path) of each bag's output under ``--out-dir``.
+
+    A pure function of the bags' paths: each bag's path relative to the deepest folder that
+    holds all of them, ``/``-separated, ``.bag`` dropped from ROS 1 files, so the outputs
+    mirror the input layout (``dup/p/q/r/cam`` and ``dup/a/cam`` give ``p/q/r/cam`` and
+    ``a/cam``); one bag gives its own name. Distinct bags give distinct names, except a ROS 1
+    ``x.bag`` beside a rosbag2 folder ``x`` (or a bag inside another, both given): BagError
+    names the two.
+
+    Parameters
+    ----------
+    bags : sequence of str or Path
+        Distinct bags (as :func:`find_bags` returns them).
+
+    Returns
+    -------
+    list of str
+    """
+    paths = [Path(os.path.abspath(bag)) for bag in bags]
+    if not paths:
+        return []
+    root = Path(os.path.commonpath([path.parent for path in paths]))
+    names = []
+    for path in paths:
+        relative = path.relative_to(root)
+        if path.suffix == ".bag" and path.is_file():
+            relative = relative.with_suffix("")
+        names.append(relative.as_posix())
+    first = {}
+    for bag, name in zip(bags, names):
+        if name in first:
+            raise BagError(f"{first[name]} and {bag} would both be written to {name}; "
+                           "process one of them in another run")
+        first[name] = bag
+    for bag, name in zip(bags, names):  # one output inside another's folder
+        for folder in Path(name).parents:
+            if folder.as_posix() in first:
+                raise BagError(f"the output of {bag} ({name}) would lie inside the output of "
+                               f"{first[folder.as_posix()]}; process them in two runs")
+    return names
 
 
 def _run_unit(unit: _Unit) -> _UnitResult:
@@ -285,8 +324,10 @@ def process_bags(inputs, out_dir, settings: dict | None = None, *, topic: str,
         raise BagError(f"cannot create {out_dir}: {error.strerror or error}") from None
     jobs = max(1, int(jobs or os.cpu_count() or 1))
     extras = {"debug_image": debug_image, "image_markers": image_markers}
-    outputs = _output_names(bags, out_dir)
-    outcomes = [BagOutcome(str(bag), str(out)) for bag, out in zip(bags, outputs)]
+    names = output_names(bags)
+    outputs = [out_dir / name for name in names]
+    outcomes = [BagOutcome(str(bag), str(out), name)
+                for bag, out, name in zip(bags, outputs, names)]
     cut = executor is not None or jobs > 1
     plans = []  # (outcome index, units)
     for index, (bag, out) in enumerate(zip(bags, outputs)):
@@ -422,7 +463,7 @@ def _run(plans, bags, outputs, outcomes, executor, jobs, storage, extras, progre
             elapsed = time.monotonic() - started
             rate = frames_done / elapsed if elapsed > 0 else 0.0
             eta = (total_frames - frames_done) / rate if rate > 0 else 0.0
-            print(f"dac_bag: [{bags_done}/{len(plans)}] {Path(outcome.input).name}: "
+            print(f"dac_bag: [{bags_done}/{len(plans)}] {outcome.name}: "
                   f"{outcome.status}, {outcome.frames} frames, {outcome.pairs} pairs in "
                   f"{outcome.seconds:.1f} s; {rate:.1f} frames/s, ETA {eta:.0f} s",
                   file=progress, flush=True)
@@ -460,10 +501,12 @@ def _write_summary(outcomes: list[BagOutcome], out_dir: Path) -> None:
 
 
 def summary_table(outcomes: list[BagOutcome]) -> str:
-    """The run summary as a text table."""
-    lines = [f"{'bag':30} {'status':12} {'frames':>7} {'pairs':>7} {'skipped':>7} {'s':>7}"]
+    """The run summary as a text table, a row per bag named by its output (unique)."""
+    width = max([len("output"), *(len(o.name or Path(o.output).name) for o in outcomes)])
+    lines = [f"{'output':{width}} {'status':12} {'frames':>7} {'pairs':>7} {'skipped':>7} "
+             f"{'s':>7}"]
     for outcome in outcomes:
-        lines.append(f"{Path(outcome.input).name[:30]:30} {outcome.status:12} "
+        lines.append(f"{outcome.name or Path(outcome.output).name:{width}} {outcome.status:12} "
                      f"{outcome.frames:7d} {outcome.pairs:7d} {outcome.skipped_records:7d} "
                      f"{outcome.seconds:7.1f}" + (f"  {outcome.error}" if outcome.error else ""))
     return "\n".join(lines)

@@ -88,8 +88,8 @@ def test_two_processes_with_chunks_equal_one_process_record_for_record(bag_folde
                            chunk_frames=CHUNK, progress=None)
     assert [o.status for o in one] == [o.status for o in two] == ["complete"] * 4
     assert [(o.frames, o.pairs) for o in two] == [(12, 11)] * 3 + [(LONG, LONG - 1)]
-    assert_same_outputs(tmp_path / "one", tmp_path / "two", ["a", "b", "c", "long"])
-    long = records(tmp_path / "two" / "long")
+    assert_same_outputs(tmp_path / "one", tmp_path / "two", ["a", "b", "c", "sub/long"])
+    long = records(tmp_path / "two" / "sub" / "long")
     sequences = [m for topic, _, m in long if topic == "/correspondences"]
     assert [dict(m)["current_sequence"] for m in sequences] == list(range(1, LONG))
     summary = json.loads((tmp_path / "two" / "summary.json").read_text())
@@ -204,3 +204,49 @@ def test_with_rescue_a_bag_is_not_cut_and_equals_the_one_process_run(bag_folder,
                        chunk_frames=CHUNK, progress=None)
     assert [o.status for o in one] == [o.status for o in two] == ["complete"]
     assert_same_outputs(tmp_path / "one", tmp_path / "two", ["long"])
+
+
+def test_output_names_mirror_the_input_layout_and_never_collide(tmp_path):
+    from dac_ros.batch import output_names
+
+    assert output_names([tmp_path / "x" / "cam"]) == ["cam"]
+    dup = [tmp_path / "dup" / part / "cam" for part in ("p/q/r", "s/q/r", "a", "b")]
+    assert output_names(dup) == ["p/q/r/cam", "s/q/r/cam", "a/cam", "b/cam"]
+    # a pure function of the paths: the same bag gets the same name in any order
+    assert output_names(dup[::-1]) == ["b/cam", "a/cam", "s/q/r/cam", "p/q/r/cam"]
+    rng = np.random.default_rng(4)
+    for _ in range(300):  # random trees of short, repeating folder names
+        bags = {tmp_path.joinpath(*rng.choice(["a", "b", "cam"], int(rng.integers(1, 5))))
+                for _ in range(int(rng.integers(1, 8)))}
+        bags = sorted(b for b in bags if not any(o in b.parents for o in bags))
+        names = output_names(bags)
+        assert len(set(names)) == len(bags)
+        assert all(Path(name).name == bag.name for name, bag in zip(names, bags))
+    ros1 = tmp_path / "r"
+    (ros1 / "run").mkdir(parents=True)
+    (ros1 / "run.bag").write_bytes(b"")
+    with pytest.raises(BagError, match="would both be written to run"):
+        output_names([ros1 / "run", ros1 / "run.bag"])
+    with pytest.raises(BagError, match="would lie inside the output of"):
+        output_names([tmp_path / "x", tmp_path / "x" / "inner"])
+
+
+def test_bags_of_one_name_get_distinct_outputs_and_table_rows(tmp_path):
+    from dac_ros.batch import summary_table
+
+    frames = astronaut_sequence(3, seed=2).frames
+    layout = ("p/q/r/cam", "s/q/r/cam", "a/cam", "b/cam")
+    for k, name in enumerate(layout):
+        write_image_bag(tmp_path / "dup" / name, frames[k % 2:][:2], topic=TOPIC)
+    outcomes = process_bags([tmp_path / "dup"], tmp_path / "out", topic=TOPIC, jobs=1,
+                            progress=None)
+    assert sorted(o.name for o in outcomes) == sorted(layout)
+    assert all(o.status == "complete" and o.pairs == 1 for o in outcomes)
+    for outcome in outcomes:
+        assert Path(outcome.output) == tmp_path / "out" / outcome.name
+        assert Path(outcome.input).relative_to(tmp_path / "dup").as_posix() == outcome.name
+        assert len(records(Path(outcome.output))) == 2
+    rows = summary_table(outcomes).splitlines()[1:]
+    assert sorted(row.split()[0] for row in rows) == sorted(layout)
+    summary = json.loads((tmp_path / "out" / "summary.json").read_text())
+    assert sorted(row["name"] for row in summary) == sorted(layout)
