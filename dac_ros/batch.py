@@ -38,6 +38,7 @@ import os
 import shutil
 import signal
 import sys
+import threading
 import time
 from collections import deque
 from concurrent.futures import Executor, ProcessPoolExecutor
@@ -258,9 +259,28 @@ def _continue_tracks(records: list, boundary: _Tracks | None, start: int, store)
     return fixed
 
 
-def _worker_ignores_sigint() -> None:
-    """Worker processes leave Ctrl-C to the parent, which stops the run cleanly."""
+def _init_worker() -> None:
+    """Set up a worker process of the default pool: it leaves Ctrl-C to the parent, which
+    stops the run cleanly; SIGTERM ends it (not the parent's handler, inherited by fork); and
+    it dies with the parent, even a parent killed by SIGKILL, instead of going on orphaned:
+    Linux's ``PR_SET_PDEATHSIG`` where there is one, and everywhere a thread that watches
+    for the parent process to change."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    parent = os.getppid()
+    if sys.platform.startswith("linux"):
+        import ctypes
+
+        ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGKILL)  # 1: PR_SET_PDEATHSIG
+    if os.getppid() != parent:  # the parent died before the above took effect
+        os._exit(1)
+
+    def watch():
+        while os.getppid() == parent:
+            time.sleep(1.0)
+        os._exit(1)
+
+    threading.Thread(target=watch, name="parent-watch", daemon=True).start()
 
 
 def process_bags(inputs, out_dir, settings: dict | None = None, *, topic: str,
@@ -337,7 +357,7 @@ def process_bags(inputs, out_dir, settings: dict | None = None, *, topic: str,
             plans.append((index, units))
     own_pool = None
     if executor is None and jobs > 1:
-        executor = own_pool = ProcessPoolExecutor(jobs, initializer=_worker_ignores_sigint)
+        executor = own_pool = ProcessPoolExecutor(jobs, initializer=_init_worker)
     try:
         _run(plans, bags, outputs, outcomes, executor, jobs, storage, extras, progress)
     finally:

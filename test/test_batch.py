@@ -250,3 +250,39 @@ def test_bags_of_one_name_get_distinct_outputs_and_table_rows(tmp_path):
     assert sorted(row.split()[0] for row in rows) == sorted(layout)
     summary = json.loads((tmp_path / "out" / "summary.json").read_text())
     assert sorted(row["name"] for row in summary) == sorted(layout)
+
+
+def _alive(pid: int) -> bool:
+    """Whether process pid runs (a zombie, waiting for a reaper, does not)."""
+    try:
+        with open(f"/proc/{pid}/stat") as stat:
+            return stat.read().rsplit(")", 1)[1].split()[0] != "Z"
+    except FileNotFoundError:
+        return False
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
+def test_workers_die_with_a_sigkilled_parent(bag_folder, tmp_path):
+    run = subprocess.Popen([f"{BIN}/dac_bag", str(bag_folder), "--topic", TOPIC, "--out-dir",
+                            str(tmp_path / "out"), "--jobs", "2"],
+                           stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    children = f"/proc/{run.pid}/task/{run.pid}/children"
+    workers = []
+    try:
+        deadline = time.monotonic() + 120
+        while len(workers) < 2 and time.monotonic() < deadline:
+            assert run.poll() is None
+            with open(children) as listing:
+                workers = [int(pid) for pid in listing.read().split()]
+            time.sleep(0.02)
+        assert len(workers) >= 2
+    finally:
+        run.kill()
+        run.wait(timeout=30)
+    deadline = time.monotonic() + 60
+    while any(map(_alive, workers)) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    orphans = [pid for pid in workers if _alive(pid)]
+    for pid in orphans:
+        os.kill(pid, signal.SIGKILL)
+    assert not orphans
