@@ -13,6 +13,7 @@ the bag properly and leaves it inside ``OUT.partial/`` (it opens; the folder nam
 
 from __future__ import annotations
 
+import os
 import re
 import shutil
 import sys
@@ -180,11 +181,76 @@ def _open_reader(input_bag: Path, store):
     return reader
 
 
+class OutputLock:
+    """An exclusive lock on an output path, so that two runs never write one output.
+
+    ``flock`` on the file ``lock_path`` (created, with the holder's pid in it): the kernel
+    releases it when the holder ends however it ends, so a lock left by a killed run is
+    taken over at once. The file is removed on :meth:`release`; a run that opened it just
+    before checks that the file it locked is still the one at ``lock_path``.
+
+    Raises
+    ------
+    BagError
+        Another process holds the lock (its pid is named), or the file cannot be created.
+    """
+
+    def __init__(self, lock_path: Path, what: str):
+        import fcntl
+
+        self.path = Path(lock_path)
+        while True:
+            try:
+                fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
+            except OSError as error:
+                raise BagError(f"cannot create the lock file {self.path}: "
+                               f"{error.strerror or error}") from None
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except OSError:
+                holder = os.read(fd, 32).decode(errors="replace").strip() or "?"
+                os.close(fd)
+                raise BagError(f"another dac_bag (pid {holder}) is writing {what}; wait for "
+                               f"it to end (lock: {self.path})") from None
+            try:
+                same = os.fstat(fd).st_ino == os.stat(self.path).st_ino
+            except FileNotFoundError:
+                same = False
+            if same:
+                break
+            os.close(fd)  # the holder removed it between our open and our lock: again
+        os.ftruncate(fd, 0)
+        os.write(fd, f"{os.getpid()}\n".encode())
+        self._fd = fd
+
+    def release(self) -> None:
+        if self._fd is None:
+            return
+        try:
+            self.path.unlink()
+        except OSError:
+            pass
+        os.close(self._fd)
+        self._fd = None
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.release()
+        return False
+
+
 def _check_output_location(input_bag: Path, output_bag: Path, partial_dir: Path,
                            force: bool) -> None:
-    """Refuse outputs that would overwrite or sit inside the input, or the other way round."""
+    """Refuse outputs that would overwrite or sit inside the input, or the other way round,
+    and outputs that are symbolic links (replacing a link's target, or the link, would
+    surprise one user or another)."""
     source = input_bag.resolve()
     for path in (output_bag, partial_dir):
+        if path.is_symlink():
+            raise BagError(f"output {path} is a symbolic link (to {os.readlink(path)}); give "
+                           "the path it points to, or another output")
         target = path.resolve()
         if target == source or source in target.parents or target in source.parents:
             raise BagError(f"output {path} overlaps the input bag {input_bag}: the input is "
@@ -251,8 +317,15 @@ def process_bag(input_bag, topic: str, output_bag, *, settings: dict | None = No
         raise BagError(str(error)) from None
     store = typestore_with_dac_messages()
     reader = _open_reader(input_bag, store)
+    lock = None
     try:
         connections = open_image_topic(reader, topic)
+        try:
+            output_bag.parent.mkdir(parents=True, exist_ok=True)
+        except OSError as error:
+            raise BagError(f"cannot create the output folder {output_bag.parent}: "
+                           f"{error.strerror or error}") from None
+        lock = OutputLock(output_bag.with_name(output_bag.name + ".lock"), str(output_bag))
         _check_output_location(input_bag, output_bag, partial_dir, force)
         try:
             if partial_dir.exists():
@@ -264,17 +337,19 @@ def process_bag(input_bag, topic: str, output_bag, *, settings: dict | None = No
         extras = {"debug_image": debug_image, "image_markers": image_markers}
         summary = _convert(reader, connections, partial_dir / output_bag.name, store, config,
                            storage=storage, extras=extras, progress=progress, on_pair=on_pair)
+        if summary.partial:
+            summary.output = partial_dir / output_bag.name
+            mark_partial(partial_dir, f"Stopped ({summary.stopped_by}) after {summary.frames} "
+                         f"input frames; the bag {output_bag.name}/ holds the {summary.pairs} "
+                         "pairs processed until then.")
+            return summary
+        move_into_place(partial_dir, output_bag)
+        summary.output = output_bag
+        return summary
     finally:
         reader.close()
-    if summary.partial:
-        summary.output = partial_dir / output_bag.name
-        mark_partial(partial_dir, f"Stopped ({summary.stopped_by}) after {summary.frames} input "
-                     f"frames; the bag {output_bag.name}/ holds the {summary.pairs} pairs "
-                     "processed until then.")
-        return summary
-    move_into_place(partial_dir, output_bag)
-    summary.output = output_bag
-    return summary
+        if lock is not None:
+            lock.release()
 
 
 def mark_partial(partial_dir: Path, text: str) -> None:

@@ -50,6 +50,7 @@ from .bag_tools import (
     BagSummary,
     Interrupted,
     OutputBag,
+    OutputLock,
     _check_output_location,
     _open_reader,
     mark_partial,
@@ -66,6 +67,8 @@ __all__ = ["CHUNK_FRAMES", "WARM_UP_FRAMES", "BagOutcome", "find_bags", "output_
 
 #: Records per work unit when bags are cut into chunks (a few seconds of work each).
 CHUNK_FRAMES = 200
+#: The lock file that keeps a second run out of an output folder while one writes there.
+LOCK_NAME = ".dac_bag.lock"
 #: Records a chunk replays before its first one: the interval window plus the previous frame.
 WARM_UP_FRAMES = INTERVAL_WINDOW + 1
 
@@ -326,7 +329,8 @@ def process_bags(inputs, out_dir, settings: dict | None = None, *, topic: str,
     Raises
     ------
     BagError
-        Invalid settings or storage, an input that is not a bag; nothing is written then.
+        Invalid settings or storage, an input that is not a bag, an output folder that
+        another run is writing (its lock file is held); nothing is written then.
     """
     if storage not in ("sqlite3", "mcap"):
         raise BagError(f"storage must be sqlite3 or mcap, got {storage!r}")
@@ -342,6 +346,16 @@ def process_bags(inputs, out_dir, settings: dict | None = None, *, topic: str,
         out_dir.mkdir(parents=True, exist_ok=True)
     except OSError as error:
         raise BagError(f"cannot create {out_dir}: {error.strerror or error}") from None
+    lock = OutputLock(out_dir / LOCK_NAME, str(out_dir))  # one run per output folder
+    try:
+        return _process(bags, out_dir, settings, topic, executor, jobs, storage, debug_image,
+                        image_markers, force, chunk_frames, progress)
+    finally:
+        lock.release()
+
+
+def _process(bags, out_dir, settings, topic, executor, jobs, storage, debug_image,
+             image_markers, force, chunk_frames, progress) -> list[BagOutcome]:
     jobs = max(1, int(jobs or os.cpu_count() or 1))
     extras = {"debug_image": debug_image, "image_markers": image_markers}
     names = output_names(bags)

@@ -468,6 +468,15 @@ def bag_counts(bag):
         return reader.message_count, sum(1 for _ in reader.messages())
 
 
+def counted_in_metadata(bag):
+    """The message count of a bag's metadata.yaml, read without opening the bag (which a
+    running writer may be changing)."""
+    from ruamel.yaml import YAML
+
+    text = (bag / "metadata.yaml").read_text()
+    return YAML(typ="safe").load(text)["rosbag2_bagfile_information"]["message_count"]
+
+
 def metadata_count(bag):
     """The message count metadata.yaml gives, after checking it against the rows it holds."""
     counted, held = bag_counts(bag)
@@ -507,7 +516,7 @@ def test_a_sigkilled_run_leaves_a_partial_bag_that_opens(sequence, tmp_path):
         deadline = time.monotonic() + 120
         while time.monotonic() < deadline and not (bag / "metadata.yaml").exists():
             time.sleep(0.05)
-        while time.monotonic() < deadline and bag_counts(bag)[0] < 6:  # three pairs or more
+        while time.monotonic() < deadline and counted_in_metadata(bag) < 6:  # three pairs
             time.sleep(0.05)
     finally:
         run.kill()
@@ -691,3 +700,60 @@ def test_dac_bag_on_1080p_frames_with_small_budgets(sequence, tmp_path, budget):
     pairs = [message for _, message in out["/correspondences"]]
     assert len(pairs) == 3
     assert all(budget // 4 <= len(c.match_previous) <= budget for c in pairs)
+
+
+def run_dac_bag(*args, timeout=120):
+    return subprocess.run([os.path.join(BIN, "dac_bag"), *map(str, args)], capture_output=True,
+                          text=True, timeout=timeout)
+
+
+def test_a_symlinked_output_is_refused_and_link_and_target_survive(sequence, tmp_path):
+    source = write_bag(tmp_path / "in", sequence.frames[:3])
+    target = tmp_path / "target"
+    target.mkdir()
+    (target / "keep.txt").write_text("mine")
+    link = tmp_path / "link"
+    link.symlink_to(target)
+    done = run_dac_bag(source, "--topic", TOPIC, "--out", link, "--force")
+    assert done.returncode == 2 and "Traceback" not in done.stderr
+    assert f"output {link} is a symbolic link (to {target})" in done.stderr
+    assert link.is_symlink() and (target / "keep.txt").read_text() == "mine"
+    assert not (tmp_path / "link.partial").exists()
+
+
+def test_a_second_run_on_one_output_is_refused_while_the_first_writes(sequence, tmp_path):
+    from dac_ros.batch import LOCK_NAME
+
+    source = write_bag(tmp_path / "in", sequence.frames * 20)
+    out = tmp_path / "out"
+    first = subprocess.Popen([os.path.join(BIN, "dac_bag"), str(source), "--topic", TOPIC,
+                              "--out", str(out), "--force"],
+                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 120
+        while not (out.with_name("out.partial") / "out" / "metadata.yaml").exists():
+            assert first.poll() is None and time.monotonic() < deadline, first.communicate()
+            time.sleep(0.02)
+        second = run_dac_bag(source, "--topic", TOPIC, "--out", out, "--force")
+        stdout, stderr = first.communicate(timeout=300)
+    finally:
+        first.kill()
+    assert second.returncode == 2 and "Traceback" not in second.stderr
+    assert f"another dac_bag (pid {first.pid}) is writing {out}" in second.stderr
+    assert first.returncode == 0, stderr
+    assert metadata_count(out) == 2 * 119 and not out.with_name("out.partial").exists()
+    assert not out.with_name("out.lock").exists()
+    # a lock file left by a killed run is not held by anyone: the next run takes it over
+    out.with_name("out.lock").write_text("12345\n")
+    again = run_dac_bag(source, "--topic", TOPIC, "--out", tmp_path / "out", "--force")
+    assert again.returncode == 0, again.stderr
+    # an output folder being written by another run is refused as a whole
+    from dac_ros.bag_tools import OutputLock
+
+    folder = tmp_path / "many"
+    folder.mkdir()
+    with OutputLock(folder / LOCK_NAME, str(folder)):
+        refused = run_dac_bag(source, "--topic", TOPIC, "--out-dir", folder)
+    assert refused.returncode == 2
+    assert f"another dac_bag (pid {os.getpid()}) is writing {folder}" in refused.stderr
+    assert sorted(p.name for p in folder.iterdir()) == []
