@@ -104,7 +104,8 @@ def dac_play_main(argv=None) -> int:
     parser.add_argument("--topic", required=True)
     parser.add_argument("--rate", type=float, default=1.0, help="speed factor (2 = twice as fast)")
     parser.add_argument("--loop", action="store_true")
-    parser.add_argument("--start", type=float, default=0.0, help="skip this many seconds")
+    parser.add_argument("--start", type=float, default=0.0,
+                        help="skip this many seconds (>= 0) from the first message")
     parser.add_argument("--clock", action="store_true",
                         help="publish /clock for use_sim_time nodes")
     parser.add_argument("--remap-to", help="publish on this topic instead of the recorded one")
@@ -113,8 +114,12 @@ def dac_play_main(argv=None) -> int:
                         help="wait this long for a subscriber before playing (default 5)")
     args, ros_args = parser.parse_known_args(argv)
     import rclpy
+    from rclpy.signals import SignalHandlerOptions
 
-    rclpy.init(args=[sys.argv[0], *ros_args])
+    # Ctrl-C and SIGTERM stop the playback at once (they interrupt its waits), here, not in
+    # rclpy's handlers, which would shut the context down under a publisher about to publish.
+    rclpy.init(args=[sys.argv[0], *ros_args], signal_handler_options=SignalHandlerOptions.NO)
+    previous = install_sigterm_handler()
     try:
         count = play_bag(args.input_bag, args.topic, rate=args.rate, loop=args.loop,
                          start=args.start, clock=args.clock, remap_to=args.remap_to,
@@ -124,9 +129,12 @@ def dac_play_main(argv=None) -> int:
     except (BagError, ValueError) as error:
         print(f"dac_play: error: {error}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
+    except (KeyboardInterrupt, Interrupted) as stop:
+        name = "SIGINT" if isinstance(stop, KeyboardInterrupt) else str(stop)
+        print(f"dac_play: stopped by {name}", file=sys.stderr)
         return 130
     finally:
+        signal.signal(signal.SIGTERM, previous)
         if rclpy.ok():
             rclpy.shutdown()
     return 0

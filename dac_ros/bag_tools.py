@@ -615,8 +615,8 @@ def play_bag(input_bag, topic: str, *, rate: float = 1.0, loop: bool = False, st
     Raises
     ------
     BagError
-        A missing or unreadable bag, an unknown topic, ``rate <= 0``, or ``start`` past the
-        end of the bag.
+        A missing or unreadable bag, an unknown topic, ``rate <= 0``, ``start`` negative,
+        infinite or past the end of the bag.
     """
     import rclpy
     from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
@@ -625,6 +625,10 @@ def play_bag(input_bag, topic: str, *, rate: float = 1.0, loop: bool = False, st
 
     if not rate > 0:
         raise BagError(f"--rate must be > 0, got {rate}")
+    if not 0 <= start < float("inf"):
+        raise BagError(f"--start must be a number of seconds >= 0, got {start}")
+    if not 0 <= wait_for_subscriber < float("inf"):
+        raise BagError(f"--wait-for-subscriber must be seconds >= 0, got {wait_for_subscriber}")
     input_bag = Path(input_bag)
     store = typestore_with_dac_messages()
     published = 0

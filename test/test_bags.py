@@ -275,6 +275,38 @@ def test_dac_play_drives_the_node_with_one_result_per_pair(
         collector.destroy_node()
 
 
+@pytest.mark.parametrize("signame", ["SIGTERM", "SIGINT"])
+def test_dac_play_stops_at_a_signal_between_messages(ros_context, spin_until, sequence,
+                                                     tmp_path, signame):
+    import signal
+
+    import rclpy
+    from sensor_msgs.msg import Image
+
+    source = write_bag(tmp_path / "in", sequence.frames[:3], extra_topic=False)
+    collector = rclpy.create_node("play_collector", context=ros_context)
+    received = []
+    collector.create_subscription(Image, TOPIC, received.append, 10)
+    # 33 ms between records at rate 1e-4: the second one is due after 330 s
+    play = subprocess.Popen([os.path.join(BIN, "dac_play"), str(source), "--topic", TOPIC,
+                             "--rate", "1e-4"], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    try:
+        assert spin_until([collector], lambda: len(received) == 1, timeout=60)
+        play.send_signal(getattr(signal, signame))
+        stdout, stderr = play.communicate(timeout=60)  # not after the 330 s
+    finally:
+        play.kill()
+        collector.destroy_node()
+    assert play.returncode == 130, stderr
+    assert f"dac_play: stopped by {signame}" in stderr and "Traceback" not in stderr
+    for start, shown in (("inf", "inf"), ("-100", "-100.0"), ("nan", "nan")):
+        refused = subprocess.run([os.path.join(BIN, "dac_play"), str(source), "--topic", TOPIC,
+                                  "--start", start], capture_output=True, text=True, timeout=60)
+        assert refused.returncode == 2 and "Traceback" not in refused.stderr
+        assert f"--start must be a number of seconds >= 0, got {shown}" in refused.stderr
+
+
 def test_dac_play_start_loop_rate_and_clock(ros_context, spin_until, sequence, tmp_path):
     import threading
 
