@@ -9,7 +9,7 @@
     image_transport: "raw"
     # Processing rate cap, Hz (0 = unlimited); frames beyond are dropped
     max_rate: 0.0
-    # Longest a frame may take, s (0 = no limit): DAC stops there and the pair is published as not converged
+    # Longest a frame may take, decoding to matching, s (0 = no limit): DAC stops there and the pair is published as not converged; a frame still in an earlier stage then is skipped
     time_budget: 1.0
     # Warn when no image arrived for this long, s (0 = never)
     no_image_warning: 5.0

@@ -27,6 +27,7 @@ import cv2
 import numpy as np
 from numba import njit
 
+from .budget import BLOCK, blocks, check
 from .susan import SusanFeatures
 
 __all__ = ["ATTRIBUTE_NAMES", "DEFAULT_ATTRIBUTES", "PAPER_ATTRIBUTES", "AttributeConfig",
@@ -193,7 +194,8 @@ class _PaddedImage:
 
 
 def compute_attributes(gray: np.ndarray, features: SusanFeatures,
-                       config: AttributeConfig = AttributeConfig()) -> np.ndarray:
+                       config: AttributeConfig = AttributeConfig(), *,
+                       deadline: float | None = None) -> np.ndarray:
     """Raw (unnormalised) attribute matrix of the features of one frame.
 
     Parameters
@@ -203,6 +205,9 @@ def compute_attributes(gray: np.ndarray, features: SusanFeatures,
     features : SusanFeatures
         Positions (x = column, y = row, px) and the SUSAN attributes.
     config : AttributeConfig
+    deadline : float, optional
+        ``time.perf_counter()`` value; checked between columns and blocks of features,
+        raising :class:`~dac_ros.budget.OverBudget` once passed.
 
     Returns
     -------
@@ -264,9 +269,19 @@ def compute_attributes(gray: np.ndarray, features: SusanFeatures,
         "i_tt": lambda: derivative("i_tt"),
         "x": lambda: features.xy[:, 0].astype(np.float64),
         "y": lambda: features.xy[:, 1].astype(np.float64),
-        "patch": lambda: _patch_descriptor(gray, features.xy, config),
     }
-    return np.column_stack([columns[name]() for name in config.names])
+    out = np.empty((n_features, len(config.column_names())))
+    at = 0
+    for name in config.names:
+        check(deadline, "attributes")
+        if name == "patch":  # written in place: at its largest it is hundreds of MB
+            width = config.patch_columns
+            _patch_descriptor(gray, features.xy, config, deadline, out=out[:, at:at + width])
+        else:
+            width = 1
+            out[:, at] = columns[name]()
+        at += width
+    return out
 
 
 def _patch_sigma(config: AttributeConfig) -> float:
@@ -274,13 +289,15 @@ def _patch_sigma(config: AttributeConfig) -> float:
     return max(config.sigma, 0.5 * config.patch_step)
 
 
-def _patch_descriptor(gray: np.ndarray, xy: np.ndarray, config: AttributeConfig) -> np.ndarray:
+def _patch_descriptor(gray: np.ndarray, xy: np.ndarray, config: AttributeConfig,
+                      deadline: float | None = None, out: np.ndarray | None = None
+                      ) -> np.ndarray:
     """(N, P) normalised neighbourhood: the frame (border reflected) smoothed with a Gaussian
     of sigma :func:`_patch_sigma`, read by bilinear interpolation at the sub-pixel
     points ``xy + (u, v)`` for u, v in ``-patch_radius..patch_radius`` every ``patch_step`` px,
     minus its mean, divided by its norm (unit length, so patch distances lie in [0, 2] and do
     not change with brightness or contrast). At integer positions the samples are the
-    smoothed frame's pixels."""
+    smoothed frame's pixels. Written into ``out`` ((N, P) float64) when given."""
     radius, step = config.patch_radius, config.patch_step
     sigma = _patch_sigma(config)
     g_radius = int(np.ceil(3 * sigma))
@@ -289,10 +306,18 @@ def _patch_descriptor(gray: np.ndarray, xy: np.ndarray, config: AttributeConfig)
     padded = cv2.sepFilter2D(cv2.copyMakeBorder(gray, pad, pad, pad, pad, cv2.BORDER_REFLECT_101),
                              cv2.CV_32F, kernel, kernel, borderType=cv2.BORDER_REFLECT_101)
     offsets = (np.arange(-(radius // step), radius // step + 1) * step).astype(np.float64)
-    flat = _bilinear_grid(padded, xy.astype(np.float64) + pad, offsets)
-    flat -= flat.mean(axis=1, keepdims=True)
-    norm = np.linalg.norm(flat, axis=1, keepdims=True)
-    return flat / np.where(norm > 1e-9, norm, 1.0)
+    points = xy.astype(np.float64) + pad
+    flat = np.empty((len(points), len(offsets) ** 2)) if out is None else out
+    for block in blocks(len(points), deadline, "attributes", size=_PATCH_BLOCK):
+        samples = _bilinear_grid(padded, points[block], offsets)
+        samples -= samples.mean(axis=1, keepdims=True)
+        norm = np.linalg.norm(samples, axis=1, keepdims=True)
+        flat[block] = samples / np.where(norm > 1e-9, norm, 1.0)
+    return flat
+
+
+#: Features per deadline check of the patch family (about 1 ms of work at its largest size).
+_PATCH_BLOCK = 256
 
 
 @njit(cache=True, nogil=True)
@@ -332,7 +357,8 @@ def _moravec(image: _PaddedImage, rows: np.ndarray, cols: np.ndarray, window: in
 
 
 def normalise_pair(attributes1: np.ndarray, attributes2: np.ndarray,
-                   config: AttributeConfig = AttributeConfig()):
+                   config: AttributeConfig = AttributeConfig(), *,
+                   deadline: float | None = None):
     """Standardise both frames' attributes with shared robust statistics, then weight them.
 
     For each scalar column j over the union of both frames' rows:
@@ -348,6 +374,9 @@ def normalise_pair(attributes1: np.ndarray, attributes2: np.ndarray,
         Raw attribute vectors of the two frames (:func:`compute_attributes`).
     config : AttributeConfig
         The configuration that computed them (column layout and weights).
+    deadline : float, optional
+        ``time.perf_counter()`` value; checked between blocks of columns, raising
+        :class:`~dac_ros.budget.OverBudget` once passed.
 
     Returns
     -------
@@ -362,16 +391,26 @@ def normalise_pair(attributes1: np.ndarray, attributes2: np.ndarray,
     for label, a in (("attributes1", attributes1), ("attributes2", attributes2)):
         if a.ndim != 2 or a.shape[1] != d:
             raise ValueError(f"{label} must have shape (N, {d}), got {a.shape}")
-    both = np.vstack([attributes1, attributes2])
-    if both.shape[0] == 0:
+    rows = len(attributes1) + len(attributes2)
+    if rows == 0:
         return attributes1.copy(), attributes2.copy(), np.ones(d)
-    centre = np.median(both, axis=0)
-    scale = 1.4826 * np.median(np.abs(both - centre), axis=0)
-    std = both.std(axis=0)
+    centre, scale, std = np.empty(d), np.empty(d), np.empty(d)
+    # statistics over blocks of >= 64 columns (rows stay contiguous enough to read fast) ...
+    for block in blocks(d, deadline, "attribute normalisation",
+                        size=max(64, 16 * BLOCK // rows)):
+        both = np.vstack([attributes1[:, block], attributes2[:, block]])
+        centre[block] = np.median(both, axis=0)
+        scale[block] = 1.4826 * np.median(np.abs(both - centre[block]), axis=0)
+        std[block] = both.std(axis=0)
     scale = np.where(scale > 1e-12, scale, np.where(std > 1e-12, std, 1.0))
     fixed = config.fixed_scale_columns()
     centre = np.where(fixed, 0.0, centre)
     scale = np.where(fixed, 1.0, scale)
     weights = config.weight_vector()
-    return ((attributes1 - centre) / scale * weights, (attributes2 - centre) / scale * weights,
-            scale)
+    # ... and the weighted vectors over blocks of rows
+    z1, z2 = np.empty(attributes1.shape), np.empty(attributes2.shape)
+    for source, z in ((attributes1, z1), (attributes2, z2)):
+        for block in blocks(len(source), deadline, "attribute normalisation",
+                            size=max(1, 16 * BLOCK // d)):
+            z[block] = (source[block] - centre) / scale * weights
+    return z1, z2, scale

@@ -57,8 +57,9 @@ SETTINGS: tuple[Setting, ...] = (
             "Processing rate cap, Hz (0 = unlimited); frames beyond are dropped",
             0.0, 1000.0, scope="node"),
     Setting("time_budget", 1.0,
-            "Longest a frame may take, s (0 = no limit): DAC stops there and the pair is published"
-            " as not converged",
+            "Longest a frame may take, decoding to matching, s (0 = no limit): DAC stops there "
+            "and the pair is published as not converged; a frame still in an earlier stage "
+            "then is skipped",
             0.0, 3600.0, scope="node"),
     Setting("no_image_warning", 5.0,
             "Warn when no image arrived for this long, s (0 = never)",

@@ -42,6 +42,7 @@ from visualization_msgs.msg import ImageMarker
 
 from dac_ros.msg import Correspondences, OcclusionMaps
 
+from .budget import OverBudget
 from .camera import CameraModel
 from .config import (
     NODE_SETTINGS,
@@ -112,8 +113,8 @@ def _checked_override(setting, override: Parameter) -> Parameter:
 class LatestSlot:
     """The keep-latest mailbox between the subscription callback and the worker (depth 1).
 
-    :meth:`put` stores an item and says whether it replaced one not yet taken (a dropped
-    frame); :meth:`take` blocks until an item is there and ``earliest`` (a
+    :meth:`put` stores an item and returns the one it replaced, not yet taken (a dropped
+    frame), or None; :meth:`take` blocks until an item is there and ``earliest`` (a
     ``time.monotonic()`` value) has passed, items put meanwhile replacing each other, and
     returns it, or None once :meth:`close` is called.
     """
@@ -123,10 +124,9 @@ class LatestSlot:
         self._closed = False
         self._changed = threading.Condition()
 
-    def put(self, item) -> bool:
+    def put(self, item):
         with self._changed:
-            replaced = self._item is not None
-            self._item = item
+            replaced, self._item = self._item, item
             self._changed.notify()
         return replaced
 
@@ -156,7 +156,8 @@ class FrameStats:
     Counters (since start): ``received`` (frames that reached the callback), ``lost``
     (frames the publisher sent that never arrived: gaps in its sequence numbers),
     ``dropped`` (overwritten in the keep-latest slot), ``rejected`` (undecodable), ``failed``
-    (processing raised), ``resets``, ``over_budget`` (pairs cut at the time budget),
+    (processing raised), ``resets``, ``over_budget`` (frames over the time budget: cut in DAC and
+    published as not converged, or skipped before DAC),
     ``processed`` and ``pairs``.
     """
 
@@ -238,6 +239,7 @@ class DacNode(Node):
         self._pending_config = None
         self.stats = FrameStats()
         self.slot = LatestSlot()
+        self._dropped_stamps: deque[int] = deque()  # callback -> worker: for matcher.skip
         self._last_frame_time = None
         self._last_publication = None  # publisher sequence number of the last message
         self._publishers_warned = 1
@@ -333,8 +335,11 @@ class DacNode(Node):
         self._last_frame_time = now
         self.stats.received += 1
         lost = self._count_lost(info.get("publication_sequence_number"))
-        if self.slot.put((msg, now)):
+        dropped = self.slot.put((msg, now))
+        if dropped is not None:
             self.stats.dropped += 1
+            stamp = dropped[0].header.stamp
+            self._dropped_stamps.append(stamp.sec * 10**9 + stamp.nanosec)
         if lost:
             self.get_logger().warning(
                 f"{lost} frame(s) lost in transport before reaching {self.input_topic} (gap in "
@@ -444,6 +449,8 @@ class DacNode(Node):
 
     def _process(self, msg, received_at: float) -> None:
         self._apply_requests()
+        while self._dropped_stamps:  # frames of the stream dropped since the last one
+            self.matcher.skip(self._dropped_stamps.popleft())
         self.get_logger().debug(f"processing a frame received {time.monotonic() - received_at:.3f}"
                                 " s ago")
         budget = self.get_parameter("time_budget").value
@@ -455,6 +462,16 @@ class DacNode(Node):
                                        camera=self._camera_for(msg))
         except ValueError as error:
             self._reject(msg, error)
+            return
+        except OverBudget as over:
+            self.stats.processed += 1
+            self.stats.over_budget += 1
+            self.get_logger().warning(
+                f"a frame took {time.perf_counter() - started:.2f} s, over time_budget="
+                f"{budget:g} s, in {over.stage}: skipped, not published (the next frame is "
+                "matched against the previous one). Lower susan.max_features or "
+                "attributes.patch_radius, or raise time_budget. "
+                f"[{self.stats.over_budget} over budget so far]", throttle_duration_sec=2.0)
             return
         if pair is not None and pair.result.dac.stop_reason == "cancelled":
             self.get_logger().info(f"shutting down: frame {pair.result.sequence2} left "

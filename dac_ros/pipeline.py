@@ -17,6 +17,7 @@ import numpy as np
 
 from . import susan
 from .attributes import compute_attributes, normalise_pair
+from .budget import OverBudget, check
 from .config import PipelineConfig, pipeline_config
 from .dac import DacResult, match
 from .image_codec import short_repr
@@ -140,6 +141,7 @@ class FrameMatcher:
         self._thresholds: deque[float] = deque(maxlen=THRESHOLD_WINDOW)
         self.last_reset_reason: str | None = None
         self.resets_in_a_row = 0
+        self._last_stamp_ns: int | None = None  # of the newest frame seen, processed or not
 
     def set_config(self, config: PipelineConfig) -> bool:
         """Use new settings from the next frame on; detection settings force a reset, since
@@ -151,6 +153,17 @@ class FrameMatcher:
             self.reset("detection settings changed")
             return True
         return False
+
+    def skip(self, stamp_ns: int | None) -> None:
+        """Book a frame of the stream that is not processed (the node dropped it, or it ran
+        over its time budget): the time-jump check and the frame intervals then follow the
+        camera, so the gap to the next processed frame is not taken for a jump in time."""
+        if stamp_ns is None or self._previous is None:
+            return
+        last = self._last_stamp_ns
+        if last is not None and stamp_ns > last:
+            self._intervals.append((stamp_ns - last) / 1e9)
+            self._last_stamp_ns = stamp_ns
 
     def reset(self, reason: str = "requested") -> None:
         self._previous = None
@@ -175,8 +188,8 @@ class FrameMatcher:
             return None
         return max(AUTO_GAP_PERIODS * float(np.median(self._intervals)), AUTO_GAP_MIN)
 
-    def _rescue(self, smoothed: np.ndarray,
-                features: susan.SusanFeatures) -> susan.SusanFeatures:
+    def _rescue(self, smoothed: np.ndarray, features: susan.SusanFeatures,
+                deadline: float | None = None) -> susan.SusanFeatures:
         """With ``config.rescue_threshold`` r > 0: ``features`` plus the strongest corner at
         threshold r * t within :data:`RESCUE_RADIUS` px of where each track seen in the last
         two frames is expected (its position plus its last displacement), unless a feature
@@ -193,7 +206,8 @@ class FrameMatcher:
         expected = previous.features.xy[tracked] + previous.motion[tracked]
         extra = susan.detect_near(smoothed, expected, radius=RESCUE_RADIUS,
                                   t=factor * features.threshold, g=config.g, mode=config.mode,
-                                  subpixel=config.subpixel, avoid=features.xy)
+                                  subpixel=config.subpixel, avoid=features.xy,
+                                  deadline=deadline)
         return susan.concatenate(features, extra) if len(extra) else features
 
     def _reset_reason(self, gray_shape, stamp_ns, source) -> str | None:
@@ -205,8 +219,9 @@ class FrameMatcher:
                     f" to {gray_shape[1]}x{gray_shape[0]}")
         if source != previous.source:
             return f"frame_id changed from {short_repr(previous.source)} to {short_repr(source)}"
-        if stamp_ns is not None and previous.stamp_ns is not None:
-            step = (stamp_ns - previous.stamp_ns) / 1e9
+        last = self._last_stamp_ns if self._last_stamp_ns is not None else previous.stamp_ns
+        if stamp_ns is not None and last is not None:
+            step = (stamp_ns - last) / 1e9
             if step < 0:
                 return f"time went backwards by {-step:.3f} s"
             gap = self.time_gap_limit()
@@ -230,8 +245,11 @@ class FrameMatcher:
             Where the frame comes from (the message's ``frame_id``): a change resets, since
             frames of two cameras are not consecutive.
         deadline : float, optional
-            ``time.perf_counter()`` value by which DAC must stop (see :func:`dac.match`); the
-            pair is then returned with ``dac.stop_reason == "deadline"``.
+            ``time.perf_counter()`` value by which the frame must be done. Every stage checks
+            it (:mod:`dac_ros.budget`): if it passes before DAC, :class:`~dac_ros.budget.
+            OverBudget` is raised and the frame is skipped (the matcher keeps its previous
+            frame, as if this one had been dropped); if it passes in DAC, the pair is
+            returned with DAC's matches so far and ``dac.stop_reason == "deadline"``.
         cancel : callable, optional
             Passed to :func:`dac.match`: once it returns True, DAC stops within a few ms and
             the pair is returned with ``dac.stop_reason == "cancelled"`` (for shutting down).
@@ -248,6 +266,13 @@ class FrameMatcher:
         Returns
         -------
         PairResult, or None when there is no previous frame (first frame, after a reset).
+
+        Raises
+        ------
+        ValueError
+            Not an (H, W) uint8 frame, or a stamp that is not integer nanoseconds.
+        OverBudget
+            The deadline passed before DAC; its ``stage`` says where.
         """
         start = time.perf_counter()
         gray = np.asarray(gray)
@@ -262,24 +287,39 @@ class FrameMatcher:
             self.resets_in_a_row += 1
         elif self._previous is not None:
             self.resets_in_a_row = 0
-            if stamp_ns is not None and self._previous.stamp_ns is not None:
-                self._intervals.append((stamp_ns - self._previous.stamp_ns) / 1e9)
+            if stamp_ns is not None and self._last_stamp_ns is not None:
+                self._intervals.append((stamp_ns - self._last_stamp_ns) / 1e9)
+        self._last_stamp_ns = stamp_ns
         number = self._sequence if sequence is None else int(sequence)
         self._sequence += 1
+        previous = self._previous
+        try:
+            return self._describe_and_match(gray, stamp_ns, source, number, describe,
+                                            deadline, cancel, start)
+        except OverBudget:
+            self._previous = previous  # the frame is skipped: the next one matches previous
+            raise
+
+    def _describe_and_match(self, gray, stamp_ns, source, number, describe, deadline, cancel,
+                            start) -> PairResult | None:
         features = attributes = None
         threshold = None
         detector = self.config.susan
         if describe or detector.auto_threshold > 0:
             smoothed = detector.presmoothed(gray)  # once per frame, for all that follows
+            check(deadline, "pre-smoothing")
         if detector.auto_threshold > 0:
             self._thresholds.append(detector.threshold_for(smoothed, presmoothed=True))
             threshold = float(np.median(self._thresholds))
         if describe:
-            features = detector.detect(smoothed, t=threshold, presmoothed=True)
-            features = self._rescue(smoothed, features)
+            features = detector.detect(smoothed, t=threshold, presmoothed=True,
+                                       deadline=deadline)
+            features = self._rescue(smoothed, features, deadline)
+            check(deadline, "track rescue")
         detected = time.perf_counter()
         if describe:
-            attributes = compute_attributes(gray, features, self.config.attributes)
+            attributes = compute_attributes(gray, features, self.config.attributes,
+                                            deadline=deadline)
         described = time.perf_counter()
         current = _Frame(gray.shape, features, attributes, stamp_ns, number, source)
         if features is not None:
@@ -291,7 +331,8 @@ class FrameMatcher:
         if features is None or previous.features is None:  # a replayed frame (describe)
             self._reset_pending = False  # as the pair a full run returns here would
             return None
-        z1, z2, _ = normalise_pair(previous.attributes, attributes, self.config.attributes)
+        z1, z2, _ = normalise_pair(previous.attributes, attributes, self.config.attributes,
+                                   deadline=deadline)
         result = match(previous.features.xy, z1, features.xy, z2, config=self.config.dac,
                        deadline=deadline, cancel=cancel)
         refined_out = 0

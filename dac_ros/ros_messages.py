@@ -17,6 +17,7 @@ from typing import Any, Callable
 
 import numpy as np
 
+from .budget import OverBudget, check
 from .camera import CameraModel
 from .config import PipelineConfig
 from .image_codec import message_to_gray
@@ -256,8 +257,9 @@ class MessageMatcher:
 
         ``camera`` (the image's camera model, if known) adds the undistorted normalised
         keypoints to the Correspondences message; ``deadline``, ``cancel``, ``sequence`` and
-        ``describe`` are those of :meth:`FrameMatcher.process`. Raises ``ValueError``
-        (nothing changes) when the image cannot be decoded.
+        ``describe`` are those of :meth:`FrameMatcher.process` (the deadline is checked after
+        decoding too). Raises ``ValueError`` (nothing changes) when the image cannot be
+        decoded, :class:`~dac_ros.budget.OverBudget` as :meth:`FrameMatcher.process` does.
         """
         decode = self.matcher.config.decode
         gray = message_to_gray(msg, bit_depth=decode.bit_depth, max_pixels=decode.max_pixels)
@@ -266,6 +268,11 @@ class MessageMatcher:
             stamp=self.types.Time(sec=int(stamp.sec), nanosec=int(stamp.nanosec)),
             frame_id=str(msg.header.frame_id))
         stamp_ns = int(stamp.sec) * 10**9 + int(stamp.nanosec)
+        try:
+            check(deadline, "decoding")
+        except OverBudget:
+            self.matcher.skip(stamp_ns)
+            raise
         result = self.matcher.process(gray, stamp_ns, source=header.frame_id, deadline=deadline,
                                       cancel=cancel, sequence=sequence, describe=describe)
         if result is None:

@@ -22,6 +22,8 @@ import cv2
 import numpy as np
 from numba import njit
 
+from .budget import blocks, check
+
 __all__ = [
     "MASK_OFFSETS",
     "MODES",
@@ -90,10 +92,10 @@ class SusanConfig:
         return cls(nms=7, max_features=None, presmooth=0.0, auto_threshold=0.0, subpixel=False)
 
     def detect(self, gray: np.ndarray, t: float | None = None, *,
-               presmoothed: bool = False) -> "SusanFeatures":
+               presmoothed: bool = False, deadline: float | None = None) -> "SusanFeatures":
         """:func:`detect` with these settings; ``t`` overrides the threshold (fixed or auto).
         ``presmoothed``: ``gray`` is already :meth:`presmoothed`'s output."""
-        settings = asdict(self)
+        settings = dict(asdict(self), deadline=deadline)
         if t is not None:
             settings.update(t=t, auto_threshold=0.0)
         if presmoothed:
@@ -336,7 +338,7 @@ def _corner_kernel(flat, lut, g, candidates, offsets, width, full):  # pragma: n
 
 
 def corner_response(gray: np.ndarray, t: float = 20, g: float = CORNER_G, *,
-                    mode: str = "full") -> np.ndarray:
+                    mode: str = "full", deadline: float | None = None) -> np.ndarray:
     """SUSAN corner response ``R = g - n`` where ``n < g`` (Smith & Brady eq. 3), else 0.
 
     Parameters
@@ -353,6 +355,10 @@ def corner_response(gray: np.ndarray, t: float = 20, g: float = CORNER_G, *,
         USAN (sum of their c > 290). Border 5 px. "quick" skips both tests (Smith's
         recommendation for tracking), border 7 px.
 
+    deadline : float, optional
+        ``time.perf_counter()`` value; checked between blocks of candidates
+        (:func:`dac_ros.budget.blocks`), raising :class:`~dac_ros.budget.OverBudget`.
+
     Returns
     -------
     (H, W) int32 response map, 0 where there is no corner candidate.
@@ -367,9 +373,10 @@ def corner_response(gray: np.ndarray, t: float = 20, g: float = CORNER_G, *,
         return response
     lut = brightness_lut(t)
     candidates = _candidates(gray, lut, g, border)
-    values = _corner_kernel(gray.ravel(), lut, int(g), candidates, _offsets_for(w, _RING), w,
-                            mode == "full")
-    response.ravel()[candidates] = values
+    offsets = _offsets_for(w, _RING)
+    for block in blocks(len(candidates), deadline, "corner detection"):
+        response.ravel()[candidates[block]] = _corner_kernel(
+            gray.ravel(), lut, int(g), candidates[block], offsets, w, mode == "full")
     return response
 
 
@@ -450,7 +457,8 @@ def corner_peaks(response: np.ndarray, nms: int = 7) -> np.ndarray:
     return np.stack([cols[keep], rows[keep]], axis=1)
 
 
-def edge_response(gray: np.ndarray, t: float = 20, g: float = EDGE_G) -> np.ndarray:
+def edge_response(gray: np.ndarray, t: float = 20, g: float = EDGE_G, *,
+                  deadline: float | None = None) -> np.ndarray:
     """SUSAN edge response ``R = g - n`` where ``n <= g`` (Smith & Brady eq. 3).
 
     Parameters
@@ -460,6 +468,9 @@ def edge_response(gray: np.ndarray, t: float = 20, g: float = EDGE_G) -> np.ndar
         Brightness difference threshold, grey levels.
     g : float
         Geometric threshold in reference units (default 2650, about 0.716 n_max).
+
+    deadline : float, optional
+        As for :func:`corner_response`.
 
     Returns
     -------
@@ -473,13 +484,16 @@ def edge_response(gray: np.ndarray, t: float = 20, g: float = EDGE_G) -> np.ndar
         return response
     lut = brightness_lut(t)
     candidates = _candidates(gray, lut, g + 1, 3)
-    area = _area_below_kernel(gray.ravel(), lut, int(g), candidates, _offsets_for(w, _RING))
-    response.ravel()[candidates] = np.maximum(int(g) - area, 0)
+    offsets = _offsets_for(w, _RING)
+    for block in blocks(len(candidates), deadline, "edge detection"):
+        area = _area_below_kernel(gray.ravel(), lut, int(g), candidates[block], offsets)
+        response.ravel()[candidates[block]] = np.maximum(int(g) - area, 0)
     return response
 
 
 def edge_points(gray: np.ndarray, response: np.ndarray, t: float = 20,
-                g: float = EDGE_G, *, thin: bool = True) -> np.ndarray:
+                g: float = EDGE_G, *, thin: bool = True,
+                deadline: float | None = None) -> np.ndarray:
     """Edgels: maxima of the edge response across the edge direction (reference susan_edges).
 
     The direction comes from the USAN: where the USAN is large (n > 600) and its centroid far
@@ -499,6 +513,8 @@ def edge_points(gray: np.ndarray, response: np.ndarray, t: float = 20,
         Apply the reference's thinning post-process (susan_thin): fill gaps, drop odd right
         angles and spurs, so edges are one pixel wide. False gives non-maximum suppression
         only.
+    deadline : float, optional
+        As for :func:`corner_response`.
 
     Returns
     -------
@@ -512,6 +528,24 @@ def edge_points(gray: np.ndarray, response: np.ndarray, t: float = 20,
     rows, cols = np.nonzero(inner & (response > 0))
     if rows.size == 0:
         return np.zeros((0, 2), np.int64)
+    keep = np.zeros(rows.size, bool)
+    inter = np.zeros(rows.size, bool)
+    for block in blocks(rows.size, deadline, "edge detection"):
+        keep[block], inter[block] = _edge_maxima(gray, response, rows[block], cols[block], t, g)
+    if not thin:
+        return np.stack([cols[keep], rows[keep]], axis=1)
+    mid = np.full((h, w), 100, np.uint8)  # the reference's edge map: < 8 marks an edgel
+    mid[rows[keep], cols[keep]] = np.where(inter[keep], 1, 2)
+    check(deadline, "edge detection")
+    _thin_kernel(response, mid)
+    rows, cols = np.nonzero(mid < 8)
+    return np.stack([cols, rows], axis=1)
+
+
+def _edge_maxima(gray: np.ndarray, response: np.ndarray, rows: np.ndarray, cols: np.ndarray,
+                 t: float, g: float) -> tuple[np.ndarray, np.ndarray]:
+    """For edge candidates at ``(rows, cols)``: whether each is a maximum across the edge,
+    and whether its edge is inter-pixel (see :func:`edge_points`)."""
     m = response[rows, cols]
     n = int(g) - m
     c = _mask_similarities(gray, rows, cols, brightness_lut(t))
@@ -535,13 +569,7 @@ def edge_points(gray: np.ndarray, response: np.ndarray, t: float = 20,
     keep = ((m > response[rows + a, cols + b]) & (m >= response[rows - a, cols - b])
             & (m > response[rows + 2 * a, cols + 2 * b])
             & (m >= response[rows - 2 * a, cols - 2 * b]))
-    if not thin:
-        return np.stack([cols[keep], rows[keep]], axis=1)
-    mid = np.full((h, w), 100, np.uint8)  # the reference's edge map: < 8 marks an edgel
-    mid[rows[keep], cols[keep]] = np.where(inter[keep], 1, 2)
-    _thin_kernel(response, mid)
-    rows, cols = np.nonzero(mid < 8)
-    return np.stack([cols, rows], axis=1)
+    return keep, inter
 
 
 # susan_thin's weights for extending a line end: with the existing neighbour at 3x3 position p
@@ -771,7 +799,8 @@ def _spaced(points, order, min_distance, limit):  # pragma: no cover
 def detect(gray: np.ndarray, *, t: float = 20, g: float | None = None, mode: str = "full",
            nms: int = 7, max_features: int | None = None,
            min_distance: float = 0.0, presmooth: float = 0.0, auto_threshold: float = 0.0,
-           subpixel: bool = False, cell_size: float = 0.0) -> SusanFeatures:
+           subpixel: bool = False, cell_size: float = 0.0,
+           deadline: float | None = None) -> SusanFeatures:
     """Detect SUSAN corners (``mode="full"`` or ``"quick"``) or edgels (``mode="edges"``).
 
     Parameters
@@ -806,6 +835,9 @@ def detect(gray: np.ndarray, *, t: float = 20, g: float | None = None, mode: str
         If > 0 (with ``max_features``), spread the kept features over square cells of this
         side (px): each cell first keeps its strongest share, then the strongest others fill
         up to ``max_features`` (see :func:`_select`).
+    deadline : float, optional
+        ``time.perf_counter()`` value by which detection must be done: checked between its
+        steps and blocks of candidates; :class:`~dac_ros.budget.OverBudget` once passed.
 
     Returns
     -------
@@ -833,23 +865,27 @@ def detect(gray: np.ndarray, *, t: float = 20, g: float | None = None, mode: str
         raise ValueError(f"auto_threshold must be >= 0, got {auto_threshold!r}")
     if cell_size < 0:
         raise ValueError(f"cell_size must be >= 0, got {cell_size!r}")
+    if mode not in MODES:
+        raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
     gray = _smoothed(gray, presmooth)
     if auto_threshold > 0:
         t = contrast_threshold(gray, auto_threshold)
+    check(deadline, "pre-smoothing")
     if mode == "edges":
         g = EDGE_G if g is None else g
-        response = edge_response(gray, t, g)
-        points = edge_points(gray, response, t, g)
-    elif mode in ("full", "quick"):
-        g = CORNER_G if g is None else g
-        response = corner_response(gray, t, g, mode=mode)
-        points = corner_peaks(response, nms)
+        response = edge_response(gray, t, g, deadline=deadline)
+        points = edge_points(gray, response, t, g, deadline=deadline)
     else:
-        raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
+        g = CORNER_G if g is None else g
+        response = corner_response(gray, t, g, mode=mode, deadline=deadline)
+        check(deadline, "corner detection")
+        points = corner_peaks(response, nms)
     if len(points) == 0:
         return SusanFeatures.empty(t)
+    check(deadline, "feature selection")
     strength = response[points[:, 1], points[:, 0]]
     order = _select(points, strength, max_features, min_distance, cell_size, gray.shape)
+    check(deadline, "feature selection")
     return _features_at(gray, response, points[order], t, subpixel and mode != "edges")
 
 
@@ -876,7 +912,7 @@ def _features_at(gray: np.ndarray, response: np.ndarray, points: np.ndarray, t: 
 def detect_near(gray: np.ndarray, centres: np.ndarray, *, radius: int = 4, t: float = 20,
                 g: float | None = None, mode: str = "full", presmooth: float = 0.0,
                 subpixel: bool = False, avoid: np.ndarray | None = None,
-                avoid_distance: float = 2.0) -> SusanFeatures:
+                avoid_distance: float = 2.0, deadline: float | None = None) -> SusanFeatures:
     """The strongest SUSAN corner in the (2 radius + 1)^2 window around each centre.
 
     For keeping tracks alive: with a lower ``t`` than :func:`detect`'s, this finds the weaker
@@ -885,7 +921,7 @@ def detect_near(gray: np.ndarray, centres: np.ndarray, *, radius: int = 4, t: fl
     largest positive response (ties: the first in raster order), picks closer than
     ``avoid_distance`` px to a point of ``avoid`` (the frame's features) or to a stronger
     pick are dropped. Returns the picks strongest first, with their USAN attributes and
-    ``threshold`` = t; ``presmooth`` and ``subpixel`` as in :func:`detect`.
+    ``threshold`` = t; ``presmooth``, ``subpixel`` and ``deadline`` as in :func:`detect`.
     """
     gray = _smoothed(_check_gray(gray), presmooth)
     if mode not in ("full", "quick"):
@@ -911,9 +947,10 @@ def detect_near(gray: np.ndarray, centres: np.ndarray, *, radius: int = 4, t: fl
     candidates = np.unique(flat_index[flat_index >= 0])
     lut = brightness_lut(t)
     response = np.zeros((h, w), np.int32)
-    if candidates.size:
-        response.ravel()[candidates] = _corner_kernel(
-            gray.ravel(), lut, int(g), candidates, _offsets_for(w, _RING), w, mode == "full")
+    offsets = _offsets_for(w, _RING)
+    for block in blocks(candidates.size, deadline, "track rescue"):
+        response.ravel()[candidates[block]] = _corner_kernel(
+            gray.ravel(), lut, int(g), candidates[block], offsets, w, mode == "full")
     values = np.where(flat_index >= 0, response.ravel()[np.maximum(flat_index, 0)], 0)
     best = values.argmax(axis=1)
     picked = flat_index[np.arange(len(centres)), best][values.max(axis=1) > 0]
@@ -925,11 +962,31 @@ def detect_near(gray: np.ndarray, centres: np.ndarray, *, radius: int = 4, t: fl
     order = _select(points, strength, None, avoid_distance)
     points = points[order]
     if avoid is not None and len(avoid):
-        near = np.linalg.norm(points[:, None, :] - np.asarray(avoid, np.float64)[None], axis=2)
-        points = points[near.min(axis=1) >= avoid_distance]
+        check(deadline, "track rescue")
+        blocked = _pixels_near(np.asarray(avoid, np.float64).reshape(-1, 2), avoid_distance,
+                               (h, w))
+        points = points[~blocked[points[:, 1], points[:, 0]]]
     if len(points) == 0:
         return SusanFeatures.empty(t)
     return _features_at(gray, response, points, t, subpixel)
+
+
+def _pixels_near(points: np.ndarray, distance: float, shape: tuple[int, int]) -> np.ndarray:
+    """(H, W) bool: the pixels (x, y) less than ``distance`` px from one of ``points``
+    ((N, 2) float, x, y), found in each point's box of side 2 distance (O(N d^2), not the
+    O(N M) of all pairs)."""
+    h, w = shape
+    blocked = np.zeros((h, w), bool)
+    reach = int(np.ceil(distance))
+    span = np.arange(-reach, reach + 1)
+    base = np.floor(points).astype(np.int64)
+    for dy in span:
+        for dx in span:
+            x, y = base[:, 0] + dx, base[:, 1] + dy
+            close = ((x - points[:, 0]) ** 2 + (y - points[:, 1]) ** 2 < distance * distance)
+            close &= (x >= 0) & (x < w) & (y >= 0) & (y < h)
+            blocked[y[close], x[close]] = True
+    return blocked
 
 
 def concatenate(first: SusanFeatures, second: SusanFeatures) -> SusanFeatures:

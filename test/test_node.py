@@ -400,24 +400,45 @@ def test_bombs_are_rejected_throttled_and_counted_and_matching_goes_on(
     assert "ERROR" not in log
 
 
-def test_a_frame_over_the_time_budget_is_published_as_not_converged_and_said(
-    nodes, spin_until, sequence, capfd
-):
+def test_a_frame_over_the_time_budget_is_skipped_and_said(nodes, spin_until, sequence, capfd):
+    # 1 us: over before decoding is done, so the whole frame is skipped. (DAC's own cut, with
+    # the pair published as not converged, is tested in test_dac and test_pipeline.)
     node, harness = nodes.dac(time_budget=1e-6), nodes.harness()
     both = [node, harness.node]
     assert harness.wait_connected(both, dac_node=node)
-    assert harness.send_first(both, frame_msg(sequence.frames[0], 0), node)
-    assert harness.send(both, frame_msg(sequence.frames[1], 1), expect_pairs=1)
-    cut = harness.correspondences[0]
-    assert not cut.converged and len(cut.match_previous) == 0 and cut.epochs == 1
-    assert node.stats.over_budget == 1
-    assert "over time_budget=1e-06 s: DAC stopped in epoch 1" in capfd.readouterr().err
+    for t in range(2):
+        assert harness.send_first(both, frame_msg(sequence.frames[t], t), node)
+    assert node.stats.over_budget == 2 and not harness.correspondences
+    log = capfd.readouterr().err
+    assert "over time_budget=1e-06 s, in decoding: skipped, not published" in log
     node.set_parameters([Parameter("time_budget", value=0.0)])  # applies from the next frame
-    assert harness.send(both, frame_msg(sequence.frames[2], 2), expect_pairs=2)
-    assert node.stats.over_budget == 1 and harness.correspondences[1].epochs > 1
-    assert (
-        check_messages(sequence, harness.correspondences[1:], harness.maps[1:], first_t=2)[0] >= 0.9
-    )
+    assert harness.send_first(both, frame_msg(sequence.frames[2], 2), node)
+    assert harness.send(both, frame_msg(sequence.frames[3], 3), expect_pairs=1)
+    assert node.stats.over_budget == 2
+    assert check_messages(sequence, harness.correspondences, harness.maps, first_t=3)[0] >= 0.9
+
+
+def test_frames_the_node_drops_are_not_a_jump_in_time(nodes, spin_until, sequence, capfd):
+    """A node slower than its camera processes frames far apart in time; the frames it drops
+    are booked, so the time-gap limit (1 s at 30 Hz) is not taken for a jump."""
+    node, harness = nodes.dac(), nodes.harness()
+    both = [node, harness.node]
+    assert harness.wait_connected(both, dac_node=node)
+    for t in range(3):  # 30 Hz: the automatic gap limit becomes 1 s
+        assert harness.send(both, frame_msg(sequence.frames[t], t), expect_pairs=t,
+                            processed=lambda: node.stats.processed == t + 1)
+    # 150 frames (5 s of camera) arrive at once: the worker takes one or two, the others are
+    # dropped, and the processed ones are seconds apart in stamp time
+    burst = [frame_msg(sequence.frames[t % 2 + 3], t) for t in range(3, 153)]
+    for msg in burst:
+        node._on_image(msg, {})
+    stats = node.stats
+    assert spin_until(both, lambda: stats.processed + stats.dropped == stats.received == 153
+                      and stats.busy_since is None
+                      and len(harness.correspondences) == stats.processed - 1, timeout=60)
+    assert stats.dropped >= 140  # the burst came far faster than frames are matched
+    assert stats.resets == 0 and "time jumped forward" not in capfd.readouterr().err
+    assert not any(c.reset_before for c in harness.correspondences)
 
 
 def test_publisher_sequence_gaps_are_counted_as_lost_in_transport(

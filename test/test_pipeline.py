@@ -466,3 +466,36 @@ def test_every_feature_budget_from_50_to_2000_matches(sequence, height, width):
                                    result.keypoints2[m[:, 1]] / scale)
         assert len(m) >= 0.3 * min(budget, len(result.keypoints1)), (budget, len(m))
         assert correct.mean() >= 0.85, (budget, correct.mean())
+
+
+def test_a_frame_over_budget_before_dac_is_skipped_and_the_next_matches_the_previous():
+    import time
+
+    from dac_ros.budget import OverBudget
+
+    seq = astronaut_sequence(4, seed=9)
+    matcher, reference = FrameMatcher(), FrameMatcher()
+    assert matcher.process(seq.frames[0], 0) is None
+    with pytest.raises(OverBudget, match="over the time budget in pre-smoothing"):
+        matcher.process(seq.frames[1], 33_000_000, deadline=time.perf_counter() - 1.0)
+    result = matcher.process(seq.frames[2], 66_000_000)
+    assert result is not None and (result.sequence1, result.sequence2) == (0, 2)
+    reference.process(seq.frames[0], 0)
+    expected = reference.process(seq.frames[2], 66_000_000)
+    assert np.array_equal(result.matches, expected.matches)
+    assert not result.reset_before and matcher.resets_in_a_row == 0
+
+
+def test_skipped_frames_are_booked_so_a_slow_consumer_sees_no_time_jump():
+    seq = astronaut_sequence(2, seed=9)
+    period = 33_333_333
+    booked, unbooked = FrameMatcher(), FrameMatcher()
+    for matcher in (booked, unbooked):
+        for k in range(3):
+            matcher.process(seq.frames[k % 2], k * period)
+    for k in range(3, 90):  # 3 s of frames a slow node dropped
+        booked.skip(k * period)
+    assert booked.process(seq.frames[0], 90 * period) is not None
+    assert booked.last_reset_reason is None and booked.time_gap_limit() == 1.0
+    assert unbooked.process(seq.frames[0], 90 * period) is None
+    assert unbooked.last_reset_reason.startswith("time jumped forward by 2.9")

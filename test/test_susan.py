@@ -1,5 +1,8 @@
 """SUSAN: exact corners on synthetic shapes, noise recall, edgels, reference rules, bad input."""
 
+import time
+
+import cv2
 import numpy as np
 import pytest
 
@@ -387,3 +390,28 @@ def test_detect_near_picks_each_windows_strongest_corner_of_the_full_response():
                                 avoid=found.xy[:5])
     assert len(avoided) == len(found) - 5
     assert len(susan.detect_near(gray, np.zeros((0, 2)), t=8.0)) == 0
+
+
+def test_responses_computed_in_blocks_equal_one_pass_and_a_passed_deadline_stops_them():
+    from dac_ros.budget import BLOCK, OverBudget
+
+    rng = np.random.default_rng(21)
+    gray = cv2.GaussianBlur(rng.integers(0, 256, (700, 800), dtype=np.uint8), (3, 3), 1.0)
+    lut = susan.brightness_lut(20)
+    candidates = susan._candidates(gray, lut, susan.CORNER_G, 5)
+    assert len(candidates) > 3 * BLOCK  # several blocks
+    one_pass = np.zeros(gray.shape, np.int32)
+    one_pass.ravel()[candidates] = susan._corner_kernel(
+        gray.ravel(), lut, int(susan.CORNER_G), candidates,
+        susan._offsets_for(gray.shape[1], susan._RING), gray.shape[1], True)
+    assert np.array_equal(susan.corner_response(gray, 20), one_pass)
+    response = susan.edge_response(gray, 20)
+    rows, cols = np.nonzero(response[4:-4, 4:-4] > 0)
+    rows, cols = rows + 4, cols + 4
+    assert rows.size > 3 * BLOCK
+    keep, _ = susan._edge_maxima(gray, response, rows, cols, 20, susan.EDGE_G)
+    points = susan.edge_points(gray, response, 20, thin=False)
+    assert np.array_equal(points, np.stack([cols[keep], rows[keep]], axis=1))
+    for mode in susan.MODES:
+        with pytest.raises(OverBudget):
+            susan.detect(gray, mode=mode, deadline=time.perf_counter() - 1.0)
