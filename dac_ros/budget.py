@@ -33,9 +33,11 @@ def check(deadline: float | None, stage: str) -> None:
         raise OverBudget(stage)
 
 
-def blocks(count: int, deadline: float | None, stage: str, size: int = BLOCK):
-    """``slice`` objects covering ``range(count)`` in steps of ``size``, checking the deadline
-    before each (so the caller's loop stops at the first block after it)."""
+def blocks(count: int, deadline: float | None, stage: str, size: int | None = None):
+    """``slice`` objects covering ``range(count)`` in steps of ``size`` (default
+    :data:`BLOCK`, read at each call), checking the deadline before each (so the caller's
+    loop stops at the first block after it)."""
+    size = BLOCK if size is None else size
     for start in range(0, count, size):
         check(deadline, stage)
         yield slice(start, min(start + size, count))

@@ -392,11 +392,15 @@ def test_detect_near_picks_each_windows_strongest_corner_of_the_full_response():
     assert len(susan.detect_near(gray, np.zeros((0, 2)), t=8.0)) == 0
 
 
-def test_responses_computed_in_blocks_equal_one_pass_and_a_passed_deadline_stops_them():
-    from dac_ros.budget import BLOCK, OverBudget
+def test_responses_computed_in_blocks_equal_one_pass_and_a_passed_deadline_stops_them(
+        monkeypatch):
+    from dac_ros import budget
+    from dac_ros.budget import OverBudget
 
+    monkeypatch.setattr(budget, "BLOCK", 97)  # small blocks, so the test runs without the JIT
+    BLOCK = budget.BLOCK
     rng = np.random.default_rng(21)
-    gray = cv2.GaussianBlur(rng.integers(0, 256, (700, 800), dtype=np.uint8), (3, 3), 1.0)
+    gray = cv2.GaussianBlur(rng.integers(0, 256, (60, 70), dtype=np.uint8), (3, 3), 1.0)
     lut = susan.brightness_lut(20)
     candidates = susan._candidates(gray, lut, susan.CORNER_G, 5)
     assert len(candidates) > 3 * BLOCK  # several blocks
