@@ -1,6 +1,6 @@
 """Matching quality on real images with exact ground truth: DAC against the OpenCV peers.
 
-    .venv/bin/python bench/quality.py [--out out/quality] [--pairs 3]
+    .venv/bin/python bench/quality.py [--out out/quality] [--pairs 3] [--sweep-only]
 
 Data (all bundled with scikit-image, nothing downloaded):
 1. Middlebury "motorcycle" stereo pair with ground-truth disparity. A match (x1, y1) -> (x2, y2)
@@ -12,6 +12,9 @@ Data (all bundled with scikit-image, nothing downloaded):
    <= 5 deg, scale 0.95-1.05, translation <= 20 px, mild perspective), with sensor noise, a
    brightness change and an occluding patch that appears in the second image.
 3. Larger motion: the same with rotation 15-30 deg and scale 0.8-1.25.
+4. Motion sweep: every natural image moved by exactly 5 px / 1 deg to 70 px / 10 deg
+   (:data:`SWEEP`; translation in a random direction), degraded as in 2; DAC's defaults
+   against KLT and ORB at 1000 features each (``--sweep-only`` runs just this).
 Methods on the same images: DAC (default pipeline; the paper's attribute list; variants),
 mutual nearest neighbour and the optimal assignment on DAC's own attribute vectors, ORB(1000)
 + brute-force cross-check, SIFT + ratio test 0.8, KLT (goodFeaturesToTrack + pyramidal LK with a
@@ -104,7 +107,33 @@ def homography(rng, size, rotation, scale, translation, perspective=2e-5):
 
 def warped_case(name, gray, rng, rotation, scale, translation):
     h, w = gray.shape
-    H = homography(rng, (w, h), rotation, scale, translation)
+    return degraded_case(name, gray, rng, homography(rng, (w, h), rotation, scale, translation))
+
+
+def sweep_case(name, gray, rng, translation, rotation):
+    """A camera motion of exactly ``translation`` px (random direction) and ``rotation`` deg
+    (random sign) about the centre, scale 1, mild perspective, degraded as the other cases."""
+    h, w = gray.shape
+    direction = rng.uniform(0, 2 * np.pi)
+    H = homography_about_centre(
+        (w, h),
+        rotation * rng.choice([-1, 1]),
+        1.0,
+        translation * np.cos(direction),
+        translation * np.sin(direction),
+        rng.uniform(-2e-5, 2e-5),
+        rng.uniform(-2e-5, 2e-5),
+    )
+    return degraded_case(name, gray, rng, H)
+
+
+#: The motion sweep: (translation px, rotation deg) per step.
+SWEEP = ((5, 1), (15, 2.5), (25, 4), (35, 5.5), (50, 8), (60, 9), (70, 10))
+
+
+def degraded_case(name, gray, rng, H):
+    """Image 2 = image 1 warped by H, with a brightness change, an occluding patch and noise."""
+    h, w = gray.shape
     second = cv2.warpPerspective(
         gray, H, (w, h), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT_101
     )
@@ -216,8 +245,10 @@ def sift_method(g1, g2):
     return _cv_result(k1, k2, pairs)
 
 
-def klt_method(g1, g2):
-    p1 = cv2.goodFeaturesToTrack(g1, 500, 0.01, 7)
+def klt_method(g1, g2, corners=1000):
+    """KLT at DAC's budget: goodFeaturesToTrack (``corners``, quality 0.01, 7 px), pyramidal
+    LK (21 x 21, 3 levels) with a forward-backward check (< 1 px)."""
+    p1 = cv2.goodFeaturesToTrack(g1, corners, 0.01, 7)
     if p1 is None:
         return np.zeros((0, 2)), np.zeros((0, 2)), np.zeros((0, 2), int), None, None
     p2, ok, _ = cv2.calcOpticalFlowPyrLK(g1, g2, p1, None, winSize=(21, 21), maxLevel=3)
@@ -359,6 +390,37 @@ def scene_markdown(title, table, methods, reference):
     return "\n".join(lines)
 
 
+def motion_sweep(images, rng) -> str:
+    """The motion sweep (:data:`SWEEP`) on every natural image: DAC with its defaults, KLT and
+    ORB at the same budget of 1000 features. Returns the Markdown table."""
+    print("motion sweep ...")
+    methods = {
+        "DAC (default)": (dac_method({}), False),
+        "KLT (GFTT 1000 + LK, fwd-bwd)": (klt_method, True),
+        "ORB(1000) + BF cross-check": (orb_method, False),
+    }
+    sweep = {}
+    for translation, rotation in SWEEP:
+        print(f" {translation} px / {rotation} deg")
+        cases = [sweep_case(n, g, rng, translation, rotation) for n, g in images]
+        sweep[(translation, rotation)] = run_cases(cases, methods)
+    return sweep_markdown(sweep, list(methods))
+
+
+def sweep_markdown(sweep, methods):
+    """One row per motion step: each method's mean correct matches (3 px) and P@3."""
+    lines = [
+        "### Motion sweep (translation with rotation, one pair per natural image)",
+        "",
+        "| motion | " + " | ".join(f"{m}: correct, P@3" for m in methods) + " |",
+        "|---|" + "---|" * len(methods),
+    ]
+    for (translation, rotation), table in sweep.items():
+        cells = [f"{table[m]['correct']:.0f}, {table[m]['p@3']:.3f}" for m in methods]
+        lines.append(f"| {translation} px / {rotation} deg | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
 def plots(results, out: Path):
     import matplotlib
 
@@ -393,6 +455,7 @@ def main(argv=None):
     parser = argparse.ArgumentParser()
     parser.add_argument("--out", type=Path, default=Path("out/quality"))
     parser.add_argument("--pairs", type=int, default=2, help="warps per natural image")
+    parser.add_argument("--sweep-only", action="store_true", help="only the motion sweep")
     args = parser.parse_args(argv)
     args.out.mkdir(parents=True, exist_ok=True)
     cv2.setNumThreads(1)
@@ -420,7 +483,7 @@ def main(argv=None):
     peers = {
         "ORB(1000) + BF cross-check": (orb_method, False),
         "SIFT + ratio 0.8": (sift_method, False),
-        "KLT (GFTT 500 + LK, fwd-bwd)": (klt_method, True),
+        "KLT (GFTT 1000 + LK, fwd-bwd)": (klt_method, True),
     }
 
     def dac_family(extra):
@@ -434,6 +497,11 @@ def main(argv=None):
             ),
         }
 
+    if args.sweep_only:
+        text = motion_sweep(images, rng)
+        (args.out / "quality_sweep.md").write_text(text + "\n")
+        print(text)
+        return
     results = {}
     print("consecutive-frame motion ...")
     refine_h = {
@@ -472,9 +540,10 @@ def main(argv=None):
         "Consecutive-frame motion",
         results["Consecutive-frame motion"],
         ["DAC (default: x, y, patch)", "mutual NN, same vectors", "ORB(1000) + BF cross-check",
-         "KLT (GFTT 500 + LK, fwd-bwd)"],
-        "KLT (GFTT 500 + LK, fwd-bwd)",
+         "KLT (GFTT 1000 + LK, fwd-bwd)"],
+        "KLT (GFTT 1000 + LK, fwd-bwd)",
     )
+    text += "\n\n" + motion_sweep(images, rng)
     (args.out / "quality.md").write_text(text + "\n")
     plots(results, args.out)
     print()
