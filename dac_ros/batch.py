@@ -77,7 +77,9 @@ WARM_UP_FRAMES = INTERVAL_WINDOW + 1
 class BagOutcome:
     """One input bag's line of the run summary. ``status``: complete, skipped (its complete
     output existed), partial (interrupted or a unit failed after output was written: see
-    ``PARTIAL.txt`` in the ``.partial`` folder), failed (nothing written), not started."""
+    ``PARTIAL.txt`` in the ``.partial`` folder), failed (nothing written), not started.
+    ``seconds`` is the bag's own work (its units, wherever they ran, and the writing), so it
+    does not depend on ``jobs``."""
 
     input: str
     output: str
@@ -110,6 +112,7 @@ class _UnitResult:
     frames: int = 0
     resets: int = 0
     skipped: dict = field(default_factory=dict)
+    seconds: float = 0.0  # the unit's own work, wherever it ran
 
 
 def find_bags(inputs) -> list[Path]:
@@ -186,6 +189,7 @@ def _run_unit(unit: _Unit) -> _UnitResult:
     """Match one unit's records (in a worker process, or here)."""
     from .ros_messages import MessageMatcher, typestore_types
 
+    started = time.monotonic()
     store = typestore_with_dac_messages()
     reader = _open_reader(Path(unit.bag), store)
     try:
@@ -201,7 +205,8 @@ def _run_unit(unit: _Unit) -> _UnitResult:
                        stop=unit.stop, keep_from=unit.start)]
     finally:
         reader.close()
-    return _UnitResult(records, summary.frames, summary.resets, summary.skipped)
+    return _UnitResult(records, summary.frames, summary.resets, summary.skipped,
+                       time.monotonic() - started)
 
 
 @dataclass(frozen=True)
@@ -440,8 +445,8 @@ def _run(plans, bags, outputs, outcomes, executor, jobs, storage, extras, progre
         out = outputs[index]
         partial = out.with_name(out.name + ".partial")
         outcome = outcomes[index]
-        bag_started = time.monotonic()
-        summary = BagSummary()
+        work = 0.0  # this bag's own seconds: its units' work and the writing here, not the
+        summary = BagSummary()  # waits for units of other bags running beside it
         bag = None
         try:
             if partial.exists():
@@ -459,12 +464,14 @@ def _run(plans, bags, outputs, outcomes, executor, jobs, storage, extras, progre
                     raise
                 except Exception as error:
                     raise _UnitFailed(f"{type(error).__name__}: {error}") from None
+                writing = time.monotonic()
                 records = _continue_tracks(result.records, boundary, unit.start, store)
                 for timestamp, data, matches, occluded, tracks in records:
                     bag.write_pair(timestamp, data)
                     summary.pairs += 1
                     boundary = tracks
                 summary.merge(result.frames, result.resets, result.skipped)
+                work += result.seconds + time.monotonic() - writing
             bag.close()
             bag = None
             move_into_place(partial, out)
@@ -490,7 +497,7 @@ def _run(plans, bags, outputs, outcomes, executor, jobs, storage, extras, progre
         finally:
             outcome.frames, outcome.pairs = summary.frames, summary.pairs
             outcome.skipped_records = summary.skipped_records
-            outcome.seconds = round(time.monotonic() - bag_started, 3)
+            outcome.seconds = round(work, 3)
         bags_done += 1
         frames_done += sum(unit.stop - unit.start for unit in units)
         if progress is not None:

@@ -286,3 +286,16 @@ def test_workers_die_with_a_sigkilled_parent(bag_folder, tmp_path):
     for pid in orphans:
         os.kill(pid, signal.SIGKILL)
     assert not orphans
+
+
+def test_parallel_run_is_quiet_and_counts_each_bags_own_seconds(bag_folder, tmp_path):
+    one = process_bags([bag_folder], tmp_path / "one", topic=TOPIC, jobs=1, progress=None)
+    done = subprocess.run([f"{BIN}/dac_bag", str(bag_folder), "--topic", TOPIC, "--out-dir",
+                           str(tmp_path / "two"), "--jobs", "2"],
+                          capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0 and "Traceback" not in done.stderr, done.stderr
+    two = json.loads((tmp_path / "two" / "summary.json").read_text())
+    # a bag's seconds are its own work, not the parent's wait for it: never near 0 because
+    # its units ran beside another bag's (one-sided, so a busy machine cannot fail it)
+    for serial, parallel in zip(one, two):
+        assert parallel["seconds"] > 0.2 * serial.seconds, (serial, parallel)
