@@ -229,7 +229,9 @@ def pipeline_config(values: Mapping[str, Any] | None = None) -> PipelineConfig:
     values = dict(values or {})
     unknown = sorted(set(values) - {s.name for s in PIPELINE_SETTINGS})
     if unknown:
-        raise ValueError(f"unknown settings {unknown}")
+        plural = "s" if len(unknown) > 1 else ""
+        raise ValueError(f"unknown setting{plural} "
+                         f"{unknown_names(unknown, [s.name for s in PIPELINE_SETTINGS])}")
     v = {s.name: check_value(s, values[s.name]) if s.name in values else s.default
          for s in PIPELINE_SETTINGS}
     if v["image.bit_depth"] not in (0, *range(8, 17)):
@@ -323,6 +325,24 @@ def load_yaml_settings(path: str | Path, node_name: str = "dac_node") -> dict:
     raise ValueError(f"parameter file {path} has no '{node_name}: ros__parameters:' section")
 
 
+def unknown_names(unknown, known) -> str:
+    """``'a' (did you mean 'b'?), 'c'``: the unknown names, each with the closest known one."""
+    import difflib
+
+    hints = []
+    for name in unknown:
+        close = difflib.get_close_matches(name, list(known), n=1, cutoff=0.6)
+        hints.append(f"{name!r}" + (f" (did you mean {close[0]!r}?)" if close else ""))
+    return ", ".join(hints)
+
+
+def unknown_node_parameters(names) -> list[str]:
+    """Those of ``names`` (parameter names given to the node) that are no setting of
+    :data:`SETTINGS`, no ROS parameter (``use_sim_time``, ...) and no ``qos_overrides.*``."""
+    known = {s.name for s in SETTINGS} | set(ROS_PARAMETER_NAMES)
+    return sorted(n for n in names if n not in known and not n.startswith("qos_overrides."))
+
+
 def settings_from_file(path: str | Path | None) -> dict:
     """Pipeline settings from a ROS 2 parameter file, for the tools without a node.
 
@@ -330,23 +350,15 @@ def settings_from_file(path: str | Path | None) -> dict:
     out; any other name raises ``ValueError`` with the closest valid name (a typo must not
     silently leave a default in place). None gives ``{}``.
     """
-    import difflib
-
     if path is None:
         return {}
     flat = load_yaml_settings(path)
     pipeline = {s.name for s in PIPELINE_SETTINGS}
-    node_only = {s.name for s in NODE_SETTINGS} | set(ROS_PARAMETER_NAMES)
-    unknown = [k for k in flat if k not in pipeline and k not in node_only
-               and not k.startswith("qos_overrides.")]
+    unknown = [k for k in flat if k in unknown_node_parameters(flat)]
     if unknown:
-        known = [*pipeline, *node_only]
-        hints = []
-        for name in unknown:
-            close = difflib.get_close_matches(name, known, n=1, cutoff=0.6)
-            hints.append(f"{name!r}" + (f" (did you mean {close[0]!r}?)" if close else ""))
         plural = "s" if len(unknown) > 1 else ""
-        raise ValueError(f"parameter file {path}: unknown parameter{plural} {', '.join(hints)}")
+        raise ValueError(f"parameter file {path}: unknown parameter{plural} "
+                         f"{unknown_names(unknown, [s.name for s in SETTINGS])}")
     return {k: v for k, v in flat.items() if k in pipeline}
 
 

@@ -29,6 +29,7 @@ from rcl_interfaces.msg import (
     ParameterType,
     SetParametersResult,
 )
+from rclpy._rclpy_pybind11 import RCLInvalidROSArgsError
 from rclpy.exceptions import ParameterException
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
@@ -51,6 +52,8 @@ from .config import (
     SETTINGS_BY_NAME,
     check_value,
     pipeline_config,
+    unknown_names,
+    unknown_node_parameters,
 )
 from .image_codec import short_repr
 from .pipeline import warm_up
@@ -216,6 +219,13 @@ class DacNode(Node):
 
     def __init__(self, *, announce: bool = True, **kwargs):
         super().__init__("dac_node", **kwargs)
+        #: The parameter names given to this node (-p, --params-file), before declaring.
+        self.parameter_overrides_given = frozenset(self._parameter_overrides)
+        unknown = unknown_node_parameters(self._parameter_overrides)
+        if unknown:
+            plural = "s" if len(unknown) > 1 else ""
+            raise ValueError(f"unknown parameter{plural} "
+                             f"{unknown_names(unknown, [s.name for s in SETTINGS])}")
         self.add_pre_set_parameters_callback(_integers_as_doubles)
         for s in SETTINGS:
             value_range = None if s.low is None else (s.low, s.high)
@@ -552,14 +562,16 @@ class DacNode(Node):
             self.get_logger().warning(f"matcher reset: {reason} [{self.stats.resets} resets so "
                                       "far]", throttle_duration_sec=2.0)
 
-    def stop(self) -> None:
+    def stop(self, summary: bool = True) -> None:
         """End the worker: a frame in DAC stops within a few ms (``cancel``), one in
         detection when its kernel returns (the kernels run without the GIL, so this thread
-        is not held up meanwhile)."""
+        is not held up meanwhile). Then log the summary, unless ``summary`` is False (a
+        start-up that failed has nothing to sum up)."""
         self._stopping.set()
         self.slot.close()
         self._worker.join(timeout=5.0)
-        self.get_logger().info("summary: " + self.stats.summary())
+        if summary:
+            self.get_logger().info("summary: " + self.stats.summary())
 
 
 class ShutdownSignals:
@@ -606,11 +618,65 @@ def _usage() -> str:
     return "\n".join(lines)
 
 
+def _flat_names(values: dict, prefix: str = "") -> list[str]:
+    """Dotted parameter names of a nested ``ros__parameters`` mapping."""
+    names = []
+    for key, value in values.items():
+        name = f"{prefix}{key}"
+        names += _flat_names(value, name + ".") if isinstance(value, dict) else [name]
+    return names
+
+
+def _params_files(argv) -> list[str]:
+    """The ``--params-file`` paths among the ROS arguments of ``argv``."""
+    files, ros = [], False
+    for k, arg in enumerate(argv):
+        if arg == "--ros-args":
+            ros = True
+        elif arg == "--":
+            ros = False
+        elif ros and arg == "--params-file" and k + 1 < len(argv):
+            files.append(argv[k + 1])
+    return files
+
+
+def _check_params_file_applies(path: str, node_name: str, given=()) -> None:
+    """Raise ``ValueError`` when no section of the parameter file applies to ``node_name``
+    (its fully qualified name) and none of its parameters reached the node (``given``: the
+    names the node received): a file keyed ``dac:`` would otherwise be ignored silently.
+    Sections are matched as rcl matches them: ``/**`` any namespaces, ``*`` one name."""
+    import re
+
+    import yaml
+
+    with open(path) as stream:
+        sections = yaml.safe_load(stream) or {}
+    if not isinstance(sections, dict):
+        return  # rcl has parsed it already; nothing to say here
+    for section in sections.values():
+        values = section.get("ros__parameters") if isinstance(section, dict) else None
+        if isinstance(values, dict) and set(_flat_names(values)) & set(given):
+            return
+    for key in sections:
+        pattern = "/" + str(key).lstrip("/")
+        regex = re.escape(pattern).replace(r"/\*\*", "(/[^/]+)*").replace(r"\*", "[^/]*")
+        if re.fullmatch(regex, node_name):
+            return
+    raise ValueError(f"parameter file {path} has no section for {node_name} (its sections: "
+                     f"{', '.join(map(str, sections))}); key it '/**:' or "
+                     f"'{node_name}:'")
+
+
 def main(args=None) -> int:
     """``dac_node`` / ``ros2 run dac_ros dac_node``: exit code 0 after a signal, 2 for a bad
     argument or start-up parameter."""
     argv = list(sys.argv if args is None else args)
-    user_args = rclpy.utilities.remove_ros_args(argv)[1:]
+    try:
+        user_args = rclpy.utilities.remove_ros_args(argv)[1:]
+    except RCLInvalidROSArgsError as error:  # a missing or malformed --params-file, ...
+        reason = str(error).split(", at /")[0].replace("\n", " ").strip()
+        print(f"dac_node: error: {reason}", file=sys.stderr)
+        return 2
     if any(a in ("-h", "--help") for a in user_args):
         print(_usage())
         return 0
@@ -621,9 +687,14 @@ def main(args=None) -> int:
     rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
     signals = ShutdownSignals()
     node = executor = None
+    started = False
     try:
         node = DacNode(announce=False)
+        for path in _params_files(argv):
+            _check_params_file_applies(path, node.get_fully_qualified_name(),
+                                       node.parameter_overrides_given)
         signals.defer()
+        started = True
         node.announce()
         executor = SingleThreadedExecutor()
         executor.add_node(node)
@@ -637,7 +708,7 @@ def main(args=None) -> int:
     finally:
         signals.defer()
         if node is not None:
-            node.stop()
+            node.stop(summary=started)
             node.destroy_node()
         if executor is not None:
             executor.shutdown()

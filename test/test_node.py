@@ -533,6 +533,29 @@ def test_dac_node_command_line_help_bad_parameters_and_signals(tmp_path, process
     assert bogus.stderr.strip().splitlines() == [
         "dac_node: error: invalid parameter: image_transport='bogus' is not one of "
         "['raw', 'compressed']"]
+    # unknown names, a file for another node, a missing or malformed file (issue 25, 1-2)
+    (tmp_path / "typo.yaml").write_text("/**:\n  ros__parameters:\n    susan:\n"
+                                        "      max_feature: 300\n")
+    (tmp_path / "other.yaml").write_text("dac:\n  ros__parameters:\n    max_rate: 1.0\n")
+    (tmp_path / "broken.yaml").write_text("a: [b\n")
+    for arguments, line in (
+            (["-p", "susan.max_feature:=300"], "dac_node: error: invalid parameter: unknown "
+             "parameter 'susan.max_feature' (did you mean 'susan.max_features'?)"),
+            (["--params-file", "typo.yaml"], "dac_node: error: invalid parameter: unknown "
+             "parameter 'susan.max_feature' (did you mean 'susan.max_features'?)"),
+            (["--params-file", "other.yaml"], "dac_node: error: invalid parameter: parameter "
+             "file other.yaml has no section for /dac_node (its sections: dac); key it '/**:' "
+             "or '/dac_node:'"),
+            (["--params-file", "missing.yaml"], "dac_node: error: Failed to parse ROS "
+             "arguments: Couldn't parse params file: '--params-file missing.yaml'. Error: Error "
+             "opening YAML file"),
+            (["--params-file", "broken.yaml"], "dac_node: error: Failed to parse ROS "
+             "arguments: Couldn't parse params file: '--params-file broken.yaml'. Error: "
+             "Sequences can only be values and not keys in params. Error at line 1")):
+        refused = subprocess.run([node_exe, "--ros-args", *arguments], capture_output=True,
+                                 text=True, timeout=60, cwd=tmp_path)
+        assert refused.returncode == 2, refused.stderr
+        assert refused.stderr.strip().splitlines() == [line], refused.stderr
     # A signal right after start-up, the race that once gave an AttributeError traceback;
     # SIGTERM (docker stop, systemd) ends as cleanly as Ctrl-C, with the summary.
     for signum in (signal.SIGINT, signal.SIGINT, signal.SIGTERM):

@@ -132,7 +132,7 @@ def test_blank_frames_give_empty_results():
         ({"dac.max_epochs": 2.5}, "dac.max_epochs must be an integer"),
         ({"dac.alpha_initial": "fast"}, "dac.alpha_initial must be a number"),
         ({"attributes.names": ["colour"]}, "unknown attribute names"),
-        ({"no.such": 1}, r"unknown settings \['no.such'\]"),
+        ({"no.such": 1}, r"unknown setting 'no.such'"),
     ],
 )
 def test_invalid_settings_name_the_setting(values, match):
