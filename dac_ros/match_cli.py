@@ -1,4 +1,4 @@
-"""``dac_match IMAGE1 IMAGE2 --json OUT.json [--params dac.yaml] [--overlay OUT.png]``.
+"""``dac_match IMAGE1 IMAGE2 [--json OUT.json] [--overlay OUT.png] [--params dac.yaml]``.
 
 Runs the node's pipeline on two image files, without ROS. Exit codes: 0 success, 2 bad input
 (unreadable file, different sizes, invalid parameter file).
@@ -179,11 +179,12 @@ def main(argv=None) -> int:
     parser.add_argument("image1", type=Path)
     parser.add_argument("image2", type=Path)
     parser.add_argument("--params", type=Path, help="ROS 2 parameter file (config/dac.yaml form)")
-    parser.add_argument("--json", type=Path, required=True, help="where to write the result")
+    parser.add_argument("--json", type=Path, help="where to write the result")
     parser.add_argument("--overlay", type=Path, help="optional PNG with the matches drawn")
     args = parser.parse_args(argv)
     try:
-        check_writable(args.json, "--json")
+        if args.json is not None:
+            check_writable(args.json, "--json")
         refuse_overwriting_inputs({"--json": args.json, "--overlay": args.overlay},
                                   (args.image1, args.image2, args.params))
         if args.overlay is not None:
@@ -192,7 +193,8 @@ def main(argv=None) -> int:
                 raise InputError(f"--overlay {args.overlay}: OpenCV cannot write that file type "
                                  "(use .png or .jpg)")
         result, gray2 = match_files(args.image1, args.image2, args.params)
-        args.json.write_text(json.dumps(result_json(result), indent=1))
+        if args.json is not None:
+            args.json.write_text(json.dumps(result_json(result), indent=1))
         if args.overlay is not None:
             canvas = draw_pair(gray2, result)
             if not cv2.imwrite(str(args.overlay), canvas):

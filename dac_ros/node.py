@@ -292,7 +292,8 @@ class DacNode(Node):
         self.create_service(Trigger, "~/reset", self._on_reset)
         self._watchdog_started = time.monotonic()
         self.create_timer(1.0, self._watchdog)
-        self._last_stats = time.monotonic()
+        self._stats_timer = None
+        self._restart_stats_timer()
         self._stopping = threading.Event()
         self._worker = threading.Thread(target=self._work, name="dac_worker", daemon=True)
         self._worker.start()
@@ -338,6 +339,33 @@ class DacNode(Node):
         """Post-set callback: the accepted values, for the worker before the next frame."""
         if any(p.name in PIPELINE_NAMES for p in parameters):
             self._pending_config = pipeline_config(self._pipeline_values())
+        if any(p.name == "stats_period" for p in parameters):
+            self._restart_stats_timer()
+
+    def _image_topics_seen(self) -> str:
+        """The image topics of the ROS graph, for the no-images warning."""
+        wanted = "sensor_msgs/msg/CompressedImage" if self._compressed else "sensor_msgs/msg/Image"
+        topics = sorted(name for name, types in self.get_topic_names_and_types()
+                        if wanted in types and name != self.input_topic
+                        and not name.startswith(self.get_fully_qualified_name() + "/"))
+        if not topics:
+            return f"No other {wanted} topic is published on this ROS_DOMAIN_ID."
+        shown = ", ".join(topics[:10]) + (f" and {len(topics) - 10} more" if len(topics) > 10
+                                          else "")
+        base = topics[0].removesuffix("/compressed") if self._compressed else topics[0]
+        return f"{wanted} topics seen: {shown} (remap with --ros-args -r image:={base})"
+
+    def _restart_stats_timer(self) -> None:
+        """The statistics line every ``stats_period`` s exactly (none for 0)."""
+        if self._stats_timer is not None:
+            self.destroy_timer(self._stats_timer)
+            self._stats_timer = None
+        period = self.get_parameter("stats_period").value
+        if period > 0:
+            self._stats_timer = self.create_timer(period, self._log_stats)
+
+    def _log_stats(self) -> None:
+        self.get_logger().info(self.stats.line())
 
     # --- input ------------------------------------------------------------------------
     def _on_image(self, msg, info) -> None:
@@ -411,7 +439,7 @@ class DacNode(Node):
                 f" (subscription QoS: {self._input_qos.reliability.name.lower()},"
                 f" {self._input_qos.durability.name.lower()}: a best-effort subscription accepts"
                 " reliable and best-effort publishers, a reliable one only reliable ones;"
-                " check the topic name, type and ROS_DOMAIN_ID)",
+                f" check the topic name, type and ROS_DOMAIN_ID). {self._image_topics_seen()}",
                 throttle_duration_sec=max(limit, 1.0))
         publishers = self.subscription.get_publisher_count()
         if publishers > self._publishers_warned:
@@ -420,10 +448,6 @@ class DacNode(Node):
                 " each other as if consecutive (a frame_id change resets the matcher, the same "
                 "frame_id does not); give each camera its own topic")
         self._publishers_warned = max(publishers, 1)
-        period = self.get_parameter("stats_period").value
-        if period > 0 and time.monotonic() - self._last_stats >= period:
-            self._last_stats = time.monotonic()
-            self.get_logger().info(self.stats.line())
 
     # --- worker -----------------------------------------------------------------------
     def _work(self) -> None:
@@ -451,10 +475,14 @@ class DacNode(Node):
         if self._pending_config is not None:
             config, self._pending_config = self._pending_config, None
             if self.matcher.set_config(config):
-                self.get_logger().warning("detection settings changed: matcher reset")
+                self.stats.resets += 1
+                self.get_logger().warning("detection settings changed: matcher reset "
+                                          f"[{self.stats.resets} resets so far]")
         if self._reset_requested:
+            self.stats.resets += int(self.matcher.has_previous)
             self.matcher.reset(self._reset_requested)
-            self.get_logger().info(f"matcher reset ({self._reset_requested})")
+            self.get_logger().info(f"matcher reset ({self._reset_requested}) "
+                                   f"[{self.stats.resets} resets so far]")
             self._reset_requested = None
 
     def _process(self, msg, received_at: float) -> None:

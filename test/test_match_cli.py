@@ -154,3 +154,11 @@ def test_outputs_never_overwrite_inputs_bombs_and_folders_are_refused(pair, tmp_
     folder = run(a, tmp_path, "--json", tmp_path / "x.json", cwd=tmp_path)
     assert folder.returncode == 2
     assert f"cannot read {tmp_path}: it is a folder, not an image file" in folder.stderr
+
+
+def test_an_overlay_alone_needs_no_json(pair, tmp_path):
+    _, (a, b) = pair
+    done = run(a, b, "--overlay", tmp_path / "o.png", cwd=tmp_path)
+    assert done.returncode == 0, done.stderr
+    assert cv2.imread(str(tmp_path / "o.png")).shape == (480, 640, 3)
+    assert list(tmp_path.iterdir()) == [tmp_path / "o.png"] and " matches, " in done.stdout

@@ -244,6 +244,32 @@ def test_parameters_are_validated_and_reset_service_works(nodes, spin_until, seq
     assert harness.send(both, frame_msg(sequence.frames[3], 3), expect_pairs=2)
     assert harness.correspondences[-1].reset_before
     assert not harness.correspondences[0].reset_before
+    assert node.stats.resets == 1  # requested resets are counted (issue 25, item 7)
+    set_params.parameters = [Parameter("susan.max_features", value=400).to_parameter_msg()]
+    assert call(both, spin_until, client, set_params).results[0].successful
+    assert harness.send(both, frame_msg(sequence.frames[4], 4), expect_pairs=2,
+                        processed=lambda: node.stats.processed == 5)
+    assert node.stats.resets == 2  # and so are resets by detection settings
+    # the statistics line has a timer of its own, at exactly stats_period (item 9)
+    assert node._stats_timer is None  # the tests' nodes start with stats_period 0
+    node.set_parameters([Parameter("stats_period", value=2.0)])
+    assert node._stats_timer.timer_period_ns == 2 * 10**9
+    node.set_parameters([Parameter("stats_period", value=0.0)])
+    assert node._stats_timer is None
+
+
+def test_no_images_warning_names_the_image_topics_it_sees(nodes, spin_until, capfd):
+    node = nodes.dac("wrong")  # listens on /wrong/image
+    other = nodes.plain("camera_driver")
+    other.create_publisher(Image, "/camera/image_raw", RELIABLE)
+    both = [node, other]
+    assert spin_until(both, lambda: "/camera/image_raw" in node._image_topics_seen())
+    node.set_parameters([Parameter("no_image_warning", value=0.001)])
+    node._watchdog()
+    log = capfd.readouterr().err
+    assert "no images received after" in log and "on /wrong/image" in log
+    hint = log.split("sensor_msgs/msg/Image topics seen: ")[1].splitlines()[0]
+    assert "/camera/image_raw" in hint and "(remap with --ros-args -r image:=/" in hint
 
 
 def test_qos_override_makes_the_subscription_reliable(nodes):

@@ -499,3 +499,12 @@ def test_skipped_frames_are_booked_so_a_slow_consumer_sees_no_time_jump():
     assert booked.last_reset_reason is None and booked.time_gap_limit() == 1.0
     assert unbooked.process(seq.frames[0], 90 * period) is None
     assert unbooked.last_reset_reason.startswith("time jumped forward by 2.9")
+
+
+def test_match_images_names_the_closest_setting_for_a_typo():
+    from dac_ros import match_images
+
+    image = np.zeros((40, 40), np.uint8)
+    with pytest.raises(ValueError, match=r"unknown setting 'susan.max_feature' \(did you mean "
+                                         r"'susan.max_features'\?\)"):
+        match_images(image, image, {"susan.max_feature": 300})
