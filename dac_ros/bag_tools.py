@@ -154,17 +154,45 @@ def open_image_topic(reader, topic: str):
     return connections
 
 
-def _progress(done: int, total: int, started: float, stream=sys.stderr) -> None:
-    if not stream.isatty() or total == 0:
-        return
-    elapsed = time.monotonic() - started
-    rate = done / elapsed if elapsed > 0 else 0.0
-    eta = (total - done) / rate if rate > 0 else 0.0
-    width = 30
-    filled = int(width * done / total)
-    stream.write(f"\r[{'#' * filled}{'.' * (width - filled)}] {done}/{total} frames "
-                 f"{rate:.1f}/s ETA {eta:.0f} s ")
-    stream.flush()
+#: Seconds between progress lines when stderr is not a terminal (a log, a pipe, systemd).
+PROGRESS_PERIOD = 10.0
+
+
+class _Progress:
+    """Progress of a long run on stderr: a bar redrawn in place on a terminal, else one line
+    every :data:`PROGRESS_PERIOD` s (so a log gets a bounded number of lines)."""
+
+    def __init__(self, program: str, what: str, total: int | None, stream=None):
+        self.program, self.what, self.total = program, what, total
+        self.stream = sys.stderr if stream is None else stream
+        self.started = self._last = time.monotonic()
+        self.tty = self.stream.isatty()
+
+    def update(self, done: int) -> None:
+        now = time.monotonic()
+        if self.total == 0 or (not self.tty and now - self._last < PROGRESS_PERIOD):
+            return
+        self._last = now
+        elapsed = now - self.started
+        rate = done / elapsed if elapsed > 0 else 0.0
+        start, end = ("\r", " ") if self.tty else ("", "\n")
+        if self.total is None:  # no end known (a loop)
+            self.stream.write(f"{start}{self.program}: {done} {self.what}, {rate:.1f}/s{end}")
+            self.stream.flush()
+            return
+        eta = (self.total - done) / rate if rate > 0 else 0.0
+        if self.tty:
+            filled = int(30 * done / self.total)
+            self.stream.write(f"\r[{'#' * filled}{'.' * (30 - filled)}] {done}/{self.total} "
+                              f"{self.what} {rate:.1f}/s ETA {eta:.0f} s ")
+        else:
+            self.stream.write(f"{self.program}: {done}/{self.total} {self.what}, "
+                              f"{rate:.1f}/s, ETA {eta:.0f} s\n")
+        self.stream.flush()
+
+    def end(self) -> None:
+        if self.tty:
+            self.stream.write("\n")
 
 
 def _open_reader(input_bag: Path, store):
@@ -287,7 +315,8 @@ def process_bag(input_bag, topic: str, output_bag, *, settings: dict | None = No
     force : bool
         Replace an existing output or an interrupted run's ``.partial`` folder.
     progress : bool
-        A progress bar on a terminal.
+        Progress on stderr: a bar on a terminal, else a line every
+        :data:`PROGRESS_PERIOD` s.
     on_pair : callable, optional
         ``on_pair(result, correspondences, maps)`` after each pair (tests use it).
 
@@ -544,8 +573,8 @@ def _convert(reader, connections, path: Path, store, config, *, storage, extras,
     summary = BagSummary()
     types = typestore_types(store)  # rosbags' own classes: no rclpy needed to process a bag
     frames = MessageMatcher(config, types)
-    total = sum(c.msgcount for c in connections)
     started = time.monotonic()
+    bar = _Progress("dac_bag", "frames", sum(c.msgcount for c in connections)) if progress else None
     bag = OutputBag(path, store, storage, extras)
     try:
         for timestamp, records, pair in pair_records(reader, connections, frames, summary,
@@ -558,8 +587,8 @@ def _convert(reader, connections, path: Path, store, config, *, storage, extras,
             summary.add_pair(pair.result.dac)
             if on_pair is not None:
                 on_pair(pair.result, pair.correspondences, pair.occlusion_maps)
-            if progress:
-                _progress(summary.frames, total, started)
+            if bar is not None:
+                bar.update(summary.frames)
     except KeyboardInterrupt:
         summary.partial, summary.stopped_by = True, "interrupted"
     except Interrupted as signal_name:
@@ -574,8 +603,8 @@ def _convert(reader, connections, path: Path, store, config, *, storage, extras,
             summary.partial = True
             summary.stopped_by = (summary.stopped_by or "") + f"; {error}"
     summary.seconds = time.monotonic() - started
-    if progress and sys.stderr.isatty():
-        sys.stderr.write("\n")
+    if bar is not None:
+        bar.end()
     return summary
 
 
@@ -657,11 +686,15 @@ def play_bag(input_bag, topic: str, *, rate: float = 1.0, loop: bool = False, st
             node.get_logger().warning(f"no subscriber on {publisher.topic_name} after "
                                       f"{wait_for_subscriber:.0f} s; playing anyway")
         loops = 0
+        total = sum(c.msgcount for c in connections)
+        bar = _Progress("dac_play", "messages published",
+                        None if loop and max_loops is None else total * (max_loops or 1))
         try:
             while True:
                 wall_start = time.monotonic()
                 records = reader.messages(connections=connections, start=start_ns)
                 for _, timestamp, rawdata in records:
+                    bar.update(published)
                     due = wall_start + (timestamp - start_ns) / 1e9 / rate
                     while (delay := due - time.monotonic()) > 0:
                         time.sleep(min(delay, 0.05))
@@ -677,6 +710,7 @@ def play_bag(input_bag, topic: str, *, rate: float = 1.0, loop: bool = False, st
                                    f"{start:g} s on")
                 if not loop or (max_loops is not None and loops >= max_loops):
                     break
+            bar.end()
             # Reliable subscribers get the last records before the process goes away.
             from rclpy.duration import Duration
 

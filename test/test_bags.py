@@ -789,3 +789,17 @@ def test_a_second_run_on_one_output_is_refused_while_the_first_writes(sequence, 
     assert refused.returncode == 2
     assert f"another dac_bag (pid {os.getpid()}) is writing {folder}" in refused.stderr
     assert sorted(p.name for p in folder.iterdir()) == []
+
+
+def test_progress_lines_when_stderr_is_not_a_terminal(sequence, tmp_path, monkeypatch, capsys):
+    from dac_ros import bag_tools
+
+    source = write_bag(tmp_path / "in", sequence.frames)
+    monkeypatch.setattr(bag_tools, "PROGRESS_PERIOD", 0.0)  # a line at every pair
+    process_bag(source, TOPIC, tmp_path / "out", progress=True)
+    lines = capsys.readouterr().err.splitlines()
+    assert [line.split(",")[0] for line in lines] == [f"dac_bag: {k}/6 frames" for k in range(2, 7)]
+    assert all(", ETA " in line for line in lines)
+    monkeypatch.setattr(bag_tools, "PROGRESS_PERIOD", 1e9)  # at most a line per period
+    process_bag(source, TOPIC, tmp_path / "again", progress=True)
+    assert capsys.readouterr().err == ""
