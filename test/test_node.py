@@ -896,3 +896,28 @@ def test_dac_bag_stops_promptly_while_a_long_frame_is_matched(tmp_path, process_
     assert "stopped early" in text and "Traceback" not in text, text
     assert "Stopped (interrupted)" in (partial / "PARTIAL.txt").read_text()
     assert stopped_after < 20, stopped_after
+
+
+def test_dac_param_lists_gets_and_sets_a_running_nodes_parameters(nodes, spin_until):
+    node = nodes.dac()
+    exe = os.path.join(os.path.dirname(sys.executable), "dac_param")
+
+    def run(*arguments):
+        proc = subprocess.Popen([exe, *arguments], stdout=subprocess.PIPE,
+                                stderr=subprocess.PIPE, text=True)
+        assert spin_until([node], lambda: proc.poll() is not None, timeout=60)
+        out, err = proc.communicate()
+        return proc.returncode, out, err
+
+    code, out, _ = run("list")
+    assert code == 0 and "susan.max_features" in out.split() and "time_budget" in out.split()
+    code, out, _ = run("get", "susan.max_features", "susan.mode")
+    assert (code, out) == (0, "susan.max_features: 1000\nsusan.mode: full\n")
+    code, out, _ = run("set", "susan.max_features", "300", "time_budget", "2")
+    assert code == 0 and out == "susan.max_features: set to 300\ntime_budget: set to 2\n"
+    assert node.get_parameter("susan.max_features").value == 300
+    assert node.get_parameter("time_budget").value == 2.0  # an integer for a double
+    code, _, err = run("set", "susan.mode", "harris")
+    assert code == 1 and "susan.mode refused: susan.mode='harris' is not one of" in err
+    code, _, err = run("--node", "/nobody", "--timeout", "1", "list")
+    assert code == 2 and "no node /nobody answers parameter requests" in err
