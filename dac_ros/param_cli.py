@@ -11,7 +11,8 @@ parameter services (``rclpy.parameter_client.AsyncParameterClient``)::
 
 Values are read as YAML, as ``ros2 param set`` reads them (``300`` an integer, ``0.5`` a
 double, ``true`` a bool, ``[x, y]`` a list). Exit codes: 0 done; 1 the node refused a value
-(its reason is printed); 2 bad arguments, or no node answering under that name.
+(its reason is printed); 2 bad arguments, a name the node does not have (with the closest
+one), or no node answering under that name.
 """
 
 from __future__ import annotations
@@ -59,10 +60,18 @@ def main(argv=None) -> int:
                 raise TimeoutError(f"{args.node} did not answer within {args.timeout:g} s")
             return future.result()
 
+        names = sorted(wait(client.list_parameters()).result.names)
         if args.command == "list":
-            names = sorted(wait(client.list_parameters()).result.names)
             print("\n".join(names))
             return 0
+        asked = args.arguments if args.command == "get" else args.arguments[::2]
+        unknown = [name for name in asked if name not in names]
+        if unknown:  # rclpy itself would answer "undeclared parameter(s): []"
+            from .config import unknown_names
+
+            print(f"dac_param: error: {args.node} has no parameter "
+                  f"{unknown_names(unknown, names)}", file=sys.stderr)
+            return 2
         if args.command == "get":
             values = wait(client.get_parameters(args.arguments)).values
             for name, value in zip(args.arguments, values):

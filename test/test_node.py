@@ -919,5 +919,8 @@ def test_dac_param_lists_gets_and_sets_a_running_nodes_parameters(nodes, spin_un
     assert node.get_parameter("time_budget").value == 2.0  # an integer for a double
     code, _, err = run("set", "susan.mode", "harris")
     assert code == 1 and "susan.mode refused: susan.mode='harris' is not one of" in err
+    code, _, err = run("set", "susan.max_feature", "300")
+    assert code == 2 and ("/dac_node has no parameter 'susan.max_feature' (did you mean "
+                          "'susan.max_features'?)") in err
     code, _, err = run("--node", "/nobody", "--timeout", "1", "list")
     assert code == 2 and "no node /nobody answers parameter requests" in err
