@@ -12,7 +12,7 @@ PYTEST_ARGS ?=
 PACKAGE_SOURCES := setup.py pyproject.toml CMakeLists.txt package.xml \
 	$(shell find dac_ros msg config scripts -type f -not -path '*/__pycache__/*' 2>/dev/null)
 
-.PHONY: test lint demo bench bench-speed setup colcon-test clean
+.PHONY: test lint demo docs-figures bench bench-speed setup colcon-test clean
 
 setup: $(VENV)/.installed
 
@@ -38,6 +38,10 @@ lint: $(VENV)/.installed
 
 demo: $(VENV)/.installed
 	$(PY) demo/run_demo.py --out out/demo
+
+# The README's overlay picture, from the demo (commit docs/overlay.png after it)
+docs-figures: $(VENV)/.installed
+	$(PY) demo/run_demo.py --out out/demo --figure docs/overlay.png
 
 # Quality benchmarks: Table 1 of the paper, and real images against ORB / SIFT / KLT
 # (tables on stdout, plots in out/quality/). Speed benchmarks: bench-speed.

@@ -27,6 +27,7 @@ def main(argv=None) -> int:
     parser.add_argument("--out", type=Path, default=Path("out/demo"))
     parser.add_argument("--frames", type=int, default=30)
     parser.add_argument("--rate", type=float, default=10.0, help="publishing rate, Hz")
+    parser.add_argument("--figure", type=Path, help="also write the middle overlay here")
     args = parser.parse_args(argv)
     os.environ.setdefault("ROS_DOMAIN_ID", str(150 + os.getpid() % 80))
     os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
@@ -150,6 +151,8 @@ def main(argv=None) -> int:
         frame_keys = sorted(overlays)
         for k, key in enumerate(frame_keys):
             cv2.imwrite(str(args.out / f"overlay_{k + 1:03d}.png"), overlays[key])
+        if args.figure is not None and frame_keys:  # the README's picture (make docs-figures)
+            cv2.imwrite(str(args.figure), overlays[frame_keys[len(frame_keys) // 2]])
         if frame_keys:
             from PIL import Image as PILImage
 
@@ -178,9 +181,9 @@ def main(argv=None) -> int:
             "correct_per_pair_median": float(np.median([r["correct"] for r in done]))
             if done
             else 0,
-            "occluded_previous_median": float(np.median([r["occluded_previous"] for r in done]))
-            if done
-            else 0,
+            # both frames of each pair, as dac_node's statistics line counts "occluded"
+            "occluded_both_median": float(np.median(
+                [r["occluded_previous"] + r["occluded_current"] for r in done])) if done else 0,
             "hidden_features_flagged_occluded": float(
                 np.mean(
                     [
@@ -216,8 +219,8 @@ def main(argv=None) -> int:
             f"{summary['correct_per_pair_median']:.0f}",
             "- features hidden by the moving patch that DAC marked occluded: "
             f"{100 * summary['hidden_features_flagged_occluded']:.0f} %",
-            "- occluded features per frame (median, previous frame): "
-            f"{summary['occluded_previous_median']:.0f}",
+            "- occluded features per pair (median, both frames, as dac_node's statistics "
+            f"count them): {summary['occluded_both_median']:.0f}",
             "- node processing time per pair (median): "
             f"{summary['node_processing_ms_median']:.1f} ms "
             f"(~{summary['node_fps_capacity']:.0f} fps)",
