@@ -12,7 +12,7 @@ PYTEST_ARGS ?=
 PACKAGE_SOURCES := setup.py pyproject.toml CMakeLists.txt package.xml \
 	$(shell find dac_ros msg config scripts -type f -not -path '*/__pycache__/*' 2>/dev/null)
 
-.PHONY: test lint demo docs-figures bench bench-speed setup colcon-test clean
+.PHONY: test lint demo docs-figures readme-smoke bench bench-speed setup colcon-test clean
 
 setup: $(VENV)/.installed
 
@@ -45,7 +45,11 @@ docs-figures: $(VENV)/.installed
 
 # Quality benchmarks: Table 1 of the paper, and real images against ORB / SIFT / KLT
 # (tables on stdout, plots in out/quality/). Speed benchmarks: bench-speed.
-bench: $(VENV)/.installed
+# Every shell command of README.md, in order, on a fresh clone (tools/readme_smoke.py)
+readme-smoke:
+	$(PYTHON) tools/readme_smoke.py
+
+bench: $(VENV)/.installed readme-smoke
 	$(PY) bench/table1.py
 	$(PY) bench/quality.py --out out/quality
 	$(PY) bench/tracks.py
