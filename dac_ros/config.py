@@ -354,7 +354,7 @@ def settings_from_file(path: str | Path | None) -> dict:
         return {}
     flat = load_yaml_settings(path)
     pipeline = {s.name for s in PIPELINE_SETTINGS}
-    unknown = [k for k in flat if k in unknown_node_parameters(flat)]
+    unknown = unknown_node_parameters(flat)
     if unknown:
         plural = "s" if len(unknown) > 1 else ""
         raise ValueError(f"parameter file {path}: unknown parameter{plural} "
