@@ -575,7 +575,12 @@ def _convert(reader, connections, path: Path, store, config, *, storage, extras,
     frames = MessageMatcher(config, types)
     started = time.monotonic()
     bar = _Progress("dac_bag", "frames", sum(c.msgcount for c in connections)) if progress else None
-    bag = OutputBag(path, store, storage, extras)
+    try:
+        bag = OutputBag(path, store, storage, extras)
+    except (KeyboardInterrupt, Interrupted) as stop:  # while the bag was being created
+        summary.partial = True
+        summary.stopped_by = "interrupted" if isinstance(stop, KeyboardInterrupt) else str(stop)
+        return summary
     try:
         for timestamp, records, pair in pair_records(reader, connections, frames, summary,
                                                      extras):

@@ -30,7 +30,7 @@ from rcl_interfaces.msg import (
     SetParametersResult,
 )
 from rclpy._rclpy_pybind11 import RCLInvalidROSArgsError
-from rclpy.exceptions import ParameterException
+from rclpy.exceptions import ParameterException, ParameterNotDeclaredException
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -335,6 +335,16 @@ class DacNode(Node):
             return SetParametersResult(successful=False, reason=str(error))
         return SetParametersResult(successful=True)
 
+    def set_parameters_atomically(self, parameter_list):
+        """rclpy's, with unknown names refused by name and with the closest one (the
+        parameter services call this; rclpy's own reason would say "undeclared
+        parameter(s): []")."""
+        unknown = [p.name for p in parameter_list if not self.has_parameter(p.name)]
+        if unknown:
+            raise _UnknownParameter(f"unknown parameter "
+                                    f"{unknown_names(unknown, [s.name for s in SETTINGS])}")
+        return super().set_parameters_atomically(parameter_list)
+
     def _apply_parameters(self, parameters) -> None:
         """Post-set callback: the accepted values, for the worker before the next frame."""
         if any(p.name in PIPELINE_NAMES for p in parameters):
@@ -600,6 +610,17 @@ class DacNode(Node):
         self._worker.join(timeout=5.0)
         if summary:
             self.get_logger().info("summary: " + self.stats.summary())
+
+
+class _UnknownParameter(ParameterNotDeclaredException):
+    """ParameterNotDeclaredException with a message of ours (the services send ``str()``)."""
+
+    def __init__(self, text: str):
+        super().__init__([])
+        self.text = text
+
+    def __str__(self) -> str:
+        return self.text
 
 
 class ShutdownSignals:

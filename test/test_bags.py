@@ -803,3 +803,20 @@ def test_progress_lines_when_stderr_is_not_a_terminal(sequence, tmp_path, monkey
     monkeypatch.setattr(bag_tools, "PROGRESS_PERIOD", 1e9)  # at most a line per period
     process_bag(source, TOPIC, tmp_path / "again", progress=True)
     assert capsys.readouterr().err == ""
+
+
+def test_an_interrupt_while_the_output_bag_is_created_still_marks_it_partial(
+        sequence, tmp_path, monkeypatch):
+    from dac_ros import bag_tools
+
+    source = write_bag(tmp_path / "in", sequence.frames[:3])
+    first = bag_tools.OutputBag._write_metadata
+
+    def interrupted(self):  # Ctrl-C lands inside OutputBag.__init__ (a race seen in a test)
+        first(self)
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(bag_tools.OutputBag, "_write_metadata", interrupted)
+    summary = process_bag(source, TOPIC, tmp_path / "out", progress=False)
+    assert summary.partial and summary.stopped_by == "interrupted" and summary.pairs == 0
+    assert "Stopped (interrupted)" in (tmp_path / "out.partial" / "PARTIAL.txt").read_text()

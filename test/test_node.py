@@ -229,6 +229,10 @@ def test_parameters_are_validated_and_reset_service_works(nodes, spin_until, seq
     set_params.parameters = [Parameter("attributes.names", value=["x", "y"]).to_parameter_msg()]
     read_only = call(both, spin_until, client, set_params).results[0]
     assert not read_only.successful and "read-only" in read_only.reason
+    set_params.parameters = [Parameter("susan.max_feature", value=300).to_parameter_msg()]
+    unknown = call(both, spin_until, client, set_params).results[0]
+    assert not unknown.successful and unknown.reason == (
+        "unknown parameter 'susan.max_feature' (did you mean 'susan.max_features'?)")
     set_params.parameters = [Parameter("dac.max_epochs", value=4).to_parameter_msg()]
     assert call(both, spin_until, client, set_params).results[0].successful
     assert node.get_parameter("dac.max_epochs").value == 4
