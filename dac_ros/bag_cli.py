@@ -7,16 +7,26 @@ import signal
 import sys
 from pathlib import Path
 
-from .bag_tools import BagError, Interrupted, play_bag, process_bag
+from .bag_tools import BagError, Interrupted, play_bag, process_bag, request_stop
 
 
 def _raise_interrupted(signum, frame):
+    request_stop(signal.Signals(signum).name)
     raise Interrupted(signal.Signals(signum).name)
+
+
+def _raise_keyboard_interrupt(signum, frame):
+    request_stop("SIGINT")
+    raise KeyboardInterrupt
 
 
 def install_sigterm_handler():
     """SIGTERM (docker stop, systemd) ends a run as Ctrl-C does: the bag is closed and marked
-    partial. Returns the previous handler."""
+    partial. Both also set :data:`~dac_ros.bag_tools.STOP`, so the run stops at the next record
+    (DAC within milliseconds) even if the exception was swallowed where it landed. Ctrl-C is
+    left alone where it is ignored (a background job). Returns the previous SIGTERM handler."""
+    if signal.getsignal(signal.SIGINT) is not signal.SIG_IGN:
+        signal.signal(signal.SIGINT, _raise_keyboard_interrupt)
     return signal.signal(signal.SIGTERM, _raise_interrupted)
 
 

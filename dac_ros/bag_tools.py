@@ -17,6 +17,7 @@ import os
 import re
 import shutil
 import sys
+import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -32,6 +33,27 @@ OUTPUT_TOPICS = {
 
 class BagError(Exception):
     """A user-facing problem with the bag or the arguments (exit code 2)."""
+
+
+#: Set by the command lines' signal handlers (:func:`request_stop`): the run stops at the next
+#: record, and DAC within milliseconds, even where the exception the handler raises was
+#: swallowed (Python drops an exception raised while a finaliser runs, for one).
+STOP = threading.Event()
+_stop_reason = ["interrupted"]
+
+
+def request_stop(reason: str = "SIGINT") -> None:
+    """Ask the running :func:`process_bag` or batch to stop (signal-handler safe): the next
+    check raises KeyboardInterrupt for "SIGINT", else :class:`Interrupted` (``reason``)."""
+    _stop_reason[0] = reason
+    STOP.set()
+
+
+def _check_stop() -> None:
+    if STOP.is_set():
+        if _stop_reason[0] == "SIGINT":
+            raise KeyboardInterrupt
+        raise Interrupted(_stop_reason[0])
 
 
 class Interrupted(BaseException):
@@ -336,6 +358,7 @@ def process_bag(input_bag, topic: str, output_bag, *, settings: dict | None = No
     """
     from .config import pipeline_config
 
+    STOP.clear()  # a stop asked of an earlier run in this process is not this one's
     input_bag, output_bag = Path(input_bag), Path(output_bag)
     partial_dir = output_bag.with_name(output_bag.name + ".partial")
     if storage not in ("sqlite3", "mcap"):
@@ -417,6 +440,7 @@ def pair_records(reader, connections, frames, summary: BagSummary, extras: dict,
             continue
         if stop is not None and index >= stop:
             break
+        _check_stop()
         counted = index >= keep_from
         summary.frames += counted
         try:
@@ -427,11 +451,13 @@ def pair_records(reader, connections, frames, summary: BagSummary, extras: dict,
             continue
         had_previous = frames.matcher.has_previous
         try:
-            pair = frames.process(msg, sequence=index, describe=index >= keep_from - 1)
+            pair = frames.process(msg, sequence=index, describe=index >= keep_from - 1,
+                                  cancel=STOP.is_set)
         except ValueError as error:
             if counted:
                 summary.skip(f"bad image ({error})")
             continue
+        _check_stop()  # a pair DAC left unfinished ("cancelled") is not written
         if pair is None:
             summary.resets += int(had_previous and counted)
             continue

@@ -46,6 +46,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 from .bag_tools import (
+    STOP,
     BagError,
     BagSummary,
     Interrupted,
@@ -351,6 +352,7 @@ def process_bags(inputs, out_dir, settings: dict | None = None, *, topic: str,
         out_dir.mkdir(parents=True, exist_ok=True)
     except OSError as error:
         raise BagError(f"cannot create {out_dir}: {error.strerror or error}") from None
+    STOP.clear()  # a stop asked of an earlier run in this process is not this one's
     lock = OutputLock(out_dir / LOCK_NAME, str(out_dir))  # one run per output folder
     try:
         return _process(bags, out_dir, settings, topic, executor, jobs, storage, debug_image,

@@ -820,3 +820,20 @@ def test_an_interrupt_while_the_output_bag_is_created_still_marks_it_partial(
     summary = process_bag(source, TOPIC, tmp_path / "out", progress=False)
     assert summary.partial and summary.stopped_by == "interrupted" and summary.pairs == 0
     assert "Stopped (interrupted)" in (tmp_path / "out.partial" / "PARTIAL.txt").read_text()
+
+
+def test_a_stop_request_ends_the_run_even_if_its_exception_was_swallowed(sequence, tmp_path):
+    """The signal handlers also set bag_tools.STOP; a KeyboardInterrupt that Python dropped
+    (raised while a finaliser ran, say) still ends the run at the next record."""
+    from dac_ros.bag_tools import request_stop
+
+    source = write_bag(tmp_path / "in", sequence.frames)
+
+    def stop_quietly(result, corr, maps, seen=[]):
+        seen.append(corr)
+        if len(seen) == 2:
+            request_stop("SIGTERM")  # as the handler does, without its exception
+
+    summary = process_bag(source, TOPIC, tmp_path / "out", progress=False, on_pair=stop_quietly)
+    assert summary.partial and summary.stopped_by == "SIGTERM" and summary.pairs == 2
+    assert process_bag(source, TOPIC, tmp_path / "next", progress=False).pairs == 5  # cleared
