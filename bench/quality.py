@@ -32,9 +32,9 @@ import cv2
 import numpy as np
 from scipy.spatial.distance import cdist
 
-from dac_ros import dac
 from dac_ros.attributes import PAPER_ATTRIBUTES, compute_attributes, normalise_pair
 from dac_ros.config import pipeline_config
+from dac_ros.pipeline import match_images
 from dac_ros.refine import geometric_inliers
 
 from baselines import mutual_nearest, optimal_assignment
@@ -179,25 +179,23 @@ def degraded_case(name, gray, rng, H):
 
 
 def dac_method(settings):
+    """DAC as the node runs it on a pair (:func:`dac_ros.pipeline.match_images`: with the
+    default prior, the coarse pass first), with ``settings``."""
     config = pipeline_config(settings)
 
     def run(g1, g2):
-        f1, f2 = config.susan.detect(g1), config.susan.detect(g2)
-        a1 = compute_attributes(g1, f1, config.attributes)
-        a2 = compute_attributes(g2, f2, config.attributes)
-        z1, z2, _ = normalise_pair(a1, a2, config.attributes)
-        result = dac.match(f1.xy, z1, f2.xy, z2, config=config.dac)
-        run.last = result  # read by run_cases: converged, epochs
-        matches = result.matches
+        pair = match_images(g1, g2, config=config)
+        run.last = pair.dac  # read by run_cases: converged, epochs
+        matches = pair.matches
         if config.refine_model != "none":
             keep = geometric_inliers(
-                f1.xy[matches[:, 0]],
-                f2.xy[matches[:, 1]],
+                pair.keypoints1[matches[:, 0]],
+                pair.keypoints2[matches[:, 1]],
                 model=config.refine_model,
                 threshold=config.refine_threshold,
             )
             matches = matches[keep]
-        return f1.xy, f2.xy, matches, result.occluded1, result.occluded2
+        return pair.keypoints1, pair.keypoints2, matches, pair.dac.occluded1, pair.dac.occluded2
 
     return run
 
@@ -396,6 +394,7 @@ def motion_sweep(images, rng) -> str:
     print("motion sweep ...")
     methods = {
         "DAC (default)": (dac_method({}), False),
+        "DAC cold start": (dac_method({"prior.mode": "cold"}), False),
         "KLT (GFTT 1000 + LK, fwd-bwd)": (klt_method, True),
         "ORB(1000) + BF cross-check": (orb_method, False),
     }

@@ -3,15 +3,18 @@ tracker, same frames, same process.
 
     .venv/bin/python bench/tracks.py [--frames 40]
 
-Data: for each of three real pictures (scikit-image's astronaut, coffee, chelsea) a sequence
-from ``dac_ros.synthetic_sequence`` with exact ground truth: the camera pans about 2 px and
-rotates up to 0.2 deg per frame, a textured occluder crosses the view, sensor noise 2 grey
-levels.
+Data: for each of three real pictures (scikit-image's astronaut, coffee, chelsea) three
+sequences from ``dac_ros.synthetic_sequence`` with exact ground truth, a textured occluder
+crossing the view and sensor noise of 2 grey levels:
+- slow pan: about 2 px and up to 0.2 deg per frame;
+- hand-held: 15 to 35 px per frame (speeding up and slowing down every 10 frames) along a
+  loop, rotation jitter up to 2.5 deg per frame, zoom jitter 0.3 %;
+- reversing pan: 25 px per frame, reversing at a quarter and at three quarters of the frames.
 
 Methods:
-- DAC: ``FrameMatcher`` with the pipeline's defaults, and with the tracking settings
-  (:data:`TRACKING`: ``pipeline.rescue_threshold`` 0.8, ``dac.delta_final`` 0.22); a track is
-  the chain of keypoints sharing a track id (``PairResult.track_ids1/2``).
+- DAC: ``FrameMatcher`` with the pipeline's defaults (motion prior on), and the cold start
+  (``prior.mode`` off, the paper's way); a track is the chain of keypoints sharing a track id
+  (``PairResult.track_ids1/2``).
 - KLT (VINS-style): goodFeaturesToTrack(500, 0.01, 10) topped up every frame to 500 features
   at least 10 px from the tracked ones, pyramidal LK (21x21, 3 levels) with a forward-backward
   check (1 px); a track ends when LK or the check fails.
@@ -44,14 +47,24 @@ LENGTH_BINS = ((1, 1), (2, 4), (5, 9), (10, 19), (20, 10**9))
 
 
 def sequences(n_frames: int):
+    """{(kind, scene): SyntheticSequence}: three kinds of camera motion on each picture."""
     sources = gray_pictures(PICTURES, size=(1024, 768))
-    return {name: make_sequence(source, n_frames, seed=k, step_px=2.0, rotation_deg=0.2,
-                                scale_step=0.001)
-            for k, (name, source) in enumerate(sources.items())}
-
-
-#: The tracking settings the README suggests (rescue on, a tighter acceptance floor).
-TRACKING = {"pipeline.rescue_threshold": 0.8, "dac.delta_final": 0.22}
+    t = np.arange(n_frames)
+    out = {}
+    for k, (name, source) in enumerate(sources.items()):
+        out["slow pan", name] = make_sequence(source, n_frames, seed=k, step_px=2.0,
+                                              rotation_deg=0.2, scale_step=0.001)
+        speed = 25 + 10 * np.sin(2 * np.pi * t / 10)  # 15..35 px per frame
+        heading = 2 * np.pi * (t / 20 + k / 3)  # a loop every 20 frames
+        out["hand-held", name] = make_sequence(
+            source, n_frames, seed=k, rotation_deg=2.5, scale_step=0.003, zoom=1.5,
+            steps=np.column_stack([speed * np.cos(heading), speed * np.sin(heading)]))
+        sign = np.where((t >= n_frames // 4) & (t < 3 * n_frames // 4), -1.0, 1.0)
+        direction = np.array([np.cos(k), np.sin(k)])
+        out["reversing pan", name] = make_sequence(
+            source, n_frames, seed=k, rotation_deg=0.5, scale_step=0.002, zoom=1.5,
+            steps=25.0 * sign[:, None] * direction)
+    return out
 
 
 def dac_tracks(frames, settings=None):
@@ -148,23 +161,24 @@ def main(argv=None):
           f"ms per frame |")
     print("|---|---|---|---|---|" + "---|" * len(LENGTH_BINS) + "---|")
     totals = {}
-    for name, sequence in sequences(args.frames).items():
-        for method, run in (("DAC (defaults)", dac_tracks),
-                            ("DAC, rescue 0.8, delta floor 0.22",
-                             lambda frames: dac_tracks(frames, TRACKING)),
-                            ("KLT chained", klt_tracks)):
+    methods = (("DAC (defaults)", dac_tracks),
+               ("DAC cold start", lambda frames: dac_tracks(frames, {"prior.mode": "cold"})),
+               ("KLT chained", klt_tracks))
+    for (kind, name), sequence in sequences(args.frames).items():
+        for method, run in methods:
             tracks, times = run(sequence.frames)
             long_correct, precision, histogram, count = score(sequence, tracks)
-            total = totals.setdefault(method, [0, [], []])
+            total = totals.setdefault((kind, method), [0, [], []])
             total[0] += long_correct
             total[1].append(precision)
             total[2] += times
-            print(f"| {name} | {method} | {long_correct} | {precision:.3f} | {count} | "
+            print(f"| {kind}: {name} | {method} | {long_correct} | {precision:.3f} | {count} | "
                   + " | ".join(map(str, histogram)) + f" | {np.median(times):.1f} |", flush=True)
-    print("\n| method | correct for >= 10, all scenes | mean link precision | ms per frame |")
-    print("|---|---|---|---|")
-    for method, (long_correct, precisions, times) in totals.items():
-        print(f"| {method} | {long_correct} | {np.mean(precisions):.3f} | "
+    print(f"\n| sequence | method | correct for >= {LONG}, all scenes | mean link precision | "
+          "ms per frame |")
+    print("|---|---|---|---|---|")
+    for (kind, method), (long_correct, precisions, times) in totals.items():
+        print(f"| {kind} | {method} | {long_correct} | {np.mean(precisions):.3f} | "
               f"{np.median(times):.1f} |")
 
 

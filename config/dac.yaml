@@ -77,11 +77,32 @@
       model: "none"
       # RANSAC inlier threshold, px
       threshold: 3.0
+    prior:
+      # Predict each pair's motion before DAC: stream (the previous pair's motion; a coarse pass when there is none or it fails), coarse (a coarse pass for every pair), cold (every pair a cold start, as in the paper)
+      mode: "stream"
+      # The coarse pass matches the frames downscaled by 2^level
+      coarse_level: 1
+      # Features per frame in the coarse pass
+      coarse_features: 300
+      # Matches that must agree with one homography for a prior to be kept
+      min_support: 20
+      # ... and the share of the pair's matches they must be ...
+      min_inlier_ratio: 0.5
+      # ... and the share of the previous pair's (else the next prior is tried: the motion those matches agree on, the coarse pass, a cold start)
+      min_support_kept: 0.5
+      # Inlier distance of those homography fits, px
+      fit_threshold: 3.0
+      # With a prior, rho starts at this many times its uncertainty (px)
+      rho_per_px: 5.0
+      # With a prior, rho's floor, px (at least dac.rho_final)
+      rho_final: 25.0
+      # With a prior, delta starts at hypot(this, the coordinates' cost of twice the uncertainty), attribute units
+      delta_photometric: 0.5
     pipeline:
       # Reset the matcher when consecutive stamps are further apart than this, s (0 = auto: 10 median frame intervals, at least 1 s)
       max_time_gap: 0.0
-      # Keep tracks alive: where a track seen in the last two frames is expected (its last displacement ahead), also look for SUSAN corners at this fraction of the frame's t (0 = off)
-      rescue_threshold: 0.0
+      # Keep tracks alive: where a track seen in the last two frames is expected (by the motion prior, else its last displacement ahead), also look for SUSAN corners at this fraction of the frame's t, for up to a quarter of max_features tracks, longest first; they replace the weakest detections (0 = off)
+      rescue_threshold: 0.8
     image:
       # Significant bits of 16-bit images, 8 to 16 (0 = from each frame's maximum)
       bit_depth: 0

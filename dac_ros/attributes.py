@@ -28,10 +28,11 @@ import numpy as np
 from numba import njit
 
 from .budget import BLOCK, blocks, check
+from .prior import transformed
 from .susan import SusanFeatures
 
 __all__ = ["ATTRIBUTE_NAMES", "DEFAULT_ATTRIBUTES", "PAPER_ATTRIBUTES", "AttributeConfig",
-           "compute_attributes", "normalise_pair"]
+           "attributes_seen_from", "compute_attributes", "normalise_pair"]
 
 #: The paper's attribute list (sec. 2), one column each, in column order.
 PAPER_ATTRIBUTES = (
@@ -284,20 +285,92 @@ def compute_attributes(gray: np.ndarray, features: SusanFeatures,
     return out
 
 
+def attributes_seen_from(gray: np.ndarray, features: SusanFeatures, attributes: np.ndarray,
+                         homography: np.ndarray, config: AttributeConfig = AttributeConfig(), *,
+                         deadline: float | None = None) -> np.ndarray:
+    """The features of one frame described as seen from another frame's geometry.
+
+    ``homography`` H maps the other (reference) frame's pixels to this frame's:
+    ``p ~ H q``. Each feature at p is given the attributes it would have at
+    ``q = H^-1 p`` in a frame aligned with the reference one:
+
+    - ``x``, ``y``: q, px;
+    - ``patch``: this frame sampled at ``p + J (u, v)`` for the patch offsets (u, v), where
+      ``J = dp/dq`` is H's Jacobian at q, so a rotation or a scale change between the frames
+      does not change the patch of a point;
+    - ``usan_cx``, ``usan_cy``: the centroid offset c mapped back, ``J^-1 c``;
+    - every other column is invariant to rotation and is kept.
+
+    Parameters
+    ----------
+    gray : (H, W) uint8
+        This frame.
+    features : SusanFeatures
+        Its features, (N,) of them.
+    attributes : (N, d) float
+        Their raw attributes (:func:`compute_attributes` with ``config``); not modified.
+    homography : (3, 3) float
+        Reference frame px -> this frame px.
+    config : AttributeConfig
+    deadline : float, optional
+        As in :func:`compute_attributes`.
+
+    Returns
+    -------
+    (N, d) float64, a new matrix.
+    """
+    H = np.asarray(homography, np.float64)
+    if H.shape != (3, 3) or not np.all(np.isfinite(H)):
+        raise ValueError(f"homography must be a finite (3, 3) array, got {H!r}")
+    out = np.array(attributes, np.float64, copy=True)
+    if len(features) == 0:
+        return out
+    p = features.xy.astype(np.float64)
+    try:
+        q = transformed(np.linalg.inv(H), p)
+    except np.linalg.LinAlgError:
+        raise ValueError(f"homography must be invertible, got {H.tolist()}") from None
+    jacobian = _jacobian(H, q)
+    columns = config.column_names()
+    for name, column in (("x", 0), ("y", 1)):
+        if name in columns:
+            out[:, columns.index(name)] = q[:, column]
+    if "usan_cx" in columns and "usan_cy" in columns:
+        c = np.stack([out[:, columns.index("usan_cx")], out[:, columns.index("usan_cy")]], 1)
+        c = np.linalg.solve(jacobian, c[:, :, None])[:, :, 0]
+        out[:, columns.index("usan_cx")], out[:, columns.index("usan_cy")] = c[:, 0], c[:, 1]
+    if "patch" in config.names:
+        at = columns.index("patch[0]")
+        width = config.patch_columns
+        _patch_descriptor(gray, features.xy, config, deadline, out=out[:, at:at + width],
+                          jacobian=jacobian)
+    return out
+
+
+def _jacobian(H: np.ndarray, q: np.ndarray) -> np.ndarray:
+    """(N, 2, 2) Jacobians dp/dq of ``p = H(q)`` at the points q (N, 2):
+    ``J = (A - p h^T) / w`` with A = H[:2, :2], h = H[2, :2], w = h . q + H[2, 2]."""
+    w = q @ H[2, :2] + H[2, 2]
+    p = transformed(H, q)
+    return (H[:2, :2][None] - p[:, :, None] * H[2, :2][None, None, :]) / w[:, None, None]
+
+
 def _patch_sigma(config: AttributeConfig) -> float:
     """Smoothing of the patch family: at least half the sampling step (anti-aliasing)."""
     return max(config.sigma, 0.5 * config.patch_step)
 
 
 def _patch_descriptor(gray: np.ndarray, xy: np.ndarray, config: AttributeConfig,
-                      deadline: float | None = None, out: np.ndarray | None = None
-                      ) -> np.ndarray:
+                      deadline: float | None = None, out: np.ndarray | None = None,
+                      jacobian: np.ndarray | None = None) -> np.ndarray:
     """(N, P) normalised neighbourhood: the frame (border reflected) smoothed with a Gaussian
     of sigma :func:`_patch_sigma`, read by bilinear interpolation at the sub-pixel
     points ``xy + (u, v)`` for u, v in ``-patch_radius..patch_radius`` every ``patch_step`` px,
     minus its mean, divided by its norm (unit length, so patch distances lie in [0, 2] and do
     not change with brightness or contrast). At integer positions the samples are the
-    smoothed frame's pixels. Written into ``out`` ((N, P) float64) when given."""
+    smoothed frame's pixels. With ``jacobian`` ((N, 2, 2)) the offsets of feature n are
+    ``jacobian[n] @ (u, v)`` (see :func:`attributes_seen_from`). Written into ``out``
+    ((N, P) float64) when given."""
     radius, step = config.patch_radius, config.patch_step
     sigma = _patch_sigma(config)
     g_radius = int(np.ceil(3 * sigma))
@@ -309,7 +382,10 @@ def _patch_descriptor(gray: np.ndarray, xy: np.ndarray, config: AttributeConfig,
     points = xy.astype(np.float64) + pad
     flat = np.empty((len(points), len(offsets) ** 2)) if out is None else out
     for block in blocks(len(points), deadline, "attributes", size=_PATCH_BLOCK):
-        samples = _bilinear_grid(padded, points[block], offsets)
+        if jacobian is None:
+            samples = _bilinear_grid(padded, points[block], offsets)
+        else:
+            samples = _bilinear_mapped(padded, points[block], offsets, jacobian[block])
         samples -= samples.mean(axis=1, keepdims=True)
         norm = np.linalg.norm(samples, axis=1, keepdims=True)
         flat[block] = samples / np.where(norm > 1e-9, norm, 1.0)
@@ -337,6 +413,30 @@ def _bilinear_grid(image, points, offsets):  # pragma: no cover
                 x = min(max(points[n, 0] + offsets[u], 0.0), last_x + 1.0)
                 x0 = min(int(x), last_x)
                 fx = x - x0
+                top = image[y0, x0] * (1 - fx) + image[y0, x0 + 1] * fx
+                bottom = image[y0 + 1, x0] * (1 - fx) + image[y0 + 1, x0 + 1] * fx
+                samples[n, k] = top * (1 - fy) + bottom * fy
+                k += 1
+    return samples
+
+
+@njit(cache=True, nogil=True)
+def _bilinear_mapped(image, points, offsets, jacobian):  # pragma: no cover
+    """As :func:`_bilinear_grid`, with the offsets of point n mapped by ``jacobian[n]``
+    ((N, 2, 2)): the sample (u, v) is at ``points[n] + jacobian[n] @ (offsets[u], offsets[v])``.
+    Positions are clamped to the image the same way (non-finite ones to its corner)."""
+    samples = np.empty((points.shape[0], offsets.shape[0] * offsets.shape[0]))
+    last_x, last_y = image.shape[1] - 2, image.shape[0] - 2
+    for n in range(points.shape[0]):
+        k = 0
+        for v in range(offsets.shape[0]):
+            for u in range(offsets.shape[0]):
+                x = points[n, 0] + jacobian[n, 0, 0] * offsets[u] + jacobian[n, 0, 1] * offsets[v]
+                y = points[n, 1] + jacobian[n, 1, 0] * offsets[u] + jacobian[n, 1, 1] * offsets[v]
+                x = min(max(x, 0.0), last_x + 1.0) if x == x else 0.0
+                y = min(max(y, 0.0), last_y + 1.0) if y == y else 0.0
+                x0, y0 = min(int(x), last_x), min(int(y), last_y)
+                fx, fy = x - x0, y - y0
                 top = image[y0, x0] * (1 - fx) + image[y0, x0 + 1] * fx
                 bottom = image[y0 + 1, x0] * (1 - fx) + image[y0 + 1, x0 + 1] * fx
                 samples[n, k] = top * (1 - fy) + bottom * fy

@@ -18,12 +18,15 @@ bag are not consecutive anyway.) Sequence numbers are record indices, the same i
 chunking, and so are the ids of tracks that start inside a chunk
 (:data:`~dac_ros.pipeline.TRACK_ID_STRIDE`); tracks alive at record s - 1 started there in the
 chunk's matcher, so this process gives them the ids and lengths the previous chunk ended
-with (:func:`_continue_tracks`). With ``pipeline.rescue_threshold`` a frame's features depend
-on every frame before it (the tracks seen there), so bags are then not cut: each bag is one
-unit. Units run on the executor; this process writes their
-records, in order, into the output bags: the outputs equal a one-process run's record for
-record, except ``processing_time_ms``, which is measured, and the track trails of
-``--debug-image`` overlays, which start afresh in each chunk.
+with (:func:`_continue_tracks`). With the stream motion prior (``prior.mode`` stream, the
+default) or the track rescue (``pipeline.rescue_threshold`` > 0) a pair depends on every
+frame before it (the motion and the tracks seen there:
+:func:`~dac_ros.pipeline.depends_on_history`), so bags are then not cut: each bag is one
+unit, and ``--jobs`` spreads the bags, not the records of one bag. Units run on the
+executor; this process writes their records, in order, into the output bags: the outputs
+equal a one-process run's record for record, except ``processing_time_ms``, which is
+measured, and the track trails of ``--debug-image`` overlays, which start afresh in each
+chunk.
 
 **Resuming.** A bag whose output exists complete is skipped (``status: skipped``); a
 ``.partial`` left by an interrupted run is redone; ``force`` redoes everything. A bag that
@@ -61,7 +64,7 @@ from .bag_tools import (
     typestore_with_dac_messages,
 )
 from .config import pipeline_config
-from .pipeline import INTERVAL_WINDOW, TRACK_ID_STRIDE
+from .pipeline import INTERVAL_WINDOW, TRACK_ID_STRIDE, depends_on_history
 
 __all__ = ["CHUNK_FRAMES", "WARM_UP_FRAMES", "BagOutcome", "find_bags", "output_names",
            "process_bags", "summary_table"]
@@ -408,8 +411,8 @@ def _plan(bag: Path, out: Path, outcome: BagOutcome, topic, settings, extras, fo
     except BagError as error:
         outcome.status, outcome.error = "failed", str(error)
         return []
-    if pipeline_config(settings).rescue_threshold > 0:
-        chunk_frames = 0  # a frame's features then depend on every frame before it
+    if depends_on_history(pipeline_config(settings)):
+        chunk_frames = 0  # a pair then depends on every frame before it
     step = chunk_frames or max(count, 1)
     return [_Unit(str(bag), topic, settings, extras, max(0, start - WARM_UP_FRAMES), start,
                   min(start + step, count)) for start in range(0, max(count, 1), step)]

@@ -18,10 +18,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Mapping
 
-from . import refine, susan
+from . import prior, refine, susan
 from .attributes import ATTRIBUTE_NAMES, AttributeConfig
 from .dac import DacConfig
 from .image_codec import DecodeConfig
+from .prior import PriorConfig
 
 __all__ = ["NODE_SETTINGS", "PIPELINE_SETTINGS", "SETTINGS", "PipelineConfig", "Setting",
            "check_value", "load_yaml_settings", "parameter_file_text", "pipeline_config",
@@ -44,8 +45,8 @@ class Setting:
     scope: str = "pipeline"
 
 
-_SUSAN, _ATTRIBUTES, _DAC, _DECODE = (susan.SusanConfig(), AttributeConfig(), DacConfig(),
-                                       DecodeConfig())
+_SUSAN, _ATTRIBUTES, _DAC, _DECODE, _PRIOR = (susan.SusanConfig(), AttributeConfig(),
+                                               DacConfig(), DecodeConfig(), PriorConfig())
 
 SETTINGS: tuple[Setting, ...] = (
     # dac_node
@@ -155,15 +156,51 @@ SETTINGS: tuple[Setting, ...] = (
             "Drop matches that disagree with a RANSAC homography or fundamental matrix",
             choices=refine.MODELS),
     Setting("refine.threshold", 3.0, "RANSAC inlier threshold, px", 0.1, 100.0),
+    # Motion prior (beyond the paper: dac_ros.prior)
+    Setting("prior.mode", _PRIOR.mode,
+            "Predict each pair's motion before DAC: stream (the previous pair's motion; a coarse "
+            "pass when there is none or it fails), coarse (a coarse pass for every pair), cold "
+            "(every pair a cold start, as in the paper)",
+            choices=prior.MODES),
+    Setting("prior.coarse_level", _PRIOR.coarse_level,
+            "The coarse pass matches the frames downscaled by 2^level",
+            0, 4),
+    Setting("prior.coarse_features", _PRIOR.coarse_features,
+            "Features per frame in the coarse pass",
+            8, 20000),
+    Setting("prior.min_support", _PRIOR.min_support,
+            "Matches that must agree with one homography for a prior to be kept",
+            4, 100000),
+    Setting("prior.min_inlier_ratio", _PRIOR.min_inlier_ratio,
+            "... and the share of the pair's matches they must be ...",
+            0.0, 1.0),
+    Setting("prior.min_support_kept", _PRIOR.min_support_kept,
+            "... and the share of the previous pair's (else the next prior is tried: the "
+            "motion those matches agree on, the coarse pass, a cold start)",
+            0.0, 1.0),
+    Setting("prior.fit_threshold", _PRIOR.fit_threshold,
+            "Inlier distance of those homography fits, px",
+            0.1, 100.0),
+    Setting("prior.rho_per_px", _PRIOR.rho_per_px,
+            "With a prior, rho starts at this many times its uncertainty (px)",
+            0.1, 100.0),
+    Setting("prior.rho_final", _PRIOR.rho_final,
+            "With a prior, rho's floor, px (at least dac.rho_final)",
+            0.1, 10000.0),
+    Setting("prior.delta_photometric", _PRIOR.delta_photometric,
+            "With a prior, delta starts at hypot(this, the coordinates' cost of twice the "
+            "uncertainty), attribute units",
+            0.01, 100.0),
     # Frame handling
     Setting("pipeline.max_time_gap", 0.0,
             "Reset the matcher when consecutive stamps are further apart than this, s (0 = auto: "
             "10 median frame intervals, at least 1 s)",
             0.0, 1e9),
-    Setting("pipeline.rescue_threshold", 0.0,
-            "Keep tracks alive: where a track seen in the last two frames is expected (its last "
-            "displacement ahead), also look for SUSAN corners at this fraction of the frame's t "
-            "(0 = off)",
+    Setting("pipeline.rescue_threshold", 0.8,
+            "Keep tracks alive: where a track seen in the last two frames is expected (by the "
+            "motion prior, else its last displacement ahead), also look for SUSAN corners at "
+            "this fraction of the frame's t, for up to a quarter of max_features tracks, "
+            "longest first; they replace the weakest detections (0 = off)",
             0.0, 1.0),
     Setting("image.bit_depth", 0,
             "Significant bits of 16-bit images, 8 to 16 (0 = from each frame's maximum)",
@@ -188,8 +225,9 @@ class PipelineConfig:
     attributes: AttributeConfig = field(default_factory=AttributeConfig)
     dac: DacConfig = field(default_factory=DacConfig)
     decode: DecodeConfig = field(default_factory=DecodeConfig)
+    prior: PriorConfig = field(default_factory=PriorConfig)
     max_time_gap: float = 0.0
-    rescue_threshold: float = 0.0
+    rescue_threshold: float = 0.8
     refine_model: str = "none"
     refine_threshold: float = 3.0
 
@@ -270,7 +308,14 @@ def pipeline_config(values: Mapping[str, Any] | None = None) -> PipelineConfig:
                         spatial_columns=spatial)
     except ValueError as error:
         raise ValueError(f"dac: {error}") from None
-    return PipelineConfig(susan=detector, attributes=attributes, dac=dac,
+    try:
+        motion_prior = PriorConfig(**{name: v[f"prior.{name}"] for name in (
+            "mode", "coarse_level", "coarse_features", "min_support", "min_inlier_ratio",
+            "min_support_kept",
+            "fit_threshold", "rho_per_px", "rho_final", "delta_photometric")})
+    except ValueError as error:
+        raise ValueError(f"prior: {error}") from None
+    return PipelineConfig(susan=detector, attributes=attributes, dac=dac, prior=motion_prior,
                           decode=DecodeConfig(bit_depth=v["image.bit_depth"] or None,
                                               max_pixels=v["image.max_pixels"]),
                           max_time_gap=v["pipeline.max_time_gap"],

@@ -13,17 +13,27 @@ from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 
+import cv2
 import numpy as np
 
 from . import susan
-from .attributes import compute_attributes, normalise_pair
+from .attributes import attributes_seen_from, compute_attributes, normalise_pair
 from .budget import OverBudget, check
 from .config import PipelineConfig, pipeline_config
 from .dac import DacResult, match
 from .image_codec import short_repr
+from .prior import (
+    MotionFit,
+    MotionPrior,
+    fit_motion,
+    prediction_errors,
+    scaled_homography,
+    transformed,
+    warm_dac_config,
+)
 from .refine import geometric_inliers
 
-__all__ = ["FrameMatcher", "PairResult", "match_images"]
+__all__ = ["FrameMatcher", "PairResult", "coarse_motion", "depends_on_history", "match_images"]
 
 #: With ``max_time_gap`` 0 the limit follows the camera: this many median frame intervals ...
 AUTO_GAP_PERIODS = 10.0
@@ -40,6 +50,24 @@ THRESHOLD_WINDOW = 5
 TRACK_ID_STRIDE = 1 << 24
 #: Half side of the window searched around a track's predicted position, px.
 RESCUE_RADIUS = 4
+#: At most this share of ``susan.max_features`` is searched for by the track rescue per frame.
+RESCUE_SHARE = 0.5
+#: The stream prior's uncertainty: this many times the largest prediction error (90th
+#: percentile over a pair's inliers, px) of the last PREDICTION_WINDOW pairs, plus
+#: PREDICTION_MARGIN px: a camera that changes speed widens the next pair's search.
+PREDICTION_GROWTH = 1.5
+PREDICTION_WINDOW = 3
+PREDICTION_MARGIN = 2.0
+#: A refit prior (the motion the matches of a rejected prior agree on) has an uncertainty of
+#: this many times the fit's residual plus PREDICTION_MARGIN.
+REFIT_GROWTH = 2.0
+
+
+def depends_on_history(config: PipelineConfig) -> bool:
+    """Whether a pair's result depends on every frame before it, not only on the two frames
+    and the frame intervals: with the stream prior (the previous pair's motion) or the track
+    rescue (the tracks seen so far). A run cut into pieces then differs from a whole run."""
+    return config.prior.mode == "stream" or config.rescue_threshold > 0
 
 
 def new_track_ids(sequence: int, count: int) -> np.ndarray:
@@ -61,6 +89,7 @@ class _Frame:
     track_ids: np.ndarray | None = None  # (N,) uint64
     track_lengths: np.ndarray | None = None  # (N,) uint32, frames seen, >= 1
     motion: np.ndarray | None = None  # (N, 2) px, displacement from the previous frame
+    coarse: np.ndarray | None = None  # the frame downscaled for the coarse pass
 
 
 def _empty_ids() -> np.ndarray:
@@ -103,6 +132,8 @@ class PairResult:
     track_ids1: np.ndarray = field(default_factory=_empty_ids)
     track_ids2: np.ndarray = field(default_factory=_empty_ids)
     track_lengths2: np.ndarray = field(default_factory=lambda: np.zeros(0, np.uint32))
+    prior: str = "none"  # the accepted matching's prior: stream, refit, coarse or none (cold)
+    priors_rejected: int = 0  # priors tried first and dropped by the check
 
     @property
     def matches(self) -> np.ndarray:
@@ -142,6 +173,10 @@ class FrameMatcher:
         self.last_reset_reason: str | None = None
         self.resets_in_a_row = 0
         self._last_stamp_ns: int | None = None  # of the newest frame seen, processed or not
+        self._motion: MotionFit | None = None  # the previous pair's, per its interval ...
+        self._motion_interval: float | None = None  # ... of this many s (None: unknown)
+        self._prediction_errors: deque[float] = deque(maxlen=PREDICTION_WINDOW)
+        self._last_support = 0  # inliers of the previous pair's motion (0: none)
 
     def set_config(self, config: PipelineConfig) -> bool:
         """Use new settings from the next frame on; detection settings force a reset, since
@@ -167,6 +202,9 @@ class FrameMatcher:
 
     def reset(self, reason: str = "requested") -> None:
         self._previous = None
+        self._motion = self._motion_interval = None
+        self._prediction_errors.clear()
+        self._last_support = 0
         self._thresholds.clear()
         self._reset_pending = True
         self.last_reset_reason = reason
@@ -189,26 +227,41 @@ class FrameMatcher:
         return max(AUTO_GAP_PERIODS * float(np.median(self._intervals)), AUTO_GAP_MIN)
 
     def _rescue(self, smoothed: np.ndarray, features: susan.SusanFeatures,
-                deadline: float | None = None) -> susan.SusanFeatures:
-        """With ``config.rescue_threshold`` r > 0: ``features`` plus the strongest corner at
-        threshold r * t within :data:`RESCUE_RADIUS` px of where each track seen in the last
-        two frames is expected (its position plus its last displacement), unless a feature
-        is already within 2 px there. These weaker corners come last. ``smoothed`` is the
-        frame after ``susan.presmooth``."""
+                prior: MotionPrior | None, deadline: float | None = None
+                ) -> susan.SusanFeatures:
+        """With ``config.rescue_threshold`` r > 0: the strongest corner at threshold r * t
+        within :data:`RESCUE_RADIUS` px of where each track seen in the last two frames is
+        expected (the stream prior's prediction, or without one its position plus its last
+        displacement), unless a feature is already within 2 px there; at most
+        :data:`RESCUE_SHARE` of ``max_features`` windows, the longest tracks first. These
+        weaker corners come last and take the places of the weakest detections, so the frame
+        keeps at most ``max_features`` features. ``smoothed`` is the frame after
+        ``susan.presmooth``."""
         previous = self._previous
         factor = self.config.rescue_threshold
         config = self.config.susan
         if factor <= 0 or config.mode == "edges" or previous is None or previous.motion is None:
             return features  # (a reset, the size check included, clears previous)
-        tracked = previous.track_lengths >= 2
-        if not tracked.any():
+        tracked = np.flatnonzero(previous.track_lengths >= 2)
+        if not len(tracked):
             return features
+        limit = config.max_features
+        if limit is not None:
+            longest_first = np.argsort(-previous.track_lengths[tracked].astype(np.int64),
+                                       kind="stable")
+            tracked = tracked[longest_first[:max(1, int(RESCUE_SHARE * limit))]]
         expected = previous.features.xy[tracked] + previous.motion[tracked]
+        if prior is not None:
+            expected = transformed(prior.homography, previous.features.xy[tracked])
         extra = susan.detect_near(smoothed, expected, radius=RESCUE_RADIUS,
                                   t=factor * features.threshold, g=config.g, mode=config.mode,
                                   subpixel=config.subpixel, avoid=features.xy,
                                   deadline=deadline)
-        return susan.concatenate(features, extra) if len(extra) else features
+        if not len(extra):
+            return features
+        if limit is not None:
+            features = features.take(slice(0, max(0, limit - len(extra))))
+        return susan.concatenate(features, extra)
 
     def _reset_reason(self, gray_shape, stamp_ns, source) -> str | None:
         previous = self._previous
@@ -314,14 +367,17 @@ class FrameMatcher:
         if describe:
             features = detector.detect(smoothed, t=threshold, presmoothed=True,
                                        deadline=deadline)
-            features = self._rescue(smoothed, features, deadline)
+            last = self._previous.stamp_ns if self._previous is not None else None
+            features = self._rescue(smoothed, features, self._stream_prior(last, stamp_ns),
+                                    deadline)
             check(deadline, "track rescue")
         detected = time.perf_counter()
         if describe:
             attributes = compute_attributes(gray, features, self.config.attributes,
                                             deadline=deadline)
         described = time.perf_counter()
-        current = _Frame(gray.shape, features, attributes, stamp_ns, number, source)
+        current = _Frame(gray.shape, features, attributes, stamp_ns, number, source,
+                         coarse=self._coarse_level(gray) if describe else None)
         if features is not None:
             current = replace(current, track_ids=new_track_ids(number, len(features)),
                               track_lengths=np.ones(len(features), np.uint32))
@@ -331,10 +387,8 @@ class FrameMatcher:
         if features is None or previous.features is None:  # a replayed frame (describe)
             self._reset_pending = False  # as the pair a full run returns here would
             return None
-        z1, z2, _ = normalise_pair(previous.attributes, attributes, self.config.attributes,
-                                   deadline=deadline)
-        result = match(previous.features.xy, z1, features.xy, z2, config=self.config.dac,
-                       deadline=deadline, cancel=cancel)
+        result, prior, rejected = self._match_pair(previous, current, gray, stamp_ns,
+                                                   deadline, cancel)
         refined_out = 0
         if self.config.refine_model != "none":
             keep = geometric_inliers(previous.features.xy[result.matches[:, 0]],
@@ -362,10 +416,197 @@ class FrameMatcher:
             reset_before=reset_before, refined_out=refined_out,
             thresholds=(previous.features.threshold, features.threshold),
             track_ids1=previous.track_ids, track_ids2=track_ids, track_lengths2=track_lengths,
+            prior=prior.source if prior is not None else "none", priors_rejected=rejected,
             timings_ms={"detect": 1e3 * (detected - start),
                         "attributes": 1e3 * (described - detected),
                         "match": 1e3 * (done - described), "total": 1e3 * (done - start)},
         )
+
+
+    def _coarse_level(self, gray: np.ndarray) -> np.ndarray | None:
+        """The frame downscaled for the coarse pass (None without priors)."""
+        if self.config.prior.mode == "cold":
+            return None
+        factor = _coarse_factor(gray.shape, self.config.prior.coarse_level)
+        return downscaled(gray, factor)
+
+    def _stream_prior(self, stamp1_ns: int | None, stamp2_ns: int | None
+                      ) -> MotionPrior | None:
+        """The previous pair's motion as the prior of the pair (stamps in ns): its
+        homography once per interval of the previous pair that the new one spans (frames the
+        caller skipped make it span more; more than 4, or a shorter one, give no prior), with
+        the uncertainty of :data:`PREDICTION_GROWTH`."""
+        if self.config.prior.mode != "stream" or self._motion is None:
+            return None
+        steps = 1
+        if self._motion_interval and stamp1_ns is not None and stamp2_ns is not None:
+            steps = int(round((stamp2_ns - stamp1_ns) / 1e9 / self._motion_interval))
+            if not 1 <= steps <= 4:
+                return None
+        homography = np.linalg.matrix_power(self._motion.homography, steps)
+        uncertainty = steps * (PREDICTION_GROWTH * max(self._prediction_errors, default=0.0)
+                               + PREDICTION_MARGIN)
+        return MotionPrior(homography / homography[2, 2], uncertainty, "stream")
+
+    def _prior_sources(self, stamp1_ns: int | None, stamp2_ns: int | None):
+        """The priors to try in order ("coarse": make it when its turn comes; None: cold)."""
+        mode = self.config.prior.mode
+        stream = self._stream_prior(stamp1_ns, stamp2_ns)
+        if stream is not None:
+            yield stream
+        if mode in ("stream", "coarse"):
+            yield "coarse"
+        yield None
+
+    def _match_pair(self, previous: _Frame, current: _Frame, gray: np.ndarray,
+                    stamp_ns: int | None, deadline, cancel
+                    ) -> tuple[DacResult, MotionPrior | None, int]:
+        """DAC on the pair with the first prior that its own matches confirm.
+
+        The priors, in order: the stream prior, the coarse pass, a cold start (always
+        accepted). A prior is confirmed when enough matches agree with one homography
+        (:func:`~dac_ros.prior.fit_motion`), at least ``min_support_kept`` times as many as
+        in the previous pair, and that homography lies within the prior's uncertainty of it
+        (90th percentile at the inliers). A prior that is off by more, but
+        whose matches still fit one motion (a pan that reversed), is replaced by that motion
+        ("refit", tried once) before the next source. Returns the result, the prior used and
+        how many were rejected; keeps the fitted motion for the next pair's prior."""
+        settings = self.config.prior
+        candidates = deque(self._prior_sources(previous.stamp_ns, stamp_ns))
+        stream = candidates[0] if candidates and isinstance(candidates[0], MotionPrior) else None
+        rejected = 0
+        while True:
+            prior = candidates.popleft()
+            if isinstance(prior, str):
+                factor = _coarse_factor(gray.shape, settings.coarse_level)
+                prior = coarse_motion(previous.coarse, current.coarse, factor, self.config,
+                                      deadline=deadline, cancel=cancel)
+                if prior is None:
+                    continue
+            result = self._dac(previous, current, gray, prior, deadline, cancel)
+            i, j = result.matches[:, 0], result.matches[:, 1]
+            p1, p2 = previous.features.xy[i], current.features.xy[j]
+            fit = fit_motion(p1, p2, threshold=settings.fit_threshold,
+                             min_support=settings.min_support,
+                             min_inlier_ratio=settings.min_inlier_ratio, seed=self.config.dac.seed)
+            if prior is None or result.stop_reason in ("deadline", "cancelled"):
+                break
+            if fit is not None:
+                errors = prediction_errors(prior.homography, p1[fit.inliers], p2[fit.inliers])
+                kept = fit.support >= settings.min_support_kept * self._last_support
+                if kept and np.percentile(errors, 90) <= prior.uncertainty:
+                    break
+                if prior.source != "refit":
+                    candidates.appendleft(MotionPrior(
+                        fit.homography, REFIT_GROWTH * fit.residual + PREDICTION_MARGIN,
+                        "refit"))
+            rejected += 1
+        self._keep_motion(fit, stream or prior, p1, p2, previous.stamp_ns, stamp_ns)
+        return result, prior, rejected
+
+    def _keep_motion(self, fit: MotionFit | None, prediction: MotionPrior | None, p1, p2,
+                     stamp1_ns, stamp2_ns) -> None:
+        """Remember the pair's motion for the next pair, and how far ``prediction`` (the
+        stream prior if there was one, else the prior used) was from it at the inliers."""
+        if fit is None or self.config.prior.mode != "stream":
+            self._motion = self._motion_interval = None
+            self._prediction_errors.clear()
+            self._last_support = 0
+            return
+        self._last_support = fit.support
+        if prediction is not None:
+            errors = prediction_errors(prediction.homography, p1[fit.inliers], p2[fit.inliers])
+            self._prediction_errors.append(float(np.percentile(errors, 90)))
+        else:
+            self._prediction_errors.append(fit.residual)
+        self._motion = fit
+        self._motion_interval = None
+        if stamp1_ns is not None and stamp2_ns is not None and stamp2_ns > stamp1_ns:
+            self._motion_interval = (stamp2_ns - stamp1_ns) / 1e9
+
+    def _dac(self, previous: _Frame, current: _Frame, gray: np.ndarray,
+             prior: MotionPrior | None, deadline, cancel) -> DacResult:
+        """DAC on the pair: cold, or with image 2 described from image 1's geometry and the
+        warm schedules (:mod:`dac_ros.prior`)."""
+        attributes2, dac_config = current.attributes, self.config.dac
+        if prior is not None:
+            attributes2 = attributes_seen_from(gray, current.features, current.attributes,
+                                               prior.homography, self.config.attributes,
+                                               deadline=deadline)
+            dac_config = warm_dac_config(dac_config, prior, self.config.prior,
+                                         _coordinate_weight_per_px(self.config))
+        z1, z2, _ = normalise_pair(previous.attributes, attributes2, self.config.attributes,
+                                   deadline=deadline)
+        return match(previous.features.xy, z1, current.features.xy, z2, config=dac_config,
+                     deadline=deadline, cancel=cancel)
+
+
+#: The coarse pass needs frames of at least this many px on their shorter side.
+COARSE_MIN_SIDE = 64
+
+
+def _coarse_factor(shape: tuple[int, int], level: int) -> int:
+    """2 ** level, lowered until the downscaled frame keeps COARSE_MIN_SIDE px (at least 1)."""
+    factor = 2 ** int(level)
+    while factor > 1 and min(shape) // factor < COARSE_MIN_SIDE:
+        factor //= 2
+    return factor
+
+
+def downscaled(gray: np.ndarray, factor: int) -> np.ndarray:
+    """``gray`` cut to a multiple of ``factor`` px and averaged over factor x factor blocks."""
+    if factor == 1:
+        return gray.copy()
+    h, w = (gray.shape[0] // factor), (gray.shape[1] // factor)
+    return cv2.resize(gray[:h * factor, :w * factor], (w, h), interpolation=cv2.INTER_AREA)
+
+
+def _coordinate_weight_per_px(config: PipelineConfig) -> float:
+    """Attribute units per px of motion in the x, y columns (0 without them)."""
+    attributes = config.attributes
+    if "x" not in attributes.names:
+        return 0.0
+    return attributes.weights.get("x", attributes.coordinate_weight) / attributes.coordinate_scale
+
+
+def coarse_motion(coarse1: np.ndarray, coarse2: np.ndarray, factor: int,
+                  config: PipelineConfig, *,
+                  deadline: float | None = None,
+                  cancel: Callable[[], bool] | None = None) -> MotionPrior | None:
+    """The coarse pass: a motion prior for two unrelated frames from DAC on their versions
+    downscaled by f = ``factor`` (:func:`downscaled`).
+
+    SUSAN (``prior.coarse_features`` features, one threshold for both frames, spacing and
+    smoothing divided by f), the pipeline's attributes and DAC's cold start with rho divided
+    by f; a homography fitted to its matches (inliers within ``fit_threshold / f`` coarse px,
+    at least 1) is scaled to the full frames (:func:`~dac_ros.prior.scaled_homography`), its
+    uncertainty ``f * (residual + 1)`` px. None when the fit fails the prior's check.
+    """
+    settings = config.prior
+    detector = replace(config.susan, max_features=settings.coarse_features,
+                       presmooth=config.susan.presmooth / factor,
+                       min_distance=config.susan.min_distance / factor,
+                       cell_size=config.susan.cell_size / factor)
+    threshold = None
+    if detector.auto_threshold > 0:
+        threshold = 0.5 * (detector.threshold_for(coarse1) + detector.threshold_for(coarse2))
+    f1 = detector.detect(coarse1, t=threshold, deadline=deadline)
+    f2 = detector.detect(coarse2, t=threshold, deadline=deadline)
+    a1 = compute_attributes(coarse1, f1, config.attributes, deadline=deadline)
+    a2 = compute_attributes(coarse2, f2, config.attributes, deadline=deadline)
+    z1, z2, _ = normalise_pair(a1, a2, config.attributes, deadline=deadline)
+    rho0, rho1 = config.dac.rho
+    result = match(f1.xy, z1, f2.xy, z2, deadline=deadline, cancel=cancel,
+                   config=replace(config.dac, rho=(max(rho0 / factor, 1.0),
+                                                   max(rho1 / factor, 1.0))))
+    i, j = result.matches[:, 0], result.matches[:, 1]
+    fit = fit_motion(f1.xy[i], f2.xy[j], threshold=max(settings.fit_threshold / factor, 1.0),
+                     min_support=settings.min_support,
+                     min_inlier_ratio=settings.min_inlier_ratio, seed=config.dac.seed)
+    if fit is None:
+        return None
+    return MotionPrior(scaled_homography(fit.homography, factor),
+                       factor * (fit.residual + 1.0), "coarse")
 
 
 def match_images(image1: np.ndarray, image2: np.ndarray, settings: dict | None = None, *,

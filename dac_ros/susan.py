@@ -141,6 +141,11 @@ class SusanFeatures:
     def __len__(self) -> int:
         return len(self.xy)
 
+    def take(self, index) -> "SusanFeatures":
+        """The features at ``index`` (a slice, indices or a mask), same threshold."""
+        return SusanFeatures(self.xy[index], self.response[index], self.usan_area[index],
+                             self.centroid_offset[index], self.threshold)
+
     @classmethod
     def empty(cls, threshold: float = 20.0) -> "SusanFeatures":
         return cls(np.zeros((0, 2), np.float32), np.zeros(0, np.float32),

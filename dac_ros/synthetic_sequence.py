@@ -51,6 +51,13 @@ class SyntheticSequence:
         return visible & (error <= tolerance)
 
 
+def _rotated(vector, degrees):
+    """``vector`` (2,) rotated by ``degrees`` (the frame's rotation undone: the step is then
+    the scene's motion in the frame, up to the sign convention of getRotationMatrix2D)."""
+    c, s = np.cos(np.radians(degrees)), np.sin(np.radians(degrees))
+    return np.array([c * vector[0] - s * vector[1], s * vector[0] + c * vector[1]])
+
+
 def _inside(points, box, margin=0.0):
     x0, y0, x1, y1 = box
     return ((points[:, 0] >= x0 - margin) & (points[:, 0] < x1 + margin)
@@ -60,7 +67,8 @@ def _inside(points, box, margin=0.0):
 def make_sequence(source: np.ndarray, n_frames: int = 20, size=(640, 480), *, seed: int = 0,
                   step_px: float = 4.0, rotation_deg: float = 0.5, scale_step: float = 0.003,
                   occluder: bool = True, occluder_size=(140, 110),
-                  occluder_speed: float = 9.0, noise: float = 2.0) -> SyntheticSequence:
+                  occluder_speed: float = 9.0, noise: float = 2.0, zoom: float = 1.0,
+                  steps: np.ndarray | None = None) -> SyntheticSequence:
     """Render views of ``source`` under a moving camera, with a moving textured occluder.
 
     Parameters
@@ -80,6 +88,11 @@ def make_sequence(source: np.ndarray, n_frames: int = 20, size=(640, 480), *, se
         frame in front of the scene, or none.
     noise : float
         Gaussian sensor noise, grey levels.
+    zoom : float
+        Magnification of the source in the frames (above 1 leaves room for long pans).
+    steps : (n_frames, 2) float, optional
+        The camera's translation into each frame, frame px (row 0 unused): replaces
+        ``step_px`` and the slowly turning random direction, e.g. for pans that reverse.
 
     Returns
     -------
@@ -93,7 +106,11 @@ def make_sequence(source: np.ndarray, n_frames: int = 20, size=(640, 480), *, se
     width, height = size
     sh, sw = source.shape
     # Start centred, with the frame covering the middle of the source.
-    base_scale = 0.8 * min(width / sw, height / sh) * 1.6
+    base_scale = 0.8 * min(width / sw, height / sh) * 1.6 * zoom
+    if steps is not None:
+        steps = np.asarray(steps, np.float64)
+        if steps.shape != (n_frames, 2):
+            raise ValueError(f"steps must have shape ({n_frames}, 2), got {steps.shape}")
     angle, scale = 0.0, base_scale
     centre = np.array([sw / 2, sh / 2])
     direction = rng.normal(size=2)
@@ -105,7 +122,8 @@ def make_sequence(source: np.ndarray, n_frames: int = 20, size=(640, 480), *, se
             scale *= 1 + rng.uniform(-scale_step, scale_step)
             direction = direction + 0.2 * rng.normal(size=2)
             direction /= np.linalg.norm(direction)
-            centre = centre + direction * step_px / scale
+            step = direction * step_px if steps is None else _rotated(steps[t], -angle)
+            centre = centre + step / scale
         affine = cv2.getRotationMatrix2D((float(centre[0]), float(centre[1])), angle, scale)
         affine[:, 2] += np.array([width / 2, height / 2]) - centre
         homographies.append(np.vstack([affine, [0, 0, 1]]))

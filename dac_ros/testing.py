@@ -26,7 +26,8 @@ import numpy as np
 from .synthetic_sequence import SyntheticSequence, make_sequence
 
 __all__ = ["assert_dac_result_valid", "assert_markers_match", "assert_track_ids_consistent",
-           "astronaut_sequence", "correct_rate", "jpeg_with_hidden_frame", "png_claiming",
+           "astronaut_sequence", "correct_rate", "jpeg_with_hidden_frame", "moved_pair",
+           "png_claiming",
            "shifted_feature_sets", "synthetic_pair", "write_image_bag"]
 
 
@@ -46,6 +47,37 @@ def astronaut_sequence(n_frames: int, seed: int) -> SyntheticSequence:
     from skimage.data import astronaut
 
     return make_sequence(cv2.cvtColor(astronaut(), cv2.COLOR_RGB2GRAY), n_frames, seed=seed)
+
+
+def moved_pair(translation_px: float, rotation_deg: float, *, seed: int = 0,
+               noise: float = 2.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Two 640x480 mono8 views of the astronaut, the second after a camera motion of exactly
+    ``translation_px`` px (direction from ``seed``) and ``rotation_deg`` degrees about the
+    frame centre, each with Gaussian noise of ``noise`` grey levels.
+
+    Returns
+    -------
+    frame1, frame2 : (480, 640) uint8
+    motion : (3, 3) float64
+        Frame 1 px -> frame 2 px (exact, before the noise).
+    """
+    from skimage.data import astronaut
+
+    source = cv2.cvtColor(astronaut(), cv2.COLOR_RGB2GRAY)
+    rng = np.random.default_rng(seed)
+    angle = rng.uniform(0, 2 * np.pi)
+    view = cv2.getRotationMatrix2D((256.0, 256.0), 0.0, 1.25)
+    view[:, 2] += np.array([320.0, 240.0]) - 256.0
+    view = np.vstack([view, [0, 0, 1]])
+    motion = np.vstack([cv2.getRotationMatrix2D((320.0, 240.0), rotation_deg, 1.0), [0, 0, 1]])
+    motion[:2, 2] += translation_px * np.array([np.cos(angle), np.sin(angle)])
+    frames = []
+    for homography in (view, motion @ view):
+        frame = cv2.warpPerspective(source, homography, (640, 480), flags=cv2.INTER_LINEAR,
+                                    borderMode=cv2.BORDER_REFLECT_101).astype(np.float64)
+        frames.append(np.clip(frame + rng.normal(0, noise, frame.shape), 0, 255)
+                      .astype(np.uint8))
+    return frames[0], frames[1], motion
 
 
 def synthetic_pair(n: int, seed: int, *, noise: float = 0.0, focal: float = 100.0,

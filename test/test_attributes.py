@@ -8,6 +8,7 @@ from dac_ros import susan
 from dac_ros.attributes import (
     PAPER_ATTRIBUTES,
     AttributeConfig,
+    attributes_seen_from,
     compute_attributes,
     normalise_pair,
 )
@@ -197,3 +198,54 @@ def test_patch_family_is_read_at_sub_pixel_positions():
     samples = samples.ravel() - samples.mean()
     np.testing.assert_allclose(compute_attributes(gray, at([[50, 60]]), config)[0],
                                samples / np.linalg.norm(samples), atol=1e-6)
+
+
+def test_seen_from_the_identity_changes_nothing_and_a_shift_only_the_coordinates():
+    rng = np.random.default_rng(5)
+    gray = cv2.GaussianBlur((rng.random((60, 80)) * 255).astype(np.uint8), (5, 5), 1.5)
+    features = at([[20.0, 15.0], [40.5, 30.25], [60.0, 44.0]])
+    config = AttributeConfig.paper(names=PAPER_ATTRIBUTES + ("patch",))
+    raw = compute_attributes(gray, features, config)
+    np.testing.assert_allclose(attributes_seen_from(gray, features, raw, np.eye(3), config),
+                               raw, atol=1e-12)
+    shift = np.array([[1.0, 0, 7], [0, 1, -3], [0, 0, 1]])  # the reference frame was 7, -3 off
+    seen = attributes_seen_from(gray, features, raw, shift, config)
+    names = config.column_names()
+    moved = [names.index("x"), names.index("y")]
+    np.testing.assert_allclose(seen[:, moved], features.xy - [7, -3], atol=1e-9)
+    rest = [k for k in range(len(names)) if k not in moved]
+    np.testing.assert_allclose(seen[:, rest], raw[:, rest], atol=1e-9)
+
+
+def test_seen_from_a_rotation_turns_the_usan_centroid_back():
+    gray = np.full((40, 40), 100, np.uint8)
+    features = at([[20.0, 20.0]])  # centroid offset (0.5, -0.25)
+    config = AttributeConfig.paper()
+    raw = compute_attributes(gray, features, config)
+    quarter = np.array([[0.0, -1, 40], [1, 0, 0], [0, 0, 1]])  # reference -> this frame: +90 deg
+    seen = attributes_seen_from(gray, features, raw, quarter, config)
+    names = config.column_names()
+    c = seen[0, [names.index("usan_cx"), names.index("usan_cy")]]
+    np.testing.assert_allclose(c, [-0.25, -0.5], atol=1e-12)  # J^-1 (0.5, -0.25)
+
+
+@pytest.mark.parametrize("motion", [
+    [[5.0, 0, 0], [0, 5, 0], [0, 0, 1]],          # zoomed in 5x: samples far off the frame
+    [[0.0, -1, 0], [1, 0, 0], [0, 0, 1]],         # quarter turn about a corner
+    [[1.0, 0, 0], [0, 1, 0], [0.2, 0.0, 1]],      # strong perspective
+    [[1e-3, 0, 0], [0, 1e-3, 0], [0, 0, 1]],      # nearly singular
+], ids=["zoom", "quarter-turn", "perspective", "near-singular"])
+def test_seen_from_any_motion_samples_inside_the_frame(motion):
+    """Features at the corners and wild motions: every patch sample is clamped to the frame
+    (test_kernel_checks.py runs this bounds-checked), the output is finite."""
+    rng = np.random.default_rng(1)
+    gray = (rng.random((12, 17)) * 255).astype(np.uint8)
+    features = at([[0.0, 0.0], [16.0, 11.0], [0.0, 11.0], [8.3, 5.7]])
+    config = AttributeConfig(patch_radius=6)
+    raw = compute_attributes(gray, features, config)
+    seen = attributes_seen_from(gray, features, raw, np.array(motion), config)
+    assert seen.shape == raw.shape and np.all(np.isfinite(seen))
+    norms = np.linalg.norm(seen[:, 2:], axis=1)
+    assert np.all((np.abs(norms - 1) < 1e-9) | (norms == 0))
+    with pytest.raises(ValueError, match="homography must be a finite"):
+        attributes_seen_from(gray, features, raw, np.full((3, 3), np.nan), config)

@@ -81,11 +81,17 @@ def test_find_bags_searches_folders_and_names_what_is_not_a_bag(bag_folder, tmp_
         find_bags([tmp_path / "missing"])
 
 
+#: Settings under which a pair depends only on its two frames (and the frame intervals):
+#: bags are then cut into chunks.
+PAIRWISE = {"prior.mode": "coarse", "pipeline.rescue_threshold": 0.0}
+
+
 def test_two_processes_with_chunks_equal_one_process_record_for_record(bag_folder, tmp_path):
-    one = process_bags([bag_folder], tmp_path / "one", topic=TOPIC, jobs=1, progress=None)
+    one = process_bags([bag_folder], tmp_path / "one", PAIRWISE, topic=TOPIC, jobs=1,
+                       progress=None)
     with ProcessPoolExecutor(2) as pool:  # a user's executor, with the long bag in 4 chunks
-        two = process_bags([bag_folder], tmp_path / "two", topic=TOPIC, executor=pool,
-                           chunk_frames=CHUNK, progress=None)
+        two = process_bags([bag_folder], tmp_path / "two", PAIRWISE, topic=TOPIC,
+                           executor=pool, chunk_frames=CHUNK, progress=None)
     assert [o.status for o in one] == [o.status for o in two] == ["complete"] * 4
     assert [(o.frames, o.pairs) for o in two] == [(12, 11)] * 3 + [(LONG, LONG - 1)]
     assert_same_outputs(tmp_path / "one", tmp_path / "two", ["a", "b", "c", "sub/long"])
@@ -188,13 +194,16 @@ def test_a_dask_cluster_executor_gives_the_same_outputs(bag_folder, tmp_path):
     assert_same_outputs(tmp_path / "dask", tmp_path / "one", ["a"])
 
 
-def test_with_rescue_a_bag_is_not_cut_and_equals_the_one_process_run(bag_folder, tmp_path):
-    """pipeline.rescue_threshold makes a frame's features depend on all frames before it, so
-    the long bag is one unit even with two processes, and the outputs still equal a
-    one-process run's."""
+@pytest.mark.parametrize("settings", [{}, {"prior.mode": "cold", "pipeline.rescue_threshold": 0.8},
+                                      {"prior.mode": "stream", "pipeline.rescue_threshold": 0.0}],
+                         ids=["defaults", "rescue", "stream-prior"])
+def test_with_history_a_bag_is_not_cut_and_equals_the_one_process_run(bag_folder, tmp_path,
+                                                                      settings):
+    """The stream prior (the previous pair's motion) and the track rescue (the tracks seen so
+    far) make a pair depend on all frames before it, so the long bag is one unit even with
+    two processes, and the outputs still equal a one-process run's."""
     from dac_ros.batch import BagOutcome, _plan
 
-    settings = {"pipeline.rescue_threshold": 0.8}
     long = bag_folder / "sub" / "long"
     units = _plan(long, tmp_path / "x" / "long", BagOutcome(str(long), ""), TOPIC, settings,
                   {}, False, CHUNK)

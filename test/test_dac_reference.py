@@ -94,3 +94,30 @@ def test_kernels_equal_the_reference_on_issue_21s_shifted_sets():
         assert_same_run(kernel, reference_match(pos1, attr1, pos2, attr2, config))
         matched += len(kernel.matches)
     assert matched >= 30, matched
+
+
+def test_the_warm_start_equals_the_reference_on_a_rotated_real_pair():
+    """With a motion prior the pipeline gives DAC image 2 described from image 1's geometry
+    and schedules started at the prior's uncertainty (dac_ros.prior); DAC's own steps are the
+    paper's, so the kernels still equal the reference step for step."""
+    from dac_ros.attributes import attributes_seen_from
+    from dac_ros.pipeline import coarse_motion, downscaled
+    from dac_ros.prior import warm_dac_config
+    from dac_ros.testing import moved_pair
+
+    frame1, frame2, _ = moved_pair(30, 6, seed=4)
+    config = pipeline_config()
+    prior = coarse_motion(downscaled(frame1, 2), downscaled(frame2, 2), 2, config)
+    feats = [config.susan.detect(f) for f in (frame1, frame2)]
+    raw1, raw2 = (compute_attributes(frame, f, config.attributes)
+                  for frame, f in zip((frame1, frame2), feats))
+    seen2 = attributes_seen_from(frame2, feats[1], raw2, prior.homography, config.attributes)
+    z1, z2, _ = normalise_pair(raw1, seen2, config.attributes)
+    warm = warm_dac_config(config.dac, prior, config.prior, 1.25 / 50)
+    assert warm.rho[0] < config.dac.rho[0] and warm.delta[0] < config.dac.delta[0]
+    warm = dac.DacConfig(**{**warm.__dict__, "neighbourhood_field": False})
+    n = 40
+    kernel = dac.match(feats[0].xy[:n], z1[:n], feats[1].xy[:n], z2[:n], config=warm)
+    reference = reference_match(feats[0].xy[:n], z1[:n], feats[1].xy[:n], z2[:n], warm)
+    assert len(reference.matches) >= 10
+    assert_same_run(kernel, reference)

@@ -818,11 +818,12 @@ def test_large_frames_are_matched(nodes, spin_until, size):
 
 
 SLOW = ["-p", "susan.max_features:=20000", "-p", "dac.max_epochs:=1000",
-        "-p", "dac.stop_when_stalled:=false", "-p", "time_budget:=0.0"]
+        "-p", "dac.stop_when_stalled:=false", "-p", "time_budget:=0.0", "-p", "prior.mode:=cold"]
 
 
 def slow_frame(t: int) -> np.ndarray:
-    """1280 x 960: with SLOW, one pair takes about a minute of DAC here."""
+    """1280 x 960: with SLOW (a cold start: with the motion prior this 2 px shift converges
+    in a few epochs), one pair takes about a minute of DAC here."""
     from skimage.data import astronaut
 
     gray = cv2.resize(cv2.cvtColor(astronaut(), cv2.COLOR_RGB2GRAY), (1280, 960))
@@ -876,7 +877,8 @@ def test_dac_bag_stops_promptly_while_a_long_frame_is_matched(tmp_path, process_
     source = write_image_bag(tmp_path / "slow", [slow_frame(t) for t in range(3)])
     params = tmp_path / "slow.yaml"
     params.write_text("/**:\n  ros__parameters:\n    susan.max_features: 20000\n"
-                      "    dac.max_epochs: 1000\n    dac.stop_when_stalled: false\n")
+                      "    dac.max_epochs: 1000\n    dac.stop_when_stalled: false\n"
+                      "    prior.mode: cold\n")
     exe = os.path.join(os.path.dirname(sys.executable), "dac_bag")
     proc = subprocess.Popen([exe, str(source), "--topic", "/camera/image_raw", "--out",
                              str(tmp_path / "out"), "--params", str(params)],

@@ -44,12 +44,15 @@ def test_previous_frame_work_is_reused(sequence, monkeypatch):
     monkeypatch.setattr(
         pipeline_module.susan,
         "detect",
-        lambda gray, **kw: calls.append(1) or real_detect(gray, **kw),
+        lambda gray, **kw: calls.append(gray.shape) or real_detect(gray, **kw),
     )
     matcher = FrameMatcher()
     for t, frame in enumerate(sequence.frames):
         matcher.process(frame, ns(t / 30))
-    assert len(calls) == len(sequence.frames)
+    # each frame once at full size; the coarse pass of the first pair detects both frames
+    # at half size, and later pairs have the stream prior
+    assert calls.count((480, 640)) == len(sequence.frames)
+    assert calls.count((240, 320)) == 2
 
 
 def test_resets_on_size_change_time_backwards_jump_and_request(sequence):
@@ -269,7 +272,11 @@ def test_frames_replayed_without_description_leave_the_state_of_a_full_run():
     after a replayed stretch equal a full run's, a reset inside the stretch included."""
     seq = astronaut_sequence(8, seed=4)
     stamps = [k * 100_000_000 + (5_000_000_000 if k >= 3 else 0) for k in range(8)]  # a jump
-    full, replayed = FrameMatcher(), FrameMatcher()
+    # settings under which a pair depends on its two frames only (no stream prior, no rescue)
+    pairwise = pipeline_config({"prior.mode": "coarse", "pipeline.rescue_threshold": 0.0})
+    assert not pipeline_module.depends_on_history(pairwise)
+    assert pipeline_module.depends_on_history(pipeline_config())
+    full, replayed = FrameMatcher(pairwise), FrameMatcher(pairwise)
     expected = [full.process(f, s, sequence=k) for k, (f, s) in enumerate(zip(seq.frames, stamps))]
     got = [replayed.process(f, s, sequence=k, describe=k >= 4)
            for k, (f, s) in enumerate(zip(seq.frames, stamps))]
@@ -391,9 +398,10 @@ def test_rescue_keeps_more_tracks_alive_with_correct_links():
     join the frame's features (after the regular ones): more tracks continue from frame to
     frame, at the same link precision, and the track-id contract holds."""
     seq = astronaut_sequence(6, seed=8)
-    continued, precision = {}, {}
+    continued, precision, correct = {}, {}, {}
     for factor in (0.0, 0.8):
         matcher = FrameMatcher(pipeline_config({"pipeline.rescue_threshold": factor}))
+        assert matcher.config.prior.mode == "stream"
         links = right = established = kept = 0
         previous = None
         for t, frame in enumerate(seq.frames):
@@ -410,8 +418,11 @@ def test_rescue_keeps_more_tracks_alive_with_correct_links():
                 np.testing.assert_array_equal(r.track_ids1, previous.track_ids2)
             previous = r
         continued[factor], precision[factor] = kept / established, right / links
-    # Measured: 0.806 -> 0.832 of the tracks continue per frame; precision 0.973 -> 0.975.
-    assert continued[0.8] >= continued[0.0] + 0.02, continued
+        correct[factor] = right
+    # Measured: 0.798 -> 0.815 of the tracks continue per frame, 2327 -> 2592 correct links
+    # (the frame's feature count stays max_features); precision 0.975 -> 0.977.
+    assert continued[0.8] >= continued[0.0] + 0.01, continued
+    assert correct[0.8] >= 1.05 * correct[0.0], correct
     assert precision[0.8] >= precision[0.0] - 0.01, precision
 
 

@@ -1,0 +1,180 @@
+"""Motion priors: where image 1's features should be in image 2, before DAC matches them.
+
+A reading beyond the paper. The paper starts each pair cold: each map is initialised from its
+own image, the neighbourhood covers the image (rho 150 px) and the acceptance radius is wide,
+so DAC has to find the motion as well as the matches. In a stream the motion of the previous
+pair is known, and for two unrelated frames a coarse pass finds it cheaply
+(:func:`dac_ros.pipeline.coarse_motion`). Given such a prior, a homography H (image 1 px ->
+image 2 px) with an uncertainty u (px), the pipeline
+
+1. describes image 2's features as seen from image 1's geometry
+   (:func:`dac_ros.attributes.attributes_seen_from`): coordinates ``H^-1 p``, patches sampled
+   through H's local Jacobian, so the rotation between the frames no longer changes them --
+   this is NN21's initial weights at the inverse prediction, and the inputs NN12 learns from;
+2. starts the schedules at the prior's uncertainty instead of the cold values
+   (:func:`warm_dac_config`): ``rho_0 = rho_per_px * u``, ``delta_0 = hypot(
+   delta_photometric, 2 w u)`` with w the coordinates' weight per px, both clipped between the
+   floors and the cold start's initial values (rho's floor ``rho_final``).
+
+DAC itself is unchanged: its stop test, delta-sphere, coupling and occlusion logic are the
+paper's, and its matches are indices, so they need no mapping back. The prior is checked
+after matching (:func:`fit_motion` on the matches: enough RANSAC inliers, a large enough
+share of the matches) and dropped when it fails, and the pair matched again from the next
+source (stream -> coarse pass -> cold start).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+import cv2
+import numpy as np
+
+from .dac import DacConfig
+
+__all__ = ["MODES", "MotionFit", "MotionPrior", "PriorConfig", "fit_motion", "scaled_homography",
+           "warm_dac_config"]
+
+#: "stream": the previous pair's motion, a coarse pass when there is none; "coarse": a coarse
+#: pass for every pair; "cold": every pair a cold start (the paper's way).
+MODES = ("stream", "coarse", "cold")
+
+
+@dataclass(frozen=True)
+class PriorConfig:
+    """How the pipeline predicts the motion of a pair (see the module docstring).
+
+    Attributes
+    ----------
+    mode : {"stream", "coarse", "cold"}
+    coarse_level : int
+        The coarse pass matches the frames downscaled by ``2 ** coarse_level``.
+    coarse_features : int
+        Features per frame in the coarse pass.
+    min_support : int
+        RANSAC inliers a motion needs (px threshold ``fit_threshold``) ...
+    min_inlier_ratio : float
+        ... and the share of the pair's matches they must be ...
+    min_support_kept : float
+        ... and the share of the previous pair's inliers (a stream prior that lost more is
+        taken for wrong); otherwise the prior that gave the matches is rejected.
+    fit_threshold : float
+        Inlier distance of the homography fits, px.
+    rho_per_px, rho_final, delta_photometric : float
+        The warm schedules (module docstring); ``rho_final`` (px) is the neighbourhood's floor
+        with a prior, about where a cold start's rho ends after its usual 6 epochs (150 / 6):
+        narrower adds cost, not matches.
+    """
+
+    mode: str = "stream"
+    coarse_level: int = 1
+    coarse_features: int = 300
+    min_support: int = 20
+    min_inlier_ratio: float = 0.5
+    min_support_kept: float = 0.5
+    fit_threshold: float = 3.0
+    rho_per_px: float = 5.0
+    rho_final: float = 25.0
+    delta_photometric: float = 0.5
+
+    def __post_init__(self):
+        if self.mode not in MODES:
+            raise ValueError(f"mode must be one of {MODES}, got {self.mode!r}")
+        if not 0 <= int(self.coarse_level) <= 4:
+            raise ValueError(f"coarse_level must be 0..4, got {self.coarse_level!r}")
+        if int(self.coarse_features) < 8 or int(self.min_support) < 4:
+            raise ValueError("coarse_features must be >= 8 and min_support >= 4")
+        for name in ("min_inlier_ratio", "min_support_kept"):
+            if not 0 <= getattr(self, name) <= 1:
+                raise ValueError(f"{name} must lie in [0, 1], got {getattr(self, name)!r}")
+        for name in ("fit_threshold", "rho_per_px", "rho_final", "delta_photometric"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"{name} must be > 0, got {getattr(self, name)!r}")
+
+
+@dataclass(frozen=True)
+class MotionPrior:
+    """A predicted motion: ``homography`` (3, 3) maps image 1 px to image 2 px, expected to
+    be off by about ``uncertainty`` px at the features; ``source`` is "stream" or "coarse"."""
+
+    homography: np.ndarray
+    uncertainty: float
+    source: str
+
+
+@dataclass(frozen=True)
+class MotionFit:
+    """A homography fitted to matches: ``homography`` (3, 3), ``inliers`` (M,) bool, and
+    ``residual``, the 90th percentile of the inliers' reprojection errors, px."""
+
+    homography: np.ndarray
+    inliers: np.ndarray
+    residual: float
+
+    @property
+    def support(self) -> int:
+        return int(self.inliers.sum())
+
+
+def fit_motion(points1: np.ndarray, points2: np.ndarray, *, threshold: float, min_support: int,
+               min_inlier_ratio: float = 0.0, seed: int = 0) -> MotionFit | None:
+    """RANSAC homography ``points1 -> points2`` ((M, 2) px each), or None when fewer than
+    ``min_support`` matches (or fewer than ``min_inlier_ratio * M``) agree with one within
+    ``threshold`` px, or the fit is degenerate."""
+    count = len(points1)
+    if count < max(4, min_support):
+        return None
+    cv2.setRNGSeed(int(seed))
+    p1 = np.ascontiguousarray(points1, np.float64).reshape(-1, 1, 2)
+    p2 = np.ascontiguousarray(points2, np.float64).reshape(-1, 1, 2)
+    H, mask = cv2.findHomography(p1, p2, cv2.RANSAC, threshold, maxIters=2000, confidence=0.999)
+    if H is None or mask is None or not np.all(np.isfinite(H)):
+        return None
+    inliers = mask.ravel().astype(bool)
+    support = int(inliers.sum())
+    if support < min_support or support < min_inlier_ratio * count:
+        return None
+    errors = prediction_errors(H, points1[inliers], points2[inliers])
+    return MotionFit(H, inliers, float(np.percentile(errors, 90)))
+
+
+def transformed(homography: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """(N, 2) points (px) mapped by a homography, perspective division included."""
+    points = np.asarray(points, np.float64).reshape(-1, 2)
+    H = np.asarray(homography, np.float64)
+    mapped = points @ H[:2, :2].T + H[:2, 2]
+    w = points @ H[2, :2] + H[2, 2]
+    return mapped / w[:, None]
+
+
+def prediction_errors(homography: np.ndarray, points1: np.ndarray,
+                      points2: np.ndarray) -> np.ndarray:
+    """(M,) distances ``|H(points1) - points2|``, px."""
+    return np.linalg.norm(transformed(homography, points1) - points2, axis=1)
+
+
+def scaled_homography(homography: np.ndarray, factor: float) -> np.ndarray:
+    """A homography between frames downscaled by ``factor`` (pixel areas averaged, as
+    ``cv2.INTER_AREA`` does) as one between the full frames: ``S H S^-1``, where
+    ``S = [[f, 0, (f - 1) / 2], [0, f, (f - 1) / 2], [0, 0, 1]]`` maps a coarse pixel's centre
+    to the full frame's."""
+    offset = (factor - 1) / 2
+    S = np.array([[factor, 0, offset], [0, factor, offset], [0, 0, 1.0]])
+    return S @ np.asarray(homography, np.float64) @ np.linalg.inv(S)
+
+
+def warm_dac_config(cold: DacConfig, prior: MotionPrior, config: PriorConfig,
+                    coordinate_weight_per_px: float) -> DacConfig:
+    """DAC's schedules for a pair with a prior of uncertainty u px:
+    ``rho = (rho_per_px * u, rho_final)`` and ``delta = (hypot(delta_photometric, 2 w u),
+    cold floor)`` (w: attribute units per px of the x, y columns), the initial values clipped
+    to [floor, cold start's initial value] (rho's floor: at least the cold one); everything
+    else is ``cold``'s."""
+    u = float(prior.uncertainty)
+    rho1 = float(min(max(config.rho_final, cold.rho[1]), cold.rho[0]))
+    rho0 = float(np.clip(config.rho_per_px * u, rho1, cold.rho[0]))
+    changes = {"rho": (rho0, rho1)}
+    if cold.delta is not None:
+        delta0 = float(np.hypot(config.delta_photometric, 2 * coordinate_weight_per_px * u))
+        changes["delta"] = (float(np.clip(delta0, cold.delta[1], cold.delta[0])), cold.delta[1])
+    return replace(cold, **changes)

@@ -1,0 +1,228 @@
+"""Predict, then match (dac_ros.prior and the pipeline's use of it): the coarse pass, the
+description of a frame seen from another's geometry, the stream prior and its fallbacks on a
+pan that reverses and on a cut to another scene."""
+
+import cv2
+import numpy as np
+import pytest
+
+from dac_ros import pipeline as pipeline_module
+from dac_ros.attributes import attributes_seen_from, compute_attributes
+from dac_ros.config import pipeline_config
+from dac_ros.pipeline import FrameMatcher, coarse_motion, downscaled, match_images
+from dac_ros.prior import (
+    MotionPrior,
+    PriorConfig,
+    fit_motion,
+    scaled_homography,
+    transformed,
+    warm_dac_config,
+)
+from dac_ros.synthetic_sequence import make_sequence
+from dac_ros.testing import moved_pair
+
+FRAME_NS = 33_333_333
+
+
+def correct_matches(pair, motion, tolerance=3.0):
+    """(M,) bool: matches within ``tolerance`` px of where ``motion`` (3, 3) takes them."""
+    i, j = pair.matches[:, 0], pair.matches[:, 1]
+    error = np.linalg.norm(transformed(motion, pair.keypoints1[i]) - pair.keypoints2[j], axis=1)
+    return error <= tolerance
+
+
+def interior_grid():
+    x, y = np.meshgrid(np.arange(80, 561, 40), np.arange(80, 401, 40))
+    return np.column_stack([x.ravel(), y.ravel()]).astype(np.float64)
+
+
+def test_scaled_homography_maps_coarse_pixel_centres_to_full_ones():
+    coarse = np.array([[1.0, 0, 3], [0, 1, -2], [0, 0, 1]])
+    full = scaled_homography(coarse, 2)
+    # coarse pixel (x, y) covers full pixels 2x, 2x + 1: its centre is 2x + 0.5
+    points = np.array([[10.0, 20.0], [0.0, 0.0]])
+    np.testing.assert_allclose(transformed(full, 2 * points + 0.5),
+                               2 * transformed(coarse, points) + 0.5)
+
+
+def test_fit_motion_needs_support_and_a_share_of_the_matches():
+    rng = np.random.default_rng(0)
+    p1 = rng.uniform(0, 600, (100, 2))
+    p2 = p1 + [12.0, -7.0]
+    fit = fit_motion(p1, p2, threshold=1.0, min_support=20, min_inlier_ratio=0.5)
+    assert fit.support == 100 and fit.residual < 1e-4
+    p2[:60] = rng.uniform(0, 600, (60, 2))  # 40 % agree
+    assert fit_motion(p1, p2, threshold=1.0, min_support=20, min_inlier_ratio=0.5) is None
+    assert fit_motion(p1, p2, threshold=1.0, min_support=20).support >= 40
+    assert fit_motion(p1[:10], p2[:10], threshold=1.0, min_support=20) is None
+
+
+def test_the_coarse_pass_finds_a_50_px_8_degree_motion():
+    frame1, frame2, motion = moved_pair(50, 8, seed=0)
+    config = pipeline_config()
+    prior = coarse_motion(downscaled(frame1, 2), downscaled(frame2, 2), 2, config)
+    assert prior is not None and prior.source == "coarse"
+    grid = interior_grid()
+    error = np.linalg.norm(transformed(prior.homography, grid) - transformed(motion, grid), axis=1)
+    # measured: 90th percentile 1.2 px on the grid, uncertainty 3.9 px
+    assert np.percentile(error, 90) <= 3.0 and prior.uncertainty <= 8.0
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_two_images_50_px_8_degrees_apart_match_better_with_the_coarse_pass(seed):
+    frame1, frame2, motion = moved_pair(50, 8, seed=seed)
+    cold = match_images(frame1, frame2, {"prior.mode": "cold"})
+    warm = match_images(frame1, frame2)
+    assert (cold.prior, warm.prior) == ("none", "coarse")
+    cold_correct, warm_correct = correct_matches(cold, motion), correct_matches(warm, motion)
+    # measured: cold 296 / 316 correct at 0.970 / 0.975; with the pass 362 / 403 at 0.98
+    assert warm_correct.mean() >= 0.96
+    assert warm_correct.sum() >= 1.1 * cold_correct.sum() and warm_correct.sum() >= 330
+    assert warm.dac.epochs < cold.dac.epochs
+
+
+def test_a_frame_seen_from_the_other_ones_geometry_has_the_others_patches():
+    """Under a 10 degree rotation the natural patches of corresponding features differ; seen
+    through the motion they agree again, and the coordinates are those of frame 1."""
+    frame1, frame2, motion = moved_pair(20, 10, seed=3, noise=0.0)
+    config = pipeline_config().attributes
+    detector = pipeline_config().susan
+    features1 = detector.detect(frame1)
+    features2 = detector.detect(frame2)
+    raw1 = compute_attributes(frame1, features1, config)
+    raw2 = compute_attributes(frame2, features2, config)
+    before = raw2.copy()
+    seen = attributes_seen_from(frame2, features2, raw2, motion, config)
+    np.testing.assert_array_equal(raw2, before)  # the input is not modified
+    back = transformed(np.linalg.inv(motion), features2.xy)
+    np.testing.assert_allclose(seen[:, :2], back, atol=1e-9)
+    # pairs: each frame-2 feature with the frame-1 feature nearest to where it came from
+    distance = np.linalg.norm(back[:, None] - features1.xy[None].astype(np.float64), axis=2)
+    nearest = distance.argmin(axis=1)
+    close = distance[np.arange(len(back)), nearest] <= 0.75
+    assert close.sum() >= 100
+    patch = slice(2, None)
+    natural = np.einsum("ij,ij->i", raw1[nearest[close], patch], raw2[close, patch])
+    rotated = np.einsum("ij,ij->i", raw1[nearest[close], patch], seen[close, patch])
+    # measured: median correlation 0.949 before, 0.995 seen through the motion
+    assert np.median(rotated) >= 0.98
+    assert 1 - np.median(rotated) <= 0.25 * (1 - np.median(natural))
+
+
+def test_warm_schedules_start_at_the_priors_uncertainty():
+    cold = pipeline_config().dac
+    settings = PriorConfig()
+    tight = warm_dac_config(cold, MotionPrior(np.eye(3), 1.0, "stream"), settings, 0.025)
+    assert tight.rho == (25.0, 25.0)  # 5 px, clipped to prior.rho_final
+    assert tight.delta == (pytest.approx(np.hypot(0.5, 0.05)), cold.delta[1])
+    wide = warm_dac_config(cold, MotionPrior(np.eye(3), 500.0, "stream"), settings, 0.025)
+    assert wide.rho == (cold.rho[0], 25.0) and wide.delta == cold.delta  # the cold start's
+    assert (wide.alpha, wide.max_epochs, wide.seed) == (cold.alpha, cold.max_epochs, cold.seed)
+
+
+def pan(n_frames, steps, seed=0):
+    from skimage.data import astronaut
+
+    source = cv2.resize(cv2.cvtColor(astronaut(), cv2.COLOR_RGB2GRAY), (1024, 768))
+    return make_sequence(source, n_frames, seed=seed, rotation_deg=0.5, scale_step=0.002,
+                         zoom=1.5, steps=steps)
+
+
+def pair_correct(sequence, t, pair):
+    """(M,) bool: the pair's matches that are right for frames t - 1 -> t of sequence."""
+    m = pair.matches
+    return sequence.correct(t - 1, pair.keypoints1[m[:, 0]], pair.keypoints2[m[:, 1]])
+
+
+def run(sequence, settings=None):
+    """[(frame index, PairResult, correct (M,) bool)] for the sequence's pairs."""
+    matcher = FrameMatcher(pipeline_config(settings))
+    out = []
+    for t, frame in enumerate(sequence.frames):
+        pair = matcher.process(frame, t * FRAME_NS)
+        if pair is not None:
+            out.append((t, pair, pair_correct(sequence, t, pair)))
+    return out
+
+
+def test_a_pan_that_reverses_falls_back_and_loses_no_pair():
+    """25 px per frame, reversing at frame 6: the stream prior (the previous pair's motion)
+    is then 50 px off; its matches fail the check, the coarse pass takes over, and no pair
+    has much fewer correct matches than the cold start's."""
+    n = 10
+    sign = np.where(np.arange(n) >= 6, -1.0, 1.0)
+    sequence = pan(n, 25.0 * sign[:, None] * np.array([0.8, 0.6]))
+    cold = run(sequence, {"prior.mode": "cold"})
+    warm = run(sequence)
+    assert [p.prior for _, p, _ in warm] == ["coarse"] + ["stream"] * 4 + ["coarse"] \
+        + ["stream"] * 3
+    assert warm[5][1].priors_rejected >= 1 and warm[5][0] == 6
+    for (t, _, cold_correct), (_, pair, correct) in zip(cold, warm):
+        # measured: 0.85-1.0 of the cold start's count, precision >= 0.96
+        assert correct.sum() >= 0.8 * cold_correct.sum(), t
+        assert correct.mean() >= 0.95, t
+
+
+def test_a_cut_to_another_scene_costs_only_the_pair_across_the_cut():
+    from skimage.data import coffee
+
+    first = pan(5, np.tile([8.0, 3.0], (5, 1)))
+    other = cv2.resize(cv2.cvtColor(coffee(), cv2.COLOR_RGB2GRAY), (1024, 768))
+    second = make_sequence(other, 4, seed=1, step_px=6.0, rotation_deg=0.5, zoom=1.5)
+    frames = first.frames + second.frames
+    runs = []
+    for settings in ({}, {"prior.mode": "cold"}):
+        matcher = FrameMatcher(pipeline_config(settings))
+        runs.append([matcher.process(frame, t * FRAME_NS) for t, frame in enumerate(frames)])
+    pairs, cold_pairs = runs
+    cut = pairs[5]  # frames 4 -> 5
+    assert cut.priors_rejected >= 1 and cut.prior != "stream"
+    for t in (6, 7, 8):  # inside the new scene: as good as the cold start's stream
+        correct = pair_correct(second, t - 5, pairs[t])
+        cold = pair_correct(second, t - 5, cold_pairs[t])
+        # measured: 208, 150, 330 correct against the cold start's 217, 172, 322, at
+        # precision 0.90-0.97 (the cold start's 0.92-0.96)
+        assert correct.sum() >= 0.8 * cold.sum(), t
+        assert correct.mean() >= min(0.95, cold.mean() - 0.04), t
+    assert pairs[7].prior in ("stream", "refit") and pairs[8].prior == "stream"
+
+
+def test_frames_skipped_between_two_get_the_motion_once_per_interval():
+    """A constant pan with frame 4 not processed (dropped by the node): the pair 3 -> 5 gets
+    the previous motion twice, which its matches confirm."""
+    sequence = pan(7, np.tile([10.0, 4.0], (7, 1)))
+    matcher = FrameMatcher()
+    for t in (0, 1, 2, 3):
+        matcher.process(sequence.frames[t], t * FRAME_NS)
+    matcher.skip(4 * FRAME_NS)
+    pair = matcher.process(sequence.frames[5], 5 * FRAME_NS)
+    assert pair.prior == "stream" and pair.priors_rejected == 0
+    i, j = pair.matches[:, 0], pair.matches[:, 1]
+    truth = sequence.homographies[5] @ np.linalg.inv(sequence.homographies[3])
+    error = np.linalg.norm(transformed(truth, pair.keypoints1[i]) - pair.keypoints2[j], axis=1)
+    # measured: 0.95 within 3 px (the rest: on the occluder, which moves otherwise)
+    assert (error <= 3).mean() >= 0.9 and (error <= 3).sum() >= 250
+
+
+def test_the_stream_prior_is_dropped_by_a_reset(monkeypatch):
+    sequence = pan(4, np.tile([10.0, 4.0], (4, 1)))
+    matcher = FrameMatcher()
+    for t in range(3):
+        matcher.process(sequence.frames[t], t * FRAME_NS)
+    matcher.reset()
+    calls = []
+    real = pipeline_module.coarse_motion
+    monkeypatch.setattr(pipeline_module, "coarse_motion",
+                        lambda *a, **k: calls.append(1) or real(*a, **k))
+    assert matcher.process(sequence.frames[3], 3 * FRAME_NS) is None
+    pair = matcher.process(sequence.frames[2], 4 * FRAME_NS)  # back 10 px: a new motion
+    assert pair.prior == "coarse" and calls == [1]
+
+
+def test_prior_settings_are_checked_by_name():
+    with pytest.raises(ValueError, match="prior.mode='bogus' is not one of"):
+        pipeline_config({"prior.mode": "bogus"})
+    with pytest.raises(ValueError, match=r"prior.coarse_level=7 is outside \[0, 4\]"):
+        pipeline_config({"prior.coarse_level": 7})
+    config = pipeline_config({"prior.mode": "cold", "prior.min_support": 30})
+    assert config.prior == PriorConfig(mode="cold", min_support=30)
