@@ -12,11 +12,11 @@ crossing the view and sensor noise of 2 grey levels:
 - reversing pan: 25 px per frame, reversing at a quarter and at three quarters of the frames.
 
 Methods:
-- DAC: ``FrameMatcher`` with the pipeline's defaults (motion prior on), and the cold start
-  (``prior.mode`` off, the paper's way); a track is the chain of keypoints sharing a track id
-  (``PairResult.track_ids1/2``).
-- KLT (VINS-style): goodFeaturesToTrack(500, 0.01, 10) topped up every frame to 500 features
-  at least 10 px from the tracked ones, pyramidal LK (21x21, 3 levels) with a forward-backward
+- DAC: ``FrameMatcher`` with the pipeline's defaults (motion prior and track rescue on), and
+  with the previous defaults (:data:`PREVIOUS_DEFAULTS`: every pair a cold start, no rescue);
+  a track is the chain of keypoints sharing a track id (``PairResult.track_ids1/2``).
+- KLT (VINS-style), at DAC's budget: goodFeaturesToTrack(1000, 0.01, 10) topped up every
+  frame to 1000 features at least 10 px from the tracked ones, pyramidal LK (21x21, 3 levels) with a forward-backward
   check (1 px); a track ends when LK or the check fails.
 
 Scores: a track is *correct for n frames* when its first n positions all lie within 3 px of
@@ -67,6 +67,10 @@ def sequences(n_frames: int):
     return out
 
 
+#: The defaults before issue 23: every pair a cold start, no track rescue.
+PREVIOUS_DEFAULTS = {"prior.mode": "cold", "pipeline.rescue_threshold": 0.0}
+
+
 def dac_tracks(frames, settings=None):
     """({track id: [(frame, x, y), ...]}, per-frame ms) from the pipeline's track ids."""
     matcher = FrameMatcher(pipeline_config(settings))
@@ -86,7 +90,7 @@ def dac_tracks(frames, settings=None):
     return tracks, times[1:]
 
 
-def klt_tracks(frames, count=500, min_distance=10):
+def klt_tracks(frames, count=1000, min_distance=10):
     """Chained KLT with forward-backward check and top-up (VINS-Mono's feature tracker)."""
     lk = dict(winSize=(21, 21), maxLevel=3,
               criteria=(cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 30, 0.01))
@@ -162,7 +166,8 @@ def main(argv=None):
     print("|---|---|---|---|---|" + "---|" * len(LENGTH_BINS) + "---|")
     totals = {}
     methods = (("DAC (defaults)", dac_tracks),
-               ("DAC cold start", lambda frames: dac_tracks(frames, {"prior.mode": "cold"})),
+               ("DAC, previous defaults (cold start, no rescue)",
+                lambda frames: dac_tracks(frames, PREVIOUS_DEFAULTS)),
                ("KLT chained", klt_tracks))
     for (kind, name), sequence in sequences(args.frames).items():
         for method, run in methods:

@@ -172,6 +172,9 @@ class FrameStats:
         self.process_ms = deque(maxlen=window)
         self.matches = deque(maxlen=window)
         self.occluded = deque(maxlen=window)
+        self.epochs = deque(maxlen=window)
+        self.priors = deque(maxlen=window)  # PairResult.prior of each pair
+        self.priors_rejected = 0  # motion priors dropped by their check, since start
         for name in self.COUNTERS:
             setattr(self, name, 0)
         self.busy_since: float | None = None  # monotonic start of the frame being processed
@@ -198,8 +201,18 @@ class FrameStats:
         return (f"{busy}{fps:.1f} pairs/s over the last {elapsed:.0f} s; last "
                 f"{len(self.latency_ms)} pairs: latency p50 {lat[0]:.1f} ms p95 {lat[1]:.1f} ms,"
                 f" processing median {np.median(self.process_ms):.1f} ms, matches median "
-                f"{np.median(self.matches):.0f}, occluded median {np.median(self.occluded):.0f};"
+                f"{np.median(self.matches):.0f}, occluded median {np.median(self.occluded):.0f},"
+                f" epochs median {np.median(self.epochs):.0f}, {self.prior_counts()};"
                 f" {self.counts()}")
+
+    def prior_counts(self) -> str:
+        """Where the motion priors of the last pairs came from, e.g.
+        ``priors: 297 stream, 3 coarse (2 rejected since start)``."""
+        sources = [name for name in ("stream", "refit", "coarse", "none")
+                   if name in self.priors]
+        counts = ", ".join(f"{self.priors.count(name)} "
+                           f"{'cold' if name == 'none' else name}" for name in sources)
+        return f"priors: {counts} ({self.priors_rejected} rejected since start)"
 
     def summary(self) -> str:
         if not self.latency_ms:
@@ -538,6 +551,9 @@ class DacNode(Node):
         self.stats.process_ms.append(result.timings_ms["total"])
         self.stats.matches.append(len(result.matches))
         self.stats.occluded.append(int(result.dac.occluded1.sum() + result.dac.occluded2.sum()))
+        self.stats.epochs.append(result.dac.epochs)
+        self.stats.priors.append(result.prior)
+        self.stats.priors_rejected += result.priors_rejected
         if result.dac.stop_reason == "deadline":
             self.stats.over_budget += 1
             self.get_logger().warning(

@@ -621,12 +621,16 @@ def test_statistics_line_rates_over_the_period_and_says_when_a_frame_is_long(mon
             (stats.process_ms, 15.0),
             (stats.matches, 200),
             (stats.occluded, 40),
+            (stats.epochs, 4),
+            (stats.priors, "stream"),
         ):
             values.append(value)
+    stats.priors[0] = "coarse"
+    stats.priors_rejected = 3
     clock[0] += 10.0
-    assert stats.line().startswith(
-        "5.0 pairs/s over the last 10 s; last 50 pairs: latency p50 20.0"
-    )
+    line = stats.line()
+    assert line.startswith("5.0 pairs/s over the last 10 s; last 50 pairs: latency p50 20.0")
+    assert "epochs median 4, priors: 49 stream, 1 coarse (3 rejected since start);" in line
     stats.busy_since = clock[0]
     clock[0] += 42.0  # one frame has been taking 42 s: the line says so, and 0 pairs/s
     assert stats.line().startswith("busy on one frame for 42 s; 0.0 pairs/s over the last 42 s")
