@@ -16,8 +16,8 @@ Methods:
   with the previous defaults (:data:`PREVIOUS_DEFAULTS`: every pair a cold start, no rescue);
   a track is the chain of keypoints sharing a track id (``PairResult.track_ids1/2``).
 - KLT (VINS-style), at DAC's budget: goodFeaturesToTrack(1000, 0.01, 10) topped up every
-  frame to 1000 features at least 10 px from the tracked ones, pyramidal LK (21x21, 3 levels) with a forward-backward
-  check (1 px); a track ends when LK or the check fails.
+  frame to 1000 features at least 10 px from the tracked ones, pyramidal LK (21x21, 3
+  levels) with a forward-backward check (1 px); a track ends when LK or the check fails.
 
 Scores: a track is *correct for n frames* when its first n positions all lie within 3 px of
 the true trajectory of its first position (``SyntheticSequence.expected`` applied frame by
