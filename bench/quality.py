@@ -488,6 +488,10 @@ def main(argv=None):
     def dac_family(extra):
         return {
             "DAC (default: x, y, patch)": (dac_method({**default, **extra}), False),
+            "DAC cold start (prior.mode cold)": (
+                dac_method({**default, "prior.mode": "cold", **extra}),
+                False,
+            ),
             "DAC, paper's attribute list": (dac_method({**paper, **extra}), False),
             "mutual NN, same vectors": (vector_method({**default, **extra}, mutual_nearest), False),
             "optimal assignment, same vectors": (

@@ -949,7 +949,9 @@ def detect_near(gray: np.ndarray, centres: np.ndarray, *, radius: int = 4, t: fl
     cols, rows = np.broadcast_arrays(cols, rows)
     inside = (cols >= border) & (cols < w - border) & (rows >= border) & (rows < h - border)
     flat_index = np.where(inside, rows * w + cols, -1).reshape(len(centres), -1)
-    candidates = np.unique(flat_index[flat_index >= 0])
+    wanted = np.zeros(h * w, bool)  # the windows' pixels, each once, in raster order
+    wanted[flat_index[flat_index >= 0]] = True
+    candidates = np.flatnonzero(wanted)
     lut = brightness_lut(t)
     response = np.zeros((h, w), np.int32)
     offsets = _offsets_for(w, _RING)
