@@ -594,19 +594,38 @@ def coarse_motion(coarse1: np.ndarray, coarse2: np.ndarray, factor: int,
     f2 = detector.detect(coarse2, t=threshold, deadline=deadline)
     a1 = compute_attributes(coarse1, f1, config.attributes, deadline=deadline)
     a2 = compute_attributes(coarse2, f2, config.attributes, deadline=deadline)
-    z1, z2, _ = normalise_pair(a1, a2, config.attributes, deadline=deadline)
     rho0, rho1 = config.dac.rho
-    result = match(f1.xy, z1, f2.xy, z2, deadline=deadline, cancel=cancel,
-                   config=replace(config.dac, rho=(max(rho0 / factor, 1.0),
-                                                   max(rho1 / factor, 1.0))))
-    i, j = result.matches[:, 0], result.matches[:, 1]
-    fit = fit_motion(f1.xy[i], f2.xy[j], threshold=max(settings.fit_threshold / factor, 1.0),
-                     min_support=settings.min_support,
-                     min_inlier_ratio=settings.min_inlier_ratio, seed=config.dac.seed)
-    if fit is None:
-        return None
-    return MotionPrior(scaled_homography(fit.homography, factor),
-                       factor * (fit.residual + 1.0), "coarse")
+    coarse_dac = replace(config.dac, rho=(max(rho0 / factor, 1.0), max(rho1 / factor, 1.0)))
+    centre = (np.array(coarse2.shape[::-1], np.float64) - 1) / 2
+    for angle in COARSE_ROTATIONS:
+        seen2 = a2
+        if angle:
+            seen2 = attributes_seen_from(coarse2, f2, a2, _rotation_about(centre, angle),
+                                         config.attributes, deadline=deadline)
+        z1, z2, _ = normalise_pair(a1, seen2, config.attributes, deadline=deadline)
+        result = match(f1.xy, z1, f2.xy, z2, config=coarse_dac, deadline=deadline,
+                       cancel=cancel)
+        i, j = result.matches[:, 0], result.matches[:, 1]
+        fit = fit_motion(f1.xy[i], f2.xy[j], threshold=max(settings.fit_threshold / factor, 1.0),
+                         min_support=settings.min_support,
+                         min_inlier_ratio=settings.min_inlier_ratio, seed=config.dac.seed)
+        if fit is not None:
+            return MotionPrior(scaled_homography(fit.homography, factor),
+                               factor * (fit.residual + 1.0), "coarse")
+        if result.stop_reason in ("deadline", "cancelled"):
+            break
+    return None
+
+
+#: The coarse pass tries these camera rotations (deg) in turn until one gives a motion: the
+#: patches tolerate about 10 degrees, so these cover +-37.
+COARSE_ROTATIONS = (0.0, 15.0, -15.0, 30.0, -30.0)
+
+
+def _rotation_about(centre: np.ndarray, degrees: float) -> np.ndarray:
+    """(3, 3): a rotation by ``degrees`` about ``centre`` (x, y px), as cv2 draws them."""
+    return np.vstack([cv2.getRotationMatrix2D((float(centre[0]), float(centre[1])),
+                                              degrees, 1.0), [0.0, 0.0, 1.0]])
 
 
 def match_images(image1: np.ndarray, image2: np.ndarray, settings: dict | None = None, *,

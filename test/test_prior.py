@@ -81,6 +81,20 @@ def test_two_images_50_px_8_degrees_apart_match_better_with_the_coarse_pass(seed
     assert warm.dac.epochs < cold.dac.epochs
 
 
+@pytest.mark.parametrize("degrees", [-25, 28])
+def test_the_coarse_pass_tries_rotations_until_one_gives_a_motion(degrees):
+    """Beyond the patches' tolerance (about 10 degrees) the cold start finds nothing; the
+    coarse pass tries the frames turned by +-15 and +-30 degrees."""
+    frame1, frame2, motion = moved_pair(20, degrees, seed=1)
+    cold = match_images(frame1, frame2, {"prior.mode": "cold"})
+    warm = match_images(frame1, frame2)
+    assert warm.prior == "coarse"
+    # measured at -25 degrees: cold 0 correct of 1 match; with the pass 372 at 0.982
+    assert correct_matches(cold, motion).sum() <= 5
+    assert correct_matches(warm, motion).mean() >= 0.95
+    assert correct_matches(warm, motion).sum() >= 300
+
+
 def test_a_frame_seen_from_the_other_ones_geometry_has_the_others_patches():
     """Under a 10 degree rotation the natural patches of corresponding features differ; seen
     through the motion they agree again, and the coordinates are those of frame 1."""
