@@ -580,7 +580,10 @@ def coarse_motion(coarse1: np.ndarray, coarse2: np.ndarray, factor: int,
     smoothing divided by f), the pipeline's attributes and DAC's cold start with rho divided
     by f; a homography fitted to its matches (inliers within ``fit_threshold / f`` coarse px,
     at least 1) is scaled to the full frames (:func:`~dac_ros.prior.scaled_homography`), its
-    uncertainty ``f * (residual + 1)`` px. None when the fit fails the prior's check.
+    uncertainty ``f * (residual + 1)`` px. When the fit fails the prior's check, frame 2 is
+    described as turned about its centre by each angle of :data:`COARSE_ROTATIONS` in turn
+    (:func:`~dac_ros.attributes.attributes_seen_from`) and matched again; None when no angle
+    gives a motion.
     """
     settings = config.prior
     detector = replace(config.susan, max_features=settings.coarse_features,
