@@ -1,6 +1,9 @@
 """End-to-end speed of the node's work per frame, and latency/drops through DDS.
 
-    .venv/bin/python bench/node_speed.py [--seconds 8]
+    .venv/bin/python bench/node_speed.py [--seconds 8] [--set NAME=VALUE ...]
+
+``--set`` changes a setting in both parts (e.g. the previous defaults:
+``--set prior.mode=cold --set pipeline.rescue_threshold=0``).
 
 1. In process, one thread, 640x480 mono8 frames of the moving-camera sequence: Image message
    -> gray -> SUSAN + attributes + DAC -> Correspondences + OcclusionMaps, median per frame,
@@ -35,7 +38,7 @@ def sequence_frames(n=40):
     return astronaut_sequence(n, seed=4).frames
 
 
-def in_process(frames):
+def in_process(frames, settings):
     from dac_ros.config import pipeline_config
     from dac_ros.image_codec import imgmsg_to_gray, numpy_to_imgmsg
     from dac_ros.pipeline import warm_up
@@ -46,14 +49,14 @@ def in_process(frames):
     for k, msg in enumerate(messages):
         msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(10**9 + k * 33_333_333, 10**9)
     warm_up()
-    frame_path = MessageMatcher(pipeline_config())  # the node's: decode, match, messages
+    frame_path = MessageMatcher(pipeline_config(settings))  # the node's: decode, match, messages
     dac_ms, stages = [], []
     for msg in messages:
         start = time.perf_counter()
         pair = frame_path.process(msg)
         if pair is not None:
             dac_ms.append(1000 * (time.perf_counter() - start))
-            stages.append(pair.result.timings_ms)
+            stages.append({**pair.result.timings_ms, "epochs": pair.result.dac.epochs})
     orb = cv2.ORB_create(FEATURES)
     bf = cv2.BFMatcher(cv2.NORM_HAMMING, crossCheck=True)
     orb_ms = []
@@ -111,12 +114,12 @@ def start_node_and_publisher(domain_id: int, *node_args: str):
     return proc, node, pub, arrived
 
 
-def through_dds(frames, rate, seconds):
+def through_dds(frames, rate, seconds, node_args=()):
     import rclpy
 
     from dac_ros.image_codec import numpy_to_imgmsg
 
-    proc, node, pub, arrived = start_node_and_publisher(180 + int(rate) % 40)
+    proc, node, pub, arrived = start_node_and_publisher(180 + int(rate) % 40, *node_args)
     sent = {}
     messages = [numpy_to_imgmsg(f, "mono8") for f in frames]
     period = 1.0 / rate
@@ -155,9 +158,19 @@ def through_dds(frames, rate, seconds):
 def main(argv=None):
     parser = argparse.ArgumentParser()
     parser.add_argument("--seconds", type=float, default=8.0)
+    parser.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
+                        help="a setting for both parts (repeatable)")
     args = parser.parse_args(argv)
+    import yaml
+
+    settings = {name: yaml.safe_load(value)
+                for name, value in (item.split("=", 1) for item in args.set)}
+    node_args = [arg for name, value in settings.items()
+                 for arg in ("-p", f"{name}:={value}")]
+    if settings:
+        print(f"settings: {settings}\n")
     frames = sequence_frames()
-    dac_ms, stages, orb_ms = in_process(frames)
+    dac_ms, stages, orb_ms = in_process(frames, settings)
     print(f"## Per frame, in process, one thread (640x480 mono8, up to {FEATURES} features)\n")
     print("| pipeline | median ms | p95 ms |\n|---|---|---|")
     print(
@@ -171,13 +184,15 @@ def main(argv=None):
     print(f"\nratio dac_ros / ORB: {np.median(dac_ms) / np.median(orb_ms):.2f}")
     for key in ("detect", "attributes", "match"):
         print(f"- {key}: median {np.median([s[key] for s in stages]):.1f} ms")
+    print(f"- DAC epochs: median {np.median([s['epochs'] for s in stages]):.0f}")
     print("\n## Through DDS, dac_node in its own process\n")
     print(
         "| input rate | frames sent | pairs published by node | results received | latency p50 ms "
         "| p95 ms | dropped by node |\n|---|---|---|---|---|---|---|"
     )
     for rate in (30.0, 60.0):
-        sent, received, latency, dropped, pairs = through_dds(frames, rate, args.seconds)
+        sent, received, latency, dropped, pairs = through_dds(frames, rate, args.seconds,
+                                                              node_args)
         print(
             f"| {rate:.0f} Hz | {sent} | {pairs} | {received} | {np.percentile(latency, 50):.1f} | "
             f"{np.percentile(latency, 95):.1f} | {dropped} |",

@@ -98,6 +98,8 @@
       rho_final: 25.0
       # With a prior, delta starts at hypot(this, the coordinates' cost of twice the uncertainty), attribute units
       delta_photometric: 0.5
+      # With a prior, DAC ends after this many epochs with delta at its floor (at least 2 epochs; 0 = only by its stop criteria)
+      epochs_at_floor: 1
     pipeline:
       # Reset the matcher when consecutive stamps are further apart than this, s (0 = auto: 10 median frame intervals, at least 1 s)
       max_time_gap: 0.0

@@ -191,6 +191,10 @@ SETTINGS: tuple[Setting, ...] = (
             "With a prior, delta starts at hypot(this, the coordinates' cost of twice the "
             "uncertainty), attribute units",
             0.01, 100.0),
+    Setting("prior.epochs_at_floor", _PRIOR.epochs_at_floor,
+            "With a prior, DAC ends after this many epochs with delta at its floor (at least 2 "
+            "epochs; 0 = only by its stop criteria)",
+            0, 1000),
     # Frame handling
     Setting("pipeline.max_time_gap", 0.0,
             "Reset the matcher when consecutive stamps are further apart than this, s (0 = auto: "
@@ -312,7 +316,8 @@ def pipeline_config(values: Mapping[str, Any] | None = None) -> PipelineConfig:
         motion_prior = PriorConfig(**{name: v[f"prior.{name}"] for name in (
             "mode", "coarse_level", "coarse_features", "min_support", "min_inlier_ratio",
             "min_support_kept",
-            "fit_threshold", "rho_per_px", "rho_final", "delta_photometric")})
+            "fit_threshold", "rho_per_px", "rho_final", "delta_photometric",
+            "epochs_at_floor")})
     except ValueError as error:
         raise ValueError(f"prior: {error}") from None
     return PipelineConfig(susan=detector, attributes=attributes, dac=dac, prior=motion_prior,

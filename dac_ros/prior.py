@@ -14,7 +14,9 @@ image 2 px) with an uncertainty u (px), the pipeline
 2. starts the schedules at the prior's uncertainty instead of the cold values
    (:func:`warm_dac_config`): ``rho_0 = rho_per_px * u``, ``delta_0 = hypot(
    delta_photometric, 2 w u)`` with w the coordinates' weight per px, both clipped between the
-   floors and the cold start's initial values (rho's floor ``rho_final``).
+   floors and the cold start's initial values (rho's floor ``rho_final``), and end DAC after
+   its first epoch with delta at the floor (``epochs_at_floor``: DAC's own stop criteria,
+   the paper's agreement test among them, still end it earlier).
 
 DAC itself is unchanged: its stop test, delta-sphere, coupling and occlusion logic are the
 paper's, and its matches are indices, so they need no mapping back. The prior is checked
@@ -64,6 +66,11 @@ class PriorConfig:
         The warm schedules (module docstring); ``rho_final`` (px) is the neighbourhood's floor
         with a prior, about where a cold start's rho ends after its usual 6 epochs (150 / 6):
         narrower adds cost, not matches.
+    epochs_at_floor : int
+        With a prior, DAC ends after this many epochs with delta at its floor (at least 2
+        epochs in all, at most ``dac.max_epochs``; 0: no such limit). With the prior the
+        matches are settled by then (tuned on bench/quality.py and bench/tracks.py: a second
+        epoch at the floor changed no count).
     """
 
     mode: str = "stream"
@@ -76,10 +83,13 @@ class PriorConfig:
     rho_per_px: float = 5.0
     rho_final: float = 25.0
     delta_photometric: float = 0.5
+    epochs_at_floor: int = 1
 
     def __post_init__(self):
         if self.mode not in MODES:
             raise ValueError(f"mode must be one of {MODES}, got {self.mode!r}")
+        if int(self.epochs_at_floor) < 0:
+            raise ValueError(f"epochs_at_floor must be >= 0, got {self.epochs_at_floor!r}")
         if not 0 <= int(self.coarse_level) <= 4:
             raise ValueError(f"coarse_level must be 0..4, got {self.coarse_level!r}")
         if int(self.coarse_features) < 8 or int(self.min_support) < 4:
@@ -168,8 +178,10 @@ def warm_dac_config(cold: DacConfig, prior: MotionPrior, config: PriorConfig,
     """DAC's schedules for a pair with a prior of uncertainty u px:
     ``rho = (rho_per_px * u, rho_final)`` and ``delta = (hypot(delta_photometric, 2 w u),
     cold floor)`` (w: attribute units per px of the x, y columns), the initial values clipped
-    to [floor, cold start's initial value] (rho's floor: at least the cold one); everything
-    else is ``cold``'s."""
+    to [floor, cold start's initial value] (rho's floor: at least the cold one); with
+    ``epochs_at_floor`` k the epoch limit ``max(2, ceil(delta_0 / delta_floor) + k - 1)``
+    (inverse schedule: delta reaches its floor in epoch ``ceil(delta_0 / delta_floor)``);
+    everything else is ``cold``'s."""
     u = float(prior.uncertainty)
     rho1 = float(min(max(config.rho_final, cold.rho[1]), cold.rho[0]))
     rho0 = float(np.clip(config.rho_per_px * u, rho1, cold.rho[0]))
@@ -177,4 +189,9 @@ def warm_dac_config(cold: DacConfig, prior: MotionPrior, config: PriorConfig,
     if cold.delta is not None:
         delta0 = float(np.hypot(config.delta_photometric, 2 * coordinate_weight_per_px * u))
         changes["delta"] = (float(np.clip(delta0, cold.delta[1], cold.delta[0])), cold.delta[1])
+    if config.epochs_at_floor and cold.delta is not None:
+        d0, d1 = changes["delta"]
+        floor_from = int(np.ceil(d0 / d1 - 1e-9))  # the first epoch with delta at its floor
+        changes["max_epochs"] = min(cold.max_epochs,
+                                    max(2, floor_from + int(config.epochs_at_floor) - 1))
     return replace(cold, **changes)

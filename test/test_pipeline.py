@@ -325,7 +325,7 @@ def test_a_stalled_pair_keeps_its_states_for_later_epochs_and_leaves_few_unconfi
     epochs change no state and no match; the features in no match and not occluded are few,
     and most of them claim a feature that is confirmed with another one."""
     seq = astronaut_sequence(2, seed=3)
-    config = pipeline_config()
+    config = pipeline_config({"prior.mode": "cold"})  # a prior ends DAC by an epoch limit
     stalled = match_two(seq.frames, config)
     assert stalled.dac.stop_reason == "stalled" and not stalled.dac.converged
     longer = match_two(seq.frames, replace(config, dac=replace(config.dac, max_epochs=25,
