@@ -58,6 +58,10 @@ RESCUE_SHARE = 0.5
 PREDICTION_GROWTH = 1.5
 PREDICTION_WINDOW = 3
 PREDICTION_MARGIN = 2.0
+#: A prior is confirmed when the motion of its matches lies within this many times its
+#: uncertainty of it (90th percentile at the inliers; with 1, twice as many stream priors were
+#: re-matched on bench/node_speed.py's frames for the same matches).
+PRIOR_TOLERANCE = 2.0
 #: A refit prior (the motion the matches of a rejected prior agree on) has an uncertainty of
 #: this many times the fit's residual plus PREDICTION_MARGIN.
 REFIT_GROWTH = 2.0
@@ -466,8 +470,8 @@ class FrameMatcher:
         The priors, in order: the stream prior, the coarse pass, a cold start (always
         accepted). A prior is confirmed when enough matches agree with one homography
         (:func:`~dac_ros.prior.fit_motion`), at least ``min_support_kept`` times as many as
-        in the previous pair, and that homography lies within the prior's uncertainty of it
-        (90th percentile at the inliers). A prior that is off by more, but
+        in the previous pair, and that homography lies within :data:`PRIOR_TOLERANCE` times
+        the prior's uncertainty of it (90th percentile at the inliers). A prior that is off by more, but
         whose matches still fit one motion (a pan that reversed), is replaced by that motion
         ("refit", tried once) before the next source. Returns the result, the prior used and
         how many were rejected; keeps the fitted motion for the next pair's prior."""
@@ -494,7 +498,7 @@ class FrameMatcher:
             if fit is not None:
                 errors = prediction_errors(prior.homography, p1[fit.inliers], p2[fit.inliers])
                 kept = fit.support >= settings.min_support_kept * self._last_support
-                if kept and np.percentile(errors, 90) <= prior.uncertainty:
+                if kept and np.percentile(errors, 90) <= PRIOR_TOLERANCE * prior.uncertainty:
                     break
                 if prior.source != "refit":
                     candidates.appendleft(MotionPrior(
