@@ -471,9 +471,9 @@ class FrameMatcher:
         accepted). A prior is confirmed when enough matches agree with one homography
         (:func:`~dac_ros.prior.fit_motion`), at least ``min_support_kept`` times as many as
         in the previous pair, and that homography lies within :data:`PRIOR_TOLERANCE` times
-        the prior's uncertainty of it (90th percentile at the inliers). A prior that is off by more, but
-        whose matches still fit one motion (a pan that reversed), is replaced by that motion
-        ("refit", tried once) before the next source. Returns the result, the prior used and
+        the prior's uncertainty of it (90th percentile at the inliers). A prior that is off
+        by more, but whose matches still fit one motion, is replaced by that motion ("refit",
+        tried once) before the next source. Returns the result, the prior used and
         how many were rejected; keeps the fitted motion for the next pair's prior."""
         settings = self.config.prior
         candidates = deque(self._prior_sources(previous.stamp_ns, stamp_ns))
