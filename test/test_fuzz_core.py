@@ -16,9 +16,10 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from dac_ros import dac, susan
-from dac_ros.attributes import AttributeConfig, compute_attributes
+from dac_ros.attributes import AttributeConfig, attributes_seen_from, compute_attributes
 from dac_ros.config import pipeline_config
 from dac_ros.pipeline import FrameMatcher
+from dac_ros.prior import MODES
 from dac_ros.testing import assert_dac_result_valid
 
 PIPELINE = pipeline_config()
@@ -185,6 +186,44 @@ def test_compute_attributes_at_borders_and_just_outside(seed, kind, height, widt
     assert np.all(np.isfinite(attributes))
 
 
+@given(seed=st.integers(0, 2**32 - 1), kind=st.sampled_from(IMAGE_KINDS),
+       height=st.one_of(tiny, small), width=st.one_of(tiny, small), count=st.integers(0, 30),
+       angle=st.floats(-180, 180), scale=st.floats(0.01, 100),
+       shift=st.floats(-1e4, 1e4), perspective=st.floats(-0.05, 0.05), paper=st.booleans())
+def test_attributes_seen_from_any_homography_stay_finite_and_in_the_frame(
+        seed, kind, height, width, count, angle, scale, shift, perspective, paper):
+    """Frames of any size, features anywhere on them, rotations, huge and tiny scales, far
+    shifts and perspective: finite vectors, unit or empty patches, the input untouched (run
+    bounds-checked by test_kernel_checks.py: no sample outside the frame)."""
+    gray = _image(seed, kind, height, width)
+    rng = np.random.default_rng(seed)
+    xy = np.column_stack([rng.uniform(-0.5, width - 0.5, count),
+                          rng.uniform(-0.5, height - 0.5, count)])
+    features = susan.SusanFeatures(xy.astype(np.float32), np.ones(count, np.float32),
+                                   np.full(count, 20.0, np.float32),
+                                   rng.normal(size=(count, 2)).astype(np.float32))
+    config = AttributeConfig.paper(names=AttributeConfig.paper().names + ("patch",)) if paper \
+        else PIPELINE.attributes
+    raw = compute_attributes(gray, features, config)
+    before = raw.copy()
+    c, s = scale * np.cos(np.radians(angle)), scale * np.sin(np.radians(angle))
+    motion = np.array([[c, -s, shift], [s, c, -shift], [perspective, -perspective, 1.0]])
+    try:
+        seen = attributes_seen_from(gray, features, raw, motion, config)
+    except ValueError as error:  # only for a motion that is singular
+        assert "invertible" in str(error)
+        return
+    np.testing.assert_array_equal(raw, before)
+    if not np.all(np.isfinite(seen)):  # a point mapped to infinity by the perspective
+        assert np.any(np.abs(xy @ motion[2, :2] + 1.0) < 1e-6) or not np.all(
+            np.isfinite(np.linalg.inv(motion)))
+        return
+    names = config.column_names()
+    if "patch[0]" in names:
+        norms = np.linalg.norm(seen[:, names.index("patch[0]"):], axis=1)
+        assert np.all((np.abs(norms - 1) < 1e-6) | (norms == 0))
+
+
 def test_compute_attributes_refuses_non_finite_positions():
     features = susan.SusanFeatures(np.array([[3.0, np.nan]], np.float32), np.ones(1, np.float32),
                                    np.ones(1, np.float32), np.zeros((1, 2), np.float32))
@@ -197,10 +236,10 @@ def test_compute_attributes_refuses_non_finite_positions():
        width=st.sampled_from([1, 5, 12, 64, 160]),
        kinds=st.lists(st.sampled_from(IMAGE_KINDS), min_size=2, max_size=4),
        shift=st.sampled_from([0, 1, 5, 40]),
-       max_features=st.sampled_from([1, 50, 300]))
+       max_features=st.sampled_from([1, 50, 300]), prior=st.sampled_from(MODES))
 def test_frame_matcher_on_streams_of_small_flat_and_shifted_frames(seed, height, width, kinds,
-                                                                   shift, max_features):
-    config = pipeline_config({"susan.max_features": max_features})
+                                                                   shift, max_features, prior):
+    config = pipeline_config({"susan.max_features": max_features, "prior.mode": prior})
     matcher = FrameMatcher(config)
     for k, kind in enumerate(kinds):
         frame = np.roll(_image(seed, kind, height, width), k * shift, axis=1)
@@ -209,7 +248,7 @@ def test_frame_matcher_on_streams_of_small_flat_and_shifted_frames(seed, height,
             assert pair is None
             continue
         assert_dac_result_valid(pair.dac, len(pair.keypoints1), len(pair.keypoints2))
-        assert len(pair.keypoints2) <= max_features + len(pair.keypoints1)  # + rescued
+        assert len(pair.keypoints2) <= max_features  # rescued corners replace weak ones
         for keypoints in (pair.keypoints1, pair.keypoints2):
             assert np.all((keypoints >= -0.5) & (keypoints <= [width - 0.5, height - 0.5]))
         assert pair.track_ids2.shape == (len(pair.keypoints2),)
