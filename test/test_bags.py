@@ -288,9 +288,12 @@ def test_dac_play_stops_at_a_signal_between_messages(ros_context, spin_until, se
     received = []
     collector.create_subscription(Image, TOPIC, received.append, 10)
     # 33 ms between records at rate 1e-4: the second one is due after 330 s
+    # As from a terminal: a test run started in the background (nohup, `&` in a script)
+    # inherits SIGINT ignored, which Python and dac_play rightly keep.
     play = subprocess.Popen([os.path.join(BIN, "dac_play"), str(source), "--topic", TOPIC,
                              "--rate", "1e-4"], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True)
+                            stderr=subprocess.PIPE, text=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     try:
         assert spin_until([collector], lambda: len(received) == 1, timeout=60)
         play.send_signal(getattr(signal, signame))
