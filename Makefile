@@ -12,7 +12,7 @@ PYTEST_ARGS ?=
 PACKAGE_SOURCES := setup.py pyproject.toml CMakeLists.txt package.xml \
 	$(shell find dac_ros msg config scripts -type f -not -path '*/__pycache__/*' 2>/dev/null)
 
-.PHONY: test lint demo docs-figures readme-smoke bench bench-speed setup colcon-test clean
+.PHONY: test lint demo docs-figures readme-figures readme-smoke bench bench-speed setup colcon-test clean
 
 setup: $(VENV)/.installed
 
@@ -42,6 +42,12 @@ demo: $(VENV)/.installed
 # The README's overlay picture, from the demo (commit docs/overlay.png after it)
 docs-figures: $(VENV)/.installed
 	$(PY) demo/run_demo.py --out out/demo --figure docs/overlay.png
+
+# The README's benchmark figures: the benchmarks write docs/figures/*.md, tools/readme_figures.py
+# puts them into README.md (test/test_readme_figures.py checks that they agree; commit both)
+readme-figures: $(VENV)/.installed
+	$(PY) bench/node_speed.py --figures docs/figures
+	$(PY) tools/readme_figures.py
 
 # Quality benchmarks: Table 1 of the paper, and real images against ORB / SIFT / KLT
 # (tables on stdout, plots in out/quality/). Speed benchmarks: bench-speed.

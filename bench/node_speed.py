@@ -1,9 +1,11 @@
 """End-to-end speed of the node's work per frame, and latency/drops through DDS.
 
-    .venv/bin/python bench/node_speed.py [--seconds 8] [--set NAME=VALUE ...]
+    .venv/bin/python bench/node_speed.py [--seconds 8] [--set NAME=VALUE ...] [--figures DIR]
 
 ``--set`` changes a setting in both parts (e.g. the previous defaults:
-``--set prior.mode=cold --set pipeline.rescue_threshold=0``).
+``--set prior.mode=cold --set pipeline.rescue_threshold=0``). ``--figures DIR`` also writes
+``DIR/node_speed.md``, the README's figures of this benchmark (``make readme-figures`` puts it
+into README.md, see tools/readme_figures.py).
 
 1. In process, one thread, 640x480 mono8 frames of the moving-camera sequence: Image message
    -> gray -> SUSAN + attributes + DAC -> Correspondences + OcclusionMaps, median per frame,
@@ -22,6 +24,7 @@ import re
 import signal
 import subprocess
 import sys
+import textwrap
 import time
 from pathlib import Path
 
@@ -160,6 +163,7 @@ def main(argv=None):
     parser.add_argument("--seconds", type=float, default=8.0)
     parser.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
                         help="a setting for both parts (repeatable)")
+    parser.add_argument("--figures", type=Path, help="write DIR/node_speed.md for the README")
     args = parser.parse_args(argv)
     import yaml
 
@@ -190,14 +194,40 @@ def main(argv=None):
         "| input rate | frames sent | pairs published by node | results received | latency p50 ms "
         "| p95 ms | dropped by node |\n|---|---|---|---|---|---|---|"
     )
+    dds = {}
     for rate in (30.0, 60.0):
         sent, received, latency, dropped, pairs = through_dds(frames, rate, args.seconds,
                                                               node_args)
+        dds[rate] = (sent, pairs, np.percentile(latency, 50), dropped)
         print(
             f"| {rate:.0f} Hz | {sent} | {pairs} | {received} | {np.percentile(latency, 50):.1f} | "
             f"{np.percentile(latency, 95):.1f} | {dropped} |",
             flush=True,
         )
+    if args.figures:
+        args.figures.mkdir(parents=True, exist_ok=True)
+        (args.figures / "node_speed.md").write_text(
+            readme_figures(dac_ms, stages, orb_ms, dds, settings))
+
+
+def readme_figures(dac_ms, stages, orb_ms, dds, settings) -> str:
+    """The README's bullet on the node's speed, from this run's figures."""
+    stage = {key: np.median([s[key] for s in stages]) for key in ("detect", "match", "epochs")}
+    sent, pairs, p50, _ = dds[30.0]
+    sent60, pairs60, p50_60, _ = dds[60.0]
+    where = f" with {settings}" if settings else ""
+    text = (
+        f"- Per 640x480 frame in the node's way, one detection per frame (`bench/node_speed.py`"
+        f"{where}, up to {FEATURES} features): {np.median(dac_ms):.1f} ms median (detect "
+        f"{stage['detect']:.1f} with the track rescue, DAC {stage['match']:.1f} in "
+        f"{stage['epochs']:.0f} epochs) against ORB({FEATURES}) + cross-check's "
+        f"{np.median(orb_ms):.1f} ms (ratio {np.median(dac_ms) / np.median(orb_ms):.2f}). "
+        f"Through DDS, `dac_node` in its own process, at 30 Hz it published {pairs} of {sent} "
+        f"frames (latency p50 {p50:.0f} ms), at 60 Hz {pairs60} of {sent60} (p50 "
+        f"{p50_60:.0f} ms; on this 2-core machine runs spread by up to 20 %). `make demo` "
+        f"reports the time per frame of its own input, one pair at a time with drawing: not "
+        f"this figure.")
+    return textwrap.fill(text, width=96, subsequent_indent="  ", break_on_hyphens=False) + "\n"
 
 
 if __name__ == "__main__":
