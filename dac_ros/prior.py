@@ -29,10 +29,10 @@ from __future__ import annotations
 
 from dataclasses import dataclass, replace
 
-import cv2
 import numpy as np
 
 from .dac import DacConfig
+from .refine import ransac_homography
 
 __all__ = ["MODES", "MotionFit", "MotionPrior", "PriorConfig", "fit_motion", "scaled_homography",
            "warm_dac_config"]
@@ -134,13 +134,9 @@ def fit_motion(points1: np.ndarray, points2: np.ndarray, *, threshold: float, mi
     count = len(points1)
     if count < max(4, min_support):
         return None
-    cv2.setRNGSeed(int(seed))
-    p1 = np.ascontiguousarray(points1, np.float64).reshape(-1, 1, 2)
-    p2 = np.ascontiguousarray(points2, np.float64).reshape(-1, 1, 2)
-    H, mask = cv2.findHomography(p1, p2, cv2.RANSAC, threshold, maxIters=2000, confidence=0.999)
-    if H is None or mask is None or not np.all(np.isfinite(H)):
+    H, inliers = ransac_homography(points1, points2, threshold=threshold, seed=seed)
+    if H is None:
         return None
-    inliers = mask.ravel().astype(bool)
     support = int(inliers.sum())
     if support < min_support or support < min_inlier_ratio * count:
         return None
