@@ -473,12 +473,12 @@ class FrameMatcher:
         in the previous pair, and that homography lies within :data:`PRIOR_TOLERANCE` times
         the prior's uncertainty of it (90th percentile at the inliers). A prior that is off
         by more, but whose matches still fit one motion, is replaced by that motion ("refit",
-        tried once) before the next source. Returns the result, the prior used and
+        once per pair) before the next source. Returns the result, the prior used and
         how many were rejected; keeps the fitted motion for the next pair's prior."""
         settings = self.config.prior
         candidates = deque(self._prior_sources(previous.stamp_ns, stamp_ns))
         stream = candidates[0] if candidates and isinstance(candidates[0], MotionPrior) else None
-        rejected = 0
+        rejected, refitted = 0, False
         while True:
             prior = candidates.popleft()
             if isinstance(prior, str):
@@ -500,7 +500,8 @@ class FrameMatcher:
                 kept = fit.support >= settings.min_support_kept * self._last_support
                 if kept and np.percentile(errors, 90) <= PRIOR_TOLERANCE * prior.uncertainty:
                     break
-                if prior.source != "refit":
+                if not refitted:
+                    refitted = True
                     candidates.appendleft(MotionPrior(
                         fit.homography, REFIT_GROWTH * fit.residual + PREDICTION_MARGIN,
                         "refit"))
