@@ -9,6 +9,9 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
+if not (ROOT / "tools" / "readme_figures.py").exists():  # the package alone (colcon's copy)
+    pytest.skip("tools/ and README.md are not part of this source tree",
+                allow_module_level=True)
 sys.path.insert(0, str(ROOT / "tools"))
 
 from readme_figures import rewritten  # noqa: E402
