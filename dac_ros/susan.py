@@ -22,7 +22,8 @@ import cv2
 import numpy as np
 from numba import njit
 
-from .budget import blocks, check
+from . import usan_vector
+from .budget import BLOCK, blocks, check
 
 __all__ = [
     "MASK_OFFSETS",
@@ -319,31 +320,61 @@ def _corner_kernel(flat, lut, g, candidates, offsets, width, full):  # pragma: n
                 y += row * row_sum
             if x * x + y * y <= (n * n) // 2:
                 continue
-            total = 0
-            if y * y < x * x:
-                slope = np.float32(y) / np.float32(abs(x))
-                step = 1 if x > 0 else -1
-                for k in range(1, 4):
-                    v = np.float32(k) * slope
-                    minor = int(v - 0.5) if v < 0 else int(v + 0.5)
-                    pixel = np.int32(flat[p + minor * width + k * step])
-                    total += np.int32(lut[abs(pixel - nucleus)])
-            else:
-                slope = np.float32(x) / np.float32(abs(y))
-                step = 1 if y > 0 else -1
-                for k in range(1, 4):
-                    v = np.float32(k) * slope
-                    minor = int(v - 0.5) if v < 0 else int(v + 0.5)
-                    pixel = np.int32(flat[p + k * step * width + minor])
-                    total += np.int32(lut[abs(pixel - nucleus)])
-            if total <= 290:
+            if _towards_centroid(flat, lut, p, x, y, width) <= 290:
                 continue
         out[q] = g - n
     return out
 
 
+@njit(cache=True, nogil=True, inline="always")
+def _towards_centroid(flat, lut, p, x, y, width):  # pragma: no cover
+    """Sum of c over the three pixels stepped from nucleus ``p`` towards the centroid
+    moments (x, y): k = 1, 2, 3 px along the dominant axis (x's when ``y^2 < x^2``), the other
+    coordinate ``k * minor / |major|`` (float32) rounded half away from zero, so at most 3 px
+    from p. Written without branches on the data (they mispredict)."""
+    along_x = y * y < x * x
+    major = x if along_x else y
+    minor_moment = y if along_x else x
+    major_stride = 1 if along_x else width
+    minor_stride = width if along_x else 1
+    slope = np.float32(minor_moment) / np.float32(abs(major))
+    step = major_stride if major > 0 else -major_stride
+    nucleus = np.int32(flat[p])
+    total = 0
+    for k in range(1, 4):
+        v = np.float32(k) * slope
+        minor = int(v + (-0.5 if v < 0 else 0.5))  # in float64, as the reference
+        total += np.int32(lut[abs(np.int32(flat[p + minor * minor_stride + k * step]) - nucleus)])
+    return total
+
+
+@njit(cache=True, nogil=True)
+def _towards_centroid_kernel(gray, lut, response, moment_x, moment_y, y0, y1, x0,
+                             x1):  # pragma: no cover
+    """The full corner test's last step on the vector kernel's output: in the band, zero the
+    response where the three pixels towards the centroid have sum c <= 290. The band lies 5 px
+    inside the image (the full test's border), the steps reach 3 px. The pixels to test are
+    gathered first without a branch (a few % of them are, at random: a branch mispredicts)."""
+    width = gray.shape[1]
+    flat = gray.ravel()
+    values = response.ravel()
+    xs = moment_x.ravel()
+    ys = moment_y.ravel()
+    found = np.empty((y1 - y0) * (x1 - x0), np.int64)
+    count = 0
+    for row in range(y0, y1):
+        for p in range(row * width + x0, row * width + x1):
+            found[count] = p
+            count += values[p] > 0
+    for q in range(count):
+        p = found[q]
+        if _towards_centroid(flat, lut, p, np.int32(xs[p]), np.int32(ys[p]), width) <= 290:
+            values[p] = 0
+
+
 def corner_response(gray: np.ndarray, t: float = 20, g: float = CORNER_G, *,
-                    mode: str = "full", deadline: float | None = None) -> np.ndarray:
+                    mode: str = "full", deadline: float | None = None,
+                    kernel: str = "auto") -> np.ndarray:
     """SUSAN corner response ``R = g - n`` where ``n < g`` (Smith & Brady eq. 3), else 0.
 
     Parameters
@@ -361,8 +392,15 @@ def corner_response(gray: np.ndarray, t: float = 20, g: float = CORNER_G, *,
         recommendation for tracking), border 7 px.
 
     deadline : float, optional
-        ``time.perf_counter()`` value; checked between blocks of candidates
+        ``time.perf_counter()`` value; checked between blocks of candidates or rows
         (:func:`dac_ros.budget.blocks`), raising :class:`~dac_ros.budget.OverBudget`.
+    kernel : {"auto", "vector", "scalar"}
+        How the map is computed; every choice gives the same map. "scalar": the reference's
+        loop, one candidate pixel at a time (:func:`_candidates` skips the pixels that cannot
+        reach n < g). "vector": :mod:`dac_ros.usan_vector`, 64 pixels at a time (images at
+        least 64 + 2 x border px wide). "auto": the vector kernel where it applies and the
+        brightness table has at most :data:`~dac_ros.usan_vector.MAX_STEPS` steps (t up to
+        about 17), else the scalar one.
 
     Returns
     -------
@@ -371,18 +409,47 @@ def corner_response(gray: np.ndarray, t: float = 20, g: float = CORNER_G, *,
     gray = _check_gray(gray)
     if mode not in ("full", "quick"):
         raise ValueError(f"corner mode must be 'full' or 'quick', got {mode!r}")
+    if kernel not in ("auto", "vector", "scalar"):
+        raise ValueError(f"kernel must be 'auto', 'vector' or 'scalar', got {kernel!r}")
     h, w = gray.shape
     border = 5 if mode == "full" else 7
     response = np.zeros((h, w), np.int32)
     if h <= 2 * border or w <= 2 * border:
         return response
     lut = brightness_lut(t)
+    steps, drops = usan_vector.similarity_steps(lut)
+    vector_applies = w - 2 * border >= usan_vector.LANES and 0 < g <= N_MAX
+    if kernel == "vector" and not vector_applies:
+        raise ValueError(f"the vector kernel needs {usan_vector.LANES + 2 * border} columns "
+                         f"and 0 < g <= {N_MAX}; got {w} columns, g = {g}")
+    if kernel == "vector" or (kernel == "auto" and vector_applies
+                              and len(steps) <= usan_vector.MAX_STEPS):
+        _vector_corner_response(gray, lut, steps, drops, int(g), mode == "full", border,
+                                response, deadline)
+        return response
     candidates = _candidates(gray, lut, g, border)
     offsets = _offsets_for(w, _RING)
     for block in blocks(len(candidates), deadline, "corner detection"):
         response.ravel()[candidates[block]] = _corner_kernel(
             gray.ravel(), lut, int(g), candidates[block], offsets, w, mode == "full")
     return response
+
+
+def _vector_corner_response(gray, lut, steps, drops, g, full, border, response, deadline):
+    """:func:`corner_response`'s map with :mod:`dac_ros.usan_vector` (equal to the scalar
+    kernel's): bands of rows of about :data:`~dac_ros.budget.BLOCK` pixels, each the vector
+    kernel and, in full mode, the test towards the centroid."""
+    h, w = gray.shape
+    moment_x = np.empty((h, w), np.int16)
+    moment_y = np.empty((h, w), np.int16)
+    rows = h - 2 * border
+    for band in blocks(rows, deadline, "corner detection", size=max(BLOCK // w, 1)):
+        y0, y1 = border + band.start, border + band.stop
+        usan_vector.corner_rows(gray, steps, drops, g, full, response, moment_x, moment_y,
+                                (y0, y1), (border, w - border))
+        if full:
+            _towards_centroid_kernel(gray, lut, response, moment_x, moment_y, y0, y1, border,
+                                     w - border)
 
 
 @njit(cache=True, nogil=True)
@@ -421,20 +488,33 @@ def _nms_offsets(size: int):
 
 
 @njit(cache=True, nogil=True)
-def _nms_kernel(padded, rows, cols, pad, dx, dy, strict):  # pragma: no cover
-    """True where the response beats its neighbours (``>`` where strict, else ``>=``).
-    ``padded`` is the response padded by ``pad`` >= every |dx|, |dy| on each side."""
-    keep = np.ones(rows.shape[0], np.bool_)
-    for q in range(rows.shape[0]):
-        r = rows[q] + pad
-        c = cols[q] + pad
-        centre = padded[r, c]
-        for k in range(dx.shape[0]):
-            other = padded[r + dy[k], c + dx[k]]
-            if (strict[k] and not centre > other) or (not strict[k] and not centre >= other):
-                keep[q] = False
-                break
-    return keep
+def _nms_kernel(response, dx, dy, strict):  # pragma: no cover
+    """(N, 2) int64 positions (x, y), in raster order, where the response is > 0 and beats
+    each neighbour (``>`` where strict, else ``>=``); neighbours outside the map count as 0.
+    Every pixel is visited; only the few with a response read their neighbours."""
+    h, w = response.shape
+    flat = response.ravel()
+    peaks = np.empty((h * w // 2 + 1, 2), np.int64)  # no two neighbours are both peaks
+    count = 0
+    for r in range(h):
+        for c in range(w):
+            centre = flat[r * w + c]
+            if centre <= 0:
+                continue
+            keep = True
+            for k in range(dx.shape[0]):
+                rr, cc = r + dy[k], c + dx[k]
+                if rr < 0 or rr >= h or cc < 0 or cc >= w:
+                    continue
+                other = flat[rr * w + cc]
+                if (strict[k] and not centre > other) or (not strict[k] and not centre >= other):
+                    keep = False
+                    break
+            if keep:
+                peaks[count, 0] = c
+                peaks[count, 1] = r
+                count += 1
+    return peaks[:count].copy()
 
 
 def corner_peaks(response: np.ndarray, nms: int = 7) -> np.ndarray:
@@ -453,13 +533,8 @@ def corner_peaks(response: np.ndarray, nms: int = 7) -> np.ndarray:
         Positions ``(x, y)`` (x = column, y = row) in raster order (row by row).
     """
     offsets, strict = _nms_offsets(nms)
-    rows, cols = np.nonzero(response > 0)
-    if rows.size == 0:
-        return np.zeros((0, 2), np.int64)
-    pad = nms // 2
-    keep = _nms_kernel(np.pad(response, pad), rows, cols, pad, offsets[:, 0].copy(),
-                       offsets[:, 1].copy(), strict)
-    return np.stack([cols[keep], rows[keep]], axis=1)
+    response = np.ascontiguousarray(response, np.int32)
+    return _nms_kernel(response, offsets[:, 0].copy(), offsets[:, 1].copy(), strict)
 
 
 def edge_response(gray: np.ndarray, t: float = 20, g: float = EDGE_G, *,

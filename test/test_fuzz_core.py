@@ -10,6 +10,7 @@ This file also runs without the JIT and with ``NUMBA_BOUNDSCHECK=1`` (test_kerne
 where compiled code would otherwise read past an array silently.
 """
 
+import cv2
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -123,6 +124,19 @@ detect_settings = st.fixed_dictionaries({
     "min_distance": st.sampled_from([0.0, 1.0, 5.0, 100.0]),
     "presmooth": st.sampled_from([0.0, 2.0]), "auto_threshold": st.sampled_from([0.0, 2.75]),
     "subpixel": st.booleans(), "cell_size": st.sampled_from([0.0, 8.0])})
+
+
+@given(seed=st.integers(0, 2**32 - 1), kind=st.sampled_from(IMAGE_KINDS + ("smooth",)),
+       height=st.integers(11, 40), width=st.integers(78, 160), t=st.floats(1.0, 60.0),
+       mode=st.sampled_from(["full", "quick"]))
+def test_vector_corner_kernel_equals_the_scalar_one(seed, kind, height, width, t, mode):
+    if kind == "smooth":  # ramps and blobs: USANs of every size
+        gray = cv2.GaussianBlur(_image(seed, "noise", height, width), (0, 0), 2.0)
+    else:
+        gray = _image(seed, kind, height, width)
+    vector = susan.corner_response(gray, t, mode=mode, kernel="vector")
+    np.testing.assert_array_equal(vector, susan.corner_response(gray, t, mode=mode,
+                                                                kernel="scalar"))
 
 
 @given(seed=st.integers(0, 2**32 - 1), kind=st.sampled_from(IMAGE_KINDS),

@@ -154,9 +154,10 @@ def reference_corner_response(gray, t=20, g=1850, full=True):
     return out
 
 
+@pytest.mark.parametrize("kernel", ["scalar", "vector"])
 @pytest.mark.parametrize("full", [True, False])
 @pytest.mark.parametrize("t, presmooth", [(20, 0.0), (6, 2.0)])  # the reference; the pipeline's
-def test_response_equals_a_plain_transcription_of_the_reference(full, t, presmooth):
+def test_response_equals_a_plain_transcription_of_the_reference(full, t, presmooth, kernel):
     import cv2
     from skimage.data import gravel
 
@@ -164,9 +165,65 @@ def test_response_equals_a_plain_transcription_of_the_reference(full, t, presmoo
     if presmooth:
         gray = cv2.GaussianBlur(gray, (0, 0), presmooth, borderType=cv2.BORDER_REFLECT_101)
     expected = reference_corner_response(gray, t=t, full=full)
-    got = susan.corner_response(gray, t, mode="full" if full else "quick")
+    got = susan.corner_response(gray, t, mode="full" if full else "quick", kernel=kernel)
     np.testing.assert_array_equal(got, expected)
     assert (expected > 0).sum() > 50  # the patch is textured enough to test something
+
+
+@pytest.mark.parametrize("t", [2.0, 2.75, 4.4, 5.7, 9.0, 12.5, 17.0, 20.0, 31.0, 60.0, 120.0])
+def test_similarity_steps_sum_to_the_brightness_table(t):
+    from dac_ros.usan_vector import similarity_steps
+
+    lut = susan.brightness_lut(t)
+    steps, drops = similarity_steps(lut)
+    k = np.arange(256)
+    rebuilt = (drops[None, :].astype(int) * (k[:, None] <= steps[None, :])).sum(axis=1)
+    np.testing.assert_array_equal(rebuilt, lut)
+    assert np.all(np.diff(steps.astype(int)) > 0) and np.all(drops > 0)
+
+
+@pytest.mark.parametrize("picture", ["camera", "brick", "grass"])
+def test_vector_and_scalar_kernels_give_equal_maps_on_real_images(picture):
+    from skimage import data
+
+    image = getattr(data, picture)()
+    rng = np.random.default_rng(5)
+    corners = 0
+    # widths from one chunk (64 + 2 borders: 74 full, 78 quick) to several chunks, the last
+    # overlapping the one before
+    for width, height in ((74, 20), (78, 31), (75, 24), (139, 40), (333, 57)):
+        y, x = rng.integers(0, image.shape[0] - height), rng.integers(0, image.shape[1] - width)
+        for presmooth in (0.0, 2.0):
+            gray = susan._smoothed(np.ascontiguousarray(image[y:y + height, x:x + width]),
+                                   presmooth)
+            for t in (3.0, susan.contrast_threshold(gray, 2.75), 11.0, 20.0, 45.0):
+                for mode in ("full", "quick")[:1 if width < 78 else 2]:
+                    vector = susan.corner_response(gray, t, mode=mode, kernel="vector")
+                    scalar = susan.corner_response(gray, t, mode=mode, kernel="scalar")
+                    np.testing.assert_array_equal(vector, scalar, err_msg=f"{width}x{height} "
+                                                  f"presmooth {presmooth} t {t} {mode}")
+                    corners += int((scalar > 0).sum())
+    assert corners > 1000  # the maps compared hold corners, not only zeros
+
+
+def test_vector_kernel_refuses_what_it_cannot_read():
+    from dac_ros import usan_vector
+
+    gray = np.zeros((30, 80), np.uint8)
+    steps, drops = usan_vector.similarity_steps(susan.brightness_lut(10))
+    maps = (np.zeros(gray.shape, np.int32), np.zeros(gray.shape, np.int16),
+            np.zeros(gray.shape, np.int16))
+    for rows, columns in (((2, 20), (5, 75)), ((5, 28), (5, 75)), ((5, 20), (5, 78)),
+                          ((5, 20), (10, 70)), ((5, 20), (2, 70))):
+        with pytest.raises(ValueError, match="band rows"):
+            usan_vector.corner_rows(gray, steps, drops, 1850, True, *maps, rows, columns)
+    with pytest.raises(ValueError, match="response must be"):
+        usan_vector.corner_rows(gray, steps, drops, 1850, True, np.zeros((30, 80), np.int64),
+                                *maps[1:], (5, 25), (5, 75))
+    with pytest.raises(ValueError, match="vector kernel needs"):
+        susan.corner_response(np.zeros((30, 60), np.uint8), 10, kernel="vector")
+    with pytest.raises(ValueError, match="kernel must be"):
+        susan.corner_response(gray, 10, kernel="simd")
 
 
 def test_lut_is_the_reference_truncated_table():

@@ -1,0 +1,256 @@
+"""SUSAN's corner test on 64 pixels at a time: the USAN sums in LLVM vector code.
+
+The reference program (and :func:`dac_ros.susan._corner_kernel`) computes each pixel's USAN
+area ``n = 100 + sum_k c(|I(p + o_k) - I(p)|)`` over the 36 ring offsets ``o_k`` with a look-up
+table, one pixel at a time. A table look-up does not vectorise; comparisons do. The similarity
+``c(k) = trunc(100 exp(-(k / t)^6))`` is non-increasing in k, so with its *steps*
+``k_1 < ... < k_m`` (the k where ``c(k) > c(k + 1)``) and *drops* ``w_j = c(k_j) - c(k_j + 1)``
+
+    c(k) = sum_j w_j [k <= k_j]                                            (exact integers)
+
+since the sum telescopes to ``c(k) - c(256) = c(k)``. m grows with t (5 steps at t = 4.4,
+18 at t = 20), so this path is used while m <= :data:`MAX_STEPS` and the scalar kernel beyond.
+
+For 64 neighbouring pixels of a row (one ``<64 x i8>`` vector) the kernel sums n and the
+centroid moments ``x = sum_k c_k dx_k``, ``y = sum_k c_k dy_k`` over the 36 offsets, in
+registers, and stores ``R = g - n`` where ``n < g`` (and, for the full corner test,
+``x^2 + y^2 > n^2 / 2``, integer division), else 0, with x and y. The reference's last test
+(the three pixels towards the centroid) is then done, scalar, by
+:func:`dac_ros.susan.corner_response` on the few pixels left. The results equal the scalar
+kernel's bit for bit (``test/test_susan.py`` compares them on real images, thresholds and
+shapes; ``test/test_fuzz_core.py`` on random ones).
+
+numba has no vector types, so the body is LLVM IR built with llvmlite inside a numba
+intrinsic. It uses only target-independent IR (``<64 x i8>`` loads, compares, selects, adds),
+which LLVM lowers to whatever the CPU has (AVX-512, AVX2 or SSE2 registers). Its loads are
+unchecked pointer reads: :func:`corner_rows` checks the band against the image before calling
+it, and the ring reaches 3 px, so every read stays inside the image.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from llvmlite import ir
+from numba import config, njit, types
+from numba.core import cgutils
+from numba.core.extending import intrinsic
+
+__all__ = ["LANES", "MAX_STEPS", "REACH", "corner_rows", "similarity_steps"]
+
+#: Pixels per vector.
+LANES = 64
+#: Most similarity steps for which the vector kernel beats the scalar one (measured with
+#: ``bench/detector.py``: 1.0 ms at 5 steps, 2.9 ms at 18, on 640 x 480).
+MAX_STEPS = 16
+#: How far the 37-pixel mask reaches from its nucleus, px.
+REACH = 3
+
+#: The 36 ring offsets (dx, dy) of the mask, nucleus excluded: the same as susan._RING,
+#: repeated here because the IR is generated from them at import (one unrolled step each).
+_RING = tuple((dx, dy) for dy in range(-3, 4) for dx in range(-3, 4)
+              if dx * dx + dy * dy <= 11 and (dx, dy) != (0, 0))
+
+_I8, _I16, _I32, _I64 = ir.IntType(8), ir.IntType(16), ir.IntType(32), ir.IntType(64)
+_V8, _V16, _V32 = (ir.VectorType(t, LANES) for t in (_I8, _I16, _I32))
+
+
+def similarity_steps(lut: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Steps ``k_j`` and drops ``w_j`` of a similarity table (see the module docstring).
+
+    Parameters
+    ----------
+    lut : (256,) uint8, non-increasing (:func:`dac_ros.susan.brightness_lut`).
+
+    Returns
+    -------
+    steps, drops : (m,) uint8 each, ``sum_j drops[j] * (k <= steps[j]) == lut[k]`` for every k.
+    """
+    table = np.asarray(lut, np.int64)
+    if table.shape != (256,) or np.any(np.diff(table) > 0) or table.min() < 0 or table.max() > 255:
+        raise ValueError("lut must be 256 non-increasing values in 0..255")
+    following = np.append(table[1:], 0)
+    steps = np.flatnonzero(table > following)
+    return steps.astype(np.uint8), (table[steps] - following[steps]).astype(np.uint8)
+
+
+def _splat(vector_type, value):
+    return ir.Constant(vector_type, [ir.Constant(vector_type.element, value)] * LANES)
+
+
+def _broadcast(builder, value, vector_type):
+    lane0 = builder.insert_element(ir.Constant(vector_type, ir.Undefined), value,
+                                   ir.Constant(_I32, 0))
+    return builder.shuffle_vector(lane0, ir.Constant(vector_type, ir.Undefined),
+                                  ir.Constant(ir.VectorType(_I32, LANES), [0] * LANES))
+
+
+@intrinsic(prefer_literal=True)
+def _corner_rows_ir(typingctx, image, steps, drops, g, full, response, moment_x, moment_y,
+                    band):
+    """void(image (H, W) u1 C, steps (m,) u1, drops (m,) u1, g int, full literal bool,
+    response (H, W) i4 C, moment_x, moment_y (H, W) i2 C, band (y0, y1, x0, x1) UniTuple
+    int64). Unchecked: :func:`corner_rows` is the only caller."""
+    if not isinstance(full, types.BooleanLiteral):
+        return None
+    arrays_ok = (
+        image.ndim == 2 and image.dtype == types.uint8 and image.layout == "C"
+        and response.ndim == 2 and response.dtype == types.int32 and response.layout == "C"
+        and all(m.ndim == 2 and m.dtype == types.int16 and m.layout == "C"
+                for m in (moment_x, moment_y))
+        and steps.ndim == 1 and drops.ndim == 1
+        and steps.dtype == types.uint8 and drops.dtype == types.uint8)
+    if not arrays_ok:
+        return None
+    centroid_test = full.literal_value
+    signature = types.void(image, steps, drops, g, full, response, moment_x, moment_y, band)
+
+    def codegen(context, builder, sig, args):
+        image_a = context.make_array(sig.args[0])(context, builder, args[0])
+        steps_a = context.make_array(sig.args[1])(context, builder, args[1])
+        drops_a = context.make_array(sig.args[2])(context, builder, args[2])
+        outputs = [context.make_array(sig.args[i])(context, builder, args[i]) for i in (5, 6, 7)]
+        g_value = context.cast(builder, args[3], sig.args[3], types.int32)
+        y0, y1, x0, x1 = cgutils.unpack_tuple(builder, args[8], 4)
+        width = builder.extract_value(image_a.shape, 1)
+        step_count = builder.extract_value(steps_a.shape, 0)
+        lanes = ir.Constant(_I64, LANES)
+        g_vector = _broadcast(builder, g_value, _V32)
+        similarity = cgutils.alloca_once(builder, _V8)
+
+        def vector_at(pointer, index, vector_type):
+            return builder.bitcast(builder.gep(pointer, [index]), vector_type.as_pointer())
+
+        chunks = builder.udiv(builder.add(builder.sub(x1, x0), ir.Constant(_I64, LANES - 1)),
+                              lanes)
+        last_start = builder.sub(x1, lanes)
+        with cgutils.for_range(builder, builder.sub(y1, y0)) as row_loop:
+            row = builder.add(row_loop.index, y0)
+            with cgutils.for_range(builder, chunks) as chunk_loop:
+                start = builder.add(x0, builder.mul(chunk_loop.index, lanes))
+                # The last chunk ends at x1: it overlaps the one before and rewrites the
+                # same values there.
+                start = builder.select(builder.icmp_signed(">", start, last_start),
+                                       last_start, start)
+                centre = builder.add(builder.mul(row, width), start)
+                nucleus = builder.load(vector_at(image_a.data, centre, _V8), align=1)
+                area = _splat(_V16, 100)
+                x_moment = _splat(_V16, 0)
+                y_moment = _splat(_V16, 0)
+                for dx, dy in _RING:
+                    offset = builder.add(builder.mul(ir.Constant(_I64, dy), width),
+                                         ir.Constant(_I64, dx))
+                    pixel = builder.load(vector_at(image_a.data, builder.add(centre, offset),
+                                                   _V8), align=1)
+                    brighter = builder.icmp_unsigned(">", pixel, nucleus)
+                    difference = builder.sub(builder.select(brighter, pixel, nucleus),
+                                             builder.select(brighter, nucleus, pixel))
+                    builder.store(_splat(_V8, 0), similarity)
+                    with cgutils.for_range(builder, step_count) as step_loop:
+                        k = builder.load(builder.gep(steps_a.data, [step_loop.index]))
+                        w = builder.load(builder.gep(drops_a.data, [step_loop.index]))
+                        within = builder.icmp_unsigned("<=", difference,
+                                                       _broadcast(builder, k, _V8))
+                        gain = builder.select(within, _broadcast(builder, w, _V8),
+                                              _splat(_V8, 0))
+                        builder.store(builder.add(builder.load(similarity), gain), similarity)
+                    c = builder.zext(builder.load(similarity), _V16)
+                    area = builder.add(area, c)
+                    if dx:
+                        x_moment = builder.add(x_moment, builder.mul(c, _splat(_V16, dx)))
+                    if dy:
+                        y_moment = builder.add(y_moment, builder.mul(c, _splat(_V16, dy)))
+                n = builder.zext(area, _V32)
+                corner = builder.icmp_signed("<", n, g_vector)
+                if centroid_test:
+                    x32, y32 = builder.sext(x_moment, _V32), builder.sext(y_moment, _V32)
+                    spread = builder.add(builder.mul(x32, x32), builder.mul(y32, y32))
+                    half_n2 = builder.lshr(builder.mul(n, n), _splat(_V32, 1))
+                    corner = builder.and_(corner, builder.icmp_signed(">", spread, half_n2))
+                value = builder.select(corner, builder.sub(g_vector, n), _splat(_V32, 0))
+                for output, vector, vector_type, align in (
+                        (outputs[0], value, _V32, 4), (outputs[1], x_moment, _V16, 2),
+                        (outputs[2], y_moment, _V16, 2)):
+                    builder.store(vector, vector_at(output.data, centre, vector_type), align=align)
+        return context.get_dummy_value()
+
+    return signature, codegen
+
+
+@njit(cache=True, nogil=True)
+def _corner_rows_full(image, steps, drops, g, response, moment_x, moment_y, band):
+    _corner_rows_ir(image, steps, drops, g, True, response, moment_x, moment_y, band)
+
+
+@njit(cache=True, nogil=True)
+def _corner_rows_quick(image, steps, drops, g, response, moment_x, moment_y, band):
+    _corner_rows_ir(image, steps, drops, g, False, response, moment_x, moment_y, band)
+
+
+def _corner_rows_numpy(image, steps, drops, g, full, response, moment_x, moment_y, band):
+    """The vector kernel's arithmetic in NumPy, for runs without the JIT
+    (``NUMBA_DISABLE_JIT=1``, where an intrinsic cannot run): the same sums of steps, and
+    fancy indexing, which raises on a read outside the image."""
+    y0, y1, x0, x1 = band
+    rows, cols = np.mgrid[y0:y1, x0:x1]
+    nucleus = image[rows, cols].astype(np.int32)
+    area = np.full(nucleus.shape, 100, np.int32)
+    x_moment = np.zeros_like(area)
+    y_moment = np.zeros_like(area)
+    for dx, dy in _RING:
+        difference = np.abs(image[rows + dy, cols + dx].astype(np.int32) - nucleus)
+        c = sum(int(w) * (difference <= int(k)) for k, w in zip(steps, drops))
+        area += c
+        x_moment += c * dx
+        y_moment += c * dy
+    corner = area < g
+    if full:
+        corner &= x_moment ** 2 + y_moment ** 2 > area ** 2 // 2
+    response[rows, cols] = np.where(corner, g - area, 0)
+    moment_x[rows, cols] = x_moment
+    moment_y[rows, cols] = y_moment
+
+
+def corner_rows(image: np.ndarray, steps: np.ndarray, drops: np.ndarray, g: int, full: bool,
+                response: np.ndarray, moment_x: np.ndarray, moment_y: np.ndarray,
+                rows: tuple[int, int], columns: tuple[int, int]) -> None:
+    """Fill ``response``, ``moment_x``, ``moment_y`` in the band ``rows`` x ``columns``.
+
+    Parameters
+    ----------
+    image : (H, W) uint8, C-contiguous
+    steps, drops : (m,) uint8
+        :func:`similarity_steps` of the brightness table.
+    g : int
+        Geometric threshold, reference units (n counts 100 per pixel).
+    full : bool
+        Also require ``x^2 + y^2 > n^2 // 2`` (the full corner test's centroid distance).
+    response : (H, W) int32, C-contiguous
+        Receives ``g - n`` where the tests pass, else 0.
+    moment_x, moment_y : (H, W) int16, C-contiguous
+        Receive ``sum_k c_k dx_k`` and ``sum_k c_k dy_k``.
+    rows, columns : (start, stop)
+        The band; it must lie :data:`REACH` px inside the image and span at least
+        :data:`LANES` columns.
+    """
+    h, w = image.shape
+    (y0, y1), (x0, x1) = rows, columns
+    if not (image.dtype == np.uint8 and image.flags.c_contiguous):
+        raise ValueError("image must be a C-contiguous uint8 array")
+    for name, array, dtype in (("response", response, np.int32),
+                               ("moment_x", moment_x, np.int16),
+                               ("moment_y", moment_y, np.int16)):
+        if array.shape != image.shape or array.dtype != dtype or not array.flags.c_contiguous:
+            raise ValueError(f"{name} must be a C-contiguous {np.dtype(dtype)} array of the "
+                             f"image's shape {image.shape}, got {array.dtype} {array.shape}")
+    if steps.shape != drops.shape or steps.ndim != 1:
+        raise ValueError("steps and drops must be 1-D arrays of one length")
+    if not (REACH <= y0 <= y1 <= h - REACH and REACH <= x0 and x0 + LANES <= x1 <= w - REACH):
+        raise ValueError(f"band rows {rows} x columns {columns} must lie {REACH} px inside the "
+                         f"{w} x {h} image and span at least {LANES} columns")
+    steps, drops = np.ascontiguousarray(steps, np.uint8), np.ascontiguousarray(drops, np.uint8)
+    band = (int(y0), int(y1), int(x0), int(x1))
+    if config.DISABLE_JIT:
+        _corner_rows_numpy(image, steps, drops, int(g), full, response, moment_x, moment_y, band)
+        return
+    kernel = _corner_rows_full if full else _corner_rows_quick
+    kernel(image, steps, drops, int(g), response, moment_x, moment_y, band)
