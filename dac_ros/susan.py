@@ -24,6 +24,7 @@ from numba import njit
 
 from . import usan_vector
 from .budget import BLOCK, blocks, check
+from .usan_vector import LANES, lowest_set_bit
 
 __all__ = [
     "MASK_OFFSETS",
@@ -244,6 +245,41 @@ def _mask_similarities(gray: np.ndarray, rows: np.ndarray, cols: np.ndarray, lut
     return lut[np.abs(ring - nucleus[:, None])].astype(np.int32)
 
 
+@njit(cache=True, nogil=True)
+def _usan_moments_kernel(gray, lut, rows, cols):  # pragma: no cover
+    """(K, 3) int32: each point's USAN area n (nucleus included) and centroid moments
+    ``sum c dx``, ``sum c dy`` over the ring. Points lie 3 px inside the image (checked by
+    :func:`_usan_moments`)."""
+    out = np.empty((rows.shape[0], 3), np.int32)
+    for q in range(rows.shape[0]):
+        r, c0 = rows[q], cols[q]
+        nucleus = np.int32(gray[r, c0])
+        n = 100
+        x = 0
+        y = 0
+        for k in range(_RING.shape[0]):
+            dx, dy = _RING[k, 0], _RING[k, 1]
+            c = np.int32(lut[abs(np.int32(gray[r + dy, c0 + dx]) - nucleus)])
+            n += c
+            x += c * dx
+            y += c * dy
+        out[q, 0] = n
+        out[q, 1] = x
+        out[q, 2] = y
+    return out
+
+
+def _usan_moments(gray: np.ndarray, rows: np.ndarray, cols: np.ndarray,
+                  lut: np.ndarray) -> np.ndarray:
+    """:func:`_usan_moments_kernel` after checking that the mask stays inside the image."""
+    h, w = gray.shape
+    if len(rows) and (rows.min() < 3 or rows.max() >= h - 3 or cols.min() < 3
+                      or cols.max() >= w - 3):
+        raise ValueError("USAN moments need points at least 3 px inside the image")
+    return _usan_moments_kernel(gray, lut, np.ascontiguousarray(rows, np.int64),
+                                np.ascontiguousarray(cols, np.int64))
+
+
 def _offsets_for(width: int, offsets: np.ndarray) -> np.ndarray:
     """Linear offsets ``dy * width + dx`` of mask offsets in a row-major image of that width."""
     return (offsets[:, 1] * width + offsets[:, 0]).astype(np.int64)
@@ -349,27 +385,35 @@ def _towards_centroid(flat, lut, p, x, y, width):  # pragma: no cover
 
 
 @njit(cache=True, nogil=True)
-def _towards_centroid_kernel(gray, lut, response, moment_x, moment_y, y0, y1, x0,
-                             x1):  # pragma: no cover
-    """The full corner test's last step on the vector kernel's output: in the band, zero the
-    response where the three pixels towards the centroid have sum c <= 290. The band lies 5 px
-    inside the image (the full test's border), the steps reach 3 px. The pixels to test are
-    gathered first without a branch (a few % of them are, at random: a branch mispredicts)."""
+def _corner_points_kernel(gray, lut, response, moment_x, moment_y, masks, y0, y1, x0, x1,
+                          full, points):  # pragma: no cover
+    """The vector kernel's corners in the band, from its masks: in full mode the test towards
+    the centroid (failures get response 0), then the flat indices of the corners left,
+    appended to ``points`` in raster order; returns their count. The band lies 5 px inside
+    the image in full mode (the steps reach 3 px). The last vector of a row overlaps the one
+    before: its lanes already seen are skipped."""
     width = gray.shape[1]
     flat = gray.ravel()
     values = response.ravel()
     xs = moment_x.ravel()
     ys = moment_y.ravel()
-    found = np.empty((y1 - y0) * (x1 - x0), np.int64)
+    chunks = (x1 - x0 + LANES - 1) // LANES
     count = 0
     for row in range(y0, y1):
-        for p in range(row * width + x0, row * width + x1):
-            found[count] = p
-            count += values[p] > 0
-    for q in range(count):
-        p = found[q]
-        if _towards_centroid(flat, lut, p, np.int32(xs[p]), np.int32(ys[p]), width) <= 290:
-            values[p] = 0
+        for chunk in range(chunks):
+            first = x0 + chunk * LANES
+            start = min(first, x1 - LANES)
+            bits = masks[row, chunk] >> np.uint64(first - start)  # lanes seen before: gone
+            while bits:
+                p = row * width + first + lowest_set_bit(bits)
+                bits &= bits - np.uint64(1)
+                if full and _towards_centroid(flat, lut, p, np.int32(xs[p]), np.int32(ys[p]),
+                                              width) <= 290:
+                    values[p] = 0
+                    continue
+                points[count] = p
+                count += 1
+    return count
 
 
 def corner_response(gray: np.ndarray, t: float = 20, g: float = CORNER_G, *,
@@ -400,12 +444,18 @@ def corner_response(gray: np.ndarray, t: float = 20, g: float = CORNER_G, *,
         reach n < g). "vector": :mod:`dac_ros.usan_vector`, 64 pixels at a time (images at
         least 64 + 2 x border px wide). "auto": the vector kernel where it applies and the
         brightness table has at most :data:`~dac_ros.usan_vector.MAX_STEPS` steps (t up to
-        about 17), else the scalar one.
+        20), else the scalar one.
 
     Returns
     -------
     (H, W) int32 response map, 0 where there is no corner candidate.
     """
+    return _corner_map(gray, t, g, mode, deadline, kernel)[0]
+
+
+def _corner_map(gray, t, g, mode, deadline, kernel) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`corner_response`'s map, and the flat indices of its nonzero pixels in raster
+    order (int64), which both kernels know without reading the map again."""
     gray = _check_gray(gray)
     if mode not in ("full", "quick"):
         raise ValueError(f"corner mode must be 'full' or 'quick', got {mode!r}")
@@ -415,41 +465,44 @@ def corner_response(gray: np.ndarray, t: float = 20, g: float = CORNER_G, *,
     border = 5 if mode == "full" else 7
     response = np.zeros((h, w), np.int32)
     if h <= 2 * border or w <= 2 * border:
-        return response
+        return response, np.zeros(0, np.int64)
     lut = brightness_lut(t)
     steps, drops = usan_vector.similarity_steps(lut)
-    vector_applies = w - 2 * border >= usan_vector.LANES and 0 < g <= N_MAX
+    vector_applies = w - 2 * border >= LANES and 0 < g <= N_MAX
     if kernel == "vector" and not vector_applies:
-        raise ValueError(f"the vector kernel needs {usan_vector.LANES + 2 * border} columns "
+        raise ValueError(f"the vector kernel needs {LANES + 2 * border} columns "
                          f"and 0 < g <= {N_MAX}; got {w} columns, g = {g}")
     if kernel == "vector" or (kernel == "auto" and vector_applies
                               and len(steps) <= usan_vector.MAX_STEPS):
-        _vector_corner_response(gray, lut, steps, drops, int(g), mode == "full", border,
-                                response, deadline)
-        return response
+        points = _vector_corner_map(gray, lut, steps, drops, int(g), mode == "full", border,
+                                    response, deadline)
+        return response, points
     candidates = _candidates(gray, lut, g, border)
     offsets = _offsets_for(w, _RING)
     for block in blocks(len(candidates), deadline, "corner detection"):
         response.ravel()[candidates[block]] = _corner_kernel(
             gray.ravel(), lut, int(g), candidates[block], offsets, w, mode == "full")
-    return response
+    return response, candidates[response.ravel()[candidates] > 0]
 
 
-def _vector_corner_response(gray, lut, steps, drops, g, full, border, response, deadline):
-    """:func:`corner_response`'s map with :mod:`dac_ros.usan_vector` (equal to the scalar
-    kernel's): bands of rows of about :data:`~dac_ros.budget.BLOCK` pixels, each the vector
-    kernel and, in full mode, the test towards the centroid."""
+def _vector_corner_map(gray, lut, steps, drops, g, full, border, response, deadline):
+    """Fill ``response`` with :mod:`dac_ros.usan_vector` (equal to the scalar kernel's map) in
+    bands of rows of about :data:`~dac_ros.budget.BLOCK` pixels; returns its nonzero pixels'
+    flat indices in raster order."""
     h, w = gray.shape
     moment_x = np.empty((h, w), np.int16)
     moment_y = np.empty((h, w), np.int16)
-    rows = h - 2 * border
-    for band in blocks(rows, deadline, "corner detection", size=max(BLOCK // w, 1)):
+    x0, x1 = border, w - border
+    masks = np.empty((h, usan_vector.chunk_count(x0, x1)), np.uint64)
+    points = np.empty((h - 2 * border) * (x1 - x0), np.int64)
+    count = 0
+    for band in blocks(h - 2 * border, deadline, "corner detection", size=max(BLOCK // w, 1)):
         y0, y1 = border + band.start, border + band.stop
         usan_vector.corner_rows(gray, steps, drops, g, full, response, moment_x, moment_y,
-                                (y0, y1), (border, w - border))
-        if full:
-            _towards_centroid_kernel(gray, lut, response, moment_x, moment_y, y0, y1, border,
-                                     w - border)
+                                masks, (y0, y1), (x0, x1))
+        count += _corner_points_kernel(gray, lut, response, moment_x, moment_y, masks, y0, y1,
+                                       x0, x1, full, points[count:])
+    return points[:count].copy()
 
 
 @njit(cache=True, nogil=True)
@@ -488,36 +541,35 @@ def _nms_offsets(size: int):
 
 
 @njit(cache=True, nogil=True)
-def _nms_kernel(response, dx, dy, strict):  # pragma: no cover
-    """(N, 2) int64 positions (x, y), in raster order, where the response is > 0 and beats
-    each neighbour (``>`` where strict, else ``>=``); neighbours outside the map count as 0.
-    Every pixel is visited; only the few with a response read their neighbours."""
+def _nms_kernel(response, candidates, dx, dy, strict):  # pragma: no cover
+    """(N, 2) int64 positions (x, y) of the ``candidates`` (flat indices, raster order) that
+    beat each neighbour (``>`` where strict, else ``>=``); neighbours outside the map count
+    as 0."""
     h, w = response.shape
     flat = response.ravel()
-    peaks = np.empty((h * w // 2 + 1, 2), np.int64)  # no two neighbours are both peaks
+    peaks = np.empty((candidates.shape[0], 2), np.int64)
     count = 0
-    for r in range(h):
-        for c in range(w):
-            centre = flat[r * w + c]
-            if centre <= 0:
+    for p in candidates:
+        r, c = p // w, p % w
+        centre = flat[p]
+        keep = True
+        for k in range(dx.shape[0]):
+            rr, cc = r + dy[k], c + dx[k]
+            if rr < 0 or rr >= h or cc < 0 or cc >= w:
                 continue
-            keep = True
-            for k in range(dx.shape[0]):
-                rr, cc = r + dy[k], c + dx[k]
-                if rr < 0 or rr >= h or cc < 0 or cc >= w:
-                    continue
-                other = flat[rr * w + cc]
-                if (strict[k] and not centre > other) or (not strict[k] and not centre >= other):
-                    keep = False
-                    break
-            if keep:
-                peaks[count, 0] = c
-                peaks[count, 1] = r
-                count += 1
+            other = flat[rr * w + cc]
+            if (strict[k] and not centre > other) or (not strict[k] and not centre >= other):
+                keep = False
+                break
+        if keep:
+            peaks[count, 0] = c
+            peaks[count, 1] = r
+            count += 1
     return peaks[:count].copy()
 
 
-def corner_peaks(response: np.ndarray, nms: int = 7) -> np.ndarray:
+def corner_peaks(response: np.ndarray, nms: int = 7, *,
+                 candidates: np.ndarray | None = None) -> np.ndarray:
     """Local maxima of a corner response map with the reference's tie rule.
 
     Parameters
@@ -526,6 +578,9 @@ def corner_peaks(response: np.ndarray, nms: int = 7) -> np.ndarray:
         :func:`corner_response`.
     nms : {7, 5}
         Side of the suppression window, px.
+    candidates : (K,) int64, optional
+        The flat indices of the map's positive pixels in raster order, if known (saves
+        finding them).
 
     Returns
     -------
@@ -534,7 +589,10 @@ def corner_peaks(response: np.ndarray, nms: int = 7) -> np.ndarray:
     """
     offsets, strict = _nms_offsets(nms)
     response = np.ascontiguousarray(response, np.int32)
-    return _nms_kernel(response, offsets[:, 0].copy(), offsets[:, 1].copy(), strict)
+    if candidates is None:
+        candidates = np.flatnonzero(response > 0)
+    return _nms_kernel(response, np.asarray(candidates, np.int64), offsets[:, 0].copy(),
+                       offsets[:, 1].copy(), strict)
 
 
 def edge_response(gray: np.ndarray, t: float = 20, g: float = EDGE_G, *,
@@ -957,9 +1015,9 @@ def detect(gray: np.ndarray, *, t: float = 20, g: float | None = None, mode: str
         points = edge_points(gray, response, t, g, deadline=deadline)
     else:
         g = CORNER_G if g is None else g
-        response = corner_response(gray, t, g, mode=mode, deadline=deadline)
+        response, positive = _corner_map(gray, t, g, mode, deadline, "auto")
         check(deadline, "corner detection")
-        points = corner_peaks(response, nms)
+        points = corner_peaks(response, nms, candidates=positive)
     if len(points) == 0:
         return SusanFeatures.empty(t)
     check(deadline, "feature selection")
@@ -974,9 +1032,9 @@ def _features_at(gray: np.ndarray, response: np.ndarray, points: np.ndarray, t: 
     """SusanFeatures of the (N, 2) pixel ``points`` (in that order): their response, USAN
     area and centroid at threshold t, and with ``subpixel`` the parabola-fitted positions."""
     rows, cols = points[:, 1], points[:, 0]
-    c = _mask_similarities(gray, rows, cols, brightness_lut(t))
-    n = 100 + c.sum(axis=1)
-    centroid = np.stack([c @ _RING[:, 0], c @ _RING[:, 1]], axis=1) / n[:, None]
+    moments = _usan_moments(gray, rows, cols, brightness_lut(t))
+    n = moments[:, 0]
+    centroid = moments[:, 1:] / n[:, None]
     xy = points.astype(np.float64)
     if subpixel:
         xy += _subpixel_offsets(response, points)

@@ -9,7 +9,8 @@ table, one pixel at a time. A table look-up does not vectorise; comparisons do. 
     c(k) = sum_j w_j [k <= k_j]                                            (exact integers)
 
 since the sum telescopes to ``c(k) - c(256) = c(k)``. m grows with t (5 steps at t = 4.4,
-18 at t = 20), so this path is used while m <= :data:`MAX_STEPS` and the scalar kernel beyond.
+18 at t = 20, 33 at t = 40), so this path is used while m <= :data:`MAX_STEPS`, the scalar
+kernel beyond.
 
 For 64 neighbouring pixels of a row (one ``<64 x i8>`` vector) the kernel sums n and the
 centroid moments ``x = sum_k c_k dx_k``, ``y = sum_k c_k dy_k`` over the 36 offsets, in
@@ -35,13 +36,16 @@ from numba import config, njit, types
 from numba.core import cgutils
 from numba.core.extending import intrinsic
 
-__all__ = ["LANES", "MAX_STEPS", "REACH", "corner_rows", "similarity_steps"]
+__all__ = ["LANES", "MAX_STEPS", "REACH", "chunk_count", "chunk_starts", "corner_rows",
+           "lowest_set_bit", "similarity_steps"]
 
 #: Pixels per vector.
 LANES = 64
-#: Most similarity steps for which the vector kernel beats the scalar one (measured with
-#: ``bench/detector.py``: 1.0 ms at 5 steps, 2.9 ms at 18, on 640 x 480).
-MAX_STEPS = 16
+#: Most similarity steps for which the vector kernel is used (``corner_response``'s "auto"):
+#: up to t = 20, the reference's. Measured on 640 x 480 pictures, raw and smoothed, vector /
+#: scalar time: 0.2-0.5 at 9 steps (t = 8), 0.3-0.85 at 18 (t = 20; 1.5 on a smooth, flat
+#: one), 0.4-1.9 at 22 (t = 25).
+MAX_STEPS = 18
 #: How far the 37-pixel mask reaches from its nucleus, px.
 REACH = 3
 
@@ -86,10 +90,10 @@ def _broadcast(builder, value, vector_type):
 
 @intrinsic(prefer_literal=True)
 def _corner_rows_ir(typingctx, image, steps, drops, g, full, response, moment_x, moment_y,
-                    band):
+                    masks, band):
     """void(image (H, W) u1 C, steps (m,) u1, drops (m,) u1, g int, full literal bool,
-    response (H, W) i4 C, moment_x, moment_y (H, W) i2 C, band (y0, y1, x0, x1) UniTuple
-    int64). Unchecked: :func:`corner_rows` is the only caller."""
+    response (H, W) i4 C, moment_x, moment_y (H, W) i2 C, masks (H, chunks) u8 C, band
+    (y0, y1, x0, x1) UniTuple int64). Unchecked: :func:`corner_rows` is the only caller."""
     if not isinstance(full, types.BooleanLiteral):
         return None
     arrays_ok = (
@@ -97,12 +101,14 @@ def _corner_rows_ir(typingctx, image, steps, drops, g, full, response, moment_x,
         and response.ndim == 2 and response.dtype == types.int32 and response.layout == "C"
         and all(m.ndim == 2 and m.dtype == types.int16 and m.layout == "C"
                 for m in (moment_x, moment_y))
+        and masks.ndim == 2 and masks.dtype == types.uint64 and masks.layout == "C"
         and steps.ndim == 1 and drops.ndim == 1
         and steps.dtype == types.uint8 and drops.dtype == types.uint8)
     if not arrays_ok:
         return None
     centroid_test = full.literal_value
-    signature = types.void(image, steps, drops, g, full, response, moment_x, moment_y, band)
+    signature = types.void(image, steps, drops, g, full, response, moment_x, moment_y, masks,
+                           band)
 
     def codegen(context, builder, sig, args):
         image_a = context.make_array(sig.args[0])(context, builder, args[0])
@@ -110,7 +116,9 @@ def _corner_rows_ir(typingctx, image, steps, drops, g, full, response, moment_x,
         drops_a = context.make_array(sig.args[2])(context, builder, args[2])
         outputs = [context.make_array(sig.args[i])(context, builder, args[i]) for i in (5, 6, 7)]
         g_value = context.cast(builder, args[3], sig.args[3], types.int32)
-        y0, y1, x0, x1 = cgutils.unpack_tuple(builder, args[8], 4)
+        masks_a = context.make_array(sig.args[8])(context, builder, args[8])
+        y0, y1, x0, x1 = cgutils.unpack_tuple(builder, args[9], 4)
+        mask_row_length = builder.extract_value(masks_a.shape, 1)
         width = builder.extract_value(image_a.shape, 1)
         step_count = builder.extract_value(steps_a.shape, 0)
         lanes = ir.Constant(_I64, LANES)
@@ -167,6 +175,9 @@ def _corner_rows_ir(typingctx, image, steps, drops, g, full, response, moment_x,
                     half_n2 = builder.lshr(builder.mul(n, n), _splat(_V32, 1))
                     corner = builder.and_(corner, builder.icmp_signed(">", spread, half_n2))
                 value = builder.select(corner, builder.sub(g_vector, n), _splat(_V32, 0))
+                mask_index = builder.add(builder.mul(row, mask_row_length), chunk_loop.index)
+                builder.store(builder.bitcast(corner, _I64),
+                              builder.gep(masks_a.data, [mask_index]))
                 for output, vector, vector_type, align in (
                         (outputs[0], value, _V32, 4), (outputs[1], x_moment, _V16, 2),
                         (outputs[2], y_moment, _V16, 2)):
@@ -177,16 +188,16 @@ def _corner_rows_ir(typingctx, image, steps, drops, g, full, response, moment_x,
 
 
 @njit(cache=True, nogil=True)
-def _corner_rows_full(image, steps, drops, g, response, moment_x, moment_y, band):
-    _corner_rows_ir(image, steps, drops, g, True, response, moment_x, moment_y, band)
+def _corner_rows_full(image, steps, drops, g, response, moment_x, moment_y, masks, band):
+    _corner_rows_ir(image, steps, drops, g, True, response, moment_x, moment_y, masks, band)
 
 
 @njit(cache=True, nogil=True)
-def _corner_rows_quick(image, steps, drops, g, response, moment_x, moment_y, band):
-    _corner_rows_ir(image, steps, drops, g, False, response, moment_x, moment_y, band)
+def _corner_rows_quick(image, steps, drops, g, response, moment_x, moment_y, masks, band):
+    _corner_rows_ir(image, steps, drops, g, False, response, moment_x, moment_y, masks, band)
 
 
-def _corner_rows_numpy(image, steps, drops, g, full, response, moment_x, moment_y, band):
+def _corner_rows_numpy(image, steps, drops, g, full, response, moment_x, moment_y, masks, band):
     """The vector kernel's arithmetic in NumPy, for runs without the JIT
     (``NUMBA_DISABLE_JIT=1``, where an intrinsic cannot run): the same sums of steps, and
     fancy indexing, which raises on a read outside the image."""
@@ -208,12 +219,50 @@ def _corner_rows_numpy(image, steps, drops, g, full, response, moment_x, moment_
     response[rows, cols] = np.where(corner, g - area, 0)
     moment_x[rows, cols] = x_moment
     moment_y[rows, cols] = y_moment
+    for index, start in enumerate(chunk_starts(x0, x1)):
+        lanes = corner[:, start - x0:start - x0 + LANES]
+        masks[y0:y1, index] = (lanes.astype(np.uint64) << np.arange(LANES, dtype=np.uint64)).sum(
+            axis=1, dtype=np.uint64)
+
+
+def chunk_starts(x0: int, x1: int) -> range | list[int]:
+    """First columns of the vectors covering ``x0 .. x1 - 1`` (``x1 - x0 >= LANES``): every
+    LANES px, the last moved back to end at x1 (so it overlaps the one before)."""
+    starts = list(range(x0, x1, LANES))
+    starts[-1] = x1 - LANES
+    return starts
+
+
+def chunk_count(x0: int, x1: int) -> int:
+    """``len(chunk_starts(x0, x1))``."""
+    return -(-(x1 - x0) // LANES)
+
+
+if config.DISABLE_JIT:
+    def lowest_set_bit(bits) -> int:
+        """Index of the lowest set bit of a non-zero uint64."""
+        bits = int(bits)
+        return (bits & -bits).bit_length() - 1
+else:
+    @intrinsic
+    def lowest_set_bit(typingctx, bits):
+        """Index of the lowest set bit of a non-zero uint64 (LLVM's cttz)."""
+        if bits != types.uint64:
+            return None
+
+        def codegen(context, builder, sig, args):
+            cttz = cgutils.get_or_insert_function(
+                builder.module, ir.FunctionType(_I64, [_I64, ir.IntType(1)]), "llvm.cttz.i64")
+            return builder.call(cttz, [args[0], ir.Constant(ir.IntType(1), 1)])
+
+        return types.int64(types.uint64), codegen
 
 
 def corner_rows(image: np.ndarray, steps: np.ndarray, drops: np.ndarray, g: int, full: bool,
                 response: np.ndarray, moment_x: np.ndarray, moment_y: np.ndarray,
-                rows: tuple[int, int], columns: tuple[int, int]) -> None:
-    """Fill ``response``, ``moment_x``, ``moment_y`` in the band ``rows`` x ``columns``.
+                masks: np.ndarray, rows: tuple[int, int], columns: tuple[int, int]) -> None:
+    """Fill ``response``, ``moment_x``, ``moment_y`` and ``masks`` in the band ``rows`` x
+    ``columns``.
 
     Parameters
     ----------
@@ -228,6 +277,9 @@ def corner_rows(image: np.ndarray, steps: np.ndarray, drops: np.ndarray, g: int,
         Receives ``g - n`` where the tests pass, else 0.
     moment_x, moment_y : (H, W) int16, C-contiguous
         Receive ``sum_k c_k dx_k`` and ``sum_k c_k dy_k``.
+    masks : (H, >= chunk_count(*columns)) uint64, C-contiguous
+        ``masks[y, i]`` bit l is set where the tests pass at column ``chunk_starts(*columns)[i]
+        + l``: the nonzero response pixels, found without reading the map again.
     rows, columns : (start, stop)
         The band; it must lie :data:`REACH` px inside the image and span at least
         :data:`LANES` columns.
@@ -242,6 +294,10 @@ def corner_rows(image: np.ndarray, steps: np.ndarray, drops: np.ndarray, g: int,
         if array.shape != image.shape or array.dtype != dtype or not array.flags.c_contiguous:
             raise ValueError(f"{name} must be a C-contiguous {np.dtype(dtype)} array of the "
                              f"image's shape {image.shape}, got {array.dtype} {array.shape}")
+    if (masks.dtype != np.uint64 or masks.ndim != 2 or masks.shape[0] != h
+            or masks.shape[1] < chunk_count(x0, x1) or not masks.flags.c_contiguous):
+        raise ValueError(f"masks must be a C-contiguous uint64 array of {h} rows and at least "
+                         f"{chunk_count(x0, x1)} columns, got {masks.dtype} {masks.shape}")
     if steps.shape != drops.shape or steps.ndim != 1:
         raise ValueError("steps and drops must be 1-D arrays of one length")
     if not (REACH <= y0 <= y1 <= h - REACH and REACH <= x0 and x0 + LANES <= x1 <= w - REACH):
@@ -250,7 +306,8 @@ def corner_rows(image: np.ndarray, steps: np.ndarray, drops: np.ndarray, g: int,
     steps, drops = np.ascontiguousarray(steps, np.uint8), np.ascontiguousarray(drops, np.uint8)
     band = (int(y0), int(y1), int(x0), int(x1))
     if config.DISABLE_JIT:
-        _corner_rows_numpy(image, steps, drops, int(g), full, response, moment_x, moment_y, band)
+        _corner_rows_numpy(image, steps, drops, int(g), full, response, moment_x, moment_y,
+                           masks, band)
         return
     kernel = _corner_rows_full if full else _corner_rows_quick
-    kernel(image, steps, drops, int(g), response, moment_x, moment_y, band)
+    kernel(image, steps, drops, int(g), response, moment_x, moment_y, masks, band)

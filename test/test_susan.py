@@ -212,11 +212,14 @@ def test_vector_kernel_refuses_what_it_cannot_read():
     gray = np.zeros((30, 80), np.uint8)
     steps, drops = usan_vector.similarity_steps(susan.brightness_lut(10))
     maps = (np.zeros(gray.shape, np.int32), np.zeros(gray.shape, np.int16),
-            np.zeros(gray.shape, np.int16))
+            np.zeros(gray.shape, np.int16), np.zeros((30, 2), np.uint64))
     for rows, columns in (((2, 20), (5, 75)), ((5, 28), (5, 75)), ((5, 20), (5, 78)),
                           ((5, 20), (10, 70)), ((5, 20), (2, 70))):
         with pytest.raises(ValueError, match="band rows"):
             usan_vector.corner_rows(gray, steps, drops, 1850, True, *maps, rows, columns)
+    with pytest.raises(ValueError, match="masks must be"):
+        usan_vector.corner_rows(gray, steps, drops, 1850, True, *maps[:3],
+                                np.zeros((30, 1), np.uint64), (5, 25), (5, 75))
     with pytest.raises(ValueError, match="response must be"):
         usan_vector.corner_rows(gray, steps, drops, 1850, True, np.zeros((30, 80), np.int64),
                                 *maps[1:], (5, 25), (5, 75))
