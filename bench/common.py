@@ -19,6 +19,20 @@ def timed(fn, repeat: int = 11):
     return 1000 * float(np.median(times)), result
 
 
+def interleaved_ms(functions: dict, repeat: int = 31) -> dict[str, float]:
+    """Median ms of each of ``functions`` (name -> callable), run in turn ``repeat`` times
+    after one warm-up call each, so that a busy moment of the machine hits all of them."""
+    times = {name: [] for name in functions}
+    for fn in functions.values():
+        fn()
+    for _ in range(repeat):
+        for name, fn in functions.items():
+            start = time.perf_counter()
+            fn()
+            times[name].append(time.perf_counter() - start)
+    return {name: 1000 * float(np.median(values)) for name, values in times.items()}
+
+
 def gray_pictures(names, size=(640, 480)) -> dict[str, np.ndarray]:
     """scikit-image's bundled pictures ``names``, gray uint8, resized to ``size`` (w, h)."""
     from skimage import data

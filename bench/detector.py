@@ -2,9 +2,10 @@
 
     .venv/bin/python bench/detector.py
 
-Speed: a real 640x480 gray image, one OpenCV thread; medians over repeated runs of SUSAN
-(full and quick, NMS, up to 500 features, and the pipeline's default), goodFeaturesToTrack(img,
-500, 0.01, 7) and FAST, plus the attribute vectors for 500 features. Repeatability:
+Speed: four real 640x480 gray pictures, one OpenCV thread; medians of interleaved runs of the
+pipeline's default SUSAN, the reference settings, goodFeaturesToTrack(1000 and 500, 0.01, 7)
+and FAST, ratios to goodFeaturesToTrack(1000) on the same frame; the corner map of both
+kernels (vector and scalar: equal maps) in ns per pixel; the attribute vectors. Repeatability:
 scikit-image's bundled images, each warped by known small homographies; a detection repeats if
 one lies within 1.5 px of its warped position (only points whose warped position is inside the
 image count). Every detector keeps its 500 strongest, so the rates compare at equal density.
@@ -18,7 +19,7 @@ import numpy as np
 from dac_ros import susan
 from dac_ros.attributes import PAPER_ATTRIBUTES, AttributeConfig, compute_attributes
 
-from common import gray_pictures, homography_about_centre, timed
+from common import gray_pictures, homography_about_centre, interleaved_ms, timed
 
 
 def median_ms(fn, repeat=31):
@@ -98,45 +99,77 @@ def repeatability(detect, images, warps=3, seed=0):
     return 100 * np.mean(rates)
 
 
+def speed_table(images, pictures=("camera", "astronaut", "brick", "grass")):
+    """Detector times per 640x480 frame, interleaved per picture, with ratios to
+    goodFeaturesToTrack(1000) (DAC's budget) on the same frame."""
+    fast = cv2.FastFeatureDetector_create(threshold=20)
+    default = susan.SusanConfig()
+    reference = susan.SusanConfig.reference()
+    rows: dict[str, list[float]] = {}
+    maps: dict[str, list[float]] = {}
+    for name in pictures:
+        gray = images[name]
+        smoothed = default.presmoothed(gray)
+        t = default.threshold_for(smoothed, presmoothed=True)
+        ms = interleaved_ms({
+            "cv2.goodFeaturesToTrack(1000, 0.01, 7)":
+                lambda: cv2.goodFeaturesToTrack(gray, 1000, 0.01, 7),
+            "cv2.goodFeaturesToTrack(500, 0.01, 7)":
+                lambda: cv2.goodFeaturesToTrack(gray, 500, 0.01, 7),
+            "cv2.FAST(threshold 20)": lambda: fast.detect(gray),
+            "SUSAN default (presmooth 2 px, auto t, NMS 5x5, sub-pixel, 1000)":
+                lambda: default.detect(gray),
+            "SUSAN reference (t 20, NMS 7x7, every corner)": lambda: reference.detect(gray),
+            "SUSAN quick, t 20, 500 features":
+                lambda: susan.detect(gray, mode="quick", max_features=500),
+            "map, vector kernel": lambda: susan.corner_response(smoothed, t, kernel="vector"),
+            "map, scalar kernel": lambda: susan.corner_response(smoothed, t, kernel="scalar"),
+        })
+        for key, value in ms.items():
+            (maps if key.startswith("map") else rows).setdefault(key, []).append(value)
+        maps.setdefault("threshold t", []).append(t)
+    gftt = np.array(rows["cv2.goodFeaturesToTrack(1000, 0.01, 7)"])
+    header = " | ".join(pictures)
+    print(f"| detector | ms: {header} | / goodFeaturesToTrack(1000): {header} |")
+    print("|---|" + "---|" * (2 * len(pictures)))
+    for key, values in rows.items():
+        ratios = np.array(values) / gftt
+        print(f"| {key} | " + " | ".join(f"{v:.2f}" for v in values) + " | "
+              + " | ".join(f"{r:.2f}" for r in ratios) + " |")
+    h, w = images[pictures[0]].shape
+    pixels = (h - 10) * (w - 10)  # the full test's border is 5 px
+    print("\nThe corner map of the default (pre-smoothed frame, its automatic t), both kernels "
+          "(equal maps): ns per pixel, and mask reads per ns (37 per pixel: the mask's "
+          "pixels, each read once, is the floor of work per pixel).\n")
+    print(f"| kernel | {header} |\n|---|" + "---|" * len(pictures))
+    print("| threshold t | " + " | ".join(f"{t:.1f}" for t in maps["threshold t"]) + " |")
+    for key in ("map, vector kernel", "map, scalar kernel"):
+        ns = np.array(maps[key]) * 1e6 / pixels
+        print(f"| {key}: ns per pixel | " + " | ".join(f"{v:.2f}" for v in ns) + " |")
+        print(f"| {key}: mask reads per ns | " + " | ".join(f"{37 / v:.1f}" for v in ns)
+              + " |")
+
+
 def main():
     cv2.setNumThreads(1)
     images = gray_pictures(TEST_PICTURES)
+    print("## SUSAN speed, 640x480, one thread, interleaved runs (31 each), median ms\n")
+    speed_table(images)
     gray = images["camera"]
-    print("## SUSAN speed, 640x480 (camera), one thread\n")
-    gftt = median_ms(lambda: cv2.goodFeaturesToTrack(gray, 500, 0.01, 7))
-    fast = cv2.FastFeatureDetector_create(threshold=20)
+    features = susan.detect(gray, max_features=500)
     rows = {
-        "cv2.goodFeaturesToTrack(500, 0.01, 7)": gftt,
-        "cv2.FAST(threshold 20)": median_ms(lambda: fast.detect(gray)),
-        "SUSAN full, NMS 7x7, 500 features": median_ms(
-            lambda: susan.detect(gray, max_features=500)
-        ),
-        "SUSAN quick, 500 features": median_ms(
-            lambda: susan.detect(gray, mode="quick", max_features=500)
-        ),
-        "SUSAN full, presmooth 1 px, 500 features": median_ms(
-            lambda: susan.detect(gray, max_features=500, presmooth=1.0)
-        ),
-        "SUSAN pipeline default (auto t, presmooth 2 px, sub-pixel, 1000 features)": median_ms(
-            lambda: susan.SusanConfig().detect(gray)
-        ),
         "SUSAN USAN area map only (OpenCV LUT)": median_ms(lambda: susan.usan_area(gray)),
         "SUSAN edges, 500 edgels": median_ms(
-            lambda: susan.detect(gray, mode="edges", max_features=500)
-        ),
+            lambda: susan.detect(gray, mode="edges", max_features=500)),
+        "attributes, paper's 14, 500 features": median_ms(
+            lambda: compute_attributes(gray, features, AttributeConfig(names=PAPER_ATTRIBUTES))),
+        "attributes, patch + x, y, 500 features": median_ms(
+            lambda: compute_attributes(
+                gray, features, AttributeConfig(names=("patch", "x", "y"), patch_step=3))),
     }
-    features = susan.detect(gray, max_features=500)
-    rows["attributes, paper's 14, 500 features"] = median_ms(
-        lambda: compute_attributes(gray, features, AttributeConfig(names=PAPER_ATTRIBUTES))
-    )
-    rows["attributes, patch + x, y, 500 features"] = median_ms(
-        lambda: compute_attributes(
-            gray, features, AttributeConfig(names=("patch", "x", "y"), patch_step=3)
-        )
-    )
-    print("| step | median ms | ratio to goodFeaturesToTrack |\n|---|---|---|")
+    print("\n## Other steps, camera\n\n| step | median ms |\n|---|---|")
     for name, ms in rows.items():
-        print(f"| {name} | {ms:.2f} | {ms / gftt:.2f} |")
+        print(f"| {name} | {ms:.2f} |")
     print(
         f"\n## Repeatability under small homographies (rotation <= 5 deg, scale 0.95-1.05, "
         f"translation <= 15 px), {len(images)} images x 3 warps, 1.5 px\n"
