@@ -15,6 +15,8 @@
     no_image_warning: 5.0
     # Period of the statistics log line, s (0 = never)
     stats_period: 10.0
+    # Worker threads: 1 decodes, detects and matches each frame in turn; 2 or more decode and detect the next frame on a second thread while the pair before is matched (two stages: more than 2 add nothing); 0 = the cores available to the process, at most 2
+    threads: 0
     susan:
       # SUSAN brightness difference threshold t, grey levels (used when auto_threshold is 0)
       brightness_threshold: 20.0

@@ -45,6 +45,10 @@ def dac_bag_main(argv=None) -> int:
     where.add_argument("--out-dir", type=Path,
                        help="folder for one output bag per input, summary.json and summary.csv")
     parser.add_argument("--jobs", type=int, help="processes for --out-dir (default: all cores)")
+    parser.add_argument("--threads", type=int, default=0, help=(
+        "threads per bag: 2 detects the next frame while the pair before is matched, 1 does "
+        "one after the other (the same output); default: the cores left per process (cores "
+        "// jobs), at most 2"))
     parser.add_argument("--params", type=Path, help="ROS 2 parameter file (config/dac.yaml form)")
     parser.add_argument("--storage", choices=("sqlite3", "mcap"), default="sqlite3")
     parser.add_argument("--debug-image", action="store_true", help="also write the overlays")
@@ -57,6 +61,8 @@ def dac_bag_main(argv=None) -> int:
         parser.error("--out takes one input bag; use --out-dir for several")
     if args.jobs is not None and args.jobs < 1:
         parser.error(f"--jobs must be >= 1, got {args.jobs}")
+    if args.threads < 0:
+        parser.error(f"--threads must be >= 0, got {args.threads}")
     from .config import settings_from_file
 
     install_sigterm_handler()
@@ -66,7 +72,8 @@ def dac_bag_main(argv=None) -> int:
         settings = settings_from_file(args.params)
         summary = process_bag(args.input_bag[0], args.topic, args.out, settings=settings,
                               storage=args.storage, debug_image=args.debug_image,
-                              image_markers=args.image_markers, force=args.force)
+                              image_markers=args.image_markers, force=args.force,
+                              threads=args.threads)
     except (BagError, ValueError) as error:
         print(f"dac_bag: error: {error}", file=sys.stderr)
         return 2
@@ -92,7 +99,7 @@ def _many_bags(args) -> int:
         outcomes = process_bags(args.input_bag, args.out_dir, settings, topic=args.topic,
                                 jobs=args.jobs, storage=args.storage,
                                 debug_image=args.debug_image, image_markers=args.image_markers,
-                                force=args.force)
+                                force=args.force, threads=args.threads)
     except (BagError, ValueError) as error:
         print(f"dac_bag: error: {error}", file=sys.stderr)
         return 2

@@ -19,6 +19,7 @@ import shutil
 import sys
 import threading
 import time
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -315,7 +316,7 @@ def _check_output_location(input_bag: Path, output_bag: Path, partial_dir: Path,
 def process_bag(input_bag, topic: str, output_bag, *, settings: dict | None = None,
                 storage: str = "sqlite3", debug_image: bool = False,
                 image_markers: bool = False, force: bool = False, progress: bool = True,
-                on_pair=None) -> BagSummary:
+                on_pair=None, threads: int = 0) -> BagSummary:
     """Run the pipeline over every consecutive pair of ``topic`` in ``input_bag``.
 
     Parameters
@@ -341,6 +342,10 @@ def process_bag(input_bag, topic: str, output_bag, *, settings: dict | None = No
         :data:`PROGRESS_PERIOD` s.
     on_pair : callable, optional
         ``on_pair(result, correspondences, maps)`` after each pair (tests use it).
+    threads : int
+        1: decode, detect and match each record in turn; 2 or more: detect the next record on
+        a second thread meanwhile (the same output); 0: as many as the cores available, at
+        most 2 (:func:`~dac_ros.pipeline.pipeline_threads`).
 
     Returns
     -------
@@ -357,6 +362,7 @@ def process_bag(input_bag, topic: str, output_bag, *, settings: dict | None = No
         written; nothing is written then.
     """
     from .config import pipeline_config
+    from .pipeline import pipeline_threads
 
     STOP.clear()  # a stop asked of an earlier run in this process is not this one's
     input_bag, output_bag = Path(input_bag), Path(output_bag)
@@ -388,7 +394,8 @@ def process_bag(input_bag, topic: str, output_bag, *, settings: dict | None = No
                            f"{error.strerror or error}") from None
         extras = {"debug_image": debug_image, "image_markers": image_markers}
         summary = _convert(reader, connections, partial_dir / output_bag.name, store, config,
-                           storage=storage, extras=extras, progress=progress, on_pair=on_pair)
+                           storage=storage, extras=extras, progress=progress, on_pair=on_pair,
+                           threads=pipeline_threads(threads))
         if summary.partial:
             summary.output = partial_dir / output_bag.name
             mark_partial(partial_dir, f"Stopped ({summary.stopped_by}) after {summary.frames} "
@@ -421,7 +428,7 @@ def move_into_place(partial_dir: Path, output_bag: Path) -> None:
 
 
 def pair_records(reader, connections, frames, summary: BagSummary, extras: dict, *,
-                 start: int = 0, stop: int | None = None, keep_from: int = 0):
+                 start: int = 0, stop: int | None = None, keep_from: int = 0, threads: int = 1):
     """The output records of the pairs of an image topic, in order.
 
     Reads the topic's records ``start`` to ``stop`` (indices among its records), matches them
@@ -431,28 +438,25 @@ def pair_records(reader, connections, frames, summary: BagSummary, extras: dict,
     from ``keep_from`` on are counted into ``summary`` (frames, skipped records, resets); the
     ones before only bring the matcher to the state it has there in a run from the start
     (see :mod:`dac_ros.batch`): they are decoded and replayed without detection, except the
-    last, whose features the first kept pair needs.
+    last, whose features the first kept pair needs. With ``threads`` >= 2 each record is
+    decoded and detected on a second thread while the pair before is matched
+    (:func:`_detected_ahead`); the records are the same.
     """
     types = frames.types
-    for index, (connection, timestamp, rawdata) in enumerate(
-            reader.messages(connections=connections)):
-        if index < start:
-            continue
-        if stop is not None and index >= stop:
-            break
+    messages = _deserialized(reader, connections, start, stop)
+    for index, timestamp, msg, gray, detection in _detected_ahead(messages, frames, keep_from,
+                                                                  threads):
         _check_stop()
         counted = index >= keep_from
         summary.frames += counted
-        try:
-            msg = reader.deserialize(rawdata, connection.msgtype)
-        except Exception as error:
+        if isinstance(msg, Exception):
             if counted:
-                summary.skip(f"undecodable record ({type(error).__name__})")
+                summary.skip(f"undecodable record ({type(msg).__name__})")
             continue
         had_previous = frames.matcher.has_previous
         try:
             pair = frames.process(msg, sequence=index, describe=index >= keep_from - 1,
-                                  cancel=STOP.is_set)
+                                  cancel=STOP.is_set, gray=gray, detection=detection)
         except ValueError as error:
             if counted:
                 summary.skip(f"bad image ({error})")
@@ -471,6 +475,53 @@ def pair_records(reader, connections, frames, summary: BagSummary, extras: dict,
             records += [("image_markers", types.serialize(marker))
                         for marker in frames.markers(pair)]
         yield timestamp, records, pair
+
+
+def _deserialized(reader, connections, start: int, stop: int | None):
+    """``(index, timestamp, message or the exception deserializing raised)`` of the records
+    ``start`` to ``stop`` of the topic."""
+    for index, (connection, timestamp, rawdata) in enumerate(
+            reader.messages(connections=connections)):
+        if index < start:
+            continue
+        if stop is not None and index >= stop:
+            break
+        try:
+            yield index, timestamp, reader.deserialize(rawdata, connection.msgtype)
+        except Exception as error:
+            yield index, timestamp, error
+
+
+def _detected_ahead(messages, frames, keep_from: int, threads: int):
+    """``messages`` with each one's decoded frame and detection
+    (:meth:`~dac_ros.pipeline.FrameMatcher.detect_ahead`), made on a worker thread while the
+    caller processes the message before (``threads`` >= 2); with one thread, or where
+    decoding fails (processing decodes again and reports it) or no detection is needed (a
+    replayed record), ``(None, None)``."""
+    if threads < 2:
+        for index, timestamp, msg in messages:
+            yield index, timestamp, msg, None, None
+        return
+
+    def prepare(index, msg, after):
+        if isinstance(msg, Exception) or index < keep_from - 1:
+            return None, None
+        try:
+            gray = frames.decode(msg)
+            return gray, frames.matcher.detect_ahead(gray, after=after)
+        except Exception:  # processing does it again, and reports what fails
+            return None, None
+
+    with ThreadPoolExecutor(1, thread_name_prefix="dac_detection") as pool:
+        current = next(messages, None)
+        future = pool.submit(prepare, current[0], current[2], None) if current else None
+        while current is not None:
+            gray, detection = future.result()
+            following = next(messages, None)
+            if following is not None:  # detected while the caller processes current
+                future = pool.submit(prepare, following[0], following[2], detection)
+            yield (*current, gray, detection)
+            current = following
 
 
 #: Seconds between rewrites of an output bag's ``metadata.yaml`` while it is written.
@@ -591,7 +642,7 @@ class _NoStorage:
 
 
 def _convert(reader, connections, path: Path, store, config, *, storage, extras, progress,
-             on_pair) -> BagSummary:
+             on_pair, threads) -> BagSummary:
     """Read, match and write. Ctrl-C, :class:`Interrupted` or a failing write stop the loop,
     the bag is closed (so it opens) and the summary is marked partial."""
     from .ros_messages import MessageMatcher, typestore_types
@@ -609,7 +660,7 @@ def _convert(reader, connections, path: Path, store, config, *, storage, extras,
         return summary
     try:
         for timestamp, records, pair in pair_records(reader, connections, frames, summary,
-                                                     extras):
+                                                     extras, threads=threads):
             try:
                 bag.write_pair(timestamp, records)
             except BagError as error:

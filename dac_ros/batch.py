@@ -64,7 +64,13 @@ from .bag_tools import (
     typestore_with_dac_messages,
 )
 from .config import pipeline_config
-from .pipeline import INTERVAL_WINDOW, TRACK_ID_STRIDE, depends_on_history
+from .pipeline import (
+    INTERVAL_WINDOW,
+    TRACK_ID_STRIDE,
+    available_cores,
+    depends_on_history,
+    pipeline_threads,
+)
 
 __all__ = ["CHUNK_FRAMES", "WARM_UP_FRAMES", "BagOutcome", "find_bags", "output_names",
            "process_bags", "summary_table"]
@@ -107,6 +113,7 @@ class _Unit:
     warm_up: int
     start: int
     stop: int
+    threads: int = 1  # pair_records' (detection on a second thread with 2)
 
 
 @dataclass
@@ -206,7 +213,7 @@ def _run_unit(unit: _Unit) -> _UnitResult:
                             pair.result.track_ids2, pair.result.track_lengths2))
                    for timestamp, data, pair in pair_records(
                        reader, connections, frames, summary, unit.extras, start=unit.warm_up,
-                       stop=unit.stop, keep_from=unit.start)]
+                       stop=unit.stop, keep_from=unit.start, threads=unit.threads)]
     finally:
         reader.close()
     return _UnitResult(records, summary.frames, summary.resets, summary.skipped,
@@ -299,7 +306,8 @@ def process_bags(inputs, out_dir, settings: dict | None = None, *, topic: str,
                  executor: Executor | None = None, jobs: int | None = None,
                  storage: str = "sqlite3", debug_image: bool = False,
                  image_markers: bool = False, force: bool = False,
-                 chunk_frames: int = CHUNK_FRAMES, progress=sys.stderr) -> list[BagOutcome]:
+                 chunk_frames: int = CHUNK_FRAMES, progress=sys.stderr,
+                 threads: int = 0) -> list[BagOutcome]:
     """Run the pipeline over every bag of ``inputs``, one output bag each in ``out_dir``.
 
     Parameters
@@ -325,6 +333,10 @@ def process_bags(inputs, out_dir, settings: dict | None = None, *, topic: str,
         Redo bags whose complete output exists (else they are skipped).
     chunk_frames : int
         Records per unit when cutting.
+    threads : int
+        Threads per unit (:func:`~dac_ros.bag_tools.process_bag`'s): 0 = the cores left per
+        process, ``available cores // jobs``, 1 or 2 (2 x 1 on two cores with ``jobs`` 2, 1 x
+        2 with ``jobs`` 1); with an ``executor``, 1 unless given.
     progress : text stream or None
         One line per finished bag (bags done, frames/s, ETA).
 
@@ -359,14 +371,18 @@ def process_bags(inputs, out_dir, settings: dict | None = None, *, topic: str,
     lock = OutputLock(out_dir / LOCK_NAME, str(out_dir))  # one run per output folder
     try:
         return _process(bags, out_dir, settings, topic, executor, jobs, storage, debug_image,
-                        image_markers, force, chunk_frames, progress)
+                        image_markers, force, chunk_frames, progress, threads)
     finally:
         lock.release()
 
 
 def _process(bags, out_dir, settings, topic, executor, jobs, storage, debug_image,
-             image_markers, force, chunk_frames, progress) -> list[BagOutcome]:
+             image_markers, force, chunk_frames, progress, threads) -> list[BagOutcome]:
     jobs = max(1, int(jobs or os.cpu_count() or 1))
+    if threads:
+        threads = pipeline_threads(threads)
+    else:
+        threads = 1 if executor is not None else max(1, min(2, available_cores() // jobs))
     extras = {"debug_image": debug_image, "image_markers": image_markers}
     names = output_names(bags)
     outputs = [out_dir / name for name in names]
@@ -376,7 +392,7 @@ def _process(bags, out_dir, settings, topic, executor, jobs, storage, debug_imag
     plans = []  # (outcome index, units)
     for index, (bag, out) in enumerate(zip(bags, outputs)):
         units = _plan(bag, out, outcomes[index], topic, settings or {}, extras, force,
-                      chunk_frames if cut else None)
+                      chunk_frames if cut else None, threads)
         if units:
             plans.append((index, units))
     own_pool = None
@@ -394,7 +410,7 @@ def _process(bags, out_dir, settings, topic, executor, jobs, storage, debug_imag
 
 
 def _plan(bag: Path, out: Path, outcome: BagOutcome, topic, settings, extras, force,
-          chunk_frames) -> list[_Unit]:
+          chunk_frames, threads: int = 1) -> list[_Unit]:
     """The units of one bag, or none (skipped, or failed with the reason in ``outcome``)."""
     partial = out.with_name(out.name + ".partial")
     if out.exists() and not force:
@@ -415,7 +431,8 @@ def _plan(bag: Path, out: Path, outcome: BagOutcome, topic, settings, extras, fo
         chunk_frames = 0  # a pair then depends on every frame before it
     step = chunk_frames or max(count, 1)
     return [_Unit(str(bag), topic, settings, extras, max(0, start - WARM_UP_FRAMES), start,
-                  min(start + step, count)) for start in range(0, max(count, 1), step)]
+                  min(start + step, count), threads)
+            for start in range(0, max(count, 1), step)]
 
 
 def _run(plans, bags, outputs, outcomes, executor, jobs, storage, extras, progress) -> None:

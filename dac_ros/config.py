@@ -68,6 +68,12 @@ SETTINGS: tuple[Setting, ...] = (
     Setting("stats_period", 10.0,
             "Period of the statistics log line, s (0 = never)",
             0.0, 3600.0, scope="node"),
+    Setting("threads", 0,
+            "Worker threads: 1 decodes, detects and matches each frame in turn; 2 or more "
+            "decode and detect the next frame on a second thread while the pair before is "
+            "matched (two stages: more than 2 add nothing); 0 = the cores available to the "
+            "process, at most 2",
+            0, 256, read_only=True, scope="node"),
     # SUSAN (Smith & Brady 1997)
     Setting("susan.brightness_threshold", _SUSAN.t,
             "SUSAN brightness difference threshold t, grey levels (used when auto_threshold is 0)",

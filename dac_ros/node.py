@@ -8,6 +8,11 @@ someone subscribes, ``~/debug_image`` (bgr8). Service ``~/reset`` (``std_srvs/Tr
 Threading: the subscription callback only stores the newest message in a :class:`LatestSlot`
 (keep-latest, depth 1, overwritten frames are counted as dropped); a worker thread converts,
 processes and publishes, so latency never grows when processing is slower than the camera.
+With ``threads`` >= 2 (the default on a machine of two cores or more) a second thread takes
+the newest message, decodes it and detects its features (:meth:`FrameMatcher.detect_ahead`)
+while the worker matches the pair before, and hands it over (:class:`Handoff`, depth 1: it
+waits for the worker, so no detection is wasted); the numba kernels and OpenCV run without
+the GIL, so both cores work. Results equal one thread's for the same frames.
 """
 
 from __future__ import annotations
@@ -56,7 +61,7 @@ from .config import (
     unknown_node_parameters,
 )
 from .image_codec import short_repr
-from .pipeline import warm_up
+from .pipeline import pipeline_threads, warm_up
 from .ros_messages import MessageMatcher
 
 PIPELINE_NAMES = frozenset(s.name for s in PIPELINE_SETTINGS)
@@ -146,6 +151,40 @@ class LatestSlot:
     @property
     def occupied(self) -> bool:
         return self._item is not None
+
+    def close(self) -> None:
+        with self._changed:
+            self._closed = True
+            self._changed.notify_all()
+
+
+class Handoff:
+    """Depth-1 hand-over from the detection thread to the worker: :meth:`put` waits until the
+    item before was taken, :meth:`take` until an item is there; both return None / False once
+    :meth:`close` is called."""
+
+    def __init__(self):
+        self._item = None
+        self._closed = False
+        self._changed = threading.Condition()
+
+    def put(self, item) -> bool:
+        with self._changed:
+            self._changed.wait_for(lambda: self._item is None or self._closed)
+            if self._closed:
+                return False
+            self._item = item
+            self._changed.notify_all()
+            return True
+
+    def take(self):
+        with self._changed:
+            self._changed.wait_for(lambda: self._item is not None or self._closed)
+            if self._closed:
+                return None
+            item, self._item = self._item, None
+            self._changed.notify_all()
+            return item
 
     def close(self) -> None:
         with self._changed:
@@ -262,7 +301,8 @@ class DacNode(Node):
         self._pending_config = None
         self.stats = FrameStats()
         self.slot = LatestSlot()
-        self._dropped_stamps: deque[int] = deque()  # callback -> worker: for matcher.skip
+        self._dropped_stamps: list[int] = []  # callback -> worker: for matcher.skip
+        self._dropped_lock = threading.Lock()
         self._last_frame_time = None
         self._last_publication = None  # publisher sequence number of the last message
         self._publishers_warned = 1
@@ -308,8 +348,15 @@ class DacNode(Node):
         self._stats_timer = None
         self._restart_stats_timer()
         self._stopping = threading.Event()
-        self._worker = threading.Thread(target=self._work, name="dac_worker", daemon=True)
-        self._worker.start()
+        #: Threads of the frame pipeline (1, or 2 with the detection thread).
+        self.threads = pipeline_threads(self.get_parameter("threads").value)
+        self.handoff = Handoff() if self.threads > 1 else None
+        self._threads = [threading.Thread(target=self._work, name="dac_worker", daemon=True)]
+        if self.handoff is not None:
+            self._threads.append(threading.Thread(target=self._detect_ahead, daemon=True,
+                                                  name="dac_detection"))
+        for thread in self._threads:
+            thread.start()
         self._input_qos = self.subscription.qos_profile
         if announce:
             self.announce()
@@ -324,7 +371,9 @@ class DacNode(Node):
             f" publishing {self.resolve_topic_name('correspondences')},"
             f" {self.resolve_topic_name('occlusion_maps')},"
             f" {self.resolve_topic_name('~/debug_image')} and"
-            f" {self.resolve_topic_name('~/image_markers')} (these two while subscribed)")
+            f" {self.resolve_topic_name('~/image_markers')} (these two while subscribed);"
+            f" {self.threads} thread{'s' if self.threads > 1 else ''}"
+            + (" (detection of the next frame beside matching)" if self.threads > 1 else ""))
 
     @property
     def matcher(self):
@@ -399,8 +448,8 @@ class DacNode(Node):
         dropped = self.slot.put((msg, now))
         if dropped is not None:
             self.stats.dropped += 1
-            stamp = dropped[0].header.stamp
-            self._dropped_stamps.append(stamp.sec * 10**9 + stamp.nanosec)
+            with self._dropped_lock:
+                self._dropped_stamps.append(_stamp_ns(dropped[0]))
         if lost:
             self.get_logger().warning(
                 f"{lost} frame(s) lost in transport before reaching {self.input_topic} (gap in "
@@ -473,13 +522,47 @@ class DacNode(Node):
         self._publishers_warned = max(publishers, 1)
 
     # --- worker -----------------------------------------------------------------------
+    def _next_message(self, last_start: float):
+        """The newest message, once ``max_rate`` allows a frame after one started at
+        ``last_start`` (frames arriving meanwhile replace each other in the slot, counted as
+        dropped); None at shutdown."""
+        rate = self.get_parameter("max_rate").value
+        return self.slot.take(earliest=last_start + 1.0 / rate if rate > 0 else 0.0)
+
+    def _detect_ahead(self) -> None:
+        """The detection thread (threads >= 2): decode and detect each message, hand it over.
+        Whatever fails here (a bad image, the time budget) is left to the worker, which does
+        the frame again and reports it as with one thread."""
+        last_start = 0.0
+        after = None  # the detection the worker takes just before the next one
+        while True:
+            item = self._next_message(last_start)
+            if item is None:
+                return
+            last_start = time.monotonic()
+            msg, received_at = item
+            gray = detection = None
+            budget = self.get_parameter("time_budget").value
+            try:
+                gray = self.frames.decode(msg)
+                detection = self.matcher.detect_ahead(
+                    gray, after=after,
+                    deadline=time.perf_counter() + budget if budget > 0 else None)
+            except (ValueError, OverBudget):
+                pass
+            except Exception as error:  # the node never dies on input
+                self.get_logger().debug(f"detection ahead failed: {error!r}")
+            if not self.handoff.put((msg, received_at, gray, detection)):
+                return
+            after = detection
+
     def _work(self) -> None:
         last_start = 0.0
         while True:
-            rate = self.get_parameter("max_rate").value
-            # Frames arriving while max_rate holds the worker back replace each other
-            # in the slot (counted as dropped).
-            item = self.slot.take(earliest=last_start + 1.0 / rate if rate > 0 else 0.0)
+            if self.handoff is not None:
+                item = self.handoff.take()  # (msg, received_at, gray, detection)
+            else:
+                item = self._next_message(last_start)  # (msg, received_at)
             if item is None:
                 return
             last_start = self.stats.busy_since = time.monotonic()
@@ -508,10 +591,18 @@ class DacNode(Node):
                                    f"[{self.stats.resets} resets so far]")
             self._reset_requested = None
 
-    def _process(self, msg, received_at: float) -> None:
+    def _book_dropped(self, before_ns: int) -> None:
+        """Book the frames dropped before the stamp ``before_ns`` (in time order) with the
+        matcher; those after it (dropped while this frame waited) wait for the next one."""
+        with self._dropped_lock:
+            earlier = sorted(s for s in self._dropped_stamps if s < before_ns)
+            self._dropped_stamps = [s for s in self._dropped_stamps if s >= before_ns]
+        for stamp in earlier:
+            self.matcher.skip(stamp)
+
+    def _process(self, msg, received_at: float, gray=None, detection=None) -> None:
         self._apply_requests()
-        while self._dropped_stamps:  # frames of the stream dropped since the last one
-            self.matcher.skip(self._dropped_stamps.popleft())
+        self._book_dropped(_stamp_ns(msg))
         self.get_logger().debug(f"processing a frame received {time.monotonic() - received_at:.3f}"
                                 " s ago")
         budget = self.get_parameter("time_budget").value
@@ -520,7 +611,8 @@ class DacNode(Node):
         try:
             pair = self.frames.process(msg, deadline=started + budget if budget > 0 else None,
                                        cancel=self._stopping.is_set,
-                                       camera=self._camera_for(msg))
+                                       camera=self._camera_for(msg), gray=gray,
+                                       detection=detection)
         except ValueError as error:
             self._reject(msg, error)
             return
@@ -548,7 +640,8 @@ class DacNode(Node):
         # Statistics and warnings first: whoever sees the messages sees them counted.
         self.stats.pairs += 1
         self.stats.latency_ms.append(1e3 * (time.monotonic() - received_at))
-        self.stats.process_ms.append(result.timings_ms["total"])
+        self.stats.process_ms.append(result.timings_ms["total"]
+                                     + result.timings_ms["detect_ahead"])
         self.stats.matches.append(len(result.matches))
         self.stats.occluded.append(int(result.dac.occluded1.sum() + result.dac.occluded2.sum()))
         self.stats.epochs.append(result.dac.epochs)
@@ -623,9 +716,20 @@ class DacNode(Node):
         start-up that failed has nothing to sum up)."""
         self._stopping.set()
         self.slot.close()
-        self._worker.join(timeout=5.0)
+        if self.handoff is not None:
+            self.handoff.close()
+        for thread in self._threads:
+            thread.join(timeout=5.0)
         if summary:
-            self.get_logger().info("summary: " + self.stats.summary())
+            ahead = ""
+            if self.handoff is not None:
+                ahead = (f"; detections ahead: {self.matcher.detections_used} used, "
+                         f"{self.matcher.detections_redone} redone")
+            self.get_logger().info("summary: " + self.stats.summary() + ahead)
+
+
+def _stamp_ns(msg) -> int:
+    return msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec
 
 
 class _UnknownParameter(ParameterNotDeclaredException):

@@ -8,6 +8,8 @@ the bag tool and the CLI all call this.
 
 from __future__ import annotations
 
+import os
+import threading
 import time
 from collections import deque
 from collections.abc import Callable
@@ -33,7 +35,8 @@ from .prior import (
 )
 from .refine import geometric_inliers
 
-__all__ = ["FrameMatcher", "PairResult", "coarse_motion", "depends_on_history", "match_images"]
+__all__ = ["FrameDetection", "FrameMatcher", "PairResult", "available_cores", "coarse_motion",
+           "depends_on_history", "match_images", "pipeline_threads"]
 
 #: With ``max_time_gap`` 0 the limit follows the camera: this many median frame intervals ...
 AUTO_GAP_PERIODS = 10.0
@@ -83,6 +86,31 @@ def new_track_ids(sequence: int, count: int) -> np.ndarray:
 
 
 @dataclass(frozen=True)
+class FrameDetection:
+    """What :meth:`FrameMatcher.process` computes from a frame alone, done ahead of it
+    (:meth:`FrameMatcher.detect_ahead`), e.g. on another thread while the pair before is
+    matched.
+
+    ``features`` are ``detector``'s on ``smoothed`` with threshold ``threshold``: the median
+    the matcher's threshold window held when this detection was made, with this frame's own
+    automatic threshold ``own_threshold`` added (None for both with a fixed t). ``process``
+    uses them only if its window gives the same t and its detector settings are ``detector``;
+    otherwise (a reset, changed settings, a frame booked in between) it detects again, so
+    results never depend on whether a detection was done ahead.
+    """
+
+    gray: np.ndarray  # (H, W) uint8, the frame (not copied: it must not change)
+    smoothed: np.ndarray  # (H, W) uint8, detector.presmoothed(gray)
+    detector: susan.SusanConfig
+    own_threshold: float | None
+    threshold: float | None
+    features: susan.SusanFeatures
+    coarse: np.ndarray | None  # the frame downscaled for the coarse pass (None: no priors)
+    coarse_level: int
+    seconds: float  # the time the detection took
+
+
+@dataclass(frozen=True)
 class _Frame:
     gray_shape: tuple[int, int]
     features: susan.SusanFeatures
@@ -110,8 +138,9 @@ class PairResult:
     With ``refine.model`` set, matches that disagree with the RANSAC model are removed from
     ``dac.matches`` (their features stay non-occluded: UNCONFIRMED in the messages) and counted
     in ``refined_out``. ``timings_ms`` has ``detect``, ``attributes``, ``match`` and ``total``
-    for this pair
-    (detection and attributes of the current frame only: the previous frame's are reused).
+    for this pair (detection and attributes of the current frame only: the previous frame's
+    are reused), and ``detect_ahead``: the time of the detection done ahead that this pair
+    used (:meth:`FrameMatcher.detect_ahead`; 0 if none), not part of ``total``.
 
     Tracks: ``track_ids1``/``track_ids2`` (uint64, parallel to the keypoints) give each
     feature's track. A current feature matched to previous feature i continues i's track;
@@ -181,6 +210,12 @@ class FrameMatcher:
         self._motion_interval: float | None = None  # ... of this many s (None: unknown)
         self._prediction_errors: deque[float] = deque(maxlen=PREDICTION_WINDOW)
         self._last_support = 0  # inliers of the previous pair's motion (0: none)
+        # detect_ahead may run on another thread: it reads the threshold window under this
+        self._threshold_lock = threading.Lock()
+        self._last_booked: np.ndarray | None = None  # the frame whose threshold entered last
+        #: Detections done ahead that :meth:`process` used, and those it had to redo.
+        self.detections_used = 0
+        self.detections_redone = 0
 
     def set_config(self, config: PipelineConfig) -> bool:
         """Use new settings from the next frame on; detection settings force a reset, since
@@ -209,7 +244,8 @@ class FrameMatcher:
         self._motion = self._motion_interval = None
         self._prediction_errors.clear()
         self._last_support = 0
-        self._thresholds.clear()
+        with self._threshold_lock:
+            self._thresholds.clear()
         self._reset_pending = True
         self.last_reset_reason = reason
 
@@ -286,10 +322,47 @@ class FrameMatcher:
                 return f"time jumped forward by {step:.3f} s (> {gap:.3g} s)"
         return None
 
+    def detect_ahead(self, gray: np.ndarray, *, after: FrameDetection | None = None,
+                     deadline: float | None = None) -> FrameDetection:
+        """The detection :meth:`process` would do on ``gray`` if it came next, or next after
+        the frame of ``after`` (see :class:`FrameDetection`); pass it to :meth:`process` with
+        the same array.
+
+        Safe to call from another thread while :meth:`process` runs, e.g. on ``after``'s frame:
+        it reads the settings and the threshold window only, and counts ``after``'s
+        threshold in whether or not that process call has booked it yet. The node and
+        ``dac_bag`` detect each frame this way on a second thread (``threads``) while the pair
+        before is matched. Raises ``ValueError`` for a frame that is not (H, W) uint8 and
+        :class:`~dac_ros.budget.OverBudget` as process does.
+        """
+        start = time.perf_counter()
+        gray = _checked_frame(gray)
+        config = self.config
+        detector = config.susan
+        smoothed = detector.presmoothed(gray)
+        check(deadline, "pre-smoothing")
+        own = threshold = None
+        if detector.auto_threshold > 0:
+            own = detector.threshold_for(smoothed, presmoothed=True)
+            with self._threshold_lock:
+                window = deque(self._thresholds, maxlen=THRESHOLD_WINDOW)
+                pending = after is not None and after.gray is not self._last_booked
+            if pending and after.own_threshold is not None:
+                window.append(after.own_threshold)
+            window.append(own)
+            threshold = float(np.median(window))
+        features = detector.detect(smoothed, t=threshold, presmoothed=True, deadline=deadline)
+        level = config.prior.coarse_level
+        coarse = None if config.prior.mode == "cold" else downscaled(
+            gray, _coarse_factor(gray.shape, level))
+        return FrameDetection(gray, smoothed, detector, own, threshold, features, coarse, level,
+                              time.perf_counter() - start)
+
     def process(self, gray: np.ndarray, stamp_ns: int | None = None, *,
                 source: str | None = None, deadline: float | None = None,
                 cancel: Callable[[], bool] | None = None, sequence: int | None = None,
-                describe: bool = True) -> PairResult | None:
+                describe: bool = True,
+                detection: FrameDetection | None = None) -> PairResult | None:
         """Detect, describe and match a frame against the previous one.
 
         Parameters
@@ -319,6 +392,11 @@ class FrameMatcher:
             no pair; a frame described after it gives no pair either. ``dac_ros.batch`` replays
             the frames before a chunk this way, so that the chunk's pairs equal a run's from
             the start.
+        detection : FrameDetection, optional
+            :meth:`detect_ahead`'s output for this ``gray`` (the same array): its features
+            are used when they are what this call would detect (counted in
+            :attr:`detections_used`), else detection is done again
+            (:attr:`detections_redone`). Results are the same either way.
 
         Returns
         -------
@@ -332,10 +410,9 @@ class FrameMatcher:
             The deadline passed before DAC; its ``stage`` says where.
         """
         start = time.perf_counter()
-        gray = np.asarray(gray)
-        if gray.ndim != 2 or gray.dtype != np.uint8:
-            raise ValueError(
-                f"frame must be (H, W) uint8, got shape {gray.shape} dtype {gray.dtype}")
+        gray = _checked_frame(gray)
+        if detection is not None and detection.gray is not gray:
+            raise ValueError("detection is of another frame: pass detect_ahead's frame array")
         if stamp_ns is not None and not isinstance(stamp_ns, (int, np.integer)):
             raise ValueError(f"stamp_ns must be integer nanoseconds, got {stamp_ns!r}")
         reason = self._reset_reason(gray.shape, stamp_ns, source)
@@ -352,25 +429,41 @@ class FrameMatcher:
         previous = self._previous
         try:
             return self._describe_and_match(gray, stamp_ns, source, number, describe,
-                                            deadline, cancel, start)
+                                            deadline, cancel, start, detection)
         except OverBudget:
             self._previous = previous  # the frame is skipped: the next one matches previous
             raise
 
     def _describe_and_match(self, gray, stamp_ns, source, number, describe, deadline, cancel,
-                            start) -> PairResult | None:
+                            start, detection) -> PairResult | None:
         features = attributes = None
         threshold = None
+        used_ahead = False
         detector = self.config.susan
-        if describe or detector.auto_threshold > 0:
+        if detection is not None and detection.detector != detector:
+            self.detections_redone += 1  # made with other settings
+            detection = None
+        if detection is not None:
+            smoothed = detection.smoothed
+        elif describe or detector.auto_threshold > 0:
             smoothed = detector.presmoothed(gray)  # once per frame, for all that follows
             check(deadline, "pre-smoothing")
         if detector.auto_threshold > 0:
-            self._thresholds.append(detector.threshold_for(smoothed, presmoothed=True))
-            threshold = float(np.median(self._thresholds))
+            own = (detection.own_threshold if detection is not None
+                   else detector.threshold_for(smoothed, presmoothed=True))
+            with self._threshold_lock:
+                self._thresholds.append(own)
+                self._last_booked = gray
+                threshold = float(np.median(self._thresholds))
         if describe:
-            features = detector.detect(smoothed, t=threshold, presmoothed=True,
-                                       deadline=deadline)
+            if detection is not None and detection.threshold == threshold:
+                features = detection.features
+                self.detections_used += 1
+                used_ahead = True
+            else:
+                self.detections_redone += detection is not None
+                features = detector.detect(smoothed, t=threshold, presmoothed=True,
+                                           deadline=deadline)
             last = self._previous.stamp_ns if self._previous is not None else None
             features = self._rescue(smoothed, features, self._stream_prior(last, stamp_ns),
                                     deadline)
@@ -380,8 +473,13 @@ class FrameMatcher:
             attributes = compute_attributes(gray, features, self.config.attributes,
                                             deadline=deadline)
         described = time.perf_counter()
+        coarse = None
+        if describe:
+            ahead = (detection is not None and detection.coarse is not None
+                     and detection.coarse_level == self.config.prior.coarse_level)
+            coarse = detection.coarse if ahead else self._coarse_level(gray)
         current = _Frame(gray.shape, features, attributes, stamp_ns, number, source,
-                         coarse=self._coarse_level(gray) if describe else None)
+                         coarse=coarse)
         if features is not None:
             current = replace(current, track_ids=new_track_ids(number, len(features)),
                               track_lengths=np.ones(len(features), np.uint32))
@@ -423,7 +521,8 @@ class FrameMatcher:
             prior=prior.source if prior is not None else "none", priors_rejected=rejected,
             timings_ms={"detect": 1e3 * (detected - start),
                         "attributes": 1e3 * (described - detected),
-                        "match": 1e3 * (done - described), "total": 1e3 * (done - start)},
+                        "match": 1e3 * (done - described), "total": 1e3 * (done - start),
+                        "detect_ahead": 1e3 * detection.seconds if used_ahead else 0.0},
         )
 
 
@@ -548,6 +647,30 @@ class FrameMatcher:
 
 #: The coarse pass needs frames of at least this many px on their shorter side.
 COARSE_MIN_SIDE = 64
+
+
+def available_cores() -> int:
+    """CPU cores this process may run on (its affinity mask where the OS has one)."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # macOS, Windows
+        return os.cpu_count() or 1
+
+
+def pipeline_threads(requested: int) -> int:
+    """Threads a frame pipeline uses for a ``threads`` setting: 1, or 2 (detection of the next
+    frame beside matching of the pair before: :meth:`FrameMatcher.detect_ahead`) when 2 or
+    more are asked for; 0 = as many as :func:`available_cores`, at most 2."""
+    if requested < 0:
+        raise ValueError(f"threads must be >= 0, got {requested}")
+    return min(requested or available_cores(), 2)
+
+
+def _checked_frame(gray) -> np.ndarray:
+    gray = np.asarray(gray)
+    if gray.ndim != 2 or gray.dtype != np.uint8:
+        raise ValueError(f"frame must be (H, W) uint8, got shape {gray.shape} dtype {gray.dtype}")
+    return gray
 
 
 def _coarse_factor(shape: tuple[int, int], level: int) -> int:

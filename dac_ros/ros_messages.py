@@ -22,7 +22,7 @@ from .camera import CameraModel
 from .config import PipelineConfig
 from .image_codec import message_to_gray
 from .overlay import TrackTrails, draw_pair
-from .pipeline import FrameMatcher, PairResult
+from .pipeline import FrameDetection, FrameMatcher, PairResult
 
 __all__ = ["MARKER_STYLES", "MessageMatcher", "MessagePair", "MessageTypes", "image_markers",
            "pair_to_messages", "rclpy_types", "states", "typestore_types"]
@@ -155,7 +155,8 @@ def pair_to_messages(result: PairResult, header, types: MessageTypes | None = No
         current_track_ids=seq(result.track_ids2, np.uint64),
         current_track_lengths=seq(result.track_lengths2, np.uint32), epochs=int(dac.epochs),
         converged=bool(dac.converged),
-        processing_time_ms=float(result.timings_ms.get("total", 0.0)))
+        processing_time_ms=float(result.timings_ms.get("total", 0.0)
+                                 + result.timings_ms.get("detect_ahead", 0.0)))
     maps = types.OcclusionMaps(
         **common, **keypoints,
         previous_state=seq(states(dac.occluded1, dac.matches[:, 0]), np.uint8),
@@ -250,19 +251,28 @@ class MessageMatcher:
     def config(self) -> PipelineConfig:
         return self.matcher.config
 
+    def decode(self, msg) -> np.ndarray:
+        """The message's frame as (H, W) uint8 (``config.decode``); ``ValueError`` if it
+        cannot be decoded."""
+        decode = self.matcher.config.decode
+        return message_to_gray(msg, bit_depth=decode.bit_depth, max_pixels=decode.max_pixels)
+
     def process(self, msg, *, deadline: float | None = None, cancel=None,
                 camera: CameraModel | None = None, sequence: int | None = None,
-                describe: bool = True) -> MessagePair | None:
+                describe: bool = True, gray: np.ndarray | None = None,
+                detection: FrameDetection | None = None) -> MessagePair | None:
         """Match ``msg`` against the previous frame; None for the first frame after a reset.
 
         ``camera`` (the image's camera model, if known) adds the undistorted normalised
-        keypoints to the Correspondences message; ``deadline``, ``cancel``, ``sequence`` and
-        ``describe`` are those of :meth:`FrameMatcher.process` (the deadline is checked after
-        decoding too). Raises ``ValueError`` (nothing changes) when the image cannot be
-        decoded, :class:`~dac_ros.budget.OverBudget` as :meth:`FrameMatcher.process` does.
+        keypoints to the Correspondences message; ``deadline``, ``cancel``, ``sequence``,
+        ``describe`` and ``detection`` are those of :meth:`FrameMatcher.process` (the
+        deadline is checked after decoding too); ``gray``: the message's frame if already
+        decoded (:meth:`decode`; ``detection``'s frame). Raises ``ValueError`` (nothing changes)
+        when the image cannot be decoded, :class:`~dac_ros.budget.OverBudget` as
+        :meth:`FrameMatcher.process` does.
         """
-        decode = self.matcher.config.decode
-        gray = message_to_gray(msg, bit_depth=decode.bit_depth, max_pixels=decode.max_pixels)
+        if gray is None:
+            gray = self.decode(msg)
         stamp = msg.header.stamp
         header = self.types.Header(
             stamp=self.types.Time(sec=int(stamp.sec), nanosec=int(stamp.nanosec)),
@@ -274,7 +284,8 @@ class MessageMatcher:
             self.matcher.skip(stamp_ns)
             raise
         result = self.matcher.process(gray, stamp_ns, source=header.frame_id, deadline=deadline,
-                                      cancel=cancel, sequence=sequence, describe=describe)
+                                      cancel=cancel, sequence=sequence, describe=describe,
+                                      detection=detection)
         if result is None:
             return None
         correspondences, maps = pair_to_messages(result, header, self.types, camera)

@@ -308,3 +308,34 @@ def test_parallel_run_is_quiet_and_counts_each_bags_own_seconds(bag_folder, tmp_
     # its units ran beside another bag's (one-sided, so a busy machine cannot fail it)
     for serial, parallel in zip(one, two):
         assert parallel["seconds"] > 0.2 * serial.seconds, (serial, parallel)
+
+
+def test_one_thread_and_detection_ahead_write_the_same_bags(bag_folder, tmp_path, capsys):
+    """dac_bag --threads 1 and 2 (the next frame detected on a second thread) write equal
+    records, for one bag and for a folder of bags on one process, and through the resets of
+    a frame of another size (its detection ahead no longer fits the threshold window)."""
+    from dac_ros.bag_cli import dac_bag_main
+
+    frames = astronaut_sequence(7, seed=2).frames
+    with_bad = tmp_path / "with_bad"
+    broken = list(ping_pong(frames, 14))
+    broken[5] = np.ascontiguousarray(broken[5][:, :200])  # other size: resets before and after
+    write_image_bag(with_bad, broken, topic=TOPIC)
+    for threads in (1, 2):
+        out = tmp_path / f"one_{threads}"
+        assert dac_bag_main([str(bag_folder / "sub" / "long"), "--topic", TOPIC, "--out",
+                             str(out), "--threads", str(threads)]) == 0
+        for bags, folder in (([bag_folder], "dir"), ([with_bad], "bad")):
+            outcomes = process_bags(bags, tmp_path / f"{folder}_{threads}", topic=TOPIC, jobs=1,
+                                    threads=threads, progress=None)
+            assert {o.status for o in outcomes} == {"complete"}
+    assert records(tmp_path / "one_1") == records(tmp_path / "one_2")
+    assert len(records(tmp_path / "one_1")) == 2 * (LONG - 1)
+    assert_same_outputs(tmp_path / "dir_1", tmp_path / "dir_2", ["a", "b", "c", "sub/long"])
+    assert_same_outputs(tmp_path / "bad_1", tmp_path / "bad_2", ["with_bad"])
+    summary = json.loads((tmp_path / "bad_2" / "summary.json").read_text())
+    assert summary[0]["pairs"] == 14 - 1 - 2
+    with pytest.raises(SystemExit) as refused:
+        dac_bag_main([str(with_bad), "--topic", TOPIC, "--out", str(tmp_path / "x"),
+                      "--threads", "-1"])
+    assert refused.value.code == 2 and "--threads must be >= 0" in capsys.readouterr().err

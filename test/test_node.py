@@ -45,10 +45,10 @@ def frame_msg(gray, t, encoding="mono8"):
 class Harness:
     """A publisher of frames and a collector of both outputs, in the test's context."""
 
-    def __init__(self, context, spin_until, image_topic="image"):
+    def __init__(self, context, spin_until, image_topic="image", namespace=""):
         from dac_ros.msg import Correspondences, OcclusionMaps
 
-        self.node = rclpy.create_node("harness", context=context)
+        self.node = rclpy.create_node("harness", context=context, namespace=namespace)
         self.spin_until = spin_until
         self.pub = self.node.create_publisher(Image, image_topic, RELIABLE)
         self.correspondences, self.maps = [], []
@@ -170,6 +170,32 @@ def test_node_matches_a_moving_sequence_in_process(nodes, sequence):
     first = harness.correspondences[0]
     assert (first.previous_stamp.sec, first.header.stamp.sec) == (100, 100)
     assert node.stats.dropped == 0 and node.stats.rejected == 0
+
+
+def test_two_threads_publish_what_one_thread_publishes(nodes, sequence):
+    """threads:=2 (detection of each frame on a second thread) and threads:=1 publish equal
+    messages for the same frames, through a change of contrast (the threshold window)."""
+    frames = [(f.astype(np.float64) * (0.5 if t >= 3 else 1.0)).round().astype(np.uint8)
+              for t, f in enumerate(sequence.frames)]
+    published = {}
+    for threads in (1, 2):
+        node = nodes.dac(namespace=f"threads{threads}", threads=threads)
+        harness = nodes.harness(namespace=f"threads{threads}")
+        both = [node, harness.node]
+        assert node.threads == threads
+        assert harness.wait_connected(both, dac_node=node)
+        for t, frame in enumerate(frames):
+            assert harness.send(both, frame_msg(frame, t), expect_pairs=t,
+                                processed=lambda: node.stats.processed > t)
+        published[threads] = (harness.correspondences, harness.maps)
+        assert node.stats.dropped == 0
+        if threads == 2:
+            assert node.matcher.detections_used == len(frames)
+    assert len(published[1][0]) == len(frames) - 1
+    for one, two in zip(published[1][0], published[2][0]):
+        one.processing_time_ms = two.processing_time_ms = 0.0  # the only field that may differ
+    assert published[1] == published[2]
+    assert min(check_messages(sequence, *published[2])) >= 0.9
 
 
 def test_bad_messages_are_skipped_and_the_node_keeps_answering(nodes, spin_until, sequence):

@@ -519,3 +519,54 @@ def test_match_images_names_the_closest_setting_for_a_typo():
     with pytest.raises(ValueError, match=r"unknown setting 'susan.max_feature' \(did you mean "
                                          r"'susan.max_features'\?\)"):
         match_images(image, image, {"susan.max_feature": 300})
+
+
+def _pair_figures(pair):
+    if pair is None:
+        return None
+    return (pair.keypoints1.tobytes(), pair.keypoints2.tobytes(), pair.matches.tobytes(),
+            pair.thresholds, pair.track_ids2.tobytes(), pair.prior, pair.reset_before)
+
+
+def test_detection_ahead_on_a_second_thread_gives_the_results_of_one_thread():
+    """Frames detected on a worker thread while the pair before is matched (as the node and
+    dac_bag do with threads >= 2) give the pairs of a plain run, through changes of contrast
+    (the threshold window), a reset and a change of detection settings; the detections
+    that no longer fit are redone, the others used."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    seq = astronaut_sequence(10, seed=3)
+    frames = [(f.astype(np.float64) * (0.5 if k >= 4 else 1.0)).round().astype(np.uint8)
+              for k, f in enumerate(seq.frames)]
+    config = pipeline_config({"susan.auto_threshold": 3.0, "susan.max_features": 400})
+    changed = pipeline_config({"susan.auto_threshold": 3.0, "susan.max_features": 300})
+
+    def run(ahead: bool):
+        matcher = FrameMatcher(config)
+        pairs = []
+        with ThreadPoolExecutor(1) as pool:
+            future = pool.submit(matcher.detect_ahead, frames[0]) if ahead else None
+            for k, frame in enumerate(frames):
+                detection = future.result() if ahead else None
+                if ahead and k + 1 < len(frames):
+                    future = pool.submit(matcher.detect_ahead, frames[k + 1], after=detection)
+                if k == 6:
+                    matcher.reset("test")
+                if k == 8:
+                    matcher.set_config(changed)
+                pairs.append(matcher.process(frame, ns(k / 30), detection=detection))
+        return matcher, pairs
+
+    plain_matcher, plain = run(ahead=False)
+    matcher, ahead = run(ahead=True)
+    assert [_pair_figures(p) for p in ahead] == [_pair_figures(p) for p in plain]
+    assert sum(p is not None for p in plain) == 7  # frames 0, 6 and 8 start again
+    assert plain_matcher.detections_used == plain_matcher.detections_redone == 0
+    # redone: frame 6 (the reset emptied the threshold window), frame 8 (other settings) and
+    # frame 9 if its detection, started before the change, read the old settings
+    assert matcher.detections_redone in (2, 3)
+    assert matcher.detections_used == len(frames) - matcher.detections_redone
+    assert all(p.timings_ms["detect_ahead"] > 0 for p in ahead if p is not None
+               and p.sequence2 not in (6, 8, 9))
+    with pytest.raises(ValueError, match="another frame"):
+        matcher.process(frames[0].copy(), detection=matcher.detect_ahead(frames[0]))
