@@ -11,8 +11,8 @@ into README.md, see tools/readme_figures.py).
    -> gray -> SUSAN + attributes + DAC -> Correspondences + OcclusionMaps, median per frame,
    beside OpenCV ORB (as many features as susan.max_features) + brute-force Hamming
    cross-check matching on the same frames.
-   Then the same frames on two threads (each frame detected on a second thread while the
-   pair before is matched): ms per frame over the sequence.
+   Then the same frames with threads:=2's pipeline (each frame detected in a worker process
+   while the pair before is matched): ms per frame over the sequence.
 2. dac_node in its own process, threads:=1 and threads:=2: frames published at 30 Hz and at
    60 Hz for a few seconds; latency = arrival of the Correspondences message - publication of
    its image (p50/p95), and frames dropped by the node's keep-latest policy (from its
@@ -79,13 +79,14 @@ def in_process(frames, settings):
 
 
 def in_process_two_threads(frames, settings, repeat=3):
-    """The same frames with each one decoded and detected on a second thread while the pair
-    before is matched (what dac_node and dac_bag do with threads >= 2): wall-clock ms per
-    frame over the sequence (the throughput), best of ``repeat`` runs, and each pair's
-    latency from the start of its frame's detection to its messages (median ms)."""
+    """The same frames with each one decoded here and detected in a worker process while the
+    pair before is matched (what dac_node and dac_bag do with threads:=2): wall-clock ms per
+    frame over the sequence (the throughput), best of ``repeat`` runs, and each pair's latency
+    from the start of its frame's detection to its messages (median ms)."""
     from concurrent.futures import ThreadPoolExecutor
 
     from dac_ros.config import pipeline_config
+    from dac_ros.detection_worker import DetectionWorker
     from dac_ros.image_codec import numpy_to_imgmsg
     from dac_ros.ros_messages import MessageMatcher
 
@@ -93,13 +94,15 @@ def in_process_two_threads(frames, settings, repeat=3):
     for k, msg in enumerate(messages):
         msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(10**9 + k * 33_333_333, 10**9)
     per_frame, latencies, used = [], [], 0
+    worker = DetectionWorker()
     for _ in range(repeat):
         frame_path = MessageMatcher(pipeline_config(settings))
 
         def prepare(msg, after):
             started = time.perf_counter()
             gray = frame_path.decode(msg)
-            return started, gray, frame_path.matcher.detect_ahead(gray, after=after)
+            return started, gray, frame_path.matcher.detect_ahead(gray, after=after,
+                                                                  worker=worker)
 
         with ThreadPoolExecutor(1) as pool:
             start = time.perf_counter()
@@ -112,6 +115,7 @@ def in_process_two_threads(frames, settings, repeat=3):
                     latencies.append(1000 * (time.perf_counter() - started))
             per_frame.append(1000 * (time.perf_counter() - start) / len(messages))
         used = frame_path.matcher.detections_used
+    worker.close()
     return min(per_frame), float(np.median(latencies)), used
 
 
@@ -186,7 +190,7 @@ def through_dds(frames, rate, seconds, node_args=()):
     proc.send_signal(signal.SIGINT)
     output, _ = proc.communicate(timeout=20)
     latencies = [1000 * (arrived[s] - sent[s]) for s in arrived if s in sent]
-    summary = output.split("summary:")[-1].split(";")[-1]  # the counters
+    summary = output.split("summary:")[-1]  # the counters
     dropped = re.search(r"(\d+) dropped", summary)
     pairs = re.search(r"(\d+) pairs", summary)
     return (
@@ -230,8 +234,8 @@ def main(argv=None):
         print(f"- {key}: median {np.median([s[key] for s in stages]):.1f} ms")
     print(f"- DAC epochs: median {np.median([s['epochs'] for s in stages]):.0f}")
     two_ms, two_latency, used = in_process_two_threads(frames, settings)
-    print(f"\nTwo threads (each frame decoded and detected on a second thread while the pair "
-          f"before is matched; {used} of {len(frames)} detections used): {two_ms:.1f} ms per "
+    print(f"\nthreads:=2 (each frame detected in a worker process while the pair before is "
+          f"matched; {used} of {len(frames)} detections used): {two_ms:.1f} ms per "
           f"frame over the sequence ({1000 / two_ms:.0f} frames/s; one thread: "
           f"{np.median(dac_ms):.1f} ms), latency of a pair from its detection's start "
           f"{two_latency:.1f} ms median.")
@@ -259,8 +263,8 @@ def main(argv=None):
 def readme_figures(dac_ms, stages, orb_ms, dds, settings) -> str:
     """The README's bullet on the node's speed, from this run's figures."""
     stage = {key: np.median([s[key] for s in stages]) for key in ("detect", "match", "epochs")}
-    sent, pairs, p50, _ = dds[30.0, 2]
-    sent60, pairs60, p50_60, _ = dds[60.0, 2]
+    sent, pairs, p50, _ = dds[30.0, 1]
+    sent60, pairs60, p50_60, _ = dds[60.0, 1]
     where = f" with {settings}" if settings else ""
     text = (
         f"- Per 640x480 frame in the node's way, one detection per frame (`bench/node_speed.py`"
@@ -268,7 +272,7 @@ def readme_figures(dac_ms, stages, orb_ms, dds, settings) -> str:
         f"{stage['detect']:.1f} with the track rescue, DAC {stage['match']:.1f} in "
         f"{stage['epochs']:.0f} epochs) against ORB({FEATURES}) + cross-check's "
         f"{np.median(orb_ms):.1f} ms (ratio {np.median(dac_ms) / np.median(orb_ms):.2f}). "
-        f"Through DDS, `dac_node` in its own process (2 threads), at 30 Hz it published "
+        f"Through DDS, `dac_node` in its own process (defaults), at 30 Hz it published "
         f"{pairs} of {sent} frames (latency p50 {p50:.0f} ms), at 60 Hz {pairs60} of {sent60} (p50 "
         f"{p50_60:.0f} ms; on this 2-core machine runs spread by up to 20 %). `make demo` "
         f"reports the time per frame of its own input, one pair at a time with drawing: not "

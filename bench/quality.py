@@ -81,11 +81,22 @@ NATURAL_PICTURES = (
     "brick",
     "page",
     "immunohistochemistry",
+    "grass",  # a fine texture
 )
+#: Small frames, for the consecutive-frame set only: (name, picture, (width, height)).
+SMALL_PICTURES = (("camera@224x144", "camera", (224, 144)),)
+
+#: Settings every DAC method gets first (``--set``), e.g. the previous defaults.
+DAC_DEFAULTS: dict = {}
 
 
 def natural_images():
     return list(gray_pictures(NATURAL_PICTURES).items())
+
+
+def small_images():
+    return [(name, gray_pictures([picture], size)[picture]) for name, picture, size in
+            SMALL_PICTURES]
 
 
 def homography(rng, size, rotation, scale, translation, perspective=2e-5):
@@ -140,8 +151,10 @@ def degraded_case(name, gray, rng, H):
     second = second.astype(np.float64) * rng.uniform(0.85, 1.15) + rng.uniform(
         -15, 15
     )  # brightness
-    pw, ph = 150, 110
-    x0, y0 = int(rng.uniform(40, w - pw - 40)), int(rng.uniform(40, h - ph - 40))
+    # the occluding patch: 150 x 110 px with a 40 px margin on a 640 x 480 frame, scaled
+    pw, ph, margin = round(150 * w / 640), round(110 * h / 480), round(40 * w / 640)
+    x0 = int(rng.uniform(margin, w - pw - margin))
+    y0 = int(rng.uniform(margin, h - ph - margin))
     patch = cv2.resize(np.ascontiguousarray(gray[::-1, ::-1][: h // 2, : w // 2]), (pw, ph))
     second[y0 : y0 + ph, x0 : x0 + pw] = patch
     second = np.clip(second + rng.normal(0, 2.0, second.shape), 0, 255).astype(np.uint8)
@@ -180,8 +193,8 @@ def degraded_case(name, gray, rng, H):
 
 def dac_method(settings):
     """DAC as the node runs it on a pair (:func:`dac_ros.pipeline.match_images`: with the
-    default prior, the coarse pass first), with ``settings``."""
-    config = pipeline_config(settings)
+    default prior, the coarse pass first), with ``settings`` (over :data:`DAC_DEFAULTS`)."""
+    config = pipeline_config({**DAC_DEFAULTS, **settings})
 
     def run(g1, g2):
         pair = match_images(g1, g2, config=config)
@@ -201,7 +214,7 @@ def dac_method(settings):
 
 
 def vector_method(settings, solver):
-    config = pipeline_config(settings)
+    config = pipeline_config({**DAC_DEFAULTS, **settings})
 
     def run(g1, g2):
         f1, f2 = config.susan.detect(g1), config.susan.detect(g2)
@@ -455,14 +468,22 @@ def main(argv=None):
     parser.add_argument("--out", type=Path, default=Path("out/quality"))
     parser.add_argument("--pairs", type=int, default=2, help="warps per natural image")
     parser.add_argument("--sweep-only", action="store_true", help="only the motion sweep")
+    parser.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
+                        help="a setting for every DAC method (repeatable)")
     args = parser.parse_args(argv)
+    import yaml
+
+    DAC_DEFAULTS.update({name: yaml.safe_load(value)
+                         for name, value in (item.split("=", 1) for item in args.set)})
+    if DAC_DEFAULTS:
+        print(f"settings of every DAC method: {DAC_DEFAULTS}")
     args.out.mkdir(parents=True, exist_ok=True)
     cv2.setNumThreads(1)
     rng = np.random.default_rng(0)
     images = natural_images()
     small = [
-        warped_case(n, g, rng, (0, 5), (0.95, 1.05), 20)
-        for n, g in images
+        warped_case(n, g, rng, (0, 5), (0.95, 1.05), 20 * g.shape[1] / 640)
+        for n, g in images + small_images()
         for _ in range(args.pairs)
     ]
     large = [

@@ -154,7 +154,15 @@ def score(sequence, tracks):
 def main(argv=None):
     parser = argparse.ArgumentParser()
     parser.add_argument("--frames", type=int, default=40)
+    parser.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
+                        help="a setting for the DAC (defaults) rows (repeatable)")
     args = parser.parse_args(argv)
+    import yaml
+
+    settings = {name: yaml.safe_load(value)
+                for name, value in (item.split("=", 1) for item in args.set)}
+    if settings:
+        print(f"settings of the DAC (defaults) rows: {settings}\n")
     cv2.setNumThreads(1)
     FrameMatcher().process(np.zeros((480, 640), np.uint8))  # JIT compilation outside timing
     bins = " | ".join(f"{low}-{high}" if high < 10**9 else f">= {low}"
@@ -165,7 +173,7 @@ def main(argv=None):
           f"ms per frame |")
     print("|---|---|---|---|---|" + "---|" * len(LENGTH_BINS) + "---|")
     totals = {}
-    methods = (("DAC (defaults)", dac_tracks),
+    methods = (("DAC (defaults)", lambda frames: dac_tracks(frames, settings)),
                ("DAC, previous defaults (cold start, no rescue)",
                 lambda frames: dac_tracks(frames, PREVIOUS_DEFAULTS)),
                ("KLT chained", klt_tracks))

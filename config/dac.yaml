@@ -15,8 +15,8 @@
     no_image_warning: 5.0
     # Period of the statistics log line, s (0 = never)
     stats_period: 10.0
-    # Worker threads: 1 decodes, detects and matches each frame in turn; 2 or more decode and detect the next frame on a second thread while the pair before is matched (two stages: more than 2 add nothing); 0 = the cores available to the process, at most 2
-    threads: 0
+    # Worker processes of the frame pipeline: 1 decodes, detects and matches each frame in turn; 2 detects the next frame in a second process while the pair before is matched (the same results; slower on this 2-vCPU benchmark machine, where the two slow each other down: see README); 0 = the cores available, at most 2
+    threads: 1
     susan:
       # SUSAN brightness difference threshold t, grey levels (used when auto_threshold is 0)
       brightness_threshold: 20.0
@@ -34,6 +34,10 @@
       presmooth: 2.0
       # If > 0, t = this factor times the frame's contrast (mean absolute difference of adjacent pixels after presmooth), clipped to 2..60 and smoothed over frames; brightness_threshold is then unused (0 = fixed t)
       auto_threshold: 2.75
+      # With auto_threshold: detect again with t lowered by fill_factor while fewer than max_features corners are found, at most this many times (0 = the contrast rule alone)
+      fill_steps: 0
+      # Factor of each lowering of the automatic t (fill_steps)
+      fill_factor: 0.85
       # Refine corner positions to sub-pixel by a parabola fit of the SUSAN response
       subpixel: true
       # Spread features over square cells of this side, px: each cell keeps its strongest share of max_features first (0 = off)

@@ -45,10 +45,9 @@ def dac_bag_main(argv=None) -> int:
     where.add_argument("--out-dir", type=Path,
                        help="folder for one output bag per input, summary.json and summary.csv")
     parser.add_argument("--jobs", type=int, help="processes for --out-dir (default: all cores)")
-    parser.add_argument("--threads", type=int, default=0, help=(
-        "threads per bag: 2 detects the next frame while the pair before is matched, 1 does "
-        "one after the other (the same output); default: the cores left per process (cores "
-        "// jobs), at most 2"))
+    parser.add_argument("--threads", type=int, default=1, help=(
+        "per bag: 1 (default) decodes, detects and matches each frame in turn; 2 detects the "
+        "next frame in a worker process meanwhile (the same output); 0 = the cores, at most 2"))
     parser.add_argument("--params", type=Path, help="ROS 2 parameter file (config/dac.yaml form)")
     parser.add_argument("--storage", choices=("sqlite3", "mcap"), default="sqlite3")
     parser.add_argument("--debug-image", action="store_true", help="also write the overlays")

@@ -316,7 +316,7 @@ def _check_output_location(input_bag: Path, output_bag: Path, partial_dir: Path,
 def process_bag(input_bag, topic: str, output_bag, *, settings: dict | None = None,
                 storage: str = "sqlite3", debug_image: bool = False,
                 image_markers: bool = False, force: bool = False, progress: bool = True,
-                on_pair=None, threads: int = 0) -> BagSummary:
+                on_pair=None, threads: int = 1) -> BagSummary:
     """Run the pipeline over every consecutive pair of ``topic`` in ``input_bag``.
 
     Parameters
@@ -343,9 +343,10 @@ def process_bag(input_bag, topic: str, output_bag, *, settings: dict | None = No
     on_pair : callable, optional
         ``on_pair(result, correspondences, maps)`` after each pair (tests use it).
     threads : int
-        1: decode, detect and match each record in turn; 2 or more: detect the next record on
-        a second thread meanwhile (the same output); 0: as many as the cores available, at
-        most 2 (:func:`~dac_ros.pipeline.pipeline_threads`).
+        1: decode, detect and match each record in turn; 2: detect the next record in a
+        worker process meanwhile (the same output; on the 2-vCPU benchmark machine it is
+        slower, see README); 0: the cores available, at most 2
+        (:func:`~dac_ros.pipeline.pipeline_threads`).
 
     Returns
     -------
@@ -494,34 +495,40 @@ def _deserialized(reader, connections, start: int, stop: int | None):
 
 def _detected_ahead(messages, frames, keep_from: int, threads: int):
     """``messages`` with each one's decoded frame and detection
-    (:meth:`~dac_ros.pipeline.FrameMatcher.detect_ahead`), made on a worker thread while the
-    caller processes the message before (``threads`` >= 2); with one thread, or where
-    decoding fails (processing decodes again and reports it) or no detection is needed (a
-    replayed record), ``(None, None)``."""
+    (:meth:`~dac_ros.pipeline.FrameMatcher.detect_ahead`), made in a worker process (a thread
+    here waits for it) while the caller processes the message before (``threads`` >= 2);
+    with one thread, or where decoding fails (processing decodes again and reports it) or no
+    detection is needed (a replayed record), ``(None, None)``."""
     if threads < 2:
         for index, timestamp, msg in messages:
             yield index, timestamp, msg, None, None
         return
+
+    from .detection_worker import DetectionWorker
 
     def prepare(index, msg, after):
         if isinstance(msg, Exception) or index < keep_from - 1:
             return None, None
         try:
             gray = frames.decode(msg)
-            return gray, frames.matcher.detect_ahead(gray, after=after)
+            return gray, frames.matcher.detect_ahead(gray, after=after, worker=worker)
         except Exception:  # processing does it again, and reports what fails
             return None, None
 
-    with ThreadPoolExecutor(1, thread_name_prefix="dac_detection") as pool:
-        current = next(messages, None)
-        future = pool.submit(prepare, current[0], current[2], None) if current else None
-        while current is not None:
-            gray, detection = future.result()
-            following = next(messages, None)
-            if following is not None:  # detected while the caller processes current
-                future = pool.submit(prepare, following[0], following[2], detection)
-            yield (*current, gray, detection)
-            current = following
+    worker = DetectionWorker()
+    try:
+        with ThreadPoolExecutor(1, thread_name_prefix="dac_detection") as pool:
+            current = next(messages, None)
+            future = pool.submit(prepare, current[0], current[2], None) if current else None
+            while current is not None:
+                gray, detection = future.result()
+                following = next(messages, None)
+                if following is not None:  # detected while the caller processes current
+                    future = pool.submit(prepare, following[0], following[2], detection)
+                yield (*current, gray, detection)
+                current = following
+    finally:
+        worker.close()
 
 
 #: Seconds between rewrites of an output bag's ``metadata.yaml`` while it is written.

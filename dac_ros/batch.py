@@ -67,7 +67,6 @@ from .config import pipeline_config
 from .pipeline import (
     INTERVAL_WINDOW,
     TRACK_ID_STRIDE,
-    available_cores,
     depends_on_history,
     pipeline_threads,
 )
@@ -307,7 +306,7 @@ def process_bags(inputs, out_dir, settings: dict | None = None, *, topic: str,
                  storage: str = "sqlite3", debug_image: bool = False,
                  image_markers: bool = False, force: bool = False,
                  chunk_frames: int = CHUNK_FRAMES, progress=sys.stderr,
-                 threads: int = 0) -> list[BagOutcome]:
+                 threads: int = 1) -> list[BagOutcome]:
     """Run the pipeline over every bag of ``inputs``, one output bag each in ``out_dir``.
 
     Parameters
@@ -334,9 +333,9 @@ def process_bags(inputs, out_dir, settings: dict | None = None, *, topic: str,
     chunk_frames : int
         Records per unit when cutting.
     threads : int
-        Threads per unit (:func:`~dac_ros.bag_tools.process_bag`'s): 0 = the cores left per
-        process, ``available cores // jobs``, 1 or 2 (2 x 1 on two cores with ``jobs`` 2, 1 x
-        2 with ``jobs`` 1); with an ``executor``, 1 unless given.
+        Per unit, :func:`~dac_ros.bag_tools.process_bag`'s (1: one after the other; 2: the
+        next frame detected in a worker process; 0: the cores, at most 2). With ``jobs``
+        processes, each has that many.
     progress : text stream or None
         One line per finished bag (bags done, frames/s, ETA).
 
@@ -379,10 +378,7 @@ def process_bags(inputs, out_dir, settings: dict | None = None, *, topic: str,
 def _process(bags, out_dir, settings, topic, executor, jobs, storage, debug_image,
              image_markers, force, chunk_frames, progress, threads) -> list[BagOutcome]:
     jobs = max(1, int(jobs or os.cpu_count() or 1))
-    if threads:
-        threads = pipeline_threads(threads)
-    else:
-        threads = 1 if executor is not None else max(1, min(2, available_cores() // jobs))
+    threads = pipeline_threads(threads)
     extras = {"debug_image": debug_image, "image_markers": image_markers}
     names = output_names(bags)
     outputs = [out_dir / name for name in names]

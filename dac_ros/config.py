@@ -68,11 +68,11 @@ SETTINGS: tuple[Setting, ...] = (
     Setting("stats_period", 10.0,
             "Period of the statistics log line, s (0 = never)",
             0.0, 3600.0, scope="node"),
-    Setting("threads", 0,
-            "Worker threads: 1 decodes, detects and matches each frame in turn; 2 or more "
-            "decode and detect the next frame on a second thread while the pair before is "
-            "matched (two stages: more than 2 add nothing); 0 = the cores available to the "
-            "process, at most 2",
+    Setting("threads", 1,
+            "Worker processes of the frame pipeline: 1 decodes, detects and matches each frame "
+            "in turn; 2 detects the next frame in a second process while the pair before is "
+            "matched (the same results; slower on this 2-vCPU benchmark machine, where the "
+            "two slow each other down: see README); 0 = the cores available, at most 2",
             0, 256, read_only=True, scope="node"),
     # SUSAN (Smith & Brady 1997)
     Setting("susan.brightness_threshold", _SUSAN.t,
@@ -101,6 +101,13 @@ SETTINGS: tuple[Setting, ...] = (
             "adjacent pixels after presmooth), clipped to 2..60 and smoothed over frames; "
             "brightness_threshold is then unused (0 = fixed t)",
             0.0, 100.0),
+    Setting("susan.fill_steps", _SUSAN.fill_steps,
+            "With auto_threshold: detect again with t lowered by fill_factor while fewer than "
+            "max_features corners are found, at most this many times (0 = the contrast rule "
+            "alone)",
+            0, 20),
+    Setting("susan.fill_factor", _SUSAN.fill_factor,
+            "Factor of each lowering of the automatic t (fill_steps)", 0.05, 0.99),
     Setting("susan.subpixel", _SUSAN.subpixel,
             "Refine corner positions to sub-pixel by a parabola fit of the SUSAN response",
             ),
@@ -293,6 +300,8 @@ def pipeline_config(values: Mapping[str, Any] | None = None) -> PipelineConfig:
                                  presmooth=v["susan.presmooth"],
                                  auto_threshold=v["susan.auto_threshold"],
                                  subpixel=v["susan.subpixel"], cell_size=v["susan.cell_size"],
+                                 fill_steps=v["susan.fill_steps"],
+                                 fill_factor=v["susan.fill_factor"],
                                  g=v["susan.geometric_threshold"] or None)
     try:
         attributes = AttributeConfig(names=tuple(v["attributes.names"]),

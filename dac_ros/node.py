@@ -8,11 +8,11 @@ someone subscribes, ``~/debug_image`` (bgr8). Service ``~/reset`` (``std_srvs/Tr
 Threading: the subscription callback only stores the newest message in a :class:`LatestSlot`
 (keep-latest, depth 1, overwritten frames are counted as dropped); a worker thread converts,
 processes and publishes, so latency never grows when processing is slower than the camera.
-With ``threads`` >= 2 (the default on a machine of two cores or more) a second thread takes
-the newest message, decodes it and detects its features (:meth:`FrameMatcher.detect_ahead`)
-while the worker matches the pair before, and hands it over (:class:`Handoff`, depth 1: it
-waits for the worker, so no detection is wasted); the numba kernels and OpenCV run without
-the GIL, so both cores work. Results equal one thread's for the same frames.
+With ``threads`` >= 2 a second thread takes the newest message, decodes it and has its
+features detected in a worker process (:class:`~dac_ros.detection_worker.DetectionWorker`,
+:meth:`FrameMatcher.detect_ahead`) while the worker thread matches the pair before, and hands
+it over (:class:`Handoff`, depth 1: it waits for the worker thread, so no detection is
+wasted). Results equal one thread's for the same frames.
 """
 
 from __future__ import annotations
@@ -60,6 +60,7 @@ from .config import (
     unknown_names,
     unknown_node_parameters,
 )
+from .detection_worker import DetectionWorker
 from .image_codec import short_repr
 from .pipeline import pipeline_threads, warm_up
 from .ros_messages import MessageMatcher
@@ -351,6 +352,7 @@ class DacNode(Node):
         #: Threads of the frame pipeline (1, or 2 with the detection thread).
         self.threads = pipeline_threads(self.get_parameter("threads").value)
         self.handoff = Handoff() if self.threads > 1 else None
+        self.detection_worker = DetectionWorker() if self.threads > 1 else None
         self._threads = [threading.Thread(target=self._work, name="dac_worker", daemon=True)]
         if self.handoff is not None:
             self._threads.append(threading.Thread(target=self._detect_ahead, daemon=True,
@@ -373,7 +375,8 @@ class DacNode(Node):
             f" {self.resolve_topic_name('~/debug_image')} and"
             f" {self.resolve_topic_name('~/image_markers')} (these two while subscribed);"
             f" {self.threads} thread{'s' if self.threads > 1 else ''}"
-            + (" (detection of the next frame beside matching)" if self.threads > 1 else ""))
+            + (" (the next frame detected in a worker process beside matching)"
+               if self.threads > 1 else ""))
 
     @property
     def matcher(self):
@@ -546,12 +549,14 @@ class DacNode(Node):
             try:
                 gray = self.frames.decode(msg)
                 detection = self.matcher.detect_ahead(
-                    gray, after=after,
+                    gray, after=after, worker=self.detection_worker,
                     deadline=time.perf_counter() + budget if budget > 0 else None)
             except (ValueError, OverBudget):
                 pass
             except Exception as error:  # the node never dies on input
-                self.get_logger().debug(f"detection ahead failed: {error!r}")
+                self.get_logger().warning(
+                    f"detection in the worker process failed ({error}); the frame is "
+                    "detected with the matching instead", throttle_duration_sec=10.0)
             if not self.handoff.put((msg, received_at, gray, detection)):
                 return
             after = detection
@@ -720,6 +725,8 @@ class DacNode(Node):
             self.handoff.close()
         for thread in self._threads:
             thread.join(timeout=5.0)
+        if self.detection_worker is not None:
+            self.detection_worker.close()
         if summary:
             ahead = ""
             if self.handoff is not None:

@@ -36,7 +36,7 @@ from .prior import (
 from .refine import geometric_inliers
 
 __all__ = ["FrameDetection", "FrameMatcher", "PairResult", "available_cores", "coarse_motion",
-           "depends_on_history", "match_images", "pipeline_threads"]
+           "depends_on_history", "detect_frame", "match_images", "pipeline_threads"]
 
 #: With ``max_time_gap`` 0 the limit follows the camera: this many median frame intervals ...
 AUTO_GAP_PERIODS = 10.0
@@ -323,40 +323,34 @@ class FrameMatcher:
         return None
 
     def detect_ahead(self, gray: np.ndarray, *, after: FrameDetection | None = None,
-                     deadline: float | None = None) -> FrameDetection:
+                     deadline: float | None = None, worker=None) -> FrameDetection:
         """The detection :meth:`process` would do on ``gray`` if it came next, or next after
         the frame of ``after`` (see :class:`FrameDetection`); pass it to :meth:`process` with
         the same array.
 
         Safe to call from another thread while :meth:`process` runs, e.g. on ``after``'s frame:
         it reads the settings and the threshold window only, and counts ``after``'s
-        threshold in whether or not that process call has booked it yet. The node and
-        ``dac_bag`` detect each frame this way on a second thread (``threads``) while the pair
-        before is matched. Raises ``ValueError`` for a frame that is not (H, W) uint8 and
-        :class:`~dac_ros.budget.OverBudget` as process does.
+        threshold in whether or not that process call has booked it yet. ``worker``: a
+        :class:`~dac_ros.detection_worker.DetectionWorker` that does the work in its own
+        process (a thread of this one would hold up :meth:`process` on the GIL). The node and
+        ``dac_bag`` detect each frame so (``threads``) while the pair before is matched.
+        Raises ``ValueError`` for a frame that is not (H, W) uint8, and
+        :class:`~dac_ros.budget.OverBudget` as process does (``RuntimeError`` if the worker
+        fails).
         """
-        start = time.perf_counter()
         gray = _checked_frame(gray)
         config = self.config
-        detector = config.susan
-        smoothed = detector.presmoothed(gray)
-        check(deadline, "pre-smoothing")
-        own = threshold = None
-        if detector.auto_threshold > 0:
-            own = detector.threshold_for(smoothed, presmoothed=True)
+        window = None
+        if config.susan.auto_threshold > 0:
             with self._threshold_lock:
-                window = deque(self._thresholds, maxlen=THRESHOLD_WINDOW)
+                window = list(self._thresholds)
                 pending = after is not None and after.gray is not self._last_booked
             if pending and after.own_threshold is not None:
                 window.append(after.own_threshold)
-            window.append(own)
-            threshold = float(np.median(window))
-        features = detector.detect(smoothed, t=threshold, presmoothed=True, deadline=deadline)
-        level = config.prior.coarse_level
-        coarse = None if config.prior.mode == "cold" else downscaled(
-            gray, _coarse_factor(gray.shape, level))
-        return FrameDetection(gray, smoothed, detector, own, threshold, features, coarse, level,
-                              time.perf_counter() - start)
+        if worker is not None:
+            budget = None if deadline is None else deadline - time.perf_counter()
+            return worker.detect(gray, config, window, budget)
+        return detect_frame(gray, config, window, deadline)
 
     def process(self, gray: np.ndarray, stamp_ns: int | None = None, *,
                 source: str | None = None, deadline: float | None = None,
@@ -647,6 +641,30 @@ class FrameMatcher:
 
 #: The coarse pass needs frames of at least this many px on their shorter side.
 COARSE_MIN_SIDE = 64
+
+
+def detect_frame(gray: np.ndarray, config: PipelineConfig, window: list[float] | None,
+                 deadline: float | None = None) -> FrameDetection:
+    """:meth:`FrameMatcher.detect_ahead`'s work, a function of its arguments only (so it runs
+    in any process): presmooth, with ``config.susan.auto_threshold`` the frame's own threshold
+    and t = the median of ``window`` (the thresholds of the frames before, oldest first) with
+    it appended (at most :data:`THRESHOLD_WINDOW` of them), SUSAN, and the coarse level."""
+    start = time.perf_counter()
+    detector = config.susan
+    smoothed = detector.presmoothed(gray)
+    check(deadline, "pre-smoothing")
+    own = threshold = None
+    if detector.auto_threshold > 0:
+        own = detector.threshold_for(smoothed, presmoothed=True)
+        thresholds = deque(window or (), maxlen=THRESHOLD_WINDOW)
+        thresholds.append(own)
+        threshold = float(np.median(thresholds))
+    features = detector.detect(smoothed, t=threshold, presmoothed=True, deadline=deadline)
+    level = config.prior.coarse_level
+    coarse = None if config.prior.mode == "cold" else downscaled(
+        gray, _coarse_factor(gray.shape, level))
+    return FrameDetection(gray, smoothed, detector, own, threshold, features, coarse, level,
+                          time.perf_counter() - start)
 
 
 def available_cores() -> int:

@@ -65,10 +65,10 @@ class SusanConfig:
 
     The defaults are the pipeline's, chosen on ``bench/quality.py``: the strongest 1000
     corners of the image smoothed with sigma 2 px (they repeat better between frames), with
-    the threshold set from each frame's contrast (t = 2.75 x image_contrast), 5 x 5
-    non-maximum suppression and sub-pixel positions. :meth:`reference` gives the reference
-    program's behaviour (t = 20, 7 x 7 suppression, no smoothing, integer positions, every
-    feature).
+    the threshold set from each frame's contrast (t = 2.75 x image_contrast; ``fill_steps``
+    lowers it on frames short of corners, off by default), 5 x 5 non-maximum suppression and
+    sub-pixel positions. :meth:`reference` gives the reference program's behaviour (t = 20,
+    7 x 7 suppression, no smoothing, integer positions, every feature).
     """
 
     t: float = 20.0
@@ -81,12 +81,17 @@ class SusanConfig:
     auto_threshold: float = 2.75
     subpixel: bool = True
     cell_size: float = 0.0
+    fill_steps: int = 0
+    fill_factor: float = 0.85
 
     def __post_init__(self):
         if self.mode not in MODES:
             raise ValueError(f"mode must be one of {MODES}, got {self.mode!r}")
         if self.nms not in (5, 7):
             raise ValueError(f"nms must be 5 or 7, got {self.nms!r}")
+        if self.fill_steps < 0 or not 0 < self.fill_factor < 1:
+            raise ValueError(f"fill_steps must be >= 0 and fill_factor in (0, 1), got "
+                             f"{self.fill_steps!r} and {self.fill_factor!r}")
 
     @classmethod
     def reference(cls) -> "SusanConfig":
@@ -95,9 +100,12 @@ class SusanConfig:
 
     def detect(self, gray: np.ndarray, t: float | None = None, *,
                presmoothed: bool = False, deadline: float | None = None) -> "SusanFeatures":
-        """:func:`detect` with these settings; ``t`` overrides the threshold (fixed or auto).
-        ``presmoothed``: ``gray`` is already :meth:`presmoothed`'s output."""
+        """:func:`detect` with these settings; ``t`` overrides the threshold (fixed or auto;
+        with ``auto_threshold``, ``fill_steps`` may lower it). ``presmoothed``: ``gray`` is
+        already :meth:`presmoothed`'s output."""
         settings = dict(asdict(self), deadline=deadline)
+        if self.auto_threshold <= 0:
+            settings.update(fill_steps=0)  # a fixed t is used as it is
         if t is not None:
             settings.update(t=t, auto_threshold=0.0)
         if presmoothed:
@@ -109,8 +117,9 @@ class SusanConfig:
         return _smoothed(_check_gray(gray), self.presmooth)
 
     def threshold_for(self, gray: np.ndarray, *, presmoothed: bool = False) -> float:
-        """The brightness threshold :meth:`detect` uses on ``gray``: the fixed ``t``, or with
-        ``auto_threshold`` k > 0, ``k * image_contrast`` of the pre-smoothed image."""
+        """The brightness threshold :meth:`detect` starts from on ``gray``: the fixed ``t``,
+        or with ``auto_threshold`` k > 0, ``k * image_contrast`` of the pre-smoothed image
+        (``fill_steps`` may lower it: ``SusanFeatures.threshold`` is the t used)."""
         if self.auto_threshold <= 0:
             return float(self.t)
         image = _check_gray(gray) if presmoothed else self.presmoothed(gray)
@@ -937,8 +946,8 @@ def _spaced(points, order, min_distance, limit):  # pragma: no cover
 def detect(gray: np.ndarray, *, t: float = 20, g: float | None = None, mode: str = "full",
            nms: int = 7, max_features: int | None = None,
            min_distance: float = 0.0, presmooth: float = 0.0, auto_threshold: float = 0.0,
-           subpixel: bool = False, cell_size: float = 0.0,
-           deadline: float | None = None) -> SusanFeatures:
+           subpixel: bool = False, cell_size: float = 0.0, fill_steps: int = 0,
+           fill_factor: float = 0.85, deadline: float | None = None) -> SusanFeatures:
     """Detect SUSAN corners (``mode="full"`` or ``"quick"``) or edgels (``mode="edges"``).
 
     Parameters
@@ -963,8 +972,8 @@ def detect(gray: np.ndarray, *, t: float = 20, g: float | None = None, mode: str
         Not in the reference: if k > 0, ``t`` is ignored and set per image to
         ``k * image_contrast`` of the pre-smoothed image (clipped to
         :data:`AUTO_THRESHOLD_RANGE`), so low-contrast and dark scenes yield features and a
-        change of exposure gain does not change the USANs. The value used is
-        ``SusanFeatures.threshold``.
+        change of exposure gain does not change the USANs. The value used (also after
+        ``fill_steps``) is ``SusanFeatures.threshold``.
     subpixel : bool
         Not in the reference: shift each corner by the peak of a parabola fitted to the
         response along x and along y (at most half a pixel each way). Corners only; edgels
@@ -973,6 +982,12 @@ def detect(gray: np.ndarray, *, t: float = 20, g: float | None = None, mode: str
         If > 0 (with ``max_features``), spread the kept features over square cells of this
         side (px): each cell first keeps its strongest share, then the strongest others fill
         up to ``max_features`` (see :func:`_select`).
+    fill_steps, fill_factor : int, float
+        Not in the reference: while fewer than ``max_features`` corners are found, detect
+        again with t lowered by ``fill_factor``, at most ``fill_steps`` times and not below
+        :data:`AUTO_THRESHOLD_RANGE`'s low end (a contrast rule leaves sparse scenes, a faint
+        fine texture or a small frame, short of corners). Scenes with enough corners cost
+        nothing more. :class:`SusanConfig` applies it to the automatic threshold only.
     deadline : float, optional
         ``time.perf_counter()`` value by which detection must be done: checked between its
         steps and blocks of candidates; :class:`~dac_ros.budget.OverBudget` once passed.
@@ -1006,9 +1021,9 @@ def detect(gray: np.ndarray, *, t: float = 20, g: float | None = None, mode: str
     if mode not in MODES:
         raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
     gray = _smoothed(gray, presmooth)
+    check(deadline, "pre-smoothing")
     if auto_threshold > 0:
         t = contrast_threshold(gray, auto_threshold)
-    check(deadline, "pre-smoothing")
     if mode == "edges":
         g = EDGE_G if g is None else g
         response = edge_response(gray, t, g, deadline=deadline)
@@ -1016,8 +1031,14 @@ def detect(gray: np.ndarray, *, t: float = 20, g: float | None = None, mode: str
     else:
         g = CORNER_G if g is None else g
         response, positive = _corner_map(gray, t, g, mode, deadline, "auto")
-        check(deadline, "corner detection")
         points = corner_peaks(response, nms, candidates=positive)
+        for _ in range(fill_steps if max_features is not None else 0):
+            if len(points) >= max_features or t * fill_factor < AUTO_THRESHOLD_RANGE[0]:
+                break
+            t *= fill_factor  # too few corners: a lower t, and its map is the one used
+            response, positive = _corner_map(gray, t, g, mode, deadline, "auto")
+            points = corner_peaks(response, nms, candidates=positive)
+        check(deadline, "corner detection")
     if len(points) == 0:
         return SusanFeatures.empty(t)
     check(deadline, "feature selection")

@@ -311,7 +311,7 @@ def test_parallel_run_is_quiet_and_counts_each_bags_own_seconds(bag_folder, tmp_
 
 
 def test_one_thread_and_detection_ahead_write_the_same_bags(bag_folder, tmp_path, capsys):
-    """dac_bag --threads 1 and 2 (the next frame detected on a second thread) write equal
+    """dac_bag --threads 1 and 2 (the next frame detected in a worker process) write equal
     records, for one bag and for a folder of bags on one process, and through the resets of
     a frame of another size (its detection ahead no longer fits the threshold window)."""
     from dac_ros.bag_cli import dac_bag_main

@@ -173,8 +173,9 @@ def test_node_matches_a_moving_sequence_in_process(nodes, sequence):
 
 
 def test_two_threads_publish_what_one_thread_publishes(nodes, sequence):
-    """threads:=2 (detection of each frame on a second thread) and threads:=1 publish equal
-    messages for the same frames, through a change of contrast (the threshold window)."""
+    """threads:=2 (each frame detected in a worker process while the pair before is matched)
+    and threads:=1 publish equal messages for the same frames, through a change of contrast
+    (the threshold window)."""
     frames = [(f.astype(np.float64) * (0.5 if t >= 3 else 1.0)).round().astype(np.uint8)
               for t, f in enumerate(sequence.frames)]
     published = {}

@@ -298,7 +298,8 @@ def test_automatic_threshold_is_the_median_of_recent_frames_and_restarts_at_a_re
 
     frames = [gain(f, 0.4) if k == 3 else gain(f, 0.5) if k >= 6 else f
               for k, f in enumerate(seq.frames)]
-    config = pipeline_config({"susan.auto_threshold": 3.0})
+    # (fill_steps 0: the t of the window, not lowered for frames short of corners)
+    config = pipeline_config({"susan.auto_threshold": 3.0, "susan.fill_steps": 0})
     raw = [config.susan.threshold_for(f) for f in frames]
     matcher = FrameMatcher(config)
     pairs = {}
@@ -570,3 +571,39 @@ def test_detection_ahead_on_a_second_thread_gives_the_results_of_one_thread():
                and p.sequence2 not in (6, 8, 9))
     with pytest.raises(ValueError, match="another frame"):
         matcher.process(frames[0].copy(), detection=matcher.detect_ahead(frames[0]))
+
+
+def test_the_detection_process_gives_this_process_detection_and_says_when_it_fails():
+    import os
+    import signal
+
+    from dac_ros.budget import OverBudget
+    from dac_ros.detection_worker import DetectionWorker
+    from dac_ros.pipeline import detect_frame
+
+    frames = astronaut_sequence(2, seed=5).frames
+    config = pipeline_config({"susan.max_features": 500})
+    worker = DetectionWorker()
+    try:
+        for window in (None, [7.5], [3.0, 4.0, 30.0, 5.0, 6.0]):
+            here = detect_frame(frames[1], config, window)
+            there = worker.detect(frames[1], config, window)
+            assert there.gray is frames[1] and there.threshold == here.threshold
+            for name in ("xy", "response", "usan_area", "centroid_offset"):
+                np.testing.assert_array_equal(getattr(there.features, name),
+                                              getattr(here.features, name))
+            np.testing.assert_array_equal(there.smoothed, here.smoothed)
+            np.testing.assert_array_equal(there.coarse, here.coarse)
+        with pytest.raises(OverBudget):
+            worker.detect(frames[0], config, None, budget=-1.0)
+        matcher = FrameMatcher(config)
+        matcher.process(frames[0], 0, detection=matcher.detect_ahead(frames[0], worker=worker))
+        pair = matcher.process(frames[1], ns(1 / 30),
+                               detection=matcher.detect_ahead(frames[1], worker=worker))
+        assert matcher.detections_used == 2 and len(pair.matches) > 100
+        os.kill(worker._process.pid, signal.SIGKILL)
+        worker._process.join(10)
+        with pytest.raises(RuntimeError, match="detection process is gone"):
+            worker.detect(frames[0], config, None)
+    finally:
+        worker.close()

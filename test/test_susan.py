@@ -479,3 +479,37 @@ def test_responses_computed_in_blocks_equal_one_pass_and_a_passed_deadline_stops
     for mode in susan.MODES:
         with pytest.raises(OverBudget):
             susan.detect(gray, mode=mode, deadline=time.perf_counter() - 1.0)
+
+
+def test_fill_lowers_the_automatic_threshold_on_a_sparse_frame_only():
+    """A faint, small frame gives fewer corners than max_features at the contrast rule's t:
+    detection is redone with t lowered by fill_factor (at most fill_steps times), finding
+    more of the corners a lower t allows; a frame with enough corners keeps its t; a fixed
+    t and the reference settings are never lowered."""
+    from skimage import data
+
+    rich = cv2.resize(data.grass(), (320, 240), interpolation=cv2.INTER_AREA)
+    faint = (cv2.resize(data.camera(), (224, 144), interpolation=cv2.INTER_AREA) // 2
+             + 60).astype(np.uint8)
+    plain = susan.SusanConfig(max_features=300, fill_steps=0)
+    filled = susan.SusanConfig(max_features=300, fill_steps=3, fill_factor=0.85)
+    t0 = plain.threshold_for(faint)
+    before, after = plain.detect(faint), filled.detect(faint)
+    assert len(before) < 300 and before.threshold == pytest.approx(t0)
+    steps = round(np.log(after.threshold / t0) / np.log(0.85))
+    assert 1 <= steps <= 3 and after.threshold == pytest.approx(t0 * 0.85 ** steps)
+    assert len(after) > len(before)
+    # exactly the features of a detection at the lowered t
+    again = susan.SusanConfig(max_features=300, auto_threshold=0.0, t=after.threshold,
+                              fill_steps=0).detect(faint)
+    np.testing.assert_array_equal(again.xy, after.xy)
+    # enough corners: the same t and features
+    assert len(plain.detect(rich)) == 300
+    np.testing.assert_array_equal(filled.detect(rich).xy, plain.detect(rich).xy)
+    # a fixed t stays as it is; so does the reference's
+    fixed = susan.SusanConfig(max_features=300, auto_threshold=0.0, t=25.0, fill_steps=3)
+    assert fixed.detect(faint).threshold == 25.0
+    assert susan.SusanConfig.reference().fill_steps == 0
+    for bad in ({"fill_steps": -1}, {"fill_factor": 1.0}, {"fill_factor": 0.0}):
+        with pytest.raises(ValueError, match="fill_"):
+            susan.SusanConfig(**bad)
