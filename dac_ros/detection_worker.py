@@ -87,8 +87,13 @@ class DetectionWorker:
 
 
 def _serve(connection) -> None:  # pragma: no cover - runs in the worker process
+    import signal
+
     from .pipeline import detect_frame, warm_up
 
+    # Ctrl-C reaches the whole process group: the parent ends this process (close, or its
+    # pipe closing when it exits), so the worker does not die mid-frame with a traceback.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     warm_up()  # load the kernels before saying ready
     connection.send("ready")
     while True:
