@@ -15,11 +15,11 @@ kernel beyond.
 For 64 neighbouring pixels of a row (one ``<64 x i8>`` vector) the kernel sums n and the
 centroid moments ``x = sum_k c_k dx_k``, ``y = sum_k c_k dy_k`` over the 36 offsets, in
 registers, and stores ``R = g - n`` where ``n < g`` (and, for the full corner test,
-``x^2 + y^2 > n^2 / 2``, integer division), else 0, with x and y. The reference's last test
-(the three pixels towards the centroid) is then done, scalar, by
-:func:`dac_ros.susan.corner_response` on the few pixels left. The results equal the scalar
-kernel's bit for bit (``test/test_susan.py`` compares them on real images, thresholds and
-shapes; ``test/test_fuzz_core.py`` on random ones).
+``x^2 + y^2 > n^2 / 2``, integer division), else 0, with x and y, and a bit mask of the
+lanes that passed. The reference's last test (the three pixels towards the centroid) is then
+done, scalar, on those few pixels only (``dac_ros.susan._corner_points_kernel``). The results
+equal the scalar kernel's bit for bit (``test/test_susan.py`` compares them on real images,
+thresholds and shapes; ``test/test_fuzz_core.py`` on random ones).
 
 numba has no vector types, so the body is LLVM IR built with llvmlite inside a numba
 intrinsic. It uses only target-independent IR (``<64 x i8>`` loads, compares, selects, adds),

@@ -180,6 +180,9 @@ def test_similarity_steps_sum_to_the_brightness_table(t):
     rebuilt = (drops[None, :].astype(int) * (k[:, None] <= steps[None, :])).sum(axis=1)
     np.testing.assert_array_equal(rebuilt, lut)
     assert np.all(np.diff(steps.astype(int)) > 0) and np.all(drops > 0)
+    from dac_ros import usan_vector  # its ring, from which the IR is generated, is SUSAN's
+
+    assert usan_vector._RING == tuple(map(tuple, susan._RING.tolist()))
 
 
 @pytest.mark.parametrize("picture", ["camera", "brick", "grass"])
