@@ -185,7 +185,7 @@ def test_force_redoes_complete_bags_and_bad_arguments_exit_2(bag_folder, tmp_pat
 
 
 def test_a_dask_cluster_executor_gives_the_same_outputs(bag_folder, tmp_path):
-    distributed = pytest.importorskip("distributed")  # optional extra
+    import distributed  # the [dask] extra, part of [test]: make test runs this
     with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True) as cluster, \
             distributed.Client(cluster) as client:
         process_bags([bag_folder / "a"], tmp_path / "dask", topic=TOPIC,
