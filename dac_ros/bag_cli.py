@@ -45,6 +45,9 @@ def dac_bag_main(argv=None) -> int:
     where.add_argument("--out-dir", type=Path,
                        help="folder for one output bag per input, summary.json and summary.csv")
     parser.add_argument("--jobs", type=int, help="processes for --out-dir (default: all cores)")
+    parser.add_argument("--camera-info-topic", help=(
+        "sensor_msgs/CameraInfo topic for the normalised coordinates (default: the one beside "
+        "--topic, e.g. /cam/camera_info for /cam/image_raw, if the bag has it; '' for none)"))
     parser.add_argument("--threads", type=int, default=1, help=(
         "per bag: 1 (default) decodes, detects and matches each frame in turn; 2 detects the "
         "next frame in a worker process meanwhile (the same output); 0 = the cores, at most 2"))
@@ -72,7 +75,7 @@ def dac_bag_main(argv=None) -> int:
         summary = process_bag(args.input_bag[0], args.topic, args.out, settings=settings,
                               storage=args.storage, debug_image=args.debug_image,
                               image_markers=args.image_markers, force=args.force,
-                              threads=args.threads)
+                              threads=args.threads, camera_info_topic=args.camera_info_topic)
     except (BagError, ValueError) as error:
         print(f"dac_bag: error: {error}", file=sys.stderr)
         return 2
@@ -98,7 +101,8 @@ def _many_bags(args) -> int:
         outcomes = process_bags(args.input_bag, args.out_dir, settings, topic=args.topic,
                                 jobs=args.jobs, storage=args.storage,
                                 debug_image=args.debug_image, image_markers=args.image_markers,
-                                force=args.force, threads=args.threads)
+                                force=args.force, threads=args.threads,
+                                camera_info_topic=args.camera_info_topic)
     except (BagError, ValueError) as error:
         print(f"dac_bag: error: {error}", file=sys.stderr)
         return 2

@@ -13,6 +13,7 @@ the bag properly and leaves it inside ``OUT.partial/`` (it opens; the folder nam
 
 from __future__ import annotations
 
+import bisect
 import os
 import re
 import shutil
@@ -84,6 +85,9 @@ class BagSummary:
     output: Path | None = None
     partial: bool = False
     stopped_by: str | None = None
+    camera_info_topic: str | None = None  # read for the normalised coordinates
+    camera_infos: int = 0  # its valid records ...
+    camera_infos_refused: int = 0  # ... and those that failed validation
 
     def add_pair(self, result) -> None:
         """Count one written pair (``result``: its :class:`~dac_ros.dac.DacResult`)."""
@@ -111,10 +115,78 @@ class BagSummary:
                             for count, example in self.skipped.values()) or "none"
         rate = self.frames / self.seconds if self.seconds else 0.0
         state = f"PARTIAL ({self.stopped_by})" if self.partial else "complete"
+        cameras = "no camera_info"
+        if self.camera_info_topic is not None:
+            cameras = f"camera_info: {self.camera_infos} from {self.camera_info_topic}" + (
+                f" ({self.camera_infos_refused} refused)" if self.camera_infos_refused else "")
         return (f"{self.frames} frames, {self.pairs} pairs, {self.matches} matches, "
                 f"{self.occluded} occluded features, {self.resets} resets; "
-                f"{self.skipped_records} skipped records: {skipped}; {self.seconds:.1f} s "
-                f"({rate:.1f} frames/s); output {state}: {self.output}")
+                f"{self.skipped_records} skipped records: {skipped}; {cameras}; "
+                f"{self.seconds:.1f} s ({rate:.1f} frames/s); output {state}: {self.output}")
+
+
+def camera_info_topic_for(reader, image_topic: str, requested: str | None) -> str | None:
+    """The camera_info topic to read: ``requested`` ("" for none), or by default the one
+    beside the image topic if the bag has it. Raises BagError if a requested topic is not a
+    ``sensor_msgs/CameraInfo`` topic of the bag."""
+    infos = sorted({c.topic for c in reader.connections
+                    if c.msgtype == "sensor_msgs/msg/CameraInfo"})
+    if requested is None:
+        beside = camera_info_topic_beside(image_topic)
+        return beside if beside in infos else None
+    if requested == "":
+        return None
+    if requested not in infos:
+        raise BagError(f"camera_info topic {requested!r} is not in the bag; CameraInfo topics: "
+                       f"{', '.join(infos) or 'none'}")
+    return requested
+
+
+def camera_info_topic_beside(image_topic: str) -> str:
+    """The ``sensor_msgs/CameraInfo`` topic image_transport pairs with an image topic (the
+    node's rule): ``/cam/image_raw`` and ``/cam/image_raw/compressed`` -> ``/cam/camera_info``."""
+    base = image_topic.removesuffix("/compressed")
+    return base.rsplit("/", 1)[0] + "/camera_info"
+
+
+class BagCameras:
+    """The valid camera models of a bag's camera_info topic, by stamp: a frame gets the one
+    of its own stamp, else the last one before it, else the first (fixed intrinsics, as the
+    node assumes). ``refused``: camera_info records that failed validation."""
+
+    def __init__(self, reader, topic: str | None):
+        from .camera import CameraModel
+
+        self.topic = topic
+        self.stamps: list[int] = []
+        self.models: list = []
+        self.refused = 0
+        connections = [c for c in reader.connections if topic is not None and c.topic == topic
+                       and c.msgtype == "sensor_msgs/msg/CameraInfo"]
+        if not connections:
+            return
+        found = []
+        for connection, _, rawdata in reader.messages(connections=connections):
+            try:
+                msg = reader.deserialize(rawdata, connection.msgtype)
+                model = CameraModel.from_camera_info(msg)
+            except Exception:  # a record that does not decode, or an invalid calibration
+                self.refused += 1
+                continue
+            found.append((msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec, model))
+        found.sort(key=lambda item: item[0])
+        self.stamps = [stamp for stamp, _ in found]
+        self.models = [model for _, model in found]
+
+    def __len__(self) -> int:
+        return len(self.models)
+
+    def for_stamp(self, stamp_ns: int):
+        """The camera model of an image stamped ``stamp_ns`` (ns), or None if there is none."""
+        if not self.models:
+            return None
+        index = bisect.bisect_right(self.stamps, stamp_ns) - 1
+        return self.models[max(index, 0)]
 
 
 def typestore_with_dac_messages():
@@ -316,7 +388,8 @@ def _check_output_location(input_bag: Path, output_bag: Path, partial_dir: Path,
 def process_bag(input_bag, topic: str, output_bag, *, settings: dict | None = None,
                 storage: str = "sqlite3", debug_image: bool = False,
                 image_markers: bool = False, force: bool = False, progress: bool = True,
-                on_pair=None, threads: int = 1) -> BagSummary:
+                on_pair=None, threads: int = 1,
+                camera_info_topic: str | None = None) -> BagSummary:
     """Run the pipeline over every consecutive pair of ``topic`` in ``input_bag``.
 
     Parameters
@@ -342,6 +415,11 @@ def process_bag(input_bag, topic: str, output_bag, *, settings: dict | None = No
         :data:`PROGRESS_PERIOD` s.
     on_pair : callable, optional
         ``on_pair(result, correspondences, maps)`` after each pair (tests use it).
+    camera_info_topic : str, optional
+        Its ``sensor_msgs/CameraInfo`` records give the Correspondences their camera model
+        and undistorted normalised coordinates, as in the node (a frame takes the record of
+        its stamp, else the last before it). Default: the topic beside ``topic``
+        (:func:`camera_info_topic_beside`), if the bag has it; "" for none.
     threads : int
         1: decode, detect and match each record in turn; 2: detect the next record in a
         worker process meanwhile (the same output; on the 2-vCPU benchmark machine it is
@@ -379,6 +457,7 @@ def process_bag(input_bag, topic: str, output_bag, *, settings: dict | None = No
     lock = None
     try:
         connections = open_image_topic(reader, topic)
+        camera_topic = camera_info_topic_for(reader, topic, camera_info_topic)
         try:
             output_bag.parent.mkdir(parents=True, exist_ok=True)
         except OSError as error:
@@ -393,7 +472,8 @@ def process_bag(input_bag, topic: str, output_bag, *, settings: dict | None = No
         except OSError as error:
             raise BagError(f"cannot create the output folder {partial_dir}: "
                            f"{error.strerror or error}") from None
-        extras = {"debug_image": debug_image, "image_markers": image_markers}
+        extras = {"debug_image": debug_image, "image_markers": image_markers,
+                  "camera_info_topic": camera_topic or ""}  # resolved: "" = none
         summary = _convert(reader, connections, partial_dir / output_bag.name, store, config,
                            storage=storage, extras=extras, progress=progress, on_pair=on_pair,
                            threads=pipeline_threads(threads))
@@ -444,6 +524,10 @@ def pair_records(reader, connections, frames, summary: BagSummary, extras: dict,
     (:func:`_detected_ahead`); the records are the same.
     """
     types = frames.types
+    cameras = BagCameras(reader, camera_info_topic_for(reader, connections[0].topic,
+                                                       extras.get("camera_info_topic")))
+    summary.camera_info_topic, summary.camera_infos = cameras.topic, len(cameras)
+    summary.camera_infos_refused = cameras.refused
     messages = _deserialized(reader, connections, start, stop)
     for index, timestamp, msg, gray, detection in _detected_ahead(messages, frames, keep_from,
                                                                   threads):
@@ -456,8 +540,11 @@ def pair_records(reader, connections, frames, summary: BagSummary, extras: dict,
             continue
         had_previous = frames.matcher.has_previous
         try:
+            stamp = msg.header.stamp
+            camera = cameras.for_stamp(stamp.sec * 10**9 + stamp.nanosec)
             pair = frames.process(msg, sequence=index, describe=index >= keep_from - 1,
-                                  cancel=STOP.is_set, gray=gray, detection=detection)
+                                  cancel=STOP.is_set, gray=gray, detection=detection,
+                                  camera=camera)
         except ValueError as error:
             if counted:
                 summary.skip(f"bad image ({error})")

@@ -306,7 +306,7 @@ def process_bags(inputs, out_dir, settings: dict | None = None, *, topic: str,
                  storage: str = "sqlite3", debug_image: bool = False,
                  image_markers: bool = False, force: bool = False,
                  chunk_frames: int = CHUNK_FRAMES, progress=sys.stderr,
-                 threads: int = 1) -> list[BagOutcome]:
+                 threads: int = 1, camera_info_topic: str | None = None) -> list[BagOutcome]:
     """Run the pipeline over every bag of ``inputs``, one output bag each in ``out_dir``.
 
     Parameters
@@ -332,6 +332,9 @@ def process_bags(inputs, out_dir, settings: dict | None = None, *, topic: str,
         Redo bags whose complete output exists (else they are skipped).
     chunk_frames : int
         Records per unit when cutting.
+    camera_info_topic : str, optional
+        As for :func:`~dac_ros.bag_tools.process_bag` (default: beside the image topic, per
+        bag; a bag without a requested one fails).
     threads : int
         Per unit, :func:`~dac_ros.bag_tools.process_bag`'s (1: one after the other; 2: the
         next frame detected in a worker process; 0: the cores, at most 2). With ``jobs``
@@ -370,16 +373,19 @@ def process_bags(inputs, out_dir, settings: dict | None = None, *, topic: str,
     lock = OutputLock(out_dir / LOCK_NAME, str(out_dir))  # one run per output folder
     try:
         return _process(bags, out_dir, settings, topic, executor, jobs, storage, debug_image,
-                        image_markers, force, chunk_frames, progress, threads)
+                        image_markers, force, chunk_frames, progress, threads,
+                        camera_info_topic)
     finally:
         lock.release()
 
 
 def _process(bags, out_dir, settings, topic, executor, jobs, storage, debug_image,
-             image_markers, force, chunk_frames, progress, threads) -> list[BagOutcome]:
+             image_markers, force, chunk_frames, progress, threads,
+             camera_info_topic) -> list[BagOutcome]:
     jobs = max(1, int(jobs or os.cpu_count() or 1))
     threads = pipeline_threads(threads)
-    extras = {"debug_image": debug_image, "image_markers": image_markers}
+    extras = {"debug_image": debug_image, "image_markers": image_markers,
+              "camera_info_topic": camera_info_topic}
     names = output_names(bags)
     outputs = [out_dir / name for name in names]
     outcomes = [BagOutcome(str(bag), str(out), name)

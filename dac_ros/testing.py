@@ -149,7 +149,8 @@ def write_image_bag(path: str | Path, frames: Iterable[np.ndarray], *,
                     topic: str = "/camera/image_raw", storage: str = "sqlite3",
                     first_stamp_ns: int = 5_000_000_000, period_ns: int = 100_000_000,
                     frame_id: str = "cam", corrupt_index: int | None = None,
-                    notes_topic: str | None = None) -> Path:
+                    notes_topic: str | None = None, camera_info: dict | None = None,
+                    camera_info_topic: str | None = None) -> Path:
     """Write frames as mono8 ``sensor_msgs/Image`` records of a new rosbag2.
 
     Parameters
@@ -166,6 +167,10 @@ def write_image_bag(path: str | Path, frames: Iterable[np.ndarray], *,
         That record is cut to 40 bytes (undecodable).
     notes_topic : str, optional
         A ``std_msgs/String`` record on this topic accompanies each frame.
+    camera_info : dict, optional
+        ``{"k": 9 numbers, "d": [...], "distortion_model": str}``: a ``sensor_msgs/CameraInfo``
+        record of the frame's stamp accompanies each frame, on ``camera_info_topic`` (default:
+        beside ``topic``, ``/camera/camera_info`` for ``/camera/image_raw``).
 
     Returns
     -------
@@ -180,11 +185,17 @@ def write_image_bag(path: str | Path, frames: Iterable[np.ndarray], *,
     Header = store.types["std_msgs/msg/Header"]
     Time = store.types["builtin_interfaces/msg/Time"]
     String = store.types["std_msgs/msg/String"]
+    CameraInfo = store.types["sensor_msgs/msg/CameraInfo"]
+    RegionOfInterest = store.types["sensor_msgs/msg/RegionOfInterest"]
     plugin = StoragePlugin.MCAP if storage == "mcap" else StoragePlugin.SQLITE3
     with Writer(path, version=9, storage_plugin=plugin) as writer:
         images = writer.add_connection(topic, Image.__msgtype__, typestore=store)
         notes = (writer.add_connection(notes_topic, String.__msgtype__, typestore=store)
                  if notes_topic else None)
+        infos = None
+        if camera_info is not None:
+            info_topic = camera_info_topic or topic.rsplit("/", 1)[0] + "/camera_info"
+            infos = writer.add_connection(info_topic, CameraInfo.__msgtype__, typestore=store)
         for k, frame in enumerate(frames):
             stamp = first_stamp_ns + k * period_ns
             header = Header(stamp=Time(sec=stamp // 10**9, nanosec=stamp % 10**9),
@@ -199,6 +210,18 @@ def write_image_bag(path: str | Path, frames: Iterable[np.ndarray], *,
             if notes is not None:
                 writer.write(notes, stamp, store.serialize_cdr(String(data=f"frame {k}"),
                                                                String.__msgtype__))
+            if infos is not None:
+                k_matrix = np.asarray(camera_info["k"], np.float64)
+                p_matrix = np.zeros(12)
+                p_matrix[[0, 1, 2, 4, 5, 6, 8, 9, 10]] = k_matrix
+                info = CameraInfo(
+                    header=header, height=frame.shape[0], width=frame.shape[1],
+                    distortion_model=camera_info["distortion_model"],
+                    d=np.asarray(camera_info["d"], np.float64), k=k_matrix,
+                    r=np.eye(3).reshape(-1), p=p_matrix, binning_x=0, binning_y=0,
+                    roi=RegionOfInterest(x_offset=0, y_offset=0, height=0, width=0,
+                                         do_rectify=False))
+                writer.write(infos, stamp, store.serialize_cdr(info, CameraInfo.__msgtype__))
     return Path(path)
 
 

@@ -840,3 +840,50 @@ def test_a_stop_request_ends_the_run_even_if_its_exception_was_swallowed(sequenc
     summary = process_bag(source, TOPIC, tmp_path / "out", progress=False, on_pair=stop_quietly)
     assert summary.partial and summary.stopped_by == "SIGTERM" and summary.pairs == 2
     assert process_bag(source, TOPIC, tmp_path / "next", progress=False).pairs == 5  # cleared
+
+
+def test_camera_info_beside_the_image_topic_gives_the_normalised_coordinates(sequence, tmp_path,
+                                                                              capsys):
+    """dac_bag reads sensor_msgs/CameraInfo beside the image topic (or --camera-info-topic)
+    as the node does: each Correspondences then has the camera model and the undistorted
+    normalised keypoints of that calibration; '' turns it off; a topic the bag lacks is an
+    error naming the bag's CameraInfo topics."""
+    from dac_ros.bag_cli import dac_bag_main
+    from dac_ros.camera import CameraModel
+
+    calibration = {"k": [500.0, 0.0, 320.0, 0.0, 505.0, 240.0, 0.0, 0.0, 1.0],
+                   "d": [-0.2, 0.05, 0.001, -0.002, 0.0], "distortion_model": "plumb_bob"}
+    bag = write_bag(tmp_path / "calibrated", sequence.frames, camera_info=calibration)
+    summary = process_bag(bag, TOPIC, tmp_path / "out", progress=False)
+    assert f"camera_info: {len(sequence.frames)} from /camera/camera_info" in summary.text()
+    model = CameraModel(np.reshape(calibration["k"], (3, 3)), np.array(calibration["d"]),
+                        "plumb_bob")
+    messages = [m for _, m in read_output(tmp_path / "out")["/correspondences"]]
+    assert len(messages) == len(sequence.frames) - 1
+    for msg in messages:
+        assert msg.camera_model == "plumb_bob"
+        for side in ("previous", "current"):
+            pixels = np.column_stack([getattr(msg, f"{side}_x"), getattr(msg, f"{side}_y")])
+            normalised = np.column_stack([getattr(msg, f"{side}_normalized_x"),
+                                          getattr(msg, f"{side}_normalized_y")])
+            assert len(normalised) == len(pixels) > 100
+            np.testing.assert_allclose(normalised, model.normalise(pixels), atol=1e-6)
+    # without it: the same matches, no model
+    process_bag(bag, TOPIC, tmp_path / "plain", progress=False, camera_info_topic="")
+    plain = [m for _, m in read_output(tmp_path / "plain")["/correspondences"]]
+    assert [m.camera_model for m in plain] == [""] * len(messages)
+    assert all(len(m.current_normalized_x) == 0 for m in plain)
+    assert [list(m.match_current) for m in plain] == [list(m.match_current) for m in messages]
+    # the batch path reads it the same way
+    from dac_ros.batch import process_bags
+
+    process_bags([bag], tmp_path / "dir", topic=TOPIC, jobs=1, progress=None)
+    batch = [m for _, m in read_output(tmp_path / "dir" / "calibrated")["/correspondences"]]
+    assert [list(m.current_normalized_x) for m in batch] == [
+        list(m.current_normalized_x) for m in messages]
+    # a topic the bag does not have
+    assert dac_bag_main([str(bag), "--topic", TOPIC, "--out", str(tmp_path / "x"),
+                         "--camera-info-topic", "/other/camera_info"]) == 2
+    error = capsys.readouterr().err
+    assert "camera_info topic '/other/camera_info' is not in the bag" in error
+    assert "CameraInfo topics: /camera/camera_info" in error
