@@ -441,7 +441,7 @@ def process_bag(input_bag, topic: str, output_bag, *, settings: dict | None = No
         written; nothing is written then.
     """
     from .config import pipeline_config
-    from .pipeline import pipeline_threads
+    from .pipeline import pipeline_threads, warm_up
 
     STOP.clear()  # a stop asked of an earlier run in this process is not this one's
     input_bag, output_bag = Path(input_bag), Path(output_bag)
@@ -465,6 +465,9 @@ def process_bag(input_bag, topic: str, output_bag, *, settings: dict | None = No
                            f"{error.strerror or error}") from None
         lock = OutputLock(output_bag.with_name(output_bag.name + ".lock"), str(output_bag))
         _check_output_location(input_bag, output_bag, partial_dir, force)
+        # The kernels compiled (or loaded) before any output exists: a Ctrl-C inside a numba
+        # compilation lands in a ctypes callback, which prints a traceback and swallows it.
+        warm_up(config)
         try:
             if partial_dir.exists():
                 shutil.rmtree(partial_dir)
