@@ -80,7 +80,7 @@ def main(argv=None):
     parser.add_argument("--qos", choices=("best_effort", "reliable"), default="best_effort")
     args = parser.parse_args(argv)
     frames = sequence_frames()
-    dac_ms, _, orb_ms = in_process(frames)
+    dac_ms, _, orb_ms = in_process(frames, {})
     order, latency, counts, rss_start, rss_end, output = soak(
         frames, args.frames, args.rate, args.qos
     )
