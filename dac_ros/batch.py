@@ -540,16 +540,20 @@ class _UnitFailed(Exception):
 
 def _close_partial(bag, partial: Path, summary: BagSummary, outcome: BagOutcome,
                    reason: str) -> None:
-    """Close an unfinished output so it opens, and say so in ``PARTIAL.txt``."""
-    outcome.status, outcome.error = "partial", reason
+    """Close an unfinished output so it opens, and say so in ``PARTIAL.txt``; a bag stopped
+    before its ``.partial`` folder was made is "not started" (a signal between two bags)."""
+    outcome.error = reason
     if bag is not None:
         try:
             bag.close()
         except Exception:
             pass
-    if partial.exists():
-        mark_partial(partial, f"Stopped ({reason}); this bag holds the {summary.pairs} pairs "
-                     "written until then. A re-run redoes it.")
+    if not partial.exists():
+        outcome.status = "not started"
+        return
+    outcome.status = "partial"
+    mark_partial(partial, f"Stopped ({reason}); this bag holds the {summary.pairs} pairs "
+                 "written until then. A re-run redoes it.")
 
 
 def _write_summary(outcomes: list[BagOutcome], out_dir: Path) -> None:

@@ -69,10 +69,6 @@ class DetectionWorker:
             raise RuntimeError(f"detection in the worker process failed: {value}")
         return replace(value, gray=gray)
 
-    @property
-    def alive(self) -> bool:
-        return self._process.is_alive()
-
     def close(self) -> None:
         """End the process (it also ends when this process dies: its pipe then closes)."""
         try:

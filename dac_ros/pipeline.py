@@ -521,11 +521,7 @@ class FrameMatcher:
 
 
     def _coarse_level(self, gray: np.ndarray) -> np.ndarray | None:
-        """The frame downscaled for the coarse pass (None without priors)."""
-        if self.config.prior.mode == "cold":
-            return None
-        factor = _coarse_factor(gray.shape, self.config.prior.coarse_level)
-        return downscaled(gray, factor)
+        return _coarse_frame(gray, self.config.prior)
 
     def _stream_prior(self, stamp1_ns: int | None, stamp2_ns: int | None
                       ) -> MotionPrior | None:
@@ -660,11 +656,16 @@ def detect_frame(gray: np.ndarray, config: PipelineConfig, window: list[float] |
         thresholds.append(own)
         threshold = float(np.median(thresholds))
     features = detector.detect(smoothed, t=threshold, presmoothed=True, deadline=deadline)
-    level = config.prior.coarse_level
-    coarse = None if config.prior.mode == "cold" else downscaled(
-        gray, _coarse_factor(gray.shape, level))
-    return FrameDetection(gray, smoothed, detector, own, threshold, features, coarse, level,
+    return FrameDetection(gray, smoothed, detector, own, threshold, features,
+                          _coarse_frame(gray, config.prior), config.prior.coarse_level,
                           time.perf_counter() - start)
+
+
+def _coarse_frame(gray: np.ndarray, prior) -> np.ndarray | None:
+    """The frame downscaled for the coarse pass (None without priors: ``prior.mode`` cold)."""
+    if prior.mode == "cold":
+        return None
+    return downscaled(gray, _coarse_factor(gray.shape, prior.coarse_level))
 
 
 def available_cores() -> int:
