@@ -15,6 +15,8 @@
     no_image_warning: 5.0
     # Period of the statistics log line, s (0 = never)
     stats_period: 10.0
+    # Period of the node's status on /diagnostics (diagnostic_msgs/DiagnosticArray), s (0 = none); the level is judged on the last 5 s
+    diagnostics_period: 1.0
     # Worker processes of the frame pipeline: 1 decodes, detects and matches each frame in turn; 2 detects the next frame in a second process while the pair before is matched (the same results; slower on this 2-vCPU benchmark machine, where the two slow each other down: see README); 0 = the cores available, at most 2
     threads: 1
     susan:

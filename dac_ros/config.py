@@ -68,6 +68,10 @@ SETTINGS: tuple[Setting, ...] = (
     Setting("stats_period", 10.0,
             "Period of the statistics log line, s (0 = never)",
             0.0, 3600.0, scope="node"),
+    Setting("diagnostics_period", 1.0,
+            "Period of the node's status on /diagnostics (diagnostic_msgs/DiagnosticArray), s "
+            "(0 = none); the level is judged on the last 5 s",
+            0.0, 3600.0, scope="node"),
     Setting("threads", 1,
             "Worker processes of the frame pipeline: 1 decodes, detects and matches each frame "
             "in turn; 2 detects the next frame in a second process while the pair before is "

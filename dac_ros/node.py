@@ -27,6 +27,7 @@ import cv2
 import numpy as np
 import rclpy
 import rclpy.utilities
+from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.msg import (
     FloatingPointRange,
     IntegerRange,
@@ -37,6 +38,7 @@ from rcl_interfaces.msg import (
 from rclpy._rclpy_pybind11 import RCLInvalidROSArgsError
 from rclpy.exceptions import ParameterException, ParameterNotDeclaredException
 from rclpy.executors import SingleThreadedExecutor
+from rclpy.lifecycle import LifecycleNodeMixin, LifecycleState, TransitionCallbackReturn
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
@@ -61,6 +63,7 @@ from .config import (
     unknown_node_parameters,
 )
 from .detection_worker import DetectionWorker
+from .diagnostics import HealthMonitor, diagnostic_array
 from .image_codec import short_repr
 from .pipeline import pipeline_threads, warm_up
 from .ros_messages import MessageMatcher
@@ -265,12 +268,19 @@ class FrameStats:
 class DacNode(Node):
     """Thin adapter: image message -> :class:`MessageMatcher` -> published messages.
 
+    The plain node configures and activates itself in the constructor. Its set-up is in the
+    steps a managed node takes one by one (:class:`DacLifecycleNode`): the constructor declares
+    the parameters (unconfigured); :meth:`_configure` validates them, warms the kernels up and
+    creates the publishers, ``~/reset`` and the ``/diagnostics`` timer (inactive);
+    :meth:`_activate` subscribes and starts the worker threads (active); :meth:`_deactivate`
+    and :meth:`_cleanup` undo them.
+
     ``announce=False`` leaves the "listening on" line to a later :meth:`announce` call
     (``main`` logs it once signals are deferred, so the line means a signal now gives a clean
     shutdown with the summary). Other keyword arguments go to ``rclpy.node.Node``.
     """
 
-    def __init__(self, *, announce: bool = True, **kwargs):
+    def __init__(self, *, announce: bool = True, start: bool = True, **kwargs):
         super().__init__("dac_node", **kwargs)
         #: The parameter names given to this node (-p, --params-file), before declaring.
         self.parameter_overrides_given = frozenset(self._parameter_overrides)
@@ -289,79 +299,147 @@ class DacNode(Node):
                 self._parameter_overrides[s.name] = _checked_override(s, override)
             self.declare_parameter(s.name, s.default, _descriptor(
                 s.name, s.default, description, value_range, s.read_only))
-        config = pipeline_config(self._pipeline_values())  # raises on a bad start value
-        for s in NODE_SETTINGS:  # e.g. image_transport's choices, which rclpy does not check
-            check_value(s, self.get_parameter(s.name).value)
         self.add_on_set_parameters_callback(self._validate_parameters)
         self.add_post_set_parameters_callback(self._apply_parameters)
+        self.frames: MessageMatcher | None = None  # None while unconfigured
+        self.active = False
+        self.subscription = None
+        self._stats_timer = self._diagnostics_timer = None
+        self._threads: list[threading.Thread] = []
+        transport = self.get_parameter("image_transport").value
+        self._compressed = transport == "compressed"
+        base = self.resolve_topic_name("image")
+        self.input_topic = base + "/compressed" if self._compressed else base
+        # The image's sibling camera_info (image_transport's convention), optional.
+        self.camera_info_topic = base.rsplit("/", 1)[0] + "/camera_info"
+        if start:
+            self._configure()
+            self._activate()
+            if announce:
+                self.announce()
 
+    def _create_output(self, msg_type, topic: str, qos):
+        """A publisher of the node's outputs (a managed node's publish only while active)."""
+        return self.create_publisher(msg_type, topic, qos,
+                                     qos_overriding_options=self._qos_overrides)
+
+    def _configure(self) -> None:
+        """Unconfigured -> inactive: settings validated (``ValueError`` naming the bad one),
+        kernels warmed up, matcher, publishers, ``~/reset``, ``/diagnostics``."""
+        config = pipeline_config(self._pipeline_values())  # raises on a bad value
+        for s in NODE_SETTINGS:  # e.g. image_transport's choices, which rclpy does not check
+            check_value(s, self.get_parameter(s.name).value)
         started = time.perf_counter()
         warm_up(config)  # compile/load the numba kernels before the first frame
         self.get_logger().debug(f"warm-up took {time.perf_counter() - started:.2f} s")
         self.frames = MessageMatcher(config)
         self._pending_config = None
         self.stats = FrameStats()
-        self.slot = LatestSlot()
+        self.health = HealthMonitor(FrameStats.COUNTERS)
+        self._cameras: dict[int, CameraModel] = {}  # by stamp (ns), the last CAMERA_CACHE
+        self._latest_camera: CameraModel | None = None
+        self.camera_infos_refused = 0  # camera_info messages that failed validation
         self._dropped_stamps: list[int] = []  # callback -> worker: for matcher.skip
         self._dropped_lock = threading.Lock()
+        self._reset_requested = None
+        self._first_frame_logged = False
+        self._qos_overrides = QoSOverridingOptions.with_default_policies()
+        reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+        self.correspondences_pub = self._create_output(Correspondences, "correspondences",
+                                                       reliable)
+        self.occlusion_pub = self._create_output(OcclusionMaps, "occlusion_maps", reliable)
+        self.debug_pub = self._create_output(Image, "~/debug_image", reliable)
+        self.debug_compressed_pub = self._create_output(CompressedImage,
+                                                        "~/debug_image/compressed", reliable)
+        self.markers_pub = self._create_output(ImageMarker, "~/image_markers", reliable)
+        self.diagnostics_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self._reset_service = self.create_service(Trigger, "~/reset", self._on_reset)
+        self._restart_diagnostics_timer()
+        #: Threads of the frame pipeline (1, or 2 with the detection thread).
+        self.threads = pipeline_threads(self.get_parameter("threads").value)
+        self.detection_worker = DetectionWorker() if self.threads > 1 else None
+
+    def _activate(self) -> None:
+        """Inactive -> active: subscribed, the worker threads started, the matcher fresh (no
+        frame from before a deactivation is matched with one after it)."""
+        if self.matcher.has_previous:
+            self.matcher.reset("activated after an inactive period")
         self._last_frame_time = None
         self._last_publication = None  # publisher sequence number of the last message
         self._publishers_warned = 1
-        self._reset_requested = None
-        self._first_frame_logged = False
-
-        transport = self.get_parameter("image_transport").value
-        self._compressed = transport == "compressed"
-        base = self.resolve_topic_name("image")
-        self.input_topic = base + "/compressed" if self._compressed else base
-        overrides = QoSOverridingOptions.with_default_policies()
+        self._watchdog_started = time.monotonic()
+        self.health.reset()
         # A fresh profile: rclpy writes QoS overrides into the profile object it is given, and
         # qos_profile_sensor_data is shared by every node of the process.
         sensor_qos = QoSProfile(history=qos_profile_sensor_data.history,
                                 depth=qos_profile_sensor_data.depth,
                                 reliability=qos_profile_sensor_data.reliability,
                                 durability=qos_profile_sensor_data.durability)
-        self.subscription = self.create_subscription(
-            CompressedImage if self._compressed else Image, self.input_topic, self._on_image,
-            sensor_qos, qos_overriding_options=overrides)
-        # The image's sibling camera_info (image_transport's convention), optional.
-        self.camera_info_topic = base.rsplit("/", 1)[0] + "/camera_info"
-        self._cameras: dict[int, CameraModel] = {}  # by stamp (ns), the last CAMERA_CACHE
-        self._latest_camera: CameraModel | None = None
-        self.camera_infos_refused = 0  # camera_info messages that failed validation
-        self.create_subscription(CameraInfo, self.camera_info_topic, self._on_camera_info,
-                                 QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT))
-        reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
-        self.correspondences_pub = self.create_publisher(
-            Correspondences, "correspondences", reliable, qos_overriding_options=overrides)
-        self.occlusion_pub = self.create_publisher(
-            OcclusionMaps, "occlusion_maps", reliable, qos_overriding_options=overrides)
-        self.debug_pub = self.create_publisher(Image, "~/debug_image", reliable,
-                                               qos_overriding_options=overrides)
-        self.debug_compressed_pub = self.create_publisher(
-            CompressedImage, "~/debug_image/compressed", reliable,
-            qos_overriding_options=overrides)
-        self.markers_pub = self.create_publisher(ImageMarker, "~/image_markers", reliable,
-                                                 qos_overriding_options=overrides)
-        self.create_service(Trigger, "~/reset", self._on_reset)
-        self._watchdog_started = time.monotonic()
-        self.create_timer(1.0, self._watchdog)
-        self._stats_timer = None
-        self._restart_stats_timer()
-        self._stopping = threading.Event()
-        #: Threads of the frame pipeline (1, or 2 with the detection thread).
-        self.threads = pipeline_threads(self.get_parameter("threads").value)
+        self.slot = LatestSlot()
         self.handoff = Handoff() if self.threads > 1 else None
-        self.detection_worker = DetectionWorker() if self.threads > 1 else None
+        self._stopping = threading.Event()
         self._threads = [threading.Thread(target=self._work, name="dac_worker", daemon=True)]
         if self.handoff is not None:
             self._threads.append(threading.Thread(target=self._detect_ahead, daemon=True,
                                                   name="dac_detection"))
         for thread in self._threads:
             thread.start()
+        self.subscription = self.create_subscription(
+            CompressedImage if self._compressed else Image, self.input_topic, self._on_image,
+            sensor_qos, qos_overriding_options=self._qos_overrides)
+        self._camera_subscription = self.create_subscription(
+            CameraInfo, self.camera_info_topic, self._on_camera_info,
+            QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT))
+        self._watchdog_timer = self.create_timer(1.0, self._watchdog)
+        self._restart_stats_timer()
         self._input_qos = self.subscription.qos_profile
-        if announce:
-            self.announce()
+        self.active = True
+
+    def _stop_threads(self) -> None:
+        """End the worker threads: a frame in DAC stops within a few ms (``cancel``), one in
+        detection when its kernel returns (the kernels run without the GIL, so this thread
+        is not held up meanwhile)."""
+        self._stopping.set()
+        self.slot.close()
+        if self.handoff is not None:
+            self.handoff.close()
+        for thread in self._threads:
+            thread.join(timeout=5.0)
+        self._threads = []
+
+    def _deactivate(self) -> None:
+        """Active -> inactive: unsubscribed, the threads ended, the matcher reset."""
+        self.active = False
+        for entity in (self.subscription, self._camera_subscription):
+            self.destroy_subscription(entity)
+        self.subscription = None
+        for timer in (self._watchdog_timer, self._stats_timer):
+            if timer is not None:
+                self.destroy_timer(timer)
+        self._stats_timer = None
+        self._stop_threads()
+        with self._dropped_lock:
+            self._dropped_stamps = []
+        if self.matcher.has_previous:
+            self.matcher.reset("deactivated")
+
+    def _cleanup(self) -> None:
+        """Inactive -> unconfigured: publishers, service, timers and the worker process gone."""
+        if self._diagnostics_timer is not None:
+            self.destroy_timer(self._diagnostics_timer)
+            self._diagnostics_timer = None
+        for publisher in (self.correspondences_pub, self.occlusion_pub, self.debug_pub,
+                          self.debug_compressed_pub, self.markers_pub):
+            self._destroy_output(publisher)
+        self.destroy_publisher(self.diagnostics_pub)
+        self.destroy_service(self._reset_service)
+        if self.detection_worker is not None:
+            self.detection_worker.close()
+            self.detection_worker = None
+        self.frames = None
+
+    def _destroy_output(self, publisher) -> None:
+        self.destroy_publisher(publisher)
 
     def announce(self) -> None:
         """Log the input (with its QoS after overrides) and the outputs."""
@@ -412,10 +490,14 @@ class DacNode(Node):
 
     def _apply_parameters(self, parameters) -> None:
         """Post-set callback: the accepted values, for the worker before the next frame."""
+        if self.frames is None:
+            return  # unconfigured: the values are read when configuring
         if any(p.name in PIPELINE_NAMES for p in parameters):
             self._pending_config = pipeline_config(self._pipeline_values())
-        if any(p.name == "stats_period" for p in parameters):
+        if any(p.name == "stats_period" for p in parameters) and self.active:
             self._restart_stats_timer()
+        if any(p.name == "diagnostics_period" for p in parameters):
+            self._restart_diagnostics_timer()
 
     def _image_topics_seen(self) -> str:
         """The image topics of the ROS graph, for the no-images warning."""
@@ -441,6 +523,31 @@ class DacNode(Node):
 
     def _log_stats(self) -> None:
         self.get_logger().info(self.stats.line())
+
+    def _restart_diagnostics_timer(self) -> None:
+        """The ``/diagnostics`` status every ``diagnostics_period`` s (none for 0)."""
+        if self._diagnostics_timer is not None:
+            self.destroy_timer(self._diagnostics_timer)
+            self._diagnostics_timer = None
+        period = self.get_parameter("diagnostics_period").value
+        if period > 0:
+            self._diagnostics_timer = self.create_timer(period, self.publish_diagnostics)
+
+    @property
+    def diagnostic_name(self) -> str:
+        """The status name, as diagnostic_updater forms it: ``"<node name>: <task>"``."""
+        return f"{self.get_name()}: feature matching"
+
+    def publish_diagnostics(self) -> None:
+        """One ``DiagnosticStatus`` on ``/diagnostics`` (see :mod:`dac_ros.diagnostics`)."""
+        now = time.monotonic()
+        since = (self._last_frame_time or self._watchdog_started) if self.active else now
+        health = self.health.judge(self.stats, active=self.active, silent_for=now - since,
+                                   silence_limit=self.get_parameter("no_image_warning").value,
+                                   input_topic=self.input_topic, now=now)
+        self.diagnostics_pub.publish(diagnostic_array(
+            health, name=self.diagnostic_name, hardware_id=self.input_topic,
+            stamp=self.get_clock().now().to_msg()))
 
     # --- input ------------------------------------------------------------------------
     def _on_image(self, msg, info) -> None:
@@ -715,24 +822,87 @@ class DacNode(Node):
                                       "far]", throttle_duration_sec=2.0)
 
     def stop(self, summary: bool = True) -> None:
-        """End the worker: a frame in DAC stops within a few ms (``cancel``), one in
-        detection when its kernel returns (the kernels run without the GIL, so this thread
-        is not held up meanwhile). Then log the summary, unless ``summary`` is False (a
-        start-up that failed has nothing to sum up)."""
-        self._stopping.set()
-        self.slot.close()
-        if self.handoff is not None:
-            self.handoff.close()
-        for thread in self._threads:
-            thread.join(timeout=5.0)
-        if self.detection_worker is not None:
-            self.detection_worker.close()
+        """End the worker threads and the worker process (whatever state the node is in), then
+        log the summary, unless ``summary`` is False (a start-up that failed has nothing to
+        sum up)."""
+        if self.active:
+            self._deactivate()
+        if self.frames is None:
+            return
         if summary:
-            ahead = ""
-            if self.handoff is not None:
-                ahead = (f"; detections ahead: {self.matcher.detections_used} used, "
-                         f"{self.matcher.detections_redone} redone")
-            self.get_logger().info("summary: " + self.stats.summary() + ahead)
+            self.get_logger().info("summary: " + self.summary())
+        self._cleanup()
+
+    def summary(self) -> str:
+        """The counters and medians since configuring (the shutdown line)."""
+        ahead = ""
+        if self.threads > 1:
+            ahead = (f"; detections ahead: {self.matcher.detections_used} used, "
+                     f"{self.matcher.detections_redone} redone")
+        return self.stats.summary() + ahead
+
+
+class DacLifecycleNode(LifecycleNodeMixin, DacNode):
+    """``dac_node`` as a managed node (entry point ``dac_lifecycle_node``), for systems that
+    bring their nodes up with a lifecycle manager (Nav2's, or ``ros2 lifecycle set``).
+
+    Starts unconfigured, with its parameters declared. ``configure`` validates the settings
+    (refused with the reason in the log: the node stays unconfigured), warms the kernels up
+    and creates the publishers (inactive: nothing subscribed, nothing processed, the outputs
+    are lifecycle publishers); ``activate`` subscribes and matches; ``deactivate``
+    unsubscribes, finishes or cancels the frame in hand and resets the matcher, so no frame
+    from before the gap is matched with one after it; ``cleanup`` returns to unconfigured;
+    ``shutdown`` from any state ends it. ``/diagnostics`` reports from configure on (OK,
+    "inactive" while inactive). The services are rclpy's: ``~/change_state``,
+    ``~/get_state``, ``~/get_available_states``, ``~/get_available_transitions``.
+    """
+
+    def __init__(self, **kwargs):
+        DacNode.__init__(self, start=False, **kwargs)
+        LifecycleNodeMixin.__init__(self)
+
+    def _create_output(self, msg_type, topic: str, qos):
+        return self.create_lifecycle_publisher(msg_type, topic, qos,
+                                               qos_overriding_options=self._qos_overrides)
+
+    def _destroy_output(self, publisher) -> None:
+        self.destroy_lifecycle_publisher(publisher)
+
+    def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
+        try:
+            self._configure()
+        except ValueError as error:
+            self.get_logger().error(f"configure refused, invalid parameter: {error}; still "
+                                    "unconfigured (set the parameter and configure again)")
+            return TransitionCallbackReturn.FAILURE
+        self.get_logger().info(f"configured: {self.threads} thread"
+                               f"{'s' if self.threads > 1 else ''}, publishers ready; "
+                               f"activate to subscribe to {self.input_topic}")
+        return super().on_configure(state)
+
+    def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        result = super().on_activate(state)  # the lifecycle publishers first
+        self._activate()
+        self.announce()
+        return result
+
+    def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self._deactivate()
+        self.get_logger().info(f"deactivated (unsubscribed, matcher reset): {self.summary()}")
+        return super().on_deactivate(state)
+
+    def on_cleanup(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self._cleanup()
+        self.get_logger().info("cleaned up: unconfigured")
+        return super().on_cleanup(state)
+
+    def on_shutdown(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self.stop(summary=True)
+        return super().on_shutdown(state)
+
+    def on_error(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self.stop(summary=False)
+        return TransitionCallbackReturn.SUCCESS  # back to unconfigured
 
 
 def _stamp_ns(msg) -> int:
@@ -778,14 +948,19 @@ class ShutdownSignals:
 SPIN_PERIOD = 0.1  # s: the longest a signal waits to be noticed while spinning
 
 
-def _usage() -> str:
+def _usage(program: str = "dac_node") -> str:
     lines = [
-        "usage: dac_node [--ros-args -r image:=TOPIC --params-file FILE -p NAME:=VALUE ...]",
+        f"usage: {program} [--ros-args -r image:=TOPIC --params-file FILE -p NAME:=VALUE ...]",
         "",
         "SUSAN + DAC feature matching on consecutive frames of an image topic.",
         "Subscribes image (sensor_msgs/Image; with -p image_transport:=compressed,",
         "<image>/compressed); publishes correspondences, occlusion_maps, ~/debug_image",
-        "(and /compressed) and ~/image_markers; service ~/reset.",
+        "(and /compressed), ~/image_markers and its status on /diagnostics; service ~/reset.",
+    ]
+    if program == "dac_lifecycle_node":
+        lines.append("A managed node: starts unconfigured; configure, then activate it through "
+                     "~/change_state.")
+    lines += [
         "",
         "parameters (default):",
     ]
@@ -843,35 +1018,47 @@ def _check_params_file_applies(path: str, node_name: str, given=()) -> None:
                      f"'{node_name}:'")
 
 
-def main(args=None) -> int:
+def lifecycle_main(args=None) -> int:
+    """``dac_lifecycle_node``: :func:`main` with the managed node (:class:`DacLifecycleNode`),
+    which starts unconfigured and waits for its lifecycle transitions."""
+    return main(args, managed=True)
+
+
+def main(args=None, managed: bool = False) -> int:
     """``dac_node`` / ``ros2 run dac_ros dac_node``: exit code 0 after a signal, 2 for a bad
-    argument or start-up parameter."""
+    argument or start-up parameter. ``managed``: the lifecycle node instead."""
+    program = "dac_lifecycle_node" if managed else "dac_node"
     argv = list(sys.argv if args is None else args)
     try:
         user_args = rclpy.utilities.remove_ros_args(argv)[1:]
     except RCLInvalidROSArgsError as error:  # a missing or malformed --params-file, ...
         reason = str(error).split(", at /")[0].replace("\n", " ").strip()
-        print(f"dac_node: error: {reason}", file=sys.stderr)
+        print(f"{program}: error: {reason}", file=sys.stderr)
         return 2
     if any(a in ("-h", "--help") for a in user_args):
-        print(_usage())
+        print(_usage(program))
         return 0
     if user_args:
-        print(f"dac_node: error: unrecognised arguments {user_args} (ROS arguments go after "
-              "--ros-args; see dac_node --help)", file=sys.stderr)
+        print(f"{program}: error: unrecognised arguments {user_args} (ROS arguments go after "
+              f"--ros-args; see {program} --help)", file=sys.stderr)
         return 2
     rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
     signals = ShutdownSignals()
     node = executor = None
     started = False
     try:
-        node = DacNode(announce=False)
+        node = DacLifecycleNode() if managed else DacNode(announce=False)
         for path in _params_files(argv):
             _check_params_file_applies(path, node.get_fully_qualified_name(),
                                        node.parameter_overrides_given)
         signals.defer()
         started = True
-        node.announce()
+        if managed:
+            node.get_logger().info(
+                f"unconfigured; waiting for lifecycle transitions on "
+                f"{node.get_fully_qualified_name()}/change_state (configure, then activate)")
+        else:
+            node.announce()
         executor = SingleThreadedExecutor()
         executor.add_node(node)
         while signals.received is None:
@@ -879,7 +1066,7 @@ def main(args=None) -> int:
     except KeyboardInterrupt:
         pass
     except (ValueError, ParameterException) as error:  # bad start-up parameter
-        print(f"dac_node: error: invalid parameter: {error}", file=sys.stderr)
+        print(f"{program}: error: invalid parameter: {error}", file=sys.stderr)
         return 2
     finally:
         signals.defer()

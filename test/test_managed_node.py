@@ -1,0 +1,82 @@
+"""dac_lifecycle_node's lifecycle and dac_node's /diagnostics, checked over DDS by a separate
+process that knows only the ROS message types (test/ros_checks/check_managed_node.py)."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+from pathlib import Path
+
+CHECKER = Path(__file__).parent / "ros_checks" / "check_managed_node.py"
+NAMESPACE = "/managed_test"
+NODE = f"{NAMESPACE}/dac_node"
+
+
+def run_check(scenario: str, executable: str, parameters: dict, tmp_path, process_output):
+    """Start the node process, run the checker against it, stop the node with SIGINT;
+    (what the checker saw, the node's output)."""
+    node_exe = os.path.join(os.path.dirname(sys.executable), executable)
+    arguments = [node_exe, "--ros-args", "-r", f"__ns:={NAMESPACE}", "-p",
+                 f"qos_overrides.{NAMESPACE}/image.subscription.reliability:=reliable"]
+    for name, value in parameters.items():
+        arguments += ["-p", f"{name}:={value}"]
+    node = subprocess.Popen(arguments, cwd=tmp_path, stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True)
+    output = process_output(node)
+    try:
+        checker = subprocess.run([sys.executable, str(CHECKER), scenario, NODE],
+                                 capture_output=True, text=True, timeout=600, cwd=tmp_path)
+    finally:
+        node.send_signal(signal.SIGINT)
+        text = output.finish(timeout=60)
+    assert checker.returncode == 0, checker.stderr + "\n--- node:\n" + text
+    seen = json.loads(checker.stdout.strip().splitlines()[-1])
+    assert seen["modules_of_dac_ros"] == [], "the checker must know the ROS types only"
+    return seen, text
+
+
+def test_lifecycle_transitions_over_dds(tmp_path, process_output):
+    seen, text = run_check("lifecycle", "dac_lifecycle_node",
+                           {"diagnostics_period": 0.2, "stats_period": 0.0}, tmp_path,
+                           process_output)
+    assert seen["states"] == ["unconfigured", "inactive", "active", "inactive", "active",
+                              "inactive", "unconfigured", "finalized"], seen["states"]
+    assert all(seen[key] for key in ("configure", "activate_first", "deactivate_first",
+                                     "activate_second", "deactivate_second", "cleanup",
+                                     "shutdown"))
+    assert seen["subscribers_while_inactive"] == 0
+    assert seen["inactive_status"]["level"] == 0
+    # Pairs: frames 1-4 against their predecessors, then 8 and 9; frame 7, the first after
+    # the gap, is matched with nothing (5 and 6 went out while inactive: never received).
+    stamps = [tuple(m["stamp"]) for m in seen["markers"]]
+    expected = [(100 + k // 10, (k % 10) * 100_000_000) for k in (1, 2, 3, 4, 8, 9)]
+    assert stamps == expected, seen["markers"]
+    for marker in seen["markers"]:  # each a pair of consecutive frames: 3 px to the left
+        assert marker["matches"] >= 50 and abs(marker["dx"] + 3) < 0.5, marker
+        assert abs(marker["dy"]) < 0.5, marker
+    assert "unconfigured; waiting for lifecycle transitions" in text
+    assert "deactivated (unsubscribed, matcher reset)" in text
+    assert "Traceback" not in text
+
+
+def test_diagnostics_over_dds_silent_running_rejected_and_overloaded(tmp_path, process_output):
+    seen, text = run_check("diagnostics", "dac_node",
+                           {"diagnostics_period": 0.2, "no_image_warning": 1.0,
+                            "stats_period": 0.0}, tmp_path, process_output)
+    silent = seen["silent"]
+    assert silent["name"] == "dac_node: feature matching"
+    assert silent["hardware_id"] == f"{NAMESPACE}/image"
+    assert silent["level"] == 2 and silent["message"].startswith("no image for ")
+    running = seen["running"]
+    assert running["level"] == 0, running
+    assert int(running["values"]["pairs (since start)"]) >= 1
+    assert float(running["values"]["latency p50 (ms)"]) > 0
+    assert running["values"]["input topic"] == f"{NAMESPACE}/image"
+    rejected = seen["rejected"]
+    assert rejected["level"] == 1 and "1 frame rejected (undecodable)" in rejected["message"]
+    assert rejected["values"]["rejected (since start)"] == "1"
+    overload = seen["overload"]
+    assert overload["level"] == 1 and "% of the frames dropped or lost" in overload["message"]
+    assert int(overload["values"]["dropped (since start)"]) > 4
+    assert "Traceback" not in text
