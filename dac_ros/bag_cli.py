@@ -32,12 +32,16 @@ def install_sigterm_handler():
 
 def dac_bag_main(argv=None) -> int:
     """``dac_bag``: exit code 0 complete, 1 partial after a failure, 130 interrupted, 2 bad
-    input or arguments."""
+    input or arguments. ``dac_bag --recover BAG...``: :func:`recover_main`."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if "--recover" in argv:
+        return recover_main([a for a in argv if a != "--recover"])
     parser = argparse.ArgumentParser(prog="dac_bag", description=(
         "Run SUSAN + DAC on every consecutive pair of an image topic of a bag and write the "
         "correspondences and occlusion maps to a new rosbag2. With --out-dir: many bags (or "
         "folders of bags), one output each, on --jobs processes; a re-run skips the bags "
-        "whose output is complete."))
+        "whose output is complete. dac_bag --recover BAG... makes MCAP outputs that were cut "
+        "short (a full disk, a killed run) readable."))
     parser.add_argument("input_bag", type=Path, nargs="+", help="bag, or (--out-dir) folder")
     parser.add_argument("--topic", required=True, help="sensor_msgs/Image or CompressedImage topic")
     where = parser.add_mutually_exclusive_group(required=True)
@@ -89,6 +93,30 @@ def dac_bag_main(argv=None) -> int:
         interrupted = summary.stopped_by in ("interrupted", "SIGTERM")
         return 130 if interrupted else 1
     return 0
+
+
+def recover_main(argv) -> int:
+    """``dac_bag --recover BAG...``: rewrite each cut MCAP bag from its whole records
+    (:func:`~dac_ros.mcap_recovery.recover_bag`). Exit code 0 when each is readable now
+    (recovered, or it opened already), 1 when one could not be recovered, 2 bad arguments."""
+    parser = argparse.ArgumentParser(prog="dac_bag --recover", description=(
+        "Make MCAP bags that were cut short (a full disk, a killed run) readable: each is "
+        "rewritten from its whole records, keeping whole pairs, checked, then put in place."))
+    parser.add_argument("bag", type=Path, nargs="+", help="rosbag2 folder with an MCAP file")
+    args = parser.parse_args(argv)
+    from .mcap_recovery import RecoveryError, needs_recovery, recover_bag
+
+    failed = 0
+    for bag in args.bag:
+        if bag.is_dir() and any(bag.glob("*.mcap")) and not needs_recovery(bag):
+            print(f"{bag}: opens as it is; nothing to recover")
+            continue
+        try:
+            print(recover_bag(bag).line())
+        except RecoveryError as error:
+            failed += 1
+            print(f"dac_bag: cannot recover {bag}: {error}", file=sys.stderr)
+    return 1 if failed else 0
 
 
 def _many_bags(args) -> int:

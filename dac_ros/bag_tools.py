@@ -24,6 +24,8 @@ from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from .mcap_recovery import needs_recovery, pairs_held
+
 IMAGE_TYPES = ("sensor_msgs/msg/Image", "sensor_msgs/msg/CompressedImage")
 OUTPUT_TOPICS = {
     "correspondences": ("/correspondences", "dac_ros/msg/Correspondences"),
@@ -385,6 +387,24 @@ def _check_output_location(input_bag: Path, output_bag: Path, partial_dir: Path,
                        "remove it, or use --force to replace it")
 
 
+def _recover_interrupted_output(bag: Path) -> None:
+    """An interrupted run's MCAP output that cannot be opened (cut short) is made readable
+    (:func:`~dac_ros.mcap_recovery.recover_bag`); the refusal that follows says so."""
+    from .mcap_recovery import RecoveryError, recover_bag
+
+    if not needs_recovery(bag):
+        return
+    try:
+        line = recover_bag(bag).line()
+    except RecoveryError as error:
+        line = f"its MCAP file was cut short and cannot be recovered: {error}"
+    note = bag.parent / "PARTIAL.txt"
+    before = note.read_text().strip() + "\n" if note.exists() else ""
+    mark_partial(bag.parent, f"{before}The next run found the MCAP file cut short: {line}")
+    raise BagError(f"{bag.parent} holds the output of an interrupted run, now readable: "
+                   f"{line}. Look at it or remove it, or use --force to replace it")
+
+
 def process_bag(input_bag, topic: str, output_bag, *, settings: dict | None = None,
                 storage: str = "sqlite3", debug_image: bool = False,
                 image_markers: bool = False, force: bool = False, progress: bool = True,
@@ -464,6 +484,8 @@ def process_bag(input_bag, topic: str, output_bag, *, settings: dict | None = No
             raise BagError(f"cannot create the output folder {output_bag.parent}: "
                            f"{error.strerror or error}") from None
         lock = OutputLock(output_bag.with_name(output_bag.name + ".lock"), str(output_bag))
+        if not force:
+            _recover_interrupted_output(partial_dir / output_bag.name)
         _check_output_location(input_bag, output_bag, partial_dir, force)
         # The kernels compiled (or loaded) before any output exists: a Ctrl-C inside a numba
         # compilation lands in a ctypes callback, which prints a traceback and swallows it.
@@ -482,9 +504,12 @@ def process_bag(input_bag, topic: str, output_bag, *, settings: dict | None = No
                            threads=pipeline_threads(threads))
         if summary.partial:
             summary.output = partial_dir / output_bag.name
+            held = f"the {summary.pairs} pairs processed until then"
+            if storage == "mcap" and needs_recovery(summary.output):
+                held = (f"{pairs_held(summary.output)} whole pairs of the {summary.pairs} "
+                        "processed, in an MCAP file cut short")
             mark_partial(partial_dir, f"Stopped ({summary.stopped_by}) after {summary.frames} "
-                         f"input frames; the bag {output_bag.name}/ holds the {summary.pairs} "
-                         "pairs processed until then.")
+                         f"input frames; the bag {output_bag.name}/ holds {held}.")
             return summary
         move_into_place(partial_dir, output_bag)
         summary.output = output_bag
@@ -636,8 +661,9 @@ class OutputBag:
     until then (its metadata may not count the last half second of them). A pair whose write
     fails (a full disk) is rolled back whole, records and counts, and the metadata rewritten,
     so the bag and its metadata agree. The MCAP
-    storage streams chunks and has neither: a killed MCAP run leaves a file without its
-    summary section (``mcap recover`` repairs it).
+    storage streams chunks and has neither: a killed or cut MCAP run leaves a file without its
+    summary section, which :mod:`dac_ros.mcap_recovery` rewrites from its whole records
+    (``dac_bag --recover``, or the next run of the same command).
 
     Parameters
     ----------
@@ -725,7 +751,11 @@ class OutputBag:
         try:
             self.writer.close()
         except Exception as error:
-            raise BagError(f"closing the bag failed: {error}") from None
+            advice = ""
+            if self._database is None:  # MCAP: the summary section is missing
+                advice = (f"; its MCAP file has no summary: dac_bag --recover {self.path} "
+                          "makes it readable (a re-run of the same command does too)")
+            raise BagError(f"closing the bag failed: {error}{advice}") from None
 
 
 class _NoStorage:
@@ -780,7 +810,7 @@ def _convert(reader, connections, path: Path, store, config, *, storage, extras,
             bag.close()
         except BagError as error:
             summary.partial = True
-            summary.stopped_by = (summary.stopped_by or "") + f"; {error}"
+            summary.stopped_by = "; ".join(filter(None, (summary.stopped_by, str(error))))
     summary.seconds = time.monotonic() - started
     if bar is not None:
         bar.end()
