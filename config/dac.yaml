@@ -17,6 +17,15 @@
     stats_period: 10.0
     # Period of the node's status on /diagnostics (diagnostic_msgs/DiagnosticArray), s (0 = none); the level is judged on the last 5 s
     diagnostics_period: 1.0
+    live_view:
+      # Serve a Foxglove WebSocket with the input image, the matches, occlusions and track trails as annotations, and the statistics (needs pip install "dac_ros[foxglove]")
+      enabled: false
+      # Address the live view listens on (0.0.0.0: every interface)
+      host: "127.0.0.1"
+      # Port of the live view (Foxglove's default 8765; 0 = any free port, logged)
+      port: 8765
+      # Positions of each track drawn as its trail in the live view
+      trail_length: 10
     # Worker processes of the frame pipeline: 1 decodes, detects and matches each frame in turn; 2 detects the next frame in a second process while the pair before is matched (the same results; slower on this 2-vCPU benchmark machine, where the two slow each other down: see README); 0 = the cores available, at most 2
     threads: 1
     susan:

@@ -72,6 +72,19 @@ SETTINGS: tuple[Setting, ...] = (
             "Period of the node's status on /diagnostics (diagnostic_msgs/DiagnosticArray), s "
             "(0 = none); the level is judged on the last 5 s",
             0.0, 3600.0, scope="node"),
+    Setting("live_view.enabled", False,
+            "Serve a Foxglove WebSocket with the input image, the matches, occlusions and track "
+            "trails as annotations, and the statistics (needs pip install \"dac_ros[foxglove]\")",
+            read_only=True, scope="node"),
+    Setting("live_view.host", "127.0.0.1",
+            "Address the live view listens on (0.0.0.0: every interface)",
+            read_only=True, scope="node"),
+    Setting("live_view.port", 8765,
+            "Port of the live view (Foxglove's default 8765; 0 = any free port, logged)",
+            0, 65535, read_only=True, scope="node"),
+    Setting("live_view.trail_length", 10,
+            "Positions of each track drawn as its trail in the live view", 2, 1000,
+            read_only=True, scope="node"),
     Setting("threads", 1,
             "Worker processes of the frame pipeline: 1 decodes, detects and matches each frame "
             "in turn; 2 detects the next frame in a second process while the pair before is "
@@ -269,6 +282,10 @@ def check_value(setting: Setting, value):
         if not isinstance(value, (list, tuple)) or not all(isinstance(v, str) for v in value):
             raise ValueError(f"{setting.name} must be a list of names, got {value!r}")
         return list(value)
+    if isinstance(setting.default, str):
+        if not isinstance(value, str) or not value.strip():
+            raise ValueError(f"{setting.name} must be a non-empty string, got {value!r}")
+        return value
     if not isinstance(value, (int, float)) or isinstance(value, bool):
         raise ValueError(f"{setting.name} must be a number, got {value!r}")
     if isinstance(setting.default, int) and int(value) != value:

@@ -65,6 +65,7 @@ from .config import (
 from .detection_worker import DetectionWorker
 from .diagnostics import HealthMonitor, diagnostic_array
 from .image_codec import short_repr
+from .live_view import LiveView
 from .pipeline import pipeline_threads, warm_up
 from .ros_messages import MessageMatcher
 
@@ -329,6 +330,17 @@ class DacNode(Node):
         config = pipeline_config(self._pipeline_values())  # raises on a bad value
         for s in NODE_SETTINGS:  # e.g. image_transport's choices, which rclpy does not check
             check_value(s, self.get_parameter(s.name).value)
+        self.live_view = None
+        if self.get_parameter("live_view.enabled").value:
+            self.live_view = LiveView(
+                self.input_topic, self.get_fully_qualified_name(),
+                host=self.get_parameter("live_view.host").value,
+                port=self.get_parameter("live_view.port").value,
+                trail_length=self.get_parameter("live_view.trail_length").value)
+            self.get_logger().info(
+                f"live view on {self.live_view.url} (Foxglove: Open connection, Foxglove "
+                f"WebSocket); channels {self.live_view.image.topic()}, "
+                f"{self.live_view.annotations.topic()}, {self.live_view.statistics.topic()}")
         started = time.perf_counter()
         warm_up(config)  # compile/load the numba kernels before the first frame
         self.get_logger().debug(f"warm-up took {time.perf_counter() - started:.2f} s")
@@ -436,6 +448,9 @@ class DacNode(Node):
         if self.detection_worker is not None:
             self.detection_worker.close()
             self.detection_worker = None
+        if self.live_view is not None:
+            self.live_view.close()
+            self.live_view = None
         self.frames = None
 
     def _destroy_output(self, publisher) -> None:
@@ -773,6 +788,9 @@ class DacNode(Node):
         if self.markers_pub.get_subscription_count() > 0:
             for marker in self.frames.markers(pair):
                 self.markers_pub.publish(marker)
+        if self.live_view is not None:
+            self.live_view.show(result, pair.gray, msg.header.frame_id,
+                                self.stats.latency_ms[-1])
 
     def _publish_overlay(self, pair) -> None:
         """``~/debug_image`` and ``~/debug_image/compressed`` (jpeg), drawn once and only
