@@ -117,6 +117,8 @@
       delta_photometric: 0.5
       # With a prior, DAC ends after this many epochs with delta at its floor (at least 2 epochs; 0 = only by its stop criteria)
       epochs_at_floor: 1
+      # With an IMU: how far the gyro's prediction is taken to be off before its errors are measured (the rotation is known, a translation is not), px
+      gyro_uncertainty: 10.0
     pipeline:
       # Reset the matcher when consecutive stamps are further apart than this, s (0 = auto: 10 median frame intervals, at least 1 s)
       max_time_gap: 0.0

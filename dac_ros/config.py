@@ -225,6 +225,10 @@ SETTINGS: tuple[Setting, ...] = (
             "With a prior, DAC ends after this many epochs with delta at its floor (at least 2 "
             "epochs; 0 = only by its stop criteria)",
             0, 1000),
+    Setting("prior.gyro_uncertainty", _PRIOR.gyro_uncertainty,
+            "With an IMU: how far the gyro's prediction is taken to be off before its errors "
+            "are measured (the rotation is known, a translation is not), px",
+            0.5, 1000.0),
     # Frame handling
     Setting("pipeline.max_time_gap", 0.0,
             "Reset the matcher when consecutive stamps are further apart than this, s (0 = auto: "
@@ -353,7 +357,7 @@ def pipeline_config(values: Mapping[str, Any] | None = None) -> PipelineConfig:
             "mode", "coarse_level", "coarse_features", "min_support", "min_inlier_ratio",
             "min_support_kept",
             "fit_threshold", "rho_per_px", "rho_final", "delta_photometric",
-            "epochs_at_floor")})
+            "epochs_at_floor", "gyro_uncertainty")})
     except ValueError as error:
         raise ValueError(f"prior: {error}") from None
     return PipelineConfig(susan=detector, attributes=attributes, dac=dac, prior=motion_prior,

@@ -206,9 +206,11 @@ class FrameMatcher:
         self.last_reset_reason: str | None = None
         self.resets_in_a_row = 0
         self._last_stamp_ns: int | None = None  # of the newest frame seen, processed or not
+        self._gyro_motion: np.ndarray | None = None  # the previous pair's gyro homography
         self._motion: MotionFit | None = None  # the previous pair's, per its interval ...
         self._motion_interval: float | None = None  # ... of this many s (None: unknown)
         self._prediction_errors: deque[float] = deque(maxlen=PREDICTION_WINDOW)
+        self._gyro_errors: deque[float] = deque(maxlen=PREDICTION_WINDOW)  # the gyro prior's
         self._last_support = 0  # inliers of the previous pair's motion (0: none)
         # detect_ahead may run on another thread: it reads the threshold window under this
         self._threshold_lock = threading.Lock()
@@ -241,8 +243,9 @@ class FrameMatcher:
 
     def reset(self, reason: str = "requested") -> None:
         self._previous = None
-        self._motion = self._motion_interval = None
+        self._motion = self._motion_interval = self._gyro_motion = None
         self._prediction_errors.clear()
+        self._gyro_errors.clear()
         self._last_support = 0
         with self._threshold_lock:
             self._thresholds.clear()
@@ -252,6 +255,11 @@ class FrameMatcher:
     @property
     def has_previous(self) -> bool:
         return self._previous is not None
+
+    @property
+    def previous_stamp_ns(self) -> int | None:
+        """The stamp of the frame the next one will be matched against (None: none)."""
+        return self._previous.stamp_ns if self._previous is not None else None
 
     def time_gap_limit(self) -> float | None:
         """Seconds between consecutive stamps above which the matcher resets (None: none yet).
@@ -355,8 +363,8 @@ class FrameMatcher:
     def process(self, gray: np.ndarray, stamp_ns: int | None = None, *,
                 source: str | None = None, deadline: float | None = None,
                 cancel: Callable[[], bool] | None = None, sequence: int | None = None,
-                describe: bool = True,
-                detection: FrameDetection | None = None) -> PairResult | None:
+                describe: bool = True, detection: FrameDetection | None = None,
+                gyro_homography: np.ndarray | None = None) -> PairResult | None:
         """Detect, describe and match a frame against the previous one.
 
         Parameters
@@ -391,6 +399,11 @@ class FrameMatcher:
             are used when they are what this call would detect (counted in
             :attr:`detections_used`), else detection is done again
             (:attr:`detections_redone`). Results are the same either way.
+        gyro_homography : (3, 3) float, optional
+            The image motion from the previous frame (:attr:`previous_stamp_ns`) to this one
+            that the camera's rotation alone causes (:func:`dac_ros.gyro.rotation_homography`
+            of the gyro's rotation): the pair's first prior, combined with the rest of the
+            previous pair's motion (:meth:`_gyro_prior`); checked like any prior.
 
         Returns
         -------
@@ -423,13 +436,14 @@ class FrameMatcher:
         previous = self._previous
         try:
             return self._describe_and_match(gray, stamp_ns, source, number, describe,
-                                            deadline, cancel, start, detection)
+                                            deadline, cancel, start, detection,
+                                            gyro_homography)
         except OverBudget:
             self._previous = previous  # the frame is skipped: the next one matches previous
             raise
 
     def _describe_and_match(self, gray, stamp_ns, source, number, describe, deadline, cancel,
-                            start, detection) -> PairResult | None:
+                            start, detection, gyro_homography) -> PairResult | None:
         features = attributes = None
         threshold = None
         used_ahead = False
@@ -459,8 +473,9 @@ class FrameMatcher:
                 features = detector.detect(smoothed, t=threshold, presmoothed=True,
                                            deadline=deadline)
             last = self._previous.stamp_ns if self._previous is not None else None
-            features = self._rescue(smoothed, features, self._stream_prior(last, stamp_ns),
-                                    deadline)
+            first_prior = (self._gyro_prior(gyro_homography, last, stamp_ns)
+                           or self._stream_prior(last, stamp_ns))
+            features = self._rescue(smoothed, features, first_prior, deadline)
             check(deadline, "track rescue")
         detected = time.perf_counter()
         if describe:
@@ -484,7 +499,7 @@ class FrameMatcher:
             self._reset_pending = False  # as the pair a full run returns here would
             return None
         result, prior, rejected = self._match_pair(previous, current, gray, stamp_ns,
-                                                   deadline, cancel)
+                                                   deadline, cancel, gyro_homography)
         refined_out = 0
         if self.config.refine_model != "none":
             keep = geometric_inliers(previous.features.xy[result.matches[:, 0]],
@@ -541,9 +556,37 @@ class FrameMatcher:
                                + PREDICTION_MARGIN)
         return MotionPrior(homography / homography[2, 2], uncertainty, "stream")
 
-    def _prior_sources(self, stamp1_ns: int | None, stamp2_ns: int | None):
+    def _gyro_prior(self, gyro_homography: np.ndarray | None, stamp1_ns: int | None,
+                    stamp2_ns: int | None) -> MotionPrior | None:
+        """The gyro's prediction G of the pair, combined with the rest of the previous
+        pair's motion: ``H = M G`` with ``M = H_prev G_prev^-1`` (what the rotation did not
+        explain last time: translation, mostly), or ``G`` alone when the previous pair had
+        no gyro or no motion. Uncertainty: ``prior.gyro_uncertainty``, or less once the gyro
+        prior's own errors are measured (as the stream prior's)."""
+        if gyro_homography is None or self.config.prior.mode == "cold":
+            return None
+        gyro = np.asarray(gyro_homography, np.float64)
+        if gyro.shape != (3, 3) or not np.all(np.isfinite(gyro)) or gyro[2, 2] == 0:
+            raise ValueError(f"gyro_homography must be a finite 3x3 matrix, got {gyro!r}")
+        homography = gyro / gyro[2, 2]
+        stream = self._stream_prior(stamp1_ns, stamp2_ns)
+        if stream is not None and self._gyro_motion is not None:
+            residual = self._motion.homography @ np.linalg.inv(self._gyro_motion)
+            homography = residual @ homography
+            homography /= homography[2, 2]
+        uncertainty = self.config.prior.gyro_uncertainty
+        if self._gyro_errors:  # capped: a gyro that predicts worse is wrong, not uncertain
+            uncertainty = min(uncertainty, PREDICTION_GROWTH * max(self._gyro_errors)
+                              + PREDICTION_MARGIN)
+        return MotionPrior(homography, uncertainty, "gyro")
+
+    def _prior_sources(self, stamp1_ns: int | None, stamp2_ns: int | None,
+                       gyro_homography: np.ndarray | None = None):
         """The priors to try in order ("coarse": make it when its turn comes; None: cold)."""
         mode = self.config.prior.mode
+        gyro = self._gyro_prior(gyro_homography, stamp1_ns, stamp2_ns)
+        if gyro is not None:
+            yield gyro
         stream = self._stream_prior(stamp1_ns, stamp2_ns)
         if stream is not None:
             yield stream
@@ -552,7 +595,7 @@ class FrameMatcher:
         yield None
 
     def _match_pair(self, previous: _Frame, current: _Frame, gray: np.ndarray,
-                    stamp_ns: int | None, deadline, cancel
+                    stamp_ns: int | None, deadline, cancel, gyro_homography=None
                     ) -> tuple[DacResult, MotionPrior | None, int]:
         """DAC on the pair with the first prior that its own matches confirm.
 
@@ -565,8 +608,14 @@ class FrameMatcher:
         once per pair) before the next source. Returns the result, the prior used and
         how many were rejected; keeps the fitted motion for the next pair's prior."""
         settings = self.config.prior
-        candidates = deque(self._prior_sources(previous.stamp_ns, stamp_ns))
+        candidates = deque(self._prior_sources(previous.stamp_ns, stamp_ns, gyro_homography))
+        gyro = candidates[0] if candidates and isinstance(candidates[0], MotionPrior) and (
+            candidates[0].source == "gyro") else None
+        if gyro is not None:
+            candidates.popleft()
         stream = candidates[0] if candidates and isinstance(candidates[0], MotionPrior) else None
+        if gyro is not None:
+            candidates.appendleft(gyro)
         rejected, refitted = 0, False
         while True:
             prior = candidates.popleft()
@@ -596,6 +645,14 @@ class FrameMatcher:
                         "refit"))
             rejected += 1
         self._keep_motion(fit, stream or prior, p1, p2, previous.stamp_ns, stamp_ns)
+        if gyro is not None and fit is not None:
+            errors = prediction_errors(gyro.homography, p1[fit.inliers], p2[fit.inliers])
+            self._gyro_errors.append(float(np.percentile(errors, 90)))
+        # The residual motion of the next gyro prior is measured against this pair's gyro
+        # only when its prediction was right (a rejected gyro is not trusted to split it).
+        accepted = prior is not None and prior.source == "gyro"
+        self._gyro_motion = (np.asarray(gyro_homography, np.float64)
+                             if accepted and self._motion is not None else None)
         return result, prior, rejected
 
     def _keep_motion(self, fit: MotionFit | None, prediction: MotionPrior | None, p1, p2,

@@ -71,6 +71,9 @@ class PriorConfig:
         epochs in all, at most ``dac.max_epochs``; 0: no such limit). With the prior the
         matches are settled by then (tuned on bench/quality.py and bench/tracks.py: a second
         epoch at the floor changed no count).
+    gyro_uncertainty : float
+        px: the uncertainty of a gyro prior before prediction errors are measured (the
+        rotation is known, a translation is not).
     """
 
     mode: str = "stream"
@@ -84,6 +87,7 @@ class PriorConfig:
     rho_final: float = 25.0
     delta_photometric: float = 0.5
     epochs_at_floor: int = 1
+    gyro_uncertainty: float = 10.0
 
     def __post_init__(self):
         if self.mode not in MODES:
@@ -97,7 +101,8 @@ class PriorConfig:
         for name in ("min_inlier_ratio", "min_support_kept"):
             if not 0 <= getattr(self, name) <= 1:
                 raise ValueError(f"{name} must lie in [0, 1], got {getattr(self, name)!r}")
-        for name in ("fit_threshold", "rho_per_px", "rho_final", "delta_photometric"):
+        for name in ("fit_threshold", "rho_per_px", "rho_final", "delta_photometric",
+                     "gyro_uncertainty"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name} must be > 0, got {getattr(self, name)!r}")
 
@@ -105,7 +110,8 @@ class PriorConfig:
 @dataclass(frozen=True)
 class MotionPrior:
     """A predicted motion: ``homography`` (3, 3) maps image 1 px to image 2 px, expected to
-    be off by about ``uncertainty`` px at the features; ``source`` is "stream" or "coarse"."""
+    be off by about ``uncertainty`` px at the features; ``source`` is "gyro", "stream",
+    "refit" or "coarse"."""
 
     homography: np.ndarray
     uncertainty: float

@@ -18,7 +18,8 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-__all__ = ["SyntheticSequence", "make_sequence"]
+__all__ = ["RotatingCamera", "SyntheticSequence", "camera_rotation", "make_rotation_sequence",
+           "make_sequence"]
 
 
 @dataclass(frozen=True)
@@ -149,3 +150,86 @@ def make_sequence(source: np.ndarray, n_frames: int = 20, size=(640, 480), *, se
         frames.append(frame)
         boxes.append(box)
     return SyntheticSequence(frames, homographies, boxes, velocity)
+
+
+def camera_rotation(yaw_deg: float, pitch_deg: float, roll_deg: float = 0.0) -> np.ndarray:
+    """The camera's orientation (camera -> world, optical axes: x right, y down, z forward)
+    after turning by ``yaw`` about y, then ``pitch`` about x, then ``roll`` about z (3, 3)."""
+    yaw, pitch, roll = np.radians([yaw_deg, pitch_deg, roll_deg])
+    about_y = np.array([[np.cos(yaw), 0, np.sin(yaw)], [0, 1, 0],
+                        [-np.sin(yaw), 0, np.cos(yaw)]])
+    about_x = np.array([[1, 0, 0], [0, np.cos(pitch), -np.sin(pitch)],
+                        [0, np.sin(pitch), np.cos(pitch)]])
+    about_z = np.array([[np.cos(roll), -np.sin(roll), 0], [np.sin(roll), np.cos(roll), 0],
+                        [0, 0, 1]])
+    return about_y @ about_x @ about_z
+
+
+@dataclass(frozen=True)
+class RotatingCamera:
+    """A camera that only rotates, with its gyro: ``sequence`` (the frames and exact
+    homographies), ``k`` (3, 3) its intrinsics, ``frame_times`` (n,) s, and the gyro's
+    ``gyro_times`` (M,) s and ``gyro_rates`` (M, 3) rad/s (body rates in the camera's optical
+    axes, with the noise and bias asked for)."""
+
+    sequence: SyntheticSequence
+    k: np.ndarray
+    frame_times: np.ndarray
+    gyro_times: np.ndarray
+    gyro_rates: np.ndarray
+
+
+def make_rotation_sequence(source: np.ndarray, n_frames: int = 40, size=(640, 480), *,
+                           focal: float = 500.0, frame_rate: float = 10.0,
+                           yaw_deg: float = 20.0, pitch_deg: float = 8.0, roll_deg: float = 0.0,
+                           period_frames: float = 12.5, gyro_rate: float = 200.0,
+                           gyro_noise: float = 0.003, gyro_bias=(0.002, -0.003, 0.001),
+                           noise: float = 2.0, seed: int = 0) -> RotatingCamera:
+    """Views of ``source`` from a camera turning on the spot, with a gyro consistent with it.
+
+    The source is a picture seen from the first pose with focal length ``0.4 * source
+    width`` (it spans about +-51 degrees), so frame t is ``warpPerspective(source, K C_t^T
+    K_s^-1)`` exactly, C_t the camera's orientation (:func:`camera_rotation`): yaw
+    ``yaw_deg * sin(2 pi t / period_frames)``, pitch ``pitch_deg * sin(2 pi t / (1.6 period)
+    + 1)``, roll ``roll_deg * sin(2 pi t / (0.7 period))``; the peak yaw rate is ``2 pi yaw_deg /
+    period_frames`` degrees per frame (20, 12.5: 10 degrees). The gyro samples at ``gyro_rate``
+    Hz the body rate ``w = vee(C^T dC/dt)`` (central differences of the exact C) plus a
+    constant ``gyro_bias`` (rad/s) and white noise of ``gyro_noise`` rad/s per sample,
+    seeded.
+    """
+    rng = np.random.default_rng(seed)
+    width, height = size
+    sh, sw = source.shape
+    k = np.array([[focal, 0, (width - 1) / 2], [0, focal, (height - 1) / 2], [0, 0, 1.0]])
+    source_focal = 0.4 * sw
+    k_source = np.array([[source_focal, 0, (sw - 1) / 2], [0, source_focal, (sh - 1) / 2],
+                         [0, 0, 1.0]])
+
+    def orientation(frame_time: float) -> np.ndarray:
+        phase = 2 * np.pi * frame_time / period_frames
+        return camera_rotation(yaw_deg * np.sin(phase), pitch_deg * np.sin(phase / 1.6 + 1),
+                               roll_deg * np.sin(phase / 0.7))
+
+    homographies, frames = [], []
+    for t in range(n_frames):
+        homography = k @ orientation(t).T @ np.linalg.inv(k_source)
+        homographies.append(homography / homography[2, 2])
+        frame = cv2.warpPerspective(source, homographies[-1], (width, height),
+                                    flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT_101)
+        if noise > 0:
+            frame = np.clip(frame + rng.normal(0, noise, frame.shape), 0, 255).astype(np.uint8)
+        frames.append(frame)
+    frame_times = np.arange(n_frames) / frame_rate
+    gyro_times = np.arange(-0.1, frame_times[-1] + 0.1, 1 / gyro_rate)
+    step = 1e-4 * frame_rate  # in frames
+    rates = []
+    for time_s in gyro_times:
+        t = time_s * frame_rate
+        derivative = (orientation(t + step) - orientation(t - step)) / (2 * step / frame_rate)
+        body = orientation(t).T @ derivative
+        rates.append([body[2, 1], body[0, 2], body[1, 0]])
+    rates = np.array(rates) + np.asarray(gyro_bias) + rng.normal(0, gyro_noise,
+                                                                  (len(gyro_times), 3))
+    empty = (0, 0, 0, 0)
+    sequence = SyntheticSequence(frames, homographies, [empty] * n_frames, np.zeros(2))
+    return RotatingCamera(sequence, k, frame_times, gyro_times, rates)
