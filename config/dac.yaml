@@ -26,6 +26,22 @@
       port: 8765
       # Positions of each track drawn as its trail in the live view
       trail_length: 10
+    imu:
+      # Subscribe to imu (sensor_msgs/Imu) and predict each pair's rotation from the gyro (needs camera_info; without it the IMU is not used, with a warning)
+      enabled: false
+      # Added to the IMU's stamps to give camera time, s (t_camera = t_imu + offset)
+      time_offset: 0.0
+      # Longest gap between two IMU samples integrated across, s; a longer one leaves the pair without the gyro
+      max_gap: 0.05
+    imu.camera_from_imu:
+      # Rotation from the IMU's axes to the camera's optical axes (x right, y down, z forward), a unit quaternion (x, y, z, w); identity: the IMU reports in the camera's optical frame
+      x: 0.0
+      # See imu.camera_from_imu.x
+      y: 0.0
+      # See imu.camera_from_imu.x
+      z: 0.0
+      # See imu.camera_from_imu.x
+      w: 1.0
     # Worker processes of the frame pipeline: 1 decodes, detects and matches each frame in turn; 2 detects the next frame in a second process while the pair before is matched (the same results; slower on this 2-vCPU benchmark machine, where the two slow each other down: see README); 0 = the cores available, at most 2
     threads: 1
     susan:

@@ -85,6 +85,26 @@ SETTINGS: tuple[Setting, ...] = (
     Setting("live_view.trail_length", 10,
             "Positions of each track drawn as its trail in the live view", 2, 1000,
             read_only=True, scope="node"),
+    Setting("imu.enabled", False,
+            "Subscribe to imu (sensor_msgs/Imu) and predict each pair's rotation from the gyro "
+            "(needs camera_info; without it the IMU is not used, with a warning)",
+            read_only=True, scope="node"),
+    Setting("imu.time_offset", 0.0,
+            "Added to the IMU's stamps to give camera time, s (t_camera = t_imu + offset)",
+            -1.0, 1.0, scope="node"),
+    Setting("imu.max_gap", 0.05,
+            "Longest gap between two IMU samples integrated across, s; a longer one leaves "
+            "the pair without the gyro", 0.001, 10.0, scope="node"),
+    Setting("imu.camera_from_imu.x", 0.0,
+            "Rotation from the IMU's axes to the camera's optical axes (x right, y down, z "
+            "forward), a unit quaternion (x, y, z, w); identity: the IMU reports in the "
+            "camera's optical frame", -1.0, 1.0, read_only=True, scope="node"),
+    Setting("imu.camera_from_imu.y", 0.0, "See imu.camera_from_imu.x", -1.0, 1.0,
+            read_only=True, scope="node"),
+    Setting("imu.camera_from_imu.z", 0.0, "See imu.camera_from_imu.x", -1.0, 1.0,
+            read_only=True, scope="node"),
+    Setting("imu.camera_from_imu.w", 1.0, "See imu.camera_from_imu.x", -1.0, 1.0,
+            read_only=True, scope="node"),
     Setting("threads", 1,
             "Worker processes of the frame pipeline: 1 decodes, detects and matches each frame "
             "in turn; 2 detects the next frame in a second process while the pair before is "

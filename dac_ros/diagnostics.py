@@ -29,6 +29,11 @@ WINDOW = 5.0  # s: the span the level is judged on
 DROP_WARN = 0.10  # fraction of the offered frames dropped or lost that makes a WARN
 MIN_FRAMES = 3  # frames offered in the window before "none gave a pair" is an ERROR
 
+#: The key/values of the gyro's counters (a node with an IMU).
+GYRO_KEYS = {"used": "gyro: pairs predicted (since start)",
+             "fallbacks": "gyro: pairs without the gyro (since start)",
+             "refused": "gyro: IMU samples refused (since start)"}
+
 LEVEL_NAMES = {DiagnosticStatus.OK: "OK", DiagnosticStatus.WARN: "WARN",
                DiagnosticStatus.ERROR: "ERROR", DiagnosticStatus.STALE: "STALE"}
 
@@ -128,6 +133,8 @@ class HealthMonitor:
             values["epochs median"] = f"{np.median(stats.epochs):.0f}"
         for name in self.counters:
             values[f"{name.replace('_', ' ')} (since start)"] = str(getattr(stats, name))
+        for name, count in (getattr(stats, "gyro", None) or {}).items():
+            values[GYRO_KEYS[name]] = str(count)
         return values
 
 

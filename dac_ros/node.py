@@ -44,7 +44,7 @@ from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from rclpy.qos_overriding_options import QoSOverridingOptions
 from rclpy.signals import SignalHandlerOptions
-from sensor_msgs.msg import CameraInfo, CompressedImage, Image
+from sensor_msgs.msg import CameraInfo, CompressedImage, Image, Imu
 from std_srvs.srv import Trigger
 from visualization_msgs.msg import ImageMarker
 
@@ -64,6 +64,7 @@ from .config import (
 )
 from .detection_worker import DetectionWorker
 from .diagnostics import HealthMonitor, diagnostic_array
+from .gyro import GyroBuffer, GyroConfig
 from .image_codec import short_repr
 from .live_view import LiveView
 from .pipeline import pipeline_threads, warm_up
@@ -222,12 +223,19 @@ class FrameStats:
         for name in self.COUNTERS:
             setattr(self, name, 0)
         self.busy_since: float | None = None  # monotonic start of the frame being processed
+        #: With an IMU: pairs given the gyro's rotation, and pairs left without it (reasons
+        #: in the log); None without an IMU.
+        self.gyro: dict[str, int] | None = None
         self._period_start = time.monotonic()
         self._period_pairs = 0
 
     def counts(self) -> str:
-        return ", ".join(f"{getattr(self, name)} {name.replace('_', ' ')}"
+        text = ", ".join(f"{getattr(self, name)} {name.replace('_', ' ')}"
                          for name in self.COUNTERS)
+        if self.gyro is not None:
+            text += (f"; gyro: {self.gyro['used']} pairs predicted, {self.gyro['fallbacks']} "
+                     "without it")
+        return text
 
     def line(self) -> str:
         """The periodic statistics: rates over the period since the previous line, medians
@@ -252,7 +260,7 @@ class FrameStats:
     def prior_counts(self) -> str:
         """Where the motion priors of the last pairs came from, e.g.
         ``priors: 297 stream, 3 coarse (2 rejected since start)``."""
-        sources = [name for name in ("stream", "refit", "coarse", "none")
+        sources = [name for name in ("gyro", "stream", "refit", "coarse", "none")
                    if name in self.priors]
         counts = ", ".join(f"{self.priors.count(name)} "
                            f"{'cold' if name == 'none' else name}" for name in sources)
@@ -355,6 +363,19 @@ class DacNode(Node):
         self._dropped_lock = threading.Lock()
         self._reset_requested = None
         self._first_frame_logged = False
+        self.gyro_buffer = None
+        if self.get_parameter("imu.enabled").value:
+            try:
+                gyro_config = GyroConfig(
+                    time_offset=self.get_parameter("imu.time_offset").value,
+                    max_gap=self.get_parameter("imu.max_gap").value,
+                    camera_from_imu=tuple(self.get_parameter(f"imu.camera_from_imu.{axis}").value
+                                          for axis in "xyzw"))
+            except ValueError as error:
+                raise ValueError(f"imu: {error}") from None
+            self.gyro_buffer = GyroBuffer(gyro_config)
+            self.stats.gyro = {"used": 0, "fallbacks": 0, "refused": 0}
+            self.imu_topic = self.resolve_topic_name("imu")
         self._qos_overrides = QoSOverridingOptions.with_default_policies()
         reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
         self.correspondences_pub = self._create_output(Correspondences, "correspondences",
@@ -402,6 +423,13 @@ class DacNode(Node):
         self._camera_subscription = self.create_subscription(
             CameraInfo, self.camera_info_topic, self._on_camera_info,
             QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT))
+        self._imu_subscription = None
+        if self.gyro_buffer is not None:
+            imu_qos = QoSProfile(history=qos_profile_sensor_data.history, depth=200,
+                                 reliability=qos_profile_sensor_data.reliability,
+                                 durability=qos_profile_sensor_data.durability)
+            self._imu_subscription = self.create_subscription(
+                Imu, "imu", self._on_imu, imu_qos, qos_overriding_options=self._qos_overrides)
         self._watchdog_timer = self.create_timer(1.0, self._watchdog)
         self._restart_stats_timer()
         self._input_qos = self.subscription.qos_profile
@@ -422,8 +450,9 @@ class DacNode(Node):
     def _deactivate(self) -> None:
         """Active -> inactive: unsubscribed, the threads ended, the matcher reset."""
         self.active = False
-        for entity in (self.subscription, self._camera_subscription):
-            self.destroy_subscription(entity)
+        for entity in (self.subscription, self._camera_subscription, self._imu_subscription):
+            if entity is not None:
+                self.destroy_subscription(entity)
         self.subscription = None
         for timer in (self._watchdog_timer, self._stats_timer):
             if timer is not None:
@@ -604,6 +633,38 @@ class DacNode(Node):
         while len(self._cameras) > CAMERA_CACHE:
             self._cameras.pop(next(iter(self._cameras)))
 
+    def _on_imu(self, msg) -> None:
+        """Keep the gyro sample (angular velocity, rad/s, at the message's stamp)."""
+        rate = msg.angular_velocity
+        why = self.gyro_buffer.add(_stamp_ns(msg), (rate.x, rate.y, rate.z))
+        if why is not None:
+            self.stats.gyro["refused"] += 1
+            self.get_logger().warning(
+                f"ignoring an IMU sample on {self.imu_topic}: {why} "
+                f"[{self.stats.gyro['refused']} so far]", throttle_duration_sec=5.0)
+
+    def _gyro_rotation(self, msg, camera: CameraModel | None):
+        """The camera's rotation since the previous frame from the gyro, or None (counted
+        and said, throttled): no previous frame, no camera_info, or no whole IMU record of
+        the interval (:meth:`GyroBuffer.rotation_between`), so never a stale rate."""
+        if self.gyro_buffer is None or self.matcher.previous_stamp_ns is None:
+            return None
+        why = None
+        if camera is None:
+            why = (f"no camera_info on {self.camera_info_topic}, so the IMU is not used "
+                   "(its rotation needs the intrinsics)")
+        else:
+            estimate, why = self.gyro_buffer.rotation_between(self.matcher.previous_stamp_ns,
+                                                              _stamp_ns(msg))
+            if estimate is not None:
+                self.stats.gyro["used"] += 1
+                return estimate.rotation
+        self.stats.gyro["fallbacks"] += 1
+        self.get_logger().warning(f"a pair without the gyro: {why} "
+                                  f"[{self.stats.gyro['fallbacks']} so far]",
+                                  throttle_duration_sec=5.0)
+        return None
+
     def _camera_for(self, msg) -> CameraModel | None:
         """The camera_info of the image's stamp, else the latest one (fixed intrinsics)."""
         stamp = msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec
@@ -735,11 +796,12 @@ class DacNode(Node):
         budget = self.get_parameter("time_budget").value
         started = time.perf_counter()
         had_previous = self.matcher.has_previous
+        camera = self._camera_for(msg)
         try:
             pair = self.frames.process(msg, deadline=started + budget if budget > 0 else None,
-                                       cancel=self._stopping.is_set,
-                                       camera=self._camera_for(msg), gray=gray,
-                                       detection=detection)
+                                       cancel=self._stopping.is_set, camera=camera, gray=gray,
+                                       detection=detection,
+                                       rotation=self._gyro_rotation(msg, camera))
         except ValueError as error:
             self._reject(msg, error)
             return

@@ -20,6 +20,7 @@ import numpy as np
 from .budget import OverBudget, check
 from .camera import CameraModel
 from .config import PipelineConfig
+from .gyro import rotation_homography
 from .image_codec import message_to_gray
 from .overlay import TrackTrails, draw_pair
 from .pipeline import FrameDetection, FrameMatcher, PairResult
@@ -156,7 +157,8 @@ def pair_to_messages(result: PairResult, header, types: MessageTypes | None = No
         current_track_lengths=seq(result.track_lengths2, np.uint32), epochs=int(dac.epochs),
         converged=bool(dac.converged),
         processing_time_ms=float(result.timings_ms.get("total", 0.0)
-                                 + result.timings_ms.get("detect_ahead", 0.0)))
+                                 + result.timings_ms.get("detect_ahead", 0.0)),
+        motion_prior=str(result.prior))
     maps = types.OcclusionMaps(
         **common, **keypoints,
         previous_state=seq(states(dac.occluded1, dac.matches[:, 0]), np.uint8),
@@ -260,11 +262,15 @@ class MessageMatcher:
     def process(self, msg, *, deadline: float | None = None, cancel=None,
                 camera: CameraModel | None = None, sequence: int | None = None,
                 describe: bool = True, gray: np.ndarray | None = None,
-                detection: FrameDetection | None = None) -> MessagePair | None:
+                detection: FrameDetection | None = None,
+                rotation: np.ndarray | None = None) -> MessagePair | None:
         """Match ``msg`` against the previous frame; None for the first frame after a reset.
 
         ``camera`` (the image's camera model, if known) adds the undistorted normalised
-        keypoints to the Correspondences message; ``deadline``, ``cancel``, ``sequence``,
+        keypoints to the Correspondences message; with it, ``rotation`` (3, 3), the camera's
+        rotation since the previous frame (:meth:`dac_ros.gyro.GyroBuffer.rotation_between`),
+        gives the pair its gyro prior (:func:`dac_ros.gyro.rotation_homography`; ignored
+        without ``camera``); ``deadline``, ``cancel``, ``sequence``,
         ``describe`` and ``detection`` are those of :meth:`FrameMatcher.process` (the
         deadline is checked after decoding too); ``gray``: the message's frame if already
         decoded (:meth:`decode`; ``detection``'s frame). Raises ``ValueError`` (nothing changes)
@@ -283,9 +289,12 @@ class MessageMatcher:
         except OverBudget:
             self.matcher.skip(stamp_ns)
             raise
+        gyro = None
+        if rotation is not None and camera is not None:
+            gyro = rotation_homography(camera, rotation, (gray.shape[1], gray.shape[0]))[0]
         result = self.matcher.process(gray, stamp_ns, source=header.frame_id, deadline=deadline,
                                       cancel=cancel, sequence=sequence, describe=describe,
-                                      detection=detection)
+                                      detection=detection, gyro_homography=gyro)
         if result is None:
             return None
         correspondences, maps = pair_to_messages(result, header, self.types, camera)

@@ -1,0 +1,167 @@
+"""dac_node with an IMU over DDS: image + camera_info + sensor_msgs/Imu streams of a rotating
+camera, the gyro prior used (Correspondences.motion_prior), and each IMU fault handled."""
+
+import cv2
+import numpy as np
+import pytest
+import rclpy
+from rclpy.parameter import Parameter
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import CameraInfo, Image, Imu
+from skimage import data
+
+from dac_ros.image_codec import numpy_to_imgmsg
+from dac_ros.synthetic_sequence import make_rotation_sequence
+
+RELIABLE = QoSProfile(depth=200, reliability=ReliabilityPolicy.RELIABLE)
+START_NS = 100 * 10**9  # the stream's clock: frame t at 100 s + t / 10 s
+
+
+@pytest.fixture(scope="module")
+def camera():
+    source = cv2.resize(data.astronaut()[..., 1], (1024, 768))
+    return make_rotation_sequence(source, 7, seed=3)
+
+
+def stamp_ns(seconds: float) -> int:
+    return START_NS + int(round(seconds * 1e9))
+
+
+def stamped(msg, ns: int):
+    msg.header.stamp.sec, msg.header.stamp.nanosec = ns // 10**9, ns % 10**9
+    msg.header.frame_id = "camera"
+    return msg
+
+
+class Stream:
+    """A DacNode with the IMU on, and a client publishing images, camera_info and IMU
+    samples, collecting the correspondences."""
+
+    def __init__(self, context, spin_until, camera, namespace):
+        from dac_ros.msg import Correspondences
+        from dac_ros.node import DacNode
+
+        overrides = {"stats_period": 0.0, "imu.enabled": True,
+                     f"qos_overrides./{namespace}/image.subscription.reliability": "reliable",
+                     f"qos_overrides./{namespace}/imu.subscription.reliability": "reliable"}
+        self.node = DacNode(context=context, namespace=namespace, parameter_overrides=[
+            Parameter(k, value=v) for k, v in overrides.items()])
+        self.client = rclpy.create_node("imu_client", context=context, namespace=namespace)
+        self.images = self.client.create_publisher(Image, "image", RELIABLE)
+        self.imu = self.client.create_publisher(Imu, "imu", RELIABLE)
+        self.infos = self.client.create_publisher(CameraInfo, "camera_info", RELIABLE)
+        self.results = []
+        self.client.create_subscription(Correspondences, "correspondences",
+                                        self.results.append, 10)
+        self.spin_until, self.camera = spin_until, camera
+        self.both = [self.node, self.client]
+        self.sent_samples = 0
+        assert spin_until(self.both, lambda: self.images.get_subscription_count() > 0
+                          and self.imu.get_subscription_count() > 0
+                          and self.infos.get_subscription_count() > 0
+                          and self.node.subscription.get_publisher_count() > 0
+                          and self.node._imu_subscription.get_publisher_count() > 0, 30)
+
+    def send_info(self):
+        info = CameraInfo(distortion_model="plumb_bob", width=640, height=480,
+                          k=self.camera.k.ravel().tolist(), d=[])
+        stamped(info, START_NS)
+        assert self.spin_until(self.both, lambda: (self.infos.publish(info),
+                                                   self.node._latest_camera)[1] is not None)
+
+    def send_samples(self, until_s: float, skip=lambda t: False):
+        """IMU samples up to ``until_s`` (stream seconds, not yet sent, not skipped); wait
+        until the node holds them all."""
+        times, rates = self.camera.gyro_times, self.camera.gyro_rates
+        wanted = [k for k in range(len(times)) if times[k] <= until_s]
+        before = len(self.node.gyro_buffer)
+        for k in wanted[self.sent_samples:]:
+            if skip(times[k]):
+                continue
+            msg = Imu()
+            msg.angular_velocity.x, msg.angular_velocity.y, msg.angular_velocity.z = map(
+                float, rates[k])
+            self.imu.publish(stamped(msg, stamp_ns(times[k])))
+        expected = before + sum(not skip(times[k]) for k in wanted[self.sent_samples:])
+        self.sent_samples = len(wanted)
+        assert self.spin_until(self.both, lambda: len(self.node.gyro_buffer) >= expected, 30)
+
+    def send_frame(self, t: int):
+        msg = stamped(numpy_to_imgmsg(self.camera.sequence.frames[t], "mono8"),
+                      stamp_ns(self.camera.frame_times[t]))
+        processed = self.node.stats.processed + 1
+        pairs = len(self.results) + (t > 0)
+        self.images.publish(msg)
+        assert self.spin_until(self.both, lambda: self.node.stats.processed == processed
+                               and len(self.results) == pairs, 60)
+
+    def close(self):
+        self.node.stop()
+        self.node.destroy_node()
+        self.client.destroy_node()
+
+
+def correct_share(camera, t, corr):
+    p1 = np.column_stack([corr.previous_x, corr.previous_y])[list(corr.match_previous)]
+    p2 = np.column_stack([corr.current_x, corr.current_y])[list(corr.match_current)]
+    return camera.sequence.correct(t - 1, p1, p2).mean()
+
+
+def test_image_imu_and_camera_info_streams_give_gyro_priors(ros_context, spin_until, camera,
+                                                            capfd):
+    stream = Stream(ros_context, spin_until, camera, "gyro_ok")
+    try:
+        stream.send_frame(0)  # no camera_info yet: the next pair goes without the gyro
+        stream.send_samples(camera.frame_times[1] + 0.02)
+        stream.send_frame(1)
+        stream.send_info()
+        for t in range(2, 7):
+            stream.send_samples(camera.frame_times[t] + 0.02)
+            stream.send_frame(t)
+        priors = [corr.motion_prior for corr in stream.results]
+        assert priors[0] != "gyro" and priors[1:] == ["gyro"] * 5, priors
+        assert stream.node.stats.gyro == {"used": 5, "fallbacks": 1, "refused": 0}
+        for t, corr in enumerate(stream.results, start=1):
+            assert correct_share(camera, t, corr) >= 0.93
+        assert "priors: 5 gyro" in stream.node.stats.prior_counts()
+    finally:
+        stream.close()
+    log = capfd.readouterr().err
+    assert "a pair without the gyro: no camera_info on /gyro_ok/camera_info" in log
+    assert "gyro: 5 pairs predicted, 1 without it" in log  # the summary
+
+
+def test_imu_faults_leave_the_pair_without_the_gyro_and_are_said(ros_context, spin_until,
+                                                                camera, capfd):
+    stream = Stream(ros_context, spin_until, camera, "gyro_faults")
+    times = camera.frame_times
+    try:
+        stream.send_info()
+        stream.send_samples(times[0] + 0.02)
+        stream.send_frame(0)
+        stream.send_samples(times[1] + 0.02)
+        stream.send_frame(1)  # whole: gyro
+        # Missing: no sample yet at or after frame 2's stamp.
+        stream.send_samples(times[2] - 0.03)
+        stream.send_frame(2)
+        # A gap of 70 ms inside the interval of frame 3.
+        stream.send_samples(times[3] + 0.02, skip=lambda s: times[2] + 0.01 < s < times[2] + 0.08)
+        stream.send_frame(3)
+        # Out of order: a sample older than the last one is refused, counted.
+        refused = stream.node.stats.gyro["refused"] + 1
+        late = Imu()
+        stream.imu.publish(stamped(late, stamp_ns(times[2])))
+        assert spin_until(stream.both, lambda: stream.node.stats.gyro["refused"] == refused)
+        stream.send_samples(times[4] + 0.02)
+        stream.send_frame(4)  # whole again: gyro
+        priors = [corr.motion_prior for corr in stream.results]
+        assert priors[0] == "gyro" and priors[3] == "gyro", priors
+        assert priors[1] != "gyro" and priors[2] != "gyro", priors
+        assert stream.node.stats.gyro == {"used": 2, "fallbacks": 2, "refused": 1}
+        for t, corr in enumerate(stream.results, start=1):
+            assert correct_share(camera, t, corr) >= 0.9  # the fallback priors still match
+    finally:
+        stream.close()
+    log = capfd.readouterr().err
+    assert "a pair without the gyro: no IMU sample yet at or after the frame" in log
+    assert "ignoring an IMU sample on /gyro_faults/imu: sample at 100.2" in log
