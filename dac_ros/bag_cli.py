@@ -52,6 +52,9 @@ def dac_bag_main(argv=None) -> int:
     parser.add_argument("--camera-info-topic", help=(
         "sensor_msgs/CameraInfo topic for the normalised coordinates (default: the one beside "
         "--topic, e.g. /cam/camera_info for /cam/image_raw, if the bag has it; '' for none)"))
+    parser.add_argument("--imu-topic", help=(
+        "sensor_msgs/Imu topic: each pair's rotation from the gyro becomes its prior (needs "
+        "camera_info; imu.* settings from --params: time_offset, camera_from_imu, max_gap)"))
     parser.add_argument("--threads", type=int, default=1, help=(
         "per bag: 1 (default) decodes, detects and matches each frame in turn; 2 detects the "
         "next frame in a worker process meanwhile (the same output); 0 = the cores, at most 2"))
@@ -79,7 +82,8 @@ def dac_bag_main(argv=None) -> int:
         summary = process_bag(args.input_bag[0], args.topic, args.out, settings=settings,
                               storage=args.storage, debug_image=args.debug_image,
                               image_markers=args.image_markers, force=args.force,
-                              threads=args.threads, camera_info_topic=args.camera_info_topic)
+                              threads=args.threads, camera_info_topic=args.camera_info_topic,
+                              imu_topic=args.imu_topic, gyro_config=_gyro_config(args))
     except (BagError, ValueError) as error:
         print(f"dac_bag: error: {error}", file=sys.stderr)
         return 2
@@ -93,6 +97,16 @@ def dac_bag_main(argv=None) -> int:
         interrupted = summary.stopped_by in ("interrupted", "SIGTERM")
         return 130 if interrupted else 1
     return 0
+
+
+def _gyro_config(args):
+    """The IMU's calibration (``imu.*`` of ``--params``) when ``--imu-topic`` is given."""
+    if args.imu_topic is None:
+        return None
+    from .bag_tools import gyro_config_from
+    from .config import imu_settings_from_file
+
+    return gyro_config_from(imu_settings_from_file(args.params))
 
 
 def recover_main(argv) -> int:
@@ -130,7 +144,8 @@ def _many_bags(args) -> int:
                                 jobs=args.jobs, storage=args.storage,
                                 debug_image=args.debug_image, image_markers=args.image_markers,
                                 force=args.force, threads=args.threads,
-                                camera_info_topic=args.camera_info_topic)
+                                camera_info_topic=args.camera_info_topic,
+                                imu_topic=args.imu_topic, gyro_config=_gyro_config(args))
     except (BagError, ValueError) as error:
         print(f"dac_bag: error: {error}", file=sys.stderr)
         return 2

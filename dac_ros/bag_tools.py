@@ -90,6 +90,12 @@ class BagSummary:
     camera_info_topic: str | None = None  # read for the normalised coordinates
     camera_infos: int = 0  # its valid records ...
     camera_infos_refused: int = 0  # ... and those that failed validation
+    imu_topic: str | None = None  # --imu-topic: its gyro gives the pairs' rotation
+    imu_samples: int = 0  # its samples kept ...
+    imu_refused: int = 0  # ... and refused (not finite, a stamp already seen)
+    gyro_used: int = 0  # pairs whose prior came from the gyro's rotation ...
+    gyro_fallbacks: int = 0  # ... and pairs left without it (no camera_info, a gap, ...)
+    gyro_fallback_reason: str = ""  # the first reason
 
     def add_pair(self, result) -> None:
         """Count one written pair (``result``: its :class:`~dac_ros.dac.DacResult`)."""
@@ -121,6 +127,12 @@ class BagSummary:
         if self.camera_info_topic is not None:
             cameras = f"camera_info: {self.camera_infos} from {self.camera_info_topic}" + (
                 f" ({self.camera_infos_refused} refused)" if self.camera_infos_refused else "")
+        if self.imu_topic is not None:
+            cameras += (f"; imu: {self.imu_samples} samples from {self.imu_topic}"
+                        + (f" ({self.imu_refused} refused)" if self.imu_refused else "")
+                        + f", gyro for {self.gyro_used} pairs, {self.gyro_fallbacks} without"
+                        + (f" (first: {self.gyro_fallback_reason})" if self.gyro_fallbacks
+                           else ""))
         return (f"{self.frames} frames, {self.pairs} pairs, {self.matches} matches, "
                 f"{self.occluded} occluded features, {self.resets} resets; "
                 f"{self.skipped_records} skipped records: {skipped}; {cameras}; "
@@ -189,6 +201,72 @@ class BagCameras:
             return None
         index = bisect.bisect_right(self.stamps, stamp_ns) - 1
         return self.models[max(index, 0)]
+
+
+def check_imu_topic(reader, topic: str) -> None:
+    """BagError when the bag has no ``sensor_msgs/Imu`` topic ``topic`` (naming those it has)."""
+    if not any(c.topic == topic and c.msgtype == "sensor_msgs/msg/Imu"
+               for c in reader.connections):
+        found = sorted({c.topic for c in reader.connections
+                        if c.msgtype == "sensor_msgs/msg/Imu"})
+        raise BagError(f"no sensor_msgs/Imu topic {topic} in the bag (Imu topics: "
+                       f"{', '.join(found) or 'none'})")
+
+
+class BagGyro:
+    """The gyro samples of a bag's ``sensor_msgs/Imu`` topic, all read first and put in stamp
+    order (a bag records in arrival order), in a :class:`~dac_ros.gyro.GyroBuffer`. Samples
+    that do not decode, are not finite or repeat a stamp are ``refused``.
+
+    Raises
+    ------
+    BagError
+        The bag has no ``sensor_msgs/Imu`` topic of that name.
+    """
+
+    def __init__(self, reader, topic: str, config=None):
+        from .gyro import GyroBuffer
+
+        self.topic = topic
+        self.buffer = GyroBuffer(config, keep=float("inf"))
+        self.refused = 0
+        check_imu_topic(reader, topic)
+        connections = [c for c in reader.connections if c.topic == topic
+                       and c.msgtype == "sensor_msgs/msg/Imu"]
+        samples = []
+        for connection, _, rawdata in reader.messages(connections=connections):
+            try:
+                msg = reader.deserialize(rawdata, connection.msgtype)
+                rate = msg.angular_velocity
+                samples.append((msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec,
+                                (rate.x, rate.y, rate.z)))
+            except Exception:
+                self.refused += 1
+        samples.sort(key=lambda sample: sample[0])
+        for stamp, rate in samples:
+            self.refused += self.buffer.add(stamp, rate) is not None
+
+    def __len__(self) -> int:
+        return len(self.buffer)
+
+
+def gyro_config_from(settings: dict | None):
+    """The :class:`~dac_ros.gyro.GyroConfig` of the ``imu.*`` settings (the node's names, e.g.
+    :func:`~dac_ros.config.imu_settings_from_file`), the defaults for those not given;
+    BagError when they are invalid."""
+    from .config import SETTINGS_BY_NAME
+    from .gyro import GyroConfig
+
+    def value(name):
+        return (settings or {}).get(name, SETTINGS_BY_NAME[name].default)
+
+    try:
+        return GyroConfig(time_offset=float(value("imu.time_offset")),
+                          max_gap=float(value("imu.max_gap")),
+                          camera_from_imu=tuple(float(value(f"imu.camera_from_imu.{axis}"))
+                                                for axis in "xyzw"))
+    except (TypeError, ValueError) as error:
+        raise BagError(f"imu: {error}") from None
 
 
 def typestore_with_dac_messages():
@@ -408,8 +486,8 @@ def _recover_interrupted_output(bag: Path) -> None:
 def process_bag(input_bag, topic: str, output_bag, *, settings: dict | None = None,
                 storage: str = "sqlite3", debug_image: bool = False,
                 image_markers: bool = False, force: bool = False, progress: bool = True,
-                on_pair=None, threads: int = 1,
-                camera_info_topic: str | None = None) -> BagSummary:
+                on_pair=None, threads: int = 1, camera_info_topic: str | None = None,
+                imu_topic: str | None = None, gyro_config=None) -> BagSummary:
     """Run the pipeline over every consecutive pair of ``topic`` in ``input_bag``.
 
     Parameters
@@ -440,6 +518,13 @@ def process_bag(input_bag, topic: str, output_bag, *, settings: dict | None = No
         and undistorted normalised coordinates, as in the node (a frame takes the record of
         its stamp, else the last before it). Default: the topic beside ``topic``
         (:func:`camera_info_topic_beside`), if the bag has it; "" for none.
+    imu_topic : str, optional
+        A ``sensor_msgs/Imu`` topic: each pair's rotation is integrated from its gyro
+        (:class:`BagGyro`) and becomes the pair's prior, as in the node (needs camera_info);
+        pairs without it are counted.
+    gyro_config : GyroConfig, optional
+        The IMU's time offset, rotation to the camera and longest gap
+        (:func:`gyro_config_from` the ``imu.*`` settings of a parameter file).
     threads : int
         1: decode, detect and match each record in turn; 2: detect the next record in a
         worker process meanwhile (the same output; on the 2-vCPU benchmark machine it is
@@ -478,6 +563,8 @@ def process_bag(input_bag, topic: str, output_bag, *, settings: dict | None = No
     try:
         connections = open_image_topic(reader, topic)
         camera_topic = camera_info_topic_for(reader, topic, camera_info_topic)
+        if imu_topic is not None:
+            check_imu_topic(reader, imu_topic)
         try:
             output_bag.parent.mkdir(parents=True, exist_ok=True)
         except OSError as error:
@@ -498,7 +585,8 @@ def process_bag(input_bag, topic: str, output_bag, *, settings: dict | None = No
             raise BagError(f"cannot create the output folder {partial_dir}: "
                            f"{error.strerror or error}") from None
         extras = {"debug_image": debug_image, "image_markers": image_markers,
-                  "camera_info_topic": camera_topic or ""}  # resolved: "" = none
+                  "camera_info_topic": camera_topic or "",  # resolved: "" = none
+                  "imu_topic": imu_topic, "gyro_config": gyro_config}
         summary = _convert(reader, connections, partial_dir / output_bag.name, store, config,
                            storage=storage, extras=extras, progress=progress, on_pair=on_pair,
                            threads=pipeline_threads(threads))
@@ -556,6 +644,11 @@ def pair_records(reader, connections, frames, summary: BagSummary, extras: dict,
                                                        extras.get("camera_info_topic")))
     summary.camera_info_topic, summary.camera_infos = cameras.topic, len(cameras)
     summary.camera_infos_refused = cameras.refused
+    gyro = None
+    if extras.get("imu_topic"):
+        gyro = BagGyro(reader, extras["imu_topic"], extras.get("gyro_config"))
+        summary.imu_topic, summary.imu_samples = gyro.topic, len(gyro)
+        summary.imu_refused = gyro.refused
     messages = _deserialized(reader, connections, start, stop)
     for index, timestamp, msg, gray, detection in _detected_ahead(messages, frames, keep_from,
                                                                   threads):
@@ -569,10 +662,13 @@ def pair_records(reader, connections, frames, summary: BagSummary, extras: dict,
         had_previous = frames.matcher.has_previous
         try:
             stamp = msg.header.stamp
-            camera = cameras.for_stamp(stamp.sec * 10**9 + stamp.nanosec)
+            stamp_ns = stamp.sec * 10**9 + stamp.nanosec
+            camera = cameras.for_stamp(stamp_ns)
+            rotation = _gyro_rotation(gyro, frames.matcher.previous_stamp_ns, stamp_ns, camera,
+                                      summary if counted else BagSummary())
             pair = frames.process(msg, sequence=index, describe=index >= keep_from - 1,
                                   cancel=STOP.is_set, gray=gray, detection=detection,
-                                  camera=camera)
+                                  camera=camera, rotation=rotation)
         except ValueError as error:
             if counted:
                 summary.skip(f"bad image ({error})")
@@ -591,6 +687,25 @@ def pair_records(reader, connections, frames, summary: BagSummary, extras: dict,
             records += [("image_markers", types.serialize(marker))
                         for marker in frames.markers(pair)]
         yield timestamp, records, pair
+
+
+def _gyro_rotation(gyro: BagGyro | None, previous_ns: int | None, stamp_ns: int, camera,
+                   summary: BagSummary):
+    """The camera's rotation since the previous frame from the bag's gyro, or None (counted
+    in ``summary`` with the first reason): no previous frame, no camera_info, no whole IMU
+    record of the interval."""
+    if gyro is None or previous_ns is None:
+        return None
+    if camera is None:
+        why = "no camera_info, so the IMU is not used (its rotation needs the intrinsics)"
+    else:
+        estimate, why = gyro.buffer.rotation_between(previous_ns, stamp_ns)
+        if estimate is not None:
+            summary.gyro_used += 1
+            return estimate.rotation
+    summary.gyro_fallbacks += 1
+    summary.gyro_fallback_reason = summary.gyro_fallback_reason or why
+    return None
 
 
 def _deserialized(reader, connections, start: int, stop: int | None):

@@ -306,7 +306,8 @@ def process_bags(inputs, out_dir, settings: dict | None = None, *, topic: str,
                  storage: str = "sqlite3", debug_image: bool = False,
                  image_markers: bool = False, force: bool = False,
                  chunk_frames: int = CHUNK_FRAMES, progress=sys.stderr,
-                 threads: int = 1, camera_info_topic: str | None = None) -> list[BagOutcome]:
+                 threads: int = 1, camera_info_topic: str | None = None,
+                 imu_topic: str | None = None, gyro_config=None) -> list[BagOutcome]:
     """Run the pipeline over every bag of ``inputs``, one output bag each in ``out_dir``.
 
     Parameters
@@ -335,6 +336,8 @@ def process_bags(inputs, out_dir, settings: dict | None = None, *, topic: str,
     camera_info_topic : str, optional
         As for :func:`~dac_ros.bag_tools.process_bag` (default: beside the image topic, per
         bag; a bag without a requested one fails).
+    imu_topic, gyro_config : str, GyroConfig, optional
+        As for :func:`~dac_ros.bag_tools.process_bag`.
     threads : int
         Per unit, :func:`~dac_ros.bag_tools.process_bag`'s (1: one after the other; 2: the
         next frame detected in a worker process; 0: the cores, at most 2). With ``jobs``
@@ -374,18 +377,19 @@ def process_bags(inputs, out_dir, settings: dict | None = None, *, topic: str,
     try:
         return _process(bags, out_dir, settings, topic, executor, jobs, storage, debug_image,
                         image_markers, force, chunk_frames, progress, threads,
-                        camera_info_topic)
+                        camera_info_topic, imu_topic, gyro_config)
     finally:
         lock.release()
 
 
 def _process(bags, out_dir, settings, topic, executor, jobs, storage, debug_image,
              image_markers, force, chunk_frames, progress, threads,
-             camera_info_topic) -> list[BagOutcome]:
+             camera_info_topic, imu_topic, gyro_config) -> list[BagOutcome]:
     jobs = max(1, int(jobs or os.cpu_count() or 1))
     threads = pipeline_threads(threads)
     extras = {"debug_image": debug_image, "image_markers": image_markers,
-              "camera_info_topic": camera_info_topic}
+              "camera_info_topic": camera_info_topic, "imu_topic": imu_topic,
+              "gyro_config": gyro_config}
     names = output_names(bags)
     outputs = [out_dir / name for name in names]
     outcomes = [BagOutcome(str(bag), str(out), name)

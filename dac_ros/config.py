@@ -25,7 +25,8 @@ from .image_codec import DecodeConfig
 from .prior import PriorConfig
 
 __all__ = ["NODE_SETTINGS", "PIPELINE_SETTINGS", "SETTINGS", "PipelineConfig", "Setting",
-           "check_value", "load_yaml_settings", "parameter_file_text", "pipeline_config",
+           "check_value", "imu_settings_from_file", "load_yaml_settings", "parameter_file_text",
+           "pipeline_config",
            "settings_from_file"]
 
 
@@ -470,6 +471,14 @@ def settings_from_file(path: str | Path | None) -> dict:
         raise ValueError(f"parameter file {path}: unknown parameter{plural} "
                          f"{unknown_names(unknown, [s.name for s in SETTINGS])}")
     return {k: v for k, v in flat.items() if k in pipeline}
+
+
+def imu_settings_from_file(path: str | Path | None) -> dict:
+    """The ``imu.*`` settings of a ROS 2 parameter file (``dac_bag --imu-topic`` reads the
+    IMU's calibration from the node's file); ``{}`` for None."""
+    if path is None:
+        return {}
+    return {k: v for k, v in load_yaml_settings(path).items() if k.startswith("imu.")}
 
 
 def parameter_file_text() -> str:

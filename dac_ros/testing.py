@@ -150,7 +150,9 @@ def write_image_bag(path: str | Path, frames: Iterable[np.ndarray], *,
                     first_stamp_ns: int = 5_000_000_000, period_ns: int = 100_000_000,
                     frame_id: str = "cam", corrupt_index: int | None = None,
                     notes_topic: str | None = None, camera_info: dict | None = None,
-                    camera_info_topic: str | None = None) -> Path:
+                    camera_info_topic: str | None = None,
+                    imu: tuple[np.ndarray, np.ndarray] | None = None,
+                    imu_topic: str = "/imu") -> Path:
     """Write frames as mono8 ``sensor_msgs/Image`` records of a new rosbag2.
 
     Parameters
@@ -171,6 +173,9 @@ def write_image_bag(path: str | Path, frames: Iterable[np.ndarray], *,
         ``{"k": 9 numbers, "d": [...], "distortion_model": str}``: a ``sensor_msgs/CameraInfo``
         record of the frame's stamp accompanies each frame, on ``camera_info_topic`` (default:
         beside ``topic``, ``/camera/camera_info`` for ``/camera/image_raw``).
+    imu : (times (M,) ns, rates (M, 3) rad/s), optional
+        ``sensor_msgs/Imu`` records on ``imu_topic`` (angular velocity only, stamped and
+        logged at the times), written in time order among the frames.
 
     Returns
     -------
@@ -196,8 +201,32 @@ def write_image_bag(path: str | Path, frames: Iterable[np.ndarray], *,
         if camera_info is not None:
             info_topic = camera_info_topic or topic.rsplit("/", 1)[0] + "/camera_info"
             infos = writer.add_connection(info_topic, CameraInfo.__msgtype__, typestore=store)
+        gyro = None
+        if imu is not None:
+            Imu = store.types["sensor_msgs/msg/Imu"]
+            Vector3 = store.types["geometry_msgs/msg/Vector3"]
+            Quaternion = store.types["geometry_msgs/msg/Quaternion"]
+            gyro = writer.add_connection(imu_topic, Imu.__msgtype__, typestore=store)
+            imu_samples = list(zip(np.asarray(imu[0]).tolist(), np.asarray(imu[1]).tolist()))
+            unknown = np.zeros(9)
+
+        def write_imu_until(stamp_ns):
+            while gyro is not None and imu_samples and imu_samples[0][0] <= stamp_ns:
+                when, (x, y, z) = imu_samples.pop(0)
+                when = int(when)
+                sample = Imu(header=Header(stamp=Time(sec=when // 10**9, nanosec=when % 10**9),
+                                           frame_id="imu"),
+                             orientation=Quaternion(x=0.0, y=0.0, z=0.0, w=1.0),
+                             orientation_covariance=unknown,
+                             angular_velocity=Vector3(x=x, y=y, z=z),
+                             angular_velocity_covariance=unknown,
+                             linear_acceleration=Vector3(x=0.0, y=0.0, z=0.0),
+                             linear_acceleration_covariance=unknown)
+                writer.write(gyro, when, store.serialize_cdr(sample, Imu.__msgtype__))
+
         for k, frame in enumerate(frames):
             stamp = first_stamp_ns + k * period_ns
+            write_imu_until(stamp)
             header = Header(stamp=Time(sec=stamp // 10**9, nanosec=stamp % 10**9),
                             frame_id=frame_id)
             msg = Image(header=header, height=frame.shape[0], width=frame.shape[1],
@@ -222,6 +251,7 @@ def write_image_bag(path: str | Path, frames: Iterable[np.ndarray], *,
                     roi=RegionOfInterest(x_offset=0, y_offset=0, height=0, width=0,
                                          do_rectify=False))
                 writer.write(infos, stamp, store.serialize_cdr(info, CameraInfo.__msgtype__))
+        write_imu_until(float("inf"))
     return Path(path)
 
 

@@ -195,3 +195,39 @@ def test_a_gyro_homography_must_be_a_finite_3x3(camera):
     matcher.process(camera.sequence.frames[0], 0)
     with pytest.raises(ValueError, match="gyro_homography must be a finite 3x3"):
         matcher.process(camera.sequence.frames[1], 10**8, gyro_homography=np.eye(2))
+
+
+def test_dac_bag_with_an_imu_topic_uses_the_gyro(camera, tmp_path):
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    from rosbags.highlevel import AnyReader
+
+    from dac_ros.bag_tools import typestore_with_dac_messages
+    from dac_ros.testing import write_image_bag
+
+    first = 5 * 10**9
+    gyro_ns = first + np.round(camera.gyro_times * 1e9).astype(np.int64)
+    keep = np.ones(len(gyro_ns), bool)
+    keep[(camera.gyro_times > 0.42) & (camera.gyro_times < 0.49)] = False  # a gap in frame 5
+    source = write_image_bag(tmp_path / "in", camera.sequence.frames, first_stamp_ns=first,
+                             camera_info={"k": camera.k.ravel().tolist(), "d": [],
+                                          "distortion_model": "plumb_bob"},
+                             imu=(gyro_ns[keep], camera.gyro_rates[keep]))
+    exe = Path(sys.executable).parent / "dac_bag"
+    done = subprocess.run([str(exe), str(source), "--topic", "/camera/image_raw", "--out",
+                           str(tmp_path / "out"), "--imu-topic", "/imu"],
+                          capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    assert (f"imu: {keep.sum()} samples from /imu, gyro for 10 pairs, 1 without (first: a "
+            "gap of 7") in done.stdout
+    with AnyReader([tmp_path / "out"], default_typestore=typestore_with_dac_messages()) as bag:
+        priors = [bag.deserialize(raw, c.msgtype).motion_prior
+                  for c, _, raw in bag.messages() if c.topic == "/correspondences"]
+    assert priors[4] != "gyro" and priors[:4] + priors[5:] == ["gyro"] * 10, priors
+    missing = subprocess.run([str(exe), str(source), "--topic", "/camera/image_raw", "--out",
+                              str(tmp_path / "out2"), "--imu-topic", "/gyro"],
+                             capture_output=True, text=True, timeout=300)
+    assert missing.returncode == 2
+    assert "no sensor_msgs/Imu topic /gyro in the bag (Imu topics: /imu)" in missing.stderr
