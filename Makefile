@@ -12,7 +12,7 @@ PYTEST_ARGS ?=
 PACKAGE_SOURCES := setup.py pyproject.toml CMakeLists.txt package.xml \
 	$(shell find dac_ros msg config scripts -type f -not -path '*/__pycache__/*' 2>/dev/null)
 
-.PHONY: test lint demo docs-figures readme-figures readme-smoke bench bench-speed setup colcon-test clean
+.PHONY: test test-fast lint demo docs-figures readme-figures readme-smoke bench bench-speed setup colcon-test clean
 
 setup: $(VENV)/.installed
 
@@ -31,6 +31,11 @@ $(VENV)/.installed: $(VENV)/.deps $(PACKAGE_SOURCES)
 
 test: lint $(VENV)/.installed
 	$(VENV)/bin/pytest $(PYTEST_ARGS)
+
+# The core's tests only (no DDS, no bags, no colcon builds, no child runs): a minute or so.
+# make test runs everything, these included.
+test-fast: lint $(VENV)/.installed
+	$(VENV)/bin/pytest -m "not dds and not bags and not colcon and not slow" $(PYTEST_ARGS)
 
 # ruff (settings in pyproject.toml); part of make test
 lint: $(VENV)/.installed

@@ -809,7 +809,7 @@ class OutputBag:
                 key: self.writer.add_connection(name, msgtype, typestore=store)
                 for key, (name, msgtype) in OUTPUT_TOPICS.items() if extras.get(key, True)}
             self._metadata_written = 0.0
-            self._database = getattr(self.writer.storage, "conn", None)
+            self._database = sqlite_connection(self.writer) if storage == "sqlite3" else None
             if self._database is not None:
                 self._database.commit()  # the schema; a pragma cannot change in a transaction
                 self._database.execute("PRAGMA synchronous=OFF")
@@ -871,6 +871,28 @@ class OutputBag:
                 advice = (f"; its MCAP file has no summary: dac_bag --recover {self.path} "
                           "makes it readable (a re-run of the same command does too)")
             raise BagError(f"closing the bag failed: {error}{advice}") from None
+
+
+#: The rosbags releases whose sqlite3 writer keeps its connection as ``writer.storage.conn``
+#: (not a public API; :func:`sqlite_connection` refuses to go on without it).
+ROSBAGS_CHECKED = "0.10, 0.11"
+
+
+def sqlite_connection(writer):
+    """The ``sqlite3.Connection`` of an open rosbags sqlite3 ``Writer``, which
+    :class:`OutputBag` commits after each pair. rosbags has no public API for it; if the
+    attribute moves, this raises BagError instead of silently writing without commits."""
+    import sqlite3
+
+    connection = getattr(writer.storage, "conn", None)
+    if not isinstance(connection, sqlite3.Connection):
+        from importlib.metadata import version
+
+        raise BagError(f"rosbags {version('rosbags')} no longer keeps its sqlite3 connection "
+                       f"as writer.storage.conn (checked with rosbags {ROSBAGS_CHECKED}), so "
+                       "pairs cannot be committed one by one: use --storage mcap, or rosbags "
+                       "< 0.12")
+    return connection
 
 
 class _NoStorage:

@@ -124,6 +124,25 @@ def _checked_override(setting, override: Parameter) -> Parameter:
     return override
 
 
+#: The rclpy releases whose ``Node._parameter_overrides`` holds the start-up values.
+RCLPY_CHECKED = "9.1 (Kilted)"
+
+
+def start_up_overrides(node: Node) -> dict:
+    """The node's start-up parameter values (``-p``, ``--params-file``; name -> Parameter),
+    before they are declared. rclpy has no public API for them (the node checks and converts
+    them before declaring, so a wrong type is refused by name); if the attribute moves this
+    raises RuntimeError instead of silently skipping those checks."""
+    overrides = getattr(node, "_parameter_overrides", None)
+    if not isinstance(overrides, dict):
+        from importlib.metadata import version
+
+        raise RuntimeError(f"rclpy {version('ros-rclpy')} no longer keeps the start-up "
+                           "parameters as Node._parameter_overrides (checked with rclpy "
+                           f"{RCLPY_CHECKED}); dac_node needs updating for it")
+    return overrides
+
+
 class LatestSlot:
     """The keep-latest mailbox between the subscription callback and the worker (depth 1).
 
@@ -291,9 +310,10 @@ class DacNode(Node):
 
     def __init__(self, *, announce: bool = True, start: bool = True, **kwargs):
         super().__init__("dac_node", **kwargs)
+        overrides = start_up_overrides(self)
         #: The parameter names given to this node (-p, --params-file), before declaring.
-        self.parameter_overrides_given = frozenset(self._parameter_overrides)
-        unknown = unknown_node_parameters(self._parameter_overrides)
+        self.parameter_overrides_given = frozenset(overrides)
+        unknown = unknown_node_parameters(overrides)
         if unknown:
             plural = "s" if len(unknown) > 1 else ""
             raise ValueError(f"unknown parameter{plural} "
@@ -303,9 +323,9 @@ class DacNode(Node):
             value_range = None if s.low is None else (s.low, s.high)
             choices = f" (one of: {', '.join(s.choices)})" if s.choices else ""
             description = s.description + choices
-            override = self._parameter_overrides.get(s.name)  # -p / --params-file values
+            override = overrides.get(s.name)  # -p / --params-file values
             if override is not None:
-                self._parameter_overrides[s.name] = _checked_override(s, override)
+                overrides[s.name] = _checked_override(s, override)
             self.declare_parameter(s.name, s.default, _descriptor(
                 s.name, s.default, description, value_range, s.read_only))
         self.add_on_set_parameters_callback(self._validate_parameters)

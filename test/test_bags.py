@@ -21,6 +21,8 @@ from dac_ros.testing import (
     write_image_bag,
 )
 
+pytestmark = pytest.mark.bags
+
 BIN = os.path.dirname(sys.executable)
 TOPIC = "/camera/image_raw"
 

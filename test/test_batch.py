@@ -19,6 +19,8 @@ from dac_ros.bag_tools import BagError, typestore_with_dac_messages
 from dac_ros.batch import WARM_UP_FRAMES, find_bags, process_bags
 from dac_ros.testing import astronaut_sequence, write_image_bag
 
+pytestmark = pytest.mark.bags
+
 BIN = os.path.dirname(sys.executable)
 TOPIC = "/camera/image_raw"
 CHUNK = 20

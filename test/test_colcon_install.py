@@ -76,6 +76,7 @@ def colcon_build(workspace: Path, *extra: str, testing: bool = False) -> Path:
 
 
 @pytest.mark.colcon
+@pytest.mark.slow
 @pytest.mark.parametrize("symlink", [False, True], ids=["plain", "symlink-install"])
 def test_colcon_build_installs_messages_python_package_and_entry_points(tmp_path, symlink):
     prefix = colcon_build(tmp_path, *(["--symlink-install"] if symlink else []))
@@ -146,6 +147,7 @@ def test_colcon_build_installs_messages_python_package_and_entry_points(tmp_path
 
 
 @pytest.mark.colcon
+@pytest.mark.slow
 def test_colcon_test_runs_the_pytest_suite(tmp_path):
     colcon_build(tmp_path, testing=True)
     colcon = Path(sys.executable).with_name("colcon")

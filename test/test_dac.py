@@ -213,6 +213,7 @@ def test_neighbours_follow_the_winner_only_in_the_moving_columns():
     np.testing.assert_array_equal(beyond[1], [10.0, 10.0, 7.0])  # beyond 4 rho = 20 px: cut off
 
 
+@pytest.mark.jit_only
 def test_presentations_in_blocks_equal_one_kernel_call_per_half_epoch(monkeypatch):
     rng = np.random.default_rng(7)
     pos1 = rng.uniform(0, 640, (1300, 2))
@@ -274,6 +275,7 @@ def test_a_field_event_moves_every_neighbour_within_one_percent_of_eq_1():
         np.testing.assert_array_equal(weights[others, 2:], before[others, 2:])
 
 
+@pytest.mark.jit_only
 def test_the_field_changes_few_matches_on_real_frames():
     from dac_ros.attributes import compute_attributes, normalise_pair
     from dac_ros.config import pipeline_config
@@ -295,6 +297,7 @@ def test_the_field_changes_few_matches_on_real_frames():
     assert correct[0] >= correct[1] - 0.01
 
 
+@pytest.mark.jit_only
 def test_one_position_array_for_both_images_gives_the_same_run():
     """The maps keep separate state even when the caller passes one array twice."""
     rng = np.random.default_rng(11)

@@ -69,6 +69,7 @@ def test_kernels_equal_the_reference_on_random_sets(reading, seed):
     assert_same_run(kernel, reference)
 
 
+@pytest.mark.jit_only
 @pytest.mark.parametrize("seed", [0, 3])
 def test_kernels_equal_the_reference_on_real_features(seed):
     pos1, z1, pos2, z2 = real_sets()

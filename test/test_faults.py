@@ -16,6 +16,8 @@ from dac_ros.config import pipeline_config
 from dac_ros.image_codec import ENCODINGS, message_to_gray
 from dac_ros.testing import astronaut_sequence, png_claiming
 
+pytestmark = pytest.mark.dds
+
 SEED = 20261214
 ENCODING_NAMES = sorted(ENCODINGS) + ["", "hsv9", "mono8 ", "MONO8", "bgr8\0", "16FC1"]
 

@@ -78,6 +78,7 @@ def test_dac_match_on_small_and_degenerate_sets(seed, n1, n2, layout, shift, col
     np.testing.assert_array_equal(result.matches, again.matches)
 
 
+@pytest.mark.jit_only
 @settings(max_examples=4)
 @given(seed=st.integers(0, 2**32 - 1), n1=st.integers(500, 2000), n2=st.integers(500, 2000),
        layout=st.sampled_from(("uniform", "duplicated", "line", "one_cell")),
@@ -268,6 +269,7 @@ def test_frame_matcher_on_streams_of_small_flat_and_shifted_frames(seed, height,
         assert pair.track_ids2.shape == (len(pair.keypoints2),)
 
 
+@pytest.mark.jit_only
 @settings(max_examples=4)
 @given(seed=st.integers(0, 2**32 - 1),
        kinds=st.lists(st.sampled_from(("noise", "checker", "dark")), min_size=2, max_size=3),

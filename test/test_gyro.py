@@ -197,6 +197,7 @@ def test_a_gyro_homography_must_be_a_finite_3x3(camera):
         matcher.process(camera.sequence.frames[1], 10**8, gyro_homography=np.eye(2))
 
 
+@pytest.mark.bags
 def test_dac_bag_with_an_imu_topic_uses_the_gyro(camera, tmp_path):
     import subprocess
     import sys

@@ -13,6 +13,8 @@ from skimage import data
 from dac_ros.image_codec import numpy_to_imgmsg
 from dac_ros.synthetic_sequence import make_rotation_sequence
 
+pytestmark = pytest.mark.dds
+
 RELIABLE = QoSProfile(depth=200, reliability=ReliabilityPolicy.RELIABLE)
 START_NS = 100 * 10**9  # the stream's clock: frame t at 100 s + t / 10 s
 

@@ -16,17 +16,21 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
+pytestmark = pytest.mark.slow
+
 HERE = Path(__file__).parent
 KERNEL_TESTS = ("test_susan.py", "test_attributes.py", "test_dac_reference.py", "test_dac.py",
                 "test_fuzz_core.py")
 
 
-def _child_pytest(tmp_path, env, deselect: str = ""):
+def _child_pytest(tmp_path, env, markers: str = ""):
     env = {**os.environ, "DAC_ROS_HYPOTHESIS_PROFILE": "kernel-checks", **env}
     command = [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider",
                *(str(HERE / name) for name in KERNEL_TESTS)]
-    if deselect:
-        command += ["-k", deselect]
+    if markers:
+        command += ["-m", markers]
     done = subprocess.run(command, cwd=tmp_path, env=env, capture_output=True, text=True,
                           timeout=1800)
     assert done.returncode == 0, done.stdout[-4000:] + done.stderr[-2000:]
@@ -36,11 +40,8 @@ def _child_pytest(tmp_path, env, deselect: str = ""):
 
 def test_kernel_tests_pass_without_jit(tmp_path):
     # the slowest (runs of 400-2000 features, full real pairs, whole real frames through
-    # SUSAN) run compiled only, here and bounds-checked below
-    _child_pytest(tmp_path, {"NUMBA_DISABLE_JIT": "1"},
-                  "not blocks_equal_one_kernel_call and not field_changes_few_matches"
-                  " and not one_position_array and not real_features and not large_sets"
-                  " and not fractional_shift_better and not half_contrast_exposure")
+    # SUSAN: marked jit_only) run compiled only, here and bounds-checked below
+    _child_pytest(tmp_path, {"NUMBA_DISABLE_JIT": "1"}, "not jit_only")
 
 
 def test_kernel_tests_pass_with_bounds_checking(tmp_path):

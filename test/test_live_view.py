@@ -18,6 +18,8 @@ from sensor_msgs.msg import Image
 from dac_ros.image_codec import numpy_to_imgmsg
 from dac_ros.testing import astronaut_sequence
 
+pytestmark = pytest.mark.dds
+
 SUBPROTOCOL = "foxglove.sdk.v1"
 MESSAGE_DATA = 0x01  # binary opcode: uint32 subscription id, uint64 log time (ns), payload
 

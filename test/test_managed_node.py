@@ -8,6 +8,10 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
+pytestmark = pytest.mark.dds
+
 CHECKER = Path(__file__).parent / "ros_checks" / "check_managed_node.py"
 NAMESPACE = "/managed_test"
 NODE = f"{NAMESPACE}/dac_node"
@@ -78,5 +82,8 @@ def test_diagnostics_over_dds_silent_running_rejected_and_overloaded(tmp_path, p
     assert rejected["values"]["rejected (since start)"] == "1"
     overload = seen["overload"]
     assert overload["level"] == 1 and "% of the frames dropped or lost" in overload["message"]
-    assert int(overload["values"]["dropped (since start)"]) > 4
+    # Dropped by the node's keep-latest slot, or lost in transport (the publisher's history
+    # overwritten first): which of the two depends on the machine's load.
+    values = overload["values"]
+    assert int(values["dropped (since start)"]) + int(values["lost (since start)"]) > 4
     assert "Traceback" not in text

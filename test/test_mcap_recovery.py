@@ -22,6 +22,8 @@ from dac_ros.mcap_recovery import (
 )
 from dac_ros.testing import astronaut_sequence, write_image_bag
 
+pytestmark = pytest.mark.bags
+
 BIN = os.path.dirname(sys.executable)
 TOPIC = "/camera/image_raw"
 PAIRS = 71

@@ -11,6 +11,8 @@ import pytest
 
 from dac_ros.image_codec import imgmsg_to_numpy, numpy_to_imgmsg
 
+pytestmark = pytest.mark.dds
+
 
 def test_tests_run_against_the_installed_package():
     import dac_ros

@@ -26,6 +26,8 @@ from dac_ros.testing import (
     write_image_bag,
 )
 
+pytestmark = pytest.mark.dds
+
 RELIABLE = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
 
 

@@ -351,6 +351,7 @@ def test_image_contrast_follows_the_gain_and_ignores_the_offset():
         susan.AUTO_THRESHOLD_RANGE[0]
 
 
+@pytest.mark.jit_only
 def test_auto_threshold_keeps_the_corners_of_a_half_contrast_exposure():
     """A fixed t loses nearly every corner when the contrast halves; the automatic one halves
     with it and keeps the count and most positions (the rest move by the coarser grey levels);
@@ -371,6 +372,7 @@ def test_auto_threshold_keeps_the_corners_of_a_half_contrast_exposure():
     assert config.threshold_for(gray) == auto.threshold
 
 
+@pytest.mark.jit_only
 def test_subpixel_positions_follow_a_fractional_shift_better_than_pixels():
     import cv2
 
