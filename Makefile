@@ -64,6 +64,7 @@ bench: $(VENV)/.installed readme-smoke
 	$(PY) bench/table1.py
 	$(PY) bench/quality.py --out out/quality
 	$(PY) bench/tracks.py
+	$(PY) bench/gyro.py
 
 bench-speed: $(VENV)/.installed
 	$(PY) bench/detector.py

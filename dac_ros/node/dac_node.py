@@ -1,4 +1,4 @@
-"""``dac_node``: SUSAN + DAC on consecutive frames of an image topic.
+"""``dac_node`` and ``dac_lifecycle_node``: SUSAN + DAC on consecutive frames of an image topic.
 
 Subscribes ``image`` (``sensor_msgs/Image``; with ``image_transport:=compressed``,
 ``<image>/compressed`` as ``sensor_msgs/CompressedImage``), publishes ``correspondences``
@@ -17,280 +17,51 @@ wasted). Results equal one thread's for the same frames.
 
 from __future__ import annotations
 
-import signal
-import sys
 import threading
 import time
-from collections import deque
 
 import cv2
-import numpy as np
-import rclpy
-import rclpy.utilities
 from diagnostic_msgs.msg import DiagnosticArray
-from rcl_interfaces.msg import (
-    FloatingPointRange,
-    IntegerRange,
-    ParameterDescriptor,
-    ParameterType,
-    SetParametersResult,
-)
-from rclpy._rclpy_pybind11 import RCLInvalidROSArgsError
-from rclpy.exceptions import ParameterException, ParameterNotDeclaredException
-from rclpy.executors import SingleThreadedExecutor
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.lifecycle import LifecycleNodeMixin, LifecycleState, TransitionCallbackReturn
 from rclpy.node import Node
-from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from rclpy.qos_overriding_options import QoSOverridingOptions
-from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import CameraInfo, CompressedImage, Image, Imu
 from std_srvs.srv import Trigger
 from visualization_msgs.msg import ImageMarker
 
 from dac_ros.msg import Correspondences, OcclusionMaps
 
-from .budget import OverBudget
-from .camera import CameraModel
-from .config import (
+from ..budget import OverBudget
+from ..camera import CameraModel
+from ..config import (
     NODE_SETTINGS,
-    PIPELINE_SETTINGS,
     SETTINGS,
-    SETTINGS_BY_NAME,
     check_value,
     pipeline_config,
     unknown_names,
     unknown_node_parameters,
 )
-from .detection_worker import DetectionWorker
-from .diagnostics import HealthMonitor, diagnostic_array
-from .gyro import GyroBuffer, GyroConfig
-from .image_codec import short_repr
-from .live_view import LiveView
-from .pipeline import pipeline_threads, warm_up
-from .ros_messages import MessageMatcher
+from ..detection_worker import DetectionWorker
+from ..diagnostics import HealthMonitor, diagnostic_array
+from ..gyro import GyroBuffer, GyroConfig
+from ..image_codec import short_repr
+from ..live_view import LiveView
+from ..pipeline import pipeline_threads, warm_up
+from ..ros_messages import MessageMatcher
+from .parameters import (
+    PIPELINE_NAMES,
+    UnknownParameter,
+    checked_override,
+    descriptor,
+    integers_as_doubles,
+    start_up_overrides,
+)
+from .runtime import FrameStats, Handoff, LatestSlot
 
-PIPELINE_NAMES = frozenset(s.name for s in PIPELINE_SETTINGS)
 CAMERA_CACHE = 30  # camera_info messages kept for matching by stamp
 
-
-def _descriptor(name, default, description, value_range, read_only):
-    descriptor = ParameterDescriptor(name=name, description=description, read_only=read_only)
-    if isinstance(default, bool):
-        descriptor.type = ParameterType.PARAMETER_BOOL
-    elif isinstance(default, int):
-        descriptor.type = ParameterType.PARAMETER_INTEGER
-        if value_range is not None:
-            descriptor.integer_range = [IntegerRange(from_value=int(value_range[0]),
-                                                     to_value=int(value_range[1]), step=1)]
-    elif isinstance(default, float):
-        descriptor.type = ParameterType.PARAMETER_DOUBLE
-        if value_range is not None:
-            descriptor.floating_point_range = [FloatingPointRange(
-                from_value=float(value_range[0]), to_value=float(value_range[1]), step=0.0)]
-    elif isinstance(default, list):
-        descriptor.type = ParameterType.PARAMETER_STRING_ARRAY
-    else:
-        descriptor.type = ParameterType.PARAMETER_STRING
-    return descriptor
-
-
-def _is_double_setting(name: str) -> bool:
-    setting = SETTINGS_BY_NAME.get(name)
-    return setting is not None and type(setting.default) is float
-
-
-def _integers_as_doubles(parameters: list[Parameter]) -> list[Parameter]:
-    """Pre-set callback: ``ros2 param set /dac_node dac.alpha_initial 1`` sends an integer;
-    a double setting takes it as 1.0, as users expect, instead of a type error."""
-    return [Parameter(p.name, Parameter.Type.DOUBLE, float(p.value))
-            if p.type_ == Parameter.Type.INTEGER and _is_double_setting(p.name) else p
-            for p in parameters]
-
-
-def _checked_override(setting, override: Parameter) -> Parameter:
-    """A start-up value (``-p``, ``--params-file``) of ``setting``: an integer for a double
-    becomes a double; any other type mismatch raises ValueError naming the parameter (rclpy
-    would raise a type exception whose message names neither the value nor the type wanted)."""
-    value = override.value
-    wanted = type(setting.default)
-    if wanted is float and type(value) is int:
-        return Parameter(setting.name, Parameter.Type.DOUBLE, float(value))
-    fits = (type(value) is wanted or (wanted is list and isinstance(value, (list, tuple))))
-    if not fits:
-        kind = {bool: "true or false", int: "an integer", float: "a number", str: "a string",
-                list: "a list of strings"}[wanted]
-        raise ValueError(f"{setting.name} must be {kind}, got {short_repr(value)}")
-    return override
-
-
-#: The rclpy releases whose ``Node._parameter_overrides`` holds the start-up values.
-RCLPY_CHECKED = "9.1 (Kilted)"
-
-
-def start_up_overrides(node: Node) -> dict:
-    """The node's start-up parameter values (``-p``, ``--params-file``; name -> Parameter),
-    before they are declared. rclpy has no public API for them (the node checks and converts
-    them before declaring, so a wrong type is refused by name); if the attribute moves this
-    raises RuntimeError instead of silently skipping those checks."""
-    overrides = getattr(node, "_parameter_overrides", None)
-    if not isinstance(overrides, dict):
-        from importlib.metadata import version
-
-        raise RuntimeError(f"rclpy {version('ros-rclpy')} no longer keeps the start-up "
-                           "parameters as Node._parameter_overrides (checked with rclpy "
-                           f"{RCLPY_CHECKED}); dac_node needs updating for it")
-    return overrides
-
-
-class LatestSlot:
-    """The keep-latest mailbox between the subscription callback and the worker (depth 1).
-
-    :meth:`put` stores an item and returns the one it replaced, not yet taken (a dropped
-    frame), or None; :meth:`take` blocks until an item is there and ``earliest`` (a
-    ``time.monotonic()`` value) has passed, items put meanwhile replacing each other, and
-    returns it, or None once :meth:`close` is called.
-    """
-
-    def __init__(self):
-        self._item = None
-        self._closed = False
-        self._changed = threading.Condition()
-
-    def put(self, item):
-        with self._changed:
-            replaced, self._item = self._item, item
-            self._changed.notify()
-        return replaced
-
-    def take(self, earliest: float = 0.0):
-        with self._changed:
-            self._changed.wait_for(lambda: self._item is not None or self._closed)
-            while not self._closed and time.monotonic() < earliest:
-                self._changed.wait(timeout=earliest - time.monotonic())
-            if self._closed:
-                return None
-            item, self._item = self._item, None
-            return item
-
-    @property
-    def occupied(self) -> bool:
-        return self._item is not None
-
-    def close(self) -> None:
-        with self._changed:
-            self._closed = True
-            self._changed.notify_all()
-
-
-class Handoff:
-    """Depth-1 hand-over from the detection thread to the worker: :meth:`put` waits until the
-    item before was taken, :meth:`take` until an item is there; both return None / False once
-    :meth:`close` is called."""
-
-    def __init__(self):
-        self._item = None
-        self._closed = False
-        self._changed = threading.Condition()
-
-    def put(self, item) -> bool:
-        with self._changed:
-            self._changed.wait_for(lambda: self._item is None or self._closed)
-            if self._closed:
-                return False
-            self._item = item
-            self._changed.notify_all()
-            return True
-
-    def take(self):
-        with self._changed:
-            self._changed.wait_for(lambda: self._item is not None or self._closed)
-            if self._closed:
-                return None
-            item, self._item = self._item, None
-            self._changed.notify_all()
-            return item
-
-    def close(self) -> None:
-        with self._changed:
-            self._closed = True
-            self._changed.notify_all()
-
-
-class FrameStats:
-    """Counters and rolling per-frame figures for the statistics line and the summary.
-
-    Counters (since start): ``received`` (frames that reached the callback), ``lost``
-    (frames the publisher sent that never arrived: gaps in its sequence numbers),
-    ``dropped`` (overwritten in the keep-latest slot), ``rejected`` (undecodable), ``failed``
-    (processing raised), ``resets``, ``over_budget`` (frames over the time budget: cut in DAC and
-    published as not converged, or skipped before DAC),
-    ``processed`` and ``pairs``.
-    """
-
-    COUNTERS = ("received", "lost", "dropped", "rejected", "failed", "resets", "over_budget",
-                "processed", "pairs")
-
-    def __init__(self, window: int = 300):
-        self.latency_ms = deque(maxlen=window)
-        self.process_ms = deque(maxlen=window)
-        self.matches = deque(maxlen=window)
-        self.occluded = deque(maxlen=window)
-        self.epochs = deque(maxlen=window)
-        self.priors = deque(maxlen=window)  # PairResult.prior of each pair
-        self.priors_rejected = 0  # motion priors dropped by their check, since start
-        for name in self.COUNTERS:
-            setattr(self, name, 0)
-        self.busy_since: float | None = None  # monotonic start of the frame being processed
-        #: With an IMU: pairs given the gyro's rotation, and pairs left without it (reasons
-        #: in the log); None without an IMU.
-        self.gyro: dict[str, int] | None = None
-        self._period_start = time.monotonic()
-        self._period_pairs = 0
-
-    def counts(self) -> str:
-        text = ", ".join(f"{getattr(self, name)} {name.replace('_', ' ')}"
-                         for name in self.COUNTERS)
-        if self.gyro is not None:
-            text += (f"; gyro: {self.gyro['used']} pairs predicted, {self.gyro['fallbacks']} "
-                     "without it")
-        return text
-
-    def line(self) -> str:
-        """The periodic statistics: rates over the period since the previous line, medians
-        over the last ``window`` pairs, and the counters."""
-        now = time.monotonic()
-        elapsed = max(now - self._period_start, 1e-9)
-        fps = (self.pairs - self._period_pairs) / elapsed
-        self._period_start, self._period_pairs = now, self.pairs
-        busy = ""
-        if self.busy_since is not None and now - self.busy_since > 1.0:
-            busy = f"busy on one frame for {now - self.busy_since:.0f} s; "
-        if not self.latency_ms:
-            return f"{busy}no pair processed yet; {self.counts()}"
-        lat = np.percentile(self.latency_ms, [50, 95])
-        return (f"{busy}{fps:.1f} pairs/s over the last {elapsed:.0f} s; last "
-                f"{len(self.latency_ms)} pairs: latency p50 {lat[0]:.1f} ms p95 {lat[1]:.1f} ms,"
-                f" processing median {np.median(self.process_ms):.1f} ms, matches median "
-                f"{np.median(self.matches):.0f}, occluded median {np.median(self.occluded):.0f},"
-                f" epochs median {np.median(self.epochs):.0f}, {self.prior_counts()};"
-                f" {self.counts()}")
-
-    def prior_counts(self) -> str:
-        """Where the motion priors of the last pairs came from, e.g.
-        ``priors: 297 stream, 3 coarse (2 rejected since start)``."""
-        sources = [name for name in ("gyro", "stream", "refit", "coarse", "none")
-                   if name in self.priors]
-        counts = ", ".join(f"{self.priors.count(name)} "
-                           f"{'cold' if name == 'none' else name}" for name in sources)
-        return f"priors: {counts} ({self.priors_rejected} rejected since start)"
-
-    def summary(self) -> str:
-        if not self.latency_ms:
-            return f"no pair processed; {self.counts()}"
-        return (f"latency p50 {np.percentile(self.latency_ms, 50):.1f} ms, matches median "
-                f"{np.median(self.matches):.0f} (last {len(self.latency_ms)} pairs); "
-                f"{self.counts()}")
 
 
 class DacNode(Node):
@@ -318,15 +89,15 @@ class DacNode(Node):
             plural = "s" if len(unknown) > 1 else ""
             raise ValueError(f"unknown parameter{plural} "
                              f"{unknown_names(unknown, [s.name for s in SETTINGS])}")
-        self.add_pre_set_parameters_callback(_integers_as_doubles)
+        self.add_pre_set_parameters_callback(integers_as_doubles)
         for s in SETTINGS:
             value_range = None if s.low is None else (s.low, s.high)
             choices = f" (one of: {', '.join(s.choices)})" if s.choices else ""
             description = s.description + choices
             override = overrides.get(s.name)  # -p / --params-file values
             if override is not None:
-                overrides[s.name] = _checked_override(s, override)
-            self.declare_parameter(s.name, s.default, _descriptor(
+                overrides[s.name] = checked_override(s, override)
+            self.declare_parameter(s.name, s.default, descriptor(
                 s.name, s.default, description, value_range, s.read_only))
         self.add_on_set_parameters_callback(self._validate_parameters)
         self.add_post_set_parameters_callback(self._apply_parameters)
@@ -548,7 +319,7 @@ class DacNode(Node):
         parameter(s): []")."""
         unknown = [p.name for p in parameter_list if not self.has_parameter(p.name)]
         if unknown:
-            raise _UnknownParameter(f"unknown parameter "
+            raise UnknownParameter(f"unknown parameter "
                                     f"{unknown_names(unknown, [s.name for s in SETTINGS])}")
         return super().set_parameters_atomically(parameter_list)
 
@@ -942,6 +713,7 @@ class DacNode(Node):
         return self.stats.summary() + ahead
 
 
+
 class DacLifecycleNode(LifecycleNodeMixin, DacNode):
     """``dac_node`` as a managed node (entry point ``dac_lifecycle_node``), for systems that
     bring their nodes up with a lifecycle manager (Nav2's, or ``ros2 lifecycle set``).
@@ -1005,179 +777,6 @@ class DacLifecycleNode(LifecycleNodeMixin, DacNode):
         return TransitionCallbackReturn.SUCCESS  # back to unconfigured
 
 
+
 def _stamp_ns(msg) -> int:
     return msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec
-
-
-class _UnknownParameter(ParameterNotDeclaredException):
-    """ParameterNotDeclaredException with a message of ours (the services send ``str()``)."""
-
-    def __init__(self, text: str):
-        super().__init__([])
-        self.text = text
-
-    def __str__(self) -> str:
-        return self.text
-
-
-class ShutdownSignals:
-    """SIGINT and SIGTERM without races (rclpy's own handlers are not installed).
-
-    During start-up a signal raises ``KeyboardInterrupt`` (nothing runs yet that needs an
-    orderly stop). Once :meth:`defer` is called a signal only records itself in
-    :attr:`received`; the spin loop, woken at least every ``SPIN_PERIOD`` s, then ends and the
-    node shuts down in order. Teardown is never interrupted half-way, and SIGTERM (``docker
-    stop``, systemd) gets the same clean shutdown and summary as Ctrl-C.
-    """
-
-    def __init__(self):
-        self.received: str | None = None
-        self._raise = True
-        for signum in (signal.SIGINT, signal.SIGTERM):
-            signal.signal(signum, self._handle)
-
-    def _handle(self, signum, frame) -> None:
-        self.received = signal.Signals(signum).name
-        if self._raise:
-            raise KeyboardInterrupt
-
-    def defer(self) -> None:
-        self._raise = False
-
-
-SPIN_PERIOD = 0.1  # s: the longest a signal waits to be noticed while spinning
-
-
-def _usage(program: str = "dac_node") -> str:
-    lines = [
-        f"usage: {program} [--ros-args -r image:=TOPIC --params-file FILE -p NAME:=VALUE ...]",
-        "",
-        "SUSAN + DAC feature matching on consecutive frames of an image topic.",
-        "Subscribes image (sensor_msgs/Image; with -p image_transport:=compressed,",
-        "<image>/compressed); publishes correspondences, occlusion_maps, ~/debug_image",
-        "(and /compressed), ~/image_markers and its status on /diagnostics; service ~/reset.",
-    ]
-    if program == "dac_lifecycle_node":
-        lines.append("A managed node: starts unconfigured; configure, then activate it through "
-                     "~/change_state.")
-    lines += [
-        "",
-        "parameters (default):",
-    ]
-    for s in SETTINGS:
-        lines.append(f"  {s.name} ({s.default!r}): {s.description}")
-    return "\n".join(lines)
-
-
-def _flat_names(values: dict, prefix: str = "") -> list[str]:
-    """Dotted parameter names of a nested ``ros__parameters`` mapping."""
-    names = []
-    for key, value in values.items():
-        name = f"{prefix}{key}"
-        names += _flat_names(value, name + ".") if isinstance(value, dict) else [name]
-    return names
-
-
-def _params_files(argv) -> list[str]:
-    """The ``--params-file`` paths among the ROS arguments of ``argv``."""
-    files, ros = [], False
-    for k, arg in enumerate(argv):
-        if arg == "--ros-args":
-            ros = True
-        elif arg == "--":
-            ros = False
-        elif ros and arg == "--params-file" and k + 1 < len(argv):
-            files.append(argv[k + 1])
-    return files
-
-
-def _check_params_file_applies(path: str, node_name: str, given=()) -> None:
-    """Raise ``ValueError`` when no section of the parameter file applies to ``node_name``
-    (its fully qualified name) and none of its parameters reached the node (``given``: the
-    names the node received): a file keyed ``dac:`` would otherwise be ignored silently.
-    Sections are matched as rcl matches them: ``/**`` any namespaces, ``*`` one name."""
-    import re
-
-    import yaml
-
-    with open(path) as stream:
-        sections = yaml.safe_load(stream) or {}
-    if not isinstance(sections, dict):
-        return  # rcl has parsed it already; nothing to say here
-    for section in sections.values():
-        values = section.get("ros__parameters") if isinstance(section, dict) else None
-        if isinstance(values, dict) and set(_flat_names(values)) & set(given):
-            return
-    for key in sections:
-        pattern = "/" + str(key).lstrip("/")
-        regex = re.escape(pattern).replace(r"/\*\*", "(/[^/]+)*").replace(r"\*", "[^/]*")
-        if re.fullmatch(regex, node_name):
-            return
-    raise ValueError(f"parameter file {path} has no section for {node_name} (its sections: "
-                     f"{', '.join(map(str, sections))}); key it '/**:' or "
-                     f"'{node_name}:'")
-
-
-def lifecycle_main(args=None) -> int:
-    """``dac_lifecycle_node``: :func:`main` with the managed node (:class:`DacLifecycleNode`),
-    which starts unconfigured and waits for its lifecycle transitions."""
-    return main(args, managed=True)
-
-
-def main(args=None, managed: bool = False) -> int:
-    """``dac_node`` / ``ros2 run dac_ros dac_node``: exit code 0 after a signal, 2 for a bad
-    argument or start-up parameter. ``managed``: the lifecycle node instead."""
-    program = "dac_lifecycle_node" if managed else "dac_node"
-    argv = list(sys.argv if args is None else args)
-    try:
-        user_args = rclpy.utilities.remove_ros_args(argv)[1:]
-    except RCLInvalidROSArgsError as error:  # a missing or malformed --params-file, ...
-        reason = str(error).split(", at /")[0].replace("\n", " ").strip()
-        print(f"{program}: error: {reason}", file=sys.stderr)
-        return 2
-    if any(a in ("-h", "--help") for a in user_args):
-        print(_usage(program))
-        return 0
-    if user_args:
-        print(f"{program}: error: unrecognised arguments {user_args} (ROS arguments go after "
-              f"--ros-args; see {program} --help)", file=sys.stderr)
-        return 2
-    rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
-    signals = ShutdownSignals()
-    node = executor = None
-    started = False
-    try:
-        node = DacLifecycleNode() if managed else DacNode(announce=False)
-        for path in _params_files(argv):
-            _check_params_file_applies(path, node.get_fully_qualified_name(),
-                                       node.parameter_overrides_given)
-        signals.defer()
-        started = True
-        if managed:
-            node.get_logger().info(
-                f"unconfigured; waiting for lifecycle transitions on "
-                f"{node.get_fully_qualified_name()}/change_state (configure, then activate)")
-        else:
-            node.announce()
-        executor = SingleThreadedExecutor()
-        executor.add_node(node)
-        while signals.received is None:
-            executor.spin_once(timeout_sec=SPIN_PERIOD)
-    except KeyboardInterrupt:
-        pass
-    except (ValueError, ParameterException) as error:  # bad start-up parameter
-        print(f"{program}: error: invalid parameter: {error}", file=sys.stderr)
-        return 2
-    finally:
-        signals.defer()
-        if node is not None:
-            node.stop(summary=started)
-            node.destroy_node()
-        if executor is not None:
-            executor.shutdown()
-        rclpy.try_shutdown()
-    return 0
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())

@@ -1,0 +1,102 @@
+"""``dac_node`` / ``dac_lifecycle_node`` command lines: ROS arguments, the usage text, the
+parameter-file check, the spin loop with orderly shutdown."""
+
+from __future__ import annotations
+
+import sys
+
+import rclpy
+import rclpy.utilities
+from rclpy._rclpy_pybind11 import RCLInvalidROSArgsError
+from rclpy.exceptions import ParameterException
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.signals import SignalHandlerOptions
+
+from ..config import SETTINGS
+from .dac_node import DacLifecycleNode, DacNode
+from .parameters import check_params_file_applies, params_files
+from .runtime import SPIN_PERIOD, ShutdownSignals
+
+
+def _usage(program: str = "dac_node") -> str:
+    lines = [
+        f"usage: {program} [--ros-args -r image:=TOPIC --params-file FILE -p NAME:=VALUE ...]",
+        "",
+        "SUSAN + DAC feature matching on consecutive frames of an image topic.",
+        "Subscribes image (sensor_msgs/Image; with -p image_transport:=compressed,",
+        "<image>/compressed); publishes correspondences, occlusion_maps, ~/debug_image",
+        "(and /compressed), ~/image_markers and its status on /diagnostics; service ~/reset.",
+    ]
+    if program == "dac_lifecycle_node":
+        lines.append("A managed node: starts unconfigured; configure, then activate it through "
+                     "~/change_state.")
+    lines += [
+        "",
+        "parameters (default):",
+    ]
+    for s in SETTINGS:
+        lines.append(f"  {s.name} ({s.default!r}): {s.description}")
+    return "\n".join(lines)
+
+
+
+def lifecycle_main(args=None) -> int:
+    """``dac_lifecycle_node``: :func:`main` with the managed node (:class:`DacLifecycleNode`),
+    which starts unconfigured and waits for its lifecycle transitions."""
+    return main(args, managed=True)
+
+
+
+def main(args=None, managed: bool = False) -> int:
+    """``dac_node`` / ``ros2 run dac_ros dac_node``: exit code 0 after a signal, 2 for a bad
+    argument or start-up parameter. ``managed``: the lifecycle node instead."""
+    program = "dac_lifecycle_node" if managed else "dac_node"
+    argv = list(sys.argv if args is None else args)
+    try:
+        user_args = rclpy.utilities.remove_ros_args(argv)[1:]
+    except RCLInvalidROSArgsError as error:  # a missing or malformed --params-file, ...
+        reason = str(error).split(", at /")[0].replace("\n", " ").strip()
+        print(f"{program}: error: {reason}", file=sys.stderr)
+        return 2
+    if any(a in ("-h", "--help") for a in user_args):
+        print(_usage(program))
+        return 0
+    if user_args:
+        print(f"{program}: error: unrecognised arguments {user_args} (ROS arguments go after "
+              f"--ros-args; see {program} --help)", file=sys.stderr)
+        return 2
+    rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
+    signals = ShutdownSignals()
+    node = executor = None
+    started = False
+    try:
+        node = DacLifecycleNode() if managed else DacNode(announce=False)
+        for path in params_files(argv):
+            check_params_file_applies(path, node.get_fully_qualified_name(),
+                                       node.parameter_overrides_given)
+        signals.defer()
+        started = True
+        if managed:
+            node.get_logger().info(
+                f"unconfigured; waiting for lifecycle transitions on "
+                f"{node.get_fully_qualified_name()}/change_state (configure, then activate)")
+        else:
+            node.announce()
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        while signals.received is None:
+            executor.spin_once(timeout_sec=SPIN_PERIOD)
+    except KeyboardInterrupt:
+        pass
+    except (ValueError, ParameterException) as error:  # bad start-up parameter
+        print(f"{program}: error: invalid parameter: {error}", file=sys.stderr)
+        return 2
+    finally:
+        signals.defer()
+        if node is not None:
+            node.stop(summary=started)
+            node.destroy_node()
+        if executor is not None:
+            executor.shutdown()
+        rclpy.try_shutdown()
+    return 0

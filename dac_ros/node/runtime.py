@@ -1,0 +1,202 @@
+"""The node's runtime pieces, free of the node class: the keep-latest mailbox between the
+subscription callback and the worker (:class:`LatestSlot`), the hand-over from the detection
+thread (:class:`Handoff`), the counters (:class:`FrameStats`) and the signal handling
+(:class:`ShutdownSignals`).
+
+Who owns what: the subscription callback (the executor's thread) only puts into the slot and
+counts ``received``/``dropped``/``lost``; the worker thread takes from it (or from the hand-off)
+and owns everything else of a frame. Requests from callbacks (a reset, changed settings) are
+stored in one attribute each and taken by the worker before its next frame (one writer, one
+reader, a reference assignment: atomic under the GIL).
+"""
+
+from __future__ import annotations
+
+import signal
+import threading
+import time
+from collections import deque
+
+import numpy as np
+
+
+class LatestSlot:
+    """The keep-latest mailbox between the subscription callback and the worker (depth 1).
+
+    :meth:`put` stores an item and returns the one it replaced, not yet taken (a dropped
+    frame), or None; :meth:`take` blocks until an item is there and ``earliest`` (a
+    ``time.monotonic()`` value) has passed, items put meanwhile replacing each other, and
+    returns it, or None once :meth:`close` is called.
+    """
+
+    def __init__(self):
+        self._item = None
+        self._closed = False
+        self._changed = threading.Condition()
+
+    def put(self, item):
+        with self._changed:
+            replaced, self._item = self._item, item
+            self._changed.notify()
+        return replaced
+
+    def take(self, earliest: float = 0.0):
+        with self._changed:
+            self._changed.wait_for(lambda: self._item is not None or self._closed)
+            while not self._closed and time.monotonic() < earliest:
+                self._changed.wait(timeout=earliest - time.monotonic())
+            if self._closed:
+                return None
+            item, self._item = self._item, None
+            return item
+
+    @property
+    def occupied(self) -> bool:
+        return self._item is not None
+
+    def close(self) -> None:
+        with self._changed:
+            self._closed = True
+            self._changed.notify_all()
+
+
+
+class Handoff:
+    """Depth-1 hand-over from the detection thread to the worker: :meth:`put` waits until the
+    item before was taken, :meth:`take` until an item is there; both return None / False once
+    :meth:`close` is called."""
+
+    def __init__(self):
+        self._item = None
+        self._closed = False
+        self._changed = threading.Condition()
+
+    def put(self, item) -> bool:
+        with self._changed:
+            self._changed.wait_for(lambda: self._item is None or self._closed)
+            if self._closed:
+                return False
+            self._item = item
+            self._changed.notify_all()
+            return True
+
+    def take(self):
+        with self._changed:
+            self._changed.wait_for(lambda: self._item is not None or self._closed)
+            if self._closed:
+                return None
+            item, self._item = self._item, None
+            self._changed.notify_all()
+            return item
+
+    def close(self) -> None:
+        with self._changed:
+            self._closed = True
+            self._changed.notify_all()
+
+
+
+class FrameStats:
+    """Counters and rolling per-frame figures for the statistics line and the summary.
+
+    Counters (since start): ``received`` (frames that reached the callback), ``lost``
+    (frames the publisher sent that never arrived: gaps in its sequence numbers),
+    ``dropped`` (overwritten in the keep-latest slot), ``rejected`` (undecodable), ``failed``
+    (processing raised), ``resets``, ``over_budget`` (frames over the time budget: cut in DAC and
+    published as not converged, or skipped before DAC),
+    ``processed`` and ``pairs``.
+    """
+
+    COUNTERS = ("received", "lost", "dropped", "rejected", "failed", "resets", "over_budget",
+                "processed", "pairs")
+
+    def __init__(self, window: int = 300):
+        self.latency_ms = deque(maxlen=window)
+        self.process_ms = deque(maxlen=window)
+        self.matches = deque(maxlen=window)
+        self.occluded = deque(maxlen=window)
+        self.epochs = deque(maxlen=window)
+        self.priors = deque(maxlen=window)  # PairResult.prior of each pair
+        self.priors_rejected = 0  # motion priors dropped by their check, since start
+        for name in self.COUNTERS:
+            setattr(self, name, 0)
+        self.busy_since: float | None = None  # monotonic start of the frame being processed
+        #: With an IMU: pairs given the gyro's rotation, and pairs left without it (reasons
+        #: in the log); None without an IMU.
+        self.gyro: dict[str, int] | None = None
+        self._period_start = time.monotonic()
+        self._period_pairs = 0
+
+    def counts(self) -> str:
+        text = ", ".join(f"{getattr(self, name)} {name.replace('_', ' ')}"
+                         for name in self.COUNTERS)
+        if self.gyro is not None:
+            text += (f"; gyro: {self.gyro['used']} pairs predicted, {self.gyro['fallbacks']} "
+                     "without it")
+        return text
+
+    def line(self) -> str:
+        """The periodic statistics: rates over the period since the previous line, medians
+        over the last ``window`` pairs, and the counters."""
+        now = time.monotonic()
+        elapsed = max(now - self._period_start, 1e-9)
+        fps = (self.pairs - self._period_pairs) / elapsed
+        self._period_start, self._period_pairs = now, self.pairs
+        busy = ""
+        if self.busy_since is not None and now - self.busy_since > 1.0:
+            busy = f"busy on one frame for {now - self.busy_since:.0f} s; "
+        if not self.latency_ms:
+            return f"{busy}no pair processed yet; {self.counts()}"
+        lat = np.percentile(self.latency_ms, [50, 95])
+        return (f"{busy}{fps:.1f} pairs/s over the last {elapsed:.0f} s; last "
+                f"{len(self.latency_ms)} pairs: latency p50 {lat[0]:.1f} ms p95 {lat[1]:.1f} ms,"
+                f" processing median {np.median(self.process_ms):.1f} ms, matches median "
+                f"{np.median(self.matches):.0f}, occluded median {np.median(self.occluded):.0f},"
+                f" epochs median {np.median(self.epochs):.0f}, {self.prior_counts()};"
+                f" {self.counts()}")
+
+    def prior_counts(self) -> str:
+        """Where the motion priors of the last pairs came from, e.g.
+        ``priors: 297 stream, 3 coarse (2 rejected since start)``."""
+        sources = [name for name in ("gyro", "stream", "refit", "coarse", "none")
+                   if name in self.priors]
+        counts = ", ".join(f"{self.priors.count(name)} "
+                           f"{'cold' if name == 'none' else name}" for name in sources)
+        return f"priors: {counts} ({self.priors_rejected} rejected since start)"
+
+    def summary(self) -> str:
+        if not self.latency_ms:
+            return f"no pair processed; {self.counts()}"
+        return (f"latency p50 {np.percentile(self.latency_ms, 50):.1f} ms, matches median "
+                f"{np.median(self.matches):.0f} (last {len(self.latency_ms)} pairs); "
+                f"{self.counts()}")
+
+
+
+class ShutdownSignals:
+    """SIGINT and SIGTERM without races (rclpy's own handlers are not installed).
+
+    During start-up a signal raises ``KeyboardInterrupt`` (nothing runs yet that needs an
+    orderly stop). Once :meth:`defer` is called a signal only records itself in
+    :attr:`received`; the spin loop, woken at least every ``SPIN_PERIOD`` s, then ends and the
+    node shuts down in order. Teardown is never interrupted half-way, and SIGTERM (``docker
+    stop``, systemd) gets the same clean shutdown and summary as Ctrl-C.
+    """
+
+    def __init__(self):
+        self.received: str | None = None
+        self._raise = True
+        for signum in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(signum, self._handle)
+
+    def _handle(self, signum, frame) -> None:
+        self.received = signal.Signals(signum).name
+        if self._raise:
+            raise KeyboardInterrupt
+
+    def defer(self) -> None:
+        self._raise = False
+
+
+
+SPIN_PERIOD = 0.1  # s: the longest a signal waits to be noticed while spinning
