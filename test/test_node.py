@@ -635,7 +635,7 @@ def test_dac_node_command_line_help_bad_parameters_and_signals(tmp_path, process
 
 
 def test_statistics_line_rates_over_the_period_and_says_when_a_frame_is_long(monkeypatch):
-    from dac_ros import node as node_module
+    from dac_ros.node import runtime as node_module
 
     clock = [100.0]
     monkeypatch.setattr(node_module.time, "monotonic", lambda: clock[0])
