@@ -32,7 +32,7 @@ import time
 
 import cv2
 import numpy as np
-from tracks import LONG, score
+from tracks import LONG, score, top_up
 
 from dac_ros.camera import CameraModel
 from dac_ros.gyro import GyroBuffer, rotation_homography
@@ -119,17 +119,7 @@ def klt_run(camera, with_gyro: bool, count=1000, min_distance=10):
                                                 moved.reshape(-1, 2)[good]).sum()))
             alive = moved.reshape(-1, 2)[good]
             ids = [i for i, keep in zip(ids, good) if keep]
-        if len(alive) < count:
-            mask = np.full(frame.shape, 255, np.uint8)
-            for x, y in alive:
-                cv2.circle(mask, (int(round(x)), int(round(y))), min_distance, 0, -1)
-            new = cv2.goodFeaturesToTrack(frame, count - len(alive), 0.01, min_distance,
-                                          mask=mask)
-            if new is not None:
-                new = new.reshape(-1, 2)
-                alive = np.vstack([alive, new]).astype(np.float32)
-                ids += list(range(next_id, next_id + len(new)))
-                next_id += len(new)
+        alive, ids, next_id = top_up(frame, alive, ids, next_id, count, min_distance)
         times.append(1e3 * (time.perf_counter() - start))
         for track, (x, y) in zip(ids, alive):
             tracks.setdefault(track, []).append((t, float(x), float(y)))

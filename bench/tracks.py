@@ -90,6 +90,22 @@ def dac_tracks(frames, settings=None):
     return tracks, times[1:]
 
 
+def top_up(frame, alive, ids, next_id, count, min_distance):
+    """New goodFeaturesToTrack(0.01) corners at least ``min_distance`` px from the ``alive``
+    (N, 2) points, up to ``count`` in all, with new ids: (alive, ids, next_id)."""
+    if len(alive) >= count:
+        return alive, ids, next_id
+    mask = np.full(frame.shape, 255, np.uint8)
+    for x, y in alive:
+        cv2.circle(mask, (int(round(x)), int(round(y))), min_distance, 0, -1)
+    new = cv2.goodFeaturesToTrack(frame, count - len(alive), 0.01, min_distance, mask=mask)
+    if new is None:
+        return alive, ids, next_id
+    new = new.reshape(-1, 2)
+    return (np.vstack([alive, new]).astype(np.float32),
+            ids + list(range(next_id, next_id + len(new))), next_id + len(new))
+
+
 def klt_tracks(frames, count=1000, min_distance=10):
     """Chained KLT with forward-backward check and top-up (VINS-Mono's feature tracker)."""
     lk = dict(winSize=(21, 21), maxLevel=3,
@@ -111,17 +127,7 @@ def klt_tracks(frames, count=1000, min_distance=10):
                        < 1.0))
             alive = moved.reshape(-1, 2)[good]
             ids = [i for i, keep in zip(ids, good) if keep]
-        if len(alive) < count:
-            mask = np.full(frame.shape, 255, np.uint8)
-            for x, y in alive:
-                cv2.circle(mask, (int(round(x)), int(round(y))), min_distance, 0, -1)
-            new = cv2.goodFeaturesToTrack(frame, count - len(alive), 0.01, min_distance,
-                                          mask=mask)
-            if new is not None:
-                new = new.reshape(-1, 2)
-                alive = np.vstack([alive, new]).astype(np.float32)
-                ids += list(range(next_id, next_id + len(new)))
-                next_id += len(new)
+        alive, ids, next_id = top_up(frame, alive, ids, next_id, count, min_distance)
         times.append(1000 * (time.perf_counter() - start))
         for track, (x, y) in zip(ids, alive):
             tracks.setdefault(track, []).append((t, float(x), float(y)))

@@ -347,26 +347,24 @@ class DacNode(Node):
         base = topics[0].removesuffix("/compressed") if self._compressed else topics[0]
         return f"{wanted} topics seen: {shown} (remap with --ros-args -r image:={base})"
 
+    def _periodic(self, timer, parameter: str, callback):
+        """``timer`` replaced by one calling ``callback`` every ``parameter`` s (None for 0)."""
+        if timer is not None:
+            self.destroy_timer(timer)
+        period = self.get_parameter(parameter).value
+        return self.create_timer(period, callback) if period > 0 else None
+
     def _restart_stats_timer(self) -> None:
         """The statistics line every ``stats_period`` s exactly (none for 0)."""
-        if self._stats_timer is not None:
-            self.destroy_timer(self._stats_timer)
-            self._stats_timer = None
-        period = self.get_parameter("stats_period").value
-        if period > 0:
-            self._stats_timer = self.create_timer(period, self._log_stats)
+        self._stats_timer = self._periodic(self._stats_timer, "stats_period", self._log_stats)
 
     def _log_stats(self) -> None:
         self.get_logger().info(self.stats.line())
 
     def _restart_diagnostics_timer(self) -> None:
         """The ``/diagnostics`` status every ``diagnostics_period`` s (none for 0)."""
-        if self._diagnostics_timer is not None:
-            self.destroy_timer(self._diagnostics_timer)
-            self._diagnostics_timer = None
-        period = self.get_parameter("diagnostics_period").value
-        if period > 0:
-            self._diagnostics_timer = self.create_timer(period, self.publish_diagnostics)
+        self._diagnostics_timer = self._periodic(self._diagnostics_timer, "diagnostics_period",
+                                                 self.publish_diagnostics)
 
     @property
     def diagnostic_name(self) -> str:
