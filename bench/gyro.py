@@ -32,7 +32,7 @@ import time
 
 import cv2
 import numpy as np
-from tracks import LONG, score, top_up
+from tracks import LONG, add_pair_to_tracks, score, top_up
 
 from dac_ros.camera import CameraModel
 from dac_ros.gyro import GyroBuffer, rotation_homography
@@ -75,11 +75,7 @@ def dac_run(camera, with_gyro: bool):
         times.append(1e3 * (time.perf_counter() - start))
         if result is None:
             continue
-        if t == 1 or result.reset_before:
-            for track, (x, y) in zip(result.track_ids1.tolist(), result.keypoints1):
-                tracks.setdefault(track, []).append((t - 1, float(x), float(y)))
-        for track, (x, y) in zip(result.track_ids2.tolist(), result.keypoints2):
-            tracks.setdefault(track, []).append((t, float(x), float(y)))
+        add_pair_to_tracks(tracks, t, result)
         m = result.matches
         correct.append(int(sequence.correct(t - 1, result.keypoints1[m[:, 0]],
                                             result.keypoints2[m[:, 1]]).sum()))

@@ -80,14 +80,19 @@ def dac_tracks(frames, settings=None):
         start = time.perf_counter()
         result = matcher.process(frame, t * 33_333_333)
         times.append(1000 * (time.perf_counter() - start))
-        if result is None:
-            continue
-        if t == 1 or result.reset_before:
-            for track, (x, y) in zip(result.track_ids1.tolist(), result.keypoints1):
-                tracks.setdefault(track, []).append((t - 1, float(x), float(y)))
-        for track, (x, y) in zip(result.track_ids2.tolist(), result.keypoints2):
-            tracks.setdefault(track, []).append((t, float(x), float(y)))
+        if result is not None:
+            add_pair_to_tracks(tracks, t, result)
     return tracks, times[1:]
+
+
+def add_pair_to_tracks(tracks: dict, t: int, result) -> None:
+    """Append a pair's keypoints (frame ``t``; frame t - 1 too after a reset or at the
+    start) to ``tracks`` {track id: [(frame, x, y), ...]} by their track ids."""
+    if t == 1 or result.reset_before:
+        for track, (x, y) in zip(result.track_ids1.tolist(), result.keypoints1):
+            tracks.setdefault(track, []).append((t - 1, float(x), float(y)))
+    for track, (x, y) in zip(result.track_ids2.tolist(), result.keypoints2):
+        tracks.setdefault(track, []).append((t, float(x), float(y)))
 
 
 def top_up(frame, alive, ids, next_id, count, min_distance):
