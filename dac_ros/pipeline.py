@@ -444,13 +444,55 @@ class FrameMatcher:
 
     def _describe_and_match(self, gray, stamp_ns, source, number, describe, deadline, cancel,
                             start, detection, gyro_homography) -> PairResult | None:
-        features = attributes = None
-        threshold = None
-        used_ahead = False
-        detector = self.config.susan
-        if detection is not None and detection.detector != detector:
+        """:meth:`process`'s steps once the frame is accepted: detect (with the threshold
+        window and the track rescue), describe, keep the frame, and match it against the
+        previous one (with its prior), then refine and carry the tracks on."""
+        if detection is not None and detection.detector != self.config.susan:
             self.detections_redone += 1  # made with other settings
             detection = None
+        features, used_ahead = self._detect(gray, stamp_ns, describe, detection, deadline,
+                                            gyro_homography)
+        detected = time.perf_counter()
+        attributes = (compute_attributes(gray, features, self.config.attributes,
+                                         deadline=deadline) if describe else None)
+        described = time.perf_counter()
+        current = self._new_frame(gray, features, attributes, stamp_ns, number, source,
+                                  detection if describe else None, describe)
+        previous, self._previous = self._previous, current
+        if previous is None:
+            return None
+        if features is None or previous.features is None:  # a replayed frame (describe)
+            self._reset_pending = False  # as the pair a full run returns here would
+            return None
+        result, prior, rejected = self._match_pair(previous, current, gray, stamp_ns,
+                                                   deadline, cancel, gyro_homography)
+        result, refined_out = self._refined(result, previous, current)
+        current = self._tracks_carried_on(result, previous, current)
+        self._previous = current
+        done = time.perf_counter()
+        reset_before, self._reset_pending = self._reset_pending, False
+        return PairResult(
+            keypoints1=previous.features.xy, keypoints2=features.xy, dac=result,
+            stamp1_ns=previous.stamp_ns, stamp2_ns=stamp_ns, sequence1=previous.sequence,
+            sequence2=current.sequence, image_size=(gray.shape[1], gray.shape[0]),
+            reset_before=reset_before, refined_out=refined_out,
+            thresholds=(previous.features.threshold, features.threshold),
+            track_ids1=previous.track_ids, track_ids2=current.track_ids,
+            track_lengths2=current.track_lengths,
+            prior=prior.source if prior is not None else "none", priors_rejected=rejected,
+            timings_ms={"detect": 1e3 * (detected - start),
+                        "attributes": 1e3 * (described - detected),
+                        "match": 1e3 * (done - described), "total": 1e3 * (done - start),
+                        "detect_ahead": 1e3 * detection.seconds if used_ahead else 0.0},
+        )
+
+    def _detect(self, gray, stamp_ns, describe, detection, deadline, gyro_homography
+                ) -> tuple[susan.SusanFeatures | None, bool]:
+        """The frame's features (None when not ``describe``; the automatic threshold's window
+        is booked either way) and whether ``detection`` (done ahead) gave them: SUSAN at the
+        window's threshold, then the track rescue at the pair's first prior."""
+        detector = self.config.susan
+        threshold = None
         if detection is not None:
             smoothed = detection.smoothed
         elif describe or detector.auto_threshold > 0:
@@ -463,77 +505,65 @@ class FrameMatcher:
                 self._thresholds.append(own)
                 self._last_booked = gray
                 threshold = float(np.median(self._thresholds))
-        if describe:
-            if detection is not None and detection.threshold == threshold:
-                features = detection.features
-                self.detections_used += 1
-                used_ahead = True
-            else:
-                self.detections_redone += detection is not None
-                features = detector.detect(smoothed, t=threshold, presmoothed=True,
-                                           deadline=deadline)
-            last = self._previous.stamp_ns if self._previous is not None else None
-            first_prior = (self._gyro_prior(gyro_homography, last, stamp_ns)
-                           or self._stream_prior(last, stamp_ns))
-            features = self._rescue(smoothed, features, first_prior, deadline)
-            check(deadline, "track rescue")
-        detected = time.perf_counter()
-        if describe:
-            attributes = compute_attributes(gray, features, self.config.attributes,
-                                            deadline=deadline)
-        described = time.perf_counter()
+        if not describe:
+            return None, False
+        used_ahead = detection is not None and detection.threshold == threshold
+        if used_ahead:
+            features = detection.features
+            self.detections_used += 1
+        else:
+            self.detections_redone += detection is not None
+            features = detector.detect(smoothed, t=threshold, presmoothed=True,
+                                       deadline=deadline)
+        last = self._previous.stamp_ns if self._previous is not None else None
+        first_prior = (self._gyro_prior(gyro_homography, last, stamp_ns)
+                       or self._stream_prior(last, stamp_ns))
+        features = self._rescue(smoothed, features, first_prior, deadline)
+        check(deadline, "track rescue")
+        return features, used_ahead
+
+    def _new_frame(self, gray, features, attributes, stamp_ns, number, source, detection,
+                   describe) -> _Frame:
+        """The frame as the matcher keeps it: its coarse level (for the coarse pass; the one
+        ``detection`` made, if of this level), each feature starting a track of its own."""
         coarse = None
         if describe:
             ahead = (detection is not None and detection.coarse is not None
                      and detection.coarse_level == self.config.prior.coarse_level)
             coarse = detection.coarse if ahead else self._coarse_level(gray)
-        current = _Frame(gray.shape, features, attributes, stamp_ns, number, source,
-                         coarse=coarse)
+        frame = _Frame(gray.shape, features, attributes, stamp_ns, number, source,
+                       coarse=coarse)
         if features is not None:
-            current = replace(current, track_ids=new_track_ids(number, len(features)),
-                              track_lengths=np.ones(len(features), np.uint32))
-        previous, self._previous = self._previous, current
-        if previous is None:
-            return None
-        if features is None or previous.features is None:  # a replayed frame (describe)
-            self._reset_pending = False  # as the pair a full run returns here would
-            return None
-        result, prior, rejected = self._match_pair(previous, current, gray, stamp_ns,
-                                                   deadline, cancel, gyro_homography)
-        refined_out = 0
-        if self.config.refine_model != "none":
-            keep = geometric_inliers(previous.features.xy[result.matches[:, 0]],
-                                     features.xy[result.matches[:, 1]],
-                                     model=self.config.refine_model,
-                                     threshold=self.config.refine_threshold,
-                                     seed=self.config.dac.seed)
-            refined_out = int((~keep).sum())
-            result = replace(result, matches=result.matches[keep], distances=result.distances[keep])
+            frame = replace(frame, track_ids=new_track_ids(number, len(features)),
+                            track_lengths=np.ones(len(features), np.uint32))
+        return frame
+
+    def _refined(self, result: DacResult, previous: _Frame, current: _Frame
+                 ) -> tuple[DacResult, int]:
+        """With ``refine.model``, the matches a RANSAC model accepts, and how many it
+        dropped."""
+        if self.config.refine_model == "none":
+            return result, 0
+        keep = geometric_inliers(previous.features.xy[result.matches[:, 0]],
+                                 current.features.xy[result.matches[:, 1]],
+                                 model=self.config.refine_model,
+                                 threshold=self.config.refine_threshold,
+                                 seed=self.config.dac.seed)
+        return (replace(result, matches=result.matches[keep], distances=result.distances[keep]),
+                int((~keep).sum()))
+
+    @staticmethod
+    def _tracks_carried_on(result: DacResult, previous: _Frame, current: _Frame) -> _Frame:
+        """``current`` with each matched feature continuing its partner's track (id, length
+        + 1) and its displacement from it (for the rescue's constant-velocity guess)."""
         track_ids, track_lengths = current.track_ids.copy(), current.track_lengths.copy()
         i, j = result.matches[:, 0], result.matches[:, 1]
         track_ids[j] = previous.track_ids[i]
         track_lengths[j] = previous.track_lengths[i] + 1
-        motion = np.zeros((len(features), 2))
-        motion[j] = features.xy[j] - previous.features.xy[i]
-        current = replace(current, track_ids=track_ids, track_lengths=track_lengths,
-                          motion=motion)
-        self._previous = current
-        done = time.perf_counter()
-        reset_before, self._reset_pending = self._reset_pending, False
-        return PairResult(
-            keypoints1=previous.features.xy, keypoints2=features.xy, dac=result,
-            stamp1_ns=previous.stamp_ns, stamp2_ns=stamp_ns, sequence1=previous.sequence,
-            sequence2=current.sequence, image_size=(gray.shape[1], gray.shape[0]),
-            reset_before=reset_before, refined_out=refined_out,
-            thresholds=(previous.features.threshold, features.threshold),
-            track_ids1=previous.track_ids, track_ids2=track_ids, track_lengths2=track_lengths,
-            prior=prior.source if prior is not None else "none", priors_rejected=rejected,
-            timings_ms={"detect": 1e3 * (detected - start),
-                        "attributes": 1e3 * (described - detected),
-                        "match": 1e3 * (done - described), "total": 1e3 * (done - start),
-                        "detect_ahead": 1e3 * detection.seconds if used_ahead else 0.0},
-        )
-
+        motion = np.zeros((len(current.features), 2))
+        motion[j] = current.features.xy[j] - previous.features.xy[i]
+        return replace(current, track_ids=track_ids, track_lengths=track_lengths,
+                       motion=motion)
 
     def _coarse_level(self, gray: np.ndarray) -> np.ndarray | None:
         return _coarse_frame(gray, self.config.prior)
