@@ -370,7 +370,7 @@ class _Progress:
             self.stream.write("\n")
 
 
-def _open_reader(input_bag: Path, store):
+def open_reader(input_bag: Path, store):
     """An opened AnyReader, or BagError naming what is wrong with ``input_bag``."""
     from rosbags.highlevel import AnyReader
 
@@ -444,7 +444,7 @@ class OutputLock:
         return False
 
 
-def _check_output_location(input_bag: Path, output_bag: Path, partial_dir: Path,
+def check_output_location(input_bag: Path, output_bag: Path, partial_dir: Path,
                            force: bool) -> None:
     """Refuse outputs that would overwrite or sit inside the input, or the other way round,
     and outputs that are symbolic links (replacing a link's target, or the link, would
@@ -558,7 +558,7 @@ def process_bag(input_bag, topic: str, output_bag, *, settings: dict | None = No
     except ValueError as error:
         raise BagError(str(error)) from None
     store = typestore_with_dac_messages()
-    reader = _open_reader(input_bag, store)
+    reader = open_reader(input_bag, store)
     lock = None
     try:
         connections = open_image_topic(reader, topic)
@@ -573,7 +573,7 @@ def process_bag(input_bag, topic: str, output_bag, *, settings: dict | None = No
         lock = OutputLock(output_bag.with_name(output_bag.name + ".lock"), str(output_bag))
         if not force:
             _recover_interrupted_output(partial_dir / output_bag.name)
-        _check_output_location(input_bag, output_bag, partial_dir, force)
+        check_output_location(input_bag, output_bag, partial_dir, force)
         # The kernels compiled (or loaded) before any output exists: a Ctrl-C inside a numba
         # compilation lands in a ctypes callback, which prints a traceback and swallows it.
         warm_up(config)
@@ -1007,7 +1007,7 @@ def play_bag(input_bag, topic: str, *, rate: float = 1.0, loop: bool = False, st
     input_bag = Path(input_bag)
     store = typestore_with_dac_messages()
     published = 0
-    reader = _open_reader(input_bag, store)
+    reader = open_reader(input_bag, store)
     try:
         connections = open_image_topic(reader, topic)
         first = next(iter(reader.messages(connections=connections)), None)

@@ -55,11 +55,11 @@ from .bag_tools import (
     Interrupted,
     OutputBag,
     OutputLock,
-    _check_output_location,
-    _open_reader,
+    check_output_location,
     mark_partial,
     move_into_place,
     open_image_topic,
+    open_reader,
     pair_records,
     typestore_with_dac_messages,
 )
@@ -201,7 +201,7 @@ def _run_unit(unit: _Unit) -> _UnitResult:
 
     started = time.monotonic()
     store = typestore_with_dac_messages()
-    reader = _open_reader(Path(unit.bag), store)
+    reader = open_reader(Path(unit.bag), store)
     try:
         connections = open_image_topic(reader, unit.topic)
         frames = MessageMatcher(pipeline_config(unit.settings), typestore_types(store))
@@ -423,9 +423,9 @@ def _plan(bag: Path, out: Path, outcome: BagOutcome, topic, settings, extras, fo
         outcome.status = "skipped"
         return []
     try:
-        _check_output_location(bag, out, partial, force=True)
+        check_output_location(bag, out, partial, force=True)
         store = typestore_with_dac_messages()
-        reader = _open_reader(bag, store)
+        reader = open_reader(bag, store)
         try:
             count = sum(c.msgcount for c in open_image_topic(reader, topic))
         finally:
