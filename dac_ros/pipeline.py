@@ -639,13 +639,8 @@ class FrameMatcher:
         how many were rejected; keeps the fitted motion for the next pair's prior."""
         settings = self.config.prior
         candidates = deque(self._prior_sources(previous.stamp_ns, stamp_ns, gyro_homography))
-        gyro = candidates[0] if candidates and isinstance(candidates[0], MotionPrior) and (
-            candidates[0].source == "gyro") else None
-        if gyro is not None:
-            candidates.popleft()
-        stream = candidates[0] if candidates and isinstance(candidates[0], MotionPrior) else None
-        if gyro is not None:
-            candidates.appendleft(gyro)
+        given = {c.source: c for c in candidates if isinstance(c, MotionPrior)}
+        gyro, stream = given.get("gyro"), given.get("stream")
         rejected, refitted = 0, False
         while True:
             prior = candidates.popleft()
