@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 
 from dac_ros import dac
+from dac_ros.kernels import som, som_state
 from dac_ros.testing import (
     assert_dac_result_valid,
     correct_rate,
@@ -185,13 +186,23 @@ def test_spatial_columns_must_exist():
 
 
 def learn(weights, lattice, x, alpha, rho, displacement, moving_columns):
-    """dac._learn for winner 0 on every neuron (lattice neighbourhood, no gate)."""
+    """som.learn for winner 0 on every neuron (lattice neighbourhood, no gate)."""
     d, active = weights.shape[1], np.ones(len(weights), bool)
     moving_columns = np.array(moving_columns)
-    no_field = dac._field(lattice, active, rho, moving_columns, enabled=False)
-    dac._learn(weights, lattice, active, 0, x, alpha, rho, False, displacement, moving_columns,
-               dac._lattice_grid(lattice), dac._empty_gate(len(weights)), no_field, np.empty(d),
-               np.empty(d), np.zeros(d))
+    no_field = som_state.displacement_field(lattice, active, rho, moving_columns, enabled=False)
+    som.learn(weights, lattice, active, som_state.lattice_grid(lattice),
+              som_state.empty_gate(len(weights)), no_field, 0, x, alpha, rho,
+              _rule(moving_columns, displacement), _scratch(d))
+
+
+def _scratch(d):
+    return som.Scratch(np.empty(d), np.empty(d), np.zeros(d))
+
+
+def _rule(moving_columns, displacement=True):
+    """The learning rule of a lattice neighbourhood, t counting epochs, inverse schedules."""
+    return som_state.LearningRule(np.asarray(moving_columns, np.int64), True, False, False,
+                                  displacement)
 
 
 def test_neighbours_follow_the_winner_only_in_the_moving_columns():
@@ -254,15 +265,15 @@ def test_a_field_event_moves_every_neighbour_within_one_percent_of_eq_1():
     lattice = rng.uniform(0, [640, 480], (n, 2))
     weights = np.hstack([lattice / 50, rng.normal(size=(n, 2))])
     active, moving_columns = np.ones(n, bool), np.array([0, 1])
-    field = dac._field(lattice, active, rho, moving_columns, enabled=True)
-    assert field[1][0] > 0, "the field must be chosen for this broad a neighbourhood"
+    field = som_state.displacement_field(lattice, active, rho, moving_columns, enabled=True)
+    assert field.counts[0] > 0, "the field must be chosen for this broad a neighbourhood"
+    grid, no_gate = som_state.lattice_grid(lattice), som_state.empty_gate(n)
     for winner in (0, 17, int(np.argmin(lattice[:, 0]))):  # one at the image border
         before = weights.copy()
         x = before[winner] + [0.3, -0.2, 0.5, 0.1]
-        dac._learn(weights, lattice, active, winner, x, alpha, rho, False, True, moving_columns,
-                   dac._lattice_grid(lattice), dac._empty_gate(n), field, np.empty(d),
-                   np.empty(d), np.zeros(d))
-        dac._field_bake(field, weights, active, np.zeros(d))
+        som.learn(weights, lattice, active, grid, no_gate, field, winner, x, alpha, rho,
+                  _rule(moving_columns), _scratch(d))
+        som.field_bake(field, weights, active, np.zeros(d))
         step = x - before[winner]
         dist2 = ((lattice - lattice[winner]) ** 2).sum(axis=1)
         gain = alpha * np.where(dist2 <= 16 * rho * rho, np.exp(-dist2 / (2 * rho * rho)), 0.0)
@@ -338,7 +349,7 @@ def test_small_shifted_sets_run_in_bounds_and_give_valid_results():
                                     (1e12, 1e-9), (1e12, 1e12), (np.inf, 1.0)])
 @pytest.mark.parametrize("limit", [32, 496, 16016])
 def test_gate_cells_never_exceed_the_limit(extent, limit):
-    size, (nx, ny) = dac._gate_cells(np.array(extent), 0.125, limit)
+    size, (nx, ny) = som_state.gate_cells(np.array(extent), 0.125, limit)
     assert 1 <= nx and 1 <= ny and nx * ny <= limit and size >= 0.125
 
 
@@ -353,20 +364,15 @@ def test_a_gated_winner_search_equals_the_full_scan_on_degenerate_layouts():
         weights = np.hstack([positions, rng.normal(0, 0.3, (60, 3))])
         active = rng.random(60) > 0.2
         for delta in (0.05, 0.5, 5.0):
-            gate = dac._gate(weights, active, (0, 1), delta)
-            nx, ny = gate[1][2], gate[1][3]
-            assert nx * ny <= len(gate[2]) <= 16 * 60 + 16
+            gate = som_state.filled_gate(weights, active, (0, 1), delta)
+            nx, ny = gate.counts
+            assert nx * ny <= len(gate.head) <= 16 * 60 + 16
+            no_field = som_state.no_field(np.arange(2))
             for x in np.vstack([weights[:5] + 0.01, rng.normal(0, 50, (20, 5))]):
-                gated = dac._winner(weights, active, x, delta, gate, *_no_field(5))
-                full = dac._winner(weights, active, x, delta, dac._empty_gate(60),
-                                   *_no_field(5))
+                gated = som.winner(weights, active, gate, no_field, x, delta, np.zeros(5))
+                full = som.winner(weights, active, som_state.empty_gate(60), no_field, x, delta,
+                                  np.zeros(5))
                 assert gated == full
-
-
-def _no_field(columns):
-    """(field, offset) for _winner without a displacement field (dac._field's empty one)."""
-    field = dac._field(np.zeros((1, 2)), np.zeros(1, bool), 1.0, np.arange(2), False)
-    return field, np.zeros(columns)
 
 
 @pytest.mark.parametrize("bad", [1e13, -1e300])
