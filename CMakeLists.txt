@@ -29,7 +29,7 @@ install(
   PATTERN "msg" EXCLUDE
 )
 # Entry points for `ros2 run dac_ros <tool>` (each a two-line wrapper around the main function
-# of dac_ros.node, .bag_cli, .match_cli or .param_cli, as pyproject.toml's [project.scripts]).
+# of dac_ros.node, .bags.cli, .match_cli or .param_cli, as pyproject.toml's [project.scripts]).
 file(GLOB _entry_scripts "${CMAKE_CURRENT_SOURCE_DIR}/scripts/dac_*")
 if(_entry_scripts)
   install(PROGRAMS ${_entry_scripts} DESTINATION lib/${PROJECT_NAME})

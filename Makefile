@@ -12,7 +12,7 @@ PYTEST_ARGS ?=
 PACKAGE_SOURCES := setup.py pyproject.toml CMakeLists.txt package.xml \
 	$(shell find dac_ros msg config scripts -type f -not -path '*/__pycache__/*' 2>/dev/null)
 
-.PHONY: test test-fast lint demo docs-figures readme-figures readme-smoke bench bench-speed setup colcon-test clean
+.PHONY: test test-fast lint demo docs-figures readme-smoke bench bench-speed setup colcon-test clean
 
 setup: $(VENV)/.installed
 
@@ -37,9 +37,11 @@ test: lint $(VENV)/.installed
 test-fast: lint $(VENV)/.installed
 	$(VENV)/bin/pytest -m "not dds and not bags and not colcon and not slow" $(PYTEST_ARGS)
 
-# ruff (settings in pyproject.toml); part of make test
+# ruff's rules and its formatter, and mypy (settings in pyproject.toml); part of make test
 lint: $(VENV)/.installed
 	$(VENV)/bin/ruff check .
+	$(VENV)/bin/ruff format --check .
+	$(VENV)/bin/mypy
 
 demo: $(VENV)/.installed
 	$(PY) demo/run_demo.py --out out/demo
@@ -48,30 +50,19 @@ demo: $(VENV)/.installed
 docs-figures: $(VENV)/.installed
 	$(PY) demo/run_demo.py --out out/demo --figure docs/overlay.png
 
-# The README's benchmark figures: the benchmarks write docs/figures/*.md, tools/readme_figures.py
-# puts them into README.md (test/test_readme_figures.py checks that they agree; commit both)
-readme-figures: $(VENV)/.installed
-	$(PY) bench/node_speed.py --figures docs/figures
-	$(PY) tools/readme_figures.py
-
-# Quality benchmarks: Table 1 of the paper, and real images against ORB / SIFT / KLT
-# (tables on stdout, plots in out/quality/). Speed benchmarks: bench-speed.
-# Every shell command of README.md, in order, on a fresh clone (tools/readme_smoke.py)
+# The benchmarks (bench/*.py), each run by tools/bench_report.py, which writes its output into
+# docs/benchmarks.md with the date, commit and machine of the run (commit the file after it).
+# make bench: quality (Table 1 of the paper, real images against ORB / SIFT / KLT, tracks, the
+# gyro; plots in out/quality/), after the README's commands on a fresh clone (readme-smoke);
+# make bench-speed: speed and memory.
 readme-smoke:
 	$(PYTHON) tools/readme_smoke.py
 
 bench: $(VENV)/.installed readme-smoke
-	$(PY) bench/table1.py
-	$(PY) bench/quality.py --out out/quality
-	$(PY) bench/tracks.py
-	$(PY) bench/gyro.py
+	$(PY) tools/bench_report.py table1 quality tracks gyro
 
 bench-speed: $(VENV)/.installed
-	$(PY) bench/detector.py
-	$(PY) bench/dac_speed.py
-	$(PY) bench/node_speed.py
-	$(PY) bench/bag_speed.py
-	$(PY) bench/soak.py
+	$(PY) tools/bench_report.py detector dac_speed node_speed bag_speed soak
 
 colcon-test: $(VENV)/.installed
 	$(VENV)/bin/pytest -m colcon $(PYTEST_ARGS)

@@ -47,9 +47,17 @@ def build_interfaces():
     configured = any((CMAKE_BUILD / name).exists() for name in ("build.ninja", "Makefile"))
     if not configured:
         subprocess.check_call(
-            ["cmake", "-S", str(HERE), "-B", str(CMAKE_BUILD), *generator,
-             "-DBUILD_TESTING=OFF", f"-DPython3_EXECUTABLE={sys.executable}",
-             f"-DCMAKE_INSTALL_PREFIX={CMAKE_INSTALL}"],
+            [
+                "cmake",
+                "-S",
+                str(HERE),
+                "-B",
+                str(CMAKE_BUILD),
+                *generator,
+                "-DBUILD_TESTING=OFF",
+                f"-DPython3_EXECUTABLE={sys.executable}",
+                f"-DCMAKE_INSTALL_PREFIX={CMAKE_INSTALL}",
+            ],
             env=env,
         )
     subprocess.check_call(["cmake", "--build", str(CMAKE_BUILD), "--target", "install"], env=env)
@@ -57,7 +65,7 @@ def build_interfaces():
 
 def _prefix_data_files():
     """(target dir, [files]) pairs of everything CMake installed outside the Python package."""
-    grouped = {}
+    grouped: dict[str, list[str]] = {}
     for path in sorted(CMAKE_INSTALL.rglob("*")):
         rel = path.relative_to(CMAKE_INSTALL)
         if path.is_dir() or rel.as_posix().startswith(PYTHON_DIR):
@@ -72,6 +80,7 @@ class BuildPyWithInterfaces(build_py):
     """build_py that also builds ``msg/`` and copies the generated Python package."""
 
     def run(self):
+        """Build the interfaces, then the Python package with the generated modules in it."""
         build_interfaces()
         super().run()
         generated = CMAKE_INSTALL / PYTHON_DIR / "dac_ros"
@@ -89,6 +98,7 @@ class InstallDataFromCMake(install_data):
     """install_data whose file list is the CMake install tree (known only after the build)."""
 
     def run(self):
+        """Install the CMake install tree's data files (after build_py made it)."""
         self.run_command("build_py")
         self.data_files = _prefix_data_files()
         super().run()
@@ -98,6 +108,7 @@ class BinaryDistribution(Distribution):
     """The wheel carries compiled typesupport modules: tag it for this platform."""
 
     def has_ext_modules(self):
+        """Yes: the typesupport libraries."""
         return True
 
 

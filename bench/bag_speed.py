@@ -6,7 +6,7 @@ Writes two rosbag2 files of 640x480 mono8 frames of the moving-camera sequence (
 long) into a temporary folder, runs ``dac_bag`` on each in its own process and reports
 frames/s and that process's peak resident memory (ru_maxrss). The per-frame pipeline rate
 measured in the same run, in this process, is printed beside it (the upper bound). A second
-table runs ``dac_ros.batch.process_bags`` (what ``dac_bag --out-dir`` runs) with one and two
+table runs ``dac_ros.bags.process_bags`` (what ``dac_bag --out-dir`` runs) with one and two
 processes on one long bag (cut in chunks) and on many short ones: frames/s, the speed-up,
 and peak memory of the parent and of the largest worker.
 """
@@ -39,7 +39,7 @@ RUNNER = """
 import resource, sys, time
 import cv2
 cv2.setNumThreads(1)
-from dac_ros.bag_tools import process_bag
+from dac_ros.bags import process_bag
 start = time.perf_counter()
 summary = process_bag(sys.argv[1], "/camera/image_raw", sys.argv[2], progress=False)
 elapsed = time.perf_counter() - start
@@ -51,7 +51,7 @@ BATCH_RUNNER = """
 import resource, sys, time
 import cv2
 cv2.setNumThreads(1)
-from dac_ros.batch import process_bags
+from dac_ros.bags.batch import process_bags
 start = time.perf_counter()
 outcomes = process_bags([sys.argv[1]], sys.argv[2], topic="/camera/image_raw",
                         jobs=int(sys.argv[3]), progress=None)
@@ -71,8 +71,10 @@ def batch_section(frames, storage, env, long_count, short_count, shorts):
         "|\n|---|---|---|---|---|---|---|"
     )
     with tempfile.TemporaryDirectory(dir=os.environ.get("TMPDIR")) as tmp:
-        cases = {f"one bag of {long_count} frames": Path(tmp) / "long",
-                 f"{shorts} bags of {short_count} frames": Path(tmp) / "shorts"}
+        cases = {
+            f"one bag of {long_count} frames": Path(tmp) / "long",
+            f"{shorts} bags of {short_count} frames": Path(tmp) / "shorts",
+        }
         write_bag(cases[f"one bag of {long_count} frames"] / "bag", frames, long_count, storage)
         for k in range(shorts):
             write_bag(Path(tmp) / "shorts" / f"bag{k}", frames[k:], short_count, storage)
@@ -82,7 +84,11 @@ def batch_section(frames, storage, env, long_count, short_count, shorts):
                 out = Path(tmp) / f"out_{source.name}_{jobs}"
                 done = subprocess.run(
                     [sys.executable, "-c", BATCH_RUNNER, str(source), str(out), str(jobs)],
-                    capture_output=True, text=True, env=env, check=True, cwd=tmp,
+                    capture_output=True,
+                    text=True,
+                    env=env,
+                    check=True,
+                    cwd=tmp,
                 )
                 n_frames, elapsed, parent_kb, worker_kb = done.stdout.split()
                 rates[jobs] = int(n_frames) / float(elapsed)

@@ -1,5 +1,6 @@
 """Point-set matching baselines for the Table 1 benchmark: Nasrabadi & Choo's Hopfield network,
-mutual nearest neighbour, the optimal assignment, and an affine oracle."""
+mutual nearest neighbour, the optimal assignment, and an affine oracle.
+"""
 
 from __future__ import annotations
 

@@ -21,7 +21,8 @@ def timed(fn, repeat: int = 11):
 
 def interleaved_ms(functions: dict, repeat: int = 31) -> dict[str, float]:
     """Median ms of each of ``functions`` (name -> callable), run in turn ``repeat`` times
-    after one warm-up call each, so that a busy moment of the machine hits all of them."""
+    after one warm-up call each, so that a busy moment of the machine hits all of them.
+    """
     times = {name: [] for name in functions}
     for fn in functions.values():
         fn()
@@ -50,7 +51,8 @@ def homography_about_centre(
     size, angle_deg: float, scale: float, tx: float, ty: float, px: float, py: float
 ) -> np.ndarray:
     """3x3 homography of a ``size`` = (w, h) image: rotation by ``angle_deg`` and scaling about
-    the image centre, translation (tx, ty) px, perspective terms (px, py)."""
+    the image centre, translation (tx, ty) px, perspective terms (px, py).
+    """
     w, h = size
     a = np.deg2rad(angle_deg)
     centre = np.array([[1, 0, w / 2], [0, 1, h / 2], [0, 0, 1]])

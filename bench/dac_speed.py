@@ -41,13 +41,14 @@ def mosaic_sequence():
 
 
 def fitted_exponent(sizes, times) -> float:
-    """p in t ~ N^p, least squares in log-log."""
+    """The exponent p of t ~ N^p, least squares in log-log."""
     return float(np.polyfit(np.log(sizes), np.log(times), 1)[0])
 
 
 def bf_cross_check_ms(frames, n):
     """Median ms of BFMatcher(NORM_HAMMING, crossCheck=True) on ORB(n) descriptors of two
-    frames (computed outside the timing), and the descriptor counts."""
+    frames (computed outside the timing), and the descriptor counts.
+    """
     orb = cv2.ORB_create(n)
     (_, d1), (_, d2) = (orb.detectAndCompute(f, None) for f in frames)
     matcher = cv2.BFMatcher(cv2.NORM_HAMMING, crossCheck=True)
@@ -59,34 +60,55 @@ def main():
     cv2.setNumThreads(1)
     config = pipeline_config()
     print("## DAC on the pipeline's features of a 640x480 real pair (one thread)\n")
-    print("| features | DAC ms | epochs | stop | matches | ORB BF cross-check ms (same N) "
-          "| DAC / BF |\n|---|---|---|---|---|---|---|")
+    print(
+        "| features | DAC ms | epochs | stop | matches | ORB BF cross-check ms (same N) "
+        "| DAC / BF |\n|---|---|---|---|---|---|---|"
+    )
     small = astronaut_sequence(2, seed=0)
     f1, f2 = (config.susan.detect(f) for f in small.frames)
-    z1, z2, _ = normalise_pair(*(compute_attributes(f, feats, config.attributes)
-                                 for f, feats in zip(small.frames, (f1, f2))), config.attributes)
+    z1, z2, _ = normalise_pair(
+        *(
+            compute_attributes(f, feats, config.attributes)
+            for f, feats in zip(small.frames, (f1, f2))
+        ),
+        config.attributes,
+    )
     ms, result = timed(lambda: dac.match(f1.xy, z1, f2.xy, z2, config=config.dac))
     bf, _, _ = bf_cross_check_ms(small.frames, max(len(f1), len(f2)))
-    print(f"| {len(f1)}/{len(f2)} | {ms:.1f} | {result.epochs} | {result.stop_reason} | "
-          f"{len(result.matches)} | {bf:.2f} | {ms / bf:.2f} |\n")
+    print(
+        f"| {len(f1)}/{len(f2)} | {ms:.1f} | {result.epochs} | {result.stop_reason} | "
+        f"{len(result.matches)} | {bf:.2f} | {ms / bf:.2f} |\n"
+    )
 
     seq = mosaic_sequence()
-    print(f"## DAC against N on real features ({FRAME_SIZE[0]}x{FRAME_SIZE[1]}, one thread, "
-          "pipeline defaults)\n")
-    print("| N | DAC ms | ms per epoch | epochs (seeds 0, 1, 2) | matches | correct (3 px) "
-          "| ORB BF cross-check ms | DAC / BF |\n|---|---|---|---|---|---|---|---|")
+    print(
+        f"## DAC against N on real features ({FRAME_SIZE[0]}x{FRAME_SIZE[1]}, one thread, "
+        "pipeline defaults)\n"
+    )
+    print(
+        "| N | DAC ms | ms per epoch | epochs (seeds 0, 1, 2) | matches | correct (3 px) "
+        "| ORB BF cross-check ms | DAC / BF |\n|---|---|---|---|---|---|---|---|"
+    )
     dac_times, epoch_times, bf_times = [], [], []
     for n in SIZES:
         features = [susan.detect(f, t=5, presmooth=1.0, max_features=n) for f in seq.frames]
-        z1, z2, _ = normalise_pair(*(compute_attributes(f, feats, config.attributes)
-                                     for f, feats in zip(seq.frames, features)),
-                                   config.attributes)
+        z1, z2, _ = normalise_pair(
+            *(
+                compute_attributes(f, feats, config.attributes)
+                for f, feats in zip(seq.frames, features)
+            ),
+            config.attributes,
+        )
         f1, f2 = features
         runs = []  # (median ms, result) per presentation-order seed
         for seed in SEEDS:
             seeded = replace(config.dac, seed=seed)
-            runs.append(timed(lambda: dac.match(f1.xy, z1, f2.xy, z2, config=seeded),
-                              repeat=5 if n > 1000 else 11))
+            runs.append(
+                timed(
+                    lambda: dac.match(f1.xy, z1, f2.xy, z2, config=seeded),
+                    repeat=5 if n > 1000 else 11,
+                )
+            )
         ms = float(np.median([run[0] for run in runs]))
         per_epoch = float(np.median([run[0] / run[1].epochs for run in runs]))
         result = runs[0][1]
@@ -98,23 +120,30 @@ def main():
         epoch_times.append(per_epoch)
         bf_times.append(bf)
         epochs = ", ".join(str(run[1].epochs) for run in runs)
-        print(f"| {len(f1)}/{len(f2)} | {ms:.1f} | {per_epoch:.1f} | {epochs} | {len(i)} | "
-              f"{correct} | {bf:.2f} ({n1}/{n2}) | {ms / bf:.2f} |", flush=True)
-    print(f"\nfitted exponent between N = {SIZES[0]} and {SIZES[-1]}: DAC t ~ N^"
-          f"{fitted_exponent(SIZES, dac_times):.2f} per pair, N^"
-          f"{fitted_exponent(SIZES, epoch_times):.2f} per epoch; BF cross-check t ~ N^"
-          f"{fitted_exponent(SIZES, bf_times):.2f}")
-    print("(DAC ms: median over the seeds of each seed's median time; matches and correct are "
-          "seed 0's. The epoch count varies with the seed: the stall rule needs an epoch "
-          "without any state change.)")
+        print(
+            f"| {len(f1)}/{len(f2)} | {ms:.1f} | {per_epoch:.1f} | {epochs} | {len(i)} | "
+            f"{correct} | {bf:.2f} ({n1}/{n2}) | {ms / bf:.2f} |",
+            flush=True,
+        )
+    print(
+        f"\nfitted exponent between N = {SIZES[0]} and {SIZES[-1]}: DAC t ~ N^"
+        f"{fitted_exponent(SIZES, dac_times):.2f} per pair, N^"
+        f"{fitted_exponent(SIZES, epoch_times):.2f} per epoch; BF cross-check t ~ N^"
+        f"{fitted_exponent(SIZES, bf_times):.2f}"
+    )
+    print(
+        "(DAC ms: median over the seeds of each seed's median time; matches and correct are "
+        "seed 0's. The epoch count varies with the seed: the stall rule needs an epoch "
+        "without any state change.)"
+    )
 
     print("\n## SUSAN feature spacing (min_distance 8 px, all corners of frame 0 at t = 5)\n")
-    print("| corners | detect ms, no spacing | detect ms, min_distance 8 | kept |\n"
-          "|---|---|---|---|")
+    print(
+        "| corners | detect ms, no spacing | detect ms, min_distance 8 | kept |\n|---|---|---|---|"
+    )
     frame = seq.frames[0]
     plain, everything = timed(lambda: susan.detect(frame, t=5, presmooth=1.0), repeat=5)
-    spaced, kept = timed(lambda: susan.detect(frame, t=5, presmooth=1.0, min_distance=8),
-                         repeat=5)
+    spaced, kept = timed(lambda: susan.detect(frame, t=5, presmooth=1.0, min_distance=8), repeat=5)
     print(f"| {len(everything)} | {plain:.1f} | {spaced:.1f} | {len(kept)} |")
 
 

@@ -52,7 +52,8 @@ def detectors():
         "SUSAN t 10, presmooth 3 px": susan_variant(t=10.0, presmooth=3.0, **fixed),
         "SUSAN t 10, presmooth 2 px, NMS 5x5": susan_variant(t=10.0, **{**fixed, "nms": 5}),
         "SUSAN t 10, presmooth 2 px, sub-pixel": susan_variant(
-            t=10.0, **{**fixed, "subpixel": True}),
+            t=10.0, **{**fixed, "subpixel": True}
+        ),
         "SUSAN auto t (2.75 x contrast), presmooth 2 px": susan_variant(nms=7, subpixel=False),
         "SUSAN auto t, presmooth 2 px, NMS 5x5": susan_variant(subpixel=False),
         "SUSAN auto t, presmooth 2 px, NMS 5x5, sub-pixel (default)": susan_variant(),
@@ -101,7 +102,8 @@ def repeatability(detect, images, warps=3, seed=0):
 
 def speed_table(images, pictures=("camera", "astronaut", "brick", "grass")):
     """Detector times per 640x480 frame, interleaved per picture, with ratios to
-    goodFeaturesToTrack(1000) (DAC's budget) on the same frame."""
+    goodFeaturesToTrack(1000) (DAC's budget) on the same frame.
+    """
     fast = cv2.FastFeatureDetector_create(threshold=20)
     default = susan.SusanConfig()
     reference = susan.SusanConfig.reference()
@@ -111,20 +113,26 @@ def speed_table(images, pictures=("camera", "astronaut", "brick", "grass")):
         gray = images[name]
         smoothed = default.presmoothed(gray)
         t = default.threshold_for(smoothed, presmoothed=True)
-        ms = interleaved_ms({
-            "cv2.goodFeaturesToTrack(1000, 0.01, 7)":
-                lambda: cv2.goodFeaturesToTrack(gray, 1000, 0.01, 7),
-            "cv2.goodFeaturesToTrack(500, 0.01, 7)":
-                lambda: cv2.goodFeaturesToTrack(gray, 500, 0.01, 7),
-            "cv2.FAST(threshold 20)": lambda: fast.detect(gray),
-            "SUSAN default (presmooth 2 px, auto t, NMS 5x5, sub-pixel, 1000)":
-                lambda: default.detect(gray),
-            "SUSAN reference (t 20, NMS 7x7, every corner)": lambda: reference.detect(gray),
-            "SUSAN quick, t 20, 500 features":
-                lambda: susan.detect(gray, mode="quick", max_features=500),
-            "map, vector kernel": lambda: susan.corner_response(smoothed, t, kernel="vector"),
-            "map, scalar kernel": lambda: susan.corner_response(smoothed, t, kernel="scalar"),
-        })
+        ms = interleaved_ms(
+            {
+                "cv2.goodFeaturesToTrack(1000, 0.01, 7)": lambda: cv2.goodFeaturesToTrack(
+                    gray, 1000, 0.01, 7
+                ),
+                "cv2.goodFeaturesToTrack(500, 0.01, 7)": lambda: cv2.goodFeaturesToTrack(
+                    gray, 500, 0.01, 7
+                ),
+                "cv2.FAST(threshold 20)": lambda: fast.detect(gray),
+                "SUSAN default (presmooth 2 px, auto t, NMS 5x5, sub-pixel, 1000)": lambda: (
+                    default.detect(gray)
+                ),
+                "SUSAN reference (t 20, NMS 7x7, every corner)": lambda: reference.detect(gray),
+                "SUSAN quick, t 20, 500 features": lambda: susan.detect(
+                    gray, mode="quick", max_features=500
+                ),
+                "map, vector kernel": lambda: susan.corner_response(smoothed, t, kernel="vector"),
+                "map, scalar kernel": lambda: susan.corner_response(smoothed, t, kernel="scalar"),
+            }
+        )
         for key, value in ms.items():
             (maps if key.startswith("map") else rows).setdefault(key, []).append(value)
         maps.setdefault("threshold t", []).append(t)
@@ -134,20 +142,26 @@ def speed_table(images, pictures=("camera", "astronaut", "brick", "grass")):
     print("|---|" + "---|" * (2 * len(pictures)))
     for key, values in rows.items():
         ratios = np.array(values) / gftt
-        print(f"| {key} | " + " | ".join(f"{v:.2f}" for v in values) + " | "
-              + " | ".join(f"{r:.2f}" for r in ratios) + " |")
+        print(
+            f"| {key} | "
+            + " | ".join(f"{v:.2f}" for v in values)
+            + " | "
+            + " | ".join(f"{r:.2f}" for r in ratios)
+            + " |"
+        )
     h, w = images[pictures[0]].shape
     pixels = (h - 10) * (w - 10)  # the full test's border is 5 px
-    print("\nThe corner map of the default (pre-smoothed frame, its automatic t), both kernels "
-          "(equal maps): ns per pixel, and mask reads per ns (37 per pixel: the mask's "
-          "pixels, each read once, is the floor of work per pixel).\n")
+    print(
+        "\nThe corner map of the default (pre-smoothed frame, its automatic t), both kernels "
+        "(equal maps): ns per pixel, and mask reads per ns (37 per pixel: the mask's "
+        "pixels, each read once, is the floor of work per pixel).\n"
+    )
     print(f"| kernel | {header} |\n|---|" + "---|" * len(pictures))
     print("| threshold t | " + " | ".join(f"{t:.1f}" for t in maps["threshold t"]) + " |")
     for key in ("map, vector kernel", "map, scalar kernel"):
         ns = np.array(maps[key]) * 1e6 / pixels
         print(f"| {key}: ns per pixel | " + " | ".join(f"{v:.2f}" for v in ns) + " |")
-        print(f"| {key}: mask reads per ns | " + " | ".join(f"{37 / v:.1f}" for v in ns)
-              + " |")
+        print(f"| {key}: mask reads per ns | " + " | ".join(f"{37 / v:.1f}" for v in ns) + " |")
 
 
 def main():
@@ -160,12 +174,16 @@ def main():
     rows = {
         "SUSAN USAN area map only (OpenCV LUT)": median_ms(lambda: susan.usan_area(gray)),
         "SUSAN edges, 500 edgels": median_ms(
-            lambda: susan.detect(gray, mode="edges", max_features=500)),
+            lambda: susan.detect(gray, mode="edges", max_features=500)
+        ),
         "attributes, paper's 14, 500 features": median_ms(
-            lambda: compute_attributes(gray, features, AttributeConfig(names=PAPER_ATTRIBUTES))),
+            lambda: compute_attributes(gray, features, AttributeConfig(names=PAPER_ATTRIBUTES))
+        ),
         "attributes, patch + x, y, 500 features": median_ms(
             lambda: compute_attributes(
-                gray, features, AttributeConfig(names=("patch", "x", "y"), patch_step=3))),
+                gray, features, AttributeConfig(names=("patch", "x", "y"), patch_step=3)
+            )
+        ),
     }
     print("\n## Other steps, camera\n\n| step | median ms |\n|---|---|")
     for name, ms in rows.items():

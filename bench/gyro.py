@@ -42,17 +42,20 @@ from dac_ros.synthetic_sequence import make_rotation_sequence
 from common import gray_pictures
 
 PICTURES = ("astronaut", "coffee", "chelsea")
-SPEEDS = (("5 deg/frame", 25.1, 0.0), ("10 deg/frame", 12.57, 0.0),
-          ("10 deg/frame with roll", 12.57, 6.0))
+SPEEDS = (
+    ("5 deg/frame", 25.1, 0.0),
+    ("10 deg/frame", 12.57, 0.0),
+    ("10 deg/frame with roll", 12.57, 6.0),
+)
 
 
 def gyro_predictions(camera):
     """Per frame t >= 1: the homography frame t-1 -> t predicted from the gyro samples."""
     buffer = GyroBuffer()
     for time_s, rate in zip(camera.gyro_times, camera.gyro_rates):
-        buffer.add(int(round(time_s * 1e9)), rate)
+        buffer.add(round(time_s * 1e9), rate)
     model = CameraModel(camera.k, np.zeros(0), "plumb_bob")
-    stamps = [int(round(t * 1e9)) for t in camera.frame_times]
+    stamps = [round(t * 1e9) for t in camera.frame_times]
     out = [None]
     for t in range(1, len(stamps)):
         estimate, why = buffer.rotation_between(stamps[t - 1], stamps[t])
@@ -70,15 +73,21 @@ def dac_run(camera, with_gyro: bool):
     correct, times = [], []
     for t, frame in enumerate(sequence.frames):
         start = time.perf_counter()
-        result = matcher.process(frame, stamps[t],
-                                 gyro_homography=predictions[t] if with_gyro else None)
+        result = matcher.process(
+            frame, stamps[t], gyro_homography=predictions[t] if with_gyro else None
+        )
         times.append(1e3 * (time.perf_counter() - start))
         if result is None:
             continue
         add_pair_to_tracks(tracks, t, result)
         m = result.matches
-        correct.append(int(sequence.correct(t - 1, result.keypoints1[m[:, 0]],
-                                            result.keypoints2[m[:, 1]]).sum()))
+        correct.append(
+            int(
+                sequence.correct(
+                    t - 1, result.keypoints1[m[:, 0]], result.keypoints2[m[:, 1]]
+                ).sum()
+            )
+        )
     return tracks, correct, times[1:]
 
 
@@ -86,8 +95,11 @@ def klt_run(camera, with_gyro: bool, count=1000, min_distance=10):
     """Chained KLT (bench/tracks.py's), optionally seeded with the gyro's prediction."""
     _, predictions = gyro_predictions(camera)
     sequence = camera.sequence
-    lk = dict(winSize=(21, 21), maxLevel=3,
-              criteria=(cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 30, 0.01))
+    lk = dict(
+        winSize=(21, 21),
+        maxLevel=3,
+        criteria=(cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 30, 0.01),
+    )
     tracks: dict[int, list] = {}
     alive = np.zeros((0, 2), np.float32)
     ids: list[int] = []
@@ -99,20 +111,26 @@ def klt_run(camera, with_gyro: bool, count=1000, min_distance=10):
             points = alive.reshape(-1, 1, 2)
             if with_gyro:
                 guess = cv2.perspectiveTransform(points, predictions[t]).astype(np.float32)
-                moved, ok, _ = cv2.calcOpticalFlowPyrLK(previous, frame, points, guess.copy(),
-                                                        flags=cv2.OPTFLOW_USE_INITIAL_FLOW, **lk)
-                back_guess = cv2.perspectiveTransform(
-                    moved, np.linalg.inv(predictions[t])).astype(np.float32)
-                back, ok_back, _ = cv2.calcOpticalFlowPyrLK(frame, previous, moved, back_guess,
-                                                            flags=cv2.OPTFLOW_USE_INITIAL_FLOW,
-                                                            **lk)
+                moved, ok, _ = cv2.calcOpticalFlowPyrLK(
+                    previous, frame, points, guess.copy(), flags=cv2.OPTFLOW_USE_INITIAL_FLOW, **lk
+                )
+                back_guess = cv2.perspectiveTransform(moved, np.linalg.inv(predictions[t])).astype(
+                    np.float32
+                )
+                back, ok_back, _ = cv2.calcOpticalFlowPyrLK(
+                    frame, previous, moved, back_guess, flags=cv2.OPTFLOW_USE_INITIAL_FLOW, **lk
+                )
             else:
                 moved, ok, _ = cv2.calcOpticalFlowPyrLK(previous, frame, points, None, **lk)
                 back, ok_back, _ = cv2.calcOpticalFlowPyrLK(frame, previous, moved, None, **lk)
-            good = ((ok.ravel() == 1) & (ok_back.ravel() == 1)
-                    & (np.linalg.norm((back - points).reshape(-1, 2), axis=1) < 1.0))
-            correct.append(int(sequence.correct(t - 1, alive[good],
-                                                moved.reshape(-1, 2)[good]).sum()))
+            good = (
+                (ok.ravel() == 1)
+                & (ok_back.ravel() == 1)
+                & (np.linalg.norm((back - points).reshape(-1, 2), axis=1) < 1.0)
+            )
+            correct.append(
+                int(sequence.correct(t - 1, alive[good], moved.reshape(-1, 2)[good]).sum())
+            )
             alive = moved.reshape(-1, 2)[good]
             ids = [i for i, keep in zip(ids, good) if keep]
         alive, ids, next_id = top_up(frame, alive, ids, next_id, count, min_distance)
@@ -123,10 +141,12 @@ def klt_run(camera, with_gyro: bool, count=1000, min_distance=10):
     return tracks, correct, times[1:]
 
 
-METHODS = (("DAC with gyro", lambda c: dac_run(c, True)),
-           ("DAC without gyro", lambda c: dac_run(c, False)),
-           ("KLT chained, gyro-seeded", lambda c: klt_run(c, True)),
-           ("KLT chained", lambda c: klt_run(c, False)))
+METHODS = (
+    ("DAC with gyro", lambda c: dac_run(c, True)),
+    ("DAC without gyro", lambda c: dac_run(c, False)),
+    ("KLT chained, gyro-seeded", lambda c: klt_run(c, True)),
+    ("KLT chained", lambda c: klt_run(c, False)),
+)
 
 
 def main(argv=None):
@@ -136,16 +156,21 @@ def main(argv=None):
     cv2.setNumThreads(1)
     FrameMatcher().process(np.zeros((480, 640), np.uint8))  # JIT compilation outside timing
     pictures = gray_pictures(PICTURES, size=(1024, 768))
-    print(f"## A rotating camera, {args.frames} frames at 10 Hz, 640x480, f = 500 px, a "
-          "consumer gyro at 200 Hz\n")
-    print(f"| motion | scene | method | correct for >= {LONG} | link precision | correct per "
-          "pair (median) | tracks | ms per frame |")
+    print(
+        f"## A rotating camera, {args.frames} frames at 10 Hz, 640x480, f = 500 px, a "
+        "consumer gyro at 200 Hz\n"
+    )
+    print(
+        f"| motion | scene | method | correct for >= {LONG} | link precision | correct per "
+        "pair (median) | tracks | ms per frame |"
+    )
     print("|---|---|---|---|---|---|---|---|")
     totals = {}
     for label, period, roll in SPEEDS:
         for k, (name, source) in enumerate(pictures.items()):
-            camera = make_rotation_sequence(source, args.frames, period_frames=period,
-                                            roll_deg=roll, seed=k)
+            camera = make_rotation_sequence(
+                source, args.frames, period_frames=period, roll_deg=roll, seed=k
+            )
             for method, run in METHODS:
                 tracks, correct, times = run(camera)
                 long_correct, precision, _, count = score(camera.sequence, tracks)
@@ -154,15 +179,21 @@ def main(argv=None):
                 total[1].append(precision)
                 total[2] += correct
                 total[3] += times
-                print(f"| {label} | {name} | {method} | {long_correct} | {precision:.3f} | "
-                      f"{np.median(correct):.0f} | {count} | {np.median(times):.1f} |",
-                      flush=True)
-    print(f"\n| motion | method | correct for >= {LONG}, all scenes | mean link precision | "
-          "correct per pair (median) | ms per frame |")
+                print(
+                    f"| {label} | {name} | {method} | {long_correct} | {precision:.3f} | "
+                    f"{np.median(correct):.0f} | {count} | {np.median(times):.1f} |",
+                    flush=True,
+                )
+    print(
+        f"\n| motion | method | correct for >= {LONG}, all scenes | mean link precision | "
+        "correct per pair (median) | ms per frame |"
+    )
     print("|---|---|---|---|---|---|")
     for (label, method), (long_correct, precisions, correct, times) in totals.items():
-        print(f"| {label} | {method} | {long_correct} | {np.mean(precisions):.3f} | "
-              f"{np.median(correct):.0f} | {np.median(times):.1f} |")
+        print(
+            f"| {label} | {method} | {long_correct} | {np.mean(precisions):.3f} | "
+            f"{np.median(correct):.0f} | {np.median(times):.1f} |"
+        )
 
 
 if __name__ == "__main__":

@@ -1,11 +1,10 @@
 """End-to-end speed of the node's work per frame, and latency/drops through DDS.
 
-    .venv/bin/python bench/node_speed.py [--seconds 8] [--set NAME=VALUE ...] [--figures DIR]
+    .venv/bin/python bench/node_speed.py [--seconds 8] [--set NAME=VALUE ...]
 
 ``--set`` changes a setting in both parts (e.g. the previous defaults:
-``--set prior.mode=cold --set pipeline.rescue_threshold=0``). ``--figures DIR`` also writes
-``DIR/node_speed.md``, the README's figures of this benchmark (``make readme-figures`` puts it
-into README.md, see tools/readme_figures.py).
+``--set prior.mode=cold --set pipeline.rescue_threshold=0``). The run ends with its figures in
+one paragraph.
 
 1. In process, one thread, 640x480 mono8 frames of the moving-camera sequence: Image message
    -> gray -> SUSAN + attributes + DAC -> Correspondences + OcclusionMaps, median per frame,
@@ -82,7 +81,8 @@ def in_process_two_threads(frames, settings, repeat=3):
     """The same frames with each one decoded here and detected in a worker process while the
     pair before is matched (what dac_node and dac_bag do with threads:=2): wall-clock ms per
     frame over the sequence (the throughput), best of ``repeat`` runs, and each pair's latency
-    from the start of its frame's detection to its messages (median ms)."""
+    from the start of its frame's detection to its messages (median ms).
+    """
     from concurrent.futures import ThreadPoolExecutor
 
     from dac_ros.config import pipeline_config
@@ -101,8 +101,7 @@ def in_process_two_threads(frames, settings, repeat=3):
         def prepare(msg, after):
             started = time.perf_counter()
             gray = frame_path.decode(msg)
-            return started, gray, frame_path.matcher.detect_ahead(gray, after=after,
-                                                                  worker=worker)
+            return started, gray, frame_path.matcher.detect_ahead(gray, after=after, worker=worker)
 
         with ThreadPoolExecutor(1) as pool:
             start = time.perf_counter()
@@ -122,7 +121,8 @@ def in_process_two_threads(frames, settings, repeat=3):
 def start_node_and_publisher(domain_id: int, *node_args: str):
     """dac_node in its own process (``--ros-args`` ``node_args``) and, here, a reliable
     ``image`` publisher with a ``correspondences`` subscription that records the arrival
-    time of each result by its image stamp (ns). Returns (proc, node, publisher, arrived)."""
+    time of each result by its image stamp (ns). Returns (proc, node, publisher, arrived).
+    """
     import rclpy
     from rclpy.qos import QoSProfile, ReliabilityPolicy
     from sensor_msgs.msg import Image
@@ -205,16 +205,20 @@ def through_dds(frames, rate, seconds, node_args=()):
 def main(argv=None):
     parser = argparse.ArgumentParser()
     parser.add_argument("--seconds", type=float, default=8.0)
-    parser.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
-                        help="a setting for both parts (repeatable)")
-    parser.add_argument("--figures", type=Path, help="write DIR/node_speed.md for the README")
+    parser.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="NAME=VALUE",
+        help="a setting for both parts (repeatable)",
+    )
     args = parser.parse_args(argv)
     import yaml
 
-    settings = {name: yaml.safe_load(value)
-                for name, value in (item.split("=", 1) for item in args.set)}
-    node_args = [arg for name, value in settings.items()
-                 for arg in ("-p", f"{name}:={value}")]
+    settings = {
+        name: yaml.safe_load(value) for name, value in (item.split("=", 1) for item in args.set)
+    }
+    node_args = [arg for name, value in settings.items() for arg in ("-p", f"{name}:={value}")]
     if settings:
         print(f"settings: {settings}\n")
     frames = sequence_frames()
@@ -234,11 +238,13 @@ def main(argv=None):
         print(f"- {key}: median {np.median([s[key] for s in stages]):.1f} ms")
     print(f"- DAC epochs: median {np.median([s['epochs'] for s in stages]):.0f}")
     two_ms, two_latency, used = in_process_two_threads(frames, settings)
-    print(f"\nthreads:=2 (each frame detected in a worker process while the pair before is "
-          f"matched; {used} of {len(frames)} detections used): {two_ms:.1f} ms per "
-          f"frame over the sequence ({1000 / two_ms:.0f} frames/s; one thread: "
-          f"{np.median(dac_ms):.1f} ms), latency of a pair from its detection's start "
-          f"{two_latency:.1f} ms median.")
+    print(
+        f"\nthreads:=2 (each frame detected in a worker process while the pair before is "
+        f"matched; {used} of {len(frames)} detections used): {two_ms:.1f} ms per "
+        f"frame over the sequence ({1000 / two_ms:.0f} frames/s; one thread: "
+        f"{np.median(dac_ms):.1f} ms), latency of a pair from its detection's start "
+        f"{two_latency:.1f} ms median."
+    )
     print("\n## Through DDS, dac_node in its own process\n")
     print(
         "| input rate | threads | frames sent | pairs published by node | results received "
@@ -248,26 +254,26 @@ def main(argv=None):
     for rate in (30.0, 60.0):
         for threads in (1, 2):
             sent, received, latency, dropped, pairs = through_dds(
-                frames, rate, args.seconds, [*node_args, "-p", f"threads:={threads}"])
+                frames, rate, args.seconds, [*node_args, "-p", f"threads:={threads}"]
+            )
             dds[rate, threads] = (sent, pairs, np.percentile(latency, 50), dropped)
             print(
                 f"| {rate:.0f} Hz | {threads} | {sent} | {pairs} | {received} | "
                 f"{np.percentile(latency, 50):.1f} | {np.percentile(latency, 95):.1f} | "
-                f"{dropped} |", flush=True)
-    if args.figures:
-        args.figures.mkdir(parents=True, exist_ok=True)
-        (args.figures / "node_speed.md").write_text(
-            readme_figures(dac_ms, stages, orb_ms, dds, settings))
+                f"{dropped} |",
+                flush=True,
+            )
+    print("\n" + in_words(dac_ms, stages, orb_ms, dds, settings), end="")
 
 
-def readme_figures(dac_ms, stages, orb_ms, dds, settings) -> str:
-    """The README's bullet on the node's speed, from this run's figures."""
+def in_words(dac_ms, stages, orb_ms, dds, settings) -> str:
+    """The run's figures in one paragraph."""
     stage = {key: np.median([s[key] for s in stages]) for key in ("detect", "match", "epochs")}
     sent, pairs, p50, _ = dds[30.0, 1]
     sent60, pairs60, p50_60, _ = dds[60.0, 1]
     where = f" with {settings}" if settings else ""
     text = (
-        f"- Per 640x480 frame in the node's way, one detection per frame (`bench/node_speed.py`"
+        f"Per 640x480 frame in the node's way, one detection per frame (`bench/node_speed.py`"
         f"{where}, up to {FEATURES} features): {np.median(dac_ms):.1f} ms median (detect "
         f"{stage['detect']:.1f} with the track rescue, DAC {stage['match']:.1f} in "
         f"{stage['epochs']:.0f} epochs) against ORB({FEATURES}) + cross-check's "
@@ -276,8 +282,9 @@ def readme_figures(dac_ms, stages, orb_ms, dds, settings) -> str:
         f"{pairs} of {sent} frames (latency p50 {p50:.0f} ms), at 60 Hz {pairs60} of {sent60} (p50 "
         f"{p50_60:.0f} ms; on this 2-core machine runs spread by up to 20 %). `make demo` "
         f"reports the time per frame of its own input, one pair at a time with drawing: not "
-        f"this figure.")
-    return textwrap.fill(text, width=96, subsequent_indent="  ", break_on_hyphens=False) + "\n"
+        f"this figure."
+    )
+    return textwrap.fill(text, width=96, break_on_hyphens=False) + "\n"
 
 
 if __name__ == "__main__":

@@ -95,13 +95,15 @@ def natural_images():
 
 
 def small_images():
-    return [(name, gray_pictures([picture], size)[picture]) for name, picture, size in
-            SMALL_PICTURES]
+    return [
+        (name, gray_pictures([picture], size)[picture]) for name, picture, size in SMALL_PICTURES
+    ]
 
 
 def homography(rng, size, rotation, scale, translation, perspective=2e-5):
     """A random camera motion: rotation in ``rotation`` deg (either sign), scale in ``scale``,
-    translation up to ``translation`` px, perspective up to ``perspective``."""
+    translation up to ``translation`` px, perspective up to ``perspective``.
+    """
     angle = rng.uniform(*rotation) * rng.choice([-1, 1])
     s = rng.uniform(*scale)
     tx, ty = rng.uniform(-translation, translation, 2)
@@ -123,7 +125,8 @@ def warped_case(name, gray, rng, rotation, scale, translation):
 
 def sweep_case(name, gray, rng, translation, rotation):
     """A camera motion of exactly ``translation`` px (random direction) and ``rotation`` deg
-    (random sign) about the centre, scale 1, mild perspective, degraded as the other cases."""
+    (random sign) about the centre, scale 1, mild perspective, degraded as the other cases.
+    """
     h, w = gray.shape
     direction = rng.uniform(0, 2 * np.pi)
     H = homography_about_centre(
@@ -193,7 +196,8 @@ def degraded_case(name, gray, rng, H):
 
 def dac_method(settings):
     """DAC as the node runs it on a pair (:func:`dac_ros.pipeline.match_images`: with the
-    default prior, the coarse pass first), with ``settings`` (over :data:`DAC_DEFAULTS`)."""
+    default prior, the coarse pass first), with ``settings`` (over :data:`DAC_DEFAULTS`).
+    """
     config = pipeline_config({**DAC_DEFAULTS, **settings})
 
     def run(g1, g2):
@@ -258,7 +262,8 @@ def sift_method(g1, g2):
 
 def klt_method(g1, g2, corners=1000):
     """KLT at DAC's budget: goodFeaturesToTrack (``corners``, quality 0.01, 7 px), pyramidal
-    LK (21 x 21, 3 levels) with a forward-backward check (< 1 px)."""
+    LK (21 x 21, 3 levels) with a forward-backward check (< 1 px).
+    """
     p1 = cv2.goodFeaturesToTrack(g1, corners, 0.01, 7)
     if p1 is None:
         return np.zeros((0, 2)), np.zeros((0, 2)), np.zeros((0, 2), int), None, None
@@ -324,7 +329,8 @@ def score(case: Case, p1, p2, matches, occluded1, occluded2, shared_track=False)
 
 def run_cases(cases, methods):
     """Mean scores per method over the cases, the median time per pair, per-scene means
-    (``scenes``: name -> (correct, P@3)) and, for DAC, the fraction of converged runs."""
+    (``scenes``: name -> (correct, P@3)) and, for DAC, the fraction of converged runs.
+    """
     table = {}
     for name, (method, shared) in methods.items():
         rows, times, converged, epochs = [], [], [], []
@@ -370,9 +376,7 @@ def markdown(title, table):
             if "occ_F1" in r
             else "— | — | —"
         )
-        converged = (
-            f"{100 * r['converged']:.0f} % ({r['epochs']:.0f})" if "converged" in r else "—"
-        )
+        converged = f"{100 * r['converged']:.0f} % ({r['epochs']:.0f})" if "converged" in r else "—"
         lines.append(
             f"| {name} | {r['matches']:.0f} | {r['p@1']:.3f} | {r['p@3']:.3f} | "
             f"{r['correct']:.0f} | "
@@ -383,7 +387,8 @@ def markdown(title, table):
 
 def scene_markdown(title, table, methods, reference):
     """Correct matches and P@3 per scene for ``methods``, with each one's ratio to
-    ``reference``'s correct count."""
+    ``reference``'s correct count.
+    """
     names = list(table[reference]["scenes"])
     lines = [
         f"### {title}: per scene (correct@3 / P@3; ratio of correct to {reference})",
@@ -403,7 +408,8 @@ def scene_markdown(title, table, methods, reference):
 
 def motion_sweep(images, rng) -> str:
     """The motion sweep (:data:`SWEEP`) on every natural image: DAC with its defaults, KLT and
-    ORB at the same budget of 1000 features. Returns the Markdown table."""
+    ORB at the same budget of 1000 features. Returns the Markdown table.
+    """
     print("motion sweep ...")
     methods = {
         "DAC (default)": (dac_method({}), False),
@@ -468,13 +474,19 @@ def main(argv=None):
     parser.add_argument("--out", type=Path, default=Path("out/quality"))
     parser.add_argument("--pairs", type=int, default=2, help="warps per natural image")
     parser.add_argument("--sweep-only", action="store_true", help="only the motion sweep")
-    parser.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
-                        help="a setting for every DAC method (repeatable)")
+    parser.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="NAME=VALUE",
+        help="a setting for every DAC method (repeatable)",
+    )
     args = parser.parse_args(argv)
     import yaml
 
-    DAC_DEFAULTS.update({name: yaml.safe_load(value)
-                         for name, value in (item.split("=", 1) for item in args.set)})
+    DAC_DEFAULTS.update(
+        {name: yaml.safe_load(value) for name, value in (item.split("=", 1) for item in args.set)}
+    )
     if DAC_DEFAULTS:
         print(f"settings of every DAC method: {DAC_DEFAULTS}")
     args.out.mkdir(parents=True, exist_ok=True)
@@ -563,8 +575,12 @@ def main(argv=None):
     text += "\n\n" + scene_markdown(
         "Consecutive-frame motion",
         results["Consecutive-frame motion"],
-        ["DAC (default: x, y, patch)", "mutual NN, same vectors", "ORB(1000) + BF cross-check",
-         "KLT (GFTT 1000 + LK, fwd-bwd)"],
+        [
+            "DAC (default: x, y, patch)",
+            "mutual NN, same vectors",
+            "ORB(1000) + BF cross-check",
+            "KLT (GFTT 1000 + LK, fwd-bwd)",
+        ],
         "KLT (GFTT 1000 + LK, fwd-bwd)",
     )
     text += "\n\n" + motion_sweep(images, rng)

@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from node_speed import FEATURES, in_process, sequence_frames, start_node_and_publisher  # noqa: E402
+from node_speed import FEATURES, in_process, sequence_frames, start_node_and_publisher
 
 
 def rss_mb(pid: int) -> float:

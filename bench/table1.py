@@ -20,10 +20,10 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from dac_ros import dac  # noqa: E402
-from dac_ros.testing import correct_rate, synthetic_pair  # noqa: E402
+from dac_ros import dac
+from dac_ros.testing import correct_rate, synthetic_pair
 
-from baselines import affine_oracle, mutual_nearest, nasrabadi_choo, optimal_assignment  # noqa: E402
+from baselines import affine_oracle, mutual_nearest, nasrabadi_choo, optimal_assignment
 
 PAPER = {
     "DAC (paper)": {0.0: [100, 100, 100, 100], 1.0: [100, 100, 98.3, 96.9]},

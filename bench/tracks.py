@@ -11,7 +11,8 @@ crossing the view and sensor noise of 2 grey levels:
   loop, rotation jitter up to 2.5 deg per frame, zoom jitter 0.3 %;
 - reversing pan: 25 px per frame, reversing at a quarter and at three quarters of the frames.
 
-Methods:
+Methods
+-------
 - DAC: ``FrameMatcher`` with the pipeline's defaults (motion prior and track rescue on), and
   with the previous defaults (:data:`PREVIOUS_DEFAULTS`: every pair a cold start, no rescue);
   a track is the chain of keypoints sharing a track id (``PairResult.track_ids1/2``).
@@ -52,18 +53,31 @@ def sequences(n_frames: int):
     t = np.arange(n_frames)
     out = {}
     for k, (name, source) in enumerate(sources.items()):
-        out["slow pan", name] = make_sequence(source, n_frames, seed=k, step_px=2.0,
-                                              rotation_deg=0.2, scale_step=0.001)
+        out["slow pan", name] = make_sequence(
+            source, n_frames, seed=k, step_px=2.0, rotation_deg=0.2, scale_step=0.001
+        )
         speed = 25 + 10 * np.sin(2 * np.pi * t / 10)  # 15..35 px per frame
         heading = 2 * np.pi * (t / 20 + k / 3)  # a loop every 20 frames
         out["hand-held", name] = make_sequence(
-            source, n_frames, seed=k, rotation_deg=2.5, scale_step=0.003, zoom=1.5,
-            steps=np.column_stack([speed * np.cos(heading), speed * np.sin(heading)]))
+            source,
+            n_frames,
+            seed=k,
+            rotation_deg=2.5,
+            scale_step=0.003,
+            zoom=1.5,
+            steps=np.column_stack([speed * np.cos(heading), speed * np.sin(heading)]),
+        )
         sign = np.where((t >= n_frames // 4) & (t < 3 * n_frames // 4), -1.0, 1.0)
         direction = np.array([np.cos(k), np.sin(k)])
         out["reversing pan", name] = make_sequence(
-            source, n_frames, seed=k, rotation_deg=0.5, scale_step=0.002, zoom=1.5,
-            steps=25.0 * sign[:, None] * direction)
+            source,
+            n_frames,
+            seed=k,
+            rotation_deg=0.5,
+            scale_step=0.002,
+            zoom=1.5,
+            steps=25.0 * sign[:, None] * direction,
+        )
     return out
 
 
@@ -87,7 +101,8 @@ def dac_tracks(frames, settings=None):
 
 def add_pair_to_tracks(tracks: dict, t: int, result) -> None:
     """Append a pair's keypoints (frame ``t``; frame t - 1 too after a reset or at the
-    start) to ``tracks`` {track id: [(frame, x, y), ...]} by their track ids."""
+    start) to ``tracks`` {track id: [(frame, x, y), ...]} by their track ids.
+    """
     if t == 1 or result.reset_before:
         for track, (x, y) in zip(result.track_ids1.tolist(), result.keypoints1):
             tracks.setdefault(track, []).append((t - 1, float(x), float(y)))
@@ -97,24 +112,31 @@ def add_pair_to_tracks(tracks: dict, t: int, result) -> None:
 
 def top_up(frame, alive, ids, next_id, count, min_distance):
     """New goodFeaturesToTrack(0.01) corners at least ``min_distance`` px from the ``alive``
-    (N, 2) points, up to ``count`` in all, with new ids: (alive, ids, next_id)."""
+    (N, 2) points, up to ``count`` in all, with new ids: (alive, ids, next_id).
+    """
     if len(alive) >= count:
         return alive, ids, next_id
     mask = np.full(frame.shape, 255, np.uint8)
     for x, y in alive:
-        cv2.circle(mask, (int(round(x)), int(round(y))), min_distance, 0, -1)
+        cv2.circle(mask, (round(x), round(y)), min_distance, 0, -1)
     new = cv2.goodFeaturesToTrack(frame, count - len(alive), 0.01, min_distance, mask=mask)
     if new is None:
         return alive, ids, next_id
     new = new.reshape(-1, 2)
-    return (np.vstack([alive, new]).astype(np.float32),
-            ids + list(range(next_id, next_id + len(new))), next_id + len(new))
+    return (
+        np.vstack([alive, new]).astype(np.float32),
+        ids + list(range(next_id, next_id + len(new))),
+        next_id + len(new),
+    )
 
 
 def klt_tracks(frames, count=1000, min_distance=10):
     """Chained KLT with forward-backward check and top-up (VINS-Mono's feature tracker)."""
-    lk = dict(winSize=(21, 21), maxLevel=3,
-              criteria=(cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 30, 0.01))
+    lk = dict(
+        winSize=(21, 21),
+        maxLevel=3,
+        criteria=(cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 30, 0.01),
+    )
     tracks: dict[int, list] = {}
     alive = np.zeros((0, 2), np.float32)
     ids: list[int] = []
@@ -124,12 +146,15 @@ def klt_tracks(frames, count=1000, min_distance=10):
     for t, frame in enumerate(frames):
         start = time.perf_counter()
         if previous is not None and len(alive):
-            moved, ok, _ = cv2.calcOpticalFlowPyrLK(previous, frame, alive.reshape(-1, 1, 2),
-                                                    None, **lk)
+            moved, ok, _ = cv2.calcOpticalFlowPyrLK(
+                previous, frame, alive.reshape(-1, 1, 2), None, **lk
+            )
             back, ok_back, _ = cv2.calcOpticalFlowPyrLK(frame, previous, moved, None, **lk)
-            good = ((ok.ravel() == 1) & (ok_back.ravel() == 1)
-                    & (np.linalg.norm((back - alive.reshape(-1, 1, 2)).reshape(-1, 2), axis=1)
-                       < 1.0))
+            good = (
+                (ok.ravel() == 1)
+                & (ok_back.ravel() == 1)
+                & (np.linalg.norm((back - alive.reshape(-1, 1, 2)).reshape(-1, 2), axis=1) < 1.0)
+            )
             alive = moved.reshape(-1, 2)[good]
             ids = [i for i, keep in zip(ids, good) if keep]
         alive, ids, next_id = top_up(frame, alive, ids, next_id, count, min_distance)
@@ -149,8 +174,9 @@ def score(sequence, tracks):
         frames = [t for t, _, _ in observations]
         for k in range(len(observations) - 1):
             links += 1
-            right_links += bool(sequence.correct(frames[k], points[k:k + 1],
-                                                 points[k + 1:k + 2])[0])
+            right_links += bool(
+                sequence.correct(frames[k], points[k : k + 1], points[k + 1 : k + 2])[0]
+            )
         truth, correct_for = points[0:1].copy(), 1
         for k in range(1, len(observations)):
             truth, visible = sequence.expected(frames[k - 1], truth)
@@ -165,29 +191,42 @@ def score(sequence, tracks):
 def main(argv=None):
     parser = argparse.ArgumentParser()
     parser.add_argument("--frames", type=int, default=40)
-    parser.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
-                        help="a setting for the DAC (defaults) rows (repeatable)")
+    parser.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="NAME=VALUE",
+        help="a setting for the DAC (defaults) rows (repeatable)",
+    )
     args = parser.parse_args(argv)
     import yaml
 
-    settings = {name: yaml.safe_load(value)
-                for name, value in (item.split("=", 1) for item in args.set)}
+    settings = {
+        name: yaml.safe_load(value) for name, value in (item.split("=", 1) for item in args.set)
+    }
     if settings:
         print(f"settings of the DAC (defaults) rows: {settings}\n")
     cv2.setNumThreads(1)
     FrameMatcher().process(np.zeros((480, 640), np.uint8))  # JIT compilation outside timing
-    bins = " | ".join(f"{low}-{high}" if high < 10**9 else f">= {low}"
-                      for low, high in LENGTH_BINS)
-    print(f"## Tracks over {args.frames} frames, 640x480 (tracks correct for >= {LONG} "
-          f"frames within 3 px, link precision at 3 px, track lengths in frames)\n")
-    print(f"| scene | method | correct for >= {LONG} | link precision | tracks | {bins} | "
-          f"ms per frame |")
+    bins = " | ".join(f"{low}-{high}" if high < 10**9 else f">= {low}" for low, high in LENGTH_BINS)
+    print(
+        f"## Tracks over {args.frames} frames, 640x480 (tracks correct for >= {LONG} "
+        f"frames within 3 px, link precision at 3 px, track lengths in frames)\n"
+    )
+    print(
+        f"| scene | method | correct for >= {LONG} | link precision | tracks | {bins} | "
+        f"ms per frame |"
+    )
     print("|---|---|---|---|---|" + "---|" * len(LENGTH_BINS) + "---|")
     totals = {}
-    methods = (("DAC (defaults)", lambda frames: dac_tracks(frames, settings)),
-               ("DAC, previous defaults (cold start, no rescue)",
-                lambda frames: dac_tracks(frames, PREVIOUS_DEFAULTS)),
-               ("KLT chained", klt_tracks))
+    methods = (
+        ("DAC (defaults)", lambda frames: dac_tracks(frames, settings)),
+        (
+            "DAC, previous defaults (cold start, no rescue)",
+            lambda frames: dac_tracks(frames, PREVIOUS_DEFAULTS),
+        ),
+        ("KLT chained", klt_tracks),
+    )
     for (kind, name), sequence in sequences(args.frames).items():
         for method, run in methods:
             tracks, times = run(sequence.frames)
@@ -196,14 +235,22 @@ def main(argv=None):
             total[0] += long_correct
             total[1].append(precision)
             total[2] += times
-            print(f"| {kind}: {name} | {method} | {long_correct} | {precision:.3f} | {count} | "
-                  + " | ".join(map(str, histogram)) + f" | {np.median(times):.1f} |", flush=True)
-    print(f"\n| sequence | method | correct for >= {LONG}, all scenes | mean link precision | "
-          "ms per frame |")
+            print(
+                f"| {kind}: {name} | {method} | {long_correct} | {precision:.3f} | {count} | "
+                + " | ".join(map(str, histogram))
+                + f" | {np.median(times):.1f} |",
+                flush=True,
+            )
+    print(
+        f"\n| sequence | method | correct for >= {LONG}, all scenes | mean link precision | "
+        "ms per frame |"
+    )
     print("|---|---|---|---|---|")
     for (kind, method), (long_correct, precisions, times) in totals.items():
-        print(f"| {kind} | {method} | {long_correct} | {np.mean(precisions):.3f} | "
-              f"{np.median(times):.1f} |")
+        print(
+            f"| {kind} | {method} | {long_correct} | {np.mean(precisions):.3f} | "
+            f"{np.median(times):.1f} |"
+        )
 
 
 if __name__ == "__main__":

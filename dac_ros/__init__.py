@@ -1,7 +1,7 @@
 """dac_ros: feature matching between consecutive frames with the Double Asynchronous Competitor.
 
 The algorithm core imports numpy and OpenCV only; the ROS adapters (``dac_ros.node``,
-``dac_ros.bag_tools``) live in their own modules, and the generated message classes in
+``dac_ros.bags``) live in their own modules, and the generated message classes in
 ``dac_ros.msg`` (``Correspondences``, ``OcclusionMaps``).
 
 Public API (imported on first use, so ``import dac_ros.msg`` stays light):

@@ -31,30 +31,37 @@ from .budget import BLOCK, blocks, check
 from .prior import transformed
 from .susan import SusanFeatures
 
-__all__ = ["ATTRIBUTE_NAMES", "DEFAULT_ATTRIBUTES", "PAPER_ATTRIBUTES", "AttributeConfig",
-           "attributes_seen_from", "compute_attributes", "normalise_pair"]
+__all__ = [
+    "ATTRIBUTE_NAMES",
+    "DEFAULT_ATTRIBUTES",
+    "PAPER_ATTRIBUTES",
+    "AttributeConfig",
+    "attributes_seen_from",
+    "compute_attributes",
+    "normalise_pair",
+]
 
 #: The paper's attribute list (sec. 2), one column each, in column order.
 PAPER_ATTRIBUTES = (
-    "intensity",       # I at the feature, grey levels (raw image)
-    "edgeness",        # |grad I| (Weng et al.), grey levels / px
+    "intensity",  # I at the feature, grey levels (raw image)
+    "edgeness",  # |grad I| (Weng et al.), grey levels / px
     "cornerness_pos",  # max(I_tt, 0): |grad I| times the turn rate of the gradient direction
     "cornerness_neg",  # max(-I_tt, 0)
-    "usan_area",       # n / 100, mask pixels (SUSAN)
-    "usan_cx",         # USAN centroid offset, px (SUSAN)
+    "usan_area",  # n / 100, mask pixels (SUSAN)
+    "usan_cx",  # USAN centroid offset, px (SUSAN)
     "usan_cy",
-    "moravec",         # min over shifts of the windowed squared difference, grey levels^2
-    "laplacian3",      # I_xx + I_yy with 3x3 masks (Beaudet)
-    "laplacian5",      # I_xx + I_yy with 5x5 masks
-    "i_nn",            # second derivative along the gradient
-    "i_tt",            # second derivative across the gradient (along the edge)
-    "x",               # column, px
-    "y",               # row, px
+    "moravec",  # min over shifts of the windowed squared difference, grey levels^2
+    "laplacian3",  # I_xx + I_yy with 3x3 masks (Beaudet)
+    "laplacian5",  # I_xx + I_yy with 5x5 masks
+    "i_nn",  # second derivative along the gradient
+    "i_tt",  # second derivative across the gradient (along the edge)
+    "x",  # column, px
+    "y",  # row, px
 )
 #: Every attribute this module can compute: the paper's, plus "patch", a family of columns
 #: (the feature's normalised neighbourhood, see :func:`_patch_descriptor`) -- the paper allows
 #: "as many attributes as desired".
-ATTRIBUTE_NAMES = PAPER_ATTRIBUTES + ("patch",)
+ATTRIBUTE_NAMES = (*PAPER_ATTRIBUTES, "patch")
 #: The set the benchmarks found best on consecutive real frames (README, "Attributes"):
 #: coordinates first (they end DAC's distance sums early), then the 13x13 patch.
 DEFAULT_ATTRIBUTES = ("x", "y", "patch")
@@ -89,9 +96,10 @@ class AttributeConfig:
     patch_step: int = 3
 
     @classmethod
-    def paper(cls, **changes) -> "AttributeConfig":
+    def paper(cls, **changes) -> AttributeConfig:
         """The paper's attribute vector (sec. 2): :data:`PAPER_ATTRIBUTES`, coordinates
-        weighted 0.1 ("lightly weighted")."""
+        weighted 0.1 ("lightly weighted").
+        """
         return cls(**{"names": PAPER_ATTRIBUTES, "coordinate_weight": 0.1, **changes})
 
     def __post_init__(self):
@@ -110,11 +118,14 @@ class AttributeConfig:
         if not self.coordinate_scale > 0:
             raise ValueError(f"coordinate_scale must be > 0, got {self.coordinate_scale!r}")
         if self.patch_radius < 1 or self.patch_step < 1 or self.patch_step > self.patch_radius:
-            raise ValueError(f"patch_radius >= patch_step >= 1 needed, got "
-                             f"{self.patch_radius!r}, {self.patch_step!r}")
+            raise ValueError(
+                f"patch_radius >= patch_step >= 1 needed, got "
+                f"{self.patch_radius!r}, {self.patch_step!r}"
+            )
 
     @property
     def patch_columns(self) -> int:
+        """Columns of the patch descriptor: one per sample of its square grid."""
         return (2 * (self.patch_radius // self.patch_step) + 1) ** 2
 
     def column_names(self) -> list[str]:
@@ -142,8 +153,14 @@ class AttributeConfig:
 
     def fixed_scale_columns(self) -> np.ndarray:
         """Columns that keep their own units in :func:`normalise_pair` (coordinates, patch)."""
-        return np.array([n in _FIXED_SCALE for n in self.names for _ in
-                         range(self.patch_columns if n == "patch" else 1)], bool)
+        return np.array(
+            [
+                n in _FIXED_SCALE
+                for n in self.names
+                for _ in range(self.patch_columns if n == "patch" else 1)
+            ],
+            bool,
+        )
 
 
 def _deriv_mask(order_x: int, order_y: int, size: int) -> np.ndarray:
@@ -155,8 +172,15 @@ def _deriv_mask(order_x: int, order_y: int, size: int) -> np.ndarray:
     return np.outer(ky.ravel(), kx.ravel())
 
 
-_DERIVATIVES = (("ix", 1, 0, 3), ("iy", 0, 1, 3), ("ixx", 2, 0, 3), ("iyy", 0, 2, 3),
-                ("ixy", 1, 1, 3), ("ixx5", 2, 0, 5), ("iyy5", 0, 2, 5))
+_DERIVATIVES = (
+    ("ix", 1, 0, 3),
+    ("iy", 0, 1, 3),
+    ("ixx", 2, 0, 3),
+    ("iyy", 0, 2, 3),
+    ("ixy", 1, 1, 3),
+    ("ixx5", 2, 0, 5),
+    ("iyy5", 0, 2, 5),
+)
 
 
 @lru_cache(maxsize=8)
@@ -174,7 +198,7 @@ def _smoothed_masks(sigma: float) -> np.ndarray:
     for _, ox, oy, size in _DERIVATIVES:
         deriv = np.zeros((2 * radius + 1,) * 2)
         off = radius - size // 2
-        deriv[off:off + size, off:off + size] = _deriv_mask(ox, oy, size)
+        deriv[off : off + size, off : off + size] = _deriv_mask(ox, oy, size)
         # correlation of the smoothed image = correlation with (deriv correlated by gauss)
         masks.append(cv2.filter2D(deriv, -1, gauss2d[::-1, ::-1], borderType=cv2.BORDER_CONSTANT))
     return np.stack(masks)
@@ -190,13 +214,18 @@ class _PaddedImage:
     def patches(self, rows: np.ndarray, cols: np.ndarray, radius: int) -> np.ndarray:
         """(N, 2r+1, 2r+1) float32 patches centred on (rows, cols)."""
         grid = np.arange(-radius, radius + 1) + self.pad
-        return self.padded[rows[:, None, None] + grid[None, :, None],
-                           cols[:, None, None] + grid[None, None, :]].astype(np.float32)
+        return self.padded[
+            rows[:, None, None] + grid[None, :, None], cols[:, None, None] + grid[None, None, :]
+        ].astype(np.float32)
 
 
-def compute_attributes(gray: np.ndarray, features: SusanFeatures,
-                       config: AttributeConfig = AttributeConfig(), *,
-                       deadline: float | None = None) -> np.ndarray:
+def compute_attributes(
+    gray: np.ndarray,
+    features: SusanFeatures,
+    config: AttributeConfig = AttributeConfig(),
+    *,
+    deadline: float | None = None,
+) -> np.ndarray:
     """Raw (unnormalised) attribute matrix of the features of one frame.
 
     Parameters
@@ -229,14 +258,15 @@ def compute_attributes(gray: np.ndarray, features: SusanFeatures,
         return np.zeros((0, len(config.column_names())), np.float64)
     if not np.all(np.isfinite(features.xy)):
         bad = int(np.argwhere(~np.isfinite(features.xy))[0, 0])
-        raise ValueError(f"feature positions must be finite, got {features.xy[bad].tolist()} "
-                         f"at feature {bad}")
+        raise ValueError(
+            f"feature positions must be finite, got {features.xy[bad].tolist()} at feature {bad}"
+        )
     cols = np.clip(np.rint(features.xy[:, 0]).astype(np.int64), 0, gray.shape[1] - 1)
     rows = np.clip(np.rint(features.xy[:, 1]).astype(np.int64), 0, gray.shape[0] - 1)
     masks = _smoothed_masks(float(config.sigma))
     mask_radius = masks.shape[1] // 2
     image = _PaddedImage(gray, max(mask_radius, config.moravec_window // 2 + 1))
-    derived = {}
+    derived: dict[str, np.ndarray] = {}
 
     def derivative(name):
         """The derivative-based quantities, computed once and only if a column needs them."""
@@ -248,11 +278,16 @@ def compute_attributes(gray: np.ndarray, features: SusanFeatures,
             flat = grad2 < 1e-6
             safe = np.where(flat, 1.0, grad2)
             derived.update(
-                grad2=grad2, laplacian3=ixx + iyy, laplacian5=ixx5 + iyy5,
-                i_nn=np.where(flat, 0.0, (ix * ix * ixx + 2 * ix * iy * ixy + iy * iy * iyy)
-                              / safe),
-                i_tt=np.where(flat, 0.0, (iy * iy * ixx - 2 * ix * iy * ixy + ix * ix * iyy)
-                              / safe))
+                grad2=grad2,
+                laplacian3=ixx + iyy,
+                laplacian5=ixx5 + iyy5,
+                i_nn=np.where(
+                    flat, 0.0, (ix * ix * ixx + 2 * ix * iy * ixy + iy * iy * iyy) / safe
+                ),
+                i_tt=np.where(
+                    flat, 0.0, (iy * iy * ixx - 2 * ix * iy * ixy + ix * ix * iyy) / safe
+                ),
+            )
         return derived[name]
 
     columns = {
@@ -277,7 +312,7 @@ def compute_attributes(gray: np.ndarray, features: SusanFeatures,
         check(deadline, "attributes")
         if name == "patch":  # written in place: at its largest it is hundreds of MB
             width = config.patch_columns
-            _patch_descriptor(gray, features.xy, config, deadline, out=out[:, at:at + width])
+            _patch_descriptor(gray, features.xy, config, deadline, out=out[:, at : at + width])
         else:
             width = 1
             out[:, at] = columns[name]()
@@ -285,9 +320,15 @@ def compute_attributes(gray: np.ndarray, features: SusanFeatures,
     return out
 
 
-def attributes_seen_from(gray: np.ndarray, features: SusanFeatures, attributes: np.ndarray,
-                         homography: np.ndarray, config: AttributeConfig = AttributeConfig(), *,
-                         deadline: float | None = None) -> np.ndarray:
+def attributes_seen_from(
+    gray: np.ndarray,
+    features: SusanFeatures,
+    attributes: np.ndarray,
+    homography: np.ndarray,
+    config: AttributeConfig = AttributeConfig(),
+    *,
+    deadline: float | None = None,
+) -> np.ndarray:
     """The features of one frame described as seen from another frame's geometry.
 
     ``homography`` H maps the other (reference) frame's pixels to this frame's:
@@ -342,14 +383,16 @@ def attributes_seen_from(gray: np.ndarray, features: SusanFeatures, attributes: 
     if "patch" in config.names:
         at = columns.index("patch[0]")
         width = config.patch_columns
-        _patch_descriptor(gray, features.xy, config, deadline, out=out[:, at:at + width],
-                          jacobian=jacobian)
+        _patch_descriptor(
+            gray, features.xy, config, deadline, out=out[:, at : at + width], jacobian=jacobian
+        )
     return out
 
 
 def _jacobian(H: np.ndarray, q: np.ndarray) -> np.ndarray:
     """(N, 2, 2) Jacobians dp/dq of ``p = H(q)`` at the points q (N, 2):
-    ``J = (A - p h^T) / w`` with A = H[:2, :2], h = H[2, :2], w = h . q + H[2, 2]."""
+    ``J = (A - p h^T) / w`` with A = H[:2, :2], h = H[2, :2], w = h . q + H[2, 2].
+    """
     w = q @ H[2, :2] + H[2, 2]
     p = transformed(H, q)
     return (H[:2, :2][None] - p[:, :, None] * H[2, :2][None, None, :]) / w[:, None, None]
@@ -360,9 +403,14 @@ def _patch_sigma(config: AttributeConfig) -> float:
     return max(config.sigma, 0.5 * config.patch_step)
 
 
-def _patch_descriptor(gray: np.ndarray, xy: np.ndarray, config: AttributeConfig,
-                      deadline: float | None = None, out: np.ndarray | None = None,
-                      jacobian: np.ndarray | None = None) -> np.ndarray:
+def _patch_descriptor(
+    gray: np.ndarray,
+    xy: np.ndarray,
+    config: AttributeConfig,
+    deadline: float | None = None,
+    out: np.ndarray | None = None,
+    jacobian: np.ndarray | None = None,
+) -> np.ndarray:
     """(N, P) normalised neighbourhood: the frame (border reflected) smoothed with a Gaussian
     of sigma :func:`_patch_sigma`, read by bilinear interpolation at the sub-pixel
     points ``xy + (u, v)`` for u, v in ``-patch_radius..patch_radius`` every ``patch_step`` px,
@@ -370,14 +418,20 @@ def _patch_descriptor(gray: np.ndarray, xy: np.ndarray, config: AttributeConfig,
     not change with brightness or contrast). At integer positions the samples are the
     smoothed frame's pixels. With ``jacobian`` ((N, 2, 2)) the offsets of feature n are
     ``jacobian[n] @ (u, v)`` (see :func:`attributes_seen_from`). Written into ``out``
-    ((N, P) float64) when given."""
+    ((N, P) float64) when given.
+    """
     radius, step = config.patch_radius, config.patch_step
     sigma = _patch_sigma(config)
     g_radius = int(np.ceil(3 * sigma))
     pad = radius + 2
     kernel = cv2.getGaussianKernel(2 * g_radius + 1, sigma)
-    padded = cv2.sepFilter2D(cv2.copyMakeBorder(gray, pad, pad, pad, pad, cv2.BORDER_REFLECT_101),
-                             cv2.CV_32F, kernel, kernel, borderType=cv2.BORDER_REFLECT_101)
+    padded = cv2.sepFilter2D(
+        cv2.copyMakeBorder(gray, pad, pad, pad, pad, cv2.BORDER_REFLECT_101),
+        cv2.CV_32F,
+        kernel,
+        kernel,
+        borderType=cv2.BORDER_REFLECT_101,
+    )
     offsets = (np.arange(-(radius // step), radius // step + 1) * step).astype(np.float64)
     points = xy.astype(np.float64) + pad
     flat = np.empty((len(points), len(offsets) ** 2)) if out is None else out
@@ -400,7 +454,8 @@ _PATCH_BLOCK = 256
 def _bilinear_grid(image, points, offsets):  # pragma: no cover
     """(N, S*S) bilinear samples of ``image`` at ``points[n] + (offsets[u], offsets[v])``,
     row by row (v outer); positions are clamped to the image (in floating point, before the
-    conversion to int, so that no position can index outside it). ``image`` is at least 2x2."""
+    conversion to int, so that no position can index outside it). ``image`` is at least 2x2.
+    """
     samples = np.empty((points.shape[0], offsets.shape[0] * offsets.shape[0]))
     last_x, last_y = image.shape[1] - 2, image.shape[0] - 2
     for n in range(points.shape[0]):
@@ -424,7 +479,8 @@ def _bilinear_grid(image, points, offsets):  # pragma: no cover
 def _bilinear_mapped(image, points, offsets, jacobian):  # pragma: no cover
     """As :func:`_bilinear_grid`, with the offsets of point n mapped by ``jacobian[n]``
     ((N, 2, 2)): the sample (u, v) is at ``points[n] + jacobian[n] @ (offsets[u], offsets[v])``.
-    Positions are clamped to the image the same way (non-finite ones to its corner)."""
+    Positions are clamped to the image the same way (non-finite ones to its corner).
+    """
     samples = np.empty((points.shape[0], offsets.shape[0] * offsets.shape[0]))
     last_x, last_y = image.shape[1] - 2, image.shape[0] - 2
     for n in range(points.shape[0]):
@@ -451,14 +507,18 @@ def _moravec(image: _PaddedImage, rows: np.ndarray, cols: np.ndarray, window: in
     centre = patch[:, 1:-1, 1:-1]
     scores = []
     for dx, dy in _MORAVEC_SHIFTS:
-        shifted = patch[:, 1 + dy: patch.shape[1] - 1 + dy, 1 + dx: patch.shape[2] - 1 + dx]
+        shifted = patch[:, 1 + dy : patch.shape[1] - 1 + dy, 1 + dx : patch.shape[2] - 1 + dx]
         scores.append(((shifted - centre) ** 2).sum(axis=(1, 2)))
     return np.min(scores, axis=0).astype(np.float64)
 
 
-def normalise_pair(attributes1: np.ndarray, attributes2: np.ndarray,
-                   config: AttributeConfig = AttributeConfig(), *,
-                   deadline: float | None = None):
+def normalise_pair(
+    attributes1: np.ndarray,
+    attributes2: np.ndarray,
+    config: AttributeConfig = AttributeConfig(),
+    *,
+    deadline: float | None = None,
+):
     """Standardise both frames' attributes with shared robust statistics, then weight them.
 
     For each scalar column j over the union of both frames' rows:
@@ -496,8 +556,7 @@ def normalise_pair(attributes1: np.ndarray, attributes2: np.ndarray,
         return attributes1.copy(), attributes2.copy(), np.ones(d)
     centre, scale, std = np.empty(d), np.empty(d), np.empty(d)
     # statistics over blocks of >= 64 columns (rows stay contiguous enough to read fast) ...
-    for block in blocks(d, deadline, "attribute normalisation",
-                        size=max(64, 16 * BLOCK // rows)):
+    for block in blocks(d, deadline, "attribute normalisation", size=max(64, 16 * BLOCK // rows)):
         both = np.vstack([attributes1[:, block], attributes2[:, block]])
         centre[block] = np.median(both, axis=0)
         scale[block] = 1.4826 * np.median(np.abs(both - centre[block]), axis=0)
@@ -510,7 +569,8 @@ def normalise_pair(attributes1: np.ndarray, attributes2: np.ndarray,
     # ... and the weighted vectors over blocks of rows
     z1, z2 = np.empty(attributes1.shape), np.empty(attributes2.shape)
     for source, z in ((attributes1, z1), (attributes2, z2)):
-        for block in blocks(len(source), deadline, "attribute normalisation",
-                            size=max(1, 16 * BLOCK // d)):
+        for block in blocks(
+            len(source), deadline, "attribute normalisation", size=max(1, 16 * BLOCK // d)
+        ):
             z[block] = (source[block] - centre) / scale * weights
     return z1, z2, scale

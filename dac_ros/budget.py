@@ -36,7 +36,8 @@ def check(deadline: float | None, stage: str) -> None:
 def blocks(count: int, deadline: float | None, stage: str, size: int | None = None):
     """``slice`` objects covering ``range(count)`` in steps of ``size`` (default
     :data:`BLOCK`, read at each call), checking the deadline before each (so the caller's
-    loop stops at the first block after it)."""
+    loop stops at the first block after it).
+    """
     size = BLOCK if size is None else size
     for start in range(0, count, size):
         check(deadline, stage)

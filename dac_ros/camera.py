@@ -20,8 +20,7 @@ MODELS = ("plumb_bob", "rational_polynomial", "equidistant")
 #: Distortion coefficient counts accepted per model (0: no distortion): plumb_bob k1, k2, p1,
 #: p2, k3 (ROS; OpenCV also takes the first four), rational_polynomial k1, k2, p1, p2, k3, k4,
 #: k5, k6, equidistant k1..k4.
-DISTORTION_LENGTHS = {"plumb_bob": (0, 4, 5), "rational_polynomial": (0, 8),
-                      "equidistant": (0, 4)}
+DISTORTION_LENGTHS = {"plumb_bob": (0, 4, 5), "rational_polynomial": (0, 8), "equidistant": (0, 4)}
 
 
 @dataclass(frozen=True)
@@ -43,7 +42,7 @@ class CameraModel:
     model: str
 
     @classmethod
-    def from_camera_info(cls, msg) -> "CameraModel":
+    def from_camera_info(cls, msg) -> CameraModel:
         """From a ``sensor_msgs/CameraInfo``-like object (``k``, ``d``, ``distortion_model``).
 
         Raises
@@ -68,8 +67,9 @@ class CameraModel:
         lengths = DISTORTION_LENGTHS[model]
         if d.size not in lengths:
             counts = " or ".join(str(n) for n in lengths if n)
-            raise ValueError(f"{model} needs {counts} distortion coefficients (or none), got "
-                             f"{d.size}")
+            raise ValueError(
+                f"{model} needs {counts} distortion coefficients (or none), got {d.size}"
+            )
         if not np.all(np.isfinite(d)):
             raise ValueError(f"camera_info d must be finite (got {d.tolist()})")
         return cls(k.reshape(3, 3), d, model)

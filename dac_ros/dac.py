@@ -40,7 +40,7 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, replace
-from typing import NamedTuple
+from typing import Literal, NamedTuple, get_args
 
 import numpy as np
 
@@ -58,14 +58,30 @@ from .kernels.som_state import (
     lattice_grid,
 )
 
-__all__ = ["NEIGHBOURHOODS", "SCHEDULES", "TIME_UNITS", "UPDATES", "DacConfig", "DacResult",
-           "delta_heuristic", "match", "neighbourhood_gain", "schedule_value"]
+__all__ = [
+    "NEIGHBOURHOODS",
+    "SCHEDULES",
+    "TIME_UNITS",
+    "UPDATES",
+    "DacConfig",
+    "DacResult",
+    "delta_heuristic",
+    "match",
+    "neighbourhood_gain",
+    "schedule_value",
+]
 
 # The readings of what the paper leaves open (see DacConfig).
-SCHEDULES = ("inverse", "constant")
-TIME_UNITS = ("epoch", "presentation")
-NEIGHBOURHOODS = ("lattice", "weights")
-UPDATES = ("kohonen", "displacement")
+Schedule = Literal["inverse", "constant"]
+TimeUnit = Literal["epoch", "presentation"]
+Neighbourhood = Literal["lattice", "weights"]
+Update = Literal["kohonen", "displacement"]
+#: Why DAC stopped (:attr:`DacResult.stop_reason`).
+StopReason = Literal["converged", "stalled", "max_epochs", "deadline", "cancelled", "empty"]
+SCHEDULES: tuple[Schedule, ...] = get_args(Schedule)
+TIME_UNITS: tuple[TimeUnit, ...] = get_args(TimeUnit)
+NEIGHBOURHOODS: tuple[Neighbourhood, ...] = get_args(Neighbourhood)
+UPDATES: tuple[Update, ...] = get_args(Update)
 
 
 @dataclass(frozen=True)
@@ -131,10 +147,10 @@ class DacConfig:
     alpha: tuple[float, float] = (0.1, 0.01)
     rho: tuple[float, float] = (150.0, 10.0)
     delta: tuple[float, float] | None = (1.0, 0.25)
-    schedule: str = "inverse"
-    time_unit: str = "epoch"
-    neighbourhood: str = "lattice"
-    update: str = "displacement"
+    schedule: Schedule = "inverse"
+    time_unit: TimeUnit = "epoch"
+    neighbourhood: Neighbourhood = "lattice"
+    update: Update = "displacement"
     max_epochs: int = 10
     delta_factor: float = 1.15
     seed: int = 0
@@ -143,15 +159,27 @@ class DacConfig:
     neighbourhood_field: bool = True
 
     @classmethod
-    def paper(cls, **changes) -> "DacConfig":
+    def paper(cls, **changes) -> DacConfig:
         """The paper's settings (sec. 3): alpha 0.3 -> 0.03, rho 150 -> 3 px, delta from the
-        heuristic, inverse schedules over epochs, eq. (1) as printed; ``changes`` override."""
-        return cls(**{"alpha": (0.3, 0.03), "rho": (150.0, 3.0), "delta": None,
-                      "update": "kohonen", **changes})
+        heuristic, inverse schedules over epochs, eq. (1) as printed; ``changes`` override.
+        """
+        return cls(
+            **{
+                "alpha": (0.3, 0.03),
+                "rho": (150.0, 3.0),
+                "delta": None,
+                "update": "kohonen",
+                **changes,
+            }
+        )
 
     def __post_init__(self):
-        for name, allowed in (("schedule", SCHEDULES), ("time_unit", TIME_UNITS),
-                              ("neighbourhood", NEIGHBOURHOODS), ("update", UPDATES)):
+        for name, allowed in (
+            ("schedule", SCHEDULES),
+            ("time_unit", TIME_UNITS),
+            ("neighbourhood", NEIGHBOURHOODS),
+            ("update", UPDATES),
+        ):
             if getattr(self, name) not in allowed:
                 raise ValueError(f"{name} must be one of {allowed}, got {getattr(self, name)!r}")
         for name in ("alpha", "rho", "delta"):
@@ -164,7 +192,8 @@ class DacConfig:
             raise ValueError(f"alpha values must lie in (0, 1], got {self.alpha!r}")
         if self.spatial_columns is not None and any(int(c) < 0 for c in self.spatial_columns):
             raise ValueError(
-                f"spatial_columns must be column indices, got {self.spatial_columns!r}")
+                f"spatial_columns must be column indices, got {self.spatial_columns!r}"
+            )
         if int(self.max_epochs) < 1:
             raise ValueError(f"max_epochs must be >= 1, got {self.max_epochs!r}")
         if not self.delta_factor > 0:
@@ -209,7 +238,7 @@ class DacResult:
     distances: np.ndarray
     epochs: int
     converged: bool
-    stop_reason: str
+    stop_reason: StopReason
     delta: float
     weights1: np.ndarray
     weights2: np.ndarray
@@ -239,8 +268,14 @@ def schedule_value(v0: float, v1: float, t: float, schedule: str = "inverse") ->
     return som.schedule(float(v0), float(v1), float(t), schedule == "inverse")
 
 
-def delta_heuristic(attr1: np.ndarray, attr2: np.ndarray, factor: float = 1.15, *,
-                    max_pairs: int = 2_000_000, seed: int = 0) -> float:
+def delta_heuristic(
+    attr1: np.ndarray,
+    attr2: np.ndarray,
+    factor: float = 1.15,
+    *,
+    max_pairs: int = 2_000_000,
+    seed: int = 0,
+) -> float:
     """The paper's constant delta: ``k * (mean(D) - std(D))`` over all pairwise distances D of
     the merged training sets (sec. 2, last paragraph; k in [1.1, 1.2]).
 
@@ -309,8 +344,10 @@ def _validate(name: str, array, columns: int | None) -> np.ndarray:
         raise ValueError(f"{name} contains NaN or inf (first at row {bad[0]}, column {bad[1]})")
     if array.size and np.abs(array).max() > MAX_MAGNITUDE:
         bad = np.argwhere(np.abs(array) > MAX_MAGNITUDE)[0]
-        raise ValueError(f"{name} has a value beyond +-{MAX_MAGNITUDE:g} (first at row "
-                         f"{bad[0]}, column {bad[1]}: {array[bad[0], bad[1]]:g})")
+        raise ValueError(
+            f"{name} has a value beyond +-{MAX_MAGNITUDE:g} (first at row "
+            f"{bad[0]}, column {bad[1]}: {array[bad[0], bad[1]]:g})"
+        )
     return array
 
 
@@ -321,9 +358,17 @@ _NEURON_VISITS_PER_CALL = 2**18
 _GATED_VISITS_PER_PRESENTATION = 256
 
 
-def match(pos1, attr1, pos2, attr2, *, config: DacConfig | None = None,
-          deadline: float | None = None, cancel: Callable[[], bool] | None = None,
-          **overrides) -> DacResult:
+def match(
+    pos1,
+    attr1,
+    pos2,
+    attr2,
+    *,
+    config: DacConfig | None = None,
+    deadline: float | None = None,
+    cancel: Callable[[], bool] | None = None,
+    **overrides,
+) -> DacResult:
     """Match two feature sets with DAC.
 
     Parameters
@@ -377,15 +422,28 @@ def match(pos1, attr1, pos2, attr2, *, config: DacConfig | None = None,
     attr2 = _validate("attr2", attr2, attr1.shape[1])
     n1, n2 = len(pos1), len(pos2)
     if len(attr1) != n1 or len(attr2) != n2:
-        raise ValueError(f"pos/attr row counts differ: pos1 {n1}, attr1 {len(attr1)}, "
-                         f"pos2 {n2}, attr2 {len(attr2)}")
+        raise ValueError(
+            f"pos/attr row counts differ: pos1 {n1}, attr1 {len(attr1)}, "
+            f"pos2 {n2}, attr2 {len(attr2)}"
+        )
     delta = config.delta
     if delta is None:
         value = delta_heuristic(attr1, attr2, config.delta_factor, seed=config.seed)
         delta = (value, value)
-    empty = DacResult(np.zeros((0, 2), np.int64), np.ones(n1, bool), np.ones(n2, bool),
-                      np.full(n1, -1, np.int64), np.full(n2, -1, np.int64), np.zeros(0),
-                      0, True, "empty", float(delta[0]), attr1.copy(), attr2.copy())
+    empty = DacResult(
+        np.zeros((0, 2), np.int64),
+        np.ones(n1, bool),
+        np.ones(n2, bool),
+        np.full(n1, -1, np.int64),
+        np.full(n2, -1, np.int64),
+        np.zeros(0),
+        0,
+        True,
+        "empty",
+        float(delta[0]),
+        attr1.copy(),
+        attr2.copy(),
+    )
     if n1 == 0 or n2 == 0:
         return empty
 
@@ -397,23 +455,25 @@ def match(pos1, attr1, pos2, attr2, *, config: DacConfig | None = None,
     nn12 = _Map.of(w12, pos1)  # neurons = image 1's features
     nn21 = _Map.of(w21, pos2)
     t = 0
-    stop_reason = "max_epochs"
+    stop_reason: StopReason = "max_epochs"
     epoch = 0
     floors_reached_at = _floor_epoch(config, delta)
     for epoch in range(1, int(config.max_epochs) + 1):
         before = (state1.copy(), state2.copy())
         # NN21 half epoch: image 1's training set into NN21 (neurons = image 2), coupled NN12.
         order = rng.permutation(np.flatnonzero(~occluded1))
-        t, stopped = _timed_half_epoch(training, order, attr1, attr2, nn21, ~occluded2, nn12,
-                                       ~occluded1, state1, t, epoch)
+        t, stopped = _timed_half_epoch(
+            training, order, attr1, attr2, nn21, ~occluded2, nn12, ~occluded1, state1, t, epoch
+        )
         if stopped:
             stop_reason = stopped
             break
         occluded1 |= state1 < 0  # occlusion map 1; inactivates NN12 neuron i too
         # NN12 half epoch: image 2's training set into NN12 (neurons = image 1), coupled NN21.
         order = rng.permutation(np.flatnonzero(~occluded2))
-        t, stopped = _timed_half_epoch(training, order, attr2, attr1, nn12, ~occluded1, nn21,
-                                       ~occluded2, state2, t, epoch)
+        t, stopped = _timed_half_epoch(
+            training, order, attr2, attr1, nn12, ~occluded1, nn21, ~occluded2, state2, t, epoch
+        )
         if stopped:
             stop_reason = stopped
             break
@@ -423,17 +483,22 @@ def match(pos1, attr1, pos2, attr2, *, config: DacConfig | None = None,
         if _all_confirmed(state1, state2, occluded1, occluded2):
             stop_reason = "converged"
             break
-        if epoch >= floors_reached_at and np.array_equal(before[0], state1) \
-                and np.array_equal(before[1], state2):
+        if (
+            epoch >= floors_reached_at
+            and np.array_equal(before[0], state1)
+            and np.array_equal(before[1], state2)
+        ):
             stop_reason = "stalled"
             break
-    return _result(attr1, attr2, state1, state2, occluded1, occluded2, epoch, stop_reason,
-                   delta[0], w12, w21)
+    return _result(
+        attr1, attr2, state1, state2, occluded1, occluded2, epoch, stop_reason, delta[0], w12, w21
+    )
 
 
 class _Map(NamedTuple):
     """One SOFM of the pair: weights (N, d), updated in place; lattice (N, 2) px; its lattice
-    grid; its displacement fields by rho; storage for its gates; an empty gate."""
+    grid; its displacement fields by rho; storage for its gates; an empty gate.
+    """
 
     weights: np.ndarray
     lattice: np.ndarray
@@ -444,13 +509,20 @@ class _Map(NamedTuple):
 
     @classmethod
     def of(cls, weights: np.ndarray, lattice: np.ndarray) -> _Map:
-        return cls(weights, lattice, lattice_grid(lattice), {}, GateArrays.of(len(weights)),
-                   empty_gate(len(weights)))
+        return cls(
+            weights,
+            lattice,
+            lattice_grid(lattice),
+            {},
+            GateArrays.of(len(weights)),
+            empty_gate(len(weights)),
+        )
 
 
 class _Training(NamedTuple):
     """What every half epoch of one run shares: the schedules, the learning rule, the gate's
-    columns (None: no gate), whether broad neighbourhoods may use a field, and when to stop."""
+    columns (None: no gate), whether broad neighbourhoods may use a field, and when to stop.
+    """
 
     schedules: Schedules
     rule: LearningRule
@@ -460,28 +532,54 @@ class _Training(NamedTuple):
     cancel: Callable[[], bool] | None
 
     @classmethod
-    def of(cls, config: DacConfig, delta: tuple[float, float], d: int,
-           deadline: float | None, cancel: Callable[[], bool] | None) -> _Training:
+    def of(
+        cls,
+        config: DacConfig,
+        delta: tuple[float, float],
+        d: int,
+        deadline: float | None,
+        cancel: Callable[[], bool] | None,
+    ) -> _Training:
         moving_columns = np.arange(d)
         if config.spatial_columns is not None:
             if max(config.spatial_columns, default=-1) >= d:
-                raise ValueError(f"spatial_columns {config.spatial_columns} exceed the "
-                                 f"{d} attribute columns")
+                raise ValueError(
+                    f"spatial_columns {config.spatial_columns} exceed the {d} attribute columns"
+                )
             moving_columns = np.unique(np.asarray(config.spatial_columns, np.int64))
-        rule = LearningRule(moving_columns, config.schedule == "inverse",
-                            config.time_unit == "presentation",
-                            config.neighbourhood == "weights", config.update == "displacement")
+        rule = LearningRule(
+            moving_columns,
+            config.schedule == "inverse",
+            config.time_unit == "presentation",
+            config.neighbourhood == "weights",
+            config.update == "displacement",
+        )
         gate_columns = config.spatial_columns
         if gate_columns is not None and len(gate_columns) != 2:
             gate_columns = None
         schedules = Schedules(*map(float, (*config.alpha, *config.rho, *delta)))
-        use_field = (config.neighbourhood_field and config.update == "displacement"
-                     and config.neighbourhood == "lattice" and config.time_unit == "epoch")
+        use_field = (
+            config.neighbourhood_field
+            and config.update == "displacement"
+            and config.neighbourhood == "lattice"
+            and config.time_unit == "epoch"
+        )
         return cls(schedules, rule, gate_columns, use_field, deadline, cancel)
 
 
-def _timed_half_epoch(training: _Training, order, inputs, twin_inputs, trained: _Map, active,
-                      twin: _Map, twin_active, state, t, epoch) -> tuple[int, str | None]:
+def _timed_half_epoch(
+    training: _Training,
+    order,
+    inputs,
+    twin_inputs,
+    trained: _Map,
+    active,
+    twin: _Map,
+    twin_active,
+    state,
+    t,
+    epoch,
+) -> tuple[int, Literal["deadline", "cancelled"] | None]:
     """One half epoch in blocks of presentations, checking the deadline and ``cancel``
     before each block.
 
@@ -504,21 +602,41 @@ def _timed_half_epoch(training: _Training, order, inputs, twin_inputs, trained: 
         clock = t + 1 if rule.per_presentation else epoch
         delta = som.schedule(schedules.delta0, schedules.delta1, clock, rule.inverse)
         rho = som.schedule(schedules.rho0, schedules.rho1, clock, rule.inverse)
-        gate = filled_gate(trained.weights, active, training.gate_columns, delta,
-                           trained.gate_arrays)
+        gate = filled_gate(
+            trained.weights, active, training.gate_columns, delta, trained.gate_arrays
+        )
         trained_state, twin_state = (
-            MapState(m.weights, m.lattice, a, m.grid, g,
-                     displacement_field(m.lattice, a, rho, rule.moving_columns,
-                                        training.use_field, m.fields))
-            for m, a, g in ((trained, active, gate), (twin, twin_active, twin.no_gate)))
-        t = som.half_epoch(order[start:start + block], inputs, twin_inputs, trained_state,
-                           twin_state, state, t, epoch, schedules, rule)
+            MapState(
+                m.weights,
+                m.lattice,
+                a,
+                m.grid,
+                g,
+                displacement_field(
+                    m.lattice, a, rho, rule.moving_columns, training.use_field, m.fields
+                ),
+            )
+            for m, a, g in ((trained, active, gate), (twin, twin_active, twin.no_gate))
+        )
+        t = som.half_epoch(
+            order[start : start + block],
+            inputs,
+            twin_inputs,
+            trained_state,
+            twin_state,
+            state,
+            t,
+            epoch,
+            schedules,
+            rule,
+        )
     return t, None
 
 
 def _floor_epoch(config: DacConfig, delta) -> float:
     """First epoch from which delta stays at its floor (inf if stalling is not checked, or if
-    t counts presentations)."""
+    t counts presentations).
+    """
     if not config.stop_when_stalled or config.time_unit != "epoch":
         return np.inf
     if config.schedule == "constant":
@@ -537,13 +655,35 @@ def _all_confirmed(state1, state2, occluded1, occluded2) -> bool:
     return bool(ok1 and ok2)
 
 
-def _result(attr1, attr2, state1, state2, occluded1, occluded2, epochs, stop_reason, delta,
-            weights1, weights2):
+def _result(
+    attr1,
+    attr2,
+    state1,
+    state2,
+    occluded1,
+    occluded2,
+    epochs,
+    stop_reason,
+    delta,
+    weights1,
+    weights2,
+):
     i = np.flatnonzero(state1 >= 0)
     j = state1[i]
     mutual = (state2[j] == i) & ~occluded2[j]
     pairs = np.stack([i[mutual], j[mutual]], axis=1).astype(np.int64)
     distances = np.linalg.norm(attr1[pairs[:, 0]] - attr2[pairs[:, 1]], axis=1)
-    return DacResult(pairs, occluded1.copy(), occluded2.copy(), state1.copy(), state2.copy(),
-                     distances, int(epochs), stop_reason == "converged", stop_reason,
-                     float(delta), weights1, weights2)
+    return DacResult(
+        pairs,
+        occluded1.copy(),
+        occluded2.copy(),
+        state1.copy(),
+        state2.copy(),
+        distances,
+        int(epochs),
+        stop_reason == "converged",
+        stop_reason,
+        float(delta),
+        weights1,
+        weights2,
+    )

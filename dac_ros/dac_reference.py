@@ -46,7 +46,8 @@ def _schedule(v0: float, v1: float, t: float, inverse: bool) -> float:
 
 def _learn(weights, lattice, active, winner, x, alpha, rho, config, moving):
     """Eq. (1)-(2) for one winner: every active neuron within 4 rho of it moves; neighbours
-    only in the ``moving`` columns; all from the weights as they were before this update."""
+    only in the ``moving`` columns; all from the weights as they were before this update.
+    """
     if config.neighbourhood == "weights":
         dist2 = ((weights - weights[winner]) ** 2).sum(axis=1)
     else:
@@ -61,15 +62,30 @@ def _learn(weights, lattice, active, winner, x, alpha, rho, config, moving):
     weights += change
 
 
-def _half_epoch(order, inputs, twin_inputs, weights, lattice, active, twin_weights,
-                twin_lattice, twin_active, state, t, epoch, config, delta, moving):
+def _half_epoch(
+    order,
+    inputs,
+    twin_inputs,
+    weights,
+    lattice,
+    active,
+    twin_weights,
+    twin_lattice,
+    twin_active,
+    state,
+    t,
+    epoch,
+    config,
+    delta,
+    moving,
+):
     for i in order:
         t += 1
         clock = t if config.time_unit == "presentation" else epoch
         inverse = config.schedule == "inverse"
-        alpha = _schedule(*config.alpha, clock, inverse)
-        rho = _schedule(*config.rho, clock, inverse)
-        radius = _schedule(*delta, clock, inverse)
+        alpha = _schedule(config.alpha[0], config.alpha[1], clock, inverse)
+        rho = _schedule(config.rho[0], config.rho[1], clock, inverse)
+        radius = _schedule(delta[0], delta[1], clock, inverse)
         dist2 = np.where(active, ((weights - inputs[i]) ** 2).sum(axis=1), np.inf)
         winner = int(np.argmin(dist2))
         if not dist2[winner] <= radius * radius:
@@ -78,8 +94,17 @@ def _half_epoch(order, inputs, twin_inputs, weights, lattice, active, twin_weigh
         state[i] = winner
         _learn(weights, lattice, active, winner, inputs[i], alpha, rho, config, moving)
         if ((twin_weights[i] - twin_inputs[winner]) ** 2).sum() <= radius * radius:
-            _learn(twin_weights, twin_lattice, twin_active, i, twin_inputs[winner], alpha, rho,
-                   config, moving)
+            _learn(
+                twin_weights,
+                twin_lattice,
+                twin_active,
+                i,
+                twin_inputs[winner],
+                alpha,
+                rho,
+                config,
+                moving,
+            )
     return t
 
 
@@ -106,34 +131,75 @@ def reference_match(pos1, attr1, pos2, attr2, config: DacConfig | None = None) -
     state1, state2 = np.full(n1, -1, np.int64), np.full(n2, -1, np.int64)
     floor_epoch = np.inf
     if config.stop_when_stalled and config.time_unit == "epoch":
-        floor_epoch = (1 if config.schedule == "constant" or delta[1] >= delta[0]
-                       else np.ceil(delta[0] / delta[1]))
+        floor_epoch = (
+            1
+            if config.schedule == "constant" or delta[1] >= delta[0]
+            else np.ceil(delta[0] / delta[1])
+        )
     t, epoch, stop_reason = 0, 0, "max_epochs"
     for epoch in range(1, config.max_epochs + 1):
         before1, before2 = state1.copy(), state2.copy()
         # NN21 learns image 1's vectors (coupled NN12), then NN12 learns image 2's.
         order = rng.permutation(np.flatnonzero(~occluded1))
-        t = _half_epoch(order, attr1, attr2, weights2, pos2, ~occluded2, weights1, pos1,
-                        ~occluded1, state1, t, epoch, config, delta, moving)
+        t = _half_epoch(
+            order,
+            attr1,
+            attr2,
+            weights2,
+            pos2,
+            ~occluded2,
+            weights1,
+            pos1,
+            ~occluded1,
+            state1,
+            t,
+            epoch,
+            config,
+            delta,
+            moving,
+        )
         occluded1 |= state1 < 0
         order = rng.permutation(np.flatnonzero(~occluded2))
-        t = _half_epoch(order, attr2, attr1, weights1, pos1, ~occluded1, weights2, pos2,
-                        ~occluded2, state2, t, epoch, config, delta, moving)
+        t = _half_epoch(
+            order,
+            attr2,
+            attr1,
+            weights1,
+            pos1,
+            ~occluded1,
+            weights2,
+            pos2,
+            ~occluded2,
+            state2,
+            t,
+            epoch,
+            config,
+            delta,
+            moving,
+        )
         occluded2 |= state2 < 0
         state1[occluded1] = -1
         state2[occluded2] = -1
         live1, live2 = np.flatnonzero(~occluded1), np.flatnonzero(~occluded2)
-        confirmed = (all(state2[state1[i]] == i and not occluded2[state1[i]] for i in live1)
-                     and all(not occluded1[state2[j]] and state1[state2[j]] == j for j in live2))
+        confirmed = all(state2[state1[i]] == i and not occluded2[state1[i]] for i in live1) and all(
+            not occluded1[state2[j]] and state1[state2[j]] == j for j in live2
+        )
         if confirmed:
             stop_reason = "converged"
             break
-        if (epoch >= floor_epoch and np.array_equal(before1, state1)
-                and np.array_equal(before2, state2)):
+        if (
+            epoch >= floor_epoch
+            and np.array_equal(before1, state1)
+            and np.array_equal(before2, state2)
+        ):
             stop_reason = "stalled"
             break
-    pairs = [(i, state1[i]) for i in range(n1)
-             if state1[i] >= 0 and state2[state1[i]] == i and not occluded2[state1[i]]]
+    pairs = [
+        (i, state1[i])
+        for i in range(n1)
+        if state1[i] >= 0 and state2[state1[i]] == i and not occluded2[state1[i]]
+    ]
     matches = np.array(pairs, np.int64).reshape(-1, 2)
-    return ReferenceResult(matches, state1, state2, occluded1, occluded2, weights1, weights2,
-                           epoch, stop_reason)
+    return ReferenceResult(
+        matches, state1, state2, occluded1, occluded2, weights1, weights2, epoch, stop_reason
+    )

@@ -16,6 +16,7 @@ time: :meth:`DetectionWorker.detect` is for one calling thread.
 
 from __future__ import annotations
 
+import contextlib
 import multiprocessing
 import threading
 import time
@@ -43,8 +44,9 @@ class DetectionWorker:
     def __init__(self):
         context = multiprocessing.get_context("spawn")  # no fork of a process with DDS threads
         self._connection, child = context.Pipe()
-        self._process = context.Process(target=_serve, args=(child,), daemon=True,
-                                        name="dac_detection")
+        self._process = context.Process(
+            target=_serve, args=(child,), daemon=True, name="dac_detection"
+        )
         self._process.start()
         child.close()
         self._lock = threading.Lock()
@@ -52,11 +54,13 @@ class DetectionWorker:
             self.close()
             raise RuntimeError("the detection process did not start")
 
-    def detect(self, gray: np.ndarray, config, window: list[float] | None,
-               budget: float | None = None):
+    def detect(
+        self, gray: np.ndarray, config, window: list[float] | None, budget: float | None = None
+    ):
         """:func:`~dac_ros.pipeline.detect_frame` of ``gray`` in the worker process, within
         ``budget`` s if given; the result holds ``gray`` itself (so :meth:`FrameMatcher.
-        process` knows it is this frame's)."""
+        process` knows it is this frame's).
+        """
         with self._lock:
             try:
                 self._connection.send((gray, config, window, budget))
@@ -71,10 +75,8 @@ class DetectionWorker:
 
     def close(self) -> None:
         """End the process (it also ends when this process dies: its pipe then closes)."""
-        try:
+        with contextlib.suppress(OSError, BrokenPipeError):
             self._connection.send(None)
-        except (OSError, BrokenPipeError):
-            pass
         self._process.join(STOP_TIMEOUT)
         if self._process.is_alive():
             self._process.terminate()
@@ -104,7 +106,7 @@ def _serve(connection) -> None:  # pragma: no cover - runs in the worker process
         try:
             detection = detect_frame(gray, config, window, deadline)
             # the caller puts its own array back: do not send the frame twice
-            reply = ("ok", replace(detection, gray=np.empty((0, 0), np.uint8)))
+            reply: tuple[str, object] = ("ok", replace(detection, gray=np.empty((0, 0), np.uint8)))
         except OverBudget as over:
             reply = ("over_budget", over.stage)
         except Exception as error:

@@ -31,8 +31,14 @@ import numpy as np
 
 from .camera import CameraModel
 
-__all__ = ["GyroBuffer", "GyroConfig", "RotationEstimate", "rotation_homography",
-           "rotation_from_rates", "skew_exp"]
+__all__ = [
+    "GyroBuffer",
+    "GyroConfig",
+    "RotationEstimate",
+    "rotation_from_rates",
+    "rotation_homography",
+    "skew_exp",
+]
 
 
 @dataclass(frozen=True)
@@ -62,8 +68,10 @@ class GyroConfig:
     def __post_init__(self):
         q = np.asarray(self.camera_from_imu, np.float64)
         if q.shape != (4,) or not np.all(np.isfinite(q)) or abs(np.linalg.norm(q) - 1) > 1e-3:
-            raise ValueError(f"camera_from_imu must be a unit quaternion (x, y, z, w), got "
-                             f"{list(self.camera_from_imu)}")
+            raise ValueError(
+                f"camera_from_imu must be a unit quaternion (x, y, z, w), got "
+                f"{list(self.camera_from_imu)}"
+            )
         if not self.max_gap > 0 or not self.uncertainty > 0:
             raise ValueError("max_gap and uncertainty must be > 0")
         if not np.isfinite(self.time_offset) or abs(self.time_offset) > 1.0:
@@ -73,10 +81,15 @@ class GyroConfig:
     def rotation(self) -> np.ndarray:
         """``R_ci`` (3, 3) from :attr:`camera_from_imu`."""
         x, y, z, w = np.asarray(self.camera_from_imu, np.float64) / np.linalg.norm(
-            self.camera_from_imu)
-        return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-                         [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-                         [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
+            self.camera_from_imu
+        )
+        return np.array(
+            [
+                [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+                [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+                [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+            ]
+        )
 
 
 def skew_exp(rotation_vector: np.ndarray) -> np.ndarray:
@@ -84,8 +97,7 @@ def skew_exp(rotation_vector: np.ndarray) -> np.ndarray:
     return cv2.Rodrigues(np.asarray(rotation_vector, np.float64).reshape(3, 1))[0]
 
 
-def rotation_from_rates(times: np.ndarray, rates: np.ndarray, t0: float, t1: float
-                        ) -> np.ndarray:
+def rotation_from_rates(times: np.ndarray, rates: np.ndarray, t0: float, t1: float) -> np.ndarray:
     """The orientation at ``t1`` relative to ``t0`` from body rates.
 
     Parameters
@@ -116,7 +128,8 @@ def rotation_from_rates(times: np.ndarray, rates: np.ndarray, t0: float, t1: flo
 class RotationEstimate:
     """The camera's rotation between two frames: ``rotation`` (3, 3), ``R`` of the module
     docstring (camera at the second stamp relative to the first, optical axes), and the
-    ``samples`` it was integrated from."""
+    ``samples`` it was integrated from.
+    """
 
     rotation: np.ndarray
     samples: int
@@ -148,8 +161,10 @@ class GyroBuffer:
         t = stamp_ns / 1e9 + self.config.time_offset
         with self._lock:
             if self._times and t <= self._times[-1]:
-                return (f"sample at {stamp_ns / 1e9:.6f} s is not after the previous one "
-                        f"({self._times[-1] - self.config.time_offset:.6f} s)")
+                return (
+                    f"sample at {stamp_ns / 1e9:.6f} s is not after the previous one "
+                    f"({self._times[-1] - self.config.time_offset:.6f} s)"
+                )
             self._times.append(t)
             self._rates.append(values)
             cut = bisect.bisect_left(self._times, t - self.keep)
@@ -157,11 +172,13 @@ class GyroBuffer:
                 del self._times[:cut], self._rates[:cut]
         return None
 
-    def rotation_between(self, stamp1_ns: int, stamp2_ns: int
-                         ) -> tuple[RotationEstimate | None, str]:
+    def rotation_between(
+        self, stamp1_ns: int, stamp2_ns: int
+    ) -> tuple[RotationEstimate | None, str]:
         """The camera's rotation from frame stamp 1 to frame stamp 2 (camera clock, ns), or
         (None, why): no sample at or before the first stamp, none yet at or after the
-        second, or a gap longer than ``max_gap`` between them."""
+        second, or a gap longer than ``max_gap`` between them.
+        """
         t0, t1 = stamp1_ns / 1e9, stamp2_ns / 1e9
         if not t1 > t0:
             return None, "the frames' stamps do not increase"
@@ -172,19 +189,22 @@ class GyroBuffer:
                 return None, "no IMU sample at or before the previous frame"
             if last >= len(self._times):
                 return None, "no IMU sample yet at or after the frame"
-            times = np.array(self._times[first:last + 1])
-            rates = np.array(self._rates[first:last + 1])
+            times = np.array(self._times[first : last + 1])
+            rates = np.array(self._rates[first : last + 1])
         gaps = np.diff(times)
         if gaps.size and gaps.max() > self.config.max_gap:
-            return None, (f"a gap of {1e3 * gaps.max():.0f} ms in the IMU samples "
-                          f"(imu.max_gap {1e3 * self.config.max_gap:.0f} ms)")
+            return None, (
+                f"a gap of {1e3 * gaps.max():.0f} ms in the IMU samples "
+                f"(imu.max_gap {1e3 * self.config.max_gap:.0f} ms)"
+            )
         imu = rotation_from_rates(times, rates, t0, t1)
         r_ci = self.config.rotation
         return RotationEstimate(r_ci @ imu @ r_ci.T, len(times)), ""
 
 
-def rotation_homography(camera: CameraModel, rotation: np.ndarray,
-                        image_size: tuple[int, int]) -> tuple[np.ndarray, float]:
+def rotation_homography(
+    camera: CameraModel, rotation: np.ndarray, image_size: tuple[int, int]
+) -> tuple[np.ndarray, float]:
     """The image motion of a pure rotation: (H (3, 3), fit residual px).
 
     Without distortion ``H = K R^T K^-1`` exactly (residual 0). With distortion a 9 x 7 grid
@@ -197,14 +217,16 @@ def rotation_homography(camera: CameraModel, rotation: np.ndarray,
     if not camera.d.size or not np.any(camera.d):
         return h_exact / h_exact[2, 2], 0.0
     width, height = image_size
-    grid = np.stack(np.meshgrid(np.linspace(0, width - 1, 9),
-                                np.linspace(0, height - 1, 7)), -1).reshape(-1, 2)
+    grid = np.stack(
+        np.meshgrid(np.linspace(0, width - 1, 9), np.linspace(0, height - 1, 7)), -1
+    ).reshape(-1, 2)
     rays = np.column_stack([camera.normalise(grid), np.ones(len(grid))]) @ rotation
     ahead = rays[:, 2] > 1e-6
     rvec = tvec = np.zeros(3)
     if camera.model == "equidistant":
-        projected = cv2.fisheye.projectPoints(rays[ahead].reshape(-1, 1, 3), rvec, tvec, k,
-                                              camera.d.reshape(4, 1))[0]
+        projected = cv2.fisheye.projectPoints(
+            rays[ahead].reshape(-1, 1, 3), rvec, tvec, k, camera.d.reshape(4, 1)
+        )[0]
     else:
         projected = cv2.projectPoints(rays[ahead], rvec, tvec, k, camera.d)[0]
     projected = projected.reshape(-1, 2)

@@ -22,8 +22,8 @@ import numpy as np
 
 __all__ = [
     "DEFAULT_MAX_PIXELS",
-    "DecodeConfig",
     "ENCODINGS",
+    "DecodeConfig",
     "compressed_size",
     "compressed_to_gray",
     "decoded_to_gray",
@@ -101,7 +101,8 @@ DEFAULT_MAX_PIXELS = 4096 * 2160
 class DecodeConfig:
     """How image messages become gray frames: ``bit_depth`` of 16-bit data (None: from each
     frame's maximum; else 8 to 16) and ``max_pixels``, the largest width x height accepted
-    (None: no limit)."""
+    (None: no limit).
+    """
 
     bit_depth: int | None = None
     max_pixels: int | None = DEFAULT_MAX_PIXELS
@@ -115,13 +116,16 @@ class DecodeConfig:
 
 def _check_pixels(width: int, height: int, max_pixels: int | None, what: str) -> None:
     if max_pixels is not None and width * height > max_pixels:
-        raise ValueError(f"{what} is {width}x{height} = {width * height} pixels, more than the "
-                         f"limit image.max_pixels={max_pixels}")
+        raise ValueError(
+            f"{what} is {width}x{height} = {width * height} pixels, more than the "
+            f"limit image.max_pixels={max_pixels}"
+        )
 
 
 def short_repr(value, limit: int = 80) -> str:
     """``repr(value)`` for a message or log, cut after ``limit`` characters with the full
-    length said, so that a hostile 1 MiB ``encoding`` or ``frame_id`` gives a short line."""
+    length said, so that a hostile 1 MiB ``encoding`` or ``frame_id`` gives a short line.
+    """
     text = repr(value)
     if len(text) <= limit:
         return text
@@ -173,10 +177,11 @@ def imgmsg_to_numpy(msg, *, max_pixels: int | None = None) -> np.ndarray:
             f"step={step} is smaller than width*bytes_per_pixel={width}*{layout.bytes_per_pixel}"
             f"={row_bytes} for encoding {short_repr(msg.encoding)}"
         )
-    rows = int(round(height * layout.planar_rows))
+    rows = round(height * layout.planar_rows)
     if layout.planar_rows != 1.0 and (height % 2 or width % 2):
-        raise ValueError(f"{short_repr(msg.encoding)} needs even height and width, "
-                         f"got {height}x{width}")
+        raise ValueError(
+            f"{short_repr(msg.encoding)} needs even height and width, got {height}x{width}"
+        )
     buffer = np.frombuffer(msg.data, dtype=np.uint8)
     if buffer.size != rows * step:
         raise ValueError(
@@ -230,8 +235,9 @@ def _scale_to_uint8(image: np.ndarray, bit_depth: int | None, value_range) -> np
     return np.minimum(shifted, 255).astype(np.uint8)
 
 
-def to_gray(image: np.ndarray, encoding: str, *, bit_depth: int | None = None,
-            value_range=None) -> np.ndarray:
+def to_gray(
+    image: np.ndarray, encoding: str, *, bit_depth: int | None = None, value_range=None
+) -> np.ndarray:
     """Turn an array decoded from ``encoding`` into the ``(H, W)`` uint8 gray image SUSAN needs.
 
     Colour is converted with OpenCV's luma weights (0.299 R + 0.587 G + 0.114 B), Bayer
@@ -257,15 +263,17 @@ def to_gray(image: np.ndarray, encoding: str, *, bit_depth: int | None = None,
     """
     layout = _lookup(encoding)
     if layout.planar_rows != 1.0:
-        gray = image[: int(round(image.shape[0] / layout.planar_rows))]
+        gray = image[: round(image.shape[0] / layout.planar_rows)]
     elif layout.gray_channel is not None:
         gray = image[:, :, layout.gray_channel]
     elif layout.gray_code is not None:
         try:
             gray = cv2.cvtColor(np.ascontiguousarray(image), layout.gray_code)
         except cv2.error as error:
-            raise ValueError(f"cannot convert a {image.shape[1]}x{image.shape[0]} {encoding} "
-                             f"image to gray: {str(error).strip().splitlines()[-1]}") from None
+            raise ValueError(
+                f"cannot convert a {image.shape[1]}x{image.shape[0]} {encoding} "
+                f"image to gray: {str(error).strip().splitlines()[-1]}"
+            ) from None
     else:
         gray = image
     if gray.dtype != np.uint8:
@@ -273,8 +281,13 @@ def to_gray(image: np.ndarray, encoding: str, *, bit_depth: int | None = None,
     return np.ascontiguousarray(gray)
 
 
-def imgmsg_to_gray(msg, *, bit_depth: int | None = None, value_range=None,
-                   max_pixels: int | None = DEFAULT_MAX_PIXELS) -> np.ndarray:
+def imgmsg_to_gray(
+    msg,
+    *,
+    bit_depth: int | None = None,
+    value_range=None,
+    max_pixels: int | None = DEFAULT_MAX_PIXELS,
+) -> np.ndarray:
     """Decode a ``sensor_msgs/Image`` to an ``(H, W)`` uint8 gray image.
 
     Parameters
@@ -290,15 +303,20 @@ def imgmsg_to_gray(msg, *, bit_depth: int | None = None, value_range=None,
     max_pixels : int, optional
         Largest ``width * height`` accepted (None: no limit).
     """
-    return to_gray(imgmsg_to_numpy(msg, max_pixels=max_pixels), msg.encoding,
-                   bit_depth=bit_depth, value_range=value_range)
+    return to_gray(
+        imgmsg_to_numpy(msg, max_pixels=max_pixels),
+        msg.encoding,
+        bit_depth=bit_depth,
+        value_range=value_range,
+    )
 
 
 _PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 # Start-of-frame markers: libjpeg reads the size from the first one it meets (and refuses the
 # processes it does not support, so no other frame header is ever read).
-_JPEG_SOF = frozenset({0xC0, 0xC1, 0xC2, 0xC3, 0xC5, 0xC6, 0xC7, 0xC8, 0xC9, 0xCA, 0xCB, 0xCD,
-                       0xCE, 0xCF})
+_JPEG_SOF = frozenset(
+    {0xC0, 0xC1, 0xC2, 0xC3, 0xC5, 0xC6, 0xC7, 0xC8, 0xC9, 0xCA, 0xCB, 0xCD, 0xCE, 0xCF}
+)
 # Markers libjpeg accepts before the frame and reads as a length-prefixed segment: DHT, DAC,
 # DQT, DNL, DRI, APP0-APP15, COM (jdmarker.c, read_markers).
 _JPEG_SEGMENTS = frozenset({0xC4, 0xCC, 0xDB, 0xDC, 0xDD, *range(0xE0, 0xF0), 0xFE})
@@ -339,18 +357,20 @@ def _jpeg_size(data: bytes) -> tuple[int, int]:
         if marker == 0x00 or marker in _JPEG_STANDALONE:
             continue
         if marker not in _JPEG_SEGMENTS and marker not in _JPEG_SOF:
-            raise ValueError(f"JPEG data with marker FF{marker:02X} at byte {at - 2} before its "
-                             "frame header (SOF)")
+            raise ValueError(
+                f"JPEG data with marker FF{marker:02X} at byte {at - 2} before its "
+                "frame header (SOF)"
+            )
         if at + 2 > end:
             raise ValueError(f"JPEG data cut short in marker FF{marker:02X} at byte {at - 2}")
-        length = int.from_bytes(data[at:at + 2], "big")
+        length = int.from_bytes(data[at : at + 2], "big")
         if length < 2:
             raise ValueError(f"JPEG marker FF{marker:02X} at byte {at - 2} has length {length}")
         if marker in _JPEG_SOF:
             if at + 7 > end:
                 raise ValueError(f"JPEG data cut short in its frame header at byte {at - 2}")
-            height = int.from_bytes(data[at + 3:at + 5], "big")
-            return int.from_bytes(data[at + 5:at + 7], "big"), height
+            height = int.from_bytes(data[at + 3 : at + 5], "big")
+            return int.from_bytes(data[at + 5 : at + 7], "big"), height
         at += length
 
 
@@ -370,11 +390,13 @@ def compressed_size(data) -> tuple[str, int, int]:
     raise ValueError(f"compressed data is neither PNG nor JPEG (first bytes {data[:8].hex(' ')})")
 
 
-def decoded_to_gray(decoded: np.ndarray, *, bit_depth: int | None = None,
-                    value_range=None) -> np.ndarray:
+def decoded_to_gray(
+    decoded: np.ndarray, *, bit_depth: int | None = None, value_range=None
+) -> np.ndarray:
     """Gray uint8 from what ``cv2.imdecode``/``cv2.imread`` return with ``IMREAD_UNCHANGED``:
     ``(H, W)``, ``(H, W, 3)`` BGR or ``(H, W, 4)`` BGRA, of uint8, uint16 or float32; 16-bit
-    and float data are scaled as in :func:`imgmsg_to_gray`."""
+    and float data are scaled as in :func:`imgmsg_to_gray`.
+    """
     if decoded.ndim == 3:
         if decoded.shape[2] == 1:
             decoded = decoded[:, :, 0]
@@ -386,8 +408,13 @@ def decoded_to_gray(decoded: np.ndarray, *, bit_depth: int | None = None,
     return np.ascontiguousarray(decoded)
 
 
-def compressed_to_gray(msg, *, bit_depth: int | None = None, value_range=None,
-                       max_pixels: int | None = DEFAULT_MAX_PIXELS) -> np.ndarray:
+def compressed_to_gray(
+    msg,
+    *,
+    bit_depth: int | None = None,
+    value_range=None,
+    max_pixels: int | None = DEFAULT_MAX_PIXELS,
+) -> np.ndarray:
     """Decode a ``sensor_msgs/CompressedImage`` (PNG or JPEG data) to ``(H, W)`` uint8 gray.
 
     The size in the data's header is checked against ``max_pixels`` before decoding, so a
@@ -414,24 +441,34 @@ def compressed_to_gray(msg, *, bit_depth: int | None = None, value_range=None,
     else:
         reason = "OpenCV could not decode it"
     if decoded is None:
-        raise ValueError(f"cannot decode compressed image: format={fmt}, len(data)={data.size}"
-                         f": {reason}")
+        raise ValueError(
+            f"cannot decode compressed image: format={fmt}, len(data)={data.size}: {reason}"
+        )
     return decoded_to_gray(decoded, bit_depth=bit_depth, value_range=value_range)
 
 
-def message_to_gray(msg, *, bit_depth: int | None = None,
-                    max_pixels: int | None = DEFAULT_MAX_PIXELS) -> np.ndarray:
+def message_to_gray(
+    msg, *, bit_depth: int | None = None, max_pixels: int | None = DEFAULT_MAX_PIXELS
+) -> np.ndarray:
     """``(H, W)`` uint8 gray from a ``sensor_msgs/Image`` or ``CompressedImage`` (told apart by
-    the ``format`` field only the latter has). Raises ``ValueError`` for a bad image."""
+    the ``format`` field only the latter has). Raises ``ValueError`` for a bad image.
+    """
     if hasattr(msg, "format"):
         return compressed_to_gray(msg, bit_depth=bit_depth, max_pixels=max_pixels)
     return imgmsg_to_gray(msg, bit_depth=bit_depth, max_pixels=max_pixels)
 
 
-_ENCODE_LAYOUTS = {
-    "mono8": (_U8, 1), "8UC1": (_U8, 1), "bgr8": (_U8, 3), "rgb8": (_U8, 3),
-    "8UC3": (_U8, 3), "bgra8": (_U8, 4), "rgba8": (_U8, 4),
-    "mono16": (_U16, 1), "16UC1": (_U16, 1), "32FC1": (_F32, 1),
+_ENCODE_LAYOUTS: dict[str, tuple[np.dtype, int]] = {
+    "mono8": (_U8, 1),
+    "8UC1": (_U8, 1),
+    "bgr8": (_U8, 3),
+    "rgb8": (_U8, 3),
+    "8UC3": (_U8, 3),
+    "bgra8": (_U8, 4),
+    "rgba8": (_U8, 4),
+    "mono16": (_U16, 1),
+    "16UC1": (_U16, 1),
+    "32FC1": (_F32, 1),
 }
 
 
@@ -467,10 +504,13 @@ def numpy_to_imgmsg(array: np.ndarray, encoding: str, header=None, *, msg_type=N
             f"({channels} channel{'s' if channels > 1 else ''})"
         )
     if array.dtype != dtype:
-        raise ValueError(f"array dtype {array.dtype} does not fit encoding "
-                         f"{short_repr(encoding)} ({dtype})")
+        raise ValueError(
+            f"array dtype {array.dtype} does not fit encoding {short_repr(encoding)} ({dtype})"
+        )
     if msg_type is None:
-        from sensor_msgs.msg import Image as msg_type
+        from sensor_msgs.msg import Image
+
+        msg_type = Image
     import array as pyarray
 
     msg = msg_type()

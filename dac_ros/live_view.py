@@ -25,16 +25,31 @@ import cv2
 import numpy as np
 
 #: (r, g, b, a) of each annotation, as in the debug overlay and ImageMarker styles.
-COLOURS = {"matches": (0.1, 0.9, 0.2, 1.0), "trails": (0.2, 0.7, 1.0, 0.8),
-           "occluded": (1.0, 0.2, 0.2, 1.0), "unconfirmed": (1.0, 0.85, 0.1, 1.0),
-           "text": (1.0, 1.0, 1.0, 1.0), "text_background": (0.0, 0.0, 0.0, 0.6)}
+COLOURS = {
+    "matches": (0.1, 0.9, 0.2, 1.0),
+    "trails": (0.2, 0.7, 1.0, 0.8),
+    "occluded": (1.0, 0.2, 0.2, 1.0),
+    "unconfirmed": (1.0, 0.85, 0.1, 1.0),
+    "text": (1.0, 1.0, 1.0, 1.0),
+    "text_background": (0.0, 0.0, 0.0, 0.6),
+}
 
 STATISTICS_SCHEMA = {
     "type": "object",
-    "properties": {name: {"type": kind} for name, kind in (
-        ("sequence", "integer"), ("matches", "integer"), ("occluded", "integer"),
-        ("features", "integer"), ("epochs", "integer"), ("converged", "boolean"),
-        ("prior", "string"), ("processing_ms", "number"), ("latency_ms", "number"))},
+    "properties": {
+        name: {"type": kind}
+        for name, kind in (
+            ("sequence", "integer"),
+            ("matches", "integer"),
+            ("occluded", "integer"),
+            ("features", "integer"),
+            ("epochs", "integer"),
+            ("converged", "boolean"),
+            ("prior", "string"),
+            ("processing_ms", "number"),
+            ("latency_ms", "number"),
+        )
+    },
 }
 
 
@@ -43,8 +58,10 @@ def _import_foxglove():
         import foxglove
         from foxglove import channels, messages
     except ImportError:
-        raise ValueError("live_view.enabled needs the Foxglove SDK: pip install "
-                         "\"dac_ros[foxglove]\" (or pip install foxglove-sdk)") from None
+        raise ValueError(
+            "live_view.enabled needs the Foxglove SDK: pip install "
+            '"dac_ros[foxglove]" (or pip install foxglove-sdk)'
+        ) from None
     return foxglove, channels, messages
 
 
@@ -69,48 +86,66 @@ class LiveView:
         The Foxglove SDK is not installed, or the server cannot listen there.
     """
 
-    def __init__(self, image_topic: str, node_name: str, *, host: str = "127.0.0.1",
-                 port: int = 8765, trail_length: int = 10):
+    def __init__(
+        self,
+        image_topic: str,
+        node_name: str,
+        *,
+        host: str = "127.0.0.1",
+        port: int = 8765,
+        trail_length: int = 10,
+    ):
         foxglove, channels, self._messages = _import_foxglove()
         # Its own context, so two nodes in one process keep their channels apart; held here,
         # as channels and server do not keep it alive.
         self._context = context = foxglove.Context()
         try:
-            self.server = foxglove.start_server(name=node_name, host=host, port=port,
-                                                context=context)
+            self.server = foxglove.start_server(
+                name=node_name, host=host, port=port, context=context
+            )
         except Exception as error:  # address in use, bad host
             raise ValueError(f"live view: cannot listen on {host}:{port}: {error}") from None
-        compressed = image_topic if image_topic.endswith("/compressed") else (
-            image_topic + "/compressed")
+        compressed = (
+            image_topic if image_topic.endswith("/compressed") else (image_topic + "/compressed")
+        )
         self.image = channels.CompressedImageChannel(compressed, context=context)
-        self.annotations = channels.ImageAnnotationsChannel(f"{node_name}/annotations",
-                                                            context=context)
-        self.statistics = foxglove.Channel(f"{node_name}/statistics", context=context,
-                                           schema=STATISTICS_SCHEMA)
+        self.annotations = channels.ImageAnnotationsChannel(
+            f"{node_name}/annotations", context=context
+        )
+        self.statistics = foxglove.Channel(
+            f"{node_name}/statistics", context=context, schema=STATISTICS_SCHEMA
+        )
         self.host = host
         self.trail_length = trail_length
         self._trails: dict[int, deque] = {}
 
     @property
     def port(self) -> int:
+        """The TCP port the server listens on (the one asked for, or the one given for 0)."""
         return self.server.port
 
     @property
     def url(self) -> str:
+        """The address to open in Foxglove (``ws://host:port``)."""
         return f"ws://{self.host}:{self.port}"
 
     def show(self, result, gray: np.ndarray, frame_id: str, latency_ms: float) -> None:
         """Log one pair: ``result`` (:class:`~dac_ros.pipeline.PairResult`), ``gray`` the
-        current frame (H, W) uint8, its ``frame_id``, and the pair's latency (ms)."""
+        current frame (H, W) uint8, its ``frame_id``, and the pair's latency (ms).
+        """
         self._update_trails(result)
         stamp_ns = result.stamp2_ns or 0
         timestamp = self._messages.Timestamp(sec=stamp_ns // 10**9, nsec=stamp_ns % 10**9)
         if self.image.has_sinks():
-            jpeg = cv2.imencode(".jpg", np.ascontiguousarray(gray, np.uint8),
-                                [cv2.IMWRITE_JPEG_QUALITY, 85])[1]
-            self.image.log(self._messages.CompressedImage(
-                timestamp=timestamp, frame_id=frame_id, data=jpeg.tobytes(), format="jpeg"),
-                log_time=stamp_ns)
+            jpeg = cv2.imencode(
+                ".jpg", np.ascontiguousarray(gray, np.uint8), [cv2.IMWRITE_JPEG_QUALITY, 85]
+            )[1]
+            self.image.log(
+                self._messages.CompressedImage(
+                    timestamp=timestamp, frame_id=frame_id, data=jpeg.tobytes(), format="jpeg"
+                ),
+                log_time=stamp_ns,
+            )
         if self.annotations.has_sinks():
             self.annotations.log(self.image_annotations(result, timestamp), log_time=stamp_ns)
         if self.statistics.has_sinks():
@@ -120,11 +155,15 @@ class LiveView:
         """Each current track's last ``trail_length`` positions; tracks not seen end."""
         if result.reset_before:
             self._trails = {}
-        for track, position in zip(result.track_ids1.tolist(), result.keypoints1.tolist()):
+        for track, position in zip(
+            result.track_ids1.tolist(), result.keypoints1.tolist(), strict=True
+        ):
             if track not in self._trails:  # the first pair, or the view started since
                 self._trails[track] = deque([position], maxlen=self.trail_length)
         trails = {}
-        for track, position in zip(result.track_ids2.tolist(), result.keypoints2.tolist()):
+        for track, position in zip(
+            result.track_ids2.tolist(), result.keypoints2.tolist(), strict=True
+        ):
             trail = self._trails.get(track) or deque(maxlen=self.trail_length)
             trail.append(position)
             trails[track] = trail
@@ -132,8 +171,12 @@ class LiveView:
 
     def trail_segments(self) -> np.ndarray:
         """(S, 2, 2) float: every segment of every trail, from older to newer position."""
-        segments = [np.array(t)[k:k + 2] for t in self._trails.values() if len(t) > 1
-                    for k in range(len(t) - 1)]
+        segments = [
+            np.array(t)[k : k + 2]
+            for t in self._trails.values()
+            if len(t) > 1
+            for k in range(len(t) - 1)
+        ]
         return np.array(segments, np.float64).reshape(-1, 2, 2)
 
     def image_annotations(self, result, timestamp):
@@ -153,34 +196,55 @@ class LiveView:
 
         def points(kind, name, positions, thickness):
             return messages.PointsAnnotation(
-                timestamp=timestamp, type=kind, outline_color=colour(name), thickness=thickness,
-                points=[messages.Point2(x=x + 0.5, y=y + 0.5) for x, y in positions.tolist()])
+                timestamp=timestamp,
+                type=kind,
+                outline_color=colour(name),
+                thickness=thickness,
+                points=[messages.Point2(x=x + 0.5, y=y + 0.5) for x, y in positions.tolist()],
+            )
 
         kinds = messages.PointsAnnotationType
         line_list, dots = kinds.LineList, kinds.Points
-        legend = (f"{len(matches)} matches, {int(occluded.sum())} occluded, "
-                  f"{int((~occluded & ~matched).sum())} unconfirmed; epochs {result.dac.epochs}")
+        legend = (
+            f"{len(matches)} matches, {int(occluded.sum())} occluded, "
+            f"{int((~occluded & ~matched).sum())} unconfirmed; epochs {result.dac.epochs}"
+        )
         return messages.ImageAnnotations(
-            points=[points(line_list, "trails", self.trail_segments().reshape(-1, 2), 1.0),
-                    points(line_list, "matches", ends, 1.5),
-                    points(dots, "occluded", k2[occluded].astype(np.float64), 4.0),
-                    points(dots, "unconfirmed", k2[~occluded & ~matched].astype(np.float64),
-                           3.0)],
-            texts=[messages.TextAnnotation(
-                timestamp=timestamp, position=messages.Point2(x=8.0, y=20.0), text=legend,
-                font_size=14.0, text_color=colour("text"),
-                background_color=colour("text_background"))])
+            points=[
+                points(line_list, "trails", self.trail_segments().reshape(-1, 2), 1.0),
+                points(line_list, "matches", ends, 1.5),
+                points(dots, "occluded", k2[occluded].astype(np.float64), 4.0),
+                points(dots, "unconfirmed", k2[~occluded & ~matched].astype(np.float64), 3.0),
+            ],
+            texts=[
+                messages.TextAnnotation(
+                    timestamp=timestamp,
+                    position=messages.Point2(x=8.0, y=20.0),
+                    text=legend,
+                    font_size=14.0,
+                    text_color=colour("text"),
+                    background_color=colour("text_background"),
+                )
+            ],
+        )
 
     @staticmethod
     def pair_statistics(result, latency_ms: float) -> dict:
-        return {"sequence": int(result.sequence2), "matches": int(len(result.dac.matches)),
-                "occluded": int(result.dac.occluded1.sum() + result.dac.occluded2.sum()),
-                "features": int(len(result.keypoints2)), "epochs": int(result.dac.epochs),
-                "converged": bool(result.dac.converged), "prior": result.prior,
-                "processing_ms": float(result.timings_ms.get("total", 0.0)),
-                "latency_ms": float(latency_ms)}
+        """The ``<node>/statistics`` JSON of a pair (a PairResult)."""
+        return {
+            "sequence": int(result.sequence2),
+            "matches": len(result.dac.matches),
+            "occluded": int(result.dac.occluded1.sum() + result.dac.occluded2.sum()),
+            "features": len(result.keypoints2),
+            "epochs": int(result.dac.epochs),
+            "converged": bool(result.dac.converged),
+            "prior": result.prior,
+            "processing_ms": float(result.timings_ms.get("total", 0.0)),
+            "latency_ms": float(latency_ms),
+        }
 
     def close(self) -> None:
+        """Close the channels and stop the server."""
         for channel in (self.image, self.annotations, self.statistics):
             channel.close()
         self.server.stop()

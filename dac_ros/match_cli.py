@@ -25,8 +25,9 @@ class InputError(Exception):
     """A user-facing problem with the inputs (exit code 2)."""
 
 
-def read_gray(path: Path, *, bit_depth: int | None = None,
-              max_pixels: int | None = DEFAULT_MAX_PIXELS) -> np.ndarray:
+def read_gray(
+    path: Path, *, bit_depth: int | None = None, max_pixels: int | None = DEFAULT_MAX_PIXELS
+) -> np.ndarray:
     """``(H, W)`` uint8 gray from an image file, converted as the node converts frames: colour
     by luma, 16-bit and float data scaled by ``bit_depth`` (None: from the image's maximum,
     so 12-bit data is not crushed to black).
@@ -44,7 +45,7 @@ def read_gray(path: Path, *, bit_depth: int | None = None,
     except OSError as error:
         raise InputError(f"cannot read {path}: {error.strerror}") from None
     try:
-        kind, width, height = compressed_size(data)
+        _kind, width, height = compressed_size(data)
     except ValueError as error:
         if data[:3].tobytes() in (b"\x89PN", b"\xff\xd8\xff"):
             raise InputError(f"cannot read {path}: {error}") from None
@@ -62,8 +63,10 @@ def read_gray(path: Path, *, bit_depth: int | None = None,
 
 def _refuse_over(path: Path, width: int, height: int, max_pixels: int | None) -> None:
     if max_pixels is not None and width * height > max_pixels:
-        raise InputError(f"cannot read {path}: {width}x{height} is more than "
-                         f"image.max_pixels={max_pixels} pixels")
+        raise InputError(
+            f"cannot read {path}: {width}x{height} is more than "
+            f"image.max_pixels={max_pixels} pixels"
+        )
 
 
 def match_files(image1: Path, image2: Path, params: Path | None = None):
@@ -90,11 +93,15 @@ def match_files(image1: Path, image2: Path, params: Path | None = None):
         config = pipeline_config(settings_from_file(params))
     except ValueError as error:
         raise InputError(str(error)) from None
-    gray1, gray2 = (read_gray(path, bit_depth=config.decode.bit_depth,
-                              max_pixels=config.decode.max_pixels) for path in (image1, image2))
+    gray1, gray2 = (
+        read_gray(path, bit_depth=config.decode.bit_depth, max_pixels=config.decode.max_pixels)
+        for path in (image1, image2)
+    )
     if gray1.shape != gray2.shape:
-        raise InputError(f"images differ in size: {image1} is {gray1.shape[1]}x{gray1.shape[0]},"
-                         f" {image2} is {gray2.shape[1]}x{gray2.shape[0]}")
+        raise InputError(
+            f"images differ in size: {image1} is {gray1.shape[1]}x{gray1.shape[0]},"
+            f" {image2} is {gray2.shape[1]}x{gray2.shape[0]}"
+        )
     matcher = FrameMatcher(config)
     matcher.process(gray1)
     return matcher.process(gray2), gray2
@@ -135,6 +142,7 @@ def refuse_overwriting_inputs(outputs: dict, inputs) -> None:
     InputError
         Naming the option and the file it would overwrite.
     """
+
     def same(a: Path, b: Path) -> bool:
         if a.exists() and b.exists():
             return os.path.samefile(a, b)
@@ -144,10 +152,11 @@ def refuse_overwriting_inputs(outputs: dict, inputs) -> None:
     for option, path in given:
         for source in (p for p in inputs if p is not None):
             if same(path, source):
-                raise InputError(f"{option} {path} is the input file {source}; refusing to "
-                                 "overwrite it")
+                raise InputError(
+                    f"{option} {path} is the input file {source}; refusing to overwrite it"
+                )
     for k, (option, path) in enumerate(given):
-        for other, other_path in given[k + 1:]:
+        for other, other_path in given[k + 1 :]:
             if same(path, other_path):
                 raise InputError(f"{option} and {other} name the same file {path}")
 
@@ -174,8 +183,10 @@ def result_json(result) -> dict:
 
 def main(argv=None) -> int:
     """``dac_match``: exit code 0, or 2 for bad input (nothing written)."""
-    parser = argparse.ArgumentParser(prog="dac_match", description=(
-        "Match SUSAN features between two images with DAC (no ROS needed)."))
+    parser = argparse.ArgumentParser(
+        prog="dac_match",
+        description=("Match SUSAN features between two images with DAC (no ROS needed)."),
+    )
     parser.add_argument("image1", type=Path)
     parser.add_argument("image2", type=Path)
     parser.add_argument("--params", type=Path, help="ROS 2 parameter file (config/dac.yaml form)")
@@ -185,13 +196,17 @@ def main(argv=None) -> int:
     try:
         if args.json is not None:
             check_writable(args.json, "--json")
-        refuse_overwriting_inputs({"--json": args.json, "--overlay": args.overlay},
-                                  (args.image1, args.image2, args.params))
+        refuse_overwriting_inputs(
+            {"--json": args.json, "--overlay": args.overlay},
+            (args.image1, args.image2, args.params),
+        )
         if args.overlay is not None:
             check_writable(args.overlay, "--overlay")
             if not cv2.haveImageWriter(str(args.overlay)):
-                raise InputError(f"--overlay {args.overlay}: OpenCV cannot write that file type "
-                                 "(use .png or .jpg)")
+                raise InputError(
+                    f"--overlay {args.overlay}: OpenCV cannot write that file type "
+                    "(use .png or .jpg)"
+                )
         result, gray2 = match_files(args.image1, args.image2, args.params)
         if args.json is not None:
             args.json.write_text(json.dumps(result_json(result), indent=1))
@@ -203,13 +218,14 @@ def main(argv=None) -> int:
         print(f"dac_match: error: {error}", file=sys.stderr)
         return 2
     except OSError as error:
-        print(f"dac_match: error: cannot write {error.filename}: {error.strerror}",
-              file=sys.stderr)
+        print(f"dac_match: error: cannot write {error.filename}: {error.strerror}", file=sys.stderr)
         return 2
     dac = result.dac
-    print(f"{len(result.keypoints1)} and {len(result.keypoints2)} features, {len(dac.matches)} "
-          f"matches, {int(dac.occluded1.sum())}/{int(dac.occluded2.sum())} occluded, "
-          f"{dac.epochs} epochs ({dac.stop_reason}), {result.timings_ms['total']:.1f} ms")
+    print(
+        f"{len(result.keypoints1)} and {len(result.keypoints2)} features, {len(dac.matches)} "
+        f"matches, {int(dac.occluded1.sum())}/{int(dac.occluded2.sum())} occluded, "
+        f"{dac.epochs} epochs ({dac.stop_reason}), {result.timings_ms['total']:.1f} ms"
+    )
     return 0
 
 

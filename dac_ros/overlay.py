@@ -1,6 +1,7 @@
 """Debug overlay in the style of the paper's Fig. 3: arrows from each feature's previous
 position to its current one, drawn on the current frame; occluded features in other colours;
-a legend with the pair's counts."""
+a legend with the pair's counts.
+"""
 
 from __future__ import annotations
 
@@ -13,10 +14,18 @@ OCCLUDED_CURRENT_COLOUR = (255, 160, 0)  # blue circle: current feature with no 
 WRONG_COLOUR = (255, 0, 255)  # magenta: a match known to be wrong (evaluation output)
 
 
-def draw_matches(gray: np.ndarray, keypoints1: np.ndarray, keypoints2: np.ndarray,
-                 matches: np.ndarray, occluded1: np.ndarray, occluded2: np.ndarray,
-                 correct: np.ndarray | None = None, *, motion_scale: float = 1.0,
-                 caption: list[str] | None = None) -> np.ndarray:
+def draw_matches(
+    gray: np.ndarray,
+    keypoints1: np.ndarray,
+    keypoints2: np.ndarray,
+    matches: np.ndarray,
+    occluded1: np.ndarray,
+    occluded2: np.ndarray,
+    correct: np.ndarray | None = None,
+    *,
+    motion_scale: float = 1.0,
+    caption: list[str] | None = None,
+) -> np.ndarray:
     """Draw the matches and occlusions of one pair on the current frame.
 
     Parameters
@@ -42,22 +51,26 @@ def draw_matches(gray: np.ndarray, keypoints1: np.ndarray, keypoints2: np.ndarra
     (H, W, 3) uint8
         BGR copy with the matches as arrows towards the current position.
     """
-    canvas = (gray.copy() if gray.ndim == 3
-              else cv2.cvtColor(np.ascontiguousarray(gray), cv2.COLOR_GRAY2BGR))
+    canvas = (
+        gray.copy()
+        if gray.ndim == 3
+        else cv2.cvtColor(np.ascontiguousarray(gray), cv2.COLOR_GRAY2BGR)
+    )
     for m, (i, j) in enumerate(matches):
         q = np.asarray(keypoints2[j], np.float64)
         p = q - motion_scale * (q - np.asarray(keypoints1[i], np.float64))
-        head = tuple(int(round(v)) for v in q)
+        head = tuple(round(v) for v in q)
         colour = MATCH_COLOUR if correct is None or correct[m] else WRONG_COLOUR
-        cv2.arrowedLine(canvas, tuple(int(round(v)) for v in p), head, colour, 1, cv2.LINE_AA,
-                        tipLength=0.3)
+        cv2.arrowedLine(
+            canvas, tuple(round(v) for v in p), head, colour, 1, cv2.LINE_AA, tipLength=0.3
+        )
         cv2.circle(canvas, head, 2, colour, -1, cv2.LINE_AA)
     for x, y in keypoints1[occluded1]:
-        cv2.drawMarker(canvas, (int(round(x)), int(round(y))), OCCLUDED_PREVIOUS_COLOUR,
-                       cv2.MARKER_TILTED_CROSS, 6, 1)
+        cv2.drawMarker(
+            canvas, (round(x), round(y)), OCCLUDED_PREVIOUS_COLOUR, cv2.MARKER_TILTED_CROSS, 6, 1
+        )
     for x, y in keypoints2[occluded2]:
-        cv2.circle(canvas, (int(round(x)), int(round(y))), 3, OCCLUDED_CURRENT_COLOUR, 1,
-                   cv2.LINE_AA)
+        cv2.circle(canvas, (round(x), round(y)), 3, OCCLUDED_CURRENT_COLOUR, 1, cv2.LINE_AA)
     if caption:
         _draw_caption(canvas, caption)
     return canvas
@@ -67,21 +80,31 @@ def _draw_caption(canvas: np.ndarray, lines: list[str]) -> None:
     font, size, thickness, step = cv2.FONT_HERSHEY_SIMPLEX, 0.45, 1, 17
     width = max(cv2.getTextSize(line, font, size, thickness)[0][0] for line in lines)
     height = step * len(lines) + 6
-    box = canvas[:height, :width + 10]
+    box = canvas[:height, : width + 10]
     box[:] = (0.35 * box).astype(np.uint8)  # darken, so the text reads on any image
     for k, line in enumerate(lines):
-        cv2.putText(canvas, line, (5, step * (k + 1)), font, size, (255, 255, 255), thickness,
-                    cv2.LINE_AA)
+        cv2.putText(
+            canvas, line, (5, step * (k + 1)), font, size, (255, 255, 255), thickness, cv2.LINE_AA
+        )
 
 
-def pair_caption(matches: int, occluded1: int, occluded2: int, epochs: int, stop_reason: str,
-                 milliseconds: float, motion_scale: float) -> list[str]:
+def pair_caption(
+    matches: int,
+    occluded1: int,
+    occluded2: int,
+    epochs: int,
+    stop_reason: str,
+    milliseconds: float,
+    motion_scale: float,
+) -> list[str]:
     """The legend of one pair: what each colour means, with its count."""
     scale = f", arrows x{motion_scale:g}" if motion_scale != 1 else ""
-    return [f"green: {matches} matches{scale}",
-            f"red x: {occluded1} occluded in the previous frame",
-            f"blue o: {occluded2} occluded in this frame",
-            f"DAC {epochs} epochs ({stop_reason}), {milliseconds:.1f} ms"]
+    return [
+        f"green: {matches} matches{scale}",
+        f"red x: {occluded1} occluded in the previous frame",
+        f"blue o: {occluded2} occluded in this frame",
+        f"DAC {epochs} epochs ({stop_reason}), {milliseconds:.1f} ms",
+    ]
 
 
 #: Arrows of the debug overlay are drawn this many times the motion (small motions show).
@@ -103,6 +126,7 @@ class TrackTrails:
         self._last_sequence = None
 
     def update(self, result) -> None:
+        """Extend the trails with a pair's tracks (a PairResult): continued, started, ended."""
         if result.reset_before or self._last_sequence != result.sequence1:
             self.ids = np.asarray(result.track_ids1, np.uint64)
             order = np.argsort(self.ids)
@@ -122,14 +146,20 @@ class TrackTrails:
 
     def draw(self, canvas: np.ndarray) -> None:
         """Each trail of two positions or more, coloured by its id (golden-ratio hues)."""
-        for track, trail in zip(self.ids.tolist(), self.points):
+        for track, trail in zip(self.ids.tolist(), self.points, strict=True):
             trail = trail[~np.isnan(trail[:, 0])]
             if len(trail) < 2:
                 continue
             hue = int((track * 0.6180339887) % 1.0 * 180)
-            colour = cv2.cvtColor(np.uint8([[[hue, 255, 255]]]), cv2.COLOR_HSV2BGR)[0, 0]
-            cv2.polylines(canvas, [np.rint(trail).astype(np.int32).reshape(-1, 1, 2)], False,
-                          tuple(int(c) for c in colour), 1, cv2.LINE_AA)
+            colour = cv2.cvtColor(np.array([[[hue, 255, 255]]], np.uint8), cv2.COLOR_HSV2BGR)[0, 0]
+            cv2.polylines(
+                canvas,
+                [np.rint(trail).astype(np.int32).reshape(-1, 1, 2)],
+                False,
+                tuple(int(c) for c in colour),
+                1,
+                cv2.LINE_AA,
+            )
 
 
 def draw_pair(gray: np.ndarray, result, trails: TrackTrails | None = None) -> np.ndarray:
@@ -143,13 +173,26 @@ def draw_pair(gray: np.ndarray, result, trails: TrackTrails | None = None) -> np
         BGR.
     """
     dac = result.dac
-    caption = pair_caption(len(dac.matches), int(dac.occluded1.sum()), int(dac.occluded2.sum()),
-                           dac.epochs, dac.stop_reason, result.timings_ms.get("total", 0.0),
-                           OVERLAY_MOTION_SCALE)
+    caption = pair_caption(
+        len(dac.matches),
+        int(dac.occluded1.sum()),
+        int(dac.occluded2.sum()),
+        dac.epochs,
+        dac.stop_reason,
+        result.timings_ms.get("total", 0.0),
+        OVERLAY_MOTION_SCALE,
+    )
     if trails is not None:
-        caption.append(f"lines: the last {trails.length} positions of each track, "
-                       "a colour per id")
+        caption.append(f"lines: the last {trails.length} positions of each track, a colour per id")
         gray = cv2.cvtColor(np.ascontiguousarray(gray), cv2.COLOR_GRAY2BGR)
         trails.draw(gray)
-    return draw_matches(gray, result.keypoints1, result.keypoints2, dac.matches, dac.occluded1,
-                        dac.occluded2, motion_scale=OVERLAY_MOTION_SCALE, caption=caption)
+    return draw_matches(
+        gray,
+        result.keypoints1,
+        result.keypoints2,
+        dac.matches,
+        dac.occluded1,
+        dac.occluded2,
+        motion_scale=OVERLAY_MOTION_SCALE,
+        caption=caption,
+    )

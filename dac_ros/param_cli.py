@@ -30,11 +30,14 @@ def main(argv=None) -> int:
     from rclpy.parameter_client import AsyncParameterClient
     from rclpy.signals import SignalHandlerOptions
 
-    parser = argparse.ArgumentParser(prog="dac_param", description=(
-        "List, get or set the parameters of a running dac_node (no ros2 CLI needed)."))
+    parser = argparse.ArgumentParser(
+        prog="dac_param",
+        description=("List, get or set the parameters of a running dac_node (no ros2 CLI needed)."),
+    )
     parser.add_argument("--node", default="/dac_node", help="node name (default /dac_node)")
-    parser.add_argument("--timeout", type=float, default=5.0,
-                        help="seconds to wait for the node (default 5)")
+    parser.add_argument(
+        "--timeout", type=float, default=5.0, help="seconds to wait for the node (default 5)"
+    )
     parser.add_argument("command", choices=("list", "get", "set"))
     parser.add_argument("arguments", nargs="*", help="get: NAME...; set: NAME VALUE ...")
     args, ros_args = parser.parse_known_args(argv)
@@ -49,9 +52,12 @@ def main(argv=None) -> int:
     try:
         client = AsyncParameterClient(node, args.node)
         if not client.wait_for_services(timeout_sec=args.timeout):
-            print(f"dac_param: error: no node {args.node} answers parameter requests after "
-                  f"{args.timeout:g} s (is it running, on this ROS_DOMAIN_ID, under that name?"
-                  " --node /namespace/name)", file=sys.stderr)
+            print(
+                f"dac_param: error: no node {args.node} answers parameter requests after "
+                f"{args.timeout:g} s (is it running, on this ROS_DOMAIN_ID, under that name?"
+                " --node /namespace/name)",
+                file=sys.stderr,
+            )
             return 2
 
         def wait(future):
@@ -69,16 +75,18 @@ def main(argv=None) -> int:
         if unknown:  # rclpy itself would answer "undeclared parameter(s): []"
             from .config import unknown_names
 
-            print(f"dac_param: error: {args.node} has no parameter "
-                  f"{unknown_names(unknown, names)}", file=sys.stderr)
+            print(
+                f"dac_param: error: {args.node} has no parameter {unknown_names(unknown, names)}",
+                file=sys.stderr,
+            )
             return 2
         if args.command == "get":
             values = wait(client.get_parameters(args.arguments)).values
-            for name, value in zip(args.arguments, values):
+            for name, value in zip(args.arguments, values, strict=True):
                 shown = parameter_value_to_python(value)
                 print(f"{name}: {'(not set)' if shown is None else shown}")
             return 0
-        pairs = list(zip(args.arguments[::2], args.arguments[1::2]))
+        pairs = list(zip(args.arguments[::2], args.arguments[1::2], strict=True))
         try:
             parameters = [Parameter(name, value=yaml.safe_load(text)) for name, text in pairs]
         except (yaml.YAMLError, TypeError) as error:
@@ -86,13 +94,15 @@ def main(argv=None) -> int:
             return 2
         results = wait(client.set_parameters(parameters)).results
         refused = 0
-        for (name, text), result in zip(pairs, results):
+        for (name, text), result in zip(pairs, results, strict=True):
             if result.successful:
                 print(f"{name}: set to {text}")
             else:
                 refused += 1
-                print(f"dac_param: {name} refused: {result.reason or 'no reason given'}",
-                      file=sys.stderr)
+                print(
+                    f"dac_param: {name} refused: {result.reason or 'no reason given'}",
+                    file=sys.stderr,
+                )
         return 1 if refused else 0
     except TimeoutError as error:
         print(f"dac_param: error: {error}", file=sys.stderr)

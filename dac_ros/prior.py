@@ -28,18 +28,29 @@ source (stream -> coarse pass -> cold start).
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
+from typing import Any, Literal, get_args
 
 import numpy as np
 
 from .dac import DacConfig
 from .refine import ransac_homography
 
-__all__ = ["MODES", "MotionFit", "MotionPrior", "PriorConfig", "fit_motion", "scaled_homography",
-           "warm_dac_config"]
+__all__ = [
+    "MODES",
+    "MotionFit",
+    "MotionPrior",
+    "PriorConfig",
+    "fit_motion",
+    "scaled_homography",
+    "warm_dac_config",
+]
 
 #: "stream": the previous pair's motion, a coarse pass when there is none; "coarse": a coarse
 #: pass for every pair; "cold": every pair a cold start (the paper's way).
-MODES = ("stream", "coarse", "cold")
+PriorMode = Literal["stream", "coarse", "cold"]
+#: Where a prior comes from (:attr:`MotionPrior.source`).
+PriorSource = Literal["gyro", "stream", "refit", "coarse"]
+MODES: tuple[PriorMode, ...] = get_args(PriorMode)
 
 
 @dataclass(frozen=True)
@@ -76,7 +87,7 @@ class PriorConfig:
         rotation is known, a translation is not).
     """
 
-    mode: str = "stream"
+    mode: PriorMode = "stream"
     coarse_level: int = 1
     coarse_features: int = 300
     min_support: int = 20
@@ -101,8 +112,13 @@ class PriorConfig:
         for name in ("min_inlier_ratio", "min_support_kept"):
             if not 0 <= getattr(self, name) <= 1:
                 raise ValueError(f"{name} must lie in [0, 1], got {getattr(self, name)!r}")
-        for name in ("fit_threshold", "rho_per_px", "rho_final", "delta_photometric",
-                     "gyro_uncertainty"):
+        for name in (
+            "fit_threshold",
+            "rho_per_px",
+            "rho_final",
+            "delta_photometric",
+            "gyro_uncertainty",
+        ):
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name} must be > 0, got {getattr(self, name)!r}")
 
@@ -111,17 +127,19 @@ class PriorConfig:
 class MotionPrior:
     """A predicted motion: ``homography`` (3, 3) maps image 1 px to image 2 px, expected to
     be off by about ``uncertainty`` px at the features; ``source`` is "gyro", "stream",
-    "refit" or "coarse"."""
+    "refit" or "coarse".
+    """
 
     homography: np.ndarray
     uncertainty: float
-    source: str
+    source: PriorSource
 
 
 @dataclass(frozen=True)
 class MotionFit:
     """A homography fitted to matches: ``homography`` (3, 3), ``inliers`` (M,) bool, and
-    ``residual``, the 90th percentile of the inliers' reprojection errors, px."""
+    ``residual``, the 90th percentile of the inliers' reprojection errors, px.
+    """
 
     homography: np.ndarray
     inliers: np.ndarray
@@ -129,19 +147,28 @@ class MotionFit:
 
     @property
     def support(self) -> int:
+        """Number of inliers."""
         return int(self.inliers.sum())
 
 
-def fit_motion(points1: np.ndarray, points2: np.ndarray, *, threshold: float, min_support: int,
-               min_inlier_ratio: float = 0.0, seed: int = 0) -> MotionFit | None:
+def fit_motion(
+    points1: np.ndarray,
+    points2: np.ndarray,
+    *,
+    threshold: float,
+    min_support: int,
+    min_inlier_ratio: float = 0.0,
+    seed: int = 0,
+) -> MotionFit | None:
     """RANSAC homography ``points1 -> points2`` ((M, 2) px each), or None when fewer than
     ``min_support`` matches (or fewer than ``min_inlier_ratio * M``) agree with one within
-    ``threshold`` px, or the fit is degenerate."""
+    ``threshold`` px, or the fit is degenerate.
+    """
     count = len(points1)
     if count < max(4, min_support):
         return None
     H, inliers = ransac_homography(points1, points2, threshold=threshold, seed=seed)
-    if H is None:
+    if H is None or inliers is None:
         return None
     support = int(inliers.sum())
     if support < min_support or support < min_inlier_ratio * count:
@@ -159,8 +186,9 @@ def transformed(homography: np.ndarray, points: np.ndarray) -> np.ndarray:
     return mapped / w[:, None]
 
 
-def prediction_errors(homography: np.ndarray, points1: np.ndarray,
-                      points2: np.ndarray) -> np.ndarray:
+def prediction_errors(
+    homography: np.ndarray, points1: np.ndarray, points2: np.ndarray
+) -> np.ndarray:
     """(M,) distances ``|H(points1) - points2|``, px."""
     return np.linalg.norm(transformed(homography, points1) - points2, axis=1)
 
@@ -169,31 +197,35 @@ def scaled_homography(homography: np.ndarray, factor: float) -> np.ndarray:
     """A homography between frames downscaled by ``factor`` (pixel areas averaged, as
     ``cv2.INTER_AREA`` does) as one between the full frames: ``S H S^-1``, where
     ``S = [[f, 0, (f - 1) / 2], [0, f, (f - 1) / 2], [0, 0, 1]]`` maps a coarse pixel's centre
-    to the full frame's."""
+    to the full frame's.
+    """
     offset = (factor - 1) / 2
     S = np.array([[factor, 0, offset], [0, factor, offset], [0, 0, 1.0]])
     return S @ np.asarray(homography, np.float64) @ np.linalg.inv(S)
 
 
-def warm_dac_config(cold: DacConfig, prior: MotionPrior, config: PriorConfig,
-                    coordinate_weight_per_px: float) -> DacConfig:
+def warm_dac_config(
+    cold: DacConfig, prior: MotionPrior, config: PriorConfig, coordinate_weight_per_px: float
+) -> DacConfig:
     """DAC's schedules for a pair with a prior of uncertainty u px:
     ``rho = (rho_per_px * u, rho_final)`` and ``delta = (hypot(delta_photometric, 2 w u),
     cold floor)`` (w: attribute units per px of the x, y columns), the initial values clipped
     to [floor, cold start's initial value] (rho's floor: at least the cold one); with
     ``epochs_at_floor`` k the epoch limit ``max(2, ceil(delta_0 / delta_floor) + k - 1)``
     (inverse schedule: delta reaches its floor in epoch ``ceil(delta_0 / delta_floor)``);
-    everything else is ``cold``'s."""
+    everything else is ``cold``'s.
+    """
     u = float(prior.uncertainty)
     rho1 = float(min(max(config.rho_final, cold.rho[1]), cold.rho[0]))
     rho0 = float(np.clip(config.rho_per_px * u, rho1, cold.rho[0]))
-    changes = {"rho": (rho0, rho1)}
+    changes: dict[str, Any] = {"rho": (rho0, rho1)}
     if cold.delta is not None:
         delta0 = float(np.hypot(config.delta_photometric, 2 * coordinate_weight_per_px * u))
         changes["delta"] = (float(np.clip(delta0, cold.delta[1], cold.delta[0])), cold.delta[1])
     if config.epochs_at_floor and cold.delta is not None:
         d0, d1 = changes["delta"]
         floor_from = int(np.ceil(d0 / d1 - 1e-9))  # the first epoch with delta at its floor
-        changes["max_epochs"] = min(cold.max_epochs,
-                                    max(2, floor_from + int(config.epochs_at_floor) - 1))
+        changes["max_epochs"] = min(
+            cold.max_epochs, max(2, floor_from + int(config.epochs_at_floor) - 1)
+        )
     return replace(cold, **changes)

@@ -15,8 +15,14 @@ import numpy as np
 MODELS = ("none", "homography", "fundamental")
 
 
-def geometric_inliers(points1: np.ndarray, points2: np.ndarray, *, model: str = "homography",
-                      threshold: float = 3.0, seed: int = 0) -> np.ndarray:
+def geometric_inliers(
+    points1: np.ndarray,
+    points2: np.ndarray,
+    *,
+    model: str = "homography",
+    threshold: float = 3.0,
+    seed: int = 0,
+) -> np.ndarray:
     """Which matches agree with a RANSAC-fitted geometric model.
 
     Parameters
@@ -45,22 +51,31 @@ def geometric_inliers(points1: np.ndarray, points2: np.ndarray, *, model: str = 
         _, mask = ransac_homography(points1, points2, threshold=threshold, seed=seed)
     else:
         cv2.setRNGSeed(int(seed))
-        _, mask = cv2.findFundamentalMat(_as_points(points1), _as_points(points2),
-                                         cv2.FM_RANSAC, threshold, 0.999, 2000)
+        _, mask = cv2.findFundamentalMat(
+            _as_points(points1), _as_points(points2), cv2.FM_RANSAC, threshold, 0.999, 2000
+        )
         mask = None if mask is None else mask.ravel().astype(bool)
     if mask is None:  # degenerate configuration: nothing to reject with confidence
         return np.ones(count, bool)
     return mask
 
 
-def ransac_homography(points1: np.ndarray, points2: np.ndarray, *, threshold: float,
-                      seed: int = 0) -> tuple[np.ndarray | None, np.ndarray | None]:
+def ransac_homography(
+    points1: np.ndarray, points2: np.ndarray, *, threshold: float, seed: int = 0
+) -> tuple[np.ndarray | None, np.ndarray | None]:
     """OpenCV's RANSAC homography ``points1 -> points2`` ((M, 2) px each, M >= 4): the (3, 3)
     matrix and the (M,) bool inliers within ``threshold`` px, or (None, None) when the
-    configuration is degenerate. ``seed`` seeds RANSAC's sampling (``cv2.setRNGSeed``)."""
+    configuration is degenerate. ``seed`` seeds RANSAC's sampling (``cv2.setRNGSeed``).
+    """
     cv2.setRNGSeed(int(seed))
-    H, mask = cv2.findHomography(_as_points(points1), _as_points(points2), cv2.RANSAC,
-                                 threshold, maxIters=2000, confidence=0.999)
+    H, mask = cv2.findHomography(
+        _as_points(points1),
+        _as_points(points2),
+        cv2.RANSAC,
+        threshold,
+        maxIters=2000,
+        confidence=0.999,
+    )
     if H is None or mask is None or not np.all(np.isfinite(H)):
         return None, None
     return H, mask.ravel().astype(bool)

@@ -12,8 +12,9 @@ kinds of class take every field as a keyword; only the array type of sequence fi
 from __future__ import annotations
 
 import array
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 
@@ -25,11 +26,25 @@ from .image_codec import message_to_gray
 from .overlay import TrackTrails, draw_pair
 from .pipeline import FrameDetection, FrameMatcher, PairResult
 
-__all__ = ["MARKER_STYLES", "MessageMatcher", "MessagePair", "MessageTypes", "image_markers",
-           "pair_to_messages", "rclpy_types", "states", "typestore_types"]
+__all__ = [
+    "MARKER_STYLES",
+    "MessageMatcher",
+    "MessagePair",
+    "MessageTypes",
+    "image_markers",
+    "pair_to_messages",
+    "rclpy_types",
+    "states",
+    "typestore_types",
+]
 
-_ARRAY_CODES = {np.dtype(np.float32): "f", np.dtype(np.uint32): "I", np.dtype(np.int32): "i",
-                np.dtype(np.uint8): "B", np.dtype(np.uint64): "Q"}
+_ARRAY_CODES = {
+    np.dtype(np.float32): "f",
+    np.dtype(np.uint32): "I",
+    np.dtype(np.int32): "i",
+    np.dtype(np.uint8): "B",
+    np.dtype(np.uint64): "Q",
+}
 
 
 @dataclass(frozen=True)
@@ -59,7 +74,7 @@ def _as_array_array(values, dtype) -> array.array:
 
 
 def rclpy_types() -> MessageTypes:
-    """rclpy's generated classes (``dac_ros.msg``, ``std_msgs``, ``sensor_msgs``)."""
+    """The generated rclpy classes (``dac_ros.msg``, ``std_msgs``, ``sensor_msgs``)."""
     from builtin_interfaces.msg import Duration, Time
     from geometry_msgs.msg import Point
     from rclpy.serialization import serialize_message
@@ -69,23 +84,39 @@ def rclpy_types() -> MessageTypes:
 
     from dac_ros.msg import Correspondences, OcclusionMaps
 
-    return MessageTypes(Correspondences, OcclusionMaps, Header, Time, Image, ImageMarker, Point,
-                        ColorRGBA, Duration, sequence=_as_array_array,
-                        serialize=serialize_message)
+    return MessageTypes(
+        Correspondences,
+        OcclusionMaps,
+        Header,
+        Time,
+        Image,
+        ImageMarker,
+        Point,
+        ColorRGBA,
+        Duration,
+        sequence=_as_array_array,
+        serialize=serialize_message,
+    )
 
 
 def typestore_types(store) -> MessageTypes:
     """The classes of a ``rosbags`` typestore that has ``dac_ros/msg/*`` registered
-    (:func:`dac_ros.bag_tools.typestore_with_dac_messages`)."""
+    (:func:`dac_ros.bags.typestore_with_dac_messages`).
+    """
     types = store.types
     return MessageTypes(
-        types["dac_ros/msg/Correspondences"], types["dac_ros/msg/OcclusionMaps"],
-        types["std_msgs/msg/Header"], types["builtin_interfaces/msg/Time"],
-        types["sensor_msgs/msg/Image"], types["visualization_msgs/msg/ImageMarker"],
-        types["geometry_msgs/msg/Point"], types["std_msgs/msg/ColorRGBA"],
+        types["dac_ros/msg/Correspondences"],
+        types["dac_ros/msg/OcclusionMaps"],
+        types["std_msgs/msg/Header"],
+        types["builtin_interfaces/msg/Time"],
+        types["sensor_msgs/msg/Image"],
+        types["visualization_msgs/msg/ImageMarker"],
+        types["geometry_msgs/msg/Point"],
+        types["std_msgs/msg/ColorRGBA"],
         types["builtin_interfaces/msg/Duration"],
         sequence=lambda values, dtype: np.ascontiguousarray(values, dtype),
-        serialize=lambda msg: bytes(store.serialize_cdr(msg, msg.__msgtype__)))
+        serialize=lambda msg: bytes(store.serialize_cdr(msg, msg.__msgtype__)),
+    )
 
 
 def states(occluded: np.ndarray, matched_indices: np.ndarray) -> np.ndarray:
@@ -109,8 +140,9 @@ def states(occluded: np.ndarray, matched_indices: np.ndarray) -> np.ndarray:
     return state
 
 
-def pair_to_messages(result: PairResult, header, types: MessageTypes | None = None,
-                     camera: CameraModel | None = None):
+def pair_to_messages(
+    result: PairResult, header, types: MessageTypes | None = None, camera: CameraModel | None = None
+):
     """The two output messages of one pair.
 
     Parameters
@@ -134,45 +166,74 @@ def pair_to_messages(result: PairResult, header, types: MessageTypes | None = No
     k1, k2 = result.keypoints1, result.keypoints2
     sec, nanosec = divmod(int(result.stamp1_ns or 0), 10**9)
     previous_stamp = types.Time(sec=sec, nanosec=nanosec)
-    common = dict(header=header, previous_stamp=previous_stamp,
-                  previous_sequence=result.sequence1, current_sequence=result.sequence2)
-    keypoints = dict(previous_x=seq(k1[:, 0], np.float32), previous_y=seq(k1[:, 1], np.float32),
-                     current_x=seq(k2[:, 0], np.float32), current_y=seq(k2[:, 1], np.float32))
-    n1, n2 = ((camera.normalise(k1), camera.normalise(k2)) if camera is not None
-              else (np.zeros((0, 2)), np.zeros((0, 2))))
-    normalised = dict(camera_model=camera.model if camera is not None else "",
-                      previous_normalized_x=seq(n1[:, 0], np.float32),
-                      previous_normalized_y=seq(n1[:, 1], np.float32),
-                      current_normalized_x=seq(n2[:, 0], np.float32),
-                      current_normalized_y=seq(n2[:, 1], np.float32))
+    common = dict(
+        header=header,
+        previous_stamp=previous_stamp,
+        previous_sequence=result.sequence1,
+        current_sequence=result.sequence2,
+    )
+    keypoints = dict(
+        previous_x=seq(k1[:, 0], np.float32),
+        previous_y=seq(k1[:, 1], np.float32),
+        current_x=seq(k2[:, 0], np.float32),
+        current_y=seq(k2[:, 1], np.float32),
+    )
+    n1, n2 = (
+        (camera.normalise(k1), camera.normalise(k2))
+        if camera is not None
+        else (np.zeros((0, 2)), np.zeros((0, 2)))
+    )
+    normalised = dict(
+        camera_model=camera.model if camera is not None else "",
+        previous_normalized_x=seq(n1[:, 0], np.float32),
+        previous_normalized_y=seq(n1[:, 1], np.float32),
+        current_normalized_x=seq(n2[:, 0], np.float32),
+        current_normalized_y=seq(n2[:, 1], np.float32),
+    )
     corr = types.Correspondences(
-        **common, reset_before=bool(result.reset_before),
-        image_width=result.image_size[0], image_height=result.image_size[1], **keypoints,
+        **common,
+        reset_before=bool(result.reset_before),
+        image_width=result.image_size[0],
+        image_height=result.image_size[1],
+        **keypoints,
         **normalised,
         match_previous=seq(dac.matches[:, 0], np.uint32),
         match_current=seq(dac.matches[:, 1], np.uint32),
         match_distance=seq(dac.distances, np.float32),
         previous_track_ids=seq(result.track_ids1, np.uint64),
         current_track_ids=seq(result.track_ids2, np.uint64),
-        current_track_lengths=seq(result.track_lengths2, np.uint32), epochs=int(dac.epochs),
+        current_track_lengths=seq(result.track_lengths2, np.uint32),
+        epochs=int(dac.epochs),
         converged=bool(dac.converged),
-        processing_time_ms=float(result.timings_ms.get("total", 0.0)
-                                 + result.timings_ms.get("detect_ahead", 0.0)),
-        motion_prior=str(result.prior))
+        processing_time_ms=float(
+            result.timings_ms.get("total", 0.0) + result.timings_ms.get("detect_ahead", 0.0)
+        ),
+        motion_prior=str(result.prior),
+    )
     maps = types.OcclusionMaps(
-        **common, **keypoints,
+        **common,
+        **keypoints,
         previous_state=seq(states(dac.occluded1, dac.matches[:, 0]), np.uint8),
         current_state=seq(states(dac.occluded2, dac.matches[:, 1]), np.uint8),
-        previous_winner=seq(dac.state1, np.int32), current_winner=seq(dac.state2, np.int32))
+        previous_winner=seq(dac.state1, np.int32),
+        current_winner=seq(dac.state2, np.int32),
+    )
     return corr, maps
 
 
 def overlay_message(canvas: np.ndarray, header, types: MessageTypes):
     """A bgr8 ``sensor_msgs/Image`` of an overlay canvas
-    (:func:`dac_ros.overlay.draw_pair`), stamped with ``header``."""
-    return types.Image(header=header, height=canvas.shape[0], width=canvas.shape[1],
-                       encoding="bgr8", is_bigendian=0, step=canvas.shape[1] * 3,
-                       data=types.sequence(canvas.reshape(-1), np.uint8))
+    (:func:`dac_ros.overlay.draw_pair`), stamped with ``header``.
+    """
+    return types.Image(
+        header=header,
+        height=canvas.shape[0],
+        width=canvas.shape[1],
+        encoding="bgr8",
+        is_bigendian=0,
+        step=canvas.shape[1] * 3,
+        data=types.sequence(canvas.reshape(-1), np.uint8),
+    )
 
 
 #: ``~/image_markers``: (namespace, ImageMarker type, RGBA colour, scale px) of each marker.
@@ -209,18 +270,27 @@ def image_markers(result: PairResult, header, types: MessageTypes) -> list:
     occluded = result.dac.occluded2
     ends = np.empty((2 * len(matches), 2), np.float64)
     ends[0::2], ends[1::2] = k1[matches[:, 0]], k2[matches[:, 1]]
-    positions = {"matches": ends, "occluded": k2[occluded],
-                 "unconfirmed": k2[~occluded & ~matched]}
+    positions = {"matches": ends, "occluded": k2[occluded], "unconfirmed": k2[~occluded & ~matched]}
     markers = []
     for marker_id, (ns, (kind, rgba, scale)) in enumerate(MARKER_STYLES.items()):
         colour = types.ColorRGBA(r=rgba[0], g=rgba[1], b=rgba[2], a=rgba[3])
-        markers.append(types.ImageMarker(
-            header=header, ns=ns, id=marker_id, type=kind, action=0,
-            position=types.Point(x=0.0, y=0.0, z=0.0), scale=scale, outline_color=colour,
-            filled=0, fill_color=types.ColorRGBA(r=0.0, g=0.0, b=0.0, a=0.0),
-            lifetime=types.Duration(sec=0, nanosec=0),
-            points=[types.Point(x=float(x), y=float(y), z=0.0) for x, y in positions[ns]],
-            outline_colors=[]))
+        markers.append(
+            types.ImageMarker(
+                header=header,
+                ns=ns,
+                id=marker_id,
+                type=kind,
+                action=0,
+                position=types.Point(x=0.0, y=0.0, z=0.0),
+                scale=scale,
+                outline_color=colour,
+                filled=0,
+                fill_color=types.ColorRGBA(r=0.0, g=0.0, b=0.0, a=0.0),
+                lifetime=types.Duration(sec=0, nanosec=0),
+                points=[types.Point(x=float(x), y=float(y), z=0.0) for x, y in positions[ns]],
+                outline_colors=[],
+            )
+        )
     return markers
 
 
@@ -251,19 +321,29 @@ class MessageMatcher:
 
     @property
     def config(self) -> PipelineConfig:
+        """The pipeline's settings."""
         return self.matcher.config
 
     def decode(self, msg) -> np.ndarray:
         """The message's frame as (H, W) uint8 (``config.decode``); ``ValueError`` if it
-        cannot be decoded."""
+        cannot be decoded.
+        """
         decode = self.matcher.config.decode
         return message_to_gray(msg, bit_depth=decode.bit_depth, max_pixels=decode.max_pixels)
 
-    def process(self, msg, *, deadline: float | None = None, cancel=None,
-                camera: CameraModel | None = None, sequence: int | None = None,
-                describe: bool = True, gray: np.ndarray | None = None,
-                detection: FrameDetection | None = None,
-                rotation: np.ndarray | None = None) -> MessagePair | None:
+    def process(
+        self,
+        msg,
+        *,
+        deadline: float | None = None,
+        cancel=None,
+        camera: CameraModel | None = None,
+        sequence: int | None = None,
+        describe: bool = True,
+        gray: np.ndarray | None = None,
+        detection: FrameDetection | None = None,
+        rotation: np.ndarray | None = None,
+    ) -> MessagePair | None:
         """Match ``msg`` against the previous frame; None for the first frame after a reset.
 
         ``camera`` (the image's camera model, if known) adds the undistorted normalised
@@ -282,7 +362,8 @@ class MessageMatcher:
         stamp = msg.header.stamp
         header = self.types.Header(
             stamp=self.types.Time(sec=int(stamp.sec), nanosec=int(stamp.nanosec)),
-            frame_id=str(msg.header.frame_id))
+            frame_id=str(msg.header.frame_id),
+        )
         stamp_ns = int(stamp.sec) * 10**9 + int(stamp.nanosec)
         try:
             check(deadline, "decoding")
@@ -292,9 +373,17 @@ class MessageMatcher:
         gyro = None
         if rotation is not None and camera is not None:
             gyro = rotation_homography(camera, rotation, (gray.shape[1], gray.shape[0]))[0]
-        result = self.matcher.process(gray, stamp_ns, source=header.frame_id, deadline=deadline,
-                                      cancel=cancel, sequence=sequence, describe=describe,
-                                      detection=detection, gyro_homography=gyro)
+        result = self.matcher.process(
+            gray,
+            stamp_ns,
+            source=header.frame_id,
+            deadline=deadline,
+            cancel=cancel,
+            sequence=sequence,
+            describe=describe,
+            detection=detection,
+            gyro_homography=gyro,
+        )
         if result is None:
             return None
         correspondences, maps = pair_to_messages(result, header, self.types, camera)
@@ -302,7 +391,8 @@ class MessageMatcher:
 
     def overlay_canvas(self, pair: MessagePair) -> np.ndarray:
         """The debug overlay of ``pair`` with its tracks' trails (:func:`draw_pair`); call it
-        for consecutive pairs, since the trails follow the pairs it has seen."""
+        for consecutive pairs, since the trails follow the pairs it has seen.
+        """
         self.trails.update(pair.result)
         return draw_pair(pair.gray, pair.result, self.trails)
 

@@ -18,14 +18,20 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-__all__ = ["RotatingCamera", "SyntheticSequence", "camera_rotation", "make_rotation_sequence",
-           "make_sequence"]
+__all__ = [
+    "RotatingCamera",
+    "SyntheticSequence",
+    "camera_rotation",
+    "make_rotation_sequence",
+    "make_sequence",
+]
 
 
 @dataclass(frozen=True)
 class SyntheticSequence:
     """Frames with known motion: ``homographies[t]`` maps source pixels into frame t, and the
-    occluder covers ``boxes[t]`` in frame t."""
+    occluder covers ``boxes[t]`` in frame t.
+    """
 
     frames: list  # (H, W) uint8 each
     homographies: list  # 3x3: source -> frame t
@@ -40,13 +46,19 @@ class SyntheticSequence:
         moved = cv2.perspectiveTransform(points[None], relative)[0] if len(points) else points
         moved = np.where(on_patch[:, None], points + self.velocity, moved)
         h, w = self.frames[t + 1].shape
-        inside = ((moved[:, 0] >= 0) & (moved[:, 0] <= w - 1)
-                  & (moved[:, 1] >= 0) & (moved[:, 1] <= h - 1))
+        inside = (
+            (moved[:, 0] >= 0)
+            & (moved[:, 0] <= w - 1)
+            & (moved[:, 1] >= 0)
+            & (moved[:, 1] <= h - 1)
+        )
         covered = _inside(moved, self.boxes[t + 1], margin=2) & ~on_patch
         return moved, inside & ~covered
 
     def correct(self, t: int, points1, points2, tolerance: float = 3.0) -> np.ndarray:
-        """Per match: is ``points2`` within ``tolerance`` px of where ``points1`` moved?"""
+        """Per match: whether ``points2`` lies within ``tolerance`` px of where ``points1``
+        moved.
+        """
         moved, visible = self.expected(t, points1)
         error = np.linalg.norm(moved - np.asarray(points2, np.float64).reshape(-1, 2), axis=1)
         return visible & (error <= tolerance)
@@ -54,22 +66,38 @@ class SyntheticSequence:
 
 def _rotated(vector, degrees):
     """``vector`` (2,) rotated by ``degrees`` (the frame's rotation undone: the step is then
-    the scene's motion in the frame, up to the sign convention of getRotationMatrix2D)."""
+    the scene's motion in the frame, up to the sign convention of getRotationMatrix2D).
+    """
     c, s = np.cos(np.radians(degrees)), np.sin(np.radians(degrees))
     return np.array([c * vector[0] - s * vector[1], s * vector[0] + c * vector[1]])
 
 
 def _inside(points, box, margin=0.0):
     x0, y0, x1, y1 = box
-    return ((points[:, 0] >= x0 - margin) & (points[:, 0] < x1 + margin)
-            & (points[:, 1] >= y0 - margin) & (points[:, 1] < y1 + margin))
+    return (
+        (points[:, 0] >= x0 - margin)
+        & (points[:, 0] < x1 + margin)
+        & (points[:, 1] >= y0 - margin)
+        & (points[:, 1] < y1 + margin)
+    )
 
 
-def make_sequence(source: np.ndarray, n_frames: int = 20, size=(640, 480), *, seed: int = 0,
-                  step_px: float = 4.0, rotation_deg: float = 0.5, scale_step: float = 0.003,
-                  occluder: bool = True, occluder_size=(140, 110),
-                  occluder_speed: float = 9.0, noise: float = 2.0, zoom: float = 1.0,
-                  steps: np.ndarray | None = None) -> SyntheticSequence:
+def make_sequence(
+    source: np.ndarray,
+    n_frames: int = 20,
+    size=(640, 480),
+    *,
+    seed: int = 0,
+    step_px: float = 4.0,
+    rotation_deg: float = 0.5,
+    scale_step: float = 0.003,
+    occluder: bool = True,
+    occluder_size=(140, 110),
+    occluder_speed: float = 9.0,
+    noise: float = 2.0,
+    zoom: float = 1.0,
+    steps: np.ndarray | None = None,
+) -> SyntheticSequence:
     """Render views of ``source`` under a moving camera, with a moving textured occluder.
 
     Parameters
@@ -129,14 +157,20 @@ def make_sequence(source: np.ndarray, n_frames: int = 20, size=(640, 480), *, se
         affine[:, 2] += np.array([width / 2, height / 2]) - centre
         homographies.append(np.vstack([affine, [0, 0, 1]]))
     patch_w, patch_h = occluder_size
-    texture = cv2.resize(np.ascontiguousarray(source[::-1, ::-1][: sh // 3, : sw // 3]),
-                         (patch_w, patch_h))
+    texture = cv2.resize(
+        np.ascontiguousarray(source[::-1, ::-1][: sh // 3, : sw // 3]), (patch_w, patch_h)
+    )
     velocity = np.round([occluder_speed, 0.35 * occluder_speed])  # whole pixels: exact truth
     start = np.array([40.0, height / 2 - patch_h / 2 - 60])
     frames, boxes = [], []
     for t, homography in enumerate(homographies):
-        frame = cv2.warpPerspective(source, homography, (width, height), flags=cv2.INTER_LINEAR,
-                                    borderMode=cv2.BORDER_REFLECT_101)
+        frame = cv2.warpPerspective(
+            source,
+            homography,
+            (width, height),
+            flags=cv2.INTER_LINEAR,
+            borderMode=cv2.BORDER_REFLECT_101,
+        )
         box = (0, 0, 0, 0)
         if occluder:
             x0, y0 = np.round(start + t * velocity).astype(int)
@@ -144,7 +178,7 @@ def make_sequence(source: np.ndarray, n_frames: int = 20, size=(640, 480), *, se
             fx0, fy0 = max(x0, 0), max(y0, 0)
             fx1, fy1 = min(x0 + patch_w, width), min(y0 + patch_h, height)
             if fx1 > fx0 and fy1 > fy0:
-                frame[fy0:fy1, fx0:fx1] = texture[fy0 - y0:fy1 - y0, fx0 - x0:fx1 - x0]
+                frame[fy0:fy1, fx0:fx1] = texture[fy0 - y0 : fy1 - y0, fx0 - x0 : fx1 - x0]
         if noise > 0:
             frame = np.clip(frame + rng.normal(0, noise, frame.shape), 0, 255).astype(np.uint8)
         frames.append(frame)
@@ -154,14 +188,16 @@ def make_sequence(source: np.ndarray, n_frames: int = 20, size=(640, 480), *, se
 
 def camera_rotation(yaw_deg: float, pitch_deg: float, roll_deg: float = 0.0) -> np.ndarray:
     """The camera's orientation (camera -> world, optical axes: x right, y down, z forward)
-    after turning by ``yaw`` about y, then ``pitch`` about x, then ``roll`` about z (3, 3)."""
+    after turning by ``yaw`` about y, then ``pitch`` about x, then ``roll`` about z (3, 3).
+    """
     yaw, pitch, roll = np.radians([yaw_deg, pitch_deg, roll_deg])
-    about_y = np.array([[np.cos(yaw), 0, np.sin(yaw)], [0, 1, 0],
-                        [-np.sin(yaw), 0, np.cos(yaw)]])
-    about_x = np.array([[1, 0, 0], [0, np.cos(pitch), -np.sin(pitch)],
-                        [0, np.sin(pitch), np.cos(pitch)]])
-    about_z = np.array([[np.cos(roll), -np.sin(roll), 0], [np.sin(roll), np.cos(roll), 0],
-                        [0, 0, 1]])
+    about_y = np.array([[np.cos(yaw), 0, np.sin(yaw)], [0, 1, 0], [-np.sin(yaw), 0, np.cos(yaw)]])
+    about_x = np.array(
+        [[1, 0, 0], [0, np.cos(pitch), -np.sin(pitch)], [0, np.sin(pitch), np.cos(pitch)]]
+    )
+    about_z = np.array(
+        [[np.cos(roll), -np.sin(roll), 0], [np.sin(roll), np.cos(roll), 0], [0, 0, 1]]
+    )
     return about_y @ about_x @ about_z
 
 
@@ -170,7 +206,8 @@ class RotatingCamera:
     """A camera that only rotates, with its gyro: ``sequence`` (the frames and exact
     homographies), ``k`` (3, 3) its intrinsics, ``frame_times`` (n,) s, and the gyro's
     ``gyro_times`` (M,) s and ``gyro_rates`` (M, 3) rad/s (body rates in the camera's optical
-    axes, with the noise and bias asked for)."""
+    axes, with the noise and bias asked for).
+    """
 
     sequence: SyntheticSequence
     k: np.ndarray
@@ -179,12 +216,23 @@ class RotatingCamera:
     gyro_rates: np.ndarray
 
 
-def make_rotation_sequence(source: np.ndarray, n_frames: int = 40, size=(640, 480), *,
-                           focal: float = 500.0, frame_rate: float = 10.0,
-                           yaw_deg: float = 20.0, pitch_deg: float = 8.0, roll_deg: float = 0.0,
-                           period_frames: float = 12.5, gyro_rate: float = 200.0,
-                           gyro_noise: float = 0.003, gyro_bias=(0.002, -0.003, 0.001),
-                           noise: float = 2.0, seed: int = 0) -> RotatingCamera:
+def make_rotation_sequence(
+    source: np.ndarray,
+    n_frames: int = 40,
+    size=(640, 480),
+    *,
+    focal: float = 500.0,
+    frame_rate: float = 10.0,
+    yaw_deg: float = 20.0,
+    pitch_deg: float = 8.0,
+    roll_deg: float = 0.0,
+    period_frames: float = 12.5,
+    gyro_rate: float = 200.0,
+    gyro_noise: float = 0.003,
+    gyro_bias=(0.002, -0.003, 0.001),
+    noise: float = 2.0,
+    seed: int = 0,
+) -> RotatingCamera:
     """Views of ``source`` from a camera turning on the spot, with a gyro consistent with it.
 
     The source is a picture seen from the first pose with focal length ``0.4 * source
@@ -202,20 +250,29 @@ def make_rotation_sequence(source: np.ndarray, n_frames: int = 40, size=(640, 48
     sh, sw = source.shape
     k = np.array([[focal, 0, (width - 1) / 2], [0, focal, (height - 1) / 2], [0, 0, 1.0]])
     source_focal = 0.4 * sw
-    k_source = np.array([[source_focal, 0, (sw - 1) / 2], [0, source_focal, (sh - 1) / 2],
-                         [0, 0, 1.0]])
+    k_source = np.array(
+        [[source_focal, 0, (sw - 1) / 2], [0, source_focal, (sh - 1) / 2], [0, 0, 1.0]]
+    )
 
     def orientation(frame_time: float) -> np.ndarray:
         phase = 2 * np.pi * frame_time / period_frames
-        return camera_rotation(yaw_deg * np.sin(phase), pitch_deg * np.sin(phase / 1.6 + 1),
-                               roll_deg * np.sin(phase / 0.7))
+        return camera_rotation(
+            yaw_deg * np.sin(phase),
+            pitch_deg * np.sin(phase / 1.6 + 1),
+            roll_deg * np.sin(phase / 0.7),
+        )
 
     homographies, frames = [], []
     for t in range(n_frames):
         homography = k @ orientation(t).T @ np.linalg.inv(k_source)
         homographies.append(homography / homography[2, 2])
-        frame = cv2.warpPerspective(source, homographies[-1], (width, height),
-                                    flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT_101)
+        frame = cv2.warpPerspective(
+            source,
+            homographies[-1],
+            (width, height),
+            flags=cv2.INTER_LINEAR,
+            borderMode=cv2.BORDER_REFLECT_101,
+        )
         if noise > 0:
             frame = np.clip(frame + rng.normal(0, noise, frame.shape), 0, 255).astype(np.uint8)
         frames.append(frame)
@@ -228,8 +285,9 @@ def make_rotation_sequence(source: np.ndarray, n_frames: int = 40, size=(640, 48
         derivative = (orientation(t + step) - orientation(t - step)) / (2 * step / frame_rate)
         body = orientation(t).T @ derivative
         rates.append([body[2, 1], body[0, 2], body[1, 0]])
-    rates = np.array(rates) + np.asarray(gyro_bias) + rng.normal(0, gyro_noise,
-                                                                  (len(gyro_times), 3))
+    rates = (
+        np.array(rates) + np.asarray(gyro_bias) + rng.normal(0, gyro_noise, (len(gyro_times), 3))
+    )
     empty = (0, 0, 0, 0)
     sequence = SyntheticSequence(frames, homographies, [empty] * n_frames, np.zeros(2))
     return RotatingCamera(sequence, k, frame_times, gyro_times, rates)

@@ -17,18 +17,27 @@ scikit-image and rosbags are imported only by the helpers that need them.
 from __future__ import annotations
 
 import zlib
+from collections.abc import Iterable
 from pathlib import Path
-from typing import Iterable
 
 import cv2
 import numpy as np
 
 from .synthetic_sequence import SyntheticSequence, make_sequence
 
-__all__ = ["assert_dac_result_valid", "assert_markers_match", "assert_track_ids_consistent",
-           "astronaut_sequence", "correct_rate", "jpeg_with_hidden_frame", "moved_pair",
-           "png_claiming",
-           "shifted_feature_sets", "synthetic_pair", "write_image_bag"]
+__all__ = [
+    "assert_dac_result_valid",
+    "assert_markers_match",
+    "assert_track_ids_consistent",
+    "astronaut_sequence",
+    "correct_rate",
+    "jpeg_with_hidden_frame",
+    "moved_pair",
+    "png_claiming",
+    "shifted_feature_sets",
+    "synthetic_pair",
+    "write_image_bag",
+]
 
 
 def astronaut_sequence(n_frames: int, seed: int) -> SyntheticSequence:
@@ -49,8 +58,9 @@ def astronaut_sequence(n_frames: int, seed: int) -> SyntheticSequence:
     return make_sequence(cv2.cvtColor(astronaut(), cv2.COLOR_RGB2GRAY), n_frames, seed=seed)
 
 
-def moved_pair(translation_px: float, rotation_deg: float, *, seed: int = 0,
-               noise: float = 2.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def moved_pair(
+    translation_px: float, rotation_deg: float, *, seed: int = 0, noise: float = 2.0
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Two 640x480 mono8 views of the astronaut, the second after a camera motion of exactly
     ``translation_px`` px (direction from ``seed``) and ``rotation_deg`` degrees about the
     frame centre, each with Gaussian noise of ``noise`` grey levels.
@@ -66,22 +76,27 @@ def moved_pair(translation_px: float, rotation_deg: float, *, seed: int = 0,
     source = cv2.cvtColor(astronaut(), cv2.COLOR_RGB2GRAY)
     rng = np.random.default_rng(seed)
     angle = rng.uniform(0, 2 * np.pi)
-    view = cv2.getRotationMatrix2D((256.0, 256.0), 0.0, 1.25)
+    view = np.asarray(cv2.getRotationMatrix2D((256.0, 256.0), 0.0, 1.25), np.float64)
     view[:, 2] += np.array([320.0, 240.0]) - 256.0
     view = np.vstack([view, [0, 0, 1]])
     motion = np.vstack([cv2.getRotationMatrix2D((320.0, 240.0), rotation_deg, 1.0), [0, 0, 1]])
     motion[:2, 2] += translation_px * np.array([np.cos(angle), np.sin(angle)])
     frames = []
     for homography in (view, motion @ view):
-        frame = cv2.warpPerspective(source, homography, (640, 480), flags=cv2.INTER_LINEAR,
-                                    borderMode=cv2.BORDER_REFLECT_101).astype(np.float64)
-        frames.append(np.clip(frame + rng.normal(0, noise, frame.shape), 0, 255)
-                      .astype(np.uint8))
+        frame = cv2.warpPerspective(
+            source,
+            homography,
+            (640, 480),
+            flags=cv2.INTER_LINEAR,
+            borderMode=cv2.BORDER_REFLECT_101,
+        ).astype(np.float64)
+        frames.append(np.clip(frame + rng.normal(0, noise, frame.shape), 0, 255).astype(np.uint8))
     return frames[0], frames[1], motion
 
 
-def synthetic_pair(n: int, seed: int, *, noise: float = 0.0, focal: float = 100.0,
-                   motion: float = 1.0):
+def synthetic_pair(
+    n: int, seed: int, *, noise: float = 0.0, focal: float = 100.0, motion: float = 1.0
+):
     """The paper's synthetic two views (sec. 3) of ``n`` random 3-D points.
 
     Points P = (x, y, z) with x, y uniform in [-5, 5] and z in [3, 10] are translated by
@@ -112,8 +127,9 @@ def synthetic_pair(n: int, seed: int, *, noise: float = 0.0, focal: float = 100.
     rng = np.random.default_rng(seed)
     points = np.column_stack([rng.uniform(-5, 5, n), rng.uniform(-5, 5, n), rng.uniform(3, 10, n)])
     angle = 0.1 * motion
-    rotation = np.array([[np.cos(angle), -np.sin(angle), 0], [np.sin(angle), np.cos(angle), 0],
-                         [0, 0, 1]])
+    rotation = np.array(
+        [[np.cos(angle), -np.sin(angle), 0], [np.sin(angle), np.cos(angle), 0], [0, 0, 1]]
+    )
     moved = (points + motion * np.array([2.0, 3.0, 1.0])) @ rotation.T
     view1 = focal * points[:, :2] / points[:, 2:3]
     view2 = focal * moved[:, :2] / moved[:, 2:3]
@@ -145,14 +161,22 @@ def correct_rate(matches: np.ndarray, truth: np.ndarray) -> float:
     return float(np.sum(truth[matches[:, 0]] == matches[:, 1]) / len(truth))
 
 
-def write_image_bag(path: str | Path, frames: Iterable[np.ndarray], *,
-                    topic: str = "/camera/image_raw", storage: str = "sqlite3",
-                    first_stamp_ns: int = 5_000_000_000, period_ns: int = 100_000_000,
-                    frame_id: str = "cam", corrupt_index: int | None = None,
-                    notes_topic: str | None = None, camera_info: dict | None = None,
-                    camera_info_topic: str | None = None,
-                    imu: tuple[np.ndarray, np.ndarray] | None = None,
-                    imu_topic: str = "/imu") -> Path:
+def write_image_bag(
+    path: str | Path,
+    frames: Iterable[np.ndarray],
+    *,
+    topic: str = "/camera/image_raw",
+    storage: str = "sqlite3",
+    first_stamp_ns: int = 5_000_000_000,
+    period_ns: int = 100_000_000,
+    frame_id: str = "cam",
+    corrupt_index: int | None = None,
+    notes_topic: str | None = None,
+    camera_info: dict | None = None,
+    camera_info_topic: str | None = None,
+    imu: tuple[np.ndarray, np.ndarray] | None = None,
+    imu_topic: str = "/imu",
+) -> Path:
     """Write frames as mono8 ``sensor_msgs/Image`` records of a new rosbag2.
 
     Parameters
@@ -183,7 +207,7 @@ def write_image_bag(path: str | Path, frames: Iterable[np.ndarray], *,
     """
     from rosbags.rosbag2 import StoragePlugin, Writer
 
-    from .bag_tools import typestore_with_dac_messages
+    from .bags.inputs import typestore_with_dac_messages
 
     store = typestore_with_dac_messages()
     Image = store.types["sensor_msgs/msg/Image"]
@@ -195,8 +219,11 @@ def write_image_bag(path: str | Path, frames: Iterable[np.ndarray], *,
     plugin = StoragePlugin.MCAP if storage == "mcap" else StoragePlugin.SQLITE3
     with Writer(path, version=9, storage_plugin=plugin) as writer:
         images = writer.add_connection(topic, Image.__msgtype__, typestore=store)
-        notes = (writer.add_connection(notes_topic, String.__msgtype__, typestore=store)
-                 if notes_topic else None)
+        notes = (
+            writer.add_connection(notes_topic, String.__msgtype__, typestore=store)
+            if notes_topic
+            else None
+        )
         infos = None
         if camera_info is not None:
             info_topic = camera_info_topic or topic.rsplit("/", 1)[0] + "/camera_info"
@@ -207,49 +234,70 @@ def write_image_bag(path: str | Path, frames: Iterable[np.ndarray], *,
             Vector3 = store.types["geometry_msgs/msg/Vector3"]
             Quaternion = store.types["geometry_msgs/msg/Quaternion"]
             gyro = writer.add_connection(imu_topic, Imu.__msgtype__, typestore=store)
-            imu_samples = list(zip(np.asarray(imu[0]).tolist(), np.asarray(imu[1]).tolist()))
+            imu_samples = list(
+                zip(np.asarray(imu[0]).tolist(), np.asarray(imu[1]).tolist(), strict=True)
+            )
             unknown = np.zeros(9)
 
         def write_imu_until(stamp_ns):
             while gyro is not None and imu_samples and imu_samples[0][0] <= stamp_ns:
                 when, (x, y, z) = imu_samples.pop(0)
                 when = int(when)
-                sample = Imu(header=Header(stamp=Time(sec=when // 10**9, nanosec=when % 10**9),
-                                           frame_id="imu"),
-                             orientation=Quaternion(x=0.0, y=0.0, z=0.0, w=1.0),
-                             orientation_covariance=unknown,
-                             angular_velocity=Vector3(x=x, y=y, z=z),
-                             angular_velocity_covariance=unknown,
-                             linear_acceleration=Vector3(x=0.0, y=0.0, z=0.0),
-                             linear_acceleration_covariance=unknown)
+                sample = Imu(
+                    header=Header(
+                        stamp=Time(sec=when // 10**9, nanosec=when % 10**9), frame_id="imu"
+                    ),
+                    orientation=Quaternion(x=0.0, y=0.0, z=0.0, w=1.0),
+                    orientation_covariance=unknown,
+                    angular_velocity=Vector3(x=x, y=y, z=z),
+                    angular_velocity_covariance=unknown,
+                    linear_acceleration=Vector3(x=0.0, y=0.0, z=0.0),
+                    linear_acceleration_covariance=unknown,
+                )
                 writer.write(gyro, when, store.serialize_cdr(sample, Imu.__msgtype__))
 
         for k, frame in enumerate(frames):
             stamp = first_stamp_ns + k * period_ns
             write_imu_until(stamp)
-            header = Header(stamp=Time(sec=stamp // 10**9, nanosec=stamp % 10**9),
-                            frame_id=frame_id)
-            msg = Image(header=header, height=frame.shape[0], width=frame.shape[1],
-                        encoding="mono8", is_bigendian=0, step=frame.shape[1],
-                        data=np.ascontiguousarray(frame).reshape(-1))
+            header = Header(
+                stamp=Time(sec=stamp // 10**9, nanosec=stamp % 10**9), frame_id=frame_id
+            )
+            msg = Image(
+                header=header,
+                height=frame.shape[0],
+                width=frame.shape[1],
+                encoding="mono8",
+                is_bigendian=0,
+                step=frame.shape[1],
+                data=np.ascontiguousarray(frame).reshape(-1),
+            )
             raw = store.serialize_cdr(msg, Image.__msgtype__)
             if k == corrupt_index:
                 raw = raw[:40]
             writer.write(images, stamp, raw)
             if notes is not None:
-                writer.write(notes, stamp, store.serialize_cdr(String(data=f"frame {k}"),
-                                                               String.__msgtype__))
-            if infos is not None:
+                writer.write(
+                    notes, stamp, store.serialize_cdr(String(data=f"frame {k}"), String.__msgtype__)
+                )
+            if infos is not None and camera_info is not None:
                 k_matrix = np.asarray(camera_info["k"], np.float64)
                 p_matrix = np.zeros(12)
                 p_matrix[[0, 1, 2, 4, 5, 6, 8, 9, 10]] = k_matrix
                 info = CameraInfo(
-                    header=header, height=frame.shape[0], width=frame.shape[1],
+                    header=header,
+                    height=frame.shape[0],
+                    width=frame.shape[1],
                     distortion_model=camera_info["distortion_model"],
-                    d=np.asarray(camera_info["d"], np.float64), k=k_matrix,
-                    r=np.eye(3).reshape(-1), p=p_matrix, binning_x=0, binning_y=0,
-                    roi=RegionOfInterest(x_offset=0, y_offset=0, height=0, width=0,
-                                         do_rectify=False))
+                    d=np.asarray(camera_info["d"], np.float64),
+                    k=k_matrix,
+                    r=np.eye(3).reshape(-1),
+                    p=p_matrix,
+                    binning_x=0,
+                    binning_y=0,
+                    roi=RegionOfInterest(
+                        x_offset=0, y_offset=0, height=0, width=0, do_rectify=False
+                    ),
+                )
                 writer.write(infos, stamp, store.serialize_cdr(info, CameraInfo.__msgtype__))
         write_imu_until(float("inf"))
     return Path(path)
@@ -291,8 +339,8 @@ def jpeg_with_hidden_frame(width: int, height: int) -> bytes:
     decoy = cv2.imencode(".jpg", rng.integers(0, 256, (16, 16), np.uint8))[1].tobytes()
     hidden = bytearray(decoy[2:])
     sof = hidden.index(b"\xff\xc0")
-    hidden[sof + 5:sof + 7] = height.to_bytes(2, "big")
-    hidden[sof + 7:sof + 9] = width.to_bytes(2, "big")
+    hidden[sof + 5 : sof + 7] = height.to_bytes(2, "big")
+    hidden[sof + 7 : sof + 9] = width.to_bytes(2, "big")
     return b"\xff\xd8\xff\x00" + (len(hidden) + 2).to_bytes(2, "big") + bytes(hidden) + decoy[2:]
 
 
@@ -307,15 +355,20 @@ def assert_markers_match(markers, correspondences, occlusion_maps) -> None:
     AssertionError
     """
     assert [(m.ns, m.id, m.type) for m in markers] == [
-        ("matches", 0, 2), ("occluded", 1, 4), ("unconfirmed", 2, 4)]
+        ("matches", 0, 2),
+        ("occluded", 1, 4),
+        ("unconfirmed", 2, 4),
+    ]
     stamp = correspondences.header.stamp
-    assert all((m.header.stamp.sec, m.header.stamp.nanosec) == (stamp.sec, stamp.nanosec)
-               for m in markers)
+    assert all(
+        (m.header.stamp.sec, m.header.stamp.nanosec) == (stamp.sec, stamp.nanosec) for m in markers
+    )
     previous = np.column_stack([correspondences.previous_x, correspondences.previous_y])
     current = np.column_stack([correspondences.current_x, correspondences.current_y])
     segments = np.array([[p.x, p.y] for p in markers[0].points]).reshape(-1, 2, 2)
-    matched = np.column_stack([correspondences.match_previous,
-                               correspondences.match_current]).astype(int)
+    matched = np.column_stack(
+        [correspondences.match_previous, correspondences.match_current]
+    ).astype(int)
     assert len(segments) == len(matched)
     np.testing.assert_allclose(segments[:, 0], previous[matched[:, 0]], atol=1e-4)
     np.testing.assert_allclose(segments[:, 1], current[matched[:, 1]], atol=1e-4)
@@ -339,8 +392,9 @@ def assert_track_ids_consistent(correspondences) -> None:
         ids1 = np.asarray(corr.previous_track_ids, np.uint64)
         ids2 = np.asarray(corr.current_track_ids, np.uint64)
         lengths = np.asarray(corr.current_track_lengths, np.int64)
-        m = np.column_stack([np.asarray(corr.match_previous, np.int64),
-                             np.asarray(corr.match_current, np.int64)])
+        m = np.column_stack(
+            [np.asarray(corr.match_previous, np.int64), np.asarray(corr.match_current, np.int64)]
+        )
         assert len(ids1) == len(corr.previous_x) and len(ids2) == len(corr.current_x)
         assert len(lengths) == len(ids2) and (lengths.min() >= 1 if len(lengths) else True)
         np.testing.assert_array_equal(ids2[m[:, 1]], ids1[m[:, 0]])
@@ -350,22 +404,36 @@ def assert_track_ids_consistent(correspondences) -> None:
         assert not set(ids2[unmatched].tolist()) & set(ids1.tolist())
         if corr.reset_before:
             np.testing.assert_array_equal(
-                ids1, np.uint64(corr.previous_sequence) * np.uint64(TRACK_ID_STRIDE)
-                + np.arange(1, len(ids1) + 1, dtype=np.uint64))
+                ids1,
+                np.uint64(corr.previous_sequence) * np.uint64(TRACK_ID_STRIDE)
+                + np.arange(1, len(ids1) + 1, dtype=np.uint64),
+            )
         elif before is not None and corr.previous_sequence == before.current_sequence:
             np.testing.assert_array_equal(ids1, np.asarray(before.current_track_ids, np.uint64))
-            seen = dict(zip(np.asarray(before.current_track_ids).tolist(),
-                            np.asarray(before.current_track_lengths).tolist()))
+            seen = dict(
+                zip(
+                    np.asarray(before.current_track_ids).tolist(),
+                    np.asarray(before.current_track_lengths).tolist(),
+                    strict=True,
+                )
+            )
             for i, j in m:
                 assert lengths[j] == seen[int(ids1[i])] + 1
         before = corr
 
 
-def shifted_feature_sets(rng: np.random.Generator, n1: int, n2: int, *,
-                         size: tuple[int, int] = (640, 480), shift_sigma: float = 60.0,
-                         noise: float = 3.0, extra_columns: int = 12,
-                         coordinate_scale: float = 50.0 / 1.25,
-                         attribute_noise: float | None = None):
+def shifted_feature_sets(
+    rng: np.random.Generator,
+    n1: int,
+    n2: int,
+    *,
+    size: tuple[int, int] = (640, 480),
+    shift_sigma: float = 60.0,
+    noise: float = 3.0,
+    extra_columns: int = 12,
+    coordinate_scale: float = 50.0 / 1.25,
+    attribute_noise: float | None = None,
+):
     """Two feature sets of one scene under a common shift (issue 21's trials).
 
     Image 1 has ``n1`` positions uniform in ``size`` (width, height) px; image 2 has ``n2``
@@ -385,8 +453,11 @@ def shifted_feature_sets(rng: np.random.Generator, n1: int, n2: int, *,
     pos1 = rng.uniform([0, 0], [width, height], (n1, 2))
     shift = rng.normal(0, shift_sigma, 2)
     source = rng.integers(0, max(n1, 1), n2)
-    pos2 = pos1[source] + shift + rng.normal(0, noise, (n2, 2)) if n1 else \
-        rng.uniform([0, 0], [width, height], (n2, 2))
+    pos2 = (
+        pos1[source] + shift + rng.normal(0, noise, (n2, 2))
+        if n1
+        else rng.uniform([0, 0], [width, height], (n2, 2))
+    )
     pos2 = np.clip(pos2, [0, 0], [width - 1, height - 1])
 
     extra1 = rng.normal(0, 0.3, (n1, extra_columns))
@@ -394,13 +465,19 @@ def shifted_feature_sets(rng: np.random.Generator, n1: int, n2: int, *,
         extra2 = rng.normal(0, 0.3, (n2, extra_columns))
     else:
         extra2 = extra1[source] + rng.normal(0, attribute_noise, (n2, extra_columns))
-    return (pos1, np.hstack([pos1 / coordinate_scale, extra1]),
-            pos2, np.hstack([pos2 / coordinate_scale, extra2]), source)
+    return (
+        pos1,
+        np.hstack([pos1 / coordinate_scale, extra1]),
+        pos2,
+        np.hstack([pos2 / coordinate_scale, extra2]),
+        source,
+    )
 
 
 def assert_dac_result_valid(result, n1: int, n2: int) -> None:
     """What every :class:`dac_ros.dac.DacResult` of an n1 x n2 run satisfies: shapes, index
-    ranges, uniqueness, states that agree with the matches and the occlusion maps."""
+    ranges, uniqueness, states that agree with the matches and the occlusion maps.
+    """
     assert result.matches.shape[1:] == (2,) and result.matches.dtype == np.int64
     assert result.occluded1.shape == (n1,) and result.occluded2.shape == (n2,)
     assert result.state1.shape == (n1,) and result.state2.shape == (n2,)

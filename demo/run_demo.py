@@ -107,13 +107,13 @@ def main(argv=None) -> int:
         for t, frame in enumerate(sequence.frames):
             msg = numpy_to_imgmsg(frame, "mono8")
             sec = 1000 + t / args.rate
-            msg.header.stamp.sec, msg.header.stamp.nanosec = int(sec), int(round((sec % 1) * 1e9))
+            msg.header.stamp.sec, msg.header.stamp.nanosec = int(sec), round((sec % 1) * 1e9)
             msg.header.frame_id = "demo_camera"
             stamps.append(msg.header.stamp)
             tick = time.monotonic()
             pub.publish(msg)
             if t > 0:  # wait for this pair's result (the node keeps only the latest frame)
-                spin_for(5.0, lambda: "maps" in results.get(t, {}) and "corr" in results[t])
+                spin_for(5.0, lambda t=t: "maps" in results.get(t, {}) and "corr" in results[t])
             spin_for(max(0.0, 1.0 / args.rate - (time.monotonic() - tick)))
         spin_for(2.0, lambda: len(overlays) >= len(sequence.frames) - 1)
         wall = time.monotonic() - started
@@ -182,8 +182,11 @@ def main(argv=None) -> int:
             if done
             else 0,
             # both frames of each pair, as dac_node's statistics line counts "occluded"
-            "occluded_both_median": float(np.median(
-                [r["occluded_previous"] + r["occluded_current"] for r in done])) if done else 0,
+            "occluded_both_median": float(
+                np.median([r["occluded_previous"] + r["occluded_current"] for r in done])
+            )
+            if done
+            else 0,
             "hidden_features_flagged_occluded": float(
                 np.mean(
                     [

@@ -11,9 +11,15 @@ from hypothesis import HealthCheck, settings
 # database, no per-example deadline (a busy machine must not fail them). "kernel-checks" is
 # for the child runs without the JIT or with bounds checking, where each example is slower.
 for _name, _examples in (("dac_ros", 60), ("kernel-checks", 12)):
-    settings.register_profile(_name, derandomize=True, database=None, deadline=None,
-                              max_examples=_examples, print_blob=True,
-                              suppress_health_check=[HealthCheck.too_slow])
+    settings.register_profile(
+        _name,
+        derandomize=True,
+        database=None,
+        deadline=None,
+        max_examples=_examples,
+        print_blob=True,
+        suppress_health_check=[HealthCheck.too_slow],
+    )
 settings.load_profile(os.environ.get("DAC_ROS_HYPOTHESIS_PROFILE", "dac_ros"))
 
 # Must be set before rclpy is initialised anywhere in this process (and inherited by the
@@ -62,7 +68,8 @@ def spin_until(ros_context):
 
 class ProcessOutput:
     """Collects a child process's merged stdout/stderr lines on a thread, so a test can wait
-    for a line (a condition) while it spins its own nodes."""
+    for a line (a condition) while it spins its own nodes.
+    """
 
     def __init__(self, proc):
         self.proc = proc

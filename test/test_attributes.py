@@ -50,7 +50,7 @@ def test_ramp_has_its_gradient_and_no_curvature():
 
 
 def test_parabola_has_known_second_derivatives():
-    yy, xx = np.mgrid[0:40, 0:40]
+    _yy, xx = np.mgrid[0:40, 0:40]
     parabola = ((xx - 20) ** 2 + 10).clip(0, 255).astype(np.uint8)
     a = as_dict(compute_attributes(parabola, at([[22, 20]]), RAW)[0], RAW)
     assert a["edgeness"] == pytest.approx(4)  # dI/dx = 2 (x - 20)
@@ -173,16 +173,21 @@ def test_coordinates_and_patch_keep_their_units_in_normalise_pair():
 def test_patch_family_is_read_at_sub_pixel_positions():
     """A frame shifted by a fraction of a pixel: the patch read at the shifted sub-pixel
     position is nearly the original's, the one at the nearest pixel is not; at integer
-    positions the samples are pixels of the smoothed frame."""
+    positions the samples are pixels of the smoothed frame.
+    """
     import cv2
     from skimage.data import camera
 
     config = AttributeConfig(names=("patch",))
     gray = camera()[100:260, 100:260]
     shift = np.array([0.4, -0.3])
-    moved = cv2.warpAffine(gray, np.float32([[1, 0, shift[0]], [0, 1, shift[1]]]),
-                           gray.shape[::-1], flags=cv2.INTER_CUBIC,
-                           borderMode=cv2.BORDER_REFLECT_101)
+    moved = cv2.warpAffine(
+        gray,
+        np.float32([[1, 0, shift[0]], [0, 1, shift[1]]]),
+        gray.shape[::-1],
+        flags=cv2.INTER_CUBIC,
+        borderMode=cv2.BORDER_REFLECT_101,
+    )
     grid = np.stack(np.meshgrid(np.arange(30, 131, 10), np.arange(30, 131, 10)), -1)
     points = grid.reshape(-1, 2).astype(np.float32)
     original = compute_attributes(gray, at(points), config)
@@ -192,12 +197,16 @@ def test_patch_family_is_read_at_sub_pixel_positions():
     nearest_error = np.linalg.norm(nearest - original, axis=1).mean()
     assert exact_error < 0.5 * nearest_error, (exact_error, nearest_error)
     sigma = max(config.sigma, 0.5 * config.patch_step)
-    smooth = cv2.GaussianBlur(gray.astype(np.float32), (11, 11), sigma,
-                              borderType=cv2.BORDER_REFLECT_101)
+    smooth = cv2.GaussianBlur(
+        gray.astype(np.float32), (11, 11), sigma, borderType=cv2.BORDER_REFLECT_101
+    )
     samples = smooth[60 + np.arange(-6, 7, 3)[:, None], 50 + np.arange(-6, 7, 3)[None, :]]
     samples = samples.ravel() - samples.mean()
-    np.testing.assert_allclose(compute_attributes(gray, at([[50, 60]]), config)[0],
-                               samples / np.linalg.norm(samples), atol=1e-6)
+    np.testing.assert_allclose(
+        compute_attributes(gray, at([[50, 60]]), config)[0],
+        samples / np.linalg.norm(samples),
+        atol=1e-6,
+    )
 
 
 def test_seen_from_the_identity_changes_nothing_and_a_shift_only_the_coordinates():
@@ -206,8 +215,9 @@ def test_seen_from_the_identity_changes_nothing_and_a_shift_only_the_coordinates
     features = at([[20.0, 15.0], [40.5, 30.25], [60.0, 44.0]])
     config = AttributeConfig.paper(names=PAPER_ATTRIBUTES + ("patch",))
     raw = compute_attributes(gray, features, config)
-    np.testing.assert_allclose(attributes_seen_from(gray, features, raw, np.eye(3), config),
-                               raw, atol=1e-12)
+    np.testing.assert_allclose(
+        attributes_seen_from(gray, features, raw, np.eye(3), config), raw, atol=1e-12
+    )
     shift = np.array([[1.0, 0, 7], [0, 1, -3], [0, 0, 1]])  # the reference frame was 7, -3 off
     seen = attributes_seen_from(gray, features, raw, shift, config)
     names = config.column_names()
@@ -229,15 +239,20 @@ def test_seen_from_a_rotation_turns_the_usan_centroid_back():
     np.testing.assert_allclose(c, [-0.25, -0.5], atol=1e-12)  # J^-1 (0.5, -0.25)
 
 
-@pytest.mark.parametrize("motion", [
-    [[5.0, 0, 0], [0, 5, 0], [0, 0, 1]],          # zoomed in 5x: samples far off the frame
-    [[0.0, -1, 0], [1, 0, 0], [0, 0, 1]],         # quarter turn about a corner
-    [[1.0, 0, 0], [0, 1, 0], [0.2, 0.0, 1]],      # strong perspective
-    [[1e-3, 0, 0], [0, 1e-3, 0], [0, 0, 1]],      # nearly singular
-], ids=["zoom", "quarter-turn", "perspective", "near-singular"])
+@pytest.mark.parametrize(
+    "motion",
+    [
+        [[5.0, 0, 0], [0, 5, 0], [0, 0, 1]],  # zoomed in 5x: samples far off the frame
+        [[0.0, -1, 0], [1, 0, 0], [0, 0, 1]],  # quarter turn about a corner
+        [[1.0, 0, 0], [0, 1, 0], [0.2, 0.0, 1]],  # strong perspective
+        [[1e-3, 0, 0], [0, 1e-3, 0], [0, 0, 1]],  # nearly singular
+    ],
+    ids=["zoom", "quarter-turn", "perspective", "near-singular"],
+)
 def test_seen_from_any_motion_samples_inside_the_frame(motion):
     """Features at the corners and wild motions: every patch sample is clamped to the frame
-    (test_kernel_checks.py runs this bounds-checked), the output is finite."""
+    (test_kernel_checks.py runs this bounds-checked), the output is finite.
+    """
     rng = np.random.default_rng(1)
     gray = (rng.random((12, 17)) * 255).astype(np.uint8)
     features = at([[0.0, 0.0], [16.0, 11.0], [0.0, 11.0], [8.3, 5.7]])

@@ -10,7 +10,7 @@ import cv2
 import numpy as np
 import pytest
 
-from dac_ros.bag_tools import BagError, process_bag, typestore_with_dac_messages
+from dac_ros.bags import BagError, process_bag, typestore_with_dac_messages
 from dac_ros.pipeline import FrameMatcher
 from dac_ros.ros_messages import pair_to_messages
 from dac_ros.testing import (
@@ -278,8 +278,9 @@ def test_dac_play_drives_the_node_with_one_result_per_pair(
 
 
 @pytest.mark.parametrize("signame", ["SIGTERM", "SIGINT"])
-def test_dac_play_stops_at_a_signal_between_messages(ros_context, spin_until, sequence,
-                                                     tmp_path, signame):
+def test_dac_play_stops_at_a_signal_between_messages(
+    ros_context, spin_until, sequence, tmp_path, signame
+):
     import signal
 
     import rclpy
@@ -292,22 +293,29 @@ def test_dac_play_stops_at_a_signal_between_messages(ros_context, spin_until, se
     # 33 ms between records at rate 1e-4: the second one is due after 330 s
     # As from a terminal: a test run started in the background (nohup, `&` in a script)
     # inherits SIGINT ignored, which Python and dac_play rightly keep.
-    play = subprocess.Popen([os.path.join(BIN, "dac_play"), str(source), "--topic", TOPIC,
-                             "--rate", "1e-4"], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True,
-                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+    play = subprocess.Popen(
+        [os.path.join(BIN, "dac_play"), str(source), "--topic", TOPIC, "--rate", "1e-4"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+    )
     try:
         assert spin_until([collector], lambda: len(received) == 1, timeout=60)
         play.send_signal(getattr(signal, signame))
-        stdout, stderr = play.communicate(timeout=60)  # not after the 330 s
+        _stdout, stderr = play.communicate(timeout=60)  # not after the 330 s
     finally:
         play.kill()
         collector.destroy_node()
     assert play.returncode == 130, stderr
     assert f"dac_play: stopped by {signame}" in stderr and "Traceback" not in stderr
     for start, shown in (("inf", "inf"), ("-100", "-100.0"), ("nan", "nan")):
-        refused = subprocess.run([os.path.join(BIN, "dac_play"), str(source), "--topic", TOPIC,
-                                  "--start", start], capture_output=True, text=True, timeout=60)
+        refused = subprocess.run(
+            [os.path.join(BIN, "dac_play"), str(source), "--topic", TOPIC, "--start", start],
+            capture_output=True,
+            text=True,
+            timeout=60,
+        )
         assert refused.returncode == 2 and "Traceback" not in refused.stderr
         assert f"--start must be a number of seconds >= 0, got {shown}" in refused.stderr
 
@@ -319,7 +327,7 @@ def test_dac_play_start_loop_rate_and_clock(ros_context, spin_until, sequence, t
     from rosgraph_msgs.msg import Clock
     from sensor_msgs.msg import Image
 
-    from dac_ros.bag_tools import play_bag
+    from dac_ros.bags import play_bag
 
     source = write_bag(tmp_path / "in", sequence.frames, period_ns=50_000_000, extra_topic=False)
     collector = rclpy.create_node("play_collector", context=ros_context)
@@ -355,7 +363,8 @@ def test_dac_play_start_loop_rate_and_clock(ros_context, spin_until, sequence, t
 
 def write_compressed_bag(path, frames, replace=None, period_ns=100_000_000):
     """A bag of sensor_msgs/CompressedImage PNG frames; ``replace`` maps an index to the
-    data to store instead (bad frames)."""
+    data to store instead (bad frames).
+    """
     from rosbags.rosbag2 import Writer
 
     store = typestore_with_dac_messages()
@@ -435,13 +444,14 @@ def test_bombs_and_broken_compressed_frames_are_skipped_grouped_and_the_run_comp
 def test_sigterm_closes_the_bag_and_marks_it_partial(sequence, tmp_path):
     import signal
 
-    from dac_ros.bag_cli import install_sigterm_handler
+    from dac_ros.bags.cli import install_sigterm_handler
 
     source = write_bag(tmp_path / "in", sequence.frames)
     previous = install_sigterm_handler()
     try:
+        seen = []
 
-        def terminate_after_two(result, corr, maps, seen=[]):
+        def terminate_after_two(result, corr, maps):
             seen.append(corr)
             if len(seen) == 2:
                 os.kill(os.getpid(), signal.SIGTERM)  # a real signal, as docker stop sends
@@ -488,7 +498,7 @@ def test_a_full_disk_stops_the_run_with_a_readable_partial_bag(sequence, tmp_pat
 LIMITED_DAC_BAG = textwrap.dedent("""
     import resource, signal, sys
     import dac_ros.msg
-    from dac_ros.bag_cli import dac_bag_main
+    from dac_ros.bags.cli import dac_bag_main
     from dac_ros.pipeline import warm_up
     warm_up()  # numba's on-disk cache is written before the limit, not under it
     signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
@@ -507,7 +517,8 @@ def bag_counts(bag):
 
 def counted_in_metadata(bag):
     """The message count of a bag's metadata.yaml, read without opening the bag (which a
-    running writer may be changing)."""
+    running writer may be changing).
+    """
     from ruamel.yaml import YAML
 
     text = (bag / "metadata.yaml").read_text()
@@ -527,9 +538,23 @@ def test_a_full_disk_with_out_dir_marks_each_bag_and_goes_on(sequence, tmp_path)
     for name in ("a", "b", "c"):
         write_bag(tmp_path / "in" / name, sequence.frames * 3)
     done = subprocess.run(
-        [sys.executable, "-c", LIMITED_DAC_BAG, str(tmp_path / "in"), "--topic", TOPIC,
-         "--out-dir", str(tmp_path / "out"), "--jobs", "1"],
-        capture_output=True, text=True, timeout=300, cwd=tmp_path)
+        [
+            sys.executable,
+            "-c",
+            LIMITED_DAC_BAG,
+            str(tmp_path / "in"),
+            "--topic",
+            TOPIC,
+            "--out-dir",
+            str(tmp_path / "out"),
+            "--jobs",
+            "1",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        cwd=tmp_path,
+    )
     assert done.returncode == 1, done.stdout + done.stderr
     assert "Traceback" not in done.stderr
     rows = json.loads((tmp_path / "out" / "summary.json").read_text())
@@ -545,9 +570,18 @@ def test_a_sigkilled_run_leaves_a_partial_bag_that_opens(sequence, tmp_path):
     import signal
 
     source = write_bag(tmp_path / "in", sequence.frames * 20)
-    run = subprocess.Popen([os.path.join(BIN, "dac_bag"), str(source), "--topic", TOPIC,
-                            "--out", str(tmp_path / "out")],
-                           stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    run = subprocess.Popen(
+        [
+            os.path.join(BIN, "dac_bag"),
+            str(source),
+            "--topic",
+            TOPIC,
+            "--out",
+            str(tmp_path / "out"),
+        ],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
     bag = tmp_path / "out.partial" / "out"
     try:
         deadline = time.monotonic() + 120
@@ -659,7 +693,7 @@ def test_dac_bag_needs_no_rclpy_and_equals_the_rclpy_built_messages(sequence, tm
                      "builtin_interfaces.msg", "visualization_msgs", "visualization_msgs.msg",
                      "geometry_msgs", "geometry_msgs.msg"):
             sys.modules[name] = None
-        from dac_ros.bag_tools import process_bag
+        from dac_ros.bags import process_bag
         summary = process_bag(sys.argv[1], sys.argv[2], sys.argv[3], progress=False,
                               debug_image=True, image_markers=True)
         print("PAIRS", summary.pairs)
@@ -691,8 +725,7 @@ def test_dac_bag_image_markers_read_back_with_plain_rosbags(sequence, tmp_path):
     from rosbags.typesys import Stores, get_typestore
 
     source = write_bag(tmp_path / "in", sequence.frames[:3], storage="mcap")
-    process_bag(source, TOPIC, tmp_path / "out", storage="mcap", image_markers=True,
-                progress=False)
+    process_bag(source, TOPIC, tmp_path / "out", storage="mcap", image_markers=True, progress=False)
     # No dac_ros type store: the bag's own definitions and rosbags' standard types suffice.
     records = {}
     standard = get_typestore(Stores.ROS2_KILTED)
@@ -703,15 +736,17 @@ def test_dac_bag_image_markers_read_back_with_plain_rosbags(sequence, tmp_path):
     markers = records["/dac_node/image_markers"]
     assert len(markers) == 3 * 2
     for k in range(2):
-        assert_markers_match(markers[3 * k:3 * k + 3], records["/correspondences"][k],
-                             records["/occlusion_maps"][k])
+        assert_markers_match(
+            markers[3 * k : 3 * k + 3],
+            records["/correspondences"][k],
+            records["/occlusion_maps"][k],
+        )
 
 
-def test_dac_bag_track_ids_continue_across_messages_and_restart_after_a_reset(
-    sequence, tmp_path
-):
+def test_dac_bag_track_ids_continue_across_messages_and_restart_after_a_reset(sequence, tmp_path):
     """Track ids read back from a real bag: inherited on every match, unique, continuous from
-    message to message, new after the reset that a frame of another size causes."""
+    message to message, new after the reset that a frame of another size causes.
+    """
     frames = [*sequence.frames[:3], sequence.frames[3][:240, :320].copy(), *sequence.frames[4:]]
     source = write_bag(tmp_path / "in", frames)
     summary = process_bag(source, TOPIC, tmp_path / "out", progress=False)
@@ -727,11 +762,13 @@ def test_dac_bag_track_ids_continue_across_messages_and_restart_after_a_reset(
 @pytest.mark.parametrize("budget", [200, 300])
 def test_dac_bag_on_1080p_frames_with_small_budgets(sequence, tmp_path, budget):
     """Issue 21: dac_bag on 1920x1080 frames with max_features 200 or 300 died with SIGSEGV
-    and left OUT.partial/ without PARTIAL.txt or metadata.yaml."""
+    and left OUT.partial/ without PARTIAL.txt or metadata.yaml.
+    """
     frames = [cv2.resize(frame, (1920, 1080)) for frame in sequence.frames[:4]]
     source = write_bag(tmp_path / "in", frames)
-    summary = process_bag(source, TOPIC, tmp_path / "out", progress=False,
-                          settings={"susan.max_features": budget})
+    summary = process_bag(
+        source, TOPIC, tmp_path / "out", progress=False, settings={"susan.max_features": budget}
+    )
     assert not summary.partial and (tmp_path / "out" / "metadata.yaml").exists()
     out = read_output(tmp_path / "out")
     pairs = [message for _, message in out["/correspondences"]]
@@ -740,8 +777,12 @@ def test_dac_bag_on_1080p_frames_with_small_budgets(sequence, tmp_path, budget):
 
 
 def run_dac_bag(*args, timeout=120):
-    return subprocess.run([os.path.join(BIN, "dac_bag"), *map(str, args)], capture_output=True,
-                          text=True, timeout=timeout)
+    return subprocess.run(
+        [os.path.join(BIN, "dac_bag"), *map(str, args)],
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+    )
 
 
 def test_a_symlinked_output_is_refused_and_link_and_target_survive(sequence, tmp_path):
@@ -759,20 +800,23 @@ def test_a_symlinked_output_is_refused_and_link_and_target_survive(sequence, tmp
 
 
 def test_a_second_run_on_one_output_is_refused_while_the_first_writes(sequence, tmp_path):
-    from dac_ros.batch import LOCK_NAME
+    from dac_ros.bags.batch import LOCK_NAME
 
     source = write_bag(tmp_path / "in", sequence.frames * 20)
     out = tmp_path / "out"
-    first = subprocess.Popen([os.path.join(BIN, "dac_bag"), str(source), "--topic", TOPIC,
-                              "--out", str(out), "--force"],
-                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    first = subprocess.Popen(
+        [os.path.join(BIN, "dac_bag"), str(source), "--topic", TOPIC, "--out", str(out), "--force"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     try:
         deadline = time.monotonic() + 120
         while not (out.with_name("out.partial") / "out" / "metadata.yaml").exists():
             assert first.poll() is None and time.monotonic() < deadline, first.communicate()
             time.sleep(0.02)
         second = run_dac_bag(source, "--topic", TOPIC, "--out", out, "--force")
-        stdout, stderr = first.communicate(timeout=300)
+        _stdout, stderr = first.communicate(timeout=300)
     finally:
         first.kill()
     assert second.returncode == 2 and "Traceback" not in second.stderr
@@ -785,7 +829,7 @@ def test_a_second_run_on_one_output_is_refused_while_the_first_writes(sequence, 
     again = run_dac_bag(source, "--topic", TOPIC, "--out", tmp_path / "out", "--force")
     assert again.returncode == 0, again.stderr
     # an output folder being written by another run is refused as a whole
-    from dac_ros.bag_tools import OutputLock
+    from dac_ros.bags import OutputLock
 
     folder = tmp_path / "many"
     folder.mkdir()
@@ -797,44 +841,48 @@ def test_a_second_run_on_one_output_is_refused_while_the_first_writes(sequence, 
 
 
 def test_progress_lines_when_stderr_is_not_a_terminal(sequence, tmp_path, monkeypatch, capsys):
-    from dac_ros import bag_tools
+    from dac_ros.bags import common
 
     source = write_bag(tmp_path / "in", sequence.frames)
-    monkeypatch.setattr(bag_tools, "PROGRESS_PERIOD", 0.0)  # a line at every pair
+    monkeypatch.setattr(common, "PROGRESS_PERIOD", 0.0)  # a line at every pair
     process_bag(source, TOPIC, tmp_path / "out", progress=True)
     lines = capsys.readouterr().err.splitlines()
     assert [line.split(",")[0] for line in lines] == [f"dac_bag: {k}/6 frames" for k in range(2, 7)]
     assert all(", ETA " in line for line in lines)
-    monkeypatch.setattr(bag_tools, "PROGRESS_PERIOD", 1e9)  # at most a line per period
+    monkeypatch.setattr(common, "PROGRESS_PERIOD", 1e9)  # at most a line per period
     process_bag(source, TOPIC, tmp_path / "again", progress=True)
     assert capsys.readouterr().err == ""
 
 
 def test_an_interrupt_while_the_output_bag_is_created_still_marks_it_partial(
-        sequence, tmp_path, monkeypatch):
-    from dac_ros import bag_tools
+    sequence, tmp_path, monkeypatch
+):
+    from dac_ros.bags import OutputBag
 
     source = write_bag(tmp_path / "in", sequence.frames[:3])
-    first = bag_tools.OutputBag._write_metadata
+    first = OutputBag._write_metadata
 
     def interrupted(self):  # Ctrl-C lands inside OutputBag.__init__ (a race seen in a test)
         first(self)
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(bag_tools.OutputBag, "_write_metadata", interrupted)
+    monkeypatch.setattr(OutputBag, "_write_metadata", interrupted)
     summary = process_bag(source, TOPIC, tmp_path / "out", progress=False)
     assert summary.partial and summary.stopped_by == "interrupted" and summary.pairs == 0
     assert "Stopped (interrupted)" in (tmp_path / "out.partial" / "PARTIAL.txt").read_text()
 
 
 def test_a_stop_request_ends_the_run_even_if_its_exception_was_swallowed(sequence, tmp_path):
-    """The signal handlers also set bag_tools.STOP; a KeyboardInterrupt that Python dropped
-    (raised while a finaliser ran, say) still ends the run at the next record."""
-    from dac_ros.bag_tools import request_stop
+    """The signal handlers also set dac_ros.bags.STOP; a KeyboardInterrupt that Python dropped
+    (raised while a finaliser ran, say) still ends the run at the next record.
+    """
+    from dac_ros.bags import request_stop
 
     source = write_bag(tmp_path / "in", sequence.frames)
 
-    def stop_quietly(result, corr, maps, seen=[]):
+    seen = []
+
+    def stop_quietly(result, corr, maps):
         seen.append(corr)
         if len(seen) == 2:
             request_stop("SIGTERM")  # as the handler does, without its exception
@@ -844,30 +892,37 @@ def test_a_stop_request_ends_the_run_even_if_its_exception_was_swallowed(sequenc
     assert process_bag(source, TOPIC, tmp_path / "next", progress=False).pairs == 5  # cleared
 
 
-def test_camera_info_beside_the_image_topic_gives_the_normalised_coordinates(sequence, tmp_path,
-                                                                              capsys):
+def test_camera_info_beside_the_image_topic_gives_the_normalised_coordinates(
+    sequence, tmp_path, capsys
+):
     """dac_bag reads sensor_msgs/CameraInfo beside the image topic (or --camera-info-topic)
     as the node does: each Correspondences then has the camera model and the undistorted
     normalised keypoints of that calibration; '' turns it off; a topic the bag lacks is an
-    error naming the bag's CameraInfo topics."""
-    from dac_ros.bag_cli import dac_bag_main
+    error naming the bag's CameraInfo topics.
+    """
+    from dac_ros.bags.cli import dac_bag_main
     from dac_ros.camera import CameraModel
 
-    calibration = {"k": [500.0, 0.0, 320.0, 0.0, 505.0, 240.0, 0.0, 0.0, 1.0],
-                   "d": [-0.2, 0.05, 0.001, -0.002, 0.0], "distortion_model": "plumb_bob"}
+    calibration = {
+        "k": [500.0, 0.0, 320.0, 0.0, 505.0, 240.0, 0.0, 0.0, 1.0],
+        "d": [-0.2, 0.05, 0.001, -0.002, 0.0],
+        "distortion_model": "plumb_bob",
+    }
     bag = write_bag(tmp_path / "calibrated", sequence.frames, camera_info=calibration)
     summary = process_bag(bag, TOPIC, tmp_path / "out", progress=False)
     assert f"camera_info: {len(sequence.frames)} from /camera/camera_info" in summary.text()
-    model = CameraModel(np.reshape(calibration["k"], (3, 3)), np.array(calibration["d"]),
-                        "plumb_bob")
+    model = CameraModel(
+        np.reshape(calibration["k"], (3, 3)), np.array(calibration["d"]), "plumb_bob"
+    )
     messages = [m for _, m in read_output(tmp_path / "out")["/correspondences"]]
     assert len(messages) == len(sequence.frames) - 1
     for msg in messages:
         assert msg.camera_model == "plumb_bob"
         for side in ("previous", "current"):
             pixels = np.column_stack([getattr(msg, f"{side}_x"), getattr(msg, f"{side}_y")])
-            normalised = np.column_stack([getattr(msg, f"{side}_normalized_x"),
-                                          getattr(msg, f"{side}_normalized_y")])
+            normalised = np.column_stack(
+                [getattr(msg, f"{side}_normalized_x"), getattr(msg, f"{side}_normalized_y")]
+            )
             assert len(normalised) == len(pixels) > 100
             np.testing.assert_allclose(normalised, model.normalise(pixels), atol=1e-6)
     # without it: the same matches, no model
@@ -877,15 +932,28 @@ def test_camera_info_beside_the_image_topic_gives_the_normalised_coordinates(seq
     assert all(len(m.current_normalized_x) == 0 for m in plain)
     assert [list(m.match_current) for m in plain] == [list(m.match_current) for m in messages]
     # the batch path reads it the same way
-    from dac_ros.batch import process_bags
+    from dac_ros.bags.batch import process_bags
 
     process_bags([bag], tmp_path / "dir", topic=TOPIC, jobs=1, progress=None)
     batch = [m for _, m in read_output(tmp_path / "dir" / "calibrated")["/correspondences"]]
     assert [list(m.current_normalized_x) for m in batch] == [
-        list(m.current_normalized_x) for m in messages]
+        list(m.current_normalized_x) for m in messages
+    ]
     # a topic the bag does not have
-    assert dac_bag_main([str(bag), "--topic", TOPIC, "--out", str(tmp_path / "x"),
-                         "--camera-info-topic", "/other/camera_info"]) == 2
+    assert (
+        dac_bag_main(
+            [
+                str(bag),
+                "--topic",
+                TOPIC,
+                "--out",
+                str(tmp_path / "x"),
+                "--camera-info-topic",
+                "/other/camera_info",
+            ]
+        )
+        == 2
+    )
     error = capsys.readouterr().err
     assert "camera_info topic '/other/camera_info' is not in the bag" in error
     assert "CameraInfo topics: /camera/camera_info" in error

@@ -1,5 +1,6 @@
-"""dac_bag over many bags (dac_ros.batch): parallel runs equal one-process runs record for
-record, a corrupt bag does not stop the others, interrupted runs resume."""
+"""dac_bag over many bags (dac_ros.bags.batch): parallel runs equal one-process runs record for
+record, a corrupt bag does not stop the others, interrupted runs resume.
+"""
 
 import dataclasses
 import json
@@ -15,8 +16,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from dac_ros.bag_tools import BagError, typestore_with_dac_messages
-from dac_ros.batch import WARM_UP_FRAMES, find_bags, process_bags
+from dac_ros.bags import BagError, typestore_with_dac_messages
+from dac_ros.bags.batch import WARM_UP_FRAMES, find_bags, process_bags
 from dac_ros.testing import astronaut_sequence, write_image_bag
 
 pytestmark = pytest.mark.bags
@@ -28,7 +29,7 @@ LONG = WARM_UP_FRAMES + 3 * CHUNK + 7  # four chunks, the later ones with a full
 
 
 def ping_pong(frames, count, offset=0):
-    """count frames of the sequence played forwards, backwards, forwards... (no jumps)."""
+    """Count frames of the sequence played forwards, backwards, forwards... (no jumps)."""
     n = len(frames)
     for k in range(offset, offset + count):
         cycle, position = divmod(k, n - 1)
@@ -49,8 +50,11 @@ def bag_folder(tmp_path_factory):
 def comparable(value):
     """A message as nested tuples (arrays as bytes), its measured processing time left out."""
     if dataclasses.is_dataclass(value):
-        return tuple((f.name, comparable(getattr(value, f.name)))
-                     for f in dataclasses.fields(value) if f.name != "processing_time_ms")
+        return tuple(
+            (f.name, comparable(getattr(value, f.name)))
+            for f in dataclasses.fields(value)
+            if f.name != "processing_time_ms"
+        )
     if isinstance(value, np.ndarray):
         return (value.dtype.str, value.shape, value.tobytes())
     if isinstance(value, (list, tuple)):
@@ -62,8 +66,10 @@ def records(bag):
     from rosbags.highlevel import AnyReader
 
     with AnyReader([bag], default_typestore=typestore_with_dac_messages()) as reader:
-        return [(c.topic, t, comparable(reader.deserialize(raw, c.msgtype)))
-                for c, t, raw in reader.messages()]
+        return [
+            (c.topic, t, comparable(reader.deserialize(raw, c.msgtype)))
+            for c, t, raw in reader.messages()
+        ]
 
 
 def assert_same_outputs(first, second, names):
@@ -89,11 +95,17 @@ PAIRWISE = {"prior.mode": "coarse", "pipeline.rescue_threshold": 0.0}
 
 
 def test_two_processes_with_chunks_equal_one_process_record_for_record(bag_folder, tmp_path):
-    one = process_bags([bag_folder], tmp_path / "one", PAIRWISE, topic=TOPIC, jobs=1,
-                       progress=None)
+    one = process_bags([bag_folder], tmp_path / "one", PAIRWISE, topic=TOPIC, jobs=1, progress=None)
     with ProcessPoolExecutor(2) as pool:  # a user's executor, with the long bag in 4 chunks
-        two = process_bags([bag_folder], tmp_path / "two", PAIRWISE, topic=TOPIC,
-                           executor=pool, chunk_frames=CHUNK, progress=None)
+        two = process_bags(
+            [bag_folder],
+            tmp_path / "two",
+            PAIRWISE,
+            topic=TOPIC,
+            executor=pool,
+            chunk_frames=CHUNK,
+            progress=None,
+        )
     assert [o.status for o in one] == [o.status for o in two] == ["complete"] * 4
     assert [(o.frames, o.pairs) for o in two] == [(12, 11)] * 3 + [(LONG, LONG - 1)]
     assert_same_outputs(tmp_path / "one", tmp_path / "two", ["a", "b", "c", "sub/long"])
@@ -112,12 +124,26 @@ def test_a_corrupt_bag_is_reported_and_the_others_complete(bag_folder, tmp_path)
     for db in (inputs / "broken").glob("*.db3"):
         db.write_bytes(b"this is not sqlite" * 100)
     shutil.copytree(bag_folder / "c", inputs / "c")
-    done = subprocess.run([f"{BIN}/dac_bag", str(inputs), "--topic", TOPIC, "--out-dir",
-                           str(tmp_path / "out"), "--jobs", "2"],
-                          capture_output=True, text=True, timeout=300)
+    done = subprocess.run(
+        [
+            f"{BIN}/dac_bag",
+            str(inputs),
+            "--topic",
+            TOPIC,
+            "--out-dir",
+            str(tmp_path / "out"),
+            "--jobs",
+            "2",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert done.returncode == 1, done.stderr
-    summary = {Path(row["input"]).name: row
-               for row in json.loads((tmp_path / "out" / "summary.json").read_text())}
+    summary = {
+        Path(row["input"]).name: row
+        for row in json.loads((tmp_path / "out" / "summary.json").read_text())
+    }
     assert summary["a"]["status"] == summary["c"]["status"] == "complete"
     assert summary["broken"]["status"] == "failed"
     assert "cannot open" in summary["broken"]["error"] and "broken" in done.stdout
@@ -132,24 +158,39 @@ def test_an_interrupted_run_resumes_where_it_stopped(bag_folder, tmp_path, signa
     shutil.copytree(bag_folder / "sub" / "long", inputs / "2_long")
     shutil.copytree(bag_folder / "b", inputs / "3_b")
     out = tmp_path / "out"
-    command = [f"{BIN}/dac_bag", str(inputs), "--topic", TOPIC, "--out-dir", str(out),
-               "--jobs", "1"]
+    command = [
+        f"{BIN}/dac_bag",
+        str(inputs),
+        "--topic",
+        TOPIC,
+        "--out-dir",
+        str(out),
+        "--jobs",
+        "1",
+    ]
     # As from a terminal: a test run started in the background (nohup, `&` in a script)
     # inherits SIGINT ignored, which Python and dac_bag rightly keep.
-    run = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                           preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+    run = subprocess.Popen(
+        command,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+    )
     try:
         while not (out / "1_a").exists():  # the first bag is complete
             assert run.poll() is None, run.communicate()
             time.sleep(0.02)
         run.send_signal(getattr(signal, signame))
-        stdout, stderr = run.communicate(timeout=120)
+        _stdout, stderr = run.communicate(timeout=120)
     finally:
         run.kill()
     assert run.returncode == 130, stderr
     assert "re-run goes on from there" in stderr
-    before = {Path(row["input"]).name: row["status"]
-              for row in json.loads((out / "summary.json").read_text())}
+    before = {
+        Path(row["input"]).name: row["status"]
+        for row in json.loads((out / "summary.json").read_text())
+    }
     # the signal may come while the first bag is being moved into place or before the
     # second has begun: the summary says which, and the files agree with it
     assert before["1_a"] == "complete" and (out / "1_a").is_dir()
@@ -158,67 +199,94 @@ def test_an_interrupted_run_resumes_where_it_stopped(bag_folder, tmp_path, signa
 
     again = subprocess.run(command, capture_output=True, text=True, timeout=300)
     assert again.returncode == 0, again.stderr
-    after = {Path(row["input"]).name: row["status"]
-             for row in json.loads((out / "summary.json").read_text())}
+    after = {
+        Path(row["input"]).name: row["status"]
+        for row in json.loads((out / "summary.json").read_text())
+    }
     assert after == {"1_a": "skipped", "2_long": "complete", "3_b": "complete"}
     process_bags([inputs], tmp_path / "clean", topic=TOPIC, jobs=1, progress=None)
     assert_same_outputs(out, tmp_path / "clean", ["1_a", "2_long", "3_b"])
 
 
 def test_force_redoes_complete_bags_and_bad_arguments_exit_2(bag_folder, tmp_path):
-    first = process_bags([bag_folder / "a"], tmp_path / "out", topic=TOPIC, jobs=1,
-                         progress=None)
-    again = process_bags([bag_folder / "a"], tmp_path / "out", topic=TOPIC, jobs=1,
-                         progress=None)
-    forced = process_bags([bag_folder / "a"], tmp_path / "out", topic=TOPIC, jobs=1,
-                          force=True, progress=None)
+    first = process_bags([bag_folder / "a"], tmp_path / "out", topic=TOPIC, jobs=1, progress=None)
+    again = process_bags([bag_folder / "a"], tmp_path / "out", topic=TOPIC, jobs=1, progress=None)
+    forced = process_bags(
+        [bag_folder / "a"], tmp_path / "out", topic=TOPIC, jobs=1, force=True, progress=None
+    )
     assert [first[0].status, again[0].status, forced[0].status] == [
-        "complete", "skipped", "complete"]
+        "complete",
+        "skipped",
+        "complete",
+    ]
     for args, message in (
-        ([str(bag_folder / "a"), str(bag_folder / "b"), "--out", str(tmp_path / "x")],
-         "--out takes one input bag"),
-        ([str(bag_folder / "a"), "--out-dir", str(tmp_path / "y"), "--jobs", "0"],
-         "--jobs must be >= 1"),
+        (
+            [str(bag_folder / "a"), str(bag_folder / "b"), "--out", str(tmp_path / "x")],
+            "--out takes one input bag",
+        ),
+        (
+            [str(bag_folder / "a"), "--out-dir", str(tmp_path / "y"), "--jobs", "0"],
+            "--jobs must be >= 1",
+        ),
         ([str(tmp_path / "nothing"), "--out-dir", str(tmp_path / "z")], "not a bag"),
     ):
-        done = subprocess.run([f"{BIN}/dac_bag", *args, "--topic", TOPIC],
-                              capture_output=True, text=True, timeout=120)
+        done = subprocess.run(
+            [f"{BIN}/dac_bag", *args, "--topic", TOPIC], capture_output=True, text=True, timeout=120
+        )
         assert done.returncode == 2 and message in done.stderr, done.stderr
 
 
 def test_a_dask_cluster_executor_gives_the_same_outputs(bag_folder, tmp_path):
     import distributed  # the [dask] extra, part of [test]: make test runs this
-    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True) as cluster, \
-            distributed.Client(cluster) as client:
-        process_bags([bag_folder / "a"], tmp_path / "dask", topic=TOPIC,
-                     executor=client.get_executor(), progress=None)
+
+    with (
+        distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True) as cluster,
+        distributed.Client(cluster) as client,
+    ):
+        process_bags(
+            [bag_folder / "a"],
+            tmp_path / "dask",
+            topic=TOPIC,
+            executor=client.get_executor(),
+            progress=None,
+        )
     process_bags([bag_folder / "a"], tmp_path / "one", topic=TOPIC, jobs=1, progress=None)
     assert_same_outputs(tmp_path / "dask", tmp_path / "one", ["a"])
 
 
-@pytest.mark.parametrize("settings", [{}, {"prior.mode": "cold", "pipeline.rescue_threshold": 0.8},
-                                      {"prior.mode": "stream", "pipeline.rescue_threshold": 0.0}],
-                         ids=["defaults", "rescue", "stream-prior"])
-def test_with_history_a_bag_is_not_cut_and_equals_the_one_process_run(bag_folder, tmp_path,
-                                                                      settings):
+@pytest.mark.parametrize(
+    "settings",
+    [
+        {},
+        {"prior.mode": "cold", "pipeline.rescue_threshold": 0.8},
+        {"prior.mode": "stream", "pipeline.rescue_threshold": 0.0},
+    ],
+    ids=["defaults", "rescue", "stream-prior"],
+)
+def test_with_history_a_bag_is_not_cut_and_equals_the_one_process_run(
+    bag_folder, tmp_path, settings
+):
     """The stream prior (the previous pair's motion) and the track rescue (the tracks seen so
     far) make a pair depend on all frames before it, so the long bag is one unit even with
-    two processes, and the outputs still equal a one-process run's."""
-    from dac_ros.batch import BagOutcome, _plan
+    two processes, and the outputs still equal a one-process run's.
+    """
+    from dac_ros.bags.batch import BagOutcome, _plan
 
     long = bag_folder / "sub" / "long"
-    units = _plan(long, tmp_path / "x" / "long", BagOutcome(str(long), ""), TOPIC, settings,
-                  {}, False, CHUNK)
+    units = _plan(
+        long, tmp_path / "x" / "long", BagOutcome(str(long), ""), TOPIC, settings, {}, False, CHUNK
+    )
     assert [(u.warm_up, u.start, u.stop) for u in units] == [(0, 0, LONG)]
     one = process_bags([long], tmp_path / "one", settings, topic=TOPIC, jobs=1, progress=None)
-    two = process_bags([long], tmp_path / "two", settings, topic=TOPIC, jobs=2,
-                       chunk_frames=CHUNK, progress=None)
+    two = process_bags(
+        [long], tmp_path / "two", settings, topic=TOPIC, jobs=2, chunk_frames=CHUNK, progress=None
+    )
     assert [o.status for o in one] == [o.status for o in two] == ["complete"]
     assert_same_outputs(tmp_path / "one", tmp_path / "two", ["long"])
 
 
 def test_output_names_mirror_the_input_layout_and_never_collide(tmp_path):
-    from dac_ros.batch import output_names
+    from dac_ros.bags.batch import output_names
 
     assert output_names([tmp_path / "x" / "cam"]) == ["cam"]
     dup = [tmp_path / "dup" / part / "cam" for part in ("p/q/r", "s/q/r", "a", "b")]
@@ -227,8 +295,10 @@ def test_output_names_mirror_the_input_layout_and_never_collide(tmp_path):
     assert output_names(dup[::-1]) == ["b/cam", "a/cam", "s/q/r/cam", "p/q/r/cam"]
     rng = np.random.default_rng(4)
     for _ in range(300):  # random trees of short, repeating folder names
-        bags = {tmp_path.joinpath(*rng.choice(["a", "b", "cam"], int(rng.integers(1, 5))))
-                for _ in range(int(rng.integers(1, 8)))}
+        bags = {
+            tmp_path.joinpath(*rng.choice(["a", "b", "cam"], int(rng.integers(1, 5))))
+            for _ in range(int(rng.integers(1, 8)))
+        }
         bags = sorted(b for b in bags if not any(o in b.parents for o in bags))
         names = output_names(bags)
         assert len(set(names)) == len(bags)
@@ -243,14 +313,15 @@ def test_output_names_mirror_the_input_layout_and_never_collide(tmp_path):
 
 
 def test_bags_of_one_name_get_distinct_outputs_and_table_rows(tmp_path):
-    from dac_ros.batch import summary_table
+    from dac_ros.bags.batch import summary_table
 
     frames = astronaut_sequence(3, seed=2).frames
     layout = ("p/q/r/cam", "s/q/r/cam", "a/cam", "b/cam")
     for k, name in enumerate(layout):
-        write_image_bag(tmp_path / "dup" / name, frames[k % 2:][:2], topic=TOPIC)
-    outcomes = process_bags([tmp_path / "dup"], tmp_path / "out", topic=TOPIC, jobs=1,
-                            progress=None)
+        write_image_bag(tmp_path / "dup" / name, frames[k % 2 :][:2], topic=TOPIC)
+    outcomes = process_bags(
+        [tmp_path / "dup"], tmp_path / "out", topic=TOPIC, jobs=1, progress=None
+    )
     assert sorted(o.name for o in outcomes) == sorted(layout)
     assert all(o.status == "complete" and o.pairs == 1 for o in outcomes)
     for outcome in outcomes:
@@ -274,9 +345,20 @@ def _alive(pid: int) -> bool:
 
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
 def test_workers_die_with_a_sigkilled_parent(bag_folder, tmp_path):
-    run = subprocess.Popen([f"{BIN}/dac_bag", str(bag_folder), "--topic", TOPIC, "--out-dir",
-                            str(tmp_path / "out"), "--jobs", "2"],
-                           stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    run = subprocess.Popen(
+        [
+            f"{BIN}/dac_bag",
+            str(bag_folder),
+            "--topic",
+            TOPIC,
+            "--out-dir",
+            str(tmp_path / "out"),
+            "--jobs",
+            "2",
+        ],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
     children = f"/proc/{run.pid}/task/{run.pid}/children"
     workers = []
     try:
@@ -301,9 +383,21 @@ def test_workers_die_with_a_sigkilled_parent(bag_folder, tmp_path):
 
 def test_parallel_run_is_quiet_and_counts_each_bags_own_seconds(bag_folder, tmp_path):
     one = process_bags([bag_folder], tmp_path / "one", topic=TOPIC, jobs=1, progress=None)
-    done = subprocess.run([f"{BIN}/dac_bag", str(bag_folder), "--topic", TOPIC, "--out-dir",
-                           str(tmp_path / "two"), "--jobs", "2"],
-                          capture_output=True, text=True, timeout=300)
+    done = subprocess.run(
+        [
+            f"{BIN}/dac_bag",
+            str(bag_folder),
+            "--topic",
+            TOPIC,
+            "--out-dir",
+            str(tmp_path / "two"),
+            "--jobs",
+            "2",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert done.returncode == 0 and "Traceback" not in done.stderr, done.stderr
     two = json.loads((tmp_path / "two" / "summary.json").read_text())
     # a bag's seconds are its own work, not the parent's wait for it: never near 0 because
@@ -315,8 +409,9 @@ def test_parallel_run_is_quiet_and_counts_each_bags_own_seconds(bag_folder, tmp_
 def test_one_thread_and_detection_ahead_write_the_same_bags(bag_folder, tmp_path, capsys):
     """dac_bag --threads 1 and 2 (the next frame detected in a worker process) write equal
     records, for one bag and for a folder of bags on one process, and through the resets of
-    a frame of another size (its detection ahead no longer fits the threshold window)."""
-    from dac_ros.bag_cli import dac_bag_main
+    a frame of another size (its detection ahead no longer fits the threshold window).
+    """
+    from dac_ros.bags.cli import dac_bag_main
 
     frames = astronaut_sequence(7, seed=2).frames
     with_bad = tmp_path / "with_bad"
@@ -325,11 +420,29 @@ def test_one_thread_and_detection_ahead_write_the_same_bags(bag_folder, tmp_path
     write_image_bag(with_bad, broken, topic=TOPIC)
     for threads in (1, 2):
         out = tmp_path / f"one_{threads}"
-        assert dac_bag_main([str(bag_folder / "sub" / "long"), "--topic", TOPIC, "--out",
-                             str(out), "--threads", str(threads)]) == 0
+        assert (
+            dac_bag_main(
+                [
+                    str(bag_folder / "sub" / "long"),
+                    "--topic",
+                    TOPIC,
+                    "--out",
+                    str(out),
+                    "--threads",
+                    str(threads),
+                ]
+            )
+            == 0
+        )
         for bags, folder in (([bag_folder], "dir"), ([with_bad], "bad")):
-            outcomes = process_bags(bags, tmp_path / f"{folder}_{threads}", topic=TOPIC, jobs=1,
-                                    threads=threads, progress=None)
+            outcomes = process_bags(
+                bags,
+                tmp_path / f"{folder}_{threads}",
+                topic=TOPIC,
+                jobs=1,
+                threads=threads,
+                progress=None,
+            )
             assert {o.status for o in outcomes} == {"complete"}
     assert records(tmp_path / "one_1") == records(tmp_path / "one_2")
     assert len(records(tmp_path / "one_1")) == 2 * (LONG - 1)
@@ -338,6 +451,7 @@ def test_one_thread_and_detection_ahead_write_the_same_bags(bag_folder, tmp_path
     summary = json.loads((tmp_path / "bad_2" / "summary.json").read_text())
     assert summary[0]["pairs"] == 14 - 1 - 2
     with pytest.raises(SystemExit) as refused:
-        dac_bag_main([str(with_bad), "--topic", TOPIC, "--out", str(tmp_path / "x"),
-                      "--threads", "-1"])
+        dac_bag_main(
+            [str(with_bad), "--topic", TOPIC, "--out", str(tmp_path / "x"), "--threads", "-1"]
+        )
     assert refused.value.code == 2 and "--threads must be >= 0" in capsys.readouterr().err

@@ -15,18 +15,22 @@ def camera_info(model, d, k=K):
     return SimpleNamespace(distortion_model=model, k=k.reshape(-1).tolist(), d=list(d))
 
 
-@pytest.mark.parametrize("model,d", [
-    ("plumb_bob", [-0.28, 0.07, 0.001, -0.0005, 0.0]),
-    ("rational_polynomial", [-0.2, 0.05, 0.0005, 0.0002, 0.0, 0.01, 0.0, 0.0]),
-    ("equidistant", [-0.02, 0.004, -0.001, 0.0002]),
-])
+@pytest.mark.parametrize(
+    "model,d",
+    [
+        ("plumb_bob", [-0.28, 0.07, 0.001, -0.0005, 0.0]),
+        ("rational_polynomial", [-0.2, 0.05, 0.0005, 0.0002, 0.0, 0.01, 0.0, 0.0]),
+        ("equidistant", [-0.02, 0.004, -0.001, 0.0002]),
+    ],
+)
 def test_pixels_of_known_rays_come_back_as_those_rays(model, d):
     rng = np.random.default_rng(3)
     rays = rng.uniform([-0.5, -0.4], [0.5, 0.4], (200, 2))  # X/Z, Y/Z inside the image
     points3d = np.column_stack([rays, np.ones(len(rays))]).reshape(-1, 1, 3)
     if model == "equidistant":
-        pixels, _ = cv2.fisheye.projectPoints(points3d, np.zeros(3), np.zeros(3), K,
-                                              np.array(d).reshape(4, 1))
+        pixels, _ = cv2.fisheye.projectPoints(
+            points3d, np.zeros(3), np.zeros(3), K, np.array(d).reshape(4, 1)
+        )
     else:
         pixels, _ = cv2.projectPoints(points3d, np.zeros(3), np.zeros(3), K, np.array(d))
     pixels = pixels.reshape(-1, 2)
@@ -37,8 +41,9 @@ def test_pixels_of_known_rays_come_back_as_those_rays(model, d):
 
 def test_no_distortion_is_the_inverse_intrinsic_matrix_and_bad_infos_are_refused():
     camera = CameraModel.from_camera_info(camera_info("plumb_bob", []))
-    np.testing.assert_allclose(camera.normalise([[318.0, 243.0], [838.0, 243.0]]),
-                               [[0.0, 0.0], [1.0, 0.0]], atol=1e-12)
+    np.testing.assert_allclose(
+        camera.normalise([[318.0, 243.0], [838.0, 243.0]]), [[0.0, 0.0], [1.0, 0.0]], atol=1e-12
+    )
     assert camera.normalise(np.zeros((0, 2))).shape == (0, 2)
     with pytest.raises(ValueError, match="distortion_model 'kannala' is not one of"):
         CameraModel.from_camera_info(camera_info("kannala", []))
@@ -48,24 +53,35 @@ def test_no_distortion_is_the_inverse_intrinsic_matrix_and_bad_infos_are_refused
         CameraModel.from_camera_info(camera_info("equidistant", [0.1, 0.2]))
 
 
-@pytest.mark.parametrize("model,d,k,match", [
-    ("plumb_bob", [0.1, 0.0, 0.0], K, r"plumb_bob needs 4 or 5 distortion coefficients .* got 3"),
-    ("plumb_bob", [0.0] * 100, K, "got 100"),
-    ("rational_polynomial", [0.0] * 6, K, "rational_polynomial needs 8 .* got 6"),
-    ("plumb_bob", [np.nan, 0, 0, 0, 0], K, "d must be finite"),
-    ("equidistant", [np.nan, 0, 0, 0], K, "d must be finite"),
-    ("plumb_bob", [], np.where(np.eye(3) > 0, np.nan, K), "k must be finite"),
-    ("plumb_bob", [], np.diag([500.0, 0.0, 1.0]), "k is singular"),
-])
+@pytest.mark.parametrize(
+    "model,d,k,match",
+    [
+        (
+            "plumb_bob",
+            [0.1, 0.0, 0.0],
+            K,
+            r"plumb_bob needs 4 or 5 distortion coefficients .* got 3",
+        ),
+        ("plumb_bob", [0.0] * 100, K, "got 100"),
+        ("rational_polynomial", [0.0] * 6, K, "rational_polynomial needs 8 .* got 6"),
+        ("plumb_bob", [np.nan, 0, 0, 0, 0], K, "d must be finite"),
+        ("equidistant", [np.nan, 0, 0, 0], K, "d must be finite"),
+        ("plumb_bob", [], np.where(np.eye(3) > 0, np.nan, K), "k must be finite"),
+        ("plumb_bob", [], np.diag([500.0, 0.0, 1.0]), "k is singular"),
+    ],
+)
 def test_camera_infos_that_would_fail_or_give_nan_are_refused(model, d, k, match):
     """Issue 22, item 2: such a camera_info was accepted, then every frame failed in
-    cv2.undistortPoints or got NaN normalised coordinates."""
+    cv2.undistortPoints or got NaN normalised coordinates.
+    """
     with pytest.raises(ValueError, match=match):
         CameraModel.from_camera_info(camera_info(model, d, k=np.asarray(k, float)))
 
 
-@pytest.mark.parametrize("model,length", [("plumb_bob", 4), ("plumb_bob", 5),
-                                          ("rational_polynomial", 8), ("equidistant", 4)])
+@pytest.mark.parametrize(
+    "model,length",
+    [("plumb_bob", 4), ("plumb_bob", 5), ("rational_polynomial", 8), ("equidistant", 4)],
+)
 def test_every_accepted_camera_normalises_to_finite_rays(model, length):
     rng = np.random.default_rng(length)
     camera = CameraModel.from_camera_info(camera_info(model, rng.normal(0, 0.01, length)))

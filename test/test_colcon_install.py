@@ -1,5 +1,6 @@
 """The colcon install path: `colcon build` (plain and --symlink-install) with the pip venv as
-underlay."""
+underlay.
+"""
 
 import os
 import shutil
@@ -38,8 +39,9 @@ ROUND_TRIP = textwrap.dedent("""
 
 # `colcon test` runs this suite; there the colcon tests would build the workspace from inside
 # its own test run.
-pytestmark = pytest.mark.skipif(bool(os.environ.get("DAC_ROS_INSIDE_COLCON_TEST")),
-                                reason="inside colcon test")
+pytestmark = pytest.mark.skipif(
+    bool(os.environ.get("DAC_ROS_INSIDE_COLCON_TEST")), reason="inside colcon test"
+)
 
 
 def colcon_build(workspace: Path, *extra: str, testing: bool = False) -> Path:
@@ -152,14 +154,36 @@ def test_colcon_test_runs_the_pytest_suite(tmp_path):
     colcon_build(tmp_path, testing=True)
     colcon = Path(sys.executable).with_name("colcon")
     # The README's colcon set-up with the pip venv as the only ROS; a fast part of the suite.
-    env = dict(os.environ, AMENT_PREFIX_PATH=sys.prefix, CMAKE_PREFIX_PATH=sys.prefix,
-               PYTEST_ADDOPTS="-k test_image_codec -p no:cacheprovider")
-    done = subprocess.run([str(colcon), "test", "--packages-select", "dac_ros",
-                           "--event-handlers", "console_cohesion-"], cwd=tmp_path, env=env,
-                          capture_output=True, text=True, timeout=900)
+    env = dict(
+        os.environ,
+        AMENT_PREFIX_PATH=sys.prefix,
+        CMAKE_PREFIX_PATH=sys.prefix,
+        PYTEST_ADDOPTS="-k test_image_codec -p no:cacheprovider",
+    )
+    done = subprocess.run(
+        [
+            str(colcon),
+            "test",
+            "--packages-select",
+            "dac_ros",
+            "--event-handlers",
+            "console_cohesion-",
+        ],
+        cwd=tmp_path,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=900,
+    )
     assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-3000:]
-    report = subprocess.run([str(colcon), "test-result", "--all", "--verbose"], cwd=tmp_path,
-                            env=env, capture_output=True, text=True, timeout=60)
+    report = subprocess.run(
+        [str(colcon), "test-result", "--all", "--verbose"],
+        cwd=tmp_path,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert report.returncode == 0, report.stdout + report.stderr
     summary = report.stdout.strip().splitlines()[-1]
     tests = int(summary.split("Summary: ")[1].split(" tests")[0])

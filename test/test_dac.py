@@ -1,5 +1,6 @@
 """DAC: tiny hand-built cases, occlusion, uniqueness, the synthetic protocol, determinism,
-errors."""
+errors.
+"""
 
 import numpy as np
 import pytest
@@ -190,9 +191,20 @@ def learn(weights, lattice, x, alpha, rho, displacement, moving_columns):
     d, active = weights.shape[1], np.ones(len(weights), bool)
     moving_columns = np.array(moving_columns)
     no_field = som_state.displacement_field(lattice, active, rho, moving_columns, enabled=False)
-    som.learn(weights, lattice, active, som_state.lattice_grid(lattice),
-              som_state.empty_gate(len(weights)), no_field, 0, x, alpha, rho,
-              _rule(moving_columns, displacement), _scratch(d))
+    som.learn(
+        weights,
+        lattice,
+        active,
+        som_state.lattice_grid(lattice),
+        som_state.empty_gate(len(weights)),
+        no_field,
+        0,
+        x,
+        alpha,
+        rho,
+        _rule(moving_columns, displacement),
+        _scratch(d),
+    )
 
 
 def _scratch(d):
@@ -201,8 +213,9 @@ def _scratch(d):
 
 def _rule(moving_columns, displacement=True):
     """The learning rule of a lattice neighbourhood, t counting epochs, inverse schedules."""
-    return som_state.LearningRule(np.asarray(moving_columns, np.int64), True, False, False,
-                                  displacement)
+    return som_state.LearningRule(
+        np.asarray(moving_columns, np.int64), True, False, False, displacement
+    )
 
 
 def test_neighbours_follow_the_winner_only_in_the_moving_columns():
@@ -259,7 +272,8 @@ def test_a_passed_deadline_stops_dac_with_a_result_marked_not_converged():
 
 def test_a_field_event_moves_every_neighbour_within_one_percent_of_eq_1():
     """One broad-neighbourhood update through the field, against eq. (1) computed exactly:
-    every neighbour within 1.2 % of alpha |step|, the winner exact, other columns untouched."""
+    every neighbour within 1.2 % of alpha |step|, the winner exact, other columns untouched.
+    """
     rng = np.random.default_rng(5)
     n, d, rho, alpha = 3000, 4, 90.0, 0.1
     lattice = rng.uniform(0, [640, 480], (n, 2))
@@ -271,8 +285,20 @@ def test_a_field_event_moves_every_neighbour_within_one_percent_of_eq_1():
     for winner in (0, 17, int(np.argmin(lattice[:, 0]))):  # one at the image border
         before = weights.copy()
         x = before[winner] + [0.3, -0.2, 0.5, 0.1]
-        som.learn(weights, lattice, active, grid, no_gate, field, winner, x, alpha, rho,
-                  _rule(moving_columns), _scratch(d))
+        som.learn(
+            weights,
+            lattice,
+            active,
+            grid,
+            no_gate,
+            field,
+            winner,
+            x,
+            alpha,
+            rho,
+            _rule(moving_columns),
+            _scratch(d),
+        )
         som.field_bake(field, weights, active, np.zeros(d))
         step = x - before[winner]
         dist2 = ((lattice - lattice[winner]) ** 2).sum(axis=1)
@@ -295,16 +321,21 @@ def test_the_field_changes_few_matches_on_real_frames():
     config = pipeline_config()
     seq = astronaut_sequence(2, seed=0)
     feats = [config.susan.detect(f) for f in seq.frames]
-    z1, z2, _ = normalise_pair(*(compute_attributes(f, ft, config.attributes)
-                                 for f, ft in zip(seq.frames, feats)), config.attributes)
+    z1, z2, _ = normalise_pair(
+        *(compute_attributes(f, ft, config.attributes) for f, ft in zip(seq.frames, feats)),
+        config.attributes,
+    )
     fast = dac.match(feats[0].xy, z1, feats[1].xy, z2, config=config.dac)
-    exact = dac.match(feats[0].xy, z1, feats[1].xy, z2, config=config.dac,
-                      neighbourhood_field=False)
+    exact = dac.match(
+        feats[0].xy, z1, feats[1].xy, z2, config=config.dac, neighbourhood_field=False
+    )
     assert not np.array_equal(fast.weights1, exact.weights1)  # the field was used
     a, b = set(map(tuple, fast.matches)), set(map(tuple, exact.matches))
     assert len(a & b) >= 0.97 * max(len(a), len(b))
-    correct = [seq.correct(0, feats[0].xy[m[:, 0]], feats[1].xy[m[:, 1]]).mean()
-               for m in (fast.matches, exact.matches)]
+    correct = [
+        seq.correct(0, feats[0].xy[m[:, 0]], feats[1].xy[m[:, 1]]).mean()
+        for m in (fast.matches, exact.matches)
+    ]
     assert correct[0] >= correct[1] - 0.01
 
 
@@ -324,11 +355,13 @@ def test_one_position_array_for_both_images_gives_the_same_run():
 
 # --- Issue 21: the gate's cells must fit their storage ------------------------------------
 
+
 def test_small_shifted_sets_run_in_bounds_and_give_valid_results():
     """Issue 21's trials: 1-40 points per image under a common N(0, 60 px) shift. Before the
     fix a third of them indexed past the gate's ``head`` (IndexError without the JIT, a
     SIGSEGV with it). In the issue's form the non-coordinate columns are independent noise
-    (few matches); where they are alike in both images, DAC matches them correctly."""
+    (few matches); where they are alike in both images, DAC matches them correctly.
+    """
     config = dac.DacConfig(spatial_columns=(0, 1))
     rng = np.random.default_rng(21)
     matched = correct = 0
@@ -336,7 +369,8 @@ def test_small_shifted_sets_run_in_bounds_and_give_valid_results():
         n1, n2 = (int(n) for n in rng.integers(1, 41, 2))
         alike = trial % 2 == 1
         pos1, attr1, pos2, attr2, source = shifted_feature_sets(
-            rng, n1, n2, attribute_noise=0.02 if alike else None)
+            rng, n1, n2, attribute_noise=0.02 if alike else None
+        )
         result = dac.match(pos1, attr1, pos2, attr2, config=config)
         assert_dac_result_valid(result, n1, n2)
         if alike:
@@ -345,21 +379,26 @@ def test_small_shifted_sets_run_in_bounds_and_give_valid_results():
     assert matched > 300 and correct >= 0.95 * matched
 
 
-@pytest.mark.parametrize("extent", [(0.0, 0.0), (1e4, 0.0), (0.0, 1e4), (16.0, 12.0),
-                                    (1e12, 1e-9), (1e12, 1e12), (np.inf, 1.0)])
+@pytest.mark.parametrize(
+    "extent",
+    [(0.0, 0.0), (1e4, 0.0), (0.0, 1e4), (16.0, 12.0), (1e12, 1e-9), (1e12, 1e12), (np.inf, 1.0)],
+)
 @pytest.mark.parametrize("limit", [32, 496, 16016])
 def test_gate_cells_never_exceed_the_limit(extent, limit):
     size, (nx, ny) = som_state.gate_cells(np.array(extent), 0.125, limit)
-    assert 1 <= nx and 1 <= ny and nx * ny <= limit and size >= 0.125
+    assert nx >= 1 and ny >= 1 and nx * ny <= limit and size >= 0.125
 
 
 def test_a_gated_winner_search_equals_the_full_scan_on_degenerate_layouts():
     """All neurons on one line, in one cell, or far outside the grid's first extent: the
-    gate's clamped cells still find the full scan's winner."""
+    gate's clamped cells still find the full scan's winner.
+    """
     rng = np.random.default_rng(5)
-    layouts = [np.c_[rng.uniform(0, 1e3, 60), np.zeros(60)],    # a horizontal line
-               np.full((60, 2), 3.0) + rng.normal(0, 1e-3, (60, 2)),  # one cell
-               rng.uniform(0, 16, (60, 2))]
+    layouts = [
+        np.c_[rng.uniform(0, 1e3, 60), np.zeros(60)],  # a horizontal line
+        np.full((60, 2), 3.0) + rng.normal(0, 1e-3, (60, 2)),  # one cell
+        rng.uniform(0, 16, (60, 2)),
+    ]
     for positions in layouts:
         weights = np.hstack([positions, rng.normal(0, 0.3, (60, 3))])
         active = rng.random(60) > 0.2
@@ -370,8 +409,9 @@ def test_a_gated_winner_search_equals_the_full_scan_on_degenerate_layouts():
             no_field = som_state.no_field(np.arange(2))
             for x in np.vstack([weights[:5] + 0.01, rng.normal(0, 50, (20, 5))]):
                 gated = som.winner(weights, active, gate, no_field, x, delta, np.zeros(5))
-                full = som.winner(weights, active, som_state.empty_gate(60), no_field, x, delta,
-                                  np.zeros(5))
+                full = som.winner(
+                    weights, active, som_state.empty_gate(60), no_field, x, delta, np.zeros(5)
+                )
                 assert gated == full
 
 

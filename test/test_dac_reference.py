@@ -2,7 +2,8 @@
 same states, matches and final weights, for several seeds and every reading of the paper
 (with the exact neighbourhoods: ``neighbourhood_field=False``; test_dac.py bounds the field's
 deviation).
-test_kernel_checks.py runs these again without the JIT and bounds-checked."""
+test_kernel_checks.py runs these again without the JIT and bounds-checked.
+"""
 
 import numpy as np
 import pytest
@@ -16,8 +17,9 @@ from dac_ros.testing import astronaut_sequence, shifted_feature_sets
 READINGS = {
     "pipeline": dict(spatial_columns=(0, 1)),
     "paper": dict(alpha=(0.3, 0.03), rho=(150.0, 3.0), delta=None, update="kohonen"),
-    "weights-neighbourhood": dict(neighbourhood="weights", update="kohonen", rho=(0.5, 0.2),
-                                  delta=(1.5, 0.6)),
+    "weights-neighbourhood": dict(
+        neighbourhood="weights", update="kohonen", rho=(0.5, 0.2), delta=(1.5, 0.6)
+    ),
     "per-presentation": dict(time_unit="presentation", delta=(1.5, 0.5), rho=(60.0, 5.0)),
     "constant": dict(schedule="constant", delta=(0.8, 0.8), max_epochs=4),
     "no-stall-rule": dict(stop_when_stalled=False, max_epochs=5, spatial_columns=(0, 1)),
@@ -29,11 +31,15 @@ def random_sets(n, seed, d=5):
     rng = np.random.default_rng(seed)
     pos1 = rng.uniform(0, 200, (n, 2))
     shared = rng.random(n) < 0.8
-    pos2 = np.where(shared[:, None], pos1 + [3.0, -2.0] + rng.normal(0, 0.5, (n, 2)),
-                    rng.uniform(0, 200, (n, 2)))
+    pos2 = np.where(
+        shared[:, None],
+        pos1 + [3.0, -2.0] + rng.normal(0, 0.5, (n, 2)),
+        rng.uniform(0, 200, (n, 2)),
+    )
     rest1 = rng.normal(size=(n, d - 2))
-    rest2 = np.where(shared[:, None], rest1 + rng.normal(0, 0.1, rest1.shape),
-                     rng.normal(size=rest1.shape))
+    rest2 = np.where(
+        shared[:, None], rest1 + rng.normal(0, 0.1, rest1.shape), rng.normal(size=rest1.shape)
+    )
     return pos1, np.hstack([pos1 / 50, rest1]), pos2, np.hstack([pos2 / 50, rest2])
 
 
@@ -83,14 +89,16 @@ def test_kernels_equal_the_reference_on_real_features(seed):
 
 def test_kernels_equal_the_reference_on_issue_21s_shifted_sets():
     """The small, shifted sets whose gates once ran out of storage: the gate, now with
-    widened and clamped cells, still finds the reference's winners."""
+    widened and clamped cells, still finds the reference's winners.
+    """
     rng = np.random.default_rng(2121)
     config = dac.DacConfig(spatial_columns=(0, 1), neighbourhood_field=False)
     matched = 0
     for trial in range(30):
         n1, n2 = (int(n) for n in rng.integers(2, 41, 2))
         pos1, attr1, pos2, attr2, _ = shifted_feature_sets(
-            rng, n1, n2, attribute_noise=0.02 if trial % 4 else None)
+            rng, n1, n2, attribute_noise=0.02 if trial % 4 else None
+        )
         kernel = dac.match(pos1, attr1, pos2, attr2, config=config)
         assert_same_run(kernel, reference_match(pos1, attr1, pos2, attr2, config))
         matched += len(kernel.matches)
@@ -100,7 +108,8 @@ def test_kernels_equal_the_reference_on_issue_21s_shifted_sets():
 def test_the_warm_start_equals_the_reference_on_a_rotated_real_pair():
     """With a motion prior the pipeline gives DAC image 2 described from image 1's geometry
     and schedules started at the prior's uncertainty (dac_ros.prior); DAC's own steps are the
-    paper's, so the kernels still equal the reference step for step."""
+    paper's, so the kernels still equal the reference step for step.
+    """
     from dac_ros.attributes import attributes_seen_from
     from dac_ros.pipeline import coarse_motion, downscaled
     from dac_ros.prior import warm_dac_config
@@ -110,8 +119,9 @@ def test_the_warm_start_equals_the_reference_on_a_rotated_real_pair():
     config = pipeline_config()
     prior = coarse_motion(downscaled(frame1, 2), downscaled(frame2, 2), 2, config)
     feats = [config.susan.detect(f) for f in (frame1, frame2)]
-    raw1, raw2 = (compute_attributes(frame, f, config.attributes)
-                  for frame, f in zip((frame1, frame2), feats))
+    raw1, raw2 = (
+        compute_attributes(frame, f, config.attributes) for frame, f in zip((frame1, frame2), feats)
+    )
     seen2 = attributes_seen_from(frame2, feats[1], raw2, prior.homography, config.attributes)
     z1, z2, _ = normalise_pair(raw1, seen2, config.attributes)
     warm = warm_dac_config(config.dac, prior, config.prior, 1.25 / 50)

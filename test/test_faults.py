@@ -29,7 +29,8 @@ def sequence():
 
 def random_raw(rng) -> SimpleNamespace:
     """An Image-like message with random fields: sizes (zero, odd, huge), encodings (real and
-    not), steps and data lengths near and far from consistent."""
+    not), steps and data lengths near and far from consistent.
+    """
     encoding = str(rng.choice(ENCODING_NAMES))
     height = int(rng.choice([0, 1, 2, 3, 7, 16, 33, 2**16, 2**31 - 1]))
     width = int(rng.choice([0, 1, 2, 5, 8, 31, 64, 2**16]))
@@ -43,9 +44,14 @@ def random_raw(rng) -> SimpleNamespace:
 
 def raw_message(rng, height, width, encoding, step, size) -> SimpleNamespace:
     """An Image-like message with ``size`` random data bytes and a random byte order."""
-    return SimpleNamespace(height=height, width=width, encoding=encoding,
-                           is_bigendian=int(rng.integers(0, 2)), step=step,
-                           data=rng.integers(0, 256, size, dtype=np.uint8).tobytes())
+    return SimpleNamespace(
+        height=height,
+        width=width,
+        encoding=encoding,
+        is_bigendian=int(rng.integers(0, 2)),
+        step=step,
+        data=rng.integers(0, 256, size, dtype=np.uint8).tobytes(),
+    )
 
 
 def valid_raw(rng) -> SimpleNamespace:
@@ -81,7 +87,8 @@ def mutated_raw(rng) -> SimpleNamespace:
 
 def mutated_compressed(rng) -> SimpleNamespace:
     """PNG/JPEG data of small random images, then cut, flipped, resized in the header,
-    replaced by noise or by a claim of a huge image."""
+    replaced by noise or by a claim of a huge image.
+    """
     shape = tuple(int(v) for v in rng.integers(1, 40, 2)) + ((3,) if rng.random() < 0.5 else ())
     dtype = np.uint16 if rng.random() < 0.2 else np.uint8
     image = rng.integers(0, np.iinfo(dtype).max, shape, dtype=dtype)
@@ -163,7 +170,8 @@ def test_the_frame_path_survives_fuzz_and_matches_correctly_afterwards(sequence)
 
 def rclpy_message(msg):
     """The rclpy message with the same fields (values outside the field's type are clipped,
-    as a publisher could not send them)."""
+    as a publisher could not send them).
+    """
     from sensor_msgs.msg import CompressedImage, Image
 
     if hasattr(msg, "format"):

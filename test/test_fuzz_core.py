@@ -60,16 +60,25 @@ def _feature_sets(seed: int, n1: int, n2: int, layout: str, shift: float, column
     extra1 = rng.normal(0, 0.3, (n1, columns))
     extra2 = rng.normal(0, 0.3, (n2, columns))
     coordinates = PIPELINE.attributes.coordinate_weight / 50.0
-    return (pos1, np.hstack([pos1 * coordinates, extra1]),
-            pos2, np.hstack([pos2 * coordinates, extra2]))
+    return (
+        pos1,
+        np.hstack([pos1 * coordinates, extra1]),
+        pos2,
+        np.hstack([pos2 * coordinates, extra2]),
+    )
 
 
 small_sizes = st.integers(0, 50)
 
 
-@given(seed=st.integers(0, 2**32 - 1), n1=small_sizes, n2=small_sizes,
-       layout=st.sampled_from(LAYOUTS), shift=st.sampled_from(SHIFTS),
-       columns=st.sampled_from([0, 1, 12]))
+@given(
+    seed=st.integers(0, 2**32 - 1),
+    n1=small_sizes,
+    n2=small_sizes,
+    layout=st.sampled_from(LAYOUTS),
+    shift=st.sampled_from(SHIFTS),
+    columns=st.sampled_from([0, 1, 12]),
+)
 def test_dac_match_on_small_and_degenerate_sets(seed, n1, n2, layout, shift, columns):
     pos1, attr1, pos2, attr2 = _feature_sets(seed, n1, n2, layout, shift, columns)
     result = dac.match(pos1, attr1, pos2, attr2, config=PIPELINE.dac)
@@ -80,19 +89,28 @@ def test_dac_match_on_small_and_degenerate_sets(seed, n1, n2, layout, shift, col
 
 @pytest.mark.jit_only
 @settings(max_examples=4)
-@given(seed=st.integers(0, 2**32 - 1), n1=st.integers(500, 2000), n2=st.integers(500, 2000),
-       layout=st.sampled_from(("uniform", "duplicated", "line", "one_cell")),
-       shift=st.sampled_from(SHIFTS))
+@given(
+    seed=st.integers(0, 2**32 - 1),
+    n1=st.integers(500, 2000),
+    n2=st.integers(500, 2000),
+    layout=st.sampled_from(("uniform", "duplicated", "line", "one_cell")),
+    shift=st.sampled_from(SHIFTS),
+)
 def test_dac_match_on_large_sets(seed, n1, n2, layout, shift):
     pos1, attr1, pos2, attr2 = _feature_sets(seed, n1, n2, layout, shift, 12)
     assert_dac_result_valid(dac.match(pos1, attr1, pos2, attr2, config=PIPELINE.dac), n1, n2)
 
 
-@given(seed=st.integers(0, 2**32 - 1), which=st.sampled_from(["pos1", "attr1", "pos2", "attr2"]),
-       bad=st.sampled_from([np.nan, np.inf, -np.inf]), n=st.integers(1, 20))
+@given(
+    seed=st.integers(0, 2**32 - 1),
+    which=st.sampled_from(["pos1", "attr1", "pos2", "attr2"]),
+    bad=st.sampled_from([np.nan, np.inf, -np.inf]),
+    n=st.integers(1, 20),
+)
 def test_dac_match_refuses_non_finite_inputs(seed, which, bad, n):
-    arrays = dict(zip(("pos1", "attr1", "pos2", "attr2"),
-                      _feature_sets(seed, n, n, "uniform", 3.0, 2)))
+    arrays = dict(
+        zip(("pos1", "attr1", "pos2", "attr2"), _feature_sets(seed, n, n, "uniform", 3.0, 2))
+    )
     rng = np.random.default_rng(seed)
     target = arrays[which]
     target[rng.integers(0, n), rng.integers(0, target.shape[1])] = bad
@@ -119,29 +137,46 @@ def _image(seed: int, kind: str, height: int, width: int) -> np.ndarray:
 IMAGE_KINDS = ("constant", "dark", "checker", "dot", "noise")
 tiny = st.integers(1, 8)
 small = st.integers(1, 64)
-detect_settings = st.fixed_dictionaries({
-    "mode": st.sampled_from(susan.MODES), "nms": st.sampled_from([5, 7]),
-    "max_features": st.sampled_from([None, 0, 1, 7, 300]),
-    "min_distance": st.sampled_from([0.0, 1.0, 5.0, 100.0]),
-    "presmooth": st.sampled_from([0.0, 2.0]), "auto_threshold": st.sampled_from([0.0, 2.75]),
-    "subpixel": st.booleans(), "cell_size": st.sampled_from([0.0, 8.0])})
+detect_settings = st.fixed_dictionaries(
+    {
+        "mode": st.sampled_from(susan.MODES),
+        "nms": st.sampled_from([5, 7]),
+        "max_features": st.sampled_from([None, 0, 1, 7, 300]),
+        "min_distance": st.sampled_from([0.0, 1.0, 5.0, 100.0]),
+        "presmooth": st.sampled_from([0.0, 2.0]),
+        "auto_threshold": st.sampled_from([0.0, 2.75]),
+        "subpixel": st.booleans(),
+        "cell_size": st.sampled_from([0.0, 8.0]),
+    }
+)
 
 
-@given(seed=st.integers(0, 2**32 - 1), kind=st.sampled_from(IMAGE_KINDS + ("smooth",)),
-       height=st.integers(11, 40), width=st.integers(78, 160), t=st.floats(1.0, 60.0),
-       mode=st.sampled_from(["full", "quick"]))
+@given(
+    seed=st.integers(0, 2**32 - 1),
+    kind=st.sampled_from(IMAGE_KINDS + ("smooth",)),
+    height=st.integers(11, 40),
+    width=st.integers(78, 160),
+    t=st.floats(1.0, 60.0),
+    mode=st.sampled_from(["full", "quick"]),
+)
 def test_vector_corner_kernel_equals_the_scalar_one(seed, kind, height, width, t, mode):
     if kind == "smooth":  # ramps and blobs: USANs of every size
         gray = cv2.GaussianBlur(_image(seed, "noise", height, width), (0, 0), 2.0)
     else:
         gray = _image(seed, kind, height, width)
     vector = susan.corner_response(gray, t, mode=mode, kernel="vector")
-    np.testing.assert_array_equal(vector, susan.corner_response(gray, t, mode=mode,
-                                                                kernel="scalar"))
+    np.testing.assert_array_equal(
+        vector, susan.corner_response(gray, t, mode=mode, kernel="scalar")
+    )
 
 
-@given(seed=st.integers(0, 2**32 - 1), kind=st.sampled_from(IMAGE_KINDS),
-       height=st.one_of(tiny, small), width=st.one_of(tiny, small), options=detect_settings)
+@given(
+    seed=st.integers(0, 2**32 - 1),
+    kind=st.sampled_from(IMAGE_KINDS),
+    height=st.one_of(tiny, small),
+    width=st.one_of(tiny, small),
+    options=detect_settings,
+)
 def test_susan_detect_on_tiny_flat_and_noisy_images(seed, kind, height, width, options):
     gray = _image(seed, kind, height, width)
     original = gray.copy()
@@ -158,12 +193,19 @@ def test_susan_detect_on_tiny_flat_and_noisy_images(seed, kind, height, width, o
         assert n == 0  # no corner without contrast, nor where the mask does not fit
 
 
-@given(seed=st.integers(0, 2**32 - 1), kind=st.sampled_from(IMAGE_KINDS),
-       height=st.one_of(tiny, small), width=st.one_of(tiny, small),
-       count=st.integers(0, 30), spread=st.sampled_from([0.0, 10.0, 1e4]),
-       radius=st.integers(0, 6), mode=st.sampled_from(["full", "quick"]))
-def test_susan_detect_near_with_centres_anywhere(seed, kind, height, width, count, spread,
-                                                 radius, mode):
+@given(
+    seed=st.integers(0, 2**32 - 1),
+    kind=st.sampled_from(IMAGE_KINDS),
+    height=st.one_of(tiny, small),
+    width=st.one_of(tiny, small),
+    count=st.integers(0, 30),
+    spread=st.sampled_from([0.0, 10.0, 1e4]),
+    radius=st.integers(0, 6),
+    mode=st.sampled_from(["full", "quick"]),
+)
+def test_susan_detect_near_with_centres_anywhere(
+    seed, kind, height, width, count, spread, radius, mode
+):
     gray = _image(seed, kind, height, width)
     rng = np.random.default_rng(seed)
     centres = rng.uniform([0, 0], [width, height], (count, 2)) + rng.normal(0, spread, (count, 2))
@@ -183,42 +225,66 @@ def test_susan_detect_near_refuses_non_finite_centres(bad):
         susan.detect_near(np.zeros((32, 32), np.uint8), np.array([[5.0, 5.0], [bad, 3.0]]))
 
 
-@given(seed=st.integers(0, 2**32 - 1), kind=st.sampled_from(IMAGE_KINDS),
-       height=st.one_of(tiny, small), width=st.one_of(tiny, small), count=st.integers(0, 40),
-       paper=st.booleans())
-def test_compute_attributes_at_borders_and_just_outside(seed, kind, height, width, count,
-                                                        paper):
+@given(
+    seed=st.integers(0, 2**32 - 1),
+    kind=st.sampled_from(IMAGE_KINDS),
+    height=st.one_of(tiny, small),
+    width=st.one_of(tiny, small),
+    count=st.integers(0, 40),
+    paper=st.booleans(),
+)
+def test_compute_attributes_at_borders_and_just_outside(seed, kind, height, width, count, paper):
     gray = _image(seed, kind, height, width)
     rng = np.random.default_rng(seed)
     xy = rng.choice([-0.5, 0.0, 0.25, width - 1.0, width - 0.5], (count, 2))
     xy[:, 1] = rng.choice([-0.5, 0.0, 0.75, height - 1.0, height - 0.5], count)
-    features = susan.SusanFeatures(xy.astype(np.float32), np.ones(count, np.float32),
-                                   np.full(count, 20.0, np.float32),
-                                   np.zeros((count, 2), np.float32))
+    features = susan.SusanFeatures(
+        xy.astype(np.float32),
+        np.ones(count, np.float32),
+        np.full(count, 20.0, np.float32),
+        np.zeros((count, 2), np.float32),
+    )
     config = AttributeConfig.paper() if paper else PIPELINE.attributes
     attributes = compute_attributes(gray, features, config)
     assert attributes.shape == (count, len(config.column_names()))
     assert np.all(np.isfinite(attributes))
 
 
-@given(seed=st.integers(0, 2**32 - 1), kind=st.sampled_from(IMAGE_KINDS),
-       height=st.one_of(tiny, small), width=st.one_of(tiny, small), count=st.integers(0, 30),
-       angle=st.floats(-180, 180), scale=st.floats(0.01, 100),
-       shift=st.floats(-1e4, 1e4), perspective=st.floats(-0.05, 0.05), paper=st.booleans())
+@given(
+    seed=st.integers(0, 2**32 - 1),
+    kind=st.sampled_from(IMAGE_KINDS),
+    height=st.one_of(tiny, small),
+    width=st.one_of(tiny, small),
+    count=st.integers(0, 30),
+    angle=st.floats(-180, 180),
+    scale=st.floats(0.01, 100),
+    shift=st.floats(-1e4, 1e4),
+    perspective=st.floats(-0.05, 0.05),
+    paper=st.booleans(),
+)
 def test_attributes_seen_from_any_homography_stay_finite_and_in_the_frame(
-        seed, kind, height, width, count, angle, scale, shift, perspective, paper):
+    seed, kind, height, width, count, angle, scale, shift, perspective, paper
+):
     """Frames of any size, features anywhere on them, rotations, huge and tiny scales, far
     shifts and perspective: finite vectors, unit or empty patches, the input untouched (run
-    bounds-checked by test_kernel_checks.py: no sample outside the frame)."""
+    bounds-checked by test_kernel_checks.py: no sample outside the frame).
+    """
     gray = _image(seed, kind, height, width)
     rng = np.random.default_rng(seed)
-    xy = np.column_stack([rng.uniform(-0.5, width - 0.5, count),
-                          rng.uniform(-0.5, height - 0.5, count)])
-    features = susan.SusanFeatures(xy.astype(np.float32), np.ones(count, np.float32),
-                                   np.full(count, 20.0, np.float32),
-                                   rng.normal(size=(count, 2)).astype(np.float32))
-    config = AttributeConfig.paper(names=AttributeConfig.paper().names + ("patch",)) if paper \
+    xy = np.column_stack(
+        [rng.uniform(-0.5, width - 0.5, count), rng.uniform(-0.5, height - 0.5, count)]
+    )
+    features = susan.SusanFeatures(
+        xy.astype(np.float32),
+        np.ones(count, np.float32),
+        np.full(count, 20.0, np.float32),
+        rng.normal(size=(count, 2)).astype(np.float32),
+    )
+    config = (
+        AttributeConfig.paper(names=AttributeConfig.paper().names + ("patch",))
+        if paper
         else PIPELINE.attributes
+    )
     raw = compute_attributes(gray, features, config)
     before = raw.copy()
     c, s = scale * np.cos(np.radians(angle)), scale * np.sin(np.radians(angle))
@@ -231,29 +297,39 @@ def test_attributes_seen_from_any_homography_stay_finite_and_in_the_frame(
     np.testing.assert_array_equal(raw, before)
     if not np.all(np.isfinite(seen)):  # a point mapped to infinity by the perspective
         assert np.any(np.abs(xy @ motion[2, :2] + 1.0) < 1e-6) or not np.all(
-            np.isfinite(np.linalg.inv(motion)))
+            np.isfinite(np.linalg.inv(motion))
+        )
         return
     names = config.column_names()
     if "patch[0]" in names:
-        norms = np.linalg.norm(seen[:, names.index("patch[0]"):], axis=1)
+        norms = np.linalg.norm(seen[:, names.index("patch[0]") :], axis=1)
         assert np.all((np.abs(norms - 1) < 1e-6) | (norms == 0))
 
 
 def test_compute_attributes_refuses_non_finite_positions():
-    features = susan.SusanFeatures(np.array([[3.0, np.nan]], np.float32), np.ones(1, np.float32),
-                                   np.ones(1, np.float32), np.zeros((1, 2), np.float32))
+    features = susan.SusanFeatures(
+        np.array([[3.0, np.nan]], np.float32),
+        np.ones(1, np.float32),
+        np.ones(1, np.float32),
+        np.zeros((1, 2), np.float32),
+    )
     with pytest.raises(ValueError, match="feature positions must be finite"):
         compute_attributes(np.zeros((16, 16), np.uint8), features)
 
 
 @settings(max_examples=25)
-@given(seed=st.integers(0, 2**32 - 1), height=st.sampled_from([1, 7, 12, 48, 120]),
-       width=st.sampled_from([1, 5, 12, 64, 160]),
-       kinds=st.lists(st.sampled_from(IMAGE_KINDS), min_size=2, max_size=4),
-       shift=st.sampled_from([0, 1, 5, 40]),
-       max_features=st.sampled_from([1, 50, 300]), prior=st.sampled_from(MODES))
-def test_frame_matcher_on_streams_of_small_flat_and_shifted_frames(seed, height, width, kinds,
-                                                                   shift, max_features, prior):
+@given(
+    seed=st.integers(0, 2**32 - 1),
+    height=st.sampled_from([1, 7, 12, 48, 120]),
+    width=st.sampled_from([1, 5, 12, 64, 160]),
+    kinds=st.lists(st.sampled_from(IMAGE_KINDS), min_size=2, max_size=4),
+    shift=st.sampled_from([0, 1, 5, 40]),
+    max_features=st.sampled_from([1, 50, 300]),
+    prior=st.sampled_from(MODES),
+)
+def test_frame_matcher_on_streams_of_small_flat_and_shifted_frames(
+    seed, height, width, kinds, shift, max_features, prior
+):
     config = pipeline_config({"susan.max_features": max_features, "prior.mode": prior})
     matcher = FrameMatcher(config)
     for k, kind in enumerate(kinds):
@@ -271,13 +347,17 @@ def test_frame_matcher_on_streams_of_small_flat_and_shifted_frames(seed, height,
 
 @pytest.mark.jit_only
 @settings(max_examples=4)
-@given(seed=st.integers(0, 2**32 - 1),
-       kinds=st.lists(st.sampled_from(("noise", "checker", "dark")), min_size=2, max_size=3),
-       shift=st.sampled_from([0, 3, 40]), max_features=st.integers(500, 2000))
+@given(
+    seed=st.integers(0, 2**32 - 1),
+    kinds=st.lists(st.sampled_from(("noise", "checker", "dark")), min_size=2, max_size=3),
+    shift=st.sampled_from([0, 3, 40]),
+    max_features=st.integers(500, 2000),
+)
 def test_frame_matcher_on_full_frames_with_large_sets(seed, kinds, shift, max_features):
     matcher = FrameMatcher(pipeline_config({"susan.max_features": max_features}))
     for k, kind in enumerate(kinds):
-        pair = matcher.process(np.roll(_image(seed, kind, HEIGHT, WIDTH), k * shift, axis=1),
-                               k * 33_000_000)
+        pair = matcher.process(
+            np.roll(_image(seed, kind, HEIGHT, WIDTH), k * shift, axis=1), k * 33_000_000
+        )
         if pair is not None:
             assert_dac_result_valid(pair.dac, len(pair.keypoints1), len(pair.keypoints2))

@@ -1,5 +1,6 @@
 """Gyro-aided prediction: integration against exact rotations, the buffer's faults, the
-camera-IMU rotation, distortion, and the pipeline's use (and rejection) of a gyro prior."""
+camera-IMU rotation, distortion, and the pipeline's use (and rejection) of a gyro prior.
+"""
 
 import cv2
 import numpy as np
@@ -18,18 +19,19 @@ SIZE = (640, 480)
 def camera():
     """A camera turning at up to 10 degrees per frame over a real picture, exact gyro."""
     source = cv2.resize(data.astronaut()[..., 1], (1024, 768))
-    return make_rotation_sequence(source, 12, gyro_noise=0.0, gyro_bias=(0, 0, 0), noise=0,
-                                  roll_deg=6.0)
+    return make_rotation_sequence(
+        source, 12, gyro_noise=0.0, gyro_bias=(0, 0, 0), noise=0, roll_deg=6.0
+    )
 
 
 def stamps_of(camera):
-    return [int(round(t * 1e9)) for t in camera.frame_times]
+    return [round(t * 1e9) for t in camera.frame_times]
 
 
 def filled(camera, config=None, rates=None):
     buffer = GyroBuffer(config)
     for t, rate in zip(camera.gyro_times, camera.gyro_rates if rates is None else rates):
-        assert buffer.add(int(round(t * 1e9)), rate) is None
+        assert buffer.add(round(t * 1e9), rate) is None
     return buffer
 
 
@@ -90,7 +92,7 @@ def test_the_imu_axes_are_turned_into_the_cameras(camera):
 def test_time_offset_shifts_the_imu_clock(camera):
     late = GyroBuffer(GyroConfig(time_offset=0.5))
     for t, rate in zip(camera.gyro_times, camera.gyro_rates):
-        late.add(int(round((t - 0.5) * 1e9)), rate)  # the IMU's clock runs 0.5 s behind
+        late.add(round((t - 0.5) * 1e9), rate)  # the IMU's clock runs 0.5 s behind
     stamps = stamps_of(camera)
     a, _ = filled(camera).rotation_between(stamps[2], stamps[3])
     b, _ = late.rotation_between(stamps[2], stamps[3])
@@ -101,20 +103,22 @@ def test_faults_give_no_rotation_and_say_why(camera):
     stamps = stamps_of(camera)
     buffer = GyroBuffer()
     assert buffer.rotation_between(stamps[1], stamps[2]) == (
-        None, "no IMU sample at or before the previous frame")
+        None,
+        "no IMU sample at or before the previous frame",
+    )
     for t, rate in zip(camera.gyro_times, camera.gyro_rates):
         if t < camera.frame_times[5]:
-            buffer.add(int(round(t * 1e9)), rate)
+            buffer.add(round(t * 1e9), rate)
     estimate, why = buffer.rotation_between(stamps[4], stamps[5])
     assert estimate is None and why == "no IMU sample yet at or after the frame"
-    assert "not after the previous one" in buffer.add(int(camera.frame_times[1] * 1e9),
-                                                      (0, 0, 0))
-    assert "not 3 finite numbers" in buffer.add(int(camera.frame_times[6] * 1e9),
-                                                (0, float("nan"), 0))
+    assert "not after the previous one" in buffer.add(int(camera.frame_times[1] * 1e9), (0, 0, 0))
+    assert "not 3 finite numbers" in buffer.add(
+        int(camera.frame_times[6] * 1e9), (0, float("nan"), 0)
+    )
     gap = GyroBuffer()
     for t, rate in zip(camera.gyro_times, camera.gyro_rates):
         if not camera.frame_times[2] + 0.02 < t < camera.frame_times[2] + 0.09:
-            gap.add(int(round(t * 1e9)), rate)
+            gap.add(round(t * 1e9), rate)
     estimate, why = gap.rotation_between(stamps[2], stamps[3])
     assert estimate is None and why.startswith("a gap of 7") and "imu.max_gap 50 ms" in why
     ok, _ = gap.rotation_between(stamps[3], stamps[4])
@@ -151,8 +155,9 @@ def run_pairs(camera, gyro):
         if result is None:
             continue
         m = result.matches
-        correct = camera.sequence.correct(t - 1, result.keypoints1[m[:, 0]],
-                                          result.keypoints2[m[:, 1]])
+        correct = camera.sequence.correct(
+            t - 1, result.keypoints1[m[:, 0]], result.keypoints2[m[:, 1]]
+        )
         out.append((int(correct.sum()), len(m), result.prior, result.priors_rejected))
     return out
 
@@ -182,7 +187,7 @@ def test_the_pipeline_uses_a_gyro_prior_and_drops_a_wrong_one(camera):
     # back (stream, coarse pass), so no pair is lost against running without the gyro.
     reversed_run, stuck_run = run_pairs(camera, reversed_gyro), run_pairs(camera, stuck_gyro)
     for wrong in (reversed_run, stuck_run):
-        for correct, matches, prior, rejected in wrong:
+        for correct, matches, _prior, _rejected in wrong:
             assert correct >= 0.94 * matches  # as without the gyro (0.95-0.98 here)
         assert sum(c for c, *_ in wrong) >= 0.97 * sum(c for c, *_ in without)
     assert all(prior != "gyro" and rejected >= 1 for _, _, prior, rejected in reversed_run)
@@ -205,30 +210,61 @@ def test_dac_bag_with_an_imu_topic_uses_the_gyro(camera, tmp_path):
 
     from rosbags.highlevel import AnyReader
 
-    from dac_ros.bag_tools import typestore_with_dac_messages
+    from dac_ros.bags import typestore_with_dac_messages
     from dac_ros.testing import write_image_bag
 
     first = 5 * 10**9
     gyro_ns = first + np.round(camera.gyro_times * 1e9).astype(np.int64)
     keep = np.ones(len(gyro_ns), bool)
     keep[(camera.gyro_times > 0.42) & (camera.gyro_times < 0.49)] = False  # a gap in frame 5
-    source = write_image_bag(tmp_path / "in", camera.sequence.frames, first_stamp_ns=first,
-                             camera_info={"k": camera.k.ravel().tolist(), "d": [],
-                                          "distortion_model": "plumb_bob"},
-                             imu=(gyro_ns[keep], camera.gyro_rates[keep]))
+    source = write_image_bag(
+        tmp_path / "in",
+        camera.sequence.frames,
+        first_stamp_ns=first,
+        camera_info={"k": camera.k.ravel().tolist(), "d": [], "distortion_model": "plumb_bob"},
+        imu=(gyro_ns[keep], camera.gyro_rates[keep]),
+    )
     exe = Path(sys.executable).parent / "dac_bag"
-    done = subprocess.run([str(exe), str(source), "--topic", "/camera/image_raw", "--out",
-                           str(tmp_path / "out"), "--imu-topic", "/imu"],
-                          capture_output=True, text=True, timeout=300)
+    done = subprocess.run(
+        [
+            str(exe),
+            str(source),
+            "--topic",
+            "/camera/image_raw",
+            "--out",
+            str(tmp_path / "out"),
+            "--imu-topic",
+            "/imu",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert done.returncode == 0, done.stderr
-    assert (f"imu: {keep.sum()} samples from /imu, gyro for 10 pairs, 1 without (first: a "
-            "gap of 7") in done.stdout
+    assert (
+        f"imu: {keep.sum()} samples from /imu, gyro for 10 pairs, 1 without (first: a gap of 7"
+    ) in done.stdout
     with AnyReader([tmp_path / "out"], default_typestore=typestore_with_dac_messages()) as bag:
-        priors = [bag.deserialize(raw, c.msgtype).motion_prior
-                  for c, _, raw in bag.messages() if c.topic == "/correspondences"]
+        priors = [
+            bag.deserialize(raw, c.msgtype).motion_prior
+            for c, _, raw in bag.messages()
+            if c.topic == "/correspondences"
+        ]
     assert priors[4] != "gyro" and priors[:4] + priors[5:] == ["gyro"] * 10, priors
-    missing = subprocess.run([str(exe), str(source), "--topic", "/camera/image_raw", "--out",
-                              str(tmp_path / "out2"), "--imu-topic", "/gyro"],
-                             capture_output=True, text=True, timeout=300)
+    missing = subprocess.run(
+        [
+            str(exe),
+            str(source),
+            "--topic",
+            "/camera/image_raw",
+            "--out",
+            str(tmp_path / "out2"),
+            "--imu-topic",
+            "/gyro",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert missing.returncode == 2
     assert "no sensor_msgs/Imu topic /gyro in the bag (Imu topics: /imu)" in missing.stderr

@@ -1,5 +1,6 @@
 """dac_node with an IMU over DDS: image + camera_info + sensor_msgs/Imu streams of a rotating
-camera, the gyro prior used (Correspondences.motion_prior), and each IMU fault handled."""
+camera, the gyro prior used (Correspondences.motion_prior), and each IMU fault handled.
+"""
 
 import cv2
 import numpy as np
@@ -26,7 +27,7 @@ def camera():
 
 
 def stamp_ns(seconds: float) -> int:
-    return START_NS + int(round(seconds * 1e9))
+    return START_NS + round(seconds * 1e9)
 
 
 def stamped(msg, ns: int):
@@ -37,65 +38,93 @@ def stamped(msg, ns: int):
 
 class Stream:
     """A DacNode with the IMU on, and a client publishing images, camera_info and IMU
-    samples, collecting the correspondences."""
+    samples, collecting the correspondences.
+    """
 
     def __init__(self, context, spin_until, camera, namespace):
         from dac_ros.msg import Correspondences
         from dac_ros.node import DacNode
 
-        overrides = {"stats_period": 0.0, "imu.enabled": True,
-                     f"qos_overrides./{namespace}/image.subscription.reliability": "reliable",
-                     f"qos_overrides./{namespace}/imu.subscription.reliability": "reliable"}
-        self.node = DacNode(context=context, namespace=namespace, parameter_overrides=[
-            Parameter(k, value=v) for k, v in overrides.items()])
+        overrides = {
+            "stats_period": 0.0,
+            "imu.enabled": True,
+            f"qos_overrides./{namespace}/image.subscription.reliability": "reliable",
+            f"qos_overrides./{namespace}/imu.subscription.reliability": "reliable",
+        }
+        self.node = DacNode(
+            context=context,
+            namespace=namespace,
+            parameter_overrides=[Parameter(k, value=v) for k, v in overrides.items()],
+        )
         self.client = rclpy.create_node("imu_client", context=context, namespace=namespace)
         self.images = self.client.create_publisher(Image, "image", RELIABLE)
         self.imu = self.client.create_publisher(Imu, "imu", RELIABLE)
         self.infos = self.client.create_publisher(CameraInfo, "camera_info", RELIABLE)
         self.results = []
-        self.client.create_subscription(Correspondences, "correspondences",
-                                        self.results.append, 10)
+        self.client.create_subscription(Correspondences, "correspondences", self.results.append, 10)
         self.spin_until, self.camera = spin_until, camera
         self.both = [self.node, self.client]
         self.sent_samples = 0
-        assert spin_until(self.both, lambda: self.images.get_subscription_count() > 0
-                          and self.imu.get_subscription_count() > 0
-                          and self.infos.get_subscription_count() > 0
-                          and self.node.subscription.get_publisher_count() > 0
-                          and self.node._imu_subscription.get_publisher_count() > 0, 30)
+        assert spin_until(
+            self.both,
+            lambda: (
+                self.images.get_subscription_count() > 0
+                and self.imu.get_subscription_count() > 0
+                and self.infos.get_subscription_count() > 0
+                and self.node.subscription.get_publisher_count() > 0
+                and self.node._imu_subscription.get_publisher_count() > 0
+            ),
+            30,
+        )
 
     def send_info(self):
-        info = CameraInfo(distortion_model="plumb_bob", width=640, height=480,
-                          k=self.camera.k.ravel().tolist(), d=[])
+        info = CameraInfo(
+            distortion_model="plumb_bob",
+            width=640,
+            height=480,
+            k=self.camera.k.ravel().tolist(),
+            d=[],
+        )
         stamped(info, START_NS)
-        assert self.spin_until(self.both, lambda: (self.infos.publish(info),
-                                                   self.node._latest_camera)[1] is not None)
+        assert self.spin_until(
+            self.both,
+            lambda: (self.infos.publish(info), self.node.sensors.latest_camera)[1] is not None,
+        )
 
     def send_samples(self, until_s: float, skip=lambda t: False):
         """IMU samples up to ``until_s`` (stream seconds, not yet sent, not skipped); wait
-        until the node holds them all."""
+        until the node holds them all.
+        """
         times, rates = self.camera.gyro_times, self.camera.gyro_rates
         wanted = [k for k in range(len(times)) if times[k] <= until_s]
-        before = len(self.node.gyro_buffer)
-        for k in wanted[self.sent_samples:]:
+        before = len(self.node.sensors.gyro_buffer)
+        for k in wanted[self.sent_samples :]:
             if skip(times[k]):
                 continue
             msg = Imu()
             msg.angular_velocity.x, msg.angular_velocity.y, msg.angular_velocity.z = map(
-                float, rates[k])
+                float, rates[k]
+            )
             self.imu.publish(stamped(msg, stamp_ns(times[k])))
-        expected = before + sum(not skip(times[k]) for k in wanted[self.sent_samples:])
+        expected = before + sum(not skip(times[k]) for k in wanted[self.sent_samples :])
         self.sent_samples = len(wanted)
-        assert self.spin_until(self.both, lambda: len(self.node.gyro_buffer) >= expected, 30)
+        assert self.spin_until(
+            self.both, lambda: len(self.node.sensors.gyro_buffer) >= expected, 30
+        )
 
     def send_frame(self, t: int):
-        msg = stamped(numpy_to_imgmsg(self.camera.sequence.frames[t], "mono8"),
-                      stamp_ns(self.camera.frame_times[t]))
+        msg = stamped(
+            numpy_to_imgmsg(self.camera.sequence.frames[t], "mono8"),
+            stamp_ns(self.camera.frame_times[t]),
+        )
         processed = self.node.stats.processed + 1
         pairs = len(self.results) + (t > 0)
         self.images.publish(msg)
-        assert self.spin_until(self.both, lambda: self.node.stats.processed == processed
-                               and len(self.results) == pairs, 60)
+        assert self.spin_until(
+            self.both,
+            lambda: self.node.stats.processed == processed and len(self.results) == pairs,
+            60,
+        )
 
     def close(self):
         self.node.stop()
@@ -109,8 +138,7 @@ def correct_share(camera, t, corr):
     return camera.sequence.correct(t - 1, p1, p2).mean()
 
 
-def test_image_imu_and_camera_info_streams_give_gyro_priors(ros_context, spin_until, camera,
-                                                            capfd):
+def test_image_imu_and_camera_info_streams_give_gyro_priors(ros_context, spin_until, camera, capfd):
     stream = Stream(ros_context, spin_until, camera, "gyro_ok")
     try:
         stream.send_frame(0)  # no camera_info yet: the next pair goes without the gyro
@@ -133,8 +161,9 @@ def test_image_imu_and_camera_info_streams_give_gyro_priors(ros_context, spin_un
     assert "gyro: 5 pairs predicted, 1 without it" in log  # the summary
 
 
-def test_imu_faults_leave_the_pair_without_the_gyro_and_are_said(ros_context, spin_until,
-                                                                camera, capfd):
+def test_imu_faults_leave_the_pair_without_the_gyro_and_are_said(
+    ros_context, spin_until, camera, capfd
+):
     stream = Stream(ros_context, spin_until, camera, "gyro_faults")
     times = camera.frame_times
     try:

@@ -1,5 +1,6 @@
 """Image conversion: every encoding against cv2/hand-built references, padding, endianness,
-errors."""
+errors.
+"""
 
 import zlib
 from types import SimpleNamespace
@@ -166,14 +167,14 @@ def test_bayer_patterns_demosaic_to_the_right_gray(pattern, depth):
 
 def test_compressed_jpeg_and_png():
     image = cv2.GaussianBlur(random_image(np.uint8, 3), (3, 3), 0)
-    ok, png = cv2.imencode(".png", image)
+    _, png = cv2.imencode(".png", image)
     gray = compressed_to_gray(SimpleNamespace(format="png", data=png.tobytes()))
     np.testing.assert_array_equal(gray, cv2.cvtColor(image, cv2.COLOR_BGR2GRAY))
-    ok, jpg = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, 100])
+    _, jpg = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, 100])
     gray = compressed_to_gray(SimpleNamespace(format="bgr8; jpeg compressed bgr8", data=jpg))
     assert np.abs(gray.astype(int) - cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)).mean() < 4
     deep = np.array([[0, 4095]], np.uint16)
-    ok, png16 = cv2.imencode(".png", deep)
+    _ok, png16 = cv2.imencode(".png", deep)
     np.testing.assert_array_equal(
         compressed_to_gray(SimpleNamespace(format="16UC1; png compressed", data=png16)), [[0, 255]]
     )
@@ -278,7 +279,7 @@ def test_images_above_max_pixels_are_refused_before_decoding():
     with pytest.raises(ValueError, match="image is 20000x20000 = 400000000 pixels, more than"):
         imgmsg_to_gray(raw)
     small = make_msg(RNG.integers(0, 255, (H, W), dtype=np.uint8), "mono8")
-    with pytest.raises(ValueError, match="more than the limit image.max_pixels=47"):
+    with pytest.raises(ValueError, match=r"more than the limit image\.max_pixels=47"):
         imgmsg_to_gray(small, max_pixels=47)
     assert imgmsg_to_gray(small, max_pixels=48).shape == (H, W)
 
@@ -317,7 +318,7 @@ def test_message_to_gray_tells_compressed_from_raw_and_bit_depth_range_is_enforc
         message_to_gray(packed, bit_depth=12), (image >> 4).astype(np.uint8)
     )
     for bad in (1, 7, 17):
-        with pytest.raises(ValueError, match="image.bit_depth"):
+        with pytest.raises(ValueError, match=r"image\.bit_depth"):
             pipeline_config({"image.bit_depth": bad})
     assert pipeline_config({"image.bit_depth": 12}).decode.bit_depth == 12
 
@@ -343,8 +344,12 @@ def test_jpeg_size_is_the_frame_libjpeg_reads_not_a_pseudo_markers():
     # fill bytes and stuffed zeros between segments are skipped, as libjpeg does
     assert compressed_size(plain[:2] + b"\xff\x00\xff\xff" + plain[2:]) == ("jpeg", 53, 37)
     # what libjpeg refuses before the frame header is refused here
-    for before_frame, what in ((b"\xff\xd8", "FFD8"), (b"\xff\xd9", "FFD9"),
-                               (b"\xff\xda\x00\x02", "FFDA"), (b"\xff\xe1\x00\x01", "length 1")):
+    for before_frame, what in (
+        (b"\xff\xd8", "FFD8"),
+        (b"\xff\xd9", "FFD9"),
+        (b"\xff\xda\x00\x02", "FFDA"),
+        (b"\xff\xe1\x00\x01", "length 1"),
+    ):
         with pytest.raises(ValueError, match=what):
             compressed_size(plain[:2] + before_frame + plain[2:])
 
@@ -354,6 +359,7 @@ def _jpeg_fuzz_case(rng, frame) -> bytes:
 
     ``frame(width, height)`` gives a 16x16 JPEG without SOI whose frame header claims that size.
     """
+
     def size():
         return int(rng.integers(1, 200)), int(rng.integers(1, 200))
 
@@ -365,7 +371,7 @@ def _jpeg_fuzz_case(rng, frame) -> bytes:
         data = bytearray(rng.integers(0, 256, int(rng.integers(0, 300)), dtype=np.uint8).tobytes())
         if data and rng.random() < 0.5:  # a frame header inside the payload
             at = int(rng.integers(0, len(data)))
-            data[at:at] = frame(*size())[frame(1, 1).index(b"\xff\xc0"):][:13]
+            data[at:at] = frame(*size())[frame(1, 1).index(b"\xff\xc0") :][:13]
         return bytes(data)
 
     parts = []
@@ -385,7 +391,7 @@ def _jpeg_fuzz_case(rng, frame) -> bytes:
         elif kind == 5:
             parts.append(bytes([0xFF, int(rng.choice([0x01, *range(0xD0, 0xD8)]))]))
         elif kind == 6:  # another frame's tables and header
-            parts.append(frame(*size())[:frame(1, 1).index(b"\xff\xc4")])
+            parts.append(frame(*size())[: frame(1, 1).index(b"\xff\xc4")])
         elif kind == 7:  # a length field that lies
             parts.append(segment(0xE1, payload(), int(rng.integers(0, 65536))))
         else:  # segments over 64 KiB in all
@@ -395,13 +401,15 @@ def _jpeg_fuzz_case(rng, frame) -> bytes:
         for at in rng.integers(2, min(len(data), 400), int(rng.integers(1, 4))):
             data[at] = int(rng.integers(0, 256))
     if rng.random() < 0.1:
-        del data[int(rng.integers(2, len(data))):]
+        del data[int(rng.integers(2, len(data))) :]
     return bytes(data)
 
 
 def _png_fuzz_case(rng, plain: bytes) -> bytes:
     """One PNG of a header fuzz: IHDR sizes (CRC right or wrong), chunks before or after it,
-    APNG frame controls claiming other sizes, flipped bytes, a cut."""
+    APNG frame controls claiming other sizes, flipped bytes, a cut.
+    """
+
     def chunk(kind, body, crc=True):
         check = zlib.crc32(kind + body) if crc else int(rng.integers(0, 2**32))
         return len(body).to_bytes(4, "big") + kind + body + check.to_bytes(4, "big")
@@ -417,21 +425,27 @@ def _png_fuzz_case(rng, plain: bytes) -> bytes:
     elif kind == 3:
         chunks[0] = chunk(b"IHDR", ihdr + b"\0" * int(rng.integers(1, 8)))
     elif kind == 4:  # APNG: one frame whose control claims another size
-        fctl = (0).to_bytes(4, "big") + int(rng.integers(1, 400)).to_bytes(4, "big") * 2 \
-            + bytes(8) + (1).to_bytes(2, "big") * 2 + b"\0\0"
+        fctl = (
+            (0).to_bytes(4, "big")
+            + int(rng.integers(1, 400)).to_bytes(4, "big") * 2
+            + bytes(8)
+            + (1).to_bytes(2, "big") * 2
+            + b"\0\0"
+        )
         chunks += [chunk(b"acTL", (1).to_bytes(4, "big") + bytes(4)), chunk(b"fcTL", fctl)]
     data = bytearray(plain[:8] + b"".join(chunks) + plain[33:])
     if rng.random() < 0.2:
         for at in rng.integers(8, min(len(data), 60), int(rng.integers(1, 3))):
             data[at] = int(rng.integers(0, 256))
     if rng.random() < 0.1:
-        del data[int(rng.integers(8, len(data))):]
+        del data[int(rng.integers(8, len(data))) :]
     return bytes(data)
 
 
 def test_seeded_fuzz_of_jpeg_and_png_headers_never_decodes_more_than_the_limit():
     """Whatever the markers, lengths, pseudo-markers and chunks, a decode that the size check
-    lets through gives exactly the size it read, so never more than ``max_pixels``."""
+    lets through gives exactly the size it read, so never more than ``max_pixels``.
+    """
     from dac_ros.image_codec import compressed_size
 
     rng = np.random.default_rng(22)
@@ -441,7 +455,7 @@ def test_seeded_fuzz_of_jpeg_and_png_headers_never_decodes_more_than_the_limit()
 
     def frame(width, height):
         data = bytearray(decoy)
-        data[sof + 5:sof + 9] = height.to_bytes(2, "big") + width.to_bytes(2, "big")
+        data[sof + 5 : sof + 9] = height.to_bytes(2, "big") + width.to_bytes(2, "big")
         return bytes(data[2:])
 
     plain_png = cv2.imencode(".png", np.zeros((16, 16), np.uint8))[1].tobytes()
@@ -449,7 +463,7 @@ def test_seeded_fuzz_of_jpeg_and_png_headers_never_decodes_more_than_the_limit()
     for case in range(3000):
         data = _jpeg_fuzz_case(rng, frame) if case % 3 else _png_fuzz_case(rng, plain_png)
         try:
-            kind, width, height = compressed_size(data)
+            _kind, width, height = compressed_size(data)
         except ValueError:
             outcomes["refused"] += 1
             continue

@@ -1,5 +1,4 @@
-"""The numba kernels' tests again, in two child pytest runs that check what compiled code
-forgives:
+"""The numba kernels' tests again, in two child runs that check what compiled code forgives.
 
 * without the JIT (``NUMBA_DISABLE_JIT=1``): the kernels run as plain Python, so an index
   past an array's end raises, and so do uint8 sums that wrap under NumPy 2's promotion rules;
@@ -21,18 +20,31 @@ import pytest
 pytestmark = pytest.mark.slow
 
 HERE = Path(__file__).parent
-KERNEL_TESTS = ("test_susan.py", "test_attributes.py", "test_dac_reference.py", "test_dac.py",
-                "test_fuzz_core.py")
+KERNEL_TESTS = (
+    "test_susan.py",
+    "test_attributes.py",
+    "test_dac_reference.py",
+    "test_dac.py",
+    "test_fuzz_core.py",
+)
 
 
 def _child_pytest(tmp_path, env, markers: str = ""):
     env = {**os.environ, "DAC_ROS_HYPOTHESIS_PROFILE": "kernel-checks", **env}
-    command = [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider",
-               *(str(HERE / name) for name in KERNEL_TESTS)]
+    command = [
+        sys.executable,
+        "-m",
+        "pytest",
+        "-q",
+        "-p",
+        "no:cacheprovider",
+        *(str(HERE / name) for name in KERNEL_TESTS),
+    ]
     if markers:
         command += ["-m", markers]
-    done = subprocess.run(command, cwd=tmp_path, env=env, capture_output=True, text=True,
-                          timeout=1800)
+    done = subprocess.run(
+        command, cwd=tmp_path, env=env, capture_output=True, text=True, timeout=1800
+    )
     assert done.returncode == 0, done.stdout[-4000:] + done.stderr[-2000:]
     summary = done.stdout.strip().splitlines()[-1]
     assert " passed" in summary and "failed" not in summary and "error" not in summary, summary

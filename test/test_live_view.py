@@ -1,6 +1,7 @@
 """The live view: dac_node's Foxglove WebSocket, read by a real WebSocket client speaking the
 Foxglove protocol (subprotocol foxglove.sdk.v1: serverInfo, advertise, subscribe, binary
-message data), its protobuf payloads decoded with the schemas the server advertised."""
+message data), its protobuf payloads decoded with the schemas the server advertised.
+"""
 
 import asyncio
 import base64
@@ -27,7 +28,8 @@ MESSAGE_DATA = 0x01  # binary opcode: uint32 subscription id, uint64 log time (n
 class FoxgloveClient:
     """Connects to ``url`` on its own thread, subscribes to every advertised channel and keeps
     ``server_info``, ``channels`` (topic -> advertisement) and ``received`` (topic -> [(log
-    time ns, decoded message)]); protobuf payloads become dicts, JSON payloads dicts."""
+    time ns, decoded message)]); protobuf payloads become dicts, JSON payloads dicts.
+    """
 
     def __init__(self, url: str):
         self.url = url
@@ -66,8 +68,17 @@ class FoxgloveClient:
                             self.channels[channel["topic"]] = channel
                             decoders[channel["id"]] = (channel["topic"], decoder(channel))
                         by_subscription = list(decoders)
-                        await socket.send(json.dumps({"op": "subscribe", "subscriptions": [
-                            {"id": k, "channelId": c} for k, c in enumerate(by_subscription)]}))
+                        await socket.send(
+                            json.dumps(
+                                {
+                                    "op": "subscribe",
+                                    "subscriptions": [
+                                        {"id": k, "channelId": c}
+                                        for k, c in enumerate(by_subscription)
+                                    ],
+                                }
+                            )
+                        )
                         self._subscriptions = by_subscription
                         self.subscribed.set()
                     continue
@@ -83,8 +94,9 @@ class FoxgloveClient:
 
 
 def decoder(channel: dict):
-    """payload bytes -> dict, from the advertised schema (protobuf FileDescriptorSet, or
-    JSON)."""
+    """Decode payload bytes -> dict, from the advertised schema (protobuf FileDescriptorSet, or
+    JSON).
+    """
     if channel["encoding"] == "json":
         return lambda payload: json.loads(payload)
     from google.protobuf import descriptor_pb2, descriptor_pool, json_format, message_factory
@@ -113,25 +125,31 @@ def stamp_of(message: dict) -> str:
 def live_node(ros_context, spin_until):
     from dac_ros.node import DacNode
 
-    overrides = {"stats_period": 0.0, "live_view.enabled": True, "live_view.port": 0,
-                 "live_view.trail_length": 4}
-    node = DacNode(context=ros_context,
-                   parameter_overrides=[Parameter(k, value=v) for k, v in overrides.items()])
+    overrides = {
+        "stats_period": 0.0,
+        "live_view.enabled": True,
+        "live_view.port": 0,
+        "live_view.trail_length": 4,
+    }
+    node = DacNode(
+        context=ros_context,
+        parameter_overrides=[Parameter(k, value=v) for k, v in overrides.items()],
+    )
     yield node
     node.stop()
     node.destroy_node()
 
 
-def test_a_foxglove_client_sees_images_and_their_annotations(ros_context, spin_until,
-                                                             live_node):
+def test_a_foxglove_client_sees_images_and_their_annotations(ros_context, spin_until, live_node):
     import rclpy
 
     from dac_ros.msg import Correspondences, OcclusionMaps
 
     sequence = astronaut_sequence(5, seed=2)
     harness = rclpy.create_node("live_harness", context=ros_context)
-    publisher = harness.create_publisher(Image, "image", QoSProfile(
-        depth=10, reliability=ReliabilityPolicy.RELIABLE))
+    publisher = harness.create_publisher(
+        Image, "image", QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+    )
     correspondences, maps = [], []
     harness.create_subscription(Correspondences, "correspondences", correspondences.append, 10)
     harness.create_subscription(OcclusionMaps, "occlusion_maps", maps.append, 10)
@@ -141,10 +159,23 @@ def test_a_foxglove_client_sees_images_and_their_annotations(ros_context, spin_u
     try:
         assert client.subscribed.wait(30) and client.error is None, client.error
         nodes = [live_node, harness]
-        assert spin_until(nodes, lambda: view.image.has_sinks() and view.annotations.has_sinks()
-                          and view.statistics.has_sinks(), timeout=30)
-        assert spin_until(nodes, lambda: publisher.get_subscription_count() > 0
-                          and live_node.subscription.get_publisher_count() > 0, timeout=30)
+        assert spin_until(
+            nodes,
+            lambda: (
+                view.image.has_sinks()
+                and view.annotations.has_sinks()
+                and view.statistics.has_sinks()
+            ),
+            timeout=30,
+        )
+        assert spin_until(
+            nodes,
+            lambda: (
+                publisher.get_subscription_count() > 0
+                and live_node.subscription.get_publisher_count() > 0
+            ),
+            timeout=30,
+        )
         stamps = []
         for t, frame in enumerate(sequence.frames):
             msg = numpy_to_imgmsg(frame, "mono8")
@@ -152,12 +183,19 @@ def test_a_foxglove_client_sees_images_and_their_annotations(ros_context, spin_u
             msg.header.frame_id = "camera"
             stamps.append(100 * 10**9 + t * 10**9 + 5_000 * t)
             publisher.publish(msg)
-            assert spin_until(nodes, lambda t=t: live_node.stats.processed == t + 1
-                              and len(maps) == t, timeout=60)
+            assert spin_until(
+                nodes, lambda t=t: live_node.stats.processed == t + 1 and len(maps) == t, timeout=60
+            )
         pairs = len(sequence.frames) - 1
         received = client.received
-        assert spin_until(nodes, lambda: all(len(received.get(topic, [])) >= pairs for topic in (
-            "/image/compressed", "/dac_node/annotations", "/dac_node/statistics")), timeout=30)
+        assert spin_until(
+            nodes,
+            lambda: all(
+                len(received.get(topic, [])) >= pairs
+                for topic in ("/image/compressed", "/dac_node/annotations", "/dac_node/statistics")
+            ),
+            timeout=30,
+        )
     finally:
         client.close()
         harness.destroy_node()
@@ -174,7 +212,8 @@ def test_a_foxglove_client_sees_images_and_their_annotations(ros_context, spin_u
     assert [log_time for log_time, _ in images] == stamps[1:]  # one per pair, stamped
     assert [log_time for log_time, _ in annotations] == stamps[1:]
     for (_, image), (_, notes), (_, stats), corr, occ in zip(
-            images, annotations, statistics, correspondences, maps):
+        images, annotations, statistics, correspondences, maps
+    ):
         assert stamp_of(image) == stamp_of(notes["points"][0])  # the panel pairs them by it
         assert image["frame_id"] == "camera" and image["format"] == "jpeg"
         gray = cv2.imdecode(np.frombuffer(image["data"], np.uint8), cv2.IMREAD_GRAYSCALE)
@@ -183,15 +222,16 @@ def test_a_foxglove_client_sees_images_and_their_annotations(ros_context, spin_u
         assert (matches["type"], occluded["type"]) == ("LINE_LIST", "POINTS")
         expected = np.empty((2 * len(corr.match_previous), 2))
         expected[0::2] = np.column_stack([corr.previous_x, corr.previous_y])[
-            list(corr.match_previous)]
-        expected[1::2] = np.column_stack([corr.current_x, corr.current_y])[
-            list(corr.match_current)]
+            list(corr.match_previous)
+        ]
+        expected[1::2] = np.column_stack([corr.current_x, corr.current_y])[list(corr.match_current)]
         drawn = np.array([(p.get("x", 0.0), p.get("y", 0.0)) for p in matches["points"]])
         np.testing.assert_allclose(drawn, expected + 0.5, atol=1e-4)  # Foxglove's pixel origin
         states = np.array(occ.current_state)
         assert len(occluded.get("points", [])) == int((states == OcclusionMaps.OCCLUDED).sum())
         assert len(unconfirmed.get("points", [])) == int(
-            (states == OcclusionMaps.UNCONFIRMED).sum())
+            (states == OcclusionMaps.UNCONFIRMED).sum()
+        )
         # Trails: each current track's last trail_length (4) positions, so min(length, 4) - 1
         # segments of 2 points for a track seen in `length` frames.
         lengths = np.minimum(np.array(corr.current_track_lengths), 4)
@@ -212,11 +252,16 @@ def test_live_view_refuses_a_port_in_use_by_name(ros_context):
     taken.bind(("127.0.0.1", 0))
     taken.listen()
     try:
-        with pytest.raises(ValueError, match=f"live view: cannot listen on 127.0.0.1:"
-                                             f"{taken.getsockname()[1]}"):
-            DacNode(context=ros_context, parameter_overrides=[
-                Parameter("live_view.enabled", value=True),
-                Parameter("live_view.port", value=taken.getsockname()[1])])
+        with pytest.raises(
+            ValueError, match=f"live view: cannot listen on 127.0.0.1:{taken.getsockname()[1]}"
+        ):
+            DacNode(
+                context=ros_context,
+                parameter_overrides=[
+                    Parameter("live_view.enabled", value=True),
+                    Parameter("live_view.port", value=taken.getsockname()[1]),
+                ],
+            )
     finally:
         taken.close()
 

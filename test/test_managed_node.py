@@ -1,5 +1,6 @@
 """dac_lifecycle_node's lifecycle and dac_node's /diagnostics, checked over DDS by a separate
-process that knows only the ROS message types (test/ros_checks/check_managed_node.py)."""
+process that knows only the ROS message types (test/ros_checks/check_managed_node.py).
+"""
 
 import json
 import os
@@ -19,18 +20,31 @@ NODE = f"{NAMESPACE}/dac_node"
 
 def run_check(scenario: str, executable: str, parameters: dict, tmp_path, process_output):
     """Start the node process, run the checker against it, stop the node with SIGINT;
-    (what the checker saw, the node's output)."""
+    (what the checker saw, the node's output).
+    """
     node_exe = os.path.join(os.path.dirname(sys.executable), executable)
-    arguments = [node_exe, "--ros-args", "-r", f"__ns:={NAMESPACE}", "-p",
-                 f"qos_overrides.{NAMESPACE}/image.subscription.reliability:=reliable"]
+    arguments = [
+        node_exe,
+        "--ros-args",
+        "-r",
+        f"__ns:={NAMESPACE}",
+        "-p",
+        f"qos_overrides.{NAMESPACE}/image.subscription.reliability:=reliable",
+    ]
     for name, value in parameters.items():
         arguments += ["-p", f"{name}:={value}"]
-    node = subprocess.Popen(arguments, cwd=tmp_path, stdout=subprocess.PIPE,
-                            stderr=subprocess.STDOUT, text=True)
+    node = subprocess.Popen(
+        arguments, cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True
+    )
     output = process_output(node)
     try:
-        checker = subprocess.run([sys.executable, str(CHECKER), scenario, NODE],
-                                 capture_output=True, text=True, timeout=600, cwd=tmp_path)
+        checker = subprocess.run(
+            [sys.executable, str(CHECKER), scenario, NODE],
+            capture_output=True,
+            text=True,
+            timeout=600,
+            cwd=tmp_path,
+        )
     finally:
         node.send_signal(signal.SIGINT)
         text = output.finish(timeout=60)
@@ -41,14 +55,35 @@ def run_check(scenario: str, executable: str, parameters: dict, tmp_path, proces
 
 
 def test_lifecycle_transitions_over_dds(tmp_path, process_output):
-    seen, text = run_check("lifecycle", "dac_lifecycle_node",
-                           {"diagnostics_period": 0.2, "stats_period": 0.0}, tmp_path,
-                           process_output)
-    assert seen["states"] == ["unconfigured", "inactive", "active", "inactive", "active",
-                              "inactive", "unconfigured", "finalized"], seen["states"]
-    assert all(seen[key] for key in ("configure", "activate_first", "deactivate_first",
-                                     "activate_second", "deactivate_second", "cleanup",
-                                     "shutdown"))
+    seen, text = run_check(
+        "lifecycle",
+        "dac_lifecycle_node",
+        {"diagnostics_period": 0.2, "stats_period": 0.0},
+        tmp_path,
+        process_output,
+    )
+    assert seen["states"] == [
+        "unconfigured",
+        "inactive",
+        "active",
+        "inactive",
+        "active",
+        "inactive",
+        "unconfigured",
+        "finalized",
+    ], seen["states"]
+    assert all(
+        seen[key]
+        for key in (
+            "configure",
+            "activate_first",
+            "deactivate_first",
+            "activate_second",
+            "deactivate_second",
+            "cleanup",
+            "shutdown",
+        )
+    )
     assert seen["subscribers_while_inactive"] == 0
     assert seen["inactive_status"]["level"] == 0
     # Pairs: frames 1-4 against their predecessors, then 8 and 9; frame 7, the first after
@@ -65,9 +100,13 @@ def test_lifecycle_transitions_over_dds(tmp_path, process_output):
 
 
 def test_diagnostics_over_dds_silent_running_rejected_and_overloaded(tmp_path, process_output):
-    seen, text = run_check("diagnostics", "dac_node",
-                           {"diagnostics_period": 0.2, "no_image_warning": 1.0,
-                            "stats_period": 0.0}, tmp_path, process_output)
+    seen, text = run_check(
+        "diagnostics",
+        "dac_node",
+        {"diagnostics_period": 0.2, "no_image_warning": 1.0, "stats_period": 0.0},
+        tmp_path,
+        process_output,
+    )
     silent = seen["silent"]
     assert silent["name"] == "dac_node: feature matching"
     assert silent["hardware_id"] == f"{NAMESPACE}/image"

@@ -88,7 +88,7 @@ def test_missing_file_and_size_mismatch_exit_2(pair, tmp_path):
 
 
 def test_12_bit_pngs_are_scaled_as_the_node_scales_them(pair, tmp_path):
-    seq, (a, b) = pair
+    _seq, (a, b) = pair
     deep = []
     for k, path in enumerate((a, b)):
         eight = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
@@ -150,7 +150,8 @@ def test_outputs_never_overwrite_inputs_bombs_and_folders_are_refused(pair, tmp_
     refused = run(a, bomb, "--json", tmp_path / "x.json", cwd=tmp_path)
     assert refused.returncode == 2
     assert f"cannot read {bomb}: 16000x16000 is more than image.max_pixels=8847360" in (
-        refused.stderr)
+        refused.stderr
+    )
     folder = run(a, tmp_path, "--json", tmp_path / "x.json", cwd=tmp_path)
     assert folder.returncode == 2
     assert f"cannot read {tmp_path}: it is a folder, not an image file" in folder.stderr

@@ -61,7 +61,8 @@ class Harness:
 
     def send(self, nodes, msg, expect_pairs, timeout=20, processed=None):
         """Publish one frame and spin until the node has produced ``expect_pairs`` results in
-        total (and, for frames that give no pair, until ``processed()`` is true)."""
+        total (and, for frames that give no pair, until ``processed()`` is true).
+        """
         self.pub.publish(msg)
         return self.spin_until(
             nodes,
@@ -75,15 +76,21 @@ class Harness:
 
     def send_first(self, nodes, msg, dac_node):
         """Publish a frame that gives no pair (the first after start or a reset) and spin
-        until ``dac_node`` has processed it, so the next frame cannot overwrite it."""
+        until ``dac_node`` has processed it, so the next frame cannot overwrite it.
+        """
         processed = dac_node.stats.processed + 1
-        return self.send(nodes, msg, expect_pairs=len(self.correspondences),
-                         processed=lambda: dac_node.stats.processed == processed)
+        return self.send(
+            nodes,
+            msg,
+            expect_pairs=len(self.correspondences),
+            processed=lambda: dac_node.stats.processed == processed,
+        )
 
     def wait_connected(self, nodes, subscriber_count=1, dac_node=None):
         """Until our image publisher sees the node's subscription and we see its publishers;
         with ``dac_node`` (in-process), also until its subscription has matched our publisher
-        (discovery is per side: a best-effort sample sent before that is lost)."""
+        (discovery is per side: a best-effort sample sent before that is lost).
+        """
         return self.spin_until(
             nodes,
             lambda: (
@@ -177,9 +184,12 @@ def test_node_matches_a_moving_sequence_in_process(nodes, sequence):
 def test_two_threads_publish_what_one_thread_publishes(nodes, sequence):
     """threads:=2 (each frame detected in a worker process while the pair before is matched)
     and threads:=1 publish equal messages for the same frames, through a change of contrast
-    (the threshold window)."""
-    frames = [(f.astype(np.float64) * (0.5 if t >= 3 else 1.0)).round().astype(np.uint8)
-              for t, f in enumerate(sequence.frames)]
+    (the threshold window).
+    """
+    frames = [
+        (f.astype(np.float64) * (0.5 if t >= 3 else 1.0)).round().astype(np.uint8)
+        for t, f in enumerate(sequence.frames)
+    ]
     published = {}
     for threads in (1, 2):
         node = nodes.dac(namespace=f"threads{threads}", threads=threads)
@@ -188,8 +198,12 @@ def test_two_threads_publish_what_one_thread_publishes(nodes, sequence):
         assert node.threads == threads
         assert harness.wait_connected(both, dac_node=node)
         for t, frame in enumerate(frames):
-            assert harness.send(both, frame_msg(frame, t), expect_pairs=t,
-                                processed=lambda: node.stats.processed > t)
+            assert harness.send(
+                both,
+                frame_msg(frame, t),
+                expect_pairs=t,
+                processed=lambda: node.stats.processed > t,
+            )
         published[threads] = (harness.correspondences, harness.maps)
         assert node.stats.dropped == 0
         if threads == 2:
@@ -230,8 +244,12 @@ def test_megabyte_encoding_and_frame_id_give_short_log_lines(nodes, spin_until, 
     named = frame_msg(sequence.frames[0], 0)
     named.header.frame_id = huge
     assert harness.send_first(both, named, node)
-    assert harness.send(both, frame_msg(sequence.frames[1], 1), expect_pairs=0,
-                        processed=lambda: node.stats.processed == 2)  # frame_id changed: reset
+    assert harness.send(
+        both,
+        frame_msg(sequence.frames[1], 1),
+        expect_pairs=0,
+        processed=lambda: node.stats.processed == 2,
+    )  # frame_id changed: reset
     log = capfd.readouterr().err
     assert "unsupported image encoding 'xxxx" in log and "... (1048576 characters)" in log
     assert "frame_id changed from 'xxxx" in log and "first image on /image" in log
@@ -261,7 +279,8 @@ def test_parameters_are_validated_and_reset_service_works(nodes, spin_until, seq
     set_params.parameters = [Parameter("susan.max_feature", value=300).to_parameter_msg()]
     unknown = call(both, spin_until, client, set_params).results[0]
     assert not unknown.successful and unknown.reason == (
-        "unknown parameter 'susan.max_feature' (did you mean 'susan.max_features'?)")
+        "unknown parameter 'susan.max_feature' (did you mean 'susan.max_features'?)"
+    )
     set_params.parameters = [Parameter("dac.max_epochs", value=4).to_parameter_msg()]
     assert call(both, spin_until, client, set_params).results[0].successful
     assert node.get_parameter("dac.max_epochs").value == 4
@@ -280,8 +299,12 @@ def test_parameters_are_validated_and_reset_service_works(nodes, spin_until, seq
     assert node.stats.resets == 1  # requested resets are counted (issue 25, item 7)
     set_params.parameters = [Parameter("susan.max_features", value=400).to_parameter_msg()]
     assert call(both, spin_until, client, set_params).results[0].successful
-    assert harness.send(both, frame_msg(sequence.frames[4], 4), expect_pairs=2,
-                        processed=lambda: node.stats.processed == 5)
+    assert harness.send(
+        both,
+        frame_msg(sequence.frames[4], 4),
+        expect_pairs=2,
+        processed=lambda: node.stats.processed == 5,
+    )
     assert node.stats.resets == 2  # and so are resets by detection settings
     # the statistics line has a timer of its own, at exactly stats_period (item 9)
     assert node._stats_timer is None  # the tests' nodes start with stats_period 0
@@ -296,7 +319,7 @@ def test_no_images_warning_names_the_image_topics_it_sees(nodes, spin_until, cap
     other = nodes.plain("camera_driver")
     other.create_publisher(Image, "/camera/image_raw", RELIABLE)
     both = [node, other]
-    assert spin_until(both, lambda: "/camera/image_raw" in node._image_topics_seen())
+    assert spin_until(both, lambda: "/camera/image_raw" in node.image_topics_seen())
     node.set_parameters([Parameter("no_image_warning", value=0.001)])
     node._watchdog()
     log = capfd.readouterr().err
@@ -381,20 +404,34 @@ def test_compressed_transport_and_debug_overlay(nodes, spin_until, sequence):
     results, overlays, jpegs = [], [], []
     client.create_subscription(Correspondences, "/cam/correspondences", results.append, 10)
     client.create_subscription(Image, "/cam/dac_node/debug_image", overlays.append, 10)
-    client.create_subscription(CompressedImage, "/cam/dac_node/debug_image/compressed",
-                               jpegs.append, 10)
+    client.create_subscription(
+        CompressedImage, "/cam/dac_node/debug_image/compressed", jpegs.append, 10
+    )
     both = [node, client]
     assert node.input_topic == "/cam/image/compressed"
-    assert spin_until(both, lambda: pub.get_subscription_count() > 0
-                      and node.subscription.get_publisher_count() > 0
-                      and node.debug_pub.get_subscription_count() > 0
-                      and node.debug_compressed_pub.get_subscription_count() > 0)
+    assert spin_until(
+        both,
+        lambda: (
+            pub.get_subscription_count() > 0
+            and node.subscription.get_publisher_count() > 0
+            and node.debug_pub.get_subscription_count() > 0
+            and node.debug_compressed_pub.get_subscription_count() > 0
+        ),
+    )
     for t, frame in enumerate(sequence.frames[:3]):
         msg = CompressedImage(format="png", data=cv2.imencode(".png", frame)[1].tobytes())
         msg.header.stamp.sec = 200 + t
         pub.publish(msg)
-        assert spin_until(both, lambda: node.stats.processed > t and len(results) >= t
-                          and len(overlays) >= t and len(jpegs) >= t, timeout=15)
+        assert spin_until(
+            both,
+            lambda: (
+                node.stats.processed > t
+                and len(results) >= t
+                and len(overlays) >= t
+                and len(jpegs) >= t
+            ),
+            timeout=15,
+        )
     assert len(results) == 2 and len(overlays) == 2 and len(jpegs) == 2
     assert (overlays[0].encoding, overlays[0].height, overlays[0].width) == ("bgr8", 480, 640)
     assert overlays[0].header.stamp.sec == 201 and jpegs[0].header.stamp.sec == 201
@@ -453,8 +490,12 @@ def test_bombs_are_rejected_throttled_and_counted_and_matching_goes_on(
         assert spin_until(both, lambda: node.stats.processed == t + 1 and len(results) == t)
     assert node.stats.failed == 0 and len(results[0].match_previous) > 100
     log = capfd.readouterr().err
-    assert log.count("jpeg image (format='jpeg') is 24000x24000 = 576000000 pixels, more than "
-                     "the limit") == 1
+    assert (
+        log.count(
+            "jpeg image (format='jpeg') is 24000x24000 = 576000000 pixels, more than the limit"
+        )
+        == 1
+    )
     assert log.count("pixels, more than the limit") < 6  # throttled
     assert "ERROR" not in log
 
@@ -479,22 +520,33 @@ def test_a_frame_over_the_time_budget_is_skipped_and_said(nodes, spin_until, seq
 
 def test_frames_the_node_drops_are_not_a_jump_in_time(nodes, spin_until, sequence, capfd):
     """A node slower than its camera processes frames far apart in time; the frames it drops
-    are booked, so the time-gap limit (1 s at 30 Hz) is not taken for a jump."""
+    are booked, so the time-gap limit (1 s at 30 Hz) is not taken for a jump.
+    """
     node, harness = nodes.dac(), nodes.harness()
     both = [node, harness.node]
     assert harness.wait_connected(both, dac_node=node)
     for t in range(3):  # 30 Hz: the automatic gap limit becomes 1 s
-        assert harness.send(both, frame_msg(sequence.frames[t], t), expect_pairs=t,
-                            processed=lambda: node.stats.processed == t + 1)
+        assert harness.send(
+            both,
+            frame_msg(sequence.frames[t], t),
+            expect_pairs=t,
+            processed=lambda: node.stats.processed == t + 1,
+        )
     # 150 frames (5 s of camera) arrive at once: the worker takes one or two, the others are
     # dropped, and the processed ones are seconds apart in stamp time
     burst = [frame_msg(sequence.frames[t % 2 + 3], t) for t in range(3, 153)]
     for msg in burst:
         node._on_image(msg, {})
     stats = node.stats
-    assert spin_until(both, lambda: stats.processed + stats.dropped == stats.received == 153
-                      and stats.busy_since is None
-                      and len(harness.correspondences) == stats.processed - 1, timeout=60)
+    assert spin_until(
+        both,
+        lambda: (
+            stats.processed + stats.dropped == stats.received == 153
+            and stats.busy_since is None
+            and len(harness.correspondences) == stats.processed - 1
+        ),
+        timeout=60,
+    )
     assert stats.dropped >= 140  # the burst came far faster than frames are matched
     assert stats.resets == 0 and "time jumped forward" not in capfd.readouterr().err
     assert not any(c.reset_before for c in harness.correspondences)
@@ -525,7 +577,8 @@ def test_publisher_sequence_gaps_are_counted_as_lost_in_transport(
     assert "qos_overrides./image.subscription.reliability:=reliable" in log
     # over a reliable subscription the advice is not to make it reliable
     reliable = nodes.dac(
-        "reliable", **{"qos_overrides./reliable/image.subscription.reliability": "reliable"})
+        "reliable", **{"qos_overrides./reliable/image.subscription.reliability": "reliable"}
+    )
     reliable._on_image(frame_msg(sequence.frames[0], 0), {"publication_sequence_number": 1})
     reliable._on_image(frame_msg(sequence.frames[1], 1), {"publication_sequence_number": 4})
     log = capfd.readouterr().err
@@ -586,33 +639,61 @@ def test_dac_node_command_line_help_bad_parameters_and_signals(tmp_path, process
         "dac_node: error: invalid parameter: susan.max_features must be an integer, got 300.5"
     ]
     # a node setting outside its choices (issue 22, item 10: it once started on raw)
-    bogus = subprocess.run([node_exe, "--ros-args", "-p", "image_transport:=bogus"],
-                           capture_output=True, text=True, timeout=60, cwd=tmp_path)
+    bogus = subprocess.run(
+        [node_exe, "--ros-args", "-p", "image_transport:=bogus"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        cwd=tmp_path,
+    )
     assert bogus.returncode == 2, bogus.stderr
     assert bogus.stderr.strip().splitlines() == [
         "dac_node: error: invalid parameter: image_transport='bogus' is not one of "
-        "['raw', 'compressed']"]
+        "['raw', 'compressed']"
+    ]
     # unknown names, a file for another node, a missing or malformed file (issue 25, 1-2)
-    (tmp_path / "typo.yaml").write_text("/**:\n  ros__parameters:\n    susan:\n"
-                                        "      max_feature: 300\n")
+    (tmp_path / "typo.yaml").write_text(
+        "/**:\n  ros__parameters:\n    susan:\n      max_feature: 300\n"
+    )
     (tmp_path / "other.yaml").write_text("dac:\n  ros__parameters:\n    max_rate: 1.0\n")
     (tmp_path / "broken.yaml").write_text("a: [b\n")
     for arguments, line in (
-            (["-p", "susan.max_feature:=300"], "dac_node: error: invalid parameter: unknown "
-             "parameter 'susan.max_feature' (did you mean 'susan.max_features'?)"),
-            (["--params-file", "typo.yaml"], "dac_node: error: invalid parameter: unknown "
-             "parameter 'susan.max_feature' (did you mean 'susan.max_features'?)"),
-            (["--params-file", "other.yaml"], "dac_node: error: invalid parameter: parameter "
-             "file other.yaml has no section for /dac_node (its sections: dac); key it '/**:' "
-             "or '/dac_node:'"),
-            (["--params-file", "missing.yaml"], "dac_node: error: Failed to parse ROS "
-             "arguments: Couldn't parse params file: '--params-file missing.yaml'. Error: Error "
-             "opening YAML file"),
-            (["--params-file", "broken.yaml"], "dac_node: error: Failed to parse ROS "
-             "arguments: Couldn't parse params file: '--params-file broken.yaml'. Error: "
-             "Sequences can only be values and not keys in params. Error at line 1")):
-        refused = subprocess.run([node_exe, "--ros-args", *arguments], capture_output=True,
-                                 text=True, timeout=60, cwd=tmp_path)
+        (
+            ["-p", "susan.max_feature:=300"],
+            "dac_node: error: invalid parameter: unknown "
+            "parameter 'susan.max_feature' (did you mean 'susan.max_features'?)",
+        ),
+        (
+            ["--params-file", "typo.yaml"],
+            "dac_node: error: invalid parameter: unknown "
+            "parameter 'susan.max_feature' (did you mean 'susan.max_features'?)",
+        ),
+        (
+            ["--params-file", "other.yaml"],
+            "dac_node: error: invalid parameter: parameter "
+            "file other.yaml has no section for /dac_node (its sections: dac); key it '/**:' "
+            "or '/dac_node:'",
+        ),
+        (
+            ["--params-file", "missing.yaml"],
+            "dac_node: error: Failed to parse ROS "
+            "arguments: Couldn't parse params file: '--params-file missing.yaml'. Error: Error "
+            "opening YAML file",
+        ),
+        (
+            ["--params-file", "broken.yaml"],
+            "dac_node: error: Failed to parse ROS "
+            "arguments: Couldn't parse params file: '--params-file broken.yaml'. Error: "
+            "Sequences can only be values and not keys in params. Error at line 1",
+        ),
+    ):
+        refused = subprocess.run(
+            [node_exe, "--ros-args", *arguments],
+            capture_output=True,
+            text=True,
+            timeout=60,
+            cwd=tmp_path,
+        )
         assert refused.returncode == 2, refused.stderr
         assert refused.stderr.strip().splitlines() == [line], refused.stderr
     # A signal right after start-up, the race that once gave an AttributeError traceback;
@@ -677,9 +758,14 @@ def test_image_markers_over_dds_match_the_correspondences(nodes, spin_until, seq
     client.create_subscription(Correspondences, "/mk/correspondences", results.append, 10)
     client.create_subscription(OcclusionMaps, "/mk/occlusion_maps", maps.append, 10)
     both = [node, client]
-    assert spin_until(both, lambda: pub.get_subscription_count() > 0
-                      and node.subscription.get_publisher_count() > 0
-                      and node.markers_pub.get_subscription_count() > 0)
+    assert spin_until(
+        both,
+        lambda: (
+            pub.get_subscription_count() > 0
+            and node.subscription.get_publisher_count() > 0
+            and node.markers_pub.get_subscription_count() > 0
+        ),
+    )
     for t in range(2):
         pub.publish(frame_msg(sequence.frames[t], t))
         assert spin_until(both, lambda: node.stats.processed == t + 1)
@@ -701,19 +787,30 @@ def test_camera_info_adds_undistorted_normalised_keypoints(nodes, spin_until, se
     client.create_subscription(Correspondences, "/ci/correspondences", results.append, 10)
     both = [node, client]
     assert node.camera_info_topic == "/ci/camera_info"
-    assert spin_until(both, lambda: images.get_subscription_count() > 0
-                      and infos.get_subscription_count() > 0
-                      and node.subscription.get_publisher_count() > 0)
+    assert spin_until(
+        both,
+        lambda: (
+            images.get_subscription_count() > 0
+            and infos.get_subscription_count() > 0
+            and node.subscription.get_publisher_count() > 0
+        ),
+    )
     # without camera_info: the fields stay empty
     for t in range(2):
         images.publish(frame_msg(sequence.frames[t], t))
         assert spin_until(both, lambda: node.stats.processed == t + 1 and len(results) == t)
     assert results[0].camera_model == "" and len(results[0].current_normalized_x) == 0
-    info = CameraInfo(distortion_model="plumb_bob", width=640, height=480,
-                      k=[500.0, 0.0, 320.0, 0.0, 500.0, 240.0, 0.0, 0.0, 1.0],
-                      d=[-0.1, 0.01, 0.0, 0.0, 0.0])
+    info = CameraInfo(
+        distortion_model="plumb_bob",
+        width=640,
+        height=480,
+        k=[500.0, 0.0, 320.0, 0.0, 500.0, 240.0, 0.0, 0.0, 1.0],
+        d=[-0.1, 0.01, 0.0, 0.0, 0.0],
+    )
     info.header = frame_msg(sequence.frames[2], 2).header
-    assert spin_until(both, lambda: (infos.publish(info), node._latest_camera)[1] is not None)
+    assert spin_until(
+        both, lambda: (infos.publish(info), node.sensors.latest_camera)[1] is not None
+    )
     images.publish(frame_msg(sequence.frames[2], 2))
     assert spin_until(both, lambda: len(results) == 2)
     corr = results[1]
@@ -721,19 +818,21 @@ def test_camera_info_adds_undistorted_normalised_keypoints(nodes, spin_until, se
     camera = CameraModel.from_camera_info(info)
     for side in ("previous", "current"):
         pixels = np.column_stack([getattr(corr, f"{side}_x"), getattr(corr, f"{side}_y")])
-        normalised = np.column_stack([getattr(corr, f"{side}_normalized_x"),
-                                      getattr(corr, f"{side}_normalized_y")])
+        normalised = np.column_stack(
+            [getattr(corr, f"{side}_normalized_x"), getattr(corr, f"{side}_normalized_y")]
+        )
         np.testing.assert_allclose(normalised, camera.normalise(pixels), atol=1e-6)
     # Issue 22, item 2: camera_infos that once stopped all output (D of length 3) or gave NaN
     # (NaN K) are refused; the valid one stays in use and frames go on being published.
     for t, bad in ((3, dict(d=[0.1, 0.0, 0.0])), (4, dict(k=[float("nan")] * 9))):
-        fields = dict(distortion_model="plumb_bob", width=640, height=480, k=list(info.k),
-                      d=list(info.d))
+        fields = dict(
+            distortion_model="plumb_bob", width=640, height=480, k=list(info.k), d=list(info.d)
+        )
         broken = CameraInfo(**{**fields, **bad})
         broken.header = frame_msg(sequence.frames[t], t).header
-        refused = node.camera_infos_refused + 1
+        refused = node.sensors.camera_infos_refused + 1
         infos.publish(broken)
-        assert spin_until(both, lambda: node.camera_infos_refused == refused)
+        assert spin_until(both, lambda: node.sensors.camera_infos_refused == refused)
         images.publish(frame_msg(sequence.frames[t], t))
         assert spin_until(both, lambda: len(results) == t)
         corr = results[t - 1]
@@ -746,9 +845,11 @@ def test_camera_info_adds_undistorted_normalised_keypoints(nodes, spin_until, se
 
 # --- Issue 21: frames and settings that once crashed the matcher, signals in a long frame ---
 
+
 def hostile_frames(seed: int = 0):
     """640x480 frames that give few or no features: dark (std ~4), flat, near-empty (one
-    small bright square on black) and a low-texture gradient."""
+    small bright square on black) and a low-texture gradient.
+    """
     rng = np.random.default_rng(seed)
     dark = np.clip(rng.normal(12, 4, (480, 640)), 0, 255).astype(np.uint8)
     flat = np.full((480, 640), 128, np.uint8)
@@ -759,10 +860,12 @@ def hostile_frames(seed: int = 0):
 
 
 @pytest.mark.parametrize("max_features", [50, 200, 300, 500, 700, 2000])
-def test_dark_flat_and_near_empty_frames_between_good_ones(nodes, spin_until, sequence,
-                                                           max_features):
+def test_dark_flat_and_near_empty_frames_between_good_ones(
+    nodes, spin_until, sequence, max_features
+):
     """Good pair, then hostile frames (each matched against the one before, over DDS), then
-    good frames again, which must still be matched correctly."""
+    good frames again, which must still be matched correctly.
+    """
     node, harness = nodes.dac(**{"susan.max_features": max_features}), nodes.harness()
     both = [node, harness.node]
     assert harness.wait_connected(both, dac_node=node)
@@ -783,12 +886,14 @@ def test_dark_flat_and_near_empty_frames_between_good_ones(nodes, spin_until, se
     # last pair (frames 4 -> 5 of the sequence) is matched as well as ever
     rates = check_messages(sequence, harness.correspondences[-1:], harness.maps[-1:], first_t=5)
     assert rates[0] >= 0.9 and len(harness.correspondences[-1].match_previous) >= 0.3 * min(
-        max_features, 300)
+        max_features, 300
+    )
 
 
 def test_tiny_frames_between_good_ones_reset_and_match_empty(nodes, spin_until, sequence):
     """1x1 to 8x8 frames: a size change resets (no pair), two tiny frames of one size give
-    an empty pair, and the good frames after them are matched again."""
+    an empty pair, and the good frames after them are matched again.
+    """
     node, harness = nodes.dac(), nodes.harness()
     both = [node, harness.node]
     assert harness.wait_connected(both, dac_node=node)
@@ -797,8 +902,7 @@ def test_tiny_frames_between_good_ones_reset_and_match_empty(nodes, spin_until, 
     assert harness.send(both, frame_msg(good[1], 1), expect_pairs=1)
     assert harness.send_first(both, frame_msg(np.full((1, 1), 200, np.uint8), 2), node)
     assert harness.send_first(both, frame_msg(np.eye(8, dtype=np.uint8) * 255, 3), node)
-    assert harness.send(both, frame_msg(np.eye(8, dtype=np.uint8)[::-1] * 255, 4),
-                        expect_pairs=2)
+    assert harness.send(both, frame_msg(np.eye(8, dtype=np.uint8)[::-1] * 255, 4), expect_pairs=2)
     assert harness.send_first(both, frame_msg(good[2], 5), node)
     assert harness.send(both, frame_msg(good[3], 6), expect_pairs=3)
     tiny, last = harness.correspondences[1], harness.correspondences[2]
@@ -815,8 +919,14 @@ def test_min_distance_100_set_at_runtime(nodes, spin_until, sequence):
     both = [node, harness.node]
     assert harness.wait_connected(both, dac_node=node)
     client = harness.node.create_client(SetParameters, "/dac_node/set_parameters")
-    result = call(both, spin_until, client, SetParameters.Request(
-        parameters=[Parameter("susan.min_distance", value=100.0).to_parameter_msg()]))
+    result = call(
+        both,
+        spin_until,
+        client,
+        SetParameters.Request(
+            parameters=[Parameter("susan.min_distance", value=100.0).to_parameter_msg()]
+        ),
+    )
     assert result.results[0].successful
     assert harness.send_first(both, frame_msg(sequence.frames[0], 0), node)
     for t in (1, 2, 3):
@@ -829,13 +939,13 @@ def test_min_distance_100_set_at_runtime(nodes, spin_until, sequence):
 @pytest.mark.parametrize("size", [(1920, 1080), (3840, 2160), (4096, 2160)])
 def test_large_frames_are_matched(nodes, spin_until, size):
     """4096 x 2160 (the default image.max_pixels) once crashed on the second frame and
-    3840 x 2160 hung; 1920 x 1080 with max_features 300 crashed dac_bag."""
+    3840 x 2160 hung; 1920 x 1080 with max_features 300 crashed dac_bag.
+    """
     width, height = size
     from skimage.data import astronaut
 
     gray = cv2.resize(cv2.cvtColor(astronaut(), cv2.COLOR_RGB2GRAY), (width, height))
-    node = nodes.dac(**{"susan.max_features": 300 if width < 3000 else 1000,
-                        "time_budget": 0.0})
+    node = nodes.dac(**{"susan.max_features": 300 if width < 3000 else 1000, "time_budget": 0.0})
     harness = nodes.harness()
     both = [node, harness.node]
     assert harness.wait_connected(both, dac_node=node)
@@ -845,18 +955,31 @@ def test_large_frames_are_matched(nodes, spin_until, size):
         assert harness.send(both, frame_msg(shifted, t), expect_pairs=t, timeout=120)
     last = harness.correspondences[-1]
     assert (last.image_width, last.image_height) == (width, height)
-    dx = np.array(last.current_x)[list(last.match_current)] - np.array(last.previous_x)[
-        list(last.match_previous)]
+    dx = (
+        np.array(last.current_x)[list(last.match_current)]
+        - np.array(last.previous_x)[list(last.match_previous)]
+    )
     assert len(dx) >= 200 and np.mean(np.abs(dx - 3) <= 1.5) >= 0.9
 
 
-SLOW = ["-p", "susan.max_features:=20000", "-p", "dac.max_epochs:=1000",
-        "-p", "dac.stop_when_stalled:=false", "-p", "time_budget:=0.0", "-p", "prior.mode:=cold"]
+SLOW = [
+    "-p",
+    "susan.max_features:=20000",
+    "-p",
+    "dac.max_epochs:=1000",
+    "-p",
+    "dac.stop_when_stalled:=false",
+    "-p",
+    "time_budget:=0.0",
+    "-p",
+    "prior.mode:=cold",
+]
 
 
 def slow_frame(t: int) -> np.ndarray:
     """1280 x 960: with SLOW (a cold start: with the motion prior this 2 px shift converges
-    in a few epochs), one pair takes about a minute of DAC here."""
+    in a few epochs), one pair takes about a minute of DAC here.
+    """
     from skimage.data import astronaut
 
     gray = cv2.resize(cv2.cvtColor(astronaut(), cv2.COLOR_RGB2GRAY), (1280, 960))
@@ -865,26 +988,47 @@ def slow_frame(t: int) -> np.ndarray:
 
 @pytest.mark.multiprocess
 @pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])
-def test_dac_node_stops_promptly_while_a_long_frame_is_matched(ros_context, spin_until, tmp_path,
-                                                              process_output, signum):
+def test_dac_node_stops_promptly_while_a_long_frame_is_matched(
+    ros_context, spin_until, tmp_path, process_output, signum
+):
     node_exe = os.path.join(os.path.dirname(sys.executable), "dac_node")
     proc = subprocess.Popen(
-        [node_exe, "--ros-args", "-r", "__ns:=/slow", "-r", "image:=/slow/image",
-         "-p", "stats_period:=0.0", "--log-level", "slow.dac_node:=debug",
-         "-p", "qos_overrides./slow/image.subscription.reliability:=reliable", *SLOW],
-        cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        [
+            node_exe,
+            "--ros-args",
+            "-r",
+            "__ns:=/slow",
+            "-r",
+            "image:=/slow/image",
+            "-p",
+            "stats_period:=0.0",
+            "--log-level",
+            "slow.dac_node:=debug",
+            "-p",
+            "qos_overrides./slow/image.subscription.reliability:=reliable",
+            *SLOW,
+        ],
+        cwd=tmp_path,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
     output = process_output(proc)
     harness = Harness(ros_context, spin_until, image_topic="/slow/image")
     try:
-        assert spin_until([harness.node], lambda: harness.pub.get_subscription_count() >= 1,
-                          timeout=30), output.text()
+        assert spin_until(
+            [harness.node], lambda: harness.pub.get_subscription_count() >= 1, timeout=30
+        ), output.text()
         harness.pub.publish(frame_msg(slow_frame(0), 0))
-        assert spin_until([harness.node], lambda: output.has("first image on"),
-                          timeout=60), output.text()
+        assert spin_until([harness.node], lambda: output.has("first image on"), timeout=60), (
+            output.text()
+        )
         harness.pub.publish(frame_msg(slow_frame(1), 1))
         # the second frame is in the worker (detection, then about a minute of DAC)
-        assert output.wait_for("processing a frame", timeout=60) and \
-            len([line for line in output.lines if "processing a frame" in line]) >= 1
+        assert (
+            output.wait_for("processing a frame", timeout=60)
+            and len([line for line in output.lines if "processing a frame" in line]) >= 1
+        )
         deadline = time.monotonic() + 60
         while sum("processing a frame" in line for line in output.lines) < 2:
             assert time.monotonic() < deadline, output.text()
@@ -909,15 +1053,29 @@ def test_dac_node_stops_promptly_while_a_long_frame_is_matched(ros_context, spin
 def test_dac_bag_stops_promptly_while_a_long_frame_is_matched(tmp_path, process_output):
     source = write_image_bag(tmp_path / "slow", [slow_frame(t) for t in range(3)])
     params = tmp_path / "slow.yaml"
-    params.write_text("/**:\n  ros__parameters:\n    susan.max_features: 20000\n"
-                      "    dac.max_epochs: 1000\n    dac.stop_when_stalled: false\n"
-                      "    prior.mode: cold\n")
+    params.write_text(
+        "/**:\n  ros__parameters:\n    susan.max_features: 20000\n"
+        "    dac.max_epochs: 1000\n    dac.stop_when_stalled: false\n"
+        "    prior.mode: cold\n"
+    )
     exe = os.path.join(os.path.dirname(sys.executable), "dac_bag")
-    proc = subprocess.Popen([exe, str(source), "--topic", "/camera/image_raw", "--out",
-                             str(tmp_path / "out"), "--params", str(params)],
-                            cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                            text=True, preexec_fn=lambda: signal.signal(signal.SIGINT,
-                                                                        signal.SIG_DFL))
+    proc = subprocess.Popen(
+        [
+            exe,
+            str(source),
+            "--topic",
+            "/camera/image_raw",
+            "--out",
+            str(tmp_path / "out"),
+            "--params",
+            str(params),
+        ],
+        cwd=tmp_path,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+    )
     output = process_output(proc)
     partial = tmp_path / "out.partial"
     try:
@@ -942,8 +1100,9 @@ def test_dac_param_lists_gets_and_sets_a_running_nodes_parameters(nodes, spin_un
     exe = os.path.join(os.path.dirname(sys.executable), "dac_param")
 
     def run(*arguments):
-        proc = subprocess.Popen([exe, *arguments], stdout=subprocess.PIPE,
-                                stderr=subprocess.PIPE, text=True)
+        proc = subprocess.Popen(
+            [exe, *arguments], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+        )
         assert spin_until([node], lambda: proc.poll() is not None, timeout=60)
         out, err = proc.communicate()
         return proc.returncode, out, err
@@ -959,7 +1118,10 @@ def test_dac_param_lists_gets_and_sets_a_running_nodes_parameters(nodes, spin_un
     code, _, err = run("set", "susan.mode", "harris")
     assert code == 1 and "susan.mode refused: susan.mode='harris' is not one of" in err
     code, _, err = run("set", "susan.max_feature", "300")
-    assert code == 2 and ("/dac_node has no parameter 'susan.max_feature' (did you mean "
-                          "'susan.max_features'?)") in err
+    assert (
+        code == 2
+        and ("/dac_node has no parameter 'susan.max_feature' (did you mean 'susan.max_features'?)")
+        in err
+    )
     code, _, err = run("--node", "/nobody", "--timeout", "1", "list")
     assert code == 2 and "no node /nobody answers parameter requests" in err

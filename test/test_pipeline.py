@@ -225,7 +225,7 @@ def test_stamps_are_carried_exactly_in_integer_nanoseconds(sequence):
     assert pairs[1].result.stamp1_ns == 1_765_000_000_123_456_789
     previous = pairs[1].correspondences.previous_stamp
     assert (previous.sec, previous.nanosec) == stamps[0]
-    with pytest.raises(ValueError, match="stamp_ns must be integer nanoseconds, got 1.5"):
+    with pytest.raises(ValueError, match=r"stamp_ns must be integer nanoseconds, got 1\.5"):
         FrameMatcher().process(sequence.frames[0], 1.5)
 
 
@@ -246,30 +246,45 @@ def test_overlay_draws_scaled_arrows_and_a_legend_with_the_counts(sequence):
     matcher.process(sequence.frames[0], ns(0.0))
     result = matcher.process(sequence.frames[1], ns(1 / 30))
     dac = result.dac
-    caption = pair_caption(len(dac.matches), int(dac.occluded1.sum()), int(dac.occluded2.sum()),
-                           dac.epochs, dac.stop_reason, 12.34, OVERLAY_MOTION_SCALE)
+    caption = pair_caption(
+        len(dac.matches),
+        int(dac.occluded1.sum()),
+        int(dac.occluded2.sum()),
+        dac.epochs,
+        dac.stop_reason,
+        12.34,
+        OVERLAY_MOTION_SCALE,
+    )
     assert caption[0] == f"green: {len(dac.matches)} matches, arrows x3"
     assert caption[3] == f"DAC {dac.epochs} epochs ({dac.stop_reason}), 12.3 ms"
     canvas = draw_pair(sequence.frames[1], result)
     assert canvas.shape == (480, 640, 3)
-    plain = draw_matches(sequence.frames[1], result.keypoints1, result.keypoints2, dac.matches,
-                         dac.occluded1, dac.occluded2)
+    plain = draw_matches(
+        sequence.frames[1],
+        result.keypoints1,
+        result.keypoints2,
+        dac.matches,
+        dac.occluded1,
+        dac.occluded2,
+    )
     legend = (slice(0, 60), slice(0, 200))
     assert canvas[legend].mean() < 0.6 * plain[legend].mean()  # the darkened legend box
     # one match drawn alone: the scaled arrow reaches 3x the motion back from the feature
     i, j = dac.matches[0]
     blank = np.zeros((480, 640), np.uint8)
     none1, none2 = np.zeros(len(result.keypoints1), bool), np.zeros(len(result.keypoints2), bool)
-    one = draw_matches(blank, result.keypoints1, result.keypoints2, dac.matches[:1], none1, none2,
-                       motion_scale=3.0)
+    one = draw_matches(
+        blank, result.keypoints1, result.keypoints2, dac.matches[:1], none1, none2, motion_scale=3.0
+    )
     tail = result.keypoints2[j] - 3.0 * (result.keypoints2[j] - result.keypoints1[i])
-    x, y = (int(round(v)) for v in tail)
-    assert one[max(y - 1, 0):y + 2, max(x - 1, 0):x + 2].any()
+    x, y = (round(v) for v in tail)
+    assert one[max(y - 1, 0) : y + 2, max(x - 1, 0) : x + 2].any()
 
 
 def test_frames_replayed_without_description_leave_the_state_of_a_full_run():
     """describe=False books a frame (resets, intervals, sequence) without detecting: pairs
-    after a replayed stretch equal a full run's, a reset inside the stretch included."""
+    after a replayed stretch equal a full run's, a reset inside the stretch included.
+    """
     seq = astronaut_sequence(8, seed=4)
     stamps = [k * 100_000_000 + (5_000_000_000 if k >= 3 else 0) for k in range(8)]  # a jump
     # settings under which a pair depends on its two frames only (no stream prior, no rescue)
@@ -278,26 +293,33 @@ def test_frames_replayed_without_description_leave_the_state_of_a_full_run():
     assert pipeline_module.depends_on_history(pipeline_config())
     full, replayed = FrameMatcher(pairwise), FrameMatcher(pairwise)
     expected = [full.process(f, s, sequence=k) for k, (f, s) in enumerate(zip(seq.frames, stamps))]
-    got = [replayed.process(f, s, sequence=k, describe=k >= 4)
-           for k, (f, s) in enumerate(zip(seq.frames, stamps))]
+    got = [
+        replayed.process(f, s, sequence=k, describe=k >= 4)
+        for k, (f, s) in enumerate(zip(seq.frames, stamps))
+    ]
     assert expected[3] is None and expected[4].reset_before
     assert got[:5] == [None] * 5  # frame 4 is described; its pair needs frame 3's features
     for a, b in zip(expected[5:], got[5:]):
-        assert (a.sequence1, a.sequence2, a.reset_before) == (b.sequence1, b.sequence2,
-                                                              b.reset_before)
+        assert (a.sequence1, a.sequence2, a.reset_before) == (
+            b.sequence1,
+            b.sequence2,
+            b.reset_before,
+        )
         np.testing.assert_array_equal(a.matches, b.matches)
 
 
 def test_automatic_threshold_is_the_median_of_recent_frames_and_restarts_at_a_reset():
     """One dark frame does not move t; a lasting halving of the contrast is followed from the
-    third frame on; a reset forgets the frames before it."""
+    third frame on; a reset forgets the frames before it.
+    """
     seq = astronaut_sequence(12, seed=2)
 
     def gain(frame, factor):
         return (frame.astype(np.float64) * factor).round().astype(np.uint8)
 
-    frames = [gain(f, 0.4) if k == 3 else gain(f, 0.5) if k >= 6 else f
-              for k, f in enumerate(seq.frames)]
+    frames = [
+        gain(f, 0.4) if k == 3 else gain(f, 0.5) if k >= 6 else f for k, f in enumerate(seq.frames)
+    ]
     # (fill_steps 0: the t of the window, not lowered for frames short of corners)
     config = pipeline_config({"susan.auto_threshold": 3.0, "susan.fill_steps": 0})
     raw = [config.susan.threshold_for(f) for f in frames]
@@ -310,13 +332,14 @@ def test_automatic_threshold_is_the_median_of_recent_frames_and_restarts_at_a_re
     assert pairs[0] is None and pairs[10] is None
     used = {k: pairs[k].thresholds for k in (*range(1, 10), 11)}
     for k in range(1, 10):
-        assert used[k][1] == pytest.approx(np.median(raw[max(0, k - 4):k + 1]))
+        assert used[k][1] == pytest.approx(np.median(raw[max(0, k - 4) : k + 1]))
         assert used[k][0] == pytest.approx(used[k - 1][1] if k > 1 else raw[0])
     assert raw[3] < 0.5 * raw[2] and used[3][1] > 0.9 * min(raw[:3])  # the dark frame: ignored
     assert used[7][1] < 0.6 * raw[5]  # the lasting change: followed by frame 7
     assert used[11] == pytest.approx((raw[10], np.median(raw[10:12])))  # after the reset
-    fixed = FrameMatcher(pipeline_config({"susan.brightness_threshold": 12.0,
-                                          "susan.auto_threshold": 0.0}))
+    fixed = FrameMatcher(
+        pipeline_config({"susan.brightness_threshold": 12.0, "susan.auto_threshold": 0.0})
+    )
     fixed.process(frames[0], 0)
     assert fixed.process(frames[1], ns(1 / 30)).thresholds == (12.0, 12.0)
 
@@ -324,13 +347,15 @@ def test_automatic_threshold_is_the_median_of_recent_frames_and_restarts_at_a_re
 def test_a_stalled_pair_keeps_its_states_for_later_epochs_and_leaves_few_unconfirmed():
     """What ``converged: false`` with ``stop_reason == "stalled"`` means on real frames: more
     epochs change no state and no match; the features in no match and not occluded are few,
-    and most of them claim a feature that is confirmed with another one."""
+    and most of them claim a feature that is confirmed with another one.
+    """
     seq = astronaut_sequence(2, seed=3)
     config = pipeline_config({"prior.mode": "cold"})  # a prior ends DAC by an epoch limit
     stalled = match_two(seq.frames, config)
     assert stalled.dac.stop_reason == "stalled" and not stalled.dac.converged
-    longer = match_two(seq.frames, replace(config, dac=replace(config.dac, max_epochs=25,
-                                                                stop_when_stalled=False)))
+    longer = match_two(
+        seq.frames, replace(config, dac=replace(config.dac, max_epochs=25, stop_when_stalled=False))
+    )
     assert longer.dac.stop_reason == "max_epochs" and longer.dac.epochs == 25
     np.testing.assert_array_equal(longer.dac.state1, stalled.dac.state1)
     np.testing.assert_array_equal(longer.dac.state2, stalled.dac.state2)
@@ -373,8 +398,9 @@ def test_track_ids_are_inherited_on_every_match_unique_and_fresh_after_a_reset()
         i, j = r.matches[:, 0], r.matches[:, 1]
         np.testing.assert_array_equal(r.track_ids2[j], r.track_ids1[i])
         fresh = np.setdiff1d(np.arange(len(r.keypoints2)), j)
-        np.testing.assert_array_equal(r.track_ids2[fresh],
-                                      k * TRACK_ID_STRIDE + fresh.astype(np.uint64) + 1)
+        np.testing.assert_array_equal(
+            r.track_ids2[fresh], k * TRACK_ID_STRIDE + fresh.astype(np.uint64) + 1
+        )
         assert len(np.unique(r.track_ids2)) == len(r.track_ids2)
         assert np.all(r.track_lengths2[fresh] == 1)
         if k - 1 >= 0 and results[k - 1] is not None:
@@ -383,8 +409,9 @@ def test_track_ids_are_inherited_on_every_match_unique_and_fresh_after_a_reset()
             np.testing.assert_array_equal(r.track_lengths2[j], previous.track_lengths2[i] + 1)
         else:  # the first frame after the start or a reset: every track starts there
             np.testing.assert_array_equal(
-                r.track_ids1, (k - 1) * TRACK_ID_STRIDE + np.arange(1, len(r.keypoints1) + 1,
-                                                                   dtype=np.uint64))
+                r.track_ids1,
+                (k - 1) * TRACK_ID_STRIDE + np.arange(1, len(r.keypoints1) + 1, dtype=np.uint64),
+            )
             assert np.all(r.track_lengths2[j] == 2)
         started = set(r.track_ids2[fresh].tolist())
         assert not started & seen  # never reused
@@ -397,7 +424,8 @@ def test_track_ids_are_inherited_on_every_match_unique_and_fresh_after_a_reset()
 def test_rescue_keeps_more_tracks_alive_with_correct_links():
     """With pipeline.rescue_threshold, corners at a lower threshold where tracks are expected
     join the frame's features (after the regular ones): more tracks continue from frame to
-    frame, at the same link precision, and the track-id contract holds."""
+    frame, at the same link precision, and the track-id contract holds.
+    """
     seq = astronaut_sequence(6, seed=8)
     continued, precision, correct = {}, {}, {}
     for factor in (0.0, 0.8):
@@ -440,8 +468,10 @@ def test_track_trails_follow_the_ids_and_restart_after_a_reset():
         if t == 1:
             for track, point in zip(result.track_ids1.tolist(), result.keypoints1):
                 history[track] = [tuple(point)]
-        history = {track: history.get(track, [])[-3:] + [tuple(point)]
-                   for track, point in zip(result.track_ids2.tolist(), result.keypoints2)}
+        history = {
+            track: history.get(track, [])[-3:] + [tuple(point)]
+            for track, point in zip(result.track_ids2.tolist(), result.keypoints2)
+        }
         trails.update(result)
     assert sorted(history) == trails.ids.tolist()
     for track, trail in zip(trails.ids.tolist(), trails.points):
@@ -465,7 +495,8 @@ def test_track_trails_follow_the_ids_and_restart_after_a_reset():
 def test_every_feature_budget_from_50_to_2000_matches(sequence, height, width):
     """Issue 21: max_features 200-700 crashed on 640x480 (and 200-300 on 1920x1080) when the
     features left the gate narrow. Every budget in steps of 50 (640x480) or 150 (1920x1080),
-    over a pair of the moving sequence (scaled up for the larger frames)."""
+    over a pair of the moving sequence (scaled up for the larger frames).
+    """
     frames = [cv2.resize(f, (width, height)) for f in sequence.frames[:2]]
     scale = width / 640.0
     for budget in range(50, 2001, 50 if width == 640 else 150):
@@ -474,8 +505,9 @@ def test_every_feature_budget_from_50_to_2000_matches(sequence, height, width):
         result = matcher.process(frames[1], ns(1 / 30))
         assert len(result.keypoints1) <= budget and len(result.keypoints2) <= budget
         m = result.matches
-        correct = sequence.correct(0, result.keypoints1[m[:, 0]] / scale,
-                                   result.keypoints2[m[:, 1]] / scale)
+        correct = sequence.correct(
+            0, result.keypoints1[m[:, 0]] / scale, result.keypoints2[m[:, 1]] / scale
+        )
         assert len(m) >= 0.3 * min(budget, len(result.keypoints1)), (budget, len(m))
         assert correct.mean() >= 0.85, (budget, correct.mean())
 
@@ -517,28 +549,41 @@ def test_match_images_names_the_closest_setting_for_a_typo():
     from dac_ros import match_images
 
     image = np.zeros((40, 40), np.uint8)
-    with pytest.raises(ValueError, match=r"unknown setting 'susan.max_feature' \(did you mean "
-                                         r"'susan.max_features'\?\)"):
+    with pytest.raises(
+        ValueError,
+        match=r"unknown setting 'susan.max_feature' \(did you mean "
+        r"'susan.max_features'\?\)",
+    ):
         match_images(image, image, {"susan.max_feature": 300})
 
 
 def _pair_figures(pair):
     if pair is None:
         return None
-    return (pair.keypoints1.tobytes(), pair.keypoints2.tobytes(), pair.matches.tobytes(),
-            pair.thresholds, pair.track_ids2.tobytes(), pair.prior, pair.reset_before)
+    return (
+        pair.keypoints1.tobytes(),
+        pair.keypoints2.tobytes(),
+        pair.matches.tobytes(),
+        pair.thresholds,
+        pair.track_ids2.tobytes(),
+        pair.prior,
+        pair.reset_before,
+    )
 
 
 def test_detection_ahead_on_a_second_thread_gives_the_results_of_one_thread():
     """Frames detected on a worker thread while the pair before is matched (as the node and
     dac_bag do with threads >= 2) give the pairs of a plain run, through changes of contrast
     (the threshold window), a reset and a change of detection settings; the detections
-    that no longer fit are redone, the others used."""
+    that no longer fit are redone, the others used.
+    """
     from concurrent.futures import ThreadPoolExecutor
 
     seq = astronaut_sequence(10, seed=3)
-    frames = [(f.astype(np.float64) * (0.5 if k >= 4 else 1.0)).round().astype(np.uint8)
-              for k, f in enumerate(seq.frames)]
+    frames = [
+        (f.astype(np.float64) * (0.5 if k >= 4 else 1.0)).round().astype(np.uint8)
+        for k, f in enumerate(seq.frames)
+    ]
     config = pipeline_config({"susan.auto_threshold": 3.0, "susan.max_features": 400})
     changed = pipeline_config({"susan.auto_threshold": 3.0, "susan.max_features": 300})
 
@@ -567,8 +612,11 @@ def test_detection_ahead_on_a_second_thread_gives_the_results_of_one_thread():
     # frame 9 if its detection, started before the change, read the old settings
     assert matcher.detections_redone in (2, 3)
     assert matcher.detections_used == len(frames) - matcher.detections_redone
-    assert all(p.timings_ms["detect_ahead"] > 0 for p in ahead if p is not None
-               and p.sequence2 not in (6, 8, 9))
+    assert all(
+        p.timings_ms["detect_ahead"] > 0
+        for p in ahead
+        if p is not None and p.sequence2 not in (6, 8, 9)
+    )
     with pytest.raises(ValueError, match="another frame"):
         matcher.process(frames[0].copy(), detection=matcher.detect_ahead(frames[0]))
 
@@ -590,16 +638,18 @@ def test_the_detection_process_gives_this_process_detection_and_says_when_it_fai
             there = worker.detect(frames[1], config, window)
             assert there.gray is frames[1] and there.threshold == here.threshold
             for name in ("xy", "response", "usan_area", "centroid_offset"):
-                np.testing.assert_array_equal(getattr(there.features, name),
-                                              getattr(here.features, name))
+                np.testing.assert_array_equal(
+                    getattr(there.features, name), getattr(here.features, name)
+                )
             np.testing.assert_array_equal(there.smoothed, here.smoothed)
             np.testing.assert_array_equal(there.coarse, here.coarse)
         with pytest.raises(OverBudget):
             worker.detect(frames[0], config, None, budget=-1.0)
         matcher = FrameMatcher(config)
         matcher.process(frames[0], 0, detection=matcher.detect_ahead(frames[0], worker=worker))
-        pair = matcher.process(frames[1], ns(1 / 30),
-                               detection=matcher.detect_ahead(frames[1], worker=worker))
+        pair = matcher.process(
+            frames[1], ns(1 / 30), detection=matcher.detect_ahead(frames[1], worker=worker)
+        )
         assert matcher.detections_used == 2 and len(pair.matches) > 100
         os.kill(worker._process.pid, signal.SIGKILL)
         worker._process.join(10)

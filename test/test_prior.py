@@ -1,6 +1,7 @@
 """Predict, then match (dac_ros.prior and the pipeline's use of it): the coarse pass, the
 description of a frame seen from another's geometry, the stream prior and its fallbacks on a
-pan that reverses and on a cut to another scene."""
+pan that reverses and on a cut to another scene.
+"""
 
 import cv2
 import numpy as np
@@ -41,8 +42,9 @@ def test_scaled_homography_maps_coarse_pixel_centres_to_full_ones():
     full = scaled_homography(coarse, 2)
     # coarse pixel (x, y) covers full pixels 2x, 2x + 1: its centre is 2x + 0.5
     points = np.array([[10.0, 20.0], [0.0, 0.0]])
-    np.testing.assert_allclose(transformed(full, 2 * points + 0.5),
-                               2 * transformed(coarse, points) + 0.5)
+    np.testing.assert_allclose(
+        transformed(full, 2 * points + 0.5), 2 * transformed(coarse, points) + 0.5
+    )
 
 
 def test_fit_motion_needs_support_and_a_share_of_the_matches():
@@ -84,7 +86,8 @@ def test_two_images_50_px_8_degrees_apart_match_better_with_the_coarse_pass(seed
 @pytest.mark.parametrize("degrees", [-25, 28])
 def test_the_coarse_pass_tries_rotations_until_one_gives_a_motion(degrees):
     """Beyond the patches' tolerance (about 10 degrees) the cold start finds nothing; the
-    coarse pass tries the frames turned by +-15 and +-30 degrees."""
+    coarse pass tries the frames turned by +-15 and +-30 degrees.
+    """
     frame1, frame2, motion = moved_pair(20, degrees, seed=1)
     cold = match_images(frame1, frame2, {"prior.mode": "cold"})
     warm = match_images(frame1, frame2)
@@ -97,7 +100,8 @@ def test_the_coarse_pass_tries_rotations_until_one_gives_a_motion(degrees):
 
 def test_a_frame_seen_from_the_other_ones_geometry_has_the_others_patches():
     """Under a 10 degree rotation the natural patches of corresponding features differ; seen
-    through the motion they agree again, and the coordinates are those of frame 1."""
+    through the motion they agree again, and the coordinates are those of frame 1.
+    """
     frame1, frame2, motion = moved_pair(20, 10, seed=3, noise=0.0)
     config = pipeline_config().attributes
     detector = pipeline_config().susan
@@ -134,8 +138,9 @@ def test_warm_schedules_start_at_the_priors_uncertainty():
     assert (wide.alpha, wide.seed) == (cold.alpha, cold.seed)
     # delta 0.502 -> 0.25 reaches its floor in epoch 3, 1.0 -> 0.25 in epoch 4: one there
     assert (tight.max_epochs, wide.max_epochs) == (3, 4)
-    unlimited = warm_dac_config(cold, MotionPrior(np.eye(3), 1.0, "stream"),
-                                PriorConfig(epochs_at_floor=0), 0.025)
+    unlimited = warm_dac_config(
+        cold, MotionPrior(np.eye(3), 1.0, "stream"), PriorConfig(epochs_at_floor=0), 0.025
+    )
     assert unlimited.max_epochs == cold.max_epochs
 
 
@@ -143,8 +148,9 @@ def pan(n_frames, steps, seed=0):
     from skimage.data import astronaut
 
     source = cv2.resize(cv2.cvtColor(astronaut(), cv2.COLOR_RGB2GRAY), (1024, 768))
-    return make_sequence(source, n_frames, seed=seed, rotation_deg=0.5, scale_step=0.002,
-                         zoom=1.5, steps=steps)
+    return make_sequence(
+        source, n_frames, seed=seed, rotation_deg=0.5, scale_step=0.002, zoom=1.5, steps=steps
+    )
 
 
 def pair_correct(sequence, t, pair):
@@ -167,16 +173,18 @@ def run(sequence, settings=None):
 def test_a_pan_that_reverses_falls_back_and_loses_no_pair():
     """25 px per frame, reversing at frame 6: the stream prior (the previous pair's motion)
     is then 50 px off; its matches fail the check, the coarse pass takes over, and no pair
-    has much fewer correct matches than the cold start's."""
+    has much fewer correct matches than the cold start's.
+    """
     n = 10
     sign = np.where(np.arange(n) >= 6, -1.0, 1.0)
     sequence = pan(n, 25.0 * sign[:, None] * np.array([0.8, 0.6]))
     cold = run(sequence, {"prior.mode": "cold"})
     warm = run(sequence)
-    assert [p.prior for _, p, _ in warm] == ["coarse"] + ["stream"] * 4 + ["coarse"] \
-        + ["stream"] * 3
+    assert [p.prior for _, p, _ in warm] == ["coarse"] + ["stream"] * 4 + ["coarse"] + [
+        "stream"
+    ] * 3
     assert warm[5][1].priors_rejected >= 1 and warm[5][0] == 6
-    for (t, _, cold_correct), (_, pair, correct) in zip(cold, warm):
+    for (t, _, cold_correct), (_, _pair, correct) in zip(cold, warm):
         # measured: 0.85-1.0 of the cold start's count, precision >= 0.96
         assert correct.sum() >= 0.8 * cold_correct.sum(), t
         assert correct.mean() >= 0.95, t
@@ -208,7 +216,8 @@ def test_a_cut_to_another_scene_costs_only_the_pair_across_the_cut():
 
 def test_frames_skipped_between_two_get_the_motion_once_per_interval():
     """A constant pan with frame 4 not processed (dropped by the node): the pair 3 -> 5 gets
-    the previous motion twice, which its matches confirm."""
+    the previous motion twice, which its matches confirm.
+    """
     sequence = pan(7, np.tile([10.0, 4.0], (7, 1)))
     matcher = FrameMatcher()
     for t in (0, 1, 2, 3):
@@ -231,15 +240,16 @@ def test_the_stream_prior_is_dropped_by_a_reset(monkeypatch):
     matcher.reset()
     calls = []
     real = pipeline_module.coarse_motion
-    monkeypatch.setattr(pipeline_module, "coarse_motion",
-                        lambda *a, **k: calls.append(1) or real(*a, **k))
+    monkeypatch.setattr(
+        pipeline_module, "coarse_motion", lambda *a, **k: calls.append(1) or real(*a, **k)
+    )
     assert matcher.process(sequence.frames[3], 3 * FRAME_NS) is None
     pair = matcher.process(sequence.frames[2], 4 * FRAME_NS)  # back 10 px: a new motion
     assert pair.prior == "coarse" and calls == [1]
 
 
 def test_prior_settings_are_checked_by_name():
-    with pytest.raises(ValueError, match="prior.mode='bogus' is not one of"):
+    with pytest.raises(ValueError, match=r"prior\.mode='bogus' is not one of"):
         pipeline_config({"prior.mode": "bogus"})
     with pytest.raises(ValueError, match=r"prior.coarse_level=7 is outside \[0, 4\]"):
         pipeline_config({"prior.coarse_level": 7})

@@ -1,6 +1,7 @@
 """The two places dac_ros reads another package's private attribute (no public API exists),
 pinned: each is checked here on the installed versions, and each helper fails loudly, naming
-the attribute, when it is gone."""
+the attribute, when it is gone.
+"""
 
 import sqlite3
 
@@ -8,15 +9,18 @@ import pytest
 import rclpy
 from rclpy.parameter import Parameter
 
-from dac_ros.bag_tools import BagError, sqlite_connection
+from dac_ros.bags import BagError, sqlite_connection
 from dac_ros.node import start_up_overrides
 
 pytestmark = pytest.mark.dds
 
 
 def test_rclpy_keeps_start_up_overrides_where_dac_node_reads_them(ros_context):
-    node = rclpy.create_node("overrides_probe", context=ros_context, parameter_overrides=[
-        Parameter("susan.max_features", value=300)])
+    node = rclpy.create_node(
+        "overrides_probe",
+        context=ros_context,
+        parameter_overrides=[Parameter("susan.max_features", value=300)],
+    )
     try:
         overrides = start_up_overrides(node)
         assert isinstance(overrides, dict)

@@ -6,7 +6,8 @@ import cv2
 import numpy as np
 import pytest
 
-from dac_ros import susan
+from dac_ros import susan, susan_response
+from dac_ros.kernels import susan_kernels
 
 
 def square_image():
@@ -172,7 +173,7 @@ def test_response_equals_a_plain_transcription_of_the_reference(full, t, presmoo
 
 @pytest.mark.parametrize("t", [2.0, 2.75, 4.4, 5.7, 9.0, 12.5, 17.0, 20.0, 31.0, 60.0, 120.0])
 def test_similarity_steps_sum_to_the_brightness_table(t):
-    from dac_ros.usan_vector import similarity_steps
+    from dac_ros.kernels.usan_vector import similarity_steps
 
     lut = susan.brightness_lut(t)
     steps, drops = similarity_steps(lut)
@@ -180,9 +181,9 @@ def test_similarity_steps_sum_to_the_brightness_table(t):
     rebuilt = (drops[None, :].astype(int) * (k[:, None] <= steps[None, :])).sum(axis=1)
     np.testing.assert_array_equal(rebuilt, lut)
     assert np.all(np.diff(steps.astype(int)) > 0) and np.all(drops > 0)
-    from dac_ros import usan_vector  # its ring, from which the IR is generated, is SUSAN's
+    from dac_ros.kernels import usan_vector  # its ring, from which the IR is generated, is SUSAN's
 
-    assert usan_vector._RING == tuple(map(tuple, susan._RING.tolist()))
+    assert tuple(map(tuple, susan_kernels.RING.tolist())) == usan_vector._RING
 
 
 @pytest.mark.parametrize("picture", ["camera", "brick", "grass"])
@@ -197,35 +198,66 @@ def test_vector_and_scalar_kernels_give_equal_maps_on_real_images(picture):
     for width, height in ((74, 20), (78, 31), (75, 24), (139, 40), (333, 57)):
         y, x = rng.integers(0, image.shape[0] - height), rng.integers(0, image.shape[1] - width)
         for presmooth in (0.0, 2.0):
-            gray = susan._smoothed(np.ascontiguousarray(image[y:y + height, x:x + width]),
-                                   presmooth)
+            gray = susan._smoothed(
+                np.ascontiguousarray(image[y : y + height, x : x + width]), presmooth
+            )
             for t in (3.0, susan.contrast_threshold(gray, 2.75), 11.0, 20.0, 45.0):
-                for mode in ("full", "quick")[:1 if width < 78 else 2]:
+                for mode in ("full", "quick")[: 1 if width < 78 else 2]:
                     vector = susan.corner_response(gray, t, mode=mode, kernel="vector")
                     scalar = susan.corner_response(gray, t, mode=mode, kernel="scalar")
-                    np.testing.assert_array_equal(vector, scalar, err_msg=f"{width}x{height} "
-                                                  f"presmooth {presmooth} t {t} {mode}")
+                    np.testing.assert_array_equal(
+                        vector,
+                        scalar,
+                        err_msg=f"{width}x{height} presmooth {presmooth} t {t} {mode}",
+                    )
                     corners += int((scalar > 0).sum())
     assert corners > 1000  # the maps compared hold corners, not only zeros
 
 
 def test_vector_kernel_refuses_what_it_cannot_read():
-    from dac_ros import usan_vector
+    from dac_ros.kernels import usan_vector
 
     gray = np.zeros((30, 80), np.uint8)
     steps, drops = usan_vector.similarity_steps(susan.brightness_lut(10))
-    maps = (np.zeros(gray.shape, np.int32), np.zeros(gray.shape, np.int16),
-            np.zeros(gray.shape, np.int16), np.zeros((30, 2), np.uint64))
-    for rows, columns in (((2, 20), (5, 75)), ((5, 28), (5, 75)), ((5, 20), (5, 78)),
-                          ((5, 20), (10, 70)), ((5, 20), (2, 70))):
+    maps = (
+        np.zeros(gray.shape, np.int32),
+        np.zeros(gray.shape, np.int16),
+        np.zeros(gray.shape, np.int16),
+        np.zeros((30, 2), np.uint64),
+    )
+    for rows, columns in (
+        ((2, 20), (5, 75)),
+        ((5, 28), (5, 75)),
+        ((5, 20), (5, 78)),
+        ((5, 20), (10, 70)),
+        ((5, 20), (2, 70)),
+    ):
         with pytest.raises(ValueError, match="band rows"):
             usan_vector.corner_rows(gray, steps, drops, 1850, True, *maps, rows, columns)
     with pytest.raises(ValueError, match="masks must be"):
-        usan_vector.corner_rows(gray, steps, drops, 1850, True, *maps[:3],
-                                np.zeros((30, 1), np.uint64), (5, 25), (5, 75))
+        usan_vector.corner_rows(
+            gray,
+            steps,
+            drops,
+            1850,
+            True,
+            *maps[:3],
+            np.zeros((30, 1), np.uint64),
+            (5, 25),
+            (5, 75),
+        )
     with pytest.raises(ValueError, match="response must be"):
-        usan_vector.corner_rows(gray, steps, drops, 1850, True, np.zeros((30, 80), np.int64),
-                                *maps[1:], (5, 25), (5, 75))
+        usan_vector.corner_rows(
+            gray,
+            steps,
+            drops,
+            1850,
+            True,
+            np.zeros((30, 80), np.int64),
+            *maps[1:],
+            (5, 25),
+            (5, 75),
+        )
     with pytest.raises(ValueError, match="vector kernel needs"):
         susan.corner_response(np.zeros((30, 60), np.uint8), 10, kernel="vector")
     with pytest.raises(ValueError, match="kernel must be"):
@@ -285,11 +317,13 @@ def test_max_features_keeps_the_strongest_and_min_distance_spaces_them():
     assert len(dropped) > 0 and nearest(dropped, spaced.xy).max() < 30
 
 
-@pytest.mark.parametrize("min_distance, max_features", [(8.0, None), (2.5, None), (8.0, 40),
-                                                       (0.5, None), (15.0, 7)])
+@pytest.mark.parametrize(
+    "min_distance, max_features", [(8.0, None), (2.5, None), (8.0, 40), (0.5, None), (15.0, 7)]
+)
 def test_min_distance_spacing_equals_the_greedy_definition(min_distance, max_features):
     """susan._select's grid pass against the plain greedy loop, strongest first (ties in raster
-    order): keep a point unless a kept one lies closer than min_distance."""
+    order): keep a point unless a kept one lies closer than min_distance.
+    """
     rng = np.random.default_rng(int(min_distance * 10))
     points = rng.integers(0, [300, 200], (2000, 2))
     strength = rng.integers(0, 50, 2000).astype(np.float32)  # many ties
@@ -299,8 +333,9 @@ def test_min_distance_spacing_equals_the_greedy_definition(min_distance, max_fea
         if all(((points[index] - points[k]) ** 2).sum() >= min_distance**2 for k in kept):
             kept.append(index)
     expected = np.array(kept[:max_features] if max_features else kept)
-    np.testing.assert_array_equal(susan._select(points, strength, max_features, min_distance),
-                                  expected)
+    np.testing.assert_array_equal(
+        susan._select(points, strength, max_features, min_distance), expected
+    )
 
 
 @pytest.mark.parametrize("shape", [(0, 0), (5, 5), (10, 40), (11, 11)])
@@ -347,15 +382,18 @@ def test_image_contrast_follows_the_gain_and_ignores_the_offset():
     half = (gray.astype(np.float64) * 0.5 + 60).round().astype(np.uint8)
     assert susan.image_contrast(half) == pytest.approx(base / 2, rel=0.05)
     assert susan.image_contrast(np.full((50, 50), 90, np.uint8)) == 0.0
-    assert susan.contrast_threshold(np.full((50, 50), 90, np.uint8), 3.0) == \
-        susan.AUTO_THRESHOLD_RANGE[0]
+    assert (
+        susan.contrast_threshold(np.full((50, 50), 90, np.uint8), 3.0)
+        == susan.AUTO_THRESHOLD_RANGE[0]
+    )
 
 
 @pytest.mark.jit_only
 def test_auto_threshold_keeps_the_corners_of_a_half_contrast_exposure():
     """A fixed t loses nearly every corner when the contrast halves; the automatic one halves
     with it and keeps the count and most positions (the rest move by the coarser grey levels);
-    an offset of the grey levels changes nothing."""
+    an offset of the grey levels changes nothing.
+    """
     gray = _camera()
     half = (gray.astype(np.float64) * 0.5 + 30).round().astype(np.uint8)
     settings = dict(presmooth=2.0, max_features=None)
@@ -381,11 +419,17 @@ def test_subpixel_positions_follow_a_fractional_shift_better_than_pixels():
     for subpixel in (False, True):
         found = []
         for shift in ((0.4, 0.3), (0.25, -0.35), (-0.45, 0.1)):
-            moved = cv2.warpAffine(gray, np.float32([[1, 0, shift[0]], [0, 1, shift[1]]]),
-                                   gray.shape[::-1], flags=cv2.INTER_CUBIC,
-                                   borderMode=cv2.BORDER_REFLECT)
-            a, b = (susan.detect(g, t=10, presmooth=2.0, max_features=300,
-                                 subpixel=subpixel).xy for g in (gray, moved))
+            moved = cv2.warpAffine(
+                gray,
+                np.float32([[1, 0, shift[0]], [0, 1, shift[1]]]),
+                gray.shape[::-1],
+                flags=cv2.INTER_CUBIC,
+                borderMode=cv2.BORDER_REFLECT,
+            )
+            a, b = (
+                susan.detect(g, t=10, presmooth=2.0, max_features=300, subpixel=subpixel).xy
+                for g in (gray, moved)
+            )
             distance = nearest(a + np.float32(shift), b)
             found.append(distance[distance < 1.5])
         errors[subpixel] = np.concatenate(found)
@@ -400,12 +444,13 @@ def test_subpixel_positions_follow_a_fractional_shift_better_than_pixels():
 
 def test_cell_size_spreads_features_over_the_image_and_keeps_the_count():
     """Strong corners on the left half, weak ones on the right: without cells the strongest
-    300 all lie left; with cells every cell contributes its strongest."""
+    300 all lie left; with cells every cell contributes its strongest.
+    """
     rng = np.random.default_rng(3)
     img = np.full((240, 320), 100, np.uint8)
     for x0 in range(8, 300, 14):
         for y0 in range(8, 225, 14):  # at t = 10, a step of 12 grey levels gives a weak USAN
-            img[y0:y0 + 7, x0:x0 + 7] = 100 + rng.choice([-1, 1]) * (60 if x0 < 160 else 12)
+            img[y0 : y0 + 7, x0 : x0 + 7] = 100 + rng.choice([-1, 1]) * (60 if x0 < 160 else 12)
     plain = susan.detect(img, t=10, max_features=300)
     spread = susan.detect(img, t=10, max_features=300, cell_size=80)
     assert len(plain) == len(spread) == 300
@@ -416,8 +461,9 @@ def test_cell_size_spreads_features_over_the_image_and_keeps_the_count():
     # Each cell's share is its strongest corners.
     everything = susan.detect(img, t=10)
     for cell in np.unique(cells):
-        mine = everything.response[(everything.xy[:, 1] // 80) * 4 + everything.xy[:, 0] // 80
-                                   == cell]
+        mine = everything.response[
+            (everything.xy[:, 1] // 80) * 4 + everything.xy[:, 0] // 80 == cell
+        ]
         kept = spread.response[cells == cell]
         assert kept.min() >= np.sort(mine)[::-1][min(len(kept), len(mine)) - 1]
 
@@ -432,7 +478,8 @@ def test_new_parameters_are_checked():
 
 def test_detect_near_picks_each_windows_strongest_corner_of_the_full_response():
     """Windowed responses equal the full map's; each pick is its window's maximum; picks near
-    avoided points are dropped."""
+    avoided points are dropped.
+    """
     gray = _camera()
     smooth = susan._smoothed(gray, 2.0)
     response = susan.corner_response(smooth, 8.0)
@@ -442,23 +489,22 @@ def test_detect_near_picks_each_windows_strongest_corner_of_the_full_response():
     found = susan.detect_near(gray, centres, radius=4, t=8.0, presmooth=2.0)
     expected = set()
     for x, y in np.rint(centres).astype(int):
-        window = response[y - 4:y + 5, x - 4:x + 5]
+        window = response[y - 4 : y + 5, x - 4 : x + 5]
         if window.max() > 0:
             dy, dx = np.unravel_index(window.argmax(), window.shape)
             expected.add((x - 4 + dx, y - 4 + dy))
     picked = {tuple(p) for p in found.xy.astype(int).tolist()}
     assert picked <= expected and len(picked) >= 0.8 * len(expected) > 10
     assert np.all(np.diff(found.response) <= 0) and found.threshold == 8.0
-    np.testing.assert_array_equal(found.response,
-                                  response[found.xy[:, 1].astype(int), found.xy[:, 0].astype(int)])
-    avoided = susan.detect_near(gray, centres, radius=4, t=8.0, presmooth=2.0,
-                                avoid=found.xy[:5])
+    np.testing.assert_array_equal(
+        found.response, response[found.xy[:, 1].astype(int), found.xy[:, 0].astype(int)]
+    )
+    avoided = susan.detect_near(gray, centres, radius=4, t=8.0, presmooth=2.0, avoid=found.xy[:5])
     assert len(avoided) == len(found) - 5
     assert len(susan.detect_near(gray, np.zeros((0, 2)), t=8.0)) == 0
 
 
-def test_responses_computed_in_blocks_equal_one_pass_and_a_passed_deadline_stops_them(
-        monkeypatch):
+def test_responses_computed_in_blocks_equal_one_pass_and_a_passed_deadline_stops_them(monkeypatch):
     from dac_ros import budget
     from dac_ros.budget import OverBudget
 
@@ -467,18 +513,24 @@ def test_responses_computed_in_blocks_equal_one_pass_and_a_passed_deadline_stops
     rng = np.random.default_rng(21)
     gray = cv2.GaussianBlur(rng.integers(0, 256, (60, 70), dtype=np.uint8), (3, 3), 1.0)
     lut = susan.brightness_lut(20)
-    candidates = susan._candidates(gray, lut, susan.CORNER_G, 5)
+    candidates = susan_response.corner_candidates(gray, lut, susan.CORNER_G, 5)
     assert len(candidates) > 3 * BLOCK  # several blocks
     one_pass = np.zeros(gray.shape, np.int32)
-    one_pass.ravel()[candidates] = susan._corner_kernel(
-        gray.ravel(), lut, int(susan.CORNER_G), candidates,
-        susan._offsets_for(gray.shape[1], susan._RING), gray.shape[1], True)
+    one_pass.ravel()[candidates] = susan_kernels.corner_responses(
+        gray.ravel(),
+        lut,
+        int(susan.CORNER_G),
+        candidates,
+        susan_response.offsets_for(gray.shape[1], susan_kernels.RING),
+        gray.shape[1],
+        True,
+    )
     assert np.array_equal(susan.corner_response(gray, 20), one_pass)
     response = susan.edge_response(gray, 20)
     rows, cols = np.nonzero(response[4:-4, 4:-4] > 0)
     rows, cols = rows + 4, cols + 4
     assert rows.size > 3 * BLOCK
-    keep, _ = susan._edge_maxima(gray, response, rows, cols, 20, susan.EDGE_G)
+    keep, _ = susan_response._edge_maxima(gray, response, rows, cols, 20, susan.EDGE_G)
     points = susan.edge_points(gray, response, 20, thin=False)
     assert np.array_equal(points, np.stack([cols[keep], rows[keep]], axis=1))
     for mode in susan.MODES:
@@ -490,23 +542,26 @@ def test_fill_lowers_the_automatic_threshold_on_a_sparse_frame_only():
     """A faint, small frame gives fewer corners than max_features at the contrast rule's t:
     detection is redone with t lowered by fill_factor (at most fill_steps times), finding
     more of the corners a lower t allows; a frame with enough corners keeps its t; a fixed
-    t and the reference settings are never lowered."""
+    t and the reference settings are never lowered.
+    """
     from skimage import data
 
     rich = cv2.resize(data.grass(), (320, 240), interpolation=cv2.INTER_AREA)
-    faint = (cv2.resize(data.camera(), (224, 144), interpolation=cv2.INTER_AREA) // 2
-             + 60).astype(np.uint8)
+    faint = (cv2.resize(data.camera(), (224, 144), interpolation=cv2.INTER_AREA) // 2 + 60).astype(
+        np.uint8
+    )
     plain = susan.SusanConfig(max_features=300, fill_steps=0)
     filled = susan.SusanConfig(max_features=300, fill_steps=3, fill_factor=0.85)
     t0 = plain.threshold_for(faint)
     before, after = plain.detect(faint), filled.detect(faint)
     assert len(before) < 300 and before.threshold == pytest.approx(t0)
     steps = round(np.log(after.threshold / t0) / np.log(0.85))
-    assert 1 <= steps <= 3 and after.threshold == pytest.approx(t0 * 0.85 ** steps)
+    assert 1 <= steps <= 3 and after.threshold == pytest.approx(t0 * 0.85**steps)
     assert len(after) > len(before)
     # exactly the features of a detection at the lowered t
-    again = susan.SusanConfig(max_features=300, auto_threshold=0.0, t=after.threshold,
-                              fill_steps=0).detect(faint)
+    again = susan.SusanConfig(
+        max_features=300, auto_threshold=0.0, t=after.threshold, fill_steps=0
+    ).detect(faint)
     np.testing.assert_array_equal(again.xy, after.xy)
     # enough corners: the same t and features
     assert len(plain.detect(rich)) == 300

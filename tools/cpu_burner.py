@@ -31,8 +31,10 @@ def main(argv=None) -> int:
     parser.add_argument("--processes", type=int, default=os.cpu_count() or 1)
     args = parser.parse_args(argv)
     deadline = time.monotonic() + args.seconds
-    workers = [multiprocessing.Process(target=burn, args=(deadline,), daemon=True)
-               for _ in range(args.processes)]
+    workers = [
+        multiprocessing.Process(target=burn, args=(deadline,), daemon=True)
+        for _ in range(args.processes)
+    ]
     for worker in workers:
         worker.start()
     signal.signal(signal.SIGTERM, _interrupt)  # `kill` must stop the workers, not orphan them

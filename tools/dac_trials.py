@@ -45,8 +45,10 @@ def main() -> int:
             failures += 1
             if failures <= 3:
                 print(f"trial {trial} (n1={n1}, n2={n2}):\n{traceback.format_exc(limit=-2)}")
-    print(f"{failures} of {args.trials} trials failed ({args.min}-{args.max} points, seed "
-          f"{args.seed}, {time.perf_counter() - start:.1f} s)")
+    print(
+        f"{failures} of {args.trials} trials failed ({args.min}-{args.max} points, seed "
+        f"{args.seed}, {time.perf_counter() - start:.1f} s)"
+    )
     return 1 if failures else 0
 
 

@@ -36,8 +36,14 @@ REPO = Path(__file__).resolve().parents[1]
 def sh_blocks(readme: str) -> list[list[str]]:
     """The command lines of each ```sh block, comments and blank lines left out."""
     blocks = re.findall(r"^```sh\n(.*?)^```", readme, flags=re.S | re.M)
-    return [[line.split("  #")[0].strip() for line in block.splitlines()
-             if line.strip() and not line.lstrip().startswith("#")] for block in blocks]
+    return [
+        [
+            line.split("  #")[0].strip()
+            for line in block.splitlines()
+            if line.strip() and not line.lstrip().startswith("#")
+        ]
+        for block in blocks
+    ]
 
 
 def adapt(command: str) -> str:
@@ -63,8 +69,9 @@ def make_inputs(clone: Path, python: str) -> None:
 
 
 def run(command: str, cwd: Path, env: dict, timeout: float = 1800) -> tuple[bool, str]:
-    done = subprocess.run(["bash", "-c", command], cwd=cwd, env=env, capture_output=True,
-                          text=True, timeout=timeout)
+    done = subprocess.run(
+        ["bash", "-c", command], cwd=cwd, env=env, capture_output=True, text=True, timeout=timeout
+    )
     output = done.stdout + done.stderr
     return done.returncode == 0 and "Traceback" not in output, output
 
@@ -100,8 +107,15 @@ def main(argv=None) -> int:
                 if args.skip_pip_install:
                     print("skip the pip install block (--skip-pip-install)")
                     continue
-                script = " && ".join(["cd " + str(work), "cp -r clone pip_clone",
-                                      "cd pip_clone", *block, "dac_node --help > /dev/null"])
+                script = " && ".join(
+                    [
+                        "cd " + str(work),
+                        "cp -r clone pip_clone",
+                        "cd pip_clone",
+                        *block,
+                        "dac_node --help > /dev/null",
+                    ]
+                )
                 report("(pip install block, in a venv of its own)", *run(script, work, env))
                 continue
             for line in block:
@@ -119,9 +133,14 @@ def main(argv=None) -> int:
                     continue
                 path_env = dict(env, PATH=f"{venv_bin}:{env['PATH']}")
                 if command.startswith("dac_node") and "--help" not in command:
-                    node = subprocess.Popen(["bash", "-c", "exec " + command], cwd=clone,
-                                            env=path_env, stdout=subprocess.PIPE,
-                                            stderr=subprocess.STDOUT, text=True)
+                    node = subprocess.Popen(
+                        ["bash", "-c", "exec " + command],
+                        cwd=clone,
+                        env=path_env,
+                        stdout=subprocess.PIPE,
+                        stderr=subprocess.STDOUT,
+                        text=True,
+                    )
                     deadline = time.monotonic() + 120
                     lines = []
                     while time.monotonic() < deadline and node.poll() is None:
@@ -136,8 +155,11 @@ def main(argv=None) -> int:
             if node is not None and not any(line.startswith("dac_node") for line in block):
                 node.send_signal(signal.SIGINT)  # after the block that used it
                 output, _ = node.communicate(timeout=60)
-                report("dac_node (Ctrl-C after the next block)",
-                       node.returncode == 0 and "Traceback" not in output, output)
+                report(
+                    "dac_node (Ctrl-C after the next block)",
+                    node.returncode == 0 and "Traceback" not in output,
+                    output,
+                )
                 node = None
         if not (clone / ".venv").exists():
             failures.append("make demo did not set up .venv")

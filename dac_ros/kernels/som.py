@@ -50,6 +50,7 @@ class Scratch(NamedTuple):
     winner_weight: np.ndarray
     offset: np.ndarray
 
+
 #: exp(-u) for u in [0, 8] (the 4-rho cutoff), linearly interpolated: relative error < 2e-7,
 #: a third of the cost of exp() in the neighbourhood loop.
 EXP_STEPS_PER_UNIT = 1024
@@ -116,7 +117,8 @@ def cell(value, origin, inverse_size, count):  # pragma: no cover
 @njit(cache=True, nogil=True, inline="always")
 def reach(distance, inverse_size, count):  # pragma: no cover
     """Cells to search each side of a cell to cover ``distance``: ``ceil(distance / size)``,
-    at most ``count`` (every cell), computed in floating point before the int."""
+    at most ``count`` (every cell), computed in floating point before the int.
+    """
     cells = np.ceil(distance * inverse_size + 1e-6)
     return int(cells) if cells < count else count
 
@@ -140,8 +142,9 @@ def gate_rebin(gate, weights, m):  # pragma: no cover
     geometry, columns, counts, head, following, preceding, cell_of = gate
     if columns[0] < 0:
         return
-    new = (cell(weights[m, columns[1]], geometry[1], geometry[2], counts[1]) * counts[0]
-           + cell(weights[m, columns[0]], geometry[0], geometry[2], counts[0]))
+    new = cell(weights[m, columns[1]], geometry[1], geometry[2], counts[1]) * counts[0] + cell(
+        weights[m, columns[0]], geometry[0], geometry[2], counts[0]
+    )
     old = cell_of[m]
     if new == old:
         return
@@ -237,8 +240,12 @@ def field_offset(field, m, offset):  # pragma: no cover
         total = 0.0
         for b in range(4):
             row = base + b * nx
-            total += wy[m, b] * (wx[m, 0] * column[row] + wx[m, 1] * column[row + 1]
-                                 + wx[m, 2] * column[row + 2] + wx[m, 3] * column[row + 3])
+            total += wy[m, b] * (
+                wx[m, 0] * column[row]
+                + wx[m, 1] * column[row + 1]
+                + wx[m, 2] * column[row + 2]
+                + wx[m, 3] * column[row + 3]
+            )
         offset[moving_columns[q]] = total
 
 
@@ -263,7 +270,8 @@ def field_bake(field, weights, active, offset):  # pragma: no cover
 def field_samples(geometry, counts, gx, gy, px, py, rho, alpha):  # pragma: no cover
     """Sample eq. (2)'s Gaussian around the winner's lattice position (px, py) along each axis
     of a field (its ``geometry``, ``counts``): ``gx[i] = G_x``, ``gy[j] = alpha G_y`` (0 beyond
-    3 rho). Returns the node ranges (i_lo, i_hi, j_lo, j_hi) the event updates."""
+    3 rho). Returns the node ranges (i_lo, i_hi, j_lo, j_hi) the event updates.
+    """
     nx, ny = counts[0], counts[1]
     inverse = 1.0 / (2.0 * rho * rho)
     spacing = 1.0 / geometry[2]
@@ -282,18 +290,21 @@ def field_samples(geometry, counts, gx, gy, px, py, rho, alpha):  # pragma: no c
 
 
 @njit(cache=True, nogil=True, inline="always")
-def learn_on_field(weights, lattice, gate, field, winner, x, alpha, rho,
-                   scratch):  # pragma: no cover
+def learn_on_field(
+    weights, lattice, gate, field, winner, x, alpha, rho, scratch
+):  # pragma: no cover
     """The displacement update of a broad neighbourhood: the winner exactly, its neighbours
-    through the field (see the module docstring)."""
+    through the field (see the module docstring).
+    """
     step, _, offset = scratch
     geometry, counts, values, bound, first_node, wx, wy, moving_columns, gx, gy = field
     nx = counts[0]
     field_offset(field, winner, offset)
     for k in range(weights.shape[1]):
         step[k] = x[k] - (weights[winner, k] + offset[k])
-    i_lo, i_hi, j_lo, j_hi = field_samples(geometry, counts, gx, gy, lattice[winner, 0],
-                                           lattice[winner, 1], rho, alpha)
+    i_lo, i_hi, j_lo, j_hi = field_samples(
+        geometry, counts, gx, gy, lattice[winner, 0], lattice[winner, 1], rho, alpha
+    )
     largest = 0.0
     if moving_columns.shape[0] == 2:  # the pipeline's case (x, y): both columns in one pass
         first, second = values[0], values[1]
@@ -319,10 +330,18 @@ def learn_on_field(weights, lattice, gate, field, winner, x, alpha, rho,
     # What the field now gives the winner, alpha * G_interpolated(0) * step, is taken out of
     # its stored weights so that it moves by exactly alpha * step.
     i0, j0 = first_node[winner] % nx, first_node[winner] // nx
-    own_x = wx[winner, 0] * gx[i0] + wx[winner, 1] * gx[i0 + 1] + wx[winner, 2] * gx[i0 + 2] \
+    own_x = (
+        wx[winner, 0] * gx[i0]
+        + wx[winner, 1] * gx[i0 + 1]
+        + wx[winner, 2] * gx[i0 + 2]
         + wx[winner, 3] * gx[i0 + 3]
-    own_y = wy[winner, 0] * gy[j0] + wy[winner, 1] * gy[j0 + 1] + wy[winner, 2] * gy[j0 + 2] \
+    )
+    own_y = (
+        wy[winner, 0] * gy[j0]
+        + wy[winner, 1] * gy[j0 + 1]
+        + wy[winner, 2] * gy[j0 + 2]
         + wy[winner, 3] * gy[j0 + 3]
+    )
     for k in range(weights.shape[1]):
         weights[winner, k] += alpha * step[k]
     for q in range(moving_columns.shape[0]):
@@ -359,8 +378,9 @@ def gate_moves_with(gate, moving_columns):  # pragma: no cover
 
 
 @njit(cache=True, nogil=True, inline="always")
-def learn(weights, lattice, active, grid, gate, field, winner, x, alpha, rho, rule,
-          scratch):  # pragma: no cover
+def learn(
+    weights, lattice, active, grid, gate, field, winner, x, alpha, rho, rule, scratch
+):  # pragma: no cover
     """Update the winner and its Gaussian neighbourhood towards input x (eq. 1-2).
 
     ``G = exp(-dist^2 / (2 rho^2))``, 0 beyond 4 rho, dist between lattice positions (or
@@ -369,8 +389,11 @@ def learn(weights, lattice, active, grid, gate, field, winner, x, alpha, rho, ru
     """
     step, winner_weight, _ = scratch
     grid_geometry, grid_counts, start, members = grid
-    displacement, moving_columns, on_weights = rule.displacement, rule.moving_columns, \
-        rule.on_weights
+    displacement, moving_columns, on_weights = (
+        rule.displacement,
+        rule.moving_columns,
+        rule.on_weights,
+    )
     gate_moves = gate_moves_with(gate, moving_columns)
     if field.counts[0] > 0:
         learn_on_field(weights, lattice, gate, field, winner, x, alpha, rho, scratch)
@@ -390,8 +413,16 @@ def learn(weights, lattice, active, grid, gate, field, winner, x, alpha, rho, ru
                 diff = weights[m, k] - winner_weight[k]
                 dist2 += diff * diff
             if dist2 <= cutoff:
-                move(weights, m, winner, alpha * gaussian(dist2, inverse), x, step,
-                     displacement, moving_columns)
+                move(
+                    weights,
+                    m,
+                    winner,
+                    alpha * gaussian(dist2, inverse),
+                    x,
+                    step,
+                    displacement,
+                    moving_columns,
+                )
                 if gate_moves or m == winner:
                     gate_rebin(gate, weights, m)
         return
@@ -409,15 +440,24 @@ def learn(weights, lattice, active, grid, gate, field, winner, x, alpha, rho, ru
                     continue
                 dist2 = (lattice[m, 0] - wx) ** 2 + (lattice[m, 1] - wy) ** 2
                 if dist2 <= cutoff:
-                    move(weights, m, winner, alpha * gaussian(dist2, inverse), x, step,
-                         displacement, moving_columns)
+                    move(
+                        weights,
+                        m,
+                        winner,
+                        alpha * gaussian(dist2, inverse),
+                        x,
+                        step,
+                        displacement,
+                        moving_columns,
+                    )
                     if gate_moves or m == winner:
                         gate_rebin(gate, weights, m)
 
 
 @njit(cache=True, nogil=True)
-def half_epoch(order, inputs, twin_inputs, trained, twin, state, t, epoch, schedules,
-               rule):  # pragma: no cover
+def half_epoch(
+    order, inputs, twin_inputs, trained, twin, state, t, epoch, schedules, rule
+):  # pragma: no cover
     """Present ``inputs[order]`` to one map, with the coupled learning in its twin map.
 
     ``trained`` (a MapState) is the map being trained (neurons = the other image's features);
@@ -446,8 +486,9 @@ def half_epoch(order, inputs, twin_inputs, trained, twin, state, t, epoch, sched
         state[i] = best
         if best < 0:
             continue
-        learn(weights, lattice, active, grid, gate, field, best, inputs[i], alpha, rho, rule,
-              scratch)
+        learn(
+            weights, lattice, active, grid, gate, field, best, inputs[i], alpha, rho, rule, scratch
+        )
         if CATMULL_ROM_GAIN * bound[0] > gate_size:
             bound[0] = np.abs(field.values).max()
             if CATMULL_ROM_GAIN * bound[0] > gate_size:
@@ -462,8 +503,20 @@ def half_epoch(order, inputs, twin_inputs, trained, twin, state, t, epoch, sched
             diff = twin_weights[i, k] + offset[k] - twin_inputs[best, k]
             s += diff * diff
         if s <= delta * delta:
-            learn(twin_weights, twin_lattice, twin_active, twin_grid, twin_gate, twin_field, i,
-                  twin_inputs[best], alpha, rho, rule, scratch)
+            learn(
+                twin_weights,
+                twin_lattice,
+                twin_active,
+                twin_grid,
+                twin_gate,
+                twin_field,
+                i,
+                twin_inputs[best],
+                alpha,
+                rho,
+                rule,
+                scratch,
+            )
     field_bake(field, weights, active, offset)
     field_bake(twin_field, twin_weights, twin_active, offset)
     return t

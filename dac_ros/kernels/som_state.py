@@ -28,7 +28,8 @@ NEIGHBOUR_COST_IN_NODES = 10
 class LatticeGrid(NamedTuple):
     """A map's neurons binned by their fixed lattice positions (CSR): cells about two
     neurons each; the neurons of cell ``c = cy * nx + cx`` are
-    ``members[start[c]:start[c + 1]]``."""
+    ``members[start[c]:start[c + 1]]``.
+    """
 
     geometry: np.ndarray  # (3,) float: x0, y0 (px), 1 / cell size (1/px)
     counts: np.ndarray  # (2,) int64: nx, ny
@@ -39,7 +40,8 @@ class LatticeGrid(NamedTuple):
 class Gate(NamedTuple):
     """The trained map's active neurons binned by the current values of two weight columns
     (doubly linked lists per cell). ``columns[0] == -1``: no gate (the winner search scans
-    every active neuron)."""
+    every active neuron).
+    """
 
     geometry: np.ndarray  # (3,) float: origin of column c0, of column c1, 1 / cell size
     columns: np.ndarray  # (2,) int64: c0, c1 (or -1, -1)
@@ -53,7 +55,8 @@ class Gate(NamedTuple):
 class Field(NamedTuple):
     """The displacement field of broad neighbourhoods (see :mod:`dac_ros.kernels.som`): per
     moving column, values on a grid of rho / 2 spacing, read at a neuron with Catmull-Rom
-    weights. ``counts == [0, 0]``: no field (every move exact)."""
+    weights. ``counts == [0, 0]``: no field (every move exact).
+    """
 
     geometry: np.ndarray  # (3,) float: x0, y0 (px), 1 / spacing (1/px)
     counts: np.ndarray  # (2,) int64: nx, ny nodes
@@ -105,8 +108,9 @@ def lattice_grid(lattice: np.ndarray) -> LatticeGrid:
     extent = lattice.max(axis=0) - low
     size = max(float(np.sqrt(2.0 * (extent[0] + 1.0) * (extent[1] + 1.0) / len(lattice))), 1e-6)
     shape = (extent / size).astype(np.int64) + 1
-    cells = (np.minimum(((lattice - low) / size).astype(np.int64), shape - 1)
-             @ np.array([1, shape[0]]))
+    cells = np.minimum(((lattice - low) / size).astype(np.int64), shape - 1) @ np.array(
+        [1, shape[0]]
+    )
     start = np.zeros(shape[0] * shape[1] + 1, np.int64)
     np.cumsum(np.bincount(cells, minlength=shape[0] * shape[1]), out=start[1:])
     members = np.argsort(cells, kind="stable").astype(np.int64)
@@ -123,22 +127,35 @@ class GateArrays(NamedTuple):
 
     @classmethod
     def of(cls, n: int) -> GateArrays:
-        return cls(np.full(16 * n + 16, -1, np.int64), np.full(n, -1, np.int64),
-                   np.full(n, -1, np.int64), np.full(n, -1, np.int64))
+        """Storage for a map of ``n`` neurons, every entry -1 (empty)."""
+        return cls(
+            np.full(16 * n + 16, -1, np.int64),
+            np.full(n, -1, np.int64),
+            np.full(n, -1, np.int64),
+            np.full(n, -1, np.int64),
+        )
 
 
 def empty_gate(n: int) -> Gate:
     """A gate that gates nothing (full scan); its arrays are sized for n neurons."""
-    return Gate(np.zeros(3), np.array([-1, -1], np.int64), np.array([1, 1], np.int64),
-                np.full(1, -1, np.int64), np.full(n, -1, np.int64), np.full(n, -1, np.int64),
-                np.full(n, -1, np.int64))
+    return Gate(
+        np.zeros(3),
+        np.array([-1, -1], np.int64),
+        np.array([1, 1], np.int64),
+        np.full(1, -1, np.int64),
+        np.full(n, -1, np.int64),
+        np.full(n, -1, np.int64),
+        np.full(n, -1, np.int64),
+    )
 
 
-def filled_gate(weights: np.ndarray, active: np.ndarray, columns, delta: float,
-                arrays: GateArrays | None = None) -> Gate:
+def filled_gate(
+    weights: np.ndarray, active: np.ndarray, columns, delta: float, arrays: GateArrays | None = None
+) -> Gate:
     """A gate on ``columns`` (two) holding the active neurons, cells delta / 2 wide (fewer,
     wider cells when that would make more than 16 per active neuron); an empty gate without
-    columns."""
+    columns.
+    """
     if columns is None or len(columns) != 2 or not active.any():
         return empty_gate(len(weights))
     first, second = weights[:, columns[0]][active], weights[:, columns[1]][active]
@@ -147,9 +164,15 @@ def filled_gate(weights: np.ndarray, active: np.ndarray, columns, delta: float,
     arrays = arrays or GateArrays.of(len(weights))
     limit = min(16 * int(active.sum()) + 16, len(arrays.head))
     size, (nx, ny) = gate_cells(extent, delta / 2.0 * GATE_CELL_MARGIN, limit)
-    gate = Gate(np.array([low[0], low[1], 1.0 / size]),
-                np.array([columns[0], columns[1]], np.int64), np.array([nx, ny], np.int64),
-                arrays.head[:nx * ny], arrays.following, arrays.preceding, arrays.cell_of)
+    gate = Gate(
+        np.array([low[0], low[1], 1.0 / size]),
+        np.array([columns[0], columns[1]], np.int64),
+        np.array([nx, ny], np.int64),
+        arrays.head[: nx * ny],
+        arrays.following,
+        arrays.preceding,
+        arrays.cell_of,
+    )
     gate_fill(gate, weights, active)
     return gate
 
@@ -173,8 +196,9 @@ def gate_cells(extent: np.ndarray, size: float, limit: int) -> tuple[float, tupl
         if not counts.prod() <= limit:
             e0, e1 = float(extent[0]), float(extent[1])
             room = limit - 1.0
-            size = max(size, ((e0 + e1) + np.sqrt((e0 + e1) ** 2 + 4.0 * e0 * e1 * room))
-                       / (2.0 * room))
+            size = max(
+                size, ((e0 + e1) + np.sqrt((e0 + e1) ** 2 + 4.0 * e0 * e1 * room)) / (2.0 * room)
+            )
             counts = np.floor(extent / size) + 1
     nx = int(min(counts[0], limit)) if np.isfinite(counts[0]) else limit
     ny = int(min(counts[1], limit // nx)) if np.isfinite(counts[1]) else limit // nx
@@ -183,14 +207,28 @@ def gate_cells(extent: np.ndarray, size: float, limit: int) -> tuple[float, tupl
 
 def no_field(moving_columns: np.ndarray) -> Field:
     """The empty field (every move exact)."""
-    return Field(np.zeros(3), np.zeros(2, np.int64), np.zeros((1, 1)), np.zeros(1),
-                 np.zeros(1, np.int64), np.zeros((1, 4)), np.zeros((1, 4)), moving_columns,
-                 np.zeros(1), np.zeros(1))
+    return Field(
+        np.zeros(3),
+        np.zeros(2, np.int64),
+        np.zeros((1, 1)),
+        np.zeros(1),
+        np.zeros(1, np.int64),
+        np.zeros((1, 4)),
+        np.zeros((1, 4)),
+        moving_columns,
+        np.zeros(1),
+        np.zeros(1),
+    )
 
 
-def displacement_field(lattice: np.ndarray, active: np.ndarray, rho: float,
-                       moving_columns: np.ndarray, enabled: bool,
-                       cache: dict | None = None) -> Field:
+def displacement_field(
+    lattice: np.ndarray,
+    active: np.ndarray,
+    rho: float,
+    moving_columns: np.ndarray,
+    enabled: bool,
+    cache: dict | None = None,
+) -> Field:
     """The field of one map for a kernel call at neighbourhood width rho, or an empty one.
 
     A field is used when enabled and cheaper, i.e. when the 4-rho disc would hold more active
@@ -217,16 +255,24 @@ def displacement_field(lattice: np.ndarray, active: np.ndarray, rho: float,
         position = (lattice - origin) / spacing
         first = position.astype(np.int64) - 1
         frac = position - (first + 1)
-        cache[rho] = Field(np.array([origin[0], origin[1], 1.0 / spacing]), shape,
-                           np.zeros((len(moving_columns), shape[0] * shape[1])), np.zeros(1),
-                           first[:, 1] * shape[0] + first[:, 0],
-                           catmull_rom(frac[:, 0]), catmull_rom(frac[:, 1]), moving_columns,
-                           np.zeros(shape[0]), np.zeros(shape[1]))
+        cache[rho] = Field(
+            np.array([origin[0], origin[1], 1.0 / spacing]),
+            shape,
+            np.zeros((len(moving_columns), shape[0] * shape[1])),
+            np.zeros(1),
+            first[:, 1] * shape[0] + first[:, 0],
+            catmull_rom(frac[:, 0]),
+            catmull_rom(frac[:, 1]),
+            moving_columns,
+            np.zeros(shape[0]),
+            np.zeros(shape[1]),
+        )
     return cache[rho]
 
 
 def catmull_rom(t: np.ndarray) -> np.ndarray:
     """(N, 4) Catmull-Rom weights of the nodes at -1, 0, 1, 2 for offsets t in [0, 1)."""
     t2, t3 = t * t, t * t * t
-    return 0.5 * np.stack([-t + 2 * t2 - t3, 2 - 5 * t2 + 3 * t3, t + 4 * t2 - 3 * t3,
-                           -t2 + t3], axis=1)
+    return 0.5 * np.stack(
+        [-t + 2 * t2 - t3, 2 - 5 * t2 + 3 * t3, t + 4 * t2 - 3 * t3, -t2 + t3], axis=1
+    )

@@ -1,5 +1,6 @@
 """``dac_node`` / ``dac_lifecycle_node`` command lines: ROS arguments, the usage text, the
-parameter-file check, the spin loop with orderly shutdown."""
+parameter-file check, the spin loop with orderly shutdown.
+"""
 
 from __future__ import annotations
 
@@ -13,7 +14,8 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.signals import SignalHandlerOptions
 
 from ..config import SETTINGS
-from .dac_node import DacLifecycleNode, DacNode
+from .dac_node import DacNode
+from .lifecycle import DacLifecycleNode
 from .parameters import check_params_file_applies, params_files
 from .runtime import SPIN_PERIOD, ShutdownSignals
 
@@ -28,8 +30,10 @@ def _usage(program: str = "dac_node") -> str:
         "(and /compressed), ~/image_markers and its status on /diagnostics; service ~/reset.",
     ]
     if program == "dac_lifecycle_node":
-        lines.append("A managed node: starts unconfigured; configure, then activate it through "
-                     "~/change_state.")
+        lines.append(
+            "A managed node: starts unconfigured; configure, then activate it through "
+            "~/change_state."
+        )
     lines += [
         "",
         "parameters (default):",
@@ -39,17 +43,17 @@ def _usage(program: str = "dac_node") -> str:
     return "\n".join(lines)
 
 
-
 def lifecycle_main(args=None) -> int:
     """``dac_lifecycle_node``: :func:`main` with the managed node (:class:`DacLifecycleNode`),
-    which starts unconfigured and waits for its lifecycle transitions."""
+    which starts unconfigured and waits for its lifecycle transitions.
+    """
     return main(args, managed=True)
-
 
 
 def main(args=None, managed: bool = False) -> int:
     """``dac_node`` / ``ros2 run dac_ros dac_node``: exit code 0 after a signal, 2 for a bad
-    argument or start-up parameter. ``managed``: the lifecycle node instead."""
+    argument or start-up parameter. ``managed``: the lifecycle node instead.
+    """
     program = "dac_lifecycle_node" if managed else "dac_node"
     argv = list(sys.argv if args is None else args)
     try:
@@ -62,8 +66,11 @@ def main(args=None, managed: bool = False) -> int:
         print(_usage(program))
         return 0
     if user_args:
-        print(f"{program}: error: unrecognised arguments {user_args} (ROS arguments go after "
-              f"--ros-args; see {program} --help)", file=sys.stderr)
+        print(
+            f"{program}: error: unrecognised arguments {user_args} (ROS arguments go after "
+            f"--ros-args; see {program} --help)",
+            file=sys.stderr,
+        )
         return 2
     rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
     signals = ShutdownSignals()
@@ -72,14 +79,16 @@ def main(args=None, managed: bool = False) -> int:
     try:
         node = DacLifecycleNode() if managed else DacNode(announce=False)
         for path in params_files(argv):
-            check_params_file_applies(path, node.get_fully_qualified_name(),
-                                       node.parameter_overrides_given)
+            check_params_file_applies(
+                path, node.get_fully_qualified_name(), node.parameter_overrides_given
+            )
         signals.defer()
         started = True
         if managed:
             node.get_logger().info(
                 f"unconfigured; waiting for lifecycle transitions on "
-                f"{node.get_fully_qualified_name()}/change_state (configure, then activate)")
+                f"{node.get_fully_qualified_name()}/change_state (configure, then activate)"
+            )
         else:
             node.announce()
         executor = SingleThreadedExecutor()

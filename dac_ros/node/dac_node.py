@@ -1,4 +1,5 @@
-"""``dac_node`` and ``dac_lifecycle_node``: SUSAN + DAC on consecutive frames of an image topic.
+"""``dac_node``: SUSAN + DAC on consecutive frames of an image topic (its managed variant,
+``dac_lifecycle_node``, is :mod:`dac_ros.node.lifecycle`).
 
 Subscribes ``image`` (``sensor_msgs/Image``; with ``image_transport:=compressed``,
 ``<image>/compressed`` as ``sensor_msgs/CompressedImage``), publishes ``correspondences``
@@ -23,10 +24,10 @@ import time
 import cv2
 from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.msg import SetParametersResult
-from rclpy.lifecycle import LifecycleNodeMixin, LifecycleState, TransitionCallbackReturn
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from rclpy.qos_overriding_options import QoSOverridingOptions
+from rclpy.subscription import Subscription
 from sensor_msgs.msg import CameraInfo, CompressedImage, Image, Imu
 from std_srvs.srv import Trigger
 from visualization_msgs.msg import ImageMarker
@@ -34,10 +35,10 @@ from visualization_msgs.msg import ImageMarker
 from dac_ros.msg import Correspondences, OcclusionMaps
 
 from ..budget import OverBudget
-from ..camera import CameraModel
 from ..config import (
     NODE_SETTINGS,
     SETTINGS,
+    PipelineConfig,
     check_value,
     pipeline_config,
     unknown_names,
@@ -45,11 +46,12 @@ from ..config import (
 )
 from ..detection_worker import DetectionWorker
 from ..diagnostics import HealthMonitor, diagnostic_array
-from ..gyro import GyroBuffer, GyroConfig
+from ..gyro import GyroConfig
 from ..image_codec import short_repr
 from ..live_view import LiveView
 from ..pipeline import pipeline_threads, warm_up
 from ..ros_messages import MessageMatcher
+from . import hints
 from .parameters import (
     PIPELINE_NAMES,
     UnknownParameter,
@@ -59,9 +61,7 @@ from .parameters import (
     start_up_overrides,
 )
 from .runtime import FrameStats, Handoff, LatestSlot
-
-CAMERA_CACHE = 30  # camera_info messages kept for matching by stamp
-
+from .sensors import SensorInputs, stamp_ns
 
 
 class DacNode(Node):
@@ -87,8 +87,9 @@ class DacNode(Node):
         unknown = unknown_node_parameters(overrides)
         if unknown:
             plural = "s" if len(unknown) > 1 else ""
-            raise ValueError(f"unknown parameter{plural} "
-                             f"{unknown_names(unknown, [s.name for s in SETTINGS])}")
+            raise ValueError(
+                f"unknown parameter{plural} {unknown_names(unknown, [s.name for s in SETTINGS])}"
+            )
         self.add_pre_set_parameters_callback(integers_as_doubles)
         for s in SETTINGS:
             value_range = None if s.low is None else (s.low, s.high)
@@ -97,13 +98,16 @@ class DacNode(Node):
             override = overrides.get(s.name)  # -p / --params-file values
             if override is not None:
                 overrides[s.name] = checked_override(s, override)
-            self.declare_parameter(s.name, s.default, descriptor(
-                s.name, s.default, description, value_range, s.read_only))
+            self.declare_parameter(
+                s.name,
+                s.default,
+                descriptor(s.name, s.default, description, value_range, s.read_only),
+            )
         self.add_on_set_parameters_callback(self._validate_parameters)
         self.add_post_set_parameters_callback(self._apply_parameters)
         self.frames: MessageMatcher | None = None  # None while unconfigured
         self.active = False
-        self.subscription = None
+        self.subscription: Subscription | None = None
         self._stats_timer = self._diagnostics_timer = None
         self._threads: list[threading.Thread] = []
         transport = self.get_parameter("image_transport").value
@@ -120,61 +124,67 @@ class DacNode(Node):
 
     def _create_output(self, msg_type, topic: str, qos):
         """A publisher of the node's outputs (a managed node's publish only while active)."""
-        return self.create_publisher(msg_type, topic, qos,
-                                     qos_overriding_options=self._qos_overrides)
+        return self.create_publisher(
+            msg_type, topic, qos, qos_overriding_options=self._qos_overrides
+        )
 
     def _configure(self) -> None:
         """Unconfigured -> inactive: settings validated (``ValueError`` naming the bad one),
-        kernels warmed up, matcher, publishers, ``~/reset``, ``/diagnostics``."""
+        kernels warmed up, matcher, publishers, ``~/reset``, ``/diagnostics``.
+        """
         config = pipeline_config(self._pipeline_values())  # raises on a bad value
         for s in NODE_SETTINGS:  # e.g. image_transport's choices, which rclpy does not check
             check_value(s, self.get_parameter(s.name).value)
         self.live_view = None
         if self.get_parameter("live_view.enabled").value:
             self.live_view = LiveView(
-                self.input_topic, self.get_fully_qualified_name(),
+                self.input_topic,
+                self.get_fully_qualified_name(),
                 host=self.get_parameter("live_view.host").value,
                 port=self.get_parameter("live_view.port").value,
-                trail_length=self.get_parameter("live_view.trail_length").value)
+                trail_length=self.get_parameter("live_view.trail_length").value,
+            )
             self.get_logger().info(
                 f"live view on {self.live_view.url} (Foxglove: Open connection, Foxglove "
                 f"WebSocket); channels {self.live_view.image.topic()}, "
-                f"{self.live_view.annotations.topic()}, {self.live_view.statistics.topic()}")
+                f"{self.live_view.annotations.topic()}, {self.live_view.statistics.topic()}"
+            )
         started = time.perf_counter()
         warm_up(config)  # compile/load the numba kernels before the first frame
         self.get_logger().debug(f"warm-up took {time.perf_counter() - started:.2f} s")
         self.frames = MessageMatcher(config)
-        self._pending_config = None
+        self._pending_config: PipelineConfig | None = None
         self.stats = FrameStats()
         self.health = HealthMonitor(FrameStats.COUNTERS)
-        self._cameras: dict[int, CameraModel] = {}  # by stamp (ns), the last CAMERA_CACHE
-        self._latest_camera: CameraModel | None = None
-        self.camera_infos_refused = 0  # camera_info messages that failed validation
         self._dropped_stamps: list[int] = []  # callback -> worker: for matcher.skip
         self._dropped_lock = threading.Lock()
-        self._reset_requested = None
+        self._reset_requested: str | None = None  # why, from the ~/reset service
         self._first_frame_logged = False
-        self.gyro_buffer = None
+        gyro_config, self.imu_topic = None, None
         if self.get_parameter("imu.enabled").value:
             try:
                 gyro_config = GyroConfig(
                     time_offset=self.get_parameter("imu.time_offset").value,
                     max_gap=self.get_parameter("imu.max_gap").value,
-                    camera_from_imu=tuple(self.get_parameter(f"imu.camera_from_imu.{axis}").value
-                                          for axis in "xyzw"))
+                    camera_from_imu=tuple(
+                        self.get_parameter(f"imu.camera_from_imu.{axis}").value for axis in "xyzw"
+                    ),
+                )
             except ValueError as error:
                 raise ValueError(f"imu: {error}") from None
-            self.gyro_buffer = GyroBuffer(gyro_config)
-            self.stats.gyro = {"used": 0, "fallbacks": 0, "refused": 0}
+            self.stats.gyro = {}
             self.imu_topic = self.resolve_topic_name("imu")
+        self.sensors = SensorInputs(
+            self.get_logger(), self.camera_info_topic, gyro_config, self.imu_topic, self.stats.gyro
+        )
         self._qos_overrides = QoSOverridingOptions.with_default_policies()
         reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
-        self.correspondences_pub = self._create_output(Correspondences, "correspondences",
-                                                       reliable)
+        self.correspondences_pub = self._create_output(Correspondences, "correspondences", reliable)
         self.occlusion_pub = self._create_output(OcclusionMaps, "occlusion_maps", reliable)
         self.debug_pub = self._create_output(Image, "~/debug_image", reliable)
-        self.debug_compressed_pub = self._create_output(CompressedImage,
-                                                        "~/debug_image/compressed", reliable)
+        self.debug_compressed_pub = self._create_output(
+            CompressedImage, "~/debug_image/compressed", reliable
+        )
         self.markers_pub = self._create_output(ImageMarker, "~/image_markers", reliable)
         self.diagnostics_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self._reset_service = self.create_service(Trigger, "~/reset", self._on_reset)
@@ -185,51 +195,67 @@ class DacNode(Node):
 
     def _activate(self) -> None:
         """Inactive -> active: subscribed, the worker threads started, the matcher fresh (no
-        frame from before a deactivation is matched with one after it)."""
+        frame from before a deactivation is matched with one after it).
+        """
         if self.matcher.has_previous:
             self.matcher.reset("activated after an inactive period")
-        self._last_frame_time = None
-        self._last_publication = None  # publisher sequence number of the last message
+        self._last_frame_time: float | None = None
+        self._last_publication: int | None = None  # publisher sequence number of the last message
         self._publishers_warned = 1
         self._watchdog_started = time.monotonic()
         self.health.reset()
         # A fresh profile: rclpy writes QoS overrides into the profile object it is given, and
         # qos_profile_sensor_data is shared by every node of the process.
-        sensor_qos = QoSProfile(history=qos_profile_sensor_data.history,
-                                depth=qos_profile_sensor_data.depth,
-                                reliability=qos_profile_sensor_data.reliability,
-                                durability=qos_profile_sensor_data.durability)
+        sensor_qos = QoSProfile(
+            history=qos_profile_sensor_data.history,
+            depth=qos_profile_sensor_data.depth,
+            reliability=qos_profile_sensor_data.reliability,
+            durability=qos_profile_sensor_data.durability,
+        )
         self.slot = LatestSlot()
         self.handoff = Handoff() if self.threads > 1 else None
         self._stopping = threading.Event()
         self._threads = [threading.Thread(target=self._work, name="dac_worker", daemon=True)]
         if self.handoff is not None:
-            self._threads.append(threading.Thread(target=self._detect_ahead, daemon=True,
-                                                  name="dac_detection"))
+            self._threads.append(
+                threading.Thread(target=self._detect_ahead, daemon=True, name="dac_detection")
+            )
         for thread in self._threads:
             thread.start()
-        self.subscription = self.create_subscription(
-            CompressedImage if self._compressed else Image, self.input_topic, self._on_image,
-            sensor_qos, qos_overriding_options=self._qos_overrides)
+        self.subscription = subscription = self.create_subscription(
+            CompressedImage if self._compressed else Image,
+            self.input_topic,
+            self._on_image,
+            sensor_qos,
+            qos_overriding_options=self._qos_overrides,
+        )
         self._camera_subscription = self.create_subscription(
-            CameraInfo, self.camera_info_topic, self._on_camera_info,
-            QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT))
+            CameraInfo,
+            self.camera_info_topic,
+            self.sensors.on_camera_info,
+            QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT),
+        )
         self._imu_subscription = None
-        if self.gyro_buffer is not None:
-            imu_qos = QoSProfile(history=qos_profile_sensor_data.history, depth=200,
-                                 reliability=qos_profile_sensor_data.reliability,
-                                 durability=qos_profile_sensor_data.durability)
+        if self.sensors.gyro_buffer is not None:
+            imu_qos = QoSProfile(
+                history=qos_profile_sensor_data.history,
+                depth=200,
+                reliability=qos_profile_sensor_data.reliability,
+                durability=qos_profile_sensor_data.durability,
+            )
             self._imu_subscription = self.create_subscription(
-                Imu, "imu", self._on_imu, imu_qos, qos_overriding_options=self._qos_overrides)
+                Imu, "imu", self.sensors.on_imu, imu_qos, qos_overriding_options=self._qos_overrides
+            )
         self._watchdog_timer = self.create_timer(1.0, self._watchdog)
         self._restart_stats_timer()
-        self._input_qos = self.subscription.qos_profile
+        self._input_qos = subscription.qos_profile
         self.active = True
 
     def _stop_threads(self) -> None:
         """End the worker threads: a frame in DAC stops within a few ms (``cancel``), one in
         detection when its kernel returns (the kernels run without the GIL, so this thread
-        is not held up meanwhile)."""
+        is not held up meanwhile).
+        """
         self._stopping.set()
         self.slot.close()
         if self.handoff is not None:
@@ -260,8 +286,13 @@ class DacNode(Node):
         if self._diagnostics_timer is not None:
             self.destroy_timer(self._diagnostics_timer)
             self._diagnostics_timer = None
-        for publisher in (self.correspondences_pub, self.occlusion_pub, self.debug_pub,
-                          self.debug_compressed_pub, self.markers_pub):
+        for publisher in (
+            self.correspondences_pub,
+            self.occlusion_pub,
+            self.debug_pub,
+            self.debug_compressed_pub,
+            self.markers_pub,
+        ):
             self._destroy_output(publisher)
         self.destroy_publisher(self.diagnostics_pub)
         self.destroy_service(self._reset_service)
@@ -288,13 +319,24 @@ class DacNode(Node):
             f" {self.resolve_topic_name('~/debug_image')} and"
             f" {self.resolve_topic_name('~/image_markers')} (these two while subscribed);"
             f" {self.threads} thread{'s' if self.threads > 1 else ''}"
-            + (" (the next frame detected in a worker process beside matching)"
-               if self.threads > 1 else ""))
+            + (
+                " (the next frame detected in a worker process beside matching)"
+                if self.threads > 1
+                else ""
+            )
+        )
 
     @property
     def matcher(self):
         """The core :class:`~dac_ros.pipeline.FrameMatcher`."""
-        return self.frames.matcher
+        return self.pipeline.matcher
+
+    @property
+    def pipeline(self) -> MessageMatcher:
+        """The messages' pipeline (decoding, matching, messages); only while configured."""
+        if self.frames is None:
+            raise RuntimeError("dac_node is not configured")
+        return self.frames
 
     # --- parameters -----------------------------------------------------------------
     def _pipeline_values(self, changes=None) -> dict:
@@ -316,11 +358,13 @@ class DacNode(Node):
     def set_parameters_atomically(self, parameter_list):
         """rclpy's, with unknown names refused by name and with the closest one (the
         parameter services call this; rclpy's own reason would say "undeclared
-        parameter(s): []")."""
+        parameter(s): []").
+        """
         unknown = [p.name for p in parameter_list if not self.has_parameter(p.name)]
         if unknown:
-            raise UnknownParameter(f"unknown parameter "
-                                    f"{unknown_names(unknown, [s.name for s in SETTINGS])}")
+            raise UnknownParameter(
+                f"unknown parameter {unknown_names(unknown, [s.name for s in SETTINGS])}"
+            )
         return super().set_parameters_atomically(parameter_list)
 
     def _apply_parameters(self, parameters) -> None:
@@ -333,19 +377,6 @@ class DacNode(Node):
             self._restart_stats_timer()
         if any(p.name == "diagnostics_period" for p in parameters):
             self._restart_diagnostics_timer()
-
-    def _image_topics_seen(self) -> str:
-        """The image topics of the ROS graph, for the no-images warning."""
-        wanted = "sensor_msgs/msg/CompressedImage" if self._compressed else "sensor_msgs/msg/Image"
-        topics = sorted(name for name, types in self.get_topic_names_and_types()
-                        if wanted in types and name != self.input_topic
-                        and not name.startswith(self.get_fully_qualified_name() + "/"))
-        if not topics:
-            return f"No other {wanted} topic is published on this ROS_DOMAIN_ID."
-        shown = ", ".join(topics[:10]) + (f" and {len(topics) - 10} more" if len(topics) > 10
-                                          else "")
-        base = topics[0].removesuffix("/compressed") if self._compressed else topics[0]
-        return f"{wanted} topics seen: {shown} (remap with --ros-args -r image:={base})"
 
     def _periodic(self, timer, parameter: str, callback):
         """``timer`` replaced by one calling ``callback`` every ``parameter`` s (None for 0)."""
@@ -363,8 +394,9 @@ class DacNode(Node):
 
     def _restart_diagnostics_timer(self) -> None:
         """The ``/diagnostics`` status every ``diagnostics_period`` s (none for 0)."""
-        self._diagnostics_timer = self._periodic(self._diagnostics_timer, "diagnostics_period",
-                                                 self.publish_diagnostics)
+        self._diagnostics_timer = self._periodic(
+            self._diagnostics_timer, "diagnostics_period", self.publish_diagnostics
+        )
 
     @property
     def diagnostic_name(self) -> str:
@@ -375,12 +407,22 @@ class DacNode(Node):
         """One ``DiagnosticStatus`` on ``/diagnostics`` (see :mod:`dac_ros.diagnostics`)."""
         now = time.monotonic()
         since = (self._last_frame_time or self._watchdog_started) if self.active else now
-        health = self.health.judge(self.stats, active=self.active, silent_for=now - since,
-                                   silence_limit=self.get_parameter("no_image_warning").value,
-                                   input_topic=self.input_topic, now=now)
-        self.diagnostics_pub.publish(diagnostic_array(
-            health, name=self.diagnostic_name, hardware_id=self.input_topic,
-            stamp=self.get_clock().now().to_msg()))
+        health = self.health.judge(
+            self.stats,
+            active=self.active,
+            silent_for=now - since,
+            silence_limit=self.get_parameter("no_image_warning").value,
+            input_topic=self.input_topic,
+            now=now,
+        )
+        self.diagnostics_pub.publish(
+            diagnostic_array(
+                health,
+                name=self.diagnostic_name,
+                hardware_id=self.input_topic,
+                stamp=self.get_clock().now().to_msg(),
+            )
+        )
 
     # --- input ------------------------------------------------------------------------
     def _on_image(self, msg, info) -> None:
@@ -392,72 +434,13 @@ class DacNode(Node):
         if dropped is not None:
             self.stats.dropped += 1
             with self._dropped_lock:
-                self._dropped_stamps.append(_stamp_ns(dropped[0]))
+                self._dropped_stamps.append(stamp_ns(dropped[0]))
         if lost:
+            reliable = self._input_qos.reliability == ReliabilityPolicy.RELIABLE
             self.get_logger().warning(
-                f"{lost} frame(s) lost in transport before reaching {self.input_topic} (gap in "
-                f"the publisher's sequence numbers; {self.stats.lost} so far). "
-                + self._lost_advice(), throttle_duration_sec=5.0)
-
-    def _lost_advice(self) -> str:
-        if self._input_qos.reliability != ReliabilityPolicy.RELIABLE:
-            return ("Large images over a best-effort subscription are the usual cause: -p "
-                    f"qos_overrides.{self.input_topic}.subscription.reliability:=reliable")
-        return ("The subscription is already reliable: the publisher overwrote them in its "
-                "history before delivery (a deeper publisher queue or a lower rate helps)")
-
-    def _on_camera_info(self, msg) -> None:
-        try:
-            camera = CameraModel.from_camera_info(msg)
-        except ValueError as error:
-            self.camera_infos_refused += 1
-            kept = ("the last valid one stays in use" if self._latest_camera is not None
-                    else "no normalised coordinates until a valid one arrives")
-            self.get_logger().warning(f"ignoring camera_info on {self.camera_info_topic}: "
-                                      f"{error}; {kept} [{self.camera_infos_refused} so far]",
-                                      throttle_duration_sec=10.0)
-            return
-        stamp = msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec
-        self._cameras[stamp] = self._latest_camera = camera
-        while len(self._cameras) > CAMERA_CACHE:
-            self._cameras.pop(next(iter(self._cameras)))
-
-    def _on_imu(self, msg) -> None:
-        """Keep the gyro sample (angular velocity, rad/s, at the message's stamp)."""
-        rate = msg.angular_velocity
-        why = self.gyro_buffer.add(_stamp_ns(msg), (rate.x, rate.y, rate.z))
-        if why is not None:
-            self.stats.gyro["refused"] += 1
-            self.get_logger().warning(
-                f"ignoring an IMU sample on {self.imu_topic}: {why} "
-                f"[{self.stats.gyro['refused']} so far]", throttle_duration_sec=5.0)
-
-    def _gyro_rotation(self, msg, camera: CameraModel | None):
-        """The camera's rotation since the previous frame from the gyro, or None (counted
-        and said, throttled): no previous frame, no camera_info, or no whole IMU record of
-        the interval (:meth:`GyroBuffer.rotation_between`), so never a stale rate."""
-        if self.gyro_buffer is None or self.matcher.previous_stamp_ns is None:
-            return None
-        why = None
-        if camera is None:
-            why = (f"no camera_info on {self.camera_info_topic}, so the IMU is not used "
-                   "(its rotation needs the intrinsics)")
-        else:
-            estimate, why = self.gyro_buffer.rotation_between(self.matcher.previous_stamp_ns,
-                                                              _stamp_ns(msg))
-            if estimate is not None:
-                self.stats.gyro["used"] += 1
-                return estimate.rotation
-        self.stats.gyro["fallbacks"] += 1
-        self.get_logger().warning(f"a pair without the gyro: {why} "
-                                  f"[{self.stats.gyro['fallbacks']} so far]",
-                                  throttle_duration_sec=5.0)
-        return None
-
-    def _camera_for(self, msg) -> CameraModel | None:
-        """The camera_info of the image's stamp, else the latest one (fixed intrinsics)."""
-        stamp = msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec
-        return self._cameras.get(stamp, self._latest_camera)
+                hints.frames_lost(lost, self.stats.lost, self.input_topic, reliable),
+                throttle_duration_sec=5.0,
+            )
 
     def _count_lost(self, sequence: int | None) -> int:
         """Frames missing between this message and the previous one of the same publisher."""
@@ -466,7 +449,7 @@ class DacNode(Node):
         previous, self._last_publication = self._last_publication, sequence
         if previous is None or sequence <= previous + 1:
             return 0  # first message, the next one, or a restarted publisher
-        if self.subscription.get_publisher_count() > 1:
+        if self._input_publishers() > 1:
             return 0  # interleaved publishers: their numbers say nothing of each other
         self.stats.lost += sequence - previous - 1
         return sequence - previous - 1
@@ -477,37 +460,53 @@ class DacNode(Node):
         response.message = "matcher will reset before the next frame"
         return response
 
+    def image_topics_seen(self) -> str:
+        """The image topics of the ROS graph, for the no-images warning."""
+        wanted = "sensor_msgs/msg/CompressedImage" if self._compressed else "sensor_msgs/msg/Image"
+        return hints.image_topics_seen(
+            self.get_topic_names_and_types(),
+            wanted,
+            self.input_topic,
+            self.get_fully_qualified_name(),
+            self._compressed,
+        )
+
+    def _input_publishers(self) -> int:
+        """Publishers of the input topic (0 while unsubscribed)."""
+        return self.subscription.get_publisher_count() if self.subscription is not None else 0
+
     def _watchdog(self) -> None:
         limit = self.get_parameter("no_image_warning").value
         since = self._last_frame_time or self._watchdog_started
         if limit > 0 and time.monotonic() - since > limit:
             self.get_logger().warning(
-                f"no images received after {time.monotonic() - since:.0f} s on {self.input_topic}"
-                f" (subscription QoS: {self._input_qos.reliability.name.lower()},"
-                f" {self._input_qos.durability.name.lower()}: a best-effort subscription accepts"
-                " reliable and best-effort publishers, a reliable one only reliable ones;"
-                f" check the topic name, type and ROS_DOMAIN_ID). {self._image_topics_seen()}",
-                throttle_duration_sec=max(limit, 1.0))
-        publishers = self.subscription.get_publisher_count()
+                hints.no_images(
+                    time.monotonic() - since,
+                    self.input_topic,
+                    self._input_qos,
+                    self.image_topics_seen(),
+                ),
+                throttle_duration_sec=max(limit, 1.0),
+            )
+        publishers = self._input_publishers()
         if publishers > self._publishers_warned:
-            self.get_logger().warning(
-                f"{publishers} publishers on {self.input_topic}: their frames are matched against"
-                " each other as if consecutive (a frame_id change resets the matcher, the same "
-                "frame_id does not); give each camera its own topic")
+            self.get_logger().warning(hints.many_publishers(publishers, self.input_topic))
         self._publishers_warned = max(publishers, 1)
 
     # --- worker -----------------------------------------------------------------------
     def _next_message(self, last_start: float):
         """The newest message, once ``max_rate`` allows a frame after one started at
         ``last_start`` (frames arriving meanwhile replace each other in the slot, counted as
-        dropped); None at shutdown."""
+        dropped); None at shutdown.
+        """
         rate = self.get_parameter("max_rate").value
         return self.slot.take(earliest=last_start + 1.0 / rate if rate > 0 else 0.0)
 
     def _detect_ahead(self) -> None:
         """The detection thread (threads >= 2): decode and detect each message, hand it over.
         Whatever fails here (a bad image, the time budget) is left to the worker, which does
-        the frame again and reports it as with one thread."""
+        the frame again and reports it as with one thread.
+        """
         last_start = 0.0
         after = None  # the detection the worker takes just before the next one
         while True:
@@ -519,17 +518,22 @@ class DacNode(Node):
             gray = detection = None
             budget = self.get_parameter("time_budget").value
             try:
-                gray = self.frames.decode(msg)
+                gray = self.pipeline.decode(msg)
                 detection = self.matcher.detect_ahead(
-                    gray, after=after, worker=self.detection_worker,
-                    deadline=time.perf_counter() + budget if budget > 0 else None)
+                    gray,
+                    after=after,
+                    worker=self.detection_worker,
+                    deadline=time.perf_counter() + budget if budget > 0 else None,
+                )
             except (ValueError, OverBudget):
                 pass
             except Exception as error:  # the node never dies on input
                 self.get_logger().warning(
                     f"detection in the worker process failed ({error}); the frame is "
-                    "detected with the matching instead", throttle_duration_sec=10.0)
-            if not self.handoff.put((msg, received_at, gray, detection)):
+                    "detected with the matching instead",
+                    throttle_duration_sec=10.0,
+                )
+            if self.handoff is None or not self.handoff.put((msg, received_at, gray, detection)):
                 return
             after = detection
 
@@ -549,7 +553,8 @@ class DacNode(Node):
                 self.stats.failed += 1
                 self.get_logger().error(
                     f"frame processing failed ({self.stats.failed} so far): {error!r}",
-                    throttle_duration_sec=2.0)
+                    throttle_duration_sec=2.0,
+                )
             finally:
                 self.stats.busy_since = None
 
@@ -559,18 +564,21 @@ class DacNode(Node):
             config, self._pending_config = self._pending_config, None
             if self.matcher.set_config(config):
                 self.stats.resets += 1
-                self.get_logger().warning("detection settings changed: matcher reset "
-                                          f"[{self.stats.resets} resets so far]")
+                self.get_logger().warning(
+                    f"detection settings changed: matcher reset [{self.stats.resets} resets so far]"
+                )
         if self._reset_requested:
             self.stats.resets += int(self.matcher.has_previous)
             self.matcher.reset(self._reset_requested)
-            self.get_logger().info(f"matcher reset ({self._reset_requested}) "
-                                   f"[{self.stats.resets} resets so far]")
+            self.get_logger().info(
+                f"matcher reset ({self._reset_requested}) [{self.stats.resets} resets so far]"
+            )
             self._reset_requested = None
 
     def _book_dropped(self, before_ns: int) -> None:
         """Book the frames dropped before the stamp ``before_ns`` (in time order) with the
-        matcher; those after it (dropped while this frame waited) wait for the next one."""
+        matcher; those after it (dropped while this frame waited) wait for the next one.
+        """
         with self._dropped_lock:
             earlier = sorted(s for s in self._dropped_stamps if s < before_ns)
             self._dropped_stamps = [s for s in self._dropped_stamps if s >= before_ns]
@@ -579,18 +587,24 @@ class DacNode(Node):
 
     def _process(self, msg, received_at: float, gray=None, detection=None) -> None:
         self._apply_requests()
-        self._book_dropped(_stamp_ns(msg))
-        self.get_logger().debug(f"processing a frame received {time.monotonic() - received_at:.3f}"
-                                " s ago")
+        self._book_dropped(stamp_ns(msg))
+        self.get_logger().debug(
+            f"processing a frame received {time.monotonic() - received_at:.3f} s ago"
+        )
         budget = self.get_parameter("time_budget").value
         started = time.perf_counter()
         had_previous = self.matcher.has_previous
-        camera = self._camera_for(msg)
+        camera = self.sensors.camera_for(msg)
         try:
-            pair = self.frames.process(msg, deadline=started + budget if budget > 0 else None,
-                                       cancel=self._stopping.is_set, camera=camera, gray=gray,
-                                       detection=detection,
-                                       rotation=self._gyro_rotation(msg, camera))
+            pair = self.pipeline.process(
+                msg,
+                deadline=started + budget if budget > 0 else None,
+                cancel=self._stopping.is_set,
+                camera=camera,
+                gray=gray,
+                detection=detection,
+                rotation=self.sensors.gyro_rotation(msg, camera, self.matcher.previous_stamp_ns),
+            )
         except ValueError as error:
             self._reject(msg, error)
             return
@@ -598,15 +612,16 @@ class DacNode(Node):
             self.stats.processed += 1
             self.stats.over_budget += 1
             self.get_logger().warning(
-                f"a frame took {time.perf_counter() - started:.2f} s, over time_budget="
-                f"{budget:g} s, in {over.stage}: skipped, not published (the next frame is "
-                "matched against the previous one). Lower susan.max_features or "
-                "attributes.patch_radius, or raise time_budget. "
-                f"[{self.stats.over_budget} over budget so far]", throttle_duration_sec=2.0)
+                hints.skipped_over_budget(
+                    time.perf_counter() - started, budget, over.stage, self.stats.over_budget
+                ),
+                throttle_duration_sec=2.0,
+            )
             return
         if pair is not None and pair.result.dac.stop_reason == "cancelled":
-            self.get_logger().info(f"shutting down: frame {pair.result.sequence2} left "
-                                   "unfinished, not published")
+            self.get_logger().info(
+                f"shutting down: frame {pair.result.sequence2} left unfinished, not published"
+            )
             return
         self.stats.processed += 1
         self._log_first_frame(msg)
@@ -616,67 +631,72 @@ class DacNode(Node):
             return
         result = pair.result
         # Statistics and warnings first: whoever sees the messages sees them counted.
-        self.stats.pairs += 1
-        self.stats.latency_ms.append(1e3 * (time.monotonic() - received_at))
-        self.stats.process_ms.append(result.timings_ms["total"]
-                                     + result.timings_ms["detect_ahead"])
-        self.stats.matches.append(len(result.matches))
-        self.stats.occluded.append(int(result.dac.occluded1.sum() + result.dac.occluded2.sum()))
-        self.stats.epochs.append(result.dac.epochs)
-        self.stats.priors.append(result.prior)
-        self.stats.priors_rejected += result.priors_rejected
+        self.stats.add_pair(result, 1e3 * (time.monotonic() - received_at))
         if result.dac.stop_reason == "deadline":
             self.stats.over_budget += 1
             self.get_logger().warning(
-                f"frame {result.sequence2} took {time.perf_counter() - started:.2f} s, over "
-                f"time_budget={budget:g} s: DAC stopped in epoch {result.dac.epochs} and the pair"
-                f" is published as not converged ({len(result.matches)} matches). Changed "
-                f"settings apply from the next frame. [{self.stats.over_budget} so far]",
-                throttle_duration_sec=2.0)
+                hints.cut_over_budget(
+                    result, time.perf_counter() - started, budget, self.stats.over_budget
+                ),
+                throttle_duration_sec=2.0,
+            )
         self.correspondences_pub.publish(pair.correspondences)
         self.occlusion_pub.publish(pair.occlusion_maps)
         self._publish_overlay(pair)
         if self.markers_pub.get_subscription_count() > 0:
-            for marker in self.frames.markers(pair):
+            for marker in self.pipeline.markers(pair):
                 self.markers_pub.publish(marker)
         if self.live_view is not None:
-            self.live_view.show(result, pair.gray, msg.header.frame_id,
-                                self.stats.latency_ms[-1])
+            self.live_view.show(result, pair.gray, msg.header.frame_id, self.stats.latency_ms[-1])
 
     def _publish_overlay(self, pair) -> None:
         """``~/debug_image`` and ``~/debug_image/compressed`` (jpeg), drawn once and only
-        while someone subscribes to either."""
+        while someone subscribes to either.
+        """
         raw = self.debug_pub.get_subscription_count() > 0
         packed = self.debug_compressed_pub.get_subscription_count() > 0
         if not (raw or packed):
             return
-        canvas = self.frames.overlay_canvas(pair)
+        canvas = self.pipeline.overlay_canvas(pair)
         if raw:
-            self.debug_pub.publish(self.frames.overlay(pair, canvas))
+            self.debug_pub.publish(self.pipeline.overlay(pair, canvas))
         if packed:
             jpeg = cv2.imencode(".jpg", canvas, [cv2.IMWRITE_JPEG_QUALITY, 85])[1]
-            self.debug_compressed_pub.publish(CompressedImage(
-                header=pair.correspondences.header, format="bgr8; jpeg compressed bgr8",
-                data=jpeg.tobytes()))
+            self.debug_compressed_pub.publish(
+                CompressedImage(
+                    header=pair.correspondences.header,
+                    format="bgr8; jpeg compressed bgr8",
+                    data=jpeg.tobytes(),
+                )
+            )
 
     def _reject(self, msg, error: ValueError) -> None:
         self.stats.rejected += 1
-        sizes = ("" if self._compressed else
-                 f", {getattr(msg, 'width', '?')}x{getattr(msg, 'height', '?')}"
-                 f" step {getattr(msg, 'step', '?')}")
+        sizes = (
+            ""
+            if self._compressed
+            else f", {getattr(msg, 'width', '?')}x{getattr(msg, 'height', '?')}"
+            f" step {getattr(msg, 'step', '?')}"
+        )
         encoding = short_repr(getattr(msg, "format" if self._compressed else "encoding", "?"))
         self.get_logger().warning(
             f"skipping image on {self.input_topic} (encoding {encoding}{sizes}, "
             f"{len(msg.data)} bytes): {error} [{self.stats.rejected} rejected so far]",
-            throttle_duration_sec=2.0)
+            throttle_duration_sec=2.0,
+        )
 
     def _log_first_frame(self, msg) -> None:
         if not self._first_frame_logged:
             self._first_frame_logged = True
-            kind = (short_repr(msg.format) if self._compressed else
-                    f"{msg.width}x{msg.height} {short_repr(msg.encoding)}")
-            self.get_logger().info(f"first image on {self.input_topic}: {kind}, frame_id "
-                                   f"{short_repr(msg.header.frame_id)}")
+            kind = (
+                short_repr(msg.format)
+                if self._compressed
+                else f"{msg.width}x{msg.height} {short_repr(msg.encoding)}"
+            )
+            self.get_logger().info(
+                f"first image on {self.input_topic}: {kind}, frame_id "
+                f"{short_repr(msg.header.frame_id)}"
+            )
 
     def _log_reset(self) -> None:
         self.stats.resets += 1
@@ -685,15 +705,20 @@ class DacNode(Node):
             self.get_logger().warning(
                 f"{self.matcher.resets_in_a_row} frames in a row reset the matcher, so no pairs "
                 f"are produced (last: {reason}): check the publisher's stamps and frame_id "
-                f"[{self.stats.resets} resets so far]", throttle_duration_sec=5.0)
+                f"[{self.stats.resets} resets so far]",
+                throttle_duration_sec=5.0,
+            )
         else:
-            self.get_logger().warning(f"matcher reset: {reason} [{self.stats.resets} resets so "
-                                      "far]", throttle_duration_sec=2.0)
+            self.get_logger().warning(
+                f"matcher reset: {reason} [{self.stats.resets} resets so far]",
+                throttle_duration_sec=2.0,
+            )
 
     def stop(self, summary: bool = True) -> None:
         """End the worker threads and the worker process (whatever state the node is in), then
         log the summary, unless ``summary`` is False (a start-up that failed has nothing to
-        sum up)."""
+        sum up).
+        """
         if self.active:
             self._deactivate()
         if self.frames is None:
@@ -706,75 +731,8 @@ class DacNode(Node):
         """The counters and medians since configuring (the shutdown line)."""
         ahead = ""
         if self.threads > 1:
-            ahead = (f"; detections ahead: {self.matcher.detections_used} used, "
-                     f"{self.matcher.detections_redone} redone")
+            ahead = (
+                f"; detections ahead: {self.matcher.detections_used} used, "
+                f"{self.matcher.detections_redone} redone"
+            )
         return self.stats.summary() + ahead
-
-
-
-class DacLifecycleNode(LifecycleNodeMixin, DacNode):
-    """``dac_node`` as a managed node (entry point ``dac_lifecycle_node``), for systems that
-    bring their nodes up with a lifecycle manager (Nav2's, or ``ros2 lifecycle set``).
-
-    Starts unconfigured, with its parameters declared. ``configure`` validates the settings
-    (refused with the reason in the log: the node stays unconfigured), warms the kernels up
-    and creates the publishers (inactive: nothing subscribed, nothing processed, the outputs
-    are lifecycle publishers); ``activate`` subscribes and matches; ``deactivate``
-    unsubscribes, finishes or cancels the frame in hand and resets the matcher, so no frame
-    from before the gap is matched with one after it; ``cleanup`` returns to unconfigured;
-    ``shutdown`` from any state ends it. ``/diagnostics`` reports from configure on (OK,
-    "inactive" while inactive). The services are rclpy's: ``~/change_state``,
-    ``~/get_state``, ``~/get_available_states``, ``~/get_available_transitions``.
-    """
-
-    def __init__(self, **kwargs):
-        DacNode.__init__(self, start=False, **kwargs)
-        LifecycleNodeMixin.__init__(self)
-
-    def _create_output(self, msg_type, topic: str, qos):
-        return self.create_lifecycle_publisher(msg_type, topic, qos,
-                                               qos_overriding_options=self._qos_overrides)
-
-    def _destroy_output(self, publisher) -> None:
-        self.destroy_lifecycle_publisher(publisher)
-
-    def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
-        try:
-            self._configure()
-        except ValueError as error:
-            self.get_logger().error(f"configure refused, invalid parameter: {error}; still "
-                                    "unconfigured (set the parameter and configure again)")
-            return TransitionCallbackReturn.FAILURE
-        self.get_logger().info(f"configured: {self.threads} thread"
-                               f"{'s' if self.threads > 1 else ''}, publishers ready; "
-                               f"activate to subscribe to {self.input_topic}")
-        return super().on_configure(state)
-
-    def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
-        result = super().on_activate(state)  # the lifecycle publishers first
-        self._activate()
-        self.announce()
-        return result
-
-    def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
-        self._deactivate()
-        self.get_logger().info(f"deactivated (unsubscribed, matcher reset): {self.summary()}")
-        return super().on_deactivate(state)
-
-    def on_cleanup(self, state: LifecycleState) -> TransitionCallbackReturn:
-        self._cleanup()
-        self.get_logger().info("cleaned up: unconfigured")
-        return super().on_cleanup(state)
-
-    def on_shutdown(self, state: LifecycleState) -> TransitionCallbackReturn:
-        self.stop(summary=True)
-        return super().on_shutdown(state)
-
-    def on_error(self, state: LifecycleState) -> TransitionCallbackReturn:
-        self.stop(summary=False)
-        return TransitionCallbackReturn.SUCCESS  # back to unconfigured
-
-
-
-def _stamp_ns(msg) -> int:
-    return msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec

@@ -1,5 +1,6 @@
 """The node's parameters: descriptors from the settings table, start-up values checked by
-name, the parameter-file checks rcl does not make."""
+name, the parameter-file checks rcl does not make.
+"""
 
 from __future__ import annotations
 
@@ -17,21 +18,25 @@ from ..image_codec import short_repr
 PIPELINE_NAMES = frozenset(s.name for s in PIPELINE_SETTINGS)
 
 
-
 def descriptor(name, default, description, value_range, read_only):
+    """The ParameterDescriptor of a setting: its type from ``default``, its range, its text."""
     descriptor = ParameterDescriptor(name=name, description=description, read_only=read_only)
     if isinstance(default, bool):
         descriptor.type = ParameterType.PARAMETER_BOOL
     elif isinstance(default, int):
         descriptor.type = ParameterType.PARAMETER_INTEGER
         if value_range is not None:
-            descriptor.integer_range = [IntegerRange(from_value=int(value_range[0]),
-                                                     to_value=int(value_range[1]), step=1)]
+            descriptor.integer_range = [
+                IntegerRange(from_value=int(value_range[0]), to_value=int(value_range[1]), step=1)
+            ]
     elif isinstance(default, float):
         descriptor.type = ParameterType.PARAMETER_DOUBLE
         if value_range is not None:
-            descriptor.floating_point_range = [FloatingPointRange(
-                from_value=float(value_range[0]), to_value=float(value_range[1]), step=0.0)]
+            descriptor.floating_point_range = [
+                FloatingPointRange(
+                    from_value=float(value_range[0]), to_value=float(value_range[1]), step=0.0
+                )
+            ]
     elif isinstance(default, list):
         descriptor.type = ParameterType.PARAMETER_STRING_ARRAY
     else:
@@ -39,58 +44,66 @@ def descriptor(name, default, description, value_range, read_only):
     return descriptor
 
 
-
 def is_double_setting(name: str) -> bool:
+    """Whether the setting ``name`` holds a float (so an integer given for it is converted)."""
     setting = SETTINGS_BY_NAME.get(name)
     return setting is not None and type(setting.default) is float
 
 
-
 def integers_as_doubles(parameters: list[Parameter]) -> list[Parameter]:
     """Pre-set callback: ``ros2 param set /dac_node dac.alpha_initial 1`` sends an integer;
-    a double setting takes it as 1.0, as users expect, instead of a type error."""
-    return [Parameter(p.name, Parameter.Type.DOUBLE, float(p.value))
-            if p.type_ == Parameter.Type.INTEGER and is_double_setting(p.name) else p
-            for p in parameters]
-
+    a double setting takes it as 1.0, as users expect, instead of a type error.
+    """
+    return [
+        Parameter(p.name, Parameter.Type.DOUBLE, float(p.value))
+        if p.type_ == Parameter.Type.INTEGER and is_double_setting(p.name)
+        else p
+        for p in parameters
+    ]
 
 
 def checked_override(setting, override: Parameter) -> Parameter:
     """A start-up value (``-p``, ``--params-file``) of ``setting``: an integer for a double
     becomes a double; any other type mismatch raises ValueError naming the parameter (rclpy
-    would raise a type exception whose message names neither the value nor the type wanted)."""
+    would raise a type exception whose message names neither the value nor the type wanted).
+    """
     value = override.value
     wanted = type(setting.default)
     if wanted is float and type(value) is int:
         return Parameter(setting.name, Parameter.Type.DOUBLE, float(value))
-    fits = (type(value) is wanted or (wanted is list and isinstance(value, (list, tuple))))
+    fits = type(value) is wanted or (wanted is list and isinstance(value, (list, tuple)))
     if not fits:
-        kind = {bool: "true or false", int: "an integer", float: "a number", str: "a string",
-                list: "a list of strings"}[wanted]
+        kind = {
+            bool: "true or false",
+            int: "an integer",
+            float: "a number",
+            str: "a string",
+            list: "a list of strings",
+        }[wanted]
         raise ValueError(f"{setting.name} must be {kind}, got {short_repr(value)}")
     return override
-
 
 
 #: The rclpy releases whose ``Node._parameter_overrides`` holds the start-up values.
 RCLPY_CHECKED = "9.1 (Kilted)"
 
 
-
 def start_up_overrides(node: Node) -> dict:
     """The node's start-up parameter values (``-p``, ``--params-file``; name -> Parameter),
     before they are declared. rclpy has no public API for them (the node checks and converts
     them before declaring, so a wrong type is refused by name); if the attribute moves this
-    raises RuntimeError instead of silently skipping those checks."""
+    raises RuntimeError instead of silently skipping those checks.
+    """
     overrides = getattr(node, "_parameter_overrides", None)
     if not isinstance(overrides, dict):
         from importlib.metadata import version
 
-        raise RuntimeError(f"rclpy {version('ros-rclpy')} no longer keeps the start-up "
-                           "parameters as Node._parameter_overrides (checked with rclpy "
-                           f"{RCLPY_CHECKED}); dac_node needs updating for it")
+        raise RuntimeError(
+            f"rclpy {version('ros-rclpy')} no longer keeps the start-up "
+            "parameters as Node._parameter_overrides (checked with rclpy "
+            f"{RCLPY_CHECKED}); dac_node needs updating for it"
+        )
     return overrides
-
 
 
 class UnknownParameter(ParameterNotDeclaredException):
@@ -104,7 +117,6 @@ class UnknownParameter(ParameterNotDeclaredException):
         return self.text
 
 
-
 def flat_names(values: dict, prefix: str = "") -> list[str]:
     """Dotted parameter names of a nested ``ros__parameters`` mapping."""
     names = []
@@ -112,7 +124,6 @@ def flat_names(values: dict, prefix: str = "") -> list[str]:
         name = f"{prefix}{key}"
         names += flat_names(value, name + ".") if isinstance(value, dict) else [name]
     return names
-
 
 
 def params_files(argv) -> list[str]:
@@ -128,12 +139,12 @@ def params_files(argv) -> list[str]:
     return files
 
 
-
 def check_params_file_applies(path: str, node_name: str, given=()) -> None:
     """Raise ``ValueError`` when no section of the parameter file applies to ``node_name``
     (its fully qualified name) and none of its parameters reached the node (``given``: the
     names the node received): a file keyed ``dac:`` would otherwise be ignored silently.
-    Sections are matched as rcl matches them: ``/**`` any namespaces, ``*`` one name."""
+    Sections are matched as rcl matches them: ``/**`` any namespaces, ``*`` one name.
+    """
     with open(path) as stream:
         sections = yaml.safe_load(stream) or {}
     if not isinstance(sections, dict):
@@ -147,6 +158,8 @@ def check_params_file_applies(path: str, node_name: str, given=()) -> None:
         regex = re.escape(pattern).replace(r"/\*\*", "(/[^/]+)*").replace(r"\*", "[^/]*")
         if re.fullmatch(regex, node_name):
             return
-    raise ValueError(f"parameter file {path} has no section for {node_name} (its sections: "
-                     f"{', '.join(map(str, sections))}); key it '/**:' or "
-                     f"'{node_name}:'")
+    raise ValueError(
+        f"parameter file {path} has no section for {node_name} (its sections: "
+        f"{', '.join(map(str, sections))}); key it '/**:' or "
+        f"'{node_name}:'"
+    )

@@ -35,12 +35,16 @@ class LatestSlot:
         self._changed = threading.Condition()
 
     def put(self, item):
+        """Store ``item``, replacing the one not yet taken; returns that one (a dropped frame) or
+        None.
+        """
         with self._changed:
             replaced, self._item = self._item, item
             self._changed.notify()
         return replaced
 
     def take(self, earliest: float = 0.0):
+        """Wait for an item and for ``earliest`` (monotonic s), then take it; None once closed."""
         with self._changed:
             self._changed.wait_for(lambda: self._item is not None or self._closed)
             while not self._closed and time.monotonic() < earliest:
@@ -52,19 +56,21 @@ class LatestSlot:
 
     @property
     def occupied(self) -> bool:
+        """Whether an item waits to be taken."""
         return self._item is not None
 
     def close(self) -> None:
+        """Wake the taker: it returns None from now on."""
         with self._changed:
             self._closed = True
             self._changed.notify_all()
 
 
-
 class Handoff:
     """Depth-1 hand-over from the detection thread to the worker: :meth:`put` waits until the
     item before was taken, :meth:`take` until an item is there; both return None / False once
-    :meth:`close` is called."""
+    :meth:`close` is called.
+    """
 
     def __init__(self):
         self._item = None
@@ -72,6 +78,7 @@ class Handoff:
         self._changed = threading.Condition()
 
     def put(self, item) -> bool:
+        """Wait until the item before was taken, then store ``item``; False once closed."""
         with self._changed:
             self._changed.wait_for(lambda: self._item is None or self._closed)
             if self._closed:
@@ -81,6 +88,7 @@ class Handoff:
             return True
 
     def take(self):
+        """Wait for an item and take it; None once closed."""
         with self._changed:
             self._changed.wait_for(lambda: self._item is not None or self._closed)
             if self._closed:
@@ -90,10 +98,10 @@ class Handoff:
             return item
 
     def close(self) -> None:
+        """Wake both sides: put returns False and take None from now on."""
         with self._changed:
             self._closed = True
             self._changed.notify_all()
-
 
 
 class FrameStats:
@@ -107,19 +115,28 @@ class FrameStats:
     ``processed`` and ``pairs``.
     """
 
-    COUNTERS = ("received", "lost", "dropped", "rejected", "failed", "resets", "over_budget",
-                "processed", "pairs")
+    COUNTERS = (
+        "received",
+        "lost",
+        "dropped",
+        "rejected",
+        "failed",
+        "resets",
+        "over_budget",
+        "processed",
+        "pairs",
+    )
 
     def __init__(self, window: int = 300):
-        self.latency_ms = deque(maxlen=window)
-        self.process_ms = deque(maxlen=window)
-        self.matches = deque(maxlen=window)
-        self.occluded = deque(maxlen=window)
-        self.epochs = deque(maxlen=window)
-        self.priors = deque(maxlen=window)  # PairResult.prior of each pair
+        self.latency_ms: deque[float] = deque(maxlen=window)
+        self.process_ms: deque[float] = deque(maxlen=window)
+        self.matches: deque[int] = deque(maxlen=window)
+        self.occluded: deque[int] = deque(maxlen=window)
+        self.epochs: deque[int] = deque(maxlen=window)
+        self.priors: deque[str] = deque(maxlen=window)  # PairResult.prior of each pair
         self.priors_rejected = 0  # motion priors dropped by their check, since start
-        for name in self.COUNTERS:
-            setattr(self, name, 0)
+        self.received = self.lost = self.dropped = self.rejected = self.failed = 0
+        self.resets = self.over_budget = self.processed = self.pairs = 0
         self.busy_since: float | None = None  # monotonic start of the frame being processed
         #: With an IMU: pairs given the gyro's rotation, and pairs left without it (reasons
         #: in the log); None without an IMU.
@@ -127,17 +144,32 @@ class FrameStats:
         self._period_start = time.monotonic()
         self._period_pairs = 0
 
+    def add_pair(self, result, latency_ms: float) -> None:
+        """Count a published pair (a :class:`~dac_ros.pipeline.PairResult`) and its figures."""
+        self.pairs += 1
+        self.latency_ms.append(latency_ms)
+        self.process_ms.append(result.timings_ms["total"] + result.timings_ms["detect_ahead"])
+        self.matches.append(len(result.matches))
+        self.occluded.append(int(result.dac.occluded1.sum() + result.dac.occluded2.sum()))
+        self.epochs.append(result.dac.epochs)
+        self.priors.append(result.prior)
+        self.priors_rejected += result.priors_rejected
+
     def counts(self) -> str:
-        text = ", ".join(f"{getattr(self, name)} {name.replace('_', ' ')}"
-                         for name in self.COUNTERS)
+        """The counters since start as text (and the gyro's, with an IMU)."""
+        text = ", ".join(
+            f"{getattr(self, name)} {name.replace('_', ' ')}" for name in self.COUNTERS
+        )
         if self.gyro is not None:
-            text += (f"; gyro: {self.gyro['used']} pairs predicted, {self.gyro['fallbacks']} "
-                     "without it")
+            text += (
+                f"; gyro: {self.gyro['used']} pairs predicted, {self.gyro['fallbacks']} without it"
+            )
         return text
 
     def line(self) -> str:
         """The periodic statistics: rates over the period since the previous line, medians
-        over the last ``window`` pairs, and the counters."""
+        over the last ``window`` pairs, and the counters.
+        """
         now = time.monotonic()
         elapsed = max(now - self._period_start, 1e-9)
         fps = (self.pairs - self._period_pairs) / elapsed
@@ -148,29 +180,36 @@ class FrameStats:
         if not self.latency_ms:
             return f"{busy}no pair processed yet; {self.counts()}"
         lat = np.percentile(self.latency_ms, [50, 95])
-        return (f"{busy}{fps:.1f} pairs/s over the last {elapsed:.0f} s; last "
-                f"{len(self.latency_ms)} pairs: latency p50 {lat[0]:.1f} ms p95 {lat[1]:.1f} ms,"
-                f" processing median {np.median(self.process_ms):.1f} ms, matches median "
-                f"{np.median(self.matches):.0f}, occluded median {np.median(self.occluded):.0f},"
-                f" epochs median {np.median(self.epochs):.0f}, {self.prior_counts()};"
-                f" {self.counts()}")
+        return (
+            f"{busy}{fps:.1f} pairs/s over the last {elapsed:.0f} s; last "
+            f"{len(self.latency_ms)} pairs: latency p50 {lat[0]:.1f} ms p95 {lat[1]:.1f} ms,"
+            f" processing median {np.median(self.process_ms):.1f} ms, matches median "
+            f"{np.median(self.matches):.0f}, occluded median {np.median(self.occluded):.0f},"
+            f" epochs median {np.median(self.epochs):.0f}, {self.prior_counts()};"
+            f" {self.counts()}"
+        )
 
     def prior_counts(self) -> str:
         """Where the motion priors of the last pairs came from, e.g.
-        ``priors: 297 stream, 3 coarse (2 rejected since start)``."""
-        sources = [name for name in ("gyro", "stream", "refit", "coarse", "none")
-                   if name in self.priors]
-        counts = ", ".join(f"{self.priors.count(name)} "
-                           f"{'cold' if name == 'none' else name}" for name in sources)
+        ``priors: 297 stream, 3 coarse (2 rejected since start)``.
+        """
+        sources = [
+            name for name in ("gyro", "stream", "refit", "coarse", "none") if name in self.priors
+        ]
+        counts = ", ".join(
+            f"{self.priors.count(name)} {'cold' if name == 'none' else name}" for name in sources
+        )
         return f"priors: {counts} ({self.priors_rejected} rejected since start)"
 
     def summary(self) -> str:
+        """The shutdown line: latency and matches medians over the window, and the counters."""
         if not self.latency_ms:
             return f"no pair processed; {self.counts()}"
-        return (f"latency p50 {np.percentile(self.latency_ms, 50):.1f} ms, matches median "
-                f"{np.median(self.matches):.0f} (last {len(self.latency_ms)} pairs); "
-                f"{self.counts()}")
-
+        return (
+            f"latency p50 {np.percentile(self.latency_ms, 50):.1f} ms, matches median "
+            f"{np.median(self.matches):.0f} (last {len(self.latency_ms)} pairs); "
+            f"{self.counts()}"
+        )
 
 
 class ShutdownSignals:
@@ -195,8 +234,8 @@ class ShutdownSignals:
             raise KeyboardInterrupt
 
     def defer(self) -> None:
+        """From now on a signal only records itself in :attr:`received` (the spin loop ends)."""
         self._raise = False
-
 
 
 SPIN_PERIOD = 0.1  # s: the longest a signal waits to be noticed while spinning

@@ -35,12 +35,18 @@ def frame(k: int, size=(240, 320)) -> np.ndarray:
     """Frame ``k`` of a pan over scikit-image's camera picture: ``STEP * k`` px to the left."""
     picture = data.camera()
     h, w = size
-    return np.ascontiguousarray(picture[100:100 + h, 60 + STEP * k:60 + STEP * k + w])
+    return np.ascontiguousarray(picture[100 : 100 + h, 60 + STEP * k : 60 + STEP * k + w])
 
 
 def image_msg(gray: np.ndarray, k: int, encoding: str = "mono8") -> Image:
-    msg = Image(height=gray.shape[0], width=gray.shape[1], encoding=encoding, is_bigendian=0,
-                step=gray.shape[1], data=gray.tobytes())
+    msg = Image(
+        height=gray.shape[0],
+        width=gray.shape[1],
+        encoding=encoding,
+        is_bigendian=0,
+        step=gray.shape[1],
+        data=gray.tobytes(),
+    )
     msg.header.frame_id = "camera"
     msg.header.stamp.sec, msg.header.stamp.nanosec = 100 + k // 10, (k % 10) * 100_000_000
     return msg
@@ -54,13 +60,16 @@ class Checker:
         self.node_name = node_name
         namespace = node_name.rsplit("/", 1)[0]
         self.image_pub = self.node.create_publisher(
-            Image, f"{namespace}/image", QoSProfile(depth=10,
-                                                    reliability=ReliabilityPolicy.RELIABLE))
+            Image,
+            f"{namespace}/image",
+            QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE),
+        )
         self.statuses: list = []
         self.markers: list = []
         self.node.create_subscription(DiagnosticArray, "/diagnostics", self.statuses.append, 50)
         self.markers_sub = self.node.create_subscription(
-            ImageMarker, f"{node_name}/image_markers", self.markers.append, 50)
+            ImageMarker, f"{node_name}/image_markers", self.markers.append, 50
+        )
         self.get_state = self.node.create_client(GetState, f"{node_name}/get_state")
         self.change_state = self.node.create_client(ChangeState, f"{node_name}/change_state")
 
@@ -102,9 +111,13 @@ class Checker:
 
         self.spin_until(seen, what)
         status = found[0]
-        return {"level": int.from_bytes(status.level, "little"), "name": status.name,
-                "message": status.message, "hardware_id": status.hardware_id,
-                "values": {kv.key: kv.value for kv in status.values}}
+        return {
+            "level": int.from_bytes(status.level, "little"),
+            "name": status.name,
+            "message": status.message,
+            "hardware_id": status.hardware_id,
+            "values": {kv.key: kv.value for kv in status.values},
+        }
 
     def processed(self) -> int:
         """The node's ``processed`` counter from its latest status (-1 before any)."""
@@ -119,8 +132,9 @@ class Checker:
     def send_and_wait(self, msg: Image, processed: int) -> None:
         """Publish one frame and wait until the node's counters say it was processed."""
         self.image_pub.publish(msg)
-        self.spin_until(lambda: self.processed() >= processed,
-                        f"the node to have processed {processed} frames")
+        self.spin_until(
+            lambda: self.processed() >= processed, f"the node to have processed {processed} frames"
+        )
 
 
 def marker_summary(markers) -> list[dict]:
@@ -131,9 +145,14 @@ def marker_summary(markers) -> list[dict]:
             continue
         ends = np.array([(p.x, p.y) for p in marker.points])
         motion = ends[1::2] - ends[0::2]
-        rows.append({"stamp": [marker.header.stamp.sec, marker.header.stamp.nanosec],
-                     "matches": len(motion), "dx": float(np.median(motion[:, 0])),
-                     "dy": float(np.median(motion[:, 1]))})
+        rows.append(
+            {
+                "stamp": [marker.header.stamp.sec, marker.header.stamp.nanosec],
+                "matches": len(motion),
+                "dx": float(np.median(motion[:, 0])),
+                "dy": float(np.median(motion[:, 1])),
+            }
+        )
     return rows
 
 
@@ -142,22 +161,28 @@ def check_lifecycle(checker: Checker) -> dict:
     seen["configure"] = checker.transition(Transition.TRANSITION_CONFIGURE)
     seen["states"].append(checker.state())
     seen["inactive_status"] = checker.wait_status(
-        "an 'inactive' status", lambda s: s.message.startswith("inactive"))
+        "an 'inactive' status", lambda s: s.message.startswith("inactive")
+    )
     seen["subscribers_while_inactive"] = checker.image_pub.get_subscription_count()
     processed = 0
     for phase, frames in (("first", range(0, 5)), ("second", range(7, 10))):
         seen[f"activate_{phase}"] = checker.transition(Transition.TRANSITION_ACTIVATE)
         seen["states"].append(checker.state())
-        checker.spin_until(lambda: checker.image_pub.get_subscription_count() > 0
-                           and checker.markers_sub.get_publisher_count() > 0,
-                           "the node's image subscription and markers publisher")
+        checker.spin_until(
+            lambda: (
+                checker.image_pub.get_subscription_count() > 0
+                and checker.markers_sub.get_publisher_count() > 0
+            ),
+            "the node's image subscription and markers publisher",
+        )
         for k in frames:
             processed += 1
             checker.send_and_wait(image_msg(frame(k), k), processed)
         seen[f"deactivate_{phase}"] = checker.transition(Transition.TRANSITION_DEACTIVATE)
         seen["states"].append(checker.state())
-        checker.spin_until(lambda: checker.image_pub.get_subscription_count() == 0,
-                           "the image subscription to go")
+        checker.spin_until(
+            lambda: checker.image_pub.get_subscription_count() == 0, "the image subscription to go"
+        )
         if phase == "first":  # frames 5 and 6 go out while nobody listens
             for k in (5, 6):
                 checker.image_pub.publish(image_msg(frame(k), k))
@@ -172,25 +197,28 @@ def check_lifecycle(checker: Checker) -> dict:
 def check_diagnostics(checker: Checker) -> dict:
     seen: dict = {}
     seen["silent"] = checker.wait_status(
-        "an ERROR for the silent input", lambda s: s.level == b"\x02")
-    checker.spin_until(lambda: checker.image_pub.get_subscription_count() > 0,
-                       "the node's image subscription")
+        "an ERROR for the silent input", lambda s: s.level == b"\x02"
+    )
+    checker.spin_until(
+        lambda: checker.image_pub.get_subscription_count() > 0, "the node's image subscription"
+    )
     for k in range(4):
         checker.send_and_wait(image_msg(frame(k), k), k + 1)
     seen["running"] = checker.wait_status(
-        "an OK with pairs", lambda s: s.level == b"\x00" and "pairs/s" in s.message)
+        "an OK with pairs", lambda s: s.level == b"\x00" and "pairs/s" in s.message
+    )
     # A frame that cannot be decoded: WARN, and matching goes on.
     checker.image_pub.publish(image_msg(frame(4), 4, encoding="bogus"))
-    seen["rejected"] = checker.wait_status("a WARN for the rejected frame",
-                                           lambda s: s.level == b"\x01" and "rejected"
-                                           in s.message)
+    seen["rejected"] = checker.wait_status(
+        "a WARN for the rejected frame", lambda s: s.level == b"\x01" and "rejected" in s.message
+    )
     # Overload: large frames published back to back, faster than any matching.
     big = [cv2.resize(frame(k, (480, 640)), (1280, 960)) for k in range(6)]
     for k in range(40):
         checker.image_pub.publish(image_msg(big[k % 6], 10 + k))
-    seen["overload"] = checker.wait_status("a WARN for the dropped frames",
-                                           lambda s: s.level == b"\x01" and "dropped"
-                                           in s.message)
+    seen["overload"] = checker.wait_status(
+        "a WARN for the dropped frames", lambda s: s.level == b"\x01" and "dropped" in s.message
+    )
     return seen
 
 

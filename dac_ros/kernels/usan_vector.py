@@ -1,9 +1,10 @@
 """SUSAN's corner test on 64 pixels at a time: the USAN sums in LLVM vector code.
 
-The reference program (and :func:`dac_ros.susan._corner_kernel`) computes each pixel's USAN
-area ``n = 100 + sum_k c(|I(p + o_k) - I(p)|)`` over the 36 ring offsets ``o_k`` with a look-up
-table, one pixel at a time. A table look-up does not vectorise; comparisons do. The similarity
-``c(k) = trunc(100 exp(-(k / t)^6))`` is non-increasing in k, so with its *steps*
+The reference program (and :func:`dac_ros.kernels.susan_kernels.corner_responses`) computes
+each pixel's USAN area ``n = 100 + sum_k c(|I(p + o_k) - I(p)|)`` over the 36 ring offsets
+``o_k`` with a look-up table, one pixel at a time. A table look-up does not vectorise;
+comparisons do. The similarity ``c(k) = trunc(100 exp(-(k / t)^6))`` is non-increasing in k,
+so with its *steps*
 ``k_1 < ... < k_m`` (the k where ``c(k) > c(k + 1)``) and *drops* ``w_j = c(k_j) - c(k_j + 1)``
 
     c(k) = sum_j w_j [k <= k_j]                                            (exact integers)
@@ -17,8 +18,8 @@ centroid moments ``x = sum_k c_k dx_k``, ``y = sum_k c_k dy_k`` over the 36 offs
 registers, and stores ``R = g - n`` where ``n < g`` (and, for the full corner test,
 ``x^2 + y^2 > n^2 / 2``, integer division), else 0, with x and y, and a bit mask of the
 lanes that passed. The reference's last test (the three pixels towards the centroid) is then
-done, scalar, on those few pixels only (``dac_ros.susan._corner_points_kernel``). The results
-equal the scalar kernel's bit for bit (``test/test_susan.py`` compares them on real images,
+done, scalar, on those few pixels only (``dac_ros.kernels.susan_kernels.corner_points``). The
+results equal the scalar kernel's bit for bit (``test/test_susan.py`` compares them on real images,
 thresholds and shapes; ``test/test_fuzz_core.py`` on random ones).
 
 numba has no vector types, so the body is LLVM IR built with llvmlite inside a numba
@@ -36,8 +37,16 @@ from numba import config, njit, types
 from numba.core import cgutils
 from numba.core.extending import intrinsic
 
-__all__ = ["LANES", "MAX_STEPS", "REACH", "chunk_count", "chunk_starts", "corner_rows",
-           "lowest_set_bit", "similarity_steps"]
+__all__ = [
+    "LANES",
+    "MAX_STEPS",
+    "REACH",
+    "chunk_count",
+    "chunk_starts",
+    "corner_rows",
+    "lowest_set_bit",
+    "similarity_steps",
+]
 
 #: Pixels per vector.
 LANES = 64
@@ -49,10 +58,14 @@ MAX_STEPS = 18
 #: How far the 37-pixel mask reaches from its nucleus, px.
 REACH = 3
 
-#: The 36 ring offsets (dx, dy) of the mask, nucleus excluded: the same as susan._RING,
+#: The 36 ring offsets (dx, dy) of the mask, nucleus excluded: the same as susan_kernels.RING,
 #: repeated here because the IR is generated from them at import (one unrolled step each).
-_RING = tuple((dx, dy) for dy in range(-3, 4) for dx in range(-3, 4)
-              if dx * dx + dy * dy <= 11 and (dx, dy) != (0, 0))
+_RING = tuple(
+    (dx, dy)
+    for dy in range(-3, 4)
+    for dx in range(-3, 4)
+    if dx * dx + dy * dy <= 11 and (dx, dy) != (0, 0)
+)
 
 _I8, _I16, _I32, _I64 = ir.IntType(8), ir.IntType(16), ir.IntType(32), ir.IntType(64)
 _V8, _V16, _V32 = (ir.VectorType(t, LANES) for t in (_I8, _I16, _I32))
@@ -82,33 +95,48 @@ def _splat(vector_type, value):
 
 
 def _broadcast(builder, value, vector_type):
-    lane0 = builder.insert_element(ir.Constant(vector_type, ir.Undefined), value,
-                                   ir.Constant(_I32, 0))
-    return builder.shuffle_vector(lane0, ir.Constant(vector_type, ir.Undefined),
-                                  ir.Constant(ir.VectorType(_I32, LANES), [0] * LANES))
+    lane0 = builder.insert_element(
+        ir.Constant(vector_type, ir.Undefined), value, ir.Constant(_I32, 0)
+    )
+    return builder.shuffle_vector(
+        lane0,
+        ir.Constant(vector_type, ir.Undefined),
+        ir.Constant(ir.VectorType(_I32, LANES), [0] * LANES),
+    )
 
 
 @intrinsic(prefer_literal=True)
-def _corner_rows_ir(typingctx, image, steps, drops, g, full, response, moment_x, moment_y,
-                    masks, band):
+def _corner_rows_ir(
+    typingctx, image, steps, drops, g, full, response, moment_x, moment_y, masks, band
+):
     """void(image (H, W) u1 C, steps (m,) u1, drops (m,) u1, g int, full literal bool,
     response (H, W) i4 C, moment_x, moment_y (H, W) i2 C, masks (H, chunks) u8 C, band
-    (y0, y1, x0, x1) UniTuple int64). Unchecked: :func:`corner_rows` is the only caller."""
+    (y0, y1, x0, x1) UniTuple int64). Unchecked: :func:`corner_rows` is the only caller.
+    """
     if not isinstance(full, types.BooleanLiteral):
         return None
     arrays_ok = (
-        image.ndim == 2 and image.dtype == types.uint8 and image.layout == "C"
-        and response.ndim == 2 and response.dtype == types.int32 and response.layout == "C"
-        and all(m.ndim == 2 and m.dtype == types.int16 and m.layout == "C"
-                for m in (moment_x, moment_y))
-        and masks.ndim == 2 and masks.dtype == types.uint64 and masks.layout == "C"
-        and steps.ndim == 1 and drops.ndim == 1
-        and steps.dtype == types.uint8 and drops.dtype == types.uint8)
+        image.ndim == 2
+        and image.dtype == types.uint8
+        and image.layout == "C"
+        and response.ndim == 2
+        and response.dtype == types.int32
+        and response.layout == "C"
+        and all(
+            m.ndim == 2 and m.dtype == types.int16 and m.layout == "C" for m in (moment_x, moment_y)
+        )
+        and masks.ndim == 2
+        and masks.dtype == types.uint64
+        and masks.layout == "C"
+        and steps.ndim == 1
+        and drops.ndim == 1
+        and steps.dtype == types.uint8
+        and drops.dtype == types.uint8
+    )
     if not arrays_ok:
         return None
     centroid_test = full.literal_value
-    signature = types.void(image, steps, drops, g, full, response, moment_x, moment_y, masks,
-                           band)
+    signature = types.void(image, steps, drops, g, full, response, moment_x, moment_y, masks, band)
 
     def codegen(context, builder, sig, args):
         image_a = context.make_array(sig.args[0])(context, builder, args[0])
@@ -128,8 +156,7 @@ def _corner_rows_ir(typingctx, image, steps, drops, g, full, response, moment_x,
         def vector_at(pointer, index, vector_type):
             return builder.bitcast(builder.gep(pointer, [index]), vector_type.as_pointer())
 
-        chunks = builder.udiv(builder.add(builder.sub(x1, x0), ir.Constant(_I64, LANES - 1)),
-                              lanes)
+        chunks = builder.udiv(builder.add(builder.sub(x1, x0), ir.Constant(_I64, LANES - 1)), lanes)
         last_start = builder.sub(x1, lanes)
         with cgutils.for_range(builder, builder.sub(y1, y0)) as row_loop:
             row = builder.add(row_loop.index, y0)
@@ -137,29 +164,34 @@ def _corner_rows_ir(typingctx, image, steps, drops, g, full, response, moment_x,
                 start = builder.add(x0, builder.mul(chunk_loop.index, lanes))
                 # The last chunk ends at x1: it overlaps the one before and rewrites the
                 # same values there.
-                start = builder.select(builder.icmp_signed(">", start, last_start),
-                                       last_start, start)
+                start = builder.select(
+                    builder.icmp_signed(">", start, last_start), last_start, start
+                )
                 centre = builder.add(builder.mul(row, width), start)
                 nucleus = builder.load(vector_at(image_a.data, centre, _V8), align=1)
                 area = _splat(_V16, 100)
                 x_moment = _splat(_V16, 0)
                 y_moment = _splat(_V16, 0)
                 for dx, dy in _RING:
-                    offset = builder.add(builder.mul(ir.Constant(_I64, dy), width),
-                                         ir.Constant(_I64, dx))
-                    pixel = builder.load(vector_at(image_a.data, builder.add(centre, offset),
-                                                   _V8), align=1)
+                    offset = builder.add(
+                        builder.mul(ir.Constant(_I64, dy), width), ir.Constant(_I64, dx)
+                    )
+                    pixel = builder.load(
+                        vector_at(image_a.data, builder.add(centre, offset), _V8), align=1
+                    )
                     brighter = builder.icmp_unsigned(">", pixel, nucleus)
-                    difference = builder.sub(builder.select(brighter, pixel, nucleus),
-                                             builder.select(brighter, nucleus, pixel))
+                    difference = builder.sub(
+                        builder.select(brighter, pixel, nucleus),
+                        builder.select(brighter, nucleus, pixel),
+                    )
                     builder.store(_splat(_V8, 0), similarity)
                     with cgutils.for_range(builder, step_count) as step_loop:
                         k = builder.load(builder.gep(steps_a.data, [step_loop.index]))
                         w = builder.load(builder.gep(drops_a.data, [step_loop.index]))
-                        within = builder.icmp_unsigned("<=", difference,
-                                                       _broadcast(builder, k, _V8))
-                        gain = builder.select(within, _broadcast(builder, w, _V8),
-                                              _splat(_V8, 0))
+                        within = builder.icmp_unsigned(
+                            "<=", difference, _broadcast(builder, k, _V8)
+                        )
+                        gain = builder.select(within, _broadcast(builder, w, _V8), _splat(_V8, 0))
                         builder.store(builder.add(builder.load(similarity), gain), similarity)
                     c = builder.zext(builder.load(similarity), _V16)
                     area = builder.add(area, c)
@@ -176,11 +208,14 @@ def _corner_rows_ir(typingctx, image, steps, drops, g, full, response, moment_x,
                     corner = builder.and_(corner, builder.icmp_signed(">", spread, half_n2))
                 value = builder.select(corner, builder.sub(g_vector, n), _splat(_V32, 0))
                 mask_index = builder.add(builder.mul(row, mask_row_length), chunk_loop.index)
-                builder.store(builder.bitcast(corner, _I64),
-                              builder.gep(masks_a.data, [mask_index]))
+                builder.store(
+                    builder.bitcast(corner, _I64), builder.gep(masks_a.data, [mask_index])
+                )
                 for output, vector, vector_type, align in (
-                        (outputs[0], value, _V32, 4), (outputs[1], x_moment, _V16, 2),
-                        (outputs[2], y_moment, _V16, 2)):
+                    (outputs[0], value, _V32, 4),
+                    (outputs[1], x_moment, _V16, 2),
+                    (outputs[2], y_moment, _V16, 2),
+                ):
                     builder.store(vector, vector_at(output.data, centre, vector_type), align=align)
         return context.get_dummy_value()
 
@@ -200,7 +235,8 @@ def _corner_rows_quick(image, steps, drops, g, response, moment_x, moment_y, mas
 def _corner_rows_numpy(image, steps, drops, g, full, response, moment_x, moment_y, masks, band):
     """The vector kernel's arithmetic in NumPy, for runs without the JIT
     (``NUMBA_DISABLE_JIT=1``, where an intrinsic cannot run): the same sums of steps, and
-    fancy indexing, which raises on a read outside the image."""
+    fancy indexing, which raises on a read outside the image.
+    """
     y0, y1, x0, x1 = band
     rows, cols = np.mgrid[y0:y1, x0:x1]
     nucleus = image[rows, cols].astype(np.int32)
@@ -209,25 +245,27 @@ def _corner_rows_numpy(image, steps, drops, g, full, response, moment_x, moment_
     y_moment = np.zeros_like(area)
     for dx, dy in _RING:
         difference = np.abs(image[rows + dy, cols + dx].astype(np.int32) - nucleus)
-        c = sum(int(w) * (difference <= int(k)) for k, w in zip(steps, drops))
+        c = sum(int(w) * (difference <= int(k)) for k, w in zip(steps, drops, strict=True))
         area += c
         x_moment += c * dx
         y_moment += c * dy
     corner = area < g
     if full:
-        corner &= x_moment ** 2 + y_moment ** 2 > area ** 2 // 2
+        corner &= x_moment**2 + y_moment**2 > area**2 // 2
     response[rows, cols] = np.where(corner, g - area, 0)
     moment_x[rows, cols] = x_moment
     moment_y[rows, cols] = y_moment
     for index, start in enumerate(chunk_starts(x0, x1)):
-        lanes = corner[:, start - x0:start - x0 + LANES]
+        lanes = corner[:, start - x0 : start - x0 + LANES]
         masks[y0:y1, index] = (lanes.astype(np.uint64) << np.arange(LANES, dtype=np.uint64)).sum(
-            axis=1, dtype=np.uint64)
+            axis=1, dtype=np.uint64
+        )
 
 
 def chunk_starts(x0: int, x1: int) -> range | list[int]:
     """First columns of the vectors covering ``x0 .. x1 - 1`` (``x1 - x0 >= LANES``): every
-    LANES px, the last moved back to end at x1 (so it overlaps the one before)."""
+    LANES px, the last moved back to end at x1 (so it overlaps the one before).
+    """
     starts = list(range(x0, x1, LANES))
     starts[-1] = x1 - LANES
     return starts
@@ -239,11 +277,13 @@ def chunk_count(x0: int, x1: int) -> int:
 
 
 if config.DISABLE_JIT:
+
     def lowest_set_bit(bits) -> int:
         """Index of the lowest set bit of a non-zero uint64."""
         bits = int(bits)
         return (bits & -bits).bit_length() - 1
 else:
+
     @intrinsic
     def lowest_set_bit(typingctx, bits):
         """Index of the lowest set bit of a non-zero uint64 (LLVM's cttz)."""
@@ -252,15 +292,26 @@ else:
 
         def codegen(context, builder, sig, args):
             cttz = cgutils.get_or_insert_function(
-                builder.module, ir.FunctionType(_I64, [_I64, ir.IntType(1)]), "llvm.cttz.i64")
+                builder.module, ir.FunctionType(_I64, [_I64, ir.IntType(1)]), "llvm.cttz.i64"
+            )
             return builder.call(cttz, [args[0], ir.Constant(ir.IntType(1), 1)])
 
         return types.int64(types.uint64), codegen
 
 
-def corner_rows(image: np.ndarray, steps: np.ndarray, drops: np.ndarray, g: int, full: bool,
-                response: np.ndarray, moment_x: np.ndarray, moment_y: np.ndarray,
-                masks: np.ndarray, rows: tuple[int, int], columns: tuple[int, int]) -> None:
+def corner_rows(
+    image: np.ndarray,
+    steps: np.ndarray,
+    drops: np.ndarray,
+    g: int,
+    full: bool,
+    response: np.ndarray,
+    moment_x: np.ndarray,
+    moment_y: np.ndarray,
+    masks: np.ndarray,
+    rows: tuple[int, int],
+    columns: tuple[int, int],
+) -> None:
     """Fill ``response``, ``moment_x``, ``moment_y`` and ``masks`` in the band ``rows`` x
     ``columns``.
 
@@ -288,26 +339,40 @@ def corner_rows(image: np.ndarray, steps: np.ndarray, drops: np.ndarray, g: int,
     (y0, y1), (x0, x1) = rows, columns
     if not (image.dtype == np.uint8 and image.flags.c_contiguous):
         raise ValueError("image must be a C-contiguous uint8 array")
-    for name, array, dtype in (("response", response, np.int32),
-                               ("moment_x", moment_x, np.int16),
-                               ("moment_y", moment_y, np.int16)):
+    for name, array, dtype in (
+        ("response", response, np.int32),
+        ("moment_x", moment_x, np.int16),
+        ("moment_y", moment_y, np.int16),
+    ):
         if array.shape != image.shape or array.dtype != dtype or not array.flags.c_contiguous:
-            raise ValueError(f"{name} must be a C-contiguous {np.dtype(dtype)} array of the "
-                             f"image's shape {image.shape}, got {array.dtype} {array.shape}")
-    if (masks.dtype != np.uint64 or masks.ndim != 2 or masks.shape[0] != h
-            or masks.shape[1] < chunk_count(x0, x1) or not masks.flags.c_contiguous):
-        raise ValueError(f"masks must be a C-contiguous uint64 array of {h} rows and at least "
-                         f"{chunk_count(x0, x1)} columns, got {masks.dtype} {masks.shape}")
+            raise ValueError(
+                f"{name} must be a C-contiguous {np.dtype(dtype)} array of the "
+                f"image's shape {image.shape}, got {array.dtype} {array.shape}"
+            )
+    if (
+        masks.dtype != np.uint64
+        or masks.ndim != 2
+        or masks.shape[0] != h
+        or masks.shape[1] < chunk_count(x0, x1)
+        or not masks.flags.c_contiguous
+    ):
+        raise ValueError(
+            f"masks must be a C-contiguous uint64 array of {h} rows and at least "
+            f"{chunk_count(x0, x1)} columns, got {masks.dtype} {masks.shape}"
+        )
     if steps.shape != drops.shape or steps.ndim != 1:
         raise ValueError("steps and drops must be 1-D arrays of one length")
-    if not (REACH <= y0 <= y1 <= h - REACH and REACH <= x0 and x0 + LANES <= x1 <= w - REACH):
-        raise ValueError(f"band rows {rows} x columns {columns} must lie {REACH} px inside the "
-                         f"{w} x {h} image and span at least {LANES} columns")
+    if not (REACH <= y0 <= y1 <= h - REACH and x0 >= REACH and x0 + LANES <= x1 <= w - REACH):
+        raise ValueError(
+            f"band rows {rows} x columns {columns} must lie {REACH} px inside the "
+            f"{w} x {h} image and span at least {LANES} columns"
+        )
     steps, drops = np.ascontiguousarray(steps, np.uint8), np.ascontiguousarray(drops, np.uint8)
     band = (int(y0), int(y1), int(x0), int(x1))
     if config.DISABLE_JIT:
-        _corner_rows_numpy(image, steps, drops, int(g), full, response, moment_x, moment_y,
-                           masks, band)
+        _corner_rows_numpy(
+            image, steps, drops, int(g), full, response, moment_x, moment_y, masks, band
+        )
         return
     kernel = _corner_rows_full if full else _corner_rows_quick
     kernel(image, steps, drops, int(g), response, moment_x, moment_y, masks, band)

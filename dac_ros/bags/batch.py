@@ -1,0 +1,747 @@
+"""Many bags on all cores, on any ``concurrent.futures`` executor, resumable.
+
+:func:`process_bags` is what ``dac_bag IN... --out-dir DIR`` runs. Each input bag gets its own
+output bag ``DIR/<name>`` through ``DIR/<name>.partial/`` (as :func:`~dac_ros.bags.
+process_bag` does), and the run ends with a summary per bag, printed and written beside the
+outputs as ``summary.json`` and ``summary.csv``.
+
+**Work units.** A bag is cut into chunks of ``chunk_frames`` records when more than one
+process works, so that one long bag keeps every core busy. A chunk starting at record s
+first replays records ``s - WARM_UP_FRAMES`` to ``s - 1`` through the matcher without
+output: the matcher's state is its previous frame and the median of its last
+:data:`~dac_ros.pipeline.INTERVAL_WINDOW` frame intervals, so after the replay it equals
+the state of a run from the start, and the chunk's pairs equal that run's. The replayed
+records are only decoded and booked (``FrameMatcher.process(describe=False)``), except
+record s - 1, whose features the first pair needs: a chunk costs one frame more. (A reset
+storm inside the replay window could make the auto time-gap limit differ; frames of such a
+bag are not consecutive anyway.) Sequence numbers are record indices, the same in any
+chunking, and so are the ids of tracks that start inside a chunk
+(:data:`~dac_ros.pipeline.TRACK_ID_STRIDE`); tracks alive at record s - 1 started there in the
+chunk's matcher, so this process gives them the ids and lengths the previous chunk ended
+with (:func:`_continue_tracks`). With the stream motion prior (``prior.mode`` stream, the
+default) or the track rescue (``pipeline.rescue_threshold`` > 0) a pair depends on every
+frame before it (the motion and the tracks seen there:
+:func:`~dac_ros.pipeline.depends_on_history`), so bags are then not cut: each bag is one
+unit, and ``--jobs`` spreads the bags, not the records of one bag. Units run on the
+executor; this process writes their records, in order, into the output bags: the outputs
+equal a one-process run's record for record, except ``processing_time_ms``, which is
+measured, and the track trails of ``--debug-image`` overlays, which start afresh in each
+chunk.
+
+**Resuming.** A bag whose output exists complete is skipped (``status: skipped``); a
+``.partial`` left by an interrupted run is redone; ``force`` redoes everything. A bag that
+cannot be read, or whose unit fails, is reported (``failed``) and the others go on.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import csv
+import json
+import os
+import shutil
+import signal
+import sys
+import threading
+import time
+from collections import deque
+from concurrent.futures import Executor, ProcessPoolExecutor
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+
+from ..config import pipeline_config
+from ..pipeline import (
+    INTERVAL_WINDOW,
+    TRACK_ID_STRIDE,
+    depends_on_history,
+    pipeline_threads,
+)
+from .common import STOP, BagError, BagSummary, Interrupted
+from .inputs import open_image_topic, open_reader, typestore_with_dac_messages
+from .outputs import OutputBag, OutputLock, check_output_location, mark_partial, move_into_place
+from .processing import pair_records
+
+__all__ = [
+    "CHUNK_FRAMES",
+    "WARM_UP_FRAMES",
+    "BagOutcome",
+    "find_bags",
+    "output_names",
+    "process_bags",
+    "summary_table",
+]
+
+#: Records per work unit when bags are cut into chunks (a few seconds of work each).
+CHUNK_FRAMES = 200
+#: The lock file that keeps a second run out of an output folder while one writes there.
+LOCK_NAME = ".dac_bag.lock"
+#: Records a chunk replays before its first one: the interval window plus the previous frame.
+WARM_UP_FRAMES = INTERVAL_WINDOW + 1
+
+
+#: A bag's outcome in a batch run: not started yet (or stopped before it), written whole,
+#: written in part (a unit failed or the run was stopped), nothing written, or already done.
+BagStatus = Literal["not started", "complete", "partial", "failed", "skipped"]
+
+
+@dataclass
+class BagOutcome:
+    """One input bag's line of the run summary. ``status``: complete, skipped (its complete
+    output existed), partial (interrupted or a unit failed after output was written: see
+    ``PARTIAL.txt`` in the ``.partial`` folder), failed (nothing written), not started.
+    ``seconds`` is the bag's own work (its units, wherever they ran, and the writing), so it
+    does not depend on ``jobs``.
+    """
+
+    input: str
+    output: str
+    name: str = ""  # the output's path under the output folder (:func:`output_names`)
+    status: BagStatus = "not started"
+    frames: int = 0
+    pairs: int = 0
+    skipped_records: int = 0
+    seconds: float = 0.0
+    error: str = ""
+
+
+@dataclass(frozen=True)
+class _Unit:
+    """Records [start, stop) of one bag, replaying from ``warm_up`` (picklable)."""
+
+    bag: str
+    topic: str
+    settings: dict
+    extras: dict
+    warm_up: int
+    start: int
+    stop: int
+    threads: int = 1  # pair_records' (detection on a second thread with 2)
+
+
+@dataclass
+class _UnitResult:
+    # per pair: (timestamp, [(output key, bytes)], matches, occluded, _Tracks)
+    records: list
+    frames: int = 0
+    resets: int = 0
+    skipped: dict = field(default_factory=dict)
+    seconds: float = 0.0  # the unit's own work, wherever it ran
+
+
+def find_bags(inputs) -> list[Path]:
+    """The bags among ``inputs``: each a bag (a rosbag2 folder with ``metadata.yaml``, or a
+    ROS 1 ``.bag`` file) or a folder searched (recursively) for bags. BagError names an input
+    that is neither.
+    """
+    bags: list[Path] = []
+    for item in map(Path, inputs):
+        if _is_bag(item):
+            bags.append(item)
+        elif item.is_dir():
+            found = sorted(
+                path
+                for path in item.rglob("*")
+                if _is_bag(path) and not any(_is_bag(parent) for parent in path.parents)
+            )
+            if not found:
+                raise BagError(f"no bags in {item}")
+            bags += found
+        else:
+            raise BagError(f"{item} is not a bag or a folder of bags")
+    unique: dict[Path, Path] = {}
+    for bag in bags:  # a bag given directly and inside a folder given too is done once
+        unique.setdefault(bag.resolve(), bag)
+    return list(unique.values())
+
+
+def _is_bag(path: Path) -> bool:
+    return (path.is_dir() and (path / "metadata.yaml").is_file()) or (
+        path.is_file() and path.suffix == ".bag"
+    )
+
+
+def output_names(bags) -> list[str]:
+    """The name (a relative path) of each bag's output under ``--out-dir``.
+
+    A pure function of the bags' paths: each bag's path relative to the deepest folder that
+    holds all of them, ``/``-separated, ``.bag`` dropped from ROS 1 files, so the outputs
+    mirror the input layout (``dup/p/q/r/cam`` and ``dup/a/cam`` give ``p/q/r/cam`` and
+    ``a/cam``); one bag gives its own name. Distinct bags give distinct names, except a ROS 1
+    ``x.bag`` beside a rosbag2 folder ``x`` (or a bag inside another, both given): BagError
+    names the two.
+
+    Parameters
+    ----------
+    bags : sequence of str or Path
+        Distinct bags (as :func:`find_bags` returns them).
+
+    Returns
+    -------
+    list of str
+    """
+    paths = [Path(os.path.abspath(bag)) for bag in bags]
+    if not paths:
+        return []
+    root = Path(os.path.commonpath([path.parent for path in paths]))
+    names = []
+    for path in paths:
+        relative = path.relative_to(root)
+        if path.suffix == ".bag" and path.is_file():
+            relative = relative.with_suffix("")
+        names.append(relative.as_posix())
+    first: dict[str, Path] = {}
+    for bag, name in zip(bags, names, strict=True):
+        if name in first:
+            raise BagError(
+                f"{first[name]} and {bag} would both be written to {name}; "
+                "process one of them in another run"
+            )
+        first[name] = bag
+    for bag, name in zip(bags, names, strict=True):  # one output inside another's folder
+        for folder in Path(name).parents:
+            if folder.as_posix() in first:
+                raise BagError(
+                    f"the output of {bag} ({name}) would lie inside the output of "
+                    f"{first[folder.as_posix()]}; process them in two runs"
+                )
+    return names
+
+
+def _run_unit(unit: _Unit) -> _UnitResult:
+    """Match one unit's records (in a worker process, or here)."""
+    from ..ros_messages import MessageMatcher, typestore_types
+
+    started = time.monotonic()
+    store = typestore_with_dac_messages()
+    reader = open_reader(Path(unit.bag), store)
+    try:
+        connections = open_image_topic(reader, unit.topic)
+        frames = MessageMatcher(pipeline_config(unit.settings), typestore_types(store))
+        summary = BagSummary()
+        records = [
+            (
+                timestamp,
+                data,
+                len(pair.result.dac.matches),
+                int(pair.result.dac.occluded1.sum() + pair.result.dac.occluded2.sum()),
+                _Tracks(
+                    pair.result.sequence2,
+                    pair.result.track_ids1,
+                    pair.result.track_ids2,
+                    pair.result.track_lengths2,
+                ),
+            )
+            for timestamp, data, pair in pair_records(
+                reader,
+                connections,
+                frames,
+                summary,
+                unit.extras,
+                start=unit.warm_up,
+                stop=unit.stop,
+                keep_from=unit.start,
+                threads=unit.threads,
+            )
+        ]
+    finally:
+        reader.close()
+    return _UnitResult(
+        records, summary.frames, summary.resets, summary.skipped, time.monotonic() - started
+    )
+
+
+@dataclass(frozen=True)
+class _Tracks:
+    """A pair's track ids: the current frame's sequence number, the previous and the current
+    frame's ids, and the current frame's track lengths.
+    """
+
+    sequence: int
+    previous_ids: np.ndarray  # (N1,) uint64
+    ids: np.ndarray  # (N2,) uint64
+    lengths: np.ndarray  # (N2,) uint32
+
+
+def _continue_tracks(records: list, boundary: _Tracks | None, start: int, store) -> list:
+    """A chunk's records with the track ids and lengths of a run from the start.
+
+    The chunk's matcher started the tracks alive at record ``start - 1`` afresh: their ids are
+    those of tracks born there (``(start - 1) * TRACK_ID_STRIDE + j + 1`` for feature j) and
+    their lengths count from there. ``boundary`` is the previous chunk's last pair; when its
+    current frame is record ``start - 1`` (the same frame, the same features), feature j's
+    id and length there replace them. Records are re-serialized only where something changes.
+    """
+    if boundary is None or boundary.sequence != start - 1:
+        return records
+    born = np.uint64(start - 1)
+    stride = np.uint64(TRACK_ID_STRIDE)
+
+    def mapped(ids):
+        ids = np.asarray(ids, np.uint64)
+        restarted = ids // stride == born
+        feature = (ids[restarted] % stride - np.uint64(1)).astype(np.int64)
+        out = ids.copy()
+        out[restarted] = boundary.ids[feature]
+        return out, restarted, feature
+
+    fixed = []
+    for timestamp, data, matches, occluded, tracks in records:
+        ids1, restarted1, _ = mapped(tracks.previous_ids)
+        ids2, restarted2, feature2 = mapped(tracks.ids)
+        if not restarted1.any() and not restarted2.any():
+            fixed.append((timestamp, data, matches, occluded, tracks))
+            continue
+        lengths = np.asarray(tracks.lengths, np.uint32).copy()
+        lengths[restarted2] += boundary.lengths[feature2] - np.uint32(1)
+        rewritten = []
+        for key, raw in data:
+            if key == "correspondences":
+                msg = store.deserialize_cdr(raw, "dac_ros/msg/Correspondences")
+                msg.previous_track_ids = ids1
+                msg.current_track_ids = ids2
+                msg.current_track_lengths = lengths
+                raw = bytes(store.serialize_cdr(msg, "dac_ros/msg/Correspondences"))
+            rewritten.append((key, raw))
+        fixed.append(
+            (timestamp, rewritten, matches, occluded, _Tracks(tracks.sequence, ids1, ids2, lengths))
+        )
+    return fixed
+
+
+def _init_worker() -> None:
+    """Set up a worker process of the default pool: it leaves Ctrl-C to the parent, which
+    stops the run cleanly; SIGTERM ends it (not the parent's handler, inherited by fork); and
+    it dies with the parent, even a parent killed by SIGKILL, instead of going on orphaned:
+    Linux's ``PR_SET_PDEATHSIG`` where there is one, and everywhere a thread that watches
+    for the parent process to change.
+    """
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    parent = os.getppid()
+    if sys.platform.startswith("linux"):
+        import ctypes
+
+        ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGKILL)  # 1: PR_SET_PDEATHSIG
+    if os.getppid() != parent:  # the parent died before the above took effect
+        os._exit(1)
+
+    def watch():
+        while os.getppid() == parent:
+            time.sleep(1.0)
+        os._exit(1)
+
+    threading.Thread(target=watch, name="parent-watch", daemon=True).start()
+
+
+def process_bags(
+    inputs,
+    out_dir,
+    settings: dict | None = None,
+    *,
+    topic: str,
+    executor: Executor | None = None,
+    jobs: int | None = None,
+    storage: str = "sqlite3",
+    debug_image: bool = False,
+    image_markers: bool = False,
+    force: bool = False,
+    chunk_frames: int = CHUNK_FRAMES,
+    progress=sys.stderr,
+    threads: int = 1,
+    camera_info_topic: str | None = None,
+    imu_topic: str | None = None,
+    gyro_config=None,
+) -> list[BagOutcome]:
+    """Run the pipeline over every bag of ``inputs``, one output bag each in ``out_dir``.
+
+    Parameters
+    ----------
+    inputs : iterable of str or Path
+        Bags, or folders searched for bags (:func:`find_bags`); only read.
+    out_dir : str or Path
+        Created if needed; gets one output bag per input, ``summary.json`` and ``summary.csv``.
+    settings : dict, optional
+        Flat pipeline settings (:data:`dac_ros.config.SETTINGS`).
+    topic : str
+        The image topic (the same in every bag).
+    executor : concurrent.futures.Executor, optional
+        Where units run: a ``ProcessPoolExecutor``, a Dask ``Client.get_executor()``, ...;
+        it is not shut down here. Default: a process pool of ``jobs`` processes, or this
+        process when ``jobs`` is 1.
+    jobs : int, optional
+        Processes for the default pool (default: the number of cores). Bags are cut into
+        chunks when more than one process works (always with an ``executor``).
+    storage, debug_image, image_markers
+        As for :func:`~dac_ros.bags.process_bag`.
+    force : bool
+        Redo bags whose complete output exists (else they are skipped).
+    chunk_frames : int
+        Records per unit when cutting.
+    camera_info_topic : str, optional
+        As for :func:`~dac_ros.bags.process_bag` (default: beside the image topic, per
+        bag; a bag without a requested one fails).
+    imu_topic, gyro_config : str, GyroConfig, optional
+        As for :func:`~dac_ros.bags.process_bag`.
+    threads : int
+        Per unit, :func:`~dac_ros.bags.process_bag`'s (1: one after the other; 2: the
+        next frame detected in a worker process; 0: the cores, at most 2). With ``jobs``
+        processes, each has that many.
+    progress : text stream or None
+        One line per finished bag (bags done, frames/s, ETA).
+
+    Returns
+    -------
+    list of BagOutcome
+        In input order. KeyboardInterrupt and :class:`~dac_ros.bags.Interrupted` are
+        re-raised after the bag being written is closed and marked partial and the summary
+        files are written.
+
+    Raises
+    ------
+    BagError
+        Invalid settings or storage, an input that is not a bag, an output folder that
+        another run is writing (its lock file is held); nothing is written then.
+    """
+    if storage not in ("sqlite3", "mcap"):
+        raise BagError(f"storage must be sqlite3 or mcap, got {storage!r}")
+    if chunk_frames < 1:
+        raise BagError(f"chunk_frames must be >= 1, got {chunk_frames!r}")
+    try:
+        pipeline_config(settings)
+    except ValueError as error:
+        raise BagError(str(error)) from None
+    bags = find_bags(inputs)
+    out_dir = Path(out_dir)
+    try:
+        out_dir.mkdir(parents=True, exist_ok=True)
+    except OSError as error:
+        raise BagError(f"cannot create {out_dir}: {error.strerror or error}") from None
+    STOP.clear()  # a stop asked of an earlier run in this process is not this one's
+    lock = OutputLock(out_dir / LOCK_NAME, str(out_dir))  # one run per output folder
+    try:
+        return _process(
+            bags,
+            out_dir,
+            settings,
+            topic,
+            executor,
+            jobs,
+            storage,
+            debug_image,
+            image_markers,
+            force,
+            chunk_frames,
+            progress,
+            threads,
+            camera_info_topic,
+            imu_topic,
+            gyro_config,
+        )
+    finally:
+        lock.release()
+
+
+def _process(
+    bags,
+    out_dir,
+    settings,
+    topic,
+    executor,
+    jobs,
+    storage,
+    debug_image,
+    image_markers,
+    force,
+    chunk_frames,
+    progress,
+    threads,
+    camera_info_topic,
+    imu_topic,
+    gyro_config,
+) -> list[BagOutcome]:
+    jobs = max(1, int(jobs or os.cpu_count() or 1))
+    threads = pipeline_threads(threads)
+    extras = {
+        "debug_image": debug_image,
+        "image_markers": image_markers,
+        "camera_info_topic": camera_info_topic,
+        "imu_topic": imu_topic,
+        "gyro_config": gyro_config,
+    }
+    names = output_names(bags)
+    outputs = [out_dir / name for name in names]
+    outcomes = [
+        BagOutcome(str(bag), str(out), name)
+        for bag, out, name in zip(bags, outputs, names, strict=True)
+    ]
+    cut = executor is not None or jobs > 1
+    plans = []  # (outcome index, units)
+    for index, (bag, out) in enumerate(zip(bags, outputs, strict=True)):
+        units = _plan(
+            bag,
+            out,
+            outcomes[index],
+            topic,
+            settings or {},
+            extras,
+            force,
+            chunk_frames if cut else None,
+            threads,
+        )
+        if units:
+            plans.append((index, units))
+    own_pool = None
+    if executor is None and jobs > 1:
+        executor = own_pool = ProcessPoolExecutor(jobs, initializer=_init_worker)
+    try:
+        _run(plans, outputs, outcomes, executor, jobs, storage, extras, progress)
+    finally:
+        if own_pool is not None:
+            for process in list(getattr(own_pool, "_processes", {}).values()):
+                process.terminate()  # after an interrupt: do not wait for running units
+            own_pool.shutdown(wait=True, cancel_futures=True)
+        _write_summary(outcomes, out_dir)
+    return outcomes
+
+
+def _plan(
+    bag: Path,
+    out: Path,
+    outcome: BagOutcome,
+    topic,
+    settings,
+    extras,
+    force,
+    chunk_frames,
+    threads: int = 1,
+) -> list[_Unit]:
+    """The units of one bag, or none (skipped, or failed with the reason in ``outcome``)."""
+    partial = out.with_name(out.name + ".partial")
+    if out.exists() and not force:
+        outcome.status = "skipped"
+        return []
+    try:
+        check_output_location(bag, out, partial, force=True)
+        store = typestore_with_dac_messages()
+        reader = open_reader(bag, store)
+        try:
+            count = sum(c.msgcount for c in open_image_topic(reader, topic))
+        finally:
+            reader.close()
+    except BagError as error:
+        outcome.status, outcome.error = "failed", str(error)
+        return []
+    if depends_on_history(pipeline_config(settings)):
+        chunk_frames = 0  # a pair then depends on every frame before it
+    step = chunk_frames or max(count, 1)
+    return [
+        _Unit(
+            str(bag),
+            topic,
+            settings,
+            extras,
+            max(0, start - WARM_UP_FRAMES),
+            start,
+            min(start + step, count),
+            threads,
+        )
+        for start in range(0, max(count, 1), step)
+    ]
+
+
+def _run(plans, outputs, outcomes, executor, jobs, storage, extras, progress) -> None:
+    """Submit the units in order, at most 2 x jobs ahead of the one being written, and write
+    each bag as its units complete.
+    """
+    queue = _UnitQueue(plans, executor, jobs)
+    line = _BatchProgress(plans, progress)
+    for index, units in plans:
+        _write_bag(index, units, queue, outputs[index], outcomes[index], storage, extras)
+        line.bag_done(outcomes[index], units)
+
+
+class _UnitQueue:
+    """Every bag's units in order, submitted to the executor at most 2 x jobs ahead of the one
+    being written (without an executor, each is run when it is asked for). Only the writing
+    loop of :func:`_run`, in the calling thread, uses it.
+    """
+
+    def __init__(self, plans, executor: Executor | None, jobs: int):
+        self._flat = [(index, unit) for index, units in plans for unit in units]
+        self._pending: deque = deque()
+        self._submitted = 0
+        self._abandoned: set[int] = set()  # bags whose remaining units are not to run
+        self._executor, self._jobs = executor, jobs
+
+    def next_result(self) -> tuple[_Unit, _UnitResult]:
+        """The next unit and its result, in order; raises _UnitFailed if the unit raised."""
+        self._top_up()
+        _, unit, future = self._pending.popleft()
+        try:
+            return unit, future.result() if future is not None else _run_unit(unit)
+        except (KeyboardInterrupt, Interrupted):
+            raise
+        except Exception as error:
+            raise _UnitFailed(f"{type(error).__name__}: {error}") from None
+
+    def abandon(self, index: int) -> None:
+        """Run none of bag ``index``'s remaining units."""
+        self._abandoned.add(index)
+        while self._pending and self._pending[0][0] == index:
+            future = self._pending.popleft()[2]
+            if future is not None:
+                future.cancel()
+
+    def cancel_all(self) -> None:
+        for _, _, future in self._pending:
+            if future is not None:
+                future.cancel()
+
+    def _top_up(self) -> None:
+        while self._submitted < len(self._flat) and len(self._pending) < 2 * self._jobs:
+            index, unit = self._flat[self._submitted]
+            self._submitted += 1
+            if index not in self._abandoned:
+                future = self._executor.submit(_run_unit, unit) if self._executor else None
+                self._pending.append((index, unit, future))
+
+
+def _write_bag(
+    index, units, queue: _UnitQueue, out: Path, outcome: BagOutcome, storage, extras
+) -> None:
+    """Write bag ``index``'s output from its units' results through ``OUT.partial/``; fills
+    ``outcome``. A unit that failed, a bag error or an OSError leave the output partial (or
+    none, without a pair) and abandon the bag's other units; an interrupt propagates.
+    """
+    partial = out.with_name(out.name + ".partial")
+    work = 0.0  # this bag's own seconds: its units' work and the writing here, not the
+    summary = BagSummary()  # waits for units of other bags running beside it
+    bag = None
+    try:
+        if partial.exists():
+            shutil.rmtree(partial)
+        partial.mkdir(parents=True)
+        store = typestore_with_dac_messages()
+        bag = OutputBag(partial / out.name, store, storage, extras)
+        boundary = None
+        for _ in units:
+            unit, result = queue.next_result()
+            writing = time.monotonic()
+            records = _continue_tracks(result.records, boundary, unit.start, store)
+            for timestamp, data, _matches, _occluded, tracks in records:
+                bag.write_pair(timestamp, data)
+                summary.pairs += 1
+                boundary = tracks
+            summary.merge(result.frames, result.resets, result.skipped)
+            work += result.seconds + time.monotonic() - writing
+        bag.close()
+        bag = None
+        move_into_place(partial, out)
+        outcome.status = "complete"
+    except (KeyboardInterrupt, Interrupted) as stop:
+        if out.exists() and not (partial / out.name).exists():
+            outcome.status = "complete"  # the signal came after the output was moved
+            shutil.rmtree(partial, ignore_errors=True)
+        else:
+            _close_partial(
+                bag,
+                partial,
+                summary,
+                outcome,
+                "interrupted" if isinstance(stop, KeyboardInterrupt) else str(stop),
+            )
+        queue.cancel_all()
+        raise
+    except (BagError, _UnitFailed, OSError) as error:
+        _close_partial(bag, partial, summary, outcome, str(error))
+        outcome.status = "partial" if summary.pairs else "failed"
+        if not summary.pairs:
+            shutil.rmtree(partial, ignore_errors=True)
+        outcome.error = str(error)
+        queue.abandon(index)
+    finally:
+        outcome.frames, outcome.pairs = summary.frames, summary.pairs
+        outcome.skipped_records = summary.skipped_records
+        outcome.seconds = round(work, 3)
+
+
+class _BatchProgress:
+    """One line per finished bag on ``stream`` (None: silent), with the frame rate so far and
+    the time left at that rate.
+    """
+
+    def __init__(self, plans, stream):
+        self._stream, self._bags = stream, len(plans)
+        self._started = time.monotonic()
+        self._total = sum(unit.stop - unit.start for _, units in plans for unit in units)
+        self._done_frames = self._done_bags = 0
+
+    def bag_done(self, outcome: BagOutcome, units) -> None:
+        self._done_bags += 1
+        self._done_frames += sum(unit.stop - unit.start for unit in units)
+        if self._stream is None:
+            return
+        elapsed = time.monotonic() - self._started
+        rate = self._done_frames / elapsed if elapsed > 0 else 0.0
+        eta = (self._total - self._done_frames) / rate if rate > 0 else 0.0
+        print(
+            f"dac_bag: [{self._done_bags}/{self._bags}] {outcome.name}: "
+            f"{outcome.status}, {outcome.frames} frames, {outcome.pairs} pairs in "
+            f"{outcome.seconds:.1f} s; {rate:.1f} frames/s, ETA {eta:.0f} s",
+            file=self._stream,
+            flush=True,
+        )
+
+
+class _UnitFailed(Exception):
+    pass
+
+
+def _close_partial(
+    bag, partial: Path, summary: BagSummary, outcome: BagOutcome, reason: str
+) -> None:
+    """Close an unfinished output so it opens, and say so in ``PARTIAL.txt``; a bag stopped
+    before its ``.partial`` folder was made is "not started" (a signal between two bags).
+    """
+    outcome.error = reason
+    if bag is not None:
+        with contextlib.suppress(Exception):
+            bag.close()
+    if not partial.exists():
+        outcome.status = "not started"
+        return
+    outcome.status = "partial"
+    mark_partial(
+        partial,
+        f"Stopped ({reason}); this bag holds the {summary.pairs} pairs "
+        "written until then. A re-run redoes it.",
+    )
+
+
+def _write_summary(outcomes: list[BagOutcome], out_dir: Path) -> None:
+    """``summary.json`` and ``summary.csv`` in ``out_dir``: one entry per input bag."""
+    rows = [asdict(outcome) for outcome in outcomes]
+    try:
+        (out_dir / "summary.json").write_text(json.dumps(rows, indent=2) + "\n")
+        with open(out_dir / "summary.csv", "w", newline="") as stream:
+            writer = csv.DictWriter(stream, fieldnames=list(BagOutcome.__dataclass_fields__))
+            writer.writeheader()
+            writer.writerows(rows)
+    except OSError as error:
+        print(f"dac_bag: cannot write the summary in {out_dir}: {error}", file=sys.stderr)
+
+
+def summary_table(outcomes: list[BagOutcome]) -> str:
+    """The run summary as a text table, a row per bag named by its output (unique)."""
+    width = max([len("output"), *(len(o.name or Path(o.output).name) for o in outcomes)])
+    lines = [f"{'output':{width}} {'status':12} {'frames':>7} {'pairs':>7} {'skipped':>7} {'s':>7}"]
+    for outcome in outcomes:
+        lines.append(
+            f"{outcome.name or Path(outcome.output).name:{width}} {outcome.status:12} "
+            f"{outcome.frames:7d} {outcome.pairs:7d} {outcome.skipped_records:7d} "
+            f"{outcome.seconds:7.1f}" + (f"  {outcome.error}" if outcome.error else "")
+        )
+    return "\n".join(lines)

@@ -1,0 +1,197 @@
+"""What the pipeline passes around: a frame's detection (:class:`FrameDetection`, done ahead
+of matching when threads allow), a described frame (:class:`Frame`), a matched pair
+(:class:`PairResult`) with its track ids, and the detection of one frame
+(:func:`detect_frame`, a function of its arguments only, so it runs in any process).
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from collections import deque
+from dataclasses import dataclass, field
+from typing import Literal
+
+import numpy as np
+
+from . import susan
+from .budget import check
+from .coarse import coarse_frame
+from .config import PipelineConfig
+from .dac import DacResult
+from .prior import PriorSource
+
+#: With ``susan.auto_threshold``, a frame is detected with the median of the automatic
+#: thresholds of the last this many frames since the last reset (itself included).
+THRESHOLD_WINDOW = 5
+
+
+#: Track ids: the track that starts at feature j of the frame with sequence number s has id
+#: ``s * TRACK_ID_STRIDE + j + 1`` (0 is never an id), so ids are unique for as long as
+#: sequence numbers are, and a run cut into pieces gives the same ids (see dac_ros.bags.batch).
+TRACK_ID_STRIDE = 1 << 24
+
+
+def new_track_ids(sequence: int, count: int) -> np.ndarray:
+    """(count,) uint64 ids of tracks starting at features 0..count-1 of frame ``sequence``."""
+    if count >= TRACK_ID_STRIDE:
+        raise ValueError(f"{count} features in one frame: track ids allow {TRACK_ID_STRIDE - 1}")
+    return np.uint64(sequence) * np.uint64(TRACK_ID_STRIDE) + np.arange(
+        1, count + 1, dtype=np.uint64
+    )
+
+
+@dataclass(frozen=True)
+class FrameDetection:
+    """What :meth:`FrameMatcher.process` computes from a frame alone, done ahead of it
+    (:meth:`FrameMatcher.detect_ahead`), e.g. on another thread while the pair before is
+    matched.
+
+    ``features`` are ``detector``'s on ``smoothed`` with threshold ``threshold``: the median
+    the matcher's threshold window held when this detection was made, with this frame's own
+    automatic threshold ``own_threshold`` added (None for both with a fixed t). ``process``
+    uses them only if its window gives the same t and its detector settings are ``detector``;
+    otherwise (a reset, changed settings, a frame booked in between) it detects again, so
+    results never depend on whether a detection was done ahead.
+    """
+
+    gray: np.ndarray  # (H, W) uint8, the frame (not copied: it must not change)
+    smoothed: np.ndarray  # (H, W) uint8, detector.presmoothed(gray)
+    detector: susan.SusanConfig
+    own_threshold: float | None
+    threshold: float | None
+    features: susan.SusanFeatures
+    coarse: np.ndarray | None  # the frame downscaled for the coarse pass (None: no priors)
+    coarse_level: int
+    seconds: float  # the time the detection took
+
+
+def _empty_ids() -> np.ndarray:
+    return np.zeros(0, np.uint64)
+
+
+@dataclass(frozen=True)
+class Frame:
+    """A frame as the matcher keeps it between pairs: its features, raw attribute vectors and
+    tracks (see :meth:`~dac_ros.pipeline.FrameMatcher.process`).
+    """
+
+    gray_shape: tuple[int, int]
+    features: susan.SusanFeatures
+    attributes: np.ndarray  # raw, (N, d)
+    stamp_ns: int | None
+    sequence: int
+    source: str | None = None
+    track_ids: np.ndarray = field(default_factory=_empty_ids)  # (N,) uint64
+    track_lengths: np.ndarray = field(  # (N,) uint32, frames seen, >= 1
+        default_factory=lambda: np.zeros(0, np.uint32)
+    )
+    motion: np.ndarray | None = None  # (N, 2) px, displacement from the previous frame
+    coarse: np.ndarray | None = None  # the frame downscaled for the coarse pass
+
+
+@dataclass(frozen=True)
+class PairResult:
+    """The matches between the previous and the current frame.
+
+    ``keypoints1``/``keypoints2`` are (N, 2) float32 pixel positions (x = column, y = row) of
+    the previous / current frame; ``dac`` holds matches (i into keypoints1, j into keypoints2),
+    both occlusion maps, state variables, distances, epochs and the converged flag.
+    With ``refine.model`` set, matches that disagree with the RANSAC model are removed from
+    ``dac.matches`` (their features stay non-occluded: UNCONFIRMED in the messages) and counted
+    in ``refined_out``. ``timings_ms`` has ``detect``, ``attributes``, ``match`` and ``total``
+    for this pair (detection and attributes of the current frame only: the previous frame's
+    are reused), and ``detect_ahead``: the time of the detection done ahead that this pair
+    used (:meth:`FrameMatcher.detect_ahead`; 0 if none), not part of ``total``.
+
+    Tracks: ``track_ids1``/``track_ids2`` (uint64, parallel to the keypoints) give each
+    feature's track. A current feature matched to previous feature i continues i's track;
+    any other current feature starts one (id: :data:`TRACK_ID_STRIDE`). ``track_ids1`` equal
+    the ``track_ids2`` of the pair before unless ``reset_before``. ``track_lengths2``
+    (uint32) counts the frames each current feature's track has been seen in, this one
+    included.
+    """
+
+    keypoints1: np.ndarray
+    keypoints2: np.ndarray
+    dac: DacResult
+    stamp1_ns: int | None  # capture times, integer nanoseconds (as in a ROS stamp)
+    stamp2_ns: int | None
+    sequence1: int
+    sequence2: int
+    image_size: tuple[int, int]  # (width, height)
+    reset_before: bool
+    refined_out: int = 0  # matches dropped by the optional geometric refinement
+    timings_ms: dict = field(default_factory=dict)
+    thresholds: tuple[float, float] = (0.0, 0.0)  # SUSAN t of the previous, current frame
+    track_ids1: np.ndarray = field(default_factory=_empty_ids)
+    track_ids2: np.ndarray = field(default_factory=_empty_ids)
+    track_lengths2: np.ndarray = field(default_factory=lambda: np.zeros(0, np.uint32))
+    prior: PriorSource | Literal["none"] = "none"  # the accepted prior, or none (cold)
+    priors_rejected: int = 0  # priors tried first and dropped by the check
+
+    @property
+    def matches(self) -> np.ndarray:
+        """(M, 2) int64 ``(i, j)``: keypoints1[i] matched with keypoints2[j] (``dac.matches``)."""
+        return self.dac.matches
+
+
+def detect_frame(
+    gray: np.ndarray,
+    config: PipelineConfig,
+    window: list[float] | None,
+    deadline: float | None = None,
+) -> FrameDetection:
+    """:meth:`FrameMatcher.detect_ahead`'s work, a function of its arguments only (so it runs
+    in any process): presmooth, with ``config.susan.auto_threshold`` the frame's own threshold
+    and t = the median of ``window`` (the thresholds of the frames before, oldest first) with
+    it appended (at most :data:`THRESHOLD_WINDOW` of them), SUSAN, and the coarse level.
+    """
+    start = time.perf_counter()
+    detector = config.susan
+    smoothed = detector.presmoothed(gray)
+    check(deadline, "pre-smoothing")
+    own = threshold = None
+    if detector.auto_threshold > 0:
+        own = detector.threshold_for(smoothed, presmoothed=True)
+        thresholds = deque(window or (), maxlen=THRESHOLD_WINDOW)
+        thresholds.append(own)
+        threshold = float(np.median(thresholds))
+    features = detector.detect(smoothed, t=threshold, presmoothed=True, deadline=deadline)
+    return FrameDetection(
+        gray,
+        smoothed,
+        detector,
+        own,
+        threshold,
+        features,
+        coarse_frame(gray, config.prior),
+        config.prior.coarse_level,
+        time.perf_counter() - start,
+    )
+
+
+def available_cores() -> int:
+    """CPU cores this process may run on (its affinity mask where the OS has one)."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # macOS, Windows
+        return os.cpu_count() or 1
+
+
+def pipeline_threads(requested: int) -> int:
+    """Threads a frame pipeline uses for a ``threads`` setting: 1, or 2 (detection of the next
+    frame beside matching of the pair before: :meth:`FrameMatcher.detect_ahead`) when 2 or
+    more are asked for; 0 = as many as :func:`available_cores`, at most 2.
+    """
+    if requested < 0:
+        raise ValueError(f"threads must be >= 0, got {requested}")
+    return min(requested or available_cores(), 2)
+
+
+def checked_frame(gray) -> np.ndarray:
+    """``gray`` as an array, if it is (H, W) uint8; else ValueError."""
+    gray = np.asarray(gray)
+    if gray.ndim != 2 or gray.dtype != np.uint8:
+        raise ValueError(f"frame must be (H, W) uint8, got shape {gray.shape} dtype {gray.dtype}")
+    return gray
