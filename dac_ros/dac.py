@@ -37,26 +37,14 @@ tested against.
 
 from __future__ import annotations
 
-import time
 from collections.abc import Callable
 from dataclasses import dataclass, replace
-from typing import Literal, NamedTuple, get_args
+from typing import Literal, get_args
 
 import numpy as np
 
 from .kernels import som
-from .kernels.som_state import (
-    Gate,
-    GateArrays,
-    LatticeGrid,
-    LearningRule,
-    MapState,
-    Schedules,
-    displacement_field,
-    empty_gate,
-    filled_gate,
-    lattice_grid,
-)
+from .kernels.som_driver import MapStorage, Training, timed_half_epoch
 
 __all__ = [
     "NEIGHBOURHOODS",
@@ -351,13 +339,6 @@ def _validate(name: str, array, columns: int | None) -> np.ndarray:
     return array
 
 
-#: Neuron visits per call of the half-epoch kernel (presentations x neurons visited by one):
-#: between calls ``match`` checks its deadline, so one call takes a few ms whatever N is.
-_NEURON_VISITS_PER_CALL = 2**18
-#: Neurons one presentation visits when the gate and the lattice grid (or the field) bound it.
-_GATED_VISITS_PER_PRESENTATION = 256
-
-
 def match(
     pos1,
     attr1,
@@ -417,43 +398,22 @@ def match(
     ([[0, 1], [1, 0]], [False, False, True])
     """
     config = replace(config or DacConfig(), **overrides)
-    pos1, pos2 = _validate("pos1", pos1, 2), _validate("pos2", pos2, 2)
-    attr1 = _validate("attr1", attr1, None)
-    attr2 = _validate("attr2", attr2, attr1.shape[1])
+    pos1, attr1, pos2, attr2 = _checked_inputs(pos1, attr1, pos2, attr2)
     n1, n2 = len(pos1), len(pos2)
-    if len(attr1) != n1 or len(attr2) != n2:
-        raise ValueError(
-            f"pos/attr row counts differ: pos1 {n1}, attr1 {len(attr1)}, "
-            f"pos2 {n2}, attr2 {len(attr2)}"
-        )
     delta = config.delta
     if delta is None:
         value = delta_heuristic(attr1, attr2, config.delta_factor, seed=config.seed)
         delta = (value, value)
-    empty = DacResult(
-        np.zeros((0, 2), np.int64),
-        np.ones(n1, bool),
-        np.ones(n2, bool),
-        np.full(n1, -1, np.int64),
-        np.full(n2, -1, np.int64),
-        np.zeros(0),
-        0,
-        True,
-        "empty",
-        float(delta[0]),
-        attr1.copy(),
-        attr2.copy(),
-    )
     if n1 == 0 or n2 == 0:
-        return empty
+        return _empty_result(attr1, attr2, delta[0])
 
     rng = np.random.default_rng(config.seed)
     w12, w21 = attr1.copy(), attr2.copy()  # NN12 neurons = image 1, NN21 neurons = image 2
     occluded1, occluded2 = np.zeros(n1, bool), np.zeros(n2, bool)
     state1, state2 = np.full(n1, -1, np.int64), np.full(n2, -1, np.int64)
-    training = _Training.of(config, delta, attr1.shape[1], deadline, cancel)
-    nn12 = _Map.of(w12, pos1)  # neurons = image 1's features
-    nn21 = _Map.of(w21, pos2)
+    training = Training.of(config, delta, attr1.shape[1], deadline, cancel)
+    nn12 = MapStorage.of(w12, pos1)  # neurons = image 1's features
+    nn21 = MapStorage.of(w21, pos2)
     t = 0
     stop_reason: StopReason = "max_epochs"
     epoch = 0
@@ -462,7 +422,7 @@ def match(
         before = (state1.copy(), state2.copy())
         # NN21 half epoch: image 1's training set into NN21 (neurons = image 2), coupled NN12.
         order = rng.permutation(np.flatnonzero(~occluded1))
-        t, stopped = _timed_half_epoch(
+        t, stopped = timed_half_epoch(
             training, order, attr1, attr2, nn21, ~occluded2, nn12, ~occluded1, state1, t, epoch
         )
         if stopped:
@@ -471,7 +431,7 @@ def match(
         occluded1 |= state1 < 0  # occlusion map 1; inactivates NN12 neuron i too
         # NN12 half epoch: image 2's training set into NN12 (neurons = image 1), coupled NN21.
         order = rng.permutation(np.flatnonzero(~occluded2))
-        t, stopped = _timed_half_epoch(
+        t, stopped = timed_half_epoch(
             training, order, attr2, attr1, nn12, ~occluded1, nn21, ~occluded2, state2, t, epoch
         )
         if stopped:
@@ -495,142 +455,36 @@ def match(
     )
 
 
-class _Map(NamedTuple):
-    """One SOFM of the pair: weights (N, d), updated in place; lattice (N, 2) px; its lattice
-    grid; its displacement fields by rho; storage for its gates; an empty gate.
-    """
-
-    weights: np.ndarray
-    lattice: np.ndarray
-    grid: LatticeGrid
-    fields: dict
-    gate_arrays: GateArrays
-    no_gate: Gate
-
-    @classmethod
-    def of(cls, weights: np.ndarray, lattice: np.ndarray) -> _Map:
-        return cls(
-            weights,
-            lattice,
-            lattice_grid(lattice),
-            {},
-            GateArrays.of(len(weights)),
-            empty_gate(len(weights)),
+def _checked_inputs(pos1, attr1, pos2, attr2) -> tuple[np.ndarray, ...]:
+    """The four arrays as float64 after :func:`_validate`, with matching row counts."""
+    pos1, pos2 = _validate("pos1", pos1, 2), _validate("pos2", pos2, 2)
+    attr1 = _validate("attr1", attr1, None)
+    attr2 = _validate("attr2", attr2, attr1.shape[1])
+    if len(attr1) != len(pos1) or len(attr2) != len(pos2):
+        raise ValueError(
+            f"pos/attr row counts differ: pos1 {len(pos1)}, attr1 {len(attr1)}, "
+            f"pos2 {len(pos2)}, attr2 {len(attr2)}"
         )
+    return pos1, attr1, pos2, attr2
 
 
-class _Training(NamedTuple):
-    """What every half epoch of one run shares: the schedules, the learning rule, the gate's
-    columns (None: no gate), whether broad neighbourhoods may use a field, and when to stop.
-    """
-
-    schedules: Schedules
-    rule: LearningRule
-    gate_columns: tuple[int, ...] | None
-    use_field: bool
-    deadline: float | None
-    cancel: Callable[[], bool] | None
-
-    @classmethod
-    def of(
-        cls,
-        config: DacConfig,
-        delta: tuple[float, float],
-        d: int,
-        deadline: float | None,
-        cancel: Callable[[], bool] | None,
-    ) -> _Training:
-        moving_columns = np.arange(d)
-        if config.spatial_columns is not None:
-            if max(config.spatial_columns, default=-1) >= d:
-                raise ValueError(
-                    f"spatial_columns {config.spatial_columns} exceed the {d} attribute columns"
-                )
-            moving_columns = np.unique(np.asarray(config.spatial_columns, np.int64))
-        rule = LearningRule(
-            moving_columns,
-            config.schedule == "inverse",
-            config.time_unit == "presentation",
-            config.neighbourhood == "weights",
-            config.update == "displacement",
-        )
-        gate_columns = config.spatial_columns
-        if gate_columns is not None and len(gate_columns) != 2:
-            gate_columns = None
-        schedules = Schedules(*map(float, (*config.alpha, *config.rho, *delta)))
-        use_field = (
-            config.neighbourhood_field
-            and config.update == "displacement"
-            and config.neighbourhood == "lattice"
-            and config.time_unit == "epoch"
-        )
-        return cls(schedules, rule, gate_columns, use_field, deadline, cancel)
-
-
-def _timed_half_epoch(
-    training: _Training,
-    order,
-    inputs,
-    twin_inputs,
-    trained: _Map,
-    active,
-    twin: _Map,
-    twin_active,
-    state,
-    t,
-    epoch,
-) -> tuple[int, Literal["deadline", "cancelled"] | None]:
-    """One half epoch in blocks of presentations, checking the deadline and ``cancel``
-    before each block.
-
-    Returns (t, None) when finished, (t, "deadline") or (t, "cancelled") when stopped.
-    Without a deadline this is one kernel call per block with t
-    carried over, which presents the same inputs in the same order as a single call (each
-    block rebuilds the gate, which only changes which neurons are visited, not the winner; a
-    field is baked at the end of each block, which changes the weights by rounding only).
-    """
-    rule, schedules = training.rule, training.schedules
-    visits = len(trained.weights)
-    if training.gate_columns is not None and not rule.on_weights:
-        visits = min(visits, _GATED_VISITS_PER_PRESENTATION)
-    block = max(1, _NEURON_VISITS_PER_CALL // max(visits, 1))
-    for start in range(0, len(order), block):
-        if training.deadline is not None and time.perf_counter() > training.deadline:
-            return t, "deadline"
-        if training.cancel is not None and training.cancel():
-            return t, "cancelled"
-        clock = t + 1 if rule.per_presentation else epoch
-        delta = som.schedule(schedules.delta0, schedules.delta1, clock, rule.inverse)
-        rho = som.schedule(schedules.rho0, schedules.rho1, clock, rule.inverse)
-        gate = filled_gate(
-            trained.weights, active, training.gate_columns, delta, trained.gate_arrays
-        )
-        trained_state, twin_state = (
-            MapState(
-                m.weights,
-                m.lattice,
-                a,
-                m.grid,
-                g,
-                displacement_field(
-                    m.lattice, a, rho, rule.moving_columns, training.use_field, m.fields
-                ),
-            )
-            for m, a, g in ((trained, active, gate), (twin, twin_active, twin.no_gate))
-        )
-        t = som.half_epoch(
-            order[start : start + block],
-            inputs,
-            twin_inputs,
-            trained_state,
-            twin_state,
-            state,
-            t,
-            epoch,
-            schedules,
-            rule,
-        )
-    return t, None
+def _empty_result(attr1: np.ndarray, attr2: np.ndarray, delta: float) -> DacResult:
+    """The result when one side has no feature: every feature occluded, no epoch run."""
+    n1, n2 = len(attr1), len(attr2)
+    return DacResult(
+        np.zeros((0, 2), np.int64),
+        np.ones(n1, bool),
+        np.ones(n2, bool),
+        np.full(n1, -1, np.int64),
+        np.full(n2, -1, np.int64),
+        np.zeros(0),
+        0,
+        True,
+        "empty",
+        float(delta),
+        attr1.copy(),
+        attr2.copy(),
+    )
 
 
 def _floor_epoch(config: DacConfig, delta) -> float:

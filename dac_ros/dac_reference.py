@@ -17,6 +17,7 @@ same inputs and
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -62,23 +63,20 @@ def _learn(weights, lattice, active, winner, x, alpha, rho, config, moving):
     weights += change
 
 
+class _Map(NamedTuple):
+    """One map of the pair: weights (N, d), updated in place; lattice (N, 2) px; active (N,)."""
+
+    weights: np.ndarray
+    lattice: np.ndarray
+    active: np.ndarray
+
+
 def _half_epoch(
-    order,
-    inputs,
-    twin_inputs,
-    weights,
-    lattice,
-    active,
-    twin_weights,
-    twin_lattice,
-    twin_active,
-    state,
-    t,
-    epoch,
-    config,
-    delta,
-    moving,
+    order, inputs, twin_inputs, trained: _Map, twin: _Map, state, t, epoch, config, delta, moving
 ):
+    """``inputs[order]`` presented to ``trained``, with the coupled learning in ``twin``."""
+    weights, lattice, active = trained
+    twin_weights, twin_lattice, twin_active = twin
     for i in order:
         t += 1
         clock = t if config.time_unit == "presentation" else epoch
@@ -141,42 +139,12 @@ def reference_match(pos1, attr1, pos2, attr2, config: DacConfig | None = None) -
         before1, before2 = state1.copy(), state2.copy()
         # NN21 learns image 1's vectors (coupled NN12), then NN12 learns image 2's.
         order = rng.permutation(np.flatnonzero(~occluded1))
-        t = _half_epoch(
-            order,
-            attr1,
-            attr2,
-            weights2,
-            pos2,
-            ~occluded2,
-            weights1,
-            pos1,
-            ~occluded1,
-            state1,
-            t,
-            epoch,
-            config,
-            delta,
-            moving,
-        )
+        nn21, nn12 = _Map(weights2, pos2, ~occluded2), _Map(weights1, pos1, ~occluded1)
+        t = _half_epoch(order, attr1, attr2, nn21, nn12, state1, t, epoch, config, delta, moving)
         occluded1 |= state1 < 0
         order = rng.permutation(np.flatnonzero(~occluded2))
-        t = _half_epoch(
-            order,
-            attr2,
-            attr1,
-            weights1,
-            pos1,
-            ~occluded1,
-            weights2,
-            pos2,
-            ~occluded2,
-            state2,
-            t,
-            epoch,
-            config,
-            delta,
-            moving,
-        )
+        nn12, nn21 = _Map(weights1, pos1, ~occluded1), _Map(weights2, pos2, ~occluded2)
+        t = _half_epoch(order, attr2, attr1, nn12, nn21, state2, t, epoch, config, delta, moving)
         occluded2 |= state2 < 0
         state1[occluded1] = -1
         state2[occluded2] = -1

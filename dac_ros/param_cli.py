@@ -23,13 +23,8 @@ import sys
 import yaml
 
 
-def main(argv=None) -> int:
-    """``dac_param``: see the module docstring."""
-    import rclpy
-    from rclpy.parameter import Parameter, parameter_value_to_python
-    from rclpy.parameter_client import AsyncParameterClient
-    from rclpy.signals import SignalHandlerOptions
-
+def _arguments(argv):
+    """The parsed arguments and the rest (``--ros-args`` ...); exits 2 on bad ones."""
     parser = argparse.ArgumentParser(
         prog="dac_param",
         description=("List, get or set the parameters of a running dac_node (no ros2 CLI needed)."),
@@ -47,6 +42,41 @@ def main(argv=None) -> int:
         parser.error("set needs NAME VALUE pairs")
     if args.command == "list" and args.arguments:
         parser.error("list takes no names")
+    return args, ros_args
+
+
+def _set(client, wait, arguments: list[str]) -> int:
+    """Set NAME VALUE pairs (values read as YAML); 1 if the node refused any, with its reason."""
+    from rclpy.parameter import Parameter
+
+    pairs = list(zip(arguments[::2], arguments[1::2], strict=True))
+    try:
+        parameters = [Parameter(name, value=yaml.safe_load(text)) for name, text in pairs]
+    except (yaml.YAMLError, TypeError) as error:
+        print(f"dac_param: error: cannot read a value: {error}", file=sys.stderr)
+        return 2
+    results = wait(client.set_parameters(parameters)).results
+    refused = 0
+    for (name, text), result in zip(pairs, results, strict=True):
+        if result.successful:
+            print(f"{name}: set to {text}")
+        else:
+            refused += 1
+            print(
+                f"dac_param: {name} refused: {result.reason or 'no reason given'}",
+                file=sys.stderr,
+            )
+    return 1 if refused else 0
+
+
+def main(argv=None) -> int:
+    """``dac_param``: see the module docstring."""
+    import rclpy
+    from rclpy.parameter import parameter_value_to_python
+    from rclpy.parameter_client import AsyncParameterClient
+    from rclpy.signals import SignalHandlerOptions
+
+    args, ros_args = _arguments(argv)
     rclpy.init(args=[sys.argv[0], *ros_args], signal_handler_options=SignalHandlerOptions.NO)
     node = rclpy.create_node("dac_param", start_parameter_services=False)
     try:
@@ -86,24 +116,7 @@ def main(argv=None) -> int:
                 shown = parameter_value_to_python(value)
                 print(f"{name}: {'(not set)' if shown is None else shown}")
             return 0
-        pairs = list(zip(args.arguments[::2], args.arguments[1::2], strict=True))
-        try:
-            parameters = [Parameter(name, value=yaml.safe_load(text)) for name, text in pairs]
-        except (yaml.YAMLError, TypeError) as error:
-            print(f"dac_param: error: cannot read a value: {error}", file=sys.stderr)
-            return 2
-        results = wait(client.set_parameters(parameters)).results
-        refused = 0
-        for (name, text), result in zip(pairs, results, strict=True):
-            if result.successful:
-                print(f"{name}: set to {text}")
-            else:
-                refused += 1
-                print(
-                    f"dac_param: {name} refused: {result.reason or 'no reason given'}",
-                    file=sys.stderr,
-                )
-        return 1 if refused else 0
+        return _set(client, wait, args.arguments)
     except TimeoutError as error:
         print(f"dac_param: error: {error}", file=sys.stderr)
         return 2

@@ -17,19 +17,17 @@ from dataclasses import replace
 import numpy as np
 
 from . import susan
-from .attributes import attributes_seen_from, compute_attributes, normalise_pair
+from .attributes import compute_attributes
 from .budget import OverBudget, check
 from .coarse import (
     COARSE_MIN_SIDE,
     COARSE_ROTATIONS,
-    coarse_factor,
     coarse_frame,
     coarse_motion,
-    coordinate_weight_per_px,
     downscaled,
 )
 from .config import PipelineConfig, pipeline_config
-from .dac import DacResult, match
+from .dac import DacResult
 from .frames import (
     THRESHOLD_WINDOW,
     TRACK_ID_STRIDE,
@@ -43,15 +41,10 @@ from .frames import (
     pipeline_threads,
 )
 from .image_codec import short_repr
-from .motion_memory import PREDICTION_MARGIN, MotionMemory
-from .prior import (
-    MotionPrior,
-    fit_motion,
-    prediction_errors,
-    transformed,
-    warm_dac_config,
-)
-from .refine import geometric_inliers
+from .motion_memory import MotionMemory
+from .pair_matching import match_pair, refined
+from .prior import MotionPrior
+from .tracks import carried_on, rescued
 
 __all__ = [
     "COARSE_MIN_SIDE",
@@ -78,17 +71,6 @@ AUTO_GAP_PERIODS = 10.0
 AUTO_GAP_MIN = 1.0
 #: ... over the intervals of this many recent frames (until then, no limit).
 INTERVAL_WINDOW = 30
-#: Half side of the window searched around a track's predicted position, px.
-RESCUE_RADIUS = 4
-#: At most this share of ``susan.max_features`` is searched for by the track rescue per frame.
-RESCUE_SHARE = 0.5
-#: A prior is confirmed when the motion of its matches lies within this many times its
-#: uncertainty of it (90th percentile at the inliers; with 1, twice as many stream priors were
-#: re-matched on bench/node_speed.py's frames for the same matches).
-PRIOR_TOLERANCE = 2.0
-#: A refit prior (the motion the matches of a rejected prior agree on) has an uncertainty of
-#: this many times the fit's residual plus PREDICTION_MARGIN.
-REFIT_GROWTH = 2.0
 
 
 def depends_on_history(config: PipelineConfig) -> bool:
@@ -196,56 +178,6 @@ class FrameMatcher:
         if len(self._intervals) < 2:
             return None
         return max(AUTO_GAP_PERIODS * float(np.median(self._intervals)), AUTO_GAP_MIN)
-
-    def _rescue(
-        self,
-        smoothed: np.ndarray,
-        features: susan.SusanFeatures,
-        prior: MotionPrior | None,
-        deadline: float | None = None,
-    ) -> susan.SusanFeatures:
-        """With ``config.rescue_threshold`` r > 0: the strongest corner at threshold r * t
-        within :data:`RESCUE_RADIUS` px of where each track seen in the last two frames is
-        expected (the stream prior's prediction, or without one its position plus its last
-        displacement), unless a feature is already within 2 px there; at most
-        :data:`RESCUE_SHARE` of ``max_features`` windows, the longest tracks first. These
-        weaker corners come last and take the places of the weakest detections, so the frame
-        keeps at most ``max_features`` features. ``smoothed`` is the frame after
-        ``susan.presmooth``.
-        """
-        previous = self._previous
-        factor = self.config.rescue_threshold
-        config = self.config.susan
-        if factor <= 0 or config.mode == "edges" or previous is None or previous.motion is None:
-            return features  # (a reset, the size check included, clears previous)
-        tracked = np.flatnonzero(previous.track_lengths >= 2)
-        if not len(tracked):
-            return features
-        limit = config.max_features
-        if limit is not None:
-            longest_first = np.argsort(
-                -previous.track_lengths[tracked].astype(np.int64), kind="stable"
-            )
-            tracked = tracked[longest_first[: max(1, int(RESCUE_SHARE * limit))]]
-        expected = previous.features.xy[tracked] + previous.motion[tracked]
-        if prior is not None:
-            expected = transformed(prior.homography, previous.features.xy[tracked])
-        extra = susan.detect_near(
-            smoothed,
-            expected,
-            radius=RESCUE_RADIUS,
-            t=factor * features.threshold,
-            g=config.g,
-            mode=config.mode,
-            subpixel=config.subpixel,
-            avoid=features.xy,
-            deadline=deadline,
-        )
-        if not len(extra):
-            return features
-        if limit is not None:
-            features = features.take(slice(0, max(0, limit - len(extra))))
-        return susan.concatenate(features, extra)
 
     def _reset_reason(self, gray_shape, stamp_ns, source) -> str | None:
         previous = self._previous
@@ -450,38 +382,39 @@ class FrameMatcher:
         if features is None or previous.features is None:  # a replayed frame (describe)
             self._reset_pending = False  # as the pair a full run returns here would
             return None
-        result, prior, rejected = self._match_pair(
-            previous, current, gray, stamp_ns, deadline, cancel, gyro_homography
+        result, prior, rejected = match_pair(
+            previous,
+            current,
+            gray,
+            stamp_ns,
+            self.config,
+            self._memory,
+            deadline=deadline,
+            cancel=cancel,
+            gyro_homography=gyro_homography,
         )
-        result, refined_out = self._refined(result, previous, current)
-        current = self._tracks_carried_on(result, previous, current)
+        result, refined_out = refined(result, previous, current, self.config)
+        current = carried_on(result, previous, current)
         self._previous = current
         done = time.perf_counter()
         reset_before, self._reset_pending = self._reset_pending, False
-        return PairResult(
-            keypoints1=previous.features.xy,
-            keypoints2=features.xy,
-            dac=result,
-            stamp1_ns=previous.stamp_ns,
-            stamp2_ns=stamp_ns,
-            sequence1=previous.sequence,
-            sequence2=current.sequence,
-            image_size=(gray.shape[1], gray.shape[0]),
-            reset_before=reset_before,
-            refined_out=refined_out,
-            thresholds=(previous.features.threshold, features.threshold),
-            track_ids1=previous.track_ids,
-            track_ids2=current.track_ids,
-            track_lengths2=current.track_lengths,
-            prior=prior.source if prior is not None else "none",
-            priors_rejected=rejected,
-            timings_ms={
-                "detect": 1e3 * (detected - start),
-                "attributes": 1e3 * (described - detected),
-                "match": 1e3 * (done - described),
-                "total": 1e3 * (done - start),
-                "detect_ahead": 1e3 * detection.seconds if used_ahead else 0.0,
-            },
+        timings_ms = {
+            "detect": 1e3 * (detected - start),
+            "attributes": 1e3 * (described - detected),
+            "match": 1e3 * (done - described),
+            "total": 1e3 * (done - start),
+            "detect_ahead": 1e3 * detection.seconds if used_ahead and detection else 0.0,
+        }
+        return _pair_result(
+            previous,
+            current,
+            result,
+            gray.shape,
+            reset_before,
+            refined_out,
+            prior,
+            rejected,
+            timings_ms,
         )
 
     def _detect(
@@ -522,7 +455,7 @@ class FrameMatcher:
         first_prior = self._memory.gyro_prior(
             settings, gyro_homography, last, stamp_ns
         ) or self._memory.stream_prior(settings, last, stamp_ns)
-        features = self._rescue(smoothed, features, first_prior, deadline)
+        features = rescued(smoothed, features, self._previous, first_prior, self.config, deadline)
         check(deadline, "track rescue")
         return features, used_ahead
 
@@ -549,154 +482,41 @@ class FrameMatcher:
             )
         return frame
 
-    def _refined(self, result: DacResult, previous: Frame, current: Frame) -> tuple[DacResult, int]:
-        """With ``refine.model``, the matches a RANSAC model accepts, and how many it
-        dropped.
-        """
-        if self.config.refine_model == "none":
-            return result, 0
-        keep = geometric_inliers(
-            previous.features.xy[result.matches[:, 0]],
-            current.features.xy[result.matches[:, 1]],
-            model=self.config.refine_model,
-            threshold=self.config.refine_threshold,
-            seed=self.config.dac.seed,
-        )
-        return (
-            replace(result, matches=result.matches[keep], distances=result.distances[keep]),
-            int((~keep).sum()),
-        )
-
-    @staticmethod
-    def _tracks_carried_on(result: DacResult, previous: Frame, current: Frame) -> Frame:
-        """``current`` with each matched feature continuing its partner's track (id, length
-        + 1) and its displacement from it (for the rescue's constant-velocity guess).
-        """
-        track_ids, track_lengths = current.track_ids.copy(), current.track_lengths.copy()
-        i, j = result.matches[:, 0], result.matches[:, 1]
-        track_ids[j] = previous.track_ids[i]
-        track_lengths[j] = previous.track_lengths[i] + 1
-        motion = np.zeros((len(current.features), 2))
-        motion[j] = current.features.xy[j] - previous.features.xy[i]
-        return replace(current, track_ids=track_ids, track_lengths=track_lengths, motion=motion)
-
     def _coarse_level(self, gray: np.ndarray) -> np.ndarray | None:
         return coarse_frame(gray, self.config.prior)
 
-    def _match_pair(
-        self,
-        previous: Frame,
-        current: Frame,
-        gray: np.ndarray,
-        stamp_ns: int | None,
-        deadline,
-        cancel,
-        gyro_homography=None,
-    ) -> tuple[DacResult, MotionPrior | None, int]:
-        """DAC on the pair with the first prior that its own matches confirm.
 
-        The priors, in order: the stream prior, the coarse pass, a cold start (always
-        accepted). A prior is confirmed when enough matches agree with one homography
-        (:func:`~dac_ros.prior.fit_motion`), at least ``min_support_kept`` times as many as
-        in the previous pair, and that homography lies within :data:`PRIOR_TOLERANCE` times
-        the prior's uncertainty of it (90th percentile at the inliers). A prior that is off
-        by more, but whose matches still fit one motion, is replaced by that motion ("refit",
-        once per pair) before the next source. Returns the result, the prior used and
-        how many were rejected; keeps the fitted motion for the next pair's prior.
-        """
-        settings = self.config.prior
-        memory = self._memory
-        candidates = deque(
-            memory.prior_sources(settings, previous.stamp_ns, stamp_ns, gyro_homography)
-        )
-        given = {c.source: c for c in candidates if isinstance(c, MotionPrior)}
-        gyro, stream = given.get("gyro"), given.get("stream")
-        rejected, refitted = 0, False
-        while True:
-            prior = candidates.popleft()
-            if isinstance(prior, str):
-                if previous.coarse is None or current.coarse is None:
-                    continue  # (prior.mode cold: no coarse levels, and no "coarse" source)
-                factor = coarse_factor(gray.shape, settings.coarse_level)
-                prior = coarse_motion(
-                    previous.coarse,
-                    current.coarse,
-                    factor,
-                    self.config,
-                    deadline=deadline,
-                    cancel=cancel,
-                )
-                if prior is None:
-                    continue
-            result = self._dac(previous, current, gray, prior, deadline, cancel)
-            i, j = result.matches[:, 0], result.matches[:, 1]
-            p1, p2 = previous.features.xy[i], current.features.xy[j]
-            fit = fit_motion(
-                p1,
-                p2,
-                threshold=settings.fit_threshold,
-                min_support=settings.min_support,
-                min_inlier_ratio=settings.min_inlier_ratio,
-                seed=self.config.dac.seed,
-            )
-            if prior is None or result.stop_reason in ("deadline", "cancelled"):
-                break
-            if fit is not None:
-                errors = prediction_errors(prior.homography, p1[fit.inliers], p2[fit.inliers])
-                kept = fit.support >= settings.min_support_kept * memory.last_support
-                if kept and np.percentile(errors, 90) <= PRIOR_TOLERANCE * prior.uncertainty:
-                    break
-                if not refitted:
-                    refitted = True
-                    candidates.appendleft(
-                        MotionPrior(
-                            fit.homography, REFIT_GROWTH * fit.residual + PREDICTION_MARGIN, "refit"
-                        )
-                    )
-            rejected += 1
-        memory.keep(settings, fit, stream or prior, p1, p2, previous.stamp_ns, stamp_ns)
-        memory.keep_gyro(
-            gyro, fit, prior is not None and prior.source == "gyro", gyro_homography, p1, p2
-        )
-        return result, prior, rejected
-
-    def _dac(
-        self,
-        previous: Frame,
-        current: Frame,
-        gray: np.ndarray,
-        prior: MotionPrior | None,
-        deadline,
-        cancel,
-    ) -> DacResult:
-        """DAC on the pair: cold, or with image 2 described from image 1's geometry and the
-        warm schedules (:mod:`dac_ros.prior`).
-        """
-        attributes2, dac_config = current.attributes, self.config.dac
-        if prior is not None:
-            attributes2 = attributes_seen_from(
-                gray,
-                current.features,
-                current.attributes,
-                prior.homography,
-                self.config.attributes,
-                deadline=deadline,
-            )
-            dac_config = warm_dac_config(
-                dac_config, prior, self.config.prior, coordinate_weight_per_px(self.config)
-            )
-        z1, z2, _ = normalise_pair(
-            previous.attributes, attributes2, self.config.attributes, deadline=deadline
-        )
-        return match(
-            previous.features.xy,
-            z1,
-            current.features.xy,
-            z2,
-            config=dac_config,
-            deadline=deadline,
-            cancel=cancel,
-        )
+def _pair_result(
+    previous: Frame,
+    current: Frame,
+    result: DacResult,
+    shape: tuple[int, ...],
+    reset_before: bool,
+    refined_out: int,
+    prior: MotionPrior | None,
+    rejected: int,
+    timings_ms: dict,
+) -> PairResult:
+    """The pair as :meth:`FrameMatcher.process` returns it."""
+    return PairResult(
+        keypoints1=previous.features.xy,
+        keypoints2=current.features.xy,
+        dac=result,
+        stamp1_ns=previous.stamp_ns,
+        stamp2_ns=current.stamp_ns,
+        sequence1=previous.sequence,
+        sequence2=current.sequence,
+        image_size=(shape[1], shape[0]),
+        reset_before=reset_before,
+        refined_out=refined_out,
+        thresholds=(previous.features.threshold, current.features.threshold),
+        track_ids1=previous.track_ids,
+        track_ids2=current.track_ids,
+        track_lengths2=current.track_lengths,
+        prior=prior.source if prior is not None else "none",
+        priors_rejected=rejected,
+        timings_ms=timings_ms,
+    )
 
 
 def match_images(

@@ -215,7 +215,6 @@ def write_image_bag(
     Time = store.types["builtin_interfaces/msg/Time"]
     String = store.types["std_msgs/msg/String"]
     CameraInfo = store.types["sensor_msgs/msg/CameraInfo"]
-    RegionOfInterest = store.types["sensor_msgs/msg/RegionOfInterest"]
     plugin = StoragePlugin.MCAP if storage == "mcap" else StoragePlugin.SQLITE3
     with Writer(path, version=9, storage_plugin=plugin) as writer:
         images = writer.add_connection(topic, Image.__msgtype__, typestore=store)
@@ -228,33 +227,17 @@ def write_image_bag(
         if camera_info is not None:
             info_topic = camera_info_topic or topic.rsplit("/", 1)[0] + "/camera_info"
             infos = writer.add_connection(info_topic, CameraInfo.__msgtype__, typestore=store)
-        gyro = None
+        gyro, imu_samples = None, []
         if imu is not None:
-            Imu = store.types["sensor_msgs/msg/Imu"]
-            Vector3 = store.types["geometry_msgs/msg/Vector3"]
-            Quaternion = store.types["geometry_msgs/msg/Quaternion"]
-            gyro = writer.add_connection(imu_topic, Imu.__msgtype__, typestore=store)
+            gyro = writer.add_connection(imu_topic, "sensor_msgs/msg/Imu", typestore=store)
             imu_samples = list(
                 zip(np.asarray(imu[0]).tolist(), np.asarray(imu[1]).tolist(), strict=True)
             )
-            unknown = np.zeros(9)
 
         def write_imu_until(stamp_ns):
             while gyro is not None and imu_samples and imu_samples[0][0] <= stamp_ns:
-                when, (x, y, z) = imu_samples.pop(0)
-                when = int(when)
-                sample = Imu(
-                    header=Header(
-                        stamp=Time(sec=when // 10**9, nanosec=when % 10**9), frame_id="imu"
-                    ),
-                    orientation=Quaternion(x=0.0, y=0.0, z=0.0, w=1.0),
-                    orientation_covariance=unknown,
-                    angular_velocity=Vector3(x=x, y=y, z=z),
-                    angular_velocity_covariance=unknown,
-                    linear_acceleration=Vector3(x=0.0, y=0.0, z=0.0),
-                    linear_acceleration_covariance=unknown,
-                )
-                writer.write(gyro, when, store.serialize_cdr(sample, Imu.__msgtype__))
+                when, rate = imu_samples.pop(0)
+                writer.write(gyro, int(when), _imu_cdr(store, int(when), rate))
 
         for k, frame in enumerate(frames):
             stamp = first_stamp_ns + k * period_ns
@@ -280,27 +263,57 @@ def write_image_bag(
                     notes, stamp, store.serialize_cdr(String(data=f"frame {k}"), String.__msgtype__)
                 )
             if infos is not None and camera_info is not None:
-                k_matrix = np.asarray(camera_info["k"], np.float64)
-                p_matrix = np.zeros(12)
-                p_matrix[[0, 1, 2, 4, 5, 6, 8, 9, 10]] = k_matrix
-                info = CameraInfo(
-                    header=header,
-                    height=frame.shape[0],
-                    width=frame.shape[1],
-                    distortion_model=camera_info["distortion_model"],
-                    d=np.asarray(camera_info["d"], np.float64),
-                    k=k_matrix,
-                    r=np.eye(3).reshape(-1),
-                    p=p_matrix,
-                    binning_x=0,
-                    binning_y=0,
-                    roi=RegionOfInterest(
-                        x_offset=0, y_offset=0, height=0, width=0, do_rectify=False
-                    ),
+                writer.write(
+                    infos, stamp, _camera_info_cdr(store, header, frame.shape, camera_info)
                 )
-                writer.write(infos, stamp, store.serialize_cdr(info, CameraInfo.__msgtype__))
         write_imu_until(float("inf"))
     return Path(path)
+
+
+def _imu_cdr(store, when_ns: int, rate) -> bytes:
+    """A serialized sensor_msgs/Imu of angular velocity ``rate`` (rad/s) at ``when_ns``, its
+    orientation and acceleration unknown (zero covariances).
+    """
+    types = store.types
+    Imu, Vector3 = types["sensor_msgs/msg/Imu"], types["geometry_msgs/msg/Vector3"]
+    Header, Time = types["std_msgs/msg/Header"], types["builtin_interfaces/msg/Time"]
+    x, y, z = rate
+    unknown = np.zeros(9)
+    sample = Imu(
+        header=Header(stamp=Time(sec=when_ns // 10**9, nanosec=when_ns % 10**9), frame_id="imu"),
+        orientation=types["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0, z=0.0, w=1.0),
+        orientation_covariance=unknown,
+        angular_velocity=Vector3(x=x, y=y, z=z),
+        angular_velocity_covariance=unknown,
+        linear_acceleration=Vector3(x=0.0, y=0.0, z=0.0),
+        linear_acceleration_covariance=unknown,
+    )
+    return store.serialize_cdr(sample, Imu.__msgtype__)
+
+
+def _camera_info_cdr(store, header, shape: tuple[int, ...], camera_info: dict) -> bytes:
+    """A serialized sensor_msgs/CameraInfo for frames of ``shape`` from ``camera_info`` (its
+    ``k``, ``d`` and ``distortion_model``); P is K beside a zero column.
+    """
+    CameraInfo = store.types["sensor_msgs/msg/CameraInfo"]
+    RegionOfInterest = store.types["sensor_msgs/msg/RegionOfInterest"]
+    k_matrix = np.asarray(camera_info["k"], np.float64)
+    p_matrix = np.zeros(12)
+    p_matrix[[0, 1, 2, 4, 5, 6, 8, 9, 10]] = k_matrix
+    info = CameraInfo(
+        header=header,
+        height=shape[0],
+        width=shape[1],
+        distortion_model=camera_info["distortion_model"],
+        d=np.asarray(camera_info["d"], np.float64),
+        k=k_matrix,
+        r=np.eye(3).reshape(-1),
+        p=p_matrix,
+        binning_x=0,
+        binning_y=0,
+        roi=RegionOfInterest(x_offset=0, y_offset=0, height=0, width=0, do_rectify=False),
+    )
+    return store.serialize_cdr(info, CameraInfo.__msgtype__)
 
 
 def png_claiming(width: int, height: int) -> bytes:

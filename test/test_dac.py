@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from dac_ros import dac
-from dac_ros.kernels import som, som_state
+from dac_ros.kernels import som, som_driver, som_state
 from dac_ros.testing import (
     assert_dac_result_valid,
     correct_rate,
@@ -245,7 +245,7 @@ def test_presentations_in_blocks_equal_one_kernel_call_per_half_epoch(monkeypatc
     attr1 = np.hstack([pos1 / 50, rng.normal(size=(1300, 3))])
     attr2 = np.hstack([pos2 / 50, attr1[:, 2:] + rng.normal(0, 0.05, (1300, 3))])
     blocked = dac.match(pos1, attr1, pos2, attr2, max_epochs=3, delta=(1.0, 0.5))
-    monkeypatch.setattr(dac, "_NEURON_VISITS_PER_CALL", 10**12)
+    monkeypatch.setattr(som_driver, "NEURON_VISITS_PER_CALL", 10**12)
     whole = dac.match(pos1, attr1, pos2, attr2, max_epochs=3, delta=(1.0, 0.5))
     assert len(blocked.matches) > 1000
     for name in ("matches", "state1", "state2", "occluded1", "occluded2", "distances"):

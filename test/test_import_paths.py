@@ -90,3 +90,20 @@ def test_the_core_modules_keep_their_names_after_the_kernels_moved_out():
     ):
         assert callable(getattr(dac, name)), name
     assert dac.neighbourhood_gain(0.0, 5.0) == 1.0 and som.EXP_TABLE[0] == 1.0
+
+
+def test_the_settings_table_and_the_pipeline_parts_keep_their_import_paths():
+    from dac_ros import config, frames, pipeline, settings
+
+    for name in ("SETTINGS", "SETTINGS_BY_NAME", "PIPELINE_SETTINGS", "NODE_SETTINGS", "Setting"):
+        assert getattr(config, name) is getattr(settings, name), name
+    for name in (
+        "FrameDetection",
+        "PairResult",
+        "detect_frame",
+        "pipeline_threads",
+        "TRACK_ID_STRIDE",
+        "new_track_ids",
+    ):
+        assert getattr(pipeline, name) is getattr(frames, name), name
+    assert callable(pipeline.coarse_motion) and callable(pipeline.downscaled)

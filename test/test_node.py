@@ -414,8 +414,8 @@ def test_compressed_transport_and_debug_overlay(nodes, spin_until, sequence):
         lambda: (
             pub.get_subscription_count() > 0
             and node.subscription.get_publisher_count() > 0
-            and node.debug_pub.get_subscription_count() > 0
-            and node.debug_compressed_pub.get_subscription_count() > 0
+            and node.outputs.debug_pub.get_subscription_count() > 0
+            and node.outputs.debug_compressed_pub.get_subscription_count() > 0
         ),
     )
     for t, frame in enumerate(sequence.frames[:3]):
@@ -763,7 +763,7 @@ def test_image_markers_over_dds_match_the_correspondences(nodes, spin_until, seq
         lambda: (
             pub.get_subscription_count() > 0
             and node.subscription.get_publisher_count() > 0
-            and node.markers_pub.get_subscription_count() > 0
+            and node.outputs.markers_pub.get_subscription_count() > 0
         ),
     )
     for t in range(2):

@@ -7,7 +7,7 @@ import cv2
 import numpy as np
 import pytest
 
-from dac_ros import pipeline as pipeline_module
+from dac_ros import pair_matching
 from dac_ros.attributes import attributes_seen_from, compute_attributes
 from dac_ros.config import pipeline_config
 from dac_ros.pipeline import FrameMatcher, coarse_motion, downscaled, match_images
@@ -239,9 +239,9 @@ def test_the_stream_prior_is_dropped_by_a_reset(monkeypatch):
         matcher.process(sequence.frames[t], t * FRAME_NS)
     matcher.reset()
     calls = []
-    real = pipeline_module.coarse_motion
+    real = pair_matching.coarse_motion
     monkeypatch.setattr(
-        pipeline_module, "coarse_motion", lambda *a, **k: calls.append(1) or real(*a, **k)
+        pair_matching, "coarse_motion", lambda *a, **k: calls.append(1) or real(*a, **k)
     )
     assert matcher.process(sequence.frames[3], 3 * FRAME_NS) is None
     pair = matcher.process(sequence.frames[2], 4 * FRAME_NS)  # back 10 px: a new motion

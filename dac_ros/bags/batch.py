@@ -18,7 +18,7 @@ bag are not consecutive anyway.) Sequence numbers are record indices, the same i
 chunking, and so are the ids of tracks that start inside a chunk
 (:data:`~dac_ros.pipeline.TRACK_ID_STRIDE`); tracks alive at record s - 1 started there in the
 chunk's matcher, so this process gives them the ids and lengths the previous chunk ended
-with (:func:`_continue_tracks`). With the stream motion prior (``prior.mode`` stream, the
+with (:func:`continue_tracks`). With the stream motion prior (``prior.mode`` stream, the
 default) or the track rescue (``pipeline.rescue_threshold`` > 0) a pair depends on every
 frame before it (the motion and the tracks seen there:
 :func:`~dac_ros.pipeline.depends_on_history`), so bags are then not cut: each bag is one
@@ -40,29 +40,24 @@ import csv
 import json
 import os
 import shutil
-import signal
 import sys
-import threading
 import time
 from collections import deque
 from concurrent.futures import Executor, ProcessPoolExecutor
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Literal
-
-import numpy as np
 
 from ..config import pipeline_config
 from ..pipeline import (
     INTERVAL_WINDOW,
-    TRACK_ID_STRIDE,
     depends_on_history,
     pipeline_threads,
 )
 from .common import STOP, BagError, BagSummary, Interrupted
 from .inputs import open_image_topic, open_reader, typestore_with_dac_messages
 from .outputs import OutputBag, OutputLock, check_output_location, mark_partial, move_into_place
-from .processing import pair_records
+from .units import Unit, UnitResult, continue_tracks, init_worker, run_unit
 
 __all__ = [
     "CHUNK_FRAMES",
@@ -105,30 +100,6 @@ class BagOutcome:
     skipped_records: int = 0
     seconds: float = 0.0
     error: str = ""
-
-
-@dataclass(frozen=True)
-class _Unit:
-    """Records [start, stop) of one bag, replaying from ``warm_up`` (picklable)."""
-
-    bag: str
-    topic: str
-    settings: dict
-    extras: dict
-    warm_up: int
-    start: int
-    stop: int
-    threads: int = 1  # pair_records' (detection on a second thread with 2)
-
-
-@dataclass
-class _UnitResult:
-    # per pair: (timestamp, [(output key, bytes)], matches, occluded, _Tracks)
-    records: list
-    frames: int = 0
-    resets: int = 0
-    skipped: dict = field(default_factory=dict)
-    seconds: float = 0.0  # the unit's own work, wherever it ran
 
 
 def find_bags(inputs) -> list[Path]:
@@ -208,132 +179,6 @@ def output_names(bags) -> list[str]:
                     f"{first[folder.as_posix()]}; process them in two runs"
                 )
     return names
-
-
-def _run_unit(unit: _Unit) -> _UnitResult:
-    """Match one unit's records (in a worker process, or here)."""
-    from ..ros_messages import MessageMatcher, typestore_types
-
-    started = time.monotonic()
-    store = typestore_with_dac_messages()
-    reader = open_reader(Path(unit.bag), store)
-    try:
-        connections = open_image_topic(reader, unit.topic)
-        frames = MessageMatcher(pipeline_config(unit.settings), typestore_types(store))
-        summary = BagSummary()
-        records = [
-            (
-                timestamp,
-                data,
-                len(pair.result.dac.matches),
-                int(pair.result.dac.occluded1.sum() + pair.result.dac.occluded2.sum()),
-                _Tracks(
-                    pair.result.sequence2,
-                    pair.result.track_ids1,
-                    pair.result.track_ids2,
-                    pair.result.track_lengths2,
-                ),
-            )
-            for timestamp, data, pair in pair_records(
-                reader,
-                connections,
-                frames,
-                summary,
-                unit.extras,
-                start=unit.warm_up,
-                stop=unit.stop,
-                keep_from=unit.start,
-                threads=unit.threads,
-            )
-        ]
-    finally:
-        reader.close()
-    return _UnitResult(
-        records, summary.frames, summary.resets, summary.skipped, time.monotonic() - started
-    )
-
-
-@dataclass(frozen=True)
-class _Tracks:
-    """A pair's track ids: the current frame's sequence number, the previous and the current
-    frame's ids, and the current frame's track lengths.
-    """
-
-    sequence: int
-    previous_ids: np.ndarray  # (N1,) uint64
-    ids: np.ndarray  # (N2,) uint64
-    lengths: np.ndarray  # (N2,) uint32
-
-
-def _continue_tracks(records: list, boundary: _Tracks | None, start: int, store) -> list:
-    """A chunk's records with the track ids and lengths of a run from the start.
-
-    The chunk's matcher started the tracks alive at record ``start - 1`` afresh: their ids are
-    those of tracks born there (``(start - 1) * TRACK_ID_STRIDE + j + 1`` for feature j) and
-    their lengths count from there. ``boundary`` is the previous chunk's last pair; when its
-    current frame is record ``start - 1`` (the same frame, the same features), feature j's
-    id and length there replace them. Records are re-serialized only where something changes.
-    """
-    if boundary is None or boundary.sequence != start - 1:
-        return records
-    born = np.uint64(start - 1)
-    stride = np.uint64(TRACK_ID_STRIDE)
-
-    def mapped(ids):
-        ids = np.asarray(ids, np.uint64)
-        restarted = ids // stride == born
-        feature = (ids[restarted] % stride - np.uint64(1)).astype(np.int64)
-        out = ids.copy()
-        out[restarted] = boundary.ids[feature]
-        return out, restarted, feature
-
-    fixed = []
-    for timestamp, data, matches, occluded, tracks in records:
-        ids1, restarted1, _ = mapped(tracks.previous_ids)
-        ids2, restarted2, feature2 = mapped(tracks.ids)
-        if not restarted1.any() and not restarted2.any():
-            fixed.append((timestamp, data, matches, occluded, tracks))
-            continue
-        lengths = np.asarray(tracks.lengths, np.uint32).copy()
-        lengths[restarted2] += boundary.lengths[feature2] - np.uint32(1)
-        rewritten = []
-        for key, raw in data:
-            if key == "correspondences":
-                msg = store.deserialize_cdr(raw, "dac_ros/msg/Correspondences")
-                msg.previous_track_ids = ids1
-                msg.current_track_ids = ids2
-                msg.current_track_lengths = lengths
-                raw = bytes(store.serialize_cdr(msg, "dac_ros/msg/Correspondences"))
-            rewritten.append((key, raw))
-        fixed.append(
-            (timestamp, rewritten, matches, occluded, _Tracks(tracks.sequence, ids1, ids2, lengths))
-        )
-    return fixed
-
-
-def _init_worker() -> None:
-    """Set up a worker process of the default pool: it leaves Ctrl-C to the parent, which
-    stops the run cleanly; SIGTERM ends it (not the parent's handler, inherited by fork); and
-    it dies with the parent, even a parent killed by SIGKILL, instead of going on orphaned:
-    Linux's ``PR_SET_PDEATHSIG`` where there is one, and everywhere a thread that watches
-    for the parent process to change.
-    """
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    signal.signal(signal.SIGTERM, signal.SIG_DFL)
-    parent = os.getppid()
-    if sys.platform.startswith("linux"):
-        import ctypes
-
-        ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGKILL)  # 1: PR_SET_PDEATHSIG
-    if os.getppid() != parent:  # the parent died before the above took effect
-        os._exit(1)
-
-    def watch():
-        while os.getppid() == parent:
-            time.sleep(1.0)
-        os._exit(1)
-
-    threading.Thread(target=watch, name="parent-watch", daemon=True).start()
 
 
 def process_bags(
@@ -495,7 +340,7 @@ def _process(
             plans.append((index, units))
     own_pool = None
     if executor is None and jobs > 1:
-        executor = own_pool = ProcessPoolExecutor(jobs, initializer=_init_worker)
+        executor = own_pool = ProcessPoolExecutor(jobs, initializer=init_worker)
     try:
         _run(plans, outputs, outcomes, executor, jobs, storage, extras, progress)
     finally:
@@ -517,7 +362,7 @@ def _plan(
     force,
     chunk_frames,
     threads: int = 1,
-) -> list[_Unit]:
+) -> list[Unit]:
     """The units of one bag, or none (skipped, or failed with the reason in ``outcome``)."""
     partial = out.with_name(out.name + ".partial")
     if out.exists() and not force:
@@ -538,7 +383,7 @@ def _plan(
         chunk_frames = 0  # a pair then depends on every frame before it
     step = chunk_frames or max(count, 1)
     return [
-        _Unit(
+        Unit(
             str(bag),
             topic,
             settings,
@@ -576,12 +421,12 @@ class _UnitQueue:
         self._abandoned: set[int] = set()  # bags whose remaining units are not to run
         self._executor, self._jobs = executor, jobs
 
-    def next_result(self) -> tuple[_Unit, _UnitResult]:
+    def next_result(self) -> tuple[Unit, UnitResult]:
         """The next unit and its result, in order; raises _UnitFailed if the unit raised."""
         self._top_up()
         _, unit, future = self._pending.popleft()
         try:
-            return unit, future.result() if future is not None else _run_unit(unit)
+            return unit, future.result() if future is not None else run_unit(unit)
         except (KeyboardInterrupt, Interrupted):
             raise
         except Exception as error:
@@ -605,7 +450,7 @@ class _UnitQueue:
             index, unit = self._flat[self._submitted]
             self._submitted += 1
             if index not in self._abandoned:
-                future = self._executor.submit(_run_unit, unit) if self._executor else None
+                future = self._executor.submit(run_unit, unit) if self._executor else None
                 self._pending.append((index, unit, future))
 
 
@@ -630,7 +475,7 @@ def _write_bag(
         for _ in units:
             unit, result = queue.next_result()
             writing = time.monotonic()
-            records = _continue_tracks(result.records, boundary, unit.start, store)
+            records = continue_tracks(result.records, boundary, unit.start, store)
             for timestamp, data, _matches, _occluded, tracks in records:
                 bag.write_pair(timestamp, data)
                 summary.pairs += 1

@@ -33,13 +33,8 @@ def install_sigterm_handler():
     return signal.signal(signal.SIGTERM, _raise_interrupted)
 
 
-def dac_bag_main(argv=None) -> int:
-    """``dac_bag``: exit code 0 complete, 1 partial after a failure, 130 interrupted, 2 bad
-    input or arguments. ``dac_bag --recover BAG...``: :func:`recover_main`.
-    """
-    argv = list(sys.argv[1:] if argv is None else argv)
-    if "--recover" in argv:
-        return recover_main([a for a in argv if a != "--recover"])
+def _dac_bag_parser() -> argparse.ArgumentParser:
+    """``dac_bag``'s arguments."""
     parser = argparse.ArgumentParser(
         prog="dac_bag",
         description=(
@@ -96,6 +91,17 @@ def dac_bag_main(argv=None) -> int:
         action="store_true",
         help="replace an existing output (--out-dir: redo complete bags too)",
     )
+    return parser
+
+
+def dac_bag_main(argv=None) -> int:
+    """``dac_bag``: exit code 0 complete, 1 partial after a failure, 130 interrupted, 2 bad
+    input or arguments. ``dac_bag --recover BAG...``: :func:`recover_main`.
+    """
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if "--recover" in argv:
+        return recover_main([a for a in argv if a != "--recover"])
+    parser = _dac_bag_parser()
     args = parser.parse_args(argv)
     if args.out is not None and len(args.input_bag) != 1:
         parser.error("--out takes one input bag; use --out-dir for several")

@@ -140,12 +140,7 @@ def process_bag(
         camera_topic = camera_info_topic_for(reader, topic, camera_info_topic)
         if imu_topic is not None:
             check_imu_topic(reader, imu_topic)
-        try:
-            output_bag.parent.mkdir(parents=True, exist_ok=True)
-        except OSError as error:
-            raise BagError(
-                f"cannot create the output folder {output_bag.parent}: {error.strerror or error}"
-            ) from None
+        _make_folder(output_bag.parent, exist_ok=True)
         lock = OutputLock(output_bag.with_name(output_bag.name + ".lock"), str(output_bag))
         if not force:
             recover_interrupted_output(partial_dir / output_bag.name)
@@ -153,14 +148,7 @@ def process_bag(
         # The kernels compiled (or loaded) before any output exists: a Ctrl-C inside a numba
         # compilation lands in a ctypes callback, which prints a traceback and swallows it.
         warm_up(config)
-        try:
-            if partial_dir.exists():
-                shutil.rmtree(partial_dir)
-            partial_dir.mkdir(parents=True)
-        except OSError as error:
-            raise BagError(
-                f"cannot create the output folder {partial_dir}: {error.strerror or error}"
-            ) from None
+        _make_folder(partial_dir, exist_ok=False)
         extras = {
             "debug_image": debug_image,
             "image_markers": image_markers,
@@ -182,17 +170,7 @@ def process_bag(
         )
         if summary.partial:
             summary.output = partial_dir / output_bag.name
-            held = f"the {summary.pairs} pairs processed until then"
-            if storage == "mcap" and needs_recovery(summary.output):
-                held = (
-                    f"{pairs_held(summary.output)} whole pairs of the {summary.pairs} "
-                    "processed, in an MCAP file cut short"
-                )
-            mark_partial(
-                partial_dir,
-                f"Stopped ({summary.stopped_by}) after {summary.frames} "
-                f"input frames; the bag {output_bag.name}/ holds {held}.",
-            )
+            _mark_stopped(summary, partial_dir, storage)
             return summary
         move_into_place(partial_dir, output_bag)
         summary.output = output_bag
@@ -201,6 +179,39 @@ def process_bag(
         reader.close()
         if lock is not None:
             lock.release()
+
+
+def _make_folder(folder: Path, *, exist_ok: bool) -> None:
+    """Create ``folder`` (without ``exist_ok``: anew, after removing an old one); BagError
+    saying why if it cannot be.
+    """
+    try:
+        if not exist_ok and folder.exists():
+            shutil.rmtree(folder)
+        folder.mkdir(parents=True, exist_ok=exist_ok)
+    except OSError as error:
+        raise BagError(
+            f"cannot create the output folder {folder}: {error.strerror or error}"
+        ) from None
+
+
+def _mark_stopped(summary: BagSummary, partial_dir: Path, storage: str) -> None:
+    """``PARTIAL.txt`` for a run that stopped: why, after how many frames, what the bag holds
+    (the whole pairs of an MCAP file cut short).
+    """
+    output = summary.output
+    held = f"the {summary.pairs} pairs processed until then"
+    if storage == "mcap" and output is not None and needs_recovery(output):
+        held = (
+            f"{pairs_held(output)} whole pairs of the {summary.pairs} "
+            "processed, in an MCAP file cut short"
+        )
+    name = output.name if output is not None else "?"
+    mark_partial(
+        partial_dir,
+        f"Stopped ({summary.stopped_by}) after {summary.frames} "
+        f"input frames; the bag {name}/ holds {held}.",
+    )
 
 
 def pair_records(

@@ -75,12 +75,7 @@ def play_bag(
     from rosgraph_msgs.msg import Clock
     from sensor_msgs.msg import CompressedImage, Image
 
-    if not rate > 0:
-        raise BagError(f"--rate must be > 0, got {rate}")
-    if not 0 <= start < float("inf"):
-        raise BagError(f"--start must be a number of seconds >= 0, got {start}")
-    if not 0 <= wait_for_subscriber < float("inf"):
-        raise BagError(f"--wait-for-subscriber must be seconds >= 0, got {wait_for_subscriber}")
+    _check_arguments(rate, start, wait_for_subscriber)
     input_bag = Path(input_bag)
     store = typestore_with_dac_messages()
     published = 0
@@ -106,14 +101,7 @@ def play_bag(
         )
         publisher = node.create_publisher(msg_type, remap_to or topic, qos)
         clock_pub = node.create_publisher(Clock, "/clock", 10) if clock else None
-        deadline = time.monotonic() + wait_for_subscriber
-        while publisher.get_subscription_count() == 0 and time.monotonic() < deadline:
-            time.sleep(0.05)
-        if publisher.get_subscription_count() == 0:
-            node.get_logger().warning(
-                f"no subscriber on {publisher.topic_name} after "
-                f"{wait_for_subscriber:.0f} s; playing anyway"
-            )
+        _wait_for_subscriber(node, publisher, wait_for_subscriber)
         loops = 0
         total = sum(c.msgcount for c in connections)
         bar = Progress(
@@ -123,19 +111,8 @@ def play_bag(
         )
         try:
             while True:
-                wall_start = time.monotonic()
                 records = reader.messages(connections=connections, start=start_ns)
-                for _, timestamp, rawdata in records:
-                    bar.update(published)
-                    due = wall_start + (timestamp - start_ns) / 1e9 / rate
-                    while (delay := due - time.monotonic()) > 0:
-                        time.sleep(min(delay, 0.05))
-                    if clock_pub is not None:
-                        clock_msg = Clock()
-                        clock_msg.clock.sec, clock_msg.clock.nanosec = divmod(timestamp, 10**9)
-                        clock_pub.publish(clock_msg)
-                    publisher.publish(bytes(rawdata))
-                    published += 1
+                published = _play(records, start_ns, rate, publisher, clock_pub, bar, published)
                 loops += 1
                 if published == 0:
                     raise BagError(
@@ -153,4 +130,45 @@ def play_bag(
             node.destroy_node()
     finally:
         reader.close()
+    return published
+
+
+def _check_arguments(rate: float, start: float, wait_for_subscriber: float) -> None:
+    if not rate > 0:
+        raise BagError(f"--rate must be > 0, got {rate}")
+    if not 0 <= start < float("inf"):
+        raise BagError(f"--start must be a number of seconds >= 0, got {start}")
+    if not 0 <= wait_for_subscriber < float("inf"):
+        raise BagError(f"--wait-for-subscriber must be seconds >= 0, got {wait_for_subscriber}")
+
+
+def _wait_for_subscriber(node, publisher, seconds: float) -> None:
+    """Wait until a subscriber is matched, at most ``seconds``; say so if none came."""
+    deadline = time.monotonic() + seconds
+    while publisher.get_subscription_count() == 0 and time.monotonic() < deadline:
+        time.sleep(0.05)
+    if publisher.get_subscription_count() == 0:
+        node.get_logger().warning(
+            f"no subscriber on {publisher.topic_name} after {seconds:.0f} s; playing anyway"
+        )
+
+
+def _play(records, start_ns: int, rate: float, publisher, clock_pub, bar, published: int) -> int:
+    """Publish ``records`` (log time ns, raw CDR) at their pace from ``start_ns`` scaled by
+    ``1 / rate``, with ``/clock`` if ``clock_pub``; returns ``published`` plus their count.
+    """
+    from rosgraph_msgs.msg import Clock
+
+    wall_start = time.monotonic()
+    for _, timestamp, rawdata in records:
+        bar.update(published)
+        due = wall_start + (timestamp - start_ns) / 1e9 / rate
+        while (delay := due - time.monotonic()) > 0:
+            time.sleep(min(delay, 0.05))
+        if clock_pub is not None:
+            clock_msg = Clock()
+            clock_msg.clock.sec, clock_msg.clock.nanosec = divmod(timestamp, 10**9)
+            clock_pub.publish(clock_msg)
+        publisher.publish(bytes(rawdata))
+        published += 1
     return published

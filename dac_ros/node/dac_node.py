@@ -21,7 +21,6 @@ from __future__ import annotations
 import threading
 import time
 
-import cv2
 from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
@@ -30,9 +29,6 @@ from rclpy.qos_overriding_options import QoSOverridingOptions
 from rclpy.subscription import Subscription
 from sensor_msgs.msg import CameraInfo, CompressedImage, Image, Imu
 from std_srvs.srv import Trigger
-from visualization_msgs.msg import ImageMarker
-
-from dac_ros.msg import Correspondences, OcclusionMaps
 
 from ..budget import OverBudget
 from ..config import (
@@ -42,26 +38,23 @@ from ..config import (
     check_value,
     pipeline_config,
     unknown_names,
-    unknown_node_parameters,
 )
 from ..detection_worker import DetectionWorker
 from ..diagnostics import HealthMonitor, diagnostic_array
-from ..gyro import GyroConfig
-from ..image_codec import short_repr
 from ..live_view import LiveView
 from ..pipeline import pipeline_threads, warm_up
 from ..ros_messages import MessageMatcher
 from . import hints
+from .outputs import NodeOutputs
 from .parameters import (
     PIPELINE_NAMES,
     UnknownParameter,
-    checked_override,
-    descriptor,
-    integers_as_doubles,
-    start_up_overrides,
+    declare_settings,
+    pipeline_values,
+    validated_change,
 )
 from .runtime import FrameStats, Handoff, LatestSlot
-from .sensors import SensorInputs, stamp_ns
+from .sensors import SensorInputs, gyro_config_from, stamp_ns
 
 
 class DacNode(Node):
@@ -81,28 +74,8 @@ class DacNode(Node):
 
     def __init__(self, *, announce: bool = True, start: bool = True, **kwargs):
         super().__init__("dac_node", **kwargs)
-        overrides = start_up_overrides(self)
         #: The parameter names given to this node (-p, --params-file), before declaring.
-        self.parameter_overrides_given = frozenset(overrides)
-        unknown = unknown_node_parameters(overrides)
-        if unknown:
-            plural = "s" if len(unknown) > 1 else ""
-            raise ValueError(
-                f"unknown parameter{plural} {unknown_names(unknown, [s.name for s in SETTINGS])}"
-            )
-        self.add_pre_set_parameters_callback(integers_as_doubles)
-        for s in SETTINGS:
-            value_range = None if s.low is None else (s.low, s.high)
-            choices = f" (one of: {', '.join(s.choices)})" if s.choices else ""
-            description = s.description + choices
-            override = overrides.get(s.name)  # -p / --params-file values
-            if override is not None:
-                overrides[s.name] = checked_override(s, override)
-            self.declare_parameter(
-                s.name,
-                s.default,
-                descriptor(s.name, s.default, description, value_range, s.read_only),
-            )
+        self.parameter_overrides_given = declare_settings(self)
         self.add_on_set_parameters_callback(self._validate_parameters)
         self.add_post_set_parameters_callback(self._apply_parameters)
         self.frames: MessageMatcher | None = None  # None while unconfigured
@@ -160,18 +133,9 @@ class DacNode(Node):
         self._dropped_lock = threading.Lock()
         self._reset_requested: str | None = None  # why, from the ~/reset service
         self._first_frame_logged = False
-        gyro_config, self.imu_topic = None, None
-        if self.get_parameter("imu.enabled").value:
-            try:
-                gyro_config = GyroConfig(
-                    time_offset=self.get_parameter("imu.time_offset").value,
-                    max_gap=self.get_parameter("imu.max_gap").value,
-                    camera_from_imu=tuple(
-                        self.get_parameter(f"imu.camera_from_imu.{axis}").value for axis in "xyzw"
-                    ),
-                )
-            except ValueError as error:
-                raise ValueError(f"imu: {error}") from None
+        gyro_config = gyro_config_from(lambda name: self.get_parameter(name).value)
+        self.imu_topic = None
+        if gyro_config is not None:
             self.stats.gyro = {}
             self.imu_topic = self.resolve_topic_name("imu")
         self.sensors = SensorInputs(
@@ -179,13 +143,7 @@ class DacNode(Node):
         )
         self._qos_overrides = QoSOverridingOptions.with_default_policies()
         reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
-        self.correspondences_pub = self._create_output(Correspondences, "correspondences", reliable)
-        self.occlusion_pub = self._create_output(OcclusionMaps, "occlusion_maps", reliable)
-        self.debug_pub = self._create_output(Image, "~/debug_image", reliable)
-        self.debug_compressed_pub = self._create_output(
-            CompressedImage, "~/debug_image/compressed", reliable
-        )
-        self.markers_pub = self._create_output(ImageMarker, "~/image_markers", reliable)
+        self.outputs = NodeOutputs(self._create_output, reliable, self.live_view)
         self.diagnostics_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self._reset_service = self.create_service(Trigger, "~/reset", self._on_reset)
         self._restart_diagnostics_timer()
@@ -286,22 +244,13 @@ class DacNode(Node):
         if self._diagnostics_timer is not None:
             self.destroy_timer(self._diagnostics_timer)
             self._diagnostics_timer = None
-        for publisher in (
-            self.correspondences_pub,
-            self.occlusion_pub,
-            self.debug_pub,
-            self.debug_compressed_pub,
-            self.markers_pub,
-        ):
-            self._destroy_output(publisher)
+        self.outputs.close(self._destroy_output)
+        self.live_view = None
         self.destroy_publisher(self.diagnostics_pub)
         self.destroy_service(self._reset_service)
         if self.detection_worker is not None:
             self.detection_worker.close()
             self.detection_worker = None
-        if self.live_view is not None:
-            self.live_view.close()
-            self.live_view = None
         self.frames = None
 
     def _destroy_output(self, publisher) -> None:
@@ -340,20 +289,11 @@ class DacNode(Node):
 
     # --- parameters -----------------------------------------------------------------
     def _pipeline_values(self, changes=None) -> dict:
-        values = {name: self.get_parameter(name).value for name in PIPELINE_NAMES}
-        values.update(changes or {})
-        if "attributes.names" in values:
-            values["attributes.names"] = list(values["attributes.names"])
-        return values
+        return pipeline_values(self, changes)
 
     def _validate_parameters(self, parameters) -> SetParametersResult:
         """On-set callback: refuse a change (with the reason) that gives no valid config."""
-        changes = {p.name: p.value for p in parameters if p.name in PIPELINE_NAMES}
-        try:
-            pipeline_config(self._pipeline_values(changes))
-        except ValueError as error:
-            return SetParametersResult(successful=False, reason=str(error))
-        return SetParametersResult(successful=True)
+        return validated_change(self, parameters)
 
     def set_parameters_atomically(self, parameter_list):
         """rclpy's, with unknown names refused by name and with the closest one (the
@@ -640,79 +580,28 @@ class DacNode(Node):
                 ),
                 throttle_duration_sec=2.0,
             )
-        self.correspondences_pub.publish(pair.correspondences)
-        self.occlusion_pub.publish(pair.occlusion_maps)
-        self._publish_overlay(pair)
-        if self.markers_pub.get_subscription_count() > 0:
-            for marker in self.pipeline.markers(pair):
-                self.markers_pub.publish(marker)
-        if self.live_view is not None:
-            self.live_view.show(result, pair.gray, msg.header.frame_id, self.stats.latency_ms[-1])
-
-    def _publish_overlay(self, pair) -> None:
-        """``~/debug_image`` and ``~/debug_image/compressed`` (jpeg), drawn once and only
-        while someone subscribes to either.
-        """
-        raw = self.debug_pub.get_subscription_count() > 0
-        packed = self.debug_compressed_pub.get_subscription_count() > 0
-        if not (raw or packed):
-            return
-        canvas = self.pipeline.overlay_canvas(pair)
-        if raw:
-            self.debug_pub.publish(self.pipeline.overlay(pair, canvas))
-        if packed:
-            jpeg = cv2.imencode(".jpg", canvas, [cv2.IMWRITE_JPEG_QUALITY, 85])[1]
-            self.debug_compressed_pub.publish(
-                CompressedImage(
-                    header=pair.correspondences.header,
-                    format="bgr8; jpeg compressed bgr8",
-                    data=jpeg.tobytes(),
-                )
-            )
+        self.outputs.publish(pair, self.pipeline, msg.header.frame_id, self.stats.latency_ms[-1])
 
     def _reject(self, msg, error: ValueError) -> None:
         self.stats.rejected += 1
-        sizes = (
-            ""
-            if self._compressed
-            else f", {getattr(msg, 'width', '?')}x{getattr(msg, 'height', '?')}"
-            f" step {getattr(msg, 'step', '?')}"
-        )
-        encoding = short_repr(getattr(msg, "format" if self._compressed else "encoding", "?"))
         self.get_logger().warning(
-            f"skipping image on {self.input_topic} (encoding {encoding}{sizes}, "
-            f"{len(msg.data)} bytes): {error} [{self.stats.rejected} rejected so far]",
+            hints.rejected(msg, error, self.input_topic, self._compressed, self.stats.rejected),
             throttle_duration_sec=2.0,
         )
 
     def _log_first_frame(self, msg) -> None:
         if not self._first_frame_logged:
             self._first_frame_logged = True
-            kind = (
-                short_repr(msg.format)
-                if self._compressed
-                else f"{msg.width}x{msg.height} {short_repr(msg.encoding)}"
-            )
-            self.get_logger().info(
-                f"first image on {self.input_topic}: {kind}, frame_id "
-                f"{short_repr(msg.header.frame_id)}"
-            )
+            self.get_logger().info(hints.first_image(msg, self.input_topic, self._compressed))
 
     def _log_reset(self) -> None:
         self.stats.resets += 1
-        reason = self.matcher.last_reset_reason
-        if self.matcher.resets_in_a_row >= 3:
-            self.get_logger().warning(
-                f"{self.matcher.resets_in_a_row} frames in a row reset the matcher, so no pairs "
-                f"are produced (last: {reason}): check the publisher's stamps and frame_id "
-                f"[{self.stats.resets} resets so far]",
-                throttle_duration_sec=5.0,
-            )
+        in_a_row = self.matcher.resets_in_a_row
+        text = hints.reset(self.matcher.last_reset_reason, in_a_row, self.stats.resets)
+        if in_a_row >= 3:  # two call sites: rclpy throttles each on its own
+            self.get_logger().warning(text, throttle_duration_sec=5.0)
         else:
-            self.get_logger().warning(
-                f"matcher reset: {reason} [{self.stats.resets} resets so far]",
-                throttle_duration_sec=2.0,
-            )
+            self.get_logger().warning(text, throttle_duration_sec=2.0)
 
     def stop(self, summary: bool = True) -> None:
         """End the worker threads and the worker process (whatever state the node is in), then

@@ -4,6 +4,8 @@ the node saw, so that they read in one place).
 
 from __future__ import annotations
 
+from ..image_codec import short_repr
+
 
 def image_topics_seen(
     topics_and_types, wanted: str, input_topic: str, own_prefix: str, compressed: bool
@@ -80,3 +82,38 @@ def cut_over_budget(result, seconds: float, budget: float, so_far: int) -> str:
         f"converged ({len(result.matches)} matches). Changed settings apply from the next "
         f"frame. [{so_far} so far]"
     )
+
+
+def rejected(msg, error: Exception, input_topic: str, compressed: bool, so_far: int) -> str:
+    """An image message that does not decode: what it said it was, and why it was refused."""
+    sizes = (
+        ""
+        if compressed
+        else f", {getattr(msg, 'width', '?')}x{getattr(msg, 'height', '?')}"
+        f" step {getattr(msg, 'step', '?')}"
+    )
+    encoding = short_repr(getattr(msg, "format" if compressed else "encoding", "?"))
+    return (
+        f"skipping image on {input_topic} (encoding {encoding}{sizes}, "
+        f"{len(msg.data)} bytes): {error} [{so_far} rejected so far]"
+    )
+
+
+def first_image(msg, input_topic: str, compressed: bool) -> str:
+    """The first image's kind and frame_id."""
+    kind = (
+        short_repr(msg.format)
+        if compressed
+        else f"{msg.width}x{msg.height} {short_repr(msg.encoding)}"
+    )
+    return f"first image on {input_topic}: {kind}, frame_id {short_repr(msg.header.frame_id)}"
+
+
+def reset(reason: str | None, in_a_row: int, so_far: int) -> str:
+    """A matcher reset, and what to check when frames keep resetting it."""
+    if in_a_row >= 3:
+        return (
+            f"{in_a_row} frames in a row reset the matcher, so no pairs are produced (last: "
+            f"{reason}): check the publisher's stamps and frame_id [{so_far} resets so far]"
+        )
+    return f"matcher reset: {reason} [{so_far} resets so far]"

@@ -7,15 +7,77 @@ from __future__ import annotations
 import re
 
 import yaml
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType
+from rcl_interfaces.msg import (
+    FloatingPointRange,
+    IntegerRange,
+    ParameterDescriptor,
+    ParameterType,
+    SetParametersResult,
+)
 from rclpy.exceptions import ParameterNotDeclaredException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
-from ..config import PIPELINE_SETTINGS, SETTINGS_BY_NAME
+from ..config import (
+    PIPELINE_SETTINGS,
+    SETTINGS,
+    SETTINGS_BY_NAME,
+    pipeline_config,
+    unknown_names,
+    unknown_node_parameters,
+)
 from ..image_codec import short_repr
 
 PIPELINE_NAMES = frozenset(s.name for s in PIPELINE_SETTINGS)
+
+
+def declare_settings(node: Node) -> frozenset[str]:
+    """Declare every setting as a parameter of ``node``, with its descriptor (type, range,
+    choices in the description, read-only), after checking the start-up overrides (-p,
+    --params-file): an unknown name raises ValueError naming the closest known ones, a value of
+    the wrong type or out of range ParameterException. Returns the overrides' names.
+    """
+    overrides = start_up_overrides(node)
+    unknown = unknown_node_parameters(overrides)
+    if unknown:
+        plural = "s" if len(unknown) > 1 else ""
+        raise ValueError(
+            f"unknown parameter{plural} {unknown_names(unknown, [s.name for s in SETTINGS])}"
+        )
+    node.add_pre_set_parameters_callback(integers_as_doubles)
+    for s in SETTINGS:
+        value_range = None if s.low is None else (s.low, s.high)
+        choices = f" (one of: {', '.join(s.choices)})" if s.choices else ""
+        override = overrides.get(s.name)
+        if override is not None:
+            overrides[s.name] = checked_override(s, override)
+        node.declare_parameter(
+            s.name,
+            s.default,
+            descriptor(s.name, s.default, s.description + choices, value_range, s.read_only),
+        )
+    return frozenset(overrides)
+
+
+def pipeline_values(node: Node, changes: dict | None = None) -> dict:
+    """The node's pipeline settings by name, with ``changes`` applied (not set)."""
+    values = {name: node.get_parameter(name).value for name in PIPELINE_NAMES}
+    values.update(changes or {})
+    if "attributes.names" in values:
+        values["attributes.names"] = list(values["attributes.names"])
+    return values
+
+
+def validated_change(node: Node, parameters: list[Parameter]) -> SetParametersResult:
+    """An on-set callback's answer: refused, with the reason, if the change gives no valid
+    pipeline config.
+    """
+    changes = {p.name: p.value for p in parameters if p.name in PIPELINE_NAMES}
+    try:
+        pipeline_config(pipeline_values(node, changes))
+    except ValueError as error:
+        return SetParametersResult(successful=False, reason=str(error))
+    return SetParametersResult(successful=True)
 
 
 def descriptor(name, default, description, value_range, read_only):

@@ -16,6 +16,23 @@ from ..gyro import GyroBuffer, GyroConfig
 CAMERA_CACHE = 30
 
 
+def gyro_config_from(value) -> GyroConfig | None:
+    """The gyro's settings from the ``imu.*`` parameters (``value(name)`` reads one), or None
+    with ``imu.enabled`` false; ValueError names a bad one.
+    """
+    if not value("imu.enabled"):
+        return None
+    x, y, z, w = (float(value(f"imu.camera_from_imu.{axis}")) for axis in "xyzw")
+    try:
+        return GyroConfig(
+            time_offset=value("imu.time_offset"),
+            max_gap=value("imu.max_gap"),
+            camera_from_imu=(x, y, z, w),
+        )
+    except ValueError as error:
+        raise ValueError(f"imu: {error}") from None
+
+
 def stamp_ns(msg) -> int:
     """A message's header stamp in integer nanoseconds."""
     return msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec

@@ -1,0 +1,178 @@
+"""Running DAC's kernels from Python: a run's shared settings (:class:`Training`), each map's
+storage (:class:`MapStorage`), and a half epoch in blocks of presentations with the deadline
+and the cancel request checked between blocks (:func:`timed_half_epoch`).
+:func:`dac_ros.dac.match` drives the epochs with these.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from typing import TYPE_CHECKING, Literal, NamedTuple
+
+import numpy as np
+
+from . import som
+from .som_state import (
+    Gate,
+    GateArrays,
+    LatticeGrid,
+    LearningRule,
+    MapState,
+    Schedules,
+    displacement_field,
+    empty_gate,
+    filled_gate,
+    lattice_grid,
+)
+
+if TYPE_CHECKING:
+    from ..dac import DacConfig
+
+#: Neuron visits per call of the half-epoch kernel (presentations x neurons visited by one):
+#: between calls ``match`` checks its deadline, so one call takes a few ms whatever N is.
+NEURON_VISITS_PER_CALL = 2**18
+#: Neurons one presentation visits when the gate and the lattice grid (or the field) bound it.
+GATED_VISITS_PER_PRESENTATION = 256
+
+
+class MapStorage(NamedTuple):
+    """One SOFM of the pair: weights (N, d), updated in place; lattice (N, 2) px; its lattice
+    grid; its displacement fields by rho; storage for its gates; an empty gate.
+    """
+
+    weights: np.ndarray
+    lattice: np.ndarray
+    grid: LatticeGrid
+    fields: dict
+    gate_arrays: GateArrays
+    no_gate: Gate
+
+    @classmethod
+    def of(cls, weights: np.ndarray, lattice: np.ndarray) -> MapStorage:
+        """A map on ``lattice`` (N, 2) px with ``weights`` (N, d), which it updates in place."""
+        return cls(
+            weights,
+            lattice,
+            lattice_grid(lattice),
+            {},
+            GateArrays.of(len(weights)),
+            empty_gate(len(weights)),
+        )
+
+
+class Training(NamedTuple):
+    """What every half epoch of one run shares: the schedules, the learning rule, the gate's
+    columns (None: no gate), whether broad neighbourhoods may use a field, and when to stop.
+    """
+
+    schedules: Schedules
+    rule: LearningRule
+    gate_columns: tuple[int, ...] | None
+    use_field: bool
+    deadline: float | None
+    cancel: Callable[[], bool] | None
+
+    @classmethod
+    def of(
+        cls,
+        config: DacConfig,
+        delta: tuple[float, float],
+        d: int,
+        deadline: float | None,
+        cancel: Callable[[], bool] | None,
+    ) -> Training:
+        """The run's settings from ``config``, ``delta`` (initial, floor; after the heuristic)
+        and the attributes' dimension ``d``; ValueError for spatial columns beyond d.
+        """
+        moving_columns = np.arange(d)
+        if config.spatial_columns is not None:
+            if max(config.spatial_columns, default=-1) >= d:
+                raise ValueError(
+                    f"spatial_columns {config.spatial_columns} exceed the {d} attribute columns"
+                )
+            moving_columns = np.unique(np.asarray(config.spatial_columns, np.int64))
+        rule = LearningRule(
+            moving_columns,
+            config.schedule == "inverse",
+            config.time_unit == "presentation",
+            config.neighbourhood == "weights",
+            config.update == "displacement",
+        )
+        gate_columns = config.spatial_columns
+        if gate_columns is not None and len(gate_columns) != 2:
+            gate_columns = None
+        schedules = Schedules(*map(float, (*config.alpha, *config.rho, *delta)))
+        use_field = (
+            config.neighbourhood_field
+            and config.update == "displacement"
+            and config.neighbourhood == "lattice"
+            and config.time_unit == "epoch"
+        )
+        return cls(schedules, rule, gate_columns, use_field, deadline, cancel)
+
+
+def timed_half_epoch(
+    training: Training,
+    order,
+    inputs,
+    twin_inputs,
+    trained: MapStorage,
+    active,
+    twin: MapStorage,
+    twin_active,
+    state,
+    t,
+    epoch,
+) -> tuple[int, Literal["deadline", "cancelled"] | None]:
+    """One half epoch in blocks of presentations, checking the deadline and ``cancel``
+    before each block.
+
+    Returns (t, None) when finished, (t, "deadline") or (t, "cancelled") when stopped.
+    Without a deadline this is one kernel call per block with t
+    carried over, which presents the same inputs in the same order as a single call (each
+    block rebuilds the gate, which only changes which neurons are visited, not the winner; a
+    field is baked at the end of each block, which changes the weights by rounding only).
+    """
+    rule, schedules = training.rule, training.schedules
+    visits = len(trained.weights)
+    if training.gate_columns is not None and not rule.on_weights:
+        visits = min(visits, GATED_VISITS_PER_PRESENTATION)
+    block = max(1, NEURON_VISITS_PER_CALL // max(visits, 1))
+    for start in range(0, len(order), block):
+        if training.deadline is not None and time.perf_counter() > training.deadline:
+            return t, "deadline"
+        if training.cancel is not None and training.cancel():
+            return t, "cancelled"
+        clock = t + 1 if rule.per_presentation else epoch
+        delta = som.schedule(schedules.delta0, schedules.delta1, clock, rule.inverse)
+        rho = som.schedule(schedules.rho0, schedules.rho1, clock, rule.inverse)
+        gate = filled_gate(
+            trained.weights, active, training.gate_columns, delta, trained.gate_arrays
+        )
+        trained_state, twin_state = (
+            MapState(
+                m.weights,
+                m.lattice,
+                a,
+                m.grid,
+                g,
+                displacement_field(
+                    m.lattice, a, rho, rule.moving_columns, training.use_field, m.fields
+                ),
+            )
+            for m, a, g in ((trained, active, gate), (twin, twin_active, twin.no_gate))
+        )
+        t = som.half_epoch(
+            order[start : start + block],
+            inputs,
+            twin_inputs,
+            trained_state,
+            twin_state,
+            state,
+            t,
+            epoch,
+            schedules,
+            rule,
+        )
+    return t, None

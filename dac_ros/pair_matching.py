@@ -1,0 +1,166 @@
+"""Predict, then match: DAC on a pair under the first motion prior that its own matches
+confirm (the gyro's, the stream's, a refit of a rejected one, the coarse pass, a cold start),
+and the optional geometric refinement of the result.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from collections.abc import Callable
+from dataclasses import replace
+
+import numpy as np
+
+from .attributes import attributes_seen_from, normalise_pair
+from .coarse import coarse_factor, coarse_motion, coordinate_weight_per_px
+from .config import PipelineConfig
+from .dac import DacResult, match
+from .frames import Frame
+from .motion_memory import PREDICTION_MARGIN, MotionMemory
+from .prior import MotionPrior, fit_motion, prediction_errors, warm_dac_config
+from .refine import geometric_inliers
+
+#: A prior is confirmed when the motion of its matches lies within this many times its
+#: uncertainty of it (90th percentile at the inliers; with 1, twice as many stream priors were
+#: re-matched on bench/node_speed.py's frames for the same matches).
+PRIOR_TOLERANCE = 2.0
+#: A refit prior (the motion the matches of a rejected prior agree on) has an uncertainty of
+#: this many times the fit's residual plus PREDICTION_MARGIN.
+REFIT_GROWTH = 2.0
+
+
+def match_pair(
+    previous: Frame,
+    current: Frame,
+    gray: np.ndarray,
+    stamp_ns: int | None,
+    config: PipelineConfig,
+    memory: MotionMemory,
+    *,
+    deadline: float | None = None,
+    cancel: Callable[[], bool] | None = None,
+    gyro_homography: np.ndarray | None = None,
+) -> tuple[DacResult, MotionPrior | None, int]:
+    """DAC on the pair with the first prior that its own matches confirm.
+
+    The priors, in order: the stream prior, the coarse pass, a cold start (always
+    accepted). A prior is confirmed when enough matches agree with one homography
+    (:func:`~dac_ros.prior.fit_motion`), at least ``min_support_kept`` times as many as
+    in the previous pair, and that homography lies within :data:`PRIOR_TOLERANCE` times
+    the prior's uncertainty of it (90th percentile at the inliers). A prior that is off
+    by more, but whose matches still fit one motion, is replaced by that motion ("refit",
+    once per pair) before the next source. Returns the result, the prior used and
+    how many were rejected; keeps the fitted motion in ``memory`` for the next pair's prior.
+    """
+    settings = config.prior
+    candidates = deque(memory.prior_sources(settings, previous.stamp_ns, stamp_ns, gyro_homography))
+    given = {c.source: c for c in candidates if isinstance(c, MotionPrior)}
+    gyro, stream = given.get("gyro"), given.get("stream")
+    rejected, refitted = 0, False
+    while True:
+        prior = candidates.popleft()
+        if isinstance(prior, str):
+            if previous.coarse is None or current.coarse is None:
+                continue  # (prior.mode cold: no coarse levels, and no "coarse" source)
+            factor = coarse_factor(gray.shape, settings.coarse_level)
+            prior = coarse_motion(
+                previous.coarse,
+                current.coarse,
+                factor,
+                config,
+                deadline=deadline,
+                cancel=cancel,
+            )
+            if prior is None:
+                continue
+        result = dac_on_pair(previous, current, gray, prior, config, deadline, cancel)
+        i, j = result.matches[:, 0], result.matches[:, 1]
+        p1, p2 = previous.features.xy[i], current.features.xy[j]
+        fit = fit_motion(
+            p1,
+            p2,
+            threshold=settings.fit_threshold,
+            min_support=settings.min_support,
+            min_inlier_ratio=settings.min_inlier_ratio,
+            seed=config.dac.seed,
+        )
+        if prior is None or result.stop_reason in ("deadline", "cancelled"):
+            break
+        if fit is not None:
+            errors = prediction_errors(prior.homography, p1[fit.inliers], p2[fit.inliers])
+            kept = fit.support >= settings.min_support_kept * memory.last_support
+            if kept and np.percentile(errors, 90) <= PRIOR_TOLERANCE * prior.uncertainty:
+                break
+            if not refitted:
+                refitted = True
+                candidates.appendleft(
+                    MotionPrior(
+                        fit.homography, REFIT_GROWTH * fit.residual + PREDICTION_MARGIN, "refit"
+                    )
+                )
+        rejected += 1
+    memory.keep(settings, fit, stream or prior, p1, p2, previous.stamp_ns, stamp_ns)
+    memory.keep_gyro(
+        gyro, fit, prior is not None and prior.source == "gyro", gyro_homography, p1, p2
+    )
+    return result, prior, rejected
+
+
+def dac_on_pair(
+    previous: Frame,
+    current: Frame,
+    gray: np.ndarray,
+    prior: MotionPrior | None,
+    config: PipelineConfig,
+    deadline: float | None = None,
+    cancel: Callable[[], bool] | None = None,
+) -> DacResult:
+    """DAC on the pair: cold, or with image 2 described from image 1's geometry and the
+    warm schedules (:mod:`dac_ros.prior`).
+    """
+    attributes2, dac_config = current.attributes, config.dac
+    if prior is not None:
+        attributes2 = attributes_seen_from(
+            gray,
+            current.features,
+            current.attributes,
+            prior.homography,
+            config.attributes,
+            deadline=deadline,
+        )
+        dac_config = warm_dac_config(
+            dac_config, prior, config.prior, coordinate_weight_per_px(config)
+        )
+    z1, z2, _ = normalise_pair(
+        previous.attributes, attributes2, config.attributes, deadline=deadline
+    )
+    return match(
+        previous.features.xy,
+        z1,
+        current.features.xy,
+        z2,
+        config=dac_config,
+        deadline=deadline,
+        cancel=cancel,
+    )
+
+
+def refined(
+    result: DacResult, previous: Frame, current: Frame, config: PipelineConfig
+) -> tuple[DacResult, int]:
+    """With ``refine.model``, the matches a RANSAC model accepts, and how many it
+    dropped.
+    """
+    if config.refine_model == "none":
+        return result, 0
+    keep = geometric_inliers(
+        previous.features.xy[result.matches[:, 0]],
+        current.features.xy[result.matches[:, 1]],
+        model=config.refine_model,
+        threshold=config.refine_threshold,
+        seed=config.dac.seed,
+    )
+    return (
+        replace(result, matches=result.matches[keep], distances=result.distances[keep]),
+        int((~keep).sum()),
+    )
