@@ -267,6 +267,13 @@ def process_bags(
     STOP.clear()  # a stop asked of an earlier run in this process is not this one's
     lock = OutputLock(out_dir / LOCK_NAME, str(out_dir))  # one run per output folder
     try:
+        extras = {
+            "debug_image": debug_image,
+            "image_markers": image_markers,
+            "camera_info_topic": camera_info_topic,
+            "imu_topic": imu_topic,
+            "gyro_config": gyro_config,
+        }
         return _process(
             bags,
             out_dir,
@@ -275,15 +282,11 @@ def process_bags(
             executor,
             jobs,
             storage,
-            debug_image,
-            image_markers,
+            extras,
             force,
             chunk_frames,
             progress,
             threads,
-            camera_info_topic,
-            imu_topic,
-            gyro_config,
         )
     finally:
         lock.release()
@@ -297,25 +300,17 @@ def _process(
     executor,
     jobs,
     storage,
-    debug_image,
-    image_markers,
+    extras: dict,
     force,
     chunk_frames,
     progress,
     threads,
-    camera_info_topic,
-    imu_topic,
-    gyro_config,
 ) -> list[BagOutcome]:
+    """:func:`process_bags` once the output folder is locked; ``extras`` are the outputs'
+    options (debug image, markers, camera_info and IMU topics, the gyro's settings).
+    """
     jobs = max(1, int(jobs or os.cpu_count() or 1))
     threads = pipeline_threads(threads)
-    extras = {
-        "debug_image": debug_image,
-        "image_markers": image_markers,
-        "camera_info_topic": camera_info_topic,
-        "imu_topic": imu_topic,
-        "gyro_config": gyro_config,
-    }
     names = output_names(bags)
     outputs = [out_dir / name for name in names]
     outcomes = [

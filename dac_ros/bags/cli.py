@@ -121,14 +121,7 @@ def dac_bag_main(argv=None) -> int:
             args.topic,
             args.out,
             settings=settings,
-            storage=args.storage,
-            debug_image=args.debug_image,
-            image_markers=args.image_markers,
-            force=args.force,
-            threads=args.threads,
-            camera_info_topic=args.camera_info_topic,
-            imu_topic=args.imu_topic,
-            gyro_config=_gyro_config(args),
+            **_run_options(args),
         )
     except (BagError, ValueError) as error:
         print(f"dac_bag: error: {error}", file=sys.stderr)
@@ -146,6 +139,20 @@ def dac_bag_main(argv=None) -> int:
         interrupted = summary.stopped_by in ("interrupted", "SIGTERM")
         return 130 if interrupted else 1
     return 0
+
+
+def _run_options(args) -> dict:
+    """The options ``process_bag`` and ``process_bags`` share, from the command line."""
+    return {
+        "storage": args.storage,
+        "debug_image": args.debug_image,
+        "image_markers": args.image_markers,
+        "force": args.force,
+        "threads": args.threads,
+        "camera_info_topic": args.camera_info_topic,
+        "imu_topic": args.imu_topic,
+        "gyro_config": _gyro_config(args),
+    }
 
 
 def _gyro_config(args):
@@ -200,14 +207,7 @@ def _many_bags(args) -> int:
             settings,
             topic=args.topic,
             jobs=args.jobs,
-            storage=args.storage,
-            debug_image=args.debug_image,
-            image_markers=args.image_markers,
-            force=args.force,
-            threads=args.threads,
-            camera_info_topic=args.camera_info_topic,
-            imu_topic=args.imu_topic,
-            gyro_config=_gyro_config(args),
+            **_run_options(args),
         )
     except (BagError, ValueError) as error:
         print(f"dac_bag: error: {error}", file=sys.stderr)
