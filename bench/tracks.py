@@ -13,9 +13,11 @@ crossing the view and sensor noise of 2 grey levels:
 
 Methods
 -------
-- DAC: ``FrameMatcher`` with the pipeline's defaults (motion prior and track rescue on), and
-  with the previous defaults (:data:`PREVIOUS_DEFAULTS`: every pair a cold start, no rescue);
-  a track is the chain of keypoints sharing a track id (``PairResult.track_ids1/2``).
+- DAC: ``FrameMatcher`` with the pipeline's defaults (motion prior and track rescue by
+  alignment on), with the rescue by weaker corners only (:data:`CORNER_RESCUE`, the defaults
+  before the alignment), and with the previous defaults (:data:`PREVIOUS_DEFAULTS`: every
+  pair a cold start, no rescue); a track is the chain of keypoints sharing a track id
+  (``PairResult.track_ids1/2``).
 - KLT (VINS-style), at DAC's budget: goodFeaturesToTrack(1000, 0.01, 10) topped up every
   frame to 1000 features at least 10 px from the tracked ones, pyramidal LK (21x21, 3
   levels) with a forward-backward check (1 px); a track ends when LK or the check fails.
@@ -82,7 +84,13 @@ def sequences(n_frames: int):
 
 
 #: The defaults before issue 23: every pair a cold start, no track rescue.
-PREVIOUS_DEFAULTS = {"prior.mode": "cold", "pipeline.rescue_threshold": 0.0}
+PREVIOUS_DEFAULTS = {
+    "prior.mode": "cold",
+    "pipeline.rescue_threshold": 0.0,
+    "pipeline.rescue_alignment": False,
+}
+#: The rescue before the alignment: weaker SUSAN corners near the expected positions only.
+CORNER_RESCUE = {"pipeline.rescue_threshold": 0.8, "pipeline.rescue_alignment": False}
 
 
 def dac_tracks(frames, settings=None):
@@ -221,6 +229,10 @@ def main(argv=None):
     totals = {}
     methods = (
         ("DAC (defaults)", lambda frames: dac_tracks(frames, settings)),
+        (
+            "DAC, rescue by weaker corners only (no alignment)",
+            lambda frames: dac_tracks(frames, {**CORNER_RESCUE, **settings}),
+        ),
         (
             "DAC, previous defaults (cold start, no rescue)",
             lambda frames: dac_tracks(frames, PREVIOUS_DEFAULTS),

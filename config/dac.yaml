@@ -138,8 +138,10 @@
     pipeline:
       # Reset the matcher when consecutive stamps are further apart than this, s (0 = auto: 10 median frame intervals, at least 1 s)
       max_time_gap: 0.0
-      # Keep tracks alive: where a track seen in the last two frames is expected (by the motion prior, else its last displacement ahead), also look for SUSAN corners at this fraction of the frame's t, for up to a quarter of max_features tracks, longest first; they replace the weakest detections (0 = off)
-      rescue_threshold: 0.8
+      # Keep tracks alive: where a track of the previous frame is expected (by the motion prior, else its last displacement ahead), look for the strongest SUSAN corner at this fraction of the frame's t within 4 px, for up to half of max_features tracks, longest first; found corners replace the weakest detections (0 = off)
+      rescue_threshold: 0.0
+      # Keep tracks alive: a track of the previous frame with no feature of this frame within 2 px of where it is found is given one there, found by aligning its 11 x 11 px neighbourhood (pyramidal Lucas-Kanade from the expected position, forward-backward check 1 px); DAC matches it like any other feature
+      rescue_alignment: true
     image:
       # Significant bits of 16-bit images, 8 to 16 (0 = from each frame's maximum)
       bit_depth: 0

@@ -52,7 +52,8 @@ class PipelineConfig:
     decode: DecodeConfig = field(default_factory=DecodeConfig)
     prior: PriorConfig = field(default_factory=PriorConfig)
     max_time_gap: float = 0.0
-    rescue_threshold: float = 0.8
+    rescue_threshold: float = 0.0
+    rescue_alignment: bool = True
     refine_model: str = "none"
     refine_threshold: float = 3.0
 
@@ -126,6 +127,7 @@ def pipeline_config(values: Mapping[str, Any] | None = None) -> PipelineConfig:
         ),
         max_time_gap=v["pipeline.max_time_gap"],
         rescue_threshold=v["pipeline.rescue_threshold"],
+        rescue_alignment=v["pipeline.rescue_alignment"],
         refine_model=v["refine.model"],
         refine_threshold=v["refine.threshold"],
     )

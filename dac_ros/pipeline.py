@@ -78,7 +78,7 @@ def depends_on_history(config: PipelineConfig) -> bool:
     and the frame intervals: with the stream prior (the previous pair's motion) or the track
     rescue (the tracks seen so far). A run cut into pieces then differs from a whole run.
     """
-    return config.prior.mode == "stream" or config.rescue_threshold > 0
+    return config.prior.mode == "stream" or config.rescue_threshold > 0 or config.rescue_alignment
 
 
 class FrameMatcher:
@@ -356,7 +356,7 @@ class FrameMatcher:
         if detection is not None and detection.detector != self.config.susan:
             self.detections_redone += 1  # made with other settings
             detection = None
-        features, used_ahead = self._detect(
+        features, used_ahead, smoothed = self._detect(
             gray, stamp_ns, describe, detection, deadline, gyro_homography
         )
         detected = time.perf_counter()
@@ -370,6 +370,7 @@ class FrameMatcher:
             gray,
             features,
             attributes,
+            smoothed,
             stamp_ns,
             number,
             source,
@@ -419,10 +420,11 @@ class FrameMatcher:
 
     def _detect(
         self, gray, stamp_ns, describe, detection, deadline, gyro_homography
-    ) -> tuple[susan.SusanFeatures | None, bool]:
+    ) -> tuple[susan.SusanFeatures | None, bool, np.ndarray | None]:
         """The frame's features (None when not ``describe``; the automatic threshold's window
-        is booked either way) and whether ``detection`` (done ahead) gave them: SUSAN at the
-        window's threshold, then the track rescue at the pair's first prior.
+        is booked either way), whether ``detection`` (done ahead) gave them, and the frame
+        after ``susan.presmooth`` (None when not ``describe``): SUSAN at the window's
+        threshold, then the track rescue at the pair's first prior.
         """
         detector = self.config.susan
         threshold = None
@@ -442,7 +444,7 @@ class FrameMatcher:
                 self._last_booked = gray
                 threshold = float(np.median(self._thresholds))
         if not describe:
-            return None, False
+            return None, False, None
         used_ahead = detection is not None and detection.threshold == threshold
         if used_ahead:
             features = detection.features
@@ -457,13 +459,15 @@ class FrameMatcher:
         ) or self._memory.stream_prior(settings, last, stamp_ns)
         features = rescued(smoothed, features, self._previous, first_prior, self.config, deadline)
         check(deadline, "track rescue")
-        return features, used_ahead
+        return features, used_ahead, smoothed
 
     def _new_frame(
-        self, gray, features, attributes, stamp_ns, number, source, detection, describe
+        self, gray, features, attributes, smoothed, stamp_ns, number, source, detection, describe
     ) -> Frame:
         """The frame as the matcher keeps it: its coarse level (for the coarse pass; the one
-        ``detection`` made, if of this level), each feature starting a track of its own.
+        ``detection`` made, if of this level), the pre-smoothed frame (for the track rescue's
+        alignment; a copy when it is ``gray`` itself, which the caller may reuse), each feature
+        starting a track of its own.
         """
         coarse = None
         if describe:
@@ -473,7 +477,18 @@ class FrameMatcher:
                 and detection.coarse_level == self.config.prior.coarse_level
             )
             coarse = detection.coarse if ahead else self._coarse_level(gray)
-        frame = Frame(gray.shape, features, attributes, stamp_ns, number, source, coarse=coarse)
+        if smoothed is gray:
+            smoothed = gray.copy()
+        frame = Frame(
+            gray.shape,
+            features,
+            attributes,
+            stamp_ns,
+            number,
+            source,
+            coarse=coarse,
+            smoothed=smoothed,
+        )
         if features is not None:
             frame = replace(
                 frame,

@@ -62,7 +62,11 @@ __all__ = [
     "detect_near",
     "edge_points",
     "edge_response",
+    "features_at",
     "image_contrast",
+    "inside_mask_border",
+    "mask_border",
+    "pixels_near",
     "usan_area",
 ]
 
@@ -429,10 +433,10 @@ def detect(
     strength = response[points[:, 1], points[:, 0]]
     order = _select(points, strength, max_features, min_distance, cell_size, gray.shape)
     check(deadline, "feature selection")
-    return _features_at(gray, response, points[order], t, subpixel and mode != "edges")
+    return _peak_features(gray, response, points[order], t, subpixel and mode != "edges")
 
 
-def _features_at(
+def _peak_features(
     gray: np.ndarray, response: np.ndarray, points: np.ndarray, t: float, subpixel: bool
 ) -> SusanFeatures:
     """SusanFeatures of the (N, 2) pixel ``points`` (in that order): their response, USAN
@@ -488,7 +492,7 @@ def detect_near(
     if int(radius) < 0:
         raise ValueError(f"radius must be >= 0, got {radius!r}")
     h, w = gray.shape
-    border = 5 if mode == "full" else 7
+    border = mask_border(mode)
     if len(centres) == 0 or h <= 2 * border or w <= 2 * border:
         return SusanFeatures.empty(t)
     g = CORNER_G if g is None else g
@@ -520,14 +524,79 @@ def detect_near(
     points = points[order]
     if avoid is not None and len(avoid):
         check(deadline, "track rescue")
-        blocked = _pixels_near(np.asarray(avoid, np.float64).reshape(-1, 2), avoid_distance, (h, w))
+        blocked = pixels_near(np.asarray(avoid, np.float64).reshape(-1, 2), avoid_distance, (h, w))
         points = points[~blocked[points[:, 1], points[:, 0]]]
     if len(points) == 0:
         return SusanFeatures.empty(t)
-    return _features_at(gray, response, points, t, subpixel)
+    return _peak_features(gray, response, points, t, subpixel)
 
 
-def _pixels_near(points: np.ndarray, distance: float, shape: tuple[int, int]) -> np.ndarray:
+def features_at(
+    gray: np.ndarray,
+    xy: np.ndarray,
+    *,
+    t: float = 20,
+    g: float | None = None,
+    mode: str = "full",
+) -> SusanFeatures:
+    """SusanFeatures at the given (N, 2) sub-pixel positions ``xy`` (x, y), in that order:
+    positions as given, the response, USAN area and centroid of the nearest pixel at threshold
+    t. The response may be <= 0: the point need not be a corner (the track rescue places
+    features by image alignment). ``gray`` is read as it is (no presmoothing).
+
+    Raises ValueError for a position whose nearest pixel is within :func:`mask_border` px of
+    an edge (the mask would leave the image) or that is not finite.
+    """
+    gray = check_gray(gray)
+    if mode not in ("full", "quick"):
+        raise ValueError(f"features_at reads corners: mode must be 'full' or 'quick', got {mode!r}")
+    xy = np.asarray(xy, np.float64).reshape(-1, 2)
+    outside = ~inside_mask_border(xy, gray.shape, mode)
+    if outside.any():
+        bad = int(np.flatnonzero(outside)[0])
+        raise ValueError(
+            f"xy[{bad}] = {xy[bad].tolist()} is not at least {mask_border(mode)} px inside "
+            f"the {gray.shape[1]}x{gray.shape[0]} image"
+        )
+    if len(xy) == 0:
+        return SusanFeatures.empty(t)
+    w = gray.shape[1]
+    cols, rows = np.rint(xy[:, 0]).astype(np.int64), np.rint(xy[:, 1]).astype(np.int64)
+    g = CORNER_G if g is None else g
+    lut = brightness_lut(t)
+    response = corner_responses(
+        gray.ravel(), lut, int(g), rows * w + cols, offsets_for(w, RING), w, mode == "full"
+    )
+    moments = usan_moments_at(gray, rows, cols, lut)
+    n = moments[:, 0]
+    return SusanFeatures(
+        xy=xy.astype(np.float32),
+        response=np.asarray(response, np.float32),
+        usan_area=(n / 100.0).astype(np.float32),
+        centroid_offset=(moments[:, 1:] / n[:, None]).astype(np.float32),
+        threshold=float(t),
+    )
+
+
+def mask_border(mode: str) -> int:
+    """Least distance (px) from a feature's pixel to the image edge in ``mode``: the mask's
+    reach, and the quick mode's wider margin, as the reference's loops keep.
+    """
+    return 7 if mode == "quick" else 5
+
+
+def inside_mask_border(xy: np.ndarray, shape: tuple[int, int], mode: str) -> np.ndarray:
+    """(N,) bool: which (N, 2) positions (x, y) have their nearest pixel at least
+    :func:`mask_border` px from every edge of an image of ``shape`` (H, W).
+    """
+    xy = np.asarray(xy, np.float64).reshape(-1, 2)
+    border, (h, w) = mask_border(mode), shape
+    with np.errstate(invalid="ignore"):
+        cols, rows = np.rint(xy[:, 0]), np.rint(xy[:, 1])
+        return (cols >= border) & (cols < w - border) & (rows >= border) & (rows < h - border)
+
+
+def pixels_near(points: np.ndarray, distance: float, shape: tuple[int, int]) -> np.ndarray:
     """(H, W) bool: the pixels (x, y) less than ``distance`` px from one of ``points``
     ((N, 2) float, x, y), found in each point's box of side 2 distance (O(N d^2), not the
     O(N M) of all pairs).

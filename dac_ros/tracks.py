@@ -1,23 +1,36 @@
-"""Tracks from pair to pair: each matched feature continues its partner's track, and corners
-of tracks the detector lost are searched for where the tracks are expected (the rescue).
+"""Tracks from pair to pair: each matched feature continues its partner's track, and features
+of tracks the detector lost are placed where the tracks are found again (the rescue).
 """
 
 from __future__ import annotations
 
 from dataclasses import replace
 
+import cv2
 import numpy as np
 
 from . import susan
+from .budget import check
 from .config import PipelineConfig
 from .dac import DacResult
 from .frames import Frame
+from .kernels.susan_kernels import spaced_after
 from .prior import MotionPrior, transformed
 
-#: Half side of the window searched around a track's predicted position, px.
+#: Half side of the window searched for a weaker corner around a track's predicted position, px.
 RESCUE_RADIUS = 4
-#: At most this share of ``susan.max_features`` is searched for by the track rescue per frame.
+#: At most this share of ``susan.max_features`` is searched for weaker corners per frame.
 RESCUE_SHARE = 0.5
+#: A rescued feature is dropped when it lies closer than this to a feature of the frame, px.
+RESCUE_SPACING = 2.0
+#: The alignment of the rescue (pyramidal Lucas-Kanade): window side, px; pyramid levels above
+#: the frame (each halves it: motions up to about ``(ALIGNMENT_WINDOW / 2) * 2**levels`` px
+#: away from the prediction are found); the longest distance, px, from the track's position
+#: in the previous frame to where the alignment from the found position back lands.
+ALIGNMENT_WINDOW = 11
+ALIGNMENT_LEVELS = 3
+ALIGNMENT_ROUND_TRIP = 1.0
+_ALIGNMENT_STOP = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 20, 0.03)
 
 
 def rescued(
@@ -28,46 +41,134 @@ def rescued(
     config: PipelineConfig,
     deadline: float | None = None,
 ) -> susan.SusanFeatures:
-    """The frame's ``features`` with the corners of lost tracks added.
+    """The frame's ``features`` with features of lost tracks added, in two optional steps.
 
-    With ``config.rescue_threshold`` r > 0: the strongest corner at threshold r * t within
-    :data:`RESCUE_RADIUS` px of where each track seen in the last two frames is expected (the
-    stream prior's prediction, or without one its position plus its last displacement, from
-    ``previous``, the frame before), unless a feature is already within 2 px there; at most
-    :data:`RESCUE_SHARE` of ``max_features`` windows, the longest tracks first. These weaker
-    corners come last and take the places of the weakest detections, so the frame keeps at most
-    ``max_features`` features. ``smoothed`` is the frame after ``susan.presmooth``.
+    The tracks are the features of ``previous`` (the frame before) matched in the pair before
+    it (track length >= 2), and each is expected at the stream prior's prediction, or without
+    one at its position plus its last displacement. A track with a feature of the frame within
+    :data:`RESCUE_SPACING` px of where it is expected or found is not lost.
+
+    1. The corner search (``config.rescue_threshold`` r > 0): the strongest SUSAN corner at
+       threshold r * t within :data:`RESCUE_RADIUS` px of where a track is expected, for at
+       most :data:`RESCUE_SHARE` of ``max_features`` tracks, the longest first.
+    2. The alignment (``config.rescue_alignment``): the track's neighbourhood in the previous
+       frame aligned to this one (:func:`aligned_positions`, starting at the expectation); a
+       feature is placed where it lands, with the SUSAN values of that pixel
+       (:func:`dac_ros.susan.features_at`), so the detector's misses do not end a track that is
+       still in view. DAC matches these features like any other: their attributes decide.
+
+    The added features come last and take the places of the weakest detections, so the frame
+    keeps at most ``max_features`` features. ``smoothed`` is the frame after
+    ``susan.presmooth``; ``previous.smoothed`` the previous frame's.
     """
-    factor = config.rescue_threshold
     detector = config.susan
-    if factor <= 0 or detector.mode == "edges" or previous is None or previous.motion is None:
+    if (
+        (config.rescue_threshold <= 0 and not config.rescue_alignment)
+        or detector.mode == "edges"
+        or previous is None
+        or previous.motion is None
+    ):
         return features  # (a reset, the size check included, clears previous)
     tracked = np.flatnonzero(previous.track_lengths >= 2)
-    if not len(tracked):
-        return features
-    limit = detector.max_features
-    if limit is not None:
-        longest_first = np.argsort(-previous.track_lengths[tracked].astype(np.int64), kind="stable")
-        tracked = tracked[longest_first[: max(1, int(RESCUE_SHARE * limit))]]
-    expected = previous.features.xy[tracked] + previous.motion[tracked]
-    if prior is not None:
-        expected = transformed(prior.homography, previous.features.xy[tracked])
-    extra = susan.detect_near(
-        smoothed,
-        expected,
-        radius=RESCUE_RADIUS,
-        t=factor * features.threshold,
-        g=detector.g,
-        mode=detector.mode,
-        subpixel=detector.subpixel,
-        avoid=features.xy,
-        deadline=deadline,
+    tracked = tracked[np.argsort(-previous.track_lengths[tracked].astype(np.int64), kind="stable")]
+    origins = previous.features.xy[tracked].astype(np.float64)
+    expected = (
+        transformed(prior.homography, origins)
+        if prior is not None
+        else origins + previous.motion[tracked]
     )
+    usable = np.all(np.isfinite(expected), axis=1)
+    tracked, origins, expected = tracked[usable], origins[usable], expected[usable]
+    extra = susan.SusanFeatures.empty(features.threshold)
+    limit = detector.max_features
+    if config.rescue_threshold > 0 and len(tracked):
+        searched = slice(None) if limit is None else slice(0, max(1, int(RESCUE_SHARE * limit)))
+        extra = susan.detect_near(
+            smoothed,
+            expected[searched],
+            radius=RESCUE_RADIUS,
+            t=config.rescue_threshold * features.threshold,
+            g=detector.g,
+            mode=detector.mode,
+            subpixel=detector.subpixel,
+            avoid=features.xy,
+            avoid_distance=RESCUE_SPACING,
+            deadline=deadline,
+        )
+    if config.rescue_alignment and previous.smoothed is not None and len(tracked):
+        check(deadline, "track rescue")
+        found = aligned_positions(previous.smoothed, smoothed, origins, expected)
+        placed = found[np.all(np.isfinite(found), axis=1)]
+        placed = placed[susan.inside_mask_border(placed, smoothed.shape, detector.mode)]
+        placed = _unoccupied(placed, susan.concatenate(features, extra).xy)
+        extra = susan.concatenate(
+            extra,
+            susan.features_at(
+                smoothed, placed, t=features.threshold, g=detector.g, mode=detector.mode
+            ),
+        )
     if not len(extra):
         return features
     if limit is not None:
+        extra = extra.take(slice(0, limit))
         features = features.take(slice(0, max(0, limit - len(extra))))
     return susan.concatenate(features, extra)
+
+
+def aligned_positions(
+    before: np.ndarray, now: np.ndarray, origins: np.ndarray, expected: np.ndarray
+) -> np.ndarray:
+    """(N, 2) float64: where the neighbourhoods of ``origins`` (N, 2) in ``before`` are in
+    ``now`` (x, y, px), NaN where not found.
+
+    Pyramidal Lucas-Kanade (``cv2.calcOpticalFlowPyrLK``, :data:`ALIGNMENT_WINDOW`,
+    :data:`ALIGNMENT_LEVELS`) starting at ``expected``, then from the found position back to
+    ``before``: a position counts when both runs converge and the way back lands within
+    :data:`ALIGNMENT_ROUND_TRIP` px of its origin (the forward-backward check). ``before``
+    and ``now`` are uint8 frames of one size.
+    """
+    found = np.full((len(origins), 2), np.nan)
+    if not len(origins):
+        return found
+    start = np.ascontiguousarray(origins, np.float32).reshape(-1, 1, 2)
+    guess = np.ascontiguousarray(expected, np.float32).reshape(-1, 1, 2)
+    forward, status = _lucas_kanade(before, now, start, guess)
+    backward, status_back = _lucas_kanade(now, before, forward, start)
+    round_trip = np.linalg.norm(backward.reshape(-1, 2) - start.reshape(-1, 2), axis=1)
+    good = (status.ravel() == 1) & (status_back.ravel() == 1)
+    good &= round_trip <= ALIGNMENT_ROUND_TRIP
+    found[good] = forward.reshape(-1, 2)[good]
+    return found
+
+
+def _lucas_kanade(
+    before: np.ndarray, now: np.ndarray, start: np.ndarray, guess: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """(N, 1, 2) float32 positions in ``now`` of the (N, 1, 2) ``start`` points of ``before``,
+    searched from ``guess`` (not changed), and the (N, 1) status (1: converged).
+    """
+    found, status, _ = cv2.calcOpticalFlowPyrLK(
+        before,
+        now,
+        start,
+        guess.copy(),
+        winSize=(ALIGNMENT_WINDOW, ALIGNMENT_WINDOW),
+        maxLevel=ALIGNMENT_LEVELS,
+        criteria=_ALIGNMENT_STOP,
+        flags=cv2.OPTFLOW_USE_INITIAL_FLOW,
+    )
+    return np.asarray(found), np.asarray(status)
+
+
+def _unoccupied(points: np.ndarray, occupied: np.ndarray) -> np.ndarray:
+    """``points`` (N, 2), in order, without those closer than :data:`RESCUE_SPACING` px to a
+    point of ``occupied`` (M, 2) or to an earlier point kept.
+    """
+    if not len(points):
+        return points
+    everything = np.concatenate([occupied, points]).astype(np.float64)
+    kept = spaced_after(everything, len(occupied), RESCUE_SPACING)
+    return points[kept - len(occupied)]
 
 
 def carried_on(result: DacResult, previous: Frame, current: Frame) -> Frame:

@@ -91,7 +91,11 @@ def test_find_bags_searches_folders_and_names_what_is_not_a_bag(bag_folder, tmp_
 
 #: Settings under which a pair depends only on its two frames (and the frame intervals):
 #: bags are then cut into chunks.
-PAIRWISE = {"prior.mode": "coarse", "pipeline.rescue_threshold": 0.0}
+PAIRWISE = {
+    "prior.mode": "coarse",
+    "pipeline.rescue_threshold": 0.0,
+    "pipeline.rescue_alignment": False,
+}
 
 
 def test_two_processes_with_chunks_equal_one_process_record_for_record(bag_folder, tmp_path):
@@ -258,10 +262,15 @@ def test_a_dask_cluster_executor_gives_the_same_outputs(bag_folder, tmp_path):
     "settings",
     [
         {},
-        {"prior.mode": "cold", "pipeline.rescue_threshold": 0.8},
-        {"prior.mode": "stream", "pipeline.rescue_threshold": 0.0},
+        {
+            "prior.mode": "cold",
+            "pipeline.rescue_threshold": 0.8,
+            "pipeline.rescue_alignment": False,
+        },
+        {"prior.mode": "cold", "pipeline.rescue_alignment": True},
+        {"prior.mode": "stream", "pipeline.rescue_alignment": False},
     ],
-    ids=["defaults", "rescue", "stream-prior"],
+    ids=["defaults", "corner-rescue", "alignment-rescue", "stream-prior"],
 )
 def test_with_history_a_bag_is_not_cut_and_equals_the_one_process_run(
     bag_folder, tmp_path, settings

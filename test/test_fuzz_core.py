@@ -199,6 +199,50 @@ def test_susan_detect_on_tiny_flat_and_noisy_images(seed, kind, height, width, o
     height=st.one_of(tiny, small),
     width=st.one_of(tiny, small),
     count=st.integers(0, 30),
+    mode=st.sampled_from(["full", "quick"]),
+)
+def test_susan_features_at_inside_the_border_and_refused_beyond(
+    seed, kind, height, width, count, mode
+):
+    gray = _image(seed, kind, height, width)
+    rng = np.random.default_rng(seed)
+    xy = rng.uniform([-3, -3], [width + 3, height + 3], (count, 2))
+    inside = susan.inside_mask_border(xy, gray.shape, mode)
+    features = susan.features_at(gray, xy[inside], t=10, mode=mode)
+    np.testing.assert_array_equal(features.xy, xy[inside].astype(np.float32))
+    assert np.all((features.usan_area >= 1) & (features.usan_area <= 37))
+    assert np.all(features.response >= 0) and np.all(np.isfinite(features.centroid_offset))
+    if not inside.all():
+        with pytest.raises(ValueError, match="px inside"):
+            susan.features_at(gray, xy, t=10, mode=mode)
+
+
+@given(
+    seed=st.integers(0, 2**32 - 1),
+    kinds=st.lists(st.sampled_from(IMAGE_KINDS), min_size=2, max_size=2),
+    height=st.one_of(tiny, small),
+    width=st.one_of(tiny, small),
+    count=st.integers(0, 30),
+    spread=st.sampled_from([0.0, 3.0, 1e4]),
+)
+def test_track_alignment_on_small_flat_and_noisy_frames(seed, kinds, height, width, count, spread):
+    from dac_ros.tracks import aligned_positions
+
+    before, now = (_image(seed + k, kind, height, width) for k, kind in enumerate(kinds))
+    rng = np.random.default_rng(seed)
+    origins = rng.uniform([0, 0], [width, height], (count, 2))
+    expected = origins + rng.normal(0, spread, (count, 2))
+    found = aligned_positions(before, now, origins, expected)
+    assert found.shape == (count, 2)
+    assert np.array_equal(np.isnan(found[:, 0]), np.isnan(found[:, 1]))
+
+
+@given(
+    seed=st.integers(0, 2**32 - 1),
+    kind=st.sampled_from(IMAGE_KINDS),
+    height=st.one_of(tiny, small),
+    width=st.one_of(tiny, small),
+    count=st.integers(0, 30),
     spread=st.sampled_from([0.0, 10.0, 1e4]),
     radius=st.integers(0, 6),
     mode=st.sampled_from(["full", "quick"]),

@@ -6,8 +6,8 @@
   ``IndexError`` on any out-of-bounds access. Checked builds go to their own numba cache
   (``build/numba-boundscheck``), never mixed with the unchecked ones.
 
-Both run SUSAN's, the attributes', DAC's and the reference's tests and the core fuzz
-(test_fuzz_core.py, with the smaller "kernel-checks" hypothesis profile).
+Both run SUSAN's, the attributes', DAC's, the reference's and the track rescue's tests and the
+core fuzz (test_fuzz_core.py, with the smaller "kernel-checks" hypothesis profile).
 """
 
 import os
@@ -26,6 +26,7 @@ KERNEL_TESTS = (
     "test_dac_reference.py",
     "test_dac.py",
     "test_fuzz_core.py",
+    "test_rescue.py",
 )
 
 

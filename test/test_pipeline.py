@@ -288,7 +288,7 @@ def test_frames_replayed_without_description_leave_the_state_of_a_full_run():
     seq = astronaut_sequence(8, seed=4)
     stamps = [k * 100_000_000 + (5_000_000_000 if k >= 3 else 0) for k in range(8)]  # a jump
     # settings under which a pair depends on its two frames only (no stream prior, no rescue)
-    pairwise = pipeline_config({"prior.mode": "coarse", "pipeline.rescue_threshold": 0.0})
+    pairwise = pipeline_config({"prior.mode": "coarse", **RESCUES["off"]})
     assert not pipeline_module.depends_on_history(pairwise)
     assert pipeline_module.depends_on_history(pipeline_config())
     full, replayed = FrameMatcher(pairwise), FrameMatcher(pairwise)
@@ -421,38 +421,60 @@ def test_track_ids_are_inherited_on_every_match_unique_and_fresh_after_a_reset()
     assert not set(results[5].track_ids1.tolist()) & set(results[3].track_ids2.tolist())
 
 
-def test_rescue_keeps_more_tracks_alive_with_correct_links():
-    """With pipeline.rescue_threshold, corners at a lower threshold where tracks are expected
-    join the frame's features (after the regular ones): more tracks continue from frame to
-    frame, at the same link precision, and the track-id contract holds.
+#: The track rescue's two steps, each alone, and neither.
+RESCUES = {
+    "off": {"pipeline.rescue_threshold": 0.0, "pipeline.rescue_alignment": False},
+    "corners": {"pipeline.rescue_threshold": 0.8, "pipeline.rescue_alignment": False},
+    "alignment": {"pipeline.rescue_threshold": 0.0, "pipeline.rescue_alignment": True},
+}
+
+
+def _track_continuation(settings: dict, frames: int = 6, seed: int = 8):
+    """(share of the tracks seen in frames t-2 and t-1 that go on in frame t, correct links,
+    link precision) over an astronaut sequence, checking the track-id contract on the way.
     """
-    seq = astronaut_sequence(6, seed=8)
-    continued, precision, correct = {}, {}, {}
-    for factor in (0.0, 0.8):
-        matcher = FrameMatcher(pipeline_config({"pipeline.rescue_threshold": factor}))
-        assert matcher.config.prior.mode == "stream"
-        links = right = established = kept = 0
-        previous = None
-        for t, frame in enumerate(seq.frames):
-            r = matcher.process(frame, ns(t / 30))
-            if r is None:
-                continue
-            ok = seq.correct(t - 1, r.keypoints1[r.matches[:, 0]], r.keypoints2[r.matches[:, 1]])
-            links += len(ok)
-            right += int(ok.sum())
-            if previous is not None:  # tracks seen in frames t-2 and t-1: do they go on?
-                tracked = np.flatnonzero(previous.track_lengths2 >= 2)
-                established += len(tracked)
-                kept += int(np.isin(tracked, r.matches[:, 0]).sum())
-                np.testing.assert_array_equal(r.track_ids1, previous.track_ids2)
-            previous = r
-        continued[factor], precision[factor] = kept / established, right / links
-        correct[factor] = right
-    # Measured: 0.798 -> 0.815 of the tracks continue per frame, 2327 -> 2592 correct links
-    # (the frame's feature count stays max_features); precision 0.975 -> 0.977.
-    assert continued[0.8] >= continued[0.0] + 0.01, continued
-    assert correct[0.8] >= 1.05 * correct[0.0], correct
-    assert precision[0.8] >= precision[0.0] - 0.01, precision
+    seq = astronaut_sequence(frames, seed=seed)
+    matcher = FrameMatcher(pipeline_config(settings))
+    assert matcher.config.prior.mode == "stream"
+    links = right = established = kept = 0
+    previous = None
+    for t, frame in enumerate(seq.frames):
+        r = matcher.process(frame, ns(t / 30))
+        if r is None:
+            continue
+        assert len(r.keypoints2) <= matcher.config.susan.max_features
+        ok = seq.correct(t - 1, r.keypoints1[r.matches[:, 0]], r.keypoints2[r.matches[:, 1]])
+        links += len(ok)
+        right += int(ok.sum())
+        if previous is not None:
+            tracked = np.flatnonzero(previous.track_lengths2 >= 2)
+            established += len(tracked)
+            kept += int(np.isin(tracked, r.matches[:, 0]).sum())
+            np.testing.assert_array_equal(r.track_ids1, previous.track_ids2)
+        previous = r
+    return kept / established, right, right / links
+
+
+def test_rescue_keeps_more_tracks_alive_with_correct_links():
+    """Both steps of the track rescue make more tracks continue from frame to frame at the
+    same link precision; the alignment (the default) more than the weaker corners.
+    """
+    got = {name: _track_continuation(settings) for name, settings in RESCUES.items()}
+    (off, off_right, off_precision) = got["off"]
+    # Measured: 0.798 of the tracks continue per frame without a rescue, 0.818 with the
+    # corners, 0.941 with the alignment; 2386, 2648, 3013 correct links; precision 0.974,
+    # 0.976, 0.982.
+    assert got["corners"][0] >= off + 0.01, got
+    assert got["corners"][1] >= 1.05 * off_right, got
+    assert got["alignment"][0] >= got["corners"][0] + 0.05, got
+    assert got["alignment"][1] >= 1.08 * got["corners"][1], got
+    for name in ("corners", "alignment"):
+        assert got[name][2] >= off_precision - 0.01, got
+
+
+def test_the_defaults_rescue_by_alignment_only():
+    config = pipeline_config()
+    assert config.rescue_alignment and config.rescue_threshold == 0.0
 
 
 def test_track_trails_follow_the_ids_and_restart_after_a_reset():

@@ -384,3 +384,46 @@ def spaced(points, order, min_distance, limit):  # pragma: no cover
         following[index] = head[cell]
         head[cell] = index
     return kept[:count]
+
+
+@njit(cache=True, nogil=True)
+def spaced_after(points, fixed, min_distance):  # pragma: no cover
+    """Indices (ascending, all >= ``fixed``) of the rows of ``points`` (N, 2) float64 kept
+    when the first ``fixed`` rows are placed and each later row, in order, is kept only if at
+    least ``min_distance`` px (Euclidean) from every row placed or kept before it.
+    Kept points are binned in cells of side ``min_distance`` spanning the points' extent, so
+    each test reads the 3 x 3 cells around the point.
+    """
+    n = points.shape[0]
+    kept = np.empty(max(n - fixed, 0), np.int64)
+    if n == 0:
+        return kept
+    size = max(min_distance, 1.0)
+    x0, y0 = points[:, 0].min(), points[:, 1].min()
+    nx = int((points[:, 0].max() - x0) / size) + 1
+    ny = int((points[:, 1].max() - y0) / size) + 1
+    head = np.full(nx * ny, -1, np.int64)
+    following = np.full(n, -1, np.int64)
+    count = 0
+    limit2 = min_distance * min_distance
+    for index in range(n):
+        x, y = points[index, 0], points[index, 1]
+        cx = min(max(int((x - x0) / size), 0), nx - 1)
+        cy = min(max(int((y - y0) / size), 0), ny - 1)
+        if index >= fixed:
+            free = True
+            for gy in range(max(cy - 1, 0), min(cy + 1, ny - 1) + 1):
+                for gx in range(max(cx - 1, 0), min(cx + 1, nx - 1) + 1):
+                    other = head[gy * nx + gx]
+                    while other >= 0 and free:
+                        dx, dy = x - points[other, 0], y - points[other, 1]
+                        free = dx * dx + dy * dy >= limit2
+                        other = following[other]
+            if not free:
+                continue
+            kept[count] = index
+            count += 1
+        cell = cy * nx + cx
+        following[index] = head[cell]
+        head[cell] = index
+    return kept[:count]

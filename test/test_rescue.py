@@ -1,0 +1,152 @@
+"""The track rescue's parts: SUSAN values at given positions, the alignment that finds a
+track's neighbourhood again, and the features the rescue adds to a frame.
+"""
+
+import cv2
+import numpy as np
+import pytest
+from skimage.data import astronaut
+
+from dac_ros import susan
+from dac_ros.config import pipeline_config
+from dac_ros.pipeline import FrameMatcher
+from dac_ros.testing import astronaut_sequence
+from dac_ros.tracks import RESCUE_SPACING, aligned_positions, rescued
+
+#: The astronaut at 4 x its size: a frame moved by a multiple of 1/4 px is a crop of it moved
+#: by whole pixels, averaged back down (no interpolation error in the truth).
+FINE = cv2.resize(
+    cv2.cvtColor(astronaut(), cv2.COLOR_RGB2GRAY), None, fx=4, fy=4, interpolation=cv2.INTER_CUBIC
+)
+
+
+def _frame(dx: float = 0.0, dy: float = 0.0) -> np.ndarray:
+    """(240, 320) uint8: the crop at (120, 100) of the astronaut moved by (dx, dy) px, smoothed
+    as the pipeline's default presmoothing (2 px).
+    """
+    x, y = round(4 * (120 - dx)), round(4 * (100 - dy))
+    crop = FINE[y : y + 4 * 240, x : x + 4 * 320]
+    return cv2.GaussianBlur(cv2.resize(crop, (320, 240), interpolation=cv2.INTER_AREA), (0, 0), 2.0)
+
+
+GRAY = cv2.resize(FINE[400 : 400 + 960, 480 : 480 + 1280], (320, 240), interpolation=cv2.INTER_AREA)
+SMOOTHED = _frame()
+
+
+def _corners(image: np.ndarray, count: int = 400, margin: int = 30) -> np.ndarray:
+    """(N, 2) float64 corners at least ``margin`` px inside ``image``."""
+    found = cv2.goodFeaturesToTrack(image, count, 0.01, 7).reshape(-1, 2).astype(np.float64)
+    h, w = image.shape
+    inside = np.all((found >= margin) & (found < [w - margin, h - margin]), axis=1)
+    return found[inside]
+
+
+def test_features_at_the_detectors_corners_give_the_detectors_values():
+    detector = susan.SusanConfig(subpixel=False, max_features=300)
+    features = detector.detect(GRAY)
+    smoothed = detector.presmoothed(GRAY)
+    again = susan.features_at(smoothed, features.xy, t=features.threshold)
+    assert len(features) >= 200
+    np.testing.assert_array_equal(again.xy, features.xy)
+    np.testing.assert_array_equal(again.response, features.response)
+    np.testing.assert_array_equal(again.usan_area, features.usan_area)
+    np.testing.assert_array_equal(again.centroid_offset, features.centroid_offset)
+    assert again.threshold == features.threshold
+
+
+def test_features_at_refuses_positions_the_mask_would_leave():
+    image = np.zeros((20, 30), np.uint8)
+    assert len(susan.features_at(image, [[4.6, 4.6], [24.4, 14.4]])) == 2  # pixels 5 and 24
+    for bad in ([4.4, 10.0], [10.0, 14.6], [np.nan, 10.0]):
+        with pytest.raises(ValueError, match=r"xy\[1\] = .* is not at least 5 px inside the 30x20"):
+            susan.features_at(image, [[10.0, 10.0], bad])
+    with pytest.raises(ValueError, match="at least 7 px"):
+        susan.features_at(image, [[6.0, 10.0]], mode="quick")
+    with pytest.raises(ValueError, match="mode must be 'full' or 'quick'"):
+        susan.features_at(image, [[10.0, 10.0]], mode="edges")
+
+
+@pytest.mark.parametrize(
+    ("shift", "guess_error"),
+    [((3.25, -2.75), (0.0, 0.0)), ((3.25, -2.75), (4.0, -3.0)), ((21.5, 12.75), (-18.0, -9.0))],
+    ids=["exact-guess", "guess-5px-off", "guess-20px-off"],
+)
+def test_alignment_finds_a_known_subpixel_shift(shift, guess_error):
+    """The pyramid finds the neighbourhood from a prediction up to about 20 px off; found
+    positions lie within 0.2 px of the truth (the median within 0.05: 8-bit frames).
+    """
+    origins = _corners(SMOOTHED)
+    moved = _frame(*shift)
+    truth = origins + shift
+    found = aligned_positions(SMOOTHED, moved, origins, truth + guess_error)
+    error = np.linalg.norm(found - truth, axis=1)
+    assert len(origins) >= 100
+    assert np.median(error) <= 0.05 and np.mean(error <= 0.2) >= 0.95, np.sort(error)[::-1][:10]
+    assert np.all(np.isnan(error) | (error <= 0.5))  # a found position is never far off
+
+
+def test_alignment_drops_neighbourhoods_that_changed():
+    """Where the frame shows something else (an occluder), the forward-backward check fails
+    and no position is given; elsewhere positions are found.
+    """
+    origins = _corners(SMOOTHED)
+    moved = _frame(2.0, 1.0)
+    rng = np.random.default_rng(3)
+    occluder = cv2.GaussianBlur(rng.integers(0, 256, (50, 70)).astype(np.uint8), (0, 0), 1.5)
+    moved[95:145, 125:195] = occluder
+    moved_to = origins + (2.0, 1.0)
+    hidden = np.all(moved_to >= (125, 95), axis=1) & np.all(moved_to < (195, 145), axis=1)
+    # the pyramid's top levels see far: only points 40 px off or more are sure to be unaffected
+    near = np.all(moved_to >= (125 - 40, 95 - 40), axis=1) & np.all(moved_to < (235, 185), axis=1)
+    clear = ~near
+    found = aligned_positions(SMOOTHED, moved, origins, origins + (2.0, 1.0))
+    lost = np.isnan(found[:, 0])
+    assert hidden.sum() >= 10 and clear.sum() >= 20
+    assert lost[hidden].mean() >= 0.9, lost[hidden].mean()
+    assert lost[clear].mean() <= 0.05, lost[clear].mean()
+
+
+@pytest.mark.jit_only
+def test_the_rescue_adds_aligned_features_spaced_and_within_the_budget():
+    """After two frames, the third gets features where the previous frame's tracks are found,
+    each at least RESCUE_SPACING px from every other feature; the frame keeps max_features.
+    """
+    seq = astronaut_sequence(3, seed=5)
+    for max_features in (1000, 300):
+        config = pipeline_config({"susan.max_features": max_features})
+        matcher = FrameMatcher(config)
+        for t in range(2):
+            matcher.process(seq.frames[t], t * 33_000_000)
+        previous = matcher._previous
+        smoothed = config.susan.presmoothed(seq.frames[2])
+        detected = config.susan.detect(smoothed, t=previous.features.threshold, presmoothed=True)
+        with_rescue = rescued(smoothed, detected, previous, None, config)
+        detected_before = (with_rescue.xy[:, None] == detected.xy[None]).all(axis=2).any(axis=1)
+        kept = int(np.argmin(detected_before))  # the detections, strongest first, then the rest
+        tail = with_rescue.xy[kept:]
+        assert not detected_before[kept:].any() and len(tail) >= 40
+        assert len(with_rescue) == min(max_features, len(detected) + len(tail))
+        np.testing.assert_array_equal(with_rescue.xy[:kept], detected.xy[:kept])
+        gaps = np.linalg.norm(tail[:, None] - with_rescue.xy[None], axis=2)
+        gaps[np.arange(len(tail)), kept + np.arange(len(tail))] = np.inf
+        assert gaps.min() >= RESCUE_SPACING
+        # the added features lie where their tracks truly went
+        tracked = previous.features.xy[previous.track_lengths >= 2]
+        truth, _ = seq.expected(1, tracked)
+        nearest = np.linalg.norm(tail[:, None] - truth[None], axis=2).min(axis=1)
+        assert np.mean(nearest <= 1.0) >= 0.9, np.mean(nearest <= 1.0)
+
+
+@pytest.mark.jit_only
+def test_without_the_previous_frames_image_the_rescue_adds_nothing():
+    seq = astronaut_sequence(3, seed=5)
+    config = pipeline_config()
+    matcher = FrameMatcher(config)
+    for t in range(2):
+        matcher.process(seq.frames[t], t * 33_000_000)
+    from dataclasses import replace
+
+    previous = replace(matcher._previous, smoothed=None)
+    smoothed = config.susan.presmoothed(seq.frames[2])
+    detected = config.susan.detect(smoothed, presmoothed=True)
+    assert rescued(smoothed, detected, previous, None, config) is detected
