@@ -516,10 +516,10 @@ SETTINGS: tuple[Setting, ...] = (
     Setting(
         "pipeline.rescue_alignment",
         True,
-        "Keep tracks alive: a track of the previous frame with no feature of this frame "
-        "within 2 px of where it is found is given one there, found by aligning its 11 x 11 "
-        "px neighbourhood (pyramidal Lucas-Kanade from the expected position, forward-"
-        "backward check 1 px); DAC matches it like any other feature",
+        "Keep tracks alive: each feature of the previous frame is looked for in this one by "
+        "aligning its 11 x 11 px neighbourhood (pyramidal Lucas-Kanade from where it is "
+        "expected, forward-backward check 1 px) and placed where it is found, replacing a "
+        "detection within 2 px; DAC matches these features like any other",
     ),
     Setting(
         "image.bit_depth",

@@ -14,7 +14,7 @@ from .budget import check
 from .config import PipelineConfig
 from .dac import DacResult
 from .frames import Frame
-from .kernels.susan_kernels import spaced_after
+from .kernels.susan_kernels import near_any, spaced_after
 from .prior import MotionPrior, transformed
 
 #: Half side of the window searched for a weaker corner around a track's predicted position, px.
@@ -41,24 +41,30 @@ def rescued(
     config: PipelineConfig,
     deadline: float | None = None,
 ) -> susan.SusanFeatures:
-    """The frame's ``features`` with features of lost tracks added, in two optional steps.
+    """The frame's detected ``features`` with the features of ``previous`` (the frame before)
+    found again, in two optional steps.
 
-    The tracks are the features of ``previous`` (the frame before) matched in the pair before
-    it (track length >= 2), and each is expected at the stream prior's prediction, or without
-    one at its position plus its last displacement. A track with a feature of the frame within
-    :data:`RESCUE_SPACING` px of where it is expected or found is not lost.
+    Each feature of ``previous`` is expected at the stream prior's prediction, or without one
+    at its position plus its last displacement (0 for a feature not matched in the pair
+    before).
 
-    1. The corner search (``config.rescue_threshold`` r > 0): the strongest SUSAN corner at
-       threshold r * t within :data:`RESCUE_RADIUS` px of where a track is expected, for at
-       most :data:`RESCUE_SHARE` of ``max_features`` tracks, the longest first.
-    2. The alignment (``config.rescue_alignment``): the track's neighbourhood in the previous
-       frame aligned to this one (:func:`aligned_positions`, starting at the expectation); a
-       feature is placed where it lands, with the SUSAN values of that pixel
-       (:func:`dac_ros.susan.features_at`), so the detector's misses do not end a track that is
-       still in view. DAC matches these features like any other: their attributes decide.
+    1. The corner search (``config.rescue_threshold`` r > 0), for the tracks (features of
+       ``previous`` matched in the pair before it): the strongest SUSAN corner at threshold
+       r * t within :data:`RESCUE_RADIUS` px of where a track is expected, unless a detection
+       is within :data:`RESCUE_SPACING` px of it, for at most :data:`RESCUE_SHARE` of
+       ``max_features`` tracks, the longest first.
+    2. The alignment (``config.rescue_alignment``), for every feature of ``previous``, the
+       longest tracks first: its neighbourhood aligned to this frame (:func:`aligned_positions`,
+       starting at the expectation). A feature is placed where it lands, with the SUSAN values
+       of that pixel (:func:`dac_ros.susan.features_at`), unless an earlier placed feature or
+       a corner of step 1 is within :data:`RESCUE_SPACING` px; a detection that close to a
+       placed feature is dropped as the same corner (its track goes on at the aligned
+       position, without the detector's jitter). So a track in view does not depend on the
+       detector finding its corner again; DAC matches the placed features like any other,
+       and their attributes decide.
 
-    The added features come last and take the places of the weakest detections, so the frame
-    keeps at most ``max_features`` features. ``smoothed`` is the frame after
+    The added features come after the detections and take the places of the weakest ones,
+    so the frame keeps at most ``max_features`` features. ``smoothed`` is the frame after
     ``susan.presmooth``; ``previous.smoothed`` the previous frame's.
     """
     detector = config.susan
@@ -69,23 +75,23 @@ def rescued(
         or previous.motion is None
     ):
         return features  # (a reset, the size check included, clears previous)
-    tracked = np.flatnonzero(previous.track_lengths >= 2)
-    tracked = tracked[np.argsort(-previous.track_lengths[tracked].astype(np.int64), kind="stable")]
-    origins = previous.features.xy[tracked].astype(np.float64)
+    longest_first = np.argsort(-previous.track_lengths.astype(np.int64), kind="stable")
+    origins = previous.features.xy[longest_first].astype(np.float64)
     expected = (
         transformed(prior.homography, origins)
         if prior is not None
-        else origins + previous.motion[tracked]
+        else origins + previous.motion[longest_first]
     )
     usable = np.all(np.isfinite(expected), axis=1)
-    tracked, origins, expected = tracked[usable], origins[usable], expected[usable]
+    longest_first, origins, expected = longest_first[usable], origins[usable], expected[usable]
     extra = susan.SusanFeatures.empty(features.threshold)
     limit = detector.max_features
-    if config.rescue_threshold > 0 and len(tracked):
+    tracked = previous.track_lengths[longest_first] >= 2
+    if config.rescue_threshold > 0 and tracked.any():
         searched = slice(None) if limit is None else slice(0, max(1, int(RESCUE_SHARE * limit)))
         extra = susan.detect_near(
             smoothed,
-            expected[searched],
+            expected[tracked][searched],
             radius=RESCUE_RADIUS,
             t=config.rescue_threshold * features.threshold,
             g=detector.g,
@@ -95,12 +101,14 @@ def rescued(
             avoid_distance=RESCUE_SPACING,
             deadline=deadline,
         )
-    if config.rescue_alignment and previous.smoothed is not None and len(tracked):
+    if config.rescue_alignment and previous.smoothed is not None and len(origins):
         check(deadline, "track rescue")
         found = aligned_positions(previous.smoothed, smoothed, origins, expected)
         placed = found[np.all(np.isfinite(found), axis=1)]
         placed = placed[susan.inside_mask_border(placed, smoothed.shape, detector.mode)]
-        placed = _unoccupied(placed, susan.concatenate(features, extra).xy)
+        placed = _unoccupied(placed, extra.xy)
+        same_corner = near_any(features.xy.astype(np.float64), placed, RESCUE_SPACING)
+        features = features.take(~same_corner)
         extra = susan.concatenate(
             extra,
             susan.features_at(

@@ -462,12 +462,12 @@ def test_rescue_keeps_more_tracks_alive_with_correct_links():
     got = {name: _track_continuation(settings) for name, settings in RESCUES.items()}
     (off, off_right, off_precision) = got["off"]
     # Measured: 0.798 of the tracks continue per frame without a rescue, 0.818 with the
-    # corners, 0.941 with the alignment; 2386, 2648, 3013 correct links; precision 0.974,
-    # 0.976, 0.982.
+    # corners, 0.982 with the alignment; 2386, 2648, 3860 correct links; precision 0.974,
+    # 0.976, 0.979.
     assert got["corners"][0] >= off + 0.01, got
     assert got["corners"][1] >= 1.05 * off_right, got
-    assert got["alignment"][0] >= got["corners"][0] + 0.05, got
-    assert got["alignment"][1] >= 1.08 * got["corners"][1], got
+    assert got["alignment"][0] >= got["corners"][0] + 0.1, got
+    assert got["alignment"][1] >= 1.3 * got["corners"][1], got
     for name in ("corners", "alignment"):
         assert got[name][2] >= off_precision - 0.01, got
 

@@ -107,9 +107,10 @@ def test_alignment_drops_neighbourhoods_that_changed():
 
 
 @pytest.mark.jit_only
-def test_the_rescue_adds_aligned_features_spaced_and_within_the_budget():
-    """After two frames, the third gets features where the previous frame's tracks are found,
-    each at least RESCUE_SPACING px from every other feature; the frame keeps max_features.
+def test_the_rescue_places_the_previous_features_spaced_and_within_the_budget():
+    """After two frames, the third gets features where the previous frame's features are
+    found, after the detections it keeps: none of those within RESCUE_SPACING px of a placed
+    one (the same corner), placed ones as far from each other; max_features holds.
     """
     seq = astronaut_sequence(3, seed=5)
     for max_features in (1000, 300):
@@ -121,20 +122,22 @@ def test_the_rescue_adds_aligned_features_spaced_and_within_the_budget():
         smoothed = config.susan.presmoothed(seq.frames[2])
         detected = config.susan.detect(smoothed, t=previous.features.threshold, presmoothed=True)
         with_rescue = rescued(smoothed, detected, previous, None, config)
-        detected_before = (with_rescue.xy[:, None] == detected.xy[None]).all(axis=2).any(axis=1)
-        kept = int(np.argmin(detected_before))  # the detections, strongest first, then the rest
-        tail = with_rescue.xy[kept:]
-        assert not detected_before[kept:].any() and len(tail) >= 40
-        assert len(with_rescue) == min(max_features, len(detected) + len(tail))
-        np.testing.assert_array_equal(with_rescue.xy[:kept], detected.xy[:kept])
-        gaps = np.linalg.norm(tail[:, None] - with_rescue.xy[None], axis=2)
-        gaps[np.arange(len(tail)), kept + np.arange(len(tail))] = np.inf
+        is_detection = (with_rescue.xy[:, None] == detected.xy[None]).all(axis=2)
+        kept = int(np.argmin(is_detection.any(axis=1)))  # the detections kept, then the rest
+        head, tail = with_rescue.xy[:kept], with_rescue.xy[kept:]
+        assert not is_detection[kept:].any() and len(tail) >= 0.5 * min(max_features, 600)
+        assert len(with_rescue) <= max_features
+        order = np.flatnonzero(is_detection[:kept].any(axis=0))
+        assert np.all(np.diff(order) > 0)  # the kept detections in their order, strongest first
+        if len(head):
+            gaps = np.linalg.norm(head[:, None] - tail[None], axis=2)
+            assert gaps.min() >= RESCUE_SPACING
+        gaps = np.linalg.norm(tail[:, None] - tail[None], axis=2) + np.diag(np.full(len(tail), 9))
         assert gaps.min() >= RESCUE_SPACING
-        # the added features lie where their tracks truly went
-        tracked = previous.features.xy[previous.track_lengths >= 2]
-        truth, _ = seq.expected(1, tracked)
+        # the placed features lie where the previous frame's features truly went
+        truth, _ = seq.expected(1, previous.features.xy)
         nearest = np.linalg.norm(tail[:, None] - truth[None], axis=2).min(axis=1)
-        assert np.mean(nearest <= 1.0) >= 0.9, np.mean(nearest <= 1.0)
+        assert np.mean(nearest <= 0.5) >= 0.9, np.mean(nearest <= 0.5)
 
 
 @pytest.mark.jit_only

@@ -427,3 +427,41 @@ def spaced_after(points, fixed, min_distance):  # pragma: no cover
         following[index] = head[cell]
         head[cell] = index
     return kept[:count]
+
+
+@njit(cache=True, nogil=True)
+def near_any(points, others, distance):  # pragma: no cover
+    """(N,) bool: which rows of ``points`` (N, 2) float64 lie closer than ``distance`` px
+    (Euclidean) to a row of ``others`` (M, 2) float64; ``others`` are binned in cells of side
+    ``distance``, so each test reads the 3 x 3 cells around the point.
+    """
+    n, m = points.shape[0], others.shape[0]
+    near = np.zeros(n, np.bool_)
+    if n == 0 or m == 0:
+        return near
+    size = max(distance, 1.0)
+    x0, y0 = others[:, 0].min(), others[:, 1].min()
+    nx = int((others[:, 0].max() - x0) / size) + 1
+    ny = int((others[:, 1].max() - y0) / size) + 1
+    head = np.full(nx * ny, -1, np.int64)
+    following = np.full(m, -1, np.int64)
+    for index in range(m):
+        cx = min(max(int((others[index, 0] - x0) / size), 0), nx - 1)
+        cy = min(max(int((others[index, 1] - y0) / size), 0), ny - 1)
+        following[index] = head[cy * nx + cx]
+        head[cy * nx + cx] = index
+    limit2 = distance * distance
+    for q in range(n):
+        x, y = points[q, 0], points[q, 1]
+        fx, fy = np.floor((x - x0) / size), np.floor((y - y0) / size)
+        if fx < -1 or fy < -1 or fx > nx or fy > ny:
+            continue  # more than a cell away from every other point
+        cx, cy = int(fx), int(fy)
+        for gy in range(max(cy - 1, 0), min(cy + 1, ny - 1) + 1):
+            for gx in range(max(cx - 1, 0), min(cx + 1, nx - 1) + 1):
+                other = head[gy * nx + gx]
+                while other >= 0 and not near[q]:
+                    dx, dy = x - others[other, 0], y - others[other, 1]
+                    near[q] = dx * dx + dy * dy < limit2
+                    other = following[other]
+    return near
