@@ -1,6 +1,6 @@
 """Predict, then match: DAC on a pair under the first motion prior that its own matches
-confirm (the gyro's, the stream's, a refit of a rejected one, the coarse pass, a cold start),
-and the optional geometric refinement of the result.
+confirm (the track rescue's alignment, the gyro's, the stream's, a refit of a rejected one,
+the coarse pass, a cold start), and the optional geometric refinement of the result.
 """
 
 from __future__ import annotations
@@ -19,6 +19,7 @@ from .frames import Frame
 from .motion_memory import PREDICTION_MARGIN, MotionMemory
 from .prior import MotionPrior, fit_motion, prediction_errors, warm_dac_config
 from .refine import geometric_inliers
+from .tracks import Alignment
 
 #: A prior is confirmed when the motion of its matches lies within this many times its
 #: uncertainty of it (90th percentile at the inliers; with 1, twice as many stream priors were
@@ -40,20 +41,26 @@ def match_pair(
     deadline: float | None = None,
     cancel: Callable[[], bool] | None = None,
     gyro_homography: np.ndarray | None = None,
+    alignment: Alignment | None = None,
 ) -> tuple[DacResult, MotionPrior | None, int]:
     """DAC on the pair with the first prior that its own matches confirm.
 
-    The priors, in order: the stream prior, the coarse pass, a cold start (always
-    accepted). A prior is confirmed when enough matches agree with one homography
-    (:func:`~dac_ros.prior.fit_motion`), at least ``min_support_kept`` times as many as
-    in the previous pair, and that homography lies within :data:`PRIOR_TOLERANCE` times
-    the prior's uncertainty of it (90th percentile at the inliers). A prior that is off
-    by more, but whose matches still fit one motion, is replaced by that motion ("refit",
-    once per pair) before the next source. Returns the result, the prior used and
-    how many were rejected; keeps the fitted motion in ``memory`` for the next pair's prior.
+    The priors, in order: the motion of the track rescue's ``alignment``
+    (:func:`aligned_prior`, with ``prior.mode`` stream), the gyro's, the stream prior, the
+    coarse pass, a cold start (always accepted). A prior is confirmed when enough matches
+    agree with one homography (:func:`~dac_ros.prior.fit_motion`), at least
+    ``min_support_kept`` times as many as in the previous pair, and that homography lies
+    within :data:`PRIOR_TOLERANCE` times the prior's uncertainty of it (90th percentile at
+    the inliers). A prior that is off by more, but whose matches still fit one motion, is
+    replaced by that motion ("refit", once per pair) before the next source. Returns the
+    result, the prior used and how many were rejected; keeps the fitted motion in
+    ``memory`` for the next pair's prior.
     """
     settings = config.prior
     candidates = deque(memory.prior_sources(settings, previous.stamp_ns, stamp_ns, gyro_homography))
+    aligned = aligned_prior(alignment, config) if settings.mode == "stream" else None
+    if aligned is not None:
+        candidates.appendleft(aligned)
     given = {c.source: c for c in candidates if isinstance(c, MotionPrior)}
     gyro, stream = given.get("gyro"), given.get("stream")
     rejected, refitted = 0, False
@@ -104,6 +111,28 @@ def match_pair(
         gyro, fit, prior is not None and prior.source == "gyro", gyro_homography, p1, p2
     )
     return result, prior, rejected
+
+
+def aligned_prior(alignment: Alignment | None, config: PipelineConfig) -> MotionPrior | None:
+    """The homography the track rescue's alignment agrees on (:func:`~dac_ros.prior.fit_motion`
+    with the ``prior`` settings' threshold and support), uncertain by :data:`REFIT_GROWTH`
+    times the fit's residual plus PREDICTION_MARGIN px, as a refit; None without an alignment
+    or a fit.
+    """
+    if alignment is None:
+        return None
+    settings = config.prior
+    fit = fit_motion(
+        alignment.origins,
+        alignment.found,
+        threshold=settings.fit_threshold,
+        min_support=settings.min_support,
+        min_inlier_ratio=settings.min_inlier_ratio,
+        seed=config.dac.seed,
+    )
+    if fit is None:
+        return None
+    return MotionPrior(fit.homography, REFIT_GROWTH * fit.residual + PREDICTION_MARGIN, "aligned")
 
 
 def dac_on_pair(

@@ -44,7 +44,7 @@ from .image_codec import short_repr
 from .motion_memory import MotionMemory
 from .pair_matching import match_pair, refined
 from .prior import MotionPrior
-from .tracks import carried_on, rescued
+from .tracks import Alignment, carried_on, rescued
 
 __all__ = [
     "COARSE_MIN_SIDE",
@@ -356,7 +356,7 @@ class FrameMatcher:
         if detection is not None and detection.detector != self.config.susan:
             self.detections_redone += 1  # made with other settings
             detection = None
-        features, used_ahead, smoothed = self._detect(
+        features, used_ahead, smoothed, alignment = self._detect(
             gray, stamp_ns, describe, detection, deadline, gyro_homography
         )
         detected = time.perf_counter()
@@ -393,6 +393,7 @@ class FrameMatcher:
             deadline=deadline,
             cancel=cancel,
             gyro_homography=gyro_homography,
+            alignment=alignment,
         )
         result, refined_out = refined(result, previous, current, self.config)
         current = carried_on(result, previous, current)
@@ -420,11 +421,11 @@ class FrameMatcher:
 
     def _detect(
         self, gray, stamp_ns, describe, detection, deadline, gyro_homography
-    ) -> tuple[susan.SusanFeatures | None, bool, np.ndarray | None]:
+    ) -> tuple[susan.SusanFeatures | None, bool, np.ndarray | None, Alignment | None]:
         """The frame's features (None when not ``describe``; the automatic threshold's window
-        is booked either way), whether ``detection`` (done ahead) gave them, and the frame
-        after ``susan.presmooth`` (None when not ``describe``): SUSAN at the window's
-        threshold, then the track rescue at the pair's first prior.
+        is booked either way), whether ``detection`` (done ahead) gave them, the frame after
+        ``susan.presmooth`` (None when not ``describe``) and the rescue's alignment: SUSAN at
+        the window's threshold, then the track rescue at the pair's first prior.
         """
         detector = self.config.susan
         threshold = None
@@ -444,7 +445,7 @@ class FrameMatcher:
                 self._last_booked = gray
                 threshold = float(np.median(self._thresholds))
         if not describe:
-            return None, False, None
+            return None, False, None, None
         used_ahead = detection is not None and detection.threshold == threshold
         if used_ahead:
             features = detection.features
@@ -454,12 +455,19 @@ class FrameMatcher:
             features = detector.detect(smoothed, t=threshold, presmoothed=True, deadline=deadline)
         last = self._previous.stamp_ns if self._previous is not None else None
         settings = self.config.prior
-        first_prior = self._memory.gyro_prior(
-            settings, gyro_homography, last, stamp_ns
-        ) or self._memory.stream_prior(settings, last, stamp_ns)
-        features = rescued(smoothed, features, self._previous, first_prior, self.config, deadline)
+        predictions = [
+            prior
+            for prior in (
+                self._memory.gyro_prior(settings, gyro_homography, last, stamp_ns),
+                self._memory.stream_prior(settings, last, stamp_ns),
+            )
+            if prior is not None
+        ]
+        features, alignment = rescued(
+            smoothed, features, self._previous, predictions, self.config, deadline
+        )
         check(deadline, "track rescue")
-        return features, used_ahead, smoothed
+        return features, used_ahead, smoothed, alignment
 
     def _new_frame(
         self, gray, features, attributes, smoothed, stamp_ns, number, source, detection, describe

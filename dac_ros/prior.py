@@ -49,7 +49,7 @@ __all__ = [
 #: pass for every pair; "cold": every pair a cold start (the paper's way).
 PriorMode = Literal["stream", "coarse", "cold"]
 #: Where a prior comes from (:attr:`MotionPrior.source`).
-PriorSource = Literal["gyro", "stream", "refit", "coarse"]
+PriorSource = Literal["aligned", "gyro", "stream", "refit", "coarse"]
 MODES: tuple[PriorMode, ...] = get_args(PriorMode)
 
 
@@ -126,8 +126,8 @@ class PriorConfig:
 @dataclass(frozen=True)
 class MotionPrior:
     """A predicted motion: ``homography`` (3, 3) maps image 1 px to image 2 px, expected to
-    be off by about ``uncertainty`` px at the features; ``source`` is "gyro", "stream",
-    "refit" or "coarse".
+    be off by about ``uncertainty`` px at the features; ``source`` is "aligned", "gyro",
+    "stream", "refit" or "coarse".
     """
 
     homography: np.ndarray

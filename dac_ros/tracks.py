@@ -4,7 +4,9 @@ of tracks the detector lost are placed where the tracks are found again (the res
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import replace
+from typing import NamedTuple
 
 import cv2
 import numpy as np
@@ -33,18 +35,28 @@ ALIGNMENT_ROUND_TRIP = 1.0
 _ALIGNMENT_STOP = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 20, 0.03)
 
 
+class Alignment(NamedTuple):
+    """Where the rescue's alignment found the previous frame's features: ``origins`` (M, 2)
+    px in the previous frame, ``found`` (M, 2) px in this one (only those found).
+    """
+
+    origins: np.ndarray
+    found: np.ndarray
+
+
 def rescued(
     smoothed: np.ndarray,
     features: susan.SusanFeatures,
     previous: Frame | None,
-    prior: MotionPrior | None,
+    priors: Sequence[MotionPrior],
     config: PipelineConfig,
     deadline: float | None = None,
-) -> susan.SusanFeatures:
+) -> tuple[susan.SusanFeatures, Alignment | None]:
     """The frame's detected ``features`` with the features of ``previous`` (the frame before)
-    found again, in two optional steps.
+    found again, in two optional steps, and where step 2 found them (None without it).
 
-    Each feature of ``previous`` is expected at the stream prior's prediction, or without one
+    Each feature of ``previous`` is expected where the first of ``priors`` (the pair's gyro
+    and stream priors, in that order, as far as there are any) predicts it, or without one
     at its position plus its last displacement (0 for a feature not matched in the pair
     before).
 
@@ -55,13 +67,14 @@ def rescued(
        ``max_features`` tracks, the longest first.
     2. The alignment (``config.rescue_alignment``), for every feature of ``previous``, the
        longest tracks first: its neighbourhood aligned to this frame (:func:`aligned_positions`,
-       starting at the expectation). A feature is placed where it lands, with the SUSAN values
-       of that pixel (:func:`dac_ros.susan.features_at`), unless an earlier placed feature or
-       a corner of step 1 is within :data:`RESCUE_SPACING` px; a detection that close to a
-       placed feature is dropped as the same corner (its track goes on at the aligned
-       position, without the detector's jitter). So a track in view does not depend on the
-       detector finding its corner again; DAC matches the placed features like any other,
-       and their attributes decide.
+       starting at the expectation; those not found are aligned again from the next
+       prediction, if any, so a wrong gyro does not lose the tracks). A feature is placed
+       where it lands, with the SUSAN values of that pixel (:func:`~dac_ros.susan.features_at`),
+       unless an earlier placed feature or a corner of step 1 is within :data:`RESCUE_SPACING`
+       px; a detection that close to a placed feature is dropped as the same corner (its
+       track goes on at the aligned position, without the detector's jitter). So a track in
+       view does not depend on the detector finding its corner again; DAC matches the placed
+       features like any other, and their attributes decide.
 
     The added features come after the detections and take the places of the weakest ones,
     so the frame keeps at most ``max_features`` features. ``smoothed`` is the frame after
@@ -74,17 +87,16 @@ def rescued(
         or previous is None
         or previous.motion is None
     ):
-        return features  # (a reset, the size check included, clears previous)
+        return features, None  # (a reset, the size check included, clears previous)
     longest_first = np.argsort(-previous.track_lengths.astype(np.int64), kind="stable")
     origins = previous.features.xy[longest_first].astype(np.float64)
-    expected = (
-        transformed(prior.homography, origins)
-        if prior is not None
-        else origins + previous.motion[longest_first]
-    )
-    usable = np.all(np.isfinite(expected), axis=1)
-    longest_first, origins, expected = longest_first[usable], origins[usable], expected[usable]
-    extra = susan.SusanFeatures.empty(features.threshold)
+    predictions = [transformed(prior.homography, origins) for prior in priors]
+    predictions.append(origins + previous.motion[longest_first])
+    usable = np.all(np.isfinite(predictions[0]), axis=1)
+    longest_first, origins = longest_first[usable], origins[usable]
+    predictions = [prediction[usable] for prediction in predictions]
+    expected = predictions[0]
+    extra, alignment = susan.SusanFeatures.empty(features.threshold), None
     limit = detector.max_features
     tracked = previous.track_lengths[longest_first] >= 2
     if config.rescue_threshold > 0 and tracked.any():
@@ -103,8 +115,15 @@ def rescued(
         )
     if config.rescue_alignment and previous.smoothed is not None and len(origins):
         check(deadline, "track rescue")
-        found = aligned_positions(previous.smoothed, smoothed, origins, expected)
-        placed = found[np.all(np.isfinite(found), axis=1)]
+        found = np.full_like(origins, np.nan)
+        for prediction in predictions:
+            lost = np.flatnonzero(np.isnan(found[:, 0]) & np.all(np.isfinite(prediction), axis=1))
+            found[lost] = aligned_positions(
+                previous.smoothed, smoothed, origins[lost], prediction[lost]
+            )
+        known = np.all(np.isfinite(found), axis=1)
+        alignment = Alignment(origins[known], found[known])
+        placed = found[known]
         placed = placed[susan.inside_mask_border(placed, smoothed.shape, detector.mode)]
         placed = _unoccupied(placed, extra.xy)
         same_corner = near_any(features.xy.astype(np.float64), placed, RESCUE_SPACING)
@@ -116,11 +135,11 @@ def rescued(
             ),
         )
     if not len(extra):
-        return features
+        return features, alignment
     if limit is not None:
         extra = extra.take(slice(0, limit))
         features = features.take(slice(0, max(0, limit - len(extra))))
-    return susan.concatenate(features, extra)
+    return susan.concatenate(features, extra), alignment
 
 
 def aligned_positions(

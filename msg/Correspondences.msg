@@ -69,8 +69,9 @@ uint32 epochs
 bool converged
 # Wall-clock processing time of this pair (detection, attributes and matching), milliseconds.
 float32 processing_time_ms
-# Where the motion prior of the accepted matching came from: "gyro" (the IMU's rotation, with
-# the previous pair's other motion), "stream" (the previous pair's motion), "refit" (the motion
-# the first prior's matches agreed on), "coarse" (a pass on downscaled frames) or "none" (a
-# cold start, as in the paper).
+# Where the motion prior of the accepted matching came from: "aligned" (the motion of the
+# previous frame's features as the track rescue's alignment found them again), "gyro" (the
+# IMU's rotation, with the previous pair's other motion), "stream" (the previous pair's
+# motion), "refit" (the motion the first prior's matches agreed on), "coarse" (a pass on
+# downscaled frames) or "none" (a cold start, as in the paper).
 string motion_prior

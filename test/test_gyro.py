@@ -8,6 +8,7 @@ import pytest
 from skimage import data
 
 from dac_ros.camera import CameraModel
+from dac_ros.config import pipeline_config
 from dac_ros.gyro import GyroBuffer, GyroConfig, rotation_from_rates, rotation_homography
 from dac_ros.pipeline import FrameMatcher
 from dac_ros.synthetic_sequence import camera_rotation, make_rotation_sequence
@@ -146,9 +147,14 @@ def test_with_distortion_the_homography_follows_undistort_rotate_distort():
     assert np.abs(moved(exact) - truth).max() > error.max()  # the distortion mattered
 
 
-def run_pairs(camera, gyro):
+#: The gyro prior as the pair's prior: without the track rescue's alignment, whose motion
+#: (seeded by the gyro's prediction) comes first otherwise (the rescue of session 10).
+WITHOUT_ALIGNMENT = {"pipeline.rescue_alignment": False, "pipeline.rescue_threshold": 0.8}
+
+
+def run_pairs(camera, gyro, settings=None):
     """[(correct, matches, prior, rejected)] per pair, ``gyro(t)`` the pair's homography."""
-    matcher, out = FrameMatcher(), []
+    matcher, out = FrameMatcher(pipeline_config(settings)), []
     stamps = stamps_of(camera)
     for t, frame in enumerate(camera.sequence.frames[:6]):
         result = matcher.process(frame, stamps[t], gyro_homography=gyro(t) if t else None)
@@ -162,7 +168,10 @@ def run_pairs(camera, gyro):
     return out
 
 
-def test_the_pipeline_uses_a_gyro_prior_and_drops_a_wrong_one(camera):
+def _gyros(camera):
+    """The pair's gyro homography ``gyro(t)``, and two wrong gyros: reversed, and stuck
+    (right for two pairs, then reporting no rotation: a stale zero).
+    """
     model = CameraModel(camera.k, np.zeros(0), "plumb_bob")
     buffer = filled(camera)
     stamps = stamps_of(camera)
@@ -174,18 +183,24 @@ def test_the_pipeline_uses_a_gyro_prior_and_drops_a_wrong_one(camera):
     def reversed_gyro(t):
         return np.linalg.inv(gyro(t))
 
-    def stuck_gyro(t):  # right for two pairs, then it reports no rotation (a stale zero)
+    def stuck_gyro(t):
         return gyro(t) if t <= 2 else np.eye(3)
 
-    with_gyro = run_pairs(camera, gyro)
-    without = run_pairs(camera, lambda t: None)
+    return gyro, reversed_gyro, stuck_gyro
+
+
+def test_the_pipeline_uses_a_gyro_prior_and_drops_a_wrong_one(camera):
+    gyro, reversed_gyro, stuck_gyro = _gyros(camera)
+    with_gyro = run_pairs(camera, gyro, WITHOUT_ALIGNMENT)
+    without = run_pairs(camera, lambda t: None, WITHOUT_ALIGNMENT)
     assert [p[2] for p in with_gyro] == ["gyro"] * 5
     assert "gyro" not in [p[2] for p in without]
     assert all(c >= 0.95 * m for c, m, _, _ in with_gyro)  # precision
     assert sum(c for c, *_ in with_gyro) > 1.05 * sum(c for c, *_ in without)
     # Wrong gyros: each wrong prediction is rejected by its own matches and the pair falls
     # back (stream, coarse pass), so no pair is lost against running without the gyro.
-    reversed_run, stuck_run = run_pairs(camera, reversed_gyro), run_pairs(camera, stuck_gyro)
+    reversed_run = run_pairs(camera, reversed_gyro, WITHOUT_ALIGNMENT)
+    stuck_run = run_pairs(camera, stuck_gyro, WITHOUT_ALIGNMENT)
     for wrong in (reversed_run, stuck_run):
         for correct, matches, _prior, _rejected in wrong:
             assert correct >= 0.94 * matches  # as without the gyro (0.95-0.98 here)
@@ -193,6 +208,24 @@ def test_the_pipeline_uses_a_gyro_prior_and_drops_a_wrong_one(camera):
     assert all(prior != "gyro" and rejected >= 1 for _, _, prior, rejected in reversed_run)
     assert [p[2] for p in stuck_run[:2]] == ["gyro", "gyro"]
     assert all(prior != "gyro" and rejected >= 1 for _, _, prior, rejected in stuck_run[2:])
+
+
+def test_the_gyro_seeds_the_track_alignment_and_a_wrong_one_costs_nothing(camera):
+    """With the defaults the gyro's prediction is where the rescue's alignment starts: the
+    first pair (no tracks yet) takes the gyro prior, later pairs the aligned motion; a
+    reversed or stuck gyro is never the accepted prior and loses no correct matches.
+    """
+    gyro, reversed_gyro, stuck_gyro = _gyros(camera)
+    with_gyro = run_pairs(camera, gyro)
+    without = run_pairs(camera, lambda t: None)
+    assert [p[2] for p in with_gyro] == ["gyro"] + ["aligned"] * 4
+    assert [p[2] for p in without][1:] == ["aligned"] * 4
+    assert all(c >= 0.95 * m for c, m, _, _ in with_gyro)
+    assert sum(c for c, *_ in with_gyro) >= sum(c for c, *_ in without)
+    for wrong in (run_pairs(camera, reversed_gyro), run_pairs(camera, stuck_gyro)[2:]):
+        assert all(c >= 0.94 * m and prior != "gyro" for c, m, prior, _ in wrong)
+    reversed_run = run_pairs(camera, reversed_gyro)
+    assert sum(c for c, *_ in reversed_run) >= 0.97 * sum(c for c, *_ in without)
 
 
 def test_a_gyro_homography_must_be_a_finite_3x3(camera):
@@ -225,6 +258,11 @@ def test_dac_bag_with_an_imu_topic_uses_the_gyro(camera, tmp_path):
         imu=(gyro_ns[keep], camera.gyro_rates[keep]),
     )
     exe = Path(sys.executable).parent / "dac_bag"
+    without_alignment = tmp_path / "params.yaml"  # the gyro prior as each pair's prior
+    without_alignment.write_text(
+        "/**:\n  ros__parameters:\n    pipeline:\n      rescue_alignment: false\n"
+        "      rescue_threshold: 0.8\n"
+    )
     done = subprocess.run(
         [
             str(exe),
@@ -235,6 +273,8 @@ def test_dac_bag_with_an_imu_topic_uses_the_gyro(camera, tmp_path):
             str(tmp_path / "out"),
             "--imu-topic",
             "/imu",
+            "--params",
+            str(without_alignment),
         ],
         capture_output=True,
         text=True,

@@ -121,7 +121,8 @@ def test_the_rescue_places_the_previous_features_spaced_and_within_the_budget():
         previous = matcher._previous
         smoothed = config.susan.presmoothed(seq.frames[2])
         detected = config.susan.detect(smoothed, t=previous.features.threshold, presmoothed=True)
-        with_rescue = rescued(smoothed, detected, previous, None, config)
+        with_rescue, alignment = rescued(smoothed, detected, previous, [], config)
+        assert len(alignment.found) >= 0.9 * len(previous.features)
         is_detection = (with_rescue.xy[:, None] == detected.xy[None]).all(axis=2)
         kept = int(np.argmin(is_detection.any(axis=1)))  # the detections kept, then the rest
         head, tail = with_rescue.xy[:kept], with_rescue.xy[kept:]
@@ -152,4 +153,5 @@ def test_without_the_previous_frames_image_the_rescue_adds_nothing():
     previous = replace(matcher._previous, smoothed=None)
     smoothed = config.susan.presmoothed(seq.frames[2])
     detected = config.susan.detect(smoothed, presmoothed=True)
-    assert rescued(smoothed, detected, previous, None, config) is detected
+    features, alignment = rescued(smoothed, detected, previous, [], config)
+    assert features is detected and alignment is None

@@ -16,8 +16,11 @@ import signal
 import threading
 import time
 from collections import deque
+from typing import get_args
 
 import numpy as np
+
+from ..prior import PriorSource
 
 
 class LatestSlot:
@@ -193,9 +196,7 @@ class FrameStats:
         """Where the motion priors of the last pairs came from, e.g.
         ``priors: 297 stream, 3 coarse (2 rejected since start)``.
         """
-        sources = [
-            name for name in ("gyro", "stream", "refit", "coarse", "none") if name in self.priors
-        ]
+        sources = [name for name in (*get_args(PriorSource), "none") if name in self.priors]
         counts = ", ".join(
             f"{self.priors.count(name)} {'cold' if name == 'none' else name}" for name in sources
         )
