@@ -15,7 +15,9 @@ Data (all bundled with scikit-image, nothing downloaded):
 4. Motion sweep: every natural image moved by exactly 5 px / 1 deg to 70 px / 10 deg
    (:data:`SWEEP`; translation in a random direction), degraded as in 2; DAC's defaults
    against KLT and ORB at 1000 features each (``--sweep-only`` runs just this).
-Methods on the same images: DAC (default pipeline; the paper's attribute list; variants),
+Methods on the same images: DAC (default pipeline, in which frame 2 also gets frame 1's
+features where the track rescue's alignment finds them; the paper's start: a cold start on
+SUSAN's corners alone; the paper's attribute list; variants),
 mutual nearest neighbour and the optimal assignment on DAC's own attribute vectors, ORB(1000)
 + brute-force cross-check, SIFT + ratio test 0.8, KLT (goodFeaturesToTrack + pyramidal LK with a
 forward-backward check). Writes Markdown tables and PNG plots to --out.
@@ -52,6 +54,11 @@ class Case:
     gray2: np.ndarray
     project: object  # (N, 2) image-1 points -> (N, 2) true image-2 points (nan if unknown)
     hidden2: object  # (N, 2) image-2 points -> bool: on the occluder (no counterpart)
+
+
+#: Every pair a cold start on SUSAN's corners alone, as in the paper: no motion prior and no
+#: features found again by the track rescue's alignment.
+PAPERS_START = {"prior.mode": "cold", "pipeline.rescue_alignment": False}
 
 
 def stereo_case():
@@ -413,7 +420,7 @@ def motion_sweep(images, rng) -> str:
     print("motion sweep ...")
     methods = {
         "DAC (default)": (dac_method({}), False),
-        "DAC cold start": (dac_method({"prior.mode": "cold"}), False),
+        "DAC cold start, no rescue": (dac_method(PAPERS_START), False),
         "KLT (GFTT 1000 + LK, fwd-bwd)": (klt_method, True),
         "ORB(1000) + BF cross-check": (orb_method, False),
     }
@@ -521,8 +528,8 @@ def main(argv=None):
     def dac_family(extra):
         return {
             "DAC (default: x, y, patch)": (dac_method({**default, **extra}), False),
-            "DAC cold start (prior.mode cold)": (
-                dac_method({**default, "prior.mode": "cold", **extra}),
+            "DAC cold start, no rescue (the paper's start)": (
+                dac_method({**default, **PAPERS_START, **extra}),
                 False,
             ),
             "DAC, paper's attribute list": (dac_method({**paper, **extra}), False),

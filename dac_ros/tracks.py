@@ -58,7 +58,7 @@ def rescued(
     Each feature of ``previous`` is expected where the first of ``priors`` (the pair's gyro
     and stream priors, in that order, as far as there are any) predicts it, or without one
     at its position plus its last displacement (0 for a feature not matched in the pair
-    before).
+    before; in the first pair, with no pair before, at its position).
 
     1. The corner search (``config.rescue_threshold`` r > 0), for the tracks (features of
        ``previous`` matched in the pair before it): the strongest SUSAN corner at threshold
@@ -85,13 +85,13 @@ def rescued(
         (config.rescue_threshold <= 0 and not config.rescue_alignment)
         or detector.mode == "edges"
         or previous is None
-        or previous.motion is None
     ):
         return features, None  # (a reset, the size check included, clears previous)
     longest_first = np.argsort(-previous.track_lengths.astype(np.int64), kind="stable")
     origins = previous.features.xy[longest_first].astype(np.float64)
     predictions = [transformed(prior.homography, origins) for prior in priors]
-    predictions.append(origins + previous.motion[longest_first])
+    last_motion = 0.0 if previous.motion is None else previous.motion[longest_first]
+    predictions.append(origins + last_motion)
     usable = np.all(np.isfinite(predictions[0]), axis=1)
     longest_first, origins = longest_first[usable], origins[usable]
     predictions = [prediction[usable] for prediction in predictions]

@@ -211,17 +211,17 @@ def test_the_pipeline_uses_a_gyro_prior_and_drops_a_wrong_one(camera):
 
 
 def test_the_gyro_seeds_the_track_alignment_and_a_wrong_one_costs_nothing(camera):
-    """With the defaults the gyro's prediction is where the rescue's alignment starts: the
-    first pair (no tracks yet) takes the gyro prior, later pairs the aligned motion; a
-    reversed or stuck gyro is never the accepted prior and loses no correct matches.
+    """With the defaults the gyro's prediction is where the rescue's alignment starts, and
+    every pair takes the aligned motion as its prior: the gyro gives more correct matches
+    (measured: 3209 against 2719 over five pairs); a reversed or stuck gyro is never the
+    accepted prior and loses no correct matches.
     """
     gyro, reversed_gyro, stuck_gyro = _gyros(camera)
     with_gyro = run_pairs(camera, gyro)
     without = run_pairs(camera, lambda t: None)
-    assert [p[2] for p in with_gyro] == ["gyro"] + ["aligned"] * 4
-    assert [p[2] for p in without][1:] == ["aligned"] * 4
+    assert [p[2] for p in with_gyro] == [p[2] for p in without] == ["aligned"] * 5
     assert all(c >= 0.95 * m for c, m, _, _ in with_gyro)
-    assert sum(c for c, *_ in with_gyro) >= sum(c for c, *_ in without)
+    assert sum(c for c, *_ in with_gyro) >= 1.1 * sum(c for c, *_ in without)
     for wrong in (run_pairs(camera, reversed_gyro), run_pairs(camera, stuck_gyro)[2:]):
         assert all(c >= 0.94 * m and prior != "gyro" for c, m, prior, _ in wrong)
     reversed_run = run_pairs(camera, reversed_gyro)

@@ -23,6 +23,11 @@ from dac_ros.synthetic_sequence import make_sequence
 from dac_ros.testing import moved_pair
 
 FRAME_NS = 33_333_333
+#: The stream's and the coarse pass's priors alone: without the track rescue's alignment,
+#: whose motion comes first otherwise (and the paper's cold start without it: SUSAN's
+#: corners only).
+STREAM_ONLY = {"pipeline.rescue_alignment": False}
+COLD = {"prior.mode": "cold", "pipeline.rescue_alignment": False}
 
 
 def correct_matches(pair, motion, tolerance=3.0):
@@ -73,14 +78,20 @@ def test_the_coarse_pass_finds_a_50_px_8_degree_motion():
 @pytest.mark.parametrize("seed", [0, 1])
 def test_two_images_50_px_8_degrees_apart_match_better_with_the_coarse_pass(seed):
     frame1, frame2, motion = moved_pair(50, 8, seed=seed)
-    cold = match_images(frame1, frame2, {"prior.mode": "cold"})
-    warm = match_images(frame1, frame2)
+    cold = match_images(frame1, frame2, COLD)
+    warm = match_images(frame1, frame2, STREAM_ONLY)
     assert (cold.prior, warm.prior) == ("none", "coarse")
     cold_correct, warm_correct = correct_matches(cold, motion), correct_matches(warm, motion)
-    # measured: cold 296 / 316 correct at 0.970 / 0.975; with the pass 362 / 403 at 0.98
+    # measured: cold 296 / 316 correct at 0.970 / 0.975; with the pass 382 / 408 at 0.97-0.99
     assert warm_correct.mean() >= 0.96
     assert warm_correct.sum() >= 1.1 * cold_correct.sum() and warm_correct.sum() >= 330
     assert warm.dac.epochs < cold.dac.epochs
+    # with the defaults, frame 1's features found again in frame 2 by the rescue's alignment
+    # join frame 2's corners and give the prior: measured 588 / 610 correct at 0.995 / 0.998
+    aligned = match_images(frame1, frame2)
+    aligned_correct = correct_matches(aligned, motion)
+    assert aligned.prior == "aligned" and aligned.dac.epochs < cold.dac.epochs
+    assert aligned_correct.mean() >= 0.98 and aligned_correct.sum() >= 1.3 * warm_correct.sum()
 
 
 @pytest.mark.parametrize("degrees", [-25, 28])
@@ -89,8 +100,8 @@ def test_the_coarse_pass_tries_rotations_until_one_gives_a_motion(degrees):
     coarse pass tries the frames turned by +-15 and +-30 degrees.
     """
     frame1, frame2, motion = moved_pair(20, degrees, seed=1)
-    cold = match_images(frame1, frame2, {"prior.mode": "cold"})
-    warm = match_images(frame1, frame2)
+    cold = match_images(frame1, frame2, COLD)
+    warm = match_images(frame1, frame2, STREAM_ONLY)
     assert warm.prior == "coarse"
     # measured at -25 degrees: cold 0 correct of 1 match; with the pass 372 at 0.982
     assert correct_matches(cold, motion).sum() <= 5
@@ -178,8 +189,8 @@ def test_a_pan_that_reverses_falls_back_and_loses_no_pair():
     n = 10
     sign = np.where(np.arange(n) >= 6, -1.0, 1.0)
     sequence = pan(n, 25.0 * sign[:, None] * np.array([0.8, 0.6]))
-    cold = run(sequence, {"prior.mode": "cold"})
-    warm = run(sequence)
+    cold = run(sequence, COLD)
+    warm = run(sequence, STREAM_ONLY)
     assert [p.prior for _, p, _ in warm] == ["coarse"] + ["stream"] * 4 + ["coarse"] + [
         "stream"
     ] * 3
@@ -188,6 +199,16 @@ def test_a_pan_that_reverses_falls_back_and_loses_no_pair():
         # measured: 0.85-1.0 of the cold start's count, precision >= 0.96
         assert correct.sum() >= 0.8 * cold_correct.sum(), t
         assert correct.mean() >= 0.95, t
+    # With the defaults the alignment starts from the stream prior and, for the features it
+    # misses there, from their last displacement: every pair has the aligned motion, the
+    # reversal included (measured: 0.97-1.0 of the count of the cold start with the rescue,
+    # precision >= 0.984).
+    cold_rescued = run(sequence, {"prior.mode": "cold"})
+    aligned = run(sequence)
+    assert [p.prior for _, p, _ in aligned] == ["aligned"] * (n - 1)
+    for (t, _, cold_correct), (_, _pair, correct) in zip(cold_rescued, aligned):
+        assert correct.sum() >= 0.9 * cold_correct.sum(), t
+        assert correct.mean() >= 0.97, t
 
 
 def test_a_cut_to_another_scene_costs_only_the_pair_across_the_cut():
@@ -198,7 +219,7 @@ def test_a_cut_to_another_scene_costs_only_the_pair_across_the_cut():
     second = make_sequence(other, 4, seed=1, step_px=6.0, rotation_deg=0.5, zoom=1.5)
     frames = first.frames + second.frames
     runs = []
-    for settings in ({}, {"prior.mode": "cold"}):
+    for settings in (STREAM_ONLY, COLD):
         matcher = FrameMatcher(pipeline_config(settings))
         runs.append([matcher.process(frame, t * FRAME_NS) for t, frame in enumerate(frames)])
     pairs, cold_pairs = runs
@@ -212,6 +233,20 @@ def test_a_cut_to_another_scene_costs_only_the_pair_across_the_cut():
         assert correct.sum() >= 0.8 * cold.sum(), t
         assert correct.mean() >= min(0.95, cold.mean() - 0.04), t
     assert pairs[7].prior in ("stream", "refit") and pairs[8].prior == "stream"
+    # With the defaults nothing is found again across the cut (the alignment's checks fail,
+    # DAC declares every feature occluded: measured 0 matches), and the new scene's pairs are
+    # as good as the cold start's with the rescue (measured 285, 368, 636 correct).
+    runs = []
+    for settings in ({}, {"prior.mode": "cold"}):
+        matcher = FrameMatcher(pipeline_config(settings))
+        runs.append([matcher.process(frame, t * FRAME_NS) for t, frame in enumerate(frames)])
+    aligned, cold_rescued = runs
+    assert len(aligned[5].matches) <= 5 and aligned[5].prior != "aligned"
+    for t in (6, 7, 8):
+        correct = pair_correct(second, t - 5, aligned[t])
+        cold = pair_correct(second, t - 5, cold_rescued[t])
+        assert aligned[t].prior == "aligned", t
+        assert correct.sum() >= 0.9 * cold.sum() and correct.mean() >= 0.94, t
 
 
 def test_frames_skipped_between_two_get_the_motion_once_per_interval():
@@ -219,7 +254,7 @@ def test_frames_skipped_between_two_get_the_motion_once_per_interval():
     the previous motion twice, which its matches confirm.
     """
     sequence = pan(7, np.tile([10.0, 4.0], (7, 1)))
-    matcher = FrameMatcher()
+    matcher = FrameMatcher(pipeline_config(STREAM_ONLY))
     for t in (0, 1, 2, 3):
         matcher.process(sequence.frames[t], t * FRAME_NS)
     matcher.skip(4 * FRAME_NS)
@@ -234,7 +269,7 @@ def test_frames_skipped_between_two_get_the_motion_once_per_interval():
 
 def test_the_stream_prior_is_dropped_by_a_reset(monkeypatch):
     sequence = pan(4, np.tile([10.0, 4.0], (4, 1)))
-    matcher = FrameMatcher()
+    matcher = FrameMatcher(pipeline_config(STREAM_ONLY))
     for t in range(3):
         matcher.process(sequence.frames[t], t * FRAME_NS)
     matcher.reset()
