@@ -130,7 +130,7 @@
       # With a prior, rho's floor, px (at least dac.rho_final)
       rho_final: 25.0
       # With a prior, delta starts at hypot(this, the coordinates' cost of twice the uncertainty), attribute units
-      delta_photometric: 0.5
+      delta_photometric: 0.45
       # With a prior, DAC ends after this many epochs with delta at its floor (at least 2 epochs; 0 = only by its stop criteria)
       epochs_at_floor: 1
       # With an IMU: how far the gyro's prediction is taken to be off before its errors are measured (the rotation is known, a translation is not), px

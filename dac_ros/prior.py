@@ -96,7 +96,7 @@ class PriorConfig:
     fit_threshold: float = 3.0
     rho_per_px: float = 5.0
     rho_final: float = 25.0
-    delta_photometric: float = 0.5
+    delta_photometric: float = 0.45
     epochs_at_floor: int = 1
     gyro_uncertainty: float = 10.0
 

@@ -219,6 +219,33 @@ def test_susan_features_at_inside_the_border_and_refused_beyond(
 
 @given(
     seed=st.integers(0, 2**32 - 1),
+    n=st.integers(0, 40),
+    m=st.integers(0, 40),
+    spread=st.sampled_from([0.0, 3.0, 50.0, 1e4]),
+    distance=st.sampled_from([0.5, 2.0, 7.0]),
+)
+def test_spacing_kernels_equal_the_brute_force(seed, n, m, spread, distance):
+    from dac_ros.kernels.susan_kernels import near_any, spaced_after
+
+    rng = np.random.default_rng(seed)
+    points = rng.uniform(0, spread, (n, 2)) + rng.integers(0, 2, (n, 2))  # ties included
+    others = rng.uniform(0, spread, (m, 2))
+    gaps = np.linalg.norm(points[:, None] - others[None], axis=2)
+    np.testing.assert_array_equal(
+        near_any(points, others, distance),
+        (gaps < distance).any(axis=1) if m else np.zeros(n, bool),
+    )
+    everything = np.concatenate([others, points])
+    kept, expected = list(range(m)), []
+    for index in range(m, m + n):
+        if all(np.linalg.norm(everything[index] - everything[k]) >= distance for k in kept):
+            kept.append(index)
+            expected.append(index)
+    np.testing.assert_array_equal(spaced_after(everything, m, distance), expected)
+
+
+@given(
+    seed=st.integers(0, 2**32 - 1),
     kinds=st.lists(st.sampled_from(IMAGE_KINDS), min_size=2, max_size=2),
     height=st.one_of(tiny, small),
     width=st.one_of(tiny, small),

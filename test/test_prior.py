@@ -143,12 +143,12 @@ def test_warm_schedules_start_at_the_priors_uncertainty():
     settings = PriorConfig()
     tight = warm_dac_config(cold, MotionPrior(np.eye(3), 1.0, "stream"), settings, 0.025)
     assert tight.rho == (25.0, 25.0)  # 5 px, clipped to prior.rho_final
-    assert tight.delta == (pytest.approx(np.hypot(0.5, 0.05)), cold.delta[1])
+    assert tight.delta == (pytest.approx(np.hypot(0.45, 0.05)), cold.delta[1])
     wide = warm_dac_config(cold, MotionPrior(np.eye(3), 500.0, "stream"), settings, 0.025)
     assert wide.rho == (cold.rho[0], 25.0) and wide.delta == cold.delta  # the cold start's
     assert (wide.alpha, wide.seed) == (cold.alpha, cold.seed)
-    # delta 0.502 -> 0.25 reaches its floor in epoch 3, 1.0 -> 0.25 in epoch 4: one there
-    assert (tight.max_epochs, wide.max_epochs) == (3, 4)
+    # delta 0.453 -> 0.25 reaches its floor in epoch 2, 1.0 -> 0.25 in epoch 4: one there
+    assert (tight.max_epochs, wide.max_epochs) == (2, 4)
     unlimited = warm_dac_config(
         cold, MotionPrior(np.eye(3), 1.0, "stream"), PriorConfig(epochs_at_floor=0), 0.025
     )

@@ -348,6 +348,23 @@ def thin_edges(r, mid):  # pragma: no cover
         i += 1
 
 
+@njit(cache=True, nogil=True, inline="always")
+def _clear_of_binned(x, y, cx, cy, nx, ny, head, following, points, limit2):  # pragma: no cover
+    """Whether no point binned in the 3 x 3 cells around cell (cx, cy) of an nx x ny grid
+    (``head``: each cell's last point, ``following``: the point binned before it in its cell,
+    -1 ends) lies closer than ``sqrt(limit2)`` px to (x, y).
+    """
+    for gy in range(max(cy - 1, 0), min(cy + 1, ny - 1) + 1):
+        for gx in range(max(cx - 1, 0), min(cx + 1, nx - 1) + 1):
+            other = head[gy * nx + gx]
+            while other >= 0:
+                dx, dy = x - points[other, 0], y - points[other, 1]
+                if dx * dx + dy * dy < limit2:
+                    return False
+                other = following[other]
+    return True
+
+
 @njit(cache=True, nogil=True)
 def spaced(points, order, min_distance, limit):  # pragma: no cover
     """The greedy spacing of _select: ``order`` filtered, stopping at ``limit`` kept (-1: all).
@@ -366,15 +383,7 @@ def spaced(points, order, min_distance, limit):  # pragma: no cover
         x, y = points[index, 0], points[index, 1]
         cx = min(max(int(x / size), 0), nx - 1)
         cy = min(max(int(y / size), 0), ny - 1)
-        free = True
-        for gy in range(max(cy - 1, 0), min(cy + 1, ny - 1) + 1):
-            for gx in range(max(cx - 1, 0), min(cx + 1, nx - 1) + 1):
-                other = head[gy * nx + gx]
-                while other >= 0 and free:
-                    dx, dy = x - points[other, 0], y - points[other, 1]
-                    free = dx * dx + dy * dy >= limit2
-                    other = following[other]
-        if not free:
+        if not _clear_of_binned(x, y, cx, cy, nx, ny, head, following, points, limit2):
             continue
         kept[count] = index
         count += 1
@@ -411,15 +420,7 @@ def spaced_after(points, fixed, min_distance):  # pragma: no cover
         cx = min(max(int((x - x0) / size), 0), nx - 1)
         cy = min(max(int((y - y0) / size), 0), ny - 1)
         if index >= fixed:
-            free = True
-            for gy in range(max(cy - 1, 0), min(cy + 1, ny - 1) + 1):
-                for gx in range(max(cx - 1, 0), min(cx + 1, nx - 1) + 1):
-                    other = head[gy * nx + gx]
-                    while other >= 0 and free:
-                        dx, dy = x - points[other, 0], y - points[other, 1]
-                        free = dx * dx + dy * dy >= limit2
-                        other = following[other]
-            if not free:
+            if not _clear_of_binned(x, y, cx, cy, nx, ny, head, following, points, limit2):
                 continue
             kept[count] = index
             count += 1
@@ -456,12 +457,6 @@ def near_any(points, others, distance):  # pragma: no cover
         fx, fy = np.floor((x - x0) / size), np.floor((y - y0) / size)
         if fx < -1 or fy < -1 or fx > nx or fy > ny:
             continue  # more than a cell away from every other point
-        cx, cy = int(fx), int(fy)
-        for gy in range(max(cy - 1, 0), min(cy + 1, ny - 1) + 1):
-            for gx in range(max(cx - 1, 0), min(cx + 1, nx - 1) + 1):
-                other = head[gy * nx + gx]
-                while other >= 0 and not near[q]:
-                    dx, dy = x - others[other, 0], y - others[other, 1]
-                    near[q] = dx * dx + dy * dy < limit2
-                    other = following[other]
+        cx, cy = min(max(int(fx), 0), nx - 1), min(max(int(fy), 0), ny - 1)
+        near[q] = not _clear_of_binned(x, y, cx, cy, nx, ny, head, following, others, limit2)
     return near
