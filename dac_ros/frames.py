@@ -88,7 +88,7 @@ class Frame:
     )
     motion: np.ndarray | None = None  # (N, 2) px, displacement from the previous frame
     coarse: np.ndarray | None = None  # the frame downscaled for the coarse pass
-    smoothed: np.ndarray | None = None  # (H, W) uint8, after susan.presmooth (the rescue's)
+    gray: np.ndarray | None = None  # (H, W) uint8, the frame (a copy), for the rescue's alignment
 
 
 @dataclass(frozen=True)

@@ -356,7 +356,7 @@ class FrameMatcher:
         if detection is not None and detection.detector != self.config.susan:
             self.detections_redone += 1  # made with other settings
             detection = None
-        features, used_ahead, smoothed, alignment = self._detect(
+        features, used_ahead, alignment = self._detect(
             gray, stamp_ns, describe, detection, deadline, gyro_homography
         )
         detected = time.perf_counter()
@@ -370,7 +370,6 @@ class FrameMatcher:
             gray,
             features,
             attributes,
-            smoothed,
             stamp_ns,
             number,
             source,
@@ -421,11 +420,11 @@ class FrameMatcher:
 
     def _detect(
         self, gray, stamp_ns, describe, detection, deadline, gyro_homography
-    ) -> tuple[susan.SusanFeatures | None, bool, np.ndarray | None, Alignment | None]:
+    ) -> tuple[susan.SusanFeatures | None, bool, Alignment | None]:
         """The frame's features (None when not ``describe``; the automatic threshold's window
-        is booked either way), whether ``detection`` (done ahead) gave them, the frame after
-        ``susan.presmooth`` (None when not ``describe``) and the rescue's alignment: SUSAN at
-        the window's threshold, then the track rescue at the pair's first prior.
+        is booked either way), whether ``detection`` (done ahead) gave them, and the rescue's
+        alignment: SUSAN at the window's threshold, then the track rescue from the pair's
+        predictions.
         """
         detector = self.config.susan
         threshold = None
@@ -445,7 +444,7 @@ class FrameMatcher:
                 self._last_booked = gray
                 threshold = float(np.median(self._thresholds))
         if not describe:
-            return None, False, None, None
+            return None, False, None
         used_ahead = detection is not None and detection.threshold == threshold
         if used_ahead:
             features = detection.features
@@ -464,18 +463,17 @@ class FrameMatcher:
             if prior is not None
         ]
         features, alignment = rescued(
-            smoothed, features, self._previous, predictions, self.config, deadline
+            gray, smoothed, features, self._previous, predictions, self.config, deadline
         )
         check(deadline, "track rescue")
-        return features, used_ahead, smoothed, alignment
+        return features, used_ahead, alignment
 
     def _new_frame(
-        self, gray, features, attributes, smoothed, stamp_ns, number, source, detection, describe
+        self, gray, features, attributes, stamp_ns, number, source, detection, describe
     ) -> Frame:
         """The frame as the matcher keeps it: its coarse level (for the coarse pass; the one
-        ``detection`` made, if of this level), the pre-smoothed frame (for the track rescue's
-        alignment; a copy when it is ``gray`` itself, which the caller may reuse), each feature
-        starting a track of its own.
+        ``detection`` made, if of this level), a copy of ``gray`` (for the track rescue's
+        alignment; the caller may reuse its array), each feature starting a track of its own.
         """
         coarse = None
         if describe:
@@ -485,8 +483,6 @@ class FrameMatcher:
                 and detection.coarse_level == self.config.prior.coarse_level
             )
             coarse = detection.coarse if ahead else self._coarse_level(gray)
-        if smoothed is gray:
-            smoothed = gray.copy()
         frame = Frame(
             gray.shape,
             features,
@@ -495,7 +491,7 @@ class FrameMatcher:
             number,
             source,
             coarse=coarse,
-            smoothed=smoothed,
+            gray=gray.copy() if describe and self.config.rescue_alignment else None,
         )
         if features is not None:
             frame = replace(

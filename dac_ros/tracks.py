@@ -29,7 +29,7 @@ RESCUE_SPACING = 2.0
 #: the frame (each halves it: motions up to about ``(ALIGNMENT_WINDOW / 2) * 2**levels`` px
 #: away from the prediction are found); the longest distance, px, from the track's position
 #: in the previous frame to where the alignment from the found position back lands.
-ALIGNMENT_WINDOW = 11
+ALIGNMENT_WINDOW = 15
 ALIGNMENT_LEVELS = 3
 ALIGNMENT_ROUND_TRIP = 1.0
 _ALIGNMENT_STOP = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 20, 0.03)
@@ -45,6 +45,7 @@ class Alignment(NamedTuple):
 
 
 def rescued(
+    gray: np.ndarray,
     smoothed: np.ndarray,
     features: susan.SusanFeatures,
     previous: Frame | None,
@@ -77,8 +78,10 @@ def rescued(
        features like any other, and their attributes decide.
 
     The added features come after the detections and take the places of the weakest ones,
-    so the frame keeps at most ``max_features`` features. ``smoothed`` is the frame after
-    ``susan.presmooth``; ``previous.smoothed`` the previous frame's.
+    so the frame keeps at most ``max_features`` features. ``gray`` is the frame, ``smoothed``
+    the frame after ``susan.presmooth`` (the detector's); the alignment reads ``gray`` and
+    ``previous.gray``, unsmoothed (smoothed frames align worse: on ``bench/quality.py``'s
+    pairs 12-57 % of the positions within 1 px of the truth, against 83-92 %).
     """
     detector = config.susan
     if (
@@ -113,14 +116,12 @@ def rescued(
             avoid_distance=RESCUE_SPACING,
             deadline=deadline,
         )
-    if config.rescue_alignment and previous.smoothed is not None and len(origins):
+    if config.rescue_alignment and previous.gray is not None and len(origins):
         check(deadline, "track rescue")
         found = np.full_like(origins, np.nan)
         for prediction in predictions:
             lost = np.flatnonzero(np.isnan(found[:, 0]) & np.all(np.isfinite(prediction), axis=1))
-            found[lost] = aligned_positions(
-                previous.smoothed, smoothed, origins[lost], prediction[lost]
-            )
+            found[lost] = aligned_positions(previous.gray, gray, origins[lost], prediction[lost])
         known = np.all(np.isfinite(found), axis=1)
         alignment = Alignment(origins[known], found[known])
         placed = found[known]

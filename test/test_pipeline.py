@@ -10,6 +10,7 @@ from dac_ros import pipeline as pipeline_module
 from dac_ros.config import SETTINGS, load_yaml_settings, pipeline_config
 from dac_ros.pipeline import FrameMatcher
 from dac_ros.testing import astronaut_sequence
+from dac_ros.tracks import ALIGNMENT_WINDOW
 
 
 def ns(seconds: float) -> int:
@@ -24,6 +25,7 @@ def sequence():
 def test_consecutive_frames_match_with_known_motion(sequence):
     matcher = FrameMatcher()
     assert matcher.process(sequence.frames[0], ns(0.0)) is None
+    covered_occluded = []
     for t in range(1, len(sequence.frames)):
         result = matcher.process(sequence.frames[t], ns(t / 30))
         m = result.matches
@@ -33,11 +35,18 @@ def test_consecutive_frames_match_with_known_motion(sequence):
         assert correct.sum() >= 500
         assert (result.sequence1, result.sequence2) == (t - 1, t)
         assert result.stamp1_ns == ns((t - 1) / 30) and not result.reset_before
-        # features under the moving patch in the next frame must come out occluded (measured:
-        # 0.69-0.88; the others are corners of the patch's outline, which the alignment
-        # follows with the patch, and the truth counts as the hidden background)
+        # background features that the moving patch covers in the next frame must come out
+        # occluded; those within half the alignment's window of the patch's outline are left
+        # out: the window sees the outline, which moves with the patch, so the alignment
+        # carries them with it (as KLT would), while the truth (a point outside the box moves
+        # with the background) counts them as covered
         _, visible = sequence.expected(t - 1, result.keypoints1)
-        assert result.dac.occluded1[~visible].mean() >= 0.65
+        x0, y0, x1, y1 = sequence.boxes[t - 1]
+        x, y = result.keypoints1[:, 0], result.keypoints1[:, 1]
+        band = ALIGNMENT_WINDOW // 2
+        outline = (x >= x0 - band) & (x < x1 + band) & (y >= y0 - band) & (y < y1 + band)
+        covered_occluded += result.dac.occluded1[~visible & ~outline].tolist()
+    assert len(covered_occluded) >= 20 and np.mean(covered_occluded) >= 0.8
 
 
 def test_previous_frame_work_is_reused(sequence, monkeypatch):

@@ -21,16 +21,14 @@ FINE = cv2.resize(
 
 
 def _frame(dx: float = 0.0, dy: float = 0.0) -> np.ndarray:
-    """(240, 320) uint8: the crop at (120, 100) of the astronaut moved by (dx, dy) px, smoothed
-    as the pipeline's default presmoothing (2 px).
-    """
+    """(240, 320) uint8: the crop at (120, 100) of the astronaut moved by (dx, dy) px."""
     x, y = round(4 * (120 - dx)), round(4 * (100 - dy))
     crop = FINE[y : y + 4 * 240, x : x + 4 * 320]
-    return cv2.GaussianBlur(cv2.resize(crop, (320, 240), interpolation=cv2.INTER_AREA), (0, 0), 2.0)
+    return cv2.resize(crop, (320, 240), interpolation=cv2.INTER_AREA)
 
 
 GRAY = cv2.resize(FINE[400 : 400 + 960, 480 : 480 + 1280], (320, 240), interpolation=cv2.INTER_AREA)
-SMOOTHED = _frame()
+FRAME = _frame()
 
 
 def _corners(image: np.ndarray, count: int = 400, margin: int = 30) -> np.ndarray:
@@ -75,10 +73,10 @@ def test_alignment_finds_a_known_subpixel_shift(shift, guess_error):
     """The pyramid finds the neighbourhood from a prediction up to about 20 px off; found
     positions lie within 0.2 px of the truth (the median within 0.05: 8-bit frames).
     """
-    origins = _corners(SMOOTHED)
+    origins = _corners(FRAME)
     moved = _frame(*shift)
     truth = origins + shift
-    found = aligned_positions(SMOOTHED, moved, origins, truth + guess_error)
+    found = aligned_positions(FRAME, moved, origins, truth + guess_error)
     error = np.linalg.norm(found - truth, axis=1)
     assert len(origins) >= 100
     assert np.median(error) <= 0.05 and np.mean(error <= 0.2) >= 0.95, np.sort(error)[::-1][:10]
@@ -89,7 +87,7 @@ def test_alignment_drops_neighbourhoods_that_changed():
     """Where the frame shows something else (an occluder), the forward-backward check fails
     and no position is given; elsewhere positions are found.
     """
-    origins = _corners(SMOOTHED)
+    origins = _corners(FRAME)
     moved = _frame(2.0, 1.0)
     rng = np.random.default_rng(3)
     occluder = cv2.GaussianBlur(rng.integers(0, 256, (50, 70)).astype(np.uint8), (0, 0), 1.5)
@@ -99,7 +97,7 @@ def test_alignment_drops_neighbourhoods_that_changed():
     # the pyramid's top levels see far: only points 40 px off or more are sure to be unaffected
     near = np.all(moved_to >= (125 - 40, 95 - 40), axis=1) & np.all(moved_to < (235, 185), axis=1)
     clear = ~near
-    found = aligned_positions(SMOOTHED, moved, origins, origins + (2.0, 1.0))
+    found = aligned_positions(FRAME, moved, origins, origins + (2.0, 1.0))
     lost = np.isnan(found[:, 0])
     assert hidden.sum() >= 10 and clear.sum() >= 20
     assert lost[hidden].mean() >= 0.9, lost[hidden].mean()
@@ -121,7 +119,7 @@ def test_the_rescue_places_the_previous_features_spaced_and_within_the_budget():
         previous = matcher._previous
         smoothed = config.susan.presmoothed(seq.frames[2])
         detected = config.susan.detect(smoothed, t=previous.features.threshold, presmoothed=True)
-        with_rescue, alignment = rescued(smoothed, detected, previous, [], config)
+        with_rescue, alignment = rescued(seq.frames[2], smoothed, detected, previous, [], config)
         assert len(alignment.found) >= 0.9 * len(previous.features)
         is_detection = (with_rescue.xy[:, None] == detected.xy[None]).all(axis=2)
         kept = int(np.argmin(is_detection.any(axis=1)))  # the detections kept, then the rest
@@ -150,8 +148,8 @@ def test_without_the_previous_frames_image_the_rescue_adds_nothing():
         matcher.process(seq.frames[t], t * 33_000_000)
     from dataclasses import replace
 
-    previous = replace(matcher._previous, smoothed=None)
+    previous = replace(matcher._previous, gray=None)
     smoothed = config.susan.presmoothed(seq.frames[2])
     detected = config.susan.detect(smoothed, presmoothed=True)
-    features, alignment = rescued(smoothed, detected, previous, [], config)
+    features, alignment = rescued(seq.frames[2], smoothed, detected, previous, [], config)
     assert features is detected and alignment is None
