@@ -48,6 +48,10 @@ class Stream:
         overrides = {
             "stats_period": 0.0,
             "imu.enabled": True,
+            # the gyro prior as the pair's prior (with the rescue's alignment, on by default,
+            # the gyro seeds the alignment and the aligned motion comes first)
+            "pipeline.rescue_alignment": False,
+            "pipeline.rescue_threshold": 0.8,
             f"qos_overrides./{namespace}/image.subscription.reliability": "reliable",
             f"qos_overrides./{namespace}/imu.subscription.reliability": "reliable",
         }
