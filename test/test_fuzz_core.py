@@ -137,6 +137,13 @@ def _image(seed: int, kind: str, height: int, width: int) -> np.ndarray:
 IMAGE_KINDS = ("constant", "dark", "checker", "dot", "noise")
 tiny = st.integers(1, 8)
 small = st.integers(1, 64)
+#: A small image of one of IMAGE_KINDS (see _image), down to 1 x 1.
+SMALL_IMAGE = {
+    "seed": st.integers(0, 2**32 - 1),
+    "kind": st.sampled_from(IMAGE_KINDS),
+    "height": st.one_of(tiny, small),
+    "width": st.one_of(tiny, small),
+}
 detect_settings = st.fixed_dictionaries(
     {
         "mode": st.sampled_from(susan.MODES),
@@ -193,14 +200,7 @@ def test_susan_detect_on_tiny_flat_and_noisy_images(seed, kind, height, width, o
         assert n == 0  # no corner without contrast, nor where the mask does not fit
 
 
-@given(
-    seed=st.integers(0, 2**32 - 1),
-    kind=st.sampled_from(IMAGE_KINDS),
-    height=st.one_of(tiny, small),
-    width=st.one_of(tiny, small),
-    count=st.integers(0, 30),
-    mode=st.sampled_from(["full", "quick"]),
-)
+@given(**SMALL_IMAGE, count=st.integers(0, 30), mode=st.sampled_from(["full", "quick"]))
 def test_susan_features_at_inside_the_border_and_refused_beyond(
     seed, kind, height, width, count, mode
 ):
@@ -265,10 +265,7 @@ def test_track_alignment_on_small_flat_and_noisy_frames(seed, kinds, height, wid
 
 
 @given(
-    seed=st.integers(0, 2**32 - 1),
-    kind=st.sampled_from(IMAGE_KINDS),
-    height=st.one_of(tiny, small),
-    width=st.one_of(tiny, small),
+    **SMALL_IMAGE,
     count=st.integers(0, 30),
     spread=st.sampled_from([0.0, 10.0, 1e4]),
     radius=st.integers(0, 6),
