@@ -28,10 +28,14 @@ RESCUE_SPACING = 2.0
 #: The alignment of the rescue (pyramidal Lucas-Kanade): window side, px; pyramid levels above
 #: the frame (each halves it: motions up to about ``(ALIGNMENT_WINDOW / 2) * 2**levels`` px
 #: away from the prediction are found); the longest distance, px, from the track's position
-#: in the previous frame to where the alignment from the found position back lands.
+#: in the previous frame to where the alignment from the found position back lands, and the
+#: pyramid levels of that way back: it starts at the origin, so a right position needs none
+#: (measured on bench/quality.py and bench/tracks.py: 0 levels and 0.3 px gave as many right
+#: positions as 3 levels and 1 px, fewer wrong ones, in a quarter of the way back's time).
 ALIGNMENT_WINDOW = 15
 ALIGNMENT_LEVELS = 3
-ALIGNMENT_ROUND_TRIP = 1.0
+ALIGNMENT_ROUND_TRIP = 0.3
+ALIGNMENT_CHECK_LEVELS = 0
 _ALIGNMENT_STOP = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 20, 0.03)
 
 
@@ -151,8 +155,9 @@ def aligned_positions(
 
     Pyramidal Lucas-Kanade (``cv2.calcOpticalFlowPyrLK``, :data:`ALIGNMENT_WINDOW`,
     :data:`ALIGNMENT_LEVELS`) starting at ``expected``, then from the found position back to
-    ``before``: a position counts when both runs converge and the way back lands within
-    :data:`ALIGNMENT_ROUND_TRIP` px of its origin (the forward-backward check). ``before``
+    ``before``, starting at the origin (:data:`ALIGNMENT_CHECK_LEVELS`): a position counts
+    when both runs converge and the way back lands within :data:`ALIGNMENT_ROUND_TRIP` px of
+    its origin (the forward-backward check). ``before``
     and ``now`` are uint8 frames of one size.
     """
     found = np.full((len(origins), 2), np.nan)
@@ -160,8 +165,8 @@ def aligned_positions(
         return found
     start = np.ascontiguousarray(origins, np.float32).reshape(-1, 1, 2)
     guess = np.ascontiguousarray(expected, np.float32).reshape(-1, 1, 2)
-    forward, status = _lucas_kanade(before, now, start, guess)
-    backward, status_back = _lucas_kanade(now, before, forward, start)
+    forward, status = _lucas_kanade(before, now, start, guess, ALIGNMENT_LEVELS)
+    backward, status_back = _lucas_kanade(now, before, forward, start, ALIGNMENT_CHECK_LEVELS)
     round_trip = np.linalg.norm(backward.reshape(-1, 2) - start.reshape(-1, 2), axis=1)
     good = (status.ravel() == 1) & (status_back.ravel() == 1)
     good &= round_trip <= ALIGNMENT_ROUND_TRIP
@@ -170,7 +175,7 @@ def aligned_positions(
 
 
 def _lucas_kanade(
-    before: np.ndarray, now: np.ndarray, start: np.ndarray, guess: np.ndarray
+    before: np.ndarray, now: np.ndarray, start: np.ndarray, guess: np.ndarray, levels: int
 ) -> tuple[np.ndarray, np.ndarray]:
     """(N, 1, 2) float32 positions in ``now`` of the (N, 1, 2) ``start`` points of ``before``,
     searched from ``guess`` (not changed), and the (N, 1) status (1: converged).
@@ -181,7 +186,7 @@ def _lucas_kanade(
         start,
         guess.copy(),
         winSize=(ALIGNMENT_WINDOW, ALIGNMENT_WINDOW),
-        maxLevel=ALIGNMENT_LEVELS,
+        maxLevel=levels,
         criteria=_ALIGNMENT_STOP,
         flags=cv2.OPTFLOW_USE_INITIAL_FLOW,
     )
