@@ -101,7 +101,11 @@ def in_process_two_threads(frames, settings, repeat=3):
         def prepare(msg, after):
             started = time.perf_counter()
             gray = frame_path.decode(msg)
-            return started, gray, frame_path.matcher.detect_ahead(gray, after=after, worker=worker)
+            stamp = msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec
+            detection = frame_path.matcher.detect_ahead(
+                gray, after=after, worker=worker, stamp_ns=stamp
+            )
+            return started, gray, detection
 
         with ThreadPoolExecutor(1) as pool:
             start = time.perf_counter()

@@ -9,8 +9,9 @@ without one (``bench/node_speed.py``). A process has its own interpreter: the ca
 frame over a pipe and waits for the result without holding the GIL.
 
 :class:`DetectionWorker` runs :func:`dac_ros.pipeline.detect_frame` in a spawned process (no
-ROS in it) and gives back a :class:`~dac_ros.pipeline.FrameDetection` equal to the one made
-in this process; :meth:`FrameMatcher.detect_ahead` takes it as ``worker``. One frame at a
+ROS in it), the track rescue's alignment included (it reads only the frame before's basis),
+and gives back a :class:`~dac_ros.pipeline.FrameDetection` equal to the one made in this
+process; :meth:`FrameMatcher.detect_ahead` takes it as ``worker``. One frame at a
 time: :meth:`DetectionWorker.detect` is for one calling thread.
 """
 
@@ -55,15 +56,21 @@ class DetectionWorker:
             raise RuntimeError("the detection process did not start")
 
     def detect(
-        self, gray: np.ndarray, config, window: list[float] | None, budget: float | None = None
+        self,
+        gray: np.ndarray,
+        config,
+        window: list[float] | None,
+        budget: float | None = None,
+        ahead: dict | None = None,
     ):
         """:func:`~dac_ros.pipeline.detect_frame` of ``gray`` in the worker process, within
-        ``budget`` s if given; the result holds ``gray`` itself (so :meth:`FrameMatcher.
-        process` knows it is this frame's).
+        ``budget`` s if given, with ``ahead``'s keyword arguments (the rescue's); the result
+        holds ``gray`` itself (so :meth:`FrameMatcher.process` knows it is this frame's), its
+        ``basis`` an empty array for the frame (the caller puts a copy of ``gray`` there).
         """
         with self._lock:
             try:
-                self._connection.send((gray, config, window, budget))
+                self._connection.send((gray, config, window, budget, ahead or {}))
                 outcome, value = self._connection.recv()
             except (EOFError, OSError, BrokenPipeError) as error:
                 raise RuntimeError(f"the detection process is gone ({error!r})") from None
@@ -101,12 +108,22 @@ def _serve(connection) -> None:  # pragma: no cover - runs in the worker process
             return
         if request is None:
             return
-        gray, config, window, budget = request
+        gray, config, window, budget, ahead = request
         deadline = None if budget is None else time.perf_counter() + budget
         try:
-            detection = detect_frame(gray, config, window, deadline)
-            # the caller puts its own array back: do not send the frame twice
-            reply: tuple[str, object] = ("ok", replace(detection, gray=np.empty((0, 0), np.uint8)))
+            detection = detect_frame(gray, config, window, deadline, **ahead)
+            # the caller puts its own array back: do not send the frame (or its copy) again
+            nothing = np.empty((0, 0), np.uint8)
+            basis = detection.basis
+            reply: tuple[str, object] = (
+                "ok",
+                replace(
+                    detection,
+                    gray=nothing,
+                    basis=None if basis is None else basis._replace(gray=nothing),
+                    rescued_from=None,
+                ),
+            )
         except OverBudget as over:
             reply = ("over_budget", over.stage)
         except Exception as error:

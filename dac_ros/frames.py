@@ -20,6 +20,7 @@ from .coarse import coarse_frame
 from .config import PipelineConfig
 from .dac import DacResult
 from .prior import PriorSource
+from .tracks import Alignment, AlignmentBasis, aligned_rescue
 
 #: With ``susan.auto_threshold``, a frame is detected with the median of the automatic
 #: thresholds of the last this many frames since the last reset (itself included).
@@ -53,6 +54,12 @@ class FrameDetection:
     uses them only if its window gives the same t and its detector settings are ``detector``;
     otherwise (a reset, changed settings, a frame booked in between) it detects again, so
     results never depend on whether a detection was done ahead.
+
+    With the track rescue's alignment done ahead too (``rescued`` is not None: the detected
+    features with those found again, :func:`~dac_ros.tracks.aligned_rescue`), ``basis`` is
+    this frame's for the next one, ``alignment`` where the features were found, made from
+    ``rescued_from`` (the frame before's basis: ``process`` uses the rescue only if that is
+    its own, by identity) and ``gyro_homography``.
     """
 
     gray: np.ndarray  # (H, W) uint8, the frame (not copied: it must not change)
@@ -64,6 +71,12 @@ class FrameDetection:
     coarse: np.ndarray | None  # the frame downscaled for the coarse pass (None: no priors)
     coarse_level: int
     seconds: float  # the time the detection took
+    rescued: susan.SusanFeatures | None = None
+    basis: AlignmentBasis | None = None
+    alignment: Alignment | None = None
+    rescued_from: AlignmentBasis | None = None
+    gyro_homography: np.ndarray | None = None
+    stamp_ns: int | None = None
 
 
 def _empty_ids() -> np.ndarray:
@@ -88,7 +101,6 @@ class Frame:
     )
     motion: np.ndarray | None = None  # (N, 2) px, displacement from the previous frame
     coarse: np.ndarray | None = None  # the frame downscaled for the coarse pass
-    gray: np.ndarray | None = None  # (H, W) uint8, the frame (a copy), for the rescue's alignment
 
 
 @dataclass(frozen=True)
@@ -142,11 +154,19 @@ def detect_frame(
     config: PipelineConfig,
     window: list[float] | None,
     deadline: float | None = None,
+    *,
+    rescue: bool = False,
+    basis: AlignmentBasis | None = None,
+    stamp_ns: int | None = None,
+    gyro_homography: np.ndarray | None = None,
 ) -> FrameDetection:
     """:meth:`FrameMatcher.detect_ahead`'s work, a function of its arguments only (so it runs
     in any process): presmooth, with ``config.susan.auto_threshold`` the frame's own threshold
     and t = the median of ``window`` (the thresholds of the frames before, oldest first) with
-    it appended (at most :data:`THRESHOLD_WINDOW` of them), SUSAN, and the coarse level.
+    it appended (at most :data:`THRESHOLD_WINDOW` of them), SUSAN, the coarse level, and with
+    ``rescue`` the track rescue's alignment from ``basis`` (the frame before's; None: none),
+    this frame stamped ``stamp_ns``, with ``gyro_homography``
+    (:func:`~dac_ros.tracks.aligned_rescue`).
     """
     start = time.perf_counter()
     detector = config.susan
@@ -159,6 +179,19 @@ def detect_frame(
         thresholds.append(own)
         threshold = float(np.median(thresholds))
     features = detector.detect(smoothed, t=threshold, presmoothed=True, deadline=deadline)
+    coarse = coarse_frame(gray, config.prior)
+    rescued = own_basis = alignment = None
+    if rescue:
+        rescued, own_basis, alignment = aligned_rescue(
+            gray,
+            smoothed,
+            features,
+            basis,
+            config,
+            stamp_ns=stamp_ns,
+            gyro_homography=gyro_homography,
+            deadline=deadline,
+        )
     return FrameDetection(
         gray,
         smoothed,
@@ -166,9 +199,15 @@ def detect_frame(
         own,
         threshold,
         features,
-        coarse_frame(gray, config.prior),
+        coarse,
         config.prior.coarse_level,
         time.perf_counter() - start,
+        rescued,
+        own_basis,
+        alignment,
+        basis,
+        gyro_homography,
+        stamp_ns,
     )
 
 

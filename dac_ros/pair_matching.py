@@ -58,7 +58,7 @@ def match_pair(
     """
     settings = config.prior
     candidates = deque(memory.prior_sources(settings, previous.stamp_ns, stamp_ns, gyro_homography))
-    aligned = aligned_prior(alignment, config) if settings.mode == "stream" else None
+    aligned = aligned_prior(alignment) if settings.mode == "stream" else None
     if aligned is not None:
         candidates.appendleft(aligned)
     given = {c.source: c for c in candidates if isinstance(c, MotionPrior)}
@@ -113,25 +113,14 @@ def match_pair(
     return result, prior, rejected
 
 
-def aligned_prior(alignment: Alignment | None, config: PipelineConfig) -> MotionPrior | None:
-    """The homography the track rescue's alignment agrees on (:func:`~dac_ros.prior.fit_motion`
-    with the ``prior`` settings' threshold and support), uncertain by :data:`REFIT_GROWTH`
-    times the fit's residual plus PREDICTION_MARGIN px, as a refit; None without an alignment
-    or a fit.
+def aligned_prior(alignment: Alignment | None) -> MotionPrior | None:
+    """The homography the track rescue's alignment agrees on (``alignment.motion``: fitted with
+    the ``prior`` settings' threshold and support), uncertain by :data:`REFIT_GROWTH` times the
+    fit's residual plus PREDICTION_MARGIN px, as a refit; None without an alignment or a fit.
     """
-    if alignment is None:
+    if alignment is None or alignment.motion is None:
         return None
-    settings = config.prior
-    fit = fit_motion(
-        alignment.origins,
-        alignment.found,
-        threshold=settings.fit_threshold,
-        min_support=settings.min_support,
-        min_inlier_ratio=settings.min_inlier_ratio,
-        seed=config.dac.seed,
-    )
-    if fit is None:
-        return None
+    fit = alignment.motion
     return MotionPrior(fit.homography, REFIT_GROWTH * fit.residual + PREDICTION_MARGIN, "aligned")
 
 

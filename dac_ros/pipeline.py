@@ -44,7 +44,7 @@ from .image_codec import short_repr
 from .motion_memory import MotionMemory
 from .pair_matching import match_pair, refined
 from .prior import MotionPrior
-from .tracks import Alignment, carried_on, rescued
+from .tracks import Alignment, AlignmentBasis, aligned_rescue, carried_on, corner_rescued
 
 __all__ = [
     "COARSE_MIN_SIDE",
@@ -118,9 +118,14 @@ class FrameMatcher:
         # detect_ahead may run on another thread: it reads the threshold window under this
         self._threshold_lock = threading.Lock()
         self._last_booked: np.ndarray | None = None  # the frame whose threshold entered last
-        #: Detections done ahead that :meth:`process` used, and those it had to redo.
+        # the last frame's basis for the next one's alignment, and that frame's array (same lock)
+        self._basis: AlignmentBasis | None = None
+        self._basis_frame: np.ndarray | None = None
+        #: Detections done ahead that :meth:`process` used, and those it had to redo; track
+        #: rescues (alignments) done ahead that it used.
         self.detections_used = 0
         self.detections_redone = 0
+        self.rescues_used = 0
 
     def set_config(self, config: PipelineConfig) -> bool:
         """Use new settings from the next frame on; detection settings force a reset, since
@@ -153,6 +158,7 @@ class FrameMatcher:
         self._memory.clear()
         with self._threshold_lock:
             self._thresholds.clear()
+            self._basis = self._basis_frame = None
         self._reset_pending = True
         self.last_reset_reason = reason
 
@@ -207,10 +213,15 @@ class FrameMatcher:
         after: FrameDetection | None = None,
         deadline: float | None = None,
         worker=None,
+        stamp_ns: int | None = None,
+        gyro_homography: np.ndarray | None = None,
     ) -> FrameDetection:
         """The detection :meth:`process` would do on ``gray`` if it came next, or next after
         the frame of ``after`` (see :class:`FrameDetection`); pass it to :meth:`process` with
-        the same array.
+        the same array. With the track rescue's alignment (and no rescue by weaker corners,
+        which reads DAC's tracks) the alignment is done too, from ``after``'s frame, for a
+        frame stamped ``stamp_ns`` with ``gyro_homography``: pass ``process`` the same ones,
+        else it aligns again.
 
         Safe to call from another thread while :meth:`process` runs, e.g. on ``after``'s frame:
         it reads the settings and the threshold window only, and counts ``after``'s
@@ -225,16 +236,29 @@ class FrameMatcher:
         gray = checked_frame(gray)
         config = self.config
         window = None
-        if config.susan.auto_threshold > 0:
-            with self._threshold_lock:
+        with self._threshold_lock:
+            # the matcher's own basis once it has done after's frame, else after's
+            own = after is None or after.gray is self._basis_frame
+            basis = self._basis if own or after is None else after.basis
+            if config.susan.auto_threshold > 0:
                 window = list(self._thresholds)
                 pending = after is not None and after.gray is not self._last_booked
-            if pending and after is not None and after.own_threshold is not None:
-                window.append(after.own_threshold)
-        if worker is not None:
-            budget = None if deadline is None else deadline - time.perf_counter()
-            return worker.detect(gray, config, window, budget)
-        return detect_frame(gray, config, window, deadline)
+                if pending and after is not None and after.own_threshold is not None:
+                    window.append(after.own_threshold)
+        ahead: dict = {
+            "rescue": rescued_ahead(config),
+            "basis": basis,
+            "stamp_ns": stamp_ns,
+            "gyro_homography": gyro_homography,
+        }
+        if worker is None:
+            return detect_frame(gray, config, window, deadline, **ahead)
+        budget = None if deadline is None else deadline - time.perf_counter()
+        detection = worker.detect(gray, config, window, budget, ahead)
+        own_basis = detection.basis
+        if own_basis is not None:  # (the worker does not send the frame back)
+            own_basis = own_basis._replace(gray=gray.copy())
+        return replace(detection, basis=own_basis, rescued_from=basis)
 
     def process(
         self,
@@ -319,6 +343,8 @@ class FrameMatcher:
         number = self._sequence if sequence is None else int(sequence)
         self._sequence += 1
         previous = self._previous
+        with self._threshold_lock:
+            basis = self._basis, self._basis_frame
         try:
             return self._describe_and_match(
                 gray,
@@ -334,6 +360,8 @@ class FrameMatcher:
             )
         except OverBudget:
             self._previous = previous  # the frame is skipped: the next one matches previous
+            with self._threshold_lock:
+                self._basis, self._basis_frame = basis
             raise
 
     def _describe_and_match(
@@ -444,6 +472,8 @@ class FrameMatcher:
                 self._last_booked = gray
                 threshold = float(np.median(self._thresholds))
         if not describe:
+            with self._threshold_lock:
+                self._basis, self._basis_frame = None, gray
             return None, False, None
         used_ahead = detection is not None and detection.threshold == threshold
         if used_ahead:
@@ -452,28 +482,52 @@ class FrameMatcher:
         else:
             self.detections_redone += detection is not None
             features = detector.detect(smoothed, t=threshold, presmoothed=True, deadline=deadline)
-        last = self._previous.stamp_ns if self._previous is not None else None
-        settings = self.config.prior
-        predictions = [
-            prior
-            for prior in (
-                self._memory.gyro_prior(settings, gyro_homography, last, stamp_ns),
-                self._memory.stream_prior(settings, last, stamp_ns),
+        basis = self._basis if self._previous is not None else None
+        if (
+            used_ahead
+            and detection is not None
+            and detection.rescued is not None
+            and detection.rescued_from is basis
+            and _same_homography(detection.gyro_homography, gyro_homography)
+            and detection.stamp_ns == stamp_ns
+        ):
+            features, basis, alignment = detection.rescued, detection.basis, detection.alignment
+            self.rescues_used += 1
+        else:
+            features, basis, alignment = aligned_rescue(
+                gray,
+                smoothed,
+                features,
+                basis,
+                self.config,
+                stamp_ns=stamp_ns,
+                gyro_homography=gyro_homography,
+                deadline=deadline,
             )
-            if prior is not None
-        ]
-        features, alignment = rescued(
-            gray, smoothed, features, self._previous, predictions, self.config, deadline
-        )
+        if self.config.rescue_threshold > 0:
+            last = self._previous.stamp_ns if self._previous is not None else None
+            settings = self.config.prior
+            predictions = [
+                prior
+                for prior in (
+                    self._memory.gyro_prior(settings, gyro_homography, last, stamp_ns),
+                    self._memory.stream_prior(settings, last, stamp_ns),
+                )
+                if prior is not None
+            ]
+            features, basis = corner_rescued(
+                smoothed, features, basis, self._previous, predictions, self.config, deadline
+            )
         check(deadline, "track rescue")
+        with self._threshold_lock:
+            self._basis, self._basis_frame = basis, gray
         return features, used_ahead, alignment
 
     def _new_frame(
         self, gray, features, attributes, stamp_ns, number, source, detection, describe
     ) -> Frame:
         """The frame as the matcher keeps it: its coarse level (for the coarse pass; the one
-        ``detection`` made, if of this level), a copy of ``gray`` (for the track rescue's
-        alignment; the caller may reuse its array), each feature starting a track of its own.
+        ``detection`` made, if of this level), each feature starting a track of its own.
         """
         coarse = None
         if describe:
@@ -491,7 +545,6 @@ class FrameMatcher:
             number,
             source,
             coarse=coarse,
-            gray=gray.copy() if describe and self.config.rescue_alignment else None,
         )
         if features is not None:
             frame = replace(
@@ -503,6 +556,19 @@ class FrameMatcher:
 
     def _coarse_level(self, gray: np.ndarray) -> np.ndarray | None:
         return coarse_frame(gray, self.config.prior)
+
+
+def rescued_ahead(config: PipelineConfig) -> bool:
+    """Whether a frame's track rescue can be done with its detection, ahead of the pair
+    before: with the alignment, and without the rescue by weaker corners (DAC's tracks).
+    """
+    return config.rescue_alignment and config.rescue_threshold <= 0 and config.susan.mode != "edges"
+
+
+def _same_homography(a: np.ndarray | None, b: np.ndarray | None) -> bool:
+    if a is None or b is None:
+        return a is None and b is None
+    return bool(np.array_equal(np.asarray(a), np.asarray(b)))
 
 
 def _pair_result(

@@ -304,6 +304,11 @@ class MessagePair:
     occlusion_maps: Any  # dac_ros/msg/OcclusionMaps
 
 
+def header_stamp_ns(msg) -> int:
+    """A message's header stamp in integer nanoseconds (``sec * 10**9 + nanosec``, exact)."""
+    return int(msg.header.stamp.sec) * 10**9 + int(msg.header.stamp.nanosec)
+
+
 class MessageMatcher:
     """``sensor_msgs/Image`` or ``CompressedImage`` messages (rclpy or rosbags, duck-typed) in
     order; for each pair of consecutive frames a :class:`MessagePair`.
@@ -364,7 +369,7 @@ class MessageMatcher:
             stamp=self.types.Time(sec=int(stamp.sec), nanosec=int(stamp.nanosec)),
             frame_id=str(msg.header.frame_id),
         )
-        stamp_ns = int(stamp.sec) * 10**9 + int(stamp.nanosec)
+        stamp_ns = header_stamp_ns(msg)
         try:
             check(deadline, "decoding")
         except OverBudget:

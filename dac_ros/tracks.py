@@ -6,7 +6,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import replace
-from typing import NamedTuple
+from typing import TYPE_CHECKING, NamedTuple
 
 import cv2
 import numpy as np
@@ -15,9 +15,11 @@ from . import susan
 from .budget import check
 from .config import PipelineConfig
 from .dac import DacResult
-from .frames import Frame
 from .kernels.susan_kernels import near_any, spaced_after
-from .prior import MotionPrior, transformed
+from .prior import MotionFit, MotionPrior, PriorConfig, fit_motion, transformed
+
+if TYPE_CHECKING:
+    from .frames import Frame
 
 #: Half side of the window searched for a weaker corner around a track's predicted position, px.
 RESCUE_RADIUS = 4
@@ -41,110 +43,253 @@ _ALIGNMENT_STOP = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 20, 0.03)
 
 class Alignment(NamedTuple):
     """Where the rescue's alignment found the previous frame's features: ``origins`` (M, 2)
-    px in the previous frame, ``found`` (M, 2) px in this one (only those found).
+    px in the previous frame, ``found`` (M, 2) px in this one (only those found), and
+    ``motion``, the homography most of them agree on (:func:`~dac_ros.prior.fit_motion` with
+    the ``prior.fit_*`` settings; None: no fit, or ``prior.mode`` is not "stream").
     """
 
     origins: np.ndarray
     found: np.ndarray
+    motion: MotionFit | None = None
 
 
-def rescued(
+class AlignmentBasis(NamedTuple):
+    """What the next frame's alignment takes from a frame, all known once the frame's own
+    rescue is done: nothing of DAC's matches, so the next frame can be aligned (in the
+    detection worker) while DAC matches this one.
+
+    ``gray`` (H, W) uint8, the frame (a copy); ``xy`` (N, 2) float64 px, its features;
+    ``ages`` (N,) uint32, the frames in a row each feature was found by the alignment, plus
+    one (1: detected in this frame); ``displacement`` (N, 2) px, from where it was found from
+    (0 for detections); ``motion`` (3, 3), the alignment's homography into this frame (None:
+    none), over ``interval_s`` s of stamps (None: unknown); ``stamp_ns`` the frame's stamp;
+    ``gyro`` the gyro's homography of that motion (None: none).
+    """
+
+    gray: np.ndarray
+    xy: np.ndarray
+    ages: np.ndarray
+    displacement: np.ndarray
+    motion: np.ndarray | None = None
+    interval_s: float | None = None
+    stamp_ns: int | None = None
+    gyro: np.ndarray | None = None
+
+
+def aligned_rescue(
     gray: np.ndarray,
     smoothed: np.ndarray,
     features: susan.SusanFeatures,
+    basis: AlignmentBasis | None,
+    config: PipelineConfig,
+    *,
+    stamp_ns: int | None = None,
+    gyro_homography: np.ndarray | None = None,
+    deadline: float | None = None,
+) -> tuple[susan.SusanFeatures, AlignmentBasis | None, Alignment | None]:
+    """The frame's detected ``features`` with the features of the frame before (``basis``:
+    its :class:`AlignmentBasis`; None: no frame before) found again by the alignment
+    (``config.rescue_alignment``), this frame's basis for the next one (None without the
+    alignment), and where the alignment found them (None without a basis).
+
+    Every feature of ``basis``, the longest found first (``ages``), is expected where
+    :func:`predicted_motions` puts it, else at its position plus its last ``displacement``;
+    its neighbourhood is aligned to this frame from there (:func:`aligned_positions`; those
+    not found are aligned again from the next prediction, so a wrong gyro does not lose the
+    tracks). A feature is placed where it lands, with the SUSAN values of that pixel
+    (:func:`~dac_ros.susan.features_at`), unless one placed before is within
+    :data:`RESCUE_SPACING` px; a detection that close to a placed feature is dropped as the
+    same corner (its track goes on at the aligned position, without the detector's jitter).
+    So a track in view does not depend on the detector finding its corner again; DAC
+    matches the placed features like any other, and their attributes decide.
+
+    The placed features come after the detections and take the places of the weakest ones,
+    so the frame keeps at most ``max_features`` features. ``gray`` is the frame, ``smoothed``
+    the frame after ``susan.presmooth`` (the detector's); the alignment reads ``gray`` and
+    ``basis.gray``, unsmoothed (smoothed frames align worse: on ``bench/quality.py``'s pairs
+    12-57 % of the positions within 1 px of the truth, against 83-92 %). A function of its
+    arguments only, so it runs in any process (:func:`~dac_ros.frames.detect_frame`).
+    """
+    detector = config.susan
+    if not config.rescue_alignment or detector.mode == "edges":
+        return features, None, None
+    interval = None
+    if basis is not None and basis.stamp_ns is not None and stamp_ns is not None:
+        interval = (stamp_ns - basis.stamp_ns) / 1e9
+    gyro = None if gyro_homography is None else _normalised(gyro_homography, "gyro_homography")
+    if basis is None or not len(basis.xy):
+        own = AlignmentBasis(
+            gray.copy(),
+            features.xy.astype(np.float64),
+            np.ones(len(features), np.uint32),
+            np.zeros((len(features), 2)),
+            stamp_ns=stamp_ns,
+            gyro=gyro,
+            interval_s=interval,
+        )
+        nothing_found = Alignment(np.zeros((0, 2)), np.zeros((0, 2)))
+        return features, own, None if basis is None else nothing_found
+    check(deadline, "track rescue")
+    longest_first = np.argsort(-basis.ages.astype(np.int64), kind="stable")
+    origins = basis.xy[longest_first]
+    motions = predicted_motions(basis, config.prior, stamp_ns, gyro)
+    predictions = [transformed(motion, origins) for motion in motions]
+    predictions.append(origins + basis.displacement[longest_first])
+    found = np.full_like(origins, np.nan)
+    for prediction in predictions:
+        lost = np.flatnonzero(np.isnan(found[:, 0]) & np.all(np.isfinite(prediction), axis=1))
+        found[lost] = aligned_positions(basis.gray, gray, origins[lost], prediction[lost])
+    known = np.flatnonzero(np.all(np.isfinite(found), axis=1))
+    fit = None
+    if config.prior.mode == "stream":
+        settings = config.prior
+        fit = fit_motion(
+            origins[known],
+            found[known],
+            threshold=settings.fit_threshold,
+            min_support=settings.min_support,
+            min_inlier_ratio=settings.min_inlier_ratio,
+            seed=config.dac.seed,
+        )
+    alignment = Alignment(origins[known], found[known], fit)
+    placed = known[susan.inside_mask_border(found[known], smoothed.shape, detector.mode)]
+    placed = placed[spaced_after(found[placed], 0, RESCUE_SPACING)]
+    same_corner = near_any(features.xy.astype(np.float64), found[placed], RESCUE_SPACING)
+    features = features.take(~same_corner)
+    limit = detector.max_features
+    if limit is not None:
+        placed = placed[:limit]
+        features = features.take(slice(0, max(0, limit - len(placed))))
+    extra = susan.features_at(
+        smoothed, found[placed], t=features.threshold, g=detector.g, mode=detector.mode
+    )
+    features = susan.concatenate(features, extra)
+    detected = len(features) - len(placed)
+    own = AlignmentBasis(
+        gray.copy(),
+        features.xy.astype(np.float64),
+        np.concatenate(
+            [np.ones(detected, np.uint32), basis.ages[longest_first[placed]] + np.uint32(1)]
+        ),
+        np.concatenate([np.zeros((detected, 2)), found[placed] - origins[placed]]),
+        None if fit is None else fit.homography,
+        interval,
+        stamp_ns,
+        gyro,
+    )
+    return features, own, alignment
+
+
+def predicted_motions(
+    basis: AlignmentBasis,
+    settings: PriorConfig,
+    stamp_ns: int | None,
+    gyro: np.ndarray | None,
+) -> list[np.ndarray]:
+    """The (3, 3) homographies from ``basis``'s frame to the one stamped ``stamp_ns``.
+
+    The alignment tries them in this order:
+
+    - with a ``gyro`` homography (the camera's rotation, any ``prior.mode`` but cold):
+      ``M G`` with ``M = H_basis G_basis^-1``, what the rotation did not explain of the
+      motion into ``basis``'s frame (translation, mostly), or ``G`` alone without those;
+    - with ``prior.mode`` stream: ``basis.motion``, once per interval of it that the new one
+      spans (frames skipped make it span more; more than 4, or a shorter one, give none).
+
+    Like the stream and gyro priors of :mod:`dac_ros.motion_memory`, but from the alignment's
+    motion instead of DAC's.
+    """
+    stream = None
+    if settings.mode == "stream" and basis.motion is not None:
+        steps = 1
+        if basis.interval_s and stamp_ns is not None and basis.stamp_ns is not None:
+            steps = round((stamp_ns - basis.stamp_ns) / 1e9 / basis.interval_s)
+        if 1 <= steps <= 4:
+            stream = _normalised(np.linalg.matrix_power(basis.motion, steps))
+    motions = []
+    if gyro is not None and settings.mode != "cold":
+        if stream is not None and basis.gyro is not None:
+            gyro = _normalised(basis.motion @ np.linalg.inv(basis.gyro) @ gyro)
+        motions.append(gyro)
+    if stream is not None:
+        motions.append(stream)
+    return motions
+
+
+def _normalised(homography: np.ndarray, name: str = "a homography") -> np.ndarray:
+    """``homography`` (3, 3) float64 scaled to ``[2, 2] == 1``; ValueError naming it if it
+    is not a finite 3 x 3 matrix.
+    """
+    h = np.asarray(homography, np.float64)
+    if h.shape != (3, 3) or not np.all(np.isfinite(h)) or h[2, 2] == 0:
+        raise ValueError(f"{name} must be a finite 3x3 matrix, got {homography!r}")
+    return h / h[2, 2]
+
+
+def corner_rescued(
+    smoothed: np.ndarray,
+    features: susan.SusanFeatures,
+    basis: AlignmentBasis | None,
     previous: Frame | None,
     priors: Sequence[MotionPrior],
     config: PipelineConfig,
     deadline: float | None = None,
-) -> tuple[susan.SusanFeatures, Alignment | None]:
-    """The frame's detected ``features`` with the features of ``previous`` (the frame before)
-    found again, in two optional steps, and where step 2 found them (None without it).
-
-    Each feature of ``previous`` is expected where the first of ``priors`` (the pair's gyro
-    and stream priors, in that order, as far as there are any) predicts it, or without one
-    at its position plus its last displacement (0 for a feature not matched in the pair
-    before; in the first pair, with no pair before, at its position).
-
-    1. The corner search (``config.rescue_threshold`` r > 0), for the tracks (features of
-       ``previous`` matched in the pair before it): the strongest SUSAN corner at threshold
-       r * t within :data:`RESCUE_RADIUS` px of where a track is expected, unless a detection
-       is within :data:`RESCUE_SPACING` px of it, for at most :data:`RESCUE_SHARE` of
-       ``max_features`` tracks, the longest first.
-    2. The alignment (``config.rescue_alignment``), for every feature of ``previous``, the
-       longest tracks first: its neighbourhood aligned to this frame (:func:`aligned_positions`,
-       starting at the expectation; those not found are aligned again from the next
-       prediction, if any, so a wrong gyro does not lose the tracks). A feature is placed
-       where it lands, with the SUSAN values of that pixel (:func:`~dac_ros.susan.features_at`),
-       unless an earlier placed feature or a corner of step 1 is within :data:`RESCUE_SPACING`
-       px; a detection that close to a placed feature is dropped as the same corner (its
-       track goes on at the aligned position, without the detector's jitter). So a track in
-       view does not depend on the detector finding its corner again; DAC matches the placed
-       features like any other, and their attributes decide.
-
-    The added features come after the detections and take the places of the weakest ones,
-    so the frame keeps at most ``max_features`` features. ``gray`` is the frame, ``smoothed``
-    the frame after ``susan.presmooth`` (the detector's); the alignment reads ``gray`` and
-    ``previous.gray``, unsmoothed (smoothed frames align worse: on ``bench/quality.py``'s
-    pairs 12-57 % of the positions within 1 px of the truth, against 83-92 %).
+) -> tuple[susan.SusanFeatures, AlignmentBasis | None]:
+    """The rescue by weaker corners (``config.rescue_threshold`` r > 0): for the tracks of
+    ``previous`` (its features DAC matched in the pair before it), the strongest SUSAN corner
+    at threshold r * t within :data:`RESCUE_RADIUS` px of where the track is expected (the
+    first of ``priors``, the pair's gyro and stream priors, else its last displacement
+    ahead), unless a feature of the frame is within :data:`RESCUE_SPACING` px of it, for at
+    most :data:`RESCUE_SHARE` of ``max_features`` tracks, the longest first. The corners come
+    after ``features`` and take the places of the weakest detections; ``basis`` (the
+    alignment's, if any) gets them as detections. It reads DAC's tracks: a frame with it
+    cannot be rescued ahead of the pair before.
     """
     detector = config.susan
-    if (
-        (config.rescue_threshold <= 0 and not config.rescue_alignment)
-        or detector.mode == "edges"
-        or previous is None
-    ):
-        return features, None  # (a reset, the size check included, clears previous)
+    if config.rescue_threshold <= 0 or detector.mode == "edges" or previous is None:
+        return features, basis
     longest_first = np.argsort(-previous.track_lengths.astype(np.int64), kind="stable")
     origins = previous.features.xy[longest_first].astype(np.float64)
-    predictions = [transformed(prior.homography, origins) for prior in priors]
-    last_motion = 0.0 if previous.motion is None else previous.motion[longest_first]
-    predictions.append(origins + last_motion)
-    usable = np.all(np.isfinite(predictions[0]), axis=1)
-    longest_first, origins = longest_first[usable], origins[usable]
-    predictions = [prediction[usable] for prediction in predictions]
-    expected = predictions[0]
-    extra, alignment = susan.SusanFeatures.empty(features.threshold), None
-    limit = detector.max_features
     tracked = previous.track_lengths[longest_first] >= 2
-    if config.rescue_threshold > 0 and tracked.any():
-        searched = slice(None) if limit is None else slice(0, max(1, int(RESCUE_SHARE * limit)))
-        extra = susan.detect_near(
-            smoothed,
-            expected[tracked][searched],
-            radius=RESCUE_RADIUS,
-            t=config.rescue_threshold * features.threshold,
-            g=detector.g,
-            mode=detector.mode,
-            subpixel=detector.subpixel,
-            avoid=features.xy,
-            avoid_distance=RESCUE_SPACING,
-            deadline=deadline,
-        )
-    if config.rescue_alignment and previous.gray is not None and len(origins):
-        check(deadline, "track rescue")
-        found = np.full_like(origins, np.nan)
-        for prediction in predictions:
-            lost = np.flatnonzero(np.isnan(found[:, 0]) & np.all(np.isfinite(prediction), axis=1))
-            found[lost] = aligned_positions(previous.gray, gray, origins[lost], prediction[lost])
-        known = np.all(np.isfinite(found), axis=1)
-        alignment = Alignment(origins[known], found[known])
-        placed = found[known]
-        placed = placed[susan.inside_mask_border(placed, smoothed.shape, detector.mode)]
-        placed = _unoccupied(placed, extra.xy)
-        same_corner = near_any(features.xy.astype(np.float64), placed, RESCUE_SPACING)
-        features = features.take(~same_corner)
-        extra = susan.concatenate(
-            extra,
-            susan.features_at(
-                smoothed, placed, t=features.threshold, g=detector.g, mode=detector.mode
-            ),
-        )
+    if priors:
+        expected = transformed(priors[0].homography, origins)
+    else:
+        motion = 0.0 if previous.motion is None else previous.motion[longest_first]
+        expected = origins + motion
+    tracked &= np.all(np.isfinite(expected), axis=1)
+    if not tracked.any():
+        return features, basis
+    limit = detector.max_features
+    searched = slice(None) if limit is None else slice(0, max(1, int(RESCUE_SHARE * limit)))
+    extra = susan.detect_near(
+        smoothed,
+        expected[tracked][searched],
+        radius=RESCUE_RADIUS,
+        t=config.rescue_threshold * features.threshold,
+        g=detector.g,
+        mode=detector.mode,
+        subpixel=detector.subpixel,
+        avoid=features.xy,
+        avoid_distance=RESCUE_SPACING,
+        deadline=deadline,
+    )
     if not len(extra):
-        return features, alignment
+        return features, basis
+    detected = len(features) if basis is None else int(np.sum(basis.ages == 1))  # come first
+    keep = np.arange(len(features))
     if limit is not None:
         extra = extra.take(slice(0, limit))
-        features = features.take(slice(0, max(0, limit - len(extra))))
-    return susan.concatenate(features, extra), alignment
+        surplus = max(0, len(features) + len(extra) - limit)
+        weakest = min(surplus, detected)
+        keep = np.delete(keep, np.arange(detected - weakest, detected))[: limit - len(extra)]
+    features = susan.concatenate(features.take(keep), extra)
+    if basis is not None:
+        basis = basis._replace(
+            xy=features.xy.astype(np.float64),
+            ages=np.concatenate([basis.ages[keep], np.ones(len(extra), np.uint32)]),
+            displacement=np.concatenate([basis.displacement[keep], np.zeros((len(extra), 2))]),
+        )
+    return features, basis
 
 
 def aligned_positions(
@@ -191,17 +336,6 @@ def _lucas_kanade(
         flags=cv2.OPTFLOW_USE_INITIAL_FLOW,
     )
     return np.asarray(found), np.asarray(status)
-
-
-def _unoccupied(points: np.ndarray, occupied: np.ndarray) -> np.ndarray:
-    """``points`` (N, 2), in order, without those closer than :data:`RESCUE_SPACING` px to a
-    point of ``occupied`` (M, 2) or to an earlier point kept.
-    """
-    if not len(points):
-        return points
-    everything = np.concatenate([occupied, points]).astype(np.float64)
-    kept = spaced_after(everything, len(occupied), RESCUE_SPACING)
-    return points[kept - len(occupied)]
 
 
 def carried_on(result: DacResult, previous: Frame, current: Frame) -> Frame:

@@ -265,6 +265,55 @@ def test_track_alignment_on_small_flat_and_noisy_frames(seed, kinds, height, wid
 
 
 @given(
+    seed=st.integers(0, 2**32 - 1),
+    kinds=st.lists(st.sampled_from(IMAGE_KINDS), min_size=2, max_size=2),
+    height=st.one_of(tiny, small),
+    width=st.one_of(tiny, small),
+    count=st.integers(0, 30),
+    spread=st.sampled_from([0.0, 3.0, 1e4]),
+    motion=st.sampled_from(["none", "shift", "wild"]),
+    max_features=st.sampled_from([1, 10, 1000]),
+)
+def test_the_aligned_rescue_on_small_flat_and_noisy_frames_with_any_basis(
+    seed, kinds, height, width, count, spread, motion, max_features
+):
+    """The rescue ahead (detection worker) with a basis of any positions, ages, shifts and
+    motion: consistent outputs, the budget held, the basis parallel to the features.
+    """
+    from dac_ros.config import pipeline_config
+    from dac_ros.tracks import AlignmentBasis, aligned_rescue
+
+    before, now = (_image(seed + k, kind, height, width) for k, kind in enumerate(kinds))
+    rng = np.random.default_rng(seed)
+    homography = {
+        "none": None,
+        "shift": np.array([[1.0, 0, 2.5], [0, 1, -1.5], [0, 0, 1]]),
+        "wild": rng.normal(0, 1, (3, 3)),
+    }[motion]
+    basis = AlignmentBasis(
+        before,
+        rng.uniform([0, 0], [width, height], (count, 2)),
+        rng.integers(1, 5, count).astype(np.uint32),
+        rng.normal(0, spread, (count, 2)),
+        homography,
+        0.033,
+        0,
+        None,
+    )
+    config = pipeline_config({"susan.max_features": max_features})
+    smoothed = config.susan.presmoothed(now)
+    detected = config.susan.detect(smoothed, presmoothed=True)
+    features, own, alignment = aligned_rescue(
+        now, smoothed, detected, basis, config, stamp_ns=33_000_000
+    )
+    assert len(features) <= max_features
+    assert own.xy.shape == (len(features), 2) and own.ages.shape == (len(features),)
+    assert own.displacement.shape == (len(features), 2) and np.all(own.ages >= 1)
+    np.testing.assert_array_equal(own.xy, features.xy.astype(np.float64))
+    assert alignment.found.shape == alignment.origins.shape
+
+
+@given(
     **SMALL_IMAGE,
     count=st.integers(0, 30),
     spread=st.sampled_from([0.0, 10.0, 1e4]),

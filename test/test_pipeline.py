@@ -624,11 +624,16 @@ def test_detection_ahead_on_a_second_thread_gives_the_results_of_one_thread():
         matcher = FrameMatcher(config)
         pairs = []
         with ThreadPoolExecutor(1) as pool:
-            future = pool.submit(matcher.detect_ahead, frames[0]) if ahead else None
+            future = pool.submit(matcher.detect_ahead, frames[0], stamp_ns=0) if ahead else None
             for k, frame in enumerate(frames):
                 detection = future.result() if ahead else None
                 if ahead and k + 1 < len(frames):
-                    future = pool.submit(matcher.detect_ahead, frames[k + 1], after=detection)
+                    future = pool.submit(
+                        matcher.detect_ahead,
+                        frames[k + 1],
+                        after=detection,
+                        stamp_ns=ns((k + 1) / 30),
+                    )
                 if k == 6:
                     matcher.reset("test")
                 if k == 8:
@@ -645,6 +650,9 @@ def test_detection_ahead_on_a_second_thread_gives_the_results_of_one_thread():
     # frame 9 if its detection, started before the change, read the old settings
     assert matcher.detections_redone in (2, 3)
     assert matcher.detections_used == len(frames) - matcher.detections_redone
+    # the track rescue's alignment done ahead too, from the frame before's basis: frames 0-5
+    # always (later ones as the reset and the new settings let them)
+    assert plain_matcher.rescues_used == 0 and matcher.rescues_used >= 6
     assert all(
         p.timings_ms["detect_ahead"] > 0
         for p in ahead
@@ -679,11 +687,15 @@ def test_the_detection_process_gives_this_process_detection_and_says_when_it_fai
         with pytest.raises(OverBudget):
             worker.detect(frames[0], config, None, budget=-1.0)
         matcher = FrameMatcher(config)
-        matcher.process(frames[0], 0, detection=matcher.detect_ahead(frames[0], worker=worker))
-        pair = matcher.process(
-            frames[1], ns(1 / 30), detection=matcher.detect_ahead(frames[1], worker=worker)
-        )
+        first = matcher.detect_ahead(frames[0], worker=worker, stamp_ns=0)
+        second = matcher.detect_ahead(frames[1], after=first, worker=worker, stamp_ns=ns(1 / 30))
+        matcher.process(frames[0], 0, detection=first)
+        pair = matcher.process(frames[1], ns(1 / 30), detection=second)
         assert matcher.detections_used == 2 and len(pair.matches) > 100
+        assert matcher.rescues_used == 2  # the alignment done in the worker process too
+        plain = FrameMatcher(config)
+        plain.process(frames[0], 0)
+        assert _pair_figures(plain.process(frames[1], ns(1 / 30))) == _pair_figures(pair)
         os.kill(worker._process.pid, signal.SIGKILL)
         worker._process.join(10)
         with pytest.raises(RuntimeError, match="detection process is gone"):

@@ -11,7 +11,7 @@ from dac_ros import susan
 from dac_ros.config import pipeline_config
 from dac_ros.pipeline import FrameMatcher
 from dac_ros.testing import astronaut_sequence
-from dac_ros.tracks import RESCUE_SPACING, aligned_positions, rescued
+from dac_ros.tracks import RESCUE_SPACING, aligned_positions, aligned_rescue
 
 #: The astronaut at 4 x its size: a frame moved by a multiple of 1/4 px is a crop of it moved
 #: by whole pixels, averaged back down (no interpolation error in the truth).
@@ -116,10 +116,12 @@ def test_the_rescue_places_the_previous_features_spaced_and_within_the_budget():
         matcher = FrameMatcher(config)
         for t in range(2):
             matcher.process(seq.frames[t], t * 33_000_000)
-        previous = matcher._previous
+        previous, basis = matcher._previous, matcher._basis
         smoothed = config.susan.presmoothed(seq.frames[2])
         detected = config.susan.detect(smoothed, t=previous.features.threshold, presmoothed=True)
-        with_rescue, alignment = rescued(seq.frames[2], smoothed, detected, previous, [], config)
+        with_rescue, own, alignment = aligned_rescue(
+            seq.frames[2], smoothed, detected, basis, config, stamp_ns=2 * 33_000_000
+        )
         assert len(alignment.found) >= 0.9 * len(previous.features)
         is_detection = (with_rescue.xy[:, None] == detected.xy[None]).all(axis=2)
         kept = int(np.argmin(is_detection.any(axis=1)))  # the detections kept, then the rest
@@ -137,19 +139,50 @@ def test_the_rescue_places_the_previous_features_spaced_and_within_the_budget():
         truth, _ = seq.expected(1, previous.features.xy)
         nearest = np.linalg.norm(tail[:, None] - truth[None], axis=2).min(axis=1)
         assert np.mean(nearest <= 0.5) >= 0.9, np.mean(nearest <= 0.5)
+        # the basis for the next frame: these features, the placed ones one frame older
+        np.testing.assert_array_equal(own.xy, with_rescue.xy.astype(np.float64))
+        assert np.all(own.ages[:kept] == 1) and np.all(own.ages[kept:] >= 2)
+        assert own.stamp_ns == 2 * 33_000_000 and own.interval_s == pytest.approx(0.033)
+        assert own.motion is not None and own.gray is not seq.frames[2]
+        np.testing.assert_array_equal(own.gray, seq.frames[2])
 
 
 @pytest.mark.jit_only
-def test_without_the_previous_frames_image_the_rescue_adds_nothing():
+def test_without_a_frame_before_the_rescue_adds_nothing_and_starts_the_basis():
     seq = astronaut_sequence(3, seed=5)
     config = pipeline_config()
-    matcher = FrameMatcher(config)
-    for t in range(2):
-        matcher.process(seq.frames[t], t * 33_000_000)
-    from dataclasses import replace
-
-    previous = replace(matcher._previous, gray=None)
     smoothed = config.susan.presmoothed(seq.frames[2])
     detected = config.susan.detect(smoothed, presmoothed=True)
-    features, alignment = rescued(seq.frames[2], smoothed, detected, previous, [], config)
+    features, own, alignment = aligned_rescue(seq.frames[2], smoothed, detected, None, config)
     assert features is detected and alignment is None
+    np.testing.assert_array_equal(own.xy, detected.xy.astype(np.float64))
+    assert np.all(own.ages == 1) and not own.displacement.any() and own.motion is None
+    off = pipeline_config({"pipeline.rescue_alignment": False})
+    assert aligned_rescue(seq.frames[2], smoothed, detected, own, off) == (detected, None, None)
+
+
+@pytest.mark.jit_only
+def test_the_rescue_reads_nothing_of_dacs_matches():
+    """A frame's alignment is a function of the frame before's basis alone (what the
+    detection worker has while DAC matches that frame): with DAC's results of the pair
+    before changed (no matches at all), the next frame gets the same features.
+    """
+    from dataclasses import replace
+
+    seq = astronaut_sequence(4, seed=5)
+    outcomes = []
+    for spoil in (False, True):
+        matcher = FrameMatcher()
+        for t in range(3):
+            if spoil and t == 2:
+                previous = matcher._previous
+                matcher._previous = replace(
+                    previous,
+                    track_lengths=np.ones_like(previous.track_lengths),
+                    motion=np.zeros_like(previous.features.xy, dtype=np.float64),
+                )
+                matcher._memory.clear()
+            pair = matcher.process(seq.frames[t], t * 33_000_000)
+        outcomes.append(pair.keypoints2)
+    np.testing.assert_array_equal(outcomes[0], outcomes[1])
+    assert len(outcomes[0]) >= 600

@@ -357,13 +357,16 @@ def _detected_ahead(messages, frames, keep_from: int, threads: int):
         return
 
     from ..detection_worker import DetectionWorker
+    from ..ros_messages import header_stamp_ns
 
     def prepare(index, msg, after):
         if isinstance(msg, Exception) or index < keep_from - 1:
             return None, None
         try:
             gray = frames.decode(msg)
-            return gray, frames.matcher.detect_ahead(gray, after=after, worker=worker)
+            return gray, frames.matcher.detect_ahead(
+                gray, after=after, worker=worker, stamp_ns=header_stamp_ns(msg)
+            )
         except Exception:  # processing does it again, and reports what fails
             return None, None
 

@@ -463,6 +463,7 @@ class DacNode(Node):
                     gray,
                     after=after,
                     worker=self.detection_worker,
+                    stamp_ns=stamp_ns(msg),
                     deadline=time.perf_counter() + budget if budget > 0 else None,
                 )
             except (ValueError, OverBudget):
@@ -621,7 +622,8 @@ class DacNode(Node):
         ahead = ""
         if self.threads > 1:
             ahead = (
-                f"; detections ahead: {self.matcher.detections_used} used, "
+                f"; detections ahead: {self.matcher.detections_used} used "
+                f"({self.matcher.rescues_used} with the track rescue), "
                 f"{self.matcher.detections_redone} redone"
             )
         return self.stats.summary() + ahead
