@@ -554,17 +554,17 @@ def normalise_pair(
     rows = len(attributes1) + len(attributes2)
     if rows == 0:
         return attributes1.copy(), attributes2.copy(), np.ones(d)
-    centre, scale, std = np.empty(d), np.empty(d), np.empty(d)
+    centre, scale = np.zeros(d), np.ones(d)  # the fixed-scale columns' (all, by default)
+    free = np.flatnonzero(~config.fixed_scale_columns())
     # statistics over blocks of >= 64 columns (rows stay contiguous enough to read fast) ...
-    for block in blocks(d, deadline, "attribute normalisation", size=max(64, 16 * BLOCK // rows)):
-        both = np.vstack([attributes1[:, block], attributes2[:, block]])
-        centre[block] = np.median(both, axis=0)
-        scale[block] = 1.4826 * np.median(np.abs(both - centre[block]), axis=0)
-        std[block] = both.std(axis=0)
-    scale = np.where(scale > 1e-12, scale, np.where(std > 1e-12, std, 1.0))
-    fixed = config.fixed_scale_columns()
-    centre = np.where(fixed, 0.0, centre)
-    scale = np.where(fixed, 1.0, scale)
+    size = max(64, 16 * BLOCK // rows)
+    for block in blocks(len(free), deadline, "attribute normalisation", size=size):
+        columns = free[block]
+        both = np.vstack([attributes1[:, columns], attributes2[:, columns]])
+        centre[columns] = np.median(both, axis=0)
+        mad = 1.4826 * np.median(np.abs(both - centre[columns]), axis=0)
+        std = both.std(axis=0)
+        scale[columns] = np.where(mad > 1e-12, mad, np.where(std > 1e-12, std, 1.0))
     weights = config.weight_vector()
     # ... and the weighted vectors over blocks of rows
     z1, z2 = np.empty(attributes1.shape), np.empty(attributes2.shape)
