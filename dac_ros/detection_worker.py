@@ -99,6 +99,9 @@ def _serve(connection) -> None:  # pragma: no cover - runs in the worker process
     # Ctrl-C reaches the whole process group: the parent ends this process (close, or its
     # pipe closing when it exits), so the worker does not die mid-frame with a traceback.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    import cv2
+
+    cv2.setNumThreads(1)  # one core is this process's, the other the matcher's
     warm_up()  # load the kernels before saying ready
     connection.send("ready")
     while True:
