@@ -140,7 +140,7 @@
       max_time_gap: 0.0
       # Keep tracks alive: where a track of the previous frame is expected (by the motion prior, else its last displacement ahead), look for the strongest SUSAN corner at this fraction of the frame's t within 4 px, for up to half of max_features tracks, longest first; found corners replace the weakest detections (0 = off)
       rescue_threshold: 0.0
-      # Keep tracks alive: each feature of the previous frame is looked for in this one by aligning its 15 x 15 px neighbourhood (pyramidal Lucas-Kanade from where it is expected, forward-backward check 0.3 px) and placed where it is found, replacing a detection within 2 px; DAC matches these features like any other
+      # Keep tracks alive: each feature of the previous frame is looked for in this one by aligning its 13 x 13 px neighbourhood (pyramidal Lucas-Kanade from where it is expected, forward-backward check 0.3 px) and placed where it is found, replacing a detection within 2 px; DAC matches these features like any other
       rescue_alignment: true
     image:
       # Significant bits of 16-bit images, 8 to 16 (0 = from each frame's maximum)

@@ -517,7 +517,7 @@ SETTINGS: tuple[Setting, ...] = (
         "pipeline.rescue_alignment",
         True,
         "Keep tracks alive: each feature of the previous frame is looked for in this one by "
-        "aligning its 15 x 15 px neighbourhood (pyramidal Lucas-Kanade from where it is "
+        "aligning its 13 x 13 px neighbourhood (pyramidal Lucas-Kanade from where it is "
         "expected, forward-backward check 0.3 px) and placed where it is found, replacing a "
         "detection within 2 px; DAC matches these features like any other",
     ),

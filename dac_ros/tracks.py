@@ -34,7 +34,10 @@ RESCUE_SPACING = 2.0
 #: pyramid levels of that way back: it starts at the origin, so a right position needs none
 #: (measured on bench/quality.py and bench/tracks.py: 0 levels and 0.3 px gave as many right
 #: positions as 3 levels and 1 px, fewer wrong ones, in a quarter of the way back's time).
-ALIGNMENT_WINDOW = 15
+#: The window: 13 px found 2.5 % fewer correct pairs than 15 px on bench/quality.py's sets,
+#: as many tracks on bench/tracks.py's, 2 ms a frame sooner; 11 px fell below SIFT's P@3 on
+#: the stereo pair.
+ALIGNMENT_WINDOW = 13
 ALIGNMENT_LEVELS = 3
 ALIGNMENT_ROUND_TRIP = 0.3
 ALIGNMENT_CHECK_LEVELS = 0
