@@ -445,11 +445,15 @@ class DacNode(Node):
     def _detect_ahead(self) -> None:
         """The detection thread (threads >= 2): decode and detect each message, hand it over.
         Whatever fails here (a bad image, the time budget) is left to the worker, which does
-        the frame again and reports it as with one thread.
+        the frame again and reports it as with one thread. The next message is taken once the
+        worker has taken the one before (it then matches that one meanwhile): one frame ahead
+        of the matching, not two, so a frame does not wait detected while a newer one comes.
         """
         last_start = 0.0
         after = None  # the detection the worker takes just before the next one
         while True:
+            if self.handoff is None or not self.handoff.wait_taken():
+                return
             item = self._next_message(last_start)
             if item is None:
                 return

@@ -100,6 +100,12 @@ class Handoff:
             self._changed.notify_all()
             return item
 
+    def wait_taken(self) -> bool:
+        """Wait until no item waits to be taken; False once closed."""
+        with self._changed:
+            self._changed.wait_for(lambda: self._item is None or self._closed)
+            return not self._closed
+
     def close(self) -> None:
         """Wake both sides: put returns False and take None from now on."""
         with self._changed:
