@@ -196,7 +196,7 @@ def through_dds(frames, rate, seconds, node_args=()):
     latencies = [1000 * (arrived[s] - sent[s]) for s in arrived if s in sent]
     summary = output.split("summary:")[-1]  # the counters
     dropped = re.search(r"(\d+) dropped", summary)
-    pairs = re.search(r"(\d+) pairs", summary)
+    pairs = re.search(r"processed, (\d+) pairs", summary)
     return (
         k,
         len(arrived),
