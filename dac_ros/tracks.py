@@ -39,6 +39,18 @@ RESCUE_SPACING = 2.0
 #: the stereo pair.
 ALIGNMENT_WINDOW = 13
 ALIGNMENT_LEVELS = 3
+#: Window side, px, and pyramid levels where no motion is predicted (a first pair, a matcher
+#: without priors, a predicted motion that was wrong): wider, as KLT's usual
+#: 21 x 21, for the motion is unknown. On
+#: bench/quality.py's pairs, against 13 px: consecutive 619 correct vs 580, stereo 338 vs
+#: 291, sweep 724 vs 683 (5 px) and 437 vs 421 (50 px), 356 vs 364 (70 px); 25 and 31 px
+#: lost at 50-70 px, 4 levels fell below P@3 0.95 at 50 px.
+SEARCH_WINDOW = 21
+SEARCH_LEVELS = 3
+#: ... where more than this share of the features is still to be found (else a predicted
+#: motion found the others; a 21 px window for the rest lowered bench/tracks.py's slow pans
+#: from 3508 to 3451 long tracks, link precision 0.987 to 0.982).
+SEARCH_SHARE = 0.5
 ALIGNMENT_ROUND_TRIP = 0.3
 ALIGNMENT_CHECK_LEVELS = 0
 _ALIGNMENT_STOP = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 20, 0.03)
@@ -96,7 +108,8 @@ def aligned_rescue(
     alignment), and where the alignment found them (None without a basis).
 
     Every feature of ``basis``, the longest found first (``ages``), is expected where
-    :func:`predicted_motions` puts it, else at its position plus its last ``displacement``;
+    :func:`predicted_motions` puts it, else at its position plus its last ``displacement``
+    (no motion predicted: searched with :data:`SEARCH_WINDOW` and :data:`SEARCH_LEVELS`);
     its neighbourhood is aligned to this frame from there (:func:`aligned_positions`; those
     not found are aligned again from the next prediction, so a wrong gyro does not lose the
     tracks). A feature is placed where it lands, with the SUSAN values of that pixel
@@ -139,9 +152,15 @@ def aligned_rescue(
     predictions = [transformed(motion, origins) for motion in motions]
     predictions.append(origins + basis.displacement[longest_first])
     found = np.full_like(origins, np.nan)
-    for prediction in predictions:
+    predicted = {"window": ALIGNMENT_WINDOW, "levels": ALIGNMENT_LEVELS}
+    searched = {"window": SEARCH_WINDOW, "levels": SEARCH_LEVELS}
+    for k, prediction in enumerate(predictions):
         lost = np.flatnonzero(np.isnan(found[:, 0]) & np.all(np.isfinite(prediction), axis=1))
-        found[lost] = aligned_positions(basis.gray, gray, origins[lost], prediction[lost])
+        # the last prediction (no motion) searches wider, unless a motion found most features
+        # already: those left are mostly hidden or changed, and a wider window passes wrong ones
+        unknown = k == len(motions) and len(lost) > SEARCH_SHARE * len(origins)
+        how = searched if unknown else predicted
+        found[lost] = aligned_positions(basis.gray, gray, origins[lost], prediction[lost], **how)
     known = np.flatnonzero(np.all(np.isfinite(found), axis=1))
     fit = None
     if config.prior.mode == "stream":
@@ -296,7 +315,13 @@ def corner_rescued(
 
 
 def aligned_positions(
-    before: np.ndarray, now: np.ndarray, origins: np.ndarray, expected: np.ndarray
+    before: np.ndarray,
+    now: np.ndarray,
+    origins: np.ndarray,
+    expected: np.ndarray,
+    *,
+    window: int = ALIGNMENT_WINDOW,
+    levels: int = ALIGNMENT_LEVELS,
 ) -> np.ndarray:
     """(N, 2) float64: where the neighbourhoods of ``origins`` (N, 2) in ``before`` are in
     ``now`` (x, y, px), NaN where not found.
@@ -313,8 +338,10 @@ def aligned_positions(
         return found
     start = np.ascontiguousarray(origins, np.float32).reshape(-1, 1, 2)
     guess = np.ascontiguousarray(expected, np.float32).reshape(-1, 1, 2)
-    forward, status = _lucas_kanade(before, now, start, guess, ALIGNMENT_LEVELS)
-    backward, status_back = _lucas_kanade(now, before, forward, start, ALIGNMENT_CHECK_LEVELS)
+    forward, status = _lucas_kanade(before, now, start, guess, window, levels)
+    backward, status_back = _lucas_kanade(
+        now, before, forward, start, window, ALIGNMENT_CHECK_LEVELS
+    )
     round_trip = np.linalg.norm(backward.reshape(-1, 2) - start.reshape(-1, 2), axis=1)
     good = (status.ravel() == 1) & (status_back.ravel() == 1)
     good &= round_trip <= ALIGNMENT_ROUND_TRIP
@@ -323,7 +350,12 @@ def aligned_positions(
 
 
 def _lucas_kanade(
-    before: np.ndarray, now: np.ndarray, start: np.ndarray, guess: np.ndarray, levels: int
+    before: np.ndarray,
+    now: np.ndarray,
+    start: np.ndarray,
+    guess: np.ndarray,
+    window: int,
+    levels: int,
 ) -> tuple[np.ndarray, np.ndarray]:
     """(N, 1, 2) float32 positions in ``now`` of the (N, 1, 2) ``start`` points of ``before``,
     searched from ``guess`` (not changed), and the (N, 1) status (1: converged).
@@ -333,7 +365,7 @@ def _lucas_kanade(
         now,
         start,
         guess.copy(),
-        winSize=(ALIGNMENT_WINDOW, ALIGNMENT_WINDOW),
+        winSize=(window, window),
         maxLevel=levels,
         criteria=_ALIGNMENT_STOP,
         flags=cv2.OPTFLOW_USE_INITIAL_FLOW,

@@ -213,7 +213,7 @@ def test_the_pipeline_uses_a_gyro_prior_and_drops_a_wrong_one(camera):
 def test_the_gyro_seeds_the_track_alignment_and_a_wrong_one_costs_nothing(camera):
     """With the defaults the gyro's prediction is where the rescue's alignment starts, and
     every pair takes the aligned motion as its prior: the gyro gives more correct matches
-    (measured: 3209 against 2719 over five pairs); a reversed or stuck gyro is never the
+    (measured: 3269 against 2916 over five pairs); a reversed or stuck gyro is never the
     accepted prior and loses no correct matches.
     """
     gyro, reversed_gyro, stuck_gyro = _gyros(camera)
