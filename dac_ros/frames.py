@@ -15,6 +15,7 @@ from typing import Literal
 import numpy as np
 
 from . import susan
+from .attributes import attributes_seen_from, compute_attributes
 from .budget import check
 from .coarse import coarse_frame
 from .config import PipelineConfig
@@ -59,7 +60,11 @@ class FrameDetection:
     features with those found again, :func:`~dac_ros.tracks.aligned_rescue`), ``basis`` is
     this frame's for the next one, ``alignment`` where the features were found, made from
     ``rescued_from`` (the frame before's basis: ``process`` uses the rescue only if that is
-    its own, by identity) and ``gyro_homography``.
+    its own, by identity, and its settings are ``config``) and ``gyro_homography``;
+    ``attributes`` are the rescued features' raw attributes, ``aligned_attributes`` the same
+    seen from the alignment's motion
+    (:func:`~dac_ros.attributes.attributes_seen_from`: what DAC gets with the aligned prior;
+    None without that motion).
     """
 
     gray: np.ndarray  # (H, W) uint8, the frame (not copied: it must not change)
@@ -77,6 +82,9 @@ class FrameDetection:
     rescued_from: AlignmentBasis | None = None
     gyro_homography: np.ndarray | None = None
     stamp_ns: int | None = None
+    attributes: np.ndarray | None = None
+    aligned_attributes: np.ndarray | None = None
+    config: PipelineConfig | None = None  # the settings of the rescue and the attributes
 
 
 def _empty_ids() -> np.ndarray:
@@ -101,6 +109,8 @@ class Frame:
     )
     motion: np.ndarray | None = None  # (N, 2) px, displacement from the previous frame
     coarse: np.ndarray | None = None  # the frame downscaled for the coarse pass
+    # (N, d) raw, seen from the motion its alignment found (the "aligned" prior's), if known
+    aligned_attributes: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
@@ -166,7 +176,7 @@ def detect_frame(
     it appended (at most :data:`THRESHOLD_WINDOW` of them), SUSAN, the coarse level, and with
     ``rescue`` the track rescue's alignment from ``basis`` (the frame before's; None: none),
     this frame stamped ``stamp_ns``, with ``gyro_homography``
-    (:func:`~dac_ros.tracks.aligned_rescue`).
+    (:func:`~dac_ros.tracks.aligned_rescue`), and the attributes of the features it gives.
     """
     start = time.perf_counter()
     detector = config.susan
@@ -180,7 +190,7 @@ def detect_frame(
         threshold = float(np.median(thresholds))
     features = detector.detect(smoothed, t=threshold, presmoothed=True, deadline=deadline)
     coarse = coarse_frame(gray, config.prior)
-    rescued = own_basis = alignment = None
+    rescued = own_basis = alignment = attributes = aligned_attributes = None
     if rescue:
         rescued, own_basis, alignment = aligned_rescue(
             gray,
@@ -192,6 +202,16 @@ def detect_frame(
             gyro_homography=gyro_homography,
             deadline=deadline,
         )
+        attributes = compute_attributes(gray, rescued, config.attributes, deadline=deadline)
+        if alignment is not None and alignment.motion is not None:
+            aligned_attributes = attributes_seen_from(
+                gray,
+                rescued,
+                attributes,
+                alignment.motion.homography,
+                config.attributes,
+                deadline=deadline,
+            )
     return FrameDetection(
         gray,
         smoothed,
@@ -208,6 +228,9 @@ def detect_frame(
         basis,
         gyro_homography,
         stamp_ns,
+        attributes,
+        aligned_attributes,
+        config if rescue else None,
     )
 
 

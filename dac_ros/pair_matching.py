@@ -137,7 +137,9 @@ def dac_on_pair(
     warm schedules (:mod:`dac_ros.prior`).
     """
     attributes2, dac_config = current.attributes, config.dac
-    if prior is not None:
+    if prior is not None and prior.source == "aligned" and current.aligned_attributes is not None:
+        attributes2 = current.aligned_attributes  # (seen from this very motion, done ahead)
+    elif prior is not None:
         attributes2 = attributes_seen_from(
             gray,
             current.features,
@@ -146,6 +148,7 @@ def dac_on_pair(
             config.attributes,
             deadline=deadline,
         )
+    if prior is not None:
         dac_config = warm_dac_config(
             dac_config, prior, config.prior, coordinate_weight_per_px(config)
         )

@@ -384,15 +384,20 @@ class FrameMatcher:
         if detection is not None and detection.detector != self.config.susan:
             self.detections_redone += 1  # made with other settings
             detection = None
-        features, used_ahead, alignment = self._detect(
+        features, used_ahead, alignment, rescued_ahead = self._detect(
             gray, stamp_ns, describe, detection, deadline, gyro_homography
         )
         detected = time.perf_counter()
-        attributes = (
-            compute_attributes(gray, features, self.config.attributes, deadline=deadline)
-            if describe and features is not None
-            else None
-        )
+        aligned_attributes = None
+        if rescued_ahead is not None and rescued_ahead.attributes is not None:
+            attributes = rescued_ahead.attributes  # (of these features: the rescue's)
+            aligned_attributes = rescued_ahead.aligned_attributes
+        elif describe and features is not None:
+            attributes = compute_attributes(
+                gray, features, self.config.attributes, deadline=deadline
+            )
+        else:
+            attributes = None
         described = time.perf_counter()
         current = self._new_frame(
             gray,
@@ -404,6 +409,8 @@ class FrameMatcher:
             detection if describe else None,
             describe,
         )
+        if aligned_attributes is not None:
+            current = replace(current, aligned_attributes=aligned_attributes)
         previous, self._previous = self._previous, current
         if previous is None:
             return None
@@ -448,7 +455,7 @@ class FrameMatcher:
 
     def _detect(
         self, gray, stamp_ns, describe, detection, deadline, gyro_homography
-    ) -> tuple[susan.SusanFeatures | None, bool, Alignment | None]:
+    ) -> tuple[susan.SusanFeatures | None, bool, Alignment | None, FrameDetection | None]:
         """The frame's features (None when not ``describe``; the automatic threshold's window
         is booked either way), whether ``detection`` (done ahead) gave them, and the rescue's
         alignment: SUSAN at the window's threshold, then the track rescue from the pair's
@@ -474,7 +481,7 @@ class FrameMatcher:
         if not describe:
             with self._threshold_lock:
                 self._basis, self._basis_frame = None, gray
-            return None, False, None
+            return None, False, None, None
         used_ahead = detection is not None and detection.threshold == threshold
         if used_ahead:
             features = detection.features
@@ -488,12 +495,15 @@ class FrameMatcher:
             and detection is not None
             and detection.rescued is not None
             and detection.rescued_from is basis
+            and detection.config == self.config
             and _same_homography(detection.gyro_homography, gyro_homography)
             and detection.stamp_ns == stamp_ns
         ):
             features, basis, alignment = detection.rescued, detection.basis, detection.alignment
+            rescued_ahead = detection
             self.rescues_used += 1
         else:
+            rescued_ahead = None
             features, basis, alignment = aligned_rescue(
                 gray,
                 smoothed,
@@ -521,7 +531,7 @@ class FrameMatcher:
         check(deadline, "track rescue")
         with self._threshold_lock:
             self._basis, self._basis_frame = basis, gray
-        return features, used_ahead, alignment
+        return features, used_ahead, alignment, rescued_ahead
 
     def _new_frame(
         self, gray, features, attributes, stamp_ns, number, source, detection, describe

@@ -693,6 +693,21 @@ def test_the_detection_process_gives_this_process_detection_and_says_when_it_fai
         pair = matcher.process(frames[1], ns(1 / 30), detection=second)
         assert matcher.detections_used == 2 and len(pair.matches) > 100
         assert matcher.rescues_used == 2  # the alignment done in the worker process too
+        from dac_ros.attributes import attributes_seen_from, compute_attributes
+
+        np.testing.assert_array_equal(
+            second.attributes, compute_attributes(frames[1], second.rescued, config.attributes)
+        )
+        np.testing.assert_array_equal(
+            second.aligned_attributes,
+            attributes_seen_from(
+                frames[1],
+                second.rescued,
+                second.attributes,
+                second.alignment.motion.homography,
+                config.attributes,
+            ),
+        )
         plain = FrameMatcher(config)
         plain.process(frames[0], 0)
         assert _pair_figures(plain.process(frames[1], ns(1 / 30))) == _pair_figures(pair)
@@ -702,3 +717,23 @@ def test_the_detection_process_gives_this_process_detection_and_says_when_it_fai
             worker.detect(frames[0], config, None)
     finally:
         worker.close()
+
+
+def test_a_rescue_done_ahead_with_other_settings_is_done_again():
+    """Settings that change no detection (no reset) but the rescue or the attributes: the
+    rescue done ahead with the old ones is not used, and the pair equals a plain run's.
+    """
+    frames = astronaut_sequence(3, seed=5).frames
+    config = pipeline_config({"susan.max_features": 400})
+    changed = pipeline_config({"susan.max_features": 400, "prior.fit_threshold": 2.0})
+    matcher, plain = FrameMatcher(config), FrameMatcher(changed)
+    for k in range(2):
+        plain.process(frames[k], ns(k / 30))
+        matcher.process(frames[k], ns(k / 30))
+    ahead = matcher.detect_ahead(frames[2], stamp_ns=ns(2 / 30))
+    assert ahead.rescued is not None and ahead.config == config
+    matcher.set_config(changed)  # not structural: no reset
+    used = matcher.rescues_used
+    pair = matcher.process(frames[2], ns(2 / 30), detection=ahead)
+    assert matcher.rescues_used == used and matcher.detections_used >= 1
+    assert _pair_figures(pair) == _pair_figures(plain.process(frames[2], ns(2 / 30)))
