@@ -244,14 +244,19 @@ def test_spacing_kernels_equal_the_brute_force(seed, n, m, spread, distance):
     np.testing.assert_array_equal(spaced_after(everything, m, distance), expected)
 
 
-@given(
-    seed=st.integers(0, 2**32 - 1),
-    kinds=st.lists(st.sampled_from(IMAGE_KINDS), min_size=2, max_size=2),
-    height=st.one_of(tiny, small),
-    width=st.one_of(tiny, small),
-    count=st.integers(0, 30),
-    spread=st.sampled_from([0.0, 3.0, 1e4]),
-)
+#: Two small frames of any kinds and points anywhere, guessed near or far from their origins:
+#: the track alignment's scenario.
+TWO_FRAMES = {
+    "seed": st.integers(0, 2**32 - 1),
+    "kinds": st.lists(st.sampled_from(IMAGE_KINDS), min_size=2, max_size=2),
+    "height": st.one_of(tiny, small),
+    "width": st.one_of(tiny, small),
+    "count": st.integers(0, 30),
+    "spread": st.sampled_from([0.0, 3.0, 1e4]),
+}
+
+
+@given(**TWO_FRAMES)
 def test_track_alignment_on_small_flat_and_noisy_frames(seed, kinds, height, width, count, spread):
     from dac_ros.tracks import aligned_positions
 
@@ -265,12 +270,7 @@ def test_track_alignment_on_small_flat_and_noisy_frames(seed, kinds, height, wid
 
 
 @given(
-    seed=st.integers(0, 2**32 - 1),
-    kinds=st.lists(st.sampled_from(IMAGE_KINDS), min_size=2, max_size=2),
-    height=st.one_of(tiny, small),
-    width=st.one_of(tiny, small),
-    count=st.integers(0, 30),
-    spread=st.sampled_from([0.0, 3.0, 1e4]),
+    **TWO_FRAMES,
     motion=st.sampled_from(["none", "shift", "wild"]),
     max_features=st.sampled_from([1, 10, 1000]),
 )
