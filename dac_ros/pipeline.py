@@ -246,7 +246,7 @@ class FrameMatcher:
                 if pending and after is not None and after.own_threshold is not None:
                     window.append(after.own_threshold)
         ahead: dict = {
-            "rescue": rescued_ahead(config),
+            "rescue": rescues_ahead(config),
             "basis": basis,
             "stamp_ns": stamp_ns,
             "gyro_homography": gyro_homography,
@@ -384,14 +384,14 @@ class FrameMatcher:
         if detection is not None and detection.detector != self.config.susan:
             self.detections_redone += 1  # made with other settings
             detection = None
-        features, used_ahead, alignment, rescued_ahead = self._detect(
+        features, used_ahead, alignment, ahead_rescue = self._detect(
             gray, stamp_ns, describe, detection, deadline, gyro_homography
         )
         detected = time.perf_counter()
         aligned_attributes = None
-        if rescued_ahead is not None and rescued_ahead.attributes is not None:
-            attributes = rescued_ahead.attributes  # (of these features: the rescue's)
-            aligned_attributes = rescued_ahead.aligned_attributes
+        if ahead_rescue is not None and ahead_rescue.attributes is not None:
+            attributes = ahead_rescue.attributes  # (of these features: the rescue's)
+            aligned_attributes = ahead_rescue.aligned_attributes
         elif describe and features is not None:
             attributes = compute_attributes(
                 gray, features, self.config.attributes, deadline=deadline
@@ -457,9 +457,10 @@ class FrameMatcher:
         self, gray, stamp_ns, describe, detection, deadline, gyro_homography
     ) -> tuple[susan.SusanFeatures | None, bool, Alignment | None, FrameDetection | None]:
         """The frame's features (None when not ``describe``; the automatic threshold's window
-        is booked either way), whether ``detection`` (done ahead) gave them, and the rescue's
-        alignment: SUSAN at the window's threshold, then the track rescue from the pair's
-        predictions.
+        is booked either way), whether ``detection`` (done ahead) gave them, the rescue's
+        alignment, and ``detection`` if its rescue was used (then its attributes are these
+        features'): SUSAN at the window's threshold, then the track rescue from the frame
+        before's basis (and, with ``rescue_threshold``, the weaker corners near DAC's tracks).
         """
         detector = self.config.susan
         threshold = None
@@ -500,10 +501,10 @@ class FrameMatcher:
             and detection.stamp_ns == stamp_ns
         ):
             features, basis, alignment = detection.rescued, detection.basis, detection.alignment
-            rescued_ahead = detection
+            ahead_rescue = detection
             self.rescues_used += 1
         else:
-            rescued_ahead = None
+            ahead_rescue = None
             features, basis, alignment = aligned_rescue(
                 gray,
                 smoothed,
@@ -531,7 +532,7 @@ class FrameMatcher:
         check(deadline, "track rescue")
         with self._threshold_lock:
             self._basis, self._basis_frame = basis, gray
-        return features, used_ahead, alignment, rescued_ahead
+        return features, used_ahead, alignment, ahead_rescue
 
     def _new_frame(
         self, gray, features, attributes, stamp_ns, number, source, detection, describe
@@ -568,7 +569,7 @@ class FrameMatcher:
         return coarse_frame(gray, self.config.prior)
 
 
-def rescued_ahead(config: PipelineConfig) -> bool:
+def rescues_ahead(config: PipelineConfig) -> bool:
     """Whether a frame's track rescue can be done with its detection, ahead of the pair
     before: with the alignment, and without the rescue by weaker corners (DAC's tracks).
     """
