@@ -3,9 +3,11 @@
     .venv/bin/python bench/bag_speed.py [--long 2000] [--short 100] [--storage sqlite3]
 
 Writes two rosbag2 files of 640x480 mono8 frames of the moving-camera sequence (short and
-long) into a temporary folder, runs ``dac_bag`` on each in its own process and reports
-frames/s and that process's peak resident memory (ru_maxrss). The per-frame pipeline rate
-measured in the same run, in this process, is printed beside it (the upper bound). A second
+long) into a temporary folder, runs ``dac_bag`` on each in its own process (the long one
+also with ``--threads 2``: the next frame detected and aligned in a worker process) and
+reports frames/s and that process's peak resident memory (ru_maxrss; not the worker's).
+The per-frame pipeline rate measured in the same run, in this process, is printed beside it
+(the upper bound for one thread). A second
 table runs ``dac_ros.bags.process_bags`` (what ``dac_bag --out-dir`` runs) with one and two
 processes on one long bag (cut in chunks) and on many short ones: frames/s, the speed-up,
 and peak memory of the parent and of the largest worker.
@@ -41,7 +43,9 @@ import cv2
 cv2.setNumThreads(1)
 from dac_ros.bags import process_bag
 start = time.perf_counter()
-summary = process_bag(sys.argv[1], "/camera/image_raw", sys.argv[2], progress=False)
+summary = process_bag(
+    sys.argv[1], "/camera/image_raw", sys.argv[2], progress=False, threads=int(sys.argv[3])
+)
 elapsed = time.perf_counter() - start
 print(summary.frames, summary.pairs, elapsed, resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)
 """
@@ -126,17 +130,18 @@ def main(argv=None):
         f"{1000 * np.median(times):.1f} ms)\n"
     )
     print(
-        f"| bag ({args.storage}) | frames | pairs | s | frames/s | peak RSS MB "
-        "|\n|---|---|---|---|---|---|"
+        f"| bag ({args.storage}) | threads | frames | pairs | s | frames/s | peak RSS MB "
+        "|\n|---|---|---|---|---|---|---|"
     )
     env = dict(os.environ, OMP_NUM_THREADS="1", OPENCV_NUM_THREADS="1")
     peaks = {}
     with tempfile.TemporaryDirectory(dir=os.environ.get("TMPDIR")) as tmp:
-        for count in (args.short, args.long):
+        for count, threads in ((args.short, 1), (args.long, 1), (args.long, 2)):
             source, out = Path(tmp) / f"in_{count}", Path(tmp) / f"out_{count}"
-            write_bag(source, frames, count, args.storage)
+            if not source.exists():
+                write_bag(source, frames, count, args.storage)
             done = subprocess.run(
-                [sys.executable, "-c", RUNNER, str(source), str(out)],
+                [sys.executable, "-c", RUNNER, str(source), str(out), str(threads)],
                 capture_output=True,
                 text=True,
                 env=env,
@@ -144,14 +149,14 @@ def main(argv=None):
                 cwd=tmp,
             )
             n_frames, pairs, elapsed, rss_kb = done.stdout.split()
-            peaks[count] = int(rss_kb) / 1024
+            if threads == 1:
+                peaks[count] = int(rss_kb) / 1024
             print(
-                f"| {count} frames | {n_frames} | {pairs} | {float(elapsed):.1f} | "
-                f"{int(n_frames) / float(elapsed):.1f} | {peaks[count]:.0f} |",
+                f"| {count} frames | {threads} | {n_frames} | {pairs} | {float(elapsed):.1f} | "
+                f"{int(n_frames) / float(elapsed):.1f} | {int(rss_kb) / 1024:.0f} |",
                 flush=True,
             )
-            for path in (source, out):
-                subprocess.run(["rm", "-rf", str(path)], check=True)
+            subprocess.run(["rm", "-rf", str(out)], check=True)
     print(
         f"\npeak memory growth from {args.short} to {args.long} frames: "
         f"{peaks[args.long] - peaks[args.short]:+.0f} MB"
