@@ -133,6 +133,10 @@
       delta_photometric: 0.45
       # With a prior, DAC ends after this many epochs with delta at its floor (at least 2 epochs; 0 = only by its stop criteria)
       epochs_at_floor: 1
+      # With the aligned prior (frame 2's features found again by the alignment), delta starts at hypot(this, the coordinates' cost of twice the uncertainty), attribute units
+      aligned_delta_photometric: 0.3
+      # With the aligned prior, DAC's epoch limit (0 = as the other priors: prior.epochs_at_floor)
+      aligned_epochs: 1
       # With an IMU: how far the gyro's prediction is taken to be off before its errors are measured (the rotation is known, a translation is not), px
       gyro_uncertainty: 10.0
     pipeline:

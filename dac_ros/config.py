@@ -210,6 +210,8 @@ def _prior(v: dict) -> PriorConfig:
                     "rho_final",
                     "delta_photometric",
                     "epochs_at_floor",
+                    "aligned_delta_photometric",
+                    "aligned_epochs",
                     "gyro_uncertainty",
                 )
             }

@@ -16,7 +16,10 @@ image 2 px) with an uncertainty u (px), the pipeline
    delta_photometric, 2 w u)`` with w the coordinates' weight per px, both clipped between the
    floors and the cold start's initial values (rho's floor ``rho_final``), and end DAC after
    its first epoch with delta at the floor (``epochs_at_floor``: DAC's own stop criteria,
-   the paper's agreement test among them, still end it earlier).
+   the paper's agreement test among them, still end it earlier). The aligned prior (frame
+   2's features are frame 1's found again by the track rescue's alignment, so most matches
+   are known to within a pixel or two) has its own, shorter schedule: ``aligned_epochs``
+   epochs (one) from ``delta_0 = hypot(aligned_delta_photometric, 2 w u)``.
 
 DAC itself is unchanged: its stop test, delta-sphere, coupling and occlusion logic are the
 paper's, and its matches are indices, so they need no mapping back. The prior is checked
@@ -82,6 +85,15 @@ class PriorConfig:
         epochs in all, at most ``dac.max_epochs``; 0: no such limit). With the prior the
         matches are settled by then (tuned on bench/quality.py and bench/tracks.py: a second
         epoch at the floor changed no count).
+    aligned_delta_photometric, aligned_epochs : float, int
+        The same two for the aligned prior: delta starts at hypot(aligned_delta_photometric,
+        2 w u) and DAC's epoch limit is ``aligned_epochs`` (at most ``dac.max_epochs``; 0:
+        the rule above). Tuned on bench/quality.py and bench/tracks.py (session 13): one epoch
+        at hypot(0.30, 2 w u) finds as many correct matches as the two epochs of the rule above
+        (0.45 then the floor), and 8-10 % more on large motion and stereo, at 0.1-0.6 %
+        lower precision, in about 60 % of DAC's time. The other priors keep the rule above:
+        their homography leaves larger errors, and one epoch there lowers precision (0.92
+        instead of 0.96 after a reversed pan, test_prior.py).
     gyro_uncertainty : float
         px: the uncertainty of a gyro prior before prediction errors are measured (the
         rotation is known, a translation is not).
@@ -98,13 +110,16 @@ class PriorConfig:
     rho_final: float = 25.0
     delta_photometric: float = 0.45
     epochs_at_floor: int = 1
+    aligned_delta_photometric: float = 0.30
+    aligned_epochs: int = 1
     gyro_uncertainty: float = 10.0
 
     def __post_init__(self):
         if self.mode not in MODES:
             raise ValueError(f"mode must be one of {MODES}, got {self.mode!r}")
-        if int(self.epochs_at_floor) < 0:
-            raise ValueError(f"epochs_at_floor must be >= 0, got {self.epochs_at_floor!r}")
+        for name in ("epochs_at_floor", "aligned_epochs"):
+            if int(getattr(self, name)) < 0:
+                raise ValueError(f"{name} must be >= 0, got {getattr(self, name)!r}")
         if not 0 <= int(self.coarse_level) <= 4:
             raise ValueError(f"coarse_level must be 0..4, got {self.coarse_level!r}")
         if int(self.coarse_features) < 8 or int(self.min_support) < 4:
@@ -117,6 +132,7 @@ class PriorConfig:
             "rho_per_px",
             "rho_final",
             "delta_photometric",
+            "aligned_delta_photometric",
             "gyro_uncertainty",
         ):
             if not getattr(self, name) > 0:
@@ -213,16 +229,21 @@ def warm_dac_config(
     to [floor, cold start's initial value] (rho's floor: at least the cold one); with
     ``epochs_at_floor`` k the epoch limit ``max(2, ceil(delta_0 / delta_floor) + k - 1)``
     (inverse schedule: delta reaches its floor in epoch ``ceil(delta_0 / delta_floor)``);
-    everything else is ``cold``'s.
+    for the aligned prior ``aligned_delta_photometric`` instead of ``delta_photometric`` and
+    the epoch limit ``aligned_epochs`` (if not 0); everything else is ``cold``'s.
     """
+    aligned = prior.source == "aligned"
+    photometric = config.aligned_delta_photometric if aligned else config.delta_photometric
     u = float(prior.uncertainty)
     rho1 = float(min(max(config.rho_final, cold.rho[1]), cold.rho[0]))
     rho0 = float(np.clip(config.rho_per_px * u, rho1, cold.rho[0]))
     changes: dict[str, Any] = {"rho": (rho0, rho1)}
     if cold.delta is not None:
-        delta0 = float(np.hypot(config.delta_photometric, 2 * coordinate_weight_per_px * u))
+        delta0 = float(np.hypot(photometric, 2 * coordinate_weight_per_px * u))
         changes["delta"] = (float(np.clip(delta0, cold.delta[1], cold.delta[0])), cold.delta[1])
-    if config.epochs_at_floor and cold.delta is not None:
+    if aligned and config.aligned_epochs:
+        changes["max_epochs"] = min(cold.max_epochs, int(config.aligned_epochs))
+    elif config.epochs_at_floor and cold.delta is not None:
         d0, d1 = changes["delta"]
         floor_from = int(np.ceil(d0 / d1 - 1e-9))  # the first epoch with delta at its floor
         changes["max_epochs"] = min(

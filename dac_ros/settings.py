@@ -487,6 +487,22 @@ SETTINGS: tuple[Setting, ...] = (
         1000,
     ),
     Setting(
+        "prior.aligned_delta_photometric",
+        _PRIOR.aligned_delta_photometric,
+        "With the aligned prior (frame 2's features found again by the alignment), delta "
+        "starts at hypot(this, the coordinates' cost of twice the uncertainty), attribute units",
+        0.01,
+        100.0,
+    ),
+    Setting(
+        "prior.aligned_epochs",
+        _PRIOR.aligned_epochs,
+        "With the aligned prior, DAC's epoch limit (0 = as the other priors: "
+        "prior.epochs_at_floor)",
+        0,
+        1000,
+    ),
+    Setting(
         "prior.gyro_uncertainty",
         _PRIOR.gyro_uncertainty,
         "With an IMU: how far the gyro's prediction is taken to be off before its errors "

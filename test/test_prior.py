@@ -153,6 +153,15 @@ def test_warm_schedules_start_at_the_priors_uncertainty():
         cold, MotionPrior(np.eye(3), 1.0, "stream"), PriorConfig(epochs_at_floor=0), 0.025
     )
     assert unlimited.max_epochs == cold.max_epochs
+    # The aligned prior's own schedule: one epoch from hypot(0.30, 2 w u), whatever u
+    aligned = MotionPrior(np.eye(3), 1.0, "aligned")
+    one = warm_dac_config(cold, aligned, settings, 0.025)
+    assert one.delta == (pytest.approx(np.hypot(0.30, 0.05)), cold.delta[1])
+    assert one.max_epochs == 1 and one.rho == tight.rho
+    as_others = warm_dac_config(cold, aligned, PriorConfig(aligned_epochs=0), 0.025)
+    assert as_others.max_epochs == 2
+    with pytest.raises(ValueError, match="aligned_epochs"):
+        PriorConfig(aligned_epochs=-1)
 
 
 def pan(n_frames, steps, seed=0):
@@ -235,7 +244,9 @@ def test_a_cut_to_another_scene_costs_only_the_pair_across_the_cut():
     assert pairs[7].prior in ("stream", "refit") and pairs[8].prior == "stream"
     # With the defaults nothing is found again across the cut (the alignment's checks fail,
     # DAC declares every feature occluded: measured 0 matches), and the new scene's pairs are
-    # as good as the cold start's with the rescue (measured 285, 368, 636 correct).
+    # as good as the cold start's with the rescue: measured 252, 332, 585 correct at precision
+    # 0.972-0.984, against 282, 367, 626 at 0.951-0.962 (the aligned prior's one epoch trades
+    # a tenth of the count for precision; two epochs, prior.aligned_epochs 0, give the same).
     runs = []
     for settings in ({}, {"prior.mode": "cold"}):
         matcher = FrameMatcher(pipeline_config(settings))
@@ -246,7 +257,8 @@ def test_a_cut_to_another_scene_costs_only_the_pair_across_the_cut():
         correct = pair_correct(second, t - 5, aligned[t])
         cold = pair_correct(second, t - 5, cold_rescued[t])
         assert aligned[t].prior == "aligned", t
-        assert correct.sum() >= 0.9 * cold.sum() and correct.mean() >= 0.94, t
+        assert correct.sum() >= 0.85 * cold.sum(), t
+        assert correct.mean() >= max(0.94, cold.mean()), t
 
 
 def test_frames_skipped_between_two_get_the_motion_once_per_interval():
