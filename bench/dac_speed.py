@@ -11,6 +11,11 @@ the pipeline's DAC defaults. The peer detects N ORB features per frame and compu
 descriptors outside the timing; only ``BFMatcher(NORM_HAMMING, crossCheck=True).match`` is
 timed. A first table does the same for the pipeline's own features of a 640x480 pair, a last
 one times ``susan.detect``'s ``min_distance`` spacing step.
+
+The stream table is DAC as the node runs it: ``FrameMatcher`` on bench/node_speed.py's 40
+frames (640x480, the defaults: the alignment's prior and its warm schedules), with each
+``dac.match`` call's inputs kept; each call is then timed again alone (median of 5), and
+ORB's cross-check runs on the same frames at the pair's N.
 """
 
 from __future__ import annotations
@@ -56,9 +61,66 @@ def bf_cross_check_ms(frames, n):
     return ms, len(d1), len(d2)
 
 
+def stream_dac_calls(frames, config):
+    """The inputs (pos1, z1, pos2, z2, DacConfig) of every ``dac.match`` call a FrameMatcher
+    makes on ``frames``, and the priors of its pairs.
+    """
+    from dac_ros import pair_matching
+    from dac_ros.pipeline import FrameMatcher
+
+    calls, priors = [], []
+    matcher = FrameMatcher(config)
+    kept = pair_matching.match
+
+    def keeping(pos1, z1, pos2, z2, *, config, deadline=None, cancel=None):
+        calls.append((pos1.copy(), z1.copy(), pos2.copy(), z2.copy(), config))
+        return kept(pos1, z1, pos2, z2, config=config, deadline=deadline, cancel=cancel)
+
+    pair_matching.match = keeping
+    try:
+        for k, frame in enumerate(frames):
+            pair = matcher.process(frame, 10**9 + k * 33_333_333)
+            if pair is not None:
+                priors.append(pair.prior)
+    finally:
+        pair_matching.match = kept
+    return calls, priors
+
+
+def stream_table(config):
+    """DAC per pair in the node's stream against ORB's cross-check at the same N."""
+    from node_speed import sequence_frames
+
+    frames = sequence_frames()
+    calls, priors = stream_dac_calls(frames, config)
+    dac_ms, epochs, bf_ms, sizes = [], [], [], []
+    for pos1, z1, pos2, z2, dac_config in calls:
+        ms, result = timed(lambda: dac.match(pos1, z1, pos2, z2, config=dac_config), repeat=5)
+        dac_ms.append(ms)
+        epochs.append(result.epochs)
+        sizes.append(max(len(pos1), len(pos2)))
+    for k in range(1, len(frames)):
+        bf, _, _ = bf_cross_check_ms(frames[k - 1 : k + 1], int(np.median(sizes)))
+        bf_ms.append(bf)
+    shares = {p: priors.count(p) for p in dict.fromkeys(priors)}
+    print("## DAC in a stream, the node's way (640x480, 40 frames, defaults, one thread)\n")
+    print(
+        "| pairs | DAC calls | features (median) | DAC ms (median) | p90 ms | epochs (median) "
+        "| ORB BF cross-check ms (same N, median) | DAC / BF |\n|---|---|---|---|---|---|---|---|"
+    )
+    dac_median, bf_median = float(np.median(dac_ms)), float(np.median(bf_ms))
+    print(
+        f"| {len(priors)} | {len(calls)} | {int(np.median(sizes))} | {dac_median:.2f} | "
+        f"{np.percentile(dac_ms, 90):.2f} | {np.median(epochs):g} | {bf_median:.2f} | "
+        f"{dac_median / bf_median:.2f} |\n"
+    )
+    print("priors: " + ", ".join(f"{n} {p}" for p, n in shares.items()) + "\n")
+
+
 def main():
     cv2.setNumThreads(1)
     config = pipeline_config()
+    stream_table(config)
     print("## DAC on the pipeline's features of a 640x480 real pair (one thread)\n")
     print(
         "| features | DAC ms | epochs | stop | matches | ORB BF cross-check ms (same N) "

@@ -415,6 +415,62 @@ def test_a_gated_winner_search_equals_the_full_scan_on_degenerate_layouts():
                 assert gated == full
 
 
+def test_a_gated_winner_search_with_a_field_equals_the_full_scan():
+    """With a field pending (neighbours moved but not baked), the gate searches the cells
+    within delta plus the field's slack and skips a neuron whose stored weights are more than
+    the slack too far in the gate columns; the full scan reads the field at every neuron.
+    Both find the same winner, at several deltas and with the field's bound both small and
+    near a gate cell.
+    """
+    rng = np.random.default_rng(8)
+    n, d, rho, alpha = 600, 5, 40.0, 0.3
+    lattice = rng.uniform(0, [640, 480], (n, 2))
+    weights = np.hstack([lattice / 40, rng.normal(0, 0.2, (n, d - 2))])
+    active = rng.random(n) > 0.1
+    moving_columns = np.array([0, 1])
+    grid = som_state.lattice_grid(lattice)
+    checked = 0
+    for delta in (0.1, 0.3, 1.0):
+        trained = weights.copy()
+        field = som_state.displacement_field(lattice, active, rho, moving_columns, enabled=True)
+        assert field.counts[0] > 0
+        gate = som_state.filled_gate(trained, active, (0, 1), delta)
+        for event in range(40):
+            winner = int(rng.choice(np.flatnonzero(active)))
+            x = trained[winner] + rng.normal(0, 1.0, d)
+            som.learn(
+                trained,
+                lattice,
+                active,
+                grid,
+                gate,
+                field,
+                winner,
+                x,
+                alpha,
+                rho,
+                _rule(moving_columns),
+                _scratch(d),
+            )
+            if event % 8:
+                continue
+            assert field.bound[0] > 0
+            current = trained.copy()  # the weights the field gives, probed near them
+            for m in range(n):
+                offset = np.zeros(d)
+                som.field_offset(field, m, offset)
+                current[m] += offset
+            probes = current[rng.integers(0, n, 20)] + rng.normal(0, delta / 3, (20, d))
+            for x in probes:
+                gated = som.winner(trained, active, gate, field, x, delta, np.zeros(d))
+                full = som.winner(
+                    trained, active, som_state.empty_gate(n), field, x, delta, np.zeros(d)
+                )
+                assert gated == full
+                checked += gated >= 0
+    assert checked > 100  # most probes have a winner: the comparison is not vacuous
+
+
 @pytest.mark.parametrize("bad", [1e13, -1e300])
 def test_values_beyond_the_magnitude_limit_are_rejected(bad):
     pos = np.zeros((3, 2))

@@ -216,13 +216,22 @@ def winner(weights, active, gate, field, x, radius, offset):  # pragma: no cover
     # sum) times the largest field value
     slack = CATMULL_ROM_GAIN * bound[0] if with_field else 0.0
     cells = reach(radius + slack, geometry[2], max(nx, ny))
-    cx = cell(x[columns[0]], geometry[0], geometry[2], nx)
-    cy = cell(x[columns[1]], geometry[1], geometry[2], ny)
+    c0, c1 = columns[0], columns[1]
+    x0, x1 = x[c0], x[c1]
+    cx = cell(x0, geometry[0], geometry[2], nx)
+    cy = cell(x1, geometry[1], geometry[2], ny)
     for gy in range(max(cy - cells, 0), min(cy + cells, ny - 1) + 1):
         for gx in range(max(cx - cells, 0), min(cx + cells, nx - 1) + 1):
             m = head[gy * nx + gx]
             while m >= 0:
                 if with_field:
+                    # A lower bound of the distance from the stored weights, each gate column
+                    # at most slack off: the field is read only where it could matter.
+                    low0 = max(abs(weights[m, c0] - x0) - slack, 0.0)
+                    low1 = max(abs(weights[m, c1] - x1) - slack, 0.0)
+                    if low0 * low0 + low1 * low1 > best_d2 * (1.0 + 1e-12):
+                        m = following[m]
+                        continue
                     field_offset(field, m, offset)
                 best, best_d2 = closer(weights, m, x, best, best_d2, offset)
                 m = following[m]
@@ -305,27 +314,33 @@ def learn_on_field(
     i_lo, i_hi, j_lo, j_hi = field_samples(
         geometry, counts, gx, gy, lattice[winner, 0], lattice[winner, 1], rho, alpha
     )
+    # Each row's nodes as slices, indexed from 0: the compiler then drops the negative-index
+    # checks and vectorises the row (2-4x faster than indexing values[row + i]).
+    samples = gx[i_lo : i_hi + 1]
+    width = i_hi + 1 - i_lo
     largest = 0.0
     if moving_columns.shape[0] == 2:  # the pipeline's case (x, y): both columns in one pass
         first, second = values[0], values[1]
         change0, change1 = step[moving_columns[0]], step[moving_columns[1]]
         largest = max(abs(change0), abs(change1))
         for j in range(j_lo, j_hi + 1):
-            row = j * nx
+            row = j * nx + i_lo
+            first_row, second_row = first[row : row + width], second[row : row + width]
             g0, g1 = gy[j] * change0, gy[j] * change1
-            for i in range(i_lo, i_hi + 1):
-                first[row + i] += g0 * gx[i]
-                second[row + i] += g1 * gx[i]
+            for i in range(width):
+                first_row[i] += g0 * samples[i]
+                second_row[i] += g1 * samples[i]
     else:
         for q in range(moving_columns.shape[0]):
             column = values[q]
             change = step[moving_columns[q]]
             largest = max(largest, abs(change))
             for j in range(j_lo, j_hi + 1):
-                row = j * nx
+                row = j * nx + i_lo
+                column_row = column[row : row + width]
                 g = gy[j] * change
-                for i in range(i_lo, i_hi + 1):
-                    column[row + i] += g * gx[i]
+                for i in range(width):
+                    column_row[i] += g * samples[i]
     bound[0] += alpha * largest
     # What the field now gives the winner, alpha * G_interpolated(0) * step, is taken out of
     # its stored weights so that it moves by exactly alpha * step.
