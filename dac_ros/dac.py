@@ -327,10 +327,11 @@ def _validate(name: str, array, columns: int | None) -> np.ndarray:
     if array.ndim != 2 or (columns is not None and array.shape[1] != columns):
         want = f"(N, {columns})" if columns is not None else "(N, d)"
         raise ValueError(f"{name} must have shape {want}, got {array.shape}")
-    if not np.all(np.isfinite(array)):
-        bad = np.argwhere(~np.isfinite(array))[0]
-        raise ValueError(f"{name} contains NaN or inf (first at row {bad[0]}, column {bad[1]})")
-    if array.size and np.abs(array).max() > MAX_MAGNITUDE:
+    if array.size and not -MAX_MAGNITUDE <= array.min() <= array.max() <= MAX_MAGNITUDE:
+        # (NaN fails every comparison) which value, for the message:
+        if not np.all(np.isfinite(array)):
+            bad = np.argwhere(~np.isfinite(array))[0]
+            raise ValueError(f"{name} contains NaN or inf (first at row {bad[0]}, column {bad[1]})")
         bad = np.argwhere(np.abs(array) > MAX_MAGNITUDE)[0]
         raise ValueError(
             f"{name} has a value beyond +-{MAX_MAGNITUDE:g} (first at row "

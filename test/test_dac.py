@@ -471,6 +471,55 @@ def test_a_gated_winner_search_with_a_field_equals_the_full_scan():
     assert checked > 100  # most probes have a winner: the comparison is not vacuous
 
 
+LAYOUTS = {
+    "random": np.random.default_rng(3).uniform(0, [640, 480], (500, 2)),
+    "one point": np.full((1, 2), 7.5),
+    "a line": np.c_[np.linspace(0, 900, 40), np.zeros(40)],
+    "duplicates": np.repeat(np.random.default_rng(4).uniform(0, 50, (10, 2)), 5, axis=0),
+}
+
+
+@pytest.mark.parametrize("name", LAYOUTS)
+def test_the_state_builders_equal_their_numpy_formulation(name):
+    """lattice_grid's counting sort, the field's stencils and the boxes are the NumPy
+    expressions they replaced, bit for bit (the kernels' results then do not change).
+    """
+    lattice = LAYOUTS[name]
+    grid = som_state.lattice_grid(lattice)
+    low, size = lattice.min(axis=0), 1.0 / grid.geometry[2]
+    assert grid.geometry[:2].tolist() == low.tolist()
+    cells = np.minimum(((lattice - low) / size).astype(np.int64), grid.counts - 1) @ np.array(
+        [1, grid.counts[0]]
+    )
+    np.testing.assert_array_equal(grid.members, np.argsort(cells, kind="stable"))
+    np.testing.assert_array_equal(
+        grid.start[1:], np.cumsum(np.bincount(cells, minlength=grid.counts.prod()))
+    )
+
+    moving = np.array([0, 1])
+    field = som_state.displacement_field(lattice, np.ones(len(lattice), bool), 60.0, moving, True)
+    assert (field.counts[0] > 0) == (len(lattice) > 16)  # (fewer: exact moves are cheaper)
+    if field.counts[0] > 0:
+        spacing = 1.0 / field.geometry[2]
+        position = (lattice - field.geometry[:2]) / spacing
+        first = position.astype(np.int64) - 1
+        np.testing.assert_array_equal(field.first_node, first[:, 1] * field.counts[0] + first[:, 0])
+        t = position - (first + 1)
+        t2, t3 = t * t, t * t * t
+        for axis, weights in enumerate((field.weights_x, field.weights_y)):
+            a, a2, a3 = t[:, axis], t2[:, axis], t3[:, axis]
+            expected = 0.5 * np.stack(
+                [-a + 2 * a2 - a3, 2 - 5 * a2 + 3 * a3, a + 4 * a2 - 3 * a3, -a2 + a3], axis=1
+            )
+            np.testing.assert_array_equal(weights, expected)
+
+    active = np.arange(len(lattice)) % 3 != 1
+    box = som.column_box(lattice, 0, 1, active)
+    chosen = lattice[active]
+    assert box == (*chosen.min(axis=0), *chosen.max(axis=0))
+    assert np.isnan(som.column_box(lattice, 0, 1, np.zeros(len(lattice), bool))).all()
+
+
 @pytest.mark.parametrize("bad", [1e13, -1e300])
 def test_values_beyond_the_magnitude_limit_are_rejected(bad):
     pos = np.zeros((3, 2))

@@ -165,12 +165,93 @@ def gate_rebin(gate, weights, m):  # pragma: no cover
 
 @njit(cache=True, nogil=True)
 def gate_fill(gate, weights, active):  # pragma: no cover
-    """Bin every active neuron (the gate's arrays are reset first)."""
-    gate.head[:] = -1
-    gate.cell_of[:] = -1
+    """Bin every active neuron (the gate's arrays are reset first): each at the head of its
+    cell's list, in index order, as :func:`gate_rebin` would link them one by one.
+    """
+    geometry, columns, counts, head, following, preceding, cell_of = gate
+    head[:] = -1
+    cell_of[:] = -1
+    if columns[0] < 0:
+        return
     for m in range(weights.shape[0]):
         if active[m]:
-            gate_rebin(gate, weights, m)
+            cx = cell(weights[m, columns[0]], geometry[0], geometry[2], counts[0])
+            cy = cell(weights[m, columns[1]], geometry[1], geometry[2], counts[1])
+            new = cy * counts[0] + cx
+            following[m] = head[new]
+            preceding[m] = -1
+            if head[new] >= 0:
+                preceding[head[new]] = m
+            head[new] = m
+            cell_of[m] = new
+
+
+@njit(cache=True, nogil=True)
+def column_box(values, c0, c1, active):  # pragma: no cover
+    """(low0, low1, high0, high1): the range of columns c0, c1 of ``values`` over the rows
+    where ``active`` (every row if ``active`` is empty); NaN if no row counts.
+    """
+    low0 = low1 = np.inf
+    high0 = high1 = -np.inf
+    every = active.shape[0] == 0
+    for m in range(values.shape[0]):
+        if every or active[m]:
+            v0, v1 = values[m, c0], values[m, c1]
+            low0, high0 = min(low0, v0), max(high0, v0)
+            low1, high1 = min(low1, v1), max(high1, v1)
+    if low0 > high0:
+        return np.nan, np.nan, np.nan, np.nan
+    return low0, low1, high0, high1
+
+
+@njit(cache=True, nogil=True)
+def binned_members(lattice, low0, low1, size, nx, ny):  # pragma: no cover
+    """The CSR arrays (start (nx ny + 1,), members (N,)) of points binned into cells
+    ``size`` wide from (low0, low1), clamped to the last cell: a counting sort, members of a
+    cell in index order (what a stable argsort of the cell numbers gives).
+    """
+    n = lattice.shape[0]
+    cell_of = np.empty(n, np.int64)
+    start = np.zeros(nx * ny + 1, np.int64)
+    for m in range(n):
+        cx = min(int((lattice[m, 0] - low0) / size), nx - 1)
+        cy = min(int((lattice[m, 1] - low1) / size), ny - 1)
+        cell_of[m] = cy * nx + cx
+        start[cell_of[m] + 1] += 1
+    for c in range(nx * ny):
+        start[c + 1] += start[c]
+    filled = start[:-1].copy()
+    members = np.empty(n, np.int64)
+    for m in range(n):
+        members[filled[cell_of[m]]] = m
+        filled[cell_of[m]] += 1
+    return start, members
+
+
+@njit(cache=True, nogil=True)
+def catmull_rom_stencils(lattice, origin0, origin1, spacing, nx):  # pragma: no cover
+    """Each point's first node of its 4 x 4 stencil on a grid of ``nx`` nodes per row from
+    (origin0, origin1) at ``spacing``, and its Catmull-Rom weights along x and y ((N, 4)
+    each: the nodes at -1, 0, 1, 2 for the offset t in [0, 1) from node 0).
+    """
+    n = lattice.shape[0]
+    first_node = np.empty(n, np.int64)
+    weights = (np.empty((n, 4)), np.empty((n, 4)))
+    for m in range(n):
+        first = 0
+        for axis in range(2):
+            position = (lattice[m, axis] - (origin0 if axis == 0 else origin1)) / spacing
+            node = int(position) - 1
+            t = position - (node + 1)
+            t2, t3 = t * t, t * t * t
+            w = weights[axis]
+            w[m, 0] = 0.5 * (-t + 2 * t2 - t3)
+            w[m, 1] = 0.5 * (2 - 5 * t2 + 3 * t3)
+            w[m, 2] = 0.5 * (t + 4 * t2 - 3 * t3)
+            w[m, 3] = 0.5 * (-t2 + t3)
+            first += node if axis == 0 else node * nx
+        first_node[m] = first
+    return first_node, weights[0], weights[1]
 
 
 @njit(cache=True, nogil=True, inline="always")

@@ -13,7 +13,16 @@ from typing import NamedTuple
 
 import numpy as np
 
-from .som import FIELD_NODES_PER_RHO, FIELD_REACH, gate_fill
+from .som import (
+    FIELD_NODES_PER_RHO,
+    FIELD_REACH,
+    binned_members,
+    catmull_rom_stencils,
+    column_box,
+    gate_fill,
+)
+
+EVERY_ROW = np.zeros(0, bool)
 
 #: Gate cells are delta / 2 wide, widened by this factor so that float rounding never puts a
 #: neuron within delta of the input more than two cells away.
@@ -104,17 +113,12 @@ class LearningRule(NamedTuple):
 
 def lattice_grid(lattice: np.ndarray) -> LatticeGrid:
     """The lattice grid of one map: cells holding about two neurons each."""
-    low = lattice.min(axis=0)
-    extent = lattice.max(axis=0) - low
+    low0, low1, high0, high1 = column_box(lattice, 0, 1, EVERY_ROW)
+    extent = np.array([high0 - low0, high1 - low1])
     size = max(float(np.sqrt(2.0 * (extent[0] + 1.0) * (extent[1] + 1.0) / len(lattice))), 1e-6)
     shape = (extent / size).astype(np.int64) + 1
-    cells = np.minimum(((lattice - low) / size).astype(np.int64), shape - 1) @ np.array(
-        [1, shape[0]]
-    )
-    start = np.zeros(shape[0] * shape[1] + 1, np.int64)
-    np.cumsum(np.bincount(cells, minlength=shape[0] * shape[1]), out=start[1:])
-    members = np.argsort(cells, kind="stable").astype(np.int64)
-    return LatticeGrid(np.array([low[0], low[1], 1.0 / size]), shape, start, members)
+    start, members = binned_members(lattice, low0, low1, size, shape[0], shape[1])
+    return LatticeGrid(np.array([low0, low1, 1.0 / size]), shape, start, members)
 
 
 class GateArrays(NamedTuple):
@@ -158,9 +162,9 @@ def filled_gate(
     """
     if columns is None or len(columns) != 2 or not active.any():
         return empty_gate(len(weights))
-    first, second = weights[:, columns[0]][active], weights[:, columns[1]][active]
-    low = np.array([first.min(), second.min()])
-    extent = np.array([first.max(), second.max()]) - low
+    low0, low1, high0, high1 = column_box(weights, columns[0], columns[1], active)
+    low = np.array([low0, low1])
+    extent = np.array([high0, high1]) - low
     arrays = arrays or GateArrays.of(len(weights))
     limit = min(16 * int(active.sum()) + 16, len(arrays.head))
     size, (nx, ny) = gate_cells(extent, delta / 2.0 * GATE_CELL_MARGIN, limit)
@@ -240,7 +244,12 @@ def displacement_field(
     live = int(np.count_nonzero(active))
     cheaper = enabled and live > nodes_per_event
     spacing = rho / FIELD_NODES_PER_RHO
-    extent = lattice.max(axis=0) - lattice.min(axis=0)
+    cache = {} if cache is None else cache
+    if "box" not in cache:  # the lattice is fixed: its box is computed once per map
+        low0, low1, high0, high1 = column_box(lattice, 0, 1, EVERY_ROW)
+        cache["box"] = (np.array([low0, low1]), np.array([high0, high1]))
+    low, high = cache["box"]
+    extent = high - low
     if cheaper:  # the area is the whole lattice's bounding box: a cost estimate
         area = float(np.prod(extent + 1.0))
         cheaper = live * min(1.0, np.pi * 16.0 * rho * rho / area) > nodes_per_event
@@ -248,31 +257,22 @@ def displacement_field(
     cheaper = cheaper and np.prod(extent / spacing + 7.0) <= FIELD_NODES_PER_NEURON * live + 4096
     if not cheaper:
         return no_field(moving_columns)
-    cache = {} if cache is None else cache
     if rho not in cache:
-        origin = lattice.min(axis=0) - 3 * spacing  # stencils stay inside the grid
-        shape = ((lattice.max(axis=0) - origin) / spacing).astype(np.int64) + 4
-        position = (lattice - origin) / spacing
-        first = position.astype(np.int64) - 1
-        frac = position - (first + 1)
+        origin = low - 3 * spacing  # stencils stay inside the grid
+        shape = ((high - origin) / spacing).astype(np.int64) + 4
+        first_node, weights_x, weights_y = catmull_rom_stencils(
+            lattice, origin[0], origin[1], spacing, shape[0]
+        )
         cache[rho] = Field(
             np.array([origin[0], origin[1], 1.0 / spacing]),
             shape,
             np.zeros((len(moving_columns), shape[0] * shape[1])),
             np.zeros(1),
-            first[:, 1] * shape[0] + first[:, 0],
-            catmull_rom(frac[:, 0]),
-            catmull_rom(frac[:, 1]),
+            first_node,
+            weights_x,
+            weights_y,
             moving_columns,
             np.zeros(shape[0]),
             np.zeros(shape[1]),
         )
     return cache[rho]
-
-
-def catmull_rom(t: np.ndarray) -> np.ndarray:
-    """(N, 4) Catmull-Rom weights of the nodes at -1, 0, 1, 2 for offsets t in [0, 1)."""
-    t2, t3 = t * t, t * t * t
-    return 0.5 * np.stack(
-        [-t + 2 * t2 - t3, 2 - 5 * t2 + 3 * t3, t + 4 * t2 - 3 * t3, -t2 + t3], axis=1
-    )
