@@ -471,6 +471,24 @@ def test_a_gated_winner_search_with_a_field_equals_the_full_scan():
     assert checked > 100  # most probes have a winner: the comparison is not vacuous
 
 
+def test_a_borrowed_array_is_the_same_memory():
+    """The kernels' borrowed views (no reference count) read and write the array itself, also
+    a strided one, with its shape and strides.
+    """
+    from numba import njit
+
+    @njit
+    def write_through(array):
+        view = som.borrowed(array)
+        view[1, 0] += 10.0
+        return view.shape[0], view.shape[1], view.strides[0], view[1].sum()
+
+    base = np.arange(24.0).reshape(4, 6)
+    strided = base[::2, 1::2]  # rows 0 and 2, columns 1, 3, 5
+    assert write_through(strided) == (2, 3, strided.strides[0], 13 + 10 + 15 + 17)
+    assert base[2, 1] == 23.0
+
+
 LAYOUTS = {
     "random": np.random.default_rng(3).uniform(0, [640, 480], (500, 2)),
     "one point": np.full((1, 2), 7.5),

@@ -2,10 +2,13 @@
 
 The state they take is defined in :mod:`dac_ros.kernels.som_state` (named tuples: a map's
 ``MapState`` with its ``LatticeGrid``, ``Gate`` and ``Field``; ``Schedules``;
-``LearningRule``); :mod:`dac_ros.dac` builds it and calls :func:`half_epoch`. The kernels
-unpack a named tuple once, at the top, rather than read its fields inside loops or branches:
-every field read of an array takes a reference, and numba prunes those only within one basic
-block (reading them in the loops made DAC 10-20 % slower).
+``LearningRule``); :mod:`dac_ros.dac` builds it and calls :func:`half_epoch` through
+:func:`dac_ros.kernels.som_driver.borrowed_half_epoch`, which hands it every array
+:func:`borrowed` (without a reference count). The kernels unpack a named tuple once, at the
+top, rather than read its fields inside loops or branches: every field read of an owned array
+takes a reference, an atomic increment and decrement that numba prunes only within one basic
+block (reading them in the loops made DAC 10-20 % slower; the unpacking in the inlined
+helpers, with owned arrays, was still 45 % of the half epoch's time).
 
 A presentation costs O(neighbourhood), not O(N), through two uniform grids:
 
@@ -40,7 +43,50 @@ from __future__ import annotations
 from typing import NamedTuple
 
 import numpy as np
-from numba import njit
+from numba import njit, types
+from numba.core.extending import intrinsic, overload
+from numba.np.arrayobj import make_array, populate_array
+
+
+def borrowed(array):
+    """The same array (data, shape, strides) without its reference count: meminfo NULL, which
+    the runtime's incref and decref skip (in Python, without the JIT: the array itself).
+
+    Every array taken out of a named tuple, or made a view, inside a loop or branch costs an
+    atomic increment and decrement that numba's pruning does not remove: measured (perf), 45 %
+    of the half epoch's time went into them. The kernel entry borrows every array of its state
+    once (:func:`dac_ros.kernels.som_driver.borrowed_half_epoch`); its caller keeps the arrays
+    alive for the call, and nothing borrowed is returned or stored.
+    """
+    return array
+
+
+@intrinsic
+def _view_without_meminfo(typingctx, array):
+    if not isinstance(array, types.Array):
+        return None
+
+    def codegen(context, builder, signature, args):
+        source = make_array(signature.args[0])(context, builder, args[0])
+        view = make_array(signature.return_type)(context, builder)
+        populate_array(
+            view,
+            data=source.data,
+            shape=source.shape,
+            strides=source.strides,
+            itemsize=source.itemsize,
+            meminfo=None,
+        )
+        return view._getvalue()
+
+    return array(array), codegen
+
+
+@overload(borrowed, jit_options={"cache": True})
+def _borrowed_compiled(array):
+    if isinstance(array, types.Array):
+        return lambda array: _view_without_meminfo(array)
+    return None
 
 
 class Scratch(NamedTuple):
@@ -552,7 +598,7 @@ def learn(
 
 @njit(cache=True, nogil=True)
 def half_epoch(
-    order, inputs, twin_inputs, trained, twin, state, t, epoch, schedules, rule
+    order, inputs, twin_inputs, trained, twin, state, t, epoch, schedules, rule, scratch
 ):  # pragma: no cover
     """Present ``inputs[order]`` to one map, with the coupled learning in its twin map.
 
@@ -560,11 +606,9 @@ def half_epoch(
     ``twin`` the map whose neurons are the presented features (its input for neuron i is
     ``twin_inputs[winner]``; its gate is empty). Writes ``state[i]`` (winner or -1). Returns
     the updated t (presentations so far). On return both maps' weights are current (their
-    fields baked).
+    fields baked). ``scratch``: a :class:`Scratch` of length d (its offset zero).
     """
     d = inputs.shape[1]
-    # allocated here, not passed in: the compiler then knows they alias no other array
-    scratch = Scratch(np.empty(d), np.empty(d), np.zeros(d))
     offset = scratch.offset
     weights, lattice, active, grid, gate, field = trained
     twin_weights, twin_lattice, twin_active, twin_grid, twin_gate, twin_field = twin

@@ -11,9 +11,12 @@ from collections.abc import Callable
 from typing import TYPE_CHECKING, Literal, NamedTuple
 
 import numpy as np
+from numba import njit
 
 from . import som
+from .som import borrowed
 from .som_state import (
+    Field,
     Gate,
     GateArrays,
     LatticeGrid,
@@ -112,6 +115,74 @@ class Training(NamedTuple):
         return cls(schedules, rule, gate_columns, use_field, deadline, cancel)
 
 
+@njit(cache=True, nogil=True)
+def borrowed_map(state: MapState) -> MapState:  # pragma: no cover
+    """``state`` with every array :func:`dac_ros.kernels.som.borrowed`."""
+    weights, lattice, active, grid, gate, field = state
+    return MapState(
+        borrowed(weights),
+        borrowed(lattice),
+        borrowed(active),
+        LatticeGrid(
+            borrowed(grid.geometry),
+            borrowed(grid.counts),
+            borrowed(grid.start),
+            borrowed(grid.members),
+        ),
+        Gate(
+            borrowed(gate.geometry),
+            borrowed(gate.columns),
+            borrowed(gate.counts),
+            borrowed(gate.head),
+            borrowed(gate.following),
+            borrowed(gate.preceding),
+            borrowed(gate.cell_of),
+        ),
+        Field(
+            borrowed(field.geometry),
+            borrowed(field.counts),
+            borrowed(field.values),
+            borrowed(field.bound),
+            borrowed(field.first_node),
+            borrowed(field.weights_x),
+            borrowed(field.weights_y),
+            borrowed(field.moving_columns),
+            borrowed(field.scratch_x),
+            borrowed(field.scratch_y),
+        ),
+    )
+
+
+@njit(cache=True, nogil=True)
+def borrowed_half_epoch(
+    order, inputs, twin_inputs, trained, twin, state, t, epoch, schedules, rule, scratch
+):  # pragma: no cover
+    """:func:`dac_ros.kernels.som.half_epoch` on borrowed arrays (no reference counting
+    inside; the Python caller holds every array for the call).
+    """
+    return som.half_epoch(
+        borrowed(order),
+        borrowed(inputs),
+        borrowed(twin_inputs),
+        borrowed_map(trained),
+        borrowed_map(twin),
+        borrowed(state),
+        t,
+        epoch,
+        schedules,
+        LearningRule(
+            borrowed(rule.moving_columns),
+            rule.inverse,
+            rule.per_presentation,
+            rule.on_weights,
+            rule.displacement,
+        ),
+        som.Scratch(
+            borrowed(scratch.step), borrowed(scratch.winner_weight), borrowed(scratch.offset)
+        ),
+    )
+
+
 def timed_half_epoch(
     training: Training,
     order,
@@ -163,7 +234,8 @@ def timed_half_epoch(
             )
             for m, a, g in ((trained, active, gate), (twin, twin_active, twin.no_gate))
         )
-        t = som.half_epoch(
+        d = inputs.shape[1]
+        t = borrowed_half_epoch(
             order[start : start + block],
             inputs,
             twin_inputs,
@@ -174,5 +246,6 @@ def timed_half_epoch(
             epoch,
             schedules,
             rule,
+            som.Scratch(np.empty(d), np.empty(d), np.zeros(d)),
         )
     return t, None
