@@ -14,8 +14,8 @@ one times ``susan.detect``'s ``min_distance`` spacing step.
 
 The stream table is DAC as the node runs it: ``FrameMatcher`` on bench/node_speed.py's 40
 frames (640x480, the defaults: the alignment's prior and its warm schedules), with each
-``dac.match`` call's inputs kept; each call is then timed again alone (median of 5), and
-ORB's cross-check runs on the same frames at the pair's N.
+``dac.match`` call's inputs kept; each call is then timed again, in turn with ORB's
+cross-check on the same two frames at the pair's N (median of 7 each).
 """
 
 from __future__ import annotations
@@ -31,7 +31,7 @@ from dac_ros.config import pipeline_config
 from dac_ros.synthetic_sequence import make_sequence
 from dac_ros.testing import astronaut_sequence
 
-from common import gray_pictures, timed
+from common import gray_pictures, interleaved_ms, timed
 
 SIZES = (500, 1000, 2000, 4000)
 SEEDS = (0, 1, 2)
@@ -88,31 +88,42 @@ def stream_dac_calls(frames, config):
 
 
 def stream_table(config):
-    """DAC per pair in the node's stream against ORB's cross-check at the same N."""
+    """DAC per pair in the node's stream against ORB's cross-check at the same N, the two
+    timed in turn on each pair (``interleaved_ms``) so that the machine's moods hit both.
+    """
     from node_speed import sequence_frames
 
     frames = sequence_frames()
     calls, priors = stream_dac_calls(frames, config)
-    dac_ms, epochs, bf_ms, sizes = [], [], [], []
-    for pos1, z1, pos2, z2, dac_config in calls:
-        ms, result = timed(lambda: dac.match(pos1, z1, pos2, z2, config=dac_config), repeat=5)
-        dac_ms.append(ms)
-        epochs.append(result.epochs)
-        sizes.append(max(len(pos1), len(pos2)))
-    for k in range(1, len(frames)):
-        bf, _, _ = bf_cross_check_ms(frames[k - 1 : k + 1], int(np.median(sizes)))
-        bf_ms.append(bf)
+    dac_ms, bf_ms, ratios, epochs, sizes = [], [], [], [], []
+    matcher = cv2.BFMatcher(cv2.NORM_HAMMING, crossCheck=True)
+    for k, (pos1, z1, pos2, z2, dac_config) in enumerate(calls):
+        n = max(len(pos1), len(pos2))
+        orb = cv2.ORB_create(n)
+        (_, d1), (_, d2) = (orb.detectAndCompute(f, None) for f in frames[k : k + 2])
+        times = interleaved_ms(
+            {
+                "dac": lambda: dac.match(pos1, z1, pos2, z2, config=dac_config),
+                "bf": lambda: matcher.match(d1, d2),
+            },
+            repeat=7,
+        )
+        dac_ms.append(times["dac"])
+        bf_ms.append(times["bf"])
+        ratios.append(times["dac"] / times["bf"])
+        epochs.append(dac.match(pos1, z1, pos2, z2, config=dac_config).epochs)
+        sizes.append(n)
     shares = {p: priors.count(p) for p in dict.fromkeys(priors)}
     print("## DAC in a stream, the node's way (640x480, 40 frames, defaults, one thread)\n")
     print(
         "| pairs | DAC calls | features (median) | DAC ms (median) | p90 ms | epochs (median) "
-        "| ORB BF cross-check ms (same N, median) | DAC / BF |\n|---|---|---|---|---|---|---|---|"
+        "| ORB BF cross-check ms (same N, median) | DAC / BF (median of the pairs) |\n"
+        "|---|---|---|---|---|---|---|---|"
     )
-    dac_median, bf_median = float(np.median(dac_ms)), float(np.median(bf_ms))
     print(
-        f"| {len(priors)} | {len(calls)} | {int(np.median(sizes))} | {dac_median:.2f} | "
-        f"{np.percentile(dac_ms, 90):.2f} | {np.median(epochs):g} | {bf_median:.2f} | "
-        f"{dac_median / bf_median:.2f} |\n"
+        f"| {len(priors)} | {len(calls)} | {int(np.median(sizes))} | {np.median(dac_ms):.2f} | "
+        f"{np.percentile(dac_ms, 90):.2f} | {np.median(epochs):g} | {np.median(bf_ms):.2f} | "
+        f"{np.median(ratios):.2f} |\n"
     )
     print("priors: " + ", ".join(f"{n} {p}" for p, n in shares.items()) + "\n")
 
