@@ -270,6 +270,24 @@ def test_a_passed_deadline_stops_dac_with_a_result_marked_not_converged():
     assert far.converged and len(far.matches) == 30
 
 
+def field_event(weights, lattice, active, grid, gate, field, winner, x, alpha, rho):
+    """som.learn of one winner with the displacement rule in the x, y columns."""
+    som.learn(
+        weights,
+        lattice,
+        active,
+        grid,
+        gate,
+        field,
+        winner,
+        x,
+        alpha,
+        rho,
+        _rule(np.array([0, 1])),
+        _scratch(weights.shape[1]),
+    )
+
+
 def test_a_field_event_moves_every_neighbour_within_one_percent_of_eq_1():
     """One broad-neighbourhood update through the field, against eq. (1) computed exactly:
     every neighbour within 1.2 % of alpha |step|, the winner exact, other columns untouched.
@@ -285,20 +303,7 @@ def test_a_field_event_moves_every_neighbour_within_one_percent_of_eq_1():
     for winner in (0, 17, int(np.argmin(lattice[:, 0]))):  # one at the image border
         before = weights.copy()
         x = before[winner] + [0.3, -0.2, 0.5, 0.1]
-        som.learn(
-            weights,
-            lattice,
-            active,
-            grid,
-            no_gate,
-            field,
-            winner,
-            x,
-            alpha,
-            rho,
-            _rule(moving_columns),
-            _scratch(d),
-        )
+        field_event(weights, lattice, active, grid, no_gate, field, winner, x, alpha, rho)
         som.field_bake(field, weights, active, np.zeros(d))
         step = x - before[winner]
         dist2 = ((lattice - lattice[winner]) ** 2).sum(axis=1)
@@ -438,20 +443,7 @@ def test_a_gated_winner_search_with_a_field_equals_the_full_scan():
         for event in range(40):
             winner = int(rng.choice(np.flatnonzero(active)))
             x = trained[winner] + rng.normal(0, 1.0, d)
-            som.learn(
-                trained,
-                lattice,
-                active,
-                grid,
-                gate,
-                field,
-                winner,
-                x,
-                alpha,
-                rho,
-                _rule(moving_columns),
-                _scratch(d),
-            )
+            field_event(trained, lattice, active, grid, gate, field, winner, x, alpha, rho)
             if event % 8:
                 continue
             assert field.bound[0] > 0

@@ -201,12 +201,19 @@ def gate_rebin(gate, weights, m):  # pragma: no cover
             head[old] = following[m]
         if following[m] >= 0:
             preceding[following[m]] = preceding[m]
-    following[m] = head[new]
+    link_at_head(head, following, preceding, cell_of, m, new)
+
+
+@njit(cache=True, nogil=True, inline="always")
+def link_at_head(head, following, preceding, cell_of, m, cell_index):  # pragma: no cover
+    """Put neuron m (in no list) first in the list of gate cell ``cell_index``."""
+    first = head[cell_index]
+    following[m] = first
     preceding[m] = -1
-    if head[new] >= 0:
-        preceding[head[new]] = m
-    head[new] = m
-    cell_of[m] = new
+    if first >= 0:
+        preceding[first] = m
+    head[cell_index] = m
+    cell_of[m] = cell_index
 
 
 @njit(cache=True, nogil=True)
@@ -223,13 +230,7 @@ def gate_fill(gate, weights, active):  # pragma: no cover
         if active[m]:
             cx = cell(weights[m, columns[0]], geometry[0], geometry[2], counts[0])
             cy = cell(weights[m, columns[1]], geometry[1], geometry[2], counts[1])
-            new = cy * counts[0] + cx
-            following[m] = head[new]
-            preceding[m] = -1
-            if head[new] >= 0:
-                preceding[head[new]] = m
-            head[new] = m
-            cell_of[m] = new
+            link_at_head(head, following, preceding, cell_of, m, cy * counts[0] + cx)
 
 
 @njit(cache=True, nogil=True)
