@@ -34,10 +34,17 @@ RESCUE_SPACING = 2.0
 #: pyramid levels of that way back: it starts at the origin, so a right position needs none
 #: (measured on bench/quality.py and bench/tracks.py: 0 levels and 0.3 px gave as many right
 #: positions as 3 levels and 1 px, fewer wrong ones, in a quarter of the way back's time).
-#: The window: 13 px found 2.5 % fewer correct pairs than 15 px on bench/quality.py's sets,
-#: as many tracks on bench/tracks.py's, 2 ms a frame sooner; 11 px fell below SIFT's P@3 on
-#: the stereo pair.
-ALIGNMENT_WINDOW = 13
+#: The window where a motion is predicted (the stream's, the gyro's): 9 px. Against 13 px
+#: (session 14, one run each): bench/tracks.py 3458 / 3648 / 3619 long tracks vs 3503 / 3651 /
+#: 3605, link precision 0.986-0.995 vs 0.988-0.996; bench/gyro.py with the gyro 4602 / 2522 /
+#: 2509 vs 4646 / 2509 / 2476; the node's frame 23.3 vs 33.5 ms (OpenCV's LK costs 1.5 ms for
+#: 1000 points at 9 px, 3.7 at 13: its rows go in 8-pixel vectors). Those the first prediction
+#: did not find are aligned from the next with :data:`RETRY_WINDOW`: at 9 px too, the gyro
+#: bench's rotations of 10 deg per frame without the gyro lost 7 % of their tracks (2326 vs
+#: 2495); 13 px keeps them (2488). Single pairs (bench/quality.py) have no prediction: they
+#: use :data:`SEARCH_WINDOW`.
+ALIGNMENT_WINDOW = 9
+RETRY_WINDOW = 13
 ALIGNMENT_LEVELS = 3
 #: Window side, px, and pyramid levels where no motion is predicted (a first pair, a matcher
 #: without priors, a predicted motion that was wrong): wider, as KLT's usual
@@ -110,9 +117,10 @@ def aligned_rescue(
     Every feature of ``basis``, the longest found first (``ages``), is expected where
     :func:`predicted_motions` puts it, else at its position plus its last ``displacement``
     (no motion predicted: searched with :data:`SEARCH_WINDOW` and :data:`SEARCH_LEVELS`);
-    its neighbourhood is aligned to this frame from there (:func:`aligned_positions`; those
-    not found are aligned again from the next prediction, so a wrong gyro does not lose the
-    tracks). A feature is placed where it lands, with the SUSAN values of that pixel
+    its neighbourhood is aligned to this frame from there (:func:`aligned_positions`, with
+    :data:`ALIGNMENT_WINDOW`; those not found are aligned again from the next prediction, with
+    :data:`RETRY_WINDOW`, so a wrong gyro does not lose the tracks). A feature is placed where
+    it lands, with the SUSAN values of that pixel
     (:func:`~dac_ros.susan.features_at`), unless one placed before is within
     :data:`RESCUE_SPACING` px; a detection that close to a placed feature is dropped as the
     same corner (its track goes on at the aligned position, without the detector's jitter).
@@ -153,13 +161,14 @@ def aligned_rescue(
     predictions.append(origins + basis.displacement[longest_first])
     found = np.full_like(origins, np.nan)
     predicted = {"window": ALIGNMENT_WINDOW, "levels": ALIGNMENT_LEVELS}
+    retried = {"window": RETRY_WINDOW, "levels": ALIGNMENT_LEVELS}
     searched = {"window": SEARCH_WINDOW, "levels": SEARCH_LEVELS}
     for k, prediction in enumerate(predictions):
         lost = np.flatnonzero(np.isnan(found[:, 0]) & np.all(np.isfinite(prediction), axis=1))
         # the last prediction (no motion) searches wider, unless a motion found most features
         # already: those left are mostly hidden or changed, and a wider window passes wrong ones
         unknown = k == len(motions) and len(lost) > SEARCH_SHARE * len(origins)
-        how = searched if unknown else predicted
+        how = searched if unknown else retried if k else predicted
         found[lost] = aligned_positions(basis.gray, gray, origins[lost], prediction[lost], **how)
     known = np.flatnonzero(np.all(np.isfinite(found), axis=1))
     fit = None

@@ -11,7 +11,13 @@ from dac_ros import susan
 from dac_ros.config import pipeline_config
 from dac_ros.pipeline import FrameMatcher
 from dac_ros.testing import astronaut_sequence
-from dac_ros.tracks import RESCUE_SPACING, aligned_positions, aligned_rescue
+from dac_ros.tracks import (
+    ALIGNMENT_WINDOW,
+    RESCUE_SPACING,
+    RETRY_WINDOW,
+    aligned_positions,
+    aligned_rescue,
+)
 
 #: The astronaut at 4 x its size: a frame moved by a multiple of 1/4 px is a crop of it moved
 #: by whole pixels, averaged back down (no interpolation error in the truth).
@@ -69,17 +75,22 @@ def test_features_at_refuses_positions_the_mask_would_leave():
     [((3.25, -2.75), (0.0, 0.0)), ((3.25, -2.75), (4.0, -3.0)), ((21.5, 12.75), (-18.0, -9.0))],
     ids=["exact-guess", "guess-5px-off", "guess-20px-off"],
 )
-def test_alignment_finds_a_known_subpixel_shift(shift, guess_error):
+@pytest.mark.parametrize("window", [ALIGNMENT_WINDOW, RETRY_WINDOW])
+def test_alignment_finds_a_known_subpixel_shift(shift, guess_error, window):
     """The pyramid finds the neighbourhood from a prediction up to about 20 px off; found
-    positions lie within 0.2 px of the truth (the median within 0.05: 8-bit frames).
+    positions lie within 0.2 px of the truth (the median within 0.05: 8-bit frames). The
+    narrower window finds slightly fewer (measured: 188-190 of 191 at 9 px, all at 13 px;
+    within 0.2 px 94-95 % against 96-97 %).
     """
     origins = _corners(FRAME)
     moved = _frame(*shift)
     truth = origins + shift
-    found = aligned_positions(FRAME, moved, origins, truth + guess_error)
+    found = aligned_positions(FRAME, moved, origins, truth + guess_error, window=window)
     error = np.linalg.norm(found - truth, axis=1)
     assert len(origins) >= 100
-    assert np.median(error) <= 0.05 and np.mean(error <= 0.2) >= 0.95, np.sort(error)[::-1][:10]
+    assert np.mean(np.isfinite(error)) >= (0.98 if window < 13 else 1.0)
+    assert np.nanmedian(error) <= 0.05, np.sort(error)[::-1][:10]
+    assert np.mean(error <= 0.2) >= (0.93 if window < 13 else 0.95), np.sort(error)[::-1][:10]
     assert np.all(np.isnan(error) | (error <= 0.5))  # a found position is never far off
 
 
