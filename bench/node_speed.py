@@ -11,7 +11,9 @@ one paragraph.
    beside OpenCV ORB (as many features as susan.max_features) + brute-force Hamming
    cross-check matching on the same frames.
    Then the same frames with threads:=2's pipeline (each frame detected in a worker process
-   while the pair before is matched): ms per frame over the sequence.
+   while the pair before is matched): ms per frame over the sequence. The process keeps
+   the memory it frees, as dac_node does (:func:`dac_ros.heap.keep_freed_memory`; both
+   pipelines run under it).
 2. dac_node in its own process, threads:=1 and threads:=2: frames published at 30 Hz and at
    60 Hz for a few seconds; latency = arrival of the Correspondences message - publication of
    its image (p50/p95), and frames dropped by the node's keep-latest policy (from its
@@ -225,9 +227,13 @@ def main(argv=None):
     node_args = [arg for name, value in settings.items() for arg in ("-p", f"{name}:={value}")]
     if settings:
         print(f"settings: {settings}\n")
+    from dac_ros.heap import keep_freed_memory
+
+    kept = keep_freed_memory()
     frames = sequence_frames()
     dac_ms, stages, orb_ms = in_process(frames, settings)
     print(f"## Per frame, in process, one thread (640x480 mono8, up to {FEATURES} features)\n")
+    print(f"malloc keeps freed memory, as in dac_node (dac_ros.heap): {kept}\n")
     print("| pipeline | median ms | p95 ms |\n|---|---|---|")
     print(
         f"| dac_ros: Image -> SUSAN + attributes + DAC -> messages | {np.median(dac_ms):.1f} | "

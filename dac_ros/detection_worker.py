@@ -26,6 +26,7 @@ from dataclasses import replace
 import numpy as np
 
 from .budget import OverBudget
+from .heap import keep_freed_memory
 
 __all__ = ["DetectionWorker"]
 
@@ -102,6 +103,7 @@ def _serve(connection) -> None:  # pragma: no cover - runs in the worker process
     import cv2
 
     cv2.setNumThreads(1)  # one core is this process's, the other the matcher's
+    keep_freed_memory()
     warm_up()  # load the kernels before saying ready
     connection.send("ready")
     while True:

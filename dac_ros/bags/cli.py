@@ -7,6 +7,7 @@ import signal
 import sys
 from pathlib import Path
 
+from ..heap import keep_freed_memory
 from .common import BagError, Interrupted, request_stop
 from .processing import process_bag
 from .replay import play_bag
@@ -99,6 +100,7 @@ def dac_bag_main(argv=None) -> int:
     input or arguments. ``dac_bag --recover BAG...``: :func:`recover_main`.
     """
     argv = list(sys.argv[1:] if argv is None else argv)
+    keep_freed_memory()
     if "--recover" in argv:
         return recover_main([a for a in argv if a != "--recover"])
     parser = _dac_bag_parser()

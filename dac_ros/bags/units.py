@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from ..config import pipeline_config
+from ..heap import keep_freed_memory
 from ..pipeline import (
     TRACK_ID_STRIDE,
 )
@@ -154,13 +155,15 @@ def continue_tracks(records: list, boundary: Tracks | None, start: int, store) -
 
 def init_worker() -> None:
     """Set up a worker process of the default pool: it leaves Ctrl-C to the parent, which
-    stops the run cleanly; SIGTERM ends it (not the parent's handler, inherited by fork); and
+    stops the run cleanly; SIGTERM ends it (not the parent's handler, inherited by fork); it
+    keeps the memory it frees (:func:`~dac_ros.heap.keep_freed_memory`); and
     it dies with the parent, even a parent killed by SIGKILL, instead of going on orphaned:
     Linux's ``PR_SET_PDEATHSIG`` where there is one, and everywhere a thread that watches
     for the parent process to change.
     """
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    keep_freed_memory()
     parent = os.getppid()
     if sys.platform.startswith("linux"):
         import ctypes

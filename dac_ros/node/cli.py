@@ -14,6 +14,7 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.signals import SignalHandlerOptions
 
 from ..config import SETTINGS
+from ..heap import keep_freed_memory
 from .dac_node import DacNode
 from .lifecycle import DacLifecycleNode
 from .parameters import check_params_file_applies, params_files
@@ -72,6 +73,7 @@ def main(args=None, managed: bool = False) -> int:
             file=sys.stderr,
         )
         return 2
+    keep_freed_memory()
     rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
     signals = ShutdownSignals()
     node = executor = None
