@@ -9,6 +9,9 @@ kernels (vector and scalar: equal maps) in ns per pixel; the attribute vectors. 
 scikit-image's bundled images, each warped by known small homographies; a detection repeats if
 one lies within 1.5 px of its warped position (only points whose warped position is inside the
 image count). Every detector keeps its 500 strongest, so the rates compare at equal density.
+The process keeps the memory it frees, as dac_node does (:func:`dac_ros.heap.keep_freed_memory`;
+measured in one session, it took SUSAN's default from 4.83 to 3.13 ms and
+goodFeaturesToTrack(1000) from 3.66 to 2.83 ms on camera).
 """
 
 from __future__ import annotations
@@ -18,6 +21,7 @@ import numpy as np
 
 from dac_ros import susan
 from dac_ros.attributes import PAPER_ATTRIBUTES, AttributeConfig, compute_attributes
+from dac_ros.heap import keep_freed_memory
 
 from common import gray_pictures, homography_about_centre, interleaved_ms, timed
 
@@ -166,8 +170,10 @@ def speed_table(images, pictures=("camera", "astronaut", "brick", "grass")):
 
 def main():
     cv2.setNumThreads(1)
+    kept = keep_freed_memory()
     images = gray_pictures(TEST_PICTURES)
     print("## SUSAN speed, 640x480, one thread, interleaved runs (31 each), median ms\n")
+    print(f"malloc keeps freed memory, as in dac_node (dac_ros.heap): {kept}\n")
     speed_table(images)
     gray = images["camera"]
     features = susan.detect(gray, max_features=500)
