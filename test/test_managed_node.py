@@ -11,6 +11,8 @@ from pathlib import Path
 
 import pytest
 
+from dac_ros.diagnostics import DROP_WARN
+
 pytestmark = pytest.mark.dds
 
 CHECKER = Path(__file__).parent / "ros_checks" / "check_managed_node.py"
@@ -122,7 +124,10 @@ def test_diagnostics_over_dds_silent_running_rejected_and_overloaded(tmp_path, p
     overload = seen["overload"]
     assert overload["level"] == 1 and "% of the frames dropped or lost" in overload["message"]
     # Dropped by the node's keep-latest slot, or lost in transport (the publisher's history
-    # overwritten first): which of the two depends on the machine's load.
+    # overwritten first): which of the two, and how many by the first WARN (the status is
+    # read at the first diagnostics tick past the threshold), depend on the machine's load;
+    # the WARN's own figures must agree with its level: more than DROP_WARN of the window.
     values = overload["values"]
-    assert int(values["dropped (since start)"]) + int(values["lost (since start)"]) > 4
+    assert int(values["dropped (since start)"]) + int(values["lost (since start)"]) >= 1
+    assert float(values["dropped or lost (window, %)"]) > 100 * DROP_WARN
     assert "Traceback" not in text
