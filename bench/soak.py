@@ -8,7 +8,8 @@ moving-camera sequence at ``--rate`` Hz and receives the Correspondences. Printe
 lost in transport and dropped by the node's keep-latest slot (from its shutdown summary),
 results missing, and the node's resident memory (VmRSS) after warm-up and at the end. The
 OpenCV peer, ORB (node_speed.FEATURES features) + brute-force Hamming cross-check, runs on the
-same frames in this process for the per-frame reference.
+same frames in this process for the per-frame reference (this process keeps the memory it
+frees, as dac_node does: :func:`dac_ros.heap.keep_freed_memory`).
 """
 
 from __future__ import annotations
@@ -79,6 +80,9 @@ def main(argv=None):
     parser.add_argument("--rate", type=float, default=30.0)
     parser.add_argument("--qos", choices=("best_effort", "reliable"), default="best_effort")
     args = parser.parse_args(argv)
+    from dac_ros.heap import keep_freed_memory
+
+    keep_freed_memory()
     frames = sequence_frames()
     dac_ms, _, orb_ms = in_process(frames, {})
     order, latency, counts, rss_start, rss_end, output = soak(
