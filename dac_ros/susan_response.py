@@ -201,9 +201,10 @@ def corner_response(
         How the map is computed; every choice gives the same map. "scalar": the reference's
         loop, one candidate pixel at a time (:func:`corner_candidates` skips the pixels that cannot
         reach n < g). "vector": :mod:`dac_ros.kernels.usan_vector`, 64 pixels at a time (images at
-        least 64 + 2 x border px wide). "auto": the vector kernel where it applies and the
-        brightness table has at most :data:`~dac_ros.kernels.usan_vector.MAX_STEPS` steps (t up to
-        20), else the scalar one.
+        least 64 + 2 x border px wide). "auto": the vector kernel where it applies and it
+        can look the similarity up (an x86 CPU, t up to about 24) or the brightness table has
+        at most :data:`~dac_ros.kernels.usan_vector.MAX_STEPS` steps (t up to 20), else the
+        scalar one.
 
     Returns
     -------
@@ -234,8 +235,11 @@ def corner_map(gray, t, g, mode, deadline, kernel) -> tuple[np.ndarray, np.ndarr
             f"the vector kernel needs {LANES + 2 * border} columns "
             f"and 0 < g <= {N_MAX}; got {w} columns, g = {g}"
         )
+    looked_up = usan_vector.BYTE_SHUFFLE is not None and (
+        usan_vector.similarity_table(steps, drops) is not None
+    )
     if kernel == "vector" or (
-        kernel == "auto" and vector_applies and len(steps) <= usan_vector.MAX_STEPS
+        kernel == "auto" and vector_applies and (looked_up or len(steps) <= usan_vector.MAX_STEPS)
     ):
         points = _vector_corner_map(
             gray, lut, steps, drops, int(g), mode == "full", border, response, deadline

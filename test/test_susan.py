@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from dac_ros import susan, susan_response
-from dac_ros.kernels import susan_kernels
+from dac_ros.kernels import susan_kernels, usan_vector
 
 
 def square_image():
@@ -214,6 +214,119 @@ def test_vector_and_scalar_kernels_give_equal_maps_on_real_images(picture):
     assert corners > 1000  # the maps compared hold corners, not only zeros
 
 
+def _band_maps(gray, t, full, similarity):
+    from dac_ros.kernels import usan_vector
+
+    h, w = gray.shape
+    border = 5 if full else 7
+    steps, drops = usan_vector.similarity_steps(susan.brightness_lut(t))
+    maps = (
+        np.zeros(gray.shape, np.int32),
+        np.zeros(gray.shape, np.int16),
+        np.zeros(gray.shape, np.int16),
+        np.zeros((h, usan_vector.chunk_count(border, w - border)), np.uint64),
+    )
+    usan_vector.corner_rows(
+        gray,
+        steps,
+        drops,
+        1850,
+        full,
+        *maps,
+        (border, h - border),
+        (border, w - border),
+        similarity=similarity,
+    )
+    return maps
+
+
+@pytest.mark.skipif(usan_vector.BYTE_SHUFFLE is None, reason="no x86 byte shuffle on this CPU")
+@pytest.mark.parametrize("picture", ["camera", "grass"])
+def test_looked_up_similarity_equals_the_summed_steps(picture):
+    """Both ways of computing c(k) in the vector kernel give the same map, moments and masks,
+    at thresholds whose tables take one shuffle (16 entries) and two (32).
+    """
+    from skimage import data
+
+    image = np.ascontiguousarray(getattr(data, picture)()[150:270, 100:433])
+    corners = 0
+    for presmooth in (0.0, 2.0):
+        gray = susan._smoothed(image, presmooth)
+        for t in (2.0, 4.4, 7.9, 11.6, 12.0, 20.0, 24.0):
+            table = usan_vector.similarity_table(
+                *usan_vector.similarity_steps(susan.brightness_lut(t))
+            )
+            assert len(table) // 4 == (16 if t <= 11.6 else 32)
+            for full in (True, False):
+                looked_up = _band_maps(gray, t, full, "table")
+                summed = _band_maps(gray, t, full, "steps")
+                for a, b in zip(looked_up, summed, strict=True):
+                    np.testing.assert_array_equal(a, b, err_msg=f"t {t} full {full}")
+                corners += int((summed[0] > 0).sum())
+    assert corners > 1000  # the maps compared hold corners, not only zeros
+
+
+def test_similarity_table_is_the_brightness_table():
+    from dac_ros.kernels import usan_vector
+
+    for t in (2.0, 4.4, 11.6, 12.0, 24.0, 25.0):
+        lut = susan.brightness_lut(t)
+        table = usan_vector.similarity_table(*usan_vector.similarity_steps(lut))
+        if t == 25.0:  # c(31) > 0: too wide to look up
+            assert table is None and lut[31] > 0
+            continue
+        lanes = table.reshape(-1, 4, 16)
+        assert np.all(lanes == lanes[:, :1])  # the same entries in every 16-byte lane
+        np.testing.assert_array_equal(lanes[:, 0].ravel(), lut[: len(lanes) * 16])
+        assert lut[len(lanes) * 16 - 1] == 0  # the clamped index reads a 0
+
+
+@pytest.mark.jit_only
+@pytest.mark.skipif(usan_vector.BYTE_SHUFFLE is None, reason="no x86 byte shuffle on this CPU")
+@pytest.mark.parametrize(
+    "cpu, features, shuffle",
+    [
+        ("haswell", "+avx2,+ssse3", "llvm.x86.avx2.pshuf.b"),
+        ("core2", "+ssse3", "llvm.x86.ssse3.pshuf.b.128"),
+        ("x86-64", "+sse2", "none"),
+    ],
+)
+def test_vector_kernel_on_narrower_cpus(tmp_path, cpu, features, shuffle):
+    """Compiled for an AVX2, an SSSE3 and a plain x86-64 CPU (numba's target settings, in a
+    child process), the vector kernel takes that CPU's shuffle, or the summed steps, and its
+    maps equal the scalar kernel's.
+    """
+    import os
+    import subprocess
+    import sys
+
+    script = (
+        "import numpy as np\n"
+        "from skimage import data\n"
+        "from dac_ros import susan\n"
+        "from dac_ros.kernels import usan_vector\n"
+        "gray = np.ascontiguousarray(data.camera()[100:220, 50:400])\n"
+        "for t in (3.0, 7.9, 20.0, 24.0):\n"
+        "    for mode in ('full', 'quick'):\n"
+        "        vector = susan.corner_response(gray, t, mode=mode, kernel='vector')\n"
+        "        scalar = susan.corner_response(gray, t, mode=mode, kernel='scalar')\n"
+        "        assert np.array_equal(vector, scalar), (t, mode)\n"
+        "        assert (scalar > 0).sum() > 20\n"
+        "print((usan_vector.BYTE_SHUFFLE or ('none',))[0])\n"
+    )
+    env = {
+        **os.environ,
+        "NUMBA_CPU_NAME": cpu,
+        "NUMBA_CPU_FEATURES": features,
+        "NUMBA_CACHE_DIR": str(tmp_path / "numba"),
+    }
+    done = subprocess.run(
+        [sys.executable, "-c", script], env=env, capture_output=True, text=True, timeout=600
+    )
+    assert done.returncode == 0, done.stderr[-3000:]
+    assert done.stdout.split() == [shuffle]
+
+
 def test_vector_kernel_refuses_what_it_cannot_read():
     from dac_ros.kernels import usan_vector
 
@@ -258,6 +371,11 @@ def test_vector_kernel_refuses_what_it_cannot_read():
             (5, 25),
             (5, 75),
         )
+    wide = usan_vector.similarity_steps(susan.brightness_lut(45))  # c(31) > 0
+    with pytest.raises(ValueError, match="similarity look-up needs"):
+        usan_vector.corner_rows(gray, *wide, 1850, True, *maps, (5, 25), (5, 75), "table")
+    with pytest.raises(ValueError, match="similarity must be"):
+        usan_vector.corner_rows(gray, steps, drops, 1850, True, *maps, (5, 25), (5, 75), "lut")
     with pytest.raises(ValueError, match="vector kernel needs"):
         susan.corner_response(np.zeros((30, 60), np.uint8), 10, kernel="vector")
     with pytest.raises(ValueError, match="kernel must be"):

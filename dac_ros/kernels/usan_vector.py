@@ -10,8 +10,13 @@ so with its *steps*
     c(k) = sum_j w_j [k <= k_j]                                            (exact integers)
 
 since the sum telescopes to ``c(k) - c(256) = c(k)``. m grows with t (5 steps at t = 4.4,
-18 at t = 20, 33 at t = 40), so this path is used while m <= :data:`MAX_STEPS`, the scalar
-kernel beyond.
+18 at t = 20, 33 at t = 40), and each step costs a compare, a select and an add per offset.
+Where the CPU has a byte shuffle (x86's ``pshufb``: SSSE3, AVX2 or AVX-512BW) and the table
+is zero beyond k = 30 (t up to about 24), the kernel looks c up instead, at a cost that does
+not grow with t: ``c(k) = T[min(k, 15)]`` with the table's first 16 entries (when c(15) = 0),
+or ``T_lo[k] | T_hi[k - 16]`` with its first 32, a shuffle returning 0 for an index with its
+top bit set (:data:`TABLE_ENTRIES`). Without a shuffle the steps are used while m <=
+:data:`MAX_STEPS`, the scalar kernel beyond.
 
 For 64 neighbouring pixels of a row (one ``<64 x i8>`` vector) the kernel sums n and the
 centroid moments ``x = sum_k c_k dx_k``, ``y = sum_k c_k dy_k`` over the 36 offsets, in
@@ -23,8 +28,10 @@ results equal the scalar kernel's bit for bit (``test/test_susan.py`` compares t
 thresholds and shapes; ``test/test_fuzz_core.py`` on random ones).
 
 numba has no vector types, so the body is LLVM IR built with llvmlite inside a numba
-intrinsic. It uses only target-independent IR (``<64 x i8>`` loads, compares, selects, adds),
-which LLVM lowers to whatever the CPU has (AVX-512, AVX2 or SSE2 registers). Its loads are
+intrinsic. Apart from the shuffle, it uses only target-independent IR (``<64 x i8>`` loads,
+compares, selects, adds), which LLVM lowers to whatever the CPU has (AVX-512, AVX2 or SSE2
+registers); the shuffle is the x86 intrinsic of the widest byte shuffle the compile target
+has (:data:`BYTE_SHUFFLE`, read from numba's target features). Its loads are
 unchecked pointer reads: :func:`corner_rows` checks the band against the image before calling
 it, and the ring reaches 3 px, so every read stays inside the image.
 """
@@ -35,28 +42,57 @@ import numpy as np
 from llvmlite import ir
 from numba import config, njit, types
 from numba.core import cgutils
+from numba.core.codegen import get_host_cpu_features
 from numba.core.extending import intrinsic
 
 __all__ = [
+    "BYTE_SHUFFLE",
     "LANES",
     "MAX_STEPS",
     "REACH",
+    "TABLE_ENTRIES",
     "chunk_count",
     "chunk_starts",
     "corner_rows",
     "lowest_set_bit",
     "similarity_steps",
+    "similarity_table",
 ]
 
 #: Pixels per vector.
 LANES = 64
-#: Most similarity steps for which the vector kernel is used (``corner_response``'s "auto"):
-#: up to t = 20, the reference's. Measured on 640 x 480 pictures, raw and smoothed, vector /
-#: scalar time: 0.2-0.5 at 9 steps (t = 8), 0.3-0.85 at 18 (t = 20; 1.5 on a smooth, flat
-#: one), 0.4-1.9 at 22 (t = 25).
+#: Most similarity steps for which the vector kernel sums them (``corner_response``'s "auto",
+#: where it cannot look c up): up to t = 20, the reference's. Measured on 640 x 480
+#: pictures, raw and smoothed, vector / scalar time: 0.2-0.5 at 9 steps (t = 8), 0.3-0.85
+#: at 18 (t = 20; 1.5 on a smooth, flat one), 0.4-1.9 at 22 (t = 25).
 MAX_STEPS = 18
 #: How far the 37-pixel mask reaches from its nucleus, px.
 REACH = 3
+#: Table sizes of the looked-up similarity: 16 entries (one shuffle) or 32 (two).
+TABLE_ENTRIES = (16, 32)
+
+
+def _byte_shuffle(features: str) -> tuple[str, int] | None:
+    """The widest x86 byte shuffle in an LLVM feature string ("+avx2,-avx512bw,..."): its
+    intrinsic's name and width in bytes, or None.
+    """
+    enabled = {f[1:] for f in features.split(",") if f.startswith("+")}
+    for feature, name, width in (
+        ("avx512bw", "llvm.x86.avx512.pshuf.b.512", 64),
+        ("avx2", "llvm.x86.avx2.pshuf.b", 32),
+        ("ssse3", "llvm.x86.ssse3.pshuf.b.128", 16),
+    ):
+        if feature in enabled:
+            return name, width
+    return None
+
+
+#: The byte shuffle the kernel's similarity look-up uses (intrinsic, bytes per call), from the
+#: features numba compiles for (``NUMBA_CPU_FEATURES``, else the host's); None: no look-up,
+#: the steps are summed.
+BYTE_SHUFFLE = _byte_shuffle(
+    config.CPU_FEATURES if config.CPU_FEATURES is not None else get_host_cpu_features()
+)
 
 #: The 36 ring offsets (dx, dy) of the mask, nucleus excluded: the same as susan_kernels.RING,
 #: repeated here because the IR is generated from them at import (one unrolled step each).
@@ -90,6 +126,51 @@ def similarity_steps(lut: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return steps.astype(np.uint8), (table[steps] - following[steps]).astype(np.uint8)
 
 
+def similarity_table(steps: np.ndarray, drops: np.ndarray) -> np.ndarray | None:
+    """The brightness table rebuilt from its steps, as the look-up reads it: (64,) uint8 (16
+    entries repeated in each 16-byte lane of a shuffle) if c(15) = 0, (128,) (entries 0-15,
+    then 16-31) if c(31) = 0, else None (the table is too wide to look up).
+    """
+    last = int(steps.max()) if len(steps) else -1
+    k = np.arange(32)
+    table = (drops[None, :].astype(np.int64) * (k[:, None] <= steps[None, :])).sum(axis=1)
+    if last < 15:
+        return np.tile(table[:16], 4).astype(np.uint8)
+    if last < 31:
+        return np.concatenate([np.tile(table[:16], 4), np.tile(table[16:], 4)]).astype(np.uint8)
+    return None
+
+
+def _shuffle_bytes(builder, table, index):
+    """<64 x i8>: ``table[index & 15]`` in each lane, 0 where the index has its top bit set
+    (pshufb's rule). ``table`` holds the same 16 entries in each 16-byte lane.
+    """
+    name, width = BYTE_SHUFFLE
+    part_type = ir.VectorType(_I8, width)
+    shuffle = cgutils.get_or_insert_function(
+        builder.module, ir.FunctionType(part_type, [part_type, part_type]), name
+    )
+    parts = []
+    for start in range(0, LANES, width):
+        lanes = ir.Constant(ir.VectorType(_I32, width), list(range(start, start + width)))
+        parts.append(
+            builder.call(
+                shuffle,
+                [
+                    builder.shuffle_vector(table, table, lanes),
+                    builder.shuffle_vector(index, index, lanes),
+                ],
+            )
+        )
+    while len(parts) > 1:  # concatenate pairwise
+        size = 2 * parts[0].type.count
+        joined = ir.Constant(ir.VectorType(_I32, size), list(range(size)))
+        parts = [
+            builder.shuffle_vector(parts[i], parts[i + 1], joined) for i in range(0, len(parts), 2)
+        ]
+    return parts[0]
+
+
 def _splat(vector_type, value):
     return ir.Constant(vector_type, [ir.Constant(vector_type.element, value)] * LANES)
 
@@ -107,13 +188,30 @@ def _broadcast(builder, value, vector_type):
 
 @intrinsic(prefer_literal=True)
 def _corner_rows_ir(
-    typingctx, image, steps, drops, g, full, response, moment_x, moment_y, masks, band
+    typingctx,
+    image,
+    steps,
+    drops,
+    table,
+    entries,
+    g,
+    full,
+    response,
+    moment_x,
+    moment_y,
+    masks,
+    band,
 ):
-    """void(image (H, W) u1 C, steps (m,) u1, drops (m,) u1, g int, full literal bool,
-    response (H, W) i4 C, moment_x, moment_y (H, W) i2 C, masks (H, chunks) u8 C, band
-    (y0, y1, x0, x1) UniTuple int64). Unchecked: :func:`corner_rows` is the only caller.
+    """void(image (H, W) u1 C, steps (m,) u1, drops (m,) u1, table (64 or 128,) u1,
+    entries literal int, g int, full literal bool, response (H, W) i4 C, moment_x,
+    moment_y (H, W) i2 C, masks (H, chunks) u8 C, band (y0, y1, x0, x1) UniTuple int64).
+    ``entries``: 0 sums the steps, 16 or 32 looks c up in ``table``
+    (:func:`similarity_table`). Unchecked: :func:`corner_rows` is the only caller.
     """
-    if not isinstance(full, types.BooleanLiteral):
+    if not isinstance(full, types.BooleanLiteral) or not isinstance(entries, types.IntegerLiteral):
+        return None
+    table_entries = entries.literal_value
+    if table_entries not in (0, *TABLE_ENTRIES) or (table_entries and BYTE_SHUFFLE is None):
         return None
     arrays_ok = (
         image.ndim == 2
@@ -132,20 +230,25 @@ def _corner_rows_ir(
         and drops.ndim == 1
         and steps.dtype == types.uint8
         and drops.dtype == types.uint8
+        and table.ndim == 1
+        and table.dtype == types.uint8
     )
     if not arrays_ok:
         return None
     centroid_test = full.literal_value
-    signature = types.void(image, steps, drops, g, full, response, moment_x, moment_y, masks, band)
+    signature = types.void(
+        image, steps, drops, table, entries, g, full, response, moment_x, moment_y, masks, band
+    )
 
     def codegen(context, builder, sig, args):
         image_a = context.make_array(sig.args[0])(context, builder, args[0])
         steps_a = context.make_array(sig.args[1])(context, builder, args[1])
         drops_a = context.make_array(sig.args[2])(context, builder, args[2])
-        outputs = [context.make_array(sig.args[i])(context, builder, args[i]) for i in (5, 6, 7)]
-        g_value = context.cast(builder, args[3], sig.args[3], types.int32)
-        masks_a = context.make_array(sig.args[8])(context, builder, args[8])
-        y0, y1, x0, x1 = cgutils.unpack_tuple(builder, args[9], 4)
+        table_a = context.make_array(sig.args[3])(context, builder, args[3])
+        outputs = [context.make_array(sig.args[i])(context, builder, args[i]) for i in (7, 8, 9)]
+        g_value = context.cast(builder, args[5], sig.args[5], types.int32)
+        masks_a = context.make_array(sig.args[10])(context, builder, args[10])
+        y0, y1, x0, x1 = cgutils.unpack_tuple(builder, args[11], 4)
         mask_row_length = builder.extract_value(masks_a.shape, 1)
         width = builder.extract_value(image_a.shape, 1)
         step_count = builder.extract_value(steps_a.shape, 0)
@@ -155,6 +258,28 @@ def _corner_rows_ir(
 
         def vector_at(pointer, index, vector_type):
             return builder.bitcast(builder.gep(pointer, [index]), vector_type.as_pointer())
+
+        tables = [
+            builder.load(vector_at(table_a.data, ir.Constant(_I64, start), _V8), align=1)
+            for start in range(0, table_entries * 4, LANES)
+        ]
+
+        def looked_up(difference):
+            """c(difference) from the table: one shuffle of min(k, 15), or two for 32."""
+            if table_entries == 16:
+                below = builder.icmp_unsigned("<", difference, _splat(_V8, 15))
+                return _shuffle_bytes(
+                    builder, tables[0], builder.select(below, difference, _splat(_V8, 15))
+                )
+            below = builder.icmp_unsigned("<", difference, _splat(_V8, 31))
+            index = builder.select(below, difference, _splat(_V8, 31))
+            low = builder.select(
+                builder.icmp_unsigned("<", index, _splat(_V8, 16)), index, _splat(_V8, 0x80)
+            )
+            high = builder.sub(index, _splat(_V8, 16))  # below 16: wraps to >= 0xF0, gives 0
+            return builder.or_(
+                _shuffle_bytes(builder, tables[0], low), _shuffle_bytes(builder, tables[1], high)
+            )
 
         chunks = builder.udiv(builder.add(builder.sub(x1, x0), ir.Constant(_I64, LANES - 1)), lanes)
         last_start = builder.sub(x1, lanes)
@@ -184,16 +309,21 @@ def _corner_rows_ir(
                         builder.select(brighter, pixel, nucleus),
                         builder.select(brighter, nucleus, pixel),
                     )
-                    builder.store(_splat(_V8, 0), similarity)
-                    with cgutils.for_range(builder, step_count) as step_loop:
-                        k = builder.load(builder.gep(steps_a.data, [step_loop.index]))
-                        w = builder.load(builder.gep(drops_a.data, [step_loop.index]))
-                        within = builder.icmp_unsigned(
-                            "<=", difference, _broadcast(builder, k, _V8)
-                        )
-                        gain = builder.select(within, _broadcast(builder, w, _V8), _splat(_V8, 0))
-                        builder.store(builder.add(builder.load(similarity), gain), similarity)
-                    c = builder.zext(builder.load(similarity), _V16)
+                    if table_entries:
+                        c = builder.zext(looked_up(difference), _V16)
+                    else:
+                        builder.store(_splat(_V8, 0), similarity)
+                        with cgutils.for_range(builder, step_count) as step_loop:
+                            k = builder.load(builder.gep(steps_a.data, [step_loop.index]))
+                            w = builder.load(builder.gep(drops_a.data, [step_loop.index]))
+                            within = builder.icmp_unsigned(
+                                "<=", difference, _broadcast(builder, k, _V8)
+                            )
+                            gain = builder.select(
+                                within, _broadcast(builder, w, _V8), _splat(_V8, 0)
+                            )
+                            builder.store(builder.add(builder.load(similarity), gain), similarity)
+                        c = builder.zext(builder.load(similarity), _V16)
                     area = builder.add(area, c)
                     if dx:
                         x_moment = builder.add(x_moment, builder.mul(c, _splat(_V16, dx)))
@@ -223,13 +353,46 @@ def _corner_rows_ir(
 
 
 @njit(cache=True, nogil=True)
-def _corner_rows_full(image, steps, drops, g, response, moment_x, moment_y, masks, band):
-    _corner_rows_ir(image, steps, drops, g, True, response, moment_x, moment_y, masks, band)
+def _corner_rows_full(image, steps, drops, table, g, response, moment_x, moment_y, masks, band):
+    _corner_rows_ir(
+        image, steps, drops, table, 0, g, True, response, moment_x, moment_y, masks, band
+    )
 
 
 @njit(cache=True, nogil=True)
-def _corner_rows_quick(image, steps, drops, g, response, moment_x, moment_y, masks, band):
-    _corner_rows_ir(image, steps, drops, g, False, response, moment_x, moment_y, masks, band)
+def _corner_rows_quick(image, steps, drops, table, g, response, moment_x, moment_y, masks, band):
+    _corner_rows_ir(
+        image, steps, drops, table, 0, g, False, response, moment_x, moment_y, masks, band
+    )
+
+
+if BYTE_SHUFFLE is not None:
+
+    @njit(cache=True, nogil=True)
+    def _corner_rows_full_table(
+        image, steps, drops, table, g, response, moment_x, moment_y, masks, band
+    ):
+        if table.shape[0] == 64:
+            _corner_rows_ir(
+                image, steps, drops, table, 16, g, True, response, moment_x, moment_y, masks, band
+            )
+        else:
+            _corner_rows_ir(
+                image, steps, drops, table, 32, g, True, response, moment_x, moment_y, masks, band
+            )
+
+    @njit(cache=True, nogil=True)
+    def _corner_rows_quick_table(
+        image, steps, drops, table, g, response, moment_x, moment_y, masks, band
+    ):
+        if table.shape[0] == 64:
+            _corner_rows_ir(
+                image, steps, drops, table, 16, g, False, response, moment_x, moment_y, masks, band
+            )
+        else:
+            _corner_rows_ir(
+                image, steps, drops, table, 32, g, False, response, moment_x, moment_y, masks, band
+            )
 
 
 def _corner_rows_numpy(image, steps, drops, g, full, response, moment_x, moment_y, masks, band):
@@ -299,6 +462,10 @@ else:
         return types.int64(types.uint64), codegen
 
 
+#: The table argument of the kernels that sum the steps (they do not read it).
+_NO_TABLE = np.zeros(LANES, np.uint8)
+
+
 def corner_rows(
     image: np.ndarray,
     steps: np.ndarray,
@@ -311,6 +478,7 @@ def corner_rows(
     masks: np.ndarray,
     rows: tuple[int, int],
     columns: tuple[int, int],
+    similarity: str = "auto",
 ) -> None:
     """Fill ``response``, ``moment_x``, ``moment_y`` and ``masks`` in the band ``rows`` x
     ``columns``.
@@ -334,6 +502,10 @@ def corner_rows(
     rows, columns : (start, stop)
         The band; it must lie :data:`REACH` px inside the image and span at least
         :data:`LANES` columns.
+    similarity : {"auto", "table", "steps"}
+        How c(k) is computed, every choice giving the same results: "table" looks it up
+        (needs :data:`BYTE_SHUFFLE` and c(31) = 0), "steps" sums the steps, "auto" looks up
+        where it can.
     """
     h, w = image.shape
     (y0, y1), (x0, x1) = rows, columns
@@ -367,12 +539,23 @@ def corner_rows(
             f"band rows {rows} x columns {columns} must lie {REACH} px inside the "
             f"{w} x {h} image and span at least {LANES} columns"
         )
+    if similarity not in ("auto", "table", "steps"):
+        raise ValueError(f"similarity must be 'auto', 'table' or 'steps', got {similarity!r}")
     steps, drops = np.ascontiguousarray(steps, np.uint8), np.ascontiguousarray(drops, np.uint8)
+    table = similarity_table(steps, drops) if similarity != "steps" else None
+    if similarity == "table" and (table is None or BYTE_SHUFFLE is None):
+        raise ValueError(
+            "the similarity look-up needs an x86 byte shuffle (SSSE3) and c(31) = 0; "
+            f"byte shuffle: {BYTE_SHUFFLE}, last step: {int(steps.max()) if len(steps) else None}"
+        )
     band = (int(y0), int(y1), int(x0), int(x1))
     if config.DISABLE_JIT:
         _corner_rows_numpy(
             image, steps, drops, int(g), full, response, moment_x, moment_y, masks, band
         )
         return
-    kernel = _corner_rows_full if full else _corner_rows_quick
-    kernel(image, steps, drops, int(g), response, moment_x, moment_y, masks, band)
+    if table is not None and BYTE_SHUFFLE is not None:
+        kernel = _corner_rows_full_table if full else _corner_rows_quick_table
+    else:
+        kernel, table = (_corner_rows_full if full else _corner_rows_quick), _NO_TABLE
+    kernel(image, steps, drops, table, int(g), response, moment_x, moment_y, masks, band)
