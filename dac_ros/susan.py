@@ -414,7 +414,7 @@ def detect(
         points = edge_points(gray, response, t, g, deadline=deadline)
     else:
         g = CORNER_G if g is None else g
-        response, positive = corner_map(gray, t, g, mode, deadline, "auto")
+        response, positive, moments = corner_map(gray, t, g, mode, deadline, "auto")
         points = corner_peaks(response, nms, candidates=positive)
         for _ in range(fill_steps if max_features is not None else 0):
             if (
@@ -424,7 +424,7 @@ def detect(
             ):
                 break
             t *= fill_factor  # too few corners: a lower t, and its map is the one used
-            response, positive = corner_map(gray, t, g, mode, deadline, "auto")
+            response, positive, moments = corner_map(gray, t, g, mode, deadline, "auto")
             points = corner_peaks(response, nms, candidates=positive)
         check(deadline, "corner detection")
     if len(points) == 0:
@@ -433,19 +433,39 @@ def detect(
     strength = response[points[:, 1], points[:, 0]]
     order = _select(points, strength, max_features, min_distance, cell_size, gray.shape)
     check(deadline, "feature selection")
-    return _peak_features(gray, response, points[order], t, subpixel and mode != "edges")
+    return _peak_features(
+        gray,
+        response,
+        points[order],
+        t,
+        subpixel and mode != "edges",
+        (g, moments) if mode != "edges" else None,
+    )
 
 
 def _peak_features(
-    gray: np.ndarray, response: np.ndarray, points: np.ndarray, t: float, subpixel: bool
+    gray: np.ndarray,
+    response: np.ndarray,
+    points: np.ndarray,
+    t: float,
+    subpixel: bool,
+    corner_moments: tuple[float, tuple[np.ndarray, np.ndarray] | None] | None = None,
 ) -> SusanFeatures:
     """SusanFeatures of the (N, 2) pixel ``points`` (in that order): their response, USAN
     area and centroid at threshold t, and with ``subpixel`` the parabola-fitted positions.
+    ``corner_moments``: ``(g, (moment_x, moment_y))`` of a corner map whose response is
+    ``g - n`` at the points, to read the USANs from (:func:`corner_map`'s vector kernel)
+    instead of summing them again; the same integers either way.
     """
     rows, cols = points[:, 1], points[:, 0]
-    moments = usan_moments_at(gray, rows, cols, brightness_lut(t))
-    n = moments[:, 0]
-    centroid = moments[:, 1:] / n[:, None]
+    if corner_moments is not None and corner_moments[1] is not None:
+        g, (moment_x, moment_y) = corner_moments
+        n = int(g) - response[rows, cols].astype(np.int64)
+        sums = np.stack([moment_x[rows, cols], moment_y[rows, cols]], axis=1)
+    else:
+        moments = usan_moments_at(gray, rows, cols, brightness_lut(t))
+        n, sums = moments[:, 0], moments[:, 1:]
+    centroid = sums / n[:, None]
     xy = points.astype(np.float64)
     if subpixel:
         xy += _subpixel_offsets(response, points)

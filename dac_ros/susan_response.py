@@ -213,9 +213,13 @@ def corner_response(
     return corner_map(gray, t, g, mode, deadline, kernel)[0]
 
 
-def corner_map(gray, t, g, mode, deadline, kernel) -> tuple[np.ndarray, np.ndarray]:
-    """:func:`corner_response`'s map, and the flat indices of its nonzero pixels in raster
-    order (int64), which both kernels know without reading the map again.
+def corner_map(
+    gray, t, g, mode, deadline, kernel
+) -> tuple[np.ndarray, np.ndarray, tuple[np.ndarray, np.ndarray] | None]:
+    """:func:`corner_response`'s map, the flat indices of its nonzero pixels in raster order
+    (int64), which both kernels know without reading the map again, and from the vector
+    kernel its centroid moment maps ``(sum c dx, sum c dy)``, (H, W) int16 each, valid where
+    the map is nonzero (the scalar kernel keeps none: None).
     """
     gray = check_gray(gray)
     if mode not in ("full", "quick"):
@@ -226,7 +230,7 @@ def corner_map(gray, t, g, mode, deadline, kernel) -> tuple[np.ndarray, np.ndarr
     border = 5 if mode == "full" else 7
     response = np.zeros((h, w), np.int32)
     if h <= 2 * border or w <= 2 * border:
-        return response, np.zeros(0, np.int64)
+        return response, np.zeros(0, np.int64), None
     lut = brightness_lut(t)
     steps, drops = usan_vector.similarity_steps(lut)
     vector_applies = w - 2 * border >= LANES and 0 < g <= N_MAX
@@ -241,24 +245,23 @@ def corner_map(gray, t, g, mode, deadline, kernel) -> tuple[np.ndarray, np.ndarr
     if kernel == "vector" or (
         kernel == "auto" and vector_applies and (looked_up or len(steps) <= usan_vector.MAX_STEPS)
     ):
-        points = _vector_corner_map(
+        points, moments = _vector_corner_map(
             gray, lut, steps, drops, int(g), mode == "full", border, response, deadline
         )
-        return response, points
+        return response, points, moments
     candidates = corner_candidates(gray, lut, g, border)
     offsets = offsets_for(w, RING)
     for block in blocks(len(candidates), deadline, "corner detection"):
         response.ravel()[candidates[block]] = corner_responses(
             gray.ravel(), lut, int(g), candidates[block], offsets, w, mode == "full"
         )
-    return response, candidates[response.ravel()[candidates] > 0]
+    return response, candidates[response.ravel()[candidates] > 0], None
 
 
 def _vector_corner_map(gray, lut, steps, drops, g, full, border, response, deadline):
     """Fill ``response`` with :mod:`dac_ros.kernels.usan_vector` (equal to the scalar kernel's
-    map) in
-    bands of rows of about :data:`~dac_ros.budget.BLOCK` pixels; returns its nonzero pixels'
-    flat indices in raster order.
+    map) in bands of rows of about :data:`~dac_ros.budget.BLOCK` pixels; returns its nonzero
+    pixels' flat indices in raster order and the moment maps.
     """
     h, w = gray.shape
     moment_x = np.empty((h, w), np.int16)
@@ -275,7 +278,7 @@ def _vector_corner_map(gray, lut, steps, drops, g, full, border, response, deadl
         count += corner_points(
             gray, lut, response, moment_x, moment_y, masks, y0, y1, x0, x1, full, points[count:]
         )
-    return points[:count].copy()
+    return points[:count].copy(), (moment_x, moment_y)
 
 
 def _nms_offsets(size: int):

@@ -327,6 +327,29 @@ def test_vector_kernel_on_narrower_cpus(tmp_path, cpu, features, shuffle):
     assert done.stdout.split() == [shuffle]
 
 
+@pytest.mark.parametrize("mode", ["full", "quick"])
+def test_features_usans_read_from_the_map_equal_a_fresh_sum(mode):
+    """The detector reads each corner's USAN area and centroid from the vector kernel's maps;
+    they equal the USAN summed again at the corner (the scalar kernel's way).
+    """
+    from skimage.data import astronaut
+
+    gray = cv2.cvtColor(astronaut(), cv2.COLOR_RGB2GRAY)[100:300, 100:420].copy()
+    config = susan.SusanConfig(mode=mode, subpixel=False)
+    features = config.detect(gray)
+    assert len(features) > 200
+    smoothed = config.presmoothed(gray)
+    cols, rows = features.xy.astype(np.int64).T
+    moments = susan_response.usan_moments_at(
+        smoothed, rows, cols, susan.brightness_lut(features.threshold)
+    )
+    np.testing.assert_array_equal(features.usan_area, (moments[:, 0] / 100.0).astype(np.float32))
+    np.testing.assert_array_equal(
+        features.centroid_offset, (moments[:, 1:] / moments[:, :1]).astype(np.float32)
+    )
+    np.testing.assert_array_equal(features.response, 1850 - moments[:, 0])
+
+
 def test_vector_kernel_refuses_what_it_cannot_read():
     from dac_ros.kernels import usan_vector
 
