@@ -412,6 +412,7 @@ def detect(
         g = EDGE_G if g is None else g
         response = edge_response(gray, t, g, deadline=deadline)
         points = edge_points(gray, response, t, g, deadline=deadline)
+        moments = None
     else:
         g = CORNER_G if g is None else g
         response, positive, moments = corner_map(gray, t, g, mode, deadline, "auto")
@@ -439,7 +440,7 @@ def detect(
         points[order],
         t,
         subpixel and mode != "edges",
-        (g, moments) if mode != "edges" else None,
+        None if moments is None else (g, moments),
     )
 
 
@@ -449,7 +450,7 @@ def _peak_features(
     points: np.ndarray,
     t: float,
     subpixel: bool,
-    corner_moments: tuple[float, tuple[np.ndarray, np.ndarray] | None] | None = None,
+    corner_moments: tuple[float, tuple[np.ndarray, np.ndarray]] | None = None,
 ) -> SusanFeatures:
     """SusanFeatures of the (N, 2) pixel ``points`` (in that order): their response, USAN
     area and centroid at threshold t, and with ``subpixel`` the parabola-fitted positions.
@@ -458,7 +459,7 @@ def _peak_features(
     instead of summing them again; the same integers either way.
     """
     rows, cols = points[:, 1], points[:, 0]
-    if corner_moments is not None and corner_moments[1] is not None:
+    if corner_moments is not None:
         g, (moment_x, moment_y) = corner_moments
         n = int(g) - response[rows, cols].astype(np.int64)
         sums = np.stack([moment_x[rows, cols], moment_y[rows, cols]], axis=1)
