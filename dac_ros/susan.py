@@ -27,7 +27,7 @@ import cv2
 import numpy as np
 
 from .budget import blocks, check
-from .kernels.susan_kernels import RING, corner_responses, spaced
+from .kernels.susan_kernels import RING, corner_features, corner_responses, spaced
 from .susan_response import (
     CORNER_G,
     EDGE_G,
@@ -461,11 +461,18 @@ def _peak_features(
     rows, cols = points[:, 1], points[:, 0]
     if corner_moments is not None:
         g, (moment_x, moment_y) = corner_moments
-        n = int(g) - response[rows, cols].astype(np.int64)
-        sums = np.stack([moment_x[rows, cols], moment_y[rows, cols]], axis=1)
-    else:
-        moments = usan_moments_at(gray, rows, cols, brightness_lut(t))
-        n, sums = moments[:, 0], moments[:, 1:]
+        xy, values, areas, centroids = corner_features(
+            response,
+            moment_x,
+            moment_y,
+            int(g),
+            np.ascontiguousarray(cols, np.int64),
+            np.ascontiguousarray(rows, np.int64),
+            subpixel,
+        )
+        return SusanFeatures(xy, values, areas, centroids, float(t))
+    moments = usan_moments_at(gray, rows, cols, brightness_lut(t))
+    n, sums = moments[:, 0], moments[:, 1:]
     centroid = sums / n[:, None]
     xy = points.astype(np.float64)
     if subpixel:

@@ -328,18 +328,23 @@ def test_vector_kernel_on_narrower_cpus(tmp_path, cpu, features, shuffle):
 
 
 @pytest.mark.parametrize("mode", ["full", "quick"])
-def test_features_usans_read_from_the_map_equal_a_fresh_sum(mode):
-    """The detector reads each corner's USAN area and centroid from the vector kernel's maps;
-    they equal the USAN summed again at the corner (the scalar kernel's way).
+@pytest.mark.parametrize("subpixel", [False, True])
+def test_features_read_from_the_map_equal_a_fresh_sum(mode, subpixel):
+    """The detector reads each corner's USAN area and centroid from the vector kernel's maps
+    (compiled); they equal the USAN summed again at the corner, and the sub-pixel positions
+    the NumPy parabola fit on the response map.
     """
     from skimage.data import astronaut
 
     gray = cv2.cvtColor(astronaut(), cv2.COLOR_RGB2GRAY)[100:300, 100:420].copy()
-    config = susan.SusanConfig(mode=mode, subpixel=False)
+    config = susan.SusanConfig(mode=mode, subpixel=subpixel)
     features = config.detect(gray)
     assert len(features) > 200
     smoothed = config.presmoothed(gray)
-    cols, rows = features.xy.astype(np.int64).T
+    response = susan.corner_response(smoothed, features.threshold, mode=mode, kernel="scalar")
+    # the same corners, in the same order, on the pixel grid
+    pixels = susan.SusanConfig(mode=mode, subpixel=False).detect(gray).xy.astype(np.int64)
+    cols, rows = pixels.T
     moments = susan_response.usan_moments_at(
         smoothed, rows, cols, susan.brightness_lut(features.threshold)
     )
@@ -348,6 +353,11 @@ def test_features_usans_read_from_the_map_equal_a_fresh_sum(mode):
         features.centroid_offset, (moments[:, 1:] / moments[:, :1]).astype(np.float32)
     )
     np.testing.assert_array_equal(features.response, 1850 - moments[:, 0])
+    np.testing.assert_array_equal(features.response, response[rows, cols])
+    expected = pixels + (susan._subpixel_offsets(response, pixels) if subpixel else 0.0)
+    np.testing.assert_array_equal(features.xy, expected.astype(np.float32))
+    if subpixel:
+        assert (features.xy != np.rint(features.xy)).mean() > 0.2  # shifted: measured 0.26
 
 
 def test_vector_kernel_refuses_what_it_cannot_read():

@@ -460,3 +460,52 @@ def near_any(points, others, distance):  # pragma: no cover
         cx, cy = min(max(int(fx), 0), nx - 1), min(max(int(fy), 0), ny - 1)
         near[q] = not _clear_of_binned(x, y, cx, cy, nx, ny, head, following, others, limit2)
     return near
+
+
+@njit(cache=True, nogil=True)
+def corner_features(response, moment_x, moment_y, g, cols, rows, subpixel):  # pragma: no cover
+    """Each corner's position, response, USAN area and centroid offset, read from a corner
+    map whose response is ``g - n`` (n > 0) at the (K,) pixel ``cols``, ``rows`` and its
+    moment maps ``sum c dx``, ``sum c dy``.
+
+    Returns (K, 2) float32 positions (x, y), shifted with ``subpixel`` by the parabola's peak
+    along each axis (``d = (R(-1) - R(+1)) / (2 (R(-1) - 2 R(0) + R(+1)))`` where the
+    curvature is negative, clipped to [-0.5, 0.5]; neighbours outside the map read as the
+    edge pixel), (K,) float32 responses, (K,) float32 areas n / 100 and (K, 2) float32
+    centroid offsets ``(sum c dx, sum c dy) / n``; all in float64 before the cast, as NumPy.
+    """
+    h, w = response.shape
+    count = cols.shape[0]
+    xy = np.empty((count, 2), np.float32)
+    values = np.empty(count, np.float32)
+    areas = np.empty(count, np.float32)
+    centroids = np.empty((count, 2), np.float32)
+    for q in range(count):
+        x, y = cols[q], rows[q]
+        centre = np.float64(response[y, x])
+        n = np.float64(np.int64(g) - np.int64(response[y, x]))
+        values[q] = np.float32(response[y, x])
+        areas[q] = np.float32(n / 100.0)
+        centroids[q, 0] = np.float32(np.float64(moment_x[y, x]) / n)
+        centroids[q, 1] = np.float32(np.float64(moment_y[y, x]) / n)
+        shift_x = 0.0
+        shift_y = 0.0
+        if subpixel:
+            for axis in range(2):
+                if axis == 0:
+                    left = np.float64(response[y, max(x - 1, 0)])
+                    right = np.float64(response[y, min(x + 1, w - 1)])
+                else:
+                    left = np.float64(response[max(y - 1, 0), x])
+                    right = np.float64(response[min(y + 1, h - 1), x])
+                curvature = left - 2 * centre + right
+                shift = 0.0
+                if curvature < 0:
+                    shift = min(max(0.5 * (left - right) / curvature, -0.5), 0.5)
+                if axis == 0:
+                    shift_x = shift
+                else:
+                    shift_y = shift
+        xy[q, 0] = np.float32(np.float64(x) + shift_x)
+        xy[q, 1] = np.float32(np.float64(y) + shift_y)
+    return xy, values, areas, centroids
