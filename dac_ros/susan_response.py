@@ -239,14 +239,25 @@ def corner_map(
             f"the vector kernel needs {LANES + 2 * border} columns "
             f"and 0 < g <= {N_MAX}; got {w} columns, g = {g}"
         )
-    looked_up = usan_vector.BYTE_SHUFFLE is not None and (
-        usan_vector.similarity_table(steps, drops) is not None
-    )
+    table = usan_vector.similarity_table(steps, drops)
+    if usan_vector.BYTE_SHUFFLE is None or table is None:
+        table = None
     if kernel == "vector" or (
-        kernel == "auto" and vector_applies and (looked_up or len(steps) <= usan_vector.MAX_STEPS)
+        kernel == "auto"
+        and vector_applies
+        and (table is not None or len(steps) <= usan_vector.MAX_STEPS)
     ):
         points, moments = _vector_corner_map(
-            gray, lut, steps, drops, int(g), mode == "full", border, response, deadline
+            gray,
+            lut,
+            steps,
+            drops,
+            "steps" if table is None else table,
+            int(g),
+            mode == "full",
+            border,
+            response,
+            deadline,
         )
         return response, points, moments
     candidates = corner_candidates(gray, lut, g, border)
@@ -258,10 +269,11 @@ def corner_map(
     return response, candidates[response.ravel()[candidates] > 0], None
 
 
-def _vector_corner_map(gray, lut, steps, drops, g, full, border, response, deadline):
+def _vector_corner_map(gray, lut, steps, drops, similarity, g, full, border, response, deadline):
     """Fill ``response`` with :mod:`dac_ros.kernels.usan_vector` (equal to the scalar kernel's
     map) in bands of rows of about :data:`~dac_ros.budget.BLOCK` pixels; returns its nonzero
-    pixels' flat indices in raster order and the moment maps.
+    pixels' flat indices in raster order and the moment maps. ``similarity``: as
+    :func:`~dac_ros.kernels.usan_vector.corner_rows`'s.
     """
     h, w = gray.shape
     moment_x = np.empty((h, w), np.int16)
@@ -273,7 +285,18 @@ def _vector_corner_map(gray, lut, steps, drops, g, full, border, response, deadl
     for band in blocks(h - 2 * border, deadline, "corner detection", size=max(BLOCK // w, 1)):
         y0, y1 = border + band.start, border + band.stop
         usan_vector.corner_rows(
-            gray, steps, drops, g, full, response, moment_x, moment_y, masks, (y0, y1), (x0, x1)
+            gray,
+            steps,
+            drops,
+            g,
+            full,
+            response,
+            moment_x,
+            moment_y,
+            masks,
+            (y0, y1),
+            (x0, x1),
+            similarity,
         )
         count += corner_points(
             gray, lut, response, moment_x, moment_y, masks, y0, y1, x0, x1, full, points[count:]

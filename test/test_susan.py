@@ -407,6 +407,10 @@ def test_vector_kernel_refuses_what_it_cannot_read():
     wide = usan_vector.similarity_steps(susan.brightness_lut(45))  # c(31) > 0
     with pytest.raises(ValueError, match="similarity look-up needs"):
         usan_vector.corner_rows(gray, *wide, 1850, True, *maps, (5, 25), (5, 75), "table")
+    with pytest.raises(ValueError, match="similarity table is"):
+        usan_vector.corner_rows(
+            gray, steps, drops, 1850, True, *maps, (5, 25), (5, 75), np.zeros(32, np.uint8)
+        )
     with pytest.raises(ValueError, match="similarity must be"):
         usan_vector.corner_rows(gray, steps, drops, 1850, True, *maps, (5, 25), (5, 75), "lut")
     with pytest.raises(ValueError, match="vector kernel needs"):

@@ -478,7 +478,7 @@ def corner_rows(
     masks: np.ndarray,
     rows: tuple[int, int],
     columns: tuple[int, int],
-    similarity: str = "auto",
+    similarity: str | np.ndarray = "auto",
 ) -> None:
     """Fill ``response``, ``moment_x``, ``moment_y`` and ``masks`` in the band ``rows`` x
     ``columns``.
@@ -502,10 +502,11 @@ def corner_rows(
     rows, columns : (start, stop)
         The band; it must lie :data:`REACH` px inside the image and span at least
         :data:`LANES` columns.
-    similarity : {"auto", "table", "steps"}
+    similarity : {"auto", "table", "steps"} or ndarray
         How c(k) is computed, every choice giving the same results: "table" looks it up
         (needs :data:`BYTE_SHUFFLE` and c(31) = 0), "steps" sums the steps, "auto" looks up
-        where it can.
+        where it can; or :func:`similarity_table`'s array for these steps, to look up without
+        building the table again (a caller filling band after band).
     """
     h, w = image.shape
     (y0, y1), (x0, x1) = rows, columns
@@ -539,10 +540,20 @@ def corner_rows(
             f"band rows {rows} x columns {columns} must lie {REACH} px inside the "
             f"{w} x {h} image and span at least {LANES} columns"
         )
-    if similarity not in ("auto", "table", "steps"):
-        raise ValueError(f"similarity must be 'auto', 'table' or 'steps', got {similarity!r}")
     steps, drops = np.ascontiguousarray(steps, np.uint8), np.ascontiguousarray(drops, np.uint8)
-    table = similarity_table(steps, drops) if similarity != "steps" else None
+    if isinstance(similarity, np.ndarray):
+        table = similarity
+        if table.dtype != np.uint8 or table.shape not in ((64,), (128,)):
+            raise ValueError(
+                f"a similarity table is (64,) or (128,) uint8, got {table.dtype} {table.shape}"
+            )
+        similarity = "table"
+    elif similarity in ("auto", "table"):
+        table = similarity_table(steps, drops)
+    elif similarity == "steps":
+        table = None
+    else:
+        raise ValueError(f"similarity must be 'auto', 'table' or 'steps', got {similarity!r}")
     if similarity == "table" and (table is None or BYTE_SHUFFLE is None):
         raise ValueError(
             "the similarity look-up needs an x86 byte shuffle (SSSE3) and c(31) = 0; "
