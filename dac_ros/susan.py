@@ -27,6 +27,7 @@ import cv2
 import numpy as np
 
 from .budget import blocks, check
+from .kernels.gaussian import gaussian_blur
 from .kernels.susan_kernels import RING, corner_features, corner_responses, spaced
 from .susan_response import (
     CORNER_G,
@@ -228,8 +229,11 @@ def contrast_threshold(gray: np.ndarray, factor: float) -> float:
 
 
 def _smoothed(gray: np.ndarray, sigma: float) -> np.ndarray:
+    """``cv2.GaussianBlur(gray, (0, 0), sigma, borderType=cv2.BORDER_REFLECT_101)``, the same
+    values (:func:`dac_ros.kernels.gaussian.gaussian_blur`); ``gray`` itself for sigma 0.
+    """
     if sigma > 0 and min(gray.shape) > 0:
-        return cv2.GaussianBlur(gray, (0, 0), sigma, borderType=cv2.BORDER_REFLECT_101)
+        return gaussian_blur(gray, sigma)
     return gray
 
 

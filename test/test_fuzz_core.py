@@ -158,6 +158,20 @@ detect_settings = st.fixed_dictionaries(
 )
 
 
+@given(**SMALL_IMAGE, sigma=st.sampled_from([1.0, 1.5, 2.0, 2.5]))
+def test_presmoothing_equals_opencvs_gaussian(seed, kind, height, width, sigma):
+    from dac_ros.kernels import gaussian
+
+    gray = _image(seed, kind, height, width)
+    before = gray.copy()
+    expected = cv2.GaussianBlur(gray, (0, 0), sigma, borderType=cv2.BORDER_REFLECT_101)
+    np.testing.assert_array_equal(gaussian.gaussian_blur(gray, sigma), expected)
+    if min(height, width) > 2 * gaussian.HALF_WIDTH and sigma <= 2.0:  # the own passes
+        weights = gaussian.fixed_point_weights(sigma)
+        np.testing.assert_array_equal(gaussian._blur_13(gray, weights), expected)
+    np.testing.assert_array_equal(gray, before)
+
+
 @given(
     seed=st.integers(0, 2**32 - 1),
     kind=st.sampled_from(IMAGE_KINDS + ("smooth",)),

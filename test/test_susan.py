@@ -360,6 +360,46 @@ def test_features_read_from_the_map_equal_a_fresh_sum(mode, subpixel):
         assert (features.xy != np.rint(features.xy)).mean() > 0.2  # shifted: measured 0.26
 
 
+@pytest.mark.parametrize("sigma", [1.0, 2.0])
+def test_presmoothing_is_opencvs_gaussian_bit_for_bit(sigma):
+    """The detector's own Gaussian equals cv2.GaussianBlur on real frames, on the sizes where
+    it runs, and where it hands over to OpenCV (small frames, wider kernels).
+    """
+    from skimage import data
+
+    from dac_ros.kernels import gaussian
+
+    assert gaussian.fixed_point_weights(2.0).tolist() == [
+        1,
+        2,
+        7,
+        16,
+        31,
+        45,
+        52,
+        45,
+        31,
+        16,
+        7,
+        2,
+        1,
+    ]
+    assert gaussian.fixed_point_weights(3.0) is None  # 19 taps: OpenCV's
+    frames = [cv2.cvtColor(data.astronaut(), cv2.COLOR_RGB2GRAY), data.camera(), data.grass()]
+    frames += [frame[:13, :13].copy() for frame in frames] + [frames[1][:12, :300].copy()]
+    frames += [np.ascontiguousarray(data.brick()[::3, ::5])]  # odd sizes
+    for gray in frames:
+        expected = cv2.GaussianBlur(gray, (0, 0), sigma, borderType=cv2.BORDER_REFLECT_101)
+        np.testing.assert_array_equal(gaussian.gaussian_blur(gray, sigma), expected)
+        np.testing.assert_array_equal(susan._smoothed(gray, sigma), expected)
+    extremes = np.zeros((40, 50), np.uint8)
+    extremes[::2] = 255  # the largest sums each pass holds
+    np.testing.assert_array_equal(
+        gaussian._blur_13(extremes, gaussian.fixed_point_weights(sigma)),
+        cv2.GaussianBlur(extremes, (0, 0), sigma, borderType=cv2.BORDER_REFLECT_101),
+    )
+
+
 def test_vector_kernel_refuses_what_it_cannot_read():
     from dac_ros.kernels import usan_vector
 
