@@ -225,6 +225,7 @@ def compute_attributes(
     config: AttributeConfig = AttributeConfig(),
     *,
     deadline: float | None = None,
+    patch_source: np.ndarray | None = None,
 ) -> np.ndarray:
     """Raw (unnormalised) attribute matrix of the features of one frame.
 
@@ -238,6 +239,8 @@ def compute_attributes(
     deadline : float, optional
         ``time.perf_counter()`` value; checked between columns and blocks of features,
         raising :class:`~dac_ros.budget.OverBudget` once passed.
+    patch_source : ndarray, optional
+        :func:`patch_source` of ``gray`` and ``config``, if already made.
 
     Returns
     -------
@@ -312,7 +315,14 @@ def compute_attributes(
         check(deadline, "attributes")
         if name == "patch":  # written in place: at its largest it is hundreds of MB
             width = config.patch_columns
-            _patch_descriptor(gray, features.xy, config, deadline, out=out[:, at : at + width])
+            _patch_descriptor(
+                gray,
+                features.xy,
+                config,
+                deadline,
+                out=out[:, at : at + width],
+                source=patch_source,
+            )
         else:
             width = 1
             out[:, at] = columns[name]()
@@ -328,6 +338,7 @@ def attributes_seen_from(
     config: AttributeConfig = AttributeConfig(),
     *,
     deadline: float | None = None,
+    patch_source: np.ndarray | None = None,
 ) -> np.ndarray:
     """The features of one frame described as seen from another frame's geometry.
 
@@ -353,7 +364,7 @@ def attributes_seen_from(
     homography : (3, 3) float
         Reference frame px -> this frame px.
     config : AttributeConfig
-    deadline : float, optional
+    deadline, patch_source : optional
         As in :func:`compute_attributes`.
 
     Returns
@@ -384,7 +395,13 @@ def attributes_seen_from(
         at = columns.index("patch[0]")
         width = config.patch_columns
         _patch_descriptor(
-            gray, features.xy, config, deadline, out=out[:, at : at + width], jacobian=jacobian
+            gray,
+            features.xy,
+            config,
+            deadline,
+            out=out[:, at : at + width],
+            jacobian=jacobian,
+            source=patch_source,
         )
     return out
 
@@ -403,6 +420,26 @@ def _patch_sigma(config: AttributeConfig) -> float:
     return max(config.sigma, 0.5 * config.patch_step)
 
 
+def patch_source(gray: np.ndarray, config: AttributeConfig) -> np.ndarray:
+    """The image the patch family samples: ``gray`` (H, W) uint8 with a border of
+    ``patch_radius + 2`` px reflected (``BORDER_REFLECT_101``), smoothed with a Gaussian of
+    sigma :func:`_patch_sigma` px, float32 (H + 2 pad, W + 2 pad). Made once per frame, it
+    can be passed to :func:`compute_attributes` and :func:`attributes_seen_from` of that frame
+    (``patch_source=``) so they do not smooth it again.
+    """
+    sigma = _patch_sigma(config)
+    g_radius = int(np.ceil(3 * sigma))
+    pad = config.patch_radius + 2
+    kernel = cv2.getGaussianKernel(2 * g_radius + 1, sigma)
+    return cv2.sepFilter2D(
+        cv2.copyMakeBorder(gray, pad, pad, pad, pad, cv2.BORDER_REFLECT_101),
+        cv2.CV_32F,
+        kernel,
+        kernel,
+        borderType=cv2.BORDER_REFLECT_101,
+    )
+
+
 def _patch_descriptor(
     gray: np.ndarray,
     xy: np.ndarray,
@@ -410,9 +447,11 @@ def _patch_descriptor(
     deadline: float | None = None,
     out: np.ndarray | None = None,
     jacobian: np.ndarray | None = None,
+    source: np.ndarray | None = None,
 ) -> np.ndarray:
     """(N, P) normalised neighbourhood: the frame (border reflected) smoothed with a Gaussian
-    of sigma :func:`_patch_sigma`, read by bilinear interpolation at the sub-pixel
+    of sigma :func:`_patch_sigma` (:func:`patch_source`; ``source``: that image, already
+    made), read by bilinear interpolation at the sub-pixel
     points ``xy + (u, v)`` for u, v in ``-patch_radius..patch_radius`` every ``patch_step`` px,
     minus its mean, divided by its norm (unit length, so patch distances lie in [0, 2] and do
     not change with brightness or contrast). At integer positions the samples are the
@@ -421,17 +460,17 @@ def _patch_descriptor(
     ((N, P) float64) when given.
     """
     radius, step = config.patch_radius, config.patch_step
-    sigma = _patch_sigma(config)
-    g_radius = int(np.ceil(3 * sigma))
     pad = radius + 2
-    kernel = cv2.getGaussianKernel(2 * g_radius + 1, sigma)
-    padded = cv2.sepFilter2D(
-        cv2.copyMakeBorder(gray, pad, pad, pad, pad, cv2.BORDER_REFLECT_101),
-        cv2.CV_32F,
-        kernel,
-        kernel,
-        borderType=cv2.BORDER_REFLECT_101,
-    )
+    if source is None:
+        padded = patch_source(gray, config)
+    else:
+        padded = source
+        expected = (gray.shape[0] + 2 * pad, gray.shape[1] + 2 * pad)
+        if padded.shape != expected or padded.dtype != np.float32:
+            raise ValueError(
+                f"patch_source must be patch_source(gray, config): float32 {expected}, got "
+                f"{padded.dtype} {padded.shape}"
+            )
     offsets = (np.arange(-(radius // step), radius // step + 1) * step).astype(np.float64)
     points = xy.astype(np.float64) + pad
     flat = np.empty((len(points), len(offsets) ** 2)) if out is None else out

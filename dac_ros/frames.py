@@ -15,7 +15,7 @@ from typing import Literal
 import numpy as np
 
 from . import susan
-from .attributes import attributes_seen_from, compute_attributes
+from .attributes import attributes_seen_from, compute_attributes, patch_source
 from .budget import check
 from .coarse import coarse_frame
 from .config import PipelineConfig
@@ -202,15 +202,24 @@ def detect_frame(
             gyro_homography=gyro_homography,
             deadline=deadline,
         )
-        attributes = compute_attributes(gray, rescued, config.attributes, deadline=deadline)
-        if alignment is not None and alignment.motion is not None:
+        motion = alignment.motion if alignment is not None else None
+        source = (  # smoothed once for both descriptions of this frame
+            patch_source(gray, config.attributes)
+            if motion is not None and "patch" in config.attributes.names
+            else None
+        )
+        attributes = compute_attributes(
+            gray, rescued, config.attributes, deadline=deadline, patch_source=source
+        )
+        if motion is not None:
             aligned_attributes = attributes_seen_from(
                 gray,
                 rescued,
                 attributes,
-                alignment.motion.homography,
+                motion.homography,
                 config.attributes,
                 deadline=deadline,
+                patch_source=source,
             )
     return FrameDetection(
         gray,

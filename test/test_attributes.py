@@ -11,6 +11,7 @@ from dac_ros.attributes import (
     attributes_seen_from,
     compute_attributes,
     normalise_pair,
+    patch_source,
 )
 
 
@@ -225,6 +226,26 @@ def test_seen_from_the_identity_changes_nothing_and_a_shift_only_the_coordinates
     np.testing.assert_allclose(seen[:, moved], features.xy - [7, -3], atol=1e-9)
     rest = [k for k in range(len(names)) if k not in moved]
     np.testing.assert_allclose(seen[:, rest], raw[:, rest], atol=1e-9)
+
+
+def test_a_frames_patch_source_made_once_gives_the_same_attributes():
+    from skimage.data import camera
+
+    gray = camera()[100:260, 150:370].copy()
+    features = susan.SusanConfig(max_features=200).detect(gray)
+    config = AttributeConfig()
+    source = patch_source(gray, config)
+    raw = compute_attributes(gray, features, config)
+    np.testing.assert_array_equal(
+        compute_attributes(gray, features, config, patch_source=source), raw
+    )
+    motion = np.array([[0.99, -0.1, 4.0], [0.1, 0.99, -2.0], [1e-5, 0, 1]])
+    np.testing.assert_array_equal(
+        attributes_seen_from(gray, features, raw, motion, config, patch_source=source),
+        attributes_seen_from(gray, features, raw, motion, config),
+    )
+    with pytest.raises(ValueError, match="patch_source must be"):
+        compute_attributes(gray, features, config, patch_source=source[1:])
 
 
 def test_seen_from_a_rotation_turns_the_usan_centroid_back():
