@@ -202,25 +202,9 @@ def detect_frame(
             gyro_homography=gyro_homography,
             deadline=deadline,
         )
-        motion = alignment.motion if alignment is not None else None
-        source = (  # smoothed once for both descriptions of this frame
-            patch_source(gray, config.attributes)
-            if motion is not None and "patch" in config.attributes.names
-            else None
+        attributes, aligned_attributes = frame_attributes(
+            gray, rescued, alignment, config, deadline
         )
-        attributes = compute_attributes(
-            gray, rescued, config.attributes, deadline=deadline, patch_source=source
-        )
-        if motion is not None:
-            aligned_attributes = attributes_seen_from(
-                gray,
-                rescued,
-                attributes,
-                motion.homography,
-                config.attributes,
-                deadline=deadline,
-                patch_source=source,
-            )
     return FrameDetection(
         gray,
         smoothed,
@@ -241,6 +225,41 @@ def detect_frame(
         aligned_attributes,
         config if rescue else None,
     )
+
+
+def frame_attributes(
+    gray: np.ndarray,
+    features: susan.SusanFeatures,
+    alignment: Alignment | None,
+    config: PipelineConfig,
+    deadline: float | None = None,
+) -> tuple[np.ndarray, np.ndarray | None]:
+    """The raw attributes of a frame's ``features`` and, where its track rescue's
+    ``alignment`` found a motion (the "aligned" prior's), the same features seen from that
+    motion (:func:`~dac_ros.attributes.attributes_seen_from`; else None). The frame is
+    smoothed once for both (:func:`~dac_ros.attributes.patch_source`).
+    """
+    motion = alignment.motion if alignment is not None else None
+    source = (
+        patch_source(gray, config.attributes)
+        if motion is not None and "patch" in config.attributes.names
+        else None
+    )
+    attributes = compute_attributes(
+        gray, features, config.attributes, deadline=deadline, patch_source=source
+    )
+    if motion is None:
+        return attributes, None
+    aligned = attributes_seen_from(
+        gray,
+        features,
+        attributes,
+        motion.homography,
+        config.attributes,
+        deadline=deadline,
+        patch_source=source,
+    )
+    return attributes, aligned
 
 
 def available_cores() -> int:

@@ -17,7 +17,6 @@ from dataclasses import replace
 import numpy as np
 
 from . import susan
-from .attributes import compute_attributes
 from .budget import OverBudget, check
 from .coarse import (
     COARSE_MIN_SIDE,
@@ -37,6 +36,7 @@ from .frames import (
     available_cores,
     checked_frame,
     detect_frame,
+    frame_attributes,
     new_track_ids,
     pipeline_threads,
 )
@@ -393,8 +393,8 @@ class FrameMatcher:
             attributes = ahead_rescue.attributes  # (of these features: the rescue's)
             aligned_attributes = ahead_rescue.aligned_attributes
         elif describe and features is not None:
-            attributes = compute_attributes(
-                gray, features, self.config.attributes, deadline=deadline
+            attributes, aligned_attributes = frame_attributes(
+                gray, features, alignment, self.config, deadline
             )
         else:
             attributes = None
