@@ -294,11 +294,17 @@ def test_similarity_table_is_the_brightness_table():
 def test_vector_kernel_on_narrower_cpus(tmp_path, cpu, features, shuffle):
     """Compiled for an AVX2, an SSSE3 and a plain x86-64 CPU (numba's target settings, in a
     child process), the vector kernel takes that CPU's shuffle, or the summed steps, and its
-    maps equal the scalar kernel's.
+    maps equal the scalar kernel's; each only where this CPU has what it compiles for.
     """
     import os
     import subprocess
     import sys
+
+    from numba.core.codegen import get_host_cpu_features
+
+    host = set(get_host_cpu_features().split(","))
+    if not set(features.split(",")) <= host:
+        pytest.skip(f"this CPU lacks {features}")
 
     script = (
         "import numpy as np\n"
