@@ -21,6 +21,10 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+#: How long to wait for dac_node's topics, s: its first start on a machine compiles the numba
+#: kernels (about a minute on the 2-vCPU benchmark machine, more while it is busy).
+NODE_START_TIMEOUT_S = 300.0
+
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -93,13 +97,26 @@ def main(argv=None) -> int:
 
     exit_code = 0
     try:
-        if not spin_for(
-            30,
+        print(
+            "waiting for dac_node (its first start on a machine compiles the numba kernels: "
+            "about a minute; later starts load them from the cache) ...",
+            flush=True,
+        )
+        up = spin_for(
+            NODE_START_TIMEOUT_S,
             lambda: (
-                pub.get_subscription_count() > 0 and node.count_publishers("/correspondences") > 0
+                (pub.get_subscription_count() > 0 and node.count_publishers("/correspondences") > 0)
+                or node_proc.poll() is not None
             ),
-        ):
-            print("dac_node did not come up", file=sys.stderr)
+        )
+        if not up or node_proc.poll() is not None:
+            print(
+                f"dac_node did not come up within {NODE_START_TIMEOUT_S:.0f} s"
+                if node_proc.poll() is None
+                else f"dac_node exited with code {node_proc.returncode} before it came up",
+                f"(its output: {args.out / 'dac_node.log'})",
+                file=sys.stderr,
+            )
             return 1
         spin_for(1.0)  # let the debug-image subscription match too
         started = time.monotonic()
