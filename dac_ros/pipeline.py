@@ -670,9 +670,11 @@ def warm_up(config: PipelineConfig | None = None) -> float:
     """
     start = time.perf_counter()
     rng = np.random.default_rng(0)
-    texture = (rng.random((96, 128)) > 0.5).astype(np.uint8) * 200 + 20
-    texture = np.kron(texture[:24, :32], np.ones((4, 4), np.uint8))
-    matcher = FrameMatcher(config)
-    matcher.process(texture, 0)
-    matcher.process(np.roll(texture, 1, axis=1), 33_000_000)
+    blocks = np.kron(rng.random((24, 32)) > 0.5, np.ones((4, 4), np.uint8)).astype(np.uint8)
+    # a faint and a strong contrast: SUSAN's automatic threshold (about 6 and 32) takes the
+    # vector kernel's look-up on the first, the scalar kernel on the second
+    for texture in (blocks * 40 + 100, blocks * 200 + 20):
+        matcher = FrameMatcher(config)
+        matcher.process(texture, 0)
+        matcher.process(np.roll(texture, 1, axis=1), 33_000_000)
     return time.perf_counter() - start
