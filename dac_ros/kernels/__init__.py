@@ -7,6 +7,9 @@
   half epoch).
 * :mod:`dac_ros.kernels.susan_kernels`: the SUSAN kernels (USAN moments, corner response,
   non-maximum suppression, edge thinning, spacing).
+* :mod:`dac_ros.kernels.usan_vector`: SUSAN's corner test 64 pixels at a time (LLVM vector
+  IR); :mod:`dac_ros.kernels.gaussian`: the detector's pre-smoothing, OpenCV's fixed-point
+  Gaussian recomputed.
 
 These modules are internal to the core: :mod:`dac_ros.dac` and :mod:`dac_ros.susan` are the
 API. Every kernel has a plain NumPy counterpart that the tests compare it with
