@@ -239,9 +239,9 @@ def corner_map(
             f"the vector kernel needs {LANES + 2 * border} columns "
             f"and 0 < g <= {N_MAX}; got {w} columns, g = {g}"
         )
-    table = usan_vector.similarity_table(steps, drops)
-    if usan_vector.BYTE_SHUFFLE is None or table is None:
-        table = None
+    table = (  # the look-up's table, where the CPU can look up and the table fits
+        usan_vector.similarity_table(steps, drops) if usan_vector.BYTE_SHUFFLE else None
+    )
     if kernel == "vector" or (
         kernel == "auto"
         and vector_applies
