@@ -139,6 +139,8 @@
       aligned_epochs: 1
       # With an IMU: how far the gyro's prediction is taken to be off before its errors are measured (the rotation is known, a translation is not), px
       gyro_uncertainty: 10.0
+      # With the aligned prior: where the alignment's placements show parallax (depth, a moving camera: their offsets from one homography vary smoothly), predict each feature by the offset of the placements near it
+      parallax: true
     pipeline:
       # Reset the matcher when consecutive stamps are further apart than this, s (0 = auto: 10 median frame intervals, at least 1 s)
       max_time_gap: 0.0

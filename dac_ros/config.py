@@ -213,6 +213,7 @@ def _prior(v: dict) -> PriorConfig:
                     "aligned_delta_photometric",
                     "aligned_epochs",
                     "gyro_uncertainty",
+                    "parallax",
                 )
             }
         )

@@ -20,6 +20,7 @@ from .budget import check
 from .coarse import coarse_frame
 from .config import PipelineConfig
 from .dac import DacResult
+from .parallax import parallax_coordinates
 from .prior import PriorSource
 from .tracks import Alignment, AlignmentBasis, aligned_rescue
 
@@ -236,8 +237,10 @@ def frame_attributes(
 ) -> tuple[np.ndarray, np.ndarray | None]:
     """The raw attributes of a frame's ``features`` and, where its track rescue's
     ``alignment`` found a motion (the "aligned" prior's), the same features seen from that
-    motion (:func:`~dac_ros.attributes.attributes_seen_from`; else None). The frame is
-    smoothed once for both (:func:`~dac_ros.attributes.patch_source`).
+    motion (:func:`~dac_ros.attributes.attributes_seen_from`; else None), with coordinates
+    corrected by the alignment's local motion where it shows parallax (``prior.parallax``:
+    :mod:`dac_ros.parallax`). The frame is smoothed once for both
+    (:func:`~dac_ros.attributes.patch_source`).
     """
     motion = alignment.motion if alignment is not None else None
     source = (
@@ -259,6 +262,15 @@ def frame_attributes(
         deadline=deadline,
         patch_source=source,
     )
+    columns = config.attributes.column_names()
+    seen = (
+        parallax_coordinates(alignment, features.xy)
+        if config.prior.parallax and {"x", "y"} <= set(columns)
+        else None
+    )
+    if seen is not None:
+        aligned[:, columns.index("x")] = seen[:, 0]
+        aligned[:, columns.index("y")] = seen[:, 1]
     return attributes, aligned
 
 

@@ -97,6 +97,9 @@ class PriorConfig:
     gyro_uncertainty : float
         px: the uncertainty of a gyro prior before prediction errors are measured (the
         rotation is known, a translation is not).
+    parallax : bool
+        With the aligned prior, predict each feature by the alignment's local motion where
+        one homography does not explain it (:mod:`dac_ros.parallax`).
     """
 
     mode: PriorMode = "stream"
@@ -113,6 +116,7 @@ class PriorConfig:
     aligned_delta_photometric: float = 0.30
     aligned_epochs: int = 1
     gyro_uncertainty: float = 10.0
+    parallax: bool = True
 
     def __post_init__(self):
         if self.mode not in MODES:

@@ -510,6 +510,13 @@ SETTINGS: tuple[Setting, ...] = (
         0.5,
         1000.0,
     ),
+    Setting(
+        "prior.parallax",
+        _PRIOR.parallax,
+        "With the aligned prior: where the alignment's placements show parallax (depth, a "
+        "moving camera: their offsets from one homography vary smoothly), predict each "
+        "feature by the offset of the placements near it",
+    ),
     # Frame handling
     Setting(
         "pipeline.max_time_gap",
