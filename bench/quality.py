@@ -27,7 +27,7 @@ from __future__ import annotations
 
 import argparse
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import cv2
@@ -54,6 +54,9 @@ class Case:
     gray2: np.ndarray
     project: object  # (N, 2) image-1 points -> (N, 2) true image-2 points (nan if unknown)
     hidden2: object  # (N, 2) image-2 points -> bool: on the occluder (no counterpart)
+    # stereo only: as project, but a point whose pixel has no disparity takes the nearest
+    # known pixel's within EDGE_PX (see stereo_case); None elsewhere
+    project_at_edges: object = None
 
 
 #: Every pair a cold start on SUSAN's corners alone, as in the paper: no motion prior and no
@@ -61,22 +64,49 @@ class Case:
 PAPERS_START = {"prior.mode": "cold", "pipeline.rescue_alignment": False}
 
 
+#: Stereo, read at depth edges: a feature whose own pixel has no disparity takes that of the
+#: nearest pixel with one, if it lies within this many px (reported apart, for every method).
+EDGE_PX = 1.5
+
+
 def stereo_case():
+    """The motorcycle pair. Its ground truth has no disparity at 7.3 % of the pixels (occluded
+    in the right image, or unknown), mostly in bands along depth edges; corners sit on such
+    edges, so 17 % of DAC's, KLT's and ORB's 1000 features (11 % of SIFT's) fall on such a
+    pixel, most of them within a pixel of one with a disparity. ``project`` counts a match of
+    such a feature as wrong (the benchmark's rule); ``project_at_edges`` gives it the disparity
+    of the nearest known pixel within :data:`EDGE_PX`.
+    """
+    from scipy import ndimage
     from skimage.data import stereo_motorcycle
 
     left, right, disparity = stereo_motorcycle()
     gray1 = cv2.cvtColor(left, cv2.COLOR_RGB2GRAY)
     gray2 = cv2.cvtColor(right, cv2.COLOR_RGB2GRAY)
+    unknown = ~np.isfinite(disparity)
+    distance, (near_rows, near_cols) = ndimage.distance_transform_edt(unknown, return_indices=True)
+    at_edges = disparity[near_rows, near_cols].astype(np.float64)
+    at_edges[distance > EDGE_PX] = np.nan
 
-    def project(points):
-        cols = np.clip(np.rint(points[:, 0]).astype(int), 0, disparity.shape[1] - 1)
-        rows = np.clip(np.rint(points[:, 1]).astype(int), 0, disparity.shape[0] - 1)
-        d = disparity[rows, cols].astype(np.float64)
-        out = np.column_stack([points[:, 0] - d, points[:, 1]])
-        out[~np.isfinite(d)] = np.nan
-        return out
+    def projector(disparities):
+        def project(points):
+            cols = np.clip(np.rint(points[:, 0]).astype(int), 0, disparity.shape[1] - 1)
+            rows = np.clip(np.rint(points[:, 1]).astype(int), 0, disparity.shape[0] - 1)
+            d = disparities[rows, cols]
+            out = np.column_stack([points[:, 0] - d, points[:, 1]])
+            out[~np.isfinite(d)] = np.nan
+            return out
 
-    return Case("motorcycle", gray1, gray2, project, lambda p: np.zeros(len(p), bool))
+        return project
+
+    return Case(
+        "motorcycle",
+        gray1,
+        gray2,
+        projector(disparity.astype(np.float64)),
+        lambda p: np.zeros(len(p), bool),
+        projector(at_edges),
+    )
 
 
 NATURAL_PICTURES = (
@@ -347,6 +377,10 @@ def run_cases(cases, methods):
             out = method(case.gray1, case.gray2)
             times.append(1000 * (time.perf_counter() - start))
             rows.append(score(case, *out, shared_track=shared))
+            if case.project_at_edges is not None:
+                at_edges = score(replace(case, project=case.project_at_edges), *out)
+                rows[-1]["p@3 at edges"] = at_edges["p@3"]
+                rows[-1]["correct at edges"] = at_edges["correct"]
             if getattr(method, "last", None) is not None:
                 converged.append(method.last.converged)
                 epochs.append(method.last.epochs)
@@ -388,6 +422,25 @@ def markdown(title, table):
             f"| {name} | {r['matches']:.0f} | {r['p@1']:.3f} | {r['p@3']:.3f} | "
             f"{r['correct']:.0f} | "
             f"{r['recall']:.2f} | {occ} | {r['ms']:.1f} | {converged} |"
+        )
+    return "\n".join(lines)
+
+
+def edge_markdown(title, table):
+    """Correct matches and P@3 by the benchmark's rule and read at depth edges
+    (:data:`EDGE_PX`), per method.
+    """
+    lines = [
+        f"### {title}: read at depth edges (a feature on a pixel without disparity takes "
+        f"the nearest known one's within {EDGE_PX:g} px)",
+        "",
+        "| method | correct@3 | P@3 | correct@3 at edges | P@3 at edges |",
+        "|---|---|---|---|---|",
+    ]
+    for name, r in table.items():
+        lines.append(
+            f"| {name} | {r['correct']:.0f} | {r['p@3']:.3f} | {r['correct at edges']:.0f} | "
+            f"{r['p@3 at edges']:.3f} |"
         )
     return "\n".join(lines)
 
@@ -571,6 +624,7 @@ def main(argv=None):
                 dac_method({**stereo_weights, "dac.delta_initial": 0.6, "dac.delta_final": 0.45}),
                 False,
             ),
+            "DAC, no parallax correction": (dac_method({"prior.parallax": False}), False),
             "DAC + RANSAC fundamental (refinement, reported apart)": (
                 dac_method({"refine.model": "fundamental"}),
                 False,
@@ -579,6 +633,7 @@ def main(argv=None):
         | peers,
     )
     text = "\n\n".join(markdown(title, table) for title, table in results.items())
+    text += "\n\n" + edge_markdown("Motorcycle stereo", results["Motorcycle stereo"])
     text += "\n\n" + scene_markdown(
         "Consecutive-frame motion",
         results["Consecutive-frame motion"],
