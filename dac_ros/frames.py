@@ -20,7 +20,7 @@ from .budget import check
 from .coarse import coarse_frame
 from .config import PipelineConfig
 from .dac import DacResult
-from .parallax import parallax_coordinates
+from .parallax import parallax_field
 from .prior import PriorSource
 from .tracks import Alignment, AlignmentBasis, aligned_rescue
 
@@ -263,12 +263,13 @@ def frame_attributes(
         patch_source=source,
     )
     columns = config.attributes.column_names()
-    seen = (
-        parallax_coordinates(alignment, features.xy)
+    field = (
+        parallax_field(alignment, gray)
         if config.prior.parallax and {"x", "y"} <= set(columns)
         else None
     )
-    if seen is not None:
+    if field is not None and field.shows_parallax:
+        seen = field.seen_from_first(features.xy)
         aligned[:, columns.index("x")] = seen[:, 0]
         aligned[:, columns.index("y")] = seen[:, 1]
     return attributes, aligned

@@ -12,17 +12,29 @@ residual. Then the prediction at a feature p is corrected by the residual of its
               RADIUS_PX; the placement at p itself included),
     coordinates(p) = H^-1 (p - flow(p))                                     (px)
 
-(:func:`parallax_coordinates`). LK outliers have large residuals too, but scattered ones, so
-the correction is made only where parallax is what the residuals show
-(:func:`parallax_share`): at least MIN_COHERENT placements off H by more than OFF_MODEL_PX
-whose GATE_NEIGHBOURS nearest other placements agree with them within AGREE_PX, and at least
-MIN_SHARE of all placements. Measured on bench/quality.py's pairs (session 16): the motorcycle
-stereo pair 206 of 654 placements (31 %); every homography pair at most 9.7 % (rocket, 82 of
-847), most under 3 %.
+(:meth:`ParallaxField.seen_from_first`). Two kinds of placement are off H without parallax:
+
+* lost ones (LK's failures), whose residuals are scattered: a placement counts as parallax
+  only if it is off H by more than OFF_MODEL_PX *and* agrees within AGREE_PX with the median
+  of its GATE_NEIGHBOURS nearest other placements (coherent);
+* slipped ones, on a repeated structure (a lattice tower, a brick wall, a page of text): LK
+  can converge a period away, the whole structure coherently. There frame 2 looks the same at
+  the placement and where H puts it, so a placement off H whose 13 x 13 px neighbourhood in
+  frame 2 correlates with the one at ``H(origin)`` by AMBIGUOUS_NCC or more is ambiguous: it
+  neither counts nor votes in the flow. (Measured on bench/quality.py's pairs: coherent
+  placements of the stereo pair correlate at a median of 0.08, 90 % below 0.50; the slipped
+  clusters of the homography pairs at medians of 0.53-0.92, every one of their placements
+  wrong.)
+
+The correction is made when at least MIN_COHERENT coherent, unambiguous placements remain and
+they are at least MIN_SHARE of all placements.
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
+import cv2
 import numpy as np
 
 from .kernels.neighbours import local_median
@@ -31,22 +43,25 @@ from .tracks import Alignment
 
 __all__ = [
     "AGREE_PX",
+    "AMBIGUOUS_NCC",
     "FLOW_NEIGHBOURS",
     "GATE_NEIGHBOURS",
     "MIN_COHERENT",
+    "MIN_NEIGHBOURS",
     "MIN_SHARE",
     "OFF_MODEL_PX",
+    "PATCH_HALF",
     "RADIUS_PX",
-    "parallax_coordinates",
-    "parallax_share",
-    "residuals",
+    "ParallaxField",
+    "neighbourhood_correlation",
+    "parallax_field",
 ]
 
 #: A placement is off the homography beyond this residual, px.
 OFF_MODEL_PX = 4.0
 #: ... and coherent when its residual lies this close to its neighbours' median, px ...
 AGREE_PX = 1.5
-#: ... over this many nearest other placements (at least 3 of them within RADIUS_PX).
+#: ... over this many nearest other placements (at least MIN_NEIGHBOURS within RADIUS_PX).
 GATE_NEIGHBOURS = 6
 #: The correction takes the median residual of this many placements nearest to a feature.
 FLOW_NEIGHBOURS = 5
@@ -54,55 +69,124 @@ FLOW_NEIGHBOURS = 5
 RADIUS_PX = 40.0
 #: Fewest neighbours a median must have.
 MIN_NEIGHBOURS = 3
+#: An off-model placement is ambiguous when frame 2 correlates this well (NCC) between its
+#: neighbourhood and the one where the homography puts its origin.
+AMBIGUOUS_NCC = 0.5
+#: The neighbourhoods compared: (2 PATCH_HALF + 1)^2 px.
+PATCH_HALF = 6
 #: The correction is made with at least this many coherent placements off the homography ...
 MIN_COHERENT = 50
 #: ... that are at least this share of all placements.
 MIN_SHARE = 0.15
 
 
-def residuals(origins: np.ndarray, found: np.ndarray, homography: np.ndarray) -> np.ndarray:
-    """(M, 2) px: ``found - H(origins)`` of (M, 2) placements, H (3, 3)."""
-    return found - transformed(homography, origins)
-
-
-def parallax_share(alignment: Alignment | None) -> tuple[int, float]:
-    """How many of the alignment's placements are off its homography coherently (see the
-    module docstring), and their share of all placements; (0, 0.0) without a motion.
+@dataclass(frozen=True)
+class ParallaxField:
+    """The alignment's residual field: ``sites`` (K, 2) px in frame 2, the placements that vote
+    (all but the ambiguous ones off the homography), ``offsets`` (K, 2) px their residuals from
+    ``homography`` (3, 3, frame 1 -> frame 2); ``coherent`` placements off it coherently, a
+    ``share`` of all the alignment's placements.
     """
-    if alignment is None or alignment.motion is None or len(alignment.found) == 0:
-        return 0, 0.0
-    residual = residuals(alignment.origins, alignment.found, alignment.motion.homography)
-    off = np.hypot(*residual.T) > OFF_MODEL_PX
-    if off.sum() < MIN_COHERENT:  # (the common case: no neighbours needed)
-        return int(off.sum()), float(off.mean())
-    flow, count = local_median(
-        alignment.found[off], alignment.found, residual, GATE_NEIGHBOURS, RADIUS_PX, True
-    )
-    agrees = (count >= MIN_NEIGHBOURS) & (np.hypot(*(residual[off] - flow).T) < AGREE_PX)
-    coherent = int(agrees.sum())
-    return coherent, coherent / len(residual)
+
+    sites: np.ndarray
+    offsets: np.ndarray
+    homography: np.ndarray
+    coherent: int
+    share: float
+
+    @property
+    def shows_parallax(self) -> bool:
+        """At least MIN_COHERENT coherent placements, and MIN_SHARE of all."""
+        return self.coherent >= MIN_COHERENT and self.share >= MIN_SHARE
+
+    def flow(self, points: np.ndarray) -> np.ndarray:
+        """(N, 2) px: the median offset of the FLOW_NEIGHBOURS sites nearest to each of
+        ``points`` ((N, 2) px in frame 2, within RADIUS_PX); 0 with fewer than MIN_NEIGHBOURS.
+        """
+        flow, count = local_median(
+            points, self.sites, self.offsets, FLOW_NEIGHBOURS, RADIUS_PX, False
+        )
+        flow[count < MIN_NEIGHBOURS] = 0.0
+        return flow
+
+    def seen_from_first(self, points: np.ndarray) -> np.ndarray:
+        """(N, 2) px: frame 2's ``points`` ((N, 2) px) seen from frame 1 by the local motion,
+        ``H^-1 (p - flow(p))``.
+        """
+        points = np.asarray(points, np.float64).reshape(-1, 2)
+        return transformed(np.linalg.inv(self.homography), points - self.flow(points))
 
 
-def parallax_coordinates(alignment: Alignment | None, points: np.ndarray) -> np.ndarray | None:
-    """(N, 2) px: ``points`` of frame 2 ((N, 2) px) seen from frame 1 by the alignment's
-    local motion, ``H^-1 (p - flow(p))`` (module docstring; ``H^-1 p`` where fewer than
-    MIN_NEIGHBOURS placements are near); None where the alignment shows no parallax: fewer
-    coherent placements (:func:`parallax_share`) than MIN_COHERENT or MIN_SHARE of all.
+def parallax_field(alignment: Alignment | None, gray: np.ndarray) -> ParallaxField | None:
+    """The residual field of ``alignment`` in frame 2 (``gray``, (H, W) uint8, where it placed
+    the features), with its coherent count (module docstring); None without a motion.
     """
-    coherent, share = parallax_share(alignment)
     if alignment is None or alignment.motion is None:
         return None
-    if coherent < MIN_COHERENT or share < MIN_SHARE:
-        return None
-    points = np.asarray(points, np.float64).reshape(-1, 2)
-    homography = alignment.motion.homography
-    flow, count = local_median(
-        points,
-        alignment.found,
-        residuals(alignment.origins, alignment.found, homography),
-        FLOW_NEIGHBOURS,
-        RADIUS_PX,
-        False,
+    homography = np.asarray(alignment.motion.homography, np.float64)
+    found = np.asarray(alignment.found, np.float64).reshape(-1, 2)
+    predicted = transformed(homography, alignment.origins)
+    residual = found - predicted
+    off = np.hypot(*residual.T) > OFF_MODEL_PX
+    if off.sum() < MIN_COHERENT:  # (the common case: nothing to correlate or count)
+        return ParallaxField(found, residual, homography, 0, 0.0)
+    ambiguous = np.zeros(len(found), bool)
+    ambiguous[off] = neighbourhood_correlation(gray, found[off], predicted[off]) >= AMBIGUOUS_NCC
+    voting = ~ambiguous
+    sites, offsets = found[voting], residual[voting]
+    candidates = off & voting
+    median, count = local_median(
+        found[candidates], sites, offsets, GATE_NEIGHBOURS, RADIUS_PX, True
     )
-    flow[count < MIN_NEIGHBOURS] = 0.0
-    return transformed(np.linalg.inv(homography), points - flow)
+    agrees = (count >= MIN_NEIGHBOURS) & (np.hypot(*(residual[candidates] - median).T) < AGREE_PX)
+    coherent = int(agrees.sum())
+    return ParallaxField(sites, offsets, homography, coherent, coherent / len(found))
+
+
+def neighbourhood_correlation(
+    gray: np.ndarray, first: np.ndarray, second: np.ndarray
+) -> np.ndarray:
+    """(M,) normalised cross-correlation, in [-1, 1], of ``gray``'s (2 PATCH_HALF + 1)^2 px
+    neighbourhoods at ``first`` and at ``second`` ((M, 2) px each, bilinear, the border
+    replicated); 0 where either is flat.
+    """
+    first = np.asarray(first, np.float64).reshape(-1, 2)
+    second = np.asarray(second, np.float64).reshape(-1, 2)
+    if len(first) == 0:
+        return np.zeros(0)
+    a, b = (_neighbourhoods(gray, centres) for centres in (first, second))
+    norms = np.sqrt((a * a).sum(axis=1) * (b * b).sum(axis=1))
+    product = (a * b).sum(axis=1)
+    return np.divide(product, norms, out=np.zeros(len(a)), where=norms > 0)
+
+
+#: Neighbourhoods sampled per cv2.remap call (its maps stay under 2^15 rows).
+_REMAP_CHUNK = 2000
+
+
+def _neighbourhoods(gray: np.ndarray, centres: np.ndarray) -> np.ndarray:
+    """(M, (2 PATCH_HALF + 1)^2) float64: ``gray`` around each of ``centres`` ((M, 2) px),
+    bilinear, less each neighbourhood's mean.
+    """
+    side = 2 * PATCH_HALF + 1
+    offsets = np.arange(-PATCH_HALF, PATCH_HALF + 1, dtype=np.float32)
+    source = np.ascontiguousarray(gray)
+    chunks = []
+    for start in range(0, len(centres), _REMAP_CHUNK):
+        part = centres[start : start + _REMAP_CHUNK].astype(np.float32)
+        map_x = np.broadcast_to(
+            part[:, 0, None, None] + offsets[None, None, :], (len(part), side, side)
+        )
+        map_y = np.broadcast_to(
+            part[:, 1, None, None] + offsets[None, :, None], (len(part), side, side)
+        )
+        sampled = cv2.remap(
+            source,
+            np.ascontiguousarray(map_x).reshape(-1, side),
+            np.ascontiguousarray(map_y).reshape(-1, side),
+            cv2.INTER_LINEAR,
+            borderMode=cv2.BORDER_REPLICATE,
+        )
+        chunks.append(sampled.reshape(len(part), -1).astype(np.float64))
+    values = np.concatenate(chunks)
+    return values - values.mean(axis=1, keepdims=True)
