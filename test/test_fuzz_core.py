@@ -258,6 +258,72 @@ def test_spacing_kernels_equal_the_brute_force(seed, n, m, spread, distance):
     np.testing.assert_array_equal(spaced_after(everything, m, distance), expected)
 
 
+def _local_median_by_numpy(points, sites, vectors, k, radius, skip_coincident):
+    """The reference: every distance, sorted by (squared distance, index), np.median."""
+    from dac_ros.kernels.neighbours import COINCIDENT_PX
+
+    median, count = np.zeros((len(points), 2)), np.zeros(len(points), np.int64)
+    for p, point in enumerate(points):
+        dx, dy = (sites - point).T
+        d2 = dx * dx + dy * dy  # (as the kernel: the same rounding at the radius)
+        near = d2 <= radius * radius
+        if skip_coincident:
+            near &= d2 > COINCIDENT_PX**2
+        index = np.flatnonzero(near)
+        index = index[np.lexsort((index, d2[index]))][:k]
+        count[p] = len(index)
+        if len(index):
+            median[p] = np.median(vectors[index], axis=0)
+    return median, count
+
+
+@given(
+    seed=st.integers(0, 2**32 - 1),
+    n=st.integers(0, 40),
+    m=st.integers(0, 60),
+    layout=st.sampled_from(LAYOUTS),
+    shift=st.sampled_from(SHIFTS),
+    k=st.integers(1, 8),
+    radius=st.sampled_from([0.0, 1.0, 40.0, 1e5]),
+    skip_coincident=st.booleans(),
+)
+def test_local_median_equals_numpys(seed, n, m, layout, shift, k, radius, skip_coincident):
+    from dac_ros.kernels.neighbours import local_median
+
+    rng = np.random.default_rng(seed)
+    sites = np.round(_positions(rng, layout, m), int(rng.integers(0, 3)))  # ties included
+    points = _positions(rng, layout, n) + shift * rng.standard_normal(2)
+    if n and m:
+        points[: min(n, m) // 2] = sites[: min(n, m) // 2]  # queries at sites
+    if n and rng.random() < 0.2:
+        points[0] = np.nan  # no neighbours, no error
+    vectors = rng.normal(0, 5, (m, 2))
+    median, count = local_median(points, sites, vectors, k, radius, skip_coincident)
+    expected_median, expected_count = _local_median_by_numpy(
+        points, sites, vectors, k, radius, skip_coincident
+    )
+    np.testing.assert_array_equal(count, expected_count)
+    np.testing.assert_allclose(median, expected_median, rtol=0, atol=1e-12)
+
+
+@pytest.mark.parametrize(
+    "sites, neighbours, radius, match",
+    [
+        (np.array([[0.0, np.nan]]), 3, 1.0, "sites must be finite"),
+        (np.zeros((1, 2)), 0, 1.0, "neighbours >= 1"),
+        (np.zeros((1, 2)), 3, -1.0, "radius >= 0"),
+        (np.zeros((1, 2)), 3, np.nan, "radius >= 0"),
+    ],
+)
+def test_local_median_refuses_bad_arguments(sites, neighbours, radius, match):
+    from dac_ros.kernels.neighbours import local_median
+
+    with pytest.raises(ValueError, match=match):
+        local_median(np.zeros((2, 2)), sites, np.zeros((len(sites), 2)), neighbours, radius, False)
+    with pytest.raises(ValueError, match="2 sites but 1 vectors"):
+        local_median(np.zeros((2, 2)), np.zeros((2, 2)), np.zeros((1, 2)), 3, 1.0, False)
+
+
 #: Two small frames of any kinds and points anywhere, guessed near or far from their origins:
 #: the track alignment's scenario.
 TWO_FRAMES = {

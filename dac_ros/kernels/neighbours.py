@@ -123,7 +123,7 @@ def _local_median(points, sites, vectors, k, radius, skip_coincident, median, co
                     s = order[o]
                     dx, dy = sites[s, 0] - x, sites[s, 1] - y
                     d2 = dx * dx + dy * dy
-                    if d2 > limit or (skip_coincident and d2 <= coincident):
+                    if not d2 <= limit or (skip_coincident and d2 <= coincident):  # (nan)
                         continue
                     if found == k and (
                         d2 > nearest_d2[k - 1] or (d2 == nearest_d2[k - 1] and s > nearest[k - 1])

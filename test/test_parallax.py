@@ -1,0 +1,162 @@
+"""The parallax correction (dac_ros.parallax): the equation on placements of known motion, its
+gate against scattered outliers and slipped placements on a repeated structure, and its
+effect on a real stereo pair with ground truth.
+"""
+
+import cv2
+import numpy as np
+import pytest
+
+from dac_ros import parallax
+from dac_ros.config import pipeline_config
+from dac_ros.frames import frame_attributes
+from dac_ros.pipeline import match_images
+from dac_ros.prior import MotionFit
+from dac_ros.testing import moved_pair
+from dac_ros.tracks import Alignment
+
+#: A 640 x 480 frame's placements on a 20 px grid (the rescue's density, about 700).
+GRID = np.stack(np.meshgrid(np.arange(10.0, 640, 20), np.arange(10.0, 480, 20)), -1).reshape(-1, 2)
+SHIFT = np.array([[1, 0, 12.0], [0, 1, -5.0], [0, 0, 1]])  # the homography part of a motion
+
+
+def _alignment(origins, found, homography=SHIFT) -> Alignment:
+    return Alignment(origins, found, MotionFit(homography, np.ones(len(origins), bool), 1.0))
+
+
+def _two_depths(points):
+    """(N, 2) px: the parallax of a scene whose right half (x >= 320 in frame 1) is nearer
+    than its left half: 30 px to the right on top of the homography.
+    """
+    return np.where(points[:, :1] >= 320, [30.0, 0.0], [0.0, 0.0])
+
+
+def _placements():
+    """Origins (GRID) and where a scene of two depths puts them in frame 2 (SHIFT, then
+    :func:`_two_depths`), those whose neighbourhood lies in the frame (as LK's).
+    """
+    found = GRID + [12.0, -5.0] + _two_depths(GRID)
+    inside = (found[:, 0] <= 633) & (found[:, 1] >= 6)
+    return GRID[inside], found[inside]
+
+
+def _texture():
+    """(480, 640) uint8: a real picture of fine texture that nowhere repeats itself 30 px on
+    (grass).
+    """
+    from skimage.data import grass
+
+    return cv2.resize(grass(), (640, 480), interpolation=cv2.INTER_AREA)
+
+
+def test_features_are_predicted_by_their_neighbours_offset():
+    origins, found = _placements()
+    field = parallax.parallax_field(_alignment(origins, found), _texture())
+    near = origins[:, 0] >= 320
+    assert field.shows_parallax
+    assert 0.9 * near.sum() <= field.coherent <= near.sum()  # (a few alike 30 px on)
+    rng = np.random.default_rng(0)
+    # frame 1's features away from the depth edge: their 5 nearest placements in frame 2 lie on
+    # their own side of it
+    features1 = rng.uniform([20, 20], [590, 460], (300, 2))  # (frame 2: inside)
+    features1 = features1[np.abs(features1[:, 0] - 320) > 40]
+    features2 = features1 + [12.0, -5.0] + _two_depths(features1)
+    np.testing.assert_allclose(field.seen_from_first(features2), features1, atol=1e-9)
+
+
+def test_far_from_every_placement_the_homography_alone_predicts():
+    origins = GRID[GRID[:, 0] < 400]
+    found = origins + [12.0, -5.0] + _two_depths(origins)
+    field = parallax.parallax_field(_alignment(origins, found), _texture())
+    assert field.shows_parallax
+    far = np.array([[612.0 + 12, 240.0 - 5], [635.0, 20.0]])  # over 40 px from every placement
+    np.testing.assert_allclose(field.seen_from_first(far), far - [12.0, -5.0], atol=1e-9)
+
+
+@pytest.mark.parametrize("outliers", [0.05, 0.3])
+def test_scattered_outliers_are_not_parallax(outliers):
+    rng = np.random.default_rng(1)
+    found = GRID + [12.0, -5.0] + rng.normal(0, 0.3, GRID.shape)
+    wrong = rng.random(len(GRID)) < outliers
+    found[wrong] += rng.uniform(-40, 40, (wrong.sum(), 2))  # LK's lost placements
+    field = parallax.parallax_field(_alignment(GRID, found), _texture())
+    assert field.share < parallax.MIN_SHARE / 3 and not field.shows_parallax
+
+
+def test_placements_slipped_along_a_repeated_structure_are_ambiguous():
+    # a lattice repeating every 30 px: a coherent slip by one period looks like parallax to the
+    # residuals alone, but frame 2 is alike at the placement and where H puts it
+    rows, columns = np.mgrid[0:480, 0:640]
+    lattice = 128 + 60 * np.sin(2 * np.pi * columns / 30.0) * np.cos(2 * np.pi * rows / 30.0)
+    frame2 = np.clip(lattice, 0, 255).astype(np.uint8)
+    origins, found = _placements()
+    field = parallax.parallax_field(_alignment(origins, found), frame2)
+    assert field.coherent == 0 and not field.shows_parallax
+    # the same slip on a picture without that period is parallax
+    assert parallax.parallax_field(_alignment(origins, found), _texture()).shows_parallax
+
+
+def test_neighbourhood_correlation():
+    gray = _texture()
+    points = np.array([[100.0, 100.0], [300.5, 200.25], [3.0, 470.0]])
+    np.testing.assert_allclose(parallax.neighbourhood_correlation(gray, points, points), 1.0)
+    flat = np.full((50, 50), 7, np.uint8)
+    assert parallax.neighbourhood_correlation(flat, points[:1] / 4, points[:1] / 3) == 0.0
+    both = np.hstack([gray, 255 - gray])
+    inverted = parallax.neighbourhood_correlation(both, points[:1], points[:1] + [640, 0])
+    assert inverted == pytest.approx(-1.0, abs=1e-6)
+    assert parallax.neighbourhood_correlation(gray, np.zeros((0, 2)), np.zeros((0, 2))).shape == (
+        0,
+    )
+
+
+def test_no_motion_no_field():
+    assert parallax.parallax_field(None, _texture()) is None
+    assert parallax.parallax_field(Alignment(GRID, GRID, None), _texture()) is None
+    empty = np.zeros((0, 2))
+    assert not parallax.parallax_field(_alignment(empty, empty), _texture()).shows_parallax
+
+
+def test_a_camera_motion_without_depth_is_described_as_before():
+    frame1, frame2, _ = moved_pair(20.0, 3.0, seed=4)
+    on, off = pipeline_config(), pipeline_config({"prior.parallax": False})
+    np.testing.assert_array_equal(
+        match_images(frame1, frame2, config=on).matches,
+        match_images(frame1, frame2, config=off).matches,
+    )
+    features = on.susan.detect(frame2)
+    origins = features.xy[:300] - [12.0, -5.0]
+    alignment = _alignment(origins, features.xy[:300])
+    described = frame_attributes(frame2, features, alignment, on)
+    np.testing.assert_array_equal(described[0], frame_attributes(frame2, features, None, off)[0])
+    np.testing.assert_array_equal(
+        described[1], frame_attributes(frame2, features, alignment, off)[1]
+    )
+
+
+def _correct_at_3px(result, disparity):
+    """(M,) bool: matches within 3 px of the true position (x - d, y); False where the
+    ground truth has no disparity at the feature's pixel (bench/quality.py's rule).
+    """
+    p1 = result.keypoints1[result.matches[:, 0]].astype(np.float64)
+    p2 = result.keypoints2[result.matches[:, 1]].astype(np.float64)
+    cols = np.clip(np.rint(p1[:, 0]).astype(int), 0, disparity.shape[1] - 1)
+    rows = np.clip(np.rint(p1[:, 1]).astype(int), 0, disparity.shape[0] - 1)
+    d = disparity[rows, cols].astype(np.float64)
+    error = np.hypot(p2[:, 0] - (p1[:, 0] - d), p2[:, 1] - p1[:, 1])
+    return np.isfinite(d) & (error <= 3)
+
+
+@pytest.mark.jit_only
+def test_stereo_pair_gains_correct_matches_by_the_correction():
+    from skimage.data import stereo_motorcycle
+
+    left, right, disparity = stereo_motorcycle()
+    left, right = (cv2.cvtColor(image, cv2.COLOR_RGB2GRAY) for image in (left, right))
+    corrected = _correct_at_3px(match_images(left, right), disparity)
+    homography_only = _correct_at_3px(
+        match_images(left, right, config=pipeline_config({"prior.parallax": False})), disparity
+    )
+    # measured: 508 of 631 (P@3 0.805) against 370 of 440 (0.841); KLT on 1000 corners 507
+    assert corrected.sum() >= 480 and corrected.sum() >= 1.3 * homography_only.sum()
+    assert corrected.mean() >= 0.78
