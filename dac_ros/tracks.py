@@ -58,6 +58,13 @@ SEARCH_LEVELS = 3
 #: motion found the others; a 21 px window for the rest lowered bench/tracks.py's slow pans
 #: from 3508 to 3451 long tracks, link precision 0.987 to 0.982).
 SEARCH_SHARE = 0.5
+#: Features no prediction found are aligned once more from where the homography that the found
+#: ones agree on puts them (:data:`RETRY_WINDOW`), unless that is within this many px of a
+#: start already tried (the same start gives the same result). On bench/quality.py's pairs
+#: (session 16), whose only prediction is no motion: consecutive 623 -> 640 correct, sweep
+#: 25 px 620 -> 678, 50 px 454 -> 524, 70 px 379 -> 444, stereo 508 -> 572, P@3 within 0.002
+#: or higher.
+RETRY_SAME_PX = 1.0
 ALIGNMENT_ROUND_TRIP = 0.3
 ALIGNMENT_CHECK_LEVELS = 0
 _ALIGNMENT_STOP = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 20, 0.03)
@@ -119,7 +126,9 @@ def aligned_rescue(
     (no motion predicted: searched with :data:`SEARCH_WINDOW` and :data:`SEARCH_LEVELS`);
     its neighbourhood is aligned to this frame from there (:func:`aligned_positions`, with
     :data:`ALIGNMENT_WINDOW`; those not found are aligned again from the next prediction, with
-    :data:`RETRY_WINDOW`, so a wrong gyro does not lose the tracks). A feature is placed where
+    :data:`RETRY_WINDOW`, so a wrong gyro does not lose the tracks; those still not found, once
+    more from where the homography the found ones agree on puts them, where that is a new
+    start: :data:`RETRY_SAME_PX`). A feature is placed where
     it lands, with the SUSAN values of that pixel
     (:func:`~dac_ros.susan.features_at`), unless one placed before is within
     :data:`RESCUE_SPACING` px; a detection that close to a placed feature is dropped as the
@@ -182,6 +191,17 @@ def aligned_rescue(
             min_inlier_ratio=settings.min_inlier_ratio,
             seed=config.dac.seed,
         )
+    if fit is not None:
+        # what the predictions missed, aligned again from where the motion they found puts it
+        # (a first pair's search: the features beyond its reach)
+        lost = np.flatnonzero(np.isnan(found[:, 0]))
+        start = transformed(fit.homography, origins[lost])
+        tried = [
+            np.hypot(*(start - prediction[lost]).T) < RETRY_SAME_PX for prediction in predictions
+        ]
+        lost, start = lost[~np.any(tried, axis=0)], start[~np.any(tried, axis=0)]
+        found[lost] = aligned_positions(basis.gray, gray, origins[lost], start, **retried)
+        known = np.flatnonzero(np.all(np.isfinite(found), axis=1))
     alignment = Alignment(origins[known], found[known], fit)
     placed = known[susan.inside_mask_border(found[known], smoothed.shape, detector.mode)]
     placed = placed[spaced_after(found[placed], 0, RESCUE_SPACING)]

@@ -10,11 +10,13 @@ from skimage.data import astronaut
 from dac_ros import susan
 from dac_ros.config import pipeline_config
 from dac_ros.pipeline import FrameMatcher
-from dac_ros.testing import astronaut_sequence
+from dac_ros.testing import astronaut_sequence, moved_pair
 from dac_ros.tracks import (
     ALIGNMENT_WINDOW,
     RESCUE_SPACING,
     RETRY_WINDOW,
+    SEARCH_LEVELS,
+    SEARCH_WINDOW,
     aligned_positions,
     aligned_rescue,
 )
@@ -197,3 +199,30 @@ def test_the_rescue_reads_nothing_of_dacs_matches():
         outcomes.append(pair.keypoints2)
     np.testing.assert_array_equal(outcomes[0], outcomes[1])
     assert len(outcomes[0]) >= 600
+
+
+@pytest.mark.jit_only
+def test_features_beyond_the_searchs_reach_are_aligned_again_from_the_motion_it_found():
+    """Two frames and no prediction (a first pair): the search from where the features were
+    finds the near ones; the others are aligned again from where the homography of those puts
+    them, and land where the camera motion took them.
+    """
+    frame1, frame2, motion = moved_pair(70.0, 10.0, seed=2)
+    config = pipeline_config()
+    smoothed1, smoothed2 = (config.susan.presmoothed(f) for f in (frame1, frame2))
+    detected1 = config.susan.detect(smoothed1, presmoothed=True)
+    _, basis, _ = aligned_rescue(frame1, smoothed1, detected1, None, config)
+    detected2 = config.susan.detect(smoothed2, presmoothed=True)
+    _, _, alignment = aligned_rescue(frame2, smoothed2, detected2, basis, config)
+    searched = aligned_positions(  # the rescue's first pass, without a prediction
+        frame1, frame2, basis.xy, basis.xy, window=SEARCH_WINDOW, levels=SEARCH_LEVELS
+    )
+    by_search = np.all(np.isfinite(searched), axis=1)
+    truth = cv2.perspectiveTransform(basis.xy.reshape(1, -1, 2), motion)[0]
+    right_by_search = (np.linalg.norm(searched - truth, axis=1) <= 1.0).sum()
+    truth = cv2.perspectiveTransform(alignment.origins.reshape(1, -1, 2), motion)[0]
+    right = (np.linalg.norm(alignment.found - truth, axis=1) <= 1.0).sum()
+    added = len(alignment.found) - by_search.sum()
+    # measured: the search 320 found, 181 within 1 px; then 550 found, 380 within 1 px
+    assert added >= 0.5 * by_search.sum()
+    assert right - right_by_search >= 0.8 * added
