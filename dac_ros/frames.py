@@ -121,7 +121,9 @@ class PairResult:
     ``keypoints1``/``keypoints2`` are (N, 2) float32 pixel positions (x = column, y = row) of
     the previous / current frame; ``dac`` holds matches (i into keypoints1, j into keypoints2),
     both occlusion maps, state variables, distances, epochs and the converged flag.
-    With ``refine.model`` set, matches that disagree with the RANSAC model are removed from
+    Matches that disagree with the alignment's local motion where DAC was given it (the
+    parallax check: :func:`~dac_ros.pair_matching.parallax_checked`) and, with
+    ``refine.model`` set, those that disagree with the RANSAC model are removed from
     ``dac.matches`` (their features stay non-occluded: UNCONFIRMED in the messages) and counted
     in ``refined_out``. ``timings_ms`` has ``detect``, ``attributes``, ``match`` and ``total``
     for this pair (detection and attributes of the current frame only: the previous frame's
@@ -145,7 +147,7 @@ class PairResult:
     sequence2: int
     image_size: tuple[int, int]  # (width, height)
     reset_before: bool
-    refined_out: int = 0  # matches dropped by the optional geometric refinement
+    refined_out: int = 0  # matches dropped by the parallax check and the refinement
     timings_ms: dict = field(default_factory=dict)
     thresholds: tuple[float, float] = (0.0, 0.0)  # SUSAN t of the previous, current frame
     track_ids1: np.ndarray = field(default_factory=_empty_ids)

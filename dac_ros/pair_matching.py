@@ -17,6 +17,7 @@ from .config import PipelineConfig
 from .dac import DacResult, match
 from .frames import Frame
 from .motion_memory import PREDICTION_MARGIN, MotionMemory
+from .parallax import AGREE_PX, parallax_field
 from .prior import MotionPrior, fit_motion, prediction_errors, warm_dac_config
 from .refine import geometric_inliers
 from .tracks import Alignment
@@ -163,6 +164,50 @@ def dac_on_pair(
         config=dac_config,
         deadline=deadline,
         cancel=cancel,
+    )
+
+
+def parallax_checked(
+    result: DacResult,
+    previous: Frame,
+    current: Frame,
+    gray: np.ndarray,
+    alignment: Alignment | None,
+    prior: MotionPrior | None,
+    config: PipelineConfig,
+) -> tuple[DacResult, int]:
+    """Where DAC was given the parallax correction (the aligned prior, ``prior.parallax``, an
+    alignment that shows parallax: :func:`~dac_ros.parallax.parallax_field` of ``gray``, the
+    current frame), the matches whose current feature, seen from the previous frame by the
+    local motion (:meth:`~dac_ros.parallax.ParallaxField.seen_from_first`), lies within
+    :data:`~dac_ros.parallax.AGREE_PX` of its previous feature (the tolerance a placement has
+    from its neighbours' motion); and how many were dropped (their features stay
+    non-occluded, as with the refinement). Otherwise ``result`` and 0.
+
+    The correction moves each feature's predicted position by its neighbours' motion, but
+    DAC's delta-sphere weighs the coordinates with the appearance: a match can lie several
+    px off the local motion when its patch is alike. Measured on the motorcycle stereo pair
+    (bench/quality.py): 572 correct of 712 (P@3 0.803) -> 546 of 656 (0.832).
+    """
+    columns = config.attributes.column_names()
+    if (
+        prior is None
+        or prior.source != "aligned"
+        or current.aligned_attributes is None
+        or not config.prior.parallax
+        or not {"x", "y"} <= set(columns)
+        or not len(result.matches)
+    ):
+        return result, 0
+    field = parallax_field(alignment, gray)
+    if field is None or not field.shows_parallax:
+        return result, 0
+    i, j = result.matches[:, 0], result.matches[:, 1]
+    seen = field.seen_from_first(current.features.xy[j].astype(np.float64))
+    keep = np.hypot(*(seen - previous.features.xy[i]).T) <= AGREE_PX
+    return (
+        replace(result, matches=result.matches[keep], distances=result.distances[keep]),
+        int((~keep).sum()),
     )
 
 

@@ -42,7 +42,7 @@ from .frames import (
 )
 from .image_codec import short_repr
 from .motion_memory import MotionMemory
-from .pair_matching import match_pair, refined
+from .pair_matching import match_pair, parallax_checked, refined
 from .prior import MotionPrior
 from .tracks import Alignment, AlignmentBasis, aligned_rescue, carried_on, corner_rescued
 
@@ -429,7 +429,11 @@ class FrameMatcher:
             gyro_homography=gyro_homography,
             alignment=alignment,
         )
+        result, checked_out = parallax_checked(
+            result, previous, current, gray, alignment, prior, self.config
+        )
         result, refined_out = refined(result, previous, current, self.config)
+        refined_out += checked_out
         current = carried_on(result, previous, current)
         self._previous = current
         done = time.perf_counter()

@@ -11,8 +11,9 @@ uint8 OCCLUDED = 0
 # MATCHED: the feature is part of an accepted match (confirmed by both maps).
 uint8 MATCHED = 1
 # UNCONFIRMED: not occluded, but in no accepted match: the two maps did not agree on its match
-#              when DAC stopped (converged is false in the Correspondences message), or the
-#              optional geometric refinement (refine.model) dropped its match.
+#              when DAC stopped (converged is false in the Correspondences message), or a
+#              geometric check dropped its match: the parallax check (prior.parallax, where
+#              the alignment shows depth) or the optional refinement (refine.model).
 uint8 UNCONFIRMED = 2
 
 # Stamp and frame_id of the current image.

@@ -153,10 +153,16 @@ def test_stereo_pair_gains_correct_matches_by_the_correction():
 
     left, right, disparity = stereo_motorcycle()
     left, right = (cv2.cvtColor(image, cv2.COLOR_RGB2GRAY) for image in (left, right))
-    corrected = _correct_at_3px(match_images(left, right), disparity)
-    homography_only = _correct_at_3px(
-        match_images(left, right, config=pipeline_config({"prior.parallax": False})), disparity
-    )
-    # measured: 508 of 631 (P@3 0.805) against 370 of 440 (0.841); KLT on 1000 corners 507
-    assert corrected.sum() >= 480 and corrected.sum() >= 1.3 * homography_only.sum()
-    assert corrected.mean() >= 0.78
+    pair = match_images(left, right)
+    homography_only = match_images(left, right, config=pipeline_config({"prior.parallax": False}))
+    corrected, before = (_correct_at_3px(p, disparity) for p in (pair, homography_only))
+    # measured: 546 of 656 (P@3 0.832) against 424 without it; KLT on 1000 corners 507 of
+    # 675 (0.751), SIFT's P@3 0.828
+    assert corrected.sum() >= 520 and corrected.sum() >= 1.2 * before.sum()
+    assert corrected.mean() >= 0.82
+    # the parallax check dropped matches off the local motion: counted, their features left
+    # neither matched nor occluded (UNCONFIRMED)
+    assert pair.refined_out > 0 and homography_only.refined_out == 0
+    unconfirmed = ~pair.dac.occluded1
+    unconfirmed[pair.matches[:, 0]] = False
+    assert unconfirmed.sum() >= pair.refined_out
