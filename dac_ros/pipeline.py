@@ -41,6 +41,7 @@ from .frames import (
     pipeline_threads,
 )
 from .image_codec import short_repr
+from .kernels.neighbours import local_median
 from .motion_memory import MotionMemory
 from .pair_matching import match_pair, parallax_checked, refined
 from .prior import MotionPrior
@@ -681,4 +682,6 @@ def warm_up(config: PipelineConfig | None = None) -> float:
         matcher = FrameMatcher(config)
         matcher.process(texture, 0)
         matcher.process(np.roll(texture, 1, axis=1), 33_000_000)
+    # the parallax field's neighbour medians (a pair that shows depth, e.g. stereo)
+    local_median(np.zeros((1, 2)), np.zeros((2, 2)), np.zeros((2, 2)), 1, 1.0, True)
     return time.perf_counter() - start
