@@ -15,6 +15,9 @@ Data (all bundled with scikit-image, nothing downloaded):
 4. Motion sweep: every natural image moved by exactly 5 px / 1 deg to 70 px / 10 deg
    (:data:`SWEEP`; translation in a random direction), degraded as in 2; DAC's defaults
    against KLT and ORB at 1000 features each (``--sweep-only`` runs just this).
+5. Two depths: a window of another picture (a sixth of the frame) in front of each natural
+   image, moving 15-45 px beyond the small camera motion of the rest (:func:`layered_case`):
+   DAC with and without the parallax correction, KLT, ORB.
 Methods on the same images: DAC (default pipeline, in which frame 2 also gets frame 1's
 features where the track rescue's alignment finds them; the paper's start: a cold start on
 SUSAN's corners alone; the paper's attribute list; variants),
@@ -226,6 +229,114 @@ def degraded_case(name, gray, rng, H):
         return out
 
     return Case(name, gray, second, project, lambda p: inside_box(p, 3))
+
+
+#: Two depths: the near layer's motion beyond the far one's (px).
+LAYER_PARALLAX = (15.0, 30.0, 45.0)
+#: ... and its window, px (w, h), a sixth of a 640 x 480 frame.
+LAYER_SIZE = (280, 180)
+
+
+def layered_case(name, far, near, rng, parallax):
+    """A near layer in front of a far one: frame 2 sees ``far`` moved by a small camera motion
+    H (up to 10 px, 1 deg, mild perspective) and a LAYER_SIZE window of ``near`` (another
+    picture) moved by H's translation plus ``parallax`` px in a random direction, as a near
+    object moves further under the same camera motion (or an object moving on its own).
+    Truth: a frame-1 point on the near layer moves with it, one on the far layer by H; unknown
+    (nan) within 3 px of the near layer's outline in frame 1, where the near layer covers the
+    far point in frame 2, or out of the frame. Sensor noise as the other cases.
+    """
+    h, w = far.shape
+    lw, lh = LAYER_SIZE
+    x0 = int(rng.uniform(60, w - lw - 60))
+    y0 = int(rng.uniform(40, h - lh - 40))
+    tx, ty = rng.uniform(-10, 10, 2)
+    H = homography_about_centre(
+        (w, h), rng.uniform(-1, 1), 1.0, tx, ty, rng.uniform(-2e-5, 2e-5), rng.uniform(-2e-5, 2e-5)
+    )
+    direction = rng.uniform(0, 2 * np.pi)
+    shift = np.array([tx, ty]) + parallax * np.array([np.cos(direction), np.sin(direction)])
+    layer = np.zeros_like(far)
+    source = cv2.resize(near, (w, h))
+    layer[y0 : y0 + lh, x0 : x0 + lw] = source[y0 : y0 + lh, x0 : x0 + lw]
+    inside1 = np.zeros((h, w), np.uint8)
+    inside1[y0 : y0 + lh, x0 : x0 + lw] = 255
+    move = np.float64([[1, 0, shift[0]], [0, 1, shift[1]]])
+    layer2 = cv2.warpAffine(layer, move, (w, h), flags=cv2.INTER_LINEAR)
+    inside2 = cv2.warpAffine(inside1, move, (w, h), flags=cv2.INTER_LINEAR) >= 128
+    far2 = cv2.warpPerspective(
+        far, H, (w, h), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT_101
+    )
+    gray1 = np.where(inside1 > 0, layer, far)
+    gray2 = np.where(inside2, layer2, far2).astype(np.float64)
+    gray1 = np.clip(gray1 + rng.normal(0, 2.0, gray1.shape), 0, 255).astype(np.uint8)
+    gray2 = np.clip(gray2 + rng.normal(0, 2.0, gray2.shape), 0, 255).astype(np.uint8)
+    covered2 = cv2.dilate(inside2.astype(np.uint8), np.ones((7, 7), np.uint8)) > 0
+
+    def in_window(p, margin):
+        return (
+            (p[:, 0] >= x0 - margin)
+            & (p[:, 0] < x0 + lw + margin)
+            & (p[:, 1] >= y0 - margin)
+            & (p[:, 1] < y0 + lh + margin)
+        )
+
+    def project(points):
+        points = np.asarray(points, np.float64).reshape(-1, 2)
+        on_near = in_window(points, -3)
+        outline = in_window(points, 3) & ~on_near
+        out = (
+            cv2.perspectiveTransform(points.reshape(1, -1, 2), H)[0] if len(points) else points
+        ).astype(np.float64)
+        out[on_near] = points[on_near] + shift
+        inside = (out[:, 0] >= 0) & (out[:, 0] <= w - 1) & (out[:, 1] >= 0) & (out[:, 1] <= h - 1)
+        cols = np.clip(np.rint(out[:, 0]).astype(int), 0, w - 1)
+        rows = np.clip(np.rint(out[:, 1]).astype(int), 0, h - 1)
+        hidden = ~on_near & covered2[rows, cols]
+        out[outline | hidden | ~inside] = np.nan
+        return out
+
+    return Case(
+        f"{name} + {parallax:g} px", gray1, gray2, project, lambda p: np.zeros(len(p), bool)
+    )
+
+
+def layered_markdown(table_by_parallax, methods):
+    """One row per near layer's parallax: each method's mean correct matches (3 px) and P@3."""
+    lines = [
+        "### Two depths (a near layer, a sixth of the frame, moving beyond the far one)",
+        "",
+        "| near layer's parallax | " + " | ".join(f"{m}: correct, P@3" for m in methods) + " |",
+        "|---|" + "---|" * len(methods),
+    ]
+    for parallax, table in table_by_parallax.items():
+        cells = [f"{table[m]['correct']:.0f}, {table[m]['p@3']:.3f}" for m in methods]
+        lines.append(f"| {parallax:g} px | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def two_depths(images) -> str:
+    """The two-depth cases (:func:`layered_case`) on every natural image, each with the next
+    one's picture as the near layer, at every LAYER_PARALLAX; their own generator, so the
+    other sets' pairs do not change. Returns the Markdown table.
+    """
+    print("two depths ...")
+    rng = np.random.default_rng(16)
+    methods = {
+        "DAC (default)": (dac_method({}), False),
+        "DAC, no parallax correction": (dac_method({"prior.parallax": False}), False),
+        "KLT (GFTT 1000 + LK, fwd-bwd)": (klt_method, True),
+        "ORB(1000) + BF cross-check": (orb_method, False),
+    }
+    tables = {}
+    for parallax in LAYER_PARALLAX:
+        print(f" {parallax:g} px")
+        cases = [
+            layered_case(name, gray, images[(k + 1) % len(images)][1], rng, parallax)
+            for k, (name, gray) in enumerate(images)
+        ]
+        tables[parallax] = run_cases(cases, methods)
+    return layered_markdown(tables, list(methods))
 
 
 # --- methods: each returns (points1, points2, matches, occluded1 or None, occluded2 or None) -----
@@ -646,6 +757,7 @@ def main(argv=None):
         "KLT (GFTT 1000 + LK, fwd-bwd)",
     )
     text += "\n\n" + motion_sweep(images, rng)
+    text += "\n\n" + two_depths(images)
     (args.out / "quality.md").write_text(text + "\n")
     plots(results, args.out)
     print()
