@@ -119,7 +119,8 @@ class ParallaxField:
 
 def parallax_field(alignment: Alignment | None, gray: np.ndarray) -> ParallaxField | None:
     """The residual field of ``alignment`` in frame 2 (``gray``, (H, W) uint8, where it placed
-    the features), with its coherent count (module docstring); None without a motion.
+    the features), with its coherent count (module docstring; 0, uncounted, where fewer than
+    MIN_COHERENT placements are off the homography at all); None without a motion.
     """
     if alignment is None or alignment.motion is None:
         return None
