@@ -301,20 +301,6 @@ def layered_case(name, far, near, rng, parallax):
     )
 
 
-def layered_markdown(table_by_parallax, methods):
-    """One row per near layer's parallax: each method's mean correct matches (3 px) and P@3."""
-    lines = [
-        "### Two depths (a near layer, a sixth of the frame, moving beyond the far one)",
-        "",
-        "| near layer's parallax | " + " | ".join(f"{m}: correct, P@3" for m in methods) + " |",
-        "|---|" + "---|" * len(methods),
-    ]
-    for parallax, table in table_by_parallax.items():
-        cells = [f"{table[m]['correct']:.0f}, {table[m]['p@3']:.3f}" for m in methods]
-        lines.append(f"| {parallax:g} px | " + " | ".join(cells) + " |")
-    return "\n".join(lines)
-
-
 def two_depths(images) -> str:
     """The two-depth cases (:func:`layered_case`) on every natural image, each with the next
     one's picture as the near layer, at every LAYER_PARALLAX; their own generator, so the
@@ -335,8 +321,13 @@ def two_depths(images) -> str:
             layered_case(name, gray, images[(k + 1) % len(images)][1], rng, parallax)
             for k, (name, gray) in enumerate(images)
         ]
-        tables[parallax] = run_cases(cases, methods)
-    return layered_markdown(tables, list(methods))
+        tables[f"{parallax:g} px"] = run_cases(cases, methods)
+    return steps_markdown(
+        "Two depths (a near layer, a sixth of the frame, moving beyond the far one)",
+        "near layer's parallax",
+        tables,
+        list(methods),
+    )
 
 
 # --- methods: each returns (points1, points2, matches, occluded1 or None, occluded2 or None) -----
@@ -592,21 +583,28 @@ def motion_sweep(images, rng) -> str:
     for translation, rotation in SWEEP:
         print(f" {translation} px / {rotation} deg")
         cases = [sweep_case(n, g, rng, translation, rotation) for n, g in images]
-        sweep[(translation, rotation)] = run_cases(cases, methods)
-    return sweep_markdown(sweep, list(methods))
+        sweep[f"{translation} px / {rotation} deg"] = run_cases(cases, methods)
+    return steps_markdown(
+        "Motion sweep (translation with rotation, one pair per natural image)",
+        "motion",
+        sweep,
+        list(methods),
+    )
 
 
-def sweep_markdown(sweep, methods):
-    """One row per motion step: each method's mean correct matches (3 px) and P@3."""
+def steps_markdown(title, step, tables, methods):
+    """One row per step (``tables``: its label -> :func:`run_cases`'s table, in order): each
+    method's mean correct matches (3 px) and P@3.
+    """
     lines = [
-        "### Motion sweep (translation with rotation, one pair per natural image)",
+        f"### {title}",
         "",
-        "| motion | " + " | ".join(f"{m}: correct, P@3" for m in methods) + " |",
+        f"| {step} | " + " | ".join(f"{m}: correct, P@3" for m in methods) + " |",
         "|---|" + "---|" * len(methods),
     ]
-    for (translation, rotation), table in sweep.items():
+    for label, table in tables.items():
         cells = [f"{table[m]['correct']:.0f}, {table[m]['p@3']:.3f}" for m in methods]
-        lines.append(f"| {translation} px / {rotation} deg | " + " | ".join(cells) + " |")
+        lines.append(f"| {label} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
 
