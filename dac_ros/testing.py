@@ -5,6 +5,7 @@
 - :func:`synthetic_pair`, :func:`correct_rate`: the DAC paper's synthetic two-view protocol
   (sec. 3, Table 1);
 - :func:`write_image_bag`: a rosbag2 of ``sensor_msgs/Image`` frames (sqlite3 or MCAP);
+- :func:`write_ros1_image_bag`: the same frames as a ROS 1 ``.bag`` file;
 - :func:`png_claiming`: a valid PNG header claiming any size, the shape of a "PNG bomb";
 - :func:`assert_markers_match`: ``~/image_markers`` checked against the pair's messages;
 - :func:`shifted_feature_sets`, :func:`assert_dac_result_valid`: small feature sets under a
@@ -37,6 +38,7 @@ __all__ = [
     "shifted_feature_sets",
     "synthetic_pair",
     "write_image_bag",
+    "write_ros1_image_bag",
 ]
 
 
@@ -267,6 +269,43 @@ def write_image_bag(
                     infos, stamp, _camera_info_cdr(store, header, frame.shape, camera_info)
                 )
         write_imu_until(float("inf"))
+    return Path(path)
+
+
+def write_ros1_image_bag(
+    path: str | Path,
+    frames: Iterable[np.ndarray],
+    *,
+    topic: str = "/camera/image_raw",
+    first_stamp_ns: int = 5_000_000_000,
+    period_ns: int = 100_000_000,
+) -> Path:
+    """Write frames as mono8 ``sensor_msgs/Image`` records of a new ROS 1 bag file (ROS 1
+    Noetic's message definitions), stamped as :func:`write_image_bag` stamps them.
+    """
+    from rosbags.rosbag1 import Writer
+    from rosbags.typesys import Stores, get_typestore
+
+    store = get_typestore(Stores.ROS1_NOETIC)
+    Image, Header = store.types["sensor_msgs/msg/Image"], store.types["std_msgs/msg/Header"]
+    Time = store.types["builtin_interfaces/msg/Time"]
+    with Writer(Path(path)) as writer:
+        images = writer.add_connection(topic, Image.__msgtype__, typestore=store)
+        for k, frame in enumerate(frames):
+            stamp = first_stamp_ns + k * period_ns
+            header = Header(
+                seq=k, stamp=Time(sec=stamp // 10**9, nanosec=stamp % 10**9), frame_id="cam"
+            )
+            msg = Image(
+                header=header,
+                height=frame.shape[0],
+                width=frame.shape[1],
+                encoding="mono8",
+                is_bigendian=0,
+                step=frame.shape[1],
+                data=np.ascontiguousarray(frame).reshape(-1),
+            )
+            writer.write(images, stamp, store.serialize_ros1(msg, Image.__msgtype__))
     return Path(path)
 
 

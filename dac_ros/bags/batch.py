@@ -38,9 +38,9 @@ from __future__ import annotations
 
 import contextlib
 import csv
+import io
 import json
 import os
-import shutil
 import sys
 import time
 from collections import deque
@@ -57,13 +57,23 @@ from ..pipeline import (
 )
 from .common import STOP, BagError, BagSummary, Interrupted
 from .inputs import open_image_topic, open_reader, typestore_with_dac_messages
-from .outputs import OutputBag, OutputLock, check_output_location, mark_partial, move_into_place
+from .outputs import (
+    OutputBag,
+    OutputLock,
+    check_output_location,
+    mark_partial,
+    move_into_place,
+    remove_output,
+    write_text_atomic,
+)
 from .units import Unit, UnitResult, continue_tracks, init_worker, run_unit
 
 __all__ = [
     "CHUNK_FRAMES",
     "WARM_UP_FRAMES",
     "BagOutcome",
+    "Outcomes",
+    "check_out_dir",
     "find_bags",
     "output_names",
     "process_bags",
@@ -74,6 +84,9 @@ __all__ = [
 CHUNK_FRAMES = 200
 #: The lock file that keeps a second run out of an output folder while one writes there.
 LOCK_NAME = ".dac_bag.lock"
+#: The files this tool writes beside the outputs: no output may take one of their names.
+SUMMARY_NAMES = ("summary.json", "summary.csv")
+RESERVED_NAMES = (LOCK_NAME, *SUMMARY_NAMES)
 #: Records a chunk replays before its first one: the interval window plus the previous frame.
 WARM_UP_FRAMES = INTERVAL_WINDOW + 1
 
@@ -101,6 +114,17 @@ class BagOutcome:
     skipped_records: int = 0
     seconds: float = 0.0
     error: str = ""
+
+
+class Outcomes(list):
+    """:func:`process_bags`' result: a list of :class:`BagOutcome`, in input order, and
+    ``summary_errors``, why ``summary.json`` or ``summary.csv`` could not be written (empty
+    when both were).
+    """
+
+    def __init__(self, outcomes=()):
+        super().__init__(outcomes)
+        self.summary_errors: list[str] = []
 
 
 def find_bags(inputs) -> list[Path]:
@@ -145,6 +169,12 @@ def output_names(bags) -> list[str]:
     ``x.bag`` beside a rosbag2 folder ``x`` (or a bag inside another, both given): BagError
     names the two.
 
+    A name is never empty, ``.`` or ``..`` (an output there would be the output folder or
+    its parent), one of the tool's own files (:data:`RESERVED_NAMES`) or another output's
+    ``.partial`` folder: a ROS 1 file whose name without ``.bag`` would be one keeps its
+    whole name (``..bag``, ``summary.json.bag``); a rosbag2 folder of such a name is a
+    BagError.
+
     Parameters
     ----------
     bags : sequence of str or Path
@@ -160,10 +190,16 @@ def output_names(bags) -> list[str]:
     root = Path(os.path.commonpath([path.parent for path in paths]))
     names = []
     for path in paths:
-        relative = path.relative_to(root)
-        if path.suffix == ".bag" and path.is_file():
-            relative = relative.with_suffix("")
-        names.append(relative.as_posix())
+        relative = path.relative_to(root).as_posix()
+        if path.suffix == ".bag" and path.is_file() and _usable_name(relative[: -len(".bag")]):
+            relative = relative[: -len(".bag")]
+        names.append(relative)
+    for bag, name in zip(bags, names, strict=True):
+        if not _usable_name(name):
+            raise BagError(
+                f"the output of {bag} would be named {name!r}, which is the output folder, "
+                "its parent or a file of this tool's; rename the bag or use --out"
+            )
     first: dict[str, Path] = {}
     for bag, name in zip(bags, names, strict=True):
         if name in first:
@@ -179,7 +215,39 @@ def output_names(bags) -> list[str]:
                     f"the output of {bag} ({name}) would lie inside the output of "
                     f"{first[folder.as_posix()]}; process them in two runs"
                 )
+        if name.endswith(".partial") and name[: -len(".partial")] in first:
+            raise BagError(
+                f"the output of {bag} ({name}) is where the output of "
+                f"{first[name[: -len('.partial')]]} is written first; process them in two runs"
+            )
     return names
+
+
+def _usable_name(name: str) -> bool:
+    """Whether ``name`` (``/``-separated, relative) can name an output under the folder."""
+    parts = name.split("/")
+    return name not in RESERVED_NAMES and all(part not in ("", ".", "..") for part in parts)
+
+
+def check_out_dir(out_dir: Path, inputs, bags) -> None:
+    """Refuse an output folder that is, or lies inside, an input (a bag or a folder given),
+    or whose outputs would be the inputs themselves (the folder holding them, perhaps through
+    a link): the summary would be written into the input. BagError; nothing is written.
+    """
+    target = Path(os.path.realpath(out_dir))
+    for item in (*map(Path, inputs), *bags):
+        source = Path(os.path.realpath(item))
+        if target == source or source in target.parents:
+            raise BagError(
+                f"--out-dir {out_dir} is or lies inside the input {item}; inputs are only "
+                "read: choose an output folder outside them"
+            )
+    for bag, name in zip(bags, output_names(bags), strict=True):
+        if Path(os.path.realpath(target / name)) == Path(os.path.realpath(bag)):
+            raise BagError(
+                f"--out-dir {out_dir} holds the input {bag} itself (its output would "
+                "replace it); inputs are only read: choose another output folder"
+            )
 
 
 def process_bags(
@@ -200,7 +268,7 @@ def process_bags(
     camera_info_topic: str | None = None,
     imu_topic: str | None = None,
     gyro_config=None,
-) -> list[BagOutcome]:
+) -> Outcomes:
     """Run the pipeline over every bag of ``inputs``, one output bag each in ``out_dir``.
 
     Parameters
@@ -240,16 +308,19 @@ def process_bags(
 
     Returns
     -------
-    list of BagOutcome
-        In input order. KeyboardInterrupt and :class:`~dac_ros.bags.Interrupted` are
-        re-raised after the bag being written is closed and marked partial and the summary
-        files are written.
+    Outcomes
+        A list of BagOutcome, in input order, with ``summary_errors`` (the summary files
+        that could not be written, and why). KeyboardInterrupt and
+        :class:`~dac_ros.bags.Interrupted` are re-raised after the bag being written is
+        closed and marked partial and the summary files are written.
 
     Raises
     ------
     BagError
         Invalid settings or storage, an input that is not a bag, an output folder that
-        another run is writing (its lock file is held); nothing is written then.
+        another run is writing (its lock file is held), that is or lies inside an input or
+        holds the inputs themselves, outputs that would get an unusable name
+        (:func:`output_names`); nothing is written then.
     """
     if storage not in ("sqlite3", "mcap"):
         raise BagError(f"storage must be sqlite3 or mcap, got {storage!r}")
@@ -261,6 +332,7 @@ def process_bags(
         raise BagError(str(error)) from None
     bags = find_bags(inputs)
     out_dir = Path(out_dir)
+    check_out_dir(out_dir, inputs, bags)
     try:
         out_dir.mkdir(parents=True, exist_ok=True)
     except OSError as error:
@@ -306,7 +378,7 @@ def _process(
     chunk_frames,
     progress,
     threads,
-) -> list[BagOutcome]:
+) -> Outcomes:
     """:func:`process_bags` once the output folder is locked; ``extras`` are the outputs'
     options (debug image, markers, camera_info and IMU topics, the gyro's settings).
     """
@@ -314,11 +386,12 @@ def _process(
     threads = pipeline_threads(threads)
     names = output_names(bags)
     outputs = [out_dir / name for name in names]
-    outcomes = [
+    outcomes = Outcomes(
         BagOutcome(str(bag), str(out), name)
         for bag, out, name in zip(bags, outputs, names, strict=True)
-    ]
+    )
     cut = executor is not None or jobs > 1
+    protected = (out_dir, out_dir / LOCK_NAME, *bags)  # never removed, whatever the names
     plans = []  # (outcome index, units)
     for index, (bag, out) in enumerate(zip(bags, outputs, strict=True)):
         units = _plan(
@@ -331,6 +404,7 @@ def _process(
             force,
             chunk_frames if cut else None,
             threads,
+            protected,
         )
         if units:
             plans.append((index, units))
@@ -338,7 +412,7 @@ def _process(
     if executor is None and jobs > 1:
         executor = own_pool = ProcessPoolExecutor(jobs, initializer=init_worker)
     try:
-        _run(plans, outputs, outcomes, executor, jobs, storage, extras, progress)
+        _run(plans, outputs, outcomes, executor, jobs, storage, extras, progress, protected)
     finally:
         if own_pool is not None:
             for process in list(getattr(own_pool, "_processes", {}).values()):
@@ -357,15 +431,18 @@ def _plan(
     extras,
     force,
     chunk_frames,
-    threads: int = 1,
+    threads: int,
+    protected,
 ) -> list[Unit]:
-    """The units of one bag, or none (skipped, or failed with the reason in ``outcome``)."""
+    """The units of one bag, or none (skipped, or failed with the reason in ``outcome``);
+    an output that may not be replaced (``protected``) fails it before any work.
+    """
     partial = out.with_name(out.name + ".partial")
     if out.exists() and not force:
         outcome.status = "skipped"
         return []
     try:
-        check_output_location(bag, out, partial, force=True)
+        check_output_location(bag, out, partial, force=True, protected=protected)
         store = typestore_with_dac_messages()
         reader = open_reader(bag, store)
         try:
@@ -393,14 +470,14 @@ def _plan(
     ]
 
 
-def _run(plans, outputs, outcomes, executor, jobs, storage, extras, progress) -> None:
+def _run(plans, outputs, outcomes, executor, jobs, storage, extras, progress, protected) -> None:
     """Submit the units in order, at most 2 x jobs ahead of the one being written, and write
-    each bag as its units complete.
+    each bag as its units complete (``protected``: paths no removal may touch).
     """
     queue = _UnitQueue(plans, executor, jobs)
     line = _BatchProgress(plans, progress)
     for index, units in plans:
-        _write_bag(index, units, queue, outputs[index], outcomes[index], storage, extras)
+        _write_bag(index, units, queue, outputs[index], outcomes[index], storage, extras, protected)
         line.bag_done(outcomes[index], units)
 
 
@@ -451,7 +528,7 @@ class _UnitQueue:
 
 
 def _write_bag(
-    index, units, queue: _UnitQueue, out: Path, outcome: BagOutcome, storage, extras
+    index, units, queue: _UnitQueue, out: Path, outcome: BagOutcome, storage, extras, protected
 ) -> None:
     """Write bag ``index``'s output from its units' results through ``OUT.partial/``; fills
     ``outcome``. A unit that failed, a bag error or an OSError leave the output partial (or
@@ -462,8 +539,7 @@ def _write_bag(
     summary = BagSummary()  # waits for units of other bags running beside it
     bag = None
     try:
-        if partial.exists():
-            shutil.rmtree(partial)
+        remove_output(partial, protected)
         partial.mkdir(parents=True)
         store = typestore_with_dac_messages()
         bag = OutputBag(partial / out.name, store, storage, extras)
@@ -480,12 +556,12 @@ def _write_bag(
             work += result.seconds + time.monotonic() - writing
         bag.close()
         bag = None
-        move_into_place(partial, out)
+        move_into_place(partial, out, protected)
         outcome.status = "complete"
     except (KeyboardInterrupt, Interrupted) as stop:
         if out.exists() and not (partial / out.name).exists():
             outcome.status = "complete"  # the signal came after the output was moved
-            shutil.rmtree(partial, ignore_errors=True)
+            _discard(partial, protected)
         else:
             _close_partial(
                 bag,
@@ -500,7 +576,7 @@ def _write_bag(
         _close_partial(bag, partial, summary, outcome, str(error))
         outcome.status = "partial" if summary.pairs else "failed"
         if not summary.pairs:
-            shutil.rmtree(partial, ignore_errors=True)
+            _discard(partial, protected)
         outcome.error = str(error)
         queue.abandon(index)
     finally:
@@ -541,6 +617,12 @@ class _UnitFailed(Exception):
     pass
 
 
+def _discard(partial: Path, protected) -> None:
+    """Remove a ``.partial`` folder this run made and no longer needs, if it may be."""
+    with contextlib.suppress(BagError, OSError):
+        remove_output(partial, protected)
+
+
 def _close_partial(
     bag, partial: Path, summary: BagSummary, outcome: BagOutcome, reason: str
 ) -> None:
@@ -562,17 +644,24 @@ def _close_partial(
     )
 
 
-def _write_summary(outcomes: list[BagOutcome], out_dir: Path) -> None:
-    """``summary.json`` and ``summary.csv`` in ``out_dir``: one entry per input bag."""
+def _write_summary(outcomes: Outcomes, out_dir: Path) -> None:
+    """``summary.json`` and ``summary.csv`` in ``out_dir``: one entry per input bag, each
+    written whole or not at all (:func:`~dac_ros.bags.outputs.write_text_atomic`). Where one
+    cannot be written, that is said on stderr and in ``outcomes.summary_errors``.
+    """
     rows = [asdict(outcome) for outcome in outcomes]
-    try:
-        (out_dir / "summary.json").write_text(json.dumps(rows, indent=2) + "\n")
-        with open(out_dir / "summary.csv", "w", newline="") as stream:
-            writer = csv.DictWriter(stream, fieldnames=list(BagOutcome.__dataclass_fields__))
-            writer.writeheader()
-            writer.writerows(rows)
-    except OSError as error:
-        print(f"dac_bag: cannot write the summary in {out_dir}: {error}", file=sys.stderr)
+    table = io.StringIO(newline="")
+    writer = csv.DictWriter(table, fieldnames=list(BagOutcome.__dataclass_fields__))
+    writer.writeheader()
+    writer.writerows(rows)
+    contents = {"summary.json": json.dumps(rows, indent=2) + "\n", "summary.csv": table.getvalue()}
+    for name, text in contents.items():
+        path = out_dir / name
+        try:
+            write_text_atomic(path, text)
+        except OSError as error:
+            outcomes.summary_errors.append(f"cannot write the summary {path}: {error}")
+            print(f"dac_bag: {outcomes.summary_errors[-1]}", file=sys.stderr)
 
 
 def summary_table(outcomes: list[BagOutcome]) -> str:

@@ -222,6 +222,8 @@ def _many_bags(args) -> int:
         )
         return 130
     print(summary_table(outcomes))
+    if outcomes.summary_errors:
+        return 1  # each was said on stderr
     print(f"summary: {args.out_dir / 'summary.json'}, {args.out_dir / 'summary.csv'}")
     return 0 if all(o.status in ("complete", "skipped") for o in outcomes) else 1
 

@@ -82,11 +82,12 @@ class OutputLock:
 
 
 def check_output_location(
-    input_bag: Path, output_bag: Path, partial_dir: Path, force: bool
+    input_bag: Path, output_bag: Path, partial_dir: Path, force: bool, protected=()
 ) -> None:
     """Refuse outputs that would overwrite or sit inside the input, or the other way round,
-    and outputs that are symbolic links (replacing a link's target, or the link, would
-    surprise one user or another).
+    outputs that are symbolic links (replacing a link's target, or the link, would
+    surprise one user or another), and (with ``force``) existing outputs that
+    :func:`remove_output` would not replace (``protected``, the input always among them).
     """
     source = input_bag.resolve()
     for path in (output_bag, partial_dir):
@@ -103,6 +104,8 @@ def check_output_location(
             )
     if output_bag.exists() and not force:
         raise BagError(f"output {output_bag} exists; use --force to replace it")
+    for path in (output_bag, partial_dir):
+        check_removable(path, (*protected, input_bag, partial_dir.parent))
     if partial_dir.exists() and not force:
         raise BagError(
             f"{partial_dir} holds the output of an interrupted run; look at it or "
@@ -131,17 +134,103 @@ def recover_interrupted_output(bag: Path) -> None:
     )
 
 
-def mark_partial(partial_dir: Path, text: str) -> None:
-    """Say in ``partial_dir/PARTIAL.txt`` why the bag beside it is unfinished."""
-    # the disk that failed the bag may fail this too; the folder's name says it then
-    with contextlib.suppress(OSError):
-        (partial_dir / "PARTIAL.txt").write_text(text + "\n")
+def mark_partial(partial_dir: Path, text: str) -> bool:
+    """Say in ``partial_dir/PARTIAL.txt`` why the bag beside it is unfinished (written whole
+    or not at all: :func:`write_text_atomic`). Returns whether it could be written; the disk
+    that failed the bag may fail this too, and the folder's name says it then.
+    """
+    try:
+        write_text_atomic(partial_dir / "PARTIAL.txt", text + "\n")
+    except OSError:
+        return False
+    return True
 
 
-def move_into_place(partial_dir: Path, output_bag: Path) -> None:
-    """Replace ``output_bag`` by the finished ``partial_dir/<name>`` and remove the folder."""
-    if output_bag.exists():
-        shutil.rmtree(output_bag) if output_bag.is_dir() else output_bag.unlink()
+def write_text_atomic(path: Path, text: str) -> None:
+    """Write ``path`` whole or leave it as it was: a temporary file beside it, flushed, then
+    renamed over it (so a full disk never leaves a 0-byte or cut file under its name).
+
+    Raises
+    ------
+    OSError
+        The file could not be written; the temporary file is removed and ``path`` is as it
+        was.
+    """
+    path = Path(path)
+    temporary = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    try:
+        with open(temporary, "w", newline="") as stream:
+            stream.write(text)
+            stream.flush()
+            os.fsync(stream.fileno())
+        os.replace(temporary, path)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            temporary.unlink()
+        raise
+
+
+def _absolute(path: Path) -> tuple[Path, Path]:
+    """``path`` made absolute twice: with ``..`` folded lexically, and with links resolved."""
+    return Path(os.path.abspath(path)), Path(os.path.realpath(path))
+
+
+def remove_output(path: Path, protected) -> None:
+    """Remove an earlier output (a bag folder, a ``.partial`` folder or a file) at ``path``.
+
+    The check is made here, where the removal happens, whatever made the name: ``path``
+    must name something (not ``.``, ``..`` or an empty name), and neither it nor the folder
+    it resolves to may be, or contain, any of ``protected`` (the output folder, the lock
+    file, the inputs): those are never removed. A folder is removed only if it is a bag
+    (``metadata.yaml``) or a ``.partial`` / recovery folder of this tool, so ``--force``
+    replaces outputs, not a user's folder that happens to have the output's name.
+
+    Raises
+    ------
+    BagError
+        ``path`` is not one this tool may remove; nothing was removed.
+    """
+    path = Path(path)
+    check_removable(path, protected)
+    if not path.exists() and not path.is_symlink():
+        return
+    if path.is_dir() and not path.is_symlink():
+        shutil.rmtree(path)
+    else:
+        path.unlink()
+
+
+def check_removable(path: Path, protected) -> None:
+    """BagError unless :func:`remove_output` may remove ``path`` (made before a run, so that
+    an output that could not be replaced is refused before any work).
+    """
+    path = Path(path)
+    if path.name in ("", ".", "..") or os.path.basename(os.path.normpath(path)) in ("", "..", "."):
+        raise BagError(f"refusing to remove {path}: it does not name an output")
+    candidates = _absolute(path)
+    for kept in protected:
+        for kept_path in _absolute(Path(kept)):
+            for candidate in candidates:
+                if candidate == kept_path or candidate in kept_path.parents:
+                    raise BagError(
+                        f"refusing to remove {path}: it is or holds {kept}, which this "
+                        "tool never removes"
+                    )
+    if path.is_dir() and not path.is_symlink():
+        own = path.name.endswith((".partial", ".recovering")) or (path / "metadata.yaml").is_file()
+        if not own:
+            raise BagError(
+                f"refusing to replace {path}: it is a folder but not a bag (no "
+                "metadata.yaml); move it away or choose another output"
+            )
+
+
+def move_into_place(partial_dir: Path, output_bag: Path, protected=()) -> None:
+    """Replace ``output_bag`` by the finished ``partial_dir/<name>`` and remove the folder.
+    ``protected``: paths the replaced output may not be or contain (:func:`remove_output`);
+    the partial folder always is one.
+    """
+    remove_output(output_bag, (*protected, partial_dir))
     (partial_dir / output_bag.name).rename(output_bag)
     partial_dir.rmdir()
 

@@ -13,7 +13,7 @@ the bag properly and leaves it inside ``OUT.partial/`` (it opens; the folder nam
 
 from __future__ import annotations
 
-import shutil
+import os
 import time
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
@@ -43,6 +43,7 @@ from .outputs import (
     mark_partial,
     move_into_place,
     recover_interrupted_output,
+    remove_output,
 )
 
 
@@ -124,7 +125,8 @@ def process_bag(
     from ..pipeline import pipeline_threads, warm_up
 
     STOP.clear()  # a stop asked of an earlier run in this process is not this one's
-    input_bag, output_bag = Path(input_bag), Path(output_bag)
+    input_bag = Path(input_bag)
+    output_bag = Path(os.path.abspath(output_bag))  # "--out .." names the folder above
     partial_dir = output_bag.with_name(output_bag.name + ".partial")
     if storage not in ("sqlite3", "mcap"):
         raise BagError(f"storage must be sqlite3 or mcap, got {storage!r}")
@@ -141,14 +143,16 @@ def process_bag(
         if imu_topic is not None:
             check_imu_topic(reader, imu_topic)
         _make_folder(output_bag.parent, exist_ok=True)
-        lock = OutputLock(output_bag.with_name(output_bag.name + ".lock"), str(output_bag))
+        lock_path = output_bag.with_name(output_bag.name + ".lock")
+        lock = OutputLock(lock_path, str(output_bag))
+        protected = (input_bag, lock_path, Path.cwd())
         if not force:
             recover_interrupted_output(partial_dir / output_bag.name)
-        check_output_location(input_bag, output_bag, partial_dir, force)
+        check_output_location(input_bag, output_bag, partial_dir, force, protected)
         # The kernels compiled (or loaded) before any output exists: a Ctrl-C inside a numba
         # compilation lands in a ctypes callback, which prints a traceback and swallows it.
         warm_up(config)
-        _make_folder(partial_dir, exist_ok=False)
+        _make_folder(partial_dir, exist_ok=False, protected=protected)
         extras = {
             "debug_image": debug_image,
             "image_markers": image_markers,
@@ -172,7 +176,7 @@ def process_bag(
             summary.output = partial_dir / output_bag.name
             _mark_stopped(summary, partial_dir, storage)
             return summary
-        move_into_place(partial_dir, output_bag)
+        move_into_place(partial_dir, output_bag, protected)
         summary.output = output_bag
         return summary
     finally:
@@ -181,13 +185,14 @@ def process_bag(
             lock.release()
 
 
-def _make_folder(folder: Path, *, exist_ok: bool) -> None:
-    """Create ``folder`` (without ``exist_ok``: anew, after removing an old one); BagError
-    saying why if it cannot be.
+def _make_folder(folder: Path, *, exist_ok: bool, protected=()) -> None:
+    """Create ``folder`` (without ``exist_ok``: anew, after removing an old one, which may
+    not be or hold one of ``protected``: :func:`~dac_ros.bags.outputs.remove_output`);
+    BagError saying why if it cannot be.
     """
     try:
-        if not exist_ok and folder.exists():
-            shutil.rmtree(folder)
+        if not exist_ok:
+            remove_output(folder, protected)
         folder.mkdir(parents=True, exist_ok=exist_ok)
     except OSError as error:
         raise BagError(
