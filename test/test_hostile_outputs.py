@@ -137,3 +137,93 @@ def test_out_that_would_replace_a_folder_that_is_not_a_bag_is_refused(frames, tm
     finally:
         os.chdir(cwd)
     assert tree(tmp_path / "work") == before
+
+
+FULL_DISK = """
+disk=$1; listing=$2; fill=$3; shift 3
+mount -t tmpfs -o size=$DISK_KB"k" tmpfs "$disk" || exit 99
+if [ "$fill" = full ]; then cat /dev/zero > "$disk/filler" 2>/dev/null; fi
+"$@"; status=$?
+find "$disk" -printf '%P %s\\n' > "$listing"
+for name in summary.json summary.csv; do
+    [ -f "$disk/out/$name" ] && cp "$disk/out/$name" "$listing.$name"
+done
+exit $status
+"""
+
+
+def on_a_small_disk(tmp_path, kilobytes: int, fill: bool, argv):
+    """Run ``argv`` with ``DISK`` in it standing for a tmpfs of ``kilobytes`` (in a mount
+    namespace of its own, so nothing outlives the run), filled first if ``fill``; returns the
+    process and ``{path under the disk: size}`` as the run left it.
+    """
+    disk, listing = tmp_path / "disk", tmp_path / "listing"
+    disk.mkdir()
+    argv = [str(a).replace("DISK", str(disk)) for a in argv]
+    done = subprocess.run(
+        ["unshare", "-m", "sh", "-c", FULL_DISK, "sh", disk, listing, "full" if fill else "-"]
+        + argv,
+        capture_output=True,
+        text=True,
+        timeout=300,
+        env={**os.environ, "DISK_KB": str(kilobytes)},
+    )
+    if done.returncode == 99:
+        pytest.skip(f"cannot mount a tmpfs here: {done.stderr.strip()}")
+    sizes = {}
+    for line in listing.read_text().splitlines():
+        name, _, size = line.rpartition(" ")
+        if name and name != "filler":
+            sizes[name] = int(size)
+    return done, sizes
+
+
+@pytest.fixture(scope="module")
+def long_bag(frames, tmp_path_factory):
+    frames = astronaut_sequence(7, seed=2).frames
+    ping_pong = (frames + frames[-2:0:-1]) * 5
+    return write_image_bag(tmp_path_factory.mktemp("long") / "cam", ping_pong, topic=TOPIC)
+
+
+def test_a_disk_full_at_the_start_gives_an_error_and_leaves_no_lock(long_bag, tmp_path):
+    subprocess.run([f"{BIN}/python", "-c", "import dac_ros.pipeline as p; p.warm_up()"], check=True)
+    for where in (["--out", "DISK/out"], ["--out-dir", "DISK/out"]):
+        run = tmp_path / where[0].strip("-")
+        run.mkdir()
+        done, sizes = on_a_small_disk(
+            run, 64, True, [f"{BIN}/dac_bag", long_bag, "--topic", TOPIC, *where]
+        )
+        assert done.returncode == 2, (done.stdout, done.stderr)
+        assert "Traceback" not in done.stderr and "lock file" in done.stderr, done.stderr
+        assert not any(name.endswith("lock") for name in sizes), sizes
+
+
+def test_a_disk_that_fills_during_a_run_leaves_no_empty_summary_or_note(long_bag, tmp_path):
+    done, sizes = on_a_small_disk(
+        tmp_path,
+        160,
+        False,
+        [
+            f"{BIN}/dac_bag",
+            long_bag,
+            "--topic",
+            TOPIC,
+            "--out-dir",
+            "DISK/out",
+            "--storage",
+            "mcap",
+            "--jobs",
+            "1",
+        ],
+    )
+    assert done.returncode == 1, (done.stdout, done.stderr)
+    assert "Traceback" not in done.stderr
+    written = {name for name in sizes if name.endswith(("PARTIAL.txt", "summary.json", ".csv"))}
+    assert all(sizes[name] > 0 for name in written), sizes
+    if (tmp_path / "listing.summary.json").exists():
+        (row,) = json.loads((tmp_path / "listing.summary.json").read_text())
+        assert row["status"] == "partial" and row["pairs"] > 0, row
+        assert row["frames"] > row["pairs"] and row["seconds"] > 0, row
+        assert "summary: " in done.stdout
+    else:
+        assert "cannot write the summary" in done.stderr and "summary: " not in done.stdout

@@ -431,8 +431,8 @@ def _plan(
     extras,
     force,
     chunk_frames,
-    threads: int,
-    protected,
+    threads: int = 1,
+    protected=(),
 ) -> list[Unit]:
     """The units of one bag, or none (skipped, or failed with the reason in ``outcome``);
     an output that may not be replaced (``protected``) fails it before any work.
@@ -548,12 +548,14 @@ def _write_bag(
             unit, result = queue.next_result()
             writing = time.monotonic()
             records = continue_tracks(result.records, boundary, unit.start, store)
-            for timestamp, data, _matches, _occluded, tracks in records:
-                bag.write_pair(timestamp, data)
-                summary.pairs += 1
-                boundary = tracks
-            summary.merge(result.frames, result.resets, result.skipped)
-            work += result.seconds + time.monotonic() - writing
+            try:
+                for timestamp, data, _matches, _occluded, tracks in records:
+                    bag.write_pair(timestamp, data)
+                    summary.pairs += 1
+                    boundary = tracks
+            finally:  # a unit whose writing failed was read and matched all the same
+                summary.merge(result.frames, result.resets, result.skipped)
+                work += result.seconds + time.monotonic() - writing
         bag.close()
         bag = None
         move_into_place(partial, out, protected)
@@ -577,7 +579,7 @@ def _write_bag(
         outcome.status = "partial" if summary.pairs else "failed"
         if not summary.pairs:
             _discard(partial, protected)
-        outcome.error = str(error)
+            outcome.error = str(error)
         queue.abandon(index)
     finally:
         outcome.frames, outcome.pairs = summary.frames, summary.pairs
@@ -637,11 +639,12 @@ def _close_partial(
         outcome.status = "not started"
         return
     outcome.status = "partial"
-    mark_partial(
+    if not mark_partial(
         partial,
         f"Stopped ({reason}); this bag holds the {summary.pairs} pairs "
         "written until then. A re-run redoes it.",
-    )
+    ):
+        outcome.error = f"{reason}; its PARTIAL.txt could not be written"
 
 
 def _write_summary(outcomes: Outcomes, out_dir: Path) -> None:

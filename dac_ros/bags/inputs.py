@@ -213,30 +213,128 @@ def open_image_topic(reader, topic: str):
         ``topic`` is absent or not an image type; the message lists the bag's image topics.
     """
     images = sorted({c.topic for c in reader.connections if c.msgtype in IMAGE_TYPES})
+    listed = clipped(", ".join(images) or "none", 4 * ECHO_CHARS)
     connections = [c for c in reader.connections if c.topic == topic]
+    if topic in getattr(reader, "unreadable", {}):
+        raise BagError(f"topic {clipped(topic)!r}: {reader.unreadable[topic]}")
     if not connections:
-        raise BagError(
-            f"topic {topic!r} is not in the bag; image topics: {', '.join(images) or 'none'}"
-        )
+        raise BagError(f"topic {clipped(topic)!r} is not in the bag; image topics: {listed}")
     types = {c.msgtype for c in connections}
     if not types <= set(IMAGE_TYPES):
         raise BagError(
-            f"topic {topic!r} has type {', '.join(sorted(types))}, expected "
-            f"sensor_msgs/msg/Image or CompressedImage; image topics: "
-            f"{', '.join(images) or 'none'}"
+            f"topic {clipped(topic)!r} has type {clipped(', '.join(sorted(types)))}, expected "
+            f"sensor_msgs/msg/Image or CompressedImage; image topics: {listed}"
         )
     return connections
 
 
-def open_reader(input_bag: Path, store):
-    """An opened AnyReader, or BagError naming what is wrong with ``input_bag``."""
-    from rosbags.highlevel import AnyReader
+#: Characters of a name or message taken from a bag that an error line echoes at most.
+ECHO_CHARS = 120
 
+
+def clipped(text, limit: int = ECHO_CHARS) -> str:
+    """``text`` as it is if short, else its start and how long it was: what a bag says
+    (a type name, a topic, rosbags' error) goes into one readable error line.
+    """
+    text = str(text)
+    return text if len(text) <= limit else f"{text[:limit]}... ({len(text)} characters)"
+
+
+def open_reader(input_bag: Path, store):
+    """An opened reader (rosbags' AnyReader), or BagError naming what is wrong with
+    ``input_bag``.
+
+    A connection whose message definition cannot be read (malformed, nested beyond
+    Python's recursion limit, self-referential, a hash that does not match) is left out of
+    ``reader.connections`` and named in ``reader.unreadable`` (topic -> reason), so one bad
+    topic costs only itself: :func:`open_image_topic` says so if it is the one asked for.
+    """
     if not input_bag.exists():
         raise BagError(f"input bag {input_bag} does not exist")
     try:
-        reader = AnyReader([input_bag], default_typestore=store)
+        reader = _topic_tolerant_reader()([input_bag], default_typestore=store)
         reader.open()
     except Exception as error:  # rosbags raises several types for "not a bag"
-        raise BagError(f"cannot open {input_bag} as a bag: {error}") from None
+        raise BagError(f"cannot open {input_bag} as a bag: {clipped(error, 300)}") from None
     return reader
+
+
+def _topic_tolerant_reader():
+    """AnyReader whose message definitions are read one connection at a time.
+
+    ``AnyReader._open`` registers the definitions of every connection at once, so one that
+    fails makes the whole bag unreadable; this is its loop (rosbags 0.10-0.11) with each
+    connection's definition and hash check in a ``try`` of its own.
+    """
+    from rosbags.highlevel import AnyReader
+    from rosbags.interfaces import MessageDefinitionFormat
+    from rosbags.typesys import Stores, get_types_from_idl, get_types_from_msg, get_typestore
+
+    def definitions_of(connection) -> dict:
+        if connection.msgdef.format == MessageDefinitionFormat.MSG:
+            return dict(get_types_from_msg(connection.msgdef.data, connection.msgtype))
+        sep = "=" * 80 + "\n"
+        data = connection.msgdef.data
+        types: dict = {}
+        if data.startswith(f"{sep}IDL: "):
+            for msgdef in data.split(sep)[1:]:
+                types.update(get_types_from_idl(msgdef.split("\n", 1)[1]))
+        else:
+            types.update(get_types_from_idl(data))
+        return types
+
+    class TopicTolerantReader(AnyReader):
+        unreadable: dict[str, str]
+
+        def _open(self) -> None:
+            assert self.stack
+            for reader in self.readers:
+                self.stack.enter_context(reader)
+            connections = [c for r in self.readers for c in r.connections]
+            typestore = get_typestore(Stores.EMPTY)
+            self.unreadable = {}
+            defined = [c for c in connections if c.msgdef.format != MessageDefinitionFormat.NONE]
+            if not defined:
+                if self.default_typestore is None:
+                    raise ValueError("the bag has no message definitions")
+                typestore.register(self.default_typestore.fielddefs)
+            digest_of = (
+                typestore.hash_rihs01 if self.is2 else lambda t: typestore.generate_msgdef(t)[1]
+            )
+            for connection in defined:
+                try:
+                    typestore.register(definitions_of(connection))
+                    if connection.digest and digest_of(connection.msgtype) != connection.digest:
+                        raise ValueError("its hash does not match its definition")
+                except Exception as error:  # RecursionError too: a definition too deep
+                    self.unreadable[connection.topic] = (
+                        f"the definition of {clipped(connection.msgtype)} cannot be read: "
+                        f"{type(error).__name__}: {clipped(error)}"
+                    )
+            self.connections = [c for c in connections if c.topic not in self.unreadable]
+            self.typestore = typestore
+
+    return TopicTolerantReader
+
+
+def records(reader, connections, bag, **options):
+    """``reader.messages(connections=connections, **options)``, with a record that cannot be
+    read (a chunk whose checksum does not match, a file cut short) turned into BagError
+    naming the bag, how many records were read before it and the last one's log time.
+    """
+    read, last = 0, None
+    iterator = iter(reader.messages(connections=connections, **options))
+    while True:
+        try:
+            record = next(iterator)
+        except StopIteration:
+            return
+        except Exception as error:
+            after = f" (log time {last / 1e9:.9f} s)" if last is not None else ""
+            topics = clipped(", ".join(sorted({c.topic for c in connections})))
+            raise BagError(
+                f"cannot read record {read + 1} of {topics} in {bag} after {read} "
+                f"read{after}: {type(error).__name__}: {clipped(error)}"
+            ) from None
+        read, last = read + 1, record[1]
+        yield record

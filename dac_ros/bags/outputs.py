@@ -30,7 +30,8 @@ class OutputLock:
     Raises
     ------
     BagError
-        Another process holds the lock (its pid is named), or the file cannot be created.
+        Another process holds the lock (its pid is named), or the file cannot be created or
+        written (a full disk: no lock file is left behind then).
     """
 
     def __init__(self, lock_path: Path, what: str):
@@ -60,8 +61,16 @@ class OutputLock:
             if same:
                 break
             os.close(fd)  # the holder removed it between our open and our lock: again
-        os.ftruncate(fd, 0)
-        os.write(fd, f"{os.getpid()}\n".encode())
+        try:
+            os.ftruncate(fd, 0)
+            os.write(fd, f"{os.getpid()}\n".encode())
+        except OSError as error:
+            with contextlib.suppress(OSError):
+                self.path.unlink()
+            os.close(fd)
+            raise BagError(
+                f"cannot write the lock file {self.path}: {error.strerror or error}"
+            ) from None
         self._fd: int | None = fd
 
     def release(self) -> None:
@@ -182,8 +191,8 @@ def remove_output(path: Path, protected) -> None:
     must name something (not ``.``, ``..`` or an empty name), and neither it nor the folder
     it resolves to may be, or contain, any of ``protected`` (the output folder, the lock
     file, the inputs): those are never removed. A folder is removed only if it is a bag
-    (``metadata.yaml``) or a ``.partial`` / recovery folder of this tool, so ``--force``
-    replaces outputs, not a user's folder that happens to have the output's name.
+    (``metadata.yaml``), a ``.partial`` / recovery folder of this tool or empty, so
+    ``--force`` replaces outputs, not a user's folder that happens to have the output's name.
 
     Raises
     ------
@@ -218,7 +227,7 @@ def check_removable(path: Path, protected) -> None:
                     )
     if path.is_dir() and not path.is_symlink():
         own = path.name.endswith((".partial", ".recovering")) or (path / "metadata.yaml").is_file()
-        if not own:
+        if not own and any(path.iterdir()):
             raise BagError(
                 f"refusing to replace {path}: it is a folder but not a bag (no "
                 "metadata.yaml); move it away or choose another output"

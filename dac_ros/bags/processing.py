@@ -212,11 +212,12 @@ def _mark_stopped(summary: BagSummary, partial_dir: Path, storage: str) -> None:
             "processed, in an MCAP file cut short"
         )
     name = output.name if output is not None else "?"
-    mark_partial(
+    if not mark_partial(
         partial_dir,
         f"Stopped ({summary.stopped_by}) after {summary.frames} "
         f"input frames; the bag {name}/ holds {held}.",
-    )
+    ):
+        summary.stopped_by = f"{summary.stopped_by}; its PARTIAL.txt could not be written"
 
 
 def pair_records(

@@ -16,6 +16,7 @@ from .common import (
 from .inputs import (
     open_image_topic,
     open_reader,
+    records,
     typestore_with_dac_messages,
 )
 
@@ -67,7 +68,8 @@ def play_bag(
     Raises
     ------
     BagError
-        A missing or unreadable bag, an unknown topic, ``rate <= 0``, ``start`` negative,
+        A missing or unreadable bag, a record that cannot be read (the messages published
+        before it stay published), an unknown topic, ``rate <= 0``, ``start`` negative,
         infinite or past the end of the bag.
     """
     import rclpy
@@ -82,7 +84,7 @@ def play_bag(
     reader = open_reader(input_bag, store)
     try:
         connections = open_image_topic(reader, topic)
-        first = next(iter(reader.messages(connections=connections)), None)
+        first = next(records(reader, connections, input_bag), None)
         if first is None:
             raise BagError(f"topic {topic!r} has no messages in {input_bag}")
         start_ns = first[1] + int(start * 1e9)
@@ -111,8 +113,8 @@ def play_bag(
         )
         try:
             while True:
-                records = reader.messages(connections=connections, start=start_ns)
-                published = _play(records, start_ns, rate, publisher, clock_pub, bar, published)
+                recorded = records(reader, connections, input_bag, start=start_ns)
+                published = _play(recorded, start_ns, rate, publisher, clock_pub, bar, published)
                 loops += 1
                 if published == 0:
                     raise BagError(
@@ -153,14 +155,14 @@ def _wait_for_subscriber(node, publisher, seconds: float) -> None:
         )
 
 
-def _play(records, start_ns: int, rate: float, publisher, clock_pub, bar, published: int) -> int:
-    """Publish ``records`` (log time ns, raw CDR) at their pace from ``start_ns`` scaled by
+def _play(recorded, start_ns: int, rate: float, publisher, clock_pub, bar, published: int) -> int:
+    """Publish ``recorded`` (log time ns, raw CDR) at their pace from ``start_ns`` scaled by
     ``1 / rate``, with ``/clock`` if ``clock_pub``; returns ``published`` plus their count.
     """
     from rosgraph_msgs.msg import Clock
 
     wall_start = time.monotonic()
-    for _, timestamp, rawdata in records:
+    for _, timestamp, rawdata in recorded:
         bar.update(published)
         due = wall_start + (timestamp - start_ns) / 1e9 / rate
         while (delay := due - time.monotonic()) > 0:
