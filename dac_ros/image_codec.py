@@ -23,10 +23,12 @@ import numpy as np
 __all__ = [
     "DEFAULT_MAX_PIXELS",
     "ENCODINGS",
+    "MAX_JPEG_SCANS",
     "DecodeConfig",
     "compressed_size",
     "compressed_to_gray",
     "decoded_to_gray",
+    "file_image_size",
     "imgmsg_to_gray",
     "imgmsg_to_numpy",
     "message_to_gray",
@@ -95,6 +97,11 @@ _HOST_BIG_ENDIAN = sys.byteorder == "big"
 
 #: Default limit on width x height of an image to decode: DCI 4K (4096 x 2160).
 DEFAULT_MAX_PIXELS = 4096 * 2160
+#: The most scans (SOS markers) a JPEG may hold. libjpeg makes one pass over the whole
+#: image per scan of a progressive JPEG, so a few hundred bytes that repeat a tiny scan
+#: 10 000 times cost seconds of ``cv2.imdecode``, which cannot be interrupted; encoders
+#: write 1 (baseline) to about 10-20 (progressive, libjpeg's and mozjpeg's scripts).
+MAX_JPEG_SCANS = 64
 
 
 @dataclass(frozen=True)
@@ -369,9 +376,25 @@ def _jpeg_size(data: bytes) -> tuple[int, int]:
         if marker in _JPEG_SOF:
             if at + 7 > end:
                 raise ValueError(f"JPEG data cut short in its frame header at byte {at - 2}")
+            _check_jpeg_scans(data)
             height = int.from_bytes(data[at + 3 : at + 5], "big")
             return int.from_bytes(data[at + 5 : at + 7], "big"), height
         at += length
+
+
+def _check_jpeg_scans(data: bytes) -> None:
+    """ValueError when the data holds more than :data:`MAX_JPEG_SCANS` scans.
+
+    Counted as the ``FF DA`` (SOS) pairs anywhere in the data: in entropy-coded data an
+    ``FF`` byte is always followed by ``00`` or a marker, so every scan libjpeg would start is
+    counted; a thumbnail inside an APP segment adds its own few scans, far below the limit.
+    """
+    scans = data.count(b"\xff\xda")
+    if scans > MAX_JPEG_SCANS:
+        raise ValueError(
+            f"JPEG data with {scans} scans, more than the {MAX_JPEG_SCANS} a JPEG may have "
+            "here (each scan of a progressive JPEG is a pass over the whole image)"
+        )
 
 
 def compressed_size(data) -> tuple[str, int, int]:
@@ -380,7 +403,8 @@ def compressed_size(data) -> tuple[str, int, int]:
     The size is the one the decoder will allocate: PNG's IHDR chunk, which the format requires
     first; for JPEG the frame header libjpeg reads, found by libjpeg's marker rules
     (:func:`_jpeg_size`), however much data lies before it. Raises ``ValueError`` for anything
-    else, or a header cut short or malformed.
+    else, a header cut short or malformed, or a JPEG of more than :data:`MAX_JPEG_SCANS`
+    scans (the decoding time of a JPEG grows with its scans, not with its pixels alone).
     """
     data = bytes(data)
     if data.startswith(_PNG_SIGNATURE):
@@ -388,6 +412,75 @@ def compressed_size(data) -> tuple[str, int, int]:
     if data.startswith(b"\xff\xd8\xff"):  # what OpenCV takes for JPEG
         return ("jpeg", *_jpeg_size(data))
     raise ValueError(f"compressed data is neither PNG nor JPEG (first bytes {data[:8].hex(' ')})")
+
+
+def file_image_size(data) -> tuple[str, int, int]:
+    """``(kind, width, height)`` of an image file's data, read from its header: PNG and JPEG
+    as :func:`compressed_size` reads them, BMP (its info header), PNM (``P1``-``P6``) and TIFF
+    (the first image's tags 256 and 257, which OpenCV decodes). ``ValueError`` for any other
+    format, so that no file is decoded whose size was not checked first (a 1 kB RLE BMP can
+    declare 32000 x 32000).
+    """
+    data = bytes(data)
+    if data.startswith((_PNG_SIGNATURE, b"\xff\xd8\xff")):
+        return compressed_size(data)
+    if data.startswith(b"BM"):
+        return ("bmp", *_bmp_size(data))
+    if len(data) >= 2 and data[0:1] == b"P" and data[1:2] in b"123456":
+        return ("pnm", *_pnm_size(data))
+    if data.startswith((b"II*\x00", b"MM\x00*")):
+        return ("tiff", *_tiff_size(data))
+    raise ValueError(
+        "not a PNG, JPEG, BMP, PNM or TIFF file (the formats whose size can be checked "
+        f"before decoding; first bytes {data[:8].hex(' ')})"
+    )
+
+
+def _bmp_size(data: bytes) -> tuple[int, int]:
+    """BMP: the info header's size at byte 14 says which header follows (12: OS/2 core,
+    16-bit sizes; else 32-bit, a negative height meaning top-down rows).
+    """
+    if len(data) < 26:
+        raise ValueError("BMP data cut short in its headers")
+    header = int.from_bytes(data[14:18], "little")
+    if header == 12:
+        return int.from_bytes(data[18:20], "little"), int.from_bytes(data[20:22], "little")
+    width = int.from_bytes(data[18:22], "little", signed=True)
+    height = int.from_bytes(data[22:26], "little", signed=True)
+    return abs(width), abs(height)
+
+
+def _pnm_size(data: bytes) -> tuple[int, int]:
+    """PNM: the magic, then width and height as decimal tokens (``#`` comments between)."""
+    tokens: list[bytes] = []
+    for line in data[2:4096].splitlines():
+        tokens += line.split(b"#", 1)[0].split()
+        if len(tokens) >= 2:
+            break
+    if len(tokens) < 2 or not all(token.isdigit() for token in tokens[:2]):
+        raise ValueError("PNM data without a width and height in its header")
+    return int(tokens[0]), int(tokens[1])
+
+
+def _tiff_size(data: bytes) -> tuple[int, int]:
+    """TIFF: ImageWidth (256) and ImageLength (257) of the first image file directory."""
+    order = "little" if data[:2] == b"II" else "big"
+    if len(data) < 8:
+        raise ValueError("TIFF data cut short in its header")
+    at = int.from_bytes(data[4:8], order)
+    if at + 2 > len(data):
+        raise ValueError("TIFF data cut short before its first directory")
+    size: dict[int, int] = {}
+    for k in range(int.from_bytes(data[at : at + 2], order)):
+        entry = data[at + 2 + 12 * k : at + 14 + 12 * k]
+        if len(entry) < 12:
+            raise ValueError("TIFF data cut short in its first directory")
+        tag, kind = int.from_bytes(entry[0:2], order), int.from_bytes(entry[2:4], order)
+        if tag in (256, 257):
+            size[tag] = int.from_bytes(entry[8:10] if kind == 3 else entry[8:12], order)
+    if len(size) < 2:
+        raise ValueError("TIFF data whose first image has no width or height tag")
+    return size[256], size[257]
 
 
 def decoded_to_gray(

@@ -16,7 +16,7 @@ import cv2
 import numpy as np
 
 from .config import pipeline_config, settings_from_file
-from .image_codec import DEFAULT_MAX_PIXELS, compressed_size, decoded_to_gray
+from .image_codec import DEFAULT_MAX_PIXELS, decoded_to_gray, file_image_size
 from .overlay import draw_pair
 from .pipeline import FrameMatcher
 
@@ -32,9 +32,9 @@ def read_gray(
     by luma, 16-bit and float data scaled by ``bit_depth`` (None: from the image's maximum,
     so 12-bit data is not crushed to black).
 
-    PNG and JPEG files are checked against ``max_pixels`` from their header, before decoding
-    (:func:`~dac_ros.image_codec.compressed_size`); other formats OpenCV reads are checked
-    once decoded.
+    The size is checked against ``max_pixels`` from the file's header, before decoding
+    (:func:`~dac_ros.image_codec.file_image_size`: PNG, JPEG, BMP, PNM, TIFF); other formats
+    are refused, as a size could not be checked before OpenCV allocates it.
     """
     if path.is_dir():
         raise InputError(f"cannot read {path}: it is a folder, not an image file")
@@ -45,12 +45,10 @@ def read_gray(
     except OSError as error:
         raise InputError(f"cannot read {path}: {error.strerror}") from None
     try:
-        _kind, width, height = compressed_size(data)
+        _kind, width, height = file_image_size(data)
     except ValueError as error:
-        if data[:3].tobytes() in (b"\x89PN", b"\xff\xd8\xff"):
-            raise InputError(f"cannot read {path}: {error}") from None
-    else:
-        _refuse_over(path, width, height, max_pixels)
+        raise InputError(f"cannot read {path}: {error}") from None
+    _refuse_over(path, width, height, max_pixels)
     image = cv2.imdecode(data, cv2.IMREAD_UNCHANGED) if data.size else None
     if image is None:
         raise InputError(f"cannot read {path}: not an image OpenCV can decode")

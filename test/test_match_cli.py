@@ -79,7 +79,7 @@ def test_missing_file_and_size_mismatch_exit_2(pair, tmp_path):
     text = tmp_path / "text.png"
     text.write_text("not an image")
     garbage = run(a, text, "--json", tmp_path / "x.json", cwd=tmp_path)
-    assert garbage.returncode == 2 and "not an image OpenCV can decode" in garbage.stderr
+    assert garbage.returncode == 2 and "not a PNG, JPEG, BMP, PNM or TIFF file" in garbage.stderr
     bad_params = tmp_path / "bad.yaml"
     bad_params.write_text("dac_node:\n  ros__parameters:\n    susan:\n      mode: harris\n")
     invalid = run(a, b, "--params", bad_params, "--json", tmp_path / "x.json", cwd=tmp_path)
