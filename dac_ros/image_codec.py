@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import sys
 from dataclasses import dataclass
+from typing import Literal
 
 import cv2
 import numpy as np
@@ -464,7 +465,7 @@ def _pnm_size(data: bytes) -> tuple[int, int]:
 
 def _tiff_size(data: bytes) -> tuple[int, int]:
     """TIFF: ImageWidth (256) and ImageLength (257) of the first image file directory."""
-    order = "little" if data[:2] == b"II" else "big"
+    order: Literal["little", "big"] = "little" if data[:2] == b"II" else "big"
     if len(data) < 8:
         raise ValueError("TIFF data cut short in its header")
     at = int.from_bytes(data[4:8], order)
