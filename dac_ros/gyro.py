@@ -32,6 +32,8 @@ import numpy as np
 from .camera import CameraModel
 
 __all__ = [
+    "MAX_CLOCK_DISTANCE",
+    "MAX_RATE",
     "GyroBuffer",
     "GyroConfig",
     "RotationEstimate",
@@ -135,17 +137,29 @@ class RotationEstimate:
     samples: int
 
 
+#: rad/s: the largest angular velocity taken from a gyro (about 11 500 deg/s; MEMS gyros
+#: measure up to 2000-4000 deg/s). A larger one is a corrupt sample, not a motion.
+MAX_RATE = 200.0
+#: s: how far a sample's stamp may lie from the camera's clock (the latest frame's stamp).
+MAX_CLOCK_DISTANCE = 30.0
+
+
 class GyroBuffer:
     """Gyro samples by time, thread-safe (the IMU callback adds, the worker reads).
 
     :meth:`add` takes a sample and returns None, or why it refused it (out of order, not
-    finite); :meth:`rotation_between` gives a :class:`RotationEstimate` or the reason there is
-    none. Samples older than ``keep`` s before the newest are dropped.
+    finite, faster than :data:`MAX_RATE`, stamped more than :data:`MAX_CLOCK_DISTANCE` from
+    the camera's clock); :meth:`rotation_between` gives a :class:`RotationEstimate` or the
+    reason there is none. Samples older than ``keep`` s before the newest are dropped. A
+    sample more than ``keep`` s before the newest is a jump of the IMU's clock (a bag played
+    again, a sensor restarted, or one wrong stamp taken before any frame): the buffer starts
+    again from it (counted in ``jumps``), so a single wrong stamp never refuses what follows.
     """
 
     def __init__(self, config: GyroConfig | None = None, keep: float = 5.0):
         self.config = config or GyroConfig()
         self.keep = keep
+        self.jumps = 0  # restarts on a clock jump back
         self._times: list[float] = []  # camera time, s
         self._rates: list[tuple[float, float, float]] = []
         self._lock = threading.Lock()
@@ -153,13 +167,26 @@ class GyroBuffer:
     def __len__(self) -> int:
         return len(self._times)
 
-    def add(self, stamp_ns: int, rate) -> str | None:
-        """Add one sample: its stamp (IMU clock, ns) and angular velocity (3,) rad/s."""
+    def add(self, stamp_ns: int, rate, camera_clock_ns: int | None = None) -> str | None:
+        """Add one sample: its stamp (IMU clock, ns) and angular velocity (3,) rad/s;
+        ``camera_clock_ns``, the latest frame's stamp, if one is known.
+        """
         values = tuple(float(v) for v in rate)
         if len(values) != 3 or not all(np.isfinite(values)):
             return f"angular velocity {values} is not 3 finite numbers"
+        if max(map(abs, values)) > MAX_RATE:
+            return f"angular velocity {values} is beyond {MAX_RATE:g} rad/s"
         t = stamp_ns / 1e9 + self.config.time_offset
+        if camera_clock_ns is not None and abs(t - camera_clock_ns / 1e9) > MAX_CLOCK_DISTANCE:
+            return (
+                f"sample at {stamp_ns / 1e9:.6f} s is {t - camera_clock_ns / 1e9:+.1f} s from "
+                f"the camera's clock (more than {MAX_CLOCK_DISTANCE:g} s)"
+            )
         with self._lock:
+            if self._times and t < self._times[-1] - self.keep:
+                self._times.clear()
+                self._rates.clear()
+                self.jumps += 1
             if self._times and t <= self._times[-1]:
                 return (
                     f"sample at {stamp_ns / 1e9:.6f} s is not after the previous one "
@@ -199,7 +226,10 @@ class GyroBuffer:
             )
         imu = rotation_from_rates(times, rates, t0, t1)
         r_ci = self.config.rotation
-        return RotationEstimate(r_ci @ imu @ r_ci.T, len(times)), ""
+        rotation = r_ci @ imu @ r_ci.T
+        if not np.all(np.isfinite(rotation)):
+            return None, "the rotation integrated from the IMU samples is not finite"
+        return RotationEstimate(rotation, len(times)), ""
 
 
 def rotation_homography(

@@ -378,6 +378,8 @@ class MessageMatcher:
         gyro = None
         if rotation is not None and camera is not None:
             gyro = rotation_homography(camera, rotation, (gray.shape[1], gray.shape[0]))[0]
+            if not np.all(np.isfinite(gyro)):  # the frame is matched without the gyro
+                gyro = None
         result = self.matcher.process(
             gray,
             stamp_ns,

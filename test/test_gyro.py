@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from skimage import data
 
-from dac_ros import tracks
+from dac_ros import gyro, tracks
 from dac_ros.camera import CameraModel
 from dac_ros.config import pipeline_config
 from dac_ros.gyro import GyroBuffer, GyroConfig, rotation_from_rates, rotation_homography
@@ -117,6 +117,10 @@ def test_faults_give_no_rotation_and_say_why(camera):
     assert "not 3 finite numbers" in buffer.add(
         int(camera.frame_times[6] * 1e9), (0, float("nan"), 0)
     )
+    assert "is beyond 200 rad/s" in buffer.add(int(camera.frame_times[6] * 1e9), (0, 1e308, 0))
+    assert "from the camera's clock" in buffer.add(
+        int(camera.frame_times[6] * 1e9) + 31 * 10**9, (0, 0, 0), camera_clock_ns=stamps[4]
+    )
     gap = GyroBuffer()
     for t, rate in zip(camera.gyro_times, camera.gyro_rates):
         if not camera.frame_times[2] + 0.02 < t < camera.frame_times[2] + 0.09:
@@ -125,6 +129,25 @@ def test_faults_give_no_rotation_and_say_why(camera):
     assert estimate is None and why.startswith("a gap of 7") and "imu.max_gap 50 ms" in why
     ok, _ = gap.rotation_between(stamps[3], stamps[4])
     assert ok is not None  # the next interval is whole again
+
+
+def test_a_clock_jump_back_restarts_the_buffer_and_a_non_finite_rotation_is_none(
+    camera, monkeypatch
+):
+    stamps = stamps_of(camera)
+    buffer = GyroBuffer()
+    assert buffer.add(stamps[0] + 10**18, (0, 0, 0)) is None  # 31 years ahead, no frame yet
+    whole = filled(camera)
+    for t, rate in zip(camera.gyro_times, camera.gyro_rates):
+        assert buffer.add(round(t * 1e9), rate) is None
+    assert buffer.jumps == 1 and len(buffer) == len(whole)
+    a, _ = buffer.rotation_between(stamps[2], stamps[3])
+    b, _ = whole.rotation_between(stamps[2], stamps[3])
+    np.testing.assert_allclose(a.rotation, b.rotation, atol=1e-12)
+    # whatever overflows in the integration, the pair falls back to no gyro
+    monkeypatch.setattr(gyro, "rotation_from_rates", lambda *args: np.full((3, 3), np.inf))
+    estimate, why = buffer.rotation_between(stamps[2], stamps[3])
+    assert estimate is None and why == "the rotation integrated from the IMU samples is not finite"
 
 
 def test_bad_configs_are_refused():

@@ -95,13 +95,13 @@ class Stream:
             lambda: (self.infos.publish(info), self.node.sensors.latest_camera)[1] is not None,
         )
 
-    def send_samples(self, until_s: float, skip=lambda t: False):
+    def send_samples(self, until_s: float, skip=lambda t: False, restarts: bool = False):
         """IMU samples up to ``until_s`` (stream seconds, not yet sent, not skipped); wait
-        until the node holds them all.
+        until the node holds them all (only them, if the buffer ``restarts`` at the first).
         """
         times, rates = self.camera.gyro_times, self.camera.gyro_rates
         wanted = [k for k in range(len(times)) if times[k] <= until_s]
-        before = len(self.node.sensors.gyro_buffer)
+        before = 0 if restarts else len(self.node.sensors.gyro_buffer)
         for k in wanted[self.sent_samples :]:
             if skip(times[k]):
                 continue
@@ -200,3 +200,42 @@ def test_imu_faults_leave_the_pair_without_the_gyro_and_are_said(
     log = capfd.readouterr().err
     assert "a pair without the gyro: no IMU sample yet at or after the frame" in log
     assert "ignoring an IMU sample on /gyro_faults/imu: sample at 100.2" in log
+
+
+def imu_sample(ns: int, rate=(0.0, 0.0, 0.0)) -> Imu:
+    msg = Imu()
+    msg.angular_velocity.x, msg.angular_velocity.y, msg.angular_velocity.z = rate
+    return stamped(msg, ns)
+
+
+def test_one_wrong_stamp_or_absurd_rate_never_disables_the_gyro(
+    ros_context, spin_until, camera, capfd
+):
+    stream = Stream(ros_context, spin_until, camera, "gyro_hostile")
+    times, sensors = camera.frame_times, stream.node.sensors
+    try:
+        stream.send_info()
+        # Before any frame: a sample stamped 31 years ahead is taken (no camera clock yet) ...
+        stream.imu.publish(imu_sample(START_NS + 31 * 365 * 86400 * 10**9))
+        assert spin_until(stream.both, lambda: len(sensors.gyro_buffer) == 1)
+        # ... and the true samples after it restart the buffer instead of being refused.
+        stream.send_samples(times[0] + 0.02, restarts=True)
+        assert sensors.gyro_buffer.jumps == 1
+        stream.send_frame(0)
+        stream.send_samples(times[1] + 0.02)
+        # With the camera's clock known: far stamps and absurd rates are refused themselves.
+        ahead = stamp_ns(times[1] + 3600.0)
+        stream.imu.publish(imu_sample(ahead))
+        stream.imu.publish(imu_sample(stamp_ns(times[1] + 0.021), (1e308, 0.0, 0.0)))
+        assert spin_until(stream.both, lambda: stream.node.stats.gyro["refused"] == 2)
+        for t in range(1, 5):
+            stream.send_frame(t)
+            stream.send_samples(times[t + 1] + 0.02)
+        priors = [corr.motion_prior for corr in stream.results]
+        assert priors == ["gyro"] * 4, priors
+        assert stream.node.stats.gyro == {"used": 4, "fallbacks": 0, "refused": 2}
+        assert stream.node.stats.processed == 5
+    finally:
+        stream.close()
+    log = capfd.readouterr().err
+    assert "the IMU clock on /gyro_hostile/imu jumped back to" in log  # (refusals: test_gyro)

@@ -58,6 +58,7 @@ class SensorInputs:
         self.latest_camera: CameraModel | None = None
         self.camera_infos_refused = 0  # camera_info messages that failed validation
         self.gyro_buffer = GyroBuffer(gyro) if gyro is not None else None
+        self._camera_clock_ns: int | None = None  # the latest frame's stamp
         self.counts = counts if counts is not None else {}
         if self.gyro_buffer is not None:
             self.counts.update(used=0, fallbacks=0, refused=0)
@@ -88,7 +89,16 @@ class SensorInputs:
         if self.gyro_buffer is None:
             return
         rate = msg.angular_velocity
-        why = self.gyro_buffer.add(stamp_ns(msg), (rate.x, rate.y, rate.z))
+        jumps = self.gyro_buffer.jumps
+        why = self.gyro_buffer.add(
+            stamp_ns(msg), (rate.x, rate.y, rate.z), camera_clock_ns=self._camera_clock_ns
+        )
+        if self.gyro_buffer.jumps != jumps:
+            self._logger.warning(
+                f"the IMU clock on {self.imu_topic} jumped back to {stamp_ns(msg) / 1e9:.6f} s: "
+                "the gyro's earlier samples are dropped and it starts again from this one",
+                throttle_duration_sec=5.0,
+            )
         if why is not None:
             self.counts["refused"] += 1
             self._logger.warning(
@@ -107,7 +117,10 @@ class SensorInputs:
         camera_info, or no whole IMU record of the interval
         (:meth:`~dac_ros.gyro.GyroBuffer.rotation_between`), so never a stale rate.
         """
-        if self.gyro_buffer is None or previous_stamp_ns is None:
+        if self.gyro_buffer is None:
+            return None
+        self._camera_clock_ns = stamp_ns(msg)
+        if previous_stamp_ns is None:
             return None
         why = None
         if camera is None:
