@@ -49,8 +49,9 @@ class CameraModel:
         ------
         ValueError
             Unknown model; a K that is all zeros (an uncalibrated camera), not 3x3, not
-            finite or singular; distortion coefficients that are not finite or not as many
-            as the model has (:data:`DISTORTION_LENGTHS`).
+            finite, or not of a pinhole camera's form ``[[fx, s, cx], [0, fy, cy], [0, 0,
+            1]]`` with fx, fy > 0 (the skew s may be any number); distortion coefficients
+            that are not finite or not as many as the model has (:data:`DISTORTION_LENGTHS`).
         """
         model = str(msg.distortion_model)
         if model not in MODELS:
@@ -60,9 +61,16 @@ class CameraModel:
             raise ValueError(f"camera_info k must be 9 numbers, not all 0 (got {k.tolist()})")
         if not np.all(np.isfinite(k)):
             raise ValueError(f"camera_info k must be finite (got {k.tolist()})")
-        scale = np.abs(k).max()
-        if abs(np.linalg.det(k.reshape(3, 3) / scale)) < 1e-12:
-            raise ValueError(f"camera_info k is singular (got {k.tolist()})")
+        if k[3] != 0 or k[6] != 0 or k[7] != 0 or k[8] != 1:
+            raise ValueError(
+                "camera_info k must be a pinhole matrix [fx, s, cx, 0, fy, cy, 0, 0, 1] "
+                f"(got {k.tolist()})"
+            )
+        if not (k[0] > 0 and k[4] > 0):
+            raise ValueError(
+                f"camera_info k must have focal lengths fx = k[0] and fy = k[4] > 0 "
+                f"(got fx {k[0]:g}, fy {k[4]:g})"
+            )
         d = np.asarray(msg.d, np.float64).reshape(-1)
         lengths = DISTORTION_LENGTHS[model]
         if d.size not in lengths:

@@ -67,7 +67,13 @@ def test_no_distortion_is_the_inverse_intrinsic_matrix_and_bad_infos_are_refused
         ("plumb_bob", [np.nan, 0, 0, 0, 0], K, "d must be finite"),
         ("equidistant", [np.nan, 0, 0, 0], K, "d must be finite"),
         ("plumb_bob", [], np.where(np.eye(3) > 0, np.nan, K), "k must be finite"),
-        ("plumb_bob", [], np.diag([500.0, 0.0, 1.0]), "k is singular"),
+        ("plumb_bob", [], np.diag([500.0, 0.0, 1.0]), r"fy = k\[4\] > 0 \(got fx 500, fy 0\)"),
+        # fy = 0 behind a row swap: not singular, yet every normalised y came out non-finite
+        ("plumb_bob", [], [[1, 0, 0], [0, 0, 1], [0, 1, 0]], "must be a pinhole matrix"),
+        ("plumb_bob", [], [[-500, 0, 320], [0, 500, 240], [0, 0, 1]], "got fx -500"),
+        ("plumb_bob", [], [[500, 0, 320], [0, -500, 240], [0, 0, 1]], "fy -500"),
+        ("plumb_bob", [], [[500, 0, 320], [0, 500, 240], [0, 0, 2]], "must be a pinhole"),
+        ("plumb_bob", [], [[500, 0, 320], [3, 500, 240], [0, 0, 1]], "must be a pinhole"),
     ],
 )
 def test_camera_infos_that_would_fail_or_give_nan_are_refused(model, d, k, match):
