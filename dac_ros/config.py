@@ -87,6 +87,10 @@ def check_value(setting: Setting, value):
         setting.high is not None and value > setting.high
     ):
         raise ValueError(f"{setting.name}={value!r} is outside [{setting.low}, {setting.high}]")
+    if setting.off_or_at_least is not None and 0 < value < setting.off_or_at_least:
+        raise ValueError(
+            f"{setting.name}={value!r} must be 0 (off) or at least {setting.off_or_at_least:g}"
+        )
     return type(setting.default)(value)
 
 

@@ -37,8 +37,9 @@ __all__ = [
 @dataclass(frozen=True)
 class Setting:
     """One setting: ``name`` (dotted), ``default``, ``description`` (with units), the range
-    ``low``..``high`` or ``choices``, ``read_only`` (start-up only) and ``scope`` ("pipeline"
-    or "node").
+    ``low``..``high`` or ``choices``, ``read_only`` (start-up only), ``scope`` ("pipeline"
+    or "node") and ``off_or_at_least``: a number setting that is either 0 (off) or at least
+    this.
     """
 
     name: str
@@ -49,6 +50,7 @@ class Setting:
     choices: tuple[str, ...] | None = None
     read_only: bool = False
     scope: str = "pipeline"
+    off_or_at_least: float | None = None
 
 
 _SUSAN, _ATTRIBUTES, _DAC, _DECODE, _PRIOR = (
@@ -100,19 +102,21 @@ SETTINGS: tuple[Setting, ...] = (
     Setting(
         "stats_period",
         10.0,
-        "Period of the statistics log line, s (0 = never)",
+        "Period of the statistics log line, s (0 = never, else at least 1)",
         0.0,
         3600.0,
         scope="node",
+        off_or_at_least=1.0,
     ),
     Setting(
         "diagnostics_period",
         1.0,
         "Period of the node's status on /diagnostics (diagnostic_msgs/DiagnosticArray), s "
-        "(0 = none); the level is judged on the last 5 s",
+        "(0 = none, else at least 0.1); the level is judged on the last 5 s",
         0.0,
         3600.0,
         scope="node",
+        off_or_at_least=0.1,
     ),
     Setting(
         "live_view.enabled",

@@ -131,3 +131,49 @@ def test_diagnostics_over_dds_silent_running_rejected_and_overloaded(tmp_path, p
     assert int(values["dropped (since start)"]) + int(values["lost (since start)"]) >= 1
     assert float(values["dropped or lost (window, %)"]) > 100 * DROP_WARN
     assert "Traceback" not in text
+
+
+def test_a_configure_refused_late_leaves_nothing_listening(ros_context, capfd):
+    """The live view listened on after a refused configure (an IMU quaternion that is not
+    unit length was read after it started), so every later configure failed with "Address
+    already in use" from the node's own server.
+    """
+    import socket
+
+    from rclpy.lifecycle import TransitionCallbackReturn
+    from rclpy.parameter import Parameter
+
+    from dac_ros.node import DacLifecycleNode
+
+    with socket.socket() as probe:
+        probe.bind(("127.0.0.1", 0))
+        port = probe.getsockname()[1]
+
+    def lifecycle_node(**imu):
+        settings = {"stats_period": 0.0, "live_view.enabled": True, "live_view.port": port}
+        return DacLifecycleNode(
+            context=ros_context,
+            namespace="late_refusal",
+            parameter_overrides=[Parameter(k, value=v) for k, v in {**settings, **imu}.items()],
+        )
+
+    node = lifecycle_node(**{"imu.enabled": True, "imu.camera_from_imu.x": 0.5})
+    try:
+        for _ in range(2):
+            assert node.trigger_configure() == TransitionCallbackReturn.FAILURE
+            assert getattr(node, "live_view", None) is None
+            with socket.socket() as free:  # nothing of the node's listens there
+                free.bind(("127.0.0.1", port))
+    finally:
+        node.stop(summary=False)
+        node.destroy_node()
+    log = capfd.readouterr().err
+    assert log.count("camera_from_imu must be a unit quaternion") == 2, log
+    assert "Address already in use" not in log
+    node = lifecycle_node()  # the port is the node's again
+    try:
+        assert node.trigger_configure() == TransitionCallbackReturn.SUCCESS
+        assert node.live_view is not None and node.live_view.url.endswith(f":{port}")
+    finally:
+        node.stop(summary=False)
+        node.destroy_node()

@@ -1125,3 +1125,32 @@ def test_dac_param_lists_gets_and_sets_a_running_nodes_parameters(nodes, spin_un
     )
     code, _, err = run("--node", "/nobody", "--timeout", "1", "list")
     assert code == 2 and "no node /nobody answers parameter requests" in err
+
+
+def test_a_max_rate_change_takes_effect_at_once(nodes, spin_until, sequence):
+    node, client = nodes.dac("rate_change", max_rate=0.001), nodes.plain("rate_camera")
+    pub = client.create_publisher(Image, "/rate_change/image", RELIABLE)
+    both = [node, client]
+    assert spin_until(
+        both,
+        lambda: pub.get_subscription_count() > 0 and node.subscription.get_publisher_count() > 0,
+    )
+    pub.publish(frame_msg(sequence.frames[0], 0))
+    assert spin_until(both, lambda: node.stats.processed == 1)
+    pub.publish(frame_msg(sequence.frames[1], 1))  # waits for the 1000 s the cap gives ...
+    assert spin_until(both, lambda: node.slot.occupied)
+    node.set_parameters([Parameter("max_rate", value=0.0)])
+    assert spin_until(both, lambda: node.stats.processed == 2, timeout=30)  # ... until now
+
+
+def test_periods_of_log_lines_and_diagnostics_have_lower_bounds(nodes):
+    node = nodes.dac("periods")
+    for name, tiny, least in (("diagnostics_period", 1e-6, 0.1), ("stats_period", 1e-6, 1.0)):
+        (refused,) = node.set_parameters([Parameter(name, value=tiny)])
+        assert not refused.successful
+        assert refused.reason == f"{name}=1e-06 must be 0 (off) or at least {least:g}"
+        (accepted,) = node.set_parameters([Parameter(name, value=least)])
+        assert accepted.successful
+    assert node._diagnostics_timer.timer_period_ns == 10**8
+    with pytest.raises(ValueError, match=r"stats_period=0\.5 must be 0"):
+        nodes.dac("periods_at_start", stats_period=0.5)

@@ -103,12 +103,25 @@ class DacNode(Node):
 
     def _configure(self) -> None:
         """Unconfigured -> inactive: settings validated (``ValueError`` naming the bad one),
-        kernels warmed up, matcher, publishers, ``~/reset``, ``/diagnostics``.
+        kernels warmed up, matcher, publishers, ``~/reset``, ``/diagnostics``. Every setting
+        is validated before anything starts, and a live view started is closed again if the
+        configuration fails after it, so a refused configure leaves nothing listening.
         """
         config = pipeline_config(self._pipeline_values())  # raises on a bad value
         for s in NODE_SETTINGS:  # e.g. image_transport's choices, which rclpy does not check
             check_value(s, self.get_parameter(s.name).value)
+        gyro_config = gyro_config_from(lambda name: self.get_parameter(name).value)
         self.live_view = None
+        try:
+            self._start_configured(config, gyro_config)
+        except BaseException:
+            if self.live_view is not None:
+                self.live_view.close()
+                self.live_view = None
+            raise
+
+    def _start_configured(self, config: PipelineConfig, gyro_config) -> None:
+        """What :meth:`_configure` starts once every setting is valid."""
         if self.get_parameter("live_view.enabled").value:
             self.live_view = LiveView(
                 self.input_topic,
@@ -133,7 +146,6 @@ class DacNode(Node):
         self._dropped_lock = threading.Lock()
         self._reset_requested: str | None = None  # why, from the ~/reset service
         self._first_frame_logged = False
-        gyro_config = gyro_config_from(lambda name: self.get_parameter(name).value)
         self.imu_topic = None
         if gyro_config is not None:
             self.stats.gyro = {}
@@ -313,6 +325,8 @@ class DacNode(Node):
             return  # unconfigured: the values are read when configuring
         if any(p.name in PIPELINE_NAMES for p in parameters):
             self._pending_config = pipeline_config(self._pipeline_values())
+        if any(p.name == "max_rate" for p in parameters) and self.active:
+            self.slot.wake()
         if any(p.name == "stats_period" for p in parameters) and self.active:
             self._restart_stats_timer()
         if any(p.name == "diagnostics_period" for p in parameters):
@@ -439,8 +453,12 @@ class DacNode(Node):
         ``last_start`` (frames arriving meanwhile replace each other in the slot, counted as
         dropped); None at shutdown.
         """
-        rate = self.get_parameter("max_rate").value
-        return self.slot.take(earliest=last_start + 1.0 / rate if rate > 0 else 0.0)
+
+        def earliest() -> float:  # read again whenever max_rate changes while this waits
+            rate = self.get_parameter("max_rate").value
+            return last_start + 1.0 / rate if rate > 0 else 0.0
+
+        return self.slot.take(earliest=earliest)
 
     def _detect_ahead(self) -> None:
         """The detection thread (threads >= 2): decode and detect each message, hand it over.

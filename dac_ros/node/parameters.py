@@ -22,6 +22,7 @@ from ..config import (
     PIPELINE_SETTINGS,
     SETTINGS,
     SETTINGS_BY_NAME,
+    check_value,
     pipeline_config,
     unknown_names,
     unknown_node_parameters,
@@ -75,6 +76,9 @@ def validated_change(node: Node, parameters: list[Parameter]) -> SetParametersRe
     changes = {p.name: p.value for p in parameters if p.name in PIPELINE_NAMES}
     try:
         pipeline_config(pipeline_values(node, changes))
+        for p in parameters:
+            if p.name in SETTINGS_BY_NAME and p.name not in PIPELINE_NAMES:
+                check_value(SETTINGS_BY_NAME[p.name], p.value)
     except ValueError as error:
         return SetParametersResult(successful=False, reason=str(error))
     return SetParametersResult(successful=True)

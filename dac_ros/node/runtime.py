@@ -16,6 +16,7 @@ import signal
 import threading
 import time
 from collections import deque
+from collections.abc import Callable
 from typing import get_args
 
 import numpy as np
@@ -28,8 +29,9 @@ class LatestSlot:
 
     :meth:`put` stores an item and returns the one it replaced, not yet taken (a dropped
     frame), or None; :meth:`take` blocks until an item is there and ``earliest`` (a
-    ``time.monotonic()`` value) has passed, items put meanwhile replacing each other, and
-    returns it, or None once :meth:`close` is called.
+    ``time.monotonic()`` value, or a function giving it, asked again at each :meth:`put`
+    and :meth:`wake`) has passed, items put meanwhile replacing each other, and returns it,
+    or None once :meth:`close` is called.
     """
 
     def __init__(self):
@@ -46,16 +48,24 @@ class LatestSlot:
             self._changed.notify()
         return replaced
 
-    def take(self, earliest: float = 0.0):
-        """Wait for an item and for ``earliest`` (monotonic s), then take it; None once closed."""
+    def take(self, earliest: float | Callable[[], float] = 0.0):
+        """Wait for an item and for ``earliest`` (monotonic s, or a function giving it: a
+        rate limit that may change while this waits), then take it; None once closed.
+        """
+        due = earliest if callable(earliest) else lambda: earliest
         with self._changed:
             self._changed.wait_for(lambda: self._item is not None or self._closed)
-            while not self._closed and time.monotonic() < earliest:
-                self._changed.wait(timeout=earliest - time.monotonic())
+            while not self._closed and time.monotonic() < due():
+                self._changed.wait(timeout=due() - time.monotonic())
             if self._closed:
                 return None
             item, self._item = self._item, None
             return item
+
+    def wake(self) -> None:
+        """Make a waiting :meth:`take` ask its ``earliest`` again (a parameter changed)."""
+        with self._changed:
+            self._changed.notify_all()
 
     @property
     def occupied(self) -> bool:
