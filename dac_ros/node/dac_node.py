@@ -111,7 +111,7 @@ class DacNode(Node):
         for s in NODE_SETTINGS:  # e.g. image_transport's choices, which rclpy does not check
             check_value(s, self.get_parameter(s.name).value)
         gyro_config = gyro_config_from(lambda name: self.get_parameter(name).value)
-        self.live_view = None
+        self.live_view: LiveView | None = None
         try:
             self._start_configured(config, gyro_config)
         except BaseException:
@@ -123,7 +123,7 @@ class DacNode(Node):
     def _start_configured(self, config: PipelineConfig, gyro_config) -> None:
         """What :meth:`_configure` starts once every setting is valid."""
         if self.get_parameter("live_view.enabled").value:
-            self.live_view = LiveView(
+            self.live_view = view = LiveView(
                 self.input_topic,
                 self.get_fully_qualified_name(),
                 host=self.get_parameter("live_view.host").value,
@@ -131,9 +131,9 @@ class DacNode(Node):
                 trail_length=self.get_parameter("live_view.trail_length").value,
             )
             self.get_logger().info(
-                f"live view on {self.live_view.url} (Foxglove: Open connection, Foxglove "
-                f"WebSocket); channels {self.live_view.image.topic()}, "
-                f"{self.live_view.annotations.topic()}, {self.live_view.statistics.topic()}"
+                f"live view on {view.url} (Foxglove: Open connection, Foxglove "
+                f"WebSocket); channels {view.image.topic()}, "
+                f"{view.annotations.topic()}, {view.statistics.topic()}"
             )
         started = time.perf_counter()
         warm_up(config)  # compile/load the numba kernels before the first frame
