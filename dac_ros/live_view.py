@@ -15,10 +15,30 @@ The image and its annotations carry the frame's stamp, so the Image panel draws 
 Positions are shifted by half a pixel: Foxglove's origin is the top-left corner of the top-left
 pixel, this package's (OpenCV's) its centre. Nothing is encoded for a channel no client
 subscribes to, so the view costs nothing while nobody watches.
+
+**Bounds.** The SDK's server listens on loopback only, on a port of its own; clients reach it
+through :class:`ClientGate`, which listens where the node was asked to and admits at most
+``max_clients`` clients and :data:`PENDING_HANDSHAKES` connections that have not yet sent
+their WebSocket handshake, each for :data:`HANDSHAKE_TIMEOUT` s at most; others are closed at
+once and counted (``refused``, in ``/diagnostics``). The SDK keeps :data:`CLIENT_BACKLOG`
+messages per client (the oldest image dropped when a client reads too slowly), and the gate
+at most :data:`SEND_BUFFER` bytes, so the live view holds at most ``max_clients x
+(CLIENT_BACKLOG x the largest message + SEND_BUFFER)``: about 2.5 MB a client at VGA (a
+message is at most one JPEG frame, 40-100 kB), 10 MB with 4 clients. A client that never
+reads costs no more than that, and its memory is returned when it leaves. Accepting goes on
+when file descriptors run out (asyncio retries), and the soft limit on them is raised to the
+hard one at start. The server has **no authentication and no TLS**: anyone who can reach its
+address sees the camera, so it listens on loopback by default and says so in a warning when
+told to listen beyond it.
 """
 
 from __future__ import annotations
 
+import asyncio
+import contextlib
+import ipaddress
+import resource
+import threading
 from collections import deque
 
 import cv2
@@ -53,6 +73,182 @@ STATISTICS_SCHEMA = {
 }
 
 
+#: Messages the SDK keeps for each client (its ``message_backlog_size``; the SDK's own default
+#: is 1024, about 145 MB of VGA frames a client).
+CLIENT_BACKLOG = 16
+#: Bytes the gate holds for a client that reads more slowly than the view sends.
+SEND_BUFFER = 1 << 20
+#: s a connection may take to send its WebSocket handshake before it is closed.
+HANDSHAKE_TIMEOUT = 5.0
+#: Connections still to send their handshake, at most; more are closed at once.
+PENDING_HANDSHAKES = 32
+#: Bytes of a WebSocket handshake (an HTTP request) at most.
+MAX_HANDSHAKE = 16 * 1024
+
+
+def is_loopback(host: str) -> bool:
+    """Whether ``host`` (an address or "localhost") names this machine only."""
+    if host == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return False
+
+
+def raise_open_file_limit() -> tuple[int, int]:
+    """Raise the soft limit on open files to the hard one (each client and each pending
+    connection holds one); returns the (soft, hard) limits now in force.
+    """
+    soft, hard = resource.getrlimit(resource.RLIMIT_NOFILE)
+    if hard == resource.RLIM_INFINITY or soft < hard:
+        target = hard if hard != resource.RLIM_INFINITY else max(soft, 1 << 16)
+        with contextlib.suppress(ValueError, OSError):
+            resource.setrlimit(resource.RLIMIT_NOFILE, (target, hard))
+    return resource.getrlimit(resource.RLIMIT_NOFILE)
+
+
+class ClientGate:
+    """The live view's listener: admits WebSocket clients to the SDK's server on loopback
+    (``upstream_port``) within the bounds of the module docstring, on an asyncio loop in a
+    thread of its own.
+
+    Parameters
+    ----------
+    host, port : str, int
+        Where to listen (port 0: any free port; :attr:`port` says which).
+    upstream_port : int
+        The SDK server's port on 127.0.0.1.
+    max_clients : int
+        Clients served at once.
+
+    Attributes
+    ----------
+    refused : dict
+        Connections closed by the gate, by reason ("over the client cap", "too many
+        pending handshakes", "no handshake in time").
+
+    Raises
+    ------
+    OSError
+        It cannot listen there.
+    """
+
+    def __init__(self, host: str, port: int, upstream_port: int, max_clients: int):
+        self.upstream_port, self.max_clients = upstream_port, max_clients
+        self.clients = 0  # admitted and connected
+        self.pending = 0  # connected, handshake not yet read
+        self.refused = {
+            "over the client cap": 0,
+            "too many pending handshakes": 0,
+            "no handshake in time": 0,
+        }
+        self._connections: set[asyncio.Task] = set()
+        self._loop = asyncio.new_event_loop()
+        self._thread = threading.Thread(
+            target=self._loop.run_forever, name="live_view_gate", daemon=True
+        )
+        self._thread.start()
+        try:
+            self._server = asyncio.run_coroutine_threadsafe(
+                asyncio.start_server(self._admit, host, port, limit=MAX_HANDSHAKE), self._loop
+            ).result(timeout=30)
+        except BaseException:
+            self._stop_loop()
+            raise
+
+    @property
+    def port(self) -> int:
+        """The TCP port the gate listens on."""
+        return self._server.sockets[0].getsockname()[1]
+
+    async def _admit(self, reader: asyncio.StreamReader, writer: asyncio.StreamWriter):
+        task = asyncio.current_task()
+        if task is not None:
+            self._connections.add(task)
+        try:
+            if self.pending >= PENDING_HANDSHAKES:
+                self.refused["too many pending handshakes"] += 1
+                return
+            self.pending += 1
+            try:
+                request = await asyncio.wait_for(
+                    reader.readuntil(b"\r\n\r\n"), timeout=HANDSHAKE_TIMEOUT
+                )
+            except (TimeoutError, asyncio.IncompleteReadError, asyncio.LimitOverrunError, OSError):
+                self.refused["no handshake in time"] += 1
+                return
+            finally:
+                self.pending -= 1
+            if self.clients >= self.max_clients:
+                self.refused["over the client cap"] += 1
+                writer.write(b"HTTP/1.1 503 Service Unavailable\r\nContent-Length: 0\r\n\r\n")
+                return
+            self.clients += 1
+            try:
+                await self._relay(request, reader, writer)
+            finally:
+                self.clients -= 1
+        finally:
+            with contextlib.suppress(Exception):
+                writer.close()
+            if task is not None:
+                self._connections.discard(task)
+
+    async def _relay(self, request: bytes, reader, writer) -> None:
+        """Pass the handshake on, then the bytes both ways until either side closes."""
+        try:
+            up_reader, up_writer = await asyncio.open_connection("127.0.0.1", self.upstream_port)
+        except OSError:
+            return
+        writer.transport.set_write_buffer_limits(high=SEND_BUFFER)
+        up_writer.write(request)
+
+        async def pipe(source: asyncio.StreamReader, sink: asyncio.StreamWriter) -> None:
+            while chunk := await source.read(64 * 1024):
+                sink.write(chunk)
+                await sink.drain()  # a slow reader holds this, and the SDK drops for it
+
+        directions = [
+            asyncio.ensure_future(pipe(reader, up_writer)),
+            asyncio.ensure_future(pipe(up_reader, writer)),
+        ]
+        try:
+            await asyncio.wait(directions, return_when=asyncio.FIRST_COMPLETED)
+        finally:
+            for direction in directions:
+                direction.cancel()
+            await asyncio.gather(*directions, return_exceptions=True)
+            with contextlib.suppress(Exception):
+                up_writer.close()
+
+    def diagnostic_values(self) -> dict[str, str]:
+        """The gate's counts, for ``/diagnostics``."""
+        values = {"live view clients": str(self.clients)}
+        for reason, count in self.refused.items():
+            values[f"live view refused, {reason} (since start)"] = str(count)
+        return values
+
+    def close(self) -> None:
+        """Stop listening, close every connection and end the loop's thread."""
+
+        async def shut() -> None:
+            self._server.close()
+            for task in list(self._connections):
+                task.cancel()
+            await asyncio.gather(*self._connections, return_exceptions=True)
+
+        with contextlib.suppress(Exception):
+            asyncio.run_coroutine_threadsafe(shut(), self._loop).result(timeout=10)
+        self._stop_loop()
+
+    def _stop_loop(self) -> None:
+        self._loop.call_soon_threadsafe(self._loop.stop)
+        self._thread.join(timeout=10)
+        with contextlib.suppress(Exception):
+            self._loop.close()
+
+
 def _import_foxglove():
     try:
         import foxglove
@@ -79,6 +275,8 @@ class LiveView:
         Where to listen (port 0: any free port; :attr:`port` says which).
     trail_length : int
         Positions kept per track for the trails.
+    max_clients : int
+        Clients served at once (:class:`ClientGate`).
 
     Raises
     ------
@@ -94,16 +292,27 @@ class LiveView:
         host: str = "127.0.0.1",
         port: int = 8765,
         trail_length: int = 10,
+        max_clients: int = 4,
     ):
         foxglove, channels, self._messages = _import_foxglove()
+        self.open_files = raise_open_file_limit()
         # Its own context, so two nodes in one process keep their channels apart; held here,
         # as channels and server do not keep it alive.
         self._context = context = foxglove.Context()
         try:
             self.server = foxglove.start_server(
-                name=node_name, host=host, port=port, context=context
+                name=node_name,
+                host="127.0.0.1",
+                port=0,
+                context=context,
+                message_backlog_size=CLIENT_BACKLOG,
             )
+        except Exception as error:
+            raise ValueError(f"live view: cannot start the Foxglove server: {error}") from None
+        try:
+            self.gate = ClientGate(host, port, self.server.port, max_clients)
         except Exception as error:  # address in use, bad host
+            self.server.stop()
             raise ValueError(f"live view: cannot listen on {host}:{port}: {error}") from None
         compressed = (
             image_topic if image_topic.endswith("/compressed") else (image_topic + "/compressed")
@@ -121,8 +330,8 @@ class LiveView:
 
     @property
     def port(self) -> int:
-        """The TCP port the server listens on (the one asked for, or the one given for 0)."""
-        return self.server.port
+        """The TCP port the view listens on (the one asked for, or the one given for 0)."""
+        return self.gate.port
 
     @property
     def url(self) -> str:
@@ -244,7 +453,8 @@ class LiveView:
         }
 
     def close(self) -> None:
-        """Close the channels and stop the server."""
+        """Close the gate, the channels and the server."""
+        self.gate.close()
         for channel in (self.image, self.annotations, self.statistics):
             channel.close()
         self.server.stop()

@@ -129,7 +129,20 @@ SETTINGS: tuple[Setting, ...] = (
     Setting(
         "live_view.host",
         "127.0.0.1",
-        "Address the live view listens on (0.0.0.0: every interface)",
+        "Address the live view listens on (0.0.0.0: every interface). It has no "
+        "authentication and no TLS: anyone who can reach the address sees the camera, so "
+        "keep it on loopback and tunnel to it (ssh -L 8765:127.0.0.1:8765); the node warns "
+        "when it listens beyond loopback",
+        read_only=True,
+        scope="node",
+    ),
+    Setting(
+        "live_view.max_clients",
+        4,
+        "Live view clients served at once; more are refused (counted in /diagnostics). "
+        "Each holds at most 16 messages and 1 MB in the view (about 2.5 MB at VGA)",
+        1,
+        64,
         read_only=True,
         scope="node",
     ),

@@ -61,12 +61,15 @@ SEARCH_SHARE = 0.5
 #: Features no prediction found are aligned once more from where the homography that the found
 #: ones agree on puts them (:data:`RETRY_WINDOW`), unless that is within this many px of a
 #: start already tried (the same start gives the same result). On bench/quality.py's pairs
-#: (session 16), whose only prediction is no motion: consecutive 623 -> 640 correct, sweep
+#: (commit 03a1a8d), whose only prediction is no motion: consecutive 623 -> 640 correct, sweep
 #: 25 px 620 -> 678, 50 px 454 -> 524, 70 px 379 -> 444, stereo 508 -> 572, P@3 within 0.002
 #: or higher.
 RETRY_SAME_PX = 1.0
 ALIGNMENT_ROUND_TRIP = 0.3
 ALIGNMENT_CHECK_LEVELS = 0
+#: Points aligned between two checks of the frame's deadline (a frame of 1000 features is one
+#: block: the pyramids are built once; 20 000 features at 4K are 10 blocks of 50-100 ms).
+ALIGNMENT_BLOCK = 2048
 _ALIGNMENT_STOP = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 20, 0.03)
 
 
@@ -178,9 +181,12 @@ def aligned_rescue(
         # already: those left are mostly hidden or changed, and a wider window passes wrong ones
         unknown = k == len(motions) and len(lost) > SEARCH_SHARE * len(origins)
         how = searched if unknown else retried if k else predicted
-        found[lost] = aligned_positions(basis.gray, gray, origins[lost], prediction[lost], **how)
+        found[lost] = aligned_positions(
+            basis.gray, gray, origins[lost], prediction[lost], **how, deadline=deadline
+        )
     known = np.flatnonzero(np.all(np.isfinite(found), axis=1))
     fit = None
+    check(deadline, "track rescue")
     if config.prior.mode == "stream":
         settings = config.prior
         fit = fit_motion(
@@ -200,8 +206,11 @@ def aligned_rescue(
             np.hypot(*(start - prediction[lost]).T) < RETRY_SAME_PX for prediction in predictions
         ]
         lost, start = lost[~np.any(tried, axis=0)], start[~np.any(tried, axis=0)]
-        found[lost] = aligned_positions(basis.gray, gray, origins[lost], start, **retried)
+        found[lost] = aligned_positions(
+            basis.gray, gray, origins[lost], start, **retried, deadline=deadline
+        )
         known = np.flatnonzero(np.all(np.isfinite(found), axis=1))
+    check(deadline, "track rescue")
     alignment = Alignment(origins[known], found[known], fit)
     placed = known[susan.inside_mask_border(found[known], smoothed.shape, detector.mode)]
     placed = placed[spaced_after(found[placed], 0, RESCUE_SPACING)]
@@ -351,9 +360,15 @@ def aligned_positions(
     *,
     window: int = ALIGNMENT_WINDOW,
     levels: int = ALIGNMENT_LEVELS,
+    deadline: float | None = None,
 ) -> np.ndarray:
     """(N, 2) float64: where the neighbourhoods of ``origins`` (N, 2) in ``before`` are in
     ``now`` (x, y, px), NaN where not found.
+
+    With a ``deadline`` the points are aligned :data:`ALIGNMENT_BLOCK` at a time, the
+    deadline checked before each block (:class:`~dac_ros.budget.OverBudget`), so a frame of
+    many features stops within a block's time; each point is aligned on its own, so the
+    positions are the same.
 
     Pyramidal Lucas-Kanade (``cv2.calcOpticalFlowPyrLK``, :data:`ALIGNMENT_WINDOW`,
     :data:`ALIGNMENT_LEVELS`) starting at ``expected``, then from the found position back to
@@ -364,6 +379,14 @@ def aligned_positions(
     """
     found = np.full((len(origins), 2), np.nan)
     if not len(origins):
+        return found
+    if deadline is not None:
+        for block in range(0, len(origins), ALIGNMENT_BLOCK):
+            check(deadline, "track rescue")
+            part = slice(block, block + ALIGNMENT_BLOCK)
+            found[part] = aligned_positions(
+                before, now, origins[part], expected[part], window=window, levels=levels
+            )
         return found
     start = np.ascontiguousarray(origins, np.float32).reshape(-1, 1, 2)
     guess = np.ascontiguousarray(expected, np.float32).reshape(-1, 1, 2)

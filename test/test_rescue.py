@@ -226,3 +226,31 @@ def test_features_beyond_the_searchs_reach_are_aligned_again_from_the_motion_it_
     # measured: the search 320 found, 181 within 1 px; then 550 found, 380 within 1 px
     assert added >= 0.5 * by_search.sum()
     assert right - right_by_search >= 0.8 * added
+
+
+def test_with_a_deadline_the_alignment_works_in_blocks_with_the_same_positions(monkeypatch):
+    """At 4096 x 2160 with 20 000 features and a 0.2 s budget the rescue ran 0.5-1.06 s: its
+    Lucas-Kanade calls checked no deadline. They now check it every ALIGNMENT_BLOCK points.
+    """
+    import time
+
+    from dac_ros import tracks
+    from dac_ros.budget import OverBudget
+
+    origins = _corners(FRAME, count=2000, margin=12)
+    origins = np.concatenate([origins + offset for offset in np.arange(6)[:, None] * 0.25])
+    moved = _frame(2.5, -1.25)
+    whole = aligned_positions(FRAME, moved, origins, origins + [2.5, -1.25])
+    checks = []
+    real_check = tracks.check
+    monkeypatch.setattr(tracks, "ALIGNMENT_BLOCK", 500)
+    monkeypatch.setattr(
+        tracks, "check", lambda deadline, stage: (checks.append(stage), real_check(deadline, stage))
+    )
+    later = time.perf_counter() + 3600.0
+    blocks = aligned_positions(FRAME, moved, origins, origins + [2.5, -1.25], deadline=later)
+    np.testing.assert_array_equal(blocks, whole)  # bit for bit, NaN where not found
+    assert checks == ["track rescue"] * -(-len(origins) // 500)
+    with pytest.raises(OverBudget) as passed:
+        aligned_positions(FRAME, moved, origins, origins, deadline=time.perf_counter() - 1)
+    assert passed.value.stage == "track rescue"

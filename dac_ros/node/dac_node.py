@@ -41,7 +41,7 @@ from ..config import (
 )
 from ..detection_worker import DetectionWorker
 from ..diagnostics import HealthMonitor, diagnostic_array
-from ..live_view import LiveView
+from ..live_view import LiveView, is_loopback
 from ..pipeline import pipeline_threads, warm_up
 from ..ros_messages import MessageMatcher
 from . import hints
@@ -129,12 +129,19 @@ class DacNode(Node):
                 host=self.get_parameter("live_view.host").value,
                 port=self.get_parameter("live_view.port").value,
                 trail_length=self.get_parameter("live_view.trail_length").value,
+                max_clients=self.get_parameter("live_view.max_clients").value,
             )
             self.get_logger().info(
                 f"live view on {view.url} (Foxglove: Open connection, Foxglove "
                 f"WebSocket); channels {view.image.topic()}, "
                 f"{view.annotations.topic()}, {view.statistics.topic()}"
             )
+            if not is_loopback(view.host):
+                self.get_logger().warning(
+                    f"the live view listens on {view.host}, beyond loopback, with no "
+                    "authentication or TLS: anyone who can reach it sees the camera. Keep "
+                    "live_view.host at 127.0.0.1 and tunnel to it (ssh -L) where you can"
+                )
         started = time.perf_counter()
         warm_up(config)  # compile/load the numba kernels before the first frame
         self.get_logger().debug(f"warm-up took {time.perf_counter() - started:.2f} s")
@@ -369,6 +376,9 @@ class DacNode(Node):
             input_topic=self.input_topic,
             now=now,
         )
+        view = getattr(getattr(self, "outputs", None), "live_view", None)
+        if view is not None:
+            health.values.update(view.gate.diagnostic_values())
         self.diagnostics_pub.publish(
             diagnostic_array(
                 health,
