@@ -13,15 +13,17 @@
     time_budget: 1.0
     # Warn when no image arrived for this long, s (0 = never)
     no_image_warning: 5.0
-    # Period of the statistics log line, s (0 = never)
+    # Period of the statistics log line, s (0 = never, else at least 1)
     stats_period: 10.0
-    # Period of the node's status on /diagnostics (diagnostic_msgs/DiagnosticArray), s (0 = none); the level is judged on the last 5 s
+    # Period of the node's status on /diagnostics (diagnostic_msgs/DiagnosticArray), s (0 = none, else at least 0.1); the level is judged on the last 5 s
     diagnostics_period: 1.0
     live_view:
       # Serve a Foxglove WebSocket with the input image, the matches, occlusions and track trails as annotations, and the statistics (needs pip install "dac_ros[foxglove]")
       enabled: false
-      # Address the live view listens on (0.0.0.0: every interface)
+      # Address the live view listens on (0.0.0.0: every interface). It has no authentication and no TLS: anyone who can reach the address sees the camera, so keep it on loopback and tunnel to it (ssh -L 8765:127.0.0.1:8765); the node warns when it listens beyond loopback
       host: "127.0.0.1"
+      # Live view clients served at once; more are refused (counted in /diagnostics). Each holds at most 16 messages and 1 MB in the view (about 2.5 MB at VGA)
+      max_clients: 4
       # Port of the live view (Foxglove's default 8765; 0 = any free port, logged)
       port: 8765
       # Positions of each track drawn as its trail in the live view
