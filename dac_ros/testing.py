@@ -247,15 +247,7 @@ def write_image_bag(
             header = Header(
                 stamp=Time(sec=stamp // 10**9, nanosec=stamp % 10**9), frame_id=frame_id
             )
-            msg = Image(
-                header=header,
-                height=frame.shape[0],
-                width=frame.shape[1],
-                encoding="mono8",
-                is_bigendian=0,
-                step=frame.shape[1],
-                data=np.ascontiguousarray(frame).reshape(-1),
-            )
+            msg = _mono8_image(Image, header, frame)
             raw = store.serialize_cdr(msg, Image.__msgtype__)
             if k == corrupt_index:
                 raw = raw[:40]
@@ -296,17 +288,22 @@ def write_ros1_image_bag(
             header = Header(
                 seq=k, stamp=Time(sec=stamp // 10**9, nanosec=stamp % 10**9), frame_id="cam"
             )
-            msg = Image(
-                header=header,
-                height=frame.shape[0],
-                width=frame.shape[1],
-                encoding="mono8",
-                is_bigendian=0,
-                step=frame.shape[1],
-                data=np.ascontiguousarray(frame).reshape(-1),
-            )
+            msg = _mono8_image(Image, header, frame)
             writer.write(images, stamp, store.serialize_ros1(msg, Image.__msgtype__))
     return Path(path)
+
+
+def _mono8_image(image_type, header, frame: np.ndarray):
+    """A ``sensor_msgs/Image`` of the typestore's ``image_type`` holding ``frame`` (H, W) uint8."""
+    return image_type(
+        header=header,
+        height=frame.shape[0],
+        width=frame.shape[1],
+        encoding="mono8",
+        is_bigendian=0,
+        step=frame.shape[1],
+        data=np.ascontiguousarray(frame).reshape(-1),
+    )
 
 
 def _imu_cdr(store, when_ns: int, rate) -> bytes:

@@ -443,14 +443,22 @@ def test_compressed_transport_and_debug_overlay(nodes, spin_until, sequence):
     assert np.abs(packed.astype(int) - raw).mean() < 8  # JPEG quality 85 (measured 4.4)
 
 
-def test_max_rate_drops_frames_instead_of_queueing(nodes, spin_until, sequence):
-    node, client = nodes.dac("slow", max_rate=0.01), nodes.plain("fast_camera")
-    pub = client.create_publisher(Image, "/slow/image", RELIABLE)
+def rate_capped_camera(nodes, spin_until, namespace: str, max_rate: float):
+    """A node in ``namespace`` capped at ``max_rate`` Hz and a camera connected to it:
+    (node, image publisher, both nodes).
+    """
+    node, client = nodes.dac(namespace, max_rate=max_rate), nodes.plain(f"{namespace}_camera")
+    pub = client.create_publisher(Image, f"/{namespace}/image", RELIABLE)
     both = [node, client]
     assert spin_until(
         both,
         lambda: pub.get_subscription_count() > 0 and node.subscription.get_publisher_count() > 0,
     )
+    return node, pub, both
+
+
+def test_max_rate_drops_frames_instead_of_queueing(nodes, spin_until, sequence):
+    node, pub, both = rate_capped_camera(nodes, spin_until, "slow", 0.01)
     for t, frame in enumerate(sequence.frames):  # 6 frames in a burst; 0.01 Hz cap
         pub.publish(frame_msg(frame, t))
         assert spin_until(both, lambda: node.stats.received == t + 1)
@@ -1128,13 +1136,7 @@ def test_dac_param_lists_gets_and_sets_a_running_nodes_parameters(nodes, spin_un
 
 
 def test_a_max_rate_change_takes_effect_at_once(nodes, spin_until, sequence):
-    node, client = nodes.dac("rate_change", max_rate=0.001), nodes.plain("rate_camera")
-    pub = client.create_publisher(Image, "/rate_change/image", RELIABLE)
-    both = [node, client]
-    assert spin_until(
-        both,
-        lambda: pub.get_subscription_count() > 0 and node.subscription.get_publisher_count() > 0,
-    )
+    node, pub, both = rate_capped_camera(nodes, spin_until, "rate_change", 0.001)
     pub.publish(frame_msg(sequence.frames[0], 0))
     assert spin_until(both, lambda: node.stats.processed == 1)
     pub.publish(frame_msg(sequence.frames[1], 1))  # waits for the 1000 s the cap gives ...
