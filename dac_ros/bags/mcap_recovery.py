@@ -295,8 +295,13 @@ def recover_bag(bag, *, store=None) -> Recovery:
     scan = scan_mcap(files[0])
     kept, dropped = whole_pairs(scan.messages, scan.channels)
     workspace = bag.with_name(f".{bag.name}.recovering")  # the new bag inside keeps its name
-    if workspace.exists():
-        shutil.rmtree(workspace)
+    from .common import BagError
+    from .outputs import remove_output
+
+    try:
+        remove_output(workspace, (bag,))  # a run that died while recovering left it
+    except BagError as error:
+        raise RecoveryError(str(error)) from None
     workspace.mkdir()
     target = workspace / bag.name
     if store is None:
