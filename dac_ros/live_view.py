@@ -175,7 +175,12 @@ class ClientGate:
                 request = await asyncio.wait_for(
                     reader.readuntil(b"\r\n\r\n"), timeout=HANDSHAKE_TIMEOUT
                 )
-            except (TimeoutError, asyncio.IncompleteReadError, asyncio.LimitOverrunError, OSError):
+            except (
+                asyncio.TimeoutError,  # not yet TimeoutError itself on Python 3.10
+                asyncio.IncompleteReadError,
+                asyncio.LimitOverrunError,
+                OSError,
+            ):
                 self.refused["no handshake in time"] += 1
                 return
             finally:
