@@ -10,7 +10,7 @@ scikit-image's bundled images, each warped by known small homographies; a detect
 one lies within 1.5 px of its warped position (only points whose warped position is inside the
 image count). Every detector keeps its 500 strongest, so the rates compare at equal density.
 The process keeps the memory it frees, as dac_node does (:func:`dac_ros.heap.keep_freed_memory`;
-measured in one session, it took SUSAN's default from 4.83 to 3.13 ms and
+measured in one run, it took SUSAN's default from 4.83 to 3.13 ms and
 goodFeaturesToTrack(1000) from 3.66 to 2.83 ms on camera).
 """
 

@@ -88,7 +88,7 @@ class PriorConfig:
     aligned_delta_photometric, aligned_epochs : float, int
         The same two for the aligned prior: delta starts at hypot(aligned_delta_photometric,
         2 w u) and DAC's epoch limit is ``aligned_epochs`` (at most ``dac.max_epochs``; 0:
-        the rule above). Tuned on bench/quality.py and bench/tracks.py (session 13): one epoch
+        the rule above). Tuned on bench/quality.py and bench/tracks.py (commit 9201bb6): one epoch
         at hypot(0.30, 2 w u) finds as many correct matches as the two epochs of the rule above
         (0.45 then the floor), and 8-10 % more on large motion and stereo, at 0.1-0.6 %
         lower precision, in about 60 % of DAC's time. The other priors keep the rule above:

@@ -35,7 +35,7 @@ RESCUE_SPACING = 2.0
 #: (measured on bench/quality.py and bench/tracks.py: 0 levels and 0.3 px gave as many right
 #: positions as 3 levels and 1 px, fewer wrong ones, in a quarter of the way back's time).
 #: The window where a motion is predicted (the stream's, the gyro's): 9 px. Against 13 px
-#: (session 14, one run each): bench/tracks.py 3458 / 3648 / 3619 long tracks vs 3503 / 3651 /
+#: (commit 907fd67, one run each): bench/tracks.py 3458 / 3648 / 3619 long tracks vs 3503 / 3651 /
 #: 3605, link precision 0.986-0.995 vs 0.988-0.996; bench/gyro.py with the gyro 4602 / 2522 /
 #: 2509 vs 4646 / 2509 / 2476; the node's frame 23.3 vs 33.5 ms (OpenCV's LK costs 1.5 ms for
 #: 1000 points at 9 px, 3.7 at 13: its rows go in 8-pixel vectors). Those the first prediction

@@ -172,7 +172,8 @@ def test_with_distortion_the_homography_follows_undistort_rotate_distort():
 
 
 #: The gyro prior as the pair's prior: without the track rescue's alignment, whose motion
-#: (seeded by the gyro's prediction) comes first otherwise (the rescue of session 10).
+#: (seeded by the gyro's prediction) comes first otherwise; with the corner rescue
+#: (``pipeline.rescue_threshold``).
 WITHOUT_ALIGNMENT = {"pipeline.rescue_alignment": False, "pipeline.rescue_threshold": 0.8}
 
 
