@@ -7,6 +7,7 @@ rosbags is imported when a function needs it, so that importing :mod:`dac_ros.ba
 from __future__ import annotations
 
 import bisect
+import functools
 import sys
 from pathlib import Path
 
@@ -259,6 +260,7 @@ def open_reader(input_bag: Path, store):
     return reader
 
 
+@functools.cache  # one class, made at the first use (rosbags is imported only then)
 def _topic_tolerant_reader():
     """AnyReader whose message definitions are read one connection at a time.
 

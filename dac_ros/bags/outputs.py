@@ -214,7 +214,7 @@ def check_removable(path: Path, protected) -> None:
     an output that could not be replaced is refused before any work).
     """
     path = Path(path)
-    if path.name in ("", ".", "..") or os.path.basename(os.path.normpath(path)) in ("", "..", "."):
+    if os.path.basename(os.path.normpath(path)) in ("", ".", ".."):  # "/", "x/..", "."
         raise BagError(f"refusing to remove {path}: it does not name an output")
     candidates = _absolute(path)
     for kept in protected:
