@@ -39,6 +39,8 @@ __all__ = [
     "attributes_seen_from",
     "compute_attributes",
     "normalise_pair",
+    "orientations",
+    "oriented_patches",
 ]
 
 #: The paper's attribute list (sec. 2), one column each, in column order.
@@ -404,6 +406,53 @@ def attributes_seen_from(
             source=patch_source,
         )
     return out
+
+
+def orientations(
+    gray: np.ndarray,
+    features: SusanFeatures,
+    config: AttributeConfig = AttributeConfig(),
+    *,
+    source: np.ndarray | None = None,
+) -> np.ndarray:
+    """(N,) rad: each feature's direction, that of its intensity centroid (Rosin 1999, as
+    ORB orients BRIEF): ``theta = atan2(m01, m10)`` with ``m10 = sum u I(p + (u, v))``,
+    ``m01 = sum v I(p + (u, v))`` over the integer offsets of the disc ``u^2 + v^2 <=
+    patch_radius^2``, on the image the patch family samples (``source``: :func:`patch_source`,
+    made here if not given). A turn
+    of the frame by phi turns every direction by phi (up to the disc's sampling).
+    """
+    source = patch_source(gray, config) if source is None else source
+    if len(features) == 0:
+        return np.zeros(0, np.float64)
+    radius = config.patch_radius
+    offsets = np.arange(-radius, radius + 1, dtype=np.float64)
+    samples = _bilinear_grid(source, features.xy.astype(np.float64) + radius + 2, offsets)
+    u, v = (grid.ravel() for grid in np.meshgrid(offsets, offsets))  # (v outer, as sampled)
+    disc = u * u + v * v <= radius * radius
+    samples = samples[:, disc]
+    return np.arctan2(samples @ v[disc], samples @ u[disc])
+
+
+def oriented_patches(
+    gray: np.ndarray,
+    features: SusanFeatures,
+    config: AttributeConfig = AttributeConfig(),
+    *,
+    deadline: float | None = None,
+    source: np.ndarray | None = None,
+    scale: float = 1.0,
+) -> np.ndarray:
+    """(N, P) float64: the patch family (:func:`_patch_descriptor`) sampled in each
+    feature's own frame, at ``p + scale R(theta) (u, v)`` with theta its
+    :func:`orientations`, so that a turn of the frame (any angle) leaves the patch of a point
+    unchanged (and a zoom by ``scale``, given it).
+    """
+    source = patch_source(gray, config) if source is None else source
+    theta = orientations(gray, features, config, source=source)
+    c, s = scale * np.cos(theta), scale * np.sin(theta)
+    rotations = np.stack([np.stack([c, -s], axis=1), np.stack([s, c], axis=1)], axis=1)
+    return _patch_descriptor(gray, features.xy, config, deadline, jacobian=rotations, source=source)
 
 
 def _jacobian(H: np.ndarray, q: np.ndarray) -> np.ndarray:

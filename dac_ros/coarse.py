@@ -10,7 +10,7 @@ from dataclasses import replace
 import cv2
 import numpy as np
 
-from .attributes import attributes_seen_from, compute_attributes, normalise_pair
+from .attributes import compute_attributes, normalise_pair, oriented_patches, patch_source
 from .config import PipelineConfig
 from .dac import match
 from .prior import (
@@ -23,9 +23,17 @@ from .prior import (
 COARSE_MIN_SIDE = 64
 
 
-#: The coarse pass tries these camera rotations (deg) in turn until one gives a motion: the
-#: patches tolerate about 10 degrees, so these cover +-37.
-COARSE_ROTATIONS = (0.0, 15.0, -15.0, 30.0, -30.0)
+#: The search's DAC: no coordinates in its vectors, so nothing for the neighbourhood to carry
+#: (rho 1 px: each input moves its winner alone), and one epoch (a second one adds no
+#: matches that the homography fit needs).
+SEARCH_RHO = 1.0
+SEARCH_EPOCHS = 1
+#: Frame 2 is described at these scales in turn (its patches read that much wider), until
+#: one gives a motion: the patches tolerate a zoom of about 15 %, so these cover 0.7-1.45.
+SEARCH_SCALES = (1.0, 1.25, 0.8)
+#: The search's homography must explain at least this share of its matches (DAC with the
+#: prior it gives is checked as any pair's, :func:`dac_ros.pair_matching.match_pair`).
+SEARCH_MIN_INLIER_RATIO = 0.25
 
 
 def coarse_frame(gray: np.ndarray, prior) -> np.ndarray | None:
@@ -68,56 +76,84 @@ def coarse_motion(
     deadline: float | None = None,
     cancel: Callable[[], bool] | None = None,
 ) -> MotionPrior | None:
-    """The coarse pass: a motion prior for two unrelated frames from DAC on their versions
-    downscaled by f = ``factor`` (:func:`downscaled`).
+    """The coarse pass: a motion prior for two unrelated frames, whatever their turn and
+    shift, from DAC on their versions downscaled by f = ``factor`` (:func:`downscaled`).
 
-    SUSAN (``prior.coarse_features`` features, one threshold for both frames, spacing and
-    smoothing divided by f), the pipeline's attributes and DAC's cold start with rho divided
-    by f; a homography fitted to its matches (inliers within ``fit_threshold / f`` coarse px,
-    at least 1) is scaled to the full frames (:func:`~dac_ros.prior.scaled_homography`), its
-    uncertainty ``f * (residual + 1)`` px. When the fit fails the prior's check, frame 2 is
-    described as turned about its centre by each angle of :data:`COARSE_ROTATIONS` in turn
-    (:func:`~dac_ros.attributes.attributes_seen_from`) and matched again; None when no angle
-    gives a motion.
+    SUSAN (``prior.coarse_features`` features, one threshold for both frames, smoothing
+    divided by f, no spacing) finds the features, and DAC matches them described in turn:
+
+    1. as the pipeline describes them (its attributes, coordinates included; rho divided by
+       f): a small motion, and the coordinates tell repeated texture apart;
+    2. by the patch alone, sampled in each feature's own direction
+       (:func:`~dac_ros.attributes.oriented_patches`), so that neither a turn nor a shift
+       of the camera changes the vector; frame 2's at each scale of :data:`SEARCH_SCALES`
+       in turn (a zoom). Without coordinates the neighbourhood has nothing to carry: rho
+       :data:`SEARCH_RHO`, :data:`SEARCH_EPOCHS` epoch.
+
+    The first description whose matches a homography fits (inliers within
+    ``fit_threshold / f`` coarse px, at least 1; at least ``min_support`` of them and
+    ``min_inlier_ratio`` of the matches, :data:`SEARCH_MIN_INLIER_RATIO` in 2) gives the
+    prior: that homography scaled to the full frames
+    (:func:`~dac_ros.prior.scaled_homography`), its uncertainty ``f * (residual + 1)`` px.
+    None when none does.
     """
     settings = config.prior
     detector = replace(
         config.susan,
         max_features=settings.coarse_features,
         presmooth=config.susan.presmooth / factor,
-        min_distance=config.susan.min_distance / factor,
-        cell_size=config.susan.cell_size / factor,
+        min_distance=0.0,
+        cell_size=0.0,
     )
     threshold = None
     if detector.auto_threshold > 0:
         threshold = 0.5 * (detector.threshold_for(coarse1) + detector.threshold_for(coarse2))
     f1 = detector.detect(coarse1, t=threshold, deadline=deadline)
     f2 = detector.detect(coarse2, t=threshold, deadline=deadline)
-    a1 = compute_attributes(coarse1, f1, config.attributes, deadline=deadline)
-    a2 = compute_attributes(coarse2, f2, config.attributes, deadline=deadline)
     rho0, rho1 = config.dac.rho
-    coarse_dac = replace(config.dac, rho=(max(rho0 / factor, 1.0), max(rho1 / factor, 1.0)))
-    centre = (np.array(coarse2.shape[::-1], np.float64) - 1) / 2
-    for angle in COARSE_ROTATIONS:
-        seen2 = a2
-        if angle:
-            seen2 = attributes_seen_from(
-                coarse2,
-                f2,
-                a2,
-                _rotation_about(centre, angle),
-                config.attributes,
-                deadline=deadline,
+    along_axes = (
+        config.attributes,
+        replace(config.dac, rho=(max(rho0 / factor, 1.0), max(rho1 / factor, 1.0))),
+        settings.min_inlier_ratio,
+    )
+    oriented = (
+        replace(config.attributes, names=("patch",), weights={}),
+        replace(
+            config.dac,
+            rho=(SEARCH_RHO, SEARCH_RHO),
+            max_epochs=SEARCH_EPOCHS,
+            spatial_columns=None,
+        ),
+        SEARCH_MIN_INLIER_RATIO,
+    )
+
+    def descriptions():
+        yield (
+            along_axes,
+            (
+                compute_attributes(coarse1, f1, config.attributes, deadline=deadline),
+                compute_attributes(coarse2, f2, config.attributes, deadline=deadline),
+            ),
+        )
+        described = oriented[0]
+        source2 = patch_source(coarse2, described)
+        a1 = oriented_patches(coarse1, f1, described, deadline=deadline)
+        for scale in SEARCH_SCALES:
+            a2 = oriented_patches(
+                coarse2, f2, described, deadline=deadline, source=source2, scale=scale
             )
-        z1, z2, _ = normalise_pair(a1, seen2, config.attributes, deadline=deadline)
-        result = match(f1.xy, z1, f2.xy, z2, config=coarse_dac, deadline=deadline, cancel=cancel)
+            yield oriented, (a1, a2)
+
+    for (attributes, dac, min_inlier_ratio), (a1, a2) in descriptions():
+        z1, z2, _ = normalise_pair(a1, a2, attributes, deadline=deadline)
+        result = match(f1.xy, z1, f2.xy, z2, config=dac, deadline=deadline, cancel=cancel)
         i, j = result.matches[:, 0], result.matches[:, 1]
         fit = fit_motion(
             f1.xy[i],
             f2.xy[j],
             threshold=max(settings.fit_threshold / factor, 1.0),
             min_support=settings.min_support,
-            min_inlier_ratio=settings.min_inlier_ratio,
+            min_inlier_ratio=min_inlier_ratio,
             seed=config.dac.seed,
         )
         if fit is not None:
@@ -129,11 +165,21 @@ def coarse_motion(
     return None
 
 
-def _rotation_about(centre: np.ndarray, degrees: float) -> np.ndarray:
-    """(3, 3): a rotation by ``degrees`` about ``centre`` (x, y px), as cv2 draws them."""
-    return np.vstack(
-        [
-            cv2.getRotationMatrix2D((float(centre[0]), float(centre[1])), degrees, 1.0),
-            [0.0, 0.0, 1.0],
-        ]
+def searched_motion(
+    gray1: np.ndarray,
+    gray2: np.ndarray,
+    config: PipelineConfig,
+    *,
+    deadline: float | None = None,
+) -> np.ndarray | None:
+    """(3, 3) homography, ``gray1`` px -> ``gray2`` px, that :func:`coarse_motion` finds
+    between the two frames at ``prior.coarse_level``; None where it finds none or the frames
+    are too small for it (:data:`COARSE_MIN_SIDE`).
+    """
+    factor = coarse_factor(gray1.shape, config.prior.coarse_level)
+    if min(gray1.shape) // factor < COARSE_MIN_SIDE:
+        return None
+    prior = coarse_motion(
+        downscaled(gray1, factor), downscaled(gray2, factor), factor, config, deadline=deadline
     )
+    return None if prior is None else prior.homography

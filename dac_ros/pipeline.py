@@ -20,7 +20,6 @@ from . import susan
 from .budget import OverBudget, check
 from .coarse import (
     COARSE_MIN_SIDE,
-    COARSE_ROTATIONS,
     coarse_frame,
     coarse_motion,
     downscaled,
@@ -49,7 +48,6 @@ from .tracks import Alignment, AlignmentBasis, aligned_rescue, carried_on, corne
 
 __all__ = [
     "COARSE_MIN_SIDE",
-    "COARSE_ROTATIONS",
     "THRESHOLD_WINDOW",
     "TRACK_ID_STRIDE",
     "FrameDetection",

@@ -13,6 +13,7 @@ import numpy as np
 
 from . import susan
 from .budget import check
+from .coarse import searched_motion
 from .config import PipelineConfig
 from .dac import DacResult
 from .kernels.susan_kernels import near_any, spaced_after
@@ -131,7 +132,12 @@ def aligned_rescue(
     :data:`ALIGNMENT_WINDOW`; those not found are aligned again from the next prediction, with
     :data:`RETRY_WINDOW`, so a wrong gyro does not lose the tracks; those still not found, once
     more from where the homography the found ones agree on puts them, where that is a new
-    start: :data:`RETRY_SAME_PX`). A feature is placed where
+    start: :data:`RETRY_SAME_PX`). Where they agree on none (no prediction and a motion
+    beyond the pyramid's reach, or a wrong one; ``prior.mode`` stream), the coarse pass's
+    motion (:func:`~dac_ros.coarse.searched_motion`, whatever the turn and shift) is the
+    start of those not found. With nothing predicted, these last alignments run in this
+    frame warped back by the motion (:func:`aligned_through`): the windows only shift, so
+    a turn beyond about 10 degrees would lose them. A feature is placed where
     it lands, with the SUSAN values of that pixel
     (:func:`~dac_ros.susan.features_at`), unless one placed before is within
     :data:`RESCUE_SPACING` px; a detection that close to a placed feature is dropped as the
@@ -188,15 +194,20 @@ def aligned_rescue(
     fit = None
     check(deadline, "track rescue")
     if config.prior.mode == "stream":
-        settings = config.prior
-        fit = fit_motion(
-            origins[known],
-            found[known],
-            threshold=settings.fit_threshold,
-            min_support=settings.min_support,
-            min_inlier_ratio=settings.min_inlier_ratio,
-            seed=config.dac.seed,
-        )
+        fit = _fitted(origins, found, config)
+        if fit is None:
+            # nothing predicted it, or not within the pyramid's reach: the motion the coarse
+            # pass finds whatever the turn and shift; this frame is warped back by it, so that
+            # the windows (which only shift) need not turn, and the features aligned there
+            coarse = searched_motion(basis.gray, gray, config, deadline=deadline)
+            if coarse is not None:
+                predictions.append(transformed(coarse, origins))
+                lost = np.flatnonzero(np.isnan(found[:, 0]))
+                found[lost] = aligned_through(
+                    basis.gray, gray, origins[lost], coarse, retried, deadline
+                )
+                fit = _fitted(origins, found, config)
+        known = np.flatnonzero(np.all(np.isfinite(found), axis=1))
     if fit is not None:
         # what the predictions missed, aligned again from where the motion they found puts it
         # (a first pair's search: the features beyond its reach)
@@ -206,9 +217,14 @@ def aligned_rescue(
             np.hypot(*(start - prediction[lost]).T) < RETRY_SAME_PX for prediction in predictions
         ]
         lost, start = lost[~np.any(tried, axis=0)], start[~np.any(tried, axis=0)]
-        found[lost] = aligned_positions(
-            basis.gray, gray, origins[lost], start, **retried, deadline=deadline
-        )
+        if motions:
+            found[lost] = aligned_positions(
+                basis.gray, gray, origins[lost], start, **retried, deadline=deadline
+            )
+        else:  # nothing predicted: the motion may turn the windows beyond their reach
+            found[lost] = aligned_through(
+                basis.gray, gray, origins[lost], fit.homography, retried, deadline
+            )
         known = np.flatnonzero(np.all(np.isfinite(found), axis=1))
     check(deadline, "track rescue")
     alignment = Alignment(origins[known], found[known], fit)
@@ -238,6 +254,55 @@ def aligned_rescue(
         gyro,
     )
     return features, own, alignment
+
+
+def warped_back(gray: np.ndarray, homography: np.ndarray) -> np.ndarray:
+    """``gray`` (H, W) seen in the other frame's geometry: ``out(q) = gray(H q)`` for the
+    homography H (other frame px -> ``gray`` px), bilinear, 0 outside ``gray``.
+    """
+    return cv2.warpPerspective(
+        gray,
+        np.asarray(homography, np.float64),
+        gray.shape[::-1],
+        flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
+        borderMode=cv2.BORDER_CONSTANT,
+    )
+
+
+def aligned_through(
+    gray1: np.ndarray,
+    gray2: np.ndarray,
+    origins: np.ndarray,
+    motion: np.ndarray,
+    how: dict,
+    deadline: float | None = None,
+) -> np.ndarray:
+    """(M, 2) px in ``gray2``: :func:`aligned_positions` of ``origins`` (M, 2, px in
+    ``gray1``) in ``gray2`` warped back by ``motion`` H (:func:`warped_back`), from the origins
+    themselves, mapped forward by H; NaN where not found. The windows only shift, so this
+    finds points under a turn or a scale change that ``aligned_positions`` from
+    ``H origins`` misses.
+    """
+    found = aligned_positions(
+        gray1, warped_back(gray2, motion), origins, origins, **how, deadline=deadline
+    )
+    return transformed(motion, found)
+
+
+def _fitted(origins: np.ndarray, found: np.ndarray, config: PipelineConfig) -> MotionFit | None:
+    """The homography most alignments agree on (``found``: NaN where not found), fitted with
+    the ``prior.fit_*`` settings.
+    """
+    known = np.all(np.isfinite(found), axis=1)
+    settings = config.prior
+    return fit_motion(
+        origins[known],
+        found[known],
+        threshold=settings.fit_threshold,
+        min_support=settings.min_support,
+        min_inlier_ratio=settings.min_inlier_ratio,
+        seed=config.dac.seed,
+    )
 
 
 def predicted_motions(

@@ -4,7 +4,7 @@ import cv2
 import numpy as np
 import pytest
 
-from dac_ros import susan
+from dac_ros import attributes, susan
 from dac_ros.attributes import (
     PAPER_ATTRIBUTES,
     AttributeConfig,
@@ -285,3 +285,53 @@ def test_seen_from_any_motion_samples_inside_the_frame(motion):
     assert np.all((np.abs(norms - 1) < 1e-9) | (norms == 0))
     with pytest.raises(ValueError, match="homography must be a finite"):
         attributes_seen_from(gray, features, raw, np.full((3, 3), np.nan), config)
+
+
+def turned_astronaut(degrees: float):
+    """The astronaut (gray, 512 x 512) and the same turned by ``degrees`` about its centre,
+    with the (3, 3) motion of its pixels.
+    """
+    from skimage.data import astronaut
+
+    gray = cv2.cvtColor(astronaut(), cv2.COLOR_RGB2GRAY)
+    turn = cv2.getRotationMatrix2D((255.5, 255.5), degrees, 1.0)
+    turned = cv2.warpAffine(gray, turn, (512, 512), flags=cv2.INTER_LINEAR)
+    return gray, turned, np.vstack([turn, [0, 0, 1]])
+
+
+@pytest.mark.parametrize("degrees", [37.0, 90.0, -150.0])
+def test_orientations_turn_with_the_frame_and_oriented_patches_stay(degrees):
+    """A feature's intensity-centroid direction turns with the frame (cv2 turns the frame
+    counter-clockwise on screen: image angles, y down, change by minus that), and its patch
+    sampled in that direction is the same patch; the patch sampled along the frame's axes
+    is not.
+    """
+    gray, turned, motion = turned_astronaut(degrees)
+    config = AttributeConfig(names=("patch",))
+    xy = np.column_stack(
+        [g.ravel() for g in np.meshgrid(np.arange(170, 350, 12.0), np.arange(170, 350, 12.0))]
+    )
+    here, there = at(xy), at(cv2.transform(xy[None], motion[:2])[0])
+    turn = np.angle(
+        np.exp(
+            1j
+            * (
+                attributes.orientations(turned, there, config)
+                - attributes.orientations(gray, here, config)
+            )
+        )
+    )
+    # measured at 37 / 90 / -150 deg: 97 / 100 / 96 % of the 225 points within 10 deg
+    assert np.mean(np.abs(np.rad2deg(turn) + degrees) <= 10) >= 0.9
+    oriented = np.linalg.norm(
+        attributes.oriented_patches(gray, here, config)
+        - attributes.oriented_patches(turned, there, config),
+        axis=1,
+    )
+    axes = np.linalg.norm(
+        compute_attributes(gray, here, config) - compute_attributes(turned, there, config), axis=1
+    )
+    # patch distances lie in [0, 2]; measured medians 0.03 / 0.00 / 0.03 (oriented) against
+    # 0.87 / 1.45 / 1.69 (along the axes)
+    assert np.median(oriented) <= 0.1 and np.median(axes) >= 0.7
+    assert attributes.orientations(gray, at(np.zeros((0, 2))), config).shape == (0,)

@@ -94,19 +94,26 @@ def test_two_images_50_px_8_degrees_apart_match_better_with_the_coarse_pass(seed
     assert aligned_correct.mean() >= 0.98 and aligned_correct.sum() >= 1.3 * warm_correct.sum()
 
 
-@pytest.mark.parametrize("degrees", [-25, 28])
-def test_the_coarse_pass_tries_rotations_until_one_gives_a_motion(degrees):
-    """Beyond the patches' tolerance (about 10 degrees) the cold start finds nothing; the
-    coarse pass tries the frames turned by +-15 and +-30 degrees.
+@pytest.mark.parametrize(("translation", "degrees"), [(20, -25), (150, 90), (150, 180), (200, 30)])
+def test_the_coarse_pass_finds_any_turn_and_a_shift_beyond_the_pyramids_reach(translation, degrees):
+    """The patches along the frame's axes tolerate about 10 degrees and the cold start's
+    coordinates a few tens of px: it finds nothing. The coarse pass describes each feature
+    in its own direction and without its coordinates: it finds the motion, DAC matches
+    under it, and with the defaults the alignment places frame 1's features from it.
     """
-    frame1, frame2, motion = moved_pair(20, degrees, seed=1)
+    frame1, frame2, motion = moved_pair(translation, degrees, seed=1)
     cold = match_images(frame1, frame2, COLD)
     warm = match_images(frame1, frame2, STREAM_ONLY)
-    assert warm.prior == "coarse"
-    # measured at -25 degrees: cold 0 correct of 1 match; with the pass 372 at 0.982
+    aligned = match_images(frame1, frame2)
+    assert (warm.prior, aligned.prior) == ("coarse", "aligned")
+    # measured, correct @ P@3 cold / coarse / aligned: 20 px / -25 deg 0 / 365 @ 0.984 /
+    # 677 @ 0.999; 150 px / 90 deg 0 / 358 @ 0.994 / 582 @ 1.0; 150 px / 180 deg
+    # 0 / 397 @ 0.995 / 619 @ 1.0; 200 px / 30 deg 0 / 272 @ 0.978 / 514 @ 0.998
     assert correct_matches(cold, motion).sum() <= 5
     assert correct_matches(warm, motion).mean() >= 0.95
-    assert correct_matches(warm, motion).sum() >= 300
+    assert correct_matches(warm, motion).sum() >= 250
+    assert correct_matches(aligned, motion).mean() >= 0.98
+    assert correct_matches(aligned, motion).sum() >= 1.5 * correct_matches(warm, motion).sum()
 
 
 def test_a_frame_seen_from_the_other_ones_geometry_has_the_others_patches():

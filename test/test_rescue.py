@@ -19,6 +19,7 @@ from dac_ros.tracks import (
     SEARCH_WINDOW,
     aligned_positions,
     aligned_rescue,
+    aligned_through,
 )
 
 #: The astronaut at 4 x its size: a frame moved by a multiple of 1/4 px is a crop of it moved
@@ -226,6 +227,45 @@ def test_features_beyond_the_searchs_reach_are_aligned_again_from_the_motion_it_
     # measured: the search 320 found, 181 within 1 px; then 550 found, 380 within 1 px
     assert added >= 0.5 * by_search.sum()
     assert right - right_by_search >= 0.8 * added
+
+
+def test_under_a_turn_the_windows_cannot_follow_the_frame_warped_back_aligns_them():
+    """The alignment's windows only shift: started right where a 60 degree turn takes them,
+    few converge there; in frame 2 warped back by the motion (:func:`aligned_through`) they
+    align as under no motion at all.
+    """
+    frame1, frame2, motion = moved_pair(30.0, 60.0, seed=4)
+    origins = pipeline_config().susan.detect(frame1).xy.astype(np.float64)
+    truth = cv2.perspectiveTransform(origins.reshape(1, -1, 2), motion)[0]
+    how = {"window": RETRY_WINDOW, "levels": 3}
+    direct = aligned_positions(frame1, frame2, origins, truth, **how)
+    through = aligned_through(frame1, frame2, origins, motion, how)
+    right_direct = (np.linalg.norm(direct - truth, axis=1) <= 1.0).sum()
+    right_through = (np.linalg.norm(through - truth, axis=1) <= 1.0).sum()
+    # measured: 0 and 650 of 741 within 1 px
+    assert right_direct <= 0.2 * len(origins) and right_through >= 0.7 * len(origins)
+
+
+@pytest.mark.parametrize(("translation", "degrees"), [(150.0, 90.0), (200.0, -30.0)])
+def test_a_first_pair_beyond_the_searchs_reach_is_aligned_from_the_coarse_pass(
+    translation, degrees
+):
+    """No prediction and a motion beyond the pyramid's reach (and the windows' turn): the
+    search finds nothing to fit, the coarse pass finds the motion, and frame 1's features are
+    placed where the camera took them.
+    """
+    frame1, frame2, motion = moved_pair(translation, degrees, seed=2)
+    config = pipeline_config()
+    smoothed1, smoothed2 = (config.susan.presmoothed(f) for f in (frame1, frame2))
+    _, basis, _ = aligned_rescue(
+        frame1, smoothed1, config.susan.detect(smoothed1, presmoothed=True), None, config
+    )
+    detected2 = config.susan.detect(smoothed2, presmoothed=True)
+    _, _, alignment = aligned_rescue(frame2, smoothed2, detected2, basis, config)
+    truth = cv2.perspectiveTransform(alignment.origins.reshape(1, -1, 2), motion)[0]
+    right = np.linalg.norm(alignment.found - truth, axis=1) <= 1.0
+    # measured: 437 found, 432 within 1 px (90 deg); 341, 329 (-30 deg)
+    assert alignment.motion is not None and len(right) >= 300 and right.mean() >= 0.95
 
 
 def test_with_a_deadline_the_alignment_works_in_blocks_with_the_same_positions(monkeypatch):

@@ -1,0 +1,192 @@
+"""Two images that no tracker relates: large motion, a turn, a viewpoint change, stereo.
+
+    .venv/bin/python bench/wide.py [--scenes tuned|held-out|both]
+
+What every first pair after a start or a reset is, and every ``dac_match`` of two photos:
+DAC as :func:`dac_ros.pipeline.match_images` runs it (the defaults), against ORB(1000) + BF
+cross-check, SIFT + ratio 0.8 and KLT (GFTT 1000 + 3-level LK, forward-backward) on the same
+pairs, at 3 px against the exact truth. Beside DAC, what its parts give alone: the track
+rescue's alignment (frame 1's features where it places them in frame 2, taken as matches:
+no DAC), and DAC without it (the coarse pass's prior and DAC on SUSAN's corners:
+``pipeline.rescue_alignment: false``).
+
+Cases, each pair degraded as in ``bench/quality.py`` (noise, a brightness change, an
+occluding patch):
+
+1. Beyond a pyramid's reach: every picture moved by 100 px / 12 deg, 140 px / 20 deg,
+   200 px / 30 deg and 60 px with a 90 deg turn (:data:`STEPS`; direction and sign random).
+2. Viewpoint: the picture as a plane seen from a camera (f = 500 px) that has moved round it
+   by 40 deg (:func:`viewpoint_homography`; about a random axis in the image plane).
+3. The motorcycle stereo pair (rectified, disparities of its ground truth).
+
+Scenes: ``tuned`` are the pictures of ``bench/quality.py`` (the project's defaults were
+chosen on them); ``held-out`` are scikit-image pictures that no setting was chosen on.
+"""
+
+from __future__ import annotations
+
+import argparse
+
+import cv2
+import numpy as np
+
+from dac_ros.config import pipeline_config
+from dac_ros.susan import SusanFeatures
+from dac_ros.tracks import aligned_rescue
+
+from common import gray_pictures
+from quality import (
+    NATURAL_PICTURES,
+    dac_method,
+    degraded_case,
+    klt_method,
+    orb_method,
+    run_cases,
+    sift_method,
+    stereo_case,
+    sweep_case,
+)
+
+#: Beyond the pyramid's reach: (translation px, rotation deg) per step.
+STEPS = ((100, 12), (140, 20), (200, 30), (60, 90))
+#: The viewpoint change: the camera moved round the plane by this many degrees.
+VIEWPOINT_DEG = 40.0
+#: Pictures no setting was chosen on (bundled with scikit-image).
+HELD_OUT_PICTURES = ("gravel", "coins", "clock", "hubble_deep_field", "retina", "moon")
+
+DAC = "DAC (defaults)"
+ALIGNMENT_ONLY = "alignment's placements alone (no DAC)"
+WITHOUT_ALIGNMENT = "DAC without the alignment"
+PEERS = ("ORB(1000) + BF cross-check", "SIFT + ratio 0.8", "KLT (GFTT 1000 + LK, fwd-bwd)")
+
+
+def viewpoint_homography(size, degrees: float, axis_deg: float, focal: float = 500.0):
+    """(3, 3): the image of a fronto-parallel plane, seen after the camera has moved round
+    the plane's centre point by ``degrees`` about an axis in the image plane at
+    ``axis_deg`` from the x axis: ``H = K (R + (I - R) c n^T / d) K^-1`` with the plane
+    ``n^T X = d`` (n = z, c = (0, 0, d)), K of ``focal`` px centred on the image.
+    """
+    w, h = size
+    K = np.array([[focal, 0, w / 2], [0, focal, h / 2], [0, 0, 1.0]])
+    axis = np.array([np.cos(np.deg2rad(axis_deg)), np.sin(np.deg2rad(axis_deg)), 0.0])
+    R, _ = cv2.Rodrigues(axis * np.deg2rad(degrees))
+    c = np.array([0.0, 0.0, 1.0])  # d = 1: H does not depend on it
+    H = K @ (R + np.outer((np.eye(3) - R) @ c, [0.0, 0.0, 1.0])) @ np.linalg.inv(K)
+    return H / H[2, 2]
+
+
+def viewpoint_case(name, gray, rng):
+    h, w = gray.shape
+    H = viewpoint_homography(
+        (w, h), VIEWPOINT_DEG * rng.choice([-1, 1]), rng.uniform(0, 180), focal=500.0 * w / 640
+    )
+    return degraded_case(name, gray, rng, H)
+
+
+def alignment_method(g1, g2):
+    """The track rescue's alignment on the pair with the defaults: frame 1's features and
+    where it places them in frame 2, as matches (what DAC decides on in the pipeline).
+    """
+    config = pipeline_config()
+    detector = config.susan
+    own_thresholds, bases = [], []
+    for gray in (g1, g2):
+        smoothed = detector.presmoothed(gray)
+        threshold = None
+        if detector.auto_threshold > 0:  # the pipeline's: the median of the frames' own
+            own_thresholds.append(detector.threshold_for(smoothed, presmoothed=True))
+            threshold = float(np.median(own_thresholds))
+        features = detector.detect(smoothed, t=threshold, presmoothed=True)
+        features, basis, alignment = aligned_rescue(
+            gray, smoothed, features, bases[-1] if bases else None, config
+        )
+        bases.append(basis)
+    assert isinstance(features, SusanFeatures)
+    if alignment is None or not len(alignment.origins):
+        empty = np.zeros((0, 2))
+        return empty, empty, np.zeros((0, 2), int), None, None
+    index = np.arange(len(alignment.origins))
+    return alignment.origins, alignment.found, np.column_stack([index, index]), None, None
+
+
+def methods():
+    return {
+        DAC: (dac_method({}), False),
+        ALIGNMENT_ONLY: (alignment_method, True),
+        WITHOUT_ALIGNMENT: (dac_method({"pipeline.rescue_alignment": False}), False),
+        PEERS[0]: (orb_method, False),
+        PEERS[1]: (sift_method, False),
+        PEERS[2]: (klt_method, True),
+    }
+
+
+def table_markdown(title, tables):
+    """One row per case set (``tables``: its label -> run_cases's table): correct@3 and P@3
+    per method, and DAC's time per pair as a multiple of ORB + BF's.
+    """
+    names = list(next(iter(tables.values())))
+    lines = [
+        f"### {title}",
+        "",
+        "| case | " + " | ".join(names) + " | DAC ms / ORB ms |",
+        "|---|" + "---|" * (len(names) + 1),
+    ]
+    for label, table in tables.items():
+        cells = [f"{table[m]['correct']:.0f} @ {table[m]['p@3']:.3f}" for m in names]
+        ratio = table[DAC]["ms"] / max(table[PEERS[0]]["ms"], 1e-9)
+        cells.append(f"{table[DAC]['ms']:.0f} / {table[PEERS[0]]['ms']:.0f} ({ratio:.2f}x)")
+        lines.append(f"| {label} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def scenes_run(images, rng):
+    """Every case set on ``images`` ((name, gray) list): label -> run_cases's table."""
+    tables = {}
+    for translation, rotation in STEPS:
+        label = f"{translation} px / {rotation:g} deg"
+        print(label, flush=True)
+        cases = [sweep_case(n, g, rng, translation, rotation) for n, g in images]
+        tables[label] = run_cases(cases, methods())
+    print("viewpoint", flush=True)
+    tables[f"viewpoint, {VIEWPOINT_DEG:g} deg out of plane"] = run_cases(
+        [viewpoint_case(n, g, rng) for n, g in images], methods()
+    )
+    return tables
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser()
+    parser.add_argument("--scenes", choices=("tuned", "held-out", "both"), default="both")
+    args = parser.parse_args(argv)
+    cv2.setNumThreads(1)
+    sections = []
+    if args.scenes in ("tuned", "both"):
+        rng = np.random.default_rng(0)
+        tuned = list(gray_pictures(NATURAL_PICTURES).items())
+        sections.append(
+            table_markdown(
+                f"Tuned scenes ({', '.join(NATURAL_PICTURES)}): mean correct@3 @ P@3 per pair",
+                scenes_run(tuned, rng),
+            )
+        )
+    if args.scenes in ("held-out", "both"):
+        rng = np.random.default_rng(1)
+        held_out = list(gray_pictures(HELD_OUT_PICTURES).items())
+        sections.append(
+            table_markdown(
+                f"Held-out scenes ({', '.join(HELD_OUT_PICTURES)}): mean correct@3 @ P@3 per pair",
+                scenes_run(held_out, rng),
+            )
+        )
+    print("stereo", flush=True)
+    sections.append(
+        table_markdown(
+            "Motorcycle stereo (rectified): correct@3 @ P@3",
+            {"motorcycle": run_cases([stereo_case()], methods())},
+        )
+    )
+    print("\n\n".join(sections))
+
+
+if __name__ == "__main__":
+    main()
