@@ -4,7 +4,7 @@
 
 What every first pair after a start or a reset is, and every ``dac_match`` of two photos:
 DAC as :func:`dac_ros.pipeline.match_images` runs it (the defaults), against ORB(1000) + BF
-cross-check, SIFT + ratio 0.8 and KLT (GFTT 1000 + 3-level LK, forward-backward) on the same
+cross-check, SIFT(1000) + ratio 0.8 and KLT (GFTT 1000 + 3-level LK, forward-backward) on the same
 pairs, at 3 px against the exact truth. Beside DAC, what its parts give alone: the track
 rescue's alignment (frame 1's features where it places them in frame 2, taken as matches:
 no DAC), and DAC without it (the coarse pass's prior and DAC on SUSAN's corners:
@@ -41,8 +41,8 @@ from quality import (
     degraded_case,
     klt_method,
     orb_method,
+    _cv_result,
     run_cases,
-    sift_method,
     stereo_case,
     sweep_case,
 )
@@ -57,7 +57,7 @@ HELD_OUT_PICTURES = ("gravel", "coins", "clock", "hubble_deep_field", "retina", 
 DAC = "DAC (defaults)"
 ALIGNMENT_ONLY = "alignment's placements alone (no DAC)"
 WITHOUT_ALIGNMENT = "DAC without the alignment"
-PEERS = ("ORB(1000) + BF cross-check", "SIFT + ratio 0.8", "KLT (GFTT 1000 + LK, fwd-bwd)")
+PEERS = ("ORB(1000) + BF cross-check", "SIFT(1000) + ratio 0.8", "KLT (GFTT 1000 + LK, fwd-bwd)")
 
 
 def viewpoint_homography(size, degrees: float, axis_deg: float, focal: float = 500.0):
@@ -81,6 +81,19 @@ def viewpoint_case(name, gray, rng):
         (w, h), VIEWPOINT_DEG * rng.choice([-1, 1]), rng.uniform(0, 180), focal=500.0 * w / 640
     )
     return degraded_case(name, gray, rng, H)
+
+
+def sift_method(g1, g2):
+    """SIFT at DAC's budget (1000 features) and Lowe's ratio test (0.8)."""
+    sift = cv2.SIFT_create(1000)
+    k1, d1 = sift.detectAndCompute(g1, None)
+    k2, d2 = sift.detectAndCompute(g2, None)
+    pairs = []
+    if d1 is not None and d2 is not None and len(d2) >= 2:
+        for candidates in cv2.BFMatcher(cv2.NORM_L2).knnMatch(d1, d2, k=2):
+            if len(candidates) == 2 and candidates[0].distance < 0.8 * candidates[1].distance:
+                pairs.append((candidates[0].queryIdx, candidates[0].trainIdx))
+    return _cv_result(k1, k2, pairs)
 
 
 def alignment_method(g1, g2):

@@ -36,7 +36,7 @@ from typing import Any, Literal, get_args
 import numpy as np
 
 from .dac import DacConfig
-from .refine import ransac_homography
+from .refine import RANSAC_CONFIDENCE, RANSAC_ITERATIONS, ransac_homography
 
 __all__ = [
     "MODES",
@@ -183,11 +183,23 @@ def fit_motion(
     """RANSAC homography ``points1 -> points2`` ((M, 2) px each), or None when fewer than
     ``min_support`` matches (or fewer than ``min_inlier_ratio * M``) agree with one within
     ``threshold`` px, or the fit is degenerate.
+
+    A model needs an inlier share q of at least ``max(min_support / M, min_inlier_ratio)``;
+    were there one, RANSAC's samples of 4 would have found it within
+    ``log(1 - c) / log(1 - q^4)`` iterations at its confidence c
+    (:data:`~dac_ros.refine.RANSAC_CONFIDENCE`), so it stops there (at most
+    :data:`~dac_ros.refine.RANSAC_ITERATIONS`): a fit that fails costs that, not the limit.
     """
     count = len(points1)
     if count < max(4, min_support):
         return None
-    H, inliers = ransac_homography(points1, points2, threshold=threshold, seed=seed)
+    share = min(max(min_support / count, min_inlier_ratio), 1.0)
+    with np.errstate(divide="ignore"):  # share 1: log1p(-1) = -inf, one sample does
+        needed = np.log(1 - RANSAC_CONFIDENCE) / np.log1p(-(share**4))
+    iterations = int(np.clip(np.ceil(needed), 1, RANSAC_ITERATIONS))
+    H, inliers = ransac_homography(
+        points1, points2, threshold=threshold, seed=seed, max_iterations=iterations
+    )
     if H is None or inliers is None:
         return None
     support = int(inliers.sum())

@@ -52,7 +52,7 @@ def geometric_inliers(
     else:
         cv2.setRNGSeed(int(seed))
         _, mask = cv2.findFundamentalMat(
-            _as_points(points1), _as_points(points2), cv2.FM_RANSAC, threshold, 0.999, 2000
+            _as_points(points1), _as_points(points2), cv2.FM_RANSAC, threshold, RANSAC_CONFIDENCE, RANSAC_ITERATIONS
         )
         mask = None if mask is None else mask.ravel().astype(bool)
     if mask is None:  # degenerate configuration: nothing to reject with confidence
@@ -60,8 +60,19 @@ def geometric_inliers(
     return mask
 
 
+#: RANSAC's confidence and its iteration limit (OpenCV's: it stops earlier once its best
+#: model's inlier share makes the confidence).
+RANSAC_CONFIDENCE = 0.999
+RANSAC_ITERATIONS = 2000
+
+
 def ransac_homography(
-    points1: np.ndarray, points2: np.ndarray, *, threshold: float, seed: int = 0
+    points1: np.ndarray,
+    points2: np.ndarray,
+    *,
+    threshold: float,
+    seed: int = 0,
+    max_iterations: int = RANSAC_ITERATIONS,
 ) -> tuple[np.ndarray | None, np.ndarray | None]:
     """OpenCV's RANSAC homography ``points1 -> points2`` ((M, 2) px each, M >= 4): the (3, 3)
     matrix and the (M,) bool inliers within ``threshold`` px, or (None, None) when the
@@ -73,8 +84,8 @@ def ransac_homography(
         _as_points(points2),
         cv2.RANSAC,
         threshold,
-        maxIters=2000,
-        confidence=0.999,
+        maxIters=int(max_iterations),
+        confidence=RANSAC_CONFIDENCE,
     )
     if H is None or mask is None or not np.all(np.isfinite(H)):
         return None, None

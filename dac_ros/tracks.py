@@ -59,6 +59,10 @@ SEARCH_LEVELS = 3
 #: motion found the others; a 21 px window for the rest lowered bench/tracks.py's slow pans
 #: from 3508 to 3451 long tracks, link precision 0.987 to 0.982).
 SEARCH_SHARE = 0.5
+#: ... on a sample of this many first (spread over the features): if their placements fit no
+#: homography, the rest are not searched (the coarse pass gives the motion instead), which
+#: saves about four fifths of the search where the motion is beyond its reach.
+SEARCH_PROBE = 200
 #: Features no prediction found are aligned once more from where the homography that the found
 #: ones agree on puts them (:data:`RETRY_WINDOW`), unless that is within this many px of a
 #: start already tried (the same start gives the same result). On bench/quality.py's pairs
@@ -181,12 +185,25 @@ def aligned_rescue(
     predicted = {"window": ALIGNMENT_WINDOW, "levels": ALIGNMENT_LEVELS}
     retried = {"window": RETRY_WINDOW, "levels": ALIGNMENT_LEVELS}
     searched = {"window": SEARCH_WINDOW, "levels": SEARCH_LEVELS}
+    deferred = None
     for k, prediction in enumerate(predictions):
         lost = np.flatnonzero(np.isnan(found[:, 0]) & np.all(np.isfinite(prediction), axis=1))
         # the last prediction (no motion) searches wider, unless a motion found most features
         # already: those left are mostly hidden or changed, and a wider window passes wrong ones
         unknown = k == len(motions) and len(lost) > SEARCH_SHARE * len(origins)
         how = searched if unknown else retried if k else predicted
+        if unknown and config.prior.mode == "stream" and len(lost) > 2 * SEARCH_PROBE:
+            # a sample first: where its placements fit no motion, neither will the rest's
+            # (the coarse pass comes next); each point is aligned on its own, so a split
+            # changes no position
+            probe = lost[:: len(lost) // SEARCH_PROBE]
+            found[probe] = aligned_positions(
+                basis.gray, gray, origins[probe], prediction[probe], **how, deadline=deadline
+            )
+            lost = np.setdiff1d(lost, probe)
+            if _fitted(origins, found, config) is None:
+                deferred = lost, prediction[lost], how
+                continue
         found[lost] = aligned_positions(
             basis.gray, gray, origins[lost], prediction[lost], **how, deadline=deadline
         )
@@ -194,7 +211,7 @@ def aligned_rescue(
     fit = None
     check(deadline, "track rescue")
     if config.prior.mode == "stream":
-        fit = _fitted(origins, found, config)
+        fit = None if deferred is not None else _fitted(origins, found, config)
         if fit is None:
             # nothing predicted it, or not within the pyramid's reach: the motion the coarse
             # pass finds whatever the turn and shift; this frame is warped back by it, so that
@@ -206,7 +223,12 @@ def aligned_rescue(
                 found[lost] = aligned_through(
                     basis.gray, gray, origins[lost], coarse, retried, deadline
                 )
-                fit = _fitted(origins, found, config)
+            elif deferred is not None:  # the search's rest, as without the sample
+                lost, start, how = deferred
+                found[lost] = aligned_positions(
+                    basis.gray, gray, origins[lost], start, **how, deadline=deadline
+                )
+            fit = _fitted(origins, found, config)
         known = np.flatnonzero(np.all(np.isfinite(found), axis=1))
     if fit is not None:
         # what the predictions missed, aligned again from where the motion they found puts it

@@ -33,6 +33,10 @@ BENCHMARKS = {
         "Matching quality on real images with exact ground truth (plots in out/quality/)",
         ["--out", "out/quality"],
     ),
+    "wide": (
+        "Two images no tracker relates: large motion, any turn, a viewpoint change, stereo",
+        [],
+    ),
     "tracks": ("Tracks over 40 real frames with exact ground truth", []),
     "gyro": ("A rotating camera with a gyro: DAC and KLT with and without its prediction", []),
     "detector": ("SUSAN speed and repeatability against goodFeaturesToTrack and FAST", []),
