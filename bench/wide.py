@@ -37,11 +37,11 @@ from dac_ros.tracks import aligned_rescue
 from common import gray_pictures
 from quality import (
     NATURAL_PICTURES,
+    _cv_result,
     dac_method,
     degraded_case,
     klt_method,
     orb_method,
-    _cv_result,
     run_cases,
     stereo_case,
     sweep_case,

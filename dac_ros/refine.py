@@ -15,6 +15,12 @@ import numpy as np
 MODELS = ("none", "homography", "fundamental")
 
 
+#: RANSAC's confidence and its iteration limit (OpenCV's: it stops earlier once its best
+#: model's inlier share makes the confidence).
+RANSAC_CONFIDENCE = 0.999
+RANSAC_ITERATIONS = 2000
+
+
 def geometric_inliers(
     points1: np.ndarray,
     points2: np.ndarray,
@@ -52,18 +58,17 @@ def geometric_inliers(
     else:
         cv2.setRNGSeed(int(seed))
         _, mask = cv2.findFundamentalMat(
-            _as_points(points1), _as_points(points2), cv2.FM_RANSAC, threshold, RANSAC_CONFIDENCE, RANSAC_ITERATIONS
+            _as_points(points1),
+            _as_points(points2),
+            cv2.FM_RANSAC,
+            threshold,
+            RANSAC_CONFIDENCE,
+            RANSAC_ITERATIONS,
         )
         mask = None if mask is None else mask.ravel().astype(bool)
     if mask is None:  # degenerate configuration: nothing to reject with confidence
         return np.ones(count, bool)
     return mask
-
-
-#: RANSAC's confidence and its iteration limit (OpenCV's: it stops earlier once its best
-#: model's inlier share makes the confidence).
-RANSAC_CONFIDENCE = 0.999
-RANSAC_ITERATIONS = 2000
 
 
 def ransac_homography(
