@@ -64,7 +64,7 @@
       # If > 0, t = this factor times the frame's contrast (mean absolute difference of adjacent pixels after presmooth), clipped to 2..60 and smoothed over frames; brightness_threshold is then unused (0 = fixed t)
       auto_threshold: 2.75
       # With auto_threshold: detect again with t lowered by fill_factor while fewer than max_features corners are found, at most this many times (0 = the contrast rule alone)
-      fill_steps: 0
+      fill_steps: 4
       # Factor of each lowering of the automatic t (fill_steps)
       fill_factor: 0.85
       # Refine corner positions to sub-pixel by a parabola fit of the SUSAN response

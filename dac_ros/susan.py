@@ -84,7 +84,7 @@ class SusanConfig:
     The defaults are the pipeline's, chosen on ``bench/quality.py``: the strongest 1000
     corners of the image smoothed with sigma 2 px (they repeat better between frames), with
     the threshold set from each frame's contrast (t = 2.75 x image_contrast; ``fill_steps``
-    lowers it on frames short of corners, off by default), 5 x 5 non-maximum suppression and
+    lowers it on frames short of corners, up to 4 times), 5 x 5 non-maximum suppression and
     sub-pixel positions. :meth:`reference` gives the reference program's behaviour (t = 20,
     7 x 7 suppression, no smoothing, integer positions, every feature).
     """
@@ -99,7 +99,7 @@ class SusanConfig:
     auto_threshold: float = 2.75
     subpixel: bool = True
     cell_size: float = 0.0
-    fill_steps: int = 0
+    fill_steps: int = 4
     fill_factor: float = 0.85
 
     def __post_init__(self):
@@ -116,7 +116,14 @@ class SusanConfig:
     @classmethod
     def reference(cls) -> SusanConfig:
         """susan2l.c's corner finder: t = 20, default g, no smoothing, no feature limit."""
-        return cls(nms=7, max_features=None, presmooth=0.0, auto_threshold=0.0, subpixel=False)
+        return cls(
+            nms=7,
+            max_features=None,
+            presmooth=0.0,
+            auto_threshold=0.0,
+            subpixel=False,
+            fill_steps=0,
+        )
 
     def detect(
         self,

@@ -174,7 +174,14 @@ def test_with_distortion_the_homography_follows_undistort_rotate_distort():
 #: The gyro prior as the pair's prior: without the track rescue's alignment, whose motion
 #: (seeded by the gyro's prediction) comes first otherwise; with the corner rescue
 #: (``pipeline.rescue_threshold``).
-WITHOUT_ALIGNMENT = {"pipeline.rescue_alignment": False, "pipeline.rescue_threshold": 0.8}
+#: The pipeline before the track rescue's alignment: the weaker-corner rescue, and the detector
+#: of then (no fill: it finds the corners that rescue looked for, and with it this sequence's
+#: pairs have 60 % more correct matches with or without the gyro, so the gyro's share shrinks).
+WITHOUT_ALIGNMENT = {
+    "pipeline.rescue_alignment": False,
+    "pipeline.rescue_threshold": 0.8,
+    "susan.fill_steps": 0,
+}
 
 
 def run_pairs(camera, gyro, settings=None):
@@ -239,8 +246,8 @@ def test_the_gyro_seeds_the_track_alignment_and_a_wrong_one_costs_nothing(camera
     """With the defaults the gyro's prediction is where the rescue's alignment starts, and
     every pair takes the aligned motion as its prior. The features that a start without the
     gyro misses are aligned again from the motion the others found (tracks.RETRY_SAME_PX), so
-    both find as many (measured: 3269 with the gyro, 3272 without, over five pairs); with
-    that retry off, the gyro's start is what finds them (3269 against 2916). A reversed or
+    both find as many (measured: 4282 with the gyro, 4256 without, over five pairs); with
+    that retry off, the gyro's start is what finds them (4282 against 3977). A reversed or
     stuck gyro is never the accepted prior and loses no correct matches.
     """
     gyro, reversed_gyro, stuck_gyro = _gyros(camera)
@@ -252,7 +259,7 @@ def test_the_gyro_seeds_the_track_alignment_and_a_wrong_one_costs_nothing(camera
     with monkeypatch.context() as patch:
         patch.setattr(tracks, "RETRY_SAME_PX", np.inf)  # every start counts as tried
         seeded, unseeded = run_pairs(camera, gyro), run_pairs(camera, lambda t: None)
-    assert sum(c for c, *_ in seeded) >= 1.1 * sum(c for c, *_ in unseeded)
+    assert sum(c for c, *_ in seeded) >= 1.05 * sum(c for c, *_ in unseeded)
     for wrong in (run_pairs(camera, reversed_gyro), run_pairs(camera, stuck_gyro)[2:]):
         assert all(c >= 0.94 * m and prior != "gyro" for c, m, prior, _ in wrong)
     reversed_run = run_pairs(camera, reversed_gyro)

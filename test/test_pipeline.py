@@ -433,11 +433,16 @@ def test_track_ids_are_inherited_on_every_match_unique_and_fresh_after_a_reset()
 
 
 #: The track rescue's two steps, each alone, and neither.
+#: The two rescues, each with the detector without its fill (``susan.fill_steps`` 0): the
+#: fill finds the weaker corners that the corner rescue looks for (with it, "corners" keeps
+#: no more tracks than "off").
 RESCUES = {
     "off": {"pipeline.rescue_threshold": 0.0, "pipeline.rescue_alignment": False},
     "corners": {"pipeline.rescue_threshold": 0.8, "pipeline.rescue_alignment": False},
     "alignment": {"pipeline.rescue_threshold": 0.0, "pipeline.rescue_alignment": True},
 }
+for _settings in RESCUES.values():
+    _settings["susan.fill_steps"] = 0
 
 
 def _track_continuation(settings: dict, frames: int = 6, seed: int = 8):
@@ -472,9 +477,9 @@ def test_rescue_keeps_more_tracks_alive_with_correct_links():
     """
     got = {name: _track_continuation(settings) for name, settings in RESCUES.items()}
     (off, off_right, off_precision) = got["off"]
-    # Measured: 0.798 of the tracks continue per frame without a rescue, 0.818 with the
-    # corners, 0.982 with the alignment; 2386, 2648, 3860 correct links; precision 0.974,
-    # 0.976, 0.979.
+    # Measured: 0.795 of the tracks continue per frame without a rescue, 0.815 with the
+    # corners, 0.981 with the alignment; 2334, 2590, 4347 correct links; precision 0.975,
+    # 0.977, 0.980.
     assert got["corners"][0] >= off + 0.01, got
     assert got["corners"][1] >= 1.05 * off_right, got
     assert got["alignment"][0] >= got["corners"][0] + 0.1, got
