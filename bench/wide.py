@@ -173,24 +173,19 @@ def main(argv=None):
     args = parser.parse_args(argv)
     cv2.setNumThreads(1)
     sections = []
-    if args.scenes in ("tuned", "both"):
-        rng = np.random.default_rng(0)
-        tuned = list(gray_pictures(NATURAL_PICTURES).items())
-        sections.append(
-            table_markdown(
-                f"Tuned scenes ({', '.join(NATURAL_PICTURES)}): mean correct@3 @ P@3 per pair",
-                scenes_run(tuned, rng),
+    scene_sets = {
+        "tuned": ("Tuned", NATURAL_PICTURES, 0),
+        "held-out": ("Held-out", HELD_OUT_PICTURES, 1),
+    }
+    for key, (label, pictures, seed) in scene_sets.items():
+        if args.scenes in (key, "both"):
+            images = list(gray_pictures(pictures).items())
+            sections.append(
+                table_markdown(
+                    f"{label} scenes ({', '.join(pictures)}): mean correct@3 @ P@3 per pair",
+                    scenes_run(images, np.random.default_rng(seed)),
+                )
             )
-        )
-    if args.scenes in ("held-out", "both"):
-        rng = np.random.default_rng(1)
-        held_out = list(gray_pictures(HELD_OUT_PICTURES).items())
-        sections.append(
-            table_markdown(
-                f"Held-out scenes ({', '.join(HELD_OUT_PICTURES)}): mean correct@3 @ P@3 per pair",
-                scenes_run(held_out, rng),
-            )
-        )
     print("stereo", flush=True)
     sections.append(
         table_markdown(
