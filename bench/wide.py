@@ -18,6 +18,8 @@ occluding patch):
 2. Viewpoint: the picture as a plane seen from a camera (f = 500 px) that has moved round it
    by 40 deg (:func:`viewpoint_homography`; about a random axis in the image plane).
 3. The motorcycle stereo pair (rectified, disparities of its ground truth).
+4. Consecutive frames (``bench/quality.py``'s small motion), with each scene's correct count
+   against KLT's: the smooth and the sparse scenes are where a detector runs short.
 
 Scenes: ``tuned`` are the pictures of ``bench/quality.py`` (the project's defaults were
 chosen on them); ``held-out`` are scikit-image pictures that no setting was chosen on.
@@ -43,8 +45,10 @@ from quality import (
     klt_method,
     orb_method,
     run_cases,
+    scene_markdown,
     stereo_case,
     sweep_case,
+    warped_case,
 )
 
 #: Beyond the pyramid's reach: (translation px, rotation deg) per step.
@@ -54,6 +58,9 @@ VIEWPOINT_DEG = 40.0
 #: Pictures no setting was chosen on (bundled with scikit-image).
 HELD_OUT_PICTURES = ("gravel", "coins", "clock", "hubble_deep_field", "retina", "moon")
 
+#: The consecutive-frame motion of ``bench/quality.py`` (rotation <= 5 deg, scale 0.95-1.05,
+#: translation <= 20 px), last, so that it leaves the other sets' draws as they were.
+CONSECUTIVE = "consecutive frames (small motion)"
 DAC = "DAC (defaults)"
 ALIGNMENT_ONLY = "alignment's placements alone (no DAC)"
 WITHOUT_ALIGNMENT = "DAC without the alignment"
@@ -164,6 +171,11 @@ def scenes_run(images, rng):
     tables[f"viewpoint, {VIEWPOINT_DEG:g} deg out of plane"] = run_cases(
         [viewpoint_case(n, g, rng) for n, g in images], methods()
     )
+    print("consecutive", flush=True)
+    tables[CONSECUTIVE] = run_cases(
+        [warped_case(n, g, rng, (0, 5), (0.95, 1.05), 20 * g.shape[1] / 640) for n, g in images],
+        methods(),
+    )
     return tables
 
 
@@ -180,10 +192,19 @@ def main(argv=None):
     for key, (label, pictures, seed) in scene_sets.items():
         if args.scenes in (key, "both"):
             images = list(gray_pictures(pictures).items())
+            tables = scenes_run(images, np.random.default_rng(seed))
             sections.append(
                 table_markdown(
                     f"{label} scenes ({', '.join(pictures)}): mean correct@3 @ P@3 per pair",
-                    scenes_run(images, np.random.default_rng(seed)),
+                    tables,
+                )
+            )
+            sections.append(
+                scene_markdown(
+                    f"{label} scenes, {CONSECUTIVE}",
+                    tables[CONSECUTIVE],
+                    [DAC, ALIGNMENT_ONLY, PEERS[0], PEERS[2]],
+                    PEERS[2],
                 )
             )
     print("stereo", flush=True)

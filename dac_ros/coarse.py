@@ -80,7 +80,9 @@ def coarse_motion(
     shift, from DAC on their versions downscaled by f = ``factor`` (:func:`downscaled`).
 
     SUSAN (``prior.coarse_features`` features, one threshold for both frames, smoothing
-    divided by f, no spacing) finds the features, and DAC matches them described in turn:
+    divided by f, no spacing and no fill: corners found at a lowered threshold are the weak
+    ones of repeated texture, which the search confuses) finds the features, and DAC matches
+    them described in turn:
 
     1. as the pipeline describes them (its attributes, coordinates included; rho divided by
        f): a small motion, and the coordinates tell repeated texture apart;
@@ -104,6 +106,7 @@ def coarse_motion(
         presmooth=config.susan.presmooth / factor,
         min_distance=0.0,
         cell_size=0.0,
+        fill_steps=0,
     )
     threshold = None
     if detector.auto_threshold > 0:
