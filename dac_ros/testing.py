@@ -178,6 +178,7 @@ def write_image_bag(
     camera_info_topic: str | None = None,
     imu: tuple[np.ndarray, np.ndarray] | None = None,
     imu_topic: str = "/imu",
+    log_delay_ns: int = 0,
 ) -> Path:
     """Write frames as mono8 ``sensor_msgs/Image`` records of a new rosbag2.
 
@@ -201,7 +202,10 @@ def write_image_bag(
         beside ``topic``, ``/camera/camera_info`` for ``/camera/image_raw``).
     imu : (times (M,) ns, rates (M, 3) rad/s), optional
         ``sensor_msgs/Imu`` records on ``imu_topic`` (angular velocity only, stamped and
-        logged at the times), written in time order among the frames.
+        logged at the times), written in log-time order among the frames.
+    log_delay_ns : int
+        Frames (and their camera_info) are logged this long after their stamp, as a
+        recorder receives them after the exposure; the IMU is logged at its stamps.
 
     Returns
     -------
@@ -243,7 +247,8 @@ def write_image_bag(
 
         for k, frame in enumerate(frames):
             stamp = first_stamp_ns + k * period_ns
-            write_imu_until(stamp)
+            logged = stamp + log_delay_ns
+            write_imu_until(logged)
             header = Header(
                 stamp=Time(sec=stamp // 10**9, nanosec=stamp % 10**9), frame_id=frame_id
             )
@@ -251,14 +256,16 @@ def write_image_bag(
             raw = store.serialize_cdr(msg, Image.__msgtype__)
             if k == corrupt_index:
                 raw = raw[:40]
-            writer.write(images, stamp, raw)
+            writer.write(images, logged, raw)
             if notes is not None:
                 writer.write(
-                    notes, stamp, store.serialize_cdr(String(data=f"frame {k}"), String.__msgtype__)
+                    notes,
+                    logged,
+                    store.serialize_cdr(String(data=f"frame {k}"), String.__msgtype__),
                 )
             if infos is not None and camera_info is not None:
                 writer.write(
-                    infos, stamp, _camera_info_cdr(store, header, frame.shape, camera_info)
+                    infos, logged, _camera_info_cdr(store, header, frame.shape, camera_info)
                 )
         write_imu_until(float("inf"))
     return Path(path)

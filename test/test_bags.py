@@ -277,6 +277,115 @@ def test_dac_play_drives_the_node_with_one_result_per_pair(
         collector.destroy_node()
 
 
+@pytest.mark.multiprocess
+def test_dac_play_of_the_sample_bag_brings_camera_info_and_the_gyro_to_the_node(
+    ros_context, spin_until, tmp_path
+):
+    """The sample bag replayed with its companions: every pair carries the calibration's
+    model and normalised keypoints, and the gyro predicts every pair after the first frame.
+    """
+    import rclpy
+    from rclpy.parameter import Parameter
+
+    from dac_ros.msg import Correspondences
+    from dac_ros.node import DacNode
+
+    made = subprocess.run(
+        [os.path.join(BIN, "dac_sample_bag"), str(tmp_path / "sample"), "--frames", "6"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert made.returncode == 0, made.stderr
+    assert "6 frames on /camera/image_raw, 6 on /camera/camera_info" in made.stdout
+    node = DacNode(
+        context=ros_context,
+        parameter_overrides=[
+            Parameter("stats_period", value=0.0),
+            Parameter("imu.enabled", value=True),
+            Parameter("qos_overrides./image.subscription.reliability", value="reliable"),
+        ],
+    )
+    collector = rclpy.create_node("collector", context=ros_context)
+    received = []
+    collector.create_subscription(Correspondences, "correspondences", received.append, 50)
+    try:
+        assert spin_until(
+            [node, collector], lambda: collector.count_publishers("correspondences") > 0
+        )
+        play = subprocess.Popen(
+            [os.path.join(BIN, "dac_play"), str(tmp_path / "sample"), "--topic", TOPIC]
+            + ["--remap-to", "/image", "--rate", "0.25", "--clock"],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            text=True,
+        )
+        deadline = time.monotonic() + 120
+        while play.poll() is None and time.monotonic() < deadline:
+            spin_until([node, collector], lambda: False, timeout=0.1)
+        output = play.communicate(timeout=10)[0]
+        assert play.returncode == 0, output
+        # 6 frames at 10 Hz and the gyro at 200 Hz from 0.1 s before to 0.1 s after them
+        assert "(/camera/camera_info 6, /camera/image_raw 6, /imu 140)" in output, output
+        stats = node.stats
+        assert spin_until(
+            [node, collector],
+            lambda: stats.received == 6 and len(received) == stats.processed - 1,
+            timeout=60,
+        )
+        assert stats.processed >= 3 and stats.lost == 0 and stats.rejected == 0
+        assert stats.gyro["used"] == len(received) and stats.gyro["refused"] == 0
+        for message in received:
+            assert message.camera_model == "plumb_bob"
+            assert len(message.current_normalized_x) == len(message.current_x) > 100
+            assert len(message.previous_normalized_y) == len(message.previous_y) > 100
+    finally:
+        node.stop()
+        node.destroy_node()
+        collector.destroy_node()
+
+
+def test_dac_play_picks_topics_as_asked_and_says_what_it_cannot(sequence, tmp_path):
+    from dac_ros.bags.cli import dac_play_main
+    from dac_ros.bags.inputs import open_reader
+    from dac_ros.bags.replay import connections_to_play, published_names
+
+    k = [500.0, 0, 319.5, 0, 500.0, 239.5, 0, 0, 1]
+    source = write_bag(
+        tmp_path / "in",
+        sequence.frames[:3],
+        camera_info={"k": k, "d": [], "distortion_model": "plumb_bob"},
+        imu=(np.array([5_000_000_000, 5_050_000_000]), np.zeros((2, 3))),
+    )
+    reader = open_reader(source, typestore_with_dac_messages())
+    try:
+
+        def topics(named, companions=True):
+            chosen, _ = connections_to_play(reader, named, companions)
+            return sorted({c.topic for c in chosen})
+
+        everything = ["/camera/camera_info", TOPIC, "/imu", "/notes"]
+        assert topics(None) == everything
+        assert topics([TOPIC]) == ["/camera/camera_info", TOPIC, "/imu"]
+        assert topics([TOPIC], companions=False) == [TOPIC]
+        assert topics(["/notes"]) == ["/imu", "/notes"]
+        with pytest.raises(BagError, match="topic '/nope' is not in the bag; its topics: /cam"):
+            topics(["/nope"])
+        chosen, _ = connections_to_play(reader, [TOPIC], True)
+        assert published_names(chosen, "/image", {"/imu": "/gyro"}) == {
+            TOPIC: "/image",
+            "/camera/camera_info": "/camera_info",
+            "/imu": "/gyro",
+        }
+        with pytest.raises(BagError, match="--remap names /other, which is not played"):
+            published_names(chosen, None, {"/other": "/x"})
+        with pytest.raises(BagError, match="--remap-to needs exactly one image topic played"):
+            published_names([c for c in chosen if c.topic == "/imu"], "/image", {})
+    finally:
+        reader.close()
+    assert dac_play_main([str(source), "--remap", "/imu"]) == 2
+
+
 @pytest.mark.parametrize("signame", ["SIGTERM", "SIGINT"])
 def test_dac_play_stops_at_a_signal_between_messages(
     ros_context, spin_until, sequence, tmp_path, signame

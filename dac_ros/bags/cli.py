@@ -235,11 +235,24 @@ def dac_play_main(argv=None) -> int:
     parser = argparse.ArgumentParser(
         prog="dac_play",
         description=(
-            "Publish an image topic of a bag with its recorded timing (like ros2 bag play)."
+            "Publish topics of a bag in log-time order with their recorded timing (like ros2 "
+            "bag play): every topic, or those given with --topic, an image topic with its "
+            "camera_info and the bag's IMU topics."
         ),
     )
     parser.add_argument("input_bag", type=Path)
-    parser.add_argument("--topic", required=True)
+    parser.add_argument(
+        "--topic",
+        action="append",
+        metavar="TOPIC",
+        help=(
+            "play this topic (repeat for more; an image topic brings the camera_info beside "
+            "it and the bag's IMU topics, unless --only); default: every topic"
+        ),
+    )
+    parser.add_argument(
+        "--only", action="store_true", help="play the --topic topics and nothing beside them"
+    )
     parser.add_argument("--rate", type=float, default=1.0, help="speed factor (2 = twice as fast)")
     parser.add_argument("--loop", action="store_true")
     parser.add_argument(
@@ -251,7 +264,17 @@ def dac_play_main(argv=None) -> int:
     parser.add_argument(
         "--clock", action="store_true", help="publish /clock for use_sim_time nodes"
     )
-    parser.add_argument("--remap-to", help="publish on this topic instead of the recorded one")
+    parser.add_argument(
+        "--remap-to",
+        help="publish the image topic on this name (its camera_info beside it)",
+    )
+    parser.add_argument(
+        "--remap",
+        action="append",
+        default=[],
+        metavar="FROM:=TO",
+        help="publish recorded topic FROM on TO (repeat for more)",
+    )
     parser.add_argument("--qos", choices=("reliable", "best_effort"), default="reliable")
     parser.add_argument(
         "--wait-for-subscriber",
@@ -269,9 +292,14 @@ def dac_play_main(argv=None) -> int:
     rclpy.init(args=[sys.argv[0], *ros_args], signal_handler_options=SignalHandlerOptions.NO)
     previous = install_sigterm_handler()
     try:
+        remap = _remappings(args.remap)
+        counts: dict[str, int] = {}
         count = play_bag(
             args.input_bag,
             args.topic,
+            companions=not args.only,
+            remap=remap,
+            counts=counts,
             rate=args.rate,
             loop=args.loop,
             start=args.start,
@@ -280,7 +308,8 @@ def dac_play_main(argv=None) -> int:
             reliable=args.qos == "reliable",
             wait_for_subscriber=args.wait_for_subscriber,
         )
-        print(f"dac_play: published {count} messages")
+        per_topic = ", ".join(f"{topic} {n}" for topic, n in sorted(counts.items()))
+        print(f"dac_play: published {count} messages ({per_topic or 'none'})")
     except (BagError, ValueError) as error:
         print(f"dac_play: error: {error}", file=sys.stderr)
         return 2
@@ -293,3 +322,14 @@ def dac_play_main(argv=None) -> int:
         if rclpy.ok():
             rclpy.shutdown()
     return 0
+
+
+def _remappings(pairs: list[str]) -> dict[str, str]:
+    """``--remap FROM:=TO`` arguments as a dict; BagError for one without ``:=``."""
+    remap = {}
+    for pair in pairs:
+        source, sep, target = pair.partition(":=")
+        if not sep or not source or not target:
+            raise BagError(f"--remap takes FROM:=TO, got {pair!r}")
+        remap[source] = target
+    return remap

@@ -1,109 +1,144 @@
-"""Bag replay (``dac_play``): a bag's image records published with rclpy at their recorded
-pace (or a multiple of it), optionally with ``/clock``, for a running ``dac_node``.
+"""Bag replay (``dac_play``): a bag's records (an image topic with its camera_info and IMU,
+any list of topics, or all) published with rclpy in log-time order at their recorded pace
+(or a multiple of it), optionally with ``/clock``, for a running ``dac_node``.
 
 The only module of :mod:`dac_ros.bags` that imports rclpy (when :func:`play_bag` runs).
 """
 
 from __future__ import annotations
 
+import importlib
 import time
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 from .common import (
+    IMAGE_TYPES,
     BagError,
     Progress,
 )
 from .inputs import (
+    ECHO_CHARS,
+    camera_info_topic_beside,
+    clipped,
     open_image_topic,
     open_reader,
     records,
     typestore_with_dac_messages,
 )
 
+CAMERA_INFO = "sensor_msgs/msg/CameraInfo"
+IMU = "sensor_msgs/msg/Imu"
+
 
 def play_bag(
     input_bag,
-    topic: str,
+    topic: str | Sequence[str] | None = None,
     *,
+    companions: bool = True,
     rate: float = 1.0,
     loop: bool = False,
     start: float = 0.0,
     clock: bool = False,
     remap_to: str | None = None,
+    remap: Mapping[str, str] | None = None,
     reliable: bool = True,
     context=None,
     max_loops: int | None = None,
     wait_for_subscriber: float = 5.0,
+    counts: dict[str, int] | None = None,
 ) -> int:
-    """Publish ``topic`` of ``input_bag`` with its recorded timing scaled by ``1 / rate``.
+    """Publish topics of ``input_bag`` in log-time order with their recorded timing scaled by
+    ``1 / rate``, as ``ros2 bag play`` does.
 
     Records are published as their raw CDR bytes (no re-encoding). Playback starts once a
-    subscriber is matched, or after ``wait_for_subscriber`` seconds, so the first frames are
-    not sent into the void.
+    subscriber is matched on an image topic (on any topic if none is played), or after
+    ``wait_for_subscriber`` seconds, so the first frames are not sent into the void.
 
     Parameters
     ----------
     input_bag : str or Path
-    topic : str
+    topic : str, sequence of str, or None
+        The topics to play; None: every topic of the bag whose message type this Python can
+        import (the others are named in a warning).
+    companions : bool
+        With the topics named, also play what a ``dac_node`` reads beside each image topic:
+        its ``sensor_msgs/CameraInfo`` topic (``/cam/camera_info`` beside
+        ``/cam/image_raw``) and every ``sensor_msgs/Imu`` topic, where the bag has them.
     rate : float
         Speed factor (2 = twice as fast).
     loop : bool
         Start again at the end (``max_loops`` times at most, if given).
     start : float
-        Seconds to skip from the first message of ``topic``.
+        Seconds to skip from the first message played.
     clock : bool
-        Also publish ``/clock`` (rosgraph_msgs/Clock) with the log time, for nodes with
-        ``use_sim_time``.
+        Also publish ``/clock`` (rosgraph_msgs/Clock) with each record's log time, for nodes
+        with ``use_sim_time``.
     remap_to : str, optional
-        Publish there instead of the recorded topic name.
+        Publish the (one) image topic there instead, its camera_info beside the new name.
+    remap : mapping of str to str, optional
+        Recorded topic name -> name to publish on, for any topic.
     reliable : bool
         Reliable (like rosbag2) or best-effort QoS.
     context : rclpy.context.Context, optional
+    counts : dict, optional
+        Filled with the messages published per recorded topic.
 
     Returns
     -------
     int
-        Messages published.
+        Messages published, all topics together.
 
     Raises
     ------
     BagError
         A missing or unreadable bag, a record that cannot be read (the messages published
-        before it stay published), an unknown topic, ``rate <= 0``, ``start`` negative,
-        infinite or past the end of the bag.
+        before it stay published), an unknown topic or one whose type cannot be imported,
+        ``rate <= 0``, ``start`` negative, infinite or past the end of the bag.
     """
     import rclpy
     from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
     from rosgraph_msgs.msg import Clock
-    from sensor_msgs.msg import CompressedImage, Image
 
     _check_arguments(rate, start, wait_for_subscriber)
     input_bag = Path(input_bag)
     store = typestore_with_dac_messages()
     published = 0
+    counts = {} if counts is None else counts
     reader = open_reader(input_bag, store)
     try:
-        connections = open_image_topic(reader, topic)
+        named = [topic] if isinstance(topic, str) else None if topic is None else list(topic)
+        connections, skipped = connections_to_play(reader, named, companions)
+        targets = published_names(connections, remap_to, remap or {})
         first = next(records(reader, connections, input_bag), None)
         if first is None:
-            raise BagError(f"topic {topic!r} has no messages in {input_bag}")
+            raise BagError(
+                f"{', '.join(sorted({c.topic for c in connections}))} has no messages in "
+                f"{input_bag}"
+            )
         start_ns = first[1] + int(start * 1e9)
         if start_ns > reader.end_time:
             raise BagError(
                 f"--start {start:g} s is past the end of {input_bag}: it spans "
-                f"{(reader.end_time - first[1]) / 1e9:.3f} s from the first "
-                f"message of {topic!r}"
+                f"{(reader.end_time - first[1]) / 1e9:.3f} s from the first message played"
             )
-        msg_type = CompressedImage if connections[0].msgtype.endswith("CompressedImage") else Image
         node = rclpy.create_node("dac_play", context=context)
+        for name, why in skipped:
+            node.get_logger().warning(f"not playing {name}: {why}")
         qos = QoSProfile(
             depth=10,
             durability=DurabilityPolicy.VOLATILE,
             reliability=(ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT),
         )
-        publisher = node.create_publisher(msg_type, remap_to or topic, qos)
+        publishers = {}
+        for connection in connections:
+            if connection.topic not in publishers:
+                publishers[connection.topic] = node.create_publisher(
+                    message_class(connection.msgtype), targets[connection.topic], qos
+                )
         clock_pub = node.create_publisher(Clock, "/clock", 10) if clock else None
-        _wait_for_subscriber(node, publisher, wait_for_subscriber)
+        images = [publishers[c.topic] for c in connections if c.msgtype in IMAGE_TYPES]
+        _wait_for_subscriber(node, images or list(publishers.values()), wait_for_subscriber)
         loops = 0
         total = sum(c.msgcount for c in connections)
         bar = Progress(
@@ -114,25 +149,109 @@ def play_bag(
         try:
             while True:
                 recorded = records(reader, connections, input_bag, start=start_ns)
-                published = _play(recorded, start_ns, rate, publisher, clock_pub, bar, published)
+                published = _play(
+                    recorded, start_ns, rate, publishers, clock_pub, bar, published, counts
+                )
                 loops += 1
                 if published == 0:
-                    raise BagError(
-                        f"nothing to play: no message of {topic!r} from --start {start:g} s on"
-                    )
+                    raise BagError(f"nothing to play from --start {start:g} s on")
                 if not loop or (max_loops is not None and loops >= max_loops):
                     break
             bar.end()
             # Reliable subscribers get the last records before the process goes away.
             from rclpy.duration import Duration
 
-            publisher.wait_for_all_acked(Duration(seconds=5))
+            for publisher in publishers.values():
+                publisher.wait_for_all_acked(Duration(seconds=5))
             time.sleep(0.5)  # and best-effort ones, which send no acknowledgements
         finally:
             node.destroy_node()
     finally:
         reader.close()
     return published
+
+
+def message_class(msgtype: str):
+    """The rclpy message class of a bag's type name (``sensor_msgs/msg/Imu``).
+
+    Raises
+    ------
+    BagError
+        The type's Python package is not installed (or has no such message).
+    """
+    package, _, name = msgtype.rpartition("/")
+    try:
+        return getattr(importlib.import_module(package.replace("/", ".")), name)
+    except (ImportError, AttributeError, ValueError):
+        raise BagError(
+            f"message type {clipped(msgtype)} is not installed for this Python"
+        ) from None
+
+
+def connections_to_play(reader, named: list[str] | None, companions: bool):
+    """The connections to play and the (topic, reason) pairs left out.
+
+    ``named`` None: every topic whose type imports. Else the named topics, each of which must
+    be in the bag (an image topic checked as such), and with ``companions`` the camera_info
+    beside each image topic and every IMU topic of the bag.
+    """
+    if named is None:
+        chosen, skipped = [], []
+        for connection in reader.connections:
+            try:
+                message_class(connection.msgtype)
+            except BagError as error:
+                skipped.append((connection.topic, str(error)))
+                continue
+            chosen.append(connection)
+        if not chosen:
+            raise BagError("the bag has no topic of a message type installed here")
+        return chosen, skipped
+    topics = list(dict.fromkeys(named))
+    by_topic = {c.topic: c for c in reader.connections}
+    for name in topics:
+        if name not in by_topic:
+            found = clipped(", ".join(sorted(by_topic)) or "none", 4 * ECHO_CHARS)
+            if name in getattr(reader, "unreadable", {}):
+                raise BagError(f"topic {clipped(name)!r}: {reader.unreadable[name]}")
+            raise BagError(f"topic {clipped(name)!r} is not in the bag; its topics: {found}")
+        if by_topic[name].msgtype in IMAGE_TYPES:
+            open_image_topic(reader, name)
+    if companions:
+        for name in list(topics):
+            if by_topic[name].msgtype in IMAGE_TYPES:
+                beside = camera_info_topic_beside(name)
+                if beside in by_topic and by_topic[beside].msgtype == CAMERA_INFO:
+                    topics.append(beside)
+        topics += [c.topic for c in reader.connections if c.msgtype == IMU]
+    chosen_topics = set(topics)
+    chosen = [c for c in reader.connections if c.topic in chosen_topics]
+    for connection in chosen:
+        message_class(connection.msgtype)
+    return chosen, []
+
+
+def published_names(connections, remap_to: str | None, remap: Mapping[str, str]) -> dict:
+    """Recorded topic -> the name it is published on (``remap_to`` moves the one image topic
+    and its camera_info beside it; ``remap`` any topic).
+    """
+    names = {c.topic: c.topic for c in connections}
+    if remap_to is not None:
+        images = sorted({c.topic for c in connections if c.msgtype in IMAGE_TYPES})
+        if len(images) != 1:
+            raise BagError(
+                f"--remap-to needs exactly one image topic played, not {len(images)} "
+                f"({', '.join(images) or 'none'}); use --remap FROM:=TO"
+            )
+        names[images[0]] = remap_to
+        beside = camera_info_topic_beside(images[0])
+        if beside in names:
+            names[beside] = camera_info_topic_beside(remap_to)
+    unknown = sorted(set(remap) - set(names))
+    if unknown:
+        raise BagError(f"--remap names {', '.join(unknown)}, which is not played")
+    names.update(remap)
+    return names
 
 
 def _check_arguments(rate: float, start: float, wait_for_subscriber: float) -> None:
@@ -144,25 +263,33 @@ def _check_arguments(rate: float, start: float, wait_for_subscriber: float) -> N
         raise BagError(f"--wait-for-subscriber must be seconds >= 0, got {wait_for_subscriber}")
 
 
-def _wait_for_subscriber(node, publisher, seconds: float) -> None:
-    """Wait until a subscriber is matched, at most ``seconds``; say so if none came."""
+def _wait_for_subscriber(node, publishers, seconds: float) -> None:
+    """Wait until one of ``publishers`` has a subscriber, at most ``seconds``; say so if none
+    came.
+    """
     deadline = time.monotonic() + seconds
-    while publisher.get_subscription_count() == 0 and time.monotonic() < deadline:
+
+    def matched() -> bool:
+        return any(publisher.get_subscription_count() > 0 for publisher in publishers)
+
+    while not matched() and time.monotonic() < deadline:
         time.sleep(0.05)
-    if publisher.get_subscription_count() == 0:
-        node.get_logger().warning(
-            f"no subscriber on {publisher.topic_name} after {seconds:.0f} s; playing anyway"
-        )
+    if not matched():
+        names = ", ".join(publisher.topic_name for publisher in publishers)
+        node.get_logger().warning(f"no subscriber on {names} after {seconds:.0f} s; playing anyway")
 
 
-def _play(recorded, start_ns: int, rate: float, publisher, clock_pub, bar, published: int) -> int:
-    """Publish ``recorded`` (log time ns, raw CDR) at their pace from ``start_ns`` scaled by
-    ``1 / rate``, with ``/clock`` if ``clock_pub``; returns ``published`` plus their count.
+def _play(
+    recorded, start_ns: int, rate: float, publishers, clock_pub, bar, published: int, counts
+) -> int:
+    """Publish ``recorded`` (connection, log time ns, raw CDR) at their pace from ``start_ns``
+    scaled by ``1 / rate``, each on its topic's publisher, with ``/clock`` if ``clock_pub``;
+    returns ``published`` plus their count (``counts`` per topic).
     """
     from rosgraph_msgs.msg import Clock
 
     wall_start = time.monotonic()
-    for _, timestamp, rawdata in recorded:
+    for connection, timestamp, rawdata in recorded:
         bar.update(published)
         due = wall_start + (timestamp - start_ns) / 1e9 / rate
         while (delay := due - time.monotonic()) > 0:
@@ -171,6 +298,7 @@ def _play(recorded, start_ns: int, rate: float, publisher, clock_pub, bar, publi
             clock_msg = Clock()
             clock_msg.clock.sec, clock_msg.clock.nanosec = divmod(timestamp, 10**9)
             clock_pub.publish(clock_msg)
-        publisher.publish(bytes(rawdata))
+        publishers[connection.topic].publish(bytes(rawdata))
+        counts[connection.topic] = counts.get(connection.topic, 0) + 1
         published += 1
     return published
