@@ -10,6 +10,7 @@ import cv2
 import numpy as np
 import pytest
 import rclpy
+import yaml
 from rcl_interfaces.srv import SetParameters
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy
@@ -1103,7 +1104,9 @@ def test_dac_bag_stops_promptly_while_a_long_frame_is_matched(tmp_path, process_
     assert stopped_after < 20, stopped_after
 
 
-def test_dac_param_lists_gets_and_sets_a_running_nodes_parameters(nodes, spin_until):
+def test_dac_param_lists_gets_sets_describes_dumps_and_loads_a_running_nodes_parameters(
+    nodes, spin_until, tmp_path
+):
     node = nodes.dac()
     exe = os.path.join(os.path.dirname(sys.executable), "dac_param")
 
@@ -1124,15 +1127,55 @@ def test_dac_param_lists_gets_and_sets_a_running_nodes_parameters(nodes, spin_un
     assert node.get_parameter("susan.max_features").value == 300
     assert node.get_parameter("time_budget").value == 2.0  # an integer for a double
     code, _, err = run("set", "susan.mode", "harris")
-    assert code == 1 and "susan.mode refused: susan.mode='harris' is not one of" in err
+    assert code == 1 and "nothing set: /dac_node refused: susan.mode='harris' is not one of" in err
     code, _, err = run("set", "susan.max_feature", "300")
     assert (
         code == 2
         and ("/dac_node has no parameter 'susan.max_feature' (did you mean 'susan.max_features'?)")
         in err
     )
-    code, _, err = run("--node", "/nobody", "--timeout", "1", "list")
-    assert code == 2 and "no node /nobody answers parameter requests" in err
+    # a wrong type is said in words, before anything is sent
+    code, _, err = run("set", "susan.max_features", "abc")
+    assert code == 2 and "susan.max_features: expected an integer, got the string 'abc'" in err
+    code, _, err = run("set", "pipeline.rescue_alignment", "0.5")
+    assert code == 2 and "pipeline.rescue_alignment: expected a bool, got the double 0.5" in err
+    # set is atomic: a refused second pair leaves the first unset too
+    code, out, err = run("set", "susan.max_features", "500", "susan.mode", "harris")
+    assert code == 1 and out == "" and "nothing set" in err
+    assert node.get_parameter("susan.max_features").value == 300
+    code, out, _ = run("describe", "susan.max_features", "attributes.names")
+    assert code == 0
+    first, second = out.split("Parameter name: ")[1:]
+    assert first.startswith("susan.max_features\n  Type: an integer\n  Description: ")
+    assert "  Range: 1 to " in first and first.endswith("  Read only: no\n")
+    assert "Type: a list of strings" in second and second.endswith("  Read only: yes\n")
+    # dump writes what --params-file and load take; load puts the values back, all at once
+    code, out, _ = run("dump")
+    dumped = yaml.safe_load(out)["/dac_node"]["ros__parameters"]
+    assert code == 0 and dumped["susan"]["max_features"] == 300 and dumped["time_budget"] == 2.0
+    dump = tmp_path / "dump.yaml"
+    dump.write_text(out)
+    node.set_parameters([Parameter("susan.max_features", value=123)])
+    code, out, err = run("load", str(dump))
+    assert code == 0, err
+    assert "from " + str(dump) + " into /dac_node (" in out and "read-only at their value" in out
+    assert node.get_parameter("susan.max_features").value == 300
+    refused = tmp_path / "refused.yaml"
+    refused.write_text(
+        "/**:\n  ros__parameters:\n    susan:\n      max_features: 222\n"
+        "    image_transport: compressed\n"
+    )
+    code, _, err = run("load", str(refused))
+    assert code == 1 and "nothing loaded" in err and "image_transport" in err
+    assert node.get_parameter("susan.max_features").value == 300
+    keyed = tmp_path / "keyed.yaml"
+    keyed.write_text("dac:\n  ros__parameters:\n    time_budget: 1.0\n")
+    code, _, err = run("load", str(keyed))
+    assert code == 2 and f"parameter file {keyed} has no section for /dac_node" in err
+    # a relative --node is resolved in the namespace; a wrong one lists those that answer
+    code, _, err = run("--timeout", "3", "get", "time_budget", "--ros-args", "-r", "__ns:=/x")
+    assert code == 2 and "no node /x/dac_node answers parameter requests after 3 s" in err
+    assert "nodes that do: " in err and "/dac_node" in err.split("nodes that do: ")[1]
 
 
 def test_a_max_rate_change_takes_effect_at_once(nodes, spin_until, sequence):

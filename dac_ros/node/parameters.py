@@ -219,13 +219,19 @@ def check_params_file_applies(path: str, node_name: str, given=()) -> None:
         values = section.get("ros__parameters") if isinstance(section, dict) else None
         if isinstance(values, dict) and set(flat_names(values)) & set(given):
             return
-    for key in sections:
-        pattern = "/" + str(key).lstrip("/")
-        regex = re.escape(pattern).replace(r"/\*\*", "(/[^/]+)*").replace(r"\*", "[^/]*")
-        if re.fullmatch(regex, node_name):
-            return
+    if any(section_applies(key, node_name) for key in sections):
+        return
     raise ValueError(
         f"parameter file {path} has no section for {node_name} (its sections: "
         f"{', '.join(map(str, sections))}); key it '/**:' or "
         f"'{node_name}:'"
     )
+
+
+def section_applies(key, node_name: str) -> bool:
+    """Whether a parameter file's section ``key`` applies to the node ``node_name`` (fully
+    qualified), as rcl matches them: ``/**`` any namespaces, ``*`` one name.
+    """
+    pattern = "/" + str(key).lstrip("/")
+    regex = re.escape(pattern).replace(r"/\*\*", "(/[^/]+)*").replace(r"\*", "[^/]*")
+    return re.fullmatch(regex, node_name) is not None
