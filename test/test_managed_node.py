@@ -20,9 +20,12 @@ NAMESPACE = "/managed_test"
 NODE = f"{NAMESPACE}/dac_node"
 
 
-def run_check(scenario: str, executable: str, parameters: dict, tmp_path, process_output):
-    """Start the node process, run the checker against it, stop the node with SIGINT;
-    (what the checker saw, the node's output).
+def run_check(
+    scenario: str, executable: str, parameters: dict, tmp_path, process_output, exits=False
+):
+    """Start the node process, run the checker against it, stop the node with SIGINT (or,
+    ``exits``, check that it ended by itself with exit code 0); (what the checker saw, the
+    node's output).
     """
     node_exe = os.path.join(os.path.dirname(sys.executable), executable)
     arguments = [
@@ -48,9 +51,12 @@ def run_check(scenario: str, executable: str, parameters: dict, tmp_path, proces
             cwd=tmp_path,
         )
     finally:
-        node.send_signal(signal.SIGINT)
+        if not exits:
+            node.send_signal(signal.SIGINT)
         text = output.finish(timeout=60)
     assert checker.returncode == 0, checker.stderr + "\n--- node:\n" + text
+    if exits:
+        assert node.returncode == 0, text
     seen = json.loads(checker.stdout.strip().splitlines()[-1])
     assert seen["modules_of_dac_ros"] == [], "the checker must know the ROS types only"
     return seen, text
@@ -63,17 +69,25 @@ def test_lifecycle_transitions_over_dds(tmp_path, process_output):
         {"diagnostics_period": 0.2, "stats_period": 0.0},
         tmp_path,
         process_output,
+        exits=True,
     )
     assert seen["states"] == [
         "unconfigured",
+        "unconfigured",  # activate before configure: refused, said in words
         "inactive",
         "active",
         "inactive",
         "active",
         "inactive",
         "unconfigured",
-        "finalized",
     ], seen["states"]
+    assert not seen["activate_unconfigured"]
+    assert (
+        "cannot activate a node that is unconfigured (configure it first); from "
+        "unconfigured: configure, shutdown" in text
+    )
+    assert "No transition matching" not in text
+    assert "shut down: finalized, exiting" in text
     assert all(
         seen[key]
         for key in (

@@ -1,4 +1,4 @@
-"""The two places dac_ros reads another package's private attribute (no public API exists),
+"""The three places dac_ros reads another package's private attribute (no public API exists),
 pinned: each is checked here on the installed versions, and each helper fails loudly, naming
 the attribute, when it is gone.
 """
@@ -48,3 +48,12 @@ def test_the_helpers_fail_loudly_when_the_attributes_move():
         sqlite_connection(Moved())
     with pytest.raises(RuntimeError, match=r"Node\._parameter_overrides \(checked with rclpy"):
         start_up_overrides(object())
+
+
+def test_rclpy_lifecycle_transitions_go_through_the_method_dac_lifecycle_node_checks_first():
+    from rclpy.lifecycle import LifecycleNodeMixin
+
+    from dac_ros.node.lifecycle import RCLPY_CHANGE_STATE, DacLifecycleNode
+
+    assert callable(getattr(LifecycleNodeMixin, RCLPY_CHANGE_STATE))
+    assert RCLPY_CHANGE_STATE in DacLifecycleNode.__dict__  # the check in front of it

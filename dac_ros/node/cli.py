@@ -95,7 +95,8 @@ def main(args=None, managed: bool = False) -> int:
             node.announce()
         executor = SingleThreadedExecutor()
         executor.add_node(node)
-        while signals.received is None:
+        # A managed node that was shut down is finalized: nothing can bring it back.
+        while signals.received is None and not getattr(node, "finalized", False):
             executor.spin_once(timeout_sec=SPIN_PERIOD)
     except KeyboardInterrupt:
         pass

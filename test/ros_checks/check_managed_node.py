@@ -158,6 +158,8 @@ def marker_summary(markers) -> list[dict]:
 
 def check_lifecycle(checker: Checker) -> dict:
     seen: dict = {"states": [checker.state()]}
+    seen["activate_unconfigured"] = checker.transition(Transition.TRANSITION_ACTIVATE)
+    seen["states"].append(checker.state())
     seen["configure"] = checker.transition(Transition.TRANSITION_CONFIGURE)
     seen["states"].append(checker.state())
     seen["inactive_status"] = checker.wait_status(
@@ -189,7 +191,8 @@ def check_lifecycle(checker: Checker) -> dict:
     seen["cleanup"] = checker.transition(Transition.TRANSITION_CLEANUP)
     seen["states"].append(checker.state())
     seen["shutdown"] = checker.transition(Transition.TRANSITION_UNCONFIGURED_SHUTDOWN)
-    seen["states"].append(checker.state())
+    # finalized, the node exits: its services go away
+    checker.spin_until(lambda: not checker.get_state.service_is_ready(), "the node to exit")
     seen["markers"] = marker_summary(checker.markers)
     return seen
 
