@@ -36,6 +36,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import errno
 import ipaddress
 import resource
 import threading
@@ -266,6 +267,12 @@ def _import_foxglove():
     return foxglove, channels, messages
 
 
+class LiveViewUnavailable(ValueError):
+    """The live view cannot listen where it was asked to (a port in use, a host that is not
+    this machine's): not a bad value, so the command line says so in words of its own.
+    """
+
+
 class LiveView:
     """A Foxglove WebSocket server showing each pair (see the module docstring).
 
@@ -318,7 +325,15 @@ class LiveView:
             self.gate = ClientGate(host, port, self.server.port, max_clients)
         except Exception as error:  # address in use, bad host
             self.server.stop()
-            raise ValueError(f"live view: cannot listen on {host}:{port}: {error}") from None
+            if getattr(error, "errno", None) == errno.EADDRINUSE:
+                raise LiveViewUnavailable(
+                    f"live view: port {port} on {host} is in use (another dac_node's live "
+                    "view or a Foxglove bridge?): set live_view.port to a free port, or to 0 "
+                    "for any free one"
+                ) from None
+            raise LiveViewUnavailable(
+                f"live view: cannot listen on {host}:{port}: {error}"
+            ) from None
         compressed = (
             image_topic if image_topic.endswith("/compressed") else (image_topic + "/compressed")
         )

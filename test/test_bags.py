@@ -1,6 +1,7 @@
 """dac_bag and dac_play on real rosbag2 files written into tmp_path (sqlite3 and MCAP)."""
 
 import os
+import re
 import subprocess
 import sys
 import textwrap
@@ -955,12 +956,15 @@ def test_progress_lines_when_stderr_is_not_a_terminal(sequence, tmp_path, monkey
     source = write_bag(tmp_path / "in", sequence.frames)
     monkeypatch.setattr(common, "PROGRESS_PERIOD", 0.0)  # a line at every pair
     process_bag(source, TOPIC, tmp_path / "out", progress=True)
-    lines = capsys.readouterr().err.splitlines()
+    *lines, last = capsys.readouterr().err.splitlines()
     assert [line.split(",")[0] for line in lines] == [f"dac_bag: {k}/6 frames" for k in range(2, 7)]
     assert all(", ETA " in line for line in lines)
-    monkeypatch.setattr(common, "PROGRESS_PERIOD", 1e9)  # at most a line per period
+    final = r"dac_bag: 6 frames in [\d.]+ s \([\d.]+ frames/s\); output complete: "
+    assert re.fullmatch(final + re.escape(str(tmp_path / "out")), last), last
+    monkeypatch.setattr(common, "PROGRESS_PERIOD", 1e9)  # at most a line per period, and the last
     process_bag(source, TOPIC, tmp_path / "again", progress=True)
-    assert capsys.readouterr().err == ""
+    (last,) = capsys.readouterr().err.splitlines()
+    assert re.fullmatch(final + re.escape(str(tmp_path / "again")), last), last
 
 
 def test_an_interrupt_while_the_output_bag_is_created_still_marks_it_partial(

@@ -152,6 +152,11 @@ def test_a_corrupt_bag_is_reported_and_the_others_complete(bag_folder, tmp_path)
     assert summary["broken"]["status"] == "failed"
     assert "cannot open" in summary["broken"]["error"] and "broken" in done.stdout
     assert not (tmp_path / "out" / "broken").exists()
+    # a progress line per bag, with that bag's own frames/s
+    (line,) = [line for line in done.stderr.splitlines() if " a: " in line]
+    row = summary["a"]
+    assert f"a: complete, {row['frames']} frames, {row['pairs']} pairs in " in line
+    assert f" ({row['frames'] / row['seconds']:.1f} frames/s)" in line
     assert_same_outputs(tmp_path / "out", tmp_path / "out", ["a"])  # it opens
 
 
@@ -464,3 +469,29 @@ def test_one_thread_and_detection_ahead_write_the_same_bags(bag_folder, tmp_path
             [str(with_bad), "--topic", TOPIC, "--out", str(tmp_path / "x"), "--threads", "-1"]
         )
     assert refused.value.code == 2 and "--threads must be >= 0" in capsys.readouterr().err
+
+
+def test_progress_lines_give_each_bags_own_rate_and_none_for_a_failure():
+    import io
+    from types import SimpleNamespace
+
+    from dac_ros.bags.batch import BagOutcome, _BatchProgress
+
+    def units(*sizes):
+        return [SimpleNamespace(start=0, stop=size) for size in sizes]
+
+    plans = [(0, units(40)), (1, units(30)), (2, units(200, 100))]
+    stream = io.StringIO()
+    line = _BatchProgress(plans, stream)
+    outcomes = [
+        BagOutcome("in/a", "out/a", "a", "complete", 40, 39, seconds=1.5),
+        BagOutcome("in/b", "out/b", "b", "failed", 0, 0, error="cannot read it"),
+        BagOutcome("in/c", "out/c", "c", "complete", 300, 299, seconds=10.0),
+    ]
+    for (_, planned), outcome in zip(plans, outcomes, strict=True):
+        line.bag_done(outcome, planned)
+    a, b, c = stream.getvalue().splitlines()
+    assert a.startswith("dac_bag: [1/3] a: complete, 40 frames, 39 pairs in 1.5 s (26.7 frames/s)")
+    assert "; ETA " in a
+    assert b.startswith("dac_bag: [2/3] b: failed (cannot read it); ETA ") and "frames/s" not in b
+    assert c == "dac_bag: [3/3] c: complete, 300 frames, 299 pairs in 10.0 s (30.0 frames/s)"

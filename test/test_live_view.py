@@ -244,24 +244,41 @@ def test_a_foxglove_client_sees_images_and_their_annotations(ros_context, spin_u
 
 
 def test_live_view_refuses_a_port_in_use_by_name(ros_context):
+    import os
     import socket
+    import subprocess
+    import sys
 
+    from dac_ros.live_view import LiveViewUnavailable
     from dac_ros.node import DacNode
 
     taken = socket.socket()
     taken.bind(("127.0.0.1", 0))
     taken.listen()
+    port = taken.getsockname()[1]
     try:
         with pytest.raises(
-            ValueError, match=f"live view: cannot listen on 127.0.0.1:{taken.getsockname()[1]}"
+            LiveViewUnavailable,
+            match=f"live view: port {port} on 127.0.0.1 is in use .*: set live_view.port to a "
+            "free port, or to 0 for any free one",
         ):
             DacNode(
                 context=ros_context,
                 parameter_overrides=[
                     Parameter("live_view.enabled", value=True),
-                    Parameter("live_view.port", value=taken.getsockname()[1]),
+                    Parameter("live_view.port", value=port),
                 ],
             )
+        node = subprocess.run(
+            [os.path.join(os.path.dirname(sys.executable), "dac_node"), "--ros-args"]
+            + ["-p", "live_view.enabled:=true", "-p", f"live_view.port:={port}"],
+            capture_output=True,
+            text=True,
+            timeout=300,
+        )
+        assert node.returncode == 2, node.stderr
+        assert f"dac_node: error: live view: port {port} on 127.0.0.1 is in use" in node.stderr
+        assert "invalid parameter" not in node.stderr
     finally:
         taken.close()
 

@@ -1199,3 +1199,47 @@ def test_periods_of_log_lines_and_diagnostics_have_lower_bounds(nodes):
     assert node._diagnostics_timer.timer_period_ns == 10**8
     with pytest.raises(ValueError, match=r"stats_period=0\.5 must be 0"):
         nodes.dac("periods_at_start", stats_period=0.5)
+
+
+def test_use_sim_time_without_a_clock_is_said_and_diagnostics_go_on(nodes, spin_until, capfd):
+    """ROS time stands still without /clock: the node's timers run on wall time, it warns in
+    the log and on /diagnostics, and a /clock that arrives ends both.
+    """
+    from builtin_interfaces.msg import Time
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+    from rosgraph_msgs.msg import Clock
+
+    node = nodes.dac("sim_time", use_sim_time=True, diagnostics_period=0.2, no_image_warning=0.0)
+    listener = nodes.plain("sim_time_listener")
+    statuses = []
+    listener.create_subscription(DiagnosticArray, "/diagnostics", statuses.append, 50)
+    clock = listener.create_publisher(Clock, "/clock", 10)
+
+    def ours():
+        return [s for a in statuses for s in a.status if s.name == node.diagnostic_name]
+
+    log = []
+
+    def warned_in_log():
+        log.append(capfd.readouterr().err)
+        return "use_sim_time is true but no /clock message has arrived in " in "".join(log)
+
+    assert spin_until(
+        [node, listener],
+        lambda: any(s.level == DiagnosticStatus.WARN for s in ours()) and warned_in_log(),
+        timeout=60,
+    )
+    warned = next(s for s in ours() if s.level == DiagnosticStatus.WARN)
+    assert warned.message.startswith("use_sim_time: no /clock for ")
+    assert len(ours()) >= 25  # every 0.2 s of wall time, ROS time standing still at 0
+    assert "Publish /clock (dac_play --clock) or set use_sim_time:=false" in "".join(log)
+    ticks = [0]
+
+    def tick():
+        ticks[0] += 1
+        clock.publish(Clock(clock=Time(sec=100 + ticks[0])))
+        return False
+
+    seen = len(ours())
+    spin_until([node, listener], lambda: tick() or len(ours()) > seen + 10, timeout=60)
+    assert ours()[-1].level == DiagnosticStatus.OK, ours()[-1].message

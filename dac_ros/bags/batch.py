@@ -588,8 +588,9 @@ def _write_bag(
 
 
 class _BatchProgress:
-    """One line per finished bag on ``stream`` (None: silent), with the frame rate so far and
-    the time left at that rate.
+    """One line per finished bag on ``stream`` (None: silent): its frames, pairs, seconds and
+    frames/s (its own; none for a bag that failed or was skipped), and the time the bags left
+    need at the rate of those done so far.
     """
 
     def __init__(self, plans, stream):
@@ -604,15 +605,17 @@ class _BatchProgress:
         if self._stream is None:
             return
         elapsed = time.monotonic() - self._started
-        rate = self._done_frames / elapsed if elapsed > 0 else 0.0
-        eta = (self._total - self._done_frames) / rate if rate > 0 else 0.0
-        print(
-            f"dac_bag: [{self._done_bags}/{self._bags}] {outcome.name}: "
-            f"{outcome.status}, {outcome.frames} frames, {outcome.pairs} pairs in "
-            f"{outcome.seconds:.1f} s; {rate:.1f} frames/s, ETA {eta:.0f} s",
-            file=self._stream,
-            flush=True,
-        )
+        line = f"dac_bag: [{self._done_bags}/{self._bags}] {outcome.name}: {outcome.status}"
+        if outcome.status in ("complete", "partial") and outcome.frames:
+            line += f", {outcome.frames} frames, {outcome.pairs} pairs in {outcome.seconds:.1f} s"
+            if outcome.seconds > 0:
+                line += f" ({outcome.frames / outcome.seconds:.1f} frames/s)"
+        elif outcome.error:
+            line += f" ({outcome.error})"
+        left = self._total - self._done_frames
+        if left > 0 and self._done_frames and elapsed > 0:
+            line += f"; ETA {left / (self._done_frames / elapsed):.0f} s"
+        print(line, file=self._stream, flush=True)
 
 
 class _UnitFailed(Exception):

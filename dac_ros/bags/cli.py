@@ -13,14 +13,28 @@ from .processing import process_bag
 from .replay import play_bag
 
 
+def _in_finaliser(frame) -> bool:
+    """Whether ``frame`` runs inside a ``__del__``: an exception raised there is printed as
+    "Exception ignored in ..." with a traceback and dropped, so a signal handler only asks
+    for the stop there (the next check raises it).
+    """
+    while frame is not None:
+        if frame.f_code.co_name == "__del__":
+            return True
+        frame = frame.f_back
+    return False
+
+
 def _raise_interrupted(signum, frame):
     request_stop(signal.Signals(signum).name)
-    raise Interrupted(signal.Signals(signum).name)
+    if not _in_finaliser(frame):
+        raise Interrupted(signal.Signals(signum).name)
 
 
 def _raise_keyboard_interrupt(signum, frame):
     request_stop("SIGINT")
-    raise KeyboardInterrupt
+    if not _in_finaliser(frame):
+        raise KeyboardInterrupt
 
 
 def install_sigterm_handler():

@@ -147,12 +147,13 @@ class BagSummary:
 
 
 #: Seconds between progress lines when stderr is not a terminal (a log, a pipe, systemd).
-PROGRESS_PERIOD = 10.0
+PROGRESS_PERIOD = 3.0
 
 
 class Progress:
     """Progress of a long run on stderr: a bar redrawn in place on a terminal, else one line
-    every :data:`PROGRESS_PERIOD` s (so a log gets a bounded number of lines).
+    every :data:`PROGRESS_PERIOD` s (so a log gets a bounded number of lines) and a last line
+    with the rate and what was made.
     """
 
     def __init__(self, program: str, what: str, total: int | None, stream=None):
@@ -189,7 +190,17 @@ class Progress:
             )
         self.stream.flush()
 
-    def end(self) -> None:
-        """End the progress line (a newline on a terminal)."""
+    def end(self, done: int | None = None, result: str = "") -> None:
+        """End the progress: a newline on a terminal; in a log, with ``done`` given, the last
+        line: "``done what`` in ``s`` (``rate``/s); ``result``".
+        """
         if self.tty:
             self.stream.write("\n")
+        elif done is not None:
+            elapsed = time.monotonic() - self.started
+            rate = f" ({done / elapsed:.1f} {self.what}/s)" if elapsed > 0 and done else ""
+            tail = f"; {result}" if result else ""
+            self.stream.write(
+                f"{self.program}: {done} {self.what} in {elapsed:.1f} s{rate}{tail}\n"
+            )
+        self.stream.flush()

@@ -160,6 +160,7 @@ def process_bag(
             "imu_topic": imu_topic,
             "gyro_config": gyro_config,
         }
+        bar = Progress("dac_bag", "frames", sum(c.msgcount for c in connections))
         summary = _convert(
             reader,
             connections,
@@ -168,16 +169,19 @@ def process_bag(
             config,
             storage=storage,
             extras=extras,
-            progress=progress,
+            bar=bar if progress else None,
             on_pair=on_pair,
             threads=pipeline_threads(threads),
         )
         if summary.partial:
             summary.output = partial_dir / output_bag.name
             _mark_stopped(summary, partial_dir, storage)
-            return summary
-        move_into_place(partial_dir, output_bag, protected)
-        summary.output = output_bag
+        else:
+            move_into_place(partial_dir, output_bag, protected)
+            summary.output = output_bag
+        if progress:
+            state = "PARTIAL" if summary.partial else "complete"
+            bar.end(summary.frames, f"output {state}: {summary.output}")
         return summary
     finally:
         reader.close()
@@ -393,7 +397,7 @@ def _detected_ahead(messages, frames, keep_from: int, threads: int):
 
 
 def _convert(
-    reader, connections, path: Path, store, config, *, storage, extras, progress, on_pair, threads
+    reader, connections, path: Path, store, config, *, storage, extras, bar, on_pair, threads
 ) -> BagSummary:
     """Read, match and write. Ctrl-C, :class:`Interrupted` or a failing write stop the loop,
     the bag is closed (so it opens) and the summary is marked partial.
@@ -404,7 +408,6 @@ def _convert(
     types = typestore_types(store)  # rosbags' own classes: no rclpy needed to process a bag
     frames = MessageMatcher(config, types)
     started = time.monotonic()
-    bar = Progress("dac_bag", "frames", sum(c.msgcount for c in connections)) if progress else None
     try:
         bag = OutputBag(path, store, storage, extras)
     except (KeyboardInterrupt, Interrupted) as stop:  # while the bag was being created
@@ -439,6 +442,4 @@ def _convert(
             summary.partial = True
             summary.stopped_by = "; ".join(filter(None, (summary.stopped_by, str(error))))
     summary.seconds = time.monotonic() - started
-    if bar is not None:
-        bar.end()
     return summary

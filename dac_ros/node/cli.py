@@ -15,6 +15,7 @@ from rclpy.signals import SignalHandlerOptions
 
 from ..config import SETTINGS
 from ..heap import keep_freed_memory
+from ..live_view import LiveViewUnavailable
 from .dac_node import DacNode
 from .lifecycle import DacLifecycleNode
 from .parameters import check_params_file_applies, params_files
@@ -100,6 +101,9 @@ def main(args=None, managed: bool = False) -> int:
             executor.spin_once(timeout_sec=SPIN_PERIOD)
     except KeyboardInterrupt:
         pass
+    except LiveViewUnavailable as error:
+        print(f"{program}: error: {error}", file=sys.stderr)
+        return 2
     except (ValueError, ParameterException) as error:  # bad start-up parameter
         print(f"{program}: error: invalid parameter: {error}", file=sys.stderr)
         return 2

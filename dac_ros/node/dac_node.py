@@ -20,9 +20,11 @@ from __future__ import annotations
 
 import threading
 import time
+from dataclasses import replace
 
-from diagnostic_msgs.msg import DiagnosticArray
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rcl_interfaces.msg import SetParametersResult
+from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from rclpy.qos_overriding_options import QoSOverridingOptions
@@ -180,6 +182,8 @@ class DacNode(Node):
         self._last_publication: int | None = None  # publisher sequence number of the last message
         self._publishers_warned = 1
         self._watchdog_started = time.monotonic()
+        self._ros_time_seen: int | None = None
+        self._ros_time_since = self._watchdog_started
         self.health.reset()
         # A fresh profile: rclpy writes QoS overrides into the profile object it is given, and
         # qos_profile_sensor_data is shared by every node of the process.
@@ -223,7 +227,7 @@ class DacNode(Node):
             self._imu_subscription = self.create_subscription(
                 Imu, "imu", self.sensors.on_imu, imu_qos, qos_overriding_options=self._qos_overrides
             )
-        self._watchdog_timer = self.create_timer(1.0, self._watchdog)
+        self._watchdog_timer = self.create_timer(1.0, self._watchdog, clock=self.wall_clock)
         self._restart_stats_timer()
         self._input_qos = subscription.qos_profile
         self.active = True
@@ -344,7 +348,7 @@ class DacNode(Node):
         if timer is not None:
             self.destroy_timer(timer)
         period = self.get_parameter(parameter).value
-        return self.create_timer(period, callback) if period > 0 else None
+        return self.create_timer(period, callback, clock=self.wall_clock) if period > 0 else None
 
     def _restart_stats_timer(self) -> None:
         """The statistics line every ``stats_period`` s exactly (none for 0)."""
@@ -379,6 +383,13 @@ class DacNode(Node):
         view = getattr(getattr(self, "outputs", None), "live_view", None)
         if view is not None:
             health.values.update(view.gate.diagnostic_values())
+        stalled = self.sim_time_stalled_for() if self.active else 0.0
+        if stalled > hints.SIM_CLOCK_WARNING and health.level == DiagnosticStatus.OK:
+            health = replace(
+                health,
+                level=DiagnosticStatus.WARN,
+                message=f"use_sim_time: no /clock for {stalled:.0f} s; {health.message}",
+            )
         self.diagnostics_pub.publish(
             diagnostic_array(
                 health,
@@ -439,7 +450,36 @@ class DacNode(Node):
         """Publishers of the input topic (0 while unsubscribed)."""
         return self.subscription.get_publisher_count() if self.subscription is not None else 0
 
+    @property
+    def wall_clock(self) -> Clock:
+        """The steady clock the node's own timers run on (watchdog, statistics line,
+        ``/diagnostics``): with ``use_sim_time`` and no ``/clock`` ROS time stands still, and
+        a monitor must still hear from the node.
+        """
+        if getattr(self, "_wall_clock", None) is None:
+            self._wall_clock = Clock(clock_type=ClockType.STEADY_TIME)
+        return self._wall_clock
+
+    def sim_time_stalled_for(self) -> float:
+        """Seconds ROS time has stood still while ``use_sim_time`` is on (0 when it is off or
+        moving): no ``/clock`` is arriving. Sampled by the watchdog every second.
+        """
+        clock = self.get_clock()
+        if not getattr(clock, "ros_time_is_active", False):
+            return 0.0
+        now, ros_now = time.monotonic(), clock.now().nanoseconds
+        if ros_now != self._ros_time_seen:
+            self._ros_time_seen, self._ros_time_since = ros_now, now
+        return now - self._ros_time_since
+
     def _watchdog(self) -> None:
+        stalled = self.sim_time_stalled_for()
+        if stalled > hints.SIM_CLOCK_WARNING:
+            self.get_logger().warning(
+                hints.no_clock(stalled, self._ros_time_seen or 0),
+                throttle_duration_sec=10.0,
+                throttle_time_source_type=self.wall_clock,
+            )
         limit = self.get_parameter("no_image_warning").value
         since = self._last_frame_time or self._watchdog_started
         if limit > 0 and time.monotonic() - since > limit:

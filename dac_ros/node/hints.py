@@ -26,6 +26,23 @@ def image_topics_seen(
     return f"{wanted} topics seen: {shown} (remap with --ros-args -r image:={base})"
 
 
+#: Seconds ROS time may stand still under ``use_sim_time`` before the node says so.
+SIM_CLOCK_WARNING = 5.0
+
+
+def no_clock(seconds: float, ros_time_ns: int) -> str:
+    """``use_sim_time`` on and ROS time still for ``seconds`` at ``ros_time_ns``."""
+    if ros_time_ns == 0:
+        where = f"no /clock message has arrived in {seconds:.0f} s"
+    else:
+        where = f"/clock has stood at {ros_time_ns / 1e9:.3f} s for {seconds:.0f} s"
+    return (
+        f"use_sim_time is true but {where}: stamps of the node's outputs and of "
+        "/diagnostics stand still (its timers run on wall time). Publish /clock (dac_play "
+        "--clock) or set use_sim_time:=false"
+    )
+
+
 def no_images(seconds: float, input_topic: str, qos, topics_seen: str) -> str:
     """No image for ``seconds`` on ``input_topic`` (subscribed with ``qos``)."""
     return (

@@ -5,6 +5,7 @@ from __future__ import annotations
 from lifecycle_msgs.msg import Transition
 from rclpy.lifecycle import LifecycleNodeMixin, LifecycleState, TransitionCallbackReturn
 
+from ..live_view import LiveViewUnavailable
 from .dac_node import DacNode
 
 #: rclpy's private transition method (name-mangled), which every transition goes through: the
@@ -70,8 +71,9 @@ class DacLifecycleNode(LifecycleNodeMixin, DacNode):
         try:
             self._configure()
         except ValueError as error:
+            what = "" if isinstance(error, LiveViewUnavailable) else "invalid parameter: "
             self.get_logger().error(
-                f"configure refused, invalid parameter: {error}; still "
+                f"configure refused, {what}{error}; still "
                 "unconfigured (set the parameter and configure again)"
             )
             return TransitionCallbackReturn.FAILURE
