@@ -67,6 +67,20 @@ def _refuse_over(path: Path, width: int, height: int, max_pixels: int | None) ->
         )
 
 
+#: dac_match's overlay: at most one arrow per cell of this many px.
+ARROW_SPACING = 16.0
+
+
+def overlay_background(path: Path, gray: np.ndarray) -> np.ndarray:
+    """The picture to draw the overlay on: the file in colour (8-bit BGR, as OpenCV reads
+    it) where it has colour and the size matched, else ``gray`` (what was matched).
+    """
+    colour = cv2.imread(str(path), cv2.IMREAD_COLOR)
+    if colour is None or colour.shape[:2] != gray.shape:
+        return gray
+    return colour
+
+
 def match_files(image1: Path, image2: Path, params: Path | None = None):
     """Match two image files as the node matches two consecutive frames.
 
@@ -190,7 +204,19 @@ def main(argv=None) -> int:
     parser.add_argument("--params", type=Path, help="ROS 2 parameter file (config/dac.yaml form)")
     parser.add_argument("--json", type=Path, help="where to write the result")
     parser.add_argument("--overlay", type=Path, help="optional PNG with the matches drawn")
+    parser.add_argument(
+        "--arrow-spacing",
+        type=float,
+        default=ARROW_SPACING,
+        metavar="PX",
+        help=(
+            "overlay: at most one arrow per PX x PX cell, so textured areas stay readable "
+            f"(default {ARROW_SPACING:g}; 0 draws every match)"
+        ),
+    )
     args = parser.parse_args(argv)
+    if not args.arrow_spacing >= 0:
+        parser.error(f"--arrow-spacing must be >= 0, got {args.arrow_spacing}")
     try:
         if args.json is not None:
             check_writable(args.json, "--json")
@@ -209,7 +235,12 @@ def main(argv=None) -> int:
         if args.json is not None:
             args.json.write_text(json.dumps(result_json(result), indent=1))
         if args.overlay is not None:
-            canvas = draw_pair(gray2, result)
+            canvas = draw_pair(
+                overlay_background(args.image2, gray2),
+                result,
+                arrow_spacing=args.arrow_spacing,
+                legend_below=True,
+            )
             if not cv2.imwrite(str(args.overlay), canvas):
                 raise InputError(f"cannot write {args.overlay}")
     except (InputError, ValueError) as error:

@@ -25,6 +25,7 @@ def draw_matches(
     *,
     motion_scale: float = 1.0,
     caption: list[str] | None = None,
+    legend_below: bool = False,
 ) -> np.ndarray:
     """Draw the matches and occlusions of one pair on the current frame.
 
@@ -44,11 +45,13 @@ def draw_matches(
         Arrows end at the current position and start ``motion_scale`` times the motion
         behind it, so motions of a few pixels stay visible (1 = the previous position).
     caption : list of str, optional
-        Lines of a legend drawn in a box at the top left.
+        Lines of a legend, its text scaled to the image's width: in a darkened box at the top
+        left, or with ``legend_below`` in a band under the image (which it then hides none
+        of).
 
     Returns
     -------
-    (H, W, 3) uint8
+    (H, W, 3) uint8, or (H + band, W, 3) with ``legend_below``
         BGR copy with the matches as arrows towards the current position.
     """
     canvas = (
@@ -71,21 +74,75 @@ def draw_matches(
         )
     for x, y in keypoints2[occluded2]:
         cv2.circle(canvas, (round(x), round(y)), 3, OCCLUDED_CURRENT_COLOUR, 1, cv2.LINE_AA)
+    if caption and legend_below:
+        return legend_band(canvas, caption)
     if caption:
         _draw_caption(canvas, caption)
     return canvas
 
 
-def _draw_caption(canvas: np.ndarray, lines: list[str]) -> None:
-    font, size, thickness, step = cv2.FONT_HERSHEY_SIMPLEX, 0.45, 1, 17
+#: Font scale of the legend per pixel of image width (0.45 at 640 px), and its bounds.
+LEGEND_SCALE_PER_PIXEL = 0.45 / 640
+LEGEND_SCALE_BOUNDS = (0.3, 1.2)
+
+
+def _legend_font(width: int) -> tuple[float, int]:
+    """Font scale and line step (px) of a legend on an image ``width`` px wide."""
+    size = float(np.clip(width * LEGEND_SCALE_PER_PIXEL, *LEGEND_SCALE_BOUNDS))
+    return size, round(38 * size)
+
+
+def _draw_caption(canvas: np.ndarray, lines: list[str], top: int = 0) -> None:
+    font, thickness = cv2.FONT_HERSHEY_SIMPLEX, 1
+    size, step = _legend_font(canvas.shape[1])
     width = max(cv2.getTextSize(line, font, size, thickness)[0][0] for line in lines)
-    height = step * len(lines) + 6
-    box = canvas[:height, : width + 10]
+    height = step * len(lines) + step // 3
+    box = canvas[top : top + height, : width + 10]
     box[:] = (0.35 * box).astype(np.uint8)  # darken, so the text reads on any image
     for k, line in enumerate(lines):
         cv2.putText(
-            canvas, line, (5, step * (k + 1)), font, size, (255, 255, 255), thickness, cv2.LINE_AA
+            canvas,
+            line,
+            (5, top + step * (k + 1)),
+            font,
+            size,
+            (255, 255, 255),
+            thickness,
+            cv2.LINE_AA,
         )
+
+
+def legend_band(canvas: np.ndarray, lines: list[str]) -> np.ndarray:
+    """``canvas`` (H, W, 3) with a dark band under it holding ``lines``: (H + band, W, 3)."""
+    step = _legend_font(canvas.shape[1])[1]
+    band = np.zeros((step * len(lines) + step // 3, canvas.shape[1], 3), np.uint8)
+    out = np.vstack([canvas, band])
+    _draw_caption(out, lines, top=canvas.shape[0])
+    return out
+
+
+def spread_matches(keypoints2: np.ndarray, matches: np.ndarray, spacing: float) -> np.ndarray:
+    """At most one match per ``spacing`` x ``spacing`` px cell of the current frame, so
+    arrows do not pile up in textured areas: the first of each cell in ``matches``' order.
+
+    Parameters
+    ----------
+    keypoints2 : (N2, 2) float
+        Current positions, px.
+    matches : (M, 2) int
+    spacing : float
+        Cell size, px; <= 0 keeps every match.
+
+    Returns
+    -------
+    (K,) int
+        Indices into ``matches``, increasing.
+    """
+    if spacing <= 0 or len(matches) == 0:
+        return np.arange(len(matches))
+    cells = np.floor(np.asarray(keypoints2, np.float64)[matches[:, 1]] / spacing).astype(np.int64)
+    _, first = np.unique(cells, axis=0, return_index=True)
+    return np.sort(first)
 
 
 def pair_caption(
@@ -162,14 +219,33 @@ class TrackTrails:
             )
 
 
-def draw_pair(gray: np.ndarray, result, trails: TrackTrails | None = None) -> np.ndarray:
+def draw_pair(
+    gray: np.ndarray,
+    result,
+    trails: TrackTrails | None = None,
+    *,
+    arrow_spacing: float = 0.0,
+    legend_below: bool = False,
+) -> np.ndarray:
     """The debug overlay of a :class:`~dac_ros.pipeline.PairResult` on its current frame:
     arrows x :data:`OVERLAY_MOTION_SCALE`, and a legend with the counts; with ``trails``
     (updated with this result), each track's recent positions under the arrows.
 
+    Parameters
+    ----------
+    gray : (H, W) uint8, or (H, W, 3) uint8 BGR
+        The current frame (a colour one is drawn on in colour).
+    result : PairResult
+    trails : TrackTrails, optional
+    arrow_spacing : float
+        Draw at most one arrow per cell of this size, px (0: every match; the legend says
+        how many are drawn).
+    legend_below : bool
+        The legend in a band under the image instead of over its top left.
+
     Returns
     -------
-    (H, W, 3) uint8
+    (H, W, 3) uint8, or taller with ``legend_below``
         BGR.
     """
     dac = result.dac
@@ -182,17 +258,24 @@ def draw_pair(gray: np.ndarray, result, trails: TrackTrails | None = None) -> np
         result.timings_ms.get("total", 0.0),
         OVERLAY_MOTION_SCALE,
     )
+    drawn = spread_matches(result.keypoints2, dac.matches, arrow_spacing)
+    if len(drawn) < len(dac.matches):
+        caption[0] += f" ({len(drawn)} drawn, one per {arrow_spacing:g} px)"
     if trails is not None:
         caption.append(f"lines: the last {trails.length} positions of each track, a colour per id")
-        gray = cv2.cvtColor(np.ascontiguousarray(gray), cv2.COLOR_GRAY2BGR)
+        if gray.ndim == 2:
+            gray = cv2.cvtColor(np.ascontiguousarray(gray), cv2.COLOR_GRAY2BGR)
+        else:
+            gray = gray.copy()
         trails.draw(gray)
     return draw_matches(
         gray,
         result.keypoints1,
         result.keypoints2,
-        dac.matches,
+        dac.matches[drawn],
         dac.occluded1,
         dac.occluded2,
         motion_scale=OVERLAY_MOTION_SCALE,
         caption=caption,
+        legend_below=legend_below,
     )

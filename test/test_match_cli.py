@@ -63,7 +63,7 @@ def test_two_images_give_a_complete_json_and_overlay(pair, tmp_path):
     correct = seq.correct(0, k1[m[:, 0]], k2[m[:, 1]])
     assert correct.mean() >= 0.9 and correct.sum() >= 180
     overlay = cv2.imread(str(tmp_path / "out.png"))
-    assert overlay.shape == (480, 640, 3)
+    assert overlay.shape[1:] == (640, 3) and 480 + 60 <= overlay.shape[0] <= 480 + 90  # legend
     assert f"{len(m)} matches" in done.stdout
 
 
@@ -161,5 +161,42 @@ def test_an_overlay_alone_needs_no_json(pair, tmp_path):
     _, (a, b) = pair
     done = run(a, b, "--overlay", tmp_path / "o.png", cwd=tmp_path)
     assert done.returncode == 0, done.stderr
-    assert cv2.imread(str(tmp_path / "o.png")).shape == (480, 640, 3)
+    assert cv2.imread(str(tmp_path / "o.png")).shape[1:] == (640, 3)
     assert list(tmp_path.iterdir()) == [tmp_path / "o.png"] and " matches, " in done.stdout
+
+
+def test_the_overlay_of_a_small_colour_pair_keeps_its_colour_hides_nothing_and_thins(tmp_path):
+    from skimage.data import astronaut
+
+    colour = cv2.resize(cv2.cvtColor(astronaut(), cv2.COLOR_RGB2BGR), (400, 300))
+    moved = cv2.warpAffine(colour, np.float32([[1, 0, 4], [0, 1, 3]]), (400, 300))
+    a, b = tmp_path / "a.png", tmp_path / "b.png"
+    cv2.imwrite(str(a), colour)
+    cv2.imwrite(str(b), moved)
+
+    def overlay(*options):
+        out = tmp_path / f"o{len(options)}.png"
+        done = run(a, b, "--overlay", out, *options, cwd=tmp_path)
+        assert done.returncode == 0, done.stderr
+        return cv2.imread(str(out)), done.stdout
+
+    every, _ = overlay("--arrow-spacing", "0")
+    thinned, stdout = overlay()
+    matches = int(stdout.split(" matches")[0].rsplit(" ", 1)[1])
+    assert matches > 150
+    image, band = thinned[:300], thinned[300:]
+    assert 40 <= len(band) <= 60 and band[:, 250:].max() == 0  # the legend, under the image
+    untouched = np.all(image == moved, axis=2)  # pixels no arrow or mark covers
+    assert untouched.mean() > 0.5
+    assert (
+        np.abs(image[untouched].astype(int) - image[untouched].mean(axis=1, keepdims=True)).mean()
+        > 5
+    )
+    green = (0, 220, 0)
+
+    def arrow_pixels(canvas):
+        return int(np.all(canvas[:300] == green, axis=2).sum())
+
+    assert arrow_pixels(thinned) < 0.8 * arrow_pixels(every)
+    refused = run(a, b, "--overlay", tmp_path / "x.png", "--arrow-spacing", "-1", cwd=tmp_path)
+    assert refused.returncode == 2 and "--arrow-spacing must be >= 0, got -1.0" in refused.stderr
