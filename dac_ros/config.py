@@ -37,6 +37,8 @@ __all__ = [
     "imu_settings_from_file",
     "load_yaml_settings",
     "parameter_file_text",
+    "parameter_reference_markdown",
+    "parameter_summary_markdown",
     "pipeline_config",
     "settings_from_file",
 ]
@@ -356,5 +358,92 @@ def parameter_file_text() -> str:
     return "\n".join(lines) + "\n"
 
 
+#: What each group of settings is for (the README's table and docs/parameters.md).
+GROUP_PURPOSES = {
+    "": "the node: input transport, rate cap, time budget, logs, threads",
+    "image": "decoding: bit depth of 16-bit data, the largest frame accepted",
+    "live_view": "the Foxglove WebSocket the node can serve",
+    "imu": "the gyro's prediction of each pair",
+    "susan": "the SUSAN corner detector",
+    "attributes": "each feature's attribute vector",
+    "dac": "the DAC network's schedules and stop rule",
+    "prior": "the motion prediction DAC starts from",
+    "pipeline": "resets and the track rescue",
+    "refine": "an optional model check of the matches",
+}
+
+
+def _shown(value) -> str:
+    import json
+
+    return repr(value) if isinstance(value, float) else json.dumps(value)
+
+
+def _number(value) -> str:
+    """A bound as written: integers in full, others as %g."""
+    return str(int(value)) if float(value).is_integer() else f"{value:g}"
+
+
+def _groups() -> dict[str, list[Setting]]:
+    groups: dict[str, list[Setting]] = {}
+    for setting in SETTINGS:
+        groups.setdefault(setting.name.split(".")[0] if "." in setting.name else "", []).append(
+            setting
+        )
+    return groups
+
+
+def parameter_summary_markdown() -> str:
+    """The README's parameter table: each group, what it is for, its names and defaults."""
+    lines = ["| group | for | parameters (default) |", "|---|---|---|"]
+    for group, settings in _groups().items():
+        names = ", ".join(f"`{s.name}` {_shown(s.default)}" for s in settings)
+        lines.append(f"| {group or '(none)'} | {GROUP_PURPOSES[group]} | {names} |")
+    return "\n".join(lines) + "\n"
+
+
+def parameter_reference_markdown() -> str:
+    """``docs/parameters.md``: every setting with its default, range, access and meaning."""
+    lines = [
+        "# Parameters",
+        "",
+        "Generated from the settings table (`dac_ros/settings.py`): "
+        "`python -m dac_ros.config --reference > docs/parameters.md`. The same settings are "
+        "in `config/dac.yaml` (`python -m dac_ros.config`), `dac_node --help` and "
+        "`dac_param describe NAME`. Read-only ones are set at start-up only (`-p`, "
+        "`--params-file`); the others also on a running node, from the next frame.",
+    ]
+    for group, settings in _groups().items():
+        lines += [
+            "",
+            f"## {group or 'The node'}",
+            "",
+            GROUP_PURPOSES[group][0].upper() + GROUP_PURPOSES[group][1:] + ".",
+            "",
+        ]
+        lines += ["| name | default | values | meaning |", "|---|---|---|---|"]
+        for s in settings:
+            if s.choices:
+                values = " / ".join(s.choices)
+            elif s.off_or_at_least is not None:
+                values = f"0 (off) or >= {_number(s.off_or_at_least)}"
+            elif s.low is not None:
+                values = f"{_number(s.low)} to {_number(s.high)}"
+            else:
+                values = ""
+            if s.read_only:
+                values = f"{values}, read-only" if values else "read-only"
+            meaning = s.description.replace("<", "&lt;").replace(">", "&gt;").replace("|", "\\|")
+            lines.append(f"| `{s.name}` | {_shown(s.default)} | {values} | {meaning} |")
+    return "\n".join(lines) + "\n"
+
+
 if __name__ == "__main__":
-    print(parameter_file_text(), end="")
+    import sys
+
+    if "--reference" in sys.argv[1:]:
+        print(parameter_reference_markdown(), end="")
+    elif "--summary" in sys.argv[1:]:
+        print(parameter_summary_markdown(), end="")
+    else:
+        print(parameter_file_text(), end="")

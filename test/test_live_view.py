@@ -44,12 +44,12 @@ class FoxgloveClient:
 
     def _run(self):
         try:
-            asyncio.run(self._session())
+            asyncio.run(self._converse())
         except BaseException as error:  # reported by the test
             self.error = error
             self.subscribed.set()
 
-    async def _session(self):
+    async def _converse(self):
         import websockets
 
         async with websockets.connect(self.url, subprotocols=[SUBPROTOCOL]) as socket:

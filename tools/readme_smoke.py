@@ -4,15 +4,16 @@
     python3 tools/readme_smoke.py [--with-make-test] [--skip-pip-install] [--keep]
 
 The commands are read from the README's ```sh blocks, so the README stays true by
-construction. Each must exit 0 and print no traceback. What the README's commands need is
-made first in the clone: ``a.png``/``b.png`` and the bags ``recording/`` and
-``recordings/``, from the package's synthetic camera sequence. Adapted, and said so:
+construction. Each must exit 0 and print no traceback. What the README's commands need and
+do not make themselves is made first in the clone: ``a.png`` and ``b.png`` (two photos for
+``dac_match``), from the package's synthetic camera sequence. Adapted, and said so:
 - ``make test`` runs only with ``--with-make-test`` (it is the test suite itself);
 - ``ros2 run`` lines are skipped: the pip path has no ``ros2`` (a colcon workspace has);
-- optional arguments in ``[...]`` are left out, and ``more.bag`` (a ROS 1 bag the README only
-  names) is dropped;
-- ``dac_node`` runs in the background while the next block (``dac_param``) talks to it, then
-  gets Ctrl-C and must exit 0;
+- ``dac_node`` runs in the background while the next block talks to it, then gets Ctrl-C
+  and must exit 0. A node started with the IMU on also gets a listener on
+  ``/correspondences`` meanwhile: every pair must carry the camera model and normalised
+  keypoints (the bag's camera_info reached the node), and the node's summary must count
+  pairs the gyro predicted (its IMU did);
 - the pip install block runs in a venv of its own (``--skip-pip-install`` skips it).
 Exit code 0 when every command passed; each failure is printed with its output's tail.
 """
@@ -20,6 +21,7 @@ Exit code 0 when every command passed; each failure is printed with its output's
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import re
 import shutil
@@ -47,25 +49,61 @@ def sh_blocks(readme: str) -> list[list[str]]:
 
 
 def adapt(command: str) -> str:
-    """A README line as it can run here: optional ``[...]`` parts and ``more.bag`` dropped."""
-    command = re.sub(r"\s*\[[^\]]*\]", "", command)
-    return command.replace(" more.bag", "")
+    """A README line as it can run here: optional ``[...]`` parts dropped."""
+    return re.sub(r"\s*\[[^\]]*\]", "", command)
 
 
 def make_inputs(clone: Path, python: str) -> None:
-    """a.png, b.png, recording/ and recordings/{one,two}/ in the clone, as the README names."""
+    """a.png and b.png in the clone, as the README's dac_match example names them."""
     script = (
         "import cv2, sys\n"
         "from pathlib import Path\n"
-        "from dac_ros.testing import astronaut_sequence, write_image_bag\n"
+        "from dac_ros.testing import astronaut_sequence\n"
         "root = Path(sys.argv[1])\n"
-        "frames = astronaut_sequence(8, seed=1).frames\n"
+        "frames = astronaut_sequence(2, seed=1).frames\n"
         "cv2.imwrite(str(root / 'a.png'), frames[0]); cv2.imwrite(str(root / 'b.png'), frames[1])\n"
-        "write_image_bag(root / 'recording', frames, topic='/camera/image_raw')\n"
-        "for name in ('one', 'two'):\n"
-        "    write_image_bag(root / 'recordings' / name, frames[:4], topic='/camera/image_raw')\n"
     )
     subprocess.run([python, "-c", script, str(clone)], check=True, cwd=clone)
+
+
+#: Listens on /correspondences until SIGINT, then prints per message (camera_model, keypoints,
+#: normalised keypoints) as JSON; prints "ready" once the node's publisher is matched.
+COLLECTOR = """
+import json, signal, rclpy
+from dac_ros.msg import Correspondences
+rclpy.init()
+node = rclpy.create_node("readme_smoke_listener")
+seen, stop = [], []
+sub = node.create_subscription(
+    Correspondences, "/correspondences",
+    lambda m: seen.append((m.camera_model, len(m.current_x), len(m.current_normalized_x))), 50)
+signal.signal(signal.SIGINT, lambda *_: stop.append(1))
+ready = False
+while not stop:
+    rclpy.spin_once(node, timeout_sec=0.1)
+    if not ready and sub.get_publisher_count() > 0:
+        print("ready", flush=True)
+        ready = True
+print(json.dumps(seen), flush=True)
+"""
+
+
+def check_sensors_reached_the_node(listener_output: str, node_output: str) -> tuple[bool, str]:
+    """Whether every pair heard carried the camera model and normalised keypoints, and the
+    node's summary counts pairs predicted by the gyro.
+    """
+    seen = json.loads(listener_output.strip().splitlines()[-1])
+    gyro = re.search(r"gyro: (\d+) pairs predicted", node_output)
+    ok = (
+        len(seen) >= 5
+        and all(model == "plumb_bob" and n == normalised > 0 for model, n, normalised in seen)
+        and gyro is not None
+        and int(gyro.group(1)) >= 1
+    )
+    said = f"{len(seen)} pairs heard, camera models {sorted({m for m, _, _ in seen})}, "
+    said += f"normalised keypoints in {sum(n == k > 0 for _, k, n in seen)}; "
+    said += gyro.group(0) if gyro else "no gyro count in the node's summary"
+    return ok, said
 
 
 def run(command: str, cwd: Path, env: dict, timeout: float = 1800) -> tuple[bool, str]:
@@ -89,7 +127,7 @@ def main(argv=None) -> int:
     env = dict(os.environ, ROS_DOMAIN_ID=os.environ.get("ROS_DOMAIN_ID", "87"))
     env.pop("VIRTUAL_ENV", None)
     failures, passed = [], 0
-    node = None
+    node = listener = None
 
     def report(command, ok, output):
         nonlocal passed
@@ -150,6 +188,18 @@ def main(argv=None) -> int:
                     if node.poll() is not None or "listening on" not in lines[-1]:
                         report(command, False, "".join(lines) + node.stdout.read())
                         node = None
+                    elif "imu.enabled:=true" in command:
+                        listener = subprocess.Popen(
+                            [str(venv_bin / "python"), "-c", COLLECTOR],
+                            cwd=clone,
+                            env=path_env,
+                            stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT,
+                            text=True,
+                        )
+                        first = listener.stdout.readline()  # "ready", or why not
+                        if first.strip() != "ready":
+                            report("listener on /correspondences", False, first)
                     continue
                 report(command, *run(command, clone, path_env))
             if node is not None and not any(line.startswith("dac_node") for line in block):
@@ -161,11 +211,18 @@ def main(argv=None) -> int:
                     output,
                 )
                 node = None
+                if listener is not None:
+                    listener.send_signal(signal.SIGINT)
+                    heard, _ = listener.communicate(timeout=60)
+                    ok, said = check_sensors_reached_the_node(heard, output)
+                    report(f"camera_info and IMU reached the node ({said})", ok, heard + output)
+                    listener = None
         if not (clone / ".venv").exists():
             failures.append("make demo did not set up .venv")
     finally:
-        if node is not None:
-            node.kill()
+        for process in (node, listener):
+            if process is not None:
+                process.kill()
         if args.keep:
             print(f"clone kept in {clone}")
         else:
