@@ -44,7 +44,7 @@
       z: 0.0
       # See imu.camera_from_imu.x
       w: 1.0
-    # Worker processes of the frame pipeline: 1 decodes, detects and matches each frame in turn; 2 detects the next frame in a second process while the pair before is matched (the same results; slower on this 2-vCPU benchmark machine, where the two slow each other down: see README); 0 = the cores available, at most 2
+    # Worker processes of the frame pipeline: 1 decodes, detects and matches each frame in turn; 2 detects the next frame in a second process while the pair before is matched (the same results; slower on this 2-vCPU benchmark machine, where the two slow each other down: see docs/node.md); 0 = the cores available, at most 2
     threads: 1
     susan:
       # SUSAN brightness difference threshold t, grey levels (used when auto_threshold is 0)

@@ -64,7 +64,7 @@ PAPER_ATTRIBUTES = (
 #: (the feature's normalised neighbourhood, see :func:`_patch_descriptor`) -- the paper allows
 #: "as many attributes as desired".
 ATTRIBUTE_NAMES = (*PAPER_ATTRIBUTES, "patch")
-#: The set the benchmarks found best on consecutive real frames (README, "Attributes"):
+#: The set the benchmarks found best on consecutive real frames (docs/design.md, "Attributes"):
 #: coordinates first (they end DAC's distance sums early), then the 13x13 patch.
 DEFAULT_ATTRIBUTES = ("x", "y", "patch")
 _FIXED_SCALE = {"x", "y", "patch"}  # not standardised by normalise_pair (see there)

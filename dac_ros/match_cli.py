@@ -174,7 +174,7 @@ def refuse_overwriting_inputs(outputs: dict, inputs) -> None:
 
 
 def result_json(result) -> dict:
-    """The JSON document of one pair (README, "Two images without ROS")."""
+    """The JSON document of one pair (README, "On two images")."""
     dac = result.dac
     return {
         "keypoints1": result.keypoints1.astype(float).tolist(),

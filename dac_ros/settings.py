@@ -233,7 +233,7 @@ SETTINGS: tuple[Setting, ...] = (
         "Worker processes of the frame pipeline: 1 decodes, detects and matches each frame "
         "in turn; 2 detects the next frame in a second process while the pair before is "
         "matched (the same results; slower on this 2-vCPU benchmark machine, where the "
-        "two slow each other down: see README); 0 = the cores available, at most 2",
+        "two slow each other down: see docs/node.md); 0 = the cores available, at most 2",
         0,
         256,
         read_only=True,

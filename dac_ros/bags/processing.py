@@ -104,7 +104,7 @@ def process_bag(
     threads : int
         1: decode, detect and match each record in turn; 2: detect the next record in a
         worker process meanwhile (the same output; on the 2-vCPU benchmark machine it is
-        slower, see README); 0: the cores available, at most 2
+        slower, see docs/node.md); 0: the cores available, at most 2
         (:func:`~dac_ros.pipeline.pipeline_threads`).
 
     Returns
