@@ -70,8 +70,9 @@ def make_inputs(clone: Path, python: str) -> None:
 #: normalised keypoints) as JSON; prints "ready" once the node's publisher is matched.
 COLLECTOR = """
 import json, signal, rclpy
+from rclpy.signals import SignalHandlerOptions
 from dac_ros.msg import Correspondences
-rclpy.init()
+rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
 node = rclpy.create_node("readme_smoke_listener")
 seen, stop = [], []
 sub = node.create_subscription(
@@ -92,7 +93,10 @@ def check_sensors_reached_the_node(listener_output: str, node_output: str) -> tu
     """Whether every pair heard carried the camera model and normalised keypoints, and the
     node's summary counts pairs predicted by the gyro.
     """
-    seen = json.loads(listener_output.strip().splitlines()[-1])
+    try:
+        seen = json.loads(listener_output.strip().splitlines()[-1])
+    except (IndexError, ValueError):
+        return False, "the listener printed no list of pairs"
     gyro = re.search(r"gyro: (\d+) pairs predicted", node_output)
     ok = (
         len(seen) >= 5
