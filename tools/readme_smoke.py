@@ -194,7 +194,7 @@ def main(argv=None) -> int:
                         node = None
                     elif "imu.enabled:=true" in command:
                         listener = subprocess.Popen(
-                            [str(venv_bin / "python"), "-c", COLLECTOR],
+                            [str(venv_bin / "python"), "-P", "-c", COLLECTOR],  # -P: no source dir
                             cwd=clone,
                             env=path_env,
                             stdout=subprocess.PIPE,
