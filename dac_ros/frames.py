@@ -155,6 +155,15 @@ class PairResult:
     track_lengths2: np.ndarray = field(default_factory=lambda: np.zeros(0, np.uint32))
     prior: PriorSource | Literal["none"] = "none"  # the accepted prior, or none (cold)
     priors_rejected: int = 0  # priors tried first and dropped by the check
+    seeds: tuple[str, ...] = ()  # what placed the alignment's features: ("gyro",) or none
+
+    @property
+    def motion_prior(self) -> str:
+        """Every prediction that went into the pair, "+"-joined in the order used: what
+        placed the track rescue's features (``seeds``), then DAC's prior: "gyro+aligned",
+        "aligned", "gyro", "refit", "coarse", "none" ... (``Correspondences.motion_prior``).
+        """
+        return "+".join((*self.seeds, self.prior))
 
     @property
     def matches(self) -> np.ndarray:

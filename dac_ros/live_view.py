@@ -62,10 +62,12 @@ STATISTICS_SCHEMA = {
         for name, kind in (
             ("sequence", "integer"),
             ("matches", "integer"),
-            ("occluded", "integer"),
+            ("occluded_previous", "integer"),
+            ("occluded_current", "integer"),
             ("features", "integer"),
             ("epochs", "integer"),
             ("converged", "boolean"),
+            ("stop_reason", "string"),
             ("prior", "string"),
             ("processing_ms", "number"),
             ("latency_ms", "number"),
@@ -435,8 +437,9 @@ class LiveView:
         kinds = messages.PointsAnnotationType
         line_list, dots = kinds.LineList, kinds.Points
         legend = (
-            f"{len(matches)} matches, {int(occluded.sum())} occluded, "
-            f"{int((~occluded & ~matched).sum())} unconfirmed; epochs {result.dac.epochs}"
+            f"{len(matches)} matches, {int(occluded.sum())} occluded in this frame, "
+            f"{int((~occluded & ~matched).sum())} unconfirmed; epochs {result.dac.epochs} "
+            f"({result.dac.stop_reason})"
         )
         return messages.ImageAnnotations(
             points=[
@@ -463,11 +466,13 @@ class LiveView:
         return {
             "sequence": int(result.sequence2),
             "matches": len(result.dac.matches),
-            "occluded": int(result.dac.occluded1.sum() + result.dac.occluded2.sum()),
+            "occluded_previous": int(result.dac.occluded1.sum()),
+            "occluded_current": int(result.dac.occluded2.sum()),
             "features": len(result.keypoints2),
             "epochs": int(result.dac.epochs),
             "converged": bool(result.dac.converged),
-            "prior": result.prior,
+            "stop_reason": str(result.dac.stop_reason),
+            "prior": result.motion_prior,
             "processing_ms": float(result.timings_ms.get("total", 0.0)),
             "latency_ms": float(latency_ms),
         }

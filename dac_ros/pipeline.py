@@ -444,6 +444,13 @@ class FrameMatcher:
             "total": 1e3 * (done - start),
             "detect_ahead": 1e3 * detection.seconds if used_ahead and detection else 0.0,
         }
+        gyro_placed = (
+            gyro_homography is not None
+            and alignment is not None
+            and len(alignment.found) > 0
+            and prior is not None
+            and prior.source != "gyro"
+        )
         return _pair_result(
             previous,
             current,
@@ -454,6 +461,7 @@ class FrameMatcher:
             prior,
             rejected,
             timings_ms,
+            seeds=("gyro",) if gyro_placed else (),
         )
 
     def _detect(
@@ -595,6 +603,7 @@ def _pair_result(
     prior: MotionPrior | None,
     rejected: int,
     timings_ms: dict,
+    seeds: tuple[str, ...] = (),
 ) -> PairResult:
     """The pair as :meth:`FrameMatcher.process` returns it."""
     return PairResult(
@@ -615,6 +624,7 @@ def _pair_result(
         prior=prior.source if prior is not None else "none",
         priors_rejected=rejected,
         timings_ms=timings_ms,
+        seeds=seeds,
     )
 
 

@@ -205,10 +205,11 @@ def pair_to_messages(
         current_track_lengths=seq(result.track_lengths2, np.uint32),
         epochs=int(dac.epochs),
         converged=bool(dac.converged),
+        stop_reason=str(dac.stop_reason),
         processing_time_ms=float(
             result.timings_ms.get("total", 0.0) + result.timings_ms.get("detect_ahead", 0.0)
         ),
-        motion_prior=str(result.prior),
+        motion_prior=result.motion_prior,
     )
     maps = types.OcclusionMaps(
         **common,

@@ -60,18 +60,26 @@ uint64[] previous_track_ids
 uint64[] current_track_ids
 uint32[] current_track_lengths
 
-# DAC run facts: epochs run (one epoch = one half epoch in each map), and whether the stop
-# criterion was met: every non-occluded feature of both frames is in a match confirmed by both
-# maps. False when DAC stopped otherwise: stalled (an epoch at the final schedules changed no
-# state, so later epochs would not either; the matches are complete and the few features left
-# in no match are UNCONFIRMED in OcclusionMaps), max_epochs, or the time budget.
+# DAC run facts. epochs: epochs run (one epoch = one half epoch in each map).
+# converged: the paper's stop test held: every non-occluded feature of both frames is in a
+# match confirmed by both maps. It is NOT a quality flag: with a motion prior DAC usually ends
+# after its scheduled epochs without that test (stop_reason "max_epochs"), and those matches
+# are as good; read stop_reason to know why DAC ended.
+# stop_reason: "converged" (the test held), "max_epochs" (the scheduled epochs ran: the usual
+# end with a motion prior, dac.max_epochs / prior.aligned_epochs / prior.epochs_at_floor),
+# "stalled" (an epoch at the final schedules changed no state, so later epochs would not
+# either; the few features left in no match are UNCONFIRMED in OcclusionMaps) or "deadline"
+# (the node's time_budget cut DAC short: the matches found so far, fewer than usual).
 uint32 epochs
 bool converged
+string stop_reason
 # Wall-clock processing time of this pair (detection, attributes and matching), milliseconds.
 float32 processing_time_ms
-# Where the motion prior of the accepted matching came from: "aligned" (the motion of the
+# Every motion prediction that went into the pair, "+"-joined in the order used: first what
+# placed the track rescue's features ("gyro" when the IMU's rotation did; else the previous
+# pair's motion, not named), then where DAC's prior came from: "aligned" (the motion of the
 # previous frame's features as the track rescue's alignment found them again), "gyro" (the
 # IMU's rotation, with the previous pair's other motion), "stream" (the previous pair's
 # motion), "refit" (the motion the first prior's matches agreed on), "coarse" (a pass on
-# downscaled frames) or "none" (a cold start, as in the paper).
+# downscaled frames) or "none" (a cold start, as in the paper). E.g. "gyro+aligned".
 string motion_prior

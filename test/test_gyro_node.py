@@ -41,20 +41,20 @@ class Stream:
     samples, collecting the correspondences.
     """
 
-    def __init__(self, context, spin_until, camera, namespace):
+    def __init__(self, context, spin_until, camera, namespace, rescue_alignment=False):
         from dac_ros.msg import Correspondences
         from dac_ros.node import DacNode
 
         overrides = {
             "stats_period": 0.0,
             "imu.enabled": True,
-            # the gyro prior as the pair's prior (with the rescue's alignment, on by default,
-            # the gyro seeds the alignment and the aligned motion comes first)
-            "pipeline.rescue_alignment": False,
-            "pipeline.rescue_threshold": 0.8,
             f"qos_overrides./{namespace}/image.subscription.reliability": "reliable",
             f"qos_overrides./{namespace}/imu.subscription.reliability": "reliable",
         }
+        if not rescue_alignment:
+            # the gyro prior as the pair's prior (with the rescue's alignment, on by default,
+            # the gyro seeds the alignment and the aligned motion comes first)
+            overrides |= {"pipeline.rescue_alignment": False, "pipeline.rescue_threshold": 0.8}
         self.node = DacNode(
             context=context,
             namespace=namespace,
@@ -163,6 +163,43 @@ def test_image_imu_and_camera_info_streams_give_gyro_priors(ros_context, spin_un
     log = capfd.readouterr().err
     assert "a pair without the gyro: no camera_info on /gyro_ok/camera_info" in log
     assert "gyro: 5 pairs predicted, 1 without it" in log  # the summary
+
+
+def test_messages_say_what_predicted_each_pair_and_why_dac_stopped(
+    ros_context, spin_until, camera, monkeypatch
+):
+    """With the defaults and an IMU: a pair whose rescue the gyro placed says
+    "gyro+aligned", one without IMU samples "aligned"; DAC ends after its scheduled epoch
+    ("max_epochs", not converged), and a pair the time budget cuts says "deadline".
+    """
+    from types import SimpleNamespace
+
+    from dac_ros.kernels import som_driver
+
+    stream = Stream(ros_context, spin_until, camera, "said", rescue_alignment=True)
+    try:
+        stream.send_info()
+        for t in range(3):
+            stream.send_samples(camera.frame_times[t] + 0.02)
+            stream.send_frame(t)
+        stream.send_frame(3)  # no IMU sample at or after it: the gyro cannot say
+        # DAC's clock only (detection's is another module's): DAC finds its deadline passed
+        monkeypatch.setattr(som_driver, "time", SimpleNamespace(perf_counter=lambda: float("inf")))
+        stream.send_samples(camera.frame_times[4] + 0.02)
+        stream.send_frame(4)
+        monkeypatch.undo()
+        said = [(c.motion_prior, c.stop_reason, c.converged) for c in stream.results]
+        assert said == [
+            ("gyro+aligned", "max_epochs", False),
+            ("gyro+aligned", "max_epochs", False),
+            ("aligned", "max_epochs", False),
+            ("gyro+aligned", "deadline", False),
+        ], said
+        assert stream.node.stats.over_budget == 1
+        assert stream.node.stats.gyro == {"used": 3, "fallbacks": 1, "refused": 0}
+        assert len(stream.results[2].match_previous) > 300
+    finally:
+        stream.close()
 
 
 def test_imu_faults_leave_the_pair_without_the_gyro_and_are_said(

@@ -152,7 +152,7 @@ class FrameStats:
         self.matches: deque[int] = deque(maxlen=window)
         self.occluded: deque[int] = deque(maxlen=window)
         self.epochs: deque[int] = deque(maxlen=window)
-        self.priors: deque[str] = deque(maxlen=window)  # PairResult.prior of each pair
+        self.priors: deque[str] = deque(maxlen=window)  # PairResult.motion_prior of each pair
         self.priors_rejected = 0  # motion priors dropped by their check, since start
         self.received = self.lost = self.dropped = self.rejected = self.failed = 0
         self.resets = self.over_budget = self.processed = self.pairs = 0
@@ -171,7 +171,7 @@ class FrameStats:
         self.matches.append(len(result.matches))
         self.occluded.append(int(result.dac.occluded1.sum() + result.dac.occluded2.sum()))
         self.epochs.append(result.dac.epochs)
-        self.priors.append(result.prior)
+        self.priors.append(result.motion_prior)
         self.priors_rejected += result.priors_rejected
 
     def counts(self) -> str:
@@ -203,7 +203,8 @@ class FrameStats:
             f"{busy}{fps:.1f} pairs/s over the last {elapsed:.0f} s; last "
             f"{len(self.latency_ms)} pairs: latency p50 {lat[0]:.1f} ms p95 {lat[1]:.1f} ms,"
             f" processing median {np.median(self.process_ms):.1f} ms, matches median "
-            f"{np.median(self.matches):.0f}, occluded median {np.median(self.occluded):.0f},"
+            f"{np.median(self.matches):.0f}, occluded (both frames) median "
+            f"{np.median(self.occluded):.0f},"
             f" epochs median {np.median(self.epochs):.0f}, {self.prior_counts()};"
             f" {self.counts()}"
         )
