@@ -261,18 +261,26 @@ def describe(descriptor) -> str:
     return "\n".join(lines)
 
 
+def _set_or_say(target: NodeParameters, parameters, nothing: str) -> bool:
+    """Set all of ``parameters`` or none; False, with the node's reason on stderr ("nothing
+    ``nothing``: ..."), when it refused.
+    """
+    done, reason = target.set_atomically(parameters)
+    if not done:
+        print(
+            f"dac_param: nothing {nothing}: {target.name} refused: {reason or 'no reason given'}",
+            file=sys.stderr,
+        )
+    return done
+
+
 def _set(target: NodeParameters, arguments: list[str]) -> int:
     """Set NAME VALUE pairs atomically (values read as YAML, checked against their types)."""
     pairs = list(zip(arguments[::2], arguments[1::2], strict=True))
     target.check_known([name for name, _ in pairs])
     descriptors = target.descriptors([name for name, _ in pairs])
     parameters = [typed_parameter(name, text, descriptors[name].type) for name, text in pairs]
-    done, reason = target.set_atomically(parameters)
-    if not done:
-        print(
-            f"dac_param: nothing set: {target.name} refused: {reason or 'no reason given'}",
-            file=sys.stderr,
-        )
+    if not _set_or_say(target, parameters, "set"):
         return 1
     for name, text in pairs:
         print(f"{name}: set to {text}")
@@ -293,14 +301,8 @@ def _load(target: NodeParameters, path: str) -> int:
             unchanged += 1
             continue
         parameters.append(checked_parameter(name, value, descriptors[name].type))
-    if parameters:
-        done, reason = target.set_atomically(parameters)
-        if not done:
-            print(
-                f"dac_param: nothing loaded: {target.name} refused: {reason or 'no reason given'}",
-                file=sys.stderr,
-            )
-            return 1
+    if parameters and not _set_or_say(target, parameters, "loaded"):
+        return 1
     kept = f" ({unchanged} read-only at their value left as they are)" if unchanged else ""
     print(f"dac_param: loaded {len(parameters)} parameters from {path} into {target.name}{kept}")
     return 0

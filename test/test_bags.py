@@ -207,54 +207,63 @@ def test_dac_bag_command_line(sequence, tmp_path):
     assert len(read_output(tmp_path / "out")["/correspondences"]) == 2
 
 
-@pytest.mark.multiprocess
-def test_dac_play_drives_the_node_with_one_result_per_pair(
-    ros_context, spin_until, sequence, tmp_path
-):
+def replay_target(ros_context, spin_until, **parameters):
+    """A DacNode on ``/image`` (reliable, as a bag replay into a matcher should be: nothing
+    is lost in transport) and a node collecting its Correspondences, connected:
+    (node, collector, the list it fills).
+    """
     import rclpy
     from rclpy.parameter import Parameter
 
     from dac_ros.msg import Correspondences
     from dac_ros.node import DacNode
 
-    frames = sequence.frames + sequence.frames[::-1][1:]  # 11 frames at 10 Hz, played at 5 Hz
-    source = write_bag(tmp_path / "in", frames, period_ns=100_000_000, extra_topic=False)
-    # Reliable, as a bag replay into a matcher should be: nothing is lost in transport.
+    overrides = {
+        "stats_period": 0.0,
+        "qos_overrides./image.subscription.reliability": "reliable",
+        **parameters,
+    }
     node = DacNode(
         context=ros_context,
-        parameter_overrides=[
-            Parameter("stats_period", value=0.0),
-            Parameter("qos_overrides./image.subscription.reliability", value="reliable"),
-        ],
+        parameter_overrides=[Parameter(k, value=v) for k, v in overrides.items()],
     )
     collector = rclpy.create_node("collector", context=ros_context)
-    received = []
+    received: list = []
     collector.create_subscription(Correspondences, "correspondences", received.append, 50)
+    assert spin_until([node, collector], lambda: collector.count_publishers("correspondences") > 0)
+    return node, collector, received
+
+
+def played_into(nodes, spin_until, bag, *options, rate="0.5") -> str:
+    """``dac_play bag options --rate rate`` in a child process, ``nodes`` spun until it has
+    ended (it starts publishing once it is up); its output, after an exit code 0.
+    """
+    play = subprocess.Popen(
+        [os.path.join(BIN, "dac_play"), str(bag), *options, "--rate", rate],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
+    deadline = time.monotonic() + 120
+    while play.poll() is None and time.monotonic() < deadline:
+        spin_until(nodes, lambda: False, timeout=0.1)
+    output = play.communicate(timeout=10)[0]
+    assert play.returncode == 0, output
+    return output
+
+
+@pytest.mark.multiprocess
+def test_dac_play_drives_the_node_with_one_result_per_pair(
+    ros_context, spin_until, sequence, tmp_path
+):
+
+    frames = sequence.frames + sequence.frames[::-1][1:]  # 11 frames at 10 Hz, played at 5 Hz
+    source = write_bag(tmp_path / "in", frames, period_ns=100_000_000, extra_topic=False)
+    node, collector, received = replay_target(ros_context, spin_until)
     try:
-        assert spin_until(
-            [node, collector], lambda: collector.count_publishers("correspondences") > 0
+        output = played_into(
+            [node, collector], spin_until, source, "--topic", TOPIC, "--remap-to", "/image"
         )
-        play = subprocess.Popen(
-            [
-                os.path.join(BIN, "dac_play"),
-                str(source),
-                "--topic",
-                TOPIC,
-                "--remap-to",
-                "/image",
-                "--rate",
-                "0.5",
-            ],
-            stdout=subprocess.PIPE,
-            stderr=subprocess.STDOUT,
-            text=True,
-        )
-        # dac_play starts publishing once it is up; spin until it has ended
-        deadline = time.monotonic() + 120
-        while play.poll() is None and time.monotonic() < deadline:
-            spin_until([node, collector], lambda: False, timeout=0.1)
-        output = play.communicate(timeout=10)[0]
-        assert play.returncode == 0, output
         assert "published 11 messages" in output
         stats = node.stats
         assert spin_until(
@@ -285,12 +294,6 @@ def test_dac_play_of_the_sample_bag_brings_camera_info_and_the_gyro_to_the_node(
     """The sample bag replayed with its companions: every pair carries the calibration's
     model and normalised keypoints, and the gyro predicts every pair after the first frame.
     """
-    import rclpy
-    from rclpy.parameter import Parameter
-
-    from dac_ros.msg import Correspondences
-    from dac_ros.node import DacNode
-
     made = subprocess.run(
         [os.path.join(BIN, "dac_sample_bag"), str(tmp_path / "sample"), "--frames", "6"],
         capture_output=True,
@@ -299,33 +302,15 @@ def test_dac_play_of_the_sample_bag_brings_camera_info_and_the_gyro_to_the_node(
     )
     assert made.returncode == 0, made.stderr
     assert "6 frames on /camera/image_raw, 6 on /camera/camera_info" in made.stdout
-    node = DacNode(
-        context=ros_context,
-        parameter_overrides=[
-            Parameter("stats_period", value=0.0),
-            Parameter("imu.enabled", value=True),
-            Parameter("qos_overrides./image.subscription.reliability", value="reliable"),
-        ],
-    )
-    collector = rclpy.create_node("collector", context=ros_context)
-    received = []
-    collector.create_subscription(Correspondences, "correspondences", received.append, 50)
+    node, collector, received = replay_target(ros_context, spin_until, **{"imu.enabled": True})
     try:
-        assert spin_until(
-            [node, collector], lambda: collector.count_publishers("correspondences") > 0
+        output = played_into(
+            [node, collector],
+            spin_until,
+            tmp_path / "sample",
+            *("--topic", TOPIC, "--remap-to", "/image", "--clock"),
+            rate="0.25",
         )
-        play = subprocess.Popen(
-            [os.path.join(BIN, "dac_play"), str(tmp_path / "sample"), "--topic", TOPIC]
-            + ["--remap-to", "/image", "--rate", "0.25", "--clock"],
-            stdout=subprocess.PIPE,
-            stderr=subprocess.STDOUT,
-            text=True,
-        )
-        deadline = time.monotonic() + 120
-        while play.poll() is None and time.monotonic() < deadline:
-            spin_until([node, collector], lambda: False, timeout=0.1)
-        output = play.communicate(timeout=10)[0]
-        assert play.returncode == 0, output
         # 6 frames at 10 Hz and the gyro at 200 Hz from 0.1 s before to 0.1 s after them
         assert "(/camera/camera_info 6, /camera/image_raw 6, /imu 140)" in output, output
         stats = node.stats
