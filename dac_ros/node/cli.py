@@ -28,8 +28,11 @@ def _usage(program: str = "dac_node") -> str:
         "",
         "SUSAN + DAC feature matching on consecutive frames of an image topic.",
         "Subscribes image (sensor_msgs/Image; with -p image_transport:=compressed,",
-        "<image>/compressed); publishes correspondences, occlusion_maps, ~/debug_image",
-        "(and /compressed), ~/image_markers and its status on /diagnostics; service ~/reset.",
+        "<image>/compressed), the camera_info beside it if published, and with",
+        "-p imu.enabled:=true imu (sensor_msgs/Imu, the gyro); publishes correspondences,",
+        "occlusion_maps, ~/debug_image (and /compressed), ~/image_markers and its status on",
+        "/diagnostics; service ~/reset. Parameters: docs/parameters.md; a bag to try it on:",
+        "dac_sample_bag.",
     ]
     if program == "dac_lifecycle_node":
         lines.append(
