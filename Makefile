@@ -59,7 +59,7 @@ readme-smoke:
 	$(PYTHON) tools/readme_smoke.py
 
 bench: $(VENV)/.installed readme-smoke
-	$(PY) tools/bench_report.py table1 quality wide tracks gyro
+	$(PY) tools/bench_report.py table1 quality wide forward tracks gyro
 
 bench-speed: $(VENV)/.installed
 	$(PY) tools/bench_report.py detector dac_speed node_speed bag_speed soak

@@ -32,7 +32,6 @@ import time
 
 import cv2
 import numpy as np
-from tracks import LONG, add_pair_to_tracks, score, top_up
 
 from dac_ros.camera import CameraModel
 from dac_ros.gyro import GyroBuffer, rotation_homography
@@ -40,6 +39,7 @@ from dac_ros.pipeline import FrameMatcher
 from dac_ros.synthetic_sequence import make_rotation_sequence
 
 from common import gray_pictures
+from tracks import LONG, add_pair_to_tracks, score, top_up
 
 PICTURES = ("astronaut", "coffee", "chelsea")
 SPEEDS = (

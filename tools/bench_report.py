@@ -37,6 +37,10 @@ BENCHMARKS = {
         "Two images no tracker relates: large motion, any turn, a viewpoint change, stereo",
         [],
     ),
+    "forward": (
+        "A camera driving forward through a 3D scene: matches, tracks and occlusion maps",
+        [],
+    ),
     "tracks": ("Tracks over 40 real frames with exact ground truth", []),
     "gyro": ("A rotating camera with a gyro: DAC and KLT with and without its prediction", []),
     "detector": ("SUSAN speed and repeatability against goodFeaturesToTrack and FAST", []),

@@ -1,0 +1,185 @@
+"""A camera driving forward through a 3D scene, with exact motion and visibility.
+
+    .venv/bin/python bench/forward.py [--frames 40]
+
+The commonest robot motion, which the homography sets of ``bench/quality.py`` cannot have:
+parallax, features leaving the view, and surfaces hiding one another. The scene
+(:mod:`dac_ros.forward_scene`, ray-cast): a corridor 4 x 3 m (floor, walls, ceiling and far
+wall textured with scikit-image pictures) with three boxes at several depths; the camera
+drives forward, sways and turns a little, and passes the nearer boxes. Three sequences of
+640 x 480 frames: slow (0.07 m a frame), fast (2.2 times that), and slow with a box
+crossing the view on its own (0.06 m a frame sideways). No setting of the project was chosen
+on these scenes (held out).
+
+Per consecutive pair, at 3 px against the truth (a match counts only if its point is
+visible in the next frame): DAC as a stream (``FrameMatcher``, the defaults), DAC without
+the track rescue's alignment (``pipeline.rescue_alignment: false``), the alignment's
+placements alone on the pair (no DAC), KLT (GFTT 1000, 3-level LK, forward-backward) and
+ORB(1000) + BF cross-check. DAC's occlusion map of frame 1 against the truth (not visible
+in frame 2: hidden behind a nearer surface or out of view): precision and recall, and the
+recall of each kind. Tracks: correct for >= 10 frames, DAC's track ids against a chained KLT
+(``bench/tracks.py``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import cv2
+import numpy as np
+from skimage import data
+
+from dac_ros.config import pipeline_config
+from dac_ros.forward_scene import HIDDEN, OUT_OF_VIEW, box, corridor, make_forward_sequence
+from dac_ros.pipeline import FrameMatcher
+
+from quality import klt_method, orb_method
+from tracks import LONG, dac_tracks, klt_tracks, score
+from wide import alignment_method
+
+#: Forward speed of the slow sequences, m per frame; the fast one drives 2.2 times as fast.
+SLOW = 0.07
+FAST = 2.2 * SLOW
+#: The crossing box's sideways speed, m per frame.
+CROSSING = 0.06
+
+
+def textures() -> dict[str, np.ndarray]:
+    def gray(image):
+        return cv2.cvtColor(image, cv2.COLOR_RGB2GRAY) if image.ndim == 3 else image
+
+    names = ("grass", "brick", "chelsea", "moon", "coffee", "astronaut", "rocket", "camera")
+    return {name: gray(getattr(data, name)()) for name in names}
+
+
+def scene(crossing: bool = False):
+    """The corridor with its boxes (a box crossing the view from the left with ``crossing``)."""
+    tex = textures()
+    rectangles = corridor(tex["grass"], tex["brick"], tex["chelsea"], tex["moon"], tex["coffee"])
+    rectangles += box((-1.9, 0.4, 2.8), (-0.9, 1.5, 3.6), tex["astronaut"])
+    rectangles += box((0.7, -0.3, 5.0), (1.8, 1.5, 6.2), tex["rocket"])
+    rectangles += box((-0.6, 0.2, 11.0), (0.6, 1.5, 12.0), tex["camera"])
+    if crossing:
+        rectangles += box(
+            (-2.6, -0.2, 6.0), (-1.9, 0.6, 6.6), tex["coffee"], velocity=(CROSSING, 0.0, 0.0)
+        )
+    return rectangles
+
+
+def sequences(n_frames: int):
+    return {
+        f"slow ({SLOW} m/frame)": make_forward_sequence(scene(), n_frames, speed=SLOW, seed=1),
+        f"fast ({FAST:.3f} m/frame)": make_forward_sequence(scene(), n_frames, speed=FAST, seed=2),
+        "slow, a box crossing": make_forward_sequence(
+            scene(crossing=True), n_frames, speed=SLOW, seed=3
+        ),
+    }
+
+
+def pair_figures(sequence, t, p1, p2, matches):
+    """(correct, matched) at 3 px for matches of frame t."""
+    if not len(matches):
+        return 0, 0
+    correct = sequence.correct(t, p1[matches[:, 0]], p2[matches[:, 1]])
+    return int(correct.sum()), len(matches)
+
+
+def dac_stream(sequence, settings=None):
+    """Per pair (correct, matched), and DAC's occlusion figures summed over the pairs."""
+    matcher = FrameMatcher(pipeline_config(settings))
+    rows, occlusion = [], {"flagged": 0, "right": 0, "hidden": 0, "out": 0, "found": [0, 0]}
+    for t, frame in enumerate(sequence.frames):
+        result = matcher.process(frame, t * 33_333_333)
+        if result is None:
+            continue
+        rows.append(
+            pair_figures(sequence, t - 1, result.keypoints1, result.keypoints2, result.matches)
+        )
+        codes = sequence.visibility(t - 1, result.keypoints1)
+        flagged = result.dac.occluded1
+        occlusion["flagged"] += int(flagged.sum())
+        occlusion["right"] += int((flagged & (codes != 0)).sum())
+        occlusion["hidden"] += int((codes == HIDDEN).sum())
+        occlusion["out"] += int((codes == OUT_OF_VIEW).sum())
+        occlusion["found"][0] += int((flagged & (codes == HIDDEN)).sum())
+        occlusion["found"][1] += int((flagged & (codes == OUT_OF_VIEW)).sum())
+    return rows, occlusion
+
+
+def per_pair(sequence, method):
+    rows = []
+    for t in range(len(sequence.frames) - 1):
+        p1, p2, matches, _, _ = method(sequence.frames[t], sequence.frames[t + 1])
+        rows.append(pair_figures(sequence, t, p1, p2, matches))
+    return rows
+
+
+def summary(rows):
+    correct = np.array([c for c, _ in rows], float)
+    matched = np.array([m for _, m in rows], float)
+    return correct.mean(), correct.sum() / max(matched.sum(), 1)
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--frames", type=int, default=40)
+    args = parser.parse_args(argv)
+    cv2.setNumThreads(1)
+    started = time.perf_counter()
+    made = sequences(args.frames)
+    print(
+        f"# A camera driving forward through a 3D scene ({args.frames} frames of 640x480 each; "
+        f"rendered in {time.perf_counter() - started:.0f} s; held-out scenes)\n"
+    )
+    methods = {
+        "DAC (defaults, stream)": None,
+        "DAC without the alignment": None,
+        "alignment's placements alone (pair, no DAC)": alignment_method,
+        "KLT (GFTT 1000 + LK, fwd-bwd)": klt_method,
+        "ORB(1000) + BF cross-check": orb_method,
+    }
+    print("| sequence | median flow px | " + " | ".join(methods) + " |")
+    print("|---|---|" + "---|" * len(methods))
+    occlusions, track_rows = {}, {}
+    for name, sequence in made.items():
+        flows = []
+        for t in range(len(sequence.frames) - 1):
+            grid = np.mgrid[20:620:40, 20:460:40].reshape(2, -1).T.astype(float)
+            moved, codes = sequence.truth(t, grid)
+            flows += np.linalg.norm(moved - grid, axis=1)[codes == 0].tolist()
+        cells = []
+        for label, method in methods.items():
+            if method is None:
+                settings = {} if label.startswith("DAC (") else {"pipeline.rescue_alignment": False}
+                rows, occlusion = dac_stream(sequence, settings)
+                if label.startswith("DAC ("):
+                    occlusions[name] = occlusion
+            else:
+                rows = per_pair(sequence, method)
+            correct, precision = summary(rows)
+            cells.append(f"{correct:.0f} @ {precision:.3f}")
+        print(f"| {name} | {np.median(flows):.1f} | " + " | ".join(cells) + " |")
+        dac_long = score(sequence, dac_tracks(sequence.frames)[0])[0]
+        klt_long = score(sequence, klt_tracks(sequence.frames)[0])[0]
+        track_rows[name] = (dac_long, klt_long)
+    print(f"\nTracks correct for >= {LONG} frames:\n")
+    print("| sequence | DAC | chained KLT | DAC / KLT |")
+    print("|---|---|---|---|")
+    for name, (dac_long, klt_long) in track_rows.items():
+        print(f"| {name} | {dac_long} | {klt_long} | {dac_long / max(klt_long, 1):.2f} |")
+    print("\nDAC's occlusion map of frame 1 (OCCLUDED) against the truth, summed over the pairs:\n")
+    print("| sequence | flagged | precision | recall | recall: hidden | recall: out of view |")
+    print("|---|---|---|---|---|---|")
+    for name, o in occlusions.items():
+        truth = o["hidden"] + o["out"]
+        print(
+            f"| {name} | {o['flagged']} | {o['right'] / max(o['flagged'], 1):.3f} | "
+            f"{o['right'] / max(truth, 1):.3f} | {o['found'][0] / max(o['hidden'], 1):.3f} "
+            f"({o['hidden']}) | {o['found'][1] / max(o['out'], 1):.3f} ({o['out']}) |"
+        )
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
