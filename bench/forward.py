@@ -1,6 +1,6 @@
 """A camera driving forward through a 3D scene, with exact motion and visibility.
 
-    .venv/bin/python bench/forward.py [--frames 40]
+    .venv/bin/python bench/forward.py [--frames 30]
 
 The commonest robot motion, which the homography sets of ``bench/quality.py`` cannot have:
 parallax, features leaving the view, and surfaces hiding one another. The scene
@@ -123,7 +123,7 @@ def summary(rows):
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--frames", type=int, default=40)
+    parser.add_argument("--frames", type=int, default=30)
     args = parser.parse_args(argv)
     cv2.setNumThreads(1)
     started = time.perf_counter()
