@@ -6,9 +6,13 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 from dac_ros.config import parameter_reference_markdown
 
 ROOT = Path(__file__).resolve().parents[1]
+if not (ROOT / "tools" / "readme_parameters.py").exists():  # the package alone (colcon's copy)
+    pytest.skip("tools/ and docs/ are not part of this source tree", allow_module_level=True)
 sys.path.insert(0, str(ROOT / "tools"))
 
 from readme_parameters import readme_with_table  # noqa: E402
