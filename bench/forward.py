@@ -15,10 +15,12 @@ Per consecutive pair, at 3 px against the truth (a match counts only if its poin
 visible in the next frame): DAC as a stream (``FrameMatcher``, the defaults), DAC without
 the track rescue's alignment (``pipeline.rescue_alignment: false``), the alignment's
 placements alone on the pair (no DAC), KLT (GFTT 1000, 3-level LK, forward-backward) and
-ORB(1000) + BF cross-check. DAC's occlusion map of frame 1 against the truth (not visible
-in frame 2: hidden behind a nearer surface or out of view): precision and recall, and the
-recall of each kind. Tracks: correct for >= 10 frames, DAC's track ids against a chained KLT
-(``bench/tracks.py``).
+ORB(1000) + BF cross-check. The occlusion maps against the truth (not visible in the
+other frame: hidden behind a nearer surface or out of view; a feature within 1 px of a
+visible surface point counts as visible, :meth:`~dac_ros.forward_scene.ForwardSequence.
+truth`): precision and recall, the recall of each kind and how often the two kinds are
+told apart, for the published maps of both frames and for DAC's own map. Tracks: correct
+for >= 10 frames, DAC's track ids against a chained KLT (``bench/tracks.py``).
 """
 
 from __future__ import annotations
@@ -31,8 +33,17 @@ import numpy as np
 from skimage import data
 
 from dac_ros.config import pipeline_config
-from dac_ros.forward_scene import HIDDEN, OUT_OF_VIEW, box, corridor, make_forward_sequence
+from dac_ros.forward_scene import (
+    HIDDEN,
+    OUT_OF_VIEW,
+    VISIBLE,
+    box,
+    corridor,
+    make_forward_sequence,
+)
 from dac_ros.pipeline import FrameMatcher
+from dac_ros.visibility import OCCLUDED
+from dac_ros.visibility import OUT_OF_VIEW as OUT
 
 from quality import klt_method, orb_method
 from tracks import LONG, dac_tracks, klt_tracks, score
@@ -85,10 +96,36 @@ def pair_figures(sequence, t, p1, p2, matches):
     return int(correct.sum()), len(matches)
 
 
+def occlusion_counts():
+    """Occlusion figures of one frame's maps, summed over the pairs (:func:`add_occlusion`)."""
+    return {"flagged": 0, "right": 0, "hidden": 0, "out": 0, "found": [0, 0], "kind": 0}
+
+
+def add_occlusion(counts, flagged, out_flagged, codes):
+    """Add one frame's map: ``flagged`` (N,) bool not visible by the method, ``out_flagged``
+    (N,) bool of those said to be out of view (None: no kinds), ``codes`` (N,) the truth.
+    """
+    truly = codes != VISIBLE
+    counts["flagged"] += int(flagged.sum())
+    counts["right"] += int((flagged & truly).sum())
+    counts["hidden"] += int((codes == HIDDEN).sum())
+    counts["out"] += int((codes == OUT_OF_VIEW).sum())
+    counts["found"][0] += int((flagged & (codes == HIDDEN)).sum())
+    counts["found"][1] += int((flagged & (codes == OUT_OF_VIEW)).sum())
+    if out_flagged is not None:
+        both = flagged & truly
+        counts["kind"] += int((out_flagged[both] == (codes[both] == OUT_OF_VIEW)).sum())
+
+
 def dac_stream(sequence, settings=None):
-    """Per pair (correct, matched), and DAC's occlusion figures summed over the pairs."""
+    """Per pair (correct, matched), and occlusion figures summed over the pairs: the
+    published maps of both frames (``previous``, ``current``: OCCLUDED or OUT_OF_VIEW) and
+    DAC's own map of frame 1 (``dac``: no winner inside the delta-sphere).
+    """
     matcher = FrameMatcher(pipeline_config(settings))
-    rows, occlusion = [], {"flagged": 0, "right": 0, "hidden": 0, "out": 0, "found": [0, 0]}
+    rows = []
+    occlusion = {"previous": occlusion_counts(), "current": occlusion_counts()}
+    occlusion["dac"] = occlusion_counts()
     for t, frame in enumerate(sequence.frames):
         result = matcher.process(frame, t * 33_333_333)
         if result is None:
@@ -96,15 +133,19 @@ def dac_stream(sequence, settings=None):
         rows.append(
             pair_figures(sequence, t - 1, result.keypoints1, result.keypoints2, result.matches)
         )
-        codes = sequence.visibility(t - 1, result.keypoints1)
-        flagged = result.dac.occluded1
-        occlusion["flagged"] += int(flagged.sum())
-        occlusion["right"] += int((flagged & (codes != 0)).sum())
-        occlusion["hidden"] += int((codes == HIDDEN).sum())
-        occlusion["out"] += int((codes == OUT_OF_VIEW).sum())
-        occlusion["found"][0] += int((flagged & (codes == HIDDEN)).sum())
-        occlusion["found"][1] += int((flagged & (codes == OUT_OF_VIEW)).sum())
+        codes1 = sequence.visibility(t - 1, result.keypoints1)
+        codes2 = sequence.visibility(t, result.keypoints2, t - 1)
+        add_occlusion(occlusion["dac"], result.dac.occluded1, None, codes1)
+        for key, states, codes in (
+            ("previous", result.previous_states, codes1),
+            ("current", result.current_states, codes2),
+        ):
+            add_occlusion(occlusion[key], result_not_visible(states), states == OUT, codes)
     return rows, occlusion
+
+
+def result_not_visible(states):
+    return (states == OCCLUDED) | (states == OUT)
 
 
 def per_pair(sequence, method):
@@ -168,16 +209,34 @@ def main(argv=None) -> int:
     print("|---|---|---|---|")
     for name, (dac_long, klt_long) in track_rows.items():
         print(f"| {name} | {dac_long} | {klt_long} | {dac_long / max(klt_long, 1):.2f} |")
-    print("\nDAC's occlusion map of frame 1 (OCCLUDED) against the truth, summed over the pairs:\n")
-    print("| sequence | flagged | precision | recall | recall: hidden | recall: out of view |")
-    print("|---|---|---|---|---|---|")
-    for name, o in occlusions.items():
-        truth = o["hidden"] + o["out"]
-        print(
-            f"| {name} | {o['flagged']} | {o['right'] / max(o['flagged'], 1):.3f} | "
-            f"{o['right'] / max(truth, 1):.3f} | {o['found'][0] / max(o['hidden'], 1):.3f} "
-            f"({o['hidden']}) | {o['found'][1] / max(o['out'], 1):.3f} ({o['out']}) |"
-        )
+    print(
+        "\nOcclusion maps against the truth (not visible in the other frame: hidden behind a "
+        "nearer surface, or out of view), summed over the pairs. Published: OCCLUDED or "
+        "OUT_OF_VIEW in OcclusionMaps; kinds told apart: of the features rightly flagged, "
+        "those whose state (OCCLUDED / OUT_OF_VIEW) is their truth (hidden / out of view). "
+        "DAC alone: its own map (no winner inside the delta-sphere), frame 1.\n"
+    )
+    print(
+        "| sequence | map | flagged | precision | recall | recall: hidden (truth) | "
+        "recall: out of view (truth) | kinds told apart |"
+    )
+    print("|---|---|---|---|---|---|---|---|")
+    labels = {
+        "previous": "published, frame 1",
+        "current": "published, frame 2",
+        "dac": "DAC alone, frame 1",
+    }
+    for name, maps in occlusions.items():
+        for key, label in labels.items():
+            o = maps[key]
+            truth = o["hidden"] + o["out"]
+            kinds = f"{o['kind'] / max(o['right'], 1):.3f}" if key != "dac" else "-"
+            print(
+                f"| {name} | {label} | {o['flagged']} | {o['right'] / max(o['flagged'], 1):.3f} | "
+                f"{o['right'] / max(truth, 1):.3f} | {o['found'][0] / max(o['hidden'], 1):.3f} "
+                f"({o['hidden']}) | {o['found'][1] / max(o['out'], 1):.3f} ({o['out']}) | "
+                f"{kinds} |"
+            )
     return 0
 
 

@@ -112,6 +112,9 @@
       model: "none"
       # RANSAC inlier threshold, px
       threshold: 3.0
+    occlusion:
+      # A feature DAC left unmatched is UNCONFIRMED (visible) when its neighbourhood correlates at least this well where its matched neighbours' motion carries it, or the way back ends where it started; else OCCLUDED (hidden), or OUT_OF_VIEW
+      visible_ncc: 0.7
     prior:
       # Predict each pair's motion before DAC: stream (the previous pair's motion; a coarse pass when there is none or it fails), coarse (a coarse pass for every pair), cold (every pair a cold start, as in the paper)
       mode: "stream"

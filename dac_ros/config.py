@@ -11,7 +11,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from . import susan
+from . import susan, visibility
 from .attributes import AttributeConfig
 from .dac import DacConfig
 from .image_codec import DecodeConfig
@@ -58,6 +58,7 @@ class PipelineConfig:
     rescue_alignment: bool = True
     refine_model: str = "none"
     refine_threshold: float = 3.0
+    visible_ncc: float = visibility.VISIBLE_NCC  # occlusion.visible_ncc
 
 
 def check_value(setting: Setting, value):
@@ -136,6 +137,7 @@ def pipeline_config(values: Mapping[str, Any] | None = None) -> PipelineConfig:
         rescue_alignment=v["pipeline.rescue_alignment"],
         refine_model=v["refine.model"],
         refine_threshold=v["refine.threshold"],
+        visible_ncc=v["occlusion.visible_ncc"],
     )
 
 
@@ -370,6 +372,7 @@ GROUP_PURPOSES = {
     "prior": "the motion prediction DAC starts from",
     "pipeline": "resets and the track rescue",
     "refine": "an optional model check of the matches",
+    "occlusion": "what the occlusion maps call a feature DAC left unmatched",
 }
 
 

@@ -14,7 +14,9 @@ Truth for a point ``p`` of frame t: its 3D point ``X`` (depth by the same ray ca
 with its rectangle, projected into frame t + 1: ``K R^T (X - c)``. It is *visible* there if
 that lands inside the frame in front of the camera and the ray cast of frame t + 1 at that
 pixel meets the same rectangle at the same depth (0.5 % or 2 cm), *hidden* if a nearer
-surface is there, *out of view* if it lands outside the frame or behind the camera.
+surface is there, *out of view* if it lands outside the frame or behind the camera. A
+feature on a depth edge counts as visible where a surface point within 2 px of it is
+(:meth:`ForwardSequence.truth`).
 """
 
 from __future__ import annotations
@@ -26,6 +28,22 @@ import numpy as np
 
 #: :meth:`ForwardSequence.visibility` codes.
 VISIBLE, HIDDEN, OUT_OF_VIEW = 0, 1, 2
+#: How far from a feature (px) a visible surface point still makes it visible: SUSAN puts a
+#: corner where two surfaces meet, to a pixel (:meth:`ForwardSequence.truth`).
+EDGE_PX = 1
+#: The whole-pixel offsets tried around a feature off the visible surface, nearest first.
+EDGE_OFFSETS = tuple(
+    np.array(o, np.float64)
+    for o in sorted(
+        (
+            (dx, dy)
+            for dx in range(-EDGE_PX, EDGE_PX + 1)
+            for dy in range(-EDGE_PX, EDGE_PX + 1)
+            if dx or dy
+        ),
+        key=lambda o: (np.hypot(*o), o),
+    )
+)
 
 
 @dataclass(frozen=True)
@@ -144,15 +162,38 @@ class ForwardSequence:
         moved, codes = self.truth(t, points)
         return moved, codes == VISIBLE
 
-    def truth(self, t: int, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Frame t + 1's pixels (N, 2) of ``points`` (N, 2) of frame t and their visibility
-        codes (N,): :data:`VISIBLE`, :data:`HIDDEN` or :data:`OUT_OF_VIEW`.
+    def truth(
+        self, t: int, points: np.ndarray, to: int | None = None
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Frame ``to``'s (default t + 1) pixels (N, 2) of ``points`` (N, 2) of frame t and
+        their visibility codes (N,): :data:`VISIBLE`, :data:`HIDDEN` or :data:`OUT_OF_VIEW`.
+
+        A feature on a depth edge (a box's silhouette) is where two surfaces meet, and the
+        image structure that makes it a corner moves with whichever of them is in front: a
+        point whose own surface point is hidden is VISIBLE if the surface point under one of
+        the offsets of up to :data:`EDGE_PX` around it (the nearest first) is visible in
+        frame ``to``, its pixel there that point's, less the offset. (The frame's border is
+        not such an edge: a point landing outside it is OUT_OF_VIEW.)
         """
         points = np.asarray(points, np.float64).reshape(-1, 2)
+        to = t + 1 if to is None else to
+        moved, codes = self._point_truth(t, points, to)
+        for offset in EDGE_OFFSETS:
+            pending = np.flatnonzero(codes == HIDDEN)
+            if not len(pending):
+                break
+            near, near_codes = self._point_truth(t, points[pending] + offset, to)
+            seen = near_codes == VISIBLE
+            moved[pending[seen]] = near[seen] - offset
+            codes[pending[seen]] = VISIBLE
+        return moved, codes
+
+    def _point_truth(self, t: int, points: np.ndarray, to: int) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`truth` of the surface points exactly under ``points`` (no edge rule)."""
         world, which = self.points_3d(t, points)
         velocity = np.array([r.velocity for r in self.rectangles] + [(0.0, 0.0, 0.0)])
-        world = world + velocity[which]
-        moved, depth = self.project(t + 1, world)
+        world = world + (to - t) * velocity[which]
+        moved, depth = self.project(to, world)
         width, height = self.size
         inside = (
             (which >= 0)
@@ -165,16 +206,18 @@ class ForwardSequence:
         )
         codes = np.full(len(points), OUT_OF_VIEW, np.uint8)
         if inside.any():
-            seen_depth, seen = self.cast(t + 1, moved[inside])
+            seen_depth, seen = self.cast(to, moved[inside])
             same = (seen == which[inside]) & (
                 np.abs(seen_depth - depth[inside]) <= np.maximum(0.005 * depth[inside], 0.02)
             )
             codes[np.flatnonzero(inside)] = np.where(same, VISIBLE, HIDDEN)
         return moved, codes
 
-    def visibility(self, t: int, points: np.ndarray) -> np.ndarray:
-        """Visibility codes (N,) in frame t + 1 of ``points`` (N, 2) of frame t."""
-        return self.truth(t, points)[1]
+    def visibility(self, t: int, points: np.ndarray, to: int | None = None) -> np.ndarray:
+        """Visibility codes (N,) in frame ``to`` (default t + 1) of ``points`` (N, 2) of
+        frame t.
+        """
+        return self.truth(t, points, to)[1]
 
     def correct(self, t: int, p1: np.ndarray, p2: np.ndarray, tolerance: float = 3.0):
         """(M,) bool: matches ``p1`` (frame t) -> ``p2`` (frame t + 1) within ``tolerance``

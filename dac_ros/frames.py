@@ -23,6 +23,7 @@ from .dac import DacResult
 from .parallax import parallax_field
 from .prior import PriorSource
 from .tracks import Alignment, AlignmentBasis, aligned_rescue
+from .visibility import OCCLUDED, OUT_OF_VIEW, dac_states
 
 #: With ``susan.auto_threshold``, a frame is detected with the median of the automatic
 #: thresholds of the last this many frames since the last reset (itself included).
@@ -112,6 +113,8 @@ class Frame:
     coarse: np.ndarray | None = None  # the frame downscaled for the coarse pass
     # (N, d) raw, seen from the motion its alignment found (the "aligned" prior's), if known
     aligned_attributes: np.ndarray | None = None
+    # (H, W) uint8, a copy of the frame: the next pair's occlusion maps look into it
+    gray: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
@@ -129,6 +132,11 @@ class PairResult:
     for this pair (detection and attributes of the current frame only: the previous frame's
     are reused), and ``detect_ahead``: the time of the detection done ahead that this pair
     used (:meth:`FrameMatcher.detect_ahead`; 0 if none), not part of ``total``.
+
+    Occlusion maps: ``states1``/``states2`` (uint8, parallel to the keypoints) say what each
+    feature is, as ``OcclusionMaps`` publishes it (:func:`dac_ros.visibility.pair_states`):
+    MATCHED, UNCONFIRMED (visible, in no match), OCCLUDED (hidden by a nearer surface) or
+    OUT_OF_VIEW; DAC's own maps (no winner inside the hypersphere) stay in ``dac``.
 
     Tracks: ``track_ids1``/``track_ids2`` (uint64, parallel to the keypoints) give each
     feature's track. A current feature matched to previous feature i continues i's track;
@@ -156,6 +164,36 @@ class PairResult:
     prior: PriorSource | Literal["none"] = "none"  # the accepted prior, or none (cold)
     priors_rejected: int = 0  # priors tried first and dropped by the check
     seeds: tuple[str, ...] = ()  # what placed the alignment's features: ("gyro",) or none
+    states1: np.ndarray | None = None  # (N1,) uint8 published states; None: from dac alone
+    states2: np.ndarray | None = None
+
+    @property
+    def previous_states(self) -> np.ndarray:
+        """(N1,) uint8 ``OcclusionMaps`` states of the previous frame's features
+        (:mod:`dac_ros.visibility`: OCCLUDED, MATCHED, UNCONFIRMED, OUT_OF_VIEW).
+        """
+        if self.states1 is not None:
+            return self.states1
+        return dac_states(self.dac.occluded1, self.dac.matches[:, 0])
+
+    @property
+    def current_states(self) -> np.ndarray:
+        """(N2,) uint8 states of the current frame's features (:attr:`previous_states`)."""
+        if self.states2 is not None:
+            return self.states2
+        return dac_states(self.dac.occluded2, self.dac.matches[:, 1])
+
+    @property
+    def not_visible1(self) -> np.ndarray:
+        """(N1,) bool: previous features not visible in the current frame (OCCLUDED or
+        OUT_OF_VIEW).
+        """
+        return np.isin(self.previous_states, (OCCLUDED, OUT_OF_VIEW))
+
+    @property
+    def not_visible2(self) -> np.ndarray:
+        """(N2,) bool: current features not visible in the previous frame."""
+        return np.isin(self.current_states, (OCCLUDED, OUT_OF_VIEW))
 
     @property
     def motion_prior(self) -> str:

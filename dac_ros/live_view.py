@@ -45,6 +45,8 @@ from collections import deque
 import cv2
 import numpy as np
 
+from .visibility import OCCLUDED, OUT_OF_VIEW, UNCONFIRMED
+
 #: (r, g, b, a) of each annotation, as in the debug overlay and ImageMarker styles.
 COLOURS = {
     "matches": (0.1, 0.9, 0.2, 1.0),
@@ -64,6 +66,8 @@ STATISTICS_SCHEMA = {
             ("matches", "integer"),
             ("occluded_previous", "integer"),
             ("occluded_current", "integer"),
+            ("out_of_view_previous", "integer"),
+            ("out_of_view_current", "integer"),
             ("features", "integer"),
             ("epochs", "integer"),
             ("converged", "boolean"),
@@ -415,9 +419,9 @@ class LiveView:
         messages = self._messages
         matches = result.dac.matches
         k1, k2 = result.keypoints1, result.keypoints2
-        matched = np.zeros(len(k2), bool)
-        matched[matches[:, 1]] = True
-        occluded = result.dac.occluded2
+        state = result.current_states
+        occluded = np.isin(state, (OCCLUDED, OUT_OF_VIEW))
+        unconfirmed = state == UNCONFIRMED
         ends = np.empty((2 * len(matches), 2), np.float64)
         ends[0::2], ends[1::2] = k1[matches[:, 0]], k2[matches[:, 1]]
 
@@ -437,8 +441,8 @@ class LiveView:
         kinds = messages.PointsAnnotationType
         line_list, dots = kinds.LineList, kinds.Points
         legend = (
-            f"{len(matches)} matches, {int(occluded.sum())} occluded in this frame, "
-            f"{int((~occluded & ~matched).sum())} unconfirmed; epochs {result.dac.epochs} "
+            f"{len(matches)} matches, {int(occluded.sum())} not seen in the previous frame, "
+            f"{int(unconfirmed.sum())} unconfirmed; epochs {result.dac.epochs} "
             f"({result.dac.stop_reason})"
         )
         return messages.ImageAnnotations(
@@ -446,7 +450,7 @@ class LiveView:
                 points(line_list, "trails", self.trail_segments().reshape(-1, 2), 1.0),
                 points(line_list, "matches", ends, 1.5),
                 points(dots, "occluded", k2[occluded].astype(np.float64), 4.0),
-                points(dots, "unconfirmed", k2[~occluded & ~matched].astype(np.float64), 3.0),
+                points(dots, "unconfirmed", k2[unconfirmed].astype(np.float64), 3.0),
             ],
             texts=[
                 messages.TextAnnotation(
@@ -466,8 +470,10 @@ class LiveView:
         return {
             "sequence": int(result.sequence2),
             "matches": len(result.dac.matches),
-            "occluded_previous": int(result.dac.occluded1.sum()),
-            "occluded_current": int(result.dac.occluded2.sum()),
+            "occluded_previous": int((result.previous_states == OCCLUDED).sum()),
+            "occluded_current": int((result.current_states == OCCLUDED).sum()),
+            "out_of_view_previous": int((result.previous_states == OUT_OF_VIEW).sum()),
+            "out_of_view_current": int((result.current_states == OUT_OF_VIEW).sum()),
             "features": len(result.keypoints2),
             "epochs": int(result.dac.epochs),
             "converged": bool(result.dac.converged),

@@ -19,6 +19,7 @@ from .config import pipeline_config, settings_from_file
 from .image_codec import DEFAULT_MAX_PIXELS, decoded_to_gray, file_image_size
 from .overlay import draw_pair
 from .pipeline import FrameMatcher
+from .visibility import OCCLUDED, OUT_OF_VIEW
 
 
 class InputError(Exception):
@@ -181,8 +182,10 @@ def result_json(result) -> dict:
         "keypoints2": result.keypoints2.astype(float).tolist(),
         "matches": dac.matches.tolist(),
         "distances": dac.distances.tolist(),
-        "occluded1": np.flatnonzero(dac.occluded1).tolist(),
-        "occluded2": np.flatnonzero(dac.occluded2).tolist(),
+        "occluded1": np.flatnonzero(result.previous_states == OCCLUDED).tolist(),
+        "occluded2": np.flatnonzero(result.current_states == OCCLUDED).tolist(),
+        "out_of_view1": np.flatnonzero(result.previous_states == OUT_OF_VIEW).tolist(),
+        "out_of_view2": np.flatnonzero(result.current_states == OUT_OF_VIEW).tolist(),
         "epochs": dac.epochs,
         "converged": dac.converged,
         "stop_reason": dac.stop_reason,
@@ -252,7 +255,8 @@ def main(argv=None) -> int:
     dac = result.dac
     print(
         f"{len(result.keypoints1)} and {len(result.keypoints2)} features, {len(dac.matches)} "
-        f"matches, {int(dac.occluded1.sum())}/{int(dac.occluded2.sum())} occluded, "
+        f"matches, {int(result.not_visible1.sum())}/{int(result.not_visible2.sum())} not "
+        "visible in the other image, "
         f"{dac.epochs} epochs ({dac.stop_reason}), {result.timings_ms['total']:.1f} ms"
     )
     return 0

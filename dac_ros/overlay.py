@@ -38,7 +38,7 @@ def draw_matches(
     matches : (M, 2) int
         Index pairs (i into keypoints1, j into keypoints2).
     occluded1, occluded2 : (N1,), (N2,) bool
-        DAC's occlusion maps.
+        The features not visible in the other frame (``PairResult.not_visible1``/``2``).
     correct : (M,) bool, optional
         Per match; wrong ones are drawn in magenta (evaluation output).
     motion_scale : float
@@ -158,8 +158,8 @@ def pair_caption(
     scale = f", arrows x{motion_scale:g}" if motion_scale != 1 else ""
     return [
         f"green: {matches} matches{scale}",
-        f"red x: {occluded1} occluded in the previous frame",
-        f"blue o: {occluded2} occluded in this frame",
+        f"red x: {occluded1} of the previous frame not seen in this one",
+        f"blue o: {occluded2} of this frame not seen in the previous one",
         f"DAC {epochs} epochs ({stop_reason}), {milliseconds:.1f} ms",
     ]
 
@@ -251,8 +251,8 @@ def draw_pair(
     dac = result.dac
     caption = pair_caption(
         len(dac.matches),
-        int(dac.occluded1.sum()),
-        int(dac.occluded2.sum()),
+        int(result.not_visible1.sum()),
+        int(result.not_visible2.sum()),
         dac.epochs,
         dac.stop_reason,
         result.timings_ms.get("total", 0.0),
@@ -273,8 +273,8 @@ def draw_pair(
         result.keypoints1,
         result.keypoints2,
         dac.matches[drawn],
-        dac.occluded1,
-        dac.occluded2,
+        result.not_visible1,
+        result.not_visible2,
         motion_scale=OVERLAY_MOTION_SCALE,
         caption=caption,
         legend_below=legend_below,

@@ -34,10 +34,10 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import cv2
 import numpy as np
 
 from .kernels.neighbours import local_median
+from .patches import PATCH_HALF, correlation
 from .prior import transformed
 from .tracks import Alignment
 
@@ -72,8 +72,6 @@ MIN_NEIGHBOURS = 3
 #: An off-model placement is ambiguous when frame 2 correlates this well (NCC) between its
 #: neighbourhood and the one where the homography puts its origin.
 AMBIGUOUS_NCC = 0.5
-#: The neighbourhoods compared: (2 PATCH_HALF + 1)^2 px.
-PATCH_HALF = 6
 #: The correction is made with at least this many coherent placements off the homography ...
 MIN_COHERENT = 50
 #: ... that are at least this share of all placements.
@@ -148,46 +146,7 @@ def neighbourhood_correlation(
     gray: np.ndarray, first: np.ndarray, second: np.ndarray
 ) -> np.ndarray:
     """(M,) normalised cross-correlation, in [-1, 1], of ``gray``'s (2 PATCH_HALF + 1)^2 px
-    neighbourhoods at ``first`` and at ``second`` ((M, 2) px each, bilinear, the border
-    replicated); 0 where either is flat.
+    neighbourhoods at ``first`` and at ``second`` ((M, 2) px each; :func:`~dac_ros.patches.
+    correlation` within one frame).
     """
-    first = np.asarray(first, np.float64).reshape(-1, 2)
-    second = np.asarray(second, np.float64).reshape(-1, 2)
-    if len(first) == 0:
-        return np.zeros(0)
-    a, b = (_neighbourhoods(gray, centres) for centres in (first, second))
-    norms = np.sqrt((a * a).sum(axis=1) * (b * b).sum(axis=1))
-    product = (a * b).sum(axis=1)
-    return np.divide(product, norms, out=np.zeros(len(a)), where=norms > 0)
-
-
-#: Neighbourhoods sampled per cv2.remap call (its maps stay under 2^15 rows).
-_REMAP_CHUNK = 2000
-
-
-def _neighbourhoods(gray: np.ndarray, centres: np.ndarray) -> np.ndarray:
-    """(M, (2 PATCH_HALF + 1)^2) float64: ``gray`` around each of ``centres`` ((M, 2) px),
-    bilinear, less each neighbourhood's mean.
-    """
-    side = 2 * PATCH_HALF + 1
-    offsets = np.arange(-PATCH_HALF, PATCH_HALF + 1, dtype=np.float32)
-    source = np.ascontiguousarray(gray)
-    chunks = []
-    for start in range(0, len(centres), _REMAP_CHUNK):
-        part = centres[start : start + _REMAP_CHUNK].astype(np.float32)
-        map_x = np.broadcast_to(
-            part[:, 0, None, None] + offsets[None, None, :], (len(part), side, side)
-        )
-        map_y = np.broadcast_to(
-            part[:, 1, None, None] + offsets[None, :, None], (len(part), side, side)
-        )
-        sampled = cv2.remap(
-            source,
-            np.ascontiguousarray(map_x).reshape(-1, side),
-            np.ascontiguousarray(map_y).reshape(-1, side),
-            cv2.INTER_LINEAR,
-            borderMode=cv2.BORDER_REPLICATE,
-        )
-        chunks.append(sampled.reshape(len(part), -1).astype(np.float64))
-    values = np.concatenate(chunks)
-    return values - values.mean(axis=1, keepdims=True)
+    return correlation(gray, first, gray, second)

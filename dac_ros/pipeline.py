@@ -45,6 +45,7 @@ from .motion_memory import MotionMemory
 from .pair_matching import match_pair, parallax_checked, refined
 from .prior import MotionPrior
 from .tracks import Alignment, AlignmentBasis, aligned_rescue, carried_on, corner_rescued
+from .visibility import VISIBLE_NCC, pair_states
 
 __all__ = [
     "COARSE_MIN_SIDE",
@@ -462,6 +463,7 @@ class FrameMatcher:
             rejected,
             timings_ms,
             seeds=("gyro",) if gyro_placed else (),
+            visible_ncc=self.config.visible_ncc,
         )
 
     def _detect(
@@ -567,6 +569,7 @@ class FrameMatcher:
             number,
             source,
             coarse=coarse,
+            gray=gray.copy() if describe else None,
         )
         if features is not None:
             frame = replace(
@@ -604,8 +607,22 @@ def _pair_result(
     rejected: int,
     timings_ms: dict,
     seeds: tuple[str, ...] = (),
+    visible_ncc: float = VISIBLE_NCC,
 ) -> PairResult:
-    """The pair as :meth:`FrameMatcher.process` returns it."""
+    """The pair as :meth:`FrameMatcher.process` returns it, with its occlusion maps
+    (:func:`~dac_ros.visibility.pair_states`).
+    """
+    assert previous.gray is not None and current.gray is not None  # described frames
+    states1, states2 = pair_states(
+        previous.gray,
+        current.gray,
+        previous.features.xy,
+        current.features.xy,
+        result.matches,
+        result.occluded1,
+        result.occluded2,
+        visible_ncc,
+    )
     return PairResult(
         keypoints1=previous.features.xy,
         keypoints2=current.features.xy,
@@ -625,6 +642,8 @@ def _pair_result(
         priors_rejected=rejected,
         timings_ms=timings_ms,
         seeds=seeds,
+        states1=states1,
+        states2=states2,
     )
 
 

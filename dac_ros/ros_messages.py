@@ -25,6 +25,7 @@ from .gyro import rotation_homography
 from .image_codec import message_to_gray
 from .overlay import TrackTrails, draw_pair
 from .pipeline import FrameDetection, FrameMatcher, PairResult
+from .visibility import OCCLUDED, OUT_OF_VIEW, UNCONFIRMED
 
 __all__ = [
     "MARKER_STYLES",
@@ -34,7 +35,6 @@ __all__ = [
     "image_markers",
     "pair_to_messages",
     "rclpy_types",
-    "states",
     "typestore_types",
 ]
 
@@ -119,27 +119,6 @@ def typestore_types(store) -> MessageTypes:
     )
 
 
-def states(occluded: np.ndarray, matched_indices: np.ndarray) -> np.ndarray:
-    """Per-feature ``OcclusionMaps`` state.
-
-    Parameters
-    ----------
-    occluded : (N,) bool
-        An occlusion map of DAC.
-    matched_indices : (M,) int
-        The features of that frame in accepted matches.
-
-    Returns
-    -------
-    (N,) uint8
-        OCCLUDED 0, MATCHED 1, UNCONFIRMED 2 (neither).
-    """
-    state = np.full(len(occluded), 2, np.uint8)
-    state[matched_indices] = 1
-    state[occluded] = 0
-    return state
-
-
 def pair_to_messages(
     result: PairResult, header, types: MessageTypes | None = None, camera: CameraModel | None = None
 ):
@@ -214,8 +193,8 @@ def pair_to_messages(
     maps = types.OcclusionMaps(
         **common,
         **keypoints,
-        previous_state=seq(states(dac.occluded1, dac.matches[:, 0]), np.uint8),
-        current_state=seq(states(dac.occluded2, dac.matches[:, 1]), np.uint8),
+        previous_state=seq(result.previous_states, np.uint8),
+        current_state=seq(result.current_states, np.uint8),
         previous_winner=seq(dac.state1, np.int32),
         current_winner=seq(dac.state2, np.int32),
     )
@@ -240,8 +219,9 @@ def overlay_message(canvas: np.ndarray, header, types: MessageTypes):
 #: ``~/image_markers``: (namespace, ImageMarker type, RGBA colour, scale px) of each marker.
 MARKER_STYLES = {
     "matches": (2, (0.1, 0.9, 0.1, 1.0), 2.0),  # LINE_LIST previous -> current position
-    "occluded": (4, (0.95, 0.15, 0.15, 1.0), 4.0),  # POINTS: current features DAC occluded
-    "unconfirmed": (4, (0.2, 0.5, 1.0, 1.0), 4.0),  # POINTS: neither occluded nor matched
+    # POINTS: current features not seen in the previous frame (OCCLUDED or OUT_OF_VIEW)
+    "occluded": (4, (0.95, 0.15, 0.15, 1.0), 4.0),
+    "unconfirmed": (4, (0.2, 0.5, 1.0, 1.0), 4.0),  # POINTS: visible, in no match
 }
 
 
@@ -266,12 +246,11 @@ def image_markers(result: PairResult, header, types: MessageTypes) -> list:
     """
     k1, k2 = result.keypoints1, result.keypoints2
     matches = result.dac.matches
-    matched = np.zeros(len(k2), bool)
-    matched[matches[:, 1]] = True
-    occluded = result.dac.occluded2
+    state = result.current_states
+    occluded = np.isin(state, (OCCLUDED, OUT_OF_VIEW))
     ends = np.empty((2 * len(matches), 2), np.float64)
     ends[0::2], ends[1::2] = k1[matches[:, 0]], k2[matches[:, 1]]
-    positions = {"matches": ends, "occluded": k2[occluded], "unconfirmed": k2[~occluded & ~matched]}
+    positions = {"matches": ends, "occluded": k2[occluded], "unconfirmed": k2[state == UNCONFIRMED]}
     markers = []
     for marker_id, (ns, (kind, rgba, scale)) in enumerate(MARKER_STYLES.items()):
         colour = types.ColorRGBA(r=rgba[0], g=rgba[1], b=rgba[2], a=rgba[3])

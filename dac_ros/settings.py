@@ -18,7 +18,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
-from . import prior, refine, susan
+from . import prior, refine, susan, visibility
 from .attributes import ATTRIBUTE_NAMES, AttributeConfig
 from .dac import DacConfig
 from .image_codec import DecodeConfig
@@ -421,6 +421,16 @@ SETTINGS: tuple[Setting, ...] = (
         choices=refine.MODELS,
     ),
     Setting("refine.threshold", 3.0, "RANSAC inlier threshold, px", 0.1, 100.0),
+    # The published occlusion maps (dac_ros.visibility)
+    Setting(
+        "occlusion.visible_ncc",
+        visibility.VISIBLE_NCC,
+        "A feature DAC left unmatched is UNCONFIRMED (visible) when its neighbourhood "
+        "correlates at least this well where its matched neighbours' motion carries it, or "
+        "the way back ends where it started; else OCCLUDED (hidden), or OUT_OF_VIEW",
+        -1.0,
+        1.0,
+    ),
     # Motion prior (beyond the paper: dac_ros.prior)
     Setting(
         "prior.mode",

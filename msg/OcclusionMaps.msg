@@ -4,17 +4,25 @@
 # message of the same pair; the state arrays are parallel to that message's keypoint arrays
 # (and the keypoints are repeated here, so this message can be used on its own).
 
-# State of one keypoint after matching.
-# OCCLUDED: DAC found no winner inside the delta-hypersphere; the feature has no
-#           counterpart in the other frame.
+# State of one keypoint after matching. OCCLUDED and OUT_OF_VIEW: not visible in the other
+# frame (a tracker drops both; a moving-object detector wants OCCLUDED). The matches' local
+# motion carries each unmatched feature into the other frame (dac_ros.visibility): landing
+# outside it is OUT_OF_VIEW; inside, the feature is UNCONFIRMED if the neighbourhood there
+# correlates with its own (occlusion.visible_ncc) or the way back ends where it started, else
+# OCCLUDED. DAC's own "no winner inside the delta-hypersphere" is previous_winner /
+# current_winner -1.
+# OCCLUDED: hidden: where it would be in the other frame, a nearer surface is.
 uint8 OCCLUDED = 0
 # MATCHED: the feature is part of an accepted match (confirmed by both maps).
 uint8 MATCHED = 1
-# UNCONFIRMED: not occluded, but in no accepted match: the two maps did not agree on its match
-#              when DAC stopped (converged is false in the Correspondences message), or a
-#              geometric check dropped its match: the parallax check (prior.parallax, where
-#              the alignment shows depth) or the optional refinement (refine.model).
+# UNCONFIRMED: visible in the other frame, but in no accepted match: DAC found no winner for
+#              it (its attributes changed, or its counterpart was not detected), the two
+#              maps did not agree on its match when DAC stopped, or a geometric check dropped
+#              its match: the parallax check (prior.parallax) or the refinement (refine.model).
 uint8 UNCONFIRMED = 2
+# OUT_OF_VIEW: outside the other frame's view: for a previous keypoint, it left the view; for a
+#              current one, it came into view.
+uint8 OUT_OF_VIEW = 3
 
 # Stamp and frame_id of the current image.
 std_msgs/Header header
@@ -31,9 +39,9 @@ float32[] previous_y
 float32[] current_x
 float32[] current_y
 
-# Per previous keypoint: OCCLUDED, MATCHED or UNCONFIRMED (occlusion map of frame 1).
+# Per previous keypoint: OCCLUDED, MATCHED, UNCONFIRMED or OUT_OF_VIEW (occlusion map of frame 1).
 uint8[] previous_state
-# Per current keypoint: OCCLUDED, MATCHED or UNCONFIRMED (occlusion map of frame 2).
+# Per current keypoint: OCCLUDED, MATCHED, UNCONFIRMED or OUT_OF_VIEW (occlusion map of frame 2).
 uint8[] current_state
 # Per previous keypoint: index of its DAC winner among the current keypoints, -1 if occluded
 # (the paper's state variable, 0-based).

@@ -17,6 +17,8 @@ from dac_ros.forward_scene import (
     make_forward_sequence,
 )
 from dac_ros.pipeline import FrameMatcher
+from dac_ros.visibility import OCCLUDED
+from dac_ros.visibility import OUT_OF_VIEW as OUT
 
 pytestmark = pytest.mark.slow
 
@@ -62,9 +64,10 @@ def test_the_truth_agrees_with_what_is_rendered(drive):
 
 def test_visible_hidden_and_out_of_view_are_told_apart(drive):
     grid = np.mgrid[1:319:3, 1:239:3].reshape(2, -1).T.astype(float)
-    codes = np.concatenate([drive.visibility(t, grid) for t in range(7)])
+    # three frames on, the strips the near box covers are wider than the edge rule's pixel
+    codes = np.concatenate([drive.visibility(t, grid, t + 3) for t in range(5)])
     counts = np.bincount(codes, minlength=3)
-    assert counts[VISIBLE] > 0.8 * len(codes) and counts[HIDDEN] > 30 and counts[OUT_OF_VIEW] > 300
+    assert counts[VISIBLE] > 0.7 * len(codes) and counts[HIDDEN] > 10 and counts[OUT_OF_VIEW] > 300
     # out of view: near the edges, where forward motion pushes points out
     moved, codes = drive.truth(2, grid)
     out = codes == OUT_OF_VIEW
@@ -97,7 +100,7 @@ def test_a_moving_box_carries_its_points():
 
 def test_dac_on_the_drive_is_scored_against_the_truth(drive):
     matcher = FrameMatcher()
-    correct, matched, flagged, right, not_visible = 0, 0, 0, 0, 0
+    correct, matched, flagged, right, not_visible, kinds_right = 0, 0, 0, 0, 0, 0
     for t, frame in enumerate(drive.frames):
         result = matcher.process(frame, t * 100_000_000)
         if result is None:
@@ -106,12 +109,17 @@ def test_dac_on_the_drive_is_scored_against_the_truth(drive):
         good = drive.correct(t - 1, result.keypoints1[i], result.keypoints2[j])
         correct, matched = correct + good.sum(), matched + len(good)
         codes = drive.visibility(t - 1, result.keypoints1)
-        flagged += result.dac.occluded1.sum()
-        right += (result.dac.occluded1 & (codes != VISIBLE)).sum()
+        states = result.previous_states
+        says = (states == OCCLUDED) | (states == OUT)
+        flagged += says.sum()
+        right += (says & (codes != VISIBLE)).sum()
         not_visible += (codes != VISIBLE).sum()
+        both = says & (codes != VISIBLE)
+        kinds_right += ((states[both] == OUT) == (codes[both] == OUT_OF_VIEW)).sum()
     # measured: 760 correct a pair at 0.994
     assert correct / matched > 0.98 and correct / 7 > 600, (correct, matched)
-    # the occlusion map of frame 1: 0.91 of the features not visible in frame 2 are flagged
-    # (nearly all of them out of view here); its precision, 0.22 (visible features flagged
-    # too), is what bench/forward.py reports and what is yet to be made right
-    assert right / not_visible > 0.8 and flagged >= right, (flagged, right, not_visible)
+    # the published map of frame 1 (OCCLUDED or OUT_OF_VIEW) against the truth; measured:
+    # precision 0.85 (127 of 149), recall 0.90 (of 141), the kinds told apart 0.98 (DAC's
+    # own map: recall 0.91 at precision 0.22)
+    assert right / flagged >= 0.8 and right / not_visible >= 0.85, (flagged, right, not_visible)
+    assert kinds_right / right >= 0.9

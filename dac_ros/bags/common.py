@@ -93,10 +93,12 @@ class BagSummary:
     gyro_fallback_reason: str = ""  # the first reason
 
     def add_pair(self, result) -> None:
-        """Count one written pair (``result``: its :class:`~dac_ros.dac.DacResult`)."""
+        """Count one written pair (``result``: its :class:`~dac_ros.pipeline.PairResult`;
+        occluded: its features not visible in the other frame, OCCLUDED or OUT_OF_VIEW).
+        """
         self.pairs += 1
         self.matches += len(result.matches)
-        self.occluded += int(result.occluded1.sum() + result.occluded2.sum())
+        self.occluded += int(result.not_visible1.sum() + result.not_visible2.sum())
 
     def merge(self, frames: int, resets: int, skipped: dict) -> None:
         """Add another part's frame, reset and skipped-record counts."""

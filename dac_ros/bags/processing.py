@@ -423,7 +423,7 @@ def _convert(
             except BagError as error:
                 summary.partial, summary.stopped_by = True, str(error)
                 break
-            summary.add_pair(pair.result.dac)
+            summary.add_pair(pair.result)
             if on_pair is not None:
                 on_pair(pair.result, pair.correspondences, pair.occlusion_maps)
             if bar is not None:

@@ -68,7 +68,7 @@ def run_unit(unit: Unit) -> UnitResult:
                 timestamp,
                 data,
                 len(pair.result.dac.matches),
-                int(pair.result.dac.occluded1.sum() + pair.result.dac.occluded2.sum()),
+                int(pair.result.not_visible1.sum() + pair.result.not_visible2.sum()),
                 Tracks(
                     pair.result.sequence2,
                     pair.result.track_ids1,

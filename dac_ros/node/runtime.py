@@ -169,7 +169,7 @@ class FrameStats:
         self.latency_ms.append(latency_ms)
         self.process_ms.append(result.timings_ms["total"] + result.timings_ms["detect_ahead"])
         self.matches.append(len(result.matches))
-        self.occluded.append(int(result.dac.occluded1.sum() + result.dac.occluded2.sum()))
+        self.occluded.append(int(result.not_visible1.sum() + result.not_visible2.sum()))
         self.epochs.append(result.dac.epochs)
         self.priors.append(result.motion_prior)
         self.priors_rejected += result.priors_rejected

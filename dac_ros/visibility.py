@@ -1,0 +1,269 @@
+"""What each feature DAC left unmatched is: hidden, gone out of view, or visible but
+unconfirmed (the published occlusion maps, ``OcclusionMaps.msg``).
+
+DAC's own occlusion map says a feature had no winner inside the delta-hypersphere. That is
+also true of a visible feature whose attributes changed (scale under forward motion, light,
+a depth edge) or whose counterpart SUSAN did not detect, so DAC's map alone does not say
+"not visible". The matches say where the frame moved; each unmatched feature ``p`` of one
+frame is carried into the other by the motion of its matched neighbours,
+
+    p' = p + t,   moved_k - p = A (sites_k - p) + t   (least squares over the
+                                                    :data:`NEIGHBOURS` nearest matches,
+                                                    :func:`carried_positions`),
+
+and then:
+
+* ``p'`` outside the other frame: :data:`OUT_OF_VIEW` (it left the view; for the current
+  frame: it came into view);
+* else ``p'`` refined by Lucas-Kanade (:data:`REFINE_WINDOW`, one level; kept where it stays
+  within :data:`REFINE_PX`), and the normalised cross-correlation of the
+  (2 :data:`~dac_ros.patches.PATCH_HALF` + 1)^2 neighbourhoods at ``p`` and ``p'`` decides:
+  at least ``visible_ncc``: the same surface is there, :data:`UNCONFIRMED`; below it:
+  something else is in front, :data:`OCCLUDED` (hidden).
+
+Features in matches are :data:`MATCHED`. With fewer than :data:`MIN_MATCHES` matches nothing
+says where the frame moved, and DAC's map stands (its occluded features OCCLUDED, the rest
+UNCONFIRMED).
+"""
+
+from __future__ import annotations
+
+import warnings
+
+import cv2
+import numpy as np
+
+from .patches import correlation
+
+__all__ = [
+    "MATCHED",
+    "OCCLUDED",
+    "OUT_OF_VIEW",
+    "UNCONFIRMED",
+    "VISIBLE_NCC",
+    "dac_states",
+    "feature_states",
+    "pair_states",
+]
+
+#: The states, as ``OcclusionMaps.msg`` numbers them.
+OCCLUDED, MATCHED, UNCONFIRMED, OUT_OF_VIEW = 0, 1, 2, 3
+#: Default ``occlusion.visible_ncc``: neighbourhoods at least this correlated are one surface.
+VISIBLE_NCC = 0.7
+#: Matches whose motion carries an unmatched feature: the nearest this many ...
+NEIGHBOURS = 12
+#: ... within this distance (px) and this close to their affine fit (px); a feature with
+#: fewer than MIN_NEIGHBOURS of them is carried by the homography of all matches.
+RADIUS_PX = 120.0
+FIT_RESIDUAL_PX = 3.0
+#: The first fit takes the neighbours that move within this of their median motion (px).
+MEDIAN_PX = 8.0
+MIN_NEIGHBOURS = 4
+#: Features carried per distance table (bounds its memory: this times the matches).
+_QUERY_CHUNK = 256
+#: Fewer matches than this say nothing of the motion.
+MIN_MATCHES = 8
+#: Lucas-Kanade refinement of the carried position: window (px) and the largest move (px).
+REFINE_WINDOW = 15
+REFINE_PX = 6.0
+#: A carried feature whose way back (by the other frame's matches around where it landed)
+#: ends within this of where it started (px) is where its surface is: visible.
+CONSISTENT_PX = 2.5
+#: ... if its neighbourhood there still correlates this well: an occluder without features
+#: of its own has only the surface around it to carry the way back.
+CONSISTENT_NCC = 0.2
+#: An unseen feature carried to within this of the border (px) has left the view.
+BORDER_PX = 3.0
+
+
+def dac_states(occluded: np.ndarray, matched_indices: np.ndarray) -> np.ndarray:
+    """(N,) uint8 states from DAC's occlusion map ``occluded`` (N,) bool alone: OCCLUDED
+    where it has no winner, MATCHED at ``matched_indices`` (M,), UNCONFIRMED elsewhere.
+    """
+    state = np.full(len(occluded), UNCONFIRMED, np.uint8)
+    state[matched_indices] = MATCHED
+    state[np.asarray(occluded, bool)] = OCCLUDED
+    return state
+
+
+def pair_states(
+    gray1: np.ndarray,
+    gray2: np.ndarray,
+    keypoints1: np.ndarray,
+    keypoints2: np.ndarray,
+    matches: np.ndarray,
+    occluded1: np.ndarray,
+    occluded2: np.ndarray,
+    visible_ncc: float = VISIBLE_NCC,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Both frames' states: :func:`feature_states` of frame 1 into frame 2 and of frame 2
+    into frame 1 (the matches reversed).
+
+    Parameters
+    ----------
+    gray1, gray2 : (H, W) uint8
+        The previous and the current frame.
+    keypoints1, keypoints2 : (N1, 2), (N2, 2) float
+        Their features, px (x = column, y = row).
+    matches : (M, 2) int
+        ``(i, j)``: keypoints1[i] matched with keypoints2[j].
+    occluded1, occluded2 : (N1,), (N2,) bool
+        DAC's occlusion maps (used only where the matches are too few).
+    visible_ncc : float
+        The correlation from which an unmatched feature counts as visible.
+
+    Returns
+    -------
+    states1, states2 : (N1,), (N2,) uint8
+        OCCLUDED, MATCHED, UNCONFIRMED or OUT_OF_VIEW per feature.
+    """
+    matches = np.asarray(matches, np.int64).reshape(-1, 2)
+    states1 = feature_states(gray1, gray2, keypoints1, keypoints2, matches, occluded1, visible_ncc)
+    states2 = feature_states(
+        gray2, gray1, keypoints2, keypoints1, matches[:, ::-1], occluded2, visible_ncc
+    )
+    return states1, states2
+
+
+def feature_states(
+    gray: np.ndarray,
+    other_gray: np.ndarray,
+    keypoints: np.ndarray,
+    other_keypoints: np.ndarray,
+    matches: np.ndarray,
+    occluded: np.ndarray,
+    visible_ncc: float = VISIBLE_NCC,
+) -> np.ndarray:
+    """(N,) uint8 states of ``keypoints`` (N, 2) px of ``gray`` against ``other_gray``
+    (module docstring); ``matches`` (M, 2): (index into ``keypoints``, index into
+    ``other_keypoints``); ``occluded`` (N,) bool, DAC's map of these features.
+    """
+    points = np.asarray(keypoints, np.float64).reshape(-1, 2)
+    others = np.asarray(other_keypoints, np.float64).reshape(-1, 2)
+    matches = np.asarray(matches, np.int64).reshape(-1, 2)
+    states = dac_states(occluded, matches[:, 0])
+    unmatched = np.flatnonzero(states != MATCHED)
+    if len(matches) < MIN_MATCHES or not len(unmatched):
+        return states
+    sites, moved = points[matches[:, 0]], others[matches[:, 1]]
+    carried, linear = carried_positions(points[unmatched], sites, moved, with_linear=True)
+    height, width = other_gray.shape
+    inside = _inside(carried, width, height, 0.0)
+    states[unmatched[~inside]] = OUT_OF_VIEW
+    if not inside.any():
+        return states
+    which = unmatched[inside]
+    start, carried, linear = points[which], carried[inside], linear[inside]
+    placed = refined_positions(gray, other_gray, start, carried)
+    ncc = correlation(gray, start, other_gray, placed, linear)
+    back = carried_positions(carried, moved, sites)
+    consistent = np.hypot(*(back - start).T) <= CONSISTENT_PX
+    seen = (ncc >= visible_ncc) | (consistent & (ncc >= CONSISTENT_NCC))
+    at_border = ~_inside(carried, width, height, BORDER_PX)
+    states[which] = np.where(seen, UNCONFIRMED, np.where(at_border, OUT_OF_VIEW, OCCLUDED))
+    return states
+
+
+def _inside(points: np.ndarray, width: int, height: int, margin: float) -> np.ndarray:
+    """(P,) bool: ``points`` (P, 2) px at least ``margin`` px inside a width x height frame."""
+    return (
+        np.all(np.isfinite(points), axis=1)
+        & (points[:, 0] >= margin)
+        & (points[:, 0] <= width - 1 - margin)
+        & (points[:, 1] >= margin)
+        & (points[:, 1] <= height - 1 - margin)
+    )
+
+
+def carried_positions(
+    points: np.ndarray, sites: np.ndarray, moved: np.ndarray, with_linear: bool = False
+):
+    """(P, 2) px: ``points`` (P, 2) carried by the affine motion of their nearest matches
+    (``sites`` -> ``moved``, (M, 2) px each), or by all matches' homography where fewer than
+    :data:`MIN_NEIGHBOURS` are near (nan where there is none either); ``with_linear``: also
+    each point's (P, 2, 2) ``A`` (the identity where the homography carried it).
+
+    Per point ``p``: ``q = p + t``, with ``[A | t]`` the least-squares fit of
+    ``moved_k - p = A (sites_k - p) + t`` over its :data:`NEIGHBOURS` nearest sites within
+    :data:`RADIUS_PX` that move within :data:`MEDIAN_PX` of their median motion, fitted
+    again without the sites more than :data:`FIT_RESIDUAL_PX` off the first fit (wrong
+    matches, or another surface among them).
+    """
+    points = np.asarray(points, np.float64).reshape(-1, 2)
+    sites = np.asarray(sites, np.float64).reshape(-1, 2)
+    moved = np.asarray(moved, np.float64).reshape(-1, 2)
+    carried = np.full_like(points, np.nan)
+    linear = np.broadcast_to(np.eye(2), (len(points), 2, 2)).copy()
+    count = np.zeros(len(points), np.int64)
+    k = min(NEIGHBOURS, len(sites))
+    for lo in range(0, len(points) if k else 0, _QUERY_CHUNK):
+        chunk = points[lo : lo + _QUERY_CHUNK]
+        squared = ((chunk[:, None, :] - sites[None, :, :]) ** 2).sum(axis=-1)
+        nearest = (
+            np.argpartition(squared, k - 1, axis=1)[:, :k]
+            if k < len(sites)
+            else (np.broadcast_to(np.arange(len(sites)), (len(chunk), len(sites))))
+        )
+        near = np.take_along_axis(squared, nearest, 1) <= RADIUS_PX**2
+        # the first fit takes the sites that move like most of them (one surface)
+        shift = np.where(near[..., None], moved[nearest] - sites[nearest], np.nan)
+        with np.errstate(all="ignore"), warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)  # (a point with no site near)
+            typical = np.nanmedian(shift, axis=1, keepdims=True)
+        like_most = np.hypot(*np.moveaxis(shift - typical, -1, 0)) <= MEDIAN_PX
+        weight = (near & like_most).astype(np.float64)
+        offsets = sites[nearest] - chunk[:, None, :]  # (P, k, 2)
+        design = np.concatenate([offsets, np.ones(offsets.shape[:2] + (1,))], axis=-1)
+        target = moved[nearest] - chunk[:, None, :]
+        for _ in range(2):
+            normal = np.einsum("pki,pk,pkj->pij", design, weight, design)
+            normal += 1e-6 * np.eye(3)
+            fit = np.linalg.solve(normal, np.einsum("pki,pk,pkj->pij", design, weight, target))
+            residual = np.hypot(
+                *np.moveaxis(np.einsum("pki,pij->pkj", design, fit) - target, -1, 0)
+            )
+            weight = weight * (residual <= FIT_RESIDUAL_PX)
+        carried[lo : lo + _QUERY_CHUNK] = chunk + fit[:, 2, :]
+        linear[lo : lo + _QUERY_CHUNK] = np.swapaxes(fit[:, :2, :], 1, 2)
+        count[lo : lo + _QUERY_CHUNK] = weight.sum(axis=1)
+    far = count < MIN_NEIGHBOURS
+    if far.any():
+        homography = None
+        if len(sites) >= 4:
+            homography, _ = cv2.findHomography(sites, moved, cv2.RANSAC, 3.0)
+        if homography is None:
+            carried[far] = np.nan
+        else:
+            carried[far] = cv2.perspectiveTransform(points[far].reshape(1, -1, 2), homography)[0]
+        linear[far] = np.eye(2)
+    return (carried, linear) if with_linear else carried
+
+
+def refined_positions(
+    gray: np.ndarray, other_gray: np.ndarray, points: np.ndarray, starts: np.ndarray
+) -> np.ndarray:
+    """(P, 2) px: where Lucas-Kanade takes ``points`` of ``gray`` in ``other_gray`` from
+    ``starts`` (each (P, 2) px), or the start where it fails or moves more than
+    :data:`REFINE_PX`.
+    """
+    found, status, _ = cv2.calcOpticalFlowPyrLK(
+        gray,
+        other_gray,
+        points.astype(np.float32).reshape(-1, 1, 2),
+        starts.astype(np.float32).reshape(-1, 1, 2).copy(),
+        winSize=(REFINE_WINDOW, REFINE_WINDOW),
+        maxLevel=0,
+        flags=cv2.OPTFLOW_USE_INITIAL_FLOW,
+    )
+    found = found.reshape(-1, 2).astype(np.float64)
+    height, width = other_gray.shape
+    keep = (
+        (status.ravel() == 1)
+        & np.all(np.isfinite(found), axis=1)
+        & (np.hypot(*(found - starts).T) <= REFINE_PX)
+        & (found[:, 0] >= 0)
+        & (found[:, 0] <= width - 1)
+        & (found[:, 1] >= 0)
+        & (found[:, 1] <= height - 1)
+    )
+    return np.where(keep[:, None], found, starts)

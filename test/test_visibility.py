@@ -1,0 +1,195 @@
+"""The published occlusion maps (dac_ros.visibility): an unmatched feature is OUT_OF_VIEW
+where its matched neighbours carry it out of the other frame, OCCLUDED where something else
+is there, UNCONFIRMED where the same surface is; and the core holds on small, empty and
+degenerate inputs.
+"""
+
+import cv2
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from skimage import data
+
+from dac_ros import visibility
+from dac_ros.visibility import (
+    MATCHED,
+    OCCLUDED,
+    OUT_OF_VIEW,
+    UNCONFIRMED,
+    carried_positions,
+    feature_states,
+    pair_states,
+)
+
+SHIFT = np.array([14.0, 6.0])  # the background's motion from frame 1 to frame 2, px
+#: A box in front (gravel, 90 x 70 px): at x 320..410 in frame 1, 20 px further left in
+#: frame 2, both at y 200..270.
+BOX1, BOX2 = (320, 200, 410, 270), (300, 200, 390, 270)
+
+
+def _frames():
+    """(480, 640) uint8 frame 1 (grass, with the box) and frame 2 (the grass moved by SHIFT,
+    the box by (-20, 0)).
+    """
+    first = cv2.resize(data.grass(), (640, 480), interpolation=cv2.INTER_AREA)
+    warp = np.array([[1, 0, SHIFT[0]], [0, 1, SHIFT[1]]])
+    second = cv2.warpAffine(first, warp, (640, 480), borderMode=cv2.BORDER_REFLECT_101)
+    box = cv2.resize(data.gravel(), (90, 70), interpolation=cv2.INTER_AREA)
+    for frame, (x0, y0, x1, y1) in ((first, BOX1), (second, BOX2)):
+        frame[y0:y1, x0:x1] = box
+    return first, second
+
+
+def _grid():
+    return np.mgrid[10:630:20, 10:470:20].reshape(2, -1).T.astype(np.float64) + 0.3
+
+
+def _in(points, box, margin):
+    x0, y0, x1, y1 = box
+    return np.all(
+        (points >= [x0 - margin, y0 - margin]) & (points <= [x1 + margin, y1 + margin]), axis=1
+    )
+
+
+def _scene():
+    """Frame 1's features (background grid + the box's own grid), where each is in frame 2,
+    and the truth: inside frame 2, hidden by the box there.
+    """
+    background = np.concatenate([_grid(), [[632.3, 100.3], [400.3, 476.3], [634.0, 477.0]]])
+    background = background[~_in(background, BOX1, 20)]
+    on_box = np.mgrid[335:400:12, 215:260:12].reshape(2, -1).T.astype(np.float64)
+    points1 = np.concatenate([background, on_box])
+    landing = np.concatenate([background + SHIFT, on_box + [-20.0, 0.0]])
+    inside = np.all((landing >= 0) & (landing <= [639, 479]), axis=1)
+    is_background = np.arange(len(points1)) < len(background)
+    hidden = is_background & _in(landing, BOX2, -3)
+    near_box = is_background & _in(landing, BOX2, 20) & ~hidden
+    return points1, landing, inside, hidden, near_box
+
+
+def test_unmatched_features_are_told_apart():
+    first, second = _frames()
+    points1, landing, inside, hidden, near_box = _scene()
+    # frame 2 has every visible feature where it landed; 2 of 3 are matched
+    visible = np.flatnonzero(inside & ~hidden & ~near_box)
+    matched, left_unmatched = visible[visible % 3 != 0], visible[visible % 3 == 0]
+    points2 = landing[visible]
+    matches = np.c_[matched, np.searchsorted(visible, matched)]
+    occluded_by_dac = np.ones(len(points1), bool)  # DAC's map: no winner for any of them
+    occluded_by_dac[matched] = False
+    states = feature_states(first, second, points1, points2, matches, occluded_by_dac)
+    assert np.all(states[matched] == MATCHED)
+    assert np.all(states[left_unmatched] == UNCONFIRMED)  # visible: the same surface
+    assert np.all(states[~inside] == OUT_OF_VIEW), np.bincount(states[~inside])
+    assert np.all(states[hidden] == OCCLUDED), np.bincount(states[hidden])
+    assert hidden.sum() == 3 and (~inside).sum() == 3
+
+
+def test_the_current_frames_features_are_seen_from_the_previous_one():
+    first, second = _frames()
+    points1, landing, inside, hidden, near_box = _scene()
+    matched = np.flatnonzero(inside & ~hidden & ~near_box)
+    # frame 2 also has features frame 1 cannot have: in the strip that came into view (its
+    # left and top edges), and on the grass the box uncovered (right of it)
+    came_into_view = np.array([[4.5, 100.0], [7.0, 300.0], [300.0, 3.0]])
+    uncovered = np.array([[400.0, 230.0], [404.0, 250.0]])
+    points2 = np.concatenate([landing[matched], came_into_view, uncovered])
+    matches = np.c_[matched, np.arange(len(matched))]
+    states1, states2 = pair_states(
+        first,
+        second,
+        points1,
+        points2,
+        matches,
+        np.zeros(len(points1), bool),
+        np.zeros(len(points2), bool),
+    )
+    assert np.all(states2[: len(matched)] == MATCHED)
+    assert list(states2[len(matched) :]) == [OUT_OF_VIEW] * 3 + [OCCLUDED] * 2
+    assert np.all(states1[~inside] == OUT_OF_VIEW) and np.all(states1[hidden] == OCCLUDED)
+
+
+def test_too_few_matches_leave_dacs_map():
+    first, second = _frames()
+    points = _grid()[:20]
+    occluded = np.zeros(20, bool)
+    occluded[5:10] = True
+    states = feature_states(first, second, points, points + SHIFT, np.c_[[0, 1], [0, 1]], occluded)
+    assert list(np.bincount(states, minlength=4)) == [5, 2, 13, 0]
+
+
+def test_an_affine_motion_is_carried_exactly():
+    rng = np.random.default_rng(3)
+    affine = np.array([[1.05, 0.04, 12.0], [-0.03, 0.97, -5.0]])
+    sites = rng.uniform(0, 640, (300, 2))
+    moved = sites @ affine[:, :2].T + affine[:, 2]
+    points = rng.uniform(0, 640, (50, 2))
+    carried = carried_positions(points, sites, moved)
+    np.testing.assert_allclose(carried, points @ affine[:, :2].T + affine[:, 2], atol=1e-4)
+    # far from every site, the homography of all of them
+    far = np.array([[5000.0, 5000.0]])
+    expected = far @ affine[:, :2].T + affine[:, 2]
+    np.testing.assert_allclose(carried_positions(far, sites, moved), expected, rtol=1e-6)
+
+
+def test_a_wrong_match_among_the_neighbours_does_not_move_the_carry():
+    rng = np.random.default_rng(4)
+    sites = rng.uniform(100, 200, (40, 2))
+    moved = sites + [8.0, -3.0]
+    moved[0] += [60.0, 40.0]  # one wrong match
+    carried = carried_positions(sites[:1] + 0.5, sites[1:], moved[1:])
+    np.testing.assert_allclose(carried, sites[:1] + 0.5 + [8.0, -3.0], atol=1e-6)
+    carried = carried_positions(np.array([[150.0, 150.0]]), sites, moved)
+    np.testing.assert_allclose(carried, [[158.0, 147.0]], atol=1e-6)
+
+
+LAYOUTS = ("uniform", "coincident", "line", "border")
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    seed=st.integers(0, 2**16),
+    n1=st.integers(0, 40),
+    n2=st.integers(0, 40),
+    n_matches=st.integers(0, 40),
+    layout=st.sampled_from(LAYOUTS),
+    shift=st.sampled_from((0.0, 3.0, 60.0, 700.0)),
+    size=st.sampled_from(((1, 1), (7, 5), (64, 48))),
+)
+def test_states_hold_on_any_input(seed, n1, n2, n_matches, layout, shift, size):
+    rng = np.random.default_rng(seed)
+    width, height = size
+    gray1 = rng.integers(0, 256, (height, width), dtype=np.uint8)
+    gray2 = np.roll(gray1, int(shift) % max(width, 1), axis=1)
+
+    def positions(n):
+        if layout == "coincident":
+            return np.tile(rng.uniform(0, [width, height]), (n, 1))
+        if layout == "line":
+            return np.c_[rng.uniform(0, width, n), np.full(n, height / 2)]
+        if layout == "border":
+            return rng.choice([0.0, width - 1.0], (n, 2))
+        return rng.uniform(0, [width, height], (n, 2))
+
+    points1, points2 = positions(n1), positions(n2)
+    n_matches = min(n_matches, n1, n2)
+    matches = np.c_[rng.permutation(n1)[:n_matches], rng.permutation(n2)[:n_matches]]
+    points2[matches[:, 1]] = points1[matches[:, 0]] + shift
+    occluded1, occluded2 = rng.random(n1) < 0.3, rng.random(n2) < 0.3
+    occluded1[matches[:, 0]] = False
+    occluded2[matches[:, 1]] = False
+    states1, states2 = pair_states(gray1, gray2, points1, points2, matches, occluded1, occluded2)
+    for states, n, column in ((states1, n1, 0), (states2, n2, 1)):
+        assert states.shape == (n,) and states.dtype == np.uint8
+        assert set(states.tolist()) <= {OCCLUDED, MATCHED, UNCONFIRMED, OUT_OF_VIEW}
+        assert np.flatnonzero(states == MATCHED).tolist() == sorted(matches[:, column].tolist())
+
+
+def test_the_defaults_are_the_settings():
+    from dac_ros.config import SETTINGS_BY_NAME, pipeline_config
+
+    assert SETTINGS_BY_NAME["occlusion.visible_ncc"].default == visibility.VISIBLE_NCC
+    assert pipeline_config({"occlusion.visible_ncc": 0.9}).visible_ncc == 0.9
+    with pytest.raises(ValueError, match=r"occlusion\.visible_ncc"):
+        pipeline_config({"occlusion.visible_ncc": 2.0})
