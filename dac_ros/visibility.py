@@ -28,11 +28,10 @@ UNCONFIRMED).
 
 from __future__ import annotations
 
-import warnings
-
 import cv2
 import numpy as np
 
+from .kernels.neighbours import local_median
 from .patches import correlation
 
 __all__ = [
@@ -196,33 +195,31 @@ def carried_positions(
     linear = np.broadcast_to(np.eye(2), (len(points), 2, 2)).copy()
     count = np.zeros(len(points), np.int64)
     k = min(NEIGHBOURS, len(sites))
+    # the first fit takes the sites that move like most of them (one surface)
+    typical, _ = local_median(points, sites, moved - sites, max(k, 1), RADIUS_PX, False)
+    site_norms = (sites * sites).sum(axis=1)
     for lo in range(0, len(points) if k else 0, _QUERY_CHUNK):
         chunk = points[lo : lo + _QUERY_CHUNK]
-        squared = ((chunk[:, None, :] - sites[None, :, :]) ** 2).sum(axis=-1)
+        squared = (chunk * chunk).sum(axis=1)[:, None] + site_norms[None, :] - 2 * chunk @ sites.T
         nearest = (
             np.argpartition(squared, k - 1, axis=1)[:, :k]
             if k < len(sites)
-            else (np.broadcast_to(np.arange(len(sites)), (len(chunk), len(sites))))
+            else np.broadcast_to(np.arange(len(sites)), (len(chunk), len(sites)))
         )
         near = np.take_along_axis(squared, nearest, 1) <= RADIUS_PX**2
-        # the first fit takes the sites that move like most of them (one surface)
-        shift = np.where(near[..., None], moved[nearest] - sites[nearest], np.nan)
-        with np.errstate(all="ignore"), warnings.catch_warnings():
-            warnings.simplefilter("ignore", RuntimeWarning)  # (a point with no site near)
-            typical = np.nanmedian(shift, axis=1, keepdims=True)
-        like_most = np.hypot(*np.moveaxis(shift - typical, -1, 0)) <= MEDIAN_PX
+        shift = moved[nearest] - sites[nearest] - typical[lo : lo + _QUERY_CHUNK, None, :]
+        like_most = (shift * shift).sum(axis=-1) <= MEDIAN_PX**2
         weight = (near & like_most).astype(np.float64)
         offsets = sites[nearest] - chunk[:, None, :]  # (P, k, 2)
         design = np.concatenate([offsets, np.ones(offsets.shape[:2] + (1,))], axis=-1)
         target = moved[nearest] - chunk[:, None, :]
+        transposed = np.swapaxes(design, 1, 2)
         for _ in range(2):
-            normal = np.einsum("pki,pk,pkj->pij", design, weight, design)
-            normal += 1e-6 * np.eye(3)
-            fit = np.linalg.solve(normal, np.einsum("pki,pk,pkj->pij", design, weight, target))
-            residual = np.hypot(
-                *np.moveaxis(np.einsum("pki,pij->pkj", design, fit) - target, -1, 0)
-            )
-            weight = weight * (residual <= FIT_RESIDUAL_PX)
+            weighted = transposed * weight[:, None, :]
+            normal = weighted @ design + 1e-6 * np.eye(3)
+            fit = np.linalg.solve(normal, weighted @ target)
+            residual = design @ fit - target
+            weight = weight * ((residual * residual).sum(axis=-1) <= FIT_RESIDUAL_PX**2)
         carried[lo : lo + _QUERY_CHUNK] = chunk + fit[:, 2, :]
         linear[lo : lo + _QUERY_CHUNK] = np.swapaxes(fit[:, :2, :], 1, 2)
         count[lo : lo + _QUERY_CHUNK] = weight.sum(axis=1)
