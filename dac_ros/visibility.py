@@ -16,10 +16,15 @@ and then:
 * ``p'`` outside the other frame: :data:`OUT_OF_VIEW` (it left the view; for the current
   frame: it came into view);
 * else ``p'`` refined by Lucas-Kanade (:data:`REFINE_WINDOW`, one level; kept where it stays
-  within :data:`REFINE_PX`), and the normalised cross-correlation of the
-  (2 :data:`~dac_ros.patches.PATCH_HALF` + 1)^2 neighbourhoods at ``p`` and ``p'`` decides:
-  at least ``visible_ncc``: the same surface is there, :data:`UNCONFIRMED`; below it:
-  something else is in front, :data:`OCCLUDED` (hidden).
+  within :data:`REFINE_PX`), and two checks say whether the same surface is there: the
+  normalised cross-correlation of the (2 :data:`~dac_ros.patches.PATCH_HALF` + 1)^2
+  neighbourhoods at ``p`` and ``p'`` (the second sampled through ``A``) is at least
+  ``visible_ncc``; or the way back, ``p'`` carried by the other frame's matches around it,
+  ends within :data:`CONSISTENT_PX` of ``p`` (a nearer surface that moves otherwise would
+  carry it elsewhere) with a correlation of at least :data:`CONSISTENT_NCC` (an occluder
+  without matches of its own has only the surface around it to carry the way back). Either:
+  :data:`UNCONFIRMED`; neither: :data:`OCCLUDED` (hidden), or :data:`OUT_OF_VIEW` where ``p'``
+  is within :data:`BORDER_PX` of the border.
 
 Features in matches are :data:`MATCHED`. With fewer than :data:`MIN_MATCHES` matches nothing
 says where the frame moved, and DAC's map stands (its occluded features OCCLUDED, the rest
