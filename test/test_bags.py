@@ -717,7 +717,7 @@ def test_occluded_counts_both_frames_and_a_slow_camera_is_not_a_time_jump(sequen
         TOPIC,
         tmp_path / "out",
         progress=False,
-        on_pair=lambda r, c, m: totals.append(int(r.dac.occluded1.sum() + r.dac.occluded2.sum())),
+        on_pair=lambda r, c, m: totals.append(int(r.not_visible1.sum() + r.not_visible2.sum())),
     )
     assert (summary.pairs, summary.resets) == (5, 0)
     assert summary.occluded == sum(totals) > 0

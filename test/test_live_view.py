@@ -228,7 +228,8 @@ def test_a_foxglove_client_sees_images_and_their_annotations(ros_context, spin_u
         drawn = np.array([(p.get("x", 0.0), p.get("y", 0.0)) for p in matches["points"]])
         np.testing.assert_allclose(drawn, expected + 0.5, atol=1e-4)  # Foxglove's pixel origin
         states = np.array(occ.current_state)
-        assert len(occluded.get("points", [])) == int((states == OcclusionMaps.OCCLUDED).sum())
+        not_seen = (states == OcclusionMaps.OCCLUDED) | (states == OcclusionMaps.OUT_OF_VIEW)
+        assert len(occluded.get("points", [])) == int(not_seen.sum())
         assert len(unconfirmed.get("points", [])) == int(
             (states == OcclusionMaps.UNCONFIRMED).sum()
         )

@@ -125,7 +125,9 @@ def check_messages(sequence, correspondences, maps, first_t=1):
         state1, state2 = np.array(occ.previous_state), np.array(occ.current_state)
         assert np.all(state1[m[:, 0]] == OcclusionMaps.MATCHED)
         assert np.all(state2[m[:, 1]] == OcclusionMaps.MATCHED)
-        assert np.all(np.array(occ.previous_winner)[state1 == OcclusionMaps.OCCLUDED] == -1)
+        # DAC's own map is the winners: a feature without one is in no match
+        assert np.all(state1[np.array(occ.previous_winner) == -1] != OcclusionMaps.MATCHED)
+        assert set(state1.tolist()) <= {0, 1, 2, OcclusionMaps.OUT_OF_VIEW}
         assert (state1 == OcclusionMaps.MATCHED).sum() == len(m)
         correct = sequence.correct(t - 1, p1[m[:, 0]], p2[m[:, 1]])
         rates.append(correct.mean())
