@@ -42,8 +42,7 @@ from dac_ros.forward_scene import (
     make_forward_sequence,
 )
 from dac_ros.pipeline import FrameMatcher
-from dac_ros.visibility import OCCLUDED
-from dac_ros.visibility import OUT_OF_VIEW as OUT
+from dac_ros.visibility import OUT_OF_VIEW as OUT_OF_VIEW_STATE
 
 from quality import klt_method, orb_method
 from tracks import LONG, dac_tracks, klt_tracks, score
@@ -136,16 +135,12 @@ def dac_stream(sequence, settings=None):
         codes1 = sequence.visibility(t - 1, result.keypoints1)
         codes2 = sequence.visibility(t, result.keypoints2, t - 1)
         add_occlusion(occlusion["dac"], result.dac.occluded1, None, codes1)
-        for key, states, codes in (
-            ("previous", result.previous_states, codes1),
-            ("current", result.current_states, codes2),
+        for key, flagged, states, codes in (
+            ("previous", result.not_visible1, result.states1, codes1),
+            ("current", result.not_visible2, result.states2, codes2),
         ):
-            add_occlusion(occlusion[key], result_not_visible(states), states == OUT, codes)
+            add_occlusion(occlusion[key], flagged, states == OUT_OF_VIEW_STATE, codes)
     return rows, occlusion
-
-
-def result_not_visible(states):
-    return (states == OCCLUDED) | (states == OUT)
 
 
 def per_pair(sequence, method):

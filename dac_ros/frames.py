@@ -23,7 +23,7 @@ from .dac import DacResult
 from .parallax import parallax_field
 from .prior import PriorSource
 from .tracks import Alignment, AlignmentBasis, aligned_rescue
-from .visibility import OCCLUDED, OUT_OF_VIEW, dac_states
+from .visibility import OCCLUDED, OUT_OF_VIEW
 
 #: With ``susan.auto_threshold``, a frame is detected with the median of the automatic
 #: thresholds of the last this many frames since the last reset (itself included).
@@ -164,36 +164,20 @@ class PairResult:
     prior: PriorSource | Literal["none"] = "none"  # the accepted prior, or none (cold)
     priors_rejected: int = 0  # priors tried first and dropped by the check
     seeds: tuple[str, ...] = ()  # what placed the alignment's features: ("gyro",) or none
-    states1: np.ndarray | None = None  # (N1,) uint8 published states; None: from dac alone
-    states2: np.ndarray | None = None
-
-    @property
-    def previous_states(self) -> np.ndarray:
-        """(N1,) uint8 ``OcclusionMaps`` states of the previous frame's features
-        (:mod:`dac_ros.visibility`: OCCLUDED, MATCHED, UNCONFIRMED, OUT_OF_VIEW).
-        """
-        if self.states1 is not None:
-            return self.states1
-        return dac_states(self.dac.occluded1, self.dac.matches[:, 0])
-
-    @property
-    def current_states(self) -> np.ndarray:
-        """(N2,) uint8 states of the current frame's features (:attr:`previous_states`)."""
-        if self.states2 is not None:
-            return self.states2
-        return dac_states(self.dac.occluded2, self.dac.matches[:, 1])
+    states1: np.ndarray = field(default_factory=lambda: np.zeros(0, np.uint8))  # (N1,) uint8
+    states2: np.ndarray = field(default_factory=lambda: np.zeros(0, np.uint8))  # (N2,) uint8
 
     @property
     def not_visible1(self) -> np.ndarray:
         """(N1,) bool: previous features not visible in the current frame (OCCLUDED or
         OUT_OF_VIEW).
         """
-        return np.isin(self.previous_states, (OCCLUDED, OUT_OF_VIEW))
+        return np.isin(self.states1, (OCCLUDED, OUT_OF_VIEW))
 
     @property
     def not_visible2(self) -> np.ndarray:
         """(N2,) bool: current features not visible in the previous frame."""
-        return np.isin(self.current_states, (OCCLUDED, OUT_OF_VIEW))
+        return np.isin(self.states2, (OCCLUDED, OUT_OF_VIEW))
 
     @property
     def motion_prior(self) -> str:

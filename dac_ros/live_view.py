@@ -419,9 +419,8 @@ class LiveView:
         messages = self._messages
         matches = result.dac.matches
         k1, k2 = result.keypoints1, result.keypoints2
-        state = result.current_states
-        occluded = np.isin(state, (OCCLUDED, OUT_OF_VIEW))
-        unconfirmed = state == UNCONFIRMED
+        occluded = result.not_visible2
+        unconfirmed = result.states2 == UNCONFIRMED
         ends = np.empty((2 * len(matches), 2), np.float64)
         ends[0::2], ends[1::2] = k1[matches[:, 0]], k2[matches[:, 1]]
 
@@ -470,10 +469,10 @@ class LiveView:
         return {
             "sequence": int(result.sequence2),
             "matches": len(result.dac.matches),
-            "occluded_previous": int((result.previous_states == OCCLUDED).sum()),
-            "occluded_current": int((result.current_states == OCCLUDED).sum()),
-            "out_of_view_previous": int((result.previous_states == OUT_OF_VIEW).sum()),
-            "out_of_view_current": int((result.current_states == OUT_OF_VIEW).sum()),
+            "occluded_previous": int((result.states1 == OCCLUDED).sum()),
+            "occluded_current": int((result.states2 == OCCLUDED).sum()),
+            "out_of_view_previous": int((result.states1 == OUT_OF_VIEW).sum()),
+            "out_of_view_current": int((result.states2 == OUT_OF_VIEW).sum()),
             "features": len(result.keypoints2),
             "epochs": int(result.dac.epochs),
             "converged": bool(result.dac.converged),

@@ -25,7 +25,7 @@ from .gyro import rotation_homography
 from .image_codec import message_to_gray
 from .overlay import TrackTrails, draw_pair
 from .pipeline import FrameDetection, FrameMatcher, PairResult
-from .visibility import OCCLUDED, OUT_OF_VIEW, UNCONFIRMED
+from .visibility import UNCONFIRMED
 
 __all__ = [
     "MARKER_STYLES",
@@ -193,8 +193,8 @@ def pair_to_messages(
     maps = types.OcclusionMaps(
         **common,
         **keypoints,
-        previous_state=seq(result.previous_states, np.uint8),
-        current_state=seq(result.current_states, np.uint8),
+        previous_state=seq(result.states1, np.uint8),
+        current_state=seq(result.states2, np.uint8),
         previous_winner=seq(dac.state1, np.int32),
         current_winner=seq(dac.state2, np.int32),
     )
@@ -246,11 +246,14 @@ def image_markers(result: PairResult, header, types: MessageTypes) -> list:
     """
     k1, k2 = result.keypoints1, result.keypoints2
     matches = result.dac.matches
-    state = result.current_states
-    occluded = np.isin(state, (OCCLUDED, OUT_OF_VIEW))
+    occluded = result.not_visible2
     ends = np.empty((2 * len(matches), 2), np.float64)
     ends[0::2], ends[1::2] = k1[matches[:, 0]], k2[matches[:, 1]]
-    positions = {"matches": ends, "occluded": k2[occluded], "unconfirmed": k2[state == UNCONFIRMED]}
+    positions = {
+        "matches": ends,
+        "occluded": k2[occluded],
+        "unconfirmed": k2[result.states2 == UNCONFIRMED],
+    }
     markers = []
     for marker_id, (ns, (kind, rgba, scale)) in enumerate(MARKER_STYLES.items()):
         colour = types.ColorRGBA(r=rgba[0], g=rgba[1], b=rgba[2], a=rgba[3])

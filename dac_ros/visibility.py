@@ -63,8 +63,6 @@ FIT_RESIDUAL_PX = 3.0
 #: The first fit takes the neighbours that move within this of their median motion (px).
 MEDIAN_PX = 8.0
 MIN_NEIGHBOURS = 4
-#: Features carried per distance table (bounds its memory: this times the matches).
-_QUERY_CHUNK = 256
 #: Fewer matches than this say nothing of the motion.
 MIN_MATCHES = 8
 #: Lucas-Kanade refinement of the carried position: window (px) and the largest move (px).
@@ -160,9 +158,10 @@ def feature_states(
     start, carried, linear = points[which], carried[inside], linear[inside]
     placed = refined_positions(gray, other_gray, start, carried)
     ncc = correlation(gray, start, other_gray, placed, linear)
-    back = carried_positions(carried, moved, sites)
-    consistent = np.hypot(*(back - start).T) <= CONSISTENT_PX
-    seen = (ncc >= visible_ncc) | (consistent & (ncc >= CONSISTENT_NCC))
+    seen = ncc >= visible_ncc
+    doubtful = np.flatnonzero(~seen & (ncc >= CONSISTENT_NCC))
+    back = carried_positions(carried[doubtful], moved, sites)
+    seen[doubtful] = np.hypot(*(back - start[doubtful]).T) <= CONSISTENT_PX
     at_border = ~_inside(carried, width, height, BORDER_PX)
     states[which] = np.where(seen, UNCONFIRMED, np.where(at_border, OUT_OF_VIEW, OCCLUDED))
     return states
@@ -199,35 +198,28 @@ def carried_positions(
     carried = np.full_like(points, np.nan)
     linear = np.broadcast_to(np.eye(2), (len(points), 2, 2)).copy()
     count = np.zeros(len(points), np.int64)
-    k = min(NEIGHBOURS, len(sites))
-    # the first fit takes the sites that move like most of them (one surface)
-    typical, _ = local_median(points, sites, moved - sites, max(k, 1), RADIUS_PX, False)
-    site_norms = (sites * sites).sum(axis=1)
-    for lo in range(0, len(points) if k else 0, _QUERY_CHUNK):
-        chunk = points[lo : lo + _QUERY_CHUNK]
-        squared = (chunk * chunk).sum(axis=1)[:, None] + site_norms[None, :] - 2 * chunk @ sites.T
-        nearest = (
-            np.argpartition(squared, k - 1, axis=1)[:, :k]
-            if k < len(sites)
-            else np.broadcast_to(np.arange(len(sites)), (len(chunk), len(sites)))
+    if len(sites):
+        # the first fit takes the sites that move like most of them (one surface)
+        typical, _, nearest = local_median(
+            points, sites, moved - sites, NEIGHBOURS, RADIUS_PX, False, with_sites=True
         )
-        near = np.take_along_axis(squared, nearest, 1) <= RADIUS_PX**2
-        shift = moved[nearest] - sites[nearest] - typical[lo : lo + _QUERY_CHUNK, None, :]
-        like_most = (shift * shift).sum(axis=-1) <= MEDIAN_PX**2
-        weight = (near & like_most).astype(np.float64)
-        offsets = sites[nearest] - chunk[:, None, :]  # (P, k, 2)
+        taken = nearest >= 0
+        nearest = np.where(taken, nearest, 0)
+        shift = moved[nearest] - sites[nearest] - typical[:, None, :]
+        weight = (taken & ((shift * shift).sum(axis=-1) <= MEDIAN_PX**2)).astype(np.float64)
+        offsets = sites[nearest] - points[:, None, :]  # (P, k, 2)
         design = np.concatenate([offsets, np.ones(offsets.shape[:2] + (1,))], axis=-1)
-        target = moved[nearest] - chunk[:, None, :]
+        target = moved[nearest] - points[:, None, :]
         transposed = np.swapaxes(design, 1, 2)
         for _ in range(2):
             weighted = transposed * weight[:, None, :]
             normal = weighted @ design + 1e-6 * np.eye(3)
-            fit = np.linalg.solve(normal, weighted @ target)
+            fit = np.linalg.solve(normal, weighted @ target)  # (P, 3, 2): [A^T; t]
             residual = design @ fit - target
             weight = weight * ((residual * residual).sum(axis=-1) <= FIT_RESIDUAL_PX**2)
-        carried[lo : lo + _QUERY_CHUNK] = chunk + fit[:, 2, :]
-        linear[lo : lo + _QUERY_CHUNK] = np.swapaxes(fit[:, :2, :], 1, 2)
-        count[lo : lo + _QUERY_CHUNK] = weight.sum(axis=1)
+        carried = points + fit[:, 2, :]
+        linear = np.swapaxes(fit[:, :2, :], 1, 2)
+        count = weight.sum(axis=1).astype(np.int64)
     far = count < MIN_NEIGHBOURS
     if far.any():
         homography = None
@@ -261,11 +253,7 @@ def refined_positions(
     height, width = other_gray.shape
     keep = (
         (status.ravel() == 1)
-        & np.all(np.isfinite(found), axis=1)
         & (np.hypot(*(found - starts).T) <= REFINE_PX)
-        & (found[:, 0] >= 0)
-        & (found[:, 0] <= width - 1)
-        & (found[:, 1] >= 0)
-        & (found[:, 1] <= height - 1)
+        & _inside(found, width, height, 0.0)
     )
     return np.where(keep[:, None], found, starts)

@@ -109,7 +109,7 @@ def test_dac_on_the_drive_is_scored_against_the_truth(drive):
         good = drive.correct(t - 1, result.keypoints1[i], result.keypoints2[j])
         correct, matched = correct + good.sum(), matched + len(good)
         codes = drive.visibility(t - 1, result.keypoints1)
-        states = result.previous_states
+        states = result.states1
         says = (states == OCCLUDED) | (states == OUT)
         flagged += says.sum()
         right += (says & (codes != VISIBLE)).sum()

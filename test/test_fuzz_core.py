@@ -263,6 +263,7 @@ def _local_median_by_numpy(points, sites, vectors, k, radius, skip_coincident):
     from dac_ros.kernels.neighbours import COINCIDENT_PX
 
     median, count = np.zeros((len(points), 2)), np.zeros(len(points), np.int64)
+    taken = np.full((len(points), k), -1, np.int64)
     for p, point in enumerate(points):
         dx, dy = (sites - point).T
         d2 = dx * dx + dy * dy  # (as the kernel: the same rounding at the radius)
@@ -272,9 +273,10 @@ def _local_median_by_numpy(points, sites, vectors, k, radius, skip_coincident):
         index = np.flatnonzero(near)
         index = index[np.lexsort((index, d2[index]))][:k]
         count[p] = len(index)
+        taken[p, : len(index)] = index
         if len(index):
             median[p] = np.median(vectors[index], axis=0)
-    return median, count
+    return median, count, taken
 
 
 @given(
@@ -298,12 +300,17 @@ def test_local_median_equals_numpys(seed, n, m, layout, shift, k, radius, skip_c
     if n and rng.random() < 0.2:
         points[0] = np.nan  # no neighbours, no error
     vectors = rng.normal(0, 5, (m, 2))
-    median, count = local_median(points, sites, vectors, k, radius, skip_coincident)
-    expected_median, expected_count = _local_median_by_numpy(
+    median, count, taken = local_median(
+        points, sites, vectors, k, radius, skip_coincident, with_sites=True
+    )
+    expected_median, expected_count, expected_taken = _local_median_by_numpy(
         points, sites, vectors, k, radius, skip_coincident
     )
     np.testing.assert_array_equal(count, expected_count)
+    np.testing.assert_array_equal(taken, expected_taken)
     np.testing.assert_allclose(median, expected_median, rtol=0, atol=1e-12)
+    plain = local_median(points, sites, vectors, k, radius, skip_coincident)
+    np.testing.assert_array_equal(plain[0], median)
 
 
 @pytest.mark.parametrize(

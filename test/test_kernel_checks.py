@@ -27,6 +27,7 @@ KERNEL_TESTS = (
     "test_dac.py",
     "test_fuzz_core.py",
     "test_rescue.py",
+    "test_visibility.py",
 )
 
 

@@ -8,7 +8,8 @@ For each query point q and the sites s_j (with vectors v_j), the k sites nearest
 as :func:`numpy.median` computes it (the mean of the middle two of an even count). Sites at
 q itself (distance <= ``COINCIDENT_PX``) are left out when ``skip_coincident`` is set, so a
 site's own vector does not vote on its neighbourhood. The sites are binned into square cells of
-side ``radius`` first, so each point reads only the nine cells around it.
+side ``radius`` first, so each point reads only the nine cells around it. The sites each
+median took can be returned too (``with_sites``: the k nearest within ``radius``).
 """
 
 from __future__ import annotations
@@ -29,7 +30,8 @@ def local_median(
     neighbours: int,
     radius: float,
     skip_coincident: bool,
-) -> tuple[np.ndarray, np.ndarray]:
+    with_sites: bool = False,
+):
     """The component-wise median of ``vectors`` over each point's nearest sites.
 
     Parameters
@@ -46,6 +48,8 @@ def local_median(
         Sites further than this from the point (px) are not its neighbours.
     skip_coincident : bool
         Leave out sites within :data:`COINCIDENT_PX` of the point.
+    with_sites : bool
+        Also return the sites each median took.
 
     Returns
     -------
@@ -53,6 +57,9 @@ def local_median(
         Zero where a point has no neighbour.
     count : (P,) int64
         The neighbours each median took (0..k).
+    nearest : (P, k) int64, with ``with_sites``
+        Their indices into ``sites``, nearest first (ties by index), -1 after the first
+        ``count``.
     """
     points = np.ascontiguousarray(points, np.float64).reshape(-1, 2)
     sites = np.ascontiguousarray(sites, np.float64).reshape(-1, 2)
@@ -65,14 +72,23 @@ def local_median(
         raise ValueError(f"need neighbours >= 1 and radius >= 0, got {neighbours}, {radius}")
     median = np.zeros((len(points), 2))
     count = np.zeros(len(points), np.int64)
+    nearest = np.full((len(points), int(neighbours)), -1, np.int64)
     _local_median(
-        points, sites, vectors, int(neighbours), float(radius), bool(skip_coincident), median, count
+        points,
+        sites,
+        vectors,
+        int(neighbours),
+        float(radius),
+        bool(skip_coincident),
+        median,
+        count,
+        nearest,
     )
-    return median, count
+    return (median, count, nearest) if with_sites else (median, count)
 
 
 @njit(cache=True, nogil=True)
-def _local_median(points, sites, vectors, k, radius, skip_coincident, median, count):
+def _local_median(points, sites, vectors, k, radius, skip_coincident, median, count, taken):
     if sites.shape[0] == 0:
         return
     # The sites sorted into square cells of side ``radius`` (counting sort): a point's
@@ -142,6 +158,8 @@ def _local_median(points, sites, vectors, k, radius, skip_coincident, median, co
                     if found < k:
                         found += 1
         count[p] = found
+        for i in range(found):
+            taken[p, i] = nearest[i]
         if found == 0:
             continue
         for axis in range(2):
