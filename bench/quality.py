@@ -60,6 +60,8 @@ class Case:
     # stereo only: as project, but a point whose pixel has no disparity takes the nearest
     # known pixel's within EDGE_PX (see stereo_case); None elsewhere
     project_at_edges: object = None
+    # the homography image 1 -> image 2 of a warped case (None elsewhere)
+    motion: np.ndarray | None = None
 
 
 #: Every pair a cold start on SUSAN's corners alone, as in the paper: no motion prior and no
@@ -228,7 +230,7 @@ def degraded_case(name, gray, rng, H):
         out[bad] = np.nan
         return out
 
-    return Case(name, gray, second, project, lambda p: inside_box(p, 3))
+    return Case(name, gray, second, project, lambda p: inside_box(p, 3), motion=H)
 
 
 #: Two depths: the near layer's motion beyond the far one's (px).
@@ -464,6 +466,46 @@ def score(case: Case, p1, p2, matches, occluded1, occluded2, shared_track=False)
         row["occ_P"], row["occ_R"] = precision, recall
         row["occ_F1"] = 2 * precision * recall / max(precision + recall, 1e-12)
     return row
+
+
+def visibility_maps(title, cases) -> str:
+    """DAC's published occlusion map of image 1 (``PairResult.not_visible1``: OCCLUDED or
+    OUT_OF_VIEW) and its own map (no winner inside the delta-sphere) against visibility
+    (hidden by the occluding patch, or out of view), summed over ``cases``; kinds told apart:
+    of the features rightly flagged, those whose state (OCCLUDED / OUT_OF_VIEW) is their kind.
+    """
+    from dac_ros.visibility import OUT_OF_VIEW
+
+    counts = {"published": [0, 0, 0, 0], "DAC alone": [0, 0, 0, 0]}  # flagged, right, truth, kinds
+    for case in cases:
+        pair = match_images(case.gray1, case.gray2)
+        p1 = pair.keypoints1.astype(np.float64)
+        moved = cv2.perspectiveTransform(p1.reshape(1, -1, 2), case.motion)[0]
+        h, w = case.gray2.shape
+        out = (moved[:, 0] < 0) | (moved[:, 0] > w - 1) | (moved[:, 1] < 0) | (moved[:, 1] > h - 1)
+        not_visible = ~np.all(np.isfinite(case.project(p1)), axis=1)
+        for key, flagged in (("published", pair.not_visible1), ("DAC alone", pair.dac.occluded1)):
+            right = flagged & not_visible
+            said_out = pair.states1[right] == OUT_OF_VIEW
+            c = counts[key]
+            c[0] += int(flagged.sum())
+            c[1] += int(right.sum())
+            c[2] += int(not_visible.sum())
+            c[3] += int((said_out == out[right]).sum())
+    lines = [
+        f"### {title}: occlusion map of image 1 against visibility (the occluding patch, or "
+        "out of view), DAC defaults",
+        "",
+        "| map | flagged | precision | recall | kinds told apart |",
+        "|---|---|---|---|---|",
+    ]
+    for key, (flagged, right, truth, kinds) in counts.items():
+        told = f"{kinds / max(right, 1):.3f}" if key == "published" else "-"
+        lines.append(
+            f"| {key} | {flagged} | {right / max(flagged, 1):.3f} | {right / max(truth, 1):.3f} "
+            f"| {told} |"
+        )
+    return "\n".join(lines)
 
 
 def run_cases(cases, methods):
@@ -754,6 +796,8 @@ def main(argv=None):
         ],
         "KLT (GFTT 1000 + LK, fwd-bwd)",
     )
+    text += "\n\n" + visibility_maps("Consecutive-frame motion", small)
+    text += "\n\n" + visibility_maps("Larger motion", large)
     text += "\n\n" + motion_sweep(images, rng)
     text += "\n\n" + two_depths(images)
     (args.out / "quality.md").write_text(text + "\n")

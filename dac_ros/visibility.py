@@ -21,8 +21,9 @@ and then:
   neighbourhoods at ``p`` and ``p'`` (the second sampled through ``A``) is at least
   ``visible_ncc``; or the way back, ``p'`` carried by the other frame's matches around it,
   ends within :data:`CONSISTENT_PX` of ``p`` (a nearer surface that moves otherwise would
-  carry it elsewhere) with a correlation of at least :data:`CONSISTENT_NCC` (an occluder
-  without matches of its own has only the surface around it to carry the way back). Either:
+  carry it elsewhere), with a correlation of at least :data:`CONSISTENT_NCC` and a match of
+  the other frame within :data:`BACK_SITE_PX` of ``p'`` (an occluder without matches of its
+  own has only the surface around it to carry the way back). Either:
   :data:`UNCONFIRMED`; neither: :data:`OCCLUDED` (hidden), or :data:`OUT_OF_VIEW` where ``p'``
   is within :data:`BORDER_PX` of the border.
 
@@ -74,6 +75,9 @@ CONSISTENT_PX = 2.5
 #: ... if its neighbourhood there still correlates this well: an occluder without features
 #: of its own has only the surface around it to carry the way back.
 CONSISTENT_NCC = 0.2
+#: The way back counts only where a match of the other frame lies within this of where the
+#: feature landed (px): further, it is the surface around an occluder that carries it.
+BACK_SITE_PX = 20.0
 #: An unseen feature carried to within this of the border (px) has left the view.
 BORDER_PX = 3.0
 
@@ -160,6 +164,8 @@ def feature_states(
     ncc = correlation(gray, start, other_gray, placed, linear)
     seen = ncc >= visible_ncc
     doubtful = np.flatnonzero(~seen & (ncc >= CONSISTENT_NCC))
+    _, near = local_median(carried[doubtful], moved, moved, 1, BACK_SITE_PX, False)
+    doubtful = doubtful[near > 0]
     back = carried_positions(carried[doubtful], moved, sites)
     seen[doubtful] = np.hypot(*(back - start[doubtful]).T) <= CONSISTENT_PX
     at_border = ~_inside(carried, width, height, BORDER_PX)
