@@ -34,6 +34,7 @@ __all__ = [
     "PipelineConfig",
     "Setting",
     "check_value",
+    "flattened",
     "imu_settings_from_file",
     "load_yaml_settings",
     "parameter_file_text",
@@ -229,12 +230,13 @@ def _prior(v: dict) -> PriorConfig:
         raise ValueError(f"prior: {error}") from None
 
 
-def _flatten(tree: Mapping, prefix: str = "") -> dict:
+def flattened(tree: Mapping, prefix: str = "") -> dict:
+    """A nested ``ros__parameters`` mapping as dotted names -> values."""
     flat = {}
     for key, value in tree.items():
         name = f"{prefix}{key}"
         if isinstance(value, Mapping):
-            flat.update(_flatten(value, name + "."))
+            flat.update(flattened(value, name + "."))
         else:
             flat[name] = value
     return flat
@@ -275,7 +277,7 @@ def load_yaml_settings(path: str | Path, node_name: str = "dac_node") -> dict:
             and isinstance(tree.get(section), Mapping)
             and "ros__parameters" in tree[section]
         ):
-            return _flatten(tree[section]["ros__parameters"] or {})
+            return flattened(tree[section]["ros__parameters"] or {})
     raise ValueError(f"parameter file {path} has no '{node_name}: ros__parameters:' section")
 
 

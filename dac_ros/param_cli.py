@@ -154,7 +154,8 @@ def file_values(path: str, node_name: str) -> dict:
     (``/**``, the node's name, wildcards), later ones winning. Raises ParamError for a file
     that cannot be read or has no section for the node.
     """
-    from .node.parameters import flat_names, section_applies
+    from .config import flattened
+    from .node.parameters import section_applies
 
     try:
         with open(path) as stream:
@@ -172,11 +173,7 @@ def file_values(path: str, node_name: str) -> dict:
         if not isinstance(parameters, dict):
             raise ParamError(f"section {key!r} of {path} has no ros__parameters mapping")
         applied = True
-        for name in flat_names(parameters):
-            value = parameters
-            for key_part in name.split("."):
-                value = value[key_part]
-            values[name] = value
+        values.update(flattened(parameters))
     if not applied:
         raise ParamError(
             f"parameter file {path} has no section for {node_name} (its sections: "

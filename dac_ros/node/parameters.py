@@ -23,6 +23,7 @@ from ..config import (
     SETTINGS,
     SETTINGS_BY_NAME,
     check_value,
+    flattened,
     pipeline_config,
     unknown_names,
     unknown_node_parameters,
@@ -183,15 +184,6 @@ class UnknownParameter(ParameterNotDeclaredException):
         return self.text
 
 
-def flat_names(values: dict, prefix: str = "") -> list[str]:
-    """Dotted parameter names of a nested ``ros__parameters`` mapping."""
-    names = []
-    for key, value in values.items():
-        name = f"{prefix}{key}"
-        names += flat_names(value, name + ".") if isinstance(value, dict) else [name]
-    return names
-
-
 def params_files(argv) -> list[str]:
     """The ``--params-file`` paths among the ROS arguments of ``argv``."""
     files, ros = [], False
@@ -217,7 +209,7 @@ def check_params_file_applies(path: str, node_name: str, given=()) -> None:
         return  # rcl has parsed it already; nothing to say here
     for section in sections.values():
         values = section.get("ros__parameters") if isinstance(section, dict) else None
-        if isinstance(values, dict) and set(flat_names(values)) & set(given):
+        if isinstance(values, dict) and set(flattened(values)) & set(given):
             return
     if any(section_applies(key, node_name) for key in sections):
         return
