@@ -6,21 +6,26 @@ The commonest robot motion, which the homography sets of ``bench/quality.py`` ca
 parallax, features leaving the view, and surfaces hiding one another. The scene
 (:mod:`dac_ros.forward_scene`, ray-cast): a corridor 4 x 3 m (floor, walls, ceiling and far
 wall textured with scikit-image pictures) with three boxes at several depths; the camera
-drives forward, sways and turns a little, and passes the nearer boxes. Three sequences of
-640 x 480 frames: slow (0.07 m a frame), fast (2.2 times that), and slow with a box
-crossing the view on its own (0.06 m a frame sideways). No setting of the project was chosen
-on these scenes (held out).
+drives forward, sways and turns a little, and passes the nearer boxes. Four sequences of
+640 x 480 frames: slow (0.07 m a frame), fast (2.2 times that), slow with a box crossing
+the view on its own (0.06 m a frame sideways), and slow with two large boxes moving on their
+own (:data:`MOVERS`: one keeps its distance while it changes lanes, one crosses the other
+way while it draws away; together a fifth to a quarter of the frame). No setting of the project
+was chosen on these scenes (held out).
 
 Per consecutive pair, at 3 px against the truth (a match counts only if its point is
 visible in the next frame): DAC as a stream (``FrameMatcher``, the defaults), DAC without
 the track rescue's alignment (``pipeline.rescue_alignment: false``), the alignment's
-placements alone on the pair (no DAC), KLT (GFTT 1000, 3-level LK, forward-backward) and
-ORB(1000) + BF cross-check. The occlusion maps against the truth (not visible in the
-other frame: hidden behind a nearer surface or out of view; a feature within 1 px of a
-visible surface point counts as visible, :meth:`~dac_ros.forward_scene.ForwardSequence.
-truth`): precision and recall, the recall of each kind and how often the two kinds are
-told apart, for the published maps of both frames and for DAC's own map. Tracks: correct
-for >= 10 frames, DAC's track ids against a chained KLT (``bench/tracks.py``).
+placements alone on the pair (no DAC) and checked as a KLT front end would check them
+(``bench/checks.py``: a 9 x 9 NCC, a RANSAC homography, a RANSAC fundamental matrix), KLT
+(GFTT 1000, 3-level LK, forward-backward) and ORB(1000) + BF cross-check; on the movers'
+sequence also the matches whose frame-1 feature lies on a moving box. The occlusion maps
+against the truth (not visible in the other frame: hidden behind a nearer surface or out of
+view; a feature within 1 px of a visible surface point counts as visible,
+:meth:`~dac_ros.forward_scene.ForwardSequence.truth`): precision and recall, the recall of
+each kind and how often the two kinds are told apart, for the published maps of both frames
+and for DAC's own map. Tracks: correct for >= 10 frames, DAC's track ids (from the same
+stream) against a chained KLT (``bench/tracks.py``).
 """
 
 from __future__ import annotations
@@ -44,15 +49,22 @@ from dac_ros.forward_scene import (
 from dac_ros.pipeline import FrameMatcher
 from dac_ros.visibility import OUT_OF_VIEW as OUT_OF_VIEW_STATE
 
+from checks import CHECKS, alignment_method
 from quality import klt_method, orb_method
-from tracks import LONG, dac_tracks, klt_tracks, score
-from wide import alignment_method
+from tracks import LONG, add_pair_to_tracks, klt_tracks, score
 
 #: Forward speed of the slow sequences, m per frame; the fast one drives 2.2 times as fast.
 SLOW = 0.07
 FAST = 2.2 * SLOW
 #: The crossing box's sideways speed, m per frame.
 CROSSING = 0.06
+#: The boxes that move on their own in the movers' sequence: (lo, hi) m at frame 0, texture,
+#: velocity m per frame. The first drives ahead at the camera's slow speed while it changes
+#: lanes to the right; the second crosses to the left while it draws away.
+MOVERS = (
+    ((-1.5, 0.3, 4.5), (-0.3, 1.5, 5.3), "coins", (0.03, 0.0, SLOW)),
+    ((0.4, -0.6, 3.9), (1.5, 0.5, 4.4), "gravel", (-0.04, 0.0, 0.05)),
+)
 
 
 def textures() -> dict[str, np.ndarray]:
@@ -60,11 +72,14 @@ def textures() -> dict[str, np.ndarray]:
         return cv2.cvtColor(image, cv2.COLOR_RGB2GRAY) if image.ndim == 3 else image
 
     names = ("grass", "brick", "chelsea", "moon", "coffee", "astronaut", "rocket", "camera")
+    names += ("coins", "gravel")
     return {name: gray(getattr(data, name)()) for name in names}
 
 
-def scene(crossing: bool = False):
-    """The corridor with its boxes (a box crossing the view from the left with ``crossing``)."""
+def scene(crossing: bool = False, movers: bool = False):
+    """The corridor with its boxes (a box crossing the view from the left with ``crossing``;
+    the two :data:`MOVERS` with ``movers``).
+    """
     tex = textures()
     rectangles = corridor(tex["grass"], tex["brick"], tex["chelsea"], tex["moon"], tex["coffee"])
     rectangles += box((-1.9, 0.4, 2.8), (-0.9, 1.5, 3.6), tex["astronaut"])
@@ -74,6 +89,9 @@ def scene(crossing: bool = False):
         rectangles += box(
             (-2.6, -0.2, 6.0), (-1.9, 0.6, 6.6), tex["coffee"], velocity=(CROSSING, 0.0, 0.0)
         )
+    if movers:
+        for lo, hi, texture, velocity in MOVERS:
+            rectangles += box(lo, hi, tex[texture], velocity=velocity)
     return rectangles
 
 
@@ -84,15 +102,40 @@ def sequences(n_frames: int):
         "slow, a box crossing": make_forward_sequence(
             scene(crossing=True), n_frames, speed=SLOW, seed=3
         ),
+        MOVERS_SEQUENCE: make_forward_sequence(scene(movers=True), n_frames, speed=SLOW, seed=4),
     }
 
 
+#: The sequence whose matches on the moving boxes are reported apart.
+MOVERS_SEQUENCE = "slow, two boxes moving"
+
+
+def on_movers(sequence, t, points):
+    """(N,) bool: ``points`` (N, 2) of frame t lie on a rectangle that moves on its own."""
+    _, which = sequence.cast(t, points)
+    moving = np.array([any(r.velocity) for r in sequence.rectangles] + [False])
+    return moving[which]
+
+
+def movers_share(sequence) -> float:
+    """The mean share of the frame that the moving rectangles cover."""
+    width, height = sequence.size
+    grid = np.mgrid[2:width:4, 2:height:4].reshape(2, -1).T.astype(float)
+    return float(
+        np.mean([on_movers(sequence, t, grid).mean() for t in range(len(sequence.frames))])
+    )
+
+
 def pair_figures(sequence, t, p1, p2, matches):
-    """(correct, matched) at 3 px for matches of frame t."""
+    """(correct, matched, correct on the movers, matched on the movers) at 3 px for
+    ``matches`` of frame t (on the movers: frame t's feature lies on a moving rectangle).
+    """
     if not len(matches):
-        return 0, 0
-    correct = sequence.correct(t, p1[matches[:, 0]], p2[matches[:, 1]])
-    return int(correct.sum()), len(matches)
+        return 0, 0, 0, 0
+    first = p1[matches[:, 0]]
+    correct = sequence.correct(t, first, p2[matches[:, 1]])
+    moving = on_movers(sequence, t, first)
+    return int(correct.sum()), len(matches), int(correct[moving].sum()), int(moving.sum())
 
 
 def occlusion_counts():
@@ -117,18 +160,21 @@ def add_occlusion(counts, flagged, out_flagged, codes):
 
 
 def dac_stream(sequence, settings=None):
-    """Per pair (correct, matched), and occlusion figures summed over the pairs: the
-    published maps of both frames (``previous``, ``current``: OCCLUDED or OUT_OF_VIEW) and
-    DAC's own map of frame 1 (``dac``: no winner inside the delta-sphere).
+    """Per pair :func:`pair_figures`, occlusion figures summed over the pairs (the published
+    maps of both frames, ``previous`` and ``current``: OCCLUDED or OUT_OF_VIEW; DAC's own
+    map of frame 1, ``dac``: no winner inside the delta-sphere) and the stream's tracks
+    (``bench/tracks.py``'s {track id: [(frame, x, y), ...]}).
     """
     matcher = FrameMatcher(pipeline_config(settings))
-    rows = []
+    rows: list = []
+    tracks: dict = {}
     occlusion = {"previous": occlusion_counts(), "current": occlusion_counts()}
     occlusion["dac"] = occlusion_counts()
     for t, frame in enumerate(sequence.frames):
         result = matcher.process(frame, t * 33_333_333)
         if result is None:
             continue
+        add_pair_to_tracks(tracks, t, result)
         rows.append(
             pair_figures(sequence, t - 1, result.keypoints1, result.keypoints2, result.matches)
         )
@@ -140,20 +186,29 @@ def dac_stream(sequence, settings=None):
             ("current", result.not_visible2, result.states2, codes2),
         ):
             add_occlusion(occlusion[key], flagged, states == OUT_OF_VIEW_STATE, codes)
-    return rows, occlusion
+    return rows, occlusion, tracks
 
 
-def per_pair(sequence, method):
-    rows = []
+def per_pair(sequence, method, checks=None):
+    """Per pair :func:`pair_figures` of ``method``'s matches: {""}: rows, and with ``checks``
+    ({label: check}, ``bench/checks.py``) also {label: rows} of the matches each check keeps.
+    """
+    rows: dict = {"": [], **{label: [] for label in checks or {}}}
     for t in range(len(sequence.frames) - 1):
-        p1, p2, matches, _, _ = method(sequence.frames[t], sequence.frames[t + 1])
-        rows.append(pair_figures(sequence, t, p1, p2, matches))
+        g1, g2 = sequence.frames[t], sequence.frames[t + 1]
+        p1, p2, matches, _, _ = method(g1, g2)
+        rows[""].append(pair_figures(sequence, t, p1, p2, matches))
+        for label, check in (checks or {}).items():
+            rows[label].append(pair_figures(sequence, t, p1, p2, check(g1, g2, p1, p2, matches)))
     return rows
 
 
-def summary(rows):
-    correct = np.array([c for c, _ in rows], float)
-    matched = np.array([m for _, m in rows], float)
+def summary(rows, movers=False):
+    """(mean correct per pair, P@3) over ``rows`` (of :func:`pair_figures`; on the movers
+    with ``movers``).
+    """
+    table = np.array(rows, float).reshape(-1, 4)
+    correct, matched = (table[:, 2], table[:, 3]) if movers else (table[:, 0], table[:, 1])
     return correct.mean(), correct.sum() / max(matched.sum(), 1)
 
 
@@ -168,37 +223,62 @@ def main(argv=None) -> int:
         f"# A camera driving forward through a 3D scene ({args.frames} frames of 640x480 each; "
         f"rendered in {time.perf_counter() - started:.0f} s; held-out scenes)\n"
     )
+    placements = "alignment's placements alone (pair, no DAC)"
     methods = {
-        "DAC (defaults, stream)": None,
-        "DAC without the alignment": None,
-        "alignment's placements alone (pair, no DAC)": alignment_method,
+        "DAC (defaults, stream)": {},
+        "DAC without the alignment": {"pipeline.rescue_alignment": False},
+        placements: alignment_method,
+        **{f"placements {label}": None for label in CHECKS},
         "KLT (GFTT 1000 + LK, fwd-bwd)": klt_method,
         "ORB(1000) + BF cross-check": orb_method,
     }
+    print(
+        "Correct matches per pair @ P@3. The placements' checks (`bench/checks.py`) keep the "
+        "placements that pass a KLT front end's standard check.\n"
+    )
     print("| sequence | median flow px | " + " | ".join(methods) + " |")
     print("|---|---|" + "---|" * len(methods))
-    occlusions, track_rows = {}, {}
+    occlusions, track_rows, mover_rows = {}, {}, {}
     for name, sequence in made.items():
         flows = []
         for t in range(len(sequence.frames) - 1):
             grid = np.mgrid[20:620:40, 20:460:40].reshape(2, -1).T.astype(float)
             moved, codes = sequence.truth(t, grid)
             flows += np.linalg.norm(moved - grid, axis=1)[codes == 0].tolist()
-        cells = []
+        results = {}
         for label, method in methods.items():
-            if method is None:
-                settings = {} if label.startswith("DAC (") else {"pipeline.rescue_alignment": False}
-                rows, occlusion = dac_stream(sequence, settings)
-                if label.startswith("DAC ("):
+            if isinstance(method, dict):
+                results[label], occlusion, tracks = dac_stream(sequence, method)
+                if not method:
                     occlusions[name] = occlusion
-            else:
-                rows = per_pair(sequence, method)
-            correct, precision = summary(rows)
-            cells.append(f"{correct:.0f} @ {precision:.3f}")
-        print(f"| {name} | {np.median(flows):.1f} | " + " | ".join(cells) + " |")
-        dac_long = score(sequence, dac_tracks(sequence.frames)[0])[0]
+                    dac_long = score(sequence, tracks)[0]
+            elif method is alignment_method:
+                checked = per_pair(sequence, method, CHECKS)
+                results[label] = checked.pop("")
+                results.update({f"placements {check}": rows for check, rows in checked.items()})
+            elif method is not None:
+                results[label] = per_pair(sequence, method)[""]
+        cells = ["{:.0f} @ {:.3f}".format(*summary(results[label])) for label in methods]
+        print(f"| {name} | {np.median(flows):.1f} | " + " | ".join(cells) + " |", flush=True)
+        if name == MOVERS_SEQUENCE:
+            mover_rows[name] = (movers_share(sequence), results)
         klt_long = score(sequence, klt_tracks(sequence.frames)[0])[0]
         track_rows[name] = (dac_long, klt_long)
+    for name, (share, results) in mover_rows.items():
+        print(
+            f"\nMatches on the moving boxes ({name}: their frame-1 feature lies on a box that "
+            f"moves on its own; the two cover {share:.0%} of the frame on average), correct per "
+            "pair @ P@3:\n"
+        )
+        print("| " + " | ".join(methods) + " |")
+        print("|" + "---|" * len(methods))
+        print(
+            "| "
+            + " | ".join(
+                "{:.1f} @ {:.3f}".format(*summary(results[label], movers=True)) for label in methods
+            )
+            + " |"
+        )
     print(f"\nTracks correct for >= {LONG} frames:\n")
     print("| sequence | DAC | chained KLT | DAC / KLT |")
     print("|---|---|---|---|")

@@ -23,7 +23,9 @@ features where the track rescue's alignment finds them; the paper's start: a col
 SUSAN's corners alone; the paper's attribute list; variants),
 mutual nearest neighbour and the optimal assignment on DAC's own attribute vectors, ORB(1000)
 + brute-force cross-check, SIFT + ratio test 0.8, KLT (goodFeaturesToTrack + pyramidal LK with a
-forward-backward check). Writes Markdown tables and PNG plots to --out.
+forward-backward check); on the consecutive and larger motion, the track rescue's placements
+alone (no DAC) and checked as a KLT front end would (``bench/checks.py``: NCC, RANSAC H and F;
+their ms per pair is the check's alone). Writes Markdown tables and PNG plots to --out.
 """
 
 from __future__ import annotations
@@ -43,6 +45,7 @@ from dac_ros.pipeline import match_images
 from dac_ros.refine import geometric_inliers
 
 from baselines import mutual_nearest, optimal_assignment
+from checks import alignment_method, checked_methods
 from common import gray_pictures, homography_about_centre
 
 EPSILONS = (1.0, 2.0, 3.0, 5.0)
@@ -751,18 +754,27 @@ def main(argv=None):
         return
     results = {}
     print("consecutive-frame motion ...")
+    # What DAC's verification is measured against: the track rescue's placements on the pair
+    # (no DAC) and the same checked as a KLT front end would (a check's ms: the check alone).
+    placements = {"alignment's placements alone (no DAC)": (alignment_method, True)} | {
+        label: (method, True)
+        for label, method in checked_methods(alignment_method, "placements").items()
+    }
     refine_h = {
         "DAC + RANSAC homography (refinement, reported apart)": (
             dac_method({"refine.model": "homography"}),
             False,
         )
     }
-    results["Consecutive-frame motion"] = run_cases(small, dac_family({}) | refine_h | peers)
+    results["Consecutive-frame motion"] = run_cases(
+        small, dac_family({}) | refine_h | placements | peers
+    )
     print("larger motion ...")
     results["Larger motion"] = run_cases(
         large,
         dac_family({})
         | {"DAC, coordinate weight 0.1": (dac_method({"attributes.coordinate_weight": 0.1}), False)}
+        | placements
         | peers,
     )
     print("motorcycle ...")

@@ -32,10 +32,7 @@ import argparse
 import cv2
 import numpy as np
 
-from dac_ros.config import pipeline_config
-from dac_ros.susan import SusanFeatures
-from dac_ros.tracks import aligned_rescue
-
+from checks import alignment_method
 from common import gray_pictures
 from quality import (
     NATURAL_PICTURES,
@@ -101,32 +98,6 @@ def sift_method(g1, g2):
             if len(candidates) == 2 and candidates[0].distance < 0.8 * candidates[1].distance:
                 pairs.append((candidates[0].queryIdx, candidates[0].trainIdx))
     return _cv_result(k1, k2, pairs)
-
-
-def alignment_method(g1, g2):
-    """The track rescue's alignment on the pair with the defaults: frame 1's features and
-    where it places them in frame 2, as matches (what DAC decides on in the pipeline).
-    """
-    config = pipeline_config()
-    detector = config.susan
-    own_thresholds, bases = [], []
-    for gray in (g1, g2):
-        smoothed = detector.presmoothed(gray)
-        threshold = None
-        if detector.auto_threshold > 0:  # the pipeline's: the median of the frames' own
-            own_thresholds.append(detector.threshold_for(smoothed, presmoothed=True))
-            threshold = float(np.median(own_thresholds))
-        features = detector.detect(smoothed, t=threshold, presmoothed=True)
-        features, basis, alignment = aligned_rescue(
-            gray, smoothed, features, bases[-1] if bases else None, config
-        )
-        bases.append(basis)
-    assert isinstance(features, SusanFeatures)
-    if alignment is None or not len(alignment.origins):
-        empty = np.zeros((0, 2))
-        return empty, empty, np.zeros((0, 2), int), None, None
-    index = np.arange(len(alignment.origins))
-    return alignment.origins, alignment.found, np.column_stack([index, index]), None, None
 
 
 def methods():

@@ -21,32 +21,39 @@ def correlation(
     gray2: np.ndarray,
     second: np.ndarray,
     linear: np.ndarray | None = None,
+    *,
+    half: int = PATCH_HALF,
 ) -> np.ndarray:
     """(M,) normalised cross-correlation, in [-1, 1], of ``gray1``'s neighbourhoods at
-    ``first`` and ``gray2``'s at ``second`` ((M, 2) px each, bilinear, the border
-    replicated; the second sampled through ``linear`` (M, 2, 2) where given, the local
-    motion's linear part): ``sum(a b) / sqrt(sum(a^2) sum(b^2))`` of the mean-free
+    ``first`` and ``gray2``'s at ``second`` ((M, 2) px each, (2 half + 1)^2 px, bilinear,
+    the border replicated; the second sampled through ``linear`` (M, 2, 2) where given, the
+    local motion's linear part): ``sum(a b) / sqrt(sum(a^2) sum(b^2))`` of the mean-free
     neighbourhoods ``a``, ``b``; 0 where either is flat.
     """
     first = np.asarray(first, np.float64).reshape(-1, 2)
     second = np.asarray(second, np.float64).reshape(-1, 2)
     if len(first) == 0:
         return np.zeros(0)
-    a, b = neighbourhoods(gray1, first), neighbourhoods(gray2, second, linear)
+    a = neighbourhoods(gray1, first, half=half)
+    b = neighbourhoods(gray2, second, linear, half=half)
     norms = np.sqrt((a * a).sum(axis=1) * (b * b).sum(axis=1))
     product = (a * b).sum(axis=1)
     return np.divide(product, norms, out=np.zeros(len(a)), where=norms > 0)
 
 
 def neighbourhoods(
-    gray: np.ndarray, centres: np.ndarray, linear: np.ndarray | None = None
+    gray: np.ndarray,
+    centres: np.ndarray,
+    linear: np.ndarray | None = None,
+    *,
+    half: int = PATCH_HALF,
 ) -> np.ndarray:
-    """(M, (2 PATCH_HALF + 1)^2) float64: ``gray`` around each of ``centres`` ((M, 2) px),
+    """(M, (2 half + 1)^2) float64: ``gray`` around each of ``centres`` ((M, 2) px),
     bilinear, less each neighbourhood's mean; at ``centre + L (dx, dy)`` for the offsets
-    ``(dx, dy)`` with ``linear`` (M, 2, 2) L given (else L = I).
+    ``(dx, dy)`` (each in -half .. half) with ``linear`` (M, 2, 2) L given (else L = I).
     """
-    side = 2 * PATCH_HALF + 1
-    offsets = np.arange(-PATCH_HALF, PATCH_HALF + 1, dtype=np.float32)
+    side = 2 * half + 1
+    offsets = np.arange(-half, half + 1, dtype=np.float32)
     dx = np.broadcast_to(offsets[None, :], (side, side))
     dy = np.broadcast_to(offsets[:, None], (side, side))
     source = np.ascontiguousarray(gray)

@@ -110,6 +110,22 @@ def test_neighbourhood_correlation():
     )
 
 
+def test_correlation_of_a_smaller_neighbourhood():
+    """``half`` sets the neighbourhood's side: a 9 x 9 px window sees a stripe that the
+    default 13 x 13 px one does not, at 5 or 6 px from the centre.
+    """
+    from dac_ros.patches import correlation, neighbourhoods
+
+    gray = _texture()
+    centre = np.array([[200.0, 200.0]])
+    assert neighbourhoods(gray, centre, half=4).shape == (1, 81)
+    assert neighbourhoods(gray, centre).shape == (1, 169)
+    changed = gray.copy()
+    changed[194:195, :] = 255 - changed[194:195, :]  # a row 6 px above the centre
+    assert correlation(gray, centre, changed, centre, half=4)[0] == pytest.approx(1.0)
+    assert correlation(gray, centre, changed, centre)[0] < 0.99
+
+
 def test_no_motion_no_field():
     assert parallax.parallax_field(None, _texture()) is None
     assert parallax.parallax_field(Alignment(GRID, GRID, None), _texture()) is None
