@@ -17,7 +17,7 @@ from .config import PipelineConfig
 from .dac import DacResult, match
 from .frames import Frame
 from .motion_memory import PREDICTION_MARGIN, MotionMemory
-from .parallax import AGREE_PX, parallax_field
+from .parallax import agreeing, parallax_field
 from .prior import MotionPrior, fit_motion, prediction_errors, warm_dac_config
 from .refine import geometric_inliers
 from .tracks import Alignment
@@ -178,16 +178,17 @@ def parallax_checked(
 ) -> tuple[DacResult, int]:
     """Where DAC was given the parallax correction (the aligned prior, ``prior.parallax``, an
     alignment that shows parallax: :func:`~dac_ros.parallax.parallax_field` of ``gray``, the
-    current frame), the matches whose current feature, seen from the previous frame by the
-    local motion (:meth:`~dac_ros.parallax.ParallaxField.seen_from_first`), lies within
-    :data:`~dac_ros.parallax.AGREE_PX` of its previous feature (the tolerance a placement has
-    from its neighbours' motion); and how many were dropped (their features stay
-    non-occluded, as with the refinement). Otherwise ``result`` and 0.
+    current frame), the matches that agree with the alignment's local motion
+    (:func:`~dac_ros.parallax.agreeing`: within :data:`~dac_ros.parallax.AGREE_PX` of its
+    neighbours' median motion, the tolerance a placement has from them, or within
+    :data:`~dac_ros.parallax.AFFINE_AGREE_PX` of their affine motion); and how many were
+    dropped (their features stay non-occluded, as with the refinement). Otherwise ``result``
+    and 0.
 
     The correction moves each feature's predicted position by its neighbours' motion, but
     DAC's delta-sphere weighs the coordinates with the appearance: a match can lie several
-    px off the local motion when its patch is alike. Measured on the motorcycle stereo pair
-    (bench/quality.py): 572 correct of 712 (P@3 0.803) -> 546 of 656 (0.832).
+    px off the local motion when its patch is alike (docs/benchmarks.md, the motorcycle
+    stereo pair with and without the check).
     """
     columns = config.attributes.column_names()
     if (
@@ -200,11 +201,10 @@ def parallax_checked(
     ):
         return result, 0
     field = parallax_field(alignment, gray)
-    if field is None or not field.shows_parallax:
+    if field is None or alignment is None or not field.shows_parallax:
         return result, 0
     i, j = result.matches[:, 0], result.matches[:, 1]
-    seen = field.seen_from_first(current.features.xy[j].astype(np.float64))
-    keep = np.hypot(*(seen - previous.features.xy[i]).T) <= AGREE_PX
+    keep = agreeing(field, alignment, previous.features.xy[i], current.features.xy[j])
     return (
         replace(result, matches=result.matches[keep], distances=result.distances[keep]),
         int((~keep).sum()),

@@ -40,8 +40,10 @@ from .kernels.neighbours import local_median
 from .patches import PATCH_HALF, correlation
 from .prior import transformed
 from .tracks import Alignment
+from .visibility import carried_positions
 
 __all__ = [
+    "AFFINE_AGREE_PX",
     "AGREE_PX",
     "AMBIGUOUS_NCC",
     "FLOW_NEIGHBOURS",
@@ -53,6 +55,7 @@ __all__ = [
     "PATCH_HALF",
     "RADIUS_PX",
     "ParallaxField",
+    "agreeing",
     "neighbourhood_correlation",
     "parallax_field",
 ]
@@ -61,6 +64,10 @@ __all__ = [
 OFF_MODEL_PX = 4.0
 #: ... and coherent when its residual lies this close to its neighbours' median, px ...
 AGREE_PX = 1.5
+#: A match that the median misses agrees with the local motion within this distance of its
+#: nearest placements' affine motion, px: tighter than AGREE_PX, since a fit of six numbers
+#: to a dozen placements follows a wrong match more readily than a median does.
+AFFINE_AGREE_PX = 0.7
 #: ... over this many nearest other placements (at least MIN_NEIGHBOURS within RADIUS_PX).
 GATE_NEIGHBOURS = 6
 #: The correction takes the median residual of this many placements nearest to a feature.
@@ -140,6 +147,32 @@ def parallax_field(alignment: Alignment | None, gray: np.ndarray) -> ParallaxFie
     agrees = (count >= MIN_NEIGHBOURS) & (np.hypot(*(residual[candidates] - median).T) < AGREE_PX)
     coherent = int(agrees.sum())
     return ParallaxField(sites, offsets, homography, coherent, coherent / len(found))
+
+
+def agreeing(
+    field: ParallaxField, alignment: Alignment, first: np.ndarray, second: np.ndarray
+) -> np.ndarray:
+    """(M,) bool: the matches that agree with the local motion of ``alignment``'s placements.
+
+    A match ``first`` (M, 2) px in frame 1 -> ``second`` (M, 2) px in frame 2 agrees if
+
+        |seen_from_first(second) - first| <= AGREE_PX         (the neighbours' median), or
+        |A first + t - second| <= AFFINE_AGREE_PX              (their affine motion)
+
+    with ``[A | t]`` the least-squares affine fit of the placements nearest to ``first``
+    (:func:`~dac_ros.visibility.carried_positions`). The median follows a shift only; where
+    the scene looms (a camera driving forward) or turns, the residual field changes by
+    several px between neighbours and only the affine fit says where a feature goes.
+    """
+    first = np.asarray(first, np.float64).reshape(-1, 2)
+    second = np.asarray(second, np.float64).reshape(-1, 2)
+    agree = np.hypot(*(field.seen_from_first(second) - first).T) <= AGREE_PX
+    doubted = np.flatnonzero(~agree)
+    if len(doubted) and len(alignment.origins):
+        carried = carried_positions(first[doubted], alignment.origins, alignment.found)
+        with np.errstate(invalid="ignore"):
+            agree[doubted] = np.hypot(*(carried - second[doubted]).T) <= AFFINE_AGREE_PX
+    return agree
 
 
 def neighbourhood_correlation(

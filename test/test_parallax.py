@@ -64,6 +64,38 @@ def test_features_are_predicted_by_their_neighbours_offset():
     np.testing.assert_allclose(field.seen_from_first(features2), features1, atol=1e-9)
 
 
+def _looming(points):
+    """(N, 2) px: :func:`_two_depths` with the near half also growing by 12 % about
+    (480, 240) (a surface the camera drives towards): 2.4 px more between placements 20 px
+    apart.
+    """
+    growth = 0.12 * (points - [480.0, 240.0])
+    return _two_depths(points) + np.where(points[:, :1] >= 320, growth, 0.0)
+
+
+def test_a_match_agrees_with_its_neighbours_affine_motion_where_the_median_misses():
+    origins = GRID
+    found = origins + [12.0, -5.0] + _looming(origins)
+    alignment = _alignment(origins, found)
+    field = parallax.parallax_field(alignment, _texture())
+    assert field.shows_parallax
+    rng = np.random.default_rng(2)
+    first = rng.uniform([360, 20], [620, 460], (300, 2))  # the near half, off the depth edge
+    second = first + [12.0, -5.0] + _looming(first)
+
+    def by_median(second):
+        return np.hypot(*(field.seen_from_first(second) - first).T) <= parallax.AGREE_PX
+
+    assert (~by_median(second)).sum() >= 5  # where the nearest placements lie to one side
+    assert parallax.agreeing(field, alignment, first, second).all()
+    # matches 2 px off where the surface goes: the affine motion adds none of them
+    direction = rng.normal(size=(len(first), 2))
+    wrong = second + 2.0 * direction / np.linalg.norm(direction, axis=1, keepdims=True)
+    np.testing.assert_array_equal(
+        parallax.agreeing(field, alignment, first, wrong), by_median(wrong)
+    )
+
+
 def test_far_from_every_placement_the_homography_alone_predicts():
     origins = GRID[GRID[:, 0] < 400]
     found = origins + [12.0, -5.0] + _two_depths(origins)
