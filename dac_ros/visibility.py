@@ -152,7 +152,9 @@ def feature_states(
     if len(matches) < MIN_MATCHES or not len(unmatched):
         return states
     sites, moved = points[matches[:, 0]], others[matches[:, 1]]
-    carried, linear = carried_positions(points[unmatched], sites, moved, with_linear=True)
+    carried, linear, beside, beside_linear = carried_positions(
+        points[unmatched], sites, moved, with_linear=True, other_surface=True
+    )
     height, width = other_gray.shape
     inside = _inside(carried, width, height, 0.0)
     states[unmatched[~inside]] = OUT_OF_VIEW
@@ -162,6 +164,17 @@ def feature_states(
     start, carried, linear = points[which], carried[inside], linear[inside]
     placed = refined_positions(gray, other_gray, start, carried)
     ncc = correlation(gray, start, other_gray, placed, linear)
+    # at a depth edge the neighbours of the surface beside may carry it to where it is
+    alternative = np.flatnonzero((ncc < visible_ncc) & _inside(beside[inside], width, height, 0.0))
+    if len(alternative):
+        other_start = beside[inside][alternative]
+        other_linear = beside_linear[inside][alternative]
+        other_placed = refined_positions(gray, other_gray, start[alternative], other_start)
+        other_ncc = correlation(gray, start[alternative], other_gray, other_placed, other_linear)
+        better = other_ncc > ncc[alternative]
+        chosen = alternative[better]
+        carried[chosen], linear[chosen] = other_start[better], other_linear[better]
+        placed[chosen], ncc[chosen] = other_placed[better], other_ncc[better]
     seen = ncc >= visible_ncc
     doubtful = np.flatnonzero(~seen & (ncc >= CONSISTENT_NCC))
     _, near = local_median(carried[doubtful], moved, moved, 1, BACK_SITE_PX, False)
@@ -185,24 +198,32 @@ def _inside(points: np.ndarray, width: int, height: int, margin: float) -> np.nd
 
 
 def carried_positions(
-    points: np.ndarray, sites: np.ndarray, moved: np.ndarray, with_linear: bool = False
+    points: np.ndarray,
+    sites: np.ndarray,
+    moved: np.ndarray,
+    with_linear: bool = False,
+    other_surface: bool = False,
 ):
     """(P, 2) px: ``points`` (P, 2) carried by the affine motion of their nearest matches
     (``sites`` -> ``moved``, (M, 2) px each), or by all matches' homography where fewer than
     :data:`MIN_NEIGHBOURS` are near (nan where there is none either); ``with_linear``: also
-    each point's (P, 2, 2) ``A`` (the identity where the homography carried it).
+    each point's (P, 2, 2) ``A`` (the identity where the homography carried it);
+    ``other_surface``: (carried, A, and the same two by the nearest matches the first fit
+    left out for moving otherwise: nan where fewer than :data:`MIN_NEIGHBOURS` did), at a
+    depth edge or a moving object's outline the surface beside the one most neighbours are on.
 
     Per point ``p``: ``q = p + t``, with ``[A | t]`` the least-squares fit of
-    ``moved_k - p = A (sites_k - p) + t`` over its :data:`NEIGHBOURS` nearest sites within
-    :data:`RADIUS_PX` that move within :data:`MEDIAN_PX` of their median motion, fitted
-    again without the sites more than :data:`FIT_RESIDUAL_PX` off the first fit (wrong
-    matches, or another surface among them).
+    ``moved_k - p = A (sites_k - p) + t`` (of ``A - I``: :func:`_affine_fit`) over its
+    :data:`NEIGHBOURS` nearest sites within :data:`RADIUS_PX` that move within
+    :data:`MEDIAN_PX` of their median motion, fitted again without the sites more than
+    :data:`FIT_RESIDUAL_PX` off the first fit (wrong matches, or another surface among them).
     """
     points = np.asarray(points, np.float64).reshape(-1, 2)
     sites = np.asarray(sites, np.float64).reshape(-1, 2)
     moved = np.asarray(moved, np.float64).reshape(-1, 2)
     carried = np.full_like(points, np.nan)
     linear = np.broadcast_to(np.eye(2), (len(points), 2, 2)).copy()
+    other = (carried.copy(), linear.copy())
     count = np.zeros(len(points), np.int64)
     if len(sites):
         # the first fit takes the sites that move like most of them (one surface)
@@ -212,20 +233,17 @@ def carried_positions(
         taken = nearest >= 0
         nearest = np.where(taken, nearest, 0)
         shift = moved[nearest] - sites[nearest] - typical[:, None, :]
-        weight = (taken & ((shift * shift).sum(axis=-1) <= MEDIAN_PX**2)).astype(np.float64)
+        alike = (shift * shift).sum(axis=-1) <= MEDIAN_PX**2
         offsets = sites[nearest] - points[:, None, :]  # (P, k, 2)
         design = np.concatenate([offsets, np.ones(offsets.shape[:2] + (1,))], axis=-1)
-        target = moved[nearest] - points[:, None, :]
-        transposed = np.swapaxes(design, 1, 2)
-        for _ in range(2):
-            weighted = transposed * weight[:, None, :]
-            normal = weighted @ design + 1e-6 * np.eye(3)
-            fit = np.linalg.solve(normal, weighted @ target)  # (P, 3, 2): [A^T; t]
-            residual = design @ fit - target
-            weight = weight * ((residual * residual).sum(axis=-1) <= FIT_RESIDUAL_PX**2)
-        carried = points + fit[:, 2, :]
-        linear = np.swapaxes(fit[:, :2, :], 1, 2)
-        count = weight.sum(axis=1).astype(np.int64)
+        target = moved[nearest] - sites[nearest]  # each site's motion: (A - I)(s - p) + t
+        carried, linear, count = _affine_fit(points, design, target, taken & alike)
+        if other_surface:
+            second, second_linear, second_count = _affine_fit(
+                points, design, target, taken & ~alike
+            )
+            second[second_count < MIN_NEIGHBOURS] = np.nan
+            other = (second, second_linear)
     far = count < MIN_NEIGHBOURS
     if far.any():
         homography = None
@@ -236,7 +254,33 @@ def carried_positions(
         else:
             carried[far] = cv2.perspectiveTransform(points[far].reshape(1, -1, 2), homography)[0]
         linear[far] = np.eye(2)
+    if other_surface:
+        return carried, linear, *other
     return (carried, linear) if with_linear else carried
+
+
+#: The affine fit's ridge: on A - I, and far less on t (no site at all: t = 0).
+_RIDGE = np.diag([1e-6, 1e-6, 1e-12])
+
+
+def _affine_fit(points, design, target, selected):
+    """(carried (P, 2), A (P, 2, 2), sites kept (P,)): :func:`carried_positions`'s two
+    weighted least-squares fits of the sites' motions ``target`` (P, k, 2) on ``design``
+    (P, k, 3: offsets from the point, 1) over the ``selected`` (P, k) sites, the second
+    without those FIT_RESIDUAL_PX off the first. The fit is of ``A - I`` and ``t``, with a
+    small ridge on ``A - I`` (:data:`_RIDGE`), so where the sites span one line only (a row
+    of features) ``A`` stays the identity across it and ``t`` takes their motion.
+    """
+    weight = selected.astype(np.float64)
+    transposed = np.swapaxes(design, 1, 2)
+    for _ in range(2):
+        weighted = transposed * weight[:, None, :]
+        normal = weighted @ design + _RIDGE
+        fit = np.linalg.solve(normal, weighted @ target)  # (P, 3, 2): [(A - I)^T; t]
+        residual = design @ fit - target
+        weight = weight * ((residual * residual).sum(axis=-1) <= FIT_RESIDUAL_PX**2)
+    linear = np.eye(2) + np.swapaxes(fit[:, :2, :], 1, 2)
+    return points + fit[:, 2, :], linear, weight.sum(axis=1).astype(np.int64)
 
 
 def refined_positions(

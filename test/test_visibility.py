@@ -144,6 +144,45 @@ def test_a_wrong_match_among_the_neighbours_does_not_move_the_carry():
     np.testing.assert_allclose(carried, [[158.0, 147.0]], atol=1e-6)
 
 
+def _columns(xs, moved_by):
+    """Matches on columns ``xs`` px (y 212..260 every 8 px), moving by ``moved_by`` (2,)."""
+    ys = np.arange(212.0, 262.0, 8.0)
+    sites = np.concatenate([np.column_stack([np.full(len(ys), x), ys]) for x in xs])
+    return sites, sites + moved_by
+
+
+def test_a_row_of_sites_moves_a_point_by_their_motion():
+    # one column of sites says nothing of the motion across it: A stays the identity there
+    sites, moved = _columns([392.0], [-20.0, 0.0])
+    carried, linear = carried_positions(np.array([[404.0, 236.0]]), sites, moved, with_linear=True)
+    np.testing.assert_allclose(carried, [[384.0, 236.0]], atol=0.01)
+    np.testing.assert_allclose(linear[0], np.eye(2), atol=1e-3)
+
+
+def test_at_a_moving_box_outline_the_surface_beside_carries_it():
+    """Features on the box 4-8 px from its right edge, unmatched, whose nearest matches are
+    mostly the background's beyond the edge (it moves otherwise): carried by those they land
+    on the background, where nothing correlates; the box's own matches carry them where the
+    box is, and they are visible.
+    """
+    first, second = _frames()
+    box_sites, box_moved = _columns([380.0, 392.0], [-20.0, 0.0])
+    background_sites, background_moved = _columns([414.0, 420.0, 426.0], SHIFT)
+    sites = np.concatenate([box_sites, background_sites])
+    moved = np.concatenate([box_moved, background_moved])
+    carried, _, beside, _ = carried_positions(
+        np.array([[404.0, 236.0]]), sites, moved, other_surface=True
+    )
+    np.testing.assert_allclose(carried, [[404.0 + SHIFT[0], 236.0 + SHIFT[1]]], atol=1e-3)
+    np.testing.assert_allclose(beside, [[384.0, 236.0]], atol=0.01)
+    for x in (402.0, 404.0, 406.0):
+        features = np.column_stack([np.full(11, x), np.arange(214.0, 258.0, 4.0)])
+        points = np.concatenate([features, sites])
+        matches = np.column_stack([np.arange(len(features), len(points)), np.arange(len(moved))])
+        states = feature_states(first, second, points, moved, matches, np.zeros(len(points), bool))
+        np.testing.assert_array_equal(states[: len(features)], UNCONFIRMED)
+
+
 LAYOUTS = ("uniform", "coincident", "line", "border")
 
 
