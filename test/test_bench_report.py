@@ -33,10 +33,11 @@ def test_a_section_says_when_where_and_what_ran():
     import datetime
 
     when = datetime.datetime(2026, 12, 16, 17, 40, tzinfo=datetime.timezone.utc)
-    text = section("dac_speed", "| N | ms |\n|---|---|\n| 500 | 10.7 |\n", 42.0, when)
+    table = "| N | ms |\n|---|---|\n| 500 | 10.7 |\n"
+    text = section("dac_speed", table, 42.0, when, "0123456789ab")
     assert text.startswith("<!-- bench:dac_speed -->\n## dac_speed: ")
     header = text.splitlines()[3]
-    assert header.startswith("Run 2026-12-16 17:40 UTC at commit ")
+    assert header.startswith("Run 2026-12-16 17:40 UTC at commit 0123456789ab, ")
     assert "`python bench/dac_speed.py`, 42 s, on " in header and " cores" in header
     assert "| 500 | 10.7 |" in text and text.endswith("<!-- /bench:dac_speed -->\n")
 

@@ -116,12 +116,16 @@ def run(name: str) -> tuple[int, str, float]:
     return process.wait(), "".join(lines), time.monotonic() - started
 
 
-def section(name: str, output: str, seconds: float, when: datetime.datetime) -> str:
+def section(name: str, output: str, seconds: float, when: datetime.datetime, at_commit: str) -> str:
+    """NAME's section of the report: its ``output``, headed by when it started (``when``),
+    the commit the tree was at then (``at_commit``: the tree may move on during a long run),
+    the command, ``seconds`` it took and the machine.
+    """
     what, args = BENCHMARKS[name]
     command = " ".join(["python", f"bench/{name}.py", *args])
     return (
         f"<!-- bench:{name} -->\n## {name}: {what}\n\n"
-        f"Run {when:%Y-%m-%d %H:%M} UTC at commit {commit()}, `{command}`, "
+        f"Run {when:%Y-%m-%d %H:%M} UTC at commit {at_commit}, `{command}`, "
         f"{seconds:.0f} s, on {machine()}.\n\n{output.rstrip()}\n\n<!-- /bench:{name} -->\n"
     )
 
@@ -148,7 +152,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     failed = []
     for name in args.names:
-        when = datetime.datetime.now(datetime.timezone.utc)
+        when, at_commit = datetime.datetime.now(datetime.timezone.utc), commit()
         status, output, seconds = run(name)
         if status != 0:
             print(
@@ -158,7 +162,7 @@ def main(argv: list[str] | None = None) -> int:
             failed.append(name)
             continue
         report = args.out.read_text() if args.out.exists() else PREAMBLE
-        args.out.write_text(updated(report, name, section(name, output, seconds, when)))
+        args.out.write_text(updated(report, name, section(name, output, seconds, when, at_commit)))
         print(f"bench_report: {name} written to {args.out}", file=sys.stderr)
     return 1 if failed else 0
 
