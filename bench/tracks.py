@@ -21,6 +21,8 @@ Methods
 - KLT (VINS-style), at DAC's budget: goodFeaturesToTrack(1000, 0.01, 10) topped up every
   frame to 1000 features at least 10 px from the tracked ones, pyramidal LK (21x21, 3
   levels) with a forward-backward check (1 px); a track ends when LK or the check fails.
+  Also with each link checked as ``bench/checks.py`` checks placements (a 9 x 9 NCC, a
+  RANSAC homography, a RANSAC fundamental matrix): a link that fails ends its track.
 
 Scores: a track is *correct for n frames* when its first n positions all lie within 3 px of
 the true trajectory of its first position (``SyntheticSequence.expected`` applied frame by
@@ -42,6 +44,7 @@ from dac_ros.config import pipeline_config
 from dac_ros.pipeline import FrameMatcher
 from dac_ros.synthetic_sequence import make_sequence
 
+from checks import CHECKS
 from common import gray_pictures
 
 PICTURES = ("astronaut", "coffee", "chelsea")
@@ -138,8 +141,11 @@ def top_up(frame, alive, ids, next_id, count, min_distance):
     )
 
 
-def klt_tracks(frames, count=1000, min_distance=10):
-    """Chained KLT with forward-backward check and top-up (VINS-Mono's feature tracker)."""
+def klt_tracks(frames, count=1000, min_distance=10, check=None):
+    """Chained KLT with forward-backward check and top-up (VINS-Mono's feature tracker);
+    with ``check`` (``bench/checks.py``'s ``(g1, g2, p1, p2, matches) -> matches``) a link
+    must also pass it (VINS-Mono's is a fundamental-matrix RANSAC), else its track ends.
+    """
     lk = dict(
         winSize=(21, 21),
         maxLevel=3,
@@ -163,6 +169,11 @@ def klt_tracks(frames, count=1000, min_distance=10):
                 & (ok_back.ravel() == 1)
                 & (np.linalg.norm((back - alive.reshape(-1, 1, 2)).reshape(-1, 2), axis=1) < 1.0)
             )
+            if check is not None:
+                links = np.flatnonzero(good)
+                kept = check(previous, frame, alive, moved.reshape(-1, 2), np.c_[links, links])
+                good = np.zeros_like(good)
+                good[kept[:, 0]] = True
             alive = moved.reshape(-1, 2)[good]
             ids = [i for i, keep in zip(ids, good) if keep]
         alive, ids, next_id = top_up(frame, alive, ids, next_id, count, min_distance)
@@ -238,6 +249,10 @@ def main(argv=None):
             lambda frames: dac_tracks(frames, PREVIOUS_DEFAULTS),
         ),
         ("KLT chained", klt_tracks),
+        *(
+            (f"KLT chained {label}", lambda frames, check=check: klt_tracks(frames, check=check))
+            for label, check in CHECKS.items()
+        ),
     )
     for (kind, name), sequence in sequences(args.frames).items():
         for method, run in methods:
