@@ -36,13 +36,6 @@ GYRO_KEYS = {
     "refused": "gyro: IMU samples refused (since start)",
 }
 
-LEVEL_NAMES = {
-    DiagnosticStatus.OK: "OK",
-    DiagnosticStatus.WARN: "WARN",
-    DiagnosticStatus.ERROR: "ERROR",
-    DiagnosticStatus.STALE: "STALE",
-}
-
 
 @dataclass(frozen=True)
 class Health:
@@ -53,11 +46,6 @@ class Health:
     level: bytes
     message: str
     values: dict[str, str]
-
-    @property
-    def level_name(self) -> str:
-        """The level as text: OK, WARN, ERROR or STALE."""
-        return LEVEL_NAMES[self.level]
 
 
 class HealthMonitor:

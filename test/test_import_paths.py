@@ -1,6 +1,5 @@
-"""The documented import paths and the console entry points keep working after the node
-became a package (``dac_ros/node/``), the bag tools one (``dac_ros/bags/``) and the
-kernels moved into ``dac_ros/kernels/``.
+"""The documented import paths and the console entry points: the node's package
+(``dac_ros/node/``), the bag tools' (``dac_ros/bags/``) and the kernels' (``dac_ros/kernels/``).
 """
 
 from importlib.metadata import entry_points
@@ -37,42 +36,6 @@ def test_every_console_script_resolves_to_a_callable():
     }
     for script in scripts.values():
         assert callable(script.load()), script
-
-
-def test_the_old_bag_module_paths_re_export_the_bags_package():
-    """dac_ros.bag_tools, .batch, .bag_cli and .mcap_recovery moved into dac_ros.bags; the old
-    paths give the very same objects (a caller that patches STOP or a class sees one).
-    """
-    from dac_ros import bag_cli, bag_tools, bags, batch, mcap_recovery
-    from dac_ros.bags import cli
-    from dac_ros.bags import mcap_recovery as recovery
-
-    for name in (
-        "process_bag",
-        "play_bag",
-        "BagError",
-        "BagSummary",
-        "Interrupted",
-        "STOP",
-        "request_stop",
-        "OutputBag",
-        "OutputLock",
-        "open_reader",
-        "open_image_topic",
-        "check_output_location",
-        "typestore_with_dac_messages",
-        "sqlite_connection",
-        "pair_records",
-        "mark_partial",
-        "move_into_place",
-        "gyro_config_from",
-    ):
-        assert getattr(bag_tools, name) is getattr(bags, name), name
-    for name in ("process_bags", "find_bags", "output_names", "summary_table", "BagOutcome"):
-        assert getattr(batch, name) is getattr(bags, name), name
-    assert (bag_cli.dac_bag_main, bag_cli.dac_play_main) == (cli.dac_bag_main, cli.dac_play_main)
-    for name in ("recover_bag", "needs_recovery", "scan_mcap", "RecoveryError", "whole_pairs"):
-        assert getattr(mcap_recovery, name) is getattr(recovery, name), name
 
 
 def test_the_core_modules_keep_their_names_after_the_kernels_moved_out():

@@ -9,8 +9,7 @@
   what they share (opening a bag, writing one, the summary and the errors).
 * :mod:`~dac_ros.bags.cli`: the ``dac_bag`` and ``dac_play`` command lines.
 
-The names below are the package's API; the old module paths (``dac_ros.bag_tools``,
-``dac_ros.batch``, ``dac_ros.bag_cli``, ``dac_ros.mcap_recovery``) re-export them.
+The names below are the package's API.
 """
 
 from .batch import BagOutcome, find_bags, output_names, process_bags, summary_table
