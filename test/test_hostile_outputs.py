@@ -13,7 +13,7 @@ import pytest
 
 from dac_ros.bags import BagError
 from dac_ros.bags.batch import output_names, process_bags
-from dac_ros.bags.outputs import remove_output
+from dac_ros.bags.removal import remove_output
 from dac_ros.testing import astronaut_sequence, write_image_bag, write_ros1_image_bag
 
 pytestmark = pytest.mark.bags

@@ -5,7 +5,8 @@
 * :mod:`~dac_ros.bags.batch`: :func:`process_bags`, many bags on any executor, resumable.
 * :mod:`~dac_ros.bags.replay`: :func:`play_bag`, a bag's images onto a topic (rclpy).
 * :mod:`~dac_ros.bags.mcap_recovery`: an interrupted MCAP output made whole.
-* :mod:`~dac_ros.bags.inputs`, :mod:`~dac_ros.bags.outputs`, :mod:`~dac_ros.bags.common`:
+* :mod:`~dac_ros.bags.inputs`, :mod:`~dac_ros.bags.outputs`, :mod:`~dac_ros.bags.removal`,
+  :mod:`~dac_ros.bags.common`:
   what they share (opening a bag, writing one, the summary and the errors).
 * :mod:`~dac_ros.bags.cli`: the ``dac_bag`` and ``dac_play`` command lines.
 

@@ -63,9 +63,9 @@ from .outputs import (
     check_output_location,
     mark_partial,
     move_into_place,
-    remove_output,
     write_text_atomic,
 )
+from .removal import remove_output
 from .units import Unit, UnitResult, continue_tracks, init_worker, run_unit
 
 __all__ = [

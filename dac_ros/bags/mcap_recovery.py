@@ -30,6 +30,9 @@ from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from .common import BagError
+from .removal import remove_output
+
 MAGIC = b"\x89MCAP0\r\n"
 OP_FOOTER, OP_SCHEMA, OP_CHANNEL, OP_MESSAGE, OP_CHUNK, OP_DATA_END = (
     0x02,
@@ -295,9 +298,6 @@ def recover_bag(bag, *, store=None) -> Recovery:
     scan = scan_mcap(files[0])
     kept, dropped = whole_pairs(scan.messages, scan.channels)
     workspace = bag.with_name(f".{bag.name}.recovering")  # the new bag inside keeps its name
-    from .common import BagError
-    from .outputs import remove_output
-
     try:
         remove_output(workspace, (bag,))  # a run that died while recovering left it
     except BagError as error:

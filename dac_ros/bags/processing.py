@@ -43,8 +43,8 @@ from .outputs import (
     mark_partial,
     move_into_place,
     recover_interrupted_output,
-    remove_output,
 )
+from .removal import remove_output
 
 
 def process_bag(
@@ -191,7 +191,7 @@ def process_bag(
 
 def _make_folder(folder: Path, *, exist_ok: bool, protected=()) -> None:
     """Create ``folder`` (without ``exist_ok``: anew, after removing an old one, which may
-    not be or hold one of ``protected``: :func:`~dac_ros.bags.outputs.remove_output`);
+    not be or hold one of ``protected``: :func:`~dac_ros.bags.removal.remove_output`);
     BagError saying why if it cannot be.
     """
     try:
