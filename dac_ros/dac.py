@@ -45,6 +45,7 @@ import numpy as np
 
 from .kernels import som
 from .kernels.som_driver import MapStorage, Training, timed_half_epoch
+from .kernels.som_state import LearningRule, Schedules
 
 __all__ = [
     "NEIGHBOURHOODS",
@@ -412,7 +413,7 @@ def match(
     w12, w21 = attr1.copy(), attr2.copy()  # NN12 neurons = image 1, NN21 neurons = image 2
     occluded1, occluded2 = np.zeros(n1, bool), np.zeros(n2, bool)
     state1, state2 = np.full(n1, -1, np.int64), np.full(n2, -1, np.int64)
-    training = Training.of(config, delta, attr1.shape[1], deadline, cancel)
+    training = _training(config, delta, attr1.shape[1], deadline, cancel)
     nn12 = MapStorage.of(w12, pos1)  # neurons = image 1's features
     nn21 = MapStorage.of(w21, pos2)
     t = 0
@@ -454,6 +455,43 @@ def match(
     return _result(
         attr1, attr2, state1, state2, occluded1, occluded2, epoch, stop_reason, delta[0], w12, w21
     )
+
+
+def _training(
+    config: DacConfig,
+    delta: tuple[float, float],
+    d: int,
+    deadline: float | None,
+    cancel: Callable[[], bool] | None,
+) -> Training:
+    """The run's settings from ``config``, ``delta`` (initial, floor; after the heuristic)
+    and the attributes' dimension ``d``; ValueError for spatial columns beyond d.
+    """
+    moving_columns = np.arange(d)
+    if config.spatial_columns is not None:
+        if max(config.spatial_columns, default=-1) >= d:
+            raise ValueError(
+                f"spatial_columns {config.spatial_columns} exceed the {d} attribute columns"
+            )
+        moving_columns = np.unique(np.asarray(config.spatial_columns, np.int64))
+    rule = LearningRule(
+        moving_columns,
+        config.schedule == "inverse",
+        config.time_unit == "presentation",
+        config.neighbourhood == "weights",
+        config.update == "displacement",
+    )
+    gate_columns = config.spatial_columns
+    if gate_columns is not None and len(gate_columns) != 2:
+        gate_columns = None
+    schedules = Schedules(*map(float, (*config.alpha, *config.rho, *delta)))
+    use_field = (
+        config.neighbourhood_field
+        and config.update == "displacement"
+        and config.neighbourhood == "lattice"
+        and config.time_unit == "epoch"
+    )
+    return Training(schedules, rule, gate_columns, use_field, deadline, cancel)
 
 
 def _checked_inputs(pos1, attr1, pos2, attr2) -> tuple[np.ndarray, ...]:

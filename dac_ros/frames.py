@@ -9,7 +9,7 @@ from __future__ import annotations
 import os
 import time
 from collections import deque
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Literal
 
 import numpy as np
@@ -332,3 +332,16 @@ def checked_frame(gray) -> np.ndarray:
     if gray.ndim != 2 or gray.dtype != np.uint8:
         raise ValueError(f"frame must be (H, W) uint8, got shape {gray.shape} dtype {gray.dtype}")
     return gray
+
+
+def carried_on(result: DacResult, previous: Frame, current: Frame) -> Frame:
+    """``current`` with each matched feature continuing its partner's track (id, length
+    + 1) and its displacement from it (for the rescue's constant-velocity guess).
+    """
+    track_ids, track_lengths = current.track_ids.copy(), current.track_lengths.copy()
+    i, j = result.matches[:, 0], result.matches[:, 1]
+    track_ids[j] = previous.track_ids[i]
+    track_lengths[j] = previous.track_lengths[i] + 1
+    motion = np.zeros((len(current.features), 2))
+    motion[j] = current.features.xy[j] - previous.features.xy[i]
+    return replace(current, track_ids=track_ids, track_lengths=track_lengths, motion=motion)

@@ -33,6 +33,7 @@ from .frames import (
     FrameDetection,
     PairResult,
     available_cores,
+    carried_on,
     checked_frame,
     detect_frame,
     frame_attributes,
@@ -44,7 +45,7 @@ from .kernels.neighbours import local_median
 from .motion_memory import MotionMemory
 from .pair_matching import match_pair, parallax_checked, refined
 from .prior import MotionPrior
-from .tracks import Alignment, AlignmentBasis, aligned_rescue, carried_on, corner_rescued
+from .tracks import Alignment, AlignmentBasis, aligned_rescue, corner_rescued
 from .visibility import VISIBLE_NCC, pair_states
 
 __all__ = [

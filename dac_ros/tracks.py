@@ -5,8 +5,7 @@ of tracks the detector lost are placed where the tracks are found again (the res
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import replace
-from typing import TYPE_CHECKING, NamedTuple
+from typing import NamedTuple, Protocol
 
 import cv2
 import numpy as np
@@ -15,12 +14,8 @@ from . import susan
 from .budget import check
 from .coarse import searched_motion
 from .config import PipelineConfig
-from .dac import DacResult
 from .kernels.susan_kernels import near_any, spaced_after
 from .prior import MotionFit, MotionPrior, PriorConfig, fit_motion, transformed
-
-if TYPE_CHECKING:
-    from .frames import Frame
 
 #: Half side of the window searched for a weaker corner around a track's predicted position, px.
 RESCUE_RADIUS = 4
@@ -76,6 +71,25 @@ ALIGNMENT_CHECK_LEVELS = 0
 #: block: the pyramids are built once; 20 000 features at 4K are 10 blocks of 50-100 ms).
 ALIGNMENT_BLOCK = 2048
 _ALIGNMENT_STOP = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 20, 0.03)
+
+
+class TrackedFrame(Protocol):
+    """What the rescue by weaker corners reads of the frame before (a
+    :class:`~dac_ros.frames.Frame`): its features, their tracks' lengths (N,) and their
+    displacements from the frame before theirs ((N, 2) px, None: unknown).
+    """
+
+    @property
+    def features(self) -> susan.SusanFeatures:
+        """The frame's features."""
+
+    @property
+    def track_lengths(self) -> np.ndarray:
+        """(N,) the frames each feature's track has been seen in."""
+
+    @property
+    def motion(self) -> np.ndarray | None:
+        """(N, 2) px, each feature's displacement from the frame before (None: unknown)."""
 
 
 class Alignment(NamedTuple):
@@ -377,7 +391,7 @@ def corner_rescued(
     smoothed: np.ndarray,
     features: susan.SusanFeatures,
     basis: AlignmentBasis | None,
-    previous: Frame | None,
+    previous: TrackedFrame | None,
     priors: Sequence[MotionPrior],
     config: PipelineConfig,
     deadline: float | None = None,
@@ -510,16 +524,3 @@ def _lucas_kanade(
         flags=cv2.OPTFLOW_USE_INITIAL_FLOW,
     )
     return np.asarray(found), np.asarray(status)
-
-
-def carried_on(result: DacResult, previous: Frame, current: Frame) -> Frame:
-    """``current`` with each matched feature continuing its partner's track (id, length
-    + 1) and its displacement from it (for the rescue's constant-velocity guess).
-    """
-    track_ids, track_lengths = current.track_ids.copy(), current.track_lengths.copy()
-    i, j = result.matches[:, 0], result.matches[:, 1]
-    track_ids[j] = previous.track_ids[i]
-    track_lengths[j] = previous.track_lengths[i] + 1
-    motion = np.zeros((len(current.features), 2))
-    motion[j] = current.features.xy[j] - previous.features.xy[i]
-    return replace(current, track_ids=track_ids, track_lengths=track_lengths, motion=motion)

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from typing import TYPE_CHECKING, Literal, NamedTuple
+from typing import Literal, NamedTuple
 
 import numpy as np
 from numba import njit
@@ -28,9 +28,6 @@ from .som_state import (
     filled_gate,
     lattice_grid,
 )
-
-if TYPE_CHECKING:
-    from ..dac import DacConfig
 
 #: Neuron visits per call of the half-epoch kernel (presentations x neurons visited by one):
 #: between calls ``match`` checks its deadline, so one call takes a few ms whatever N is.
@@ -66,7 +63,8 @@ class MapStorage(NamedTuple):
 
 class Training(NamedTuple):
     """What every half epoch of one run shares: the schedules, the learning rule, the gate's
-    columns (None: no gate), whether broad neighbourhoods may use a field, and when to stop.
+    columns (None: no gate), whether broad neighbourhoods may use a field, and when to stop
+    (made from a run's settings by :func:`dac_ros.dac.match`).
     """
 
     schedules: Schedules
@@ -75,44 +73,6 @@ class Training(NamedTuple):
     use_field: bool
     deadline: float | None
     cancel: Callable[[], bool] | None
-
-    @classmethod
-    def of(
-        cls,
-        config: DacConfig,
-        delta: tuple[float, float],
-        d: int,
-        deadline: float | None,
-        cancel: Callable[[], bool] | None,
-    ) -> Training:
-        """The run's settings from ``config``, ``delta`` (initial, floor; after the heuristic)
-        and the attributes' dimension ``d``; ValueError for spatial columns beyond d.
-        """
-        moving_columns = np.arange(d)
-        if config.spatial_columns is not None:
-            if max(config.spatial_columns, default=-1) >= d:
-                raise ValueError(
-                    f"spatial_columns {config.spatial_columns} exceed the {d} attribute columns"
-                )
-            moving_columns = np.unique(np.asarray(config.spatial_columns, np.int64))
-        rule = LearningRule(
-            moving_columns,
-            config.schedule == "inverse",
-            config.time_unit == "presentation",
-            config.neighbourhood == "weights",
-            config.update == "displacement",
-        )
-        gate_columns = config.spatial_columns
-        if gate_columns is not None and len(gate_columns) != 2:
-            gate_columns = None
-        schedules = Schedules(*map(float, (*config.alpha, *config.rho, *delta)))
-        use_field = (
-            config.neighbourhood_field
-            and config.update == "displacement"
-            and config.neighbourhood == "lattice"
-            and config.time_unit == "epoch"
-        )
-        return cls(schedules, rule, gate_columns, use_field, deadline, cancel)
 
 
 @njit(cache=True, nogil=True)
