@@ -20,7 +20,7 @@ from .budget import check
 from .coarse import coarse_frame
 from .config import PipelineConfig
 from .dac import DacResult
-from .parallax import parallax_field
+from .parallax import parallax_field, placed_seen_from_first
 from .prior import PriorSource
 from .tracks import Alignment, AlignmentBasis, aligned_rescue
 from .visibility import OCCLUDED, OUT_OF_VIEW
@@ -272,7 +272,7 @@ def frame_attributes(
     ``alignment`` found a motion (the "aligned" prior's), the same features seen from that
     motion (:func:`~dac_ros.attributes.attributes_seen_from`; else None), with coordinates
     corrected by the alignment's local motion where it shows parallax (``prior.parallax``:
-    :mod:`dac_ros.parallax`). The frame is smoothed once for both
+    :func:`~dac_ros.parallax.placed_seen_from_first`). The frame is smoothed once for both
     (:func:`~dac_ros.attributes.patch_source`).
     """
     motion = alignment.motion if alignment is not None else None
@@ -302,7 +302,8 @@ def frame_attributes(
         else None
     )
     if field is not None and field.shows_parallax:
-        seen = field.seen_from_first(features.xy)
+        assert alignment is not None  # (a field comes from one)
+        seen = placed_seen_from_first(field, alignment, features.xy)
         aligned[:, columns.index("x")] = seen[:, 0]
         aligned[:, columns.index("y")] = seen[:, 1]
     return attributes, aligned

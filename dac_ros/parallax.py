@@ -58,6 +58,7 @@ __all__ = [
     "agreeing",
     "neighbourhood_correlation",
     "parallax_field",
+    "placed_seen_from_first",
 ]
 
 #: A placement is off the homography beyond this residual, px.
@@ -68,6 +69,8 @@ AGREE_PX = 1.5
 #: nearest placements' affine motion, px: tighter than AGREE_PX, since a fit of six numbers
 #: to a dozen placements follows a wrong match more readily than a median does.
 AFFINE_AGREE_PX = 0.7
+#: A frame-2 feature is one of the alignment's placements within this distance of it, px.
+OWN_PX = 1e-3
 #: ... over this many nearest other placements (at least MIN_NEIGHBOURS within RADIUS_PX).
 GATE_NEIGHBOURS = 6
 #: The correction takes the median residual of this many placements nearest to a feature.
@@ -147,6 +150,28 @@ def parallax_field(alignment: Alignment | None, gray: np.ndarray) -> ParallaxFie
     agrees = (count >= MIN_NEIGHBOURS) & (np.hypot(*(residual[candidates] - median).T) < AGREE_PX)
     coherent = int(agrees.sum())
     return ParallaxField(sites, offsets, homography, coherent, coherent / len(found))
+
+
+def placed_seen_from_first(
+    field: ParallaxField, alignment: Alignment, points: np.ndarray
+) -> np.ndarray:
+    """(N, 2) px: frame 2's features ``points`` (N, 2) px seen from frame 1, the coordinates
+    the aligned prior gives DAC: a feature that is one of ``alignment``'s placements (within
+    OWN_PX of ``found_k``) at that placement's origin ``origin_k``, its own motion, which its
+    neighbours' median only estimates (near a depth edge, or where the scene looms, by
+    several px); any other :meth:`ParallaxField.seen_from_first`.
+    """
+    points = np.asarray(points, np.float64).reshape(-1, 2)
+    seen = field.seen_from_first(points)
+    found = np.asarray(alignment.found, np.float64).reshape(-1, 2)
+    if not len(points) or not len(found):
+        return seen
+    back, count = local_median(
+        points, found, np.asarray(alignment.origins, np.float64) - found, 1, OWN_PX, False
+    )
+    placed = count > 0
+    seen[placed] = points[placed] + back[placed]
+    return seen
 
 
 def agreeing(

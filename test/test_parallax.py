@@ -96,6 +96,19 @@ def test_a_match_agrees_with_its_neighbours_affine_motion_where_the_median_misse
     )
 
 
+def test_a_placement_is_seen_from_its_own_origin():
+    origins = GRID
+    found = origins + [12.0, -5.0] + _looming(origins)
+    alignment = _alignment(origins, found)
+    field = parallax.parallax_field(alignment, _texture())
+    others = np.array([[400.5, 200.25], [100.0, 300.0]])  # no placement there
+    seen = parallax.placed_seen_from_first(field, alignment, np.concatenate([found, others]))
+    np.testing.assert_allclose(seen[: len(found)], origins, atol=1e-9)
+    np.testing.assert_allclose(seen[len(found) :], field.seen_from_first(others), atol=1e-12)
+    # the neighbours' median alone misses some placements of the looming surface by > 1 px
+    assert (np.hypot(*(field.seen_from_first(found) - origins).T) > 1.0).sum() >= 5
+
+
 def test_far_from_every_placement_the_homography_alone_predicts():
     origins = GRID[GRID[:, 0] < 400]
     found = origins + [12.0, -5.0] + _two_depths(origins)
