@@ -47,9 +47,9 @@ def sequence_frames(n=40):
 
 def in_process(frames, settings):
     from dac_ros.config import pipeline_config
-    from dac_ros.image_codec import imgmsg_to_gray, numpy_to_imgmsg
+    from dac_ros.image_codec import imgmsg_to_gray
     from dac_ros.pipeline import warm_up
-    from dac_ros.ros_messages import MessageMatcher
+    from dac_ros.ros_messages import MessageMatcher, numpy_to_imgmsg
 
     cv2.setNumThreads(1)
     messages = [numpy_to_imgmsg(f, "mono8") for f in frames]
@@ -89,8 +89,7 @@ def in_process_two_threads(frames, settings, repeat=3):
 
     from dac_ros.config import pipeline_config
     from dac_ros.detection_worker import DetectionWorker
-    from dac_ros.image_codec import numpy_to_imgmsg
-    from dac_ros.ros_messages import MessageMatcher
+    from dac_ros.ros_messages import MessageMatcher, numpy_to_imgmsg
 
     messages = [numpy_to_imgmsg(f, "mono8") for f in frames]
     for k, msg in enumerate(messages):
@@ -170,7 +169,7 @@ def start_node_and_publisher(domain_id: int, *node_args: str):
 def through_dds(frames, rate, seconds, node_args=()):
     import rclpy
 
-    from dac_ros.image_codec import numpy_to_imgmsg
+    from dac_ros.ros_messages import numpy_to_imgmsg
 
     proc, node, pub, arrived = start_node_and_publisher(180 + int(rate) % 40, *node_args)
     sent = {}

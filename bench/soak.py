@@ -38,7 +38,7 @@ def rss_mb(pid: int) -> float:
 def soak(frames, count: int, rate: float, qos: str):
     import rclpy
 
-    from dac_ros.image_codec import numpy_to_imgmsg
+    from dac_ros.ros_messages import numpy_to_imgmsg
 
     proc, node, pub, arrived = start_node_and_publisher(
         150 + os.getpid() % 50, "-p", f"qos_overrides./image.subscription.reliability:={qos}"

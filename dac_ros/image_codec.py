@@ -33,7 +33,6 @@ __all__ = [
     "imgmsg_to_gray",
     "imgmsg_to_numpy",
     "message_to_gray",
-    "numpy_to_imgmsg",
     "short_repr",
     "to_gray",
 ]
@@ -550,69 +549,3 @@ def message_to_gray(
     if hasattr(msg, "format"):
         return compressed_to_gray(msg, bit_depth=bit_depth, max_pixels=max_pixels)
     return imgmsg_to_gray(msg, bit_depth=bit_depth, max_pixels=max_pixels)
-
-
-_ENCODE_LAYOUTS: dict[str, tuple[np.dtype, int]] = {
-    "mono8": (_U8, 1),
-    "8UC1": (_U8, 1),
-    "bgr8": (_U8, 3),
-    "rgb8": (_U8, 3),
-    "8UC3": (_U8, 3),
-    "bgra8": (_U8, 4),
-    "rgba8": (_U8, 4),
-    "mono16": (_U16, 1),
-    "16UC1": (_U16, 1),
-    "32FC1": (_F32, 1),
-}
-
-
-def numpy_to_imgmsg(array: np.ndarray, encoding: str, header=None, *, msg_type=None):
-    """Build a ``sensor_msgs/Image`` from an array (mono8, bgr8, rgb8, bgra8, rgba8, mono16, 32FC1).
-
-    Parameters
-    ----------
-    array : numpy.ndarray
-        ``(H, W)`` for one channel or ``(H, W, C)``; its dtype must match the encoding
-        (uint8, uint16 or float32). It is copied, never referenced.
-    encoding : str
-        Target encoding; the data is written in host byte order, ``step = W * bytes_per_pixel``.
-    header : std_msgs/Header, optional
-        Copied into the message.
-    msg_type : type, optional
-        Message class to instantiate; default ``sensor_msgs.msg.Image`` (imported lazily so the
-        rest of this module works without ROS).
-    """
-    if encoding not in _ENCODE_LAYOUTS:
-        raise ValueError(
-            f"cannot encode to {short_repr(encoding)}; "
-            f"supported: {', '.join(sorted(_ENCODE_LAYOUTS))}"
-        )
-    dtype, channels = _ENCODE_LAYOUTS[encoding]
-    array = np.asarray(array)
-    expected_ndim = 2 if channels == 1 else 3
-    if array.ndim == 3 and channels == 1 and array.shape[2] == 1:
-        array = array[:, :, 0]
-    if array.ndim != expected_ndim or (channels > 1 and array.shape[2] != channels):
-        raise ValueError(
-            f"array of shape {array.shape} does not fit encoding {short_repr(encoding)} "
-            f"({channels} channel{'s' if channels > 1 else ''})"
-        )
-    if array.dtype != dtype:
-        raise ValueError(
-            f"array dtype {array.dtype} does not fit encoding {short_repr(encoding)} ({dtype})"
-        )
-    if msg_type is None:
-        from sensor_msgs.msg import Image
-
-        msg_type = Image
-    import array as pyarray
-
-    msg = msg_type()
-    if header is not None:
-        msg.header = header
-    msg.height, msg.width = int(array.shape[0]), int(array.shape[1])
-    msg.encoding = encoding
-    msg.is_bigendian = _HOST_BIG_ENDIAN
-    msg.step = int(array.shape[1] * channels * dtype.itemsize)
-    msg.data = pyarray.array("B", np.ascontiguousarray(array).tobytes())
-    return msg

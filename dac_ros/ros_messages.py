@@ -12,6 +12,7 @@ kinds of class take every field as a keyword; only the array type of sequence fi
 from __future__ import annotations
 
 import array
+import sys
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
@@ -22,7 +23,7 @@ from .budget import OverBudget, check
 from .camera import CameraModel
 from .config import PipelineConfig
 from .gyro import rotation_homography
-from .image_codec import message_to_gray
+from .image_codec import message_to_gray, short_repr
 from .overlay import TrackTrails, draw_pair
 from .pipeline import FrameDetection, FrameMatcher, PairResult
 from .visibility import UNCONFIRMED
@@ -33,6 +34,7 @@ __all__ = [
     "MessagePair",
     "MessageTypes",
     "image_markers",
+    "numpy_to_imgmsg",
     "pair_to_messages",
     "rclpy_types",
     "typestore_types",
@@ -395,3 +397,71 @@ class MessageMatcher:
     def markers(self, pair: MessagePair) -> list:
         """The ``~/image_markers`` messages of ``pair`` (:func:`image_markers`)."""
         return image_markers(pair.result, pair.correspondences.header, self.types)
+
+
+_U8, _U16, _F32 = np.dtype(np.uint8), np.dtype(np.uint16), np.dtype(np.float32)
+#: The encodings :func:`numpy_to_imgmsg` writes: name -> (element type, channels).
+ENCODE_LAYOUTS: dict[str, tuple[np.dtype, int]] = {
+    "mono8": (_U8, 1),
+    "8UC1": (_U8, 1),
+    "bgr8": (_U8, 3),
+    "rgb8": (_U8, 3),
+    "8UC3": (_U8, 3),
+    "bgra8": (_U8, 4),
+    "rgba8": (_U8, 4),
+    "mono16": (_U16, 1),
+    "16UC1": (_U16, 1),
+    "32FC1": (_F32, 1),
+}
+
+
+def numpy_to_imgmsg(array: np.ndarray, encoding: str, header=None, *, msg_type=None):
+    """Build a ``sensor_msgs/Image`` from an array (mono8, bgr8, rgb8, bgra8, rgba8, mono16, 32FC1).
+
+    Parameters
+    ----------
+    array : numpy.ndarray
+        ``(H, W)`` for one channel or ``(H, W, C)``; its dtype must match the encoding
+        (uint8, uint16 or float32). It is copied, never referenced.
+    encoding : str
+        Target encoding; the data is written in host byte order, ``step = W * bytes_per_pixel``.
+    header : std_msgs/Header, optional
+        Copied into the message.
+    msg_type : type, optional
+        Message class to instantiate (e.g. a ``rosbags`` typestore's); default
+        ``sensor_msgs.msg.Image``, imported when needed.
+    """
+    if encoding not in ENCODE_LAYOUTS:
+        raise ValueError(
+            f"cannot encode to {short_repr(encoding)}; "
+            f"supported: {', '.join(sorted(ENCODE_LAYOUTS))}"
+        )
+    dtype, channels = ENCODE_LAYOUTS[encoding]
+    array = np.asarray(array)
+    expected_ndim = 2 if channels == 1 else 3
+    if array.ndim == 3 and channels == 1 and array.shape[2] == 1:
+        array = array[:, :, 0]
+    if array.ndim != expected_ndim or (channels > 1 and array.shape[2] != channels):
+        raise ValueError(
+            f"array of shape {array.shape} does not fit encoding {short_repr(encoding)} "
+            f"({channels} channel{'s' if channels > 1 else ''})"
+        )
+    if array.dtype != dtype:
+        raise ValueError(
+            f"array dtype {array.dtype} does not fit encoding {short_repr(encoding)} ({dtype})"
+        )
+    if msg_type is None:
+        from sensor_msgs.msg import Image
+
+        msg_type = Image
+    import array as pyarray
+
+    msg = msg_type()
+    if header is not None:
+        msg.header = header
+    msg.height, msg.width = int(array.shape[0]), int(array.shape[1])
+    msg.encoding = encoding
+    msg.is_bigendian = sys.byteorder == "big"
+    msg.step = int(array.shape[1] * channels * dtype.itemsize)
+    msg.data = pyarray.array("B", np.ascontiguousarray(array).tobytes())
+    return msg

@@ -40,8 +40,9 @@ def main(argv=None) -> int:
     from rclpy.qos import QoSProfile, ReliabilityPolicy
     from sensor_msgs.msg import Image
 
-    from dac_ros.image_codec import imgmsg_to_numpy, numpy_to_imgmsg
+    from dac_ros.image_codec import imgmsg_to_numpy
     from dac_ros.msg import Correspondences, OcclusionMaps
+    from dac_ros.ros_messages import numpy_to_imgmsg
     from dac_ros.testing import astronaut_sequence
 
     args.out.mkdir(parents=True, exist_ok=True)

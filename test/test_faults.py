@@ -137,8 +137,7 @@ def test_the_frame_path_survives_fuzz_and_matches_correctly_afterwards(sequence)
     from builtin_interfaces.msg import Time
     from std_msgs.msg import Header
 
-    from dac_ros.image_codec import numpy_to_imgmsg
-    from dac_ros.ros_messages import MessageMatcher
+    from dac_ros.ros_messages import MessageMatcher, numpy_to_imgmsg
 
     frames = MessageMatcher(pipeline_config())
     outcomes = {"pair": 0, "first frame": 0, "rejected": 0}
@@ -195,9 +194,9 @@ def test_the_node_over_dds_counts_every_fuzzed_frame_and_still_matches(
     from rclpy.qos import QoSProfile, ReliabilityPolicy
     from sensor_msgs.msg import CompressedImage, Image
 
-    from dac_ros.image_codec import numpy_to_imgmsg
     from dac_ros.msg import Correspondences
     from dac_ros.node import DacNode
+    from dac_ros.ros_messages import numpy_to_imgmsg
 
     raw_node = DacNode(
         context=ros_context,

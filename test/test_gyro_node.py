@@ -11,7 +11,7 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import CameraInfo, Image, Imu
 from skimage import data
 
-from dac_ros.image_codec import numpy_to_imgmsg
+from dac_ros.ros_messages import numpy_to_imgmsg
 from dac_ros.synthetic_sequence import make_rotation_sequence
 
 pytestmark = pytest.mark.dds

@@ -14,8 +14,8 @@ from dac_ros.image_codec import (
     compressed_to_gray,
     imgmsg_to_gray,
     imgmsg_to_numpy,
-    numpy_to_imgmsg,
 )
+from dac_ros.ros_messages import numpy_to_imgmsg
 from dac_ros.testing import jpeg_with_hidden_frame, png_claiming
 
 RNG = np.random.default_rng(7)

@@ -1,7 +1,7 @@
 """The package's layers, read from its source: the core (detector, attributes, matcher,
-pipeline, occlusion maps) imports nothing of ROS, at the top of a module or inside a
-function; only the adapters do; and no module imports itself round a circle, not even for
-type hints.
+pipeline, occlusion maps, the image conversion) imports nothing of ROS, at the top of a
+module or inside a function, nor any adapter; only the adapters do; and no module imports
+itself round a circle, not even for type hints.
 """
 
 from __future__ import annotations
@@ -21,7 +21,6 @@ ADAPTERS = (
     "dac_ros.diagnostics",
     "dac_ros.live_view",
     "dac_ros.param_cli",
-    "dac_ros.image_codec",  # builds a sensor_msgs/Image where asked to
     "dac_ros.testing",  # writes test bags (rosbags)
 )
 #: What the core may not import: ROS 2, its bags and messages, the live view's server.

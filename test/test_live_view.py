@@ -16,7 +16,7 @@ from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import Image
 
-from dac_ros.image_codec import numpy_to_imgmsg
+from dac_ros.ros_messages import numpy_to_imgmsg
 from dac_ros.testing import astronaut_sequence
 
 pytestmark = pytest.mark.dds

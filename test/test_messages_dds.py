@@ -9,7 +9,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from dac_ros.image_codec import imgmsg_to_numpy, numpy_to_imgmsg
+from dac_ros.image_codec import imgmsg_to_numpy
+from dac_ros.ros_messages import numpy_to_imgmsg
 
 pytestmark = pytest.mark.dds
 

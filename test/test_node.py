@@ -17,7 +17,7 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import Image
 from std_srvs.srv import Trigger
 
-from dac_ros.image_codec import numpy_to_imgmsg
+from dac_ros.ros_messages import numpy_to_imgmsg
 from dac_ros.testing import (
     assert_markers_match,
     assert_track_ids_consistent,

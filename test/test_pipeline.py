@@ -219,8 +219,7 @@ def test_stamps_are_carried_exactly_in_integer_nanoseconds(sequence):
     from builtin_interfaces.msg import Time
     from std_msgs.msg import Header
 
-    from dac_ros.image_codec import numpy_to_imgmsg
-    from dac_ros.ros_messages import MessageMatcher
+    from dac_ros.ros_messages import MessageMatcher, numpy_to_imgmsg
 
     frames = MessageMatcher(pipeline_config())
     stamps = [(1_765_000_000, 123_456_789), (1_765_000_000, 156_790_123)]  # float s lose ns here
