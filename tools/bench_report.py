@@ -91,14 +91,16 @@ def machine() -> str:
 
 
 def commit() -> str:
-    """The commit of the tree, and whether it had changes not committed."""
+    """The commit of the tree, and whether it had changes not committed (the report itself,
+    which an earlier benchmark of the same call may have just written, not counted).
+    """
 
     def git(*args: str) -> str:
         done = subprocess.run(["git", *args], cwd=ROOT, capture_output=True, text=True)
         return done.stdout.strip() if done.returncode == 0 else ""
 
     sha = git("rev-parse", "--short=12", "HEAD") or "unknown"
-    dirty = git("status", "--porcelain", "--untracked-files=no")
+    dirty = git("status", "--porcelain", "--untracked-files=no", "--", ".", ":!docs/benchmarks.md")
     return sha + (" with uncommitted changes" if dirty else "")
 
 
