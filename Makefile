@@ -9,8 +9,9 @@ PY := $(VENV)/bin/python
 PIP := $(PY) -m pip --disable-pip-version-check -q
 PYTEST_ARGS ?=
 
+# (the folders too: a deleted module changes its folder, not any file left)
 PACKAGE_SOURCES := setup.py pyproject.toml CMakeLists.txt package.xml \
-	$(shell find dac_ros msg config scripts -type f -not -path '*/__pycache__/*' 2>/dev/null)
+	$(shell find dac_ros msg config scripts -not -path '*/__pycache__*' 2>/dev/null)
 
 .PHONY: test test-fast lint demo docs-figures readme-smoke bench bench-speed setup colcon-test clean
 
@@ -24,8 +25,10 @@ $(VENV)/.deps: requirements/ros.txt requirements/ros-build.txt
 	touch $@
 
 # The package with its dependencies and test tools (pyproject.toml: [test] extra); pip
-# rebuilds a local project on every install, incrementally (build/cmake is kept).
+# rebuilds a local project on every install, incrementally (build/cmake is kept; setuptools'
+# copy of the sources is not, or a deleted module would be installed again from it).
 $(VENV)/.installed: $(VENV)/.deps $(PACKAGE_SOURCES)
+	rm -rf build/lib.* build/bdist.*
 	$(PIP) install --no-build-isolation ".[test]"
 	touch $@
 
