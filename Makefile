@@ -27,9 +27,13 @@ $(VENV)/.deps: requirements/ros.txt requirements/ros-build.txt
 # The package with its dependencies and test tools (pyproject.toml: [test] extra); pip
 # rebuilds a local project on every install, incrementally (build/cmake is kept; setuptools'
 # copy of the sources is not, or a deleted module would be installed again from it).
+# dac_warm_up then compiles the numba kernels into the installed package's cache (a minute or
+# two the first time, seconds after: the cache is keyed to each module's source), so the
+# first dac_node starts in seconds.
 $(VENV)/.installed: $(VENV)/.deps $(PACKAGE_SOURCES)
 	rm -rf build/lib.* build/bdist.*
 	$(PIP) install --no-build-isolation ".[test]"
+	$(VENV)/bin/dac_warm_up
 	touch $@
 
 test: lint $(VENV)/.installed

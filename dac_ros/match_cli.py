@@ -17,6 +17,7 @@ import numpy as np
 
 from .config import pipeline_config, settings_from_file
 from .image_codec import DEFAULT_MAX_PIXELS, decoded_to_gray, file_image_size
+from .kernel_cache import print_notice_if_compiling
 from .overlay import draw_pair
 from .pipeline import FrameMatcher
 from .visibility import OCCLUDED, OUT_OF_VIEW
@@ -234,6 +235,7 @@ def main(argv=None) -> int:
                     f"--overlay {args.overlay}: OpenCV cannot write that file type "
                     "(use .png or .jpg)"
                 )
+        print_notice_if_compiling("dac_match")
         result, gray2 = match_files(args.image1, args.image2, args.params)
         if args.json is not None:
             args.json.write_text(json.dumps(result_json(result), indent=1))

@@ -697,19 +697,30 @@ def match_images(
     return pair
 
 
-def warm_up(config: PipelineConfig | None = None) -> float:
+def warm_up(
+    config: PipelineConfig | None = None, progress: Callable[[str], None] | None = None
+) -> float:
     """Run the pipeline once on a small textured pair so that the numba kernels are compiled
     (or loaded from their cache) before the first real frame. Returns the seconds it took.
+    ``progress`` is called with the name of each step done (faint texture, strong texture,
+    parallax medians).
     """
     start = time.perf_counter()
     rng = np.random.default_rng(0)
     blocks = np.kron(rng.random((24, 32)) > 0.5, np.ones((4, 4), np.uint8)).astype(np.uint8)
     # a faint and a strong contrast: SUSAN's automatic threshold (about 6 and 32) takes the
     # vector kernel's look-up on the first, the scalar kernel on the second
-    for texture in (blocks * 40 + 100, blocks * 200 + 20):
+    for step, texture in (
+        ("faint texture", blocks * 40 + 100),
+        ("strong texture", blocks * 200 + 20),
+    ):
         matcher = FrameMatcher(config)
         matcher.process(texture, 0)
         matcher.process(np.roll(texture, 1, axis=1), 33_000_000)
+        if progress is not None:
+            progress(step)
     # the parallax field's neighbour medians (a pair that shows depth, e.g. stereo)
     local_median(np.zeros((1, 2)), np.zeros((2, 2)), np.zeros((2, 2)), 1, 1.0, True)
+    if progress is not None:
+        progress("parallax medians")
     return time.perf_counter() - start

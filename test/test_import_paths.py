@@ -33,6 +33,7 @@ def test_every_console_script_resolves_to_a_callable():
         "dac_play",
         "dac_param",
         "dac_sample_bag",
+        "dac_warm_up",
     }
     for script in scripts.values():
         assert callable(script.load()), script

@@ -122,6 +122,7 @@ def process_bag(
         written; nothing is written then.
     """
     from ..config import pipeline_config
+    from ..kernel_cache import print_notice_if_compiling
     from ..pipeline import pipeline_threads, warm_up
 
     STOP.clear()  # a stop asked of an earlier run in this process is not this one's
@@ -151,6 +152,7 @@ def process_bag(
         check_output_location(input_bag, output_bag, partial_dir, force, protected)
         # The kernels compiled (or loaded) before any output exists: a Ctrl-C inside a numba
         # compilation lands in a ctypes callback, which prints a traceback and swallows it.
+        print_notice_if_compiling("dac_bag")
         warm_up(config)
         _make_folder(partial_dir, exist_ok=False, protected=protected)
         extras = {

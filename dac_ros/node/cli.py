@@ -19,7 +19,7 @@ from ..live_view import LiveViewUnavailable
 from .dac_node import DacNode
 from .lifecycle import DacLifecycleNode
 from .parameters import check_params_file_applies, params_files
-from .runtime import SPIN_PERIOD, ShutdownSignals
+from .runtime import SPIN_PERIOD, FrameStats, ShutdownSignals, abandon_compiling, kernels_ready
 
 
 def _usage(program: str = "dac_node") -> str:
@@ -79,16 +79,26 @@ def main(args=None, managed: bool = False) -> int:
         return 2
     keep_freed_memory()
     rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
-    signals = ShutdownSignals()
+    signals = ShutdownSignals()  # a signal from here on ends the start-up in order
     node = executor = None
     started = False
     try:
-        node = DacLifecycleNode() if managed else DacNode(announce=False)
+        node = DacLifecycleNode() if managed else DacNode(announce=False, start=False)
         for path in params_files(argv):
             check_params_file_applies(
                 path, node.get_fully_qualified_name(), node.parameter_overrides_given
             )
-        signals.defer()
+        config = None if managed else node.pipeline_settings()  # a bad parameter: exit 2 now
+        if not kernels_ready(node.get_logger(), config, lambda: signals.received is not None):
+            node.get_logger().info(
+                f"summary: stopped by {signals.received} while compiling the matcher's "
+                f"kernels (the next start compiles the rest); {FrameStats().summary()}"
+            )
+            node.destroy_node()
+            rclpy.try_shutdown()
+            abandon_compiling()
+        if not managed:
+            node.start()
         started = True
         if managed:
             node.get_logger().info(
@@ -111,7 +121,6 @@ def main(args=None, managed: bool = False) -> int:
         print(f"{program}: error: invalid parameter: {error}", file=sys.stderr)
         return 2
     finally:
-        signals.defer()
         if node is not None:
             node.stop(summary=started)
             node.destroy_node()

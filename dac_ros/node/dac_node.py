@@ -43,6 +43,7 @@ from ..config import (
 )
 from ..detection_worker import DetectionWorker
 from ..diagnostics import HealthMonitor, diagnostic_array
+from ..kernel_cache import compiling_notice, uncached_kernels
 from ..live_view import LiveView, is_loopback
 from ..pipeline import pipeline_threads, warm_up
 from ..ros_messages import MessageMatcher
@@ -69,9 +70,10 @@ class DacNode(Node):
     :meth:`_activate` subscribes and starts the worker threads (active); :meth:`_deactivate`
     and :meth:`_cleanup` undo them.
 
-    ``announce=False`` leaves the "listening on" line to a later :meth:`announce` call
-    (``main`` logs it once signals are deferred, so the line means a signal now gives a clean
-    shutdown with the summary). Other keyword arguments go to ``rclpy.node.Node``.
+    ``announce=False`` leaves the "listening on" line to a later :meth:`announce` call;
+    ``start=False`` leaves configuring and activating to :meth:`start` (``main`` compiles the
+    kernels in between, watching for a signal). Other keyword arguments go to
+    ``rclpy.node.Node``.
     """
 
     def __init__(self, *, announce: bool = True, start: bool = True, **kwargs):
@@ -92,10 +94,18 @@ class DacNode(Node):
         # The image's sibling camera_info (image_transport's convention), optional.
         self.camera_info_topic = base.rsplit("/", 1)[0] + "/camera_info"
         if start:
-            self._configure()
-            self._activate()
+            self.start()
             if announce:
                 self.announce()
+
+    def start(self) -> None:
+        """Configure and activate (what the constructor does unless ``start=False``)."""
+        self._configure()
+        self._activate()
+
+    def pipeline_settings(self) -> PipelineConfig:
+        """The pipeline's settings from the parameters (``ValueError`` naming a bad one)."""
+        return pipeline_config(self._pipeline_values())
 
     def _create_output(self, msg_type, topic: str, qos):
         """A publisher of the node's outputs (a managed node's publish only while active)."""
@@ -109,7 +119,7 @@ class DacNode(Node):
         is validated before anything starts, and a live view started is closed again if the
         configuration fails after it, so a refused configure leaves nothing listening.
         """
-        config = pipeline_config(self._pipeline_values())  # raises on a bad value
+        config = self.pipeline_settings()  # raises on a bad value
         for s in NODE_SETTINGS:  # e.g. image_transport's choices, which rclpy does not check
             check_value(s, self.get_parameter(s.name).value)
         gyro_config = gyro_config_from(lambda name: self.get_parameter(name).value)
@@ -145,6 +155,9 @@ class DacNode(Node):
                     "live_view.host at 127.0.0.1 and tunnel to it (ssh -L) where you can"
                 )
         started = time.perf_counter()
+        missing = uncached_kernels()  # none after main's start-up; a new setting may need some
+        if missing:
+            self.get_logger().info(compiling_notice(missing))
         warm_up(config)  # compile/load the numba kernels before the first frame
         self.get_logger().debug(f"warm-up took {time.perf_counter() - started:.2f} s")
         self.frames = MessageMatcher(config)

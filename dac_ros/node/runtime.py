@@ -1,7 +1,7 @@
 """The node's runtime pieces, free of the node class: the keep-latest mailbox between the
 subscription callback and the worker (:class:`LatestSlot`), the hand-over from the detection
-thread (:class:`Handoff`), the counters (:class:`FrameStats`) and the signal handling
-(:class:`ShutdownSignals`).
+thread (:class:`Handoff`), the counters (:class:`FrameStats`), the signal handling
+(:class:`ShutdownSignals`) and the kernels' compile at start-up (:func:`kernels_ready`).
 
 Who owns what: the subscription callback (the executor's thread) only puts into the slot and
 counts ``received``/``dropped``/``lost``; the worker thread takes from it (or from the hand-off)
@@ -12,15 +12,19 @@ reader, a reference assignment: atomic under the GIL).
 
 from __future__ import annotations
 
+import os
 import signal
+import sys
 import threading
 import time
 from collections import deque
 from collections.abc import Callable
-from typing import get_args
+from typing import NoReturn, get_args
 
 import numpy as np
 
+from ..kernel_cache import compiling_notice, uncached_kernels
+from ..pipeline import warm_up
 from ..prior import PriorSource
 
 
@@ -233,27 +237,62 @@ class FrameStats:
 class ShutdownSignals:
     """SIGINT and SIGTERM without races (rclpy's own handlers are not installed).
 
-    During start-up a signal raises ``KeyboardInterrupt`` (nothing runs yet that needs an
-    orderly stop). Once :meth:`defer` is called a signal only records itself in
-    :attr:`received`; the spin loop, woken at least every ``SPIN_PERIOD`` s, then ends and the
-    node shuts down in order. Teardown is never interrupted half-way, and SIGTERM (``docker
+    A signal only records itself in :attr:`received`: the start-up (the kernels' compile
+    included) and the spin loop, woken at least every ``SPIN_PERIOD`` s, look at it and end,
+    and the node shuts down in order. Nothing is interrupted half-way, and SIGTERM (``docker
     stop``, systemd) gets the same clean shutdown and summary as Ctrl-C.
     """
 
     def __init__(self):
         self.received: str | None = None
-        self._raise = True
         for signum in (signal.SIGINT, signal.SIGTERM):
             signal.signal(signum, self._handle)
 
     def _handle(self, signum, frame) -> None:
         self.received = signal.Signals(signum).name
-        if self._raise:
-            raise KeyboardInterrupt
-
-    def defer(self) -> None:
-        """From now on a signal only records itself in :attr:`received` (the spin loop ends)."""
-        self._raise = False
 
 
 SPIN_PERIOD = 0.1  # s: the longest a signal waits to be noticed while spinning
+
+
+def kernels_ready(logger, config, stopping: Callable[[], bool]) -> bool:
+    """Compile (or load) the numba kernels for ``config`` (a
+    :class:`~dac_ros.config.PipelineConfig`, None: the defaults) in a thread, with the notice of
+    :func:`~dac_ros.kernel_cache.compiling_notice` first when the cache lacks any; False as
+    soon as ``stopping()`` (a signal came) while they compile, True once they are ready.
+
+    numba cannot be interrupted inside a compile (an exception there leaves its cache
+    library half built), so the main thread only watches: a stop abandons the thread.
+    """
+    missing = uncached_kernels()
+    if missing:
+        logger.info(compiling_notice(missing))
+    failure: list[BaseException] = []
+
+    def compile_kernels() -> None:
+        try:
+            warm_up(config, progress=lambda step: logger.debug(f"kernels warmed up: {step}"))
+        except BaseException as error:  # re-raised in the main thread
+            failure.append(error)
+
+    thread = threading.Thread(target=compile_kernels, name="dac_warm_up", daemon=True)
+    thread.start()
+    while thread.is_alive():
+        thread.join(SPIN_PERIOD)
+        if thread.is_alive() and stopping():
+            return False
+    if failure:
+        raise failure[0]
+    if missing:
+        logger.info("the matcher's kernels are compiled and cached")
+    return True
+
+
+def abandon_compiling() -> NoReturn:
+    """End the process with status 0 while a kernel may still compile in its thread: an
+    interpreter shutdown would run under it. numba writes each cache file whole (a temporary
+    file, then a rename), so what it saved stays valid and the next start compiles the rest.
+    """
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(0)
