@@ -13,7 +13,7 @@ PYTEST_ARGS ?=
 PACKAGE_SOURCES := setup.py pyproject.toml CMakeLists.txt package.xml \
 	$(shell find dac_ros msg config scripts -not -path '*/__pycache__*' 2>/dev/null)
 
-.PHONY: test test-fast lint demo docs-figures readme-smoke bench bench-speed setup colcon-test clean
+.PHONY: test test-fast test-core lint demo docs-figures readme-smoke bench bench-speed setup colcon-test clean
 
 setup: $(VENV)/.installed
 
@@ -36,13 +36,33 @@ $(VENV)/.installed: $(VENV)/.deps $(PACKAGE_SOURCES)
 	$(VENV)/bin/dac_warm_up
 	touch $@
 
-test: lint $(VENV)/.installed
+test: lint $(VENV)/.installed test-core
 	$(VENV)/bin/pytest $(PYTEST_ARGS)
 
-# The core's tests only (no DDS, no bags, no colcon builds, no child runs): a minute or so.
-# make test runs everything, these included.
-test-fast: lint $(VENV)/.installed
-	$(VENV)/bin/pytest -m "not dds and not bags and not colcon and not slow" $(PYTEST_ARGS)
+# The quick loop: the tests that start no process (no DDS, bags, colcon builds or child
+# runs), on the source tree as it is (no reinstall, no lint), on two workers: under a
+# minute. The package is installed once, for its dependencies and its generated messages
+# (dac_ros/__init__.py lets the tree find them there). make test runs all, these included.
+FAST_TESTS := not dds and not bags and not colcon and not slow and not child and not multiprocess
+test-fast: $(VENV)/.installed-once
+	PYTHONPATH=$(CURDIR) $(VENV)/bin/pytest -n 2 -m "$(FAST_TESTS)" $(PYTEST_ARGS)
+
+# The core's tests (those of test-fast that need no ROS 2: not marked ros) on the source tree
+# in a venv with no ROS package at all, so that an import of ROS in the core fails here; part
+# of make test.
+CORE_VENV ?= .venv-core
+test-core: $(CORE_VENV)/.deps
+	! $(CORE_VENV)/bin/python -c "import rclpy" 2>/dev/null
+	PYTHONPATH=$(CURDIR) $(CORE_VENV)/bin/pytest -n 2 -m "$(FAST_TESTS) and not ros"
+
+$(CORE_VENV)/.deps: requirements/core-test.txt
+	test -x $(CORE_VENV)/bin/python || $(PYTHON) -m venv $(CORE_VENV)
+	$(CORE_VENV)/bin/python -m pip --disable-pip-version-check -q install -r requirements/core-test.txt
+	touch $@
+
+$(VENV)/.installed-once: $(VENV)/.deps
+	test -e $(VENV)/.installed || $(MAKE) $(VENV)/.installed
+	touch $@
 
 # ruff's rules and its formatter, and mypy (settings in pyproject.toml); part of make test
 lint: $(VENV)/.installed
@@ -75,4 +95,4 @@ colcon-test: $(VENV)/.installed
 	$(VENV)/bin/pytest -m colcon $(PYTEST_ARGS)
 
 clean:
-	rm -rf build install log *.egg-info $(VENV)
+	rm -rf build install log *.egg-info $(VENV) $(CORE_VENV)

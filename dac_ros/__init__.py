@@ -12,8 +12,9 @@ Public API (imported on first use, so ``import dac_ros.msg`` stays light):
 - :func:`detect`, :class:`SusanConfig`, :class:`SusanFeatures` -- the SUSAN detector;
 - :func:`compute_attributes`, :class:`AttributeConfig` -- the attribute vectors;
 - :func:`pipeline_config`, :class:`PipelineConfig` -- settings by their flat names;
-- :func:`imgmsg_to_gray`, :func:`compressed_to_gray`, :func:`numpy_to_imgmsg` -- image
-  messages <-> numpy, without cv_bridge.
+- :func:`imgmsg_to_gray`, :func:`compressed_to_gray` (:mod:`dac_ros.image_codec`, no ROS),
+  :func:`numpy_to_imgmsg` (:mod:`dac_ros.ros_messages`) -- image messages <-> numpy,
+  without cv_bridge.
 
 Examples
 --------
@@ -29,8 +30,13 @@ True
 from __future__ import annotations
 
 import importlib
+import pkgutil
 
 __version__ = "0.1.0"
+
+# The source tree first on sys.path (make test-fast) finds the generated messages
+# (dac_ros.msg, built by the package build, not kept in the tree) in the installed copy.
+__path__ = pkgutil.extend_path(__path__, __name__)
 
 _EXPORTS = {
     "match_images": "pipeline",
@@ -48,7 +54,7 @@ _EXPORTS = {
     "PipelineConfig": "config",
     "imgmsg_to_gray": "image_codec",
     "compressed_to_gray": "image_codec",
-    "numpy_to_imgmsg": "image_codec",
+    "numpy_to_imgmsg": "ros_messages",
 }
 __all__ = sorted(_EXPORTS)
 

@@ -1,5 +1,6 @@
 """Shared test set-up: an own ROS domain per test run, localhost-only discovery, rclpy helpers."""
 
+import importlib.util
 import os
 import threading
 import time
@@ -27,6 +28,18 @@ settings.load_profile(os.environ.get("DAC_ROS_HYPOTHESIS_PROFILE", "dac_ros"))
 os.environ.setdefault("ROS_DOMAIN_ID", str(1 + os.getpid() % 100))
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
 os.environ.setdefault("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp")
+
+#: Test modules that import ROS 2 where they start; without rclpy (make test-core's venv)
+#: they are not collected, and the tests marked ``ros`` are deselected.
+ROS_TEST_MODULES = [
+    "test_gyro_node.py",
+    "test_live_view.py",
+    "test_managed_node.py",
+    "test_node.py",
+    "test_private_apis.py",
+]
+if importlib.util.find_spec("rclpy") is None:
+    collect_ignore = ROS_TEST_MODULES
 
 
 @pytest.fixture

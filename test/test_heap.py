@@ -9,6 +9,8 @@ import textwrap
 
 import pytest
 
+pytestmark = pytest.mark.child
+
 #: 20 "frames", each filling a 640x480 int32 map and two int16 ones (the SUSAN corner map's
 #: arrays, 2.4 MB); prints keep_freed_memory()'s answer and the minor page faults of the
 #: loop: a fill of fresh pages faults each of its 4 KiB pages.

@@ -111,6 +111,7 @@ def peak_rss_of(argv) -> tuple[subprocess.CompletedProcess, float]:
     return done, int(done.stderr.split()[-1]) / 1024
 
 
+@pytest.mark.child
 def test_dac_match_refuses_an_rle_bmp_bomb_and_formats_it_cannot_check(tmp_path):
     image = textured(48, 64)
     good = tmp_path / "good.png"

@@ -186,6 +186,7 @@ def test_compressed_garbage_raises_naming_format(data):
         compressed_to_gray(SimpleNamespace(format="jpeg", data=data))
 
 
+@pytest.mark.ros
 @pytest.mark.parametrize(
     "encoding,dtype,channels",
     [

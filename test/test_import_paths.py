@@ -4,7 +4,10 @@
 
 from importlib.metadata import entry_points
 
+import pytest
 
+
+@pytest.mark.ros
 def test_the_node_names_import_from_dac_ros_node():
     from dac_ros.node import (  # noqa: F401
         DacLifecycleNode,
@@ -21,6 +24,7 @@ def test_the_node_names_import_from_dac_ros_node():
     assert Same is DacNode and issubclass(DacLifecycleNode, DacNode)
 
 
+@pytest.mark.ros
 def test_every_console_script_resolves_to_a_callable():
     scripts = {
         e.name: e for e in entry_points(group="console_scripts") if e.value.startswith("dac_ros.")
@@ -72,3 +76,11 @@ def test_the_settings_table_and_the_pipeline_parts_keep_their_import_paths():
     ):
         assert getattr(pipeline, name) is getattr(frames, name), name
     assert callable(pipeline.coarse_motion) and callable(pipeline.downscaled)
+
+
+def test_every_name_the_package_exports_resolves():
+    import dac_ros
+
+    for name in dac_ros.__all__:
+        assert callable(getattr(dac_ros, name)), name
+    assert dac_ros.numpy_to_imgmsg.__module__ == "dac_ros.ros_messages"

@@ -13,6 +13,8 @@ from numba.core.dispatcher import Dispatcher
 
 from dac_ros.kernel_cache import WARM_UP_KERNELS, compiling_notice
 
+pytestmark = pytest.mark.child
+
 BIN = os.path.dirname(sys.executable)
 #: Where the kernels live (their modules), to find every compiled one.
 KERNEL_MODULES = (

@@ -11,6 +11,8 @@ import pytest
 
 from dac_ros.testing import astronaut_sequence
 
+pytestmark = pytest.mark.child
+
 DAC_MATCH = os.path.join(os.path.dirname(sys.executable), "dac_match")
 
 

@@ -154,6 +154,7 @@ def test_invalid_settings_name_the_setting(values, match):
         pipeline_config(values)
 
 
+@pytest.mark.ros
 def test_installed_yaml_holds_every_default(tmp_path):
     import sys
     from pathlib import Path
@@ -215,6 +216,7 @@ def test_library_defaults_are_the_pipelines_and_presets_are_the_papers():
     }
 
 
+@pytest.mark.ros
 def test_stamps_are_carried_exactly_in_integer_nanoseconds(sequence):
     from builtin_interfaces.msg import Time
     from std_msgs.msg import Header
@@ -528,7 +530,9 @@ def test_track_trails_follow_the_ids_and_restart_after_a_reset():
     assert np.all(np.isnan(trails.points[:, :-2]))  # at most two positions after the reset
 
 
-@pytest.mark.parametrize("height, width", [(480, 640), (1080, 1920)])
+@pytest.mark.parametrize(
+    "height, width", [(480, 640), pytest.param(1080, 1920, marks=pytest.mark.slow)]
+)
 def test_every_feature_budget_from_50_to_2000_matches(sequence, height, width):
     """Issue 21: max_features 200-700 crashed on 640x480 (and 200-300 on 1920x1080) when the
     features left the gate narrow. Every budget in steps of 50 (640x480) or 150 (1920x1080),
@@ -666,6 +670,7 @@ def test_detection_ahead_on_a_second_thread_gives_the_results_of_one_thread():
         matcher.process(frames[0].copy(), detection=matcher.detect_ahead(frames[0]))
 
 
+@pytest.mark.child
 def test_the_detection_process_gives_this_process_detection_and_says_when_it_fails():
     import os
     import signal

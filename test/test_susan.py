@@ -281,6 +281,7 @@ def test_similarity_table_is_the_brightness_table():
         assert lut[len(lanes) * 16 - 1] == 0  # the clamped index reads a 0
 
 
+@pytest.mark.child
 @pytest.mark.jit_only
 @pytest.mark.skipif(usan_vector.BYTE_SHUFFLE is None, reason="no x86 byte shuffle on this CPU")
 @pytest.mark.parametrize(
@@ -516,9 +517,9 @@ def test_min_distance_spacing_equals_the_greedy_definition(min_distance, max_fea
     points = rng.integers(0, [300, 200], (2000, 2))
     strength = rng.integers(0, 50, 2000).astype(np.float32)  # many ties
     order = np.lexsort((points[:, 0], points[:, 1], -strength))
-    kept = []
+    kept: list[int] = []
     for index in order:
-        if all(((points[index] - points[k]) ** 2).sum() >= min_distance**2 for k in kept):
+        if np.all(((points[kept] - points[index]) ** 2).sum(axis=1) >= min_distance**2):
             kept.append(index)
     expected = np.array(kept[:max_features] if max_features else kept)
     np.testing.assert_array_equal(
