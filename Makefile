@@ -32,7 +32,7 @@ $(VENV)/.deps: requirements/ros.txt requirements/ros-build.txt
 # first dac_node starts in seconds.
 $(VENV)/.installed: $(VENV)/.deps $(PACKAGE_SOURCES)
 	rm -rf build/lib.* build/bdist.*
-	$(PIP) install --no-build-isolation ".[test]"
+	$(PIP) install --no-build-isolation ".[test]" --group lint
 	$(VENV)/bin/dac_warm_up
 	touch $@
 
