@@ -48,12 +48,13 @@ test-fast: $(VENV)/.installed-once
 	PYTHONPATH=$(CURDIR) $(VENV)/bin/pytest -n 2 -m "$(FAST_TESTS)" $(PYTEST_ARGS)
 
 # The core's tests (those of test-fast that need no ROS 2: not marked ros) on the source tree
-# in a venv with no ROS package at all, so that an import of ROS in the core fails here; part
-# of make test.
+# in a venv with no ROS package at all, so that an import of ROS in the core fails here, with
+# the core's coverage and its floor (pyproject.toml); part of make test.
 CORE_VENV ?= .venv-core
 test-core: $(CORE_VENV)/.deps
 	! $(CORE_VENV)/bin/python -c "import rclpy" 2>/dev/null
-	PYTHONPATH=$(CURDIR) $(CORE_VENV)/bin/pytest -n 2 -m "$(FAST_TESTS) and not ros"
+	PYTHONPATH=$(CURDIR) $(CORE_VENV)/bin/pytest -n 2 -m "$(FAST_TESTS) and not ros" \
+		--cov --cov-report=term
 
 $(CORE_VENV)/.deps: requirements/core-test.txt
 	test -x $(CORE_VENV)/bin/python || $(PYTHON) -m venv $(CORE_VENV)
