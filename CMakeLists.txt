@@ -36,6 +36,25 @@ if(_entry_scripts)
 endif()
 install(DIRECTORY config DESTINATION share/${PROJECT_NAME})
 
+# After the sources are installed: the numba kernels compiled into the installed package's
+# cache (dac_warm_up; numba keys it to each module's source), so the first dac_node after
+# `colcon build` is up in seconds. Off: the first start compiles them, and says so. The pip
+# build (setup.py) turns it off: `make setup` runs dac_warm_up on the final install.
+option(DAC_ROS_WARM_UP "compile the numba kernels into their cache at install" ON)
+if(DAC_ROS_WARM_UP)
+  install(CODE "
+    message(STATUS \"dac_warm_up: the matcher's kernels into numba's cache (1-2 min the first time)\")
+    execute_process(
+      COMMAND \"${CMAKE_COMMAND}\" -E env
+        \"PYTHONPATH=\$ENV{DESTDIR}${CMAKE_INSTALL_PREFIX}/${PYTHON_INSTALL_DIR}\"
+        \"${Python3_EXECUTABLE}\" -m dac_ros.kernel_cache
+      RESULT_VARIABLE _dac_warm_up)
+    if(NOT _dac_warm_up EQUAL 0)
+      message(WARNING \"dac_warm_up failed (\${_dac_warm_up}): the first start compiles the kernels\")
+    endif()
+  ")
+endif()
+
 # Interface targets exported by the PyPI ROS wheels name include directories of the machine
 # that built the wheels (/opt/python/cp311-cp311/...). CMake refuses non-existent interface
 # include directories at generate time, so drop them from every imported target; the

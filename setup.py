@@ -55,6 +55,7 @@ def build_interfaces():
                 str(CMAKE_BUILD),
                 *generator,
                 "-DBUILD_TESTING=OFF",
+                "-DDAC_ROS_WARM_UP=OFF",  # make setup warms the final install up
                 f"-DPython3_EXECUTABLE={sys.executable}",
                 f"-DCMAKE_INSTALL_PREFIX={CMAKE_INSTALL}",
             ],

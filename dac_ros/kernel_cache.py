@@ -138,3 +138,7 @@ def main(argv: list[str] | None = None) -> int:
             f"({len(missing)} compiled, {loaded} loaded from numba's cache, e.g. {where})"
         )
     return 0
+
+
+if __name__ == "__main__":  # python -m dac_ros.kernel_cache (the colcon install step)
+    raise SystemExit(main())

@@ -71,7 +71,7 @@ def colcon_build(workspace: Path, *extra: str, testing: bool = False) -> Path:
         env=env,
         capture_output=True,
         text=True,
-        timeout=600,
+        timeout=900,
     )
     assert result.returncode == 0, result.stdout[-4000:] + result.stderr[-4000:]
     return workspace / "install" / "dac_ros"
@@ -80,7 +80,9 @@ def colcon_build(workspace: Path, *extra: str, testing: bool = False) -> Path:
 @pytest.mark.colcon
 @pytest.mark.slow
 @pytest.mark.parametrize("symlink", [False, True], ids=["plain", "symlink-install"])
-def test_colcon_build_installs_messages_python_package_and_entry_points(tmp_path, symlink):
+def test_colcon_build_installs_messages_python_package_and_entry_points(
+    tmp_path, symlink, process_output
+):
     prefix = colcon_build(tmp_path, *(["--symlink-install"] if symlink else []))
     site = (
         prefix
@@ -111,6 +113,16 @@ def test_colcon_build_installs_messages_python_package_and_entry_points(tmp_path
         timeout=60,
     )
     assert "ROUND_TRIP_OK" in result.stdout, result.stdout + result.stderr
+    # the install step (DAC_ROS_WARM_UP, on by default) filled the kernels' cache
+    cached = subprocess.run(
+        [sys.executable, "-c", "from dac_ros.kernel_cache import *; print(uncached_kernels())"],
+        env=env,
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert cached.stdout.strip() == "[]", cached.stdout + cached.stderr
     # What `ros2 run dac_ros dac_match` would start: the installed entry script, with the
     # workspace's Python package (not the venv's) on the path.
     script = prefix / "lib" / "dac_ros" / "dac_match"
@@ -139,13 +151,14 @@ def test_colcon_build_installs_messages_python_package_and_entry_points(tmp_path
         stderr=subprocess.STDOUT,
         text=True,
     )
+    output = process_output(node)
     try:
-        first_line = node.stdout.readline()
+        assert output.wait_for("listening on /colcon/image_raw", timeout=120), output.text()
     finally:
         node.send_signal(signal.SIGINT)
-        rest, _ = node.communicate(timeout=30)
-    assert "listening on /colcon/image_raw" in first_line, first_line + rest
-    assert node.returncode == 0, rest
+    text = output.finish()
+    assert node.returncode == 0, text
+    assert "compiling" not in text, text  # the install step compiled the kernels
 
 
 @pytest.mark.colcon
