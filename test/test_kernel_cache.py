@@ -7,6 +7,8 @@ import os
 import signal
 import subprocess
 import sys
+import time
+from pathlib import Path
 
 import pytest
 from numba.core.dispatcher import Dispatcher
@@ -143,3 +145,39 @@ def test_signals_during_a_cold_start_end_dac_node_cleanly_and_keep_the_cache(
     text = output.finish()
     assert proc.returncode == 0 and "summary: no pair processed" in text, text
     assert "compiling" not in text, text
+
+
+def _caught_signals(pid: int) -> set[int]:
+    """The signals process ``pid`` has handlers for (``SigCgt`` of /proc/PID/status)."""
+    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+        if line.startswith("SigCgt:"):
+            mask = int(line.split()[1], 16)
+            return {n for n in range(1, 65) if mask >> (n - 1) & 1}
+    return set()
+
+
+@pytest.mark.dds
+@pytest.mark.parametrize("program", ["dac_node", "dac_lifecycle_node"])
+def test_a_signal_during_the_imports_ends_the_start_with_the_summary(
+    tmp_path, process_output, program
+):
+    """SIGTERM is caught from the entry point's first statement, before rclpy, numba and
+    OpenCV are imported (about a second): sent the moment the process has a SIGTERM handler,
+    it ends the start with exit 0 and the summary, not by the default action (-15).
+    """
+    proc = subprocess.Popen(
+        [os.path.join(BIN, program)],
+        cwd=tmp_path,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
+    output = process_output(proc)
+    while signal.SIGTERM not in _caught_signals(proc.pid):
+        assert proc.poll() is None, output.text()
+        time.sleep(0.001)
+    proc.send_signal(signal.SIGTERM)
+    text = output.finish(timeout=120)
+    assert proc.returncode == 0, text
+    assert "summary: stopped by SIGTERM while starting; no pair processed" in text, text
+    assert "Traceback" not in text, text

@@ -15,6 +15,7 @@ PACKAGE = Path(dac_ros.__file__).parent
 #: The adapters round the core: the node, the bag tools, the messages and what speaks to them.
 ADAPTERS = (
     "dac_ros.node",
+    "dac_ros.node_entry",  # the node's entry points (signals first, then dac_ros.node)
     "dac_ros.bags",
     "dac_ros.msg",
     "dac_ros.ros_messages",

@@ -7,6 +7,7 @@ from __future__ import annotations
 import sys
 
 import rclpy
+import rclpy.logging
 import rclpy.utilities
 from rclpy._rclpy_pybind11 import RCLInvalidROSArgsError
 from rclpy.exceptions import ParameterException
@@ -15,6 +16,7 @@ from rclpy.signals import SignalHandlerOptions
 
 from ..config import SETTINGS
 from ..heap import keep_freed_memory
+from ..kernel_cache import uncached_kernels
 from ..live_view import LiveViewUnavailable
 from .dac_node import DacNode
 from .lifecycle import DacLifecycleNode
@@ -55,9 +57,11 @@ def lifecycle_main(args=None) -> int:
     return main(args, managed=True)
 
 
-def main(args=None, managed: bool = False) -> int:
+def main(args=None, managed: bool = False, received_before: list[str] | None = None) -> int:
     """``dac_node`` / ``ros2 run dac_ros dac_node``: exit code 0 after a signal, 2 for a bad
     argument or start-up parameter. ``managed``: the lifecycle node instead.
+    ``received_before``: the signals that came before this was called (the entry points of
+    :mod:`dac_ros.node_entry` record them from the process's start): the start ends at once.
     """
     program = "dac_lifecycle_node" if managed else "dac_node"
     argv = list(sys.argv if args is None else args)
@@ -79,10 +83,16 @@ def main(args=None, managed: bool = False) -> int:
         return 2
     keep_freed_memory()
     rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
-    signals = ShutdownSignals()  # a signal from here on ends the start-up in order
+    # a signal from here on (or one recorded before) ends the start-up in order
+    signals = ShutdownSignals(received_before[0] if received_before else None)
     node = executor = None
     started = False
     try:
+        if signals.received is not None:
+            rclpy.logging.get_logger(program).info(
+                f"summary: stopped by {signals.received} while starting; {FrameStats().summary()}"
+            )
+            return 0
         node = DacLifecycleNode() if managed else DacNode(announce=False, start=False)
         for path in params_files(argv):
             check_params_file_applies(
@@ -90,9 +100,13 @@ def main(args=None, managed: bool = False) -> int:
             )
         config = None if managed else node.pipeline_settings()  # a bad parameter: exit 2 now
         if not kernels_ready(node.get_logger(), config, lambda: signals.received is not None):
+            doing = (
+                "compiling the matcher's kernels (the next start compiles the rest)"
+                if uncached_kernels()
+                else "loading the matcher's kernels"
+            )
             node.get_logger().info(
-                f"summary: stopped by {signals.received} while compiling the matcher's "
-                f"kernels (the next start compiles the rest); {FrameStats().summary()}"
+                f"summary: stopped by {signals.received} while {doing}; {FrameStats().summary()}"
             )
             node.destroy_node()
             rclpy.try_shutdown()

@@ -243,8 +243,9 @@ class ShutdownSignals:
     stop``, systemd) gets the same clean shutdown and summary as Ctrl-C.
     """
 
-    def __init__(self):
-        self.received: str | None = None
+    def __init__(self, received: str | None = None):
+        """``received``: a signal that came before (its name), as if it came now."""
+        self.received: str | None = received
         for signum in (signal.SIGINT, signal.SIGTERM):
             signal.signal(signum, self._handle)
 
