@@ -174,15 +174,16 @@ def searched_motion(
     config: PipelineConfig,
     *,
     deadline: float | None = None,
-) -> np.ndarray | None:
-    """(3, 3) homography, ``gray1`` px -> ``gray2`` px, that :func:`coarse_motion` finds
-    between the two frames at ``prior.coarse_level``; None where it finds none or the frames
-    are too small for it (:data:`COARSE_MIN_SIDE`).
+) -> tuple[bool, MotionPrior | None]:
+    """Whether :func:`coarse_motion` ran between the two frames at ``prior.coarse_level``
+    (not where they are too small for it, :data:`COARSE_MIN_SIDE`), and the prior it found
+    (its homography: ``gray1`` px -> ``gray2`` px; None: none). The pair's DAC takes that
+    prior instead of running the pass again (:func:`dac_ros.pair_matching.match_pair`).
     """
     factor = coarse_factor(gray1.shape, config.prior.coarse_level)
     if min(gray1.shape) // factor < COARSE_MIN_SIDE:
-        return None
+        return False, None
     prior = coarse_motion(
         downscaled(gray1, factor), downscaled(gray2, factor), factor, config, deadline=deadline
     )
-    return None if prior is None else prior.homography
+    return True, prior

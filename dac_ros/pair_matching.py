@@ -68,17 +68,20 @@ def match_pair(
     while True:
         prior = candidates.popleft()
         if isinstance(prior, str):
-            if previous.coarse is None or current.coarse is None:
+            if alignment is not None and alignment.coarse_searched:
+                prior = alignment.coarse  # the track rescue's search ran it on this pair
+            elif previous.coarse is None or current.coarse is None:
                 continue  # (prior.mode cold: no coarse levels, and no "coarse" source)
-            factor = coarse_factor(gray.shape, settings.coarse_level)
-            prior = coarse_motion(
-                previous.coarse,
-                current.coarse,
-                factor,
-                config,
-                deadline=deadline,
-                cancel=cancel,
-            )
+            else:
+                factor = coarse_factor(gray.shape, settings.coarse_level)
+                prior = coarse_motion(
+                    previous.coarse,
+                    current.coarse,
+                    factor,
+                    config,
+                    deadline=deadline,
+                    cancel=cancel,
+                )
             if prior is None:
                 continue
         result = dac_on_pair(previous, current, gray, prior, config, deadline, cancel)

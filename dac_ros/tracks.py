@@ -96,12 +96,16 @@ class Alignment(NamedTuple):
     """Where the rescue's alignment found the previous frame's features: ``origins`` (M, 2)
     px in the previous frame, ``found`` (M, 2) px in this one (only those found), and
     ``motion``, the homography most of them agree on (:func:`~dac_ros.prior.fit_motion` with
-    the ``prior.fit_*`` settings; None: no fit, or ``prior.mode`` is not "stream").
+    the ``prior.fit_*`` settings; None: no fit, or ``prior.mode`` is not "stream");
+    ``coarse_searched``: the coarse pass ran on the pair (where nothing predicted the motion),
+    and ``coarse`` is what it found (None: no motion).
     """
 
     origins: np.ndarray
     found: np.ndarray
     motion: MotionFit | None = None
+    coarse_searched: bool = False
+    coarse: MotionPrior | None = None
 
 
 class AlignmentBasis(NamedTuple):
@@ -223,6 +227,7 @@ def aligned_rescue(
         )
     known = np.flatnonzero(np.all(np.isfinite(found), axis=1))
     fit = None
+    coarse_searched, coarse = False, None
     check(deadline, "track rescue")
     if config.prior.mode == "stream":
         fit = None if deferred is not None else _fitted(origins, found, config)
@@ -230,12 +235,12 @@ def aligned_rescue(
             # nothing predicted it, or not within the pyramid's reach: the motion the coarse
             # pass finds whatever the turn and shift; this frame is warped back by it, so that
             # the windows (which only shift) need not turn, and the features aligned there
-            coarse = searched_motion(basis.gray, gray, config, deadline=deadline)
+            coarse_searched, coarse = searched_motion(basis.gray, gray, config, deadline=deadline)
             if coarse is not None:
-                predictions.append(transformed(coarse, origins))
+                predictions.append(transformed(coarse.homography, origins))
                 lost = np.flatnonzero(np.isnan(found[:, 0]))
                 found[lost] = aligned_through(
-                    basis.gray, gray, origins[lost], coarse, retried, deadline
+                    basis.gray, gray, origins[lost], coarse.homography, retried, deadline
                 )
             elif deferred is not None:  # the search's rest, as without the sample
                 lost, start, how = deferred
@@ -263,7 +268,7 @@ def aligned_rescue(
             )
         known = np.flatnonzero(np.all(np.isfinite(found), axis=1))
     check(deadline, "track rescue")
-    alignment = Alignment(origins[known], found[known], fit)
+    alignment = Alignment(origins[known], found[known], fit, coarse_searched, coarse)
     placed = known[susan.inside_mask_border(found[known], smoothed.shape, detector.mode)]
     placed = placed[spaced_after(found[placed], 0, RESCUE_SPACING)]
     same_corner = near_any(features.xy.astype(np.float64), found[placed], RESCUE_SPACING)

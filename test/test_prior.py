@@ -368,3 +368,35 @@ def test_prior_settings_are_checked_by_name():
         pipeline_config({"prior.coarse_level": 7})
     config = pipeline_config({"prior.mode": "cold", "prior.min_support": 30})
     assert config.prior == PriorConfig(mode="cold", min_support=30)
+
+
+def test_the_coarse_pass_runs_once_a_pair_when_the_alignment_searched_with_it(monkeypatch):
+    """Where nothing predicted the motion, the track rescue's search runs the coarse pass;
+    when DAC's turn for the coarse prior comes (here: the alignment's own prior left out), it
+    takes that prior, not a second pass on the same frames, and matches as the second pass
+    would have.
+    """
+    from dac_ros import coarse, tracks
+
+    frame1, frame2, motion = moved_pair(150, 90, seed=1)
+    calls = []
+    real = coarse.coarse_motion
+
+    def counted(*args, **kwargs):
+        calls.append(1)
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(coarse, "coarse_motion", counted)  # the search's
+    monkeypatch.setattr(pair_matching, "coarse_motion", counted)  # the pair's
+    monkeypatch.setattr(pair_matching, "aligned_prior", lambda alignment: None)
+    pair = match_images(frame1, frame2)
+    assert pair.prior == "coarse" and calls == [1]
+    correct = correct_matches(pair, motion)
+    assert correct.mean() >= 0.95 and correct.sum() >= 250
+    # the search's result withheld: the pair runs the pass again, to the same matches
+    search = tracks.searched_motion
+    monkeypatch.setattr(tracks, "searched_motion", lambda *a, **k: (False, search(*a, **k)[1]))
+    calls.clear()
+    again = match_images(frame1, frame2)
+    assert calls == [1, 1]
+    np.testing.assert_array_equal(again.matches, pair.matches)
