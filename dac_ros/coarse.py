@@ -157,7 +157,6 @@ def coarse_motion(
             threshold=max(settings.fit_threshold / factor, 1.0),
             min_support=settings.min_support,
             min_inlier_ratio=min_inlier_ratio,
-            seed=config.dac.seed,
         )
         if fit is not None:
             return MotionPrior(

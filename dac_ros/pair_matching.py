@@ -93,7 +93,6 @@ def match_pair(
             threshold=settings.fit_threshold,
             min_support=settings.min_support,
             min_inlier_ratio=settings.min_inlier_ratio,
-            seed=config.dac.seed,
         )
         if prior is None or result.stop_reason in ("deadline", "cancelled"):
             break

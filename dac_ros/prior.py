@@ -178,7 +178,6 @@ def fit_motion(
     threshold: float,
     min_support: int,
     min_inlier_ratio: float = 0.0,
-    seed: int = 0,
 ) -> MotionFit | None:
     """RANSAC homography ``points1 -> points2`` ((M, 2) px each), or None when fewer than
     ``min_support`` matches (or fewer than ``min_inlier_ratio * M``) agree with one within
@@ -197,9 +196,7 @@ def fit_motion(
     with np.errstate(divide="ignore"):  # share 1: log1p(-1) = -inf, one sample does
         needed = np.log(1 - RANSAC_CONFIDENCE) / np.log1p(-(share**4))
     iterations = int(np.clip(np.ceil(needed), 1, RANSAC_ITERATIONS))
-    H, inliers = ransac_homography(
-        points1, points2, threshold=threshold, seed=seed, max_iterations=iterations
-    )
+    H, inliers = ransac_homography(points1, points2, threshold=threshold, max_iterations=iterations)
     if H is None or inliers is None:
         return None
     support = int(inliers.sum())

@@ -19,6 +19,12 @@ MODELS = ("none", "homography", "fundamental")
 #: model's inlier share makes the confidence).
 RANSAC_CONFIDENCE = 0.999
 RANSAC_ITERATIONS = 2000
+#: OpenCV's USAC with its fast settings (RANSAC whose models are verified by SPRT, with local
+#: optimisation) for homographies: where no model holds it rejects each hypothesis after a
+#: few points (a failing fit of 1765 hypotheses on 107 points: 0.7 ms, against 62 ms with
+#: cv2.RANSAC, which scores every point of every one), and it draws its samples from a
+#: generator of its own with a fixed state, so a fit repeats without cv2.setRNGSeed.
+HOMOGRAPHY_METHOD = cv2.USAC_FAST
 
 
 def geometric_inliers(
@@ -41,7 +47,8 @@ def geometric_inliers(
     threshold : float
         Inlier distance, px (reprojection for H, distance to the epipolar line for F).
     seed : int
-        Seeds RANSAC's sampling (``cv2.setRNGSeed``), so runs repeat.
+        Seeds the fundamental matrix's RANSAC sampling (``cv2.setRNGSeed``), so runs repeat;
+        the homography's (:data:`HOMOGRAPHY_METHOD`) repeats without one.
 
     Returns
     -------
@@ -54,7 +61,7 @@ def geometric_inliers(
     if model == "none" or count < (4 if model == "homography" else 8):
         return np.ones(count, bool)
     if model == "homography":
-        _, mask = ransac_homography(points1, points2, threshold=threshold, seed=seed)
+        _, mask = ransac_homography(points1, points2, threshold=threshold)
     else:
         cv2.setRNGSeed(int(seed))
         _, mask = cv2.findFundamentalMat(
@@ -76,18 +83,16 @@ def ransac_homography(
     points2: np.ndarray,
     *,
     threshold: float,
-    seed: int = 0,
     max_iterations: int = RANSAC_ITERATIONS,
 ) -> tuple[np.ndarray | None, np.ndarray | None]:
-    """OpenCV's RANSAC homography ``points1 -> points2`` ((M, 2) px each, M >= 4): the (3, 3)
-    matrix and the (M,) bool inliers within ``threshold`` px, or (None, None) when the
-    configuration is degenerate. ``seed`` seeds RANSAC's sampling (``cv2.setRNGSeed``).
+    """OpenCV's robust homography ``points1 -> points2`` ((M, 2) px each, M >= 4) by
+    :data:`HOMOGRAPHY_METHOD`: the (3, 3) matrix and the (M,) bool inliers within
+    ``threshold`` px, or (None, None) when the configuration is degenerate.
     """
-    cv2.setRNGSeed(int(seed))
     H, mask = cv2.findHomography(
         _as_points(points1),
         _as_points(points2),
-        cv2.RANSAC,
+        HOMOGRAPHY_METHOD,
         threshold,
         maxIters=int(max_iterations),
         confidence=RANSAC_CONFIDENCE,

@@ -342,7 +342,6 @@ def _fitted(origins: np.ndarray, found: np.ndarray, config: PipelineConfig) -> M
         threshold=settings.fit_threshold,
         min_support=settings.min_support,
         min_inlier_ratio=settings.min_inlier_ratio,
-        seed=config.dac.seed,
     )
 
 

@@ -39,6 +39,7 @@ import numpy as np
 
 from .kernels.neighbours import local_median
 from .patches import correlation
+from .refine import HOMOGRAPHY_METHOD
 
 __all__ = [
     "MATCHED",
@@ -248,7 +249,7 @@ def carried_positions(
     if far.any():
         homography = None
         if len(sites) >= 4:
-            homography, _ = cv2.findHomography(sites, moved, cv2.RANSAC, 3.0)
+            homography, _ = cv2.findHomography(sites, moved, HOMOGRAPHY_METHOD, 3.0)
         if homography is None:
             carried[far] = np.nan
         else:

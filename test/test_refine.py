@@ -6,7 +6,7 @@ import pytest
 
 from dac_ros.config import pipeline_config
 from dac_ros.pipeline import FrameMatcher
-from dac_ros.refine import geometric_inliers
+from dac_ros.refine import geometric_inliers, ransac_homography
 from dac_ros.testing import astronaut_sequence
 
 
@@ -25,6 +25,29 @@ def test_homography_outliers_are_flagged_and_runs_repeat():
     assert geometric_inliers(p1[:3], p2[:3]).tolist() == [True] * 3  # too few to fit
     with pytest.raises(ValueError, match="refinement model"):
         geometric_inliers(p1, p2, model="affine")
+
+
+def test_a_homography_held_by_a_quarter_is_found_and_none_by_chance():
+    """The coarse pass's case: 107 matches, of which 30 (28 %) follow one homography, found
+    exactly, and again the same; the same matches with those 30 scrambled too agree on no
+    model beyond chance (at most 8 points, as 4 of any sample and a few near its model).
+    """
+    rng = np.random.default_rng(3)
+    p1 = rng.uniform(0, 300, (107, 2))
+    H = np.array([[0.9, -0.2, 20.0], [0.2, 0.9, -10.0], [1e-5, 0, 1]])
+    p2 = rng.uniform(0, 300, (107, 2))
+    p2[:30] = cv2.perspectiveTransform(p1[None, :30], H)[0] + rng.normal(0, 0.3, (30, 2))
+    found, inliers = ransac_homography(p1, p2, threshold=1.5, max_iterations=1765)
+    assert inliers.tolist() == [True] * 30 + [False] * 77
+    grid = np.mgrid[0:300:30, 0:300:30].reshape(2, -1).T.astype(np.float64)[None]
+    fitted, true = cv2.perspectiveTransform(grid, found)[0], cv2.perspectiveTransform(grid, H)[0]
+    assert np.abs(fitted - true).max() < 1.0  # px, over the whole frame
+    again, same = ransac_homography(p1, p2, threshold=1.5, max_iterations=1765)
+    np.testing.assert_array_equal(again, found)
+    np.testing.assert_array_equal(same, inliers)
+    p2[:30] = rng.uniform(0, 300, (30, 2))
+    _, chance = ransac_homography(p1, p2, threshold=1.5, max_iterations=1765)
+    assert chance is None or chance.sum() <= 8
 
 
 def test_pipeline_refinement_removes_only_wrong_matches():
