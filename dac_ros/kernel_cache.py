@@ -33,6 +33,8 @@ WARM_UP_KERNELS = (
     "dac_ros.kernels.gaussian._vertical_pass",
     "dac_ros.kernels.gaussian._horizontal_pass",
     "dac_ros.kernels.neighbours._local_median",
+    "dac_ros.kernels.affine._affine_fits",
+    "dac_ros.kernels.affine._solve3",
     "dac_ros.kernels.som.schedule",
     "dac_ros.kernels.som.gate_fill",
     "dac_ros.kernels.som.column_box",

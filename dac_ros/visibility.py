@@ -37,6 +37,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
+from .kernels.affine import affine_fits
 from .kernels.neighbours import local_median
 from .patches import correlation
 from .refine import HOMOGRAPHY_METHOD
@@ -236,12 +237,11 @@ def carried_positions(
         shift = moved[nearest] - sites[nearest] - typical[:, None, :]
         alike = (shift * shift).sum(axis=-1) <= MEDIAN_PX**2
         offsets = sites[nearest] - points[:, None, :]  # (P, k, 2)
-        design = np.concatenate([offsets, np.ones(offsets.shape[:2] + (1,))], axis=-1)
         target = moved[nearest] - sites[nearest]  # each site's motion: (A - I)(s - p) + t
-        carried, linear, count = _affine_fit(points, design, target, taken & alike)
+        carried, linear, count = _affine_fit(points, offsets, target, taken & alike)
         if other_surface:
             second, second_linear, second_count = _affine_fit(
-                points, design, target, taken & ~alike
+                points, offsets, target, taken & ~alike
             )
             second[second_count < MIN_NEIGHBOURS] = np.nan
             other = (second, second_linear)
@@ -261,27 +261,21 @@ def carried_positions(
 
 
 #: The affine fit's ridge: on A - I, and far less on t (no site at all: t = 0).
-_RIDGE = np.diag([1e-6, 1e-6, 1e-12])
+RIDGE_LINEAR, RIDGE_SHIFT = 1e-6, 1e-12
 
 
-def _affine_fit(points, design, target, selected):
+def _affine_fit(points, offsets, target, selected):
     """(carried (P, 2), A (P, 2, 2), sites kept (P,)): :func:`carried_positions`'s two
-    weighted least-squares fits of the sites' motions ``target`` (P, k, 2) on ``design``
-    (P, k, 3: offsets from the point, 1) over the ``selected`` (P, k) sites, the second
-    without those FIT_RESIDUAL_PX off the first. The fit is of ``A - I`` and ``t``, with a
-    small ridge on ``A - I`` (:data:`_RIDGE`), so where the sites span one line only (a row
-    of features) ``A`` stays the identity across it and ``t`` takes their motion.
+    weighted least-squares fits of the sites' motions ``target`` (P, k, 2) on their
+    ``offsets`` from the point (P, k, 2) over the ``selected`` (P, k) sites, the second
+    without those FIT_RESIDUAL_PX off the first (:func:`~dac_ros.kernels.affine.affine_fits`).
+    The fit is of ``A - I`` and ``t``, with a small ridge on ``A - I``, so where the sites
+    span one line only (a row of features) ``A`` stays the identity across it and ``t``
+    takes their motion.
     """
-    weight = selected.astype(np.float64)
-    transposed = np.swapaxes(design, 1, 2)
-    for _ in range(2):
-        weighted = transposed * weight[:, None, :]
-        normal = weighted @ design + _RIDGE
-        fit = np.linalg.solve(normal, weighted @ target)  # (P, 3, 2): [(A - I)^T; t]
-        residual = design @ fit - target
-        weight = weight * ((residual * residual).sum(axis=-1) <= FIT_RESIDUAL_PX**2)
+    fit, count = affine_fits(offsets, target, selected, FIT_RESIDUAL_PX, RIDGE_LINEAR, RIDGE_SHIFT)
     linear = np.eye(2) + np.swapaxes(fit[:, :2, :], 1, 2)
-    return points + fit[:, 2, :], linear, weight.sum(axis=1).astype(np.int64)
+    return points + fit[:, 2, :], linear, count
 
 
 def refined_positions(

@@ -232,3 +232,74 @@ def test_the_defaults_are_the_settings():
     assert pipeline_config({"occlusion.visible_ncc": 0.9}).visible_ncc == 0.9
     with pytest.raises(ValueError, match=r"occlusion\.visible_ncc"):
         pipeline_config({"occlusion.visible_ncc": 2.0})
+
+
+def _affine_fit_oracle(offsets, target, selected, residual_px, ridge):
+    """NumPy's batched solve of the two weighted fits (kernels.affine's docstring)."""
+    design = np.concatenate([offsets, np.ones(offsets.shape[:2] + (1,))], axis=-1)
+    weight = selected.astype(np.float64)
+    transposed = np.swapaxes(design, 1, 2)
+    for _ in range(2):
+        weighted = transposed * weight[:, None, :]
+        fit = np.linalg.solve(weighted @ design + ridge, weighted @ target)
+        residual = design @ fit - target
+        weight = weight * ((residual * residual).sum(axis=-1) <= residual_px**2)
+    return fit, weight.sum(axis=1).astype(np.int64), np.linalg.cond(weighted @ design + ridge)
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    seed=st.integers(0, 2**32 - 1),
+    points=st.integers(0, 30),
+    sites=st.integers(0, 14),
+    layout=st.sampled_from(["spread", "row", "one place", "outliers", "far"]),
+)
+def test_the_compiled_affine_fits_equal_numpys(seed, points, sites, layout):
+    """The kernel against NumPy's batched solve on spread sites, a row of sites (the ridge
+    keeps A across it), all at one place, a third of them wrong (the second fit leaves them
+    out) and sites out to RADIUS_PX, any subset selected: the same sites kept, and the fits
+    within 1e-9 px plus 1e-13 px times the normal matrix's condition number, at the sites and
+    at the point: 1e-9 px where the fit is well posed; where only the ridge decides (two
+    sites, a line of them), the rounding of two solvers of such a system.
+    """
+    from dac_ros.kernels.affine import affine_fits
+
+    rng = np.random.default_rng(seed)
+    offsets = rng.uniform(-60, 60, (points, sites, 2))
+    if layout == "row":
+        offsets[..., 1] = 3.0
+    elif layout == "one place":
+        offsets[...] = offsets[:, :1]
+    elif layout == "far":
+        offsets *= visibility.RADIUS_PX / 60.0  # to the farthest a site can be
+    A = np.eye(2) + rng.normal(0, 0.05, (points, 1, 2, 2))
+    t = rng.uniform(-20, 20, (points, 1, 2))
+    target = (offsets[..., None, :] * A).sum(-1) - offsets + t + rng.normal(0, 0.3, offsets.shape)
+    if layout == "outliers":
+        wrong = rng.random((points, sites)) < 0.33
+        target[wrong] += rng.uniform(10, 40, (int(wrong.sum()), 2))
+    selected = rng.random((points, sites)) < 0.8
+    fit, count = affine_fits(offsets, target, selected, visibility.FIT_RESIDUAL_PX, 1e-6, 1e-12)
+    expected, expected_count, condition = _affine_fit_oracle(
+        offsets, target, selected, visibility.FIT_RESIDUAL_PX, np.diag([1e-6, 1e-6, 1e-12])
+    )
+    np.testing.assert_array_equal(count, expected_count)
+    # px at the sites and at the point (t), against rounding's bound for the system solved:
+    # 1e-9 px where it is well posed, more where only the ridge decides (2 sites, a line)
+    design = np.concatenate([offsets, np.ones((points, sites, 1))], axis=-1)
+    at_sites = np.abs(design @ fit - design @ expected).max(axis=(1, 2), initial=0.0)
+    at_point = np.abs(fit[:, 2] - expected[:, 2]).max(axis=1, initial=0.0)
+    bound = 1e-9 + 1e-13 * condition
+    assert np.all(at_sites <= bound) and np.all(at_point <= bound)
+    assert np.all(np.isfinite(fit))
+
+
+def test_the_affine_fit_refuses_shapes_that_do_not_fit():
+    from dac_ros.kernels.affine import affine_fits
+
+    with pytest.raises(ValueError, match=r"\(P, k, 2\) alike"):
+        affine_fits(np.zeros((2, 3, 2)), np.zeros((2, 4, 2)), np.ones((2, 3), bool), 3, 1, 1)
+    with pytest.raises(ValueError, match="selected must be"):
+        affine_fits(np.zeros((2, 3, 2)), np.zeros((2, 3, 2)), np.ones((2, 4), bool), 3, 1, 1)
+    with pytest.raises(ValueError, match="ridges"):
+        affine_fits(np.zeros((2, 3, 2)), np.zeros((2, 3, 2)), np.ones((2, 3), bool), 3, 0, 1)

@@ -126,8 +126,6 @@ def main(args=None, managed: bool = False, received_before: list[str] | None = N
         # A managed node that was shut down is finalized: nothing can bring it back.
         while signals.received is None and not getattr(node, "finalized", False):
             executor.spin_once(timeout_sec=SPIN_PERIOD)
-    except KeyboardInterrupt:
-        pass
     except LiveViewUnavailable as error:
         print(f"{program}: error: {error}", file=sys.stderr)
         return 2
