@@ -20,6 +20,7 @@ pytestmark = pytest.mark.child
 BIN = os.path.dirname(sys.executable)
 #: Where the kernels live (their modules), to find every compiled one.
 KERNEL_MODULES = (
+    "dac_ros.kernels.affine",
     "dac_ros.kernels.gaussian",
     "dac_ros.kernels.neighbours",
     "dac_ros.kernels.som",
@@ -65,7 +66,7 @@ def test_the_warm_up_compiles_the_listed_kernels_and_make_setup_cached_them():
         if _inline(name)  # compiled inside a caller; has no cache entry of its own
     }
     assert set(compiled[1:]) - inlined_into_others <= set(WARM_UP_KERNELS)
-    assert len(WARM_UP_KERNELS) == len(set(WARM_UP_KERNELS)) == 22
+    assert len(WARM_UP_KERNELS) == len(set(WARM_UP_KERNELS)) == 24
 
 
 def _inline(name: str) -> bool:
