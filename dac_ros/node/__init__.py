@@ -4,7 +4,8 @@ The package's modules: :mod:`.dac_node` (the node), :mod:`.lifecycle` (its manag
 :mod:`.sensors` (camera_info and IMU), :mod:`.runtime` (the mailbox, hand-off, counters and
 signal handling), :mod:`.parameters` (the parameters' descriptors and checks), :mod:`.cli`
 (the command lines). The names below stay importable
-from ``dac_ros.node`` (the entry points ``dac_ros.node:main`` and ``:lifecycle_main``).
+from ``dac_ros.node``; the console scripts are :mod:`dac_ros.node_entry`'s, which record
+signals before importing this package.
 """
 
 from .cli import lifecycle_main, main
