@@ -20,10 +20,11 @@ MODELS = ("none", "homography", "fundamental")
 RANSAC_CONFIDENCE = 0.999
 RANSAC_ITERATIONS = 2000
 #: OpenCV's USAC with its fast settings (RANSAC whose models are verified by SPRT, with local
-#: optimisation) for homographies: where no model holds it rejects each hypothesis after a
-#: few points (a failing fit of 1765 hypotheses on 107 points: 0.7 ms, against 62 ms with
-#: cv2.RANSAC, which scores every point of every one), and it draws its samples from a
-#: generator of its own with a fixed state, so a fit repeats without cv2.setRNGSeed.
+#: optimisation) for homographies: it rejects a wrong hypothesis after a few points where
+#: cv2.RANSAC scores every point of every one, so a fit that finds no model (the coarse pass
+#: on repeated texture) no longer costs its whole iteration budget in full; and it draws its
+#: samples from a generator of its own with a fixed state, so a fit repeats without
+#: cv2.setRNGSeed.
 HOMOGRAPHY_METHOD = cv2.USAC_FAST
 
 
