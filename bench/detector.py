@@ -61,7 +61,6 @@ def detectors():
         "SUSAN auto t (2.75 x contrast), presmooth 2 px": susan_variant(nms=7, subpixel=False),
         "SUSAN auto t, presmooth 2 px, NMS 5x5": susan_variant(subpixel=False),
         "SUSAN auto t, presmooth 2 px, NMS 5x5, sub-pixel (default)": susan_variant(),
-        "SUSAN default, cells of 80 px": susan_variant(cell_size=80.0),
         "SUSAN default, min distance 7 px": susan_variant(min_distance=7.0),
         "goodFeaturesToTrack": lambda g: cv2.goodFeaturesToTrack(g, 500, 0.01, 7).reshape(-1, 2),
         "FAST (500 strongest)": lambda g: strongest(fast.detect(g)),

@@ -3,7 +3,7 @@
     .venv/bin/python bench/node_speed.py [--seconds 8] [--set NAME=VALUE ...]
 
 ``--set`` changes a setting in both parts (e.g. the previous defaults:
-``--set prior.mode=cold --set pipeline.rescue_threshold=0``). The run ends with its figures in
+``--set prior.mode=cold --set pipeline.rescue_alignment=false``). The run ends with its figures in
 one paragraph.
 
 1. In process, one thread, 640x480 mono8 frames of the moving-camera sequence: Image message

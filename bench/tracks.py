@@ -14,8 +14,7 @@ crossing the view and sensor noise of 2 grey levels:
 Methods
 -------
 - DAC: ``FrameMatcher`` with the pipeline's defaults (motion prior and track rescue by
-  alignment on), with the rescue by weaker corners only (:data:`CORNER_RESCUE`, the defaults
-  before the alignment), and with the previous defaults (:data:`PREVIOUS_DEFAULTS`: every
+  alignment on), and with the previous defaults (:data:`PREVIOUS_DEFAULTS`: every
   pair a cold start, no rescue); a track is the chain of keypoints sharing a track id
   (``PairResult.track_ids1/2``).
 - KLT (VINS-style), at DAC's budget: goodFeaturesToTrack(1000, 0.01, 10) topped up every
@@ -89,11 +88,8 @@ def sequences(n_frames: int):
 #: The defaults before issue 23: every pair a cold start, no track rescue.
 PREVIOUS_DEFAULTS = {
     "prior.mode": "cold",
-    "pipeline.rescue_threshold": 0.0,
     "pipeline.rescue_alignment": False,
 }
-#: The rescue before the alignment: weaker SUSAN corners near the expected positions only.
-CORNER_RESCUE = {"pipeline.rescue_threshold": 0.8, "pipeline.rescue_alignment": False}
 
 
 def dac_tracks(frames, settings=None):
@@ -240,10 +236,6 @@ def main(argv=None):
     totals = {}
     methods = (
         ("DAC (defaults)", lambda frames: dac_tracks(frames, settings)),
-        (
-            "DAC, rescue by weaker corners only (no alignment)",
-            lambda frames: dac_tracks(frames, {**CORNER_RESCUE, **settings}),
-        ),
         (
             "DAC, previous defaults (cold start, no rescue)",
             lambda frames: dac_tracks(frames, PREVIOUS_DEFAULTS),

@@ -69,8 +69,6 @@
       fill_factor: 0.85
       # Refine corner positions to sub-pixel by a parabola fit of the SUSAN response
       subpixel: true
-      # Spread features over square cells of this side, px: each cell keeps its strongest share of max_features first (0 = off)
-      cell_size: 0.0
     attributes:
       # Attribute columns, from: intensity, edgeness, cornerness_pos, cornerness_neg, usan_area, usan_cx, usan_cy, moravec, laplacian3, laplacian5, i_nn, i_tt, x, y, patch (the paper's list is all but patch)
       names: ["x", "y", "patch"]
@@ -149,8 +147,6 @@
     pipeline:
       # Reset the matcher when consecutive stamps are further apart than this, s (0 = auto: 10 median frame intervals, at least 1 s)
       max_time_gap: 0.0
-      # Keep tracks alive: where a track of the previous frame is expected (by the motion prior, else its last displacement ahead), look for the strongest SUSAN corner at this fraction of the frame's t within 4 px, for up to half of max_features tracks, longest first; found corners replace the weakest detections (0 = off)
-      rescue_threshold: 0.0
       # Keep tracks alive: each feature of the previous frame is looked for in this one by aligning its 13 x 13 px neighbourhood (pyramidal Lucas-Kanade from where it is expected, forward-backward check 0.3 px) and placed where it is found, replacing a detection within 2 px; DAC matches these features like any other
       rescue_alignment: true
     image:

@@ -105,7 +105,6 @@ def coarse_motion(
         max_features=settings.coarse_features,
         presmooth=config.susan.presmooth / factor,
         min_distance=0.0,
-        cell_size=0.0,
         fill_steps=0,
     )
     threshold = None

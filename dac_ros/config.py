@@ -55,7 +55,6 @@ class PipelineConfig:
     decode: DecodeConfig = field(default_factory=DecodeConfig)
     prior: PriorConfig = field(default_factory=PriorConfig)
     max_time_gap: float = 0.0
-    rescue_threshold: float = 0.0
     rescue_alignment: bool = True
     refine_model: str = "none"
     refine_threshold: float = 3.0
@@ -134,7 +133,6 @@ def pipeline_config(values: Mapping[str, Any] | None = None) -> PipelineConfig:
             bit_depth=v["image.bit_depth"] or None, max_pixels=v["image.max_pixels"]
         ),
         max_time_gap=v["pipeline.max_time_gap"],
-        rescue_threshold=v["pipeline.rescue_threshold"],
         rescue_alignment=v["pipeline.rescue_alignment"],
         refine_model=v["refine.model"],
         refine_threshold=v["refine.threshold"],
@@ -153,7 +151,6 @@ def _detector(v: dict) -> susan.SusanConfig:
         presmooth=v["susan.presmooth"],
         auto_threshold=v["susan.auto_threshold"],
         subpixel=v["susan.subpixel"],
-        cell_size=v["susan.cell_size"],
         fill_steps=v["susan.fill_steps"],
         fill_factor=v["susan.fill_factor"],
         g=v["susan.geometric_threshold"] or None,

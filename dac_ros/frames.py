@@ -109,7 +109,6 @@ class Frame:
     track_lengths: np.ndarray = field(  # (N,) uint32, frames seen, >= 1
         default_factory=lambda: np.zeros(0, np.uint32)
     )
-    motion: np.ndarray | None = None  # (N, 2) px, displacement from the previous frame
     coarse: np.ndarray | None = None  # the frame downscaled for the coarse pass
     # (N, d) raw, seen from the motion its alignment found (the "aligned" prior's), if known
     aligned_attributes: np.ndarray | None = None
@@ -337,12 +336,10 @@ def checked_frame(gray) -> np.ndarray:
 
 def carried_on(result: DacResult, previous: Frame, current: Frame) -> Frame:
     """``current`` with each matched feature continuing its partner's track (id, length
-    + 1) and its displacement from it (for the rescue's constant-velocity guess).
+    + 1).
     """
     track_ids, track_lengths = current.track_ids.copy(), current.track_lengths.copy()
     i, j = result.matches[:, 0], result.matches[:, 1]
     track_ids[j] = previous.track_ids[i]
     track_lengths[j] = previous.track_lengths[i] + 1
-    motion = np.zeros((len(current.features), 2))
-    motion[j] = current.features.xy[j] - previous.features.xy[i]
-    return replace(current, track_ids=track_ids, track_lengths=track_lengths, motion=motion)
+    return replace(current, track_ids=track_ids, track_lengths=track_lengths)

@@ -45,7 +45,7 @@ from .kernels.neighbours import local_median
 from .motion_memory import MotionMemory
 from .pair_matching import match_pair, parallax_checked, refined
 from .prior import MotionPrior
-from .tracks import Alignment, AlignmentBasis, aligned_rescue, corner_rescued
+from .tracks import Alignment, AlignmentBasis, aligned_rescue
 from .visibility import VISIBLE_NCC, pair_states
 
 __all__ = [
@@ -79,7 +79,7 @@ def depends_on_history(config: PipelineConfig) -> bool:
     and the frame intervals: with the stream prior (the previous pair's motion) or the track
     rescue (the tracks seen so far). A run cut into pieces then differs from a whole run.
     """
-    return config.prior.mode == "stream" or config.rescue_threshold > 0 or config.rescue_alignment
+    return config.prior.mode == "stream" or config.rescue_alignment
 
 
 class FrameMatcher:
@@ -474,7 +474,7 @@ class FrameMatcher:
         is booked either way), whether ``detection`` (done ahead) gave them, the rescue's
         alignment, and ``detection`` if its rescue was used (then its attributes are these
         features'): SUSAN at the window's threshold, then the track rescue from the frame
-        before's basis (and, with ``rescue_threshold``, the weaker corners near DAC's tracks).
+        before's basis.
         """
         detector = self.config.susan
         threshold = None
@@ -529,20 +529,6 @@ class FrameMatcher:
                 gyro_homography=gyro_homography,
                 deadline=deadline,
             )
-        if self.config.rescue_threshold > 0:
-            last = self._previous.stamp_ns if self._previous is not None else None
-            settings = self.config.prior
-            predictions = [
-                prior
-                for prior in (
-                    self._memory.gyro_prior(settings, gyro_homography, last, stamp_ns),
-                    self._memory.stream_prior(settings, last, stamp_ns),
-                )
-                if prior is not None
-            ]
-            features, basis = corner_rescued(
-                smoothed, features, basis, self._previous, predictions, self.config, deadline
-            )
         check(deadline, "track rescue")
         with self._threshold_lock:
             self._basis, self._basis_frame = basis, gray
@@ -586,9 +572,9 @@ class FrameMatcher:
 
 def rescues_ahead(config: PipelineConfig) -> bool:
     """Whether a frame's track rescue can be done with its detection, ahead of the pair
-    before: with the alignment, and without the rescue by weaker corners (DAC's tracks).
+    before: with the alignment, on corners (the rescue reads only the frame before's basis).
     """
-    return config.rescue_alignment and config.rescue_threshold <= 0 and config.susan.mode != "edges"
+    return config.rescue_alignment and config.susan.mode != "edges"
 
 
 def _same_homography(a: np.ndarray | None, b: np.ndarray | None) -> bool:

@@ -310,14 +310,6 @@ SETTINGS: tuple[Setting, ...] = (
         _SUSAN.subpixel,
         "Refine corner positions to sub-pixel by a parabola fit of the SUSAN response",
     ),
-    Setting(
-        "susan.cell_size",
-        _SUSAN.cell_size,
-        "Spread features over square cells of this side, px: each cell keeps its strongest "
-        "share of max_features first (0 = off)",
-        0.0,
-        10000.0,
-    ),
     # Attributes (DAC paper sec. 2)
     Setting(
         "attributes.names",
@@ -552,16 +544,6 @@ SETTINGS: tuple[Setting, ...] = (
         "10 median frame intervals, at least 1 s)",
         0.0,
         1e9,
-    ),
-    Setting(
-        "pipeline.rescue_threshold",
-        0.0,
-        "Keep tracks alive: where a track of the previous frame is expected (by the motion "
-        "prior, else its last displacement ahead), look for the strongest SUSAN corner at "
-        "this fraction of the frame's t within 4 px, for up to half of max_features tracks, "
-        "longest first; found corners replace the weakest detections (0 = off)",
-        0.0,
-        1.0,
     ),
     Setting(
         "pipeline.rescue_alignment",

@@ -14,8 +14,7 @@ The work is split as in the reference: a *response* function computes the respon
 returns the points (``corner_peaks``, ``edge_points``); those live in
 :mod:`dac_ros.susan_response` (re-exported here), the compiled loops in
 :mod:`dac_ros.kernels.susan_kernels`. This module is the detector: its settings
-(:class:`SusanConfig`), its output (:class:`SusanFeatures`), :func:`detect` and
-:func:`detect_near`.
+(:class:`SusanConfig`), its output (:class:`SusanFeatures`) and :func:`detect`.
 """
 
 from __future__ import annotations
@@ -26,7 +25,7 @@ from typing import Literal, get_args
 import cv2
 import numpy as np
 
-from .budget import blocks, check
+from .budget import check
 from .kernels.gaussian import gaussian_blur
 from .kernels.susan_kernels import RING, corner_features, corner_responses, spaced
 from .susan_response import (
@@ -60,14 +59,12 @@ __all__ = [
     "corner_peaks",
     "corner_response",
     "detect",
-    "detect_near",
     "edge_points",
     "edge_response",
     "features_at",
     "image_contrast",
     "inside_mask_border",
     "mask_border",
-    "pixels_near",
     "usan_area",
 ]
 
@@ -98,7 +95,6 @@ class SusanConfig:
     presmooth: float = 2.0
     auto_threshold: float = 2.75
     subpixel: bool = True
-    cell_size: float = 0.0
     fill_steps: int = 4
     fill_factor: float = 0.85
 
@@ -249,19 +245,12 @@ def _select(
     strength: np.ndarray,
     max_features: int | None,
     min_distance: float,
-    cell_size: float = 0.0,
-    image_shape: tuple[int, int] | None = None,
 ) -> np.ndarray:
     """Indices of points, strongest first (ties in raster order), optionally spaced and capped.
 
     Spacing is greedy, strongest first: a point closer than ``min_distance`` (Euclidean, px)
     to a point already kept is dropped. Kept points are binned in a grid of ``min_distance``
     cells, so each test reads the 3 x 3 cells around the point: O(N) overall.
-
-    With ``cell_size`` > 0 and ``max_features`` set, the image is cut into square cells of that
-    side and each cell first contributes at most ``ceil(max_features / cells)`` of its strongest
-    points; the places its quota leaves are then filled with the strongest points left over,
-    so the count stays ``max_features`` (or all points) and weak cells still get their share.
     """
     order = np.lexsort((points[:, 0], points[:, 1], -strength))
     if min_distance > 0 and order.size:
@@ -269,39 +258,11 @@ def _select(
             points.astype(np.int64),
             order.astype(np.int64),
             float(min_distance),
-            -1 if max_features is None or cell_size > 0 else int(max_features),
+            -1 if max_features is None else int(max_features),
         )
-    if cell_size > 0 and max_features is not None and order.size > max_features:
-        order = _cell_quota(points[order], order, max_features, cell_size, image_shape)
     if max_features is not None:
         order = order[:max_features]
     return order
-
-
-def _cell_quota(
-    points: np.ndarray,
-    order: np.ndarray,
-    max_features: int,
-    cell_size: float,
-    image_shape: tuple[int, int] | None,
-) -> np.ndarray:
-    """``order`` (strongest first) re-ranked: each cell's first ``quota`` points, then the rest,
-    each group keeping its strength order.
-    """
-    height, width = image_shape or (int(points[:, 1].max()) + 1, int(points[:, 0].max()) + 1)
-    columns = max(int(np.ceil(width / cell_size)), 1)
-    cells = columns * max(int(np.ceil(height / cell_size)), 1)
-    cell = (points[:, 1] // cell_size).astype(np.int64) * columns + (
-        points[:, 0] // cell_size
-    ).astype(np.int64)
-    quota = -(-max_features // cells)
-    # Rank of each point within its cell, in strength order (a stable sort keeps that order).
-    by_cell = np.argsort(cell, kind="stable")
-    starts = np.searchsorted(cell[by_cell], cell[by_cell], side="left")
-    rank = np.empty(len(order), np.int64)
-    rank[by_cell] = np.arange(len(order)) - starts
-    first = rank < quota
-    return np.concatenate([order[first], order[~first]])
 
 
 def _subpixel_offsets(response: np.ndarray, points: np.ndarray) -> np.ndarray:
@@ -338,7 +299,6 @@ def detect(
     presmooth: float = 0.0,
     auto_threshold: float = 0.0,
     subpixel: bool = False,
-    cell_size: float = 0.0,
     fill_steps: int = 0,
     fill_factor: float = 0.85,
     deadline: float | None = None,
@@ -373,10 +333,6 @@ def detect(
         Not in the reference: shift each corner by the peak of a parabola fitted to the
         response along x and along y (at most half a pixel each way). Corners only; edgels
         stay on the pixel grid.
-    cell_size : float
-        If > 0 (with ``max_features``), spread the kept features over square cells of this
-        side (px): each cell first keeps its strongest share, then the strongest others fill
-        up to ``max_features`` (see :func:`_select`).
     fill_steps, fill_factor : int, float
         Not in the reference: while fewer than ``max_features`` corners are found, detect
         again with t lowered by ``fill_factor``, at most ``fill_steps`` times and not below
@@ -411,8 +367,6 @@ def detect(
         raise ValueError(f"presmooth must be >= 0, got {presmooth!r}")
     if auto_threshold < 0:
         raise ValueError(f"auto_threshold must be >= 0, got {auto_threshold!r}")
-    if cell_size < 0:
-        raise ValueError(f"cell_size must be >= 0, got {cell_size!r}")
     if mode not in MODES:
         raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
     gray = _smoothed(gray, presmooth)
@@ -443,7 +397,7 @@ def detect(
         return SusanFeatures.empty(t)
     check(deadline, "feature selection")
     strength = response[points[:, 1], points[:, 0]]
-    order = _select(points, strength, max_features, min_distance, cell_size, gray.shape)
+    order = _select(points, strength, max_features, min_distance)
     check(deadline, "feature selection")
     return _peak_features(
         gray,
@@ -495,79 +449,6 @@ def _peak_features(
         centroid_offset=centroid.astype(np.float32),
         threshold=float(t),
     )
-
-
-def detect_near(
-    gray: np.ndarray,
-    centres: np.ndarray,
-    *,
-    radius: int = 4,
-    t: float = 20,
-    g: float | None = None,
-    mode: str = "full",
-    presmooth: float = 0.0,
-    subpixel: bool = False,
-    avoid: np.ndarray | None = None,
-    avoid_distance: float = 2.0,
-    deadline: float | None = None,
-) -> SusanFeatures:
-    """The strongest SUSAN corner in the (2 radius + 1)^2 window around each centre.
-
-    For keeping tracks alive: with a lower ``t`` than :func:`detect`'s, this finds the weaker
-    corners where tracked features are expected, at the cost of the windows only. The
-    response is the reference's (same ``g``, ``mode``, borders); a window's pick is its
-    largest positive response (ties: the first in raster order), picks closer than
-    ``avoid_distance`` px to a point of ``avoid`` (the frame's features) or to a stronger
-    pick are dropped. Returns the picks strongest first, with their USAN attributes and
-    ``threshold`` = t; ``presmooth``, ``subpixel`` and ``deadline`` as in :func:`detect`.
-    """
-    gray = _smoothed(check_gray(gray), presmooth)
-    if mode not in ("full", "quick"):
-        raise ValueError(f"detect_near finds corners: mode must be 'full' or 'quick', got {mode!r}")
-    centres = np.asarray(centres, np.float64).reshape(-1, 2)
-    if not np.all(np.isfinite(centres)):
-        bad = int(np.argwhere(~np.isfinite(centres))[0, 0])
-        raise ValueError(f"centres must be finite, got {centres[bad].tolist()} at row {bad}")
-    if int(radius) < 0:
-        raise ValueError(f"radius must be >= 0, got {radius!r}")
-    h, w = gray.shape
-    border = mask_border(mode)
-    if len(centres) == 0 or h <= 2 * border or w <= 2 * border:
-        return SusanFeatures.empty(t)
-    g = CORNER_G if g is None else g
-    span = np.arange(-radius, radius + 1)
-    cols = np.rint(centres[:, 0]).astype(np.int64)[:, None, None] + span[None, None, :]
-    rows = np.rint(centres[:, 1]).astype(np.int64)[:, None, None] + span[None, :, None]
-    cols, rows = np.broadcast_arrays(cols, rows)
-    inside = (cols >= border) & (cols < w - border) & (rows >= border) & (rows < h - border)
-    flat_index = np.where(inside, rows * w + cols, -1).reshape(len(centres), -1)
-    wanted = np.zeros(h * w, bool)  # the windows' pixels, each once, in raster order
-    wanted[flat_index[flat_index >= 0]] = True
-    candidates = np.flatnonzero(wanted)
-    lut = brightness_lut(t)
-    response = np.zeros((h, w), np.int32)
-    offsets = offsets_for(w, RING)
-    for block in blocks(candidates.size, deadline, "track rescue"):
-        response.ravel()[candidates[block]] = corner_responses(
-            gray.ravel(), lut, int(g), candidates[block], offsets, w, mode == "full"
-        )
-    values = np.where(flat_index >= 0, response.ravel()[np.maximum(flat_index, 0)], 0)
-    best = values.argmax(axis=1)
-    picked = flat_index[np.arange(len(centres)), best][values.max(axis=1) > 0]
-    if picked.size == 0:
-        return SusanFeatures.empty(t)
-    picked = np.unique(picked)
-    points = np.stack([picked % w, picked // w], axis=1)
-    strength = response.ravel()[picked]
-    order = _select(points, strength, None, avoid_distance)
-    points = points[order]
-    if avoid is not None and len(avoid):
-        check(deadline, "track rescue")
-        blocked = pixels_near(np.asarray(avoid, np.float64).reshape(-1, 2), avoid_distance, (h, w))
-        points = points[~blocked[points[:, 1], points[:, 0]]]
-    if len(points) == 0:
-        return SusanFeatures.empty(t)
-    return _peak_features(gray, response, points, t, subpixel)
 
 
 def features_at(
@@ -633,25 +514,6 @@ def inside_mask_border(xy: np.ndarray, shape: tuple[int, int], mode: str) -> np.
     with np.errstate(invalid="ignore"):
         cols, rows = np.rint(xy[:, 0]), np.rint(xy[:, 1])
         return (cols >= border) & (cols < w - border) & (rows >= border) & (rows < h - border)
-
-
-def pixels_near(points: np.ndarray, distance: float, shape: tuple[int, int]) -> np.ndarray:
-    """(H, W) bool: the pixels (x, y) less than ``distance`` px from one of ``points``
-    ((N, 2) float, x, y), found in each point's box of side 2 distance (O(N d^2), not the
-    O(N M) of all pairs).
-    """
-    h, w = shape
-    blocked = np.zeros((h, w), bool)
-    reach = int(np.ceil(distance))
-    span = np.arange(-reach, reach + 1)
-    base = np.floor(points).astype(np.int64)
-    for dy in span:
-        for dx in span:
-            x, y = base[:, 0] + dx, base[:, 1] + dy
-            close = (x - points[:, 0]) ** 2 + (y - points[:, 1]) ** 2 < distance * distance
-            close &= (x >= 0) & (x < w) & (y >= 0) & (y < h)
-            blocked[y[close], x[close]] = True
-    return blocked
 
 
 def concatenate(first: SusanFeatures, second: SusanFeatures) -> SusanFeatures:

@@ -4,8 +4,7 @@ of tracks the detector lost are placed where the tracks are found again (the res
 
 from __future__ import annotations
 
-from collections.abc import Sequence
-from typing import NamedTuple, Protocol
+from typing import NamedTuple
 
 import cv2
 import numpy as np
@@ -17,10 +16,6 @@ from .config import PipelineConfig
 from .kernels.susan_kernels import near_any, spaced_after
 from .prior import MotionFit, MotionPrior, PriorConfig, fit_motion, transformed
 
-#: Half side of the window searched for a weaker corner around a track's predicted position, px.
-RESCUE_RADIUS = 4
-#: At most this share of ``susan.max_features`` is searched for weaker corners per frame.
-RESCUE_SHARE = 0.5
 #: A rescued feature is dropped when it lies closer than this to a feature of the frame, px.
 RESCUE_SPACING = 2.0
 #: The alignment of the rescue (pyramidal Lucas-Kanade): window side, px; pyramid levels above
@@ -71,25 +66,6 @@ ALIGNMENT_CHECK_LEVELS = 0
 #: block: the pyramids are built once; 20 000 features at 4K are 10 blocks of 50-100 ms).
 ALIGNMENT_BLOCK = 2048
 _ALIGNMENT_STOP = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 20, 0.03)
-
-
-class TrackedFrame(Protocol):
-    """What the rescue by weaker corners reads of the frame before (a
-    :class:`~dac_ros.frames.Frame`): its features, their tracks' lengths (N,) and their
-    displacements from the frame before theirs ((N, 2) px, None: unknown).
-    """
-
-    @property
-    def features(self) -> susan.SusanFeatures:
-        """The frame's features."""
-
-    @property
-    def track_lengths(self) -> np.ndarray:
-        """(N,) the frames each feature's track has been seen in."""
-
-    @property
-    def motion(self) -> np.ndarray | None:
-        """(N, 2) px, each feature's displacement from the frame before (None: unknown)."""
 
 
 class Alignment(NamedTuple):
@@ -389,72 +365,6 @@ def _normalised(homography: np.ndarray, name: str = "a homography") -> np.ndarra
     if h.shape != (3, 3) or not np.all(np.isfinite(h)) or h[2, 2] == 0:
         raise ValueError(f"{name} must be a finite 3x3 matrix, got {homography!r}")
     return h / h[2, 2]
-
-
-def corner_rescued(
-    smoothed: np.ndarray,
-    features: susan.SusanFeatures,
-    basis: AlignmentBasis | None,
-    previous: TrackedFrame | None,
-    priors: Sequence[MotionPrior],
-    config: PipelineConfig,
-    deadline: float | None = None,
-) -> tuple[susan.SusanFeatures, AlignmentBasis | None]:
-    """The rescue by weaker corners (``config.rescue_threshold`` r > 0): for the tracks of
-    ``previous`` (its features DAC matched in the pair before it), the strongest SUSAN corner
-    at threshold r * t within :data:`RESCUE_RADIUS` px of where the track is expected (the
-    first of ``priors``, the pair's gyro and stream priors, else its last displacement
-    ahead), unless a feature of the frame is within :data:`RESCUE_SPACING` px of it, for at
-    most :data:`RESCUE_SHARE` of ``max_features`` tracks, the longest first. The corners come
-    after ``features`` and take the places of the weakest detections; ``basis`` (the
-    alignment's, if any) gets them as detections. It reads DAC's tracks: a frame with it
-    cannot be rescued ahead of the pair before.
-    """
-    detector = config.susan
-    if config.rescue_threshold <= 0 or detector.mode == "edges" or previous is None:
-        return features, basis
-    longest_first = np.argsort(-previous.track_lengths.astype(np.int64), kind="stable")
-    origins = previous.features.xy[longest_first].astype(np.float64)
-    tracked = previous.track_lengths[longest_first] >= 2
-    if priors:
-        expected = transformed(priors[0].homography, origins)
-    else:
-        motion = 0.0 if previous.motion is None else previous.motion[longest_first]
-        expected = origins + motion
-    tracked &= np.all(np.isfinite(expected), axis=1)
-    if not tracked.any():
-        return features, basis
-    limit = detector.max_features
-    searched = slice(None) if limit is None else slice(0, max(1, int(RESCUE_SHARE * limit)))
-    extra = susan.detect_near(
-        smoothed,
-        expected[tracked][searched],
-        radius=RESCUE_RADIUS,
-        t=config.rescue_threshold * features.threshold,
-        g=detector.g,
-        mode=detector.mode,
-        subpixel=detector.subpixel,
-        avoid=features.xy,
-        avoid_distance=RESCUE_SPACING,
-        deadline=deadline,
-    )
-    if not len(extra):
-        return features, basis
-    detected = len(features) if basis is None else int(np.sum(basis.ages == 1))  # come first
-    keep = np.arange(len(features))
-    if limit is not None:
-        extra = extra.take(slice(0, limit))
-        surplus = max(0, len(features) + len(extra) - limit)
-        weakest = min(surplus, detected)
-        keep = np.delete(keep, np.arange(detected - weakest, detected))[: limit - len(extra)]
-    features = susan.concatenate(features.take(keep), extra)
-    if basis is not None:
-        basis = basis._replace(
-            xy=features.xy.astype(np.float64),
-            ages=np.concatenate([basis.ages[keep], np.ones(len(extra), np.uint32)]),
-            displacement=np.concatenate([basis.displacement[keep], np.zeros((len(extra), 2))]),
-        )
-    return features, basis
 
 
 def aligned_positions(

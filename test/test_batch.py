@@ -93,7 +93,6 @@ def test_find_bags_searches_folders_and_names_what_is_not_a_bag(bag_folder, tmp_
 #: bags are then cut into chunks.
 PAIRWISE = {
     "prior.mode": "coarse",
-    "pipeline.rescue_threshold": 0.0,
     "pipeline.rescue_alignment": False,
 }
 
@@ -267,15 +266,10 @@ def test_a_dask_cluster_executor_gives_the_same_outputs(bag_folder, tmp_path):
     "settings",
     [
         {},
-        {
-            "prior.mode": "cold",
-            "pipeline.rescue_threshold": 0.8,
-            "pipeline.rescue_alignment": False,
-        },
         {"prior.mode": "cold", "pipeline.rescue_alignment": True},
         {"prior.mode": "stream", "pipeline.rescue_alignment": False},
     ],
-    ids=["defaults", "corner-rescue", "alignment-rescue", "stream-prior"],
+    ids=["defaults", "alignment-rescue", "stream-prior"],
 )
 def test_with_history_a_bag_is_not_cut_and_equals_the_one_process_run(
     bag_folder, tmp_path, settings

@@ -1,5 +1,5 @@
 """Property-based fuzzing of the core's public API (hypothesis): ``dac.match``,
-``susan.detect`` / ``detect_near``, ``compute_attributes`` and ``FrameMatcher.process`` over
+``susan.detect``, ``compute_attributes`` and ``FrameMatcher.process`` over
 small, empty, degenerate and shifted inputs.
 
 Hypothesis chooses the scenario (sizes, layout, shift, settings, a seed); a seeded NumPy
@@ -153,7 +153,6 @@ detect_settings = st.fixed_dictionaries(
         "presmooth": st.sampled_from([0.0, 2.0]),
         "auto_threshold": st.sampled_from([0.0, 2.75]),
         "subpixel": st.booleans(),
-        "cell_size": st.sampled_from([0.0, 8.0]),
     }
 )
 
@@ -398,35 +397,6 @@ def test_the_aligned_rescue_on_small_flat_and_noisy_frames_with_any_basis(
     assert own.displacement.shape == (len(features), 2) and np.all(own.ages >= 1)
     np.testing.assert_array_equal(own.xy, features.xy.astype(np.float64))
     assert alignment.found.shape == alignment.origins.shape
-
-
-@given(
-    **SMALL_IMAGE,
-    count=st.integers(0, 30),
-    spread=st.sampled_from([0.0, 10.0, 1e4]),
-    radius=st.integers(0, 6),
-    mode=st.sampled_from(["full", "quick"]),
-)
-def test_susan_detect_near_with_centres_anywhere(
-    seed, kind, height, width, count, spread, radius, mode
-):
-    gray = _image(seed, kind, height, width)
-    rng = np.random.default_rng(seed)
-    centres = rng.uniform([0, 0], [width, height], (count, 2)) + rng.normal(0, spread, (count, 2))
-    features = susan.detect_near(gray, centres, radius=radius, t=10, mode=mode)
-    n = len(features)
-    assert features.xy.shape == (n, 2) and n <= count
-    assert np.all((features.xy >= 0) & (features.xy <= [width - 1, height - 1]))
-    # every pick lies in some centre's window
-    if n:
-        window = np.abs(features.xy[:, None, :] - np.rint(centres)[None]).max(axis=2)
-        assert np.all(window.min(axis=1) <= radius)
-
-
-@pytest.mark.parametrize("bad", [np.nan, np.inf])
-def test_susan_detect_near_refuses_non_finite_centres(bad):
-    with pytest.raises(ValueError, match="centres must be finite"):
-        susan.detect_near(np.zeros((32, 32), np.uint8), np.array([[5.0, 5.0], [bad, 3.0]]))
 
 
 @given(

@@ -54,7 +54,7 @@ class Stream:
         if not rescue_alignment:
             # the gyro prior as the pair's prior (with the rescue's alignment, on by default,
             # the gyro seeds the alignment and the aligned motion comes first)
-            overrides |= {"pipeline.rescue_alignment": False, "pipeline.rescue_threshold": 0.8}
+            overrides |= {"pipeline.rescue_alignment": False}
         self.node = DacNode(
             context=context,
             namespace=namespace,

@@ -433,14 +433,11 @@ def test_track_ids_are_inherited_on_every_match_unique_and_fresh_after_a_reset()
     assert not set(results[5].track_ids1.tolist()) & set(results[3].track_ids2.tolist())
 
 
-#: The track rescue's two steps, each alone, and neither.
-#: The two rescues, each with the detector without its fill (``susan.fill_steps`` 0): the
-#: fill finds the weaker corners that the corner rescue looks for (with it, "corners" keeps
-#: no more tracks than "off").
+#: The track rescue by alignment, on and off, with the detector without its fill
+#: (``susan.fill_steps`` 0), so that the detections alone find fewer of the tracks.
 RESCUES = {
-    "off": {"pipeline.rescue_threshold": 0.0, "pipeline.rescue_alignment": False},
-    "corners": {"pipeline.rescue_threshold": 0.8, "pipeline.rescue_alignment": False},
-    "alignment": {"pipeline.rescue_threshold": 0.0, "pipeline.rescue_alignment": True},
+    "off": {"pipeline.rescue_alignment": False},
+    "alignment": {"pipeline.rescue_alignment": True},
 }
 for _settings in RESCUES.values():
     _settings["susan.fill_steps"] = 0
@@ -473,25 +470,20 @@ def _track_continuation(settings: dict, frames: int = 6, seed: int = 8):
 
 
 def test_rescue_keeps_more_tracks_alive_with_correct_links():
-    """Both steps of the track rescue make more tracks continue from frame to frame at the
-    same link precision; the alignment (the default) more than the weaker corners.
+    """The track rescue's alignment makes more tracks continue from frame to frame at the
+    same link precision.
     """
     got = {name: _track_continuation(settings) for name, settings in RESCUES.items()}
     (off, off_right, off_precision) = got["off"]
-    # Measured: 0.795 of the tracks continue per frame without a rescue, 0.815 with the
-    # corners, 0.981 with the alignment; 2334, 2590, 4347 correct links; precision 0.975,
-    # 0.977, 0.980.
-    assert got["corners"][0] >= off + 0.01, got
-    assert got["corners"][1] >= 1.05 * off_right, got
-    assert got["alignment"][0] >= got["corners"][0] + 0.1, got
-    assert got["alignment"][1] >= 1.3 * got["corners"][1], got
-    for name in ("corners", "alignment"):
-        assert got[name][2] >= off_precision - 0.01, got
+    # Measured: 0.795 of the tracks continue per frame without the rescue, 0.981 with it;
+    # 2334 and 4347 correct links; precision 0.975 and 0.980.
+    assert got["alignment"][0] >= off + 0.15, got
+    assert got["alignment"][1] >= 1.6 * off_right, got
+    assert got["alignment"][2] >= off_precision - 0.01, got
 
 
-def test_the_defaults_rescue_by_alignment_only():
-    config = pipeline_config()
-    assert config.rescue_alignment and config.rescue_threshold == 0.0
+def test_the_defaults_rescue_by_alignment():
+    assert pipeline_config().rescue_alignment
 
 
 def test_track_trails_follow_the_ids_and_restart_after_a_reset():

@@ -191,9 +191,7 @@ def test_the_rescue_reads_nothing_of_dacs_matches():
             if spoil and t == 2:
                 previous = matcher._previous
                 matcher._previous = replace(
-                    previous,
-                    track_lengths=np.ones_like(previous.track_lengths),
-                    motion=np.zeros_like(previous.features.xy, dtype=np.float64),
+                    previous, track_lengths=np.ones_like(previous.track_lengths)
                 )
                 matcher._memory.clear()
             pair = matcher.process(seq.frames[t], t * 33_000_000)

@@ -631,66 +631,10 @@ def test_subpixel_positions_follow_a_fractional_shift_better_than_pixels():
     np.testing.assert_array_equal(plain.response, refined.response)
 
 
-def test_cell_size_spreads_features_over_the_image_and_keeps_the_count():
-    """Strong corners on the left half, weak ones on the right: without cells the strongest
-    300 all lie left; with cells every cell contributes its strongest.
-    """
-    rng = np.random.default_rng(3)
-    img = np.full((240, 320), 100, np.uint8)
-    for x0 in range(8, 300, 14):
-        for y0 in range(8, 225, 14):  # at t = 10, a step of 12 grey levels gives a weak USAN
-            img[y0 : y0 + 7, x0 : x0 + 7] = 100 + rng.choice([-1, 1]) * (60 if x0 < 160 else 12)
-    plain = susan.detect(img, t=10, max_features=300)
-    spread = susan.detect(img, t=10, max_features=300, cell_size=80)
-    assert len(plain) == len(spread) == 300
-    assert (plain.xy[:, 0] >= 160).sum() == 0
-    assert (spread.xy[:, 0] >= 160).mean() > 0.4
-    cells = (spread.xy[:, 1] // 80).astype(int) * 4 + (spread.xy[:, 0] // 80).astype(int)
-    assert len(np.unique(cells)) == 12
-    # Each cell's share is its strongest corners.
-    everything = susan.detect(img, t=10)
-    for cell in np.unique(cells):
-        mine = everything.response[
-            (everything.xy[:, 1] // 80) * 4 + everything.xy[:, 0] // 80 == cell
-        ]
-        kept = spread.response[cells == cell]
-        assert kept.min() >= np.sort(mine)[::-1][min(len(kept), len(mine)) - 1]
-
-
 def test_new_parameters_are_checked():
     img, _ = square_image()
     with pytest.raises(ValueError, match="auto_threshold"):
         susan.detect(img, auto_threshold=-1)
-    with pytest.raises(ValueError, match="cell_size"):
-        susan.detect(img, cell_size=-5)
-
-
-def test_detect_near_picks_each_windows_strongest_corner_of_the_full_response():
-    """Windowed responses equal the full map's; each pick is its window's maximum; picks near
-    avoided points are dropped.
-    """
-    gray = _camera()
-    smooth = susan._smoothed(gray, 2.0)
-    response = susan.corner_response(smooth, 8.0)
-    rng = np.random.default_rng(5)
-    corners = susan.detect(gray, t=12.0, presmooth=2.0, max_features=80).xy
-    centres = np.clip(corners + rng.uniform(-2, 2, corners.shape), 10, 310)
-    found = susan.detect_near(gray, centres, radius=4, t=8.0, presmooth=2.0)
-    expected = set()
-    for x, y in np.rint(centres).astype(int):
-        window = response[y - 4 : y + 5, x - 4 : x + 5]
-        if window.max() > 0:
-            dy, dx = np.unravel_index(window.argmax(), window.shape)
-            expected.add((x - 4 + dx, y - 4 + dy))
-    picked = {tuple(p) for p in found.xy.astype(int).tolist()}
-    assert picked <= expected and len(picked) >= 0.8 * len(expected) > 10
-    assert np.all(np.diff(found.response) <= 0) and found.threshold == 8.0
-    np.testing.assert_array_equal(
-        found.response, response[found.xy[:, 1].astype(int), found.xy[:, 0].astype(int)]
-    )
-    avoided = susan.detect_near(gray, centres, radius=4, t=8.0, presmooth=2.0, avoid=found.xy[:5])
-    assert len(avoided) == len(found) - 5
-    assert len(susan.detect_near(gray, np.zeros((0, 2)), t=8.0)) == 0
 
 
 def test_responses_computed_in_blocks_equal_one_pass_and_a_passed_deadline_stops_them(monkeypatch):

@@ -19,9 +19,8 @@ chunking, and so are the ids of tracks that start inside a chunk
 (:data:`~dac_ros.pipeline.TRACK_ID_STRIDE`); tracks alive at record s - 1 started there in the
 chunk's matcher, so this process gives them the ids and lengths the previous chunk ended
 with (:func:`continue_tracks`). With the stream motion prior (``prior.mode`` stream, the
-default) or the track rescue (``pipeline.rescue_alignment``, the default, or
-``pipeline.rescue_threshold`` > 0) a pair depends on every
-frame before it (the motion and the tracks seen there:
+default) or the track rescue (``pipeline.rescue_alignment``, the default) a pair depends on
+every frame before it (the motion and the tracks seen there:
 :func:`~dac_ros.pipeline.depends_on_history`), so bags are then not cut: each bag is one
 unit, and ``--jobs`` spreads the bags, not the records of one bag. Units run on the
 executor; this process writes their records, in order, into the output bags: the outputs

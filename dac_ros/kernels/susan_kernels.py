@@ -57,8 +57,9 @@ def corner_responses(flat, lut, g, candidates, offsets, width, full):  # pragma:
     half away from zero from k * minor / |major|) must have sum c > 290.
 
     Indices: ``candidates`` lie at least ``border`` (5 full, 7 quick) px from every edge
-    (:func:`corner_response`, :func:`detect_near`); the ring, the centroid rows and the three
-    stepped pixels (|minor| <= |major| <= 3) reach at most 3 px from the nucleus.
+    (:func:`corner_response`, :func:`~dac_ros.susan.features_at`); the ring, the centroid
+    rows and the three stepped pixels (|minor| <= |major| <= 3) reach at most 3 px from the
+    nucleus.
     """
     out = np.zeros(candidates.shape[0], np.int32)
     for q in range(candidates.shape[0]):
