@@ -10,7 +10,7 @@ The frames are two consecutive 1280x960 views of a mosaic of four real pictures
 the pipeline's DAC defaults. The peer detects N ORB features per frame and computes their
 descriptors outside the timing; only ``BFMatcher(NORM_HAMMING, crossCheck=True).match`` is
 timed. A first table does the same for the pipeline's own features of a 640x480 pair, a last
-one times ``susan.detect``'s ``min_distance`` spacing step.
+one times ``susan.susan_features``' ``min_distance`` spacing step.
 
 The stream table is DAC as the node runs it: ``FrameMatcher`` on bench/node_speed.py's 40
 frames (640x480, the defaults: the alignment's prior and its warm schedules), with each
@@ -164,7 +164,7 @@ def main():
     )
     dac_times, epoch_times, bf_times = [], [], []
     for n in SIZES:
-        features = [susan.detect(f, t=5, presmooth=1.0, max_features=n) for f in seq.frames]
+        features = [susan.susan_features(f, t=5, presmooth=1.0, max_features=n) for f in seq.frames]
         z1, z2, _ = normalise_pair(
             *(
                 compute_attributes(f, feats, config.attributes)
@@ -215,8 +215,10 @@ def main():
         "| corners | detect ms, no spacing | detect ms, min_distance 8 | kept |\n|---|---|---|---|"
     )
     frame = seq.frames[0]
-    plain, everything = timed(lambda: susan.detect(frame, t=5, presmooth=1.0), repeat=5)
-    spaced, kept = timed(lambda: susan.detect(frame, t=5, presmooth=1.0, min_distance=8), repeat=5)
+    plain, everything = timed(lambda: susan.susan_features(frame, t=5, presmooth=1.0), repeat=5)
+    spaced, kept = timed(
+        lambda: susan.susan_features(frame, t=5, presmooth=1.0, min_distance=8), repeat=5
+    )
     print(f"| {len(everything)} | {plain:.1f} | {spaced:.1f} | {len(kept)} |")
 
 

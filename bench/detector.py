@@ -129,7 +129,7 @@ def speed_table(images, pictures=("camera", "astronaut", "brick", "grass")):
                     default.detect(gray)
                 ),
                 "SUSAN reference (t 20, NMS 7x7, every corner)": lambda: reference.detect(gray),
-                "SUSAN quick, t 20, 500 features": lambda: susan.detect(
+                "SUSAN quick, t 20, 500 features": lambda: susan.susan_features(
                     gray, mode="quick", max_features=500
                 ),
                 "map, vector kernel": lambda: susan.corner_response(smoothed, t, kernel="vector"),
@@ -175,11 +175,11 @@ def main():
     print(f"malloc keeps freed memory, as in dac_node (dac_ros.heap): {kept}\n")
     speed_table(images)
     gray = images["camera"]
-    features = susan.detect(gray, max_features=500)
+    features = susan.susan_features(gray, max_features=500)
     rows = {
         "SUSAN USAN area map only (OpenCV LUT)": median_ms(lambda: susan.usan_area(gray)),
         "SUSAN edges, 500 edgels": median_ms(
-            lambda: susan.detect(gray, mode="edges", max_features=500)
+            lambda: susan.susan_features(gray, mode="edges", max_features=500)
         ),
         "attributes, paper's 14, 500 features": median_ms(
             lambda: compute_attributes(gray, features, AttributeConfig(names=PAPER_ATTRIBUTES))

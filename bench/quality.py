@@ -760,6 +760,12 @@ def main(argv=None):
         label: (method, True)
         for label, method in checked_methods(alignment_method, "placements").items()
     }
+    other_detector = {
+        "DAC on goodFeaturesToTrack's points (detector: good_features)": (
+            dac_method({"detector": "good_features"}),
+            False,
+        )
+    }
     refine_h = {
         "DAC + RANSAC homography (refinement, reported apart)": (
             dac_method({"refine.model": "homography"}),
@@ -767,13 +773,14 @@ def main(argv=None):
         )
     }
     results["Consecutive-frame motion"] = run_cases(
-        small, dac_family({}) | refine_h | placements | peers
+        small, dac_family({}) | other_detector | refine_h | placements | peers
     )
     print("larger motion ...")
     results["Larger motion"] = run_cases(
         large,
         dac_family({})
         | {"DAC, coordinate weight 0.1": (dac_method({"attributes.coordinate_weight": 0.1}), False)}
+        | other_detector
         | placements
         | peers,
     )
@@ -788,6 +795,7 @@ def main(argv=None):
                 False,
             ),
             "DAC, no parallax correction": (dac_method({"prior.parallax": False}), False),
+            **other_detector,
             "DAC + RANSAC fundamental (refinement, reported apart)": (
                 dac_method({"refine.model": "fundamental"}),
                 False,

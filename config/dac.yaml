@@ -46,6 +46,8 @@
       w: 1.0
     # Worker processes of the frame pipeline: 1 decodes, detects and matches each frame in turn; 2 detects the next frame in a second process while the pair before is matched (the same results; slower on this 2-vCPU benchmark machine, where the two slow each other down: see docs/node.md); 0 = the cores available, at most 2
     threads: 1
+    # Which points DAC matches: susan (SUSAN's corners, the paper's) or good_features (OpenCV's goodFeaturesToTrack, quality 0.01, 7 px apart); SUSAN's settings give both the count (max_features), the smoothing and the USAN attributes
+    detector: "susan"
     susan:
       # SUSAN brightness difference threshold t, grey levels (used when auto_threshold is 0)
       brightness_threshold: 20.0

@@ -9,7 +9,8 @@ Public API (imported on first use, so ``import dac_ros.msg`` stays light):
 - :func:`match_images` -- two images in, a :class:`PairResult` out;
 - :class:`FrameMatcher` -- the stateful frame-to-frame matcher, :class:`PairResult`;
 - :func:`match`, :class:`DacConfig`, :class:`DacResult` -- the DAC network;
-- :func:`detect`, :class:`SusanConfig`, :class:`SusanFeatures` -- the SUSAN detector;
+- :func:`detect`, :class:`SusanConfig`, :class:`SusanFeatures` -- the SUSAN detector (as the
+  pipeline detects), :class:`Detector` -- what the pipeline needs of a detector;
 - :func:`compute_attributes`, :class:`AttributeConfig` -- the attribute vectors;
 - :func:`pipeline_config`, :class:`PipelineConfig` -- settings by their flat names;
 - :func:`imgmsg_to_gray`, :func:`compressed_to_gray` (:mod:`dac_ros.image_codec`, no ROS),
@@ -48,6 +49,7 @@ _EXPORTS = {
     "detect": "susan",
     "SusanConfig": "susan",
     "SusanFeatures": "susan",
+    "Detector": "detector",
     "compute_attributes": "attributes",
     "AttributeConfig": "attributes",
     "pipeline_config": "config",

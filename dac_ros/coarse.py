@@ -100,15 +100,9 @@ def coarse_motion(
     None when none does.
     """
     settings = config.prior
-    detector = replace(
-        config.susan,
-        max_features=settings.coarse_features,
-        presmooth=config.susan.presmooth / factor,
-        min_distance=0.0,
-        fill_steps=0,
-    )
+    detector = config.detector.coarse(factor, settings.coarse_features)
     threshold = None
-    if detector.auto_threshold > 0:
+    if detector.adapts_threshold:
         threshold = 0.5 * (detector.threshold_for(coarse1) + detector.threshold_for(coarse2))
     f1 = detector.detect(coarse1, t=threshold, deadline=deadline)
     f2 = detector.detect(coarse2, t=threshold, deadline=deadline)

@@ -8,12 +8,14 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import dataclass, field
+from functools import cached_property
 from pathlib import Path
 from typing import Any
 
 from . import susan, visibility
 from .attributes import AttributeConfig
 from .dac import DacConfig
+from .detector import Detector, detector_for
 from .image_codec import DecodeConfig
 from .prior import PriorConfig
 from .settings import (
@@ -59,6 +61,15 @@ class PipelineConfig:
     refine_model: str = "none"
     refine_threshold: float = 3.0
     visible_ncc: float = visibility.VISIBLE_NCC  # occlusion.visible_ncc
+    detector_name: str = "susan"  # a key of dac_ros.detector.DETECTORS
+
+    def __post_init__(self):
+        self.detector  # noqa: B018 -- an unknown name or settings it cannot take fail here
+
+    @cached_property
+    def detector(self) -> Detector:
+        """The frame detector: ``detector_name``'s with the SUSAN settings ``susan``."""
+        return detector_for(self.detector_name, self.susan)
 
 
 def check_value(setting: Setting, value):
@@ -137,6 +148,7 @@ def pipeline_config(values: Mapping[str, Any] | None = None) -> PipelineConfig:
         refine_model=v["refine.model"],
         refine_threshold=v["refine.threshold"],
         visible_ncc=v["occlusion.visible_ncc"],
+        detector_name=v["detector"],
     )
 
 

@@ -20,6 +20,7 @@ from .budget import check
 from .coarse import coarse_frame
 from .config import PipelineConfig
 from .dac import DacResult
+from .detector import Detector
 from .parallax import parallax_field, placed_seen_from_first
 from .prior import PriorSource
 from .tracks import Alignment, AlignmentBasis, aligned_rescue
@@ -71,7 +72,7 @@ class FrameDetection:
 
     gray: np.ndarray  # (H, W) uint8, the frame (not copied: it must not change)
     smoothed: np.ndarray  # (H, W) uint8, detector.presmoothed(gray)
-    detector: susan.SusanConfig
+    detector: Detector
     own_threshold: float | None
     threshold: float | None
     features: susan.SusanFeatures
@@ -204,19 +205,20 @@ def detect_frame(
     gyro_homography: np.ndarray | None = None,
 ) -> FrameDetection:
     """:meth:`FrameMatcher.detect_ahead`'s work, a function of its arguments only (so it runs
-    in any process): presmooth, with ``config.susan.auto_threshold`` the frame's own threshold
-    and t = the median of ``window`` (the thresholds of the frames before, oldest first) with
-    it appended (at most :data:`THRESHOLD_WINDOW` of them), SUSAN, the coarse level, and with
-    ``rescue`` the track rescue's alignment from ``basis`` (the frame before's; None: none),
-    this frame stamped ``stamp_ns``, with ``gyro_homography``
-    (:func:`~dac_ros.tracks.aligned_rescue`), and the attributes of the features it gives.
+    in any process): presmooth, with an adapting threshold (``susan.auto_threshold``) the
+    frame's own threshold and t = the median of ``window`` (the thresholds of the frames
+    before, oldest first) with it appended (at most :data:`THRESHOLD_WINDOW` of them), the
+    detector, the coarse level, and with ``rescue`` the track rescue's alignment from
+    ``basis`` (the frame before's; None: none), this frame stamped ``stamp_ns``, with
+    ``gyro_homography`` (:func:`~dac_ros.tracks.aligned_rescue`), and the attributes of the
+    features it gives.
     """
     start = time.perf_counter()
-    detector = config.susan
+    detector = config.detector
     smoothed = detector.presmoothed(gray)
     check(deadline, "pre-smoothing")
     own = threshold = None
-    if detector.auto_threshold > 0:
+    if detector.adapts_threshold:
         own = detector.threshold_for(smoothed, presmoothed=True)
         thresholds = deque(window or (), maxlen=THRESHOLD_WINDOW)
         thresholds.append(own)

@@ -133,7 +133,7 @@ class FrameMatcher:
         features detected differently are not comparable. Returns whether it reset.
         """
         structural = (
-            config.susan != self.config.susan or config.attributes != self.config.attributes
+            config.detector != self.config.detector or config.attributes != self.config.attributes
         )
         self.config = config
         if structural and self._previous is not None:
@@ -241,7 +241,7 @@ class FrameMatcher:
             # the matcher's own basis once it has done after's frame, else after's
             own = after is None or after.gray is self._basis_frame
             basis = self._basis if own or after is None else after.basis
-            if config.susan.auto_threshold > 0:
+            if config.detector.adapts_threshold:
                 window = list(self._thresholds)
                 pending = after is not None and after.gray is not self._last_booked
                 if pending and after is not None and after.own_threshold is not None:
@@ -382,7 +382,7 @@ class FrameMatcher:
         window and the track rescue), describe, keep the frame, and match it against the
         previous one (with its prior), then refine and carry the tracks on.
         """
-        if detection is not None and detection.detector != self.config.susan:
+        if detection is not None and detection.detector != self.config.detector:
             self.detections_redone += 1  # made with other settings
             detection = None
         features, used_ahead, alignment, ahead_rescue = self._detect(
@@ -476,14 +476,14 @@ class FrameMatcher:
         features'): SUSAN at the window's threshold, then the track rescue from the frame
         before's basis.
         """
-        detector = self.config.susan
+        detector = self.config.detector
         threshold = None
         if detection is not None:
             smoothed = detection.smoothed
-        elif describe or detector.auto_threshold > 0:
+        elif describe or detector.adapts_threshold:
             smoothed = detector.presmoothed(gray)  # once per frame, for all that follows
             check(deadline, "pre-smoothing")
-        if detector.auto_threshold > 0:
+        if detector.adapts_threshold:
             own = (
                 detection.own_threshold
                 if detection is not None
@@ -574,7 +574,7 @@ def rescues_ahead(config: PipelineConfig) -> bool:
     """Whether a frame's track rescue can be done with its detection, ahead of the pair
     before: with the alignment, on corners (the rescue reads only the frame before's basis).
     """
-    return config.rescue_alignment and config.susan.mode != "edges"
+    return config.rescue_alignment and config.detector.places_features
 
 
 def _same_homography(a: np.ndarray | None, b: np.ndarray | None) -> bool:

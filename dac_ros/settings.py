@@ -21,6 +21,7 @@ from typing import Any
 from . import prior, refine, susan, visibility
 from .attributes import ATTRIBUTE_NAMES, AttributeConfig
 from .dac import DacConfig
+from .detector import DETECTORS
 from .image_codec import DecodeConfig
 from .prior import PriorConfig
 
@@ -238,6 +239,14 @@ SETTINGS: tuple[Setting, ...] = (
         256,
         read_only=True,
         scope="node",
+    ),
+    Setting(
+        "detector",
+        "susan",
+        "Which points DAC matches: susan (SUSAN's corners, the paper's) or good_features "
+        "(OpenCV's goodFeaturesToTrack, quality 0.01, 7 px apart); SUSAN's settings give both "
+        "the count (max_features), the smoothing and the USAN attributes",
+        choices=tuple(DETECTORS),
     ),
     # SUSAN (Smith & Brady 1997)
     Setting(

@@ -14,12 +14,14 @@ The work is split as in the reference: a *response* function computes the respon
 returns the points (``corner_peaks``, ``edge_points``); those live in
 :mod:`dac_ros.susan_response` (re-exported here), the compiled loops in
 :mod:`dac_ros.kernels.susan_kernels`. This module is the detector: its settings
-(:class:`SusanConfig`), its output (:class:`SusanFeatures`) and :func:`detect`.
+(:class:`SusanConfig`, the pipeline's :class:`~dac_ros.detector.Detector`), its output
+(:class:`SusanFeatures`), :func:`detect` (as the pipeline detects) and :func:`susan_features`
+(the settings one by one, Smith's defaults).
 """
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from typing import Literal, get_args
 
 import cv2
@@ -65,18 +67,20 @@ __all__ = [
     "image_contrast",
     "inside_mask_border",
     "mask_border",
+    "susan_features",
     "usan_area",
 ]
 
-#: Feature kinds of :func:`detect`: corners with the reference's false-positive tests, corners
-#: without them, edgels.
+#: Feature kinds of :func:`susan_features`: corners with the reference's false-positive tests,
+#: corners without them, edgels.
 Mode = Literal["full", "quick", "edges"]
 MODES: tuple[Mode, ...] = get_args(Mode)
 
 
 @dataclass(frozen=True)
 class SusanConfig:
-    """Settings of :func:`detect` (same names and meaning), as the pipeline uses them.
+    """Settings of :func:`susan_features` (same names and meaning), as the pipeline uses them:
+    the pipeline's detector (:class:`~dac_ros.detector.Detector`).
 
     The defaults are the pipeline's, chosen on ``bench/quality.py``: the strongest 1000
     corners of the image smoothed with sigma 2 px (they repeat better between frames), with
@@ -129,7 +133,7 @@ class SusanConfig:
         presmoothed: bool = False,
         deadline: float | None = None,
     ) -> SusanFeatures:
-        """:func:`detect` with these settings; ``t`` overrides the threshold (fixed or auto;
+        """:func:`susan_features` with these settings; ``t`` overrides the threshold (fixed or auto;
         with ``auto_threshold``, ``fill_steps`` may lower it). ``presmoothed``: ``gray`` is
         already :meth:`presmoothed`'s output.
         """
@@ -140,11 +144,43 @@ class SusanConfig:
             settings.update(t=t, auto_threshold=0.0)
         if presmoothed:
             settings.update(presmooth=0.0)
-        return detect(gray, **settings)
+        return susan_features(gray, **settings)
 
     def presmoothed(self, gray: np.ndarray) -> np.ndarray:
         """``gray`` smoothed with ``presmooth``, as :meth:`detect` sees it."""
         return _smoothed(check_gray(gray), self.presmooth)
+
+    @property
+    def adapts_threshold(self) -> bool:
+        """Whether :meth:`threshold_for` follows each image (``auto_threshold`` > 0)."""
+        return self.auto_threshold > 0
+
+    @property
+    def places_features(self) -> bool:
+        """Whether :meth:`features_at` describes given positions: corners, not edgels."""
+        return self.mode != "edges"
+
+    def features_at(self, gray: np.ndarray, xy: np.ndarray, t: float) -> SusanFeatures:
+        """:func:`features_at` with these settings' ``g`` and ``mode``."""
+        return features_at(gray, xy, t=t, g=self.g, mode=self.mode)
+
+    def inside(self, xy: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
+        """(N,) bool: the positions :meth:`features_at` can describe
+        (:func:`inside_mask_border`).
+        """
+        return inside_mask_border(xy, shape, self.mode)
+
+    def coarse(self, factor: float, max_features: int) -> SusanConfig:
+        """These settings for frames downscaled by ``factor`` (the coarse pass): the smoothing
+        scaled with them, at most ``max_features``, no spacing, no fill.
+        """
+        return replace(
+            self,
+            max_features=max_features,
+            presmooth=self.presmooth / factor,
+            min_distance=0.0,
+            fill_steps=0,
+        )
 
     def threshold_for(self, gray: np.ndarray, *, presmoothed: bool = False) -> float:
         """The brightness threshold :meth:`detect` starts from on ``gray``: the fixed ``t``,
@@ -289,6 +325,29 @@ def _subpixel_offsets(response: np.ndarray, points: np.ndarray) -> np.ndarray:
 
 def detect(
     gray: np.ndarray,
+    config: SusanConfig | None = None,
+    *,
+    t: float | None = None,
+    presmoothed: bool = False,
+    deadline: float | None = None,
+) -> SusanFeatures:
+    """SUSAN's features of ``gray`` (H, W) uint8 as the pipeline detects them: with ``config``
+    (default ``SusanConfig()``, the pipeline's defaults; ``SusanConfig.reference()`` for
+    Smith's program), ``t`` overriding its threshold (:meth:`SusanConfig.detect`).
+    :func:`susan_features` takes the settings one by one.
+
+    >>> import numpy as np
+    >>> square = np.full((40, 40), 30, np.uint8)
+    >>> square[10:30, 10:30] = 220
+    >>> sorted(detect(square, SusanConfig.reference()).xy.astype(int).tolist())
+    [[10, 10], [10, 29], [29, 10], [29, 29]]
+    """
+    config = SusanConfig() if config is None else config
+    return config.detect(gray, t, presmoothed=presmoothed, deadline=deadline)
+
+
+def susan_features(
+    gray: np.ndarray,
     *,
     t: float = 20,
     g: float | None = None,
@@ -303,7 +362,10 @@ def detect(
     fill_factor: float = 0.85,
     deadline: float | None = None,
 ) -> SusanFeatures:
-    """Detect SUSAN corners (``mode="full"`` or ``"quick"``) or edgels (``mode="edges"``).
+    """SUSAN corners (``mode="full"`` or ``"quick"``) or edgels (``mode="edges"``) of ``gray``
+    with these settings; the keyword defaults are Smith's program's (susan2l.c, as
+    :meth:`SusanConfig.reference`), the extensions off. :func:`detect` is the detector as
+    the pipeline runs it.
 
     Parameters
     ----------
@@ -355,7 +417,7 @@ def detect(
     >>> import numpy as np
     >>> square = np.full((40, 40), 30, np.uint8)
     >>> square[10:30, 10:30] = 220
-    >>> sorted(detect(square).xy.astype(int).tolist())
+    >>> sorted(susan_features(square).xy.astype(int).tolist())
     [[10, 10], [10, 29], [29, 10], [29, 29]]
     """
     gray = check_gray(gray)

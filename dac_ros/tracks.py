@@ -145,13 +145,13 @@ def aligned_rescue(
 
     The placed features come after the detections and take the places of the weakest ones,
     so the frame keeps at most ``max_features`` features. ``gray`` is the frame, ``smoothed``
-    the frame after ``susan.presmooth`` (the detector's); the alignment reads ``gray`` and
+    the frame as the detector reads it (``detector.presmoothed``); the alignment reads ``gray`` and
     ``basis.gray``, unsmoothed (smoothed frames align worse: on ``bench/quality.py``'s pairs
     12-57 % of the positions within 1 px of the truth, against 83-92 %). A function of its
     arguments only, so it runs in any process (:func:`~dac_ros.frames.detect_frame`).
     """
-    detector = config.susan
-    if not config.rescue_alignment or detector.mode == "edges":
+    detector = config.detector
+    if not config.rescue_alignment or not detector.places_features:
         return features, None, None
     interval = None
     if basis is not None and basis.stamp_ns is not None and stamp_ns is not None:
@@ -245,7 +245,7 @@ def aligned_rescue(
         known = np.flatnonzero(np.all(np.isfinite(found), axis=1))
     check(deadline, "track rescue")
     alignment = Alignment(origins[known], found[known], fit, coarse_searched, coarse)
-    placed = known[susan.inside_mask_border(found[known], smoothed.shape, detector.mode)]
+    placed = known[detector.inside(found[known], smoothed.shape)]
     placed = placed[spaced_after(found[placed], 0, RESCUE_SPACING)]
     same_corner = near_any(features.xy.astype(np.float64), found[placed], RESCUE_SPACING)
     features = features.take(~same_corner)
@@ -253,9 +253,7 @@ def aligned_rescue(
     if limit is not None:
         placed = placed[:limit]
         features = features.take(slice(0, max(0, limit - len(placed))))
-    extra = susan.features_at(
-        smoothed, found[placed], t=features.threshold, g=detector.g, mode=detector.mode
-    )
+    extra = detector.features_at(smoothed, found[placed], features.threshold)
     features = susan.concatenate(features, extra)
     detected = len(features) - len(placed)
     own = AlignmentBasis(

@@ -94,7 +94,7 @@ def test_shifted_image_gives_the_same_attributes_at_shifted_points():
     from skimage.data import camera
 
     gray = camera()[100:300, 100:300]
-    found = susan.detect(gray, max_features=40)
+    found = susan.susan_features(gray, max_features=40)
     shifted = np.roll(gray, (5, -7), axis=(0, 1))
     moved = susan.SusanFeatures(
         found.xy + np.float32([-7, 5]), found.response, found.usan_area, found.centroid_offset

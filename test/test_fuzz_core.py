@@ -1,5 +1,5 @@
 """Property-based fuzzing of the core's public API (hypothesis): ``dac.match``,
-``susan.detect``, ``compute_attributes`` and ``FrameMatcher.process`` over
+``susan.susan_features``, ``compute_attributes`` and ``FrameMatcher.process`` over
 small, empty, degenerate and shifted inputs.
 
 Hypothesis chooses the scenario (sizes, layout, shift, settings, a seed); a seeded NumPy
@@ -200,7 +200,7 @@ def test_vector_corner_kernel_equals_the_scalar_one(seed, kind, height, width, t
 def test_susan_detect_on_tiny_flat_and_noisy_images(seed, kind, height, width, options):
     gray = _image(seed, kind, height, width)
     original = gray.copy()
-    features = susan.detect(gray, **options)
+    features = susan.susan_features(gray, **options)
     np.testing.assert_array_equal(gray, original)  # inputs are never modified
     n = len(features)
     assert features.xy.shape == (n, 2) and features.response.shape == (n,)
@@ -211,6 +211,37 @@ def test_susan_detect_on_tiny_flat_and_noisy_images(seed, kind, height, width, o
         assert n <= options["max_features"]
     if kind == "constant" or min(height, width) <= 8:
         assert n == 0  # no corner without contrast, nor where the mask does not fit
+
+
+@given(
+    **SMALL_IMAGE,
+    max_features=st.sampled_from([None, 1, 7, 300]),
+    presmooth=st.sampled_from([0.0, 2.0]),
+    mode=st.sampled_from(["full", "quick"]),
+)
+def test_good_features_on_tiny_flat_and_noisy_images(
+    seed, kind, height, width, max_features, presmooth, mode
+):
+    from dac_ros.good_features import GoodFeatures
+
+    gray = _image(seed, kind, height, width)
+    original = gray.copy()
+    detector = GoodFeatures(
+        susan=susan.SusanConfig(max_features=max_features, presmooth=presmooth, mode=mode)
+    )
+    features = detector.detect(gray)
+    np.testing.assert_array_equal(gray, original)
+    n = len(features)
+    assert features.xy.shape == (n, 2) and features.usan_area.shape == (n,)
+    assert np.all(detector.inside(features.xy, gray.shape))  # SUSAN can describe each
+    assert np.all(
+        np.diff(features.response) <= 1e-6 * max(1.0, float(features.response.max(initial=0)))
+    )
+    assert np.all(np.isfinite(features.centroid_offset))
+    if max_features is not None:
+        assert n <= max_features
+    if kind == "constant":
+        assert n == 0
 
 
 @given(**SMALL_IMAGE, count=st.integers(0, 30), mode=st.sampled_from(["full", "quick"]))

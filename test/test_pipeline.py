@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from dac_ros import pipeline as pipeline_module
+from dac_ros import susan
 from dac_ros.config import SETTINGS, load_yaml_settings, pipeline_config
 from dac_ros.pipeline import FrameMatcher
 from dac_ros.testing import astronaut_sequence
@@ -51,10 +52,10 @@ def test_consecutive_frames_match_with_known_motion(sequence):
 
 def test_previous_frame_work_is_reused(sequence, monkeypatch):
     calls = []
-    real_detect = pipeline_module.susan.detect
+    real_detect = susan.susan_features
     monkeypatch.setattr(
-        pipeline_module.susan,
-        "detect",
+        susan,
+        "susan_features",
         lambda gray, **kw: calls.append(gray.shape) or real_detect(gray, **kw),
     )
     matcher = FrameMatcher()
@@ -120,6 +121,9 @@ def test_detection_settings_change_resets_but_matching_settings_do_not(sequence)
     assert matcher.has_previous
     assert matcher.set_config(pipeline_config({"susan.brightness_threshold": 25.0})) is True
     assert not matcher.has_previous and matcher.last_reset_reason == "detection settings changed"
+    matcher.process(sequence.frames[1], ns(0.1))
+    assert matcher.set_config(pipeline_config({"detector": "good_features"})) is True
+    assert matcher.last_reset_reason == "detection settings changed"
 
 
 def test_bad_frames_raise_value_error():

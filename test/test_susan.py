@@ -35,7 +35,7 @@ def nearest(a, b):
 @pytest.mark.parametrize("mode", ["full", "quick"])
 def test_square_has_exactly_its_four_corners(mode):
     img, truth = square_image()
-    found = susan.detect(img, mode=mode)
+    found = susan.susan_features(img, mode=mode)
     assert len(found) == 4
     assert nearest(truth, found.xy).max() <= 1.0
     assert found.xy.dtype == np.float32 and found.xy.shape == (4, 2)
@@ -49,7 +49,7 @@ def test_l_shape_has_its_five_convex_and_one_concave_corner():
     truth = np.array(
         [(14.5, 14.5), (34.5, 14.5), (34.5, 44.5), (64.5, 44.5), (64.5, 64.5), (14.5, 64.5)]
     )
-    found = susan.detect(img)
+    found = susan.susan_features(img)
     assert len(found) == 6
     assert nearest(truth, found.xy).max() <= 1.0
 
@@ -60,7 +60,7 @@ def test_checkerboard_corners_lie_on_grid_vertices(mode):
     for i in range(4):
         for j in range(4):
             img[20 + 15 * i : 35 + 15 * i, 20 + 15 * j : 35 + 15 * j] = 30 if (i + j) % 2 else 220
-    found = susan.detect(img, mode=mode)
+    found = susan.susan_features(img, mode=mode)
     vertices = np.array([(19.5 + 15 * a, 19.5 + 15 * b) for a in range(5) for b in range(5)])
     outline = np.array([v for v in vertices if v[0] in (19.5, 79.5) or v[1] in (19.5, 79.5)])
     # Every detection sits on a vertex; the 16 outline vertices (4 corners, 12 T-junctions)
@@ -76,7 +76,7 @@ def test_noisy_squares_recall_and_spurious_rate():
     hits = spurious = detections = 0
     for seed in range(10):
         noisy = np.clip(img + np.random.default_rng(seed).normal(0, 5, img.shape), 0, 255)
-        found = susan.detect(noisy.astype(np.uint8))
+        found = susan.susan_features(noisy.astype(np.uint8))
         hits += int((nearest(truth, found.xy) <= 1.5).sum())
         spurious += int((nearest(found.xy, truth) > 1.5).sum())
         detections += len(found)
@@ -86,18 +86,18 @@ def test_noisy_squares_recall_and_spurious_rate():
 
 
 def test_flat_and_straight_edges_give_no_corners():
-    assert len(susan.detect(np.full((50, 50), 99, np.uint8))) == 0
+    assert len(susan.susan_features(np.full((50, 50), 99, np.uint8))) == 0
     half = np.zeros((50, 50), np.uint8)
     half[:, 25:] = 200
-    assert len(susan.detect(half)) == 0
-    assert len(susan.detect(half, mode="quick")) == 0
+    assert len(susan.susan_features(half)) == 0
+    assert len(susan.susan_features(half, mode="quick")) == 0
 
 
 def test_edgels_lie_on_a_disc_boundary_all_around_and_thin_to_one_pixel():
     yy, xx = np.mgrid[0:80, 0:80]
     radius = 25
     disc = np.where((xx - 40) ** 2 + (yy - 40) ** 2 <= radius**2, 200, 50).astype(np.uint8)
-    edgels = susan.detect(disc, mode="edges")
+    edgels = susan.susan_features(disc, mode="edges")
     dist = np.hypot(edgels.xy[:, 0] - 40, edgels.xy[:, 1] - 40)
     assert np.abs(dist - radius).max() <= 1.0
     angles = np.degrees(np.arctan2(edgels.xy[:, 1] - 40, edgels.xy[:, 0] - 40)) % 360
@@ -474,8 +474,8 @@ def test_five_by_five_suppression_uses_the_reference_listing():
 
 def test_shifted_image_gives_shifted_corners_and_same_usan_attributes():
     img, _ = square_image()
-    base = susan.detect(img)
-    shifted = susan.detect(np.roll(np.roll(img, 3, axis=0), -2, axis=1))
+    base = susan.susan_features(img)
+    shifted = susan.susan_features(np.roll(np.roll(img, 3, axis=0), -2, axis=1))
     order_a, order_b = np.lexsort(base.xy.T), np.lexsort(shifted.xy.T)
     np.testing.assert_array_equal(shifted.xy[order_b], base.xy[order_a] + [-2, 3])
     np.testing.assert_array_equal(shifted.usan_area[order_b], base.usan_area[order_a])
@@ -484,7 +484,7 @@ def test_shifted_image_gives_shifted_corners_and_same_usan_attributes():
 
 def test_usan_attributes_of_a_square_corner():
     img, _ = square_image()
-    found = susan.detect(img)
+    found = susan.susan_features(img)
     # At a convex 90-degree corner about a quarter of the mask is similar to the nucleus,
     # and the centroid points into the square.
     assert np.all((found.usan_area > 6) & (found.usan_area < 14))
@@ -494,12 +494,12 @@ def test_usan_attributes_of_a_square_corner():
 
 def test_max_features_keeps_the_strongest_and_min_distance_spaces_them():
     img, _ = squares_grid()
-    everything = susan.detect(img)
-    strongest = susan.detect(img, max_features=10)
+    everything = susan.susan_features(img)
+    strongest = susan.susan_features(img, max_features=10)
     assert len(strongest) == 10
     assert np.all(np.diff(everything.response) <= 0)
     np.testing.assert_array_equal(strongest.xy, everything.xy[:10])
-    spaced = susan.detect(img, min_distance=30)
+    spaced = susan.susan_features(img, min_distance=30)
     pairwise = np.linalg.norm(spaced.xy[:, None] - spaced.xy[None], axis=2)
     assert pairwise[np.triu_indices(len(spaced), 1)].min() >= 30
     dropped = everything.xy[nearest(everything.xy, spaced.xy) > 0]
@@ -530,7 +530,7 @@ def test_min_distance_spacing_equals_the_greedy_definition(min_distance, max_fea
 @pytest.mark.parametrize("shape", [(0, 0), (5, 5), (10, 40), (11, 11)])
 def test_empty_and_tiny_images_give_empty_results(shape):
     for mode in ("full", "quick", "edges"):
-        found = susan.detect(np.zeros(shape, np.uint8), mode=mode)
+        found = susan.susan_features(np.zeros(shape, np.uint8), mode=mode)
         assert len(found) == 0 and found.xy.shape == (0, 2)
 
 
@@ -544,17 +544,17 @@ def test_empty_and_tiny_images_give_empty_results(shape):
 )
 def test_wrong_input_raises_value_error(bad, match):
     with pytest.raises(ValueError, match=match):
-        susan.detect(bad)
+        susan.susan_features(bad)
 
 
 def test_wrong_parameters_raise_value_error():
     img, _ = square_image()
     with pytest.raises(ValueError, match="mode"):
-        susan.detect(img, mode="harris")
+        susan.susan_features(img, mode="harris")
     with pytest.raises(ValueError, match="5 or 7"):
-        susan.detect(img, nms=3)
+        susan.susan_features(img, nms=3)
     with pytest.raises(ValueError, match="t must be > 0"):
-        susan.detect(img, t=0)
+        susan.susan_features(img, t=0)
 
 
 def _camera(size=320):
@@ -586,15 +586,19 @@ def test_auto_threshold_keeps_the_corners_of_a_half_contrast_exposure():
     gray = _camera()
     half = (gray.astype(np.float64) * 0.5 + 30).round().astype(np.uint8)
     settings = dict(presmooth=2.0, max_features=None)
-    fixed, fixed_half = (susan.detect(g, t=15, **settings) for g in (gray, half))
-    auto, auto_half = (susan.detect(g, auto_threshold=3.0, **settings) for g in (gray, half))
+    fixed, fixed_half = (susan.susan_features(g, t=15, **settings) for g in (gray, half))
+    auto, auto_half = (
+        susan.susan_features(g, auto_threshold=3.0, **settings) for g in (gray, half)
+    )
     assert len(fixed) > 50 and len(fixed_half) < 0.1 * len(fixed)
     assert auto_half.threshold == pytest.approx(auto.threshold / 2, rel=0.05)
     assert 0.8 * len(auto) <= len(auto_half) <= 1.2 * len(auto)
     assert (nearest(auto.xy, auto_half.xy) <= 1.5).mean() >= 0.5
-    darker = susan.detect(half - np.uint8(30), auto_threshold=3.0, **settings)
+    darker = susan.susan_features(half - np.uint8(30), auto_threshold=3.0, **settings)
     np.testing.assert_array_equal(darker.xy, auto_half.xy)
-    np.testing.assert_array_equal(susan.detect(gray, t=auto.threshold, **settings).xy, auto.xy)
+    np.testing.assert_array_equal(
+        susan.susan_features(gray, t=auto.threshold, **settings).xy, auto.xy
+    )
     config = susan.SusanConfig(auto_threshold=3.0, presmooth=2.0)
     assert config.threshold_for(gray) == auto.threshold
 
@@ -616,7 +620,7 @@ def test_subpixel_positions_follow_a_fractional_shift_better_than_pixels():
                 borderMode=cv2.BORDER_REFLECT,
             )
             a, b = (
-                susan.detect(g, t=10, presmooth=2.0, max_features=300, subpixel=subpixel).xy
+                susan.susan_features(g, t=10, presmooth=2.0, max_features=300, subpixel=subpixel).xy
                 for g in (gray, moved)
             )
             distance = nearest(a + np.float32(shift), b)
@@ -624,8 +628,8 @@ def test_subpixel_positions_follow_a_fractional_shift_better_than_pixels():
         errors[subpixel] = np.concatenate(found)
     assert len(errors[True]) >= len(errors[False]) > 200
     assert np.median(errors[True]) < 0.9 * np.median(errors[False]), errors
-    plain = susan.detect(gray, t=10, presmooth=2.0, max_features=300)
-    refined = susan.detect(gray, t=10, presmooth=2.0, max_features=300, subpixel=True)
+    plain = susan.susan_features(gray, t=10, presmooth=2.0, max_features=300)
+    refined = susan.susan_features(gray, t=10, presmooth=2.0, max_features=300, subpixel=True)
     np.testing.assert_array_equal(plain.xy, np.round(plain.xy))
     assert np.abs(refined.xy - plain.xy).max() <= 0.5
     np.testing.assert_array_equal(plain.response, refined.response)
@@ -634,7 +638,7 @@ def test_subpixel_positions_follow_a_fractional_shift_better_than_pixels():
 def test_new_parameters_are_checked():
     img, _ = square_image()
     with pytest.raises(ValueError, match="auto_threshold"):
-        susan.detect(img, auto_threshold=-1)
+        susan.susan_features(img, auto_threshold=-1)
 
 
 def test_responses_computed_in_blocks_equal_one_pass_and_a_passed_deadline_stops_them(monkeypatch):
@@ -668,7 +672,7 @@ def test_responses_computed_in_blocks_equal_one_pass_and_a_passed_deadline_stops
     assert np.array_equal(points, np.stack([cols[keep], rows[keep]], axis=1))
     for mode in susan.MODES:
         with pytest.raises(OverBudget):
-            susan.detect(gray, mode=mode, deadline=time.perf_counter() - 1.0)
+            susan.susan_features(gray, mode=mode, deadline=time.perf_counter() - 1.0)
 
 
 def test_fill_lowers_the_automatic_threshold_on_a_sparse_frame_only():
