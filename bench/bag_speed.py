@@ -41,10 +41,11 @@ RUNNER = """
 import resource, sys, time
 import cv2
 cv2.setNumThreads(1)
-from dac_ros.bags import process_bag
+from dac_ros.bags import BagOptions, process_bag
 start = time.perf_counter()
 summary = process_bag(
-    sys.argv[1], "/camera/image_raw", sys.argv[2], progress=False, threads=int(sys.argv[3])
+    sys.argv[1], "/camera/image_raw", sys.argv[2], BagOptions(threads=int(sys.argv[3])),
+    progress=False,
 )
 elapsed = time.perf_counter() - start
 print(summary.frames, summary.pairs, elapsed, resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)

@@ -11,7 +11,7 @@ import cv2
 import numpy as np
 import pytest
 
-from dac_ros.bags import BagError, process_bag, typestore_with_dac_messages
+from dac_ros.bags import BagError, BagOptions, process_bag, typestore_with_dac_messages
 from dac_ros.pipeline import FrameMatcher
 from dac_ros.ros_messages import pair_to_messages
 from dac_ros.testing import (
@@ -93,7 +93,11 @@ def test_dac_bag_output_equals_the_pipeline_run_directly(sequence, tmp_path, sto
     source = write_bag(tmp_path / "in", sequence.frames, storage=storage)
     before = sorted((p.name, p.stat().st_size, p.stat().st_mtime_ns) for p in source.iterdir())
     summary = process_bag(
-        source, TOPIC, tmp_path / "out", storage=storage, debug_image=True, progress=False
+        source,
+        TOPIC,
+        tmp_path / "out",
+        BagOptions(storage=storage, debug_image=True),
+        progress=False,
     )
     assert (summary.frames, summary.pairs, summary.skipped, summary.partial) == (6, 5, {}, False)
     assert (
@@ -165,6 +169,10 @@ def test_errors_name_the_problem(sequence, tmp_path):
     with pytest.raises(BagError, match="exists; use --force"):
         process_bag(source, TOPIC, tmp_path / "out")
     assert process_bag(source, TOPIC, tmp_path / "out", force=True, progress=False).pairs == 1
+    with pytest.raises(BagError, match="storage must be sqlite3 or mcap, got 'zip'"):
+        process_bag(source, TOPIC, tmp_path / "zip", BagOptions(storage="zip"))
+    with pytest.raises(BagError, match="threads must be >= 0, got -1"):
+        BagOptions(threads=-1)
     done = subprocess.run(
         [
             os.path.join(BIN, "dac_bag"),
@@ -788,9 +796,9 @@ def test_dac_bag_needs_no_rclpy_and_equals_the_rclpy_built_messages(sequence, tm
                      "builtin_interfaces.msg", "visualization_msgs", "visualization_msgs.msg",
                      "geometry_msgs", "geometry_msgs.msg"):
             sys.modules[name] = None
-        from dac_ros.bags import process_bag
-        summary = process_bag(sys.argv[1], sys.argv[2], sys.argv[3], progress=False,
-                              debug_image=True, image_markers=True)
+        from dac_ros.bags import BagOptions, process_bag
+        summary = process_bag(sys.argv[1], sys.argv[2], sys.argv[3],
+                              BagOptions(debug_image=True, image_markers=True), progress=False)
         print("PAIRS", summary.pairs)
     """)
     source = write_bag(tmp_path / "in", sequence.frames[:4])
@@ -820,7 +828,13 @@ def test_dac_bag_image_markers_read_back_with_plain_rosbags(sequence, tmp_path):
     from rosbags.typesys import Stores, get_typestore
 
     source = write_bag(tmp_path / "in", sequence.frames[:3], storage="mcap")
-    process_bag(source, TOPIC, tmp_path / "out", storage="mcap", image_markers=True, progress=False)
+    process_bag(
+        source,
+        TOPIC,
+        tmp_path / "out",
+        BagOptions(storage="mcap", image_markers=True),
+        progress=False,
+    )
     # No dac_ros type store: the bag's own definitions and rosbags' standard types suffice.
     records = {}
     standard = get_typestore(Stores.ROS2_KILTED)
@@ -1024,7 +1038,7 @@ def test_camera_info_beside_the_image_topic_gives_the_normalised_coordinates(
             assert len(normalised) == len(pixels) > 100
             np.testing.assert_allclose(normalised, model.normalise(pixels), atol=1e-6)
     # without it: the same matches, no model
-    process_bag(bag, TOPIC, tmp_path / "plain", progress=False, camera_info_topic="")
+    process_bag(bag, TOPIC, tmp_path / "plain", BagOptions(camera_info_topic=""), progress=False)
     plain = [m for _, m in read_output(tmp_path / "plain")["/correspondences"]]
     assert [m.camera_model for m in plain] == [""] * len(messages)
     assert all(len(m.current_normalized_x) == 0 for m in plain)

@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from dac_ros.bags import BagError, typestore_with_dac_messages
+from dac_ros.bags import BagError, BagOptions, typestore_with_dac_messages
 from dac_ros.bags.batch import WARM_UP_FRAMES, find_bags, process_bags
 from dac_ros.testing import astronaut_sequence, write_image_bag
 
@@ -282,7 +282,14 @@ def test_with_history_a_bag_is_not_cut_and_equals_the_one_process_run(
 
     long = bag_folder / "sub" / "long"
     units = _plan(
-        long, tmp_path / "x" / "long", BagOutcome(str(long), ""), TOPIC, settings, {}, False, CHUNK
+        long,
+        tmp_path / "x" / "long",
+        BagOutcome(str(long), ""),
+        TOPIC,
+        settings,
+        BagOptions(),
+        False,
+        CHUNK,
     )
     assert [(u.warm_up, u.start, u.stop) for u in units] == [(0, 0, LONG)]
     one = process_bags([long], tmp_path / "one", settings, topic=TOPIC, jobs=1, progress=None)
@@ -447,8 +454,8 @@ def test_one_thread_and_detection_ahead_write_the_same_bags(bag_folder, tmp_path
                 bags,
                 tmp_path / f"{folder}_{threads}",
                 topic=TOPIC,
+                options=BagOptions(threads=threads),
                 jobs=1,
-                threads=threads,
                 progress=None,
             )
             assert {o.status for o in outcomes} == {"complete"}

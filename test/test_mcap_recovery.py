@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pytest
 
-from dac_ros.bags import process_bag, typestore_with_dac_messages
+from dac_ros.bags import BagOptions, process_bag, typestore_with_dac_messages
 from dac_ros.bags.mcap_recovery import (
     RecoveryError,
     needs_recovery,
@@ -53,7 +53,7 @@ def complete_run(frames, tmp_path_factory):
     """A bag of 72 frames and the MCAP output (about 4 MB) of an uninterrupted run over it."""
     folder = tmp_path_factory.mktemp("complete")
     source = write_image_bag(folder / "in", frames * 12, topic=TOPIC)
-    summary = process_bag(source, TOPIC, folder / "out", storage="mcap", progress=False)
+    summary = process_bag(source, TOPIC, folder / "out", BagOptions(storage="mcap"), progress=False)
     assert summary.pairs == PAIRS and not summary.partial
     return source, folder / "out"
 

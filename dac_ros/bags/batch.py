@@ -44,7 +44,7 @@ import sys
 import time
 from collections import deque
 from concurrent.futures import Executor, ProcessPoolExecutor
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Literal
 
@@ -54,7 +54,7 @@ from ..pipeline import (
     depends_on_history,
     pipeline_threads,
 )
-from .common import STOP, BagError, BagSummary, Interrupted
+from .common import STOP, BagError, BagOptions, BagSummary, Interrupted
 from .inputs import open_image_topic, open_reader, typestore_with_dac_messages
 from .outputs import (
     OutputBag,
@@ -255,18 +255,12 @@ def process_bags(
     settings: dict | None = None,
     *,
     topic: str,
+    options: BagOptions | None = None,
     executor: Executor | None = None,
     jobs: int | None = None,
-    storage: str = "sqlite3",
-    debug_image: bool = False,
-    image_markers: bool = False,
     force: bool = False,
     chunk_frames: int = CHUNK_FRAMES,
     progress=sys.stderr,
-    threads: int = 1,
-    camera_info_topic: str | None = None,
-    imu_topic: str | None = None,
-    gyro_config=None,
 ) -> Outcomes:
     """Run the pipeline over every bag of ``inputs``, one output bag each in ``out_dir``.
 
@@ -280,6 +274,9 @@ def process_bags(
         Flat pipeline settings (:data:`dac_ros.config.SETTINGS`).
     topic : str
         The image topic (the same in every bag).
+    options : BagOptions, optional
+        As for :func:`~dac_ros.bags.process_bag` (its camera_info topic resolved per bag: a
+        bag without a requested one fails); ``threads`` is each unit's, in each process.
     executor : concurrent.futures.Executor, optional
         Where units run: a ``ProcessPoolExecutor``, a Dask ``Client.get_executor()``, ...;
         it is not shut down here. Default: a process pool of ``jobs`` processes, or this
@@ -287,21 +284,10 @@ def process_bags(
     jobs : int, optional
         Processes for the default pool (default: the number of cores). Bags are cut into
         chunks when more than one process works (always with an ``executor``).
-    storage, debug_image, image_markers
-        As for :func:`~dac_ros.bags.process_bag`.
     force : bool
         Redo bags whose complete output exists (else they are skipped).
     chunk_frames : int
         Records per unit when cutting.
-    camera_info_topic : str, optional
-        As for :func:`~dac_ros.bags.process_bag` (default: beside the image topic, per
-        bag; a bag without a requested one fails).
-    imu_topic, gyro_config : str, GyroConfig, optional
-        As for :func:`~dac_ros.bags.process_bag`.
-    threads : int
-        Per unit, :func:`~dac_ros.bags.process_bag`'s (1: one after the other; 2: the
-        next frame detected in a worker process; 0: the cores, at most 2). With ``jobs``
-        processes, each has that many.
     progress : text stream or None
         One line per finished bag (bags done, frames/s, ETA).
 
@@ -321,8 +307,7 @@ def process_bags(
         holds the inputs themselves, outputs that would get an unusable name
         (:func:`output_names`); nothing is written then.
     """
-    if storage not in ("sqlite3", "mcap"):
-        raise BagError(f"storage must be sqlite3 or mcap, got {storage!r}")
+    options = BagOptions() if options is None else options
     if chunk_frames < 1:
         raise BagError(f"chunk_frames must be >= 1, got {chunk_frames!r}")
     try:
@@ -339,26 +324,9 @@ def process_bags(
     STOP.clear()  # a stop asked of an earlier run in this process is not this one's
     lock = OutputLock(out_dir / LOCK_NAME, str(out_dir))  # one run per output folder
     try:
-        extras = {
-            "debug_image": debug_image,
-            "image_markers": image_markers,
-            "camera_info_topic": camera_info_topic,
-            "imu_topic": imu_topic,
-            "gyro_config": gyro_config,
-        }
+        options = replace(options, threads=pipeline_threads(options.threads))
         return _process(
-            bags,
-            out_dir,
-            settings,
-            topic,
-            executor,
-            jobs,
-            storage,
-            extras,
-            force,
-            chunk_frames,
-            progress,
-            threads,
+            bags, out_dir, settings, topic, executor, jobs, options, force, chunk_frames, progress
         )
     finally:
         lock.release()
@@ -371,18 +339,13 @@ def _process(
     topic,
     executor,
     jobs,
-    storage,
-    extras: dict,
+    options: BagOptions,
     force,
     chunk_frames,
     progress,
-    threads,
 ) -> Outcomes:
-    """:func:`process_bags` once the output folder is locked; ``extras`` are the outputs'
-    options (debug image, markers, camera_info and IMU topics, the gyro's settings).
-    """
+    """:func:`process_bags` once the output folder is locked (``options.threads`` resolved)."""
     jobs = max(1, int(jobs or os.cpu_count() or 1))
-    threads = pipeline_threads(threads)
     names = output_names(bags)
     outputs = [out_dir / name for name in names]
     outcomes = Outcomes(
@@ -399,10 +362,9 @@ def _process(
             outcomes[index],
             topic,
             settings or {},
-            extras,
+            options,
             force,
             chunk_frames if cut else None,
-            threads,
             protected,
         )
         if units:
@@ -411,7 +373,7 @@ def _process(
     if executor is None and jobs > 1:
         executor = own_pool = ProcessPoolExecutor(jobs, initializer=init_worker)
     try:
-        _run(plans, outputs, outcomes, executor, jobs, storage, extras, progress, protected)
+        _run(plans, outputs, outcomes, executor, jobs, options, progress, protected)
     finally:
         if own_pool is not None:
             for process in list(getattr(own_pool, "_processes", {}).values()):
@@ -427,10 +389,9 @@ def _plan(
     outcome: BagOutcome,
     topic,
     settings,
-    extras,
+    options: BagOptions,
     force,
     chunk_frames,
-    threads: int = 1,
     protected=(),
 ) -> list[Unit]:
     """The units of one bag, or none (skipped, or failed with the reason in ``outcome``);
@@ -459,24 +420,23 @@ def _plan(
             str(bag),
             topic,
             settings,
-            extras,
+            options,
             max(0, start - WARM_UP_FRAMES),
             start,
             min(start + step, count),
-            threads,
         )
         for start in range(0, max(count, 1), step)
     ]
 
 
-def _run(plans, outputs, outcomes, executor, jobs, storage, extras, progress, protected) -> None:
+def _run(plans, outputs, outcomes, executor, jobs, options, progress, protected) -> None:
     """Submit the units in order, at most 2 x jobs ahead of the one being written, and write
     each bag as its units complete (``protected``: paths no removal may touch).
     """
     queue = _UnitQueue(plans, executor, jobs)
     line = _BatchProgress(plans, progress)
     for index, units in plans:
-        _write_bag(index, units, queue, outputs[index], outcomes[index], storage, extras, protected)
+        _write_bag(index, units, queue, outputs[index], outcomes[index], options, protected)
         line.bag_done(outcomes[index], units)
 
 
@@ -527,7 +487,7 @@ class _UnitQueue:
 
 
 def _write_bag(
-    index, units, queue: _UnitQueue, out: Path, outcome: BagOutcome, storage, extras, protected
+    index, units, queue: _UnitQueue, out: Path, outcome: BagOutcome, options, protected
 ) -> None:
     """Write bag ``index``'s output from its units' results through ``OUT.partial/``; fills
     ``outcome``. A unit that failed, a bag error or an OSError leave the output partial (or
@@ -541,7 +501,7 @@ def _write_bag(
         remove_output(partial, protected)
         partial.mkdir(parents=True)
         store = typestore_with_dac_messages()
-        bag = OutputBag(partial / out.name, store, storage, extras)
+        bag = OutputBag(partial / out.name, store, options)
         boundary = None
         for _ in units:
             unit, result = queue.next_result()

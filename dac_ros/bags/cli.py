@@ -8,7 +8,7 @@ import sys
 from pathlib import Path
 
 from ..heap import keep_freed_memory
-from .common import BagError, Interrupted, request_stop
+from .common import BagError, BagOptions, Interrupted, request_stop
 from .processing import process_bag
 from .replay import play_bag
 
@@ -136,8 +136,9 @@ def dac_bag_main(argv=None) -> int:
             args.input_bag[0],
             args.topic,
             args.out,
+            _bag_options(args),
             settings=settings,
-            **_run_options(args),
+            force=args.force,
         )
     except (BagError, ValueError) as error:
         print(f"dac_bag: error: {error}", file=sys.stderr)
@@ -157,18 +158,17 @@ def dac_bag_main(argv=None) -> int:
     return 0
 
 
-def _run_options(args) -> dict:
-    """The options ``process_bag`` and ``process_bags`` share, from the command line."""
-    return {
-        "storage": args.storage,
-        "debug_image": args.debug_image,
-        "image_markers": args.image_markers,
-        "force": args.force,
-        "threads": args.threads,
-        "camera_info_topic": args.camera_info_topic,
-        "imu_topic": args.imu_topic,
-        "gyro_config": _gyro_config(args),
-    }
+def _bag_options(args) -> BagOptions:
+    """The run's options from the command line (``process_bag``'s and ``process_bags``')."""
+    return BagOptions(
+        storage=args.storage,
+        debug_image=args.debug_image,
+        image_markers=args.image_markers,
+        camera_info_topic=args.camera_info_topic,
+        imu_topic=args.imu_topic,
+        gyro_config=_gyro_config(args),
+        threads=args.threads,
+    )
 
 
 def _gyro_config(args):
@@ -222,8 +222,9 @@ def _many_bags(args) -> int:
             args.out_dir,
             settings,
             topic=args.topic,
+            options=_bag_options(args),
             jobs=args.jobs,
-            **_run_options(args),
+            force=args.force,
         )
     except (BagError, ValueError) as error:
         print(f"dac_bag: error: {error}", file=sys.stderr)

@@ -1,5 +1,6 @@
-"""What the bag tools share: the output topics, the errors, the stop request of the command
-lines, the run summary (:class:`BagSummary`) and the progress line.
+"""What the bag tools share: the output topics, a run's options (:class:`BagOptions`), the
+errors, the stop request of the command lines, the run summary (:class:`BagSummary`) and the
+progress line.
 
 This module is rclpy-free and rosbags-free.
 """
@@ -12,6 +13,7 @@ import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 IMAGE_TYPES = ("sensor_msgs/msg/Image", "sensor_msgs/msg/CompressedImage")
 
@@ -26,6 +28,57 @@ OUTPUT_TOPICS = {
 
 class BagError(Exception):
     """A user-facing problem with the bag or the arguments (exit code 2)."""
+
+
+@dataclass(frozen=True)
+class BagOptions:
+    """How a run of ``dac_bag`` reads and writes, beyond the pipeline's settings: one object
+    from the command line (or the caller) to every unit of work (picklable).
+
+    Attributes
+    ----------
+    storage : {"sqlite3", "mcap"}
+        The output bags' storage.
+    debug_image, image_markers : bool
+        Also write the overlays on ``/dac_node/debug_image`` and ``visualization_msgs/
+        ImageMarker`` records of the matches on ``/dac_node/image_markers`` (stamped like
+        their images: open the input and output bags together in Foxglove); the keys of
+        :data:`OUTPUT_TOPICS` beyond the correspondences and occlusion maps.
+    camera_info_topic : str, optional
+        Its ``sensor_msgs/CameraInfo`` records give the Correspondences their camera model
+        and undistorted normalised coordinates, as in the node (a frame takes the record of
+        its stamp, else the last before it). None: the topic beside the image topic, if the
+        bag has it; "": none.
+    imu_topic : str, optional
+        A ``sensor_msgs/Imu`` topic: each pair's rotation is integrated from its gyro and
+        becomes the pair's prior, as in the node (needs camera_info).
+    gyro_config : GyroConfig, optional
+        The IMU's time offset, rotation to the camera and longest gap
+        (:func:`~dac_ros.bags.inputs.gyro_config_from` the ``imu.*`` settings of a parameter
+        file).
+    threads : int
+        1: decode, detect and match each record in turn; 2: detect the next record in a
+        worker process meanwhile (the same output); 0: the cores available, at most 2
+        (:func:`~dac_ros.pipeline.pipeline_threads`).
+    """
+
+    storage: str = "sqlite3"
+    debug_image: bool = False
+    image_markers: bool = False
+    camera_info_topic: str | None = None
+    imu_topic: str | None = None
+    gyro_config: Any = None
+    threads: int = 1
+
+    def __post_init__(self):
+        if self.storage not in ("sqlite3", "mcap"):
+            raise BagError(f"storage must be sqlite3 or mcap, got {self.storage!r}")
+        if self.threads < 0:
+            raise BagError(f"threads must be >= 0, got {self.threads!r}")
+
+    def writes(self, key: str) -> bool:
+        """Whether the output bags have the topic ``key`` of :data:`OUTPUT_TOPICS`."""
+        return {"debug_image": self.debug_image, "image_markers": self.image_markers}.get(key, True)
 
 
 #: Set by the command lines' signal handlers (:func:`request_stop`): the run stops at the next

@@ -14,6 +14,7 @@ from pathlib import Path
 from .common import (
     OUTPUT_TOPICS,
     BagError,
+    BagOptions,
 )
 from .mcap_recovery import needs_recovery
 from .removal import check_removable, remove_output
@@ -214,10 +215,9 @@ class OutputBag:
         The bag folder to create.
     store : rosbags typestore
         With this package's messages (:func:`typestore_with_dac_messages`).
-    storage : {"sqlite3", "mcap"}
-    extras : dict
-        Which optional outputs of :data:`OUTPUT_TOPICS` to add (``debug_image``,
-        ``image_markers``); the correspondences and occlusion maps are always there.
+    options : BagOptions
+        Its ``storage``, and which optional outputs of :data:`OUTPUT_TOPICS` to add
+        (:meth:`BagOptions.writes`); the correspondences and occlusion maps are always there.
 
     Raises
     ------
@@ -225,9 +225,10 @@ class OutputBag:
         The bag cannot be created.
     """
 
-    def __init__(self, path: Path, store, storage: str, extras: dict):
+    def __init__(self, path: Path, store, options: BagOptions):
         from rosbags.rosbag2 import StoragePlugin, Writer
 
+        storage = options.storage
         plugin = StoragePlugin.MCAP if storage == "mcap" else StoragePlugin.SQLITE3
         self.path = Path(path)
         self.writer = Writer(self.path, version=9, storage_plugin=plugin)
@@ -236,7 +237,7 @@ class OutputBag:
             self.connections = {
                 key: self.writer.add_connection(name, msgtype, typestore=store)
                 for key, (name, msgtype) in OUTPUT_TOPICS.items()
-                if extras.get(key, True)
+                if options.writes(key)
             }
             self._metadata_written = 0.0
             self._database = sqlite_connection(self.writer) if storage == "sqlite3" else None

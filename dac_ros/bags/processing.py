@@ -16,11 +16,13 @@ from __future__ import annotations
 import os
 import time
 from concurrent.futures import ThreadPoolExecutor
+from dataclasses import replace
 from pathlib import Path
 
 from .common import (
     STOP,
     BagError,
+    BagOptions,
     BagSummary,
     Interrupted,
     Progress,
@@ -51,18 +53,12 @@ def process_bag(
     input_bag,
     topic: str,
     output_bag,
+    options: BagOptions | None = None,
     *,
     settings: dict | None = None,
-    storage: str = "sqlite3",
-    debug_image: bool = False,
-    image_markers: bool = False,
     force: bool = False,
     progress: bool = True,
     on_pair=None,
-    threads: int = 1,
-    camera_info_topic: str | None = None,
-    imu_topic: str | None = None,
-    gyro_config=None,
 ) -> BagSummary:
     """Run the pipeline over every consecutive pair of ``topic`` in ``input_bag``.
 
@@ -74,14 +70,12 @@ def process_bag(
         Its ``sensor_msgs/Image`` or ``CompressedImage`` topic.
     output_bag : str or Path
         The rosbag2 folder to write (through ``<output_bag>.partial/``).
+    options : BagOptions, optional
+        The storage, the optional outputs, the camera_info and IMU topics, the threads
+        (default ``BagOptions()``: sqlite3, no optional output, camera_info beside the image
+        topic if there, no IMU, one thread).
     settings : dict, optional
         Flat pipeline settings (:data:`dac_ros.config.SETTINGS`).
-    storage : {"sqlite3", "mcap"}
-    debug_image : bool
-        Also write the overlays on ``/dac_node/debug_image``.
-    image_markers : bool
-        Also write ``visualization_msgs/ImageMarker`` records on ``/dac_node/image_markers``
-        (stamped like their images: open the input and output bags together in Foxglove).
     force : bool
         Replace an existing output or an interrupted run's ``.partial`` folder.
     progress : bool
@@ -89,23 +83,6 @@ def process_bag(
         :data:`PROGRESS_PERIOD` s.
     on_pair : callable, optional
         ``on_pair(result, correspondences, maps)`` after each pair (tests use it).
-    camera_info_topic : str, optional
-        Its ``sensor_msgs/CameraInfo`` records give the Correspondences their camera model
-        and undistorted normalised coordinates, as in the node (a frame takes the record of
-        its stamp, else the last before it). Default: the topic beside ``topic``
-        (:func:`camera_info_topic_beside`), if the bag has it; "" for none.
-    imu_topic : str, optional
-        A ``sensor_msgs/Imu`` topic: each pair's rotation is integrated from its gyro
-        (:class:`BagGyro`) and becomes the pair's prior, as in the node (needs camera_info);
-        pairs without it are counted.
-    gyro_config : GyroConfig, optional
-        The IMU's time offset, rotation to the camera and longest gap
-        (:func:`gyro_config_from` the ``imu.*`` settings of a parameter file).
-    threads : int
-        1: decode, detect and match each record in turn; 2: detect the next record in a
-        worker process meanwhile (the same output; on the 2-vCPU benchmark machine it is
-        slower, see docs/node.md); 0: the cores available, at most 2
-        (:func:`~dac_ros.pipeline.pipeline_threads`).
 
     Returns
     -------
@@ -126,11 +103,10 @@ def process_bag(
     from ..pipeline import pipeline_threads, warm_up
 
     STOP.clear()  # a stop asked of an earlier run in this process is not this one's
+    options = BagOptions() if options is None else options
     input_bag = Path(input_bag)
     output_bag = Path(os.path.abspath(output_bag))  # "--out .." names the folder above
     partial_dir = output_bag.with_name(output_bag.name + ".partial")
-    if storage not in ("sqlite3", "mcap"):
-        raise BagError(f"storage must be sqlite3 or mcap, got {storage!r}")
     try:
         config = pipeline_config(settings)
     except ValueError as error:
@@ -140,9 +116,9 @@ def process_bag(
     lock = None
     try:
         connections = open_image_topic(reader, topic)
-        camera_topic = camera_info_topic_for(reader, topic, camera_info_topic)
-        if imu_topic is not None:
-            check_imu_topic(reader, imu_topic)
+        camera_topic = camera_info_topic_for(reader, topic, options.camera_info_topic)
+        if options.imu_topic is not None:
+            check_imu_topic(reader, options.imu_topic)
         _make_folder(output_bag.parent, exist_ok=True)
         lock_path = output_bag.with_name(output_bag.name + ".lock")
         lock = OutputLock(lock_path, str(output_bag))
@@ -155,13 +131,11 @@ def process_bag(
         print_notice_if_compiling("dac_bag")
         warm_up(config)
         _make_folder(partial_dir, exist_ok=False, protected=protected)
-        extras = {
-            "debug_image": debug_image,
-            "image_markers": image_markers,
-            "camera_info_topic": camera_topic or "",  # resolved: "" = none
-            "imu_topic": imu_topic,
-            "gyro_config": gyro_config,
-        }
+        resolved = replace(
+            options,
+            camera_info_topic=camera_topic or "",  # "" = none
+            threads=pipeline_threads(options.threads),
+        )
         bar = Progress("dac_bag", "frames", sum(c.msgcount for c in connections))
         summary = _convert(
             reader,
@@ -169,15 +143,13 @@ def process_bag(
             partial_dir / output_bag.name,
             store,
             config,
-            storage=storage,
-            extras=extras,
+            resolved,
             bar=bar if progress else None,
             on_pair=on_pair,
-            threads=pipeline_threads(threads),
         )
         if summary.partial:
             summary.output = partial_dir / output_bag.name
-            _mark_stopped(summary, partial_dir, storage)
+            _mark_stopped(summary, partial_dir, options.storage)
         else:
             move_into_place(partial_dir, output_bag, protected)
             summary.output = output_bag
@@ -231,12 +203,11 @@ def pair_records(
     connections,
     frames,
     summary: BagSummary,
-    extras: dict,
+    options: BagOptions,
     *,
     start: int = 0,
     stop: int | None = None,
     keep_from: int = 0,
-    threads: int = 1,
 ):
     """The output records of the pairs of an image topic, in order.
 
@@ -247,24 +218,25 @@ def pair_records(
     from ``keep_from`` on are counted into ``summary`` (frames, skipped records, resets); the
     ones before only bring the matcher to the state it has there in a run from the start
     (see :mod:`dac_ros.bags.batch`): they are decoded and replayed without detection, except the
-    last, whose features the first kept pair needs. With ``threads`` >= 2 each record is
-    decoded and detected on a second thread while the pair before is matched
-    (:func:`_detected_ahead`); the records are the same.
+    last, whose features the first kept pair needs. With ``options.threads`` >= 2 each record
+    is decoded and detected on a second thread while the pair before is matched
+    (:func:`_detected_ahead`); the records are the same. ``options.camera_info_topic`` is
+    resolved as :func:`~dac_ros.bags.inputs.camera_info_topic_for` resolves it.
     """
     types = frames.types
     cameras = BagCameras(
-        reader, camera_info_topic_for(reader, connections[0].topic, extras.get("camera_info_topic"))
+        reader, camera_info_topic_for(reader, connections[0].topic, options.camera_info_topic)
     )
     summary.camera_info_topic, summary.camera_infos = cameras.topic, len(cameras)
     summary.camera_infos_refused = cameras.refused
     gyro = None
-    if extras.get("imu_topic"):
-        gyro = BagGyro(reader, extras["imu_topic"], extras.get("gyro_config"))
+    if options.imu_topic:
+        gyro = BagGyro(reader, options.imu_topic, options.gyro_config)
         summary.imu_topic, summary.imu_samples = gyro.topic, len(gyro)
         summary.imu_refused = gyro.refused
     messages = _deserialized(reader, connections, start, stop)
     for index, timestamp, msg, gray, detection in _detected_ahead(
-        messages, frames, keep_from, threads
+        messages, frames, keep_from, options.threads
     ):
         check_stop()
         counted = index >= keep_from
@@ -309,9 +281,9 @@ def pair_records(
             ("correspondences", types.serialize(pair.correspondences)),
             ("occlusion_maps", types.serialize(pair.occlusion_maps)),
         ]
-        if extras.get("debug_image"):
+        if options.debug_image:
             records.append(("debug_image", types.serialize(frames.overlay(pair))))
-        if extras.get("image_markers"):
+        if options.image_markers:
             records += [
                 ("image_markers", types.serialize(marker)) for marker in frames.markers(pair)
             ]
@@ -399,7 +371,7 @@ def _detected_ahead(messages, frames, keep_from: int, threads: int):
 
 
 def _convert(
-    reader, connections, path: Path, store, config, *, storage, extras, bar, on_pair, threads
+    reader, connections, path: Path, store, config, options: BagOptions, *, bar, on_pair
 ) -> BagSummary:
     """Read, match and write. Ctrl-C, :class:`Interrupted` or a failing write stop the loop,
     the bag is closed (so it opens) and the summary is marked partial.
@@ -411,15 +383,13 @@ def _convert(
     frames = MessageMatcher(config, types)
     started = time.monotonic()
     try:
-        bag = OutputBag(path, store, storage, extras)
+        bag = OutputBag(path, store, options)
     except (KeyboardInterrupt, Interrupted) as stop:  # while the bag was being created
         summary.partial = True
         summary.stopped_by = "interrupted" if isinstance(stop, KeyboardInterrupt) else str(stop)
         return summary
     try:
-        for timestamp, records, pair in pair_records(
-            reader, connections, frames, summary, extras, threads=threads
-        ):
+        for timestamp, records, pair in pair_records(reader, connections, frames, summary, options):
             try:
                 bag.write_pair(timestamp, records)
             except BagError as error:

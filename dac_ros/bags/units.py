@@ -20,23 +20,24 @@ from ..heap import keep_freed_memory
 from ..pipeline import (
     TRACK_ID_STRIDE,
 )
-from .common import BagSummary
+from .common import BagOptions, BagSummary
 from .inputs import open_image_topic, open_reader, typestore_with_dac_messages
 from .processing import pair_records
 
 
 @dataclass(frozen=True)
 class Unit:
-    """Records [start, stop) of one bag, replaying from ``warm_up`` (picklable)."""
+    """Records [start, stop) of one bag, replaying from ``warm_up`` (picklable); ``options``
+    as :func:`~dac_ros.bags.processing.pair_records` takes them.
+    """
 
     bag: str
     topic: str
     settings: dict
-    extras: dict
+    options: BagOptions
     warm_up: int
     start: int
     stop: int
-    threads: int = 1  # pair_records' (detection on a second thread with 2)
 
 
 @dataclass
@@ -81,11 +82,10 @@ def run_unit(unit: Unit) -> UnitResult:
                 connections,
                 frames,
                 summary,
-                unit.extras,
+                unit.options,
                 start=unit.warm_up,
                 stop=unit.stop,
                 keep_from=unit.start,
-                threads=unit.threads,
             )
         ]
     finally:
