@@ -171,79 +171,20 @@ def aligned_rescue(
         return features, own, None if basis is None else nothing_found
     check(deadline, "track rescue")
     longest_first = np.argsort(-basis.ages.astype(np.int64), kind="stable")
-    origins = basis.xy[longest_first]
+    search = _Search(basis.gray, gray, basis.xy[longest_first], config, deadline)
     motions = predicted_motions(basis, config.prior, stamp_ns, gyro)
-    predictions = [transformed(motion, origins) for motion in motions]
-    predictions.append(origins + basis.displacement[longest_first])
-    found = np.full_like(origins, np.nan)
-    predicted = {"window": ALIGNMENT_WINDOW, "levels": ALIGNMENT_LEVELS}
-    retried = {"window": RETRY_WINDOW, "levels": ALIGNMENT_LEVELS}
-    searched = {"window": SEARCH_WINDOW, "levels": SEARCH_LEVELS}
-    deferred = None
-    for k, prediction in enumerate(predictions):
-        lost = np.flatnonzero(np.isnan(found[:, 0]) & np.all(np.isfinite(prediction), axis=1))
-        # the last prediction (no motion) searches wider, unless a motion found most features
-        # already: those left are mostly hidden or changed, and a wider window passes wrong ones
-        unknown = k == len(motions) and len(lost) > SEARCH_SHARE * len(origins)
-        how = searched if unknown else retried if k else predicted
-        if unknown and config.prior.mode == "stream" and len(lost) > 2 * SEARCH_PROBE:
-            # a sample first: where its placements fit no motion, neither will the rest's
-            # (the coarse pass comes next); each point is aligned on its own, so a split
-            # changes no position
-            probe = lost[:: len(lost) // SEARCH_PROBE]
-            found[probe] = aligned_positions(
-                basis.gray, gray, origins[probe], prediction[probe], **how, deadline=deadline
-            )
-            lost = np.setdiff1d(lost, probe)
-            if _fitted(origins, found, config) is None:
-                deferred = lost, prediction[lost], how
-                continue
-        found[lost] = aligned_positions(
-            basis.gray, gray, origins[lost], prediction[lost], **how, deadline=deadline
-        )
-    known = np.flatnonzero(np.all(np.isfinite(found), axis=1))
-    fit = None
-    coarse_searched, coarse = False, None
+    predictions = [transformed(motion, search.origins) for motion in motions]
+    predictions.append(search.origins + basis.displacement[longest_first])
+    deferred = search.from_predictions(predictions, len(motions))
     check(deadline, "track rescue")
+    fit, coarse_searched, coarse = None, False, None
     if config.prior.mode == "stream":
-        fit = None if deferred is not None else _fitted(origins, found, config)
-        if fit is None:
-            # nothing predicted it, or not within the pyramid's reach: the motion the coarse
-            # pass finds whatever the turn and shift; this frame is warped back by it, so that
-            # the windows (which only shift) need not turn, and the features aligned there
-            coarse_searched, coarse = searched_motion(basis.gray, gray, config, deadline=deadline)
-            if coarse is not None:
-                predictions.append(transformed(coarse.homography, origins))
-                lost = np.flatnonzero(np.isnan(found[:, 0]))
-                found[lost] = aligned_through(
-                    basis.gray, gray, origins[lost], coarse.homography, retried, deadline
-                )
-            elif deferred is not None:  # the search's rest, as without the sample
-                lost, start, how = deferred
-                found[lost] = aligned_positions(
-                    basis.gray, gray, origins[lost], start, **how, deadline=deadline
-                )
-            fit = _fitted(origins, found, config)
-        known = np.flatnonzero(np.all(np.isfinite(found), axis=1))
+        fit, coarse_searched, coarse = search.from_the_motion(predictions, deferred)
     if fit is not None:
-        # what the predictions missed, aligned again from where the motion they found puts it
-        # (a first pair's search: the features beyond its reach)
-        lost = np.flatnonzero(np.isnan(found[:, 0]))
-        start = transformed(fit.homography, origins[lost])
-        tried = [
-            np.hypot(*(start - prediction[lost]).T) < RETRY_SAME_PX for prediction in predictions
-        ]
-        lost, start = lost[~np.any(tried, axis=0)], start[~np.any(tried, axis=0)]
-        if motions:
-            found[lost] = aligned_positions(
-                basis.gray, gray, origins[lost], start, **retried, deadline=deadline
-            )
-        else:  # nothing predicted: the motion may turn the windows beyond their reach
-            found[lost] = aligned_through(
-                basis.gray, gray, origins[lost], fit.homography, retried, deadline
-            )
-        known = np.flatnonzero(np.all(np.isfinite(found), axis=1))
+        search.from_the_fit(fit, predictions, predicted=bool(motions))
     check(deadline, "track rescue")
+    origins, found = search.origins, search.found
+    known = np.flatnonzero(np.all(np.isfinite(found), axis=1))
     alignment = Alignment(origins[known], found[known], fit, coarse_searched, coarse)
     placed = known[detector.inside(found[known], smoothed.shape)]
     placed = placed[spaced_after(found[placed], 0, RESCUE_SPACING)]
@@ -269,6 +210,113 @@ def aligned_rescue(
         gyro,
     )
     return features, own, alignment
+
+
+#: The windows and pyramid levels of the rescue's alignments: from a predicted motion, from
+#: the next prediction or a motion found, and the search where nothing predicted it.
+_PREDICTED = {"window": ALIGNMENT_WINDOW, "levels": ALIGNMENT_LEVELS}
+_RETRIED = {"window": RETRY_WINDOW, "levels": ALIGNMENT_LEVELS}
+_SEARCHED = {"window": SEARCH_WINDOW, "levels": SEARCH_LEVELS}
+
+
+class _Search:
+    """The rescue's alignments of ``origins`` (M, 2) px of ``gray1`` into ``gray2``, step by
+    step: ``found`` (M, 2) px holds where each was found (NaN: not yet), each step aligning
+    those still lost.
+    """
+
+    def __init__(self, gray1, gray2, origins: np.ndarray, config: PipelineConfig, deadline):
+        self.gray1, self.gray2, self.origins = gray1, gray2, origins
+        self.config, self.deadline = config, deadline
+        self.found = np.full_like(origins, np.nan)
+
+    def lost(self) -> np.ndarray:
+        """Indices of the origins not found yet."""
+        return np.flatnonzero(np.isnan(self.found[:, 0]))
+
+    def align(self, index: np.ndarray, start: np.ndarray, how: dict) -> None:
+        """Align ``origins[index]`` from ``start`` (len(index), 2) px: aligned_positions."""
+        self.found[index] = aligned_positions(
+            self.gray1, self.gray2, self.origins[index], start, **how, deadline=self.deadline
+        )
+
+    def align_through(self, index: np.ndarray, homography: np.ndarray) -> None:
+        """Align ``origins[index]`` in ``gray2`` warped back by ``homography``
+        (:func:`aligned_through`).
+        """
+        self.found[index] = aligned_through(
+            self.gray1, self.gray2, self.origins[index], homography, _RETRIED, self.deadline
+        )
+
+    def fitted(self) -> MotionFit | None:
+        return _fitted(self.origins, self.found, self.config)
+
+    def from_predictions(self, predictions: list[np.ndarray], motions: int):
+        """Each lost origin aligned from each prediction in turn (the first ``motions`` are
+        predicted motions, the last the displacement ahead). Returns the wide search's rest
+        ``(index, start, how)`` when a sample of it fitted no motion (the coarse pass comes
+        next), else None.
+        """
+        deferred = None
+        for k, prediction in enumerate(predictions):
+            lost = np.flatnonzero(
+                np.isnan(self.found[:, 0]) & np.all(np.isfinite(prediction), axis=1)
+            )
+            # the last prediction (no motion) searches wider, unless a motion found most
+            # features already: those left are mostly hidden or changed, and a wider window
+            # passes wrong ones
+            unknown = k == motions and len(lost) > SEARCH_SHARE * len(self.origins)
+            how = _SEARCHED if unknown else _RETRIED if k else _PREDICTED
+            if unknown and self.config.prior.mode == "stream" and len(lost) > 2 * SEARCH_PROBE:
+                # a sample first: where its placements fit no motion, neither will the rest's
+                # (the coarse pass comes next); each point is aligned on its own, so a split
+                # changes no position
+                probe = lost[:: len(lost) // SEARCH_PROBE]
+                self.align(probe, prediction[probe], how)
+                lost = np.setdiff1d(lost, probe)
+                if self.fitted() is None:
+                    deferred = lost, prediction[lost], how
+                    continue
+            self.align(lost, prediction[lost], how)
+        return deferred
+
+    def from_the_motion(self, predictions: list[np.ndarray], deferred):
+        """``prior.mode`` stream: the motion the found ones agree on, or where they agree on
+        none (nothing predicted it, or not within the pyramid's reach), the coarse pass's
+        (whatever the turn and shift), the lost ones aligned in ``gray2`` warped back by it
+        (the windows, which only shift, need not turn); ``deferred``'s search otherwise.
+        Returns (the fit or None, whether the coarse pass ran, its prior or None); the coarse
+        start joins ``predictions``.
+        """
+        fit = None if deferred is not None else self.fitted()
+        if fit is not None:
+            return fit, False, None
+        coarse_searched, coarse = searched_motion(
+            self.gray1, self.gray2, self.config, deadline=self.deadline
+        )
+        if coarse is not None:
+            predictions.append(transformed(coarse.homography, self.origins))
+            self.align_through(self.lost(), coarse.homography)
+        elif deferred is not None:  # the search's rest, as without the sample
+            self.align(*deferred)
+        return self.fitted(), coarse_searched, coarse
+
+    def from_the_fit(self, fit: MotionFit, predictions: list[np.ndarray], *, predicted: bool):
+        """What the predictions missed, aligned again from where ``fit``'s motion puts it (a
+        first pair's search: the features beyond its reach), unless a prediction started
+        within :data:`RETRY_SAME_PX` of there; without a ``predicted`` motion, in ``gray2``
+        warped back by it (the motion may turn the windows beyond their reach).
+        """
+        lost = self.lost()
+        start = transformed(fit.homography, self.origins[lost])
+        tried = [
+            np.hypot(*(start - prediction[lost]).T) < RETRY_SAME_PX for prediction in predictions
+        ]
+        lost, start = lost[~np.any(tried, axis=0)], start[~np.any(tried, axis=0)]
+        if predicted:
+            self.align(lost, start, _RETRIED)
+        else:
+            self.align_through(lost, fit.homography)
 
 
 def warped_back(gray: np.ndarray, homography: np.ndarray) -> np.ndarray:
