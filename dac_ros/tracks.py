@@ -183,9 +183,32 @@ def aligned_rescue(
     if fit is not None:
         search.from_the_fit(fit, predictions, predicted=bool(motions))
     check(deadline, "track rescue")
+    known = np.flatnonzero(np.all(np.isfinite(search.found), axis=1))
+    alignment = Alignment(search.origins[known], search.found[known], fit, coarse_searched, coarse)
+    features, ages, displacement = _placed(
+        features, smoothed, detector, search, known, basis.ages[longest_first]
+    )
+    own = AlignmentBasis(
+        gray.copy(),
+        features.xy.astype(np.float64),
+        ages,
+        displacement,
+        None if fit is None else fit.homography,
+        interval,
+        stamp_ns,
+        gyro,
+    )
+    return features, own, alignment
+
+
+def _placed(features, smoothed, detector, search, known: np.ndarray, ages: np.ndarray):
+    """The frame's features with those ``search`` found (``known``: their indices) placed:
+    each inside the detector's border and :data:`RESCUE_SPACING` px from one placed before,
+    a detection that close dropped as the same corner, the placed ones after the detections
+    in the places of the weakest; with each feature's age (``ages``: the origins' tracks,
+    + 1 once placed; 1 for a detection) and displacement (0 for a detection), px.
+    """
     origins, found = search.origins, search.found
-    known = np.flatnonzero(np.all(np.isfinite(found), axis=1))
-    alignment = Alignment(origins[known], found[known], fit, coarse_searched, coarse)
     placed = known[detector.inside(found[known], smoothed.shape)]
     placed = placed[spaced_after(found[placed], 0, RESCUE_SPACING)]
     same_corner = near_any(features.xy.astype(np.float64), found[placed], RESCUE_SPACING)
@@ -197,19 +220,9 @@ def aligned_rescue(
     extra = detector.features_at(smoothed, found[placed], features.threshold)
     features = susan.concatenate(features, extra)
     detected = len(features) - len(placed)
-    own = AlignmentBasis(
-        gray.copy(),
-        features.xy.astype(np.float64),
-        np.concatenate(
-            [np.ones(detected, np.uint32), basis.ages[longest_first[placed]] + np.uint32(1)]
-        ),
-        np.concatenate([np.zeros((detected, 2)), found[placed] - origins[placed]]),
-        None if fit is None else fit.homography,
-        interval,
-        stamp_ns,
-        gyro,
-    )
-    return features, own, alignment
+    ages = np.concatenate([np.ones(detected, np.uint32), ages[placed] + np.uint32(1)])
+    displacement = np.concatenate([np.zeros((detected, 2)), found[placed] - origins[placed]])
+    return features, ages, displacement
 
 
 #: The windows and pyramid levels of the rescue's alignments: from a predicted motion, from
