@@ -430,7 +430,7 @@ def test_dac_play_start_loop_rate_and_clock(ros_context, spin_until, sequence, t
     from rosgraph_msgs.msg import Clock
     from sensor_msgs.msg import Image
 
-    from dac_ros.bags import play_bag
+    from dac_ros.bags import PlayOptions, play_bag
 
     source = write_bag(tmp_path / "in", sequence.frames, period_ns=50_000_000, extra_topic=False)
     collector = rclpy.create_node("play_collector", context=ros_context)
@@ -445,12 +445,9 @@ def test_dac_play_start_loop_rate_and_clock(ros_context, spin_until, sequence, t
             play_bag(
                 source,
                 TOPIC,
-                rate=2.0,
-                loop=True,
-                max_loops=2,
-                start=0.1,
-                clock=True,
-                remap_to="/replayed",
+                PlayOptions(
+                    rate=2.0, loop=True, max_loops=2, start=0.1, clock=True, remap_to="/replayed"
+                ),
                 context=ros_context,
             ),
         )

@@ -47,7 +47,7 @@ from .outputs import (
     sqlite_connection,
 )
 from .processing import pair_records, process_bag
-from .replay import play_bag
+from .replay import PlayOptions, play_bag
 
 __all__ = [
     "IMAGE_TYPES",
@@ -63,6 +63,7 @@ __all__ = [
     "Interrupted",
     "OutputBag",
     "OutputLock",
+    "PlayOptions",
     "Recovery",
     "RecoveryError",
     "camera_info_topic_beside",

@@ -10,7 +10,7 @@ from pathlib import Path
 from ..heap import keep_freed_memory
 from .common import BagError, BagOptions, Interrupted, request_stop
 from .processing import process_bag
-from .replay import play_bag
+from .replay import PlayOptions, play_bag
 
 
 def _in_finaliser(frame) -> bool:
@@ -243,10 +243,7 @@ def _many_bags(args) -> int:
     return 0 if all(o.status in ("complete", "skipped") for o in outcomes) else 1
 
 
-def dac_play_main(argv=None) -> int:
-    """``dac_play``: exit code 0 played, 2 bad input or arguments, 130 interrupted. Arguments
-    after ``--ros-args`` go to rclpy.
-    """
+def _dac_play_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="dac_play",
         description=(
@@ -298,6 +295,14 @@ def dac_play_main(argv=None) -> int:
         metavar="SECONDS",
         help="wait this long for a subscriber before playing (default 5)",
     )
+    return parser
+
+
+def dac_play_main(argv=None) -> int:
+    """``dac_play``: exit code 0 played, 2 bad input or arguments, 130 interrupted. Arguments
+    after ``--ros-args`` go to rclpy.
+    """
+    parser = _dac_play_parser()
     args, ros_args = parser.parse_known_args(argv)
     import rclpy
     from rclpy.signals import SignalHandlerOptions
@@ -309,20 +314,18 @@ def dac_play_main(argv=None) -> int:
     try:
         remap = _remappings(args.remap)
         counts: dict[str, int] = {}
-        count = play_bag(
-            args.input_bag,
-            args.topic,
+        options = PlayOptions(
             companions=not args.only,
-            remap=remap,
-            counts=counts,
             rate=args.rate,
             loop=args.loop,
             start=args.start,
             clock=args.clock,
             remap_to=args.remap_to,
+            remap=remap,
             reliable=args.qos == "reliable",
             wait_for_subscriber=args.wait_for_subscriber,
         )
+        count = play_bag(args.input_bag, args.topic, options, counts=counts)
         per_topic = ", ".join(f"{topic} {n}" for topic, n in sorted(counts.items()))
         print(f"dac_play: published {count} messages ({per_topic or 'none'})")
     except (BagError, ValueError) as error:

@@ -10,6 +10,7 @@ from __future__ import annotations
 import importlib
 import time
 from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
 from pathlib import Path
 
 from .common import (
@@ -31,29 +32,72 @@ CAMERA_INFO = "sensor_msgs/msg/CameraInfo"
 IMU = "sensor_msgs/msg/Imu"
 
 
+@dataclass(frozen=True)
+class PlayOptions:
+    """How :func:`play_bag` plays.
+
+    Attributes
+    ----------
+    companions : bool
+        With the topics named, also play what a ``dac_node`` reads beside each image topic:
+        its ``sensor_msgs/CameraInfo`` topic (``/cam/camera_info`` beside
+        ``/cam/image_raw``) and every ``sensor_msgs/Imu`` topic, where the bag has them.
+    rate : float
+        Speed factor (2 = twice as fast), > 0.
+    loop : bool
+        Start again at the end (``max_loops`` times at most, if given).
+    max_loops : int, optional
+    start : float
+        Seconds to skip from the first message played (>= 0).
+    clock : bool
+        Also publish ``/clock`` (rosgraph_msgs/Clock) with each record's log time, for nodes
+        with ``use_sim_time``.
+    remap_to : str, optional
+        Publish the (one) image topic there instead, its camera_info beside the new name.
+    remap : mapping of str to str
+        Recorded topic name -> name to publish on, for any topic.
+    reliable : bool
+        Reliable (like rosbag2) or best-effort QoS.
+    wait_for_subscriber : float
+        Seconds to wait for a subscriber before playing anyway.
+    """
+
+    companions: bool = True
+    rate: float = 1.0
+    loop: bool = False
+    max_loops: int | None = None
+    start: float = 0.0
+    clock: bool = False
+    remap_to: str | None = None
+    remap: Mapping[str, str] = field(default_factory=dict)
+    reliable: bool = True
+    wait_for_subscriber: float = 5.0
+
+    def __post_init__(self):
+        if not self.rate > 0:
+            raise BagError(f"--rate must be > 0, got {self.rate}")
+        if not 0 <= self.start < float("inf"):
+            raise BagError(f"--start must be a number of seconds >= 0, got {self.start}")
+        if not 0 <= self.wait_for_subscriber < float("inf"):
+            raise BagError(
+                f"--wait-for-subscriber must be seconds >= 0, got {self.wait_for_subscriber}"
+            )
+
+
 def play_bag(
     input_bag,
     topic: str | Sequence[str] | None = None,
+    options: PlayOptions | None = None,
     *,
-    companions: bool = True,
-    rate: float = 1.0,
-    loop: bool = False,
-    start: float = 0.0,
-    clock: bool = False,
-    remap_to: str | None = None,
-    remap: Mapping[str, str] | None = None,
-    reliable: bool = True,
     context=None,
-    max_loops: int | None = None,
-    wait_for_subscriber: float = 5.0,
     counts: dict[str, int] | None = None,
 ) -> int:
     """Publish topics of ``input_bag`` in log-time order with their recorded timing scaled by
-    ``1 / rate``, as ``ros2 bag play`` does.
+    ``1 / options.rate``, as ``ros2 bag play`` does.
 
     Records are published as their raw CDR bytes (no re-encoding). Playback starts once a
     subscriber is matched on an image topic (on any topic if none is played), or after
-    ``wait_for_subscriber`` seconds, so the first frames are not sent into the void.
+    ``options.wait_for_subscriber`` seconds, so the first frames are not sent into the void.
 
     Parameters
     ----------
@@ -61,25 +105,8 @@ def play_bag(
     topic : str, sequence of str, or None
         The topics to play; None: every topic of the bag whose message type this Python can
         import (the others are named in a warning).
-    companions : bool
-        With the topics named, also play what a ``dac_node`` reads beside each image topic:
-        its ``sensor_msgs/CameraInfo`` topic (``/cam/camera_info`` beside
-        ``/cam/image_raw``) and every ``sensor_msgs/Imu`` topic, where the bag has them.
-    rate : float
-        Speed factor (2 = twice as fast).
-    loop : bool
-        Start again at the end (``max_loops`` times at most, if given).
-    start : float
-        Seconds to skip from the first message played.
-    clock : bool
-        Also publish ``/clock`` (rosgraph_msgs/Clock) with each record's log time, for nodes
-        with ``use_sim_time``.
-    remap_to : str, optional
-        Publish the (one) image topic there instead, its camera_info beside the new name.
-    remap : mapping of str to str, optional
-        Recorded topic name -> name to publish on, for any topic.
-    reliable : bool
-        Reliable (like rosbag2) or best-effort QoS.
+    options : PlayOptions, optional
+        Default ``PlayOptions()``: companions, recorded pace, once, reliable, no ``/clock``.
     context : rclpy.context.Context, optional
     counts : dict, optional
         Filled with the messages published per recorded topic.
@@ -94,81 +121,110 @@ def play_bag(
     BagError
         A missing or unreadable bag, a record that cannot be read (the messages published
         before it stay published), an unknown topic or one whose type cannot be imported,
-        ``rate <= 0``, ``start`` negative, infinite or past the end of the bag.
+        ``start`` past the end of the bag.
     """
     import rclpy
-    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
-    from rosgraph_msgs.msg import Clock
 
-    _check_arguments(rate, start, wait_for_subscriber)
+    options = PlayOptions() if options is None else options
     input_bag = Path(input_bag)
     store = typestore_with_dac_messages()
-    published = 0
     counts = {} if counts is None else counts
     reader = open_reader(input_bag, store)
     try:
         named = [topic] if isinstance(topic, str) else None if topic is None else list(topic)
-        connections, skipped = connections_to_play(reader, named, companions)
-        targets = published_names(connections, remap_to, remap or {})
-        first = next(records(reader, connections, input_bag), None)
-        if first is None:
-            raise BagError(
-                f"{', '.join(sorted({c.topic for c in connections}))} has no messages in "
-                f"{input_bag}"
-            )
-        start_ns = first[1] + int(start * 1e9)
-        if start_ns > reader.end_time:
-            raise BagError(
-                f"--start {start:g} s is past the end of {input_bag}: it spans "
-                f"{(reader.end_time - first[1]) / 1e9:.3f} s from the first message played"
-            )
+        connections, skipped = connections_to_play(reader, named, options.companions)
+        start_ns = _start_ns(reader, connections, input_bag, options.start)
         node = rclpy.create_node("dac_play", context=context)
-        for name, why in skipped:
-            node.get_logger().warning(f"not playing {name}: {why}")
-        qos = QoSProfile(
-            depth=10,
-            durability=DurabilityPolicy.VOLATILE,
-            reliability=(ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT),
-        )
-        publishers = {}
-        for connection in connections:
-            if connection.topic not in publishers:
-                publishers[connection.topic] = node.create_publisher(
-                    message_class(connection.msgtype), targets[connection.topic], qos
-                )
-        clock_pub = node.create_publisher(Clock, "/clock", 10) if clock else None
-        images = [publishers[c.topic] for c in connections if c.msgtype in IMAGE_TYPES]
-        _wait_for_subscriber(node, images or list(publishers.values()), wait_for_subscriber)
-        loops = 0
-        total = sum(c.msgcount for c in connections)
-        bar = Progress(
-            "dac_play",
-            "messages published",
-            None if loop and max_loops is None else total * (max_loops or 1),
-        )
         try:
+            for name, why in skipped:
+                node.get_logger().warning(f"not playing {name}: {why}")
+            publishers, clock_pub = _publishers(node, connections, options)
+            images = [publishers[c.topic] for c in connections if c.msgtype in IMAGE_TYPES]
+            _wait_for_subscriber(
+                node, images or list(publishers.values()), options.wait_for_subscriber
+            )
+            total = sum(c.msgcount for c in connections)
+            bar = Progress(
+                "dac_play",
+                "messages published",
+                None
+                if options.loop and options.max_loops is None
+                else total * (options.max_loops or 1),
+            )
+            published = loops = 0
             while True:
                 recorded = records(reader, connections, input_bag, start=start_ns)
                 published = _play(
-                    recorded, start_ns, rate, publishers, clock_pub, bar, published, counts
+                    recorded, start_ns, options.rate, publishers, clock_pub, bar, published, counts
                 )
                 loops += 1
                 if published == 0:
-                    raise BagError(f"nothing to play from --start {start:g} s on")
-                if not loop or (max_loops is not None and loops >= max_loops):
+                    raise BagError(f"nothing to play from --start {options.start:g} s on")
+                if not options.loop or (
+                    options.max_loops is not None and loops >= options.max_loops
+                ):
                     break
             bar.end()
-            # Reliable subscribers get the last records before the process goes away.
-            from rclpy.duration import Duration
-
-            for publisher in publishers.values():
-                publisher.wait_for_all_acked(Duration(seconds=5))
-            time.sleep(0.5)  # and best-effort ones, which send no acknowledgements
+            _flush(publishers)
         finally:
             node.destroy_node()
     finally:
         reader.close()
     return published
+
+
+def _start_ns(reader, connections, input_bag: Path, start: float) -> int:
+    """The log time playback starts at: ``start`` s after the first message played;
+    BagError when the topics have no messages or ``start`` is past the end.
+    """
+    first = next(records(reader, connections, input_bag), None)
+    if first is None:
+        raise BagError(
+            f"{', '.join(sorted({c.topic for c in connections}))} has no messages in {input_bag}"
+        )
+    start_ns = first[1] + int(start * 1e9)
+    if start_ns > reader.end_time:
+        raise BagError(
+            f"--start {start:g} s is past the end of {input_bag}: it spans "
+            f"{(reader.end_time - first[1]) / 1e9:.3f} s from the first message played"
+        )
+    return start_ns
+
+
+def _publishers(node, connections, options: PlayOptions):
+    """One publisher per recorded topic, on its published name (remapped), and ``/clock``'s
+    (None without ``options.clock``).
+    """
+    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+    from rosgraph_msgs.msg import Clock
+
+    targets = published_names(connections, options.remap_to, options.remap)
+    qos = QoSProfile(
+        depth=10,
+        durability=DurabilityPolicy.VOLATILE,
+        reliability=(
+            ReliabilityPolicy.RELIABLE if options.reliable else ReliabilityPolicy.BEST_EFFORT
+        ),
+    )
+    publishers = {}
+    for connection in connections:
+        if connection.topic not in publishers:
+            publishers[connection.topic] = node.create_publisher(
+                message_class(connection.msgtype), targets[connection.topic], qos
+            )
+    clock_pub = node.create_publisher(Clock, "/clock", 10) if options.clock else None
+    return publishers, clock_pub
+
+
+def _flush(publishers) -> None:
+    """Reliable subscribers get the last records before the process goes away (and
+    best-effort ones, which send no acknowledgements, half a second).
+    """
+    from rclpy.duration import Duration
+
+    for publisher in publishers.values():
+        publisher.wait_for_all_acked(Duration(seconds=5))
+    time.sleep(0.5)
 
 
 def message_class(msgtype: str):
@@ -252,15 +308,6 @@ def published_names(connections, remap_to: str | None, remap: Mapping[str, str])
         raise BagError(f"--remap names {', '.join(unknown)}, which is not played")
     names.update(remap)
     return names
-
-
-def _check_arguments(rate: float, start: float, wait_for_subscriber: float) -> None:
-    if not rate > 0:
-        raise BagError(f"--rate must be > 0, got {rate}")
-    if not 0 <= start < float("inf"):
-        raise BagError(f"--start must be a number of seconds >= 0, got {start}")
-    if not 0 <= wait_for_subscriber < float("inf"):
-        raise BagError(f"--wait-for-subscriber must be seconds >= 0, got {wait_for_subscriber}")
 
 
 def _wait_for_subscriber(node, publishers, seconds: float) -> None:
