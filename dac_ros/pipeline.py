@@ -385,6 +385,27 @@ class FrameMatcher:
         if detection is not None and detection.detector != self.config.detector:
             self.detections_redone += 1  # made with other settings
             detection = None
+        current, alignment, times = self._described(
+            gray, stamp_ns, source, number, describe, deadline, detection, gyro_homography
+        )
+        times["start"] = start
+        previous, self._previous = self._previous, current
+        if previous is None:
+            return None
+        if current.features is None or previous.features is None:  # a replayed frame
+            self._reset_pending = False  # as the pair a full run returns here would
+            return None
+        return self._matched(
+            previous, current, gray, stamp_ns, deadline, cancel, gyro_homography, alignment, times
+        )
+
+    def _described(
+        self, gray, stamp_ns, source, number, describe, deadline, detection, gyro_homography
+    ) -> tuple[Frame, Alignment | None, dict]:
+        """The frame as the matcher keeps it (detected, with the track rescue, and described
+        when ``describe``), the rescue's alignment, and when detection and description ended
+        (``time.perf_counter()``; "ahead": the detection done ahead, s, if it was used).
+        """
         features, used_ahead, alignment, ahead_rescue = self._detect(
             gray, stamp_ns, describe, detection, deadline, gyro_homography
         )
@@ -412,12 +433,16 @@ class FrameMatcher:
         )
         if aligned_attributes is not None:
             current = replace(current, aligned_attributes=aligned_attributes)
-        previous, self._previous = self._previous, current
-        if previous is None:
-            return None
-        if features is None or previous.features is None:  # a replayed frame (describe)
-            self._reset_pending = False  # as the pair a full run returns here would
-            return None
+        ahead = detection.seconds if used_ahead and detection is not None else 0.0
+        return current, alignment, {"detected": detected, "described": described, "ahead": ahead}
+
+    def _matched(
+        self, previous, current, gray, stamp_ns, deadline, cancel, gyro_homography, alignment, times
+    ) -> PairResult:
+        """The pair of ``previous`` and ``current``: matched under its prior, checked for
+        parallax, refined, the tracks carried on (``times``: :meth:`_described`'s, and the
+        frame's "start").
+        """
         result, prior, rejected = match_pair(
             previous,
             current,
@@ -440,11 +465,11 @@ class FrameMatcher:
         done = time.perf_counter()
         reset_before, self._reset_pending = self._reset_pending, False
         timings_ms = {
-            "detect": 1e3 * (detected - start),
-            "attributes": 1e3 * (described - detected),
-            "match": 1e3 * (done - described),
-            "total": 1e3 * (done - start),
-            "detect_ahead": 1e3 * detection.seconds if used_ahead and detection else 0.0,
+            "detect": 1e3 * (times["detected"] - times["start"]),
+            "attributes": 1e3 * (times["described"] - times["detected"]),
+            "match": 1e3 * (done - times["described"]),
+            "total": 1e3 * (done - times["start"]),
+            "detect_ahead": 1e3 * times["ahead"],
         }
         gyro_placed = (
             gyro_homography is not None
