@@ -149,8 +149,44 @@
     pipeline:
       # Reset the matcher when consecutive stamps are further apart than this, s (0 = auto: 10 median frame intervals, at least 1 s)
       max_time_gap: 0.0
-      # Keep tracks alive: each feature of the previous frame is looked for in this one by aligning its 13 x 13 px neighbourhood (pyramidal Lucas-Kanade from where it is expected, forward-backward check 0.3 px) and placed where it is found, replacing a detection within 2 px; DAC matches these features like any other
+      # Keep tracks alive: each feature of the previous frame is looked for in this one by aligning its neighbourhood (pyramidal Lucas-Kanade from where it is expected, forward-backward check: the rescue.* settings) and placed where it is found, replacing a detection within 2 px; DAC matches these features like any other
       rescue_alignment: true
+    rescue:
+      # Alignment window side where a motion is predicted (stream, gyro), px
+      window: 9
+      # Alignment window side from the next prediction or a motion found, px
+      retry_window: 13
+      # Pyramid levels of those alignments
+      levels: 3
+      # Alignment window side where no motion is predicted (a first pair), px
+      search_window: 21
+      # Pyramid levels of that search
+      search_levels: 3
+      # The wide search runs while more than this share of the features is still unfound
+      search_share: 0.5
+      # Features the wide search tries first: if they fit no homography, the coarse pass gives the motion instead
+      search_probe: 200
+      # Features still unfound are aligned again from the motion the others found, unless that start is within this of one tried, px
+      retry_same_px: 1.0
+      # Forward-backward check: the way back must land within this of the origin, px
+      round_trip_px: 0.3
+      # Pyramid levels of the way back (it starts at the origin)
+      check_levels: 0
+      # A detection this close to a placed feature is the same corner (dropped), px
+      spacing_px: 2.0
+    parallax:
+      # A placement is off the alignment's homography beyond this residual, px
+      off_model_px: 4.0
+      # Coherent: its residual within this of its neighbours' median; a match agrees with the local motion within this, px
+      agree_px: 1.5
+      # A match the median misses agrees within this of its neighbours' affine motion, px
+      affine_agree_px: 0.7
+      # An off-model placement is ambiguous (repeated structure) when frame 2 correlates this well there and where the homography puts it (NCC)
+      ambiguous_ncc: 0.5
+      # The correction needs at least this many coherent placements off the homography
+      min_coherent: 50
+      # ... and this share of all placements
+      min_share: 0.15
     image:
       # Significant bits of 16-bit images, 8 to 16 (0 = from each frame's maximum)
       bit_depth: 0

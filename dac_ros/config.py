@@ -8,6 +8,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import dataclass, field
+from dataclasses import fields as dataclass_fields
 from functools import cached_property
 from pathlib import Path
 from typing import Any
@@ -26,6 +27,7 @@ from .settings import (
     SETTINGS_BY_NAME,
     Setting,
 )
+from .tuning import ParallaxConfig, RescueConfig
 
 __all__ = [
     "NODE_SETTINGS",
@@ -62,6 +64,8 @@ class PipelineConfig:
     refine_threshold: float = 3.0
     visible_ncc: float = visibility.VISIBLE_NCC  # occlusion.visible_ncc
     detector_name: str = "susan"  # a key of dac_ros.detector.DETECTORS
+    rescue: RescueConfig = field(default_factory=RescueConfig)
+    parallax: ParallaxConfig = field(default_factory=ParallaxConfig)
 
     def __post_init__(self):
         self.detector  # noqa: B018 -- an unknown name or settings it cannot take fail here
@@ -149,7 +153,19 @@ def pipeline_config(values: Mapping[str, Any] | None = None) -> PipelineConfig:
         refine_threshold=v["refine.threshold"],
         visible_ncc=v["occlusion.visible_ncc"],
         detector_name=v["detector"],
+        rescue=_grouped(RescueConfig, "rescue", v),
+        parallax=_grouped(ParallaxConfig, "parallax", v),
     )
+
+
+def _grouped(config_class, group: str, v: dict):
+    """``config_class`` from the checked settings ``v`` named ``group.<field>``."""
+    try:
+        return config_class(
+            **{f.name: v[f"{group}.{f.name}"] for f in dataclass_fields(config_class)}
+        )
+    except ValueError as error:
+        raise ValueError(f"{group}: {error}") from None
 
 
 def _detector(v: dict) -> susan.SusanConfig:
@@ -382,6 +398,8 @@ GROUP_PURPOSES = {
     "dac": "the DAC network's schedules and stop rule",
     "prior": "the motion prediction DAC starts from",
     "pipeline": "resets and the track rescue",
+    "rescue": "the track rescue's alignment (tuned numbers)",
+    "parallax": "the parallax check and correction (tuned numbers)",
     "refine": "an optional model check of the matches",
     "occlusion": "what the occlusion maps call a feature DAC left unmatched",
 }
@@ -407,11 +425,19 @@ def _groups() -> dict[str, list[Setting]]:
     return groups
 
 
+#: Groups of tuned numbers, which the README's table counts instead of listing.
+TUNING_GROUPS = ("rescue", "parallax")
+
+
 def parameter_summary_markdown() -> str:
-    """The README's parameter table: each group, what it is for, its names and defaults."""
+    """The README's parameter table: each group, what it is for, its names and defaults (the
+    tuning groups' count: docs/parameters.md lists them).
+    """
     lines = ["| group | for | parameters (default) |", "|---|---|---|"]
     for group, settings in _groups().items():
         names = ", ".join(f"`{s.name}` {_shown(s.default)}" for s in settings)
+        if group in TUNING_GROUPS:
+            names = f"{len(settings)} settings `{group}.*`: docs/parameters.md"
         lines.append(f"| {group or '(none)'} | {GROUP_PURPOSES[group]} | {names} |")
     return "\n".join(lines) + "\n"
 

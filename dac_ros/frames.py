@@ -298,7 +298,7 @@ def frame_attributes(
     )
     columns = config.attributes.column_names()
     field = (
-        parallax_field(alignment, gray)
+        parallax_field(alignment, gray, config.parallax)
         if config.prior.parallax and {"x", "y"} <= set(columns)
         else None
     )

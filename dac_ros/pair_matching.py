@@ -202,7 +202,7 @@ def parallax_checked(
         or not len(result.matches)
     ):
         return result, 0
-    field = parallax_field(alignment, gray)
+    field = parallax_field(alignment, gray, config.parallax)
     if field is None or alignment is None or not field.shows_parallax:
         return result, 0
     i, j = result.matches[:, 0], result.matches[:, 1]

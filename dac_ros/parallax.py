@@ -15,19 +15,20 @@ residual. Then the prediction at a feature p is corrected by the residual of its
 (:meth:`ParallaxField.seen_from_first`). Two kinds of placement are off H without parallax:
 
 * lost ones (LK's failures), whose residuals are scattered: a placement counts as parallax
-  only if it is off H by more than OFF_MODEL_PX *and* agrees within AGREE_PX with the median
+  only if it is off H by more than ``off_model_px`` *and* agrees within ``agree_px`` with the median
   of its GATE_NEIGHBOURS nearest other placements (coherent);
 * slipped ones, on a repeated structure (a lattice tower, a brick wall, a page of text): LK
   can converge a period away, the whole structure coherently. There frame 2 looks the same at
   the placement and where H puts it, so a placement off H whose 13 x 13 px neighbourhood in
-  frame 2 correlates with the one at ``H(origin)`` by AMBIGUOUS_NCC or more is ambiguous: it
+  frame 2 correlates with the one at ``H(origin)`` by ``ambiguous_ncc`` or more is ambiguous: it
   neither counts nor votes in the flow. (Measured on bench/quality.py's pairs: coherent
   placements of the stereo pair correlate at a median of 0.08, 90 % below 0.50; the slipped
   clusters of the homography pairs at medians of 0.53-0.92, every one of their placements
   wrong.)
 
-The correction is made when at least MIN_COHERENT coherent, unambiguous placements remain and
-they are at least MIN_SHARE of all placements.
+The correction is made when at least ``min_coherent`` coherent, unambiguous placements remain
+and they are at least ``min_share`` of all placements (the ``parallax.*`` settings,
+:class:`~dac_ros.tuning.ParallaxConfig`).
 """
 
 from __future__ import annotations
@@ -40,18 +41,14 @@ from .kernels.neighbours import local_median
 from .patches import PATCH_HALF, correlation
 from .prior import transformed
 from .tracks import Alignment
+from .tuning import ParallaxConfig
 from .visibility import carried_positions
 
 __all__ = [
-    "AFFINE_AGREE_PX",
-    "AGREE_PX",
-    "AMBIGUOUS_NCC",
+    "DEFAULT_PARALLAX",
     "FLOW_NEIGHBOURS",
     "GATE_NEIGHBOURS",
-    "MIN_COHERENT",
     "MIN_NEIGHBOURS",
-    "MIN_SHARE",
-    "OFF_MODEL_PX",
     "PATCH_HALF",
     "RADIUS_PX",
     "ParallaxField",
@@ -61,17 +58,12 @@ __all__ = [
     "placed_seen_from_first",
 ]
 
-#: A placement is off the homography beyond this residual, px.
-OFF_MODEL_PX = 4.0
-#: ... and coherent when its residual lies this close to its neighbours' median, px ...
-AGREE_PX = 1.5
-#: A match that the median misses agrees with the local motion within this distance of its
-#: nearest placements' affine motion, px: tighter than AGREE_PX, since a fit of six numbers
-#: to a dozen placements follows a wrong match more readily than a median does.
-AFFINE_AGREE_PX = 0.7
+#: The check's settings when none are given: ``parallax.*``.
+DEFAULT_PARALLAX = ParallaxConfig()
 #: A frame-2 feature is one of the alignment's placements within this distance of it, px.
 OWN_PX = 1e-3
-#: ... over this many nearest other placements (at least MIN_NEIGHBOURS within RADIUS_PX).
+#: A placement is coherent by the median of this many nearest other placements (at least
+#: MIN_NEIGHBOURS within RADIUS_PX).
 GATE_NEIGHBOURS = 6
 #: The correction takes the median residual of this many placements nearest to a feature.
 FLOW_NEIGHBOURS = 5
@@ -79,13 +71,6 @@ FLOW_NEIGHBOURS = 5
 RADIUS_PX = 40.0
 #: Fewest neighbours a median must have.
 MIN_NEIGHBOURS = 3
-#: An off-model placement is ambiguous when frame 2 correlates this well (NCC) between its
-#: neighbourhood and the one where the homography puts its origin.
-AMBIGUOUS_NCC = 0.5
-#: The correction is made with at least this many coherent placements off the homography ...
-MIN_COHERENT = 50
-#: ... that are at least this share of all placements.
-MIN_SHARE = 0.15
 
 
 @dataclass(frozen=True)
@@ -93,7 +78,7 @@ class ParallaxField:
     """The alignment's residual field: ``sites`` (K, 2) px in frame 2, the placements that vote
     (all but the ambiguous ones off the homography), ``offsets`` (K, 2) px their residuals from
     ``homography`` (3, 3, frame 1 -> frame 2); ``coherent`` placements off it coherently, a
-    ``share`` of all the alignment's placements.
+    ``share`` of all the alignment's placements; ``settings`` the check's.
     """
 
     sites: np.ndarray
@@ -101,11 +86,12 @@ class ParallaxField:
     homography: np.ndarray
     coherent: int
     share: float
+    settings: ParallaxConfig = DEFAULT_PARALLAX
 
     @property
     def shows_parallax(self) -> bool:
-        """At least MIN_COHERENT coherent placements, and MIN_SHARE of all."""
-        return self.coherent >= MIN_COHERENT and self.share >= MIN_SHARE
+        """At least ``min_coherent`` coherent placements, and ``min_share`` of all."""
+        return self.coherent >= self.settings.min_coherent and self.share >= self.settings.min_share
 
     def flow(self, points: np.ndarray) -> np.ndarray:
         """(N, 2) px: the median offset of the FLOW_NEIGHBOURS sites nearest to each of
@@ -125,10 +111,13 @@ class ParallaxField:
         return transformed(np.linalg.inv(self.homography), points - self.flow(points))
 
 
-def parallax_field(alignment: Alignment | None, gray: np.ndarray) -> ParallaxField | None:
+def parallax_field(
+    alignment: Alignment | None, gray: np.ndarray, settings: ParallaxConfig = DEFAULT_PARALLAX
+) -> ParallaxField | None:
     """The residual field of ``alignment`` in frame 2 (``gray``, (H, W) uint8, where it placed
     the features), with its coherent count (module docstring; 0, uncounted, where fewer than
-    MIN_COHERENT placements are off the homography at all); None without a motion.
+    ``settings.min_coherent`` placements are off the homography at all); None without a
+    motion.
     """
     if alignment is None or alignment.motion is None:
         return None
@@ -136,20 +125,21 @@ def parallax_field(alignment: Alignment | None, gray: np.ndarray) -> ParallaxFie
     found = np.asarray(alignment.found, np.float64).reshape(-1, 2)
     predicted = transformed(homography, alignment.origins)
     residual = found - predicted
-    off = np.hypot(*residual.T) > OFF_MODEL_PX
-    if off.sum() < MIN_COHERENT:  # (the common case: nothing to correlate or count)
-        return ParallaxField(found, residual, homography, 0, 0.0)
+    off = np.hypot(*residual.T) > settings.off_model_px
+    if off.sum() < settings.min_coherent:  # (the common case: nothing to correlate or count)
+        return ParallaxField(found, residual, homography, 0, 0.0, settings)
     ambiguous = np.zeros(len(found), bool)
-    ambiguous[off] = neighbourhood_correlation(gray, found[off], predicted[off]) >= AMBIGUOUS_NCC
+    correlated = neighbourhood_correlation(gray, found[off], predicted[off])
+    ambiguous[off] = correlated >= settings.ambiguous_ncc
     voting = ~ambiguous
     sites, offsets = found[voting], residual[voting]
     candidates = off & voting
     median, count = local_median(
         found[candidates], sites, offsets, GATE_NEIGHBOURS, RADIUS_PX, True
     )
-    agrees = (count >= MIN_NEIGHBOURS) & (np.hypot(*(residual[candidates] - median).T) < AGREE_PX)
-    coherent = int(agrees.sum())
-    return ParallaxField(sites, offsets, homography, coherent, coherent / len(found))
+    close = np.hypot(*(residual[candidates] - median).T) < settings.agree_px
+    coherent = int(((count >= MIN_NEIGHBOURS) & close).sum())
+    return ParallaxField(sites, offsets, homography, coherent, coherent / len(found), settings)
 
 
 def placed_seen_from_first(
@@ -181,8 +171,8 @@ def agreeing(
 
     A match ``first`` (M, 2) px in frame 1 -> ``second`` (M, 2) px in frame 2 agrees if
 
-        |seen_from_first(second) - first| <= AGREE_PX         (the neighbours' median), or
-        |A first + t - second| <= AFFINE_AGREE_PX              (their affine motion)
+        |seen_from_first(second) - first| <= agree_px          (the neighbours' median), or
+        |A first + t - second| <= affine_agree_px              (their affine motion)
 
     with ``[A | t]`` the least-squares affine fit of the placements nearest to ``first``
     (:func:`~dac_ros.visibility.carried_positions`). The median follows a shift only; where
@@ -191,12 +181,13 @@ def agreeing(
     """
     first = np.asarray(first, np.float64).reshape(-1, 2)
     second = np.asarray(second, np.float64).reshape(-1, 2)
-    agree = np.hypot(*(field.seen_from_first(second) - first).T) <= AGREE_PX
+    settings = field.settings
+    agree = np.hypot(*(field.seen_from_first(second) - first).T) <= settings.agree_px
     doubted = np.flatnonzero(~agree)
     if len(doubted) and len(alignment.origins):
         carried = carried_positions(first[doubted], alignment.origins, alignment.found)
         with np.errstate(invalid="ignore"):
-            agree[doubted] = np.hypot(*(carried - second[doubted]).T) <= AFFINE_AGREE_PX
+            agree[doubted] = np.hypot(*(carried - second[doubted]).T) <= settings.affine_agree_px
     return agree
 
 

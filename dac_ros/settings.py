@@ -24,6 +24,7 @@ from .dac import DacConfig
 from .detector import DETECTORS
 from .image_codec import DecodeConfig
 from .prior import PriorConfig
+from .tuning import ParallaxConfig, RescueConfig
 
 __all__ = [
     "NODE_SETTINGS",
@@ -61,6 +62,7 @@ _SUSAN, _ATTRIBUTES, _DAC, _DECODE, _PRIOR = (
     DecodeConfig(),
     PriorConfig(),
 )
+_RESCUE, _PARALLAX = RescueConfig(), ParallaxConfig()
 _DAC_DELTA = _DAC.delta or (0.0, 0.0)  # the pipeline's default is a schedule, never None
 
 SETTINGS: tuple[Setting, ...] = (
@@ -558,9 +560,121 @@ SETTINGS: tuple[Setting, ...] = (
         "pipeline.rescue_alignment",
         True,
         "Keep tracks alive: each feature of the previous frame is looked for in this one by "
-        "aligning its 13 x 13 px neighbourhood (pyramidal Lucas-Kanade from where it is "
-        "expected, forward-backward check 0.3 px) and placed where it is found, replacing a "
-        "detection within 2 px; DAC matches these features like any other",
+        "aligning its neighbourhood (pyramidal Lucas-Kanade from where it is expected, "
+        "forward-backward check: the rescue.* settings) and placed where it is found, "
+        "replacing a detection within 2 px; DAC matches these features like any other",
+    ),
+    # The track rescue's alignment and the parallax check: tuned numbers (docs/design.md)
+    Setting(
+        "rescue.window",
+        _RESCUE.window,
+        "Alignment window side where a motion is predicted (stream, gyro), px",
+        3,
+        101,
+    ),
+    Setting(
+        "rescue.retry_window",
+        _RESCUE.retry_window,
+        "Alignment window side from the next prediction or a motion found, px",
+        3,
+        101,
+    ),
+    Setting("rescue.levels", _RESCUE.levels, "Pyramid levels of those alignments", 0, 8),
+    Setting(
+        "rescue.search_window",
+        _RESCUE.search_window,
+        "Alignment window side where no motion is predicted (a first pair), px",
+        3,
+        101,
+    ),
+    Setting("rescue.search_levels", _RESCUE.search_levels, "Pyramid levels of that search", 0, 8),
+    Setting(
+        "rescue.search_share",
+        _RESCUE.search_share,
+        "The wide search runs while more than this share of the features is still unfound",
+        0.0,
+        1.0,
+    ),
+    Setting(
+        "rescue.search_probe",
+        _RESCUE.search_probe,
+        "Features the wide search tries first: if they fit no homography, the coarse pass "
+        "gives the motion instead",
+        1,
+        100000,
+    ),
+    Setting(
+        "rescue.retry_same_px",
+        _RESCUE.retry_same_px,
+        "Features still unfound are aligned again from the motion the others found, unless "
+        "that start is within this of one tried, px",
+        0.0,
+        1e6,
+    ),
+    Setting(
+        "rescue.round_trip_px",
+        _RESCUE.round_trip_px,
+        "Forward-backward check: the way back must land within this of the origin, px",
+        0.0,
+        100.0,
+    ),
+    Setting(
+        "rescue.check_levels",
+        _RESCUE.check_levels,
+        "Pyramid levels of the way back (it starts at the origin)",
+        0,
+        8,
+    ),
+    Setting(
+        "rescue.spacing_px",
+        _RESCUE.spacing_px,
+        "A detection this close to a placed feature is the same corner (dropped), px",
+        0.0,
+        100.0,
+    ),
+    Setting(
+        "parallax.off_model_px",
+        _PARALLAX.off_model_px,
+        "A placement is off the alignment's homography beyond this residual, px",
+        0.0,
+        1000.0,
+    ),
+    Setting(
+        "parallax.agree_px",
+        _PARALLAX.agree_px,
+        "Coherent: its residual within this of its neighbours' median; a match agrees with "
+        "the local motion within this, px",
+        0.0,
+        100.0,
+    ),
+    Setting(
+        "parallax.affine_agree_px",
+        _PARALLAX.affine_agree_px,
+        "A match the median misses agrees within this of its neighbours' affine motion, px",
+        0.0,
+        100.0,
+    ),
+    Setting(
+        "parallax.ambiguous_ncc",
+        _PARALLAX.ambiguous_ncc,
+        "An off-model placement is ambiguous (repeated structure) when frame 2 correlates "
+        "this well there and where the homography puts it (NCC)",
+        -1.0,
+        1.0,
+    ),
+    Setting(
+        "parallax.min_coherent",
+        _PARALLAX.min_coherent,
+        "The correction needs at least this many coherent placements off the homography",
+        0,
+        100000,
+    ),
+    Setting(
+        "parallax.min_share",
+        _PARALLAX.min_share,
+        "... and this share of all placements",
+        0.0,
+        1.0,
     ),
     Setting(
         "image.bit_depth",

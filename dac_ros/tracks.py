@@ -15,53 +15,10 @@ from .coarse import searched_motion
 from .config import PipelineConfig
 from .kernels.susan_kernels import near_any, spaced_after
 from .prior import MotionFit, MotionPrior, PriorConfig, fit_motion, transformed
+from .tuning import RescueConfig
 
-#: A rescued feature is dropped when it lies closer than this to a feature of the frame, px.
-RESCUE_SPACING = 2.0
-#: The alignment of the rescue (pyramidal Lucas-Kanade): window side, px; pyramid levels above
-#: the frame (each halves it: motions up to about ``(ALIGNMENT_WINDOW / 2) * 2**levels`` px
-#: away from the prediction are found); the longest distance, px, from the track's position
-#: in the previous frame to where the alignment from the found position back lands, and the
-#: pyramid levels of that way back: it starts at the origin, so a right position needs none
-#: (measured on bench/quality.py and bench/tracks.py: 0 levels and 0.3 px gave as many right
-#: positions as 3 levels and 1 px, fewer wrong ones, in a quarter of the way back's time).
-#: The window where a motion is predicted (the stream's, the gyro's): 9 px. Against 13 px
-#: (commit 907fd67, one run each): bench/tracks.py 3458 / 3648 / 3619 long tracks vs 3503 / 3651 /
-#: 3605, link precision 0.986-0.995 vs 0.988-0.996; bench/gyro.py with the gyro 4602 / 2522 /
-#: 2509 vs 4646 / 2509 / 2476; the node's frame 23.3 vs 33.5 ms (OpenCV's LK costs 1.5 ms for
-#: 1000 points at 9 px, 3.7 at 13: its rows go in 8-pixel vectors). Those the first prediction
-#: did not find are aligned from the next with :data:`RETRY_WINDOW`: at 9 px too, the gyro
-#: bench's rotations of 10 deg per frame without the gyro lost 7 % of their tracks (2326 vs
-#: 2495); 13 px keeps them (2488). Single pairs (bench/quality.py) have no prediction: they
-#: use :data:`SEARCH_WINDOW`.
-ALIGNMENT_WINDOW = 9
-RETRY_WINDOW = 13
-ALIGNMENT_LEVELS = 3
-#: Window side, px, and pyramid levels where no motion is predicted (a first pair, a matcher
-#: without priors, a predicted motion that was wrong): wider, as KLT's usual
-#: 21 x 21, for the motion is unknown. On
-#: bench/quality.py's pairs, against 13 px: consecutive 619 correct vs 580, stereo 338 vs
-#: 291, sweep 724 vs 683 (5 px) and 437 vs 421 (50 px), 356 vs 364 (70 px); 25 and 31 px
-#: lost at 50-70 px, 4 levels fell below P@3 0.95 at 50 px.
-SEARCH_WINDOW = 21
-SEARCH_LEVELS = 3
-#: ... where more than this share of the features is still to be found (else a predicted
-#: motion found the others; a 21 px window for the rest lowered bench/tracks.py's slow pans
-#: from 3508 to 3451 long tracks, link precision 0.987 to 0.982).
-SEARCH_SHARE = 0.5
-#: ... on a sample of this many first (spread over the features): if their placements fit no
-#: homography, the rest are not searched (the coarse pass gives the motion instead), which
-#: saves about four fifths of the search where the motion is beyond its reach.
-SEARCH_PROBE = 200
-#: Features no prediction found are aligned once more from where the homography that the found
-#: ones agree on puts them (:data:`RETRY_WINDOW`), unless that is within this many px of a
-#: start already tried (the same start gives the same result). On bench/quality.py's pairs
-#: (commit 03a1a8d), whose only prediction is no motion: consecutive 623 -> 640 correct, sweep
-#: 25 px 620 -> 678, 50 px 454 -> 524, 70 px 379 -> 444, stereo 508 -> 572, P@3 within 0.002
-#: or higher.
-RETRY_SAME_PX = 1.0
-ALIGNMENT_ROUND_TRIP = 0.3
-ALIGNMENT_CHECK_LEVELS = 0
+#: The rescue's settings when none are given: ``rescue.*``.
+DEFAULT_RESCUE = RescueConfig()
 #: Points aligned between two checks of the frame's deadline (a frame of 1000 features is one
 #: block: the pyramids are built once; 20 000 features at 4K are 10 blocks of 50-100 ms).
 ALIGNMENT_BLOCK = 2048
@@ -125,23 +82,24 @@ def aligned_rescue(
 
     Every feature of ``basis``, the longest found first (``ages``), is expected where
     :func:`predicted_motions` puts it, else at its position plus its last ``displacement``
-    (no motion predicted: searched with :data:`SEARCH_WINDOW` and :data:`SEARCH_LEVELS`);
+    (no motion predicted: searched with ``rescue.search_window`` and ``search_levels``);
     its neighbourhood is aligned to this frame from there (:func:`aligned_positions`, with
-    :data:`ALIGNMENT_WINDOW`; those not found are aligned again from the next prediction, with
-    :data:`RETRY_WINDOW`, so a wrong gyro does not lose the tracks; those still not found, once
-    more from where the homography the found ones agree on puts them, where that is a new
-    start: :data:`RETRY_SAME_PX`). Where they agree on none (no prediction and a motion
-    beyond the pyramid's reach, or a wrong one; ``prior.mode`` stream), the coarse pass's
-    motion (:func:`~dac_ros.coarse.searched_motion`, whatever the turn and shift) is the
-    start of those not found. With nothing predicted, these last alignments run in this
-    frame warped back by the motion (:func:`aligned_through`): the windows only shift, so
-    a turn beyond about 10 degrees would lose them. A feature is placed where
-    it lands, with the SUSAN values of that pixel
-    (:func:`~dac_ros.susan.features_at`), unless one placed before is within
-    :data:`RESCUE_SPACING` px; a detection that close to a placed feature is dropped as the
-    same corner (its track goes on at the aligned position, without the detector's jitter).
-    So a track in view does not depend on the detector finding its corner again; DAC
-    matches the placed features like any other, and their attributes decide.
+    ``rescue.window``; those not found are aligned again from the next prediction, with
+    ``rescue.retry_window``, so a wrong gyro does not lose the tracks; those still not found,
+    once more from where the homography the found ones agree on puts them, where that is a new
+    start: ``rescue.retry_same_px``; the settings are ``config.rescue``). Where they agree
+    on none (no prediction and a motion beyond the pyramid's reach, or a wrong one;
+    ``prior.mode`` stream), the coarse pass's motion
+    (:func:`~dac_ros.coarse.searched_motion`, whatever the turn and shift) is the start of
+    those not found. With nothing predicted, these last alignments run in this frame warped
+    back by the motion (:func:`aligned_through`): the windows only shift, so a turn beyond
+    about 10 degrees would lose them. A feature is placed where it lands, described by the
+    detector there (:meth:`~dac_ros.detector.Detector.features_at`), unless one placed
+    before is within ``rescue.spacing_px``; a detection that close to a placed feature is
+    dropped as the same corner (its track goes on at the aligned position, without the
+    detector's jitter). So a track in view does not depend on the detector finding its
+    corner again; DAC matches the placed features like any other, and their attributes
+    decide.
 
     The placed features come after the detections and take the places of the weakest ones,
     so the frame keeps at most ``max_features`` features. ``gray`` is the frame, ``smoothed``
@@ -186,7 +144,7 @@ def aligned_rescue(
     known = np.flatnonzero(np.all(np.isfinite(search.found), axis=1))
     alignment = Alignment(search.origins[known], search.found[known], fit, coarse_searched, coarse)
     features, ages, displacement = _placed(
-        features, smoothed, detector, search, known, basis.ages[longest_first]
+        features, smoothed, detector, search, known, basis.ages[longest_first], config.rescue
     )
     own = AlignmentBasis(
         gray.copy(),
@@ -201,17 +159,17 @@ def aligned_rescue(
     return features, own, alignment
 
 
-def _placed(features, smoothed, detector, search, known: np.ndarray, ages: np.ndarray):
+def _placed(features, smoothed, detector, search, known, ages, rescue: RescueConfig):
     """The frame's features with those ``search`` found (``known``: their indices) placed:
-    each inside the detector's border and :data:`RESCUE_SPACING` px from one placed before,
+    each inside the detector's border and ``rescue.spacing_px`` from one placed before,
     a detection that close dropped as the same corner, the placed ones after the detections
     in the places of the weakest; with each feature's age (``ages``: the origins' tracks,
     + 1 once placed; 1 for a detection) and displacement (0 for a detection), px.
     """
     origins, found = search.origins, search.found
     placed = known[detector.inside(found[known], smoothed.shape)]
-    placed = placed[spaced_after(found[placed], 0, RESCUE_SPACING)]
-    same_corner = near_any(features.xy.astype(np.float64), found[placed], RESCUE_SPACING)
+    placed = placed[spaced_after(found[placed], 0, rescue.spacing_px)]
+    same_corner = near_any(features.xy.astype(np.float64), found[placed], rescue.spacing_px)
     features = features.take(~same_corner)
     limit = detector.max_features
     if limit is not None:
@@ -225,13 +183,6 @@ def _placed(features, smoothed, detector, search, known: np.ndarray, ages: np.nd
     return features, ages, displacement
 
 
-#: The windows and pyramid levels of the rescue's alignments: from a predicted motion, from
-#: the next prediction or a motion found, and the search where nothing predicted it.
-_PREDICTED = {"window": ALIGNMENT_WINDOW, "levels": ALIGNMENT_LEVELS}
-_RETRIED = {"window": RETRY_WINDOW, "levels": ALIGNMENT_LEVELS}
-_SEARCHED = {"window": SEARCH_WINDOW, "levels": SEARCH_LEVELS}
-
-
 class _Search:
     """The rescue's alignments of ``origins`` (M, 2) px of ``gray1`` into ``gray2``, step by
     step: ``found`` (M, 2) px holds where each was found (NaN: not yet), each step aligning
@@ -241,6 +192,11 @@ class _Search:
     def __init__(self, gray1, gray2, origins: np.ndarray, config: PipelineConfig, deadline):
         self.gray1, self.gray2, self.origins = gray1, gray2, origins
         self.config, self.deadline = config, deadline
+        self.rescue = rescue = config.rescue
+        checked = {"round_trip_px": rescue.round_trip_px, "check_levels": rescue.check_levels}
+        self.predicted, self.retried, self.searched = (
+            how | checked for how in (rescue.predicted, rescue.retried, rescue.searched)
+        )
         self.found = np.full_like(origins, np.nan)
 
     def lost(self) -> np.ndarray:
@@ -258,7 +214,7 @@ class _Search:
         (:func:`aligned_through`).
         """
         self.found[index] = aligned_through(
-            self.gray1, self.gray2, self.origins[index], homography, _RETRIED, self.deadline
+            self.gray1, self.gray2, self.origins[index], homography, self.retried, self.deadline
         )
 
     def fitted(self) -> MotionFit | None:
@@ -278,13 +234,14 @@ class _Search:
             # the last prediction (no motion) searches wider, unless a motion found most
             # features already: those left are mostly hidden or changed, and a wider window
             # passes wrong ones
-            unknown = k == motions and len(lost) > SEARCH_SHARE * len(self.origins)
-            how = _SEARCHED if unknown else _RETRIED if k else _PREDICTED
-            if unknown and self.config.prior.mode == "stream" and len(lost) > 2 * SEARCH_PROBE:
+            unknown = k == motions and len(lost) > self.rescue.search_share * len(self.origins)
+            how = self.searched if unknown else self.retried if k else self.predicted
+            sample = self.rescue.search_probe
+            if unknown and self.config.prior.mode == "stream" and len(lost) > 2 * sample:
                 # a sample first: where its placements fit no motion, neither will the rest's
                 # (the coarse pass comes next); each point is aligned on its own, so a split
                 # changes no position
-                probe = lost[:: len(lost) // SEARCH_PROBE]
+                probe = lost[:: len(lost) // sample]
                 self.align(probe, prediction[probe], how)
                 lost = np.setdiff1d(lost, probe)
                 if self.fitted() is None:
@@ -317,17 +274,18 @@ class _Search:
     def from_the_fit(self, fit: MotionFit, predictions: list[np.ndarray], *, predicted: bool):
         """What the predictions missed, aligned again from where ``fit``'s motion puts it (a
         first pair's search: the features beyond its reach), unless a prediction started
-        within :data:`RETRY_SAME_PX` of there; without a ``predicted`` motion, in ``gray2``
+        within ``rescue.retry_same_px`` of there; without a ``predicted`` motion, in ``gray2``
         warped back by it (the motion may turn the windows beyond their reach).
         """
         lost = self.lost()
         start = transformed(fit.homography, self.origins[lost])
         tried = [
-            np.hypot(*(start - prediction[lost]).T) < RETRY_SAME_PX for prediction in predictions
+            np.hypot(*(start - prediction[lost]).T) < self.rescue.retry_same_px
+            for prediction in predictions
         ]
         lost, start = lost[~np.any(tried, axis=0)], start[~np.any(tried, axis=0)]
         if predicted:
-            self.align(lost, start, _RETRIED)
+            self.align(lost, start, self.retried)
         else:
             self.align_through(lost, fit.homography)
 
@@ -432,8 +390,10 @@ def aligned_positions(
     origins: np.ndarray,
     expected: np.ndarray,
     *,
-    window: int = ALIGNMENT_WINDOW,
-    levels: int = ALIGNMENT_LEVELS,
+    window: int = DEFAULT_RESCUE.window,
+    levels: int = DEFAULT_RESCUE.levels,
+    round_trip_px: float = DEFAULT_RESCUE.round_trip_px,
+    check_levels: int = DEFAULT_RESCUE.check_levels,
     deadline: float | None = None,
 ) -> np.ndarray:
     """(N, 2) float64: where the neighbourhoods of ``origins`` (N, 2) in ``before`` are in
@@ -444,11 +404,11 @@ def aligned_positions(
     many features stops within a block's time; each point is aligned on its own, so the
     positions are the same.
 
-    Pyramidal Lucas-Kanade (``cv2.calcOpticalFlowPyrLK``, :data:`ALIGNMENT_WINDOW`,
-    :data:`ALIGNMENT_LEVELS`) starting at ``expected``, then from the found position back to
-    ``before``, starting at the origin (:data:`ALIGNMENT_CHECK_LEVELS`): a position counts
-    when both runs converge and the way back lands within :data:`ALIGNMENT_ROUND_TRIP` px of
-    its origin (the forward-backward check). ``before``
+    Pyramidal Lucas-Kanade (``cv2.calcOpticalFlowPyrLK``, a ``window`` px window, ``levels``
+    pyramid levels) starting at ``expected``, then from the found position back to
+    ``before``, starting at the origin (``check_levels``): a position counts when both runs
+    converge and the way back lands within ``round_trip_px`` of its origin (the
+    forward-backward check; defaults: :class:`~dac_ros.tuning.RescueConfig`'s). ``before``
     and ``now`` are uint8 frames of one size.
     """
     found = np.full((len(origins), 2), np.nan)
@@ -459,18 +419,23 @@ def aligned_positions(
             check(deadline, "track rescue")
             part = slice(block, block + ALIGNMENT_BLOCK)
             found[part] = aligned_positions(
-                before, now, origins[part], expected[part], window=window, levels=levels
+                before,
+                now,
+                origins[part],
+                expected[part],
+                window=window,
+                levels=levels,
+                round_trip_px=round_trip_px,
+                check_levels=check_levels,
             )
         return found
     start = np.ascontiguousarray(origins, np.float32).reshape(-1, 1, 2)
     guess = np.ascontiguousarray(expected, np.float32).reshape(-1, 1, 2)
     forward, status = _lucas_kanade(before, now, start, guess, window, levels)
-    backward, status_back = _lucas_kanade(
-        now, before, forward, start, window, ALIGNMENT_CHECK_LEVELS
-    )
+    backward, status_back = _lucas_kanade(now, before, forward, start, window, check_levels)
     round_trip = np.linalg.norm(backward.reshape(-1, 2) - start.reshape(-1, 2), axis=1)
     good = (status.ravel() == 1) & (status_back.ravel() == 1)
-    good &= round_trip <= ALIGNMENT_ROUND_TRIP
+    good &= round_trip <= round_trip_px
     found[good] = forward.reshape(-1, 2)[good]
     return found
 

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from skimage import data
 
-from dac_ros import gyro, tracks
+from dac_ros import gyro
 from dac_ros.camera import CameraModel
 from dac_ros.config import pipeline_config
 from dac_ros.gyro import GyroBuffer, GyroConfig, rotation_from_rates, rotation_homography
@@ -245,10 +245,10 @@ def test_the_pipeline_uses_a_gyro_prior_and_drops_a_wrong_one(camera):
     assert all(prior != "gyro" and rejected >= 1 for _, _, prior, rejected in stuck_run[2:])
 
 
-def test_the_gyro_seeds_the_track_alignment_and_a_wrong_one_costs_nothing(camera, monkeypatch):
+def test_the_gyro_seeds_the_track_alignment_and_a_wrong_one_costs_nothing(camera):
     """With the defaults the gyro's prediction is where the rescue's alignment starts, and
     every pair takes the aligned motion as its prior. The features that a start without the
-    gyro misses are aligned again from the motion the others found (tracks.RETRY_SAME_PX), so
+    gyro misses are aligned again from the motion the others found (rescue.retry_same_px), so
     both find as many (measured: 4282 with the gyro, 4256 without, over five pairs); with
     that retry off, the gyro's start is what finds them (4282 against 3977). A reversed or
     stuck gyro is never the accepted prior and loses no correct matches.
@@ -259,9 +259,9 @@ def test_the_gyro_seeds_the_track_alignment_and_a_wrong_one_costs_nothing(camera
     assert [p[2] for p in with_gyro] == [p[2] for p in without] == ["aligned"] * 5
     assert all(c >= 0.95 * m for c, m, _, _ in with_gyro)
     assert sum(c for c, *_ in with_gyro) >= 0.98 * sum(c for c, *_ in without)
-    with monkeypatch.context() as patch:
-        patch.setattr(tracks, "RETRY_SAME_PX", np.inf)  # every start counts as tried
-        seeded, unseeded = run_pairs(camera, gyro), run_pairs(camera, lambda t: None)
+    every_start_tried = {"rescue.retry_same_px": 1e6}
+    seeded = run_pairs(camera, gyro, every_start_tried)
+    unseeded = run_pairs(camera, lambda t: None, every_start_tried)
     assert sum(c for c, *_ in seeded) >= 1.05 * sum(c for c, *_ in unseeded)
     for wrong in (run_pairs(camera, reversed_gyro), run_pairs(camera, stuck_gyro)[2:]):
         assert all(c >= 0.94 * m and prior != "gyro" for c, m, prior, _ in wrong)

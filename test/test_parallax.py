@@ -54,6 +54,12 @@ def test_features_are_predicted_by_their_neighbours_offset():
     field = parallax.parallax_field(_alignment(origins, found), _texture())
     near = origins[:, 0] >= 320
     assert field.shows_parallax
+    # the gate is the parallax.* settings': with a count above the coherent ones it is shut
+    strict = pipeline_config({"parallax.min_coherent": field.coherent + 1}).parallax
+    gated = parallax.parallax_field(_alignment(origins, found), _texture(), strict)
+    assert gated.coherent == field.coherent and not gated.shows_parallax
+    with pytest.raises(ValueError, match=r"parallax\.min_share=2\.0 is outside"):
+        pipeline_config({"parallax.min_share": 2.0})
     assert 0.9 * near.sum() <= field.coherent <= near.sum()  # (a few alike 30 px on)
     rng = np.random.default_rng(0)
     # frame 1's features away from the depth edge: their 5 nearest placements in frame 2 lie on
@@ -84,7 +90,10 @@ def test_a_match_agrees_with_its_neighbours_affine_motion_where_the_median_misse
     second = first + [12.0, -5.0] + _looming(first)
 
     def by_median(second):
-        return np.hypot(*(field.seen_from_first(second) - first).T) <= parallax.AGREE_PX
+        return (
+            np.hypot(*(field.seen_from_first(second) - first).T)
+            <= parallax.DEFAULT_PARALLAX.agree_px
+        )
 
     assert (~by_median(second)).sum() >= 5  # where the nearest placements lie to one side
     assert parallax.agreeing(field, alignment, first, second).all()
@@ -125,7 +134,7 @@ def test_scattered_outliers_are_not_parallax(outliers):
     wrong = rng.random(len(GRID)) < outliers
     found[wrong] += rng.uniform(-40, 40, (wrong.sum(), 2))  # LK's lost placements
     field = parallax.parallax_field(_alignment(GRID, found), _texture())
-    assert field.share < parallax.MIN_SHARE / 3 and not field.shows_parallax
+    assert field.share < parallax.DEFAULT_PARALLAX.min_share / 3 and not field.shows_parallax
 
 
 def test_placements_slipped_along_a_repeated_structure_are_ambiguous():

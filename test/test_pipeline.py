@@ -11,7 +11,7 @@ from dac_ros import susan
 from dac_ros.config import SETTINGS, load_yaml_settings, pipeline_config
 from dac_ros.pipeline import FrameMatcher
 from dac_ros.testing import astronaut_sequence
-from dac_ros.tracks import ALIGNMENT_WINDOW, RETRY_WINDOW
+from dac_ros.tracks import DEFAULT_RESCUE
 
 
 def ns(seconds: float) -> int:
@@ -44,7 +44,7 @@ def test_consecutive_frames_match_with_known_motion(sequence):
         _, visible = sequence.expected(t - 1, result.keypoints1)
         x0, y0, x1, y1 = sequence.boxes[t - 1]
         x, y = result.keypoints1[:, 0], result.keypoints1[:, 1]
-        band = max(ALIGNMENT_WINDOW, RETRY_WINDOW) // 2
+        band = max(DEFAULT_RESCUE.window, DEFAULT_RESCUE.retry_window) // 2
         outline = (x >= x0 - band) & (x < x1 + band) & (y >= y0 - band) & (y < y1 + band)
         covered_occluded += result.dac.occluded1[~visible & ~outline].tolist()
     assert len(covered_occluded) >= 20 and np.mean(covered_occluded) >= 0.8

@@ -12,11 +12,7 @@ from dac_ros.config import pipeline_config
 from dac_ros.pipeline import FrameMatcher
 from dac_ros.testing import astronaut_sequence, moved_pair
 from dac_ros.tracks import (
-    ALIGNMENT_WINDOW,
-    RESCUE_SPACING,
-    RETRY_WINDOW,
-    SEARCH_LEVELS,
-    SEARCH_WINDOW,
+    DEFAULT_RESCUE,
     aligned_positions,
     aligned_rescue,
     aligned_through,
@@ -78,7 +74,7 @@ def test_features_at_refuses_positions_the_mask_would_leave():
     [((3.25, -2.75), (0.0, 0.0)), ((3.25, -2.75), (4.0, -3.0)), ((21.5, 12.75), (-18.0, -9.0))],
     ids=["exact-guess", "guess-5px-off", "guess-20px-off"],
 )
-@pytest.mark.parametrize("window", [ALIGNMENT_WINDOW, RETRY_WINDOW])
+@pytest.mark.parametrize("window", [DEFAULT_RESCUE.window, DEFAULT_RESCUE.retry_window])
 def test_alignment_finds_a_known_subpixel_shift(shift, guess_error, window):
     """The pyramid finds the neighbourhood from a prediction up to about 20 px off; found
     positions lie within 0.2 px of the truth (the median within 0.05: 8-bit frames). The
@@ -121,7 +117,7 @@ def test_alignment_drops_neighbourhoods_that_changed():
 @pytest.mark.jit_only
 def test_the_rescue_places_the_previous_features_spaced_and_within_the_budget():
     """After two frames, the third gets features where the previous frame's features are
-    found, after the detections it keeps: none of those within RESCUE_SPACING px of a placed
+    found, after the detections it keeps: none of those within ``rescue.spacing_px`` of a placed
     one (the same corner), placed ones as far from each other; max_features holds.
     """
     seq = astronaut_sequence(3, seed=5)
@@ -146,9 +142,9 @@ def test_the_rescue_places_the_previous_features_spaced_and_within_the_budget():
         assert np.all(np.diff(order) > 0)  # the kept detections in their order, strongest first
         if len(head):
             gaps = np.linalg.norm(head[:, None] - tail[None], axis=2)
-            assert gaps.min() >= RESCUE_SPACING
+            assert gaps.min() >= DEFAULT_RESCUE.spacing_px
         gaps = np.linalg.norm(tail[:, None] - tail[None], axis=2) + np.diag(np.full(len(tail), 9))
-        assert gaps.min() >= RESCUE_SPACING
+        assert gaps.min() >= DEFAULT_RESCUE.spacing_px
         # the placed features lie where the previous frame's features truly went
         truth, _ = seq.expected(1, previous.features.xy)
         nearest = np.linalg.norm(tail[:, None] - truth[None], axis=2).min(axis=1)
@@ -173,6 +169,31 @@ def test_without_a_frame_before_the_rescue_adds_nothing_and_starts_the_basis():
     assert np.all(own.ages == 1) and not own.displacement.any() and own.motion is None
     off = pipeline_config({"pipeline.rescue_alignment": False})
     assert aligned_rescue(seq.frames[2], smoothed, detected, own, off) == (detected, None, None)
+
+
+@pytest.mark.jit_only
+def test_the_rescue_takes_its_numbers_from_the_rescue_settings():
+    """The ``rescue.*`` settings reach the alignment: a forward-backward check that no
+    position passes places nothing, a window of the retry's size finds what the default does.
+    """
+    seq = astronaut_sequence(3, seed=5)
+    outcomes = {}
+    for name, settings in {
+        "defaults": {},
+        "no round trip passes": {"rescue.round_trip_px": 0.0},
+        "13 px everywhere": {"rescue.window": 13},
+    }.items():
+        config = pipeline_config(settings)
+        basis = None
+        for frame in seq.frames[:2]:
+            smoothed = config.susan.presmoothed(frame)
+            detected = config.susan.detect(smoothed, presmoothed=True)
+            _, basis, alignment = aligned_rescue(frame, smoothed, detected, basis, config)
+        outcomes[name] = len(alignment.found)
+    assert outcomes["defaults"] >= 800 and outcomes["no round trip passes"] == 0, outcomes
+    assert abs(outcomes["13 px everywhere"] - outcomes["defaults"]) <= 0.05 * outcomes["defaults"]
+    with pytest.raises(ValueError, match=r"rescue\.window=1 is outside"):
+        pipeline_config({"rescue.window": 1})
 
 
 @pytest.mark.jit_only
@@ -214,7 +235,12 @@ def test_features_beyond_the_searchs_reach_are_aligned_again_from_the_motion_it_
     detected2 = config.susan.detect(smoothed2, presmoothed=True)
     _, _, alignment = aligned_rescue(frame2, smoothed2, detected2, basis, config)
     searched = aligned_positions(  # the rescue's first pass, without a prediction
-        frame1, frame2, basis.xy, basis.xy, window=SEARCH_WINDOW, levels=SEARCH_LEVELS
+        frame1,
+        frame2,
+        basis.xy,
+        basis.xy,
+        window=DEFAULT_RESCUE.search_window,
+        levels=DEFAULT_RESCUE.search_levels,
     )
     by_search = np.all(np.isfinite(searched), axis=1)
     truth = cv2.perspectiveTransform(basis.xy.reshape(1, -1, 2), motion)[0]
@@ -235,7 +261,7 @@ def test_under_a_turn_the_windows_cannot_follow_the_frame_warped_back_aligns_the
     frame1, frame2, motion = moved_pair(30.0, 60.0, seed=4)
     origins = pipeline_config().susan.detect(frame1).xy.astype(np.float64)
     truth = cv2.perspectiveTransform(origins.reshape(1, -1, 2), motion)[0]
-    how = {"window": RETRY_WINDOW, "levels": 3}
+    how = {"window": DEFAULT_RESCUE.retry_window, "levels": 3}
     direct = aligned_positions(frame1, frame2, origins, truth, **how)
     through = aligned_through(frame1, frame2, origins, motion, how)
     right_direct = (np.linalg.norm(direct - truth, axis=1) <= 1.0).sum()
