@@ -64,3 +64,10 @@ def homography_about_centre(
         ]
     )
     return centre @ core @ np.linalg.inv(centre)
+
+
+#: What the report says of its scenes.
+TUNED_SCENES = (
+    "Scenes: tuned (the defaults and the tuned numbers were chosen on them: docs/design.md, "
+    "Tuned numbers; bench/wide.py's held-out pictures and bench/forward.py's drive were not)."
+)

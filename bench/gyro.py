@@ -38,7 +38,7 @@ from dac_ros.gyro import GyroBuffer, rotation_homography
 from dac_ros.pipeline import FrameMatcher
 from dac_ros.synthetic_sequence import make_rotation_sequence
 
-from common import gray_pictures
+from common import TUNED_SCENES, gray_pictures
 from tracks import LONG, add_pair_to_tracks, score, top_up
 
 PICTURES = ("astronaut", "coffee", "chelsea")
@@ -160,6 +160,7 @@ def main(argv=None):
         f"## A rotating camera, {args.frames} frames at 10 Hz, 640x480, f = 500 px, a "
         "consumer gyro at 200 Hz\n"
     )
+    print(f"{TUNED_SCENES}\n")
     print(
         f"| motion | scene | method | correct for >= {LONG} | link precision | correct per "
         "pair (median) | tracks | ms per frame |"

@@ -46,7 +46,7 @@ from dac_ros.refine import geometric_inliers
 
 from baselines import mutual_nearest, optimal_assignment
 from checks import alignment_method, checked_methods
-from common import gray_pictures, homography_about_centre
+from common import TUNED_SCENES, gray_pictures, homography_about_centre
 
 EPSILONS = (1.0, 2.0, 3.0, 5.0)
 
@@ -820,6 +820,7 @@ def main(argv=None):
     text += "\n\n" + visibility_maps("Larger motion", large)
     text += "\n\n" + motion_sweep(images, rng)
     text += "\n\n" + two_depths(images)
+    text = TUNED_SCENES + "\n" + text
     (args.out / "quality.md").write_text(text + "\n")
     plots(results, args.out)
     print()

@@ -44,7 +44,7 @@ from dac_ros.pipeline import FrameMatcher
 from dac_ros.synthetic_sequence import make_sequence
 
 from checks import CHECKS
-from common import gray_pictures
+from common import TUNED_SCENES, gray_pictures
 
 PICTURES = ("astronaut", "coffee", "chelsea")
 LONG = 10
@@ -228,6 +228,7 @@ def main(argv=None):
         f"## Tracks over {args.frames} frames, 640x480 (tracks correct for >= {LONG} "
         f"frames within 3 px, link precision at 3 px, track lengths in frames)\n"
     )
+    print(f"{TUNED_SCENES}\n")
     print(
         f"| scene | method | correct for >= {LONG} | link precision | tracks | {bins} | "
         f"ms per frame |"
