@@ -276,23 +276,7 @@ def compute_attributes(
     def derivative(name):
         """The derivative-based quantities, computed once and only if a column needs them."""
         if not derived:
-            patches = image.patches(rows, cols, mask_radius)
-            derivs = masks.reshape(len(masks), -1) @ patches.reshape(n_features, -1).T
-            ix, iy, ixx, iyy, ixy, ixx5, iyy5 = derivs.astype(np.float64)
-            grad2 = ix * ix + iy * iy
-            flat = grad2 < 1e-6
-            safe = np.where(flat, 1.0, grad2)
-            derived.update(
-                grad2=grad2,
-                laplacian3=ixx + iyy,
-                laplacian5=ixx5 + iyy5,
-                i_nn=np.where(
-                    flat, 0.0, (ix * ix * ixx + 2 * ix * iy * ixy + iy * iy * iyy) / safe
-                ),
-                i_tt=np.where(
-                    flat, 0.0, (iy * iy * ixx - 2 * ix * iy * ixy + ix * ix * iyy) / safe
-                ),
-            )
+            derived.update(_derivatives(image.patches(rows, cols, mask_radius), masks))
         return derived[name]
 
     columns = {
@@ -330,6 +314,26 @@ def compute_attributes(
             out[:, at] = columns[name]()
         at += width
     return out
+
+
+def _derivatives(patches: np.ndarray, masks: np.ndarray) -> dict[str, np.ndarray]:
+    """(N,) each: the squared gradient ``grad2``, ``laplacian3`` / ``laplacian5`` and the
+    second directional derivatives ``i_nn``, ``i_tt`` (:func:`compute_attributes`) from the
+    features' (N, k, k) ``patches`` and the (7, k, k) derivative ``masks``
+    (:func:`_smoothed_masks`: Ix, Iy, Ixx, Iyy, Ixy and the 5-point Ixx, Iyy).
+    """
+    derivs = masks.reshape(len(masks), -1) @ patches.reshape(len(patches), -1).T
+    ix, iy, ixx, iyy, ixy, ixx5, iyy5 = derivs.astype(np.float64)
+    grad2 = ix * ix + iy * iy
+    flat = grad2 < 1e-6
+    safe = np.where(flat, 1.0, grad2)
+    return {
+        "grad2": grad2,
+        "laplacian3": ixx + iyy,
+        "laplacian5": ixx5 + iyy5,
+        "i_nn": np.where(flat, 0.0, (ix * ix * ixx + 2 * ix * iy * ixy + iy * iy * iyy) / safe),
+        "i_tt": np.where(flat, 0.0, (iy * iy * ixx - 2 * ix * iy * ixy + ix * ix * iyy) / safe),
+    }
 
 
 def attributes_seen_from(

@@ -223,17 +223,7 @@ def pair_records(
     (:func:`_detected_ahead`); the records are the same. ``options.camera_info_topic`` is
     resolved as :func:`~dac_ros.bags.inputs.camera_info_topic_for` resolves it.
     """
-    types = frames.types
-    cameras = BagCameras(
-        reader, camera_info_topic_for(reader, connections[0].topic, options.camera_info_topic)
-    )
-    summary.camera_info_topic, summary.camera_infos = cameras.topic, len(cameras)
-    summary.camera_infos_refused = cameras.refused
-    gyro = None
-    if options.imu_topic:
-        gyro = BagGyro(reader, options.imu_topic, options.gyro_config)
-        summary.imu_topic, summary.imu_samples = gyro.topic, len(gyro)
-        summary.imu_refused = gyro.refused
+    cameras, gyro = _sensors(reader, connections[0].topic, options, summary)
     messages = _deserialized(reader, connections, start, stop)
     for index, timestamp, msg, gray, detection in _detected_ahead(
         messages, frames, keep_from, options.threads
@@ -275,19 +265,39 @@ def pair_records(
         if pair is None:
             summary.resets += int(had_previous and counted)
             continue
-        if not counted:
-            continue
-        records = [
-            ("correspondences", types.serialize(pair.correspondences)),
-            ("occlusion_maps", types.serialize(pair.occlusion_maps)),
-        ]
-        if options.debug_image:
-            records.append(("debug_image", types.serialize(frames.overlay(pair))))
-        if options.image_markers:
-            records += [
-                ("image_markers", types.serialize(marker)) for marker in frames.markers(pair)
-            ]
-        yield timestamp, records, pair
+        if counted:
+            yield timestamp, _pair_outputs(frames, pair, options), pair
+
+
+def _sensors(reader, topic: str, options: BagOptions, summary: BagSummary):
+    """The bag's camera_info records for the image ``topic`` (:class:`BagCameras`) and its
+    gyro (:class:`BagGyro`, None without ``options.imu_topic``), counted into ``summary``.
+    """
+    cameras = BagCameras(reader, camera_info_topic_for(reader, topic, options.camera_info_topic))
+    summary.camera_info_topic, summary.camera_infos = cameras.topic, len(cameras)
+    summary.camera_infos_refused = cameras.refused
+    gyro = None
+    if options.imu_topic:
+        gyro = BagGyro(reader, options.imu_topic, options.gyro_config)
+        summary.imu_topic, summary.imu_samples = gyro.topic, len(gyro)
+        summary.imu_refused = gyro.refused
+    return cameras, gyro
+
+
+def _pair_outputs(frames, pair, options: BagOptions) -> list[tuple[str, bytes]]:
+    """A pair's output records, ``(key of OUTPUT_TOPICS, serialized message)``: the
+    correspondences, the occlusion maps, and the optional outputs ``options`` asks for.
+    """
+    types = frames.types
+    records = [
+        ("correspondences", types.serialize(pair.correspondences)),
+        ("occlusion_maps", types.serialize(pair.occlusion_maps)),
+    ]
+    if options.debug_image:
+        records.append(("debug_image", types.serialize(frames.overlay(pair))))
+    if options.image_markers:
+        records += [("image_markers", types.serialize(marker)) for marker in frames.markers(pair)]
+    return records
 
 
 def _gyro_rotation(

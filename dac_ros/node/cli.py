@@ -57,17 +57,14 @@ def lifecycle_main(args=None) -> int:
     return main(args, managed=True)
 
 
-def main(args=None, managed: bool = False, received_before: list[str] | None = None) -> int:
-    """``dac_node`` / ``ros2 run dac_ros dac_node``: exit code 0 after a signal, 2 for a bad
-    argument or start-up parameter. ``managed``: the lifecycle node instead.
-    ``received_before``: the signals that came before this was called (the entry points of
-    :mod:`dac_ros.node_entry` record them from the process's start): the start ends at once.
+def _answered_arguments(program: str, argv: list[str]) -> int | None:
+    """The exit code when the command line itself is the answer: 0 after ``--help``, 2 for
+    ROS arguments rclpy refuses (a missing or malformed ``--params-file``, ...) or arguments
+    outside ``--ros-args``, each said on stdout or stderr; None to go on.
     """
-    program = "dac_lifecycle_node" if managed else "dac_node"
-    argv = list(sys.argv if args is None else args)
     try:
         user_args = rclpy.utilities.remove_ros_args(argv)[1:]
-    except RCLInvalidROSArgsError as error:  # a missing or malformed --params-file, ...
+    except RCLInvalidROSArgsError as error:
         reason = str(error).split(", at /")[0].replace("\n", " ").strip()
         print(f"{program}: error: {reason}", file=sys.stderr)
         return 2
@@ -81,6 +78,20 @@ def main(args=None, managed: bool = False, received_before: list[str] | None = N
             file=sys.stderr,
         )
         return 2
+    return None
+
+
+def main(args=None, managed: bool = False, received_before: list[str] | None = None) -> int:
+    """``dac_node`` / ``ros2 run dac_ros dac_node``: exit code 0 after a signal, 2 for a bad
+    argument or start-up parameter. ``managed``: the lifecycle node instead.
+    ``received_before``: the signals that came before this was called (the entry points of
+    :mod:`dac_ros.node_entry` record them from the process's start): the start ends at once.
+    """
+    program = "dac_lifecycle_node" if managed else "dac_node"
+    argv = list(sys.argv if args is None else args)
+    done = _answered_arguments(program, argv)
+    if done is not None:
+        return done
     keep_freed_memory()
     rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
     # a signal from here on (or one recorded before) ends the start-up in order
