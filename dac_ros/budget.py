@@ -12,6 +12,7 @@ skipped (:meth:`dac_ros.pipeline.FrameMatcher.process`).
 from __future__ import annotations
 
 import time
+from collections.abc import Iterator
 
 __all__ = ["BLOCK", "OverBudget", "blocks", "check"]
 
@@ -33,7 +34,9 @@ def check(deadline: float | None, stage: str) -> None:
         raise OverBudget(stage)
 
 
-def blocks(count: int, deadline: float | None, stage: str, size: int | None = None):
+def blocks(
+    count: int, deadline: float | None, stage: str, size: int | None = None
+) -> Iterator[slice]:
     """``slice`` objects covering ``range(count)`` in steps of ``size`` (default
     :data:`BLOCK`, read at each call), checking the deadline before each (so the caller's
     loop stops at the first block after it).

@@ -8,6 +8,7 @@ D and the model's name as ``CameraInfo`` gives them (``k``, ``d``, ``distortion_
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import cv2
 import numpy as np
@@ -42,7 +43,7 @@ class CameraModel:
     model: str
 
     @classmethod
-    def from_camera_info(cls, msg) -> CameraModel:
+    def from_camera_info(cls, msg: Any) -> CameraModel:
         """From a ``sensor_msgs/CameraInfo``-like object (``k``, ``d``, ``distortion_model``).
 
         Raises

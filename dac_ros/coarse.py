@@ -4,8 +4,9 @@ after a reset, a prior that failed), from DAC on both frames downscaled.
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import replace
+from typing import Any
 
 import cv2
 import numpy as np
@@ -15,6 +16,7 @@ from .config import PipelineConfig
 from .dac import match
 from .prior import (
     MotionPrior,
+    PriorConfig,
     fit_motion,
     scaled_homography,
 )
@@ -36,7 +38,7 @@ SEARCH_SCALES = (1.0, 1.25, 0.8)
 SEARCH_MIN_INLIER_RATIO = 0.25
 
 
-def coarse_frame(gray: np.ndarray, prior) -> np.ndarray | None:
+def coarse_frame(gray: np.ndarray, prior: PriorConfig) -> np.ndarray | None:
     """The frame downscaled for the coarse pass (None without priors: ``prior.mode`` cold)."""
     if prior.mode == "cold":
         return None
@@ -123,7 +125,7 @@ def coarse_motion(
         SEARCH_MIN_INLIER_RATIO,
     )
 
-    def descriptions():
+    def descriptions() -> Iterator[tuple[tuple[Any, ...], tuple[np.ndarray, np.ndarray]]]:
         yield (
             along_axes,
             (

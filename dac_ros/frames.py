@@ -156,7 +156,7 @@ class PairResult:
     image_size: tuple[int, int]  # (width, height)
     reset_before: bool
     refined_out: int = 0  # matches dropped by the parallax check and the refinement
-    timings_ms: dict = field(default_factory=dict)
+    timings_ms: dict[str, float] = field(default_factory=dict)
     thresholds: tuple[float, float] = (0.0, 0.0)  # SUSAN t of the previous, current frame
     track_ids1: np.ndarray = field(default_factory=_empty_ids)
     track_ids2: np.ndarray = field(default_factory=_empty_ids)
@@ -328,7 +328,7 @@ def pipeline_threads(requested: int) -> int:
     return min(requested or available_cores(), 2)
 
 
-def checked_frame(gray) -> np.ndarray:
+def checked_frame(gray: object) -> np.ndarray:
     """``gray`` as an array, if it is (H, W) uint8; else ValueError."""
     gray = np.asarray(gray)
     if gray.ndim != 2 or gray.dtype != np.uint8:

@@ -41,7 +41,7 @@ class GoodFeatures:
     min_distance: float = 7.0
     block_size: int = 3
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         if not self.susan.places_features:
             raise ValueError(
                 "the good_features detector describes its points with SUSAN's corner mask: "

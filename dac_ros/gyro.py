@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import bisect
 import threading
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import cv2
@@ -67,7 +68,7 @@ class GyroConfig:
     max_gap: float = 0.05
     uncertainty: float = 10.0
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         q = np.asarray(self.camera_from_imu, np.float64)
         if q.shape != (4,) or not np.all(np.isfinite(q)) or abs(np.linalg.norm(q) - 1) > 1e-3:
             raise ValueError(
@@ -167,7 +168,9 @@ class GyroBuffer:
     def __len__(self) -> int:
         return len(self._times)
 
-    def add(self, stamp_ns: int, rate, camera_clock_ns: int | None = None) -> str | None:
+    def add(
+        self, stamp_ns: int, rate: Sequence[float], camera_clock_ns: int | None = None
+    ) -> str | None:
         """Add one sample: its stamp (IMU clock, ns) and angular velocity (3,) rad/s;
         ``camera_clock_ns``, the latest frame's stamp, if one is known.
         """

@@ -27,7 +27,7 @@ class MotionMemory:
     predictions were from the motions found, and the gyro's share of the last motion.
     """
 
-    def __init__(self):
+    def __init__(self) -> None:
         self.motion: MotionFit | None = None  # the previous pair's, per its interval ...
         self.motion_interval: float | None = None  # ... of this many s (None: unknown)
         self.last_support = 0  # inliers of the previous pair's motion (0: none)

@@ -118,7 +118,7 @@ class PriorConfig:
     gyro_uncertainty: float = 10.0
     parallax: bool = True
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         if self.mode not in MODES:
             raise ValueError(f"mode must be one of {MODES}, got {self.mode!r}")
         for name in ("epochs_at_floor", "aligned_epochs"):

@@ -102,7 +102,7 @@ class SusanConfig:
     fill_steps: int = 4
     fill_factor: float = 0.85
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         if self.mode not in MODES:
             raise ValueError(f"mode must be one of {MODES}, got {self.mode!r}")
         if self.nms not in (5, 7):
@@ -219,7 +219,7 @@ class SusanFeatures:
     def __len__(self) -> int:
         return len(self.xy)
 
-    def take(self, index) -> SusanFeatures:
+    def take(self, index: slice | np.ndarray) -> SusanFeatures:
         """The features at ``index`` (a slice, indices or a mask), same threshold."""
         return SusanFeatures(
             self.xy[index],

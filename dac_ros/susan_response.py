@@ -70,7 +70,7 @@ def brightness_lut(t: float) -> np.ndarray:
     return (np.float32(100.0) * np.exp(-(k**6))).astype(np.uint8)
 
 
-def check_gray(gray) -> np.ndarray:
+def check_gray(gray: object) -> np.ndarray:
     """``gray`` as a C-contiguous array, if it is an (H, W) uint8 numpy array; else ValueError."""
     if not isinstance(gray, np.ndarray):
         raise ValueError(f"gray must be a numpy array, got {type(gray).__name__}")
@@ -214,7 +214,12 @@ def corner_response(
 
 
 def corner_map(
-    gray, t, g, mode, deadline, kernel
+    gray: np.ndarray,
+    t: float,
+    g: float,
+    mode: str,
+    deadline: float | None,
+    kernel: str,
 ) -> tuple[np.ndarray, np.ndarray, tuple[np.ndarray, np.ndarray] | None]:
     """:func:`corner_response`'s map, the flat indices of its nonzero pixels in raster order
     (int64), which both kernels know without reading the map again, and from the vector
@@ -269,7 +274,18 @@ def corner_map(
     return response, candidates[response.ravel()[candidates] > 0], None
 
 
-def _vector_corner_map(gray, lut, steps, drops, similarity, g, full, border, response, deadline):
+def _vector_corner_map(
+    gray: np.ndarray,
+    lut: np.ndarray,
+    steps: np.ndarray,
+    drops: np.ndarray,
+    similarity: str | np.ndarray,
+    g: int,
+    full: bool,
+    border: int,
+    response: np.ndarray,
+    deadline: float | None,
+) -> tuple[np.ndarray, tuple[np.ndarray, np.ndarray]]:
     """Fill ``response`` with :mod:`dac_ros.kernels.usan_vector` (equal to the scalar kernel's
     map) in bands of rows of about :data:`~dac_ros.budget.BLOCK` pixels; returns its nonzero
     pixels' flat indices in raster order and the moment maps. ``similarity``: as
@@ -304,7 +320,7 @@ def _vector_corner_map(gray, lut, steps, drops, similarity, g, full, border, res
     return points[:count].copy(), (moment_x, moment_y)
 
 
-def _nms_offsets(size: int):
+def _nms_offsets(size: int) -> tuple[np.ndarray, np.ndarray]:
     """Neighbour offsets of the reference NMS and whether the comparison is strict.
 
     7x7 (SEVEN_SUPP): strict ``>`` against the 24 neighbours before the centre in raster

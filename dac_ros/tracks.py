@@ -4,7 +4,7 @@ of tracks the detector lost are placed where the tracks are found again (the res
 
 from __future__ import annotations
 
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import cv2
 import numpy as np
@@ -13,6 +13,7 @@ from . import susan
 from .budget import check
 from .coarse import searched_motion
 from .config import PipelineConfig
+from .detector import Detector
 from .kernels.susan_kernels import near_any, spaced_after
 from .prior import MotionFit, MotionPrior, PriorConfig, fit_motion, transformed
 from .tuning import RescueConfig
@@ -159,7 +160,15 @@ def aligned_rescue(
     return features, own, alignment
 
 
-def _placed(features, smoothed, detector, search, known, ages, rescue: RescueConfig):
+def _placed(
+    features: susan.SusanFeatures,
+    smoothed: np.ndarray,
+    detector: Detector,
+    search: _Search,
+    known: np.ndarray,
+    ages: np.ndarray,
+    rescue: RescueConfig,
+) -> tuple[susan.SusanFeatures, np.ndarray, np.ndarray]:
     """The frame's features with those ``search`` found (``known``: their indices) placed:
     each inside the detector's border and ``rescue.spacing_px`` from one placed before,
     a detection that close dropped as the same corner, the placed ones after the detections
@@ -183,13 +192,24 @@ def _placed(features, smoothed, detector, search, known, ages, rescue: RescueCon
     return features, ages, displacement
 
 
+#: The wide search's rest, put off for the coarse pass: (indices, starts (K, 2) px, how).
+_Deferred = tuple[np.ndarray, np.ndarray, dict[str, Any]]
+
+
 class _Search:
     """The rescue's alignments of ``origins`` (M, 2) px of ``gray1`` into ``gray2``, step by
     step: ``found`` (M, 2) px holds where each was found (NaN: not yet), each step aligning
     those still lost.
     """
 
-    def __init__(self, gray1, gray2, origins: np.ndarray, config: PipelineConfig, deadline):
+    def __init__(
+        self,
+        gray1: np.ndarray,
+        gray2: np.ndarray,
+        origins: np.ndarray,
+        config: PipelineConfig,
+        deadline: float | None,
+    ) -> None:
         self.gray1, self.gray2, self.origins = gray1, gray2, origins
         self.config, self.deadline = config, deadline
         self.rescue = rescue = config.rescue
@@ -203,7 +223,7 @@ class _Search:
         """Indices of the origins not found yet."""
         return np.flatnonzero(np.isnan(self.found[:, 0]))
 
-    def align(self, index: np.ndarray, start: np.ndarray, how: dict) -> None:
+    def align(self, index: np.ndarray, start: np.ndarray, how: dict[str, Any]) -> None:
         """Align ``origins[index]`` from ``start`` (len(index), 2) px: aligned_positions."""
         self.found[index] = aligned_positions(
             self.gray1, self.gray2, self.origins[index], start, **how, deadline=self.deadline
@@ -220,7 +240,7 @@ class _Search:
     def fitted(self) -> MotionFit | None:
         return _fitted(self.origins, self.found, self.config)
 
-    def from_predictions(self, predictions: list[np.ndarray], motions: int):
+    def from_predictions(self, predictions: list[np.ndarray], motions: int) -> _Deferred | None:
         """Each lost origin aligned from each prediction in turn (the first ``motions`` are
         predicted motions, the last the displacement ahead). Returns the wide search's rest
         ``(index, start, how)`` when a sample of it fitted no motion (the coarse pass comes
@@ -250,7 +270,9 @@ class _Search:
             self.align(lost, prediction[lost], how)
         return deferred
 
-    def from_the_motion(self, predictions: list[np.ndarray], deferred):
+    def from_the_motion(
+        self, predictions: list[np.ndarray], deferred: _Deferred | None
+    ) -> tuple[MotionFit | None, bool, MotionPrior | None]:
         """``prior.mode`` stream: the motion the found ones agree on, or where they agree on
         none (nothing predicted it, or not within the pyramid's reach), the coarse pass's
         (whatever the turn and shift), the lost ones aligned in ``gray2`` warped back by it
@@ -271,7 +293,9 @@ class _Search:
             self.align(*deferred)
         return self.fitted(), coarse_searched, coarse
 
-    def from_the_fit(self, fit: MotionFit, predictions: list[np.ndarray], *, predicted: bool):
+    def from_the_fit(
+        self, fit: MotionFit, predictions: list[np.ndarray], *, predicted: bool
+    ) -> None:
         """What the predictions missed, aligned again from where ``fit``'s motion puts it (a
         first pair's search: the features beyond its reach), unless a prediction started
         within ``rescue.retry_same_px`` of there; without a ``predicted`` motion, in ``gray2``
@@ -308,7 +332,7 @@ def aligned_through(
     gray2: np.ndarray,
     origins: np.ndarray,
     motion: np.ndarray,
-    how: dict,
+    how: dict[str, Any],
     deadline: float | None = None,
 ) -> np.ndarray:
     """(M, 2) px in ``gray2``: :func:`aligned_positions` of ``origins`` (M, 2, px in

@@ -58,23 +58,23 @@ class RescueConfig:
     check_levels: int = 0
     spacing_px: float = 2.0
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         _check_positive(self, "window", "retry_window", "search_window", "search_probe")
         if not 0 <= self.search_share <= 1:
             raise ValueError(f"search_share must be in [0, 1], got {self.search_share!r}")
 
     @property
-    def predicted(self) -> dict:
+    def predicted(self) -> dict[str, int]:
         """The alignment's window and levels from a predicted motion."""
         return {"window": self.window, "levels": self.levels}
 
     @property
-    def retried(self) -> dict:
+    def retried(self) -> dict[str, int]:
         """... from the next prediction, or a motion found."""
         return {"window": self.retry_window, "levels": self.levels}
 
     @property
-    def searched(self) -> dict:
+    def searched(self) -> dict[str, int]:
         """... where nothing predicted the motion."""
         return {"window": self.search_window, "levels": self.search_levels}
 
@@ -110,7 +110,7 @@ class ParallaxConfig:
     min_coherent: int = 50
     min_share: float = 0.15
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         _check_positive(self, "off_model_px", "agree_px", "affine_agree_px")
         if not 0 <= self.min_share <= 1 or self.min_coherent < 0:
             raise ValueError(
@@ -119,7 +119,7 @@ class ParallaxConfig:
             )
 
 
-def _check_positive(config, *names: str) -> None:
+def _check_positive(config: RescueConfig | ParallaxConfig, *names: str) -> None:
     """ValueError naming the first of ``names`` whose value in ``config`` is not > 0, or any
     field that is negative.
     """

@@ -34,6 +34,8 @@ UNCONFIRMED).
 
 from __future__ import annotations
 
+from typing import Literal, overload
+
 import cv2
 import numpy as np
 
@@ -199,13 +201,33 @@ def _inside(points: np.ndarray, width: int, height: int, margin: float) -> np.nd
     )
 
 
+@overload
+def carried_positions(
+    points: np.ndarray,
+    sites: np.ndarray,
+    moved: np.ndarray,
+    with_linear: Literal[False] = False,
+    other_surface: Literal[False] = False,
+) -> np.ndarray: ...
+
+
+@overload
 def carried_positions(
     points: np.ndarray,
     sites: np.ndarray,
     moved: np.ndarray,
     with_linear: bool = False,
     other_surface: bool = False,
-):
+) -> tuple[np.ndarray, ...]: ...
+
+
+def carried_positions(
+    points: np.ndarray,
+    sites: np.ndarray,
+    moved: np.ndarray,
+    with_linear: bool = False,
+    other_surface: bool = False,
+) -> np.ndarray | tuple[np.ndarray, ...]:
     """(P, 2) px: ``points`` (P, 2) carried by the affine motion of their nearest matches
     (``sites`` -> ``moved``, (M, 2) px each), or by all matches' homography where fewer than
     :data:`MIN_NEIGHBOURS` are near (nan where there is none either); ``with_linear``: also
@@ -264,7 +286,9 @@ def carried_positions(
 RIDGE_LINEAR, RIDGE_SHIFT = 1e-6, 1e-12
 
 
-def _affine_fit(points, offsets, target, selected):
+def _affine_fit(
+    points: np.ndarray, offsets: np.ndarray, target: np.ndarray, selected: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(carried (P, 2), A (P, 2, 2), sites kept (P,)): :func:`carried_positions`'s two
     weighted least-squares fits of the sites' motions ``target`` (P, k, 2) on their
     ``offsets`` from the point (P, k, 2) over the ``selected`` (P, k) sites, the second
