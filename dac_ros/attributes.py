@@ -20,8 +20,10 @@ attribute.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from functools import lru_cache
+from typing import Any
 
 import cv2
 import numpy as np
@@ -98,13 +100,13 @@ class AttributeConfig:
     patch_step: int = 3
 
     @classmethod
-    def paper(cls, **changes) -> AttributeConfig:
+    def paper(cls, **changes: Any) -> AttributeConfig:
         """The paper's attribute vector (sec. 2): :data:`PAPER_ATTRIBUTES`, coordinates
         weighted 0.1 ("lightly weighted").
         """
         return cls(**{"names": PAPER_ATTRIBUTES, "coordinate_weight": 0.1, **changes})
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         unknown = [n for n in self.names if n not in ATTRIBUTE_NAMES]
         if unknown:
             raise ValueError(f"unknown attribute names {unknown}; known: {list(ATTRIBUTE_NAMES)}")
@@ -273,13 +275,13 @@ def compute_attributes(
     image = _PaddedImage(gray, max(mask_radius, config.moravec_window // 2 + 1))
     derived: dict[str, np.ndarray] = {}
 
-    def derivative(name):
+    def derivative(name: str) -> np.ndarray:
         """The derivative-based quantities, computed once and only if a column needs them."""
         if not derived:
             derived.update(_derivatives(image.patches(rows, cols, mask_radius), masks))
         return derived[name]
 
-    columns = {
+    columns: dict[str, Callable[[], np.ndarray]] = {
         "intensity": lambda: gray[rows, cols].astype(np.float64),
         "edgeness": lambda: np.sqrt(derivative("grad2")),
         "cornerness_pos": lambda: np.maximum(derivative("i_tt"), 0.0),
@@ -543,7 +545,9 @@ _PATCH_BLOCK = 256
 
 
 @njit(cache=True, nogil=True)
-def _bilinear_grid(image, points, offsets):  # pragma: no cover
+def _bilinear_grid(  # pragma: no cover
+    image: np.ndarray, points: np.ndarray, offsets: np.ndarray
+) -> np.ndarray:
     """(N, S*S) bilinear samples of ``image`` at ``points[n] + (offsets[u], offsets[v])``,
     row by row (v outer); positions are clamped to the image (in floating point, before the
     conversion to int, so that no position can index outside it). ``image`` is at least 2x2.
@@ -568,7 +572,9 @@ def _bilinear_grid(image, points, offsets):  # pragma: no cover
 
 
 @njit(cache=True, nogil=True)
-def _bilinear_mapped(image, points, offsets, jacobian):  # pragma: no cover
+def _bilinear_mapped(  # pragma: no cover
+    image: np.ndarray, points: np.ndarray, offsets: np.ndarray, jacobian: np.ndarray
+) -> np.ndarray:
     """As :func:`_bilinear_grid`, with the offsets of point n mapped by ``jacobian[n]``
     ((N, 2, 2)): the sample (u, v) is at ``points[n] + jacobian[n] @ (offsets[u], offsets[v])``.
     Positions are clamped to the image the same way (non-finite ones to its corner).
@@ -610,7 +616,7 @@ def normalise_pair(
     config: AttributeConfig = AttributeConfig(),
     *,
     deadline: float | None = None,
-):
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Standardise both frames' attributes with shared robust statistics, then weight them.
 
     For each scalar column j over the union of both frames' rows:

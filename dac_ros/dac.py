@@ -39,9 +39,10 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass, replace
-from typing import Literal, get_args
+from typing import Any, Literal, get_args
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from .kernels import som
 from .kernels.som_driver import MapStorage, Training, timed_half_epoch
@@ -148,7 +149,7 @@ class DacConfig:
     neighbourhood_field: bool = True
 
     @classmethod
-    def paper(cls, **changes) -> DacConfig:
+    def paper(cls, **changes: Any) -> DacConfig:
         """The paper's settings (sec. 3): alpha 0.3 -> 0.03, rho 150 -> 3 px, delta from the
         heuristic, inverse schedules over epochs, eq. (1) as printed; ``changes`` override.
         """
@@ -162,7 +163,7 @@ class DacConfig:
             }
         )
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         for name, allowed in (
             ("schedule", SCHEDULES),
             ("time_unit", TIME_UNITS),
@@ -323,7 +324,7 @@ def neighbourhood_gain(dist2: np.ndarray, rho: float) -> np.ndarray:
 MAX_MAGNITUDE = 1e12
 
 
-def _validate(name: str, array, columns: int | None) -> np.ndarray:
+def _validate(name: str, array: ArrayLike, columns: int | None) -> np.ndarray:
     array = np.asarray(array, dtype=np.float64)
     if array.ndim != 2 or (columns is not None and array.shape[1] != columns):
         want = f"(N, {columns})" if columns is not None else "(N, d)"
@@ -342,15 +343,15 @@ def _validate(name: str, array, columns: int | None) -> np.ndarray:
 
 
 def match(
-    pos1,
-    attr1,
-    pos2,
-    attr2,
+    pos1: ArrayLike,
+    attr1: ArrayLike,
+    pos2: ArrayLike,
+    attr2: ArrayLike,
     *,
     config: DacConfig | None = None,
     deadline: float | None = None,
     cancel: Callable[[], bool] | None = None,
-    **overrides,
+    **overrides: Any,
 ) -> DacResult:
     """Match two feature sets with DAC.
 
@@ -494,7 +495,9 @@ def _training(
     return Training(schedules, rule, gate_columns, use_field, deadline, cancel)
 
 
-def _checked_inputs(pos1, attr1, pos2, attr2) -> tuple[np.ndarray, ...]:
+def _checked_inputs(
+    pos1: ArrayLike, attr1: ArrayLike, pos2: ArrayLike, attr2: ArrayLike
+) -> tuple[np.ndarray, ...]:
     """The four arrays as float64 after :func:`_validate`, with matching row counts."""
     pos1, pos2 = _validate("pos1", pos1, 2), _validate("pos2", pos2, 2)
     attr1 = _validate("attr1", attr1, None)
@@ -526,7 +529,7 @@ def _empty_result(attr1: np.ndarray, attr2: np.ndarray, delta: float) -> DacResu
     )
 
 
-def _floor_epoch(config: DacConfig, delta) -> float:
+def _floor_epoch(config: DacConfig, delta: tuple[float, float]) -> float:
     """First epoch from which delta stays at its floor (inf if stalling is not checked, or if
     t counts presentations).
     """
@@ -537,7 +540,9 @@ def _floor_epoch(config: DacConfig, delta) -> float:
     return np.ceil(delta[0] / delta[1]) if delta[1] < delta[0] else 1
 
 
-def _all_confirmed(state1, state2, occluded1, occluded2) -> bool:
+def _all_confirmed(
+    state1: np.ndarray, state2: np.ndarray, occluded1: np.ndarray, occluded2: np.ndarray
+) -> bool:
     """Stop criterion: every non-occluded feature's winner points back to it, in both maps."""
     live1 = np.flatnonzero(~occluded1)
     live2 = np.flatnonzero(~occluded2)
@@ -549,18 +554,18 @@ def _all_confirmed(state1, state2, occluded1, occluded2) -> bool:
 
 
 def _result(
-    attr1,
-    attr2,
-    state1,
-    state2,
-    occluded1,
-    occluded2,
-    epochs,
-    stop_reason,
-    delta,
-    weights1,
-    weights2,
-):
+    attr1: np.ndarray,
+    attr2: np.ndarray,
+    state1: np.ndarray,
+    state2: np.ndarray,
+    occluded1: np.ndarray,
+    occluded2: np.ndarray,
+    epochs: int,
+    stop_reason: StopReason,
+    delta: float,
+    weights1: np.ndarray,
+    weights2: np.ndarray,
+) -> DacResult:
     i = np.flatnonzero(state1 >= 0)
     j = state1[i]
     mutual = (state2[j] == i) & ~occluded2[j]

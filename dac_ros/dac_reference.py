@@ -20,6 +20,7 @@ from dataclasses import dataclass
 from typing import NamedTuple
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from .dac import DacConfig, delta_heuristic, neighbourhood_gain
 
@@ -45,7 +46,17 @@ def _schedule(v0: float, v1: float, t: float, inverse: bool) -> float:
     return max(v0 / max(t, 1.0), v1) if inverse else v0
 
 
-def _learn(weights, lattice, active, winner, x, alpha, rho, config, moving):
+def _learn(
+    weights: np.ndarray,
+    lattice: np.ndarray,
+    active: np.ndarray,
+    winner: int,
+    x: np.ndarray,
+    alpha: float,
+    rho: float,
+    config: DacConfig,
+    moving: np.ndarray,
+) -> None:
     """Eq. (1)-(2) for one winner: every active neuron within 4 rho of it moves; neighbours
     only in the ``moving`` columns; all from the weights as they were before this update.
     """
@@ -72,8 +83,18 @@ class _Map(NamedTuple):
 
 
 def _half_epoch(
-    order, inputs, twin_inputs, trained: _Map, twin: _Map, state, t, epoch, config, delta, moving
-):
+    order: np.ndarray,
+    inputs: np.ndarray,
+    twin_inputs: np.ndarray,
+    trained: _Map,
+    twin: _Map,
+    state: np.ndarray,
+    t: int,
+    epoch: int,
+    config: DacConfig,
+    delta: tuple[float, float],
+    moving: np.ndarray,
+) -> int:
     """``inputs[order]`` presented to ``trained``, with the coupled learning in ``twin``."""
     weights, lattice, active = trained
     twin_weights, twin_lattice, twin_active = twin
@@ -106,7 +127,13 @@ def _half_epoch(
     return t
 
 
-def reference_match(pos1, attr1, pos2, attr2, config: DacConfig | None = None) -> ReferenceResult:
+def reference_match(
+    pos1: ArrayLike,
+    attr1: ArrayLike,
+    pos2: ArrayLike,
+    attr2: ArrayLike,
+    config: DacConfig | None = None,
+) -> ReferenceResult:
     """One DAC run, as :func:`dac_ros.dac.match` (same arguments, no validation, no deadline).
 
     Shapes: ``pos1`` (N1, 2) px, ``attr1`` (N1, d), ``pos2`` (N2, 2), ``attr2`` (N2, d).

@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import sys
 from dataclasses import dataclass
-from typing import Literal
+from typing import Any, Literal
 
 import cv2
 import numpy as np
@@ -104,6 +104,12 @@ DEFAULT_MAX_PIXELS = 4096 * 2160
 MAX_JPEG_SCANS = 64
 
 
+#: An optional (low, high) of float data mapped to 0..255.
+ValueRange = tuple[float, float] | None
+#: An encoded image: a message's ``data`` (bytes, a list of ints, an array of uint8).
+ImageData = bytes | bytearray | memoryview | np.ndarray | list[int]
+
+
 @dataclass(frozen=True)
 class DecodeConfig:
     """How image messages become gray frames: ``bit_depth`` of 16-bit data (None: from each
@@ -114,7 +120,7 @@ class DecodeConfig:
     bit_depth: int | None = None
     max_pixels: int | None = DEFAULT_MAX_PIXELS
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         if self.bit_depth is not None and not 8 <= self.bit_depth <= 16:
             raise ValueError(f"bit_depth must be None or 8 to 16, got {self.bit_depth!r}")
         if self.max_pixels is not None and self.max_pixels < 1:
@@ -129,7 +135,7 @@ def _check_pixels(width: int, height: int, max_pixels: int | None, what: str) ->
         )
 
 
-def short_repr(value, limit: int = 80) -> str:
+def short_repr(value: object, limit: int = 80) -> str:
     """``repr(value)`` for a message or log, cut after ``limit`` characters with the full
     length said, so that a hostile 1 MiB ``encoding`` or ``frame_id`` gives a short line.
     """
@@ -149,7 +155,7 @@ def _lookup(encoding: str) -> Encoding:
         ) from None
 
 
-def imgmsg_to_numpy(msg, *, max_pixels: int | None = None) -> np.ndarray:
+def imgmsg_to_numpy(msg: Any, *, max_pixels: int | None = None) -> np.ndarray:
     """Decode a ``sensor_msgs/Image`` into a numpy array, honouring ``step`` and ``is_bigendian``.
 
     Parameters
@@ -208,7 +214,9 @@ def imgmsg_to_numpy(msg, *, max_pixels: int | None = None) -> np.ndarray:
     return image
 
 
-def _scale_to_uint8(image: np.ndarray, bit_depth: int | None, value_range) -> np.ndarray:
+def _scale_to_uint8(
+    image: np.ndarray, bit_depth: int | None, value_range: ValueRange
+) -> np.ndarray:
     """Map a 16-bit or float gray image to uint8.
 
     ``value_range=(lo, hi)``: ``255 * (v - lo) / (hi - lo)``, clipped. Otherwise integers use
@@ -243,7 +251,11 @@ def _scale_to_uint8(image: np.ndarray, bit_depth: int | None, value_range) -> np
 
 
 def to_gray(
-    image: np.ndarray, encoding: str, *, bit_depth: int | None = None, value_range=None
+    image: np.ndarray,
+    encoding: str,
+    *,
+    bit_depth: int | None = None,
+    value_range: ValueRange = None,
 ) -> np.ndarray:
     """Turn an array decoded from ``encoding`` into the ``(H, W)`` uint8 gray image SUSAN needs.
 
@@ -289,10 +301,10 @@ def to_gray(
 
 
 def imgmsg_to_gray(
-    msg,
+    msg: Any,
     *,
     bit_depth: int | None = None,
-    value_range=None,
+    value_range: ValueRange = None,
     max_pixels: int | None = DEFAULT_MAX_PIXELS,
 ) -> np.ndarray:
     """Decode a ``sensor_msgs/Image`` to an ``(H, W)`` uint8 gray image.
@@ -397,7 +409,7 @@ def _check_jpeg_scans(data: bytes) -> None:
         )
 
 
-def compressed_size(data) -> tuple[str, int, int]:
+def compressed_size(data: ImageData) -> tuple[str, int, int]:
     """``(kind, width, height)`` of PNG or JPEG data, read from its header without decoding.
 
     The size is the one the decoder will allocate: PNG's IHDR chunk, which the format requires
@@ -414,7 +426,7 @@ def compressed_size(data) -> tuple[str, int, int]:
     raise ValueError(f"compressed data is neither PNG nor JPEG (first bytes {data[:8].hex(' ')})")
 
 
-def file_image_size(data) -> tuple[str, int, int]:
+def file_image_size(data: ImageData) -> tuple[str, int, int]:
     """``(kind, width, height)`` of an image file's data, read from its header: PNG and JPEG
     as :func:`compressed_size` reads them, BMP (its info header), PNM (``P1``-``P6``) and TIFF
     (the first image's tags 256 and 257, which OpenCV decodes). ``ValueError`` for any other
@@ -484,7 +496,7 @@ def _tiff_size(data: bytes) -> tuple[int, int]:
 
 
 def decoded_to_gray(
-    decoded: np.ndarray, *, bit_depth: int | None = None, value_range=None
+    decoded: np.ndarray, *, bit_depth: int | None = None, value_range: ValueRange = None
 ) -> np.ndarray:
     """Gray uint8 from what ``cv2.imdecode``/``cv2.imread`` return with ``IMREAD_UNCHANGED``:
     ``(H, W)``, ``(H, W, 3)`` BGR or ``(H, W, 4)`` BGRA, of uint8, uint16 or float32; 16-bit
@@ -502,10 +514,10 @@ def decoded_to_gray(
 
 
 def compressed_to_gray(
-    msg,
+    msg: Any,
     *,
     bit_depth: int | None = None,
-    value_range=None,
+    value_range: ValueRange = None,
     max_pixels: int | None = DEFAULT_MAX_PIXELS,
 ) -> np.ndarray:
     """Decode a ``sensor_msgs/CompressedImage`` (PNG or JPEG data) to ``(H, W)`` uint8 gray.
@@ -541,7 +553,7 @@ def compressed_to_gray(
 
 
 def message_to_gray(
-    msg, *, bit_depth: int | None = None, max_pixels: int | None = DEFAULT_MAX_PIXELS
+    msg: Any, *, bit_depth: int | None = None, max_pixels: int | None = DEFAULT_MAX_PIXELS
 ) -> np.ndarray:
     """``(H, W)`` uint8 gray from a ``sensor_msgs/Image`` or ``CompressedImage`` (told apart by
     the ``format`` field only the latter has). Raises ``ValueError`` for a bad image.
