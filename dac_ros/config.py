@@ -6,12 +6,12 @@ the table (:func:`parameter_file_text`, ``python -m dac_ros.config``).
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from dataclasses import fields as dataclass_fields
 from functools import cached_property
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 from . import susan, visibility
 from .attributes import AttributeConfig
@@ -67,7 +67,7 @@ class PipelineConfig:
     rescue: RescueConfig = field(default_factory=RescueConfig)
     parallax: ParallaxConfig = field(default_factory=ParallaxConfig)
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         self.detector  # noqa: B018 -- an unknown name or settings it cannot take fail here
 
     @cached_property
@@ -76,7 +76,7 @@ class PipelineConfig:
         return detector_for(self.detector_name, self.susan)
 
 
-def check_value(setting: Setting, value):
+def check_value(setting: Setting, value: Any) -> Any:
     """``value`` as ``setting`` takes it (an int for a double becomes a float); raises
     ValueError naming the setting when it is of the wrong type, outside the range or not one
     of the choices.
@@ -158,7 +158,10 @@ def pipeline_config(values: Mapping[str, Any] | None = None) -> PipelineConfig:
     )
 
 
-def _grouped(config_class, group: str, v: dict):
+_Grouped = TypeVar("_Grouped", RescueConfig, ParallaxConfig)
+
+
+def _grouped(config_class: type[_Grouped], group: str, v: dict[str, Any]) -> _Grouped:
     """``config_class`` from the checked settings ``v`` named ``group.<field>``."""
     try:
         return config_class(
@@ -168,7 +171,7 @@ def _grouped(config_class, group: str, v: dict):
         raise ValueError(f"{group}: {error}") from None
 
 
-def _detector(v: dict) -> susan.SusanConfig:
+def _detector(v: dict[str, Any]) -> susan.SusanConfig:
     """The SUSAN stage's config from the checked settings ``v``."""
     return susan.SusanConfig(
         t=v["susan.brightness_threshold"],
@@ -185,7 +188,7 @@ def _detector(v: dict) -> susan.SusanConfig:
     )
 
 
-def _attributes(v: dict) -> AttributeConfig:
+def _attributes(v: dict[str, Any]) -> AttributeConfig:
     """The attribute stage's config from the checked settings ``v``."""
     try:
         return AttributeConfig(
@@ -200,7 +203,7 @@ def _attributes(v: dict) -> AttributeConfig:
         raise ValueError(f"attributes: {error}") from None
 
 
-def _dac(v: dict, attributes: AttributeConfig) -> DacConfig:
+def _dac(v: dict[str, Any], attributes: AttributeConfig) -> DacConfig:
     """DAC's config from the checked settings ``v``: the neighbourhood moves the coordinate
     columns of ``attributes`` (``dac.neighbours_move: coordinates``).
     """
@@ -226,7 +229,7 @@ def _dac(v: dict, attributes: AttributeConfig) -> DacConfig:
         raise ValueError(f"dac: {error}") from None
 
 
-def _prior(v: dict) -> PriorConfig:
+def _prior(v: dict[str, Any]) -> PriorConfig:
     """The motion prior's config from the checked settings ``v``."""
     try:
         return PriorConfig(
@@ -255,7 +258,7 @@ def _prior(v: dict) -> PriorConfig:
         raise ValueError(f"prior: {error}") from None
 
 
-def flattened(tree: Mapping, prefix: str = "") -> dict:
+def flattened(tree: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
     """A nested ``ros__parameters`` mapping as dotted names -> values."""
     flat = {}
     for key, value in tree.items():
@@ -267,7 +270,7 @@ def flattened(tree: Mapping, prefix: str = "") -> dict:
     return flat
 
 
-def load_yaml_settings(path: str | Path, node_name: str = "dac_node") -> dict:
+def load_yaml_settings(path: str | Path, node_name: str = "dac_node") -> dict[str, Any]:
     """Flat settings from a ROS 2 parameter file (``<node>: ros__parameters: ...``).
 
     Parameters
@@ -306,7 +309,7 @@ def load_yaml_settings(path: str | Path, node_name: str = "dac_node") -> dict:
     raise ValueError(f"parameter file {path} has no '{node_name}: ros__parameters:' section")
 
 
-def unknown_names(unknown, known) -> str:
+def unknown_names(unknown: Sequence[str], known: Sequence[str]) -> str:
     """``'a' (did you mean 'b'?), 'c'``: the unknown names, each with the closest known one."""
     import difflib
 
@@ -317,7 +320,7 @@ def unknown_names(unknown, known) -> str:
     return ", ".join(hints)
 
 
-def unknown_node_parameters(names) -> list[str]:
+def unknown_node_parameters(names: Iterable[str]) -> list[str]:
     """Those of ``names`` (parameter names given to the node) that are no setting of
     :data:`SETTINGS`, no ROS parameter (``use_sim_time``, ...) and no ``qos_overrides.*``.
     """
@@ -325,7 +328,7 @@ def unknown_node_parameters(names) -> list[str]:
     return sorted(n for n in names if n not in known and not n.startswith("qos_overrides."))
 
 
-def settings_from_file(path: str | Path | None) -> dict:
+def settings_from_file(path: str | Path | None) -> dict[str, Any]:
     """Pipeline settings from a ROS 2 parameter file, for the tools without a node.
 
     The node's own settings, ``use_sim_time`` and ``qos_overrides.*`` are accepted and left
@@ -346,7 +349,7 @@ def settings_from_file(path: str | Path | None) -> dict:
     return {k: v for k, v in flat.items() if k in pipeline}
 
 
-def imu_settings_from_file(path: str | Path | None) -> dict:
+def imu_settings_from_file(path: str | Path | None) -> dict[str, Any]:
     """The ``imu.*`` settings of a ROS 2 parameter file (``dac_bag --imu-topic`` reads the
     IMU's calibration from the node's file); ``{}`` for None.
     """
@@ -405,13 +408,13 @@ GROUP_PURPOSES = {
 }
 
 
-def _shown(value) -> str:
+def _shown(value: Any) -> str:
     import json
 
     return repr(value) if isinstance(value, float) else json.dumps(value)
 
 
-def _number(value) -> str:
+def _number(value: Any) -> str:
     """A bound as written: integers in full, others as %g."""
     return str(int(value)) if float(value).is_integer() else f"{value:g}"
 

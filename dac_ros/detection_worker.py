@@ -22,6 +22,7 @@ import multiprocessing
 import threading
 import time
 from dataclasses import replace
+from typing import Any
 
 import numpy as np
 
@@ -43,7 +44,7 @@ class DetectionWorker:
     itself); the constructor raises ``RuntimeError`` when the process does not start.
     """
 
-    def __init__(self):
+    def __init__(self) -> None:
         context = multiprocessing.get_context("spawn")  # no fork of a process with DDS threads
         self._connection, child = context.Pipe()
         self._process = context.Process(
@@ -59,11 +60,11 @@ class DetectionWorker:
     def detect(
         self,
         gray: np.ndarray,
-        config,
+        config: Any,
         window: list[float] | None,
         budget: float | None = None,
-        ahead: dict | None = None,
-    ):
+        ahead: dict[str, Any] | None = None,
+    ) -> Any:
         """:func:`~dac_ros.pipeline.detect_frame` of ``gray`` in the worker process, within
         ``budget`` s if given, with ``ahead``'s keyword arguments (the rescue's); the result
         holds ``gray`` itself (so :meth:`FrameMatcher.process` knows it is this frame's), its
@@ -92,7 +93,7 @@ class DetectionWorker:
         self._connection.close()
 
 
-def _serve(connection) -> None:  # pragma: no cover - runs in the worker process
+def _serve(connection: Any) -> None:  # pragma: no cover - runs in the worker process
     import signal
 
     from .pipeline import detect_frame, warm_up

@@ -219,10 +219,9 @@ class FrameMatcher:
     ) -> FrameDetection:
         """The detection :meth:`process` would do on ``gray`` if it came next, or next after
         the frame of ``after`` (see :class:`FrameDetection`); pass it to :meth:`process` with
-        the same array. With the track rescue's alignment (and no rescue by weaker corners,
-        which reads DAC's tracks) the alignment is done too, from ``after``'s frame, for a
-        frame stamped ``stamp_ns`` with ``gyro_homography``: pass ``process`` the same ones,
-        else it aligns again.
+        the same array. With the track rescue's alignment (on corners) the alignment is done
+        too, from ``after``'s frame, for a frame stamped ``stamp_ns`` with
+        ``gyro_homography``: pass ``process`` the same ones, else it aligns again.
 
         Safe to call from another thread while :meth:`process` runs, e.g. on ``after``'s frame:
         it reads the settings and the threshold window only, and counts ``after``'s
