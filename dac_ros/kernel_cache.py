@@ -27,8 +27,9 @@ __all__ = [
 ]
 
 #: The kernels :func:`dac_ros.pipeline.warm_up` leaves in the cache with the default settings
-#: (each its own cache entry; the others are compiled into them). Some settings call more
-#: (SUSAN's quick rule, edges, an unset delta): those compile at their first frame.
+#: and SUSAN's spacing (``susan.min_distance``, often set on a running node); each its own
+#: cache entry, the others are compiled into them. Some settings call more (SUSAN's quick
+#: rule, edges, an unset delta): those compile at their first frame.
 WARM_UP_KERNELS = (
     "dac_ros.kernels.gaussian._vertical_pass",
     "dac_ros.kernels.gaussian._horizontal_pass",
@@ -48,6 +49,7 @@ WARM_UP_KERNELS = (
     "dac_ros.kernels.susan_kernels.corner_responses",
     "dac_ros.kernels.susan_kernels.corner_points",
     "dac_ros.kernels.susan_kernels.local_maxima",
+    "dac_ros.kernels.susan_kernels.spaced",
     "dac_ros.kernels.susan_kernels.spaced_after",
     "dac_ros.kernels.susan_kernels.near_any",
     "dac_ros.kernels.susan_kernels.corner_features",

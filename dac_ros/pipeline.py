@@ -42,6 +42,7 @@ from .frames import (
 )
 from .image_codec import short_repr
 from .kernels.neighbours import local_median
+from .kernels.susan_kernels import spaced
 from .motion_memory import MotionMemory
 from .pair_matching import match_pair, parallax_checked, refined
 from .prior import MotionPrior
@@ -713,7 +714,7 @@ def warm_up(
     """Run the pipeline once on a small textured pair so that the numba kernels are compiled
     (or loaded from their cache) before the first real frame. Returns the seconds it took.
     ``progress`` is called with the name of each step done (faint texture, strong texture,
-    parallax medians).
+    parallax medians, feature spacing).
     """
     start = time.perf_counter()
     rng = np.random.default_rng(0)
@@ -733,4 +734,8 @@ def warm_up(
     local_median(np.zeros((1, 2)), np.zeros((2, 2)), np.zeros((2, 2)), 1, 1.0, True)
     if progress is not None:
         progress("parallax medians")
+    # SUSAN's spacing (susan.min_distance > 0): else its first frame compiles it, over budget
+    spaced(np.zeros((1, 2), np.int64), np.zeros(1, np.int64), 1.0, -1)
+    if progress is not None:
+        progress("feature spacing")
     return time.perf_counter() - start
