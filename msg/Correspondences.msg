@@ -54,8 +54,11 @@ float32[] match_distance
 # one starts a new track. Ids are unique for the life of the node (or of a dac_bag run), also
 # across resets, and never 0; the track starting at keypoint j of the frame with sequence
 # number s has id s * 2^24 + j + 1. previous_track_ids equal the current_track_ids of the
-# message before (the same frame) unless reset_before. current_track_lengths: frames the
-# track has been seen in, this one included (>= 1).
+# message before (the same frame) unless reset_before, or at a chunk boundary of a dac_bag
+# run that cut a bag into chunks: there the previous frame's keypoints are the chunk's own, a
+# track that goes on keeps its id and length, and one that starts there (the chunk's own)
+# has id s * 2^24 + n + j + 1, n the keypoint count of that frame in the message before.
+# current_track_lengths: frames the track has been seen in, this one included (>= 1).
 uint64[] previous_track_ids
 uint64[] current_track_ids
 uint32[] current_track_lengths

@@ -271,14 +271,47 @@ def test_a_dask_cluster_executor_gives_the_same_outputs(bag_folder, tmp_path):
     ],
     ids=["defaults", "alignment-rescue", "stream-prior"],
 )
-def test_with_history_a_bag_is_not_cut_and_equals_the_one_process_run(
-    bag_folder, tmp_path, settings
-):
+def test_with_history_whole_bags_equal_the_one_process_run(bag_folder, tmp_path, settings):
     """The stream prior (the previous pair's motion) and the track rescue (the tracks seen so
-    far) make a pair depend on all frames before it, so the long bag is one unit even with
-    two processes, and the outputs still equal a one-process run's.
+    far) make a pair depend on all frames before it: with whole_bags the long bag is one unit
+    even with two processes, and the outputs equal a one-process run's record for record.
     """
     from dac_ros.bags.batch import BagOutcome, _plan
+
+    long = bag_folder / "sub" / "long"
+    plan = (long, tmp_path / "x" / "long", BagOutcome(str(long), ""), TOPIC, settings)
+    units = _plan(*plan, BagOptions(), False, None)
+    assert [(u.warm_up, u.start, u.stop) for u in units] == [(0, 0, LONG)]
+    one = process_bags([long], tmp_path / "one", settings, topic=TOPIC, jobs=1, progress=None)
+    two = process_bags(
+        [long], tmp_path / "two", settings, topic=TOPIC, jobs=2, whole_bags=True, progress=None
+    )
+    assert [o.status for o in one] == [o.status for o in two] == ["complete"]
+    assert_same_outputs(tmp_path / "one", tmp_path / "two", ["long"])
+
+
+def contract_breaks(messages) -> int:
+    """Track ids seen again after a gap (one id, two tracks) and lengths that do not count on
+    by one from the message before.
+    """
+    last: dict = {}
+    breaks = 0
+    for index, msg in enumerate(messages):
+        for track, length in zip(msg["current_track_ids"], msg["current_track_lengths"]):
+            if track in last:
+                seen_at, seen_length = last[track]
+                breaks += seen_at != index - 1 or seen_length + 1 != length
+            last[track] = (index, length)
+    return breaks
+
+
+def test_with_history_a_cut_bag_replays_its_warm_up_and_joins_the_tracks(bag_folder, tmp_path):
+    """With the defaults two processes cut the long bag: each later chunk matches the
+    HISTORY_WARM_UP_FRAMES records before it in full, so its pairs are as good as a whole
+    run's (correct matches against the truth within 1 %), and its tracks join the previous
+    chunk's at the boundary: most ids go on, none is used by two tracks, lengths count on.
+    """
+    from dac_ros.bags.batch import HISTORY_WARM_UP_FRAMES, BagOutcome, _plan
 
     long = bag_folder / "sub" / "long"
     units = _plan(
@@ -286,18 +319,64 @@ def test_with_history_a_bag_is_not_cut_and_equals_the_one_process_run(
         tmp_path / "x" / "long",
         BagOutcome(str(long), ""),
         TOPIC,
-        settings,
+        {},
         BagOptions(),
         False,
         CHUNK,
     )
-    assert [(u.warm_up, u.start, u.stop) for u in units] == [(0, 0, LONG)]
-    one = process_bags([long], tmp_path / "one", settings, topic=TOPIC, jobs=1, progress=None)
+    assert [(u.warm_up, u.start, u.replay_history) for u in units] == [
+        (max(0, start - HISTORY_WARM_UP_FRAMES), start, start > 0)
+        for start in range(0, LONG, CHUNK)
+    ]
+    one = process_bags([long], tmp_path / "one", topic=TOPIC, jobs=1, progress=None)
     two = process_bags(
-        [long], tmp_path / "two", settings, topic=TOPIC, jobs=2, chunk_frames=CHUNK, progress=None
+        [long], tmp_path / "two", topic=TOPIC, jobs=2, chunk_frames=CHUNK, progress=None
     )
     assert [o.status for o in one] == [o.status for o in two] == ["complete"]
-    assert_same_outputs(tmp_path / "one", tmp_path / "two", ["long"])
+    assert [(o.frames, o.pairs) for o in two] == [(LONG, LONG - 1)]
+    whole, cut = (
+        [
+            dict(m)
+            for topic, _, m in records(tmp_path / name / "long")
+            if topic == "/correspondences"
+        ]
+        for name in ("one", "two")
+    )
+    assert [m["current_sequence"] for m in cut] == list(range(1, LONG))
+    assert whole[: CHUNK - 1] == cut[: CHUNK - 1]  # the first chunk is the whole run's start
+    frames = astronaut_sequence(7, seed=2)
+    positions = list(ping_pong(range(7), LONG))
+
+    def correct(messages):
+        total = 0
+        for m in messages:
+            xy1 = np.column_stack(
+                [np.frombuffer(m[k][2], m[k][0]) for k in ("previous_x", "previous_y")]
+            )
+            xy2 = np.column_stack(
+                [np.frombuffer(m[k][2], m[k][0]) for k in ("current_x", "current_y")]
+            )
+            i = np.frombuffer(m["match_previous"][2], m["match_previous"][0])
+            j = np.frombuffer(m["match_current"][2], m["match_current"][0])
+            a, b = positions[m["previous_sequence"]], positions[m["current_sequence"]]
+            if b == a + 1:
+                total += int(frames.correct(a, xy1[i], xy2[j]).sum())
+            else:
+                total += int(frames.correct(b, xy2[j], xy1[i]).sum())
+        return total
+
+    assert correct(cut) >= 0.99 * correct(whole)
+    ids = [
+        {
+            key: np.frombuffer(m[key][2], m[key][0])
+            for key in ("previous_track_ids", "current_track_ids", "current_track_lengths")
+        }
+        for m in cut
+    ]
+    assert contract_breaks(ids) == 0
+    for start in range(CHUNK, LONG, CHUNK):  # message start - 1 ends at record start
+        went_on = np.isin(ids[start - 1]["current_track_ids"], ids[start - 2]["current_track_ids"])
+        assert went_on.mean() >= 0.5, (start, went_on.mean())
 
 
 def test_output_names_mirror_the_input_layout_and_never_collide(tmp_path):
@@ -496,3 +575,151 @@ def test_progress_lines_give_each_bags_own_rate_and_none_for_a_failure():
     assert "; ETA " in a
     assert b.startswith("dac_bag: [2/3] b: failed (cannot read it); ETA ") and "frames/s" not in b
     assert c == "dac_bag: [3/3] c: complete, 300 frames, 299 pairs in 10.0 s (30.0 frames/s)"
+
+
+def _dask(*args: str, log: Path) -> subprocess.Popen:
+    """A ``dask`` command (scheduler or worker) in its own process, its output in ``log``."""
+    with open(log, "w") as out:
+        return subprocess.Popen([f"{BIN}/dask", *args], stdout=out, stderr=subprocess.STDOUT)
+
+
+def test_dac_bag_on_a_dask_scheduler_survives_a_killed_worker(bag_folder, tmp_path):
+    """dac_bag --scheduler against a real Dask scheduler and two workers, each its own process
+    on localhost: one worker is killed (SIGKILL) while it runs a unit, the scheduler runs that
+    unit again on the other, and every output is complete and equals a one-process run's.
+    """
+    import distributed
+
+    address_file = tmp_path / "scheduler.json"
+    common = ["--no-dashboard"]
+    processes = [
+        _dask(
+            "scheduler",
+            "--host",
+            "127.0.0.1",
+            "--port",
+            "0",
+            "--scheduler-file",
+            str(address_file),
+            *common,
+            log=tmp_path / "scheduler.log",
+        )
+    ]
+    try:
+        deadline = time.monotonic() + 120
+        while not address_file.exists() and time.monotonic() < deadline:
+            assert processes[0].poll() is None, (tmp_path / "scheduler.log").read_text()
+            time.sleep(0.05)
+        for k in range(2):
+            processes.append(
+                _dask(
+                    "worker",
+                    "--scheduler-file",
+                    str(address_file),
+                    "--nthreads",
+                    "1",
+                    "--no-nanny",
+                    *common,
+                    log=tmp_path / f"worker{k}.log",
+                )
+            )
+        with distributed.Client(scheduler_file=str(address_file), timeout=60) as client:
+            client.wait_for_workers(2, timeout=120)
+            pids = client.run(os.getpid)  # {worker address: pid}
+            run = subprocess.Popen(
+                [
+                    f"{BIN}/dac_bag",
+                    str(bag_folder),
+                    "--topic",
+                    TOPIC,
+                    "--out-dir",
+                    str(tmp_path / "dask"),
+                    "--scheduler",
+                    client.scheduler.address,
+                ],
+                stdout=subprocess.PIPE,
+                stderr=subprocess.PIPE,
+                text=True,
+            )
+            killed = None
+            while killed is None and run.poll() is None:
+                busy = [worker for worker, keys in client.processing().items() if keys]
+                if busy:
+                    killed = busy[0]
+                    os.kill(pids[killed], signal.SIGKILL)
+                time.sleep(0.01)
+            stdout, stderr = run.communicate(timeout=600)
+            assert killed is not None, "no unit ran on a worker"
+            assert run.returncode == 0, stderr
+            assert killed not in client.scheduler_info()["workers"]
+    finally:
+        for process in processes:
+            process.kill()
+            process.wait(timeout=30)
+    summary = json.loads((tmp_path / "dask" / "summary.json").read_text())
+    assert [row["status"] for row in summary] == ["complete"] * 4, stdout
+    process_bags([bag_folder], tmp_path / "one", topic=TOPIC, jobs=1, progress=None)
+    assert_same_outputs(tmp_path / "dask", tmp_path / "one", ["a", "b", "c", "sub/long"])
+
+
+def test_dac_bag_scheduler_errors_name_the_problem(bag_folder, tmp_path):
+    for args, message in (
+        (["--out", str(tmp_path / "x"), "--scheduler", "tcp://127.0.0.1:1"], "needs --out-dir"),
+        (
+            ["--out-dir", str(tmp_path / "y"), "--scheduler", "tcp://127.0.0.1:1", "--jobs", "2"],
+            "exclude each other",
+        ),
+    ):
+        done = subprocess.run(
+            [f"{BIN}/dac_bag", str(bag_folder / "a"), "--topic", TOPIC, *args],
+            capture_output=True,
+            text=True,
+            timeout=120,
+        )
+        assert done.returncode == 2 and message in done.stderr, done.stderr
+
+
+def test_joined_tracks_keep_the_ids_of_mutual_nearest_features_and_start_the_others():
+    """A replayed chunk's tracks at the boundary frame (record 9): the feature within 2 px
+    of one of the previous chunk's takes its id and length; the one 5 px away and the one two
+    of them are nearest to start there, past the ids born in that frame.
+    """
+    from dac_ros.bags.units import Tracks, joined_tracks
+    from dac_ros.pipeline import TRACK_ID_STRIDE
+
+    stride = np.uint64(TRACK_ID_STRIDE)
+    u8, u4 = np.uint64, np.uint32
+    previous = Tracks(
+        9,
+        np.zeros(0, u8),
+        np.array([3 * stride + 1, 5 * stride + 2, 9 * stride + 3], u8),
+        np.array([7, 5, 1], u4),
+        np.array([[10.0, 10.0], [50.0, 50.0], [100.0, 100.0]]),
+    )
+    own_ids = np.array([8 * stride + 1, 9 * stride + 2, 6 * stride + 3, 9 * stride + 4], u8)
+    own = Tracks(
+        9,
+        np.zeros(0, u8),
+        own_ids,
+        np.array([2, 1, 4, 1], u4),
+        np.array([[11.5, 10.0], [55.0, 50.0], [100.2, 99.9], [100.9, 100.0]]),
+    )
+    later = Tracks(
+        10,
+        own_ids,
+        np.array([own_ids[0], own_ids[2], 10 * stride + 3], u8),
+        np.array([3, 5, 1], u4),
+        np.zeros((3, 2)),
+    )
+    records = [(0, [], 0, 0, later)]
+    ((_, _, _, _, joined),) = joined_tracks(records, previous, own, store=None)
+    first_new = 9 * stride + np.uint64(3)
+    assert joined.previous_ids.tolist() == [
+        3 * stride + 1,
+        first_new + np.uint64(2),
+        9 * stride + 3,
+        first_new + np.uint64(4),
+    ]
+    assert joined.ids.tolist() == [3 * stride + 1, 9 * stride + 3, 10 * stride + 3]
+    assert joined.lengths.tolist() == [8, 2, 1]
+    assert joined_tracks(records, previous, None, store=None) is records

@@ -18,15 +18,25 @@ bag are not consecutive anyway.) Sequence numbers are record indices, the same i
 chunking, and so are the ids of tracks that start inside a chunk
 (:data:`~dac_ros.pipeline.TRACK_ID_STRIDE`); tracks alive at record s - 1 started there in the
 chunk's matcher, so this process gives them the ids and lengths the previous chunk ended
-with (:func:`continue_tracks`). With the stream motion prior (``prior.mode`` stream, the
-default) or the track rescue (``pipeline.rescue_alignment``, the default) a pair depends on
-every frame before it (the motion and the tracks seen there:
-:func:`~dac_ros.pipeline.depends_on_history`), so bags are then not cut: each bag is one
-unit, and ``--jobs`` spreads the bags, not the records of one bag. Units run on the
-executor; this process writes their records, in order, into the output bags: the outputs
-equal a one-process run's record for record, except ``processing_time_ms``, which is
-measured, and the track trails of ``--debug-image`` overlays, which start afresh in each
-chunk.
+with (:func:`continue_tracks`).
+
+With the stream motion prior (``prior.mode`` stream, the default) or the track rescue
+(``pipeline.rescue_alignment``, the default) a pair depends on every frame before it (the
+motion and the tracks seen there: :func:`~dac_ros.pipeline.depends_on_history`). A bag is
+then cut into chunks of :data:`HISTORY_CHUNK_FRAMES` records, each of which first matches the
+:data:`HISTORY_WARM_UP_FRAMES` records before it in full, output dropped (``replay_history``).
+That rebuilds the motion and a set of tracks, but not the whole run's: a rescued feature's
+position carries its track's whole history, so a chunk's features are another valid set,
+and its pairs are as good but not the same (``bench/long_bag.py``: correct matches per pair
+within 0.2 % of a whole run's on 600 frames). Its tracks join the previous chunk's through the
+boundary frame (:func:`~dac_ros.bags.units.joined_tracks`: mutual nearest features within
+2 px keep their ids and lengths; the others start there, with ids past that frame's).
+``whole_bags`` keeps every bag one unit: the outputs then equal a one-process run's.
+
+Units run on the executor; this process writes their records, in order, into the output
+bags: where nothing depends on history, the outputs equal a one-process run's record for
+record, except ``processing_time_ms``, which is measured, and the track trails of
+``--debug-image`` overlays, which start afresh in each chunk.
 
 **Resuming.** A bag whose output exists complete is skipped (``status: skipped``); a
 ``.partial`` left by an interrupted run is redone; ``force`` redoes everything. A bag that
@@ -65,10 +75,12 @@ from .outputs import (
     write_text_atomic,
 )
 from .removal import remove_output
-from .units import Unit, UnitResult, continue_tracks, init_worker, run_unit
+from .units import Unit, UnitResult, continue_tracks, init_worker, joined_tracks, run_unit
 
 __all__ = [
     "CHUNK_FRAMES",
+    "HISTORY_CHUNK_FRAMES",
+    "HISTORY_WARM_UP_FRAMES",
     "WARM_UP_FRAMES",
     "BagOutcome",
     "Outcomes",
@@ -88,6 +100,11 @@ SUMMARY_NAMES = ("summary.json", "summary.csv")
 RESERVED_NAMES = (LOCK_NAME, *SUMMARY_NAMES)
 #: Records a chunk replays before its first one: the interval window plus the previous frame.
 WARM_UP_FRAMES = INTERVAL_WINDOW + 1
+#: Records per unit, and records matched in full before a unit's first one, when a bag whose
+#: pairs depend on their history (the stream prior, the track rescue) is cut: long chunks,
+#: since each costs its warm-up again (``bench/bag_speed.py`` measures what the cut changes).
+HISTORY_CHUNK_FRAMES = 300
+HISTORY_WARM_UP_FRAMES = 20
 
 
 #: A bag's outcome in a batch run: not started yet (or stopped before it), written whole,
@@ -259,7 +276,8 @@ def process_bags(
     executor: Executor | None = None,
     jobs: int | None = None,
     force: bool = False,
-    chunk_frames: int = CHUNK_FRAMES,
+    chunk_frames: int | None = None,
+    whole_bags: bool = False,
     progress=sys.stderr,
 ) -> Outcomes:
     """Run the pipeline over every bag of ``inputs``, one output bag each in ``out_dir``.
@@ -286,8 +304,12 @@ def process_bags(
         chunks when more than one process works (always with an ``executor``).
     force : bool
         Redo bags whose complete output exists (else they are skipped).
-    chunk_frames : int
-        Records per unit when cutting.
+    chunk_frames : int, optional
+        Records per unit when cutting (default :data:`CHUNK_FRAMES`, or
+        :data:`HISTORY_CHUNK_FRAMES` where pairs depend on their history).
+    whole_bags : bool
+        Never cut a bag: where pairs depend on their history (the defaults), the outputs
+        then equal a one-process run's record for record, and one bag keeps one core busy.
     progress : text stream or None
         One line per finished bag (bags done, frames/s, ETA).
 
@@ -308,7 +330,7 @@ def process_bags(
         (:func:`output_names`); nothing is written then.
     """
     options = BagOptions() if options is None else options
-    if chunk_frames < 1:
+    if chunk_frames is not None and chunk_frames < 1:
         raise BagError(f"chunk_frames must be >= 1, got {chunk_frames!r}")
     try:
         pipeline_config(settings)
@@ -326,7 +348,16 @@ def process_bags(
     try:
         options = replace(options, threads=pipeline_threads(options.threads))
         return _process(
-            bags, out_dir, settings, topic, executor, jobs, options, force, chunk_frames, progress
+            bags,
+            out_dir,
+            settings,
+            topic,
+            executor,
+            jobs,
+            options,
+            force,
+            None if whole_bags else chunk_frames or 0,
+            progress,
         )
     finally:
         lock.release()
@@ -412,18 +443,23 @@ def _plan(
     except BagError as error:
         outcome.status, outcome.error = "failed", str(error)
         return []
-    if depends_on_history(pipeline_config(settings)):
-        chunk_frames = 0  # a pair then depends on every frame before it
-    step = chunk_frames or max(count, 1)
+    history = depends_on_history(pipeline_config(settings))
+    if chunk_frames is None:  # not cut
+        step, warm_up = max(count, 1), 0
+    elif history:
+        step, warm_up = chunk_frames or HISTORY_CHUNK_FRAMES, HISTORY_WARM_UP_FRAMES
+    else:
+        step, warm_up = chunk_frames or CHUNK_FRAMES, WARM_UP_FRAMES
     return [
         Unit(
             str(bag),
             topic,
             settings,
             options,
-            max(0, start - WARM_UP_FRAMES),
+            max(0, start - warm_up),
             start,
             min(start + step, count),
+            replay_history=history and start > 0,
         )
         for start in range(0, max(count, 1), step)
     ]
@@ -506,7 +542,10 @@ def _write_bag(
         for _ in units:
             unit, result = queue.next_result()
             writing = time.monotonic()
-            records = continue_tracks(result.records, boundary, unit.start, store)
+            if unit.replay_history:
+                records = joined_tracks(result.records, boundary, result.boundary, store)
+            else:
+                records = continue_tracks(result.records, boundary, unit.start, store)
             try:
                 for timestamp, data, _matches, _occluded, tracks in records:
                     bag.write_pair(timestamp, data)

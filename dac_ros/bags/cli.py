@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import signal
 import sys
 from pathlib import Path
@@ -71,6 +72,24 @@ def _dac_bag_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument("--jobs", type=int, help="processes for --out-dir (default: all cores)")
     parser.add_argument(
+        "--whole-bags",
+        action="store_true",
+        help=(
+            "with --out-dir: never cut a bag into chunks (with the defaults a cut bag's pairs "
+            "after each 300-record boundary differ from a one-process run's; whole, they are "
+            "the same, and one bag keeps one core busy)"
+        ),
+    )
+    parser.add_argument(
+        "--scheduler",
+        metavar="ADDRESS",
+        help=(
+            "with --out-dir: run the work units on the workers of this Dask scheduler "
+            "(tcp://HOST:PORT; needs dac_ros[dask] here and dac_ros on the workers) instead of "
+            "--jobs local processes; this process reads the results and writes the outputs"
+        ),
+    )
+    parser.add_argument(
         "--camera-info-topic",
         help=(
             "sensor_msgs/CameraInfo topic for the normalised coordinates (default: the one beside "
@@ -123,6 +142,10 @@ def dac_bag_main(argv=None) -> int:
         parser.error("--out takes one input bag; use --out-dir for several")
     if args.jobs is not None and args.jobs < 1:
         parser.error(f"--jobs must be >= 1, got {args.jobs}")
+    if args.scheduler is not None and args.out_dir is None:
+        parser.error("--scheduler needs --out-dir")
+    if args.scheduler is not None and args.jobs is not None:
+        parser.error("--scheduler and --jobs exclude each other: the cluster's workers do the work")
     if args.threads < 0:
         parser.error(f"--threads must be >= 0, got {args.threads}")
     from ..config import settings_from_file
@@ -217,15 +240,18 @@ def _many_bags(args) -> int:
     outcomes = None
     try:
         settings = settings_from_file(args.params)
-        outcomes = process_bags(
-            args.input_bag,
-            args.out_dir,
-            settings,
-            topic=args.topic,
-            options=_bag_options(args),
-            jobs=args.jobs,
-            force=args.force,
-        )
+        with _cluster_executor(args.scheduler) as executor:
+            outcomes = process_bags(
+                args.input_bag,
+                args.out_dir,
+                settings,
+                topic=args.topic,
+                options=_bag_options(args),
+                executor=executor,
+                jobs=args.jobs,
+                force=args.force,
+                whole_bags=args.whole_bags,
+            )
     except (BagError, ValueError) as error:
         print(f"dac_bag: error: {error}", file=sys.stderr)
         return 2
@@ -241,6 +267,36 @@ def _many_bags(args) -> int:
         return 1  # each was said on stderr
     print(f"summary: {args.out_dir / 'summary.json'}, {args.out_dir / 'summary.csv'}")
     return 0 if all(o.status in ("complete", "skipped") for o in outcomes) else 1
+
+
+#: Seconds ``--scheduler`` waits for the scheduler to answer.
+SCHEDULER_TIMEOUT_S = 30
+
+
+@contextlib.contextmanager
+def _cluster_executor(address: str | None):
+    """A ``concurrent.futures`` executor on the Dask cluster at ``address`` (None: yields
+    None, the local pool). A worker that dies takes its running units with it; the scheduler
+    runs them again on another worker (``distributed.scheduler.allowed-failures`` times),
+    so the outputs stay complete. BagError when the extra is missing or nothing answers.
+    """
+    if address is None:
+        yield None
+        return
+    try:
+        import distributed
+    except ImportError:
+        raise BagError(
+            "--scheduler needs Dask's distributed package: pip install 'dac_ros[dask]'"
+        ) from None
+    try:
+        client = distributed.Client(address, timeout=SCHEDULER_TIMEOUT_S)
+    except (OSError, TimeoutError, ValueError) as error:
+        raise BagError(f"cannot reach the Dask scheduler at {address}: {error}") from None
+    try:
+        yield client.get_executor()
+    finally:
+        client.close()
 
 
 def _dac_play_parser() -> argparse.ArgumentParser:

@@ -208,6 +208,8 @@ def pair_records(
     start: int = 0,
     stop: int | None = None,
     keep_from: int = 0,
+    describe_from: int | None = None,
+    replayed=None,
 ):
     """The output records of the pairs of an image topic, in order.
 
@@ -218,15 +220,19 @@ def pair_records(
     from ``keep_from`` on are counted into ``summary`` (frames, skipped records, resets); the
     ones before only bring the matcher to the state it has there in a run from the start
     (see :mod:`dac_ros.bags.batch`): they are decoded and replayed without detection, except the
-    last, whose features the first kept pair needs. With ``options.threads`` >= 2 each record
+    last, whose features the first kept pair needs; with ``describe_from``, every record from
+    that index on is matched in full (a pair that depends on the frames before it: the
+    tracks and the motion seen there), and ``replayed(index, pair)`` is called with each pair
+    before ``keep_from`` that is not yielded. With ``options.threads`` >= 2 each record
     is decoded and detected on a second thread while the pair before is matched
     (:func:`_detected_ahead`); the records are the same. ``options.camera_info_topic`` is
     resolved as :func:`~dac_ros.bags.inputs.camera_info_topic_for` resolves it.
     """
     cameras, gyro = _sensors(reader, connections[0].topic, options, summary)
     messages = _deserialized(reader, connections, start, stop)
+    describe_from = keep_from - 1 if describe_from is None else min(describe_from, keep_from - 1)
     for index, timestamp, msg, gray, detection in _detected_ahead(
-        messages, frames, keep_from, options.threads
+        messages, frames, describe_from, options.threads
     ):
         check_stop()
         counted = index >= keep_from
@@ -250,7 +256,7 @@ def pair_records(
             pair = frames.process(
                 msg,
                 sequence=index,
-                describe=index >= keep_from - 1,
+                describe=index >= describe_from,
                 cancel=STOP.is_set,
                 gray=gray,
                 detection=detection,
@@ -267,6 +273,8 @@ def pair_records(
             continue
         if counted:
             yield timestamp, _pair_outputs(frames, pair, options), pair
+        elif replayed is not None:
+            replayed(index, pair)
 
 
 def _sensors(reader, topic: str, options: BagOptions, summary: BagSummary):
@@ -338,7 +346,7 @@ def _deserialized(reader, connections, start: int, stop: int | None):
             yield index, timestamp, error
 
 
-def _detected_ahead(messages, frames, keep_from: int, threads: int):
+def _detected_ahead(messages, frames, describe_from: int, threads: int):
     """``messages`` with each one's decoded frame and detection
     (:meth:`~dac_ros.pipeline.FrameMatcher.detect_ahead`), made in a worker process (a thread
     here waits for it) while the caller processes the message before (``threads`` >= 2);
@@ -354,7 +362,7 @@ def _detected_ahead(messages, frames, keep_from: int, threads: int):
     from ..ros_messages import header_stamp_ns
 
     def prepare(index, msg, after):
-        if isinstance(msg, Exception) or index < keep_from - 1:
+        if isinstance(msg, Exception) or index < describe_from:
             return None, None
         try:
             gray = frames.decode(msg)
