@@ -47,6 +47,7 @@ BENCHMARKS = {
     "dac_speed": ("DAC time per pair and its growth with N, against ORB's cross-check", []),
     "node_speed": ("Per-frame cost in the node's way; latency and drops through DDS", []),
     "bag_speed": ("dac_bag frames/s and peak memory, one and many bags", []),
+    "long_bag": ("One long bag on two cores: --jobs 2 against 1, and what the cut changes", []),
     "soak": ("A long run through DDS: latency, drops and memory over time", []),
 }
 
