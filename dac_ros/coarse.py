@@ -20,6 +20,7 @@ from .prior import (
     fit_motion,
     scaled_homography,
 )
+from .susan import SusanFeatures
 
 #: The coarse pass needs frames of at least this many px on their shorter side.
 COARSE_MIN_SIDE = 64
@@ -108,41 +109,9 @@ def coarse_motion(
         threshold = 0.5 * (detector.threshold_for(coarse1) + detector.threshold_for(coarse2))
     f1 = detector.detect(coarse1, t=threshold, deadline=deadline)
     f2 = detector.detect(coarse2, t=threshold, deadline=deadline)
-    rho0, rho1 = config.dac.rho
-    along_axes = (
-        config.attributes,
-        replace(config.dac, rho=(max(rho0 / factor, 1.0), max(rho1 / factor, 1.0))),
-        settings.min_inlier_ratio,
-    )
-    oriented = (
-        replace(config.attributes, names=("patch",), weights={}),
-        replace(
-            config.dac,
-            rho=(SEARCH_RHO, SEARCH_RHO),
-            max_epochs=SEARCH_EPOCHS,
-            spatial_columns=None,
-        ),
-        SEARCH_MIN_INLIER_RATIO,
-    )
-
-    def descriptions() -> Iterator[tuple[tuple[Any, ...], tuple[np.ndarray, np.ndarray]]]:
-        yield (
-            along_axes,
-            (
-                compute_attributes(coarse1, f1, config.attributes, deadline=deadline),
-                compute_attributes(coarse2, f2, config.attributes, deadline=deadline),
-            ),
-        )
-        described = oriented[0]
-        source2 = patch_source(coarse2, described)
-        a1 = oriented_patches(coarse1, f1, described, deadline=deadline)
-        for scale in SEARCH_SCALES:
-            a2 = oriented_patches(
-                coarse2, f2, described, deadline=deadline, source=source2, scale=scale
-            )
-            yield oriented, (a1, a2)
-
-    for (attributes, dac, min_inlier_ratio), (a1, a2) in descriptions():
+    for (attributes, dac, min_inlier_ratio), (a1, a2) in _descriptions(
+        coarse1, coarse2, f1, f2, factor, config, deadline
+    ):
         z1, z2, _ = normalise_pair(a1, a2, attributes, deadline=deadline)
         result = match(f1.xy, z1, f2.xy, z2, config=dac, deadline=deadline, cancel=cancel)
         i, j = result.matches[:, 0], result.matches[:, 1]
@@ -160,6 +129,54 @@ def coarse_motion(
         if result.stop_reason in ("deadline", "cancelled"):
             break
     return None
+
+
+def _descriptions(
+    coarse1: np.ndarray,
+    coarse2: np.ndarray,
+    f1: SusanFeatures,
+    f2: SusanFeatures,
+    factor: int,
+    config: PipelineConfig,
+    deadline: float | None,
+) -> Iterator[tuple[tuple[Any, ...], tuple[np.ndarray, np.ndarray]]]:
+    """:func:`coarse_motion`'s descriptions of the features ``f1``, ``f2`` of the coarse
+    frames, in turn: ((attributes, DAC settings, min inlier ratio), (attributes of frame 1,
+    of frame 2)), the pipeline's along the axes first, then the oriented patches at each of
+    :data:`SEARCH_SCALES`.
+    """
+    settings = config.prior
+    rho0, rho1 = config.dac.rho
+    along_axes = (
+        config.attributes,
+        replace(config.dac, rho=(max(rho0 / factor, 1.0), max(rho1 / factor, 1.0))),
+        settings.min_inlier_ratio,
+    )
+    oriented = (
+        replace(config.attributes, names=("patch",), weights={}),
+        replace(
+            config.dac,
+            rho=(SEARCH_RHO, SEARCH_RHO),
+            max_epochs=SEARCH_EPOCHS,
+            spatial_columns=None,
+        ),
+        SEARCH_MIN_INLIER_RATIO,
+    )
+    yield (
+        along_axes,
+        (
+            compute_attributes(coarse1, f1, config.attributes, deadline=deadline),
+            compute_attributes(coarse2, f2, config.attributes, deadline=deadline),
+        ),
+    )
+    described = oriented[0]
+    source2 = patch_source(coarse2, described)
+    a1 = oriented_patches(coarse1, f1, described, deadline=deadline)
+    for scale in SEARCH_SCALES:
+        a2 = oriented_patches(
+            coarse2, f2, described, deadline=deadline, source=source2, scale=scale
+        )
+        yield oriented, (a1, a2)
 
 
 def searched_motion(

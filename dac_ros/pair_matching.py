@@ -67,21 +67,8 @@ def match_pair(
     rejected, refitted = 0, False
     while True:
         prior = candidates.popleft()
-        if isinstance(prior, str):
-            if alignment is not None and alignment.coarse_searched:
-                prior = alignment.coarse  # the track rescue's search ran it on this pair
-            elif previous.coarse is None or current.coarse is None:
-                continue  # (prior.mode cold: no coarse levels, and no "coarse" source)
-            else:
-                factor = coarse_factor(gray.shape, settings.coarse_level)
-                prior = coarse_motion(
-                    previous.coarse,
-                    current.coarse,
-                    factor,
-                    config,
-                    deadline=deadline,
-                    cancel=cancel,
-                )
+        if isinstance(prior, str):  # "coarse"
+            prior = _coarse_prior(previous, current, gray, config, alignment, deadline, cancel)
             if prior is None:
                 continue
         result = dac_on_pair(previous, current, gray, prior, config, deadline, cancel)
@@ -114,6 +101,29 @@ def match_pair(
         gyro, fit, prior is not None and prior.source == "gyro", gyro_homography, p1, p2
     )
     return result, prior, rejected
+
+
+def _coarse_prior(
+    previous: Frame,
+    current: Frame,
+    gray: np.ndarray,
+    config: PipelineConfig,
+    alignment: Alignment | None,
+    deadline: float | None,
+    cancel: Callable[[], bool] | None,
+) -> MotionPrior | None:
+    """The coarse pass's prior for the pair: the one the track rescue's search already found
+    on it, else :func:`~dac_ros.coarse.coarse_motion` on the frames' coarse levels; None where
+    it finds none or the frames have no coarse levels (``prior.mode`` cold).
+    """
+    if alignment is not None and alignment.coarse_searched:
+        return alignment.coarse
+    if previous.coarse is None or current.coarse is None:
+        return None
+    factor = coarse_factor(gray.shape, config.prior.coarse_level)
+    return coarse_motion(
+        previous.coarse, current.coarse, factor, config, deadline=deadline, cancel=cancel
+    )
 
 
 def aligned_prior(alignment: Alignment | None) -> MotionPrior | None:

@@ -70,6 +70,26 @@ def _dac_bag_parser() -> argparse.ArgumentParser:
         type=Path,
         help="folder for one output bag per input, summary.json and summary.csv",
     )
+    _add_batch_arguments(parser)
+    _add_input_arguments(parser)
+    parser.add_argument("--params", type=Path, help="ROS 2 parameter file (config/dac.yaml form)")
+    parser.add_argument("--storage", choices=("sqlite3", "mcap"), default="sqlite3")
+    parser.add_argument("--debug-image", action="store_true", help="also write the overlays")
+    parser.add_argument(
+        "--image-markers",
+        action="store_true",
+        help="also write visualization_msgs/ImageMarker records of the matches",
+    )
+    parser.add_argument(
+        "--force",
+        action="store_true",
+        help="replace an existing output (--out-dir: redo complete bags too)",
+    )
+    return parser
+
+
+def _add_batch_arguments(parser: argparse.ArgumentParser) -> None:
+    """``dac_bag --out-dir``'s arguments: where the work units run, and whether bags are cut."""
     parser.add_argument("--jobs", type=int, help="processes for --out-dir (default: all cores)")
     parser.add_argument(
         "--whole-bags",
@@ -89,6 +109,10 @@ def _dac_bag_parser() -> argparse.ArgumentParser:
             "--jobs local processes; this process reads the results and writes the outputs"
         ),
     )
+
+
+def _add_input_arguments(parser: argparse.ArgumentParser) -> None:
+    """``dac_bag``'s arguments on what is read beside the images, and how."""
     parser.add_argument(
         "--camera-info-topic",
         help=(
@@ -112,20 +136,6 @@ def _dac_bag_parser() -> argparse.ArgumentParser:
             "next frame in a worker process meanwhile (the same output); 0 = the cores, at most 2"
         ),
     )
-    parser.add_argument("--params", type=Path, help="ROS 2 parameter file (config/dac.yaml form)")
-    parser.add_argument("--storage", choices=("sqlite3", "mcap"), default="sqlite3")
-    parser.add_argument("--debug-image", action="store_true", help="also write the overlays")
-    parser.add_argument(
-        "--image-markers",
-        action="store_true",
-        help="also write visualization_msgs/ImageMarker records of the matches",
-    )
-    parser.add_argument(
-        "--force",
-        action="store_true",
-        help="replace an existing output (--out-dir: redo complete bags too)",
-    )
-    return parser
 
 
 def dac_bag_main(argv=None) -> int:

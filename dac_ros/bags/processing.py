@@ -119,13 +119,7 @@ def process_bag(
         camera_topic = camera_info_topic_for(reader, topic, options.camera_info_topic)
         if options.imu_topic is not None:
             check_imu_topic(reader, options.imu_topic)
-        _make_folder(output_bag.parent, exist_ok=True)
-        lock_path = output_bag.with_name(output_bag.name + ".lock")
-        lock = OutputLock(lock_path, str(output_bag))
-        protected = (input_bag, lock_path, Path.cwd())
-        if not force:
-            recover_interrupted_output(partial_dir / output_bag.name)
-        check_output_location(input_bag, output_bag, partial_dir, force, protected)
+        lock, protected = _locked_output(input_bag, output_bag, partial_dir, force)
         # The kernels compiled (or loaded) before any output exists: a Ctrl-C inside a numba
         # compilation lands in a ctypes callback, which prints a traceback and swallows it.
         print_notice_if_compiling("dac_bag")
@@ -147,12 +141,7 @@ def process_bag(
             bar=bar if progress else None,
             on_pair=on_pair,
         )
-        if summary.partial:
-            summary.output = partial_dir / output_bag.name
-            _mark_stopped(summary, partial_dir, options.storage)
-        else:
-            move_into_place(partial_dir, output_bag, protected)
-            summary.output = output_bag
+        _put_in_place(summary, partial_dir, output_bag, options.storage, protected)
         if progress:
             state = "PARTIAL" if summary.partial else "complete"
             bar.end(summary.frames, f"output {state}: {summary.output}")
@@ -161,6 +150,40 @@ def process_bag(
         reader.close()
         if lock is not None:
             lock.release()
+
+
+def _locked_output(input_bag: Path, output_bag: Path, partial_dir: Path, force: bool):
+    """Lock ``output_bag``'s place (``<output_bag>.lock``) and check it may be written
+    (:func:`~dac_ros.bags.outputs.check_output_location`; a ``.partial`` left by an
+    interrupted run is made readable first, unless ``force``). Returns the lock and the paths
+    no removal may touch.
+    """
+    _make_folder(output_bag.parent, exist_ok=True)
+    lock_path = output_bag.with_name(output_bag.name + ".lock")
+    lock = OutputLock(lock_path, str(output_bag))
+    protected = (input_bag, lock_path, Path.cwd())
+    try:
+        if not force:
+            recover_interrupted_output(partial_dir / output_bag.name)
+        check_output_location(input_bag, output_bag, partial_dir, force, protected)
+    except BaseException:
+        lock.release()
+        raise
+    return lock, protected
+
+
+def _put_in_place(
+    summary: BagSummary, partial_dir: Path, output_bag: Path, storage: str, protected
+) -> None:
+    """A complete run's bag moved to ``output_bag``; a stopped one's left in ``partial_dir``
+    with its ``PARTIAL.txt``. Sets ``summary.output``.
+    """
+    if summary.partial:
+        summary.output = partial_dir / output_bag.name
+        _mark_stopped(summary, partial_dir, storage)
+    else:
+        move_into_place(partial_dir, output_bag, protected)
+        summary.output = output_bag
 
 
 def _make_folder(folder: Path, *, exist_ok: bool, protected=()) -> None:
