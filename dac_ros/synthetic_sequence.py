@@ -140,22 +140,15 @@ def make_sequence(
         steps = np.asarray(steps, np.float64)
         if steps.shape != (n_frames, 2):
             raise ValueError(f"steps must have shape ({n_frames}, 2), got {steps.shape}")
-    angle, scale = 0.0, base_scale
-    centre = np.array([sw / 2, sh / 2])
-    direction = rng.normal(size=2)
-    direction /= np.linalg.norm(direction)
-    homographies = []
-    for t in range(n_frames):
-        if t:
-            angle += rng.uniform(-rotation_deg, rotation_deg)
-            scale *= 1 + rng.uniform(-scale_step, scale_step)
-            direction = direction + 0.2 * rng.normal(size=2)
-            direction /= np.linalg.norm(direction)
-            step = direction * step_px if steps is None else _rotated(steps[t], -angle)
-            centre = centre + step / scale
-        affine = cv2.getRotationMatrix2D((float(centre[0]), float(centre[1])), angle, scale)
-        affine[:, 2] += np.array([width / 2, height / 2]) - centre
-        homographies.append(np.vstack([affine, [0, 0, 1]]))
+    homographies = _camera_path(
+        rng,
+        n_frames,
+        size,
+        np.array([sw / 2, sh / 2]),
+        base_scale,
+        steps,
+        (step_px, rotation_deg, scale_step),
+    )
     patch_w, patch_h = occluder_size
     texture = cv2.resize(
         np.ascontiguousarray(source[::-1, ::-1][: sh // 3, : sw // 3]), (patch_w, patch_h)
@@ -184,6 +177,41 @@ def make_sequence(
         frames.append(frame)
         boxes.append(box)
     return SyntheticSequence(frames, homographies, boxes, velocity)
+
+
+def _camera_path(
+    rng: np.random.Generator,
+    n_frames: int,
+    size: tuple[int, int],
+    centre: np.ndarray,
+    scale: float,
+    steps: np.ndarray | None,
+    motion: tuple[float, float, float],
+) -> list[np.ndarray]:
+    """:func:`make_sequence`'s camera: the (3, 3) source -> frame homography of each frame,
+    starting at the source point ``centre`` (2,) px magnified by ``scale``; per frame it
+    turns by up to ``rotation_deg``, zooms by up to ``scale_step`` and moves by ``step_px``
+    in a slowly turning random direction, or by ``steps[t]`` (``motion``: (step_px,
+    rotation_deg, scale_step)).
+    """
+    step_px, rotation_deg, scale_step = motion
+    width, height = size
+    angle = 0.0
+    direction = rng.normal(size=2)
+    direction /= np.linalg.norm(direction)
+    homographies = []
+    for t in range(n_frames):
+        if t:
+            angle += rng.uniform(-rotation_deg, rotation_deg)
+            scale *= 1 + rng.uniform(-scale_step, scale_step)
+            direction = direction + 0.2 * rng.normal(size=2)
+            direction /= np.linalg.norm(direction)
+            step = direction * step_px if steps is None else _rotated(steps[t], -angle)
+            centre = centre + step / scale
+        affine = cv2.getRotationMatrix2D((float(centre[0]), float(centre[1])), angle, scale)
+        affine[:, 2] += np.array([width / 2, height / 2]) - centre
+        homographies.append(np.vstack([affine, [0, 0, 1]]))
+    return homographies
 
 
 def camera_rotation(yaw_deg: float, pitch_deg: float, roll_deg: float = 0.0) -> np.ndarray:

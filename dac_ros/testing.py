@@ -233,18 +233,7 @@ def write_image_bag(
         if camera_info is not None:
             info_topic = camera_info_topic or topic.rsplit("/", 1)[0] + "/camera_info"
             infos = writer.add_connection(info_topic, CameraInfo.__msgtype__, typestore=store)
-        gyro, imu_samples = None, []
-        if imu is not None:
-            gyro = writer.add_connection(imu_topic, "sensor_msgs/msg/Imu", typestore=store)
-            imu_samples = list(
-                zip(np.asarray(imu[0]).tolist(), np.asarray(imu[1]).tolist(), strict=True)
-            )
-
-        def write_imu_until(stamp_ns):
-            while gyro is not None and imu_samples and imu_samples[0][0] <= stamp_ns:
-                when, rate = imu_samples.pop(0)
-                writer.write(gyro, int(when), _imu_cdr(store, int(when), rate))
-
+        write_imu_until = _imu_writer(writer, store, imu, imu_topic)
         for k, frame in enumerate(frames):
             stamp = first_stamp_ns + k * period_ns
             logged = stamp + log_delay_ns
@@ -298,6 +287,24 @@ def write_ros1_image_bag(
             msg = _mono8_image(Image, header, frame)
             writer.write(images, stamp, store.serialize_ros1(msg, Image.__msgtype__))
     return Path(path)
+
+
+def _imu_writer(writer, store, imu: tuple[np.ndarray, np.ndarray] | None, topic: str):
+    """``write_until(stamp_ns)``: writes the ``imu`` samples (times (M,) ns, rates (M, 3)
+    rad/s) stamped up to ``stamp_ns`` not written yet, as ``sensor_msgs/Imu`` records on
+    ``topic`` of ``writer`` (a rosbags Writer); none without ``imu``.
+    """
+    gyro, samples = None, []
+    if imu is not None:
+        gyro = writer.add_connection(topic, "sensor_msgs/msg/Imu", typestore=store)
+        samples = list(zip(np.asarray(imu[0]).tolist(), np.asarray(imu[1]).tolist(), strict=True))
+
+    def write_until(stamp_ns: float) -> None:
+        while gyro is not None and samples and samples[0][0] <= stamp_ns:
+            when, rate = samples.pop(0)
+            writer.write(gyro, int(when), _imu_cdr(store, int(when), rate))
+
+    return write_until
 
 
 def _mono8_image(image_type, header, frame: np.ndarray):
