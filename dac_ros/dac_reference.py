@@ -154,13 +154,7 @@ def reference_match(
     weights1, weights2 = attr1.copy(), attr2.copy()
     occluded1, occluded2 = np.zeros(n1, bool), np.zeros(n2, bool)
     state1, state2 = np.full(n1, -1, np.int64), np.full(n2, -1, np.int64)
-    floor_epoch = np.inf
-    if config.stop_when_stalled and config.time_unit == "epoch":
-        floor_epoch = (
-            1
-            if config.schedule == "constant" or delta[1] >= delta[0]
-            else np.ceil(delta[0] / delta[1])
-        )
+    floor_epoch = _stall_floor(config, delta)
     t, epoch, stop_reason = 0, 0, "max_epochs"
     for epoch in range(1, config.max_epochs + 1):
         before1, before2 = state1.copy(), state2.copy()
@@ -175,11 +169,7 @@ def reference_match(
         occluded2 |= state2 < 0
         state1[occluded1] = -1
         state2[occluded2] = -1
-        live1, live2 = np.flatnonzero(~occluded1), np.flatnonzero(~occluded2)
-        confirmed = all(state2[state1[i]] == i and not occluded2[state1[i]] for i in live1) and all(
-            not occluded1[state2[j]] and state1[state2[j]] == j for j in live2
-        )
-        if confirmed:
+        if _confirmed(state1, state2, occluded1, occluded2):
             stop_reason = "converged"
             break
         if (
@@ -197,4 +187,28 @@ def reference_match(
     matches = np.array(pairs, np.int64).reshape(-1, 2)
     return ReferenceResult(
         matches, state1, state2, occluded1, occluded2, weights1, weights2, epoch, stop_reason
+    )
+
+
+def _stall_floor(config: DacConfig, delta: tuple[float, float]) -> float:
+    """The first epoch after which an epoch that changes no state stops the run (with
+    ``stop_when_stalled`` and epochs as the time unit; else never): once delta has reached
+    its final value, 1 for a constant or growing one, else ceil(delta_0 / delta_1).
+    """
+    if not (config.stop_when_stalled and config.time_unit == "epoch"):
+        return np.inf
+    if config.schedule == "constant" or delta[1] >= delta[0]:
+        return 1
+    return float(np.ceil(delta[0] / delta[1]))
+
+
+def _confirmed(
+    state1: np.ndarray, state2: np.ndarray, occluded1: np.ndarray, occluded2: np.ndarray
+) -> bool:
+    """The paper's stop test: every non-occluded input of each image has a winner whose own
+    winner in the other map is that input (the two maps agree on every match).
+    """
+    live1, live2 = np.flatnonzero(~occluded1), np.flatnonzero(~occluded2)
+    return all(state2[state1[i]] == i and not occluded2[state1[i]] for i in live1) and all(
+        not occluded1[state2[j]] and state1[state2[j]] == j for j in live2
     )
