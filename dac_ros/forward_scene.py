@@ -86,18 +86,36 @@ class Rectangle:
         )
 
 
-def box(lo, hi, texture: np.ndarray, *, velocity=(0.0, 0.0, 0.0), scale: float = 100.0):
+def box(
+    lo: tuple[float, float, float],
+    hi: tuple[float, float, float],
+    texture: np.ndarray,
+    *,
+    velocity: tuple[float, float, float] = (0.0, 0.0, 0.0),
+    scale: float = 100.0,
+) -> list[Rectangle]:
     """The six faces of the axis-aligned box from ``lo`` to ``hi`` (3,) m, shaded by facing."""
     faces = []
     for axis in range(3):
         others = [a for a in range(3) if a != axis]
         bounds = ((lo[others[0]], hi[others[0]]), (lo[others[1]], hi[others[1]]))
         for value, shade in ((lo[axis], 0.95 - 0.1 * axis), (hi[axis], 0.85 - 0.1 * axis)):
-            faces.append(Rectangle(axis, value, bounds, texture, scale, shade, tuple(velocity)))
+            moving = (float(velocity[0]), float(velocity[1]), float(velocity[2]))
+            faces.append(Rectangle(axis, value, bounds, texture, scale, shade, moving))
     return faces
 
 
-def corridor(floor, left, right, ceiling, far, *, width=4.0, height=3.0, length=60.0):
+def corridor(
+    floor: np.ndarray,
+    left: np.ndarray,
+    right: np.ndarray,
+    ceiling: np.ndarray,
+    far: np.ndarray,
+    *,
+    width: float = 4.0,
+    height: float = 3.0,
+    length: float = 60.0,
+) -> list[Rectangle]:
     """A corridor ``width`` x ``height`` m, ``length`` m deep, the camera's start on its axis
     (floor at y = height / 2: the camera is at half height): five textured rectangles.
     """
@@ -128,7 +146,7 @@ class ForwardSequence:
     rotations: np.ndarray
     k: np.ndarray
     rectangles: list[Rectangle]
-    _mipmaps: dict = field(default_factory=dict, repr=False)
+    _mipmaps: dict[int, list[np.ndarray]] = field(default_factory=dict, repr=False)
 
     @property
     def size(self) -> tuple[int, int]:
@@ -219,7 +237,7 @@ class ForwardSequence:
         """
         return self.truth(t, points, to)[1]
 
-    def correct(self, t: int, p1: np.ndarray, p2: np.ndarray, tolerance: float = 3.0):
+    def correct(self, t: int, p1: np.ndarray, p2: np.ndarray, tolerance: float = 3.0) -> np.ndarray:
         """(M,) bool: matches ``p1`` (frame t) -> ``p2`` (frame t + 1) within ``tolerance``
         px of the truth, of points visible in frame t + 1.
         """
@@ -234,7 +252,7 @@ class ForwardSequence:
 
 
 def _nearest_hits(
-    origin: np.ndarray, rays: np.ndarray, rectangles
+    origin: np.ndarray, rays: np.ndarray, rectangles: list[Rectangle]
 ) -> tuple[np.ndarray, np.ndarray]:
     """Depth (N,) and index (N,) of the nearest rectangle each ray (N, 3) meets (inf, -1)."""
     best = np.full(len(rays), np.inf)
@@ -279,7 +297,7 @@ def _sampled(texture: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray:
     return sampled.ravel()[:count]
 
 
-def render(sequence: ForwardSequence, t: int, noise: float, rng) -> np.ndarray:
+def render(sequence: ForwardSequence, t: int, noise: float, rng: np.random.Generator) -> np.ndarray:
     """Frame t of ``sequence`` (H, W) uint8: each pixel's nearest rectangle, its texture at
     the mipmap level of the pixel's footprint, shaded, with Gaussian ``noise`` (grey levels).
     """
@@ -326,7 +344,7 @@ def make_forward_sequence(
     rectangles: list[Rectangle],
     n_frames: int,
     *,
-    size=(640, 480),
+    size: tuple[int, int] = (640, 480),
     focal: float = 500.0,
     speed: float = 0.1,
     yaw_deg: float = 4.0,

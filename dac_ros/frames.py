@@ -101,8 +101,8 @@ class Frame:
     """
 
     gray_shape: tuple[int, int]
-    features: susan.SusanFeatures
-    attributes: np.ndarray  # raw, (N, d)
+    features: susan.SusanFeatures | None  # None: a replayed frame (not described)
+    attributes: np.ndarray | None  # raw, (N, d); None with features
     stamp_ns: int | None
     sequence: int
     source: str | None = None
@@ -115,6 +115,19 @@ class Frame:
     aligned_attributes: np.ndarray | None = None
     # (H, W) uint8, a copy of the frame: the next pair's occlusion maps look into it
     gray: np.ndarray | None = None
+
+    def described(self) -> tuple[susan.SusanFeatures, np.ndarray]:
+        """(features, raw attributes (N, d)) of a described frame; ValueError for a replayed
+        one, which has neither.
+        """
+        if self.features is None or self.attributes is None:
+            raise ValueError(f"frame {self.sequence} was replayed, not described")
+        return self.features, self.attributes
+
+    @property
+    def xy(self) -> np.ndarray:
+        """(N, 2) px: the described frame's feature positions (:meth:`described`)."""
+        return self.described()[0].xy
 
 
 @dataclass(frozen=True)

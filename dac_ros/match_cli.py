@@ -10,7 +10,9 @@ import argparse
 import json
 import os
 import sys
+from collections.abc import Iterable, Sequence
 from pathlib import Path
+from typing import Any
 
 import cv2
 import numpy as np
@@ -19,7 +21,7 @@ from .config import pipeline_config, settings_from_file
 from .image_codec import DEFAULT_MAX_PIXELS, decoded_to_gray, file_image_size
 from .kernel_cache import print_notice_if_compiling
 from .overlay import draw_pair
-from .pipeline import FrameMatcher
+from .pipeline import FrameMatcher, PairResult
 from .visibility import OCCLUDED, OUT_OF_VIEW
 
 
@@ -83,7 +85,9 @@ def overlay_background(path: Path, gray: np.ndarray) -> np.ndarray:
     return colour
 
 
-def match_files(image1: Path, image2: Path, params: Path | None = None):
+def match_files(
+    image1: Path, image2: Path, params: Path | None = None
+) -> tuple[PairResult, np.ndarray]:
     """Match two image files as the node matches two consecutive frames.
 
     Parameters
@@ -118,7 +122,9 @@ def match_files(image1: Path, image2: Path, params: Path | None = None):
         )
     matcher = FrameMatcher(config)
     matcher.process(gray1)
-    return matcher.process(gray2), gray2
+    pair = matcher.process(gray2)
+    assert pair is not None  # two frames of one size, no stamps: never a reset between
+    return pair, gray2
 
 
 def check_writable(path: Path, option: str) -> None:
@@ -142,7 +148,9 @@ def check_writable(path: Path, option: str) -> None:
         raise InputError(f"{option} {path}: folder {folder} is not writable")
 
 
-def refuse_overwriting_inputs(outputs: dict, inputs) -> None:
+def refuse_overwriting_inputs(
+    outputs: dict[str, Path | None], inputs: Iterable[Path | None]
+) -> None:
     """Refuse an output path that names an input file, or another output.
 
     Parameters
@@ -175,7 +183,7 @@ def refuse_overwriting_inputs(outputs: dict, inputs) -> None:
                 raise InputError(f"{option} and {other} name the same file {path}")
 
 
-def result_json(result) -> dict:
+def result_json(result: PairResult) -> dict[str, Any]:
     """The JSON document of one pair (README, "On two images")."""
     dac = result.dac
     return {
@@ -197,7 +205,7 @@ def result_json(result) -> dict:
     }
 
 
-def main(argv=None) -> int:
+def main(argv: Sequence[str] | None = None) -> int:
     """``dac_match``: exit code 0, or 2 for bad input (nothing written)."""
     parser = argparse.ArgumentParser(
         prog="dac_match",

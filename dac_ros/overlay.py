@@ -5,8 +5,13 @@ a legend with the pair's counts.
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import cv2
 import numpy as np
+
+if TYPE_CHECKING:
+    from .frames import PairResult
 
 MATCH_COLOUR = (0, 220, 0)  # BGR green: matched, arrow previous -> current
 OCCLUDED_PREVIOUS_COLOUR = (0, 0, 255)  # red cross: previous feature occluded in this frame
@@ -180,9 +185,9 @@ class TrackTrails:
         self.length = length
         self.ids = np.zeros(0, np.uint64)  # sorted
         self.points = np.zeros((0, length, 2))  # oldest first, NaN before a track's start
-        self._last_sequence = None
+        self._last_sequence: int | None = None
 
-    def update(self, result) -> None:
+    def update(self, result: PairResult) -> None:
         """Extend the trails with a pair's tracks (a PairResult): continued, started, ended."""
         if result.reset_before or self._last_sequence != result.sequence1:
             self.ids = np.asarray(result.track_ids1, np.uint64)
@@ -221,7 +226,7 @@ class TrackTrails:
 
 def draw_pair(
     gray: np.ndarray,
-    result,
+    result: PairResult,
     trails: TrackTrails | None = None,
     *,
     arrow_spacing: float = 0.0,

@@ -73,7 +73,7 @@ def match_pair(
                 continue
         result = dac_on_pair(previous, current, gray, prior, config, deadline, cancel)
         i, j = result.matches[:, 0], result.matches[:, 1]
-        p1, p2 = previous.features.xy[i], current.features.xy[j]
+        p1, p2 = previous.xy[i], current.xy[j]
         fit = fit_motion(
             p1,
             p2,
@@ -149,14 +149,15 @@ def dac_on_pair(
     """DAC on the pair: cold, or with image 2 described from image 1's geometry and the
     warm schedules (:mod:`dac_ros.prior`).
     """
-    attributes2, dac_config = current.attributes, config.dac
+    features2, attributes2 = current.described()
+    dac_config = config.dac
     if prior is not None and prior.source == "aligned" and current.aligned_attributes is not None:
         attributes2 = current.aligned_attributes  # (seen from this very motion, done ahead)
     elif prior is not None:
         attributes2 = attributes_seen_from(
             gray,
-            current.features,
-            current.attributes,
+            features2,
+            current.described()[1],
             prior.homography,
             config.attributes,
             deadline=deadline,
@@ -166,12 +167,12 @@ def dac_on_pair(
             dac_config, prior, config.prior, coordinate_weight_per_px(config)
         )
     z1, z2, _ = normalise_pair(
-        previous.attributes, attributes2, config.attributes, deadline=deadline
+        previous.described()[1], attributes2, config.attributes, deadline=deadline
     )
     return match(
-        previous.features.xy,
+        previous.xy,
         z1,
-        current.features.xy,
+        current.xy,
         z2,
         config=dac_config,
         deadline=deadline,
@@ -216,7 +217,7 @@ def parallax_checked(
     if field is None or alignment is None or not field.shows_parallax:
         return result, 0
     i, j = result.matches[:, 0], result.matches[:, 1]
-    keep = agreeing(field, alignment, previous.features.xy[i], current.features.xy[j])
+    keep = agreeing(field, alignment, previous.xy[i], current.xy[j])
     return (
         replace(result, matches=result.matches[keep], distances=result.distances[keep]),
         int((~keep).sum()),
@@ -232,8 +233,8 @@ def refined(
     if config.refine_model == "none":
         return result, 0
     keep = geometric_inliers(
-        previous.features.xy[result.matches[:, 0]],
-        current.features.xy[result.matches[:, 1]],
+        previous.xy[result.matches[:, 0]],
+        current.xy[result.matches[:, 1]],
         model=config.refine_model,
         threshold=config.refine_threshold,
         seed=config.dac.seed,

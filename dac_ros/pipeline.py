@@ -13,6 +13,7 @@ import time
 from collections import deque
 from collections.abc import Callable
 from dataclasses import replace
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -73,6 +74,21 @@ AUTO_GAP_PERIODS = 10.0
 AUTO_GAP_MIN = 1.0
 #: ... over the intervals of this many recent frames (until then, no limit).
 INTERVAL_WINDOW = 30
+
+
+class DetectsAhead(Protocol):
+    """What detects a frame in another process for :meth:`FrameMatcher.detect_ahead`
+    (:class:`~dac_ros.detection_worker.DetectionWorker`, which the core does not import).
+    """
+
+    def detect(
+        self,
+        gray: np.ndarray,
+        config: Any,
+        window: list[float] | None,
+        budget: float | None = None,
+        ahead: dict[str, Any] | None = None,
+    ) -> Any: ...
 
 
 def depends_on_history(config: PipelineConfig) -> bool:
@@ -187,7 +203,9 @@ class FrameMatcher:
             return None
         return max(AUTO_GAP_PERIODS * float(np.median(self._intervals)), AUTO_GAP_MIN)
 
-    def _reset_reason(self, gray_shape, stamp_ns, source) -> str | None:
+    def _reset_reason(
+        self, gray_shape: tuple[int, ...], stamp_ns: int | None, source: str | None
+    ) -> str | None:
         previous = self._previous
         if previous is None:
             return None
@@ -214,7 +232,7 @@ class FrameMatcher:
         *,
         after: FrameDetection | None = None,
         deadline: float | None = None,
-        worker=None,
+        worker: DetectsAhead | None = None,
         stamp_ns: int | None = None,
         gyro_homography: np.ndarray | None = None,
     ) -> FrameDetection:
@@ -246,7 +264,7 @@ class FrameMatcher:
                 pending = after is not None and after.gray is not self._last_booked
                 if pending and after is not None and after.own_threshold is not None:
                     window.append(after.own_threshold)
-        ahead: dict = {
+        ahead: dict[str, Any] = {
             "rescue": rescues_ahead(config),
             "basis": basis,
             "stamp_ns": stamp_ns,
@@ -367,16 +385,16 @@ class FrameMatcher:
 
     def _describe_and_match(
         self,
-        gray,
-        stamp_ns,
-        source,
-        number,
-        describe,
-        deadline,
-        cancel,
-        start,
-        detection,
-        gyro_homography,
+        gray: np.ndarray,
+        stamp_ns: int | None,
+        source: str | None,
+        number: int,
+        describe: bool,
+        deadline: float | None,
+        cancel: Callable[[], bool] | None,
+        start: float,
+        detection: FrameDetection | None,
+        gyro_homography: np.ndarray | None,
     ) -> PairResult | None:
         """:meth:`process`'s steps once the frame is accepted: detect (with the threshold
         window and the track rescue), describe, keep the frame, and match it against the
@@ -400,8 +418,16 @@ class FrameMatcher:
         )
 
     def _described(
-        self, gray, stamp_ns, source, number, describe, deadline, detection, gyro_homography
-    ) -> tuple[Frame, Alignment | None, dict]:
+        self,
+        gray: np.ndarray,
+        stamp_ns: int | None,
+        source: str | None,
+        number: int,
+        describe: bool,
+        deadline: float | None,
+        detection: FrameDetection | None,
+        gyro_homography: np.ndarray | None,
+    ) -> tuple[Frame, Alignment | None, dict[str, Any]]:
         """The frame as the matcher keeps it (detected, with the track rescue, and described
         when ``describe``), the rescue's alignment, and when detection and description ended
         (``time.perf_counter()``; "ahead": the detection done ahead, s, if it was used).
@@ -437,7 +463,16 @@ class FrameMatcher:
         return current, alignment, {"detected": detected, "described": described, "ahead": ahead}
 
     def _matched(
-        self, previous, current, gray, stamp_ns, deadline, cancel, gyro_homography, alignment, times
+        self,
+        previous: Frame,
+        current: Frame,
+        gray: np.ndarray,
+        stamp_ns: int | None,
+        deadline: float | None,
+        cancel: Callable[[], bool] | None,
+        gyro_homography: np.ndarray | None,
+        alignment: Alignment | None,
+        times: dict[str, Any],
     ) -> PairResult:
         """The pair of ``previous`` and ``current``: matched under its prior, checked for
         parallax, refined, the tracks carried on (``times``: :meth:`_described`'s, and the
@@ -493,7 +528,13 @@ class FrameMatcher:
         )
 
     def _detect(
-        self, gray, stamp_ns, describe, detection, deadline, gyro_homography
+        self,
+        gray: np.ndarray,
+        stamp_ns: int | None,
+        describe: bool,
+        detection: FrameDetection | None,
+        deadline: float | None,
+        gyro_homography: np.ndarray | None,
     ) -> tuple[susan.SusanFeatures | None, bool, Alignment | None, FrameDetection | None]:
         """The frame's features (None when not ``describe``; the automatic threshold's window
         is booked either way), whether ``detection`` (done ahead) gave them, the rescue's
@@ -509,11 +550,9 @@ class FrameMatcher:
             smoothed = detector.presmoothed(gray)  # once per frame, for all that follows
             check(deadline, "pre-smoothing")
         if detector.adapts_threshold:
-            own = (
-                detection.own_threshold
-                if detection is not None
-                else detector.threshold_for(smoothed, presmoothed=True)
-            )
+            own = detection.own_threshold if detection is not None else None
+            if own is None:
+                own = detector.threshold_for(smoothed, presmoothed=True)
             with self._threshold_lock:
                 self._thresholds.append(own)
                 self._last_booked = gray
@@ -523,7 +562,7 @@ class FrameMatcher:
                 self._basis, self._basis_frame = None, gray
             return None, False, None, None
         used_ahead = detection is not None and detection.threshold == threshold
-        if used_ahead:
+        if detection is not None and used_ahead:
             features = detection.features
             self.detections_used += 1
         else:
@@ -560,7 +599,15 @@ class FrameMatcher:
         return features, used_ahead, alignment, ahead_rescue
 
     def _new_frame(
-        self, gray, features, attributes, stamp_ns, number, source, detection, describe
+        self,
+        gray: np.ndarray,
+        features: susan.SusanFeatures | None,
+        attributes: np.ndarray | None,
+        stamp_ns: int | None,
+        number: int,
+        source: str | None,
+        detection: FrameDetection | None,
+        describe: bool,
     ) -> Frame:
         """The frame as the matcher keeps it: its coarse level (for the coarse pass; the one
         ``detection`` made, if of this level), each feature starting a track of its own.
@@ -572,7 +619,9 @@ class FrameMatcher:
                 and detection.coarse is not None
                 and detection.coarse_level == self.config.prior.coarse_level
             )
-            coarse = detection.coarse if ahead else self._coarse_level(gray)
+            coarse = detection.coarse if detection is not None and ahead else None
+            if coarse is None:
+                coarse = self._coarse_level(gray)
         frame = Frame(
             gray.shape,
             features,
@@ -617,7 +666,7 @@ def _pair_result(
     refined_out: int,
     prior: MotionPrior | None,
     rejected: int,
-    timings_ms: dict,
+    timings_ms: dict[str, float],
     seeds: tuple[str, ...] = (),
     visible_ncc: float = VISIBLE_NCC,
 ) -> PairResult:
@@ -628,16 +677,16 @@ def _pair_result(
     states1, states2 = pair_states(
         previous.gray,
         current.gray,
-        previous.features.xy,
-        current.features.xy,
+        previous.xy,
+        current.xy,
         result.matches,
         result.occluded1,
         result.occluded2,
         visible_ncc,
     )
     return PairResult(
-        keypoints1=previous.features.xy,
-        keypoints2=current.features.xy,
+        keypoints1=previous.xy,
+        keypoints2=current.xy,
         dac=result,
         stamp1_ns=previous.stamp_ns,
         stamp2_ns=current.stamp_ns,
@@ -646,7 +695,7 @@ def _pair_result(
         image_size=(shape[1], shape[0]),
         reset_before=reset_before,
         refined_out=refined_out,
-        thresholds=(previous.features.threshold, current.features.threshold),
+        thresholds=(previous.described()[0].threshold, current.described()[0].threshold),
         track_ids1=previous.track_ids,
         track_ids2=current.track_ids,
         track_lengths2=current.track_lengths,
@@ -662,7 +711,7 @@ def _pair_result(
 def match_images(
     image1: np.ndarray,
     image2: np.ndarray,
-    settings: dict | None = None,
+    settings: dict[str, Any] | None = None,
     *,
     config: PipelineConfig | None = None,
 ) -> PairResult:

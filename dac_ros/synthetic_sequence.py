@@ -33,12 +33,13 @@ class SyntheticSequence:
     occluder covers ``boxes[t]`` in frame t.
     """
 
-    frames: list  # (H, W) uint8 each
-    homographies: list  # 3x3: source -> frame t
-    boxes: list  # occluder (x0, y0, x1, y1) in frame t, pixels, x1/y1 exclusive
+    frames: list[np.ndarray]  # (H, W) uint8 each
+    homographies: list[np.ndarray]  # 3x3: source -> frame t
+    # the occluder's (x0, y0, x1, y1) in frame t, pixels, x1 and y1 exclusive
+    boxes: list[tuple[int, int, int, int]]
     velocity: np.ndarray  # occluder motion per frame, px (dx, dy)
 
-    def expected(self, t: int, points: np.ndarray):
+    def expected(self, t: int, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Where points of frame t are in frame t+1: ``(positions (N, 2), visible (N,) bool)``."""
         points = np.asarray(points, np.float64).reshape(-1, 2)
         on_patch = _inside(points, self.boxes[t])
@@ -55,7 +56,9 @@ class SyntheticSequence:
         covered = _inside(moved, self.boxes[t + 1], margin=2) & ~on_patch
         return moved, inside & ~covered
 
-    def correct(self, t: int, points1, points2, tolerance: float = 3.0) -> np.ndarray:
+    def correct(
+        self, t: int, points1: np.ndarray, points2: np.ndarray, tolerance: float = 3.0
+    ) -> np.ndarray:
         """Per match: whether ``points2`` lies within ``tolerance`` px of where ``points1``
         moved.
         """
@@ -64,7 +67,7 @@ class SyntheticSequence:
         return visible & (error <= tolerance)
 
 
-def _rotated(vector, degrees):
+def _rotated(vector: np.ndarray, degrees: float) -> np.ndarray:
     """``vector`` (2,) rotated by ``degrees`` (the frame's rotation undone: the step is then
     the scene's motion in the frame, up to the sign convention of getRotationMatrix2D).
     """
@@ -72,7 +75,7 @@ def _rotated(vector, degrees):
     return np.array([c * vector[0] - s * vector[1], s * vector[0] + c * vector[1]])
 
 
-def _inside(points, box, margin=0.0):
+def _inside(points: np.ndarray, box: tuple[int, int, int, int], margin: float = 0.0) -> np.ndarray:
     x0, y0, x1, y1 = box
     return (
         (points[:, 0] >= x0 - margin)
@@ -85,14 +88,14 @@ def _inside(points, box, margin=0.0):
 def make_sequence(
     source: np.ndarray,
     n_frames: int = 20,
-    size=(640, 480),
+    size: tuple[int, int] = (640, 480),
     *,
     seed: int = 0,
     step_px: float = 4.0,
     rotation_deg: float = 0.5,
     scale_step: float = 0.003,
     occluder: bool = True,
-    occluder_size=(140, 110),
+    occluder_size: tuple[int, int] = (140, 110),
     occluder_speed: float = 9.0,
     noise: float = 2.0,
     zoom: float = 1.0,
@@ -247,7 +250,7 @@ class RotatingCamera:
 def make_rotation_sequence(
     source: np.ndarray,
     n_frames: int = 40,
-    size=(640, 480),
+    size: tuple[int, int] = (640, 480),
     *,
     focal: float = 500.0,
     frame_rate: float = 10.0,
@@ -257,7 +260,7 @@ def make_rotation_sequence(
     period_frames: float = 12.5,
     gyro_rate: float = 200.0,
     gyro_noise: float = 0.003,
-    gyro_bias=(0.002, -0.003, 0.001),
+    gyro_bias: tuple[float, float, float] = (0.002, -0.003, 0.001),
     noise: float = 2.0,
     seed: int = 0,
 ) -> RotatingCamera:
