@@ -95,9 +95,9 @@ def _add_batch_arguments(parser: argparse.ArgumentParser) -> None:
         "--whole-bags",
         action="store_true",
         help=(
-            "with --out-dir: never cut a bag into chunks (with the defaults a cut bag's pairs "
-            "after each 300-record boundary differ from a one-process run's; whole, they are "
-            "the same, and one bag keeps one core busy)"
+            "with --out-dir: never cut a bag into chunks (with the defaults the pairs after each "
+            "chunk boundary of a cut bag are as good as a one-process run's but not the same; "
+            "whole, they are the same, and one bag keeps one core busy)"
         ),
     )
     parser.add_argument(
