@@ -2,7 +2,8 @@
 
     .venv/bin/python bench/node_speed.py [--seconds 8] [--set NAME=VALUE ...]
 
-``--set`` changes a setting in both parts (e.g. the previous defaults:
+``--set`` changes a setting in both parts (a node setting such as ``queue_depth``: the node's
+part; e.g. the previous defaults:
 ``--set prior.mode=cold --set pipeline.rescue_alignment=false``). The run ends with its figures in
 one paragraph.
 
@@ -226,6 +227,10 @@ def main(argv=None):
     node_args = [arg for name, value in settings.items() for arg in ("-p", f"{name}:={value}")]
     if settings:
         print(f"settings: {settings}\n")
+    from dac_ros.settings import SETTINGS
+
+    node_only = {s.name for s in SETTINGS if s.scope == "node"}
+    settings = {name: value for name, value in settings.items() if name not in node_only}
     from dac_ros.heap import keep_freed_memory
 
     kept = keep_freed_memory()

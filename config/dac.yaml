@@ -9,6 +9,8 @@
     image_transport: "raw"
     # Processing rate cap, Hz (0 = unlimited); frames beyond are dropped
     max_rate: 0.0
+    # Frames that may wait for the matcher, in arrival order: 1 keeps only the newest (a frame arriving while one waits replaces it, counted dropped); more absorb a slow frame at the cost of latency (a frame arriving when all wait drops the oldest; with max_rate the newest is taken, the others dropped)
+    queue_depth: 1
     # Longest a frame may take, decoding to matching, s (0 = no limit): DAC stops there and the pair is published as not converged; a frame still in an earlier stage then is skipped
     time_budget: 1.0
     # Warn when no image arrived for this long, s (0 = never)

@@ -85,6 +85,18 @@ SETTINGS: tuple[Setting, ...] = (
         scope="node",
     ),
     Setting(
+        "queue_depth",
+        1,
+        "Frames that may wait for the matcher, in arrival order: 1 keeps only the newest (a "
+        "frame arriving while one waits replaces it, counted dropped); more absorb a slow "
+        "frame at the cost of latency (a frame arriving when all wait drops the oldest; with "
+        "max_rate the newest is taken, the others dropped)",
+        1,
+        16,
+        read_only=True,
+        scope="node",
+    ),
+    Setting(
         "time_budget",
         1.0,
         "Longest a frame may take, decoding to matching, s (0 = no limit): DAC stops there "

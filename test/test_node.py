@@ -472,6 +472,42 @@ def test_max_rate_drops_frames_instead_of_queueing(nodes, spin_until, sequence):
     assert node.stats.dropped >= 4
 
 
+def test_a_deeper_queue_keeps_frames_in_order_and_drops_the_oldest():
+    from dac_ros.node import LatestSlot
+
+    dropped = []
+    slot = LatestSlot(3, on_drop=dropped.append)
+    assert [slot.put(k) for k in range(5)] == [None, None, None, 0, 1]
+    assert dropped == [0, 1] and slot.waiting == 3
+    assert [slot.take(), slot.take()] == [2, 3]  # in arrival order
+    for k in (5, 6):
+        slot.put(k)
+    assert slot.take(newest=True) == 6 and dropped == [0, 1, 4, 5]  # a rate cap: the newest
+    keep_latest = LatestSlot(on_drop=dropped.append)
+    assert [keep_latest.put(k) for k in (7, 8)] == [None, 7] and keep_latest.take() == 8
+    with pytest.raises(ValueError, match="depth"):
+        LatestSlot(0)
+
+
+def test_queue_depth_keeps_that_many_frames_waiting_behind_a_rate_cap(nodes, spin_until, sequence):
+    node, client = nodes.dac("queued", max_rate=0.01, queue_depth=3), nodes.plain("queued_camera")
+    pub = client.create_publisher(Image, "/queued/image", RELIABLE)
+    both = [node, client]
+    assert spin_until(
+        both,
+        lambda: pub.get_subscription_count() > 0 and node.subscription.get_publisher_count() > 0,
+    )
+    pub.publish(frame_msg(sequence.frames[0], 0))
+    assert spin_until(both, lambda: node.stats.processed == 1, timeout=30)
+    for t, frame in enumerate(sequence.frames[1:], 1):  # 5 more in a burst; 0.01 Hz cap
+        pub.publish(frame_msg(frame, t))
+        assert spin_until(both, lambda: node.stats.received == t + 1)
+    # Behind the cap the three newest wait (depth 1 would keep one); the two oldest were
+    # pushed out by them and counted as dropped.
+    assert node.slot.depth == 3
+    assert (node.stats.processed, node.stats.dropped, node.slot.waiting) == (1, 2, 3)
+
+
 def test_bombs_are_rejected_throttled_and_counted_and_matching_goes_on(
     nodes, spin_until, sequence, capfd
 ):

@@ -6,9 +6,11 @@ Subscribes ``image`` (``sensor_msgs/Image``; with ``image_transport:=compressed`
 (``dac_ros/Correspondences``), ``occlusion_maps`` (``dac_ros/OcclusionMaps``) and, while
 someone subscribes, ``~/debug_image`` (bgr8). Service ``~/reset`` (``std_srvs/Trigger``).
 
-Threading: the subscription callback only stores the newest message in a :class:`LatestSlot`
-(keep-latest, depth 1, overwritten frames are counted as dropped); a worker thread converts,
-processes and publishes, so latency never grows when processing is slower than the camera.
+Threading: the subscription callback only stores the message in a :class:`LatestSlot`
+(keep-latest by default: ``queue_depth`` 1, an overwritten frame is counted as dropped; with a
+larger ``queue_depth`` that many wait in order, the oldest dropped beyond); a worker thread
+converts, processes and publishes, so latency never grows beyond ``queue_depth`` frames when
+processing is slower than the camera.
 With ``threads`` >= 2 a second thread takes the newest message, decodes it and has its
 features detected in a worker process (:class:`~dac_ros.detection_worker.DetectionWorker`,
 :meth:`FrameMatcher.detect_ahead`) while the worker thread matches the pair before, and hands
@@ -206,7 +208,7 @@ class DacNode(Node):
             reliability=qos_profile_sensor_data.reliability,
             durability=qos_profile_sensor_data.durability,
         )
-        self.slot = LatestSlot()
+        self.slot = LatestSlot(self.get_parameter("queue_depth").value, self._frame_dropped)
         self.handoff = Handoff() if self.threads > 1 else None
         self._stopping = threading.Event()
         self._threads = [threading.Thread(target=self._work, name="dac_worker", daemon=True)]
@@ -418,11 +420,7 @@ class DacNode(Node):
         self._last_frame_time = now
         self.stats.received += 1
         lost = self._count_lost(info.get("publication_sequence_number"))
-        dropped = self.slot.put((msg, now))
-        if dropped is not None:
-            self.stats.dropped += 1
-            with self._dropped_lock:
-                self._dropped_stamps.append(stamp_ns(dropped[0]))
+        self.slot.put((msg, now))  # a frame it pushes out: _frame_dropped
         if lost:
             reliable = self._input_qos.reliability == ReliabilityPolicy.RELIABLE
             self.get_logger().warning(
@@ -510,18 +508,26 @@ class DacNode(Node):
             self.get_logger().warning(hints.many_publishers(publishers, self.input_topic))
         self._publishers_warned = max(publishers, 1)
 
+    def _frame_dropped(self, item) -> None:
+        """A frame the mailbox dropped (``(msg, arrival)``): counted, and its stamp booked
+        with the matcher before the next frame (:meth:`_book_dropped`).
+        """
+        self.stats.dropped += 1
+        with self._dropped_lock:
+            self._dropped_stamps.append(stamp_ns(item[0]))
+
     # --- worker -----------------------------------------------------------------------
     def _next_message(self, last_start: float):
-        """The newest message, once ``max_rate`` allows a frame after one started at
-        ``last_start`` (frames arriving meanwhile replace each other in the slot, counted as
-        dropped); None at shutdown.
+        """The next message (the oldest waiting; with ``max_rate``, the newest, once the rate
+        allows a frame after one started at ``last_start``, the others dropped); None at
+        shutdown.
         """
 
         def earliest() -> float:  # read again whenever max_rate changes while this waits
             rate = self.get_parameter("max_rate").value
             return last_start + 1.0 / rate if rate > 0 else 0.0
 
-        return self.slot.take(earliest=earliest)
+        return self.slot.take(earliest=earliest, newest=self.get_parameter("max_rate").value > 0)
 
     def _detect_ahead(self) -> None:
         """The detection thread (threads >= 2): decode and detect each message, hand it over.

@@ -19,7 +19,7 @@ import threading
 import time
 from collections import deque
 from collections.abc import Callable
-from typing import NoReturn, get_args
+from typing import Any, NoReturn, get_args
 
 import numpy as np
 
@@ -29,42 +29,58 @@ from ..prior import PriorSource
 
 
 class LatestSlot:
-    """The keep-latest mailbox between the subscription callback and the worker (depth 1).
+    """The mailbox between the subscription callback and the worker: up to ``depth`` items
+    wait, in arrival order (depth 1, the default: keep-latest).
 
-    :meth:`put` stores an item and returns the one it replaced, not yet taken (a dropped
-    frame), or None; :meth:`take` blocks until an item is there and ``earliest`` (a
-    ``time.monotonic()`` value, or a function giving it, asked again at each :meth:`put`
-    and :meth:`wake`) has passed, items put meanwhile replacing each other, and returns it,
-    or None once :meth:`close` is called.
+    :meth:`put` stores an item; when ``depth`` wait already, the oldest of them is dropped
+    and returned (else None). :meth:`take` blocks until an item is there and ``earliest`` (a
+    ``time.monotonic()`` value, or a function giving it, asked again at each :meth:`put` and
+    :meth:`wake`) has passed, and returns the oldest waiting item; with ``newest`` (a rate
+    limit: frames beyond it are dropped) the newest, the others dropped; None once
+    :meth:`close` is called. ``on_drop(item)`` is called (outside the lock) with every item
+    dropped either way.
     """
 
-    def __init__(self):
-        self._item = None
+    def __init__(self, depth: int = 1, on_drop: Callable[[Any], None] | None = None):
+        if depth < 1:
+            raise ValueError(f"depth must be >= 1, got {depth}")
+        self.depth = depth
+        self._items: deque = deque()
         self._closed = False
         self._changed = threading.Condition()
+        self._on_drop = on_drop
 
     def put(self, item):
-        """Store ``item``, replacing the one not yet taken; returns that one (a dropped frame) or
-        None.
-        """
+        """Store ``item``; returns the oldest waiting one it pushed out (dropped) or None."""
         with self._changed:
-            replaced, self._item = self._item, item
+            self._items.append(item)
+            replaced = self._items.popleft() if len(self._items) > self.depth else None
             self._changed.notify()
+        if replaced is not None and self._on_drop is not None:
+            self._on_drop(replaced)
         return replaced
 
-    def take(self, earliest: float | Callable[[], float] = 0.0):
+    def take(self, earliest: float | Callable[[], float] = 0.0, newest: bool = False):
         """Wait for an item and for ``earliest`` (monotonic s, or a function giving it: a
-        rate limit that may change while this waits), then take it; None once closed.
+        rate limit that may change while this waits), then take the oldest waiting item (with
+        ``newest``: the newest, dropping the others); None once closed.
         """
         due = earliest if callable(earliest) else lambda: earliest
         with self._changed:
-            self._changed.wait_for(lambda: self._item is not None or self._closed)
+            self._changed.wait_for(lambda: bool(self._items) or self._closed)
             while not self._closed and time.monotonic() < due():
                 self._changed.wait(timeout=due() - time.monotonic())
             if self._closed:
                 return None
-            item, self._item = self._item, None
-            return item
+            dropped = []
+            if newest:
+                while len(self._items) > 1:
+                    dropped.append(self._items.popleft())
+            item = self._items.popleft()
+        if self._on_drop is not None:
+            for old in dropped:
+                self._on_drop(old)
+        return item
 
     def wake(self) -> None:
         """Make a waiting :meth:`take` ask its ``earliest`` again (a parameter changed)."""
@@ -74,7 +90,12 @@ class LatestSlot:
     @property
     def occupied(self) -> bool:
         """Whether an item waits to be taken."""
-        return self._item is not None
+        return bool(self._items)
+
+    @property
+    def waiting(self) -> int:
+        """How many items wait to be taken."""
+        return len(self._items)
 
     def close(self) -> None:
         """Wake the taker: it returns None from now on."""
