@@ -55,7 +55,7 @@ class UnitResult:
     skipped: dict = field(default_factory=dict)
     seconds: float = 0.0  # the unit's own work, wherever it ran
     #: The replayed pair whose current frame is record ``start - 1`` (``replay_history``
-    #: units): the tracks :func:`continue_tracks` joins to the previous unit's.
+    #: units): the tracks :func:`joined_tracks` joins to the previous unit's.
     boundary: Tracks | None = None
 
 
@@ -70,7 +70,12 @@ def run_unit(unit: Unit) -> UnitResult:
         connections = open_image_topic(reader, unit.topic)
         frames = MessageMatcher(pipeline_config(unit.settings), typestore_types(store))
         summary = BagSummary()
-        replayed: dict = {}
+        boundary: list = []  # the replayed pair that ends at record start - 1
+
+        def replayed(index: int, pair) -> None:
+            if index == unit.start - 1:
+                boundary.append(pair.result)
+
         records = [
             (
                 timestamp,
@@ -89,19 +94,18 @@ def run_unit(unit: Unit) -> UnitResult:
                 stop=unit.stop,
                 keep_from=unit.start,
                 describe_from=unit.warm_up if unit.replay_history else None,
-                replayed=lambda index, pair: replayed.update({index: pair.result}),
+                replayed=replayed,
             )
         ]
     finally:
         reader.close()
-    boundary = replayed.get(unit.start - 1)
     return UnitResult(
         records,
         summary.frames,
         summary.resets,
         summary.skipped,
         time.monotonic() - started,
-        pair_tracks(boundary) if unit.replay_history and boundary is not None else None,
+        pair_tracks(boundary[-1]) if unit.replay_history and boundary else None,
     )
 
 
@@ -190,7 +194,7 @@ def joined_tracks(records: list, boundary: Tracks | None, own: Tracks | None, st
     new_lengths = np.ones(len(own.ids), np.int64)
     new_lengths[joined] = boundary.lengths[partner[joined]]
     order = np.argsort(own.ids)
-    sorted_ids = np.asarray(own.ids, np.uint64)[order]
+    sorted_ids, sorted_new = np.asarray(own.ids, np.uint64)[order], new_ids[order]
     delta = (new_lengths - np.asarray(own.lengths, np.int64))[order]
 
     def mapped(ids):
@@ -198,7 +202,7 @@ def joined_tracks(records: list, boundary: Tracks | None, own: Tracks | None, st
         at = np.minimum(np.searchsorted(sorted_ids, ids), max(len(sorted_ids) - 1, 0))
         known = (sorted_ids[at] == ids) if len(sorted_ids) else np.zeros(len(ids), bool)
         out = ids.copy()
-        out[known] = new_ids[order][at[known]]
+        out[known] = sorted_new[at[known]]
         lengths = np.zeros(len(ids), np.int64)
         lengths[known] = delta[at[known]]
         return out, known, lengths
