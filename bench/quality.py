@@ -444,6 +444,9 @@ def score(case: Case, p1, p2, matches, occluded1, occluded2, shared_track=False)
     for eps in EPSILONS:
         row[f"p@{eps:g}"] = float((err <= eps).mean()) if len(err) else 0.0
     row["correct"] = int((err <= 3).sum())
+    # the Middlebury rule: a feature without truth (no disparity there) is not scored
+    scored = np.isfinite(err)
+    row["p@3 where known"] = float((err[scored] <= 3).mean()) if scored.any() else 0.0
     # Matchable: the true position has a detected feature of image 2 within 3 px (KLT tracks
     # its own points, so every known, visible point is matchable for it).
     if shared_track:
@@ -581,13 +584,14 @@ def edge_markdown(title, table):
         f"### {title}: read at depth edges (a feature on a pixel without disparity takes "
         f"the nearest known one's within {EDGE_PX:g} px)",
         "",
-        "| method | correct@3 | P@3 | correct@3 at edges | P@3 at edges |",
-        "|---|---|---|---|---|",
+        "| method | correct@3 | P@3 | P@3 where known (unknown not scored) "
+        "| correct@3 at edges | P@3 at edges |",
+        "|---|---|---|---|---|---|",
     ]
     for name, r in table.items():
         lines.append(
-            f"| {name} | {r['correct']:.0f} | {r['p@3']:.3f} | {r['correct at edges']:.0f} | "
-            f"{r['p@3 at edges']:.3f} |"
+            f"| {name} | {r['correct']:.0f} | {r['p@3']:.3f} | {r['p@3 where known']:.3f} | "
+            f"{r['correct at edges']:.0f} | {r['p@3 at edges']:.3f} |"
         )
     return "\n".join(lines)
 

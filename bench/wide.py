@@ -17,7 +17,10 @@ occluding patch):
    200 px / 30 deg and 60 px with a 90 deg turn (:data:`STEPS`; direction and sign random).
 2. Viewpoint: the picture as a plane seen from a camera (f = 500 px) that has moved round it
    by 40 deg (:func:`viewpoint_homography`; about a random axis in the image plane).
-3. The motorcycle stereo pair (rectified, disparities of its ground truth).
+3. The motorcycle stereo pair (rectified, disparities of its ground truth). 7.3 % of its
+   pixels have no disparity, mostly along depth edges where corners sit: a match of a
+   feature there counts as wrong in P@3, is not scored in "P@3 where known" (Middlebury's
+   rule) and takes the nearest known disparity within 1.5 px "at edges".
 4. Consecutive frames (``bench/quality.py``'s small motion), with each scene's correct count
    against KLT's: the smooth and the sparse scenes are where a detector runs short.
 
@@ -39,6 +42,7 @@ from quality import (
     _cv_result,
     dac_method,
     degraded_case,
+    edge_markdown,
     klt_method,
     orb_method,
     run_cases,
@@ -179,12 +183,11 @@ def main(argv=None):
                 )
             )
     print("stereo", flush=True)
+    stereo = run_cases([stereo_case()], methods())
     sections.append(
-        table_markdown(
-            "Motorcycle stereo (rectified): correct@3 @ P@3",
-            {"motorcycle": run_cases([stereo_case()], methods())},
-        )
+        table_markdown("Motorcycle stereo (rectified): correct@3 @ P@3", {"motorcycle": stereo})
     )
+    sections.append(edge_markdown("Motorcycle stereo", stereo))
     print("\n\n".join(sections))
 
 

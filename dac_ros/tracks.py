@@ -83,7 +83,9 @@ def aligned_rescue(
 
     Every feature of ``basis``, the longest found first (``ages``), is expected where
     :func:`predicted_motions` puts it, else at its position plus its last ``displacement``
-    (no motion predicted: searched with ``rescue.search_window`` and ``search_levels``);
+    (no motion predicted: a sample of ``rescue.search_probe`` searched with
+    ``rescue.search_window`` and ``search_levels``, the rest started where the motion the
+    sample agrees on puts them);
     its neighbourhood is aligned to this frame from there (:func:`aligned_positions`, with
     ``rescue.window``; those not found are aligned again from the next prediction, with
     ``rescue.retry_window``, so a wrong gyro does not lose the tracks; those still not found,
@@ -218,6 +220,10 @@ class _Search:
             how | checked for how in (rescue.predicted, rescue.retried, rescue.searched)
         )
         self.found = np.full_like(origins, np.nan)
+        #: Origins that prediction ``skipped_prediction`` did not start, because the probe's
+        #: placements fitted a motion: :meth:`from_the_fit` starts them from that.
+        self.left_to_the_fit = np.zeros(len(origins), bool)
+        self.skipped_prediction = -1
 
     def lost(self) -> np.ndarray:
         """Indices of the origins not found yet."""
@@ -242,9 +248,13 @@ class _Search:
 
     def from_predictions(self, predictions: list[np.ndarray], motions: int) -> _Deferred | None:
         """Each lost origin aligned from each prediction in turn (the first ``motions`` are
-        predicted motions, the last the displacement ahead). Returns the wide search's rest
-        ``(index, start, how)`` when a sample of it fitted no motion (the coarse pass comes
-        next), else None.
+        predicted motions, the last the displacement ahead). The wide search (nothing predicted
+        the motion) aligns a sample (``rescue.search_probe``) first: where the sample's
+        placements fit a motion, the rest are left to :meth:`from_the_fit`, which starts them
+        where that motion puts them (a window of ``retry_window`` px there costs about a third
+        of the search's; the search from where they were only finds those within its reach);
+        where they fit none, the rest is deferred to the coarse pass and returned as
+        ``(index, start, how)``; else None.
         """
         deferred = None
         for k, prediction in enumerate(predictions):
@@ -266,7 +276,10 @@ class _Search:
                 lost = np.setdiff1d(lost, probe)
                 if self.fitted() is None:
                     deferred = lost, prediction[lost], how
-                    continue
+                else:  # from_the_fit starts the rest where the probe's motion puts them
+                    self.left_to_the_fit[lost] = True
+                    self.skipped_prediction = k
+                continue
             self.align(lost, prediction[lost], how)
         return deferred
 
@@ -299,19 +312,46 @@ class _Search:
         """What the predictions missed, aligned again from where ``fit``'s motion puts it (a
         first pair's search: the features beyond its reach), unless a prediction started
         within ``rescue.retry_same_px`` of there; without a ``predicted`` motion, in ``gray2``
-        warped back by it (the motion may turn the windows beyond their reach).
+        warped back by it (the motion may turn the windows beyond their reach). The wide
+        search's rest (:meth:`from_predictions`) is aligned first where the motion puts it,
+        wherever it turns a window by less than :data:`WINDOW_CORNER_PX` (:func:`_only_shifts`;
+        a warped frame is interpolated, so LK's round trip fails there more often).
         """
+        skipped = np.flatnonzero(self.left_to_the_fit & np.isnan(self.found[:, 0]))
+        start = transformed(fit.homography, self.origins[skipped])
+        shifted = _only_shifts(fit.homography, self.origins[skipped], self.rescue.retry_window)
+        self.align(skipped[shifted], start[shifted], self.retried)
         lost = self.lost()
         start = transformed(fit.homography, self.origins[lost])
         tried = [
             np.hypot(*(start - prediction[lost]).T) < self.rescue.retry_same_px
             for prediction in predictions
         ]
+        if self.skipped_prediction >= 0:
+            tried[self.skipped_prediction] &= ~self.left_to_the_fit[lost]
         lost, start = lost[~np.any(tried, axis=0)], start[~np.any(tried, axis=0)]
         if predicted:
             self.align(lost, start, self.retried)
         else:
             self.align_through(lost, fit.homography)
+
+
+#: A window that ``homography`` turns or scales by less than this at its corners is aligned
+#: where it lands (:func:`_only_shifts`); one turned more, in the frame warped back.
+WINDOW_CORNER_PX = 1.0
+
+
+def _only_shifts(homography: np.ndarray, points: np.ndarray, window: int) -> np.ndarray:
+    """(P,) bool: at ``points`` (P, 2) px the ``homography``'s Jacobian J moves a ``window``
+    px window's corners at most :data:`WINDOW_CORNER_PX` from where a shift puts them:
+    ``(window / 2) * sqrt(2) * ||J - I||_2 <= WINDOW_CORNER_PX``.
+    """
+    h = np.asarray(homography, np.float64)
+    w = points @ h[2, :2] + h[2, 2]
+    p = transformed(h, points)
+    jacobian = (h[:2, :2][None] - p[:, :, None] * h[2, :2][None, None, :]) / w[:, None, None]
+    spread = np.linalg.norm(jacobian - np.eye(2), ord=2, axis=(1, 2))
+    return (window / 2) * np.sqrt(2) * spread <= WINDOW_CORNER_PX
 
 
 def warped_back(gray: np.ndarray, homography: np.ndarray) -> np.ndarray:

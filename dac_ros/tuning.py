@@ -32,8 +32,9 @@ class RescueConfig:
         found (else a predicted motion found most, and a wide window for the rest passes
         wrong ones).
     search_probe : int
-        ... on a sample of this many first: when their placements fit no homography, the rest
-        are not searched (the coarse pass gives the motion instead).
+        ... on a sample of this many only: when their placements fit no homography, the coarse
+        pass gives the motion instead; when they fit one, the rest start where it puts them
+        (``retry_window``), not from where they were.
     retry_same_px : float
         Features no prediction found are aligned once more from where the homography the
         found ones agree on puts them, unless that start lies within this many px of one

@@ -249,9 +249,10 @@ def test_the_gyro_seeds_the_track_alignment_and_a_wrong_one_costs_nothing(camera
     """With the defaults the gyro's prediction is where the rescue's alignment starts, and
     every pair takes the aligned motion as its prior. The features that a start without the
     gyro misses are aligned again from the motion the others found (rescue.retry_same_px), so
-    both find as many (measured: 4282 with the gyro, 4256 without, over five pairs); with
-    that retry off, the gyro's start is what finds them (4282 against 3977). A reversed or
-    stuck gyro is never the accepted prior and loses no correct matches.
+    both find as many (measured: 4282 with the gyro, 4254 without, over five pairs); with
+    that retry off and the whole search run from where the features were (no probe whose
+    motion starts the rest), the gyro's start is what finds them (4282 against 3978). A
+    reversed or stuck gyro is never the accepted prior and loses no correct matches.
     """
     gyro, reversed_gyro, stuck_gyro = _gyros(camera)
     with_gyro = run_pairs(camera, gyro)
@@ -259,7 +260,7 @@ def test_the_gyro_seeds_the_track_alignment_and_a_wrong_one_costs_nothing(camera
     assert [p[2] for p in with_gyro] == [p[2] for p in without] == ["aligned"] * 5
     assert all(c >= 0.95 * m for c, m, _, _ in with_gyro)
     assert sum(c for c, *_ in with_gyro) >= 0.98 * sum(c for c, *_ in without)
-    every_start_tried = {"rescue.retry_same_px": 1e6}
+    every_start_tried = {"rescue.retry_same_px": 1e6, "rescue.search_probe": 10**5}
     seeded = run_pairs(camera, gyro, every_start_tried)
     unseeded = run_pairs(camera, lambda t: None, every_start_tried)
     assert sum(c for c, *_ in seeded) >= 1.05 * sum(c for c, *_ in unseeded)

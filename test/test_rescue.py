@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from skimage.data import astronaut
 
-from dac_ros import susan
+from dac_ros import susan, tracks
 from dac_ros.config import pipeline_config
 from dac_ros.pipeline import FrameMatcher
 from dac_ros.testing import astronaut_sequence, moved_pair
@@ -251,6 +251,38 @@ def test_features_beyond_the_searchs_reach_are_aligned_again_from_the_motion_it_
     # measured: the search 320 found, 181 within 1 px; then 550 found, 380 within 1 px
     assert added >= 0.5 * by_search.sum()
     assert right - right_by_search >= 0.8 * added
+
+
+@pytest.mark.parametrize(("translation", "degrees"), [(8.0, 2.0), (40.0, 8.0)])
+def test_a_first_pair_searches_a_probe_and_aligns_the_rest_from_its_motion(
+    translation, degrees, monkeypatch
+):
+    """No prediction, a motion the search reaches: only the probe (``rescue.search_probe``
+    features) is aligned with the search's wide window; the rest start where the motion the
+    probe's placements agree on puts them, and land where the camera took them.
+    """
+    frame1, frame2, motion = moved_pair(translation, degrees, seed=3)
+    config = pipeline_config()
+    smoothed1, smoothed2 = (config.susan.presmoothed(f) for f in (frame1, frame2))
+    detected1 = config.susan.detect(smoothed1, presmoothed=True)
+    _, basis, _ = aligned_rescue(frame1, smoothed1, detected1, None, config)
+    windows = []
+    aligned = tracks.aligned_positions
+
+    def spied(before, now, origins, expected, **how):
+        windows.append((how["window"], len(origins)))
+        return aligned(before, now, origins, expected, **how)
+
+    monkeypatch.setattr(tracks, "aligned_positions", spied)
+    detected2 = config.susan.detect(smoothed2, presmoothed=True)
+    _, _, alignment = aligned_rescue(frame2, smoothed2, detected2, basis, config)
+    searched = sum(n for window, n in windows if window == DEFAULT_RESCUE.search_window)
+    truth = cv2.perspectiveTransform(alignment.origins.reshape(1, -1, 2), motion)[0]
+    right = np.linalg.norm(alignment.found - truth, axis=1) <= 1.0
+    # measured: 1000 features, 200 searched; 992 / 931 found, 99.5 / 95.4 % within 1 px
+    assert len(basis.xy) >= 900 and searched == DEFAULT_RESCUE.search_probe
+    assert alignment.motion is not None
+    assert len(right) >= 0.88 * len(basis.xy) and right.mean() >= 0.93
 
 
 def test_under_a_turn_the_windows_cannot_follow_the_frame_warped_back_aligns_them():
