@@ -114,6 +114,8 @@
       model: "none"
       # RANSAC inlier threshold, px
       threshold: 3.0
+      # Drop a match whose displacement lies more than this many px from the affine motion of its nearest other matches (on the surface most of them are on, or the one beside it); 0: off
+      coherence_px: 4.0
     occlusion:
       # A feature DAC left unmatched is UNCONFIRMED (visible) when its neighbourhood correlates at least this well where its matched neighbours' motion carries it, or the way back ends where it started; else OCCLUDED (hidden), or OUT_OF_VIEW
       visible_ncc: 0.7

@@ -138,8 +138,10 @@ class PairResult:
     the previous / current frame; ``dac`` holds matches (i into keypoints1, j into keypoints2),
     both occlusion maps, state variables, distances, epochs and the converged flag.
     Matches that disagree with the alignment's local motion where DAC was given it (the
-    parallax check: :func:`~dac_ros.pair_matching.parallax_checked`) and, with
-    ``refine.model`` set, those that disagree with the RANSAC model are removed from
+    parallax check: :func:`~dac_ros.pair_matching.parallax_checked`), those that do not move
+    with their neighbours (``refine.coherence_px``:
+    :func:`~dac_ros.pair_matching.coherence_checked`) and, with ``refine.model`` set, those
+    that disagree with the RANSAC model are removed from
     ``dac.matches`` (their features stay non-occluded: UNCONFIRMED in the messages) and counted
     in ``refined_out``. ``timings_ms`` has ``detect``, ``attributes``, ``match`` and ``total``
     for this pair (detection and attributes of the current frame only: the previous frame's
@@ -168,7 +170,7 @@ class PairResult:
     sequence2: int
     image_size: tuple[int, int]  # (width, height)
     reset_before: bool
-    refined_out: int = 0  # matches dropped by the parallax check and the refinement
+    refined_out: int = 0  # matches dropped by the parallax and coherence checks, the refinement
     timings_ms: dict[str, float] = field(default_factory=dict)
     thresholds: tuple[float, float] = (0.0, 0.0)  # SUSAN t of the previous, current frame
     track_ids1: np.ndarray = field(default_factory=_empty_ids)

@@ -1,6 +1,7 @@
 """Predict, then match: DAC on a pair under the first motion prior that its own matches
 confirm (the track rescue's alignment, the gyro's, the stream's, a refit of a rejected one,
-the coarse pass, a cold start), and the optional geometric refinement of the result.
+the coarse pass, a cold start), the check of each match against its neighbours' motion,
+and the optional geometric refinement of the result.
 """
 
 from __future__ import annotations
@@ -13,6 +14,7 @@ import numpy as np
 
 from .attributes import attributes_seen_from, normalise_pair
 from .coarse import coarse_factor, coarse_motion, coordinate_weight_per_px
+from .coherence import coherent
 from .config import PipelineConfig
 from .dac import DacResult, match
 from .frames import Frame
@@ -218,6 +220,24 @@ def parallax_checked(
         return result, 0
     i, j = result.matches[:, 0], result.matches[:, 1]
     keep = agreeing(field, alignment, previous.xy[i], current.xy[j])
+    return (
+        replace(result, matches=result.matches[keep], distances=result.distances[keep]),
+        int((~keep).sum()),
+    )
+
+
+def coherence_checked(
+    result: DacResult, previous: Frame, current: Frame, config: PipelineConfig
+) -> tuple[DacResult, int]:
+    """With ``refine.coherence_px``, the matches that move with their neighbours
+    (:func:`~dac_ros.coherence.coherent`), and how many were dropped (their features stay
+    non-occluded in DAC's map; the published maps say whether they are visible).
+    """
+    if not config.coherence_px or not len(result.matches):
+        return result, 0
+    keep = coherent(
+        previous.xy[result.matches[:, 0]], current.xy[result.matches[:, 1]], config.coherence_px
+    )
     return (
         replace(result, matches=result.matches[keep], distances=result.distances[keep]),
         int((~keep).sum()),

@@ -436,6 +436,16 @@ SETTINGS: tuple[Setting, ...] = (
         choices=refine.MODELS,
     ),
     Setting("refine.threshold", 3.0, "RANSAC inlier threshold, px", 0.1, 100.0),
+    # Each match against its neighbours' motion (dac_ros.coherence): no global model
+    Setting(
+        "refine.coherence_px",
+        4.0,
+        "Drop a match whose displacement lies more than this many px from the affine motion "
+        "of its nearest other matches (on the surface most of them are on, or the one beside "
+        "it); 0: off",
+        0.0,
+        100.0,
+    ),
     # The published occlusion maps (dac_ros.visibility)
     Setting(
         "occlusion.visible_ncc",

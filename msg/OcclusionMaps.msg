@@ -18,7 +18,9 @@ uint8 MATCHED = 1
 # UNCONFIRMED: visible in the other frame, but in no accepted match: DAC found no winner for
 #              it (its attributes changed, or its counterpart was not detected), the two
 #              maps did not agree on its match when DAC stopped, or a geometric check dropped
-#              its match: the parallax check (prior.parallax) or the refinement (refine.model).
+#              its match: the parallax check (prior.parallax), the coherence check
+#              (refine.coherence_px: it moved otherwise than its neighbours) or the
+#              refinement (refine.model).
 uint8 UNCONFIRMED = 2
 # OUT_OF_VIEW: outside the other frame's view: for a previous keypoint, it left the view; for a
 #              current one, it came into view.

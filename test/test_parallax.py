@@ -223,8 +223,11 @@ def test_stereo_pair_gains_correct_matches_by_the_correction():
 
     left, right, disparity = stereo_motorcycle()
     left, right = (cv2.cvtColor(image, cv2.COLOR_RGB2GRAY) for image in (left, right))
-    pair = match_images(left, right)
-    homography_only = match_images(left, right, config=pipeline_config({"prior.parallax": False}))
+    unchecked = {"refine.coherence_px": 0.0}  # the parallax check's drops alone
+    pair = match_images(left, right, config=pipeline_config(unchecked))
+    homography_only = match_images(
+        left, right, config=pipeline_config({**unchecked, "prior.parallax": False})
+    )
     corrected, before = (_correct_at_3px(p, disparity) for p in (pair, homography_only))
     # measured: 546 of 656 (P@3 0.832) against 424 without it; KLT on 1000 corners 507 of
     # 675 (0.751), SIFT's P@3 0.828
