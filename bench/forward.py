@@ -227,6 +227,7 @@ def main(argv=None) -> int:
     methods = {
         "DAC (defaults, stream)": {},
         "DAC without the alignment": {"pipeline.rescue_alignment": False},
+        "DAC without the coherence check": {"refine.coherence_px": 0.0},
         placements: alignment_method,
         **{f"placements {label}": None for label in CHECKS},
         "KLT (GFTT 1000 + LK, fwd-bwd)": klt_method,

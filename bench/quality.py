@@ -739,6 +739,10 @@ def main(argv=None):
     def dac_family(extra):
         return {
             "DAC (default: x, y, patch)": (dac_method({**default, **extra}), False),
+            "DAC without the coherence check (refine.coherence_px 0)": (
+                dac_method({**default, "refine.coherence_px": 0.0, **extra}),
+                False,
+            ),
             "DAC cold start, no rescue (the paper's start)": (
                 dac_method({**default, **PAPERS_START, **extra}),
                 False,
