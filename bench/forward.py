@@ -15,7 +15,8 @@ was chosen on these scenes (held out).
 
 Per consecutive pair, at 3 px against the truth (a match counts only if its point is
 visible in the next frame): DAC as a stream (``FrameMatcher``, the defaults), DAC without
-the track rescue's alignment (``pipeline.rescue_alignment: false``), the alignment's
+the track rescue's alignment (``pipeline.rescue_alignment: false``), DAC without the check
+of each match against its neighbours (``refine.coherence_px: 0``), the alignment's
 placements alone on the pair (no DAC) and checked as a KLT front end would check them
 (``bench/checks.py``: a 9 x 9 NCC, a RANSAC homography, a RANSAC fundamental matrix), KLT
 (GFTT 1000, 3-level LK, forward-backward) and ORB(1000) + BF cross-check; on the movers'
