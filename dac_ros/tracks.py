@@ -84,8 +84,8 @@ def aligned_rescue(
     Every feature of ``basis``, the longest found first (``ages``), is expected where
     :func:`predicted_motions` puts it, else at its position plus its last ``displacement``
     (no motion predicted: a sample of ``rescue.search_probe`` searched with
-    ``rescue.search_window`` and ``search_levels``, the rest started where the motion the
-    sample agrees on puts them);
+    ``rescue.search_window`` and ``search_levels``, the rest first started where the motion
+    the sample agrees on puts them);
     its neighbourhood is aligned to this frame from there (:func:`aligned_positions`, with
     ``rescue.window``; those not found are aligned again from the next prediction, with
     ``rescue.retry_window``, so a wrong gyro does not lose the tracks; those still not found,
@@ -220,10 +220,9 @@ class _Search:
             how | checked for how in (rescue.predicted, rescue.retried, rescue.searched)
         )
         self.found = np.full_like(origins, np.nan)
-        #: Origins that prediction ``skipped_prediction`` did not start, because the probe's
-        #: placements fitted a motion: :meth:`from_the_fit` starts them from that.
-        self.left_to_the_fit = np.zeros(len(origins), bool)
-        self.skipped_prediction = -1
+        #: The wide search's rest, left to :meth:`from_the_fit` when the probe's placements
+        #: fitted a motion: (indices, starts (K, 2) px, how), as :data:`_Deferred`.
+        self.rest: _Deferred | None = None
 
     def lost(self) -> np.ndarray:
         """Indices of the origins not found yet."""
@@ -250,11 +249,11 @@ class _Search:
         """Each lost origin aligned from each prediction in turn (the first ``motions`` are
         predicted motions, the last the displacement ahead). The wide search (nothing predicted
         the motion) aligns a sample (``rescue.search_probe``) first: where the sample's
-        placements fit a motion, the rest are left to :meth:`from_the_fit`, which starts them
-        where that motion puts them (a window of ``retry_window`` px there costs about a third
-        of the search's; the search from where they were only finds those within its reach);
-        where they fit none, the rest is deferred to the coarse pass and returned as
-        ``(index, start, how)``; else None.
+        placements fit a motion, the rest (:attr:`rest`) is left to :meth:`from_the_fit`,
+        which starts it where that motion puts it (one pyramid level instead of
+        ``search_levels``, and the points found there are not searched again); where they fit
+        none, the rest is deferred to the coarse pass and returned as ``(index, start, how)``;
+        else None.
         """
         deferred = None
         for k, prediction in enumerate(predictions):
@@ -277,8 +276,7 @@ class _Search:
                 if self.fitted() is None:
                     deferred = lost, prediction[lost], how
                 else:  # from_the_fit starts the rest where the probe's motion puts them
-                    self.left_to_the_fit[lost] = True
-                    self.skipped_prediction = k
+                    self.rest = lost, prediction[lost], how
                 continue
             self.align(lost, prediction[lost], how)
         return deferred
@@ -313,32 +311,49 @@ class _Search:
         first pair's search: the features beyond its reach), unless a prediction started
         within ``rescue.retry_same_px`` of there; without a ``predicted`` motion, in ``gray2``
         warped back by it (the motion may turn the windows beyond their reach). The wide
-        search's rest (:meth:`from_predictions`) is aligned first where the motion puts it,
-        wherever it turns a window by less than :data:`WINDOW_CORNER_PX` (:func:`_only_shifts`;
-        a warped frame is interpolated, so LK's round trip fails there more often).
+        search's rest comes first (:meth:`_rest_of_the_search`).
         """
-        skipped = np.flatnonzero(self.left_to_the_fit & np.isnan(self.found[:, 0]))
-        start = transformed(fit.homography, self.origins[skipped])
-        shifted = _only_shifts(fit.homography, self.origins[skipped], self.rescue.retry_window)
-        self.align(skipped[shifted], start[shifted], self.retried)
+        self._rest_of_the_search(fit)
         lost = self.lost()
         start = transformed(fit.homography, self.origins[lost])
         tried = [
             np.hypot(*(start - prediction[lost]).T) < self.rescue.retry_same_px
             for prediction in predictions
         ]
-        if self.skipped_prediction >= 0:
-            tried[self.skipped_prediction] &= ~self.left_to_the_fit[lost]
         lost, start = lost[~np.any(tried, axis=0)], start[~np.any(tried, axis=0)]
         if predicted:
             self.align(lost, start, self.retried)
         else:
             self.align_through(lost, fit.homography)
 
+    def _rest_of_the_search(self, fit: MotionFit) -> None:
+        """The wide search's rest (:attr:`rest`, left by :meth:`from_predictions`), aligned
+        from where ``fit``'s motion puts it: at full resolution with the search's window where
+        the motion only shifts a window (:func:`_only_shifts`; where one homography holds, the
+        motion is known to a px or two there, and no pyramid level can slip), then those not
+        found there with the pyramid and ``retry_window``; where it turns a window, in the
+        frame warped back by it (:func:`aligned_through`); those still lost searched from
+        where they were, as without the probe (parallax: the motion fits a part of the frame
+        only).
+        """
+        if self.rest is None:
+            return
+        index, starts, how = self.rest
+        self.rest = None
+        landing = transformed(fit.homography, self.origins[index])
+        shifted = _only_shifts(fit.homography, self.origins[index], self.rescue.search_window)
+        self.align(index[shifted], landing[shifted], how | {"levels": 0})
+        again = shifted & np.isnan(self.found[index, 0])
+        self.align(index[again], landing[again], self.retried)
+        turned = ~shifted & np.isnan(self.found[index, 0])
+        self.align_through(index[turned], fit.homography)
+        lost = np.isnan(self.found[index, 0])
+        self.align(index[lost], starts[lost], how)
+
 
 #: A window that ``homography`` turns or scales by less than this at its corners is aligned
 #: where it lands (:func:`_only_shifts`); one turned more, in the frame warped back.
-WINDOW_CORNER_PX = 1.0
+WINDOW_CORNER_PX = 1.5
 
 
 def _only_shifts(homography: np.ndarray, points: np.ndarray, window: int) -> np.ndarray:

@@ -34,7 +34,8 @@ class RescueConfig:
     search_probe : int
         ... on a sample of this many only: when their placements fit no homography, the coarse
         pass gives the motion instead; when they fit one, the rest start where it puts them
-        (``retry_window``), not from where they were.
+        (at full resolution where it only shifts a window), and only those not found there
+        are searched from where they were.
     retry_same_px : float
         Features no prediction found are aligned once more from where the homography the
         found ones agree on puts them, unless that start lies within this many px of one

@@ -116,16 +116,19 @@ def _warped_pair(name: str, seed: int):
         gray, motion, (640, 480), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT_101
     )
     second = second * 1.1 - 8 + rng.normal(0, 2, second.shape)
-    return gray, np.clip(second, 0, 255).astype(np.uint8), motion
+    x0, y0 = (int(v) for v in rng.uniform([40, 40], [450, 330]))
+    second[y0 : y0 + 110, x0 : x0 + 150] = cv2.resize(gray[::-1, ::-1][:240, :320], (150, 110))
+    return gray, np.clip(second, 0, 255).astype(np.uint8), motion, (x0, y0, x0 + 150, y0 + 110)
 
 
 def test_in_the_pipeline_it_drops_wrong_matches_counted_and_not_occluded():
-    """Textured pictures under small homographies: the check drops wrong matches (counted in
-    refined_out; their features are not occluded in DAC's map) and no correct one.
+    """Pictures under small homographies: the check drops wrong matches (counted in
+    refined_out; their features are not occluded in DAC's map) and hardly a correct one.
     """
     wrong, correct = {4.0: 0, 0.0: 0}, {4.0: 0, 0.0: 0}
-    for name, seed in (("brick", 0), ("brick", 1), ("rocket", 0), ("rocket", 1)):
-        frame1, frame2, motion = _warped_pair(name, seed)
+    pictures = ("brick", "rocket", "chelsea", "coffee", "camera", "retina")
+    for name, seed in ((name, seed) for name in pictures for seed in (0, 1)):
+        frame1, frame2, motion, (x0, y0, x1, y1) = _warped_pair(name, seed)
         pairs = {
             px: match_images(frame1, frame2, config=pipeline_config({"refine.coherence_px": px}))
             for px in (4.0, 0.0)
@@ -135,12 +138,14 @@ def test_in_the_pipeline_it_drops_wrong_matches_counted_and_not_occluded():
                 pair.keypoints1[pair.matches[:, 0]].reshape(1, -1, 2).astype(np.float64), motion
             )[0]
             right = np.linalg.norm(ends - pair.keypoints2[pair.matches[:, 1]], axis=1) <= 3
-            wrong[px] += int((~right).sum())
+            hidden = np.all((ends >= [x0 - 3, y0 - 3]) & (ends < [x1 + 3, y1 + 3]), axis=1)
+            wrong[px] += int((~right & ~hidden).sum())
             correct[px] += int(right.sum())
         on, off = pairs[4.0], pairs[0.0]
         assert len(off.matches) - len(on.matches) == on.refined_out - off.refined_out
         gone = np.setdiff1d(off.matches[:, 0], on.matches[:, 0])
         assert not on.dac.occluded1[gone].any()
-    # measured: 24 wrong matches without the check, 10 with it; 3296 correct either way
-    assert wrong[4.0] <= 0.6 * wrong[0.0] and wrong[0.0] >= 15
+    # measured: 13 wrong matches (their point visible) without the check, 5 with it; 10070
+    # correct against 10071
+    assert wrong[4.0] <= 0.5 * wrong[0.0] and wrong[0.0] >= 8
     assert correct[4.0] >= 0.995 * correct[0.0]

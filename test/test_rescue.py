@@ -257,9 +257,10 @@ def test_features_beyond_the_searchs_reach_are_aligned_again_from_the_motion_it_
 def test_a_first_pair_searches_a_probe_and_aligns_the_rest_from_its_motion(
     translation, degrees, monkeypatch
 ):
-    """No prediction, a motion the search reaches: only the probe (``rescue.search_probe``
-    features) is aligned with the search's wide window; the rest start where the motion the
-    probe's placements agree on puts them, and land where the camera took them.
+    """No prediction, a motion the search reaches: the probe (``rescue.search_probe``
+    features) is searched with the wide window and the pyramid; the rest start where the
+    motion the probe's placements agree on puts them (and few are searched after that), and
+    land where the camera took them.
     """
     frame1, frame2, motion = moved_pair(translation, degrees, seed=3)
     config = pipeline_config()
@@ -270,17 +271,20 @@ def test_a_first_pair_searches_a_probe_and_aligns_the_rest_from_its_motion(
     aligned = tracks.aligned_positions
 
     def spied(before, now, origins, expected, **how):
-        windows.append((how["window"], len(origins)))
+        windows.append((how["window"], how["levels"], len(origins)))
         return aligned(before, now, origins, expected, **how)
 
     monkeypatch.setattr(tracks, "aligned_positions", spied)
     detected2 = config.susan.detect(smoothed2, presmoothed=True)
     _, _, alignment = aligned_rescue(frame2, smoothed2, detected2, basis, config)
-    searched = sum(n for window, n in windows if window == DEFAULT_RESCUE.search_window)
+    wide = (DEFAULT_RESCUE.search_window, DEFAULT_RESCUE.search_levels)
+    searched = sum(n for window, levels, n in windows if (window, levels) == wide)
     truth = cv2.perspectiveTransform(alignment.origins.reshape(1, -1, 2), motion)[0]
     right = np.linalg.norm(alignment.found - truth, axis=1) <= 1.0
-    # measured: 1000 features, 200 searched; 992 / 931 found, 99.5 / 95.4 % within 1 px
-    assert len(basis.xy) >= 900 and searched == DEFAULT_RESCUE.search_probe
+    # measured: 1000 features, 200 + 7 / 200 + 58 searched; 994 / 941 found, 99.5 / 95.0 %
+    # within 1 px
+    probe = DEFAULT_RESCUE.search_probe
+    assert len(basis.xy) >= 900 and probe <= searched <= probe + 0.1 * len(basis.xy)
     assert alignment.motion is not None
     assert len(right) >= 0.88 * len(basis.xy) and right.mean() >= 0.93
 
