@@ -313,8 +313,8 @@ class _Search:
         warped back by it (the motion may turn the windows beyond their reach). The wide
         search's rest comes first (:meth:`_rest_of_the_search`).
         """
-        self._rest_of_the_search(fit)
-        lost = self.lost()
+        warped_tried = self._rest_of_the_search(fit)
+        lost = np.setdiff1d(self.lost(), warped_tried)
         start = transformed(fit.homography, self.origins[lost])
         tried = [
             np.hypot(*(start - prediction[lost]).T) < self.rescue.retry_same_px
@@ -326,7 +326,7 @@ class _Search:
         else:
             self.align_through(lost, fit.homography)
 
-    def _rest_of_the_search(self, fit: MotionFit) -> None:
+    def _rest_of_the_search(self, fit: MotionFit) -> np.ndarray:
         """The wide search's rest (:attr:`rest`, left by :meth:`from_predictions`), aligned
         from where ``fit``'s motion puts it: at full resolution with the search's window where
         the motion only shifts a window (:func:`_only_shifts`; where one homography holds, the
@@ -334,10 +334,12 @@ class _Search:
         found there with the pyramid and ``retry_window``; where it turns a window, in the
         frame warped back by it (:func:`aligned_through`); those still lost searched from
         where they were, as without the probe (parallax: the motion fits a part of the frame
-        only).
+        only), where the motion lands within the search's reach of there
+        (``(window // 2) * 2 ** levels`` px). Returns the indices aligned in the frame warped back
+        by the fit (:meth:`from_the_fit` need not try them there again).
         """
         if self.rest is None:
-            return
+            return np.zeros(0, np.int64)
         index, starts, how = self.rest
         self.rest = None
         landing = transformed(fit.homography, self.origins[index])
@@ -347,8 +349,10 @@ class _Search:
         self.align(index[again], landing[again], self.retried)
         turned = ~shifted & np.isnan(self.found[index, 0])
         self.align_through(index[turned], fit.homography)
-        lost = np.isnan(self.found[index, 0])
+        reach = (how["window"] // 2) * 2 ** how["levels"]
+        lost = np.isnan(self.found[index, 0]) & (np.hypot(*(landing - starts).T) <= reach)
         self.align(index[lost], starts[lost], how)
+        return index[~shifted]
 
 
 #: A window that ``homography`` turns or scales by less than this at its corners is aligned
