@@ -490,6 +490,7 @@ class FrameMatcher:
             gyro_homography=gyro_homography,
             alignment=alignment,
         )
+        matched = result.matches
         result, checked_out = parallax_checked(
             result, previous, current, gray, alignment, prior, self.config
         )
@@ -526,6 +527,7 @@ class FrameMatcher:
             timings_ms,
             seeds=("gyro",) if gyro_placed else (),
             visible_ncc=self.config.visible_ncc,
+            dropped=_dropped(matched, result.matches),
         )
 
     def _detect(
@@ -658,6 +660,13 @@ def _same_homography(a: np.ndarray | None, b: np.ndarray | None) -> bool:
     return bool(np.array_equal(np.asarray(a), np.asarray(b)))
 
 
+def _dropped(made: np.ndarray, kept: np.ndarray) -> np.ndarray:
+    """(K, 2) the rows of ``made`` (M, 2) matches that are not in ``kept`` (each i once in
+    both: the checks only remove matches).
+    """
+    return made[~np.isin(made[:, 0], kept[:, 0])]
+
+
 def _pair_result(
     previous: Frame,
     current: Frame,
@@ -670,9 +679,10 @@ def _pair_result(
     timings_ms: dict[str, float],
     seeds: tuple[str, ...] = (),
     visible_ncc: float = VISIBLE_NCC,
+    dropped: np.ndarray | None = None,
 ) -> PairResult:
     """The pair as :meth:`FrameMatcher.process` returns it, with its occlusion maps
-    (:func:`~dac_ros.visibility.pair_states`).
+    (:func:`~dac_ros.visibility.pair_states`; ``dropped``: DAC's matches the checks dropped).
     """
     assert previous.gray is not None and current.gray is not None  # described frames
     states1, states2 = pair_states(
@@ -684,6 +694,7 @@ def _pair_result(
         result.occluded1,
         result.occluded2,
         visible_ncc,
+        dropped,
     )
     return PairResult(
         keypoints1=previous.xy,

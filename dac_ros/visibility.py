@@ -27,9 +27,13 @@ and then:
   :data:`UNCONFIRMED`; neither: :data:`OCCLUDED` (hidden), or :data:`OUT_OF_VIEW` where ``p'``
   is within :data:`BORDER_PX` of the border.
 
-Features in matches are :data:`MATCHED`. With fewer than :data:`MIN_MATCHES` matches nothing
-says where the frame moved, and DAC's map stands (its occluded features OCCLUDED, the rest
-UNCONFIRMED).
+A feature whose match DAC made and a check dropped (the parallax and coherence checks, the
+refinement) is UNCONFIRMED instead of OCCLUDED where its neighbourhood correlates at least
+``visible_ncc`` with the one at that match's other end: the surface is there, the match
+failed the geometry (at a moving object's outline the neighbours' motion carries it to the
+other surface). Features in matches are :data:`MATCHED`. With fewer than
+:data:`MIN_MATCHES` matches nothing says where the frame moved, and DAC's map stands (its
+occluded features OCCLUDED, the rest UNCONFIRMED).
 """
 
 from __future__ import annotations
@@ -105,6 +109,7 @@ def pair_states(
     occluded1: np.ndarray,
     occluded2: np.ndarray,
     visible_ncc: float = VISIBLE_NCC,
+    dropped: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Both frames' states: :func:`feature_states` of frame 1 into frame 2 and of frame 2
     into frame 1 (the matches reversed).
@@ -121,6 +126,11 @@ def pair_states(
         DAC's occlusion maps (used only where the matches are too few).
     visible_ncc : float
         The correlation from which an unmatched feature counts as visible.
+    dropped : (K, 2) int, optional
+        Matches ``(i, j)`` that DAC made and a check dropped (the parallax and coherence
+        checks, the refinement): a feature of one that would be OCCLUDED is UNCONFIRMED where
+        its neighbourhood correlates at least ``visible_ncc`` with the one at the match's
+        other end (its surface is there; the match failed the geometry).
 
     Returns
     -------
@@ -128,9 +138,20 @@ def pair_states(
         OCCLUDED, MATCHED, UNCONFIRMED or OUT_OF_VIEW per feature.
     """
     matches = np.asarray(matches, np.int64).reshape(-1, 2)
-    states1 = feature_states(gray1, gray2, keypoints1, keypoints2, matches, occluded1, visible_ncc)
+    dropped = np.zeros((0, 2), np.int64) if dropped is None else np.asarray(dropped, np.int64)
+    dropped = dropped.reshape(-1, 2)
+    ends = []
+    for own, other, column in ((keypoints1, keypoints2, 0), (keypoints2, keypoints1, 1)):
+        end = np.full((len(own), 2), np.nan)
+        end[dropped[:, column]] = np.asarray(other, np.float64).reshape(-1, 2)[
+            dropped[:, 1 - column]
+        ]
+        ends.append(end)
+    states1 = feature_states(
+        gray1, gray2, keypoints1, keypoints2, matches, occluded1, visible_ncc, ends[0]
+    )
     states2 = feature_states(
-        gray2, gray1, keypoints2, keypoints1, matches[:, ::-1], occluded2, visible_ncc
+        gray2, gray1, keypoints2, keypoints1, matches[:, ::-1], occluded2, visible_ncc, ends[1]
     )
     return states1, states2
 
@@ -143,10 +164,13 @@ def feature_states(
     matches: np.ndarray,
     occluded: np.ndarray,
     visible_ncc: float = VISIBLE_NCC,
+    dropped_ends: np.ndarray | None = None,
 ) -> np.ndarray:
     """(N,) uint8 states of ``keypoints`` (N, 2) px of ``gray`` against ``other_gray``
     (module docstring); ``matches`` (M, 2): (index into ``keypoints``, index into
-    ``other_keypoints``); ``occluded`` (N,) bool, DAC's map of these features.
+    ``other_keypoints``); ``occluded`` (N,) bool, DAC's map of these features;
+    ``dropped_ends`` (N, 2) px, where a dropped match put each feature in ``other_gray``
+    (nan: none; :func:`pair_states`).
     """
     points = np.asarray(keypoints, np.float64).reshape(-1, 2)
     others = np.asarray(other_keypoints, np.float64).reshape(-1, 2)
@@ -187,6 +211,10 @@ def feature_states(
     seen[doubtful] = np.hypot(*(back - start[doubtful]).T) <= CONSISTENT_PX
     at_border = ~_inside(carried, width, height, BORDER_PX)
     states[which] = np.where(seen, UNCONFIRMED, np.where(at_border, OUT_OF_VIEW, OCCLUDED))
+    if dropped_ends is not None:
+        again = np.flatnonzero((states == OCCLUDED) & np.all(np.isfinite(dropped_ends), axis=1))
+        alike = correlation(gray, points[again], other_gray, dropped_ends[again]) >= visible_ncc
+        states[again[alike]] = UNCONFIRMED
     return states
 
 

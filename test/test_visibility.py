@@ -303,3 +303,28 @@ def test_the_affine_fit_refuses_shapes_that_do_not_fit():
         affine_fits(np.zeros((2, 3, 2)), np.zeros((2, 3, 2)), np.ones((2, 4), bool), 3, 1, 1)
     with pytest.raises(ValueError, match="ridges"):
         affine_fits(np.zeros((2, 3, 2)), np.zeros((2, 3, 2)), np.ones((2, 3), bool), 3, 0, 1)
+
+
+def test_a_dropped_match_whose_surface_is_there_is_unconfirmed_not_occluded():
+    """The box's features have no match but those a check dropped: the background's motion
+    carries them where the box is not (OCCLUDED), unless the dropped match's other end shows
+    their neighbourhood (UNCONFIRMED); a dropped match to the wrong place changes nothing.
+    """
+    first, second = _frames()
+    points1, landing, inside, hidden, near_box = _scene()
+    box = _in(points1, BOX1, 0)
+    background, on_box = np.flatnonzero(inside & ~hidden & ~near_box & ~box), np.flatnonzero(box)
+    points2 = landing.copy()
+    matches = np.c_[background, background]
+    right, wrong = on_box[::2], on_box[1::2]
+    dropped = np.concatenate([np.c_[right, right], np.c_[wrong, background[: len(wrong)]]])
+    no_winner = np.zeros(len(points1), bool)
+    states = {
+        label: pair_states(
+            first, second, points1, points2, matches, no_winner, no_winner, dropped=given
+        )[0]
+        for label, given in (("with", dropped), ("without", None))
+    }
+    assert len(on_box) >= 12 and np.all(states["without"][on_box] == OCCLUDED)
+    assert np.all(states["with"][right] == UNCONFIRMED)
+    assert np.all(states["with"][wrong] == OCCLUDED)
