@@ -367,9 +367,12 @@ def _only_shifts(homography: np.ndarray, points: np.ndarray, window: int) -> np.
     """
     h = np.asarray(homography, np.float64)
     w = points @ h[2, :2] + h[2, 2]
-    p = transformed(h, points)
-    jacobian = (h[:2, :2][None] - p[:, :, None] * h[2, :2][None, None, :]) / w[:, None, None]
-    spread = np.linalg.norm(jacobian - np.eye(2), ord=2, axis=(1, 2))
+    with np.errstate(divide="ignore", invalid="ignore"):  # a point on H's horizon: w = 0
+        p = transformed(h, points)
+        jacobian = (h[:2, :2][None] - p[:, :, None] * h[2, :2][None, None, :]) / w[:, None, None]
+    finite = np.all(np.isfinite(jacobian), axis=(1, 2))
+    spread = np.full(len(points), np.inf)
+    spread[finite] = np.linalg.norm(jacobian[finite] - np.eye(2), ord=2, axis=(1, 2))
     return (window / 2) * np.sqrt(2) * spread <= WINDOW_CORNER_PX
 
 
