@@ -168,8 +168,10 @@
       search_levels: 3
       # The wide search runs while more than this share of the features is still unfound
       search_share: 0.5
-      # Features the wide search tries first: if they fit no homography, the coarse pass gives the motion instead
+      # Features the wide search tries first: if they fit no homography, the coarse pass gives the motion instead; if they fit one, the rest start where it puts them
       search_probe: 200
+      # The rest start at full resolution where that motion moves a window's corners less than this from a shift, px; elsewhere in the frame warped back by it
+      shift_corner_px: 1.5
       # Features still unfound are aligned again from the motion the others found, unless that start is within this of one tried, px
       retry_same_px: 1.0
       # Forward-backward check: the way back must land within this of the origin, px

@@ -621,9 +621,17 @@ SETTINGS: tuple[Setting, ...] = (
         "rescue.search_probe",
         _RESCUE.search_probe,
         "Features the wide search tries first: if they fit no homography, the coarse pass "
-        "gives the motion instead",
+        "gives the motion instead; if they fit one, the rest start where it puts them",
         1,
         100000,
+    ),
+    Setting(
+        "rescue.shift_corner_px",
+        _RESCUE.shift_corner_px,
+        "The rest start at full resolution where that motion moves a window's corners less "
+        "than this from a shift, px; elsewhere in the frame warped back by it",
+        0.0,
+        100.0,
     ),
     Setting(
         "rescue.retry_same_px",

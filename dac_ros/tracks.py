@@ -343,7 +343,10 @@ class _Search:
         index, starts, how = self.rest
         self.rest = None
         landing = transformed(fit.homography, self.origins[index])
-        shifted = _only_shifts(fit.homography, self.origins[index], self.rescue.search_window)
+        rescue = self.rescue
+        shifted = _only_shifts(
+            fit.homography, self.origins[index], rescue.search_window, rescue.shift_corner_px
+        )
         self.align(index[shifted], landing[shifted], how | {"levels": 0})
         again = shifted & np.isnan(self.found[index, 0])
         self.align(index[again], landing[again], self.retried)
@@ -355,15 +358,12 @@ class _Search:
         return index[~shifted]
 
 
-#: A window that ``homography`` turns or scales by less than this at its corners is aligned
-#: where it lands (:func:`_only_shifts`); one turned more, in the frame warped back.
-WINDOW_CORNER_PX = 1.5
-
-
-def _only_shifts(homography: np.ndarray, points: np.ndarray, window: int) -> np.ndarray:
+def _only_shifts(
+    homography: np.ndarray, points: np.ndarray, window: int, corner_px: float
+) -> np.ndarray:
     """(P,) bool: at ``points`` (P, 2) px the ``homography``'s Jacobian J moves a ``window``
-    px window's corners at most :data:`WINDOW_CORNER_PX` from where a shift puts them:
-    ``(window / 2) * sqrt(2) * ||J - I||_2 <= WINDOW_CORNER_PX``.
+    px window's corners at most ``corner_px`` from where a shift puts them:
+    ``(window / 2) * sqrt(2) * ||J - I||_2 <= corner_px`` (``rescue.shift_corner_px``).
     """
     h = np.asarray(homography, np.float64)
     w = points @ h[2, :2] + h[2, 2]
@@ -373,7 +373,7 @@ def _only_shifts(homography: np.ndarray, points: np.ndarray, window: int) -> np.
     finite = np.all(np.isfinite(jacobian), axis=(1, 2))
     spread = np.full(len(points), np.inf)
     spread[finite] = np.linalg.norm(jacobian[finite] - np.eye(2), ord=2, axis=(1, 2))
-    return (window / 2) * np.sqrt(2) * spread <= WINDOW_CORNER_PX
+    return (window / 2) * np.sqrt(2) * spread <= corner_px
 
 
 def warped_back(gray: np.ndarray, homography: np.ndarray) -> np.ndarray:

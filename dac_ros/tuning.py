@@ -36,6 +36,12 @@ class RescueConfig:
         pass gives the motion instead; when they fit one, the rest start where it puts them
         (at full resolution where it only shifts a window), and only those not found there
         are searched from where they were.
+    shift_corner_px : float
+        ... at full resolution where that motion moves a ``search_window`` window's corners
+        less than this from a shift (:func:`~dac_ros.tracks._only_shifts`); elsewhere in the
+        frame warped back by it. 1.5 px (a turn of about 5.8 degrees) chosen on
+        ``bench/quality.py``'s consecutive pairs (rotation up to 5 deg): 729 correct
+        placements a pair, 680 with 1 px (3.9 degrees), the same with 2 and 3 px.
     retry_same_px : float
         Features no prediction found are aligned once more from where the homography the
         found ones agree on puts them, unless that start lies within this many px of one
@@ -55,6 +61,7 @@ class RescueConfig:
     search_levels: int = 3
     search_share: float = 0.5
     search_probe: int = 200
+    shift_corner_px: float = 1.5
     retry_same_px: float = 1.0
     round_trip_px: float = 0.3
     check_levels: int = 0

@@ -358,20 +358,22 @@ def test_with_a_deadline_the_alignment_works_in_blocks_with_the_same_positions(m
 
 def test_only_shifts_tells_a_shift_from_a_turn_and_survives_a_points_horizon():
     """The rest of the search is aligned where the probe's motion puts it only where that
-    motion turns a window by less than WINDOW_CORNER_PX at its corners.
+    motion turns a window by less than rescue.shift_corner_px at its corners.
     """
-    from dac_ros.tracks import WINDOW_CORNER_PX, _only_shifts
+    from dac_ros.tracks import _only_shifts
+
+    corner = DEFAULT_RESCUE.shift_corner_px
 
     points = np.array([[100.0, 100.0], [320.0, 240.0], [600.0, 400.0]])
     shift = np.array([[1.0, 0, 30], [0, 1, -12], [0, 0, 1]])
     turn = np.vstack([cv2.getRotationMatrix2D((320.0, 240.0), 10.0, 1.0), [0, 0, 1]])
     half_a_degree = np.vstack([cv2.getRotationMatrix2D((320.0, 240.0), 0.5, 1.0), [0, 0, 1]])
     horizon = np.array([[1.0, 0, 0], [0, 1, 0], [-0.01, 0, 1.0]])  # w = 0 at x = 100
-    assert _only_shifts(shift, points, 21).all()
-    assert _only_shifts(half_a_degree, points, 21).all()
-    assert not _only_shifts(turn, points, 21).any()
-    assert _only_shifts(horizon, points, 21).tolist() == [False, False, False]
+    assert _only_shifts(shift, points, 21, corner).all()
+    assert _only_shifts(half_a_degree, points, 21, corner).all()
+    assert not _only_shifts(turn, points, 21, corner).any()
+    assert _only_shifts(horizon, points, 21, corner).tolist() == [False, False, False]
     # a 21 px window turned by t rad moves its corners by about 10.5 * sqrt(2) * t px
-    degrees = np.rad2deg(WINDOW_CORNER_PX / (10.5 * np.sqrt(2)))
+    degrees = np.rad2deg(corner / (10.5 * np.sqrt(2)))
     just_inside = np.vstack([cv2.getRotationMatrix2D((0.0, 0.0), 0.95 * degrees, 1.0), [0, 0, 1]])
-    assert _only_shifts(just_inside, points, 21).all()
+    assert _only_shifts(just_inside, points, 21, corner).all()
