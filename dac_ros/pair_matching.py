@@ -220,10 +220,7 @@ def parallax_checked(
         return result, 0
     i, j = result.matches[:, 0], result.matches[:, 1]
     keep = agreeing(field, alignment, previous.xy[i], current.xy[j])
-    return (
-        replace(result, matches=result.matches[keep], distances=result.distances[keep]),
-        int((~keep).sum()),
-    )
+    return _kept(result, keep)
 
 
 def coherence_checked(
@@ -238,10 +235,7 @@ def coherence_checked(
     keep = coherent(
         previous.xy[result.matches[:, 0]], current.xy[result.matches[:, 1]], config.coherence_px
     )
-    return (
-        replace(result, matches=result.matches[keep], distances=result.distances[keep]),
-        int((~keep).sum()),
-    )
+    return _kept(result, keep)
 
 
 def refined(
@@ -259,6 +253,13 @@ def refined(
         threshold=config.refine_threshold,
         seed=config.dac.seed,
     )
+    return _kept(result, keep)
+
+
+def _kept(result: DacResult, keep: np.ndarray) -> tuple[DacResult, int]:
+    """``result`` with only its matches where ``keep`` (M,) bool, and how many were dropped
+    (DAC's occlusion maps and states unchanged).
+    """
     return (
         replace(result, matches=result.matches[keep], distances=result.distances[keep]),
         int((~keep).sum()),
