@@ -3,8 +3,11 @@
     .venv/bin/python bench/table1.py [--seeds 5] [--quick]
 
 Prints Markdown tables: correct-match percentage (of all N points) averaged over the seeds,
-for DAC under each reading of section 2 and for Nasrabadi & Choo, mutual nearest neighbour,
-the optimal assignment and the affine oracle; DAC's epochs; time per run. Then a noise sweep,
+for DAC under each reading of section 2, for DAC with its epipolar refit
+(:func:`dac_ros.epipolar_refit.match_with_refit`: F from the default reading's matches, or E
+with the focal length known, then DAC again) and for Nasrabadi & Choo, mutual nearest
+neighbour, the optimal assignment and the affine oracle; DAC's epochs (both runs' for the
+refit); time per run. Then a noise sweep,
 larger N and a motion sweep (motion scaled by k, focal 100 and 1000 px).
 """
 
@@ -21,6 +24,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from dac_ros import dac
+from dac_ros.epipolar_refit import match_with_refit
 from dac_ros.testing import correct_rate, synthetic_pair
 
 from baselines import affine_oracle, mutual_nearest, nasrabadi_choo, optimal_assignment
@@ -47,6 +51,8 @@ READINGS = {
     ),
 }
 DEFAULT_READING = "DAC displacement, alpha 0.1, 50 epochs (default for Table 1)"
+REFIT_F = "DAC + epipolar refit (F from its matches), then DAC"
+REFIT_E = "DAC + epipolar refit (E: focal known), then DAC"
 
 
 def scaled(config: dac.DacConfig, focal: float) -> dac.DacConfig:
@@ -63,6 +69,22 @@ def run_dac(config: dac.DacConfig):
         return result.matches, result.epochs
 
     return method
+
+
+def run_refit(config: dac.DacConfig, focal: float | None):
+    """The default reading, then :func:`match_with_refit`'s second run under F (or E)."""
+    camera = None if focal is None else np.diag([focal, focal, 1.0])
+
+    def method(a, b, truth, seed):
+        refit = match_with_refit(a, a, b, b, config=config, camera_matrix=camera, seed=seed)
+        return refit.result.matches, refit.first.epochs + refit.result.epochs
+
+    return method
+
+
+def refits(focal: float = 100.0) -> dict:
+    config = scaled(READINGS[DEFAULT_READING], focal)
+    return {REFIT_F: run_refit(config, None), REFIT_E: run_refit(config, focal)}
 
 
 METHODS_BASE = {
@@ -126,7 +148,7 @@ def main(argv=None):
     args = parser.parse_args(argv)
     dac.match(np.zeros((2, 2)), np.zeros((2, 2)), np.ones((2, 2)), np.ones((2, 2)))  # JIT warm-up
     sizes = [10, 30, 70, 100]
-    methods = {name: run_dac(cfg) for name, cfg in READINGS.items()} | METHODS_BASE
+    methods = {name: run_dac(cfg) for name, cfg in READINGS.items()} | refits() | METHODS_BASE
     print("Correct matches in % of N (mean of", args.seeds, "seeds); focal 100 px, sigma in px.")
     for noise, label in ((0.0, "noiseless"), (1.0, "noisy, sigma = 1 px")):
         table(
@@ -139,7 +161,7 @@ def main(argv=None):
         )
     if args.quick:
         return
-    best = {DEFAULT_READING: run_dac(READINGS[DEFAULT_READING])} | METHODS_BASE
+    best = {DEFAULT_READING: run_dac(READINGS[DEFAULT_READING])} | refits() | METHODS_BASE
     for noise in (0.0, 0.5, 1.0, 2.0, 4.0):
         table(f"Noise sweep, sigma = {noise} px", sizes, noise, args.seeds, best)
     table(
@@ -153,6 +175,7 @@ def main(argv=None):
     for focal in (100.0, 1000.0):
         for motion in (1.0, 0.5, 0.25, 0.1):
             cfg = {DEFAULT_READING: run_dac(scaled(READINGS[DEFAULT_READING], focal))}
+            cfg |= refits(focal)
             table(
                 f"Motion sweep: k = {motion}, focal {focal:.0f} px, sigma = 1 px",
                 sizes,

@@ -1,0 +1,331 @@
+"""DAC twice: the first run's matches give the two-view geometry, the second matches under it.
+
+The paper's DAC (:func:`dac_ros.dac.match`) matches by attributes and lightly weighted
+coordinates, so a scene with depth defeats it where the parallax exceeds the spacing of the
+points: on the paper's own synthetic protocol (sec. 3, ``bench/table1.py``) a 2-D motion
+model fitted on the *true* matches still leaves 40 % of N = 100 points wrong. The motion of a
+rigid scene is not a 2-D map but an epipolar geometry: the match of image 1's point x1 lies on
+the line ``l2 = F x1`` of image 2 (``x2^T F x1 = 0``), wherever its depth puts it along the
+line. :func:`match_with_refit`
+
+1. runs DAC as given;
+2. fits F (or the essential matrix E when the camera matrix K is known,
+   ``F = K^-T E K^-1``) to its matches with MAGSAC; where a homography explains the inliers
+   (a plane, a pure rotation: F is then not determined), or where an affine map leaves
+   little parallax beyond the lines' noise, the first run stands;
+3. otherwise runs DAC again on geometric attributes, in pixels: for image 1's point, the
+   coordinates of its epipolar line in the pencil through image 2's epipole e2
+   (:func:`pencil_coordinates`) and its position predicted by the affine map of the
+   inliers, weighted by ``position_weight``; for image 2's point, the coordinates of the
+   line through e2 and the point, and its position. The distance between the two is then
+   about the point's distance from the epipolar line, plus ``position_weight`` times the
+   parallax the affine map leaves.
+
+The first run's continuity (the neighbourhood) finds the motion; the second run's competition
+and uniqueness resolve the points along each line.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+from typing import Literal
+
+import cv2
+import numpy as np
+from numpy.typing import ArrayLike
+
+from . import dac
+
+__all__ = ["REFIT_CONFIG", "RefitResult", "match_with_refit", "pencil_coordinates", "spreads"]
+
+Model = Literal["fundamental", "essential", "none"]
+
+#: The second run's DAC settings, in pixels of the geometric attributes (tuned on
+#: ``bench/table1.py``'s protocol with seeds 100-109; the tables report seeds 0-4).
+REFIT_CONFIG = dac.DacConfig(
+    alpha=(0.3, 0.03),
+    rho=(30.0, 3.0),
+    delta=(20.0, 5.0),
+    update="displacement",
+    max_epochs=50,
+    spatial_columns=(0, 1),
+)
+
+#: Fewest matches a model is fitted to, and fewest inliers it must keep.
+MIN_MATCHES = {"fundamental": 8, "essential": 6}
+#: Floor of the balanced position weight (an exact F would make it 0).
+MIN_POSITION_WEIGHT = 0.02
+#: Floor of sigma_line (:func:`spreads`), px: an exact fit leaves 0.
+MIN_SIGMA_LINE_PX = 0.05
+#: Share of F's inliers that a homography must explain for the scene to count as planar.
+PLANAR_SHARE = 0.95
+#: Beyond this many point spreads the epipole counts as at infinity (parallel lines).
+FAR_EPIPOLE_SPREADS = 1e3
+
+
+@dataclass(frozen=True)
+class RefitResult:
+    """Outcome of :func:`match_with_refit`.
+
+    Attributes
+    ----------
+    result : DacResult
+        The second run (the first where no model was fitted: ``model == "none"``).
+    first : DacResult
+        The first run, DAC as given.
+    model : {"fundamental", "essential", "none"}
+        What the second run matched under; "none": no second run (see ``reason``).
+    matrix : (3, 3) float64 or None
+        F (``x2^T F x1 = 0``, pixels; from E and K for "essential"), where one was fitted.
+    inliers : (M1,) bool
+        Which of ``first.matches`` the model kept.
+    reason : str
+        Why there was no second run ("" where there was).
+    parallax_ratio : float
+        ``sigma_position / sigma_line`` of the inliers (:func:`spreads`); NaN without F.
+    """
+
+    result: dac.DacResult
+    first: dac.DacResult
+    model: Model
+    matrix: np.ndarray | None
+    inliers: np.ndarray
+    reason: str
+    parallax_ratio: float
+
+
+def match_with_refit(
+    pos1: ArrayLike,
+    attr1: ArrayLike,
+    pos2: ArrayLike,
+    attr2: ArrayLike,
+    *,
+    config: dac.DacConfig | None = None,
+    camera_matrix: ArrayLike | None = None,
+    threshold_px: float = 1.5,
+    position_weight: float | None = None,
+    min_parallax_ratio: float = 8.0,
+    refit_config: dac.DacConfig = REFIT_CONFIG,
+    seed: int = 0,
+) -> RefitResult:
+    """DAC, a two-view model fitted on its matches, and DAC again under the model.
+
+    Parameters
+    ----------
+    pos1, attr1, pos2, attr2
+        As for :func:`dac_ros.dac.match` (positions (N, 2) in pixels, attributes (N, d)).
+    config : DacConfig, optional
+        The first run's settings (default: :class:`DacConfig`'s).
+    camera_matrix : (3, 3) array, optional
+        K of both images, pixels: fit E (5 degrees of freedom) instead of F (7).
+    threshold_px : float
+        MAGSAC's inlier distance from the epipolar line (``cv2.USAC_MAGSAC``; also the
+        homography check's transfer distance), px.
+    position_weight : float, optional
+        Weight of the affine-predicted position beside the epipolar coordinates (0: the line
+        alone decides). None: ``sigma_line / sigma_position`` of the model's inliers
+        (:func:`spreads`), so that each term counts by how well it predicts.
+    min_parallax_ratio : float
+        The second run only where ``sigma_position / sigma_line`` reaches this: where a 2-D
+        map leaves little parallax beyond the noise, the line adds little and its error
+        costs more (on ``bench/table1.py``'s motion sweep the second run lost 4 points at
+        ratios 3-6 and gained 3-43 at 14-50).
+    refit_config : DacConfig
+        The second run's settings.
+    seed : int
+        Seeds both runs' presentation orders and the homography check's RANSAC
+        (``cv2.setRNGSeed``; MAGSAC seeds itself).
+
+    Returns
+    -------
+    RefitResult
+
+    Examples
+    --------
+    >>> from dac_ros.testing import synthetic_pair, correct_rate
+    >>> from dac_ros.dac import DacConfig
+    >>> a, b, truth = synthetic_pair(70, seed=3)
+    >>> first = DacConfig(alpha=(0.1, 0.1), rho=(150.0, 3.0), delta=(300.0, 3.0), max_epochs=50)
+    >>> refit = match_with_refit(a, a, b, b, config=first)
+    >>> refit.model, round(correct_rate(refit.first.matches, truth), 2)
+    ('fundamental', 0.51)
+    >>> round(correct_rate(refit.result.matches, truth), 2)
+    0.93
+    """
+    if not threshold_px > 0 or (position_weight is not None and not position_weight >= 0):
+        raise ValueError(
+            f"threshold_px must be > 0 and position_weight >= 0, got {threshold_px!r}, "
+            f"{position_weight!r}"
+        )
+    first = dac.match(
+        pos1, attr1, pos2, attr2, config=replace(config or dac.DacConfig(), seed=seed)
+    )
+    p1 = np.asarray(pos1, np.float64).reshape(-1, 2)
+    p2 = np.asarray(pos2, np.float64).reshape(-1, 2)
+    k = None if camera_matrix is None else np.asarray(camera_matrix, np.float64).reshape(3, 3)
+    cv2.setRNGSeed(seed)
+    model, matrix, inliers, reason = _fitted_model(p1, p2, first.matches, k, threshold_px)
+    if matrix is None:
+        return RefitResult(first, first, "none", None, inliers, reason, np.nan)
+    kept = first.matches[inliers]
+    predicted = _affine_prediction(p1[kept[:, 0]], p2[kept[:, 1]], p1)
+    sigma_line, sigma_position = spreads(
+        matrix, p1[kept[:, 0]], p2[kept[:, 1]], predicted[kept[:, 0]]
+    )
+    ratio = sigma_position / sigma_line
+    if ratio < min_parallax_ratio:
+        reason = (
+            f"a 2-D map explains the matches: parallax {sigma_position:.2f} px against "
+            f"{sigma_line:.2f} px off the lines (ratio {ratio:.1f} < {min_parallax_ratio:g})"
+        )
+        return RefitResult(first, first, "none", matrix, inliers, reason, ratio)
+    weight = position_weight
+    if weight is None:
+        weight = float(np.clip(1.0 / ratio, MIN_POSITION_WEIGHT, 1.0))
+    line1, line2 = pencil_coordinates(matrix, p1, p2)
+    geo1 = np.column_stack([weight * predicted, line1])
+    geo2 = np.column_stack([weight * p2, line2])
+    second = dac.match(p1, geo1, p2, geo2, config=replace(refit_config, seed=seed))
+    return RefitResult(second, first, model, matrix, inliers, "", ratio)
+
+
+def spreads(
+    fundamental: np.ndarray, x1: np.ndarray, x2: np.ndarray, predicted: np.ndarray
+) -> tuple[float, float]:
+    """RMS distances of matches from their epipolar lines and from a predicted position, px.
+
+    ``sigma_line = sqrt(mean d(x2, F x1)^2)`` (at least ``MIN_SIGMA_LINE_PX``, for an
+    exact fit) and ``sigma_position = sqrt(mean |x2 - predicted|^2)``: the noise the
+    model leaves, and the parallax (with the noise) that a 2-D map leaves.
+
+    Parameters
+    ----------
+    fundamental : (3, 3) float
+    x1, x2, predicted : (M, 2) float
+        Matches and x1's predicted positions in image 2, px.
+    """
+    lines = np.column_stack([x1, np.ones(len(x1))]) @ fundamental.T
+    off_line = np.sum(lines * np.column_stack([x2, np.ones(len(x2))]), axis=1) / np.maximum(
+        np.hypot(lines[:, 0], lines[:, 1]), 1e-12
+    )
+    sigma_line = max(float(np.sqrt(np.mean(off_line**2))), MIN_SIGMA_LINE_PX)
+    sigma_position = float(np.sqrt(np.mean(np.sum((x2 - predicted) ** 2, axis=1))))
+    return sigma_line, sigma_position
+
+
+def pencil_coordinates(
+    fundamental: np.ndarray, pos1: np.ndarray, pos2: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Coordinates of epipolar lines in image 2's pencil, in pixels, for both images' points.
+
+    Image 1's point x1 has the line ``F x1``; image 2's point x2 the line ``e2 x x2`` through
+    the epipole e2 (``F^T e2 = 0``). A line at normal angle phi is embedded as
+    ``R / 2 (cos 2 phi, sin 2 phi)``, R the median distance of image 2's points from e2, so
+    that two lines a small angle d phi apart are ``R sin(d phi)`` apart: their separation at
+    the points' typical distance from the epipole (the doubled angle makes phi and phi + pi,
+    one line, equal). An epipole beyond ``FAR_EPIPOLE_SPREADS`` point spreads (parallel
+    lines) gives each line its signed distance from the points' centroid instead, and 0.
+
+    Parameters
+    ----------
+    fundamental : (3, 3) float
+    pos1, pos2 : (N1, 2), (N2, 2) float
+        Points, px.
+
+    Returns
+    -------
+    line1, line2 : (N1, 2), (N2, 2) float64
+    """
+    _, _, vt = np.linalg.svd(fundamental.T)
+    epipole = vt[-1]
+    lines1 = np.column_stack([pos1, np.ones(len(pos1))]) @ fundamental.T
+    lines2 = np.cross(epipole, np.column_stack([pos2, np.ones(len(pos2))]))
+    centroid = pos2.mean(axis=0) if len(pos2) else np.zeros(2)
+    spread = float(np.sqrt(np.mean(np.sum((pos2 - centroid) ** 2, axis=1)))) if len(pos2) else 1.0
+    far = abs(epipole[2]) * FAR_EPIPOLE_SPREADS * max(spread, 1.0) <= np.hypot(
+        *(epipole[:2] - epipole[2] * centroid)
+    )
+    if far:
+        normal = epipole[[1, 0]] * [-1.0, 1.0]
+        normal /= np.linalg.norm(normal)
+        return _offsets(lines1, normal, centroid), _offsets(lines2, normal, centroid)
+    radius = float(np.median(np.hypot(*(pos2 - epipole[:2] / epipole[2]).T))) if len(pos2) else 1.0
+    return _doubled_angle(lines1, radius), _doubled_angle(lines2, radius)
+
+
+def _doubled_angle(lines: np.ndarray, radius: float) -> np.ndarray:
+    phi = np.arctan2(lines[:, 1], lines[:, 0])
+    return radius / 2 * np.column_stack([np.cos(2 * phi), np.sin(2 * phi)])
+
+
+def _offsets(lines: np.ndarray, normal: np.ndarray, centroid: np.ndarray) -> np.ndarray:
+    """Signed distance of the centroid from each (near-parallel) line, normals along ``normal``."""
+    norms = np.hypot(lines[:, 0], lines[:, 1])
+    norms = np.where(norms > 0, norms, 1.0)
+    sign = np.where(lines[:, :2] @ normal < 0, -1.0, 1.0)
+    offset = sign * (lines[:, :2] @ centroid + lines[:, 2]) / norms
+    return np.column_stack([offset, np.zeros(len(lines))])
+
+
+def _fitted_model(
+    p1: np.ndarray,
+    p2: np.ndarray,
+    matches: np.ndarray,
+    camera_matrix: np.ndarray | None,
+    threshold_px: float,
+) -> tuple[Model, np.ndarray | None, np.ndarray, str]:
+    """E or F fitted by MAGSAC to the matches, with its inliers; no matrix (and why) where
+    too few matches or inliers remain, or where a homography explains the inliers
+    (``PLANAR_SHARE``: a plane or a pure rotation, which leave F undetermined).
+    """
+    none = np.zeros(len(matches), bool)
+    epipolar: Model = "essential" if camera_matrix is not None else "fundamental"
+    fewest = MIN_MATCHES[epipolar]
+    if len(matches) < fewest:
+        return "none", None, none, f"{len(matches)} matches, fewer than {fewest}"
+    x1, x2 = p1[matches[:, 0]], p2[matches[:, 1]]
+    try:
+        matrix, mask = _epipolar_fit(x1, x2, camera_matrix, threshold_px)
+    except cv2.error as error:  # MAGSAC asserts on some degenerate sets (collinear, coincident)
+        return "none", None, none, f"MAGSAC failed: {str(error).strip().splitlines()[-1]}"
+    if matrix is None:
+        return "none", None, none, f"MAGSAC found no {epipolar} matrix"
+    inliers = mask.ravel().astype(bool)
+    if inliers.sum() < fewest:
+        return "none", None, none, f"{inliers.sum()} inliers, fewer than {fewest}"
+    _, planar = cv2.findHomography(x1[inliers], x2[inliers], cv2.RANSAC, threshold_px)
+    if planar is not None and planar.sum() >= PLANAR_SHARE * inliers.sum():
+        return (
+            "none",
+            None,
+            inliers,
+            f"a homography explains {planar.sum()} of {inliers.sum()} inliers",
+        )
+    return epipolar, matrix, inliers, ""
+
+
+def _epipolar_fit(
+    x1: np.ndarray, x2: np.ndarray, camera_matrix: np.ndarray | None, threshold_px: float
+) -> tuple[np.ndarray | None, np.ndarray]:
+    """F (or K^-T E K^-1) by MAGSAC and its inlier mask, or None."""
+    if camera_matrix is None:
+        matrix, mask = cv2.findFundamentalMat(x1, x2, cv2.USAC_MAGSAC, threshold_px, 0.999, 2000)
+    else:
+        essential, mask = cv2.findEssentialMat(
+            x1, x2, camera_matrix, cv2.USAC_MAGSAC, 0.999, threshold_px
+        )
+        matrix = None
+        if essential is not None and essential.shape[0] >= 3:
+            k_inv = np.linalg.inv(camera_matrix)
+            matrix = k_inv.T @ essential[:3] @ k_inv
+    if matrix is None or matrix.shape != (3, 3) or mask is None:
+        return None, np.zeros(len(x1), bool)
+    return matrix, mask
+
+
+def _affine_prediction(src: np.ndarray, dst: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """``points`` under the least-median affine map src -> dst (a shift where it fails)."""
+    affine, _ = cv2.estimateAffine2D(src, dst, method=cv2.LMEDS)
+    if affine is None:
+        return points + np.median(dst - src, axis=0)
+    return points @ affine[:, :2].T + affine[:, 2]
