@@ -77,7 +77,8 @@ def run_refit(config: dac.DacConfig, focal: float | None):
 
     def method(a, b, truth, seed):
         refit = match_with_refit(a, a, b, b, config=config, camera_matrix=camera, seed=seed)
-        return refit.result.matches, refit.first.epochs + refit.result.epochs
+        second = refit.result.epochs if refit.result is not refit.first else 0
+        return refit.result.matches, refit.first.epochs + second
 
     return method
 

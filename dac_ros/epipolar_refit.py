@@ -128,8 +128,8 @@ def match_with_refit(
     min_parallax_ratio : float
         The second run only where ``sigma_position / sigma_line`` reaches this: where a 2-D
         map leaves little parallax beyond the noise, the line adds little and its error
-        costs more (on ``bench/table1.py``'s motion sweep the second run lost 4 points at
-        ratios 3-6 and gained 3-43 at 14-50).
+        costs more (on ``bench/table1.py``'s motion sweep, tuning seeds, the second run
+        lost about 4 points where the median ratio was 3-6, and gained 3-43 at 14-50).
     refit_config : DacConfig
         The second run's settings.
     seed : int
