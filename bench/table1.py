@@ -71,21 +71,31 @@ def run_dac(config: dac.DacConfig):
     return method
 
 
-def run_refit(config: dac.DacConfig, focal: float | None):
+def refit_threshold(noise: float) -> float:
+    """MAGSAC's threshold for points with ``noise`` px of noise, as ``match_with_refit``'s
+    ``threshold_px`` asks: its 1.5 px default up to 1 px of noise, twice the noise beyond.
+    """
+    return 1.5 if noise <= 1.0 else 2.0 * noise
+
+
+def run_refit(config: dac.DacConfig, focal: float | None, noise: float):
     """The default reading, then :func:`match_with_refit`'s second run under F (or E)."""
     camera = None if focal is None else np.diag([focal, focal, 1.0])
+    threshold = refit_threshold(noise)
 
     def method(a, b, truth, seed):
-        refit = match_with_refit(a, a, b, b, config=config, camera_matrix=camera, seed=seed)
+        refit = match_with_refit(
+            a, a, b, b, config=config, camera_matrix=camera, threshold_px=threshold, seed=seed
+        )
         second = refit.result.epochs if refit.result is not refit.first else 0
         return refit.result.matches, refit.first.epochs + second
 
     return method
 
 
-def refits(focal: float = 100.0) -> dict:
+def refits(noise: float, focal: float = 100.0) -> dict:
     config = scaled(READINGS[DEFAULT_READING], focal)
-    return {REFIT_F: run_refit(config, None), REFIT_E: run_refit(config, focal)}
+    return {REFIT_F: run_refit(config, None, noise), REFIT_E: run_refit(config, focal, noise)}
 
 
 METHODS_BASE = {
@@ -149,7 +159,7 @@ def main(argv=None):
     args = parser.parse_args(argv)
     dac.match(np.zeros((2, 2)), np.zeros((2, 2)), np.ones((2, 2)), np.ones((2, 2)))  # JIT warm-up
     sizes = [10, 30, 70, 100]
-    methods = {name: run_dac(cfg) for name, cfg in READINGS.items()} | refits() | METHODS_BASE
+    readings = {name: run_dac(cfg) for name, cfg in READINGS.items()}
     print("Correct matches in % of N (mean of", args.seeds, "seeds); focal 100 px, sigma in px.")
     for noise, label in ((0.0, "noiseless"), (1.0, "noisy, sigma = 1 px")):
         table(
@@ -157,14 +167,16 @@ def main(argv=None):
             sizes,
             noise,
             args.seeds,
-            methods,
+            readings | refits(noise) | METHODS_BASE,
             paper={k: v[noise] for k, v in PAPER.items()},
         )
     if args.quick:
         return
-    best = {DEFAULT_READING: run_dac(READINGS[DEFAULT_READING])} | refits() | METHODS_BASE
+    default = {DEFAULT_READING: run_dac(READINGS[DEFAULT_READING])}
+    best = default | refits(1.0) | METHODS_BASE
     for noise in (0.0, 0.5, 1.0, 2.0, 4.0):
-        table(f"Noise sweep, sigma = {noise} px", sizes, noise, args.seeds, best)
+        methods = default | refits(noise) | METHODS_BASE
+        table(f"Noise sweep, sigma = {noise} px", sizes, noise, args.seeds, methods)
     table(
         "Larger N, sigma = 1 px",
         [300, 1000],
@@ -176,7 +188,7 @@ def main(argv=None):
     for focal in (100.0, 1000.0):
         for motion in (1.0, 0.5, 0.25, 0.1):
             cfg = {DEFAULT_READING: run_dac(scaled(READINGS[DEFAULT_READING], focal))}
-            cfg |= refits(focal)
+            cfg |= refits(1.0, focal)
             table(
                 f"Motion sweep: k = {motion}, focal {focal:.0f} px, sigma = 1 px",
                 sizes,

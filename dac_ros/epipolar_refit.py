@@ -120,7 +120,11 @@ def match_with_refit(
         K of both images, pixels: fit E (5 degrees of freedom) instead of F (7).
     threshold_px : float
         MAGSAC's inlier distance from the epipolar line (``cv2.USAC_MAGSAC``; also the
-        homography check's transfer distance), px.
+        homography check's transfer distance), px. 1.5 suits points with up to about 1 px of
+        noise; beyond, about twice the noise: a threshold below the noise cuts the inliers
+        short, so the lines look more precise than they are, the parallax ratio passes and
+        the second run runs where it loses (``bench/table1.py``'s noise sweep at 2-4 px lost
+        up to 25 points at 1.5 px, none at twice the noise).
     position_weight : float, optional
         Weight of the affine-predicted position beside the epipolar coordinates (0: the line
         alone decides). None: ``sigma_line / sigma_position`` of the model's inliers

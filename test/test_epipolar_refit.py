@@ -73,6 +73,23 @@ def test_small_motion_leaves_the_first_run_standing():
     assert correct_rate(out.result.matches, truth) >= 0.95
 
 
+def test_a_threshold_at_twice_the_noise_keeps_a_noisy_first_run():
+    """With sigma = 3 px a 1.5 px threshold cuts the inliers short: the lines look precise,
+    the second run runs on 5 of 6 pairs and loses 4-20 points. At 6 px the parallax ratio
+    (2-4) shows the lines add nothing, and the first run stands on every pair.
+    """
+    lost = []
+    for seed in SEEDS:
+        a, b, truth = synthetic_pair(70, seed, noise=3.0)
+        short = match_with_refit(a, a, b, b, config=FIRST, seed=seed)
+        lost.append(
+            correct_rate(short.first.matches, truth) - correct_rate(short.result.matches, truth)
+        )
+        wide = match_with_refit(a, a, b, b, config=FIRST, seed=seed, threshold_px=6.0)
+        assert wide.model == "none" and wide.result is wide.first and wide.parallax_ratio < 4
+    assert np.mean(lost) > 0.05
+
+
 def test_a_plane_or_too_few_matches_leave_the_first_run_standing():
     rng = np.random.default_rng(0)
     points = np.column_stack([rng.uniform(-5, 5, (60, 2)), np.full(60, 6.0)])
