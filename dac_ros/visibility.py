@@ -32,8 +32,9 @@ refinement) is UNCONFIRMED instead of OCCLUDED where its neighbourhood correlate
 ``visible_ncc`` with the one at that match's other end: the surface is there, the match
 failed the geometry (at a moving object's outline the neighbours' motion carries it to the
 other surface). Features in matches are :data:`MATCHED`. With fewer than
-:data:`MIN_MATCHES` matches nothing says where the frame moved, and DAC's map stands (its
-occluded features OCCLUDED, the rest UNCONFIRMED).
+:data:`MIN_MATCHES` matches nothing says where the frame moved, so nothing says a feature is
+hidden either: every unmatched feature is UNCONFIRMED (DAC's own map, which a failed pair
+fills with occluded features, stays in the winners).
 """
 
 from __future__ import annotations
@@ -177,7 +178,10 @@ def feature_states(
     matches = np.asarray(matches, np.int64).reshape(-1, 2)
     states = dac_states(occluded, matches[:, 0])
     unmatched = np.flatnonzero(states != MATCHED)
-    if len(matches) < MIN_MATCHES or not len(unmatched):
+    if len(matches) < MIN_MATCHES:
+        states[unmatched] = UNCONFIRMED
+        return states
+    if not len(unmatched):
         return states
     sites, moved = points[matches[:, 0]], others[matches[:, 1]]
     carried, linear, beside, beside_linear = carried_positions(

@@ -20,7 +20,8 @@ uint8 MATCHED = 1
 #              maps did not agree on its match when DAC stopped, or a geometric check dropped
 #              its match: the parallax check (prior.parallax), the coherence check
 #              (refine.coherence_px: it moved otherwise than its neighbours) or the
-#              refinement (refine.model).
+#              refinement (refine.model); or the pair had fewer than 8 matches, which carry
+#              nothing: then no feature is said to be hidden.
 uint8 UNCONFIRMED = 2
 # OUT_OF_VIEW: outside the other frame's view: for a previous keypoint, it left the view; for a
 #              current one, it came into view.

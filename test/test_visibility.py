@@ -110,13 +110,16 @@ def test_the_current_frames_features_are_seen_from_the_previous_one():
     assert np.all(states1[~inside] == OUT_OF_VIEW) and np.all(states1[hidden] == OCCLUDED)
 
 
-def test_too_few_matches_leave_dacs_map():
+def test_too_few_matches_say_nothing_is_hidden():
+    """Two matches carry nothing: DAC's five occluded features are UNCONFIRMED like the rest
+    (a failed pair does not publish its whole frame as hidden), the matched ones MATCHED.
+    """
     first, second = _frames()
     points = _grid()[:20]
     occluded = np.zeros(20, bool)
     occluded[5:10] = True
     states = feature_states(first, second, points, points + SHIFT, np.c_[[0, 1], [0, 1]], occluded)
-    assert list(np.bincount(states, minlength=4)) == [5, 2, 13, 0]
+    assert list(np.bincount(states, minlength=4)) == [0, 2, 18, 0]
 
 
 def test_an_affine_motion_is_carried_exactly():
