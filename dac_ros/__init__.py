@@ -9,6 +9,8 @@ Public API (imported on first use, so ``import dac_ros.msg`` stays light):
 - :func:`match_images` -- two images in, a :class:`PairResult` out;
 - :class:`FrameMatcher` -- the stateful frame-to-frame matcher, :class:`PairResult`;
 - :func:`match`, :class:`DacConfig`, :class:`DacResult` -- the DAC network;
+  :func:`match_with_refit` -- DAC, the epipolar geometry of its matches, DAC again under it
+  (:mod:`dac_ros.epipolar_refit`);
 - :func:`detect`, :class:`SusanConfig`, :class:`SusanFeatures` -- the SUSAN detector (as the
   pipeline detects), :class:`Detector` -- what the pipeline needs of a detector;
 - :func:`compute_attributes`, :class:`AttributeConfig` -- the attribute vectors;
@@ -46,6 +48,7 @@ _EXPORTS = {
     "match": "dac",
     "DacConfig": "dac",
     "DacResult": "dac",
+    "match_with_refit": "epipolar_refit",
     "detect": "susan",
     "SusanConfig": "susan",
     "SusanFeatures": "susan",
