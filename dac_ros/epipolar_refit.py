@@ -144,6 +144,12 @@ def match_with_refit(
     -------
     RefitResult
 
+    Raises
+    ------
+    ValueError
+        As :func:`dac_ros.dac.match`; a threshold that is not positive, a negative position
+        weight, a camera matrix that is not a finite invertible 3 x 3 array.
+
     Examples
     --------
     >>> from dac_ros.testing import synthetic_pair, correct_rate
@@ -161,12 +167,12 @@ def match_with_refit(
             f"threshold_px must be > 0 and position_weight >= 0, got {threshold_px!r}, "
             f"{position_weight!r}"
         )
+    k = None if camera_matrix is None else _checked_camera(camera_matrix)
     first = dac.match(
         pos1, attr1, pos2, attr2, config=replace(config or dac.DacConfig(), seed=seed)
     )
     p1 = np.asarray(pos1, np.float64).reshape(-1, 2)
     p2 = np.asarray(pos2, np.float64).reshape(-1, 2)
-    k = None if camera_matrix is None else np.asarray(camera_matrix, np.float64).reshape(3, 3)
     cv2.setRNGSeed(seed)
     model, matrix, inliers, reason = _fitted_model(p1, p2, first.matches, k, threshold_px)
     if matrix is None:
@@ -191,6 +197,16 @@ def match_with_refit(
     geo2 = np.column_stack([weight * p2, line2])
     second = dac.match(p1, geo1, p2, geo2, config=replace(refit_config, seed=seed))
     return RefitResult(second, first, model, matrix, inliers, "", ratio)
+
+
+def _checked_camera(camera_matrix: ArrayLike) -> np.ndarray:
+    """K as a (3, 3) float64 array, or a ValueError that says what is wrong with it."""
+    k = np.asarray(camera_matrix, np.float64)
+    if k.shape != (3, 3) or not np.all(np.isfinite(k)):
+        raise ValueError(f"camera_matrix must be a finite 3 x 3 array, got shape {k.shape}")
+    if abs(np.linalg.det(k)) < 1e-12 * max(float(np.abs(k).max()), 1.0) ** 3:
+        raise ValueError(f"camera_matrix must be invertible, got {k.tolist()}")
+    return k
 
 
 def spreads(

@@ -175,12 +175,14 @@ coordinates = st.floats(-50.0, 50.0, allow_nan=False, width=32)
     snap=st.sampled_from([0.0, 1.0, 10.0]),
     offset=st.sampled_from([0.0, 1e4]),
     collinear=st.booleans(),
+    calibrated=st.booleans(),
 )
 def test_small_degenerate_and_shifted_sets_give_a_valid_answer(
-    n1, n2, seed, snap, offset, collinear
+    n1, n2, seed, snap, offset, collinear, calibrated
 ):
-    """Empty, coincident (snapped to a grid), collinear and far-off point sets: the refit
-    returns a valid one-to-one result or the first run with a reason, never an error.
+    """Empty, coincident (snapped to a grid), collinear and far-off point sets, with F or
+    E: the refit returns a valid one-to-one result or the first run with a reason, never an
+    error.
     """
     rng = np.random.default_rng(seed)
     a, b = rng.uniform(-50, 50, (n1, 2)), rng.uniform(-50, 50, (n2, 2))
@@ -189,9 +191,12 @@ def test_small_degenerate_and_shifted_sets_give_a_valid_answer(
     if collinear:
         a[:, 1], b[:, 1] = 0.5 * a[:, 0], 0.5 * b[:, 0]
     a, b = a + offset, b + offset
-    out = match_with_refit(a, a, b, b, config=FIRST, seed=seed % 7)
+    camera = CAMERA if calibrated else None
+    out = match_with_refit(a, a, b, b, config=FIRST, camera_matrix=camera, seed=seed % 7)
     m = out.result.matches
-    assert out.model in ("fundamental", "none") and (out.model == "none") == (out.reason != "")
+    assert out.model in ("essential" if calibrated else "fundamental", "none") and (
+        out.model == "none"
+    ) == (out.reason != "")
     assert len(out.inliers) == len(out.first.matches)
     assert len(np.unique(m[:, 0])) == len(m) == len(np.unique(m[:, 1]))
     assert np.all((m[:, 0] < n1) & (m[:, 1] < n2))
@@ -203,3 +208,7 @@ def test_invalid_settings_are_named():
         match_with_refit(a, a, a, a, threshold_px=0.0)
     with pytest.raises(ValueError, match="position_weight >= 0"):
         match_with_refit(a, a, a, a, position_weight=-1.0)
+    with pytest.raises(ValueError, match=r"finite 3 x 3 array, got shape \(2, 2\)"):
+        match_with_refit(a, a, a, a, camera_matrix=np.eye(2))
+    with pytest.raises(ValueError, match="must be invertible"):
+        match_with_refit(a, a, a, a, camera_matrix=np.zeros((3, 3)))
