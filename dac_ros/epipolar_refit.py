@@ -137,8 +137,9 @@ def match_with_refit(
     refit_config : DacConfig
         The second run's settings.
     seed : int
-        Seeds both runs' presentation orders and the homography check's RANSAC
-        (``cv2.setRNGSeed``; MAGSAC seeds itself).
+        Seeds both runs' presentation orders (it replaces ``config``'s and
+        ``refit_config``'s seed) and the homography check's RANSAC (``cv2.setRNGSeed``;
+        MAGSAC seeds itself).
 
     Returns
     -------
