@@ -12,6 +12,7 @@ from hypothesis import strategies as st
 from skimage import data
 
 from dac_ros import visibility
+from dac_ros.pipeline import match_images
 from dac_ros.visibility import (
     MATCHED,
     OCCLUDED,
@@ -120,6 +121,16 @@ def test_too_few_matches_say_nothing_is_hidden():
     occluded[5:10] = True
     states = feature_states(first, second, points, points + SHIFT, np.c_[[0, 1], [0, 1]], occluded)
     assert list(np.bincount(states, minlength=4)) == [0, 2, 18, 0]
+
+
+def test_two_unrelated_frames_publish_no_feature_as_hidden():
+    """The camera and a brick wall: one match, so DAC's map (999 features without a winner)
+    is not published as OCCLUDED; every other feature is UNCONFIRMED.
+    """
+    pair = match_images(cv2.resize(data.camera(), (640, 480)), cv2.resize(data.brick(), (640, 480)))
+    assert len(pair.matches) == 1 and pair.dac.occluded1.sum() == 999
+    for states in (pair.states1, pair.states2):
+        assert list(np.bincount(states, minlength=4)) == [0, 1, 999, 0]
 
 
 def test_an_affine_motion_is_carried_exactly():
