@@ -159,6 +159,23 @@ def test_rectified_stereo_has_parallel_lines_measured_by_their_offset():
     assert abs(abs(line1[1, 0] - line1[0, 0]) - 30.0) < 1e-9
 
 
+@pytest.mark.parametrize(
+    ("forward", "parallel", "tolerance"),
+    [(1e-4, False, 0.03), (1e-5, True, 3e-3), (0.0, True, 1e-9)],
+)
+def test_a_far_epipole_and_one_at_infinity_measure_alike(forward, parallel, tolerance):
+    """A sideways translation with a little forward motion, points spread 83 px: the
+    epipole 1e4 px away (the doubled-angle pencil, R sin(d / r) with r within 1 % of R),
+    1e5 px (beyond FAR_EPIPOLE_SPREADS spreads: the offsets) or at infinity. Points moved
+    2 px across the lines are 2 px away in each.
+    """
+    fundamental = np.array([[0.0, -forward, 0.0], [forward, 0.0, -1.0], [0.0, 1.0, 0.0]])
+    x1 = np.random.default_rng(0).uniform(0, 200, (30, 2))
+    line1, line2 = pencil_coordinates(fundamental, x1, x1 + [0.0, 2.0])
+    assert np.all(line1[:, 1] == 0) == parallel
+    np.testing.assert_allclose(np.hypot(*(line1 - line2).T), 2.0, atol=tolerance)
+
+
 def test_the_examples_run():
     result = doctest.testmod(epipolar_refit)
     assert result.attempted > 0 and result.failed == 0
