@@ -175,7 +175,7 @@ def match_with_refit(
     p1 = np.asarray(pos1, np.float64).reshape(-1, 2)
     p2 = np.asarray(pos2, np.float64).reshape(-1, 2)
     cv2.setRNGSeed(seed)
-    model, matrix, inliers, reason = _fitted_model(p1, p2, first.matches, k, threshold_px)
+    matrix, inliers, reason = _fitted_model(p1, p2, first.matches, k, threshold_px)
     if matrix is None:
         return RefitResult(first, first, "none", None, inliers, reason, np.nan)
     kept = first.matches[inliers]
@@ -197,6 +197,7 @@ def match_with_refit(
     geo1 = np.column_stack([weight * predicted, line1])
     geo2 = np.column_stack([weight * p2, line2])
     second = dac.match(p1, geo1, p2, geo2, config=replace(refit_config, seed=seed))
+    model: Model = "essential" if k is not None else "fundamental"
     return RefitResult(second, first, model, matrix, inliers, "", ratio)
 
 
@@ -294,35 +295,30 @@ def _fitted_model(
     matches: np.ndarray,
     camera_matrix: np.ndarray | None,
     threshold_px: float,
-) -> tuple[Model, np.ndarray | None, np.ndarray, str]:
-    """E or F fitted by MAGSAC to the matches, with its inliers; no matrix (and why) where
-    too few matches or inliers remain, or where a homography explains the inliers
-    (``PLANAR_SHARE``: a plane or a pure rotation, which leave F undetermined).
+) -> tuple[np.ndarray | None, np.ndarray, str]:
+    """F (from E with ``camera_matrix``) fitted by MAGSAC to the matches, its inliers, and
+    why there is none ("" where there is): too few matches or inliers, or a homography that
+    explains the inliers (``PLANAR_SHARE``: a plane or a pure rotation leave F undetermined).
     """
     none = np.zeros(len(matches), bool)
-    epipolar: Model = "essential" if camera_matrix is not None else "fundamental"
+    epipolar = "essential" if camera_matrix is not None else "fundamental"
     fewest = MIN_MATCHES[epipolar]
     if len(matches) < fewest:
-        return "none", None, none, f"{len(matches)} matches, fewer than {fewest}"
+        return None, none, f"{len(matches)} matches, fewer than {fewest}"
     x1, x2 = p1[matches[:, 0]], p2[matches[:, 1]]
     try:
         matrix, mask = _epipolar_fit(x1, x2, camera_matrix, threshold_px)
     except cv2.error as error:  # MAGSAC asserts on some degenerate sets (collinear, coincident)
-        return "none", None, none, f"MAGSAC failed: {str(error).strip().splitlines()[-1]}"
+        return None, none, f"MAGSAC failed: {str(error).strip().splitlines()[-1]}"
     if matrix is None:
-        return "none", None, none, f"MAGSAC found no {epipolar} matrix"
+        return None, none, f"MAGSAC found no {epipolar} matrix"
     inliers = mask.ravel().astype(bool)
     if inliers.sum() < fewest:
-        return "none", None, none, f"{inliers.sum()} inliers, fewer than {fewest}"
+        return None, none, f"{inliers.sum()} inliers, fewer than {fewest}"
     _, planar = cv2.findHomography(x1[inliers], x2[inliers], cv2.RANSAC, threshold_px)
     if planar is not None and planar.sum() >= PLANAR_SHARE * inliers.sum():
-        return (
-            "none",
-            None,
-            inliers,
-            f"a homography explains {planar.sum()} of {inliers.sum()} inliers",
-        )
-    return epipolar, matrix, inliers, ""
+        return None, inliers, f"a homography explains {planar.sum()} of {inliers.sum()} inliers"
+    return matrix, inliers, ""
 
 
 def _epipolar_fit(
