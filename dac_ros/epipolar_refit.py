@@ -10,7 +10,11 @@ line. :func:`match_with_refit`
 
 1. runs DAC as given;
 2. fits F (or the essential matrix E when the camera matrix K is known,
-   ``F = K^-T E K^-1``) to its matches with MAGSAC; where a homography explains the inliers
+   ``F = K^-T E K^-1``) to its matches with MAGSAC; in small sets (at most
+   :data:`SEARCH_MAX_POINTS` a side, where a few wrong matches among a dozen leave MAGSAC
+   nothing to go on) also searches F among DAC's candidates (:func:`searched_model`) and takes
+   it where it pairs up more of *all* the points (:func:`epipolar_support`) than MAGSAC's
+   does, by :data:`SEARCH_MARGIN`; where a homography explains the inliers
    (a plane, a pure rotation: F is then not determined), or where an affine map leaves
    little parallax beyond the lines' noise, the first run stands;
 3. otherwise runs DAC again on geometric attributes, in pixels: for image 1's point, the
@@ -36,7 +40,15 @@ from numpy.typing import ArrayLike
 
 from . import dac
 
-__all__ = ["REFIT_CONFIG", "RefitResult", "match_with_refit", "pencil_coordinates", "spreads"]
+__all__ = [
+    "REFIT_CONFIG",
+    "RefitResult",
+    "epipolar_support",
+    "match_with_refit",
+    "pencil_coordinates",
+    "searched_model",
+    "spreads",
+]
 
 Model = Literal["fundamental", "essential", "none"]
 
@@ -61,6 +73,25 @@ MIN_SIGMA_LINE_PX = 0.05
 PLANAR_SHARE = 0.95
 #: Beyond this many point spreads the epipole counts as at infinity (parallel lines).
 FAR_EPIPOLE_SPREADS = 1e3
+#: The search (:func:`searched_model`) runs where neither image has more points than this:
+#: its support costs N1 x N2 per hypothesis, and beyond, MAGSAC has matches enough.
+SEARCH_MAX_POINTS = 30
+#: ... over this many minimal sets (7 points for F, 5 for E: as likely to be all right in a
+#: quarter of the draws), each point paired with one of its this many candidates (the
+#: image-2 points nearest to what NN12's neuron learned), the best this many polished.
+SEARCH_HYPOTHESES = {"fundamental": 1000, "essential": 250}
+SEARCH_CANDIDATES = 2
+SEARCH_POLISHED = 5
+#: Support counts a pair within this many ``threshold_px`` of both its epipolar lines.
+SUPPORT_THRESHOLDS = 2.0
+#: The searched model replaces MAGSAC's where it pairs up this many points more (tuned on
+#: ``bench/table1.py``'s protocol, seeds 10-29 and 100-109: 0 to 2 took N = 10 from 83 % to
+#: 91-96 % noiseless and from 79 % to 79-86 % with 1 px of noise, 1 best).
+SEARCH_MARGIN = 1.0
+#: RANSAC iterations of E fitted again to a model's pairs (the 5-point solver is slow).
+POLISH_ITERATIONS = 50
+#: Fewest of DAC's matches a searched model must keep: the affine map's sites.
+MIN_AFFINE_SITES = 4
 
 
 @dataclass(frozen=True)
@@ -83,6 +114,8 @@ class RefitResult:
         Why there was no second run ("" where there was).
     parallax_ratio : float
         ``sigma_position / sigma_line`` of the inliers (:func:`spreads`); NaN without F.
+    searched : bool
+        True where the model is the search's (:func:`searched_model`), not MAGSAC's.
     """
 
     result: dac.DacResult
@@ -92,6 +125,7 @@ class RefitResult:
     inliers: np.ndarray
     reason: str
     parallax_ratio: float
+    searched: bool = False
 
 
 def match_with_refit(
@@ -109,6 +143,11 @@ def match_with_refit(
     seed: int = 0,
 ) -> RefitResult:
     """DAC, a two-view model fitted on its matches, and DAC again under the model.
+
+    The model is MAGSAC's on DAC's matches; where neither image has more than
+    :data:`SEARCH_MAX_POINTS` points, the one :func:`searched_model` finds among DAC's
+    candidates replaces it if it pairs up :data:`SEARCH_MARGIN` more of all the points
+    (``RefitResult.searched``). The checks of the module docstring apply to either.
 
     Parameters
     ----------
@@ -176,8 +215,20 @@ def match_with_refit(
     p2 = np.asarray(pos2, np.float64).reshape(-1, 2)
     cv2.setRNGSeed(seed)
     matrix, inliers, reason = _fitted_model(p1, p2, first.matches, k, threshold_px)
+    searched = False
+    if max(len(p1), len(p2)) <= SEARCH_MAX_POINTS and len(first.matches) >= MIN_AFFINE_SITES:
+        a2 = np.asarray(attr2, np.float64).reshape(len(p2), -1)
+        found = searched_model(p1, p2, a2, first, k, threshold_px, seed=seed)
+        tau = SUPPORT_THRESHOLDS * threshold_px
+        if found is not None and (
+            matrix is None or found[1] > _polished(matrix, p1, p2, k, tau)[1] + SEARCH_MARGIN
+        ):
+            checked = _checked_search(p1, p2, first.matches, found[0], k, threshold_px)
+            if checked[0] is not None or matrix is None:
+                matrix, inliers, reason = checked
+                searched = matrix is not None
     if matrix is None:
-        return RefitResult(first, first, "none", None, inliers, reason, np.nan)
+        return RefitResult(first, first, "none", None, inliers, reason, np.nan, searched)
     kept = first.matches[inliers]
     predicted = _affine_prediction(p1[kept[:, 0]], p2[kept[:, 1]], p1)
     sigma_line, sigma_position = spreads(
@@ -189,7 +240,7 @@ def match_with_refit(
             f"a 2-D map explains the matches: parallax {sigma_position:.2f} px against "
             f"{sigma_line:.2f} px off the lines (ratio {ratio:.1f} < {min_parallax_ratio:g})"
         )
-        return RefitResult(first, first, "none", matrix, inliers, reason, ratio)
+        return RefitResult(first, first, "none", matrix, inliers, reason, ratio, searched)
     weight = position_weight
     if weight is None:
         weight = float(np.clip(1.0 / ratio, MIN_POSITION_WEIGHT, 1.0))
@@ -198,7 +249,215 @@ def match_with_refit(
     geo2 = np.column_stack([weight * p2, line2])
     second = dac.match(p1, geo1, p2, geo2, config=replace(refit_config, seed=seed))
     model: Model = "essential" if k is not None else "fundamental"
-    return RefitResult(second, first, model, matrix, inliers, "", ratio)
+    return RefitResult(second, first, model, matrix, inliers, "", ratio, searched)
+
+
+def epipolar_support(
+    fundamental: np.ndarray, pos1: np.ndarray, pos2: np.ndarray, tau: float
+) -> tuple[float, np.ndarray]:
+    """How many of *all* the points a fundamental matrix pairs up: the support a model gets
+    without knowing the correspondences.
+
+    Each pair (i, j) scores ``max(0, 1 - (d_ij / tau)^2)``, d_ij the larger of x2_j's distance
+    from the line ``F x1_i`` and x1_i's from ``F^T x2_j`` (px); the pairs are taken one to one,
+    the best first (greedy), and the support is the sum of their scores. A model fitted to a
+    minimal set of wrong pairs fits those exactly, but the other points' lines meet a point
+    of the other image only by chance; the true one pairs up every point seen in both.
+
+    Parameters
+    ----------
+    fundamental : (3, 3) float
+    pos1, pos2 : (N1, 2), (N2, 2) float
+        Points, px.
+    tau : float
+        Distance at which a pair stops counting, px.
+
+    Returns
+    -------
+    support : float
+    pairs : (P, 2) int64
+        The pairs taken, (index into pos1, index into pos2), best first.
+    """
+    d = np.maximum(
+        _line_distances(fundamental, pos1, pos2), _line_distances(fundamental.T, pos2, pos1).T
+    )
+    score = np.clip(1.0 - (d / tau) ** 2, 0.0, None)
+    flat = np.flatnonzero(score > 0)
+    order = flat[np.argsort(-score.ravel()[flat], kind="stable")]
+    taken1, taken2 = np.zeros(len(pos1), bool), np.zeros(len(pos2), bool)
+    pairs = []
+    total = 0.0
+    for k in order:
+        i, j = divmod(int(k), len(pos2))
+        if not taken1[i] and not taken2[j]:
+            taken1[i] = taken2[j] = True
+            total += float(score[i, j])
+            pairs.append((i, j))
+    return total, np.asarray(pairs, np.int64).reshape(-1, 2)
+
+
+def _line_distances(fundamental: np.ndarray, pos1: np.ndarray, pos2: np.ndarray) -> np.ndarray:
+    """(N1, N2): distance of each pos2 point from each pos1 point's line ``F x1``, px."""
+    lines = np.column_stack([pos1, np.ones(len(pos1))]) @ np.asarray(fundamental).T
+    lines /= np.maximum(np.hypot(lines[:, 0], lines[:, 1]), 1e-12)[:, None]
+    return np.abs(lines @ np.column_stack([pos2, np.ones(len(pos2))]).T)
+
+
+def searched_model(
+    pos1: np.ndarray,
+    pos2: np.ndarray,
+    attr2: np.ndarray,
+    first: dac.DacResult,
+    camera_matrix: np.ndarray | None,
+    threshold_px: float,
+    *,
+    seed: int = 0,
+) -> tuple[np.ndarray, float] | None:
+    """F searched among DAC's candidates, for sets too small for MAGSAC on DAC's matches.
+
+    With a dozen points, two or three wrong matches among DAC's leave no set that MAGSAC can
+    tell apart: a 7-point fit passes through any 7 of them. The search looks beyond the
+    matches: each point i of image 1 has as candidates the :data:`SEARCH_CANDIDATES` points
+    of image 2 whose attributes lie nearest to what NN12's neuron i learned (its weight
+    vector, ``first.weights1``); :data:`SEARCH_HYPOTHESES` minimal sets (7 points for F, 5 for E
+    with ``camera_matrix``), each point with one of its candidates, give the models, scored
+    by :func:`epipolar_support` over all points (``tau = SUPPORT_THRESHOLDS * threshold_px``);
+    the best :data:`SEARCH_POLISHED` are fitted again to the pairs they support while that
+    raises the support, and the best one is returned with its support (None where no set
+    gave a model). Seeded by ``seed``; costs about N1 N2 per hypothesis.
+    """
+    n1, n2 = len(pos1), len(pos2)
+    epipolar = "essential" if camera_matrix is not None else "fundamental"
+    size = 5 if camera_matrix is not None else 7
+    if n1 < size or n2 < size:
+        return None
+    tau = SUPPORT_THRESHOLDS * threshold_px
+    learned = np.asarray(first.weights1, np.float64)
+    gaps = np.sum((learned[:, None, :] - attr2[None, :, :]) ** 2, axis=2)
+    count = min(SEARCH_CANDIDATES, n2)
+    candidates = np.argsort(gaps, axis=1, kind="stable")[:, :count]
+    rng = np.random.default_rng(seed)
+    scored: list[tuple[float, int, np.ndarray]] = []
+    for _ in range(SEARCH_HYPOTHESES[epipolar]):
+        i = rng.choice(n1, size, replace=False)
+        j = candidates[i, rng.integers(0, count, size)]
+        if len(np.unique(j)) < size:
+            continue
+        for model in _minimal_models(pos1[i], pos2[j], camera_matrix):
+            scored.append((epipolar_support(model, pos1, pos2, tau)[0], len(scored), model))
+    scored.sort(key=lambda entry: (-entry[0], entry[1]))
+    best: tuple[np.ndarray, float] | None = None
+    for _, _, model in scored[:SEARCH_POLISHED]:
+        polished = _polished(model, pos1, pos2, camera_matrix, tau)
+        if best is None or polished[1] > best[1]:
+            best = polished
+    return best
+
+
+def _minimal_models(
+    x1: np.ndarray, x2: np.ndarray, camera_matrix: np.ndarray | None
+) -> list[np.ndarray]:
+    """The F of a minimal set (7 points; 5 for E, as F): up to 3 (10) solutions, none for a
+    degenerate set.
+    """
+    try:
+        if camera_matrix is None:
+            stacked, _ = cv2.findFundamentalMat(x1, x2, cv2.FM_7POINT)
+            return _split(stacked)
+        stacked, _ = cv2.findEssentialMat(x1, x2, camera_matrix, cv2.RANSAC, 0.999, 1e9)
+    except cv2.error:  # collinear or coincident points
+        return []
+    k_inv = np.linalg.inv(camera_matrix)
+    return [k_inv.T @ e @ k_inv for e in _split(stacked)]
+
+
+def _split(stacked: np.ndarray | None) -> list[np.ndarray]:
+    """(3k, 3) stacked solutions as k finite (3, 3) arrays."""
+    if stacked is None or stacked.ndim != 2 or stacked.shape[1] != 3:
+        return []
+    models = [stacked[r : r + 3] for r in range(0, stacked.shape[0] - 2, 3)]
+    return [m.astype(np.float64) for m in models if np.all(np.isfinite(m))]
+
+
+def _polished(
+    model: np.ndarray,
+    pos1: np.ndarray,
+    pos2: np.ndarray,
+    camera_matrix: np.ndarray | None,
+    tau: float,
+    rounds: int = 3,
+) -> tuple[np.ndarray, float]:
+    """``model`` fitted again (8-point F; E by a short RANSAC) to the pairs it supports, while
+    that raises its :func:`epipolar_support`; (model, support).
+    """
+    support, pairs = epipolar_support(model, pos1, pos2, tau)
+    for _ in range(rounds):
+        if len(pairs) < 8:
+            break
+        x1, x2 = pos1[pairs[:, 0]], pos2[pairs[:, 1]]
+        try:
+            if camera_matrix is None:
+                refitted, _ = cv2.findFundamentalMat(x1, x2, cv2.FM_8POINT)
+            else:
+                essential, _ = cv2.findEssentialMat(
+                    x1, x2, camera_matrix, cv2.RANSAC, 0.99, tau, POLISH_ITERATIONS
+                )
+                refitted = None
+                if essential is not None and essential.shape[0] >= 3:
+                    k_inv = np.linalg.inv(camera_matrix)
+                    refitted = k_inv.T @ essential[:3] @ k_inv
+        except cv2.error:
+            break
+        if refitted is None or refitted.shape != (3, 3) or not np.all(np.isfinite(refitted)):
+            break
+        again, again_pairs = epipolar_support(refitted, pos1, pos2, tau)
+        if again <= support:
+            break
+        model, support, pairs = refitted, again, again_pairs
+    return model, support
+
+
+def _checked_search(
+    p1: np.ndarray,
+    p2: np.ndarray,
+    matches: np.ndarray,
+    matrix: np.ndarray,
+    camera_matrix: np.ndarray | None,
+    threshold_px: float,
+) -> tuple[np.ndarray | None, np.ndarray, str]:
+    """The searched ``matrix`` with its inliers among DAC's ``matches`` (both lines within
+    ``threshold_px``), or None, and why: where it pairs up fewer points than
+    :data:`MIN_MATCHES` asks of a fitted model (:func:`epipolar_support`), keeps fewer than
+    :data:`MIN_AFFINE_SITES` of DAC's matches, or where a homography explains the pairs
+    (as :func:`_fitted_model` does the inliers).
+    """
+    epipolar = "essential" if camera_matrix is not None else "fundamental"
+    _, pairs = epipolar_support(matrix, p1, p2, threshold_px)
+    x1, x2 = p1[matches[:, 0]], p2[matches[:, 1]]
+    inliers = _pair_distances(matrix, x1, x2) <= threshold_px
+    if len(pairs) < MIN_MATCHES[epipolar]:
+        return None, inliers, f"the searched model pairs up {len(pairs)} points"
+    if inliers.sum() < MIN_AFFINE_SITES:
+        return None, inliers, f"the searched model keeps {inliers.sum()} of DAC's matches"
+    y1, y2 = p1[pairs[:, 0]], p2[pairs[:, 1]]
+    _, planar = cv2.findHomography(y1, y2, cv2.RANSAC, threshold_px)
+    if planar is not None and planar.sum() >= PLANAR_SHARE * len(pairs):
+        return None, inliers, f"a homography explains {planar.sum()} of {len(pairs)} pairs"
+    return matrix, inliers, ""
+
+
+def _pair_distances(fundamental: np.ndarray, x1: np.ndarray, x2: np.ndarray) -> np.ndarray:
+    """(M,): for each pair, the larger of x2's distance from ``F x1`` and x1's from
+    ``F^T x2``, px.
+    """
+    h1 = np.column_stack([x1, np.ones(len(x1))])
+    h2 = np.column_stack([x2, np.ones(len(x2))])
+    lines2, lines1 = h1 @ fundamental.T, h2 @ fundamental
+    residual = np.abs(np.sum(lines2 * h2, axis=1))
+    return np.maximum(
+        residual / np.maximum(np.hypot(lines2[:, 0], lines2[:, 1]), 1e-12),
+        residual / np.maximum(np.hypot(lines1[:, 0], lines1[:, 1]), 1e-12),
+    )
 
 
 def _checked_camera(camera_matrix: ArrayLike) -> np.ndarray:

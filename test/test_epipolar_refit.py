@@ -103,6 +103,60 @@ def test_a_plane_or_too_few_matches_leave_the_first_run_standing():
     assert not few.inliers.any() and np.isnan(few.parallax_ratio)
 
 
+def _refit_rates(n, noise, search, monkeypatch):
+    monkeypatch.setattr(epipolar_refit, "SEARCH_MAX_POINTS", 30 if search else 0)
+    rates, searched = [], []
+    for seed in range(10, 30):
+        a, b, truth = synthetic_pair(n, seed, noise=noise)
+        out = match_with_refit(a, a, b, b, config=FIRST, seed=seed)
+        rates.append(correct_rate(out.result.matches, truth))
+        searched.append(out.searched)
+    return np.array(rates), np.array(searched)
+
+
+@pytest.mark.parametrize(("noise", "before", "after"), [(0.0, 0.89, 0.955), (1.0, 0.845, 0.89)])
+def test_ten_points_get_their_geometry_searched_among_dacs_candidates(
+    noise, before, after, monkeypatch
+):
+    """N = 10, seeds 10-29: with MAGSAC's F alone the refit finds 89 % of the true matches
+    (84.5 % with 1 px of noise); where the searched F pairs up more of the points, it
+    replaces MAGSAC's (4 and 3 seeds), the result is never worse, and the mean rises to
+    95.5 % (89 %).
+    """
+    alone, _ = _refit_rates(10, noise, False, monkeypatch)
+    with_search, searched = _refit_rates(10, noise, True, monkeypatch)
+    assert alone.mean() == pytest.approx(before, abs=0.005)
+    assert with_search.mean() == pytest.approx(after, abs=0.005)
+    assert searched.sum() >= 3 and np.all(with_search[~searched] == alone[~searched])
+    assert np.all(with_search >= alone)
+
+
+def test_above_the_search_limit_the_refit_is_magsacs(monkeypatch):
+    a, b, _ = synthetic_pair(epipolar_refit.SEARCH_MAX_POINTS + 1, 3)
+    out = match_with_refit(a, a, b, b, config=FIRST, seed=3)
+    monkeypatch.setattr(epipolar_refit, "SEARCH_MAX_POINTS", 0)
+    alone = match_with_refit(a, a, b, b, config=FIRST, seed=3)
+    assert not out.searched and out.model == "fundamental"
+    np.testing.assert_array_equal(out.result.matches, alone.result.matches)
+    np.testing.assert_array_equal(out.matrix, alone.matrix)
+
+
+def test_support_pairs_up_every_point_under_the_true_geometry_only():
+    """12 points, noiseless: the true F pairs up all 12 with their true matches (support 12);
+    an F through 7 wrong pairs passes through those 7 exactly, yet pairs up at most 9.
+    """
+    a, b, truth = synthetic_pair(12, 5)
+    true_f = epipolar_refit._minimal_models(a[:7], b[truth[:7]], None)
+    supports = [epipolar_refit.epipolar_support(f, a, b, 3.0) for f in true_f]
+    best, pairs = max(supports, key=lambda entry: entry[0])
+    assert best == pytest.approx(12.0, abs=1e-3)
+    np.testing.assert_array_equal(truth[pairs[:, 0]], pairs[:, 1])
+    wrong = np.roll(truth[:7], 1)
+    for f in epipolar_refit._minimal_models(a[:7], b[wrong], None):
+        support, pairs = epipolar_refit.epipolar_support(f, a, b, 3.0)
+        assert support <= 9.0 and len(np.unique(pairs[:, 1])) == len(pairs)
+
+
 def _fundamental(rotation, translation, camera):
     """F of the motion X2 = R X1 + t: ``K^-T [t]x R K^-1``."""
     tx = np.array(
