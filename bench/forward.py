@@ -18,7 +18,8 @@ visible in the next frame): DAC as a stream (``FrameMatcher``, the defaults), DA
 the track rescue's alignment (``pipeline.rescue_alignment: false``), DAC without the check
 of each match against its neighbours (``refine.coherence_px: 0``), the alignment's
 placements alone on the pair (no DAC) and checked as a KLT front end would check them
-(``bench/checks.py``: a 9 x 9 NCC, a RANSAC homography, a RANSAC fundamental matrix), KLT
+(``bench/checks.py``: a 9 x 9 NCC, a RANSAC homography, a RANSAC fundamental matrix) and
+those the pipeline can place (inside SUSAN's 5 px mask border: what DAC is given), KLT
 (GFTT 1000, 3-level LK, forward-backward) and ORB(1000) + BF cross-check; on the movers'
 sequence also the matches whose frame-1 feature lies on a moving box. The occlusion maps
 against the truth (not visible in the other frame: hidden behind a nearer surface or out of
@@ -139,6 +140,17 @@ def pair_figures(sequence, t, p1, p2, matches):
     return int(correct.sum()), len(matches), int(correct[moving].sum()), int(moving.sum())
 
 
+#: The placements the track rescue keeps: inside SUSAN's mask border (5 px, full mode).
+INSIDE_LABEL = "inside SUSAN's mask border"
+
+
+def inside_mask_border_kept(g1, g2, p1, p2, matches):
+    """The placements whose frame-2 end the pipeline can place (``Detector.inside``)."""
+    if not len(matches):
+        return matches
+    return matches[pipeline_config().detector.inside(p2[matches[:, 1]], g2.shape)]
+
+
 def occlusion_counts():
     """Occlusion figures of one frame's maps, summed over the pairs (:func:`add_occlusion`)."""
     return {"flagged": 0, "right": 0, "hidden": 0, "out": 0, "found": [0, 0], "kind": 0}
@@ -225,18 +237,22 @@ def main(argv=None) -> int:
         f"rendered in {time.perf_counter() - started:.0f} s; held-out scenes)\n"
     )
     placements = "alignment's placements alone (pair, no DAC)"
+    inside_label = f"placements {INSIDE_LABEL}"
+    checks = {**CHECKS, INSIDE_LABEL: inside_mask_border_kept}
     methods = {
         "DAC (defaults, stream)": {},
         "DAC without the alignment": {"pipeline.rescue_alignment": False},
         "DAC without the coherence check": {"refine.coherence_px": 0.0},
         placements: alignment_method,
-        **{f"placements {label}": None for label in CHECKS},
+        **{f"placements {label}": None for label in checks},
         "KLT (GFTT 1000 + LK, fwd-bwd)": klt_method,
         "ORB(1000) + BF cross-check": orb_method,
     }
     print(
         "Correct matches per pair @ P@3. The placements' checks (`bench/checks.py`) keep the "
-        "placements that pass a KLT front end's standard check.\n"
+        "placements that pass a KLT front end's standard check; "
+        f'"{inside_label}": those the pipeline can place and describe, the rest lands '
+        "within SUSAN's mask border of the frame's edge.\n"
     )
     print("| sequence | median flow px | " + " | ".join(methods) + " |")
     print("|---|---|" + "---|" * len(methods))
@@ -255,7 +271,7 @@ def main(argv=None) -> int:
                     occlusions[name] = occlusion
                     dac_long = score(sequence, tracks)[0]
             elif method is alignment_method:
-                checked = per_pair(sequence, method, CHECKS)
+                checked = per_pair(sequence, method, checks)
                 results[label] = checked.pop("")
                 results.update({f"placements {check}": rows for check, rows in checked.items()})
             elif method is not None:
