@@ -103,31 +103,34 @@ def test_a_plane_or_too_few_matches_leave_the_first_run_standing():
     assert not few.inliers.any() and np.isnan(few.parallax_ratio)
 
 
-def _refit_rates(n, noise, search, monkeypatch):
+def _refit_rates(n, noise, camera, search, monkeypatch):
     monkeypatch.setattr(epipolar_refit, "SEARCH_MAX_POINTS", 30 if search else 0)
     rates, searched = [], []
     for seed in range(10, 30):
         a, b, truth = synthetic_pair(n, seed, noise=noise)
-        out = match_with_refit(a, a, b, b, config=FIRST, seed=seed)
+        out = match_with_refit(a, a, b, b, config=FIRST, camera_matrix=camera, seed=seed)
         rates.append(correct_rate(out.result.matches, truth))
         searched.append(out.searched)
     return np.array(rates), np.array(searched)
 
 
-@pytest.mark.parametrize(("noise", "before", "after"), [(0.0, 0.89, 0.955), (1.0, 0.845, 0.89)])
+@pytest.mark.parametrize(
+    ("noise", "camera", "before", "after"),
+    [(0.0, None, 0.89, 0.955), (1.0, None, 0.845, 0.89), (0.0, CAMERA, 0.935, 0.98)],
+)
 def test_ten_points_get_their_geometry_searched_among_dacs_candidates(
-    noise, before, after, monkeypatch
+    noise, camera, before, after, monkeypatch
 ):
     """N = 10, seeds 10-29: with MAGSAC's F alone the refit finds 89 % of the true matches
-    (84.5 % with 1 px of noise); where the searched F pairs up more of the points, it
-    replaces MAGSAC's (4 and 3 seeds), the result is never worse, and the mean rises to
-    95.5 % (89 %).
+    (84.5 % with 1 px of noise; E with the camera known, noiseless: 93.5 %); where the
+    searched model pairs up more of the points, it replaces MAGSAC's (4, 3 and 2 seeds), the
+    result is never worse, and the mean rises to 95.5 % (89 %; 98 %).
     """
-    alone, _ = _refit_rates(10, noise, False, monkeypatch)
-    with_search, searched = _refit_rates(10, noise, True, monkeypatch)
+    alone, _ = _refit_rates(10, noise, camera, False, monkeypatch)
+    with_search, searched = _refit_rates(10, noise, camera, True, monkeypatch)
     assert alone.mean() == pytest.approx(before, abs=0.005)
     assert with_search.mean() == pytest.approx(after, abs=0.005)
-    assert searched.sum() >= 3 and np.all(with_search[~searched] == alone[~searched])
+    assert searched.sum() >= 2 and np.all(with_search[~searched] == alone[~searched])
     assert np.all(with_search >= alone)
 
 
