@@ -6,11 +6,16 @@ The commonest robot motion, which the homography sets of ``bench/quality.py`` ca
 parallax, features leaving the view, and surfaces hiding one another. The scene
 (:mod:`dac_ros.forward_scene`, ray-cast): a corridor 4 x 3 m (floor, walls, ceiling and far
 wall textured with scikit-image pictures) with three boxes at several depths; the camera
-drives forward, sways and turns a little, and passes the nearer boxes. Four sequences of
+drives forward, sways and turns a little, and passes the nearer boxes. Five sequences of
 640 x 480 frames: slow (0.07 m a frame), fast (2.2 times that), slow with a box crossing
-the view on its own (0.06 m a frame sideways), and slow with two large boxes moving on their
+the view on its own (0.06 m a frame sideways), slow with two large boxes moving on their
 own (:data:`MOVERS`: one keeps its distance while it changes lanes, one crosses the other
-way while it draws away; together a fifth to a quarter of the frame). No setting of the project
+way while it draws away; together a fifth to a quarter of the frame), and slow with two
+boxes crossing the road (:data:`CROSSERS`: a car and a pedestrian, across the camera's path
+in opposite directions, less textured than the movers). A box that keeps the camera's
+distance moves in the image as a point at infinity does, which every fundamental matrix of
+the camera's motion accepts (``x2 ~ K R K^-1 x1`` lies on the epipolar line of ``x1``): only
+the crossers are a motion that a fundamental matrix must reject. No setting of the project
 was chosen on these scenes (held out).
 
 Per consecutive pair, at 3 px against the truth (a match counts only if its point is
@@ -21,7 +26,7 @@ placements alone on the pair (no DAC) and checked as a KLT front end would check
 (``bench/checks.py``: a 9 x 9 NCC, a RANSAC homography, a RANSAC fundamental matrix) and
 those the pipeline can place (inside SUSAN's 5 px mask border: what DAC is given), KLT
 (GFTT 1000, 3-level LK, forward-backward) and ORB(1000) + BF cross-check; on the movers'
-sequence also the matches whose frame-1 feature lies on a moving box. The occlusion maps
+sequences also the matches whose frame-1 feature lies on a moving box. The occlusion maps
 against the truth (not visible in the other frame: hidden behind a nearer surface or out of
 view; a feature within 1 px of a visible surface point counts as visible,
 :meth:`~dac_ros.forward_scene.ForwardSequence.truth`): precision and recall, the recall of
@@ -51,7 +56,7 @@ from dac_ros.forward_scene import (
 from dac_ros.pipeline import FrameMatcher
 from dac_ros.visibility import OUT_OF_VIEW as OUT_OF_VIEW_STATE
 
-from checks import CHECKS, alignment_method
+from checks import CHECKS, FUNDAMENTAL_PX, alignment_method
 from quality import klt_method, orb_method
 from tracks import LONG, add_pair_to_tracks, klt_tracks, score
 
@@ -67,6 +72,12 @@ MOVERS = (
     ((-1.5, 0.3, 4.5), (-0.3, 1.5, 5.3), "coins", (0.03, 0.0, SLOW)),
     ((0.4, -0.6, 3.9), (1.5, 0.5, 4.4), "gravel", (-0.04, 0.0, 0.05)),
 )
+#: The boxes that cross the road in the crossers' sequence, as MOVERS: a car from the left
+#: (3 m/s at 30 frames/s) beyond the rocket's box, a pedestrian from the right (1.8 m/s).
+CROSSERS = (
+    ((-2.2, -0.3, 7.0), (-0.6, 1.5, 8.0), "chelsea", (0.10, 0.0, 0.0)),
+    ((0.6, -0.5, 4.6), (1.4, 1.5, 5.0), "coffee", (-0.06, 0.0, 0.0)),
+)
 
 
 def textures() -> dict[str, np.ndarray]:
@@ -78,9 +89,9 @@ def textures() -> dict[str, np.ndarray]:
     return {name: gray(getattr(data, name)()) for name in names}
 
 
-def scene(crossing: bool = False, movers: bool = False):
+def scene(crossing: bool = False, movers: bool = False, crossers: bool = False):
     """The corridor with its boxes (a box crossing the view from the left with ``crossing``;
-    the two :data:`MOVERS` with ``movers``).
+    the two :data:`MOVERS` with ``movers``; the two :data:`CROSSERS` with ``crossers``).
     """
     tex = textures()
     rectangles = corridor(tex["grass"], tex["brick"], tex["chelsea"], tex["moon"], tex["coffee"])
@@ -91,8 +102,8 @@ def scene(crossing: bool = False, movers: bool = False):
         rectangles += box(
             (-2.6, -0.2, 6.0), (-1.9, 0.6, 6.6), tex["coffee"], velocity=(CROSSING, 0.0, 0.0)
         )
-    if movers:
-        for lo, hi, texture, velocity in MOVERS:
+    for wanted, boxes in ((movers, MOVERS), (crossers, CROSSERS)):
+        for lo, hi, texture, velocity in boxes if wanted else ():
             rectangles += box(lo, hi, tex[texture], velocity=velocity)
     return rectangles
 
@@ -105,11 +116,15 @@ def sequences(n_frames: int):
             scene(crossing=True), n_frames, speed=SLOW, seed=3
         ),
         MOVERS_SEQUENCE: make_forward_sequence(scene(movers=True), n_frames, speed=SLOW, seed=4),
+        CROSSERS_SEQUENCE: make_forward_sequence(
+            scene(crossers=True), n_frames, speed=SLOW, seed=5
+        ),
     }
 
 
-#: The sequence whose matches on the moving boxes are reported apart.
+#: The sequences whose matches on the moving boxes are reported apart.
 MOVERS_SEQUENCE = "slow, two boxes moving"
+CROSSERS_SEQUENCE = "slow, two boxes crossing the road"
 
 
 def on_movers(sequence, t, points):
@@ -278,25 +293,24 @@ def main(argv=None) -> int:
                 results[label] = per_pair(sequence, method)[""]
         cells = ["{:.0f} @ {:.3f}".format(*summary(results[label])) for label in methods]
         print(f"| {name} | {np.median(flows):.1f} | " + " | ".join(cells) + " |", flush=True)
-        if name == MOVERS_SEQUENCE:
+        if name in (MOVERS_SEQUENCE, CROSSERS_SEQUENCE):
             mover_rows[name] = (movers_share(sequence), results)
         klt_long = score(sequence, klt_tracks(sequence.frames)[0])[0]
         track_rows[name] = (dac_long, klt_long)
+    fundamental = f"placements + RANSAC F ({FUNDAMENTAL_PX:g} px)"
+    print(
+        "\nMatches on the moving boxes (their frame-1 feature lies on a box that moves on its "
+        "own; share: of the frame the boxes cover on average), correct per pair @ P@3, and "
+        "DAC's correct count on them as a multiple of the fundamental-matrix RANSAC's:\n"
+    )
+    print("| sequence | share | " + " | ".join(methods) + " | DAC / RANSAC F |")
+    print("|---|---|" + "---|" * (len(methods) + 1))
     for name, (share, results) in mover_rows.items():
-        print(
-            f"\nMatches on the moving boxes ({name}: their frame-1 feature lies on a box that "
-            f"moves on its own; the two cover {share:.0%} of the frame on average), correct per "
-            "pair @ P@3:\n"
+        cells = ["{:.1f} @ {:.3f}".format(*summary(results[m], movers=True)) for m in methods]
+        ratio = summary(results[next(iter(methods))], movers=True)[0] / max(
+            summary(results[fundamental], movers=True)[0], 1e-9
         )
-        print("| " + " | ".join(methods) + " |")
-        print("|" + "---|" * len(methods))
-        print(
-            "| "
-            + " | ".join(
-                "{:.1f} @ {:.3f}".format(*summary(results[label], movers=True)) for label in methods
-            )
-            + " |"
-        )
+        print(f"| {name} | {share:.0%} | " + " | ".join(cells) + f" | {ratio:.2f} |")
     print(f"\nTracks correct for >= {LONG} frames:\n")
     print("| sequence | DAC | chained KLT | DAC / KLT |")
     print("|---|---|---|---|")
