@@ -85,9 +85,11 @@ def sequences(n_frames: int):
     return out
 
 
-#: The defaults before issue 23: every pair a cold start, no track rescue.
+#: The defaults before issue 23: every pair a cold start (delta's floor dac.delta_final, as
+#: then), no track rescue.
 PREVIOUS_DEFAULTS = {
     "prior.mode": "cold",
+    "prior.cold_delta_final": 0.0,
     "pipeline.rescue_alignment": False,
 }
 

@@ -150,6 +150,8 @@
       gyro_uncertainty: 10.0
       # With the aligned prior: where the alignment's placements show parallax (depth, a moving camera: their offsets from one homography vary smoothly), predict each feature by the offset of the placements near it
       parallax: true
+      # With prior.mode cold, DAC's delta ends here, attribute units (0 = dac.delta_final, the floor with a prior)
+      cold_delta_final: 0.6
     pipeline:
       # Reset the matcher when consecutive stamps are further apart than this, s (0 = auto: 10 median frame intervals, at least 1 s)
       max_time_gap: 0.0

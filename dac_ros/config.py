@@ -253,6 +253,7 @@ def _prior(v: dict[str, Any]) -> PriorConfig:
                     "aligned_epochs",
                     "gyro_uncertainty",
                     "parallax",
+                    "cold_delta_final",
                 )
             }
         )

@@ -20,7 +20,13 @@ from .dac import DacResult, match
 from .frames import Frame
 from .motion_memory import PREDICTION_MARGIN, MotionMemory
 from .parallax import agreeing, parallax_field
-from .prior import MotionPrior, fit_motion, prediction_errors, warm_dac_config
+from .prior import (
+    MotionPrior,
+    cold_dac_config,
+    fit_motion,
+    prediction_errors,
+    warm_dac_config,
+)
 from .refine import geometric_inliers
 from .tracks import Alignment
 
@@ -149,7 +155,11 @@ def dac_on_pair(
     cancel: Callable[[], bool] | None = None,
 ) -> DacResult:
     """DAC on the pair: cold, or with image 2 described from image 1's geometry and the
-    warm schedules (:mod:`dac_ros.prior`).
+    warm schedules (:mod:`dac_ros.prior`). With ``prior.mode`` cold the cold start is the
+    method, and its delta ends at ``prior.cold_delta_final``
+    (:func:`~dac_ros.prior.cold_dac_config`); as the last resort after every prior was
+    rejected (a cut, unrelated frames) it keeps ``dac.delta_final``: there a wider sphere
+    admits wrong matches (the camera picture against a brick wall: 13 instead of 1).
     """
     features2, attributes2 = current.described()
     dac_config = config.dac
@@ -168,6 +178,8 @@ def dac_on_pair(
         dac_config = warm_dac_config(
             dac_config, prior, config.prior, coordinate_weight_per_px(config)
         )
+    elif config.prior.mode == "cold":
+        dac_config = cold_dac_config(dac_config, config.prior)
     z1, z2, _ = normalise_pair(
         previous.described()[1], attributes2, config.attributes, deadline=deadline
     )

@@ -100,6 +100,17 @@ class PriorConfig:
     parallax : bool
         With the aligned prior, predict each feature by the alignment's local motion where
         one homography does not explain it (:mod:`dac_ros.parallax`).
+    cold_delta_final : float
+        With ``mode`` cold, DAC's delta ends here instead of at ``dac.delta_final`` (the
+        floor with a prior, the coarse pass's, and that of the cold start that follows every
+        rejected prior in the other modes; 0: that floor). Without a prior the map learns
+        the whole motion over several epochs, and the neighbourhood's pull leaves each weight
+        further from its input than a warm start's: at 0.25, 143 of the 566 matchable
+        features per pair of bench/quality.py's consecutive pairs found no winner. Chosen
+        there (tuned scenes; floor 0.25 / 0.45 / 0.6 / 0.8: 410 / 474 / 486 / 496 correct
+        per pair at P@3 0.986 / 0.970 / 0.960 / 0.944), the largest whose P@3 stays above
+        KLT's 0.955; a wider sphere admits wrong matches where the motion is larger (50 px and
+        8 degrees: 236 -> 357 correct per pair at P@3 0.961 -> 0.914).
     """
 
     mode: PriorMode = "stream"
@@ -117,6 +128,7 @@ class PriorConfig:
     aligned_epochs: int = 1
     gyro_uncertainty: float = 10.0
     parallax: bool = True
+    cold_delta_final: float = 0.6
 
     def __post_init__(self) -> None:
         if self.mode not in MODES:
@@ -141,6 +153,19 @@ class PriorConfig:
         ):
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name} must be > 0, got {getattr(self, name)!r}")
+        if not self.cold_delta_final >= 0:
+            raise ValueError(f"cold_delta_final must be >= 0, got {self.cold_delta_final!r}")
+
+
+def cold_dac_config(dac: DacConfig, config: PriorConfig) -> DacConfig:
+    """DAC's schedules for a pair's cold start: ``dac``'s, with delta ending at
+    ``config.cold_delta_final`` (and starting at least there); ``dac`` itself where that is 0
+    or delta is the paper's heuristic (None).
+    """
+    floor = float(config.cold_delta_final)
+    if not floor or dac.delta is None:
+        return dac
+    return replace(dac, delta=(max(float(dac.delta[0]), floor), floor))
 
 
 @dataclass(frozen=True)

@@ -569,6 +569,14 @@ SETTINGS: tuple[Setting, ...] = (
         "moving camera: their offsets from one homography vary smoothly), predict each "
         "feature by the offset of the placements near it",
     ),
+    Setting(
+        "prior.cold_delta_final",
+        _PRIOR.cold_delta_final,
+        "With prior.mode cold, DAC's delta ends here, attribute units (0 = dac.delta_final, "
+        "the floor with a prior)",
+        0.0,
+        1e6,
+    ),
     # Frame handling
     Setting(
         "pipeline.max_time_gap",

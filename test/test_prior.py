@@ -3,6 +3,8 @@ description of a frame seen from another's geometry, the stream prior and its fa
 pan that reverses and on a cut to another scene.
 """
 
+from dataclasses import replace
+
 import cv2
 import numpy as np
 import pytest
@@ -15,6 +17,7 @@ from dac_ros.pipeline import FrameMatcher, coarse_motion, downscaled, match_imag
 from dac_ros.prior import (
     MotionPrior,
     PriorConfig,
+    cold_dac_config,
     fit_motion,
     scaled_homography,
     transformed,
@@ -28,7 +31,10 @@ FRAME_NS = 33_333_333
 #: whose motion comes first otherwise (and the paper's cold start without it: SUSAN's
 #: corners only).
 STREAM_ONLY = {"pipeline.rescue_alignment": False}
-COLD = {"prior.mode": "cold", "pipeline.rescue_alignment": False}
+#: The cold start at the delta floor of the runs with a prior (dac.delta_final): what the
+#: pipeline falls back to where every prior fails, and a comparison of the prior alone
+#: (``prior.cold_delta_final`` widens the sphere of prior.mode cold: test_cold_mode_*).
+COLD = {"prior.mode": "cold", "prior.cold_delta_final": 0.0, "pipeline.rescue_alignment": False}
 
 
 def correct_matches(pair, motion, tolerance=3.0):
@@ -100,6 +106,35 @@ def test_the_coarse_pass_finds_a_50_px_8_degree_motion():
     error = np.linalg.norm(transformed(prior.homography, grid) - transformed(motion, grid), axis=1)
     # measured: 90th percentile 1.2 px on the grid, uncertainty 3.9 px
     assert np.percentile(error, 90) <= 3.0 and prior.uncertainty <= 8.0
+
+
+def test_cold_dac_config_ends_delta_at_the_cold_floor():
+    dac = pipeline_config().dac
+    assert dac.delta == (1.0, 0.25)
+    assert cold_dac_config(dac, PriorConfig()).delta == (1.0, 0.6)
+    assert cold_dac_config(dac, PriorConfig(cold_delta_final=0.0)) is dac
+    low = replace(dac, delta=(0.4, 0.1))
+    assert cold_dac_config(low, PriorConfig()).delta == (0.6, 0.6)  # never below the floor
+    heuristic = replace(dac, delta=None)  # the paper's constant: nothing to end
+    assert cold_dac_config(heuristic, PriorConfig()) is heuristic
+    with pytest.raises(ValueError, match="cold_delta_final"):
+        PriorConfig(cold_delta_final=-0.1)
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_cold_mode_finds_more_matches_with_its_wider_delta_sphere(seed):
+    """The paper's path (prior.mode cold, no rescue) on a small motion: with the map learning
+    the whole motion, delta's floor of the runs with a prior leaves matchable features
+    without a winner; prior.cold_delta_final's wider floor finds them.
+    """
+    frame1, frame2, motion = moved_pair(10, 2, seed=seed)
+    paper = {"prior.mode": "cold", "pipeline.rescue_alignment": False}
+    wide = correct_matches(match_images(frame1, frame2, paper), motion)
+    narrow_floor = {**paper, "prior.cold_delta_final": 0.0}
+    narrow = correct_matches(match_images(frame1, frame2, narrow_floor), motion)
+    # measured: 669 / 691 correct at 0.970 / 0.973, against 599 / 605 at 0.987 / 0.987
+    assert wide.sum() >= 1.1 * narrow.sum()
+    assert wide.mean() >= 0.96 and narrow.mean() >= 0.98
 
 
 @pytest.mark.parametrize("seed", [0, 1])
@@ -314,7 +349,7 @@ def test_a_cut_to_another_scene_costs_only_the_pair_across_the_cut():
     # 0.972-0.984, against 282, 367, 626 at 0.951-0.962 (the aligned prior's one epoch trades
     # a tenth of the count for precision; two epochs, prior.aligned_epochs 0, give the same).
     runs = []
-    for settings in ({}, {"prior.mode": "cold"}):
+    for settings in ({}, {"prior.mode": "cold", "prior.cold_delta_final": 0.0}):
         matcher = FrameMatcher(pipeline_config(settings))
         runs.append([matcher.process(frame, t * FRAME_NS) for t, frame in enumerate(frames)])
     aligned, cold_rescued = runs
