@@ -8,7 +8,8 @@ cross-check, SIFT(1000) + ratio 0.8 and KLT (GFTT 1000 + 3-level LK, forward-bac
 pairs, at 3 px against the exact truth. Beside DAC, what its parts give alone: the track
 rescue's alignment (frame 1's features where it places them in frame 2, taken as matches:
 no DAC), and DAC without it (the coarse pass's prior and DAC on SUSAN's corners:
-``pipeline.rescue_alignment: false``).
+``pipeline.rescue_alignment: false``); and the paper's path (``prior.mode: cold``, no
+alignment: neither a prior nor the coarse pass).
 
 Cases, each pair degraded as in ``bench/quality.py`` (noise, a brightness change, an
 occluding patch):
@@ -39,6 +40,7 @@ from checks import alignment_method
 from common import gray_pictures
 from quality import (
     NATURAL_PICTURES,
+    PAPERS_START,
     _cv_result,
     dac_method,
     degraded_case,
@@ -65,6 +67,7 @@ CONSECUTIVE = "consecutive frames (small motion)"
 DAC = "DAC (defaults)"
 ALIGNMENT_ONLY = "alignment's placements alone (no DAC)"
 WITHOUT_ALIGNMENT = "DAC without the alignment"
+PAPERS_PATH = "DAC cold start, no alignment (the paper's path)"
 PEERS = ("ORB(1000) + BF cross-check", "SIFT(1000) + ratio 0.8", "KLT (GFTT 1000 + LK, fwd-bwd)")
 
 
@@ -109,6 +112,7 @@ def methods():
         DAC: (dac_method({}), False),
         ALIGNMENT_ONLY: (alignment_method, True),
         WITHOUT_ALIGNMENT: (dac_method({"pipeline.rescue_alignment": False}), False),
+        PAPERS_PATH: (dac_method(PAPERS_START), False),
         PEERS[0]: (orb_method, False),
         PEERS[1]: (sift_method, False),
         PEERS[2]: (klt_method, True),
@@ -178,7 +182,7 @@ def main(argv=None):
                 scene_markdown(
                     f"{label} scenes, {CONSECUTIVE}",
                     tables[CONSECUTIVE],
-                    [DAC, ALIGNMENT_ONLY, PEERS[0], PEERS[2]],
+                    [DAC, ALIGNMENT_ONLY, PAPERS_PATH, PEERS[0], PEERS[2]],
                     PEERS[2],
                 )
             )
