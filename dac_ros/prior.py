@@ -108,9 +108,11 @@ class PriorConfig:
         further from its input than a warm start's: at 0.25, 143 of the 566 matchable
         features per pair of bench/quality.py's consecutive pairs found no winner. Chosen
         there (tuned scenes; floor 0.25 / 0.45 / 0.6 / 0.8: 410 / 474 / 486 / 496 correct
-        per pair at P@3 0.986 / 0.970 / 0.960 / 0.944), the largest whose P@3 stays above
-        KLT's 0.955; a wider sphere admits wrong matches where the motion is larger (50 px and
-        8 degrees: 236 -> 357 correct per pair at P@3 0.961 -> 0.914).
+        per pair, 98.6 / 97.0 / 96.0 / 94.4 % of the matches), the widest that keeps KLT's
+        precision there (bench/quality.py's P@3: 0.984 -> 0.955, KLT 0.955). A wider sphere
+        admits more wrong matches where the motion is larger or the scene has depth: the
+        motorcycle stereo pair 245 -> 352 correct at P@3 0.822 -> 0.744, 70 px and 10 degrees
+        105 -> 225 at 0.898 -> 0.812 (docs/benchmarks.md, commit 08c5be6).
     """
 
     mode: PriorMode = "stream"
