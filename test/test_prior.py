@@ -144,13 +144,14 @@ def test_two_images_50_px_8_degrees_apart_match_better_with_the_coarse_pass(seed
     warm = match_images(frame1, frame2, STREAM_ONLY)
     assert (cold.prior, warm.prior) == ("none", "coarse")
     cold_correct, warm_correct = correct_matches(cold, motion), correct_matches(warm, motion)
-    # measured: cold 355 / 370 correct at 0.922 / 0.930; with the pass 416 / 437 at
-    # 0.952 / 0.958
+    # measured (seeds 0 / 1): cold 347 / 368 correct at 0.938 / 0.951; with the pass
+    # 409 / 433 at 0.976 / 0.971 (prior.mode cold's own floor, prior.cold_delta_final 0.6:
+    # 498 / 523 at 0.910 / 0.936)
     assert warm_correct.mean() >= 0.94
     assert warm_correct.sum() >= 1.1 * cold_correct.sum() and warm_correct.sum() >= 330
     assert warm.dac.epochs < cold.dac.epochs
     # with the defaults, frame 1's features found again in frame 2 by the rescue's alignment
-    # join frame 2's corners and give the prior: measured 875 / 905 correct at 0.997 / 0.998
+    # join frame 2's corners and give the prior: measured 884 / 909 correct at 1.000 / 0.999
     aligned = match_images(frame1, frame2)
     aligned_correct = correct_matches(aligned, motion)
     assert aligned.prior == "aligned" and aligned.dac.epochs < cold.dac.epochs
