@@ -7,12 +7,22 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-__all__ = ["PATCH_HALF", "correlation", "neighbourhoods"]
+__all__ = [
+    "PATCH_HALF",
+    "aligned_under_linear",
+    "correlation",
+    "half_correlations",
+    "neighbourhoods",
+    "samples",
+]
 
 #: The neighbourhoods compared: (2 PATCH_HALF + 1)^2 px.
 PATCH_HALF = 6
 #: Neighbourhoods sampled per cv2.remap call (its maps stay under 2^15 rows).
 _REMAP_CHUNK = 2000
+#: :func:`aligned_under_linear`: Gauss-Newton steps at most, and the step (px) that ends them.
+ALIGN_ITERATIONS = 6
+ALIGN_TOLERANCE_PX = 0.02
 
 
 def correlation(
@@ -41,6 +51,44 @@ def correlation(
     return np.divide(product, norms, out=np.zeros(len(a)), where=norms > 0)
 
 
+def half_correlations(
+    gray1: np.ndarray,
+    first: np.ndarray,
+    gray2: np.ndarray,
+    second: np.ndarray,
+    linear: np.ndarray | None = None,
+    *,
+    half: int = PATCH_HALF,
+) -> np.ndarray:
+    """(M, 4) :func:`correlation` of the neighbourhoods' left, right, top and bottom halves
+    ((half + 1) x (2 half + 1) px each, the centre row or column shared), each less its own
+    mean: at a depth edge the half on the feature's own surface still correlates where the
+    other half shows a surface that moved otherwise.
+    """
+    first = np.asarray(first, np.float64).reshape(-1, 2)
+    second = np.asarray(second, np.float64).reshape(-1, 2)
+    side = 2 * half + 1
+    if len(first) == 0:
+        return np.zeros((0, 4))
+    a = samples(gray1, first, half=half).reshape(-1, side, side)
+    b = samples(gray2, second, linear, half=half).reshape(-1, side, side)
+    halves = (
+        (slice(None), slice(0, half + 1)),
+        (slice(None), slice(half, side)),
+        (slice(0, half + 1), slice(None)),
+        (slice(half, side), slice(None)),
+    )
+    out = np.zeros((len(a), 4))
+    for k, (rows, columns) in enumerate(halves):
+        x = a[:, rows, columns].reshape(len(a), -1)
+        y = b[:, rows, columns].reshape(len(b), -1)
+        x = x - x.mean(axis=1, keepdims=True)
+        y = y - y.mean(axis=1, keepdims=True)
+        norms = np.sqrt((x * x).sum(axis=1) * (y * y).sum(axis=1))
+        np.divide((x * y).sum(axis=1), norms, out=out[:, k], where=norms > 0)
+    return out
+
+
 def neighbourhoods(
     gray: np.ndarray,
     centres: np.ndarray,
@@ -52,11 +100,30 @@ def neighbourhoods(
     bilinear, less each neighbourhood's mean; at ``centre + L (dx, dy)`` for the offsets
     ``(dx, dy)`` (each in -half .. half) with ``linear`` (M, 2, 2) L given (else L = I).
     """
+    values = samples(gray, centres, linear, half=half)
+    return values - values.mean(axis=1, keepdims=True)
+
+
+def samples(
+    image: np.ndarray,
+    centres: np.ndarray,
+    linear: np.ndarray | None = None,
+    *,
+    half: int = PATCH_HALF,
+) -> np.ndarray:
+    """(M, (2 half + 1)^2) float64 (``(M, (2 half + 1)^2, C)`` for a C-channel image):
+    ``image`` (uint8 or float32) at ``centre + L (dx, dy)`` as :func:`neighbourhoods`
+    samples it, bilinear, the border replicated, mean kept.
+    """
     side = 2 * half + 1
     offsets = np.arange(-half, half + 1, dtype=np.float32)
     dx = np.broadcast_to(offsets[None, :], (side, side))
     dy = np.broadcast_to(offsets[:, None], (side, side))
-    source = np.ascontiguousarray(gray)
+    source = np.ascontiguousarray(image)
+    centres = np.asarray(centres, np.float64).reshape(-1, 2)
+    channels = () if source.ndim == 2 else (source.shape[2],)
+    if len(centres) == 0:
+        return np.zeros((0, side * side, *channels))
     chunks = []
     for start in range(0, len(centres), _REMAP_CHUNK):
         part = centres[start : start + _REMAP_CHUNK].astype(np.float32)
@@ -76,6 +143,71 @@ def neighbourhoods(
             cv2.INTER_LINEAR,
             borderMode=cv2.BORDER_REPLICATE,
         )
-        chunks.append(sampled.reshape(len(part), -1).astype(np.float64))
-    values = np.concatenate(chunks)
-    return values - values.mean(axis=1, keepdims=True)
+        chunks.append(sampled.reshape(len(part), side * side, *channels).astype(np.float64))
+    return np.concatenate(chunks)
+
+
+def aligned_under_linear(
+    gray1: np.ndarray,
+    first: np.ndarray,
+    gray2: np.ndarray,
+    second: np.ndarray,
+    linear: np.ndarray,
+    *,
+    half: int = PATCH_HALF,
+    iterations: int = ALIGN_ITERATIONS,
+) -> np.ndarray:
+    """(M, 2) px: ``second`` moved to where ``gray2``'s neighbourhood, sampled through
+    ``linear`` (M, 2, 2), best fits ``gray1``'s at ``first`` (each (M, 2) px): Lucas-Kanade
+    on the translation alone with the local motion's linear part kept, free of gain and bias.
+
+    Per iteration, with ``a`` the unit-norm mean-free neighbourhood of ``gray1``, ``b`` the
+    mean-free one of ``gray2`` at ``x + L d`` and ``J = [b_x, b_y]`` its gradient's (mean-free),
+    the Gauss-Newton step ``dx = (J^T J)^-1 J^T (|b| a - b)``. OpenCV's pyramidal LK moves
+    an axis-aligned window, which under a rotation or a scale change leaves it pixels off.
+    Where ``J^T J`` is singular (a flat neighbourhood) the point stays.
+    """
+    first = np.asarray(first, np.float64).reshape(-1, 2)
+    position = np.asarray(second, np.float64).reshape(-1, 2).copy()
+    if len(first) == 0:
+        return position
+    a = neighbourhoods(gray1, first, half=half)
+    norm = np.linalg.norm(a, axis=1, keepdims=True)
+    a = np.divide(a, norm, out=np.zeros_like(a), where=norm > 0)
+    image = np.asarray(gray2, np.float32)
+    linear = np.asarray(linear, np.float64).reshape(-1, 2, 2)
+    # the image gradient from the sampled neighbourhood's: d b / d(dx, dy) = L^T grad I
+    det = np.linalg.det(linear)
+    invertible = np.abs(det) > 1e-6
+    inverse_t = np.broadcast_to(np.eye(2), linear.shape).copy()
+    inverse_t[invertible] = np.linalg.inv(linear[invertible]).transpose(0, 2, 1)
+    side = 2 * half + 1
+    active = np.arange(len(position))
+    for _ in range(iterations):
+        wide = samples(image, position[active], linear[active], half=half + 1)
+        wide = wide.reshape(-1, side + 2, side + 2)
+        b = wide[:, 1:-1, 1:-1].reshape(-1, side * side)
+        du = ((wide[:, 1:-1, 2:] - wide[:, 1:-1, :-2]) / 2).reshape(-1, side * side)
+        dv = ((wide[:, 2:, 1:-1] - wide[:, :-2, 1:-1]) / 2).reshape(-1, side * side)
+        m = inverse_t[active]
+        jx = m[:, 0, 0, None] * du + m[:, 0, 1, None] * dv
+        jy = m[:, 1, 0, None] * du + m[:, 1, 1, None] * dv
+        b = b - b.mean(axis=1, keepdims=True)
+        jx -= jx.mean(axis=1, keepdims=True)
+        jy -= jy.mean(axis=1, keepdims=True)
+        r = np.linalg.norm(b, axis=1, keepdims=True) * a[active] - b
+        hxx, hxy, hyy = (jx * jx).sum(1), (jx * jy).sum(1), (jy * jy).sum(1)
+        ex, ey = (jx * r).sum(1), (jy * r).sum(1)
+        det = hxx * hyy - hxy * hxy
+        solvable = det > 1e-6 * np.maximum(hxx + hyy, 1e-12) ** 2
+        safe = np.where(solvable, det, 1.0)
+        step = np.where(
+            solvable[:, None],
+            np.column_stack([hyy * ex - hxy * ey, hxx * ey - hxy * ex]) / safe[:, None],
+            0.0,
+        )
+        position[active] += step
+        active = active[np.any(np.abs(step) >= ALIGN_TOLERANCE_PX, axis=1)]
+        if not len(active):
+            break
+    return position

@@ -16,16 +16,29 @@ and then:
 * ``p'`` outside the other frame: :data:`OUT_OF_VIEW` (it left the view; for the current
   frame: it came into view);
 * else ``p'`` refined by Lucas-Kanade (:data:`REFINE_WINDOW`, one level; kept where it stays
-  within :data:`REFINE_PX`), and two checks say whether the same surface is there: the
-  normalised cross-correlation of the (2 :data:`~dac_ros.patches.PATCH_HALF` + 1)^2
-  neighbourhoods at ``p`` and ``p'`` (the second sampled through ``A``) is at least
-  ``visible_ncc``; or the way back, ``p'`` carried by the other frame's matches around it,
+  within :data:`REFINE_PX`), and the normalised cross-correlation of the
+  (2 :data:`~dac_ros.patches.PATCH_HALF` + 1)^2 neighbourhoods at ``p`` and ``p'`` (the
+  second sampled through ``A``) says whether the same surface is there: at least
+  ``visible_ncc``. Short of it, three more places are tried, the best correlation kept:
+  the carry of the surface beside (the matches the fit left out, at a depth edge); ``p'``
+  aligned with the neighbourhood sampled through ``A``
+  (:func:`~dac_ros.patches.aligned_under_linear`, within :data:`ALIGN_PX` of the carry:
+  under a rotation or a scale change OpenCV's axis-aligned window stops pixels off), or the
+  carry itself; and where single neighbours that move otherwise would put it
+  (:func:`_single_site_guesses`: a moving object's outline with too few matches for a
+  surface of its own). At a depth edge half the neighbourhood may be the feature's own
+  surface: a half correlating at least :data:`EDGE_HALF_NCC`
+  (:func:`~dac_ros.patches.half_correlations`) counts too. Where the correlation is blind
+  (it sees only part of the neighbourhood, which reaches beyond either frame; a second
+  surface's matches are near; or the texture is too fine for the pixels,
+  :data:`RESOLVED_NCC`) the way back decides: ``p'`` carried by the other frame's matches around it
   ends within :data:`CONSISTENT_PX` of ``p`` (a nearer surface that moves otherwise would
   carry it elsewhere), with a correlation of at least :data:`CONSISTENT_NCC` and a match of
-  the other frame within :data:`BACK_SITE_PX` of ``p'`` (an occluder without matches of its
-  own has only the surface around it to carry the way back). Either:
-  :data:`UNCONFIRMED`; neither: :data:`OCCLUDED` (hidden), or :data:`OUT_OF_VIEW` where ``p'``
-  is within :data:`BORDER_PX` of the border.
+  the other frame within :data:`BACK_SITE_PX` of ``p'``. Elsewhere the way back cannot see
+  an occluder without matches of its own (something that came into view in front: the
+  surface around it carries the way back). Seen: :data:`UNCONFIRMED`; not seen:
+  :data:`OCCLUDED` (hidden), or :data:`OUT_OF_VIEW` where ``p'`` is within
+  :data:`BORDER_PX` of the border.
 
 A feature whose match DAC made and a check dropped (the parallax and coherence checks, the
 refinement) is UNCONFIRMED instead of OCCLUDED where its neighbourhood correlates at least
@@ -46,7 +59,7 @@ import numpy as np
 
 from .kernels.affine import affine_fits
 from .kernels.neighbours import local_median
-from .patches import correlation
+from .patches import PATCH_HALF, aligned_under_linear, correlation, half_correlations
 from .refine import HOMOGRAPHY_METHOD
 
 __all__ = [
@@ -78,6 +91,12 @@ MIN_MATCHES = 8
 #: Lucas-Kanade refinement of the carried position: window (px) and the largest move (px).
 REFINE_WINDOW = 15
 REFINE_PX = 6.0
+#: The second alignment (through A) counts within this of the carried position (px): further,
+#: a feature just inside an occluder slides out to the surface beside it (bench/quality.py's
+#: consecutive occluder pairs, limit 2 / 3 / 4 / 6 px: recall 0.909 / 0.905 / 0.904 / 0.897,
+#: precision 0.978 / 0.979 / 0.982 / 0.984; the larger motion's precision 0.960 / 0.968 /
+#: 0.972 / 0.973).
+ALIGN_PX = 3.0
 #: A carried feature whose way back (by the other frame's matches around where it landed)
 #: ends within this of where it started (px) is where its surface is: visible.
 CONSISTENT_PX = 2.5
@@ -87,6 +106,18 @@ CONSISTENT_NCC = 0.2
 #: The way back counts only where a match of the other frame lies within this of where the
 #: feature landed (px): further, it is the surface around an occluder that carries it.
 BACK_SITE_PX = 20.0
+#: At a depth edge a half neighbourhood (:func:`~dac_ros.patches.half_correlations`) this
+#: correlated shows the feature's own surface: visible. Lower, the edge of an occluder that
+#: came into view passes too (bench/quality.py's consecutive occluder pairs, 0.90 / 0.95 /
+#: none: recall 0.888 / 0.905 / 0.917); none, a box's silhouette in a forward drive is
+#: flagged (bench/forward.py fast, precision 0.929 at 0.93 against 0.902 without).
+EDGE_HALF_NCC = 0.95
+#: A neighbourhood that correlates less than this with itself half a pixel away is a texture
+#: the pixels barely resolve: the correlation cannot say a surface is not there (the small
+#: drive of test/test_forward_scene.py: 36 visible features near its focus of expansion were
+#: flagged without this rule, self-correlation median 0.70; the hidden features
+#: bench/quality.py's occluder flags: median 0.91, 10th percentile 0.84).
+RESOLVED_NCC = 0.8
 #: An unseen feature carried to within this of the border (px) has left the view.
 BORDER_PX = 3.0
 
@@ -207,8 +238,55 @@ def feature_states(
         chosen = alternative[better]
         carried[chosen], linear[chosen] = other_start[better], other_linear[better]
         placed[chosen], ncc[chosen] = other_placed[better], other_ncc[better]
+    # under a rotation or a scale change LK's axis-aligned window can stop pixels off
+    retry = np.flatnonzero(ncc < visible_ncc)
+    if len(retry):
+        aligned = aligned_under_linear(
+            gray, start[retry], other_gray, carried[retry], linear[retry]
+        )
+        near = np.hypot(*(aligned - carried[retry]).T) <= ALIGN_PX
+        aligned_ncc = np.where(
+            near, correlation(gray, start[retry], other_gray, aligned, linear[retry]), -1.0
+        )
+        # ... or drift off it at an edge, where the carry itself was right
+        at_carry = correlation(gray, start[retry], other_gray, carried[retry], linear[retry])
+        aligned = np.where((at_carry > aligned_ncc)[:, None], carried[retry], aligned)
+        aligned_ncc = np.maximum(aligned_ncc, at_carry)
+        better = aligned_ncc > ncc[retry]
+        placed[retry[better]], ncc[retry[better]] = aligned[better], aligned_ncc[better]
+    # at a moving object's outline the feature may move as one neighbour alone does
+    retry = np.flatnonzero(ncc < visible_ncc)
+    rows, guesses = _single_site_guesses(start[retry], carried[retry], linear[retry], sites, moved)
+    if len(rows):
+        rows = retry[rows]
+        refined = refined_positions(gray, other_gray, start[rows], guesses)
+        # at the outline LK's window sees the other surface too and may drift off the guess
+        rows, found = np.r_[rows, rows], np.concatenate([refined, guesses])
+        value = np.where(
+            _inside(found, width, height, 0.0),
+            correlation(gray, start[rows], other_gray, found, linear[rows]),
+            -1.0,
+        )
+        order = np.lexsort((-value, rows))
+        first = order[np.r_[True, rows[order][1:] != rows[order][:-1]]]
+        better = value[first] > ncc[rows[first]]
+        chosen = rows[first][better]
+        placed[chosen], ncc[chosen] = found[first][better], value[first][better]
+        carried[chosen] = found[first][better]
     seen = ncc >= visible_ncc
-    doubtful = np.flatnonzero(~seen & (ncc >= CONSISTENT_NCC))
+    # at a depth edge half the neighbourhood may show the feature's own surface
+    rest = np.flatnonzero(~seen)
+    halves = half_correlations(gray, start[rest], other_gray, placed[rest], linear[rest])
+    seen[rest] = halves.max(axis=1, initial=-1.0) >= EDGE_HALF_NCC
+    # the correlation is blind where it sees part of the neighbourhood (beyond a frame), two
+    # surfaces (a second surface's matches near) or a texture the pixels barely resolve
+    reach = PATCH_HALF * np.abs(linear).sum(axis=2).max(axis=1) + 1.0
+    blind = ~_inside(start, gray.shape[1], gray.shape[0], PATCH_HALF + 1.0)
+    blind |= ~_inside(placed, width, height, reach)
+    blind |= np.all(np.isfinite(beside[inside]), axis=1)
+    asked = np.flatnonzero(~seen & ~blind)
+    blind[asked] = _too_fine(gray, start[asked])
+    doubtful = np.flatnonzero(~seen & blind & (ncc >= CONSISTENT_NCC))
     _, near = local_median(carried[doubtful], moved, moved, 1, BACK_SITE_PX, False)
     doubtful = doubtful[near > 0]
     back = carried_positions(carried[doubtful], moved, sites)
@@ -222,8 +300,52 @@ def feature_states(
     return states
 
 
-def _inside(points: np.ndarray, width: int, height: int, margin: float) -> np.ndarray:
-    """(P,) bool: ``points`` (P, 2) px at least ``margin`` px inside a width x height frame."""
+def _too_fine(gray: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """(P,) bool: the neighbourhoods of ``points`` (P, 2) px in ``gray`` correlate less than
+    :data:`RESOLVED_NCC` with themselves half a pixel away (the lesser of the two diagonal
+    shifts): a texture the pixels barely resolve (far surfaces, as near a forward drive's
+    focus of expansion), where a true position correlates little either.
+    """
+    if not len(points):
+        return np.zeros(0, bool)
+    shifted = [correlation(gray, points, gray, points + step) for step in ((0.5, 0.5), (0.5, -0.5))]
+    return np.minimum(*shifted) < RESOLVED_NCC
+
+
+def _single_site_guesses(
+    points: np.ndarray,
+    carried: np.ndarray,
+    linear: np.ndarray,
+    sites: np.ndarray,
+    moved: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Where single neighbours that move otherwise would carry ``points`` (P, 2) px: for
+    each point ``p`` carried to ``carried`` (P, 2) by ``A`` (``linear``, (P, 2, 2)), each of
+    its :data:`NEIGHBOURS` nearest sites ``s_k`` (within :data:`RADIUS_PX`; ``sites`` ->
+    ``moved``, (M, 2) px) whose motion is more than :data:`FIT_RESIDUAL_PX` off the carry,
+    ``|moved_k - (carried + A (s_k - p))| > FIT_RESIDUAL_PX``, gives ``p + moved_k - s_k``.
+
+    Returns ``(rows (G,) int, guesses (G, 2) px)``: the point each guess is of.
+    """
+    if not len(points) or not len(sites):
+        return np.zeros(0, np.int64), np.zeros((0, 2))
+    _, _, nearest = local_median(
+        points, sites, moved - sites, NEIGHBOURS, RADIUS_PX, False, with_sites=True
+    )
+    taken = nearest >= 0
+    nearest = np.where(taken, nearest, 0)
+    offsets = sites[nearest] - points[:, None, :]  # (P, k, 2)
+    predicted = carried[:, None, :] + np.einsum("pij,pkj->pki", linear, offsets)
+    off = taken & (np.hypot(*np.moveaxis(moved[nearest] - predicted, -1, 0)) > FIT_RESIDUAL_PX)
+    rows, column = np.nonzero(off)
+    site = nearest[rows, column]
+    return rows, points[rows] + moved[site] - sites[site]
+
+
+def _inside(points: np.ndarray, width: int, height: int, margin: float | np.ndarray) -> np.ndarray:
+    """(P,) bool: ``points`` (P, 2) px at least ``margin`` px (one, or (P,): one each) inside
+    a width x height frame.
+    """
     return (
         np.all(np.isfinite(points), axis=1)
         & (points[:, 0] >= margin)

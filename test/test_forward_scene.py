@@ -119,7 +119,7 @@ def test_dac_on_the_drive_is_scored_against_the_truth(drive):
     # measured: 760 correct a pair at 0.994
     assert correct / matched > 0.98 and correct / 7 > 600, (correct, matched)
     # the published map of frame 1 (OCCLUDED or OUT_OF_VIEW) against the truth; measured:
-    # precision 0.85 (127 of 149), recall 0.90 (of 141), the kinds told apart 0.98 (DAC's
+    # precision 0.83 (124 of 150), recall 0.89 (of 139), the kinds told apart 0.98 (DAC's
     # own map: recall 0.91 at precision 0.22)
     assert right / flagged >= 0.8 and right / not_visible >= 0.85, (flagged, right, not_visible)
     assert kinds_right / right >= 0.9

@@ -342,3 +342,48 @@ def test_a_dropped_match_whose_surface_is_there_is_unconfirmed_not_occluded():
     assert len(on_box) >= 12 and np.all(states["without"][on_box] == OCCLUDED)
     assert np.all(states["with"][right] == UNCONFIRMED)
     assert np.all(states["with"][wrong] == OCCLUDED)
+
+
+def _occluded_pair(name, angle_deg, scale, seed):
+    """A picture and the same turned by ``angle_deg``, scaled by ``scale`` about the centre
+    and shifted (12, -8) px, with a 150 x 110 px patch of gravel pasted on it at a seeded
+    place: something that came into view in front, with no counterpart in the first frame.
+    Returns both frames, the (2, 3) map and the patch's (x0, y0, x1, y1).
+    """
+    picture = getattr(data, name)()
+    gray = picture if picture.ndim == 2 else cv2.cvtColor(picture, cv2.COLOR_RGB2GRAY)
+    gray = cv2.resize(gray, (640, 480), interpolation=cv2.INTER_AREA)
+    warp = cv2.getRotationMatrix2D((320, 240), angle_deg, scale)
+    warp[:, 2] += (12, -8)
+    second = cv2.warpAffine(gray, warp, (640, 480), borderMode=cv2.BORDER_REFLECT_101)
+    rng = np.random.default_rng(seed)
+    x0, y0 = int(rng.uniform(40, 450)), int(rng.uniform(40, 330))
+    gravel = cv2.resize(data.gravel(), (150, 110), interpolation=cv2.INTER_AREA)
+    second[y0 : y0 + 110, x0 : x0 + 150] = gravel
+    return gray, second, warp, (x0, y0, x0 + 150, y0 + 110)
+
+
+def test_what_a_new_occluder_covers_is_hidden_under_a_turn_and_a_zoom():
+    """The pipeline's published map of frame 1 against the truth (hidden: landing within
+    3 px of the pasted patch; or out of view), summed over four pairs from 0 to 25 degrees:
+    the patch has no matches of its own, so only the neighbourhoods can say it is there.
+    """
+    flagged = right = truth = 0
+    for name, angle, scale, seed in (
+        ("astronaut", 0.0, 1.0, 0),
+        ("astronaut", 20.0, 1.1, 1),
+        ("camera", -25.0, 0.9, 2),
+        ("coffee", 3.0, 1.02, 3),
+    ):
+        first, second, warp, box = _occluded_pair(name, angle, scale, seed)
+        pair = match_images(first, second)
+        landing = pair.keypoints1 @ warp[:, :2].T + warp[:, 2]
+        hidden = _in(landing, box, 3)
+        gone = np.any((landing < 0) | (landing > [639, 479]), axis=1)
+        not_visible = hidden | gone
+        flagged += int(pair.not_visible1.sum())
+        right += int((pair.not_visible1 & not_visible).sum())
+        truth += int(not_visible.sum())
+    # measured: 472 of 481 flagged are right, of 493 (precision 0.981, recall 0.957); with
+    # the way back everywhere and no second alignment, 441 of 453 (0.974, 0.895)
+    assert right / flagged >= 0.95 and right / truth >= 0.94, (flagged, right, truth)
