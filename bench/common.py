@@ -66,6 +66,9 @@ def homography_about_centre(
     return centre @ core @ np.linalg.inv(centre)
 
 
+#: Pictures no setting was chosen on (bundled with scikit-image).
+HELD_OUT_PICTURES = ("gravel", "coins", "clock", "hubble_deep_field", "retina", "moon")
+
 #: What the report says of its scenes.
 TUNED_SCENES = (
     "Scenes: tuned (the defaults and the tuned numbers were chosen on them: docs/design.md, "

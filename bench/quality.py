@@ -46,7 +46,7 @@ from dac_ros.refine import geometric_inliers
 
 from baselines import mutual_nearest, optimal_assignment
 from checks import alignment_method, checked_methods
-from common import TUNED_SCENES, gray_pictures, homography_about_centre
+from common import HELD_OUT_PICTURES, TUNED_SCENES, gray_pictures, homography_about_centre
 
 EPSILONS = (1.0, 2.0, 3.0, 5.0)
 
@@ -514,6 +514,24 @@ def visibility_maps(title, cases) -> str:
     return "\n".join(lines)
 
 
+def held_out_visibility_maps() -> str:
+    """:func:`visibility_maps` on ``bench/wide.py``'s held-out pictures (no setting of the
+    occlusion maps was chosen on them) under this benchmark's two warps, occluder and
+    degradations, three pairs a picture each (their own seeded generator, so the other sets'
+    pairs stay as they are).
+    """
+    rng = np.random.default_rng(0)
+    images = list(gray_pictures(HELD_OUT_PICTURES).items())
+    small = [warped_case(n, g, rng, (0, 5), (0.95, 1.05), 20) for n, g in images for _ in range(3)]
+    large = [warped_case(n, g, rng, (15, 30), (0.8, 1.25), 20) for n, g in images for _ in range(3)]
+    return "\n\n".join(
+        [
+            visibility_maps("Held-out pictures, consecutive-frame motion", small),
+            visibility_maps("Held-out pictures, larger motion", large),
+        ]
+    )
+
+
 def run_cases(cases, methods):
     """Mean scores per method over the cases, the median time per pair, per-scene means
     (``scenes``: name -> (correct, P@3)) and, for DAC, the fraction of converged runs.
@@ -826,6 +844,7 @@ def main(argv=None):
     )
     text += "\n\n" + visibility_maps("Consecutive-frame motion", small)
     text += "\n\n" + visibility_maps("Larger motion", large)
+    text += "\n\n" + held_out_visibility_maps()
     text += "\n\n" + motion_sweep(images, rng)
     text += "\n\n" + two_depths(images)
     text = TUNED_SCENES + "\n" + text

@@ -37,7 +37,7 @@ import cv2
 import numpy as np
 
 from checks import alignment_method
-from common import gray_pictures
+from common import HELD_OUT_PICTURES, gray_pictures
 from quality import (
     NATURAL_PICTURES,
     PAPERS_START,
@@ -58,8 +58,6 @@ from quality import (
 STEPS = ((100, 12), (140, 20), (200, 30), (60, 90))
 #: The viewpoint change: the camera moved round the plane by this many degrees.
 VIEWPOINT_DEG = 40.0
-#: Pictures no setting was chosen on (bundled with scikit-image).
-HELD_OUT_PICTURES = ("gravel", "coins", "clock", "hubble_deep_field", "retina", "moon")
 
 #: The consecutive-frame motion of ``bench/quality.py`` (rotation <= 5 deg, scale 0.95-1.05,
 #: translation <= 20 px), last, so that it leaves the other sets' draws as they were.
