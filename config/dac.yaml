@@ -117,7 +117,7 @@
       # Drop a match whose displacement lies more than this many px from the affine motion of its nearest other matches (on the surface most of them are on, or the one beside it); 0: off
       coherence_px: 4.0
     occlusion:
-      # A feature DAC left unmatched is UNCONFIRMED (visible) when its neighbourhood correlates at least this well where its matched neighbours' motion carries it, or the way back ends where it started; else OCCLUDED (hidden), or OUT_OF_VIEW
+      # A feature DAC left unmatched is UNCONFIRMED (visible) when its neighbourhood correlates at least this well where its matched neighbours' motion carries it, or, where the correlation is blind (beyond a frame, at a depth edge, a texture too fine), the way back ends where it started; else OCCLUDED (hidden), or OUT_OF_VIEW
       visible_ncc: 0.7
     prior:
       # Predict each pair's motion before DAC: stream (the previous pair's motion; a coarse pass when there is none or it fails), coarse (a coarse pass for every pair), cold (every pair a cold start, as in the paper)

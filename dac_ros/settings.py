@@ -451,7 +451,8 @@ SETTINGS: tuple[Setting, ...] = (
         "occlusion.visible_ncc",
         visibility.VISIBLE_NCC,
         "A feature DAC left unmatched is UNCONFIRMED (visible) when its neighbourhood "
-        "correlates at least this well where its matched neighbours' motion carries it, or "
+        "correlates at least this well where its matched neighbours' motion carries it, or, "
+        "where the correlation is blind (beyond a frame, at a depth edge, a texture too fine), "
         "the way back ends where it started; else OCCLUDED (hidden), or OUT_OF_VIEW",
         -1.0,
         1.0,

@@ -8,7 +8,8 @@
 # frame (a tracker drops both; a moving-object detector wants OCCLUDED). The matches' local
 # motion carries each unmatched feature into the other frame (dac_ros.visibility): landing
 # outside it is OUT_OF_VIEW; inside, the feature is UNCONFIRMED if the neighbourhood there
-# correlates with its own (occlusion.visible_ncc) or the way back ends where it started, else
+# correlates with its own (occlusion.visible_ncc) or, where the correlation is blind (beyond
+# a frame, at a depth edge, a texture too fine), the way back ends where it started, else
 # OCCLUDED. DAC's own "no winner inside the delta-hypersphere" is previous_winner /
 # current_winner -1.
 # OCCLUDED: hidden: where it would be in the other frame, a nearer surface is.
