@@ -111,9 +111,8 @@ def samples(
     *,
     half: int = PATCH_HALF,
 ) -> np.ndarray:
-    """(M, (2 half + 1)^2) float64 (``(M, (2 half + 1)^2, C)`` for a C-channel image):
-    ``image`` (uint8 or float32) at ``centre + L (dx, dy)`` as :func:`neighbourhoods`
-    samples it, bilinear, the border replicated, mean kept.
+    """(M, (2 half + 1)^2) float64: ``image`` (uint8 or float32) at ``centre + L (dx, dy)``
+    as :func:`neighbourhoods` samples it, bilinear, the border replicated, mean kept.
     """
     side = 2 * half + 1
     offsets = np.arange(-half, half + 1, dtype=np.float32)
@@ -121,9 +120,8 @@ def samples(
     dy = np.broadcast_to(offsets[:, None], (side, side))
     source = np.ascontiguousarray(image)
     centres = np.asarray(centres, np.float64).reshape(-1, 2)
-    channels = () if source.ndim == 2 else (source.shape[2],)
     if len(centres) == 0:
-        return np.zeros((0, side * side, *channels))
+        return np.zeros((0, side * side))
     chunks = []
     for start in range(0, len(centres), _REMAP_CHUNK):
         part = centres[start : start + _REMAP_CHUNK].astype(np.float32)
@@ -143,7 +141,7 @@ def samples(
             cv2.INTER_LINEAR,
             borderMode=cv2.BORDER_REPLICATE,
         )
-        chunks.append(sampled.reshape(len(part), side * side, *channels).astype(np.float64))
+        chunks.append(sampled.reshape(len(part), -1).astype(np.float64))
     return np.concatenate(chunks)
 
 

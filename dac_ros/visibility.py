@@ -31,12 +31,12 @@ and then:
   (:func:`~dac_ros.patches.half_correlations`) counts too. Where the correlation is blind
   (it sees only part of the neighbourhood, which reaches beyond either frame; a second
   surface's matches are near; or the texture is too fine for the pixels,
-  :data:`RESOLVED_NCC`) the way back decides: ``p'`` carried by the other frame's matches around it
-  ends within :data:`CONSISTENT_PX` of ``p`` (a nearer surface that moves otherwise would
-  carry it elsewhere), with a correlation of at least :data:`CONSISTENT_NCC` and a match of
-  the other frame within :data:`BACK_SITE_PX` of ``p'``. Elsewhere the way back cannot see
-  an occluder without matches of its own (something that came into view in front: the
-  surface around it carries the way back). Seen: :data:`UNCONFIRMED`; not seen:
+  :data:`RESOLVED_NCC`) the way back decides: ``p'`` carried by the other frame's matches
+  around it ends within :data:`CONSISTENT_PX` of ``p`` (a nearer surface that moves
+  otherwise would carry it elsewhere), with a correlation of at least :data:`CONSISTENT_NCC`
+  and a match of the other frame within :data:`BACK_SITE_PX` of ``p'``. Elsewhere the way
+  back cannot see an occluder without matches of its own (something that came into view in
+  front: the surface around it carries the way back). Seen: :data:`UNCONFIRMED`; not seen:
   :data:`OCCLUDED` (hidden), or :data:`OUT_OF_VIEW` where ``p'`` is within
   :data:`BORDER_PX` of the border.
 
@@ -109,8 +109,9 @@ BACK_SITE_PX = 20.0
 #: At a depth edge a half neighbourhood (:func:`~dac_ros.patches.half_correlations`) this
 #: correlated shows the feature's own surface: visible. Lower, the edge of an occluder that
 #: came into view passes too (bench/quality.py's consecutive occluder pairs, 0.90 / 0.95 /
-#: none: recall 0.888 / 0.905 / 0.917); none, a box's silhouette in a forward drive is
-#: flagged (bench/forward.py fast, precision 0.929 at 0.93 against 0.902 without).
+#: none: recall 0.888 / 0.905 / 0.917); without it a box's silhouette in a forward drive is
+#: flagged (bench/forward.py fast: precision 0.920, against 0.902 with a rule that wanted
+#: both halves to correlate, each at its own surface's motion).
 EDGE_HALF_NCC = 0.95
 #: A neighbourhood that correlates less than this with itself half a pixel away is a texture
 #: the pixels barely resolve: the correlation cannot say a surface is not there (the small
