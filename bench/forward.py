@@ -32,7 +32,11 @@ view; a feature within 1 px of a visible surface point counts as visible,
 :meth:`~dac_ros.forward_scene.ForwardSequence.truth`): precision and recall, the recall of
 each kind and how often the two kinds are told apart, for the published maps of both frames
 and for DAC's own map. Tracks: correct for >= 10 frames, DAC's track ids (from the same
-stream) against a chained KLT (``bench/tracks.py``).
+stream) against a chained KLT (``bench/tracks.py``). What DAC adds in the stream: its
+matches beside the placements the same stream's track rescue gave it
+(``PairResult.placements``, which carry the stream's history, unlike a pair's own
+alignment), alone and through the same three checks, with the share of their correct
+matches DAC keeps.
 """
 
 from __future__ import annotations
@@ -187,25 +191,33 @@ def add_occlusion(counts, flagged, out_flagged, codes):
         counts["kind"] += int((out_flagged[both] == (codes[both] == OUT_OF_VIEW)).sum())
 
 
-def dac_stream(sequence, settings=None):
+def dac_stream(sequence, settings=None, checks=None):
     """Per pair :func:`pair_figures`, occlusion figures summed over the pairs (the published
     maps of both frames, ``previous`` and ``current``: OCCLUDED or OUT_OF_VIEW; DAC's own
-    map of frame 1, ``dac``: no winner inside the delta-sphere) and the stream's tracks
-    (``bench/tracks.py``'s {track id: [(frame, x, y), ...]}).
+    map of frame 1, ``dac``: no winner inside the delta-sphere), the stream's tracks
+    (``bench/tracks.py``'s {track id: [(frame, x, y), ...]}) and, with ``checks`` ({label:
+    check}, ``bench/checks.py``), the stream's own placements (``PairResult.placements``:
+    what its track rescue gave DAC) as matches, alone ({""}) and through each check: {label:
+    rows}.
     """
     matcher = FrameMatcher(pipeline_config(settings))
     rows: list = []
     tracks: dict = {}
     occlusion = {"previous": occlusion_counts(), "current": occlusion_counts()}
     occlusion["dac"] = occlusion_counts()
+    placed: dict = {"": [], **{label: [] for label in checks or {}}}
     for t, frame in enumerate(sequence.frames):
         result = matcher.process(frame, t * 33_333_333)
         if result is None:
             continue
         add_pair_to_tracks(tracks, t, result)
-        rows.append(
-            pair_figures(sequence, t - 1, result.keypoints1, result.keypoints2, result.matches)
-        )
+        p1, p2 = result.keypoints1, result.keypoints2
+        rows.append(pair_figures(sequence, t - 1, p1, p2, result.matches))
+        if checks is not None:
+            placed[""].append(pair_figures(sequence, t - 1, p1, p2, result.placements))
+            for label, check in checks.items():
+                kept = check(sequence.frames[t - 1], frame, p1, p2, result.placements)
+                placed[label].append(pair_figures(sequence, t - 1, p1, p2, kept))
         codes1 = sequence.visibility(t - 1, result.keypoints1)
         codes2 = sequence.visibility(t, result.keypoints2, t - 1)
         add_occlusion(occlusion["dac"], result.dac.occluded1, None, codes1)
@@ -214,7 +226,7 @@ def dac_stream(sequence, settings=None):
             ("current", result.not_visible2, result.states2, codes2),
         ):
             add_occlusion(occlusion[key], flagged, states == OUT_OF_VIEW_STATE, codes)
-    return rows, occlusion, tracks
+    return rows, occlusion, tracks, placed
 
 
 def per_pair(sequence, method, checks=None):
@@ -238,6 +250,48 @@ def summary(rows, movers=False):
     table = np.array(rows, float).reshape(-1, 4)
     correct, matched = (table[:, 2], table[:, 3]) if movers else (table[:, 0], table[:, 1])
     return correct.mean(), correct.sum() / max(matched.sum(), 1)
+
+
+#: The stream's own placements: what the track rescue of DAC's stream gave DAC, pair by pair.
+STREAM_PLACEMENTS = "the stream's placements (no DAC)"
+
+
+def stream_table(stream_rows) -> None:
+    """What DAC adds in the stream: its matches against the placements it was given (the
+    same stream's, ``PairResult.placements``) alone and through each check, correct per
+    pair @ P@3 over the whole frame and on the moving boxes, and the share of the
+    placements' correct matches DAC keeps.
+    """
+    print(
+        "\nWhat DAC adds in the stream: its matches against the placements the same stream's "
+        "track rescue gave it (`PairResult.placements`), alone and through each check "
+        "(+: the placements that pass the check; the table above checks a pair's own "
+        "alignment, which has no history: its placements are other ones). Correct per pair @ "
+        "P@3; on the moving boxes where there are any; kept: DAC's correct count as a share "
+        "of the placements'.\n"
+    )
+    labels = list(next(iter(stream_rows.values())))
+    fundamental = f"+ RANSAC F ({FUNDAMENTAL_PX:g} px)"
+    on_movers = [labels[0], STREAM_PLACEMENTS, fundamental]
+    print(
+        "| sequence | "
+        + " | ".join(labels)
+        + " | kept | on the movers: "
+        + " | ".join(on_movers)
+        + " | DAC / RANSAC F on the movers |"
+    )
+    print("|---|" + "---|" * (len(labels) + 5))
+    for name, rows in stream_rows.items():
+        whole = [summary(rows[label]) for label in labels]
+        cells = [f"{c:.0f} @ {p:.3f}" for c, p in whole]
+        cells.append(f"{whole[0][0] / max(whole[1][0], 1e-9):.1%}")
+        if name in (MOVERS_SEQUENCE, CROSSERS_SEQUENCE):
+            movers = {label: summary(rows[label], movers=True) for label in labels}
+            cells += [f"{c:.1f} @ {p:.3f}" for c, p in (movers[x] for x in on_movers)]
+            cells.append(f"{movers[labels[0]][0] / max(movers[fundamental][0], 1e-9):.2f}")
+        else:
+            cells += ["-"] * 4
+        print(f"| {name} | " + " | ".join(cells) + " |")
 
 
 def main(argv=None) -> int:
@@ -271,7 +325,7 @@ def main(argv=None) -> int:
     )
     print("| sequence | median flow px | " + " | ".join(methods) + " |")
     print("|---|---|" + "---|" * len(methods))
-    occlusions, track_rows, mover_rows = {}, {}, {}
+    occlusions, track_rows, mover_rows, stream_rows = {}, {}, {}, {}
     for name, sequence in made.items():
         flows = []
         for t in range(len(sequence.frames) - 1):
@@ -281,10 +335,15 @@ def main(argv=None) -> int:
         results = {}
         for label, method in methods.items():
             if isinstance(method, dict):
-                results[label], occlusion, tracks = dac_stream(sequence, method)
+                results[label], occlusion, tracks, placed = dac_stream(
+                    sequence, method, None if method else CHECKS
+                )
                 if not method:
                     occlusions[name] = occlusion
                     dac_long = score(sequence, tracks)[0]
+                    stream_rows[name] = {label: results[label]} | {
+                        check or STREAM_PLACEMENTS: rows for check, rows in placed.items()
+                    }
             elif method is alignment_method:
                 checked = per_pair(sequence, method, checks)
                 results[label] = checked.pop("")
@@ -311,6 +370,7 @@ def main(argv=None) -> int:
             summary(results[fundamental], movers=True)[0], 1e-9
         )
         print(f"| {name} | {share:.0%} | " + " | ".join(cells) + f" | {ratio:.2f} |")
+    stream_table(stream_rows)
     print(f"\nTracks correct for >= {LONG} frames:\n")
     print("| sequence | DAC | chained KLT | DAC / KLT |")
     print("|---|---|---|---|")

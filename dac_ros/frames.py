@@ -159,6 +159,11 @@ class PairResult:
     the ``track_ids2`` of the pair before unless ``reset_before``. ``track_lengths2``
     (uint32) counts the frames each current feature's track has been seen in, this one
     included.
+
+    The track rescue's part: ``placements`` (P, 2) int64 ``(i, j)``, keypoints1[i] placed
+    by the alignment as keypoints2[j] (:attr:`~dac_ros.tracks.Alignment.placed`; empty
+    without the rescue). DAC decides which of them are matches; they are what a KLT front
+    end would output before its checks (``bench/forward.py`` compares the two).
     """
 
     keypoints1: np.ndarray
@@ -181,6 +186,7 @@ class PairResult:
     seeds: tuple[str, ...] = ()  # what placed the alignment's features: ("gyro",) or none
     states1: np.ndarray = field(default_factory=lambda: np.zeros(0, np.uint8))  # (N1,) uint8
     states2: np.ndarray = field(default_factory=lambda: np.zeros(0, np.uint8))  # (N2,) uint8
+    placements: np.ndarray = field(default_factory=lambda: np.zeros((0, 2), np.int64))
 
     @property
     def not_visible1(self) -> np.ndarray:

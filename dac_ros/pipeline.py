@@ -528,6 +528,7 @@ class FrameMatcher:
             seeds=("gyro",) if gyro_placed else (),
             visible_ncc=self.config.visible_ncc,
             dropped=_dropped(matched, result.matches),
+            placements=None if alignment is None else alignment.placed,
         )
 
     def _detect(
@@ -680,9 +681,11 @@ def _pair_result(
     seeds: tuple[str, ...] = (),
     visible_ncc: float = VISIBLE_NCC,
     dropped: np.ndarray | None = None,
+    placements: np.ndarray | None = None,
 ) -> PairResult:
     """The pair as :meth:`FrameMatcher.process` returns it, with its occlusion maps
-    (:func:`~dac_ros.visibility.pair_states`; ``dropped``: DAC's matches the checks dropped).
+    (:func:`~dac_ros.visibility.pair_states`; ``dropped``: DAC's matches the checks dropped)
+    and the track rescue's ``placements`` ((P, 2) int64; None: none).
     """
     assert previous.gray is not None and current.gray is not None  # described frames
     states1, states2 = pair_states(
@@ -717,6 +720,7 @@ def _pair_result(
         seeds=seeds,
         states1=states1,
         states2=states2,
+        placements=np.zeros((0, 2), np.int64) if placements is None else placements,
     )
 
 

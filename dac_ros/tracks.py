@@ -32,7 +32,10 @@ class Alignment(NamedTuple):
     ``motion``, the homography most of them agree on (:func:`~dac_ros.prior.fit_motion` with
     the ``prior.fit_*`` settings; None: no fit, or ``prior.mode`` is not "stream");
     ``coarse_searched``: the coarse pass ran on the pair (where nothing predicted the motion),
-    and ``coarse`` is what it found (None: no motion).
+    and ``coarse`` is what it found (None: no motion); ``placed`` (P, 2) int64 ``(i, j)``:
+    the previous frame's feature i (``basis.xy[i]``) is this frame's feature j (the
+    features :func:`aligned_rescue` returns), placed where it was found (None: nothing
+    placed, no rescue).
     """
 
     origins: np.ndarray
@@ -40,6 +43,7 @@ class Alignment(NamedTuple):
     motion: MotionFit | None = None
     coarse_searched: bool = False
     coarse: MotionPrior | None = None
+    placed: np.ndarray | None = None
 
 
 class AlignmentBasis(NamedTuple):
@@ -145,9 +149,17 @@ def aligned_rescue(
         search.from_the_fit(fit, predictions, predicted=bool(motions))
     check(deadline, "track rescue")
     known = np.flatnonzero(np.all(np.isfinite(search.found), axis=1))
-    alignment = Alignment(search.origins[known], search.found[known], fit, coarse_searched, coarse)
-    features, ages, displacement = _placed(
+    features, ages, displacement, placed = _placed(
         features, smoothed, detector, search, known, basis.ages[longest_first], config.rescue
+    )
+    detected = len(features) - len(placed)
+    alignment = Alignment(
+        search.origins[known],
+        search.found[known],
+        fit,
+        coarse_searched,
+        coarse,
+        np.column_stack([longest_first[placed], detected + np.arange(len(placed))]),
     )
     own = AlignmentBasis(
         gray.copy(),
@@ -170,12 +182,13 @@ def _placed(
     known: np.ndarray,
     ages: np.ndarray,
     rescue: RescueConfig,
-) -> tuple[susan.SusanFeatures, np.ndarray, np.ndarray]:
+) -> tuple[susan.SusanFeatures, np.ndarray, np.ndarray, np.ndarray]:
     """The frame's features with those ``search`` found (``known``: their indices) placed:
     each inside the detector's border and ``rescue.spacing_px`` from one placed before,
     a detection that close dropped as the same corner, the placed ones after the detections
     in the places of the weakest; with each feature's age (``ages``: the origins' tracks,
-    + 1 once placed; 1 for a detection) and displacement (0 for a detection), px.
+    + 1 once placed; 1 for a detection) and displacement (0 for a detection), px; and the
+    indices into ``search.origins`` of those placed, in their order at the end.
     """
     origins, found = search.origins, search.found
     placed = known[detector.inside(found[known], smoothed.shape)]
@@ -191,7 +204,7 @@ def _placed(
     detected = len(features) - len(placed)
     ages = np.concatenate([np.ones(detected, np.uint32), ages[placed] + np.uint32(1)])
     displacement = np.concatenate([np.zeros((detected, 2)), found[placed] - origins[placed]])
-    return features, ages, displacement
+    return features, ages, displacement, placed
 
 
 #: The wide search's rest, put off for the coarse pass: (indices, starts (K, 2) px, how).

@@ -197,6 +197,33 @@ def test_the_rescue_takes_its_numbers_from_the_rescue_settings():
 
 
 @pytest.mark.jit_only
+def test_a_pair_says_which_features_the_rescue_placed_and_where():
+    """``PairResult.placements``: each of the previous frame's features the alignment placed,
+    with the current feature it became: where the truth puts it, each feature at most once,
+    the placed ones after the detections; DAC's matches are mostly placements. None without
+    the rescue.
+    """
+    seq = astronaut_sequence(4, seed=5)
+    matcher = FrameMatcher(pipeline_config())
+    results = [matcher.process(frame, t * 33_000_000) for t, frame in enumerate(seq.frames)]
+    for t, result in enumerate(results[1:], start=1):
+        i, j = result.placements.T
+        assert result.placements.dtype == np.int64
+        assert len(np.unique(i)) == len(i) and len(np.unique(j)) == len(j)
+        assert len(i) >= 0.8 * len(result.keypoints1), (t, len(i))
+        truth, visible = seq.expected(t - 1, result.keypoints1[i])
+        error = np.linalg.norm(truth - result.keypoints2[j], axis=1)
+        assert np.mean(error[visible] <= 0.5) >= 0.9, (t, np.mean(error[visible] <= 0.5))
+        assert j.min() == len(result.keypoints2) - len(j)  # the placed ones come last
+        placed = {tuple(pair) for pair in result.placements.tolist()}
+        share = np.mean([tuple(pair) in placed for pair in result.matches.tolist()])
+        assert share >= 0.9, (t, share)
+    off = FrameMatcher(pipeline_config({"pipeline.rescue_alignment": False}))
+    unplaced = [off.process(frame, t * 33_000_000) for t, frame in enumerate(seq.frames[:2])]
+    assert unplaced[1].placements.shape == (0, 2)
+
+
+@pytest.mark.jit_only
 def test_the_rescue_reads_nothing_of_dacs_matches():
     """A frame's alignment is a function of the frame before's basis alone (what the
     detection worker has while DAC matches that frame): with DAC's results of the pair
