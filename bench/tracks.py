@@ -16,7 +16,9 @@ Methods
 - DAC: ``FrameMatcher`` with the pipeline's defaults (motion prior and track rescue by
   alignment on), and with the previous defaults (:data:`PREVIOUS_DEFAULTS`: every
   pair a cold start, no rescue); a track is the chain of keypoints sharing a track id
-  (``PairResult.track_ids1/2``).
+  (``PairResult.track_ids1/2``). Beside it, the same stream's track rescue without DAC:
+  its placements (``PairResult.placements``) chained into tracks, what a KLT front end
+  would make of them (its time per frame is the stream's).
 - KLT (VINS-style), at DAC's budget: goodFeaturesToTrack(1000, 0.01, 10) topped up every
   frame to 1000 features at least 10 px from the tracked ones, pyramidal LK (21x21, 3
   levels) with a forward-backward check (1 px); a track ends when LK or the check fails.
@@ -47,6 +49,8 @@ from checks import CHECKS
 from common import TUNED_SCENES, gray_pictures
 
 PICTURES = ("astronaut", "coffee", "chelsea")
+#: The DAC (defaults) stream's placements chained without DAC (:func:`placement_tracks`).
+PLACEMENTS = "DAC's placements alone, chained (no DAC)"
 LONG = 10
 LENGTH_BINS = ((1, 1), (2, 4), (5, 9), (10, 19), (20, 10**9))
 
@@ -95,9 +99,13 @@ PREVIOUS_DEFAULTS = {
 
 
 def dac_tracks(frames, settings=None):
-    """({track id: [(frame, x, y), ...]}, per-frame ms) from the pipeline's track ids."""
+    """({track id: [(frame, x, y), ...]}, per-frame ms) from the pipeline's track ids; the
+    same stream's placements chained into tracks are kept for :func:`placement_tracks`.
+    """
     matcher = FrameMatcher(pipeline_config(settings))
     tracks: dict[int, list] = {}
+    placed: dict[int, list] = {}
+    ids = np.zeros(0, np.int64)
     times = []
     for t, frame in enumerate(frames):
         start = time.perf_counter()
@@ -105,7 +113,39 @@ def dac_tracks(frames, settings=None):
         times.append(1000 * (time.perf_counter() - start))
         if result is not None:
             add_pair_to_tracks(tracks, t, result)
+            ids = _chain_placements(placed, t, result, ids)
+    _PLACED[id(frames)] = (placed, times[1:])
     return tracks, times[1:]
+
+
+#: The placements' tracks of the last :func:`dac_tracks` run on each frame list (by its id).
+_PLACED: dict[int, tuple[dict, list]] = {}
+
+
+def placement_tracks(frames):
+    """The track rescue's placements of the DAC (defaults) stream on ``frames`` (run first)
+    chained into tracks, as a KLT front end would chain them without DAC: a current feature
+    placed from previous feature i continues i's track, any other starts one. The ms per
+    frame are the stream's.
+    """
+    return _PLACED[id(frames)]
+
+
+def _chain_placements(placed: dict, t: int, result, previous_ids: np.ndarray) -> np.ndarray:
+    """Append frame ``t``'s keypoints to the placements' ``placed`` tracks; returns the
+    current frame's track ids (``previous_ids``: the previous frame's, empty at the start or
+    after a reset).
+    """
+    if t == 1 or result.reset_before or len(previous_ids) != len(result.keypoints1):
+        previous_ids = np.arange(len(result.keypoints1)) + max(placed, default=-1) + 1
+        for track, (x, y) in zip(previous_ids.tolist(), result.keypoints1):
+            placed.setdefault(track, []).append((t - 1, float(x), float(y)))
+    ids = np.arange(len(result.keypoints2)) + max(placed, default=-1) + 1
+    i, j = result.placements.T
+    ids[j] = previous_ids[i]
+    for track, (x, y) in zip(ids.tolist(), result.keypoints2):
+        placed.setdefault(track, []).append((t, float(x), float(y)))
+    return ids
 
 
 def add_pair_to_tracks(tracks: dict, t: int, result) -> None:
@@ -239,6 +279,7 @@ def main(argv=None):
     totals = {}
     methods = (
         ("DAC (defaults)", lambda frames: dac_tracks(frames, settings)),
+        (PLACEMENTS, placement_tracks),
         (
             "DAC, previous defaults (cold start, no rescue)",
             lambda frames: dac_tracks(frames, PREVIOUS_DEFAULTS),
