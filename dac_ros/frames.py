@@ -21,7 +21,7 @@ from .coarse import coarse_frame
 from .config import PipelineConfig
 from .dac import DacResult
 from .detector import Detector
-from .parallax import parallax_field, placed_seen_from_first
+from .parallax import coherent_seen_from_first, parallax_field, placed_seen_from_first
 from .prior import PriorSource
 from .tracks import Alignment, AlignmentBasis, aligned_rescue
 from .visibility import OCCLUDED, OUT_OF_VIEW
@@ -294,7 +294,9 @@ def frame_attributes(
     ``alignment`` found a motion (the "aligned" prior's), the same features seen from that
     motion (:func:`~dac_ros.attributes.attributes_seen_from`; else None), with coordinates
     corrected by the alignment's local motion where it shows parallax (``prior.parallax``:
-    :func:`~dac_ros.parallax.placed_seen_from_first`). The frame is smoothed once for both
+    :func:`~dac_ros.parallax.placed_seen_from_first`), else those of the placements that move
+    coherently off the homography by their own motion
+    (:func:`~dac_ros.parallax.coherent_seen_from_first`). The frame is smoothed once for both
     (:func:`~dac_ros.attributes.patch_source`).
     """
     motion = alignment.motion if alignment is not None else None
@@ -323,11 +325,16 @@ def frame_attributes(
         if config.prior.parallax and {"x", "y"} <= set(columns)
         else None
     )
-    if field is not None and field.shows_parallax:
+    if field is None:
+        return attributes, aligned
+    x, y = columns.index("x"), columns.index("y")
+    if field.shows_parallax:
         assert alignment is not None  # (a field comes from one)
         seen = placed_seen_from_first(field, alignment, features.xy)
-        aligned[:, columns.index("x")] = seen[:, 0]
-        aligned[:, columns.index("y")] = seen[:, 1]
+    else:
+        seen = coherent_seen_from_first(field, features.xy, aligned[:, [x, y]])
+    aligned[:, x] = seen[:, 0]
+    aligned[:, y] = seen[:, 1]
     return attributes, aligned
 
 

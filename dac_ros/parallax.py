@@ -34,6 +34,7 @@ and they are at least ``min_share`` of all placements (the ``parallax.*`` settin
 from __future__ import annotations
 
 from dataclasses import dataclass
+from dataclasses import field as dataclass_field
 
 import numpy as np
 
@@ -53,6 +54,7 @@ __all__ = [
     "RADIUS_PX",
     "ParallaxField",
     "agreeing",
+    "coherent_seen_from_first",
     "neighbourhood_correlation",
     "parallax_field",
     "placed_seen_from_first",
@@ -78,7 +80,9 @@ class ParallaxField:
     """The alignment's residual field: ``sites`` (K, 2) px in frame 2, the placements that vote
     (all but the ambiguous ones off the homography), ``offsets`` (K, 2) px their residuals from
     ``homography`` (3, 3, frame 1 -> frame 2); ``coherent`` placements off it coherently, a
-    ``share`` of all the alignment's placements; ``settings`` the check's.
+    ``share`` of all the alignment's placements; ``settings`` the check's;
+    ``coherent_sites`` (C, 2) px those placements in frame 2 and ``coherent_origins`` (C, 2)
+    px where they came from in frame 1.
     """
 
     sites: np.ndarray
@@ -87,6 +91,8 @@ class ParallaxField:
     coherent: int
     share: float
     settings: ParallaxConfig = DEFAULT_PARALLAX
+    coherent_sites: np.ndarray = dataclass_field(default_factory=lambda: np.zeros((0, 2)))
+    coherent_origins: np.ndarray = dataclass_field(default_factory=lambda: np.zeros((0, 2)))
 
     @property
     def shows_parallax(self) -> bool:
@@ -115,18 +121,17 @@ def parallax_field(
     alignment: Alignment | None, gray: np.ndarray, settings: ParallaxConfig = DEFAULT_PARALLAX
 ) -> ParallaxField | None:
     """The residual field of ``alignment`` in frame 2 (``gray``, (H, W) uint8, where it placed
-    the features), with its coherent count (module docstring; 0, uncounted, where fewer than
-    ``settings.min_coherent`` placements are off the homography at all); None without a
-    motion.
+    the features), with its coherent placements (module docstring); None without a motion.
     """
     if alignment is None or alignment.motion is None:
         return None
     homography = np.asarray(alignment.motion.homography, np.float64)
     found = np.asarray(alignment.found, np.float64).reshape(-1, 2)
-    predicted = transformed(homography, alignment.origins)
+    origins = np.asarray(alignment.origins, np.float64).reshape(-1, 2)
+    predicted = transformed(homography, origins)
     residual = found - predicted
     off = np.hypot(*residual.T) > settings.off_model_px
-    if off.sum() < settings.min_coherent:  # (the common case: nothing to correlate or count)
+    if not off.any():  # (the common case: nothing to correlate or count)
         return ParallaxField(found, residual, homography, 0, 0.0, settings)
     ambiguous = np.zeros(len(found), bool)
     correlated = neighbourhood_correlation(gray, found[off], predicted[off])
@@ -138,8 +143,17 @@ def parallax_field(
         found[candidates], sites, offsets, GATE_NEIGHBOURS, RADIUS_PX, True
     )
     close = np.hypot(*(residual[candidates] - median).T) < settings.agree_px
-    coherent = int(((count >= MIN_NEIGHBOURS) & close).sum())
-    return ParallaxField(sites, offsets, homography, coherent, coherent / len(found), settings)
+    coherent = np.flatnonzero(candidates)[(count >= MIN_NEIGHBOURS) & close]
+    return ParallaxField(
+        sites,
+        offsets,
+        homography,
+        len(coherent),
+        len(coherent) / len(found),
+        settings,
+        found[coherent],
+        origins[coherent],
+    )
 
 
 def placed_seen_from_first(
@@ -158,6 +172,36 @@ def placed_seen_from_first(
         return seen
     back, count = local_median(
         points, found, np.asarray(alignment.origins, np.float64) - found, 1, OWN_PX, False
+    )
+    placed = count > 0
+    seen[placed] = points[placed] + back[placed]
+    return seen
+
+
+def coherent_seen_from_first(
+    field: ParallaxField, points: np.ndarray, seen: np.ndarray
+) -> np.ndarray:
+    """(N, 2) px: ``seen`` ((N, 2) px, frame 2's ``points`` seen from frame 1 by the
+    homography) with each feature that is one of ``field``'s coherent placements (within
+    OWN_PX of one) at that placement's origin, its own motion.
+
+    Where the field shows no parallax (too few such placements for a field: an object that
+    moves on its own over a small part of the frame, one box nearer than the rest), these
+    placements still agree with each other and not with the homography; seen through it,
+    they lie their own motion's residual away from their twins (tens of px), beyond
+    DAC's delta-sphere.
+    """
+    points = np.asarray(points, np.float64).reshape(-1, 2)
+    seen = np.array(seen, np.float64).reshape(-1, 2)
+    if not len(points) or not len(field.coherent_sites):
+        return seen
+    back, count = local_median(
+        points,
+        field.coherent_sites,
+        field.coherent_origins - field.coherent_sites,
+        1,
+        OWN_PX,
+        False,
     )
     placed = count > 0
     seen[placed] = points[placed] + back[placed]

@@ -701,20 +701,23 @@ def test_the_detection_process_gives_this_process_detection_and_says_when_it_fai
         assert matcher.detections_used == 2 and len(pair.matches) > 100
         assert matcher.rescues_used == 2  # the alignment done in the worker process too
         from dac_ros.attributes import attributes_seen_from, compute_attributes
+        from dac_ros.frames import frame_attributes
 
         np.testing.assert_array_equal(
             second.attributes, compute_attributes(frames[1], second.rescued, config.attributes)
         )
-        np.testing.assert_array_equal(
-            second.aligned_attributes,
-            attributes_seen_from(
-                frames[1],
-                second.rescued,
-                second.attributes,
-                second.alignment.motion.homography,
-                config.attributes,
-            ),
+        raw, aligned = frame_attributes(frames[1], second.rescued, second.alignment, config)
+        np.testing.assert_array_equal(second.attributes, raw)
+        np.testing.assert_array_equal(second.aligned_attributes, aligned)
+        # seen from the homography, but for the occluder's placements, which keep their own
+        # motion (coherent off the homography: parallax.coherent_seen_from_first)
+        homography = second.alignment.motion.homography
+        seen = attributes_seen_from(
+            frames[1], second.rescued, second.attributes, homography, config.attributes
         )
+        differs = np.any(aligned != seen, axis=1)
+        assert 0 < differs.sum() <= 0.1 * len(differs)
+        np.testing.assert_array_equal(aligned[:, 2:], seen[:, 2:])  # only x and y
         plain = FrameMatcher(config)
         plain.process(frames[0], 0)
         assert _pair_figures(plain.process(frames[1], ns(1 / 30))) == _pair_figures(pair)
