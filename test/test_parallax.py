@@ -118,6 +118,66 @@ def test_a_placement_is_seen_from_its_own_origin():
     assert (np.hypot(*(field.seen_from_first(found) - origins).T) > 1.0).sum() >= 5
 
 
+def test_placements_moving_on_their_own_keep_their_motion_where_there_is_no_parallax():
+    """A patch a twentieth of the frame moving 30 px beyond the homography: too few coherent
+    placements for a field, but each of them is seen from its own origin, the rest through H.
+    """
+    origins = GRID
+    inside = (origins[:, 0] >= 300) & (origins[:, 0] < 440) & (origins[:, 1] >= 200)
+    inside &= origins[:, 1] < 300
+    found = origins + [12.0, -5.0] + np.where(inside[:, None], [30.0, 0.0], [0.0, 0.0])
+    field = parallax.parallax_field(_alignment(origins, found), _texture())
+    # those at the patch's outline have background placements among their nearest: not
+    # coherent (26 of its 35)
+    coherent = (origins[:, None] == field.coherent_origins[None]).all(axis=2).any(axis=1)
+    assert not field.shows_parallax and 20 <= field.coherent == coherent.sum() <= inside.sum()
+    assert not (coherent & ~inside).any()
+    others = np.array([[400.5, 200.25], [100.0, 300.0]])
+    points = np.concatenate([found, others])
+    through_h = points - [12.0, -5.0]
+    seen = parallax.coherent_seen_from_first(field, points, through_h)
+    np.testing.assert_allclose(seen[: len(found)][coherent], origins[coherent], atol=1e-9)
+    np.testing.assert_array_equal(seen[: len(found)][~coherent], through_h[: len(found)][~coherent])
+    np.testing.assert_array_equal(seen[len(found) :], through_h[len(found) :])
+
+
+@pytest.mark.jit_only
+def test_dac_keeps_the_placements_of_an_occluder_that_moves_on_its_own():
+    """The synthetic sequence's occluder, 140 x 110 px, crossing at 30 px a frame beyond the
+    camera's motion: seen through the homography its placements lay 30 px from their twins
+    (DAC kept none of its correct ones, measured before the rule); by their own motion DAC
+    keeps most, and the rest of the frame as before.
+    """
+    from skimage.data import astronaut
+
+    from dac_ros.pipeline import FrameMatcher
+    from dac_ros.synthetic_sequence import make_sequence
+
+    gray = cv2.cvtColor(astronaut(), cv2.COLOR_RGB2GRAY)
+    sequence = make_sequence(gray, 6, seed=5, occluder_speed=30.0)
+    matcher = FrameMatcher(pipeline_config())
+    on_occluder, kept_on_occluder, visible, kept = 0, 0, 0, 0
+    for t, frame in enumerate(sequence.frames):
+        result = matcher.process(frame, t * 33_000_000)
+        if result is None:
+            continue
+        i, j = result.placements.T
+        first = result.keypoints1[i]
+        x0, y0, x1, y1 = sequence.boxes[t - 1]
+        on = (first[:, 0] >= x0) & (first[:, 0] < x1) & (first[:, 1] >= y0) & (first[:, 1] < y1)
+        truth, seen = sequence.expected(t - 1, first)
+        right = seen & (np.linalg.norm(truth - result.keypoints2[j], axis=1) <= 1.0)
+        matched = {tuple(pair) for pair in result.matches.tolist()}
+        accepted = np.array([tuple(pair) in matched for pair in result.placements.tolist()])
+        on_occluder += (right & on).sum()
+        kept_on_occluder += (right & on & accepted).sum()
+        visible += right.sum()
+        kept += (right & accepted).sum()
+    assert on_occluder >= 150
+    assert kept_on_occluder >= 0.7 * on_occluder, (kept_on_occluder, on_occluder)  # 130 / 168 (0 before)
+    assert kept >= 0.98 * visible, (kept, visible)
+
+
 def test_far_from_every_placement_the_homography_alone_predicts():
     origins = GRID[GRID[:, 0] < 400]
     found = origins + [12.0, -5.0] + _two_depths(origins)
