@@ -174,7 +174,8 @@ def test_dac_keeps_the_placements_of_an_occluder_that_moves_on_its_own():
         visible += right.sum()
         kept += (right & accepted).sum()
     assert on_occluder >= 150
-    assert kept_on_occluder >= 0.7 * on_occluder, (kept_on_occluder, on_occluder)  # 130 / 168 (0 before)
+    # 130 of 168 (none before the rule)
+    assert kept_on_occluder >= 0.7 * on_occluder, (kept_on_occluder, on_occluder)
     assert kept >= 0.98 * visible, (kept, visible)
 
 
