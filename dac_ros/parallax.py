@@ -166,16 +166,9 @@ def placed_seen_from_first(
     several px); any other :meth:`ParallaxField.seen_from_first`.
     """
     points = np.asarray(points, np.float64).reshape(-1, 2)
-    seen = field.seen_from_first(points)
-    found = np.asarray(alignment.found, np.float64).reshape(-1, 2)
-    if not len(points) or not len(found):
-        return seen
-    back, count = local_median(
-        points, found, np.asarray(alignment.origins, np.float64) - found, 1, OWN_PX, False
+    return _at_own_origins(
+        points, field.seen_from_first(points), alignment.found, alignment.origins
     )
-    placed = count > 0
-    seen[placed] = points[placed] + back[placed]
-    return seen
 
 
 def coherent_seen_from_first(
@@ -193,15 +186,20 @@ def coherent_seen_from_first(
     """
     points = np.asarray(points, np.float64).reshape(-1, 2)
     seen = np.array(seen, np.float64).reshape(-1, 2)
-    if not len(points) or not len(field.coherent_sites):
+    return _at_own_origins(points, seen, field.coherent_sites, field.coherent_origins)
+
+
+def _at_own_origins(
+    points: np.ndarray, seen: np.ndarray, found: np.ndarray, origins: np.ndarray
+) -> np.ndarray:
+    """``seen`` (N, 2) px, changed in place: each of ``points`` (N, 2) px within OWN_PX of one
+    of the placements ``found`` (K, 2) px at that placement's origin (``origins``, (K, 2) px).
+    """
+    found = np.asarray(found, np.float64).reshape(-1, 2)
+    if not len(points) or not len(found):
         return seen
     back, count = local_median(
-        points,
-        field.coherent_sites,
-        field.coherent_origins - field.coherent_sites,
-        1,
-        OWN_PX,
-        False,
+        points, found, np.asarray(origins, np.float64).reshape(-1, 2) - found, 1, OWN_PX, False
     )
     placed = count > 0
     seen[placed] = points[placed] + back[placed]
