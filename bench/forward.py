@@ -148,15 +148,55 @@ def movers_share(sequence) -> float:
 
 
 def pair_figures(sequence, t, p1, p2, matches):
-    """(correct, matched, correct on the movers, matched on the movers) at 3 px for
-    ``matches`` of frame t (on the movers: frame t's feature lies on a moving rectangle).
+    """(correct, matched, correct on the movers, matched on the movers, and the wrong ones by
+    kind: at a depth edge, hidden, out of view) at 3 px for ``matches`` of frame t (on the
+    movers: frame t's feature lies on a moving rectangle; kinds: :func:`wrong_kinds`).
     """
     if not len(matches):
-        return 0, 0, 0, 0
-    first = p1[matches[:, 0]]
-    correct = sequence.correct(t, first, p2[matches[:, 1]])
+        return 0, 0, 0, 0, 0, 0, 0
+    first, second = p1[matches[:, 0]], p2[matches[:, 1]]
+    correct = sequence.correct(t, first, second)
     moving = on_movers(sequence, t, first)
-    return int(correct.sum()), len(matches), int(correct[moving].sum()), int(moving.sum())
+    edge, hidden, out = wrong_kinds(sequence, t, first[~correct], second[~correct])
+    return (
+        int(correct.sum()),
+        len(matches),
+        int(correct[moving].sum()),
+        int(moving.sum()),
+        int(edge.sum()),
+        int(hidden.sum()),
+        int(out.sum()),
+    )
+
+
+KLT_LABEL = "KLT (GFTT 1000 + LK, fwd-bwd)"
+#: A wrong match is "at a depth edge" where another surface, nearer or farther by 10 % of the
+#: depth, lies this close to its frame-1 feature (px).
+DEPTH_EDGE_PX = 4
+
+
+def wrong_kinds(sequence, t, first, second):
+    """What wrong matches ``first`` (frame t) -> ``second`` (frame t + 1), (M, 2) px each, are,
+    as (M,) bool each, one kind a match: ``edge``, another surface (nearer or farther by 10 %)
+    within :data:`DEPTH_EDGE_PX` px of the feature: a T-junction, the corner a nearer
+    surface's outline makes with the texture behind it, which slides along the outline as
+    the two surfaces move apart, or a feature whose window straddles both surfaces; else
+    ``hidden`` (behind a nearer surface in frame t + 1) or ``out`` (out of view).
+    """
+    codes = sequence.visibility(t, first)
+    depth, _ = sequence.cast(t, first)
+    edge = np.zeros(len(first), bool)
+    for radius in range(1, DEPTH_EDGE_PX + 1):
+        pending = np.flatnonzero(~edge)
+        if not len(pending):
+            break
+        angles = np.linspace(0, 2 * np.pi, 8 * radius, endpoint=False)
+        offsets = radius * np.column_stack([np.cos(angles), np.sin(angles)])
+        around = (first[pending, None, :] + offsets[None]).reshape(-1, 2)
+        near_depth, _ = sequence.cast(t, around)
+        ratio = near_depth.reshape(len(pending), -1) / depth[pending, None]
+        edge[pending[np.any((ratio < 0.9) | (ratio > 1 / 0.9), axis=1)]] = True
+    return edge, (codes == HIDDEN) & ~edge, (codes == OUT_OF_VIEW) & ~edge
 
 
 #: The placements the track rescue keeps: inside SUSAN's mask border (5 px, full mode).
@@ -247,13 +287,42 @@ def summary(rows, movers=False):
     """(mean correct per pair, P@3) over ``rows`` (of :func:`pair_figures`; on the movers
     with ``movers``).
     """
-    table = np.array(rows, float).reshape(-1, 4)
+    table = np.array(rows, float).reshape(-1, 7)
     correct, matched = (table[:, 2], table[:, 3]) if movers else (table[:, 0], table[:, 1])
     return correct.mean(), correct.sum() / max(matched.sum(), 1)
 
 
 #: The stream's own placements: what the track rescue of DAC's stream gave DAC, pair by pair.
 STREAM_PLACEMENTS = "the stream's placements (no DAC)"
+
+
+def wrong_summary(rows):
+    """Per pair: (wrong, at a depth edge, hidden, out of view) of ``rows``
+    (:func:`pair_figures`).
+    """
+    table = np.array(rows, float).reshape(-1, 7)
+    return (table[:, 1] - table[:, 0]).mean(), *table[:, 4:7].mean(axis=0)
+
+
+def wrong_table(results, labels) -> None:
+    """What the wrong matches are, per sequence (``results``: {sequence: {label: rows}})."""
+    print(
+        "\nThe wrong matches (> 3 px from the truth, or of a feature not visible in frame 2) "
+        "by kind, per pair: at a depth edge (another surface, nearer or farther by 10 %, within "
+        f"{DEPTH_EDGE_PX} px of the feature: T-junctions, which slide along a nearer "
+        "surface's outline, and windows on two surfaces), else hidden or out of view in "
+        "frame 2, the rest on the feature's own surface, away from any depth edge:\n"
+    )
+    print("| sequence | method | wrong | at a depth edge | hidden | out of view | the rest |")
+    print("|---|---|---|---|---|---|---|")
+    for name, by_label in results.items():
+        for label in labels:
+            wrong, edge, hidden, out = wrong_summary(by_label[label])
+            rest = wrong - edge - hidden - out
+            print(
+                f"| {name} | {label} | {wrong:.1f} | {edge:.1f} | {hidden:.1f} | "
+                f"{out:.1f} | {rest:.1f} |"
+            )
 
 
 def stream_table(stream_rows) -> None:
@@ -314,7 +383,7 @@ def main(argv=None) -> int:
         "DAC without the coherence check": {"refine.coherence_px": 0.0},
         placements: alignment_method,
         **{f"placements {label}": None for label in checks},
-        "KLT (GFTT 1000 + LK, fwd-bwd)": klt_method,
+        KLT_LABEL: klt_method,
         "ORB(1000) + BF cross-check": orb_method,
     }
     print(
@@ -325,7 +394,7 @@ def main(argv=None) -> int:
     )
     print("| sequence | median flow px | " + " | ".join(methods) + " |")
     print("|---|---|" + "---|" * len(methods))
-    occlusions, track_rows, mover_rows, stream_rows = {}, {}, {}, {}
+    occlusions, track_rows, mover_rows, stream_rows, wrong_rows = {}, {}, {}, {}, {}
     for name, sequence in made.items():
         flows = []
         for t in range(len(sequence.frames) - 1):
@@ -354,6 +423,7 @@ def main(argv=None) -> int:
         print(f"| {name} | {np.median(flows):.1f} | " + " | ".join(cells) + " |", flush=True)
         if name in (MOVERS_SEQUENCE, CROSSERS_SEQUENCE):
             mover_rows[name] = (movers_share(sequence), results)
+        wrong_rows[name] = results | {STREAM_PLACEMENTS: stream_rows[name][STREAM_PLACEMENTS]}
         klt_long = score(sequence, klt_tracks(sequence.frames)[0])[0]
         track_rows[name] = (dac_long, klt_long)
     fundamental = f"placements + RANSAC F ({FUNDAMENTAL_PX:g} px)"
@@ -371,6 +441,7 @@ def main(argv=None) -> int:
         )
         print(f"| {name} | {share:.0%} | " + " | ".join(cells) + f" | {ratio:.2f} |")
     stream_table(stream_rows)
+    wrong_table(wrong_rows, [next(iter(methods)), STREAM_PLACEMENTS, KLT_LABEL])
     print(f"\nTracks correct for >= {LONG} frames:\n")
     print("| sequence | DAC | chained KLT | DAC / KLT |")
     print("|---|---|---|---|")
