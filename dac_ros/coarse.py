@@ -34,9 +34,12 @@ SEARCH_EPOCHS = 1
 #: Frame 2 is described at these scales in turn (its patches read that much wider), until
 #: one gives a motion: the patches tolerate a zoom of about 15 %, so these cover 0.7-1.45.
 SEARCH_SCALES = (1.0, 1.25, 0.8)
-#: The search's homography must explain at least this share of its matches (DAC with the
-#: prior it gives is checked as any pair's, :func:`dac_ros.pair_matching.match_pair`).
-SEARCH_MIN_INLIER_RATIO = 0.25
+#: The search's homography must explain at least this share of its matches, besides the
+#: ``prior.min_support`` inliers any fit needs (DAC with the prior it gives is checked as any
+#: pair's, :func:`dac_ros.pair_matching.match_pair`). On a periodic texture the search,
+#: without coordinates, confuses the repeats: on ``bench/wide.py``'s brick pairs 18-25 % of
+#: its matches were right, and 0.25 left every step beyond 100 px / 12 deg without a motion.
+SEARCH_MIN_INLIER_RATIO = 0.15
 
 
 def coarse_frame(gray: np.ndarray, prior: PriorConfig) -> np.ndarray | None:

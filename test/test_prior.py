@@ -180,6 +180,42 @@ def test_the_coarse_pass_finds_any_turn_and_a_shift_beyond_the_pyramids_reach(tr
     assert correct_matches(aligned, motion).sum() >= 1.5 * correct_matches(warm, motion).sum()
 
 
+def periodic_pair(
+    translation_px: float, degrees: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A brick wall (scikit-image's, 640 x 480) and the same turned by ``degrees`` about the
+    centre and shifted by ``translation_px`` along x, each with 2 grey levels of noise: the
+    frames and the motion (3, 3) frame 1 px -> frame 2 px.
+    """
+    from skimage.data import brick
+
+    wall = cv2.resize(brick(), (640, 480), interpolation=cv2.INTER_AREA)
+    motion = np.vstack([cv2.getRotationMatrix2D((320.0, 240.0), degrees, 1.0), [0, 0, 1]])
+    motion[0, 2] += translation_px
+    turned = cv2.warpPerspective(
+        wall, motion, (640, 480), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT_101
+    )
+    rng = np.random.default_rng(3)
+    frames = [
+        np.clip(f + rng.normal(0, 2, f.shape), 0, 255).astype(np.uint8) for f in (wall, turned)
+    ]
+    return frames[0], frames[1], motion
+
+
+@pytest.mark.parametrize(("translation", "degrees"), [(100, 12), (60, 90)])
+def test_the_coarse_pass_finds_the_motion_of_a_periodic_texture(translation, degrees):
+    """On a brick wall the coarse pass's search, with no coordinates to tell the repeats
+    apart, gets only a fifth of its matches right (measured 30 of 120 at 100 px / 12 deg):
+    its homography must explain 15 % of them, and the wall is then matched almost whole
+    (measured 735 of 735 and 729 of 731 correct; with 25 %, no motion and no match).
+    """
+    frame1, frame2, motion = periodic_pair(translation, degrees)
+    pair = match_images(frame1, frame2)
+    assert pair.prior == "aligned"
+    correct = correct_matches(pair, motion)
+    assert correct.sum() >= 600 and correct.mean() >= 0.98
+
+
 def viewpoint_homography(degrees: float, axis_deg: float, focal: float = 500.0) -> np.ndarray:
     """(3, 3): a fronto-parallel plane filling a 640 x 480 view, seen after the camera moved
     round the plane's centre by ``degrees`` about an axis in the image plane at ``axis_deg``
