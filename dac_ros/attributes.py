@@ -30,7 +30,7 @@ import numpy as np
 from numba import njit
 
 from .budget import BLOCK, blocks, check
-from .prior import transformed
+from .prior import homography_jacobians, transformed
 from .susan import SusanFeatures
 
 __all__ = [
@@ -390,7 +390,7 @@ def attributes_seen_from(
         q = transformed(np.linalg.inv(H), p)
     except np.linalg.LinAlgError:
         raise ValueError(f"homography must be invertible, got {H.tolist()}") from None
-    jacobian = _jacobian(H, q)
+    jacobian = homography_jacobians(H, q)
     columns = config.column_names()
     for name, column in (("x", 0), ("y", 1)):
         if name in columns:
@@ -459,15 +459,6 @@ def oriented_patches(
     c, s = scale * np.cos(theta), scale * np.sin(theta)
     rotations = np.stack([np.stack([c, -s], axis=1), np.stack([s, c], axis=1)], axis=1)
     return _patch_descriptor(gray, features.xy, config, deadline, jacobian=rotations, source=source)
-
-
-def _jacobian(H: np.ndarray, q: np.ndarray) -> np.ndarray:
-    """(N, 2, 2) Jacobians dp/dq of ``p = H(q)`` at the points q (N, 2):
-    ``J = (A - p h^T) / w`` with A = H[:2, :2], h = H[2, :2], w = h . q + H[2, 2].
-    """
-    w = q @ H[2, :2] + H[2, 2]
-    p = transformed(H, q)
-    return (H[:2, :2][None] - p[:, :, None] * H[2, :2][None, None, :]) / w[:, None, None]
 
 
 def _patch_sigma(config: AttributeConfig) -> float:

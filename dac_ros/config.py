@@ -63,6 +63,7 @@ class PipelineConfig:
     refine_model: str = "none"
     refine_threshold: float = 3.0
     coherence_px: float = 4.0  # refine.coherence_px (0: off)
+    edge_asymmetry: float = 0.6  # refine.edge_asymmetry (0: off)
     visible_ncc: float = visibility.VISIBLE_NCC  # occlusion.visible_ncc
     detector_name: str = "susan"  # a key of dac_ros.detector.DETECTORS
     rescue: RescueConfig = field(default_factory=RescueConfig)
@@ -153,6 +154,7 @@ def pipeline_config(values: Mapping[str, Any] | None = None) -> PipelineConfig:
         refine_model=v["refine.model"],
         refine_threshold=v["refine.threshold"],
         coherence_px=v["refine.coherence_px"],
+        edge_asymmetry=v["refine.edge_asymmetry"],
         visible_ncc=v["occlusion.visible_ncc"],
         detector_name=v["detector"],
         rescue=_grouped(RescueConfig, "rescue", v),
@@ -406,7 +408,7 @@ GROUP_PURPOSES = {
     "pipeline": "resets and the track rescue",
     "rescue": "the track rescue's alignment (tuned numbers)",
     "parallax": "the parallax check and correction (tuned numbers)",
-    "refine": "checks of the matches: neighbours' motion, a RANSAC model",
+    "refine": "checks of the matches: neighbours' motion, both halves, a RANSAC model",
     "occlusion": "what the occlusion maps call a feature DAC left unmatched",
 }
 

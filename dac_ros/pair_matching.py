@@ -10,6 +10,7 @@ from collections import deque
 from collections.abc import Callable
 from dataclasses import replace
 
+import cv2
 import numpy as np
 
 from .attributes import attributes_seen_from, normalise_pair
@@ -20,14 +21,16 @@ from .dac import DacResult, match
 from .frames import Frame
 from .motion_memory import PREDICTION_MARGIN, MotionMemory
 from .parallax import agreeing, parallax_field
+from .patches import half_asymmetry
 from .prior import (
     MotionPrior,
     cold_dac_config,
     fit_motion,
+    homography_jacobians,
     prediction_errors,
     warm_dac_config,
 )
-from .refine import geometric_inliers
+from .refine import HOMOGRAPHY_METHOD, geometric_inliers
 from .tracks import Alignment
 
 #: A prior is confirmed when the motion of its matches lies within this many times its
@@ -247,6 +250,36 @@ def coherence_checked(
     keep = coherent(
         previous.xy[result.matches[:, 0]], current.xy[result.matches[:, 1]], config.coherence_px
     )
+    return _kept(result, keep)
+
+
+def edge_checked(
+    result: DacResult, previous: Frame, current: Frame, gray: np.ndarray, config: PipelineConfig
+) -> tuple[DacResult, int]:
+    """With ``refine.edge_asymmetry`` a > 0, the matches whose neighbourhoods correlate alike
+    on opposite sides (:func:`~dac_ros.patches.half_asymmetry` <= a, each match's
+    neighbourhood in ``gray`` sampled through the local linear part of the matches'
+    homography, :func:`~dac_ros.prior.homography_jacobians`: a turn or a zoom of the frame
+    changes no half), and how many were dropped.
+
+    A corner that a nearer surface's outline makes with the texture behind it (a
+    T-junction) moves with neither surface: as they move apart it slides along the outline,
+    and every check of its motion passes it, since its neighbours on both surfaces carry
+    it somewhere near. On the forward drive of ``bench/forward.py`` such corners were 82-91 %
+    of DAC's wrong matches; one half of their neighbourhood correlates and the opposite one
+    does not, where a match on one surface correlates alike on both sides (its matches
+    within 4 px of another surface: 13 % of them, 12-25 % wrong, against 0.2-0.5 % elsewhere).
+    """
+    if not config.edge_asymmetry or not len(result.matches) or previous.gray is None:
+        return result, 0
+    sites = previous.xy[result.matches[:, 0]].astype(np.float64)
+    moved = current.xy[result.matches[:, 1]].astype(np.float64)
+    linear = None
+    if len(sites) >= 4:
+        homography, _ = cv2.findHomography(sites, moved, HOMOGRAPHY_METHOD, 3.0)
+        if homography is not None:
+            linear = homography_jacobians(homography, sites)
+    keep = half_asymmetry(previous.gray, sites, gray, moved, linear) <= config.edge_asymmetry
     return _kept(result, keep)
 
 

@@ -11,6 +11,7 @@ __all__ = [
     "PATCH_HALF",
     "aligned_under_linear",
     "correlation",
+    "half_asymmetry",
     "half_correlations",
     "neighbourhoods",
     "samples",
@@ -87,6 +88,25 @@ def half_correlations(
         norms = np.sqrt((x * x).sum(axis=1) * (y * y).sum(axis=1))
         np.divide((x * y).sum(axis=1), norms, out=out[:, k], where=norms > 0)
     return out
+
+
+def half_asymmetry(
+    gray1: np.ndarray,
+    first: np.ndarray,
+    gray2: np.ndarray,
+    second: np.ndarray,
+    linear: np.ndarray | None = None,
+    *,
+    half: int = PATCH_HALF,
+) -> np.ndarray:
+    """(M,) how differently opposite halves correlate: ``max(|c_left - c_right|, |c_top -
+    c_bottom|)`` of :func:`half_correlations`, in [0, 2]. Near 0 where both halves show one
+    surface that moved as the match says, or one texture that matches as badly everywhere;
+    large where one half moved with the match and the other did not: the neighbourhood
+    straddles two surfaces that moved apart.
+    """
+    c = half_correlations(gray1, first, gray2, second, linear, half=half)
+    return np.maximum(np.abs(c[:, 0] - c[:, 1]), np.abs(c[:, 2] - c[:, 3]))
 
 
 def neighbourhoods(

@@ -45,7 +45,13 @@ from .image_codec import short_repr
 from .kernels.neighbours import local_median
 from .kernels.susan_kernels import spaced
 from .motion_memory import MotionMemory
-from .pair_matching import coherence_checked, match_pair, parallax_checked, refined
+from .pair_matching import (
+    coherence_checked,
+    edge_checked,
+    match_pair,
+    parallax_checked,
+    refined,
+)
 from .prior import MotionPrior
 from .tracks import Alignment, AlignmentBasis, aligned_rescue
 from .visibility import VISIBLE_NCC, pair_states
@@ -495,8 +501,9 @@ class FrameMatcher:
             result, previous, current, gray, alignment, prior, self.config
         )
         result, incoherent = coherence_checked(result, previous, current, self.config)
+        result, straddling = edge_checked(result, previous, current, gray, self.config)
         result, refined_out = refined(result, previous, current, self.config)
-        refined_out += checked_out + incoherent
+        refined_out += checked_out + incoherent + straddling
         current = carried_on(result, previous, current)
         self._previous = current
         done = time.perf_counter()

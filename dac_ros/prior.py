@@ -242,6 +242,18 @@ def transformed(homography: np.ndarray, points: np.ndarray) -> np.ndarray:
     return mapped / w[:, None]
 
 
+def homography_jacobians(homography: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """(N, 2, 2) Jacobians dp/dq of ``p = H(q)`` at ``points`` q (N, 2) px: the local linear
+    part of the motion, ``J = (A - p h^T) / w`` with A = H[:2, :2], h = H[2, :2],
+    w = h . q + H[2, 2].
+    """
+    q = np.asarray(points, np.float64).reshape(-1, 2)
+    H = np.asarray(homography, np.float64)
+    w = q @ H[2, :2] + H[2, 2]
+    p = transformed(H, q)
+    return (H[:2, :2][None] - p[:, :, None] * H[2, :2][None, None, :]) / w[:, None, None]
+
+
 def prediction_errors(
     homography: np.ndarray, points1: np.ndarray, points2: np.ndarray
 ) -> np.ndarray:

@@ -446,6 +446,17 @@ SETTINGS: tuple[Setting, ...] = (
         0.0,
         100.0,
     ),
+    # Each match's neighbourhood, half by half (dac_ros.patches.half_asymmetry)
+    Setting(
+        "refine.edge_asymmetry",
+        0.6,
+        "Drop a match whose opposite half neighbourhoods (left and right, or top and bottom) "
+        "correlate with the other frame's by more than this apart: the neighbourhood "
+        "straddles two surfaces that moved apart, a corner a nearer surface's outline makes "
+        "with the texture behind it; 0: off",
+        0.0,
+        2.0,
+    ),
     # The published occlusion maps (dac_ros.visibility)
     Setting(
         "occlusion.visible_ncc",

@@ -284,7 +284,10 @@ def test_stereo_pair_gains_correct_matches_by_the_correction():
 
     left, right, disparity = stereo_motorcycle()
     left, right = (cv2.cvtColor(image, cv2.COLOR_RGB2GRAY) for image in (left, right))
-    unchecked = {"refine.coherence_px": 0.0}  # the parallax check's drops alone
+    unchecked = {
+        "refine.coherence_px": 0.0,
+        "refine.edge_asymmetry": 0.0,
+    }  # the parallax check alone
     pair = match_images(left, right, config=pipeline_config(unchecked))
     homography_only = match_images(
         left, right, config=pipeline_config({**unchecked, "prior.parallax": False})

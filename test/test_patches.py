@@ -13,6 +13,7 @@ from skimage import data
 from dac_ros.patches import (
     aligned_under_linear,
     correlation,
+    half_asymmetry,
     half_correlations,
     neighbourhoods,
     samples,
@@ -106,3 +107,22 @@ def test_at_an_edge_the_half_on_the_features_surface_still_correlates():
     assert np.all(halves[:2, 1] < 0.5) and np.all(whole[:2] < 0.9)  # right: the other picture
     np.testing.assert_allclose(halves[2], 1.0, atol=1e-9)  # away from the edge: all alike
     assert half_correlations(gray, np.zeros((0, 2)), other, np.zeros((0, 2))).shape == (0, 4)
+
+
+def test_a_neighbourhood_on_two_surfaces_that_moved_apart_is_asymmetric():
+    """Where the right half shows another picture (a surface that moved otherwise), opposite
+    halves correlate apart; on one surface, and under a turn sampled through the turn's
+    Jacobian, they correlate alike.
+    """
+    gray = cv2.resize(data.camera(), (200, 200), interpolation=cv2.INTER_AREA)
+    other = gray.copy()
+    other[:, 101:] = cv2.resize(data.gravel(), (99, 200), interpolation=cv2.INTER_AREA)
+    centres = np.array([[100.0, 60.0], [100.0, 140.0], [40.0, 100.0]])
+    asymmetry = half_asymmetry(gray, centres, other, centres)
+    assert np.all(asymmetry[:2] > 0.5) and asymmetry[2] < 1e-9
+    turn = cv2.getRotationMatrix2D((100.0, 100.0), 30.0, 1.0)
+    turned = cv2.warpAffine(gray, turn, (200, 200), flags=cv2.INTER_LINEAR)
+    moved = centres @ turn[:, :2].T + turn[:, 2]
+    linear = np.repeat(turn[None, :, :2], len(centres), axis=0)
+    assert np.all(half_asymmetry(gray, centres, turned, moved, linear) < 0.1)
+    assert half_asymmetry(gray, np.zeros((0, 2)), other, np.zeros((0, 2))).shape == (0,)

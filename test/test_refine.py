@@ -52,7 +52,7 @@ def test_a_homography_held_by_a_quarter_is_found_and_none_by_chance():
 
 def test_pipeline_refinement_removes_only_wrong_matches():
     seq = astronaut_sequence(2, seed=7)
-    unchecked = {"refine.coherence_px": 0.0}  # the RANSAC model's drops alone
+    unchecked = {"refine.coherence_px": 0.0, "refine.edge_asymmetry": 0.0}  # RANSAC's alone
     raw = FrameMatcher(pipeline_config(unchecked))
     refined = FrameMatcher(pipeline_config({**unchecked, "refine.model": "homography"}))
     for matcher in (raw, refined):
