@@ -36,6 +36,7 @@ WARM_UP_KERNELS = (
     "dac_ros.kernels.neighbours._local_median",
     "dac_ros.kernels.affine._affine_fits",
     "dac_ros.kernels.affine._solve3",
+    "dac_ros.kernels.patch_halves._half_correlations",
     "dac_ros.kernels.som.schedule",
     "dac_ros.kernels.som.gate_fill",
     "dac_ros.kernels.som.column_box",

@@ -7,6 +7,8 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
+from .kernels.patch_halves import half_correlations_of
+
 __all__ = [
     "PATCH_HALF",
     "aligned_under_linear",
@@ -19,7 +21,7 @@ __all__ = [
 
 #: The neighbourhoods compared: (2 PATCH_HALF + 1)^2 px.
 PATCH_HALF = 6
-#: Neighbourhoods sampled per cv2.remap call (its maps stay under 2^15 rows).
+#: Neighbourhoods sampled per cv2.remap call (its maps stay under 2^15 rows and columns).
 _REMAP_CHUNK = 2000
 #: :func:`aligned_under_linear`: Gauss-Newton steps at most, and the step (px) that ends them.
 ALIGN_ITERATIONS = 6
@@ -64,7 +66,8 @@ def half_correlations(
     """(M, 4) :func:`correlation` of the neighbourhoods' left, right, top and bottom halves
     ((half + 1) x (2 half + 1) px each, the centre row or column shared), each less its own
     mean: at a depth edge the half on the feature's own surface still correlates where the
-    other half shows a surface that moved otherwise.
+    other half shows a surface that moved otherwise (compiled:
+    :func:`~dac_ros.kernels.patch_halves.half_correlations_of`).
     """
     first = np.asarray(first, np.float64).reshape(-1, 2)
     second = np.asarray(second, np.float64).reshape(-1, 2)
@@ -73,21 +76,7 @@ def half_correlations(
         return np.zeros((0, 4))
     a = samples(gray1, first, half=half).reshape(-1, side, side)
     b = samples(gray2, second, linear, half=half).reshape(-1, side, side)
-    halves = (
-        (slice(None), slice(0, half + 1)),
-        (slice(None), slice(half, side)),
-        (slice(0, half + 1), slice(None)),
-        (slice(half, side), slice(None)),
-    )
-    out = np.zeros((len(a), 4))
-    for k, (rows, columns) in enumerate(halves):
-        x = a[:, rows, columns].reshape(len(a), -1)
-        y = b[:, rows, columns].reshape(len(b), -1)
-        x = x - x.mean(axis=1, keepdims=True)
-        y = y - y.mean(axis=1, keepdims=True)
-        norms = np.sqrt((x * x).sum(axis=1) * (y * y).sum(axis=1))
-        np.divide((x * y).sum(axis=1), norms, out=out[:, k], where=norms > 0)
-    return out
+    return half_correlations_of(a, b)
 
 
 def half_asymmetry(
@@ -154,10 +143,11 @@ def samples(
             map_x = map_x + lin[:, 0, 1, None, None] * dy
             map_y = part[:, 1, None, None] + lin[:, 1, 0, None, None] * dx
             map_y = map_y + lin[:, 1, 1, None, None] * dy
+        # one neighbourhood a row: OpenCV remaps a wide map in a third of a tall one's time
         sampled = cv2.remap(
             source,
-            np.ascontiguousarray(map_x).reshape(-1, side),
-            np.ascontiguousarray(map_y).reshape(-1, side),
+            np.ascontiguousarray(map_x).reshape(len(part), side * side),
+            np.ascontiguousarray(map_y).reshape(len(part), side * side),
             cv2.INTER_LINEAR,
             borderMode=cv2.BORDER_REPLICATE,
         )

@@ -43,6 +43,7 @@ from .frames import (
 )
 from .image_codec import short_repr
 from .kernels.neighbours import local_median
+from .kernels.patch_halves import half_correlations_of
 from .kernels.susan_kernels import spaced
 from .motion_memory import MotionMemory
 from .pair_matching import (
@@ -786,7 +787,7 @@ def warm_up(
     """Run the pipeline once on a small textured pair so that the numba kernels are compiled
     (or loaded from their cache) before the first real frame. Returns the seconds it took.
     ``progress`` is called with the name of each step done (faint texture, strong texture,
-    parallax medians, feature spacing).
+    parallax medians, feature spacing, half neighbourhoods).
     """
     start = time.perf_counter()
     rng = np.random.default_rng(0)
@@ -810,4 +811,8 @@ def warm_up(
     spaced(np.zeros((1, 2), np.int64), np.zeros(1, np.int64), 1.0, -1)
     if progress is not None:
         progress("feature spacing")
+    # the half neighbourhoods' correlations (refine.edge_asymmetry, the occlusion maps' edges)
+    half_correlations_of(np.zeros((1, 3, 3)), np.zeros((1, 3, 3)))
+    if progress is not None:
+        progress("half neighbourhoods")
     return time.perf_counter() - start

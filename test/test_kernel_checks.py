@@ -6,8 +6,9 @@
   ``IndexError`` on any out-of-bounds access. Checked builds go to their own numba cache
   (``build/numba-boundscheck``), never mixed with the unchecked ones.
 
-Both run SUSAN's, the attributes', DAC's, the reference's and the track rescue's tests and the
-core fuzz (test_fuzz_core.py, with the smaller "kernel-checks" hypothesis profile).
+Both run SUSAN's, the attributes', DAC's, the reference's, the track rescue's, the occlusion
+maps' and the neighbourhoods' tests and the core fuzz (test_fuzz_core.py, with the smaller
+"kernel-checks" hypothesis profile).
 """
 
 import os
@@ -28,6 +29,7 @@ KERNEL_TESTS = (
     "test_fuzz_core.py",
     "test_rescue.py",
     "test_visibility.py",
+    "test_patches.py",
 )
 
 

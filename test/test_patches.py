@@ -126,3 +126,66 @@ def test_a_neighbourhood_on_two_surfaces_that_moved_apart_is_asymmetric():
     linear = np.repeat(turn[None, :, :2], len(centres), axis=0)
     assert np.all(half_asymmetry(gray, centres, turned, moved, linear) < 0.1)
     assert half_asymmetry(gray, np.zeros((0, 2)), other, np.zeros((0, 2))).shape == (0,)
+
+
+def _half_correlations_reference(first, second):
+    """The halves' correlations as NumPy computes them: each half less its own mean."""
+    side = first.shape[1]
+    half = side // 2
+    halves = (
+        (slice(None), slice(0, half + 1)),
+        (slice(None), slice(half, side)),
+        (slice(0, half + 1), slice(None)),
+        (slice(half, side), slice(None)),
+    )
+    out = np.zeros((len(first), 4))
+    for k, (rows, columns) in enumerate(halves):
+        x = first[:, rows, columns].reshape(len(first), (half + 1) * side)
+        y = second[:, rows, columns].reshape(len(second), (half + 1) * side)
+        x = x - x.mean(axis=1, keepdims=True)
+        y = y - y.mean(axis=1, keepdims=True)
+        norms = np.sqrt((x * x).sum(axis=1) * (y * y).sum(axis=1))
+        np.divide((x * y).sum(axis=1), norms, out=out[:, k], where=norms > 1e-9)
+    return out
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    seed=st.integers(0, 2**16),
+    m=st.integers(0, 6),
+    half=st.integers(0, 7),
+    flat=st.sampled_from(["none", "first", "second", "one half"]),
+    integers=st.booleans(),
+)
+def test_the_compiled_half_correlations_equal_numpys(seed, m, half, flat, integers):
+    from dac_ros.kernels.patch_halves import half_correlations_of
+
+    rng = np.random.default_rng(seed)
+    side = 2 * half + 1
+    first = rng.uniform(0, 255, (m, side, side))
+    second = first + rng.normal(0, 40, first.shape)
+    if integers:
+        first, second = np.round(first), np.round(second)
+    if flat == "first":
+        first[:] = 77.0
+    elif flat == "second":
+        second[:] = 3.25
+    elif flat == "one half":
+        first[:, :, : half + 1] = 12.0
+    got = half_correlations_of(first, second)
+    assert got.shape == (m, 4)
+    assert np.all(np.abs(got) <= 1.0)
+    np.testing.assert_allclose(got, _half_correlations_reference(first, second), atol=1e-9)
+    if flat in ("first", "second"):
+        assert np.all(got == 0.0)
+    if flat == "one half" and m:
+        assert np.all(got[:, 0] == 0.0)
+
+
+def test_the_compiled_half_correlations_name_a_bad_shape():
+    from dac_ros.kernels.patch_halves import half_correlations_of
+
+    with pytest.raises(ValueError, match="side odd"):
+        half_correlations_of(np.zeros((2, 4, 4)), np.zeros((2, 4, 4)))
+    with pytest.raises(ValueError, match="alike"):
+        half_correlations_of(np.zeros((2, 3, 3)), np.zeros((1, 3, 3)))
