@@ -149,15 +149,16 @@ def movers_share(sequence) -> float:
 
 def pair_figures(sequence, t, p1, p2, matches):
     """(correct, matched, correct on the movers, matched on the movers, and the wrong ones by
-    kind: at a depth edge, hidden, out of view) at 3 px for ``matches`` of frame t (on the
-    movers: frame t's feature lies on a moving rectangle; kinds: :func:`wrong_kinds`).
+    kind: at a depth edge, hidden, out of view, and of those at a depth edge the ones that
+    moved as the surface beside) at 3 px for ``matches`` of frame t (on the movers: frame t's
+    feature lies on a moving rectangle; kinds: :func:`wrong_kinds`).
     """
     if not len(matches):
-        return 0, 0, 0, 0, 0, 0, 0
+        return (0,) * FIGURES
     first, second = p1[matches[:, 0]], p2[matches[:, 1]]
     correct = sequence.correct(t, first, second)
     moving = on_movers(sequence, t, first)
-    edge, hidden, out = wrong_kinds(sequence, t, first[~correct], second[~correct])
+    edge, hidden, out, beside = wrong_kinds(sequence, t, first[~correct], second[~correct])
     return (
         int(correct.sum()),
         len(matches),
@@ -166,7 +167,12 @@ def pair_figures(sequence, t, p1, p2, matches):
         int(edge.sum()),
         int(hidden.sum()),
         int(out.sum()),
+        int(beside.sum()),
     )
+
+
+#: The numbers :func:`pair_figures` gives per pair.
+FIGURES = 8
 
 
 KLT_LABEL = "KLT (GFTT 1000 + LK, fwd-bwd)"
@@ -181,22 +187,32 @@ def wrong_kinds(sequence, t, first, second):
     within :data:`DEPTH_EDGE_PX` px of the feature: a T-junction, the corner a nearer
     surface's outline makes with the texture behind it, which slides along the outline as
     the two surfaces move apart, or a feature whose window straddles both surfaces; else
-    ``hidden`` (behind a nearer surface in frame t + 1) or ``out`` (out of view).
+    ``hidden`` (behind a nearer surface in frame t + 1) or ``out`` (out of view). And
+    ``beside`` (a part of ``edge``): the match lies within 3 px of where a visible point of
+    the other surface within :data:`DEPTH_EDGE_PX` px moves, its motion applied at the
+    feature: a silhouette's corner whose position falls a pixel or two across the outline,
+    which the truth gives the surface under it (:data:`~dac_ros.forward_scene.EDGE_PX`).
     """
     codes = sequence.visibility(t, first)
     depth, _ = sequence.cast(t, first)
     edge = np.zeros(len(first), bool)
+    beside = np.zeros(len(first), bool)
     for radius in range(1, DEPTH_EDGE_PX + 1):
-        pending = np.flatnonzero(~edge)
-        if not len(pending):
-            break
         angles = np.linspace(0, 2 * np.pi, 8 * radius, endpoint=False)
         offsets = radius * np.column_stack([np.cos(angles), np.sin(angles)])
-        around = (first[pending, None, :] + offsets[None]).reshape(-1, 2)
-        near_depth, _ = sequence.cast(t, around)
-        ratio = near_depth.reshape(len(pending), -1) / depth[pending, None]
-        edge[pending[np.any((ratio < 0.9) | (ratio > 1 / 0.9), axis=1)]] = True
-    return edge, (codes == HIDDEN) & ~edge, (codes == OUT_OF_VIEW) & ~edge
+        around = first[:, None, :] + offsets[None]
+        near_depth, _ = sequence.cast(t, around.reshape(-1, 2))
+        ratio = near_depth.reshape(len(first), -1) / depth[:, None]
+        other = (ratio < 0.9) | (ratio > 1 / 0.9)
+        edge |= other.any(axis=1)
+        rows, columns = np.nonzero(other & ~beside[:, None])
+        if len(rows):
+            points = around[rows, columns]
+            moved, moved_codes = sequence.truth(t, points)
+            carried = first[rows] + (moved - points)
+            near = np.linalg.norm(carried - second[rows], axis=1) <= 3.0
+            beside[rows[near & (moved_codes == VISIBLE)]] = True
+    return edge, (codes == HIDDEN) & ~edge, (codes == OUT_OF_VIEW) & ~edge, beside
 
 
 #: The placements the track rescue keeps: inside SUSAN's mask border (5 px, full mode).
@@ -287,7 +303,7 @@ def summary(rows, movers=False):
     """(mean correct per pair, P@3) over ``rows`` (of :func:`pair_figures`; on the movers
     with ``movers``).
     """
-    table = np.array(rows, float).reshape(-1, 7)
+    table = np.array(rows, float).reshape(-1, FIGURES)
     correct, matched = (table[:, 2], table[:, 3]) if movers else (table[:, 0], table[:, 1])
     return correct.mean(), correct.sum() / max(matched.sum(), 1)
 
@@ -297,11 +313,11 @@ STREAM_PLACEMENTS = "the stream's placements (no DAC)"
 
 
 def wrong_summary(rows):
-    """Per pair: (wrong, at a depth edge, hidden, out of view) of ``rows``
-    (:func:`pair_figures`).
+    """Per pair: (wrong, at a depth edge, hidden, out of view, at a depth edge and moved as
+    the surface beside) of ``rows`` (:func:`pair_figures`).
     """
-    table = np.array(rows, float).reshape(-1, 7)
-    return (table[:, 1] - table[:, 0]).mean(), *table[:, 4:7].mean(axis=0)
+    table = np.array(rows, float).reshape(-1, FIGURES)
+    return (table[:, 1] - table[:, 0]).mean(), *table[:, 4:8].mean(axis=0)
 
 
 def wrong_table(results, labels) -> None:
@@ -310,18 +326,24 @@ def wrong_table(results, labels) -> None:
         "\nThe wrong matches (> 3 px from the truth, or of a feature not visible in frame 2) "
         "by kind, per pair: at a depth edge (another surface, nearer or farther by 10 %, within "
         f"{DEPTH_EDGE_PX} px of the feature: T-junctions, which slide along a nearer "
-        "surface's outline, and windows on two surfaces), else hidden or out of view in "
-        "frame 2, the rest on the feature's own surface, away from any depth edge:\n"
+        "surface's outline, and windows on two surfaces; of them, moved as the surface beside: "
+        "within 3 px of where a visible point of the other surface that close moves, a "
+        "silhouette's corner a pixel or two across the outline, which the truth gives the "
+        "surface under it), else hidden or out of view in frame 2, the rest on the feature's "
+        "own surface, away from any depth edge:\n"
     )
-    print("| sequence | method | wrong | at a depth edge | hidden | out of view | the rest |")
-    print("|---|---|---|---|---|---|---|")
+    print(
+        "| sequence | method | wrong | at a depth edge | of them, moved as the surface beside "
+        "| hidden | out of view | the rest |"
+    )
+    print("|---|---|---|---|---|---|---|---|")
     for name, by_label in results.items():
         for label in labels:
-            wrong, edge, hidden, out = wrong_summary(by_label[label])
+            wrong, edge, hidden, out, beside = wrong_summary(by_label[label])
             rest = wrong - edge - hidden - out
             print(
-                f"| {name} | {label} | {wrong:.1f} | {edge:.1f} | {hidden:.1f} | "
-                f"{out:.1f} | {rest:.1f} |"
+                f"| {name} | {label} | {wrong:.1f} | {edge:.1f} | {beside:.1f} | {hidden:.1f} "
+                f"| {out:.1f} | {rest:.1f} |"
             )
 
 
