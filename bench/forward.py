@@ -202,7 +202,7 @@ def wrong_kinds(sequence, t, first, second):
         offsets = radius * np.column_stack([np.cos(angles), np.sin(angles)])
         around = first[:, None, :] + offsets[None]
         near_depth, _ = sequence.cast(t, around.reshape(-1, 2))
-        ratio = near_depth.reshape(len(first), -1) / depth[:, None]
+        ratio = near_depth.reshape(len(first), len(offsets)) / depth[:, None]
         other = (ratio < 0.9) | (ratio > 1 / 0.9)
         edge |= other.any(axis=1)
         rows, columns = np.nonzero(other & ~beside[:, None])
