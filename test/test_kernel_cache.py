@@ -66,7 +66,7 @@ def test_the_warm_up_compiles_the_listed_kernels_and_make_setup_cached_them():
         if _inline(name)  # compiled inside a caller; has no cache entry of its own
     }
     assert set(compiled[1:]) - inlined_into_others <= set(WARM_UP_KERNELS)
-    assert len(WARM_UP_KERNELS) == len(set(WARM_UP_KERNELS)) == 25
+    assert len(WARM_UP_KERNELS) == len(set(WARM_UP_KERNELS)) == 26
 
 
 def _inline(name: str) -> bool:
@@ -84,10 +84,10 @@ def test_an_empty_cache_lacks_every_kernel_and_the_notice_says_so(tmp_path):
     )
     assert missing.strip() == repr(list(WARM_UP_KERNELS))
     assert compiling_notice(list(WARM_UP_KERNELS)) == (
-        "compiling the matcher's kernels (first run after install, about 80 s; 25 not in "
+        "compiling the matcher's kernels (first run after install, about 80 s; 26 not in "
         "numba's cache; dac_warm_up compiles them ahead)"
     )
-    assert "about 16 s; 5 not" in compiling_notice(list(WARM_UP_KERNELS[:5]))
+    assert "about 15 s; 5 not" in compiling_notice(list(WARM_UP_KERNELS[:5]))
     # without the JIT there is nothing to compile, and nothing is said
     off = _python(
         "from dac_ros.kernel_cache import uncached_kernels; print(uncached_kernels())",
@@ -134,8 +134,8 @@ def test_signals_during_a_cold_start_end_dac_node_cleanly_and_keep_the_cache(
         [os.path.join(BIN, "dac_warm_up")], env=env, capture_output=True, text=True, timeout=300
     )
     assert warmed.returncode == 0, warmed.stderr
-    assert warmed.stdout.startswith("dac_warm_up: 25 kernels ready in "), warmed.stdout
-    assert "(0 compiled, 25 loaded from numba's cache, e.g. " in warmed.stdout
+    assert warmed.stdout.startswith("dac_warm_up: 26 kernels ready in "), warmed.stdout
+    assert "(0 compiled, 26 loaded from numba's cache, e.g. " in warmed.stdout
     assert str(tmp_path / "numba") in warmed.stdout
     proc = subprocess.Popen(
         command, env=env, cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True
