@@ -265,10 +265,12 @@ def edge_checked(
     A corner that a nearer surface's outline makes with the texture behind it (a
     T-junction) moves with neither surface: as they move apart it slides along the outline,
     and every check of its motion passes it, since its neighbours on both surfaces carry
-    it somewhere near. On the forward drive of ``bench/forward.py`` such corners were 82-91 %
-    of DAC's wrong matches; one half of their neighbourhood correlates and the opposite one
-    does not, where a match on one surface correlates alike on both sides (its matches
-    within 4 px of another surface: 13 % of them, 12-25 % wrong, against 0.2-0.5 % elsewhere).
+    it somewhere near. One half of its neighbourhood correlates and the opposite one does
+    not, where a match on one surface correlates alike on both sides. On the forward drive of
+    ``bench/forward.py`` 82-91 % of DAC's wrong matches lay within 4 px of another surface
+    (13 % of its matches lie there, 12-25 % of them wrong, against 0.2-0.5 % elsewhere); of
+    those this check leaves, most moved as the surface beside: corners of a silhouette a
+    pixel or two across its outline, which no half tells apart.
     """
     if not config.edge_asymmetry or not len(result.matches) or previous.gray is None:
         return result, 0
