@@ -1,6 +1,7 @@
 """A camera driving forward through a 3D scene, with exact motion and visibility.
 
     .venv/bin/python bench/forward.py [--frames 30]
+    .venv/bin/python bench/forward.py --tuning [--set NAME=VALUE ...]
 
 The commonest robot motion, which the homography sets of ``bench/quality.py`` cannot have:
 parallax, features leaving the view, and surfaces hiding one another. The scene
@@ -16,7 +17,8 @@ in opposite directions, less textured than the movers). A box that keeps the cam
 distance moves in the image as a point at infinity does, which every fundamental matrix of
 the camera's motion accepts (``x2 ~ K R K^-1 x1`` lies on the epipolar line of ``x1``): only
 the crossers are a motion that a fundamental matrix must reject. No setting of the project
-was chosen on these scenes (held out).
+was chosen on these scenes (held out) since ``refine.edge_asymmetry`` 0.3; ``--tuning``
+drives through other ones (:func:`tuning_sequences`), where that value was chosen.
 
 Per consecutive pair, at 3 px against the truth (a match counts only if its point is
 visible in the next frame): DAC as a stream (``FrameMatcher``, the defaults), DAC without
@@ -124,6 +126,44 @@ def sequences(n_frames: int):
             scene(crossers=True), n_frames, speed=SLOW, seed=5
         ),
     }
+
+
+def tuning_sequences(n_frames: int):
+    """Drives to tune on, apart from :func:`sequences`' (no figure of docs/benchmarks.md
+    comes from them): other textures on the corridor and three other boxes, a static drive
+    that turns more, and one that sways more past two boxes moving on their own (one
+    crosses to the left as it draws away, one crosses to the right).
+    """
+    tex = textures()
+    rectangles = corridor(tex["brick"], tex["coins"], tex["gravel"], tex["camera"], tex["grass"])
+    rectangles += box((1.0, 0.2, 3.4), (1.8, 1.5, 4.2), tex["moon"])
+    rectangles += box((-1.6, -0.4, 6.0), (-0.5, 1.5, 7.0), tex["coffee"])
+    rectangles += box((0.2, 0.5, 9.0), (1.2, 1.5, 10.0), tex["chelsea"])
+    movers = box((-0.2, 0.1, 5.0), (0.9, 1.5, 5.8), tex["astronaut"], velocity=(-0.05, 0.0, 0.02))
+    movers += box((-1.8, -0.5, 4.2), (-0.9, 0.6, 4.8), tex["rocket"], velocity=(0.07, 0.0, 0.0))
+    return {
+        "tuning: static, turning": make_forward_sequence(
+            rectangles, n_frames, speed=0.08, seed=11, yaw_deg=6.0
+        ),
+        "tuning: two boxes moving": make_forward_sequence(
+            rectangles + movers, n_frames, speed=0.06, seed=12, sway=0.25
+        ),
+    }
+
+
+def tuning_main(n_frames: int, settings: dict) -> None:
+    """DAC (defaults and ``settings``) on :func:`tuning_sequences`: correct per pair @ P@3,
+    over the whole frame and on the moving boxes.
+    """
+    print(f"settings: {settings or 'defaults'}")
+    for name, sequence in tuning_sequences(n_frames).items():
+        rows = dac_stream(sequence, settings)[0]
+        whole, movers = summary(rows), summary(rows, movers=True)
+        print(
+            f"{name}: {whole[0]:.1f} @ {whole[1]:.4f}, on the movers "
+            f"{movers[0]:.1f} @ {movers[1]:.4f}",
+            flush=True,
+        )
 
 
 #: The sequences whose matches on the moving boxes are reported apart.
@@ -388,8 +428,18 @@ def stream_table(stream_rows) -> None:
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--frames", type=int, default=30)
+    parser.add_argument("--tuning", action="store_true", help="DAC on the tuning drives only")
+    parser.add_argument(
+        "--set", action="append", default=[], metavar="NAME=VALUE", help="with --tuning"
+    )
     args = parser.parse_args(argv)
     cv2.setNumThreads(1)
+    if args.tuning:
+        import yaml
+
+        settings = {name: yaml.safe_load(v) for name, v in (i.split("=", 1) for i in args.set)}
+        tuning_main(args.frames, settings)
+        return 0
     started = time.perf_counter()
     made = sequences(args.frames)
     print(

@@ -63,7 +63,7 @@ class PipelineConfig:
     refine_model: str = "none"
     refine_threshold: float = 3.0
     coherence_px: float = 4.0  # refine.coherence_px (0: off)
-    edge_asymmetry: float = 0.6  # refine.edge_asymmetry (0: off)
+    edge_asymmetry: float = 0.3  # refine.edge_asymmetry (0: off)
     visible_ncc: float = visibility.VISIBLE_NCC  # occlusion.visible_ncc
     detector_name: str = "susan"  # a key of dac_ros.detector.DETECTORS
     rescue: RescueConfig = field(default_factory=RescueConfig)

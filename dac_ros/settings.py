@@ -449,7 +449,7 @@ SETTINGS: tuple[Setting, ...] = (
     # Each match's neighbourhood, half by half (dac_ros.patches.half_asymmetry)
     Setting(
         "refine.edge_asymmetry",
-        0.6,
+        0.3,
         "Drop a match whose opposite half neighbourhoods (left and right, or top and bottom) "
         "correlate with the other frame's by more than this apart: the neighbourhood "
         "straddles two surfaces that moved apart, a corner a nearer surface's outline makes "

@@ -142,7 +142,7 @@ def test_the_edge_check_drops_corners_that_straddle_two_surfaces():
     rectangles += box((0.7, -0.3, 5.0), (1.8, 1.5, 6.2), gray("rocket"))
     walk = make_forward_sequence(rectangles, 10, speed=0.07, seed=1)  # 640 x 480, slowly
     counts = {}
-    for asymmetry in (0.0, 0.6):
+    for asymmetry in (0.0, 0.3):  # off, the default
         matcher = FrameMatcher(pipeline_config({"refine.edge_asymmetry": asymmetry}))
         right = wrong = 0
         for t, frame in enumerate(walk.frames):
@@ -153,7 +153,7 @@ def test_the_edge_check_drops_corners_that_straddle_two_surfaces():
             good = walk.correct(t - 1, result.keypoints1[i], result.keypoints2[j])
             right, wrong = right + good.sum(), wrong + (~good).sum()
         counts[asymmetry] = (int(right), int(wrong))
-    (right_off, wrong_off), (right_on, wrong_on) = counts[0.0], counts[0.6]
-    # measured: 8266 right and 171 wrong without the check, 8190 and 158 with it (on
-    # bench/forward.py's 30 frames the trade is better: 7.5 right for 5.9 wrong a pair)
-    assert wrong_on <= 0.95 * wrong_off and right_on >= 0.985 * right_off, counts
+    (right_off, wrong_off), (right_on, wrong_on) = counts[0.0], counts[0.3]
+    # measured: 8266 right and 171 wrong without the check, 8132 and 122 with it (0.6: 8190
+    # and 158)
+    assert wrong_on <= 0.8 * wrong_off and right_on >= 0.98 * right_off, counts
