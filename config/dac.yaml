@@ -116,7 +116,7 @@
       threshold: 3.0
       # Drop a match whose displacement lies more than this many px from the affine motion of its nearest other matches (on the surface most of them are on, or the one beside it); 0: off
       coherence_px: 4.0
-      # Drop a match whose opposite half neighbourhoods (left and right, or top and bottom) correlate with the other frame's by more than this apart: the neighbourhood straddles two surfaces that moved apart, a corner a nearer surface's outline makes with the texture behind it; 0: off
+      # Drop a match whose opposite half neighbourhoods (left and right, or top and bottom) correlate with the other frame's by more than this apart (twice this for a match of two detections, which are put to a pixel, not placed by the track rescue): the neighbourhood straddles two surfaces that moved apart, a corner a nearer surface's outline makes with the texture behind it; 0: off
       edge_asymmetry: 0.3
     occlusion:
       # A feature DAC left unmatched is UNCONFIRMED (visible) when its neighbourhood correlates at least this well where its matched neighbours' motion carries it, or, where the correlation is blind (beyond a frame, at a depth edge, a texture too fine), the way back ends where it started; else OCCLUDED (hidden), or OUT_OF_VIEW

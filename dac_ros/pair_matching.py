@@ -37,6 +37,9 @@ from .tracks import Alignment
 #: uncertainty of it (90th percentile at the inliers; with 1, twice as many stream priors were
 #: re-matched on bench/node_speed.py's frames for the same matches).
 PRIOR_TOLERANCE = 2.0
+#: :func:`edge_checked`: a match between two detections may be this many times as asymmetric
+#: as a placement of the track rescue.
+DETECTED_ASYMMETRY_FACTOR = 2.0
 #: A refit prior (the motion the matches of a rejected prior agree on) has an uncertainty of
 #: this many times the fit's residual plus PREDICTION_MARGIN.
 REFIT_GROWTH = 2.0
@@ -254,13 +257,22 @@ def coherence_checked(
 
 
 def edge_checked(
-    result: DacResult, previous: Frame, current: Frame, gray: np.ndarray, config: PipelineConfig
+    result: DacResult,
+    previous: Frame,
+    current: Frame,
+    gray: np.ndarray,
+    config: PipelineConfig,
+    placed: np.ndarray | None = None,
 ) -> tuple[DacResult, int]:
     """With ``refine.edge_asymmetry`` a > 0, the matches whose neighbourhoods correlate alike
     on opposite sides (:func:`~dac_ros.patches.half_asymmetry` <= a, each match's
     neighbourhood in ``gray`` sampled through the local linear part of the matches'
     homography, :func:`~dac_ros.prior.homography_jacobians`: a turn or a zoom of the frame
-    changes no half), and how many were dropped.
+    changes no half), and how many were dropped. A match between two detections, each put to
+    a pixel, may be up to :data:`DETECTED_ASYMMETRY_FACTOR` times as asymmetric: only the
+    track rescue's placements (``placed``, (P, 2) ``(i, j)``: frame 1's feature i placed as
+    frame 2's j) are put to a fraction of one, and half a pixel off a steep gradient one half
+    correlates less than the other.
 
     A corner that a nearer surface's outline makes with the texture behind it (a
     T-junction) moves with neither surface: as they move apart it slides along the outline,
@@ -281,7 +293,12 @@ def edge_checked(
         homography, _ = cv2.findHomography(sites, moved, HOMOGRAPHY_METHOD, 3.0)
         if homography is not None:
             linear = homography_jacobians(homography, sites)
-    keep = half_asymmetry(previous.gray, sites, gray, moved, linear) <= config.edge_asymmetry
+    limit = np.full(len(sites), DETECTED_ASYMMETRY_FACTOR * config.edge_asymmetry)
+    if placed is not None and len(placed):
+        width = len(current.xy)
+        keys = np.asarray(placed, np.int64).reshape(-1, 2) @ np.array([width, 1])
+        limit[np.isin(result.matches @ np.array([width, 1]), keys)] = config.edge_asymmetry
+    keep = half_asymmetry(previous.gray, sites, gray, moved, linear) <= limit
     return _kept(result, keep)
 
 

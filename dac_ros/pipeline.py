@@ -502,7 +502,14 @@ class FrameMatcher:
             result, previous, current, gray, alignment, prior, self.config
         )
         result, incoherent = coherence_checked(result, previous, current, self.config)
-        result, straddling = edge_checked(result, previous, current, gray, self.config)
+        result, straddling = edge_checked(
+            result,
+            previous,
+            current,
+            gray,
+            self.config,
+            None if alignment is None else alignment.placed,
+        )
         result, refined_out = refined(result, previous, current, self.config)
         refined_out += checked_out + incoherent + straddling
         current = carried_on(result, previous, current)

@@ -451,9 +451,10 @@ SETTINGS: tuple[Setting, ...] = (
         "refine.edge_asymmetry",
         0.3,
         "Drop a match whose opposite half neighbourhoods (left and right, or top and bottom) "
-        "correlate with the other frame's by more than this apart: the neighbourhood "
-        "straddles two surfaces that moved apart, a corner a nearer surface's outline makes "
-        "with the texture behind it; 0: off",
+        "correlate with the other frame's by more than this apart (twice this for a match of "
+        "two detections, which are put to a pixel, not placed by the track rescue): the "
+        "neighbourhood straddles two surfaces that moved apart, a corner a nearer surface's "
+        "outline makes with the texture behind it; 0: off",
         0.0,
         2.0,
     ),

@@ -154,6 +154,6 @@ def test_the_edge_check_drops_corners_that_straddle_two_surfaces():
             right, wrong = right + good.sum(), wrong + (~good).sum()
         counts[asymmetry] = (int(right), int(wrong))
     (right_off, wrong_off), (right_on, wrong_on) = counts[0.0], counts[0.3]
-    # measured: 8266 right and 171 wrong without the check, 8132 and 122 with it (0.6: 8190
-    # and 158)
+    # measured: 8266 right and 171 wrong without the check, 8133 and 124 with it (0.6: 8191
+    # and 161)
     assert wrong_on <= 0.8 * wrong_off and right_on >= 0.98 * right_off, counts

@@ -132,8 +132,8 @@ def test_cold_mode_finds_more_matches_with_its_wider_delta_sphere(seed):
     wide = correct_matches(match_images(frame1, frame2, paper), motion)
     narrow_floor = {**paper, "prior.cold_delta_final": 0.0}
     narrow = correct_matches(match_images(frame1, frame2, narrow_floor), motion)
-    # measured: 639 / 658 correct at 0.979 / 0.985, against 583 / 594 at 0.986 / 0.992
-    assert wide.sum() >= 1.08 * narrow.sum()
+    # measured: 669 / 691 correct at 0.970 / 0.973, against 599 / 605 at 0.987 / 0.987
+    assert wide.sum() >= 1.1 * narrow.sum()
     assert wide.mean() >= 0.96 and narrow.mean() >= 0.98
 
 

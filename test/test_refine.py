@@ -77,3 +77,48 @@ def test_pipeline_refinement_removes_only_wrong_matches():
         & (lost_right[:, 1] >= y0 - 2)
         & (lost_right[:, 1] < y1 + 2)
     )
+
+
+def test_the_edge_check_allows_a_match_of_two_detections_twice_a_placements_asymmetry():
+    """Four matches, each point to itself, on a frame whose right part is blended half with
+    another picture: opposite halves 0.14 / 0.38 / 0.93 / 0.00 apart. With
+    ``refine.edge_asymmetry`` 0.3 a placement of the track rescue (put to a fraction of a
+    pixel) must stay within 0.3, a match of two detections (each put to a pixel) within 0.6.
+    """
+    from skimage import data
+
+    from dac_ros.dac import DacResult
+    from dac_ros.frames import Frame
+    from dac_ros.pair_matching import DETECTED_ASYMMETRY_FACTOR, edge_checked
+    from dac_ros.susan import SusanFeatures
+
+    gray = cv2.resize(data.camera(), (200, 200), interpolation=cv2.INTER_AREA)
+    other = gray.copy()
+    gravel = cv2.resize(data.gravel(), (99, 200), interpolation=cv2.INTER_AREA)
+    other[:, 101:] = np.clip(0.5 * gray[:, 101:] + 0.5 * gravel, 0, 255).astype(np.uint8)
+    xy = np.array([[100, 60], [100, 140], [100, 100], [40, 100]], np.float32)
+    features = SusanFeatures(xy, np.ones(4, np.float32), np.ones(4, np.float32), np.zeros((4, 2)))
+
+    def frame(image):
+        return Frame((200, 200), features, np.zeros((4, 1)), None, 0, gray=image)
+
+    matches = np.repeat(np.arange(4)[:, None], 2, axis=1)
+    none = np.zeros(4, bool)
+    result = DacResult(
+        matches, none, none, np.arange(4), np.arange(4), np.zeros(4), 1, True, "converged",
+        1.0, np.zeros((4, 1)), np.zeros((4, 1)),
+    )  # fmt: skip
+    config = pipeline_config({"refine.edge_asymmetry": 0.3})
+    assert DETECTED_ASYMMETRY_FACTOR == 2.0
+
+    def kept(placed):
+        checked, dropped = edge_checked(result, frame(gray), frame(other), other, config, placed)
+        assert dropped == 4 - len(checked.matches)
+        return checked.matches[:, 0].tolist()
+
+    assert kept(None) == [0, 1, 3]  # detections: within 0.6
+    assert kept(matches) == [0, 3]  # placements: within 0.3
+    assert kept(matches[[0, 2, 3]]) == [0, 1, 3]  # 1 was not placed
+    assert kept(np.zeros((0, 2), np.int64)) == [0, 1, 3]
+    off = pipeline_config({"refine.edge_asymmetry": 0.0})
+    assert edge_checked(result, frame(gray), frame(other), other, off, matches)[1] == 0
